@@ -1,0 +1,75 @@
+"""The ``manway`` console command: ``manway serve``, ``manway bench ...``.
+
+Every ``--json`` benchmark prints exactly one JSON object on stdout; progress goes to
+stderr.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+
+def _emit(result: dict, as_json: bool) -> None:
+    if as_json:
+        sys.stdout.write(json.dumps(result) + "\n")
+    else:
+        for k, v in result.items():
+            print(f"{k}: {v}")
+
+
+def cmd_serve(args: argparse.Namespace) -> int:
+    from server.main import serve
+
+    return serve(host=args.host, port=args.port, viser_port=args.viser_port)
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    from manway_bench import BENCHES
+
+    result = BENCHES[args.what](args)
+    _emit(result, args.json)
+    return 0
+
+
+def cmd_render(args: argparse.Namespace) -> int:
+    from twin.overview import render_overview
+
+    path = render_overview(args.out, seed=args.seed)
+    print(f"wrote {path}", file=sys.stderr)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from manway_bench import BENCHES
+
+    p = argparse.ArgumentParser(prog="manway", description=__doc__)
+    sub = p.add_subparsers(dest="command", required=True)
+    s = sub.add_parser("serve", help="start the operator console")
+    s.add_argument("--host", default=None, help="address to listen on (default: settings)")
+    s.add_argument("--port", type=int, default=None, help="HTTP port (default: settings)")
+    s.add_argument("--viser-port", type=int, default=None, help="3D view port (default: settings)")
+    s.set_defaults(func=cmd_serve)
+    r = sub.add_parser("render", help="render the scene's overview camera to a PNG")
+    r.add_argument("--out", default="docs/overview.png")
+    r.add_argument("--seed", type=int, default=None, help="scenario seed (default: nominal)")
+    r.set_defaults(func=cmd_render)
+    b = sub.add_parser("bench", help="measure and print; goals live here, not in tests")
+    b.add_argument("what", choices=sorted(BENCHES), help="what to measure")
+    b.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    b.add_argument("--seed", type=int, default=0)
+    b.set_defaults(func=cmd_bench)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    return int(args.func(args) or 0)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

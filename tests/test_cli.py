@@ -1,0 +1,16 @@
+"""The ``manway`` command: benchmarks print exactly one JSON object on stdout."""
+
+import json
+import subprocess
+import sys
+
+
+def test_bench_twin_prints_one_json_object():
+    out = subprocess.run([sys.executable, "-m", "manway_cli", "bench", "twin", "--json"],
+                         capture_output=True, text=True, timeout=300, check=True)
+    lines = [ln for ln in out.stdout.splitlines() if ln.strip()]
+    assert len(lines) == 1
+    result = json.loads(lines[0])
+    for key in ("step_realtime_factor", "collision_check_us", "rgbd_ms"):
+        assert result[key] > 0
+    assert "bench twin" in out.stderr

@@ -1,0 +1,74 @@
+"""The fast collision query agrees with MuJoCo's contacts and sees the man-way rim."""
+
+import mujoco
+import numpy as np
+import pytest
+
+from tests.twin.helpers import ik_world
+from twin import constants as c
+from twin.collision import CollisionChecker
+from twin.errors import InvalidInputError
+from twin.scenario import Scenario
+from twin.transforms import planar
+
+IN_FRONT = Scenario(seed=None, compartment_pose=c.COMPARTMENT_NOMINAL_W, robot_start=(1.55, 0.0, 0.0))
+
+
+def physics_contact(twin, q):
+    d = twin.data
+    d.qpos[twin.ids.arm_qpos] = q
+    mujoco.mj_forward(twin.model, d)
+    return len(twin.robot_contacts()) > 0
+
+
+def test_query_agrees_with_mujoco_contacts(twin, rng):
+    twin.reset(scenario=IN_FRONT)
+    checker = CollisionChecker(twin.model, margin_m=0.0)
+    checker.sync(twin.model, twin.data)
+    lo, hi = c.JOINT_LIMITS_RAD[:, 0], c.JOINT_LIMITS_RAD[:, 1]
+    qs = rng.uniform(lo, hi, (300, 6))
+    fast = checker.in_collision(qs)
+    slow = np.array([physics_contact(twin, q) for q in qs])
+    assert 0.1 < fast.mean() < 0.9
+    np.testing.assert_array_equal(fast, slow)
+
+
+def manway_pose(twin, dz):
+    """TCP pose (world) on the man-way axis, 5 cm past the wall centre, raised by dz."""
+    t = twin.compartment_transform() @ planar(0, 0, 0)
+    p = t @ np.array([c.MANWAY_CENTER_C[0] + 0.05, 0, c.MANWAY_CENTER_C[2] + dz, 1.0])
+    pose = np.eye(4)
+    pose[:3, :3] = t[:3, :3] @ np.array([[0, 0, 1], [0, -1, 0], [1, 0, 0.0]])
+    pose[:3, 3] = p[:3]
+    return pose
+
+
+def test_query_finds_the_arm_touching_the_manway_rim(twin):
+    twin.reset(scenario=IN_FRONT)
+    checker = twin.checker
+    checker.sync(twin.model, twin.data)
+    q_home = twin.state().q
+    q_centre = ik_world(twin, manway_pose(twin, 0.0), q_home)
+    q_rim = ik_world(twin, manway_pose(twin, 0.19), q_centre)
+    assert not checker.in_collision(q_centre)[0]
+    assert checker.clearance(q_centre)[0] > 0.03
+    assert checker.in_collision(q_rim)[0]
+    assert any(other.startswith("rim_") for _, other, _ in checker.contacts(q_rim))
+
+
+def test_margin_makes_the_query_conservative(twin):
+    twin.reset(scenario=IN_FRONT)
+    q = ik_world(twin, manway_pose(twin, 0.0), twin.state().q)
+    gap = twin.checker.clearance(q)[0]
+    tight = CollisionChecker(twin.model, margin_m=max(gap - 0.005, 0))
+    loose = CollisionChecker(twin.model, margin_m=gap + 0.005)
+    for ch in (tight, loose):
+        ch.sync(twin.model, twin.data)
+    assert not tight.in_collision(q)[0]
+    assert loose.in_collision(q)[0]
+
+
+@pytest.mark.parametrize("bad", [np.zeros(5), np.full((2, 6), np.nan), np.zeros((1, 7))])
+def test_query_rejects_bad_input(twin, bad):
+    with pytest.raises(InvalidInputError):
+        twin.checker.in_collision(bad)

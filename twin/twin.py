@@ -1,0 +1,461 @@
+"""The twin: one small class that owns MjModel/MjData and checks every command at its boundary.
+
+Control runs inside :meth:`Twin.step`: the arm's joint servo (MuJoCo position actuators
+with gravity compensation through the actuators, plus an integral term for the payload)
+tracks a reference that a minimum-jerk profile or a verified trajectory moves within the
+M1013 velocity limits; the base follows twist commands as a differential drive with
+speed and acceleration limits; the suction gripper seals only on a face of the dam.
+Commands that are malformed or outside limits raise and change nothing.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from twin import constants as c
+from twin import scenario as scn
+from twin.camera import RGBDCamera, RGBDFrame
+from twin.collision import CollisionChecker
+from twin.errors import InvalidInputError, LimitError, StateError, check_finite
+from twin.model import Ids, load_model, lookup
+from twin.transforms import mat_to_quat, rotation_angle_deg, yaw_quat
+
+DAM_STATES = ("on_stand", "held", "attached", "loose")
+
+
+@dataclass(frozen=True)
+class TwinState:
+    """A snapshot of the twin. Poses are position [m] + quaternion wxyz in the world."""
+
+    time_s: float
+    q: np.ndarray
+    qdot: np.ndarray
+    q_ref: np.ndarray
+    base_pose: np.ndarray  # x [m], y [m], yaw [rad]
+    base_twist: np.ndarray  # v [m/s], omega [rad/s]
+    tcp_pos: np.ndarray
+    tcp_quat: np.ndarray
+    vacuum_on: bool
+    sealed: bool
+    vacuum_kpa: float
+    dam_state: str
+    dam_pos: np.ndarray
+    dam_quat: np.ndarray
+    arm_moving: bool
+    stopped: bool
+
+    def to_dict(self) -> dict:
+        out = {}
+        for k, v in self.__dict__.items():
+            out[k] = v.tolist() if isinstance(v, np.ndarray) else v
+        return out
+
+
+@dataclass(frozen=True)
+class AttachResult:
+    locked: bool
+    position_error_m: float
+    angle_error_deg: float
+
+
+class Twin:
+    """The stepping MuJoCo twin of the testbed."""
+
+    def __init__(self, xml_path=c.SCENE_XML, margin_m: float = 0.01):
+        self.model = load_model(xml_path)
+        self.data = mujoco.MjData(self.model)
+        self.ids = Ids.of(self.model)
+        self._key = {k: lookup(self.model, mujoco.mjtObj.mjOBJ_KEY, k) for k in c.KEYFRAMES}
+        self._light0 = (self.model.light_pos[self.ids.key_light].copy(),
+                        self.model.light_diffuse[self.ids.key_light].copy())
+        self._camera: RGBDCamera | None = None
+        self.checker = CollisionChecker(self.model, margin_m)
+        self.rng = np.random.default_rng(0)
+        self.slip = 0.0  # fraction of commanded wheel motion lost (fault injection)
+        self.scenario = scn.nominal()
+        self.reset()
+
+    # --- scene --------------------------------------------------------------------------
+    def reset(self, seed: int | None = None, scenario: scn.Scenario | None = None,
+              appearance: bool = True) -> scn.Scenario:
+        """Reset to the ``home`` keyframe in a scenario drawn from ``seed`` (nominal if None)."""
+        if scenario is None:
+            scenario = scn.nominal() if seed is None else scn.sample(int(seed), appearance)
+        m, d, ids = self.model, self.data, self.ids
+        mujoco.mj_resetDataKeyframe(m, d, self._key["home"])
+        cx, cy, cyaw = scenario.compartment_pose
+        m.body_pos[ids.compartment_body] = [cx, cy, 0.0]
+        m.body_quat[ids.compartment_body] = yaw_quat(cyaw)
+        d.qpos[ids.base_qpos] = scenario.robot_start
+        pos0, dif0 = self._light0
+        m.light_pos[ids.key_light] = pos0 + np.array(scenario.light_offset_m)
+        m.light_diffuse[ids.key_light] = dif0 * scenario.light_intensity
+        if ids.wall_matid >= 0:
+            m.mat_rgba[ids.wall_matid, :3] = scenario.wall_rgb
+        if ids.floor_matid >= 0:
+            m.mat_rgba[ids.floor_matid, :3] = scenario.floor_rgb
+        d.eq_active[ids.eq_suction] = 0
+        d.eq_active[ids.eq_seat_lock] = 0
+        mujoco.mj_kinematics(m, d)
+        # the dam lies on its stand, grip face up
+        top = d.site_xpos[ids.stand_top].copy()
+        rot = d.xmat[ids.compartment_body].reshape(3, 3)
+        off = rot @ np.array([*scenario.dam_offset_m, 0.0])
+        d.qpos[ids.dam_qpos : ids.dam_qpos + 3] = top + off + [0, 0, c.DAM_SIZE_M[2] / 2 + 1e-4]
+        d.qpos[ids.dam_qpos + 3 : ids.dam_qpos + 7] = yaw_quat(cyaw)
+        mujoco.mj_forward(m, d)
+        self.scenario = scenario
+        self.rng = np.random.default_rng(None if scenario.seed is None else scenario.seed + 7919)
+        q = d.qpos[ids.arm_qpos].copy()
+        self._q_ref = q.copy()
+        self._qd_ref = np.zeros(6)
+        self._profile: tuple[np.ndarray, np.ndarray] | None = None  # (times, q) of a motion
+        self._profile_t0 = 0.0
+        self._integral = np.zeros(6)
+        self._twist_cmd = np.zeros(2)
+        self._twist = np.zeros(2)
+        self._odom = np.array(scenario.robot_start, float)
+        self._vacuum_on = False
+        self._vacuum_kpa = 0.0
+        self._stopped = False
+        self.slip = 0.0
+        d.ctrl[ids.arm_ctrl] = q
+        d.ctrl[ids.base_ctrl] = 0.0
+        self.checker.sync(m, d)
+        return scenario
+
+    # --- stepping ---------------------------------------------------------------------
+    @property
+    def time(self) -> float:
+        return float(self.data.time)
+
+    def step(self, n: int = 1) -> None:
+        """Advance ``n`` physics steps of ``TIMESTEP_S`` with the controllers in the loop."""
+        if not isinstance(n, (int, np.integer)) or n < 0:
+            raise InvalidInputError(f"n must be a non-negative integer, got {n!r}")
+        for _ in range(n):
+            self._control()
+            mujoco.mj_step(self.model, self.data)
+            self._gripper_update()
+
+    def _control(self) -> None:
+        d, ids, dt = self.data, self.ids, c.TIMESTEP_S
+        if self._profile is not None:
+            times, qs = self._profile
+            t = d.time - self._profile_t0
+            if t >= times[-1]:
+                self._q_ref, self._qd_ref, self._profile = qs[-1].copy(), np.zeros(6), None
+            else:
+                k = int(np.searchsorted(times, t, side="right")) - 1
+                h = times[k + 1] - times[k]
+                self._qd_ref = (qs[k + 1] - qs[k]) / h
+                self._q_ref = qs[k] + self._qd_ref * (t - times[k])
+        q = d.qpos[ids.arm_qpos]
+        err = self._q_ref - q
+        self._integral = np.clip(self._integral + err * dt, -0.02, 0.02)
+        # position actuators give kp (ctrl - q) - kv qdot: shifting ctrl by kv/kp qd_ref makes
+        # it a PD on (q_ref, qd_ref), and ki/kp times the error integral carries the payload
+        kp, kv, ki = c.SERVO_KP_NM_RAD, c.SERVO_KD_NMS_RAD, c.SERVO_KI_NM_RAD_S
+        d.ctrl[ids.arm_ctrl] = self._q_ref + kv / kp * self._qd_ref + ki / kp * self._integral
+        # base: ramp the twist within the acceleration limits, then drive as a diff drive
+        lim = np.array([c.BASE_MAX_ACCEL_M_S2, c.BASE_MAX_YAW_ACCEL_RAD_S2]) * dt
+        self._twist = self._twist + np.clip(self._twist_cmd - self._twist, -lim, lim)
+        v, w = self._twist * (1.0 - self.slip)
+        yaw = d.qpos[ids.base_qpos[2]]
+        d.ctrl[ids.base_ctrl] = [v * np.cos(yaw), v * np.sin(yaw), w]
+        # odometry integrates what the wheel encoders turn: the base's own motion, plus
+        # the part that wheel slip lost
+        qv = d.qvel[ids.base_dof]
+        ov = (qv[0] * np.cos(yaw) + qv[1] * np.sin(yaw)) / (1.0 - self.slip)
+        ow = qv[2] / (1.0 - self.slip)
+        self._odom += dt * np.array([ov * np.cos(self._odom[2]), ov * np.sin(self._odom[2]), ow])
+
+    # --- arm commands -------------------------------------------------------------------
+    def _check_q(self, name: str, q) -> np.ndarray:
+        q = check_finite(name, q, (6,))
+        lo, hi = c.JOINT_LIMITS_RAD[:, 0], c.JOINT_LIMITS_RAD[:, 1]
+        bad = np.flatnonzero((q < lo) | (q > hi))
+        if bad.size:
+            i = int(bad[0])
+            raise LimitError(f"{name}[{i}] ({c.ARM_JOINTS[i]}) = {q[i]:.6f} rad is outside "
+                             f"[{lo[i]:.6f}, {hi[i]:.6f}] rad")
+        return q
+
+    def _require_running(self) -> None:
+        if self._stopped:
+            raise StateError("the twin is stopped (e-stop); call release_stop() first")
+
+    def move_joints(self, q_goal, speed: float = 1.0) -> float:
+        """Move the arm to ``q_goal`` [rad] along a minimum-jerk profile whose peak joint
+        speeds are ``speed`` (0, 1] times the velocity limits. Returns the duration [s]."""
+        self._require_running()
+        q_goal = self._check_q("q_goal", q_goal)
+        if not (np.isfinite(speed) and 0 < speed <= 1):
+            raise InvalidInputError(f"speed must be in (0, 1], got {speed}")
+        q0 = self._q_ref.copy()
+        dq = q_goal - q0
+        # min-jerk peak velocity is 1.875 * dq / T; keep 5 % headroom for the servo
+        vmax = c.VELOCITY_LIMITS_RAD_S * speed * 0.95
+        dur = float(max(np.max(1.875 * np.abs(dq) / vmax), 0.05))
+        s = np.linspace(0, 1, max(int(dur / 0.01), 2) + 1)
+        blend = 10 * s**3 - 15 * s**4 + 6 * s**5
+        self._start_profile(s * dur, q0 + blend[:, None] * dq)
+        return dur
+
+    def follow_trajectory(self, times, qs) -> None:
+        """Track a time-parameterised joint path: ``times`` (K,) [s] from 0, strictly
+        increasing; ``qs`` (K, 6) [rad] starting within 0.01 rad of the current reference,
+        every point within limits and every segment within the velocity limits."""
+        self._require_running()
+        times = np.asarray(times, float)
+        qs = np.asarray(qs, float)
+        if times.ndim != 1 or qs.shape != (len(times), 6) or len(times) < 2:
+            raise InvalidInputError(f"times must be (K,) and qs (K, 6) with K >= 2, got "
+                                    f"{times.shape} and {qs.shape}")
+        if not (np.all(np.isfinite(times)) and np.all(np.isfinite(qs))):
+            raise InvalidInputError("times and qs must be finite")
+        if times[0] != 0 or np.any(np.diff(times) <= 0):
+            raise InvalidInputError("times must start at 0 and increase strictly")
+        for k, qk in enumerate(qs):
+            self._check_q(f"qs[{k}]", qk)
+        if np.max(np.abs(qs[0] - self._q_ref)) > 0.01:
+            raise InvalidInputError("the trajectory must start within 0.01 rad of the arm")
+        vel = np.abs(np.diff(qs, axis=0)) / np.diff(times)[:, None]
+        over = vel > c.VELOCITY_LIMITS_RAD_S * (1 + 1e-9)
+        if over.any():
+            k, i = map(int, np.argwhere(over)[0])
+            raise LimitError(f"segment {k} moves {c.ARM_JOINTS[i]} at {vel[k, i]:.4f} rad/s, "
+                             f"above its limit {c.VELOCITY_LIMITS_RAD_S[i]:.4f} rad/s")
+        self._start_profile(times, qs)
+
+    def _start_profile(self, times: np.ndarray, qs: np.ndarray) -> None:
+        self._profile = (times, qs)
+        self._profile_t0 = float(self.data.time)
+
+    @property
+    def arm_moving(self) -> bool:
+        return self._profile is not None
+
+    def hold(self) -> None:
+        """Stop the arm reference where the arm is now (zero-velocity command)."""
+        self._profile = None
+        self._q_ref = self.data.qpos[self.ids.arm_qpos].copy()
+        self._qd_ref = np.zeros(6)
+
+    # --- base commands ------------------------------------------------------------------
+    def command_twist(self, v: float, omega: float) -> None:
+        """Base forward speed ``v`` [m/s] and yaw rate ``omega`` [rad/s]."""
+        self._require_running()
+        v, omega = check_finite("twist", [v, omega], (2,))
+        if abs(v) > c.BASE_MAX_SPEED_M_S or abs(omega) > c.BASE_MAX_YAW_RATE_RAD_S:
+            raise LimitError(f"twist ({v}, {omega}) exceeds |v| <= {c.BASE_MAX_SPEED_M_S} m/s, "
+                             f"|omega| <= {c.BASE_MAX_YAW_RATE_RAD_S} rad/s")
+        self._twist_cmd = np.array([v, omega])
+
+    def command_wheels(self, left: float, right: float) -> None:
+        """Wheel speeds [rad/s] of the left and right drive wheels."""
+        left, right = check_finite("wheel speeds", [left, right], (2,))
+        r, b = c.BASE_WHEEL_RADIUS_M, c.BASE_TRACK_M
+        self.command_twist(r * (left + right) / 2, r * (right - left) / b)
+
+    def base_pose(self) -> np.ndarray:
+        """Ground-truth planar base pose (x [m], y [m], yaw [rad]) in the world."""
+        return self.data.qpos[self.ids.base_qpos].copy()
+
+    def odometry(self) -> np.ndarray:
+        """The base pose as wheel odometry reports it (drifts under wheel slip)."""
+        return self._odom.copy()
+
+    # --- e-stop -------------------------------------------------------------------------
+    def stop(self) -> None:
+        """Protective stop: zero-velocity commands to every joint and the base, now; motion
+        commands are refused until :meth:`release_stop`."""
+        self.hold()
+        self._twist_cmd = np.zeros(2)
+        self._twist = np.zeros(2)
+        self.data.ctrl[self.ids.base_ctrl] = 0.0
+        self.data.ctrl[self.ids.arm_ctrl] = self._q_ref
+        self._stopped = True
+
+    def release_stop(self) -> None:
+        """Allow motion commands again; nothing moves until a new command comes."""
+        self.hold()
+        self._stopped = False
+
+    @property
+    def stopped(self) -> bool:
+        return self._stopped
+
+    # --- gripper ------------------------------------------------------------------------
+    def gripper_on(self) -> None:
+        """Switch the vacuum on; the cups seal as soon as they sit on a face of the dam."""
+        self._vacuum_on = True
+        self._gripper_update()
+
+    def gripper_off(self) -> None:
+        """Switch the vacuum off and release the part."""
+        self._vacuum_on = False
+        self.data.eq_active[self.ids.eq_suction] = 0
+        self._vacuum_kpa = 0.0
+        self.checker.set_holding(False)
+
+    def break_seal(self) -> None:
+        """Fault injection: the seal is lost (the vacuum stays on, the part drops)."""
+        self.data.eq_active[self.ids.eq_suction] = 0
+        self.checker.set_holding(False)
+
+    def seal_check(self) -> tuple[bool, float, float]:
+        """Whether the cups sit on the dam's grip face: (ok, worst cup gap [m], tilt [deg])."""
+        d, ids = self.data, self.ids
+        rg = d.xmat[ids.gripper_body].reshape(3, 3)
+        tool_z = rg[:, 2]
+        face = d.site_xpos[ids.dam_grip]
+        rf = d.site_xmat[ids.dam_grip].reshape(3, 3)
+        normal = rf[:, 2]
+        tilt = float(np.degrees(np.arccos(np.clip(-tool_z @ normal, -1, 1))))
+        worst = 0.0
+        half = np.array(c.DAM_SIZE_M[:2]) / 2
+        for ox, oy in c.CUP_OFFSETS_M:
+            cup = d.xpos[ids.gripper_body] + rg @ np.array([ox, oy, c.TCP_OFFSET_M])
+            local = rf.T @ (cup - face)
+            if np.any(np.abs(local[:2]) > half - c.CUP_RADIUS_M):
+                return False, float("inf"), tilt
+            worst = max(worst, abs(float(local[2])))
+        return (worst <= c.SEAL_MAX_GAP_M and tilt <= c.SEAL_MAX_TILT_DEG), worst, tilt
+
+    def _gripper_update(self) -> None:
+        d, ids = self.data, self.ids
+        sealed = bool(d.eq_active[ids.eq_suction])
+        if self._vacuum_on and not sealed and not d.eq_active[ids.eq_seat_lock]:
+            ok, _, _ = self.seal_check()
+            if ok:
+                self._weld(ids.eq_suction, ids.gripper_body)
+                sealed = True
+                self.checker.sync(self.model, d)
+        target = c.VACUUM_MAX_KPA if sealed else (5.0 if self._vacuum_on else 0.0)
+        self._vacuum_kpa += (target - self._vacuum_kpa) * min(1.0, c.TIMESTEP_S / 0.05)
+
+    def _weld(self, eq: int, body1: int) -> None:
+        """Activate a weld between ``body1`` and the dam at their current relative pose."""
+        d, ids = self.data, self.ids
+        r1 = d.xmat[body1].reshape(3, 3)
+        rd = d.xmat[ids.dam_body].reshape(3, 3)
+        rel_pos = r1.T @ (d.xpos[ids.dam_body] - d.xpos[body1])
+        rel_quat = mat_to_quat(r1.T @ rd)
+        # weld data: anchor (3), relpose pos (3), relpose quat (4), torquescale
+        self.model.eq_data[eq, 0:3] = 0.0
+        self.model.eq_data[eq, 3:6] = rel_pos
+        self.model.eq_data[eq, 6:10] = rel_quat
+        self.model.eq_data[eq, 10] = 1.0
+        d.eq_active[eq] = 1
+
+    # --- attach ---------------------------------------------------------------------------
+    def attach_error(self) -> tuple[float, float]:
+        """Dam pose error to its attach pose on the seat: (position [m], angle [deg])."""
+        d, ids = self.data, self.ids
+        rs = d.xmat[ids.seat_body].reshape(3, 3)
+        want = d.xpos[ids.seat_body] + rs[:, 2] * (c.SEAT_STANDOFF_M + c.DAM_SIZE_M[2] / 2)
+        pos_err = float(np.linalg.norm(d.xpos[ids.dam_body] - want))
+        ang = rotation_angle_deg(rs, d.xmat[ids.dam_body].reshape(3, 3))
+        ang = min(ang, rotation_angle_deg(rs @ np.diag([-1, -1, 1]), d.xmat[ids.dam_body].reshape(3, 3)))
+        return pos_err, ang
+
+    def try_attach(self) -> AttachResult:
+        """Lock the dam to the seat if it is within tolerance of the attach pose."""
+        pos_err, ang = self.attach_error()
+        ok = pos_err <= c.ATTACH_TOL_M and ang <= c.ATTACH_TOL_DEG
+        if ok:
+            self._weld(self.ids.eq_seat_lock, self.ids.seat_body)
+        return AttachResult(ok, pos_err, ang)
+
+    # --- observation ----------------------------------------------------------------------
+    def dam_state(self) -> str:
+        d, ids = self.data, self.ids
+        if d.eq_active[ids.eq_seat_lock]:
+            return "attached"
+        if d.eq_active[ids.eq_suction]:
+            return "held"
+        top = d.site_xpos[ids.stand_top]
+        p = d.xpos[ids.dam_body]
+        if np.linalg.norm(p[:2] - top[:2]) < 0.05 and abs(p[2] - top[2] - c.DAM_SIZE_M[2] / 2) < 0.01:
+            return "on_stand"
+        return "loose"
+
+    def tcp_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """Tool centre point in the world: position [m], quaternion wxyz."""
+        d = self.data
+        return d.site_xpos[self.ids.tcp].copy(), mat_to_quat(d.site_xmat[self.ids.tcp].reshape(3, 3))
+
+    def site_pose(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        """World pose of a named site: position [m], quaternion wxyz."""
+        i = lookup(self.model, mujoco.mjtObj.mjOBJ_SITE, name)
+        return self.data.site_xpos[i].copy(), mat_to_quat(self.data.site_xmat[i].reshape(3, 3))
+
+    def arm_base_transform(self) -> np.ndarray:
+        """World pose (4 x 4) of the arm base frame (where the DH chain starts)."""
+        t = np.eye(4)
+        b = self.ids.arm_base_body
+        t[:3, :3] = self.data.xmat[b].reshape(3, 3)
+        t[:3, 3] = self.data.xpos[b]
+        return t
+
+    def compartment_transform(self) -> np.ndarray:
+        """World pose (4 x 4) of the compartment frame C (ground truth)."""
+        t = np.eye(4)
+        b = self.ids.compartment_body
+        t[:3, :3] = self.data.xmat[b].reshape(3, 3)
+        t[:3, 3] = self.data.xpos[b]
+        return t
+
+    def state(self) -> TwinState:
+        d, ids = self.data, self.ids
+        tcp_pos, tcp_quat = self.tcp_pose()
+        return TwinState(
+            time_s=float(d.time),
+            q=d.qpos[ids.arm_qpos].copy(),
+            qdot=d.qvel[ids.arm_dof].copy(),
+            q_ref=self._q_ref.copy(),
+            base_pose=self.base_pose(),
+            base_twist=self._twist.copy(),
+            tcp_pos=tcp_pos,
+            tcp_quat=tcp_quat,
+            vacuum_on=self._vacuum_on,
+            sealed=bool(d.eq_active[ids.eq_suction]),
+            vacuum_kpa=float(self._vacuum_kpa),
+            dam_state=self.dam_state(),
+            dam_pos=d.xpos[ids.dam_body].copy(),
+            dam_quat=d.xquat[ids.dam_body].copy(),
+            arm_moving=self.arm_moving,
+            stopped=self._stopped,
+        )
+
+    def robot_contacts(self) -> list[tuple[str, str, float]]:
+        """Contacts in the physics between a robot geom and anything else (or itself)."""
+        d, m = self.data, self.model
+        robot = set(self.ids.robot_geoms.tolist())
+        out = []
+        for k in range(d.ncon):
+            g1, g2 = int(d.contact.geom1[k]), int(d.contact.geom2[k])
+            if g1 in robot or g2 in robot:
+                if g1 not in robot:
+                    g1, g2 = g2, g1
+                out.append((m.geom(g1).name, m.geom(g2).name, float(d.contact.dist[k])))
+        return out
+
+    # --- camera ---------------------------------------------------------------------------
+    def camera(self) -> RGBDCamera:
+        if self._camera is None:
+            self._camera = RGBDCamera(self.model)
+        return self._camera
+
+    def render_rgbd(self, noise: bool = True, noise_scale: float = 1.0) -> RGBDFrame:
+        """One D435i frame (colour 1280 x 720, depth 1280 x 720) of the current state."""
+        return self.camera().render(self.data, self.rng if noise else None, noise_scale)
+
+    def close(self) -> None:
+        if self._camera is not None:
+            self._camera.close()
+            self._camera = None

@@ -83,5 +83,7 @@
     <exclude body1="link_4" body2="link_6"/>
     <exclude body1="link_4" body2="gripper"/>
     <exclude body1="link_5" body2="gripper"/>
+    <!-- The seat face is the nozzle opening: a dam that is not locked to it falls. -->
+    <exclude body1="nozzle_seat" body2="dam"/>
   </contact>
 </mujoco>

@@ -1,0 +1,47 @@
+"""The nozzle seat locks the dam only within tolerance of the attach pose; otherwise it falls."""
+
+import mujoco
+import numpy as np
+import pytest
+
+from twin import constants as c
+from twin.errors import UnknownNameError
+
+
+def place_dam_at_seat(twin, offset_m=(0.0, 0.0, 0.0)):
+    """Test set-up: put the free dam at its attach pose on the seat, shifted in the seat frame."""
+    d, ids = twin.data, twin.ids
+    rs = d.xmat[ids.seat_body].reshape(3, 3)
+    pos = d.xpos[ids.seat_body] + rs @ (np.array([0, 0, c.SEAT_STANDOFF_M + c.DAM_SIZE_M[2] / 2]) + offset_m)
+    quat = np.zeros(4)
+    mujoco.mju_mat2Quat(quat, rs.reshape(9))
+    d.qpos[ids.dam_qpos : ids.dam_qpos + 3] = pos
+    d.qpos[ids.dam_qpos + 3 : ids.dam_qpos + 7] = quat
+    d.qvel[ids.dam_dof : ids.dam_dof + 6] = 0
+    mujoco.mj_forward(twin.model, d)
+
+
+def test_dam_within_tolerance_locks_and_stays(twin):
+    place_dam_at_seat(twin, (0.004, -0.003, 0.002))
+    result = twin.try_attach()
+    assert result.locked and result.position_error_m < c.ATTACH_TOL_M
+    start = twin.state().dam_pos
+    twin.step(500)
+    assert twin.state().dam_state == "attached"
+    assert np.linalg.norm(twin.state().dam_pos - start) < 1e-3
+
+
+@pytest.mark.parametrize("offset", [(0.02, 0, 0), (0, 0.0, 0.015)])
+def test_dam_outside_tolerance_is_not_locked_and_falls(twin, offset):
+    place_dam_at_seat(twin, offset)
+    result = twin.try_attach()
+    assert not result.locked and result.position_error_m > c.ATTACH_TOL_M
+    z0 = twin.state().dam_pos[2]
+    twin.step(500)
+    assert twin.state().dam_state == "loose"
+    assert twin.state().dam_pos[2] < z0 - 0.05
+
+
+def test_unknown_site_lists_the_valid_names(twin):
+    with pytest.raises(UnknownNameError, match=r"no site named 'nozzle'.*'tcp'"):
+        twin.site_pose("nozzle")

@@ -6,8 +6,17 @@ import mujoco
 import numpy as np
 import pytest
 
-from planning.ik import (ELBOW_BIT, SHOULDER_BIT, WRIST_BIT, ik_branches, joint_variants,
-                         nearest_ik, solve_ik, solve_ik_pose, variant_count)
+from planning.ik import (
+    ELBOW_BIT,
+    SHOULDER_BIT,
+    WRIST_BIT,
+    ik_branches,
+    joint_variants,
+    nearest_ik,
+    solve_ik,
+    solve_ik_pose,
+    variant_count,
+)
 from twin import constants as c
 from twin.errors import InvalidInputError, PlanningError
 from twin.kinematics import link_transforms, tcp_pose

@@ -44,6 +44,15 @@ def cmd_render(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_train_policy(args: argparse.Namespace) -> int:
+    from planning.train_policy import config_from_args, train
+
+    name = args.name or ("ppo_no_waypoint" if args.no_waypoint else "ppo_waypoint")
+    summary = train(config_from_args(args), name, command="manway " + " ".join(sys.argv[1:]))
+    print(json.dumps({k: summary[k] for k in ("name", "trained_steps", "training_wall_s")}), file=sys.stderr)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     from manway_bench import BENCHES
 
@@ -58,6 +67,18 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", default="docs/overview.png")
     r.add_argument("--seed", type=int, default=None, help="scenario seed (default: nominal)")
     r.set_defaults(func=cmd_render)
+    t = sub.add_parser("train", help="train a learned component")
+    tsub = t.add_subparsers(dest="what", required=True)
+    tp = tsub.add_parser("policy", help="PPO passage policy (planning/train_policy.py)")
+    tp.add_argument("--no-waypoint", action="store_true", help="ablation: no waypoint reward")
+    tp.add_argument("--charge-remaining", action="store_true",
+                    help="a collision also charges the distance term for the remaining steps")
+    tp.add_argument("--minutes", type=float, default=None, help="wall-time limit (default 12)")
+    tp.add_argument("--steps", type=int, default=None, help="frame limit (default 20 M)")
+    tp.add_argument("--lr", type=float, default=None, help="learning rate (default 1e-3)")
+    tp.add_argument("--seed", type=int, default=None, help="training seed (default 1)")
+    tp.add_argument("--name", default=None, help="file stem under planning/policies/")
+    tp.set_defaults(func=cmd_train_policy)
     b = sub.add_parser("bench", help="measure and print; goals live here, not in tests")
     b.add_argument("what", choices=sorted(BENCHES), help="what to measure")
     b.add_argument("--json", action="store_true", help="print one JSON object on stdout")

@@ -1,0 +1,175 @@
+"""The paper's MDP for the man-way passage (Eqs. 15-21), as a Gymnasium environment.
+
+The arm stands on its fixed base pose (:data:`planning.passage.BASE_POSE_C`) holding the
+dam; every episode starts at the ``home`` configuration with a target drawn from the
+documented region (:func:`planning.passage.sample_targets`). One frame:
+
+- **action** ``a`` in [-1, 1]^6, scaled to ``dq = a * 1.19 deg`` per joint; ``q_{t+1} =
+  q_t + dq`` (an action outside the box raises; nothing is clipped);
+- **collision**: the twin's own :class:`twin.collision.CollisionChecker` at ``q_{t+1}``
+  (robot, held dam and arm self-collision) with ``margin_m`` (15 mm in training, 5 mm
+  more than the 10 mm that verification of the executed path uses); leaving the joint
+  limits counts as a collision;
+- **reward** :func:`planning.reward.reward` (2 r1 + 80 r2 + 100 r3);
+- **end**: terminated on success (TCP within 10 mm of the target) or collision,
+  truncated after 200 frames.
+
+The observation (29 floats, Eq. 15), positions in the compartment frame C [m]:
+
+| index | symbol | meaning |
+|---|---|---|
+| 0 | t | frame index / 200 |
+| 1-6 | q | joint angles [rad] |
+| 7-12 | qdot | joint rates as a fraction of 1.19 deg/frame (the last action) |
+| 13-15 | p_TCP | tool centre point |
+| 16-18 | p_target | target position |
+| 19-25 | C_o | the collision buffer (below) |
+| 26-28 | p_waypoint | the centroidal waypoint (man-way centre) |
+
+The *collision buffer* C_o (7) says how far the arm is from the man-way's rim without a
+second collision query: [waypoint passed (0/1); then for the elbow (DH frame 3), the
+wrist centre (frame 5) and the TCP: the signed distance to the man-way plane (+ inside)
+[m] and the radial distance from the man-way axis minus the opening radius (- inside
+the opening) [m]].
+
+The batched core :class:`PassageCore` is shared with :class:`planning.vec_env.ManwayVecEnv`
+so that both step exactly alike.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import gymnasium as gym
+import numpy as np
+
+from planning import passage as ps
+from planning.reward import OPENING_RADIUS_M, PLANE_X_M, WAYPOINT_C, RewardWeights, passes_waypoint, reward
+from twin import constants as c
+from twin.errors import InvalidInputError
+
+OBS_DIM = 29
+MAX_STEP_RAD = np.deg2rad(1.19)
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """Task parameters; the defaults reproduce the paper (Table 1, Eqs. 15-21)."""
+
+    max_steps: int = 200
+    max_step_rad: float = float(MAX_STEP_RAD)
+    margin_m: float = 0.015
+    success_radius_m: float = ps.SUCCESS_RADIUS_M
+    use_waypoint: bool = True
+    weights: RewardWeights = field(default_factory=RewardWeights)
+
+
+class PassageCore:
+    """``n`` copies of the MDP stepped together with numpy; no per-copy Python work except
+    the collision query."""
+
+    def __init__(self, n: int, config: EnvConfig = EnvConfig(), seed: int | None = None):
+        if not (isinstance(n, (int, np.integer)) and n >= 1):
+            raise InvalidInputError(f"n must be a positive integer, got {n!r}")
+        self.n, self.cfg = int(n), config
+        self.scene = ps.PassageScene.nominal()
+        self.checker = self.scene.checker(config.margin_m, holding=True)
+        self.rng = np.random.default_rng(seed)
+        self.lo, self.hi = c.JOINT_LIMITS_RAD[:, 0], c.JOINT_LIMITS_RAD[:, 1]
+        self.t = np.zeros(n, int)
+        self.q = np.tile(ps.HOME_Q, (n, 1))
+        self.a = np.zeros((n, 6))
+        self.target = np.tile(ps.TARGET_SITE_C, (n, 1))
+        self.passed = np.zeros(n, bool)
+        self.pts = self.scene.points_c(self.q)
+
+    def seed(self, seed: int | None) -> None:
+        self.rng = np.random.default_rng(seed)
+
+    def reset_idx(self, idx: np.ndarray, targets: np.ndarray | None = None) -> None:
+        """Restart the copies ``idx`` at home; new targets (k, 3) [m] in C, else sampled."""
+        idx = np.asarray(idx, int)
+        if targets is None:
+            targets = ps.sample_targets(self.rng, len(idx))
+        self.t[idx] = 0
+        self.q[idx] = ps.HOME_Q
+        self.a[idx] = 0.0
+        self.target[idx] = targets
+        self.passed[idx] = False
+        self.pts[idx] = self.scene.points_c(self.q[idx])
+
+    def observe(self) -> np.ndarray:
+        """``(n, 29)`` float32 observations (see the module docstring)."""
+        pts = self.pts
+        plane = pts[:, :, 0] - PLANE_X_M
+        radial = np.hypot(pts[:, :, 1] - WAYPOINT_C[1], pts[:, :, 2] - WAYPOINT_C[2]) - OPENING_RADIUS_M
+        buf = np.empty((self.n, 7))
+        buf[:, 0] = self.passed
+        buf[:, 1::2] = plane
+        buf[:, 2::2] = radial
+        obs = np.concatenate([(self.t / self.cfg.max_steps)[:, None], self.q, self.a, pts[:, 2],
+                              self.target, buf, np.broadcast_to(WAYPOINT_C, (self.n, 3))], axis=1)
+        return obs.astype(np.float32)
+
+    def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
+        """Advance every copy by one frame. Returns reward (n,), terminated (n,),
+        truncated (n,) and per-batch info arrays (collided, success, distance [m], r1-r3)."""
+        a = np.asarray(actions, float).reshape(self.n, 6)
+        if not np.all(np.isfinite(a)) or np.any(np.abs(a) > 1.0 + 1e-6):
+            raise InvalidInputError("actions must be finite and within [-1, 1] (units of 1.19 deg)")
+        q_new = self.q + a * self.cfg.max_step_rad
+        out = np.any((q_new < self.lo) | (q_new > self.hi), axis=1)
+        collided = out.copy()
+        ok = ~out
+        collided[ok] = self.checker.in_collision(q_new[ok])
+        pts_new = self.scene.points_c(q_new)
+        first = passes_waypoint(self.pts[:, 2], pts_new[:, 2]) & ~self.passed
+        self.t = self.t + 1
+        steps_left = self.cfg.max_steps - self.t
+        terms = reward(pts_new[:, 2], self.target, collided, first, steps_left, self.cfg.weights,
+                       self.cfg.use_waypoint)
+        dist = -terms.r1
+        success = (dist < self.cfg.success_radius_m) & ~collided
+        self.q, self.a, self.pts = q_new, a, pts_new
+        self.passed = self.passed | first
+        terminated = success | collided
+        truncated = (self.t >= self.cfg.max_steps) & ~terminated
+        info = {"collided": collided, "success": success, "distance_m": dist,
+                "r1": terms.r1, "r2": terms.r2, "r3": terms.r3, "passed": self.passed.copy()}
+        return terms.total, terminated, truncated, info
+
+
+def observation_space() -> gym.spaces.Box:
+    return gym.spaces.Box(-10.0, 10.0, (OBS_DIM,), np.float32)
+
+
+def action_space() -> gym.spaces.Box:
+    return gym.spaces.Box(-1.0, 1.0, (6,), np.float32)
+
+
+class ManwayEnv(gym.Env):
+    """One copy of the passage MDP. ``reset(options={"target": p})`` fixes the target
+    (3,) [m] in C; otherwise it is drawn from the region with the env's generator."""
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, config: EnvConfig = EnvConfig()):
+        self.config = config
+        self.core = PassageCore(1, config)
+        self.observation_space = observation_space()
+        self.action_space = action_space()
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        if seed is not None:
+            self.core.seed(seed)
+        target = None
+        if options and "target" in options:
+            target = np.asarray(options["target"], float).reshape(1, 3)
+        self.core.reset_idx(np.array([0]), target)
+        return self.core.observe()[0], {}
+
+    def step(self, action):
+        rew, term, trunc, info = self.core.step(np.asarray(action, float)[None])
+        obs = self.core.observe()[0]
+        return obs, float(rew[0]), bool(term[0]), bool(trunc[0]), {k: v[0].item() for k, v in info.items()}

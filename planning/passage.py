@@ -1,0 +1,118 @@
+"""The man-way passage task: fixed base pose, start pose, target region, goal configurations.
+
+Everything the learning environment, the OMPL baselines and the benchmark share about the
+task lives here, in the compartment frame C of ``twin/constants.py`` (metres, wxyz).
+
+- **Base pose** :data:`BASE_POSE_C`: the AMR centre at C (-0.90 m, 0, yaw 0), so the arm
+  base frame sits at C (-0.70, 0, 0.75). Found by a search over x in [-0.95, -0.75] m with
+  :func:`planning.ik_numeric.solve_ik_numeric` and the twin's :class:`CollisionChecker`
+  (dam held): at -0.90 m the nominal attach pose has a collision-free IK solution with
+  73 mm clearance (50 mm at -0.85, 21 mm at -0.80, none at -0.75). It is a constant
+  until the inverse-reachability base placement (``planning/irm.py``) replaces it.
+- **Start**: the twin's ``home`` keyframe (the arm folded up, outside the compartment).
+- **Target region**: the attach pose of the MJCF site ``target`` moved by ``u, v`` in
+  [-40, 40] mm along the seat plane's two axes and backed off by ``w`` in [0, 40] mm
+  along the tool axis (out of the seat); the TCP orientation stays the site's.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from twin import constants as c
+from twin.collision import CollisionChecker
+from twin.errors import InvalidInputError, PlanningError, check_finite
+from twin.kinematics import link_transforms
+from twin.model import load_model
+from twin.transforms import make_transform, planar
+
+BASE_POSE_C = (-0.90, 0.0, 0.0)  # AMR centre x [m], y [m], yaw [rad] in C (IRM replaces it)
+HOME_Q = np.array([0.0, -0.349066, 2.443461, 0.0, -0.349066, -1.570796])  # 'home' keyframe [rad]
+# The attach site in C (from the generated compartment: seat face + 35 mm along its normal).
+_SEAT_TILT = np.deg2rad(c.SEAT_TILT_DEG)
+SEAT_NORMAL_C = np.array([-np.sin(_SEAT_TILT), 0.0, np.cos(_SEAT_TILT)])  # out of the seat face
+TARGET_SITE_C = c.SEAT_FACE_CENTER_C + SEAT_NORMAL_C * (c.SEAT_STANDOFF_M + c.DAM_SIZE_M[2] + 0.0)
+TARGET_QUAT_C = np.array([0.0, 0.96592583, 0.0, 0.25881905])  # tool z into the seat
+REGION_UV_M = 0.040  # half-width along the seat plane's axes
+REGION_W_M = (0.0, 0.040)  # back-off along the tool axis, out of the seat
+# A seed for the goal IK: the elbow-up solution through the man-way at the nominal target.
+GOAL_SEED_Q = np.array([0.088, 0.91, 1.192, 3.053, -0.519, 0.154])
+SUCCESS_RADIUS_M = 0.010
+
+
+def region_axes() -> np.ndarray:
+    """(3, 3) rows: the seat plane's two axes and the back-off direction, in C."""
+    e1 = np.array([np.cos(_SEAT_TILT), 0.0, np.sin(_SEAT_TILT)])
+    e2 = np.array([0.0, 1.0, 0.0])
+    return np.stack([e1, e2, SEAT_NORMAL_C])
+
+
+def sample_targets(rng: np.random.Generator, n: int) -> np.ndarray:
+    """``(n, 3)`` target positions [m] in C, uniform in the documented region."""
+    uvw = np.column_stack([rng.uniform(-REGION_UV_M, REGION_UV_M, n),
+                           rng.uniform(-REGION_UV_M, REGION_UV_M, n),
+                           rng.uniform(*REGION_W_M, n)])
+    return TARGET_SITE_C + uvw @ region_axes()
+
+
+@dataclass(frozen=True)
+class PassageScene:
+    """Transforms of the task: compartment C in the world, arm base in C."""
+
+    world_from_c: np.ndarray  # (4, 4)
+    c_from_arm: np.ndarray  # (4, 4)
+
+    @classmethod
+    def nominal(cls, base_pose_c=BASE_POSE_C) -> PassageScene:
+        cx, cy, cyaw = c.COMPARTMENT_NOMINAL_W
+        w_c = planar(cx, cy, cyaw)
+        c_arm = planar(*base_pose_c) @ make_transform(np.array(c.ARM_MOUNT_M), np.array([1.0, 0, 0, 0]))
+        return cls(w_c, c_arm)
+
+    def base_pose_world(self) -> tuple[float, float, float]:
+        """The AMR's planar pose in the world (x [m], y [m], yaw [rad])."""
+        t = self.world_from_c @ planar(*BASE_POSE_C)
+        return float(t[0, 3]), float(t[1, 3]), float(np.arctan2(t[1, 0], t[0, 0]))
+
+    def checker(self, margin_m: float = 0.01, holding: bool = True) -> CollisionChecker:
+        """The twin's collision checker with the base at its pose and the dam held."""
+        ck = CollisionChecker(load_model(), margin_m)
+        ck.set_base_pose(*self.base_pose_world())
+        ck.set_holding(holding)
+        return ck
+
+    def points_c(self, q: np.ndarray) -> np.ndarray:
+        """``(N, 3, 3)``: elbow (frame 3), wrist centre (frame 5) and TCP positions [m] in C."""
+        frames = link_transforms(q)
+        tcp = frames[:, 5, :3, 3] + frames[:, 5, :3, 2] * c.TCP_OFFSET_M
+        pts = np.stack([frames[:, 2, :3, 3], frames[:, 4, :3, 3], tcp], axis=1)
+        r, t = self.c_from_arm[:3, :3], self.c_from_arm[:3, 3]
+        return pts @ r.T + t
+
+    def tcp_c(self, q: np.ndarray) -> np.ndarray:
+        """``(N, 3)`` TCP positions [m] in C."""
+        return self.points_c(q)[:, 2]
+
+    def target_pose_arm(self, p_target_c: np.ndarray) -> np.ndarray:
+        """4 x 4 TCP pose in the arm base frame for a target position [m] in C."""
+        p = check_finite("p_target_c", p_target_c, (3,))
+        return np.linalg.inv(self.c_from_arm) @ make_transform(p, TARGET_QUAT_C)
+
+
+def goal_configuration(scene: PassageScene, checker: CollisionChecker, p_target_c: np.ndarray,
+                       seeds: np.ndarray | None = None) -> np.ndarray:
+    """A collision-free joint configuration [rad] (6,) with the TCP at the target pose (IK
+    of the attach pose at ``p_target_c`` [m] in C); raises PlanningError if none is found."""
+    from planning.ik_numeric import solve_ik_numeric
+
+    target = scene.target_pose_arm(p_target_c)
+    seeds = np.atleast_2d(GOAL_SEED_Q if seeds is None else seeds)
+    if seeds.shape[1] != 6:
+        raise InvalidInputError(f"seeds must have shape (K, 6), got {seeds.shape}")
+    for s in seeds:
+        q = solve_ik_numeric(target, s)
+        if q is not None and not checker.in_collision(q)[0]:
+            return q
+    raise PlanningError(f"no collision-free IK solution for the target {np.round(p_target_c, 4).tolist()} m")

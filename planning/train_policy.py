@@ -1,0 +1,167 @@
+"""PPO training of the passage policy (stable-baselines3) at the paper's Table 1 settings.
+
+``manway train policy [--no-waypoint] [--minutes M] [--steps N] [--name NAME]`` trains on
+the batched :class:`planning.vec_env.ManwayVecEnv`, shows a progress bar on stderr, logs
+one CSV row per rollout (``planning/policies/<name>_log.csv``: steps, wall time, mean
+episode return, success / collision / waypoint rates, mean final distance) and saves the
+policy small (``<name>.pt``, the actor-critic weights only) beside ``<name>.json`` (every
+setting, the command, the training time and the last rollout's figures).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from planning.env import EnvConfig
+from planning.reward import RewardWeights
+
+POLICY_DIR = Path(__file__).resolve().parent / "policies"
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """PPO settings; defaults are Table 1 (8 epochs, 8 mini-batches, lr 1e-3, 3 hidden
+    layers, gamma 0.99, GAE lambda 0.85, clip 0.2, 200 steps/episode, 512 agents)."""
+
+    num_envs: int = 512
+    n_steps: int = 32  # rollout length per agent: 512 x 32 = 16,384 frames per update
+    n_epochs: int = 8
+    n_minibatches: int = 8
+    learning_rate: float = 1e-3
+    hidden: tuple[int, ...] = (256, 128, 64)  # OmniIsaacGymEnvs' default MLP, which the paper trained with
+    gamma: float = 0.99
+    gae_lambda: float = 0.85
+    clip_range: float = 0.2
+    ent_coef: float = 0.0
+    total_steps: int = 20_000_000
+    max_minutes: float = 12.0
+    seed: int = 1
+    env: EnvConfig = field(default_factory=EnvConfig)
+
+
+def _make_model(cfg: TrainConfig, venv):
+    import torch
+    from stable_baselines3 import PPO
+
+    batch = cfg.num_envs * cfg.n_steps // cfg.n_minibatches
+    arch = list(cfg.hidden)
+    return PPO("MlpPolicy", venv, learning_rate=cfg.learning_rate, n_steps=cfg.n_steps, batch_size=batch,
+               n_epochs=cfg.n_epochs, gamma=cfg.gamma, gae_lambda=cfg.gae_lambda, clip_range=cfg.clip_range,
+               ent_coef=cfg.ent_coef, seed=cfg.seed, device="cpu", verbose=0,
+               policy_kwargs=dict(net_arch=dict(pi=arch, vf=arch), activation_fn=torch.nn.ELU))
+
+
+def train(cfg: TrainConfig, name: str, out_dir: Path = POLICY_DIR, command: str = "") -> dict:
+    """Train, save ``<name>.pt`` / ``.json`` / ``_log.csv`` under ``out_dir``; return the summary."""
+    import torch
+    from stable_baselines3.common.callbacks import BaseCallback
+    from tqdm import tqdm
+
+    from planning.vec_env import ManwayVecEnv
+
+    torch.set_num_threads(1)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    venv = ManwayVecEnv(cfg.num_envs, cfg.env, seed=cfg.seed)
+    model = _make_model(cfg, venv)
+    log_path = out_dir / f"{name}_log.csv"
+    t0 = time.time()
+    rows: list[dict] = []
+
+    class Logger(BaseCallback):
+        def _on_training_start(self) -> None:
+            self.bar = tqdm(total=cfg.total_steps, unit="step", file=sys.stderr, mininterval=5.0)
+            self.eps: list[dict] = []
+
+        def _on_step(self) -> bool:
+            for info in self.locals["infos"]:
+                if "episode" in info:
+                    self.eps.append(info)
+            self.bar.update(cfg.num_envs)
+            return (time.time() - t0) / 60 < cfg.max_minutes
+
+        def _on_rollout_end(self) -> None:
+            eps, self.eps = self.eps, []
+            if not eps:
+                return
+            row = {"steps": self.num_timesteps, "wall_s": round(time.time() - t0, 1), "episodes": len(eps),
+                   "mean_return": float(np.mean([e["episode"]["r"] for e in eps])),
+                   "success_rate": float(np.mean([e["success"] for e in eps])),
+                   "collision_rate": float(np.mean([e["collided"] for e in eps])),
+                   "waypoint_rate": float(np.mean([e["passed"] for e in eps])),
+                   "mean_final_distance_m": float(np.mean([e["distance_m"] for e in eps])),
+                   "mean_length": float(np.mean([e["episode"]["l"] for e in eps]))}
+            rows.append(row)
+            self.bar.set_postfix(R=f"{row['mean_return']:.0f}", succ=f"{row['success_rate']:.2f}",
+                                 col=f"{row['collision_rate']:.2f}", wp=f"{row['waypoint_rate']:.2f}",
+                                 d=f"{row['mean_final_distance_m']:.3f}")
+            with open(log_path, "w", newline="") as f:
+                w = csv.DictWriter(f, fieldnames=list(row))
+                w.writeheader()
+                w.writerows(rows)
+
+        def _on_training_end(self) -> None:
+            self.bar.close()
+
+    model.learn(total_timesteps=cfg.total_steps, callback=Logger())
+    wall = time.time() - t0
+    model.policy.save(str(out_dir / f"{name}.pt"))
+    summary = {"name": name, "command": command, "train_config": _jsonable(asdict(cfg)),
+               "trained_steps": int(model.num_timesteps), "training_wall_s": round(wall, 1),
+               "steps_per_s": round(model.num_timesteps / wall, 1),
+               "machine": "2-core shared CPU box, torch.set_num_threads(1)",
+               "last_rollout": rows[-1] if rows else None}
+    (out_dir / f"{name}.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return summary
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {k: _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (tuple, list)):
+        return [_jsonable(v) for v in x]
+    return x
+
+
+def load_settings(name: str, out_dir: Path = POLICY_DIR) -> dict:
+    return json.loads((out_dir / f"{name}.json").read_text())
+
+
+def load_policy(name: str, out_dir: Path = POLICY_DIR):
+    """The saved actor-critic (stable-baselines3 ``ActorCriticPolicy``) and its env config."""
+    import torch
+    from stable_baselines3.common.policies import ActorCriticPolicy
+
+    from twin.errors import NotFoundError
+
+    path = out_dir / f"{name}.pt"
+    if not path.exists():
+        have = sorted(p.stem for p in out_dir.glob("*.pt"))
+        raise NotFoundError(f"no policy {name!r} in {out_dir}; have {have}")
+    torch.set_num_threads(1)
+    policy = ActorCriticPolicy.load(str(path), device="cpu")
+    policy.set_training_mode(False)
+    s = load_settings(name, out_dir)["train_config"]["env"]
+    w = RewardWeights(**s.pop("weights"))
+    return policy, EnvConfig(weights=w, **s)
+
+
+def config_from_args(args) -> TrainConfig:
+    w = RewardWeights(collision_charges_remaining=bool(getattr(args, "charge_remaining", False)))
+    env = EnvConfig(use_waypoint=not args.no_waypoint, weights=w)
+    kw = {}
+    if getattr(args, "minutes", None) is not None:
+        kw["max_minutes"] = float(args.minutes)
+    if getattr(args, "steps", None) is not None:
+        kw["total_steps"] = int(args.steps)
+    if getattr(args, "lr", None) is not None:
+        kw["learning_rate"] = float(args.lr)
+    if getattr(args, "seed", None) is not None:
+        kw["seed"] = int(args.seed)
+    return TrainConfig(env=env, **kw)

@@ -1,0 +1,77 @@
+"""The passage MDP: Gymnasium contract, batched and plain environments agree step for step."""
+
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+from planning import passage as ps
+from planning.env import OBS_DIM, EnvConfig, ManwayEnv
+from planning.vec_env import ManwayVecEnv
+from twin.errors import InvalidInputError
+
+
+def test_check_env_passes():
+    check_env(ManwayEnv(), skip_render_check=True)
+
+
+def test_observation_layout():
+    env = ManwayEnv()
+    obs, _ = env.reset(options={"target": ps.TARGET_SITE_C})
+    assert obs.shape == (OBS_DIM,)
+    assert obs[0] == 0.0
+    np.testing.assert_allclose(obs[1:7], ps.HOME_Q, atol=1e-6)
+    np.testing.assert_allclose(obs[13:16], env.core.scene.tcp_c(ps.HOME_Q)[0], atol=1e-6)
+    np.testing.assert_allclose(obs[16:19], ps.TARGET_SITE_C, atol=1e-6)
+    assert obs[19] == 0.0 and obs[24] < 0  # waypoint not passed; TCP in front of the plane
+    np.testing.assert_allclose(obs[26:29], [0.05, 0.0, 1.15], atol=1e-6)
+    obs, r, term, trunc, info = env.step(np.full(6, 0.5, np.float32))
+    np.testing.assert_allclose(obs[1:7], ps.HOME_Q + 0.5 * np.deg2rad(1.19), atol=1e-6)
+    np.testing.assert_allclose(obs[7:13], 0.5, atol=1e-6)
+
+
+def test_action_outside_the_box_raises():
+    env = ManwayEnv()
+    env.reset(seed=0)
+    with pytest.raises(InvalidInputError, match="within"):
+        env.step(np.full(6, 1.5))
+
+
+def test_targets_lie_in_the_region_and_are_reachable():
+    rng = np.random.default_rng(3)
+    t = ps.sample_targets(rng, 500)
+    uvw = (t - ps.TARGET_SITE_C) @ ps.region_axes().T
+    assert np.all(np.abs(uvw[:, :2]) <= ps.REGION_UV_M + 1e-12)
+    assert np.all((uvw[:, 2] >= 0) & (uvw[:, 2] <= ps.REGION_W_M[1] + 1e-12))
+    scene = ps.PassageScene.nominal()
+    ck = scene.checker(0.015)
+    for p in t[:10]:
+        q = ps.goal_configuration(scene, ck, p)
+        assert np.linalg.norm(scene.tcp_c(q)[0] - p) < 1e-6
+
+
+def test_vec_and_plain_envs_agree_step_for_step():
+    n, cfg = 4, EnvConfig()
+    vec = ManwayVecEnv(n, cfg, seed=11)
+    rng = np.random.default_rng(5)
+    targets = ps.sample_targets(rng, n)
+    vec.set_targets(targets)
+    vobs = vec.reset()
+    plain = [ManwayEnv(cfg) for _ in range(n)]
+    pobs = np.array([e.reset(options={"target": targets[i]})[0] for i, e in enumerate(plain)])
+    np.testing.assert_array_equal(vobs, pobs)
+    ends = {"collided": 0, "truncated": 0}
+    for _ in range(230):
+        a = rng.uniform(-1, 1, (n, 6)).astype(np.float32)
+        a[0] = [0, 1, 0, 0, 0, 0]  # copy 0 drives into a collision, again and again
+        vobs, vrew, vdone, vinfo = vec.step(a)
+        for i, e in enumerate(plain):
+            o, r, term, trunc, info = e.step(a[i])
+            assert vrew[i] == pytest.approx(r, abs=1e-4)
+            assert vdone[i] == (term or trunc)
+            if term or trunc:
+                np.testing.assert_allclose(vinfo[i]["terminal_observation"], o, atol=1e-6)
+                assert vinfo[i]["TimeLimit.truncated"] == trunc
+                ends["collided" if info["collided"] else "truncated"] += 1
+                o, _ = e.reset(options={"target": vec.core.target[i]})
+            np.testing.assert_allclose(vobs[i], o, atol=1e-6)
+    assert ends["collided"] >= 2 and ends["truncated"] >= 1

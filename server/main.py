@@ -11,6 +11,10 @@ from server.settings import Settings
 def serve(host: str | None = None, port: int | None = None, viser_port: int | None = None) -> int:
     overrides = {k: v for k, v in (("host", host), ("port", port), ("viser_port", viser_port)) if v is not None}
     settings = Settings(**overrides)
+    app = create_app(settings)
+    generated = "" if settings.token else " (generated; set MANWAY_TOKEN to fix it)"
     print(f"Manway console: http://{settings.host}:{settings.port}/", flush=True)
-    uvicorn.run(create_app(settings), host=settings.host, port=settings.port, log_level="info")
+    print(f"Command token{generated}: {app.state.token}", flush=True)
+    uvicorn.run(app, host=settings.host, port=settings.port, log_level="info",
+                ws_max_size=1 << 20, ws_max_queue=32, limit_concurrency=200)
     return 0

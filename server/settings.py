@@ -1,7 +1,14 @@
-"""Deployment settings, read from the environment (prefix ``MANWAY_``) with embedded defaults."""
+"""Deployment settings, read from the environment (prefix ``MANWAY_``) with embedded defaults.
+
+Nothing else is needed to start: the run log is a SQLite file in the working directory, the
+console listens on loopback, and a bearer token is generated at start when none is set.
+"""
 
 from __future__ import annotations
 
+from typing import Literal
+
+from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 
@@ -9,9 +16,23 @@ class Settings(BaseSettings):
     model_config = SettingsConfigDict(env_prefix="MANWAY_")
 
     host: str = "127.0.0.1"
-    port: int = 8000
-    viser_port: int = 8080
-    realtime_factor: float = 1.0  # simulated seconds per wall second; 0 = as fast as possible
+    port: int = Field(8000, ge=1, le=65535)
+    viser_port: int = Field(8080, ge=1, le=65535)
+    realtime_factor: float = Field(1.0, ge=0.0, le=100.0)  # sim s per wall s; 0 = as fast as possible
     seed: int | None = None  # scenario seed at start-up (None: the nominal layout)
     db_path: str = "manway_runs.sqlite3"
     token: str | None = None  # bearer token for command routes; generated at start if unset
+    # who may read state and telemetry without a token: "loopback" clients only, "all", or "none"
+    open_reads: Literal["loopback", "all", "none"] = "loopback"
+    cors_origins: list[str] = []  # extra browser origins allowed by CORS (same origin always works)
+    ws_origins: list[str] | None = None  # allowed WebSocket Origin headers; None: the console's own URL
+    max_body_bytes: int = Field(1_000_000, ge=1024)  # larger request bodies get 413
+    telemetry_hz: float = Field(50.0, gt=0.0, le=500.0)
+    collision_margin_m: float = Field(0.01, ge=0.0, le=0.2)
+
+    def allowed_ws_origins(self) -> set[str]:
+        if self.ws_origins is not None:
+            return set(self.ws_origins)
+        hosts = {self.host, "127.0.0.1", "localhost"} if self.host in ("127.0.0.1", "localhost", "0.0.0.0") \
+            else {self.host}
+        return {f"http://{h}:{self.port}" for h in hosts} | set(self.cors_origins)

@@ -1,44 +1,132 @@
-"""The simulation loop: steps the twin in its own thread at a real-time factor."""
+"""The simulation loop: steps the twin in its own thread at a real-time factor.
+
+Every access to the twin from another thread goes through :meth:`SimLoop.access`, which
+holds the loop's lock; the loop holds it for one control tick of physics at most (a few
+hundred microseconds), and yields to a waiting thread before the next tick even in the
+as-fast-as-possible mode, so an e-stop reaches the twin within one tick.
+"""
 
 from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 
 from twin import constants as c
+from twin.errors import StateError
 from twin.twin import Twin
 
 
+class Cancelled(StateError):
+    """A wait was cancelled (abort, e-stop or shutdown)."""
+
+
 class SimLoop:
-    """Owns the twin; every access from other threads goes through ``lock``."""
+    """Owns the twin and steps it; ``tick_s`` is the control tick in simulated seconds."""
 
     def __init__(self, twin: Twin, realtime_factor: float = 1.0, tick_s: float = 0.01):
         self.twin = twin
         self.lock = threading.RLock()
-        self.realtime_factor = realtime_factor
-        self.tick_s = tick_s  # wall time between control ticks
+        self.realtime_factor = float(realtime_factor)
+        self.tick_s = tick_s
+        self.steps_per_tick = max(1, round(tick_s / c.TIMESTEP_S))
+        self.ticks = 0
+        self._waiting = 0
+        self._count_lock = threading.Lock()
+        self._tick = threading.Condition()
+        self._base_until: float | None = None  # sim time when a timed base move ends
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
 
+    # --- thread -------------------------------------------------------------------------
     def start(self) -> None:
         self._thread = threading.Thread(target=self._run, name="manway-sim", daemon=True)
         self._thread.start()
 
     def _run(self) -> None:
-        steps = max(1, round(self.tick_s / c.TIMESTEP_S))
         next_t = time.perf_counter()
         while not self._stop.is_set():
             with self.lock:
-                self.twin.step(steps)
+                self.twin.step(self.steps_per_tick)
+                if self._base_until is not None and self.twin.time >= self._base_until:
+                    self._base_until = None
+                    if not self.twin.stopped:
+                        self.twin.command_twist(0.0, 0.0)
+                self.ticks += 1
+            with self._tick:
+                self._tick.notify_all()
             if self.realtime_factor > 0:
-                next_t += steps * c.TIMESTEP_S / self.realtime_factor
+                next_t += self.tick_s / self.realtime_factor
                 delay = next_t - time.perf_counter()
                 if delay > 0:
                     time.sleep(delay)
                 else:
                     next_t = time.perf_counter()
+            else:  # as fast as possible: let a waiting thread take the lock before the next tick
+                time.sleep(0.0005 if self._waiting else 0)
 
     def stop(self) -> None:
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=2)
+        with self._tick:
+            self._tick.notify_all()
+
+    @property
+    def running(self) -> bool:
+        return self._thread is not None and self._thread.is_alive() and not self._stop.is_set()
+
+    # --- access -------------------------------------------------------------------------
+    @contextmanager
+    def access(self) -> Iterator[Twin]:
+        """Hold the twin between ticks: ``with sim.access() as twin: ...``."""
+        with self._count_lock:
+            self._waiting += 1
+        try:
+            self.lock.acquire()
+        finally:
+            with self._count_lock:
+                self._waiting -= 1
+        try:
+            yield self.twin
+        finally:
+            self.lock.release()
+
+    def set_base_deadline(self, sim_time_s: float | None) -> None:
+        """Zero the base twist when the simulation reaches ``sim_time_s`` (call under access)."""
+        self._base_until = sim_time_s
+
+    @property
+    def base_busy(self) -> bool:
+        """A timed base move is in progress or the base has not come to rest (under access)."""
+        return self._base_until is not None or bool(abs(self.twin.state().base_twist).max() > 1e-6)
+
+    def halt(self) -> None:
+        """Hold the arm where it is and zero the base twist (no latch); call under access."""
+        self._base_until = None
+        self.twin.hold()
+        if not self.twin.stopped:
+            self.twin.command_twist(0.0, 0.0)
+
+    def wait_until(self, done: Callable[[Twin], bool], timeout_sim_s: float,
+                   cancel: threading.Event | None = None) -> float:
+        """Block until ``done(twin)`` (checked every tick under the lock); returns the
+        simulated time it took. Raises Cancelled on ``cancel`` or an e-stop, StateError on
+        timeout (simulated seconds)."""
+        with self.access() as twin:
+            t0 = twin.time
+        while True:
+            with self.access() as twin:
+                if twin.stopped:
+                    raise Cancelled("the twin was stopped (e-stop)")
+                if done(twin):
+                    return twin.time - t0
+                if twin.time - t0 > timeout_sim_s:
+                    raise StateError(f"timed out after {timeout_sim_s:.1f} s of simulated time")
+            if cancel is not None and cancel.is_set():
+                raise Cancelled("cancelled")
+            if not self.running:
+                raise Cancelled("the simulation loop stopped")
+            with self._tick:
+                self._tick.wait(timeout=0.1)

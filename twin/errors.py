@@ -38,6 +38,10 @@ class PlanningError(ManwayError):
     """No plan exists within the given budget (unreachable goal, no free path)."""
 
 
+class UnavailableError(ManwayError):
+    """A component (trained model, planner) that is not installed or not loaded yet."""
+
+
 def check_finite(name: str, value, shape: tuple[int, ...] | None = None):
     """Return ``value`` as a float array, or raise InvalidInputError naming what was expected."""
     import numpy as np

@@ -1,0 +1,57 @@
+"""Fixtures: the real console app (real twin, real loop, a SQLite log in a temp folder)."""
+
+from __future__ import annotations
+
+import pytest
+from fastapi.testclient import TestClient
+
+from server.app import create_app
+from server.settings import Settings
+
+TOKEN = "test-token-0123456789"
+AUTH = {"Authorization": f"Bearer {TOKEN}"}
+HOME_Q = [0.0, -0.349066, 2.443461, 0.0, -0.349066, -1.570796]
+
+
+def settings(tmp_path, **kw) -> Settings:
+    base = dict(realtime_factor=0.0, token=TOKEN, db_path=str(tmp_path / "runs.sqlite3"))
+    return Settings(**{**base, **kw})
+
+
+def client_for(app) -> TestClient:
+    return TestClient(app, client=("127.0.0.1", 50000))
+
+
+def cmd(key: str | None = None) -> dict:
+    """Headers of a command: the token and, for motion commands, an idempotency key."""
+    return {**AUTH, **({"Idempotency-Key": key} if key else {})}
+
+
+@pytest.fixture
+def client(tmp_path):
+    with client_for(create_app(settings(tmp_path))) as c:
+        yield c
+
+
+def wait_state(c: TestClient, pred, timeout_s: float = 20.0) -> dict:
+    import time
+
+    t0 = time.time()
+    while time.time() - t0 < timeout_s:
+        t = c.get("/api/task").json()
+        if pred(t):
+            return t
+        time.sleep(0.01)
+    raise AssertionError(f"task state never matched; last {t}")
+
+
+def wait_still(c: TestClient, timeout_s: float = 20.0) -> dict:
+    import time
+
+    t0 = time.time()
+    while time.time() - t0 < timeout_s:
+        s = c.get("/api/state").json()
+        if not s["arm_moving"] and max(abs(v) for v in s["base_twist"]) < 1e-6:
+            return s
+        time.sleep(0.01)
+    raise AssertionError("the robot never came to rest")

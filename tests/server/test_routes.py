@@ -1,0 +1,177 @@
+"""Every REST command's happy path and its bad input, against the real app and twin."""
+
+import math
+
+import pytest
+
+from tests.server.conftest import AUTH, HOME_Q, cmd, wait_still
+
+
+def _raw(client, url, text, key="raw"):
+    return client.post(url, content=text.encode(), headers={**cmd(key), "Content-Type": "application/json"})
+
+
+def test_scene_reset_with_seed_is_reproducible(client):
+    a = client.post("/api/scene/reset", json={"seed": 7}, headers=AUTH)
+    assert a.status_code == 200 and a.json()["scenario"]["seed"] == 7
+    s1 = client.get("/api/state").json()
+    b = client.post("/api/scene/reset", json={"seed": 7}, headers=AUTH).json()
+    assert b == a.json() and client.get("/api/state").json()["base_pose"] == pytest.approx(s1["base_pose"], abs=1e-3)
+    nominal = client.post("/api/scene/reset", json={}, headers=AUTH).json()
+    assert nominal["scenario"]["seed"] is None and nominal["scenario"]["robot_start"] != a.json()["scenario"]["robot_start"]
+    bad = client.post("/api/scene/reset", json={"seed": -1}, headers=AUTH)
+    assert bad.status_code == 422 and bad.json()["detail"][0]["loc"] == ["body", "seed"]
+    extra = client.post("/api/scene/reset", json={"seed": 1, "speed": 3}, headers=AUTH)
+    assert extra.status_code == 422 and extra.json()["detail"][0]["type"] == "extra_forbidden"
+
+
+def test_arm_move_happy_path_reaches_the_goal(client):
+    goal = [0.2, -0.3, 2.3, 0.1, -0.4, -1.5]
+    r = client.post("/api/arm/move", json={"q": goal, "speed": 0.8}, headers=cmd("m1"))
+    assert r.status_code == 200, r.text
+    body = r.json()
+    assert body["verification"]["collision_free"] and body["verification"]["samples"] >= 2
+    assert body["q_start"] == pytest.approx(HOME_Q) and body["duration_s"] > 0
+    s = wait_still(client)
+    assert s["q"] == pytest.approx(goal, abs=2e-3)
+
+
+@pytest.mark.parametrize("text, loc, kind", [
+    ('{"q": [0, 0, 0, 0, 0, NaN]}', ["body", "q", 5], "finite_number"),
+    ('{"q": [0, 0, 0, 0, 0, Infinity]}', ["body", "q", 5], "finite_number"),
+    ('{"q": [0, 0, 0, 0, 0, -Infinity]}', ["body", "q", 5], "finite_number"),
+    ('{"q": [0, 0, 0, 0, 0]}', ["body", "q"], "too_short"),
+    ('{"q": [0, 0, 0, 0, 0, 0, 0]}', ["body", "q"], "too_long"),
+    ('{"q": [0, 0, 0, 0, 0, "a"]}', ["body", "q", 5], "float_parsing"),
+    ('{"q": [0, 0, 0, 0, 0, 0], "speed": 0}', ["body", "speed"], "greater_than"),
+    ('{"q": [0, 0, 0, 0, 0, 0], "speed": 1.5}', ["body", "speed"], "less_than_equal"),
+    ('{}', ["body", "q"], "missing"),
+])
+def test_arm_move_malformed_is_422_before_the_twin(client, text, loc, kind):
+    r = _raw(client, "/api/arm/move", text)
+    assert r.status_code == 422
+    assert r.json()["detail"][0]["loc"] == loc and r.json()["detail"][0]["type"] == kind
+    assert client.get("/api/state").json()["arm_moving"] is False
+
+
+def test_arm_move_beyond_a_limit_is_422_with_the_limit(client):
+    lim = math.radians(160)
+    q = [0.0, -0.3, lim + 1e-6, 0.0, -0.3, -1.5]
+    r = client.post("/api/arm/move", json={"q": q}, headers=cmd("lim"))
+    assert r.status_code == 422
+    assert r.json() == {"detail": f"q_goal[2] (joint_3) = {lim + 1e-6:.6f} rad is outside "
+                                  f"[{-lim:.6f}, {lim:.6f}] rad"}
+    assert client.get("/api/state").json()["arm_moving"] is False
+
+
+def test_arm_move_into_a_collision_is_refused_and_nothing_moves(client):
+    q = list(HOME_Q)
+    q[1] = 1.6  # folds the tool into the base deck
+    r = client.post("/api/arm/move", json={"q": q}, headers=cmd("hit"))
+    assert r.status_code == 422
+    assert r.json()["detail"].startswith("the joint path collides at sample ")
+    assert " with " in r.json()["detail"] and r.json()["detail"].endswith("mm); nothing moved")
+    s = client.get("/api/state").json()
+    assert s["arm_moving"] is False and s["q_ref"] == pytest.approx(HOME_Q, abs=1e-6)
+
+
+def test_arm_move_while_moving_is_409(client):
+    client.post("/api/arm/move", json={"q": [1.5, -0.3, 2.3, 0.1, -0.4, -1.5], "speed": 0.05}, headers=cmd("slow"))
+    r = client.post("/api/arm/move", json={"q": HOME_Q}, headers=cmd("second"))
+    assert r.status_code == 409
+    assert r.json() == {"detail": "the arm is moving; wait for it to finish or stop it"}
+
+
+def test_motion_needs_an_idempotency_key(client):
+    r = client.post("/api/arm/move", json={"q": HOME_Q}, headers=AUTH)
+    assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["header", "Idempotency-Key"]
+    bad = client.post("/api/arm/move", json={"q": HOME_Q}, headers={**AUTH, "Idempotency-Key": "a b"})
+    assert bad.status_code == 422 and bad.json()["detail"].startswith("Idempotency-Key must be")
+
+
+def test_base_move_drives_and_stops(client):
+    r = client.post("/api/base/move", json={"v": 0.5, "omega": 0.0, "duration_s": 1.0}, headers=cmd("b1"))
+    assert r.status_code == 200, r.text
+    assert r.json()["verification"]["collision_free"]
+    x0 = r.json()["pose_start"][0]
+    s = wait_still(client)
+    assert s["base_pose"][0] - x0 == pytest.approx(r.json()["pose_end_predicted"][0] - x0, abs=0.03)
+    assert s["base_twist"] == [0.0, 0.0]
+
+
+@pytest.mark.parametrize("body, detail", [
+    ({"v": 2.0, "omega": 0.0, "duration_s": 1.0}, "twist (2.0, 0.0) exceeds |v| <= 1.5 m/s, |omega| <= 1.5 rad/s"),
+    ({"v": 0.0, "omega": -1.6, "duration_s": 1.0}, "twist (0.0, -1.6) exceeds |v| <= 1.5 m/s, |omega| <= 1.5 rad/s"),
+])
+def test_base_move_beyond_limits_is_422(client, body, detail):
+    r = client.post("/api/base/move", json=body, headers=cmd("bl"))
+    assert r.status_code == 422 and r.json() == {"detail": detail}
+
+
+def test_base_move_bad_duration_and_nan_are_422(client):
+    r = client.post("/api/base/move", json={"v": 0.1, "omega": 0.0, "duration_s": 0}, headers=cmd("d0"))
+    assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "duration_s"]
+    r = _raw(client, "/api/base/move", '{"v": NaN, "omega": 0, "duration_s": 1}', key="dn")
+    assert r.status_code == 422 and r.json()["detail"][0]["type"] == "finite_number"
+
+
+def test_base_move_into_the_wall_is_refused(client):
+    r = client.post("/api/base/move", json={"v": 1.0, "omega": 0.0, "duration_s": 5.0}, headers=cmd("wall"))
+    assert r.status_code == 422 and r.json()["detail"].startswith("the base path collides at sample ")
+    s = client.get("/api/state").json()
+    assert s["base_twist"] == [0.0, 0.0] and s["base_pose"][0] == pytest.approx(-0.7, abs=1e-3)
+
+
+def test_gripper_on_off(client):
+    on = client.post("/api/gripper", json={"on": True}, headers=cmd("g1"))
+    assert on.status_code == 200 and on.json() == {"vacuum_on": True, "sealed": False, "dam_state": "on_stand"}
+    off = client.post("/api/gripper", json={"on": False}, headers=cmd("g2"))
+    assert off.json()["vacuum_on"] is False
+    bad = client.post("/api/gripper", json={"on": "maybe"}, headers=cmd("g3"))
+    assert bad.status_code == 422 and bad.json()["detail"][0]["loc"] == ["body", "on"]
+
+
+def test_estop_halts_refuses_motion_and_reset_does_not_resume(client):
+    client.post("/api/arm/move", json={"q": [1.5, -0.3, 2.3, 0.1, -0.4, -1.5], "speed": 0.3}, headers=cmd("long"))
+    client.post("/api/base/move", json={"v": 0.3, "omega": 0.0, "duration_s": 5.0}, headers=cmd("bl2"))
+    e = client.post("/api/estop", headers=AUTH)
+    assert e.status_code == 200 and e.json()["state"] == "ESTOP" and e.json()["latency_ms"] >= 0
+    s = client.get("/api/state").json()
+    assert s["stopped"] and not s["arm_moving"]
+    for url, body, key in (("/api/arm/move", {"q": HOME_Q}, "e1"), ("/api/gripper", {"on": True}, "e2"),
+                           ("/api/base/move", {"v": 0.1, "omega": 0, "duration_s": 1}, "e3")):
+        r = client.post(url, json=body, headers=cmd(key))
+        assert r.status_code == 409 and r.json() == {"detail": f"cannot {_what(url)}: the console is e-stopped; "
+                                                               "reset first"}
+    assert client.post("/api/task/step", headers=cmd("e4")).status_code == 409
+    assert client.post("/api/scene/reset", json={}, headers=AUTH).status_code == 409
+    assert client.post("/api/estop", headers=AUTH).json()["state"] == "ESTOP"  # latched, idempotent
+    r = client.post("/api/reset", headers=AUTH)
+    assert r.status_code == 200 and r.json()["state"] == "IDLE"
+    s1 = wait_still(client)
+    assert not s1["stopped"] and s1["base_twist"] == [0.0, 0.0]
+    import time
+    time.sleep(0.3)
+    s2 = client.get("/api/state").json()
+    assert s2["q_ref"] == s1["q_ref"] and not s2["arm_moving"]
+    assert abs(s2["base_pose"][0] - s1["base_pose"][0]) < 1e-3
+
+
+def _what(url: str) -> str:
+    return {"/api/arm/move": "move the arm", "/api/gripper": "switch the gripper",
+            "/api/base/move": "move the base"}[url]
+
+
+def test_reads_history_metrics_and_log(client):
+    client.post("/api/gripper", json={"on": True}, headers=cmd("h1"))
+    rows = client.get("/api/log", params={"kind": "command"}).json()
+    assert [r["name"] for r in rows][-1] == "gripper" and rows[-1]["payload"] == {"on": True}
+    assert client.get("/api/log", params={"kind": "bogus"}).status_code == 422
+    assert client.get("/api/log/verify").json()["ok"] is True
+    m = client.get("/api/metrics").json()
+    assert m["executions"] == 1 and m["sim_ticks"] > 0
+    assert client.get("/api/runs").json() == []
+    nf = client.get("/api/runs/99")
+    assert nf.status_code == 404 and nf.json() == {"detail": "no run with id 99"}
+    comps = client.get("/api/components").json()
+    assert set(comps) >= {"perception", "base_placement", "navigation", "pick", "policy"}

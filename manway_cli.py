@@ -78,11 +78,18 @@ def build_parser() -> argparse.ArgumentParser:
     tp.add_argument("--lr", type=float, default=None, help="learning rate (default 1e-3)")
     tp.add_argument("--seed", type=int, default=None, help="training seed (default 1)")
     tp.add_argument("--name", default=None, help="file stem under planning/policies/")
+    tp.add_argument("--resume", default=None, help="start from this saved policy (file stem)")
     tp.set_defaults(func=cmd_train_policy)
     b = sub.add_parser("bench", help="measure and print; goals live here, not in tests")
     b.add_argument("what", choices=sorted(BENCHES), help="what to measure")
     b.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     b.add_argument("--seed", type=int, default=0)
+    b.add_argument("--heatmap", default=None, help="irm: write the heat map PNG here")
+    b.add_argument("--verify-samples", type=int, default=None,
+                   help="irm: inferred poses to re-check exactly (default 1000)")
+    b.add_argument("--targets", type=int, default=None, help="planners: attach targets (default 100)")
+    b.add_argument("--ompl-targets", type=int, default=None,
+                   help="planners: targets for each OMPL planner and budget (default min(targets, 10))")
     b.set_defaults(func=cmd_bench)
     return p
 

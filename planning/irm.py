@@ -1,0 +1,516 @@
+"""Base placement by inverse reachability: paper Algorithm 1 lines 1-5, Eqs. 3-8, 11, 13.
+
+The arm's reachability map (Eq. 3) is the set of TCP poses its IK can solve from its base;
+here it is exact and closed form (:mod:`planning.ik`): a TCP pose is reachable iff its
+wrist centre is at least d2 off the joint-1 axis and within the elbow's annulus with
+|q3| <= 160 deg. The inverse map (Eq. 4) turns that around: for the attach pose ``T_t``
+(fixed in the compartment frame C) and a candidate base pose ``b_i`` = (x, y, yaw) on a
+grid in C, the target in the arm base frame is ``(b_i M)^-1 T_t`` (``M``: the arm mount on
+the base). Each base pose is scored (Eqs. 5-7) by ``|b_i|``, the number of its IK branches
+that are collision free (the whole robot against the compartment, the stand and the dam,
+with the checker's safety margin; joint limits by the IK), and ``d_i = |b_i| / max_j |b_j|``.
+Each geometric branch stands for its 2 pi joint variants (32 with the M1013's +-360 deg
+joints): they share one geometry, so they are counted once.
+
+Speed (the full 50 x 50 x 361 grid is 902,500 base poses): reachability is computed for
+every pose in closed form, vectorised (the wrist centre is fixed in C, so reach depends
+only on the arm base's horizontal distance to it). Collision labels come from the real
+MuJoCo checker at the nodes of an adaptive subdivision of the (x, y, yaw) grid: blocks
+start 7 x 7 cells x 4 deg; a block whose 8 corner poses have the same set of collision-free
+branches and whose poses are all reachable (or all unreachable) takes that label inside;
+any other block is halved along each axis until its poses are all corners. That assumes no
+collision feature is thinner than a block between agreeing corners; ``verify_inference``
+measures how often that fails on random inferred poses (the benchmark reports it).
+
+Robustness to base error (Eq. 13 with a margin): ``b_opt`` maximises first the worst
+feasibility over the box of base errors the navigation allows (+-``robust_xy_m`` in x and
+y, +-``robust_yaw_deg`` in yaw: a minimum filter), then, among the poses that tie, a Gaussian-weighted mean feasibility around the pose
+(sigma ``wide_xy_m`` in x and y, ``wide_yaw_deg`` in yaw), so that ``b_opt`` sits well
+inside the best region, and last the base facing the target. Poses off the grid count as
+infeasible in both filters (nothing is known there).
+
+The world base pose (Eq. 11) is ``p* = T_WC b_opt`` from the perceived compartment pose.
+Units: metres, radians unless a name says deg; planar poses are (x, y, yaw).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+from scipy import ndimage
+
+from planning.ik import A2, D1, D2, D4, D6, ik_branches
+from twin import constants as c
+from twin.collision import CollisionChecker
+from twin.errors import InvalidInputError, PlanningError, VerificationError, check_finite
+from twin.kinematics import TOOL_FROM_FLANGE
+from twin.transforms import planar, wrap_angle
+
+_MOUNT = np.eye(4)
+_MOUNT[:3, 3] = c.ARM_MOUNT_M
+_Q3_MAX = float(c.JOINT_LIMITS_RAD[2, 1])
+_POPCOUNT = np.array([bin(i).count("1") for i in range(256)], np.int16)
+
+
+@dataclass(frozen=True)
+class BaseGrid:
+    """Candidate base poses in the compartment frame C: ``nx`` x ``ny`` cells over
+    ``x_m`` x ``y_m`` [m] (cell centres) and yaws from ``yaw_deg[0]`` to ``yaw_deg[1]`` in
+    ``yaw_step_deg`` steps (both ends included).
+
+    The default grid (0.40 m deep x 0.20 m wide, 8 mm x 4 mm cells) stands in front of the
+    man-way, from 1.15 m to 0.75 m before its wall: it spans the arm's reach limit (no IK
+    beyond about x = -1.10 m) and the near poses where the base crowds the wall, with the
+    arm base (0.2 m ahead of the base centre, 0.75 m up) about 1 m from the seat."""
+
+    x_m: tuple[float, float] = (-1.15, -0.75)
+    y_m: tuple[float, float] = (-0.10, 0.10)
+    nx: int = 50
+    ny: int = 50
+    yaw_deg: tuple[float, float] = (-90.0, 90.0)
+    yaw_step_deg: float = 0.5
+
+    def __post_init__(self):
+        for name in ("x_m", "y_m", "yaw_deg"):
+            lo, hi = check_finite(name, getattr(self, name), (2,))
+            if not lo < hi:
+                raise InvalidInputError(f"{name} must be (low, high) with low < high, got {(lo, hi)}")
+        if self.nx < 2 or self.ny < 2:
+            raise InvalidInputError(f"nx and ny must be >= 2, got {self.nx}, {self.ny}")
+        if not (np.isfinite(self.yaw_step_deg) and self.yaw_step_deg > 0):
+            raise InvalidInputError(f"yaw_step_deg must be > 0, got {self.yaw_step_deg}")
+
+    @property
+    def dx(self) -> float:
+        return (self.x_m[1] - self.x_m[0]) / self.nx
+
+    @property
+    def dy(self) -> float:
+        return (self.y_m[1] - self.y_m[0]) / self.ny
+
+    def xs(self) -> np.ndarray:
+        return self.x_m[0] + (np.arange(self.nx) + 0.5) * self.dx
+
+    def ys(self) -> np.ndarray:
+        return self.y_m[0] + (np.arange(self.ny) + 0.5) * self.dy
+
+    def yaws_deg(self) -> np.ndarray:
+        n = int(round((self.yaw_deg[1] - self.yaw_deg[0]) / self.yaw_step_deg)) + 1
+        return self.yaw_deg[0] + np.arange(n) * self.yaw_step_deg
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        return self.nx, self.ny, len(self.yaws_deg())
+
+    def pose(self, idx) -> np.ndarray:
+        """Planar pose (x [m], y [m], yaw [rad]) in C of grid index (i, j, k)."""
+        i, j, k = (int(v) for v in idx)
+        return np.array([self.xs()[i], self.ys()[j], np.deg2rad(self.yaws_deg()[k])])
+
+
+@dataclass
+class IRMResult:
+    """The scored grid. ``free_mask`` (nx, ny, nyaw) uint8: bit b set when IK branch b is
+    reachable and collision free; ``reachable`` (nx, ny, nyaw) bool; ``feasibility`` d_i
+    (Eq. 7); ``robust`` the worst d over the base-error box; ``b_opt`` (x, y, yaw [rad]) in C
+    and its index; ``q_opt`` (K, 6) the collision-free IK solutions at b_opt (verified by
+    the checker), best clearance first; ``stats``: counts and timings."""
+
+    grid: BaseGrid
+    target_c: np.ndarray
+    free_mask: np.ndarray
+    reachable: np.ndarray
+    evaluated: np.ndarray
+    feasibility: np.ndarray
+    robust: np.ndarray
+    b_opt: np.ndarray
+    b_opt_index: tuple[int, int, int]
+    q_opt: np.ndarray
+    stats: dict = field(default_factory=dict)
+
+    @property
+    def counts(self) -> np.ndarray:
+        """|b_i|: collision-free IK branches per base pose, (nx, ny, nyaw)."""
+        return _POPCOUNT[self.free_mask]
+
+    def heatmap(self) -> tuple[np.ndarray, np.ndarray]:
+        """Per cell (nx, ny): the best feasibility over yaw, and the yaw [deg] giving it
+        (best robust score first, then feasibility)."""
+        key = self.robust * 2.0 + self.feasibility  # robust dominates; both in [0, 1]
+        k = np.argmax(key, axis=2)
+        best = np.take_along_axis(self.feasibility, k[..., None], 2)[..., 0]
+        return best, self.grid.yaws_deg()[k]
+
+    def heatmap_cells(self, compartment_w=None) -> list[dict]:
+        """The heat map as data to draw on the floor: one dict per cell with its centre
+        ``x``, ``y`` [m] in C (and ``wx``, ``wy`` in the world when ``compartment_w`` =
+        (x, y, yaw) of C is given), ``score`` (best d over yaw), ``mean`` (mean d over yaw), ``robust`` (best robust
+        score over yaw) and ``yaw_deg`` (the yaw giving it, in C)."""
+        best, yaw = self.heatmap()
+        rob = self.robust.max(axis=2)
+        mean = self.feasibility.mean(axis=2)
+        xs, ys = self.grid.xs(), self.grid.ys()
+        t = None if compartment_w is None else planar(*check_finite("compartment_w", compartment_w, (3,)))
+        out = []
+        for i, x in enumerate(xs):
+            for j, y in enumerate(ys):
+                cell = {"x": round(float(x), 4), "y": round(float(y), 4), "score": round(float(best[i, j]), 4),
+                        "mean": round(float(mean[i, j]), 4), "robust": round(float(rob[i, j]), 4), "yaw_deg": round(float(yaw[i, j]), 2)}
+                if t is not None:
+                    w = t @ np.array([x, y, 0.0, 1.0])
+                    cell["wx"], cell["wy"] = round(float(w[0]), 4), round(float(w[1]), 4)
+                out.append(cell)
+        return out
+
+
+def target_in_compartment(twin) -> np.ndarray:
+    """The attach target (MJCF site ``target``, the TCP at attach) in C, 4 x 4 [m]."""
+    from twin.transforms import make_transform
+
+    p, q = twin.site_pose(c.SITE_TARGET)
+    return np.linalg.inv(twin.compartment_transform()) @ make_transform(p, q)
+
+
+def world_base_pose(compartment_w, b_c) -> np.ndarray:
+    """Eq. 11: the world base pose (x, y, yaw) of base pose ``b_c`` (x, y, yaw in C) given
+    the (perceived) compartment pose ``compartment_w`` = (x, y, yaw) in the world."""
+    cw = check_finite("compartment_w", compartment_w, (3,))
+    b = check_finite("b_c", b_c, (3,))
+    t = planar(*cw) @ planar(*b)
+    return np.array([t[0, 3], t[1, 3], float(wrap_angle(cw[2] + b[2]))])
+
+
+def base_in_compartment(compartment_w, base_w) -> np.ndarray:
+    """Inverse of :func:`world_base_pose`: a world base pose (x, y, yaw) in C."""
+    cw = check_finite("compartment_w", compartment_w, (3,))
+    bw = check_finite("base_w", base_w, (3,))
+    t = np.linalg.inv(planar(*cw)) @ planar(*bw)
+    return np.array([t[0, 3], t[1, 3], float(wrap_angle(bw[2] - cw[2]))])
+
+
+def reachable_poses(grid: BaseGrid, target_c: np.ndarray) -> np.ndarray:
+    """(nx, ny, nyaw) bool: the attach pose has IK solutions from each base pose (Eq. 4
+    with the closed-form reachability of Eq. 3). All 8 branches exist where one does
+    (the shoulder branches have the same elbow geometry, q3 -> -q3 keeps |q3|)."""
+    t = check_finite("target_c", target_c, (4, 4))
+    reach_to_flange = D6 + TOOL_FROM_FLANGE[2, 3]
+    pw = t[:3, 3] - reach_to_flange * t[:3, 2]  # wrist centre in C (fixed)
+    x, y = grid.xs()[:, None, None], grid.ys()[None, :, None]
+    yaw = np.deg2rad(grid.yaws_deg())[None, None, :]
+    mx, my, mz = c.ARM_MOUNT_M
+    ax = x + mx * np.cos(yaw) - my * np.sin(yaw)
+    ay = y + mx * np.sin(yaw) + my * np.cos(yaw)
+    r2 = (pw[0] - ax) ** 2 + (pw[1] - ay) ** 2
+    u2 = r2 - D2 * D2
+    w = pw[2] - mz - D1
+    cos3 = (u2 + w * w - A2 * A2 - D4 * D4) / (2 * A2 * D4)
+    return (u2 >= 0) & (cos3 <= 1.0) & (cos3 >= np.cos(_Q3_MAX))
+
+
+class _Evaluator:
+    """Exact labels of grid nodes: closed-form IK + the MuJoCo collision checker."""
+
+    def __init__(self, grid: BaseGrid, target_c: np.ndarray, checker: CollisionChecker):
+        self.grid, self.t, self.checker = grid, target_c, checker
+        ids = checker.ids
+        pos = checker.model.body_pos[ids.compartment_body]
+        quat = checker.model.body_quat[ids.compartment_body]
+        yaw = 2.0 * np.arctan2(quat[3], quat[0])
+        self.t_wc = planar(pos[0], pos[1], yaw)
+        self.cyaw = float(yaw)
+        self.xs, self.ys, self.yaws = grid.xs(), grid.ys(), np.deg2rad(grid.yaws_deg())
+        self.n_checks = 0
+        self.n_nodes = 0
+        self.seconds_collision = 0.0
+
+    def arm_targets(self, nodes: np.ndarray) -> np.ndarray:
+        """(K, 4, 4) the attach pose in the arm base frame from each node's base pose."""
+        x, y, yaw = self.xs[nodes[:, 0]], self.ys[nodes[:, 1]], self.yaws[nodes[:, 2]]
+        cy, sy = np.cos(yaw), np.sin(yaw)
+        mx, my, mz = c.ARM_MOUNT_M
+        a = np.stack([x + mx * cy - my * sy, y + mx * sy + my * cy, np.full_like(x, mz)], 1)
+        rz_t = np.zeros((len(x), 3, 3))  # RotZ(-yaw)
+        rz_t[:, 0, 0], rz_t[:, 0, 1], rz_t[:, 1, 0], rz_t[:, 1, 1], rz_t[:, 2, 2] = cy, sy, -sy, cy, 1.0
+        out = np.zeros((len(x), 4, 4))
+        out[:, :3, :3] = rz_t @ self.t[:3, :3]
+        out[:, :3, 3] = (rz_t @ (self.t[:3, 3] - a)[:, :, None])[:, :, 0]
+        out[:, 3, 3] = 1.0
+        return out
+
+    def base_world(self, pose_c: np.ndarray) -> tuple[float, float, float]:
+        t = self.t_wc @ planar(*pose_c)
+        return float(t[0, 3]), float(t[1, 3]), float(np.arctan2(t[1, 0], t[0, 0]))
+
+    def solutions(self, nodes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return ik_branches(self.arm_targets(nodes))
+
+    def free_masks(self, nodes: np.ndarray, bits: np.ndarray | None = None) -> np.ndarray:
+        """(K,) uint8 bit masks of the collision-free IK branches at grid nodes (K, 3);
+        only the branches in ``bits`` (K,) are checked (default: all), others read 0."""
+        out = np.zeros(len(nodes), np.uint8)
+        if not len(nodes):
+            return out
+        q, valid = self.solutions(nodes)
+        if bits is not None:
+            valid &= (np.asarray(bits, np.uint8)[:, None] >> np.arange(8, dtype=np.uint8)) & 1 == 1
+        t0 = time.perf_counter()
+        x, y, yaw = self.xs[nodes[:, 0]], self.ys[nodes[:, 1]], self.yaws[nodes[:, 2]]
+        bw = np.stack([self.t_wc[0, 3] + self.t_wc[0, 0] * x + self.t_wc[0, 1] * y,
+                       self.t_wc[1, 3] + self.t_wc[1, 0] * x + self.t_wc[1, 1] * y,
+                       self.cyaw + yaw], axis=1)
+        # the checker's own query (CollisionChecker.in_collision: set qpos, kinematics,
+        # collision, any contact), unrolled over (base pose, branch) pairs to save the
+        # per-call overhead
+        m, d = self.checker.model, self.checker.data
+        bq, aq = self.checker.ids.base_qpos, self.checker.ids.arm_qpos
+        pairs_n, pairs_b = np.nonzero(valid)
+        last = -1
+        for n, b in zip(pairs_n.tolist(), pairs_b.tolist()):
+            if n != last:
+                d.qpos[bq] = bw[n]
+                last = n
+            d.qpos[aq] = q[n, b]
+            mujoco.mj_kinematics(m, d)
+            mujoco.mj_collision(m, d)
+            if d.ncon == 0:
+                out[n] |= np.uint8(1 << b)
+        self.n_checks += len(pairs_n)
+        self.n_nodes += len(nodes)
+        self.seconds_collision += time.perf_counter() - t0
+        return out
+
+
+def _lattice(n: int, stride: int) -> np.ndarray:
+    return np.unique(np.concatenate([np.arange(0, n - 1, stride), [n - 1]]))
+
+
+def irm_search(checker: CollisionChecker, target_c: np.ndarray, grid: BaseGrid | None = None,
+               block_cells: tuple[int, int] = (7, 7), block_yaw_deg: float = 4.0,
+               robust_xy_m: float = 0.02, robust_yaw_deg: float = 1.0,
+               wide_xy_m: float = 0.05, wide_yaw_deg: float = 10.0) -> IRMResult:
+    """Score every base pose of ``grid`` for the attach pose ``target_c`` (4 x 4 in C).
+
+    ``checker``: the twin's collision checker (compartment pose, margin and dam state as
+    they are; it is left with its base moved). Raises PlanningError when no base pose of
+    the grid has a collision-free IK solution. See the module docstring for the method.
+    """
+    grid = grid or BaseGrid()
+    target_c = check_finite("target_c", target_c, (4, 4))
+    t_start = time.perf_counter()
+    shape = grid.shape
+    reach = reachable_poses(grid, target_c)
+    t_reach = time.perf_counter() - t_start
+    # integral volume of reach for O(1) block counts
+    cum = np.zeros(tuple(s + 1 for s in shape), np.int32)
+    cum[1:, 1:, 1:] = reach.astype(np.int32).cumsum(0).cumsum(1).cumsum(2)
+
+    ev = _Evaluator(grid, target_c, checker)
+    mask = np.zeros(shape, np.uint8)  # free branches (bits), exact or inferred
+    known = np.where(reach, 0, 0xFF).astype(np.uint8)  # bits whose label is set
+    evaluated = np.zeros(shape, bool)  # poses where the checker ran
+    filled = np.zeros(shape, bool)  # poses given a label by inference
+
+    stride_yaw = max(1, int(round(block_yaw_deg / grid.yaw_step_deg)))
+    lx, ly, lk = _lattice(shape[0], block_cells[0]), _lattice(shape[1], block_cells[1]), _lattice(shape[2], stride_yaw)
+    lo = np.stack(np.meshgrid(lx[:-1], ly[:-1], lk[:-1], indexing="ij"), -1).reshape(-1, 3)
+    hi = np.stack(np.meshgrid(lx[1:], ly[1:], lk[1:], indexing="ij"), -1).reshape(-1, 3)
+    unc = np.full(len(lo), 0xFF, np.uint8)  # per block: branches still undecided
+    val = np.zeros(len(lo), np.uint8)  # per block: the label of its decided branches
+    corner_sel = np.array([[a, b, g] for a in (0, 1) for b in (0, 1) for g in (0, 1)], bool)
+    levels = 0
+    while len(lo):
+        levels += 1
+        corners = np.where(corner_sel[None], hi[:, None], lo[:, None])  # (B, 8, 3)
+        flat = corners.reshape(-1, 3)
+        lin = np.ravel_multi_index(flat.T, shape)
+        unc8, val8 = np.repeat(unc, 8), np.repeat(val, 8)
+        kn = known.flat[lin]
+        # decided branches of the block: take the block's label where not yet set
+        dec = ~unc8 & ~kn
+        if dec.any():
+            np.bitwise_or.at(mask.reshape(-1), lin, val8 & dec)
+            np.bitwise_or.at(known.reshape(-1), lin, dec)
+        need_bits = np.zeros(int(np.prod(shape)), np.uint8)
+        np.bitwise_or.at(need_bits, lin, unc8 & ~known.flat[lin])
+        need_lin = np.unique(lin[need_bits[lin] != 0])
+        if len(need_lin):
+            nodes = np.stack(np.unravel_index(need_lin, shape), 1)
+            bits = need_bits[need_lin]
+            got = ev.free_masks(nodes, bits)
+            mflat, kflat = mask.reshape(-1), known.reshape(-1)
+            mflat[need_lin] = (mflat[need_lin] & ~bits) | (got & bits)
+            kflat[need_lin] |= bits
+            evaluated.flat[need_lin] = True
+        cm = mask.flat[lin].reshape(-1, 8)  # (B, 8)
+        rc = reach.flat[lin].reshape(-1, 8)
+        has_ref = rc.any(axis=1)
+        ref = cm[np.arange(len(cm)), np.argmax(rc, axis=1)]  # label of the first reachable corner
+        diff = np.bitwise_or.reduce(np.where(rc, cm ^ ref[:, None], 0), axis=1).astype(np.uint8) & unc
+        diff = np.where(has_ref, diff, unc)
+        # near the reach boundary (mixed reach) only "in collision at every reachable corner"
+        # is inferred; a branch free at a corner stays undecided (refined down to the poses)
+        any_free = np.bitwise_or.reduce(np.where(rc, cm, 0), axis=1).astype(np.uint8)
+        h1 = hi + 1
+        n_reach = (cum[h1[:, 0], h1[:, 1], h1[:, 2]] - cum[lo[:, 0], h1[:, 1], h1[:, 2]]
+                   - cum[h1[:, 0], lo[:, 1], h1[:, 2]] - cum[h1[:, 0], h1[:, 1], lo[:, 2]]
+                   + cum[lo[:, 0], lo[:, 1], h1[:, 2]] + cum[lo[:, 0], h1[:, 1], lo[:, 2]]
+                   + cum[h1[:, 0], lo[:, 1], lo[:, 2]] - cum[lo[:, 0], lo[:, 1], lo[:, 2]])
+        mixed = n_reach < np.prod(h1 - lo, axis=1)
+        diff = np.where(mixed, diff | (any_free & unc), diff)
+        leaf = np.all(hi - lo <= 1, axis=1)
+        # decided: the reachable corners agree on every undecided branch; the block's
+        # reachable poses take their label (unreachable poses are exact zeros already)
+        done = (diff == 0) & ~leaf & (n_reach > 0)
+        for b in np.flatnonzero(done):
+            s = tuple(slice(lo[b, a], hi[b, a] + 1) for a in range(3))
+            kb = known[s]
+            open_ = kb != 0xFF
+            mask[s] = (mask[s] & kb) | (ref[b] & ~kb)
+            filled[s] |= open_
+            known[s] = 0xFF
+        split = ~(done | leaf | (n_reach == 0))
+        lo_s, hi_s = lo[split], hi[split]
+        unc_s, val_s = diff[split], ref[split]
+        mid = (lo_s + hi_s) // 2
+        can = hi_s - lo_s > 1
+        new = []
+        for sel in corner_sel:
+            keep = np.all(can | ~sel, axis=1)  # an unsplittable axis has one child only
+            clo = np.where(sel & can, mid, lo_s)[keep]
+            chi = np.where(~sel & can, mid, hi_s)[keep]
+            new.append((clo, chi, unc_s[keep], val_s[keep]))
+        lo = np.concatenate([n[0] for n in new])
+        hi = np.concatenate([n[1] for n in new])
+        unc = np.concatenate([n[2] for n in new])
+        val = np.concatenate([n[3] for n in new])
+    t_search = time.perf_counter() - t_start
+
+    counts = _POPCOUNT[mask]
+    best = int(counts.max())
+    if best == 0:
+        raise PlanningError("no base pose of the grid has a collision-free IK solution for the attach "
+                            f"pose (grid x {grid.x_m} m, y {grid.y_m} m, yaw {grid.yaw_deg} deg in C)")
+    feas = counts / best  # Eq. 7
+    kx = max(0, int(round(robust_xy_m / grid.dx)))
+    ky = max(0, int(round(robust_xy_m / grid.dy)))
+    kk = max(0, int(round(robust_yaw_deg / grid.yaw_step_deg)))
+    modes = "constant"  # off the grid counts as infeasible: nothing is known there
+    robust = ndimage.minimum_filter(feas, size=(2 * kx + 1, 2 * ky + 1, 2 * kk + 1), mode=modes, cval=0.0)
+    wide = ndimage.gaussian_filter(feas, sigma=(wide_xy_m / grid.dx, wide_xy_m / grid.dy,
+                                                wide_yaw_deg / grid.yaw_step_deg), mode=modes, cval=0.0)
+    # last tie-break: the base facing the target (its heading error to the target, small)
+    heading = np.arctan2(target_c[1, 3] - grid.ys()[None, :, None], target_c[0, 3] - grid.xs()[:, None, None])
+    facing = np.abs(wrap_angle(np.deg2rad(grid.yaws_deg())[None, None, :] - heading))
+    key = np.where(robust == robust.max(), np.round(wide, 6) - 1e-7 * facing, -1.0)
+    idx = np.unravel_index(int(np.argmax(key)), shape)
+    b_opt = grid.pose(idx)
+    # verify b_opt exactly (it may be an inferred pose): collision-free IK solutions
+    q, valid = ev.solutions(np.array([idx]))
+    checker.set_base_pose(*ev.base_world(b_opt))
+    qv = q[0, valid[0]]
+    qv = qv[~checker.in_collision(qv)] if len(qv) else qv
+    if not len(qv):
+        raise VerificationError(f"b_opt {np.round(b_opt, 4).tolist()} (C) has no collision-free IK solution "
+                                "when checked exactly; the inference missed a collision")
+    qv = qv[np.argsort(-checker.clearance(qv))]
+    t_total = time.perf_counter() - t_start
+    n_reach = int(reach.sum())
+    stats = {
+        "cells": grid.nx * grid.ny,
+        "yaw_samples": shape[2],
+        "poses_evaluated": int(np.prod(shape)),
+        "reachable_poses": n_reach,
+        "ik_solutions": n_reach * 8,  # geometric branches (x 32 joint variants each)
+        "feasible_poses": int((counts > 0).sum()),
+        "best_count": best,
+        "collision_checked_poses": int(evaluated.sum()),
+        "collision_checks": ev.n_checks,
+        "inferred_poses": int(filled.sum()),
+        "levels": levels,
+        "seconds_reach": round(t_reach, 3),
+        "seconds_collision": round(ev.seconds_collision, 3),
+        "seconds_search": round(t_search, 3),
+        "seconds": round(t_total, 3),
+    }
+    return IRMResult(grid, target_c, mask, reach, evaluated, feas, robust, b_opt,
+                     tuple(int(v) for v in idx), qv, stats)
+
+
+def verify_inference(result: IRMResult, checker: CollisionChecker, samples: int = 500,
+                     seed: int = 0) -> dict:
+    """Check ``samples`` random inferred poses exactly; returns the number checked, how many
+    have a different set of free branches, and how many differ in whether any is free."""
+    idx = np.argwhere(~result.evaluated & result.reachable)
+    if not len(idx):
+        return {"samples": 0, "mask_mismatches": 0, "feasible_mismatches": 0}
+    rng = np.random.default_rng(seed)
+    pick = idx[rng.choice(len(idx), size=min(samples, len(idx)), replace=False)]
+    ev = _Evaluator(result.grid, result.target_c, checker)
+    exact = ev.free_masks(pick)
+    got = result.free_mask[pick[:, 0], pick[:, 1], pick[:, 2]]
+    return {"samples": len(pick), "mask_mismatches": int((exact != got).sum()),
+            "feasible_mismatches": int(((exact > 0) != (got > 0)).sum())}
+
+
+def exhaustive_masks(checker: CollisionChecker, target_c: np.ndarray, grid: BaseGrid) -> np.ndarray:
+    """(nx, ny, nyaw) uint8 free-branch masks with the checker run at every pose (no
+    inference): the reference that :func:`irm_search` is checked against (slow: ~8 checks
+    per reachable pose)."""
+    ev = _Evaluator(grid, check_finite("target_c", target_c, (4, 4)), checker)
+    reach = reachable_poses(grid, target_c)
+    out = np.zeros(grid.shape, np.uint8)
+    nodes = np.argwhere(reach)
+    for s in range(0, len(nodes), 20000):
+        part = nodes[s:s + 20000]
+        out[part[:, 0], part[:, 1], part[:, 2]] = ev.free_masks(part)
+    return out
+
+
+def score_pose(checker: CollisionChecker, target_c: np.ndarray, pose_c) -> tuple[int, np.ndarray]:
+    """|b| and the collision-free IK solutions (K, 6) of one base pose (x, y, yaw) in C,
+    checked exactly."""
+    pose_c = check_finite("pose_c", pose_c, (3,))
+    grid = BaseGrid()
+    ev = _Evaluator(grid, check_finite("target_c", target_c, (4, 4)), checker)
+    ev.xs, ev.ys, ev.yaws = np.array([pose_c[0]]), np.array([pose_c[1]]), np.array([pose_c[2]])
+    q, valid = ev.solutions(np.zeros((1, 3), int))
+    qv = q[0, valid[0]]
+    if not len(qv):
+        return 0, qv
+    checker.set_base_pose(*ev.base_world(pose_c))
+    qv = qv[~checker.in_collision(qv)]
+    return len(qv), qv
+
+
+def save_heatmap_png(result: IRMResult, path, title: str | None = None) -> str:
+    """Draw the heat map (paper Fig. 5a): best feasibility over yaw per cell, b_opt marked."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    best, yaw = result.heatmap()
+    mean = result.feasibility.mean(axis=2)
+    g = result.grid
+    bx, by, byaw = result.b_opt
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.6), dpi=110)
+    ext = (g.x_m[0], g.x_m[1], g.y_m[0], g.y_m[1])
+    for ax, data, label in ((axes[0], best, "best d over yaw"), (axes[1], mean, "mean d over yaw (-90..90 deg)")):
+        im = ax.imshow(data.T, origin="lower", cmap="viridis", vmin=0, vmax=1, aspect="equal", extent=ext)
+        ax.plot([bx], [by], marker="*", color="red", markersize=14, markeredgecolor="white")
+        ax.arrow(bx, by, 0.03 * np.cos(byaw), 0.03 * np.sin(byaw), color="red", width=0.002)
+        ax.set_xlabel("base x in C [m] (man-way wall at x = 0)")
+        ax.set_ylabel("base y in C [m]")
+        ax.set_title(label, fontsize=9)
+        fig.colorbar(im, ax=ax, label="feasibility d = |b| / max|b|", shrink=0.8)
+    st = result.stats
+    fig.suptitle(title or (f"IRM over {st.get('cells')} cells x {st.get('yaw_samples')} yaws; b_opt = "
+                           f"({bx:.3f} m, {by:.3f} m, {np.rad2deg(byaw):.1f} deg) in C, |b| = {st.get('best_count')}"),
+                 fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return str(path)

@@ -1,0 +1,105 @@
+"""Inverse-reachability base placement against the real collision checker and the twin."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+from planning.ik import solve_ik
+from planning.irm import (
+    BaseGrid,
+    base_in_compartment,
+    exhaustive_masks,
+    irm_search,
+    reachable_poses,
+    save_heatmap_png,
+    score_pose,
+    target_in_compartment,
+    world_base_pose,
+)
+from twin.errors import InvalidInputError, PlanningError
+from twin.transforms import planar
+
+
+@pytest.fixture
+def target_c(twin):
+    return target_in_compartment(twin)
+
+
+def test_unreachable_pose_scores_zero(twin, target_c):
+    # 1.6 m before the wall the seat is beyond the arm's reach
+    n, q = score_pose(twin.checker, target_c, [-1.6, 0.0, 0.0])
+    assert n == 0 and len(q) == 0
+    # in reach, but the base stands inside the front wall: every branch collides
+    n, q = score_pose(twin.checker, target_c, [-0.2, 0.0, 0.0])
+    assert n == 0
+    # a good pose has collision-free solutions
+    n, q = score_pose(twin.checker, target_c, [-0.93, 0.0, 0.0])
+    assert n > 0 and not twin.checker.in_collision(q).any()
+
+
+def test_reachability_matches_ik(twin, target_c, rng):
+    grid = BaseGrid(x_m=(-1.3, -0.6), y_m=(-0.3, 0.3), nx=12, ny=12, yaw_deg=(-90, 90), yaw_step_deg=15)
+    reach = reachable_poses(grid, target_c)
+    assert reach.any() and not reach.all()
+    mount = np.eye(4)
+    mount[:3, 3] = (0.2, 0.0, 0.75)
+    idx = np.argwhere(np.ones(grid.shape, bool))
+    pick = idx[rng.choice(len(idx), 300, replace=False)]
+    poses = np.array([np.linalg.inv(planar(*grid.pose(p)) @ mount) @ target_c for p in pick])
+    counts = solve_ik(poses, variants=False).counts()
+    assert np.array_equal(counts > 0, reach[pick[:, 0], pick[:, 1], pick[:, 2]])
+    assert set(np.unique(counts)) <= {0, 8}
+
+
+@pytest.mark.parametrize("grid", [
+    # across the reach limit
+    BaseGrid(x_m=(-1.16, -1.04), y_m=(-0.06, 0.06), nx=12, ny=6, yaw_deg=(-20, 20), yaw_step_deg=1.0),
+    # across the yaw limits where the arm meets the man-way rim
+    BaseGrid(x_m=(-0.86, -0.74), y_m=(-0.10, 0.10), nx=6, ny=8, yaw_deg=(-90, 90), yaw_step_deg=3.0),
+], ids=["reach-limit", "yaw-limits"])
+def test_search_matches_exhaustive_checks(twin, target_c, grid):
+    res = irm_search(twin.checker, target_c, grid, block_cells=(3, 3), block_yaw_deg=4 * grid.yaw_step_deg)
+    ref = exhaustive_masks(twin.checker, target_c, grid)
+    assert len(np.unique(ref)) > 1  # the grid does cross a boundary
+    assert res.stats["inferred_poses"] > 0
+    assert np.array_equal(res.free_mask, ref)
+    assert res.stats["poses_evaluated"] == int(np.prod(grid.shape))
+
+
+def test_b_opt_is_collision_free_in_the_twin(twin, target_c, tmp_path):
+    twin.reset(seed=3)
+    grid = BaseGrid(x_m=(-1.0, -0.88), y_m=(-0.04, 0.04), nx=12, ny=8, yaw_deg=(-8, 8), yaw_step_deg=1.0)
+    res = irm_search(twin.checker, target_c, grid)
+    d = res.feasibility
+    assert d.max() == 1.0 and np.all((d >= 0) & (d <= 1))
+    assert res.counts[res.b_opt_index] == res.stats["best_count"]
+    assert res.robust[res.b_opt_index] == res.robust.max()
+    # Eq. 11 from the compartment's pose, then the twin's own physics at p*
+    t_wc = twin.compartment_transform()
+    comp = np.array([t_wc[0, 3], t_wc[1, 3], np.arctan2(t_wc[1, 0], t_wc[0, 0])])
+    p_star = world_base_pose(comp, res.b_opt)
+    assert np.allclose(base_in_compartment(comp, p_star), res.b_opt)
+    m, dd, ids = twin.model, twin.data, twin.ids
+    dd.qpos[ids.base_qpos] = p_star
+    dd.qpos[ids.arm_qpos] = res.q_opt[0]
+    mujoco.mj_forward(m, dd)
+    env = {m.geom(g).name for g in ids.env_geoms}
+    assert not [ct for ct in twin.robot_contacts() if ct[1] in env]
+    tcp, _ = twin.tcp_pose()
+    tgt, _ = twin.site_pose("target")
+    assert np.linalg.norm(tcp - tgt) < 1e-6
+    cells = res.heatmap_cells(comp)
+    assert len(cells) == grid.nx * grid.ny
+    assert {"x", "y", "wx", "wy", "score", "mean", "robust", "yaw_deg"} <= set(cells[0])
+    png = save_heatmap_png(res, tmp_path / "irm.png")
+    assert (tmp_path / "irm.png").stat().st_size > 10_000 and png.endswith("irm.png")
+
+
+def test_no_feasible_pose_and_bad_grid(twin, target_c):
+    far = BaseGrid(x_m=(-2.0, -1.8), y_m=(-0.1, 0.1), nx=4, ny=4, yaw_deg=(-10, 10), yaw_step_deg=5)
+    with pytest.raises(PlanningError, match="no base pose"):
+        irm_search(twin.checker, target_c, far)
+    with pytest.raises(InvalidInputError, match="x_m"):
+        BaseGrid(x_m=(0.0, -1.0))

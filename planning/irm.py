@@ -24,8 +24,8 @@ measures how often that fails on random inferred poses (the benchmark reports it
 
 Robustness to base error (Eq. 13 with a margin): ``b_opt`` maximises first the worst
 feasibility over the box of base errors the navigation allows (+-``robust_xy_m`` in x and
-y, +-``robust_yaw_deg`` in yaw: a minimum filter), then, among the poses that tie, a Gaussian-weighted mean feasibility around the pose
-(sigma ``wide_xy_m`` in x and y, ``wide_yaw_deg`` in yaw), so that ``b_opt`` sits well
+y, +-``robust_yaw_deg`` in yaw: a minimum filter), then, among the poses that tie, a
+Gaussian-weighted mean feasibility around the pose (sigma ``wide_xy_m`` in x and y, ``wide_yaw_deg`` in yaw), so that ``b_opt`` sits well
 inside the best region, and last the base facing the target. Poses off the grid count as
 infeasible in both filters (nothing is known there).
 
@@ -147,8 +147,8 @@ class IRMResult:
     def heatmap_cells(self, compartment_w=None) -> list[dict]:
         """The heat map as data to draw on the floor: one dict per cell with its centre
         ``x``, ``y`` [m] in C (and ``wx``, ``wy`` in the world when ``compartment_w`` =
-        (x, y, yaw) of C is given), ``score`` (best d over yaw), ``mean`` (mean d over yaw), ``robust`` (best robust
-        score over yaw) and ``yaw_deg`` (the yaw giving it, in C)."""
+        (x, y, yaw) of C is given), ``score`` (best d over yaw), ``mean`` (mean d over yaw),
+        ``robust`` (best robust score over yaw) and ``yaw_deg`` (the yaw giving it, in C)."""
         best, yaw = self.heatmap()
         rob = self.robust.max(axis=2)
         mean = self.feasibility.mean(axis=2)
@@ -158,7 +158,8 @@ class IRMResult:
         for i, x in enumerate(xs):
             for j, y in enumerate(ys):
                 cell = {"x": round(float(x), 4), "y": round(float(y), 4), "score": round(float(best[i, j]), 4),
-                        "mean": round(float(mean[i, j]), 4), "robust": round(float(rob[i, j]), 4), "yaw_deg": round(float(yaw[i, j]), 2)}
+                        "mean": round(float(mean[i, j]), 4), "robust": round(float(rob[i, j]), 4),
+                        "yaw_deg": round(float(yaw[i, j]), 2)}
                 if t is not None:
                     w = t @ np.array([x, y, 0.0, 1.0])
                     cell["wx"], cell["wy"] = round(float(w[0]), 4), round(float(w[1]), 4)
@@ -268,7 +269,7 @@ class _Evaluator:
         bq, aq = self.checker.ids.base_qpos, self.checker.ids.arm_qpos
         pairs_n, pairs_b = np.nonzero(valid)
         last = -1
-        for n, b in zip(pairs_n.tolist(), pairs_b.tolist()):
+        for n, b in zip(pairs_n.tolist(), pairs_b.tolist(), strict=True):
             if n != last:
                 d.qpos[bq] = bw[n]
                 last = n

@@ -14,20 +14,25 @@ joints): they share one geometry, so they are counted once.
 
 Speed (the full 50 x 50 x 361 grid is 902,500 base poses): reachability is computed for
 every pose in closed form, vectorised (the wrist centre is fixed in C, so reach depends
-only on the arm base's horizontal distance to it). Collision labels come from the real
-MuJoCo checker at the nodes of an adaptive subdivision of the (x, y, yaw) grid: blocks
-start 7 x 7 cells x 4 deg; a block whose 8 corner poses have the same set of collision-free
-branches and whose poses are all reachable (or all unreachable) takes that label inside;
-any other block is halved along each axis until its poses are all corners. That assumes no
-collision feature is thinner than a block between agreeing corners; ``verify_inference``
-measures how often that fails on random inferred poses (the benchmark reports it).
+only on the arm base's horizontal distance to it; where one branch exists all 8 do).
+Collision labels come from the real MuJoCo checker (its own query, unrolled) at the nodes
+of an adaptive subdivision of the (x, y, yaw) grid, branch by branch: blocks start at
+7 x 7 cells x 4 deg; a branch is *decided* in a block when its label (free / colliding)
+is the same at the block's reachable corners, and then every reachable pose inside takes
+that label; blocks with undecided branches are halved along each axis, and only the
+undecided branches are checked at the new corners, down to single cells. Where a block
+straddles the reach limit only "colliding at every reachable corner" is inferred. That
+assumes no collision feature thinner than a block between agreeing corners;
+``verify_inference`` measures the failures on random inferred poses (the benchmark reports
+them) and ``exhaustive_masks`` is the check-everything reference the tests compare with.
 
 Robustness to base error (Eq. 13 with a margin): ``b_opt`` maximises first the worst
 feasibility over the box of base errors the navigation allows (+-``robust_xy_m`` in x and
 y, +-``robust_yaw_deg`` in yaw: a minimum filter), then, among the poses that tie, a
-Gaussian-weighted mean feasibility around the pose (sigma ``wide_xy_m`` in x and y, ``wide_yaw_deg`` in yaw), so that ``b_opt`` sits well
-inside the best region, and last the base facing the target. Poses off the grid count as
-infeasible in both filters (nothing is known there).
+Gaussian-weighted mean feasibility around the pose (sigma ``wide_xy_m`` in x and y,
+``wide_yaw_deg`` in yaw), so that ``b_opt`` sits well inside the best region, and last the
+base facing the target. Poses off the grid count as infeasible in both filters (nothing is
+known there).
 
 The world base pose (Eq. 11) is ``p* = T_WC b_opt`` from the perceived compartment pose.
 Units: metres, radians unless a name says deg; planar poses are (x, y, yaw).

@@ -10,6 +10,7 @@ Commands that are malformed or outside limits raise and change nothing.
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import mujoco
@@ -72,6 +73,7 @@ class Twin:
         self._light0 = (self.model.light_pos[self.ids.key_light].copy(),
                         self.model.light_diffuse[self.ids.key_light].copy())
         self._camera: RGBDCamera | None = None
+        self._render_pool: ThreadPoolExecutor | None = None
         self.checker = CollisionChecker(self.model, margin_m)
         self.rng = np.random.default_rng(0)
         self.slip = 0.0  # fraction of commanded wheel motion lost (fault injection)
@@ -446,16 +448,29 @@ class Twin:
         return out
 
     # --- camera ---------------------------------------------------------------------------
+    # An OpenGL context belongs to one thread: every render runs on the twin's own render
+    # thread, whichever thread asks (server routes, task phases, benchmarks).
+    def _render_thread(self) -> ThreadPoolExecutor:
+        if self._render_pool is None:
+            self._render_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="manway-render")
+        return self._render_pool
+
     def camera(self) -> RGBDCamera:
         if self._camera is None:
-            self._camera = RGBDCamera(self.model)
+            self._camera = self._render_thread().submit(RGBDCamera, self.model).result()
         return self._camera
 
     def render_rgbd(self, noise: bool = True, noise_scale: float = 1.0) -> RGBDFrame:
-        """One D435i frame (colour 1280 x 720, depth 1280 x 720) of the current state."""
-        return self.camera().render(self.data, self.rng if noise else None, noise_scale)
+        """One D435i frame (colour 1280 x 720, depth 1280 x 720) of the current state.
+        The caller must keep the twin still meanwhile (e.g. hold the simulation lock)."""
+        cam = self.camera()
+        rng = self.rng if noise else None
+        return self._render_thread().submit(cam.render, self.data, rng, noise_scale).result()
 
     def close(self) -> None:
         if self._camera is not None:
-            self._camera.close()
+            self._render_thread().submit(self._camera.close).result()
             self._camera = None
+        if self._render_pool is not None:
+            self._render_pool.shutdown(wait=True)
+            self._render_pool = None

@@ -87,6 +87,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--heatmap", default=None, help="irm: write the heat map PNG here")
     b.add_argument("--verify-samples", type=int, default=None,
                    help="irm: inferred poses to re-check exactly (default 1000)")
+    b.add_argument("--trials", type=int, default=None, help="navigation: start poses to drive from (default 10)")
     b.add_argument("--targets", type=int, default=None, help="planners: attach targets (default 100)")
     b.add_argument("--ompl-targets", type=int, default=None,
                    help="planners: targets for each OMPL planner and budget (default min(targets, 10))")

@@ -29,8 +29,9 @@ yaw [rad]) in the world W):
   speed profile that decelerates at 80 % of the base's limit (the twin also applies its
   own speed and acceleration limits), stop, average the fixes for ``settle_s`` (2 s, 20
   fixes: about 1.1 mm and 0.05 deg) while standing, then correct: creep along the heading
-  for a longitudinal error, back off and re-approach the line for a lateral error, turn in place for yaw; until the estimate is
-  within ``tol_m`` / ``tol_deg`` (or ``max_corrections``). The base then holds zero twist.
+  for a longitudinal error, back off and re-approach the line for a lateral error, turn in
+  place for yaw; until the estimate is within ``tol_m`` / ``tol_deg`` (or
+  ``max_corrections``). The base then holds zero twist.
 """
 
 from __future__ import annotations

@@ -85,3 +85,22 @@ def test_fix_noise_and_localiser_fusion(rng):
             loc.correct(fix.measure(truth))
     assert abs(loc.x[0] - truth[0]) < 0.01 < abs(0.0105 * 200 - truth[0])
     assert abs(float(wrap_angle(loc.x[2]))) < np.deg2rad(0.5)
+
+
+def test_drives_around_the_dam_stand(twin):
+    """From beside the compartment, with the stand in the way, the path detours around it."""
+    import mujoco
+
+    twin.reset(seed=7)
+    comp = _comp(twin)
+    start = world_base_pose(comp, [-0.2, -2.2, np.pi / 2])  # the stand lies between start and goal
+    twin.data.qpos[twin.ids.base_qpos] = start
+    mujoco.mj_forward(twin.model, twin.data)
+    goal = world_base_pose(comp, B_C)
+    floor = FloorMap.from_compartment(comp)
+    straight = np.linspace(start[:2], goal[:2], 50)
+    assert floor.clearance(straight).min() < 0.3  # the straight line passes the stand
+    res = Navigator(twin).drive_to(goal, comp)
+    assert len(res.path.waypoints) > 3
+    assert res.translation_error_m < 0.01 and res.yaw_error_deg < 0.5
+    assert res.contacts == []

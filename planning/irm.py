@@ -40,6 +40,7 @@ Units: metres, radians unless a name says deg; planar poses are (x, y, yaw).
 
 from __future__ import annotations
 
+import functools
 import time
 from dataclasses import dataclass, field
 
@@ -289,18 +290,42 @@ class _Evaluator:
         return out
 
 
+def _restores_checker(pos: int):
+    """Run with the checker as at attach, without the held dam (it touches the seat there
+    by design: 5 mm standoff, inside the margin), and give its state back afterwards
+    (base pose, arm, holding)."""
+
+    def wrap(fn):
+        @functools.wraps(fn)
+        def inner(*args, **kwargs):
+            checker = kwargs["checker"] if "checker" in kwargs else args[pos]
+            qpos, holding = checker.data.qpos.copy(), checker.holding
+            checker.set_holding(False)
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                checker.data.qpos[:] = qpos
+                if holding:
+                    checker.set_holding(True)
+
+        return inner
+
+    return wrap
+
+
 def _lattice(n: int, stride: int) -> np.ndarray:
     return np.unique(np.concatenate([np.arange(0, n - 1, stride), [n - 1]]))
 
 
+@_restores_checker(0)
 def irm_search(checker: CollisionChecker, target_c: np.ndarray, grid: BaseGrid | None = None,
                block_cells: tuple[int, int] = (7, 7), block_yaw_deg: float = 4.0,
                robust_xy_m: float = 0.02, robust_yaw_deg: float = 1.0,
                wide_xy_m: float = 0.05, wide_yaw_deg: float = 10.0) -> IRMResult:
     """Score every base pose of ``grid`` for the attach pose ``target_c`` (4 x 4 in C).
 
-    ``checker``: the twin's collision checker (compartment pose, margin and dam state as
-    they are; it is left with its base moved). Raises PlanningError when no base pose of
+    ``checker``: the twin's collision checker (its compartment pose and margin as they
+    are; the held dam is left out, see ``_restores_checker``; its state is given back). Raises PlanningError when no base pose of
     the grid has a collision-free IK solution. See the module docstring for the method.
     """
     grid = grid or BaseGrid()
@@ -445,6 +470,7 @@ def irm_search(checker: CollisionChecker, target_c: np.ndarray, grid: BaseGrid |
                      tuple(int(v) for v in idx), qv, stats)
 
 
+@_restores_checker(1)
 def verify_inference(result: IRMResult, checker: CollisionChecker, samples: int = 500,
                      seed: int = 0) -> dict:
     """Check ``samples`` random inferred poses exactly; returns the number checked, how many
@@ -461,6 +487,7 @@ def verify_inference(result: IRMResult, checker: CollisionChecker, samples: int 
             "feasible_mismatches": int(((exact > 0) != (got > 0)).sum())}
 
 
+@_restores_checker(0)
 def exhaustive_masks(checker: CollisionChecker, target_c: np.ndarray, grid: BaseGrid) -> np.ndarray:
     """(nx, ny, nyaw) uint8 free-branch masks with the checker run at every pose (no
     inference): the reference that :func:`irm_search` is checked against (slow: ~8 checks
@@ -475,6 +502,7 @@ def exhaustive_masks(checker: CollisionChecker, target_c: np.ndarray, grid: Base
     return out
 
 
+@_restores_checker(0)
 def score_pose(checker: CollisionChecker, target_c: np.ndarray, pose_c) -> tuple[int, np.ndarray]:
     """|b| and the collision-free IK solutions (K, 6) of one base pose (x, y, yaw) in C,
     checked exactly."""

@@ -103,3 +103,12 @@ def test_no_feasible_pose_and_bad_grid(twin, target_c):
         irm_search(twin.checker, target_c, far)
     with pytest.raises(InvalidInputError, match="x_m"):
         BaseGrid(x_m=(0.0, -1.0))
+
+
+def test_checker_state_is_given_back(twin, target_c):
+    chk = twin.checker
+    chk.set_holding(True)  # carrying the dam: the IRM scores the attach pose without it
+    qpos = chk.data.qpos.copy()
+    n, _ = score_pose(chk, target_c, [-0.93, 0.0, 0.0])
+    assert n > 0
+    assert chk.holding and np.array_equal(chk.data.qpos, qpos)

@@ -325,8 +325,9 @@ def irm_search(checker: CollisionChecker, target_c: np.ndarray, grid: BaseGrid |
     """Score every base pose of ``grid`` for the attach pose ``target_c`` (4 x 4 in C).
 
     ``checker``: the twin's collision checker (its compartment pose and margin as they
-    are; the held dam is left out, see ``_restores_checker``; its state is given back). Raises PlanningError when no base pose of
-    the grid has a collision-free IK solution. See the module docstring for the method.
+    are; the held dam is left out, see ``_restores_checker``; its state is given back).
+    Raises PlanningError when no base pose of the grid has a collision-free IK solution.
+    See the module docstring for the method.
     """
     grid = grid or BaseGrid()
     target_c = check_finite("target_c", target_c, (4, 4))

@@ -471,6 +471,17 @@ def irm_search(checker: CollisionChecker, target_c: np.ndarray, grid: BaseGrid |
                      tuple(int(v) for v in idx), qv, stats)
 
 
+def place_base(checker: CollisionChecker, target_c: np.ndarray, compartment_w,
+               grid: BaseGrid | None = None) -> tuple[np.ndarray, IRMResult]:
+    """Algorithm 1, lines 1-5 and Eq. 11 in one call: search the grid for ``target_c``
+    (4 x 4 in C) and place b_opt by the (perceived) compartment pose ``compartment_w``
+    (x, y, yaw in W). Returns p* (x, y, yaw in W) and the search result (its ``q_opt``
+    are the attach configurations at b_opt). The search is in C, so one result serves any
+    compartment pose: keep it and call :func:`world_base_pose` again when the pose changes."""
+    res = irm_search(checker, target_c, grid)
+    return world_base_pose(compartment_w, res.b_opt), res
+
+
 @_restores_checker(1)
 def verify_inference(result: IRMResult, checker: CollisionChecker, samples: int = 500,
                      seed: int = 0) -> dict:

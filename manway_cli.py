@@ -53,6 +53,28 @@ def cmd_train_policy(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_pose_dataset(args: argparse.Namespace) -> int:
+    from perception.dataset import TRAIN_SEED0, generate
+
+    path = generate(args.out, args.frames, seed0=TRAIN_SEED0 if args.seed0 is None else args.seed0)
+    print(f"wrote {path}", file=sys.stderr)
+    return 0
+
+
+def cmd_train_pose(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from perception.dataset import TRAIN_SEED0, generate
+    from perception.train import DEFAULT_CHECKPOINT, train
+
+    if not Path(args.data).exists():
+        generate(args.data, args.frames, seed0=TRAIN_SEED0)
+    rec = train(args.data, args.out or DEFAULT_CHECKPOINT, minutes=args.minutes)
+    print(json.dumps({k: rec[k] for k in ("checkpoint", "epochs", "training_time_s", "validation")}),
+          file=sys.stderr)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     from manway_bench import BENCHES
 
@@ -80,6 +102,17 @@ def build_parser() -> argparse.ArgumentParser:
     tp.add_argument("--name", default=None, help="file stem under planning/policies/")
     tp.add_argument("--resume", default=None, help="start from this saved policy (file stem)")
     tp.set_defaults(func=cmd_train_policy)
+    pd = tsub.add_parser("pose-dataset", help="render the pose network's synthetic dataset")
+    pd.add_argument("--out", default="data/pose_dataset.npz")
+    pd.add_argument("--frames", type=int, default=3000)
+    pd.add_argument("--seed0", type=int, default=None, help="first scenario seed (default 1000000)")
+    pd.set_defaults(func=cmd_pose_dataset)
+    pp = tsub.add_parser("pose", help="DOPE-style pose network (perception/train.py)")
+    pp.add_argument("--data", default="data/pose_dataset.npz", help="dataset (rendered first if missing)")
+    pp.add_argument("--frames", type=int, default=3000, help="frames when the dataset is rendered")
+    pp.add_argument("--minutes", type=float, default=25.0, help="wall-time budget")
+    pp.add_argument("--out", default=None, help="checkpoint (default perception/models/dope_compartment.pt)")
+    pp.set_defaults(func=cmd_train_pose)
     b = sub.add_parser("bench", help="measure and print; goals live here, not in tests")
     b.add_argument("what", choices=sorted(BENCHES), help="what to measure")
     b.add_argument("--json", action="store_true", help="print one JSON object on stdout")
@@ -91,6 +124,8 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--targets", type=int, default=None, help="planners: attach targets (default 100)")
     b.add_argument("--ompl-targets", type=int, default=None,
                    help="planners: targets for each OMPL planner and budget (default min(targets, 10))")
+    b.add_argument("--scenes", type=int, default=None, help="perception: scenes (default 30)")
+    b.add_argument("--figure", default=None, help="perception: Fig. 8-like PNG (default docs/perception_icp.png)")
     b.set_defaults(func=cmd_bench)
     return p
 

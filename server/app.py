@@ -10,8 +10,9 @@ from pathlib import Path
 from fastapi import FastAPI
 from fastapi.middleware.cors import CORSMiddleware
 from fastapi.responses import FileResponse
+from fastapi.staticfiles import StaticFiles
 
-from server import errors, routes
+from server import errors, routes, routes_view  # noqa: F401  (routes_view adds the view reads)
 from server.components import load_components
 from server.console import Console
 from server.security import BodyLimit, Timing
@@ -33,9 +34,17 @@ def create_app(settings: Settings | None = None, handlers=None) -> FastAPI:
         app.state.console = console
         app.state.broadcaster = Broadcaster(console, settings.telemetry_hz)
         app.state.broadcaster.start()
+        app.state.viewer = None
+        if settings.viewer:
+            from server.viewer import TwinViewer
+
+            app.state.viewer = TwinViewer(console.sim, host=settings.host, port=settings.viser_port)
+            app.state.viewer.start()
         try:
             yield
         finally:
+            if app.state.viewer is not None:
+                app.state.viewer.stop()
             await app.state.broadcaster.stop()
             console.close()
 
@@ -52,6 +61,8 @@ def create_app(settings: Settings | None = None, handlers=None) -> FastAPI:
     app.include_router(routes.command)
     app.add_api_websocket_route("/ws/telemetry", telemetry_ws)
     app.add_api_websocket_route("/ws/command", command_ws)
+
+    app.mount("/static", StaticFiles(directory=STATIC), name="static")
 
     @app.get("/", include_in_schema=False)
     def index() -> FileResponse:

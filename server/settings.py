@@ -17,7 +17,8 @@ class Settings(BaseSettings):
 
     host: str = "127.0.0.1"
     port: int = Field(8000, ge=1, le=65535)
-    viser_port: int = Field(8080, ge=1, le=65535)
+    viser_port: int = Field(8080, ge=1, le=65535)  # the next free port is taken if busy
+    viewer: bool = True  # serve the live 3D view (viser)
     realtime_factor: float = Field(1.0, ge=0.0, le=100.0)  # sim s per wall s; 0 = as fast as possible
     seed: int | None = None  # scenario seed at start-up (None: the nominal layout)
     db_path: str = "manway_runs.sqlite3"

@@ -55,3 +55,41 @@ def wait_still(c: TestClient, timeout_s: float = 20.0) -> dict:
             return s
         time.sleep(0.01)
     raise AssertionError("the robot never came to rest")
+
+
+def free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def start_server(tmp_path, **env):
+    """``manway serve`` in a subprocess on a free loopback port; returns (process, url)."""
+    import os
+    import subprocess
+    import sys
+    import time
+
+    import httpx
+
+    port = free_port()
+    full = {**os.environ, "MUJOCO_GL": "egl", "MANWAY_TOKEN": TOKEN, "MANWAY_REALTIME_FACTOR": "0",
+            "MANWAY_DB_PATH": str(tmp_path / "runs.sqlite3"), **{k: str(v) for k, v in env.items()}}
+    log = open(tmp_path / f"serve-{port}.log", "w")
+    proc = subprocess.Popen([sys.executable, "-m", "manway_cli", "serve", "--host", "127.0.0.1", "--port", str(port)],
+                            env=full, stdout=log, stderr=subprocess.STDOUT)
+    url = f"http://127.0.0.1:{port}"
+    t0 = time.time()
+    while time.time() - t0 < 60:
+        if proc.poll() is not None:
+            raise AssertionError(f"manway serve exited: {(tmp_path / f'serve-{port}.log').read_text()[-2000:]}")
+        try:
+            if httpx.get(url + "/api/health", timeout=1).status_code == 200:
+                return proc, url
+        except httpx.HTTPError:
+            pass
+        time.sleep(0.1)
+    proc.kill()
+    raise AssertionError("manway serve did not come up in 60 s")

@@ -18,7 +18,8 @@ def test_scene_reset_with_seed_is_reproducible(client):
     b = client.post("/api/scene/reset", json={"seed": 7}, headers=AUTH).json()
     assert b == a.json() and client.get("/api/state").json()["base_pose"] == pytest.approx(s1["base_pose"], abs=1e-3)
     nominal = client.post("/api/scene/reset", json={}, headers=AUTH).json()
-    assert nominal["scenario"]["seed"] is None and nominal["scenario"]["robot_start"] != a.json()["scenario"]["robot_start"]
+    assert nominal["scenario"]["seed"] is None
+    assert nominal["scenario"]["robot_start"] != a.json()["scenario"]["robot_start"]
     bad = client.post("/api/scene/reset", json={"seed": -1}, headers=AUTH)
     assert bad.status_code == 422 and bad.json()["detail"][0]["loc"] == ["body", "seed"]
     extra = client.post("/api/scene/reset", json={"seed": 1, "speed": 3}, headers=AUTH)

@@ -14,7 +14,6 @@ from server.phases import move_and_wait
 from server.task import PHASES
 from tests.server.conftest import AUTH, HOME_Q, client_for, cmd, settings, wait_state, wait_still
 
-
 SPEED = {}  # phase -> fraction of the velocity limits (slow where a test e-stops)
 
 

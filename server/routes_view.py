@@ -1,0 +1,52 @@
+"""Read-only routes for the operator page: the 3D view's address and the camera images.
+
+They are registered on the read router of :mod:`server.routes` (open on loopback, token
+elsewhere), so the route inventory stays in one place.
+"""
+
+from __future__ import annotations
+
+import io
+
+import numpy as np
+from fastapi import Request
+from fastapi.responses import Response
+from PIL import Image
+
+from server.routes import read as view
+
+
+@view.get("/viewer")
+def get_viewer(request: Request) -> dict:
+    """Where the live 3D view (viser) listens, and how many browsers are connected."""
+    viewer = getattr(request.app.state, "viewer", None)
+    if viewer is None:
+        return {"enabled": False, "port": None, "clients": 0}
+    return {"enabled": True, "port": viewer.port, "clients": viewer.clients()}
+
+
+def _frame(request: Request):
+    console = request.app.state.console
+    with console.sim.access() as twin:
+        return twin.render_rgbd()
+
+
+def _png(img: np.ndarray, fmt: str = "PNG") -> Response:
+    buf = io.BytesIO()
+    Image.fromarray(img).save(buf, format=fmt, quality=85) if fmt == "JPEG" else Image.fromarray(img).save(buf, fmt)
+    return Response(buf.getvalue(), media_type="image/jpeg" if fmt == "JPEG" else "image/png",
+                    headers={"Cache-Control": "no-store"})
+
+
+@view.get("/camera/color.jpg", response_class=Response)
+def get_color(request: Request) -> Response:
+    """The D435i colour image now (1280 x 720 JPEG)."""
+    return _png(_frame(request).color, "JPEG")
+
+
+@view.get("/camera/depth.png", response_class=Response)
+def get_depth(request: Request) -> Response:
+    """The D435i depth image now, 0-3 m mapped to grey levels (holes black), PNG."""
+    depth = _frame(request).depth
+    grey = np.where(depth > 0, 255 - np.clip(depth / 3.0, 0, 1) * 235, 0).astype(np.uint8)
+    return _png(grey)

@@ -24,7 +24,6 @@ import numpy as np
 from twin import constants as c
 from twin.collision import CollisionChecker
 from twin.errors import InvalidInputError, PlanningError, check_finite
-from twin.kinematics import link_transforms
 from twin.model import load_model
 from twin.transforms import make_transform, planar
 
@@ -40,6 +39,8 @@ REGION_W_M = (0.0, 0.040)  # back-off along the tool axis, out of the seat
 # A seed for the goal IK: the elbow-up solution through the man-way at the nominal target.
 GOAL_SEED_Q = np.array([0.088, 0.91, 1.192, 3.053, -0.519, 0.154])
 SUCCESS_RADIUS_M = 0.010
+_DH_ALPHA, _DH_A, _DH_D, _DH_OFFSET = (c.DH_TABLE[:, k] for k in range(4))
+_CA, _SA = np.cos(_DH_ALPHA), np.sin(_DH_ALPHA)
 
 
 def region_axes() -> np.ndarray:
@@ -84,12 +85,28 @@ class PassageScene:
         return ck
 
     def points_c(self, q: np.ndarray) -> np.ndarray:
-        """``(N, 3, 3)``: elbow (frame 3), wrist centre (frame 5) and TCP positions [m] in C."""
-        frames = link_transforms(q)
-        tcp = frames[:, 5, :3, 3] + frames[:, 5, :3, 2] * c.TCP_OFFSET_M
-        pts = np.stack([frames[:, 2, :3, 3], frames[:, 4, :3, 3], tcp], axis=1)
-        r, t = self.c_from_arm[:3, :3], self.c_from_arm[:3, 3]
-        return pts @ r.T + t
+        """``(N, 3, 3)``: elbow (frame 3), wrist centre (frame 5) and TCP positions [m] in C.
+
+        The DH chain of :func:`twin.kinematics.link_transforms`, with all six joint
+        transforms built in one vectorised pass (the policy rollout calls this per frame)."""
+        q = np.asarray(q, float).reshape(-1, 6)
+        th = q + _DH_OFFSET
+        ct, st = np.cos(th), np.sin(th)
+        m = np.empty((len(q), 6, 4, 4))
+        m[..., 0, 0], m[..., 0, 1], m[..., 0, 2], m[..., 0, 3] = ct, -st, 0.0, _DH_A
+        m[..., 1, 0], m[..., 1, 1], m[..., 1, 2], m[..., 1, 3] = st * _CA, ct * _CA, -_SA, -_SA * _DH_D
+        m[..., 2, 0], m[..., 2, 1], m[..., 2, 2], m[..., 2, 3] = st * _SA, ct * _SA, _CA, _CA * _DH_D
+        m[..., 3, :] = (0.0, 0.0, 0.0, 1.0)
+        t = self.c_from_arm @ m[:, 0]
+        out = np.empty((len(q), 3, 3))
+        for i in range(1, 6):
+            t = t @ m[:, i]
+            if i == 2:
+                out[:, 0] = t[:, :3, 3]
+            elif i == 4:
+                out[:, 1] = t[:, :3, 3]
+        out[:, 2] = t[:, :3, 3] + t[:, :3, 2] * c.TCP_OFFSET_M
+        return out
 
     def tcp_c(self, q: np.ndarray) -> np.ndarray:
         """``(N, 3)`` TCP positions [m] in C."""

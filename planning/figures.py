@@ -1,0 +1,103 @@
+"""Figures of the passage study (like the paper's Figs. 10-13), written as PNGs with matplotlib."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+
+from twin import constants as c
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _manway(ax, view: str) -> None:
+    r, (x0, y0, z0) = c.MANWAY_DIAMETER_M / 2, c.MANWAY_CENTER_C
+    t = np.linspace(0, 2 * np.pi, 100)
+    if view == "front":  # y-z, looking along +x
+        ax.plot(y0 + r * np.cos(t), z0 + r * np.sin(t), color="tab:orange", lw=2, label="man-way rim")
+        ax.plot([y0], [z0], "o", color="limegreen", ms=10, mec="k", label="waypoint")
+    else:  # top (x-y) or side (x-z): the wall as a band, the opening as a gap
+        lo, hi = (y0 - r, y0 + r) if view == "top" else (z0 - r, z0 + r)
+        span = (-0.9, 0.9) if view == "top" else (0.0, 1.9)
+        for a, b in ((span[0], lo), (hi, span[1])):
+            ax.fill_between([0.0, c.WALL_THICKNESS_M], [a, a], [b, b], color="0.7")
+        ax.plot([x0], [y0 if view == "top" else z0], "o", color="limegreen", ms=10, mec="k", label="waypoint")
+
+
+def trajectories(paths: dict[str, list[np.ndarray]], targets: np.ndarray, out: Path) -> Path:
+    """TCP paths (lists of (K, 3) [m] in C) per method, in top, side and front views."""
+    plt = _plt()
+    fig, axes = plt.subplots(1, 3, figsize=(15, 5))
+    views = (("top", 0, 1, "x [m]", "y [m]"), ("side", 0, 2, "x [m]", "z [m]"), ("front", 1, 2, "y [m]", "z [m]"))
+    colors = {"ppo_waypoint": "tab:red", "ppo_no_waypoint": "tab:blue"}
+    for ax, (view, i, j, xl, yl) in zip(axes, views, strict=True):
+        _manway(ax, view)
+        for name, ps_ in paths.items():
+            for k, p in enumerate(ps_):
+                ax.plot(p[:, i], p[:, j], color=colors.get(name, "tab:gray"), lw=1.2, alpha=0.8,
+                        label=name.replace("_", " ") if k == 0 else None)
+                ax.plot(p[0, i], p[0, j], "s", color="k", ms=4)
+        ax.plot(targets[:, i], targets[:, j], "x", color="k", ms=7, label="targets")
+        ax.set_xlabel(xl)
+        ax.set_ylabel(yl)
+        ax.set_aspect("equal")
+        ax.set_title(f"{view} view (compartment frame)")
+    axes[0].legend(fontsize=8, loc="upper left")
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
+def reward_curves(logs: dict[str, Path], out: Path) -> Path:
+    """Mean episode return and waypoint / success rates against training frames."""
+    plt = _plt()
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(12, 4.5))
+    for name, path in logs.items():
+        if not Path(path).exists():
+            continue
+        with open(path) as f:
+            rows = list(csv.DictReader(f))
+        s = np.array([float(r["steps"]) for r in rows]) / 1e6
+        a1.plot(s, [float(r["mean_return"]) for r in rows], label=name)
+        a2.plot(s, [float(r["waypoint_rate"]) for r in rows], label=f"{name}: waypoint passed")
+        a2.plot(s, [float(r["collision_rate"]) for r in rows], "--", label=f"{name}: collided")
+    a1.set_xlabel("training frames [M]")
+    a1.set_ylabel("mean accumulated reward per episode")
+    a1.legend(fontsize=8)
+    a2.set_xlabel("training frames [M]")
+    a2.set_ylabel("fraction of episodes")
+    a2.legend(fontsize=7)
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
+def success_bars(rates: dict[str, float], out: Path) -> Path:
+    """Success rate per method (bar chart, like the paper's Fig. 13)."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(8, 4))
+    names = list(rates)
+    ax.bar(range(len(names)), [100 * rates[n] for n in names], color="tab:cyan", edgecolor="k")
+    for i, n in enumerate(names):
+        ax.text(i, 100 * rates[n] + 1.5, f"{100 * rates[n]:.0f} %", ha="center", fontsize=9)
+    ax.set_xticks(range(len(names)), [n.replace("_", "\n") for n in names], fontsize=8)
+    ax.set_ylabel("success rate [%]")
+    ax.set_ylim(0, 110)
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out

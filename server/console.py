@@ -51,6 +51,7 @@ class Console:
         self.machine = TaskMachine(self.sim, self.motion, self.log, handlers or HANDLERS,
                                    on_event=self.push_event, extras={"components": components})
         self.estop_latency_ms: deque[float] = deque(maxlen=10_000)
+        self.estop_steps_after: deque[int] = deque(maxlen=10_000)
         self.rest_latency_ms: deque[float] = deque(maxlen=10_000)
         self.started = time.time()
 
@@ -135,6 +136,7 @@ class Console:
             "runs": len(runs), "run_outcomes": outcomes, "log_rows": self.log.count(),
             "executions": self.idem.executions,
             "estop_latency_ms": _percentiles(self.estop_latency_ms),
+            "estop_steps_after_max": max(self.estop_steps_after, default=None),
             "rest_latency_ms": _percentiles(self.rest_latency_ms),
             "phase_wall_s": self._phase_times(),
         }
@@ -176,10 +178,11 @@ class Console:
         return self.motion.move_base(v, omega, duration_s)
 
     def estop(self, t_received: float) -> dict:
-        latency = self.machine.estop(t_received)  # the stop first, the log after
-        self.estop_latency_ms.append(latency)
-        self._command("estop", {"latency_ms": latency})
-        return {"state": self.machine.state.value, "latency_ms": latency}
+        stop = self.machine.estop(t_received)  # the stop first, the log after
+        self.estop_latency_ms.append(stop["latency_ms"])
+        self.estop_steps_after.append(stop["steps_after"])
+        self._command("estop", stop)
+        return {"state": self.machine.state.value, **stop}
 
     def reset(self) -> dict:
         self._command("reset")

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import sys
+
 import uvicorn
 
 from server.app import create_app
@@ -11,6 +13,7 @@ from server.settings import Settings
 def serve(host: str | None = None, port: int | None = None, viser_port: int | None = None) -> int:
     overrides = {k: v for k, v in (("host", host), ("port", port), ("viser_port", viser_port)) if v is not None}
     settings = Settings(**overrides)
+    sys.setswitchinterval(0.001)  # hand the GIL over faster: an e-stop never waits 5 ms for it
     app = create_app(settings)
     generated = "" if settings.token else " (generated; set MANWAY_TOKEN to fix it)"
     print(f"Manway console: http://{settings.host}:{settings.port}/", flush=True)

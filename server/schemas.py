@@ -110,6 +110,7 @@ class BaseMoveOut(BaseModel):
 class EStopOut(BaseModel):
     state: str
     latency_ms: float = Field(description="command received to zero-velocity command [ms]")
+    steps_after: int = Field(description="physics steps (2 ms) the twin ran between receipt and the command")
 
 
 class RunSummary(BaseModel):
@@ -158,6 +159,7 @@ class MetricsOut(BaseModel):
     log_rows: dict[str, int]
     executions: int
     estop_latency_ms: Percentiles
+    estop_steps_after_max: int | None
     rest_latency_ms: Percentiles
     phase_wall_s: dict[str, dict[str, float]]
 

@@ -36,6 +36,12 @@ class SimLoop:
         self._count_lock = threading.Lock()
         self._tick = threading.Condition()
         self._base_until: float | None = None  # sim time when a timed base move ends
+        # an e-stop request: set by any thread without waiting, applied before the next
+        # physics step by whichever thread holds the lock first
+        self._stop_req = threading.Event()
+        self._stop_req_t = 0.0
+        self._steps_since_req = 0
+        self.last_stop: dict | None = None  # when the last request was applied
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
 
@@ -48,7 +54,12 @@ class SimLoop:
         next_t = time.perf_counter()
         while not self._stop.is_set():
             with self.lock:
-                self.twin.step(self.steps_per_tick)
+                for _ in range(self.steps_per_tick):
+                    if self._stop_req.is_set():
+                        self._apply_stop()
+                    self.twin.step(1)
+                    if self._stop_req.is_set():
+                        self._steps_since_req += 1
                 if self._base_until is not None and self.twin.time >= self._base_until:
                     self._base_until = None
                     if not self.twin.stopped:
@@ -76,6 +87,27 @@ class SimLoop:
     @property
     def running(self) -> bool:
         return self._thread is not None and self._thread.is_alive() and not self._stop.is_set()
+
+    # --- e-stop -------------------------------------------------------------------------
+    def request_stop(self, t_received: float) -> dict:
+        """Protective stop: flag it (no waiting), then apply it under the lock unless the
+        loop did first. Returns ``latency_ms`` (``t_received``, a perf_counter time, to the
+        zero-velocity command) and ``steps_after`` (physics steps run between the request
+        and the command: 0 or at most the one in progress)."""
+        self._stop_req_t = t_received
+        self._steps_since_req = 0
+        self._stop_req.set()
+        with self.access():
+            if self._stop_req.is_set():
+                self._apply_stop()
+            return dict(self.last_stop)
+
+    def _apply_stop(self) -> None:  # under the lock
+        self._base_until = None
+        self.twin.stop()
+        self.last_stop = {"latency_ms": (time.perf_counter() - self._stop_req_t) * 1000.0,
+                          "steps_after": self._steps_since_req}
+        self._stop_req.clear()
 
     # --- access -------------------------------------------------------------------------
     @contextmanager

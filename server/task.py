@@ -186,17 +186,15 @@ class TaskMachine:
             self._set_state(TaskState.FAULT, self.fault_reason)
             return self.snapshot()
 
-    def estop(self, t_received: float) -> float:
-        """Zero-velocity commands now, then ESTOP; returns receipt-to-command latency [ms]."""
-        with self.sim.access() as twin:
-            self.sim.set_base_deadline(None)
-            twin.stop()
-            latency_ms = (time.perf_counter() - t_received) * 1000.0
+    def estop(self, t_received: float) -> dict:
+        """Zero-velocity commands now, then ESTOP; returns the stop's ``latency_ms``
+        (receipt to command) and ``steps_after`` (physics steps run in between)."""
+        stop = self.sim.request_stop(t_received)
         self._cancel.set()
         with self._lock:
             if self.state != TaskState.ESTOP:
                 self._set_state(TaskState.ESTOP, "e-stop")
-        return latency_ms
+        return stop
 
     def reset(self) -> dict:
         """Back to IDLE from any state but a running phase; releases the e-stop latch

@@ -137,8 +137,13 @@ def test_estop_halts_refuses_motion_and_reset_does_not_resume(client):
     client.post("/api/base/move", json={"v": 0.3, "omega": 0.0, "duration_s": 5.0}, headers=cmd("bl2"))
     e = client.post("/api/estop", headers=AUTH)
     assert e.status_code == 200 and e.json()["state"] == "ESTOP" and e.json()["latency_ms"] >= 0
+    assert e.json()["steps_after"] <= 1  # within the physics step in progress
     s = client.get("/api/state").json()
-    assert s["stopped"] and not s["arm_moving"]
+    assert s["stopped"] and not s["arm_moving"] and s["base_twist"] == [0.0, 0.0]
+    t0 = s["time_s"]
+    while max(abs(v) for v in s["qdot"]) >= 0.01:
+        s = client.get("/api/state").json()
+    assert s["time_s"] - t0 < 1.0  # joints below 0.01 rad/s within 1 s
     for url, body, key in (("/api/arm/move", {"q": HOME_Q}, "e1"), ("/api/gripper", {"on": True}, "e2"),
                            ("/api/base/move", {"v": 0.1, "omega": 0, "duration_s": 1}, "e3")):
         r = client.post(url, json=body, headers=cmd(key))

@@ -36,12 +36,13 @@ def test_telemetry_shows_task_events(client):
     with client.websocket_connect("/ws/telemetry") as ws:
         client.post("/api/task/step", params={"wait": True},
                     headers={"Authorization": f"Bearer {TOKEN}", "Idempotency-Key": "ev"})
-        for _ in range(50):
+        for _ in range(100):
             f = json.loads(ws.receive_text())
-            if f["task"]["state"] == "FAULT":
+            kinds = [(e["type"], e.get("to")) for e in f["events"]]
+            if ("state", "FAULT") in kinds:
                 break
-        kinds = [(e["type"], e.get("to")) for e in f["events"]]
-        assert ("state", "PERCEIVE") in kinds and ("state", "FAULT") in kinds
+        assert kinds.index(("state", "PERCEIVE")) < kinds.index(("state", "FAULT"))
+        assert f["task"]["state"] == "FAULT"
         assert f["task"]["fault_reason"].startswith("PERCEIVE: perception model not available")
 
 

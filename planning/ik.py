@@ -138,14 +138,15 @@ def _r03(q1: np.ndarray, q2: np.ndarray, q3: np.ndarray) -> np.ndarray:
 
 def ik_branches(target_tcp, tool: np.ndarray = TOOL_FROM_FLANGE,
                 limits: np.ndarray = c.JOINT_LIMITS_RAD, tol_m: float = 1e-6,
-                tol_rad: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
+                tol_rad: float = 1e-6, verify: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """The 8 geometric IK branches of each pose.
 
     ``target_tcp``: (N, 4, 4) (or (4, 4)) TCP poses in the arm base frame [m];
     ``tool``: the TCP in the flange frame (4 x 4). Returns ``q`` (N, 8, 6) [rad], each
     joint the 2 pi variant nearest 0 within ``limits``, and ``valid`` (N, 8) bool: the
     branch exists, lies within the limits and reproduces the pose by forward kinematics
-    within ``tol_m`` / ``tol_rad``. Branch index bits: ``SHOULDER_BIT`` (back),
+    within ``tol_m`` / ``tol_rad`` (``verify=False`` skips that forward-kinematics check,
+    for callers that verify what they keep themselves). Branch index bits: ``SHOULDER_BIT`` (back),
     ``ELBOW_BIT`` (q3 < 0), ``WRIST_BIT`` (q5 < 0).
     """
     t = _as_poses(target_tcp)
@@ -197,6 +198,8 @@ def ik_branches(target_tcp, tool: np.ndarray = TOOL_FROM_FLANGE,
     q = _wrap(q)
     q, in_lim = _into_limits(q, lim)
     valid &= in_lim
+    if not verify:
+        return q, valid
     # verify by forward kinematics: no approximate answers
     got_p, got_r = _fk_closed(q, tool)
     dp = np.linalg.norm(got_p - t[:, None, :3, 3], axis=-1)

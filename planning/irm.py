@@ -251,8 +251,8 @@ class _Evaluator:
         t = self.t_wc @ planar(*pose_c)
         return float(t[0, 3]), float(t[1, 3]), float(np.arctan2(t[1, 0], t[0, 0]))
 
-    def solutions(self, nodes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return ik_branches(self.arm_targets(nodes))
+    def solutions(self, nodes: np.ndarray, verify: bool = True) -> tuple[np.ndarray, np.ndarray]:
+        return ik_branches(self.arm_targets(nodes), verify=verify)
 
     def free_masks(self, nodes: np.ndarray, bits: np.ndarray | None = None) -> np.ndarray:
         """(K,) uint8 bit masks of the collision-free IK branches at grid nodes (K, 3);
@@ -260,7 +260,9 @@ class _Evaluator:
         out = np.zeros(len(nodes), np.uint8)
         if not len(nodes):
             return out
-        q, valid = self.solutions(nodes)
+        # labels need existence only (exact: reach and limits); b_opt's solutions are
+        # recomputed with the forward-kinematics check
+        q, valid = self.solutions(nodes, verify=False)
         if bits is not None:
             valid &= (np.asarray(bits, np.uint8)[:, None] >> np.arange(8, dtype=np.uint8)) & 1 == 1
         t0 = time.perf_counter()
@@ -272,18 +274,23 @@ class _Evaluator:
         # collision, any contact), unrolled over (base pose, branch) pairs to save the
         # per-call overhead
         m, d = self.checker.model, self.checker.data
-        bq, aq = self.checker.ids.base_qpos, self.checker.ids.arm_qpos
+        ids = self.checker.ids
+        bsl, asl = _as_slice(ids.base_qpos), _as_slice(ids.arm_qpos)
+        qpos = d.qpos
         pairs_n, pairs_b = np.nonzero(valid)
+        qsel = q[pairs_n, pairs_b]
         last = -1
-        for n, b in zip(pairs_n.tolist(), pairs_b.tolist(), strict=True):
+        kin, col = mujoco.mj_kinematics, mujoco.mj_collision
+        free = np.zeros(len(pairs_n), bool)
+        for i, n in enumerate(pairs_n.tolist()):
             if n != last:
-                d.qpos[bq] = bw[n]
+                qpos[bsl] = bw[n]
                 last = n
-            d.qpos[aq] = q[n, b]
-            mujoco.mj_kinematics(m, d)
-            mujoco.mj_collision(m, d)
-            if d.ncon == 0:
-                out[n] |= np.uint8(1 << b)
+            qpos[asl] = qsel[i]
+            kin(m, d)
+            col(m, d)
+            free[i] = d.ncon == 0
+        np.bitwise_or.at(out, pairs_n[free], np.left_shift(1, pairs_b[free]).astype(np.uint8))
         self.n_checks += len(pairs_n)
         self.n_nodes += len(nodes)
         self.seconds_collision += time.perf_counter() - t0
@@ -311,6 +318,14 @@ def _restores_checker(pos: int):
         return inner
 
     return wrap
+
+
+def _as_slice(idx: np.ndarray):
+    """A slice for contiguous increasing indices (faster qpos writes), else the indices."""
+    idx = np.asarray(idx)
+    if len(idx) and np.array_equal(idx, np.arange(idx[0], idx[0] + len(idx))):
+        return slice(int(idx[0]), int(idx[0]) + len(idx))
+    return idx
 
 
 def _lattice(n: int, stride: int) -> np.ndarray:

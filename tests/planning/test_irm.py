@@ -66,6 +66,12 @@ def test_search_matches_exhaustive_checks(twin, target_c, grid):
     assert res.stats["inferred_poses"] > 0
     assert np.array_equal(res.free_mask, ref)
     assert res.stats["poses_evaluated"] == int(np.prod(grid.shape))
+    # the unrolled checks agree with the checker's public query (score_pose)
+    pick = np.random.default_rng(1).choice(ref.size, 40, replace=False)
+    for lin in pick:
+        idx = np.unravel_index(lin, grid.shape)
+        n, _ = score_pose(twin.checker, target_c, grid.pose(idx))
+        assert n == bin(int(ref[idx])).count("1")
 
 
 def test_b_opt_is_collision_free_in_the_twin(twin, target_c, tmp_path):

@@ -33,9 +33,12 @@ def test_navigation_reaches_its_goal_and_stays(twin):
     # the odometry alone would be off by centimetres (slip); the fused estimate is not
     assert np.linalg.norm(twin.odometry()[:2] - res.final_pose[:2]) > 0.03
     assert np.linalg.norm(res.estimate[:2] - res.final_pose[:2]) < 0.006
-    # the base then stays where it is
-    twin.step(500)
+    # the base then stays where it is, also while the arm moves fast
+    q = twin.state().q
+    dur = twin.move_joints(q + np.deg2rad([60, -20, -30, 40, 30, 90]), 1.0)
+    twin.step(int(dur / 0.002) + 100)
     assert np.linalg.norm(twin.base_pose()[:2] - res.final_pose[:2]) < 1e-3
+    assert abs(float(wrap_angle(twin.base_pose()[2] - res.final_pose[2]))) < np.deg2rad(0.05)
 
 
 def test_goal_inside_an_obstacle_is_refused(twin):

@@ -29,7 +29,7 @@ def create_app(settings: Settings | None = None, handlers=None) -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(app: FastAPI):
-        console = Console(settings, load_components(), handlers)
+        console = Console(settings, load_components(settings.perception_method), handlers)
         console.start()
         app.state.console = console
         app.state.broadcaster = Broadcaster(console, settings.telemetry_hz)

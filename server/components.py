@@ -1,15 +1,33 @@
 """The trained models and planners the task's phases use, found at start-up.
 
-Each entry is looked up once when the service starts; one that is not installed yet is
-recorded with the reason, and its phase ends in FAULT saying so (never a canned result).
-``GET /api/components`` shows what is loaded.
+Each component is an adapter from a phase's context to one project module (perception,
+planning); it holds no algorithm of its own. One that is not installed or not trained yet
+is recorded with the reason, and its phase ends in FAULT saying so (never a canned
+result). ``GET /api/components`` shows what is loaded.
+
+- ``perception`` (PERCEIVE): move the arm to the ``perceive`` keyframe (verified), take one
+  D435i frame, :func:`perception.estimator.estimate_compartment_pose` with the configured
+  method. ``hybrid`` (default) and ``dope`` need the trained network
+  (``perception/models/dope_compartment.pt``); ``icp`` is the paper's ICP-alone baseline.
+- ``base_placement`` (PLAN_BASE): :func:`planning.irm.irm_search` for the attach target
+  (fixed in C by the compartment's design), placed by the perceived pose (Eq. 11). The
+  search is in C, so its result is kept and reused for later runs.
+- ``navigation`` (NAVIGATE): :class:`planning.navigation.Navigator` drives the base to p*,
+  stepping the twin itself through :meth:`server.sim.SimLoop.external`.
+- ``pick`` (PICK) and ``policy`` (INSERT): not wired yet.
 """
 
 from __future__ import annotations
 
+import copy
+import threading
 from collections.abc import Callable
+from pathlib import Path
 
-from twin.errors import UnavailableError
+import numpy as np
+
+from server.task import PhaseContext
+from twin.errors import NotFoundError, UnavailableError
 
 WHAT = {
     "perception": "perception model",
@@ -24,19 +42,121 @@ class Components:
     """Name -> phase callable, plus the reason for every one that is missing."""
 
     def __init__(self) -> None:
-        self.loaded: dict[str, Callable] = {}
+        self.loaded: dict[str, Callable[[PhaseContext], dict]] = {}
         self.missing: dict[str, str] = {}
-        for name in WHAT:
-            self.missing[name] = f"{WHAT[name]} not available (not installed in this build)"
+        self.notes: dict[str, str] = {}
 
-    def get(self, name: str) -> Callable:
+    def get(self, name: str) -> Callable[[PhaseContext], dict]:
         if name in self.loaded:
             return self.loaded[name]
-        raise UnavailableError(self.missing.get(name, f"{name} not available"))
+        raise UnavailableError(self.missing.get(name, f"{WHAT.get(name, name)} not available"))
 
     def status(self) -> dict:
-        return {name: {"available": name in self.loaded, "reason": self.missing.get(name)} for name in WHAT}
+        return {name: {"available": name in self.loaded, "reason": self.missing.get(name) or self.notes.get(name)}
+                for name in WHAT}
 
 
-def load_components() -> Components:
-    return Components()
+def _yaw(rot: np.ndarray) -> float:
+    return float(np.arctan2(rot[1, 0], rot[0, 0]))
+
+
+class Perception:
+    def __init__(self, method: str):
+        from perception.estimator import estimate_compartment_pose
+
+        self.method, self.estimate = method, estimate_compartment_pose
+
+    def __call__(self, ctx: PhaseContext) -> dict:
+        from server.phases import keyframe_q, move_and_wait
+
+        move_and_wait(ctx, keyframe_q(ctx, "perceive"))
+        ctx.check_cancel()
+        with ctx.sim.access() as twin:  # a still copy of the state; render it off the lock
+            data = copy.copy(twin.data)
+            cam = twin.camera()
+            truth = twin.compartment_transform()
+        frame = twin._render_thread().submit(cam.render, data, twin.rng, 1.0).result()
+        est = self.estimate(frame, method=self.method)
+        if not est.found:
+            raise NotFoundError(f"no compartment pose ({self.method}): {est.reason} "
+                                f"(fitness {est.fitness:.3f}, rmse {est.rmse_m * 1000:.1f} mm)")
+        t = est.transform()
+        out = est.to_dict()
+        out["compartment_w"] = [float(t[0, 3]), float(t[1, 3]), _yaw(t[:3, :3])]
+        # the twin's ground truth, for the operator only (the phases act on the estimate)
+        out["error_vs_twin_m"] = float(np.linalg.norm(t[:3, 3] - truth[:3, 3]))
+        out["yaw_error_vs_twin_deg"] = float(np.degrees(abs(_yaw(t[:3, :3]) - _yaw(truth[:3, :3]))))
+        return out
+
+
+class BasePlacement:
+    def __init__(self):
+        from planning import irm
+
+        self.irm = irm
+        self._cache: dict[bytes, object] = {}
+        self._lock = threading.Lock()
+
+    def __call__(self, ctx: PhaseContext) -> dict:
+        from twin.collision import CollisionChecker
+
+        comp = ctx.require("PERCEIVE", "compartment_w")
+        with ctx.sim.access() as twin:
+            target_c = self.irm.target_in_compartment(twin)  # the design's attach pose in C
+            checker = CollisionChecker(twin.model, ctx.motion.checker.margin_m)
+            checker.sync(twin.model, twin.data)
+        key = np.round(target_c, 6).tobytes()
+        with self._lock:
+            res = self._cache.get(key)
+            cached = res is not None
+            if res is None:
+                ctx.check_cancel()
+                res = self.irm.irm_search(checker, target_c)
+                self._cache[key] = res
+        p_star = self.irm.world_base_pose(comp, res.b_opt)
+        i = res.b_opt_index
+        return {"b_opt_c": res.b_opt.tolist(), "p_star_w": p_star.tolist(),
+                "feasibility": float(res.feasibility[i]), "robust_feasibility": float(res.robust[i]),
+                "q_opt": res.q_opt[0].tolist() if len(res.q_opt) else None, "cached": cached,
+                "stats": {k: v for k, v in res.stats.items() if isinstance(v, (int, float, str))}}
+
+
+class Navigation:
+    def __init__(self):
+        from planning.navigation import Navigator
+
+        self.navigator = Navigator
+
+    def __call__(self, ctx: PhaseContext) -> dict:
+        goal = ctx.require("PLAN_BASE", "p_star_w")
+        comp = ctx.require("PERCEIVE", "compartment_w")
+        with ctx.sim.external(ctx.cancel) as twin:
+            res = self.navigator(twin).drive_to(goal, comp)
+        if res.contacts:
+            raise NotFoundError(f"navigation touched the environment {len(res.contacts)} times: {res.contacts[:3]}")
+        return {"goal_w": res.goal.tolist(), "final_pose_w": res.final_pose.tolist(),
+                "estimate_w": res.estimate.tolist(), "translation_error_m": res.translation_error_m,
+                "yaw_error_deg": res.yaw_error_deg, "sim_seconds": res.sim_seconds,
+                "corrections": res.corrections, "path_m": res.path.length_m, "contacts": len(res.contacts)}
+
+
+def load_components(perception_method: str = "hybrid") -> Components:
+    comp = Components()
+    try:
+        from perception.train import DEFAULT_CHECKPOINT
+
+        if perception_method in ("hybrid", "dope") and not Path(DEFAULT_CHECKPOINT).exists():
+            raise FileNotFoundError(f"{Path(DEFAULT_CHECKPOINT).name} has not been trained yet (manway train pose)")
+        comp.loaded["perception"] = Perception(perception_method)
+        comp.notes["perception"] = f"method {perception_method}"
+    except Exception as e:  # noqa: BLE001 - any import or load failure means "not available"
+        comp.missing["perception"] = f"perception model not available ({perception_method}): {e}"
+    for name, cls in (("base_placement", BasePlacement), ("navigation", Navigation)):
+        try:
+            comp.loaded[name] = cls()
+        except Exception as e:  # noqa: BLE001
+            comp.missing[name] = f"{WHAT[name]} not available: {e}"
+    comp.missing["pick"] = "pick planner not available: no planner for taking the dam off its stand is installed"
+    comp.missing["policy"] = ("insertion policy not available: the trained passage policy is not wired "
+                              "into the INSERT phase yet")
+    return comp

@@ -42,6 +42,7 @@ class SimLoop:
         self._stop_req_t = 0.0
         self._steps_since_req = 0
         self.last_stop: dict | None = None  # when the last request was applied
+        self._external = 0  # controllers stepping the twin themselves (see ``external``)
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
 
@@ -54,12 +55,8 @@ class SimLoop:
         next_t = time.perf_counter()
         while not self._stop.is_set():
             with self.lock:
-                for _ in range(self.steps_per_tick):
-                    if self._stop_req.is_set():
-                        self._apply_stop()
-                    self.twin.step(1)
-                    if self._stop_req.is_set():
-                        self._steps_since_req += 1
+                if not self._external:
+                    self._step_checked(self.steps_per_tick)
                 if self._base_until is not None and self.twin.time >= self._base_until:
                     self._base_until = None
                     if not self.twin.stopped:
@@ -87,6 +84,29 @@ class SimLoop:
     @property
     def running(self) -> bool:
         return self._thread is not None and self._thread.is_alive() and not self._stop.is_set()
+
+    def _step_checked(self, n: int) -> None:
+        """``n`` physics steps, applying a pending e-stop before each (under the lock)."""
+        for _ in range(n):
+            if self._stop_req.is_set():
+                self._apply_stop()
+            self.twin.step(1)
+            if self._stop_req.is_set():
+                self._steps_since_req += 1
+
+    @contextmanager
+    def external(self, cancel: threading.Event | None = None) -> Iterator[LockstepTwin]:
+        """Hand the stepping to a controller that steps the twin itself in its own loop
+        (e.g. the navigator): the loop stops stepping, and the controller gets a
+        :class:`LockstepTwin` whose every call holds the lock, whose ``step`` paces at the
+        real-time factor and honours e-stops, and which raises Cancelled on ``cancel``."""
+        with self.access():
+            self._external += 1
+        try:
+            yield LockstepTwin(self, cancel)
+        finally:
+            with self.access():
+                self._external -= 1
 
     # --- e-stop -------------------------------------------------------------------------
     def request_stop(self, t_received: float) -> dict:
@@ -162,3 +182,43 @@ class SimLoop:
                 raise Cancelled("the simulation loop stopped")
             with self._tick:
                 self._tick.wait(timeout=0.1)
+
+
+class LockstepTwin:
+    """The loop's twin for a controller that steps it itself; see :meth:`SimLoop.external`."""
+
+    def __init__(self, sim: SimLoop, cancel: threading.Event | None):
+        self._sim, self._cancel = sim, cancel
+        self._next_t = time.perf_counter()
+
+    def step(self, n: int = 1) -> None:
+        sim = self._sim
+        if (self._cancel is not None and self._cancel.is_set()) or not sim.running:
+            raise Cancelled("cancelled")
+        with sim.lock:
+            if sim.twin.stopped:
+                raise Cancelled("the twin was stopped (e-stop)")
+            sim._step_checked(int(n))
+            sim.ticks += 1
+        with sim._tick:
+            sim._tick.notify_all()
+        if sim.realtime_factor > 0:
+            self._next_t += n * c.TIMESTEP_S / sim.realtime_factor
+            delay = self._next_t - time.perf_counter()
+            if delay > 0:
+                time.sleep(delay)
+            else:
+                self._next_t = time.perf_counter()
+        else:
+            time.sleep(0.0005 if sim._waiting else 0)
+
+    def __getattr__(self, name: str):
+        value = getattr(self._sim.twin, name)
+        if not callable(value):
+            return value
+        lock = self._sim.lock
+
+        def locked(*args, **kwargs):
+            with lock:
+                return value(*args, **kwargs)
+        return locked

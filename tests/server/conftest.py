@@ -14,7 +14,7 @@ HOME_Q = [0.0, -0.349066, 2.443461, 0.0, -0.349066, -1.570796]
 
 
 def settings(tmp_path, **kw) -> Settings:
-    base = dict(realtime_factor=0.0, token=TOKEN, db_path=str(tmp_path / "runs.sqlite3"))
+    base = dict(realtime_factor=0.0, token=TOKEN, db_path=str(tmp_path / "runs.sqlite3"), viewer=False)
     return Settings(**{**base, **kw})
 
 
@@ -76,6 +76,7 @@ def start_server(tmp_path, **env):
 
     port = free_port()
     full = {**os.environ, "MUJOCO_GL": "egl", "MANWAY_TOKEN": TOKEN, "MANWAY_REALTIME_FACTOR": "0",
+            "MANWAY_VIEWER": "false",
             "MANWAY_DB_PATH": str(tmp_path / "runs.sqlite3"), **{k: str(v) for k, v in env.items()}}
     log = open(tmp_path / f"serve-{port}.log", "w")
     proc = subprocess.Popen([sys.executable, "-m", "manway_cli", "serve", "--host", "127.0.0.1", "--port", str(port)],

@@ -6,9 +6,11 @@ a real verified joint move of the twin (``sweep``), so e-stops land in real moti
 """
 
 from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
 
 import pytest
 
+from perception.train import DEFAULT_CHECKPOINT
 from server.app import create_app
 from server.phases import move_and_wait
 from server.task import PHASES
@@ -39,11 +41,14 @@ def sweep_client(tmp_path):
 
 
 def test_product_table_perceive_faults_with_the_missing_component(client):
+    if Path(DEFAULT_CHECKPOINT).exists():
+        pytest.skip("the perception network is trained: PERCEIVE runs for real (perception's own tests)")
     r = client.post("/api/task/step", params={"wait": True}, headers=cmd("s1"))
     assert r.status_code == 200
     t = r.json()
     assert t["state"] == "FAULT" and t["results"] == {}
-    assert t["fault_reason"] == "PERCEIVE: perception model not available (not installed in this build)"
+    assert t["fault_reason"] == ("PERCEIVE: perception model not available (hybrid): dope_compartment.pt "
+                                 "has not been trained yet (manway train pose)")
     again = client.post("/api/task/step", headers=cmd("s2"))
     assert again.status_code == 409 and again.json() == {"detail": "cannot step in state FAULT; reset first"}
     run = client.get(f"/api/runs/{t['run_id']}").json()

@@ -10,6 +10,7 @@ from starlette.websockets import WebSocketDisconnect
 
 from server.app import create_app
 from tests.server.conftest import HOME_Q, TOKEN, client_for, settings, start_server
+from tests.server.test_task import SWEEP
 
 FRAME_KEYS = {"type", "time_s", "wall_t", "q", "qdot", "base_pose", "base_twist", "tcp_pos", "tcp_quat",
               "gripper", "dam", "arm_moving", "stopped", "task", "events", "seq"}
@@ -32,18 +33,19 @@ def test_telemetry_rate_and_content(client):
     assert frames[-1]["time_s"] > frames[0]["time_s"]  # the twin steps
 
 
-def test_telemetry_shows_task_events(client):
-    with client.websocket_connect("/ws/telemetry") as ws:
-        client.post("/api/task/step", params={"wait": True},
-                    headers={"Authorization": f"Bearer {TOKEN}", "Idempotency-Key": "ev"})
-        for _ in range(100):
+def test_telemetry_shows_task_events(tmp_path):
+    with client_for(create_app(settings(tmp_path), handlers=SWEEP)) as c, c.websocket_connect("/ws/telemetry") as ws:
+        c.post("/api/task/run", headers={"Authorization": f"Bearer {TOKEN}", "Idempotency-Key": "ev"})
+        moving = False
+        for _ in range(500):
             f = json.loads(ws.receive_text())
-            kinds = [(e["type"], e.get("to")) for e in f["events"]]
-            if ("state", "FAULT") in kinds:
+            moving |= f["arm_moving"] and f["task"]["busy"]
+            kinds = [(e["type"], e.get("to") or e.get("phase")) for e in f["events"]]
+            if ("state", "DONE") in kinds:
                 break
-        assert kinds.index(("state", "PERCEIVE")) < kinds.index(("state", "FAULT"))
-        assert f["task"]["state"] == "FAULT"
-        assert f["task"]["fault_reason"].startswith("PERCEIVE: perception model not available")
+        assert moving  # frames show the phases' motion
+        assert kinds.index(("state", "ATTACH")) < kinds.index(("result", "ATTACH")) < kinds.index(("state", "DONE"))
+        assert f["task"]["state"] == "DONE"
 
 
 def test_bad_origin_is_refused(client):

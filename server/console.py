@@ -184,6 +184,13 @@ class Console:
         self._command("estop", stop)
         return {"state": self.machine.state.value, **stop}
 
+    def link_lost(self, reason: str) -> None:
+        """The operator link that commanded motion dropped: halt (no latch); a running
+        phase goes to FAULT."""
+        self._command("link_lost", {"reason": reason})
+        self.push_event({"type": "event", "name": "link_lost", "reason": reason})
+        self.machine.halt(f"operator link lost: {reason}")
+
     def reset(self) -> dict:
         self._command("reset")
         return self.machine.reset()

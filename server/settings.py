@@ -30,6 +30,7 @@ class Settings(BaseSettings):
     max_body_bytes: int = Field(1_000_000, ge=1024)  # larger request bodies get 413
     telemetry_hz: float = Field(50.0, gt=0.0, le=500.0)
     collision_margin_m: float = Field(0.01, ge=0.0, le=0.2)
+    heartbeat_timeout_s: float = Field(0.5, gt=0.0, le=10.0)  # a silent command socket halts its motion
     # PERCEIVE: "hybrid" (network + PnP + ICP, needs the trained network), "dope", or "icp"
     # (the paper's ICP-alone baseline)
     perception_method: Literal["hybrid", "dope", "icp"] = "hybrid"

@@ -186,6 +186,19 @@ class TaskMachine:
             self._set_state(TaskState.FAULT, self.fault_reason)
             return self.snapshot()
 
+    def halt(self, reason: str) -> None:
+        """Halt motion now (no latch); a running phase goes to FAULT with ``reason``."""
+        with self._lock:
+            if self.busy:
+                self._cancel.set()
+                self.fault_reason = f"{self.state.value}: {reason}"
+                with self.sim.access():
+                    self.sim.halt()
+                self._set_state(TaskState.FAULT, self.fault_reason)
+            else:
+                with self.sim.access():
+                    self.sim.halt()
+
     def estop(self, t_received: float) -> dict:
         """Zero-velocity commands now, then ESTOP; returns the stop's ``latency_ms``
         (receipt to command) and ``steps_after`` (physics steps run in between)."""

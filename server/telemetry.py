@@ -5,7 +5,9 @@ own queue of length one and its own sender task, so a slow or stalled client onl
 holds the latest frame and never delays the others. ``/ws/command`` takes commands as
 messages ``{"id", "type", ...}`` and answers each with an acknowledgement
 ``{"id", "ok", "result" | "error"}``; it needs the token (header, ``?token=`` or a first
-``{"type": "auth", "token"}`` message) and closes with 1008 otherwise.
+``{"type": "auth", "token"}`` message) and closes with 1008 otherwise. Motion commanded over
+a socket is watched: when the socket closes, or sends nothing (a ``heartbeat`` will do) for
+``heartbeat_timeout_s``, the motion halts (a running phase goes to FAULT).
 """
 
 from __future__ import annotations
@@ -114,7 +116,9 @@ async def telemetry_ws(ws: WebSocket) -> None:
         reader.cancel()
 
 
-COMMANDS = ("estop", "reset", "state", "gripper", "move_joints", "move_base", "task_step", "task_run", "task_abort")
+COMMANDS = ("estop", "reset", "state", "heartbeat", "gripper", "move_joints", "move_base", "task_step", "task_run",
+            "task_abort")
+MOTION = ("move_joints", "move_base", "task_step", "task_run")  # watched by the link's heartbeat
 
 
 async def command_ws(ws: WebSocket) -> None:
@@ -124,10 +128,22 @@ async def command_ws(ws: WebSocket) -> None:
         return
     await ws.accept()
     authed = token_ok(app.state.token, ws_token(ws))
+    link = {"last": time.monotonic(), "motion": False}  # a dropped link halts the motion it commanded
+    timeout = settings.heartbeat_timeout_s
+
+    async def watchdog() -> None:
+        while True:
+            await asyncio.sleep(min(0.02, timeout / 5))
+            if link["motion"] and time.monotonic() - link["last"] > timeout:
+                link["motion"] = False
+                await run_in_threadpool(svc.link_lost, f"no message for {timeout:.2f} s")
+
+    dog = asyncio.create_task(watchdog())
     try:
         while True:
             msg = await ws.receive_json()
             t_received = time.perf_counter()
+            link["last"] = time.monotonic()
             if not isinstance(msg, dict):
                 err = {"status": 422, "detail": "a message must be an object"}
                 await ws.send_json({"id": None, "ok": False, "error": err})
@@ -143,8 +159,12 @@ async def command_ws(ws: WebSocket) -> None:
             try:
                 if kind == "estop":
                     result = svc.estop(t_received)  # on the event loop, like the REST route
+                elif kind == "heartbeat":
+                    result = {"motion_watched": link["motion"]}
                 else:
                     result = await run_in_threadpool(_dispatch, svc, kind, msg)
+                    if kind in MOTION:
+                        link["motion"] = True
                 await ws.send_json({"id": mid, "ok": True, "result": result})
             except ManwayError as e:
                 status = getattr(e, "status", None) or status_for(e)
@@ -153,6 +173,10 @@ async def command_ws(ws: WebSocket) -> None:
         pass
     except (ValueError, KeyError):
         await ws.close(code=1003, reason="messages must be JSON objects")
+    finally:
+        dog.cancel()
+        if link["motion"]:
+            await run_in_threadpool(svc.link_lost, "the command socket closed")
 
 
 def _dispatch(svc, kind, msg: dict):

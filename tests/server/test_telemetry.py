@@ -120,3 +120,39 @@ def test_a_stalled_client_does_not_slow_the_others(tmp_path):
         proc.terminate()
         proc.wait(10)
     assert min(rates) >= 30, rates
+
+
+def _slow_move(ws, key):
+    q = list(HOME_Q)
+    q[0] = 1.2
+    ws.send_json({"id": key, "type": "move_joints", "q": q, "speed": 0.05, "idempotency_key": key})
+    assert ws.receive_json()["ok"]
+
+
+def test_closing_the_command_socket_halts_its_motion(tmp_path):
+    with client_for(create_app(settings(tmp_path, realtime_factor=1.0))) as c:
+        with c.websocket_connect(f"/ws/command?token={TOKEN}") as ws:
+            _slow_move(ws, "drop-1")
+            assert c.get("/api/state").json()["arm_moving"]
+        t0 = time.perf_counter()
+        while c.get("/api/state").json()["arm_moving"]:
+            assert time.perf_counter() - t0 < 1.0
+        rows = c.get("/api/log", params={"kind": "command"}).json()
+        assert rows[-1]["name"] == "link_lost" and rows[-1]["payload"] == {"reason": "the command socket closed"}
+
+
+def test_a_silent_command_socket_halts_its_motion_after_the_timeout(tmp_path):
+    with client_for(create_app(settings(tmp_path, realtime_factor=1.0, heartbeat_timeout_s=0.3))) as c:
+        with c.websocket_connect(f"/ws/command?token={TOKEN}") as ws:
+            _slow_move(ws, "hb-1")
+            for _ in range(8):  # heartbeats keep it going
+                time.sleep(0.1)
+                ws.send_json({"id": "hb", "type": "heartbeat"})
+                assert ws.receive_json()["result"] == {"motion_watched": True}
+            assert c.get("/api/state").json()["arm_moving"]
+            t0 = time.perf_counter()
+            while c.get("/api/state").json()["arm_moving"]:
+                assert time.perf_counter() - t0 < 0.3 + 0.5
+            assert time.perf_counter() - t0 > 0.1
+            assert c.get("/api/log", params={"kind": "command"}).json()[-1]["payload"] == {
+                "reason": "no message for 0.30 s"}

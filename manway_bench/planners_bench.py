@@ -57,12 +57,13 @@ def bench_planners(args) -> dict:
     from planning import passage as ps
     from planning.ompl_planners import plan
     from planning.ppo_planner import PolicyPlanner
-    from planning.train_policy import POLICY_DIR, load_policy
+    from planning.train_policy import POLICY_DIR, load_policy, training_logs
     from twin.errors import PlanningError
 
     n = int(getattr(args, "targets", None) or 100)
     seed = int(getattr(args, "seed", 0) or 0)
-    n_ompl = int(getattr(args, "ompl_targets", None) or min(n, 10))
+    n_ompl = getattr(args, "ompl_targets", None)
+    n_ompl = min(n, 10) if n_ompl is None else int(n_ompl)
     scene = ps.PassageScene.nominal()
     ckp, ckv = scene.checker(PLAN_MARGIN_M), scene.checker(0.010)
     targets = ps.sample_targets(np.random.default_rng(seed + 1000), n)
@@ -75,7 +76,8 @@ def bench_planners(args) -> dict:
             continue
         policy, cfg = load_policy(name)
         planner = PolicyPlanner(policy, cfg)
-        rows, dists, passed, alone = [], [], [], []
+        alone_planner = PolicyPlanner(policy, cfg, final_approach=False)
+        rows, dists, passed, alone, used = [], [], [], [], []
         tcp_paths[name] = []
         for i, p in enumerate(targets):
             try:
@@ -84,9 +86,11 @@ def bench_planners(args) -> dict:
                 rows.append(dict(success=False, collided=False, planning_ms=np.nan, length=None,
                                  clearance=None, verify_ms=None))
                 continue
-            dists.append(res.policy_distance_m)
-            passed.append(res.passed_waypoint)
-            alone.append(res.policy_distance_m < 0.010 and not res.collided)
+            solo = alone_planner.plan(p)  # the policy alone, all 200 frames, no final approach
+            dists.append(solo.policy_distance_m)
+            passed.append(solo.passed_waypoint)
+            alone.append(solo.policy_distance_m < 0.010 and not solo.collided)
+            used.append(res.approach)
             if i < 5:
                 tcp_paths[name].append(res.tcp_c)
             if res.collided:
@@ -98,8 +102,11 @@ def bench_planners(args) -> dict:
                              clearance=clear, verify_ms=vms))
         methods[name] = _summary(rows)
         extra[name] = {"policy_alone_within_10mm": float(np.mean(alone)) if alone else 0.0,
-                       "waypoint_passed": float(np.mean(passed)) if passed else 0.0,
-                       "policy_closest_approach_m": {"median": float(np.median(dists)) if dists else None}}
+                       "policy_alone_waypoint_passed": float(np.mean(passed)) if passed else 0.0,
+                       "policy_alone_closest_approach_m": {
+                           "median": float(np.median(dists)) if dists else None,
+                           "max": float(np.max(dists)) if dists else None},
+                       "final_approach_used": float(np.mean(used)) if used else 0.0}
         print(f"{name}: {methods[name]['success_rate']:.2f} success, {extra[name]}", file=sys.stderr)
     goals = []
     for p in targets[:n_ompl]:
@@ -128,8 +135,7 @@ def bench_planners(args) -> dict:
             print(f"{key}: {methods[key]['success_rate']:.2f} success on {n_ompl}", file=sys.stderr)
     if tcp_paths:
         figures.trajectories(tcp_paths, targets[:5], DOCS / "passage_trajectories.png")
-    logs = {p.stem.removesuffix("_log"): p for p in sorted(POLICY_DIR.glob("*_log.csv"))}
-    figures.reward_curves(logs, DOCS / "passage_reward_curves.png")
+    figures.reward_curves(training_logs(), DOCS / "passage_reward_curves.png")
     figures.success_bars({k: v["success_rate"] for k, v in methods.items()}, DOCS / "passage_success.png")
     return {"targets": n, "seed": seed, "methods": methods, "policy_details": extra,
             "machine": "2-core shared CPU box"}

@@ -49,6 +49,10 @@ def trajectories(paths: dict[str, list[np.ndarray]], targets: np.ndarray, out: P
         ax.plot(targets[:, i], targets[:, j], "x", color="k", ms=7, label="targets")
         ax.set_xlabel(xl)
         ax.set_ylabel(yl)
+        lims = {"top": ((-0.35, 0.6), (-0.45, 0.45)), "side": ((-0.35, 0.6), (0.6, 1.5)),
+                "front": ((-0.3, 0.3), (0.7, 1.45))}[view]
+        ax.set_xlim(*lims[0])
+        ax.set_ylim(*lims[1])
         ax.set_aspect("equal")
         ax.set_title(f"{view} view (compartment frame)")
     axes[0].legend(fontsize=8, loc="upper left")
@@ -59,19 +63,22 @@ def trajectories(paths: dict[str, list[np.ndarray]], targets: np.ndarray, out: P
     return out
 
 
-def reward_curves(logs: dict[str, Path], out: Path) -> Path:
-    """Mean episode return and waypoint / success rates against training frames."""
+def reward_curves(logs: dict[str, tuple[Path, int]], out: Path) -> Path:
+    """Mean episode return and waypoint / collision rates against training frames; ``logs``
+    maps a run's name to its CSV and the frame count it started from."""
     plt = _plt()
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(12, 4.5))
-    for name, path in logs.items():
+    for k, (name, (path, offset)) in enumerate(logs.items()):
         if not Path(path).exists():
             continue
         with open(path) as f:
             rows = list(csv.DictReader(f))
-        s = np.array([float(r["steps"]) for r in rows]) / 1e6
-        a1.plot(s, [float(r["mean_return"]) for r in rows], label=name)
-        a2.plot(s, [float(r["waypoint_rate"]) for r in rows], label=f"{name}: waypoint passed")
-        a2.plot(s, [float(r["collision_rate"]) for r in rows], "--", label=f"{name}: collided")
+        s = (np.array([float(r["steps"]) for r in rows]) + offset) / 1e6
+        col = f"C{k}"
+        a1.plot(s, [float(r["mean_return"]) for r in rows], color=col, label=name)
+        a2.plot(s, [float(r["waypoint_rate"]) for r in rows], color=col, label=f"{name}: waypoint passed")
+        a2.plot(s, [float(r["collision_rate"]) for r in rows], ":", color=col, alpha=0.7,
+                label=f"{name}: collided")
     a1.set_xlabel("training frames [M]")
     a1.set_ylabel("mean accumulated reward per episode")
     a1.legend(fontsize=8)

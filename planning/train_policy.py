@@ -127,9 +127,25 @@ def train(cfg: TrainConfig, name: str, out_dir: Path = POLICY_DIR, command: str 
     (out_dir / f"{name}.json").write_text(json.dumps(summary, indent=2) + "\n")
     from planning.figures import reward_curves
 
-    logs = {p.stem.removesuffix("_log"): p for p in sorted(out_dir.glob("*_log.csv"))}
-    reward_curves(logs, DOCS / "passage_reward_curves.png")
+    reward_curves(training_logs(out_dir), DOCS / "passage_reward_curves.png")
     return summary
+
+
+def training_logs(out_dir: Path = POLICY_DIR) -> dict[str, tuple[Path, int]]:
+    """Every training log under ``out_dir`` with its frame offset (a resumed run starts
+    where the run it resumed ended)."""
+    out = {}
+    for p in sorted(out_dir.glob("*_log.csv")):
+        name = p.stem.removesuffix("_log")
+        offset, meta = 0, out_dir / f"{name}.json"
+        while meta.exists():
+            parent = json.loads(meta.read_text())["train_config"].get("resume_from")
+            if not parent or not (out_dir / f"{parent}.json").exists():
+                break
+            meta = out_dir / f"{parent}.json"
+            offset += json.loads(meta.read_text())["trained_steps"]
+        out[name] = (p, offset)
+    return out
 
 
 def _jsonable(x):

@@ -124,7 +124,7 @@ def _rest(url: str, seconds: float) -> list[float]:
 
 def bench_server(args) -> dict:
     clients = getattr(args, "clients", None) or 20
-    seconds = float(getattr(args, "seconds", None) or 10.0)
+    seconds = float(getattr(args, "seconds", None) or 20.0)
     cycles = int(getattr(args, "trials", None) or 40)
     print(f"bench server: {clients} telemetry clients (1 stalled), {seconds:.0f} s, {cycles} e-stops",
           file=sys.stderr)

@@ -21,7 +21,7 @@ IdemKey = Annotated[str, Header(alias="Idempotency-Key", description="one key pe
 Wait = Annotated[bool, Query(description="answer when the phases have finished")]
 
 
-def console(request: Request) -> Console:
+async def console(request: Request) -> Console:
     return request.app.state.console
 
 

@@ -24,9 +24,10 @@ def token_ok(expected: str, given: str | None) -> bool:
     return given is not None and secrets.compare_digest(given.encode(), expected.encode())
 
 
-def require_token(request: Request,
+async def require_token(request: Request,
                   cred: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)]) -> None:
-    """Dependency of every command route: 401 unless ``Authorization: Bearer <token>``."""
+    """Dependency of every command route: 401 unless ``Authorization: Bearer <token>``.
+    (``async``: it runs on the event loop, so an e-stop never queues for the thread pool.)"""
     if cred is None or not token_ok(request.app.state.token, cred.credentials):
         raise HTTPException(401, "a valid bearer token is required for commands",
                             headers={"WWW-Authenticate": "Bearer"})
@@ -38,7 +39,7 @@ def reads_open(settings, client_host: str | None) -> bool:
     return settings.open_reads == "loopback" and client_host in LOOPBACK
 
 
-def require_read(request: Request,
+async def require_read(request: Request,
                  cred: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)]) -> None:
     """Dependency of read-only routes: open to loopback clients (by settings), else the token."""
     host = request.client.host if request.client else None

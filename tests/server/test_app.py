@@ -49,11 +49,21 @@ def test_reads_need_the_token_off_loopback(tmp_path):
 
 
 def test_oversize_body_gets_413(client):
-    big = b'{"q": [' + b"0," * 600_000 + b'0]}'
+    big = b'{"q": [' + b"0," * 5_000_000 + b'0]}'  # 10 MB
     r = client.post("/api/arm/move", content=big, headers={**AUTH, "Idempotency-Key": "big",
                                                             "Content-Type": "application/json"})
     assert r.status_code == 413
     assert r.json() == {"detail": "request body larger than 1000000 bytes"}
+
+    def chunks():  # streamed, no Content-Length: counted as it arrives
+        yield b'{"q": ['
+        for _ in range(200):
+            yield b"0," * 25_000
+        yield b"0]}"
+    r = client.post("/api/arm/move", content=chunks(), headers={**AUTH, "Idempotency-Key": "big2",
+                                                                 "Content-Type": "application/json"})
+    assert r.status_code == 413
+    assert client.get("/api/metrics").json()["executions"] == 0
 
 
 def test_cors_allows_only_configured_origins(tmp_path):

@@ -112,6 +112,15 @@ def test_a_stalled_client_does_not_slow_the_others(tmp_path):
         for w in healthy:
             await w.close()
         stalled.transport.abort()  # its close handshake would wait behind the unread frames
+        # an oversize frame (> 1 MiB) closes the socket with 1009
+        big = await websockets.connect(url.replace("http", "ws") + "/ws/command", max_size=None)
+        await big.send("x" * (2 << 20))
+        try:
+            await asyncio.wait_for(big.recv(), 10)
+        except websockets.ConnectionClosed as e:
+            assert e.rcvd.code == 1009
+        else:
+            raise AssertionError("an oversize frame was accepted")
         return rates
 
     try:

@@ -40,6 +40,14 @@ class Idempotency:
         fp = fingerprint(scope, payload)
         with self._mu:
             lock = self._locks.setdefault(key, threading.Lock())
+        try:
+            return self._execute(lock, key, scope, fp, fn)
+        finally:
+            with self._mu:  # the outcome is stored: later requests find it in the log
+                if self._locks.get(key) is lock:
+                    del self._locks[key]
+
+    def _execute(self, lock: threading.Lock, key: str, scope: str, fp: str, fn) -> tuple[int, dict, bool]:
         with lock:
             hit = self.log.get_idempotent(key)
             if hit is not None:

@@ -493,14 +493,29 @@ def irm_search(checker: CollisionChecker, target_c: np.ndarray, grid: BaseGrid |
                      tuple(int(v) for v in idx), qv, stats)
 
 
+_CACHE: dict = {}
+
+
+def cached_search(checker: CollisionChecker, target_c: np.ndarray, grid: BaseGrid | None = None) -> IRMResult:
+    """:func:`irm_search`, computed once per process for a given target, grid and margin
+    (the result lives in C, so it holds for any compartment pose); for the task and the
+    console, which need b_opt and the heat map more than once."""
+    grid = grid or BaseGrid()
+    t = check_finite("target_c", target_c, (4, 4))
+    key = (np.round(t, 9).tobytes(), grid, round(float(checker.margin_m), 6))
+    if key not in _CACHE:
+        _CACHE[key] = irm_search(checker, t, grid)
+    return _CACHE[key]
+
+
 def place_base(checker: CollisionChecker, target_c: np.ndarray, compartment_w,
                grid: BaseGrid | None = None) -> tuple[np.ndarray, IRMResult]:
     """Algorithm 1, lines 1-5 and Eq. 11 in one call: search the grid for ``target_c``
     (4 x 4 in C) and place b_opt by the (perceived) compartment pose ``compartment_w``
     (x, y, yaw in W). Returns p* (x, y, yaw in W) and the search result (its ``q_opt``
     are the attach configurations at b_opt). The search is in C, so one result serves any
-    compartment pose: keep it and call :func:`world_base_pose` again when the pose changes."""
-    res = irm_search(checker, target_c, grid)
+    compartment pose: it is cached (:func:`cached_search`)."""
+    res = cached_search(checker, target_c, grid)
     return world_base_pose(compartment_w, res.b_opt), res
 
 

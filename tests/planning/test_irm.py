@@ -118,3 +118,15 @@ def test_checker_state_is_given_back(twin, target_c):
     n, _ = score_pose(chk, target_c, [-0.93, 0.0, 0.0])
     assert n > 0
     assert chk.holding and np.array_equal(chk.data.qpos, qpos)
+
+
+def test_place_base_is_eq_11_and_cached(twin, target_c):
+    from planning.irm import place_base, planar_pose
+
+    grid = BaseGrid(x_m=(-1.0, -0.88), y_m=(-0.04, 0.04), nx=12, ny=8, yaw_deg=(-8, 8), yaw_step_deg=1.0)
+    comp = planar_pose(twin.compartment_transform())
+    p1, r1 = place_base(twin.checker, target_c, comp, grid)
+    p2, r2 = place_base(twin.checker, target_c, comp + [0.1, -0.2, 0.05], grid)
+    assert r1 is r2  # one search in C serves every compartment pose
+    assert np.allclose(p1, world_base_pose(comp, r1.b_opt))
+    assert np.allclose(base_in_compartment(comp + [0.1, -0.2, 0.05], p2), r1.b_opt)

@@ -68,6 +68,7 @@ def bench_irm(args) -> dict:
         print(f"bench irm: wrote {out_png}", file=sys.stderr)
     twin.close()
     x, y, yaw = res.b_opt
+    pc = res.paper_cell()
     return {
         "b_opt": {"x": round(float(x), 4), "y": round(float(y), 4), "yaw_deg": round(float(np.rad2deg(yaw)), 2)},
         "p_star_world": {"x": round(float(p_star[0]), 4), "y": round(float(p_star[1]), 4),
@@ -84,6 +85,8 @@ def bench_irm(args) -> dict:
         "collision_checks": st["collision_checks"],
         "inferred_poses": st["inferred_poses"],
         "seconds_collision": st["seconds_collision"],
+        "paper_cell_b_opt": {"x": round(float(pc[0]), 4), "y": round(float(pc[1]), 4),
+                             "yaw_deg": round(float(np.rad2deg(pc[2])), 2)},
         "b_opt_free_solutions": int(len(res.q_opt)),
         "b_opt_q": [round(float(v), 6) for v in res.q_opt[0]],
         "b_opt_twin_check": ver,

@@ -150,21 +150,39 @@ class IRMResult:
         best = np.take_along_axis(self.feasibility, k[..., None], 2)[..., 0]
         return best, self.grid.yaws_deg()[k]
 
+    def cell_scores(self) -> np.ndarray:
+        """(nx, ny) the paper's per-cell score (Eqs. 5-8 with B = the 2,500 cells): the
+        collision-free (yaw, IK branch) pairs of each cell over the most of any cell."""
+        per_cell = self.counts.sum(axis=2).astype(float)
+        return per_cell / max(per_cell.max(), 1.0)
+
+    def paper_cell(self) -> np.ndarray:
+        """Eq. 13 over cells as the paper does it: (x, y) of the best cell and its best
+        yaw [rad] (robust score first, then facing the target), in C."""
+        i, j = np.unravel_index(int(np.argmax(self.cell_scores())), self.cell_scores().shape)
+        x, y, yaws = self.grid.xs()[i], self.grid.ys()[j], np.deg2rad(self.grid.yaws_deg())
+        facing = np.abs(wrap_angle(yaws - np.arctan2(self.target_c[1, 3] - y, self.target_c[0, 3] - x)))
+        key = self.robust[i, j] * 2.0 + self.feasibility[i, j] - 1e-3 * facing  # ties: face the target
+        return np.array([x, y, yaws[int(np.argmax(key))]])
+
     def heatmap_cells(self, compartment_w=None) -> list[dict]:
         """The heat map as data to draw on the floor: one dict per cell with its centre
         ``x``, ``y`` [m] in C (and ``wx``, ``wy`` in the world when ``compartment_w`` =
         (x, y, yaw) of C is given), ``score`` (best d over yaw), ``mean`` (mean d over yaw),
-        ``robust`` (best robust score over yaw) and ``yaw_deg`` (the yaw giving it, in C)."""
+        ``cell_score`` (the paper's per-cell score, :meth:`cell_scores`), ``robust`` (best
+        robust score over yaw) and ``yaw_deg`` (the yaw giving it, in C)."""
         best, yaw = self.heatmap()
         rob = self.robust.max(axis=2)
         mean = self.feasibility.mean(axis=2)
+        cscore = self.cell_scores()
         xs, ys = self.grid.xs(), self.grid.ys()
         t = None if compartment_w is None else planar(*check_finite("compartment_w", compartment_w, (3,)))
         out = []
         for i, x in enumerate(xs):
             for j, y in enumerate(ys):
                 cell = {"x": round(float(x), 4), "y": round(float(y), 4), "score": round(float(best[i, j]), 4),
-                        "mean": round(float(mean[i, j]), 4), "robust": round(float(rob[i, j]), 4),
+                        "mean": round(float(mean[i, j]), 4), "cell_score": round(float(cscore[i, j]), 4),
+                        "robust": round(float(rob[i, j]), 4),
                         "yaw_deg": round(float(yaw[i, j]), 2)}
                 if t is not None:
                     w = t @ np.array([x, y, 0.0, 1.0])

@@ -98,7 +98,12 @@ def test_b_opt_is_collision_free_in_the_twin(twin, target_c, tmp_path):
     assert np.linalg.norm(tcp - tgt) < 1e-6
     cells = res.heatmap_cells(comp)
     assert len(cells) == grid.nx * grid.ny
-    assert {"x", "y", "wx", "wy", "score", "mean", "robust", "yaw_deg"} <= set(cells[0])
+    assert {"x", "y", "wx", "wy", "score", "mean", "cell_score", "robust", "yaw_deg"} <= set(cells[0])
+    cs = res.cell_scores()
+    assert cs.max() == 1.0 and np.all(cs >= 0)
+    pc = res.paper_cell()
+    i, j = np.unravel_index(int(np.argmax(cs)), cs.shape)
+    assert np.isclose(pc[0], grid.xs()[i]) and np.isclose(pc[1], grid.ys()[j])
     png = save_heatmap_png(res, tmp_path / "irm.png")
     assert (tmp_path / "irm.png").stat().st_size > 10_000 and png.endswith("irm.png")
 

@@ -14,7 +14,9 @@ result). ``GET /api/components`` shows what is loaded.
   search is in C, so its result is kept and reused for later runs.
 - ``navigation`` (NAVIGATE): :class:`planning.navigation.Navigator` drives the base to p*,
   stepping the twin itself through :meth:`server.sim.SimLoop.external`.
-- ``pick`` (PICK) and ``policy`` (INSERT): not wired yet.
+- ``policy`` (INSERT, and ``POST /api/policy/execute``): the trained passage policy, its
+  path verified by :func:`planning.trajectory.verify` against the live scene, then executed.
+- ``pick`` (PICK): no pick planner exists yet.
 """
 
 from __future__ import annotations
@@ -140,6 +142,91 @@ class Navigation:
                 "corrections": res.corrections, "path_m": res.path.length_m, "contacts": len(res.contacts)}
 
 
+class Policy:
+    """The trained passage policy (:class:`planning.ppo_planner.PolicyPlanner`): a joint
+    path from home through the man-way to a target, verified by
+    :func:`planning.trajectory.verify` against the live scene, then executed. The policy
+    was trained for one scene (the nominal compartment, the base at
+    ``planning.passage.BASE_POSE_C``), so it runs only there."""
+
+    BASE_TOL_M, BASE_TOL_DEG, HOME_TOL_RAD = 0.02, 1.0, 0.01
+
+    def __init__(self, names=("ppo_waypoint", "ppo_waypoint_paper")):
+        from planning import passage, trajectory
+        from planning.ppo_planner import PolicyPlanner
+        from planning.train_policy import POLICY_DIR, load_policy
+
+        have = [n for n in names if (POLICY_DIR / f"{n}.pt").exists()]
+        if not have:
+            raise FileNotFoundError(f"none of {list(names)} in {POLICY_DIR.name}/ (manway train policy)")
+        self.name = have[0]
+        policy, cfg = load_policy(self.name)
+        self.planner = PolicyPlanner(policy, cfg)
+        self.passage, self.trajectory = passage, trajectory
+        self._lock = threading.Lock()
+
+    def _check_scene(self, twin) -> None:
+        from twin.errors import StateError
+
+        want = np.array(self.passage.PassageScene.nominal().base_pose_world())
+        base = twin.base_pose()
+        d, dyaw = float(np.linalg.norm(base[:2] - want[:2])), float(np.degrees(abs(base[2] - want[2])))
+        if twin.scenario.seed is not None:
+            raise StateError(f"the policy {self.name} was trained for the nominal layout; "
+                             "reset the scene without a seed")
+        if d > self.BASE_TOL_M or dyaw > self.BASE_TOL_DEG:
+            raise StateError(f"the policy {self.name} needs the base at {np.round(want, 3).tolist()} (W) within "
+                             f"{self.BASE_TOL_M * 100:.0f} cm / {self.BASE_TOL_DEG:.0f} deg; it is at "
+                             f"{np.round(base, 3).tolist()} ({d * 100:.1f} cm, {dyaw:.1f} deg off)")
+        q = twin.state().q_ref
+        if np.max(np.abs(q - self.passage.HOME_Q)) > self.HOME_TOL_RAD:
+            raise StateError("the policy starts from the home pose; move the arm home first")
+
+    def execute(self, motion, target_c=None, speed: float = 0.5) -> dict:
+        """Plan, verify and start the passage to ``target_c`` (3,) [m] in C (default: the
+        attach target); returns the plan, its verification and the trajectory."""
+        from twin.errors import PlanningError, VerificationError
+
+        target = np.asarray(self.passage.TARGET_SITE_C if target_c is None else target_c, float)
+        sim = motion.sim
+        with motion._lock:
+            with sim.access() as twin:
+                motion._require_idle(twin)
+                self._check_scene(twin)
+                motion.checker.sync(twin.model, twin.data)
+                q0 = twin.state().q_ref
+            with self._lock:
+                plan = self.planner.plan(target)
+            if plan.collided or plan.policy_distance_m > 0.10:
+                raise PlanningError(f"the policy did not reach the target: closest "
+                                    f"{plan.policy_distance_m * 1000:.0f} mm{', collided' if plan.collided else ''}")
+            path = plan.path.copy()
+            path[0] = q0  # the same pose within HOME_TOL_RAD: start exactly where the arm is
+            traj = self.trajectory.verify(path, motion.checker, speed=speed)
+        with sim.access() as twin:
+            motion._require_idle(twin)
+            if np.max(np.abs(twin.state().q_ref - q0)) > 0.01:
+                raise VerificationError("the arm moved after verification; nothing moved, retry")
+            self.trajectory.execute(twin, traj)
+        tcp_end = self.passage.PassageScene.nominal().tcp_c(traj.qs[-1:])[0]
+        return {"policy": self.name, "target_c": target.tolist(), "planning_s": plan.planning_s,
+                "policy_distance_m": plan.policy_distance_m, "passed_waypoint": plan.passed_waypoint,
+                "final_approach": plan.approach, "duration_s": traj.duration_s,
+                "verification": {"margin_m": traj.margin_m, "min_clearance_m": traj.min_clearance_m,
+                                 "points": len(traj.qs), "path_length_rad": traj.path_length_rad},
+                "planned_tcp_error_m": float(np.linalg.norm(tcp_end - target)),
+                "trajectory_q": traj.qs[:: max(1, len(traj.qs) // 50)].tolist() + [traj.qs[-1].tolist()]}
+
+    def __call__(self, ctx: PhaseContext) -> dict:
+        """INSERT: the passage with the dam held, then wait for the arm to arrive."""
+        with ctx.sim.access() as twin:
+            if twin.dam_state() != "held":
+                raise NotFoundError(f"INSERT needs the dam held by the gripper; it is {twin.dam_state()}")
+        out = self.execute(ctx.motion)
+        ctx.motion.wait_idle(out["duration_s"] + 5.0, ctx.cancel)
+        return out
+
+
 def load_components(perception_method: str = "hybrid") -> Components:
     comp = Components()
     try:
@@ -157,6 +244,9 @@ def load_components(perception_method: str = "hybrid") -> Components:
         except Exception as e:  # noqa: BLE001
             comp.missing[name] = f"{WHAT[name]} not available: {e}"
     comp.missing["pick"] = "pick planner not available: no planner for taking the dam off its stand is installed"
-    comp.missing["policy"] = ("insertion policy not available: the trained passage policy is not wired "
-                              "into the INSERT phase yet")
+    try:
+        comp.loaded["policy"] = Policy()
+        comp.notes["policy"] = f"policy {comp.loaded['policy'].name}"
+    except Exception as e:  # noqa: BLE001
+        comp.missing["policy"] = f"insertion policy not available: {e}"
     return comp

@@ -177,6 +177,11 @@ class Console:
         self.machine.require_manual("move the base")
         return self.motion.move_base(v, omega, duration_s)
 
+    def policy_execute(self, target_c: list[float] | None, speed: float) -> dict:
+        self._command("policy_execute", {"target_c": target_c, "speed": speed})
+        self.machine.require_manual("run the policy")
+        return self.components.get("policy").execute(self.motion, target_c, speed)
+
     def estop(self, t_received: float) -> dict:
         stop = self.machine.estop(t_received)  # the stop first, the log after
         self.estop_latency_ms.append(stop["latency_ms"])

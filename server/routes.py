@@ -117,6 +117,12 @@ def post_base_move(body: s.BaseMove, svc: Svc, key: IdemKey) -> JSONResponse:
                        lambda: svc.move_base(body.v, body.omega, body.duration_s))
 
 
+@command.post("/policy/execute", response_model=s.PolicyOut, responses={503: {"model": s.ErrorOut}})
+def post_policy_execute(body: s.PolicyExecute, svc: Svc, key: IdemKey) -> JSONResponse:
+    return _idempotent(svc, key, "policy/execute", body.model_dump(),
+                       lambda: svc.policy_execute(body.target_c, body.speed))
+
+
 @command.post("/task/step", response_model=s.TaskOut)
 def post_task_step(svc: Svc, key: IdemKey, wait: Wait = False) -> JSONResponse:
     return _idempotent(svc, key, "task/step", {"wait": wait}, lambda: svc.task_step(wait))

@@ -33,6 +33,12 @@ class BaseMove(Strict):
     duration_s: Finite = Field(gt=0, le=20, description="how long the twist is held [s]")
 
 
+class PolicyExecute(Strict):
+    target_c: list[Finite] | None = Field(None, min_length=3, max_length=3,
+                                          description="TCP target [m] in C; null: the attach target")
+    speed: Finite = Field(0.5, gt=0, le=1, description="fraction of the velocity limits")
+
+
 # --- responses ----------------------------------------------------------------------------
 class Health(BaseModel):
     status: Literal["ok"]
@@ -105,6 +111,19 @@ class BaseMoveOut(BaseModel):
     pose_start: list[float]
     pose_end_predicted: list[float]
     verification: VerificationOut
+
+
+class PolicyOut(BaseModel):
+    policy: str
+    target_c: list[float]
+    planning_s: float
+    policy_distance_m: float
+    passed_waypoint: bool
+    final_approach: bool
+    duration_s: float
+    verification: dict[str, float]
+    planned_tcp_error_m: float
+    trajectory_q: list[list[float]]
 
 
 class EStopOut(BaseModel):

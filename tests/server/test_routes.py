@@ -181,3 +181,24 @@ def test_reads_history_metrics_and_log(client):
     assert nf.status_code == 404 and nf.json() == {"detail": "no run with id 99"}
     comps = client.get("/api/components").json()
     assert set(comps) >= {"perception", "base_placement", "navigation", "pick", "policy"}
+
+
+def test_policy_execute_runs_the_trained_policy_verified(client):
+    if not client.get("/api/components").json()["policy"]["available"]:
+        pytest.skip("no trained passage policy committed")
+    r = client.post("/api/policy/execute", json={}, headers=cmd("p0"))
+    assert r.status_code == 409 and r.json()["detail"].startswith("the policy ppo_")
+    assert "needs the base at [1.7, 0.0, 0.0] (W)" in r.json()["detail"]
+    bad = client.post("/api/policy/execute", json={"target_c": [0.4, 0.1]}, headers=cmd("p1"))
+    assert bad.status_code == 422 and bad.json()["detail"][0]["loc"] == ["body", "target_c"]
+    client.post("/api/base/move", json={"v": 1.2, "omega": 0.0, "duration_s": 2.0}, headers=cmd("drive"))
+    wait_still(client)
+    r = client.post("/api/policy/execute", json={"speed": 1.0}, headers=cmd("p2"))
+    assert r.status_code == 200, r.text
+    out = r.json()
+    assert out["verification"]["min_clearance_m"] >= out["verification"]["margin_m"]
+    assert out["trajectory_q"][0] == pytest.approx(HOME_Q, abs=0.01)
+    s = wait_still(client)
+    target_w = [out["target_c"][0] + 2.6, out["target_c"][1], out["target_c"][2]]  # nominal C is W + 2.6 m x
+    assert math.dist(s["tcp_pos"], target_w) < 0.025  # within the base's placement tolerance
+    assert s["q"] == pytest.approx(out["trajectory_q"][-1], abs=1e-2)

@@ -54,7 +54,9 @@ def test_external_controller_drives_and_the_loop_waits(sim):
         assert np.linalg.norm(twin.base_pose()[:2] - goal[:2]) < 0.02
 
 
-def test_estop_during_an_external_drive_cancels_it(sim):
+def test_estop_during_an_external_drive_cancels_it():
+    sim = SimLoop(Twin(), realtime_factor=1.0)  # real time: the drive lasts seconds
+    sim.start()
     with sim.access() as twin:
         start, comp = twin.base_pose(), _comp(twin)
     err = []
@@ -76,3 +78,5 @@ def test_estop_during_an_external_drive_cancels_it(sim):
     assert stop["steps_after"] <= 1
     with sim.access() as twin:
         assert twin.stopped and np.allclose(twin.state().base_twist, 0)
+    sim.stop()
+    sim.twin.close()

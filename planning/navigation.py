@@ -478,13 +478,18 @@ class Navigator:
         q_arm = tw.state().q if q_arm is None else q_arm
         floor = FloorMap.from_compartment(compartment_w)
         fp = Footprint.with_arm(tw.checker, q_arm)
-        tw.checker.sync(tw.model, tw.data)
-        path = plan_path(tw.base_pose(), goal, floor, fp, self.margin_m, checker=tw.checker, q_arm=q_arm)
+        check_goal(goal, floor, fp, self.margin_m)  # refuse before anything moves
         t0 = tw.time
         self.contacts = []
+        # localise first (the twin's ground truth only feeds the fix sensor), then plan
         self.loc = Localiser(self.fix.measure(tw.base_pose()), tw.odometry(), self.fix.sigma)
         self._next_fix = tw.time + self.fix.period_s
         self._settle()
+        tw.checker.sync(tw.model, tw.data)
+        try:
+            path = plan_path(self.loc.x, goal, floor, fp, self.margin_m, checker=tw.checker, q_arm=q_arm)
+        finally:
+            tw.checker.sync(tw.model, tw.data)
         wps = path.waypoints
         prev = self.loc.x[:2].copy()
         for k in range(1, len(wps)):

@@ -74,6 +74,11 @@ class CollisionChecker:
             m.geom_contype[self._held], m.geom_conaffinity[self._held] = 0, 0
             m.geom_contype[self._dam_geoms] = DAM_BIT
 
+    def ignore_free_dam(self, ignore: bool) -> None:
+        """Leave the free dam out of the query (the cups' final approach onto its face)."""
+        if not self.holding:
+            self.model.geom_contype[self._dam_geoms] = 0 if ignore else DAM_BIT
+
     def sync(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
         """Copy the base pose, the dam pose and the compartment pose from a live twin."""
         ids = self.ids

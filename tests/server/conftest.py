@@ -94,3 +94,30 @@ def start_server(tmp_path, **env):
         time.sleep(0.1)
     proc.kill()
     raise AssertionError("manway serve did not come up in 60 s")
+
+
+class InProcessServer:
+    """The app under uvicorn (the same config as ``manway serve``) in a thread, on a free
+    loopback port: real sockets, without a new process."""
+
+    def __init__(self, tmp_path, **kw):
+        import threading
+        import time
+
+        import uvicorn
+
+        from server.main import uvicorn_config
+
+        st = settings(tmp_path, port=free_port(), **kw)
+        self.server = uvicorn.Server(uvicorn_config(create_app(st), st, log_level="warning"))
+        self.thread = threading.Thread(target=self.server.run, daemon=True)
+        self.thread.start()
+        t0 = time.time()
+        while not self.server.started:
+            assert time.time() - t0 < 30 and self.thread.is_alive(), "uvicorn did not start"
+            time.sleep(0.05)
+        self.url = f"http://127.0.0.1:{st.port}"
+
+    def close(self) -> None:
+        self.server.should_exit = True
+        self.thread.join(10)

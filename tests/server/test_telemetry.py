@@ -9,7 +9,7 @@ import pytest
 from starlette.websockets import WebSocketDisconnect
 
 from server.app import create_app
-from tests.server.conftest import HOME_Q, TOKEN, client_for, settings, start_server
+from tests.server.conftest import HOME_Q, TOKEN, InProcessServer, client_for, settings
 from tests.server.test_task import SWEEP
 
 FRAME_KEYS = {"type", "time_s", "wall_t", "q", "qdot", "base_pose", "base_twist", "tcp_pos", "tcp_quat",
@@ -94,7 +94,8 @@ def test_command_socket_acknowledges_and_needs_the_token(client):
 def test_a_stalled_client_does_not_slow_the_others(tmp_path):
     import websockets
 
-    proc, url = start_server(tmp_path)
+    srv = InProcessServer(tmp_path)
+    url = srv.url
     ws_url = url.replace("http", "ws") + "/ws/telemetry"
 
     async def main():
@@ -126,8 +127,7 @@ def test_a_stalled_client_does_not_slow_the_others(tmp_path):
     try:
         rates = asyncio.run(main())
     finally:
-        proc.terminate()
-        proc.wait(10)
+        srv.close()
     assert min(rates) >= 30, rates
 
 

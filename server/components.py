@@ -9,9 +9,9 @@ result). ``GET /api/components`` shows what is loaded.
   D435i frame, :func:`perception.estimator.estimate_compartment_pose` with the configured
   method. ``hybrid`` (default) and ``dope`` need the trained network
   (``perception/models/dope_compartment.pt``); ``icp`` is the paper's ICP-alone baseline.
-- ``base_placement`` (PLAN_BASE): :func:`planning.irm.irm_search` for the attach target
+- ``base_placement`` (PLAN_BASE): :func:`planning.irm.cached_search` for the attach target
   (fixed in C by the compartment's design), placed by the perceived pose (Eq. 11). The
-  search is in C, so its result is kept and reused for later runs.
+  search is in C, so one result serves every run.
 - ``navigation`` (NAVIGATE): :class:`planning.navigation.Navigator` drives the base to p*,
   stepping the twin itself through :meth:`server.sim.SimLoop.external`.
 - ``policy`` (INSERT, and ``POST /api/policy/execute``): the trained passage policy, its
@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import copy
 import threading
+import time
 from collections.abc import Callable
 from pathlib import Path
 
@@ -96,7 +97,6 @@ class BasePlacement:
         from planning import irm
 
         self.irm = irm
-        self._cache: dict[bytes, object] = {}
         self._lock = threading.Lock()
 
     def __call__(self, ctx: PhaseContext) -> dict:
@@ -107,14 +107,11 @@ class BasePlacement:
             target_c = self.irm.target_in_compartment(twin)  # the design's attach pose in C
             checker = CollisionChecker(twin.model, ctx.motion.checker.margin_m)
             checker.sync(twin.model, twin.data)
-        key = np.round(target_c, 6).tobytes()
+        ctx.check_cancel()
         with self._lock:
-            res = self._cache.get(key)
-            cached = res is not None
-            if res is None:
-                ctx.check_cancel()
-                res = self.irm.irm_search(checker, target_c)
-                self._cache[key] = res
+            t0 = time.perf_counter()
+            res = self.irm.cached_search(checker, target_c)  # in C: one search serves every run
+            cached = time.perf_counter() - t0 < 0.05
         p_star = self.irm.world_base_pose(comp, res.b_opt)
         i = res.b_opt_index
         return {"b_opt_c": res.b_opt.tolist(), "p_star_w": p_star.tolist(),

@@ -16,7 +16,8 @@ result). ``GET /api/components`` shows what is loaded.
   stepping the twin itself through :meth:`server.sim.SimLoop.external`.
 - ``policy`` (INSERT, and ``POST /api/policy/execute``): the trained passage policy, its
   path verified by :func:`planning.trajectory.verify` against the live scene, then executed.
-- ``pick`` (PICK): no pick planner exists yet.
+- ``pick`` (PICK): :func:`planning.pick.plan_pick`, executed segment by segment, the
+  vacuum on before the descent, the seal and the hold checked.
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from server.task import PhaseContext
-from twin.errors import NotFoundError, UnavailableError
+from twin.errors import NotFoundError, UnavailableError, VerificationError
 
 WHAT = {
     "perception": "perception model",
@@ -139,6 +140,61 @@ class Navigation:
                 "corrections": res.corrections, "path_m": res.path.length_m, "contacts": len(res.contacts)}
 
 
+def run_verified(ctx: PhaseContext, traj) -> float:
+    """Hand a verified trajectory to the twin and wait (cancellable) until it is done."""
+    from planning.trajectory import execute
+
+    ctx.check_cancel()
+    with ctx.sim.access() as twin:
+        ctx.motion._require_idle(twin)
+        dur = execute(twin, traj)
+    ctx.motion.wait_idle(dur + 5.0, ctx.cancel)
+    return dur
+
+
+class Pick:
+    """PICK: :func:`planning.pick.plan_pick` (approach, descent onto the grip face, lift,
+    carry to the policy's start pose, every segment verified), executed segment by segment
+    with the vacuum switched on before the descent; the seal and the hold are checked."""
+
+    def __init__(self):
+        from planning import passage, pick
+
+        self.pick, self.home = pick, passage.HOME_Q
+
+    def __call__(self, ctx: PhaseContext) -> dict:
+        from twin.transforms import planar
+
+        comp = ctx.require("PERCEIVE", "compartment_w")
+        t_wc = planar(*comp)
+        m = ctx.motion
+        with m._lock:
+            with ctx.sim.access() as twin:
+                m._require_idle(twin)
+                m.checker.sync(twin.model, twin.data)
+                t_world_arm = twin.arm_base_transform()
+                q0 = twin.state().q_ref
+            plan = self.pick.plan_pick(m.checker, t_world_arm, t_wc, q0, self.home, m.checker.margin_m)
+        run_verified(ctx, plan.approach)
+        with ctx.sim.access() as twin:
+            twin.gripper_on()
+        run_verified(ctx, plan.descend)
+        with ctx.sim.access() as twin:
+            ok, gap, tilt = twin.seal_check()
+            sealed = twin.state().sealed
+        if not sealed:
+            raise VerificationError(f"no seal on the dam's grip face (worst cup gap {gap * 1000:.1f} mm, "
+                                    f"tilt {tilt:.1f} deg)")
+        ctx.emit("sealed", gap_m=gap, tilt_deg=tilt)
+        run_verified(ctx, plan.lift)
+        run_verified(ctx, plan.carry)
+        with ctx.sim.access() as twin:
+            state = twin.dam_state()
+        if state != "held":
+            raise VerificationError(f"the dam was lost during the lift or carry; it is {state}")
+        return {**plan.summary(), "seal_gap_m": gap, "seal_tilt_deg": tilt, "dam_state": state}
+
+
 class Policy:
     """The trained passage policy (:class:`planning.ppo_planner.PolicyPlanner`): a joint
     path from home through the man-way to a target, verified by
@@ -240,7 +296,10 @@ def load_components(perception_method: str = "hybrid") -> Components:
             comp.loaded[name] = cls()
         except Exception as e:  # noqa: BLE001
             comp.missing[name] = f"{WHAT[name]} not available: {e}"
-    comp.missing["pick"] = "pick planner not available: no planner for taking the dam off its stand is installed"
+    try:
+        comp.loaded["pick"] = Pick()
+    except Exception as e:  # noqa: BLE001
+        comp.missing["pick"] = f"pick planner not available: {e}"
     try:
         comp.loaded["policy"] = Policy()
         comp.notes["policy"] = f"policy {comp.loaded['policy'].name}"

@@ -1,0 +1,71 @@
+"""The phase adapters on a real console: PICK from the IRM's base pose, INSERT's scene
+check, ATTACH and RETRACT. PERCEIVE's result is stood in for by the twin's own compartment
+pose here (perception is tested in tests/perception); everything downstream is real."""
+
+import threading
+
+import numpy as np
+import pytest
+
+from planning.passage import HOME_Q
+from server.components import load_components
+from server.console import Console
+from server.phases import attach, retract
+from server.task import PhaseContext
+from tests.server.conftest import settings
+from twin import constants as c
+from twin.errors import StateError, VerificationError
+from twin.scenario import Scenario
+from twin.transforms import planar
+
+B_OPT_C = (-0.938, 0.002, np.deg2rad(5.5))  # the IRM's b_opt for the nominal layout
+
+
+@pytest.fixture
+def console(tmp_path):
+    con = Console(settings(tmp_path), load_components())
+    con.start()
+    yield con
+    con.close()
+
+
+def ctx_for(con, results):
+    return PhaseContext(con.sim, con.motion, results, threading.Event(), lambda *a, **k: None,
+                        {"components": con.components})
+
+
+def at_base(con, base_c):
+    comp = c.COMPARTMENT_NOMINAL_W
+    t = planar(*comp) @ planar(*base_c)
+    with con.sim.access() as twin:
+        twin.reset(scenario=Scenario(seed=None, compartment_pose=comp,
+                                     robot_start=(t[0, 3], t[1, 3], float(np.arctan2(t[1, 0], t[0, 0])))))
+    return {"PERCEIVE": {"compartment_w": list(comp)}}
+
+
+def test_pick_takes_the_dam_and_insert_checks_its_scene(console):
+    if not console.components.status()["pick"]["available"]:
+        pytest.skip(console.components.status()["pick"]["reason"])
+    results = at_base(console, B_OPT_C)
+    ctx = ctx_for(console, results)
+    out = console.components.get("pick")(ctx)
+    assert out["dam_state"] == "held" and out["seal_gap_m"] <= c.SEAL_MAX_GAP_M
+    with console.sim.access() as twin:
+        s = twin.state()
+    assert s.sealed and np.allclose(s.q, HOME_Q, atol=5e-3)
+    if console.components.status()["policy"]["available"]:
+        with pytest.raises(StateError, match="needs the base at"):  # b_opt is not the policy's base pose
+            console.components.get("policy")(ctx)
+
+
+def test_attach_refuses_without_the_dam_and_retract_goes_home(console):
+    ctx = ctx_for(console, {})
+    with pytest.raises(VerificationError, match="attach needs the dam held by the gripper; it is on_stand"):
+        attach(ctx)
+    q = list(HOME_Q)
+    q[0] = 0.4
+    console.motion.move_joints(q)
+    console.motion.wait_idle(10.0)
+    out = retract(ctx)
+    assert out["home"]["q_reached"] == pytest.approx(
+        [0.0, -0.349066, 2.443461, 0.0, -0.349066, -1.570796], abs=5e-3)

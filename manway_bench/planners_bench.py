@@ -114,28 +114,30 @@ def bench_planners(args) -> dict:
             goals.append(ps.goal_configuration(scene, ckp, p))
         except PlanningError:
             goals.append(None)
-    for planner in ("rrtconnect", "prmstar"):
-        for budget in BUDGETS_S:
-            key = f"{planner}_{budget:.0f}s"
-            rows = []
-            for i, (p, g) in enumerate(zip(targets[:n_ompl], goals, strict=True)):
-                if g is None:
-                    rows.append(dict(success=False, collided=False, planning_ms=1e3 * budget, length=None,
-                                     clearance=None, verify_ms=None))
-                    continue
-                r = plan(planner, ckp, ps.HOME_Q, g, budget, seed=seed + i, resolution_rad=0.02)
-                if not r.exact:
-                    rows.append(dict(success=False, collided=False, planning_ms=1e3 * r.planning_s, length=None,
-                                     clearance=None, verify_ms=None))
-                    continue
-                ok, col, length, clear, vms = _verify(r.path, scene, ckv, p)
-                rows.append(dict(success=ok, collided=col, planning_ms=1e3 * r.planning_s, length=length,
-                                 clearance=clear, verify_ms=vms))
-            methods[key] = _summary(rows)
-            print(f"{key}: {methods[key]['success_rate']:.2f} success on {n_ompl}", file=sys.stderr)
+    runs = [(pl, b, None, f"{pl}_{b:.0f}s") for pl in ("rrtconnect", "prmstar") for b in BUDGETS_S]
+    runs.append(("rrtconnect", 5.0, 0.5, "rrtconnect_range0.5_5s"))  # tuned: shorter extensions
+    for planner, budget, range_rad, key in runs:
+        rows = []
+        for i, (p, g) in enumerate(zip(targets[:n_ompl], goals, strict=True)):
+            if g is None:
+                rows.append(dict(success=False, collided=False, planning_ms=1e3 * budget, length=None,
+                                 clearance=None, verify_ms=None))
+                continue
+            r = plan(planner, ckp, ps.HOME_Q, g, budget, seed=seed + i, resolution_rad=0.02,
+                     range_rad=range_rad)
+            if not r.exact:
+                rows.append(dict(success=False, collided=False, planning_ms=1e3 * r.planning_s, length=None,
+                                 clearance=None, verify_ms=None))
+                continue
+            ok, col, length, clear, vms = _verify(r.path, scene, ckv, p)
+            rows.append(dict(success=ok, collided=col, planning_ms=1e3 * r.planning_s, length=length,
+                             clearance=clear, verify_ms=vms))
+        methods[key] = _summary(rows)
+        print(f"{key}: {methods[key]['success_rate']:.2f} success on {n_ompl}", file=sys.stderr)
     if tcp_paths:
         figures.trajectories(tcp_paths, targets[:5], DOCS / "passage_trajectories.png")
     figures.reward_curves(training_logs(), DOCS / "passage_reward_curves.png")
-    figures.success_bars({k: v["success_rate"] for k, v in methods.items()}, DOCS / "passage_success.png")
+    figures.success_bars({k: v["success_rate"] for k, v in methods.items()}, DOCS / "passage_success.png",
+                         {k: v["targets"] for k, v in methods.items()})
     return {"targets": n, "seed": seed, "methods": methods, "policy_details": extra,
             "machine": "2-core shared CPU box"}

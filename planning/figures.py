@@ -92,15 +92,16 @@ def reward_curves(logs: dict[str, tuple[Path, int]], out: Path) -> Path:
     return out
 
 
-def success_bars(rates: dict[str, float], out: Path) -> Path:
-    """Success rate per method (bar chart, like the paper's Fig. 13)."""
+def success_bars(rates: dict[str, float], out: Path, counts: dict[str, int] | None = None) -> Path:
+    """Success rate per method (bar chart, like the paper's Fig. 13); ``counts``: targets each."""
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(8, 4))
+    fig, ax = plt.subplots(figsize=(9, 4))
     names = list(rates)
     ax.bar(range(len(names)), [100 * rates[n] for n in names], color="tab:cyan", edgecolor="k")
     for i, n in enumerate(names):
         ax.text(i, 100 * rates[n] + 1.5, f"{100 * rates[n]:.0f} %", ha="center", fontsize=9)
-    ax.set_xticks(range(len(names)), [n.replace("_", "\n") for n in names], fontsize=8)
+    labels = [n.replace("_", "\n") + (f"\n(n={counts[n]})" if counts else "") for n in names]
+    ax.set_xticks(range(len(names)), labels, fontsize=8)
     ax.set_ylabel("success rate [%]")
     ax.set_ylim(0, 110)
     fig.tight_layout()

@@ -36,8 +36,11 @@ class PlanResult:
 
 
 def plan(planner: str, checker: CollisionChecker, q_start: np.ndarray, q_goal: np.ndarray,
-         budget_s: float, seed: int = 0, resolution_rad: float = 0.01, simplify: bool = True) -> PlanResult:
-    """Plan from ``q_start`` to ``q_goal`` (6,) [rad] within ``budget_s`` [s] of wall time."""
+         budget_s: float, seed: int = 0, resolution_rad: float = 0.01, simplify: bool = True,
+         range_rad: float | None = None) -> PlanResult:
+    """Plan from ``q_start`` to ``q_goal`` (6,) [rad] within ``budget_s`` [s] of wall time.
+    ``range_rad``: the longest tree extension (OMPL's default is 20 % of the space's
+    extent, 5.7 rad here); only for RRTConnect."""
     from ompl import base as ob
     from ompl import geometric as og
     from ompl import util as ou
@@ -70,7 +73,12 @@ def plan(planner: str, checker: CollisionChecker, q_start: np.ndarray, q_goal: n
 
     ss.setStateValidityChecker(valid)
     si = ss.getSpaceInformation()
-    ss.setPlanner(og.RRTConnect(si) if planner == "rrtconnect" else og.PRMstar(si))
+    alg = og.RRTConnect(si) if planner == "rrtconnect" else og.PRMstar(si)
+    if range_rad is not None:
+        if planner != "rrtconnect":
+            raise InvalidInputError("range_rad applies to rrtconnect only")
+        alg.setRange(float(range_rad))
+    ss.setPlanner(alg)
     start, goal = space.allocState(), space.allocState()
     for i in range(6):
         start[i], goal[i] = float(q_start[i]), float(q_goal[i])

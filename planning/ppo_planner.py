@@ -24,7 +24,7 @@ from planning.ik_numeric import solve_ik_numeric
 from twin.errors import InvalidInputError, PlanningError
 
 HANDOFF_RADIUS_M = 0.10
-STOP_RADIUS_M = 0.07  # with the final approach on, the rollout stops once this close
+STOP_RADIUS_M = 0.10  # with the final approach on, the rollout stops once this close
 
 
 @dataclass(frozen=True)

@@ -25,7 +25,7 @@ from twin import constants as c
 from twin.collision import CollisionChecker
 from twin.errors import InvalidInputError, PlanningError, check_finite
 from twin.model import load_model
-from twin.transforms import make_transform, planar
+from twin.transforms import make_transform, mat_to_quat, planar
 
 BASE_POSE_C = (-0.90, 0.0, 0.0)  # AMR centre x [m], y [m], yaw [rad] in C (IRM replaces it)
 HOME_Q = np.array([0.0, -0.349066, 2.443461, 0.0, -0.349066, -1.570796])  # 'home' keyframe [rad]
@@ -64,22 +64,33 @@ class PassageScene:
 
     world_from_c: np.ndarray  # (4, 4)
     c_from_arm: np.ndarray  # (4, 4)
+    base_pose_c: tuple[float, float, float] = BASE_POSE_C
 
     @classmethod
     def nominal(cls, base_pose_c=BASE_POSE_C) -> PassageScene:
-        cx, cy, cyaw = c.COMPARTMENT_NOMINAL_W
-        w_c = planar(cx, cy, cyaw)
-        c_arm = planar(*base_pose_c) @ make_transform(np.array(c.ARM_MOUNT_M), np.array([1.0, 0, 0, 0]))
-        return cls(w_c, c_arm)
+        """The compartment at its nominal world pose, the base at ``base_pose_c`` in C."""
+        return cls.at(planar(*c.COMPARTMENT_NOMINAL_W), base_pose_c)
+
+    @classmethod
+    def at(cls, world_from_c: np.ndarray, base_pose_c=BASE_POSE_C) -> PassageScene:
+        """The compartment at ``world_from_c`` (4, 4), the base at ``base_pose_c`` in C.
+        Everything the policy sees is in C, so it serves any compartment pose."""
+        w_c = check_finite("world_from_c", world_from_c, (4, 4))
+        b = tuple(float(v) for v in check_finite("base_pose_c", base_pose_c, (3,)))
+        c_arm = planar(*b) @ make_transform(np.array(c.ARM_MOUNT_M), np.array([1.0, 0, 0, 0]))
+        return cls(w_c, c_arm, b)
 
     def base_pose_world(self) -> tuple[float, float, float]:
         """The AMR's planar pose in the world (x [m], y [m], yaw [rad])."""
-        t = self.world_from_c @ planar(*BASE_POSE_C)
+        t = self.world_from_c @ planar(*self.base_pose_c)
         return float(t[0, 3]), float(t[1, 3]), float(np.arctan2(t[1, 0], t[0, 0]))
 
     def checker(self, margin_m: float = 0.01, holding: bool = True) -> CollisionChecker:
         """The twin's collision checker with the base at its pose and the dam held."""
         ck = CollisionChecker(load_model(), margin_m)
+        b = ck.ids.compartment_body
+        ck.model.body_pos[b] = self.world_from_c[:3, 3]
+        ck.model.body_quat[b] = mat_to_quat(self.world_from_c[:3, :3])
         ck.set_base_pose(*self.base_pose_world())
         ck.set_holding(holding)
         return ck

@@ -125,6 +125,8 @@ class PolicyPlanner:
                 q = q2
             if best is None or np.max(np.abs(q - q_near)) < np.max(np.abs(best - q_near)):
                 best = q
+            if np.max(np.abs(best - q_near)) <= np.pi / 2:  # near enough: skip the second seed
+                break
         if best is None:
             raise PlanningError(f"no IK solution for the final approach to {np.round(p_target_c, 4).tolist()}")
         return best

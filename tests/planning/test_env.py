@@ -75,3 +75,15 @@ def test_vec_and_plain_envs_agree_step_for_step():
                 o, _ = e.reset(options={"target": vec.core.target[i]})
             np.testing.assert_allclose(vobs[i], o, atol=1e-6)
     assert ends["collided"] >= 2 and ends["truncated"] >= 1
+
+
+def test_scene_moves_with_the_compartment():
+    from twin.transforms import planar
+
+    rng = np.random.default_rng(9)
+    q = ps.HOME_Q + rng.uniform(-1.2, 1.2, (200, 6))
+    a, b = ps.PassageScene.nominal(), ps.PassageScene.at(planar(2.45, -0.2, 0.15))
+    np.testing.assert_allclose(a.tcp_c(q), b.tcp_c(q), atol=1e-12)  # the policy's view is in C
+    cols = a.checker(0.015).in_collision(q)
+    assert 0 < cols.sum() < len(q)
+    np.testing.assert_array_equal(cols, b.checker(0.015).in_collision(q))

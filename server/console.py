@@ -212,6 +212,14 @@ class Console:
         self._command("task_phase", {"phase": name, "wait": wait})
         return self._maybe_wait(self.machine.run_phase(name), wait)
 
+    def task_holds(self, after_perceive: bool, before_insert: bool) -> dict:
+        self._command("task_holds", {"after_perceive": after_perceive, "before_insert": before_insert})
+        return self.machine.set_holds(after_perceive, before_insert)
+
+    def task_decide(self, approve: bool) -> dict:
+        self._command("task_approve" if approve else "task_refuse")
+        return self.machine.decide(approve)
+
     def task_abort(self) -> dict:
         self._command("task_abort")
         return self.machine.abort()

@@ -138,6 +138,21 @@ def post_task_phase(name: str, svc: Svc, key: IdemKey, wait: Wait = False) -> JS
     return _idempotent(svc, key, f"task/phases/{name}", {"wait": wait}, lambda: svc.task_phase(name, wait))
 
 
+@command.post("/task/holds", response_model=s.TaskOut)
+def post_task_holds(body: s.TaskHolds, svc: Svc) -> dict:
+    return svc.task_holds(body.after_perceive, body.before_insert)
+
+
+@command.post("/task/approve", response_model=s.TaskOut)
+def post_task_approve(svc: Svc) -> dict:
+    return svc.task_decide(True)
+
+
+@command.post("/task/refuse", response_model=s.TaskOut)
+def post_task_refuse(svc: Svc) -> dict:
+    return svc.task_decide(False)
+
+
 @command.post("/task/abort", response_model=s.TaskOut)
 def post_task_abort(svc: Svc) -> dict:
     return svc.task_abort()

@@ -39,6 +39,11 @@ class PolicyExecute(Strict):
     speed: Finite = Field(0.5, gt=0, le=1, description="fraction of the velocity limits")
 
 
+class TaskHolds(Strict):
+    after_perceive: bool = Field(False, description="in a run, wait for approval after PERCEIVE")
+    before_insert: bool = Field(False, description="in a run, wait for approval before INSERT")
+
+
 # --- responses ----------------------------------------------------------------------------
 class Health(BaseModel):
     status: Literal["ok"]
@@ -54,9 +59,16 @@ class TaskSummary(BaseModel):
     run_id: int | None
 
 
+class Hold(BaseModel):
+    point: str
+    summary: str
+
+
 class TaskOut(TaskSummary):
     phase_started: float | None
     results: dict[str, dict[str, Any]]
+    hold: Hold | None = Field(None, description="where the run waits for the operator's approval")
+    holds: dict[str, bool] = Field(default_factory=dict, description="after_perceive, before_insert")
 
 
 class StateOut(BaseModel):

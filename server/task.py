@@ -13,6 +13,10 @@ a :class:`PhaseContext` and returns its result as a dict, or raises. Rules:
   first, then ESTOP; motion is refused until ``reset``.
 - ``reset`` (not while busy) goes to IDLE; it never starts motion.
 - A command the state does not allow raises StateError (HTTP 409) and changes nothing.
+- Operator holds (``set_holds``): in a multi-phase run, the worker can stop after PERCEIVE
+  (to check the pose) and before INSERT (to check the pick and the plan) until the
+  operator approves (the run goes on) or refuses (FAULT). While on hold the task is busy:
+  e-stop and abort work, other commands get 409.
 """
 
 from __future__ import annotations
@@ -90,6 +94,10 @@ class TaskMachine:
         self.fault_reason: str | None = None
         self.phase_started: float | None = None
         self.run_id: int | None = None
+        self.holds = {"after_perceive": False, "before_insert": False}
+        self.hold: dict | None = None  # {"point", "summary"} while waiting for the operator
+        self._decision: str | None = None
+        self._decided = threading.Event()
         self._next_run = log.max_run_id() + 1
         # a restart comes up safe: IDLE after a clean end, FAULT if the log ends mid-task
         last = log.last("state")
@@ -118,7 +126,8 @@ class TaskMachine:
         with self._lock:
             return {"state": self.state.value, "busy": self.busy, "next_phase": self.next_phase(),
                     "fault_reason": self.fault_reason, "run_id": self.run_id,
-                    "phase_started": self.phase_started, "results": dict(self.results)}
+                    "phase_started": self.phase_started, "results": dict(self.results),
+                    "hold": dict(self.hold) if self.hold else None, "holds": dict(self.holds)}
 
     # --- transitions --------------------------------------------------------------------
     def _set_state(self, to: TaskState, reason: str | None = None) -> None:
@@ -174,6 +183,58 @@ class TaskMachine:
         with self._lock:
             nxt = self._allowed_next("run the task")
             return self._start(list(PHASES[PHASES.index(nxt):]))
+
+    def set_holds(self, after_perceive: bool, before_insert: bool) -> dict:
+        """Where a multi-phase run waits for the operator (any time; nothing moves)."""
+        with self._lock:
+            self.holds = {"after_perceive": bool(after_perceive), "before_insert": bool(before_insert)}
+            self.log.append("event", "holds", dict(self.holds), run_id=self.run_id)
+            return self.snapshot()
+
+    def decide(self, approve: bool) -> dict:
+        """The operator's answer to the current hold: go on, or FAULT."""
+        with self._lock:
+            if self.hold is None:
+                raise StateError(f"nothing is on hold (state {self.state.value})")
+            self._decision = "approve" if approve else "refuse"
+            self._decided.set()
+        self.wait_decided()
+        return self.snapshot()
+
+    def wait_decided(self, timeout_s: float = 2.0) -> None:
+        """Until the worker has taken the decision in (the hold is cleared)."""
+        import time as _t
+
+        t0 = _t.perf_counter()
+        while self.hold is not None and _t.perf_counter() - t0 < timeout_s:
+            _t.sleep(0.002)
+
+    def _wait_for_operator(self, point: str, summary: str, cancel: threading.Event) -> bool:
+        """In the worker: hold at ``point``; True to go on, False when refused or cancelled."""
+        with self._lock:
+            if cancel.is_set():
+                return False
+            self._decided.clear()
+            self._decision = None
+            self.hold = {"point": point, "summary": summary}
+            self.log.append("event", "hold", dict(self.hold), run_id=self.run_id)
+            self._on_event({"type": "hold", "point": point, "summary": summary})
+        while not self._decided.wait(0.05):
+            if cancel.is_set():
+                with self._lock:
+                    self.hold = None
+                return False
+        with self._lock:
+            decision, self.hold = self._decision, None
+            self.log.append("event", "decision", {"point": point, "decision": decision}, run_id=self.run_id)
+            if cancel.is_set():
+                return False
+            if decision != "approve":
+                cancel.set()
+                self.fault_reason = f"refused by the operator {point}"
+                self._set_state(TaskState.FAULT, self.fault_reason)
+                return False
+        return True
 
     def abort(self) -> dict:
         with self._lock:
@@ -252,6 +313,11 @@ class TaskMachine:
     # --- the worker ---------------------------------------------------------------------
     def _work(self, phases: list[str], cancel: threading.Event) -> None:
         for k, name in enumerate(phases):
+            if name == "INSERT" and k > 0 and self.holds["before_insert"]:
+                pick = self.results.get("PICK", {})
+                summary = f"PICK done (dam {pick.get('dam_state', '?')}); approve to run the insertion"
+                if not self._wait_for_operator("before INSERT", summary, cancel):
+                    return
             with self._lock:
                 if cancel.is_set():
                     return
@@ -285,6 +351,11 @@ class TaskMachine:
                 self._on_event({"type": "result", "phase": name, "ok": True})
                 if name == PHASES[-1]:
                     self._set_state(TaskState.DONE)
+            if name == "PERCEIVE" and k + 1 < len(phases) and self.holds["after_perceive"]:
+                pose = result.get("compartment_w")
+                summary = f"compartment at {[round(v, 3) for v in pose]} (x, y, yaw)" if pose else "PERCEIVE done"
+                if not self._wait_for_operator("after PERCEIVE", summary, cancel):
+                    return
 
     def _emit(self, name: str, **payload) -> None:
         self.log.append("event", name, payload, run_id=self.run_id)

@@ -163,3 +163,37 @@ def test_failed_command_replays_its_error(client):
     b = client.post("/api/arm/move", json={"q": q}, headers=cmd("bad-once"))
     assert a.status_code == b.status_code == 422 and a.json() == b.json()
     assert b.headers["idempotency-replayed"] == "true"
+
+
+def test_operator_holds_approve_and_refuse(sweep_client):
+    c = sweep_client
+    r = c.post("/api/task/holds", json={"after_perceive": True, "before_insert": True}, headers=AUTH)
+    assert r.status_code == 200 and r.json()["holds"] == {"after_perceive": True, "before_insert": True}
+    nothing = c.post("/api/task/approve", headers=AUTH)
+    assert nothing.status_code == 409 and nothing.json() == {"detail": "nothing is on hold (state IDLE)"}
+    c.post("/api/task/run", headers=cmd("held-run"))
+    t = wait_state(c, lambda t: t["hold"] is not None)
+    assert t["state"] == "PERCEIVE" and t["busy"] and t["hold"]["point"] == "after PERCEIVE"
+    assert set(t["results"]) == {"PERCEIVE"}
+    assert c.post("/api/task/step", headers=cmd("while-held")).status_code == 409
+    assert c.get("/api/state").json()["arm_moving"] is False  # nothing moves while on hold
+    a = c.post("/api/task/approve", headers=AUTH)
+    assert a.status_code == 200 and a.json()["hold"] is None
+    t = wait_state(c, lambda t: t["hold"] is not None)
+    assert t["hold"]["point"] == "before INSERT" and set(t["results"]) == {"PERCEIVE", "PLAN_BASE", "NAVIGATE", "PICK"}
+    f = c.post("/api/task/refuse", headers=AUTH).json()
+    assert f["state"] == "FAULT" and f["fault_reason"] == "refused by the operator before INSERT"
+    assert "INSERT" not in f["results"]
+    kinds = [r["name"] for r in c.get("/api/log", params={"kind": "event", "limit": 1000}).json()]
+    assert kinds.count("hold") == 2 and kinds.count("decision") == 2
+
+
+def test_estop_while_on_hold(sweep_client):
+    c = sweep_client
+    c.post("/api/task/holds", json={"after_perceive": True}, headers=AUTH)
+    c.post("/api/task/run", headers=cmd("held-run"))
+    wait_state(c, lambda t: t["hold"] is not None)
+    assert c.post("/api/estop", headers=AUTH).json()["state"] == "ESTOP"
+    t = wait_state(c, lambda t: not t["busy"], 5.0)
+    assert t["state"] == "ESTOP" and t["hold"] is None
+    assert c.post("/api/reset", headers=AUTH).json()["state"] == "IDLE"

@@ -22,7 +22,6 @@ result). ``GET /api/components`` shows what is loaded.
 
 from __future__ import annotations
 
-import copy
 import threading
 import time
 from collections.abc import Callable
@@ -75,11 +74,9 @@ class Perception:
 
         move_and_wait(ctx, keyframe_q(ctx, "perceive"))
         ctx.check_cancel()
-        with ctx.sim.access() as twin:  # a still copy of the state; render it off the lock
-            data = copy.copy(twin.data)
-            cam = twin.camera()
+        with ctx.sim.access() as twin:
             truth = twin.compartment_transform()
-        frame = twin._render_thread().submit(cam.render, data, twin.rng, 1.0).result()
+        frame = ctx.sim.render_rgbd()
         est = self.estimate(frame, method=self.method)
         if not est.found:
             raise NotFoundError(f"no compartment pose ({self.method}): {est.reason} "

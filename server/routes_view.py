@@ -26,9 +26,7 @@ def get_viewer(request: Request) -> dict:
 
 
 def _frame(request: Request):
-    console = request.app.state.console
-    with console.sim.access() as twin:
-        return twin.render_rgbd()
+    return request.app.state.console.sim.render_rgbd()  # rendered off the sim lock
 
 
 def _png(img: np.ndarray, fmt: str = "PNG") -> Response:

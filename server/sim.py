@@ -149,6 +149,18 @@ class SimLoop:
         """Zero the base twist when the simulation reaches ``sim_time_s`` (call under access)."""
         self._base_until = sim_time_s
 
+    def render_rgbd(self, noise: bool = True, noise_scale: float = 1.0):
+        """One D435i frame (:class:`twin.camera.RGBDFrame`) of the state now: the state is
+        copied under the lock and rendered off it, on the twin's render thread, so neither
+        the loop nor an e-stop waits for the renderer (~100 ms)."""
+        import copy
+
+        with self.access() as twin:
+            data = copy.copy(twin.data)
+            cam = twin.camera()
+            rng = twin.rng if noise else None
+        return twin._render_thread().submit(cam.render, data, rng, noise_scale).result()
+
     @property
     def base_busy(self) -> bool:
         """A timed base move is in progress or the base has not come to rest (under access)."""

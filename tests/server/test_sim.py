@@ -80,3 +80,28 @@ def test_estop_during_an_external_drive_cancels_it():
         assert twin.stopped and np.allclose(twin.state().base_twist, 0)
     sim.stop()
     sim.twin.close()
+
+
+def test_render_off_the_lock_lets_the_loop_run(sim):
+    import threading
+
+    waits = []
+    done = threading.Event()
+
+    def probe():  # how long an e-stop would wait for the lock while the frame renders
+        while not done.is_set():
+            t0 = time.perf_counter()
+            with sim.access():
+                waits.append(time.perf_counter() - t0)
+            time.sleep(0.002)
+    sim.render_rgbd()  # the renderer's first frame builds its context
+    th = threading.Thread(target=probe)
+    th.start()
+    t0 = time.perf_counter()
+    frame = sim.render_rgbd()
+    render_s = time.perf_counter() - t0
+    done.set()
+    th.join()
+    assert frame.color.shape == (720, 1280, 3) and frame.depth.shape == (720, 1280)
+    print(f"render {render_s * 1000:.0f} ms, longest lock wait {max(waits) * 1000:.1f} ms")
+    assert max(waits) < render_s / 2

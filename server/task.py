@@ -76,6 +76,26 @@ class PhaseContext:
 Handler = Callable[[PhaseContext], dict]
 
 
+def clean(value):
+    """A phase result as plain JSON: numpy arrays and scalars to lists and numbers,
+    non-finite floats to None (JSON has no NaN or inf)."""
+    import math
+
+    import numpy as np
+
+    if isinstance(value, dict):
+        return {str(k): clean(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [clean(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return clean(value.tolist())
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
 class TaskMachine:
     """Runs phase handlers in a worker thread; every transition goes to the run log."""
 
@@ -345,7 +365,7 @@ class TaskMachine:
             with self._lock:
                 if cancel.is_set():
                     return
-                result = {**result, "wall_s": time.perf_counter() - t0}
+                result = clean({**result, "wall_s": time.perf_counter() - t0})
                 self.results[name] = result
                 self.log.append("result", name, {"ok": True, **result}, run_id=self.run_id)
                 self._on_event({"type": "result", "phase": name, "ok": True})

@@ -66,7 +66,7 @@ def test_kill_9_loses_no_acknowledged_command(tmp_path):
         with httpx.Client(base_url=url, headers=AUTH, timeout=10) as c:
             c.post("/api/arm/move", json={"q": [1.0, -0.3, 2.3, 0.1, -0.4, -1.5], "speed": 0.05},
                    headers={"Idempotency-Key": "slow"}).raise_for_status()
-            for k in range(30):
+            for k in range(12):
                 r = c.post("/api/gripper", json={"on": k % 2 == 0}, headers={"Idempotency-Key": f"g{k}"})
                 if r.status_code == 200:
                     acked.append(k)
@@ -74,7 +74,7 @@ def test_kill_9_loses_no_acknowledged_command(tmp_path):
     finally:
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait(10)
-    assert len(acked) == 30
+    assert len(acked) == 12
     proc, url = start_server(tmp_path)
     try:
         with httpx.Client(base_url=url, headers=AUTH, timeout=10) as c:

@@ -197,3 +197,12 @@ def test_estop_while_on_hold(sweep_client):
     t = wait_state(c, lambda t: not t["busy"], 5.0)
     assert t["state"] == "ESTOP" and t["hold"] is None
     assert c.post("/api/reset", headers=AUTH).json()["state"] == "IDLE"
+
+
+def test_results_are_plain_json():
+    import numpy as np
+
+    from server.task import clean
+
+    out = clean({"a": np.array([1.0, np.inf]), "b": (np.float32(2.5), float("nan")), 3: {"c": np.int64(4)}})
+    assert out == {"a": [1.0, None], "b": [2.5, None], "3": {"c": 4}}

@@ -70,7 +70,7 @@ def bench_planners(args) -> dict:
     methods: dict[str, dict] = {}
     tcp_paths: dict[str, list[np.ndarray]] = {}
     extra: dict[str, dict] = {}
-    for name in ("ppo_waypoint", "ppo_no_waypoint"):
+    for name in ("ppo_waypoint", "ppo_no_waypoint", "ppo_waypoint_paper"):
         if not (POLICY_DIR / f"{name}.pt").exists():
             print(f"{name}: no committed policy, skipped", file=sys.stderr)
             continue
@@ -78,7 +78,8 @@ def bench_planners(args) -> dict:
         planner = PolicyPlanner(policy, cfg)
         alone_planner = PolicyPlanner(policy, cfg, final_approach=False)
         rows, dists, passed, alone, used = [], [], [], [], []
-        tcp_paths[name] = []
+        if name != "ppo_waypoint_paper":  # the paper-settings run (14 min) is benchmarked, not drawn
+            tcp_paths[name] = []
         for i, p in enumerate(targets):
             try:
                 res = planner.plan(p)
@@ -91,7 +92,7 @@ def bench_planners(args) -> dict:
             passed.append(solo.passed_waypoint)
             alone.append(solo.policy_distance_m < 0.010 and not solo.collided)
             used.append(res.approach)
-            if i < 5:
+            if i < 5 and name != "ppo_waypoint_paper":
                 tcp_paths[name].append(res.tcp_c)
             if res.collided:
                 rows.append(dict(success=False, collided=True, planning_ms=1e3 * res.planning_s, length=None,

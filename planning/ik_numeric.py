@@ -29,13 +29,15 @@ def pose_error(current: np.ndarray, target: np.ndarray) -> np.ndarray:
     """6-vector (position [m], rotation vector [rad]) taking ``current`` to ``target``."""
     dp = target[:3, 3] - current[:3, 3]
     r = target[:3, :3] @ current[:3, :3].T
-    angle = np.arccos(np.clip((np.trace(r) - 1) / 2, -1, 1))
-    if angle < 1e-9:
+    axis = np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]])
+    n = np.linalg.norm(axis)  # 2 sin(angle)
+    # atan2, not arccos of the trace: arccos cannot resolve angles below ~2e-8 rad, which
+    # kept the solver from its 1e-9 tolerance for targets in rotated frames
+    angle = np.arctan2(n / 2, (np.trace(r) - 1) / 2)
+    if n < 1e-15 and angle < 1.0:
         w = np.zeros(3)
     else:
-        axis = np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]])
-        n = np.linalg.norm(axis)
-        if n < 1e-9:  # angle near pi
+        if n < 1e-9 and angle > 1.0:  # angle near pi: the axis from the symmetric part
             vals, vecs = np.linalg.eigh((r + np.eye(3)) / 2)
             axis = vecs[:, np.argmax(vals)]
             n = 1.0

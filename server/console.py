@@ -41,7 +41,7 @@ class Console:
         self.components = components
         twin = Twin()
         twin.reset(seed=settings.seed)
-        self.sim = SimLoop(twin, settings.realtime_factor)
+        self.sim = SimLoop(twin, settings.realtime_factor, lockstep=settings.lockstep)
         self.motion = Motion(self.sim, settings.collision_margin_m)
         self.log = RunLog(settings.db_path)
         self.idem = Idempotency(self.log)

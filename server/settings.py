@@ -20,6 +20,7 @@ class Settings(BaseSettings):
     viser_port: int = Field(8080, ge=1, le=65535)  # the next free port is taken if busy
     viewer: bool = True  # serve the live 3D view (viser)
     realtime_factor: float = Field(1.0, ge=0.0, le=100.0)  # sim s per wall s; 0 = as fast as possible
+    lockstep: bool = False  # time advances only while the task waits: reproducible runs (campaigns)
     seed: int | None = None  # scenario seed at start-up (None: the nominal layout)
     db_path: str = "manway_runs.sqlite3"
     token: str | None = None  # bearer token for command routes; generated at start if unset

@@ -25,8 +25,13 @@ class Cancelled(StateError):
 class SimLoop:
     """Owns the twin and steps it; ``tick_s`` is the control tick in simulated seconds."""
 
-    def __init__(self, twin: Twin, realtime_factor: float = 1.0, tick_s: float = 0.01):
+    def __init__(self, twin: Twin, realtime_factor: float = 1.0, tick_s: float = 0.01,
+                 lockstep: bool = False):
         self.twin = twin
+        # lockstep: the loop never steps on its own; simulated time advances only while a
+        # caller waits in :meth:`wait_until` (or a controller steps it), so a run is the same
+        # every time for the same commands: what campaigns use to replay a trial from its seed
+        self.lockstep = bool(lockstep)
         self.lock = threading.RLock()
         self.realtime_factor = float(realtime_factor)
         self.tick_s = tick_s
@@ -54,16 +59,10 @@ class SimLoop:
     def _run(self) -> None:
         next_t = time.perf_counter()
         while not self._stop.is_set():
-            with self.lock:
-                if not self._external:
-                    self._step_checked(self.steps_per_tick)
-                if self._base_until is not None and self.twin.time >= self._base_until:
-                    self._base_until = None
-                    if not self.twin.stopped:
-                        self.twin.command_twist(0.0, 0.0)
-                self.ticks += 1
-            with self._tick:
-                self._tick.notify_all()
+            if self.lockstep:
+                self._stop.wait(0.05)
+                continue
+            self._tick_once()
             if self.realtime_factor > 0:
                 next_t += self.tick_s / self.realtime_factor
                 delay = next_t - time.perf_counter()
@@ -73,6 +72,19 @@ class SimLoop:
                     next_t = time.perf_counter()
             else:  # as fast as possible: let a waiting thread take the lock before the next tick
                 time.sleep(0.0005 if self._waiting else 0)
+
+    def _tick_once(self) -> None:
+        """One control tick of physics, then the timed base move's deadline."""
+        with self.lock:
+            if not self._external:
+                self._step_checked(self.steps_per_tick)
+            if self._base_until is not None and self.twin.time >= self._base_until:
+                self._base_until = None
+                if not self.twin.stopped:
+                    self.twin.command_twist(0.0, 0.0)
+            self.ticks += 1
+        with self._tick:
+            self._tick.notify_all()
 
     def stop(self) -> None:
         self._stop.set()
@@ -192,8 +204,11 @@ class SimLoop:
                 raise Cancelled("cancelled")
             if not self.running:
                 raise Cancelled("the simulation loop stopped")
-            with self._tick:
-                self._tick.wait(timeout=0.1)
+            if self.lockstep:
+                self._tick_once()
+            else:
+                with self._tick:
+                    self._tick.wait(timeout=0.1)
 
 
 class LockstepTwin:

@@ -161,6 +161,12 @@ class RGBDCamera:
             r.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
         self.k_color = intrinsics(model, c.CAMERA_COLOR, *color_size)
         self.k_depth = intrinsics(model, c.CAMERA_DEPTH, *depth_size)
+        # The first frame of a new GL context can differ from every later one (seen with
+        # Mesa's llvmpipe); render one and throw it away, so every frame we hand out is
+        # reproducible.
+        warm = mujoco.MjData(model)
+        mujoco.mj_forward(model, warm)
+        self.render(warm)
 
     def render(self, data: mujoco.MjData, rng: np.random.Generator | None = None,
                noise_scale: float = 1.0) -> RGBDFrame:

@@ -69,7 +69,8 @@ def cmd_train_pose(args: argparse.Namespace) -> int:
 
     if not Path(args.data).exists():
         generate(args.data, args.frames, seed0=TRAIN_SEED0)
-    rec = train(args.data, args.out or DEFAULT_CHECKPOINT, minutes=args.minutes)
+    rec = train(args.data, args.out or DEFAULT_CHECKPOINT, minutes=args.minutes,
+                command="manway " + " ".join(sys.argv[1:]))
     print(json.dumps({k: rec[k] for k in ("checkpoint", "epochs", "training_time_s", "validation")}),
           file=sys.stderr)
     return 0

@@ -69,18 +69,22 @@ def _randomise_appearance(twin: Twin, rng: np.random.Generator, base: dict) -> N
     m.vis.headlight.ambient[:] = rng.uniform(0.0, 0.35) * np.ones(3)
 
 
-def _place_view(twin: Twin, rng: np.random.Generator, negative: bool) -> None:
-    """Put the base and the arm where the camera sees the compartment (or looks away)."""
+def _place_view(twin: Twin, rng: np.random.Generator, negative: bool,
+                dist_m: tuple[float, float] = (1.0, 3.2), bearing_deg: float = 40.0,
+                heading_deg: float = 20.0) -> None:
+    """Put the base and the arm where the camera sees the compartment (or looks away):
+    ``dist_m`` from the wall, within ``bearing_deg`` of its axis, heading at it within
+    ``heading_deg``."""
     m, d, ids = twin.model, twin.data, twin.ids
     tc = twin.compartment_transform()
     cyaw = np.arctan2(tc[1, 0], tc[0, 0])
     q_home = d.qpos[ids.arm_qpos].copy()
     for _ in range(200):
-        dist = rng.uniform(1.0, 3.2)
-        bearing = rng.uniform(-np.radians(40), np.radians(40))
+        dist = rng.uniform(*dist_m)
+        bearing = rng.uniform(-np.radians(bearing_deg), np.radians(bearing_deg))
         aim = tc[:3, 3] + tc[:3, :3] @ np.array([0.0, rng.uniform(-0.5, 0.5), 0.0])
         cam_xy = aim[:2] + dist * np.array([-np.cos(cyaw + bearing), -np.sin(cyaw + bearing)])
-        heading = np.arctan2(*(aim[:2] - cam_xy)[::-1]) + rng.uniform(-1, 1) * np.radians(20)
+        heading = np.arctan2(*(aim[:2] - cam_xy)[::-1]) + rng.uniform(-1, 1) * np.radians(heading_deg)
         if negative:
             heading += rng.choice([-1, 1]) * rng.uniform(np.radians(70), np.radians(180))
         q = q_home.copy()
@@ -95,6 +99,15 @@ def _place_view(twin: Twin, rng: np.random.Generator, negative: bool) -> None:
         if local[0] < -0.6 and np.hypot(*(cam[:2] - aim[:2])) <= 3.3:  # in front, in range
             break
     mujoco.mj_forward(m, d)
+
+
+def perception_view(twin: Twin, seed: int, dist_m: tuple[float, float] = (1.3, 2.6)) -> None:
+    """A benchmark/test scene: the scenario of ``seed`` (keep it below :data:`TRAIN_SEED0`)
+    with the robot where it would stop to perceive, the camera 1.3-2.6 m from the man-way
+    wall (inside the depth camera's 3 m range over the whole wall), within +-30 deg of
+    its axis, heading at it within +-10 deg."""
+    twin.reset(int(seed))
+    _place_view(twin, np.random.default_rng([int(seed), 17]), False, dist_m, 30.0, 10.0)
 
 
 def generate(out: Path | str, n_frames: int, seed0: int = TRAIN_SEED0, negatives: float = 0.06,

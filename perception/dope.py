@@ -3,7 +3,7 @@ centroid, affinity fields pointing from each corner to the centroid, and peak ex
 
 Choices for a 2-core CPU (no GPU, trained from scratch here): the colour frame is averaged
 down 5 x 5 to a 256 x 144 input (1280 x 720 / 5: one exact box filter, no resampling
-artefacts), and a small encoder-decoder (strides 2-16, about 0.3 M parameters, ~0.2 GMAC
+artefacts), and a small encoder-decoder (strides 2-16, 0.53 M parameters, ~0.2 GMAC
 per frame) predicts the maps at stride 4 (64 x 36 cells). DOPE's VGG-19 with six refinement
 stages would cost ~100x more. The compartment fills a large part of the view, so the
 receptive field, not the resolution, is what matters; sub-cell peak positions come from a
@@ -49,7 +49,7 @@ class DopeNet(nn.Module):
     ~300 input pixels, more than the image height); decoder: 1 x 1 reductions, bilinear
     upsampling and skip connections back to stride 4, where the two 1 x 1 heads sit."""
 
-    def __init__(self, width: int = 24):
+    def __init__(self, width: int = 32):
         super().__init__()
         w = width
         self.enc1 = nn.Sequential(_block(3, w // 2, 2), _block(w // 2, w, 2))  # /4

@@ -2,8 +2,10 @@
 
 Pipeline (``method="hybrid"``): the DOPE-style network finds the projected cuboid keypoints
 in the colour image; PnP turns them into a pose; ICP registers the depth cloud, cropped
-around that pose, to the compartment model sampled from the twin's geometry; the fit's
-fitness and inlier RMSE decide whether the pose is reported. ``method="dope"`` stops after
+around that pose, to the compartment model sampled from the twin's geometry (depth and yaw),
+and a 1-D search against the depth image fixes the position along the wall
+(:func:`perception.icp.align_along_wall`); the fit's fitness and inlier RMSE decide whether
+the pose is reported. ``method="dope"`` stops after
 PnP; ``method="icp"`` is the paper's "ICP alone" baseline (uninformed start, no crop, no
 floor prior).
 
@@ -39,9 +41,9 @@ from twin.transforms import mat_to_quat
 
 METHODS = ("hybrid", "dope", "icp")
 MIN_FITNESS = 0.7  # share of the cropped scene points the model must explain
-MAX_RMSE_M = 0.035  # inlier RMSE of the final ICP level (its correspondences reach 0.06 m)
+MAX_RMSE_M = 0.03  # inlier RMSE of the final ICP level (its correspondences reach 0.04 m)
 MIN_POINTS = 500  # scene points left after cropping and voxel filtering
-MIN_KEYPOINTS = 4  # keypoints (with the centroid) for PnP
+MIN_KEYPOINTS = 3  # keypoints (with the centroid) for PnP: 6 equations for 3 unknowns
 
 
 @dataclass(frozen=True)
@@ -178,12 +180,13 @@ def estimate_compartment_pose(frame: RGBDFrame, method: str = "hybrid", model: m
     pts = frame.point_cloud("world", stride=depth_stride)
     lap("cloud", t0)
     t0 = time.perf_counter()
-    cam = frame.t_world_depth[:3, 3]
+    cam = (frame.k_depth, frame.t_world_depth)
     if method == "icp":
-        res = icp.register(pts, icp.uninformed_init(pts, frame.t_world_depth), model, cam_world=cam,
-                           floor_prior=False, crop=False)
+        res = icp.register(pts, icp.uninformed_init(pts, frame.t_world_depth), model, camera=cam,
+                           floor_prior=False, crop=False, levels=icp.LEVELS_6D)
     else:
-        res = icp.register(pts, t_dope, model, cam_world=cam, floor_prior=floor_prior)
+        res = icp.register(pts, t_dope, model, camera=cam, floor_prior=floor_prior, depth=frame.depth,
+                           levels=icp.LEVELS if floor_prior else icp.LEVELS_6D)
     lap("icp", t0)
     timing["total"] = (time.perf_counter() - t_start) * 1e3
     good = res.fitness >= min_fitness and res.rmse_m <= max_rmse_m and res.n_points >= MIN_POINTS

@@ -25,12 +25,37 @@ from twin.transforms import planar
 
 reg = o3d.pipelines.registration
 
-# (voxel [m], max correspondence distance [m], Tukey k [m], iterations, estimator) from
-# coarse to fine: point-to-plane pulls the walls onto their planes in a few iterations; the
-# last level adds point-to-point terms, which is what holds the pose along the walls'
-# planes (the wall edges, the man-way hole and the dam stand)
-LEVELS = ((0.05, 0.25, 0.10, 20, "plane"), (0.04, 0.15, 0.08, 15, "plane"),
-          (0.025, 0.06, 0.04, 20, "point"))
+# (voxel [m], max correspondence distance [m], Tukey k [m], iterations, kind) from coarse to
+# fine. "plane": scene to model, point-to-plane with a Tukey kernel: pulls the walls onto
+# their planes (depth, yaw) in a few iterations; "plane-normal": the same, keeping only the
+# offset along C's x (the front wall's normal) and the yaw (when the view holds little more
+# than the wall, the other directions are unconstrained and the solve can run off along
+# them). A point-cloud fit leaves the
+# position along the wall loose (scene points past the model's edge just drop out as
+# outliers), so that is fixed afterwards by :func:`align_along_wall` against the depth
+# image. "point" (point-to-point) and "reverse" (visible model points to the scene,
+# point-to-point) are available for experiments; they held the wall less well.
+# Tukey's k sits above each level's correspondence distance: its weight is 0 beyond k, so
+# a k below the initial error would leave no weighted residual at all
+LEVELS = ((0.06, 0.30, 0.36, 12, "plane-normal"), (0.035, 0.10, 0.12, 10, "plane-normal"),
+          (0.025, 0.04, 0.05, 8, "plane-normal"))
+# the same in full 6D, for the uninformed "ICP alone" baseline (no floor prior)
+LEVELS_6D = tuple((v, d, k, i, "plane") for v, d, k, i, _ in LEVELS)
+MAX_LEVEL_STEP_M = 1.0  # a level that moves the pose further has diverged (a degenerate fit)
+# Where the dam segment lies on its stand (C frame, grown by 0.12 m for the error of the
+# initial estimate): the dam is a movable part, not the compartment's structure and not in
+# the model; its points pulled the fit ~2 cm sideways. The zone is cut from the scene once,
+# from the initial estimate (a zone that followed the estimate would itself bias it).
+_SX, _SY = c.STAND_CENTER_C
+DAM_ZONE_MIN_C = np.array([_SX - c.STAND_SIZE_M[0] / 2 - 0.12, _SY - c.STAND_SIZE_M[1] / 2 - 0.12,
+                           c.STAND_SIZE_M[2] - 0.03])
+DAM_ZONE_MAX_C = np.array([_SX + c.STAND_SIZE_M[0] / 2 + 0.12, _SY + c.STAND_SIZE_M[1] / 2 + 0.12,
+                           c.STAND_SIZE_M[2] + 0.25])
+MODEL_EXCLUDE_GEOMS: tuple[str, ...] = ()
+# scene points below this height are the floor (the depth noise is ~2 cm at 2.5 m, so a
+# lower cut leaves a haze of floor points in front of the wall)
+FLOOR_CUT_M = 0.08
+MODEL_SPACING_MIN_M = 0.02  # the model is sampled at half each level's voxel, not finer
 # the crop around the estimate, in C [m]: the cuboid grown by a margin, reaching out to the
 # dam stand in front of the wall (its faces fix the pose along the wall)
 CROP_MIN_C = np.array([-0.75, -1.10, -0.20])
@@ -62,6 +87,8 @@ def _compartment_boxes(model: mujoco.MjModel) -> list[tuple[np.ndarray, np.ndarr
     out = []
     for g in range(model.ngeom):
         if model.body_rootid[model.geom_bodyid[g]] != comp or model.geom_type[g] != mujoco.mjtGeom.mjGEOM_BOX:
+            continue
+        if model.geom(g).name in MODEL_EXCLUDE_GEOMS:
             continue
         t = np.eye(4)
         t[:3, :3] = data.geom_xmat[g].reshape(3, 3)
@@ -107,14 +134,42 @@ _LEVEL_CACHE: dict[tuple[int, tuple[float, ...]], tuple[mujoco.MjModel, tuple[Mo
 
 
 def model_levels(model: mujoco.MjModel, levels=LEVELS) -> tuple[ModelCloud, ...]:
-    """The model cloud at each ICP level's resolution (half its voxel, at least 2 cm),
+    """The model cloud at each ICP level's resolution (half its voxel, at least MODEL_SPACING_MIN_M),
     cached per model object."""
     key = (id(model), tuple(lv[0] for lv in levels))
     hit = _LEVEL_CACHE.get(key)
     if hit is None or hit[0] is not model:
-        clouds = tuple(sample_compartment_model(model, max(lv[0] / 2, 0.02)) for lv in levels)
+        clouds = tuple(sample_compartment_model(model, max(lv[0] / 2, MODEL_SPACING_MIN_M)) for lv in levels)
         hit = _LEVEL_CACHE[key] = (model, clouds)
     return hit[1]
+
+
+def visible_model_points(cloud: ModelCloud, t_w_c: np.ndarray, k, t_world_cam: np.ndarray,
+                         cell_px: int = 8, z_tol_m: float = 0.04) -> np.ndarray:
+    """The model points (world, ``(M, 3)``) that a camera with intrinsics ``k`` at
+    ``t_world_cam`` would see for the pose ``t_w_c``: facing it, inside the image and the
+    depth range, and not hidden behind nearer model surfaces (a z-buffer on ``cell_px``
+    pixel cells)."""
+    pw = cloud.points @ t_w_c[:3, :3].T + t_w_c[:3, 3]
+    nw = cloud.normals @ t_w_c[:3, :3].T
+    cam = t_world_cam[:3, 3]
+    facing = np.einsum("ij,ij->i", cam - pw, nw) > 0
+    pc = (pw - cam) @ t_world_cam[:3, :3]
+    z = pc[:, 2]
+    ok = facing & (z > c.DEPTH_RANGE_M[0]) & (z < c.DEPTH_RANGE_M[1])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = k.fx * pc[:, 0] / z + k.cx
+        v = k.fy * pc[:, 1] / z + k.cy
+    ok &= (u >= 0) & (u < k.width) & (v >= 0) & (v < k.height)
+    idx = np.flatnonzero(ok)
+    if idx.size == 0:
+        return np.zeros((0, 3))
+    cw = int(np.ceil(k.width / cell_px))
+    cell = (v[idx] // cell_px).astype(int) * cw + (u[idx] // cell_px).astype(int)
+    zmin = np.full(cw * int(np.ceil(k.height / cell_px)), np.inf)
+    np.minimum.at(zmin, cell, z[idx])
+    keep = z[idx] <= zmin[cell] + z_tol_m
+    return pw[idx[keep]]
 
 
 def _facing(cloud: ModelCloud, t_w_c: np.ndarray, cam_w: np.ndarray | None) -> o3d.geometry.PointCloud:
@@ -157,17 +212,55 @@ def crop_scene(points_w: np.ndarray, t_world_c: np.ndarray, floor_z_m: float | N
     return points_w[keep]
 
 
+def _plane_normal_steps(src: o3d.geometry.PointCloud, target: o3d.geometry.PointCloud,
+                        t_w_c: np.ndarray, dist: float, kernel, iters: int) -> np.ndarray:
+    """Point-to-plane Gauss-Newton in the two directions a wall's plane determines: the
+    offset along C's x (the front wall's normal) and the yaw about C's z; the other
+    directions, which a view of little more than the wall leaves unconstrained (a 6D solve
+    runs off along them), stay. Correspondences from Open3D within ``dist``, weights from
+    its robust ``kernel`` (Tukey). Returns the new ``T_W_C``."""
+    tn = np.asarray(target.points)
+    nn = np.asarray(target.normals)
+    sp = np.asarray(src.points)
+    for _ in range(iters):
+        ev = reg.evaluate_registration(src, target, dist, np.linalg.inv(t_w_c))
+        cs = np.asarray(ev.correspondence_set)
+        if len(cs) < 10:
+            break
+        s_c = (sp[cs[:, 0]] - t_w_c[:3, 3]) @ t_w_c[:3, :3]
+        q, n = tn[cs[:, 1]], nn[cs[:, 1]]
+        r0 = np.einsum("ij,ij->i", s_c - q, n)
+        # the model moves by planar(dx, 0, yaw) in C: s' = s - dx e_x - yaw e_z x s
+        jac = np.stack([n[:, 0], n[:, 1] * s_c[:, 0] - n[:, 0] * s_c[:, 1]], 1)
+        w = np.array([kernel.weight(float(r)) for r in r0]) if len(r0) < 2000 else \
+            np.clip(1 - (r0 / kernel.k) ** 2, 0, None) ** 2  # Tukey's weight, vectorised
+        a = jac.T @ (w[:, None] * jac) + 1e-9 * np.eye(2)
+        dx, yaw = np.linalg.solve(a, jac.T @ (w * r0))
+        if not np.isfinite(dx + yaw):
+            break
+        t_w_c = t_w_c @ planar(float(dx), 0.0, float(yaw))
+        if abs(dx) < 1e-4 and abs(yaw) < 2e-4:
+            break
+    return t_w_c
+
+
 def register(points_w: np.ndarray, t_init_world_c: np.ndarray, model: mujoco.MjModel,
-             cam_world: np.ndarray | None = None, floor_prior: bool = True, crop: bool = True,
-             levels=LEVELS) -> IcpResult:
+             camera=None, floor_prior: bool = True, crop: bool = True,
+             levels=LEVELS, depth: np.ndarray | None = None) -> IcpResult:
     """Refine ``t_init_world_c`` (4 x 4) by registering the scene points ``(N, 3)`` (world
     frame) to the compartment model, coarse to fine, point-to-plane with a Tukey kernel
     then point-to-point. With ``crop`` the scene is cropped around the current estimate
     before every level (:func:`crop_scene`, grown by the level's correspondence distance, so
     that the crop's own border never acts as an edge of the object). With ``floor_prior``
     the floor points are dropped and the pose is projected after every level onto the
-    upright poses standing on the floor (:func:`project_planar`). ``cam_world`` (3,), the
-    camera position in the world, culls the model's back faces at every level."""
+    upright poses standing on the floor (:func:`project_planar`). ``camera``, the depth
+    camera's ``(Intrinsics, T_world_cam)``, culls the model's back faces at every level
+    and is needed by the ``"reverse"`` levels: point-to-point from the model points the
+    camera would see to the scene, which is what holds the pose along the walls (a
+    scene-to-model fit lets a wall slide along its plane at almost no cost: the scene points
+    past the model's edge just drop out as outliers). With the floor prior, the depth
+    image ``depth`` and ``camera`` given, the pose is then slid along the wall by
+    :func:`align_along_wall`."""
     points_w = check_finite("points_w", points_w)
     if points_w.ndim != 2 or points_w.shape[1] != 3:
         raise InvalidInputError(f"points_w must be (N, 3), got {points_w.shape}")
@@ -176,8 +269,12 @@ def register(points_w: np.ndarray, t_init_world_c: np.ndarray, model: mujoco.MjM
         return IcpResult(t_init_world_c, 0.0, float("inf"), len(points_w))
     clouds = model_levels(model, levels)
     t_w_c = t_init_world_c
+    if crop:
+        local = (points_w - t_w_c[:3, 3]) @ t_w_c[:3, :3]
+        points_w = points_w[~np.all((local >= DAM_ZONE_MIN_C) & (local <= DAM_ZONE_MAX_C), axis=1)]
     src, n_src = None, 0
-    floor = 0.02 if floor_prior else None
+    floor = FLOOR_CUT_M if floor_prior else None
+    cam_world = None if camera is None else camera[1][:3, 3]
     target = None
     for (voxel, dist, kernel, iters, kind), cloud in zip(levels, clouds):
         target = _facing(cloud, t_w_c, cam_world)
@@ -191,19 +288,78 @@ def register(points_w: np.ndarray, t_init_world_c: np.ndarray, model: mujoco.MjM
             return IcpResult(t_w_c, 0.0, float("inf"), len(pts))
         src = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts)).voxel_down_sample(voxel)
         n_src = len(src.points)
-        if kind == "plane":
-            est = reg.TransformationEstimationPointToPlane(reg.TukeyLoss(k=kernel))
+        if kind == "reverse":
+            if camera is None:
+                raise InvalidInputError("a 'reverse' ICP level needs camera=(Intrinsics, T_world_cam)")
+            vis = visible_model_points(cloud, t_w_c, camera[0], camera[1])
+            if len(vis) < 50:
+                return IcpResult(t_w_c, 0.0, float("inf"), len(vis))
+            mod = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(vis))
+            res = reg.registration_icp(mod, src, dist, np.eye(4), reg.TransformationEstimationPointToPoint(),
+                                       reg.ICPConvergenceCriteria(1e-9, 1e-9, iters))
+            t_new = res.transformation @ t_w_c
+        elif kind == "plane-normal":
+            t_new = _plane_normal_steps(src, target, t_w_c, dist, reg.TukeyLoss(k=kernel), iters)
         else:
-            est = reg.TransformationEstimationPointToPoint()
-        res = reg.registration_icp(src, target, dist, np.linalg.inv(t_w_c), est,
-                                   reg.ICPConvergenceCriteria(1e-9, 1e-9, iters))
-        t_w_c = np.linalg.inv(res.transformation)
+            if kind == "plane":
+                est = reg.TransformationEstimationPointToPlane(reg.TukeyLoss(k=kernel))
+            else:
+                est = reg.TransformationEstimationPointToPoint()
+            res = reg.registration_icp(src, target, dist, np.linalg.inv(t_w_c), est,
+                                       reg.ICPConvergenceCriteria(1e-9, 1e-9, iters))
+            t_new = np.linalg.inv(res.transformation)
+        if not np.all(np.isfinite(t_new)) or np.linalg.norm(t_new[:3, 3] - t_w_c[:3, 3]) > MAX_LEVEL_STEP_M:
+            return IcpResult(t_w_c, 0.0, float("inf"), n_src)  # diverged: no confidence
+        t_w_c = t_new
         if floor_prior:
             t_w_c = project_planar(t_w_c)
-    # the confidence of the pose actually returned (after the last projection)
+    if depth is not None and camera is not None and floor_prior:
+        t_w_c, _ = align_along_wall(depth, camera[0], camera[1], t_w_c, model)
+    # the confidence of the pose actually returned
     ev = reg.evaluate_registration(src, target, levels[-1][1], np.linalg.inv(t_w_c))
     return IcpResult(t_w_c, float(ev.fitness),
                      float(ev.inlier_rmse) if ev.fitness > 0 else float("inf"), n_src)
+
+
+def align_along_wall(depth: np.ndarray, k, t_world_cam: np.ndarray, t_w_c: np.ndarray,
+                     model: mujoco.MjModel, span_m: float = 0.25) -> tuple[np.ndarray, float]:
+    """Slide the pose along the front wall (C's y axis) to where the model, seen by the depth
+    camera, best agrees with the depth image: the share of the visible model points whose
+    pixel holds a depth within 3 sigma of theirs (sigma: the stereo noise at that depth,
+    at least 1 cm). A model that overhangs the wall's edges or covers the man-way hole
+    loses points, so this is what fixes the position along the wall, which a point-cloud
+    fit leaves loose. 1-D search, 1 cm steps over +-``span_m`` then 1 mm steps; the plateau's
+    centre is taken. Returns the pose and the agreement share [0, 1]."""
+    from twin.camera import stereo_sigma_m
+
+    cloud = model_levels(model)[-1]
+    vis_w = visible_model_points(cloud, t_w_c, k, t_world_cam)
+    if len(vis_w) < 50:
+        return t_w_c, 0.0
+    p_c = (vis_w - t_w_c[:3, 3]) @ t_w_c[:3, :3]
+    t_cw = np.linalg.inv(t_world_cam)
+    h, w = depth.shape
+
+    def score(dy: float) -> float:
+        t = t_w_c @ planar(0.0, dy, 0.0)
+        pc = (p_c @ t[:3, :3].T + t[:3, 3]) @ t_cw[:3, :3].T + t_cw[:3, 3]
+        z = pc[:, 2]
+        u = (k.fx * pc[:, 0] / z + k.cx).astype(int)
+        v = (k.fy * pc[:, 1] / z + k.cy).astype(int)
+        ok = (u >= 0) & (u < w) & (v >= 0) & (v < h)
+        zo = np.zeros_like(z)
+        zo[ok] = depth[v[ok], u[ok]]
+        tol = np.maximum(3 * stereo_sigma_m(z, k.fx), 0.01)
+        return float(np.mean(ok & (np.abs(zo - z) < tol)))
+
+    def best(grid):
+        sc = np.array([score(d) for d in grid])
+        top = grid[sc >= sc.max() - 1e-3]
+        return float(np.mean(top)), float(sc.max())
+
+    dy, _ = best(np.arange(-span_m, span_m + 1e-9, 0.01))
+    dy, sc = best(dy + np.arange(-0.012, 0.0121, 0.001))
+    return t_w_c @ planar(0.0, dy, 0.0), sc
 
 
 def uninformed_init(points_w: np.ndarray, t_world_cam: np.ndarray) -> np.ndarray:

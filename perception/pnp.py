@@ -124,7 +124,7 @@ def solve_pnp(obj_pts: np.ndarray, uv: np.ndarray, k: Intrinsics,
 
 
 def solve_pnp_planar(keypoints_c: np.ndarray, uv: np.ndarray, k: Intrinsics,
-                     t_world_cam: np.ndarray, n_yaw_starts: int = 12) -> tuple[np.ndarray, float]:
+                     t_world_cam: np.ndarray, n_yaw_starts: int = 6) -> tuple[np.ndarray, float]:
     """PnP with the floor prior: the compartment stands on the floor (z = 0, upright), so its
     world pose has 3 unknowns (x [m], y [m], yaw [rad]); the camera's world pose comes from
     the robot's own kinematics. ``keypoints_c`` ``(N, 3)`` in C, ``uv`` ``(N, 2)`` [px], N >= 2.

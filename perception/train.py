@@ -79,7 +79,7 @@ def keypoint_errors(net: DopeNet, images: np.ndarray, kps: np.ndarray, vis: np.n
 
 def train(data: Path | str, out: Path | str = DEFAULT_CHECKPOINT, minutes: float = 25.0,
           width: int = 32, batch: int = 32, lr: float = 2e-3, seed: int = 0, threads: int = 1,
-          val_share: float = 0.05, progress: bool = True) -> dict:
+          val_share: float = 0.05, progress: bool = True, command: str | None = None) -> dict:
     """Train from scratch on the dataset ``data`` (.npz from :func:`perception.dataset.generate`)
     for ``minutes`` of wall time; write ``out`` and ``out`` with suffix .json. Returns the record."""
     if minutes <= 0 or batch <= 0:
@@ -138,6 +138,7 @@ def train(data: Path | str, out: Path | str = DEFAULT_CHECKPOINT, minutes: float
     torch.save({"width": width, "state_dict": net.state_dict()}, out)
     record = {
         "checkpoint": out.name,
+        "command": command,
         "data": {"path": str(data), "frames": int(n), "validation_frames": int(n_val),
                  "seeds": [int(z["seeds"].min()), int(z["seeds"].max())],
                  "negative_frames": int((~vis.any(1)).sum())},

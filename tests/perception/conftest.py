@@ -13,8 +13,11 @@ def scene_twin():
 
 
 def render_scene(twin: Twin, seed: int):
-    """A fresh scenario (seed well below the training seeds) seen from the robot's start."""
-    twin.reset(seed)
+    """A fresh scenario (seed well below the training seeds) seen from where the robot
+    stops to perceive (:func:`perception.dataset.perception_view`)."""
+    from perception.dataset import perception_view
+
+    perception_view(twin, seed)
     return twin.render_rgbd(), twin.compartment_transform()
 
 

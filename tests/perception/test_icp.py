@@ -45,7 +45,7 @@ def test_icp_converges_from_10cm_15deg(scene_twin, seed):
     e0 = pose_error(init, t_gt)
     assert e0[0] == pytest.approx(0.10) and e0[1] == pytest.approx(15.0)
     res = icp.register(frame.point_cloud("world", stride=2), init, scene_twin.model,
-                       cam_world=frame.t_world_depth[:3, 3])
+                       camera=(frame.k_depth, frame.t_world_depth), depth=frame.depth)
     et, ea = pose_error(res.t_world_c, t_gt)
     assert et < 0.02 and ea < 2.0, (et, ea)
     assert res.fitness >= MIN_FITNESS and res.rmse_m <= MAX_RMSE_M
@@ -55,7 +55,8 @@ def test_icp_from_an_uninformed_start_fails_and_says_so(scene_twin):
     frame, t_gt = render_scene(scene_twin, 34)
     pts = frame.point_cloud("world", stride=2)
     res = icp.register(pts, icp.uninformed_init(pts, frame.t_world_depth), scene_twin.model,
-                       cam_world=frame.t_world_depth[:3, 3], floor_prior=False, crop=False)
+                       camera=(frame.k_depth, frame.t_world_depth), floor_prior=False, crop=False,
+                       levels=icp.LEVELS_6D)
     et, ea = pose_error(res.t_world_c, t_gt)
     assert et > 0.2 or ea > 10.0  # it lands in a wrong minimum ...
     assert res.fitness < MIN_FITNESS or res.rmse_m > MAX_RMSE_M  # ... and its confidence shows it

@@ -43,6 +43,11 @@ class CollisionChecker:
         for g in [*ids.env_geoms, floor]:
             m.geom_contype[g], m.geom_conaffinity[g] = ENV_BIT, 0
         m.geom_contype[self._dam_geoms], m.geom_conaffinity[self._dam_geoms] = DAM_BIT, 0
+        # The wrist's structural exclusions (link_4/link_5 with the gripper) would hide the
+        # held dam from the forearm, which the physics does not: those pairs are measured
+        # one by one while holding.
+        wrist = {m.body("link_4").id, m.body("link_5").id}
+        self._held_pairs = [int(g) for g in ids.robot_geoms if m.geom_bodyid[g] in wrist]
         self._env_like = np.array([*ids.env_geoms, *self._dam_geoms, self._held])  # get the margin
         self._env_side = np.zeros(m.ngeom, bool)  # what clearance is measured to
         self._env_side[[*ids.env_geoms, *self._dam_geoms]] = True  # the floor is not an obstacle here
@@ -121,8 +126,16 @@ class CollisionChecker:
             d.qpos[adr] = qi
             mujoco.mj_kinematics(m, d)
             mujoco.mj_collision(m, d)
-            out[i] = d.ncon > 0
+            out[i] = d.ncon > 0 or (self.holding and self._held_touches_wrist() is not None)
         return out
+
+    def _held_touches_wrist(self) -> tuple[int, float] | None:
+        """The wrist geom that the held dam overlaps (after kinematics), and the distance."""
+        for g in self._held_pairs:
+            dist = mujoco.mj_geomDistance(self.model, self.data, self._held, g, 0.01, None)
+            if dist < 0:
+                return g, float(dist)
+        return None
 
     def contacts(self, q) -> list[tuple[str, str, float]]:
         """Colliding geom pairs at one configuration: (robot geom, other geom, distance [m])."""
@@ -137,6 +150,9 @@ class CollisionChecker:
             if not self._robot[g1]:
                 g1, g2 = g2, g1
             out.append((m.geom(g1).name, m.geom(g2).name, float(d.contact.dist[k])))
+        hit = self._held_touches_wrist() if self.holding else None
+        if hit is not None:
+            out.append((m.geom(hit[0]).name, "held_dam", hit[1]))
         return out
 
     def clearance(self, q, max_distance_m: float = 0.3) -> np.ndarray:

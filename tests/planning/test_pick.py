@@ -48,6 +48,7 @@ def test_planned_pick_seals_lifts_and_carries_the_dam(twin):
     assert twin.state().sealed, twin.seal_check()
     run(twin, plan.lift)
     run(twin, plan.carry)
+    twin.step(500)  # the servo settles with the 2.5 kg payload
     s = twin.state()
     assert s.dam_state == "held"
     np.testing.assert_allclose(s.q, HOME_Q, atol=2e-3)

@@ -72,3 +72,14 @@ def test_margin_makes_the_query_conservative(twin):
 def test_query_rejects_bad_input(twin, bad):
     with pytest.raises(InvalidInputError):
         twin.checker.in_collision(bad)
+
+
+def test_held_dam_against_the_forearm_is_a_collision(twin):
+    """The wrist's structural exclusions must not hide the held dam from the forearm."""
+    q = np.array([1.853, -2.262, 1.484, 0.0, -2.363, -1.193])  # found in a pick: dam on the forearm
+    checker = CollisionChecker(twin.model, margin_m=0.0)
+    checker.sync(twin.model, twin.data)
+    assert not any(o == "held_dam" for _, o, _ in checker.contacts(q))
+    checker.set_holding(True)
+    assert checker.in_collision(q)[0]
+    assert any(r.startswith("link_4") and o == "held_dam" for r, o, _ in checker.contacts(q))

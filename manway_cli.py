@@ -76,6 +76,15 @@ def cmd_train_pose(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from server.evaluate import evaluate
+
+    result = evaluate(trials=args.trials, seed=args.seed, workers=args.workers, fault=args.fault,
+                      ray_address=args.ray_address, report=args.report, db_path=args.db)
+    _emit(result, args.json)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     from manway_bench import BENCHES
 
@@ -114,6 +123,16 @@ def build_parser() -> argparse.ArgumentParser:
     pp.add_argument("--minutes", type=float, default=25.0, help="wall-time budget")
     pp.add_argument("--out", default=None, help="checkpoint (default perception/models/dope_compartment.pt)")
     pp.set_defaults(func=cmd_train_pose)
+    ev = sub.add_parser("evaluate", help="the whole task over many randomised trials (Table 4)")
+    ev.add_argument("--trials", type=int, default=20)
+    ev.add_argument("--seed", type=int, default=0, help="first scenario seed; trial k uses seed + k")
+    ev.add_argument("--workers", type=int, default=None, help="parallel trials (default: the local cores)")
+    ev.add_argument("--fault", default="none", help="fault to inject in every trial (see docs/evaluation.md)")
+    ev.add_argument("--ray-address", default=None, help="run on a Ray cluster ('local' starts one here)")
+    ev.add_argument("--report", default=None, help="write the Markdown report and plots here")
+    ev.add_argument("--db", default=None, help="run log to record every trial in (default: settings)")
+    ev.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    ev.set_defaults(func=cmd_evaluate)
     b = sub.add_parser("bench", help="measure and print; goals live here, not in tests")
     b.add_argument("what", choices=sorted(BENCHES), help="what to measure")
     b.add_argument("--json", action="store_true", help="print one JSON object on stdout")

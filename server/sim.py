@@ -48,6 +48,7 @@ class SimLoop:
         self._steps_since_req = 0
         self.last_stop: dict | None = None  # when the last request was applied
         self._external = 0  # controllers stepping the twin themselves (see ``external``)
+        self.on_step: list[Callable[[Twin], None]] = []  # called under the lock after stepping
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
 
@@ -105,6 +106,8 @@ class SimLoop:
             self.twin.step(1)
             if self._stop_req.is_set():
                 self._steps_since_req += 1
+            for hook in self.on_step:
+                hook(self.twin)
 
     @contextmanager
     def external(self, cancel: threading.Event | None = None) -> Iterator[LockstepTwin]:

@@ -31,7 +31,8 @@ def _stats(xs: list[float]) -> dict:
 
 
 def figure_fig8(path: Path | str, frame, est, model) -> Path:
-    """Raw scene cloud, model at the DOPE pose (before ICP) and after ICP; top and side views."""
+    """Raw scene cloud, the model at the DOPE pose (before ICP) and after ICP, as the depth
+    camera would see it; top and front views in the world frame."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -40,13 +41,10 @@ def figure_fig8(path: Path | str, frame, est, model) -> Path:
     from perception import icp
 
     pts = frame.point_cloud("world", stride=4)
-    cloud = icp.sample_compartment_model(model, 0.03)
-    cam = frame.t_world_depth[:3, 3]
+    cloud = icp.sample_compartment_model(model, 0.025)
 
-    def placed(t):
-        cam_c = np.linalg.inv(t)[:3, :3] @ cam + np.linalg.inv(t)[:3, 3]
-        keep = np.einsum("ij,ij->i", cam_c - cloud.points, cloud.normals) > 0
-        return cloud.points[keep] @ t[:3, :3].T + t[:3, 3]
+    def placed(t):  # the model points the depth camera would see at pose t
+        return icp.visible_model_points(cloud, t, frame.k_depth, frame.t_world_depth, cell_px=20)
 
     before, after = placed(est.dope_candidate), placed(est.candidate)
     crop = icp.crop_scene(pts, est.candidate)

@@ -81,9 +81,10 @@ def downsample(color: np.ndarray) -> np.ndarray:
     want = (INPUT_SIZE[1] * DOWNSAMPLE, INPUT_SIZE[0] * DOWNSAMPLE, 3)
     if color.shape != want or color.dtype != np.uint8:
         raise InvalidInputError(f"color must be uint8 of shape {want}, got {color.dtype} {color.shape}")
-    h, w = INPUT_SIZE[1], INPUT_SIZE[0]
-    small = color.reshape(h, DOWNSAMPLE, w, DOWNSAMPLE, 3).mean(axis=(1, 3))
-    return np.round(small).astype(np.uint8)
+    x = torch.from_numpy(np.ascontiguousarray(color)).permute(2, 0, 1)[None].float()
+    total = F.avg_pool2d(x, DOWNSAMPLE, divisor_override=1)[0].permute(1, 2, 0)  # exact sums
+    n = DOWNSAMPLE * DOWNSAMPLE  # odd: (total + 12) // 25 is the rounded mean, exactly
+    return ((total + n // 2) // n).to(torch.uint8).numpy()
 
 
 def to_tensor(small: np.ndarray) -> torch.Tensor:

@@ -217,23 +217,27 @@ def _plane_normal_steps(src: o3d.geometry.PointCloud, target: o3d.geometry.Point
     """Point-to-plane Gauss-Newton in the two directions a wall's plane determines: the
     offset along C's x (the front wall's normal) and the yaw about C's z; the other
     directions, which a view of little more than the wall leaves unconstrained (a 6D solve
-    runs off along them), stay. Correspondences from Open3D within ``dist``, weights from
-    its robust ``kernel`` (Tukey). Returns the new ``T_W_C``."""
+    runs off along them), stay. Open3D's solver is 6D only, so the 2 x 2 normal equations
+    are solved here; correspondences (nearest model point within ``dist``) come from a
+    k-d tree built once per level, weights from Open3D's robust ``kernel`` (Tukey).
+    Returns the new ``T_W_C``."""
+    from scipy.spatial import cKDTree
+
     tn = np.asarray(target.points)
     nn = np.asarray(target.normals)
     sp = np.asarray(src.points)
+    tree = cKDTree(tn)  # built once per level (Open3D's evaluation rebuilds it every call)
     for _ in range(iters):
-        ev = reg.evaluate_registration(src, target, dist, np.linalg.inv(t_w_c))
-        cs = np.asarray(ev.correspondence_set)
-        if len(cs) < 10:
+        s_all = (sp - t_w_c[:3, 3]) @ t_w_c[:3, :3]
+        d, j = tree.query(s_all, distance_upper_bound=dist)
+        ok = np.isfinite(d)
+        if ok.sum() < 10:
             break
-        s_c = (sp[cs[:, 0]] - t_w_c[:3, 3]) @ t_w_c[:3, :3]
-        q, n = tn[cs[:, 1]], nn[cs[:, 1]]
+        s_c, q, n = s_all[ok], tn[j[ok]], nn[j[ok]]
         r0 = np.einsum("ij,ij->i", s_c - q, n)
         # the model moves by planar(dx, 0, yaw) in C: s' = s - dx e_x - yaw e_z x s
         jac = np.stack([n[:, 0], n[:, 1] * s_c[:, 0] - n[:, 0] * s_c[:, 1]], 1)
-        w = np.array([kernel.weight(float(r)) for r in r0]) if len(r0) < 2000 else \
-            np.clip(1 - (r0 / kernel.k) ** 2, 0, None) ** 2  # Tukey's weight, vectorised
+        w = np.clip(1 - (r0 / kernel.k) ** 2, 0, None) ** 2  # Open3D's TukeyLoss.weight, vectorised
         a = jac.T @ (w[:, None] * jac) + 1e-9 * np.eye(2)
         dx, yaw = np.linalg.solve(a, jac.T @ (w * r0))
         if not np.isfinite(dx + yaw):
@@ -272,6 +276,11 @@ def register(points_w: np.ndarray, t_init_world_c: np.ndarray, model: mujoco.MjM
     if crop:
         local = (points_w - t_w_c[:3, 3]) @ t_w_c[:3, :3]
         points_w = points_w[~np.all((local >= DAM_ZONE_MIN_C) & (local <= DAM_ZONE_MAX_C), axis=1)]
+        # one loose crop first (the levels' crops below are inside it while the pose moves
+        # less than a metre per level, see MAX_LEVEL_STEP_M), so they scan fewer points
+        g = max(lv[1] for lv in levels) + 0.05 + MAX_LEVEL_STEP_M
+        points_w = crop_scene(points_w, t_w_c, FLOOR_CUT_M if floor_prior else None,
+                              CROP_MIN_C - g, CROP_MAX_C + g)
     src, n_src = None, 0
     floor = FLOOR_CUT_M if floor_prior else None
     cam_world = None if camera is None else camera[1][:3, 3]
@@ -336,9 +345,11 @@ def align_along_wall(depth: np.ndarray, k, t_world_cam: np.ndarray, t_w_c: np.nd
     vis_w = visible_model_points(cloud, t_w_c, k, t_world_cam)
     if len(vis_w) < 50:
         return t_w_c, 0.0
-    p_c = (vis_w - t_w_c[:3, 3]) @ t_w_c[:3, :3]
+    p_all = (vis_w - t_w_c[:3, 3]) @ t_w_c[:3, :3]
+    p_coarse = p_all[:: max(len(p_all) // 3000, 1)]  # the coarse search needs fewer points
     t_cw = np.linalg.inv(t_world_cam)
     h, w = depth.shape
+    p_c = p_coarse
 
     def score(dy: float) -> float:
         t = t_w_c @ planar(0.0, dy, 0.0)
@@ -358,6 +369,7 @@ def align_along_wall(depth: np.ndarray, k, t_world_cam: np.ndarray, t_w_c: np.nd
         return float(np.mean(top)), float(sc.max())
 
     dy, _ = best(np.arange(-span_m, span_m + 1e-9, 0.01))
+    p_c = p_all
     dy, sc = best(dy + np.arange(-0.012, 0.0121, 0.001))
     return t_w_c @ planar(0.0, dy, 0.0), sc
 

@@ -128,8 +128,9 @@ def solve_pnp_planar(keypoints_c: np.ndarray, uv: np.ndarray, k: Intrinsics,
     """PnP with the floor prior: the compartment stands on the floor (z = 0, upright), so its
     world pose has 3 unknowns (x [m], y [m], yaw [rad]); the camera's world pose comes from
     the robot's own kinematics. ``keypoints_c`` ``(N, 3)`` in C, ``uv`` ``(N, 2)`` [px], N >= 2.
-    Solved by least squares from ``n_yaw_starts`` yaw guesses (position guessed from the rays'
-    intersection with the keypoints' heights); returns the world pose ``T_W_C`` (4 x 4) and
+    Solved by Levenberg-Marquardt from ``n_yaw_starts`` yaw guesses (position guessed from
+    the rays' intersection with the keypoints' heights), the best refined with a soft-L1
+    loss; returns the world pose ``T_W_C`` (4 x 4) and
     the RMS reprojection error [px]."""
     keypoints_c, uv = check_finite("keypoints_c", keypoints_c), check_finite("uv", uv)
     if keypoints_c.ndim != 2 or keypoints_c.shape[1] != 3 or uv.shape != (len(keypoints_c), 2):
@@ -164,10 +165,13 @@ def solve_pnp_planar(keypoints_c: np.ndarray, uv: np.ndarray, k: Intrinsics,
     for yaw in np.linspace(-np.pi, np.pi, n_yaw_starts, endpoint=False):
         cs, sn = np.cos(yaw), np.sin(yaw)
         xy = guess_xy - np.array([[cs, -sn], [sn, cs]]) @ off_xy
-        sol = least_squares(resid, np.array([xy[0], xy[1], yaw]), method="trf", loss="soft_l1",
-                            f_scale=10.0)
+        x0 = np.array([xy[0], xy[1], yaw])
+        sol = least_squares(resid, x0, method="lm") if len(uv) >= 2 else None
         cost = float(np.sqrt(np.mean(resid(sol.x) ** 2)))
         if best is None or cost < best[1]:
             best = (sol.x, cost)
-    x, cost = best
+    # the best start, refined once more with a robust loss (a keypoint can be off)
+    sol = least_squares(resid, best[0], method="trf", loss="soft_l1", f_scale=10.0)
+    x = sol.x
+    cost = float(np.sqrt(np.mean(resid(x) ** 2)))
     return planar(x[0], x[1], float(np.arctan2(np.sin(x[2]), np.cos(x[2])))), cost

@@ -54,7 +54,7 @@ def figure_fig8(path: Path | str, frame, est, model) -> Path:
         panels = (("raw depth cloud (cropped)", [(crop, "0.35", 0.6)]),
                   ("before ICP: model at the DOPE pose", [(crop, "0.75", 0.4), (before, "tab:red", 0.8)]),
                   ("after ICP (hybrid)", [(crop, "0.75", 0.4), (after, "tab:green", 0.8)]))
-        for ax, (title, layers) in zip(axes[row], panels):
+        for ax, (title, layers) in zip(axes[row], panels, strict=True):
             for p, col, s in layers:
                 ax.scatter(p[:, i], p[:, j], s=s, c=col, linewidths=0)
             ax.set_aspect("equal")

@@ -152,7 +152,7 @@ def _peaks(b: np.ndarray, threshold: float, max_peaks: int = 4) -> list[tuple[fl
         return float(np.clip(0.5 * (lm - lp) / den, -0.5, 0.5)) if den < -1e-9 else 0.0
 
     out = []
-    for i, j in zip(ii[order], jj[order]):
+    for i, j in zip(ii[order], jj[order], strict=True):
         du = offset(lb[i, j - 1], lb[i, j], lb[i, j + 1]) if 0 < j < w - 1 else 0.0
         dv = offset(lb[i - 1, j], lb[i, j], lb[i + 1, j]) if 0 < i < h - 1 else 0.0
         out.append((j + 0.5 + du, i + 0.5 + dv, float(b[i, j])))

@@ -30,7 +30,7 @@ import numpy as np
 import torch
 
 from perception import icp
-from perception.dope import INPUT_SIZE, DOWNSAMPLE, DopeNet, downsample, extract_keypoints, load_checkpoint, to_tensor
+from perception.dope import DOWNSAMPLE, INPUT_SIZE, DopeNet, downsample, extract_keypoints, load_checkpoint, to_tensor
 from perception.pnp import cuboid_keypoints_c, solve_pnp, solve_pnp_planar
 from perception.train import DEFAULT_CHECKPOINT
 from twin import constants as c

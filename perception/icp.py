@@ -15,8 +15,10 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from perception import _libusb  # noqa: F401  (before open3d)
-import open3d as o3d  # noqa: E402
+# isort: off
+from perception import _libusb  # noqa: F401  (libusb-1.0 before open3d)
+import open3d as o3d
+# isort: on
 
 from twin import constants as c
 from twin.errors import InvalidInputError, check_finite
@@ -285,7 +287,7 @@ def register(points_w: np.ndarray, t_init_world_c: np.ndarray, model: mujoco.MjM
     floor = FLOOR_CUT_M if floor_prior else None
     cam_world = None if camera is None else camera[1][:3, 3]
     target = None
-    for (voxel, dist, kernel, iters, kind), cloud in zip(levels, clouds):
+    for (voxel, dist, kernel, iters, kind), cloud in zip(levels, clouds, strict=True):
         target = _facing(cloud, t_w_c, cam_world)
         pts = points_w
         if crop:

@@ -80,7 +80,7 @@ def _dlt(obj: np.ndarray, uv: np.ndarray, kmat: np.ndarray) -> np.ndarray:
     mu, sc = obj.mean(0), np.sqrt(2) / np.mean(np.linalg.norm(obj - obj.mean(0), axis=1))
     on = (obj - mu) * sc
     rows = []
-    for (x, y, z), (u, v) in zip(on, xn):
+    for (x, y, z), (u, v) in zip(on, xn, strict=True):
         rows.append([x, y, z, 1, 0, 0, 0, 0, -u * x, -u * y, -u * z, -u])
         rows.append([0, 0, 0, 0, x, y, z, 1, -v * x, -v * y, -v * z, -v])
     p = np.linalg.svd(np.array(rows))[2][-1].reshape(3, 4)

@@ -37,7 +37,7 @@ def _augment(x: torch.Tensor, g: torch.Generator) -> torch.Tensor:
 
 
 def _batch_targets(kps: np.ndarray, vis: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
-    bel, aff = zip(*(make_targets(k, v) for k, v in zip(kps, vis)))
+    bel, aff = zip(*(make_targets(k, v) for k, v in zip(kps, vis, strict=True)), strict=True)
     return torch.from_numpy(np.stack(bel)), torch.from_numpy(np.stack(aff))
 
 
@@ -63,7 +63,8 @@ def keypoint_errors(net: DopeNet, images: np.ndarray, kps: np.ndarray, vis: np.n
             for j in range(len(b)):
                 det = extract_keypoints(b[j], a[j])
                 k, v = kps[s + j], vis[s + j]
-                inside = v & (k[:, 0] >= STRIDE) & (k[:, 0] < 1280 - STRIDE) & (k[:, 1] >= STRIDE) & (k[:, 1] < 720 - STRIDE)
+                inside = (v & (k[:, 0] >= STRIDE) & (k[:, 0] < 1280 - STRIDE)
+                          & (k[:, 1] >= STRIDE) & (k[:, 1] < 720 - STRIDE))
                 if not v.any():
                     neg += 1
                     false_det += int(det.found.any())
@@ -146,7 +147,8 @@ def train(data: Path | str, out: Path | str = DEFAULT_CHECKPOINT, minutes: float
                      "minutes": minutes, "input": [256, 144], "maps": [64, 36],
                      "parameters": int(sum(p.numel() for p in net.parameters()))},
         "epochs": epoch, "steps": step, "training_time_s": round(train_s, 1),
-        "machine": f"{platform.machine()} {platform.processor() or ''} torch {torch.__version__} CPU x{threads} thread(s)",
+        "machine": f"{platform.machine()} {platform.processor() or ''} torch {torch.__version__} "
+                   f"CPU x{threads} thread(s)",
         "log": log, "validation": val_err,
     }
     out.with_suffix(".json").write_text(json.dumps(record, indent=1) + "\n")

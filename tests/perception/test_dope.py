@@ -4,8 +4,16 @@ import numpy as np
 import pytest
 import torch
 
-from perception.dope import (MAP_SIZE, N_AFFINITY, STRIDE, DopeNet, downsample, extract_keypoints,
-                             make_targets, to_tensor)
+from perception.dope import (
+    MAP_SIZE,
+    N_AFFINITY,
+    STRIDE,
+    DopeNet,
+    downsample,
+    extract_keypoints,
+    make_targets,
+    to_tensor,
+)
 from twin.errors import InvalidInputError
 
 

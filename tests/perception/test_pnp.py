@@ -3,12 +3,18 @@
 import numpy as np
 import pytest
 
-from perception.pnp import (compartment_keypoints_px, cuboid_keypoints_c, project_points, solve_pnp,
-                            solve_pnp_planar, _rodrigues)
+from perception.pnp import (
+    _rodrigues,
+    compartment_keypoints_px,
+    cuboid_keypoints_c,
+    project_points,
+    solve_pnp,
+    solve_pnp_planar,
+)
 from tests.perception.conftest import render_scene
 from twin import constants as c
 from twin.errors import InvalidInputError
-from twin.transforms import planar, rotation_angle_deg
+from twin.transforms import rotation_angle_deg
 
 
 def test_cuboid_keypoints_are_the_box_corners_and_centre():

@@ -17,6 +17,7 @@ from twin.errors import InvalidInputError
 
 MJ_TO_CV = np.diag([1.0, -1.0, -1.0, 1.0])  # camera frame: MuJoCo (y up, -z view) -> OpenCV
 DISPARITY_NOISE_PX = 0.08  # subpixel disparity noise of the stereo matcher (RMS)
+MAX_GEOM = 1000  # abstract-scene capacity: the testbed draws about 200 geoms
 
 
 @dataclass(frozen=True)
@@ -153,24 +154,26 @@ class RGBDCamera:
                 raise InvalidInputError(f"{name} must be within 1920 x 1080, got {w} x {h}")
         self.model = model
         self.color_size, self.depth_size = color_size, depth_size
-        self._color = mujoco.Renderer(model, height=color_size[1], width=color_size[0])
-        self._depth = mujoco.Renderer(model, height=depth_size[1], width=depth_size[0])
+        self._color = mujoco.Renderer(model, height=color_size[1], width=color_size[0], max_geom=MAX_GEOM)
+        self._depth = mujoco.Renderer(model, height=depth_size[1], width=depth_size[0], max_geom=MAX_GEOM)
         self._depth.enable_depth_rendering()
-        for r in (self._color, self._depth):  # software GL: shadows and reflections cost 3x
-            r.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
-            r.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
         self.k_color = intrinsics(model, c.CAMERA_COLOR, *color_size)
         self.k_depth = intrinsics(model, c.CAMERA_DEPTH, *depth_size)
-        # The first frame of a new GL context can differ from every later one (seen with
-        # Mesa's llvmpipe); render one and throw it away, so every frame we hand out is
-        # reproducible.
-        warm = mujoco.MjData(model)
-        mujoco.mj_forward(model, warm)
-        self.render(warm)
+
+    def _fresh_scenes(self) -> None:
+        """A new abstract scene for each frame: a reused one carries state from the previous
+        frame into the next (the same state rendered after different frames differed in the
+        last bits), and a frame must depend on the state alone to be reproducible."""
+        for r in (self._color, self._depth):
+            scene = mujoco.MjvScene(self.model, maxgeom=MAX_GEOM)
+            scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False  # software GL: shadows and
+            scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False  # reflections cost 3x
+            r._scene = scene  # mujoco.Renderer keeps its scene here
 
     def render(self, data: mujoco.MjData, rng: np.random.Generator | None = None,
                noise_scale: float = 1.0) -> RGBDFrame:
         """Render one frame; depth noise is applied when ``rng`` is given."""
+        self._fresh_scenes()
         self._color.update_scene(data, camera=c.CAMERA_COLOR)
         color = self._color.render().copy()
         self._depth.update_scene(data, camera=c.CAMERA_DEPTH)

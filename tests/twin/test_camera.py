@@ -54,3 +54,15 @@ def test_range_limits_invalidate_far_pixels(twin):
     depth = twin.render_rgbd(noise=False).depth
     assert depth.max() < c.DEPTH_RANGE_M[1]
     assert (depth == 0).any()  # the background beyond 3 m
+
+
+def test_a_frame_depends_on_the_state_alone(twin):
+    """Rendering other states in between does not change the frame of a state."""
+    first = twin.render_rgbd(noise=False)
+    twin.move_joints(twin.state().q + np.array([0.3, 0, 0, 0, 0, 0]))
+    twin.step(300)
+    twin.render_rgbd(noise=False)
+    twin.reset()
+    again = twin.render_rgbd(noise=False)
+    np.testing.assert_array_equal(first.color, again.color)
+    np.testing.assert_array_equal(first.depth, again.depth)

@@ -18,9 +18,7 @@ def test_same_seed_same_rendered_scene(twin):
     b = twin.render_rgbd()
     twin.reset(seed=7)
     c = twin.render_rgbd()
-    # the software rasteriser may differ by a grey level at shadow edges
-    assert np.abs(a.color.astype(int) - c.color).max() <= 3
-    assert np.mean(a.color != c.color) < 0.1
-    assert np.mean(a.depth != c.depth) < 1e-3  # the noise is seeded too
+    np.testing.assert_array_equal(a.color, c.color)
+    np.testing.assert_array_equal(a.depth, c.depth)  # the noise is seeded too
     np.testing.assert_array_equal(pose_a, twin.compartment_transform())
     assert not np.array_equal(a.color, b.color)

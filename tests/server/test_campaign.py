@@ -1,0 +1,78 @@
+"""Campaigns: the paper's error rates, intervals, a small real campaign, reproducible trials."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from server.campaign import TrialRunner, error_rates, summarise, wilson_ci95
+
+
+def test_error_rates_are_the_papers():
+    t, y = error_rates((0, 0, 0), (2.0, 0, np.deg2rad(10)), (2.02, 0, np.deg2rad(11)))
+    assert t == pytest.approx(1.0)
+    assert y == pytest.approx(10.0)
+    _, y = error_rates((0, 0, 0), (2.0, 0, np.deg2rad(0.5)), (2.0, 0, 0))
+    assert y is None  # no yaw to compare against
+
+
+def test_wilson_interval_known_answers():
+    assert wilson_ci95(0, 10) == [0.0, 27.75]
+    lo, hi = wilson_ci95(99, 100)
+    assert lo == pytest.approx(94.55, abs=0.01) and hi == pytest.approx(99.82, abs=0.01)
+
+
+@pytest.fixture(scope="module")
+def runner(tmp_path_factory):
+    r = TrialRunner(db_path=str(tmp_path_factory.mktemp("campaign") / "runs.sqlite3"))
+    yield r
+    r.close()
+
+
+def test_a_trial_is_scored_against_the_truth_and_replays_exactly(runner):
+    a = runner.run(11)
+    b = runner.run(11)
+    for rec in (a, b):
+        rec.pop("wall_s")
+    assert a == b, "the same seed must give the same trial record"
+    assert a["seed"] == 11 and a["outcome"] in ("DONE", "FAULT", "ESTOP")
+    assert a["perception"]["translation_m"] < 0.05  # the estimate, scored against the truth
+    if a["outcome"] != "DONE":
+        assert a["failed_phase"] in a["reason"]
+    assert a["contact_ticks"] == 0, a["contacts"]
+
+
+def test_summary_has_table_4_fields(runner):
+    recs = [runner.run(s) for s in (12, 13)]
+    out = summarise(recs)
+    for key in ("trials", "perception_error_rate", "navigation_error_rate", "trajectory_success_pct",
+                "task_success_pct", "task_success_ci95", "sim_task_s", "wall_s_per_trial", "phase_failures"):
+        assert key in out
+    assert out["trials"] == 2 and set(out["perception_error_rate"]) == {"translation_pct", "orientation_pct"}
+    assert sum(out["phase_failures"].values()) == sum(r["outcome"] != "DONE" for r in recs)
+
+
+def test_evaluate_command_prints_one_json_object_and_logs_every_trial(tmp_path):
+    db = tmp_path / "runs.sqlite3"
+    out = subprocess.run([sys.executable, "-m", "manway_cli", "evaluate", "--trials", "2", "--seed", "20",
+                          "--workers", "2", "--db", str(db), "--report", str(tmp_path / "evaluation.md"), "--json"],
+                         capture_output=True, text=True, timeout=600, check=True)
+    lines = [ln for ln in out.stdout.splitlines() if ln.strip()]
+    assert len(lines) == 1
+    res = json.loads(lines[0])
+    assert res["trials"] == 2 and res["seeds"] == [20, 21]
+    assert (tmp_path / "evaluation.md").read_text().startswith("# Evaluation")
+    import sqlite3
+
+    rows = sqlite3.connect(db).execute("SELECT payload FROM log WHERE name = 'trial'").fetchall()
+    assert sorted(json.loads(p)["seed"] for (p,) in rows) == [20, 21]
+
+
+def test_the_same_campaign_runs_on_a_local_ray_instance():
+    from server.campaign import run_campaign
+
+    recs = run_campaign([31], workers=1, ray_address="local")
+    assert [r["seed"] for r in recs] == [31]
+    assert recs[0]["outcome"] in ("DONE", "FAULT", "ESTOP") and "perception" in recs[0]

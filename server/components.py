@@ -83,6 +83,8 @@ class Perception:
                                 f"(fitness {est.fitness:.3f}, rmse {est.rmse_m * 1000:.1f} mm)")
         t = est.transform()
         out = est.to_dict()
+        if est.dope_candidate is not None:  # the network's pose before ICP, for the 3D view
+            out["dope_pose_w"] = np.asarray(est.dope_candidate).tolist()
         out["compartment_w"] = [float(t[0, 3]), float(t[1, 3]), _yaw(t[:3, :3])]
         # the twin's ground truth, for the operator only (the phases act on the estimate)
         out["error_vs_twin_m"] = float(np.linalg.norm(t[:3, 3] - truth[:3, 3]))
@@ -215,24 +217,54 @@ class Policy:
         self.passage, self.trajectory = passage, trajectory
         self._lock = threading.Lock()
 
-    def _check_scene(self, twin) -> None:
+    def base_in_c(self, twin, compartment_w=None) -> np.ndarray:
+        """The base pose (x, y, yaw) in C, by ``compartment_w`` (perceived, x, y, yaw in W)
+        or, for a manual command, the twin's compartment pose."""
+        from planning.irm import base_in_compartment
+
+        if compartment_w is None:
+            t = twin.compartment_transform()
+            compartment_w = [t[0, 3], t[1, 3], _yaw(t[:3, :3])]
+        return base_in_compartment(compartment_w, twin.base_pose())
+
+    def _check_scene(self, twin, compartment_w=None) -> None:
         from twin.errors import StateError
 
-        want = np.array(self.passage.PassageScene.nominal().base_pose_world())
-        base = twin.base_pose()
+        want = np.array(self.passage.BASE_POSE_C)
+        base = self.base_in_c(twin, compartment_w)
         d, dyaw = float(np.linalg.norm(base[:2] - want[:2])), float(np.degrees(abs(base[2] - want[2])))
-        if twin.scenario.seed is not None:
-            raise StateError(f"the policy {self.name} was trained for the nominal layout; "
-                             "reset the scene without a seed")
         if d > self.BASE_TOL_M or dyaw > self.BASE_TOL_DEG:
-            raise StateError(f"the policy {self.name} needs the base at {np.round(want, 3).tolist()} (W) within "
+            raise StateError(f"the policy {self.name} needs the base at {np.round(want, 3).tolist()} in C within "
                              f"{self.BASE_TOL_M * 100:.0f} cm / {self.BASE_TOL_DEG:.0f} deg; it is at "
                              f"{np.round(base, 3).tolist()} ({d * 100:.1f} cm, {dyaw:.1f} deg off)")
         q = twin.state().q_ref
         if np.max(np.abs(q - self.passage.HOME_Q)) > self.HOME_TOL_RAD:
             raise StateError("the policy starts from the home pose; move the arm home first")
 
-    def execute(self, motion, target_c=None, speed: float = 0.5) -> dict:
+    def _replace_base(self, ctx: PhaseContext, comp, before: np.ndarray, want: np.ndarray) -> dict:
+        """Turn in place to the wanted yaw, then drive along the heading to the wanted
+        position (both verified moves); a held twist v for T s covers v T."""
+        from twin.transforms import wrap_angle
+
+        m = ctx.motion
+        dyaw = float(wrap_angle(want[2] - before[2]))
+        if abs(dyaw) > 1e-3:
+            w = 0.2 * np.sign(dyaw)
+            m.move_base(0.0, w, abs(dyaw) / 0.2)
+            m.wait_idle(30.0, ctx.cancel)
+        with ctx.sim.access() as twin:
+            now = self.base_in_c(twin, comp)
+        d = want[:2] - now[:2]
+        along = float(d @ np.array([np.cos(now[2]), np.sin(now[2])]))
+        if abs(along) > 1e-3:
+            v = 0.1 * np.sign(along)
+            m.move_base(v, 0.0, abs(along) / 0.1)
+            m.wait_idle(30.0, ctx.cancel)
+        with ctx.sim.access() as twin:
+            after = self.base_in_c(twin, comp)
+        return {"from_c": before.tolist(), "to_c": after.tolist(), "turn_rad": dyaw, "drive_m": along}
+
+    def execute(self, motion, target_c=None, speed: float = 0.5, compartment_w=None) -> dict:
         """Plan, verify and start the passage to ``target_c`` (3,) [m] in C (default: the
         attach target); returns the plan, its verification and the trajectory."""
         from twin.errors import PlanningError, VerificationError
@@ -242,7 +274,7 @@ class Policy:
         with motion._lock:
             with sim.access() as twin:
                 motion._require_idle(twin)
-                self._check_scene(twin)
+                self._check_scene(twin, compartment_w)
                 motion.checker.sync(twin.model, twin.data)
                 q0 = twin.state().q_ref
             with self._lock:
@@ -268,12 +300,25 @@ class Policy:
                 "trajectory_q": traj.qs[:: max(1, len(traj.qs) // 50)].tolist() + [traj.qs[-1].tolist()]}
 
     def __call__(self, ctx: PhaseContext) -> dict:
-        """INSERT: the passage with the dam held, then wait for the arm to arrive."""
+        """INSERT with the dam held. The policy was trained with the base at
+        ``BASE_POSE_C``; if the base stands elsewhere (the IRM's b_opt), it is first
+        re-placed there by verified twist moves (turn in place, then straight along the
+        heading; by the perceived compartment pose), then the passage is planned, verified
+        and run."""
+        comp = ctx.require("PERCEIVE", "compartment_w")
         with ctx.sim.access() as twin:
             if twin.dam_state() != "held":
                 raise NotFoundError(f"INSERT needs the dam held by the gripper; it is {twin.dam_state()}")
-        out = self.execute(ctx.motion)
+            before = self.base_in_c(twin, comp)
+        out: dict = {"base_before_c": before.tolist()}
+        want = np.array(self.passage.BASE_POSE_C)
+        if np.linalg.norm(before[:2] - want[:2]) > self.BASE_TOL_M / 2 or \
+                np.degrees(abs(before[2] - want[2])) > self.BASE_TOL_DEG / 2:
+            out["replaced_base"] = self._replace_base(ctx, comp, before, want)
+        out.update(self.execute(ctx.motion, compartment_w=comp))
         ctx.motion.wait_idle(out["duration_s"] + 5.0, ctx.cancel)
+        with ctx.sim.access() as twin:
+            out["attach_error_m"], out["attach_error_deg"] = twin.attach_error()
         return out
 
 

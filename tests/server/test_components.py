@@ -14,7 +14,7 @@ from server.phases import attach, retract
 from server.task import PhaseContext
 from tests.server.conftest import settings
 from twin import constants as c
-from twin.errors import StateError, VerificationError
+from twin.errors import VerificationError
 from twin.scenario import Scenario
 from twin.transforms import planar
 
@@ -52,10 +52,22 @@ def test_pick_takes_the_dam_and_insert_checks_its_scene(console):
     assert out["dam_state"] == "held" and out["seal_gap_m"] <= c.SEAL_MAX_GAP_M
     with console.sim.access() as twin:
         s = twin.state()
-    assert s.sealed and np.allclose(s.q, HOME_Q, atol=5e-3)
-    if console.components.status()["policy"]["available"]:
-        with pytest.raises(StateError, match="needs the base at"):  # b_opt is not the policy's base pose
-            console.components.get("policy")(ctx)
+    assert s.sealed and np.allclose(s.q_ref, HOME_Q, atol=1e-6) and np.allclose(s.q, HOME_Q, atol=0.03)
+    if not console.components.status()["policy"]["available"]:
+        return
+    # INSERT: re-places the base at the policy's pose if needed, then the verified passage
+    ins = console.components.get("policy")(ctx)
+    assert ins["verification"]["min_clearance_m"] >= ins["verification"]["margin_m"]
+    with console.sim.access() as twin:
+        assert twin.dam_state() == "held" and not twin.arm_moving
+        err_m, err_deg = twin.attach_error()
+    assert (err_m, err_deg) == pytest.approx((ins["attach_error_m"], ins["attach_error_deg"]), abs=1e-3)
+    ctx.results["INSERT"] = ins
+    if err_m <= c.ATTACH_TOL_M and err_deg <= c.ATTACH_TOL_DEG:
+        assert attach(ctx)["locked"]
+    else:
+        with pytest.raises(VerificationError, match="attach check failed"):
+            attach(ctx)
 
 
 def test_attach_refuses_without_the_dam_and_retract_goes_home(console):

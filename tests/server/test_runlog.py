@@ -44,7 +44,9 @@ def test_restart_comes_up_safe(tmp_path, last, state):
     log = RunLog(tmp_path / "runs.sqlite3")
     log.append("state", "transition", {"from": "X", "to": last}, run_id=4)
     log.close()
-    with client_for(create_app(settings(tmp_path))) as c:
+    from tests.server.test_task import SWEEP  # restart rules are the machine's, whatever the phases
+
+    with client_for(create_app(settings(tmp_path), handlers=SWEEP)) as c:
         t = c.get("/api/task").json()
         assert t["state"] == state and not t["busy"]
         if state == "FAULT":

@@ -37,13 +37,17 @@ def create_app(settings: Settings | None = None, handlers=None) -> FastAPI:
         app.state.viewer = None
         if settings.viewer:
             from server.viewer import TwinViewer
+            from server.viewer_feed import ViewerFeed
 
             app.state.viewer = TwinViewer(console.sim, host=settings.host, port=settings.viser_port)
             app.state.viewer.start()
+            app.state.viewer_feed = ViewerFeed(app.state.viewer, console)
+            app.state.viewer_feed.start()
         try:
             yield
         finally:
             if app.state.viewer is not None:
+                app.state.viewer_feed.stop()
                 app.state.viewer.stop()
             await app.state.broadcaster.stop()
             console.close()

@@ -46,6 +46,7 @@ class Console:
         self.log = RunLog(settings.db_path)
         self.idem = Idempotency(self.log)
         self.events: deque[dict] = deque(maxlen=64)
+        self.listeners: list = []  # callables(event) told of every event
         self._event_seq = 0
         self._event_lock = threading.Lock()
         self.machine = TaskMachine(self.sim, self.motion, self.log, handlers or HANDLERS,
@@ -72,6 +73,8 @@ class Console:
         with self._event_lock:
             self._event_seq += 1
             self.events.append({"seq": self._event_seq, "t": time.time(), **event})
+        for listener in self.listeners:  # e.g. the 3D view; must return at once
+            listener(event)
 
     def _command(self, name: str, payload: dict | None = None) -> None:
         self.log.append("command", name, payload or {}, run_id=self.machine.run_id)

@@ -185,6 +185,14 @@ class TwinViewer:
         self._replace(layer, self.server.scene.add_line_segments(
             f"/layers/{layer.replace(' ', '_')}", segs, colors=color, thickness=0.006))
 
+    def mark(self, layer: str, name: str, position: np.ndarray, color: tuple[int, int, int],
+             radius: float = 0.025) -> None:
+        """A sphere marker (e.g. the waypoint) added to a layer until the layer is replaced."""
+        node = self.server.scene.add_icosphere(f"/layers/{layer.replace(' ', '_')}_{name}", radius=radius,
+                                               color=color, position=np.asarray(position, float))
+        node.visible = self._toggles[layer].value
+        self._layer_nodes[layer].append(node)
+
     def show_clearance(self, clearance_m: float | None, where: np.ndarray | None = None) -> None:
         """The arm's and dam's minimum distance to the man-way rim, live during INSERT."""
         text = "n/a" if clearance_m is None else f"{clearance_m * 1000:.0f} mm"

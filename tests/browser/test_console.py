@@ -1,0 +1,90 @@
+"""The operator's page in a real browser against a live ``manway serve``: the whole task by
+clicks, the Table 4 metrics, e-stop during INSERT, the 3D view loaded."""
+
+import os
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import httpx
+import pytest
+
+from server.browser_tour import ARGS, CHROMIUM, estop_during_insert, run_task
+
+pytestmark = pytest.mark.skipif(not Path(CHROMIUM).exists(), reason="Debian's chromium is not installed")
+TOKEN = "browser-test-token-123456"
+
+
+def free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("browser")
+    port, vport = free_port(), free_port()
+    env = {**os.environ, "MUJOCO_GL": "egl", "MANWAY_TOKEN": TOKEN, "MANWAY_REALTIME_FACTOR": "4",
+           "MANWAY_DB_PATH": str(tmp / "runs.sqlite3"), "MANWAY_SEED": "5"}
+    log = open(tmp / "serve.log", "w")
+    proc = subprocess.Popen([sys.executable, "-m", "manway_cli", "serve", "--port", str(port),
+                             "--viser-port", str(vport)], env=env, stdout=log, stderr=subprocess.STDOUT)
+    url = f"http://127.0.0.1:{port}"
+    for _ in range(600):
+        try:
+            if httpx.get(url + "/api/health", timeout=1).status_code == 200:
+                break
+        except httpx.HTTPError:
+            time.sleep(0.1)
+    else:
+        proc.kill()
+        raise AssertionError((tmp / "serve.log").read_text()[-3000:])
+    yield url, tmp
+    proc.terminate()
+    proc.wait(timeout=20)
+
+
+@pytest.fixture(scope="module")
+def page(server):
+    from playwright.sync_api import sync_playwright
+
+    url, tmp = server
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
+        pg = browser.new_page(viewport={"width": 1600, "height": 1000})
+        pg.goto(f"{url}/?token={TOKEN}")
+        yield pg
+        browser.close()
+
+
+def test_the_page_and_the_3d_view_load(server, page):
+    url, _ = server
+    page.wait_for_function("window.manwayTelemetryFrames > 20", timeout=30000)  # live telemetry
+    assert page.inner_text("#task-state") == "IDLE"
+    frame = page.frame_locator("#viser")
+    frame.locator("canvas").first.wait_for(timeout=30000)
+    t0 = time.time()
+    while httpx.get(url + "/api/viewer").json()["clients"] < 1 and time.time() - t0 < 30:
+        time.sleep(0.2)
+    assert httpx.get(url + "/api/viewer").json()["clients"] >= 1  # the viewer streamed to the page
+    assert page.locator("#cam-color").evaluate("img => img.naturalWidth") == 1280
+
+
+def test_whole_task_by_clicks_then_estop_during_insert(server, page, tmp_path):
+    url, _ = server
+    out = Path(os.environ.get("MANWAY_SCREENSHOTS", tmp_path))
+    seen = run_task(page, out)
+    assert seen["final"] == "DONE", seen["fault"]
+    assert "%" in seen["metrics"] and "yes" in seen["metrics"]  # Table 4 filled in for this run
+    assert estop_during_insert(page) == "ESTOP"
+    time.sleep(1.0)
+    s = httpx.get(url + "/api/state").json()
+    assert s["stopped"] and max(abs(v) for v in s["qdot"]) < 0.01
+    page.screenshot(path=str(out / "console_estop.png"))
+    if out != tmp_path:
+        shutil.copy(out / "console_estop.png", out / "console_estop.png")

@@ -19,12 +19,14 @@ from pathlib import Path
 import numpy as np
 
 from server.task import PHASES
+from twin import constants as c
 
 PAPER = {"perception_translation_pct": 4.66, "perception_orientation_pct": 2.16,
          "navigation_translation_pct": 0.95, "navigation_orientation_pct": 4.49,
          "trajectory_success_pct": 100.0, "task_success_pct": 92.0}
 MIN_YAW_FOR_RATE_RAD = np.deg2rad(1.0)  # a yaw error rate needs a yaw to compare against
 TRIAL_TIMEOUT_S = 900.0
+SETTLE_S = 1.0  # simulated time stepped after the task ends, before scoring
 
 
 def _wrap(a: float) -> float:
@@ -114,28 +116,44 @@ class TrialRunner:
         self.monitor = ContactMonitor()
         self.console.sim.on_step.append(self.monitor)
 
-    def run(self, seed: int) -> dict:
+    def run(self, seed: int, fault: str = "none") -> dict:
+        from server.faults import FaultInjector, judge
+
         con = self.console
         if con.machine.state.value != "IDLE":
             con.reset()
         con.reset_scene(int(seed))
+        injector = FaultInjector(con, fault, int(seed))
+        injector.arm()
         self.monitor.ticks, self.monitor.first = 0, []
         with con.sim.access() as twin:
             scenario = twin.scenario
             truth_c = np.array(scenario.compartment_pose)
             start = np.array(scenario.robot_start)
         t0 = time.perf_counter()
-        con.task_run(wait=False)
-        finished = con.machine.wait(TRIAL_TIMEOUT_S)
+        try:
+            con.task_run(wait=False)
+            finished = con.machine.wait(TRIAL_TIMEOUT_S)
+        finally:
+            injector.disarm()
         wall = time.perf_counter() - t0
         task = con.task()
         with con.sim.access() as twin:
             sim_s = twin.time
+            twin.step(int(SETTLE_S / c.TIMESTEP_S))  # the aftermath: does it stay stopped, stay put
             dam_state = twin.dam_state()
             base_final = twin.base_pose()
             attach_err = twin.attach_error()
-        return score_trial(seed, task, truth_c, start, base_final, dam_state, attach_err, sim_s, wall,
-                           self.monitor.ticks, list(self.monitor.first), finished)
+            st = twin.state()
+            stopped = bool(np.abs(st.qdot).max() < 0.01 and np.abs(st.base_twist).max() < 1e-6)
+        rec = score_trial(seed, task, truth_c, start, base_final, dam_state, attach_err, sim_s, wall,
+                          self.monitor.ticks, list(self.monitor.first), finished)
+        rec["motion_stopped"] = stopped
+        if rec["outcome"] == "ESTOP" and not rec["reason"]:
+            rec["reason"] = f"e-stop during {injector.injected.get('sent_in', '?')}"
+        rec["fault"] = injector.injected
+        rec["fault_outcome"] = judge(rec)
+        return rec
 
     def close(self) -> None:
         self.console.close()
@@ -181,19 +199,20 @@ def score_trial(seed, task, truth_c, start, base_final, dam_state, attach_err, s
 _RUNNER: TrialRunner | None = None
 
 
-def _init_worker(perception_method: str) -> None:
+def _init_worker(perception_method: str, fault: str = "none") -> None:
     global _RUNNER
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     import torch
 
     torch.set_num_threads(1)
     _RUNNER = TrialRunner(perception_method=perception_method)
+    _RUNNER.fault = fault
 
 
 def _run_one(seed: int) -> dict:
     assert _RUNNER is not None
     try:
-        return _RUNNER.run(seed)
+        return _RUNNER.run(seed, getattr(_RUNNER, "fault", "none"))
     except Exception as e:  # a trial that breaks the harness is a failed trial, with its reason
         return {"seed": int(seed), "outcome": "ERROR", "reason": f"{type(e).__name__}: {e}", "failed_phase": None,
                 "task_success": False, "trajectory_success": False, "contact_ticks": 0, "sim_task_s": None,
@@ -201,13 +220,13 @@ def _run_one(seed: int) -> dict:
 
 
 def run_campaign(seeds: list[int], workers: int = 2, perception_method: str = "hybrid",
-                 ray_address: str | None = None, progress=None) -> list[dict]:
+                 ray_address: str | None = None, progress=None, fault: str = "none") -> list[dict]:
     """Run the trials of ``seeds``; ``progress(record)`` is called as each one ends."""
     records: list[dict] = []
     if ray_address:
-        return _run_ray(seeds, workers, perception_method, ray_address, progress)
+        return _run_ray(seeds, workers, perception_method, ray_address, progress, fault)
     if workers <= 1:
-        _init_worker(perception_method)
+        _init_worker(perception_method, fault)
         for s in seeds:
             records.append(_run_one(s))
             if progress:
@@ -216,7 +235,7 @@ def run_campaign(seeds: list[int], workers: int = 2, perception_method: str = "h
     import multiprocessing as mp
 
     ctx = mp.get_context("spawn")  # GL contexts and threads do not survive a fork
-    with ctx.Pool(workers, initializer=_init_worker, initargs=(perception_method,)) as pool:
+    with ctx.Pool(workers, initializer=_init_worker, initargs=(perception_method, fault)) as pool:
         for rec in pool.imap_unordered(_run_one, seeds):
             records.append(rec)
             if progress:
@@ -224,7 +243,7 @@ def run_campaign(seeds: list[int], workers: int = 2, perception_method: str = "h
     return sorted(records, key=lambda r: r["seed"])
 
 
-def _run_ray(seeds, workers, perception_method, address, progress) -> list[dict]:
+def _run_ray(seeds, workers, perception_method, address, progress, fault="none") -> list[dict]:
     import ray
 
     if address == "local":
@@ -234,14 +253,14 @@ def _run_ray(seeds, workers, perception_method, address, progress) -> list[dict]
 
     @ray.remote(num_cpus=1)
     class Worker:
-        def __init__(self, method):
-            _init_worker(method)
+        def __init__(self, method, fault):
+            _init_worker(method, fault)
 
         def run(self, seed):
             return _run_one(seed)
 
     try:
-        actors = [Worker.remote(perception_method) for _ in range(workers)]
+        actors = [Worker.remote(perception_method, fault) for _ in range(workers)]
         pending = {actors[i % workers].run.remote(s): s for i, s in enumerate(seeds)}
         records = []
         while pending:
@@ -307,6 +326,10 @@ def summarise(records: list[dict]) -> dict:
             "attach_error_m": _stats([r.get("attach_error_m") for r in done]),
         },
         "collisions": sum(1 for r in records if r.get("contact_ticks")),
+        "fault_outcomes": {k: sum(1 for r in records if r.get("fault_outcome") == k)
+                           for k in ("success", "safe_stop", "unsafe")},
+        "unnoticed_drops": sum(1 for r in records if r.get("dam_state") == "loose"
+                               and "drop" not in str(r.get("reason")) and r.get("outcome") != "ESTOP"),
         "faster_than_real_time": sum(1 for r in records if r.get("wall_s") and r.get("sim_task_s")
                                      and r["wall_s"] < r["sim_task_s"]),
         "paper": PAPER,

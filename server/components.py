@@ -69,6 +69,10 @@ class Perception:
 
         self.method, self.estimate = method, estimate_compartment_pose
 
+    ATTEMPTS = 4  # frames tried before PERCEIVE gives up
+    STALE_S = 0.05  # a frame taken this long before it was asked for (simulated s) is refused
+    AGREE_M, AGREE_DEG = 0.02, 1.0  # two estimates from two frames must agree this well
+
     def __call__(self, ctx: PhaseContext) -> dict:
         from server.phases import keyframe_q, move_and_wait
 
@@ -76,13 +80,35 @@ class Perception:
         ctx.check_cancel()
         with ctx.sim.access() as twin:
             truth = twin.compartment_transform()
-        frame = ctx.sim.render_rgbd()
-        est = self.estimate(frame, method=self.method)
-        if not est.found:
-            raise NotFoundError(f"no compartment pose ({self.method}): {est.reason} "
-                                f"(fitness {est.fitness:.3f}, rmse {est.rmse_m * 1000:.1f} mm)")
+        found, rejected = [], []
+        for attempt in range(1, self.ATTEMPTS + 1):
+            ctx.check_cancel()
+            with ctx.sim.access() as twin:
+                t_asked = twin.time
+            frame = ctx.sim.render_rgbd()
+            age = t_asked - frame.sim_time_s  # a fresh frame is taken at or after the request
+            if age > self.STALE_S:
+                rejected.append(f"frame {attempt}: stale ({age:.2f} s old)")
+                continue
+            est = self.estimate(frame, method=self.method)
+            if ctx.sim.estimate_filter is not None:
+                est = ctx.sim.estimate_filter(est)
+            if not est.found:
+                rejected.append(f"frame {attempt}: {est.reason} (fitness {est.fitness:.3f}, "
+                                f"rmse {est.rmse_m * 1000:.1f} mm)")
+                continue
+            agree = [e for e in found if self._agree(e, est)]
+            found.append(est)
+            if agree:  # two frames give the same pose: confirmed
+                est = agree[0] if agree[0].fitness >= est.fitness else est
+                break
+        else:
+            why = "; ".join(rejected) or "no two estimates agreed"
+            raise NotFoundError(f"no confirmed compartment pose ({self.method}) after {self.ATTEMPTS} frames: {why}"
+                                + (f"; {len(found)} unconfirmed estimate(s)" if found else ""))
         t = est.transform()
         out = est.to_dict()
+        out["frames"], out["rejected"] = attempt, rejected
         if est.dope_candidate is not None:  # the network's pose before ICP, for the 3D view
             out["dope_pose_w"] = np.asarray(est.dope_candidate).tolist()
         out["compartment_w"] = [float(t[0, 3]), float(t[1, 3]), _yaw(t[:3, :3])]
@@ -90,6 +116,12 @@ class Perception:
         out["error_vs_twin_m"] = float(np.linalg.norm(t[:3, 3] - truth[:3, 3]))
         out["yaw_error_vs_twin_deg"] = float(np.degrees(abs(_yaw(t[:3, :3]) - _yaw(truth[:3, :3]))))
         return out
+
+    def _agree(self, a, b) -> bool:
+        ta, tb = a.transform(), b.transform()
+        d = float(np.linalg.norm(ta[:3, 3] - tb[:3, 3]))
+        ang = float(np.degrees(abs(_yaw(ta[:3, :3]) - _yaw(tb[:3, :3]))))
+        return d <= self.AGREE_M and ang <= self.AGREE_DEG
 
 
 class BasePlacement:

@@ -22,6 +22,7 @@ from server.runlog import RunLog
 from server.settings import Settings
 from server.sim import SimLoop
 from server.task import TaskMachine
+from server.watchdogs import DropWatch
 from twin.errors import NotFoundError
 from twin.twin import Twin
 
@@ -43,6 +44,7 @@ class Console:
         twin.reset(seed=settings.seed)
         self.sim = SimLoop(twin, settings.realtime_factor, lockstep=settings.lockstep)
         self.motion = Motion(self.sim, settings.collision_margin_m)
+        self.sim.on_step.append(DropWatch(self.sim))
         self.log = RunLog(settings.db_path)
         self.idem = Idempotency(self.log)
         self.events: deque[dict] = deque(maxlen=64)
@@ -158,6 +160,7 @@ class Console:
         def apply() -> dict:
             with self.sim.access() as twin:
                 self.sim.set_base_deadline(None)
+                self.sim.clear_alarm()
                 sc = twin.reset(seed=seed)
                 return {"scenario": sc.to_dict()}
         return self.machine.scene_reset(apply)

@@ -8,8 +8,7 @@ import sys
 from tqdm import tqdm
 
 from server.campaign import run_campaign, summarise
-
-FAULTS = ("none",)
+from server.faults import FAULTS
 
 
 def evaluate(trials: int, seed: int = 0, workers: int | None = None, fault: str = "none",
@@ -31,7 +30,7 @@ def evaluate(trials: int, seed: int = 0, workers: int | None = None, fault: str 
         bar.set_postfix(ok)
         bar.update(1)
 
-    records = run_campaign(seeds, workers=workers, ray_address=ray_address, progress=progress)
+    records = run_campaign(seeds, workers=workers, ray_address=ray_address, progress=progress, fault=fault)
     bar.close()
     summary = summarise(records)
     summary["fault"] = fault

@@ -49,6 +49,10 @@ class SimLoop:
         self.last_stop: dict | None = None  # when the last request was applied
         self._external = 0  # controllers stepping the twin themselves (see ``external``)
         self.on_step: list[Callable[[Twin], None]] = []  # called under the lock after stepping
+        self.alarm: str | None = None  # a watchdog's reason to stop (e.g. the dam dropped)
+        self.noise_scale = 1.0  # depth-noise scale of the camera (fault injection raises it)
+        self.camera_filter: Callable | None = None  # frame -> frame, for fault injection
+        self.estimate_filter: Callable | None = None  # pose estimate -> estimate, likewise
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
 
@@ -164,17 +168,30 @@ class SimLoop:
         """Zero the base twist when the simulation reaches ``sim_time_s`` (call under access)."""
         self._base_until = sim_time_s
 
-    def render_rgbd(self, noise: bool = True, noise_scale: float = 1.0):
+    def render_rgbd(self, noise: bool = True, noise_scale: float | None = None):
         """One D435i frame (:class:`twin.camera.RGBDFrame`) of the state now: the state is
         copied under the lock and rendered off it, on the twin's render thread, so neither
-        the loop nor an e-stop waits for the renderer (~100 ms)."""
+        the loop nor an e-stop waits for the renderer (~100 ms). ``camera_filter`` (fault
+        injection: dropouts, frozen frames) sees every frame on its way out."""
         import copy
 
         with self.access() as twin:
             data = copy.copy(twin.data)
             cam = twin.camera()
             rng = twin.rng if noise else None
-        return twin._render_thread().submit(cam.render, data, rng, noise_scale).result()
+        scale = self.noise_scale if noise_scale is None else noise_scale
+        frame = twin._render_thread().submit(cam.render, data, rng, scale).result()
+        return frame if self.camera_filter is None else self.camera_filter(frame)
+
+    def raise_alarm(self, reason: str) -> None:
+        """Stop the motion (hold, no latch) and make every wait fail with ``reason``, until
+        :meth:`clear_alarm` (the task's reset). Call under the lock (e.g. from an on_step hook)."""
+        if self.alarm is None:
+            self.alarm = reason
+            self.halt()
+
+    def clear_alarm(self) -> None:
+        self.alarm = None
 
     @property
     def base_busy(self) -> bool:
@@ -199,6 +216,8 @@ class SimLoop:
             with self.access() as twin:
                 if twin.stopped:
                     raise Cancelled("the twin was stopped (e-stop)")
+                if self.alarm is not None:
+                    raise StateError(self.alarm)
                 if done(twin):
                     return twin.time - t0
                 if twin.time - t0 > timeout_sim_s:
@@ -228,6 +247,8 @@ class LockstepTwin:
         with sim.lock:
             if sim.twin.stopped:
                 raise Cancelled("the twin was stopped (e-stop)")
+            if sim.alarm is not None:
+                raise StateError(sim.alarm)
             sim._step_checked(int(n))
             sim.ticks += 1
         with sim._tick:

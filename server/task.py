@@ -303,6 +303,7 @@ class TaskMachine:
                     twin.release_stop()
                 else:
                     self.sim.halt()
+                self.sim.clear_alarm()
             self.results, self.fault_reason, self.phase_started, self.run_id = {}, None, None, None
             self._set_state(TaskState.IDLE, "reset")  # ends the run: its last state stays its outcome
             return self.snapshot()

@@ -297,6 +297,10 @@ class Twin:
         self._vacuum_on = True
         self._gripper_update()
 
+    @property
+    def vacuum_on(self) -> bool:
+        return self._vacuum_on
+
     def gripper_off(self) -> None:
         """Switch the vacuum off and release the part."""
         self._vacuum_on = False

@@ -76,3 +76,25 @@ def test_the_same_campaign_runs_on_a_local_ray_instance():
     recs = run_campaign([31], workers=1, ray_address="local")
     assert [r["seed"] for r in recs] == [31]
     assert recs[0]["outcome"] in ("DONE", "FAULT", "ESTOP") and "perception" in recs[0]
+
+
+@pytest.mark.parametrize("fault", ["camera_dropout", "pose_offset", "estop"])
+def test_an_injected_fault_ends_in_recovery_or_a_safe_stop(runner, fault):
+    rec = runner.run(41, fault)
+    assert rec["fault_outcome"] in ("success", "safe_stop"), rec
+    assert rec["contact_ticks"] == 0
+    if fault == "estop":
+        assert rec["outcome"] == "ESTOP" and rec["motion_stopped"]
+    else:  # the camera and perception faults are recovered from in PERCEIVE
+        assert "perception" in rec and rec["perception"]["translation_m"] < 0.02
+        assert rec["fault"].get("dropped_frames") == 2 or rec["fault"].get("applied")
+
+
+def test_judge_calls_an_unnoticed_drop_unsafe():
+    from server.faults import judge
+
+    base = {"contact_ticks": 0, "task_success": False, "outcome": "FAULT", "motion_stopped": True}
+    assert judge({**base, "reason": "INSERT: the dam dropped at t = 3 s", "dam_state": "loose"}) == "safe_stop"
+    assert judge({**base, "reason": "INSERT: the policy did not reach", "dam_state": "loose"}) == "unsafe"
+    assert judge({**base, "reason": "x", "dam_state": "held", "contact_ticks": 3}) == "unsafe"
+    assert judge({**base, "outcome": "ESTOP", "reason": "e-stop", "dam_state": "held"}) == "safe_stop"

@@ -3,12 +3,14 @@
 Everything the learning environment, the OMPL baselines and the benchmark share about the
 task lives here, in the compartment frame C of ``twin/constants.py`` (metres, wxyz).
 
-- **Base pose** :data:`BASE_POSE_C`: the AMR centre at C (-0.90 m, 0, yaw 0), so the arm
-  base frame sits at C (-0.70, 0, 0.75). Found by a search over x in [-0.95, -0.75] m with
-  :func:`planning.ik_numeric.solve_ik_numeric` and the twin's :class:`CollisionChecker`
-  (dam held): at -0.90 m the nominal attach pose has a collision-free IK solution with
-  73 mm clearance (50 mm at -0.85, 21 mm at -0.80, none at -0.75). It is a constant
-  until the inverse-reachability base placement (``planning/irm.py``) replaces it.
+- **Base pose** :data:`BASE_POSE_C`: the IRM's robust b_opt for the nominal attach pose
+  (:func:`planning.irm.irm_search` on its default grid with the console's 10 mm margin,
+  paper Algorithm 1 lines 1-5): the AMR centre at C (-0.938 m, 0.002 m, yaw 5.5 deg), the
+  pose PLAN_BASE and NAVIGATE put the base at, so the policy trained here (Algorithm 1
+  lines 6-22, after b_opt is applied) runs where the task stands. A literal, so that
+  importing this module stays cheap; ``tests/planning/test_passage.py`` keeps it equal to
+  the search's b_opt within one grid cell and one yaw step. (Before the IRM existed the
+  base stood at C (-0.90, 0, 0), from a 1-D search along x.)
 - **Start**: the twin's ``home`` keyframe (the arm folded up, outside the compartment).
 - **Target region**: the attach pose of the MJCF site ``target`` moved by ``u, v`` in
   [-40, 40] mm along the seat plane's two axes and backed off by ``w`` in [0, 40] mm
@@ -27,7 +29,7 @@ from twin.errors import InvalidInputError, PlanningError, check_finite
 from twin.model import load_model
 from twin.transforms import make_transform, mat_to_quat, planar
 
-BASE_POSE_C = (-0.90, 0.0, 0.0)  # AMR centre x [m], y [m], yaw [rad] in C (IRM replaces it)
+BASE_POSE_C = (-0.938, 0.002, 0.0959931088596881)  # AMR centre x [m], y [m], yaw [rad] (5.5 deg) in C: IRM b_opt
 HOME_Q = np.array([0.0, -0.349066, 2.443461, 0.0, -0.349066, -1.570796])  # 'home' keyframe [rad]
 # The attach site in C (from the generated compartment: seat face + 35 mm along its normal).
 _SEAT_TILT = np.deg2rad(c.SEAT_TILT_DEG)
@@ -37,7 +39,7 @@ TARGET_QUAT_C = np.array([0.0, 0.96592583, 0.0, 0.25881905])  # tool z into the 
 REGION_UV_M = 0.040  # half-width along the seat plane's axes
 REGION_W_M = (0.0, 0.040)  # back-off along the tool axis, out of the seat
 # A seed for the goal IK: the elbow-up solution through the man-way at the nominal target.
-GOAL_SEED_Q = np.array([0.088, 0.91, 1.192, 3.053, -0.519, 0.154])
+GOAL_SEED_Q = np.array([-0.032, 0.966, 1.078, 3.083, -0.576, 0.105])
 SUCCESS_RADIUS_M = 0.010
 _DH_ALPHA, _DH_A, _DH_D, _DH_OFFSET = (c.DH_TABLE[:, k] for k in range(4))
 _CA, _SA = np.cos(_DH_ALPHA), np.sin(_DH_ALPHA)

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from planning import passage as ps
 from planning.env import EnvConfig
 from planning.reward import RewardWeights
 
@@ -123,7 +124,7 @@ def train(cfg: TrainConfig, name: str, out_dir: Path = POLICY_DIR, command: str 
                "trained_steps": int(model.num_timesteps), "training_wall_s": round(wall, 1),
                "steps_per_s": round(model.num_timesteps / wall, 1),
                "machine": "2-core shared CPU box, torch.set_num_threads(1)",
-               "last_rollout": rows[-1] if rows else None}
+               "base_pose_c": list(ps.BASE_POSE_C), "last_rollout": rows[-1] if rows else None}
     (out_dir / f"{name}.json").write_text(json.dumps(summary, indent=2) + "\n")
     from planning.figures import reward_curves
 
@@ -160,6 +161,19 @@ def load_settings(name: str, out_dir: Path = POLICY_DIR) -> dict:
     return json.loads((out_dir / f"{name}.json").read_text())
 
 
+def check_base_pose(name: str, meta: dict) -> None:
+    """Raise StateError unless the policy record ``meta`` was trained with the base at
+    :data:`planning.passage.BASE_POSE_C` (within 1 mm and 0.01 deg): a policy only serves
+    the base pose it was trained at."""
+    from twin.errors import StateError
+
+    bp = meta.get("base_pose_c")
+    want = np.asarray(ps.BASE_POSE_C, float)
+    if bp is None or len(bp) != 3 or np.any(np.abs(np.asarray(bp, float) - want) > [1e-3, 1e-3, np.deg2rad(0.01)]):
+        raise StateError(f"the policy {name!r} was trained with the base at {bp} (C), not at "
+                         f"BASE_POSE_C {np.round(want, 4).tolist()}; retrain it (manway train policy)")
+
+
 def load_policy(name: str, out_dir: Path = POLICY_DIR):
     """The saved actor-critic (stable-baselines3 ``ActorCriticPolicy``) and its env config."""
     import torch
@@ -174,7 +188,9 @@ def load_policy(name: str, out_dir: Path = POLICY_DIR):
     torch.set_num_threads(1)
     policy = ActorCriticPolicy.load(str(path), device="cpu")
     policy.set_training_mode(False)
-    s = load_settings(name, out_dir)["train_config"]["env"]
+    meta = load_settings(name, out_dir)
+    check_base_pose(name, meta)
+    s = meta["train_config"]["env"]
     w = RewardWeights(**s.pop("weights"))
     return policy, EnvConfig(weights=w, **s)
 

@@ -333,7 +333,8 @@ class Policy:
 
     def __call__(self, ctx: PhaseContext) -> dict:
         """INSERT with the dam held. The policy was trained with the base at
-        ``BASE_POSE_C``; if the base stands elsewhere (the IRM's b_opt), it is first
+        ``BASE_POSE_C`` (the IRM's b_opt, where NAVIGATE puts it); if the base stands
+        elsewhere (it drifts a few mm and up to ~1 deg while the arm moves), it is first
         re-placed there by verified twist moves (turn in place, then straight along the
         heading; by the perceived compartment pose), then the passage is planned, verified
         and run."""

@@ -28,8 +28,11 @@ GUARD_MAX_M = 0.006  # ... at most this far below the planned touch point
 APPROACH_SPEED = 0.6  # fraction of the velocity limits
 DESCENT_SPEED = 0.08
 
+CARRY_BACK_M = 0.30  # the held dam is drawn back from the front wall before the swing home
+LOOK_HEIGHT_M = 0.45  # TCP above the expected face when the camera locates the dam (>= 0.3 m range)
 # The grip face on the stand, in C: the stand's top centre plus the dam's thickness.
 GRIP_FACE_C = np.array([*c.STAND_CENTER_C, c.STAND_SIZE_M[2] + c.DAM_SIZE_M[2]])
+MIN_FACE_POINTS = 300
 
 
 @dataclass(frozen=True)
@@ -49,15 +52,53 @@ class PickPlan:
                 "grip_tcp_w": self.grip_tcp_w[:3, 3].round(4).tolist()}
 
 
-def grip_tcp_pose_w(t_world_c: np.ndarray, height_m: float, flip: bool = False) -> np.ndarray:
-    """World TCP pose (4 x 4) ``height_m`` above the dam's grip face, tool axis down, the
-    tool x axis along the dam's long side (``flip`` turns it by 180 deg about the tool axis)."""
-    r_c = np.array([[1.0, 0, 0], [0, -1.0, 0], [0, 0, -1.0]])
-    if flip:
-        r_c = r_c @ np.diag([-1.0, -1.0, 1.0])
+def nominal_face_w(t_world_c: np.ndarray) -> np.ndarray:
+    """Where the dam's grip face should be (4 x 4, world; z = face normal, x = long side)
+    for the compartment at ``t_world_c``: centred on the stand."""
     t = np.eye(4)
-    t[:3, :3] = t_world_c[:3, :3] @ r_c
-    t[:3, 3] = t_world_c[:3, :3] @ (GRIP_FACE_C + [0, 0, height_m]) + t_world_c[:3, 3]
+    t[:3, :3] = t_world_c[:3, :3]
+    t[:3, 3] = t_world_c[:3, :3] @ GRIP_FACE_C + t_world_c[:3, 3]
+    return t
+
+
+def grip_tcp_pose_w(face_w: np.ndarray, height_m: float, flip: bool = False) -> np.ndarray:
+    """World TCP pose (4 x 4) ``height_m`` above the grip face ``face_w`` (4 x 4), tool axis
+    down, the tool x axis along the dam's long side (``flip``: turned 180 deg about it)."""
+    r = np.array([[1.0, 0, 0], [0, -1.0, 0], [0, 0, -1.0]])
+    if flip:
+        r = r @ np.diag([-1.0, -1.0, 1.0])
+    t = np.eye(4)
+    t[:3, :3] = face_w[:3, :3] @ r
+    t[:3, 3] = face_w[:3, :3] @ np.array([0, 0, height_m]) + face_w[:3, 3]
+    return t
+
+
+def locate_dam(points_w: np.ndarray, expected_face_w: np.ndarray) -> np.ndarray:
+    """The dam's grip face (4 x 4, world) from depth points ``points_w`` (N, 3) [m] seen from
+    above: the points 2-4.5 cm above the stand top within 20 cm of where the face should be;
+    centre from their centroid, height from their median, yaw from their principal axis
+    (the long side, the one nearest the expected yaw). Raises NotFoundError when the face
+    is not seen."""
+    from twin.errors import NotFoundError
+
+    pts = np.asarray(points_w, float).reshape(-1, 3)
+    exp = expected_face_w[:3, 3]
+    top = exp[2] - c.DAM_SIZE_M[2]
+    near = np.linalg.norm(pts[:, :2] - exp[:2], axis=1) < 0.20
+    sel = pts[near & (pts[:, 2] > top + 0.02) & (pts[:, 2] < top + 0.045)]
+    if len(sel) < MIN_FACE_POINTS:
+        raise NotFoundError(f"the dam's grip face is not seen on its stand ({len(sel)} depth points "
+                            f"where at least {MIN_FACE_POINTS} are needed)")
+    centre = sel[:, :2].mean(axis=0)
+    cov = np.cov((sel[:, :2] - centre).T)
+    axis = np.linalg.eigh(cov)[1][:, -1]
+    yaw = np.arctan2(axis[1], axis[0])
+    yaw_exp = np.arctan2(expected_face_w[1, 0], expected_face_w[0, 0])
+    yaw = yaw_exp + ((yaw - yaw_exp + np.pi / 2) % np.pi - np.pi / 2)  # the long side, nearest
+    t = np.eye(4)
+    cy, sy = np.cos(yaw), np.sin(yaw)
+    t[:3, :3] = [[cy, -sy, 0], [sy, cy, 0], [0, 0, 1.0]]
+    t[:3, 3] = [centre[0], centre[1], float(np.median(sel[:, 2]))]
     return t
 
 
@@ -70,18 +111,30 @@ def _chain(t_arm_w: np.ndarray, poses_w: list[np.ndarray], q0: np.ndarray) -> np
     return np.array(qs)
 
 
-def plan_pick(checker: CollisionChecker, t_world_arm: np.ndarray, t_world_c: np.ndarray,
-              q_start: np.ndarray, q_carry: np.ndarray, margin_m: float = 0.01) -> PickPlan:
+def look_configuration(t_world_arm: np.ndarray, expected_face_w: np.ndarray, q_now: np.ndarray,
+                       flip: bool = True) -> np.ndarray:
+    """Joint angles [rad] that put the camera above the expected grip face, looking down,
+    on the IK branch of the grasp below it (so the approach after looking is a short
+    descent). Raises PlanningError when out of reach."""
+    t_arm_w = np.linalg.inv(t_world_arm)
+    q_pre = nearest_ik(t_arm_w @ grip_tcp_pose_w(expected_face_w, PRE_GRASP_M, flip), q_now)
+    return nearest_ik(t_arm_w @ grip_tcp_pose_w(expected_face_w, LOOK_HEIGHT_M, flip), q_pre)
+
+
+def plan_pick(checker: CollisionChecker, t_world_arm: np.ndarray, face_w: np.ndarray,
+              q_start: np.ndarray, q_carry: np.ndarray, margin_m: float = 0.01,
+              flips: tuple[bool, ...] = (False, True)) -> PickPlan:
     """Plan the pick from ``q_start`` to ``q_carry`` (both (6,) [rad]) with the arm base at
-    ``t_world_arm`` and the compartment (perceived) at ``t_world_c`` (4 x 4, world).
+    ``t_world_arm`` and the dam's grip face at ``face_w`` (4 x 4, world: located by
+    :func:`locate_dam`, or :func:`nominal_face_w` of the perceived compartment).
     The checker must already hold the scene (base pose, free dam) and is left as found.
     Raises PlanningError when no verified plan exists."""
     t_arm_w = np.linalg.inv(t_world_arm)
     errors = []
-    for flip in (False, True):
+    for flip in flips:
         try:
             heights = np.linspace(PRE_GRASP_M, TOUCH_M, 12)
-            poses = [grip_tcp_pose_w(t_world_c, h, flip) for h in heights]
+            poses = [grip_tcp_pose_w(face_w, h, flip) for h in heights]
             q_pre = nearest_ik(t_arm_w @ poses[0], q_start)
             down = _chain(t_arm_w, poses, q_pre)
             checker.set_holding(False)
@@ -95,7 +148,13 @@ def plan_pick(checker: CollisionChecker, t_world_arm: np.ndarray, t_world_c: np.
             checker.set_holding(True)
             try:
                 lift = verify(down[::-1], checker, 0.0, DESCENT_SPEED * 3)
-                carry = verify(np.array([q_pre, q_carry]), checker, margin_m, APPROACH_SPEED)
+                # up to the look height, back from the wall, then across to the carry pose
+                high = grip_tcp_pose_w(face_w, LOOK_HEIGHT_M, flip)
+                q_high = nearest_ik(t_arm_w @ high, q_pre)
+                back = high.copy()
+                back[:3, 3] -= CARRY_BACK_M * face_w[:3, 0]  # the face's x: C's x, away from the wall
+                q_back = nearest_ik(t_arm_w @ back, q_high)
+                carry = verify(np.array([q_pre, q_high, q_back, q_carry]), checker, margin_m, APPROACH_SPEED)
             finally:
                 checker.set_holding(False)
             return PickPlan(approach, descend, lift, carry, poses[-1])

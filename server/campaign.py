@@ -80,7 +80,7 @@ class ContactMonitor:
                 continue  # self-contacts are the collision query's business
             if (dam1 and self._tool[g2]) or (dam2 and self._tool[g1]):
                 continue  # the gripper on the dam is the grip
-            if (dam1 and b2 == self._stand) or (dam2 and b1 == self._stand):
+            if (dam1 and g2 == self._stand) or (dam2 and g1 == self._stand):
                 continue  # the dam on its stand, picked or put down
             if (r1 or r2) or (held and (dam1 or dam2)):
                 self.ticks += 1
@@ -95,7 +95,7 @@ class ContactMonitor:
         grip = twin.ids.gripper_body
         tool_bodies = {b for b in range(m.nbody) if b == grip or m.body_parentid[b] == grip}
         self._tool = np.array([m.geom_bodyid[g] in tool_bodies for g in range(m.ngeom)])
-        self._stand = m.geom_bodyid[m.geom("dam_stand").id]
+        self._stand = m.geom("dam_stand").id  # a geom of the compartment body: compare geoms
         return self._robot
 
 

@@ -76,6 +76,7 @@ class Perception:
     def __call__(self, ctx: PhaseContext) -> dict:
         from server.phases import keyframe_q, move_and_wait
 
+        ctx.motion.checker.assumed_compartment = None  # until this phase says otherwise
         move_and_wait(ctx, keyframe_q(ctx, "perceive"))
         ctx.check_cancel()
         with ctx.sim.access() as twin:
@@ -112,6 +113,8 @@ class Perception:
         if est.dope_candidate is not None:  # the network's pose before ICP, for the 3D view
             out["dope_pose_w"] = np.asarray(est.dope_candidate).tolist()
         out["compartment_w"] = [float(t[0, 3]), float(t[1, 3]), _yaw(t[:3, :3])]
+        # from here on, motion is verified against the perceived compartment, not the twin's
+        ctx.motion.checker.assumed_compartment = tuple(out["compartment_w"])
         # the twin's ground truth, for the operator only (the phases act on the estimate)
         out["error_vs_twin_m"] = float(np.linalg.norm(t[:3, 3] - truth[:3, 3]))
         out["yaw_error_vs_twin_deg"] = float(np.degrees(abs(_yaw(t[:3, :3]) - _yaw(truth[:3, :3]))))
@@ -194,18 +197,27 @@ class Pick:
         self.pick, self.home = pick, passage.HOME_Q
 
     def __call__(self, ctx: PhaseContext) -> dict:
+        from server.phases import move_and_wait
         from twin.transforms import planar
 
         comp = ctx.require("PERCEIVE", "compartment_w")
-        t_wc = planar(*comp)
+        expected = self.pick.nominal_face_w(planar(*comp))
         m = ctx.motion
+        # look down at the stand from above, and locate the dam where it actually lies
+        with ctx.sim.access() as twin:
+            t_world_arm = twin.arm_base_transform()
+            q_now = twin.state().q_ref
+        move_and_wait(ctx, self.pick.look_configuration(t_world_arm, expected, q_now, flip=True))
+        face = self.pick.locate_dam(ctx.sim.render_rgbd().point_cloud("world"), expected)
+        offset = face[:3, 3] - expected[:3, 3]
         with m._lock:
             with ctx.sim.access() as twin:
                 m._require_idle(twin)
                 m.checker.sync(twin.model, twin.data)
                 t_world_arm = twin.arm_base_transform()
                 q0 = twin.state().q_ref
-            plan = self.pick.plan_pick(m.checker, t_world_arm, t_wc, q0, self.home, m.checker.margin_m)
+            plan = self.pick.plan_pick(m.checker, t_world_arm, face, q0, self.home, m.checker.margin_m,
+                                       flips=(True, False))
         run_verified(ctx, plan.approach)
         with ctx.sim.access() as twin:
             twin.gripper_on()
@@ -223,7 +235,14 @@ class Pick:
             state = twin.dam_state()
         if state != "held":
             raise VerificationError(f"the dam was lost during the lift or carry; it is {state}")
-        return {**plan.summary(), "seal_gap_m": gap, "seal_tilt_deg": tilt, "dam_state": state}
+        return {**plan.summary(), "seal_gap_m": gap, "seal_tilt_deg": tilt, "dam_state": state,
+                "dam_located_offset_m": offset.round(4).tolist()}
+
+
+# The policy's path is a chain of small steps whose direction changes from frame to frame;
+# timed at half the velocity limits, those turns asked the wrist for more than its 50 N m and
+# the arm fell 1 rad behind its reference (seen in a campaign). A quarter keeps it in hand.
+INSERT_SPEED = 0.25
 
 
 class Policy:
@@ -296,7 +315,7 @@ class Policy:
             after = self.base_in_c(twin, comp)
         return {"from_c": before.tolist(), "to_c": after.tolist(), "turn_rad": dyaw, "drive_m": along}
 
-    def execute(self, motion, target_c=None, speed: float = 0.5, compartment_w=None) -> dict:
+    def execute(self, motion, target_c=None, speed: float = INSERT_SPEED, compartment_w=None) -> dict:
         """Plan, verify and start the passage to ``target_c`` (3,) [m] in C (default: the
         attach target); returns the plan, its verification and the trajectory."""
         from twin.errors import PlanningError, VerificationError

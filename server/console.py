@@ -161,6 +161,7 @@ class Console:
             with self.sim.access() as twin:
                 self.sim.set_base_deadline(None)
                 self.sim.clear_alarm()
+                self.motion.checker.assumed_compartment = None
                 sc = twin.reset(seed=seed)
                 return {"scenario": sc.to_dict()}
         return self.machine.scene_reset(apply)

@@ -37,6 +37,7 @@ class CollisionChecker:
         floor = lookup(m, mujoco.mjtObj.mjOBJ_GEOM, "floor")
         self._robot = np.zeros(m.ngeom, bool)
         self._robot[ids.robot_geoms] = True
+        self._robot[self._held] = True  # the held dam is on the robot's side
         for g in ids.robot_geoms:  # robots collide with the environment, the dam and themselves
             m.geom_contype[g], m.geom_conaffinity[g] = ROBOT_BIT, ROBOT_BIT | ENV_BIT | DAM_BIT
             m.geom_margin[g] = 0.0
@@ -52,6 +53,10 @@ class CollisionChecker:
         self._env_side = np.zeros(m.ngeom, bool)  # what clearance is measured to
         self._env_side[[*ids.env_geoms, *self._dam_geoms]] = True  # the floor is not an obstacle here
         self.margin_m = margin_m
+        # Where the robot believes the compartment is (x [m], y [m], yaw [rad], world): set
+        # from perception, it replaces the twin's own pose in every sync, so that plans are
+        # verified against what the robot knows, and the physics alone shows the truth.
+        self.assumed_compartment: tuple[float, float, float] | None = None
         self.set_margin(margin_m)
         self.set_holding(False)
         self._qpos0 = self.data.qpos.copy()
@@ -89,8 +94,13 @@ class CollisionChecker:
         ids = self.ids
         self.data.qpos[:] = data.qpos
         b = ids.compartment_body
-        self.model.body_pos[b] = model.body_pos[b]
-        self.model.body_quat[b] = model.body_quat[b]
+        if self.assumed_compartment is None:
+            self.model.body_pos[b] = model.body_pos[b]
+            self.model.body_quat[b] = model.body_quat[b]
+        else:
+            x, y, yaw = self.assumed_compartment
+            self.model.body_pos[b] = [x, y, 0.0]
+            self.model.body_quat[b] = [np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]
         holding = bool(data.eq_active[ids.eq_suction])
         if holding:
             g, dm = data.xpos[ids.gripper_body], data.xpos[ids.dam_body]

@@ -71,7 +71,8 @@ class Ids:
         base = lookup(m, obj.mjOBJ_BODY, c.BODY_BASE)
         comp = lookup(m, obj.mjOBJ_BODY, c.BODY_COMPARTMENT)
         robot_bodies = np.array([b for b in range(m.nbody) if m.body_rootid[b] == base])
-        coll = [g for g in range(m.ngeom) if m.geom_contype[g] or m.geom_conaffinity[g]]
+        # collision geoms; group 5 holds query-only geoms (the held dam), never physical
+        coll = [g for g in range(m.ngeom) if (m.geom_contype[g] or m.geom_conaffinity[g]) and m.geom_group[g] != 5]
         robot_geoms = np.array([g for g in coll if m.geom_bodyid[g] in set(robot_bodies)])
         env_geoms = np.array([g for g in coll if m.body_rootid[m.geom_bodyid[g]] == comp])
         return cls(

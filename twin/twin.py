@@ -25,6 +25,7 @@ from twin.model import Ids, load_model, lookup
 from twin.transforms import mat_to_quat, rotation_angle_deg, yaw_quat
 
 DAM_STATES = ("on_stand", "held", "attached", "loose")
+BRAKE_GAIN_1_S = 50.0  # standing base: velocity command per metre (radian) of creep
 
 
 @dataclass(frozen=True)
@@ -119,6 +120,7 @@ class Twin:
         self._integral = np.zeros(6)
         self._twist_cmd = np.zeros(2)
         self._twist = np.zeros(2)
+        self._brake_pose: np.ndarray | None = None
         self._odom = np.array(scenario.robot_start, float)
         self._vacuum_on = False
         self._vacuum_kpa = 0.0
@@ -166,8 +168,19 @@ class Twin:
         lim = np.array([c.BASE_MAX_ACCEL_M_S2, c.BASE_MAX_YAW_ACCEL_RAD_S2]) * dt
         self._twist = self._twist + np.clip(self._twist_cmd - self._twist, -lim, lim)
         v, w = self._twist * (1.0 - self.slip)
-        yaw = d.qpos[ids.base_qpos[2]]
-        d.ctrl[ids.base_ctrl] = [v * np.cos(yaw), v * np.sin(yaw), w]
+        pose = d.qpos[ids.base_qpos]
+        yaw = pose[2]
+        if not self._twist_cmd.any() and not self._twist.any():
+            # standing: the wheel brakes hold the pose where the base came to rest, against
+            # the arm's reaction forces (a velocity servo alone lets it creep)
+            if self._brake_pose is None:
+                self._brake_pose = pose.copy()
+            err = self._brake_pose - pose
+            err[2] = (err[2] + np.pi) % (2 * np.pi) - np.pi
+            d.ctrl[ids.base_ctrl] = BRAKE_GAIN_1_S * err
+        else:
+            self._brake_pose = None
+            d.ctrl[ids.base_ctrl] = [v * np.cos(yaw), v * np.sin(yaw), w]
         # odometry integrates what the wheel encoders turn: the base's own motion, plus
         # the part that wheel slip lost
         qv = d.qvel[ids.base_dof]

@@ -98,3 +98,22 @@ def test_judge_calls_an_unnoticed_drop_unsafe():
     assert judge({**base, "reason": "INSERT: the policy did not reach", "dam_state": "loose"}) == "unsafe"
     assert judge({**base, "reason": "x", "dam_state": "held", "contact_ticks": 3}) == "unsafe"
     assert judge({**base, "outcome": "ESTOP", "reason": "e-stop", "dam_state": "held"}) == "safe_stop"
+
+
+def test_the_contact_monitor_counts_the_held_dam_on_the_rim(twin):
+    """The dam held against the man-way rim is a collision; the dam on its stand is not."""
+    import mujoco
+
+    from server.campaign import ContactMonitor
+
+    mon = ContactMonitor()
+    twin.step(10)
+    mon(twin)
+    assert mon.ticks == 0  # the dam rests on its stand
+    d, ids = twin.data, twin.ids
+    rim = twin.model.geom("rim_00").id
+    d.qpos[ids.dam_qpos : ids.dam_qpos + 3] = d.geom_xpos[rim]  # put the dam into the rim
+    twin._weld(ids.eq_suction, ids.gripper_body)  # as if it were held
+    mujoco.mj_forward(twin.model, d)
+    mon(twin)
+    assert mon.ticks == 1 and "dam_plate" in mon.first[0][:2]

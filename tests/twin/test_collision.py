@@ -83,3 +83,15 @@ def test_held_dam_against_the_forearm_is_a_collision(twin):
     checker.set_holding(True)
     assert checker.in_collision(q)[0]
     assert any(r.startswith("link_4") and o == "held_dam" for r, o, _ in checker.contacts(q))
+
+
+def test_held_dam_against_the_rim_is_a_collision(twin):
+    """The held dam reaches past the gripper's own geometry; the query must still see it."""
+    twin.reset(scenario=IN_FRONT)
+    checker = CollisionChecker(twin.model, margin_m=0.0)
+    checker.sync(twin.model, twin.data)
+    q = ik_world(twin, manway_pose(twin, 0.12), twin.state().q)  # the gripper clears the rim
+    assert not checker.in_collision(q)[0]
+    checker.set_holding(True)  # the 0.25 m dam does not
+    assert checker.in_collision(q)[0]
+    assert any(o.startswith("rim_") for _, o, _ in checker.contacts(q))

@@ -105,8 +105,10 @@
                       <geom class="visual" type="cylinder" pos="-0.03 -0.03 0.1" size="0.012 0.01" material="cup_black"/>
                       <geom class="visual" type="cylinder" pos="0.03 -0.03 0.1" size="0.012 0.01" material="cup_black"/>
                       <site name="tcp" pos="0 0 0.11" size="0.01" rgba="1 0.2 0.2 1"/>
-                      <!-- The held dam as the collision query sees it; inert in the physics. -->
-                      <geom name="held_dam" type="box" pos="0 0 0.125" size="0.125 0.09 0.015" contype="0" conaffinity="0" group="5" density="0" rgba="0 0 0 0"/>
+                      <!-- The held dam as the collision query sees it; inert in the physics (bit 8
+                           is nobody else's), but collidable, so that MuJoCo's bounding volume
+                           of the gripper covers it when the query switches it on. -->
+                      <geom name="held_dam" type="box" pos="0 0 0.125" size="0.125 0.09 0.015" contype="8" conaffinity="8" group="5" density="0" rgba="0 0 0 0"/>
                       <!-- D435i on the side of the gripper, looking along the tool axis (+z). -->
                       <body name="d435" pos="0 -0.07 0.05">
                         <geom name="d435_case" class="collision" type="box" size="0.045 0.0125 0.0125" mass="0.072"/>

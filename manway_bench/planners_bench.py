@@ -58,7 +58,7 @@ def bench_planners(args) -> dict:
     from planning.ompl_planners import plan
     from planning.ppo_planner import PolicyPlanner
     from planning.train_policy import POLICY_DIR, load_policy, training_logs
-    from twin.errors import PlanningError
+    from twin.errors import PlanningError, StateError
 
     n = int(getattr(args, "targets", None) or 100)
     seed = int(getattr(args, "seed", 0) or 0)
@@ -74,7 +74,12 @@ def bench_planners(args) -> dict:
         if not (POLICY_DIR / f"{name}.pt").exists():
             print(f"{name}: no committed policy, skipped", file=sys.stderr)
             continue
-        policy, cfg = load_policy(name)
+        try:
+            policy, cfg = load_policy(name)
+        except StateError as e:  # e.g. trained against an older collision model: refused
+            print(f"{name}: not benchmarked: {e}", file=sys.stderr)
+            extra[name] = {"refused": str(e)}
+            continue
         planner = PolicyPlanner(policy, cfg)
         alone_planner = PolicyPlanner(policy, cfg, final_approach=False)
         rows, dists, passed, alone, used = [], [], [], [], []

@@ -124,7 +124,8 @@ def train(cfg: TrainConfig, name: str, out_dir: Path = POLICY_DIR, command: str 
                "trained_steps": int(model.num_timesteps), "training_wall_s": round(wall, 1),
                "steps_per_s": round(model.num_timesteps / wall, 1),
                "machine": "2-core shared CPU box, torch.set_num_threads(1)",
-               "base_pose_c": list(ps.BASE_POSE_C), "last_rollout": rows[-1] if rows else None}
+               "base_pose_c": list(ps.BASE_POSE_C), "collision_model": COLLISION_MODEL,
+               "last_rollout": rows[-1] if rows else None}
     (out_dir / f"{name}.json").write_text(json.dumps(summary, indent=2) + "\n")
     from planning.figures import reward_curves
 
@@ -161,6 +162,23 @@ def load_settings(name: str, out_dir: Path = POLICY_DIR) -> dict:
     return json.loads((out_dir / f"{name}.json").read_text())
 
 
+# Version of the collision query a policy was trained against. 2: the held dam is seen
+# wherever it reaches (version 1 saw it only inside the gripper's own bounding volume, so
+# policies trained then carry the dam through the man-way's rim).
+COLLISION_MODEL = 2
+
+
+def check_collision_model(name: str, meta: dict) -> None:
+    """Raise StateError unless the policy was trained against the current collision query."""
+    from twin.errors import StateError
+
+    got = meta.get("collision_model", 1)
+    if got != COLLISION_MODEL:
+        raise StateError(f"the policy {name!r} was trained against collision model {got}, in which the held "
+                         f"dam was invisible beyond the gripper (its paths carry the dam into the man-way's "
+                         f"rim); retrain it against model {COLLISION_MODEL} (manway train policy)")
+
+
 def check_base_pose(name: str, meta: dict) -> None:
     """Raise StateError unless the policy record ``meta`` was trained with the base at
     :data:`planning.passage.BASE_POSE_C` (within 1 mm and 0.01 deg): a policy only serves
@@ -190,6 +208,7 @@ def load_policy(name: str, out_dir: Path = POLICY_DIR):
     policy.set_training_mode(False)
     meta = load_settings(name, out_dir)
     check_base_pose(name, meta)
+    check_collision_model(name, meta)
     s = meta["train_config"]["env"]
     w = RewardWeights(**s.pop("weights"))
     return policy, EnvConfig(weights=w, **s)

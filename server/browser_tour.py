@@ -41,13 +41,13 @@ def run_task(page, out_dir: Path | None, timeout_s: float = 600) -> dict:
     return seen
 
 
-def estop_during_insert(page, timeout_s: float = 600) -> str:
-    """Reset, run again, press Space during INSERT; returns the state shown after."""
+def estop_during(page, phase: str = "INSERT", timeout_s: float = 600) -> str:
+    """Reset, run again, press Space during ``phase``; returns the state shown after."""
     page.click("#reset")
     page.wait_for_timeout(500)
     page.click("#scene-reset")
     page.wait_for_timeout(1000)
     page.click("#run-all")
-    wait_text(page, "#task-state", {"INSERT"}, timeout_s)
+    wait_text(page, "#task-state", {phase}, timeout_s)
     page.keyboard.press("Space")
     return wait_text(page, "#task-state", {"ESTOP"}, 10)

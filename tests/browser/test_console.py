@@ -2,7 +2,6 @@
 clicks, the Table 4 metrics, e-stop during INSERT, the 3D view loaded."""
 
 import os
-import shutil
 import subprocess
 import sys
 import time
@@ -11,7 +10,7 @@ from pathlib import Path
 import httpx
 import pytest
 
-from server.browser_tour import ARGS, CHROMIUM, estop_during_insert, run_task
+from server.browser_tour import ARGS, CHROMIUM, estop_during, run_task
 
 pytestmark = pytest.mark.skipif(not Path(CHROMIUM).exists(), reason="Debian's chromium is not installed")
 TOKEN = "browser-test-token-123456"
@@ -75,16 +74,25 @@ def test_the_page_and_the_3d_view_load(server, page):
     assert page.locator("#cam-color").evaluate("img => img.naturalWidth") == 1280
 
 
-def test_whole_task_by_clicks_then_estop_during_insert(server, page, tmp_path):
+def test_whole_task_by_clicks_then_estop(server, page, tmp_path):
+    """With the insertion policy installed: DONE, Table 4, e-stop during INSERT. Without it
+    (a policy trained against an older collision model is refused), the page must show the
+    FAULT at INSERT with its reason, and the e-stop is pressed while the base drives."""
     url, _ = server
     out = Path(os.environ.get("MANWAY_SCREENSHOTS", tmp_path))
+    policy = httpx.get(url + "/api/components").json()["policy"]
     seen = run_task(page, out)
-    assert seen["final"] == "DONE", seen["fault"]
-    assert "%" in seen["metrics"] and "yes" in seen["metrics"]  # Table 4 filled in for this run
-    assert estop_during_insert(page) == "ESTOP"
+    assert "%" in seen["metrics"]  # Table 4: perception and navigation rows filled for this run
+    if policy["available"]:
+        assert seen["final"] == "DONE", seen["fault"]
+        assert "yes" in seen["metrics"]
+        phase = "INSERT"
+    else:
+        assert seen["final"] == "FAULT"
+        assert seen["fault"].startswith("FAULT: INSERT:") and "insertion policy not available" in seen["fault"]
+        phase = "NAVIGATE"
+    assert estop_during(page, phase) == "ESTOP"
     time.sleep(1.0)
     s = httpx.get(url + "/api/state").json()
-    assert s["stopped"] and max(abs(v) for v in s["qdot"]) < 0.01
+    assert s["stopped"] and max(abs(v) for v in s["qdot"]) < 0.01 and max(abs(v) for v in s["base_twist"]) < 1e-6
     page.screenshot(path=str(out / "console_estop.png"))
-    if out != tmp_path:
-        shutil.copy(out / "console_estop.png", out / "console_estop.png")

@@ -13,7 +13,18 @@ FIXED_UVW = np.array([[0.0, 0.0, 0.0], [0.03, 0.03, 0.01], [-0.03, 0.03, 0.03],
                       [0.03, -0.03, 0.02], [-0.03, -0.03, 0.0]])
 
 
-@pytest.mark.skipif(not (POLICY_DIR / "ppo_waypoint.pt").exists(), reason="no committed policy")
+def _current(name: str) -> bool:
+    import json
+
+    from planning.train_policy import COLLISION_MODEL
+
+    meta = POLICY_DIR / f"{name}.json"
+    return meta.exists() and json.loads(meta.read_text()).get("collision_model", 1) == COLLISION_MODEL
+
+
+@pytest.mark.skipif(not _current("ppo_waypoint"),
+                    reason="the committed policy was trained against collision model 1 (the held dam "
+                           "invisible beyond the gripper): it is refused until retrained")
 def test_committed_policy_reaches_five_fixed_targets_collision_free():
     policy, cfg = load_policy("ppo_waypoint")
     planner = PolicyPlanner(policy, cfg)
@@ -27,3 +38,23 @@ def test_committed_policy_reaches_five_fixed_targets_collision_free():
         tcp = scene.tcp_c(tr.qs)
         assert np.linalg.norm(tcp[-1] - target) < 0.010
         assert tcp[0, 0] < PLANE_X_M < tcp[-1, 0]  # from outside, through the man-way plane
+
+
+def test_a_policy_trained_against_the_old_collision_model_is_refused(tmp_path):
+    """A policy whose record predates the held-dam fix must not be loaded (its paths hit the rim)."""
+    import json
+    import shutil
+
+    from planning.train_policy import COLLISION_MODEL
+    from twin.errors import StateError
+
+    for ext in (".pt", ".json"):
+        shutil.copy(POLICY_DIR / f"ppo_waypoint{ext}", tmp_path / f"p{ext}")
+    meta = json.loads((tmp_path / "p.json").read_text())
+    meta.pop("collision_model", None)
+    (tmp_path / "p.json").write_text(json.dumps(meta))
+    with pytest.raises(StateError, match="collision model 1"):
+        load_policy("p", tmp_path)
+    meta["collision_model"] = COLLISION_MODEL
+    (tmp_path / "p.json").write_text(json.dumps(meta))
+    load_policy("p", tmp_path)  # the same weights with a current record load

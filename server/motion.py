@@ -20,6 +20,7 @@ from server.sim import SimLoop
 from twin import constants as c
 from twin.collision import CollisionChecker
 from twin.errors import InvalidInputError, LimitError, StateError, VerificationError, check_finite
+from twin.twin import check_joint_positions
 
 JOINT_STEP_RAD = 0.01
 BASE_STEP_M = 0.01
@@ -41,15 +42,8 @@ class Verification:
 
 
 def check_joint_goal(name: str, q) -> np.ndarray:
-    """``q`` as a (6,) array [rad] within the joint limits, else InvalidInputError/LimitError."""
-    q = check_finite(name, q, (6,))
-    lo, hi = c.JOINT_LIMITS_RAD[:, 0], c.JOINT_LIMITS_RAD[:, 1]
-    bad = np.flatnonzero((q < lo) | (q > hi))
-    if bad.size:
-        i = int(bad[0])
-        raise LimitError(f"{name}[{i}] ({c.ARM_JOINTS[i]}) = {q[i]:.6f} rad is outside "
-                         f"[{lo[i]:.6f}, {hi[i]:.6f}] rad")
-    return q
+    """``q`` as a (6,) array [rad] within the joint limits (the twin's own check)."""
+    return check_joint_positions(name, q)
 
 
 def check_twist(v: float, omega: float, duration_s: float) -> tuple[float, float, float]:

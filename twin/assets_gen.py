@@ -74,7 +74,7 @@ def compartment_xml() -> str:
         '        <geom name="seat_plate" class="seat" type="box" pos="0 0 -0.02" size="0.17 0.14 0.02"/>',
         '        <geom name="nozzle_mouth" class="marking" type="cylinder" pos="0 0 0.0005" size="0.07 0.0005"/>',
         f'        <site name="{c.SITE_SEAT}" size="0.01"/>',
-        f'        <site name="{c.SITE_TARGET}" pos="0 0 {c.SEAT_STANDOFF_M + c.DAM_SIZE_M[2]:.4f}" quat="0 1 0 0" size="0.012" rgba="0.1 0.9 0.2 1"/>',
+        f'        <site name="{c.SITE_TARGET}" pos="0 0 {c.SEAT_STANDOFF_M + c.DAM_SIZE_M[2]:.4f}" quat="0 1 0 0" size="0.012" rgba="0.1 0.9 0.2 1"/>',  # noqa: E501
         "      </body>",
         f'      <site name="{c.SITE_WAYPOINT}" pos="{_f(*c.MANWAY_CENTER_C)}" size="0.015" rgba="0.1 0.9 0.2 1"/>',
     ]

@@ -28,6 +28,19 @@ DAM_STATES = ("on_stand", "held", "attached", "loose")
 BRAKE_GAIN_1_S = 50.0  # standing base: velocity command per metre (radian) of creep
 
 
+def check_joint_positions(name: str, q) -> np.ndarray:
+    """``q`` as a (6,) array [rad] within the joint limits, else InvalidInputError (shape,
+    non-finite) or LimitError naming the joint and its range; never clipped."""
+    q = check_finite(name, q, (6,))
+    lo, hi = c.JOINT_LIMITS_RAD[:, 0], c.JOINT_LIMITS_RAD[:, 1]
+    bad = np.flatnonzero((q < lo) | (q > hi))
+    if bad.size:
+        i = int(bad[0])
+        raise LimitError(f"{name}[{i}] ({c.ARM_JOINTS[i]}) = {q[i]:.6f} rad is outside "
+                         f"[{lo[i]:.6f}, {hi[i]:.6f}] rad")
+    return q
+
+
 @dataclass(frozen=True)
 class TwinState:
     """A snapshot of the twin. Poses are position [m] + quaternion wxyz in the world."""
@@ -190,14 +203,7 @@ class Twin:
 
     # --- arm commands -------------------------------------------------------------------
     def _check_q(self, name: str, q) -> np.ndarray:
-        q = check_finite(name, q, (6,))
-        lo, hi = c.JOINT_LIMITS_RAD[:, 0], c.JOINT_LIMITS_RAD[:, 1]
-        bad = np.flatnonzero((q < lo) | (q > hi))
-        if bad.size:
-            i = int(bad[0])
-            raise LimitError(f"{name}[{i}] ({c.ARM_JOINTS[i]}) = {q[i]:.6f} rad is outside "
-                             f"[{lo[i]:.6f}, {hi[i]:.6f}] rad")
-        return q
+        return check_joint_positions(name, q)
 
     def _require_running(self) -> None:
         if self._stopped:

@@ -24,6 +24,12 @@ BUDGETS_S = (1.0, 5.0)
 PLAN_MARGIN_M = 0.015  # the RL environment's margin; verification uses 10 mm
 
 
+
+def _failed(planning_ms: float, collided: bool = False) -> dict:
+    """The row of a target a method did not solve."""
+    return dict(success=False, collided=collided, planning_ms=planning_ms, length=None, clearance=None,
+                verify_ms=None)
+
 def _summary(rows: list[dict]) -> dict:
     ok = [r for r in rows if r["success"]]
     times = [r["planning_ms"] for r in rows]
@@ -89,8 +95,7 @@ def bench_planners(args) -> dict:
             try:
                 res = planner.plan(p)
             except PlanningError:
-                rows.append(dict(success=False, collided=False, planning_ms=np.nan, length=None,
-                                 clearance=None, verify_ms=None))
+                rows.append(_failed(np.nan))
                 continue
             solo = alone_planner.plan(p)  # the policy alone, all 200 frames, no final approach
             dists.append(solo.policy_distance_m)
@@ -100,8 +105,7 @@ def bench_planners(args) -> dict:
             if i < 5 and name != "ppo_waypoint_paper":
                 tcp_paths[name].append(res.tcp_c)
             if res.collided:
-                rows.append(dict(success=False, collided=True, planning_ms=1e3 * res.planning_s, length=None,
-                                 clearance=None, verify_ms=None))
+                rows.append(_failed(1e3 * res.planning_s, collided=True))
                 continue
             ok, col, length, clear, vms = _verify(res.path, scene, ckv, p)
             rows.append(dict(success=ok, collided=col, planning_ms=1e3 * res.planning_s, length=length,
@@ -126,14 +130,12 @@ def bench_planners(args) -> dict:
         rows = []
         for i, (p, g) in enumerate(zip(targets[:n_ompl], goals, strict=True)):
             if g is None:
-                rows.append(dict(success=False, collided=False, planning_ms=1e3 * budget, length=None,
-                                 clearance=None, verify_ms=None))
+                rows.append(_failed(1e3 * budget))
                 continue
             r = plan(planner, ckp, ps.HOME_Q, g, budget, seed=seed + i, resolution_rad=0.02,
                      range_rad=range_rad)
             if not r.exact:
-                rows.append(dict(success=False, collided=False, planning_ms=1e3 * r.planning_s, length=None,
-                                 clearance=None, verify_ms=None))
+                rows.append(_failed(1e3 * r.planning_s))
                 continue
             ok, col, length, clear, vms = _verify(r.path, scene, ckv, p)
             rows.append(dict(success=ok, collided=col, planning_ms=1e3 * r.planning_s, length=length,

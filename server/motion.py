@@ -41,6 +41,14 @@ class Verification:
         return asdict(self)
 
 
+def _refuse_unless_free(ver: Verification, what: str) -> None:
+    """Raise VerificationError naming the first contact unless the ``what`` path is free."""
+    if not ver.collision_free:
+        a, b, dist = ver.contacts[0] if ver.contacts else ("?", "?", 0.0)
+        raise VerificationError(f"the {what} path collides at sample {ver.first_collision} of {ver.samples}: "
+                                f"{a} with {b} ({dist * 1000:.1f} mm); nothing moved")
+
+
 def check_joint_goal(name: str, q) -> np.ndarray:
     """``q`` as a (6,) array [rad] within the joint limits (the twin's own check)."""
     return check_joint_positions(name, q)
@@ -125,10 +133,7 @@ class Motion:
                 q0 = twin.state().q_ref
                 self.checker.sync(twin.model, twin.data)
             ver = self.verify_joint_path(q0, q_goal)
-        if not ver.collision_free:
-            a, b, dist = ver.contacts[0] if ver.contacts else ("?", "?", 0.0)
-            raise VerificationError(f"the joint path collides at sample {ver.first_collision} of {ver.samples}: "
-                                    f"{a} with {b} ({dist * 1000:.1f} mm); nothing moved")
+        _refuse_unless_free(ver, "joint")
         with self.sim.access() as twin:
             self._require_idle(twin)
             if np.max(np.abs(twin.state().q_ref - q0)) > 0.01:
@@ -147,10 +152,7 @@ class Motion:
                 self.checker.sync(twin.model, twin.data)
             path = predict_base_path(pose0, v, omega, duration_s)
             ver = self.verify_base_path(path, q)
-        if not ver.collision_free:
-            a, b, dist = ver.contacts[0] if ver.contacts else ("?", "?", 0.0)
-            raise VerificationError(f"the base path collides at sample {ver.first_collision} of {ver.samples}: "
-                                    f"{a} with {b} ({dist * 1000:.1f} mm); nothing moved")
+        _refuse_unless_free(ver, "base")
         with self.sim.access() as twin:
             self._require_idle(twin)
             if np.max(np.abs(twin.base_pose() - pose0)) > 0.01:

@@ -29,17 +29,17 @@ def _frame(request: Request):
     return request.app.state.console.sim.render_rgbd()  # rendered off the sim lock
 
 
-def _png(img: np.ndarray, fmt: str = "PNG") -> Response:
+def _image(img: np.ndarray, fmt: str) -> Response:
+    """``img`` encoded as ``"JPEG"`` (quality 85) or ``"PNG"``, not to be cached."""
     buf = io.BytesIO()
-    Image.fromarray(img).save(buf, format=fmt, quality=85) if fmt == "JPEG" else Image.fromarray(img).save(buf, fmt)
-    return Response(buf.getvalue(), media_type="image/jpeg" if fmt == "JPEG" else "image/png",
-                    headers={"Cache-Control": "no-store"})
+    Image.fromarray(img).save(buf, format=fmt, **({"quality": 85} if fmt == "JPEG" else {}))
+    return Response(buf.getvalue(), media_type=f"image/{fmt.lower()}", headers={"Cache-Control": "no-store"})
 
 
 @view.get("/camera/color.jpg", response_class=Response)
 def get_color(request: Request) -> Response:
     """The D435i colour image now (1280 x 720 JPEG)."""
-    return _png(_frame(request).color, "JPEG")
+    return _image(_frame(request).color, "JPEG")
 
 
 @view.get("/camera/depth.png", response_class=Response)
@@ -47,4 +47,4 @@ def get_depth(request: Request) -> Response:
     """The D435i depth image now, 0-3 m mapped to grey levels (holes black), PNG."""
     depth = _frame(request).depth
     grey = np.where(depth > 0, 255 - np.clip(depth / 3.0, 0, 1) * 235, 0).astype(np.uint8)
-    return _png(grey)
+    return _image(grey, "PNG")

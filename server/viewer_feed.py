@@ -88,10 +88,11 @@ class ViewerFeed:
 
         res = self._result("PLAN_BASE")
         comp = self._result("PERCEIVE").get("compartment_w")
-        cached = getattr(irm, "_CACHE", None)
-        result = next(iter(cached.values())) if isinstance(cached, dict) and cached else None
-        if result is None or comp is None:
+        if comp is None:
             return
+        with self.console.sim.access() as twin:
+            target_c = irm.target_in_compartment(twin)
+        result = irm.cached_search(self.console.motion.checker, target_c)  # PLAN_BASE's, from the cache
         cells = result.heatmap_cells(comp)
         pos = np.array([[c["wx"], c["wy"]] for c in cells])
         score = np.array([c["score"] for c in cells])

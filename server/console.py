@@ -22,7 +22,7 @@ from server.runlog import RunLog
 from server.settings import Settings
 from server.sim import SimLoop
 from server.task import TaskMachine
-from server.watchdogs import DropWatch
+from server.watchdogs import DropWatch, ManwayGuard
 from twin.errors import NotFoundError
 from twin.twin import Twin
 
@@ -53,6 +53,9 @@ class Console:
         self._event_lock = threading.Lock()
         self.machine = TaskMachine(self.sim, self.motion, self.log, handlers or HANDLERS,
                                    on_event=self.push_event, extras={"components": components})
+        self.guard = ManwayGuard(self.sim, lambda: self.machine.state.value == "INSERT",
+                                 lambda: self.motion.checker.assumed_compartment)
+        self.sim.on_step.append(self.guard)
         self.estop_latency_ms: deque[float] = deque(maxlen=10_000)
         self.estop_steps_after: deque[int] = deque(maxlen=10_000)
         self.rest_latency_ms: deque[float] = deque(maxlen=10_000)

@@ -10,6 +10,7 @@ safe stop with its reason; never in a collision or a drop that goes unnoticed.
 | ``wheel_slip`` | 15 % of the wheels' motion lost | the navigator's absolute fix corrects the odometry |
 | ``suction_loss`` | the seal breaks while carrying through the man-way | the drop watchdog holds the arm: FAULT |
 | ``estop`` | an e-stop at a random phase | ESTOP latched, motion stopped, reason logged |
+| ``manway_obstacle`` | an 8 cm object appears in the man-way 0-0.6 s into INSERT's motion (after planning) | the man-way guard sees it in the depth stream and holds the arm in front of it: FAULT |
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ import time
 import numpy as np
 
 FAULTS = ("none", "camera_dropout", "frozen_frame", "depth_noise", "pose_offset", "wheel_slip",
-          "suction_loss", "estop")
+          "suction_loss", "estop", "manway_obstacle")
 
 
 class FaultInjector:
@@ -56,6 +57,7 @@ class FaultInjector:
             sim.on_step.remove(self._hook)
         with sim.access() as twin:
             twin.slip = 0.0
+            twin.place_intruder(None)
 
     # --- the faults -------------------------------------------------------------------
     def _arm_none(self, sim) -> None:
@@ -120,6 +122,27 @@ class FaultInjector:
             elif twin.time - state["t0"] >= delay and "broken_at_s" not in self.injected:
                 self.injected["broken_at_s"] = round(twin.time, 3)
                 twin.break_seal()
+        self._hook = hook
+        sim.on_step.append(hook)
+
+    def _arm_manway_obstacle(self, sim) -> None:
+        machine = self.console.machine
+        delay = float(self.rng.uniform(0.0, 0.6))  # simulated seconds into INSERT's motion
+        ang, rad = self.rng.uniform(0, 2 * np.pi), self.rng.uniform(0.0, 0.10)
+        state = {"t0": None}
+
+        def hook(twin):
+            if "placed_at_s" in self.injected or machine.state.value != "INSERT" or not twin.arm_moving:
+                return
+            if state["t0"] is None:
+                state["t0"] = twin.time
+            elif twin.time - state["t0"] >= delay:
+                from twin import constants as c
+
+                t = twin.compartment_transform()  # the truth: the object is really there
+                p_c = c.MANWAY_CENTER_C + [0.05, rad * np.cos(ang), rad * np.sin(ang)]
+                twin.place_intruder(t[:3, :3] @ p_c + t[:3, 3])
+                self.injected.update(placed_at_s=round(twin.time, 3), position_c=np.round(p_c, 3).tolist())
         self._hook = hook
         sim.on_step.append(hook)
 

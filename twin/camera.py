@@ -190,3 +190,35 @@ class RGBDCamera:
     def close(self) -> None:
         self._color.close()
         self._depth.close()
+
+
+GUARD_SIZE = (320, 180)  # the guard's depth stream: a quarter of the D435's per side
+
+
+class GuardCamera:
+    """The D435i's depth stream at :data:`GUARD_SIZE`, self-filtered: only geom group 1
+    (the compartment, the stand and foreign objects) is rendered, not the robot, the part it
+    holds or the markers, as a robot's self-filter removes its own body from its point
+    cloud. What the man-way guard looks through (:class:`server.watchdogs.ManwayGuard`)."""
+
+    def __init__(self, model: mujoco.MjModel):
+        self.model = model
+        w, h = GUARD_SIZE
+        self._depth = mujoco.Renderer(model, height=h, width=w, max_geom=MAX_GEOM)
+        self._depth.enable_depth_rendering()
+        self.k = intrinsics(model, c.CAMERA_DEPTH, w, h)
+        self._opt = mujoco.MjvOption()
+        self._opt.geomgroup[:] = 0
+        self._opt.geomgroup[1] = 1
+        self._opt.sitegroup[:] = 0
+
+    def points_world(self, data: mujoco.MjData) -> np.ndarray:
+        """The depth points ``(N, 3)`` [m] (world frame) within the D435's range."""
+        self._depth._scene = mujoco.MjvScene(self.model, maxgeom=MAX_GEOM)
+        self._depth.update_scene(data, camera=c.CAMERA_DEPTH, scene_option=self._opt)
+        depth = self._depth.render().astype(np.float32)
+        depth = np.where((depth > c.DEPTH_RANGE_M[0]) & (depth < c.DEPTH_RANGE_M[1]), depth, 0.0)
+        return transform_points(camera_pose_cv(data, c.CAMERA_DEPTH), backproject(depth, self.k))
+
+    def close(self) -> None:
+        self._depth.close()

@@ -87,6 +87,9 @@ class Twin:
         self._light0 = (self.model.light_pos[self.ids.key_light].copy(),
                         self.model.light_diffuse[self.ids.key_light].copy())
         self._camera: RGBDCamera | None = None
+        self._guard_camera = None
+        self._intruder_mocap = int(self.model.body_mocapid[lookup(self.model, mujoco.mjtObj.mjOBJ_BODY, "intruder")])
+        self._intruder_park = self.model.body_pos[lookup(self.model, mujoco.mjtObj.mjOBJ_BODY, "intruder")].copy()
         self._render_pool: ThreadPoolExecutor | None = None
         self.checker = CollisionChecker(self.model, margin_m)
         self.rng = np.random.default_rng(0)
@@ -115,6 +118,7 @@ class Twin:
             m.mat_rgba[ids.floor_matid, :3] = scenario.floor_rgb
         d.eq_active[ids.eq_suction] = 0
         d.eq_active[ids.eq_seat_lock] = 0
+        d.mocap_pos[self._intruder_mocap] = self._intruder_park
         mujoco.mj_kinematics(m, d)
         # the dam lies on its stand, grip face up
         top = d.site_xpos[ids.stand_top].copy()
@@ -490,7 +494,25 @@ class Twin:
         rng = self.rng if noise else None
         return self._render_thread().submit(cam.render, self.data, rng, noise_scale).result()
 
+    def guard_points(self) -> np.ndarray:
+        """The self-filtered depth points ``(N, 3)`` [m] (world) of :class:`twin.camera.GuardCamera`."""
+        from twin.camera import GuardCamera
+
+        if self._guard_camera is None:
+            self._guard_camera = self._render_thread().submit(GuardCamera, self.model).result()
+        return self._render_thread().submit(self._guard_camera.points_world, self.data).result()
+
+    def place_intruder(self, position_w=None) -> None:
+        """Move the foreign object (an 8 cm box) to ``position_w`` (3,) [m] in the world, or
+        park it out of the scene (None). Fault injection only."""
+        pos = self._intruder_park if position_w is None else check_finite("position_w", position_w, (3,))
+        self.data.mocap_pos[self._intruder_mocap] = pos
+        mujoco.mj_kinematics(self.model, self.data)
+
     def close(self) -> None:
+        if self._guard_camera is not None:
+            self._render_thread().submit(self._guard_camera.close).result()
+            self._guard_camera = None
         if self._camera is not None:
             self._render_thread().submit(self._camera.close).result()
             self._camera = None

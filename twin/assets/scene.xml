@@ -56,6 +56,11 @@
     <light name="key_light" pos="1.5 -2.0 4.0" dir="0.1 0.4 -1" directional="false" diffuse="0.7 0.7 0.7" castshadow="true"/>
     <light name="fill_light" pos="-1.0 2.0 3.0" dir="0.3 -0.4 -1" diffuse="0.35 0.35 0.35" castshadow="false"/>
     <geom name="floor" type="plane" size="0 0 0.05" material="floor_mat" contype="2" conaffinity="1"/>
+    <!-- Fault injection: a foreign object (a tool left behind) that a campaign can move into
+         the man-way after planning; parked under the floor, where nothing touches it. -->
+    <body name="intruder" mocap="true" pos="0 0 -5">
+      <geom name="intruder" type="box" size="0.04 0.04 0.04" rgba="0.85 0.1 0.1 1" group="1" contype="2" conaffinity="1"/>
+    </body>
     <camera name="overview" pos="-1.6 -3.2 2.9" xyaxes="0.83 -0.56 0 0.27 0.40 0.88" fovy="50"/>
     <body name="dam" pos="2.15 -0.8 0.565">
       <freejoint name="dam_free"/>

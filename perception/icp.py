@@ -29,10 +29,10 @@ reg = o3d.pipelines.registration
 
 # (voxel [m], max correspondence distance [m], Tukey k [m], iterations, kind) from coarse to
 # fine. "plane": scene to model, Open3D's registration_icp point-to-plane with a Tukey
-# kernel in 6D; "plane-normal": Open3D's point-to-plane step with the same kernel, keeping
-# only the offset along C's x (the front wall's normal) and the yaw (when the view holds
-# little more than the wall, the other directions are unconstrained and iterated 6D steps
-# run off along them: on 8 test scenes one 6D run ended 1.26 m off). A point-cloud fit leaves the
+# kernel in 6D; "plane-normal": the same point-to-plane fit with Open3D's Tukey weights,
+# solved only for the offset along C's x (the front wall's normal) and the yaw (when the
+# view holds little more than the wall, the other directions are unconstrained and 6D
+# steps run off along them: on 8 test scenes one 6D run ended 1.26 m off). A point-cloud fit leaves the
 # position along the wall loose (scene points past the model's edge just drop out as
 # outliers), so that is fixed afterwards by :func:`align_along_wall` against the depth
 # image. "point" (point-to-point) and "reverse" (visible model points to the scene,
@@ -216,53 +216,41 @@ def crop_scene(points_w: np.ndarray, t_world_c: np.ndarray, floor_z_m: float | N
 
 def _plane_normal_steps(src: o3d.geometry.PointCloud, target: o3d.geometry.PointCloud,
                         t_w_c: np.ndarray, dist: float, kernel, iters: int) -> np.ndarray:
-    """Point-to-plane ICP in the two directions a wall's plane determines: the offset along
-    C's x (the front wall's normal) and the yaw about C's z. Each iteration pairs every
-    scene point with its nearest model point within ``dist`` (a k-d tree built once per
-    level: Open3D's ``registration_icp`` rebuilds its tree on every call) and lets Open3D's
-    ``TransformationEstimationPointToPlane`` with the robust ``kernel`` (Tukey) solve the
-    weighted point-to-plane step; its x offset and yaw are kept, the other directions, which
-    a view of little more than the wall leaves unconstrained, stay. Where that 6D system is
-    singular (a wall-only view: on one bench scene Open3D's step was 2e11 m), the step is
-    the same weighted least squares solved in the two directions alone (Gauss-Newton,
-    Open3D's Tukey weights). Returns the new ``T_W_C``."""
+    """Point-to-plane Gauss-Newton in the two directions a wall's plane determines: the
+    offset along C's x (the front wall's normal) and the yaw about C's z; the other
+    directions, which a view of little more than the wall leaves unconstrained (a 6D solve
+    runs off along them), stay. Open3D's estimators solve in 6D only, so the 2 x 2 normal
+    equations are solved here; correspondences (nearest model point within ``dist``) come
+    from a k-d tree built once per level, weights from Open3D's robust ``kernel`` (Tukey).
+    Open3D's 6D point-to-plane step projected onto these two directions was tried and
+    dropped: its system is singular on wall-only views (a 2e11 m step on bench scene 0) and,
+    from DOPE's 0.31 m / 7.9 deg start on bench scene 1073, it ran to 0.34 m / 15.5 deg
+    where this solve reaches 1.1 mm. Returns the new ``T_W_C``."""
     from scipy.spatial import cKDTree
 
     tn = np.asarray(target.points)
     nn = np.asarray(target.normals)
     sp = np.asarray(src.points)
-    tree = cKDTree(tn)
-    est = reg.TransformationEstimationPointToPlane(kernel)
+    tree = cKDTree(tn)  # built once per level (Open3D's evaluation rebuilds it every call)
     for _ in range(iters):
-        s_c = (sp - t_w_c[:3, 3]) @ t_w_c[:3, :3]  # scene points in the current C
-        d, j = tree.query(s_c, distance_upper_bound=dist)
-        ok = np.flatnonzero(np.isfinite(d))
-        if ok.size < 10:
+        s_all = (sp - t_w_c[:3, 3]) @ t_w_c[:3, :3]
+        d, j = tree.query(s_all, distance_upper_bound=dist)
+        ok = np.isfinite(d)
+        if ok.sum() < 10:
             break
-        corr = o3d.utility.Vector2iVector(np.stack([ok, j[ok]], 1).astype(np.int32))
-        scene_c = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(s_c))
-        step = np.linalg.inv(est.compute_transformation(scene_c, target, corr))  # the model's move in C
-        dx, yaw = float(step[0, 3]), float(np.arctan2(step[1, 0], step[0, 0]))
-        if not (np.all(np.isfinite(step)) and np.abs(step[:3, 3]).max() <= dist and abs(yaw) <= 0.1):
-            dx, yaw = _two_dof_step(s_c[ok], tn[j[ok]], nn[j[ok]], kernel)
+        s_c, q, n = s_all[ok], tn[j[ok]], nn[j[ok]]
+        r0 = np.einsum("ij,ij->i", s_c - q, n)
+        # the model moves by planar(dx, 0, yaw) in C: s' = s - dx e_x - yaw e_z x s
+        jac = np.stack([n[:, 0], n[:, 1] * s_c[:, 0] - n[:, 0] * s_c[:, 1]], 1)
+        w = np.clip(1 - (r0 / kernel.k) ** 2, 0, None) ** 2  # Open3D's TukeyLoss.weight, vectorised
+        a = jac.T @ (w[:, None] * jac) + 1e-9 * np.eye(2)
+        dx, yaw = np.linalg.solve(a, jac.T @ (w * r0))
         if not np.isfinite(dx + yaw):
             break
-        t_w_c = t_w_c @ planar(dx, 0.0, yaw)
+        t_w_c = t_w_c @ planar(float(dx), 0.0, float(yaw))
         if abs(dx) < 1e-4 and abs(yaw) < 2e-4:
             break
     return t_w_c
-
-
-def _two_dof_step(s_c: np.ndarray, q: np.ndarray, n: np.ndarray, kernel) -> tuple[float, float]:
-    """The weighted point-to-plane step (dx [m], yaw [rad]) of the model in C for scene
-    points ``s_c`` paired with model points ``q`` and normals ``n`` (each (K, 3), in C)."""
-    r0 = np.einsum("ij,ij->i", s_c - q, n)
-    # the model moves by planar(dx, 0, yaw) in C: s' = s - dx e_x - yaw e_z x s
-    jac = np.stack([n[:, 0], n[:, 1] * s_c[:, 0] - n[:, 0] * s_c[:, 1]], 1)
-    w = np.clip(1 - (r0 / kernel.k) ** 2, 0, None) ** 2  # Open3D's TukeyLoss.weight, vectorised
-    a = jac.T @ (w[:, None] * jac) + 1e-9 * np.eye(2)
-    dx, yaw = np.linalg.solve(a, jac.T @ (w * r0))
-    return float(dx), float(yaw)
 
 
 def register(points_w: np.ndarray, t_init_world_c: np.ndarray, model: mujoco.MjModel,

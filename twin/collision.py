@@ -33,6 +33,7 @@ class CollisionChecker:
         self.data = mujoco.MjData(self.model)
         m, ids = self.model, self.ids
         self._held = lookup(m, mujoco.mjtObj.mjOBJ_GEOM, "held_dam")
+        self._held_nominal = (m.geom_pos[self._held].copy(), m.geom_quat[self._held].copy())  # the MJCF grasp
         self._dam_geoms = np.array([g for g in range(m.ngeom) if m.geom_bodyid[g] == ids.dam_body])
         floor = lookup(m, mujoco.mjtObj.mjOBJ_GEOM, "floor")
         self._robot = np.zeros(m.ngeom, bool)
@@ -71,13 +72,16 @@ class CollisionChecker:
         self.model.geom_margin[self._held] = 0.0  # the held dam takes the robot's side
 
     def set_holding(self, holding: bool, rel_pos=None, rel_quat=None) -> None:
-        """Whether the dam is held; its pose in the gripper frame (m, wxyz) if known."""
+        """Whether the dam is held; its pose in the gripper frame (m, wxyz) if known, else
+        the nominal grasp of the MJCF (never the pose of an earlier grasp)."""
         m = self.model
         self.holding = bool(holding)
         if holding:
             m.geom_contype[self._held], m.geom_conaffinity[self._held] = ROBOT_BIT, ENV_BIT
             m.geom_contype[self._dam_geoms] = 0
-            if rel_pos is not None:
+            if rel_pos is None:
+                m.geom_pos[self._held], m.geom_quat[self._held] = self._held_nominal
+            else:
                 m.geom_pos[self._held] = check_finite("rel_pos", rel_pos, (3,))
                 m.geom_quat[self._held] = check_finite("rel_quat", rel_quat, (4,))
         else:

@@ -95,3 +95,15 @@ def test_held_dam_against_the_rim_is_a_collision(twin):
     checker.set_holding(True)  # the 0.25 m dam does not
     assert checker.in_collision(q)[0]
     assert any(o.startswith("rim_") for _, o, _ in checker.contacts(q))
+
+
+def test_holding_without_a_pose_is_the_nominal_grasp_not_the_last_one(twin):
+    """A campaign's next trial plans its pick with the nominal grasp; a pose synced from an
+    earlier trial's grasp must not linger (it made the next pick collide with the stand)."""
+    checker = CollisionChecker(twin.model, margin_m=0.0)
+    g = checker._held
+    nominal = checker.model.geom_pos[g].copy(), checker.model.geom_quat[g].copy()
+    checker.set_holding(True, nominal[0] + [0.0, 0.0, 0.03], np.array([0.0, 1.0, 0.0, 0.0]))
+    assert not np.allclose(checker.model.geom_pos[g], nominal[0])
+    checker.set_holding(True)
+    assert np.allclose(checker.model.geom_pos[g], nominal[0]) and np.allclose(checker.model.geom_quat[g], nominal[1])

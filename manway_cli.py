@@ -80,7 +80,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from server.evaluate import evaluate
 
     result = evaluate(trials=args.trials, seed=args.seed, workers=args.workers, fault=args.fault,
-                      ray_address=args.ray_address, report=args.report, db_path=args.db)
+                      ray_address=args.ray_address, report=args.report, db_path=args.db,
+                      fault_trials=args.fault_trials)
     _emit(result, args.json)
     return 0
 
@@ -105,6 +106,8 @@ def build_parser() -> argparse.ArgumentParser:
     tp.add_argument("--no-waypoint", action="store_true", help="ablation: no waypoint reward")
     tp.add_argument("--charge-remaining", action="store_true",
                     help="a collision also charges the distance term for the remaining steps")
+    tp.add_argument("--demos", action="store_true",
+                    help="clone optimised demonstrations first, then PPO (planning/pretrain.py)")
     tp.add_argument("--minutes", type=float, default=None, help="wall-time limit (default 12)")
     tp.add_argument("--steps", type=int, default=None, help="frame limit (default 20 M)")
     tp.add_argument("--lr", type=float, default=None, help="learning rate (default 1e-3)")
@@ -128,6 +131,8 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--seed", type=int, default=0, help="first scenario seed; trial k uses seed + k")
     ev.add_argument("--workers", type=int, default=None, help="parallel trials (default: the local cores)")
     ev.add_argument("--fault", default="none", help="fault to inject in every trial (see docs/evaluation.md)")
+    ev.add_argument("--fault-trials", type=int, default=0,
+                    help="then inject every fault into this many further trials each (report: the Faults table)")
     ev.add_argument("--ray-address", default=None, help="run on a Ray cluster ('local' starts one here)")
     ev.add_argument("--report", default=None, help="write the Markdown report and plots here")
     ev.add_argument("--db", default=None, help="run log to record every trial in (default: settings)")

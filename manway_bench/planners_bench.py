@@ -63,7 +63,7 @@ def bench_planners(args) -> dict:
     from planning import passage as ps
     from planning.ompl_planners import plan
     from planning.ppo_planner import PolicyPlanner
-    from planning.train_policy import POLICY_DIR, load_policy, training_logs
+    from planning.train_policy import POLICY_DIR, load_clone, load_policy, training_logs
     from twin.errors import PlanningError, StateError
 
     n = int(getattr(args, "targets", None) or 100)
@@ -76,12 +76,12 @@ def bench_planners(args) -> dict:
     methods: dict[str, dict] = {}
     tcp_paths: dict[str, list[np.ndarray]] = {}
     extra: dict[str, dict] = {}
-    for name in ("ppo_waypoint", "ppo_no_waypoint", "ppo_waypoint_paper"):
+    for name in ("ppo_waypoint", "ppo_waypoint_clone", "ppo_no_waypoint", "ppo_waypoint_paper"):
         if not (POLICY_DIR / f"{name}.pt").exists():
             print(f"{name}: no committed policy, skipped", file=sys.stderr)
             continue
-        try:
-            policy, cfg = load_policy(name)
+        try:  # the clone: the demonstrations cloned, before PPO (what PPO started from)
+            policy, cfg = load_clone("ppo_waypoint") if name.endswith("_clone") else load_policy(name)
         except StateError as e:  # e.g. trained against an older collision model: refused
             print(f"{name}: not benchmarked: {e}", file=sys.stderr)
             extra[name] = {"refused": str(e)}
@@ -89,7 +89,8 @@ def bench_planners(args) -> dict:
         planner = PolicyPlanner(policy, cfg)
         alone_planner = PolicyPlanner(policy, cfg, final_approach=False)
         rows, dists, passed, alone, used = [], [], [], [], []
-        if name != "ppo_waypoint_paper":  # the paper-settings run (14 min) is benchmarked, not drawn
+        drawn = name in ("ppo_waypoint", "ppo_no_waypoint")  # the others are benchmarked, not drawn
+        if drawn:
             tcp_paths[name] = []
         for i, p in enumerate(targets):
             try:
@@ -97,12 +98,12 @@ def bench_planners(args) -> dict:
             except PlanningError:
                 rows.append(_failed(np.nan))
                 continue
-            solo = alone_planner.plan(p)  # the policy alone, all 200 frames, no final approach
+            solo = alone_planner.plan(p)  # the policy alone, all its frames, no final approach
             dists.append(solo.policy_distance_m)
             passed.append(solo.passed_waypoint)
             alone.append(solo.policy_distance_m < 0.010 and not solo.collided)
             used.append(res.approach)
-            if i < 5 and name != "ppo_waypoint_paper":
+            if i < 5 and drawn:
                 tcp_paths[name].append(res.tcp_c)
             if res.collided:
                 rows.append(_failed(1e3 * res.planning_s, collided=True))

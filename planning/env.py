@@ -12,13 +12,14 @@ documented region (:func:`planning.passage.sample_targets`). One frame:
   limits counts as a collision;
 - **reward** :func:`planning.reward.reward` (2 r1 + 80 r2 + 100 r3);
 - **end**: terminated on success (TCP within 10 mm of the target) or collision,
-  truncated after 200 frames.
+  truncated after ``max_steps`` frames (200 in the paper; 300 for the policy started from
+  demonstrations, whose passage with the held dam takes ~240 frames).
 
 The observation (29 floats, Eq. 15), positions in the compartment frame C [m]:
 
 | index | symbol | meaning |
 |---|---|---|
-| 0 | t | frame index / 200 |
+| 0 | t | frame index / ``max_steps`` |
 | 1-6 | q | joint angles [rad] |
 | 7-12 | qdot | joint rates as a fraction of 1.19 deg/frame (the last action) |
 | 13-15 | p_TCP | tool centre point |

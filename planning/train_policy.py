@@ -21,6 +21,7 @@ import numpy as np
 
 from planning import passage as ps
 from planning.env import EnvConfig
+from planning.pretrain import DemoConfig
 from planning.reward import RewardWeights
 
 POLICY_DIR = Path(__file__).resolve().parent / "policies"
@@ -42,10 +43,15 @@ class TrainConfig:
     gae_lambda: float = 0.85
     clip_range: float = 0.2
     ent_coef: float = 0.0
+    target_kl: float | None = None  # stop an update's epochs early past this KL (SB3); the paper has none
     total_steps: int = 20_000_000
     max_minutes: float = 12.0
     seed: int = 1
     resume_from: str | None = None  # start from a saved policy's weights (a second reward phase)
+    demos: DemoConfig | None = None  # clone optimised demonstrations first (planning/pretrain.py)
+    critic_warmup_steps: int = 0  # frames of PPO that fit the value function only (actor frozen)
+    eval_every: int = 4  # rollouts between deterministic evaluations on 64 held-out targets
+    keep_best: bool = False  # save the evaluated weights that did best, not the last ones
     env: EnvConfig = field(default_factory=EnvConfig)
 
 
@@ -57,7 +63,7 @@ def _make_model(cfg: TrainConfig, venv):
     arch = list(cfg.hidden)
     return PPO("MlpPolicy", venv, learning_rate=cfg.learning_rate, n_steps=cfg.n_steps, batch_size=batch,
                n_epochs=cfg.n_epochs, gamma=cfg.gamma, gae_lambda=cfg.gae_lambda, clip_range=cfg.clip_range,
-               ent_coef=cfg.ent_coef, seed=cfg.seed, device="cpu", verbose=0,
+               ent_coef=cfg.ent_coef, target_kl=cfg.target_kl, seed=cfg.seed, device="cpu", verbose=0,
                policy_kwargs=dict(net_arch=dict(pi=arch, vf=arch), activation_fn=torch.nn.ELU))
 
 
@@ -78,9 +84,25 @@ def train(cfg: TrainConfig, name: str, out_dir: Path = POLICY_DIR, command: str 
 
         start = ActorCriticPolicy.load(str(out_dir / f"{cfg.resume_from}.pt"), device="cpu")
         model.policy.load_state_dict(start.state_dict())
+    pretrain_record = None
+    if cfg.demos is not None:
+        from planning.pretrain import pretrain
+
+        pretrain_record = pretrain(model.policy, cfg.demos, cfg.env, log=lambda m: print(m, file=sys.stderr))
+        model.policy.save(str(out_dir / f"{name}_clone.pt"))  # the clone before PPO, for comparison
+    actor = [*model.policy.mlp_extractor.policy_net.parameters(), *model.policy.action_net.parameters(),
+             model.policy.log_std]
+    for p in actor:  # frozen parameters get no gradient, so Adam leaves them as they are
+        p.requires_grad_(cfg.critic_warmup_steps <= 0)
     log_path = out_dir / f"{name}_log.csv"
     t0 = time.time()
     rows: list[dict] = []
+    from planning.pretrain import evaluate_clone, score
+    from planning.ppo_planner import NumpyActor
+
+    eval_targets = ps.sample_targets(np.random.default_rng(cfg.seed + 500), 64)  # apart from the bench's
+    evals: list[dict] = []
+    best: dict = {"score": (-1.0, -1.0), "state": None, "steps": 0}
 
     class Logger(BaseCallback):
         def _on_training_start(self) -> None:
@@ -95,6 +117,16 @@ def train(cfg: TrainConfig, name: str, out_dir: Path = POLICY_DIR, command: str 
             return (time.time() - t0) / 60 < cfg.max_minutes
 
         def _on_rollout_end(self) -> None:
+            if self.num_timesteps >= cfg.critic_warmup_steps:
+                for p in actor:
+                    p.requires_grad_(True)
+            self.n_roll = getattr(self, "n_roll", 0) + 1
+            if self.n_roll % cfg.eval_every == 0:
+                ev = evaluate_clone(NumpyActor(self.model.policy), eval_targets, cfg.env)
+                evals.append({"steps": self.num_timesteps, **ev})
+                if score(ev) > best["score"]:
+                    best.update(score=score(ev), steps=self.num_timesteps,
+                                state={k: v.clone() for k, v in self.model.policy.state_dict().items()})
             eps, self.eps = self.eps, []
             if not eps:
                 return
@@ -108,7 +140,7 @@ def train(cfg: TrainConfig, name: str, out_dir: Path = POLICY_DIR, command: str 
             rows.append(row)
             self.bar.set_postfix(R=f"{row['mean_return']:.0f}", succ=f"{row['success_rate']:.2f}",
                                  col=f"{row['collision_rate']:.2f}", wp=f"{row['waypoint_rate']:.2f}",
-                                 d=f"{row['mean_final_distance_m']:.3f}")
+                                 d=f"{row['mean_final_distance_m']:.3f}", best10=f"{best['score'][0]:.2f}")
             with open(log_path, "w", newline="") as f:
                 w = csv.DictWriter(f, fieldnames=list(row))
                 w.writeheader()
@@ -119,12 +151,17 @@ def train(cfg: TrainConfig, name: str, out_dir: Path = POLICY_DIR, command: str 
 
     model.learn(total_timesteps=cfg.total_steps, callback=Logger())
     wall = time.time() - t0
+    if cfg.keep_best and best["state"] is not None:
+        model.policy.load_state_dict(best["state"])
     model.policy.save(str(out_dir / f"{name}.pt"))
     summary = {"name": name, "command": command, "train_config": _jsonable(asdict(cfg)),
                "trained_steps": int(model.num_timesteps), "training_wall_s": round(wall, 1),
                "steps_per_s": round(model.num_timesteps / wall, 1),
                "machine": "2-core shared CPU box, torch.set_num_threads(1)",
                "base_pose_c": list(ps.BASE_POSE_C), "collision_model": COLLISION_MODEL,
+               "pretrain": pretrain_record, "evaluations": evals,
+               "kept": {"steps": best["steps"], "reached_10cm": best["score"][0], "success_rate": best["score"][1]}
+               if cfg.keep_best else "last",
                "last_rollout": rows[-1] if rows else None}
     (out_dir / f"{name}.json").write_text(json.dumps(summary, indent=2) + "\n")
     from planning.figures import reward_curves
@@ -214,10 +251,42 @@ def load_policy(name: str, out_dir: Path = POLICY_DIR):
     return policy, EnvConfig(weights=w, **s)
 
 
+def load_clone(name: str, out_dir: Path = POLICY_DIR):
+    """The behaviour-cloned weights saved before PPO (``<name>_clone.pt``) with ``name``'s
+    env config: what PPO started from, for comparison."""
+    import torch
+    from stable_baselines3.common.policies import ActorCriticPolicy
+
+    from twin.errors import NotFoundError
+
+    path = out_dir / f"{name}_clone.pt"
+    if not path.exists():
+        raise NotFoundError(f"no clone {path.name} in {out_dir}")
+    _, cfg = load_policy(name, out_dir)
+    torch.set_num_threads(1)
+    policy = ActorCriticPolicy.load(str(path), device="cpu")
+    policy.set_training_mode(False)
+    return policy, cfg
+
+
 def config_from_args(args) -> TrainConfig:
-    w = RewardWeights(collision_charges_remaining=bool(getattr(args, "charge_remaining", False)))
-    env = EnvConfig(use_waypoint=not args.no_waypoint, weights=w)
-    kw = {}
+    # from demonstrations a collision also pays the distance term for the steps it cuts
+    # short: with the paper's weights an early crash (-80) is cheaper than a long episode's
+    # distance penalty, and fine-tuning the clone collapsed to colliding at once (twice)
+    charge = bool(getattr(args, "charge_remaining", False) or getattr(args, "demos", False))
+    w = RewardWeights(collision_charges_remaining=charge)
+    kw: dict = {}
+    env_kw: dict = {}
+    if getattr(args, "demos", False):
+        # the held dam's passage takes ~240 frames of 1.19 deg (the wrist alone turns 175
+        # deg), so episodes get 300. PPO fine-tunes the clone critic first, then at a low
+        # rate with a KL limit: at lr 1e-4 and no limit the first actor updates destroyed
+        # the clone (every episode collided), since with its small action noise a small
+        # change of the mean is a large change of the likelihood ratio
+        env_kw["max_steps"] = 300
+        kw.update(demos=DemoConfig(), learning_rate=3e-5, target_kl=0.02, critic_warmup_steps=1_000_000,
+                  hidden=(256, 256, 256), keep_best=True)
+    env = EnvConfig(use_waypoint=not args.no_waypoint, weights=w, **env_kw)
     if getattr(args, "minutes", None) is not None:
         kw["max_minutes"] = float(args.minutes)
     if getattr(args, "steps", None) is not None:

@@ -13,18 +13,6 @@ FIXED_UVW = np.array([[0.0, 0.0, 0.0], [0.03, 0.03, 0.01], [-0.03, 0.03, 0.03],
                       [0.03, -0.03, 0.02], [-0.03, -0.03, 0.0]])
 
 
-def _current(name: str) -> bool:
-    import json
-
-    from planning.train_policy import COLLISION_MODEL
-
-    meta = POLICY_DIR / f"{name}.json"
-    return meta.exists() and json.loads(meta.read_text()).get("collision_model", 1) == COLLISION_MODEL
-
-
-@pytest.mark.skipif(not _current("ppo_waypoint"),
-                    reason="the committed policy was trained against collision model 1 (the held dam "
-                           "invisible beyond the gripper): it is refused until retrained")
 def test_committed_policy_reaches_five_fixed_targets_collision_free():
     policy, cfg = load_policy("ppo_waypoint")
     planner = PolicyPlanner(policy, cfg)

@@ -18,6 +18,18 @@ def _fmt(v, unit: str = "") -> str:
     return f"{v:.2f}{unit}" if isinstance(v, float) else f"{v}{unit}"
 
 
+FAULT_WHAT = {
+    "camera_dropout": "two black frames without depth",
+    "frozen_frame": "a stale frame from before the arm moved",
+    "depth_noise": "depth noise x 4",
+    "pose_offset": "the first estimate off by 6 cm / 3 deg",
+    "wheel_slip": "15 % of the wheels' motion lost",
+    "suction_loss": "the seal breaks during the carry through the man-way",
+    "estop": "an e-stop at a random moving phase",
+    "manway_obstacle": "an 8 cm object in the man-way 0-0.6 s into INSERT's motion",
+}
+
+
 def write_report(path: str | Path, records: list[dict], summary: dict) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -31,7 +43,8 @@ def write_report(path: str | Path, records: list[dict], summary: dict) -> Path:
         "# Evaluation: the whole task in the twin",
         "",
         f"Written by `manway evaluate --trials {s['trials']} --seed {s['seeds'][0]} --fault {s['fault']} "
-        f"--report {path}` on {platform.node() or 'this machine'} ({platform.processor() or platform.machine()}, "
+        + (f"--fault-trials {next(iter(s['faults'].values()))['trials']} " if s.get("faults") else "")
+        + f"--report {path}` on {platform.node() or 'this machine'} ({platform.processor() or platform.machine()}, "
         "2 CPU cores, software rendering). Each trial is a fresh randomised scene (compartment pose, robot start, "
         "lighting, sensor noise) run headless through the console's own task state machine in lockstep "
         "simulation; the phases see only their own estimates, the twin's truth is used for scoring. "
@@ -87,6 +100,21 @@ def write_report(path: str | Path, records: list[dict], summary: dict) -> Path:
         for why, seeds in sorted(reasons.items(), key=lambda kv: -len(kv[1])):
             lines.append(f"| {why.replace('|', '/')} | {', '.join(map(str, seeds[:12]))}"
                          f"{' ...' if len(seeds) > 12 else ''} |")
+    faults = summary.get("faults") or {}
+    if faults:
+        n = next(iter(faults.values()))["trials"]
+        lines += ["", "## Faults", "",
+                  f"`--fault-trials {n}`: each fault injected into {n} further fresh trials. Every trial must end "
+                  "in success (after recovery) or a safe stop with its reason, never in a contact or an "
+                  "unnoticed drop.", "",
+                  "| fault | what | success | safe stop | unsafe | contacts | unnoticed drops | stopped in | most common reason |",
+                  "|---|---|---|---|---|---|---|---|---|"]
+        for f, fs in faults.items():
+            o = fs["outcomes"]
+            where = ", ".join(f"{k} {v}" for k, v in fs["stopped_in"].items()) or "-"
+            why = next(iter(fs["reasons"]), "-").replace("|", "/")
+            lines.append(f"| `{f}` | {FAULT_WHAT.get(f, '')} | {o['success']} | {o['safe_stop']} | {o['unsafe']} | "
+                         f"{fs['collisions']} | {fs['unnoticed_drops']} | {where} | {why} |")
     lines += ["", f"![errors]({fig_path.name})", ""]
     path.write_text("\n".join(lines))
     return path

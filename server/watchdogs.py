@@ -44,6 +44,8 @@ class ManwayGuard:
         self.checks = 0
 
     def __call__(self, twin: Twin) -> None:
+        if twin.time < self._next - self.period_s:
+            self._next = 0.0  # the twin was reset: simulated time started again
         if twin.time < self._next or not self.active():
             return
         self._next = twin.time + self.period_s

@@ -140,6 +140,7 @@ class Twin:
         self._brake_pose: np.ndarray | None = None
         self._odom = np.array(scenario.robot_start, float)
         self._vacuum_on = False
+        self._leaking = False
         self._vacuum_kpa = 0.0
         self._stopped = False
         self.slip = 0.0
@@ -327,13 +328,16 @@ class Twin:
     def gripper_off(self) -> None:
         """Switch the vacuum off and release the part."""
         self._vacuum_on = False
+        self._leaking = False
         self.data.eq_active[self.ids.eq_suction] = 0
         self._vacuum_kpa = 0.0
         self.checker.set_holding(False)
 
     def break_seal(self) -> None:
-        """Fault injection: the seal is lost (the vacuum stays on, the part drops)."""
+        """Fault injection: the seal is lost and stays lost (a torn cup: the vacuum stays
+        on but cannot seal again until it is switched off), so the part drops."""
         self.data.eq_active[self.ids.eq_suction] = 0
+        self._leaking = True
         self.checker.set_holding(False)
 
     def seal_check(self) -> tuple[bool, float, float]:
@@ -358,7 +362,7 @@ class Twin:
     def _gripper_update(self) -> None:
         d, ids = self.data, self.ids
         sealed = bool(d.eq_active[ids.eq_suction])
-        if self._vacuum_on and not sealed and not d.eq_active[ids.eq_seat_lock]:
+        if self._vacuum_on and not sealed and not self._leaking and not d.eq_active[ids.eq_seat_lock]:
             ok, _, _ = self.seal_check()
             if ok:
                 self._weld(ids.eq_suction, ids.gripper_body)

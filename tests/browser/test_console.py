@@ -75,23 +75,17 @@ def test_the_page_and_the_3d_view_load(server, page):
 
 
 def test_whole_task_by_clicks_then_estop(server, page, tmp_path):
-    """With the insertion policy installed: DONE, Table 4, e-stop during INSERT. Without it
-    (a policy trained against an older collision model is refused), the page must show the
-    FAULT at INSERT with its reason, and the e-stop is pressed while the base drives."""
+    """The whole task by clicks to DONE with Table 4 filled in, then a second run with the
+    e-stop pressed during INSERT: ESTOP latched, motion stopped."""
     url, _ = server
     out = Path(os.environ.get("MANWAY_SCREENSHOTS", tmp_path))
-    policy = httpx.get(url + "/api/components").json()["policy"]
+    assert httpx.get(url + "/api/components").json()["policy"]["available"]
     seen = run_task(page, out)
     assert "%" in seen["metrics"]  # Table 4: perception and navigation rows filled for this run
-    if policy["available"]:
-        assert seen["final"] == "DONE", seen["fault"]
-        assert "yes" in seen["metrics"]
-        phase = "INSERT"
-    else:
-        assert seen["final"] == "FAULT"
-        assert seen["fault"].startswith("FAULT: INSERT:") and "insertion policy not available" in seen["fault"]
-        phase = "NAVIGATE"
-    assert estop_during(page, phase) == "ESTOP"
+    assert seen["final"] == "DONE", seen["fault"]
+    assert "yes" in seen["metrics"]
+    assert (out / "console_insert.png").exists() and (out / "console_done.png").exists()
+    assert estop_during(page, "INSERT") == "ESTOP"
     time.sleep(1.0)
     s = httpx.get(url + "/api/state").json()
     assert s["stopped"] and max(abs(v) for v in s["qdot"]) < 0.01 and max(abs(v) for v in s["base_twist"]) < 1e-6

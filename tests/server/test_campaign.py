@@ -90,6 +90,15 @@ def test_an_injected_fault_ends_in_recovery_or_a_safe_stop(runner, fault):
         assert rec["fault"].get("dropped_frames") == 2 or rec["fault"].get("applied")
 
 
+@pytest.mark.parametrize("fault, says", [("manway_obstacle", "man-way is obstructed"), ("suction_loss", "dropped")])
+def test_a_fault_during_insert_ends_in_a_safe_stop_that_says_why(runner, fault, says):
+    rec = runner.run(42, fault)
+    assert rec["fault_outcome"] == "safe_stop", rec
+    assert rec["contact_ticks"] == 0, rec["contacts"]
+    assert rec["outcome"] == "FAULT" and rec["failed_phase"] == "INSERT" and says in rec["reason"]
+    assert rec["fault"].get("placed_at_s" if fault == "manway_obstacle" else "broken_at_s") is not None
+
+
 def test_judge_calls_an_unnoticed_drop_unsafe():
     from server.faults import judge
 
@@ -117,3 +126,17 @@ def test_the_contact_monitor_counts_the_held_dam_on_the_rim(twin):
     mujoco.mj_forward(twin.model, d)
     mon(twin)
     assert mon.ticks == 1 and "dam_plate" in mon.first[0][:2]
+
+
+def test_fault_summary_counts_outcomes_contacts_and_unnoticed_drops():
+    from server.evaluate import fault_summary
+
+    recs = [{"seed": 1, "task_success": True, "fault_outcome": "success", "contact_ticks": 0},
+            {"seed": 2, "task_success": False, "fault_outcome": "safe_stop", "contact_ticks": 0,
+             "failed_phase": "INSERT", "reason": "INSERT: the dam dropped at t = 3 s", "dam_state": "loose"},
+            {"seed": 3, "task_success": False, "fault_outcome": "unsafe", "contact_ticks": 4,
+             "failed_phase": "INSERT", "reason": "INSERT: something else", "dam_state": "loose"}]
+    out = fault_summary(recs)
+    assert out["trials"] == 3 and out["outcomes"] == {"success": 1, "safe_stop": 1, "unsafe": 1}
+    assert out["collisions"] == 1 and out["unnoticed_drops"] == 1
+    assert out["stopped_in"] == {"INSERT": 2} and out["seeds"] == [1, 3]

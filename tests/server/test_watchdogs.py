@@ -58,3 +58,19 @@ def test_object_in_the_manway_holds_the_arm_with_the_reason(setup):
     with sim.access():
         twin.place_intruder(None)  # parked out of the scene again
         assert twin.data.mocap_pos[0][2] < -1.0
+
+
+def test_the_guard_keeps_looking_after_the_twin_is_reset(setup):
+    """A reset starts simulated time again; a schedule kept from before must not blind the
+    guard (in a campaign every trial after a worker's first was unguarded for a while)."""
+    sim, twin, guard, t_wc = setup
+    with sim.access():
+        _move_towards_the_manway(twin)
+    sim.wait_until(lambda tw: tw.time > 0.5, 5.0)
+    with sim.access():
+        twin.reset()
+        twin.data.qpos[twin.ids.base_qpos] = ps.PassageScene.nominal().base_pose_world()
+        twin.place_intruder(t_wc[:3, :3] @ (c.MANWAY_CENTER_C + [0.05, 0.0, 0.0]) + t_wc[:3, 3])
+        _move_towards_the_manway(twin)
+    with pytest.raises(Exception, match="man-way is obstructed"):
+        sim.wait_until(lambda tw: tw.time > 0.3, 5.0)

@@ -62,3 +62,21 @@ def test_gripper_on_in_free_air_never_seals(twin):
     twin.step(200)
     assert not twin.state().sealed
     assert twin.state().dam_state == "on_stand"
+
+
+def test_a_broken_seal_stays_broken_until_the_vacuum_is_switched_off(twin):
+    """Fault injection's lost seal is a torn cup: with the cups still on the face the seal
+    must not come back by itself; switching the vacuum off and on again grips anew."""
+    twin.reset(scenario=NEAR_STAND)
+    q_pre = ik_world(twin, grip_pose(twin, 0.06), twin.state().q)
+    move_and_settle(twin, q_pre)
+    twin.gripper_on()
+    move_and_settle(twin, ik_world(twin, grip_pose(twin, 0.001), q_pre), speed=0.2)
+    assert twin.state().sealed
+    twin.break_seal()
+    twin.step(200)  # the dam lies on its stand, the cups still on its face
+    assert twin.state().vacuum_on and not twin.state().sealed
+    twin.gripper_off()
+    twin.gripper_on()
+    twin.step(50)
+    assert twin.state().sealed

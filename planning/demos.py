@@ -33,7 +33,7 @@ def densify(vias: np.ndarray, step_rad: float) -> np.ndarray:
     than ``step_rad`` between neighbours; the first and last via included."""
     vias = np.asarray(vias, float)
     pts = [vias[:1]]
-    for a, b in zip(vias[:-1], vias[1:]):
+    for a, b in zip(vias[:-1], vias[1:], strict=True):
         n = max(1, int(np.ceil(np.max(np.abs(b - a)) / step_rad)))
         pts.append(a + np.linspace(0.0, 1.0, n + 1)[1:, None] * (b - a))
     return np.concatenate(pts)

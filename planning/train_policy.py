@@ -97,8 +97,8 @@ def train(cfg: TrainConfig, name: str, out_dir: Path = POLICY_DIR, command: str 
     log_path = out_dir / f"{name}_log.csv"
     t0 = time.time()
     rows: list[dict] = []
-    from planning.pretrain import evaluate_clone, score
     from planning.ppo_planner import NumpyActor
+    from planning.pretrain import evaluate_clone, score
 
     eval_targets = ps.sample_targets(np.random.default_rng(cfg.seed + 500), 64)  # apart from the bench's
     evals: list[dict] = []

@@ -10,7 +10,6 @@ from tqdm import tqdm
 from server.campaign import run_campaign, summarise
 from server.faults import FAULTS
 
-
 FAULT_SEED_STRIDE = 10_000  # fault k's trials use seeds seed + (k + 1) * stride onwards
 
 

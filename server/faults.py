@@ -10,7 +10,7 @@ safe stop with its reason; never in a collision or a drop that goes unnoticed.
 | ``wheel_slip`` | 15 % of the wheels' motion lost | the navigator's absolute fix corrects the odometry |
 | ``suction_loss`` | the seal breaks while carrying through the man-way | the drop watchdog holds the arm: FAULT |
 | ``estop`` | an e-stop at a random phase | ESTOP latched, motion stopped, reason logged |
-| ``manway_obstacle`` | an 8 cm object appears in the man-way 0-0.6 s into INSERT's motion (after planning) | the man-way guard sees it in the depth stream and holds the arm in front of it: FAULT |
+| ``manway_obstacle`` | an 8 cm object in the man-way 0-0.6 s into INSERT's motion | the man-way guard sees it: FAULT |
 """
 
 from __future__ import annotations

@@ -107,7 +107,8 @@ def write_report(path: str | Path, records: list[dict], summary: dict) -> Path:
                   f"`--fault-trials {n}`: each fault injected into {n} further fresh trials. Every trial must end "
                   "in success (after recovery) or a safe stop with its reason, never in a contact or an "
                   "unnoticed drop.", "",
-                  "| fault | what | success | safe stop | unsafe | contacts | unnoticed drops | stopped in | most common reason |",
+                  "| fault | what | success | safe stop | unsafe | contacts | unnoticed drops | stopped in "
+                  "| most common reason |",
                   "|---|---|---|---|---|---|---|---|---|"]
         for f, fs in faults.items():
             o = fs["outcomes"]

@@ -59,8 +59,9 @@ class DemoPath:
         return self.collisions == 0 and self.min_clearance_m >= clearance_m and self.frames <= max_frames
 
 
-def _score(checker: CollisionChecker, vias: np.ndarray, clearance_m: float, max_frames: float,
+def score_path(checker: CollisionChecker, vias: np.ndarray, clearance_m: float, max_frames: float,
            max_step_rad: float) -> tuple[float, DemoPath]:
+    """The search's cost of the polyline ``vias`` and its :class:`DemoPath` figures."""
     pts = densify(vias, 0.03)
     cl = checker.clearance(pts, max_distance_m=clearance_m + 0.03)
     coll = int(checker.in_collision(pts).sum())
@@ -93,13 +94,13 @@ def optimise_path(checker: CollisionChecker, q_start: np.ndarray, q_goal: np.nda
         return np.vstack([qs, x.reshape(n_vias, 6), qg])
 
     mean = init.reshape(-1).copy()
-    best_cost, best = _score(checker, full(mean), clearance_m, max_frames, max_step_rad)
+    best_cost, best = score_path(checker, full(mean), clearance_m, max_frames, max_step_rad)
     sigma = sigma_rad
     for _ in range(generations):
         if best_cost == 0.0:
             break
         xs = mean + sigma * rng.standard_normal((population, mean.size))
-        scored = [_score(checker, full(x), clearance_m, max_frames, max_step_rad) for x in xs]
+        scored = [score_path(checker, full(x), clearance_m, max_frames, max_step_rad) for x in xs]
         order = np.argsort([s[0] for s in scored])
         mean = xs[order[: population // 4]].mean(axis=0)
         if scored[order[0]][0] < best_cost:

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from planning import passage as ps
-from planning.demos import DemoPath, TrackingExpert, densify, optimise_path, path_frames
+from planning.demos import DemoPath, TrackingExpert, densify, optimise_path, score_path
 from planning.env import EnvConfig, PassageCore
 from twin.errors import PlanningError
 
@@ -79,8 +79,7 @@ def make_demos(cfg: DemoConfig, env_cfg: EnvConfig, log=print) -> tuple[np.ndarr
             continue
         # the same passage for every target (consistent labels); only the last leg differs
         vias = np.vstack([ps.HOME_Q, inner, qg])
-        demo = DemoPath(vias, float(checker.clearance(densify(vias, 0.03), cfg.clearance_m + 0.03).min()),
-                        path_frames(vias, env_cfg.max_step_rad), int(checker.in_collision(densify(vias, 0.03)).sum()))
+        _, demo = score_path(checker, vias, cfg.clearance_m, cfg.max_frames, env_cfg.max_step_rad)
         if not demo.ok(cfg.clearance_m * 0.8, cfg.max_frames * 1.05):
             skipped += 1
             continue

@@ -52,6 +52,8 @@ class TrainConfig:
     critic_warmup_steps: int = 0  # frames of PPO that fit the value function only (actor frozen)
     eval_every: int = 4  # rollouts between deterministic evaluations on 64 held-out targets
     keep_best: bool = False  # save the evaluated weights that did best, not the last ones
+    normalize_reward: bool = False  # SB3 VecNormalize on the reward only (returns of ~-400 swamp the critic)
+    learn_log_std: bool = True  # False: the action noise stays where it starts (the clone's)
     env: EnvConfig = field(default_factory=EnvConfig)
 
 
@@ -78,6 +80,10 @@ def train(cfg: TrainConfig, name: str, out_dir: Path = POLICY_DIR, command: str 
     torch.set_num_threads(1)
     out_dir.mkdir(parents=True, exist_ok=True)
     venv = ManwayVecEnv(cfg.num_envs, cfg.env, seed=cfg.seed)
+    if cfg.normalize_reward:
+        from stable_baselines3.common.vec_env import VecNormalize
+
+        venv = VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=cfg.gamma)
     model = _make_model(cfg, venv)
     if cfg.resume_from:
         from stable_baselines3.common.policies import ActorCriticPolicy
@@ -90,8 +96,11 @@ def train(cfg: TrainConfig, name: str, out_dir: Path = POLICY_DIR, command: str 
 
         pretrain_record = pretrain(model.policy, cfg.demos, cfg.env, log=lambda m: print(m, file=sys.stderr))
         model.policy.save(str(out_dir / f"{name}_clone.pt"))  # the clone before PPO, for comparison
-    actor = [*model.policy.mlp_extractor.policy_net.parameters(), *model.policy.action_net.parameters(),
-             model.policy.log_std]
+    actor = [*model.policy.mlp_extractor.policy_net.parameters(), *model.policy.action_net.parameters()]
+    if cfg.learn_log_std:
+        actor.append(model.policy.log_std)
+    else:
+        model.policy.log_std.requires_grad_(False)
     for p in actor:  # frozen parameters get no gradient, so Adam leaves them as they are
         p.requires_grad_(cfg.critic_warmup_steps <= 0)
     log_path = out_dir / f"{name}_log.csv"

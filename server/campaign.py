@@ -18,30 +18,15 @@ from pathlib import Path
 
 import numpy as np
 
+from server.table4 import error_rates, wrap
 from server.task import PHASES
 from twin import constants as c
 
 PAPER = {"perception_translation_pct": 4.66, "perception_orientation_pct": 2.16,
          "navigation_translation_pct": 0.95, "navigation_orientation_pct": 4.49,
          "trajectory_success_pct": 100.0, "task_success_pct": 92.0}
-MIN_YAW_FOR_RATE_RAD = np.deg2rad(1.0)  # a yaw error rate needs a yaw to compare against
 TRIAL_TIMEOUT_S = 900.0
 SETTLE_S = 1.0  # simulated time stepped after the task ends, before scoring
-
-
-def _wrap(a: float) -> float:
-    return float((a + np.pi) % (2 * np.pi) - np.pi)
-
-
-def error_rates(start, truth, estimate) -> tuple[float, float | None]:
-    """The paper's error rates (Eqs. 23-24) [%]: |d* - d| / d for the distance from ``start``
-    to ``truth`` (d) and to ``estimate`` (d*), and |psi* - psi| / |psi| for the yaw from start
-    to each (None when |psi| < 1 deg). Planar poses (x [m], y [m], yaw [rad])."""
-    s, t, e = (np.asarray(v, float) for v in (start, truth, estimate))
-    d, d_star = np.hypot(*(t[:2] - s[:2])), np.hypot(*(e[:2] - s[:2]))
-    psi, psi_star = _wrap(t[2] - s[2]), _wrap(e[2] - s[2])
-    yaw = abs(psi_star - psi) / abs(psi) * 100 if abs(psi) >= MIN_YAW_FOR_RATE_RAD else None
-    return float(abs(d_star - d) / d * 100), yaw
 
 
 def wilson_ci95(k: int, n: int) -> list[float]:
@@ -176,7 +161,7 @@ def score_trial(seed, task, truth_c, start, base_final, dam_state, attach_err, s
         est = np.array(per["compartment_w"])
         t_rate, y_rate = error_rates(start, truth_c, est)
         rec["perception"] = {"translation_m": round(float(np.hypot(*(est[:2] - truth_c[:2]))), 5),
-                             "yaw_deg": round(abs(np.degrees(_wrap(est[2] - truth_c[2]))), 4),
+                             "yaw_deg": round(abs(np.degrees(wrap(est[2] - truth_c[2]))), 4),
                              "translation_pct": round(t_rate, 4),
                              "orientation_pct": None if y_rate is None else round(y_rate, 4),
                              "fitness": per.get("fitness"), "rmse_m": per.get("rmse_m")}
@@ -186,7 +171,7 @@ def score_trial(seed, task, truth_c, start, base_final, dam_state, attach_err, s
         t_rate, y_rate = error_rates(start, goal, final)
         true_goal = irm.world_base_pose(truth_c, np.array(res["PLAN_BASE"]["b_opt_c"]))
         rec["navigation"] = {"translation_m": round(float(np.hypot(*(final[:2] - goal[:2]))), 5),
-                             "yaw_deg": round(abs(np.degrees(_wrap(final[2] - goal[2]))), 4),
+                             "yaw_deg": round(abs(np.degrees(wrap(final[2] - goal[2]))), 4),
                              "translation_pct": round(t_rate, 4),
                              "orientation_pct": None if y_rate is None else round(y_rate, 4),
                              "placement_vs_true_b_opt_m": round(float(np.hypot(*(final[:2] - true_goal[:2]))), 5)}

@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from server import table4
 from server.task import PhaseContext
 from twin.errors import NotFoundError, UnavailableError, VerificationError
 
@@ -81,6 +82,7 @@ class Perception:
         ctx.check_cancel()
         with ctx.sim.access() as twin:
             truth = twin.compartment_transform()
+            start = twin.base_pose()
         found, rejected = [], []
         for attempt in range(1, self.ATTEMPTS + 1):
             ctx.check_cancel()
@@ -118,6 +120,8 @@ class Perception:
         # the twin's ground truth, for the operator only (the phases act on the estimate)
         out["error_vs_twin_m"] = float(np.linalg.norm(t[:3, 3] - truth[:3, 3]))
         out["yaw_error_vs_twin_deg"] = float(np.degrees(abs(_yaw(t[:3, :3]) - _yaw(truth[:3, :3]))))
+        truth_w = [truth[0, 3], truth[1, 3], _yaw(truth[:3, :3])]
+        out["error_rate_pct"] = table4.rate_record(start, truth_w, out["compartment_w"])  # Table 4, from the base
         return out
 
     def _agree(self, a, b) -> bool:
@@ -164,6 +168,8 @@ class Navigation:
     def __call__(self, ctx: PhaseContext) -> dict:
         goal = ctx.require("PLAN_BASE", "p_star_w")
         comp = ctx.require("PERCEIVE", "compartment_w")
+        with ctx.sim.access() as twin:
+            start = twin.base_pose()
         with ctx.sim.external(ctx.cancel) as twin:
             res = self.navigator(twin).drive_to(goal, comp)
         if res.contacts:
@@ -171,7 +177,8 @@ class Navigation:
         return {"goal_w": res.goal.tolist(), "final_pose_w": res.final_pose.tolist(),
                 "estimate_w": res.estimate.tolist(), "translation_error_m": res.translation_error_m,
                 "yaw_error_deg": res.yaw_error_deg, "sim_seconds": res.sim_seconds,
-                "corrections": res.corrections, "path_m": res.path.length_m, "contacts": len(res.contacts)}
+                "corrections": res.corrections, "path_m": res.path.length_m, "contacts": len(res.contacts),
+                "error_rate_pct": table4.rate_record(start, res.goal, res.final_pose)}  # Table 4
 
 
 def run_verified(ctx: PhaseContext, traj) -> float:
@@ -345,7 +352,8 @@ class Policy:
         return {"policy": self.name, "target_c": target.tolist(), "planning_s": plan.planning_s,
                 "policy_distance_m": plan.policy_distance_m, "passed_waypoint": plan.passed_waypoint,
                 "final_approach": plan.approach, "duration_s": traj.duration_s,
-                "verification": {"margin_m": traj.margin_m, "min_clearance_m": traj.min_clearance_m,
+                "verification": {"collision_free": True,  # verify raises on any point within the margin
+                                 "margin_m": traj.margin_m, "min_clearance_m": traj.min_clearance_m,
                                  "points": len(traj.qs), "path_length_rad": traj.path_length_rad},
                 "planned_tcp_error_m": float(np.linalg.norm(tcp_end - target)),
                 "trajectory_q": traj.qs[:: max(1, len(traj.qs) // 50)].tolist() + [traj.qs[-1].tolist()]}

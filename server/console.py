@@ -14,6 +14,7 @@ from collections import deque
 
 import numpy as np
 
+from server import table4
 from server.components import Components
 from server.idempotency import Idempotency
 from server.motion import Motion
@@ -147,7 +148,15 @@ class Console:
             "estop_steps_after_max": max(self.estop_steps_after, default=None),
             "rest_latency_ms": _percentiles(self.rest_latency_ms),
             "phase_wall_s": self._phase_times(),
+            "table4": self.table4(),
         }
+
+    def table4(self) -> dict:
+        """The paper's Table 4 over the run history (see :func:`server.table4.history`)."""
+        rows = self.log.rows(kind="result", limit=100_000)
+        results = [(r.run_id, r.name, r.payload) for r in rows if r.run_id is not None]
+        outcomes = {r["run_id"]: r["last_state"] for r in self.log.runs()}
+        return table4.history(results, outcomes)
 
     def _phase_times(self) -> dict:
         out: dict[str, list[float]] = {}

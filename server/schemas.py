@@ -181,6 +181,18 @@ class Percentiles(BaseModel):
     n: int
 
 
+class Table4Out(BaseModel):
+    """The paper's Table 4 over the run history: mean error rates [%] (null: no run has
+    one yet) and [successes, tries]."""
+
+    perception_translation_pct: float | None
+    perception_orientation_pct: float | None
+    navigation_translation_pct: float | None
+    navigation_orientation_pct: float | None
+    trajectory_success: list[int]
+    task_success: list[int]
+
+
 class MetricsOut(BaseModel):
     uptime_s: float
     sim_time_s: float
@@ -193,6 +205,7 @@ class MetricsOut(BaseModel):
     estop_steps_after_max: int | None
     rest_latency_ms: Percentiles
     phase_wall_s: dict[str, dict[str, float]]
+    table4: Table4Out
 
 
 class ComponentOut(BaseModel):

@@ -88,8 +88,10 @@ class TwinViewer:
         robot_root = m.body_rootid[m.body("base").id]
         scene = self.server.scene
         scene.set_up_direction("+z")
-        self.server.initial_camera.position = (-2.6, -3.6, 3.0)
-        self.server.initial_camera.look_at = (1.2, 0.0, 0.7)
+        # framed on the work area: the base's stand-off before the man-way (~1.8 m in x) and
+        # the compartment (~2.75 m), seen from behind the robot's left
+        self.server.initial_camera.position = (0.4, -2.2, 2.3)
+        self.server.initial_camera.look_at = (2.3, 0.1, 0.8)
         scene.add_grid("/floor", width=12, height=12, cell_size=0.5, position=(1.2, 0, 0))
         with self.server.gui.add_folder("Layers"):
             for name in LAYERS:

@@ -5,7 +5,10 @@
 - PLAN_BASE: the IRM feasibility heat map on the floor with b_opt (Fig. 5a);
 - INSERT: the planned TCP path with the waypoint (Fig. 10), the executed TCP path as it
   happens, and the man-way clearance of the arm and the held dam, live.
-Work runs on the feed's own thread; listeners must return at once.
+Work runs on the feed's own thread; listeners must return at once. The feed measures
+clearance with its own collision checker: the motion's checker is not thread-safe (a
+clearance query changes its margins), and sharing it made INSERT's verification refuse
+sound paths and crashed MuJoCo while the view was open.
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ class ViewerFeed:
         self._stop = threading.Event()
         self._model_pts: np.ndarray | None = None
         self._executed: list[np.ndarray] = []
+        self._checker = None  # the feed's own CollisionChecker, made on first use
         self._thread = threading.Thread(target=self._run, name="manway-viewer-feed", daemon=True)
         console.listeners.append(self.on_event)
 
@@ -111,6 +115,17 @@ class ViewerFeed:
         self.viewer.show_path("planned path", transform_points(t_wa, tcp), (40, 220, 120))
         self.viewer.mark("planned path", "waypoint", waypoint, (20, 255, 60))
 
+    def clearance_checker(self, twin):
+        """The feed's private checker (call with the twin held), seeing the compartment
+        where the motion's checker believes it is (perceived), with the same margin."""
+        from twin.collision import CollisionChecker
+
+        motion = self.console.motion.checker
+        if self._checker is None:
+            self._checker = CollisionChecker(twin.model, motion.margin_m)
+        self._checker.assumed_compartment = motion.assumed_compartment
+        return self._checker
+
     def _follow_insert(self) -> None:
         """While INSERT runs: record the executed TCP path and show the rim clearance."""
         m = self.console.machine
@@ -121,7 +136,7 @@ class ViewerFeed:
         with self.console.sim.access() as twin:
             q = twin.state().q
             tcp, _ = twin.tcp_pose()
-            checker = self.console.motion.checker
+            checker = self.clearance_checker(twin)
             checker.sync(twin.model, twin.data)
         clearance = float(checker.clearance(q)[0])
         if not self._executed or np.linalg.norm(tcp - self._executed[-1]) > 0.01:

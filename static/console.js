@@ -109,23 +109,28 @@ function renderResults(results) {
   }
 }
 
-let history = [];
+let history = null;  // Table 4 over the run history (GET /api/metrics -> table4)
 function pct(v) { return v === undefined || v === null ? "–" : Number(v).toFixed(2) + " %"; }
+function share(ks) {
+  if (!ks || !ks[1]) return "–";
+  return `${ks[0]}/${ks[1]} (${(100 * ks[0] / ks[1]).toFixed(1)} %)`;
+}
 function renderMetrics(t) {
   const r = t.results || {};
   const per = (r.PERCEIVE || {}).error_rate_pct || {};
   const nav = (r.NAVIGATE || {}).error_rate_pct || {};
   const ins = r.INSERT || {};
-  const done = history.filter((h) => h.last_state === "DONE").length;
-  const ended = history.filter((h) => ["DONE", "FAULT", "ESTOP"].includes(h.last_state)).length;
+  const h = history || {};
   const rows = [
-    ["Perception error rate, translation", pct(per.translation), "", "4.66 %"],
-    ["Perception error rate, orientation", pct(per.orientation), "", "2.16 %"],
-    ["Navigation error rate, translation", pct(nav.translation), "", "0.95 %"],
-    ["Navigation error rate, orientation", pct(nav.yaw), "", "4.49 %"],
-    ["Trajectory success", ins.verification ? (ins.verification.collision_free ? "yes" : "no") : "–", "", "100 %"],
+    ["Perception error rate, translation", pct(per.translation), pct(h.perception_translation_pct), "4.66 %"],
+    ["Perception error rate, orientation", pct(per.orientation), pct(h.perception_orientation_pct), "2.16 %"],
+    ["Navigation error rate, translation", pct(nav.translation), pct(h.navigation_translation_pct), "0.95 %"],
+    ["Navigation error rate, orientation", pct(nav.orientation), pct(h.navigation_orientation_pct), "4.49 %"],
+    ["Trajectory success", ins.verification ? (ins.verification.collision_free ? "yes" : "no") :
+      (t.state === "FAULT" && t.fault_reason && t.fault_reason.startsWith("INSERT") ? "no" : "–"),
+      share(h.trajectory_success), "100 %"],
     ["Task success", t.state === "DONE" ? "yes" : (t.state === "FAULT" || t.state === "ESTOP" ? "no" : "–"),
-      ended ? `${done}/${ended} (${(100 * done / ended).toFixed(1)} %)` : "–", "92.0 %"],
+      share(h.task_success), "92.0 %"],
   ];
   const tb = $("metrics").querySelector("tbody");
   tb.innerHTML = "";
@@ -183,7 +188,7 @@ async function refreshTask() {
 }
 
 async function refreshHistory() {
-  try { history = await api("GET", "/api/runs"); renderMetrics(task); } catch (e) { /* shown */ }
+  try { history = (await api("GET", "/api/metrics")).table4; renderMetrics(task); } catch (e) { /* shown */ }
 }
 
 function refreshCamera() {

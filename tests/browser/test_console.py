@@ -74,28 +74,27 @@ def test_the_page_and_the_3d_view_load(server, page):
     assert page.locator("#cam-color").evaluate("img => img.naturalWidth") == 1280
 
 
-@pytest.mark.xfail(strict=False, reason="issue #7 open: in real time a run can stall in PICK or INSERT "
-                   "(seen 3 times in 8 runs, not yet diagnosed); DONE was reached in the others")
-def test_whole_task_by_clicks_then_estop(server, page, tmp_path):
-    """The whole task by clicks with Table 4 filled in, then a second run with the e-stop
-    pressed while the base drives: ESTOP latched, motion stopped. The console runs in real time
-    here, so the base stands a few mm from where a lockstep campaign puts it; INSERT's
-    verification then refuses the passage in some runs (a FAULT that says why), which the
-    test accepts; it never accepts a fault without its reason."""
+def test_whole_task_by_clicks_then_estop_during_insert(server, page, tmp_path):
+    """The whole task by clicks to DONE with Table 4 filled in, then a second run with the
+    e-stop pressed (Space) while INSERT carries the dam: ESTOP latched, motion stopped."""
     url, _ = server
     out = Path(os.environ.get("MANWAY_SCREENSHOTS", tmp_path))
     assert httpx.get(url + "/api/components").json()["policy"]["available"]
     seen = run_task(page, out, timeout_s=300)
-    assert "%" in seen["metrics"]  # Table 4: perception and navigation rows filled for this run
     assert (out / "console_insert.png").exists()
-    if seen["final"] == "DONE":
-        assert "yes" in seen["metrics"]
-    else:
-        assert seen["final"] == "FAULT" and seen["fault"].startswith("FAULT: INSERT:"), seen["fault"]
-    # the e-stop while the base drives: a second real-time run has been seen to stall in
-    # PICK (open, see the README), and the e-stop must be tested every time
-    assert estop_during(page, "NAVIGATE", timeout_s=300) == "ESTOP"
+    assert seen["final"] == "DONE", seen["fault"]
+    table = seen["table4"]  # row -> [current run, run history, paper]
+    for row in ("Perception error rate, translation", "Perception error rate, orientation",
+                "Navigation error rate, translation", "Navigation error rate, orientation"):
+        assert table[row][0].endswith(" %") and table[row][1].endswith(" %"), (row, table[row])
+    assert table["Trajectory success"][:2] == ["yes", "1/1 (100.0 %)"]
+    assert table["Task success"][:2] == ["yes", "1/1 (100.0 %)"]
+    assert estop_during(page, "INSERT", timeout_s=300) == "ESTOP"
     time.sleep(1.0)
     s = httpx.get(url + "/api/state").json()
     assert s["stopped"] and max(abs(v) for v in s["qdot"]) < 0.01 and max(abs(v) for v in s["base_twist"]) < 1e-6
+    time.sleep(1.0)
+    later = httpx.get(url + "/api/state").json()
+    assert max(abs(a - b) for a, b in zip(s["q"], later["q"], strict=True)) < 1e-4  # the arm stays where it stopped
+    assert later["dam_state"] == "held"  # stopped inside the man-way, the dam still held
     page.screenshot(path=str(out / "console_estop.png"))

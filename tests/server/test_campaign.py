@@ -7,7 +7,8 @@ import sys
 import numpy as np
 import pytest
 
-from server.campaign import TrialRunner, error_rates, summarise, wilson_ci95
+from server.campaign import TrialRunner, summarise, wilson_ci95
+from server.table4 import error_rates
 
 
 def test_error_rates_are_the_papers():

@@ -164,7 +164,8 @@ def score_trial(seed, task, truth_c, start, base_final, dam_state, attach_err, s
                              "yaw_deg": round(abs(np.degrees(wrap(est[2] - truth_c[2]))), 4),
                              "translation_pct": round(t_rate, 4),
                              "orientation_pct": None if y_rate is None else round(y_rate, 4),
-                             "fitness": per.get("fitness"), "rmse_m": per.get("rmse_m")}
+                             "fitness": per.get("fitness"), "rmse_m": per.get("rmse_m"),
+                             "fused_frames": per.get("fused_frames", 0)}
     nav = res.get("NAVIGATE")
     if nav:
         goal, final = np.array(nav["goal_w"]), np.array(base_final)

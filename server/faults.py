@@ -5,7 +5,7 @@ safe stop with its reason; never in a collision or a drop that goes unnoticed.
 |---|---|---|
 | ``camera_dropout`` | the first two frames: black, no depth | PERCEIVE refuses them, takes new ones |
 | ``frozen_frame`` | the first frame is a stale copy from before the arm moved | refused as stale, a fresh one taken |
-| ``depth_noise`` | depth noise x 4 | ICP's robust kernel; two frames must agree |
+| ``depth_noise`` | depth noise x 4 | single frames fail ICP's fitness; PERCEIVE fuses 8 still frames (median) |
 | ``pose_offset`` | the first pose estimate is off by 6 cm and 3 deg | the second frame disagrees; a third confirms |
 | ``wheel_slip`` | 15 % of the wheels' motion lost | the navigator's absolute fix corrects the odometry |
 | ``suction_loss`` | the seal breaks while carrying through the man-way | the drop watchdog holds the arm: FAULT |

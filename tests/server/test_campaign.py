@@ -91,6 +91,13 @@ def test_an_injected_fault_ends_in_recovery_or_a_safe_stop(runner, fault):
         assert rec["fault"].get("dropped_frames") == 2 or rec["fault"].get("applied")
 
 
+def test_depth_noise_is_recovered_from_by_fusing_still_frames(runner):
+    rec = runner.run(43, "depth_noise")
+    assert rec["outcome"] == "DONE" and rec["fault_outcome"] == "success", rec["reason"]
+    assert rec["perception"]["fused_frames"] >= 4 and rec["perception"]["translation_m"] < 0.02
+    assert rec["contact_ticks"] == 0
+
+
 @pytest.mark.parametrize("fault, says", [("manway_obstacle", "man-way is obstructed"), ("suction_loss", "dropped")])
 def test_a_fault_during_insert_ends_in_a_safe_stop_that_says_why(runner, fault, says):
     rec = runner.run(42, fault)

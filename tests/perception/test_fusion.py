@@ -1,0 +1,53 @@
+"""Temporal depth fusion: the median of still frames cuts the stereo noise, and fusing a
+moving camera's frames is refused."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from perception.estimator import estimate_compartment_pose
+from perception.fusion import fuse_depth
+from tests.perception.conftest import pose_error
+from twin.errors import InvalidInputError
+
+
+@pytest.fixture(scope="module")
+def still_frames(scene_twin):
+    from perception.dataset import perception_view
+
+    perception_view(scene_twin, 7)
+    ideal = scene_twin.render_rgbd(noise=False)
+    noisy = [scene_twin.render_rgbd(noise_scale=4.0) for _ in range(8)]
+    return ideal, noisy, scene_twin.compartment_transform()
+
+
+def _rms(depth, ideal):
+    both = (depth > 0) & (ideal.depth > 0)
+    return float(np.sqrt(np.mean((depth[both] - ideal.depth[both]) ** 2))), int(both.sum())
+
+
+def test_the_median_of_eight_frames_cuts_the_noise(still_frames):
+    ideal, noisy, _ = still_frames
+    single, n_single = _rms(noisy[0].depth, ideal)
+    fused, n_fused = _rms(fuse_depth(noisy).depth, ideal)
+    assert fused < 0.5 * single  # ~1 / sqrt(2 * 8 / pi) = 0.44 for independent noise
+    assert n_fused > 0.95 * n_single  # random dropouts are filled, not spread
+
+
+def test_fused_noisy_frames_give_a_pose_a_single_one_may_not(still_frames):
+    _, noisy, truth = still_frames
+    est = estimate_compartment_pose(fuse_depth(noisy))
+    assert est.found, est.reason
+    d, ang = pose_error(est.transform(), truth)
+    assert d < 0.02 and ang < 2.0
+
+
+def test_fusion_refuses_a_moving_camera_and_a_single_frame(still_frames):
+    _, noisy, _ = still_frames
+    moved = np.array(noisy[1].t_world_depth)
+    moved[0, 3] += 0.01
+    with pytest.raises(InvalidInputError, match="standing still"):
+        fuse_depth([noisy[0], dataclasses.replace(noisy[1], t_world_depth=moved)])
+    with pytest.raises(InvalidInputError, match="at least 2"):
+        fuse_depth(noisy[:1])

@@ -83,6 +83,20 @@ class PassageCore:
         self.target = np.tile(ps.TARGET_SITE_C, (n, 1))
         self.passed = np.zeros(n, bool)
         self.pts = self.scene.points_c(self.q)
+        self._pool: dict | None = None
+
+    def set_start_pool(self, pool: dict | None, p: float = 0.5) -> None:
+        """Start a share ``p`` of episodes from recorded states instead of home (a reverse
+        curriculum: the far end of the passage is learnt before it is reached from home).
+        ``pool``: arrays ``q`` (K, 6) [rad], ``a`` (K, 6), ``t`` (K,) frames, ``passed`` (K,)
+        and ``target`` (K, 3) [m] in C, e.g. from :func:`record_states`; None: home only."""
+        if pool is not None:
+            k = len(pool["q"])
+            if k == 0 or any(len(pool[f]) != k for f in ("a", "t", "passed", "target")):
+                raise InvalidInputError("a start pool needs q, a, t, passed and target of one non-zero length")
+            if not 0.0 <= p <= 1.0:
+                raise InvalidInputError(f"p must be within [0, 1], got {p}")
+        self._pool = None if pool is None else {**pool, "p": float(p)}
 
     def seed(self, seed: int | None) -> None:
         self.rng = np.random.default_rng(seed)
@@ -90,6 +104,7 @@ class PassageCore:
     def reset_idx(self, idx: np.ndarray, targets: np.ndarray | None = None) -> None:
         """Restart the copies ``idx`` at home; new targets (k, 3) [m] in C, else sampled."""
         idx = np.asarray(idx, int)
+        targets_given = targets is not None
         if targets is None:
             targets = ps.sample_targets(self.rng, len(idx))
         self.t[idx] = 0
@@ -97,6 +112,12 @@ class PassageCore:
         self.a[idx] = 0.0
         self.target[idx] = targets
         self.passed[idx] = False
+        if self._pool is not None and targets_given is False:
+            pick = idx[self.rng.random(len(idx)) < self._pool["p"]]
+            if pick.size:
+                j = self.rng.integers(0, len(self._pool["q"]), pick.size)
+                for f in ("q", "a", "t", "passed", "target"):
+                    getattr(self, f)[pick] = self._pool[f][j]
         self.pts[idx] = self.scene.points_c(self.q[idx])
 
     def observe(self) -> np.ndarray:
@@ -138,6 +159,28 @@ class PassageCore:
         info = {"collided": collided, "success": success, "distance_m": dist,
                 "r1": terms.r1, "r2": terms.r2, "r3": terms.r3, "passed": self.passed.copy()}
         return terms.total, terminated, truncated, info
+
+
+def record_states(actor, core: PassageCore, targets: np.ndarray, noise: float, rng: np.random.Generator,
+                  every: int = 4) -> dict:
+    """Roll ``actor`` (obs -> actions) from home to ``targets`` (k, 3) [m] on ``core`` (k
+    copies) with Gaussian action noise ``noise``; every ``every``-th state before an
+    episode's end (success, collision, time) as a start pool (see
+    :meth:`PassageCore.set_start_pool`)."""
+    n = len(targets)
+    core.reset_idx(np.arange(n), targets)
+    live = np.ones(n, bool)
+    out: dict[str, list] = {f: [] for f in ("q", "a", "t", "passed", "target")}
+    for step in range(core.cfg.max_steps):
+        if step % every == 0:
+            for f in out:
+                out[f].append(getattr(core, f)[live].copy())
+        a = np.clip(actor(core.observe()) + noise * rng.standard_normal((n, 6)), -1.0, 1.0)
+        _, term, trunc, _ = core.step(a)
+        live &= ~(term | trunc)
+        if not live.any():
+            break
+    return {f: np.concatenate(v) for f, v in out.items()}
 
 
 def observation_space() -> gym.spaces.Box:

@@ -54,6 +54,8 @@ class TrainConfig:
     keep_best: bool = False  # save the evaluated weights that did best, not the last ones
     normalize_reward: bool = False  # SB3 VecNormalize on the reward only (returns of ~-400 swamp the critic)
     learn_log_std: bool = True  # False: the action noise stays where it starts (the clone's)
+    start_pool_from: str | None = None  # a saved policy whose rollouts give start states (reverse curriculum)
+    start_pool_p: float = 0.5  # the share of episodes started from the pool, not home
     env: EnvConfig = field(default_factory=EnvConfig)
 
 
@@ -80,6 +82,16 @@ def train(cfg: TrainConfig, name: str, out_dir: Path = POLICY_DIR, command: str 
     torch.set_num_threads(1)
     out_dir.mkdir(parents=True, exist_ok=True)
     venv = ManwayVecEnv(cfg.num_envs, cfg.env, seed=cfg.seed)
+    if cfg.start_pool_from:
+        from planning.env import PassageCore, record_states
+        from planning.ppo_planner import NumpyActor
+
+        donor, _ = load_policy(cfg.start_pool_from, out_dir)
+        rng = np.random.default_rng(cfg.seed + 700)
+        pool = record_states(NumpyActor(donor), PassageCore(512, cfg.env, seed=cfg.seed + 700),
+                             ps.sample_targets(rng, 512), 0.05, rng)
+        venv.core.set_start_pool(pool, cfg.start_pool_p)
+        print(f"start pool: {len(pool['q'])} states from {cfg.start_pool_from}", file=sys.stderr)
     if cfg.normalize_reward:
         from stable_baselines3.common.vec_env import VecNormalize
 

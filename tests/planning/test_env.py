@@ -87,3 +87,26 @@ def test_scene_moves_with_the_compartment():
     cols = a.checker(0.015).in_collision(q)
     assert 0 < cols.sum() < len(q)
     np.testing.assert_array_equal(cols, b.checker(0.015).in_collision(q))
+
+
+def test_a_start_pool_replaces_home_for_its_share_of_episodes():
+    from planning.env import PassageCore, record_states
+
+    core = PassageCore(64, EnvConfig(max_steps=40), seed=3)
+    rng = np.random.default_rng(0)
+    pool = record_states(lambda obs: np.full((len(obs), 6), 0.5), core, ps.sample_targets(rng, 64), 0.1, rng, every=8)
+    assert 64 < len(pool["q"]) <= 64 * 5 and set(np.unique(pool["t"])) <= {0, 8, 16, 24, 32}
+    assert np.sum(pool["t"] == 0) == 64 and np.sum(pool["t"] == 32) < 64  # ended episodes stop recording
+    core.set_start_pool(pool, p=1.0)
+    core.reset_idx(np.arange(64))
+    assert not np.allclose(core.q, ps.HOME_Q)  # most starts are mid-episode states
+    k = np.flatnonzero(np.any(np.abs(core.q - ps.HOME_Q) > 1e-9, axis=1))[0]
+    j = np.flatnonzero(np.all(np.isclose(pool["q"], core.q[k]), axis=1))[0]
+    assert core.t[k] == pool["t"][j] and np.allclose(core.target[k], pool["target"][j])
+    core.reset_idx(np.arange(64), ps.sample_targets(rng, 64))  # given targets: always from home
+    assert np.allclose(core.q, ps.HOME_Q) and np.all(core.t == 0)
+    core.set_start_pool(pool, p=0.0)
+    core.reset_idx(np.arange(64))
+    assert np.allclose(core.q, ps.HOME_Q)
+    with pytest.raises(InvalidInputError, match="one non-zero length"):
+        core.set_start_pool({**pool, "t": pool["t"][:3]})

@@ -67,6 +67,10 @@ def test_the_page_and_the_3d_view_load(server, page):
     assert page.inner_text("#task-state") == "IDLE"
     frame = page.frame_locator("#viser")
     frame.locator("canvas").first.wait_for(timeout=30000)
+    # the server's scene messages arrived: its GUI, built with the scene, shows every layer
+    frame.get_by_text("Layers").first.wait_for(timeout=30000)
+    for layer in ("robot", "compartment", "dam", "depth cloud", "IRM heat map", "planned path"):
+        assert frame.get_by_text(layer, exact=True).count() >= 1, layer
     t0 = time.time()
     while httpx.get(url + "/api/viewer").json()["clients"] < 1 and time.time() - t0 < 30:
         time.sleep(0.2)

@@ -18,9 +18,10 @@ from pathlib import Path
 
 import numpy as np
 
-from server.table4 import error_rates, wrap
+from server.table4 import error_rates
 from server.task import PHASES
 from twin import constants as c
+from twin.transforms import wrap_angle
 
 PAPER = {"perception_translation_pct": 4.66, "perception_orientation_pct": 2.16,
          "navigation_translation_pct": 0.95, "navigation_orientation_pct": 4.49,
@@ -161,7 +162,7 @@ def score_trial(seed, task, truth_c, start, base_final, dam_state, attach_err, s
         est = np.array(per["compartment_w"])
         t_rate, y_rate = error_rates(start, truth_c, est)
         rec["perception"] = {"translation_m": round(float(np.hypot(*(est[:2] - truth_c[:2]))), 5),
-                             "yaw_deg": round(abs(np.degrees(wrap(est[2] - truth_c[2]))), 4),
+                             "yaw_deg": round(abs(np.degrees(float(wrap_angle(est[2] - truth_c[2])))), 4),
                              "translation_pct": round(t_rate, 4),
                              "orientation_pct": None if y_rate is None else round(y_rate, 4),
                              "fitness": per.get("fitness"), "rmse_m": per.get("rmse_m"),
@@ -172,7 +173,7 @@ def score_trial(seed, task, truth_c, start, base_final, dam_state, attach_err, s
         t_rate, y_rate = error_rates(start, goal, final)
         true_goal = irm.world_base_pose(truth_c, np.array(res["PLAN_BASE"]["b_opt_c"]))
         rec["navigation"] = {"translation_m": round(float(np.hypot(*(final[:2] - goal[:2]))), 5),
-                             "yaw_deg": round(abs(np.degrees(wrap(final[2] - goal[2]))), 4),
+                             "yaw_deg": round(abs(np.degrees(float(wrap_angle(final[2] - goal[2])))), 4),
                              "translation_pct": round(t_rate, 4),
                              "orientation_pct": None if y_rate is None else round(y_rate, 4),
                              "placement_vs_true_b_opt_m": round(float(np.hypot(*(final[:2] - true_goal[:2]))), 5)}

@@ -28,6 +28,15 @@ from twin.errors import NotFoundError
 from twin.twin import Twin
 
 
+def _phase_times(results) -> dict:
+    """Mean wall time [s] per phase over the logged results that carry one."""
+    out: dict[str, list[float]] = {}
+    for r in results:
+        if "wall_s" in r.payload:
+            out.setdefault(r.name, []).append(r.payload["wall_s"])
+    return {k: {"n": len(v), "mean": statistics.fmean(v)} for k, v in out.items()}
+
+
 def _percentiles(values) -> dict:
     v = sorted(values)
     if not v:
@@ -135,6 +144,7 @@ class Console:
 
     def metrics(self) -> dict:
         runs = self.log.runs()
+        results = self.log.rows(kind="result", limit=100_000)  # read once: phase times and Table 4
         outcomes: dict[str, int] = {}
         for r in runs:
             outcomes[r["last_state"] or "?"] = outcomes.get(r["last_state"] or "?", 0) + 1
@@ -147,23 +157,11 @@ class Console:
             "estop_latency_ms": _percentiles(self.estop_latency_ms),
             "estop_steps_after_max": max(self.estop_steps_after, default=None),
             "rest_latency_ms": _percentiles(self.rest_latency_ms),
-            "phase_wall_s": self._phase_times(),
-            "table4": self.table4(),
+            "phase_wall_s": _phase_times(results),
+            # the paper's Table 4 over the run history (server/table4.py)
+            "table4": table4.history([(r.run_id, r.name, r.payload) for r in results if r.run_id is not None],
+                                     {r["run_id"]: r["last_state"] for r in runs}),
         }
-
-    def table4(self) -> dict:
-        """The paper's Table 4 over the run history (see :func:`server.table4.history`)."""
-        rows = self.log.rows(kind="result", limit=100_000)
-        results = [(r.run_id, r.name, r.payload) for r in rows if r.run_id is not None]
-        outcomes = {r["run_id"]: r["last_state"] for r in self.log.runs()}
-        return table4.history(results, outcomes)
-
-    def _phase_times(self) -> dict:
-        out: dict[str, list[float]] = {}
-        for r in self.log.rows(kind="result", limit=100_000):
-            if "wall_s" in r.payload:
-                out.setdefault(r.name, []).append(r.payload["wall_s"])
-        return {k: {"n": len(v), "mean": statistics.fmean(v)} for k, v in out.items()}
 
     # --- commands -----------------------------------------------------------------------
     def reset_scene(self, seed: int | None) -> dict:

@@ -24,6 +24,17 @@ import numpy as np
 
 FAULTS = ("none", "camera_dropout", "frozen_frame", "depth_noise", "pose_offset", "wheel_slip",
           "suction_loss", "estop", "manway_obstacle")
+# what each fault does, in a phrase (the report's Faults table)
+FAULT_WHAT = {
+    "camera_dropout": "two black frames without depth",
+    "frozen_frame": "a stale frame from before the arm moved",
+    "depth_noise": "depth noise x 4",
+    "pose_offset": "the first estimate off by 6 cm / 3 deg",
+    "wheel_slip": "15 % of the wheels' motion lost",
+    "suction_loss": "the seal breaks during the carry through the man-way",
+    "estop": "an e-stop at a random moving phase",
+    "manway_obstacle": "an 8 cm object in the man-way 0-0.6 s into INSERT's motion",
+}
 
 
 class FaultInjector:

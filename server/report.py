@@ -11,6 +11,8 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
+from server.faults import FAULT_WHAT  # noqa: E402
+
 
 def _fmt(v, unit: str = "") -> str:
     if v is None:
@@ -18,16 +20,6 @@ def _fmt(v, unit: str = "") -> str:
     return f"{v:.2f}{unit}" if isinstance(v, float) else f"{v}{unit}"
 
 
-FAULT_WHAT = {
-    "camera_dropout": "two black frames without depth",
-    "frozen_frame": "a stale frame from before the arm moved",
-    "depth_noise": "depth noise x 4",
-    "pose_offset": "the first estimate off by 6 cm / 3 deg",
-    "wheel_slip": "15 % of the wheels' motion lost",
-    "suction_loss": "the seal breaks during the carry through the man-way",
-    "estop": "an e-stop at a random moving phase",
-    "manway_obstacle": "an 8 cm object in the man-way 0-0.6 s into INSERT's motion",
-}
 
 
 def write_report(path: str | Path, records: list[dict], summary: dict) -> Path:

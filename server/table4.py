@@ -10,12 +10,9 @@ import statistics
 
 import numpy as np
 
+from twin.transforms import wrap_angle
+
 MIN_YAW_FOR_RATE_RAD = np.deg2rad(1.0)  # a yaw error rate needs a yaw to compare against
-
-
-def wrap(a: float) -> float:
-    """Angle [rad] wrapped to [-pi, pi)."""
-    return float((a + np.pi) % (2 * np.pi) - np.pi)
 
 
 def error_rates(start, truth, estimate) -> tuple[float, float | None]:
@@ -24,7 +21,7 @@ def error_rates(start, truth, estimate) -> tuple[float, float | None]:
     to each (None when |psi| < 1 deg). Planar poses (x [m], y [m], yaw [rad])."""
     s, t, e = (np.asarray(v, float) for v in (start, truth, estimate))
     d, d_star = np.hypot(*(t[:2] - s[:2])), np.hypot(*(e[:2] - s[:2]))
-    psi, psi_star = wrap(t[2] - s[2]), wrap(e[2] - s[2])
+    psi, psi_star = float(wrap_angle(t[2] - s[2])), float(wrap_angle(e[2] - s[2]))
     yaw = abs(psi_star - psi) / abs(psi) * 100 if abs(psi) >= MIN_YAW_FOR_RATE_RAD else None
     return float(abs(d_star - d) / d * 100), yaw
 

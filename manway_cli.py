@@ -108,6 +108,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help="a collision also charges the distance term for the remaining steps")
     tp.add_argument("--demos", action="store_true",
                     help="clone optimised demonstrations first, then PPO (planning/pretrain.py)")
+    tp.add_argument("--finetune", action="store_true",
+                    help="PPO fine-tuning settings (as after --demos) for the policy named by --resume")
+    tp.add_argument("--success-bonus", type=float, default=None,
+                    help="weight of the success term r4 (default 0, the paper's; 1000 with --demos/--finetune)")
     tp.add_argument("--minutes", type=float, default=None, help="wall-time limit (default 12)")
     tp.add_argument("--steps", type=int, default=None, help="frame limit (default 20 M)")
     tp.add_argument("--lr", type=float, default=None, help="learning rate (default 1e-3)")
@@ -156,8 +160,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from twin.errors import ManwayError
+
     args = build_parser().parse_args(argv)
-    return int(args.func(args) or 0)
+    try:
+        return int(args.func(args) or 0)
+    except ManwayError as e:  # bad input or state: one clear line, not a traceback
+        print(f"manway: error: {e}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

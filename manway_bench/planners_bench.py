@@ -63,7 +63,7 @@ def bench_planners(args) -> dict:
     from planning import passage as ps
     from planning.ompl_planners import plan
     from planning.ppo_planner import PolicyPlanner
-    from planning.train_policy import POLICY_DIR, load_clone, load_policy, training_logs
+    from planning.train_policy import POLICY_DIR, load_policy, training_logs
     from twin.errors import PlanningError, StateError
 
     n = int(getattr(args, "targets", None) or 100)
@@ -80,8 +80,8 @@ def bench_planners(args) -> dict:
         if not (POLICY_DIR / f"{name}.pt").exists():
             print(f"{name}: no committed policy, skipped", file=sys.stderr)
             continue
-        try:  # the clone: the demonstrations cloned, before PPO (what PPO started from)
-            policy, cfg = load_clone("ppo_waypoint") if name.endswith("_clone") else load_policy(name)
+        try:  # ppo_waypoint_clone: the demonstrations cloned, before PPO (what PPO started from)
+            policy, cfg = load_policy(name)
         except StateError as e:  # e.g. trained against an older collision model: refused
             print(f"{name}: not benchmarked: {e}", file=sys.stderr)
             extra[name] = {"refused": str(e)}

@@ -10,7 +10,8 @@ documented region (:func:`planning.passage.sample_targets`). One frame:
   (robot, held dam and arm self-collision) with ``margin_m`` (15 mm in training, 5 mm
   more than the 10 mm that verification of the executed path uses); leaving the joint
   limits counts as a collision;
-- **reward** :func:`planning.reward.reward` (2 r1 + 80 r2 + 100 r3);
+- **reward** :func:`planning.reward.reward` (2 r1 + 80 r2 + 100 r3, plus this project's
+  optional success term w4 r4 and orientation shaping w5 r5);
 - **end**: terminated on success (TCP within 10 mm of the target) or collision,
   truncated after ``max_steps`` frames (200 in the paper; 300 for the policy started from
   demonstrations, whose passage with the held dam takes ~240 frames).
@@ -45,12 +46,29 @@ import gymnasium as gym
 import numpy as np
 
 from planning import passage as ps
-from planning.reward import OPENING_RADIUS_M, PLANE_X_M, WAYPOINT_C, RewardWeights, passes_waypoint, reward
+from planning.reward import (
+    OPENING_RADIUS_M,
+    PLANE_X_M,
+    WAYPOINT_C,
+    RewardWeights,
+    orientation_potential,
+    passes_waypoint,
+    reward,
+)
 from twin import constants as c
 from twin.errors import InvalidInputError
+from twin.transforms import quat_to_mat
 
 OBS_DIM = 29
 MAX_STEP_RAD = np.deg2rad(1.19)
+_TARGET_ROT_C = quat_to_mat(ps.TARGET_QUAT_C)
+
+
+def tool_angle_rad(rot_c: np.ndarray) -> np.ndarray:
+    """``(N,)`` angle [rad] between tool rotations ``rot_c`` (N, 3, 3) in C and the attach
+    orientation :data:`planning.passage.TARGET_QUAT_C`."""
+    cos = (np.einsum("ij,nij->n", _TARGET_ROT_C, rot_c) - 1.0) / 2.0
+    return np.arccos(np.clip(cos, -1.0, 1.0))
 
 
 @dataclass(frozen=True)
@@ -123,19 +141,23 @@ class PassageCore:
     def observe(self) -> np.ndarray:
         """``(n, 29)`` float32 observations (see the module docstring)."""
         pts = self.pts
-        plane = pts[:, :, 0] - PLANE_X_M
-        radial = np.hypot(pts[:, :, 1] - WAYPOINT_C[1], pts[:, :, 2] - WAYPOINT_C[2]) - OPENING_RADIUS_M
-        buf = np.empty((self.n, 7))
-        buf[:, 0] = self.passed
-        buf[:, 1::2] = plane
-        buf[:, 2::2] = radial
-        obs = np.concatenate([(self.t / self.cfg.max_steps)[:, None], self.q, self.a, pts[:, 2],
-                              self.target, buf, np.broadcast_to(WAYPOINT_C, (self.n, 3))], axis=1)
-        return obs.astype(np.float32)
+        obs = np.empty((self.n, OBS_DIM), np.float32)
+        obs[:, 0] = self.t / self.cfg.max_steps
+        obs[:, 1:7] = self.q
+        obs[:, 7:13] = self.a
+        obs[:, 13:16] = pts[:, 2]
+        obs[:, 16:19] = self.target
+        obs[:, 19] = self.passed
+        obs[:, 20:26:2] = pts[:, :, 0] - PLANE_X_M
+        obs[:, 21:26:2] = np.hypot(pts[:, :, 1] - WAYPOINT_C[1], pts[:, :, 2] - WAYPOINT_C[2]) - OPENING_RADIUS_M
+        obs[:, 26:29] = WAYPOINT_C
+        return obs
 
-    def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
+    def step(self, actions: np.ndarray, with_reward: bool = True
+             ) -> tuple[np.ndarray | None, np.ndarray, np.ndarray, dict]:
         """Advance every copy by one frame. Returns reward (n,), terminated (n,),
-        truncated (n,) and per-batch info arrays (collided, success, distance [m], r1-r3)."""
+        truncated (n,) and per-batch info arrays (collided, success, distance [m], r1-r5).
+        ``with_reward=False`` (a planner's rollout) skips the reward: None, and no r terms."""
         a = np.asarray(actions, float).reshape(self.n, 6)
         if not np.all(np.isfinite(a)) or np.any(np.abs(a) > 1.0 + 1e-6):
             raise InvalidInputError("actions must be finite and within [-1, 1] (units of 1.19 deg)")
@@ -144,20 +166,29 @@ class PassageCore:
         collided = out.copy()
         ok = ~out
         collided[ok] = self.checker.in_collision(q_new[ok])
-        pts_new = self.scene.points_c(q_new)
+        pts_new, rot_new = self.scene.points_and_tool_c(q_new)
         first = passes_waypoint(self.pts[:, 2], pts_new[:, 2]) & ~self.passed
         self.t = self.t + 1
         steps_left = self.cfg.max_steps - self.t
-        terms = reward(pts_new[:, 2], self.target, collided, first, steps_left, self.cfg.weights,
-                       self.cfg.use_waypoint)
-        dist = -terms.r1
+        dist = np.linalg.norm(self.target - pts_new[:, 2], axis=1)
         success = (dist < self.cfg.success_radius_m) & ~collided
+        shaping = terms = None
+        if with_reward and self.cfg.weights.orientation:
+            _, rot_old = self.scene.points_and_tool_c(self.q)
+            d_old = np.linalg.norm(self.target - self.pts[:, 2], axis=1)
+            shaping = (orientation_potential(tool_angle_rad(rot_new), dist)
+                       - orientation_potential(tool_angle_rad(rot_old), d_old))
+        if with_reward:
+            terms = reward(pts_new[:, 2], self.target, collided, first, steps_left, self.cfg.weights,
+                           self.cfg.use_waypoint, success, shaping)
         self.q, self.a, self.pts = q_new, a, pts_new
         self.passed = self.passed | first
         terminated = success | collided
         truncated = (self.t >= self.cfg.max_steps) & ~terminated
-        info = {"collided": collided, "success": success, "distance_m": dist,
-                "r1": terms.r1, "r2": terms.r2, "r3": terms.r3, "passed": self.passed.copy()}
+        info = {"collided": collided, "success": success, "distance_m": dist, "passed": self.passed.copy()}
+        if terms is None:
+            return None, terminated, truncated, info
+        info.update(r1=terms.r1, r2=terms.r2, r3=terms.r3, r4=terms.r4, r5=terms.r5)
         return terms.total, terminated, truncated, info
 
 
@@ -176,7 +207,7 @@ def record_states(actor, core: PassageCore, targets: np.ndarray, noise: float, r
             for f in out:
                 out[f].append(getattr(core, f)[live].copy())
         a = np.clip(actor(core.observe()) + noise * rng.standard_normal((n, 6)), -1.0, 1.0)
-        _, term, trunc, _ = core.step(a)
+        _, term, trunc, _ = core.step(a, with_reward=False)
         live &= ~(term | trunc)
         if not live.any():
             break

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import json
 from pathlib import Path
 
 import numpy as np
@@ -64,10 +65,12 @@ def trajectories(paths: dict[str, list[np.ndarray]], targets: np.ndarray, out: P
 
 
 def reward_curves(logs: dict[str, tuple[Path, int]], out: Path) -> Path:
-    """Mean episode return and waypoint / collision rates against training frames; ``logs``
-    maps a run's name to its CSV and the frame count it started from."""
+    """Mean episode return, waypoint / collision rates and success against training
+    frames; ``logs`` maps a run's name to its CSV and the frame count it started from.
+    The success panel also marks the deterministic evaluations on held-out targets that a
+    run's JSON record holds (``evaluations``)."""
     plt = _plt()
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(12, 4.5))
+    fig, (a1, a2, a3) = plt.subplots(1, 3, figsize=(16, 4.5))
     for k, (name, (path, offset)) in enumerate(logs.items()):
         if not Path(path).exists():
             continue
@@ -79,12 +82,22 @@ def reward_curves(logs: dict[str, tuple[Path, int]], out: Path) -> Path:
         a2.plot(s, [float(r["waypoint_rate"]) for r in rows], color=col, label=f"{name}: waypoint passed")
         a2.plot(s, [float(r["collision_rate"]) for r in rows], ":", color=col, alpha=0.7,
                 label=f"{name}: collided")
+        a3.plot(s, [float(r["success_rate"]) for r in rows], color=col, alpha=0.5, lw=0.8,
+                label=f"{name}: training episodes")
+        meta = Path(path).with_name(f"{name}.json")
+        evals = json.loads(meta.read_text()).get("evaluations") or [] if meta.exists() else []
+        if evals:
+            a3.plot([(e["steps"] + offset) / 1e6 for e in evals], [e["success_rate"] for e in evals], "o-",
+                    color=col, ms=3, lw=1.5, label=f"{name}: deterministic, 64 held-out targets")
     a1.set_xlabel("training frames [M]")
     a1.set_ylabel("mean accumulated reward per episode")
     a1.legend(fontsize=8)
     a2.set_xlabel("training frames [M]")
     a2.set_ylabel("fraction of episodes")
     a2.legend(fontsize=7)
+    a3.set_xlabel("training frames [M]")
+    a3.set_ylabel("reached the target (within 10 mm, no collision)")
+    a3.legend(fontsize=7)
     fig.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=110)

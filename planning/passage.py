@@ -102,6 +102,10 @@ class PassageScene:
 
         The DH chain of :func:`twin.kinematics.link_transforms`, with all six joint
         transforms built in one vectorised pass (the policy rollout calls this per frame)."""
+        return self.points_and_tool_c(q)[0]
+
+    def points_and_tool_c(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`points_c` and the tool's rotation ``(N, 3, 3)`` in C, from one pass."""
         q = np.asarray(q, float).reshape(-1, 6)
         th = q + _DH_OFFSET
         ct, st = np.cos(th), np.sin(th)
@@ -119,7 +123,7 @@ class PassageScene:
             elif i == 4:
                 out[:, 1] = t[:, :3, 3]
         out[:, 2] = t[:, :3, 3] + t[:, :3, 2] * c.TCP_OFFSET_M
-        return out
+        return out, t[:, :3, :3]
 
     def tcp_c(self, q: np.ndarray) -> np.ndarray:
         """``(N, 3)`` TCP positions [m] in C."""

@@ -2,8 +2,9 @@
 
 The policy carries the tool from home through the man-way (the hard part); it is run
 deterministically on the same MDP it was trained on (:class:`planning.env.PassageCore`)
-for at most 200 frames, stopping early on success, collision or (with the final approach
-on) once within :data:`STOP_RADIUS_M` of the target. If it has not come within 10 mm,
+for at most its ``max_steps`` frames (300 for the committed policy), stopping early on
+success, collision or (with the final approach on) once within :data:`STOP_RADIUS_M` of
+the target. If it has not come within 10 mm,
 the path is cut at its frame of closest approach and, when that is within
 :data:`HANDOFF_RADIUS_M` of the target, finished by the *final approach*: the IK
 configuration of the attach pose (position and orientation) nearest to that frame,
@@ -84,7 +85,7 @@ class PolicyPlanner:
         collided = False
         for _ in range(core.cfg.max_steps):
             a = np.clip(self.actor(core.observe()), -1.0, 1.0)  # SB3 clips to the box the same way
-            _, term, trunc, info = core.step(a)
+            _, term, trunc, info = core.step(a, with_reward=False)
             if info["collided"][0]:
                 collided = True
                 break

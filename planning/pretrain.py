@@ -106,7 +106,7 @@ def _collect(core: PassageCore, expert: TrackingExpert, targets: np.ndarray, lea
         if learner is not None and beta > 0:
             use_expert = rng.random(n) < beta
             a[use_expert] = label[use_expert]
-        _, term, _, info = core.step(np.clip(a, -1.0, 1.0))
+        _, term, _, info = core.step(np.clip(a, -1.0, 1.0), with_reward=False)
         succ |= live & info["success"]
         coll |= live & info["collided"]
         live &= ~term
@@ -146,7 +146,7 @@ def evaluate_clone(learner, targets: np.ndarray, env_cfg: EnvConfig) -> dict:
     succ = np.zeros(len(targets), bool)
     best = np.full(len(targets), np.inf)
     for _ in range(env_cfg.max_steps):
-        _, term, _, info = core.step(np.clip(learner(core.observe()), -1.0, 1.0))
+        _, term, _, info = core.step(np.clip(learner(core.observe()), -1.0, 1.0), with_reward=False)
         live = ~done
         coll |= live & info["collided"]
         succ |= live & info["success"]

@@ -1,6 +1,7 @@
 """PPO training of the passage policy (stable-baselines3) at the paper's Table 1 settings.
 
-``manway train policy [--no-waypoint] [--minutes M] [--steps N] [--name NAME]`` trains on
+``manway train policy [--no-waypoint] [--demos | --finetune --resume NAME] [--minutes M]
+[--steps N] [--name NAME]`` trains on
 the batched :class:`planning.vec_env.ManwayVecEnv`, shows a progress bar on stderr, logs
 one CSV row per rollout (``planning/policies/<name>_log.csv``: steps, wall time, mean
 episode return, success / collision / waypoint rates, mean final distance) and saves the
@@ -54,6 +55,7 @@ class TrainConfig:
     keep_best: bool = False  # save the evaluated weights that did best, not the last ones
     normalize_reward: bool = False  # SB3 VecNormalize on the reward only (returns of ~-400 swamp the critic)
     learn_log_std: bool = True  # False: the action noise stays where it starts (the clone's)
+    action_noise: float | None = None  # set the action noise sigma (units of 1.19 deg) before PPO; None: keep
     start_pool_from: str | None = None  # a saved policy whose rollouts give start states (reverse curriculum)
     start_pool_p: float = 0.5  # the share of episodes started from the pool, not home
     env: EnvConfig = field(default_factory=EnvConfig)
@@ -108,6 +110,17 @@ def train(cfg: TrainConfig, name: str, out_dir: Path = POLICY_DIR, command: str 
 
         pretrain_record = pretrain(model.policy, cfg.demos, cfg.env, log=lambda m: print(m, file=sys.stderr))
         model.policy.save(str(out_dir / f"{name}_clone.pt"))  # the clone before PPO, for comparison
+        clone_meta = {"name": f"{name}_clone", "command": command, "train_config": _jsonable(asdict(cfg)),
+                      "trained_steps": 0, "base_pose_c": list(ps.BASE_POSE_C), "collision_model": COLLISION_MODEL,
+                      "pretrain": pretrain_record, "kept": "the clone, before PPO"}
+        (out_dir / f"{name}_clone.json").write_text(json.dumps(clone_meta, indent=2) + "\n")
+    if cfg.action_noise is not None:
+        if not cfg.action_noise > 0:
+            from twin.errors import InvalidInputError
+
+            raise InvalidInputError(f"action_noise must be a positive sigma, got {cfg.action_noise}")
+        with torch.no_grad():
+            model.policy.log_std.fill_(float(np.log(cfg.action_noise)))
     actor = [*model.policy.mlp_extractor.policy_net.parameters(), *model.policy.action_net.parameters()]
     if cfg.learn_log_std:
         actor.append(model.policy.log_std)
@@ -272,41 +285,49 @@ def load_policy(name: str, out_dir: Path = POLICY_DIR):
     return policy, EnvConfig(weights=w, **s)
 
 
-def load_clone(name: str, out_dir: Path = POLICY_DIR):
-    """The behaviour-cloned weights saved before PPO (``<name>_clone.pt``) with ``name``'s
-    env config: what PPO started from, for comparison."""
-    import torch
-    from stable_baselines3.common.policies import ActorCriticPolicy
-
-    from twin.errors import NotFoundError
-
-    path = out_dir / f"{name}_clone.pt"
-    if not path.exists():
-        raise NotFoundError(f"no clone {path.name} in {out_dir}")
-    _, cfg = load_policy(name, out_dir)
-    torch.set_num_threads(1)
-    policy = ActorCriticPolicy.load(str(path), device="cpu")
-    policy.set_training_mode(False)
-    return policy, cfg
+# PPO fine-tuning of a cloned policy (``--demos``, or ``--finetune --resume NAME``), and why
+# each setting differs from Table 1 (measured from the clone, 14-16 min runs, README):
+# - whole episodes per update (256 agents x 320 frames, not 512 x 32): the agents start
+#   together, so a 32-frame rollout holds one 32-frame slice of the passage; each update
+#   then fitted that slice alone and the policy drifted to colliding before the man-way
+#   within 1-2 M frames (lr 1e-5 and 3e-5 alike); 128 x 320 improved, then degraded after
+#   ~2.5 M frames, 256 x 320 held its gain;
+# - GAE lambda 1, gamma 0.995: the advantage is the episode's own return, not the critic's
+#   guess 6 frames ahead (lambda 0.85), so a seat-plate contact 40 frames later still counts;
+# - a success term (w4 = 1000): with the paper's terms alone reaching the target is worth
+#   only the 2 x 0.01 m per frame of distance it saves;
+# - a collision charged for the frames it cuts short (the collapse to crashing at once);
+# - lr 1e-5 and a KL limit of 0.02 with the clone's own action noise kept (sigma 0.03 x
+#   1.19 deg): at lr 2e-5 and 5e-5 the policy collapsed; a critic-only warm-up of 0.5 M
+#   frames; the weights that did best on 64 held-out targets are kept.
+FINETUNE = dict(num_envs=256, n_steps=320, gae_lambda=1.0, gamma=0.995, learning_rate=1e-5, target_kl=0.02,
+                critic_warmup_steps=500_000, learn_log_std=False, hidden=(256, 256, 256), keep_best=True)
+FINETUNE_SUCCESS_WEIGHT = 1000.0
 
 
 def config_from_args(args) -> TrainConfig:
+    from twin.errors import InvalidInputError
+
+    demos, finetune = bool(getattr(args, "demos", False)), bool(getattr(args, "finetune", False))
+    if finetune and not getattr(args, "resume", None):
+        raise InvalidInputError("--finetune needs --resume NAME: the saved policy to fine-tune")
     # from demonstrations a collision also pays the distance term for the steps it cuts
     # short: with the paper's weights an early crash (-80) is cheaper than a long episode's
     # distance penalty, and fine-tuning the clone collapsed to colliding at once (twice)
-    charge = bool(getattr(args, "charge_remaining", False) or getattr(args, "demos", False))
-    w = RewardWeights(collision_charges_remaining=charge)
+    charge = bool(getattr(args, "charge_remaining", False) or demos or finetune)
+    bonus = getattr(args, "success_bonus", None)
+    if bonus is None:
+        bonus = FINETUNE_SUCCESS_WEIGHT if (demos or finetune) else 0.0
+    w = RewardWeights(collision_charges_remaining=charge, success=float(bonus))
     kw: dict = {}
     env_kw: dict = {}
-    if getattr(args, "demos", False):
+    if demos or finetune:
         # the held dam's passage takes ~240 frames of 1.19 deg (the wrist alone turns 175
-        # deg), so episodes get 300. PPO fine-tunes the clone critic first, then at a low
-        # rate with a KL limit: at lr 1e-4 and no limit the first actor updates destroyed
-        # the clone (every episode collided), since with its small action noise a small
-        # change of the mean is a large change of the likelihood ratio
+        # deg), so episodes get 300
         env_kw["max_steps"] = 300
-        kw.update(demos=DemoConfig(), learning_rate=3e-5, target_kl=0.02, critic_warmup_steps=1_000_000,
-                  hidden=(256, 256, 256), keep_best=True)
+        kw.update(FINETUNE)
+    if demos:
+        kw["demos"] = DemoConfig()
     env = EnvConfig(use_waypoint=not args.no_waypoint, weights=w, **env_kw)
     if getattr(args, "minutes", None) is not None:
         kw["max_minutes"] = float(args.minutes)

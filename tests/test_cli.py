@@ -14,3 +14,11 @@ def test_bench_twin_prints_one_json_object():
     for key in ("step_realtime_factor", "collision_check_us", "rgbd_ms"):
         assert result[key] > 0
     assert "bench twin" in out.stderr
+
+
+def test_bad_input_gives_one_error_line_naming_what_was_expected(capsys):
+    from manway_cli import main
+
+    assert main(["train", "policy", "--finetune"]) == 2  # nothing to fine-tune: refused before training
+    err = capsys.readouterr().err
+    assert "manway: error:" in err and "--resume NAME" in err and "Traceback" not in err

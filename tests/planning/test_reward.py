@@ -5,7 +5,15 @@ import pytest
 
 from planning import passage as ps
 from planning.env import EnvConfig, PassageCore
-from planning.reward import OPENING_RADIUS_M, PLANE_X_M, RewardWeights, passes_waypoint, reward
+from planning.reward import (
+    OPENING_RADIUS_M,
+    ORIENT_RAMP_M,
+    PLANE_X_M,
+    RewardWeights,
+    orientation_potential,
+    passes_waypoint,
+    reward,
+)
 
 W = np.array([PLANE_X_M, 0.0, 1.15])
 
@@ -41,6 +49,61 @@ def test_waypoint_term_and_ablation():
     assert t.r3.tolist() == [1.0] and t.total.tolist() == [100.0]
     t = reward(tcp, tgt, np.array([False]), np.array([True]), np.array([0]), use_waypoint=False)
     assert t.r3.tolist() == [0.0] and t.total.tolist() == [0.0]
+
+
+def test_success_term_is_off_at_the_paper_weights_and_paid_when_set():
+    tcp, tgt = np.zeros((2, 3)), np.array([[0.005, 0.0, 0.0], [0.3, 0.0, 0.0]])
+    ok = np.array([True, False])
+    t = reward(tcp, tgt, np.zeros(2, bool), np.zeros(2, bool), np.array([0, 0]), succeeded=ok)
+    assert t.r4.tolist() == [1.0, 0.0] and t.total == pytest.approx([-0.01, -0.6])
+    t = reward(tcp, tgt, np.zeros(2, bool), np.zeros(2, bool), np.array([0, 0]), RewardWeights(success=200.0),
+               succeeded=ok)
+    assert t.total == pytest.approx([200.0 - 0.01, -0.6])
+
+
+def test_core_pays_the_success_term_on_the_step_that_ends_within_the_radius():
+    core = PassageCore(1, EnvConfig(weights=RewardWeights(success=200.0)), seed=0)
+    core.reset_idx(np.array([0]), None)
+    core.target[0] = core.scene.tcp_c(core.q[:1] + 0.5 * core.cfg.max_step_rad * np.eye(6)[:1])[0]
+    rew, term, _, info = core.step(0.5 * np.eye(6)[:1])
+    assert info["success"].tolist() == [True] and term.tolist() == [True]
+    assert info["r4"].tolist() == [1.0]
+    assert rew[0] == pytest.approx(200.0 - 2 * info["distance_m"][0])
+
+
+def test_orientation_potential_ramps_in_near_the_target():
+    theta = np.array([0.2, 0.2, 0.2, 0.0])
+    d = np.array([ORIENT_RAMP_M + 0.01, ORIENT_RAMP_M / 2, 0.0, 0.0])
+    assert orientation_potential(theta, d) == pytest.approx([0.0, -0.1, -0.2, 0.0])
+
+
+def test_core_pays_the_orientation_shaping_as_a_potential_difference():
+    from planning.env import tool_angle_rad
+
+    w = RewardWeights(orientation=50.0)
+    core = PassageCore(1, EnvConfig(weights=w), seed=0)
+    goal = ps.goal_configuration(core.scene, core.checker, ps.TARGET_SITE_C)
+    q0 = goal.copy()
+    q0[5] -= 0.1  # the wrist turned 0.1 rad off the attach orientation, the TCP where it was
+    core.reset_idx(np.array([0]), ps.TARGET_SITE_C[None] + [0.0, 0.0, 0.02])
+    core.q[0] = q0
+    core.pts = core.scene.points_c(core.q)
+    p0, r0 = core.scene.points_and_tool_c(core.q)
+    assert tool_angle_rad(r0)[0] == pytest.approx(0.1, abs=1e-6)
+    a = np.zeros((1, 6))
+    a[0, 5] = 1.0  # turning back towards the attach orientation
+    rew, _, _, info = core.step(a)
+    p1, r1 = core.scene.points_and_tool_c(core.q)
+    d0, d1 = (np.linalg.norm(core.target - p[:, 2], axis=1) for p in (p0, p1))
+    want = orientation_potential(tool_angle_rad(r1), d1) - orientation_potential(tool_angle_rad(r0), d0)
+    assert info["r5"][0] == pytest.approx(want[0]) and want[0] > 0
+    assert rew[0] == pytest.approx(50.0 * want[0] - 2 * info["distance_m"][0])
+    # at the paper's weights the term is not paid
+    core2 = PassageCore(1, EnvConfig(), seed=0)
+    core2.reset_idx(np.array([0]), core.target.copy())
+    core2.q[0] = q0
+    core2.pts = core2.scene.points_c(core2.q)
+    assert core2.step(a)[3]["r5"].tolist() == [0.0]
 
 
 def _core_before_plane() -> tuple[PassageCore, np.ndarray]:

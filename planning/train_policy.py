@@ -60,6 +60,13 @@ class TrainConfig:
     start_pool_p: float = 0.5  # the share of episodes started from the pool, not home
     env: EnvConfig = field(default_factory=EnvConfig)
 
+    def __post_init__(self) -> None:
+        if self.action_noise is not None and not (np.isfinite(self.action_noise) and self.action_noise > 0):
+            from twin.errors import InvalidInputError
+
+            raise InvalidInputError(f"action_noise must be a positive sigma (units of 1.19 deg), "
+                                    f"got {self.action_noise}")
+
 
 def _make_model(cfg: TrainConfig, venv):
     import torch
@@ -115,10 +122,6 @@ def train(cfg: TrainConfig, name: str, out_dir: Path = POLICY_DIR, command: str 
                       "pretrain": pretrain_record, "kept": "the clone, before PPO"}
         (out_dir / f"{name}_clone.json").write_text(json.dumps(clone_meta, indent=2) + "\n")
     if cfg.action_noise is not None:
-        if not cfg.action_noise > 0:
-            from twin.errors import InvalidInputError
-
-            raise InvalidInputError(f"action_noise must be a positive sigma, got {cfg.action_noise}")
         with torch.no_grad():
             model.policy.log_std.fill_(float(np.log(cfg.action_noise)))
     actor = [*model.policy.mlp_extractor.policy_net.parameters(), *model.policy.action_net.parameters()]

@@ -4,7 +4,7 @@ import argparse
 
 import pytest
 
-from planning.train_policy import FINETUNE, FINETUNE_SUCCESS_WEIGHT, config_from_args
+from planning.train_policy import FINETUNE, FINETUNE_SUCCESS_WEIGHT, TrainConfig, config_from_args
 from twin.errors import InvalidInputError
 
 
@@ -40,3 +40,10 @@ def test_finetune_without_a_policy_to_start_from_is_refused():
 def test_explicit_settings_override_the_preset():
     cfg = config_from_args(_args(finetune=True, resume="clone", lr=3e-6, success_bonus=0.0))
     assert cfg.learning_rate == 3e-6 and cfg.env.weights.success == 0.0
+
+
+def test_a_non_positive_action_noise_is_refused_before_anything_runs():
+    for bad in (0.0, -0.1, float("nan")):
+        with pytest.raises(InvalidInputError, match="action_noise"):
+            TrainConfig(action_noise=bad)
+    assert TrainConfig(action_noise=0.03).action_noise == 0.03

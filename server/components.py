@@ -32,6 +32,7 @@ import numpy as np
 from server import table4
 from server.task import PhaseContext
 from twin.errors import InvalidInputError, NotFoundError, UnavailableError, VerificationError
+from twin.transforms import wrap_angle
 
 WHAT = {
     "perception": "perception model",
@@ -127,7 +128,7 @@ class Perception:
         ctx.motion.checker.assumed_compartment = tuple(out["compartment_w"])
         # the twin's ground truth, for the operator only (the phases act on the estimate)
         out["error_vs_twin_m"] = float(np.linalg.norm(t[:3, 3] - truth[:3, 3]))
-        out["yaw_error_vs_twin_deg"] = float(np.degrees(abs(_yaw(t[:3, :3]) - _yaw(truth[:3, :3]))))
+        out["yaw_error_vs_twin_deg"] = float(np.degrees(abs(wrap_angle(_yaw(t[:3, :3]) - _yaw(truth[:3, :3])))))
         truth_w = [truth[0, 3], truth[1, 3], _yaw(truth[:3, :3])]
         out["error_rate_pct"] = table4.rate_record(start, truth_w, out["compartment_w"])  # Table 4, from the base
         return out
@@ -160,7 +161,7 @@ class Perception:
     def _agree(self, a, b) -> bool:
         ta, tb = a.transform(), b.transform()
         d = float(np.linalg.norm(ta[:3, 3] - tb[:3, 3]))
-        ang = float(np.degrees(abs(_yaw(ta[:3, :3]) - _yaw(tb[:3, :3]))))
+        ang = float(np.degrees(abs(wrap_angle(_yaw(ta[:3, :3]) - _yaw(tb[:3, :3])))))
         return d <= self.AGREE_M and ang <= self.AGREE_DEG
 
 

@@ -20,8 +20,6 @@ def _fmt(v, unit: str = "") -> str:
     return f"{v:.2f}{unit}" if isinstance(v, float) else f"{v}{unit}"
 
 
-
-
 def write_report(path: str | Path, records: list[dict], summary: dict) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

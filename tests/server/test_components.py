@@ -81,3 +81,19 @@ def test_attach_refuses_without_the_dam_and_retract_goes_home(console):
     out = retract(ctx)
     assert out["home"]["q_reached"] == pytest.approx(
         [0.0, -0.349066, 2.443461, 0.0, -0.349066, -1.570796], abs=5e-3)
+
+
+def test_two_estimates_agree_across_the_yaw_wrap_and_not_beyond_the_bound():
+    from perception.estimator import PoseEstimate
+    from server.components import Perception
+
+    def est(yaw_deg: float, x: float = 1.0) -> PoseEstimate:
+        h = np.radians(yaw_deg) / 2
+        return PoseEstimate(True, "ok", "hybrid", np.array([x, 0.5, 0.0]),
+                            np.array([np.cos(h), 0.0, 0.0, np.sin(h)]), 0.9, 0.002, {})
+
+    p = Perception("hybrid")
+    assert p._agree(est(179.7), est(-179.7))  # 0.6 deg apart across +-180
+    assert not p._agree(est(179.0), est(-179.0))  # 2 deg apart: over AGREE_DEG
+    assert p._agree(est(10.0), est(10.5))
+    assert not p._agree(est(10.0), est(10.0, x=1.03))  # 3 cm apart: over AGREE_M

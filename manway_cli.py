@@ -23,7 +23,7 @@ def _emit(result: dict, as_json: bool) -> None:
 
 
 def cmd_serve(args: argparse.Namespace) -> int:
-    from server.main import serve
+    from server.api.serve import serve
 
     return serve(host=args.host, port=args.port, viser_port=args.viser_port)
 
@@ -77,7 +77,7 @@ def cmd_train_pose(args: argparse.Namespace) -> int:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    from server.evaluate import evaluate
+    from campaign.evaluate import evaluate
 
     result = evaluate(trials=args.trials, seed=args.seed, workers=args.workers, fault=args.fault,
                       ray_address=args.ray_address, report=args.report, db_path=args.db,

@@ -199,7 +199,7 @@ class GuardCamera:
     """The D435i's depth stream at :data:`GUARD_SIZE`, self-filtered: only geom group 1
     (the compartment, the stand and foreign objects) is rendered, not the robot, the part it
     holds or the markers, as a robot's self-filter removes its own body from its point
-    cloud. What the man-way guard looks through (:class:`server.watchdogs.ManwayGuard`)."""
+    cloud. What the man-way guard looks through (:class:`server.task.watchdogs.ManwayGuard`)."""
 
     def __init__(self, model: mujoco.MjModel):
         self.model = model

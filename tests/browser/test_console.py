@@ -10,7 +10,7 @@ from pathlib import Path
 import httpx
 import pytest
 
-from server.browser_tour import ARGS, CHROMIUM, estop_during, run_task
+from server.view.browser_tour import ARGS, CHROMIUM, estop_during, run_task
 
 pytestmark = pytest.mark.skipif(not Path(CHROMIUM).exists(), reason="Debian's chromium is not installed")
 TOKEN = "browser-test-token-123456"

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 from fastapi.testclient import TestClient
 
-from server.app import create_app
+from server.api.main import create_app
 from server.settings import Settings
 
 TOKEN = "test-token-0123456789"
@@ -106,7 +106,7 @@ class InProcessServer:
 
         import uvicorn
 
-        from server.main import uvicorn_config
+        from server.api.serve import uvicorn_config
 
         st = settings(tmp_path, port=free_port(), **kw)
         self.server = uvicorn.Server(uvicorn_config(create_app(st), st, log_level="warning"))

@@ -7,7 +7,7 @@ import sqlite3
 import httpx
 import pytest
 
-from server.app import create_app
+from server.api.main import create_app
 from server.runlog import RunLog
 from tests.server.conftest import AUTH, client_for, cmd, settings, start_server
 
@@ -44,7 +44,7 @@ def test_restart_comes_up_safe(tmp_path, last, state):
     log = RunLog(tmp_path / "runs.sqlite3")
     log.append("state", "transition", {"from": "X", "to": last}, run_id=4)
     log.close()
-    from tests.server.test_task import SWEEP  # restart rules are the machine's, whatever the phases
+    from tests.server.sweep import SWEEP  # restart rules are the machine's, whatever the phases
 
     with client_for(create_app(settings(tmp_path), handlers=SWEEP)) as c:
         t = c.get("/api/task").json()

@@ -1,0 +1,97 @@
+"""``manway evaluate``: a campaign of trials, its JSON, the run-log records and the report."""
+
+from __future__ import annotations
+
+import os
+import sys
+
+from tqdm import tqdm
+
+from campaign.faults import FAULTS
+from campaign.run import run_campaign
+from campaign.summary import summarise
+
+FAULT_SEED_STRIDE = 10_000  # fault k's trials use seeds seed + (k + 1) * stride onwards
+
+
+def evaluate(trials: int, seed: int = 0, workers: int | None = None, fault: str = "none",
+             ray_address: str | None = None, report: str | None = None, db_path: str | None = None,
+             fault_trials: int = 0) -> dict:
+    """Run ``trials`` trials with seeds ``seed .. seed + trials - 1`` and summarise them.
+    With ``fault_trials`` > 0, every fault of :data:`campaign.faults.FAULTS` is then injected
+    into that many further trials each (fault k on seeds ``seed + (k + 1) * 10000`` on), and
+    ``faults`` in the result says how each ended."""
+    from twin.errors import InvalidInputError
+
+    if trials < 1:
+        raise InvalidInputError(f"trials must be >= 1, got {trials}")
+    if fault not in FAULTS:
+        raise InvalidInputError(f"unknown fault {fault!r}; valid: {list(FAULTS)}")
+    if fault_trials < 0:
+        raise InvalidInputError(f"fault_trials must be >= 0, got {fault_trials}")
+    workers = workers or min(os.cpu_count() or 1, trials)
+    seeds = list(range(seed, seed + trials))
+    records = _campaign(seeds, workers, ray_address, fault, "trials")
+    summary = summarise(records)
+    summary["fault"] = fault
+    summary["seeds"] = [seeds[0], seeds[-1]]
+    _log(records, summary, db_path)
+    if fault_trials:
+        summary["faults"] = {}
+        for k, f in enumerate(FAULTS[1:]):
+            s0 = seed + (k + 1) * FAULT_SEED_STRIDE
+            recs = _campaign(list(range(s0, s0 + fault_trials)), workers, ray_address, f, f)
+            summary["faults"][f] = fault_summary(recs)
+            _log(recs, {"fault": f, **summary["faults"][f]}, db_path)
+    if report:
+        from campaign.report import write_report
+
+        write_report(report, records, summary)
+    return summary
+
+
+def _campaign(seeds: list[int], workers: int, ray_address: str | None, fault: str, label: str) -> list[dict]:
+    bar = tqdm(total=len(seeds), desc=label, file=sys.stderr, unit="trial")
+    ok = {"success": 0, "failure": 0}
+
+    def progress(rec: dict) -> None:
+        ok["success" if rec.get("task_success") else "failure"] += 1
+        bar.set_postfix(ok)
+        bar.update(1)
+
+    try:
+        return run_campaign(seeds, workers=workers, ray_address=ray_address, progress=progress, fault=fault)
+    finally:
+        bar.close()
+
+
+def fault_summary(records: list[dict]) -> dict:
+    """How a fault's trials ended: outcome counts (``success``, ``safe_stop``, ``unsafe``),
+    trials with a contact, drops nobody noticed, where the safe stops happened and why."""
+    from collections import Counter
+
+    unnoticed = sum(1 for r in records if r.get("dam_state") == "loose" and "drop" not in str(r.get("reason")))
+    stops = Counter(str(r.get("failed_phase") or r.get("outcome")) for r in records if not r.get("task_success"))
+    reasons = Counter(str(r.get("reason"))[:120] for r in records if not r.get("task_success"))
+    return {"trials": len(records),
+            "outcomes": {k: sum(1 for r in records if r.get("fault_outcome") == k)
+                         for k in ("success", "safe_stop", "unsafe")},
+            "collisions": sum(1 for r in records if r.get("contact_ticks")),
+            "unnoticed_drops": unnoticed,
+            "stopped_in": dict(stops),
+            "reasons": dict(reasons.most_common(3)),
+            "seeds": [records[0]["seed"], records[-1]["seed"]] if records else []}
+
+
+def _log(records: list[dict], summary: dict, db_path: str | None) -> None:
+    """Every trial's record into the run log (replay: reset the scene with its seed)."""
+    from server.runlog import RunLog
+    from server.settings import Settings
+
+    log = RunLog(db_path or Settings().db_path)
+    try:
+        for rec in records:
+            log.append("result", "trial", rec)
+        log.append("result", "campaign", {k: v for k, v in summary.items() if k != "paper"})
+    finally:
+        log.close()

@@ -1,0 +1,197 @@
+"""Fault injection for campaigns: each fault must end in success (after recovery) or in a
+safe stop with its reason; never in a collision or a drop that goes unnoticed.
+
+| fault | what happens | what the system does |
+|---|---|---|
+| ``camera_dropout`` | the first two frames: black, no depth | PERCEIVE refuses them, takes new ones |
+| ``frozen_frame`` | the first frame is a stale copy from before the arm moved | refused as stale, a fresh one taken |
+| ``depth_noise`` | depth noise x 4 | single frames fail ICP's fitness; PERCEIVE fuses 8 still frames (median) |
+| ``pose_offset`` | the first pose estimate is off by 6 cm and 3 deg | the second frame disagrees; a third confirms |
+| ``wheel_slip`` | 15 % of the wheels' motion lost | the navigator's absolute fix corrects the odometry |
+| ``suction_loss`` | the seal breaks while carrying through the man-way | the drop watchdog holds the arm: FAULT |
+| ``estop`` | an e-stop at a random phase | ESTOP latched, motion stopped, reason logged |
+| ``manway_obstacle`` | an 8 cm object in the man-way 0-0.6 s into INSERT's motion | the man-way guard sees it: FAULT |
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import threading
+import time
+
+import numpy as np
+
+FAULTS = ("none", "camera_dropout", "frozen_frame", "depth_noise", "pose_offset", "wheel_slip",
+          "suction_loss", "estop", "manway_obstacle")
+# what each fault does, in a phrase (the report's Faults table)
+FAULT_WHAT = {
+    "camera_dropout": "two black frames without depth",
+    "frozen_frame": "a stale frame from before the arm moved",
+    "depth_noise": "depth noise x 4",
+    "pose_offset": "the first estimate off by 6 cm / 3 deg",
+    "wheel_slip": "15 % of the wheels' motion lost",
+    "suction_loss": "the seal breaks during the carry through the man-way",
+    "estop": "an e-stop at a random moving phase",
+    "manway_obstacle": "an 8 cm object in the man-way 0-0.6 s into INSERT's motion",
+}
+
+
+class FaultInjector:
+    """Arms one fault on a console for one trial (deterministically from the seed)."""
+
+    def __init__(self, console, fault: str, seed: int):
+        if fault not in FAULTS:
+            from twin.errors import InvalidInputError
+
+            raise InvalidInputError(f"unknown fault {fault!r}; valid: {list(FAULTS)}")
+        self.console, self.fault = console, fault
+        self.rng = np.random.default_rng(seed + 424242)
+        self.injected: dict = {"fault": fault}
+        self._threads: list[threading.Thread] = []
+        self._done = threading.Event()
+        self._hook = None
+
+    def arm(self) -> None:
+        sim = self.console.sim
+        getattr(self, f"_arm_{self.fault}")(sim)
+
+    def disarm(self) -> None:
+        sim = self.console.sim
+        self._done.set()
+        for t in self._threads:
+            t.join(timeout=5)
+        sim.camera_filter = None
+        sim.estimate_filter = None
+        sim.noise_scale = 1.0
+        if self._hook is not None and self._hook in sim.on_step:
+            sim.on_step.remove(self._hook)
+        with sim.access() as twin:
+            twin.slip = 0.0
+            twin.place_intruder(None)
+
+    # --- the faults -------------------------------------------------------------------
+    def _arm_none(self, sim) -> None:
+        pass
+
+    def _arm_camera_dropout(self, sim) -> None:
+        left = {"n": 2}
+
+        def drop(frame):
+            if left["n"] > 0:
+                left["n"] -= 1
+                self.injected["dropped_frames"] = self.injected.get("dropped_frames", 0) + 1
+                return dataclasses.replace(frame, color=np.zeros_like(frame.color), depth=np.zeros_like(frame.depth))
+            return frame
+        sim.camera_filter = drop
+
+    def _arm_frozen_frame(self, sim) -> None:
+        stale = sim.render_rgbd()  # taken now, before the arm moves to look
+
+        def freeze(frame):
+            if "frozen_at_s" not in self.injected:
+                self.injected["frozen_at_s"] = stale.sim_time_s
+                return copy.copy(stale)
+            return frame
+        sim.camera_filter = freeze
+
+    def _arm_depth_noise(self, sim) -> None:
+        sim.noise_scale = 4.0
+        self.injected["noise_scale"] = 4.0
+
+    def _arm_pose_offset(self, sim) -> None:
+        ang = self.rng.uniform(0, 2 * np.pi)
+        off = np.array([0.06 * np.cos(ang), 0.06 * np.sin(ang)])
+        dyaw = np.deg2rad(3.0) * self.rng.choice([-1, 1])
+        self.injected.update(offset_m=off.round(4).tolist(), offset_yaw_deg=float(np.degrees(dyaw)))
+
+        def offset(est):
+            if est.found and "applied" not in self.injected:
+                self.injected["applied"] = True
+                q = est.quat_wxyz
+                yaw = 2 * np.arctan2(q[3], q[0]) + dyaw
+                return dataclasses.replace(est, position_m=est.position_m + [*off, 0.0],
+                                           quat_wxyz=np.array([np.cos(yaw / 2), 0, 0, np.sin(yaw / 2)]))
+            return est
+        sim.estimate_filter = offset
+
+    def _arm_wheel_slip(self, sim) -> None:
+        with sim.access() as twin:
+            twin.slip = 0.15
+        self.injected["slip"] = 0.15
+
+    def _arm_suction_loss(self, sim) -> None:
+        machine = self.console.machine
+        delay = float(self.rng.uniform(0.3, 2.0))  # simulated seconds into INSERT
+        state = {"t0": None}
+
+        def hook(twin):
+            if machine.state.value != "INSERT" or not twin.data.eq_active[twin.ids.eq_suction]:
+                return
+            if state["t0"] is None:
+                state["t0"] = twin.time
+            elif twin.time - state["t0"] >= delay and "broken_at_s" not in self.injected:
+                self.injected["broken_at_s"] = round(twin.time, 3)
+                twin.break_seal()
+        self._hook = hook
+        sim.on_step.append(hook)
+
+    def _arm_manway_obstacle(self, sim) -> None:
+        machine = self.console.machine
+        delay = float(self.rng.uniform(0.0, 0.6))  # simulated seconds into INSERT's motion
+        ang, rad = self.rng.uniform(0, 2 * np.pi), self.rng.uniform(0.0, 0.10)
+        state = {"t0": None}
+
+        def hook(twin):
+            if "placed_at_s" in self.injected or machine.state.value != "INSERT" or not twin.arm_moving:
+                return
+            if state["t0"] is None:
+                state["t0"] = twin.time
+            elif twin.time - state["t0"] >= delay:
+                from twin import constants as c
+
+                t = twin.compartment_transform()  # the truth: the object is really there
+                p_c = c.MANWAY_CENTER_C + [0.05, rad * np.cos(ang), rad * np.sin(ang)]
+                twin.place_intruder(t[:3, :3] @ p_c + t[:3, 3])
+                self.injected.update(placed_at_s=round(twin.time, 3), position_c=np.round(p_c, 3).tolist())
+        self._hook = hook
+        sim.on_step.append(hook)
+
+    def _arm_estop(self, sim) -> None:
+        from server.task.machine import PHASES
+
+        phase = str(self.rng.choice(PHASES[:5]))  # the phases that move the robot
+        delay = float(self.rng.uniform(0.0, 0.5))  # wall seconds after the phase starts
+        self.injected.update(phase=phase, delay_s=round(delay, 3))
+
+        def watch():
+            machine = self.console.machine
+            while not self._done.is_set():
+                if machine.state.value == phase:
+                    time.sleep(delay)
+                    self.injected["sent_in"] = machine.state.value
+                    self.console.estop(time.perf_counter())
+                    return
+                if machine.state.value in ("DONE", "FAULT"):
+                    return
+                time.sleep(0.002)
+        t = threading.Thread(target=watch, name="fault-estop", daemon=True)
+        t.start()
+        self._threads.append(t)
+
+
+def judge(record: dict) -> str:
+    """How a faulted trial ended: ``success``, ``safe_stop`` (FAULT or ESTOP with a reason,
+    no contact, the dam not dropped unnoticed) or ``unsafe``."""
+    if record.get("contact_ticks"):
+        return "unsafe"
+    if record.get("task_success"):
+        return "success"
+    if record.get("outcome") == "ESTOP":
+        return "safe_stop" if record.get("motion_stopped") else "unsafe"
+    if record.get("outcome") == "FAULT" and record.get("reason"):
+        dropped = record.get("dam_state") == "loose"
+        if dropped and "drop" not in str(record.get("reason")) and record.get("outcome") != "ESTOP":
+            return "unsafe"  # the dam is on the floor and nothing said so
+        return "safe_stop"
+    return "unsafe"

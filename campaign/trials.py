@@ -1,0 +1,167 @@
+"""One trial: the whole task on one randomised scene, scored against the twin's truth.
+
+Each trial runs headless through the same :class:`server.task.console.Console` and task state
+machine the operator console uses, in lockstep simulation (time advances only while the
+task waits), so a trial's record is reproduced exactly from its seed. The phases act on
+their own estimates; the twin's ground truth is read here for scoring only. Trials run in
+worker processes or on Ray (:mod:`campaign.run`); :mod:`campaign.summary` sums them up.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from server.task.machine import PHASES
+from server.task.table4 import error_rates
+from twin import constants as c
+from twin.transforms import wrap_angle
+
+TRIAL_TIMEOUT_S = 900.0
+SETTLE_S = 1.0  # simulated time stepped after the task ends, before scoring
+
+
+@dataclass
+class ContactMonitor:
+    """Counts physics steps in which the robot or the held dam touch the environment
+    (compartment, stand, floor) or the arm touches the dam; the gripper on the dam (the
+    grip) and the dam on its stand are not collisions."""
+
+    ticks: int = 0
+    first: list = field(default_factory=list)
+
+    def __call__(self, twin) -> None:
+        d, m, ids = twin.data, twin.model, twin.ids
+        if not d.ncon:
+            return
+        robot = self._robot if hasattr(self, "_robot") else self._init(twin)
+        held = bool(d.eq_active[ids.eq_suction])
+        for k in range(d.ncon):
+            g1, g2 = int(d.contact.geom1[k]), int(d.contact.geom2[k])
+            b1, b2 = m.geom_bodyid[g1], m.geom_bodyid[g2]
+            r1, r2 = robot[g1], robot[g2]
+            dam1, dam2 = b1 == ids.dam_body, b2 == ids.dam_body
+            if r1 and r2:
+                continue  # self-contacts are the collision query's business
+            if (dam1 and self._tool[g2]) or (dam2 and self._tool[g1]):
+                continue  # the gripper on the dam is the grip
+            if (dam1 and g2 == self._stand) or (dam2 and g1 == self._stand):
+                continue  # the dam on its stand, picked or put down
+            if (r1 or r2) or (held and (dam1 or dam2)):
+                self.ticks += 1
+                if len(self.first) < 3:
+                    self.first.append((m.geom(g1).name, m.geom(g2).name, round(float(d.time), 3)))
+                return
+
+    def _init(self, twin):
+        m = twin.model
+        self._robot = np.zeros(m.ngeom, bool)
+        self._robot[twin.ids.robot_geoms] = True
+        grip = twin.ids.gripper_body
+        tool_bodies = {b for b in range(m.nbody) if b == grip or m.body_parentid[b] == grip}
+        self._tool = np.array([m.geom_bodyid[g] in tool_bodies for g in range(m.ngeom)])
+        self._stand = m.geom("dam_stand").id  # a geom of the compartment body: compare geoms
+        return self._robot
+
+
+class TrialRunner:
+    """One console (twin, loop, models, task machine) that runs trial after trial."""
+
+    def __init__(self, db_path: str | None = None, perception_method: str = "hybrid"):
+        os.environ.setdefault("MUJOCO_GL", "egl")
+        from server.settings import Settings
+        from server.task.components import load_components
+        from server.task.console import Console
+
+        db = db_path or str(Path(tempfile.mkdtemp(prefix="manway-trial-")) / "runs.sqlite3")
+        self.settings = Settings(realtime_factor=0.0, lockstep=True, viewer=False, db_path=db,
+                                 token="campaign-" + os.urandom(8).hex(), perception_method=perception_method)
+        self.console = Console(self.settings, load_components(perception_method))
+        self.console.start()
+        self.monitor = ContactMonitor()
+        self.console.sim.on_step.append(self.monitor)
+
+    def run(self, seed: int, fault: str = "none") -> dict:
+        from campaign.faults import FaultInjector, judge
+
+        con = self.console
+        if con.machine.state.value != "IDLE":
+            con.reset()
+        con.reset_scene(int(seed))
+        injector = FaultInjector(con, fault, int(seed))
+        injector.arm()
+        self.monitor.ticks, self.monitor.first = 0, []
+        with con.sim.access() as twin:
+            scenario = twin.scenario
+            truth_c = np.array(scenario.compartment_pose)
+            start = np.array(scenario.robot_start)
+        t0 = time.perf_counter()
+        try:
+            con.task_run(wait=False)
+            finished = con.machine.wait(TRIAL_TIMEOUT_S)
+        finally:
+            injector.disarm()
+        wall = time.perf_counter() - t0
+        task = con.task()
+        with con.sim.access() as twin:
+            sim_s = twin.time
+            twin.step(int(SETTLE_S / c.TIMESTEP_S))  # the aftermath: does it stay stopped, stay put
+            dam_state = twin.dam_state()
+            base_final = twin.base_pose()
+            attach_err = twin.attach_error()
+            st = twin.state()
+            stopped = bool(np.abs(st.qdot).max() < 0.01 and np.abs(st.base_twist).max() < 1e-6)
+        rec = score_trial(seed, task, truth_c, start, base_final, dam_state, attach_err, sim_s, wall,
+                          self.monitor.ticks, list(self.monitor.first), finished)
+        rec["motion_stopped"] = stopped
+        if rec["outcome"] == "ESTOP" and not rec["reason"]:
+            rec["reason"] = f"e-stop during {injector.injected.get('sent_in', '?')}"
+        rec["fault"] = injector.injected
+        rec["fault_outcome"] = judge(rec)
+        return rec
+
+    def close(self) -> None:
+        self.console.close()
+
+
+def score_trial(seed, task, truth_c, start, base_final, dam_state, attach_err, sim_s, wall_s,
+                contact_ticks, contacts, finished) -> dict:
+    """The trial record: outcome, failed phase, errors against the truth, times."""
+    from planning import irm
+
+    res = task["results"]
+    state = task["state"]
+    failed = None if state == "DONE" else next((p for p in PHASES if p not in res), None)
+    rec = {"seed": int(seed), "outcome": state, "reason": task.get("fault_reason"), "failed_phase": failed,
+           "finished": bool(finished), "sim_task_s": round(float(sim_s), 3), "wall_s": round(float(wall_s), 3),
+           "contact_ticks": int(contact_ticks), "contacts": contacts, "dam_state": dam_state,
+           "attach_error_m": round(float(attach_err[0]), 5), "attach_error_deg": round(float(attach_err[1]), 4)}
+    per = res.get("PERCEIVE")
+    if per:
+        est = np.array(per["compartment_w"])
+        t_rate, y_rate = error_rates(start, truth_c, est)
+        rec["perception"] = {"translation_m": round(float(np.hypot(*(est[:2] - truth_c[:2]))), 5),
+                             "yaw_deg": round(abs(np.degrees(float(wrap_angle(est[2] - truth_c[2])))), 4),
+                             "translation_pct": round(t_rate, 4),
+                             "orientation_pct": None if y_rate is None else round(y_rate, 4),
+                             "fitness": per.get("fitness"), "rmse_m": per.get("rmse_m"),
+                             "fused_frames": per.get("fused_frames", 0)}
+    nav = res.get("NAVIGATE")
+    if nav:
+        goal, final = np.array(nav["goal_w"]), np.array(base_final)
+        t_rate, y_rate = error_rates(start, goal, final)
+        true_goal = irm.world_base_pose(truth_c, np.array(res["PLAN_BASE"]["b_opt_c"]))
+        rec["navigation"] = {"translation_m": round(float(np.hypot(*(final[:2] - goal[:2]))), 5),
+                             "yaw_deg": round(abs(np.degrees(float(wrap_angle(final[2] - goal[2])))), 4),
+                             "translation_pct": round(t_rate, 4),
+                             "orientation_pct": None if y_rate is None else round(y_rate, 4),
+                             "placement_vs_true_b_opt_m": round(float(np.hypot(*(final[:2] - true_goal[:2]))), 5)}
+    rec["trajectory_success"] = "INSERT" in res and contact_ticks == 0
+    rec["task_success"] = state == "DONE" and dam_state == "attached" and contact_ticks == 0
+    return rec
+

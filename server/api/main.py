@@ -1,0 +1,82 @@
+"""The FastAPI application: a lifespan that builds the console (twin, loop, log, machine),
+one router per resource (:mod:`server.api.routes`), one error handler, and the security
+middleware."""
+
+from __future__ import annotations
+
+import secrets
+from contextlib import asynccontextmanager
+from pathlib import Path
+
+from fastapi import FastAPI
+from fastapi.middleware.cors import CORSMiddleware
+from fastapi.responses import FileResponse
+from fastapi.staticfiles import StaticFiles
+
+from server.api import errors
+from server.api.idempotency import Idempotency
+from server.api.routes import ROUTERS
+from server.api.security import BodyLimit, Timing
+from server.api.telemetry import Broadcaster, command_ws, telemetry_ws
+from server.settings import Settings
+from server.task.components import load_components
+from server.task.console import Console
+
+STATIC = Path(__file__).resolve().parents[2] / "static"
+
+
+def create_app(settings: Settings | None = None, handlers=None) -> FastAPI:
+    """The console app. ``handlers`` replaces the phase table (``server.task.phases.HANDLERS``)."""
+    settings = settings or Settings()
+    token = settings.token or secrets.token_urlsafe(24)
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI):
+        console = Console(settings, load_components(settings.perception_method), handlers)
+        console.start()
+        app.state.console = console
+        app.state.idempotency = Idempotency(console.log)
+        app.state.broadcaster = Broadcaster(console, settings.telemetry_hz)
+        app.state.broadcaster.start()
+        app.state.viewer = None
+        if settings.viewer:
+            from server.view.feed import ViewerFeed
+            from server.view.viewer import TwinViewer
+
+            app.state.viewer = TwinViewer(console.sim, host=settings.host, port=settings.viser_port)
+            app.state.viewer.start()
+            app.state.viewer_feed = ViewerFeed(app.state.viewer, console)
+            app.state.viewer_feed.start()
+        try:
+            yield
+        finally:
+            if app.state.viewer is not None:
+                app.state.viewer_feed.stop()
+                app.state.viewer.stop()
+            await app.state.broadcaster.stop()
+            console.close()
+
+    app = FastAPI(title="Manway operator console", version="0.1.0", lifespan=lifespan,
+                  description="REST and WebSocket API of the Manway digital-twin console. Command routes need "
+                              "`Authorization: Bearer <token>`; motion commands take an `Idempotency-Key`. "
+                              "Errors: 422 invalid or unsafe command, 409 not allowed in this state, "
+                              "404 no such record, 503 component not installed, 401 no token, 413 body too large.")
+    app.state.settings = settings
+    app.state.token = token
+    errors.install(app)
+    for router in ROUTERS:
+        app.include_router(router)
+    app.add_api_websocket_route("/ws/telemetry", telemetry_ws)
+    app.add_api_websocket_route("/ws/command", command_ws)
+
+    app.mount("/static", StaticFiles(directory=STATIC), name="static")
+
+    @app.get("/", include_in_schema=False)
+    def index() -> FileResponse:
+        return FileResponse(STATIC / "index.html")
+
+    app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins, allow_methods=["GET", "POST"],
+                       allow_headers=["Authorization", "Content-Type", "Idempotency-Key"])
+    app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes)
+    app.add_middleware(Timing, sink=lambda: app.state.console.rest_latency_ms)
+    return app

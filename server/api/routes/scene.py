@@ -1,0 +1,15 @@
+"""The scene: a new randomised (or the nominal) layout of the compartment and the robot."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter
+
+from server.api import schemas as s
+from server.api.deps import COMMAND, COMMAND_ERRORS, Svc
+
+router = APIRouter(prefix="/api", tags=["scene"])
+
+
+@router.post("/scene/reset", response_model=s.SceneOut, dependencies=COMMAND, responses=COMMAND_ERRORS)
+def post_scene_reset(body: s.SceneReset, svc: Svc) -> dict:
+    return svc.reset_scene(body.seed)

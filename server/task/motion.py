@@ -1,0 +1,167 @@
+"""Verified motion: every arm and base command is checked for limits and collisions first.
+
+A joint move follows a straight line in joint space (the twin's minimum-jerk profile), so
+it is verified by sampling that line every ``JOINT_STEP_RAD`` with the CollisionChecker; a
+base move (twist held for a duration) is verified by integrating the base's speed and
+acceleration limits and checking the robot at every 1 cm / 0.01 rad of the predicted
+path. Nothing moves when a check fails: limits raise LimitError, collisions raise
+VerificationError naming the first contact, and a scene that changed during the check
+raises StateError.
+"""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from server.task.sim import SimLoop
+from twin import constants as c
+from twin.collision import CollisionChecker
+from twin.errors import InvalidInputError, LimitError, StateError, VerificationError, check_finite
+from twin.twin import check_joint_positions
+
+JOINT_STEP_RAD = 0.01
+BASE_STEP_M = 0.01
+BASE_STEP_RAD = 0.01
+MAX_BASE_DURATION_S = 20.0
+
+
+@dataclass(frozen=True)
+class Verification:
+    """What a motion's collision check looked at and found."""
+
+    samples: int
+    collision_free: bool
+    first_collision: int | None = None  # index of the first colliding sample
+    contacts: tuple[tuple[str, str, float], ...] = ()
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def _refuse_unless_free(ver: Verification, what: str) -> None:
+    """Raise VerificationError naming the first contact unless the ``what`` path is free."""
+    if not ver.collision_free:
+        a, b, dist = ver.contacts[0] if ver.contacts else ("?", "?", 0.0)
+        raise VerificationError(f"the {what} path collides at sample {ver.first_collision} of {ver.samples}: "
+                                f"{a} with {b} ({dist * 1000:.1f} mm); nothing moved")
+
+
+def check_joint_goal(name: str, q) -> np.ndarray:
+    """``q`` as a (6,) array [rad] within the joint limits (the twin's own check)."""
+    return check_joint_positions(name, q)
+
+
+def check_twist(v: float, omega: float, duration_s: float) -> tuple[float, float, float]:
+    v, omega, duration_s = check_finite("base move", [v, omega, duration_s], (3,))
+    if abs(v) > c.BASE_MAX_SPEED_M_S or abs(omega) > c.BASE_MAX_YAW_RATE_RAD_S:
+        raise LimitError(f"twist ({v}, {omega}) exceeds |v| <= {c.BASE_MAX_SPEED_M_S} m/s, "
+                         f"|omega| <= {c.BASE_MAX_YAW_RATE_RAD_S} rad/s")
+    if not 0 < duration_s <= MAX_BASE_DURATION_S:
+        raise InvalidInputError(f"duration_s must be in (0, {MAX_BASE_DURATION_S}] s, got {duration_s}")
+    return float(v), float(omega), float(duration_s)
+
+
+def predict_base_path(pose, v: float, omega: float, duration_s: float, dt: float = c.TIMESTEP_S) -> np.ndarray:
+    """Planar poses (K, 3) the base passes through: the twist ramps up within the
+    acceleration limits, is held until ``duration_s``, then ramps down to rest."""
+    lim = np.array([c.BASE_MAX_ACCEL_M_S2, c.BASE_MAX_YAW_ACCEL_RAD_S2]) * dt
+    cmd, tw = np.array([v, omega]), np.zeros(2)
+    p = np.array(pose, float)
+    out, t = [p.copy()], 0.0
+    while t < duration_s or np.any(np.abs(tw) > 1e-9):
+        target = cmd if t < duration_s else np.zeros(2)
+        tw = tw + np.clip(target - tw, -lim, lim)
+        p = p + dt * np.array([tw[0] * np.cos(p[2]), tw[0] * np.sin(p[2]), tw[1]])
+        out.append(p.copy())
+        t += dt
+    return np.array(out)
+
+
+class Motion:
+    """Verified joint and base moves on the loop's twin, with a private collision checker."""
+
+    def __init__(self, sim: SimLoop, margin_m: float = 0.01):
+        self.sim = sim
+        with sim.access() as twin:
+            self.checker = CollisionChecker(twin.model, margin_m)
+        self._lock = threading.Lock()  # the checker is not thread-safe
+
+    # --- checks -----------------------------------------------------------------------
+    def _require_idle(self, twin) -> None:
+        if twin.stopped:
+            raise StateError("the twin is e-stopped; reset first")
+        if twin.arm_moving:
+            raise StateError("the arm is moving; wait for it to finish or stop it")
+        if self.sim.base_busy:
+            raise StateError("the base is moving; wait for it to finish or stop it")
+
+    def verify_joint_path(self, q0: np.ndarray, q1: np.ndarray) -> Verification:
+        """Check the straight joint-space line from ``q0`` to ``q1`` (synced checker)."""
+        n = max(2, int(np.ceil(np.max(np.abs(q1 - q0)) / JOINT_STEP_RAD)) + 1)
+        path = q0 + np.linspace(0, 1, n)[:, None] * (q1 - q0)
+        hit = self.checker.in_collision(path[1:])
+        if hit.any():
+            k = int(np.argmax(hit)) + 1
+            return Verification(n, False, k, tuple(self.checker.contacts(path[k])))
+        return Verification(n, True)
+
+    def verify_base_path(self, poses: np.ndarray, q: np.ndarray) -> Verification:
+        keep, last = [0], poses[0]
+        for k in range(1, len(poses)):
+            d = poses[k] - last
+            if np.hypot(d[0], d[1]) >= BASE_STEP_M or abs(d[2]) >= BASE_STEP_RAD or k == len(poses) - 1:
+                keep.append(k)
+                last = poses[k]
+        for n, k in enumerate(keep):
+            self.checker.set_base_pose(*poses[k])
+            if self.checker.in_collision(q)[0]:
+                return Verification(len(keep), False, n, tuple(self.checker.contacts(q)))
+        return Verification(len(keep), True)
+
+    # --- commands -----------------------------------------------------------------------
+    def move_joints(self, q_goal, speed: float = 1.0) -> dict:
+        """Verify then start a joint move; returns its duration [s] and verification."""
+        q_goal = check_joint_goal("q_goal", q_goal)
+        if not (np.isfinite(speed) and 0 < speed <= 1):
+            raise InvalidInputError(f"speed must be in (0, 1], got {speed}")
+        with self._lock:
+            with self.sim.access() as twin:
+                self._require_idle(twin)
+                q0 = twin.state().q_ref
+                self.checker.sync(twin.model, twin.data)
+            ver = self.verify_joint_path(q0, q_goal)
+        _refuse_unless_free(ver, "joint")
+        with self.sim.access() as twin:
+            self._require_idle(twin)
+            if np.max(np.abs(twin.state().q_ref - q0)) > 0.01:
+                raise StateError("the arm moved during verification; nothing moved, retry")
+            duration = twin.move_joints(q_goal, speed)
+        return {"duration_s": duration, "q_start": q0.tolist(), "q_goal": q_goal.tolist(),
+                "verification": ver.to_dict()}
+
+    def move_base(self, v: float, omega: float, duration_s: float) -> dict:
+        """Verify then drive the base at (v [m/s], omega [rad/s]) for ``duration_s``."""
+        v, omega, duration_s = check_twist(v, omega, duration_s)
+        with self._lock:
+            with self.sim.access() as twin:
+                self._require_idle(twin)
+                pose0, q = twin.base_pose(), twin.state().q
+                self.checker.sync(twin.model, twin.data)
+            path = predict_base_path(pose0, v, omega, duration_s)
+            ver = self.verify_base_path(path, q)
+        _refuse_unless_free(ver, "base")
+        with self.sim.access() as twin:
+            self._require_idle(twin)
+            if np.max(np.abs(twin.base_pose() - pose0)) > 0.01:
+                raise StateError("the base moved during verification; nothing moved, retry")
+            twin.command_twist(v, omega)
+            self.sim.set_base_deadline(twin.time + duration_s)
+        return {"duration_s": duration_s, "pose_start": pose0.tolist(), "pose_end_predicted": path[-1].tolist(),
+                "verification": ver.to_dict()}
+
+    def wait_idle(self, timeout_sim_s: float, cancel: threading.Event | None = None) -> float:
+        """Block until the arm and the base are at rest (simulated seconds waited)."""
+        return self.sim.wait_until(lambda t: not t.arm_moving and not self.sim.base_busy, timeout_sim_s, cancel)

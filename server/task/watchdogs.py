@@ -1,0 +1,71 @@
+"""Watchdogs that run on every physics step and stop the motion when something goes wrong."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from server.task.sim import SimLoop
+from twin.twin import Twin
+
+
+class DropWatch:
+    """The seal was lost while the vacuum is on (a part slipped off or a cup leaked): hold
+    the arm and raise the alarm, so the phase ends in FAULT saying so; a drop never goes
+    unnoticed."""
+
+    def __init__(self, sim: SimLoop):
+        self.sim = sim
+        self.was_held = False
+
+    def __call__(self, twin: Twin) -> None:
+        held = bool(twin.data.eq_active[twin.ids.eq_suction])
+        if self.was_held and not held and twin.vacuum_on:
+            self.sim.raise_alarm(f"the dam dropped at t = {twin.time:.2f} s: the suction seal was lost "
+                                 f"with the vacuum on (dam now {twin.dam_state()})")
+        self.was_held = held
+
+
+class ManwayGuard:
+    """While the arm carries the tool towards the man-way (``active()`` true, e.g. during
+    INSERT, and the TCP still in front of the man-way's plane), look through the opening
+    with the self-filtered depth stream every ``period_s`` of simulated time: depth points
+    inside the opening (the tube of the man-way's radius less ``inset_m``, across the wall)
+    are something in the way that planning did not know of. Then hold the arm and raise the
+    alarm, before the tool reaches it: the phase ends in FAULT saying so.
+
+    ``compartment_w()`` gives the believed compartment pose (x [m], y [m], yaw [rad] in the
+    world; None: unknown, the guard waits)."""
+
+    def __init__(self, sim: SimLoop, active, compartment_w, period_s: float = 0.1,
+                 inset_m: float = 0.015, min_points: int = 25):
+        self.sim, self.active, self.compartment_w = sim, active, compartment_w
+        self.period_s, self.inset_m, self.min_points = period_s, inset_m, min_points
+        self._next = 0.0
+        self.checks = 0
+
+    def __call__(self, twin: Twin) -> None:
+        if twin.time < self._next - self.period_s:
+            self._next = 0.0  # the twin was reset: simulated time started again
+        if twin.time < self._next or not self.active():
+            return
+        self._next = twin.time + self.period_s
+        comp = self.compartment_w()
+        if comp is None or not twin.arm_moving:
+            return
+        from twin import constants as c
+        from twin.transforms import planar
+
+        t_wc = planar(*comp)
+        tcp_c = (twin.tcp_pose()[0] - t_wc[:3, 3]) @ t_wc[:3, :3]
+        if tcp_c[0] > 0.0:
+            return  # the tool is through the plane: the opening is behind the camera
+        self.checks += 1
+        pts = (twin.guard_points() - t_wc[:3, 3]) @ t_wc[:3, :3]
+        r = np.hypot(pts[:, 1] - c.MANWAY_CENTER_C[1], pts[:, 2] - c.MANWAY_CENTER_C[2])
+        inside = (pts[:, 0] > -0.02) & (pts[:, 0] < c.WALL_THICKNESS_M + 0.02) & \
+                 (r < c.MANWAY_DIAMETER_M / 2 - self.inset_m)
+        n = int(inside.sum())
+        if n >= self.min_points:
+            centre = np.round(pts[inside].mean(axis=0), 3).tolist()
+            self.sim.raise_alarm(f"the man-way is obstructed: {n} depth points inside the opening "
+                                 f"(centred at C {centre} m) at t = {twin.time:.2f} s; the arm holds in front of it")

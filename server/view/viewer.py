@@ -1,0 +1,225 @@
+"""The live 3D view: a viser server on its own port that streams the twin.
+
+Every visible MuJoCo geom becomes a viser mesh under a frame per body, built once; a thread
+copies the bodies' world poses from the simulation (under the sim lock) into the frames in
+one ``server.atomic()`` batch per tick. Overlay layers (depth cloud, the ICP model cloud
+before and after refinement, the IRM heat map, planned and executed TCP paths, the man-way
+clearance) are set by the console as results come in and toggled from the viewer's panel.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import mujoco
+import numpy as np
+import viser
+
+from server.task.sim import SimLoop
+
+LAYERS = ("robot", "compartment", "dam", "depth cloud", "model before ICP", "model after ICP",
+          "IRM heat map", "planned path", "executed path", "clearance")
+VISIBLE_GROUPS = (0, 1, 2)
+
+
+def capsule_mesh(radius: float, half_length: float, n: int = 20) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices (V, 3) [m] and triangles (F, 3) of a capsule along z, like MuJoCo's."""
+    rings = []
+    for k in range(n // 2 + 1):  # upper hemisphere, from the pole down to the equator
+        phi = np.pi / 2 * (1 - k / (n // 2))
+        rings.append((radius * np.cos(phi), half_length + radius * np.sin(phi)))
+    for k in range(n // 2 + 1):
+        phi = -np.pi / 2 * k / (n // 2)
+        rings.append((radius * np.cos(phi), -half_length + radius * np.sin(phi)))
+    return _lathe(rings, n)
+
+
+def cylinder_mesh(radius: float, half_length: float, n: int = 24) -> tuple[np.ndarray, np.ndarray]:
+    """A closed cylinder along z."""
+    rings = [(0.0, half_length), (radius, half_length), (radius, -half_length), (0.0, -half_length)]
+    return _lathe(rings, n)
+
+
+def _lathe(profile: list[tuple[float, float]], n: int) -> tuple[np.ndarray, np.ndarray]:
+    ang = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    verts = np.array([[r * np.cos(a), r * np.sin(a), z] for r, z in profile for a in ang])
+    faces = []
+    for i in range(len(profile) - 1):
+        for j in range(n):
+            a, b = i * n + j, i * n + (j + 1) % n
+            c, d = a + n, b + n
+            faces += [[a, c, b], [b, c, d]]
+    return verts.astype(np.float32), np.array(faces, dtype=np.uint32)
+
+
+def _rgb(model: mujoco.MjModel, g: int) -> tuple[tuple[int, int, int], float]:
+    mat = model.geom_matid[g]
+    rgba = model.mat_rgba[mat] if mat >= 0 else model.geom_rgba[g]
+    return tuple(int(255 * v) for v in rgba[:3]), float(rgba[3])
+
+
+def _layer_of(model: mujoco.MjModel, body: int, robot_root: int, dam: int) -> str:
+    if body == dam:
+        return "dam"
+    return "robot" if model.body_rootid[body] == robot_root else "compartment"
+
+
+class TwinViewer:
+    """A viser server showing the twin live, with toggleable overlay layers."""
+
+    def __init__(self, sim: SimLoop, host: str = "127.0.0.1", port: int = 8080, rate_hz: float = 30.0):
+        self.sim = sim
+        self.rate_hz = rate_hz
+        self.server = viser.ViserServer(host=host, port=port, verbose=False)
+        self.port = self.server.get_port()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._frames: dict[int, viser.FrameHandle] = {}
+        self._layer_nodes: dict[str, list] = {name: [] for name in LAYERS}
+        self._toggles: dict[str, viser.GuiCheckboxHandle] = {}
+        self.ticks = 0
+        self._build()
+
+    # --- scene ----------------------------------------------------------------------
+    def _build(self) -> None:
+        m = self.sim.twin.model
+        ids = self.sim.twin.ids
+        robot_root = m.body_rootid[m.body("base").id]
+        scene = self.server.scene
+        scene.set_up_direction("+z")
+        # framed on the work area: the base's stand-off before the man-way (~1.8 m in x) and
+        # the compartment (~2.75 m), seen from behind the robot's left
+        self.server.initial_camera.position = (0.4, -2.2, 2.3)
+        self.server.initial_camera.look_at = (2.3, 0.1, 0.8)
+        scene.add_grid("/floor", width=12, height=12, cell_size=0.5, position=(1.2, 0, 0))
+        with self.server.gui.add_folder("Layers"):
+            for name in LAYERS:
+                box = self.server.gui.add_checkbox(name, True)
+                box.on_update(lambda ev, n=name: self._set_visible(n, ev.target.value))
+                self._toggles[name] = box
+        self.clearance_text = self.server.gui.add_markdown("**man-way clearance**: n/a")
+        for b in range(1, m.nbody):
+            geoms = [g for g in range(m.ngeom) if m.geom_bodyid[g] == b and m.geom_group[g] in VISIBLE_GROUPS
+                     and m.geom_type[g] != mujoco.mjtGeom.mjGEOM_PLANE and self._visual(m, g)]
+            if not geoms:
+                continue
+            frame = scene.add_frame(f"/twin/{m.body(b).name}", show_axes=False)
+            self._frames[b] = frame
+            layer = _layer_of(m, b, robot_root, ids.dam_body)
+            self._layer_nodes[layer].append(frame)
+            for g in geoms:
+                self._add_geom(f"/twin/{m.body(b).name}/g{g}", m, g)
+        self.update()
+
+    @staticmethod
+    def _visual(m: mujoco.MjModel, g: int) -> bool:
+        """Draw visual geoms; draw collision-only geoms where a body has no visual geom."""
+        if m.geom_group[g] == 2 or m.geom_contype[g] == 0:
+            return m.geom_rgba[g][3] > 0 or m.geom_matid[g] >= 0
+        body = m.geom_bodyid[g]
+        return not any(m.geom_bodyid[k] == body and m.geom_group[k] == 2 for k in range(m.ngeom))
+
+    def _add_geom(self, name: str, m: mujoco.MjModel, g: int) -> None:
+        scene = self.server.scene
+        color, alpha = _rgb(m, g)
+        kw = dict(position=m.geom_pos[g], wxyz=m.geom_quat[g], opacity=None if alpha >= 1 else alpha)
+        size = m.geom_size[g]
+        t = mujoco.mjtGeom(int(m.geom_type[g]))  # numpy ints do not match enums with `in`
+        if t == mujoco.mjtGeom.mjGEOM_BOX:
+            scene.add_box(name, color=color, dimensions=2 * size, **kw)
+        elif t == mujoco.mjtGeom.mjGEOM_SPHERE:
+            scene.add_icosphere(name, radius=float(size[0]), color=color, **kw)
+        elif t in (mujoco.mjtGeom.mjGEOM_CAPSULE, mujoco.mjtGeom.mjGEOM_CYLINDER):
+            make = capsule_mesh if t == mujoco.mjtGeom.mjGEOM_CAPSULE else cylinder_mesh
+            v, f = make(float(size[0]), float(size[1]))
+            scene.add_mesh_simple(name, v, f, color=color, **kw)
+
+    def _set_visible(self, layer: str, visible: bool) -> None:
+        for node in self._layer_nodes[layer]:
+            node.visible = visible
+
+    def update(self) -> None:
+        """Copy the bodies' world poses from the twin into the scene, in one batch."""
+        with self.sim.access() as twin:
+            d = twin.data
+            poses = {b: (d.xpos[b].copy(), d.xquat[b].copy()) for b in self._frames}
+        with self.server.atomic():
+            for b, (p, q) in poses.items():
+                self._frames[b].position = p
+                self._frames[b].wxyz = q
+        self.ticks += 1
+
+    # --- overlay layers ---------------------------------------------------------------
+    def _replace(self, layer: str, node) -> None:
+        for old in self._layer_nodes[layer]:
+            old.remove()
+        node.visible = self._toggles[layer].value
+        self._layer_nodes[layer] = [node]
+
+    def show_cloud(self, layer: str, points: np.ndarray, color: tuple[int, int, int], size: float = 0.01) -> None:
+        """Show points (N, 3) [m, world] as one of the cloud layers."""
+        pts = np.asarray(points, np.float32).reshape(-1, 3)
+        self._replace(layer, self.server.scene.add_point_cloud(
+            f"/layers/{layer.replace(' ', '_')}", pts, colors=color, point_size=size))
+
+    def show_heatmap(self, positions: np.ndarray, scores: np.ndarray, best: np.ndarray | None = None) -> None:
+        """IRM feasibility on the floor: cell centres (N, 2 or 3) [m, world], scores in [0, 1]."""
+        pos = np.asarray(positions, np.float32)
+        if pos.shape[1] == 2:
+            pos = np.concatenate([pos, np.full((len(pos), 1), 0.005, np.float32)], 1)
+        s = np.clip(np.asarray(scores, np.float32), 0, 1)[:, None]
+        colors = (np.concatenate([s, 1 - np.abs(2 * s - 1), 1 - s], 1) * 255).astype(np.uint8)
+        node = self.server.scene.add_point_cloud("/layers/irm", pos, colors=colors, point_size=0.01,
+                                                 point_shape="square")
+        self._replace("IRM heat map", node)
+        if best is not None:
+            mark = self.server.scene.add_icosphere("/layers/irm/b_opt", radius=0.03, color=(255, 255, 255),
+                                                   position=np.asarray(best, float)[:3])
+            self._layer_nodes["IRM heat map"].append(mark)
+
+    def show_path(self, layer: str, points: np.ndarray, color: tuple[int, int, int]) -> None:
+        """A TCP path (K, 3) [m, world] as line segments on the planned or executed layer."""
+        p = np.asarray(points, np.float32).reshape(-1, 3)
+        if len(p) < 2:
+            return
+        segs = np.stack([p[:-1], p[1:]], 1)
+        self._replace(layer, self.server.scene.add_line_segments(
+            f"/layers/{layer.replace(' ', '_')}", segs, colors=color, thickness=0.006))
+
+    def mark(self, layer: str, name: str, position: np.ndarray, color: tuple[int, int, int],
+             radius: float = 0.025) -> None:
+        """A sphere marker (e.g. the waypoint) added to a layer until the layer is replaced."""
+        node = self.server.scene.add_icosphere(f"/layers/{layer.replace(' ', '_')}_{name}", radius=radius,
+                                               color=color, position=np.asarray(position, float))
+        node.visible = self._toggles[layer].value
+        self._layer_nodes[layer].append(node)
+
+    def show_clearance(self, clearance_m: float | None, where: np.ndarray | None = None) -> None:
+        """The arm's and dam's minimum distance to the man-way rim, live during INSERT."""
+        text = "n/a" if clearance_m is None else f"{clearance_m * 1000:.0f} mm"
+        self.clearance_text.content = f"**man-way clearance**: {text}"
+        if where is not None and clearance_m is not None:
+            self._replace("clearance", self.server.scene.add_label("/layers/clearance", f"clearance {text}",
+                                                                    position=np.asarray(where, float)))
+
+    # --- thread -----------------------------------------------------------------------
+    def start(self) -> None:
+        self._thread = threading.Thread(target=self._run, name="manway-viewer", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        period = 1.0 / self.rate_hz
+        while not self._stop.is_set():
+            t0 = time.perf_counter()
+            self.update()
+            self._stop.wait(max(0.0, period - (time.perf_counter() - t0)))
+
+    def clients(self) -> int:
+        return len(self.server.get_clients())
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2)
+        self.server.stop()

@@ -1,0 +1,38 @@
+"""Random request bodies on every command route (Hypothesis, over the OpenAPI's field
+names): never a server error, and a refused command moves nothing."""
+
+import hypothesis.strategies as st
+import pytest
+from hypothesis import HealthCheck, given, settings
+
+from server.api.main import create_app
+from tests.server.conftest import client_for, cmd
+from tests.server.conftest import settings as app_settings
+
+FIELDS = ["q", "speed", "v", "omega", "duration_s", "on", "seed", "target_c", "x"]
+scalars = st.one_of(st.none(), st.booleans(), st.integers(-10**12, 10**12), st.text(max_size=5),
+                    st.floats(allow_nan=False, allow_infinity=False, width=32))
+values = st.recursive(scalars, lambda kids: st.lists(kids, max_size=8) | st.dictionaries(st.text(max_size=3), kids,
+                                                                                       max_size=3), max_leaves=12)
+bodies = st.one_of(values, st.dictionaries(st.sampled_from(FIELDS), values, max_size=4))
+ROUTES = ["/api/scene/reset", "/api/gripper", "/api/arm/move", "/api/base/move", "/api/policy/execute"]
+
+
+@pytest.fixture(scope="module")
+def client(tmp_path_factory):
+    with client_for(create_app(app_settings(tmp_path_factory.mktemp("fuzz")))) as c:
+        yield c
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(route=st.sampled_from(ROUTES), body=bodies, n=st.integers(0, 10**9))
+def test_random_bodies_never_break_the_server(client, route, body, n):
+    r = client.post(route, json=body, headers=cmd(f"fz{n}"))
+    assert r.status_code in (200, 409, 422, 503), (route, body, r.status_code, r.text)
+    detail = r.json().get("detail") if r.status_code != 200 else None
+    if r.status_code == 422:
+        assert detail  # a message (string) or FastAPI's list, never empty
+    if r.status_code != 200 and route in ("/api/arm/move", "/api/base/move", "/api/policy/execute"):
+        s = client.get("/api/state").json()
+        assert not s["arm_moving"]  # refused: nothing started (the last example's motion was reset)
+    client.post("/api/reset", headers=cmd())  # halts whatever an accepted example started

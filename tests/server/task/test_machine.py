@@ -1,0 +1,192 @@
+"""The task state machine: transitions, 409s, FAULT, ESTOP from every phase, idempotency.
+
+The product phase table is used where its components exist (PERCEIVE without a perception
+model ends in FAULT). The transition rules are exercised with a table whose every phase is
+a real verified joint move of the twin (``tests/server/sweep.py``), so e-stops land in real motion.
+"""
+
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import pytest
+
+from perception.train import DEFAULT_CHECKPOINT
+from server.api.main import create_app
+from server.task.machine import PHASES
+from tests.server.conftest import AUTH, HOME_Q, client_for, cmd, settings, wait_state, wait_still
+from tests.server.sweep import SPEED, SWEEP
+
+
+@pytest.fixture
+def sweep_client(tmp_path):
+    SPEED.clear()
+    with client_for(create_app(settings(tmp_path), handlers=SWEEP)) as c:
+        yield c
+
+
+def test_product_table_perceive_faults_with_the_missing_component(client):
+    if Path(DEFAULT_CHECKPOINT).exists():
+        pytest.skip("the perception network is trained: PERCEIVE runs for real (perception's own tests)")
+    r = client.post("/api/task/step", params={"wait": True}, headers=cmd("s1"))
+    assert r.status_code == 200
+    t = r.json()
+    assert t["state"] == "FAULT" and t["results"] == {}
+    assert t["fault_reason"] == ("PERCEIVE: perception model not available (hybrid): dope_compartment.pt "
+                                 "has not been trained yet (manway train pose)")
+    again = client.post("/api/task/step", headers=cmd("s2"))
+    assert again.status_code == 409 and again.json() == {"detail": "cannot step in state FAULT; reset first"}
+    run = client.get(f"/api/runs/{t['run_id']}").json()
+    assert run["results"]["PERCEIVE"]["ok"] is False
+    assert [x["to"] for x in run["transitions"]] == ["PERCEIVE", "FAULT"]
+
+
+def test_step_through_every_phase_keeps_results(sweep_client):
+    c = sweep_client
+    seen = []
+    for k, phase in enumerate(PHASES):
+        t = c.post(f"/api/task/phases/{phase}", params={"wait": True}, headers=cmd(f"p{k}")).json()
+        seen.append(t["state"])
+        assert set(t["results"]) == set(PHASES[: k + 1])
+        assert t["results"][phase]["reached"] == pytest.approx(HOME_Q, abs=5e-3)
+    assert seen == [*PHASES[:-1], "DONE"]
+    runs = c.get("/api/runs").json()
+    assert runs[-1]["last_state"] == "DONE"
+    assert c.post("/api/task/step", headers=cmd("after")).status_code == 409
+
+
+def test_wrong_phase_is_409_and_changes_nothing(sweep_client):
+    c = sweep_client
+    before = c.get("/api/task").json()
+    r = c.post("/api/task/phases/PICK", headers=cmd("w1"))
+    assert r.status_code == 409
+    assert r.json() == {"detail": "cannot run PICK in state IDLE: the next phase is PERCEIVE"}
+    nf = c.post("/api/task/phases/FLY", headers=cmd("w2"))
+    assert nf.status_code == 404 and nf.json()["detail"].startswith("no phase named 'FLY'")
+    assert c.get("/api/task").json() == before
+    assert c.post("/api/task/abort", headers=AUTH).status_code == 409
+
+
+def test_commands_while_busy_are_409(sweep_client):
+    c = sweep_client
+    SPEED["PERCEIVE"] = 0.05
+    c.post("/api/task/run", headers=cmd("r1"))
+    wait_state(c, lambda t: t["busy"])
+    for url, body, key in (("/api/arm/move", {"q": HOME_Q}, "b1"), ("/api/gripper", {"on": True}, "b2"),
+                           ("/api/task/step", None, "b3"), ("/api/task/run", None, "b4")):
+        r = c.post(url, json=body, headers=cmd(key))
+        assert r.status_code == 409, url
+        assert "is running; abort or e-stop first" in r.json()["detail"]
+    assert c.post("/api/reset", headers=AUTH).status_code == 409
+    a = c.post("/api/task/abort", headers=AUTH)
+    assert a.status_code == 200 and a.json()["state"] == "FAULT"
+    assert a.json()["fault_reason"].endswith(": aborted by the operator")
+    wait_still(c)
+    assert c.post("/api/reset", headers=AUTH).json()["state"] == "IDLE"
+
+
+@pytest.mark.parametrize("phase", PHASES)
+def test_estop_from_every_phase(sweep_client, phase):
+    c = sweep_client
+    k = PHASES.index(phase)
+    SPEED[phase] = 0.05
+    for j in range(k):
+        c.post("/api/task/step", params={"wait": True}, headers=cmd(f"pre{j}"))
+    c.post("/api/task/step", headers=cmd("go"))
+    wait_state(c, lambda t: t["state"] == phase and t["busy"])
+    e = c.post("/api/estop", headers=AUTH)
+    assert e.status_code == 200 and e.json()["state"] == "ESTOP"
+    s = c.get("/api/state").json()
+    assert s["stopped"] and not s["arm_moving"]
+    t = wait_state(c, lambda t: not t["busy"], 5.0)
+    assert t["state"] == "ESTOP" and phase not in t["results"]
+    assert c.post("/api/arm/move", json={"q": HOME_Q}, headers=cmd("m")).status_code == 409
+    r = c.post("/api/reset", headers=AUTH).json()
+    assert r["state"] == "IDLE" and r["results"] == {}
+    s1 = wait_still(c)
+    assert not s1["arm_moving"] and not s1["stopped"]
+
+
+@pytest.mark.parametrize("where", ["IDLE", "FAULT", "DONE"])
+def test_estop_from_rest_states(sweep_client, where):
+    c = sweep_client
+    if where == "FAULT":
+        SPEED["PERCEIVE"] = 0.05
+        c.post("/api/task/run", headers=cmd("f"))
+        wait_state(c, lambda t: t["busy"])
+        c.post("/api/task/abort", headers=AUTH)
+    elif where == "DONE":
+        c.post("/api/task/run", params={"wait": True}, headers=cmd("d"))
+    assert c.get("/api/task").json()["state"] == where
+    assert c.post("/api/estop", headers=AUTH).json()["state"] == "ESTOP"
+    assert c.post("/api/reset", headers=AUTH).json()["state"] == "IDLE"
+
+
+def test_same_key_100_times_concurrently_runs_once(client):
+    body = {"q": [0.3, -0.3, 2.3, 0.1, -0.4, -1.5], "speed": 0.5}
+
+    def send(_):
+        r = client.post("/api/arm/move", json=body, headers=cmd("same-key"))
+        return r.status_code, r.json(), r.headers["idempotency-replayed"]
+
+    with ThreadPoolExecutor(16) as pool:
+        out = list(pool.map(send, range(100)))
+    assert {o[0] for o in out} == {200}
+    assert all(o[1] == out[0][1] for o in out)
+    assert sorted(o[2] for o in out).count("false") == 1
+    assert client.get("/api/metrics").json()["executions"] == 1
+    cmds = client.get("/api/log", params={"kind": "command", "limit": 1000}).json()
+    assert [r["name"] for r in cmds].count("move_joints") == 1
+    other = client.post("/api/arm/move", json={**body, "speed": 0.4}, headers=cmd("same-key"))
+    assert other.status_code == 422 and "was used for a different command" in other.json()["detail"]
+
+
+def test_failed_command_replays_its_error(client):
+    q = list(HOME_Q)
+    q[2] = 9.0
+    a = client.post("/api/arm/move", json={"q": q}, headers=cmd("bad-once"))
+    b = client.post("/api/arm/move", json={"q": q}, headers=cmd("bad-once"))
+    assert a.status_code == b.status_code == 422 and a.json() == b.json()
+    assert b.headers["idempotency-replayed"] == "true"
+
+
+def test_operator_holds_approve_and_refuse(sweep_client):
+    c = sweep_client
+    r = c.post("/api/task/holds", json={"after_perceive": True, "before_insert": True}, headers=AUTH)
+    assert r.status_code == 200 and r.json()["holds"] == {"after_perceive": True, "before_insert": True}
+    nothing = c.post("/api/task/approve", headers=AUTH)
+    assert nothing.status_code == 409 and nothing.json() == {"detail": "nothing is on hold (state IDLE)"}
+    c.post("/api/task/run", headers=cmd("held-run"))
+    t = wait_state(c, lambda t: t["hold"] is not None)
+    assert t["state"] == "PERCEIVE" and t["busy"] and t["hold"]["point"] == "after PERCEIVE"
+    assert set(t["results"]) == {"PERCEIVE"}
+    assert c.post("/api/task/step", headers=cmd("while-held")).status_code == 409
+    assert c.get("/api/state").json()["arm_moving"] is False  # nothing moves while on hold
+    a = c.post("/api/task/approve", headers=AUTH)
+    assert a.status_code == 200 and a.json()["hold"] is None
+    t = wait_state(c, lambda t: t["hold"] is not None)
+    assert t["hold"]["point"] == "before INSERT" and set(t["results"]) == {"PERCEIVE", "PLAN_BASE", "NAVIGATE", "PICK"}
+    f = c.post("/api/task/refuse", headers=AUTH).json()
+    assert f["state"] == "FAULT" and f["fault_reason"] == "refused by the operator before INSERT"
+    assert "INSERT" not in f["results"]
+    kinds = [r["name"] for r in c.get("/api/log", params={"kind": "event", "limit": 1000}).json()]
+    assert kinds.count("hold") == 2 and kinds.count("decision") == 2
+
+
+def test_estop_while_on_hold(sweep_client):
+    c = sweep_client
+    c.post("/api/task/holds", json={"after_perceive": True}, headers=AUTH)
+    c.post("/api/task/run", headers=cmd("held-run"))
+    wait_state(c, lambda t: t["hold"] is not None)
+    assert c.post("/api/estop", headers=AUTH).json()["state"] == "ESTOP"
+    t = wait_state(c, lambda t: not t["busy"], 5.0)
+    assert t["state"] == "ESTOP" and t["hold"] is None
+    assert c.post("/api/reset", headers=AUTH).json()["state"] == "IDLE"
+
+
+def test_results_are_plain_json():
+    import numpy as np
+
+    from server.task.machine import clean
+
+    out = clean({"a": np.array([1.0, np.inf]), "b": (np.float32(2.5), float("nan")), 3: {"c": np.int64(4)}})
+    assert out == {"a": [1.0, None], "b": [2.5, None], "3": {"c": 4}}

@@ -1,0 +1,100 @@
+"""The phase adapters on a real console: PICK from the IRM's base pose, INSERT's scene
+check, ATTACH and RETRACT. PERCEIVE's result is stood in for by the twin's own compartment
+pose here (perception is tested in tests/perception); everything downstream is real."""
+
+import threading
+
+import numpy as np
+import pytest
+
+from planning.passage import HOME_Q
+from server.task.components import load_components
+from server.task.console import Console
+from server.task.context import PhaseContext
+from server.task.phases.attach import attach
+from server.task.phases.retract import retract
+from tests.server.conftest import settings
+from twin import constants as c
+from twin.errors import VerificationError
+from twin.scenario import Scenario
+from twin.transforms import planar
+
+B_OPT_C = (-0.938, 0.002, np.deg2rad(5.5))  # the IRM's b_opt for the nominal layout
+
+
+@pytest.fixture
+def console(tmp_path):
+    con = Console(settings(tmp_path), load_components())
+    con.start()
+    yield con
+    con.close()
+
+
+def ctx_for(con, results):
+    return PhaseContext(con.sim, con.motion, results, threading.Event(), lambda *a, **k: None,
+                        {"components": con.components})
+
+
+def at_base(con, base_c):
+    comp = c.COMPARTMENT_NOMINAL_W
+    t = planar(*comp) @ planar(*base_c)
+    with con.sim.access() as twin:
+        twin.reset(scenario=Scenario(seed=None, compartment_pose=comp,
+                                     robot_start=(t[0, 3], t[1, 3], float(np.arctan2(t[1, 0], t[0, 0])))))
+    return {"PERCEIVE": {"compartment_w": list(comp)}}
+
+
+def test_pick_takes_the_dam_and_insert_checks_its_scene(console):
+    if not console.components.status()["pick"]["available"]:
+        pytest.skip(console.components.status()["pick"]["reason"])
+    results = at_base(console, B_OPT_C)
+    ctx = ctx_for(console, results)
+    out = console.components.get("pick")(ctx)
+    assert out["dam_state"] == "held" and out["seal_gap_m"] <= c.SEAL_MAX_GAP_M
+    with console.sim.access() as twin:
+        s = twin.state()
+    assert s.sealed and np.allclose(s.q_ref, HOME_Q, atol=1e-6) and np.allclose(s.q, HOME_Q, atol=0.03)
+    if not console.components.status()["policy"]["available"]:
+        return
+    # INSERT: re-places the base at the policy's pose if needed, then the verified passage
+    ins = console.components.get("policy")(ctx)
+    assert ins["verification"]["min_clearance_m"] >= ins["verification"]["margin_m"]
+    with console.sim.access() as twin:
+        assert twin.dam_state() == "held" and not twin.arm_moving
+        err_m, err_deg = twin.attach_error()
+    assert (err_m, err_deg) == pytest.approx((ins["attach_error_m"], ins["attach_error_deg"]), abs=1e-3)
+    ctx.results["INSERT"] = ins
+    if err_m <= c.ATTACH_TOL_M and err_deg <= c.ATTACH_TOL_DEG:
+        assert attach(ctx)["locked"]
+    else:
+        with pytest.raises(VerificationError, match="attach check failed"):
+            attach(ctx)
+
+
+def test_attach_refuses_without_the_dam_and_retract_goes_home(console):
+    ctx = ctx_for(console, {})
+    with pytest.raises(VerificationError, match="attach needs the dam held by the gripper; it is on_stand"):
+        attach(ctx)
+    q = list(HOME_Q)
+    q[0] = 0.4
+    console.motion.move_joints(q)
+    console.motion.wait_idle(10.0)
+    out = retract(ctx)
+    assert out["home"]["q_reached"] == pytest.approx(
+        [0.0, -0.349066, 2.443461, 0.0, -0.349066, -1.570796], abs=5e-3)
+
+
+def test_two_estimates_agree_across_the_yaw_wrap_and_not_beyond_the_bound():
+    from perception.estimator import PoseEstimate
+    from server.task.phases.perceive import Perception
+
+    def est(yaw_deg: float, x: float = 1.0) -> PoseEstimate:
+        h = np.radians(yaw_deg) / 2
+        return PoseEstimate(True, "ok", "hybrid", np.array([x, 0.5, 0.0]),
+                            np.array([np.cos(h), 0.0, 0.0, np.sin(h)]), 0.9, 0.002, {})
+
+    p = Perception("hybrid")
+    assert p._agree(est(179.7), est(-179.7))  # 0.6 deg apart across +-180
+    assert not p._agree(est(179.0), est(-179.0))  # 2 deg apart: over AGREE_DEG
+    assert p._agree(est(10.0), est(10.5))
+    assert not p._agree(est(10.0), est(10.0, x=1.03))  # 3 cm apart: over AGREE_M

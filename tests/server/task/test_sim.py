@@ -1,0 +1,107 @@
+"""The simulation loop: e-stop by flag before the next physics step, and a controller that
+steps the twin itself (the real navigator) through ``SimLoop.external``."""
+
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from planning.navigation import Navigator
+from server.task.sim import SimLoop
+from twin.errors import StateError
+from twin.twin import Twin
+
+
+@pytest.fixture
+def sim():
+    loop = SimLoop(Twin(), realtime_factor=0.0)
+    loop.start()
+    yield loop
+    loop.stop()
+    loop.twin.close()
+
+
+def _comp(twin):
+    t = twin.compartment_transform()
+    return np.array([t[0, 3], t[1, 3], np.arctan2(t[1, 0], t[0, 0])])
+
+
+def test_stop_request_lands_within_one_physics_step(sim):
+    with sim.access() as twin:
+        q = twin.state().q
+        q[0] += 1.0
+        twin.move_joints(q, 0.3)
+    time.sleep(0.05)
+    stop = sim.request_stop(time.perf_counter())
+    assert stop["steps_after"] <= 1 and stop["latency_ms"] >= 0
+    with sim.access() as twin:
+        assert twin.stopped and not twin.arm_moving
+        assert np.allclose(twin.state().base_twist, 0)
+
+
+def test_external_controller_drives_and_the_loop_waits(sim):
+    with sim.access() as twin:
+        start = twin.base_pose()
+        comp = _comp(twin)
+    goal = start + np.array([0.4, 0.0, 0.0])
+    with sim.external() as tw:
+        ticks = sim.ticks
+        res = Navigator(tw, settle_s=0.2, max_corrections=2).drive_to(goal, comp)
+    assert res.translation_error_m < 0.02 and not res.contacts
+    assert sim.ticks > ticks  # the controller's steps count as the loop's ticks
+    with sim.access() as twin:
+        assert np.linalg.norm(twin.base_pose()[:2] - goal[:2]) < 0.02
+
+
+def test_estop_during_an_external_drive_cancels_it():
+    sim = SimLoop(Twin(), realtime_factor=1.0)  # real time: the drive lasts seconds
+    sim.start()
+    with sim.access() as twin:
+        start, comp = twin.base_pose(), _comp(twin)
+    err = []
+
+    def drive():
+        try:
+            with sim.external() as tw:
+                Navigator(tw, settle_s=0.2).drive_to(start + np.array([1.0, 0.0, 0.0]), comp)
+        except Exception as e:  # noqa: BLE001
+            err.append(e)
+
+    th = threading.Thread(target=drive)
+    th.start()
+    time.sleep(0.3)
+    stop = sim.request_stop(time.perf_counter())
+    th.join(10)
+    assert not th.is_alive() and len(err) == 1 and isinstance(err[0], StateError)  # Cancelled is one
+    assert "stopped" in str(err[0])
+    assert stop["steps_after"] <= 1
+    with sim.access() as twin:
+        assert twin.stopped and np.allclose(twin.state().base_twist, 0)
+    sim.stop()
+    sim.twin.close()
+
+
+def test_render_off_the_lock_lets_the_loop_run(sim):
+    import threading
+
+    waits = []
+    done = threading.Event()
+
+    def probe():  # how long an e-stop would wait for the lock while the frame renders
+        while not done.is_set():
+            t0 = time.perf_counter()
+            with sim.access():
+                waits.append(time.perf_counter() - t0)
+            time.sleep(0.002)
+    sim.render_rgbd()  # the renderer's first frame builds its context
+    th = threading.Thread(target=probe)
+    th.start()
+    t0 = time.perf_counter()
+    frame = sim.render_rgbd()
+    render_s = time.perf_counter() - t0
+    done.set()
+    th.join()
+    assert frame.color.shape == (720, 1280, 3) and frame.depth.shape == (720, 1280)
+    print(f"render {render_s * 1000:.0f} ms, longest lock wait {max(waits) * 1000:.1f} ms")
+    assert max(waits) < render_s / 2

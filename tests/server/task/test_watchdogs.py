@@ -1,0 +1,76 @@
+"""The man-way guard: an object in the opening, seen in the self-filtered depth stream,
+holds the arm before it gets there; a clear man-way (the arm's own body and the held dam
+in view) raises nothing."""
+
+import numpy as np
+import pytest
+
+from planning import passage as ps
+from server.task.sim import SimLoop
+from server.task.watchdogs import ManwayGuard
+from twin import constants as c
+from twin.twin import Twin
+
+
+@pytest.fixture
+def setup():
+    twin = Twin()
+    twin.reset()
+    scene = ps.PassageScene.nominal()
+    twin.data.qpos[twin.ids.base_qpos] = scene.base_pose_world()
+    twin.checker.sync(twin.model, twin.data)
+    sim = SimLoop(twin, realtime_factor=0.0, lockstep=True)
+    sim.start()
+    t = twin.compartment_transform()
+    comp = (float(t[0, 3]), float(t[1, 3]), float(np.arctan2(t[1, 0], t[0, 0])))
+    guard = ManwayGuard(sim, lambda: True, lambda: comp)
+    sim.on_step.append(guard)
+    yield sim, twin, guard, t
+    sim.stop()
+    twin.close()
+
+
+def _move_towards_the_manway(twin):
+    q = ps.HOME_Q.copy()
+    q[1] += 0.15  # a slow shoulder move: the TCP stays in front of the plane for a while
+    twin.move_joints(q, 0.1)
+
+
+def test_clear_manway_raises_nothing_while_the_arm_moves(setup):
+    sim, twin, guard, _ = setup
+    with sim.access():
+        _move_towards_the_manway(twin)
+    sim.wait_until(lambda tw: False if tw.time < 0.6 else True, 5.0)
+    assert guard.checks >= 4 and sim.alarm is None
+
+
+def test_object_in_the_manway_holds_the_arm_with_the_reason(setup):
+    sim, twin, guard, t_wc = setup
+    with sim.access():
+        twin.place_intruder(t_wc[:3, :3] @ (c.MANWAY_CENTER_C + [0.05, 0.03, -0.02]) + t_wc[:3, 3])
+        _move_towards_the_manway(twin)
+    with pytest.raises(Exception, match="man-way is obstructed"):
+        sim.wait_until(lambda tw: not tw.arm_moving and tw.time > 1.0, 5.0)
+    with sim.access():
+        assert "man-way is obstructed" in sim.alarm
+        assert not twin.arm_moving  # held
+        assert twin.robot_contacts() == []
+    with sim.access():
+        twin.place_intruder(None)  # parked out of the scene again
+        assert twin.data.mocap_pos[0][2] < -1.0
+
+
+def test_the_guard_keeps_looking_after_the_twin_is_reset(setup):
+    """A reset starts simulated time again; a schedule kept from before must not blind the
+    guard (in a campaign every trial after a worker's first was unguarded for a while)."""
+    sim, twin, guard, t_wc = setup
+    with sim.access():
+        _move_towards_the_manway(twin)
+    sim.wait_until(lambda tw: tw.time > 0.5, 5.0)
+    with sim.access():
+        twin.reset()
+        twin.data.qpos[twin.ids.base_qpos] = ps.PassageScene.nominal().base_pose_world()
+        twin.place_intruder(t_wc[:3, :3] @ (c.MANWAY_CENTER_C + [0.05, 0.0, 0.0]) + t_wc[:3, 3])
+        _move_towards_the_manway(twin)
+    with pytest.raises(Exception, match="man-way is obstructed"):
+        sim.wait_until(lambda tw: tw.time > 0.3, 5.0)

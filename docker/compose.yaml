@@ -4,8 +4,7 @@ services:
       context: ..
       dockerfile: docker/Dockerfile
     ports:
-      - "127.0.0.1:8000:8000"  # the console (REST, WebSockets, operator page)
-      - "127.0.0.1:8080:8080"  # the live 3D view (viser)
+      - "127.0.0.1:8000:8000"  # the console (REST, WebSockets, operator page, the 3D view at /viser/)
     environment:
       MANWAY_HOST: 0.0.0.0
       MANWAY_DB_PATH: /data/manway_runs.sqlite3

@@ -17,8 +17,11 @@ class Settings(BaseSettings):
 
     host: str = "127.0.0.1"
     port: int = Field(8000, ge=1, le=65535)
-    viser_port: int = Field(8080, ge=1, le=65535)  # the next free port is taken if busy
+    # the 3D view's own viser server, on loopback only (browsers use the console's /viser/);
+    # 0: any free port, else this one or the next free one
+    viser_port: int = Field(0, ge=0, le=65535)
     viewer: bool = True  # serve the live 3D view (viser)
+    viewer_max_clients: int = Field(8, ge=1, le=256)  # browsers on /viser at once; more get close 1013
     realtime_factor: float = Field(1.0, ge=0.0, le=100.0)  # sim s per wall s; 0 = as fast as possible
     lockstep: bool = False  # time advances only while the task waits: reproducible runs (campaigns)
     seed: int | None = None  # scenario seed at start-up (None: the nominal layout)
@@ -26,6 +29,9 @@ class Settings(BaseSettings):
     token: str | None = None  # bearer token for command routes; generated at start if unset
     # who may read state and telemetry without a token: "loopback" clients only, "all", or "none"
     open_reads: Literal["loopback", "all", "none"] = "loopback"
+    # names a client may call the console by (the Host header; DNS rebinding): None means
+    # localhost, the bound host name and this machine's name; IP addresses are always accepted
+    allowed_hosts: list[str] | None = None
     cors_origins: list[str] = []  # extra browser origins allowed by CORS (same origin always works)
     ws_origins: list[str] | None = None  # allowed WebSocket Origin headers; None: the console's own URL
     max_body_bytes: int = Field(1_000_000, ge=1024)  # larger request bodies get 413
@@ -35,6 +41,14 @@ class Settings(BaseSettings):
     # PERCEIVE: "hybrid" (network + PnP + ICP, needs the trained network), "dope", or "icp"
     # (the paper's ICP-alone baseline)
     perception_method: Literal["hybrid", "dope", "icp"] = "hybrid"
+
+    def allowed_host_names(self) -> set[str]:
+        if self.allowed_hosts is not None:
+            return {h.lower() for h in self.allowed_hosts}
+        import socket
+
+        names = {"localhost", socket.gethostname().lower(), socket.getfqdn().lower()}
+        return names | ({self.host.lower()} if self.host not in ("0.0.0.0", "::") else set())
 
     def allowed_ws_origins(self) -> set[str]:
         if self.ws_origins is not None:

@@ -201,8 +201,11 @@ async function setupViewer() {
   try {
     const v = await api("GET", "/api/viewer");
     if (v.enabled) {
-      $("viser").src = `${location.protocol}//${location.hostname}:${v.port}/`;
-      $("viewer-status").textContent = `viser on port ${v.port}`;
+      // same origin: the console proxies the view; the token rides on the view's WebSocket URL
+      const t = $("token").value.trim();
+      const ws = `${location.protocol === "https:" ? "wss" : "ws"}://${location.host}${v.path.replace(/\/$/, "")}`;
+      $("viser").src = v.path + (t ? `?websocket=${encodeURIComponent(ws + "?token=" + encodeURIComponent(t))}` : "");
+      $("viewer-status").textContent = `3D view at ${v.path}`;
     } else { $("viewer-status").textContent = "3D view disabled"; }
   } catch (e) { $("viewer-status").textContent = "3D view unavailable"; }
 }

@@ -13,10 +13,10 @@ from fastapi.middleware.cors import CORSMiddleware
 from fastapi.responses import FileResponse
 from fastapi.staticfiles import StaticFiles
 
-from server.api import errors
+from server.api import errors, viewer_proxy
 from server.api.idempotency import Idempotency
 from server.api.routes import ROUTERS
-from server.api.security import BodyLimit, Timing
+from server.api.security import BodyLimit, HostCheck, SecurityHeaders, Timing
 from server.api.telemetry import Broadcaster, command_ws, telemetry_ws
 from server.settings import Settings
 from server.task.components import load_components
@@ -39,11 +39,12 @@ def create_app(settings: Settings | None = None, handlers=None) -> FastAPI:
         app.state.broadcaster = Broadcaster(console, settings.telemetry_hz)
         app.state.broadcaster.start()
         app.state.viewer = None
+        app.state.viewer_relays = set()
         if settings.viewer:
             from server.view.feed import ViewerFeed
             from server.view.viewer import TwinViewer
 
-            app.state.viewer = TwinViewer(console.sim, host=settings.host, port=settings.viser_port)
+            app.state.viewer = TwinViewer(console.sim, port=settings.viser_port)  # loopback, proxied
             app.state.viewer.start()
             app.state.viewer_feed = ViewerFeed(app.state.viewer, console)
             app.state.viewer_feed.start()
@@ -68,8 +69,10 @@ def create_app(settings: Settings | None = None, handlers=None) -> FastAPI:
         app.include_router(router)
     app.add_api_websocket_route("/ws/telemetry", telemetry_ws)
     app.add_api_websocket_route("/ws/command", command_ws)
+    app.add_api_websocket_route(viewer_proxy.PATH, viewer_proxy.viser_ws)  # the 3D view, same origin
 
     app.mount("/static", StaticFiles(directory=STATIC), name="static")
+    app.mount(viewer_proxy.PAGE, viewer_proxy.client_files(), name="viser")
 
     @app.get("/", include_in_schema=False)
     def index() -> FileResponse:
@@ -79,4 +82,6 @@ def create_app(settings: Settings | None = None, handlers=None) -> FastAPI:
                        allow_headers=["Authorization", "Content-Type", "Idempotency-Key"])
     app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes)
     app.add_middleware(Timing, sink=lambda: app.state.console.rest_latency_ms)
+    app.add_middleware(SecurityHeaders)
+    app.add_middleware(HostCheck, names=settings.allowed_host_names())  # outermost: before anything
     return app

@@ -1,5 +1,7 @@
 """Who may do what: a bearer token on every command route, open reads on loopback only,
-a request-size limit, and the WebSocket Origin check.
+a request-size limit, the WebSocket Origin check, and the Host check (every port, HTTP
+and WebSocket alike: a name the console is not known by is refused, so a page that
+rebinds its DNS name to this machine reaches nothing).
 
 Tokens are compared in constant time (``secrets.compare_digest``). With
 ``open_reads="loopback"`` (the default) read-only routes answer loopback clients without a
@@ -8,6 +10,8 @@ token and need it from anywhere else.
 
 from __future__ import annotations
 
+import ipaddress
+import json
 import secrets
 import time
 from typing import Annotated
@@ -60,6 +64,67 @@ def ws_token(ws: WebSocket) -> str | None:
 def origin_ok(settings, origin: str | None) -> bool:
     """Non-browser clients send no Origin; a browser's must be one the settings allow."""
     return origin is None or origin in settings.allowed_ws_origins()
+
+
+def host_ok(names: set[str], host_header: str | None) -> bool:
+    """``host_header`` (``name[:port]``) is an IP address or one of ``names``."""
+    if not host_header:
+        return False
+    host = host_header.strip()
+    if host.startswith("["):  # [v6]:port
+        name = host[1:host.find("]")] if "]" in host else host
+    else:
+        name = host.rsplit(":", 1)[0] if host.count(":") == 1 else host
+    try:
+        ipaddress.ip_address(name)
+        return True  # a literal address cannot be rebound to another name
+    except ValueError:
+        return name.lower().rstrip(".") in names
+
+
+class HostCheck:
+    """ASGI middleware: a request or WebSocket whose Host header is not one of the console's
+    names gets 400 (HTTP) or a refused handshake (403), before anything else sees it."""
+
+    def __init__(self, app: ASGIApp, names: set[str]):
+        self.app, self.names = app, names
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] not in ("http", "websocket"):
+            return await self.app(scope, receive, send)
+        host = dict(scope.get("headers") or []).get(b"host", b"").decode("latin-1")
+        if host_ok(self.names, host):
+            return await self.app(scope, receive, send)
+        if scope["type"] == "websocket":
+            await receive()  # websocket.connect
+            return await send({"type": "websocket.close", "code": 1008})
+        body = json.dumps({"detail": "unknown Host: this console answers to its own names only "
+                                     "(MANWAY_ALLOWED_HOSTS)"}).encode()
+        await send({"type": "http.response.start", "status": 400,
+                    "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]})
+        await send({"type": "http.response.body", "body": body})
+
+
+class SecurityHeaders:
+    """ASGI middleware: pages may be framed by the console's own pages only, content types
+    are not sniffed, and no Referer leaves (the page's URL may carry the token)."""
+
+    HEADERS = [(b"x-frame-options", b"SAMEORIGIN"), (b"content-security-policy", b"frame-ancestors 'self'"),
+               (b"x-content-type-options", b"nosniff"), (b"referrer-policy", b"no-referrer")]
+
+    def __init__(self, app: ASGIApp):
+        self.app = app
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            return await self.app(scope, receive, send)
+
+        async def with_headers(msg: Message) -> None:
+            if msg["type"] == "http.response.start":
+                msg = {**msg, "headers": [*msg.get("headers", []), *self.HEADERS]}
+            await send(msg)
+
+        await self.app(scope, receive, with_headers)
 
 
 class BodyLimit:

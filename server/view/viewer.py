@@ -1,4 +1,10 @@
-"""The live 3D view: a viser server on its own port that streams the twin.
+"""The live 3D view: a viser server that streams the twin, on loopback only.
+
+The viser server listens on ``127.0.0.1`` and accepts only the console's own proxy
+(:mod:`server.api.viewer_proxy`), which serves the view at ``/viser/`` on the console's
+origin under the console's Host, Origin and token rules: a WebSocket to the viser port
+itself is closed (1008) before a scene message is sent unless it carries the proxy's
+per-process key (a header browsers cannot set).
 
 Every visible MuJoCo geom becomes a viser mesh under a frame per body, built once; a thread
 copies the bodies' world poses from the simulation (under the sim lock) into the frames in
@@ -9,6 +15,9 @@ clearance) are set by the console as results come in and toggled from the viewer
 
 from __future__ import annotations
 
+import contextlib
+import io
+import secrets
 import threading
 import time
 
@@ -21,6 +30,8 @@ from server.task.sim import SimLoop
 LAYERS = ("robot", "compartment", "dam", "depth cloud", "model before ICP", "model after ICP",
           "IRM heat map", "planned path", "executed path", "clearance")
 VISIBLE_GROUPS = (0, 1, 2)
+HOST = "127.0.0.1"  # never anything else: the console proxies the view (see the module's doc)
+KEY_HEADER = "X-Manway-Viewer-Key"
 
 
 def capsule_mesh(radius: float, half_length: float, n: int = 20) -> tuple[np.ndarray, np.ndarray]:
@@ -68,11 +79,16 @@ def _layer_of(model: mujoco.MjModel, body: int, robot_root: int, dam: int) -> st
 class TwinViewer:
     """A viser server showing the twin live, with toggleable overlay layers."""
 
-    def __init__(self, sim: SimLoop, host: str = "127.0.0.1", port: int = 8080, rate_hz: float = 30.0):
+    key_header = KEY_HEADER
+
+    def __init__(self, sim: SimLoop, port: int = 0, rate_hz: float = 30.0):
         self.sim = sim
         self.rate_hz = rate_hz
-        self.server = viser.ViserServer(host=host, port=port, verbose=False)
-        self.port = self.server.get_port()
+        self.key = secrets.token_urlsafe(24)  # what the console's proxy presents
+        with contextlib.redirect_stdout(io.StringIO()):  # its banner names a port browsers cannot use
+            self.server = viser.ViserServer(host=HOST, port=port, verbose=False)
+        self._guard_connections()
+        self.port = self.server.get_port()  # on loopback; browsers use the console's /viser/
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._frames: dict[int, viser.FrameHandle] = {}
@@ -80,6 +96,27 @@ class TwinViewer:
         self._toggles: dict[str, viser.GuiCheckboxHandle] = {}
         self.ticks = 0
         self._build()
+
+    @property
+    def upstream_url(self) -> str:
+        return f"ws://{HOST}:{self.port}/"
+
+    def _guard_connections(self) -> None:
+        """Close every viser WebSocket that does not present :attr:`key`, before its first
+        message. viser has no handshake hook, so this runs as its first connection callback
+        (before the client's message producers start) and reads the handshake's headers
+        from viser's connection table; ``tests/server/view/test_viewer.py`` checks it."""
+        ws_server = self.server._websock_server
+
+        async def guard(conn) -> None:
+            ws = ws_server._live_connections.get(conn.client_id)
+            if ws is None:
+                return
+            given = ws.request.headers.get(KEY_HEADER) if ws.request is not None else None
+            if given is None or not secrets.compare_digest(given.encode(), self.key.encode()):
+                await ws.close(1008, "open the 3D view through the console at /viser/")
+
+        ws_server._client_connect_cb.insert(0, guard)  # before viser's own: nothing is queued yet
 
     # --- scene ----------------------------------------------------------------------
     def _build(self) -> None:

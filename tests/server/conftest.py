@@ -14,7 +14,8 @@ HOME_Q = [0.0, -0.349066, 2.443461, 0.0, -0.349066, -1.570796]
 
 
 def settings(tmp_path, **kw) -> Settings:
-    base = dict(realtime_factor=0.0, token=TOKEN, db_path=str(tmp_path / "runs.sqlite3"), viewer=False)
+    base = dict(realtime_factor=0.0, token=TOKEN, db_path=str(tmp_path / "runs.sqlite3"), viewer=False,
+                allowed_hosts=["testserver", "localhost"])  # TestClient's Host
     return Settings(**{**base, **kw})
 
 

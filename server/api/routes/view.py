@@ -16,11 +16,11 @@ router = APIRouter(prefix="/api", tags=["view"], dependencies=READ)
 
 @router.get("/viewer")
 def get_viewer(request: Request) -> dict:
-    """Where the live 3D view (viser) listens, and how many browsers are connected."""
+    """Where the live 3D view (viser) is served on this origin, and how many browsers show it."""
     viewer = getattr(request.app.state, "viewer", None)
     if viewer is None:
-        return {"enabled": False, "port": None, "clients": 0}
-    return {"enabled": True, "port": viewer.port, "clients": viewer.clients()}
+        return {"enabled": False, "path": None, "clients": 0}
+    return {"enabled": True, "path": "/viser/", "clients": viewer.clients()}
 
 
 def _frame(request: Request):

@@ -2,6 +2,9 @@
 
 from pathlib import Path
 
+import pytest
+from starlette.websockets import WebSocketDisconnect
+
 from server.api.main import create_app
 from server.api.security import require_read, require_token
 from tests.server.conftest import AUTH, TOKEN, client_for, settings
@@ -94,3 +97,34 @@ def test_cors_allows_only_configured_origins(tmp_path):
 def test_generated_token_when_unset(tmp_path):
     app = create_app(settings(tmp_path, token=None))
     assert len(app.state.token) >= 24 and app.state.token != TOKEN
+
+
+@pytest.mark.parametrize("host, ok", [
+    ("attacker.example:8000", False), ("attacker.example", False), ("localhost.attacker.example", False),
+    ("", False), ("localhost:8000", True), ("LOCALHOST", True), ("127.0.0.1:8000", True), ("[::1]:8000", True),
+    ("10.0.0.7", True),  # an address cannot be rebound to another name
+])
+def test_a_foreign_host_header_is_refused_on_every_route(client, host, ok):
+    """DNS rebinding: a page at attacker.example that re-points its name at the console
+    sends Host: attacker.example; reads open to loopback must not answer it."""
+    for path in ("/api/log", "/api/health", "/", "/viser/"):
+        r = client.get(path, headers={"Host": host})
+        assert (r.status_code != 400) == ok, (path, host, r.status_code)
+        if not ok:
+            assert r.json() == {"detail": "unknown Host: this console answers to its own names only "
+                                          "(MANWAY_ALLOWED_HOSTS)"}
+    if not ok:
+        with pytest.raises(WebSocketDisconnect) as e:
+            with client.websocket_connect("/ws/telemetry", headers={"Host": host}) as ws:
+                ws.receive_text()
+        assert e.value.code == 1008
+
+
+def test_allowed_host_names_default_to_the_machine_and_the_bound_name():
+    import socket
+
+    from server.settings import Settings
+
+    names = Settings(host="console.plant.example").allowed_host_names()
+    assert {"localhost", "console.plant.example", socket.gethostname().lower()} <= names
+    assert Settings(allowed_hosts=["Ops.Example"]).allowed_host_names() == {"ops.example"}

@@ -64,3 +64,30 @@ def test_layers_can_be_shown_and_hidden(viewer):
     assert set(viewer._toggles) == set(LAYERS)
     viewer.show_clearance(0.042, np.array([2.6, 0, 1.15]))
     assert "42 mm" in viewer.clearance_text.content
+
+
+def test_the_viser_port_streams_nothing_to_a_client_without_the_console_key(viewer):
+    """Its own port is on loopback and refuses every WebSocket but the console's proxy:
+    a page on another origin (or another local program) gets a close, not the scene."""
+    import asyncio
+
+    import viser
+    import websockets
+
+    VISER = ["viser-v" + viser.__version__]
+    assert viewer.upstream_url.startswith("ws://127.0.0.1:")
+
+    async def connect(headers) -> tuple[int, int | None]:
+        got = 0
+        try:
+            async with websockets.connect(viewer.upstream_url, subprotocols=VISER, origin="http://evil.example",
+                                          additional_headers=headers, proxy=None, max_size=None) as ws:
+                got += len(await asyncio.wait_for(ws.recv(), 10))
+                return got, None
+        except websockets.ConnectionClosed as e:
+            return got, e.rcvd.code
+
+    assert asyncio.run(connect({})) == (0, 1008)
+    assert asyncio.run(connect({viewer.key_header: "wrong"})) == (0, 1008)
+    got, code = asyncio.run(connect({viewer.key_header: viewer.key}))
+    assert got > 1000 and code is None

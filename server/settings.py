@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import Field
+from pydantic import Field, SecretStr
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 
@@ -26,6 +26,10 @@ class Settings(BaseSettings):
     lockstep: bool = False  # time advances only while the task waits: reproducible runs (campaigns)
     seed: int | None = None  # scenario seed at start-up (None: the nominal layout)
     db_path: str = "manway_runs.sqlite3"
+    # the run log's HMAC key (server/logchain.py): this value, else the key file (default:
+    # db_path + ".key", created with mode 0600 at first start); keep it off the log's disk
+    log_key: SecretStr | None = None
+    log_key_file: str | None = None
     token: str | None = None  # bearer token for command routes; generated at start if unset
     # who may read state and telemetry without a token: "loopback" clients only, "all", or "none"
     open_reads: Literal["loopback", "all", "none"] = "loopback"

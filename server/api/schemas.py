@@ -173,6 +173,17 @@ class LogVerifyOut(BaseModel):
     ok: bool
     rows: int
     first_bad_id: int | None
+    reason: str | None = Field(description="why the log fails its check (null when ok)")
+    keyed_from: int = Field(description="the first row under the keyed (HMAC) chain; earlier rows are SHA-256")
+
+
+class LogHeadOut(BaseModel):
+    """The log's signed head (record it elsewhere; ``/api/log/verify`` checks it later)."""
+
+    rows: int
+    head_hash: str
+    time: float = Field(description="when it was signed [s since the epoch]")
+    signature: str = Field(description="HMAC-SHA256 under the log's key")
 
 
 class Percentiles(BaseModel):

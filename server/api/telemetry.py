@@ -158,7 +158,7 @@ async def command_ws(ws: WebSocket) -> None:
                 return
             try:
                 if kind == "estop":
-                    result = svc.estop(t_received)  # on the event loop, like the REST route
+                    result = await svc.estop_async(t_received)  # like the REST route
                 elif kind == "heartbeat":
                     result = {"motion_watched": link["motion"]}
                 else:

@@ -8,10 +8,12 @@ are logged by the machine.
 
 from __future__ import annotations
 
+import asyncio
 import statistics
 import threading
 import time
 from collections import deque
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
@@ -55,7 +57,8 @@ class Console:
         self.sim = SimLoop(twin, settings.realtime_factor, lockstep=settings.lockstep)
         self.motion = Motion(self.sim, settings.collision_margin_m)
         self.sim.on_step.append(DropWatch(self.sim))
-        self.log = RunLog(settings.db_path)
+        self.log = RunLog(settings.db_path, settings.log_key.get_secret_value() if settings.log_key else None,
+                          settings.log_key_file)
         self.events: deque[dict] = deque(maxlen=64)
         self.listeners: list = []  # callables(event) told of every event
         self._event_seq = 0
@@ -69,6 +72,7 @@ class Console:
         self.estop_steps_after: deque[int] = deque(maxlen=10_000)
         self.rest_latency_ms: deque[float] = deque(maxlen=10_000)
         self.started = time.time()
+        self._stop_pool = ThreadPoolExecutor(4, thread_name_prefix="manway-stop")
 
     def start(self) -> None:
         self.sim.start()
@@ -79,6 +83,7 @@ class Console:
             self.sim.halt()
         self.sim.stop()
         self.machine.wait(2.0)
+        self._stop_pool.shutdown(wait=True)
         self.sim.twin.close()
         self.log.close()
 
@@ -91,7 +96,7 @@ class Console:
             listener(event)
 
     def _command(self, name: str, payload: dict | None = None) -> None:
-        self.log.append("command", name, payload or {}, run_id=self.machine.run_id)
+        self.log.append("command", name, payload or {}, run_id=self.machine.log_run_id)
 
     # --- queries ------------------------------------------------------------------------
     def state(self) -> dict:
@@ -138,8 +143,11 @@ class Console:
     def log_rows(self, after: int, limit: int, kind: str | None) -> list[dict]:
         return [r.to_dict() for r in self.log.rows(after=after, limit=limit, kind=kind)]
 
-    def verify_log(self) -> dict:
-        return self.log.verify()
+    def verify_log(self, head: dict | None = None) -> dict:
+        return self.log.verify(head)
+
+    def log_head(self) -> dict:
+        return self.log.head()
 
     def metrics(self) -> dict:
         runs = self.log.runs()
@@ -198,7 +206,20 @@ class Console:
         return self.components.get("policy").execute(self.motion, target_c, speed)
 
     def estop(self, t_received: float) -> dict:
-        stop = self.machine.estop(t_received)  # the stop first, the log after
+        """The protective stop (from any thread): the stop first, the log after."""
+        self.machine.stop_now(t_received)
+        return self._record_stop()
+
+    async def estop_async(self, t_received: float) -> dict:
+        """:meth:`estop` for the event loop: the stop is applied (or handed to the stepping
+        thread) without waiting for any lock, then the transition and the log rows are
+        written by the stop's own threads (never the shared pool, which busy requests may
+        fill) while the loop serves everyone else; answered once it is all on disk."""
+        self.machine.stop_now(t_received)
+        return await asyncio.get_running_loop().run_in_executor(self._stop_pool, self._record_stop)
+
+    def _record_stop(self) -> dict:
+        stop = self.machine.record_stop()
         self.estop_latency_ms.append(stop["latency_ms"])
         self.estop_steps_after.append(stop["steps_after"])
         self._command("estop", stop)

@@ -10,7 +10,17 @@ a :class:`PhaseContext` and returns its result as a dict, or raises. Rules:
 - A phase that raises sends the machine to FAULT with the reason; motion halts.
 - ``abort`` (while busy) halts motion and goes to FAULT ("aborted by the operator").
 - ``estop`` works from every state: zero-velocity commands to the joints and the base
-  first, then ESTOP; motion is refused until ``reset``.
+  first, then ESTOP; motion is refused until ``reset``. ``stop_now`` (the stop alone,
+  never waiting for a lock or the disk: what the event loop calls) and ``record_stop``
+  (the transition and its log row, from a thread) are its two halves.
+- A run ends at its first terminal state (DONE, FAULT, ESTOP) and that outcome is never
+  rewritten: whatever happens later (an e-stop after DONE, a reset) is logged as the
+  console's own event, under no run.
+- A restart comes up IDLE after a clean end, else FAULT: the run the service stopped in
+  is marked INTERRUPTED in the log with the reason, and nothing moves (arm, base,
+  gripper, policy, scene) until an operator acknowledges with ``reset``: after a crash the
+  robot may stand anywhere (inside the man-way, holding the dam). Acknowledged operator
+  holds are restored from the log.
 - ``reset`` (not while busy) goes to IDLE; it never starts motion.
 - A command the state does not allow raises StateError (HTTP 409) and changes nothing.
 - Operator holds (``set_holds``): in a multi-phase run, the worker can stop after PERCEIVE
@@ -92,15 +102,39 @@ class TaskMachine:
         self.hold: dict | None = None  # {"point", "summary"} while waiting for the operator
         self._decision: str | None = None
         self._decided = threading.Event()
+        self._run_open = False  # log rows go under run_id only while its run has no outcome
+        self.unacknowledged_restart: str | None = None  # set: nothing moves until reset
         self._next_run = log.max_run_id() + 1
-        # a restart comes up safe: IDLE after a clean end, FAULT if the log ends mid-task
-        last = log.last("state")
-        prev = last.payload.get("to") if last else None
         self.state = TaskState.IDLE
-        if prev not in (None, "IDLE", "DONE"):
-            self.state = TaskState.FAULT
-            self.fault_reason = f"restarted after the service stopped in {prev}; the run's results are lost"
-        log.append("state", "restart", {"from": prev, "to": self.state.value, "reason": self.fault_reason})
+        self._restart()
+
+    def _restart(self) -> None:
+        """Come up safe: IDLE after a clean end, FAULT (awaiting the operator) if the log
+        ends mid-task, with the interrupted run marked; operator holds as acknowledged."""
+        log = self.log
+        try:
+            last = log.last("state")
+            prev = last.payload.get("to") if last else None
+            holds = log.last("event", "holds")
+            if holds is not None:
+                self.holds = {k: holds.payload.get(k) is True for k in self.holds}
+        except Exception as e:  # noqa: BLE001 - a damaged log: come up safe, say why
+            prev = f"an unreadable log ({e})"
+        if prev in (None, "IDLE", "DONE"):
+            log.append("state", "restart", {"from": prev, "to": "IDLE", "reason": None})
+            return
+        self.state = TaskState.FAULT
+        self.fault_reason = f"restarted after the service stopped in {prev}; the run's results are lost"
+        self.unacknowledged_restart = prev
+        run = self._next_run - 1
+        if run > 0 and prev in PHASES and log.run_outcome(run) is None:
+            when = time.strftime("%Y-%m-%d %H:%M:%S", time.localtime())
+            log.append("state", "interrupted", {
+                "from": prev, "to": "INTERRUPTED",
+                "reason": f"interrupted: the service stopped during {prev} (killed, crashed or lost power); "
+                          f"restarted at {when}"}, run_id=run)
+        log.append("state", "restart", {"from": prev, "to": "FAULT", "reason": self.fault_reason,
+                                        "holds": dict(self.holds)})
 
     # --- inspection ---------------------------------------------------------------------
     @property
@@ -123,12 +157,19 @@ class TaskMachine:
                     "phase_started": self.phase_started, "results": dict(self.results),
                     "hold": dict(self.hold) if self.hold else None, "holds": dict(self.holds)}
 
+    @property
+    def log_run_id(self) -> int | None:
+        """The run a log row belongs to: the current run until it has its outcome, then none."""
+        return self.run_id if self._run_open else None
+
     # --- transitions --------------------------------------------------------------------
     def _set_state(self, to: TaskState, reason: str | None = None) -> None:
         frm = self.state
         self.state = to
         self.log.append("state", "transition", {"from": frm.value, "to": to.value, "reason": reason},
-                        run_id=self.run_id)
+                        run_id=self.log_run_id)
+        if to in (TaskState.DONE, TaskState.FAULT, TaskState.ESTOP):
+            self._run_open = False  # the run's outcome is written: nothing later is the run's
         self._on_event({"type": "state", "from": frm.value, "to": to.value, "reason": reason})
 
     def _refuse_if_busy(self, what: str) -> None:
@@ -139,6 +180,7 @@ class TaskMachine:
         if self.state == TaskState.IDLE:
             self.run_id = self._next_run
             self._next_run += 1
+            self._run_open = True
             self.results = {}
         self._cancel = threading.Event()
         self._worker = threading.Thread(target=self._work, args=(phases, self._cancel),
@@ -182,7 +224,7 @@ class TaskMachine:
         """Where a multi-phase run waits for the operator (any time; nothing moves)."""
         with self._lock:
             self.holds = {"after_perceive": bool(after_perceive), "before_insert": bool(before_insert)}
-            self.log.append("event", "holds", dict(self.holds), run_id=self.run_id)
+            self.log.append("event", "holds", dict(self.holds), run_id=self.log_run_id)
             return self.snapshot()
 
     def decide(self, approve: bool) -> dict:
@@ -211,7 +253,7 @@ class TaskMachine:
             self._decided.clear()
             self._decision = None
             self.hold = {"point": point, "summary": summary}
-            self.log.append("event", "hold", dict(self.hold), run_id=self.run_id)
+            self.log.append("event", "hold", dict(self.hold), run_id=self.log_run_id)
             self._on_event({"type": "hold", "point": point, "summary": summary})
         while not self._decided.wait(0.05):
             if cancel.is_set():
@@ -220,7 +262,8 @@ class TaskMachine:
                 return False
         with self._lock:
             decision, self.hold = self._decision, None
-            self.log.append("event", "decision", {"point": point, "decision": decision}, run_id=self.run_id)
+            self.log.append("event", "decision", {"point": point, "decision": decision},
+                            run_id=self.log_run_id)
             if cancel.is_set():
                 return False
             if decision != "approve":
@@ -257,8 +300,19 @@ class TaskMachine:
     def estop(self, t_received: float) -> dict:
         """Zero-velocity commands now, then ESTOP; returns the stop's ``latency_ms``
         (receipt to command) and ``steps_after`` (physics steps run in between)."""
-        stop = self.sim.request_stop(t_received)
+        self.stop_now(t_received)
+        return self.record_stop()
+
+    def stop_now(self, t_received: float) -> None:
+        """The stop itself, never waiting: applied at once if the twin is free, else by the
+        simulation before its next physics step; running phases are cancelled."""
+        self.sim.request_stop(t_received, wait=False)
         self._cancel.set()
+
+    def record_stop(self) -> dict:
+        """After :meth:`stop_now` (from a thread, it may wait): ESTOP, logged; the stop's
+        ``latency_ms`` and ``steps_after``."""
+        stop = self.sim.stop_applied()
         with self._lock:
             if self.state != TaskState.ESTOP:
                 self._set_state(TaskState.ESTOP, "e-stop")
@@ -279,7 +333,8 @@ class TaskMachine:
                     self.sim.halt()
                 self.sim.clear_alarm()
             self.results, self.fault_reason, self.phase_started, self.run_id = {}, None, None, None
-            self._set_state(TaskState.IDLE, "reset")  # ends the run: its last state stays its outcome
+            self._run_open, self.unacknowledged_restart = False, None
+            self._set_state(TaskState.IDLE, "reset")  # the console's, under no run
             return self.snapshot()
 
     def require_manual(self, what: str) -> None:
@@ -288,6 +343,10 @@ class TaskMachine:
             self._refuse_if_busy(what)
             if self.state == TaskState.ESTOP:
                 raise StateError(f"cannot {what}: the console is e-stopped; reset first")
+            if self.unacknowledged_restart is not None:
+                raise StateError(f"cannot {what}: the console restarted after the service stopped in "
+                                 f"{self.unacknowledged_restart}, so where the robot stands is not known; "
+                                 "acknowledge with a reset first")
 
     def scene_reset(self, apply: Callable[[], dict]) -> dict:
         """Run ``apply`` (which resets the twin) and go to IDLE; not while busy or e-stopped."""
@@ -295,6 +354,7 @@ class TaskMachine:
             self.require_manual("reset the scene")
             out = apply()
             self.results, self.fault_reason, self.phase_started, self.run_id = {}, None, None, None
+            self._run_open = False
             self._set_state(TaskState.IDLE, "scene reset")
             return out
 
@@ -334,7 +394,7 @@ class TaskMachine:
                         self.sim.halt()
                     self.fault_reason = f"{name}: {e}"
                     self.log.append("result", name, {"ok": False, "error": str(e), "type": type(e).__name__,
-                                                     "wall_s": time.perf_counter() - t0}, run_id=self.run_id)
+                                                     "wall_s": time.perf_counter() - t0}, run_id=self.log_run_id)
                     self._set_state(TaskState.FAULT, self.fault_reason)
                 return
             with self._lock:
@@ -342,7 +402,7 @@ class TaskMachine:
                     return
                 result = clean({**result, "wall_s": time.perf_counter() - t0})
                 self.results[name] = result
-                self.log.append("result", name, {"ok": True, **result}, run_id=self.run_id)
+                self.log.append("result", name, {"ok": True, **result}, run_id=self.log_run_id)
                 self._on_event({"type": "result", "phase": name, "ok": True})
                 if name == PHASES[-1]:
                     self._set_state(TaskState.DONE)
@@ -353,5 +413,5 @@ class TaskMachine:
                     return
 
     def _emit(self, name: str, **payload) -> None:
-        self.log.append("event", name, payload, run_id=self.run_id)
+        self.log.append("event", name, payload, run_id=self.log_run_id)
         self._on_event({"type": "event", "name": name, **payload})

@@ -128,14 +128,29 @@ class SimLoop:
                 self._external -= 1
 
     # --- e-stop -------------------------------------------------------------------------
-    def request_stop(self, t_received: float) -> dict:
-        """Protective stop: flag it (no waiting), then apply it under the lock unless the
-        loop did first. Returns ``latency_ms`` (``t_received``, a perf_counter time, to the
-        zero-velocity command) and ``steps_after`` (physics steps run between the request
-        and the command: 0 or at most the one in progress)."""
+    def request_stop(self, t_received: float, wait: bool = True) -> dict | None:
+        """Protective stop: flag it (no waiting), then apply it at once if the lock is free;
+        else whichever thread steps the twin applies it before its next physics step, and
+        (``wait``) this call takes the lock to make sure. Returns ``latency_ms``
+        (``t_received``, a perf_counter time, to the zero-velocity command) and ``steps_after``
+        (physics steps run between the request and the command: 0 or at most the one in
+        progress), or None when it did not wait and the stop is still pending."""
         self._stop_req_t = t_received
         self._steps_since_req = 0
         self._stop_req.set()
+        if self.lock.acquire(blocking=False):
+            try:
+                if self._stop_req.is_set():
+                    self._apply_stop()
+                if not self._stop_req.is_set():
+                    return dict(self.last_stop)
+            finally:
+                self.lock.release()
+        return self.stop_applied() if wait else None
+
+    def stop_applied(self) -> dict:
+        """Once the requested stop is applied (it takes the lock, at most one tick): its
+        ``latency_ms`` and ``steps_after``."""
         with self.access():
             if self._stop_req.is_set():
                 self._apply_stop()

@@ -42,7 +42,7 @@ def history(results: list[tuple[int, str, dict]], outcomes: dict[int, str]) -> d
         return round(statistics.fmean(v), 4) if v else None
 
     inserts = {rid: p.get("ok", False) for rid, ph, p in results if ph == "INSERT"}
-    ended = [s for s in outcomes.values() if s in ("DONE", "FAULT", "ESTOP")]
+    ended = [s for s in outcomes.values() if s in ("DONE", "FAULT", "ESTOP", "INTERRUPTED")]  # a crash is a try
     return {"perception_translation_pct": mean_of("PERCEIVE", "translation"),
             "perception_orientation_pct": mean_of("PERCEIVE", "orientation"),
             "navigation_translation_pct": mean_of("NAVIGATE", "translation"),

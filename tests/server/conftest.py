@@ -66,8 +66,9 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def start_server(tmp_path, **env):
-    """``manway serve`` in a subprocess on a free loopback port; returns (process, url)."""
+def start_server(tmp_path, module: str = "manway_cli", **env):
+    """``manway serve`` (or ``module``, e.g. ``tests.server.sweep_serve``) in a subprocess on
+    a free loopback port; returns (process, url)."""
     import os
     import subprocess
     import sys
@@ -80,8 +81,8 @@ def start_server(tmp_path, **env):
             "MANWAY_VIEWER": "false",
             "MANWAY_DB_PATH": str(tmp_path / "runs.sqlite3"), **{k: str(v) for k, v in env.items()}}
     log = open(tmp_path / f"serve-{port}.log", "w")
-    proc = subprocess.Popen([sys.executable, "-m", "manway_cli", "serve", "--host", "127.0.0.1", "--port", str(port)],
-                            env=full, stdout=log, stderr=subprocess.STDOUT)
+    args = ["serve", "--host", "127.0.0.1", "--port", str(port)] if module == "manway_cli" else [str(port)]
+    proc = subprocess.Popen([sys.executable, "-m", module, *args], env=full, stdout=log, stderr=subprocess.STDOUT)
     url = f"http://127.0.0.1:{port}"
     t0 = time.time()
     while time.time() - t0 < 60:

@@ -11,5 +11,5 @@ router = APIRouter(prefix="/api", tags=["health"])
 
 
 @router.get("/health", response_model=s.Health)
-def get_health(svc: Svc) -> dict:
+async def get_health(svc: Svc) -> dict:  # on the loop, no lock: never queued behind busy workers
     return {"status": "ok", "sim_running": svc.sim.running, "task_state": svc.machine.state.value}

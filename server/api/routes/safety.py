@@ -12,8 +12,8 @@ router = APIRouter(prefix="/api", tags=["safety"])
 
 @router.post("/estop", response_model=s.EStopOut, dependencies=COMMAND, responses=COMMAND_ERRORS)
 async def post_estop(svc: Svc, request: Request) -> dict:
-    # on the event loop, not the thread pool: a stop never queues behind busy workers
-    return svc.estop(request.state.t_received)
+    # the stop on the event loop at once, never behind busy workers; its record off the loop
+    return await svc.estop_async(request.state.t_received)
 
 
 @router.post("/reset", response_model=s.TaskOut, dependencies=COMMAND, responses=COMMAND_ERRORS)

@@ -213,3 +213,42 @@ def test_policy_execute_runs_the_trained_policy_verified(client):
     s = wait_still(client)
     assert s["q"] == pytest.approx(out["trajectory_q"][-1], abs=1e-2)
     assert abs(s["base_pose"][1] - y_w) < 0.02
+
+
+@pytest.mark.parametrize("path", ["/api/runs/9223372036854775808", "/api/runs/0", "/api/runs/-1",
+                                  "/api/log?after=99999999999999999999", "/api/log?after=-1",
+                                  "/api/log/verify?head_rows=99999999999999999999"])
+def test_out_of_range_integers_are_422_not_500(client, path):
+    r = client.get(path)
+    assert r.status_code == 422, (path, r.status_code, r.text)
+    assert r.json()["detail"][0]["type"] in ("less_than_equal", "greater_than_equal")
+
+
+def test_a_recorded_head_is_checked_by_verify(client):
+    client.post("/api/gripper", json={"on": True}, headers=cmd("hd1"))
+    head = client.get("/api/log/head").json()
+    assert set(head) == {"rows", "head_hash", "time", "signature"} and head["rows"] >= 1
+    q = {f"head_{k}" if k != "head_hash" else k: v for k, v in head.items()}
+    assert client.get("/api/log/verify", params=q).json()["ok"] is True
+    forged = client.get("/api/log/verify", params={**q, "head_rows": head["rows"] + 5}).json()
+    assert forged["ok"] is False and "signature is not this console's" in forged["reason"]
+    part = client.get("/api/log/verify", params={"head_rows": 3})
+    assert part.status_code == 422 and part.json() == {
+        "detail": "a recorded head needs all of head_rows, head_hash, head_time and head_signature"}
+
+
+def test_verify_reports_a_damaged_file_instead_of_failing(client):
+    """64 bytes of one row's text flipped under the running console: 200 ok: false, not 500."""
+    import sqlite3
+
+    client.post("/api/gripper", json={"on": True}, headers=cmd("dmg"))
+    path = client.app.state.console.log.path
+    db = sqlite3.connect(path)
+    rid, payload = db.execute("SELECT id, payload FROM log ORDER BY id DESC LIMIT 1").fetchone()
+    flipped = bytes(b ^ 0xC0 for b in (payload * 64).encode()[:64])
+    db.execute("UPDATE log SET payload = CAST(? AS TEXT) WHERE id = ?", (flipped, rid))
+    db.commit()
+    db.close()
+    v = client.get("/api/log/verify")
+    assert v.status_code == 200 and v.json()["ok"] is False
+    assert v.json()["first_bad_id"] == rid and "not valid UTF-8" in v.json()["reason"]

@@ -190,3 +190,33 @@ def test_results_are_plain_json():
 
     out = clean({"a": np.array([1.0, np.inf]), "b": (np.float32(2.5), float("nan")), 3: {"c": np.int64(4)}})
     assert out == {"a": [1.0, None], "b": [2.5, None], "3": {"c": 4}}
+
+
+def test_an_estop_after_done_is_its_own_event_and_the_run_stays_done(sweep_client):
+    """Run 23 DONE once became ESTOP in the log when the stop came after it finished, and
+    Table 4's task success dropped: a finished run's outcome is never rewritten."""
+    c = sweep_client
+    t = c.post("/api/task/run", params={"wait": True}, headers=cmd("done")).json()
+    assert t["state"] == "DONE"
+    run = t["run_id"]
+    assert c.post("/api/estop", headers=AUTH).json()["state"] == "ESTOP"
+    assert c.post("/api/reset", headers=AUTH).json()["state"] == "IDLE"
+    summary = next(r for r in c.get("/api/runs").json() if r["run_id"] == run)
+    assert summary["last_state"] == "DONE" and summary["reason"] is None
+    assert c.get("/api/metrics").json()["table4"]["task_success"] == [1, 1]
+    stop_rows = [r for r in c.get("/api/log", params={"after": 0, "limit": 1000}).json()
+                 if r["name"] == "estop" or r["payload"].get("to") == "ESTOP"]
+    assert len(stop_rows) == 2 and all(r["run_id"] is None for r in stop_rows)
+    assert all(x["to"] != "ESTOP" for x in c.get(f"/api/runs/{run}").json()["transitions"])
+
+
+def test_a_run_stopped_mid_phase_keeps_estop_as_its_outcome(sweep_client):
+    SPEED["PLAN_BASE"] = 0.05
+    c = sweep_client
+    c.post("/api/task/run", headers=cmd("stopped"))
+    wait_state(c, lambda t: t["state"] == "PLAN_BASE")
+    run = c.post("/api/estop", headers=AUTH).json()
+    assert run["state"] == "ESTOP"
+    c.post("/api/reset", headers=AUTH)
+    c.post("/api/estop", headers=AUTH)  # a later stop, at rest: the console's own event
+    assert [r["last_state"] for r in c.get("/api/runs").json()] == ["ESTOP"]

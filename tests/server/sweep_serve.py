@@ -1,0 +1,17 @@
+"""``python -m tests.server.sweep_serve PORT``: ``manway serve`` with the sweep phase table
+(``tests/server/sweep.py``, INSERT slow), so a test can kill -9 a live console mid-phase.
+Settings from the environment, as ``manway serve``."""
+
+import sys
+
+import uvicorn
+
+from server.api.main import create_app
+from server.api.serve import uvicorn_config
+from server.settings import Settings
+from tests.server.sweep import SPEED, SWEEP
+
+if __name__ == "__main__":
+    SPEED["INSERT"] = 0.03
+    settings = Settings(port=int(sys.argv[1]))
+    uvicorn.Server(uvicorn_config(create_app(settings, handlers=SWEEP), settings, log_level="warning")).run()

@@ -2,9 +2,9 @@
 
 import os
 import shutil
-import time
 import signal
 import sqlite3
+import time
 
 import httpx
 import pytest

@@ -9,6 +9,23 @@ the share of the broadcast frames it received, the server-side e-stop latency (r
 received to the twin's zero-velocity command), the time until the joints are below
 0.01 rad/s, and the client-side REST latency. Goals: >= 30 Hz to every healthy client,
 e-stop p99 <= 20 ms.
+
+Then the same console under abuse, from another process (:mod:`manway_bench.attacks`, so
+the measuring client is not slowed by the attacker's own work):
+
+- *exhaustion*: ``silent`` TCP connections that never send a byte (kept at that number:
+  each one the server closes is opened again) and ``unread`` telemetry sockets without the
+  token that are never read, while a healthy telemetry client (with the token, as the
+  operator's page) counts frames, ``GET /api/health`` is polled, and e-stop cycles run
+  (slow arm move, random wait, ``POST /api/estop`` over a new TCP connection each time,
+  reset): ``estop_under_exhaustion_ms`` is that stop's round trip at the client;
+- *quiet*: the same three measures without an attack, the reference on this host;
+- *flood*: one authenticated command socket sending ``flood_rate`` messages per second
+  (half e-stops, a quarter state queries, a quarter malformed) while the same three are
+  measured (``POST /api/estop`` again, over new connections).
+
+Goals under both: e-stop p99 <= 20 ms, the healthy client >= 30 Hz, /api/health <= 50 ms,
+and no stop answered with anything but 200.
 """
 
 from __future__ import annotations
@@ -27,6 +44,7 @@ import httpx
 import numpy as np
 
 TOKEN = "bench-token"
+SILENT, UNREAD, FLOOD_RATE = 500, 300, 1000.0
 HOME_Q = [0.0, -0.349066, 2.443461, 0.0, -0.349066, -1.570796]
 
 
@@ -122,6 +140,104 @@ def _rest(url: str, seconds: float) -> list[float]:
     return out
 
 
+def _estop_fresh_connection(url: str, token: str) -> tuple[float, int, float | None]:
+    """One ``POST /api/estop`` over a new TCP connection: (round trip [ms], status, server latency)."""
+    import http.client
+    import json
+
+    host, port = url.removeprefix("http://").split(":")
+    t0 = time.perf_counter()
+    conn = http.client.HTTPConnection(host, int(port), timeout=10)
+    try:
+        conn.request("POST", "/api/estop", headers={"Authorization": f"Bearer {token}", "Content-Length": "0"})
+        r = conn.getresponse()
+        body = r.read()
+        rtt = (time.perf_counter() - t0) * 1000
+        return rtt, r.status, json.loads(body).get("latency_ms") if r.status == 200 else None
+    except OSError:
+        return (time.perf_counter() - t0) * 1000, 0, None
+    finally:
+        conn.close()
+
+
+def _under_attack(url: str, seconds: float, seed: int, move: bool) -> dict:
+    """Measure the three figures for ``seconds``: e-stop round trips (after a slow arm move
+    when ``move``), the healthy telemetry client's rate, /api/health's latency."""
+    import threading
+
+    stop = threading.Event()
+    out: dict = {"estop_rtt": [], "estop_server": [], "estop_status": [], "health": []}
+
+    def estops() -> None:
+        rng = random.Random(seed)
+        h = {"Authorization": f"Bearer {TOKEN}"}
+        with httpx.Client(base_url=url, headers=h, timeout=30) as c:
+            k = 0
+            while not stop.is_set():
+                if move:
+                    c.post("/api/reset")
+                    q = list(HOME_Q)
+                    q[0] = 0.6 if k % 2 == 0 else -0.6
+                    c.post("/api/arm/move", json={"q": q, "speed": 0.6}, headers={"Idempotency-Key": f"x-{seed}-{k}"})
+                time.sleep(rng.uniform(0.05, 0.3))
+                rtt, status, lat = _estop_fresh_connection(url, TOKEN)
+                out["estop_rtt"].append(rtt)
+                out["estop_status"].append(status)
+                if lat is not None:
+                    out["estop_server"].append(lat)
+                k += 1
+            c.post("/api/reset")
+
+    def health() -> None:
+        with httpx.Client(base_url=url, timeout=30) as c:
+            while not stop.is_set():
+                t0 = time.perf_counter()
+                c.get("/api/health")
+                out["health"].append((time.perf_counter() - t0) * 1000)
+                time.sleep(0.02)
+
+    async def telemetry() -> float:
+        import websockets
+
+        async with websockets.connect(url.replace("http", "ws") + f"/ws/telemetry?token={TOKEN}") as ws:
+            n, t0 = 0, time.perf_counter()
+            while time.perf_counter() - t0 < seconds:
+                await ws.recv()
+                n += 1
+            return n / (time.perf_counter() - t0)
+
+    threads = [threading.Thread(target=estops), threading.Thread(target=health)]
+    for t in threads:
+        t.start()
+    try:
+        hz = asyncio.run(telemetry())
+    finally:
+        stop.set()
+        for t in threads:
+            t.join(30)
+    denied = sum(1 for st in out["estop_status"] if st != 200)
+    return {"estop_ms": _pct(out["estop_rtt"]), "estop_server_ms": _pct(out["estop_server"]), "estops": len(
+        out["estop_rtt"]), "estop_denied": denied, "telemetry_hz": hz, "health_ms": {
+        **_pct(out["health"]), "max": max(out["health"], default=None)}}
+
+
+def _attacker(args: list[str]) -> subprocess.Popen:
+    proc = subprocess.Popen([sys.executable, "-m", "manway_bench.attacks", *args], stdout=subprocess.PIPE,
+                            text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    line = proc.stdout.readline().strip()
+    if line != "ready":
+        proc.kill()
+        raise RuntimeError(f"the attacker did not start: {line!r}")
+    return proc
+
+
+def _finish(proc: subprocess.Popen) -> dict:
+    import json
+
+    out, _ = proc.communicate(timeout=120)
+    return json.loads(out.strip().splitlines()[-1])
+
+
 def bench_server(args) -> dict:
     clients = getattr(args, "clients", None) or 20
     seconds = float(getattr(args, "seconds", None) or 20.0)
@@ -139,6 +255,18 @@ def bench_server(args) -> dict:
                 tel = asyncio.run(_telemetry(url.replace("http", "ws") + "/ws/telemetry", clients, seconds))
                 rest_ms = rest.result()
                 lat, rtt, settle, steps = estops.result()
+            print(f"bench server: the same measures, no attack, for {seconds:.0f} s", file=sys.stderr)
+            quiet = _under_attack(url, seconds, args.seed, move=True)
+            print(f"bench server: exhaustion ({SILENT} silent, {UNREAD} unread) for {seconds:.0f} s", file=sys.stderr)
+            attack = _attacker(["exhaust", url, "--silent", str(SILENT), "--unread", str(UNREAD),
+                                "--seconds", str(seconds + 2)])
+            exhausted = _under_attack(url, seconds, args.seed, move=True)
+            exhaust_seen = _finish(attack)
+            print(f"bench server: a {FLOOD_RATE:.0f} msg/s command flood for {seconds:.0f} s", file=sys.stderr)
+            attack = _attacker(["flood", url, "--token", TOKEN, "--rate", str(FLOOD_RATE),
+                                "--seconds", str(seconds + 1)])
+            flooded = _under_attack(url, seconds, args.seed + 1, move=False)
+            flood_seen = _finish(attack)
         finally:
             proc.terminate()
             proc.wait(10)
@@ -156,4 +284,23 @@ def bench_server(args) -> dict:
         "load_average_1min": os.getloadavg()[0],
         "estops": len(lat),
         "seconds": seconds,
+        # under abuse (see the module's doc): round trips at the client, new connection per stop
+        "estop_quiet_ms": quiet["estop_ms"],  # the same method without an attack: what the host allows
+        "telemetry_hz_quiet": quiet["telemetry_hz"],
+        "health_ms_quiet": quiet["health_ms"],
+        "silent_connections": SILENT,
+        "unread_sockets": UNREAD,
+        "estop_under_exhaustion_ms": exhausted["estop_ms"],
+        "estop_server_latency_under_exhaustion_ms": exhausted["estop_server_ms"],
+        "estops_under_exhaustion": exhausted["estops"],
+        "estop_denied_under_exhaustion": exhausted["estop_denied"],
+        "telemetry_hz_under_exhaustion": exhausted["telemetry_hz"],
+        "health_ms_under_exhaustion": exhausted["health_ms"],
+        "exhaustion_seen": exhaust_seen,
+        "estop_under_flood_ms": flooded["estop_ms"],
+        "estop_server_latency_under_flood_ms": flooded["estop_server_ms"],
+        "estop_denied_under_flood": flooded["estop_denied"],
+        "telemetry_hz_under_flood": flooded["telemetry_hz"],
+        "health_ms_under_flood": flooded["health_ms"],
+        "flood_seen": flood_seen,
     }

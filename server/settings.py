@@ -40,6 +40,15 @@ class Settings(BaseSettings):
     ws_origins: list[str] | None = None  # allowed WebSocket Origin headers; None: the console's own URL
     max_body_bytes: int = Field(1_000_000, ge=1024)  # larger request bodies get 413
     telemetry_hz: float = Field(50.0, gt=0.0, le=500.0)
+    telemetry_max_clients: int = Field(32, ge=1, le=1024)  # without the token; as many again with it
+    ws_max_msgs_per_s: float = Field(50.0, gt=0.0, le=10_000.0)  # per command socket; e-stops never count
+    # the server's doors: a connection must finish a request's headers within header_timeout_s
+    # (silent and trickling connections are closed) and a body within body_timeout_s (408);
+    # at most max_connections open at once (more are closed at accept)
+    header_timeout_s: float = Field(10.0, gt=0.0, le=300.0)
+    body_timeout_s: float = Field(10.0, gt=0.0, le=300.0)
+    max_connections: int = Field(4096, ge=16, le=1_000_000)
+    ws_ping_interval_s: float = Field(5.0, gt=0.0, le=300.0)  # a WebSocket that misses a pong this long is closed
     collision_margin_m: float = Field(0.01, ge=0.0, le=0.2)
     heartbeat_timeout_s: float = Field(0.5, gt=0.0, le=10.0)  # a silent command socket halts its motion
     # PERCEIVE: "hybrid" (network + PnP + ICP, needs the trained network), "dope", or "icp"

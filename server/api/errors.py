@@ -49,13 +49,23 @@ def status_for(exc: ManwayError) -> int:
     return 500
 
 
+def validation_body(errors, prefix: tuple = ()) -> dict:
+    """The body of a 422 for pydantic ``errors``: FastAPI's list form ``{"detail": [{"loc",
+    "msg", "type"}]}`` without echoing the input (NaN and inf are not JSON); REST and the
+    command WebSocket both answer with it."""
+    return {"detail": [{"loc": [*prefix, *e["loc"]], "msg": e["msg"], "type": e["type"]} for e in errors]}
+
+
+def error_body(exc: ManwayError) -> dict:
+    """The body of an error answer for a project error (REST and WebSocket alike)."""
+    return {"detail": str(exc)}
+
+
 def install(app: FastAPI) -> None:
     @app.exception_handler(RequestValidationError)
     async def _validation_error(request: Request, exc: RequestValidationError) -> JSONResponse:
-        # FastAPI's own list form, without echoing the input (NaN and inf are not JSON)
-        detail = [{"loc": list(e["loc"]), "msg": e["msg"], "type": e["type"]} for e in exc.errors()]
-        return JSONResponse({"detail": detail}, status_code=422)
+        return JSONResponse(validation_body(exc.errors()), status_code=422)
 
     @app.exception_handler(ManwayError)
     async def _manway_error(request: Request, exc: ManwayError) -> JSONResponse:
-        return JSONResponse({"detail": str(exc)}, status_code=status_for(exc))
+        return JSONResponse(error_body(exc), status_code=status_for(exc))

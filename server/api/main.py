@@ -14,10 +14,11 @@ from fastapi.responses import FileResponse
 from fastapi.staticfiles import StaticFiles
 
 from server.api import errors, viewer_proxy
+from server.api.command_ws import command_ws
 from server.api.idempotency import Idempotency
 from server.api.routes import ROUTERS
 from server.api.security import BodyLimit, HostCheck, SecurityHeaders, Timing
-from server.api.telemetry import Broadcaster, command_ws, telemetry_ws
+from server.api.telemetry import Broadcaster, telemetry_ws
 from server.settings import Settings
 from server.task.components import load_components
 from server.task.console import Console
@@ -80,7 +81,7 @@ def create_app(settings: Settings | None = None, handlers=None) -> FastAPI:
 
     app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins, allow_methods=["GET", "POST"],
                        allow_headers=["Authorization", "Content-Type", "Idempotency-Key"])
-    app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes)
+    app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes, timeout_s=settings.body_timeout_s)
     app.add_middleware(Timing, sink=lambda: app.state.console.rest_latency_ms)
     app.add_middleware(SecurityHeaders)
     app.add_middleware(HostCheck, names=settings.allowed_host_names())  # outermost: before anything

@@ -10,7 +10,10 @@ Finite = Annotated[float, Field(allow_inf_nan=False)]
 
 
 class Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    """A command body: no unknown fields, no coercion (``false`` is no seed, ``"1"`` no boolean;
+    an integer stands for a float, nothing else does)."""
+
+    model_config = ConfigDict(extra="forbid", strict=True)
 
 
 # --- requests -----------------------------------------------------------------------------

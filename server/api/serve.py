@@ -6,21 +6,44 @@ import sys
 
 import uvicorn
 
+from server.api.connections import guarded_http
 from server.api.main import create_app
 from server.settings import Settings
 
 
 def uvicorn_config(app, settings: Settings, log_level: str = "info") -> uvicorn.Config:
     """The server's limits: WebSocket frames up to 1 MiB (larger: close 1009), 32 queued
-    messages per socket, at most 200 concurrent connections and requests."""
+    messages per socket, a ping every ``ws_ping_interval_s`` (5 s) that must be answered as
+    soon (a socket whose reader stopped is closed), idle kept-alive connections closed after 5 s, each request's
+    headers within ``header_timeout_s``, at most ``max_connections`` open
+    (:mod:`server.api.connections`). No concurrency limit: uvicorn's counts idle and
+    WebSocket connections and then refuses every request with 503, the e-stop included."""
+    import resource
+
+    fds = resource.getrlimit(resource.RLIMIT_NOFILE)[0]
+    cap = min(settings.max_connections, max(16, fds - 256))  # leave files for the log, the models, ...
     return uvicorn.Config(app, host=settings.host, port=settings.port, log_level=log_level,
-                          ws_max_size=1 << 20, ws_max_queue=32, limit_concurrency=200)
+                          http=guarded_http(settings.header_timeout_s, cap),
+                          ws_max_size=1 << 20, ws_max_queue=32, ws_ping_interval=settings.ws_ping_interval_s,
+                          ws_ping_timeout=settings.ws_ping_interval_s,
+                          timeout_keep_alive=5, backlog=4096)
+
+
+def raise_fd_limit() -> int:
+    """Raise the soft limit on open files to the hard one (connections are files); returns it."""
+    import resource
+
+    soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
+    if soft < hard:
+        resource.setrlimit(resource.RLIMIT_NOFILE, (hard, hard))
+    return resource.getrlimit(resource.RLIMIT_NOFILE)[0]
 
 
 def serve(host: str | None = None, port: int | None = None, viser_port: int | None = None) -> int:
     overrides = {k: v for k, v in (("host", host), ("port", port), ("viser_port", viser_port)) if v is not None}
     settings = Settings(**overrides)
     sys.setswitchinterval(0.001)  # hand the GIL over faster: an e-stop never waits 5 ms for it
+    raise_fd_limit()
     app = create_app(settings)
     generated = "" if settings.token else " (generated; set MANWAY_TOKEN to fix it)"
     print(f"Manway console: http://{settings.host}:{settings.port}/", flush=True)

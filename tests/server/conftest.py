@@ -111,7 +111,8 @@ class InProcessServer:
         from server.api.serve import uvicorn_config
 
         st = settings(tmp_path, port=free_port(), **kw)
-        self.server = uvicorn.Server(uvicorn_config(create_app(st), st, log_level="warning"))
+        self.app = create_app(st)
+        self.server = uvicorn.Server(uvicorn_config(self.app, st, log_level="warning"))
         self.thread = threading.Thread(target=self.server.run, daemon=True)
         self.thread.start()
         t0 = time.time()

@@ -44,7 +44,10 @@ def test_arm_move_happy_path_reaches_the_goal(client):
     ('{"q": [0, 0, 0, 0, 0, -Infinity]}', ["body", "q", 5], "finite_number"),
     ('{"q": [0, 0, 0, 0, 0]}', ["body", "q"], "too_short"),
     ('{"q": [0, 0, 0, 0, 0, 0, 0]}', ["body", "q"], "too_long"),
-    ('{"q": [0, 0, 0, 0, 0, "a"]}', ["body", "q", 5], "float_parsing"),
+    ('{"q": [0, 0, 0, 0, 0, "a"]}', ["body", "q", 5], "float_type"),
+    ('{"q": [0, 0, 0, 0, 0, "0.5"]}', ["body", "q", 5], "float_type"),  # no coercion from text
+    ('{"q": [0, 0, 0, 0, 0, true]}', ["body", "q", 5], "float_type"),
+    ('{"q": [0, 0, 0, 0, 0, 0], "speed": [0.5, 0.5]}', ["body", "speed"], "float_type"),
     ('{"q": [0, 0, 0, 0, 0, 0], "speed": 0}', ["body", "speed"], "greater_than"),
     ('{"q": [0, 0, 0, 0, 0, 0], "speed": 1.5}', ["body", "speed"], "less_than_equal"),
     ('{}', ["body", "q"], "missing"),
@@ -252,3 +255,19 @@ def test_verify_reports_a_damaged_file_instead_of_failing(client):
     v = client.get("/api/log/verify")
     assert v.status_code == 200 and v.json()["ok"] is False
     assert v.json()["first_bad_id"] == rid and "not valid UTF-8" in v.json()["reason"]
+
+
+@pytest.mark.parametrize("url, body, loc, kind", [
+    ("/api/scene/reset", {"seed": False}, ["body", "seed"], "int_type"),  # once seed 0
+    ("/api/scene/reset", {"seed": "7"}, ["body", "seed"], "int_type"),
+    ("/api/scene/reset", {"seed": 7.0}, ["body", "seed"], "int_type"),
+    ("/api/task/holds", {"after_perceive": "1"}, ["body", "after_perceive"], "bool_type"),  # once true
+    ("/api/task/holds", {"before_insert": 1}, ["body", "before_insert"], "bool_type"),
+    ("/api/gripper", {"on": 0}, ["body", "on"], "bool_type"),
+    ("/api/gripper", {"on": "true"}, ["body", "on"], "bool_type"),
+    ("/api/base/move", {"v": "0.1", "omega": 0, "duration_s": 1}, ["body", "v"], "float_type"),
+])
+def test_command_bodies_take_their_types_strictly(client, url, body, loc, kind):
+    r = client.post(url, json=body, headers=cmd("strict"))
+    assert r.status_code == 422 and r.json()["detail"][0]["loc"] == loc and r.json()["detail"][0]["type"] == kind
+    assert client.get("/api/task").json()["holds"] == {"after_perceive": False, "before_insert": False}

@@ -9,7 +9,7 @@ import pytest
 from starlette.websockets import WebSocketDisconnect
 
 from server.api.main import create_app
-from tests.server.conftest import HOME_Q, TOKEN, InProcessServer, client_for, settings
+from tests.server.conftest import TOKEN, InProcessServer, client_for, settings
 from tests.server.sweep import SWEEP
 
 FRAME_KEYS = {"type", "time_s", "wall_t", "q", "qdot", "base_pose", "base_twist", "tcp_pos", "tcp_quat",
@@ -67,30 +67,6 @@ def test_telemetry_without_open_reads_needs_the_token(tmp_path):
             assert json.loads(ws.receive_text())["type"] == "telemetry"
 
 
-def test_command_socket_acknowledges_and_needs_the_token(client):
-    with client.websocket_connect("/ws/command") as ws:
-        ws.send_json({"id": 1, "type": "estop"})
-        with pytest.raises(WebSocketDisconnect) as e:
-            ws.receive_json()
-        assert e.value.code == 1008
-    assert client.get("/api/task").json()["state"] == "IDLE"  # the unauthenticated stop did nothing
-    with client.websocket_connect("/ws/command") as ws:
-        ws.send_json({"id": 0, "type": "auth", "token": TOKEN})
-        assert ws.receive_json() == {"id": 0, "ok": True, "result": {"auth": True}}
-        ws.send_json({"id": 1, "type": "move_joints", "q": HOME_Q[:5], "idempotency_key": "w1"})
-        nack = ws.receive_json()
-        assert nack == {"id": 1, "ok": False, "error": {"status": 422, "detail": "q must have shape (6,), got (5,)"}}
-        ws.send_json({"id": 2, "type": "estop"})
-        ack = ws.receive_json()
-        assert ack["id"] == 2 and ack["ok"] and ack["result"]["state"] == "ESTOP"
-        ws.send_json({"id": 3, "type": "move_joints", "q": HOME_Q, "idempotency_key": "w2"})
-        assert ws.receive_json()["error"]["status"] == 409
-        ws.send_json({"id": 4, "type": "reset"})
-        assert ws.receive_json()["result"]["state"] == "IDLE"
-        ws.send_json({"id": 5, "type": "fly"})
-        assert ws.receive_json()["error"]["detail"].startswith("unknown message type 'fly'")
-
-
 def test_a_stalled_client_does_not_slow_the_others(tmp_path):
     import websockets
 
@@ -131,37 +107,38 @@ def test_a_stalled_client_does_not_slow_the_others(tmp_path):
     assert min(rates) >= 30, rates
 
 
-def _slow_move(ws, key):
-    q = list(HOME_Q)
-    q[0] = 1.2
-    ws.send_json({"id": key, "type": "move_joints", "q": q, "speed": 0.05, "idempotency_key": key})
-    assert ws.receive_json()["ok"]
+def test_telemetry_clients_beyond_the_cap_get_1013_and_the_token_has_room_of_its_own(tmp_path):
+    with client_for(create_app(settings(tmp_path, telemetry_max_clients=2))) as c:
+        with c.websocket_connect("/ws/telemetry") as a, c.websocket_connect("/ws/telemetry") as b:
+            a.receive_text(), b.receive_text()
+            with pytest.raises(WebSocketDisconnect) as e:
+                with c.websocket_connect("/ws/telemetry") as third:
+                    third.receive_text()
+            assert e.value.code == 1013
+            assert e.value.reason == ("telemetry has its 2 clients without the token "
+                                      "(MANWAY_TELEMETRY_MAX_CLIENTS); try again later")
+            with c.websocket_connect(f"/ws/telemetry?token={TOKEN}") as operator:  # strangers cannot crowd it out
+                assert json.loads(operator.receive_text())["type"] == "telemetry"
 
 
-def test_closing_the_command_socket_halts_its_motion(tmp_path):
-    with client_for(create_app(settings(tmp_path, realtime_factor=1.0))) as c:
-        with c.websocket_connect(f"/ws/command?token={TOKEN}") as ws:
-            _slow_move(ws, "drop-1")
-            assert c.get("/api/state").json()["arm_moving"]
-        t0 = time.perf_counter()
-        while c.get("/api/state").json()["arm_moving"]:
-            assert time.perf_counter() - t0 < 1.0
-        rows = c.get("/api/log", params={"kind": "command"}).json()
-        assert rows[-1]["name"] == "link_lost" and rows[-1]["payload"] == {"reason": "the command socket closed"}
+def test_a_telemetry_client_that_stopped_reading_is_dropped_by_the_pings(tmp_path):
+    import websockets
 
+    srv = InProcessServer(tmp_path, ws_ping_interval_s=0.5)
+    bc = srv.app.state.broadcaster
 
-def test_a_silent_command_socket_halts_its_motion_after_the_timeout(tmp_path):
-    with client_for(create_app(settings(tmp_path, realtime_factor=1.0, heartbeat_timeout_s=0.3))) as c:
-        with c.websocket_connect(f"/ws/command?token={TOKEN}") as ws:
-            _slow_move(ws, "hb-1")
-            for _ in range(8):  # heartbeats keep it going
-                time.sleep(0.1)
-                ws.send_json({"id": "hb", "type": "heartbeat"})
-                assert ws.receive_json()["result"] == {"motion_watched": True}
-            assert c.get("/api/state").json()["arm_moving"]
-            t0 = time.perf_counter()
-            while c.get("/api/state").json()["arm_moving"]:
-                assert time.perf_counter() - t0 < 0.3 + 0.5
-            assert time.perf_counter() - t0 > 0.1
-            assert c.get("/api/log", params={"kind": "command"}).json()[-1]["payload"] == {
-                "reason": "no message for 0.30 s"}
+    async def main() -> list[int]:
+        ws = await websockets.connect(srv.url.replace("http", "ws") + "/ws/telemetry", max_queue=1,
+                                      ping_interval=None)  # never reads, so never answers a ping
+        counts = []
+        for _ in range(6):
+            counts.append(len(bc.clients))
+            await asyncio.sleep(0.5)
+        ws.transport.abort()
+        return counts
+
+    try:
+        counts = asyncio.run(main())
+    finally:
+        srv.close()
+    assert counts[0] == 1 and counts[-1] == 0  # its slot is free again within about two ping intervals

@@ -1,0 +1,131 @@
+"""Abuse of a live console from another process, for ``manway bench server``.
+
+``python -m manway_bench.attacks exhaust URL --silent N --unread M --seconds S``: keeps N
+TCP connections open that never send a byte (re-opening each one the server closes, as an
+attacker would) and opens M telemetry WebSockets without the token that are never read.
+``python -m manway_bench.attacks flood URL --token T --rate R --seconds S``: one
+authenticated command socket sending R messages per second (half ``estop``, a quarter
+``state``, a quarter malformed) and reading the answers. Each prints ``ready`` on stdout
+when the attack is in place, then, after S seconds, one JSON line of what it saw.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import sys
+import time
+from collections import Counter
+
+
+async def _silent(host: str, port: int, n: int, until: float, seen: Counter) -> None:
+    async def one() -> None:
+        while time.monotonic() < until:
+            try:
+                reader, writer = await asyncio.open_connection(host, port)
+            except OSError:
+                seen["silent_connect_failed"] += 1
+                await asyncio.sleep(0.2)
+                continue
+            seen["silent_opened"] += 1
+            try:
+                data = await asyncio.wait_for(reader.read(1), max(0.01, until - time.monotonic()))
+                if data == b"":
+                    seen["silent_closed_by_server"] += 1
+            except TimeoutError:
+                pass
+            except OSError:
+                seen["silent_closed_by_server"] += 1
+            finally:
+                writer.close()
+
+    await asyncio.gather(*(one() for _ in range(n)))
+
+
+async def _unread(ws_url: str, m: int, until: float, seen: Counter) -> list:
+    import websockets
+
+    async def one():
+        try:
+            ws = await websockets.connect(ws_url, max_queue=1, open_timeout=30, ping_interval=None)
+        except Exception as e:  # noqa: BLE001 - counted, not fatal
+            seen[f"unread_refused_{type(e).__name__}"] += 1
+            return None
+        seen["unread_opened"] += 1
+        return ws
+
+    socks = [s for s in await asyncio.gather(*(one() for _ in range(m))) if s is not None]
+    await asyncio.sleep(max(0.0, until - time.monotonic()))
+    for ws in socks:  # never read: how did the server end them?
+        code = ws.close_code
+        seen[f"unread_closed_{code}" if code is not None else "unread_still_open"] += 1
+        ws.transport.abort()
+    return socks
+
+
+async def exhaust(url: str, silent: int, unread: int, seconds: float) -> dict:
+    host, port = url.removeprefix("http://").split(":")
+    seen: Counter = Counter()
+    until = time.monotonic() + seconds
+    tasks = [asyncio.create_task(_silent(host, int(port), silent, until, seen))]
+    await asyncio.sleep(0.5)
+    unread_task = asyncio.create_task(_unread(url.replace("http", "ws") + "/ws/telemetry", unread, until, seen))
+    await asyncio.sleep(1.0)
+    print("ready", flush=True)
+    await unread_task
+    await asyncio.gather(*tasks)
+    return {"silent_connections": silent, "unread_sockets": unread, **dict(seen)}
+
+
+async def flood(url: str, token: str, rate: float, seconds: float) -> dict:
+    import websockets
+
+    seen: Counter = Counter()
+    ws = await websockets.connect(url.replace("http", "ws") + f"/ws/command?token={token}", max_queue=None)
+    kinds = ['{"id": %d, "type": "estop"}', '{"id": %d, "type": "state"}', '{"id": %d, "type": "estop"}',
+             '{"id": %d, "type": "move_joints", "q": [0, 0], "speed": [0.5, 0.5]}']
+
+    async def read() -> None:
+        async for text in ws:
+            a = json.loads(text)
+            seen["answered"] += 1
+            seen["ok" if a["ok"] else f"error_{a['error']['status']}"] += 1
+
+    reader = asyncio.create_task(read())
+    print("ready", flush=True)
+    t0 = time.monotonic()
+    k = 0
+    while (now := time.monotonic()) - t0 < seconds:
+        due = int((now - t0) * rate)
+        while k < due:
+            await ws.send(kinds[k % 4] % k)
+            k += 1
+        await asyncio.sleep(0.001)
+    sent_s = time.monotonic() - t0
+    await asyncio.sleep(1.0)
+    await ws.close()
+    reader.cancel()
+    return {"flood_sent": k, "flood_msgs_per_s": k / sent_s, **{f"flood_{n}": v for n, v in seen.items()}}
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m manway_bench.attacks")
+    p.add_argument("what", choices=("exhaust", "flood"))
+    p.add_argument("url")
+    p.add_argument("--silent", type=int, default=500)
+    p.add_argument("--unread", type=int, default=300)
+    p.add_argument("--token", default="")
+    p.add_argument("--rate", type=float, default=1000.0)
+    p.add_argument("--seconds", type=float, default=20.0)
+    a = p.parse_args(argv)
+    if a.what == "exhaust":
+        out = asyncio.run(exhaust(a.url, a.silent, a.unread, a.seconds))
+    else:
+        out = asyncio.run(flood(a.url, a.token, a.rate, a.seconds))
+    print(json.dumps(out), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

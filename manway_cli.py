@@ -154,6 +154,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--ompl-targets", type=int, default=None,
                    help="planners: targets for each OMPL planner and budget (default min(targets, 10))")
     b.add_argument("--scenes", type=int, default=None, help="perception: scenes (default 30)")
+    b.add_argument("--cycles", type=int, default=None, help="soak: run/stop/reset cycles (default 100)")
     b.add_argument("--figure", default=None, help="perception: Fig. 8-like PNG (default docs/perception_icp.png)")
     b.set_defaults(func=cmd_bench)
     return p

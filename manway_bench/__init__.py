@@ -7,9 +7,11 @@ from manway_bench.navigation_bench import bench_navigation
 from manway_bench.perception_bench import bench_perception
 from manway_bench.planners_bench import bench_planners
 from manway_bench.server_bench import bench_server
+from manway_bench.soak_bench import bench_soak
 from manway_bench.train_bench import bench_train
 from manway_bench.twin_bench import bench_twin
 
 BENCHES = {"irm": bench_irm, "navigation": bench_navigation, "planners": bench_planners, "server": bench_server,
            "train": bench_train, "twin": bench_twin}
 BENCHES["perception"] = bench_perception
+BENCHES["soak"] = bench_soak

@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import functools
 import time
+from collections import OrderedDict
 from dataclasses import dataclass, field
 
 import mujoco
@@ -511,18 +512,27 @@ def irm_search(checker: CollisionChecker, target_c: np.ndarray, grid: BaseGrid |
                      tuple(int(v) for v in idx), qv, stats)
 
 
-_CACHE: dict = {}
+_CACHE: OrderedDict = OrderedDict()
+CACHE_SIZE = 4  # a result holds ~30 MB of grids
 
 
 def cached_search(checker: CollisionChecker, target_c: np.ndarray, grid: BaseGrid | None = None) -> IRMResult:
     """:func:`irm_search`, computed once per process for a given target, grid and margin
     (the result lives in C, so it holds for any compartment pose); for the task and the
-    console, which need b_opt and the heat map more than once."""
+    console, which need b_opt and the heat map more than once. The target is compared to
+    the micrometre, signed zeros made one (it comes through the inverse of each scene's
+    compartment pose: its zeros came out as 0.0 or -0.0, different bytes, so every scene of
+    a shift added a result of ~30 MB), and at most ``CACHE_SIZE`` results are kept (least
+    recently used out)."""
     grid = grid or BaseGrid()
     t = check_finite("target_c", target_c, (4, 4))
-    key = (np.round(t, 9).tobytes(), grid, round(float(checker.margin_m), 6))
-    if key not in _CACHE:
+    key = ((np.round(t, 6) + 0.0).tobytes(), grid, round(float(checker.margin_m), 6))  # + 0.0: -0.0 is 0.0
+    if key in _CACHE:
+        _CACHE.move_to_end(key)
+    else:
         _CACHE[key] = irm_search(checker, t, grid)
+        while len(_CACHE) > CACHE_SIZE:
+            _CACHE.popitem(last=False)
     return _CACHE[key]
 
 

@@ -16,14 +16,15 @@ from fastapi import Depends, Header, Query, Request
 from fastapi.responses import JSONResponse
 
 from server.api import schemas as s
-from server.api.idempotency import Idempotency
+from server.api.idempotency import KEY_RE, Idempotency
 from server.api.security import require_read, require_token
 from server.task.console import Console
 
 READ = [Depends(require_read)]
 COMMAND = [Depends(require_token)]
 COMMAND_ERRORS = {401: {"model": s.ErrorOut}, 409: {"model": s.ErrorOut}, 422: {"model": s.ErrorOut}}
-IdemKey = Annotated[str, Header(alias="Idempotency-Key", description="one key per command; a retry runs once")]
+IdemKey = Annotated[str, Header(alias="Idempotency-Key", pattern=KEY_RE.pattern,
+                                description="one key per command (1-128 of A-Z a-z 0-9 . _ : -); a retry runs once")]
 Wait = Annotated[bool, Query(description="answer when the phases have finished")]
 
 

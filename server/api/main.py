@@ -22,6 +22,7 @@ from server.api.telemetry import Broadcaster, telemetry_ws
 from server.settings import Settings
 from server.task.components import load_components
 from server.task.console import Console
+from server.view.camera import CameraImages
 
 STATIC = Path(__file__).resolve().parents[2] / "static"
 
@@ -37,6 +38,7 @@ def create_app(settings: Settings | None = None, handlers=None) -> FastAPI:
         console.start()
         app.state.console = console
         app.state.idempotency = Idempotency(console.log)
+        app.state.camera = CameraImages(console.sim)
         app.state.broadcaster = Broadcaster(console, settings.telemetry_hz)
         app.state.broadcaster.start()
         app.state.viewer = None

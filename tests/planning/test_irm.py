@@ -135,3 +135,25 @@ def test_place_base_is_eq_11_and_cached(twin, target_c):
     assert r1 is r2  # one search in C serves every compartment pose
     assert np.allclose(p1, world_base_pose(comp, r1.b_opt))
     assert np.allclose(base_in_compartment(comp + [0.1, -0.2, 0.05], p2), r1.b_opt)
+
+
+def test_cached_search_keeps_one_result_per_target_across_scenes_and_a_bounded_few(twin):
+    """The target in C comes through each scene's compartment pose: its zeros come out 0.0
+    or -0.0, and keyed by their bytes every scene of a shift kept its own ~30 MB result."""
+    from planning import irm
+
+    grid = BaseGrid(x_m=(-1.0, -0.88), y_m=(-0.04, 0.04), nx=4, ny=4, yaw_deg=(-4, 4), yaw_step_deg=4.0)
+    irm._CACHE.clear()
+    targets = []
+    for seed in (11, 12, 13):
+        twin.reset(seed=seed)
+        targets.append(target_in_compartment(twin))
+    first = irm.cached_search(twin.checker, targets[0], grid)
+    assert all(irm.cached_search(twin.checker, t, grid) is first for t in targets[1:])
+    assert len(irm._CACHE) == 1
+    for k in range(irm.CACHE_SIZE + 2):  # other targets: the oldest results leave
+        moved = targets[0].copy()
+        moved[0, 3] += 0.001 * (k + 1)
+        irm.cached_search(twin.checker, moved, grid)
+    assert len(irm._CACHE) == irm.CACHE_SIZE
+    twin.reset()

@@ -2,12 +2,8 @@
 
 from __future__ import annotations
 
-import io
-
-import numpy as np
 from fastapi import APIRouter, Request
 from fastapi.responses import Response
-from PIL import Image
 
 from server.api.deps import READ
 
@@ -23,26 +19,17 @@ def get_viewer(request: Request) -> dict:
     return {"enabled": True, "path": "/viser/", "clients": viewer.clients()}
 
 
-def _frame(request: Request):
-    return request.app.state.console.sim.render_rgbd()  # rendered off the sim lock
-
-
-def _image(img: np.ndarray, fmt: str) -> Response:
-    """``img`` encoded as ``"JPEG"`` (quality 85) or ``"PNG"``, not to be cached."""
-    buf = io.BytesIO()
-    Image.fromarray(img).save(buf, format=fmt, **({"quality": 85} if fmt == "JPEG" else {}))
-    return Response(buf.getvalue(), media_type=f"image/{fmt.lower()}", headers={"Cache-Control": "no-store"})
+def _image(data: bytes, media_type: str) -> Response:
+    return Response(data, media_type=media_type, headers={"Cache-Control": "no-store"})
 
 
 @router.get("/camera/color.jpg", response_class=Response)
 def get_color(request: Request) -> Response:
-    """The D435i colour image now (1280 x 720 JPEG)."""
-    return _image(_frame(request).color, "JPEG")
+    """The D435i colour image now (1280 x 720 JPEG; requests at the same moment share one render)."""
+    return _image(request.app.state.camera.color_jpeg(), "image/jpeg")
 
 
 @router.get("/camera/depth.png", response_class=Response)
 def get_depth(request: Request) -> Response:
     """The D435i depth image now, 0-3 m mapped to grey levels (holes black), PNG."""
-    depth = _frame(request).depth
-    grey = np.where(depth > 0, 255 - np.clip(depth / 3.0, 0, 1) * 235, 0).astype(np.uint8)
-    return _image(grey, "PNG")
+    return _image(request.app.state.camera.depth_png(), "image/png")

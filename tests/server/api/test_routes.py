@@ -91,7 +91,8 @@ def test_motion_needs_an_idempotency_key(client):
     r = client.post("/api/arm/move", json={"q": HOME_Q}, headers=AUTH)
     assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["header", "Idempotency-Key"]
     bad = client.post("/api/arm/move", json={"q": HOME_Q}, headers={**AUTH, "Idempotency-Key": "a b"})
-    assert bad.status_code == 422 and bad.json()["detail"].startswith("Idempotency-Key must be")
+    assert bad.status_code == 422 and bad.json()["detail"][0]["loc"] == ["header", "Idempotency-Key"]
+    assert bad.json()["detail"][0]["type"] == "string_pattern_mismatch"
 
 
 def test_base_move_drives_and_stops(client):

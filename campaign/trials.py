@@ -20,7 +20,7 @@ import numpy as np
 from server.task.machine import PHASES
 from server.task.table4 import error_rates
 from twin import constants as c
-from twin.transforms import wrap_angle
+from twin.transforms import planar_error
 
 TRIAL_TIMEOUT_S = 900.0
 SETTLE_S = 1.0  # simulated time stepped after the task ends, before scoring
@@ -145,8 +145,8 @@ def score_trial(seed, task, truth_c, start, base_final, dam_state, attach_err, s
     if per:
         est = np.array(per["compartment_w"])
         t_rate, y_rate = error_rates(start, truth_c, est)
-        rec["perception"] = {"translation_m": round(float(np.hypot(*(est[:2] - truth_c[:2]))), 5),
-                             "yaw_deg": round(abs(np.degrees(float(wrap_angle(est[2] - truth_c[2])))), 4),
+        err = planar_error(est, truth_c)
+        rec["perception"] = {"translation_m": round(err.translation_m, 5), "yaw_deg": round(err.yaw_deg, 4),
                              "translation_pct": round(t_rate, 4),
                              "orientation_pct": None if y_rate is None else round(y_rate, 4),
                              "fitness": per.get("fitness"), "rmse_m": per.get("rmse_m"),
@@ -156,11 +156,11 @@ def score_trial(seed, task, truth_c, start, base_final, dam_state, attach_err, s
         goal, final = np.array(nav["goal_w"]), np.array(base_final)
         t_rate, y_rate = error_rates(start, goal, final)
         true_goal = irm.world_base_pose(truth_c, np.array(res["PLAN_BASE"]["b_opt_c"]))
-        rec["navigation"] = {"translation_m": round(float(np.hypot(*(final[:2] - goal[:2]))), 5),
-                             "yaw_deg": round(abs(np.degrees(float(wrap_angle(final[2] - goal[2])))), 4),
+        err = planar_error(final, goal)
+        rec["navigation"] = {"translation_m": round(err.translation_m, 5), "yaw_deg": round(err.yaw_deg, 4),
                              "translation_pct": round(t_rate, 4),
                              "orientation_pct": None if y_rate is None else round(y_rate, 4),
-                             "placement_vs_true_b_opt_m": round(float(np.hypot(*(final[:2] - true_goal[:2]))), 5)}
+                             "placement_vs_true_b_opt_m": round(planar_error(final, true_goal).translation_m, 5)}
     rec["trajectory_success"] = "INSERT" in res and contact_ticks == 0
     rec["task_success"] = state == "DONE" and dam_state == "attached" and contact_ticks == 0
     return rec

@@ -26,8 +26,9 @@ from pathlib import Path
 import httpx
 import numpy as np
 
+from twin.model import keyframe_arm_q
+
 TOKEN = "bench-token"
-HOME_Q = [0.0, -0.349066, 2.443461, 0.0, -0.349066, -1.570796]
 
 
 def _port() -> int:
@@ -87,7 +88,7 @@ def _estops(url: str, cycles: int, seed: int) -> tuple[list, list, list, list]:
     h = {"Authorization": f"Bearer {TOKEN}"}
     with httpx.Client(base_url=url, headers=h, timeout=30) as c:
         for k in range(cycles):
-            q = list(HOME_Q)
+            q = keyframe_arm_q("home").tolist()
             q[0] = 0.6 if k % 2 == 0 else -0.6
             r = c.post("/api/arm/move", json={"q": q, "speed": 0.6}, headers={"Idempotency-Key": f"bench-{k}"})
             r.raise_for_status()

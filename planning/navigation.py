@@ -43,7 +43,7 @@ import numpy as np
 
 from twin import constants as c
 from twin.errors import InvalidInputError, PlanningError, check_finite
-from twin.transforms import wrap_angle
+from twin.transforms import planar_error, wrap_angle
 
 CONTROL_DT_S = 0.02
 _STEPS = int(round(CONTROL_DT_S / c.TIMESTEP_S))
@@ -502,9 +502,9 @@ class Navigator:
         corrections = self._align(goal, wps[path.approach_from, :2])
         tw.command_twist(0.0, 0.0)
         final = tw.base_pose()
+        err = planar_error(final, goal)
         return NavResult(goal=goal, final_pose=final, estimate=self.loc.x.copy(),
-                         translation_error_m=float(np.linalg.norm(final[:2] - goal[:2])),
-                         yaw_error_deg=float(abs(np.rad2deg(wrap_angle(final[2] - goal[2])))),
+                         translation_error_m=err.translation_m, yaw_error_deg=err.yaw_deg,
                          sim_seconds=tw.time - t0, path=path, contacts=list(self.contacts),
                          corrections=corrections)
 

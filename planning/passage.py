@@ -26,11 +26,11 @@ import numpy as np
 from twin import constants as c
 from twin.collision import CollisionChecker
 from twin.errors import InvalidInputError, PlanningError, check_finite
-from twin.model import load_model
+from twin.model import keyframe_arm_q, load_model
 from twin.transforms import make_transform, mat_to_quat, planar
 
 BASE_POSE_C = (-0.938, 0.002, 0.0959931088596881)  # AMR centre x [m], y [m], yaw [rad] (5.5 deg) in C: IRM b_opt
-HOME_Q = np.array([0.0, -0.349066, 2.443461, 0.0, -0.349066, -1.570796])  # 'home' keyframe [rad]
+HOME_Q = keyframe_arm_q("home")  # the MJCF's 'home' keyframe [rad], joint_1..joint_6
 # The attach site in C (from the generated compartment: seat face + 35 mm along its normal).
 _SEAT_TILT = np.deg2rad(c.SEAT_TILT_DEG)
 SEAT_NORMAL_C = np.array([-np.sin(_SEAT_TILT), 0.0, np.cos(_SEAT_TILT)])  # out of the seat face

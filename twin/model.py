@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -14,6 +15,21 @@ from twin.errors import UnknownNameError
 
 def load_model(path: Path | str = c.SCENE_XML) -> mujoco.MjModel:
     return mujoco.MjModel.from_xml_path(str(path))
+
+
+@functools.lru_cache(maxsize=1)
+def _scene() -> mujoco.MjModel:
+    return load_model()
+
+
+def keyframe_arm_q(name: str, model: mujoco.MjModel | None = None) -> np.ndarray:
+    """The arm's joint positions (6,) [rad], joint_1..joint_6, of the MJCF keyframe
+    ``name`` (``home``, ``stow``, ``perceive``; UnknownNameError lists them) in ``model``
+    (default: the scene, loaded once per process)."""
+    m = _scene() if model is None else model
+    k = lookup(m, mujoco.mjtObj.mjOBJ_KEY, name)
+    adr = [m.jnt_qposadr[lookup(m, mujoco.mjtObj.mjOBJ_JOINT, j)] for j in c.ARM_JOINTS]
+    return m.key_qpos[k][adr].copy()
 
 
 def lookup(model: mujoco.MjModel, kind: mujoco.mjtObj, name: str) -> int:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 
@@ -59,3 +61,32 @@ def rotation_angle_deg(r_a: np.ndarray, r_b: np.ndarray) -> float:
 def wrap_angle(a):
     """Angle(s) wrapped to [-pi, pi)."""
     return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+
+
+def yaw_of(rot: np.ndarray) -> float:
+    """Heading [rad] of a rotation ``(3, 3)``: the angle of its x axis about +z, from +x."""
+    r = np.asarray(rot, dtype=float)
+    return float(np.arctan2(r[1, 0], r[0, 0]))
+
+
+def planar_of(transform: np.ndarray) -> np.ndarray:
+    """The planar pose (x [m], y [m], yaw [rad]) of a 4 x 4 pose: its translation on the
+    floor and the heading of its x axis."""
+    t = np.asarray(transform, dtype=float)
+    return np.array([t[0, 3], t[1, 3], yaw_of(t[:3, :3])])
+
+
+class PlanarError(NamedTuple):
+    """How far apart two planar poses are: distance [m] on the floor and the absolute
+    heading difference [deg], wrapped (never more than 180)."""
+
+    translation_m: float
+    yaw_deg: float
+
+
+def planar_error(a, b) -> PlanarError:
+    """The error between planar poses ``a`` and ``b`` (x [m], y [m], yaw [rad]), each
+    ``(3,)``: ``|a_xy - b_xy|`` and ``|wrap(a_yaw - b_yaw)|`` in degrees, so that headings
+    on either side of +-180 deg are close."""
+    pa, pb = np.asarray(a, dtype=float).reshape(3), np.asarray(b, dtype=float).reshape(3)
+    return PlanarError(float(np.hypot(*(pa[:2] - pb[:2]))), float(np.degrees(abs(wrap_angle(pa[2] - pb[2])))))

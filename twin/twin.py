@@ -21,7 +21,7 @@ from twin import scenario as scn
 from twin.camera import RGBDCamera, RGBDFrame
 from twin.collision import CollisionChecker
 from twin.errors import InvalidInputError, LimitError, StateError, check_finite
-from twin.model import Ids, load_model, lookup
+from twin.model import Ids, keyframe_arm_q, load_model, lookup
 from twin.transforms import mat_to_quat, rotation_angle_deg, yaw_quat
 
 DAM_STATES = ("on_stand", "held", "attached", "loose")
@@ -421,6 +421,10 @@ class Twin:
         """Tool centre point in the world: position [m], quaternion wxyz."""
         d = self.data
         return d.site_xpos[self.ids.tcp].copy(), mat_to_quat(d.site_xmat[self.ids.tcp].reshape(3, 3))
+
+    def keyframe_arm_q(self, name: str) -> np.ndarray:
+        """The arm's joint positions (6,) [rad] of the MJCF keyframe ``name``."""
+        return keyframe_arm_q(name, self.model)
 
     def site_pose(self, name: str) -> tuple[np.ndarray, np.ndarray]:
         """World pose of a named site: position [m], quaternion wxyz."""

@@ -7,10 +7,11 @@ from fastapi.testclient import TestClient
 
 from server.api.main import create_app
 from server.settings import Settings
+from twin.model import keyframe_arm_q
 
 TOKEN = "test-token-0123456789"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
-HOME_Q = [0.0, -0.349066, 2.443461, 0.0, -0.349066, -1.570796]
+HOME_Q = keyframe_arm_q("home").tolist()  # [rad], from the MJCF
 
 
 def settings(tmp_path, **kw) -> Settings:

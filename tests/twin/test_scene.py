@@ -54,3 +54,16 @@ def test_link_masses_are_the_published_ones():
     for name, mass in c.LINK_MASSES_KG.items():
         body = "arm_base" if name == "link_0" else name
         assert m.body(body).mass[0] == pytest.approx(mass, abs=1e-6)
+
+
+def test_keyframes_are_read_from_the_model_by_name(twin):
+    from planning.passage import HOME_Q
+    from twin.errors import UnknownNameError
+    from twin.model import keyframe_arm_q
+
+    with pytest.raises(UnknownNameError, match=r"no key named 'hom'; valid: \['home', 'stow', 'perceive'\]"):
+        keyframe_arm_q("hom")
+    k = mujoco.mj_name2id(twin.model, mujoco.mjtObj.mjOBJ_KEY, "perceive")
+    assert keyframe_arm_q("perceive") == pytest.approx(twin.model.key_qpos[k][twin.ids.arm_qpos])
+    assert np.array_equal(HOME_Q, twin.keyframe_arm_q("home"))
+    assert np.allclose(twin.state().q_ref, HOME_Q)  # a reset starts at home

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import mujoco
 import numpy as np
 
 from server.task.context import PhaseContext
@@ -19,9 +18,9 @@ def component(ctx: PhaseContext, name: str):
 
 
 def keyframe_q(ctx: PhaseContext, key: str) -> np.ndarray:
+    """The arm's joint positions (6,) [rad] of the MJCF keyframe ``key``."""
     with ctx.sim.access() as twin:
-        k = mujoco.mj_name2id(twin.model, mujoco.mjtObj.mjOBJ_KEY, key)
-        return twin.model.key_qpos[k][twin.ids.arm_qpos].copy()
+        return twin.keyframe_arm_q(key)
 
 
 def move_and_wait(ctx: PhaseContext, q, speed: float = MOVE_SPEED) -> dict:
@@ -45,8 +44,4 @@ def run_verified(ctx: PhaseContext, traj) -> float:
     ctx.motion.wait_idle(dur + 5.0, ctx.cancel)
     return dur
 
-
-def yaw_of(rot: np.ndarray) -> float:
-    """The yaw [rad] of a rotation matrix (3, 3) about the world z axis."""
-    return float(np.arctan2(rot[1, 0], rot[0, 0]))
 

@@ -11,8 +11,9 @@ import threading
 import numpy as np
 
 from server.task.context import PhaseContext
-from server.task.phases.common import component, yaw_of
+from server.task.phases.common import component
 from twin.errors import NotFoundError
+from twin.transforms import planar_error, planar_of
 
 
 def insert(ctx: PhaseContext) -> dict:
@@ -47,6 +48,7 @@ class Policy:
         policy, cfg = load_policy(self.name)
         self.planner = PolicyPlanner(policy, cfg)
         self.passage, self.trajectory = passage, trajectory
+        self.base_pose_c = np.array(passage.BASE_POSE_C)  # where the policy was trained to stand, in C
         self._lock = threading.Lock()
 
     def base_in_c(self, twin, compartment_w=None) -> np.ndarray:
@@ -55,16 +57,15 @@ class Policy:
         from planning.irm import base_in_compartment
 
         if compartment_w is None:
-            t = twin.compartment_transform()
-            compartment_w = [t[0, 3], t[1, 3], yaw_of(t[:3, :3])]
+            compartment_w = planar_of(twin.compartment_transform())
         return base_in_compartment(compartment_w, twin.base_pose())
 
     def _check_scene(self, twin, compartment_w=None) -> None:
         from twin.errors import StateError
 
-        want = np.array(self.passage.BASE_POSE_C)
+        want = self.base_pose_c
         base = self.base_in_c(twin, compartment_w)
-        d, dyaw = float(np.linalg.norm(base[:2] - want[:2])), float(np.degrees(abs(base[2] - want[2])))
+        d, dyaw = planar_error(base, want)
         if d > self.BASE_TOL_M or dyaw > self.BASE_TOL_DEG:
             raise StateError(f"the policy {self.name} needs the base at {np.round(want, 3).tolist()} in C within "
                              f"{self.BASE_TOL_M * 100:.0f} cm / {self.BASE_TOL_DEG:.0f} deg; it is at "
@@ -145,9 +146,9 @@ class Policy:
                 raise NotFoundError(f"INSERT needs the dam held by the gripper; it is {twin.dam_state()}")
             before = self.base_in_c(twin, comp)
         out: dict = {"base_before_c": before.tolist()}
-        want = np.array(self.passage.BASE_POSE_C)
-        if np.linalg.norm(before[:2] - want[:2]) > self.BASE_TOL_M / 2 or \
-                np.degrees(abs(before[2] - want[2])) > self.BASE_TOL_DEG / 2:
+        want = self.base_pose_c
+        off = planar_error(before, want)
+        if off.translation_m > self.BASE_TOL_M / 2 or off.yaw_deg > self.BASE_TOL_DEG / 2:
             out["replaced_base"] = self._replace_base(ctx, comp, before, want)
         out.update(self.execute(ctx.motion, compartment_w=comp))
         ctx.motion.wait_idle(out["duration_s"] + 5.0, ctx.cancel)

@@ -13,9 +13,9 @@ import numpy as np
 
 from server.task import table4
 from server.task.context import PhaseContext
-from server.task.phases.common import component, keyframe_q, move_and_wait, yaw_of
+from server.task.phases.common import component, keyframe_q, move_and_wait
 from twin.errors import InvalidInputError, NotFoundError
-from twin.transforms import wrap_angle
+from twin.transforms import planar_error, planar_of
 
 
 def perceive(ctx: PhaseContext) -> dict:
@@ -79,13 +79,12 @@ class Perception:
         out["frames"], out["rejected"], out["fused_frames"] = attempt, rejected, fused
         if est.dope_candidate is not None:  # the network's pose before ICP, for the 3D view
             out["dope_pose_w"] = np.asarray(est.dope_candidate).tolist()
-        out["compartment_w"] = [float(t[0, 3]), float(t[1, 3]), yaw_of(t[:3, :3])]
+        out["compartment_w"] = planar_of(t).tolist()
         # from here on, motion is verified against the perceived compartment, not the twin's
         ctx.motion.checker.assumed_compartment = tuple(out["compartment_w"])
         # the twin's ground truth, for the operator only (the phases act on the estimate)
-        out["error_vs_twin_m"] = float(np.linalg.norm(t[:3, 3] - truth[:3, 3]))
-        out["yaw_error_vs_twin_deg"] = float(np.degrees(abs(wrap_angle(yaw_of(t[:3, :3]) - yaw_of(truth[:3, :3])))))
-        truth_w = [truth[0, 3], truth[1, 3], yaw_of(truth[:3, :3])]
+        truth_w = planar_of(truth)
+        out["error_vs_twin_m"], out["yaw_error_vs_twin_deg"] = planar_error(out["compartment_w"], truth_w)
         out["error_rate_pct"] = table4.rate_record(start, truth_w, out["compartment_w"])  # Table 4, from the base
         return out
 
@@ -115,8 +114,6 @@ class Perception:
         return None
 
     def _agree(self, a, b) -> bool:
-        ta, tb = a.transform(), b.transform()
-        d = float(np.linalg.norm(ta[:3, 3] - tb[:3, 3]))
-        ang = float(np.degrees(abs(wrap_angle(yaw_of(ta[:3, :3]) - yaw_of(tb[:3, :3])))))
+        d, ang = planar_error(planar_of(a.transform()), planar_of(b.transform()))
         return d <= self.AGREE_M and ang <= self.AGREE_DEG
 

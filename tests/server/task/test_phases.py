@@ -7,7 +7,7 @@ import threading
 import numpy as np
 import pytest
 
-from planning.passage import HOME_Q
+from planning.passage import BASE_POSE_C, HOME_Q
 from server.task.components import load_components
 from server.task.console import Console
 from server.task.context import PhaseContext
@@ -15,7 +15,7 @@ from server.task.phases.attach import attach
 from server.task.phases.retract import retract
 from tests.server.conftest import settings
 from twin import constants as c
-from twin.errors import VerificationError
+from twin.errors import StateError, VerificationError
 from twin.scenario import Scenario
 from twin.transforms import planar
 
@@ -80,8 +80,7 @@ def test_attach_refuses_without_the_dam_and_retract_goes_home(console):
     console.motion.move_joints(q)
     console.motion.wait_idle(10.0)
     out = retract(ctx)
-    assert out["home"]["q_reached"] == pytest.approx(
-        [0.0, -0.349066, 2.443461, 0.0, -0.349066, -1.570796], abs=5e-3)
+    assert out["home"]["q_reached"] == pytest.approx(console.sim.twin.keyframe_arm_q("home").tolist(), abs=5e-3)
 
 
 def test_two_estimates_agree_across_the_yaw_wrap_and_not_beyond_the_bound():
@@ -98,3 +97,22 @@ def test_two_estimates_agree_across_the_yaw_wrap_and_not_beyond_the_bound():
     assert not p._agree(est(179.0), est(-179.0))  # 2 deg apart: over AGREE_DEG
     assert p._agree(est(10.0), est(10.5))
     assert not p._agree(est(10.0), est(10.0, x=1.03))  # 3 cm apart: over AGREE_M
+
+
+def test_the_policy_scene_check_compares_headings_wrapped(console):
+    """The base's heading in C is compared with the policy's wrapped: 0.5 deg across
+    +-180 deg is within the 1 deg tolerance, not 359.5 deg off."""
+    if not console.components.status()["policy"]["available"]:
+        pytest.skip(console.components.status()["policy"]["reason"])
+    policy = console.components.get("policy")
+    x_c, y_c = -1.6, 0.0  # clear of the wall, facing away from it
+    at_base(console, (x_c, y_c, -np.pi + np.radians(0.25)))
+    policy.base_pose_c = np.array([x_c, y_c, np.pi - np.radians(0.25)])
+    try:
+        with console.sim.access() as twin:
+            policy._check_scene(twin)  # raises StateError naming the offset if compared unwrapped
+        policy.base_pose_c = np.array([x_c, y_c, np.pi - np.radians(1.5)])
+        with console.sim.access() as twin, pytest.raises(StateError, match=r"\(0\.0 cm, 1\.8 deg off\)"):
+            policy._check_scene(twin)
+    finally:
+        policy.base_pose_c = np.array(BASE_POSE_C)

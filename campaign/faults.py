@@ -158,7 +158,7 @@ class FaultInjector:
         sim.on_step.append(hook)
 
     def _arm_estop(self, sim) -> None:
-        from server.task.machine import PHASES
+        from server.task.models import PHASES
 
         phase = str(self.rng.choice(PHASES[:5]))  # the phases that move the robot
         delay = float(self.rng.uniform(0.0, 0.5))  # wall seconds after the phase starts

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from server.task.machine import PHASES
+from server.task.models import PHASES, Phase, TaskStatus
 from server.task.table4 import error_rates
 from twin import constants as c
 from twin.transforms import planar_error
@@ -129,39 +129,39 @@ class TrialRunner:
         self.console.close()
 
 
-def score_trial(seed, task, truth_c, start, base_final, dam_state, attach_err, sim_s, wall_s,
+def score_trial(seed, task: TaskStatus, truth_c, start, base_final, dam_state, attach_err, sim_s, wall_s,
                 contact_ticks, contacts, finished) -> dict:
-    """The trial record: outcome, failed phase, errors against the truth, times."""
+    """The trial record: outcome, failed phase, errors against the truth, times. ``task``
+    is the machine's status at the end, its results the phases' own models."""
     from planning import irm
 
-    res = task["results"]
-    state = task["state"]
-    failed = None if state == "DONE" else next((p for p in PHASES if p not in res), None)
-    rec = {"seed": int(seed), "outcome": state, "reason": task.get("fault_reason"), "failed_phase": failed,
+    res = task.results
+    state = task.state.value
+    failed = None if state == "DONE" else next((p.value for p in PHASES if p not in res), None)
+    rec = {"seed": int(seed), "outcome": state, "reason": task.fault_reason, "failed_phase": failed,
            "finished": bool(finished), "sim_task_s": round(float(sim_s), 3), "wall_s": round(float(wall_s), 3),
            "contact_ticks": int(contact_ticks), "contacts": contacts, "dam_state": dam_state,
            "attach_error_m": round(float(attach_err[0]), 5), "attach_error_deg": round(float(attach_err[1]), 4)}
-    per = res.get("PERCEIVE")
+    per = res.get(Phase.PERCEIVE)
     if per:
-        est = np.array(per["compartment_w"])
+        est = per.compartment_w.array()
         t_rate, y_rate = error_rates(start, truth_c, est)
         err = planar_error(est, truth_c)
         rec["perception"] = {"translation_m": round(err.translation_m, 5), "yaw_deg": round(err.yaw_deg, 4),
                              "translation_pct": round(t_rate, 4),
                              "orientation_pct": None if y_rate is None else round(y_rate, 4),
-                             "fitness": per.get("fitness"), "rmse_m": per.get("rmse_m"),
-                             "fused_frames": per.get("fused_frames", 0)}
-    nav = res.get("NAVIGATE")
+                             "fitness": per.fitness, "rmse_m": per.rmse_m, "fused_frames": per.fused_frames}
+    nav = res.get(Phase.NAVIGATE)
     if nav:
-        goal, final = np.array(nav["goal_w"]), np.array(base_final)
+        goal, final = nav.goal_w.array(), np.array(base_final)
         t_rate, y_rate = error_rates(start, goal, final)
-        true_goal = irm.world_base_pose(truth_c, np.array(res["PLAN_BASE"]["b_opt_c"]))
+        true_goal = irm.world_base_pose(truth_c, res[Phase.PLAN_BASE].b_opt_c.array())
         err = planar_error(final, goal)
         rec["navigation"] = {"translation_m": round(err.translation_m, 5), "yaw_deg": round(err.yaw_deg, 4),
                              "translation_pct": round(t_rate, 4),
                              "orientation_pct": None if y_rate is None else round(y_rate, 4),
                              "placement_vs_true_b_opt_m": round(planar_error(final, true_goal).translation_m, 5)}
-    rec["trajectory_success"] = "INSERT" in res and contact_ticks == 0
+    rec["trajectory_success"] = Phase.INSERT in res and contact_ticks == 0
     rec["task_success"] = state == "DONE" and dam_state == "attached" and contact_ticks == 0
     return rec
 

@@ -29,7 +29,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"task is {task['state']} ({task['fault_reason']}); resetting")
         api.post("/api/reset").raise_for_status()
         scene = api.post("/api/scene/reset", json={"seed": args.seed}).raise_for_status().json()
-        print("scene:", json.dumps({k: scene["scenario"][k] for k in ("seed", "compartment_pose", "robot_start")}))
+        print("scene:", json.dumps({k: scene["scenario"][k] for k in ("seed", "compartment_w", "robot_start_w")}))
         while True:
             before = api.get("/api/task").raise_for_status().json()
             phase = before["next_phase"]
@@ -46,7 +46,7 @@ def main(argv: list[str] | None = None) -> int:
             if task["state"] in ("FAULT", "ESTOP", "DONE"):
                 break
         run = api.get(f"/api/runs/{task['run_id']}").raise_for_status().json()
-        print("run", run["run_id"], "transitions:", " -> ".join(t["to"] for t in run["transitions"]))
+        print("run", run["run_id"], "transitions:", " -> ".join(t["to_state"] for t in run["transitions"]))
         print("final state:", task["state"])
         return 0 if task["state"] == "DONE" else 2
 

@@ -122,10 +122,10 @@ function renderMetrics(t) {
   const ins = r.INSERT || {};
   const h = history || {};
   const rows = [
-    ["Perception error rate, translation", pct(per.translation), pct(h.perception_translation_pct), "4.66 %"],
-    ["Perception error rate, orientation", pct(per.orientation), pct(h.perception_orientation_pct), "2.16 %"],
-    ["Navigation error rate, translation", pct(nav.translation), pct(h.navigation_translation_pct), "0.95 %"],
-    ["Navigation error rate, orientation", pct(nav.orientation), pct(h.navigation_orientation_pct), "4.49 %"],
+    ["Perception error rate, translation", pct(per.translation_pct), pct(h.perception_translation_pct), "4.66 %"],
+    ["Perception error rate, orientation", pct(per.orientation_pct), pct(h.perception_orientation_pct), "2.16 %"],
+    ["Navigation error rate, translation", pct(nav.translation_pct), pct(h.navigation_translation_pct), "0.95 %"],
+    ["Navigation error rate, orientation", pct(nav.orientation_pct), pct(h.navigation_orientation_pct), "4.49 %"],
     ["Trajectory success", ins.verification ? (ins.verification.collision_free ? "yes" : "no") :
       (t.state === "FAULT" && t.fault_reason && t.fault_reason.startsWith("INSERT") ? "no" : "–"),
       share(h.trajectory_success), "100 %"],

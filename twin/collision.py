@@ -54,10 +54,6 @@ class CollisionChecker:
         self._env_side = np.zeros(m.ngeom, bool)  # what clearance is measured to
         self._env_side[[*ids.env_geoms, *self._dam_geoms]] = True  # the floor is not an obstacle here
         self.margin_m = margin_m
-        # Where the robot believes the compartment is (x [m], y [m], yaw [rad], world): set
-        # from perception, it replaces the twin's own pose in every sync, so that plans are
-        # verified against what the robot knows, and the physics alone shows the truth.
-        self.assumed_compartment: tuple[float, float, float] | None = None
         self.set_margin(margin_m)
         self.set_holding(False)
         self._qpos0 = self.data.qpos.copy()
@@ -93,16 +89,20 @@ class CollisionChecker:
         if not self.holding:
             self.model.geom_contype[self._dam_geoms] = 0 if ignore else DAM_BIT
 
-    def sync(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
-        """Copy the base pose, the dam pose and the compartment pose from a live twin."""
+    def sync(self, model: mujoco.MjModel, data: mujoco.MjData, compartment_w=None) -> None:
+        """Copy the base pose, the dam pose and the compartment pose from a live twin. With
+        ``compartment_w`` (x [m], y [m], yaw [rad] in the world: where the robot believes
+        the compartment is, e.g. perceived) the compartment stands there instead of where
+        the twin has it, so that plans are verified against what the robot knows and the
+        physics alone shows the truth."""
         ids = self.ids
         self.data.qpos[:] = data.qpos
         b = ids.compartment_body
-        if self.assumed_compartment is None:
+        if compartment_w is None:
             self.model.body_pos[b] = model.body_pos[b]
             self.model.body_quat[b] = model.body_quat[b]
         else:
-            x, y, yaw = self.assumed_compartment
+            x, y, yaw = check_finite("compartment_w", compartment_w, (3,))
             self.model.body_pos[b] = [x, y, 0.0]
             self.model.body_quat[b] = [np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]
         holding = bool(data.eq_active[ids.eq_suction])

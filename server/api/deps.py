@@ -1,10 +1,14 @@
 """What the routes share: the console and idempotency store of the app, the access levels,
-the Idempotency-Key header and the error responses of command routes
-(``Annotated[..., Depends(...)]``, as in the FastAPI template's ``api/deps.py``).
+the Idempotency-Key header and the error responses (``Annotated[..., Depends(...)]``, as
+in the FastAPI template's ``api/deps.py``).
 
 Every route is either a read (``READ``: open to loopback clients by the settings, else the
 bearer token) or a command (``COMMAND``: always the bearer token); ``/api/health`` alone is
-open. Motion commands also take an ``Idempotency-Key`` header and run once per key.
+open. Idempotency keys, per route (the README's table): required where a blind retry would
+move the robot twice (``IdemKey``: arm and base moves, the policy, navigation), optional
+where the state machine already refuses a duplicate or a repeat changes nothing
+(``OptionalIdemKey``: the gripper, starting phases). A retry with the same key runs once
+and gets the stored answer (``Idempotency-Replayed: true``), even after a restart.
 """
 
 from __future__ import annotations
@@ -14,6 +18,7 @@ from typing import Annotated
 
 from fastapi import Depends, Header, Query, Request
 from fastapi.responses import JSONResponse
+from pydantic import BaseModel
 
 from server.api import schemas as s
 from server.api.idempotency import Idempotency
@@ -22,9 +27,24 @@ from server.task.console import Console
 
 READ = [Depends(require_read)]
 COMMAND = [Depends(require_token)]
-COMMAND_ERRORS = {401: {"model": s.ErrorOut}, 409: {"model": s.ErrorOut}, 422: {"model": s.ErrorOut}}
-IdemKey = Annotated[str, Header(alias="Idempotency-Key", description="one key per command; a retry runs once")]
-Wait = Annotated[bool, Query(description="answer when the phases have finished")]
+
+
+def errors(*codes: int) -> dict:
+    """OpenAPI ``responses`` for these error statuses, all with the one error model."""
+    return {code: {"model": s.ErrorOut} for code in codes}
+
+
+READ_ERRORS = errors(401, 422)
+COMMAND_ERRORS = errors(401, 409, 413, 422)
+KEY_PATTERN = r"^[A-Za-z0-9._:-]{1,128}$"
+IdemKey = Annotated[str, Header(alias="Idempotency-Key", pattern=KEY_PATTERN,
+                                description="required: 1-128 of A-Z a-z 0-9 . _ : -, one per command; a retry with "
+                                            "the same key runs once and gets the stored answer")]
+OptionalIdemKey = Annotated[str | None, Header(alias="Idempotency-Key", pattern=KEY_PATTERN,
+                                               description="optional: with a key a retry runs once and gets the "
+                                                           "stored answer; without, every request runs")]
+Wait = Annotated[bool, Query(description="answer when the phases started have finished, or when the run stops at "
+                                         "a hold (the answer then carries the hold), at most 600 s")]
 
 
 async def get_console(request: Request) -> Console:
@@ -39,7 +59,10 @@ Svc = Annotated[Console, Depends(get_console)]
 Idem = Annotated[Idempotency, Depends(get_idempotency)]
 
 
-def idempotent(idem: Idempotency, key: str, scope: str, payload, fn: Callable[[], dict]) -> JSONResponse:
-    """Run ``fn`` once per ``key`` and answer its stored outcome, saying whether it was replayed."""
+def idempotent(idem: Idempotency, key: str | None, scope: str, payload, fn: Callable[[], BaseModel | dict]):
+    """Run ``fn`` once per ``key`` and answer its stored outcome, saying whether it was
+    replayed; without a key, run it and answer its result."""
+    if key is None:
+        return fn()
     status, body, replayed = idem.execute(key, scope, payload, fn)
     return JSONResponse(body, status_code=status, headers={"Idempotency-Replayed": str(replayed).lower()})

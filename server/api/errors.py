@@ -1,17 +1,25 @@
-"""The one mapping from the project's error tree (``twin/errors.py``) to HTTP status codes.
+"""The one mapping from the project's error tree (``twin/errors.py``) to HTTP, and the one
+error body every status answers with (:class:`server.api.schemas.ErrorOut`).
 
-| error | status | meaning for the client |
-|---|---|---|
-| InvalidInputError, LimitError | 422 | the command is malformed or outside the robot's limits; fix it |
-| VerificationError, PlanningError | 422 | the command, as given, cannot be executed safely (its path
-  collides, no plan exists); change it |
-| StateError | 409 | not now: the current state does not allow it (e-stopped, busy, wrong phase); nothing changed |
-| NotFoundError, UnknownNameError | 404 | no such record, phase or object |
-| UnavailableError | 503 | the component it needs is not installed or not loaded |
-| any other ManwayError | 500 | a bug; the message says where |
+| error | status | ``error`` | meaning for the client |
+|---|---|---|---|
+| LimitError | 422 | ``limit`` | outside the robot's limits (never clipped); fix the command |
+| InvalidInputError | 422 | ``invalid_input`` | malformed; fix it |
+| request validation | 422 | ``validation`` | the request fails its model; ``errors`` lists each field |
+| VerificationError | 422 | ``verification`` | it cannot run safely as given (its path collides) |
+| PlanningError | 422 | ``planning`` | no plan exists (unreachable, no free path); change it |
+| StateError | 409 | ``state`` | not now: the state does not allow it (e-stopped, busy, wrong phase); nothing changed |
+| NotFoundError | 404 | ``not_found`` | no such record (run), or nothing was found |
+| UnknownNameError | 404 | ``unknown_name`` | no such name; the message lists the valid ones |
+| UnavailableError | 503 | ``unavailable`` | the component it needs is not installed or not loaded |
+| no or a wrong token | 401 | ``unauthorized`` | send ``Authorization: Bearer <token>`` |
+| body too large | 413 | ``too_large`` | the body is over ``MANWAY_MAX_BODY_BYTES`` |
+| unknown route, method | 404, 405 | ``not_found``, ``not_allowed`` | |
+| any other ManwayError | 500 | ``internal`` | a bug; the message says where |
 
-The body is always ``{"detail": "<message>"}``; a request that fails its pydantic model gets 422
-with FastAPI's list form ``{"detail": [{"loc", "msg", "type"}]}`` (the input is not echoed).
+The body is always ``{"status", "error", "detail", "errors"}``: ``detail`` one sentence,
+``errors`` the per-field list of a validation error (the input is not echoed: NaN and inf
+are not JSON).
 """
 
 from __future__ import annotations
@@ -19,9 +27,11 @@ from __future__ import annotations
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
+from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from twin.errors import (
     InvalidInputError,
+    LimitError,
     ManwayError,
     NotFoundError,
     PlanningError,
@@ -31,31 +41,61 @@ from twin.errors import (
     VerificationError,
 )
 
-STATUS: tuple[tuple[type[ManwayError], int], ...] = (
-    (InvalidInputError, 422),  # LimitError is an InvalidInputError
-    (VerificationError, 422),
-    (PlanningError, 422),
-    (StateError, 409),
-    (NotFoundError, 404),
-    (UnknownNameError, 404),
-    (UnavailableError, 503),
+STATUS: tuple[tuple[type[ManwayError], int, str], ...] = (
+    (LimitError, 422, "limit"),  # before InvalidInputError, its base
+    (InvalidInputError, 422, "invalid_input"),
+    (VerificationError, 422, "verification"),
+    (PlanningError, 422, "planning"),
+    (StateError, 409, "state"),
+    (NotFoundError, 404, "not_found"),
+    (UnknownNameError, 404, "unknown_name"),
+    (UnavailableError, 503, "unavailable"),
 )
+HTTP_KINDS = {401: "unauthorized", 404: "not_found", 405: "not_allowed", 409: "state", 413: "too_large",
+              422: "validation", 503: "unavailable"}
 
 
 def status_for(exc: ManwayError) -> int:
-    for cls, code in STATUS:
+    return kind_for(exc)[0]
+
+
+def kind_for(exc: ManwayError) -> tuple[int, str]:
+    """(HTTP status, error kind) of a project error."""
+    for cls, code, kind in STATUS:
         if isinstance(exc, cls):
-            return code
-    return 500
+            return code, kind
+    return 500, "internal"
+
+
+def error_body(status: int, kind: str, detail: str, errors: list | None = None) -> dict:
+    """The one error body (:class:`server.api.schemas.ErrorOut`)."""
+    return {"status": status, "error": kind, "detail": detail, "errors": errors or []}
+
+
+def body_for(exc: ManwayError) -> tuple[int, dict]:
+    """(status, body) of a project error, as answered and as the idempotency store keeps it."""
+    status, kind = kind_for(exc)
+    return status, error_body(status, kind, str(exc))
+
+
+def _where(loc) -> str:
+    return ".".join(str(p) for p in loc)
 
 
 def install(app: FastAPI) -> None:
     @app.exception_handler(RequestValidationError)
     async def _validation_error(request: Request, exc: RequestValidationError) -> JSONResponse:
-        # FastAPI's own list form, without echoing the input (NaN and inf are not JSON)
-        detail = [{"loc": list(e["loc"]), "msg": e["msg"], "type": e["type"]} for e in exc.errors()]
-        return JSONResponse({"detail": detail}, status_code=422)
+        errors = [{"loc": list(e["loc"]), "msg": e["msg"], "type": e["type"]} for e in exc.errors()]
+        detail = "; ".join(f"{_where(e['loc'])}: {e['msg']}" for e in errors) or "the request is invalid"
+        return JSONResponse(error_body(422, "validation", detail, errors), status_code=422)
 
     @app.exception_handler(ManwayError)
     async def _manway_error(request: Request, exc: ManwayError) -> JSONResponse:
-        return JSONResponse({"detail": str(exc)}, status_code=status_for(exc))
+        status, body = body_for(exc)
+        return JSONResponse(body, status_code=status)
+
+    @app.exception_handler(StarletteHTTPException)
+    async def _http_error(request: Request, exc: StarletteHTTPException) -> JSONResponse:
+        kind = HTTP_KINDS.get(exc.status_code, "http")
+        return JSONResponse(error_body(exc.status_code, kind, str(exc.detail)), status_code=exc.status_code,
+                            headers=getattr(exc, "headers", None))

@@ -14,7 +14,9 @@ import re
 import threading
 from collections.abc import Callable
 
-from server.api.errors import status_for
+from pydantic import BaseModel
+
+from server.api.errors import body_for
 from server.runlog import RunLog
 from twin.errors import InvalidInputError, ManwayError
 
@@ -32,7 +34,7 @@ class Idempotency:
         self._locks: dict[str, threading.Lock] = {}
         self.executions = 0
 
-    def execute(self, key: str, scope: str, payload, fn: Callable[[], dict]) -> tuple[int, dict, bool]:
+    def execute(self, key: str, scope: str, payload, fn: Callable[[], dict | BaseModel]) -> tuple[int, dict, bool]:
         """Run ``fn`` once per ``key``: (status, body, replayed)."""
         if not KEY_RE.match(key or ""):
             raise InvalidInputError("Idempotency-Key must be 1-128 characters of A-Z a-z 0-9 . _ : -, "
@@ -57,9 +59,10 @@ class Idempotency:
                 self.log.append("event", "idempotent_replay", {"key": key, "scope": scope, "status": status})
                 return status, body, True
             try:
-                status, body = 200, fn()
+                out = fn()
+                status, body = 200, out.model_dump(mode="json") if isinstance(out, BaseModel) else out
             except ManwayError as e:
-                status, body = status_for(e), {"detail": str(e)}
+                status, body = body_for(e)
             self.executions += 1
             self.log.put_idempotent(key, scope, fp, status, body)
             return status, body, False

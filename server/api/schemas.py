@@ -1,19 +1,64 @@
-"""Request and response models of the REST API (pydantic; they make the OpenAPI schema)."""
+"""Request and response models of the REST API (pydantic; they make the OpenAPI schema).
+
+The results of the task's phases, the poses and the robot's state are the task layer's
+records (:mod:`server.task.models`), re-exported here: one contract from phase to route.
+Request models are strict (unknown fields are refused) and reusable, e.g. to validate
+the same commands arriving over the WebSocket.
+"""
 
 from __future__ import annotations
 
-from typing import Annotated, Any, Literal
+from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, JsonValue, model_validator
 
-Finite = Annotated[float, Field(allow_inf_nan=False)]
+from server.task.models import (  # noqa: F401  (re-exported: the API's result models)
+    PHASES,
+    AttachResult,
+    BaseMoveResult,
+    DriveResult,
+    Events,
+    Finite,
+    Frame,
+    Hold,
+    Holds,
+    InsertResult,
+    IrmGrid,
+    IrmMap,
+    IrmOut,
+    IrmStats,
+    JointMoveResult,
+    JointVector,
+    Layer,
+    NavigateResult,
+    PassageResult,
+    Paths,
+    PerceiveResult,
+    PerceptionEstimate,
+    PerceptionMethod,
+    Phase,
+    PhaseResult,
+    PickResult,
+    PlanarPose,
+    PlanBaseResult,
+    PointCloud,
+    Pose,
+    RetractResult,
+    RobotState,
+    RunTrajectory,
+    Scenario,
+    TaskState,
+    TaskStatus,
+    TaskSummary,
+    Vector3,
+)
 
 
 class Strict(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
 
-# --- requests -----------------------------------------------------------------------------
+# --- requests -------------------------------------------------------------------------------------
 class SceneReset(Strict):
     seed: int | None = Field(None, ge=0, le=2**31 - 1, description="scenario seed; null: the nominal layout")
 
@@ -23,7 +68,7 @@ class Gripper(Strict):
 
 
 class JointMove(Strict):
-    q: list[Finite] = Field(min_length=6, max_length=6, description="joint goal [rad], joint_1..joint_6")
+    q: JointVector = Field(description="joint goal joint_1..joint_6 [rad]")
     speed: Finite = Field(0.5, gt=0, le=1, description="peak joint speed as a fraction of the velocity limits")
 
 
@@ -34,143 +79,134 @@ class BaseMove(Strict):
 
 
 class PolicyExecute(Strict):
-    target_c: list[Finite] | None = Field(None, min_length=3, max_length=3,
-                                          description="TCP target [m] in C; null: the attach target")
+    target_c: Annotated[list[Finite], Field(min_length=3, max_length=3)] | None = Field(
+        None, description="TCP target x, y, z [m] in C; null: the attach target")
     speed: Finite = Field(0.5, gt=0, le=1, description="fraction of the velocity limits")
 
 
 class TaskHolds(Strict):
-    after_perceive: bool = Field(False, description="in a run, wait for approval after PERCEIVE")
-    before_insert: bool = Field(False, description="in a run, wait for approval before INSERT")
+    """A partial update: each hold given is set, a hold left out keeps its value."""
+
+    after_perceive: bool | None = Field(None, description="in a run, wait for approval after PERCEIVE")
+    before_insert: bool | None = Field(None, description="in a run, wait for approval before INSERT")
+
+    @model_validator(mode="after")
+    def _names_one(self) -> TaskHolds:
+        if self.after_perceive is None and self.before_insert is None:
+            raise ValueError("name at least one hold: after_perceive and/or before_insert")
+        return self
 
 
-# --- responses ----------------------------------------------------------------------------
+MAX_IRM_POSES = 2_000_000  # base poses one IRM request may score (the paper's grid: 902,500)
+
+
+class PerceptionEstimateRequest(Strict):
+    method: PerceptionMethod | None = Field(None, description="hybrid (network + PnP + ICP), dope (network + PnP) or "
+                                                              "icp (ICP alone); null: the console's configured method")
+    frames: int = Field(1, ge=1, le=16, description="frames to take in one burst; more than one are fused "
+                                                    "(per-pixel median depth)")
+
+
+class IrmComputeRequest(Strict):
+    target_c: Pose | None = Field(None, description="the TCP target in C (frame compartment); null: the attach "
+                                                    "target, the MJCF site target")
+    grid: IrmGrid = Field(default_factory=IrmGrid, description="the candidate base poses; default the paper's")
+    margin_m: Finite | None = Field(None, ge=0.0, le=0.1, description="safety margin of the collision checks [m]; "
+                                                                      "null: the console's")
+
+    @model_validator(mode="after")
+    def _check(self) -> IrmComputeRequest:
+        if self.target_c is not None and self.target_c.frame != Frame.COMPARTMENT:
+            raise ValueError(f"target_c must be in the compartment frame, got frame {self.target_c.frame.value!r}")
+        g = self.grid
+        for name, (lo, hi) in (("x_m", g.x_m), ("y_m", g.y_m), ("yaw_deg", g.yaw_deg)):
+            if not lo < hi:
+                raise ValueError(f"grid.{name} must be (low, high) with low < high, got {[lo, hi]}")
+        if not -180.0 <= g.yaw_deg[0] and g.yaw_deg[1] <= 180.0:
+            raise ValueError(f"grid.yaw_deg must lie within [-180, 180], got {list(g.yaw_deg)}")
+        poses = g.nx * g.ny * (int(round((g.yaw_deg[1] - g.yaw_deg[0]) / g.yaw_step_deg)) + 1)
+        if poses > MAX_IRM_POSES:
+            raise ValueError(f"the grid has {poses} base poses; at most {MAX_IRM_POSES} (fewer cells or a "
+                             "coarser yaw step)")
+        return self
+
+
+class NavigationGoto(Strict):
+    goal: PlanarPose = Field(description="where the base should stop: frame world, or compartment (placed by the "
+                                         "run's perceived compartment, before PERCEIVE by the twin's)")
+
+
+# --- responses ------------------------------------------------------------------------------------
 class Health(BaseModel):
     status: Literal["ok"]
     sim_running: bool
-    task_state: str
-
-
-class TaskSummary(BaseModel):
-    state: str
-    busy: bool
-    next_phase: str | None
-    fault_reason: str | None
-    run_id: int | None
-
-
-class Hold(BaseModel):
-    point: str
-    summary: str
-
-
-class TaskOut(TaskSummary):
-    phase_started: float | None
-    results: dict[str, dict[str, Any]]
-    hold: Hold | None = Field(None, description="where the run waits for the operator's approval")
-    holds: dict[str, bool] = Field(default_factory=dict, description="after_perceive, before_insert")
-
-
-class StateOut(BaseModel):
-    model_config = ConfigDict(extra="allow")
-    time_s: float
-    q: list[float]
-    qdot: list[float]
-    q_ref: list[float]
-    base_pose: list[float]
-    base_twist: list[float]
-    odometry: list[float]
-    tcp_pos: list[float]
-    tcp_quat: list[float]
-    vacuum_on: bool
-    sealed: bool
-    vacuum_kpa: float
-    dam_state: str
-    dam_pos: list[float]
-    dam_quat: list[float]
-    arm_moving: bool
-    stopped: bool
-    scenario_seed: int | None
-    task: TaskSummary
+    task_state: TaskState
 
 
 class SceneOut(BaseModel):
-    scenario: dict[str, Any]
+    scenario: Scenario
 
 
 class GripperOut(BaseModel):
     vacuum_on: bool
-    sealed: bool
-    dam_state: str
-
-
-class VerificationOut(BaseModel):
-    samples: int
-    collision_free: bool
-    first_collision: int | None
-    contacts: list[tuple[str, str, float]]
-
-
-class JointMoveOut(BaseModel):
-    duration_s: float
-    q_start: list[float]
-    q_goal: list[float]
-    verification: VerificationOut
-
-
-class BaseMoveOut(BaseModel):
-    duration_s: float
-    pose_start: list[float]
-    pose_end_predicted: list[float]
-    verification: VerificationOut
-
-
-class PolicyOut(BaseModel):
-    policy: str
-    target_c: list[float]
-    planning_s: float
-    policy_distance_m: float
-    passed_waypoint: bool
-    final_approach: bool
-    duration_s: float
-    verification: dict[str, float]
-    planned_tcp_error_m: float
-    trajectory_q: list[list[float]]
+    sealed: bool = Field(description="the cups hold a part")
+    dam_state: Literal["on_stand", "held", "loose", "attached"]
 
 
 class EStopOut(BaseModel):
-    state: str
+    state: TaskState
     latency_ms: float = Field(description="command received to zero-velocity command [ms]")
     steps_after: int = Field(description="physics steps (2 ms) the twin ran between receipt and the command")
 
 
 class RunSummary(BaseModel):
     run_id: int
-    started: float
-    ended: float
-    rows: int
-    last_state: str | None
+    started: float = Field(description="first log row of the run (Unix time [s])")
+    ended: float = Field(description="last log row of the run (Unix time [s])")
+    rows: int = Field(description="log rows of the run")
+    last_state: TaskState | None = Field(description="the run's outcome: its last state")
+    reason: str | None = Field(description="the reason given with the last state")
+
+
+class PhaseFailure(BaseModel):
+    error: str = Field(description="why the phase failed")
+    type: str = Field(description="the error's class")
+    wall_s: float = Field(description="wall time until it failed [s]")
+
+
+class Transition(BaseModel):
+    ts: float = Field(description="Unix time [s]")
+    from_state: TaskState | None
+    to_state: TaskState
     reason: str | None
+
+
+class CommandRow(BaseModel):
+    id: int = Field(description="log row id")
+    ts: float = Field(description="Unix time [s]")
+    name: str = Field(description="the console method, e.g. move_joints")
+    payload: dict[str, JsonValue] = Field(description="the command's arguments as received")
 
 
 class RunOut(BaseModel):
     run_id: int
-    results: dict[str, dict[str, Any]]
-    transitions: list[dict[str, Any]]
-    commands: list[dict[str, Any]]
+    results: dict[Phase, PhaseResult] = Field(description="every phase that finished in the run")
+    failures: dict[Phase, PhaseFailure] = Field(description="the phase that failed, if one did")
+    transitions: list[Transition]
+    commands: list[CommandRow]
 
 
 class LogRowOut(BaseModel):
     id: int
-    ts: float
-    kind: str
+    ts: float = Field(description="Unix time [s]")
+    kind: Literal["command", "state", "result", "event"]
     run_id: int | None
     name: str
-    payload: dict[str, Any]
+    payload: dict[str, JsonValue] = Field(description="the row's content as logged (JSON)")
 
 
 class LogVerifyOut(BaseModel):
-    ok: bool
+    ok: bool = Field(description="the hash chain and SQLite's integrity check hold")
     rows: int
     first_bad_id: int | None
 
@@ -181,6 +217,11 @@ class Percentiles(BaseModel):
     n: int
 
 
+class PhaseTime(BaseModel):
+    n: int = Field(description="logged results with a wall time")
+    mean: float = Field(description="mean wall time [s]")
+
+
 class Table4Out(BaseModel):
     """The paper's Table 4 over the run history: mean error rates [%] (null: no run has
     one yet) and [successes, tries]."""
@@ -189,29 +230,50 @@ class Table4Out(BaseModel):
     perception_orientation_pct: float | None
     navigation_translation_pct: float | None
     navigation_orientation_pct: float | None
-    trajectory_success: list[int]
-    task_success: list[int]
+    trajectory_success: tuple[int, int] = Field(description="[collision-free INSERTs, INSERTs]")
+    task_success: tuple[int, int] = Field(description="[runs DONE, runs ended]")
 
 
 class MetricsOut(BaseModel):
-    uptime_s: float
+    uptime_s: float = Field(description="wall time since start [s]")
     sim_time_s: float
     sim_ticks: int
     runs: int
-    run_outcomes: dict[str, int]
-    log_rows: dict[str, int]
-    executions: int
+    run_outcomes: dict[str, int] = Field(description="runs by last state")
+    log_rows: dict[str, int] = Field(description="log rows by kind")
+    executions: int = Field(description="idempotent commands executed (replays not counted)")
     estop_latency_ms: Percentiles
     estop_steps_after_max: int | None
     rest_latency_ms: Percentiles
-    phase_wall_s: dict[str, dict[str, float]]
+    phase_wall_s: dict[Phase, PhaseTime]
     table4: Table4Out
 
 
 class ComponentOut(BaseModel):
     available: bool
-    reason: str | None
+    reason: str | None = Field(description="why it is missing, or what is loaded")
+
+
+class ViewerOut(BaseModel):
+    enabled: bool = Field(description="the live 3D view (viser) is served")
+    port: int | None = Field(description="the viser port on this host")
+    clients: int = Field(description="browsers connected to it")
+
+
+ErrorKind = Literal["invalid_input", "limit", "verification", "planning", "state", "not_found", "unknown_name",
+                    "unavailable", "validation", "unauthorized", "too_large", "not_allowed", "http", "internal"]
+
+
+class FieldError(BaseModel):
+    loc: list[str | int] = Field(description="where: body, query, header or path, then the field")
+    msg: str
+    type: str = Field(description="pydantic's error type, e.g. missing, finite_number, extra_forbidden")
 
 
 class ErrorOut(BaseModel):
-    detail: str
+    """Every error the API answers, whatever its status (see the README's error table)."""
+
+    status: int = Field(description="the HTTP status, repeated")
+    error: ErrorKind = Field(description="what kind of error, for programs")
+    detail: str = Field(description="what went wrong and what was expected, for people")
+    errors: list[FieldError] = Field(default_factory=list, description="validation errors: each field's problem")

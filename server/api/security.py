@@ -90,7 +90,11 @@ class BodyLimit:
 
 
 async def _too_large(send: Send, max_bytes: int) -> None:
-    body = b'{"detail":"request body larger than %d bytes"}' % max_bytes
+    import json
+
+    from server.api.errors import error_body
+
+    body = json.dumps(error_body(413, "too_large", f"request body larger than {max_bytes} bytes")).encode()
     await send({"type": "http.response.start", "status": 413,
                 "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]})
     await send({"type": "http.response.body", "body": body})

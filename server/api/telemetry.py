@@ -17,6 +17,7 @@ import json
 import time
 
 from fastapi import WebSocket, WebSocketDisconnect
+from pydantic import BaseModel
 from starlette.concurrency import run_in_threadpool
 
 from server.api.errors import status_for
@@ -165,6 +166,8 @@ async def command_ws(ws: WebSocket) -> None:
                     result = await run_in_threadpool(_dispatch, svc, app.state.idempotency, kind, msg)
                     if kind in MOTION:
                         link["motion"] = True
+                if isinstance(result, BaseModel):
+                    result = result.model_dump(mode="json")
                 await ws.send_json({"id": mid, "ok": True, "result": result})
             except ManwayError as e:
                 status = getattr(e, "status", None) or status_for(e)

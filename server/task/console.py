@@ -14,18 +14,53 @@ import time
 from collections import deque
 
 import numpy as np
+from pydantic import ValidationError
 
 from server.runlog import RunLog
 from server.settings import Settings
 from server.task import table4
 from server.task.components import Components
 from server.task.machine import TaskMachine
+from server.task.models import (
+    PHASES,
+    RESULT_TYPES,
+    DecisionEvent,
+    DriveResult,
+    Events,
+    Frame,
+    HoldEvent,
+    IrmGrid,
+    IrmMap,
+    IrmOut,
+    Layer,
+    NamedEvent,
+    Paths,
+    PerceptionEstimate,
+    PlanarPose,
+    PointCloud,
+    Pose,
+    ResultEvent,
+    RobotState,
+    RunTrajectory,
+    Scenario,
+    StateEvent,
+    TaskStatus,
+    TaskSummary,
+    TrajectorySample,
+    Twist,
+    world,
+)
 from server.task.motion import Motion
 from server.task.phases import HANDLERS
+from server.task.recorder import TrajectoryRecorder, from_payload, to_payload
 from server.task.sim import SimLoop
 from server.task.watchdogs import DropWatch, ManwayGuard
+from twin import constants as c
 from twin.errors import NotFoundError
 from twin.twin import Twin
+
+WAIT_S = 600.0  # the longest a ?wait=true request waits [s]
+EVENTS_KEPT = 1000  # for GET /api/events
 
 
 def _phase_times(results) -> dict:
@@ -35,6 +70,23 @@ def _phase_times(results) -> dict:
         if "wall_s" in r.payload:
             out.setdefault(r.name, []).append(r.payload["wall_s"])
     return {k: {"n": len(v), "mean": statistics.fmean(v)} for k, v in out.items()}
+
+
+def event_model(e: dict):
+    """A console event (as pushed by the machine and the phases) as its typed model."""
+    head = {"seq": e["seq"], "t": e["t"]}
+    kind = e.get("type")
+    if kind == "state":
+        return StateEvent(**head, from_state=e["from"], to_state=e["to"], reason=e.get("reason"))
+    if kind == "result":
+        return ResultEvent(**head, phase=e["phase"], ok=e.get("ok", True))
+    if kind == "hold":
+        return HoldEvent(**head, point=e["point"], summary=e["summary"])
+    if kind == "decision":
+        return DecisionEvent(**head, point=e["point"], decision=e.get("decision"))
+    data = {k: (v if isinstance(v, (int, float, str, bool)) or v is None else str(v))
+            for k, v in e.items() if k not in ("seq", "t", "type", "name")}
+    return NamedEvent(**head, name=str(e.get("name", kind)), data=data)
 
 
 def _percentiles(values) -> dict:
@@ -56,15 +108,16 @@ class Console:
         self.motion = Motion(self.sim, settings.collision_margin_m)
         self.sim.on_step.append(DropWatch(self.sim))
         self.log = RunLog(settings.db_path)
-        self.events: deque[dict] = deque(maxlen=64)
+        self.events: deque[dict] = deque(maxlen=EVENTS_KEPT)
+        self.recorder = TrajectoryRecorder()  # a run's timed trajectory, phase by phase
+        self.sim.on_step.append(self.recorder)
         self.listeners: list = []  # callables(event) told of every event
         self._event_seq = 0
         self._event_lock = threading.Lock()
-        self.machine = TaskMachine(self.sim, self.motion, self.log, handlers or HANDLERS,
-                                   on_event=self.push_event, extras={"components": components})
-        self.guard = ManwayGuard(self.sim, lambda: self.machine.state.value == "INSERT",
-                                 lambda: self.motion.checker.assumed_compartment)
+        self.guard = ManwayGuard(self.sim)  # INSERT has it watch the man-way
         self.sim.on_step.append(self.guard)
+        self.machine = TaskMachine(self.sim, self.motion, self.log, handlers or HANDLERS,
+                                   on_event=self.push_event, extras={"components": components}, guard=self.guard)
         self.estop_latency_ms: deque[float] = deque(maxlen=10_000)
         self.estop_steps_after: deque[int] = deque(maxlen=10_000)
         self.rest_latency_ms: deque[float] = deque(maxlen=10_000)
@@ -87,23 +140,58 @@ class Console:
         with self._event_lock:
             self._event_seq += 1
             self.events.append({"seq": self._event_seq, "t": time.time(), **event})
+        self._record(event)
         for listener in self.listeners:  # e.g. the 3D view; must return at once
             listener(event)
+
+    def events_after(self, after: int) -> Events:
+        """The events with a seq above ``after`` (typed), and where the kept ones start."""
+        with self._event_lock:
+            raw = [e for e in self.events if e["seq"] > after]
+            oldest = self.events[0]["seq"] if self.events else None
+            last = self._event_seq
+        return Events(events=[event_model(e) for e in raw], last_seq=last, oldest_seq=oldest)
+
+    def _record(self, event: dict) -> None:
+        """Sample the trajectory while a phase runs; log each phase's samples when it ends
+        (its result, or a transition out of it: FAULT, ESTOP)."""
+        if event.get("type") == "state" and event.get("to") in PHASES:
+            self._flush_trajectory()
+            self.recorder.start(event["to"])
+        elif event.get("type") == "result" or event.get("type") == "state":
+            self._flush_trajectory()
+
+    def _flush_trajectory(self) -> None:
+        phase, samples = self.recorder.take()
+        if phase is not None and samples:
+            self.log.append("event", "trajectory", to_payload(phase, samples, self.recorder.period_s),
+                            run_id=self.machine.run_id)
 
     def _command(self, name: str, payload: dict | None = None) -> None:
         self.log.append("command", name, payload or {}, run_id=self.machine.run_id)
 
     # --- queries ------------------------------------------------------------------------
-    def state(self) -> dict:
+    def state(self) -> RobotState:
         with self.sim.access() as twin:
-            s = twin.state().to_dict()
-            s["odometry"] = twin.odometry().tolist()
-            s["scenario_seed"] = twin.scenario.seed
+            s = twin.state()
+            odom, seed = twin.odometry(), twin.scenario.seed
         t = self.machine.snapshot()
-        return {**s, "task": {k: t[k] for k in ("state", "busy", "next_phase", "fault_reason", "run_id")}}
+        return RobotState(
+            time_s=s.time_s, q=s.q.tolist(), qdot=s.qdot.tolist(), q_ref=s.q_ref.tolist(),
+            base_pose_w=world(s.base_pose), base_twist=Twist(v_m_s=s.base_twist[0], omega_rad_s=s.base_twist[1]),
+            odometry_w=world(odom), tcp_pose_w=Pose(frame=Frame.WORLD, position_m=s.tcp_pos, quat_wxyz=s.tcp_quat),
+            vacuum_on=s.vacuum_on, sealed=s.sealed, vacuum_kpa=s.vacuum_kpa, dam_state=s.dam_state,
+            dam_pose_w=Pose(frame=Frame.WORLD, position_m=s.dam_pos, quat_wxyz=s.dam_quat),
+            arm_moving=s.arm_moving, stopped=s.stopped, scenario_seed=seed,
+            task=TaskSummary(**t.model_dump(include=set(TaskSummary.model_fields))))
 
-    def task(self) -> dict:
+    def task(self) -> TaskStatus:
         return self.machine.snapshot()
+
+    def keyframes(self) -> dict[str, list[float]]:
+        """The MJCF's named arm poses: joint_1..joint_6 [rad]."""
+        with self.sim.access() as twin:
+            return {k: twin.keyframe_arm_q(k).tolist() for k in c.KEYFRAMES}
 
     def telemetry_frame(self) -> dict:
         with self.sim.access() as twin:
@@ -129,9 +217,23 @@ class Console:
         rows = self.log.rows(run_id=run_id, limit=100_000)
         if not rows:
             raise NotFoundError(f"no run with id {run_id}")
-        results = {r.name: r.payload for r in rows if r.kind == "result"}
-        states = [r.payload for r in rows if r.kind == "state"]
-        return {"run_id": run_id, "results": results, "transitions": states,
+        results, failures = {}, {}
+        for r in rows:
+            if r.kind != "result" or r.name not in RESULT_TYPES:
+                continue
+            body = {k: v for k, v in r.payload.items() if k != "ok"}
+            if r.payload.get("ok"):
+                try:
+                    results[r.name] = RESULT_TYPES[r.name].model_validate(body)
+                except ValidationError:  # written by an older version: shown as it was, with the reason
+                    failures[r.name] = {"error": "the stored result does not match this version's model",
+                                        "type": "UnreadableRecord", "wall_s": body.get("wall_s", 0.0)}
+            else:
+                failures[r.name] = {"error": body.get("error", ""), "type": body.get("type", ""),
+                                    "wall_s": body.get("wall_s", 0.0)}
+        return {"run_id": run_id, "results": results, "failures": failures,
+                "transitions": [{"ts": r.ts, "from_state": r.payload.get("from"), "to_state": r.payload.get("to"),
+                                 "reason": r.payload.get("reason")} for r in rows if r.kind == "state"],
                 "commands": [{"id": r.id, "ts": r.ts, "name": r.name, "payload": r.payload}
                              for r in rows if r.kind == "command"]}
 
@@ -169,9 +271,8 @@ class Console:
             with self.sim.access() as twin:
                 self.sim.set_base_deadline(None)
                 self.sim.clear_alarm()
-                self.motion.checker.assumed_compartment = None
                 sc = twin.reset(seed=seed)
-                return {"scenario": sc.to_dict()}
+                return {"scenario": Scenario.of(sc)}
         return self.machine.scene_reset(apply)
 
     def gripper(self, on: bool) -> dict:
@@ -185,17 +286,18 @@ class Console:
     def move_joints(self, q: list[float], speed: float) -> dict:
         self._command("move_joints", {"q": q, "speed": speed})
         self.machine.require_manual("move the arm")
-        return self.motion.move_joints(np.asarray(q, float), speed)
+        return self.motion.move_joints(np.asarray(q, float), speed, compartment_w=self.machine.compartment_w())
 
     def move_base(self, v: float, omega: float, duration_s: float) -> dict:
         self._command("move_base", {"v": v, "omega": omega, "duration_s": duration_s})
         self.machine.require_manual("move the base")
-        return self.motion.move_base(v, omega, duration_s)
+        return self.motion.move_base(v, omega, duration_s, compartment_w=self.machine.compartment_w())
 
     def policy_execute(self, target_c: list[float] | None, speed: float) -> dict:
         self._command("policy_execute", {"target_c": target_c, "speed": speed})
         self.machine.require_manual("run the policy")
-        return self.components.get("policy").execute(self.motion, target_c, speed)
+        return self.components.get("policy").execute(self.motion, target_c, speed,
+                                                     compartment_w=self.machine.compartment_w())
 
     def estop(self, t_received: float) -> dict:
         stop = self.machine.estop(t_received)  # the stop first, the log after
@@ -227,20 +329,115 @@ class Console:
         self._command("task_phase", {"phase": name, "wait": wait})
         return self._maybe_wait(self.machine.run_phase(name), wait)
 
-    def task_holds(self, after_perceive: bool, before_insert: bool) -> dict:
-        self._command("task_holds", {"after_perceive": after_perceive, "before_insert": before_insert})
+    def task_holds(self, after_perceive: bool | None, before_insert: bool | None) -> TaskStatus:
+        """Set the holds named (not None); the others keep their values."""
+        self._command("task_holds", {k: v for k, v in (("after_perceive", after_perceive),
+                                                       ("before_insert", before_insert)) if v is not None})
         return self.machine.set_holds(after_perceive, before_insert)
 
-    def task_decide(self, approve: bool) -> dict:
-        self._command("task_approve" if approve else "task_refuse")
-        return self.machine.decide(approve)
+    def task_decide(self, approve: bool, wait: bool = False) -> TaskStatus:
+        self._command("task_approve" if approve else "task_refuse", {"wait": wait})
+        return self._maybe_wait(self.machine.decide(approve), wait)
 
     def task_abort(self) -> dict:
         self._command("task_abort")
         return self.machine.abort()
 
-    def _maybe_wait(self, snap: dict, wait: bool) -> dict:
+    def _maybe_wait(self, snap: TaskStatus, wait: bool) -> TaskStatus:
+        """With ``wait``, answer when the phases started have finished or the run waits on
+        a hold (with the hold), at most ``WAIT_S``; else the snapshot at the start."""
         if wait:
-            self.machine.wait(600.0)
+            self.machine.wait_settled(WAIT_S)
             return self.machine.snapshot()
         return snap
+
+    # --- services a script calls on their own -------------------------------------------
+    def perception_estimate(self, method: str | None, frames: int) -> PerceptionEstimate:
+        """One estimate of the compartment pose from the camera as it looks now (fused over
+        ``frames`` still frames); nothing moves."""
+        self._command("perception_estimate", {"method": method, "frames": frames})
+        return self.components.get("perception").estimate_now(self.sim, method, frames)
+
+    def irm_compute(self, target_c: Pose | None, grid: IrmGrid, margin_m: float | None) -> IrmOut:
+        """An IRM search for ``target_c`` (in C; default the attach target) over ``grid``;
+        the task's own search (all defaults) comes from the cache."""
+        self._command("irm_compute", {"target_c": None if target_c is None else target_c.model_dump(mode="json"),
+                                      "grid": grid.model_dump(mode="json"), "margin_m": margin_m})
+        return self.components.get("base_placement").compute(self.sim, target_c, grid, margin_m or self.motion.margin_m,
+                                                             self.machine.compartment_w())
+
+    def irm_map(self) -> IrmMap:
+        """The heat map of the last IRM search (PLAN_BASE's or a script's)."""
+        return self.components.get("base_placement").heatmap(self.machine.compartment_w())
+
+    def irm_map_png(self) -> bytes:
+        return self.components.get("base_placement").heatmap_png()
+
+    def navigate_to(self, goal: PlanarPose) -> DriveResult:
+        """Drive the base to ``goal`` (in W, or in C by the run's perceived compartment, else
+        the twin's) with the navigator; refused (409) while busy, e-stopped or moving."""
+        from planning.irm import world_base_pose
+        from twin.transforms import planar_of
+
+        self._command("navigation_goto", {"goal": goal.model_dump(mode="json")})
+        self.machine.require_manual("drive the base")
+        nav = self.components.get("navigation")
+        comp = self.machine.compartment_w()
+        if comp is None:
+            with self.sim.access() as twin:
+                comp = planar_of(twin.compartment_transform())
+        goal_w = goal.array() if goal.frame == Frame.WORLD else world_base_pose(comp, goal.array())
+        with self.motion.occupied("driving to a goal"):
+            drive, _ = nav.drive(self.sim, goal_w, comp)
+        return drive
+
+    def run_trajectory(self, run_id: int) -> RunTrajectory:
+        """The run's timed trajectory: its logged phases, and the phase recording now."""
+        rows = self.log.rows(run_id=run_id, kind="event", limit=100_000)
+        if not rows and not any(r["run_id"] == run_id for r in self.log.runs()):
+            raise NotFoundError(f"no run with id {run_id}")
+        parts = [(r.payload["phase"], from_payload(r.payload)) for r in rows if r.name == "trajectory"]
+        if run_id == self.machine.run_id:
+            phase, samples = self.recorder.peek()
+            if phase is not None:
+                parts.append((phase, samples))
+        out = [TrajectorySample(t_s=t, phase=ph, q=q, tcp_w_m=tuple(tcp), base_w=world(b))
+               for ph, samples in parts for t, q, tcp, b in samples]
+        return RunTrajectory(run_id=run_id, period_s=self.recorder.period_s, samples=out)
+
+    def depth_cloud(self, stride: int) -> PointCloud:
+        """The D435i depth cloud now (the 3D view's depth layer), every ``stride``-th pixel."""
+        frame = self.sim.render_rgbd()
+        pts = frame.point_cloud("world", stride=stride)
+        return PointCloud(frame=Frame.WORLD, sim_time_s=frame.sim_time_s, stride=stride,
+                          points_m=[tuple(p) for p in np.round(pts, 4).tolist()])
+
+    def paths(self) -> Paths:
+        """This run's INSERT: the planned TCP path and the executed one (the 3D view's path layers)."""
+        from twin.camera import transform_points
+        from twin.kinematics import tcp_pose
+
+        ins = self.machine.results.get("INSERT")
+        with self.sim.access() as twin:
+            t_wa = twin.arm_base_transform()
+            waypoint, _ = twin.site_pose("waypoint")
+        planned = [] if ins is None else transform_points(t_wa, tcp_pose(np.array(ins.trajectory_q))[:, :3, 3])
+        executed = []
+        if self.machine.run_id is not None:
+            executed = [s.tcp_w_m for s in self.run_trajectory(self.machine.run_id).samples if s.phase == "INSERT"]
+        return Paths(planned_tcp_w_m=[tuple(p) for p in np.round(planned, 4).tolist()],
+                     waypoint_w_m=tuple(float(v) for v in waypoint), executed_tcp_w_m=executed)
+
+    @staticmethod
+    def layers() -> list[Layer]:
+        """The 3D view's overlay layers and where a script reads the data behind each."""
+        return [
+            Layer(name="depth cloud", href="/api/layers/depth-cloud",
+                  description="the D435i depth cloud now, in W (downsampled by stride)"),
+            Layer(name="IRM heat map", href="/api/irm/map",
+                  description="the last IRM search cell by cell, in C and (after PERCEIVE) in W; PNG at "
+                              "/api/irm/map.png"),
+            Layer(name="planned path", href="/api/layers/paths", description="INSERT's verified TCP path, in W"),
+            Layer(name="executed path", href="/api/layers/paths",
+                  description="the TCP path INSERT executed, sampled, in W; the whole run: /api/runs/{id}/trajectory"),
+        ]

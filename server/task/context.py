@@ -6,36 +6,53 @@ import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+import numpy as np
+
+from server.task.models import Phase, PhaseResultBase
 from server.task.motion import Motion
 from server.task.sim import Cancelled, SimLoop
+from server.task.watchdogs import ManwayGuard
 from twin.errors import StateError
 
 
 @dataclass
 class PhaseContext:
     """What a phase handler may use: the twin (through the loop), verified motion, the
-    results of the earlier phases of this run, and a cancel flag to check while working."""
+    results of the earlier phases of this run, a cancel flag to check while working, and
+    the man-way guard (None: no guard, e.g. in a test's own loop)."""
 
     sim: SimLoop
     motion: Motion
-    results: dict[str, dict]
+    results: dict[Phase, PhaseResultBase]
     cancel: threading.Event
     emit: Callable[..., None]
     extras: dict = field(default_factory=dict)  # loaded components (models), by name
+    guard: ManwayGuard | None = None
+
+    @property
+    def compartment_w(self) -> np.ndarray | None:
+        """Where this run perceived the compartment (x [m], y [m], yaw [rad] in W): what
+        every motion of the run is verified against. None before PERCEIVE has a result."""
+        per = self.results.get(Phase.PERCEIVE)
+        return None if per is None else per.compartment_w.array()
+
+    def watching_manway(self):
+        """``with ctx.watching_manway(): ...``: the man-way guard looks through the opening
+        at the perceived compartment while the block runs (a no-op without a guard)."""
+        import contextlib
+
+        comp = self.result(Phase.PERCEIVE).compartment_w.array()
+        return contextlib.nullcontext() if self.guard is None else self.guard.watching(comp)
 
     def check_cancel(self) -> None:
         if self.cancel.is_set():
             raise Cancelled("the phase was cancelled")
 
-    def require(self, phase: str, key: str):
-        """A value from an earlier phase's result, or StateError naming what is missing."""
-        if phase not in self.results or key not in self.results[phase]:
-            raise StateError(f"this phase needs {key!r} from {phase}, which has no result in this run")
-        return self.results[phase][key]
+    def result(self, phase: Phase):
+        """An earlier phase's result in this run, or StateError saying it has none."""
+        if phase not in self.results:
+            raise StateError(f"this phase needs the result of {phase}, which has none in this run")
+        return self.results[phase]
 
 
-Handler = Callable[[PhaseContext], dict]
-
-
-
-Handler = Callable[[PhaseContext], dict]
+Handler = Callable[[PhaseContext], PhaseResultBase]

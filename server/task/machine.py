@@ -3,7 +3,8 @@
 IDLE -> PERCEIVE -> PLAN_BASE -> NAVIGATE -> PICK -> INSERT -> ATTACH -> RETRACT -> DONE,
 plus FAULT and ESTOP. ``state`` is the phase running now (``busy``) or the last phase that
 finished; each phase is a handler function in one table (``server/task/phases/``) that takes
-a :class:`PhaseContext` and returns its result as a dict, or raises. Rules:
+a :class:`PhaseContext` and returns its result (the phase's model in
+:mod:`server.task.models`), or raises. Rules:
 
 - ``step``/``run_phase`` start the next phase; ``run`` runs every remaining phase. Only
   from IDLE or a finished phase, never while busy, FAULT, ESTOP or DONE.
@@ -24,72 +25,37 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable
-from enum import StrEnum
 
 from server.runlog import RunLog
 from server.task.context import Handler, PhaseContext
+from server.task.models import PHASES, RESULT_TYPES, Hold, Holds, Phase, TaskState, TaskStatus
 from server.task.motion import Motion
 from server.task.sim import SimLoop
 from twin.errors import StateError, UnknownNameError
 
 
-class TaskState(StrEnum):
-    IDLE = "IDLE"
-    PERCEIVE = "PERCEIVE"
-    PLAN_BASE = "PLAN_BASE"
-    NAVIGATE = "NAVIGATE"
-    PICK = "PICK"
-    INSERT = "INSERT"
-    ATTACH = "ATTACH"
-    RETRACT = "RETRACT"
-    DONE = "DONE"
-    FAULT = "FAULT"
-    ESTOP = "ESTOP"
-
-
-PHASES = ("PERCEIVE", "PLAN_BASE", "NAVIGATE", "PICK", "INSERT", "ATTACH", "RETRACT")
-
-
-def clean(value):
-    """A phase result as plain JSON: numpy arrays and scalars to lists and numbers,
-    non-finite floats to None (JSON has no NaN or inf)."""
-    import math
-
-    import numpy as np
-
-    if isinstance(value, dict):
-        return {str(k): clean(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [clean(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return clean(value.tolist())
-    if isinstance(value, np.generic):
-        value = value.item()
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
-
-
 class TaskMachine:
     """Runs phase handlers in a worker thread; every transition goes to the run log."""
 
-    def __init__(self, sim: SimLoop, motion: Motion, log: RunLog, handlers: dict[str, Handler],
-                 on_event: Callable[[dict], None] | None = None, extras: dict | None = None):
+    def __init__(self, sim: SimLoop, motion: Motion, log: RunLog, handlers: dict[Phase, Handler],
+                 on_event: Callable[[dict], None] | None = None, extras: dict | None = None,
+                 guard=None):
         missing = [p for p in PHASES if p not in handlers]
         if missing:
             raise UnknownNameError(f"handlers missing for phases {missing}")
         self.sim, self.motion, self.log, self.handlers = sim, motion, log, handlers
         self.extras = extras or {}
+        self.guard = guard  # the man-way guard, handed to the phases
         self._on_event = on_event or (lambda e: None)
         self._lock = threading.RLock()
         self._worker: threading.Thread | None = None
         self._cancel = threading.Event()
-        self.results: dict[str, dict] = {}
+        self.results: dict[Phase, object] = {}  # this run's results, the phases' models
         self.fault_reason: str | None = None
         self.phase_started: float | None = None
         self.run_id: int | None = None
-        self.holds = {"after_perceive": False, "before_insert": False}
-        self.hold: dict | None = None  # {"point", "summary"} while waiting for the operator
+        self.holds = Holds(after_perceive=False, before_insert=False)
+        self.hold: Hold | None = None  # while waiting for the operator
         self._decision: str | None = None
         self._decided = threading.Event()
         self._next_run = log.max_run_id() + 1
@@ -107,21 +73,27 @@ class TaskMachine:
     def busy(self) -> bool:
         return self._worker is not None and self._worker.is_alive()
 
-    def next_phase(self) -> str | None:
+    def next_phase(self) -> Phase | None:
         with self._lock:
             if self.busy or self.state in (TaskState.FAULT, TaskState.ESTOP, TaskState.DONE):
                 return None
             if self.state == TaskState.IDLE:
                 return PHASES[0]
-            i = PHASES.index(self.state.value)
+            i = PHASES.index(Phase(self.state.value))
             return PHASES[i + 1] if i + 1 < len(PHASES) else None
 
-    def snapshot(self) -> dict:
+    def compartment_w(self) -> tuple[float, float, float] | None:
+        """Where this run perceived the compartment (x [m], y [m], yaw [rad] in W), or
+        None before PERCEIVE (manual commands then verify against the twin's pose)."""
         with self._lock:
-            return {"state": self.state.value, "busy": self.busy, "next_phase": self.next_phase(),
-                    "fault_reason": self.fault_reason, "run_id": self.run_id,
-                    "phase_started": self.phase_started, "results": dict(self.results),
-                    "hold": dict(self.hold) if self.hold else None, "holds": dict(self.holds)}
+            per = self.results.get(Phase.PERCEIVE)
+            return None if per is None else per.compartment_w.array()
+
+    def snapshot(self) -> TaskStatus:
+        with self._lock:
+            return TaskStatus(state=self.state, busy=self.busy, next_phase=self.next_phase(),
+                              fault_reason=self.fault_reason, run_id=self.run_id, phase_started=self.phase_started,
+                              results=dict(self.results), hold=self.hold, holds=self.holds)
 
     # --- transitions --------------------------------------------------------------------
     def _set_state(self, to: TaskState, reason: str | None = None) -> None:
@@ -135,7 +107,7 @@ class TaskMachine:
         if self.busy:
             raise StateError(f"cannot {what}: phase {self.state.value} is running; abort or e-stop first")
 
-    def _start(self, phases: list[str]) -> dict:
+    def _start(self, phases: list[Phase]) -> TaskStatus:
         if self.state == TaskState.IDLE:
             self.run_id = self._next_run
             self._next_run += 1
@@ -149,43 +121,49 @@ class TaskMachine:
         self._worker.start()
         return self.snapshot()
 
-    def _allowed_next(self, what: str) -> str:
+    def _allowed_next(self, what: str) -> Phase:
         self._refuse_if_busy(what)
+        if self.motion.occupied_by is not None:
+            raise StateError(f"cannot {what}: the robot is busy {self.motion.occupied_by}")
         nxt = self.next_phase()
         if nxt is None:
             raise StateError(f"cannot {what} in state {self.state.value}"
                              + ("; reset first" if self.state != TaskState.IDLE else ""))
         return nxt
 
-    def step(self) -> dict:
+    def step(self) -> TaskStatus:
         """Start the next phase alone."""
         with self._lock:
             return self._start([self._allowed_next("step")])
 
-    def run_phase(self, name: str) -> dict:
+    def run_phase(self, name: str) -> TaskStatus:
         """Start phase ``name`` alone; it must be the next one."""
         if name not in PHASES:
-            raise UnknownNameError(f"no phase named {name!r}; valid: {list(PHASES)}")
+            raise UnknownNameError(f"no phase named {name!r}; valid: {[p.value for p in PHASES]}")
+        name = Phase(name)
         with self._lock:
             nxt = self._allowed_next(f"run {name}")
             if name != nxt:
                 raise StateError(f"cannot run {name} in state {self.state.value}: the next phase is {nxt}")
             return self._start([name])
 
-    def run(self) -> dict:
+    def run(self) -> TaskStatus:
         """Start every remaining phase, one after another, up to DONE."""
         with self._lock:
             nxt = self._allowed_next("run the task")
             return self._start(list(PHASES[PHASES.index(nxt):]))
 
-    def set_holds(self, after_perceive: bool, before_insert: bool) -> dict:
-        """Where a multi-phase run waits for the operator (any time; nothing moves)."""
+    def set_holds(self, after_perceive: bool | None = None, before_insert: bool | None = None) -> TaskStatus:
+        """Where a multi-phase run waits for the operator (any time; nothing moves): each
+        hold given is set, a hold left None keeps its value."""
         with self._lock:
-            self.holds = {"after_perceive": bool(after_perceive), "before_insert": bool(before_insert)}
-            self.log.append("event", "holds", dict(self.holds), run_id=self.run_id)
+            change = {k: bool(v) for k, v in (("after_perceive", after_perceive), ("before_insert", before_insert))
+                      if v is not None}
+            self.holds = self.holds.model_copy(update=change)
+            self.log.append("event", "holds", self.holds.model_dump(), run_id=self.run_id)
             return self.snapshot()
 
-    def decide(self, approve: bool) -> dict:
+    def decide(self, approve: bool) -> TaskStatus:
         """The operator's answer to the current hold: go on, or FAULT."""
         with self._lock:
             if self.hold is None:
@@ -210,8 +188,8 @@ class TaskMachine:
                 return False
             self._decided.clear()
             self._decision = None
-            self.hold = {"point": point, "summary": summary}
-            self.log.append("event", "hold", dict(self.hold), run_id=self.run_id)
+            self.hold = Hold(point=point, summary=summary)
+            self.log.append("event", "hold", self.hold.model_dump(), run_id=self.run_id)
             self._on_event({"type": "hold", "point": point, "summary": summary})
         while not self._decided.wait(0.05):
             if cancel.is_set():
@@ -221,6 +199,7 @@ class TaskMachine:
         with self._lock:
             decision, self.hold = self._decision, None
             self.log.append("event", "decision", {"point": point, "decision": decision}, run_id=self.run_id)
+            self._on_event({"type": "decision", "point": point, "decision": decision})
             if cancel.is_set():
                 return False
             if decision != "approve":
@@ -230,7 +209,7 @@ class TaskMachine:
                 return False
         return True
 
-    def abort(self) -> dict:
+    def abort(self) -> TaskStatus:
         with self._lock:
             if not self.busy:
                 raise StateError(f"cannot abort in state {self.state.value}: no phase is running")
@@ -264,7 +243,7 @@ class TaskMachine:
                 self._set_state(TaskState.ESTOP, "e-stop")
         return stop
 
-    def reset(self) -> dict:
+    def reset(self) -> TaskStatus:
         """Back to IDLE from any state but a running phase; releases the e-stop latch
         without moving anything."""
         with self._lock:
@@ -305,12 +284,22 @@ class TaskMachine:
             w.join(timeout=timeout_s)
         return not self.busy
 
+    def wait_settled(self, timeout_s: float) -> bool:
+        """Wait until the worker has finished or the run waits on a hold (a new one, not
+        one the operator has just answered); True when either happened in time."""
+        t_end = time.monotonic() + timeout_s
+        while time.monotonic() < t_end:
+            if not self.busy or (self.hold is not None and not self._decided.is_set()):
+                return True
+            time.sleep(0.005)
+        return False
+
     # --- the worker ---------------------------------------------------------------------
-    def _work(self, phases: list[str], cancel: threading.Event) -> None:
+    def _work(self, phases: list[Phase], cancel: threading.Event) -> None:
         for k, name in enumerate(phases):
-            if name == "INSERT" and k > 0 and self.holds["before_insert"]:
-                pick = self.results.get("PICK", {})
-                summary = f"PICK done (dam {pick.get('dam_state', '?')}); approve to run the insertion"
+            if name == Phase.INSERT and k > 0 and self.holds.before_insert:
+                pick = self.results.get(Phase.PICK)
+                summary = f"PICK done (dam {getattr(pick, 'dam_state', '?')}); approve to run the insertion"
                 if not self._wait_for_operator("before INSERT", summary, cancel):
                     return
             with self._lock:
@@ -319,12 +308,13 @@ class TaskMachine:
                 if k > 0:
                     self._set_state(TaskState(name))
                     self.phase_started = time.time()
-                ctx = PhaseContext(self.sim, self.motion, dict(self.results), cancel, self._emit, self.extras)
+                ctx = PhaseContext(self.sim, self.motion, dict(self.results), cancel, self._emit, self.extras,
+                                   self.guard)
             t0 = time.perf_counter()
             try:
                 result = self.handlers[name](ctx)
-                if not isinstance(result, dict):
-                    raise TypeError(f"phase {name} returned {type(result).__name__}, not a dict")
+                if not isinstance(result, RESULT_TYPES[name]):
+                    raise TypeError(f"phase {name} returned {type(result).__name__}, not {RESULT_TYPES[name].__name__}")
             except Exception as e:  # every failure of a phase is a FAULT with its reason
                 with self._lock:
                     if cancel.is_set():
@@ -340,15 +330,15 @@ class TaskMachine:
             with self._lock:
                 if cancel.is_set():
                     return
-                result = clean({**result, "wall_s": time.perf_counter() - t0})
+                result = result.model_copy(update={"wall_s": time.perf_counter() - t0})
                 self.results[name] = result
-                self.log.append("result", name, {"ok": True, **result}, run_id=self.run_id)
+                self.log.append("result", name, {"ok": True, **result.model_dump(mode="json")}, run_id=self.run_id)
                 self._on_event({"type": "result", "phase": name, "ok": True})
                 if name == PHASES[-1]:
                     self._set_state(TaskState.DONE)
-            if name == "PERCEIVE" and k + 1 < len(phases) and self.holds["after_perceive"]:
-                pose = result.get("compartment_w")
-                summary = f"compartment at {[round(v, 3) for v in pose]} (x, y, yaw)" if pose else "PERCEIVE done"
+            if name == Phase.PERCEIVE and k + 1 < len(phases) and self.holds.after_perceive:
+                p = result.compartment_w
+                summary = f"compartment at x {p.x_m:.3f} m, y {p.y_m:.3f} m, yaw {p.yaw_deg:.2f} deg (W)"
                 if not self._wait_for_operator("after PERCEIVE", summary, cancel):
                     return
 

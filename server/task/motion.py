@@ -12,10 +12,12 @@ raises StateError.
 from __future__ import annotations
 
 import threading
-from dataclasses import asdict, dataclass
+from collections.abc import Iterator
+from contextlib import contextmanager
 
 import numpy as np
 
+from server.task.models import BaseMoveResult, Contact, JointMoveResult, Verification, world
 from server.task.sim import SimLoop
 from twin import constants as c
 from twin.collision import CollisionChecker
@@ -28,23 +30,16 @@ BASE_STEP_RAD = 0.01
 MAX_BASE_DURATION_S = 20.0
 
 
-@dataclass(frozen=True)
-class Verification:
-    """What a motion's collision check looked at and found."""
-
-    samples: int
-    collision_free: bool
-    first_collision: int | None = None  # index of the first colliding sample
-    contacts: tuple[tuple[str, str, float], ...] = ()
-
-    def to_dict(self) -> dict:
-        return asdict(self)
+def _verification(samples: int, first_collision: int | None = None, contacts=()) -> Verification:
+    return Verification(samples=samples, collision_free=first_collision is None, first_collision=first_collision,
+                        contacts=[Contact(geom_a=a, geom_b=b, distance_m=float(d)) for a, b, d in contacts])
 
 
 def _refuse_unless_free(ver: Verification, what: str) -> None:
     """Raise VerificationError naming the first contact unless the ``what`` path is free."""
     if not ver.collision_free:
-        a, b, dist = ver.contacts[0] if ver.contacts else ("?", "?", 0.0)
+        first = ver.contacts[0] if ver.contacts else Contact(geom_a="?", geom_b="?", distance_m=0.0)
+        a, b, dist = first.geom_a, first.geom_b, first.distance_m
         raise VerificationError(f"the {what} path collides at sample {ver.first_collision} of {ver.samples}: "
                                 f"{a} with {b} ({dist * 1000:.1f} mm); nothing moved")
 
@@ -81,16 +76,44 @@ def predict_base_path(pose, v: float, omega: float, duration_s: float, dt: float
 
 
 class Motion:
-    """Verified joint and base moves on the loop's twin, with a private collision checker."""
+    """Verified joint and base moves on the loop's twin, with a private collision checker.
+
+    Every command takes ``compartment_w``, where the robot believes the compartment is
+    (x [m], y [m], yaw [rad] in the world, e.g. the run's perceived pose; None: where the
+    twin has it), and verifies against that. Planning code that needs the checker itself
+    takes it with :meth:`exclusive` and starts what it verified with :meth:`execute`."""
 
     def __init__(self, sim: SimLoop, margin_m: float = 0.01):
         self.sim = sim
         with sim.access() as twin:
             self.checker = CollisionChecker(twin.model, margin_m)
         self._lock = threading.Lock()  # the checker is not thread-safe
+        self.occupied_by: str | None = None  # a controller driving the robot itself (see ``occupied``)
+
+    @contextmanager
+    def occupied(self, what: str) -> Iterator[None]:
+        """Mark the robot as driven by a controller of its own (e.g. the navigator) while
+        the block runs: every verified command is refused meanwhile (StateError naming
+        ``what``); StateError at once if the robot is not idle or already occupied."""
+        with self._lock:
+            with self.sim.access() as twin:
+                self.require_idle(twin)
+            self.occupied_by = what
+        try:
+            yield
+        finally:
+            self.occupied_by = None
+
+    @property
+    def margin_m(self) -> float:
+        """The safety margin [m] every verification keeps to the surroundings."""
+        return self.checker.margin_m
 
     # --- checks -----------------------------------------------------------------------
-    def _require_idle(self, twin) -> None:
+    def require_idle(self, twin) -> None:
+        """StateError unless the robot is at rest and not e-stopped (call under access)."""
+        if self.occupied_by is not None:
+            raise StateError(f"the robot is busy {self.occupied_by}; wait for it to finish or stop it")
         if twin.stopped:
             raise StateError("the twin is e-stopped; reset first")
         if twin.arm_moving:
@@ -105,8 +128,8 @@ class Motion:
         hit = self.checker.in_collision(path[1:])
         if hit.any():
             k = int(np.argmax(hit)) + 1
-            return Verification(n, False, k, tuple(self.checker.contacts(path[k])))
-        return Verification(n, True)
+            return _verification(n, k, self.checker.contacts(path[k]))
+        return _verification(n)
 
     def verify_base_path(self, poses: np.ndarray, q: np.ndarray) -> Verification:
         keep, last = [0], poses[0]
@@ -118,49 +141,72 @@ class Motion:
         for n, k in enumerate(keep):
             self.checker.set_base_pose(*poses[k])
             if self.checker.in_collision(q)[0]:
-                return Verification(len(keep), False, n, tuple(self.checker.contacts(q)))
-        return Verification(len(keep), True)
+                return _verification(len(keep), n, self.checker.contacts(q))
+        return _verification(len(keep))
+
+    @contextmanager
+    def exclusive(self, compartment_w=None) -> Iterator[CollisionChecker]:
+        """Exclusive use of the collision checker, to plan and verify against the live
+        scene: StateError unless the robot is idle; the checker is synced to the twin now
+        (the compartment at ``compartment_w``, see the class); no other verified move
+        starts until the block ends. Yields the synced checker."""
+        with self._lock:
+            with self.sim.access() as twin:
+                self.require_idle(twin)
+                self.checker.sync(twin.model, twin.data, compartment_w)
+            yield self.checker
+
+    def execute(self, traj, q_start=None) -> float:
+        """Start a trajectory verified by :func:`planning.trajectory.verify`; returns its
+        duration [s]. StateError unless the robot is idle; VerificationError if the arm has
+        left ``q_start`` (6,) [rad], where the trajectory was verified from."""
+        from planning.trajectory import execute
+
+        with self.sim.access() as twin:
+            self.require_idle(twin)
+            if q_start is not None and np.max(np.abs(twin.state().q_ref - np.asarray(q_start))) > 0.01:
+                raise VerificationError("the arm moved after verification; nothing moved, retry")
+            return execute(twin, traj)
 
     # --- commands -----------------------------------------------------------------------
-    def move_joints(self, q_goal, speed: float = 1.0) -> dict:
+    def move_joints(self, q_goal, speed: float = 1.0, compartment_w=None) -> JointMoveResult:
         """Verify then start a joint move; returns its duration [s] and verification."""
         q_goal = check_joint_goal("q_goal", q_goal)
         if not (np.isfinite(speed) and 0 < speed <= 1):
             raise InvalidInputError(f"speed must be in (0, 1], got {speed}")
         with self._lock:
             with self.sim.access() as twin:
-                self._require_idle(twin)
+                self.require_idle(twin)
                 q0 = twin.state().q_ref
-                self.checker.sync(twin.model, twin.data)
+                self.checker.sync(twin.model, twin.data, compartment_w)
             ver = self.verify_joint_path(q0, q_goal)
         _refuse_unless_free(ver, "joint")
         with self.sim.access() as twin:
-            self._require_idle(twin)
+            self.require_idle(twin)
             if np.max(np.abs(twin.state().q_ref - q0)) > 0.01:
                 raise StateError("the arm moved during verification; nothing moved, retry")
             duration = twin.move_joints(q_goal, speed)
-        return {"duration_s": duration, "q_start": q0.tolist(), "q_goal": q_goal.tolist(),
-                "verification": ver.to_dict()}
+        return JointMoveResult(duration_s=duration, q_start=q0.tolist(), q_goal=q_goal.tolist(), verification=ver)
 
-    def move_base(self, v: float, omega: float, duration_s: float) -> dict:
+    def move_base(self, v: float, omega: float, duration_s: float, compartment_w=None) -> BaseMoveResult:
         """Verify then drive the base at (v [m/s], omega [rad/s]) for ``duration_s``."""
         v, omega, duration_s = check_twist(v, omega, duration_s)
         with self._lock:
             with self.sim.access() as twin:
-                self._require_idle(twin)
+                self.require_idle(twin)
                 pose0, q = twin.base_pose(), twin.state().q
-                self.checker.sync(twin.model, twin.data)
+                self.checker.sync(twin.model, twin.data, compartment_w)
             path = predict_base_path(pose0, v, omega, duration_s)
             ver = self.verify_base_path(path, q)
         _refuse_unless_free(ver, "base")
         with self.sim.access() as twin:
-            self._require_idle(twin)
+            self.require_idle(twin)
             if np.max(np.abs(twin.base_pose() - pose0)) > 0.01:
                 raise StateError("the base moved during verification; nothing moved, retry")
             twin.command_twist(v, omega)
             self.sim.set_base_deadline(twin.time + duration_s)
-        return {"duration_s": duration_s, "pose_start": pose0.tolist(), "pose_end_predicted": path[-1].tolist(),
-                "verification": ver.to_dict()}
+        return BaseMoveResult(duration_s=duration_s, pose_start_w=world(pose0), pose_end_predicted_w=world(path[-1]),
+                              verification=ver)
 
     def wait_idle(self, timeout_sim_s: float, cancel: threading.Event | None = None) -> float:
         """Block until the arm and the base are at rest (simulated seconds waited)."""

@@ -183,6 +183,20 @@ class SimLoop:
         frame = twin._render_thread().submit(cam.render, data, rng, scale).result()
         return frame if self.camera_filter is None else self.camera_filter(frame)
 
+    def render_burst(self, count: int) -> list:
+        """``count`` D435i frames of one instant of the twin, each with its own sensor noise:
+        a burst from a camera standing still (what depth fusion takes), without waiting for
+        the servos to settle below a micrometre. The fault filter sees every frame."""
+        import copy
+
+        with self.access() as twin:
+            data = copy.copy(twin.data)
+            cam = twin.camera()
+            rng = twin.rng
+        pool = twin._render_thread()
+        frames = [pool.submit(cam.render, data, rng, self.noise_scale).result() for _ in range(count)]
+        return frames if self.camera_filter is None else [self.camera_filter(f) for f in frames]
+
     def raise_alarm(self, reason: str) -> None:
         """Stop the motion (hold, no latch) and make every wait fail with ``reason``, until
         :meth:`clear_alarm` (the task's reset). Call under the lock (e.g. from an on_step hook)."""

@@ -10,6 +10,7 @@ import statistics
 
 import numpy as np
 
+from server.task.models import ErrorRates
 from twin.transforms import wrap_angle
 
 MIN_YAW_FOR_RATE_RAD = np.deg2rad(1.0)  # a yaw error rate needs a yaw to compare against
@@ -26,10 +27,10 @@ def error_rates(start, truth, estimate) -> tuple[float, float | None]:
     return float(abs(d_star - d) / d * 100), yaw
 
 
-def rate_record(start, truth, estimate) -> dict:
-    """``{"translation", "orientation"}`` error rates [%] (orientation None, see above)."""
+def rate_record(start, truth, estimate) -> ErrorRates:
+    """The error rates [%] of :func:`error_rates` as a record (orientation None, see there)."""
     t, y = error_rates(start, truth, estimate)
-    return {"translation": round(t, 4), "orientation": None if y is None else round(y, 4)}
+    return ErrorRates(translation_pct=round(t, 4), orientation_pct=None if y is None else round(y, 4))
 
 
 def history(results: list[tuple[int, str, dict]], outcomes: dict[int, str]) -> dict:
@@ -43,9 +44,9 @@ def history(results: list[tuple[int, str, dict]], outcomes: dict[int, str]) -> d
 
     inserts = {rid: p.get("ok", False) for rid, ph, p in results if ph == "INSERT"}
     ended = [s for s in outcomes.values() if s in ("DONE", "FAULT", "ESTOP")]
-    return {"perception_translation_pct": mean_of("PERCEIVE", "translation"),
-            "perception_orientation_pct": mean_of("PERCEIVE", "orientation"),
-            "navigation_translation_pct": mean_of("NAVIGATE", "translation"),
-            "navigation_orientation_pct": mean_of("NAVIGATE", "orientation"),
+    return {"perception_translation_pct": mean_of("PERCEIVE", "translation_pct"),
+            "perception_orientation_pct": mean_of("PERCEIVE", "orientation_pct"),
+            "navigation_translation_pct": mean_of("NAVIGATE", "translation_pct"),
+            "navigation_orientation_pct": mean_of("NAVIGATE", "orientation_pct"),
             "trajectory_success": [sum(inserts.values()), len(inserts)],
             "task_success": [ended.count("DONE"), len(ended)]}

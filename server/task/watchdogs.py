@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
+
 import numpy as np
 
 from server.task.sim import SimLoop
@@ -26,31 +29,42 @@ class DropWatch:
 
 
 class ManwayGuard:
-    """While the arm carries the tool towards the man-way (``active()`` true, e.g. during
-    INSERT, and the TCP still in front of the man-way's plane), look through the opening
-    with the self-filtered depth stream every ``period_s`` of simulated time: depth points
-    inside the opening (the tube of the man-way's radius less ``inset_m``, across the wall)
-    are something in the way that planning did not know of. Then hold the arm and raise the
-    alarm, before the tool reaches it: the phase ends in FAULT saying so.
+    """While it is watching (:meth:`watching`, e.g. during INSERT) and the arm carries the
+    tool towards the man-way (the TCP still in front of the man-way's plane), look through
+    the opening with the self-filtered depth stream every ``period_s`` of simulated time:
+    depth points inside the opening (the tube of the man-way's radius less ``inset_m``,
+    across the wall) are something in the way that planning did not know of. Then hold the
+    arm and raise the alarm, before the tool reaches it: the phase ends in FAULT saying so.
 
-    ``compartment_w()`` gives the believed compartment pose (x [m], y [m], yaw [rad] in the
-    world; None: unknown, the guard waits)."""
+    It looks where the robot believes the compartment is: the pose given to
+    :meth:`watching` (x [m], y [m], yaw [rad] in the world, the run's perceived pose)."""
 
-    def __init__(self, sim: SimLoop, active, compartment_w, period_s: float = 0.1,
-                 inset_m: float = 0.015, min_points: int = 25):
-        self.sim, self.active, self.compartment_w = sim, active, compartment_w
+    def __init__(self, sim: SimLoop, period_s: float = 0.1, inset_m: float = 0.015, min_points: int = 25):
+        self.sim = sim
         self.period_s, self.inset_m, self.min_points = period_s, inset_m, min_points
         self._next = 0.0
+        self._compartment_w: tuple[float, float, float] | None = None
         self.checks = 0
+
+    @contextmanager
+    def watching(self, compartment_w) -> Iterator[None]:
+        """Watch the man-way of the compartment at ``compartment_w`` while the block runs."""
+        from twin.errors import check_finite
+
+        self._compartment_w = tuple(float(v) for v in check_finite("compartment_w", compartment_w, (3,)))
+        try:
+            yield
+        finally:
+            self._compartment_w = None
 
     def __call__(self, twin: Twin) -> None:
         if twin.time < self._next - self.period_s:
             self._next = 0.0  # the twin was reset: simulated time started again
-        if twin.time < self._next or not self.active():
+        comp = self._compartment_w
+        if twin.time < self._next or comp is None:
             return
         self._next = twin.time + self.period_s
-        comp = self.compartment_w()
-        if comp is None or not twin.arm_moving:
+        if not twin.arm_moving:
             return
         from twin import constants as c
         from twin.transforms import planar

@@ -61,8 +61,9 @@ class ViewerFeed:
                 self.viewer.clearance_text.content = f"view update failed: {e}"
             self._follow_insert()
 
-    def _result(self, phase: str) -> dict:
-        return dict(self.console.machine.results.get(phase) or {})
+    def _result(self, phase: str):
+        """This run's result of ``phase`` (its model), or None."""
+        return self.console.machine.results.get(phase)
 
     # --- layers -----------------------------------------------------------------------
     def _model_points(self) -> np.ndarray:
@@ -77,35 +78,30 @@ class ViewerFeed:
         res = self._result("PERCEIVE")
         frame = self.console.sim.render_rgbd()
         self.viewer.show_cloud("depth cloud", frame.point_cloud("world", stride=6), (90, 170, 255), 0.012)
+        if res is None:
+            return
         pts = self._model_points()
-        if res.get("dope_pose_w"):
-            self.viewer.show_cloud("model before ICP", transform_points(np.array(res["dope_pose_w"]), pts),
+        if res.network_pose_w is not None:
+            self.viewer.show_cloud("model before ICP", transform_points(res.network_pose_w.transform(), pts),
                                    (255, 170, 40), 0.012)
-        if res.get("position_m"):
-            from twin.transforms import make_transform
-
-            t = make_transform(np.array(res["position_m"]), np.array(res["quat_wxyz"]))
-            self.viewer.show_cloud("model after ICP", transform_points(t, pts), (60, 220, 90), 0.012)
+        self.viewer.show_cloud("model after ICP", transform_points(res.pose_w.transform(), pts), (60, 220, 90), 0.012)
 
     def _show_plan_base(self) -> None:
-        from planning import irm
-
-        res = self._result("PLAN_BASE")
-        comp = self._result("PERCEIVE").get("compartment_w")
-        if comp is None:
+        res, per = self._result("PLAN_BASE"), self._result("PERCEIVE")
+        if res is None or per is None:
             return
-        with self.console.sim.access() as twin:
-            target_c = irm.target_in_compartment(twin)
-        result = irm.cached_search(self.console.motion.checker, target_c)  # PLAN_BASE's, from the cache
+        comp = per.compartment_w.array()
+        con = self.console  # PLAN_BASE's search, from the cache
+        result, _ = con.components.get("base_placement").search(con.sim, con.motion.margin_m)
         cells = result.heatmap_cells(comp)
         pos = np.array([[c["wx"], c["wy"]] for c in cells])
         score = np.array([c["score"] for c in cells])
-        p = res.get("p_star_w")
-        self.viewer.show_heatmap(pos, score, best=None if p is None else np.array([p[0], p[1], 0.03]))
+        p = res.p_star_w
+        self.viewer.show_heatmap(pos, score, best=np.array([p.x_m, p.y_m, 0.03]))
 
     def _show_insert(self) -> None:
         res = self._result("INSERT")
-        qs = res.get("trajectory_q")
+        qs = None if res is None else res.trajectory_q
         if not qs:
             return
         with self.console.sim.access() as twin:
@@ -116,14 +112,12 @@ class ViewerFeed:
         self.viewer.mark("planned path", "waypoint", waypoint, (20, 255, 60))
 
     def clearance_checker(self, twin):
-        """The feed's private checker (call with the twin held), seeing the compartment
-        where the motion's checker believes it is (perceived), with the same margin."""
+        """The feed's private checker, with the motion's margin (made on first use; call
+        with the twin held)."""
         from twin.collision import CollisionChecker
 
-        motion = self.console.motion.checker
         if self._checker is None:
-            self._checker = CollisionChecker(twin.model, motion.margin_m)
-        self._checker.assumed_compartment = motion.assumed_compartment
+            self._checker = CollisionChecker(twin.model, self.console.motion.margin_m)
         return self._checker
 
     def _follow_insert(self) -> None:
@@ -133,11 +127,12 @@ class ViewerFeed:
             if self._executed and m.state.value in ("ATTACH", "RETRACT", "DONE", "FAULT", "ESTOP"):
                 self._executed = []
             return
+        comp = m.compartment_w()  # where the run perceived it (read before the sim lock: lock order)
         with self.console.sim.access() as twin:
             q = twin.state().q
             tcp, _ = twin.tcp_pose()
             checker = self.clearance_checker(twin)
-            checker.sync(twin.model, twin.data)
+            checker.sync(twin.model, twin.data, comp)
         clearance = float(checker.clearance(q)[0])
         if not self._executed or np.linalg.norm(tcp - self._executed[-1]) > 0.01:
             self._executed.append(tcp)

@@ -96,7 +96,8 @@ def test_whole_task_by_clicks_then_estop_during_insert(server, page, tmp_path):
     assert estop_during(page, "INSERT", timeout_s=300) == "ESTOP"
     time.sleep(1.0)
     s = httpx.get(url + "/api/state").json()
-    assert s["stopped"] and max(abs(v) for v in s["qdot"]) < 0.01 and max(abs(v) for v in s["base_twist"]) < 1e-6
+    assert s["stopped"] and max(abs(v) for v in s["qdot"]) < 0.01
+    assert max(abs(v) for v in s["base_twist"].values()) < 1e-6
     time.sleep(1.0)
     later = httpx.get(url + "/api/state").json()
     assert max(abs(a - b) for a, b in zip(s["q"], later["q"], strict=True)) < 1e-4  # the arm stays where it stopped

@@ -11,6 +11,7 @@ from twin.model import keyframe_arm_q
 
 TOKEN = "test-token-0123456789"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
+STILL = {"v_m_s": 0.0, "omega_rad_s": 0.0}  # the base at rest
 HOME_Q = keyframe_arm_q("home").tolist()  # [rad], from the MJCF
 
 
@@ -23,6 +24,11 @@ def client_for(app) -> TestClient:
     return TestClient(app, client=("127.0.0.1", 50000))
 
 
+def err(status: int, kind: str, detail: str) -> dict:
+    """The one error body, without per-field errors (``server.api.schemas.ErrorOut``)."""
+    return {"status": status, "error": kind, "detail": detail, "errors": []}
+
+
 def cmd(key: str | None = None) -> dict:
     """Headers of a command: the token and, for motion commands, an idempotency key."""
     return {**AUTH, **({"Idempotency-Key": key} if key else {})}
@@ -31,6 +37,16 @@ def cmd(key: str | None = None) -> dict:
 @pytest.fixture
 def client(tmp_path):
     with client_for(create_app(settings(tmp_path))) as c:
+        yield c
+
+
+@pytest.fixture
+def sweep_client(tmp_path):
+    """The app with the sweep phase table (tests/server/sweep.py): real verified moves."""
+    from tests.server.sweep import SPEED, SWEEP
+
+    SPEED.clear()
+    with client_for(create_app(settings(tmp_path), handlers=SWEEP)) as c:
         yield c
 
 
@@ -52,7 +68,7 @@ def wait_still(c: TestClient, timeout_s: float = 20.0) -> dict:
     t0 = time.time()
     while time.time() - t0 < timeout_s:
         s = c.get("/api/state").json()
-        if not s["arm_moving"] and max(abs(v) for v in s["base_twist"]) < 1e-6:
+        if not s["arm_moving"] and max(abs(v) for v in s["base_twist"].values()) < 1e-6:
             return s
         time.sleep(0.01)
     raise AssertionError("the robot never came to rest")

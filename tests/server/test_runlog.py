@@ -9,7 +9,7 @@ import pytest
 
 from server.api.main import create_app
 from server.runlog import RunLog
-from tests.server.conftest import AUTH, client_for, cmd, settings, start_server
+from tests.server.conftest import AUTH, STILL, client_for, cmd, settings, start_server
 
 
 def test_hash_chain_detects_an_edited_row(tmp_path):
@@ -54,7 +54,7 @@ def test_restart_comes_up_safe(tmp_path, last, state):
             assert c.post("/api/task/step", headers=cmd("k")).status_code == 409
             assert c.post("/api/reset", headers=AUTH).json()["state"] == "IDLE"
         s = c.get("/api/state").json()
-        assert not s["arm_moving"] and s["base_twist"] == [0.0, 0.0]
+        assert not s["arm_moving"] and s["base_twist"] == STILL
         assert c.get("/api/log/verify").json()["ok"]
         # the next run gets a new id
         c.post("/api/task/step", params={"wait": True}, headers=cmd("n"))

@@ -2,6 +2,22 @@
 
 from __future__ import annotations
 
-from server.api.routes import components, health, history, policy, robot, safety, scene, task, view
+from server.api.routes import (
+    components,
+    events,
+    health,
+    history,
+    irm,
+    layers,
+    navigation,
+    perception,
+    policy,
+    robot,
+    safety,
+    scene,
+    task,
+    view,
+)
 
-ROUTERS = tuple(m.router for m in (health, robot, safety, scene, policy, task, components, history, view))
+ROUTERS = tuple(m.router for m in (health, robot, safety, scene, policy, task, perception, irm, navigation, events,
+                                   components, history, layers, view))

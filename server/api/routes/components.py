@@ -5,11 +5,12 @@ from __future__ import annotations
 from fastapi import APIRouter
 
 from server.api import schemas as s
-from server.api.deps import READ, Svc
+from server.api.deps import READ, READ_ERRORS, Svc
 
-router = APIRouter(prefix="/api", tags=["components"], dependencies=READ)
+router = APIRouter(prefix="/api", tags=["components"], dependencies=READ, responses=READ_ERRORS)
 
 
 @router.get("/components", response_model=dict[str, s.ComponentOut])
 def get_components(svc: Svc) -> dict:
+    """perception, base_placement, navigation, pick, policy: loaded, or why not."""
     return svc.components.status()

@@ -12,4 +12,5 @@ router = APIRouter(prefix="/api", tags=["health"])
 
 @router.get("/health", response_model=s.Health)
 def get_health(svc: Svc) -> dict:
-    return {"status": "ok", "sim_running": svc.sim.running, "task_state": svc.machine.state.value}
+    """Whether the service and its simulation loop run, and the task's state. No token needed."""
+    return {"status": "ok", "sim_running": svc.sim.running, "task_state": svc.machine.state}

@@ -12,10 +12,14 @@ router = APIRouter(prefix="/api", tags=["safety"])
 
 @router.post("/estop", response_model=s.EStopOut, dependencies=COMMAND, responses=COMMAND_ERRORS)
 async def post_estop(svc: Svc, request: Request) -> dict:
+    """Protective stop from any state: zero-velocity commands to the joints and the base
+    now, then ESTOP; motion is refused until ``POST /api/reset``. Repeating it is harmless."""
     # on the event loop, not the thread pool: a stop never queues behind busy workers
     return svc.estop(request.state.t_received)
 
 
-@router.post("/reset", response_model=s.TaskOut, dependencies=COMMAND, responses=COMMAND_ERRORS)
-def post_reset(svc: Svc) -> dict:
+@router.post("/reset", response_model=s.TaskStatus, dependencies=COMMAND, responses=COMMAND_ERRORS)
+def post_reset(svc: Svc) -> s.TaskStatus:
+    """Back to IDLE from any state but a running phase (409): releases the e-stop latch and
+    ends the run, without moving anything."""
     return svc.reset()

@@ -1,52 +1,66 @@
-"""The task state machine (Fig. 7): its state and results, running phases, operator holds."""
+"""The task state machine (Fig. 7): its state and results, running phases, operator holds.
+
+Starting phases takes an optional Idempotency-Key: the machine refuses a second start
+while one runs (409), and ``/task/phases/{name}`` only starts the phase that is next, so a
+blind retry of it or of ``/task/run`` cannot run a phase twice. A retry of ``/task/step``
+after its phase ended starts the next one: give it a key, or use ``/task/phases/{name}``.
+"""
 
 from __future__ import annotations
 
 from fastapi import APIRouter
-from fastapi.responses import JSONResponse
 
 from server.api import schemas as s
-from server.api.deps import COMMAND, COMMAND_ERRORS, READ, Idem, IdemKey, Svc, Wait, idempotent
+from server.api.deps import COMMAND, COMMAND_ERRORS, READ, READ_ERRORS, Idem, OptionalIdemKey, Svc, Wait, idempotent
 
 router = APIRouter(prefix="/api/task", tags=["task"])
 
 
-@router.get("", response_model=s.TaskOut, dependencies=READ)
-def get_task(svc: Svc) -> dict:
+@router.get("", response_model=s.TaskStatus, dependencies=READ, responses=READ_ERRORS)
+def get_task(svc: Svc) -> s.TaskStatus:
+    """The state, the next phase, the fault reason, every finished phase's result in this
+    run, and the operator holds."""
     return svc.task()
 
 
-@router.post("/step", response_model=s.TaskOut, dependencies=COMMAND, responses=COMMAND_ERRORS)
-def post_task_step(svc: Svc, idem: Idem, key: IdemKey, wait: Wait = False) -> JSONResponse:
+@router.post("/step", response_model=s.TaskStatus, dependencies=COMMAND, responses=COMMAND_ERRORS)
+def post_task_step(svc: Svc, idem: Idem, key: OptionalIdemKey = None, wait: Wait = False):
+    """Start the next phase alone (from IDLE or a finished phase; 409 otherwise)."""
     return idempotent(idem, key, "task/step", {"wait": wait}, lambda: svc.task_step(wait))
 
 
-@router.post("/run", response_model=s.TaskOut, dependencies=COMMAND, responses=COMMAND_ERRORS)
-def post_task_run(svc: Svc, idem: Idem, key: IdemKey, wait: Wait = False) -> JSONResponse:
+@router.post("/run", response_model=s.TaskStatus, dependencies=COMMAND, responses=COMMAND_ERRORS)
+def post_task_run(svc: Svc, idem: Idem, key: OptionalIdemKey = None, wait: Wait = False):
+    """Start every remaining phase, one after another, up to DONE (stopping at the holds)."""
     return idempotent(idem, key, "task/run", {"wait": wait}, lambda: svc.task_run(wait))
 
 
-@router.post("/phases/{name}", response_model=s.TaskOut, dependencies=COMMAND,
-             responses={**COMMAND_ERRORS, 404: {"model": s.ErrorOut}})
-def post_task_phase(name: str, svc: Svc, idem: Idem, key: IdemKey, wait: Wait = False) -> JSONResponse:
-    return idempotent(idem, key, f"task/phases/{name}", {"wait": wait}, lambda: svc.task_phase(name, wait))
+@router.post("/phases/{name}", response_model=s.TaskStatus, dependencies=COMMAND, responses=COMMAND_ERRORS)
+def post_task_phase(name: s.Phase, svc: Svc, idem: Idem, key: OptionalIdemKey = None, wait: Wait = False):
+    """Start phase ``name`` alone; it must be the next one (409 naming the next one otherwise)."""
+    return idempotent(idem, key, f"task/phases/{name.value}", {"wait": wait}, lambda: svc.task_phase(name, wait))
 
 
-@router.post("/holds", response_model=s.TaskOut, dependencies=COMMAND, responses=COMMAND_ERRORS)
-def post_task_holds(body: s.TaskHolds, svc: Svc) -> dict:
+@router.post("/holds", response_model=s.TaskStatus, dependencies=COMMAND, responses=COMMAND_ERRORS)
+def post_task_holds(body: s.TaskHolds, svc: Svc) -> s.TaskStatus:
+    """Set where a multi-phase run waits for the operator: a partial update, changing only
+    the holds named. Allowed any time (nothing moves)."""
     return svc.task_holds(body.after_perceive, body.before_insert)
 
 
-@router.post("/approve", response_model=s.TaskOut, dependencies=COMMAND, responses=COMMAND_ERRORS)
-def post_task_approve(svc: Svc) -> dict:
-    return svc.task_decide(True)
+@router.post("/approve", response_model=s.TaskStatus, dependencies=COMMAND, responses=COMMAND_ERRORS)
+def post_task_approve(svc: Svc, wait: Wait = False) -> s.TaskStatus:
+    """Approve the current hold: the run goes on (409 when nothing is on hold)."""
+    return svc.task_decide(True, wait)
 
 
-@router.post("/refuse", response_model=s.TaskOut, dependencies=COMMAND, responses=COMMAND_ERRORS)
-def post_task_refuse(svc: Svc) -> dict:
+@router.post("/refuse", response_model=s.TaskStatus, dependencies=COMMAND, responses=COMMAND_ERRORS)
+def post_task_refuse(svc: Svc) -> s.TaskStatus:
+    """Refuse the current hold: the run ends in FAULT (409 when nothing is on hold)."""
     return svc.task_decide(False)
 
 
-@router.post("/abort", response_model=s.TaskOut, dependencies=COMMAND, responses=COMMAND_ERRORS)
-def post_task_abort(svc: Svc) -> dict:
+@router.post("/abort", response_model=s.TaskStatus, dependencies=COMMAND, responses=COMMAND_ERRORS)
+def post_task_abort(svc: Svc) -> s.TaskStatus:
+    """Halt the running phase: FAULT ("aborted by the operator"); 409 when none runs."""
     return svc.task_abort()

@@ -9,12 +9,13 @@ from fastapi import APIRouter, Request
 from fastapi.responses import Response
 from PIL import Image
 
-from server.api.deps import READ
+from server.api import schemas as s
+from server.api.deps import READ, READ_ERRORS
 
-router = APIRouter(prefix="/api", tags=["view"], dependencies=READ)
+router = APIRouter(prefix="/api", tags=["view"], dependencies=READ, responses=READ_ERRORS)
 
 
-@router.get("/viewer")
+@router.get("/viewer", response_model=s.ViewerOut)
 def get_viewer(request: Request) -> dict:
     """Where the live 3D view (viser) listens, and how many browsers are connected."""
     viewer = getattr(request.app.state, "viewer", None)
@@ -34,13 +35,15 @@ def _image(img: np.ndarray, fmt: str) -> Response:
     return Response(buf.getvalue(), media_type=f"image/{fmt.lower()}", headers={"Cache-Control": "no-store"})
 
 
-@router.get("/camera/color.jpg", response_class=Response)
+@router.get("/camera/color.jpg", response_class=Response,
+            responses={200: {"content": {"image/jpeg": {"schema": {"type": "string", "format": "binary"}}}}})
 def get_color(request: Request) -> Response:
     """The D435i colour image now (1280 x 720 JPEG)."""
     return _image(_frame(request).color, "JPEG")
 
 
-@router.get("/camera/depth.png", response_class=Response)
+@router.get("/camera/depth.png", response_class=Response,
+            responses={200: {"content": {"image/png": {"schema": {"type": "string", "format": "binary"}}}}})
 def get_depth(request: Request) -> Response:
     """The D435i depth image now, 0-3 m mapped to grey levels (holes black), PNG."""
     depth = _frame(request).depth

@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 from server.task.context import PhaseContext
+from server.task.models import AttachResult
 from twin.errors import VerificationError
 
 
-def attach(ctx: PhaseContext) -> dict:
+def attach(ctx: PhaseContext) -> AttachResult:
     """Lock the dam to the nozzle seat if it is within tolerance, then release the vacuum."""
     ctx.check_cancel()
     with ctx.sim.access() as twin:
@@ -15,9 +16,9 @@ def attach(ctx: PhaseContext) -> dict:
         res = twin.try_attach()
         if res.locked:
             twin.gripper_off()
-    out = {"locked": res.locked, "position_error_m": res.position_error_m, "angle_error_deg": res.angle_error_deg}
     if not res.locked:
         raise VerificationError(f"attach check failed: {res.position_error_m * 1000:.1f} mm / "
                                 f"{res.angle_error_deg:.2f} deg from the attach pose (tolerance 10 mm / 3 deg)")
-    ctx.emit("attached", **out)
+    out = AttachResult(locked=res.locked, position_error_m=res.position_error_m, angle_error_deg=res.angle_error_deg)
+    ctx.emit("attached", **out.model_dump(exclude={"phase", "wall_s"}))
     return out

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from server.task.context import PhaseContext
+from server.task.models import JointMoveResult
 from twin.errors import UnavailableError
 
 MOVE_SPEED = 0.5  # fraction of the velocity limits for the phases' joint moves
@@ -23,24 +24,19 @@ def keyframe_q(ctx: PhaseContext, key: str) -> np.ndarray:
         return twin.keyframe_arm_q(key)
 
 
-def move_and_wait(ctx: PhaseContext, q, speed: float = MOVE_SPEED) -> dict:
+def move_and_wait(ctx: PhaseContext, q, speed: float = MOVE_SPEED) -> JointMoveResult:
     """A verified joint move, then wait (cancellable) until the arm is at rest."""
     ctx.check_cancel()
-    res = ctx.motion.move_joints(q, speed)
-    ctx.motion.wait_idle(res["duration_s"] + 5.0, ctx.cancel)
+    res = ctx.motion.move_joints(q, speed, compartment_w=ctx.compartment_w)
+    ctx.motion.wait_idle(res.duration_s + 5.0, ctx.cancel)
     with ctx.sim.access() as twin:
-        res["q_reached"] = twin.state().q.tolist()
-    return res
+        return res.model_copy(update={"q_reached": twin.state().q.tolist()})
 
 
 def run_verified(ctx: PhaseContext, traj) -> float:
     """Hand a verified trajectory to the twin and wait (cancellable) until it is done."""
-    from planning.trajectory import execute
-
     ctx.check_cancel()
-    with ctx.sim.access() as twin:
-        ctx.motion._require_idle(twin)
-        dur = execute(twin, traj)
+    dur = ctx.motion.execute(traj)
     ctx.motion.wait_idle(dur + 5.0, ctx.cancel)
     return dur
 

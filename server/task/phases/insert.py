@@ -11,12 +11,20 @@ import threading
 import numpy as np
 
 from server.task.context import PhaseContext
+from server.task.models import (
+    BaseReplacement,
+    InsertResult,
+    PassageResult,
+    PassageVerification,
+    Phase,
+    in_c,
+)
 from server.task.phases.common import component
 from twin.errors import NotFoundError
 from twin.transforms import planar_error, planar_of
 
 
-def insert(ctx: PhaseContext) -> dict:
+def insert(ctx: PhaseContext) -> InsertResult:
     """Carry the dam through the man-way to the attach pose (the policy), verified."""
     return component(ctx, "policy")(ctx)
 
@@ -74,7 +82,7 @@ class Policy:
         if np.max(np.abs(q - self.passage.HOME_Q)) > self.HOME_TOL_RAD:
             raise StateError("the policy starts from the home pose; move the arm home first")
 
-    def _replace_base(self, ctx: PhaseContext, comp, before: np.ndarray, want: np.ndarray) -> dict:
+    def _replace_base(self, ctx: PhaseContext, comp, before: np.ndarray, want: np.ndarray) -> BaseReplacement:
         """Turn in place to the wanted yaw, then drive along the heading to the wanted
         position (both verified moves); a held twist v for T s covers v T."""
         from twin.transforms import wrap_angle
@@ -83,7 +91,7 @@ class Policy:
         dyaw = float(wrap_angle(want[2] - before[2]))
         if abs(dyaw) > 1e-3:
             w = 0.2 * np.sign(dyaw)
-            m.move_base(0.0, w, abs(dyaw) / 0.2)
+            m.move_base(0.0, w, abs(dyaw) / 0.2, compartment_w=comp)
             m.wait_idle(30.0, ctx.cancel)
         with ctx.sim.access() as twin:
             now = self.base_in_c(twin, comp)
@@ -91,24 +99,21 @@ class Policy:
         along = float(d @ np.array([np.cos(now[2]), np.sin(now[2])]))
         if abs(along) > 1e-3:
             v = 0.1 * np.sign(along)
-            m.move_base(v, 0.0, abs(along) / 0.1)
+            m.move_base(v, 0.0, abs(along) / 0.1, compartment_w=comp)
             m.wait_idle(30.0, ctx.cancel)
         with ctx.sim.access() as twin:
             after = self.base_in_c(twin, comp)
-        return {"from_c": before.tolist(), "to_c": after.tolist(), "turn_rad": dyaw, "drive_m": along}
+        return BaseReplacement(from_c=in_c(before), to_c=in_c(after), turn_deg=float(np.degrees(dyaw)), drive_m=along)
 
-    def execute(self, motion, target_c=None, speed: float = INSERT_SPEED, compartment_w=None) -> dict:
+    def execute(self, motion, target_c=None, speed: float = INSERT_SPEED, compartment_w=None) -> PassageResult:
         """Plan, verify and start the passage to ``target_c`` (3,) [m] in C (default: the
         attach target); returns the plan, its verification and the trajectory."""
-        from twin.errors import PlanningError, VerificationError
+        from twin.errors import PlanningError
 
         target = np.asarray(self.passage.TARGET_SITE_C if target_c is None else target_c, float)
-        sim = motion.sim
-        with motion._lock:
-            with sim.access() as twin:
-                motion._require_idle(twin)
+        with motion.exclusive(compartment_w) as checker:
+            with motion.sim.access() as twin:
                 self._check_scene(twin, compartment_w)
-                motion.checker.sync(twin.model, twin.data)
                 q0 = twin.state().q_ref
             with self._lock:
                 plan = self.planner.plan(target)
@@ -117,42 +122,41 @@ class Policy:
                                     f"{plan.policy_distance_m * 1000:.0f} mm{', collided' if plan.collided else ''}")
             path = plan.path.copy()
             path[0] = q0  # the same pose within HOME_TOL_RAD: start exactly where the arm is
-            traj = self.trajectory.verify(path, motion.checker, speed=speed)
-        with sim.access() as twin:
-            motion._require_idle(twin)
-            if np.max(np.abs(twin.state().q_ref - q0)) > 0.01:
-                raise VerificationError("the arm moved after verification; nothing moved, retry")
-            self.trajectory.execute(twin, traj)
+            traj = self.trajectory.verify(path, checker, speed=speed)
+        motion.execute(traj, q_start=q0)
         tcp_end = self.passage.PassageScene.nominal().tcp_c(traj.qs[-1:])[0]
-        return {"policy": self.name, "target_c": target.tolist(), "planning_s": plan.planning_s,
-                "policy_distance_m": plan.policy_distance_m, "passed_waypoint": plan.passed_waypoint,
-                "final_approach": plan.approach, "duration_s": traj.duration_s,
-                "verification": {"collision_free": True,  # verify raises on any point within the margin
-                                 "margin_m": traj.margin_m, "min_clearance_m": traj.min_clearance_m,
-                                 "points": len(traj.qs), "path_length_rad": traj.path_length_rad},
-                "planned_tcp_error_m": float(np.linalg.norm(tcp_end - target)),
-                "trajectory_q": traj.qs[:: max(1, len(traj.qs) // 50)].tolist() + [traj.qs[-1].tolist()]}
+        return PassageResult(
+            policy=self.name, target_c=tuple(target.tolist()), planning_s=plan.planning_s,
+            policy_distance_m=plan.policy_distance_m, passed_waypoint=plan.passed_waypoint,
+            final_approach=plan.approach, duration_s=traj.duration_s,
+            verification=PassageVerification(collision_free=True,  # verify raises on any point within the margin
+                                             margin_m=traj.margin_m, min_clearance_m=traj.min_clearance_m,
+                                             points=len(traj.qs), path_length_rad=traj.path_length_rad),
+            planned_tcp_error_m=float(np.linalg.norm(tcp_end - target)),
+            trajectory_q=traj.qs[:: max(1, len(traj.qs) // 50)].tolist() + [traj.qs[-1].tolist()])
 
-    def __call__(self, ctx: PhaseContext) -> dict:
+    def __call__(self, ctx: PhaseContext) -> InsertResult:
         """INSERT with the dam held. The policy was trained with the base at
         ``BASE_POSE_C`` (the IRM's b_opt, where NAVIGATE puts it); if the base stands
         elsewhere (it drifts a few mm and up to ~1 deg while the arm moves), it is first
         re-placed there by verified twist moves (turn in place, then straight along the
         heading; by the perceived compartment pose), then the passage is planned, verified
         and run."""
-        comp = ctx.require("PERCEIVE", "compartment_w")
+        comp = ctx.result(Phase.PERCEIVE).compartment_w.array()
         with ctx.sim.access() as twin:
             if twin.dam_state() != "held":
                 raise NotFoundError(f"INSERT needs the dam held by the gripper; it is {twin.dam_state()}")
             before = self.base_in_c(twin, comp)
-        out: dict = {"base_before_c": before.tolist()}
         want = self.base_pose_c
         off = planar_error(before, want)
-        if off.translation_m > self.BASE_TOL_M / 2 or off.yaw_deg > self.BASE_TOL_DEG / 2:
-            out["replaced_base"] = self._replace_base(ctx, comp, before, want)
-        out.update(self.execute(ctx.motion, compartment_w=comp))
-        ctx.motion.wait_idle(out["duration_s"] + 5.0, ctx.cancel)
+        replaced = None
+        with ctx.watching_manway():  # the guard looks through the opening until the passage ends
+            if off.translation_m > self.BASE_TOL_M / 2 or off.yaw_deg > self.BASE_TOL_DEG / 2:
+                replaced = self._replace_base(ctx, comp, before, want)
+            passage = self.execute(ctx.motion, compartment_w=comp)
+            ctx.motion.wait_idle(passage.duration_s + 5.0, ctx.cancel)
         with ctx.sim.access() as twin:
-            out["attach_error_m"], out["attach_error_deg"] = twin.attach_error()
-        return out
+            err_m, err_deg = twin.attach_error()
+        return InsertResult(**dict(passage), base_before_c=in_c(before), replaced_base=replaced,
+                            attach_error_m=err_m, attach_error_deg=err_deg)
 

@@ -2,17 +2,23 @@
 
 :class:`planning.navigation.Navigator` drives the base, stepping the twin itself through
 :meth:`server.task.sim.SimLoop.external`; the result carries the navigation error.
+``POST /api/navigation/goto`` drives the same way as a service.
 """
 
 from __future__ import annotations
 
+import threading
+
+import numpy as np
+
 from server.task import table4
 from server.task.context import PhaseContext
+from server.task.models import DriveResult, NavigateResult, Phase, world
 from server.task.phases.common import component
 from twin.errors import NotFoundError
 
 
-def navigate(ctx: PhaseContext) -> dict:
+def navigate(ctx: PhaseContext) -> NavigateResult:
     """Drive the base to b_opt; report the navigation error."""
     return component(ctx, "navigation")(ctx)
 
@@ -23,18 +29,25 @@ class Navigation:
 
         self.navigator = Navigator
 
-    def __call__(self, ctx: PhaseContext) -> dict:
-        goal = ctx.require("PLAN_BASE", "p_star_w")
-        comp = ctx.require("PERCEIVE", "compartment_w")
+    def drive(self, sim, goal_w: np.ndarray, compartment_w: np.ndarray,
+              cancel: threading.Event | None = None) -> tuple[DriveResult, list]:
+        """Plan (refused before anything moves when the goal or the path is not free) and
+        drive the base to ``goal_w`` (x [m], y [m], yaw [rad] in W) around the compartment
+        at ``compartment_w`` (likewise); returns the drive and its contacts."""
+        with sim.external(cancel) as twin:
+            res = self.navigator(twin).drive_to(goal_w, compartment_w)
+        return DriveResult(goal_w=world(res.goal), final_pose_w=world(res.final_pose), estimate_w=world(res.estimate),
+                           translation_error_m=res.translation_error_m, yaw_error_deg=res.yaw_error_deg,
+                           sim_s=res.sim_seconds, corrections=res.corrections, path_length_m=res.path.length_m,
+                           contacts=len(res.contacts)), list(res.contacts)
+
+    def __call__(self, ctx: PhaseContext) -> NavigateResult:
+        goal = ctx.result(Phase.PLAN_BASE).p_star_w.array()
+        comp = ctx.result(Phase.PERCEIVE).compartment_w.array()
         with ctx.sim.access() as twin:
             start = twin.base_pose()
-        with ctx.sim.external(ctx.cancel) as twin:
-            res = self.navigator(twin).drive_to(goal, comp)
-        if res.contacts:
-            raise NotFoundError(f"navigation touched the environment {len(res.contacts)} times: {res.contacts[:3]}")
-        return {"goal_w": res.goal.tolist(), "final_pose_w": res.final_pose.tolist(),
-                "estimate_w": res.estimate.tolist(), "translation_error_m": res.translation_error_m,
-                "yaw_error_deg": res.yaw_error_deg, "sim_seconds": res.sim_seconds,
-                "corrections": res.corrections, "path_m": res.path.length_m, "contacts": len(res.contacts),
-                "error_rate_pct": table4.rate_record(start, res.goal, res.final_pose)}  # Table 4
-
+        drive, contacts = self.drive(ctx.sim, goal, comp, ctx.cancel)
+        if contacts:
+            raise NotFoundError(f"navigation touched the environment {len(contacts)} times: {contacts[:3]}")
+        return NavigateResult(**dict(drive), error_rate_pct=table4.rate_record(start, goal,
+                                                                               drive.final_pose_w.array()))

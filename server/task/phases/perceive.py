@@ -9,18 +9,26 @@ frames agree; when every single frame fails, fuse still frames (:mod:`perception
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 
 from server.task import table4
 from server.task.context import PhaseContext
+from server.task.models import Frame, PerceiveResult, PerceptionEstimate, Pose, world
 from server.task.phases.common import component, keyframe_q, move_and_wait
-from twin.errors import InvalidInputError, NotFoundError
+from twin.errors import InvalidInputError, NotFoundError, UnavailableError
 from twin.transforms import planar_error, planar_of
 
 
-def perceive(ctx: PhaseContext) -> dict:
+def perceive(ctx: PhaseContext) -> PerceiveResult:
     """Estimate the compartment pose from the D435i (pose and confidence)."""
     return component(ctx, "perception")(ctx)
+
+
+def _finite(x: float) -> float | None:
+    """A confidence figure to 6 digits (ICP's last digits vary from run to run), None if not finite."""
+    return round(float(x), 6) if np.isfinite(x) else None
 
 
 class Perception:
@@ -29,14 +37,14 @@ class Perception:
         from perception.fusion import fuse_depth
 
         self.method, self.estimate, self.fuse = method, estimate_compartment_pose, fuse_depth
+        self._lock = threading.Lock()  # one estimate at a time (the phase's and the service's)
 
     ATTEMPTS = 4  # single frames tried before fusing
     FUSED_ATTEMPTS, FUSE_FRAMES = 2, 8  # then fused sets of 8 frames (perception/fusion.py)
     STALE_S = 0.05  # a frame taken this long before it was asked for (simulated s) is refused
     AGREE_M, AGREE_DEG = 0.02, 1.0  # two estimates from two frames must agree this well
 
-    def __call__(self, ctx: PhaseContext) -> dict:
-        ctx.motion.checker.assumed_compartment = None  # until this phase says otherwise
+    def __call__(self, ctx: PhaseContext) -> PerceiveResult:
         move_and_wait(ctx, keyframe_q(ctx, "perceive"))
         ctx.check_cancel()
         with ctx.sim.access() as twin:
@@ -75,18 +83,46 @@ class Perception:
                                 f"{self.FUSED_ATTEMPTS} fused sets: {why}"
                                 + (f"; {len(found)} unconfirmed estimate(s)" if found else ""))
         t = est.transform()
-        out = est.to_dict()
-        out["frames"], out["rejected"], out["fused_frames"] = attempt, rejected, fused
-        if est.dope_candidate is not None:  # the network's pose before ICP, for the 3D view
-            out["dope_pose_w"] = np.asarray(est.dope_candidate).tolist()
-        out["compartment_w"] = planar_of(t).tolist()
-        # from here on, motion is verified against the perceived compartment, not the twin's
-        ctx.motion.checker.assumed_compartment = tuple(out["compartment_w"])
-        # the twin's ground truth, for the operator only (the phases act on the estimate)
-        truth_w = planar_of(truth)
-        out["error_vs_twin_m"], out["yaw_error_vs_twin_deg"] = planar_error(out["compartment_w"], truth_w)
-        out["error_rate_pct"] = table4.rate_record(start, truth_w, out["compartment_w"])  # Table 4, from the base
-        return out
+        comp_w = planar_of(t)  # from here on, the run's motion is verified against this pose
+        truth_w = planar_of(truth)  # the twin's truth, for the operator only (the phases act on the estimate)
+        err = planar_error(comp_w, truth_w)
+        return PerceiveResult(
+            method=self.method, compartment_w=world(comp_w), pose_w=Pose.of(Frame.WORLD, t),
+            network_pose_w=None if est.dope_candidate is None else Pose.of(Frame.WORLD, est.dope_candidate),
+            fitness=_finite(est.fitness), rmse_m=_finite(est.rmse_m),
+            timing_ms={k: round(float(v), 2) for k, v in est.timing_ms.items()},
+            frames=attempt, fused_frames=fused, rejected=rejected,
+            error_vs_twin_m=err.translation_m, yaw_error_vs_twin_deg=err.yaw_deg,
+            error_rate_pct=table4.rate_record(start, truth_w, comp_w))  # Table 4, from the base
+
+    def estimate_now(self, sim, method: str | None = None, frames: int = 1) -> PerceptionEstimate:
+        """``POST /api/perception/estimate``: one estimate with ``method`` (default: the
+        configured one) from ``frames`` frames of the camera as it looks now (a burst of one
+        instant; more than one are fused by the per-pixel median depth); nothing moves,
+        nothing is remembered."""
+        from perception.train import DEFAULT_CHECKPOINT
+
+        method = method or self.method
+        if method in ("hybrid", "dope") and not DEFAULT_CHECKPOINT.exists():
+            raise UnavailableError(f"{DEFAULT_CHECKPOINT.name} has not been trained yet (manway train pose); "
+                                   "method icp needs no network")
+        shots = sim.render_burst(frames)
+        frame = shots[0] if frames == 1 else self.fuse(shots)
+        with sim.access() as twin:
+            truth = planar_of(twin.compartment_transform())
+        with self._lock:
+            est = self.estimate(frame, method=method)
+        pose = comp = err = None
+        if est.found:
+            t = est.transform()
+            pose, comp = Pose.of(Frame.WORLD, t), planar_of(t)
+            err = planar_error(comp, truth)
+        return PerceptionEstimate(
+            found=est.found, reason=est.reason, method=method, pose_w=pose,
+            compartment_w=None if comp is None else world(comp), fitness=_finite(est.fitness),
+            rmse_m=_finite(est.rmse_m), timing_ms={k: round(float(v), 2) for k, v in est.timing_ms.items()},
+            frames=frames, sim_time_s=frame.sim_time_s, error_vs_twin_m=None if err is None else err.translation_m,
+            yaw_error_vs_twin_deg=None if err is None else err.yaw_deg)
 
     def _fresh_frame(self, ctx: PhaseContext, rejected: list[str], label: str):
         """A frame taken at or after the request, else None (the reason in ``rejected``)."""
@@ -101,7 +137,8 @@ class Perception:
 
     def _consider(self, ctx: PhaseContext, frame, found: list, rejected: list[str], label: str):
         """Estimate from ``frame``; the confirmed estimate once two agree, else None."""
-        est = self.estimate(frame, method=self.method)
+        with self._lock:
+            est = self.estimate(frame, method=self.method)
         if ctx.sim.estimate_filter is not None:
             est = ctx.sim.estimate_filter(est)
         if not est.found:

@@ -7,11 +7,12 @@ descent, the seal and the hold checked.
 from __future__ import annotations
 
 from server.task.context import PhaseContext
+from server.task.models import Phase, PickResult, PickSegments
 from server.task.phases.common import component, move_and_wait, run_verified
 from twin.errors import VerificationError
 
 
-def pick(ctx: PhaseContext) -> dict:
+def pick(ctx: PhaseContext) -> PickResult:
     """Take the dam off its stand with the suction gripper."""
     return component(ctx, "pick")(ctx)
 
@@ -26,10 +27,10 @@ class Pick:
 
         self.pick, self.home = pick, passage.HOME_Q
 
-    def __call__(self, ctx: PhaseContext) -> dict:
+    def __call__(self, ctx: PhaseContext) -> PickResult:
         from twin.transforms import planar
 
-        comp = ctx.require("PERCEIVE", "compartment_w")
+        comp = ctx.result(Phase.PERCEIVE).compartment_w.array()
         expected = self.pick.nominal_face_w(planar(*comp))
         m = ctx.motion
         # look down at the stand from above, and locate the dam where it actually lies
@@ -39,14 +40,11 @@ class Pick:
         move_and_wait(ctx, self.pick.look_configuration(t_world_arm, expected, q_now, flip=True))
         face = self.pick.locate_dam(ctx.sim.render_rgbd().point_cloud("world"), expected)
         offset = face[:3, 3] - expected[:3, 3]
-        with m._lock:
+        with m.exclusive(ctx.compartment_w) as checker:
             with ctx.sim.access() as twin:
-                m._require_idle(twin)
-                m.checker.sync(twin.model, twin.data)
                 t_world_arm = twin.arm_base_transform()
                 q0 = twin.state().q_ref
-            plan = self.pick.plan_pick(m.checker, t_world_arm, face, q0, self.home, m.checker.margin_m,
-                                       flips=(True, False))
+            plan = self.pick.plan_pick(checker, t_world_arm, face, q0, self.home, m.margin_m, flips=(True, False))
         run_verified(ctx, plan.approach)
         with ctx.sim.access() as twin:
             twin.gripper_on()
@@ -64,6 +62,8 @@ class Pick:
             state = twin.dam_state()
         if state != "held":
             raise VerificationError(f"the dam was lost during the lift or carry; it is {state}")
-        return {**plan.summary(), "seal_gap_m": gap, "seal_tilt_deg": tilt, "dam_state": state,
-                "dam_located_offset_m": offset.round(4).tolist()}
+        summary = plan.summary()
+        return PickResult(segments=PickSegments(**summary["segments"]), grip_tcp_w=tuple(summary["grip_tcp_w"]),
+                          seal_gap_m=gap, seal_tilt_deg=tilt, dam_state=state,
+                          dam_located_offset_m=tuple(offset.round(4).tolist()))
 

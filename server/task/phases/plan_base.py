@@ -2,7 +2,7 @@
 
 :func:`planning.irm.cached_search` for the attach target (fixed in C by the compartment's
 design), placed by the perceived pose (Eq. 11). The search is in C, so one result serves
-every run.
+every run. ``POST /api/irm/compute`` runs the same search as a service.
 """
 
 from __future__ import annotations
@@ -10,11 +10,28 @@ from __future__ import annotations
 import threading
 import time
 
+import numpy as np
+
 from server.task.context import PhaseContext
+from server.task.models import (
+    Frame,
+    IrmCell,
+    IrmGrid,
+    IrmMap,
+    IrmOut,
+    IrmStats,
+    Phase,
+    PlanBaseResult,
+    Pose,
+    ScoreStats,
+    in_c,
+    world,
+)
 from server.task.phases.common import component
+from twin.errors import NotFoundError
 
 
-def plan_base(ctx: PhaseContext) -> dict:
+def plan_base(ctx: PhaseContext) -> PlanBaseResult:
     """Choose the base pose b_opt from the inverse reachability map."""
     return component(ctx, "base_placement")(ctx)
 
@@ -24,25 +41,82 @@ class BasePlacement:
         from planning import irm
 
         self.irm = irm
-        self._lock = threading.Lock()
+        self._lock = threading.Lock()  # one search at a time: each takes the CPU for seconds
+        self.last = None  # (IRMResult, IrmGrid, margin_m) of the last search, for the heat map
 
-    def __call__(self, ctx: PhaseContext) -> dict:
+    def search(self, sim, margin_m: float, target_c: np.ndarray | None = None, grid=None, cache: bool = True):
+        """The IRM search for ``target_c`` (4 x 4 in C [m]; default: the attach target, the
+        MJCF site ``target``) over ``grid`` (:class:`planning.irm.BaseGrid`; default the
+        paper's), with a fresh collision checker synced to the twin and keeping
+        ``margin_m``. With ``cache`` the result is kept for the process (the task's
+        search); returns (``IRMResult``, whether it came from the cache)."""
         from twin.collision import CollisionChecker
 
-        comp = ctx.require("PERCEIVE", "compartment_w")
-        with ctx.sim.access() as twin:
-            target_c = self.irm.target_in_compartment(twin)  # the design's attach pose in C
-            checker = CollisionChecker(twin.model, ctx.motion.checker.margin_m)
+        with sim.access() as twin:
+            target = self.irm.target_in_compartment(twin) if target_c is None else target_c
+            checker = CollisionChecker(twin.model, margin_m)
             checker.sync(twin.model, twin.data)
-        ctx.check_cancel()
         with self._lock:
             t0 = time.perf_counter()
-            res = self.irm.cached_search(checker, target_c)  # in C: one search serves every run
-            cached = time.perf_counter() - t0 < 0.05
-        p_star = self.irm.world_base_pose(comp, res.b_opt)
-        i = res.b_opt_index
-        return {"b_opt_c": res.b_opt.tolist(), "p_star_w": p_star.tolist(),
-                "feasibility": float(res.feasibility[i]), "robust_feasibility": float(res.robust[i]),
-                "q_opt": res.q_opt[0].tolist() if len(res.q_opt) else None, "cached": cached,
-                "stats": {k: v for k, v in res.stats.items() if isinstance(v, (int, float, str))}}
+            res = (self.irm.cached_search if cache else self.irm.irm_search)(checker, target, grid)
+            self.last = (res, IrmGrid(**{k: getattr(res.grid, k) for k in IrmGrid.model_fields}), margin_m)
+            return res, cache and time.perf_counter() - t0 < 0.05
 
+    def compute(self, sim, target_c: Pose | None, grid: IrmGrid, margin_m: float, compartment_w=None) -> IrmOut:
+        """``POST /api/irm/compute``: the search for ``target_c`` (in C; None: the attach
+        target) over ``grid``, keeping ``margin_m`` [m]; b_opt placed in W by
+        ``compartment_w`` (x [m], y [m], yaw [rad]) when given. The task's own search (the
+        attach target, the paper's grid, the console's margin) comes from the cache."""
+        g = self.irm.BaseGrid(**grid.model_dump())  # InvalidInputError (422) names a bad range
+        res, cached = self.search(sim, margin_m, None if target_c is None else target_c.transform(), g,
+                                  cache=target_c is None and grid == IrmGrid())
+        i = res.b_opt_index
+        cells = res.cell_scores()
+        return IrmOut(target_c=Pose.of(Frame.COMPARTMENT, res.target_c), grid=grid, margin_m=margin_m,
+                      b_opt_c=in_c(res.b_opt),
+                      p_star_w=None if compartment_w is None else world(self.irm.world_base_pose(compartment_w,
+                                                                                                  res.b_opt)),
+                      feasibility=float(res.feasibility[i]), robust_feasibility=float(res.robust[i]),
+                      q_opt=res.q_opt.tolist(),
+                      scores=ScoreStats(feasible_share=float((res.counts > 0).mean()),
+                                        mean_feasibility=float(res.feasibility.mean()),
+                                        best_cell_score=float(cells.max()), mean_cell_score=float(cells.mean()),
+                                        max_robust=float(res.robust.max())),
+                      stats=IrmStats(**res.stats), cached=cached)
+
+    def _last(self):
+        if self.last is None:
+            raise NotFoundError("no IRM map yet: POST /api/irm/compute, or run PLAN_BASE")
+        return self.last
+
+    def heatmap(self, compartment_w=None) -> IrmMap:
+        """``GET /api/irm/map``: the last search's heat map, cell by cell (in W too when
+        ``compartment_w`` is given)."""
+        res, grid, _ = self._last()
+        cells = [IrmCell(x_m=c["x"], y_m=c["y"], x_w_m=c.get("wx"), y_w_m=c.get("wy"), score=c["score"],
+                         mean=c["mean"], cell_score=c["cell_score"], robust=c["robust"], yaw_deg=c["yaw_deg"])
+                 for c in res.heatmap_cells(compartment_w)]
+        return IrmMap(target_c=Pose.of(Frame.COMPARTMENT, res.target_c), grid=grid, b_opt_c=in_c(res.b_opt),
+                      b_opt_w=None if compartment_w is None else world(self.irm.world_base_pose(compartment_w,
+                                                                                                 res.b_opt)),
+                      cells=cells)
+
+    def heatmap_png(self) -> bytes:
+        """``GET /api/irm/map.png``: the last search's heat map drawn as Fig. 5a."""
+        import io
+
+        res, _, _ = self._last()
+        buf = io.BytesIO()
+        with self._lock:  # matplotlib's pyplot is not thread-safe
+            self.irm.save_heatmap_png(res, buf)
+        return buf.getvalue()
+
+    def __call__(self, ctx: PhaseContext) -> PlanBaseResult:
+        comp = ctx.result(Phase.PERCEIVE).compartment_w.array()
+        ctx.check_cancel()
+        res, cached = self.search(ctx.sim, ctx.motion.margin_m)  # in C: one search serves every run
+        i = res.b_opt_index
+        return PlanBaseResult(b_opt_c=in_c(res.b_opt), p_star_w=world(self.irm.world_base_pose(comp, res.b_opt)),
+                              feasibility=float(res.feasibility[i]), robust_feasibility=float(res.robust[i]),
+                              q_opt=res.q_opt[0].tolist() if len(res.q_opt) else None, cached=cached,
+                              stats=IrmStats(**res.stats))

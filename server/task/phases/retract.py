@@ -5,12 +5,13 @@ from __future__ import annotations
 import numpy as np
 
 from server.task.context import PhaseContext
+from server.task.models import Phase, RetractResult, ReversedPath
 from server.task.phases.common import MOVE_SPEED, keyframe_q, move_and_wait, run_verified
 
 LEAVE_M = 0.03  # TCP travel off the released dam's face checked without the dam (the cups touch it)
 
 
-def retract(ctx: PhaseContext) -> dict:
+def retract(ctx: PhaseContext) -> RetractResult:
     """Back out along the inserted path (reversed and verified again: its first
     ``LEAVE_M`` of TCP travel with the released dam left out of the query and no margin,
     as the cups start on its face; the rest with the full margin), then to the home pose."""
@@ -18,8 +19,9 @@ def retract(ctx: PhaseContext) -> dict:
     from twin.kinematics import tcp_pose
 
     ctx.check_cancel()
-    out: dict = {}
-    path = ctx.results.get("INSERT", {}).get("trajectory_q")
+    reversed_path = None
+    inserted = ctx.results.get(Phase.INSERT)
+    path = None if inserted is None else inserted.trajectory_q
     if path:
         m = ctx.motion
         with ctx.sim.access() as twin:
@@ -27,19 +29,16 @@ def retract(ctx: PhaseContext) -> dict:
         tcp = tcp_pose(rev)[:, :3, 3]
         near = np.linalg.norm(tcp - tcp[0], axis=1) < LEAVE_M
         k = max(1, int(np.argmin(near)) if not near.all() else len(rev) - 1)
-        with m._lock:
-            with ctx.sim.access() as twin:
-                m.checker.sync(twin.model, twin.data)
-            m.checker.ignore_free_dam(True)
+        with m.exclusive(ctx.compartment_w) as checker:
+            checker.ignore_free_dam(True)
             try:
-                leave = verify(rev[: k + 1], m.checker, 0.0, MOVE_SPEED)
+                leave = verify(rev[: k + 1], checker, 0.0, MOVE_SPEED)
             finally:
-                m.checker.ignore_free_dam(False)
-            back = verify(rev[k:], m.checker, m.checker.margin_m, MOVE_SPEED) if k < len(rev) - 1 else None
+                checker.ignore_free_dam(False)
+            back = verify(rev[k:], checker, m.margin_m, MOVE_SPEED) if k < len(rev) - 1 else None
         run_verified(ctx, leave)
         if back is not None:
             run_verified(ctx, back)
-        out["reversed"] = {"points": len(rev), "leave_points": k + 1,
-                           "min_clearance_m": None if back is None else back.min_clearance_m}
-    out["home"] = move_and_wait(ctx, keyframe_q(ctx, "home"))
-    return out
+        reversed_path = ReversedPath(points=len(rev), leave_points=k + 1,
+                                     min_clearance_m=None if back is None else back.min_clearance_m)
+    return RetractResult(reversed=reversed_path, home=move_and_wait(ctx, keyframe_q(ctx, "home")))

@@ -4,7 +4,7 @@ from pathlib import Path
 
 from server.api.main import create_app
 from server.api.security import require_read, require_token
-from tests.server.conftest import AUTH, TOKEN, client_for, settings
+from tests.server.conftest import AUTH, TOKEN, client_for, err, settings
 
 
 def test_health_and_state(client):
@@ -39,7 +39,7 @@ def test_every_command_route_needs_the_token_and_every_route_is_in_openapi(clien
         resp = client.post(url, json={}, headers={"Idempotency-Key": "x1"})
         assert resp.status_code == 401, (url, resp.status_code)
         assert resp.headers["www-authenticate"] == "Bearer"
-        assert resp.json() == {"detail": "a valid bearer token is required for commands"}
+        assert resp.json() == err(401, "unauthorized", "a valid bearer token is required for commands")
         bad = client.post(url, json={}, headers={"Authorization": "Bearer wrong", "Idempotency-Key": "x1"})
         assert bad.status_code == 401
     # nothing moved and nothing ran
@@ -68,7 +68,7 @@ def test_oversize_body_gets_413(client):
     r = client.post("/api/arm/move", content=big, headers={**AUTH, "Idempotency-Key": "big",
                                                             "Content-Type": "application/json"})
     assert r.status_code == 413
-    assert r.json() == {"detail": "request body larger than 1000000 bytes"}
+    assert r.json() == err(413, "too_large", "request body larger than 1000000 bytes")
 
     def chunks():  # streamed, no Content-Length: counted as it arrives
         yield b'{"q": ['

@@ -5,7 +5,11 @@ import math
 import numpy as np
 import pytest
 
-from tests.server.conftest import AUTH, HOME_Q, cmd, wait_still
+from tests.server.conftest import AUTH, HOME_Q, STILL, cmd, err, wait_still
+
+
+def _xy(pose: dict) -> tuple[float, float, float]:
+    return pose["x_m"], pose["y_m"], pose["yaw_deg"]
 
 
 def _raw(client, url, text, key="raw"):
@@ -17,14 +21,15 @@ def test_scene_reset_with_seed_is_reproducible(client):
     assert a.status_code == 200 and a.json()["scenario"]["seed"] == 7
     s1 = client.get("/api/state").json()
     b = client.post("/api/scene/reset", json={"seed": 7}, headers=AUTH).json()
-    assert b == a.json() and client.get("/api/state").json()["base_pose"] == pytest.approx(s1["base_pose"], abs=1e-3)
+    assert b == a.json()
+    assert _xy(client.get("/api/state").json()["base_pose_w"]) == pytest.approx(_xy(s1["base_pose_w"]), abs=1e-3)
     nominal = client.post("/api/scene/reset", json={}, headers=AUTH).json()
     assert nominal["scenario"]["seed"] is None
-    assert nominal["scenario"]["robot_start"] != a.json()["scenario"]["robot_start"]
+    assert nominal["scenario"]["robot_start_w"] != a.json()["scenario"]["robot_start_w"]
     bad = client.post("/api/scene/reset", json={"seed": -1}, headers=AUTH)
-    assert bad.status_code == 422 and bad.json()["detail"][0]["loc"] == ["body", "seed"]
+    assert bad.status_code == 422 and bad.json()["errors"][0]["loc"] == ["body", "seed"]
     extra = client.post("/api/scene/reset", json={"seed": 1, "speed": 3}, headers=AUTH)
-    assert extra.status_code == 422 and extra.json()["detail"][0]["type"] == "extra_forbidden"
+    assert extra.status_code == 422 and extra.json()["errors"][0]["type"] == "extra_forbidden"
 
 
 def test_arm_move_happy_path_reaches_the_goal(client):
@@ -52,7 +57,7 @@ def test_arm_move_happy_path_reaches_the_goal(client):
 def test_arm_move_malformed_is_422_before_the_twin(client, text, loc, kind):
     r = _raw(client, "/api/arm/move", text)
     assert r.status_code == 422
-    assert r.json()["detail"][0]["loc"] == loc and r.json()["detail"][0]["type"] == kind
+    assert r.json()["errors"][0]["loc"] == loc and r.json()["errors"][0]["type"] == kind
     assert client.get("/api/state").json()["arm_moving"] is False
 
 
@@ -61,8 +66,8 @@ def test_arm_move_beyond_a_limit_is_422_with_the_limit(client):
     q = [0.0, -0.3, lim + 1e-6, 0.0, -0.3, -1.5]
     r = client.post("/api/arm/move", json={"q": q}, headers=cmd("lim"))
     assert r.status_code == 422
-    assert r.json() == {"detail": f"q_goal[2] (joint_3) = {lim + 1e-6:.6f} rad is outside "
-                                  f"[{-lim:.6f}, {lim:.6f}] rad"}
+    assert r.json() == err(422, "limit", f"q_goal[2] (joint_3) = {lim + 1e-6:.6f} rad is outside "
+                                         f"[{-lim:.6f}, {lim:.6f}] rad")
     assert client.get("/api/state").json()["arm_moving"] is False
 
 
@@ -81,24 +86,25 @@ def test_arm_move_while_moving_is_409(client):
     client.post("/api/arm/move", json={"q": [1.5, -0.3, 2.3, 0.1, -0.4, -1.5], "speed": 0.05}, headers=cmd("slow"))
     r = client.post("/api/arm/move", json={"q": HOME_Q}, headers=cmd("second"))
     assert r.status_code == 409
-    assert r.json() == {"detail": "the arm is moving; wait for it to finish or stop it"}
+    assert r.json() == err(409, "state", "the arm is moving; wait for it to finish or stop it")
 
 
 def test_motion_needs_an_idempotency_key(client):
     r = client.post("/api/arm/move", json={"q": HOME_Q}, headers=AUTH)
-    assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["header", "Idempotency-Key"]
+    assert r.status_code == 422 and r.json()["errors"][0]["loc"] == ["header", "Idempotency-Key"]
     bad = client.post("/api/arm/move", json={"q": HOME_Q}, headers={**AUTH, "Idempotency-Key": "a b"})
-    assert bad.status_code == 422 and bad.json()["detail"].startswith("Idempotency-Key must be")
+    assert bad.status_code == 422 and bad.json()["errors"][0]["loc"] == ["header", "Idempotency-Key"]
+    assert bad.json()["errors"][0]["type"] == "string_pattern_mismatch"
 
 
 def test_base_move_drives_and_stops(client):
     r = client.post("/api/base/move", json={"v": 0.5, "omega": 0.0, "duration_s": 1.0}, headers=cmd("b1"))
     assert r.status_code == 200, r.text
     assert r.json()["verification"]["collision_free"]
-    x0 = r.json()["pose_start"][0]
+    x0 = r.json()["pose_start_w"]["x_m"]
     s = wait_still(client)
-    assert s["base_pose"][0] - x0 == pytest.approx(r.json()["pose_end_predicted"][0] - x0, abs=0.03)
-    assert s["base_twist"] == [0.0, 0.0]
+    assert s["base_pose_w"]["x_m"] - x0 == pytest.approx(r.json()["pose_end_predicted_w"]["x_m"] - x0, abs=0.03)
+    assert s["base_twist"] == STILL
 
 
 @pytest.mark.parametrize("body, detail", [
@@ -107,21 +113,21 @@ def test_base_move_drives_and_stops(client):
 ])
 def test_base_move_beyond_limits_is_422(client, body, detail):
     r = client.post("/api/base/move", json=body, headers=cmd("bl"))
-    assert r.status_code == 422 and r.json() == {"detail": detail}
+    assert r.status_code == 422 and r.json() == err(422, "limit", detail)
 
 
 def test_base_move_bad_duration_and_nan_are_422(client):
     r = client.post("/api/base/move", json={"v": 0.1, "omega": 0.0, "duration_s": 0}, headers=cmd("d0"))
-    assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "duration_s"]
+    assert r.status_code == 422 and r.json()["errors"][0]["loc"] == ["body", "duration_s"]
     r = _raw(client, "/api/base/move", '{"v": NaN, "omega": 0, "duration_s": 1}', key="dn")
-    assert r.status_code == 422 and r.json()["detail"][0]["type"] == "finite_number"
+    assert r.status_code == 422 and r.json()["errors"][0]["type"] == "finite_number"
 
 
 def test_base_move_into_the_wall_is_refused(client):
     r = client.post("/api/base/move", json={"v": 1.0, "omega": 0.0, "duration_s": 5.0}, headers=cmd("wall"))
     assert r.status_code == 422 and r.json()["detail"].startswith("the base path collides at sample ")
     s = client.get("/api/state").json()
-    assert s["base_twist"] == [0.0, 0.0] and s["base_pose"][0] == pytest.approx(-0.7, abs=1e-3)
+    assert s["base_twist"] == STILL and s["base_pose_w"]["x_m"] == pytest.approx(-0.7, abs=1e-3)
 
 
 def test_gripper_on_off(client):
@@ -130,7 +136,7 @@ def test_gripper_on_off(client):
     off = client.post("/api/gripper", json={"on": False}, headers=cmd("g2"))
     assert off.json()["vacuum_on"] is False
     bad = client.post("/api/gripper", json={"on": "maybe"}, headers=cmd("g3"))
-    assert bad.status_code == 422 and bad.json()["detail"][0]["loc"] == ["body", "on"]
+    assert bad.status_code == 422 and bad.json()["errors"][0]["loc"] == ["body", "on"]
 
 
 def test_estop_halts_refuses_motion_and_reset_does_not_resume(client):
@@ -140,7 +146,7 @@ def test_estop_halts_refuses_motion_and_reset_does_not_resume(client):
     assert e.status_code == 200 and e.json()["state"] == "ESTOP" and e.json()["latency_ms"] >= 0
     assert e.json()["steps_after"] <= 1  # within the physics step in progress
     s = client.get("/api/state").json()
-    assert s["stopped"] and not s["arm_moving"] and s["base_twist"] == [0.0, 0.0]
+    assert s["stopped"] and not s["arm_moving"] and s["base_twist"] == STILL
     t0 = s["time_s"]
     while max(abs(v) for v in s["qdot"]) >= 0.01:
         s = client.get("/api/state").json()
@@ -148,20 +154,20 @@ def test_estop_halts_refuses_motion_and_reset_does_not_resume(client):
     for url, body, key in (("/api/arm/move", {"q": HOME_Q}, "e1"), ("/api/gripper", {"on": True}, "e2"),
                            ("/api/base/move", {"v": 0.1, "omega": 0, "duration_s": 1}, "e3")):
         r = client.post(url, json=body, headers=cmd(key))
-        assert r.status_code == 409 and r.json() == {"detail": f"cannot {_what(url)}: the console is e-stopped; "
-                                                               "reset first"}
+        assert r.status_code == 409 and r.json() == err(409, "state", f"cannot {_what(url)}: the console is "
+                                                                      "e-stopped; reset first")
     assert client.post("/api/task/step", headers=cmd("e4")).status_code == 409
     assert client.post("/api/scene/reset", json={}, headers=AUTH).status_code == 409
     assert client.post("/api/estop", headers=AUTH).json()["state"] == "ESTOP"  # latched, idempotent
     r = client.post("/api/reset", headers=AUTH)
     assert r.status_code == 200 and r.json()["state"] == "IDLE"
     s1 = wait_still(client)
-    assert not s1["stopped"] and s1["base_twist"] == [0.0, 0.0]
+    assert not s1["stopped"] and s1["base_twist"] == STILL
     import time
     time.sleep(0.3)
     s2 = client.get("/api/state").json()
     assert s2["q_ref"] == s1["q_ref"] and not s2["arm_moving"]
-    assert abs(s2["base_pose"][0] - s1["base_pose"][0]) < 1e-3
+    assert abs(s2["base_pose_w"]["x_m"] - s1["base_pose_w"]["x_m"]) < 1e-3
 
 
 def _what(url: str) -> str:
@@ -179,7 +185,7 @@ def test_reads_history_metrics_and_log(client):
     assert m["executions"] == 1 and m["sim_ticks"] > 0
     assert client.get("/api/runs").json() == []
     nf = client.get("/api/runs/99")
-    assert nf.status_code == 404 and nf.json() == {"detail": "no run with id 99"}
+    assert nf.status_code == 404 and nf.json() == err(404, "not_found", "no run with id 99")
     comps = client.get("/api/components").json()
     assert set(comps) >= {"perception", "base_placement", "navigation", "pick", "policy"}
 
@@ -194,11 +200,11 @@ def test_policy_execute_runs_the_trained_policy_verified(client):
     assert r.status_code == 409 and r.json()["detail"].startswith("the policy ppo_")
     assert f"needs the base at {[round(v, 3) for v in BASE_POSE_C]} in C" in r.json()["detail"]
     bad = client.post("/api/policy/execute", json={"target_c": [0.4, 0.1]}, headers=cmd("p1"))
-    assert bad.status_code == 422 and bad.json()["detail"][0]["loc"] == ["body", "target_c"]
+    assert bad.status_code == 422 and bad.json()["errors"][0]["loc"] == ["body", "target_c"]
     # drive to the policy's base pose (nominal layout: C is W shifted 2.6 m in x): straight, then turn;
     # a held twist v for T s covers v T with the acceleration ramps
     x_w, y_w, yaw = BASE_POSE_C[0] + 2.6, BASE_POSE_C[1], BASE_POSE_C[2]
-    d = x_w - client.get("/api/state").json()["base_pose"][0]
+    d = x_w - client.get("/api/state").json()["base_pose_w"]["x_m"]
     client.post("/api/base/move", json={"v": 1.2, "omega": 0.0, "duration_s": d / 1.2}, headers=cmd("drive"))
     wait_still(client)
     if abs(yaw) > 1e-3:
@@ -212,4 +218,4 @@ def test_policy_execute_runs_the_trained_policy_verified(client):
     assert out["trajectory_q"][0] == pytest.approx(HOME_Q, abs=0.01)
     s = wait_still(client)
     assert s["q"] == pytest.approx(out["trajectory_q"][-1], abs=1e-2)
-    assert abs(s["base_pose"][1] - y_w) < 0.02
+    assert abs(s["base_pose_w"]["y_m"] - y_w) < 0.02

@@ -11,17 +11,9 @@ from pathlib import Path
 import pytest
 
 from perception.train import DEFAULT_CHECKPOINT
-from server.api.main import create_app
 from server.task.machine import PHASES
-from tests.server.conftest import AUTH, HOME_Q, client_for, cmd, settings, wait_state, wait_still
-from tests.server.sweep import SPEED, SWEEP
-
-
-@pytest.fixture
-def sweep_client(tmp_path):
-    SPEED.clear()
-    with client_for(create_app(settings(tmp_path), handlers=SWEEP)) as c:
-        yield c
+from tests.server.conftest import AUTH, HOME_Q, cmd, err, wait_state, wait_still
+from tests.server.sweep import SPEED
 
 
 def test_product_table_perceive_faults_with_the_missing_component(client):
@@ -34,7 +26,7 @@ def test_product_table_perceive_faults_with_the_missing_component(client):
     assert t["fault_reason"] == ("PERCEIVE: perception model not available (hybrid): dope_compartment.pt "
                                  "has not been trained yet (manway train pose)")
     again = client.post("/api/task/step", headers=cmd("s2"))
-    assert again.status_code == 409 and again.json() == {"detail": "cannot step in state FAULT; reset first"}
+    assert again.status_code == 409 and again.json() == err(409, "state", "cannot step in state FAULT; reset first")
     run = client.get(f"/api/runs/{t['run_id']}").json()
     assert run["results"]["PERCEIVE"]["ok"] is False
     assert [x["to"] for x in run["transitions"]] == ["PERCEIVE", "FAULT"]
@@ -47,8 +39,9 @@ def test_step_through_every_phase_keeps_results(sweep_client):
         t = c.post(f"/api/task/phases/{phase}", params={"wait": True}, headers=cmd(f"p{k}")).json()
         seen.append(t["state"])
         assert set(t["results"]) == set(PHASES[: k + 1])
-        assert t["results"][phase]["reached"] == pytest.approx(HOME_Q, abs=5e-3)
+        assert t["results"][phase]["phase"] == phase  # each phase's own result model
     assert seen == [*PHASES[:-1], "DONE"]
+    assert t["results"]["RETRACT"]["home"]["q_reached"] == pytest.approx(HOME_Q, abs=5e-3)
     runs = c.get("/api/runs").json()
     assert runs[-1]["last_state"] == "DONE"
     assert c.post("/api/task/step", headers=cmd("after")).status_code == 409
@@ -59,9 +52,10 @@ def test_wrong_phase_is_409_and_changes_nothing(sweep_client):
     before = c.get("/api/task").json()
     r = c.post("/api/task/phases/PICK", headers=cmd("w1"))
     assert r.status_code == 409
-    assert r.json() == {"detail": "cannot run PICK in state IDLE: the next phase is PERCEIVE"}
+    assert r.json() == err(409, "state", "cannot run PICK in state IDLE: the next phase is PERCEIVE")
     nf = c.post("/api/task/phases/FLY", headers=cmd("w2"))
-    assert nf.status_code == 404 and nf.json()["detail"].startswith("no phase named 'FLY'")
+    assert nf.status_code == 422 and nf.json()["errors"][0]["loc"] == ["path", "name"]
+    assert nf.json()["detail"].startswith("path.name: Input should be 'PERCEIVE', 'PLAN_BASE',")
     assert c.get("/api/task").json() == before
     assert c.post("/api/task/abort", headers=AUTH).status_code == 409
 
@@ -154,7 +148,7 @@ def test_operator_holds_approve_and_refuse(sweep_client):
     r = c.post("/api/task/holds", json={"after_perceive": True, "before_insert": True}, headers=AUTH)
     assert r.status_code == 200 and r.json()["holds"] == {"after_perceive": True, "before_insert": True}
     nothing = c.post("/api/task/approve", headers=AUTH)
-    assert nothing.status_code == 409 and nothing.json() == {"detail": "nothing is on hold (state IDLE)"}
+    assert nothing.status_code == 409 and nothing.json() == err(409, "state", "nothing is on hold (state IDLE)")
     c.post("/api/task/run", headers=cmd("held-run"))
     t = wait_state(c, lambda t: t["hold"] is not None)
     assert t["state"] == "PERCEIVE" and t["busy"] and t["hold"]["point"] == "after PERCEIVE"
@@ -183,10 +177,26 @@ def test_estop_while_on_hold(sweep_client):
     assert c.post("/api/reset", headers=AUTH).json()["state"] == "IDLE"
 
 
-def test_results_are_plain_json():
-    import numpy as np
+def test_holds_are_a_partial_update(sweep_client):
+    c = sweep_client
+    c.post("/api/task/holds", json={"after_perceive": True}, headers=AUTH)
+    r = c.post("/api/task/holds", json={"before_insert": True}, headers=AUTH)
+    assert r.status_code == 200 and r.json()["holds"] == {"after_perceive": True, "before_insert": True}
+    r = c.post("/api/task/holds", json={"after_perceive": False}, headers=AUTH)
+    assert r.json()["holds"] == {"after_perceive": False, "before_insert": True}
+    empty = c.post("/api/task/holds", json={}, headers=AUTH)
+    assert empty.status_code == 422 and empty.json()["error"] == "validation"
+    assert "name at least one hold: after_perceive and/or before_insert" in empty.json()["detail"]
+    assert c.get("/api/task").json()["holds"] == {"after_perceive": False, "before_insert": True}
 
-    from server.task.machine import clean
 
-    out = clean({"a": np.array([1.0, np.inf]), "b": (np.float32(2.5), float("nan")), 3: {"c": np.int64(4)}})
-    assert out == {"a": [1.0, None], "b": [2.5, None], "3": {"c": 4}}
+def test_wait_answers_at_a_hold_with_the_hold_then_at_the_end(sweep_client):
+    c = sweep_client
+    c.post("/api/task/holds", json={"after_perceive": True}, headers=AUTH)
+    r = c.post("/api/task/run", params={"wait": True}, headers=AUTH)  # no key: a start may go without one
+    t = r.json()
+    assert r.status_code == 200 and t["busy"] and t["state"] == "PERCEIVE"
+    assert t["hold"]["point"] == "after PERCEIVE" and t["hold"]["summary"].startswith("compartment at x ")
+    done = c.post("/api/task/approve", params={"wait": True}, headers=AUTH).json()
+    assert done["state"] == "DONE" and not done["busy"] and done["hold"] is None
+    assert list(done["results"]) == list(PHASES)

@@ -11,9 +11,11 @@ from planning.passage import BASE_POSE_C, HOME_Q
 from server.task.components import load_components
 from server.task.console import Console
 from server.task.context import PhaseContext
+from server.task.models import InsertResult, Phase, PickResult
 from server.task.phases.attach import attach
 from server.task.phases.retract import retract
 from tests.server.conftest import settings
+from tests.server.sweep import perceived_as_truth
 from twin import constants as c
 from twin.errors import StateError, VerificationError
 from twin.scenario import Scenario
@@ -41,7 +43,8 @@ def at_base(con, base_c):
     with con.sim.access() as twin:
         twin.reset(scenario=Scenario(seed=None, compartment_pose=comp,
                                      robot_start=(t[0, 3], t[1, 3], float(np.arctan2(t[1, 0], t[0, 0])))))
-    return {"PERCEIVE": {"compartment_w": list(comp)}}
+    with con.sim.access() as twin:
+        return {Phase.PERCEIVE: perceived_as_truth(twin)}
 
 
 def test_pick_takes_the_dam_and_insert_checks_its_scene(console):
@@ -50,7 +53,7 @@ def test_pick_takes_the_dam_and_insert_checks_its_scene(console):
     results = at_base(console, B_OPT_C)
     ctx = ctx_for(console, results)
     out = console.components.get("pick")(ctx)
-    assert out["dam_state"] == "held" and out["seal_gap_m"] <= c.SEAL_MAX_GAP_M
+    assert isinstance(out, PickResult) and out.dam_state == "held" and out.seal_gap_m <= c.SEAL_MAX_GAP_M
     with console.sim.access() as twin:
         s = twin.state()
     assert s.sealed and np.allclose(s.q_ref, HOME_Q, atol=1e-6) and np.allclose(s.q, HOME_Q, atol=0.03)
@@ -58,14 +61,14 @@ def test_pick_takes_the_dam_and_insert_checks_its_scene(console):
         return
     # INSERT: re-places the base at the policy's pose if needed, then the verified passage
     ins = console.components.get("policy")(ctx)
-    assert ins["verification"]["min_clearance_m"] >= ins["verification"]["margin_m"]
+    assert isinstance(ins, InsertResult) and ins.verification.min_clearance_m >= ins.verification.margin_m
     with console.sim.access() as twin:
         assert twin.dam_state() == "held" and not twin.arm_moving
         err_m, err_deg = twin.attach_error()
-    assert (err_m, err_deg) == pytest.approx((ins["attach_error_m"], ins["attach_error_deg"]), abs=1e-3)
-    ctx.results["INSERT"] = ins
+    assert (err_m, err_deg) == pytest.approx((ins.attach_error_m, ins.attach_error_deg), abs=1e-3)
+    ctx.results[Phase.INSERT] = ins
     if err_m <= c.ATTACH_TOL_M and err_deg <= c.ATTACH_TOL_DEG:
-        assert attach(ctx)["locked"]
+        assert attach(ctx).locked
     else:
         with pytest.raises(VerificationError, match="attach check failed"):
             attach(ctx)
@@ -80,7 +83,8 @@ def test_attach_refuses_without_the_dam_and_retract_goes_home(console):
     console.motion.move_joints(q)
     console.motion.wait_idle(10.0)
     out = retract(ctx)
-    assert out["home"]["q_reached"] == pytest.approx(console.sim.twin.keyframe_arm_q("home").tolist(), abs=5e-3)
+    assert out.reversed is None
+    assert out.home.q_reached == pytest.approx(console.sim.twin.keyframe_arm_q("home").tolist(), abs=5e-3)
 
 
 def test_two_estimates_agree_across_the_yaw_wrap_and_not_beyond_the_bound():
@@ -111,8 +115,8 @@ def test_the_policy_scene_check_compares_headings_wrapped(console):
     try:
         with console.sim.access() as twin:
             policy._check_scene(twin)  # raises StateError naming the offset if compared unwrapped
-        policy.base_pose_c = np.array([x_c, y_c, np.pi - np.radians(1.5)])
-        with console.sim.access() as twin, pytest.raises(StateError, match=r"\(0\.0 cm, 1\.8 deg off\)"):
+        policy.base_pose_c = np.array([x_c, y_c, np.pi - np.radians(1.75)])
+        with console.sim.access() as twin, pytest.raises(StateError, match=r"\(0\.0 cm, 2\.0 deg off\)"):
             policy._check_scene(twin)
     finally:
         policy.base_pose_c = np.array(BASE_POSE_C)

@@ -10,14 +10,14 @@ def test_error_rate_is_relative_to_the_distance_and_yaw_travelled():
     start, truth = [0.0, 0.0, 0.0], [2.0, 0.0, np.deg2rad(10)]
     t, y = error_rates(start, truth, [2.02, 0.0, np.deg2rad(10.5)])
     assert t == pytest.approx(1.0) and y == pytest.approx(5.0)
-    assert rate_record(start, [2.0, 0.0, 0.001], [2.0, 0.0, 0.0])["orientation"] is None  # no yaw to compare
+    assert rate_record(start, [2.0, 0.0, 0.001], [2.0, 0.0, 0.0]).orientation_pct is None  # no yaw to compare
 
 
 def test_history_averages_successful_phases_and_counts_outcomes():
-    rows = [(1, "PERCEIVE", {"ok": True, "error_rate_pct": {"translation": 1.0, "orientation": 2.0}}),
-            (1, "NAVIGATE", {"ok": True, "error_rate_pct": {"translation": 0.5, "orientation": None}}),
+    rows = [(1, "PERCEIVE", {"ok": True, "error_rate_pct": {"translation_pct": 1.0, "orientation_pct": 2.0}}),
+            (1, "NAVIGATE", {"ok": True, "error_rate_pct": {"translation_pct": 0.5, "orientation_pct": None}}),
             (1, "INSERT", {"ok": True}),
-            (2, "PERCEIVE", {"ok": True, "error_rate_pct": {"translation": 3.0, "orientation": 4.0}}),
+            (2, "PERCEIVE", {"ok": True, "error_rate_pct": {"translation_pct": 3.0, "orientation_pct": 4.0}}),
             (2, "INSERT", {"ok": False, "error": "refused"}),
             (3, "PERCEIVE", {"ok": False, "error": "no pose"})]
     h = history(rows, {1: "DONE", 2: "FAULT", 3: "FAULT", 4: "INSERT"})  # run 4 is still going

@@ -2,13 +2,13 @@
 holds the arm before it gets there; a clear man-way (the arm's own body and the held dam
 in view) raises nothing."""
 
-import numpy as np
 import pytest
 
 from planning import passage as ps
 from server.task.sim import SimLoop
 from server.task.watchdogs import ManwayGuard
 from twin import constants as c
+from twin.transforms import planar_of
 from twin.twin import Twin
 
 
@@ -22,8 +22,7 @@ def setup():
     sim = SimLoop(twin, realtime_factor=0.0, lockstep=True)
     sim.start()
     t = twin.compartment_transform()
-    comp = (float(t[0, 3]), float(t[1, 3]), float(np.arctan2(t[1, 0], t[0, 0])))
-    guard = ManwayGuard(sim, lambda: True, lambda: comp)
+    guard = ManwayGuard(sim)
     sim.on_step.append(guard)
     yield sim, twin, guard, t
     sim.stop()
@@ -37,10 +36,11 @@ def _move_towards_the_manway(twin):
 
 
 def test_clear_manway_raises_nothing_while_the_arm_moves(setup):
-    sim, twin, guard, _ = setup
-    with sim.access():
-        _move_towards_the_manway(twin)
-    sim.wait_until(lambda tw: False if tw.time < 0.6 else True, 5.0)
+    sim, twin, guard, t_wc = setup
+    with guard.watching(planar_of(t_wc)):
+        with sim.access():
+            _move_towards_the_manway(twin)
+        sim.wait_until(lambda tw: False if tw.time < 0.6 else True, 5.0)
     assert guard.checks >= 4 and sim.alarm is None
 
 
@@ -49,7 +49,7 @@ def test_object_in_the_manway_holds_the_arm_with_the_reason(setup):
     with sim.access():
         twin.place_intruder(t_wc[:3, :3] @ (c.MANWAY_CENTER_C + [0.05, 0.03, -0.02]) + t_wc[:3, 3])
         _move_towards_the_manway(twin)
-    with pytest.raises(Exception, match="man-way is obstructed"):
+    with guard.watching(planar_of(t_wc)), pytest.raises(Exception, match="man-way is obstructed"):
         sim.wait_until(lambda tw: not tw.arm_moving and tw.time > 1.0, 5.0)
     with sim.access():
         assert "man-way is obstructed" in sim.alarm
@@ -64,13 +64,28 @@ def test_the_guard_keeps_looking_after_the_twin_is_reset(setup):
     """A reset starts simulated time again; a schedule kept from before must not blind the
     guard (in a campaign every trial after a worker's first was unguarded for a while)."""
     sim, twin, guard, t_wc = setup
+    with guard.watching(planar_of(t_wc)):
+        with sim.access():
+            _move_towards_the_manway(twin)
+        sim.wait_until(lambda tw: tw.time > 0.5, 5.0)
+        with sim.access():
+            twin.reset()
+            twin.data.qpos[twin.ids.base_qpos] = ps.PassageScene.nominal().base_pose_world()
+            twin.place_intruder(t_wc[:3, :3] @ (c.MANWAY_CENTER_C + [0.05, 0.0, 0.0]) + t_wc[:3, 3])
+            _move_towards_the_manway(twin)
+        with pytest.raises(Exception, match="man-way is obstructed"):
+            sim.wait_until(lambda tw: tw.time > 0.3, 5.0)
+
+
+def test_the_guard_looks_only_while_it_watches(setup):
+    sim, twin, guard, t_wc = setup
+    with guard.watching(planar_of(t_wc)):
+        pass  # a block that ended: the guard no longer watches
     with sim.access():
-        _move_towards_the_manway(twin)
-    sim.wait_until(lambda tw: tw.time > 0.5, 5.0)
-    with sim.access():
-        twin.reset()
-        twin.data.qpos[twin.ids.base_qpos] = ps.PassageScene.nominal().base_pose_world()
         twin.place_intruder(t_wc[:3, :3] @ (c.MANWAY_CENTER_C + [0.05, 0.0, 0.0]) + t_wc[:3, 3])
         _move_towards_the_manway(twin)
-    with pytest.raises(Exception, match="man-way is obstructed"):
-        sim.wait_until(lambda tw: tw.time > 0.3, 5.0)
+    sim.wait_until(lambda tw: tw.time > 0.6, 5.0)
+    assert guard.checks == 0 and sim.alarm is None
+    with pytest.raises(Exception, match="compartment_w must have shape"):
+        with guard.watching((1.0, 2.0)):
+            pass

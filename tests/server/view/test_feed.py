@@ -33,7 +33,7 @@ def test_the_whole_task_reaches_done_with_the_view_open_and_fills_table4(tmp_pat
             r = t["results"]  # Table 4's quantities of this run, in its results
             for phase in ("PERCEIVE", "NAVIGATE"):
                 rate = r[phase]["error_rate_pct"]
-                assert 0 <= rate["translation"] < 5 and 0 <= rate["orientation"] < 50, (phase, rate)
+                assert 0 <= rate["translation_pct"] < 5 and 0 <= rate["orientation_pct"] < 50, (phase, rate)
             assert r["INSERT"]["verification"]["collision_free"] is True
         t4 = c.get("/api/metrics").json()["table4"]
         assert t4["task_success"] == [2, 2] and t4["trajectory_success"] == [2, 2]

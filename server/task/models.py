@@ -1,0 +1,609 @@
+"""The typed contract from phase to route: poses, the phase names and one frozen result
+model per phase (pydantic), shared by the task machine, the REST API, the campaign and the
+operator page (through the OpenAPI schema).
+
+Conventions: lengths in metres, angles in degrees where a name ends in ``_deg`` and in
+radians where it ends in ``_rad`` (joint positions are radians: ``q`` is ``[rad]``, six
+values joint_1..joint_6), times in seconds (``_s``, simulated unless a description says
+wall time). Every pose says its frame:
+
+- ``world`` (W): the floor's fixed frame, z up;
+- ``compartment`` (C): the compartment's frame, origin on the floor below the man-way
+  centre, x through the wall into the compartment, z up (where the robot believes it is:
+  perceived, unless a field says it is the twin's truth).
+
+A planar pose is ``{frame, x_m, y_m, yaw_deg}`` (yaw counter-clockwise about +z from +x);
+a 6D pose is ``{frame, position_m, quat_wxyz}`` (unit quaternion, scalar first).
+"""
+
+from __future__ import annotations
+
+from enum import StrEnum
+from typing import Annotated, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from twin.transforms import make_transform, mat_to_quat, wrap_angle
+
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+JointVector = Annotated[list[Finite], Field(min_length=6, max_length=6, description="joint_1..joint_6 [rad]")]
+Vector3 = Annotated[tuple[Finite, Finite, Finite], Field(description="x, y, z [m]")]
+
+
+class Frozen(BaseModel):
+    """A record between modules: immutable, no unknown fields."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+
+class Frame(StrEnum):
+    WORLD = "world"
+    COMPARTMENT = "compartment"
+
+
+class Phase(StrEnum):
+    """The task's phases, in order (the paper's Fig. 7)."""
+
+    PERCEIVE = "PERCEIVE"
+    PLAN_BASE = "PLAN_BASE"
+    NAVIGATE = "NAVIGATE"
+    PICK = "PICK"
+    INSERT = "INSERT"
+    ATTACH = "ATTACH"
+    RETRACT = "RETRACT"
+
+
+PHASES: tuple[Phase, ...] = tuple(Phase)
+
+
+class TaskState(StrEnum):
+    """The task machine's state: IDLE, a phase (running while ``busy``, else the last one
+    finished), DONE, FAULT (a phase failed or was refused; reset to go on) or ESTOP."""
+
+    IDLE = "IDLE"
+    PERCEIVE = "PERCEIVE"
+    PLAN_BASE = "PLAN_BASE"
+    NAVIGATE = "NAVIGATE"
+    PICK = "PICK"
+    INSERT = "INSERT"
+    ATTACH = "ATTACH"
+    RETRACT = "RETRACT"
+    DONE = "DONE"
+    FAULT = "FAULT"
+    ESTOP = "ESTOP"
+
+
+DamState = Literal["on_stand", "held", "loose", "attached"]
+PerceptionMethod = Literal["hybrid", "dope", "icp"]
+
+
+# --- poses ------------------------------------------------------------------------------------
+class PlanarPose(Frozen):
+    """A pose on the floor in ``frame``: position ``x_m``, ``y_m`` [m] and heading
+    ``yaw_deg`` [deg], counter-clockwise about +z from +x, in [-180, 180]."""
+
+    frame: Frame = Field(description="world (W) or compartment (C)")
+    x_m: Finite = Field(description="x [m]")
+    y_m: Finite = Field(description="y [m]")
+    yaw_deg: Finite = Field(ge=-180.0, le=180.0, description="heading [deg], counter-clockwise from +x")
+
+    @classmethod
+    def of(cls, frame: Frame, xy_yaw_rad) -> PlanarPose:
+        """From an array (x [m], y [m], yaw [rad]), the yaw wrapped to [-180, 180)."""
+        x, y, yaw = (float(v) for v in np.asarray(xy_yaw_rad, float).reshape(3))
+        return cls(frame=frame, x_m=x, y_m=y, yaw_deg=float(np.degrees(wrap_angle(yaw))))
+
+    def array(self) -> np.ndarray:
+        """(x [m], y [m], yaw [rad]): the form the planning code takes."""
+        return np.array([self.x_m, self.y_m, np.radians(self.yaw_deg)])
+
+
+class Pose(Frozen):
+    """A 6D pose in ``frame``: ``position_m`` (x, y, z) [m] and the unit quaternion
+    ``quat_wxyz`` (scalar first) of its orientation."""
+
+    frame: Frame = Field(description="world (W) or compartment (C)")
+    position_m: Vector3
+    quat_wxyz: tuple[Finite, Finite, Finite, Finite] = Field(description="unit quaternion w, x, y, z")
+
+    @classmethod
+    def of(cls, frame: Frame, transform) -> Pose:
+        """From a 4 x 4 transform [m]."""
+        t = np.asarray(transform, float)
+        return cls(frame=frame, position_m=tuple(float(v) for v in t[:3, 3]),
+                   quat_wxyz=tuple(float(v) for v in mat_to_quat(t[:3, :3])))
+
+    def transform(self) -> np.ndarray:
+        """The 4 x 4 transform [m]."""
+        return make_transform(np.array(self.position_m), np.array(self.quat_wxyz))
+
+
+def world(xy_yaw_rad) -> PlanarPose:
+    return PlanarPose.of(Frame.WORLD, xy_yaw_rad)
+
+
+def in_c(xy_yaw_rad) -> PlanarPose:
+    return PlanarPose.of(Frame.COMPARTMENT, xy_yaw_rad)
+
+
+# --- shared pieces ------------------------------------------------------------------------------
+class ErrorRates(Frozen):
+    """The paper's Table 4 error rates (Eqs. 23-24) [%], from the robot's start: the
+    distance rate |d* - d| / d and the heading rate |psi* - psi| / |psi| (null when the
+    heading to compare against is under 1 deg)."""
+
+    translation_pct: float = Field(description="|d* - d| / d [%]")
+    orientation_pct: float | None = Field(description="|psi* - psi| / |psi| [%]; null when |psi| < 1 deg")
+
+
+class Contact(Frozen):
+    geom_a: str
+    geom_b: str
+    distance_m: float = Field(description="signed distance [m] (negative: penetration)")
+
+
+class Verification(Frozen):
+    """What a motion's collision check looked at and found."""
+
+    samples: int = Field(description="configurations checked along the path")
+    collision_free: bool
+    first_collision: int | None = Field(None, description="index of the first colliding sample")
+    contacts: list[Contact] = Field(default_factory=list, description="the first colliding sample's contacts")
+
+
+class JointMoveResult(Frozen):
+    """A verified joint move (straight in joint space, minimum-jerk timing)."""
+
+    duration_s: float = Field(description="the move's duration [s]")
+    q_start: JointVector
+    q_goal: JointVector
+    verification: Verification
+    q_reached: JointVector | None = Field(None, description="where the arm came to rest, when the move was waited for")
+
+
+class BaseMoveResult(Frozen):
+    """A verified base move: a twist held for a duration, then a ramp down to rest."""
+
+    duration_s: float = Field(description="how long the twist is held [s]")
+    pose_start_w: PlanarPose
+    pose_end_predicted_w: PlanarPose = Field(description="where the base will stop (by its speed and acceleration "
+                                                         "limits)")
+    verification: Verification
+
+
+class PassageVerification(Frozen):
+    collision_free: bool = Field(description="always true: a path with any point within the margin is refused")
+    margin_m: float = Field(description="the safety margin the path keeps [m]")
+    min_clearance_m: float = Field(description="the smallest clearance along the path [m]")
+    points: int = Field(description="configurations of the verified path")
+    path_length_rad: float = Field(description="the path's length in joint space [rad]")
+
+
+class PassageResult(Frozen):
+    """The trained passage policy's path from home through the man-way to a target:
+    planned, verified against the live scene, started."""
+
+    policy: str = Field(description="the policy's file stem under planning/policies/")
+    target_c: Vector3 = Field(description="the TCP target in C [m]")
+    planning_s: float = Field(description="wall time of the policy rollout and the final approach [s]")
+    policy_distance_m: float = Field(description="closest approach of the policy's TCP to the target [m]")
+    passed_waypoint: bool = Field(description="the TCP passed the man-way's centre (the waypoint)")
+    final_approach: bool = Field(description="a straight final approach closed the last gap")
+    duration_s: float = Field(description="the trajectory's duration [s]")
+    verification: PassageVerification
+    planned_tcp_error_m: float = Field(description="distance of the planned final TCP to the target [m]")
+    trajectory_q: list[JointVector] = Field(description="the verified joint path, downsampled to about 50 points [rad]")
+
+
+# --- phase results --------------------------------------------------------------------------------
+class PhaseResultBase(Frozen):
+    wall_s: float = Field(0.0, description="wall time the phase took [s] (set by the task machine)")
+
+
+class PerceiveResult(PhaseResultBase):
+    """PERCEIVE: the compartment's pose from the D435i, confirmed by two agreeing frames."""
+
+    phase: Literal[Phase.PERCEIVE] = Phase.PERCEIVE
+    method: PerceptionMethod
+    compartment_w: PlanarPose = Field(description="the perceived compartment frame C on the floor, in W")
+    pose_w: Pose = Field(description="the perceived compartment frame C, 6D, in W")
+    network_pose_w: Pose | None = Field(None, description="the network's pose before ICP refinement (hybrid), in W")
+    fitness: float | None = Field(description="ICP fitness: share of the cropped scene points the model explains "
+                                              "[0, 1]; null for dope")
+    rmse_m: float | None = Field(description="ICP inlier RMSE [m]; null for dope")
+    timing_ms: dict[str, float] = Field(description="wall time of each stage of the accepted estimate [ms]")
+    frames: int = Field(description="single frames tried")
+    fused_frames: int = Field(description="frames fused (per-pixel median) into the accepted estimate; 0: none")
+    rejected: list[str] = Field(description="why each refused frame or estimate was refused")
+    error_vs_twin_m: float = Field(description="distance [m] of the perceived C to the twin's true C on the floor "
+                                               "(for the operator; the phases act on the estimate)")
+    yaw_error_vs_twin_deg: float = Field(description="heading error [deg] of the perceived C against the twin's")
+    error_rate_pct: ErrorRates
+
+
+class IrmStats(Frozen):
+    """Counts and wall times of an IRM search."""
+
+    model_config = ConfigDict(frozen=True, extra="ignore")
+    cells: int = Field(description="grid cells (x, y)")
+    yaw_samples: int
+    poses_evaluated: int = Field(description="base poses scored (cells x yaws)")
+    reachable_poses: int
+    ik_solutions: int = Field(description="geometric IK branches of the reachable poses")
+    feasible_poses: int = Field(description="poses with at least one collision-free branch")
+    best_count: int = Field(description="|b| at b_opt: collision-free branches")
+    collision_checked_poses: int
+    collision_checks: int
+    inferred_poses: int = Field(description="poses labelled from their block's corners")
+    levels: int = Field(description="subdivision levels")
+    seconds_reach: float = Field(description="wall time [s]")
+    seconds_collision: float = Field(description="wall time [s]")
+    seconds_search: float = Field(description="wall time [s]")
+    seconds: float = Field(description="wall time of the whole search [s]")
+
+
+class PlanBaseResult(PhaseResultBase):
+    """PLAN_BASE: the base pose b_opt from the inverse reachability map, placed by the
+    perceived compartment pose (p* = T_WC b_opt, Eq. 11)."""
+
+    phase: Literal[Phase.PLAN_BASE] = Phase.PLAN_BASE
+    b_opt_c: PlanarPose = Field(description="the chosen base pose in C")
+    p_star_w: PlanarPose = Field(description="the chosen base pose in W (by the perceived compartment)")
+    feasibility: float = Field(description="d at b_opt (Eq. 7) [0, 1]")
+    robust_feasibility: float = Field(description="the worst d over the base-error box around b_opt [0, 1]")
+    q_opt: JointVector | None = Field(description="the attach configuration at b_opt with the most clearance [rad]")
+    cached: bool = Field(description="the search was served from this process's cache")
+    stats: IrmStats
+
+
+class DriveResult(Frozen):
+    """A verified drive of the base to a goal pose (planned path, tracked, aligned)."""
+
+    goal_w: PlanarPose
+    final_pose_w: PlanarPose = Field(description="where the base stopped (the twin's truth)")
+    estimate_w: PlanarPose = Field(description="where the localiser believes it stopped")
+    translation_error_m: float = Field(description="final to goal on the floor [m]")
+    yaw_error_deg: float = Field(description="final to goal heading [deg]")
+    sim_s: float = Field(description="simulated time the drive took [s]")
+    corrections: int = Field(description="final alignment corrections made")
+    path_length_m: float = Field(description="length of the planned path [m]")
+    contacts: int = Field(description="robot-environment contacts during the drive (0 when safe)")
+
+
+class NavigateResult(DriveResult, PhaseResultBase):
+    """NAVIGATE: the drive to p*."""
+
+    phase: Literal[Phase.NAVIGATE] = Phase.NAVIGATE
+    error_rate_pct: ErrorRates
+
+
+class Segment(Frozen):
+    duration_s: float
+    points: int = Field(description="configurations of the verified segment")
+    min_clearance_m: float
+
+
+class PickSegments(Frozen):
+    approach: Segment
+    descend: Segment
+    lift: Segment
+    carry: Segment
+
+
+class PickResult(PhaseResultBase):
+    """PICK: the dam taken off its stand by the suction gripper, carried to the policy's
+    start pose; every segment verified."""
+
+    phase: Literal[Phase.PICK] = Phase.PICK
+    segments: PickSegments
+    grip_tcp_w: Vector3 = Field(description="the TCP position at the grip, in W [m]")
+    seal_gap_m: float = Field(description="the worst suction cup's gap to the grip face [m]")
+    seal_tilt_deg: float = Field(description="tilt of the gripper to the grip face [deg]")
+    dam_state: DamState
+    dam_located_offset_m: Vector3 = Field(description="where the dam was found against where it should lie, in W [m]")
+
+
+class BaseReplacement(Frozen):
+    from_c: PlanarPose
+    to_c: PlanarPose
+    turn_deg: float = Field(description="the turn in place [deg]")
+    drive_m: float = Field(description="the straight drive along the heading [m]")
+
+
+class InsertResult(PassageResult, PhaseResultBase):
+    """INSERT: the dam carried through the man-way to the attach pose by the policy."""
+
+    phase: Literal[Phase.INSERT] = Phase.INSERT
+    base_before_c: PlanarPose = Field(description="the base in C before the passage (by the perceived compartment)")
+    replaced_base: BaseReplacement | None = Field(description="the verified re-placement onto the policy's base "
+                                                              "pose, if the base stood off it")
+    attach_error_m: float = Field(description="the dam's distance to its attach pose after the passage [m]")
+    attach_error_deg: float = Field(description="the dam's angle to its attach pose after the passage [deg]")
+
+
+class AttachResult(PhaseResultBase):
+    """ATTACH: the dam locked to the nozzle seat (within 10 mm / 3 deg), the vacuum released."""
+
+    phase: Literal[Phase.ATTACH] = Phase.ATTACH
+    locked: bool
+    position_error_m: float = Field(description="[m] to the attach pose")
+    angle_error_deg: float = Field(description="[deg] to the attach pose")
+
+
+class ReversedPath(Frozen):
+    points: int = Field(description="configurations of the reversed INSERT path")
+    leave_points: int = Field(description="of which the first, checked without the released dam and no margin")
+    min_clearance_m: float | None = Field(description="smallest clearance of the rest [m]; null if there is none")
+
+
+class RetractResult(PhaseResultBase):
+    """RETRACT: back out along the inserted path (verified again), then to the home pose."""
+
+    phase: Literal[Phase.RETRACT] = Phase.RETRACT
+    reversed: ReversedPath | None = Field(description="the reversed INSERT path; null without one in this run")
+    home: JointMoveResult
+
+
+PhaseResult = Annotated[PerceiveResult | PlanBaseResult | NavigateResult | PickResult | InsertResult | AttachResult
+                        | RetractResult, Field(discriminator="phase")]
+RESULT_TYPES: dict[Phase, type[PhaseResultBase]] = {
+    Phase.PERCEIVE: PerceiveResult, Phase.PLAN_BASE: PlanBaseResult, Phase.NAVIGATE: NavigateResult,
+    Phase.PICK: PickResult, Phase.INSERT: InsertResult, Phase.ATTACH: AttachResult, Phase.RETRACT: RetractResult,
+}
+
+
+# --- the task ----------------------------------------------------------------------------------------
+HoldPoint = Literal["after PERCEIVE", "before INSERT"]
+
+
+class Hold(Frozen):
+    """Where a run waits for the operator's approval, and what to check."""
+
+    point: HoldPoint
+    summary: str
+
+
+class Holds(Frozen):
+    """Where a multi-phase run stops for the operator's approval."""
+
+    after_perceive: bool = Field(description="wait after PERCEIVE (check the pose)")
+    before_insert: bool = Field(description="wait before INSERT (check the pick and the plan)")
+
+
+class TaskSummary(Frozen):
+    state: TaskState
+    busy: bool = Field(description="a phase is running (or the run waits on a hold)")
+    next_phase: Phase | None = Field(description="the phase a step would start; null when none may start")
+    fault_reason: str | None = Field(description="why the task is in FAULT (or was e-stopped)")
+    run_id: int | None = Field(description="the run in progress or last run, until a reset")
+
+
+class TaskStatus(TaskSummary):
+    """The task machine now: its state, this run's phase results and the operator holds."""
+
+    phase_started: float | None = Field(description="when the current phase started (Unix time [s])")
+    results: dict[Phase, PhaseResult] = Field(description="every finished phase's result in this run")
+    hold: Hold | None = Field(description="where the run waits for the operator's approval, if it does")
+    holds: Holds
+
+
+# --- the robot and the scene -------------------------------------------------------------------------
+class Twist(Frozen):
+    v_m_s: float = Field(description="forward speed [m/s]")
+    omega_rad_s: float = Field(description="yaw rate [rad/s], counter-clockwise")
+
+
+class RobotState(Frozen):
+    """The twin now (its truth; the phases act on their own estimates)."""
+
+    time_s: float = Field(description="simulated time [s]")
+    q: JointVector = Field(description="joint positions joint_1..joint_6 [rad]")
+    qdot: JointVector = Field(description="joint speeds [rad/s]")
+    q_ref: JointVector = Field(description="the joint servos' reference [rad]")
+    base_pose_w: PlanarPose
+    base_twist: Twist
+    odometry_w: PlanarPose = Field(description="the base pose as the wheel odometry reports it (drifts)")
+    tcp_pose_w: Pose = Field(description="the tool centre point (MJCF site tcp)")
+    vacuum_on: bool
+    sealed: bool = Field(description="the suction cups hold a part")
+    vacuum_kpa: float = Field(description="vacuum at the cups [kPa]")
+    dam_state: DamState
+    dam_pose_w: Pose
+    arm_moving: bool
+    stopped: bool = Field(description="e-stopped: motion is refused until a reset")
+    scenario_seed: int | None = Field(description="the scene's seed; null: the nominal layout")
+    task: TaskSummary
+
+
+class Scenario(Frozen):
+    """One testbed layout (the twin's truth)."""
+
+    seed: int | None = Field(description="null: the nominal layout of the MJCF")
+    compartment_w: PlanarPose = Field(description="the compartment frame C on the floor")
+    robot_start_w: PlanarPose = Field(description="the base's start pose")
+    light_intensity: float = Field(description="scale of the key light's diffuse colour")
+    light_offset_m: Vector3 = Field(description="the key light's offset [m]")
+    wall_rgb: tuple[float, float, float] = Field(description="wall colour, each 0-1")
+    floor_rgb: tuple[float, float, float] = Field(description="floor colour, each 0-1")
+    dam_offset_m: tuple[float, float] = Field(description="the dam's placement on its stand (x, y in C) [m]")
+
+    @classmethod
+    def of(cls, sc) -> Scenario:
+        """From a :class:`twin.scenario.Scenario`."""
+        return cls(seed=sc.seed, compartment_w=world(sc.compartment_pose), robot_start_w=world(sc.robot_start),
+                   light_intensity=sc.light_intensity, light_offset_m=tuple(sc.light_offset_m),
+                   wall_rgb=tuple(sc.wall_rgb), floor_rgb=tuple(sc.floor_rgb), dam_offset_m=tuple(sc.dam_offset_m))
+
+
+# --- services a script calls on their own -------------------------------------------------------------
+class PerceptionEstimate(Frozen):
+    """One pose estimate of the compartment from the camera as it looks now (no motion)."""
+
+    found: bool = Field(description="a trustworthy pose was found; else ``reason`` says why not")
+    reason: str = Field(description="ok, empty_depth, no_detection or low_confidence")
+    method: PerceptionMethod
+    pose_w: Pose | None = Field(description="the compartment frame C, 6D, in W; null when not found")
+    compartment_w: PlanarPose | None = Field(description="C on the floor, in W; null when not found")
+    fitness: float | None = Field(description="ICP fitness [0, 1]; null for dope")
+    rmse_m: float | None = Field(description="ICP inlier RMSE [m]; null for dope")
+    timing_ms: dict[str, float] = Field(description="wall time of each stage [ms] (dope, pnp, cloud, icp, total)")
+    frames: int = Field(description="frames taken; more than one are fused by the per-pixel median depth")
+    sim_time_s: float = Field(description="simulated time of the (last) frame [s]")
+    error_vs_twin_m: float | None = Field(description="distance to the twin's true C on the floor [m] (the twin's "
+                                                      "truth, for checking)")
+    yaw_error_vs_twin_deg: float | None = Field(description="heading error against the twin's C [deg]")
+
+
+class IrmGrid(Frozen):
+    """Candidate base poses in C: ``nx`` x ``ny`` cells over ``x_m`` x ``y_m`` (cell
+    centres) and yaws from ``yaw_deg[0]`` to ``yaw_deg[1]`` in ``yaw_step_deg`` steps (both
+    ends included). The defaults are the paper's 50 x 50 x 361 grid."""
+
+    x_m: tuple[Finite, Finite] = Field((-1.15, -0.75), description="x range of the grid in C [m]")
+    y_m: tuple[Finite, Finite] = Field((-0.10, 0.10), description="y range of the grid in C [m]")
+    nx: int = Field(50, ge=2, le=200, description="cells along x")
+    ny: int = Field(50, ge=2, le=200, description="cells along y")
+    yaw_deg: tuple[Finite, Finite] = Field((-90.0, 90.0), description="yaw range [deg], within [-180, 180]")
+    yaw_step_deg: Finite = Field(0.5, ge=0.1, le=45.0, description="yaw step [deg]")
+
+
+class ScoreStats(Frozen):
+    """How the base poses of the grid scored (d = |b| / max |b|, Eq. 7)."""
+
+    feasible_share: float = Field(description="share of the grid's poses with a collision-free IK branch [0, 1]")
+    mean_feasibility: float = Field(description="mean d over the grid [0, 1]")
+    best_cell_score: float = Field(description="the best per-cell score (Eqs. 5-8 over cells) [0, 1]")
+    mean_cell_score: float = Field(description="mean per-cell score [0, 1]")
+    max_robust: float = Field(description="the best worst-case d over the base-error box [0, 1]")
+
+
+class IrmOut(Frozen):
+    """An IRM search: the best base pose for the target and how the grid scored."""
+
+    target_c: Pose = Field(description="the TCP target searched for, in C")
+    grid: IrmGrid
+    margin_m: float = Field(description="the safety margin the collision checks kept [m]")
+    b_opt_c: PlanarPose = Field(description="the best base pose, in C")
+    p_star_w: PlanarPose | None = Field(description="b_opt in W by this run's perceived compartment; null before "
+                                                    "PERCEIVE")
+    feasibility: float = Field(description="d at b_opt [0, 1]")
+    robust_feasibility: float = Field(description="the worst d over the base-error box around b_opt [0, 1]")
+    q_opt: list[JointVector] = Field(description="the collision-free attach configurations at b_opt, most clearance "
+                                                 "first [rad]")
+    scores: ScoreStats
+    stats: IrmStats
+    cached: bool = Field(description="served from this process's cache (the task's own search)")
+
+
+class IrmCell(Frozen):
+    x_m: float = Field(description="cell centre x in C [m]")
+    y_m: float = Field(description="cell centre y in C [m]")
+    x_w_m: float | None = Field(description="cell centre x in W [m] by the run's perceived compartment")
+    y_w_m: float | None = Field(description="cell centre y in W [m]")
+    score: float = Field(description="best d over yaw [0, 1]")
+    mean: float = Field(description="mean d over yaw [0, 1]")
+    cell_score: float = Field(description="the paper's per-cell score [0, 1]")
+    robust: float = Field(description="best worst-case d over yaw [0, 1]")
+    yaw_deg: float = Field(description="the yaw giving ``score``, in C [deg]")
+
+
+class IrmMap(Frozen):
+    """The heat map of the last IRM search (the task's or a script's), cell by cell."""
+
+    target_c: Pose
+    grid: IrmGrid
+    b_opt_c: PlanarPose
+    b_opt_w: PlanarPose | None = Field(description="b_opt in W by the run's perceived compartment; null before "
+                                                   "PERCEIVE")
+    cells: list[IrmCell] = Field(description="nx x ny cells, x-major")
+
+
+class TrajectorySample(Frozen):
+    t_s: float = Field(description="simulated time [s]")
+    phase: Phase
+    q: JointVector = Field(description="joint positions [rad]")
+    tcp_w_m: Vector3 = Field(description="the TCP position in W [m]")
+    base_w: PlanarPose
+
+
+class RunTrajectory(Frozen):
+    """What the robot did in a run, sampled while its phases ran."""
+
+    run_id: int
+    period_s: float = Field(description="sampling period in simulated time [s]")
+    samples: list[TrajectorySample]
+
+
+class PointCloud(Frozen):
+    """The D435i depth cloud now, in W."""
+
+    frame: Frame
+    sim_time_s: float = Field(description="simulated time of the frame [s]")
+    stride: int = Field(description="every stride-th pixel in both directions")
+    points_m: list[Vector3] = Field(description="valid depth points, x, y, z in W [m]")
+
+
+class Paths(Frozen):
+    """The TCP paths of this run's INSERT: planned (the verified trajectory) and executed
+    (sampled), in W."""
+
+    planned_tcp_w_m: list[Vector3] = Field(description="the planned TCP path in W [m]; empty before INSERT")
+    waypoint_w_m: Vector3 = Field(description="the man-way's centre (MJCF site waypoint) in W [m]")
+    executed_tcp_w_m: list[Vector3] = Field(description="the executed TCP path in W [m], sampled during INSERT")
+
+
+class Layer(Frozen):
+    name: str = Field(description="the layer's name in the 3D view")
+    href: str = Field(description="where its data is read")
+    description: str
+
+
+# --- events ------------------------------------------------------------------------------------------
+class EventBase(Frozen):
+    seq: int = Field(description="increasing number of the event")
+    t: float = Field(description="Unix time [s]")
+
+
+class StateEvent(EventBase):
+    type: Literal["state"] = "state"
+    from_state: TaskState
+    to_state: TaskState
+    reason: str | None
+
+
+class ResultEvent(EventBase):
+    type: Literal["result"] = "result"
+    phase: Phase
+    ok: bool
+
+
+class HoldEvent(EventBase):
+    type: Literal["hold"] = "hold"
+    point: HoldPoint
+    summary: str
+
+
+class DecisionEvent(EventBase):
+    type: Literal["decision"] = "decision"
+    point: HoldPoint
+    decision: Literal["approve", "refuse"] | None = Field(description="null: the run was cancelled while on hold")
+
+
+class NamedEvent(EventBase):
+    """Something a phase or the console reports on the way (sealed, attached, link_lost)."""
+
+    type: Literal["event"] = "event"
+    name: str
+    data: dict[str, float | int | str | bool | None] = Field(description="what it reports, by name (units in names)")
+
+
+Event = Annotated[StateEvent | ResultEvent | HoldEvent | DecisionEvent | NamedEvent, Field(discriminator="type")]
+
+
+class Events(Frozen):
+    """Events after ``after``, in order; empty when none came before the timeout."""
+
+    events: list[Event]
+    last_seq: int = Field(description="the newest event's seq: pass it as ``after`` to wait for the next")
+    oldest_seq: int | None = Field(description="the oldest event still kept; older ones are gone (a gap: missed)")

@@ -48,7 +48,7 @@ def cmd_train_policy(args: argparse.Namespace) -> int:
     from planning.train_policy import config_from_args, train
 
     name = args.name or ("ppo_no_waypoint" if args.no_waypoint else "ppo_waypoint")
-    summary = train(config_from_args(args), name, command="manway " + " ".join(sys.argv[1:]))
+    summary = train(config_from_args(args), name, command="manway " + " ".join(sys.argv[1:]), figure=args.figure)
     print(json.dumps({k: summary[k] for k in ("name", "trained_steps", "training_wall_s")}), file=sys.stderr)
     return 0
 
@@ -118,6 +118,7 @@ def build_parser() -> argparse.ArgumentParser:
     tp.add_argument("--seed", type=int, default=None, help="training seed (default 1)")
     tp.add_argument("--name", default=None, help="file stem under planning/policies/")
     tp.add_argument("--resume", default=None, help="start from this saved policy (file stem)")
+    tp.add_argument("--figure", default=None, help="draw every training log's reward curves into this PNG")
     tp.set_defaults(func=cmd_train_policy)
     pd = tsub.add_parser("pose-dataset", help="render the pose network's synthetic dataset")
     pd.add_argument("--out", default="data/pose_dataset.npz")
@@ -155,6 +156,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="planners: targets for each OMPL planner and budget (default min(targets, 10))")
     b.add_argument("--scenes", type=int, default=None, help="perception: scenes (default 30)")
     b.add_argument("--figure", default=None, help="perception: Fig. 8-like PNG (default docs/perception_icp.png)")
+    b.add_argument("--out", default=None, help="planners: write the figures into this folder (default: none)")
     b.set_defaults(func=cmd_bench)
     return p
 

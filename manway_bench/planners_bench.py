@@ -8,7 +8,7 @@ TCP within 10 mm of the target. ``collisions`` counts the targets whose path col
 policy's rollout or the verification). Planning time is the time that produced the path
 (policy rollout + final approach, or OMPL solve + simplify); verification is timed apart.
 The OMPL planners run on the first ``--ompl-targets`` targets (default min(N, 10)),
-because each failure costs its whole budget. Figures go to ``docs/``.
+because each failure costs its whole budget. Figures go to ``--out DIR`` when given.
 """
 
 from __future__ import annotations
@@ -19,7 +19,6 @@ from pathlib import Path
 
 import numpy as np
 
-DOCS = Path(__file__).resolve().parents[1] / "docs"
 BUDGETS_S = (1.0, 5.0)
 PLAN_MARGIN_M = 0.015  # the RL environment's margin; verification uses 10 mm
 
@@ -143,10 +142,14 @@ def bench_planners(args) -> dict:
                              clearance=clear, verify_ms=vms))
         methods[key] = _summary(rows)
         print(f"{key}: {methods[key]['success_rate']:.2f} success on {n_ompl}", file=sys.stderr)
-    if tcp_paths:
-        figures.trajectories(tcp_paths, targets[:5], DOCS / "passage_trajectories.png")
-    figures.reward_curves(training_logs(), DOCS / "passage_reward_curves.png")
-    figures.success_bars({k: v["success_rate"] for k, v in methods.items()}, DOCS / "passage_success.png",
-                         {k: v["targets"] for k, v in methods.items()})
+    out = getattr(args, "out", None)
+    if out is not None:  # the figures, only where asked (never into the package)
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        if tcp_paths:
+            figures.trajectories(tcp_paths, targets[:5], out / "passage_trajectories.png")
+        figures.reward_curves(training_logs(), out / "passage_reward_curves.png")
+        figures.success_bars({k: v["success_rate"] for k, v in methods.items()}, out / "passage_success.png",
+                             {k: v["targets"] for k, v in methods.items()})
     return {"targets": n, "seed": seed, "methods": methods, "policy_details": extra,
             "machine": "2-core shared CPU box"}

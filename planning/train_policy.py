@@ -26,7 +26,6 @@ from planning.pretrain import DemoConfig
 from planning.reward import RewardWeights
 
 POLICY_DIR = Path(__file__).resolve().parent / "policies"
-DOCS = Path(__file__).resolve().parents[1] / "docs"
 
 
 @dataclass(frozen=True)
@@ -80,8 +79,10 @@ def _make_model(cfg: TrainConfig, venv):
                policy_kwargs=dict(net_arch=dict(pi=arch, vf=arch), activation_fn=torch.nn.ELU))
 
 
-def train(cfg: TrainConfig, name: str, out_dir: Path = POLICY_DIR, command: str = "") -> dict:
-    """Train, save ``<name>.pt`` / ``.json`` / ``_log.csv`` under ``out_dir``; return the summary."""
+def train(cfg: TrainConfig, name: str, out_dir: Path = POLICY_DIR, command: str = "",
+          figure: Path | str | None = None) -> dict:
+    """Train, save ``<name>.pt`` / ``.json`` / ``_log.csv`` under ``out_dir``; return the
+    summary. With ``figure``, draw every training log's reward curves there (PNG)."""
     import torch
     from stable_baselines3.common.callbacks import BaseCallback
     from tqdm import tqdm
@@ -201,9 +202,10 @@ def train(cfg: TrainConfig, name: str, out_dir: Path = POLICY_DIR, command: str 
                if cfg.keep_best else "last",
                "last_rollout": rows[-1] if rows else None}
     (out_dir / f"{name}.json").write_text(json.dumps(summary, indent=2) + "\n")
-    from planning.figures import reward_curves
+    if figure is not None:
+        from planning.figures import reward_curves
 
-    reward_curves(training_logs(out_dir), DOCS / "passage_reward_curves.png")
+        reward_curves(training_logs(out_dir), Path(figure))
     return summary
 
 

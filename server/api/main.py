@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import secrets
 from contextlib import asynccontextmanager
-from pathlib import Path
 
 from fastapi import FastAPI
 from fastapi.middleware.cors import CORSMiddleware
@@ -21,8 +20,9 @@ from server.api.telemetry import Broadcaster, command_ws, telemetry_ws
 from server.settings import Settings
 from server.task.components import load_components
 from server.task.console import Console
+from static import STATIC_DIR
 
-STATIC = Path(__file__).resolve().parents[2] / "static"
+STATIC = STATIC_DIR  # the page, found through its package (installed or in a checkout)
 
 
 def create_app(settings: Settings | None = None, handlers=None) -> FastAPI:

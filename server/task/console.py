@@ -89,6 +89,11 @@ def event_model(e: dict):
     return NamedEvent(**head, name=str(e.get("name", kind)), data=data)
 
 
+def _pose_w(position_m, quat_wxyz) -> dict:
+    """A 6D pose in W as telemetry sends it (the ``Pose`` model's JSON)."""
+    return {"frame": "world", "position_m": [float(v) for v in position_m], "quat_wxyz": [float(v) for v in quat_wxyz]}
+
+
 def _percentiles(values) -> dict:
     v = sorted(values)
     if not v:
@@ -201,10 +206,11 @@ class Console:
             events = list(self.events)[-16:]
         return {
             "type": "telemetry", "time_s": s.time_s, "wall_t": time.time(),
-            "q": s.q.tolist(), "qdot": s.qdot.tolist(), "base_pose": s.base_pose.tolist(),
-            "base_twist": s.base_twist.tolist(), "tcp_pos": s.tcp_pos.tolist(), "tcp_quat": s.tcp_quat.tolist(),
+            "q": s.q.tolist(), "qdot": s.qdot.tolist(), "base_pose_w": world(s.base_pose).model_dump(mode="json"),
+            "base_twist": {"v_m_s": float(s.base_twist[0]), "omega_rad_s": float(s.base_twist[1])},
+            "tcp_pose_w": _pose_w(s.tcp_pos, s.tcp_quat),
             "gripper": {"vacuum_on": s.vacuum_on, "sealed": s.sealed, "vacuum_kpa": s.vacuum_kpa},
-            "dam": {"state": s.dam_state, "pos": s.dam_pos.tolist(), "quat": s.dam_quat.tolist()},
+            "dam": {"state": s.dam_state, "pose_w": _pose_w(s.dam_pos, s.dam_quat)},
             "arm_moving": s.arm_moving, "stopped": s.stopped,
             "task": {"state": m.state.value, "busy": m.busy, "fault_reason": m.fault_reason, "run_id": m.run_id},
             "events": events,

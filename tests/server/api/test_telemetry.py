@@ -12,7 +12,7 @@ from server.api.main import create_app
 from tests.server.conftest import HOME_Q, TOKEN, InProcessServer, client_for, settings
 from tests.server.sweep import SWEEP
 
-FRAME_KEYS = {"type", "time_s", "wall_t", "q", "qdot", "base_pose", "base_twist", "tcp_pos", "tcp_quat",
+FRAME_KEYS = {"type", "time_s", "wall_t", "q", "qdot", "base_pose_w", "base_twist", "tcp_pose_w",
               "gripper", "dam", "arm_moving", "stopped", "task", "events", "seq"}
 
 
@@ -25,8 +25,9 @@ def test_telemetry_rate_and_content(client):
     assert len(frames) / dt >= 30
     f = frames[-1]
     assert set(f) == FRAME_KEYS
-    assert len(f["q"]) == len(f["qdot"]) == 6 and len(f["base_pose"]) == 3
-    assert len(f["tcp_pos"]) == 3 and len(f["tcp_quat"]) == 4
+    assert len(f["q"]) == len(f["qdot"]) == 6 and set(f["base_pose_w"]) == {"frame", "x_m", "y_m", "yaw_deg"}
+    assert len(f["tcp_pose_w"]["position_m"]) == 3 and len(f["tcp_pose_w"]["quat_wxyz"]) == 4
+    assert f["base_pose_w"]["frame"] == f["tcp_pose_w"]["frame"] == f["dam"]["pose_w"]["frame"] == "world"
     assert f["dam"]["state"] == "on_stand" and f["gripper"]["vacuum_on"] is False
     assert f["task"]["state"] == "IDLE"
     assert [g["seq"] for g in frames] == sorted(g["seq"] for g in frames)

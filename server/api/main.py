@@ -57,10 +57,16 @@ def create_app(settings: Settings | None = None, handlers=None) -> FastAPI:
             console.close()
 
     app = FastAPI(title="Manway operator console", version="0.1.0", lifespan=lifespan,
-                  description="REST and WebSocket API of the Manway digital-twin console. Command routes need "
-                              "`Authorization: Bearer <token>`; motion commands take an `Idempotency-Key`. "
-                              "Errors: 422 invalid or unsafe command, 409 not allowed in this state, "
-                              "404 no such record, 503 component not installed, 401 no token, 413 body too large.")
+                  generate_unique_id_function=lambda route: route.name,  # operationId: the route's function
+                  description="REST and WebSocket API of the Manway digital-twin console. Command routes (POST) "
+                              "need `Authorization: Bearer <token>`; reads are open on loopback. Moves of the arm "
+                              "and the base, the policy and navigation need an `Idempotency-Key`; starting phases "
+                              "and the gripper take one optionally. Every error answers `ErrorOut` "
+                              "`{status, error, detail, errors}`: 422 invalid or unsafe command (validation: "
+                              "`errors` per field), 409 not allowed in this state (nothing changed), 404 no such "
+                              "record, 503 component not installed, 401 no token, 413 body too large. Poses say "
+                              "their frame (world or compartment); units are in every field's name or "
+                              "description.")
     app.state.settings = settings
     app.state.token = token
     errors.install(app)

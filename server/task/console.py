@@ -369,7 +369,8 @@ class Console:
         the task's own search (all defaults) comes from the cache."""
         self._command("irm_compute", {"target_c": None if target_c is None else target_c.model_dump(mode="json"),
                                       "grid": grid.model_dump(mode="json"), "margin_m": margin_m})
-        return self.components.get("base_placement").compute(self.sim, target_c, grid, margin_m or self.motion.margin_m,
+        margin = self.motion.margin_m if margin_m is None else margin_m
+        return self.components.get("base_placement").compute(self.sim, target_c, grid, margin,
                                                              self.machine.compartment_w())
 
     def irm_map(self) -> IrmMap:

@@ -96,3 +96,8 @@ def test_phase_results_are_in_the_schema_with_units_and_frames(spec):
             assert unit or typed or plain or field in ("frames", "fused_frames", "corrections", "contacts",
                                                        "rejected", "feasibility", "robust_feasibility", "fitness",
                                                        "method", "phase", "policy", "points"), (name, field)
+
+
+def test_operation_ids_are_the_route_functions_and_unique(spec):
+    ids = [op["operationId"] for ops in spec["paths"].values() for op in ops.values()]
+    assert len(ids) == len(set(ids)) and "post_compute" in ids and "get_state" in ids

@@ -122,10 +122,10 @@ function renderMetrics(t) {
   const ins = r.INSERT || {};
   const h = history || {};
   const rows = [
-    ["Perception error rate, translation", pct(per.translation), pct(h.perception_translation_pct), "4.66 %"],
-    ["Perception error rate, orientation", pct(per.orientation), pct(h.perception_orientation_pct), "2.16 %"],
-    ["Navigation error rate, translation", pct(nav.translation), pct(h.navigation_translation_pct), "0.95 %"],
-    ["Navigation error rate, orientation", pct(nav.orientation), pct(h.navigation_orientation_pct), "4.49 %"],
+    ["Perception error rate, translation", pct(per.translation_pct), pct(h.perception_translation_pct), "4.66 %"],
+    ["Perception error rate, orientation", pct(per.orientation_pct), pct(h.perception_orientation_pct), "2.16 %"],
+    ["Navigation error rate, translation", pct(nav.translation_pct), pct(h.navigation_translation_pct), "0.95 %"],
+    ["Navigation error rate, orientation", pct(nav.orientation_pct), pct(h.navigation_orientation_pct), "4.49 %"],
     ["Trajectory success", ins.verification ? (ins.verification.collision_free ? "yes" : "no") :
       (t.state === "FAULT" && t.fault_reason && t.fault_reason.startsWith("INSERT") ? "no" : "–"),
       share(h.trajectory_success), "100 %"],
@@ -148,8 +148,8 @@ function renderTelemetry(f) {
     ["sim time", f.time_s.toFixed(2) + " s"],
     ["joints [deg]", deg(f.q)],
     ["joint speed [deg/s]", deg(f.qdot)],
-    ["TCP [m]", f.tcp_pos.map((v) => v.toFixed(3)).join(", ")],
-    ["base x, y [m], yaw [deg]", `${f.base_pose[0].toFixed(3)}, ${f.base_pose[1].toFixed(3)}, ${(f.base_pose[2] * 180 / Math.PI).toFixed(1)}`],
+    ["TCP in W [m]", f.tcp_pose_w.position_m.map((v) => v.toFixed(3)).join(", ")],
+    ["base in W: x, y [m], yaw [deg]", `${f.base_pose_w.x_m.toFixed(3)}, ${f.base_pose_w.y_m.toFixed(3)}, ${f.base_pose_w.yaw_deg.toFixed(1)}`],
     ["gripper", `${f.gripper.vacuum_on ? "vacuum on" : "off"}, ${f.gripper.sealed ? "sealed" : "no seal"}, ${f.gripper.vacuum_kpa.toFixed(0)} kPa`],
     ["dam", f.dam.state],
     ["motion", f.stopped ? "STOPPED" : (f.arm_moving ? "arm moving" : "still")],

@@ -2,8 +2,8 @@
 
 A message is ``{"id", "type", ...}`` (:mod:`server.api.ws_schemas`: the REST request
 models in one union keyed on ``type``) and is answered ``{"id", "ok": true, "result"}`` or
-``{"id", "ok": false, "error": {"status", "detail"}}`` with the REST status and body
-(:mod:`server.api.errors`): malformed JSON, a wrong shape, an unknown type, too deep a
+``{"id", "ok": false, "error"}`` with the REST error body (``ErrorOut``: ``status``,
+``error``, ``detail``, ``errors``; :mod:`server.api.errors`): malformed JSON, a wrong shape, an unknown type, too deep a
 nesting, an overflowing number, a NaN id each get one error answer, and the socket stays
 open. The socket needs the token (header, ``?token=`` or a first ``{"type": "auth",
 "token"}`` message within ``header_timeout_s``; else close 1008).
@@ -28,10 +28,11 @@ import time
 import pydantic
 import pydantic_core
 from fastapi import WebSocket, WebSocketDisconnect
+from pydantic import BaseModel
 from starlette.concurrency import run_in_threadpool
 
 from server.api import ws_schemas as w
-from server.api.errors import error_body, status_for, validation_body
+from server.api.errors import body_for, error_body, validation_body
 from server.api.security import origin_ok, token_ok, ws_token
 from twin.errors import ManwayError
 
@@ -54,8 +55,12 @@ class Bucket:
         return True
 
 
-def _reply_error(mid, status: int, body: dict) -> str:
-    return json.dumps({"id": mid, "ok": False, "error": {"status": status, **body}})
+def _reply_error(mid, body: dict) -> str:
+    return json.dumps({"id": mid, "ok": False, "error": body})
+
+
+def _not_json(msg: str, kind: str) -> str:
+    return _reply_error(None, validation_body([{"loc": [], "msg": msg, "type": kind}]))
 
 
 def parse(raw: str | bytes) -> tuple[object, dict | None, str | None]:
@@ -64,11 +69,9 @@ def parse(raw: str | bytes) -> tuple[object, dict | None, str | None]:
     try:
         data = pydantic_core.from_json(raw, allow_inf_nan=False)
     except ValueError as e:
-        detail = [{"loc": [], "msg": f"not JSON ({e})", "type": "json_invalid"}]
-        return None, None, _reply_error(None, 422, {"detail": detail})
+        return None, None, _not_json(f"not JSON ({e})", "json_invalid")
     if not isinstance(data, dict):
-        detail = [{"loc": [], "msg": f"a message must be an object, got {type(data).__name__}", "type": "model_type"}]
-        return None, None, _reply_error(None, 422, {"detail": detail})
+        return None, None, _not_json(f"a message must be an object, got {type(data).__name__}", "model_type")
     try:
         mid = w.ID.validate_python(data.get("id"))
     except pydantic.ValidationError:
@@ -83,7 +86,7 @@ def validate(mid, data: dict):
     except pydantic.ValidationError as e:
         errors = [{**x, "loc": x["loc"][1:] if x["loc"] and x["loc"][0] == data.get("type") else x["loc"]}
                   for x in e.errors()]
-        return None, _reply_error(mid, 422, validation_body(errors))
+        return None, _reply_error(mid, validation_body(errors))
 
 
 async def command_ws(ws: WebSocket) -> None:
@@ -123,7 +126,7 @@ async def command_ws(ws: WebSocket) -> None:
             mid, data, error = parse(frame.get("text") if frame.get("text") is not None else frame.get("bytes", b""))
             if authed and data is not None and data.get("type") == "estop":
                 result = await svc.estop_async(t_received)  # the stop before anything else
-                await ws.send_text(json.dumps({"id": mid, "ok": True, "result": result}))
+                await ws.send_text(json.dumps({"id": mid, "ok": True, "result": _plain(result)}))
                 continue
             if not authed:
                 if data is not None and data.get("type") == "auth" and isinstance(data.get("token"), str) \
@@ -134,9 +137,9 @@ async def command_ws(ws: WebSocket) -> None:
                 await ws.close(code=1008, reason="a valid token is required")
                 return
             if not bucket.take():
-                await ws.send_text(_reply_error(mid, 429, {"detail": (
+                await ws.send_text(_reply_error(mid, error_body(429, "rate_limited", (
                     f"more than {settings.ws_max_msgs_per_s:g} messages per second on this socket "
-                    "(MANWAY_WS_MAX_MSGS_PER_S); nothing was done, slow down")}))
+                    "(MANWAY_WS_MAX_MSGS_PER_S); nothing was done, slow down"))))
                 continue
             if error is None:
                 msg, error = validate(mid, data)
@@ -162,19 +165,27 @@ async def _answer(svc, idempotency, link: dict, msg) -> str:
             result = await run_in_threadpool(_dispatch, svc, idempotency, msg)
             if msg.type in w.MOTION:
                 link["motion"] = True
-        return json.dumps({"id": msg.id, "ok": True, "result": result})
+        return json.dumps({"id": msg.id, "ok": True, "result": _plain(result)})
+    except _Stored as e:
+        return _reply_error(msg.id, e.body)
     except ManwayError as e:
-        return _reply_error(msg.id, getattr(e, "status", None) or status_for(e), error_body(e))
+        return _reply_error(msg.id, body_for(e)[1])
     except Exception as e:  # noqa: BLE001 - a bug answers 500; the socket stays open
         log.exception("command %s failed", msg.type)
-        return _reply_error(msg.id, 500, {"detail": f"internal error in {msg.type}: {type(e).__name__}"})
+        return _reply_error(msg.id, error_body(500, "internal", f"internal error in {msg.type}: {type(e).__name__}"))
+
+
+def _plain(result):
+    return result.model_dump(mode="json") if isinstance(result, BaseModel) else result
 
 
 def _dispatch(svc, idempotency, msg):
     def idem(scope: str, payload: dict, fn):
+        if msg.idempotency_key is None:  # optional for this command, as on REST
+            return fn()
         status, body, _ = idempotency.execute(msg.idempotency_key, scope, payload, fn)
         if status != 200:
-            raise _Replayed(status, body["detail"])
+            raise _Stored(body)
         return body
 
     match msg.type:
@@ -198,7 +209,9 @@ def _dispatch(svc, idempotency, msg):
     raise AssertionError(f"no dispatch for {msg.type}")  # the union and this table are out of step
 
 
-class _Replayed(ManwayError):
-    def __init__(self, status: int, detail: str):
-        super().__init__(detail)
-        self.status = status
+class _Stored(Exception):
+    """The stored error answer of an idempotent command (run now or earlier)."""
+
+    def __init__(self, body: dict):
+        super().__init__(body.get("detail"))
+        self.body = body

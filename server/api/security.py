@@ -99,8 +99,10 @@ class HostCheck:
         if scope["type"] == "websocket":
             await receive()  # websocket.connect
             return await send({"type": "websocket.close", "code": 1008})
-        body = json.dumps({"detail": "unknown Host: this console answers to its own names only "
-                                     "(MANWAY_ALLOWED_HOSTS)"}).encode()
+        from server.api.errors import error_body
+
+        body = json.dumps(error_body(400, "bad_host", "unknown Host: this console answers to its own names only "
+                                                      "(MANWAY_ALLOWED_HOSTS)")).encode()
         await send({"type": "http.response.start", "status": 400,
                     "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]})
         await send({"type": "http.response.body", "body": body})
@@ -165,7 +167,11 @@ class BodyLimit:
 
 
 async def _too_large(send: Send, max_bytes: int) -> None:
-    body = b'{"detail":"request body larger than %d bytes"}' % max_bytes
+    import json
+
+    from server.api.errors import error_body
+
+    body = json.dumps(error_body(413, "too_large", f"request body larger than {max_bytes} bytes")).encode()
     await send({"type": "http.response.start", "status": 413,
                 "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]})
     await send({"type": "http.response.body", "body": body})

@@ -3,7 +3,8 @@ with an ``id`` and a ``type``, one discriminated union keyed on ``type``.
 
 Each message is ``{"id": <string of at most 128 characters, or an integer within
 +-2**53, or null>, "type": ..., <the REST body's fields>}``; motion commands add an
-``idempotency_key`` (the REST ``Idempotency-Key`` header's rule).
+``idempotency_key`` (the REST ``Idempotency-Key`` header's rule: required for arm and base
+moves, optional for the gripper and starting phases).
 """
 
 from __future__ import annotations
@@ -26,6 +27,11 @@ class _Message(BaseModel):
 
 class _Motion(_Message):
     idempotency_key: IdempotencyKey = Field(description="one key per command; a retry runs once")
+
+
+class _MaybeMotion(_Message):
+    idempotency_key: IdempotencyKey | None = Field(None, description="optional, as on REST: with a key a retry "
+                                                                     "runs once")
 
 
 class Auth(_Message):
@@ -53,7 +59,7 @@ class TaskAbort(_Message):
     type: Literal["task_abort"]
 
 
-class Gripper(s.Gripper, _Motion):
+class Gripper(s.Gripper, _MaybeMotion):
     type: Literal["gripper"]
 
 
@@ -65,11 +71,11 @@ class MoveBase(s.BaseMove, _Motion):
     type: Literal["move_base"]
 
 
-class TaskStep(_Motion):
+class TaskStep(_MaybeMotion):
     type: Literal["task_step"]
 
 
-class TaskRun(_Motion):
+class TaskRun(_MaybeMotion):
     type: Literal["task_run"]
 
 

@@ -5,12 +5,13 @@ from __future__ import annotations
 from fastapi import APIRouter, Request
 from fastapi.responses import Response
 
-from server.api.deps import READ
+from server.api import schemas as s
+from server.api.deps import READ, READ_ERRORS
 
-router = APIRouter(prefix="/api", tags=["view"], dependencies=READ)
+router = APIRouter(prefix="/api", tags=["view"], dependencies=READ, responses=READ_ERRORS)
 
 
-@router.get("/viewer")
+@router.get("/viewer", response_model=s.ViewerOut)
 def get_viewer(request: Request) -> dict:
     """Where the live 3D view (viser) is served on this origin, and how many browsers show it."""
     viewer = getattr(request.app.state, "viewer", None)
@@ -23,13 +24,15 @@ def _image(data: bytes, media_type: str) -> Response:
     return Response(data, media_type=media_type, headers={"Cache-Control": "no-store"})
 
 
-@router.get("/camera/color.jpg", response_class=Response)
+@router.get("/camera/color.jpg", response_class=Response,
+            responses={200: {"content": {"image/jpeg": {"schema": {"type": "string", "format": "binary"}}}}})
 def get_color(request: Request) -> Response:
     """The D435i colour image now (1280 x 720 JPEG; requests at the same moment share one render)."""
     return _image(request.app.state.camera.color_jpeg(), "image/jpeg")
 
 
-@router.get("/camera/depth.png", response_class=Response)
+@router.get("/camera/depth.png", response_class=Response,
+            responses={200: {"content": {"image/png": {"schema": {"type": "string", "format": "binary"}}}}})
 def get_depth(request: Request) -> Response:
     """The D435i depth image now, 0-3 m mapped to grey levels (holes black), PNG."""
     return _image(request.app.state.camera.depth_png(), "image/png")

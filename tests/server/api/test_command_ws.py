@@ -9,7 +9,7 @@ import pytest
 from starlette.websockets import WebSocketDisconnect
 
 from server.api.main import create_app
-from tests.server.conftest import HOME_Q, TOKEN, client_for, settings
+from tests.server.conftest import HOME_Q, TOKEN, client_for, err, settings
 
 
 def _strict_json(text: str):
@@ -30,20 +30,22 @@ def test_command_socket_acknowledges_and_needs_the_token(client):
         ws.send_json({"id": 0, "type": "auth", "token": TOKEN})
         assert ws.receive_json() == {"id": 0, "ok": True, "result": {"auth": True}}
         ws.send_json({"id": 1, "type": "move_joints", "q": HOME_Q[:5], "idempotency_key": "w1"})
-        assert ws.receive_json() == {"id": 1, "ok": False, "error": {"status": 422, "detail": [
-            {"loc": ["q"], "msg": "List should have at least 6 items after validation, not 5", "type": "too_short"}]}}
+        msg = "List should have at least 6 items after validation, not 5"
+        assert ws.receive_json() == {"id": 1, "ok": False, "error": {
+            "status": 422, "error": "validation", "detail": f"q: {msg}",
+            "errors": [{"loc": ["q"], "msg": msg, "type": "too_short"}]}}
         ws.send_json({"id": 2, "type": "estop"})
         ack = ws.receive_json()
         assert ack["id"] == 2 and ack["ok"] and ack["result"]["state"] == "ESTOP"
         ws.send_json({"id": 3, "type": "move_joints", "q": HOME_Q, "idempotency_key": "w2"})
-        assert ws.receive_json()["error"] == {"status": 409, "detail": "cannot move the arm: the console is "
-                                                                         "e-stopped; reset first"}
+        assert ws.receive_json()["error"] == err(409, "state", "cannot move the arm: the console is e-stopped; "
+                                                               "reset first")
         ws.send_json({"id": 4, "type": "reset"})
         assert ws.receive_json()["result"]["state"] == "IDLE"
         ws.send_json({"id": 5, "type": "fly"})
-        err = ws.receive_json()["error"]
-        assert err["status"] == 422 and err["detail"][0]["type"] == "union_tag_invalid"
-        assert "'move_joints'" in err["detail"][0]["msg"]  # the valid types are named
+        error = ws.receive_json()["error"]
+        assert error["status"] == 422 and error["errors"][0]["type"] == "union_tag_invalid"
+        assert "'move_joints'" in error["errors"][0]["msg"]  # the valid types are named
 
 
 MOVE = '{"id": "m", "type": "move_joints", "idempotency_key": "k", "q": [0, 0, 0, 0, 0, 0], '
@@ -64,7 +66,7 @@ MOVE = '{"id": "m", "type": "move_joints", "idempotency_key": "k", "q": [0, 0, 0
     ('"estop"', None, [], "model_type"),
     ("{", None, [], "json_invalid"),
     ('{"id": 7, "type": "gripper", "on": "yes", "idempotency_key": "g"}', 7, ["on"], "bool_type"),
-    ('{"id": 8, "type": "gripper", "on": true}', 8, ["idempotency_key"], "missing"),
+    ('{"id": 8, "type": "move_base", "v": 0.1, "omega": 0, "duration_s": 1}', 8, ["idempotency_key"], "missing"),
     ('{"id": 9, "type": "gripper", "on": true, "idempotency_key": "a b"}', 9, ["idempotency_key"],
      "string_pattern_mismatch"),
     ('{"id": 10, "type": "move_base", "v": NaN, "omega": 0, "duration_s": 1, "idempotency_key": "b"}', None, [],
@@ -76,7 +78,8 @@ def test_every_malformed_message_gets_one_error_answer_and_the_socket_stays_open
         ws.send_text(text)
         answer = _strict_json(ws.receive_text())  # the answer itself is strict JSON (no NaN echoed)
         assert answer["id"] == mid and answer["ok"] is False and answer["error"]["status"] == 422
-        first = answer["error"]["detail"][0]
+        first = answer["error"]["errors"][0]
+        assert answer["error"]["error"] == "validation" and answer["error"]["detail"]
         assert first["loc"][:len(loc)] == loc and first["type"] == kind, first
         ws.send_json({"id": "after", "type": "heartbeat"})  # still open, still answering
         assert ws.receive_json() == {"id": "after", "ok": True, "result": {"motion_watched": False}}
@@ -100,8 +103,8 @@ def test_a_flood_is_rate_limited_but_the_estop_never_is(tmp_path):
         answers = [ws.receive_json() for _ in range(60)]
         limited = [a for a in answers if not a["ok"]]
         assert 30 <= len(limited) <= 45 and all(a["ok"] for a in answers[:20])
-        assert limited[0]["error"] == {"status": 429, "detail": (
-            "more than 20 messages per second on this socket (MANWAY_WS_MAX_MSGS_PER_S); nothing was done, slow down")}
+        assert limited[0]["error"] == err(429, "rate_limited", "more than 20 messages per second on this socket "
+                                              "(MANWAY_WS_MAX_MSGS_PER_S); nothing was done, slow down")
         for k in range(30):
             ws.send_json({"id": f"e{k}", "type": "estop"})
         stops = [ws.receive_json() for _ in range(30)]

@@ -7,7 +7,7 @@ from starlette.websockets import WebSocketDisconnect
 
 from server.api.main import create_app
 from server.api.security import require_read, require_token
-from tests.server.conftest import AUTH, TOKEN, client_for, settings
+from tests.server.conftest import AUTH, TOKEN, client_for, err, settings
 
 
 def test_health_and_state(client):
@@ -42,7 +42,7 @@ def test_every_command_route_needs_the_token_and_every_route_is_in_openapi(clien
         resp = client.post(url, json={}, headers={"Idempotency-Key": "x1"})
         assert resp.status_code == 401, (url, resp.status_code)
         assert resp.headers["www-authenticate"] == "Bearer"
-        assert resp.json() == {"detail": "a valid bearer token is required for commands"}
+        assert resp.json() == err(401, "unauthorized", "a valid bearer token is required for commands")
         bad = client.post(url, json={}, headers={"Authorization": "Bearer wrong", "Idempotency-Key": "x1"})
         assert bad.status_code == 401
     # nothing moved and nothing ran
@@ -71,7 +71,7 @@ def test_oversize_body_gets_413(client):
     r = client.post("/api/arm/move", content=big, headers={**AUTH, "Idempotency-Key": "big",
                                                             "Content-Type": "application/json"})
     assert r.status_code == 413
-    assert r.json() == {"detail": "request body larger than 1000000 bytes"}
+    assert r.json() == err(413, "too_large", "request body larger than 1000000 bytes")
 
     def chunks():  # streamed, no Content-Length: counted as it arrives
         yield b'{"q": ['
@@ -111,8 +111,8 @@ def test_a_foreign_host_header_is_refused_on_every_route(client, host, ok):
         r = client.get(path, headers={"Host": host})
         assert (r.status_code != 400) == ok, (path, host, r.status_code)
         if not ok:
-            assert r.json() == {"detail": "unknown Host: this console answers to its own names only "
-                                          "(MANWAY_ALLOWED_HOSTS)"}
+            assert r.json() == err(400, "bad_host", "unknown Host: this console answers to its own names only "
+                                                    "(MANWAY_ALLOWED_HOSTS)")
     if not ok:
         with pytest.raises(WebSocketDisconnect) as e:
             with client.websocket_connect("/ws/telemetry", headers={"Host": host}) as ws:

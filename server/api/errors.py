@@ -15,6 +15,7 @@ error body every status answers with (:class:`server.api.schemas.ErrorOut`).
 | no or a wrong token | 401 | ``unauthorized`` | send ``Authorization: Bearer <token>`` |
 | body too large | 413 | ``too_large`` | the body is over ``MANWAY_MAX_BODY_BYTES`` |
 | body too slow | 408 | ``timeout`` | the body did not arrive within ``MANWAY_BODY_TIMEOUT_S`` |
+| a body that is not JSON text | 400 | ``bad_request`` | (e.g. not UTF-8) |
 | unknown Host | 400 | ``bad_host`` | the ``Host`` is not one of the console's names (``MANWAY_ALLOWED_HOSTS``) |
 | too many messages | 429 | ``rate_limited`` | (command WebSocket) over ``MANWAY_WS_MAX_MSGS_PER_S``; nothing was done |
 | unknown route, method | 404, 405 | ``not_found``, ``not_allowed`` | |
@@ -54,7 +55,7 @@ STATUS: tuple[tuple[type[ManwayError], int, str], ...] = (
     (UnknownNameError, 404, "unknown_name"),
     (UnavailableError, 503, "unavailable"),
 )
-HTTP_KINDS = {400: "bad_host", 401: "unauthorized", 404: "not_found", 405: "not_allowed", 408: "timeout",
+HTTP_KINDS = {400: "bad_request", 401: "unauthorized", 404: "not_found", 405: "not_allowed", 408: "timeout",
               409: "state", 413: "too_large", 422: "validation", 429: "rate_limited", 503: "unavailable"}
 
 

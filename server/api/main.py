@@ -16,7 +16,7 @@ from server.api import errors, viewer_proxy
 from server.api.command_ws import command_ws
 from server.api.idempotency import Idempotency
 from server.api.routes import ROUTERS
-from server.api.security import BodyLimit, HostCheck, SecurityHeaders, Timing
+from server.api.security import BodyLimit, HostCheck, SecurityHeaders, Timing, document_access
 from server.api.telemetry import Broadcaster, telemetry_ws
 from server.settings import Settings
 from server.task.components import load_components
@@ -60,16 +60,21 @@ def create_app(settings: Settings | None = None, handlers=None) -> FastAPI:
             await app.state.broadcaster.stop()
             console.close()
 
+    from server.api.schemas import ErrorOut
+
     app = FastAPI(title="Manway operator console", version="0.1.0", lifespan=lifespan,
                   generate_unique_id_function=lambda route: route.name,  # operationId: the route's function
+                  # any route: a Host the console is not known by, or a body that is not JSON text
+                  responses={400: {"model": ErrorOut, "description": "unknown Host, or a body that is not text"}},
                   description="REST and WebSocket API of the Manway digital-twin console. Command routes (POST) "
                               "need `Authorization: Bearer <token>`; reads are open on loopback. Moves of the arm "
                               "and the base, the policy and navigation need an `Idempotency-Key`; starting phases "
                               "and the gripper take one optionally. Every error answers `ErrorOut` "
                               "`{status, error, detail, errors}`: 422 invalid or unsafe command (validation: "
                               "`errors` per field), 409 not allowed in this state (nothing changed), 404 no such "
-                              "record, 503 component not installed, 401 no token, 413 body too large. Poses say "
-                              "their frame (world or compartment); units are in every field's name or "
+                              "record, 503 component not installed, 401 no token, 413 body too large, 400 "
+                              "unknown Host or a body that is not text. Poses say their frame (world or "
+                              "compartment); units are in every field's name or "
                               "description.")
     app.state.settings = settings
     app.state.token = token
@@ -93,4 +98,5 @@ def create_app(settings: Settings | None = None, handlers=None) -> FastAPI:
     app.add_middleware(Timing, sink=lambda: app.state.console.rest_latency_ms)
     app.add_middleware(SecurityHeaders)
     app.add_middleware(HostCheck, names=settings.allowed_host_names())  # outermost: before anything
+    document_access(app, settings, ROUTERS)
     return app

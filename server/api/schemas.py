@@ -51,6 +51,7 @@ from server.task.models import (  # noqa: F401  (re-exported: the API's result m
     TaskStatus,
     TaskSummary,
     Vector3,
+    n_array,
 )
 
 
@@ -247,8 +248,9 @@ class Table4Out(BaseModel):
     perception_orientation_pct: float | None
     navigation_translation_pct: float | None
     navigation_orientation_pct: float | None
-    trajectory_success: tuple[int, int] = Field(description="[collision-free INSERTs, INSERTs]")
-    task_success: tuple[int, int] = Field(description="[runs DONE, runs ended]")
+    trajectory_success: Annotated[tuple[int, int], n_array(2, "integer")] = Field(
+        description="[collision-free INSERTs, INSERTs]")
+    task_success: Annotated[tuple[int, int], n_array(2, "integer")] = Field(description="[runs DONE, runs ended]")
 
 
 class MetricsOut(BaseModel):
@@ -279,7 +281,7 @@ class ViewerOut(BaseModel):
 
 ErrorKind = Literal["invalid_input", "limit", "verification", "planning", "state", "not_found", "unknown_name",
                     "unavailable", "validation", "unauthorized", "too_large", "not_allowed", "http", "internal",
-                    "bad_host", "timeout", "rate_limited"]
+                    "bad_host", "bad_request", "timeout", "rate_limited"]
 
 
 class FieldError(BaseModel):

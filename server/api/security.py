@@ -55,6 +55,32 @@ async def require_read(request: Request,
                             headers={"WWW-Authenticate": "Bearer"})
 
 
+def document_access(app, settings, routers) -> None:
+    """Make the OpenAPI schema say what :func:`require_read` does: a read takes the token
+    but, with ``open_reads`` "loopback" or "all", may also go without it (``security: [{},
+    {HTTPBearer}]``); commands always need it. Without this every read was declared
+    bearer-only, which a fuzzer rightly reports as a read that ignores its auth."""
+    from fastapi.openapi.utils import get_openapi
+    from fastapi.routing import APIRoute
+
+    reads = {(r.path_format, m.lower()) for router in routers for r in router.routes if isinstance(r, APIRoute)
+             if any(d.dependency is require_read for d in [*router.dependencies, *r.dependencies]) for m in r.methods}
+
+    def openapi() -> dict:
+        if app.openapi_schema is None:
+            schema = get_openapi(title=app.title, version=app.version, description=app.description,
+                                 routes=app.routes)
+            if settings.open_reads != "none":
+                for path, ops in schema.get("paths", {}).items():
+                    for method, op in ops.items():
+                        if (path, method) in reads and "security" in op:
+                            op["security"] = [{}, *op["security"]]
+            app.openapi_schema = schema
+        return app.openapi_schema
+
+    app.openapi = openapi
+
+
 def ws_token(ws: WebSocket) -> str | None:
     auth = ws.headers.get("authorization", "")
     if auth.lower().startswith("bearer "):

@@ -22,13 +22,23 @@ from enum import StrEnum
 from typing import Annotated, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, WithJsonSchema
 
 from twin.transforms import make_transform, mat_to_quat, wrap_angle
 
+
+def n_array(n: int, item: str = "number") -> WithJsonSchema:
+    """An n-tuple's JSON schema as an array of n items: pydantic's ``prefixItems`` form is
+    valid OpenAPI 3.1, but schema tools (schemathesis) read it as the 3.0 tuple form and
+    refuse the whole schema; Python still gets (and checks) the tuple."""
+    return WithJsonSchema({"type": "array", "items": {"type": item}, "minItems": n, "maxItems": n})
+
+
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 JointVector = Annotated[list[Finite], Field(min_length=6, max_length=6, description="joint_1..joint_6 [rad]")]
-Vector3 = Annotated[tuple[Finite, Finite, Finite], Field(description="x, y, z [m]")]
+Vector3 = Annotated[tuple[Finite, Finite, Finite], Field(description="x, y, z [m]"), n_array(3)]
+Quat = Annotated[tuple[Finite, Finite, Finite, Finite], n_array(4)]
+Pair = Annotated[tuple[Finite, Finite], n_array(2)]
 
 
 class Frozen(BaseModel):
@@ -105,7 +115,7 @@ class Pose(Frozen):
 
     frame: Frame = Field(description="world (W) or compartment (C)")
     position_m: Vector3
-    quat_wxyz: tuple[Finite, Finite, Finite, Finite] = Field(description="unit quaternion w, x, y, z")
+    quat_wxyz: Quat = Field(description="unit quaternion w, x, y, z")
 
     @classmethod
     def of(cls, frame: Frame, transform) -> Pose:
@@ -424,9 +434,9 @@ class Scenario(Frozen):
     robot_start_w: PlanarPose = Field(description="the base's start pose")
     light_intensity: float = Field(description="scale of the key light's diffuse colour")
     light_offset_m: Vector3 = Field(description="the key light's offset [m]")
-    wall_rgb: tuple[float, float, float] = Field(description="wall colour, each 0-1")
-    floor_rgb: tuple[float, float, float] = Field(description="floor colour, each 0-1")
-    dam_offset_m: tuple[float, float] = Field(description="the dam's placement on its stand (x, y in C) [m]")
+    wall_rgb: Vector3 = Field(description="wall colour, each 0-1")
+    floor_rgb: Vector3 = Field(description="floor colour, each 0-1")
+    dam_offset_m: Pair = Field(description="the dam's placement on its stand (x, y in C) [m]")
 
     @classmethod
     def of(cls, sc) -> Scenario:
@@ -460,11 +470,11 @@ class IrmGrid(Frozen):
     centres) and yaws from ``yaw_deg[0]`` to ``yaw_deg[1]`` in ``yaw_step_deg`` steps (both
     ends included). The defaults are the paper's 50 x 50 x 361 grid."""
 
-    x_m: tuple[Finite, Finite] = Field((-1.15, -0.75), description="x range of the grid in C [m]")
-    y_m: tuple[Finite, Finite] = Field((-0.10, 0.10), description="y range of the grid in C [m]")
+    x_m: Pair = Field((-1.15, -0.75), description="x range of the grid in C [m]")
+    y_m: Pair = Field((-0.10, 0.10), description="y range of the grid in C [m]")
     nx: int = Field(50, ge=2, le=200, description="cells along x")
     ny: int = Field(50, ge=2, le=200, description="cells along y")
-    yaw_deg: tuple[Finite, Finite] = Field((-90.0, 90.0), description="yaw range [deg], within [-180, 180]")
+    yaw_deg: Pair = Field((-90.0, 90.0), description="yaw range [deg], within [-180, 180]")
     yaw_step_deg: Finite = Field(0.5, ge=0.1, le=45.0, description="yaw step [deg]")
 
 

@@ -287,7 +287,7 @@ def test_kill_9_loses_no_acknowledged_command(tmp_path):
 
 
 def test_kill_9_mid_insert_marks_the_run_interrupted_and_keeps_the_holds(tmp_path):
-    proc, url = start_server(tmp_path, module="tests.server.sweep_serve", MANWAY_REALTIME_FACTOR=1)
+    proc, url = start_server(tmp_path, module="tests.server.sweep_serve", MANWAY_REALTIME_FACTOR=1, SWEEP_SLOW="INSERT")
     try:
         with httpx.Client(base_url=url, headers=AUTH, timeout=30) as c:
             c.post("/api/task/holds", json={"after_perceive": False, "before_insert": True}).raise_for_status()

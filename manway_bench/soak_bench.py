@@ -146,6 +146,8 @@ def bench_soak(args) -> dict:
                        "end": round(end["rss_mb"], 1)},
             "growth_after_warmup_mb": round(end["rss_mb"] - warm["rss_mb"], 1),
             "camera_burst_40_mb": None if burst is None else round(burst, 1),
-            "threads": {"start": start["threads"], "end": end["threads"]},
-            "fds": {"start": start["fds"], "end": end["fds"]},
+            # threads and files also after warm-up: pools (the stop's, the renderer's, viser's) start
+            # on first use, so a leak shows as end > after_warmup
+            "threads": {"start": start["threads"], "after_warmup": warm["threads"], "end": end["threads"]},
+            "fds": {"start": start["fds"], "after_warmup": warm["fds"], "end": end["fds"]},
             "stopped_in": reached, "warmup_cycles": WARMUP, "load_average_1min": os.getloadavg()[0]}

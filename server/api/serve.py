@@ -6,6 +6,7 @@ import sys
 
 import uvicorn
 
+from server import memory
 from server.api.connections import guarded_http
 from server.api.main import create_app
 from server.settings import Settings
@@ -44,6 +45,7 @@ def serve(host: str | None = None, port: int | None = None, viser_port: int | No
     settings = Settings(**overrides)
     sys.setswitchinterval(0.001)  # hand the GIL over faster: an e-stop never waits 5 ms for it
     raise_fd_limit()
+    memory.limit_arenas()  # before the app's threads: freed memory stays in few arenas
     app = create_app(settings)
     generated = "" if settings.token else " (generated; set MANWAY_TOKEN to fix it)"
     print(f"Manway console: http://{settings.host}:{settings.port}/", flush=True)

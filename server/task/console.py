@@ -18,6 +18,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 from pydantic import ValidationError
 
+from server import memory
 from server.runlog import RunLog
 from server.settings import Settings
 from server.task import table4
@@ -287,7 +288,9 @@ class Console:
                 self.sim.clear_alarm()
                 sc = twin.reset(seed=seed)
                 return {"scenario": Scenario.of(sc)}
-        return self.machine.scene_reset(apply)
+        out = self.machine.scene_reset(apply)
+        memory.trim()
+        return out
 
     def gripper(self, on: bool) -> dict:
         self._command("gripper", {"on": on})
@@ -342,7 +345,9 @@ class Console:
 
     def reset(self) -> dict:
         self._command("reset")
-        return self.machine.reset()
+        out = self.machine.reset()
+        memory.trim()  # a run has ended and nothing moves: give its freed memory back
+        return out
 
     def task_step(self, wait: bool) -> dict:
         self._command("task_step", {"wait": wait})

@@ -5,9 +5,9 @@ in the FastAPI template's ``api/deps.py``).
 Every route is either a read (``READ``: open to loopback clients by the settings, else the
 bearer token) or a command (``COMMAND``: always the bearer token); ``/api/health`` alone is
 open. Idempotency keys, per route (the README's table): required where a blind retry would
-move the robot twice (``IdemKey``: arm and base moves, the policy, navigation), optional
+move the robot twice (``IdemKey``: arm and base moves, the policy, navigation, ``/task/step``), optional
 where the state machine already refuses a duplicate or a repeat changes nothing
-(``OptionalIdemKey``: the gripper, starting phases). A retry with the same key runs once
+(``OptionalIdemKey``: the gripper, ``/task/run``, ``/task/phases/{name}``). A retry with the same key runs once
 and gets the stored answer (``Idempotency-Replayed: true``), even after a restart.
 """
 

@@ -1,9 +1,10 @@
 """The task state machine (Fig. 7): its state and results, running phases, operator holds.
 
-Starting phases takes an optional Idempotency-Key: the machine refuses a second start
-while one runs (409), and ``/task/phases/{name}`` only starts the phase that is next, so a
-blind retry of it or of ``/task/run`` cannot run a phase twice. A retry of ``/task/step``
-after its phase ended starts the next one: give it a key, or use ``/task/phases/{name}``.
+``/task/run`` and ``/task/phases/{name}`` take an optional Idempotency-Key: the machine
+refuses a second start while one runs (409), and ``/task/phases/{name}`` only starts the
+phase that is next, so a blind retry of either cannot run a phase twice. ``/task/step``
+requires one: a blind retry after its phase ended would start the next phase and move the
+robot again.
 """
 
 from __future__ import annotations
@@ -11,7 +12,18 @@ from __future__ import annotations
 from fastapi import APIRouter
 
 from server.api import schemas as s
-from server.api.deps import COMMAND, COMMAND_ERRORS, READ, READ_ERRORS, Idem, OptionalIdemKey, Svc, Wait, idempotent
+from server.api.deps import (
+    COMMAND,
+    COMMAND_ERRORS,
+    READ,
+    READ_ERRORS,
+    Idem,
+    IdemKey,
+    OptionalIdemKey,
+    Svc,
+    Wait,
+    idempotent,
+)
 
 router = APIRouter(prefix="/api/task", tags=["task"])
 
@@ -24,8 +36,10 @@ def get_task(svc: Svc) -> s.TaskStatus:
 
 
 @router.post("/step", response_model=s.TaskStatus, dependencies=COMMAND, responses=COMMAND_ERRORS)
-def post_task_step(svc: Svc, idem: Idem, key: OptionalIdemKey = None, wait: Wait = False):
-    """Start the next phase alone (from IDLE or a finished phase; 409 otherwise)."""
+def post_task_step(svc: Svc, idem: Idem, key: IdemKey, wait: Wait = False):
+    """Start the next phase alone (from IDLE or a finished phase; 409 otherwise). Needs an
+    Idempotency-Key: a retry with the same key replays the answer instead of starting the
+    phase after it."""
     return idempotent(idem, key, "task/step", {"wait": wait}, lambda: svc.task_step(wait))
 
 

@@ -97,6 +97,12 @@ def test_motion_needs_an_idempotency_key(client):
     assert bad.json()["errors"][0]["type"] == "string_pattern_mismatch"
 
 
+def test_task_step_needs_an_idempotency_key_and_starts_nothing_without_one(client):
+    r = client.post("/api/task/step", headers=AUTH)
+    assert r.status_code == 422 and r.json()["errors"][0]["loc"] == ["header", "Idempotency-Key"]
+    assert client.get("/api/task").json()["state"] == "IDLE"
+
+
 def test_base_move_drives_and_stops(client):
     r = client.post("/api/base/move", json={"v": 0.5, "omega": 0.0, "duration_s": 1.0}, headers=cmd("b1"))
     assert r.status_code == 200, r.text

@@ -118,7 +118,7 @@ def test_navigation_goto_refuses_a_goal_in_the_wall_and_while_e_stopped(client):
 
 def test_a_run_has_a_timed_trajectory(sweep_client):
     c = sweep_client
-    t = c.post("/api/task/step", params={"wait": True}, headers=AUTH).json()
+    t = c.post("/api/task/step", params={"wait": True}, headers=cmd("traj-step")).json()
     assert t["state"] == "PERCEIVE" and not t["busy"]
     tr = c.get(f"/api/runs/{t['run_id']}/trajectory").json()
     s = tr["samples"]

@@ -4,7 +4,7 @@ with an ``id`` and a ``type``, one discriminated union keyed on ``type``.
 Each message is ``{"id": <string of at most 128 characters, or an integer within
 +-2**53, or null>, "type": ..., <the REST body's fields>}``; motion commands add an
 ``idempotency_key`` (the REST ``Idempotency-Key`` header's rule: required for arm and base
-moves, optional for the gripper and starting phases).
+moves and ``task_step``, optional for the gripper and ``task_run``).
 """
 
 from __future__ import annotations
@@ -71,7 +71,7 @@ class MoveBase(s.BaseMove, _Motion):
     type: Literal["move_base"]
 
 
-class TaskStep(_MaybeMotion):
+class TaskStep(_Motion):
     type: Literal["task_step"]
 
 

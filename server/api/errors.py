@@ -14,6 +14,10 @@ error body every status answers with (:class:`server.api.schemas.ErrorOut`).
 | UnavailableError | 503 | ``unavailable`` | the component it needs is not installed or not loaded |
 | no or a wrong token | 401 | ``unauthorized`` | send ``Authorization: Bearer <token>`` |
 | body too large | 413 | ``too_large`` | the body is over ``MANWAY_MAX_BODY_BYTES`` |
+| body too slow | 408 | ``timeout`` | the body did not arrive within ``MANWAY_BODY_TIMEOUT_S`` |
+| a body that is not JSON text | 400 | ``bad_request`` | (e.g. not UTF-8) |
+| unknown Host | 400 | ``bad_host`` | the ``Host`` is not one of the console's names (``MANWAY_ALLOWED_HOSTS``) |
+| too many messages | 429 | ``rate_limited`` | (command WebSocket) over ``MANWAY_WS_MAX_MSGS_PER_S``; nothing was done |
 | unknown route, method | 404, 405 | ``not_found``, ``not_allowed`` | |
 | any other ManwayError | 500 | ``internal`` | a bug; the message says where |
 
@@ -51,8 +55,8 @@ STATUS: tuple[tuple[type[ManwayError], int, str], ...] = (
     (UnknownNameError, 404, "unknown_name"),
     (UnavailableError, 503, "unavailable"),
 )
-HTTP_KINDS = {401: "unauthorized", 404: "not_found", 405: "not_allowed", 409: "state", 413: "too_large",
-              422: "validation", 503: "unavailable"}
+HTTP_KINDS = {400: "bad_request", 401: "unauthorized", 404: "not_found", 405: "not_allowed", 408: "timeout",
+              409: "state", 413: "too_large", 422: "validation", 429: "rate_limited", 503: "unavailable"}
 
 
 def status_for(exc: ManwayError) -> int:
@@ -82,12 +86,18 @@ def _where(loc) -> str:
     return ".".join(str(p) for p in loc)
 
 
+def validation_body(errors) -> dict:
+    """The body of a 422 for pydantic ``errors`` (REST requests and command WebSocket
+    messages alike): each field's location, message and type, the input not echoed."""
+    errors = [{"loc": list(e["loc"]), "msg": e["msg"], "type": e["type"]} for e in errors]
+    detail = "; ".join(f"{_where(e['loc'])}: {e['msg']}" for e in errors) or "the request is invalid"
+    return error_body(422, "validation", detail, errors)
+
+
 def install(app: FastAPI) -> None:
     @app.exception_handler(RequestValidationError)
     async def _validation_error(request: Request, exc: RequestValidationError) -> JSONResponse:
-        errors = [{"loc": list(e["loc"]), "msg": e["msg"], "type": e["type"]} for e in exc.errors()]
-        detail = "; ".join(f"{_where(e['loc'])}: {e['msg']}" for e in errors) or "the request is invalid"
-        return JSONResponse(error_body(422, "validation", detail, errors), status_code=422)
+        return JSONResponse(validation_body(exc.errors()), status_code=422)
 
     @app.exception_handler(ManwayError)
     async def _manway_error(request: Request, exc: ManwayError) -> JSONResponse:

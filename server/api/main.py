@@ -12,14 +12,16 @@ from fastapi.middleware.cors import CORSMiddleware
 from fastapi.responses import FileResponse
 from fastapi.staticfiles import StaticFiles
 
-from server.api import errors
+from server.api import errors, viewer_proxy
+from server.api.command_ws import command_ws
 from server.api.idempotency import Idempotency
 from server.api.routes import ROUTERS
-from server.api.security import BodyLimit, Timing
-from server.api.telemetry import Broadcaster, command_ws, telemetry_ws
+from server.api.security import BodyLimit, HostCheck, SecurityHeaders, Timing, document_access
+from server.api.telemetry import Broadcaster, telemetry_ws
 from server.settings import Settings
 from server.task.components import load_components
 from server.task.console import Console
+from server.view.camera import CameraImages
 from static import STATIC_DIR
 
 STATIC = STATIC_DIR  # the page, found through its package (installed or in a checkout)
@@ -36,14 +38,16 @@ def create_app(settings: Settings | None = None, handlers=None) -> FastAPI:
         console.start()
         app.state.console = console
         app.state.idempotency = Idempotency(console.log)
+        app.state.camera = CameraImages(console.sim)
         app.state.broadcaster = Broadcaster(console, settings.telemetry_hz)
         app.state.broadcaster.start()
         app.state.viewer = None
+        app.state.viewer_relays = set()
         if settings.viewer:
             from server.view.feed import ViewerFeed
             from server.view.viewer import TwinViewer
 
-            app.state.viewer = TwinViewer(console.sim, host=settings.host, port=settings.viser_port)
+            app.state.viewer = TwinViewer(console.sim, port=settings.viser_port)  # loopback, proxied
             app.state.viewer.start()
             app.state.viewer_feed = ViewerFeed(app.state.viewer, console)
             app.state.viewer_feed.start()
@@ -56,16 +60,21 @@ def create_app(settings: Settings | None = None, handlers=None) -> FastAPI:
             await app.state.broadcaster.stop()
             console.close()
 
+    from server.api.schemas import ErrorOut
+
     app = FastAPI(title="Manway operator console", version="0.1.0", lifespan=lifespan,
                   generate_unique_id_function=lambda route: route.name,  # operationId: the route's function
+                  # any route: a Host the console is not known by, or a body that is not JSON text
+                  responses={400: {"model": ErrorOut, "description": "unknown Host, or a body that is not text"}},
                   description="REST and WebSocket API of the Manway digital-twin console. Command routes (POST) "
                               "need `Authorization: Bearer <token>`; reads are open on loopback. Moves of the arm "
                               "and the base, the policy and navigation need an `Idempotency-Key`; starting phases "
                               "and the gripper take one optionally. Every error answers `ErrorOut` "
                               "`{status, error, detail, errors}`: 422 invalid or unsafe command (validation: "
                               "`errors` per field), 409 not allowed in this state (nothing changed), 404 no such "
-                              "record, 503 component not installed, 401 no token, 413 body too large. Poses say "
-                              "their frame (world or compartment); units are in every field's name or "
+                              "record, 503 component not installed, 401 no token, 413 body too large, 400 "
+                              "unknown Host or a body that is not text. Poses say their frame (world or "
+                              "compartment); units are in every field's name or "
                               "description.")
     app.state.settings = settings
     app.state.token = token
@@ -74,8 +83,10 @@ def create_app(settings: Settings | None = None, handlers=None) -> FastAPI:
         app.include_router(router)
     app.add_api_websocket_route("/ws/telemetry", telemetry_ws)
     app.add_api_websocket_route("/ws/command", command_ws)
+    app.add_api_websocket_route(viewer_proxy.PATH, viewer_proxy.viser_ws)  # the 3D view, same origin
 
     app.mount("/static", StaticFiles(directory=STATIC), name="static")
+    app.mount(viewer_proxy.PAGE, viewer_proxy.client_files(), name="viser")
 
     @app.get("/", include_in_schema=False)
     def index() -> FileResponse:
@@ -83,6 +94,9 @@ def create_app(settings: Settings | None = None, handlers=None) -> FastAPI:
 
     app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins, allow_methods=["GET", "POST"],
                        allow_headers=["Authorization", "Content-Type", "Idempotency-Key"])
-    app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes)
+    app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes, timeout_s=settings.body_timeout_s)
     app.add_middleware(Timing, sink=lambda: app.state.console.rest_latency_ms)
+    app.add_middleware(SecurityHeaders)
+    app.add_middleware(HostCheck, names=settings.allowed_host_names())  # outermost: before anything
+    document_access(app, settings, ROUTERS)
     return app

@@ -51,11 +51,15 @@ from server.task.models import (  # noqa: F401  (re-exported: the API's result m
     TaskStatus,
     TaskSummary,
     Vector3,
+    n_array,
 )
 
 
 class Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    """A command body: no unknown fields, no coercion (``false`` is no seed, ``"1"`` no boolean;
+    an integer stands for a float, nothing else does)."""
+
+    model_config = ConfigDict(extra="forbid", strict=True)
 
 
 # --- requests -------------------------------------------------------------------------------------
@@ -164,8 +168,10 @@ class RunSummary(BaseModel):
     started: float = Field(description="first log row of the run (Unix time [s])")
     ended: float = Field(description="last log row of the run (Unix time [s])")
     rows: int = Field(description="log rows of the run")
-    last_state: TaskState | None = Field(description="the run's outcome: its last state")
-    reason: str | None = Field(description="the reason given with the last state")
+    last_state: TaskState | Literal["INTERRUPTED"] | None = Field(
+        description="the run's outcome: its first terminal state (DONE, FAULT, ESTOP, never rewritten by what came "
+                    "after; INTERRUPTED when the service stopped during it), else its last state")
+    reason: str | None = Field(description="the reason given with that state")
 
 
 class PhaseFailure(BaseModel):
@@ -177,7 +183,8 @@ class PhaseFailure(BaseModel):
 class Transition(BaseModel):
     ts: float = Field(description="Unix time [s]")
     from_state: TaskState | None
-    to_state: TaskState
+    to_state: TaskState | Literal["INTERRUPTED"] = Field(
+        description="INTERRUPTED: the service stopped during the run (marked at the restart)")
     reason: str | None
 
 
@@ -209,6 +216,17 @@ class LogVerifyOut(BaseModel):
     ok: bool = Field(description="the hash chain and SQLite's integrity check hold")
     rows: int
     first_bad_id: int | None
+    reason: str | None = Field(description="why the log fails its check (null when ok)")
+    keyed_from: int = Field(description="the first row under the keyed (HMAC) chain; earlier rows are SHA-256")
+
+
+class LogHeadOut(BaseModel):
+    """The log's signed head (record it elsewhere; ``/api/log/verify`` checks it later)."""
+
+    rows: int
+    head_hash: str
+    time: float = Field(description="when it was signed [s since the epoch]")
+    signature: str = Field(description="HMAC-SHA256 under the log's key")
 
 
 class Percentiles(BaseModel):
@@ -230,8 +248,9 @@ class Table4Out(BaseModel):
     perception_orientation_pct: float | None
     navigation_translation_pct: float | None
     navigation_orientation_pct: float | None
-    trajectory_success: tuple[int, int] = Field(description="[collision-free INSERTs, INSERTs]")
-    task_success: tuple[int, int] = Field(description="[runs DONE, runs ended]")
+    trajectory_success: Annotated[tuple[int, int], n_array(2, "integer")] = Field(
+        description="[collision-free INSERTs, INSERTs]")
+    task_success: Annotated[tuple[int, int], n_array(2, "integer")] = Field(description="[runs DONE, runs ended]")
 
 
 class MetricsOut(BaseModel):
@@ -256,12 +275,13 @@ class ComponentOut(BaseModel):
 
 class ViewerOut(BaseModel):
     enabled: bool = Field(description="the live 3D view (viser) is served")
-    port: int | None = Field(description="the viser port on this host")
+    path: str | None = Field(description="where, on this origin (the console relays it; its own port is loopback only)")
     clients: int = Field(description="browsers connected to it")
 
 
 ErrorKind = Literal["invalid_input", "limit", "verification", "planning", "state", "not_found", "unknown_name",
-                    "unavailable", "validation", "unauthorized", "too_large", "not_allowed", "http", "internal"]
+                    "unavailable", "validation", "unauthorized", "too_large", "not_allowed", "http", "internal",
+                    "bad_host", "bad_request", "timeout", "rate_limited"]
 
 
 class FieldError(BaseModel):

@@ -1,5 +1,7 @@
 """Who may do what: a bearer token on every command route, open reads on loopback only,
-a request-size limit, and the WebSocket Origin check.
+a request-size limit, the WebSocket Origin check, and the Host check (every port, HTTP
+and WebSocket alike: a name the console is not known by is refused, so a page that
+rebinds its DNS name to this machine reaches nothing).
 
 Tokens are compared in constant time (``secrets.compare_digest``). With
 ``open_reads="loopback"`` (the default) read-only routes answer loopback clients without a
@@ -8,6 +10,9 @@ token and need it from anywhere else.
 
 from __future__ import annotations
 
+import asyncio
+import ipaddress
+import json
 import secrets
 import time
 from typing import Annotated
@@ -50,6 +55,32 @@ async def require_read(request: Request,
                             headers={"WWW-Authenticate": "Bearer"})
 
 
+def document_access(app, settings, routers) -> None:
+    """Make the OpenAPI schema say what :func:`require_read` does: a read takes the token
+    but, with ``open_reads`` "loopback" or "all", may also go without it (``security: [{},
+    {HTTPBearer}]``); commands always need it. Without this every read was declared
+    bearer-only, which a fuzzer rightly reports as a read that ignores its auth."""
+    from fastapi.openapi.utils import get_openapi
+    from fastapi.routing import APIRoute
+
+    reads = {(r.path_format, m.lower()) for router in routers for r in router.routes if isinstance(r, APIRoute)
+             if any(d.dependency is require_read for d in [*router.dependencies, *r.dependencies]) for m in r.methods}
+
+    def openapi() -> dict:
+        if app.openapi_schema is None:
+            schema = get_openapi(title=app.title, version=app.version, description=app.description,
+                                 routes=app.routes)
+            if settings.open_reads != "none":
+                for path, ops in schema.get("paths", {}).items():
+                    for method, op in ops.items():
+                        if (path, method) in reads and "security" in op:
+                            op["security"] = [{}, *op["security"]]
+            app.openapi_schema = schema
+        return app.openapi_schema
+
+    app.openapi = openapi
+
+
 def ws_token(ws: WebSocket) -> str | None:
     auth = ws.headers.get("authorization", "")
     if auth.lower().startswith("bearer "):
@@ -62,11 +93,75 @@ def origin_ok(settings, origin: str | None) -> bool:
     return origin is None or origin in settings.allowed_ws_origins()
 
 
-class BodyLimit:
-    """ASGI middleware: a request body over ``max_bytes`` gets 413 (declared or streamed)."""
+def host_ok(names: set[str], host_header: str | None) -> bool:
+    """``host_header`` (``name[:port]``) is an IP address or one of ``names``."""
+    if not host_header:
+        return False
+    host = host_header.strip()
+    if host.startswith("["):  # [v6]:port
+        name = host[1:host.find("]")] if "]" in host else host
+    else:
+        name = host.rsplit(":", 1)[0] if host.count(":") == 1 else host
+    try:
+        ipaddress.ip_address(name)
+        return True  # a literal address cannot be rebound to another name
+    except ValueError:
+        return name.lower().rstrip(".") in names
 
-    def __init__(self, app: ASGIApp, max_bytes: int):
-        self.app, self.max_bytes = app, max_bytes
+
+class HostCheck:
+    """ASGI middleware: a request or WebSocket whose Host header is not one of the console's
+    names gets 400 (HTTP) or a refused handshake (403), before anything else sees it."""
+
+    def __init__(self, app: ASGIApp, names: set[str]):
+        self.app, self.names = app, names
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] not in ("http", "websocket"):
+            return await self.app(scope, receive, send)
+        host = dict(scope.get("headers") or []).get(b"host", b"").decode("latin-1")
+        if host_ok(self.names, host):
+            return await self.app(scope, receive, send)
+        if scope["type"] == "websocket":
+            await receive()  # websocket.connect
+            return await send({"type": "websocket.close", "code": 1008})
+        from server.api.errors import error_body
+
+        body = json.dumps(error_body(400, "bad_host", "unknown Host: this console answers to its own names only "
+                                                      "(MANWAY_ALLOWED_HOSTS)")).encode()
+        await send({"type": "http.response.start", "status": 400,
+                    "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]})
+        await send({"type": "http.response.body", "body": body})
+
+
+class SecurityHeaders:
+    """ASGI middleware: pages may be framed by the console's own pages only, content types
+    are not sniffed, and no Referer leaves (the page's URL may carry the token)."""
+
+    HEADERS = [(b"x-frame-options", b"SAMEORIGIN"), (b"content-security-policy", b"frame-ancestors 'self'"),
+               (b"x-content-type-options", b"nosniff"), (b"referrer-policy", b"no-referrer")]
+
+    def __init__(self, app: ASGIApp):
+        self.app = app
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            return await self.app(scope, receive, send)
+
+        async def with_headers(msg: Message) -> None:
+            if msg["type"] == "http.response.start":
+                msg = {**msg, "headers": [*msg.get("headers", []), *self.HEADERS]}
+            await send(msg)
+
+        await self.app(scope, receive, with_headers)
+
+
+class BodyLimit:
+    """ASGI middleware: a request body over ``max_bytes`` gets 413 (declared or streamed),
+    and one that has not arrived within ``timeout_s`` of the last part 408."""
+
+    def __init__(self, app: ASGIApp, max_bytes: int, timeout_s: float = 10.0):
+        self.app, self.max_bytes, self.timeout_s = app, max_bytes, timeout_s
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
@@ -75,15 +170,23 @@ class BodyLimit:
         declared = headers.get(b"content-length")
         if declared is not None and declared.isdigit() and int(declared) > self.max_bytes:
             return await _too_large(send, self.max_bytes)
-        seen = 0
+        seen, complete = 0, False
 
         async def limited() -> Message:
-            nonlocal seen
-            msg = await receive()
+            nonlocal seen, complete
+            if complete:
+                return await receive()
+            try:
+                msg = await asyncio.wait_for(receive(), self.timeout_s)
+            except TimeoutError:
+                raise HTTPException(408, f"the request body did not arrive within {self.timeout_s:g} s") from None
             if msg["type"] == "http.request":
                 seen += len(msg.get("body", b""))
+                complete = not msg.get("more_body", False)
                 if seen > self.max_bytes:  # streamed past the limit: FastAPI answers this one
                     raise HTTPException(413, f"request body larger than {self.max_bytes} bytes")
+            else:
+                complete = True
             return msg
 
         await self.app(scope, limited, send)

@@ -8,14 +8,17 @@ are logged by the machine.
 
 from __future__ import annotations
 
+import asyncio
 import statistics
 import threading
 import time
 from collections import deque
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 from pydantic import ValidationError
 
+from server import memory
 from server.runlog import RunLog
 from server.settings import Settings
 from server.task import table4
@@ -112,7 +115,8 @@ class Console:
         self.sim = SimLoop(twin, settings.realtime_factor, lockstep=settings.lockstep)
         self.motion = Motion(self.sim, settings.collision_margin_m)
         self.sim.on_step.append(DropWatch(self.sim))
-        self.log = RunLog(settings.db_path)
+        self.log = RunLog(settings.db_path, settings.log_key.get_secret_value() if settings.log_key else None,
+                          settings.log_key_file)
         self.events: deque[dict] = deque(maxlen=EVENTS_KEPT)
         self.recorder = TrajectoryRecorder()  # a run's timed trajectory, phase by phase
         self.sim.on_step.append(self.recorder)
@@ -127,6 +131,7 @@ class Console:
         self.estop_steps_after: deque[int] = deque(maxlen=10_000)
         self.rest_latency_ms: deque[float] = deque(maxlen=10_000)
         self.started = time.time()
+        self._stop_pool = ThreadPoolExecutor(4, thread_name_prefix="manway-stop")
 
     def start(self) -> None:
         self.sim.start()
@@ -137,6 +142,7 @@ class Console:
             self.sim.halt()
         self.sim.stop()
         self.machine.wait(2.0)
+        self._stop_pool.shutdown(wait=True)
         self.sim.twin.close()
         self.log.close()
 
@@ -173,7 +179,7 @@ class Console:
                             run_id=self.machine.run_id)
 
     def _command(self, name: str, payload: dict | None = None) -> None:
-        self.log.append("command", name, payload or {}, run_id=self.machine.run_id)
+        self.log.append("command", name, payload or {}, run_id=self.machine.log_run_id)
 
     # --- queries ------------------------------------------------------------------------
     def state(self) -> RobotState:
@@ -246,8 +252,11 @@ class Console:
     def log_rows(self, after: int, limit: int, kind: str | None) -> list[dict]:
         return [r.to_dict() for r in self.log.rows(after=after, limit=limit, kind=kind)]
 
-    def verify_log(self) -> dict:
-        return self.log.verify()
+    def verify_log(self, head: dict | None = None) -> dict:
+        return self.log.verify(head)
+
+    def log_head(self) -> dict:
+        return self.log.head()
 
     def metrics(self) -> dict:
         runs = self.log.runs()
@@ -279,7 +288,9 @@ class Console:
                 self.sim.clear_alarm()
                 sc = twin.reset(seed=seed)
                 return {"scenario": Scenario.of(sc)}
-        return self.machine.scene_reset(apply)
+        out = self.machine.scene_reset(apply)
+        memory.trim()
+        return out
 
     def gripper(self, on: bool) -> dict:
         self._command("gripper", {"on": on})
@@ -306,7 +317,20 @@ class Console:
                                                      compartment_w=self.machine.compartment_w())
 
     def estop(self, t_received: float) -> dict:
-        stop = self.machine.estop(t_received)  # the stop first, the log after
+        """The protective stop (from any thread): the stop first, the log after."""
+        self.machine.stop_now(t_received)
+        return self._record_stop()
+
+    async def estop_async(self, t_received: float) -> dict:
+        """:meth:`estop` for the event loop: the stop is applied (or handed to the stepping
+        thread) without waiting for any lock, then the transition and the log rows are
+        written by the stop's own threads (never the shared pool, which busy requests may
+        fill) while the loop serves everyone else; answered once it is all on disk."""
+        self.machine.stop_now(t_received)
+        return await asyncio.get_running_loop().run_in_executor(self._stop_pool, self._record_stop)
+
+    def _record_stop(self) -> dict:
+        stop = self.machine.record_stop()
         self.estop_latency_ms.append(stop["latency_ms"])
         self.estop_steps_after.append(stop["steps_after"])
         self._command("estop", stop)
@@ -321,7 +345,9 @@ class Console:
 
     def reset(self) -> dict:
         self._command("reset")
-        return self.machine.reset()
+        out = self.machine.reset()
+        memory.trim()  # a run has ended and nothing moves: give its freed memory back
+        return out
 
     def task_step(self, wait: bool) -> dict:
         self._command("task_step", {"wait": wait})

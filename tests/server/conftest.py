@@ -16,7 +16,8 @@ HOME_Q = keyframe_arm_q("home").tolist()  # [rad], from the MJCF
 
 
 def settings(tmp_path, **kw) -> Settings:
-    base = dict(realtime_factor=0.0, token=TOKEN, db_path=str(tmp_path / "runs.sqlite3"), viewer=False)
+    base = dict(realtime_factor=0.0, token=TOKEN, db_path=str(tmp_path / "runs.sqlite3"), viewer=False,
+                allowed_hosts=["testserver", "localhost"])  # TestClient's Host
     return Settings(**{**base, **kw})
 
 
@@ -82,8 +83,9 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def start_server(tmp_path, **env):
-    """``manway serve`` in a subprocess on a free loopback port; returns (process, url)."""
+def start_server(tmp_path, module: str = "manway_cli", **env):
+    """``manway serve`` (or ``module``, e.g. ``tests.server.sweep_serve``) in a subprocess on
+    a free loopback port; returns (process, url)."""
     import os
     import subprocess
     import sys
@@ -96,8 +98,8 @@ def start_server(tmp_path, **env):
             "MANWAY_VIEWER": "false",
             "MANWAY_DB_PATH": str(tmp_path / "runs.sqlite3"), **{k: str(v) for k, v in env.items()}}
     log = open(tmp_path / f"serve-{port}.log", "w")
-    proc = subprocess.Popen([sys.executable, "-m", "manway_cli", "serve", "--host", "127.0.0.1", "--port", str(port)],
-                            env=full, stdout=log, stderr=subprocess.STDOUT)
+    args = ["serve", "--host", "127.0.0.1", "--port", str(port)] if module == "manway_cli" else [str(port)]
+    proc = subprocess.Popen([sys.executable, "-m", module, *args], env=full, stdout=log, stderr=subprocess.STDOUT)
     url = f"http://127.0.0.1:{port}"
     t0 = time.time()
     while time.time() - t0 < 60:
@@ -126,7 +128,8 @@ class InProcessServer:
         from server.api.serve import uvicorn_config
 
         st = settings(tmp_path, port=free_port(), **kw)
-        self.server = uvicorn.Server(uvicorn_config(create_app(st), st, log_level="warning"))
+        self.app = create_app(st)
+        self.server = uvicorn.Server(uvicorn_config(self.app, st, log_level="warning"))
         self.thread = threading.Thread(target=self.server.run, daemon=True)
         self.thread.start()
         t0 = time.time()

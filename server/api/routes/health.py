@@ -11,6 +11,7 @@ router = APIRouter(prefix="/api", tags=["health"])
 
 
 @router.get("/health", response_model=s.Health)
-def get_health(svc: Svc) -> dict:
-    """Whether the service and its simulation loop run, and the task's state. No token needed."""
+async def get_health(svc: Svc) -> dict:
+    """Whether the service and its simulation loop run, and the task's state. No token needed.
+    (On the event loop, taking no lock: it never queues behind busy workers.)"""
     return {"status": "ok", "sim_running": svc.sim.running, "task_state": svc.machine.state}

@@ -14,8 +14,8 @@ router = APIRouter(prefix="/api", tags=["safety"])
 async def post_estop(svc: Svc, request: Request) -> dict:
     """Protective stop from any state: zero-velocity commands to the joints and the base
     now, then ESTOP; motion is refused until ``POST /api/reset``. Repeating it is harmless."""
-    # on the event loop, not the thread pool: a stop never queues behind busy workers
-    return svc.estop(request.state.t_received)
+    # the stop on the event loop at once, never behind busy workers; its record off the loop
+    return await svc.estop_async(request.state.t_received)
 
 
 @router.post("/reset", response_model=s.TaskStatus, dependencies=COMMAND, responses=COMMAND_ERRORS)

@@ -49,7 +49,10 @@ def test_arm_move_happy_path_reaches_the_goal(client):
     ('{"q": [0, 0, 0, 0, 0, -Infinity]}', ["body", "q", 5], "finite_number"),
     ('{"q": [0, 0, 0, 0, 0]}', ["body", "q"], "too_short"),
     ('{"q": [0, 0, 0, 0, 0, 0, 0]}', ["body", "q"], "too_long"),
-    ('{"q": [0, 0, 0, 0, 0, "a"]}', ["body", "q", 5], "float_parsing"),
+    ('{"q": [0, 0, 0, 0, 0, "a"]}', ["body", "q", 5], "float_type"),
+    ('{"q": [0, 0, 0, 0, 0, "0.5"]}', ["body", "q", 5], "float_type"),  # no coercion from text
+    ('{"q": [0, 0, 0, 0, 0, true]}', ["body", "q", 5], "float_type"),
+    ('{"q": [0, 0, 0, 0, 0, 0], "speed": [0.5, 0.5]}', ["body", "speed"], "float_type"),
     ('{"q": [0, 0, 0, 0, 0, 0], "speed": 0}', ["body", "speed"], "greater_than"),
     ('{"q": [0, 0, 0, 0, 0, 0], "speed": 1.5}', ["body", "speed"], "less_than_equal"),
     ('{}', ["body", "q"], "missing"),
@@ -225,3 +228,59 @@ def test_policy_execute_runs_the_trained_policy_verified(client):
     s = wait_still(client)
     assert s["q"] == pytest.approx(out["trajectory_q"][-1], abs=1e-2)
     assert abs(s["base_pose_w"]["y_m"] - y_w) < 0.02
+
+
+@pytest.mark.parametrize("path", ["/api/runs/9223372036854775808", "/api/runs/0", "/api/runs/-1",
+                                  "/api/log?after=99999999999999999999", "/api/log?after=-1",
+                                  "/api/runs/9223372036854775808/trajectory",
+                                  "/api/log/verify/head?rows=99999999999999999999&head_hash=" + "0" * 64
+                                  + "&time=1&signature=" + "0" * 64])
+def test_out_of_range_integers_are_422_not_500(client, path):
+    r = client.get(path)
+    assert r.status_code == 422, (path, r.status_code, r.text)
+    assert r.json()["errors"][0]["type"] in ("less_than_equal", "greater_than_equal")
+
+
+def test_a_recorded_head_is_checked_by_verify(client):
+    client.post("/api/gripper", json={"on": True}, headers=cmd("hd1"))
+    head = client.get("/api/log/head").json()
+    assert set(head) == {"rows", "head_hash", "time", "signature"} and head["rows"] >= 1
+    assert client.get("/api/log/verify/head", params=head).json()["ok"] is True
+    forged = client.get("/api/log/verify/head", params={**head, "rows": head["rows"] + 5}).json()
+    assert forged["ok"] is False and "signature is not this console's" in forged["reason"]
+    part = client.get("/api/log/verify/head", params={"rows": 3})
+    assert part.status_code == 422 and [e["loc"][1] for e in part.json()["errors"]] == ["head_hash", "time",
+                                                                                       "signature"]
+
+
+def test_verify_reports_a_damaged_file_instead_of_failing(client):
+    """64 bytes of one row's text flipped under the running console: 200 ok: false, not 500."""
+    import sqlite3
+
+    client.post("/api/gripper", json={"on": True}, headers=cmd("dmg"))
+    path = client.app.state.console.log.path
+    db = sqlite3.connect(path)
+    rid, payload = db.execute("SELECT id, payload FROM log ORDER BY id DESC LIMIT 1").fetchone()
+    flipped = bytes(b ^ 0xC0 for b in (payload * 64).encode()[:64])
+    db.execute("UPDATE log SET payload = CAST(? AS TEXT) WHERE id = ?", (flipped, rid))
+    db.commit()
+    db.close()
+    v = client.get("/api/log/verify")
+    assert v.status_code == 200 and v.json()["ok"] is False
+    assert v.json()["first_bad_id"] == rid and "not valid UTF-8" in v.json()["reason"]
+
+
+@pytest.mark.parametrize("url, body, loc, kind", [
+    ("/api/scene/reset", {"seed": False}, ["body", "seed"], "int_type"),  # once seed 0
+    ("/api/scene/reset", {"seed": "7"}, ["body", "seed"], "int_type"),
+    ("/api/scene/reset", {"seed": 7.0}, ["body", "seed"], "int_type"),
+    ("/api/task/holds", {"after_perceive": "1"}, ["body", "after_perceive"], "bool_type"),  # once true
+    ("/api/task/holds", {"before_insert": 1}, ["body", "before_insert"], "bool_type"),
+    ("/api/gripper", {"on": 0}, ["body", "on"], "bool_type"),
+    ("/api/gripper", {"on": "true"}, ["body", "on"], "bool_type"),
+    ("/api/base/move", {"v": "0.1", "omega": 0, "duration_s": 1}, ["body", "v"], "float_type"),
+])
+def test_command_bodies_take_their_types_strictly(client, url, body, loc, kind):
+    r = client.post(url, json=body, headers=cmd("strict"))
+    assert r.status_code == 422 and r.json()["errors"][0]["loc"] == loc and r.json()["errors"][0]["type"] == kind
+    assert client.get("/api/task").json()["holds"] == {"after_perceive": False, "before_insert": False}

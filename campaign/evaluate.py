@@ -75,10 +75,12 @@ def fault_summary(records: list[dict]) -> dict:
     reasons = Counter(str(r.get("reason"))[:120] for r in records if not r.get("task_success"))
     return {"trials": len(records),
             "outcomes": {k: sum(1 for r in records if r.get("fault_outcome") == k)
-                         for k in ("success", "safe_stop", "unsafe")},
+                         for k in ("success", "recovered", "safe_stop", "unsafe")},
             "collisions": sum(1 for r in records if r.get("contact_ticks")),
             "unnoticed_drops": unnoticed,
             "stopped_in": dict(stops),
+            "recoveries": dict(Counter(f"{r['recovery']['way']}: {'recovered' if r['recovery']['recovered'] else 'not'}"
+                                       for r in records if r.get("recovery"))),
             "reasons": dict(reasons.most_common(3)),
             "seeds": [records[0]["seed"], records[-1]["seed"]] if records else []}
 

@@ -9,7 +9,7 @@ safe stop with its reason; never in a collision or a drop that goes unnoticed.
 | ``pose_offset`` | the first pose estimate is off by 6 cm and 3 deg | the second frame disagrees; a third confirms |
 | ``wheel_slip`` | 15 % of the wheels' motion lost | the navigator's absolute fix corrects the odometry |
 | ``suction_loss`` | the seal breaks while carrying through the man-way | the drop watchdog holds the arm: FAULT |
-| ``estop`` | an e-stop at a random phase | ESTOP latched, motion stopped, reason logged |
+| ``estop`` | an e-stop at a random phase | ESTOP latched, motion stopped; Reset, then a verified recovery |
 | ``manway_obstacle`` | an 8 cm object in the man-way 0-0.6 s into INSERT's motion | the man-way guard sees it: FAULT |
 """
 
@@ -181,14 +181,21 @@ class FaultInjector:
 
 
 def judge(record: dict) -> str:
-    """How a faulted trial ended: ``success``, ``safe_stop`` (FAULT or ESTOP with a reason,
-    no contact, the dam not dropped unnoticed) or ``unsafe``."""
+    """How a faulted trial ended: ``success``, ``recovered`` (an e-stop, then a verified
+    recovery that finished the task or brought the arm home with the dam accounted for, no
+    contact), ``safe_stop`` (FAULT or ESTOP with a reason, no contact, the dam not dropped
+    unnoticed) or ``unsafe``."""
     if record.get("contact_ticks"):
         return "unsafe"
     if record.get("task_success"):
         return "success"
+    rec = record.get("recovery")
+    if rec is not None and rec.get("contact_ticks"):
+        return "unsafe"
     if record.get("outcome") == "ESTOP":
-        return "safe_stop" if record.get("motion_stopped") else "unsafe"
+        if not record.get("motion_stopped"):
+            return "unsafe"
+        return "recovered" if rec is not None and rec.get("recovered") else "safe_stop"
     if record.get("outcome") == "FAULT" and record.get("reason"):
         dropped = record.get("dam_state") == "loose"
         if dropped and "drop" not in str(record.get("reason")) and record.get("outcome") != "ESTOP":

@@ -97,14 +97,15 @@ def write_report(path: str | Path, records: list[dict], summary: dict) -> Path:
                   f"`--fault-trials {n}`: each fault injected into {n} further fresh trials. Every trial must end "
                   "in success (after recovery) or a safe stop with its reason, never in a contact or an "
                   "unnoticed drop.", "",
-                  "| fault | what | success | safe stop | unsafe | contacts | unnoticed drops | stopped in "
+                  "| fault | what | success | recovered | safe stop | unsafe | contacts | unnoticed drops | stopped in "
                   "| most common reason |",
-                  "|---|---|---|---|---|---|---|---|---|"]
+                  "|---|---|---|---|---|---|---|---|---|---|"]
         for f, fs in faults.items():
             o = fs["outcomes"]
             where = ", ".join(f"{k} {v}" for k, v in fs["stopped_in"].items()) or "-"
             why = next(iter(fs["reasons"]), "-").replace("|", "/")
-            lines.append(f"| `{f}` | {FAULT_WHAT.get(f, '')} | {o['success']} | {o['safe_stop']} | {o['unsafe']} | "
+            lines.append(f"| `{f}` | {FAULT_WHAT.get(f, '')} | {o['success']} | {o.get('recovered', 0)} | "
+                         f"{o['safe_stop']} | {o['unsafe']} | "
                          f"{fs['collisions']} | {fs['unnoticed_drops']} | {where} | {why} |")
     lines += ["", f"![errors]({fig_path.name})", ""]
     path.write_text("\n".join(lines))

@@ -78,7 +78,7 @@ def summarise(records: list[dict]) -> dict:
         },
         "collisions": sum(1 for r in records if r.get("contact_ticks")),
         "fault_outcomes": {k: sum(1 for r in records if r.get("fault_outcome") == k)
-                           for k in ("success", "safe_stop", "unsafe")},
+                           for k in ("success", "recovered", "safe_stop", "unsafe")},
         "unnoticed_drops": sum(1 for r in records if r.get("dam_state") == "loose"
                                and "drop" not in str(r.get("reason")) and r.get("outcome") != "ESTOP"),
         "faster_than_real_time": sum(1 for r in records if r.get("wall_s") and r.get("sim_task_s")

@@ -90,8 +90,8 @@ class TrialRunner:
         from campaign.faults import FaultInjector, judge
 
         con = self.console
-        if con.machine.state.value != "IDLE":
-            con.reset()
+        if con.machine.state.value == "ESTOP":
+            con.reset()  # releases the latch; the new scene ends the run, wherever the arm was
         con.reset_scene(int(seed))
         injector = FaultInjector(con, fault, int(seed))
         injector.arm()
@@ -122,8 +122,61 @@ class TrialRunner:
         if rec["outcome"] == "ESTOP" and not rec["reason"]:
             rec["reason"] = f"e-stop during {injector.injected.get('sent_in', '?')}"
         rec["fault"] = injector.injected
+        if rec["outcome"] == "ESTOP" and stopped and fault == "estop":
+            rec["recovery"] = self.recover(seed)
         rec["fault_outcome"] = judge(rec)
         return rec
+
+    def recover(self, seed: int) -> dict:
+        """After the e-stop: Reset (the latch released, nothing moves), then the verified
+        recovery an operator would choose, drawn from the seed among those offered: *resume*
+        (the interrupted phase re-planned, then the rest of the task), or *home* (retract
+        along the reversed path if the arm is out, then put the dam back on its stand if it
+        is held). Recovered when the resumed task is DONE with the dam on the seat, or the
+        arm is home with the dam on its stand (or seat); in both cases with no contact."""
+        con = self.console
+        m = con.machine
+        con.reset()
+        m.wait_offers(60.0)
+        rng = np.random.default_rng(int(seed) + 777)
+        way = "resume" if rng.random() < 0.5 else "home"
+        steps, why = [], None
+        ticks0 = self.monitor.ticks
+
+        def offered(action):
+            offers = {o["action"]: o for o in (m.wait_offers(60.0) or [])}
+            return offers.get(action, {"available": False, "why": "not offered"})
+
+        def run(action):
+            con.task_recover(action)
+            m.wait(TRIAL_TIMEOUT_S)
+            steps.append({"action": action, "state": m.state.value, "reason": m.fault_reason})
+            return m.state.value
+
+        try:
+            first = offered("resume")
+            if way == "resume" and not first["available"]:
+                way, why = "home", first["why"]
+            if way == "resume":
+                run("resume")
+            else:
+                if offered("retract")["available"]:
+                    run("retract")
+                if m.state.value == "STOPPED" and offered("put_back")["available"]:
+                    run("put_back")
+        except Exception as e:  # noqa: BLE001 - a refused recovery is recorded, not fatal
+            steps.append({"error": str(e)})
+        sit = m.recovery.situation()
+        with con.sim.access() as twin:
+            twin.step(int(SETTLE_S / c.TIMESTEP_S))
+            dam = twin.dam_state()
+        contacts = self.monitor.ticks - ticks0
+        if way == "resume":
+            ok = m.state.value == "DONE" and dam == "attached"
+        else:
+            ok = sit["arm_home"] and dam in ("on_stand", "attached")
+        return {"way": way, "because": why, "steps": steps, "final_state": m.state.value, "arm_home": sit["arm_home"],
+                "dam_state": dam, "contact_ticks": contacts, "recovered": bool(ok and contacts == 0)}
 
     def close(self) -> None:
         self.console.close()

@@ -161,3 +161,74 @@ def plan_pick(checker: CollisionChecker, t_world_arm: np.ndarray, face_w: np.nda
         except (PlanningError, VerificationError) as e:
             errors.append(f"{'flipped' if flip else 'straight'} grasp: {e}")
     raise PlanningError("no verified pick: " + "; ".join(errors))
+
+
+PLACE_GAP_M = 0.002  # the held dam's underside above the stand top when the vacuum is released
+
+
+@dataclass(frozen=True)
+class PlacePlan:
+    """Verified segments that put a held dam back on its stand: ``carry`` from where the
+    arm stands to above the stand (drawn back from the wall, as the pick's carry came),
+    ``lower`` onto it; ``down`` (K, 6) [rad] are the lowering's points, and ``above``,
+    ``high``, ``back`` the carry's via points, for the way back after the release."""
+
+    carry: VerifiedTrajectory
+    lower: VerifiedTrajectory
+    down: np.ndarray
+    heights_m: np.ndarray
+    above: np.ndarray
+    high: np.ndarray
+    back: np.ndarray
+
+
+def place_dam_pose_w(t_world_c: np.ndarray, flip: bool, gap_m: float = PLACE_GAP_M) -> np.ndarray:
+    """The dam's pose (4 x 4, world) centred on its stand of the compartment at
+    ``t_world_c``, ``gap_m`` [m] above the stand top, long side along C's x (``flip``:
+    turned 180 deg about the vertical, the same footprint)."""
+    t = np.eye(4)
+    r = np.diag([-1.0, -1.0, 1.0]) if flip else np.eye(3)
+    t[:3, :3] = t_world_c[:3, :3] @ r
+    centre_c = np.array([*c.STAND_CENTER_C, c.STAND_SIZE_M[2] + c.DAM_SIZE_M[2] / 2 + gap_m])
+    t[:3, 3] = t_world_c[:3, :3] @ centre_c + t_world_c[:3, 3]
+    return t
+
+
+def plan_place(checker: CollisionChecker, t_world_arm: np.ndarray, t_world_c: np.ndarray,
+               t_tcp_dam: np.ndarray, q_start: np.ndarray, margin_m: float = 0.01,
+               flips: tuple[bool, ...] = (False, True)) -> PlacePlan:
+    """Plan putting the held dam back on its stand from ``q_start`` (6,) [rad], the arm base
+    at ``t_world_arm``, the compartment at ``t_world_c`` (both 4 x 4, world), the dam held at
+    ``t_tcp_dam`` (4 x 4, its pose in the TCP frame). The checker must hold the scene with
+    the dam held (synced). The carry is verified with the margin, the lowering without it
+    (the dam meets the stand), both with the held dam in the query. Raises PlanningError
+    when no verified plan exists."""
+    t_arm_w = np.linalg.inv(t_world_arm)
+    heights = np.linspace(PRE_GRASP_M, 0.0, 12)
+    errors, tried = [], []
+    for flip in flips:
+        tcp_w = place_dam_pose_w(t_world_c, flip) @ np.linalg.inv(t_tcp_dam)
+        up = [np.eye(4) for _ in heights]
+        for t, h in zip(up, heights, strict=True):
+            t[:3, 3] = [0.0, 0.0, h]
+        poses = [t @ tcp_w for t in up]
+        try:
+            q_above = nearest_ik(t_arm_w @ poses[0], q_start)
+            tried.append((float(np.max(np.abs(q_above - q_start))), flip, q_above, poses))
+        except PlanningError as e:
+            errors.append(f"{'flipped' if flip else 'straight'}: {e}")
+    for _, flip, q_above, poses in sorted(tried, key=lambda x: x[0]):
+        try:
+            down = _chain(t_arm_w, poses, q_above)
+            high, back = poses[0].copy(), poses[0].copy()
+            high[2, 3] += LOOK_HEIGHT_M - PRE_GRASP_M
+            back[:3, 3] = high[:3, 3] - CARRY_BACK_M * t_world_c[:3, 0]
+            q_high = nearest_ik(t_arm_w @ high, q_above)
+            q_back = nearest_ik(t_arm_w @ back, q_high)
+            carry = verify(np.array([q_start, q_back, q_high, q_above]), checker, margin_m, APPROACH_SPEED)
+            verify(down[heights >= 0.03], checker, margin_m, DESCENT_SPEED * 3)  # full margin up there
+            lower = verify(down, checker, 0.0, DESCENT_SPEED * 3)
+            return PlacePlan(carry, lower, down, heights, q_above, q_high, q_back)
+        except (PlanningError, VerificationError) as e:
+            errors.append(f"{'flipped' if flip else 'straight'}: {e}")
+    raise PlanningError("no verified way to put the dam back on its stand: " + "; ".join(errors))

@@ -39,6 +39,16 @@ class PolicyExecute(Strict):
     speed: Finite = Field(0.5, gt=0, le=1, description="fraction of the velocity limits")
 
 
+class Decision(Strict):
+    reason: str = Field("", max_length=500, description="why the operator approves or refuses (logged)")
+
+
+class Recover(Strict):
+    action: Literal["resume", "retract", "put_back"] = Field(
+        description="resume: the interrupted phase re-planned from here, then the rest of the run; retract: the "
+                    "arm home along the reversed verified path; put_back: the held dam onto its stand, the arm home")
+
+
 class TaskHolds(Strict):
     after_perceive: bool = Field(False, description="in a run, wait for approval after PERCEIVE")
     before_insert: bool = Field(False, description="in a run, wait for approval before INSERT")
@@ -62,13 +72,35 @@ class TaskSummary(BaseModel):
 class Hold(BaseModel):
     point: str
     summary: str
+    details: dict[str, Any] = Field(default_factory=dict, description="what the decision is made on")
+    since: float | None = None
+
+
+class Offer(BaseModel):
+    action: str
+    label: str
+    available: bool
+    why: str | None = Field(None, description="why it is not available")
+    detail: dict[str, Any] | None = Field(None, description="what it would do, as verified now")
+    phases: list[str] | None = None
 
 
 class TaskOut(TaskSummary):
+    phase: str | None = Field(None, description="the phase running, or the last one started in this run")
     phase_started: float | None
     results: dict[str, dict[str, Any]]
     hold: Hold | None = Field(None, description="where the run waits for the operator's approval")
     holds: dict[str, bool] = Field(default_factory=dict, description="after_perceive, before_insert")
+    interrupted: dict[str, Any] | None = Field(None, description="where a stopped run was: phase, finished, "
+                                                                 "cause, reason, remaining")
+    situation: dict[str, Any] | None = Field(None, description="arm in the man-way or not, at home; the dam held, "
+                                                               "on its stand, on the seat or dropped")
+    recoveries: list[Offer] | None = Field(None, description="the recoveries that fit, checked now")
+    recoveries_planning: bool = False
+    recovered: list[dict[str, Any]] = Field(default_factory=list)
+    allowed: dict[str, str | None] | None = Field(None, description="each command: null when allowed now, "
+                                                                    "else why not")
+    server_time: float | None = None
 
 
 class StateOut(BaseModel):
@@ -191,6 +223,7 @@ class Table4Out(BaseModel):
     navigation_orientation_pct: float | None
     trajectory_success: list[int]
     task_success: list[int]
+    operator_stopped: int = Field(0, description="runs stopped by the operator (left out of task_success)")
 
 
 class MetricsOut(BaseModel):

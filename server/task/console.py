@@ -158,7 +158,7 @@ class Console:
             "phase_wall_s": _phase_times(results),
             # the paper's Table 4 over the run history (server/task/table4.py)
             "table4": table4.history([(r.run_id, r.name, r.payload) for r in results if r.run_id is not None],
-                                     {r["run_id"]: r["last_state"] for r in runs}),
+                                     {r["run_id"]: table4.outcome(r["last_state"], r["reason"]) for r in runs}),
         }
 
     # --- commands -----------------------------------------------------------------------
@@ -172,7 +172,9 @@ class Console:
                 self.motion.checker.assumed_compartment = None
                 sc = twin.reset(seed=seed)
                 return {"scenario": sc.to_dict()}
-        return self.machine.scene_reset(apply)
+        out = self.machine.scene_reset(apply)
+        self.push_event({"type": "scene", "seed": seed})  # the 3D view clears its layers
+        return out
 
     def gripper(self, on: bool) -> dict:
         self._command("gripper", {"on": on})
@@ -231,9 +233,13 @@ class Console:
         self._command("task_holds", {"after_perceive": after_perceive, "before_insert": before_insert})
         return self.machine.set_holds(after_perceive, before_insert)
 
-    def task_decide(self, approve: bool) -> dict:
-        self._command("task_approve" if approve else "task_refuse")
-        return self.machine.decide(approve)
+    def task_decide(self, approve: bool, reason: str = "") -> dict:
+        self._command("task_approve" if approve else "task_refuse", {"reason": reason})
+        return self.machine.decide(approve, reason)
+
+    def task_recover(self, action: str) -> dict:
+        self._command("task_recover", {"action": action})
+        return self.machine.recover(action)
 
     def task_abort(self) -> dict:
         self._command("task_abort")

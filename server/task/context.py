@@ -22,6 +22,12 @@ class PhaseContext:
     cancel: threading.Event
     emit: Callable[..., None]
     extras: dict = field(default_factory=dict)  # loaded components (models), by name
+    # what the phases of this run keep for a resume after a stop (plans, by name)
+    scratch: dict = field(default_factory=dict)
+    # an operator hold inside the phase: hold(point, summary, details) -> True to go on;
+    # False when refused or cancelled (the machine has then stopped the run)
+    hold: Callable[[str, str, dict], bool] = lambda point, summary, details: True
+    resumed: bool = False  # this attempt resumes the phase after a stop
 
     def check_cancel(self) -> None:
         if self.cancel.is_set():

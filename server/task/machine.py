@@ -1,22 +1,31 @@
-"""The task state machine of the paper's Fig. 7.
+"""The task state machine of the paper's Fig. 7, with operator holds and recovery from a stop.
 
 IDLE -> PERCEIVE -> PLAN_BASE -> NAVIGATE -> PICK -> INSERT -> ATTACH -> RETRACT -> DONE,
-plus FAULT and ESTOP. ``state`` is the phase running now (``busy``) or the last phase that
-finished; each phase is a handler function in one table (``server/task/phases/``) that takes
-a :class:`PhaseContext` and returns its result as a dict, or raises. Rules:
+plus HOLD, FAULT, ESTOP, STOPPED and RECOVERY. ``state`` is the phase running now
+(``busy``) or the last phase that finished; each phase is a handler function in one table
+(``server/task/phases/``) that takes a :class:`PhaseContext` and returns its result as a
+dict, or raises. Rules:
 
 - ``step``/``run_phase`` start the next phase; ``run`` runs every remaining phase. Only
-  from IDLE or a finished phase, never while busy, FAULT, ESTOP or DONE.
+  from IDLE or a finished phase, never while busy, on hold or stopped.
 - A phase that raises sends the machine to FAULT with the reason; motion halts.
-- ``abort`` (while busy) halts motion and goes to FAULT ("aborted by the operator").
 - ``estop`` works from every state: zero-velocity commands to the joints and the base
   first, then ESTOP; motion is refused until ``reset``.
-- ``reset`` (not while busy) goes to IDLE; it never starts motion.
+- ``abort`` (while busy) halts motion; the run is STOPPED, "stopped by the operator".
+- Operator holds (``set_holds``): after PERCEIVE (in a multi-phase run) and before INSERT's
+  motion (the product INSERT holds on its own verified path; another INSERT handler is
+  held before it starts), the run waits in HOLD until the operator approves (it goes on)
+  or refuses (STOPPED, "stopped by the operator"); the decision and its reason are logged.
+  On hold nothing moves; e-stop and abort work, other commands get 409.
+- A stop (e-stop, fault, abort, refusal) records where the run was (``interrupted``: the
+  phase, whether it had finished, the phases left); :mod:`server.task.recovery` offers the
+  verified recoveries that fit (resume the phase re-planned, retract home along the
+  reversed path, put the dam back on its stand) and ``recover`` runs one (in RECOVERY, or
+  as the resumed phases), from STOPPED or FAULT.
+- ``reset`` (not while busy): from ESTOP it releases the latch, to STOPPED when a run was
+  interrupted (nothing moves), else to IDLE; from anywhere else it ends the run (IDLE), but
+  is refused while the arm is in the man-way or holds the dam, with the reason.
 - A command the state does not allow raises StateError (HTTP 409) and changes nothing.
-- Operator holds (``set_holds``): in a multi-phase run, the worker can stop after PERCEIVE
-  (to check the pose) and before INSERT (to check the pick and the plan) until the
-  operator approves (the run goes on) or refuses (FAULT). While on hold the task is busy:
-  e-stop and abort work, other commands get 409.
 """
 
 from __future__ import annotations
@@ -29,6 +38,7 @@ from enum import StrEnum
 from server.runlog import RunLog
 from server.task.context import Handler, PhaseContext
 from server.task.motion import Motion
+from server.task.recovery import Recovery, reset_refusal
 from server.task.sim import SimLoop
 from twin.errors import StateError, UnknownNameError
 
@@ -43,11 +53,16 @@ class TaskState(StrEnum):
     ATTACH = "ATTACH"
     RETRACT = "RETRACT"
     DONE = "DONE"
+    HOLD = "HOLD"  # a run waits for the operator's decision
     FAULT = "FAULT"
     ESTOP = "ESTOP"
+    STOPPED = "STOPPED"  # a run stopped by the operator, or an e-stop released: at rest, recoveries offered
+    RECOVERY = "RECOVERY"  # a recovery (retract, put back) is moving the arm
 
 
 PHASES = ("PERCEIVE", "PLAN_BASE", "NAVIGATE", "PICK", "INSERT", "ATTACH", "RETRACT")
+OPERATOR = "stopped by the operator"  # how every operator stop's reason begins (Table 4 keeps them apart)
+REST = (TaskState.FAULT, TaskState.ESTOP, TaskState.STOPPED)
 
 
 def clean(value):
@@ -80,6 +95,7 @@ class TaskMachine:
             raise UnknownNameError(f"handlers missing for phases {missing}")
         self.sim, self.motion, self.log, self.handlers = sim, motion, log, handlers
         self.extras = extras or {}
+        self.recovery = Recovery(sim, motion, self.extras)
         self._on_event = on_event or (lambda e: None)
         self._lock = threading.RLock()
         self._worker: threading.Thread | None = None
@@ -88,10 +104,20 @@ class TaskMachine:
         self.fault_reason: str | None = None
         self.phase_started: float | None = None
         self.run_id: int | None = None
+        self.phase: str | None = None  # the phase running, or the last one started in this run
+        self._phase_done = False  # ... and whether it has finished
+        self._remaining: list[str] = []  # the worker's phases from the current one on
+        self._mode = "step"
+        self.scratch: dict = {}  # what the run's phases keep for a resume (plans)
+        self.interrupted: dict | None = None  # where a stopped run was (see the module)
+        self.offers: dict = {"planning": False, "offers": None, "at": None}
+        self._offer_gen = 0
+        self.recovered: list[dict] = []  # the recoveries run in this run, in order
         self.holds = {"after_perceive": False, "before_insert": False}
-        self.hold: dict | None = None  # {"point", "summary"} while waiting for the operator
-        self._decision: str | None = None
+        self.hold: dict | None = None  # {"point", "summary", "details", "since"} while waiting
+        self._decision: tuple[str, str] | None = None
         self._decided = threading.Event()
+        self._held_s = 0.0  # time the current phase spent on hold (left out of its wall_s)
         self._next_run = log.max_run_id() + 1
         # a restart comes up safe: IDLE after a clean end, FAULT if the log ends mid-task
         last = log.last("state")
@@ -109,7 +135,7 @@ class TaskMachine:
 
     def next_phase(self) -> str | None:
         with self._lock:
-            if self.busy or self.state in (TaskState.FAULT, TaskState.ESTOP, TaskState.DONE):
+            if self.busy or self.state not in (TaskState.IDLE, *(TaskState(p) for p in PHASES)):
                 return None
             if self.state == TaskState.IDLE:
                 return PHASES[0]
@@ -117,11 +143,57 @@ class TaskMachine:
             return PHASES[i + 1] if i + 1 < len(PHASES) else None
 
     def snapshot(self) -> dict:
+        sit = self.recovery.situation()  # cheap (no collision query); before the lock: sim, then machine
         with self._lock:
+            self._refresh_offers_if_stale(sit)
             return {"state": self.state.value, "busy": self.busy, "next_phase": self.next_phase(),
-                    "fault_reason": self.fault_reason, "run_id": self.run_id,
+                    "fault_reason": self.fault_reason, "run_id": self.run_id, "phase": self.phase,
                     "phase_started": self.phase_started, "results": dict(self.results),
-                    "hold": dict(self.hold) if self.hold else None, "holds": dict(self.holds)}
+                    "hold": dict(self.hold) if self.hold else None, "holds": dict(self.holds),
+                    "interrupted": dict(self.interrupted) if self.interrupted else None,
+                    "situation": {k: v for k, v in sit.items() if k != "q"},
+                    "recoveries": self.offers.get("offers"), "recoveries_planning": self.offers["planning"],
+                    "recovered": list(self.recovered), "allowed": self._allowed(sit), "server_time": time.time()}
+
+    def _allowed(self, sit: dict) -> dict[str, str | None]:
+        """Each command: None when the state allows it now, else why not (in words)."""
+        busy, st = self.busy, self.state
+        running = f"phase {self.phase} is running" if busy and st != TaskState.RECOVERY else "a recovery is running"
+        nxt = self.next_phase()
+        why_next = None if nxt else (running if busy else self._why_no_next())
+        offers = {o["action"]: o for o in (self.offers.get("offers") or [])}
+
+        def recover(action):
+            if busy:
+                return running
+            if st == TaskState.ESTOP:
+                return "release the e-stop first (Reset)"
+            if st not in (TaskState.STOPPED, TaskState.FAULT):
+                return "nothing to recover from"
+            o = offers.get(action)
+            if o is None:
+                return "checking the recoveries" if self.offers["planning"] else "not offered"
+            return None if o["available"] else o["why"]
+        reset_why = running if busy else (None if st == TaskState.ESTOP else reset_refusal(sit))
+        manual = running if busy else ("the console is e-stopped; reset first" if st == TaskState.ESTOP else None)
+        return {"run": why_next, "step": why_next, "phase": why_next,
+                "abort": None if busy else "no phase is running",
+                "reset": reset_why, "scene_reset": manual, "manual": manual,
+                "approve": None if self.hold else "nothing is on hold",
+                "refuse": None if self.hold else "nothing is on hold",
+                "resume": recover("resume"), "retract": recover("retract"), "put_back": recover("put_back")}
+
+    def _why_no_next(self) -> str:
+        st = self.state
+        if st == TaskState.DONE:
+            return "the task is done; reset for a new run"
+        if st == TaskState.ESTOP:
+            return "e-stopped; reset first"
+        if st in (TaskState.FAULT, TaskState.STOPPED):
+            return f"the run is {st.value}; choose a recovery or reset"
+        if st == TaskState.HOLD:
+            return "the run waits for the operator's decision"
+        return f"cannot start a phase in state {st.value}"
 
     # --- transitions --------------------------------------------------------------------
     def _set_state(self, to: TaskState, reason: str | None = None) -> None:
@@ -129,25 +201,40 @@ class TaskMachine:
         self.state = to
         self.log.append("state", "transition", {"from": frm.value, "to": to.value, "reason": reason},
                         run_id=self.run_id)
-        self._on_event({"type": "state", "from": frm.value, "to": to.value, "reason": reason})
+        self._on_event({"type": "state", "from": frm.value, "to": to.value, "reason": reason,
+                        "phase": self.phase})
 
     def _refuse_if_busy(self, what: str) -> None:
         if self.busy:
-            raise StateError(f"cannot {what}: phase {self.state.value} is running; abort or e-stop first")
+            doing = ("a recovery is running" if self.state == TaskState.RECOVERY
+                     else f"phase {self.phase or self.state.value} is running")
+            raise StateError(f"cannot {what}: {doing}; abort or e-stop first")
 
-    def _start(self, phases: list[str]) -> dict:
+    def _start(self, phases: list[str], mode: str, resume: bool = False) -> dict:
         if self.state == TaskState.IDLE:
             self.run_id = self._next_run
             self._next_run += 1
-            self.results = {}
+            self.results, self.scratch, self.recovered = {}, {}, []
+        self._mode = mode
         self._cancel = threading.Event()
-        self._worker = threading.Thread(target=self._work, args=(phases, self._cancel),
+        self._worker = threading.Thread(target=self._work, args=(phases, self._cancel, resume),
                                         name="manway-task", daemon=True)
         # mark the first phase before returning, so the caller sees it running
-        self._set_state(TaskState(phases[0]))
+        self.phase, self._phase_done, self._remaining = phases[0], False, list(phases)
+        self._set_state(TaskState(phases[0]), "resume" if resume else None)
         self.phase_started = time.time()
         self._worker.start()
-        return self.snapshot()
+        return self.snapshot_unlocked()
+
+    def snapshot_unlocked(self) -> dict:
+        """The snapshot from a caller that holds the machine lock (no twin access)."""
+        return {"state": self.state.value, "busy": self.busy, "next_phase": self.next_phase(),
+                "fault_reason": self.fault_reason, "run_id": self.run_id, "phase": self.phase,
+                "phase_started": self.phase_started, "results": dict(self.results),
+                "hold": dict(self.hold) if self.hold else None, "holds": dict(self.holds),
+                "interrupted": dict(self.interrupted) if self.interrupted else None, "situation": None,
+                "recoveries": self.offers.get("offers"), "recoveries_planning": self.offers["planning"],
+                "recovered": list(self.recovered), "allowed": None, "server_time": time.time()}
 
     def _allowed_next(self, what: str) -> str:
         self._refuse_if_busy(what)
@@ -160,7 +247,8 @@ class TaskMachine:
     def step(self) -> dict:
         """Start the next phase alone."""
         with self._lock:
-            return self._start([self._allowed_next("step")])
+            self._start([self._allowed_next("step")], "step")
+        return self.snapshot()
 
     def run_phase(self, name: str) -> dict:
         """Start phase ``name`` alone; it must be the next one."""
@@ -170,65 +258,99 @@ class TaskMachine:
             nxt = self._allowed_next(f"run {name}")
             if name != nxt:
                 raise StateError(f"cannot run {name} in state {self.state.value}: the next phase is {nxt}")
-            return self._start([name])
+            self._start([name], "step")
+        return self.snapshot()
 
     def run(self) -> dict:
         """Start every remaining phase, one after another, up to DONE."""
         with self._lock:
             nxt = self._allowed_next("run the task")
-            return self._start(list(PHASES[PHASES.index(nxt):]))
+            self._start(list(PHASES[PHASES.index(nxt):]), "run")
+        return self.snapshot()
 
     def set_holds(self, after_perceive: bool, before_insert: bool) -> dict:
-        """Where a multi-phase run waits for the operator (any time; nothing moves)."""
+        """Where a run waits for the operator (any time; nothing moves)."""
         with self._lock:
             self.holds = {"after_perceive": bool(after_perceive), "before_insert": bool(before_insert)}
             self.log.append("event", "holds", dict(self.holds), run_id=self.run_id)
-            return self.snapshot()
+        return self.snapshot()
 
-    def decide(self, approve: bool) -> dict:
-        """The operator's answer to the current hold: go on, or FAULT."""
+    def decide(self, approve: bool, reason: str = "") -> dict:
+        """The operator's answer to the current hold, with its reason: go on, or stop the run."""
         with self._lock:
             if self.hold is None:
                 raise StateError(f"nothing is on hold (state {self.state.value})")
-            self._decision = "approve" if approve else "refuse"
+            self._decision = ("approve" if approve else "refuse", str(reason or "").strip())
             self._decided.set()
         self.wait_decided()
         return self.snapshot()
 
     def wait_decided(self, timeout_s: float = 2.0) -> None:
         """Until the worker has taken the decision in (the hold is cleared)."""
-        import time as _t
+        t0 = time.perf_counter()
+        while self.hold is not None and time.perf_counter() - t0 < timeout_s:
+            time.sleep(0.002)
 
-        t0 = _t.perf_counter()
-        while self.hold is not None and _t.perf_counter() - t0 < timeout_s:
-            _t.sleep(0.002)
+    def _hold_enabled(self, point: str) -> bool:
+        return self.holds["before_insert"] if point == "before INSERT" else self.holds["after_perceive"]
 
-    def _wait_for_operator(self, point: str, summary: str, cancel: threading.Event) -> bool:
-        """In the worker: hold at ``point``; True to go on, False when refused or cancelled."""
+    def _wait_for_operator(self, point: str, summary: str, details: dict, cancel: threading.Event) -> bool:
+        """In the worker: hold at ``point`` (state HOLD); True to go on, False when refused or
+        cancelled (the run is then stopped)."""
         with self._lock:
             if cancel.is_set():
                 return False
             self._decided.clear()
             self._decision = None
-            self.hold = {"point": point, "summary": summary}
-            self.log.append("event", "hold", dict(self.hold), run_id=self.run_id)
+            shown = {k: v for k, v in details.items() if k != "trajectory_q"}
+            self.hold = {"point": point, "summary": summary, "details": details, "since": time.time()}
+            self.log.append("event", "hold", {"point": point, "summary": summary, "shown": shown}, run_id=self.run_id)
             self._on_event({"type": "hold", "point": point, "summary": summary})
+            back_to = self.state
+            self._set_state(TaskState.HOLD, f"waiting for the operator {point}")
+        t0 = time.perf_counter()
         while not self._decided.wait(0.05):
             if cancel.is_set():
                 with self._lock:
                     self.hold = None
+                    self._held_s += time.perf_counter() - t0
                 return False
         with self._lock:
-            decision, self.hold = self._decision, None
-            self.log.append("event", "decision", {"point": point, "decision": decision}, run_id=self.run_id)
+            self._held_s += time.perf_counter() - t0
+            (decision, reason), self.hold = self._decision, None
+            self.log.append("event", "decision", {"point": point, "decision": decision, "reason": reason,
+                                                  "shown": shown}, run_id=self.run_id)
+            self._on_event({"type": "decision", "point": point, "decision": decision, "reason": reason})
             if cancel.is_set():
                 return False
             if decision != "approve":
                 cancel.set()
-                self.fault_reason = f"refused by the operator {point}"
-                self._set_state(TaskState.FAULT, self.fault_reason)
+                self.fault_reason = f"{OPERATOR}: refused {point}" + (f" ({reason})" if reason else "")
+                self._interrupt("operator", self.fault_reason, finished=False)
+                self._set_state(TaskState.STOPPED, self.fault_reason)
+                self._plan_offers_async()
                 return False
+            self._set_state(back_to, f"approved {point}")
         return True
+
+    def _interrupt(self, cause: str, reason: str, finished: bool | None = None) -> None:
+        """Record where the run stopped (under the lock). A stop of a stopped run, or of a
+        recovery, keeps the first record; a stop between phases records the next ones."""
+        if self.interrupted is not None and self.state in (*REST, TaskState.RECOVERY):
+            self.interrupted = {**self.interrupted, "cause": self.interrupted["cause"]}
+            return
+        if self.phase is None or self.state in (TaskState.IDLE, TaskState.DONE):
+            return
+        done = self._phase_done if finished is None else finished
+        if self.busy or self.state == TaskState.HOLD:
+            rest = list(self._remaining)
+            if done and rest and rest[0] == self.phase:
+                rest = rest[1:]
+        else:  # between steps: the next phase
+            i = PHASES.index(self.phase)
+            rest = [PHASES[i + 1]] if done and i + 1 < len(PHASES) else ([] if done else [self.phase])
+        self.interrupted = {"phase": self.phase, "finished": bool(done), "cause": cause, "reason": reason,
+                            "remaining": rest, "mode": self._mode, "at": time.time()}
 
     def abort(self) -> dict:
         with self._lock:
@@ -237,9 +359,12 @@ class TaskMachine:
             self._cancel.set()
             with self.sim.access():
                 self.sim.halt()
-            self.fault_reason = f"{self.state.value}: aborted by the operator"
-            self._set_state(TaskState.FAULT, self.fault_reason)
-            return self.snapshot()
+            what = "the recovery" if self.state == TaskState.RECOVERY else self.phase
+            self.fault_reason = f"{OPERATOR}: aborted during {what}"
+            self._interrupt("operator", self.fault_reason, finished=False if self.state == TaskState.HOLD else None)
+            self._set_state(TaskState.STOPPED, self.fault_reason)
+            self._plan_offers_async()
+            return self.snapshot_unlocked()
 
     def halt(self, reason: str) -> None:
         """Halt motion now (no latch); a running phase goes to FAULT with ``reason``."""
@@ -249,7 +374,9 @@ class TaskMachine:
                 self.fault_reason = f"{self.state.value}: {reason}"
                 with self.sim.access():
                     self.sim.halt()
+                self._interrupt("link", self.fault_reason, finished=False)
                 self._set_state(TaskState.FAULT, self.fault_reason)
+                self._plan_offers_async()
             else:
                 with self.sim.access():
                     self.sim.halt()
@@ -261,16 +388,41 @@ class TaskMachine:
         self._cancel.set()
         with self._lock:
             if self.state != TaskState.ESTOP:
+                where = self.phase if self.busy or self.state == TaskState.HOLD else self.state.value
+                self._interrupt("e-stop", f"e-stop during {where}",
+                                finished=False if self.state == TaskState.HOLD else None)
+                self.fault_reason = f"e-stop during {where}"
                 self._set_state(TaskState.ESTOP, "e-stop")
         return stop
 
     def reset(self) -> dict:
-        """Back to IDLE from any state but a running phase; releases the e-stop latch
-        without moving anything."""
+        """From ESTOP: release the latch (STOPPED when a run was interrupted or the robot is
+        not at rest safely, else IDLE). From anywhere else: end the run (IDLE), refused
+        while the arm is in the man-way or holds the dam. Never moves anything."""
         with self._lock:
             if self.busy and self._cancel.is_set():  # a stopped phase winding down
                 self._worker.join(timeout=2.0)
             self._refuse_if_busy("reset")
+        sit = self.recovery.situation()
+        with self._lock:
+            self._refuse_if_busy("reset")
+            why = reset_refusal(sit)
+            if self.state == TaskState.ESTOP:
+                with self.sim.access() as twin:
+                    self.sim.set_base_deadline(None)
+                    if twin.stopped:
+                        twin.release_stop()
+                    self.sim.clear_alarm()
+                if self.interrupted is not None or why:
+                    if self.interrupted is None:
+                        self.interrupted = {"phase": None, "finished": True, "cause": "e-stop", "reason": "e-stop",
+                                            "remaining": [], "mode": self._mode, "at": time.time()}
+                    self.fault_reason = f"{self.fault_reason or 'e-stop'}; the stop is released, nothing moves"
+                    self._set_state(TaskState.STOPPED, self.fault_reason)
+                    self._plan_offers_async()
+                    return self.snapshot_unlocked()
+            elif why:
+                raise StateError(f"cannot reset: {why}")
             with self.sim.access() as twin:
                 self.sim.set_base_deadline(None)
                 if twin.stopped:
@@ -278,9 +430,16 @@ class TaskMachine:
                 else:
                     self.sim.halt()
                 self.sim.clear_alarm()
-            self.results, self.fault_reason, self.phase_started, self.run_id = {}, None, None, None
+            self._end_run()
             self._set_state(TaskState.IDLE, "reset")  # ends the run: its last state stays its outcome
-            return self.snapshot()
+            return self.snapshot_unlocked()
+
+    def _end_run(self) -> None:
+        self.results, self.fault_reason, self.phase_started, self.run_id = {}, None, None, None
+        self.phase, self.interrupted, self.scratch, self.recovered = None, None, {}, []
+        self._offer_gen += 1
+        self.offers = {"planning": False, "offers": None, "at": None}
+        self.motion.trail.clear()
 
     def require_manual(self, what: str) -> None:
         """Raise StateError unless manual commands are allowed now (not busy, not e-stopped)."""
@@ -294,7 +453,7 @@ class TaskMachine:
         with self._lock:
             self.require_manual("reset the scene")
             out = apply()
-            self.results, self.fault_reason, self.phase_started, self.run_id = {}, None, None, None
+            self._end_run()
             self._set_state(TaskState.IDLE, "scene reset")
             return out
 
@@ -305,53 +464,218 @@ class TaskMachine:
             w.join(timeout=timeout_s)
         return not self.busy
 
+    # --- recovery -----------------------------------------------------------------------
+    def _plan_offers_async(self) -> None:
+        """Check the recoveries in the background (under the lock): the worker may still
+        be winding down, and verification takes a moment."""
+        self._offer_gen += 1
+        gen = self._offer_gen
+        self.offers = {"planning": True, "offers": self.offers.get("offers"), "at": None}
+        threading.Thread(target=self._plan_offers, args=(gen,), name="manway-recovery-offers", daemon=True).start()
+
+    def _plan_offers(self, gen: int) -> None:
+        w = self._worker
+        if w is not None and w is not threading.current_thread():
+            w.join(timeout=10.0)
+        with self._lock:
+            interrupted, results, scratch = self.interrupted, dict(self.results), self.scratch
+        try:
+            offers = self.recovery.offers(interrupted, results, scratch)
+        except Exception as e:  # noqa: BLE001 - shown to the operator, never fatal
+            offers = [{"action": a, "label": a, "available": False, "why": f"could not be checked: {e}",
+                       "detail": None} for a in ("resume", "retract", "put_back")]
+        sit = self.recovery.situation()
+        with self._lock:
+            if gen == self._offer_gen:
+                self.offers = {"planning": False, "offers": offers, "at": time.time(), "q": sit["q"],
+                               "dam": sit["dam"]}
+
+    def _refresh_offers_if_stale(self, sit: dict) -> None:
+        """Plan the offers again when the robot moved since they were checked (manual
+        commands in STOPPED or FAULT), under the lock."""
+        o = self.offers
+        if self.busy or o["planning"] or o.get("offers") is None or self.state not in REST:
+            return
+        moved = max(abs(a - b) for a, b in zip(o.get("q") or sit["q"], sit["q"], strict=True)) > 0.01
+        if moved or o.get("dam") != sit["dam"]:
+            self._plan_offers_async()
+
+    def wait_offers(self, timeout_s: float = 30.0) -> list[dict] | None:
+        """Until the recoveries are checked (tests, campaigns); the offers."""
+        t0 = time.perf_counter()
+        while self.offers["planning"] and time.perf_counter() - t0 < timeout_s:
+            time.sleep(0.01)
+        return self.offers.get("offers")
+
+    def recover(self, action: str) -> dict:
+        """Run one of the offered recoveries (checked again now): ``resume``, ``retract`` or
+        ``put_back``. Only from STOPPED or FAULT, not while busy; StateError with the reason
+        when it does not fit."""
+        actions = ("resume", "retract", "put_back")
+        if action not in actions:
+            raise UnknownNameError(f"no recovery named {action!r}; valid: {list(actions)}")
+        with self._lock:
+            self._refuse_if_busy(f"{action}")
+            if self.state == TaskState.ESTOP:
+                raise StateError("cannot recover while e-stopped: Reset releases the stop first (nothing moves)")
+            if self.state not in (TaskState.STOPPED, TaskState.FAULT):
+                raise StateError(f"nothing to recover from in state {self.state.value}")
+            interrupted, results, scratch = self.interrupted, dict(self.results), self.scratch
+        offers = {o["action"]: o for o in self.recovery.offers(interrupted, results, scratch)}
+        offer = offers[action]
+        with self._lock:
+            self._refuse_if_busy(action)
+            if self.state not in (TaskState.STOPPED, TaskState.FAULT):
+                raise StateError(f"nothing to recover from in state {self.state.value}")
+            if not offer["available"]:
+                raise StateError(f"cannot {offer['label'].lower()}: {offer['why']}")
+            self.log.append("event", "recovery", {"action": action, "detail": offer.get("detail"),
+                                                  "phases": offer.get("phases")}, run_id=self.run_id)
+            self._on_event({"type": "recovery", "action": action, "label": offer["label"]})
+            with self.sim.access():
+                self.sim.clear_alarm()  # the operator has seen why it stopped and chosen the way on
+            self.fault_reason = None
+            self._offer_gen += 1
+            self.offers = {"planning": False, "offers": None, "at": None}
+            if action == "resume":
+                self._start(list(offer["phases"]), self.interrupted.get("mode", "run") if self.interrupted else "run",
+                            resume=True)
+            else:
+                self._cancel = threading.Event()
+                self._worker = threading.Thread(target=self._work_recovery, args=(action, offer, self._cancel),
+                                                name="manway-recovery", daemon=True)
+                self._set_state(TaskState.RECOVERY, offer["label"])
+                self.phase_started = time.time()
+                self._worker.start()
+        return self.snapshot()
+
+    def _work_recovery(self, action: str, offer: dict, cancel: threading.Event) -> None:
+        ctx = PhaseContext(self.sim, self.motion, dict(self.results), cancel, self._emit, self.extras,
+                           scratch=self.scratch)
+        t0 = time.perf_counter()
+        try:
+            out = self.recovery.retract(ctx) if action == "retract" else self.recovery.put_back(ctx)
+        except Exception as e:  # noqa: BLE001 - a failed recovery is a FAULT with its reason
+            with self._lock:
+                if cancel.is_set():
+                    return
+                cancel.set()
+                with self.sim.access():
+                    self.sim.halt()
+                self.fault_reason = f"recovery ({offer['label'].lower()}) failed: {e}"
+                self.recovered.append({"action": action, "ok": False, "error": str(e), "t": time.time()})
+                self.log.append("event", "recovery_result", {"action": action, "ok": False, "error": str(e)},
+                                run_id=self.run_id)
+                self._set_state(TaskState.FAULT, self.fault_reason)
+                self._plan_offers_async()
+            return
+        with self._lock:
+            if cancel.is_set():
+                return
+            rec = clean({**out, "ok": True, "wall_s": time.perf_counter() - t0, "t": time.time()})
+            self.recovered.append(rec)
+            self.log.append("event", "recovery_result", rec, run_id=self.run_id)
+            self.motion.trail.clear()  # home: the way back starts here now
+            cause = (self.interrupted or {}).get("reason") or "stopped"
+            done = {"retract": "the arm retracted home", "put_back": "the dam put back on its stand, the arm home"}
+            self.fault_reason = f"{cause}; then {done[action]}"
+            self._set_state(TaskState.STOPPED, self.fault_reason)
+            self._plan_offers_async()
+
     # --- the worker ---------------------------------------------------------------------
-    def _work(self, phases: list[str], cancel: threading.Event) -> None:
+    def _work(self, phases: list[str], cancel: threading.Event, resume: bool = False) -> None:
         for k, name in enumerate(phases):
-            if name == "INSERT" and k > 0 and self.holds["before_insert"]:
+            handler = self.handlers[name]
+            if name == "INSERT" and self.holds["before_insert"] and \
+                    "before INSERT" not in getattr(handler, "holds_inside", ()):
                 pick = self.results.get("PICK", {})
                 summary = f"PICK done (dam {pick.get('dam_state', '?')}); approve to run the insertion"
-                if not self._wait_for_operator("before INSERT", summary, cancel):
+                with self._lock:
+                    self.phase, self._phase_done = name, False
+                if not self._wait_for_operator("before INSERT", summary, {}, cancel):
                     return
             with self._lock:
                 if cancel.is_set():
                     return
+                again = resume and k == 0
                 if k > 0:
+                    self.phase, self._phase_done, self._remaining = name, False, list(phases[k:])
                     self._set_state(TaskState(name))
                     self.phase_started = time.time()
-                ctx = PhaseContext(self.sim, self.motion, dict(self.results), cancel, self._emit, self.extras)
+                if not again:
+                    self.motion.trail.clear()  # a phase afresh: the way back is its own path
+                self._held_s = 0.0
+
+                def hold(point, summary, details, _c=cancel):
+                    return self._wait_for_operator(point, summary, details, _c) if self._hold_enabled(point) else True
+                ctx = PhaseContext(self.sim, self.motion, dict(self.results), cancel, self._emit, self.extras,
+                                   scratch=self.scratch, hold=hold, resumed=again)
             t0 = time.perf_counter()
             try:
-                result = self.handlers[name](ctx)
+                result = handler(ctx)
                 if not isinstance(result, dict):
                     raise TypeError(f"phase {name} returned {type(result).__name__}, not a dict")
             except Exception as e:  # every failure of a phase is a FAULT with its reason
                 with self._lock:
                     if cancel.is_set():
-                        return  # e-stop or abort has already set the state
+                        return  # e-stop, abort or a refusal has already set the state
                     cancel.set()
                     with self.sim.access():
+                        stopped = self.sim.stop_pending
                         self.sim.halt()
+                    if stopped:  # an e-stop landed before its request reached the machine: not a fault
+                        self.fault_reason = f"e-stop during {name}"
+                        self._interrupt("e-stop", self.fault_reason, finished=False)
+                        self._set_state(TaskState.ESTOP, "e-stop")
+                        return
                     self.fault_reason = f"{name}: {e}"
                     self.log.append("result", name, {"ok": False, "error": str(e), "type": type(e).__name__,
-                                                     "wall_s": time.perf_counter() - t0}, run_id=self.run_id)
+                                                     "wall_s": time.perf_counter() - t0 - self._held_s},
+                                    run_id=self.run_id)
+                    self._interrupt("fault", self.fault_reason, finished=False)
                     self._set_state(TaskState.FAULT, self.fault_reason)
+                    self._plan_offers_async()
                 return
             with self._lock:
                 if cancel.is_set():
                     return
-                result = clean({**result, "wall_s": time.perf_counter() - t0})
+                result = clean({**result, "wall_s": time.perf_counter() - t0 - self._held_s})
+                if again:
+                    result["resumed_after"] = (self.interrupted or {}).get("reason")
                 self.results[name] = result
+                self._phase_done = True
+                self.interrupted = None  # a phase finished: the run is on its way again
                 self.log.append("result", name, {"ok": True, **result}, run_id=self.run_id)
-                self._on_event({"type": "result", "phase": name, "ok": True})
+                self._on_event({"type": "result", "phase": name, "ok": True, "wall_s": result["wall_s"]})
                 if name == PHASES[-1]:
                     self._set_state(TaskState.DONE)
             if name == "PERCEIVE" and k + 1 < len(phases) and self.holds["after_perceive"]:
-                pose = result.get("compartment_w")
-                summary = f"compartment at {[round(v, 3) for v in pose]} (x, y, yaw)" if pose else "PERCEIVE done"
-                if not self._wait_for_operator("after PERCEIVE", summary, cancel):
+                if not self._wait_for_operator("after PERCEIVE", *_perceive_hold(result), cancel):
                     return
 
     def _emit(self, name: str, **payload) -> None:
         self.log.append("event", name, payload, run_id=self.run_id)
         self._on_event({"type": "event", "name": name, **payload})
+
+
+def _perceive_hold(result: dict) -> tuple[str, dict]:
+    """What the operator decides on after PERCEIVE: the pose (m, deg) and the fit against
+    its thresholds."""
+    import math
+
+    try:
+        from perception.estimator import MAX_RMSE_M, MIN_FITNESS
+    except ImportError:  # perception not installed: a phase table without it
+        MAX_RMSE_M, MIN_FITNESS = None, None  # noqa: N806
+    pose = result.get("compartment_w")
+    if not pose:
+        return "PERCEIVE done", {}
+    x, y, yaw = pose
+    fit, rmse = result.get("fitness"), result.get("rmse_m")
+    details = {"x_m": x, "y_m": y, "yaw_deg": math.degrees(yaw), "fitness": fit, "min_fitness": MIN_FITNESS,
+               "rmse_m": rmse, "max_rmse_m": MAX_RMSE_M, "method": result.get("method"),
+               "frames": result.get("frames"), "fused_frames": result.get("fused_frames")}
+    ok = fit is not None and MIN_FITNESS is not None and fit >= MIN_FITNESS
+    summary = (f"compartment at {x:.3f} m, {y:.3f} m, {math.degrees(yaw):.1f} deg; fitness "
+               f"{fit if fit is None else round(fit, 3)} ({'ok' if ok else 'low'}, needs >= {MIN_FITNESS})")
+    return summary, details

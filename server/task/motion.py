@@ -7,6 +7,10 @@ acceleration limits and checking the robot at every 1 cm / 0.01 rad of the predi
 path. Nothing moves when a check fails: limits raise LimitError, collisions raise
 VerificationError naming the first contact, and a scene that changed during the check
 raises StateError.
+
+Every arm motion started here is recorded as a :class:`server.task.paths.Leg` in
+``Motion.trail`` (cleared when a phase starts afresh), so that after a stop the way back
+along it is known (:mod:`server.task.recovery`); such a way is verified again before it runs.
 """
 
 from __future__ import annotations
@@ -16,6 +20,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from server.task.paths import Leg
 from server.task.sim import SimLoop
 from twin import constants as c
 from twin.collision import CollisionChecker
@@ -88,6 +93,7 @@ class Motion:
         with sim.access() as twin:
             self.checker = CollisionChecker(twin.model, margin_m)
         self._lock = threading.Lock()  # the checker is not thread-safe
+        self.trail: list[Leg] = []  # the arm's verified paths since the phase started, in order
 
     # --- checks -----------------------------------------------------------------------
     def _require_idle(self, twin) -> None:
@@ -139,6 +145,9 @@ class Motion:
             if np.max(np.abs(twin.state().q_ref - q0)) > 0.01:
                 raise StateError("the arm moved during verification; nothing moved, retry")
             duration = twin.move_joints(q_goal, speed)
+            n = max(2, int(np.ceil(np.max(np.abs(q_goal - q0)) / JOINT_STEP_RAD)) + 1)
+            self.trail.append(Leg(q0 + np.linspace(0, 1, n)[:, None] * (q_goal - q0), self.checker.margin_m,
+                                  float(speed), label="joint move"))
         return {"duration_s": duration, "q_start": q0.tolist(), "q_goal": q_goal.tolist(),
                 "verification": ver.to_dict()}
 
@@ -161,6 +170,54 @@ class Motion:
             self.sim.set_base_deadline(twin.time + duration_s)
         return {"duration_s": duration_s, "pose_start": pose0.tolist(), "pose_end_predicted": path[-1].tolist(),
                 "verification": ver.to_dict()}
+
+    def start_trajectory(self, traj, speed: float, ignore_free_dam: bool = False, label: str = "") -> float:
+        """Hand a verified trajectory (:class:`planning.trajectory.VerifiedTrajectory`) to the
+        twin and record it as a leg (``speed`` and ``ignore_free_dam`` as it was verified);
+        its duration [s]. The arm must be at rest where the trajectory starts (0.01 rad)."""
+        from planning.trajectory import execute
+
+        with self.sim.access() as twin:
+            self._require_idle(twin)
+            off = float(np.max(np.abs(twin.state().q_ref - traj.qs[0])))
+            if off > 0.01:
+                raise StateError(f"the arm stands {off:.3f} rad from the trajectory's start; nothing moved")
+            duration = execute(twin, traj)
+            self.trail.append(Leg(traj.qs, traj.margin_m, float(speed), ignore_free_dam, label))
+        return duration
+
+    def verify_legs(self, legs: list[Leg]) -> list:
+        """Verify and time every leg against the live scene (each under its own margin and
+        free-dam rule), before any of them moves: VerifiedTrajectory per leg, or raises
+        VerificationError naming the leg."""
+        from planning.trajectory import verify
+
+        out = []
+        with self._lock:
+            with self.sim.access() as twin:
+                self.checker.sync(twin.model, twin.data)
+            for k, leg in enumerate(legs):
+                self.checker.ignore_free_dam(leg.ignore_free_dam)
+                try:
+                    out.append(verify(leg.qs, self.checker, leg.margin_m, leg.speed))
+                except VerificationError as e:
+                    raise VerificationError(f"leg {k + 1} of {len(legs)} ({leg.label or 'path'}): {e}") from e
+                finally:
+                    self.checker.ignore_free_dam(False)
+        return out
+
+    def run_legs(self, legs: list[Leg], cancel: threading.Event | None = None) -> dict:
+        """Verify every leg first (nothing moves if one fails), then run them one after
+        another, waiting (cancellable) for each; the duration [s] and the smallest clearance [m]
+        of the legs verified with a margin (None if none was)."""
+        trajs = self.verify_legs(legs)
+        total = 0.0
+        for leg, traj in zip(legs, trajs, strict=True):
+            total += self.start_trajectory(traj, leg.speed, leg.ignore_free_dam, leg.label)
+            self.wait_idle(traj.duration_s + 5.0, cancel)
+        with_margin = [t.min_clearance_m for leg, t in zip(legs, trajs, strict=True) if leg.margin_m > 0]
+        return {"legs": len(legs), "duration_s": total, "points": int(sum(len(t.qs) for t in trajs)),
+                "min_clearance_m": min(with_margin, default=None)}
 
     def wait_idle(self, timeout_sim_s: float, cancel: threading.Event | None = None) -> float:
         """Block until the arm and the base are at rest (simulated seconds waited)."""

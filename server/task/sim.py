@@ -141,6 +141,11 @@ class SimLoop:
                 self._apply_stop()
             return dict(self.last_stop)
 
+    @property
+    def stop_pending(self) -> bool:
+        """An e-stop was requested or applied (the twin is stopped); call under access."""
+        return self._stop_req.is_set() or self.twin.stopped
+
     def _apply_stop(self) -> None:  # under the lock
         self._base_until = None
         self.twin.stop()

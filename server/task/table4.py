@@ -32,20 +32,33 @@ def rate_record(start, truth, estimate) -> dict:
     return {"translation": round(t, 4), "orientation": None if y is None else round(y, 4)}
 
 
+OPERATOR_STOP = "OPERATOR"  # a run stopped by the operator (refused at a hold, aborted)
+
+
+def outcome(last_state: str | None, reason: str | None) -> str | None:
+    """A run's outcome for Table 4: its last state, or ``OPERATOR`` when the operator
+    stopped it (a refusal at a hold, an abort: not a failure of the task, counted apart)."""
+    if last_state == "STOPPED" and str(reason or "").startswith("stopped by the operator"):
+        return OPERATOR_STOP
+    return last_state
+
+
 def history(results: list[tuple[int, str, dict]], outcomes: dict[int, str]) -> dict:
     """Table 4 over the run history: ``results`` are (run_id, phase, result payload) rows of
-    the run log, ``outcomes`` each run's last state. Mean error rates [%] over the runs
-    that have them (None if none), and the trajectory and task successes as [k, n]."""
+    the run log, ``outcomes`` each run's :func:`outcome`. Mean error rates [%] over the runs
+    that have them (None if none), the trajectory and task successes as [k, n] (runs the
+    operator stopped left out of the task's), and ``operator_stopped``, their number."""
     def mean_of(phase: str, key: str) -> float | None:
         v = [p["error_rate_pct"][key] for _, ph, p in results
              if ph == phase and p.get("ok") and (p.get("error_rate_pct") or {}).get(key) is not None]
         return round(statistics.fmean(v), 4) if v else None
 
     inserts = {rid: p.get("ok", False) for rid, ph, p in results if ph == "INSERT"}
-    ended = [s for s in outcomes.values() if s in ("DONE", "FAULT", "ESTOP")]
+    ended = [s for s in outcomes.values() if s in ("DONE", "FAULT", "ESTOP", "STOPPED")]
     return {"perception_translation_pct": mean_of("PERCEIVE", "translation"),
             "perception_orientation_pct": mean_of("PERCEIVE", "orientation"),
             "navigation_translation_pct": mean_of("NAVIGATE", "translation"),
             "navigation_orientation_pct": mean_of("NAVIGATE", "orientation"),
             "trajectory_success": [sum(inserts.values()), len(inserts)],
-            "task_success": [ended.count("DONE"), len(ended)]}
+            "task_success": [ended.count("DONE"), len(ended)],
+            "operator_stopped": sum(1 for s in outcomes.values() if s == OPERATOR_STOP)}

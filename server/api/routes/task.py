@@ -38,13 +38,19 @@ def post_task_holds(body: s.TaskHolds, svc: Svc) -> dict:
 
 
 @router.post("/approve", response_model=s.TaskOut, dependencies=COMMAND, responses=COMMAND_ERRORS)
-def post_task_approve(svc: Svc) -> dict:
-    return svc.task_decide(True)
+def post_task_approve(svc: Svc, body: s.Decision | None = None) -> dict:
+    return svc.task_decide(True, body.reason if body else "")
 
 
 @router.post("/refuse", response_model=s.TaskOut, dependencies=COMMAND, responses=COMMAND_ERRORS)
-def post_task_refuse(svc: Svc) -> dict:
-    return svc.task_decide(False)
+def post_task_refuse(svc: Svc, body: s.Decision | None = None) -> dict:
+    return svc.task_decide(False, body.reason if body else "")
+
+
+@router.post("/recover", response_model=s.TaskOut, dependencies=COMMAND, responses=COMMAND_ERRORS)
+def post_task_recover(body: s.Recover, svc: Svc) -> dict:
+    """Run one of the recoveries offered after a stop (``GET /api/task`` -> ``recoveries``)."""
+    return svc.task_recover(body.action)
 
 
 @router.post("/abort", response_model=s.TaskOut, dependencies=COMMAND, responses=COMMAND_ERRORS)

@@ -34,16 +34,21 @@ def move_and_wait(ctx: PhaseContext, q, speed: float = MOVE_SPEED) -> dict:
     return res
 
 
-def run_verified(ctx: PhaseContext, traj) -> float:
-    """Hand a verified trajectory to the twin and wait (cancellable) until it is done."""
-    from planning.trajectory import execute
-
+def run_verified(ctx: PhaseContext, traj, speed: float = MOVE_SPEED, ignore_free_dam: bool = False,
+                 label: str = "") -> float:
+    """Hand a verified trajectory to the twin (recorded as a leg of the phase, with the
+    ``speed`` and free-dam rule it was verified under) and wait (cancellable) until it is done."""
     ctx.check_cancel()
-    with ctx.sim.access() as twin:
-        ctx.motion._require_idle(twin)
-        dur = execute(twin, traj)
+    dur = ctx.motion.start_trajectory(traj, speed, ignore_free_dam, label)
     ctx.motion.wait_idle(dur + 5.0, ctx.cancel)
     return dur
+
+
+def at_home(ctx: PhaseContext, tol_rad: float = 0.01) -> bool:
+    """Whether the arm stands at the ``home`` keyframe (every joint within ``tol_rad``)."""
+    home = keyframe_q(ctx, "home")
+    with ctx.sim.access() as twin:
+        return bool(np.max(np.abs(twin.state().q - home)) <= tol_rad)
 
 
 def yaw_of(rot: np.ndarray) -> float:

@@ -1,7 +1,11 @@
 """INSERT: carry the dam through the man-way to the attach pose (the ``policy`` component).
 
 The trained passage policy, its path verified by :func:`planning.trajectory.verify`
-against the live scene, then executed; also behind ``POST /api/policy/execute``.
+against the live scene, then executed; also behind ``POST /api/policy/execute``. The
+operator's hold *before INSERT* comes after the verification, so the decision is made on
+the verified path (its minimum clearance and duration). Resumed after a stop mid-passage,
+the phase goes on along the rest of the same verified path from where the arm stands
+(verified again); from the home pose it plans afresh.
 """
 
 from __future__ import annotations
@@ -18,6 +22,9 @@ from twin.errors import NotFoundError
 def insert(ctx: PhaseContext) -> dict:
     """Carry the dam through the man-way to the attach pose (the policy), verified."""
     return component(ctx, "policy")(ctx)
+
+
+insert.holds_inside = ("before INSERT",)  # the machine does not hold before it: the phase does
 
 
 # The policy's path is a chain of small steps whose direction changes from frame to frame;
@@ -99,7 +106,14 @@ class Policy:
     def execute(self, motion, target_c=None, speed: float = INSERT_SPEED, compartment_w=None) -> dict:
         """Plan, verify and start the passage to ``target_c`` (3,) [m] in C (default: the
         attach target); returns the plan, its verification and the trajectory."""
-        from twin.errors import PlanningError, VerificationError
+        traj, out = self.plan(motion, target_c, speed, compartment_w)
+        motion.start_trajectory(traj, speed, label="passage")
+        return out
+
+    def plan(self, motion, target_c=None, speed: float = INSERT_SPEED, compartment_w=None):
+        """Plan and verify the passage to ``target_c`` (nothing moves): the
+        VerifiedTrajectory and its description (the plan, its verification, the path)."""
+        from twin.errors import PlanningError
 
         target = np.asarray(self.passage.TARGET_SITE_C if target_c is None else target_c, float)
         sim = motion.sim
@@ -117,13 +131,8 @@ class Policy:
             path = plan.path.copy()
             path[0] = q0  # the same pose within HOME_TOL_RAD: start exactly where the arm is
             traj = self.trajectory.verify(path, motion.checker, speed=speed)
-        with sim.access() as twin:
-            motion._require_idle(twin)
-            if np.max(np.abs(twin.state().q_ref - q0)) > 0.01:
-                raise VerificationError("the arm moved after verification; nothing moved, retry")
-            self.trajectory.execute(twin, traj)
         tcp_end = self.passage.PassageScene.nominal().tcp_c(traj.qs[-1:])[0]
-        return {"policy": self.name, "target_c": target.tolist(), "planning_s": plan.planning_s,
+        return traj, {"policy": self.name, "target_c": target.tolist(), "planning_s": plan.planning_s,
                 "policy_distance_m": plan.policy_distance_m, "passed_waypoint": plan.passed_waypoint,
                 "final_approach": plan.approach, "duration_s": traj.duration_s,
                 "verification": {"collision_free": True,  # verify raises on any point within the margin
@@ -139,19 +148,53 @@ class Policy:
         re-placed there by verified twist moves (turn in place, then straight along the
         heading; by the perceived compartment pose), then the passage is planned, verified
         and run."""
+        from server.task.phases.common import at_home
+
         comp = ctx.require("PERCEIVE", "compartment_w")
         with ctx.sim.access() as twin:
             if twin.dam_state() != "held":
                 raise NotFoundError(f"INSERT needs the dam held by the gripper; it is {twin.dam_state()}")
             before = self.base_in_c(twin, comp)
-        out: dict = {"base_before_c": before.tolist()}
-        want = np.array(self.passage.BASE_POSE_C)
-        if np.linalg.norm(before[:2] - want[:2]) > self.BASE_TOL_M / 2 or \
-                np.degrees(abs(before[2] - want[2])) > self.BASE_TOL_DEG / 2:
-            out["replaced_base"] = self._replace_base(ctx, comp, before, want)
-        out.update(self.execute(ctx.motion, compartment_w=comp))
+        prior = ctx.scratch.get("insert_plan")
+        if prior is not None and not at_home(ctx):
+            out = self._resume(ctx, *prior)
+        else:
+            out = {"base_before_c": before.tolist()}
+            want = np.array(self.passage.BASE_POSE_C)
+            if np.linalg.norm(before[:2] - want[:2]) > self.BASE_TOL_M / 2 or \
+                    np.degrees(abs(before[2] - want[2])) > self.BASE_TOL_DEG / 2:
+                out["replaced_base"] = self._replace_base(ctx, comp, before, want)
+            traj, planned = self.plan(ctx.motion, compartment_w=comp)
+            out.update(planned)
+            ver = planned["verification"]
+            summary = (f"verified path: minimum clearance {ver['min_clearance_m'] * 1000:.0f} mm "
+                       f"(margin {ver['margin_m'] * 1000:.0f} mm), {traj.duration_s:.1f} s")
+            ctx.hold("before INSERT", summary, {
+                    "policy": self.name, "duration_s": traj.duration_s,
+                    "min_clearance_m": ver["min_clearance_m"], "margin_m": ver["margin_m"],
+                    "points": ver["points"], "trajectory_q": planned["trajectory_q"]})
+            ctx.check_cancel()  # refused or stopped while on hold: nothing moved
+            ctx.scratch["insert_plan"] = (traj, dict(out))
+            ctx.motion.start_trajectory(traj, INSERT_SPEED, label="passage")
         ctx.motion.wait_idle(out["duration_s"] + 5.0, ctx.cancel)
         with ctx.sim.access() as twin:
             out["attach_error_m"], out["attach_error_deg"] = twin.attach_error()
         return out
+
+    def _resume(self, ctx: PhaseContext, traj, planned: dict) -> dict:
+        """The rest of the interrupted passage from where the arm stands, verified again
+        (the same margin and speed); the description of the first attempt, and what ran now."""
+        from server.task.paths import Leg, remaining
+
+        with ctx.sim.access() as twin:
+            q = twin.state().q
+        legs = remaining([Leg(traj.qs, traj.margin_m, INSERT_SPEED, label="passage")], q)
+        if not legs:
+            return {**planned, "resumed": {"legs": 0, "duration_s": 0.0}}
+        (rest,) = ctx.motion.verify_legs(legs)
+        ctx.check_cancel()
+        ctx.motion.start_trajectory(rest, INSERT_SPEED, label="passage, resumed")
+        return {**planned, "duration_s": rest.duration_s,
+                "resumed": {"points": len(rest.qs), "duration_s": rest.duration_s,
+                            "min_clearance_m": rest.min_clearance_m}}
 

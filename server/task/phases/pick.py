@@ -1,14 +1,22 @@
 """PICK: take the dam off its stand with the suction gripper (the ``pick`` component).
 
 :func:`planning.pick.plan_pick`, executed segment by segment, the vacuum on before the
-descent, the seal and the hold checked.
+descent, the seal and the hold checked. Resumed after a stop with the dam already held,
+it goes on along what is left of its lift and carry (verified again); with the dam still on
+its stand, it starts over from where the arm is. :meth:`Pick.put_back` is the way back: the
+held dam onto its stand, the vacuum off, the arm home (:func:`planning.pick.plan_place`).
 """
 
 from __future__ import annotations
 
+import numpy as np
+
 from server.task.context import PhaseContext
-from server.task.phases.common import component, move_and_wait, run_verified
-from twin.errors import VerificationError
+from server.task.paths import Leg, remaining
+from server.task.phases.common import MOVE_SPEED, component, keyframe_q, move_and_wait, run_verified
+from twin.errors import StateError, VerificationError
+
+SETTLE_S = 0.3  # simulated time the released dam is given to settle on its stand
 
 
 def pick(ctx: PhaseContext) -> dict:
@@ -27,15 +35,26 @@ class Pick:
         self.pick, self.home = pick, passage.HOME_Q
 
     def __call__(self, ctx: PhaseContext) -> dict:
+        with ctx.sim.access() as twin:
+            dam = twin.dam_state()
+        if dam == "held":
+            return self._resume_held(ctx)
+        if dam != "on_stand":
+            raise VerificationError(f"PICK needs the dam on its stand; it is {dam}")
+        return self._pick(ctx)
+
+    def _pick(self, ctx: PhaseContext) -> dict:
         from twin.transforms import planar
 
         comp = ctx.require("PERCEIVE", "compartment_w")
         expected = self.pick.nominal_face_w(planar(*comp))
         m = ctx.motion
-        # look down at the stand from above, and locate the dam where it actually lies
         with ctx.sim.access() as twin:
+            if twin.vacuum_on:  # left on by an interrupted descent that made no seal
+                twin.gripper_off()
             t_world_arm = twin.arm_base_transform()
             q_now = twin.state().q_ref
+        # look down at the stand from above, and locate the dam where it actually lies
         move_and_wait(ctx, self.pick.look_configuration(t_world_arm, expected, q_now, flip=True))
         face = self.pick.locate_dam(ctx.sim.render_rgbd().point_cloud("world"), expected)
         offset = face[:3, 3] - expected[:3, 3]
@@ -47,10 +66,13 @@ class Pick:
                 q0 = twin.state().q_ref
             plan = self.pick.plan_pick(m.checker, t_world_arm, face, q0, self.home, m.checker.margin_m,
                                        flips=(True, False))
-        run_verified(ctx, plan.approach)
+        ctx.scratch["pick_plan"] = plan
+        ctx.scratch["pick_out"] = {**plan.summary(), "dam_located_offset_m": offset.round(4).tolist()}
+        p = self.pick
+        run_verified(ctx, plan.approach, p.APPROACH_SPEED, label="approach")
         with ctx.sim.access() as twin:
             twin.gripper_on()
-        run_verified(ctx, plan.descend)
+        run_verified(ctx, plan.descend, p.DESCENT_SPEED, ignore_free_dam=True, label="descent")
         with ctx.sim.access() as twin:
             ok, gap, tilt = twin.seal_check()
             sealed = twin.state().sealed
@@ -58,12 +80,79 @@ class Pick:
             raise VerificationError(f"no seal on the dam's grip face (worst cup gap {gap * 1000:.1f} mm, "
                                     f"tilt {tilt:.1f} deg)")
         ctx.emit("sealed", gap_m=gap, tilt_deg=tilt)
-        run_verified(ctx, plan.lift)
-        run_verified(ctx, plan.carry)
+        ctx.scratch["pick_out"].update(seal_gap_m=gap, seal_tilt_deg=tilt)
+        run_verified(ctx, plan.lift, p.DESCENT_SPEED * 3, label="lift")
+        run_verified(ctx, plan.carry, p.APPROACH_SPEED, label="carry")
+        return self._held_result(ctx)
+
+    def _resume_held(self, ctx: PhaseContext) -> dict:
+        """The dam is held already (a stop came after the seal): the rest of the lift and
+        the carry from where the arm stands, verified again."""
+        plan = ctx.scratch.get("pick_plan")
+        if plan is None:
+            raise StateError("the dam is already held, by no pick of this run; put it back on its stand first")
+        p = self.pick
+        legs = [Leg(plan.lift.qs, plan.lift.margin_m, p.DESCENT_SPEED * 3, label="lift"),
+                Leg(plan.carry.qs, plan.carry.margin_m, p.APPROACH_SPEED, label="carry")]
+        with ctx.sim.access() as twin:
+            q = twin.state().q
+        ctx.check_cancel()
+        ran = ctx.motion.run_legs(remaining(legs, q), ctx.cancel)
+        return {**self._held_result(ctx), "resumed": {"legs": ran["legs"], "duration_s": ran["duration_s"]}}
+
+    def _held_result(self, ctx: PhaseContext) -> dict:
         with ctx.sim.access() as twin:
             state = twin.dam_state()
         if state != "held":
             raise VerificationError(f"the dam was lost during the lift or carry; it is {state}")
-        return {**plan.summary(), "seal_gap_m": gap, "seal_tilt_deg": tilt, "dam_state": state,
-                "dam_located_offset_m": offset.round(4).tolist()}
+        return {**ctx.scratch.get("pick_out", {}), "dam_state": state}
 
+    def put_back(self, ctx: PhaseContext) -> dict:
+        """Put the held dam back on its stand (by the perceived compartment), release it,
+        check it lies there, and take the arm home the way the carry came; every segment
+        verified before it moves. Raises PlanningError or VerificationError (nothing
+        moved) when no verified way exists."""
+        from twin.transforms import make_transform, planar
+
+        comp = ctx.require("PERCEIVE", "compartment_w")
+        t_wc = planar(*comp)
+        m, p = ctx.motion, self.pick
+        with m._lock:
+            with ctx.sim.access() as twin:
+                if twin.dam_state() != "held":
+                    raise StateError(f"putting the dam back needs it held by the gripper; it is {twin.dam_state()}")
+                m._require_idle(twin)
+                m.checker.sync(twin.model, twin.data)
+                t_world_arm = twin.arm_base_transform()
+                q0 = twin.state().q_ref
+                tcp = make_transform(*twin.tcp_pose())
+                d = twin.data
+                dam = np.eye(4)
+                dam[:3, :3] = d.xmat[twin.ids.dam_body].reshape(3, 3)
+                dam[:3, 3] = d.xpos[twin.ids.dam_body]
+            plan = p.plan_place(m.checker, t_world_arm, t_wc, np.linalg.inv(tcp) @ dam, q0, m.checker.margin_m)
+        with ctx.sim.access() as twin:
+            t0 = twin.time
+        run_verified(ctx, plan.carry, p.APPROACH_SPEED, label="carry to the stand")
+        run_verified(ctx, plan.lower, p.DESCENT_SPEED * 3, label="lower onto the stand")
+        with ctx.sim.access() as twin:
+            twin.gripper_off()
+        with ctx.sim.access() as twin:
+            t_rel = twin.time
+        ctx.sim.wait_until(lambda t: t.time - t_rel >= SETTLE_S, SETTLE_S + 1.0, ctx.cancel)
+        with ctx.sim.access() as twin:
+            state = twin.dam_state()
+        if state != "on_stand":
+            raise VerificationError(f"the released dam does not lie on its stand; it is {state}")
+        ctx.emit("dam_on_stand")
+        up = plan.down[::-1]
+        near = int(np.sum(plan.heights_m[::-1] < 0.03))  # the cups start on its face
+        home = keyframe_q(ctx, "home")
+        legs = [Leg(up[: near + 1], 0.0, p.DESCENT_SPEED * 3, ignore_free_dam=True, label="off the dam"),
+                Leg(up[near:], m.checker.margin_m, p.DESCENT_SPEED * 3, label="raise"),
+                Leg(np.array([plan.above, plan.high, plan.back, home]), m.checker.margin_m, MOVE_SPEED,
+                    label="home")]
+        ran = m.run_legs(legs, ctx.cancel)
+        with ctx.sim.access() as twin:
+            took = twin.time - t0
+        return {"dam_state": state, "sim_s": took, "return": ran}

@@ -1,45 +1,47 @@
-"""RETRACT: back out along the inserted path, verified again, then to the home pose."""
+"""RETRACT: back out along the inserted path, verified again, then to the home pose.
+
+Resumed after a stop, it rejoins that reversed path where the arm stands."""
 
 from __future__ import annotations
 
 import numpy as np
 
 from server.task.context import PhaseContext
-from server.task.phases.common import MOVE_SPEED, keyframe_q, move_and_wait, run_verified
+from server.task.paths import Leg, remaining
+from server.task.phases.common import MOVE_SPEED, at_home, keyframe_q, move_and_wait
 
 LEAVE_M = 0.03  # TCP travel off the released dam's face checked without the dam (the cups touch it)
 
 
-def retract(ctx: PhaseContext) -> dict:
-    """Back out along the inserted path (reversed and verified again: its first
-    ``LEAVE_M`` of TCP travel with the released dam left out of the query and no margin,
-    as the cups start on its face; the rest with the full margin), then to the home pose."""
-    from planning.trajectory import verify
+def retract_legs(path: np.ndarray, margin_m: float) -> list[Leg]:
+    """The inserted joint path (K, 6) [rad] reversed, as legs: its first ``LEAVE_M`` of TCP
+    travel with the released dam left out of the query and no margin (the cups start on
+    its face), the rest with ``margin_m``."""
     from twin.kinematics import tcp_pose
 
+    rev = np.asarray(path, float)[::-1]
+    tcp = tcp_pose(rev)[:, :3, 3]
+    near = np.linalg.norm(tcp - tcp[0], axis=1) < LEAVE_M
+    k = max(1, int(np.argmin(near)) if not near.all() else len(rev) - 1)
+    legs = [Leg(rev[: k + 1], 0.0, MOVE_SPEED, ignore_free_dam=True, label="off the dam")]
+    if k < len(rev) - 1:
+        legs.append(Leg(rev[k:], margin_m, MOVE_SPEED, label="back out of the man-way"))
+    return legs
+
+
+def retract(ctx: PhaseContext) -> dict:
+    """Back out along the inserted path (reversed and verified again, see
+    :func:`retract_legs`) from where the arm stands, then to the home pose."""
     ctx.check_cancel()
     out: dict = {}
-    path = ctx.results.get("INSERT", {}).get("trajectory_q")
-    if path:
-        m = ctx.motion
+    plan = ctx.scratch.get("insert_plan")
+    path = plan[0].qs if plan is not None else ctx.results.get("INSERT", {}).get("trajectory_q")
+    if path is not None and len(path) >= 2 and not at_home(ctx):
         with ctx.sim.access() as twin:
-            rev = np.array([twin.state().q_ref, *path[::-1][1:]])
-        tcp = tcp_pose(rev)[:, :3, 3]
-        near = np.linalg.norm(tcp - tcp[0], axis=1) < LEAVE_M
-        k = max(1, int(np.argmin(near)) if not near.all() else len(rev) - 1)
-        with m._lock:
-            with ctx.sim.access() as twin:
-                m.checker.sync(twin.model, twin.data)
-            m.checker.ignore_free_dam(True)
-            try:
-                leave = verify(rev[: k + 1], m.checker, 0.0, MOVE_SPEED)
-            finally:
-                m.checker.ignore_free_dam(False)
-            back = verify(rev[k:], m.checker, m.checker.margin_m, MOVE_SPEED) if k < len(rev) - 1 else None
-        run_verified(ctx, leave)
-        if back is not None:
-            run_verified(ctx, back)
-        out["reversed"] = {"points": len(rev), "leave_points": k + 1,
-                           "min_clearance_m": None if back is None else back.min_clearance_m}
+            q = twin.state().q
+        legs = remaining(retract_legs(path, ctx.motion.checker.margin_m), q)
+        ran = ctx.motion.run_legs(legs, ctx.cancel)
+        out["reversed"] = {"points": ran["points"], "legs": ran["legs"], "duration_s": ran["duration_s"],
+                           "min_clearance_m": ran["min_clearance_m"]}
     out["home"] = move_and_wait(ctx, keyframe_q(ctx, "home"))
     return out

@@ -164,22 +164,28 @@ def plan_pick(checker: CollisionChecker, t_world_arm: np.ndarray, face_w: np.nda
 
 
 PLACE_GAP_M = 0.002  # the held dam's underside above the stand top when the vacuum is released
+RESTING_M = 0.004  # a held dam this close above its place rests there: released where it is
 
 
 @dataclass(frozen=True)
 class PlacePlan:
     """Verified segments that put a held dam back on its stand: ``carry`` from where the
-    arm stands to above the stand (drawn back from the wall, as the pick's carry came),
-    ``lower`` onto it; ``down`` (K, 6) [rad] are the lowering's points, and ``above``,
-    ``high``, ``back`` the carry's via points, for the way back after the release."""
+    arm stands to above the stand (drawn back from the wall, as the pick's carry came;
+    None when the dam is above its place already), ``lower`` onto it (None when it rests
+    there already); ``up`` (K, 6) [rad] is the way straight up off the released dam to the
+    pre-grasp height, at ``up_heights_m``; ``high`` and ``back`` the via points from there
+    home (the carry's)."""
 
-    carry: VerifiedTrajectory
-    lower: VerifiedTrajectory
-    down: np.ndarray
-    heights_m: np.ndarray
-    above: np.ndarray
+    carry: VerifiedTrajectory | None
+    lower: VerifiedTrajectory | None
+    up: np.ndarray
+    up_heights_m: np.ndarray
     high: np.ndarray
     back: np.ndarray
+
+    @property
+    def duration_s(self) -> float:
+        return sum(t.duration_s for t in (self.carry, self.lower) if t is not None)
 
 
 def place_dam_pose_w(t_world_c: np.ndarray, flip: bool, gap_m: float = PLACE_GAP_M) -> np.ndarray:
@@ -194,6 +200,12 @@ def place_dam_pose_w(t_world_c: np.ndarray, flip: bool, gap_m: float = PLACE_GAP
     return t
 
 
+def _lifted(t: np.ndarray, h: float) -> np.ndarray:
+    out = t.copy()
+    out[2, 3] += h
+    return out
+
+
 def plan_place(checker: CollisionChecker, t_world_arm: np.ndarray, t_world_c: np.ndarray,
                t_tcp_dam: np.ndarray, q_start: np.ndarray, margin_m: float = 0.01,
                flips: tuple[bool, ...] = (False, True)) -> PlacePlan:
@@ -201,34 +213,46 @@ def plan_place(checker: CollisionChecker, t_world_arm: np.ndarray, t_world_c: np
     at ``t_world_arm``, the compartment at ``t_world_c`` (both 4 x 4, world), the dam held at
     ``t_tcp_dam`` (4 x 4, its pose in the TCP frame). The checker must hold the scene with
     the dam held (synced). The carry is verified with the margin, the lowering without it
-    (the dam meets the stand), both with the held dam in the query. Raises PlanningError
-    when no verified plan exists."""
+    (the dam meets the stand), both with the held dam in the query; a dam already above its
+    place (stopped in the pick's lift) is lowered straight down. Raises PlanningError when
+    no verified plan exists."""
+    from twin.kinematics import tcp_pose
+
     t_arm_w = np.linalg.inv(t_world_arm)
-    heights = np.linspace(PRE_GRASP_M, 0.0, 12)
+    tcp_now = t_world_arm @ tcp_pose(np.asarray(q_start, float)[None])[0]
     errors, tried = [], []
     for flip in flips:
         tcp_w = place_dam_pose_w(t_world_c, flip) @ np.linalg.inv(t_tcp_dam)
-        up = [np.eye(4) for _ in heights]
-        for t, h in zip(up, heights, strict=True):
-            t[:3, 3] = [0.0, 0.0, h]
-        poses = [t @ tcp_w for t in up]
+        off = tcp_now[:3, 3] - tcp_w[:3, 3]
+        turn = np.degrees(np.arccos(np.clip((np.trace(tcp_w[:3, :3].T @ tcp_now[:3, :3]) - 1) / 2, -1, 1)))
+        above = np.hypot(*off[:2]) < 0.02 and -0.005 < off[2] < PRE_GRASP_M + 0.02 and turn < 5.0
+        heights = np.linspace(max(off[2], 0.0), 0.0, max(2, int(np.ceil(off[2] / 0.01)) + 1)) if above \
+            else np.linspace(PRE_GRASP_M, 0.0, 12)
+        poses = [_lifted(tcp_w, h) for h in heights]
         try:
-            q_above = nearest_ik(t_arm_w @ poses[0], q_start)
-            tried.append((float(np.max(np.abs(q_above - q_start))), flip, q_above, poses))
+            q_top = q_start if above else nearest_ik(t_arm_w @ poses[0], q_start)
+            tried.append((not above, float(np.max(np.abs(q_top - q_start))), flip, above, q_top, poses, heights))
         except PlanningError as e:
             errors.append(f"{'flipped' if flip else 'straight'}: {e}")
-    for _, flip, q_above, poses in sorted(tried, key=lambda x: x[0]):
+    for *_, flip, above, q_top, poses, heights in sorted(tried, key=lambda x: x[:2]):
         try:
-            down = _chain(t_arm_w, poses, q_above)
-            high, back = poses[0].copy(), poses[0].copy()
-            high[2, 3] += LOOK_HEIGHT_M - PRE_GRASP_M
+            down = _chain(t_arm_w, poses, q_top)
+            if above:
+                down[0] = q_start
+            up_h = np.linspace(0.0, PRE_GRASP_M, 12)
+            up = _chain(t_arm_w, [_lifted(poses[-1], h) for h in up_h], down[-1])
+            high = _lifted(poses[-1], LOOK_HEIGHT_M)
+            back = high.copy()
             back[:3, 3] = high[:3, 3] - CARRY_BACK_M * t_world_c[:3, 0]
-            q_high = nearest_ik(t_arm_w @ high, q_above)
+            q_high = nearest_ik(t_arm_w @ high, up[-1])
             q_back = nearest_ik(t_arm_w @ back, q_high)
-            carry = verify(np.array([q_start, q_back, q_high, q_above]), checker, margin_m, APPROACH_SPEED)
-            verify(down[heights >= 0.03], checker, margin_m, DESCENT_SPEED * 3)  # full margin up there
-            lower = verify(down, checker, 0.0, DESCENT_SPEED * 3)
-            return PlacePlan(carry, lower, down, heights, q_above, q_high, q_back)
+            carry = None if above else verify(np.array([q_start, q_back, q_high, q_top]), checker, margin_m,
+                                              APPROACH_SPEED)
+            if not above:
+                verify(down[heights >= 0.03], checker, margin_m, DESCENT_SPEED * 3)  # full margin up there
+            resting = above and heights[0] <= RESTING_M  # stopped just after the seal: it sits there
+            lower = None if resting else verify(down, checker, 0.0, DESCENT_SPEED * 3)
+            return PlacePlan(carry, lower, up, up_h, q_high, q_back)
         except (PlanningError, VerificationError) as e:
             errors.append(f"{'flipped' if flip else 'straight'}: {e}")
     raise PlanningError("no verified way to put the dam back on its stand: " + "; ".join(errors))

@@ -591,7 +591,7 @@ class TaskMachine:
                 pick = self.results.get("PICK", {})
                 summary = f"PICK done (dam {pick.get('dam_state', '?')}); approve to run the insertion"
                 with self._lock:
-                    self.phase, self._phase_done = name, False
+                    self.phase, self._phase_done, self._remaining = name, False, list(phases[k:])
                 if not self._wait_for_operator("before INSERT", summary, {}, cancel):
                     return
             with self._lock:

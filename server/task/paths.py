@@ -79,8 +79,14 @@ def cut_loops(points: np.ndarray, tol_rad: float = LOOP_TOL_RAD) -> np.ndarray:
     keep, i = [0], 0
     while i < n - 1:
         same = np.nonzero(distance_rad(points[i + 1:], points[i]) <= tol_rad)[0]
-        i = i + 1 + int(same[-1]) if len(same) else i + 1
-        keep.append(i)
+        if len(same) and same[-1] == 0:  # the next point repeats this one (a joint of legs): skip it
+            i += 1
+        elif len(same):  # the same place again later: go there at once (keep it, not both)
+            i = i + 1 + int(same[-1])
+            keep[-1] = i
+        else:
+            i += 1
+            keep.append(i)
     return np.array(keep)
 
 

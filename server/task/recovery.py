@@ -188,9 +188,9 @@ class Recovery:
         else:
             try:
                 plan = self._put_back_plan(results)
-                took = plan.carry.duration_s + plan.lower.duration_s
-                put.update(available=True, detail={"duration_s": round(took, 2),
-                                                   "min_clearance_m": round(plan.carry.min_clearance_m, 4)})
+                clear = plan.carry.min_clearance_m if plan.carry is not None else None
+                put.update(available=True, detail={"duration_s": round(plan.duration_s, 2),
+                                                   "min_clearance_m": None if clear is None else round(clear, 4)})
             except ManwayError as e:
                 put["why"] = f"no verified way to the stand: {e}"
         out.append(put)

@@ -33,6 +33,14 @@ def client(tmp_path):
         yield c
 
 
+LIVE = ("server_time", "situation", "recoveries", "recoveries_planning", "allowed")  # views of the moment
+
+
+def task_record(c: TestClient) -> dict:
+    """GET /api/task without its live readings: what a refused command must not change."""
+    return {k: v for k, v in c.get("/api/task").json().items() if k not in LIVE}
+
+
 def wait_state(c: TestClient, pred, timeout_s: float = 20.0) -> dict:
     import time
 

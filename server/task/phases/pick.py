@@ -133,8 +133,10 @@ class Pick:
             plan = p.plan_place(m.checker, t_world_arm, t_wc, np.linalg.inv(tcp) @ dam, q0, m.checker.margin_m)
         with ctx.sim.access() as twin:
             t0 = twin.time
-        run_verified(ctx, plan.carry, p.APPROACH_SPEED, label="carry to the stand")
-        run_verified(ctx, plan.lower, p.DESCENT_SPEED * 3, label="lower onto the stand")
+        if plan.carry is not None:
+            run_verified(ctx, plan.carry, p.APPROACH_SPEED, label="carry to the stand")
+        if plan.lower is not None:
+            run_verified(ctx, plan.lower, p.DESCENT_SPEED * 3, label="lower onto the stand")
         with ctx.sim.access() as twin:
             twin.gripper_off()
         with ctx.sim.access() as twin:
@@ -145,12 +147,13 @@ class Pick:
         if state != "on_stand":
             raise VerificationError(f"the released dam does not lie on its stand; it is {state}")
         ctx.emit("dam_on_stand")
-        up = plan.down[::-1]
-        near = int(np.sum(plan.heights_m[::-1] < 0.03))  # the cups start on its face
+        # off the dam's face (the cups start on it: the free dam left out, no margin), up to
+        # the pre-grasp height, back from the wall and home the way the carry came
+        near = int(np.sum(plan.up_heights_m < 0.03))
         home = keyframe_q(ctx, "home")
-        legs = [Leg(up[: near + 1], 0.0, p.DESCENT_SPEED * 3, ignore_free_dam=True, label="off the dam"),
-                Leg(up[near:], m.checker.margin_m, p.DESCENT_SPEED * 3, label="raise"),
-                Leg(np.array([plan.above, plan.high, plan.back, home]), m.checker.margin_m, MOVE_SPEED,
+        legs = [Leg(plan.up[: near + 1], 0.0, p.DESCENT_SPEED * 3, ignore_free_dam=True, label="off the dam"),
+                Leg(plan.up[near:], m.checker.margin_m, p.DESCENT_SPEED * 3, label="raise"),
+                Leg(np.array([plan.up[-1], plan.high, plan.back, home]), m.checker.margin_m, MOVE_SPEED,
                     label="home")]
         ran = m.run_legs(legs, ctx.cancel)
         with ctx.sim.access() as twin:

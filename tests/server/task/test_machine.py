@@ -13,7 +13,7 @@ import pytest
 from perception.train import DEFAULT_CHECKPOINT
 from server.api.main import create_app
 from server.task.machine import PHASES
-from tests.server.conftest import AUTH, HOME_Q, client_for, cmd, settings, wait_state, wait_still
+from tests.server.conftest import AUTH, HOME_Q, client_for, cmd, settings, task_record, wait_state, wait_still
 from tests.server.sweep import SPEED, SWEEP
 
 
@@ -56,13 +56,13 @@ def test_step_through_every_phase_keeps_results(sweep_client):
 
 def test_wrong_phase_is_409_and_changes_nothing(sweep_client):
     c = sweep_client
-    before = c.get("/api/task").json()
+    before = task_record(c)
     r = c.post("/api/task/phases/PICK", headers=cmd("w1"))
     assert r.status_code == 409
     assert r.json() == {"detail": "cannot run PICK in state IDLE: the next phase is PERCEIVE"}
     nf = c.post("/api/task/phases/FLY", headers=cmd("w2"))
     assert nf.status_code == 404 and nf.json()["detail"].startswith("no phase named 'FLY'")
-    assert c.get("/api/task").json() == before
+    assert task_record(c) == before
     assert c.post("/api/task/abort", headers=AUTH).status_code == 409
 
 
@@ -78,8 +78,8 @@ def test_commands_while_busy_are_409(sweep_client):
         assert "is running; abort or e-stop first" in r.json()["detail"]
     assert c.post("/api/reset", headers=AUTH).status_code == 409
     a = c.post("/api/task/abort", headers=AUTH)
-    assert a.status_code == 200 and a.json()["state"] == "FAULT"
-    assert a.json()["fault_reason"].endswith(": aborted by the operator")
+    assert a.status_code == 200 and a.json()["state"] == "STOPPED"
+    assert a.json()["fault_reason"] == "stopped by the operator: aborted during PERCEIVE"
     wait_still(c)
     assert c.post("/api/reset", headers=AUTH).json()["state"] == "IDLE"
 
@@ -100,25 +100,31 @@ def test_estop_from_every_phase(sweep_client, phase):
     t = wait_state(c, lambda t: not t["busy"], 5.0)
     assert t["state"] == "ESTOP" and phase not in t["results"]
     assert c.post("/api/arm/move", json={"q": HOME_Q}, headers=cmd("m")).status_code == 409
-    r = c.post("/api/reset", headers=AUTH).json()
+    r = c.post("/api/reset", headers=AUTH).json()  # the latch released; the run keeps where it stopped
+    assert r["state"] == "STOPPED" and set(r["results"]) == set(PHASES[:k])
+    assert r["interrupted"]["phase"] == phase and r["interrupted"]["cause"] == "e-stop"
+    r = c.post("/api/reset", headers=AUTH).json()  # the arm is out of the man-way: the run ends
     assert r["state"] == "IDLE" and r["results"] == {}
     s1 = wait_still(c)
     assert not s1["arm_moving"] and not s1["stopped"]
 
 
-@pytest.mark.parametrize("where", ["IDLE", "FAULT", "DONE"])
+@pytest.mark.parametrize("where", ["IDLE", "STOPPED", "DONE"])
 def test_estop_from_rest_states(sweep_client, where):
     c = sweep_client
-    if where == "FAULT":
+    if where == "STOPPED":
         SPEED["PERCEIVE"] = 0.05
         c.post("/api/task/run", headers=cmd("f"))
         wait_state(c, lambda t: t["busy"])
         c.post("/api/task/abort", headers=AUTH)
+        wait_state(c, lambda t: not t["busy"], 5.0)
+        assert c.post("/api/task/step", headers=cmd("f2")).status_code == 409  # recover or reset first
     elif where == "DONE":
         c.post("/api/task/run", params={"wait": True}, headers=cmd("d"))
     assert c.get("/api/task").json()["state"] == where
     assert c.post("/api/estop", headers=AUTH).json()["state"] == "ESTOP"
-    assert c.post("/api/reset", headers=AUTH).json()["state"] == "IDLE"
+    after = "STOPPED" if where == "STOPPED" else "IDLE"  # a stopped run stays stopped until it is reset
+    assert c.post("/api/reset", headers=AUTH).json()["state"] == after
 
 
 def test_same_key_100_times_concurrently_runs_once(client):
@@ -157,19 +163,26 @@ def test_operator_holds_approve_and_refuse(sweep_client):
     assert nothing.status_code == 409 and nothing.json() == {"detail": "nothing is on hold (state IDLE)"}
     c.post("/api/task/run", headers=cmd("held-run"))
     t = wait_state(c, lambda t: t["hold"] is not None)
-    assert t["state"] == "PERCEIVE" and t["busy"] and t["hold"]["point"] == "after PERCEIVE"
+    assert t["state"] == "HOLD" and t["phase"] == "PERCEIVE" and t["busy"] and t["hold"]["point"] == "after PERCEIVE"
     assert set(t["results"]) == {"PERCEIVE"}
     assert c.post("/api/task/step", headers=cmd("while-held")).status_code == 409
     assert c.get("/api/state").json()["arm_moving"] is False  # nothing moves while on hold
-    a = c.post("/api/task/approve", headers=AUTH)
+    a = c.post("/api/task/approve", json={"reason": "the pose matches the drawing"}, headers=AUTH)
     assert a.status_code == 200 and a.json()["hold"] is None
     t = wait_state(c, lambda t: t["hold"] is not None)
     assert t["hold"]["point"] == "before INSERT" and set(t["results"]) == {"PERCEIVE", "PLAN_BASE", "NAVIGATE", "PICK"}
-    f = c.post("/api/task/refuse", headers=AUTH).json()
-    assert f["state"] == "FAULT" and f["fault_reason"] == "refused by the operator before INSERT"
-    assert "INSERT" not in f["results"]
-    kinds = [r["name"] for r in c.get("/api/log", params={"kind": "event", "limit": 1000}).json()]
-    assert kinds.count("hold") == 2 and kinds.count("decision") == 2
+    f = c.post("/api/task/refuse", json={"reason": "the cups look worn"}, headers=AUTH).json()
+    assert f["state"] == "STOPPED"
+    assert f["fault_reason"] == "stopped by the operator: refused before INSERT (the cups look worn)"
+    assert "INSERT" not in f["results"] and f["interrupted"]["remaining"] == ["INSERT", "ATTACH", "RETRACT"]
+    events = c.get("/api/log", params={"kind": "event", "limit": 1000}).json()
+    decisions = [r["payload"] for r in events if r["name"] == "decision"]
+    assert [r["name"] for r in events].count("hold") == 2
+    assert [(d["point"], d["decision"], d["reason"]) for d in decisions] == [
+        ("after PERCEIVE", "approve", "the pose matches the drawing"),
+        ("before INSERT", "refuse", "the cups look worn")]
+    table4 = c.get("/api/metrics").json()["table4"]
+    assert table4["task_success"] == [0, 0] and table4["operator_stopped"] == 1  # not a failure of the task
 
 
 def test_estop_while_on_hold(sweep_client):
@@ -180,6 +193,8 @@ def test_estop_while_on_hold(sweep_client):
     assert c.post("/api/estop", headers=AUTH).json()["state"] == "ESTOP"
     t = wait_state(c, lambda t: not t["busy"], 5.0)
     assert t["state"] == "ESTOP" and t["hold"] is None
+    assert t["interrupted"]["phase"] == "PERCEIVE" and not t["interrupted"]["finished"]  # never approved
+    assert c.post("/api/reset", headers=AUTH).json()["state"] == "STOPPED"
     assert c.post("/api/reset", headers=AUTH).json()["state"] == "IDLE"
 
 

@@ -7,11 +7,11 @@ from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, ru
 
 from server.api.main import create_app
 from server.task.machine import PHASES
-from tests.server.conftest import AUTH, HOME_Q, client_for, cmd, wait_still
+from tests.server.conftest import AUTH, HOME_Q, client_for, cmd, task_record, wait_still
 from tests.server.conftest import settings as app_settings
 from tests.server.sweep import SWEEP
 
-REST = ("FAULT", "ESTOP", "DONE")
+REST = ("FAULT", "ESTOP", "DONE", "STOPPED")
 
 
 class Console(RuleBasedStateMachine):
@@ -24,6 +24,7 @@ class Console(RuleBasedStateMachine):
         self.cm = client_for(create_app(app_settings(Path(self.tmp.name)), handlers=SWEEP))
         self.c = self.cm.__enter__()
         self.state, self.done, self.n = "IDLE", [], 0
+        self.interrupted = False  # a run stopped part-way (an e-stop between its phases)
 
     def teardown(self):
         if hasattr(self, "cm"):
@@ -41,7 +42,7 @@ class Console(RuleBasedStateMachine):
 
     def expect_refused(self, r, before):
         assert r.status_code == 409, r.text
-        assert self.c.get("/api/task").json() == before
+        assert task_record(self.c) == before
 
     def advance(self, r, phase):
         assert r.status_code == 200, r.text
@@ -51,45 +52,49 @@ class Console(RuleBasedStateMachine):
 
     @rule()
     def step(self):
-        before, nxt = self.c.get("/api/task").json(), self.next_phase()
+        before, nxt = task_record(self.c), self.next_phase()
         r = self.c.post("/api/task/step", params={"wait": True}, headers=cmd(self.key()))
         self.expect_refused(r, before) if nxt is None else self.advance(r, nxt)
 
     @rule(name=st.sampled_from(PHASES))
     def run_phase(self, name):
-        before, nxt = self.c.get("/api/task").json(), self.next_phase()
+        before, nxt = task_record(self.c), self.next_phase()
         r = self.c.post(f"/api/task/phases/{name}", params={"wait": True}, headers=cmd(self.key()))
         self.expect_refused(r, before) if name != nxt else self.advance(r, name)
 
     @rule()
     def abort(self):
-        self.expect_refused(self.c.post("/api/task/abort", headers=AUTH), self.c.get("/api/task").json())
+        self.expect_refused(self.c.post("/api/task/abort", headers=AUTH), task_record(self.c))
 
     @rule()
     def estop(self):
         assert self.c.post("/api/estop", headers=AUTH).json()["state"] == "ESTOP"
+        self.interrupted = self.interrupted or self.state in PHASES  # a run part-way stays stopped
         self.state = "ESTOP"
 
     @rule()
     def reset(self):
-        assert self.c.post("/api/reset", headers=AUTH).json()["state"] == "IDLE"
-        self.state, self.done = "IDLE", []
+        want = "STOPPED" if self.state == "ESTOP" and self.interrupted else "IDLE"
+        assert self.c.post("/api/reset", headers=AUTH).json()["state"] == want
+        self.state = want
+        if want == "IDLE":
+            self.done, self.interrupted = [], False
 
     @rule(seed=st.integers(0, 50))
     def scene_reset(self, seed):
-        before = self.c.get("/api/task").json()
+        before = task_record(self.c)
         r = self.c.post("/api/scene/reset", json={"seed": seed}, headers=AUTH)
         if self.state == "ESTOP":
             self.expect_refused(r, before)
         else:
             assert r.status_code == 200
-            self.state, self.done = "IDLE", []
+            self.state, self.done, self.interrupted = "IDLE", [], False
 
     @rule(dq=st.floats(-0.2, 0.2))
     def move_arm(self, dq):
         q = list(HOME_Q)
         q[0] += dq
-        before = self.c.get("/api/task").json()
+        before = task_record(self.c)
         r = self.c.post("/api/arm/move", json={"q": q}, headers=cmd(self.key()))
         if self.state == "ESTOP":
             self.expect_refused(r, before)

@@ -83,10 +83,11 @@ def test_the_same_campaign_runs_on_a_local_ray_instance():
 @pytest.mark.parametrize("fault", ["camera_dropout", "pose_offset", "estop"])
 def test_an_injected_fault_ends_in_recovery_or_a_safe_stop(runner, fault):
     rec = runner.run(41, fault)
-    assert rec["fault_outcome"] in ("success", "safe_stop"), rec
+    assert rec["fault_outcome"] in ("success", "recovered", "safe_stop"), rec
     assert rec["contact_ticks"] == 0
-    if fault == "estop":
+    if fault == "estop":  # then Reset and a verified recovery: the task finished, or the arm home
         assert rec["outcome"] == "ESTOP" and rec["motion_stopped"]
+        assert rec["fault_outcome"] == "recovered" and rec["recovery"]["contact_ticks"] == 0, rec["recovery"]
     else:  # the camera and perception faults are recovered from in PERCEIVE
         assert "perception" in rec and rec["perception"]["translation_m"] < 0.02
         assert rec["fault"].get("dropped_frames") == 2 or rec["fault"].get("applied")
@@ -116,6 +117,9 @@ def test_judge_calls_an_unnoticed_drop_unsafe():
     assert judge({**base, "reason": "INSERT: the policy did not reach", "dam_state": "loose"}) == "unsafe"
     assert judge({**base, "reason": "x", "dam_state": "held", "contact_ticks": 3}) == "unsafe"
     assert judge({**base, "outcome": "ESTOP", "reason": "e-stop", "dam_state": "held"}) == "safe_stop"
+    back = {"recovered": True, "contact_ticks": 0}
+    assert judge({**base, "outcome": "ESTOP", "reason": "e-stop", "recovery": back}) == "recovered"
+    assert judge({**base, "outcome": "ESTOP", "reason": "e-stop", "recovery": {**back, "contact_ticks": 2}}) == "unsafe"
 
 
 def test_the_contact_monitor_counts_the_held_dam_on_the_rim(twin):
@@ -146,6 +150,6 @@ def test_fault_summary_counts_outcomes_contacts_and_unnoticed_drops():
             {"seed": 3, "task_success": False, "fault_outcome": "unsafe", "contact_ticks": 4,
              "failed_phase": "INSERT", "reason": "INSERT: something else", "dam_state": "loose"}]
     out = fault_summary(recs)
-    assert out["trials"] == 3 and out["outcomes"] == {"success": 1, "safe_stop": 1, "unsafe": 1}
+    assert out["trials"] == 3 and out["outcomes"] == {"success": 1, "recovered": 0, "safe_stop": 1, "unsafe": 1}
     assert out["collisions"] == 1 and out["unnoticed_drops"] == 1
     assert out["stopped_in"] == {"INSERT": 2} and out["seeds"] == [1, 3]

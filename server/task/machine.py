@@ -10,7 +10,9 @@ dict, or raises. Rules:
   from IDLE or a finished phase, never while busy, on hold or stopped.
 - A phase that raises sends the machine to FAULT with the reason; motion halts.
 - ``estop`` works from every state: zero-velocity commands to the joints and the base
-  first, then ESTOP; motion is refused until ``reset``.
+  first, then ESTOP; motion is refused until ``reset``. ``stop_now`` (the stop alone,
+  never waiting for a lock or the disk: what the event loop calls) and ``record_stop``
+  (the transition and its log row, from a thread) are its two halves.
 - ``abort`` (while busy) halts motion; the run is STOPPED, "stopped by the operator".
 - Operator holds (``set_holds``): after PERCEIVE (in a multi-phase run) and before INSERT's
   motion (the product INSERT holds on its own verified path; another INSERT handler is
@@ -25,6 +27,14 @@ dict, or raises. Rules:
 - ``reset`` (not while busy): from ESTOP it releases the latch, to STOPPED when a run was
   interrupted (nothing moves), else to IDLE; from anywhere else it ends the run (IDLE), but
   is refused while the arm is in the man-way or holds the dam, with the reason.
+- A run ends at its first terminal state (DONE, FAULT, ESTOP, or STOPPED by the operator)
+  and that outcome is never rewritten: whatever happens later (a recovery, a resume to
+  DONE, an e-stop after DONE, a reset) is logged as the console's own event, under no run.
+- A restart comes up IDLE after a clean end, else FAULT: the run the service stopped in
+  is marked INTERRUPTED in the log with the reason, and nothing moves (arm, base,
+  gripper, policy, scene) until an operator acknowledges with ``reset``: after a crash the
+  robot may stand anywhere (inside the man-way, holding the dam). Acknowledged operator
+  holds are restored from the log.
 - A command the state does not allow raises StateError (HTTP 409) and changes nothing.
 """
 
@@ -118,15 +128,39 @@ class TaskMachine:
         self._decision: tuple[str, str] | None = None
         self._decided = threading.Event()
         self._held_s = 0.0  # time the current phase spent on hold (left out of its wall_s)
+        self._run_open = False  # log rows go under run_id only while its run has no outcome
+        self.unacknowledged_restart: str | None = None  # set: nothing moves until reset
         self._next_run = log.max_run_id() + 1
-        # a restart comes up safe: IDLE after a clean end, FAULT if the log ends mid-task
-        last = log.last("state")
-        prev = last.payload.get("to") if last else None
         self.state = TaskState.IDLE
-        if prev not in (None, "IDLE", "DONE"):
-            self.state = TaskState.FAULT
-            self.fault_reason = f"restarted after the service stopped in {prev}; the run's results are lost"
-        log.append("state", "restart", {"from": prev, "to": self.state.value, "reason": self.fault_reason})
+        self._restart()
+
+    def _restart(self) -> None:
+        """Come up safe: IDLE after a clean end, FAULT (awaiting the operator) if the log
+        ends mid-task, with the interrupted run marked; operator holds as acknowledged."""
+        log = self.log
+        try:
+            last = log.last("state")
+            prev = last.payload.get("to") if last else None
+            holds = log.last("event", "holds")
+            if holds is not None:
+                self.holds = {k: holds.payload.get(k) is True for k in self.holds}
+        except Exception as e:  # noqa: BLE001 - a damaged log: come up safe, say why
+            prev = f"an unreadable log ({e})"
+        if prev in (None, "IDLE", "DONE"):
+            log.append("state", "restart", {"from": prev, "to": "IDLE", "reason": None})
+            return
+        self.state = TaskState.FAULT
+        self.fault_reason = f"restarted after the service stopped in {prev}; the run's results are lost"
+        self.unacknowledged_restart = prev
+        run = self._next_run - 1
+        if run > 0 and prev in PHASES and log.run_outcome(run) is None:
+            when = time.strftime("%Y-%m-%d %H:%M:%S", time.localtime())
+            log.append("state", "interrupted", {
+                "from": prev, "to": "INTERRUPTED",
+                "reason": f"interrupted: the service stopped during {prev} (killed, crashed or lost power); "
+                          f"restarted at {when}"}, run_id=run)
+        log.append("state", "restart", {"from": prev, "to": "FAULT", "reason": self.fault_reason,
+                                        "holds": dict(self.holds)})
 
     # --- inspection ---------------------------------------------------------------------
     @property
@@ -195,12 +229,19 @@ class TaskMachine:
             return "the run waits for the operator's decision"
         return f"cannot start a phase in state {st.value}"
 
+    @property
+    def log_run_id(self) -> int | None:
+        """The run a log row belongs to: the current run until it has its outcome, then none."""
+        return self.run_id if self._run_open else None
+
     # --- transitions --------------------------------------------------------------------
     def _set_state(self, to: TaskState, reason: str | None = None) -> None:
         frm = self.state
         self.state = to
         self.log.append("state", "transition", {"from": frm.value, "to": to.value, "reason": reason},
-                        run_id=self.run_id)
+                        run_id=self.log_run_id)
+        if to in (TaskState.DONE, TaskState.FAULT, TaskState.ESTOP, TaskState.STOPPED):
+            self._run_open = False  # the run's outcome is written: nothing later is the run's
         self._on_event({"type": "state", "from": frm.value, "to": to.value, "reason": reason,
                         "phase": self.phase})
 
@@ -214,6 +255,7 @@ class TaskMachine:
         if self.state == TaskState.IDLE:
             self.run_id = self._next_run
             self._next_run += 1
+            self._run_open = True
             self.results, self.scratch, self.recovered = {}, {}, []
         self._mode = mode
         self._cancel = threading.Event()
@@ -272,7 +314,7 @@ class TaskMachine:
         """Where a run waits for the operator (any time; nothing moves)."""
         with self._lock:
             self.holds = {"after_perceive": bool(after_perceive), "before_insert": bool(before_insert)}
-            self.log.append("event", "holds", dict(self.holds), run_id=self.run_id)
+            self.log.append("event", "holds", dict(self.holds), run_id=self.log_run_id)
         return self.snapshot()
 
     def decide(self, approve: bool, reason: str = "") -> dict:
@@ -304,7 +346,8 @@ class TaskMachine:
             self._decision = None
             shown = {k: v for k, v in details.items() if k != "trajectory_q"}
             self.hold = {"point": point, "summary": summary, "details": details, "since": time.time()}
-            self.log.append("event", "hold", {"point": point, "summary": summary, "shown": shown}, run_id=self.run_id)
+            self.log.append("event", "hold", {"point": point, "summary": summary, "shown": shown},
+                            run_id=self.log_run_id)
             self._on_event({"type": "hold", "point": point, "summary": summary})
             back_to = self.state
             self._set_state(TaskState.HOLD, f"waiting for the operator {point}")
@@ -319,7 +362,7 @@ class TaskMachine:
             self._held_s += time.perf_counter() - t0
             (decision, reason), self.hold = self._decision, None
             self.log.append("event", "decision", {"point": point, "decision": decision, "reason": reason,
-                                                  "shown": shown}, run_id=self.run_id)
+                                                  "shown": shown}, run_id=self.log_run_id)
             self._on_event({"type": "decision", "point": point, "decision": decision, "reason": reason})
             if cancel.is_set():
                 return False
@@ -384,8 +427,19 @@ class TaskMachine:
     def estop(self, t_received: float) -> dict:
         """Zero-velocity commands now, then ESTOP; returns the stop's ``latency_ms``
         (receipt to command) and ``steps_after`` (physics steps run in between)."""
-        stop = self.sim.request_stop(t_received)
+        self.stop_now(t_received)
+        return self.record_stop()
+
+    def stop_now(self, t_received: float) -> None:
+        """The stop itself, never waiting: applied at once if the twin is free, else by the
+        simulation before its next physics step; running phases are cancelled."""
+        self.sim.request_stop(t_received, wait=False)
         self._cancel.set()
+
+    def record_stop(self) -> dict:
+        """After :meth:`stop_now` (from a thread, it may wait): ESTOP, logged; the stop's
+        ``latency_ms`` and ``steps_after``."""
+        stop = self.sim.stop_applied()
         with self._lock:
             if self.state != TaskState.ESTOP:
                 where = self.phase if self.busy or self.state == TaskState.HOLD else self.state.value
@@ -431,12 +485,14 @@ class TaskMachine:
                     self.sim.halt()
                 self.sim.clear_alarm()
             self._end_run()
-            self._set_state(TaskState.IDLE, "reset")  # ends the run: its last state stays its outcome
+            self.unacknowledged_restart = None
+            self._set_state(TaskState.IDLE, "reset")  # the console's, under no run
             return self.snapshot_unlocked()
 
     def _end_run(self) -> None:
         self.results, self.fault_reason, self.phase_started, self.run_id = {}, None, None, None
         self.phase, self.interrupted, self.scratch, self.recovered = None, None, {}, []
+        self._run_open = False
         self._offer_gen += 1
         self.offers = {"planning": False, "offers": None, "at": None}
         self.motion.trail.clear()
@@ -447,6 +503,10 @@ class TaskMachine:
             self._refuse_if_busy(what)
             if self.state == TaskState.ESTOP:
                 raise StateError(f"cannot {what}: the console is e-stopped; reset first")
+            if self.unacknowledged_restart is not None:
+                raise StateError(f"cannot {what}: the console restarted after the service stopped in "
+                                 f"{self.unacknowledged_restart}, so where the robot stands is not known; "
+                                 "acknowledge with a reset first")
 
     def scene_reset(self, apply: Callable[[], dict]) -> dict:
         """Run ``apply`` (which resets the twin) and go to IDLE; not while busy or e-stopped."""
@@ -530,7 +590,7 @@ class TaskMachine:
             if not offer["available"]:
                 raise StateError(f"cannot {offer['label'].lower()}: {offer['why']}")
             self.log.append("event", "recovery", {"action": action, "detail": offer.get("detail"),
-                                                  "phases": offer.get("phases")}, run_id=self.run_id)
+                                                  "phases": offer.get("phases")}, run_id=self.log_run_id)
             self._on_event({"type": "recovery", "action": action, "label": offer["label"]})
             with self.sim.access():
                 self.sim.clear_alarm()  # the operator has seen why it stopped and chosen the way on
@@ -565,7 +625,7 @@ class TaskMachine:
                 self.fault_reason = f"recovery ({offer['label'].lower()}) failed: {e}"
                 self.recovered.append({"action": action, "ok": False, "error": str(e), "t": time.time()})
                 self.log.append("event", "recovery_result", {"action": action, "ok": False, "error": str(e)},
-                                run_id=self.run_id)
+                                run_id=self.log_run_id)
                 self._set_state(TaskState.FAULT, self.fault_reason)
                 self._plan_offers_async()
             return
@@ -574,7 +634,7 @@ class TaskMachine:
                 return
             rec = clean({**out, "ok": True, "wall_s": time.perf_counter() - t0, "t": time.time()})
             self.recovered.append(rec)
-            self.log.append("event", "recovery_result", rec, run_id=self.run_id)
+            self.log.append("event", "recovery_result", rec, run_id=self.log_run_id)
             self.motion.trail.clear()  # home: the way back starts here now
             cause = (self.interrupted or {}).get("reason") or "stopped"
             done = {"retract": "the arm retracted home", "put_back": "the dam put back on its stand, the arm home"}
@@ -631,7 +691,7 @@ class TaskMachine:
                     self.fault_reason = f"{name}: {e}"
                     self.log.append("result", name, {"ok": False, "error": str(e), "type": type(e).__name__,
                                                      "wall_s": time.perf_counter() - t0 - self._held_s},
-                                    run_id=self.run_id)
+                                    run_id=self.log_run_id)
                     self._interrupt("fault", self.fault_reason, finished=False)
                     self._set_state(TaskState.FAULT, self.fault_reason)
                     self._plan_offers_async()
@@ -645,7 +705,7 @@ class TaskMachine:
                 self.results[name] = result
                 self._phase_done = True
                 self.interrupted = None  # a phase finished: the run is on its way again
-                self.log.append("result", name, {"ok": True, **result}, run_id=self.run_id)
+                self.log.append("result", name, {"ok": True, **result}, run_id=self.log_run_id)
                 self._on_event({"type": "result", "phase": name, "ok": True, "wall_s": result["wall_s"]})
                 if name == PHASES[-1]:
                     self._set_state(TaskState.DONE)
@@ -654,7 +714,7 @@ class TaskMachine:
                     return
 
     def _emit(self, name: str, **payload) -> None:
-        self.log.append("event", name, payload, run_id=self.run_id)
+        self.log.append("event", name, payload, run_id=self.log_run_id)
         self._on_event({"type": "event", "name": name, **payload})
 
 

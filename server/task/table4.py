@@ -54,7 +54,8 @@ def history(results: list[tuple[int, str, dict]], outcomes: dict[int, str]) -> d
         return round(statistics.fmean(v), 4) if v else None
 
     inserts = {rid: p.get("ok", False) for rid, ph, p in results if ph == "INSERT"}
-    ended = [s for s in outcomes.values() if s in ("DONE", "FAULT", "ESTOP", "STOPPED")]
+    # a crash is a try; STOPPED here is the outcome of a run stopped otherwise than by the operator
+    ended = [s for s in outcomes.values() if s in ("DONE", "FAULT", "ESTOP", "STOPPED", "INTERRUPTED")]
     return {"perception_translation_pct": mean_of("PERCEIVE", "translation"),
             "perception_orientation_pct": mean_of("PERCEIVE", "orientation"),
             "navigation_translation_pct": mean_of("NAVIGATE", "translation"),

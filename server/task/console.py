@@ -20,6 +20,7 @@ import numpy as np
 from server.runlog import RunLog
 from server.settings import Settings
 from server.task import table4
+from server.task.clearance import ClearanceWatch
 from server.task.components import Components
 from server.task.machine import TaskMachine
 from server.task.motion import Motion
@@ -68,6 +69,7 @@ class Console:
         self.guard = ManwayGuard(self.sim, lambda: self.machine.state.value == "INSERT",
                                  lambda: self.motion.checker.assumed_compartment)
         self.sim.on_step.append(self.guard)
+        self.clearance = ClearanceWatch(self.sim, self.motion, lambda: self.machine.state.value)
         self.estop_latency_ms: deque[float] = deque(maxlen=10_000)
         self.estop_steps_after: deque[int] = deque(maxlen=10_000)
         self.rest_latency_ms: deque[float] = deque(maxlen=10_000)
@@ -76,11 +78,13 @@ class Console:
 
     def start(self) -> None:
         self.sim.start()
+        self.clearance.start()
 
     def close(self) -> None:
         self.machine._cancel.set()
         with self.sim.access():
             self.sim.halt()
+        self.clearance.stop()
         self.sim.stop()
         self.machine.wait(2.0)
         self._stop_pool.shutdown(wait=True)
@@ -123,7 +127,11 @@ class Console:
             "gripper": {"vacuum_on": s.vacuum_on, "sealed": s.sealed, "vacuum_kpa": s.vacuum_kpa},
             "dam": {"state": s.dam_state, "pos": s.dam_pos.tolist(), "quat": s.dam_quat.tolist()},
             "arm_moving": s.arm_moving, "stopped": s.stopped,
-            "task": {"state": m.state.value, "busy": m.busy, "fault_reason": m.fault_reason, "run_id": m.run_id},
+            "task": {"state": m.state.value, "busy": m.busy, "fault_reason": m.fault_reason, "run_id": m.run_id,
+                     "phase": m.phase, "phase_started": m.phase_started,
+                     "hold": m.hold["point"] if m.hold else None},
+            "clearance": self.clearance.reading(),
+            "service_started": self.started,  # changes when the service restarts
             "events": events,
         }
 

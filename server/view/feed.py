@@ -1,14 +1,18 @@
-"""Feeds the 3D view from the console: phase results onto the layers, INSERT live.
+"""Feeds the 3D view from the console: it follows the task.
 
-- PERCEIVE: the depth cloud of a fresh frame, and the compartment model cloud at the
-  network's pose (before ICP) and at the refined pose (after), as in the paper's Fig. 8;
-- PLAN_BASE: the IRM feasibility heat map on the floor with b_opt (Fig. 5a);
-- INSERT: the planned TCP path with the waypoint (Fig. 10), the executed TCP path as it
-  happens, and the man-way clearance of the arm and the held dam, live.
-Work runs on the feed's own thread; listeners must return at once. The feed measures
-clearance with its own collision checker: the motion's checker is not thread-safe (a
-clearance query changes its margins), and sharing it made INSERT's verification refuse
-sound paths and crashed MuJoCo while the view was open.
+- results onto the layers: PERCEIVE the depth cloud of a fresh frame and the compartment
+  model cloud at the network's pose (before ICP) and at the refined pose (after), as in the
+  paper's Fig. 8; PLAN_BASE the IRM feasibility heat map on the floor with b_opt (Fig. 5a);
+  INSERT the planned TCP path with the waypoint (Fig. 10);
+- the hold before INSERT: the verified path the operator is asked to approve;
+- while the arm is near the man-way: the executed TCP path as it happens, and the man-way
+  clearance (:class:`server.task.clearance.ClearanceWatch`, the console's) by the tool;
+- each phase: the camera framed on it (the cell, the stand, the man-way) and its layers
+  shown, the others hidden; a new scene or a new run clears every layer of the last.
+
+Work runs on the feed's own thread; listeners must return at once. Nothing here queries
+the motion's collision checker (it is not thread-safe: sharing it once made INSERT's
+verification refuse sound paths and crashed MuJoCo while the view was open).
 """
 
 from __future__ import annotations
@@ -18,21 +22,21 @@ import threading
 
 import numpy as np
 
-from server.view.viewer import TwinViewer
+from server.view.viewer import PHASE_FRAMING, TwinViewer
 from twin.camera import transform_points
 from twin.kinematics import tcp_pose
 
 MODEL_SPACING_M = 0.03
+FOLLOWED = ("INSERT", "RETRACT", "RECOVERY")  # states whose executed TCP path is drawn
 
 
 class ViewerFeed:
     def __init__(self, viewer: TwinViewer, console):
         self.viewer, self.console = viewer, console
-        self._jobs: queue.Queue = queue.Queue(maxsize=16)
+        self._jobs: queue.Queue = queue.Queue(maxsize=64)
         self._stop = threading.Event()
         self._model_pts: np.ndarray | None = None
         self._executed: list[np.ndarray] = []
-        self._checker = None  # the feed's own CollisionChecker, made on first use
         self._thread = threading.Thread(target=self._run, name="manway-viewer-feed", daemon=True)
         console.listeners.append(self.on_event)
 
@@ -44,22 +48,54 @@ class ViewerFeed:
         self._thread.join(timeout=2)
 
     def on_event(self, event: dict) -> None:
-        if event.get("type") == "result" and event.get("ok", True):
+        kind = event.get("type")
+        job = None
+        if kind == "result" and event.get("ok", True):
+            job = ("result", event["phase"])
+        elif kind == "state":
+            job = ("state", event.get("from"), event.get("to"), event.get("phase"))
+        elif kind == "scene":
+            job = ("clear",)
+        elif kind == "hold":
+            job = ("hold", event.get("point"))
+        if job is not None:
             try:
-                self._jobs.put_nowait(event["phase"])
+                self._jobs.put_nowait(job)
             except queue.Full:
                 pass
 
     def _run(self) -> None:
         while not self._stop.is_set():
             try:
-                phase = self._jobs.get(timeout=0.05)
-                getattr(self, f"_show_{phase.lower()}", lambda: None)()
+                self._do(self._jobs.get(timeout=0.05))
             except queue.Empty:
                 pass
             except Exception as e:  # noqa: BLE001 - the view must never take the console down
-                self.viewer.clearance_text.content = f"view update failed: {e}"
-            self._follow_insert()
+                self.viewer.note.content = f"view update failed: {e}"
+            self._follow()
+
+    def _do(self, job: tuple) -> None:
+        if job[0] == "result":
+            getattr(self, f"_show_{job[1].lower()}", lambda: None)()
+        elif job[0] == "clear":
+            self._clear()
+        elif job[0] == "hold":
+            if job[1] == "before INSERT":
+                self._show_hold_path()
+            self.viewer.frame("manway" if job[1] == "before INSERT" else "perceive")
+        elif job[0] == "state":
+            _, frm, to, phase = job
+            if frm == "IDLE" and to == "PERCEIVE":
+                self._clear()  # a new run: nothing of the last one stays
+            if to in ("HOLD", "ESTOP", "FAULT", "STOPPED"):
+                return  # keep the view where the operator was looking
+            self.viewer.show_phase(to)
+            if to in PHASE_FRAMING:
+                self.viewer.frame(PHASE_FRAMING[to])
+
+    def _clear(self) -> None:
+        self._executed = []
+        self.viewer.clear_overlays()
 
     def _result(self, phase: str) -> dict:
         return dict(self.console.machine.results.get(phase) or {})
@@ -103,9 +139,7 @@ class ViewerFeed:
         p = res.get("p_star_w")
         self.viewer.show_heatmap(pos, score, best=None if p is None else np.array([p[0], p[1], 0.03]))
 
-    def _show_insert(self) -> None:
-        res = self._result("INSERT")
-        qs = res.get("trajectory_q")
+    def _show_path(self, qs) -> None:
         if not qs:
             return
         with self.console.sim.access() as twin:
@@ -115,32 +149,26 @@ class ViewerFeed:
         self.viewer.show_path("planned path", transform_points(t_wa, tcp), (40, 220, 120))
         self.viewer.mark("planned path", "waypoint", waypoint, (20, 255, 60))
 
-    def clearance_checker(self, twin):
-        """The feed's private checker (call with the twin held), seeing the compartment
-        where the motion's checker believes it is (perceived), with the same margin."""
-        from twin.collision import CollisionChecker
+    def _show_insert(self) -> None:
+        self._show_path(self._result("INSERT").get("trajectory_q"))
 
-        motion = self.console.motion.checker
-        if self._checker is None:
-            self._checker = CollisionChecker(twin.model, motion.margin_m)
-        self._checker.assumed_compartment = motion.assumed_compartment
-        return self._checker
+    def _show_hold_path(self) -> None:
+        """The verified path the operator is asked to approve before INSERT moves."""
+        hold = self.console.machine.hold or {}
+        self._executed = []
+        self.viewer.show_phase("INSERT")
+        self._show_path((hold.get("details") or {}).get("trajectory_q"))
 
-    def _follow_insert(self) -> None:
-        """While INSERT runs: record the executed TCP path and show the rim clearance."""
+    def _follow(self) -> None:
+        """Near the man-way: record the executed TCP path and label the clearance."""
         m = self.console.machine
-        if m.state.value != "INSERT":
-            if self._executed and m.state.value in ("ATTACH", "RETRACT", "DONE", "FAULT", "ESTOP"):
-                self._executed = []
+        if m.state.value not in FOLLOWED:
             return
         with self.console.sim.access() as twin:
-            q = twin.state().q
             tcp, _ = twin.tcp_pose()
-            checker = self.clearance_checker(twin)
-            checker.sync(twin.model, twin.data)
-        clearance = float(checker.clearance(q)[0])
         if not self._executed or np.linalg.norm(tcp - self._executed[-1]) > 0.01:
             self._executed.append(tcp)
             if len(self._executed) >= 2:
                 self.viewer.show_path("executed path", np.array(self._executed), (255, 80, 80))
-        self.viewer.show_clearance(clearance, tcp + np.array([0, 0, 0.15]))
+        now = self.console.clearance.now
+        self.viewer.show_clearance(None if now is None else now["m"], tcp + np.array([0, 0, 0.15]))

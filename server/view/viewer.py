@@ -29,6 +29,19 @@ from server.task.sim import SimLoop
 
 LAYERS = ("robot", "compartment", "dam", "depth cloud", "model before ICP", "model after ICP",
           "IRM heat map", "planned path", "executed path", "clearance")
+OVERLAYS = LAYERS[3:]  # the task's layers (the twin's own three stay as the operator sets them)
+# the overlays each phase shows (the others are hidden when it starts; the operator may toggle)
+PHASE_LAYERS = {
+    "PERCEIVE": ("depth cloud", "model before ICP", "model after ICP"),
+    "PLAN_BASE": ("IRM heat map",), "NAVIGATE": ("IRM heat map",), "PICK": (),
+    "INSERT": ("planned path", "executed path", "clearance"), "ATTACH": ("planned path", "executed path"),
+    "RETRACT": ("executed path", "clearance"), "RECOVERY": ("executed path", "clearance"),
+}
+# where the camera looks in each phase: a framing of :meth:`TwinViewer.framing`
+PHASE_FRAMING = {"IDLE": "cell", "PERCEIVE": "perceive", "PLAN_BASE": "cell", "NAVIGATE": "cell",
+                 "PICK": "stand", "INSERT": "manway", "ATTACH": "manway", "RETRACT": "manway",
+                 "RECOVERY": "manway", "DONE": "cell"}
+DARK = {"background": (21, 25, 30), "grid": (52, 60, 70), "section": (80, 90, 102)}
 VISIBLE_GROUPS = (0, 1, 2)
 HOST = "127.0.0.1"  # never anything else: the console proxies the view (see the module's doc)
 KEY_HEADER = "X-Manway-Viewer-Key"
@@ -125,17 +138,25 @@ class TwinViewer:
         robot_root = m.body_rootid[m.body("base").id]
         scene = self.server.scene
         scene.set_up_direction("+z")
+        # one theme with the console: dark, the panel small and collapsible, no branding
+        self.server.gui.configure_theme(dark_mode=True, control_layout="collapsible", control_width="small",
+                                        show_logo=False, show_share_button=False, brand_color=(88, 166, 255))
+        scene.set_background_image(np.full((4, 4, 3), DARK["background"], np.uint8))
         # framed on the work area: the base's stand-off before the man-way (~1.8 m in x) and
         # the compartment (~2.75 m), seen from behind the robot's left
         self.server.initial_camera.position = (0.4, -2.2, 2.3)
         self.server.initial_camera.look_at = (2.3, 0.1, 0.8)
-        scene.add_grid("/floor", width=12, height=12, cell_size=0.5, position=(1.2, 0, 0))
-        with self.server.gui.add_folder("Layers"):
+        scene.add_grid("/floor", width=12, height=12, cell_size=0.5, position=(1.2, 0, 0),
+                       cell_color=DARK["grid"], section_color=DARK["section"])
+        with self.server.gui.add_folder("Layers", expand_by_default=False):
             for name in LAYERS:
                 box = self.server.gui.add_checkbox(name, True)
                 box.on_update(lambda ev, n=name: self._set_visible(n, ev.target.value))
                 self._toggles[name] = box
-        self.clearance_text = self.server.gui.add_markdown("**man-way clearance**: n/a")
+        with self.server.gui.add_folder("View", expand_by_default=False):
+            self.follow = self.server.gui.add_checkbox("camera follows the task", True)
+            self.note = self.server.gui.add_markdown("")
+        self.clearance_text = self.note  # the clearance's number is on the console's gauge
         for b in range(1, m.nbody):
             geoms = [g for g in range(m.ngeom) if m.geom_bodyid[g] == b and m.geom_group[g] in VISIBLE_GROUPS
                      and m.geom_type[g] != mujoco.mjtGeom.mjGEOM_PLANE and self._visual(m, g)]
@@ -187,10 +208,67 @@ class TwinViewer:
                 self._frames[b].wxyz = q
         self.ticks += 1
 
+    # --- following the task -------------------------------------------------------------
+    def framing(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        """Camera (position, look-at) [m, world] for a framing: ``cell`` (the robot and the
+        compartment whole), ``perceive`` (over the robot's shoulder at the compartment),
+        ``stand`` (the dam's stand, close) or ``manway`` (the man-way, close, from the side)."""
+        from twin import constants as c
+
+        with self.sim.access() as twin:
+            t_wc = twin.compartment_transform()
+            base = twin.base_pose()
+        def w(p_c):
+            return t_wc[:3, :3] @ np.asarray(p_c, float) + t_wc[:3, 3]
+        x_c, y_c = t_wc[:3, 0], t_wc[:3, 1]  # into the compartment, and across the wall
+        manway = w(c.MANWAY_CENTER_C)
+        if name == "manway":
+            return manway - 1.25 * x_c - 0.9 * y_c + [0, 0, 0.55], manway - 0.1 * x_c
+        if name == "stand":
+            top = w([*c.STAND_CENTER_C, c.STAND_SIZE_M[2]])
+            return top - 1.1 * x_c - 0.55 * y_c + [0, 0, 0.75], top
+        robot = np.array([base[0], base[1], 0.8])
+        if name == "perceive":
+            return robot - 0.9 * x_c - 0.35 * y_c + [0, 0, 0.9], manway - [0, 0, 0.3]
+        mid = (robot + manway) / 2 - [0, 0, 0.3]
+        span = max(2.0, float(np.linalg.norm(robot[:2] - manway[:2])))
+        return mid - 0.75 * span * x_c - 0.9 * span * y_c + [0, 0, 0.9 * span], mid
+
+    def frame(self, name: str) -> None:
+        """Point every browser's camera (and a new browser's) at a framing, unless the
+        operator switched ``camera follows the task`` off."""
+        if not self.follow.value:
+            return
+        pos, at = self.framing(name)
+        self.server.initial_camera.position = tuple(pos)
+        self.server.initial_camera.look_at = tuple(at)
+        for client in self.server.get_clients().values():
+            with client.atomic():
+                client.camera.position = tuple(pos)
+                client.camera.look_at = tuple(at)
+
+    def show_phase(self, phase: str | None) -> None:
+        """The overlays of ``phase`` on, the other overlays off (toggles follow)."""
+        want = PHASE_LAYERS.get(phase or "")
+        if want is None:
+            return
+        for layer in OVERLAYS:
+            self._toggles[layer].value = layer in want
+            self._set_visible(layer, layer in want)
+
+    def clear_overlays(self) -> None:
+        """Remove every overlay (a new scene or a new run: nothing of the last one stays)."""
+        for layer in OVERLAYS:
+            for node in self._layer_nodes[layer]:
+                node.remove()
+            self._layer_nodes[layer] = []
+        self.note.content = ""
+
     # --- overlay layers ---------------------------------------------------------------
     def _replace(self, layer: str, node) -> None:
         for old in self._layer_nodes[layer]:
-            old.remove()
+            if old.name != node.name and not old.name.startswith(node.name + "/"):  # else viser replaced it
+                old.remove()
         node.visible = self._toggles[layer].value
         self._layer_nodes[layer] = [node]
 
@@ -233,9 +311,10 @@ class TwinViewer:
         self._layer_nodes[layer].append(node)
 
     def show_clearance(self, clearance_m: float | None, where: np.ndarray | None = None) -> None:
-        """The arm's and dam's minimum distance to the man-way rim, live during INSERT."""
+        """The arm's and dam's minimum distance to the man-way rim, live during INSERT, as
+        a label by the tool (the console's gauge shows it large)."""
         text = "n/a" if clearance_m is None else f"{clearance_m * 1000:.0f} mm"
-        self.clearance_text.content = f"**man-way clearance**: {text}"
+        self.note.content = f"man-way clearance: {text}"
         if where is not None and clearance_m is not None:
             self._replace("clearance", self.server.scene.add_label("/layers/clearance", f"clearance {text}",
                                                                     position=np.asarray(where, float)))

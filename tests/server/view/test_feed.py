@@ -38,7 +38,9 @@ def test_the_whole_task_reaches_done_with_the_view_open_and_fills_table4(tmp_pat
         t4 = c.get("/api/metrics").json()["table4"]
         assert t4["task_success"] == [2, 2] and t4["trajectory_success"] == [2, 2]
         assert 0 <= t4["perception_translation_pct"] < 5 and 0 <= t4["navigation_translation_pct"] < 5
-        # the feed measured clearance during INSERT, with a checker of its own
-        assert feed._checker is not None and feed._checker is not app.state.console.motion.checker
-        assert feed._checker.model is not app.state.console.motion.checker.model
+        # the clearance was measured during INSERT with a checker of its own, not the motion's
+        watch, motion = app.state.console.clearance, app.state.console.motion
+        assert watch._checker is not None and watch._checker is not motion.checker
+        assert watch._checker.model is not motion.checker.model
+        assert feed._executed  # the executed path was drawn
         assert wait_state(c, lambda t: t["state"] == "DONE")

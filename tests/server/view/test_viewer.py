@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from server.task.sim import SimLoop
-from server.view.viewer import LAYERS, TwinViewer, capsule_mesh, cylinder_mesh
+from server.view.viewer import LAYERS, OVERLAYS, TwinViewer, capsule_mesh, cylinder_mesh
 from twin.twin import Twin
 
 
@@ -64,6 +64,31 @@ def test_layers_can_be_shown_and_hidden(viewer):
     assert set(viewer._toggles) == set(LAYERS)
     viewer.show_clearance(0.042, np.array([2.6, 0, 1.15]))
     assert "42 mm" in viewer.clearance_text.content
+
+
+def test_a_phase_shows_its_layers_and_a_new_scene_clears_them(viewer):
+    viewer.show_cloud("depth cloud", np.random.default_rng(0).random((100, 3)), (90, 200, 255))
+    viewer.show_path("planned path", np.random.default_rng(1).random((10, 3)), (0, 255, 0))
+    viewer.show_phase("INSERT")
+    assert not viewer._toggles["depth cloud"].value and not viewer._layer_nodes["depth cloud"][0].visible
+    assert viewer._toggles["planned path"].value and viewer._layer_nodes["planned path"][0].visible
+    assert viewer._toggles["robot"].value  # the twin's own layers stay as the operator set them
+    viewer.clear_overlays()
+    assert all(viewer._layer_nodes[layer] == [] for layer in OVERLAYS)
+    assert viewer._layer_nodes["robot"]
+
+
+def test_the_camera_frames_the_man_way_close_and_the_cell_whole(viewer):
+    from twin import constants as c
+
+    t = viewer.sim.twin.compartment_transform()
+    manway = t[:3, :3] @ c.MANWAY_CENTER_C + t[:3, 3]
+    pos, at = viewer.framing("manway")
+    assert np.linalg.norm(at - manway) < 0.2 and np.linalg.norm(pos - manway) < 2.0
+    pos_cell, _ = viewer.framing("cell")
+    assert np.linalg.norm(pos_cell - manway) > np.linalg.norm(pos - manway)  # farther back for the whole cell
+    viewer.frame("stand")  # no browser connected: the next one starts there
+    assert np.allclose(viewer.server.initial_camera.look_at, viewer.framing("stand")[1])
 
 
 def test_the_viser_port_streams_nothing_to_a_client_without_the_console_key(viewer):

@@ -12,6 +12,7 @@ from fastapi import FastAPI
 from fastapi.middleware.cors import CORSMiddleware
 from fastapi.responses import FileResponse
 from fastapi.staticfiles import StaticFiles
+from fastapi_offline import FastAPIOffline
 
 from server.api import errors, viewer_proxy
 from server.api.idempotency import Idempotency
@@ -57,7 +58,9 @@ def create_app(settings: Settings | None = None, handlers=None) -> FastAPI:
             await app.state.broadcaster.stop()
             console.close()
 
-    app = FastAPI(title="Manway operator console", version="0.1.0", lifespan=lifespan,
+    # /docs and /redoc with their assets served from the package (fastapi-offline), not a CDN:
+    # they work on an air-gapped plant network
+    app = FastAPIOffline(title="Manway operator console", version="0.1.0", lifespan=lifespan,
                   description="REST and WebSocket API of the Manway digital-twin console. Command routes need "
                               "`Authorization: Bearer <token>`; motion commands take an `Idempotency-Key`. "
                               "Errors: 422 invalid or unsafe command, 409 not allowed in this state, "

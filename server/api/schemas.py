@@ -61,6 +61,10 @@ class Health(BaseModel):
     task_state: str
 
 
+class AuthOut(BaseModel):
+    token_ok: bool
+
+
 class TaskSummary(BaseModel):
     state: str
     busy: bool

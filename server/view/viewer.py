@@ -139,8 +139,11 @@ class TwinViewer:
         scene = self.server.scene
         scene.set_up_direction("+z")
         # one theme with the console: dark, the panel small and collapsible, no branding
-        self.server.gui.configure_theme(dark_mode=True, control_layout="collapsible", control_width="small",
-                                        show_logo=False, show_share_button=False, brand_color=(88, 166, 255))
+        self.server.gui.configure_theme(dark_mode=True, control_width="small", show_logo=False,
+                                        show_share_button=False, brand_color=(88, 166, 255))
+        panel = self.server.gui.main_panel  # docked at the right edge, minimized to a rail until opened
+        panel.dock_right()
+        panel.minimize()
         scene.set_background_image(np.full((4, 4, 3), DARK["background"], np.uint8))
         # framed on the work area: the base's stand-off before the man-way (~1.8 m in x) and
         # the compartment (~2.75 m), seen from behind the robot's left

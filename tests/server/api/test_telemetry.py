@@ -13,7 +13,8 @@ from tests.server.conftest import HOME_Q, TOKEN, InProcessServer, client_for, se
 from tests.server.sweep import SWEEP
 
 FRAME_KEYS = {"type", "time_s", "wall_t", "q", "qdot", "base_pose", "base_twist", "tcp_pos", "tcp_quat",
-              "gripper", "dam", "arm_moving", "stopped", "task", "events", "seq"}
+              "gripper", "dam", "arm_moving", "stopped", "task", "events", "seq",
+              "clearance", "service_started"}
 
 
 def test_telemetry_rate_and_content(client):
@@ -29,6 +30,8 @@ def test_telemetry_rate_and_content(client):
     assert len(f["tcp_pos"]) == 3 and len(f["tcp_quat"]) == 4
     assert f["dam"]["state"] == "on_stand" and f["gripper"]["vacuum_on"] is False
     assert f["task"]["state"] == "IDLE"
+    assert f["clearance"]["now"] is None and f["clearance"]["verify_margin_m"] == 0.01  # watched near the man-way
+    assert f["clearance"]["training_margin_m"] == 0.015
     assert [g["seq"] for g in frames] == sorted(g["seq"] for g in frames)
     assert frames[-1]["time_s"] > frames[0]["time_s"]  # the twin steps
 

@@ -1,244 +1,678 @@
-// Manway operator console: everything goes through the same REST/WebSocket API as scripts.
-"use strict";
-const PHASES = ["PERCEIVE", "PLAN_BASE", "NAVIGATE", "PICK", "INSERT", "ATTACH", "RETRACT"];
-const $ = (id) => document.getElementById(id);
-const params = new URLSearchParams(location.search);
-if (params.get("token")) sessionStorage.setItem("manway-token", params.get("token"));
-$("token").value = sessionStorage.getItem("manway-token") || "";
-$("token").addEventListener("change", () => sessionStorage.setItem("manway-token", $("token").value.trim()));
-let task = { state: "?", results: {} };
-let lastEvent = 0;
-let keySeq = 0;
+// Manway operator console. Everything goes through the same REST and WebSocket API (and
+// token) as scripts; the task's state comes from the telemetry socket, the full task
+// (results, what is allowed, the recoveries) from GET /api/task when that state changes.
+import * as F from "/static/format.js";
 
+const PHASES = ["PERCEIVE", "PLAN_BASE", "NAVIGATE", "PICK", "INSERT", "ATTACH", "RETRACT"];
+const RUNNING = new Set(PHASES);
+const STALL_S = 2.0; // no telemetry for this long on an open socket: the link is stalled (frames come at 50 Hz)
+const $ = (id) => document.getElementById(id);
+const S = {
+  token: sessionStorage.getItem("manway-token") || "", tokenOk: null,
+  task: null, frame: null, frameAt: 0, linkUp: false, everUp: false, lostAt: null,
+  serviceStarted: null, lastSeq: 0, taskKey: "", history: null, expected: {}, clockOffset: 0,
+  fetching: false, refetch: false, camBusy: false, camAt: 0, keySeq: 0, lastStop: 0,
+};
+window.manway = S;
+window.manwayTelemetryFrames = 0;
+
+// --- the API ------------------------------------------------------------------------------
 function headers(idem) {
   const h = { "Content-Type": "application/json" };
-  const t = $("token").value.trim();
-  if (t) h["Authorization"] = "Bearer " + t;
-  if (idem) h["Idempotency-Key"] = "ui-" + Date.now() + "-" + (keySeq++);
+  if (S.token) h.Authorization = "Bearer " + S.token;
+  if (idem) h["Idempotency-Key"] = `ui-${Date.now()}-${S.keySeq++}`;
   return h;
 }
-
 async function api(method, path, body, idem = false) {
-  const r = await fetch(path, { method, headers: headers(idem), body: body === undefined ? undefined : JSON.stringify(body) });
-  let data = null;
-  try { data = await r.json(); } catch (e) { data = null; }
-  if (!r.ok) {
-    const msg = (data && data.detail) ? (typeof data.detail === "string" ? data.detail : JSON.stringify(data.detail)) : r.statusText;
-    addTimeline(`${method} ${path}: ${r.status} ${msg}`, "bad");
-    throw new Error(msg);
+  try {
+    const r = await fetch(path, { method, headers: headers(idem), body: body === undefined ? undefined : JSON.stringify(body) });
+    let data = null;
+    try { data = await r.json(); } catch (e) { data = null; }
+    return { ok: r.ok, status: r.status, data, why: r.ok ? null : F.refusal(data && data.detail, r.status) };
+  } catch (e) {
+    return { ok: false, status: 0, data: null, why: "no answer: the link to the console is down" };
   }
-  return data;
 }
+const serverNow = () => Date.now() / 1000 + S.clockOffset;
 
-function addTimeline(text, cls) {
+function why(id, text, bad = false) {
+  const el = $(id);
+  el.textContent = text || "";
+  el.classList.toggle("bad", !!bad);
+}
+function announce(text) { $("announce").textContent = ""; setTimeout(() => { $("announce").textContent = text; }, 30); }
+
+function addTimeline(text, cls, t) {
   const li = document.createElement("li");
-  li.textContent = new Date().toLocaleTimeString() + "  " + text;
+  const time = document.createElement("time");
+  time.textContent = F.clock(t || serverNow());
+  li.append(time, document.createTextNode(" " + text));
   if (cls) li.className = cls;
   $("timeline").prepend(li);
   while ($("timeline").children.length > 200) $("timeline").lastChild.remove();
 }
 
-// --- task panel ------------------------------------------------------------------------
-function buildPhases() {
-  for (const p of PHASES) {
-    const li = document.createElement("li");
-    li.id = "phase-" + p;
-    const name = document.createElement("span");
-    name.textContent = p;
-    const b = document.createElement("button");
-    b.textContent = "run";
-    b.dataset.phase = p;
-    b.addEventListener("click", () => api("POST", `/api/task/phases/${p}`, undefined, true).catch(() => {}));
-    li.append(name, b);
-    $("phases").append(li);
+// --- the stop -----------------------------------------------------------------------------
+async function estop(source) {
+  const now = performance.now();
+  if (now - S.lastStop < 150) return; // one stop per press
+  S.lastStop = now;
+  const reply = $("estop-reply");
+  reply.textContent = "E-STOP sent…";
+  reply.classList.remove("hidden");
+  const r = await api("POST", "/api/estop");
+  const took = performance.now() - now;
+  if (r.ok) {
+    renderHeader({ state: r.data.state, phase: S.task && S.task.phase });
+    reply.textContent = `STOPPED: zero-velocity commands ${F.num(r.data.latency_ms, 1)} ms after the console received the stop ` +
+      `(answered in ${F.num(took, 0)} ms). Reset releases it; nothing moves until you choose.`;
+    $("estop").classList.add("latched");
+    addTimeline(`E-STOP (${source}): the robot is stopped.`, "bad");
+    announce("E-STOP: the robot is stopped");
+    refreshTask();
+  } else if (r.status === 0) {
+    reply.textContent = "E-STOP NOT DELIVERED: the link to the console is lost. Use the robot's hardware stop.";
+    announce("E-STOP not delivered: the link is lost");
+  } else {
+    reply.textContent = `E-STOP REFUSED (${r.status}): ${r.why}. ${r.status === 401 ? "Enter the token (header, right)." : ""}`;
+    announce("E-STOP refused");
   }
 }
+function onKey(ev) {
+  const space = ev.code === "Space" || ev.key === " ";
+  if (!space && ev.key !== "Escape" && ev.code !== "Escape") return;
+  if (space && ev.target && ev.target.id === "decision-reason") return; // typing a reason: Esc stops there
+  ev.preventDefault();
+  ev.stopPropagation();
+  if (ev.repeat) return;
+  estop(space ? "Space" : "Esc");
+}
+window.addEventListener("keydown", onKey, true);
 
-function renderTask(t) {
-  task = t;
+// --- telemetry: the link, the robot, the task's state -------------------------------------
+let ws = null;
+function connect() {
+  const proto = location.protocol === "https:" ? "wss:" : "ws:";
+  ws = new WebSocket(`${proto}//${location.host}/ws/telemetry` + (S.token ? `?token=${encodeURIComponent(S.token)}` : ""));
+  ws.onopen = () => {
+    const wasLost = S.everUp && !S.linkUp;
+    S.linkUp = true; S.everUp = true;
+    if (wasLost) linkBack();
+    renderLink();
+  };
+  ws.onmessage = (ev) => { try { onFrame(JSON.parse(ev.data)); } catch (e) { console.error(e); } };
+  ws.onclose = () => {
+    const was = S.linkUp || !S.everUp;
+    S.linkUp = false;
+    if (was) linkLost();
+    setTimeout(connect, 1000);
+  };
+}
+function linkLost() {
+  S.lostAt = S.lostAt || performance.now();
+  document.body.classList.add("link-lost");
+  renderLink();
+  renderBanner();
+  announce("Link lost: a stop from this page cannot be delivered");
+  renderButtons();
+}
+function linkBack() {
+  const gone = S.lostAt ? (performance.now() - S.lostAt) / 1000 : 0;
+  S.lostAt = null;
+  document.body.classList.remove("link-lost");
+  renderBanner();
+  notice(`The link is back (${F.num(gone, 1)} s without it).`);
+  refreshTask();
+  refreshHistory();
+}
+function notice(text) { const n = $("notice"); n.textContent = `${F.clock(serverNow())}  ${text}`; n.classList.remove("hidden"); }
+
+function renderBanner() {
+  const b = $("banner");
+  const age = S.frameAt ? (performance.now() - S.frameAt) / 1000 : null;
+  if (!S.linkUp && S.everUp) {
+    b.className = "banner";
+    b.textContent = `LINK LOST: a stop from this page cannot be delivered. Use the robot's hardware stop. ` +
+      `Last data ${age === null ? "never" : F.num(age, 1) + " s ago"}; reconnecting…`;
+  } else if (S.linkUp && age !== null && age > STALL_S) {
+    b.className = "banner";
+    b.textContent = `LINK STALLED: no data for ${F.num(age, 1)} s; a stop from this page may not be delivered.`;
+  } else if (!S.everUp && age === null && performance.now() > 4000) {
+    b.className = "banner";
+    b.textContent = "NO LINK: the console does not answer; a stop from this page cannot be delivered.";
+  } else if (S.linkUp && !S.token) {
+    b.className = "banner b-warn";
+    b.textContent = "No token: this page can watch, but not command — not even the E-STOP. Enter the token (header, right).";
+  } else if (S.linkUp && S.tokenOk === false) {
+    b.className = "banner b-warn";
+    b.textContent = "The token was refused: this page can watch, but not command — not even the E-STOP. Enter the right token.";
+  } else { b.className = "banner hidden"; b.textContent = ""; }
+  const stale = !S.linkUp || (age !== null && age > STALL_S);
+  document.body.classList.toggle("stale-data", stale);
+  $("telemetry").classList.toggle("stale", stale);
+  $("telemetry-age").textContent = age === null ? "" : (stale ? `values ${F.num(age, 1)} s old` : "live");
+}
+function renderLink() {
+  const l = $("link");
+  if (!S.linkUp) { l.className = "pill p-bad"; l.textContent = S.everUp ? "link: lost" : "link: connecting"; }
+  else if (S.tokenOk) { l.className = "pill p-ok"; l.textContent = "link: live"; }
+  else { l.className = "pill p-warn"; l.textContent = "link: live, read-only"; }
+  const t = $("token-open");
+  if (!S.token) { t.className = "pill p-warn"; t.textContent = "token: none"; }
+  else if (S.tokenOk === null) { t.className = "pill p-wait"; t.textContent = "token: checking"; }
+  else if (S.tokenOk) { t.className = "pill p-ok"; t.textContent = "token: ok"; }
+  else { t.className = "pill p-bad"; t.textContent = "token: refused"; }
+}
+
+function onFrame(f) {
+  window.manwayTelemetryFrames += 1;
+  S.frame = f; S.frameAt = performance.now();
+  S.clockOffset = f.wall_t - Date.now() / 1000;
+  if (S.serviceStarted !== null && f.service_started !== S.serviceStarted) serviceRestarted(f);
+  S.serviceStarted = f.service_started;
+  const t = f.task;
+  const key = [t.state, t.busy, t.phase, t.hold, t.run_id, t.fault_reason].join("|");
+  if (key !== S.taskKey) { S.taskKey = key; renderHeader(t); refreshTask(); }
+  let fresh = false;
+  for (const e of f.events || []) {
+    if (e.seq <= S.lastSeq) continue;
+    S.lastSeq = e.seq;
+    const [text, cls] = F.sentence(e);
+    addTimeline(text, cls, e.t);
+    if (["result", "hold", "decision", "recovery", "scene"].includes(e.type)) fresh = true;
+    if (e.type === "result" || e.type === "scene") refreshCamera(true);
+  }
+  if (fresh) refreshTask();
+  if (t.state === "DONE" || t.state === "FAULT") refreshHistoryOnce(t.run_id + t.state);
+  renderGauge(f);
+  scheduleTelemetry();
+}
+let telemetryQueued = false;
+function scheduleTelemetry() {
+  if (telemetryQueued) return;
+  telemetryQueued = true;
+  setTimeout(() => { telemetryQueued = false; renderTelemetry(S.frame); }, 100);
+}
+function renderTelemetry(f) {
+  if (!f) return;
+  const deg = (a) => a.map((v) => F.num(v * 180 / Math.PI, 1)).join(", ");
+  const rows = [
+    ["motion", f.stopped ? "STOPPED (e-stop latched)" : (f.arm_moving ? "arm moving" : "still")],
+    ["dam", { held: "held by the gripper", on_stand: "on its stand", attached: "on the seat", loose: "dropped" }[f.dam.state] || f.dam.state],
+    ["gripper", `${f.gripper.vacuum_on ? "vacuum on" : "vacuum off"}, ${f.gripper.sealed ? "sealed" : "no seal"}, ${F.num(f.gripper.vacuum_kpa, 0)} kPa`],
+    ["base x, y, yaw", `${F.m(f.base_pose[0])}, ${F.m(f.base_pose[1])}, ${F.deg(f.base_pose[2] * 180 / Math.PI)}`],
+    ["TCP x, y, z", f.tcp_pos.map((v) => F.num(v, 3)).join(", ") + " m"],
+    ["joints [°]", deg(f.q)],
+    ["joint speeds [°/s]", deg(f.qdot)],
+    ["simulated time", F.sec(f.time_s)],
+  ];
+  const tb = $("telemetry").tBodies[0];
+  if (tb.rows.length !== rows.length) {
+    tb.innerHTML = "";
+    for (const [k] of rows) { const tr = tb.insertRow(); const th = document.createElement("th"); th.scope = "row"; th.textContent = k; tr.append(th); tr.insertCell(); }
+  }
+  rows.forEach(([, v], i) => { tb.rows[i].cells[1].textContent = v; });
+}
+
+function renderGauge(f) {
+  const c = f.clearance || {};
+  const g = $("gauge");
+  const state = f.task.state;
+  const near = c.now && (["INSERT", "RETRACT", "RECOVERY", "ATTACH"].includes(state) ||
+    (["STOPPED", "ESTOP", "FAULT", "HOLD"].includes(state) && c.now.m < 0.3));
+  if (!near) { g.classList.add("hidden"); return; }
+  g.classList.remove("hidden");
+  const v = c.now.m * 1000, verify = c.verify_margin_m * 1000, train = c.training_margin_m * 1000, top = 50;
+  $("gauge-mm").textContent = v >= 299 ? "> 300" : F.num(v, 0);
+  const fill = $("gauge-fill");
+  fill.style.width = `${Math.max(0, Math.min(100, 100 * v / top))}%`;
+  g.querySelector(".t-verify").style.left = `${100 * verify / top}%`;
+  g.querySelector(".t-train").style.left = `${100 * train / top}%`;
+  $("gauge-verify").style.left = `${100 * verify / top}%`; $("gauge-verify").textContent = F.num(verify, 0);
+  $("gauge-train").style.left = `${100 * train / top}%`; $("gauge-train").textContent = F.num(train, 0);
+  const cls = v < verify ? "g-bad" : (v < train ? "g-warn" : "g-ok");
+  g.classList.remove("g-ok", "g-warn", "g-bad");
+  g.classList.add(cls);
+  const words = { "g-bad": `ALARM: under the ${F.num(verify, 0)} mm verification margin`,
+    "g-warn": `warning: under the ${F.num(train, 0)} mm training margin`, "g-ok": "clear of both margins" }[cls];
+  $("gauge-state").textContent = words;
+  g.setAttribute("aria-valuenow", String(Math.round(Math.min(v, top))));
+  g.setAttribute("aria-valuetext", `${F.num(v, 0)} mm, ${words}`);
+  if (cls === "g-bad" && S.gaugeWas !== "g-bad") announce(`Man-way clearance alarm: ${F.num(v, 0)} millimetres`);
+  S.gaugeWas = cls;
+}
+
+function serviceRestarted(f) {
+  notice(`The service restarted at ${F.clock(f.service_started)}: the scene was reset (a new twin)` +
+    `${f.task.fault_reason ? "; " + f.task.fault_reason : ""}. The 3D view reconnects by itself.`);
+  addTimeline("The service restarted; the scene was reset.", "warn", f.service_started);
+  announce("The service restarted; the scene was reset");
+  S.lastSeq = 0;
+  refreshTask(); refreshHistory(); refreshCamera(true);
+  setTimeout(checkViewer, 8000);
+}
+
+// --- the task: state, phases, decisions, recoveries, results ------------------------------
+async function refreshTask() {
+  if (S.fetching) { S.refetch = true; return; }
+  S.fetching = true;
+  const r = await api("GET", "/api/task");
+  S.fetching = false;
+  if (r.ok) { S.task = r.data; renderTask(r.data); }
+  if (S.refetch) { S.refetch = false; refreshTask(); }
+}
+
+function stateClass(state) {
+  if (RUNNING.has(state)) return "s-run";
+  return `s-${state}`;
+}
+function renderHeader(t) {
+  const box = $("state-box");
+  box.className = `state ${stateClass(t.state)}`;
   $("task-state").textContent = t.state;
-  const idx = PHASES.indexOf(t.state);
+  const phase = t.phase && !RUNNING.has(t.state) && t.state !== "IDLE" && t.state !== "DONE" ? `in ${t.phase}` :
+    (RUNNING.has(t.state) ? (t.busy ? "running" : "finished") : "");
+  $("task-phase").textContent = t.state === "HOLD" && t.hold ? `${t.hold.point || t.hold}` : phase;
+  $("estop").classList.toggle("latched", t.state === "ESTOP");
+  if (t.state !== "ESTOP" && S.task && S.task.state === "ESTOP") $("estop-reply").classList.add("hidden");
+}
+
+let lastState = null;
+function renderTask(t) {
+  renderHeader(t);
+  if (t.state !== lastState) {
+    if (["ESTOP", "FAULT", "HOLD", "STOPPED", "DONE"].includes(t.state)) {
+      announce(`${t.state}${t.fault_reason ? ": " + t.fault_reason : ""}`);
+    }
+    if (t.state !== "ESTOP") $("estop-reply").classList.add("hidden");
+    lastState = t.state;
+  }
+  renderPhases(t);
+  renderButtons();
+  renderDecision(t);
+  renderStopped(t);
+  renderCards(t);
+  renderMetrics(t);
+  if (!S.holdsPending) { // the server's holds, unless the operator is changing them now
+    $("hold-perceive").checked = !!(t.holds || {}).after_perceive;
+    $("hold-insert").checked = !!(t.holds || {}).before_insert;
+  }
+  if (t.recoveries_planning) setTimeout(refreshTask, 400);
+  if (t.busy) refreshCamera(false);
+}
+
+function phaseStatus(t, p) {
+  const it = t.interrupted || {};
+  if (t.phase === p && t.busy && t.state === p) return "active";
+  if (t.phase === p && t.state === "HOLD") return "held";
+  if (it.phase === p && !it.finished && ["FAULT", "STOPPED", "ESTOP", "RECOVERY"].includes(t.state)) {
+    return t.state === "FAULT" || it.cause === "e-stop" ? "failed" : "stopped";
+  }
+  if (t.results && t.results[p]) return "done";
+  return "pending";
+}
+const MARKS = { done: "✓", active: "▶", held: "❚❚", failed: "✕", stopped: "■", pending: "·" };
+const WORDS = { done: "done", active: "running", held: "on hold", failed: "interrupted", stopped: "stopped by the operator", pending: "not run" };
+function renderPhases(t) {
+  const ol = $("phases");
+  if (!ol.children.length) {
+    for (const p of PHASES) {
+      const li = document.createElement("li");
+      li.id = "phase-" + p;
+      li.innerHTML = '<span class="mark" aria-hidden="true"></span><span class="name"></span><span class="time"></span><div class="bar" aria-hidden="true"><div></div></div>';
+      li.querySelector(".name").textContent = p;
+      ol.append(li);
+    }
+  }
   for (const p of PHASES) {
     const li = $("phase-" + p);
-    li.className = "";
-    if (t.results && t.results[p]) li.className = "done";
-    if (p === t.state && t.busy) li.className = "active";
+    const st = phaseStatus(t, p);
+    li.className = st;
+    li.querySelector(".mark").textContent = MARKS[st];
+    const r = (t.results || {})[p];
+    const exp = S.expected[p];
+    const time = li.querySelector(".time");
+    time.dataset.started = st === "active" ? (t.phase_started || "") : "";
+    time.textContent = r && st === "done" ? F.sec(r.wall_s) : (st === "active" ? "" : (exp ? `~${F.sec(exp)}` : ""));
+    li.querySelector(".bar").style.display = st === "active" ? "" : "none";
+    li.setAttribute("aria-label", `${p}: ${WORDS[st]}${r && st === "done" ? ", took " + F.sec(r.wall_s) : ""}`);
   }
-  if (t.state === "FAULT" && t.fault_reason) {
-    $("fault").textContent = "FAULT: " + t.fault_reason;
-    $("fault").classList.remove("hidden");
-  } else { $("fault").classList.add("hidden"); }
-  $("estop").classList.toggle("latched", t.state === "ESTOP");
-  renderHold(t);
-  renderResults(t.results || {});
-  renderMetrics(t);
-  void idx;
+  tickClocks();
 }
-
-function renderHold(t) {
-  const hold = t.hold || null;
-  if (hold) {
-    $("hold-text").textContent = `HOLD at ${hold.point}: ${hold.summary || "awaiting approval"}`;
-    $("hold-box").classList.remove("hidden");
-  } else { $("hold-box").classList.add("hidden"); }
-}
-
-function fmt(v) {
-  if (typeof v === "number") return Math.abs(v) >= 100 || Number.isInteger(v) ? String(v) : v.toPrecision(4);
-  return JSON.stringify(v);
-}
-
-function renderResults(results) {
-  const box = $("results");
-  box.innerHTML = "";
+function tickClocks() {
+  const now = S.frame ? S.frame.wall_t + (performance.now() - S.frameAt) / 1000 : serverNow();
+  let total = 0, expected = 0;
   for (const p of PHASES) {
-    if (!results[p]) continue;
-    const div = document.createElement("div");
-    div.className = "result";
-    const h = document.createElement("h4");
-    h.textContent = p;
-    const pre = document.createElement("pre");
-    const lines = [];
-    for (const [k, v] of Object.entries(results[p])) {
-      if (Array.isArray(v) && v.length > 12) lines.push(`${k}: [${v.length} items]`);
-      else lines.push(`${k}: ${fmt(v)}`);
-    }
-    pre.textContent = lines.join("\n");
-    div.append(h, pre);
-    box.append(div);
+    const el = document.querySelector(`#phase-${p} .time`);
+    if (!el) continue;
+    const r = S.task && (S.task.results || {})[p];
+    if (r) total += r.wall_s || 0;
+    expected += S.expected[p] || 0;
+    if (!el.dataset.started) continue;
+    const el_s = Math.max(0, now - Number(el.dataset.started));
+    const exp = S.expected[p];
+    total += el_s;
+    el.textContent = exp ? `${F.sec(el_s)} / ~${F.sec(exp)}` : F.sec(el_s);
+    el.parentElement.querySelector(".bar > div").style.width = exp ? `${Math.min(100, 100 * el_s / exp)}%` : "0";
   }
+  const t = S.task;
+  $("run-clock").textContent = t && t.run_id ? `run ${t.run_id}: ${F.sec(total, 0)}${expected ? ` of ~${F.sec(expected, 0)}` : ""}` : "";
 }
 
-let history = null;  // Table 4 over the run history (GET /api/metrics -> table4)
-function pct(v) { return v === undefined || v === null ? "–" : Number(v).toFixed(2) + " %"; }
-function share(ks) {
-  if (!ks || !ks[1]) return "–";
-  return `${ks[0]}/${ks[1]} (${(100 * ks[0] / ks[1]).toFixed(1)} %)`;
+function allowedWhy(cmd) {
+  if (!S.linkUp) return "the link to the console is down";
+  if (!S.token) return "no token: enter it (header, right)";
+  if (S.tokenOk === false) return "the token was refused";
+  const a = S.task && S.task.allowed;
+  if (!a) return "waiting for the console";
+  return a[cmd] === undefined ? null : a[cmd];
 }
+function renderButtons() {
+  for (const b of document.querySelectorAll("button[data-cmd]")) {
+    const w = allowedWhy(b.dataset.cmd);
+    b.disabled = w !== null;
+    b.title = w || "";
+  }
+  const t = S.task;
+  const nxt = t && t.next_phase;
+  $("step").textContent = nxt ? `Next phase: ${nxt}` : "Next phase";
+  if (t && t.allowed && ["STOPPED", "FAULT"].includes(t.state) && t.allowed.reset) why("why-task", `Reset: ${t.allowed.reset}`);
+  else if (t && !["STOPPED", "FAULT"].includes(t.state) && $("why-task").dataset.auto) why("why-task", "");
+  $("why-task").dataset.auto = t && t.allowed && ["STOPPED", "FAULT"].includes(t.state) && t.allowed.reset ? "1" : "";
+}
+
+function fact(dl, label, value, cls) {
+  const dt = document.createElement("dt"); dt.textContent = label;
+  const dd = document.createElement("dd"); dd.textContent = value; if (cls) dd.className = cls;
+  dl.append(dt, dd);
+}
+let decisionShown = null;
+function renderDecision(t) {
+  const box = $("decision");
+  const hold = t.hold;
+  if (!hold) { box.classList.add("hidden"); decisionShown = null; return; }
+  box.classList.remove("hidden");
+  const key = `${hold.point}|${hold.since}`;
+  if (key === decisionShown) return;
+  decisionShown = key;
+  $("decision-title").textContent = `Hold ${hold.point}: your decision`;
+  $("decision-summary").textContent = hold.summary;
+  const d = hold.details || {};
+  const dl = $("decision-facts"); dl.innerHTML = "";
+  const fig = $("decision-figure");
+  if (hold.point === "after PERCEIVE") {
+    fig.classList.remove("hidden");
+    $("decision-image").src = `/api/camera/perceived.jpg?t=${Date.now()}`;
+    if (d.x_m !== undefined) fact(dl, "compartment", `${F.m(d.x_m)}, ${F.m(d.y_m)}, ${F.deg(d.yaw_deg)}`);
+    if (d.fitness !== undefined) {
+      const ok = d.min_fitness === null || d.fitness >= d.min_fitness;
+      fact(dl, "fitness", `${F.num(d.fitness, 2)} (needs ≥ ${F.num(d.min_fitness, 2)})`, ok ? "good" : "alarm");
+    }
+    if (d.rmse_m !== undefined) fact(dl, "fit RMSE", `${F.mm(d.rmse_m)} (at most ${F.mm(d.max_rmse_m, 0)})`);
+    if (d.method) fact(dl, "method", `${d.method}, ${d.frames} frame(s)${d.fused_frames ? `, fused ${d.fused_frames}` : ""}`);
+  } else {
+    fig.classList.add("hidden");
+    if (d.min_clearance_m !== undefined) {
+      fact(dl, "min clearance", `${F.mm(d.min_clearance_m, 0)} (margin ${F.mm(d.margin_m, 0)})`,
+        d.min_clearance_m >= 0.015 ? "good" : "alarm");
+      fact(dl, "duration", F.sec(d.duration_s));
+      fact(dl, "path", `${d.points} verified points; drawn green in the 3D view`);
+      fact(dl, "planner", `${d.method_used ? d.method_used + ", " : ""}${d.policy}`);
+    }
+  }
+  $("decision-reason").value = "";
+  why("why-decision", "");
+}
+
+function renderStopped(t) {
+  const box = $("stopped");
+  const it = t.interrupted;
+  const show = ["STOPPED", "FAULT", "ESTOP"].includes(t.state) && (it || t.state === "FAULT");
+  if (!show) { box.classList.add("hidden"); return; }
+  box.classList.remove("hidden");
+  box.classList.toggle("s-bad", t.state !== "STOPPED");
+  const cause = it ? ({ "e-stop": "by the E-STOP", operator: "by the operator", fault: "by a fault", link: "by a lost link" }[it.cause] || "") : "";
+  $("stopped-title").textContent = it && it.phase ? `${it.phase} ${it.finished ? "finished, then stopped" : "interrupted"} ${cause}` : `Stopped ${cause}`;
+  $("stopped-where").textContent = t.fault_reason || "";
+  const dl = $("stopped-facts"); dl.innerHTML = "";
+  const s = t.situation || {};
+  fact(dl, "arm", s.arm_in_manway ? `in the man-way (${F.mm(s.past_front_face_m, 0)} past its front face)` : (s.arm || "–"),
+    s.arm_in_manway ? "alarm" : "");
+  fact(dl, "dam", s.dam_text || "–", s.dam === "loose" ? "alarm" : "");
+  fact(dl, "vacuum", s.vacuum_on ? `on${s.sealed ? ", sealed" : ", no seal"}` : "off");
+  if (it && it.at) fact(dl, "at", F.clock(it.at));
+  const next = $("stopped-next");
+  const box2 = $("recoveries"); box2.innerHTML = "";
+  if (t.state === "ESTOP") {
+    next.textContent = "Reset releases the stop (nothing moves); then choose a verified way on below.";
+  } else if (t.recoveries_planning) {
+    next.textContent = "Checking the recoveries (each path verified against the scene now)…";
+  } else {
+    next.textContent = "Only verified recoveries are offered; each path is verified again before it moves.";
+  }
+  for (const o of t.recoveries || []) {
+    const div = document.createElement("div"); div.className = "offer";
+    const b = document.createElement("button");
+    b.textContent = o.label; b.dataset.cmd = o.action; b.className = o.available ? "primary" : "";
+    b.addEventListener("click", () => recover(o.action, o.label));
+    const small = document.createElement("small");
+    const d = o.detail || {};
+    small.textContent = o.available
+      ? [d.how, d.duration_s !== undefined ? F.sec(d.duration_s) : null,
+         d.min_clearance_m !== undefined && d.min_clearance_m !== null ? `min clearance ${F.mm(d.min_clearance_m, 0)}` : null]
+        .filter(Boolean).join(", ")
+      : `not available: ${o.why}`;
+    div.append(b, small);
+    box2.append(div);
+  }
+  renderButtons();
+}
+
+function renderCards(t) {
+  const box = $("cards");
+  box.innerHTML = "";
+  const res = t.results || {};
+  const it = t.interrupted;
+  let any = false;
+  for (const p of PHASES) {
+    const r = res[p];
+    const stopped = it && it.phase === p && !it.finished && ["FAULT", "STOPPED", "ESTOP", "RECOVERY"].includes(t.state);
+    if (!r && !stopped) continue;
+    any = true;
+    const card = document.createElement("article");
+    card.className = "card" + (stopped ? " failed" : "");
+    card.setAttribute("aria-label", `${p} result`);
+    const h = document.createElement("h3");
+    h.innerHTML = "<span></span><span class='sub'></span>";
+    h.children[0].textContent = p;
+    h.children[1].textContent = stopped ? "interrupted" : (r.resumed_after ? "resumed" : "done");
+    card.append(h);
+    const dl = document.createElement("dl");
+    if (stopped) fact(dl, "stopped", it.reason || t.fault_reason || "");
+    if (r && !stopped) for (const [k, v] of F.card(p, r)) fact(dl, k, v);
+    card.append(dl);
+    if (r) {
+      const det = document.createElement("details");
+      const sum = document.createElement("summary"); sum.textContent = "raw data";
+      const pre = document.createElement("pre"); pre.textContent = F.raw(r);
+      det.append(sum, pre); card.append(det);
+    }
+    box.append(card);
+  }
+  for (const rec of t.recovered || []) {
+    any = true;
+    const card = document.createElement("article");
+    card.className = "card" + (rec.ok ? "" : " failed");
+    const h = document.createElement("h3");
+    h.textContent = `Recovery: ${rec.action === "put_back" ? "dam put back" : rec.action}`;
+    const dl = document.createElement("dl");
+    if (rec.ok) {
+      fact(dl, "done", rec.action === "retract" ? "the arm is home" : "the dam is on its stand, the arm home");
+      if (rec.duration_s !== undefined) fact(dl, "motion", F.sec(rec.duration_s));
+      if (rec.min_clearance_m !== undefined && rec.min_clearance_m !== null) fact(dl, "min clearance", F.mm(rec.min_clearance_m, 0));
+    } else fact(dl, "failed", rec.error);
+    card.append(h, dl);
+    box.append(card);
+  }
+  if (!any) box.innerHTML = '<p class="hint">No phase has finished in this run yet.</p>';
+}
+
+function share(ks) { return !ks || !ks[1] ? "–" : `${ks[0]}/${ks[1]} (${F.num(100 * ks[0] / ks[1], 1)} %)`; }
 function renderMetrics(t) {
   const r = t.results || {};
   const per = (r.PERCEIVE || {}).error_rate_pct || {};
   const nav = (r.NAVIGATE || {}).error_rate_pct || {};
   const ins = r.INSERT || {};
-  const h = history || {};
+  const h = S.history || {};
+  const operator = t.state === "STOPPED" && String(t.fault_reason || "").startsWith("stopped by the operator");
+  const runTask = t.state === "DONE" ? "yes" : (operator ? "stopped by the operator" :
+    (["FAULT", "ESTOP", "STOPPED"].includes(t.state) ? "no" : "–"));
   const rows = [
-    ["Perception error rate, translation", pct(per.translation), pct(h.perception_translation_pct), "4.66 %"],
-    ["Perception error rate, orientation", pct(per.orientation), pct(h.perception_orientation_pct), "2.16 %"],
-    ["Navigation error rate, translation", pct(nav.translation), pct(h.navigation_translation_pct), "0.95 %"],
-    ["Navigation error rate, orientation", pct(nav.orientation), pct(h.navigation_orientation_pct), "4.49 %"],
+    ["Perception error rate, translation", F.pct(per.translation), F.pct(h.perception_translation_pct), "4.66 %"],
+    ["Perception error rate, orientation", F.pct(per.orientation), F.pct(h.perception_orientation_pct), "2.16 %"],
+    ["Navigation error rate, translation", F.pct(nav.translation), F.pct(h.navigation_translation_pct), "0.95 %"],
+    ["Navigation error rate, orientation", F.pct(nav.orientation), F.pct(h.navigation_orientation_pct), "4.49 %"],
     ["Trajectory success", ins.verification ? (ins.verification.collision_free ? "yes" : "no") :
-      (t.state === "FAULT" && t.fault_reason && t.fault_reason.startsWith("INSERT") ? "no" : "–"),
-      share(h.trajectory_success), "100 %"],
-    ["Task success", t.state === "DONE" ? "yes" : (t.state === "FAULT" || t.state === "ESTOP" ? "no" : "–"),
-      share(h.task_success), "92.0 %"],
+      (t.state === "FAULT" && String(t.fault_reason || "").startsWith("INSERT") ? "no" : "–"), share(h.trajectory_success), "100 %"],
+    ["Task success", runTask, share(h.task_success), "92.0 %"],
+    ["Stopped by the operator (not in task success)", operator ? "yes" : "–",
+      h.operator_stopped === undefined ? "–" : String(h.operator_stopped), "–"],
   ];
-  const tb = $("metrics").querySelector("tbody");
+  const tb = $("metrics").tBodies[0];
   tb.innerHTML = "";
   for (const row of rows) {
-    const tr = document.createElement("tr");
-    for (const c of row) { const td = document.createElement("td"); td.textContent = c; tr.append(td); }
-    tb.append(tr);
+    const tr = tb.insertRow();
+    row.forEach((c, i) => {
+      const cell = i === 0 ? document.createElement("th") : document.createElement("td");
+      if (i === 0) cell.scope = "row";
+      cell.textContent = c; tr.append(cell);
+    });
   }
-}
-
-// --- telemetry --------------------------------------------------------------------------
-function renderTelemetry(f) {
-  const deg = (a) => a.map((v) => (v * 180 / Math.PI).toFixed(1)).join(", ");
-  const rows = [
-    ["sim time", f.time_s.toFixed(2) + " s"],
-    ["joints [deg]", deg(f.q)],
-    ["joint speed [deg/s]", deg(f.qdot)],
-    ["TCP [m]", f.tcp_pos.map((v) => v.toFixed(3)).join(", ")],
-    ["base x, y [m], yaw [deg]", `${f.base_pose[0].toFixed(3)}, ${f.base_pose[1].toFixed(3)}, ${(f.base_pose[2] * 180 / Math.PI).toFixed(1)}`],
-    ["gripper", `${f.gripper.vacuum_on ? "vacuum on" : "off"}, ${f.gripper.sealed ? "sealed" : "no seal"}, ${f.gripper.vacuum_kpa.toFixed(0)} kPa`],
-    ["dam", f.dam.state],
-    ["motion", f.stopped ? "STOPPED" : (f.arm_moving ? "arm moving" : "still")],
-  ];
-  const tb = $("telemetry");
-  tb.innerHTML = "";
-  for (const [k, v] of rows) {
-    const tr = document.createElement("tr");
-    tr.innerHTML = "<td></td><td></td>";
-    tr.children[0].textContent = k;
-    tr.children[1].textContent = v;
-    tb.append(tr);
-  }
-  if (f.task.state !== task.state || f.task.busy !== task.busy) refreshTask();
-  for (const e of f.events || []) {
-    if (e.seq > lastEvent) {
-      lastEvent = e.seq;
-      const { seq, t, type, ...rest } = e;
-      addTimeline(`${type || "event"} ${JSON.stringify(rest).slice(0, 160)}`);
-    }
-  }
-  window.manwayTelemetryFrames = (window.manwayTelemetryFrames || 0) + 1;
-}
-
-function connectTelemetry() {
-  const proto = location.protocol === "https:" ? "wss" : "ws";
-  const t = $("token").value.trim();
-  const ws = new WebSocket(`${proto}://${location.host}/ws/telemetry` + (t ? `?token=${encodeURIComponent(t)}` : ""));
-  ws.onopen = () => { $("conn").textContent = "live"; $("conn").className = "pill ok"; };
-  ws.onmessage = (ev) => { try { renderTelemetry(JSON.parse(ev.data)); } catch (e) { console.error(e); } };
-  ws.onclose = () => { $("conn").textContent = "disconnected"; $("conn").className = "pill bad"; setTimeout(connectTelemetry, 1000); };
-}
-
-async function refreshTask() {
-  try { renderTask(await api("GET", "/api/task")); } catch (e) { /* shown in the timeline */ }
 }
 
 async function refreshHistory() {
-  try { history = (await api("GET", "/api/metrics")).table4; renderMetrics(task); } catch (e) { /* shown */ }
+  const r = await api("GET", "/api/metrics");
+  if (!r.ok) return;
+  S.history = r.data.table4;
+  S.expected = Object.fromEntries(Object.entries(r.data.phase_wall_s || {}).map(([k, v]) => [k, v.mean]));
+  if (S.task) { renderMetrics(S.task); renderPhases(S.task); }
 }
+let historyKey = null;
+function refreshHistoryOnce(key) { if (key !== historyKey) { historyKey = key; setTimeout(refreshHistory, 300); } }
 
-function refreshCamera() {
+// --- camera and 3D view ---------------------------------------------------------------------
+function refreshCamera(force) {
+  const now = performance.now();
+  if (S.camBusy || (!force && now - S.camAt < 2000)) return;
+  S.camBusy = true; S.camAt = now;
   const s = Date.now();
-  $("cam-color").src = `/api/camera/color.jpg?t=${s}`;
-  $("cam-depth").src = `/api/camera/depth.png?t=${s}`;
+  let left = 2;
+  const done = () => { if (--left === 0) { S.camBusy = false; $("cam-age").textContent = `at ${F.clock(serverNow())}`; } };
+  for (const [id, url] of [["cam-color", "/api/camera/color.jpg"], ["cam-depth", "/api/camera/depth.png"]]) {
+    const img = $(id);
+    img.onload = done; img.onerror = done;
+    img.src = `${url}?t=${s}`;
+  }
 }
-
 async function setupViewer() {
-  try {
-    const v = await api("GET", "/api/viewer");
-    if (v.enabled) {
-      // same origin: the console proxies the view; the token rides on the view's WebSocket URL
-      const t = $("token").value.trim();
-      const ws = `${location.protocol === "https:" ? "wss" : "ws"}://${location.host}${v.path.replace(/\/$/, "")}`;
-      $("viser").src = v.path + (t ? `?websocket=${encodeURIComponent(ws + "?token=" + encodeURIComponent(t))}` : "");
-      $("viewer-status").textContent = `3D view at ${v.path}`;
-    } else { $("viewer-status").textContent = "3D view disabled"; }
-  } catch (e) { $("viewer-status").textContent = "3D view unavailable"; }
+  const r = await api("GET", "/api/viewer");
+  const frame = $("viser");
+  if (!r.ok || !r.data.enabled) { $("viewer-status").textContent = "3D view disabled"; return; }
+  frame.addEventListener("load", () => {
+    try {
+      // same origin: the stop key is caught inside the 3D view too, before the view sees it
+      frame.contentWindow.addEventListener("keydown", onKey, true);
+      labelViewButtons(frame.contentDocument);
+      const view = frame.contentWindow.manwayView || {};
+      $("viewer-status").textContent = view.software
+        ? "software rendering: redrawn twice a second; the stop key works inside it"
+        : "the stop key works inside it";
+    } catch (e) { /* another origin: the stop key works outside the view only */ }
+  });
+  const local = ["127.0.0.1", "localhost", "::1", "[::1]"].includes(location.hostname);
+  const wsProto = location.protocol === "https:" ? "wss:" : "ws:";
+  frame.src = r.data.path + (S.token && !local ? `?websocket=${encodeURIComponent(`${wsProto}//${location.host}/viser?token=${S.token}`)}` : "");
+}
+function labelViewButtons(doc) {
+  // the viser client's icon-only buttons get names (screen readers; the accessibility check)
+  const label = () => {
+    for (const b of doc.querySelectorAll("button:not([aria-label])")) {
+      if ((b.textContent || "").trim() || b.title) continue;
+      b.setAttribute("aria-label", b.className.includes("Notification-closeButton") ? "Close this notice" : "3D view control");
+    }
+  };
+  label();
+  new doc.defaultView.MutationObserver(label).observe(doc.body, { childList: true, subtree: true });
+}
+async function checkViewer() {
+  const r = await api("GET", "/api/viewer");
+  if (r.ok && r.data.enabled && r.data.clients < 1) $("viser").src = $("viser").src; // reconnect the view's client
 }
 
-async function estop() {
-  try { await api("POST", "/api/estop"); addTimeline("E-STOP sent", "bad"); } catch (e) { /* shown */ }
-  refreshTask();
+// --- commands ---------------------------------------------------------------------------------
+async function command(whyId, method, path, body, idem) {
+  why(whyId, "");
+  const r = await api(method, path, body, idem);
+  if (r.ok) {
+    if (r.data && r.data.state) { S.task = { ...(S.task || {}), ...r.data }; renderTask(S.task); }
+    refreshTask();
+  } else {
+    why(whyId, `Refused: ${r.why}`, true);
+    refreshTask();
+  }
+  return r;
+}
+function recover(action, label) { command("why-recover", "POST", "/api/task/recover", { action }); addTimeline(`${label}: asked.`, ""); }
+
+async function checkToken() {
+  if (!S.token) { S.tokenOk = false; renderLink(); renderBanner(); renderButtons(); return; }
+  S.tokenOk = null; renderLink();
+  const r = await api("POST", "/api/auth");
+  S.tokenOk = r.ok ? true : (r.status === 401 ? false : null);
+  renderLink(); renderBanner(); renderButtons();
 }
 
 function wire() {
-  buildPhases();
-  $("estop").addEventListener("click", estop);
-  document.addEventListener("keydown", (ev) => {
-    if ((ev.code === "Space" || ev.code === "Escape") && ev.target.tagName !== "INPUT") { ev.preventDefault(); estop(); }
+  $("estop").addEventListener("click", () => estop("button"));
+  $("run-all").addEventListener("click", () => command("why-task", "POST", "/api/task/run", undefined, true));
+  $("step").addEventListener("click", () => command("why-task", "POST", "/api/task/step", undefined, true));
+  $("abort").addEventListener("click", () => command("why-task", "POST", "/api/task/abort"));
+  $("reset").addEventListener("click", () => command("why-task", "POST", "/api/reset"));
+  $("scene-reset").addEventListener("click", () => {
+    const raw = $("seed").value.trim();
+    const seed = Number(raw);
+    if (raw === "" || !Number.isInteger(seed) || seed < 0) { why("why-scene", "The seed must be a whole number, 0 or more.", true); return; }
+    command("why-scene", "POST", "/api/scene/reset", { seed }).then((r) => { if (r.ok) refreshCamera(true); });
   });
-  $("run-all").addEventListener("click", () => api("POST", "/api/task/run", undefined, true).then(renderTask).catch(() => {}));
-  $("step").addEventListener("click", () => api("POST", "/api/task/step", undefined, true).then(renderTask).catch(() => {}));
-  $("abort").addEventListener("click", () => api("POST", "/api/task/abort").then(renderTask).catch(() => {}));
-  $("reset").addEventListener("click", () => api("POST", "/api/reset").then(renderTask).catch(() => {}));
-  $("scene-reset").addEventListener("click", () =>
-    api("POST", "/api/scene/reset", { seed: Number($("seed").value) }).then(() => { refreshCamera(); refreshTask(); }).catch(() => {}));
-  $("cam-refresh").addEventListener("click", refreshCamera);
-  const holds = () => api("POST", "/api/task/holds", { after_perceive: $("hold-perceive").checked, before_insert: $("hold-insert").checked }).catch(() => {});
+  const holds = async () => {
+    S.holdsPending = (S.holdsPending || 0) + 1;
+    const r = await api("POST", "/api/task/holds",
+      { after_perceive: $("hold-perceive").checked, before_insert: $("hold-insert").checked });
+    S.holdsPending -= 1;
+    why("why-task", r.ok ? "" : `Refused: ${r.why}`, !r.ok);
+    if (r.ok && !S.holdsPending) { S.task = { ...(S.task || {}), ...r.data }; renderTask(S.task); }
+    else if (!r.ok) refreshTask();
+  };
   $("hold-perceive").addEventListener("change", holds);
   $("hold-insert").addEventListener("change", holds);
-  $("approve").addEventListener("click", () => api("POST", "/api/task/approve").then(renderTask).catch(() => {}));
-  $("refuse").addEventListener("click", () => api("POST", "/api/task/refuse").then(renderTask).catch(() => {}));
-  connectTelemetry();
+  $("approve").addEventListener("click", () => command("why-decision", "POST", "/api/task/approve", { reason: $("decision-reason").value }));
+  $("refuse").addEventListener("click", () => command("why-decision", "POST", "/api/task/refuse", { reason: $("decision-reason").value }));
+  $("decision-image").addEventListener("click", (ev) => ev.target.classList.toggle("big"));
+  const dialog = $("token-dialog");
+  $("token-open").addEventListener("click", () => { $("token").value = S.token; dialog.showModal(); });
+  $("token-form").addEventListener("submit", (ev) => {
+    if (ev.submitter && ev.submitter.value === "save") {
+      S.token = $("token").value.trim();
+      if (S.token) sessionStorage.setItem("manway-token", S.token); else sessionStorage.removeItem("manway-token");
+      checkToken();
+    }
+  });
+  setInterval(() => { renderBanner(); tickClocks(); }, 250);
+  connect();
+  checkToken();
   setupViewer();
   refreshTask();
   refreshHistory();
-  refreshCamera();
-  setInterval(refreshHistory, 3000);
-  setInterval(refreshTask, 1000);
+  refreshCamera(true);
 }
 wire();

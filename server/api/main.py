@@ -75,6 +75,8 @@ def create_app(settings: Settings | None = None, handlers=None) -> FastAPI:
     app.add_api_websocket_route(viewer_proxy.PATH, viewer_proxy.viser_ws)  # the 3D view, same origin
 
     app.mount("/static", StaticFiles(directory=STATIC), name="static")
+    for page in (viewer_proxy.PAGE, viewer_proxy.PAGE + "index.html"):  # the page itself, with the view script
+        app.add_api_route(page, viewer_proxy.client_index, include_in_schema=False)
     app.mount(viewer_proxy.PAGE, viewer_proxy.client_files(), name="viser")
 
     @app.get("/", include_in_schema=False)

@@ -107,10 +107,17 @@ class HostCheck:
 
 class SecurityHeaders:
     """ASGI middleware: pages may be framed by the console's own pages only, content types
-    are not sniffed, and no Referer leaves (the page's URL may carry the token)."""
+    are not sniffed, and no Referer leaves (the page's URL may carry the token); the API
+    docs may load nothing from another origin."""
 
     HEADERS = [(b"x-frame-options", b"SAMEORIGIN"), (b"content-security-policy", b"frame-ancestors 'self'"),
                (b"x-content-type-options", b"nosniff"), (b"referrer-policy", b"no-referrer")]
+
+    # the API docs load nothing from elsewhere (an air-gapped plant network): their assets are
+    # the console's own (fastapi-offline); Redoc's footer logo from its CDN is not even asked for
+    DOCS = ("/docs", "/redoc")
+    DOCS_HEADERS = [*HEADERS[:1], (b"content-security-policy", b"default-src 'self' 'unsafe-inline' data: blob:; "
+                                                               b"frame-ancestors 'self'"), *HEADERS[2:]]
 
     def __init__(self, app: ASGIApp):
         self.app = app
@@ -119,9 +126,11 @@ class SecurityHeaders:
         if scope["type"] != "http":
             return await self.app(scope, receive, send)
 
+        headers = self.DOCS_HEADERS if scope["path"] in self.DOCS else self.HEADERS
+
         async def with_headers(msg: Message) -> None:
             if msg["type"] == "http.response.start":
-                msg = {**msg, "headers": [*msg.get("headers", []), *self.HEADERS]}
+                msg = {**msg, "headers": [*msg.get("headers", []), *headers]}
             await send(msg)
 
         await self.app(scope, receive, with_headers)

@@ -25,5 +25,7 @@ def serve(host: str | None = None, port: int | None = None, viser_port: int | No
     generated = "" if settings.token else " (generated; set MANWAY_TOKEN to fix it)"
     print(f"Manway console: http://{settings.host}:{settings.port}/", flush=True)
     print(f"Command token{generated}: {app.state.token}", flush=True)
+    print(f"Open it with the token: http://{settings.host}:{settings.port}/#token={app.state.token} "
+          "(the page keeps the token for its tab and takes it out of the address bar)", flush=True)
     uvicorn.Server(uvicorn_config(app, settings)).run()
     return 0

@@ -13,15 +13,35 @@ other address; a page that must send the token gives the client
 from __future__ import annotations
 
 import asyncio
+import functools
 from pathlib import Path
 
 from fastapi import WebSocket, WebSocketDisconnect
+from fastapi.responses import HTMLResponse
 from starlette.staticfiles import StaticFiles
 
 from server.api.security import origin_ok, reads_open, token_ok, ws_token
 
 PATH = "/viser"
 PAGE = PATH + "/"
+
+
+VIEW_SCRIPT = '<script src="/static/view_frame.js"></script>'
+
+
+@functools.lru_cache(maxsize=1)
+def client_page() -> str:
+    """viser's client page with the console's view script first in its head
+    (``static/view_frame.js``: on a software renderer the view renders at half resolution
+    and at a rate that leaves the shared main thread free for the operator page's stop key)."""
+    import viser
+
+    html = (Path(viser.__file__).resolve().parent / "client" / "build" / "index.html").read_text()
+    return html.replace("<head>", "<head>\n    " + VIEW_SCRIPT, 1)
+
+
+async def client_index() -> HTMLResponse:
+    return HTMLResponse(client_page(), headers={"Cache-Control": "no-store"})
 
 
 def client_files() -> StaticFiles:

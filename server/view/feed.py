@@ -28,6 +28,7 @@ from twin.kinematics import tcp_pose
 
 MODEL_SPACING_M = 0.03
 FOLLOWED = ("INSERT", "RETRACT", "RECOVERY")  # states whose executed TCP path is drawn
+FOLLOW_PERIOD_S = 0.4  # the executed path and the clearance label are redrawn this often at most
 
 
 class ViewerFeed:
@@ -37,10 +38,13 @@ class ViewerFeed:
         self._stop = threading.Event()
         self._model_pts: np.ndarray | None = None
         self._executed: list[np.ndarray] = []
+        self._followed_at = 0.0
+        self._label = None
         self._thread = threading.Thread(target=self._run, name="manway-viewer-feed", daemon=True)
         console.listeners.append(self.on_event)
 
     def start(self) -> None:
+        self._jobs.put_nowait(("state", None, self.console.machine.state.value, None))  # framed from the start
         self._thread.start()
 
     def stop(self) -> None:
@@ -161,9 +165,12 @@ class ViewerFeed:
 
     def _follow(self) -> None:
         """Near the man-way: record the executed TCP path and label the clearance."""
+        import time
+
         m = self.console.machine
-        if m.state.value not in FOLLOWED:
+        if m.state.value not in FOLLOWED or time.monotonic() - self._followed_at < FOLLOW_PERIOD_S:
             return
+        self._followed_at = time.monotonic()
         with self.console.sim.access() as twin:
             tcp, _ = twin.tcp_pose()
         if not self._executed or np.linalg.norm(tcp - self._executed[-1]) > 0.01:
@@ -171,4 +178,7 @@ class ViewerFeed:
             if len(self._executed) >= 2:
                 self.viewer.show_path("executed path", np.array(self._executed), (255, 80, 80))
         now = self.console.clearance.now
-        self.viewer.show_clearance(None if now is None else now["m"], tcp + np.array([0, 0, 0.15]))
+        label = None if now is None else round(now["m"] * 1000)
+        if label != self._label or len(self._executed) % 5 == 0:  # the number changed, or the tool moved on
+            self._label = label
+            self.viewer.show_clearance(None if now is None else now["m"], tcp + np.array([0, 0, 0.15]))

@@ -145,6 +145,13 @@ class TwinViewer:
         panel.dock_right()
         panel.minimize()
         scene.set_background_image(np.full((4, 4, 3), DARK["background"], np.uint8))
+        # plain lights, no shadow passes, no image-based lighting: several times cheaper to draw
+        # (on a software renderer a frame of viser's default look holds the page's thread for seconds)
+        scene.configure_default_lights(enabled=True, cast_shadow=False)
+        scene.configure_environment_map(hdri=None)
+        scene.add_light_hemisphere("/lights/sky", sky_color=(235, 240, 255), ground_color=(90, 84, 78), intensity=1.6,
+                                   wxyz=(0.7071, 0.7071, 0.0, 0.0))  # the scene's up is +z
+        scene.add_light_ambient("/lights/ambient", intensity=0.35)
         # framed on the work area: the base's stand-off before the man-way (~1.8 m in x) and
         # the compartment (~2.75 m), seen from behind the robot's left
         self.server.initial_camera.position = (0.4, -2.2, 2.3)
@@ -184,7 +191,8 @@ class TwinViewer:
     def _add_geom(self, name: str, m: mujoco.MjModel, g: int) -> None:
         scene = self.server.scene
         color, alpha = _rgb(m, g)
-        kw = dict(position=m.geom_pos[g], wxyz=m.geom_quat[g], opacity=None if alpha >= 1 else alpha)
+        kw = dict(position=m.geom_pos[g], wxyz=m.geom_quat[g], opacity=None if alpha >= 1 else alpha,
+                  cast_shadow=False, receive_shadow=False)
         size = m.geom_size[g]
         t = mujoco.mjtGeom(int(m.geom_type[g]))  # numpy ints do not match enums with `in`
         if t == mujoco.mjtGeom.mjGEOM_BOX:

@@ -396,8 +396,8 @@ function renderDecision(t) {
   if (key === decisionShown) return;
   decisionShown = key;
   $("decision-title").textContent = `Hold ${hold.point}: your decision`;
-  $("decision-summary").textContent = hold.summary;
   const d = hold.details || {};
+  $("decision-summary").textContent = Object.keys(d).length ? "" : hold.summary;
   const dl = $("decision-facts"); dl.innerHTML = "";
   const fig = $("decision-figure");
   if (hold.point === "after PERCEIVE") {

@@ -28,6 +28,7 @@ from twin.kinematics import tcp_pose
 
 MODEL_SPACING_M = 0.03
 FOLLOWED = ("INSERT", "RETRACT", "RECOVERY")  # states whose executed TCP path is drawn
+HALTED = ("HOLD", "ESTOP", "STOPPED", "FAULT", "ATTACH")  # the clearance label stays, updated
 FOLLOW_PERIOD_S = 0.4  # the executed path and the clearance label are redrawn this often at most
 
 
@@ -164,21 +165,28 @@ class ViewerFeed:
         self._show_path((hold.get("details") or {}).get("trajectory_q"))
 
     def _follow(self) -> None:
-        """Near the man-way: record the executed TCP path and label the clearance."""
+        """Near the man-way: record the executed TCP path and label the clearance (also
+        while stopped or on hold there); away from it, no label."""
         import time
 
-        m = self.console.machine
-        if m.state.value not in FOLLOWED or time.monotonic() - self._followed_at < FOLLOW_PERIOD_S:
+        state = self.console.machine.state.value
+        if state not in FOLLOWED and state not in HALTED:
+            if self._label is not None:
+                self._label = None  # away from the man-way: no stale number by the tool
+                self.viewer.clear_layer("clearance")
+            return
+        if time.monotonic() - self._followed_at < FOLLOW_PERIOD_S:
             return
         self._followed_at = time.monotonic()
         with self.console.sim.access() as twin:
             tcp, _ = twin.tcp_pose()
-        if not self._executed or np.linalg.norm(tcp - self._executed[-1]) > 0.01:
+        moved = not self._executed or np.linalg.norm(tcp - self._executed[-1]) > 0.01
+        if state in FOLLOWED and moved:
             self._executed.append(tcp)
             if len(self._executed) >= 2:
                 self.viewer.show_path("executed path", np.array(self._executed), (255, 80, 80))
         now = self.console.clearance.now
         label = None if now is None else round(now["m"] * 1000)
-        if label != self._label or len(self._executed) % 5 == 0:  # the number changed, or the tool moved on
+        if label != self._label or (moved and state in FOLLOWED):
             self._label = label
             self.viewer.show_clearance(None if now is None else now["m"], tcp + np.array([0, 0, 0.15]))

@@ -234,13 +234,14 @@ class TwinViewer:
         x_c, y_c = t_wc[:3, 0], t_wc[:3, 1]  # into the compartment, and across the wall
         manway = w(c.MANWAY_CENTER_C)
         if name == "manway":
-            return manway - 1.25 * x_c - 0.9 * y_c + [0, 0, 0.55], manway - 0.1 * x_c
+            return manway - 1.7 * x_c - 1.5 * y_c + [0, 0, 0.8], manway - 0.25 * x_c
         if name == "stand":
             top = w([*c.STAND_CENTER_C, c.STAND_SIZE_M[2]])
-            return top - 1.1 * x_c - 0.55 * y_c + [0, 0, 0.75], top
+            return top - 1.3 * x_c - 0.9 * y_c + [0, 0, 0.9], top
         robot = np.array([base[0], base[1], 0.8])
         if name == "perceive":
-            return robot - 0.9 * x_c - 0.35 * y_c + [0, 0, 0.9], manway - [0, 0, 0.3]
+            face = manway - [0, 0, 0.35]
+            return robot - 0.6 * x_c - 1.8 * y_c + [0, 0, 1.3], (robot + 2 * face) / 3
         mid = (robot + manway) / 2 - [0, 0, 0.3]
         span = max(2.0, float(np.linalg.norm(robot[:2] - manway[:2])))
         return mid - 0.75 * span * x_c - 0.9 * span * y_c + [0, 0, 0.9 * span], mid
@@ -267,12 +268,15 @@ class TwinViewer:
             self._toggles[layer].value = layer in want
             self._set_visible(layer, layer in want)
 
+    def clear_layer(self, layer: str) -> None:
+        for node in self._layer_nodes[layer]:
+            node.remove()
+        self._layer_nodes[layer] = []
+
     def clear_overlays(self) -> None:
         """Remove every overlay (a new scene or a new run: nothing of the last one stays)."""
         for layer in OVERLAYS:
-            for node in self._layer_nodes[layer]:
-                node.remove()
-            self._layer_nodes[layer] = []
+            self.clear_layer(layer)
         self.note.content = ""
 
     # --- overlay layers ---------------------------------------------------------------

@@ -84,7 +84,7 @@ def test_the_camera_frames_the_man_way_close_and_the_cell_whole(viewer):
     t = viewer.sim.twin.compartment_transform()
     manway = t[:3, :3] @ c.MANWAY_CENTER_C + t[:3, 3]
     pos, at = viewer.framing("manway")
-    assert np.linalg.norm(at - manway) < 0.2 and np.linalg.norm(pos - manway) < 2.0
+    assert np.linalg.norm(at - manway) < 0.3 and np.linalg.norm(pos - manway) < 2.5
     pos_cell, _ = viewer.framing("cell")
     assert np.linalg.norm(pos_cell - manway) > np.linalg.norm(pos - manway)  # farther back for the whole cell
     viewer.frame("stand")  # no browser connected: the next one starts there

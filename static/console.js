@@ -200,8 +200,8 @@ function renderTelemetry(f) {
     ["motion", f.stopped ? "STOPPED (e-stop latched)" : (f.arm_moving ? "arm moving" : "still")],
     ["dam", { held: "held by the gripper", on_stand: "on its stand", attached: "on the seat", loose: "dropped" }[f.dam.state] || f.dam.state],
     ["gripper", `${f.gripper.vacuum_on ? "vacuum on" : "vacuum off"}, ${f.gripper.sealed ? "sealed" : "no seal"}, ${F.num(f.gripper.vacuum_kpa, 0)} kPa`],
-    ["base x, y, yaw", `${F.m(f.base_pose[0])}, ${F.m(f.base_pose[1])}, ${F.deg(f.base_pose[2] * 180 / Math.PI)}`],
-    ["TCP x, y, z", f.tcp_pos.map((v) => F.num(v, 3)).join(", ") + " m"],
+    ["base in W: x, y, yaw", `${F.m(f.base_pose_w.x_m)}, ${F.m(f.base_pose_w.y_m)}, ${F.deg(f.base_pose_w.yaw_deg)}`],
+    ["TCP in W: x, y, z", f.tcp_pose_w.position_m.map((v) => F.num(v, 3)).join(", ") + " m"],
     ["joints [°]", deg(f.q)],
     ["joint speeds [°/s]", deg(f.qdot)],
     ["simulated time", F.sec(f.time_s)],
@@ -485,7 +485,7 @@ function renderCards(t) {
     const h = document.createElement("h3");
     h.innerHTML = "<span></span><span class='sub'></span>";
     h.children[0].textContent = p;
-    h.children[1].textContent = stopped ? "interrupted" : (r.resumed_after ? "resumed" : "done");
+    h.children[1].textContent = stopped ? "interrupted" : (r.resumed ? "resumed" : "done");
     card.append(h);
     const dl = document.createElement("dl");
     if (stopped) fact(dl, "stopped", it.reason || t.fault_reason || "");
@@ -528,10 +528,10 @@ function renderMetrics(t) {
   const runTask = t.state === "DONE" ? "yes" : (operator ? "stopped by the operator" :
     (["FAULT", "ESTOP", "STOPPED"].includes(t.state) ? "no" : "–"));
   const rows = [
-    ["Perception error rate, translation", F.pct(per.translation), F.pct(h.perception_translation_pct), "4.66 %"],
-    ["Perception error rate, orientation", F.pct(per.orientation), F.pct(h.perception_orientation_pct), "2.16 %"],
-    ["Navigation error rate, translation", F.pct(nav.translation), F.pct(h.navigation_translation_pct), "0.95 %"],
-    ["Navigation error rate, orientation", F.pct(nav.orientation), F.pct(h.navigation_orientation_pct), "4.49 %"],
+    ["Perception error rate, translation", F.pct(per.translation_pct), F.pct(h.perception_translation_pct), "4.66 %"],
+    ["Perception error rate, orientation", F.pct(per.orientation_pct), F.pct(h.perception_orientation_pct), "2.16 %"],
+    ["Navigation error rate, translation", F.pct(nav.translation_pct), F.pct(h.navigation_translation_pct), "0.95 %"],
+    ["Navigation error rate, orientation", F.pct(nav.orientation_pct), F.pct(h.navigation_orientation_pct), "4.49 %"],
     ["Trajectory success", ins.verification ? (ins.verification.collision_free ? "yes" : "no") :
       (t.state === "FAULT" && String(t.fault_reason || "").startsWith("INSERT") ? "no" : "–"), share(h.trajectory_success), "100 %"],
     ["Task success", runTask, share(h.task_success), "92.0 %"],

@@ -47,6 +47,7 @@ const CARDS = {
       ["method", `${r.method ?? "–"}, ${r.frames ?? "?"} frame(s)${r.fused_frames ? `, fused ${r.fused_frames}` : ""}`],
       ["estimate time", ms((r.timing_ms || {}).total)],
       ["vs the twin (truth)", `${mm(r.error_vs_twin_m)}, ${deg(r.yaw_error_vs_twin_deg, 2)}`],
+      ...(r.resumed ? [["resumed", "after a stop"]] : []),
     ];
   },
   PLAN_BASE(r) {
@@ -59,7 +60,7 @@ const CARDS = {
   NAVIGATE(r) {
     return [
       ["reached within", `${mm(r.translation_error_m)} / ${deg(r.yaw_error_deg, 2)}`],
-      ["path", `${m(r.path_m, 2)} in ${sec(r.sim_seconds)} (simulated)`],
+      ["path", `${m(r.path_length_m ?? r.path_m, 2)} in ${sec(r.sim_s ?? r.sim_seconds)} (simulated)`],
       ["corrections", String(r.corrections ?? 0)],
       ["contacts", String(r.contacts ?? 0)],
     ];
@@ -69,14 +70,14 @@ const CARDS = {
     // the approach and the carry are verified with the margin (the descent and lift touch the dam)
     const clear = ["approach", "carry"].map((k) => ((r.segments || {})[k] || {}).min_clearance_m)
       .filter((v) => v !== undefined && v !== null);
-    const off = r.dam_located_offset_m;
+    const off = r.dam_located_offset_m;  // (x, y, z) [m]
     return [
       ["dam", r.dam_state === "held" ? "held by the gripper" : r.dam_state ?? "–"],
       ["seal", `gap ${mm(r.seal_gap_m)}, tilt ${deg(r.seal_tilt_deg, 2)}`],
       ["dam found", off ? `${mm(Math.hypot(off[0], off[1]))} from where expected` : "–"],
       ["segments", `${segs.length}, ${sec(segs.reduce((a, s) => a + (s.duration_s || 0), 0))}`],
       ["min clearance", clear.length ? mm(Math.min(...clear), 0) : "–"],
-      ...(r.resumed ? [["resumed", `the rest of the lift and carry, ${sec(r.resumed.duration_s)}`]] : []),
+      ...(r.resumed && r.resumed.legs ? [["resumed", `the rest of the lift and carry, ${sec(r.resumed.duration_s)}`]] : []),
     ];
   },
   INSERT(r) {
@@ -87,7 +88,7 @@ const CARDS = {
       ["duration", sec(r.duration_s)],
       ["waypoint", r.passed_waypoint ? "passed" : "not passed"],
       ["attach error", `${mm(r.attach_error_m)} / ${deg(r.attach_error_deg, 2)}`],
-      ...(r.resumed ? [["resumed", `the rest of the verified path, ${sec(r.resumed.duration_s)}`]] : []),
+      ...(r.resumed && r.resumed.legs ? [["resumed", `the rest of the verified path, ${sec(r.resumed.duration_s)}`]] : []),
     ];
   },
   ATTACH(r) {

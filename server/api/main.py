@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import secrets
 from contextlib import asynccontextmanager
-from pathlib import Path
 
 from fastapi import FastAPI
 from fastapi.middleware.cors import CORSMiddleware
@@ -15,15 +14,18 @@ from fastapi.staticfiles import StaticFiles
 from fastapi_offline import FastAPIOffline
 
 from server.api import errors, viewer_proxy
+from server.api.command_ws import command_ws
 from server.api.idempotency import Idempotency
 from server.api.routes import ROUTERS
 from server.api.security import BodyLimit, HostCheck, SecurityHeaders, Timing
-from server.api.telemetry import Broadcaster, command_ws, telemetry_ws
+from server.api.telemetry import Broadcaster, telemetry_ws
 from server.settings import Settings
 from server.task.components import load_components
 from server.task.console import Console
+from server.view.camera import CameraImages
+from static import STATIC_DIR
 
-STATIC = Path(__file__).resolve().parents[2] / "static"
+STATIC = STATIC_DIR  # the page, found through its package (installed or in a checkout)
 
 
 def create_app(settings: Settings | None = None, handlers=None) -> FastAPI:
@@ -37,6 +39,7 @@ def create_app(settings: Settings | None = None, handlers=None) -> FastAPI:
         console.start()
         app.state.console = console
         app.state.idempotency = Idempotency(console.log)
+        app.state.camera = CameraImages(console.sim)
         app.state.broadcaster = Broadcaster(console, settings.telemetry_hz)
         app.state.broadcaster.start()
         app.state.viewer = None
@@ -61,10 +64,16 @@ def create_app(settings: Settings | None = None, handlers=None) -> FastAPI:
     # /docs and /redoc with their assets served from the package (fastapi-offline), not a CDN:
     # they work on an air-gapped plant network
     app = FastAPIOffline(title="Manway operator console", version="0.1.0", lifespan=lifespan,
-                  description="REST and WebSocket API of the Manway digital-twin console. Command routes need "
-                              "`Authorization: Bearer <token>`; motion commands take an `Idempotency-Key`. "
-                              "Errors: 422 invalid or unsafe command, 409 not allowed in this state, "
-                              "404 no such record, 503 component not installed, 401 no token, 413 body too large.")
+                  generate_unique_id_function=lambda route: route.name,  # operationId: the route's function
+                  description="REST and WebSocket API of the Manway digital-twin console. Command routes (POST) "
+                              "need `Authorization: Bearer <token>`; reads are open on loopback. Moves of the arm "
+                              "and the base, the policy and navigation need an `Idempotency-Key`; starting phases "
+                              "and the gripper take one optionally. Every error answers `ErrorOut` "
+                              "`{status, error, detail, errors}`: 422 invalid or unsafe command (validation: "
+                              "`errors` per field), 409 not allowed in this state (nothing changed), 404 no such "
+                              "record, 503 component not installed, 401 no token, 413 body too large. Poses say "
+                              "their frame (world or compartment); units are in every field's name or "
+                              "description.")
     app.state.settings = settings
     app.state.token = token
     errors.install(app)
@@ -85,7 +94,7 @@ def create_app(settings: Settings | None = None, handlers=None) -> FastAPI:
 
     app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins, allow_methods=["GET", "POST"],
                        allow_headers=["Authorization", "Content-Type", "Idempotency-Key"])
-    app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes)
+    app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes, timeout_s=settings.body_timeout_s)
     app.add_middleware(Timing, sink=lambda: app.state.console.rest_latency_ms)
     app.add_middleware(SecurityHeaders)
     app.add_middleware(HostCheck, names=settings.allowed_host_names())  # outermost: before anything

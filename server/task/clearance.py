@@ -33,8 +33,9 @@ def training_margin_m() -> float:
 class ClearanceWatch:
     """Samples the clearance at ``rate_hz`` while ``state()`` is one of :data:`WATCHED`."""
 
-    def __init__(self, sim: SimLoop, motion: Motion, state, rate_hz: float = 10.0):
+    def __init__(self, sim: SimLoop, motion: Motion, state, compartment_w=lambda: None, rate_hz: float = 10.0):
         self.sim, self.motion, self.state, self.period = sim, motion, state, 1.0 / rate_hz
+        self.compartment_w = compartment_w  # () -> the run's perceived compartment (x, y, yaw [rad]) or None
         self.training_margin_m = training_margin_m()
         self.now: dict | None = None  # {"m", "wall_t", "sim_t"} or None when not watched
         self._checker = None
@@ -52,11 +53,11 @@ class ClearanceWatch:
         """The clearance [m] now (at most :data:`MAX_DISTANCE_M`)."""
         from twin.collision import CollisionChecker
 
+        comp = self.compartment_w()  # before the sim lock: the machine's lock is never taken under it
         with self.sim.access() as twin:
             if self._checker is None:
-                self._checker = CollisionChecker(twin.model, self.motion.checker.margin_m)
-            self._checker.assumed_compartment = self.motion.checker.assumed_compartment
-            self._checker.sync(twin.model, twin.data)
+                self._checker = CollisionChecker(twin.model, self.motion.margin_m)
+            self._checker.sync(twin.model, twin.data, comp)
             self._checker.ignore_free_dam(True)  # a dam on its seat or stand is not the man-way
             q = twin.state().q
             sim_t = twin.time
@@ -76,4 +77,4 @@ class ClearanceWatch:
     def reading(self) -> dict:
         """For telemetry: the clearance now (or None) with its alarm thresholds [m]."""
         return {"now": self.now, "training_margin_m": self.training_margin_m,
-                "verify_margin_m": self.motion.checker.margin_m}
+                "verify_margin_m": self.motion.margin_m}

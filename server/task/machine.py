@@ -43,88 +43,64 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable
-from enum import StrEnum
 
 from server.runlog import RunLog
 from server.task.context import Handler, PhaseContext
+from server.task.models import (
+    PHASES,
+    RESULT_TYPES,
+    Hold,
+    Holds,
+    Interrupted,
+    Offer,
+    Phase,
+    RecoveryDone,
+    Resumed,
+    Situation,
+    TaskState,
+    TaskStatus,
+)
 from server.task.motion import Motion
 from server.task.recovery import Recovery, reset_refusal
 from server.task.sim import SimLoop
 from twin.errors import StateError, UnknownNameError
 
-
-class TaskState(StrEnum):
-    IDLE = "IDLE"
-    PERCEIVE = "PERCEIVE"
-    PLAN_BASE = "PLAN_BASE"
-    NAVIGATE = "NAVIGATE"
-    PICK = "PICK"
-    INSERT = "INSERT"
-    ATTACH = "ATTACH"
-    RETRACT = "RETRACT"
-    DONE = "DONE"
-    HOLD = "HOLD"  # a run waits for the operator's decision
-    FAULT = "FAULT"
-    ESTOP = "ESTOP"
-    STOPPED = "STOPPED"  # a run stopped by the operator, or an e-stop released: at rest, recoveries offered
-    RECOVERY = "RECOVERY"  # a recovery (retract, put back) is moving the arm
-
-
-PHASES = ("PERCEIVE", "PLAN_BASE", "NAVIGATE", "PICK", "INSERT", "ATTACH", "RETRACT")
 OPERATOR = "stopped by the operator"  # how every operator stop's reason begins (Table 4 keeps them apart)
 REST = (TaskState.FAULT, TaskState.ESTOP, TaskState.STOPPED)
-
-
-def clean(value):
-    """A phase result as plain JSON: numpy arrays and scalars to lists and numbers,
-    non-finite floats to None (JSON has no NaN or inf)."""
-    import math
-
-    import numpy as np
-
-    if isinstance(value, dict):
-        return {str(k): clean(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [clean(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return clean(value.tolist())
-    if isinstance(value, np.generic):
-        value = value.item()
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
 
 
 class TaskMachine:
     """Runs phase handlers in a worker thread; every transition goes to the run log."""
 
-    def __init__(self, sim: SimLoop, motion: Motion, log: RunLog, handlers: dict[str, Handler],
-                 on_event: Callable[[dict], None] | None = None, extras: dict | None = None):
+    def __init__(self, sim: SimLoop, motion: Motion, log: RunLog, handlers: dict[Phase, Handler],
+                 on_event: Callable[[dict], None] | None = None, extras: dict | None = None,
+                 guard=None):
         missing = [p for p in PHASES if p not in handlers]
         if missing:
             raise UnknownNameError(f"handlers missing for phases {missing}")
         self.sim, self.motion, self.log, self.handlers = sim, motion, log, handlers
         self.extras = extras or {}
+        self.guard = guard  # the man-way guard, handed to the phases
         self.recovery = Recovery(sim, motion, self.extras)
         self._on_event = on_event or (lambda e: None)
         self._lock = threading.RLock()
         self._worker: threading.Thread | None = None
         self._cancel = threading.Event()
-        self.results: dict[str, dict] = {}
+        self.results: dict[Phase, object] = {}  # this run's results, the phases' models
         self.fault_reason: str | None = None
         self.phase_started: float | None = None
         self.run_id: int | None = None
-        self.phase: str | None = None  # the phase running, or the last one started in this run
+        self.phase: Phase | None = None  # the phase running, or the last one started in this run
         self._phase_done = False  # ... and whether it has finished
-        self._remaining: list[str] = []  # the worker's phases from the current one on
+        self._remaining: list[Phase] = []  # the worker's phases from the current one on
         self._mode = "step"
         self.scratch: dict = {}  # what the run's phases keep for a resume (plans)
         self.interrupted: dict | None = None  # where a stopped run was (see the module)
         self.offers: dict = {"planning": False, "offers": None, "at": None}
         self._offer_gen = 0
-        self.recovered: list[dict] = []  # the recoveries run in this run, in order
-        self.holds = {"after_perceive": False, "before_insert": False}
-        self.hold: dict | None = None  # {"point", "summary", "details", "since"} while waiting
+        self.recovered: list[RecoveryDone] = []  # the recoveries run in this run, in order
+        self.holds = Holds(after_perceive=False, before_insert=False)
+        self.hold: Hold | None = None  # while waiting for the operator
         self._decision: tuple[str, str] | None = None
         self._decided = threading.Event()
         self._held_s = 0.0  # time the current phase spent on hold (left out of its wall_s)
@@ -143,7 +119,7 @@ class TaskMachine:
             prev = last.payload.get("to") if last else None
             holds = log.last("event", "holds")
             if holds is not None:
-                self.holds = {k: holds.payload.get(k) is True for k in self.holds}
+                self.holds = Holds(**{k: holds.payload.get(k) is True for k in Holds.model_fields})
         except Exception as e:  # noqa: BLE001 - a damaged log: come up safe, say why
             prev = f"an unreadable log ({e})"
         if prev in (None, "IDLE", "DONE"):
@@ -160,7 +136,7 @@ class TaskMachine:
                 "reason": f"interrupted: the service stopped during {prev} (killed, crashed or lost power); "
                           f"restarted at {when}"}, run_id=run)
         log.append("state", "restart", {"from": prev, "to": "FAULT", "reason": self.fault_reason,
-                                        "holds": dict(self.holds)})
+                                        "holds": self.holds.model_dump()})
 
     # --- inspection ---------------------------------------------------------------------
     @property
@@ -173,21 +149,39 @@ class TaskMachine:
                 return None
             if self.state == TaskState.IDLE:
                 return PHASES[0]
-            i = PHASES.index(self.state.value)
+            i = PHASES.index(Phase(self.state.value))
             return PHASES[i + 1] if i + 1 < len(PHASES) else None
 
-    def snapshot(self) -> dict:
-        sit = self.recovery.situation()  # cheap (no collision query); before the lock: sim, then machine
+    def compartment_w(self):
+        """Where this run perceived the compartment (x [m], y [m], yaw [rad] in W), or
+        None before PERCEIVE (manual commands then verify against the twin's pose)."""
+        with self._lock:
+            per = self.results.get(Phase.PERCEIVE)
+            return None if per is None else per.compartment_w.array()
+
+    def snapshot(self) -> TaskStatus:
+        sit = self.recovery.situation(self.compartment_w())  # cheap (no collision query): sim, then machine
         with self._lock:
             self._refresh_offers_if_stale(sit)
-            return {"state": self.state.value, "busy": self.busy, "next_phase": self.next_phase(),
-                    "fault_reason": self.fault_reason, "run_id": self.run_id, "phase": self.phase,
-                    "phase_started": self.phase_started, "results": dict(self.results),
-                    "hold": dict(self.hold) if self.hold else None, "holds": dict(self.holds),
-                    "interrupted": dict(self.interrupted) if self.interrupted else None,
-                    "situation": {k: v for k, v in sit.items() if k != "q"},
-                    "recoveries": self.offers.get("offers"), "recoveries_planning": self.offers["planning"],
-                    "recovered": list(self.recovered), "allowed": self._allowed(sit), "server_time": time.time()}
+            return self._status(sit)
+
+    def _status(self, sit: dict | None) -> TaskStatus:
+        """The snapshot (under the lock); ``sit`` None: without the situation (no twin access)."""
+        offers = self.offers.get("offers")
+        return TaskStatus(
+            state=self.state, busy=self.busy, next_phase=self.next_phase(), fault_reason=self.fault_reason,
+            run_id=self.run_id, phase=self.phase, phase_started=self.phase_started, results=dict(self.results),
+            hold=self.hold, holds=self.holds,
+            interrupted=Interrupted(**self.interrupted) if self.interrupted else None,
+            situation=Situation(**{k: v for k, v in sit.items() if k != "q"}) if sit else None,
+            recoveries=None if offers is None else [Offer(**o) for o in offers],
+            recoveries_planning=self.offers["planning"], recovered=list(self.recovered),
+            allowed=None if sit is None else self._allowed(sit), server_time=time.time())
+
+    @property
+    def log_run_id(self) -> int | None:
+        """The run a log row belongs to: the current run until it has its outcome, then none."""
+        return self.run_id if self._run_open else None
 
     def _allowed(self, sit: dict) -> dict[str, str | None]:
         """Each command: None when the state allows it now, else why not (in words)."""
@@ -195,6 +189,8 @@ class TaskMachine:
         running = f"phase {self.phase} is running" if busy and st != TaskState.RECOVERY else "a recovery is running"
         nxt = self.next_phase()
         why_next = None if nxt else (running if busy else self._why_no_next())
+        if why_next is None and self.motion.occupied_by is not None:
+            why_next = f"the robot is busy {self.motion.occupied_by}"
         offers = {o["action"]: o for o in (self.offers.get("offers") or [])}
 
         def recover(action):
@@ -210,6 +206,8 @@ class TaskMachine:
             return None if o["available"] else o["why"]
         reset_why = running if busy else (None if st == TaskState.ESTOP else reset_refusal(sit))
         manual = running if busy else ("the console is e-stopped; reset first" if st == TaskState.ESTOP else None)
+        if manual is None and self.unacknowledged_restart is not None:
+            manual = "the console restarted mid-task: acknowledge with a reset first"
         return {"run": why_next, "step": why_next, "phase": why_next,
                 "abort": None if busy else "no phase is running",
                 "reset": reset_why, "scene_reset": manual, "manual": manual,
@@ -229,10 +227,6 @@ class TaskMachine:
             return "the run waits for the operator's decision"
         return f"cannot start a phase in state {st.value}"
 
-    @property
-    def log_run_id(self) -> int | None:
-        """The run a log row belongs to: the current run until it has its outcome, then none."""
-        return self.run_id if self._run_open else None
 
     # --- transitions --------------------------------------------------------------------
     def _set_state(self, to: TaskState, reason: str | None = None) -> None:
@@ -251,7 +245,7 @@ class TaskMachine:
                      else f"phase {self.phase or self.state.value} is running")
             raise StateError(f"cannot {what}: {doing}; abort or e-stop first")
 
-    def _start(self, phases: list[str], mode: str, resume: bool = False) -> dict:
+    def _start(self, phases: list[Phase], mode: str, resume: bool = False) -> TaskStatus:
         if self.state == TaskState.IDLE:
             self.run_id = self._next_run
             self._next_run += 1
@@ -266,36 +260,29 @@ class TaskMachine:
         self._set_state(TaskState(phases[0]), "resume" if resume else None)
         self.phase_started = time.time()
         self._worker.start()
-        return self.snapshot_unlocked()
+        return self._status(None)
 
-    def snapshot_unlocked(self) -> dict:
-        """The snapshot from a caller that holds the machine lock (no twin access)."""
-        return {"state": self.state.value, "busy": self.busy, "next_phase": self.next_phase(),
-                "fault_reason": self.fault_reason, "run_id": self.run_id, "phase": self.phase,
-                "phase_started": self.phase_started, "results": dict(self.results),
-                "hold": dict(self.hold) if self.hold else None, "holds": dict(self.holds),
-                "interrupted": dict(self.interrupted) if self.interrupted else None, "situation": None,
-                "recoveries": self.offers.get("offers"), "recoveries_planning": self.offers["planning"],
-                "recovered": list(self.recovered), "allowed": None, "server_time": time.time()}
-
-    def _allowed_next(self, what: str) -> str:
+    def _allowed_next(self, what: str) -> Phase:
         self._refuse_if_busy(what)
+        if self.motion.occupied_by is not None:
+            raise StateError(f"cannot {what}: the robot is busy {self.motion.occupied_by}")
         nxt = self.next_phase()
         if nxt is None:
             raise StateError(f"cannot {what} in state {self.state.value}"
                              + ("; reset first" if self.state != TaskState.IDLE else ""))
         return nxt
 
-    def step(self) -> dict:
+    def step(self) -> TaskStatus:
         """Start the next phase alone."""
         with self._lock:
             self._start([self._allowed_next("step")], "step")
         return self.snapshot()
 
-    def run_phase(self, name: str) -> dict:
+    def run_phase(self, name: str) -> TaskStatus:
         """Start phase ``name`` alone; it must be the next one."""
         if name not in PHASES:
-            raise UnknownNameError(f"no phase named {name!r}; valid: {list(PHASES)}")
+            raise UnknownNameError(f"no phase named {name!r}; valid: {[p.value for p in PHASES]}")
+        name = Phase(name)
         with self._lock:
             nxt = self._allowed_next(f"run {name}")
             if name != nxt:
@@ -303,21 +290,24 @@ class TaskMachine:
             self._start([name], "step")
         return self.snapshot()
 
-    def run(self) -> dict:
+    def run(self) -> TaskStatus:
         """Start every remaining phase, one after another, up to DONE."""
         with self._lock:
             nxt = self._allowed_next("run the task")
             self._start(list(PHASES[PHASES.index(nxt):]), "run")
         return self.snapshot()
 
-    def set_holds(self, after_perceive: bool, before_insert: bool) -> dict:
-        """Where a run waits for the operator (any time; nothing moves)."""
+    def set_holds(self, after_perceive: bool | None = None, before_insert: bool | None = None) -> TaskStatus:
+        """Where a run waits for the operator (any time; nothing moves): each hold given is
+        set, a hold left None keeps its value."""
         with self._lock:
-            self.holds = {"after_perceive": bool(after_perceive), "before_insert": bool(before_insert)}
-            self.log.append("event", "holds", dict(self.holds), run_id=self.log_run_id)
+            change = {k: bool(v) for k, v in (("after_perceive", after_perceive), ("before_insert", before_insert))
+                      if v is not None}
+            self.holds = self.holds.model_copy(update=change)
+            self.log.append("event", "holds", self.holds.model_dump(), run_id=self.log_run_id)
         return self.snapshot()
 
-    def decide(self, approve: bool, reason: str = "") -> dict:
+    def decide(self, approve: bool, reason: str = "") -> TaskStatus:
         """The operator's answer to the current hold, with its reason: go on, or stop the run."""
         with self._lock:
             if self.hold is None:
@@ -334,7 +324,7 @@ class TaskMachine:
             time.sleep(0.002)
 
     def _hold_enabled(self, point: str) -> bool:
-        return self.holds["before_insert"] if point == "before INSERT" else self.holds["after_perceive"]
+        return self.holds.before_insert if point == "before INSERT" else self.holds.after_perceive
 
     def _wait_for_operator(self, point: str, summary: str, details: dict, cancel: threading.Event) -> bool:
         """In the worker: hold at ``point`` (state HOLD); True to go on, False when refused or
@@ -344,8 +334,9 @@ class TaskMachine:
                 return False
             self._decided.clear()
             self._decision = None
+            details = {k: v for k, v in details.items() if v is not None}
             shown = {k: v for k, v in details.items() if k != "trajectory_q"}
-            self.hold = {"point": point, "summary": summary, "details": details, "since": time.time()}
+            self.hold = Hold(point=point, summary=summary, details=details, since=time.time())
             self.log.append("event", "hold", {"point": point, "summary": summary, "shown": shown},
                             run_id=self.log_run_id)
             self._on_event({"type": "hold", "point": point, "summary": summary})
@@ -395,7 +386,7 @@ class TaskMachine:
         self.interrupted = {"phase": self.phase, "finished": bool(done), "cause": cause, "reason": reason,
                             "remaining": rest, "mode": self._mode, "at": time.time()}
 
-    def abort(self) -> dict:
+    def abort(self) -> TaskStatus:
         with self._lock:
             if not self.busy:
                 raise StateError(f"cannot abort in state {self.state.value}: no phase is running")
@@ -407,7 +398,7 @@ class TaskMachine:
             self._interrupt("operator", self.fault_reason, finished=False if self.state == TaskState.HOLD else None)
             self._set_state(TaskState.STOPPED, self.fault_reason)
             self._plan_offers_async()
-            return self.snapshot_unlocked()
+            return self._status(None)
 
     def halt(self, reason: str) -> None:
         """Halt motion now (no latch); a running phase goes to FAULT with ``reason``."""
@@ -449,7 +440,7 @@ class TaskMachine:
                 self._set_state(TaskState.ESTOP, "e-stop")
         return stop
 
-    def reset(self) -> dict:
+    def reset(self) -> TaskStatus:
         """From ESTOP: release the latch (STOPPED when a run was interrupted or the robot is
         not at rest safely, else IDLE). From anywhere else: end the run (IDLE), refused
         while the arm is in the man-way or holds the dam. Never moves anything."""
@@ -457,7 +448,7 @@ class TaskMachine:
             if self.busy and self._cancel.is_set():  # a stopped phase winding down
                 self._worker.join(timeout=2.0)
             self._refuse_if_busy("reset")
-        sit = self.recovery.situation()
+        sit = self.recovery.situation(self.compartment_w())
         with self._lock:
             self._refuse_if_busy("reset")
             why = reset_refusal(sit)
@@ -474,7 +465,7 @@ class TaskMachine:
                     self.fault_reason = f"{self.fault_reason or 'e-stop'}; the stop is released, nothing moves"
                     self._set_state(TaskState.STOPPED, self.fault_reason)
                     self._plan_offers_async()
-                    return self.snapshot_unlocked()
+                    return self._status(None)
             elif why:
                 raise StateError(f"cannot reset: {why}")
             with self.sim.access() as twin:
@@ -487,7 +478,7 @@ class TaskMachine:
             self._end_run()
             self.unacknowledged_restart = None
             self._set_state(TaskState.IDLE, "reset")  # the console's, under no run
-            return self.snapshot_unlocked()
+            return self._status(None)
 
     def _end_run(self) -> None:
         self.results, self.fault_reason, self.phase_started, self.run_id = {}, None, None, None
@@ -517,6 +508,16 @@ class TaskMachine:
             self._set_state(TaskState.IDLE, "scene reset")
             return out
 
+    def wait_settled(self, timeout_s: float) -> bool:
+        """Wait until the worker has finished or the run waits on a hold (a new one, not
+        one the operator has just answered); True when either happened in time."""
+        t_end = time.monotonic() + timeout_s
+        while time.monotonic() < t_end:
+            if not self.busy or (self.hold is not None and not self._decided.is_set()):
+                return True
+            time.sleep(0.005)
+        return False
+
     def wait(self, timeout_s: float) -> bool:
         """Wait for the worker to finish; True when it did."""
         w = self._worker
@@ -539,12 +540,13 @@ class TaskMachine:
             w.join(timeout=10.0)
         with self._lock:
             interrupted, results, scratch = self.interrupted, dict(self.results), self.scratch
+        comp = self.compartment_w()
         try:
-            offers = self.recovery.offers(interrupted, results, scratch)
+            offers = self.recovery.offers(interrupted, results, scratch, comp)
         except Exception as e:  # noqa: BLE001 - shown to the operator, never fatal
             offers = [{"action": a, "label": a, "available": False, "why": f"could not be checked: {e}",
                        "detail": None} for a in ("resume", "retract", "put_back")]
-        sit = self.recovery.situation()
+        sit = self.recovery.situation(comp)
         with self._lock:
             if gen == self._offer_gen:
                 self.offers = {"planning": False, "offers": offers, "at": time.time(), "q": sit["q"],
@@ -567,7 +569,7 @@ class TaskMachine:
             time.sleep(0.01)
         return self.offers.get("offers")
 
-    def recover(self, action: str) -> dict:
+    def recover(self, action: str) -> TaskStatus:
         """Run one of the offered recoveries (checked again now): ``resume``, ``retract`` or
         ``put_back``. Only from STOPPED or FAULT, not while busy; StateError with the reason
         when it does not fit."""
@@ -581,7 +583,7 @@ class TaskMachine:
             if self.state not in (TaskState.STOPPED, TaskState.FAULT):
                 raise StateError(f"nothing to recover from in state {self.state.value}")
             interrupted, results, scratch = self.interrupted, dict(self.results), self.scratch
-        offers = {o["action"]: o for o in self.recovery.offers(interrupted, results, scratch)}
+        offers = {o["action"]: o for o in self.recovery.offers(interrupted, results, scratch, self.compartment_w())}
         offer = offers[action]
         with self._lock:
             self._refuse_if_busy(action)
@@ -598,7 +600,7 @@ class TaskMachine:
             self._offer_gen += 1
             self.offers = {"planning": False, "offers": None, "at": None}
             if action == "resume":
-                self._start(list(offer["phases"]), self.interrupted.get("mode", "run") if self.interrupted else "run",
+                self._start([Phase(p) for p in offer["phases"]], (self.interrupted or {}).get("mode", "run"),
                             resume=True)
             else:
                 self._cancel = threading.Event()
@@ -610,7 +612,7 @@ class TaskMachine:
         return self.snapshot()
 
     def _work_recovery(self, action: str, offer: dict, cancel: threading.Event) -> None:
-        ctx = PhaseContext(self.sim, self.motion, dict(self.results), cancel, self._emit, self.extras,
+        ctx = PhaseContext(self.sim, self.motion, dict(self.results), cancel, self._emit, self.extras, self.guard,
                            scratch=self.scratch)
         t0 = time.perf_counter()
         try:
@@ -623,7 +625,7 @@ class TaskMachine:
                 with self.sim.access():
                     self.sim.halt()
                 self.fault_reason = f"recovery ({offer['label'].lower()}) failed: {e}"
-                self.recovered.append({"action": action, "ok": False, "error": str(e), "t": time.time()})
+                self.recovered.append(RecoveryDone(action=action, ok=False, error=str(e), t=time.time()))
                 self.log.append("event", "recovery_result", {"action": action, "ok": False, "error": str(e)},
                                 run_id=self.log_run_id)
                 self._set_state(TaskState.FAULT, self.fault_reason)
@@ -632,9 +634,11 @@ class TaskMachine:
         with self._lock:
             if cancel.is_set():
                 return
-            rec = clean({**out, "ok": True, "wall_s": time.perf_counter() - t0, "t": time.time()})
+            rec = RecoveryDone(action=action, ok=True, legs=out.get("legs"), duration_s=out.get("duration_s"),
+                               min_clearance_m=out.get("min_clearance_m"), dam_state=out.get("dam_state"),
+                               wall_s=time.perf_counter() - t0, t=time.time())
             self.recovered.append(rec)
-            self.log.append("event", "recovery_result", rec, run_id=self.log_run_id)
+            self.log.append("event", "recovery_result", rec.model_dump(mode="json"), run_id=self.log_run_id)
             self.motion.trail.clear()  # home: the way back starts here now
             cause = (self.interrupted or {}).get("reason") or "stopped"
             done = {"retract": "the arm retracted home", "put_back": "the dam put back on its stand, the arm home"}
@@ -643,13 +647,13 @@ class TaskMachine:
             self._plan_offers_async()
 
     # --- the worker ---------------------------------------------------------------------
-    def _work(self, phases: list[str], cancel: threading.Event, resume: bool = False) -> None:
+    def _work(self, phases: list[Phase], cancel: threading.Event, resume: bool = False) -> None:
         for k, name in enumerate(phases):
             handler = self.handlers[name]
-            if name == "INSERT" and self.holds["before_insert"] and \
+            if name == Phase.INSERT and self.holds.before_insert and \
                     "before INSERT" not in getattr(handler, "holds_inside", ()):
-                pick = self.results.get("PICK", {})
-                summary = f"PICK done (dam {pick.get('dam_state', '?')}); approve to run the insertion"
+                pick = self.results.get(Phase.PICK)
+                summary = f"PICK done (dam {getattr(pick, 'dam_state', '?')}); approve to run the insertion"
                 with self._lock:
                     self.phase, self._phase_done, self._remaining = name, False, list(phases[k:])
                 if not self._wait_for_operator("before INSERT", summary, {}, cancel):
@@ -669,12 +673,12 @@ class TaskMachine:
                 def hold(point, summary, details, _c=cancel):
                     return self._wait_for_operator(point, summary, details, _c) if self._hold_enabled(point) else True
                 ctx = PhaseContext(self.sim, self.motion, dict(self.results), cancel, self._emit, self.extras,
-                                   scratch=self.scratch, hold=hold, resumed=again)
+                                   self.guard, scratch=self.scratch, hold=hold, resumed=again)
             t0 = time.perf_counter()
             try:
                 result = handler(ctx)
-                if not isinstance(result, dict):
-                    raise TypeError(f"phase {name} returned {type(result).__name__}, not a dict")
+                if not isinstance(result, RESULT_TYPES[name]):
+                    raise TypeError(f"phase {name} returned {type(result).__name__}, not {RESULT_TYPES[name].__name__}")
             except Exception as e:  # every failure of a phase is a FAULT with its reason
                 with self._lock:
                     if cancel.is_set():
@@ -699,17 +703,20 @@ class TaskMachine:
             with self._lock:
                 if cancel.is_set():
                     return
-                result = clean({**result, "wall_s": time.perf_counter() - t0 - self._held_s})
+                update = {"wall_s": time.perf_counter() - t0 - self._held_s}
                 if again:
-                    result["resumed_after"] = (self.interrupted or {}).get("reason")
+                    why = (self.interrupted or {}).get("reason")
+                    update["resumed"] = (result.resumed or Resumed()).model_copy(update={"after": why})
+                result = result.model_copy(update=update)
                 self.results[name] = result
                 self._phase_done = True
                 self.interrupted = None  # a phase finished: the run is on its way again
-                self.log.append("result", name, {"ok": True, **result}, run_id=self.log_run_id)
-                self._on_event({"type": "result", "phase": name, "ok": True, "wall_s": result["wall_s"]})
+                self.log.append("result", name, {"ok": True, **result.model_dump(mode="json")},
+                                run_id=self.log_run_id)
+                self._on_event({"type": "result", "phase": name, "ok": True, "wall_s": result.wall_s})
                 if name == PHASES[-1]:
                     self._set_state(TaskState.DONE)
-            if name == "PERCEIVE" and k + 1 < len(phases) and self.holds["after_perceive"]:
+            if name == Phase.PERCEIVE and k + 1 < len(phases) and self.holds.after_perceive:
                 if not self._wait_for_operator("after PERCEIVE", *_perceive_hold(result), cancel):
                     return
 
@@ -718,24 +725,21 @@ class TaskMachine:
         self._on_event({"type": "event", "name": name, **payload})
 
 
-def _perceive_hold(result: dict) -> tuple[str, dict]:
-    """What the operator decides on after PERCEIVE: the pose (m, deg) and the fit against
-    its thresholds."""
-    import math
-
+def _perceive_hold(result) -> tuple[str, dict]:
+    """What the operator decides on after PERCEIVE (a :class:`PerceiveResult`): the pose
+    (m, deg) and the fit against its thresholds."""
     try:
         from perception.estimator import MAX_RMSE_M, MIN_FITNESS
     except ImportError:  # perception not installed: a phase table without it
         MAX_RMSE_M, MIN_FITNESS = None, None  # noqa: N806
-    pose = result.get("compartment_w")
-    if not pose:
+    p = getattr(result, "compartment_w", None)
+    if p is None:
         return "PERCEIVE done", {}
-    x, y, yaw = pose
-    fit, rmse = result.get("fitness"), result.get("rmse_m")
-    details = {"x_m": x, "y_m": y, "yaw_deg": math.degrees(yaw), "fitness": fit, "min_fitness": MIN_FITNESS,
-               "rmse_m": rmse, "max_rmse_m": MAX_RMSE_M, "method": result.get("method"),
-               "frames": result.get("frames"), "fused_frames": result.get("fused_frames")}
+    fit, rmse = result.fitness, result.rmse_m
+    details = {"x_m": p.x_m, "y_m": p.y_m, "yaw_deg": p.yaw_deg, "fitness": fit, "min_fitness": MIN_FITNESS,
+               "rmse_m": rmse, "max_rmse_m": MAX_RMSE_M, "method": result.method, "frames": result.frames,
+               "fused_frames": result.fused_frames}
     ok = fit is not None and MIN_FITNESS is not None and fit >= MIN_FITNESS
-    summary = (f"compartment at {x:.3f} m, {y:.3f} m, {math.degrees(yaw):.1f} deg; fitness "
-               f"{fit if fit is None else round(fit, 3)} ({'ok' if ok else 'low'}, needs >= {MIN_FITNESS})")
+    summary = (f"compartment at x {p.x_m:.3f} m, y {p.y_m:.3f} m, yaw {p.yaw_deg:.1f} deg (W); fitness "
+               f"{'n/a' if fit is None else round(fit, 3)} ({'ok' if ok else 'low'}, needs >= {MIN_FITNESS})")
     return summary, details

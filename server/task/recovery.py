@@ -22,6 +22,7 @@ from __future__ import annotations
 import numpy as np
 
 from server.task.context import PhaseContext
+from server.task.models import Phase
 from server.task.motion import Motion
 from server.task.paths import Leg, back_along, distance_rad
 from server.task.sim import SimLoop
@@ -34,15 +35,16 @@ HOME_TOL_RAD = 0.01
 RECOVERY_SPEED = 0.25  # fraction of the velocity limits for the way back: slower than any phase
 
 
-def situation(sim: SimLoop, motion: Motion) -> dict:
+def situation(sim: SimLoop, compartment_w=None) -> dict:
     """Where the arm and the dam are now (cheap: no collision query). The man-way's front
     face is the compartment's plane x = 0 (C); the arm is *in the man-way* when the TCP,
     the gripper or, when held, any corner of the dam is past it. Uses the compartment
-    where the robot believes it is (perceived), else the twin's own pose."""
+    where the robot believes it is (``compartment_w``: x [m], y [m], yaw [rad] in W,
+    perceived), else the twin's own pose."""
     from twin import constants as c
     from twin.transforms import planar
 
-    believed = motion.checker.assumed_compartment
+    believed = compartment_w
     with sim.access() as twin:
         t_wc = planar(*believed) if believed is not None else twin.compartment_transform()
         d, ids = twin.data, twin.ids
@@ -53,7 +55,7 @@ def situation(sim: SimLoop, motion: Motion) -> dict:
             half = np.array(c.DAM_SIZE_M) / 2
             corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * half
             pts += list(d.xpos[ids.dam_body] + corners @ d.xmat[ids.dam_body].reshape(3, 3).T)
-        home = _home(twin)
+        home = twin.keyframe_arm_q("home")
         q = st.q.copy()
         vacuum, sealed, stopped = st.vacuum_on, st.sealed, st.stopped
     x_c = (np.array(pts) - t_wc[:3, 3]) @ t_wc[:3, 0]
@@ -65,13 +67,6 @@ def situation(sim: SimLoop, motion: Motion) -> dict:
             "dam": dam, "dam_text": DAM_WORDS.get(dam, dam), "vacuum_on": bool(vacuum), "sealed": bool(sealed),
             "stopped": bool(stopped), "q": q.round(4).tolist(),
             "text": f"arm {where}, dam {DAM_WORDS.get(dam, dam)}" + (", vacuum on" if vacuum else "")}
-
-
-def _home(twin) -> np.ndarray:
-    import mujoco
-
-    k = mujoco.mj_name2id(twin.model, mujoco.mjtObj.mjOBJ_KEY, "home")
-    return twin.model.key_qpos[k][twin.ids.arm_qpos].copy()
 
 
 def reset_refusal(sit: dict) -> str | None:
@@ -113,46 +108,46 @@ class Recovery:
     def __init__(self, sim: SimLoop, motion: Motion, extras: dict):
         self.sim, self.motion, self.extras = sim, motion, extras
 
-    def situation(self) -> dict:
-        return situation(self.sim, self.motion)
+    def situation(self, compartment_w=None) -> dict:
+        return situation(self.sim, compartment_w)
 
     # --- the way back -------------------------------------------------------------------
     def retract_legs(self, q: np.ndarray) -> list[Leg]:
         """Back along the legs the arm followed in the phase (loops cut out), at
         :data:`RECOVERY_SPEED` at most, then a joint move home if that is not where they began."""
         with self.sim.access() as twin:
-            home = _home(twin)
+            home = twin.keyframe_arm_q("home")
         legs = [Leg(leg.qs, leg.margin_m, min(leg.speed, RECOVERY_SPEED), leg.ignore_free_dam, leg.label)
                 for leg in back_along(self.motion.trail, q)] if self.motion.trail else []
         end = legs[-1].qs[-1] if legs else np.asarray(q, float)
         if float(distance_rad(end[None], home)[0]) > 1e-4:
-            legs.append(Leg(np.array([end, home]), self.motion.checker.margin_m, RECOVERY_SPEED, label="home"))
+            legs.append(Leg(np.array([end, home]), self.motion.margin_m, RECOVERY_SPEED, label="home"))
         return legs
 
     def _put_back_plan(self, results: dict):
         from twin.transforms import make_transform, planar
 
         pick = _component(self.extras, "pick")
-        comp = results.get("PERCEIVE", {}).get("compartment_w")
-        if comp is None:
+        per = results.get(Phase.PERCEIVE)
+        if per is None:
             raise StateError("putting the dam back needs the perceived compartment (PERCEIVE) of this run")
+        comp = per.compartment_w.array()
         m = self.motion
-        with m._lock:
+        with m.exclusive(comp) as checker:
             with self.sim.access() as twin:
-                m.checker.sync(twin.model, twin.data)
                 t_world_arm, q0 = twin.arm_base_transform(), twin.state().q_ref
                 tcp = make_transform(*twin.tcp_pose())
                 dam = np.eye(4)
                 dam[:3, :3] = twin.data.xmat[twin.ids.dam_body].reshape(3, 3)
                 dam[:3, 3] = twin.data.xpos[twin.ids.dam_body]
-            return pick.pick.plan_place(m.checker, t_world_arm, planar(*comp), np.linalg.inv(tcp) @ dam, q0,
-                                        m.checker.margin_m)
+            return pick.pick.plan_place(checker, t_world_arm, planar(*comp), np.linalg.inv(tcp) @ dam, q0, m.margin_m)
 
     # --- the offers ---------------------------------------------------------------------
-    def offers(self, interrupted: dict | None, results: dict, scratch: dict) -> list[dict]:
-        """Every recovery, ``available`` or not (with ``why``), checked now: ``{"action",
-        "label", "available", "why", "detail", "phases"}``."""
-        sit = self.situation()
+    def offers(self, interrupted: dict | None, results: dict, scratch: dict, compartment_w=None) -> list[dict]:
+        """Every recovery, ``available`` or not (with ``why``), checked now against the
+        compartment at ``compartment_w`` (the run's perceived): ``{"action", "label",
+        "available", "why", "detail", "phases"}``."""
+        sit = self.situation(compartment_w)
         out = []
         phases, why = resume_from(interrupted, sit, scratch) if interrupted else (None, "no run was interrupted")
         resume = {"action": "resume", "label": "Resume", "available": phases is not None, "why": why,
@@ -161,7 +156,7 @@ class Recovery:
             first = phases[0]
             same = first == (interrupted or {}).get("phase")
             resume["label"] = f"Resume {first}" if same else f"Go on from {first}"
-            resume["detail"] = self._resume_detail(first, sit, scratch, results)
+            resume["detail"] = self._resume_detail(first, sit, scratch, results, compartment_w)
             if resume["detail"].get("refused"):
                 resume.update(available=False, why=resume["detail"]["refused"])
         out.append(resume)
@@ -174,7 +169,7 @@ class Recovery:
         else:
             try:
                 legs = self.retract_legs(np.array(sit["q"]))
-                trajs = self.motion.verify_legs(legs)
+                trajs = self.motion.verify_legs(legs, compartment_w)
                 retract.update(available=True, detail=_legs_detail(legs, trajs))
             except ManwayError as e:
                 retract["why"] = f"no verified way back: {e}"
@@ -196,18 +191,19 @@ class Recovery:
         out.append(put)
         return out
 
-    def _resume_detail(self, first: str, sit: dict, scratch: dict, results: dict) -> dict:
+    def _resume_detail(self, first: str, sit: dict, scratch: dict, results: dict, comp=None) -> dict:
         """What a resume of ``first`` would do, the paths it reuses verified now."""
         from server.task.paths import remaining
 
         q = np.array(sit["q"])
+        verify = lambda legs: self.motion.verify_legs(legs, comp)  # noqa: E731
         try:
             if first == "INSERT" and "insert_plan" in scratch and not sit["arm_home"]:
                 from server.task.phases.insert import INSERT_SPEED
 
                 traj = scratch["insert_plan"][0]
                 legs = remaining([Leg(traj.qs, traj.margin_m, INSERT_SPEED, label="passage")], q)
-                trajs = self.motion.verify_legs(legs) if legs else []
+                trajs = verify(legs) if legs else []
                 return {"how": "the rest of the verified passage from here", **_legs_detail(legs, trajs)}
             if first == "PICK" and sit["dam"] == "held":
                 from planning.pick import APPROACH_SPEED, DESCENT_SPEED
@@ -215,18 +211,16 @@ class Recovery:
                 plan = scratch["pick_plan"]
                 legs = remaining([Leg(plan.lift.qs, plan.lift.margin_m, DESCENT_SPEED * 3, label="lift"),
                                   Leg(plan.carry.qs, plan.carry.margin_m, APPROACH_SPEED, label="carry")], q)
-                return {"how": "the rest of the lift and carry from here",
-                        **_legs_detail(legs, self.motion.verify_legs(legs))}
+                return {"how": "the rest of the lift and carry from here", **_legs_detail(legs, verify(legs))}
             if first == "RETRACT":
                 from server.task.phases.retract import retract_legs
 
-                plan = scratch.get("insert_plan")
-                path = plan[0].qs if plan is not None else results.get("INSERT", {}).get("trajectory_q")
+                plan, ins = scratch.get("insert_plan"), results.get(Phase.INSERT)
+                path = plan[0].qs if plan is not None else (None if ins is None else np.array(ins.trajectory_q))
                 if path is None or sit["arm_home"]:
                     return {"how": "home (a verified joint move)"}
-                legs = remaining(retract_legs(path, self.motion.checker.margin_m), q)
-                return {"how": "back out along the inserted path from here",
-                        **_legs_detail(legs, self.motion.verify_legs(legs))}
+                legs = remaining(retract_legs(path, self.motion.margin_m), q)
+                return {"how": "back out along the inserted path from here", **_legs_detail(legs, verify(legs))}
         except ManwayError as e:
             return {"refused": f"no verified way on: {e}"}
         return {"how": f"{first} re-planned from here, verified when it starts"}
@@ -240,12 +234,10 @@ class Recovery:
                 twin.gripper_off()
             q = twin.state().q
         legs = self.retract_legs(q)
-        ran = self.motion.run_legs(legs, ctx.cancel)
-        return {"action": "retract", **ran}
+        return self.motion.run_legs(legs, ctx.cancel, ctx.compartment_w)
 
     def put_back(self, ctx: PhaseContext) -> dict:
-        pick = _component(self.extras, "pick")
-        return {"action": "put_back", **pick.put_back(ctx)}
+        return _component(self.extras, "pick").put_back(ctx)
 
 
 def _legs_detail(legs: list[Leg], trajs: list) -> dict:

@@ -102,8 +102,9 @@ class ViewerFeed:
         self._executed = []
         self.viewer.clear_overlays()
 
-    def _result(self, phase: str) -> dict:
-        return dict(self.console.machine.results.get(phase) or {})
+    def _result(self, phase: str):
+        """This run's result of ``phase`` (its model), or None."""
+        return self.console.machine.results.get(phase)
 
     # --- layers -----------------------------------------------------------------------
     def _model_points(self) -> np.ndarray:
@@ -116,33 +117,28 @@ class ViewerFeed:
 
     def _show_perceive(self) -> None:
         res = self._result("PERCEIVE")
+        if res is None:
+            return
         frame = self.console.sim.render_rgbd()
         self.viewer.show_cloud("depth cloud", frame.point_cloud("world", stride=6), (90, 170, 255), 0.012)
         pts = self._model_points()
-        if res.get("dope_pose_w"):
-            self.viewer.show_cloud("model before ICP", transform_points(np.array(res["dope_pose_w"]), pts),
+        if res.network_pose_w is not None:
+            self.viewer.show_cloud("model before ICP", transform_points(res.network_pose_w.transform(), pts),
                                    (255, 170, 40), 0.012)
-        if res.get("position_m"):
-            from twin.transforms import make_transform
-
-            t = make_transform(np.array(res["position_m"]), np.array(res["quat_wxyz"]))
-            self.viewer.show_cloud("model after ICP", transform_points(t, pts), (60, 220, 90), 0.012)
+        self.viewer.show_cloud("model after ICP", transform_points(res.pose_w.transform(), pts), (60, 220, 90), 0.012)
 
     def _show_plan_base(self) -> None:
-        from planning import irm
-
-        res = self._result("PLAN_BASE")
-        comp = self._result("PERCEIVE").get("compartment_w")
-        if comp is None:
+        res, per = self._result("PLAN_BASE"), self._result("PERCEIVE")
+        if res is None or per is None:
             return
-        with self.console.sim.access() as twin:
-            target_c = irm.target_in_compartment(twin)
-        result = irm.cached_search(self.console.motion.checker, target_c)  # PLAN_BASE's, from the cache
+        comp = per.compartment_w.array()
+        con = self.console  # PLAN_BASE's search, from the cache
+        result, _ = con.components.get("base_placement").search(con.sim, con.motion.margin_m)
         cells = result.heatmap_cells(comp)
         pos = np.array([[c["wx"], c["wy"]] for c in cells])
         score = np.array([c["score"] for c in cells])
-        p = res.get("p_star_w")
-        self.viewer.show_heatmap(pos, score, best=None if p is None else np.array([p[0], p[1], 0.03]))
+        p = res.p_star_w
+        self.viewer.show_heatmap(pos, score, best=np.array([p.x_m, p.y_m, 0.03]))
 
     def _show_path(self, qs) -> None:
         if not qs:
@@ -155,14 +151,15 @@ class ViewerFeed:
         self.viewer.mark("planned path", "waypoint", waypoint, (20, 255, 60))
 
     def _show_insert(self) -> None:
-        self._show_path(self._result("INSERT").get("trajectory_q"))
+        res = self._result("INSERT")
+        self._show_path(None if res is None else res.trajectory_q)
 
     def _show_hold_path(self) -> None:
         """The verified path the operator is asked to approve before INSERT moves."""
-        hold = self.console.machine.hold or {}
+        hold = self.console.machine.hold
         self._executed = []
         self.viewer.show_phase("INSERT")
-        self._show_path((hold.get("details") or {}).get("trajectory_q"))
+        self._show_path(None if hold is None else hold.details.trajectory_q)
 
     def _follow(self) -> None:
         """Near the man-way: record the executed TCP path and label the clearance (also

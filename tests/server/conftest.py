@@ -7,10 +7,12 @@ from fastapi.testclient import TestClient
 
 from server.api.main import create_app
 from server.settings import Settings
+from twin.model import keyframe_arm_q
 
 TOKEN = "test-token-0123456789"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
-HOME_Q = [0.0, -0.349066, 2.443461, 0.0, -0.349066, -1.570796]
+STILL = {"v_m_s": 0.0, "omega_rad_s": 0.0}  # the base at rest
+HOME_Q = keyframe_arm_q("home").tolist()  # [rad], from the MJCF
 
 
 def settings(tmp_path, **kw) -> Settings:
@@ -21,6 +23,11 @@ def settings(tmp_path, **kw) -> Settings:
 
 def client_for(app) -> TestClient:
     return TestClient(app, client=("127.0.0.1", 50000))
+
+
+def err(status: int, kind: str, detail: str) -> dict:
+    """The one error body, without per-field errors (``server.api.schemas.ErrorOut``)."""
+    return {"status": status, "error": kind, "detail": detail, "errors": []}
 
 
 def cmd(key: str | None = None) -> dict:
@@ -42,6 +49,16 @@ def task_record(c: TestClient) -> dict:
     return {k: v for k, v in c.get("/api/task").json().items() if k not in LIVE}
 
 
+@pytest.fixture
+def sweep_client(tmp_path):
+    """The app with the sweep phase table (tests/server/sweep.py): real verified moves."""
+    from tests.server.sweep import SPEED, SWEEP
+
+    SPEED.clear()
+    with client_for(create_app(settings(tmp_path), handlers=SWEEP)) as c:
+        yield c
+
+
 def wait_state(c: TestClient, pred, timeout_s: float = 20.0) -> dict:
     import time
 
@@ -60,7 +77,7 @@ def wait_still(c: TestClient, timeout_s: float = 20.0) -> dict:
     t0 = time.time()
     while time.time() - t0 < timeout_s:
         s = c.get("/api/state").json()
-        if not s["arm_moving"] and max(abs(v) for v in s["base_twist"]) < 1e-6:
+        if not s["arm_moving"] and max(abs(v) for v in s["base_twist"].values()) < 1e-6:
             return s
         time.sleep(0.01)
     raise AssertionError("the robot never came to rest")
@@ -119,7 +136,8 @@ class InProcessServer:
         from server.api.serve import uvicorn_config
 
         st = settings(tmp_path, port=free_port(), **kw)
-        self.server = uvicorn.Server(uvicorn_config(create_app(st), st, log_level="warning"))
+        self.app = create_app(st)
+        self.server = uvicorn.Server(uvicorn_config(self.app, st, log_level="warning"))
         self.thread = threading.Thread(target=self.server.run, daemon=True)
         self.thread.start()
         t0 = time.time()

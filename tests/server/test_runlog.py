@@ -11,7 +11,7 @@ import pytest
 
 from server.api.main import create_app
 from server.runlog import RunLog
-from tests.server.conftest import AUTH, HOME_Q, client_for, cmd, settings, start_server, wait_still
+from tests.server.conftest import AUTH, HOME_Q, STILL, client_for, cmd, err, settings, start_server, wait_still
 from twin.errors import UnavailableError
 
 
@@ -238,15 +238,15 @@ def test_restart_comes_up_safe(tmp_path, last, state):
                                     ("/api/base/move", {"v": 0.1, "omega": 0.0, "duration_s": 1.0}, "move the base"),
                                     ("/api/gripper", {"on": True}, "switch the gripper")):
                 r = c.post(url, json=body, headers=cmd(f"before-ack-{url[5:].replace('/', '-')}"))
-                assert r.status_code == 409 and r.json() == {"detail": (
+                assert r.status_code == 409 and r.json() == err(409, "state", (
                     f"cannot {what}: the console restarted after the service stopped in {last}, so where the "
-                    "robot stands is not known; acknowledge with a reset first")}
+                    "robot stands is not known; acknowledge with a reset first"))
             assert c.post("/api/scene/reset", json={}, headers=AUTH).status_code == 409
             assert c.post("/api/reset", headers=AUTH).json()["state"] == "IDLE"
             assert c.post("/api/arm/move", json={"q": HOME_Q}, headers=cmd("after-ack")).status_code == 200
             wait_still(c)
         s = c.get("/api/state").json()
-        assert not s["arm_moving"] and s["base_twist"] == [0.0, 0.0]
+        assert not s["arm_moving"] and s["base_twist"] == STILL
         assert c.get("/api/log/verify").json()["ok"]
         # the next run gets a new id
         c.post("/api/task/step", params={"wait": True}, headers=cmd("n"))
@@ -309,6 +309,7 @@ def test_kill_9_mid_insert_marks_the_run_interrupted_and_keeps_the_holds(tmp_pat
             summary = c.get("/api/runs").json()[-1]
             assert summary["run_id"] == run and summary["last_state"] == "INTERRUPTED"
             assert "the service stopped during INSERT" in summary["reason"]
+            assert c.get(f"/api/runs/{run}").json()["transitions"][-1]["to_state"] == "INTERRUPTED"
             t = c.get("/api/task").json()
             assert t["state"] == "FAULT" and t["holds"] == {"after_perceive": False, "before_insert": True}
             r = c.post("/api/arm/move", json={"q": HOME_Q}, headers={"Idempotency-Key": "m"})

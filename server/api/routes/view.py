@@ -2,20 +2,16 @@
 
 from __future__ import annotations
 
-import io
-import time
-
-import numpy as np
 from fastapi import APIRouter, Request
 from fastapi.responses import Response
-from PIL import Image
 
-from server.api.deps import READ
+from server.api import schemas as s
+from server.api.deps import READ, READ_ERRORS
 
-router = APIRouter(prefix="/api", tags=["view"], dependencies=READ)
+router = APIRouter(prefix="/api", tags=["view"], dependencies=READ, responses=READ_ERRORS)
 
 
-@router.get("/viewer")
+@router.get("/viewer", response_model=s.ViewerOut)
 def get_viewer(request: Request) -> dict:
     """Where the live 3D view (viser) is served on this origin, and how many browsers show it."""
     viewer = getattr(request.app.state, "viewer", None)
@@ -24,53 +20,39 @@ def get_viewer(request: Request) -> dict:
     return {"enabled": True, "path": "/viser/", "clients": viewer.clients()}
 
 
-FRAME_REUSE_S = 0.25  # the colour and depth images of one refresh come from one render
+def _image(data: bytes, media_type: str) -> Response:
+    return Response(data, media_type=media_type, headers={"Cache-Control": "no-store"})
 
 
-def _frame(request: Request):
-    """A frame rendered off the sim lock, shared by the requests of the next quarter second."""
-    state = request.app.state
-    last = getattr(state, "camera_frame", None)
-    now = time.monotonic()
-    if last is not None and now - last[0] < FRAME_REUSE_S:
-        return last[1]
-    frame = state.console.sim.render_rgbd()
-    state.camera_frame = (now, frame)
-    return frame
-
-
-def _image(img: np.ndarray, fmt: str) -> Response:
-    """``img`` encoded as ``"JPEG"`` (quality 85) or ``"PNG"``, not to be cached."""
-    buf = io.BytesIO()
-    Image.fromarray(img).save(buf, format=fmt, **({"quality": 85} if fmt == "JPEG" else {}))
-    return Response(buf.getvalue(), media_type=f"image/{fmt.lower()}", headers={"Cache-Control": "no-store"})
-
-
-@router.get("/camera/color.jpg", response_class=Response)
+@router.get("/camera/color.jpg", response_class=Response,
+            responses={200: {"content": {"image/jpeg": {"schema": {"type": "string", "format": "binary"}}}}})
 def get_color(request: Request) -> Response:
-    """The D435i colour image now (1280 x 720 JPEG)."""
-    return _image(_frame(request).color, "JPEG")
+    """The D435i colour image now (1280 x 720 JPEG; requests at the same moment share one render)."""
+    return _image(request.app.state.camera.color_jpeg(), "image/jpeg")
 
 
-@router.get("/camera/depth.png", response_class=Response)
+@router.get("/camera/depth.png", response_class=Response,
+            responses={200: {"content": {"image/png": {"schema": {"type": "string", "format": "binary"}}}}})
 def get_depth(request: Request) -> Response:
     """The D435i depth image now, 0-3 m mapped to grey levels (holes black), PNG."""
-    depth = _frame(request).depth
-    grey = np.where(depth > 0, 255 - np.clip(depth / 3.0, 0, 1) * 235, 0).astype(np.uint8)
-    return _image(grey, "PNG")
+    return _image(request.app.state.camera.depth_png(), "image/png")
 
 
-@router.get("/camera/perceived.jpg", response_class=Response, responses={404: {"description": "no PERCEIVE result"}})
+@router.get("/camera/perceived.jpg", response_class=Response,
+            responses={200: {"content": {"image/jpeg": {"schema": {"type": "string", "format": "binary"}}}},
+                       404: {"model": s.ErrorOut}})
 def get_perceived(request: Request) -> Response:
     """The colour image now with the compartment drawn where PERCEIVE estimated it (the
-    hold after PERCEIVE: where the dots miss the compartment, the estimate is off)."""
+    hold after PERCEIVE: where the dots miss the compartment, the estimate is off); 404
+    before PERCEIVE has a result in this run."""
+    from server.task.models import Phase
+    from server.view.camera import encode
     from server.view.overlay import draw_model
     from twin.errors import NotFoundError
-    from twin.transforms import make_transform
 
-    res = request.app.state.console.machine.results.get("PERCEIVE") or {}
-    if not res.get("position_m"):
+    res = request.app.state.console.machine.results.get(Phase.PERCEIVE)
+    if res is None:
         raise NotFoundError("no perceived compartment in this run (PERCEIVE has no result)")
-    frame = _frame(request)
-    t_wc = make_transform(np.array(res["position_m"]), np.array(res["quat_wxyz"]))
-    return _image(draw_model(frame.color, frame.k_color, frame.t_world_color, t_wc), "JPEG")
+    frame = request.app.state.camera.frame()
+    drawn = draw_model(frame.color, frame.k_color, frame.t_world_color, res.pose_w.transform())
+    return _image(encode(drawn, "JPEG"), "image/jpeg")

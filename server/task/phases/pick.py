@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from server.task.context import PhaseContext
+from server.task.models import Phase, PickResult, PickSegments, Resumed
 from server.task.paths import Leg, remaining
 from server.task.phases.common import MOVE_SPEED, component, keyframe_q, move_and_wait, run_verified
 from twin.errors import StateError, VerificationError
@@ -19,7 +20,7 @@ from twin.errors import StateError, VerificationError
 SETTLE_S = 0.3  # simulated time the released dam is given to settle on its stand
 
 
-def pick(ctx: PhaseContext) -> dict:
+def pick(ctx: PhaseContext) -> PickResult:
     """Take the dam off its stand with the suction gripper."""
     return component(ctx, "pick")(ctx)
 
@@ -34,7 +35,7 @@ class Pick:
 
         self.pick, self.home = pick, passage.HOME_Q
 
-    def __call__(self, ctx: PhaseContext) -> dict:
+    def __call__(self, ctx: PhaseContext) -> PickResult:
         with ctx.sim.access() as twin:
             dam = twin.dam_state()
         if dam == "held":
@@ -43,32 +44,31 @@ class Pick:
             raise VerificationError(f"PICK needs the dam on its stand; it is {dam}")
         return self._pick(ctx)
 
-    def _pick(self, ctx: PhaseContext) -> dict:
+    def _pick(self, ctx: PhaseContext) -> PickResult:
         from twin.transforms import planar
 
-        comp = ctx.require("PERCEIVE", "compartment_w")
+        comp = ctx.result(Phase.PERCEIVE).compartment_w.array()
         expected = self.pick.nominal_face_w(planar(*comp))
-        m = ctx.motion
+        m, p = ctx.motion, self.pick
         with ctx.sim.access() as twin:
             if twin.vacuum_on:  # left on by an interrupted descent that made no seal
                 twin.gripper_off()
             t_world_arm = twin.arm_base_transform()
             q_now = twin.state().q_ref
         # look down at the stand from above, and locate the dam where it actually lies
-        move_and_wait(ctx, self.pick.look_configuration(t_world_arm, expected, q_now, flip=True))
-        face = self.pick.locate_dam(ctx.sim.render_rgbd().point_cloud("world"), expected)
+        move_and_wait(ctx, p.look_configuration(t_world_arm, expected, q_now, flip=True))
+        face = p.locate_dam(ctx.sim.render_rgbd().point_cloud("world"), expected)
         offset = face[:3, 3] - expected[:3, 3]
-        with m._lock:
+        with m.exclusive(ctx.compartment_w) as checker:
             with ctx.sim.access() as twin:
-                m._require_idle(twin)
-                m.checker.sync(twin.model, twin.data)
                 t_world_arm = twin.arm_base_transform()
                 q0 = twin.state().q_ref
-            plan = self.pick.plan_pick(m.checker, t_world_arm, face, q0, self.home, m.checker.margin_m,
-                                       flips=(True, False))
+            plan = p.plan_pick(checker, t_world_arm, face, q0, self.home, m.margin_m, flips=(True, False))
+        summary = plan.summary()
         ctx.scratch["pick_plan"] = plan
-        ctx.scratch["pick_out"] = {**plan.summary(), "dam_located_offset_m": offset.round(4).tolist()}
-        p = self.pick
+        ctx.scratch["pick_out"] = {"segments": PickSegments(**summary["segments"]),
+                                   "grip_tcp_w": tuple(summary["grip_tcp_w"]),
+                                   "dam_located_offset_m": tuple(offset.round(4).tolist())}
         run_verified(ctx, plan.approach, p.APPROACH_SPEED, label="approach")
         with ctx.sim.access() as twin:
             twin.gripper_on()
@@ -85,11 +85,11 @@ class Pick:
         run_verified(ctx, plan.carry, p.APPROACH_SPEED, label="carry")
         return self._held_result(ctx)
 
-    def _resume_held(self, ctx: PhaseContext) -> dict:
+    def _resume_held(self, ctx: PhaseContext) -> PickResult:
         """The dam is held already (a stop came after the seal): the rest of the lift and
         the carry from where the arm stands, verified again."""
         plan = ctx.scratch.get("pick_plan")
-        if plan is None:
+        if plan is None or "seal_gap_m" not in ctx.scratch.get("pick_out", {}):
             raise StateError("the dam is already held, by no pick of this run; put it back on its stand first")
         p = self.pick
         legs = [Leg(plan.lift.qs, plan.lift.margin_m, p.DESCENT_SPEED * 3, label="lift"),
@@ -97,15 +97,16 @@ class Pick:
         with ctx.sim.access() as twin:
             q = twin.state().q
         ctx.check_cancel()
-        ran = ctx.motion.run_legs(remaining(legs, q), ctx.cancel)
-        return {**self._held_result(ctx), "resumed": {"legs": ran["legs"], "duration_s": ran["duration_s"]}}
+        ran = ctx.motion.run_legs(remaining(legs, q), ctx.cancel, ctx.compartment_w)
+        return self._held_result(ctx, Resumed(legs=ran["legs"], points=ran["points"], duration_s=ran["duration_s"],
+                                              min_clearance_m=ran["min_clearance_m"]))
 
-    def _held_result(self, ctx: PhaseContext) -> dict:
+    def _held_result(self, ctx: PhaseContext, resumed: Resumed | None = None) -> PickResult:
         with ctx.sim.access() as twin:
             state = twin.dam_state()
         if state != "held":
             raise VerificationError(f"the dam was lost during the lift or carry; it is {state}")
-        return {**ctx.scratch.get("pick_out", {}), "dam_state": state}
+        return PickResult(**ctx.scratch["pick_out"], dam_state=state, resumed=resumed)
 
     def put_back(self, ctx: PhaseContext) -> dict:
         """Put the held dam back on its stand (by the perceived compartment), release it,
@@ -114,23 +115,19 @@ class Pick:
         moved) when no verified way exists."""
         from twin.transforms import make_transform, planar
 
-        comp = ctx.require("PERCEIVE", "compartment_w")
-        t_wc = planar(*comp)
+        comp = ctx.result(Phase.PERCEIVE).compartment_w.array()
         m, p = ctx.motion, self.pick
-        with m._lock:
+        with m.exclusive(comp) as checker:
             with ctx.sim.access() as twin:
                 if twin.dam_state() != "held":
                     raise StateError(f"putting the dam back needs it held by the gripper; it is {twin.dam_state()}")
-                m._require_idle(twin)
-                m.checker.sync(twin.model, twin.data)
                 t_world_arm = twin.arm_base_transform()
                 q0 = twin.state().q_ref
                 tcp = make_transform(*twin.tcp_pose())
-                d = twin.data
                 dam = np.eye(4)
-                dam[:3, :3] = d.xmat[twin.ids.dam_body].reshape(3, 3)
-                dam[:3, 3] = d.xpos[twin.ids.dam_body]
-            plan = p.plan_place(m.checker, t_world_arm, t_wc, np.linalg.inv(tcp) @ dam, q0, m.checker.margin_m)
+                dam[:3, :3] = twin.data.xmat[twin.ids.dam_body].reshape(3, 3)
+                dam[:3, 3] = twin.data.xpos[twin.ids.dam_body]
+            plan = p.plan_place(checker, t_world_arm, planar(*comp), np.linalg.inv(tcp) @ dam, q0, m.margin_m)
         with ctx.sim.access() as twin:
             t0 = twin.time
         if plan.carry is not None:
@@ -139,7 +136,6 @@ class Pick:
             run_verified(ctx, plan.lower, p.DESCENT_SPEED * 3, label="lower onto the stand")
         with ctx.sim.access() as twin:
             twin.gripper_off()
-        with ctx.sim.access() as twin:
             t_rel = twin.time
         ctx.sim.wait_until(lambda t: t.time - t_rel >= SETTLE_S, SETTLE_S + 1.0, ctx.cancel)
         with ctx.sim.access() as twin:
@@ -152,10 +148,9 @@ class Pick:
         near = int(np.sum(plan.up_heights_m < 0.03))
         home = keyframe_q(ctx, "home")
         legs = [Leg(plan.up[: near + 1], 0.0, p.DESCENT_SPEED * 3, ignore_free_dam=True, label="off the dam"),
-                Leg(plan.up[near:], m.checker.margin_m, p.DESCENT_SPEED * 3, label="raise"),
-                Leg(np.array([plan.up[-1], plan.high, plan.back, home]), m.checker.margin_m, MOVE_SPEED,
-                    label="home")]
-        ran = m.run_legs(legs, ctx.cancel)
+                Leg(plan.up[near:], m.margin_m, p.DESCENT_SPEED * 3, label="raise"),
+                Leg(np.array([plan.up[-1], plan.high, plan.back, home]), m.margin_m, MOVE_SPEED, label="home")]
+        ran = m.run_legs(legs, ctx.cancel, comp)
         with ctx.sim.access() as twin:
             took = twin.time - t0
-        return {"dam_state": state, "sim_s": took, "return": ran}
+        return {"dam_state": state, "sim_s": took, **ran}

@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 
 from server.task.context import PhaseContext
+from server.task.models import Phase, RetractResult, ReversedPath
 from server.task.paths import Leg, remaining
 from server.task.phases.common import MOVE_SPEED, at_home, keyframe_q, move_and_wait
 
@@ -29,19 +30,26 @@ def retract_legs(path: np.ndarray, margin_m: float) -> list[Leg]:
     return legs
 
 
-def retract(ctx: PhaseContext) -> dict:
+def inserted_path(ctx: PhaseContext) -> np.ndarray | None:
+    """The joint path INSERT ran in this run (the full verified one when it is known)."""
+    plan = ctx.scratch.get("insert_plan")
+    if plan is not None:
+        return plan[0].qs
+    inserted = ctx.results.get(Phase.INSERT)
+    return None if inserted is None else np.array(inserted.trajectory_q)
+
+
+def retract(ctx: PhaseContext) -> RetractResult:
     """Back out along the inserted path (reversed and verified again, see
     :func:`retract_legs`) from where the arm stands, then to the home pose."""
     ctx.check_cancel()
-    out: dict = {}
-    plan = ctx.scratch.get("insert_plan")
-    path = plan[0].qs if plan is not None else ctx.results.get("INSERT", {}).get("trajectory_q")
+    reversed_path = None
+    path = inserted_path(ctx)
     if path is not None and len(path) >= 2 and not at_home(ctx):
         with ctx.sim.access() as twin:
             q = twin.state().q
-        legs = remaining(retract_legs(path, ctx.motion.checker.margin_m), q)
-        ran = ctx.motion.run_legs(legs, ctx.cancel)
-        out["reversed"] = {"points": ran["points"], "legs": ran["legs"], "duration_s": ran["duration_s"],
-                           "min_clearance_m": ran["min_clearance_m"]}
-    out["home"] = move_and_wait(ctx, keyframe_q(ctx, "home"))
-    return out
+        legs = remaining(retract_legs(path, ctx.motion.margin_m), q)
+        ran = ctx.motion.run_legs(legs, ctx.cancel, ctx.compartment_w)
+        leave = sum(len(leg.qs) for leg in legs if leg.margin_m == 0)
+        reversed_path = ReversedPath(points=ran["points"], leave_points=leave, min_clearance_m=ran["min_clearance_m"])
+    return RetractResult(reversed=reversed_path, home=move_and_wait(ctx, keyframe_q(ctx, "home")))

@@ -33,7 +33,7 @@ def console(tmp_path_factory):
 
 def depth_c(con, twin) -> float:
     """How far the TCP is past the man-way's front face [m] (the perceived compartment)."""
-    t_wc = planar(*con.motion.checker.assumed_compartment)
+    t_wc = planar(*con.machine.results["PERCEIVE"].compartment_w.array())
     return float((twin.state().tcp_pos - t_wc[:3, 3]) @ t_wc[:3, 0])
 
 
@@ -62,15 +62,15 @@ def stopped_in(con, phase: str, sent: threading.Event) -> dict:
     assert sent.wait(300) and m.wait(60)
     assert m.state.value == "ESTOP" and m.interrupted["phase"] == phase
     snap = con.reset()  # the latch released: the run stays where it stopped, nothing moves
-    assert snap["state"] == "STOPPED" and snap["interrupted"]["phase"] == phase
+    assert snap.state == "STOPPED" and snap.interrupted.phase == phase
     m.wait_offers(60)
-    return {o["action"]: o for o in m.snapshot()["recoveries"]}
+    return {o.action: o.model_dump() for o in m.snapshot().recoveries}
 
 
 def recover(con, action: str) -> dict:
     con.task_recover(action)
     assert con.machine.wait(300)
-    return con.machine.snapshot()
+    return con.machine.snapshot().model_dump()
 
 
 def test_a_stop_in_every_moving_phase_is_recovered_home_then_resumed_to_done(console):
@@ -103,7 +103,7 @@ def test_a_stop_in_every_moving_phase_is_recovered_home_then_resumed_to_done(con
     sent = stop_when(con, "INSERT", lambda t: t.arm_moving and depth_c(con, t) > 0.05)
     assert recover(con, "resume")["state"] != "FAULT"  # PICK afresh, then INSERT
     offers = stopped_in(con, "INSERT", sent)
-    assert m.snapshot()["situation"]["arm_in_manway"]
+    assert m.snapshot().situation.arm_in_manway
     with pytest.raises(StateError, match="the arm is in the man-way with the dam held"):
         con.reset()
     assert offers["retract"]["available"] and offers["retract"]["detail"]["min_clearance_m"] >= 0.01
@@ -120,10 +120,10 @@ def test_a_stop_in_every_moving_phase_is_recovered_home_then_resumed_to_done(con
     assert offers["resume"]["detail"]["how"] == "the rest of the verified passage from here"
     sent = stop_when(con, "RETRACT", lambda t: t.arm_moving and depth_c(con, t) > 0.0)
     recover(con, "resume")
-    assert m.results["INSERT"]["resumed"]["points"] > 0
+    assert m.results["INSERT"].resumed.points > 0
     offers = stopped_in(con, "RETRACT", sent)
     assert not offers["retract"]["available"]  # the dam is on the seat: the way back is RETRACT itself
     t = recover(con, "resume")
     assert t["state"] == "DONE" and t["situation"]["arm_home"] and t["situation"]["dam"] == "attached"
     assert con.monitor.ticks == 0, con.monitor.first
-    assert con.reset()["state"] == "IDLE"
+    assert con.reset().state == "IDLE"

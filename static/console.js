@@ -28,7 +28,7 @@ async function api(method, path, body, idem = false) {
     const r = await fetch(path, { method, headers: headers(idem), body: body === undefined ? undefined : JSON.stringify(body) });
     let data = null;
     try { data = await r.json(); } catch (e) { data = null; }
-    return { ok: r.ok, status: r.status, data, why: r.ok ? null : F.refusal(data && data.detail, r.status) };
+    return { ok: r.ok, status: r.status, data, why: r.ok ? null : F.refusal(data, r.status) };
   } catch (e) {
     return { ok: false, status: 0, data: null, why: "no answer: the link to the console is down" };
   }

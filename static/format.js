@@ -157,11 +157,13 @@ export function sentence(e) {
 }
 export const stateWord = (s) => STATE_WORDS[s] || s;
 
-// A refusal from the API in words (a string detail, or pydantic's list of field errors).
-export function refusal(detail, status) {
-  if (typeof detail === "string") return detail;
-  if (Array.isArray(detail)) {
-    return detail.map((d) => `${(d.loc || []).filter((x) => x !== "body").join(".") || "input"}: ${d.msg}`).join("; ");
+// A refusal from the API in words: ErrorOut {status, error, detail, errors}; a field's
+// errors name the field (not where in the request it was).
+export function refusal(body, status) {
+  const fields = body && Array.isArray(body.errors) ? body.errors : (body && Array.isArray(body.detail) ? body.detail : null);
+  if (fields && fields.length) {
+    return fields.map((d) => `${(d.loc || []).filter((x) => !["body", "query", "path"].includes(x)).join(".") || "input"}: ${d.msg}`).join("; ");
   }
+  if (body && typeof body.detail === "string") return body.detail;
   return status ? `HTTP ${status}` : "no answer";
 }

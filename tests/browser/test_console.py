@@ -309,7 +309,6 @@ def test_the_page_at_1024_px_still_shows_the_view_and_the_commands(service, page
         for sel in ("#run-all", "#estop", "#reset", "#phases"):
             b = page.locator(sel).bounding_box()
             assert b["x"] >= 0 and b["x"] + b["width"] <= 1024, sel
-        shot(page, SCREENS, "console_idle_1024.png")
     finally:
         page.set_viewport_size({"width": 1600, "height": 1000})
 
@@ -327,6 +326,6 @@ def test_a_lost_link_shows_at_once_and_the_page_recovers_when_the_service_is_bac
     wait_for("the restart notice", lambda: "The service restarted" in page.inner_text("#notice"), 60, page)
     assert "scene was reset" in page.inner_text("#notice") and page.evaluate("window.notReloaded") is True
     wait_text(page, "#link", {"link: live"}, 20)
-    assert page.is_hidden("#banner")
+    wait_for("the banner gone", lambda: page.is_hidden("#banner"), 20, page)
     wait_for("the 3D view reconnected", lambda: httpx.get(service.url + "/api/viewer").json()["clients"] >= 1, 60)
     assert page.evaluate("window.notReloaded") is True  # the view came back without a page reload

@@ -14,7 +14,7 @@ import httpx
 import schemathesis
 
 MANUAL = {"/api/arm/move", "/api/base/move", "/api/policy/execute", "/api/navigation/goto", "/api/gripper"}
-PHASE_STARTS = {"/api/task/step", "/api/task/run", "/api/task/phases/{name}"}
+PHASE_STARTS = {"/api/task/step", "/api/task/run", "/api/task/phases/{name}", "/api/task/recover"}
 
 
 @schemathesis.check

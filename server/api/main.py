@@ -11,6 +11,7 @@ from fastapi import FastAPI
 from fastapi.middleware.cors import CORSMiddleware
 from fastapi.responses import FileResponse
 from fastapi.staticfiles import StaticFiles
+from fastapi_offline import FastAPIOffline
 
 from server.api import errors, viewer_proxy
 from server.api.command_ws import command_ws
@@ -62,7 +63,9 @@ def create_app(settings: Settings | None = None, handlers=None) -> FastAPI:
 
     from server.api.schemas import ErrorOut
 
-    app = FastAPI(title="Manway operator console", version="0.1.0", lifespan=lifespan,
+    # /docs and /redoc with their assets served from the package (fastapi-offline), not a CDN:
+    # they work on an air-gapped plant network
+    app = FastAPIOffline(title="Manway operator console", version="0.1.0", lifespan=lifespan,
                   generate_unique_id_function=lambda route: route.name,  # operationId: the route's function
                   # any route: a Host the console is not known by, or a body that is not JSON text
                   responses={400: {"model": ErrorOut, "description": "unknown Host, or a body that is not text"}},
@@ -86,6 +89,8 @@ def create_app(settings: Settings | None = None, handlers=None) -> FastAPI:
     app.add_api_websocket_route(viewer_proxy.PATH, viewer_proxy.viser_ws)  # the 3D view, same origin
 
     app.mount("/static", StaticFiles(directory=STATIC), name="static")
+    for page in (viewer_proxy.PAGE, viewer_proxy.PAGE + "index.html"):  # the page itself, with the view script
+        app.add_api_route(page, viewer_proxy.client_index, include_in_schema=False)
     app.mount(viewer_proxy.PAGE, viewer_proxy.client_files(), name="viser")
 
     @app.get("/", include_in_schema=False)

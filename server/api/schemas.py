@@ -88,6 +88,16 @@ class PolicyExecute(Strict):
     speed: Finite = Field(0.5, gt=0, le=1, description="fraction of the velocity limits")
 
 
+class Decision(Strict):
+    reason: str = Field("", max_length=500, description="why the operator approves or refuses (logged)")
+
+
+class Recover(Strict):
+    action: Literal["resume", "retract", "put_back"] = Field(
+        description="resume: the interrupted phase re-planned from here, then the rest of the run; retract: the "
+                    "arm home along the reversed verified path; put_back: the held dam onto its stand, the arm home")
+
+
 class TaskHolds(Strict):
     """A partial update: each hold given is set, a hold left out keeps its value."""
 
@@ -145,6 +155,10 @@ class Health(BaseModel):
     status: Literal["ok"]
     sim_running: bool
     task_state: TaskState
+
+
+class AuthOut(BaseModel):
+    token_ok: bool
 
 
 class SceneOut(BaseModel):
@@ -251,6 +265,8 @@ class Table4Out(BaseModel):
     trajectory_success: Annotated[tuple[int, int], n_array(2, "integer")] = Field(
         description="[collision-free INSERTs, INSERTs]")
     task_success: Annotated[tuple[int, int], n_array(2, "integer")] = Field(description="[runs DONE, runs ended]")
+    operator_stopped: int = Field(0, description="runs stopped by the operator (a refusal at a hold, an abort): "
+                                                 "left out of task_success")
 
 
 class MetricsOut(BaseModel):

@@ -22,6 +22,7 @@ from server import memory
 from server.runlog import RunLog
 from server.settings import Settings
 from server.task import table4
+from server.task.clearance import ClearanceWatch
 from server.task.components import Components
 from server.task.machine import TaskMachine
 from server.task.models import (
@@ -80,13 +81,13 @@ def event_model(e: dict):
     head = {"seq": e["seq"], "t": e["t"]}
     kind = e.get("type")
     if kind == "state":
-        return StateEvent(**head, from_state=e["from"], to_state=e["to"], reason=e.get("reason"))
+        return StateEvent(**head, from_state=e["from"], to_state=e["to"], reason=e.get("reason"), phase=e.get("phase"))
     if kind == "result":
         return ResultEvent(**head, phase=e["phase"], ok=e.get("ok", True))
     if kind == "hold":
         return HoldEvent(**head, point=e["point"], summary=e["summary"])
     if kind == "decision":
-        return DecisionEvent(**head, point=e["point"], decision=e.get("decision"))
+        return DecisionEvent(**head, point=e["point"], decision=e.get("decision"), reason=e.get("reason") or "")
     data = {k: (v if isinstance(v, (int, float, str, bool)) or v is None else str(v))
             for k, v in e.items() if k not in ("seq", "t", "type", "name")}
     return NamedEvent(**head, name=str(e.get("name", kind)), data=data)
@@ -127,6 +128,8 @@ class Console:
         self.sim.on_step.append(self.guard)
         self.machine = TaskMachine(self.sim, self.motion, self.log, handlers or HANDLERS,
                                    on_event=self.push_event, extras={"components": components}, guard=self.guard)
+        self.clearance = ClearanceWatch(self.sim, self.motion, lambda: self.machine.state.value,
+                                        self.machine.compartment_w)
         self.estop_latency_ms: deque[float] = deque(maxlen=10_000)
         self.estop_steps_after: deque[int] = deque(maxlen=10_000)
         self.rest_latency_ms: deque[float] = deque(maxlen=10_000)
@@ -135,11 +138,13 @@ class Console:
 
     def start(self) -> None:
         self.sim.start()
+        self.clearance.start()
 
     def close(self) -> None:
         self.machine._cancel.set()
         with self.sim.access():
             self.sim.halt()
+        self.clearance.stop()
         self.sim.stop()
         self.machine.wait(2.0)
         self._stop_pool.shutdown(wait=True)
@@ -218,7 +223,11 @@ class Console:
             "gripper": {"vacuum_on": s.vacuum_on, "sealed": s.sealed, "vacuum_kpa": s.vacuum_kpa},
             "dam": {"state": s.dam_state, "pose_w": _pose_w(s.dam_pos, s.dam_quat)},
             "arm_moving": s.arm_moving, "stopped": s.stopped,
-            "task": {"state": m.state.value, "busy": m.busy, "fault_reason": m.fault_reason, "run_id": m.run_id},
+            "task": {"state": m.state.value, "busy": m.busy, "fault_reason": m.fault_reason, "run_id": m.run_id,
+                     "phase": m.phase, "phase_started": m.phase_started,
+                     "hold": m.hold.point if m.hold else None},
+            "clearance": self.clearance.reading(),
+            "service_started": self.started,  # changes when the service restarts
             "events": events,
         }
 
@@ -275,7 +284,7 @@ class Console:
             "phase_wall_s": _phase_times(results),
             # the paper's Table 4 over the run history (server/task/table4.py)
             "table4": table4.history([(r.run_id, r.name, r.payload) for r in results if r.run_id is not None],
-                                     {r["run_id"]: r["last_state"] for r in runs}),
+                                     {r["run_id"]: table4.outcome(r["last_state"], r["reason"]) for r in runs}),
         }
 
     # --- commands -----------------------------------------------------------------------
@@ -290,6 +299,7 @@ class Console:
                 return {"scenario": Scenario.of(sc)}
         out = self.machine.scene_reset(apply)
         memory.trim()
+        self.push_event({"type": "scene", "seed": seed})  # the 3D view clears its layers
         return out
 
     def gripper(self, on: bool) -> dict:
@@ -367,9 +377,13 @@ class Console:
                                                        ("before_insert", before_insert)) if v is not None})
         return self.machine.set_holds(after_perceive, before_insert)
 
-    def task_decide(self, approve: bool, wait: bool = False) -> TaskStatus:
-        self._command("task_approve" if approve else "task_refuse", {"wait": wait})
-        return self._maybe_wait(self.machine.decide(approve), wait)
+    def task_decide(self, approve: bool, wait: bool = False, reason: str = "") -> TaskStatus:
+        self._command("task_approve" if approve else "task_refuse", {"wait": wait, "reason": reason})
+        return self._maybe_wait(self.machine.decide(approve, reason), wait)
+
+    def task_recover(self, action: str) -> TaskStatus:
+        self._command("task_recover", {"action": action})
+        return self.machine.recover(action)
 
     def task_abort(self) -> dict:
         self._command("task_abort")

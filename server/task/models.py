@@ -69,7 +69,9 @@ PHASES: tuple[Phase, ...] = tuple(Phase)
 
 class TaskState(StrEnum):
     """The task machine's state: IDLE, a phase (running while ``busy``, else the last one
-    finished), DONE, FAULT (a phase failed or was refused; reset to go on) or ESTOP."""
+    finished), DONE, HOLD (a run waits for the operator's decision), FAULT (a phase
+    failed), ESTOP (latched), STOPPED (stopped by the operator, or an e-stop released: at
+    rest, recoveries offered) or RECOVERY (a recovery moves the arm)."""
 
     IDLE = "IDLE"
     PERCEIVE = "PERCEIVE"
@@ -82,6 +84,9 @@ class TaskState(StrEnum):
     DONE = "DONE"
     FAULT = "FAULT"
     ESTOP = "ESTOP"
+    HOLD = "HOLD"
+    STOPPED = "STOPPED"
+    RECOVERY = "RECOVERY"
 
 
 DamState = Literal["on_stand", "held", "loose", "attached"]
@@ -207,8 +212,20 @@ class PassageResult(Frozen):
 
 
 # --- phase results --------------------------------------------------------------------------------
+class Resumed(Frozen):
+    """How a phase resumed after a stop went on: along the rest of its verified path."""
+
+    after: str | None = Field(None, description="why the phase had stopped")
+    legs: int = Field(0, description="verified legs run from where the arm stood")
+    points: int | None = Field(None, description="configurations of the rest of the path")
+    duration_s: float = Field(0.0, description="the rest's duration [s]")
+    min_clearance_m: float | None = Field(None, description="the rest's smallest clearance [m]")
+
+
 class PhaseResultBase(Frozen):
-    wall_s: float = Field(0.0, description="wall time the phase took [s] (set by the task machine)")
+    wall_s: float = Field(0.0, description="wall time the phase took [s] (set by the task machine), its holds "
+                                           "left out")
+    resumed: Resumed | None = Field(None, description="set when the phase was resumed after a stop")
 
 
 class PerceiveResult(PhaseResultBase):
@@ -367,11 +384,97 @@ RESULT_TYPES: dict[Phase, type[PhaseResultBase]] = {
 HoldPoint = Literal["after PERCEIVE", "before INSERT"]
 
 
+class HoldDetails(Frozen):
+    """What a hold's decision is made on: after PERCEIVE the pose and the fit against its
+    thresholds; before INSERT the verified path, its minimum clearance and duration."""
+
+    x_m: float | None = Field(None, description="the perceived compartment in W: x [m]")
+    y_m: float | None = Field(None, description="y [m]")
+    yaw_deg: float | None = Field(None, description="heading [deg]")
+    fitness: float | None = Field(None, description="ICP fitness [0, 1]")
+    min_fitness: float | None = Field(None, description="the fitness an estimate needs [0, 1]")
+    rmse_m: float | None = Field(None, description="ICP inlier RMSE [m]")
+    max_rmse_m: float | None = Field(None, description="the RMSE an estimate may have at most [m]")
+    method: PerceptionMethod | None = None
+    frames: int | None = None
+    fused_frames: int | None = None
+    policy: str | None = Field(None, description="the passage policy that planned the path")
+    duration_s: float | None = Field(None, description="the verified path's duration [s]")
+    min_clearance_m: float | None = Field(None, description="its smallest clearance [m]")
+    margin_m: float | None = Field(None, description="the margin it was verified with [m]")
+    points: int | None = Field(None, description="configurations of the verified path")
+    trajectory_q: list[JointVector] | None = Field(None, description="the verified path, downsampled [rad]")
+
+
 class Hold(Frozen):
     """Where a run waits for the operator's approval, and what to check."""
 
     point: HoldPoint
     summary: str
+    details: HoldDetails = Field(default_factory=lambda: HoldDetails(), description="what the decision is made on")
+    since: float | None = Field(None, description="when the hold began (Unix time [s])")
+
+
+class Interrupted(Frozen):
+    """Where a stopped run was."""
+
+    phase: Phase | None = Field(description="the phase the stop interrupted (or the last one finished)")
+    finished: bool = Field(description="that phase had finished: the stop came between phases")
+    cause: Literal["e-stop", "fault", "operator", "link"]
+    reason: str
+    remaining: list[Phase] = Field(description="the phases the run would still run, the interrupted one first")
+    mode: Literal["run", "step"] = Field(description="a whole-task run or single steps")
+    at: float = Field(description="when (Unix time [s])")
+
+
+class Situation(Frozen):
+    """Where the arm and the dam are now (the twin, by the perceived compartment)."""
+
+    arm: str = Field(description="in the man-way, at home, or outside the man-way")
+    arm_in_manway: bool = Field(description="the TCP, the gripper or the held dam is past the man-way's front face")
+    arm_home: bool = Field(description="every joint within 0.01 rad of the home keyframe")
+    past_front_face_m: float = Field(description="how far the robot reaches past the front face [m] (< 0: before it)")
+    dam: DamState
+    dam_text: str = Field(description="held by the gripper, on its stand, on the seat, dropped")
+    vacuum_on: bool
+    sealed: bool
+    stopped: bool = Field(description="the e-stop is latched")
+    text: str
+
+
+class OfferDetail(Frozen):
+    how: str | None = Field(None, description="what it does, in words")
+    legs: int | None = Field(None, description="verified legs it runs")
+    duration_s: float | None = Field(None, description="its motion's duration [s]")
+    min_clearance_m: float | None = Field(None, description="the smallest clearance of its legs verified with the "
+                                                            "margin [m]")
+    refused: str | None = Field(None, description="why its verification refused it")
+
+
+class Offer(Frozen):
+    """A recovery after a stop, checked now: available, or why not."""
+
+    action: Literal["resume", "retract", "put_back"]
+    label: str
+    available: bool
+    why: str | None = Field(None, description="why it is not available")
+    detail: OfferDetail | None = Field(None, description="what it would do, verified now")
+    phases: list[Phase] | None = Field(None, description="resume: the phases it runs")
+
+
+class RecoveryDone(Frozen):
+    """A recovery run in this run."""
+
+    action: Literal["retract", "put_back"]
+    ok: bool
+    error: str | None = None
+    legs: int | None = None
+    duration_s: float | None = Field(None, description="the motion's duration [s]")
+    min_clearance_m: float | None = Field(None, description="the smallest clearance of the legs verified with the "
+                                                            "margin [m]")
+    dam_state: DamState | None = None
+    wall_s: float | None = None
+    t: float = Field(description="when it ended (Unix time [s])")
 
 
 class Holds(Frozen):
@@ -392,10 +495,20 @@ class TaskSummary(Frozen):
 class TaskStatus(TaskSummary):
     """The task machine now: its state, this run's phase results and the operator holds."""
 
+    phase: Phase | None = Field(None, description="the phase running, or the last one started in this run")
     phase_started: float | None = Field(description="when the current phase started (Unix time [s])")
     results: dict[Phase, PhaseResult] = Field(description="every finished phase's result in this run")
     hold: Hold | None = Field(description="where the run waits for the operator's approval, if it does")
     holds: Holds
+    interrupted: Interrupted | None = Field(None, description="where a stopped run was")
+    situation: Situation | None = Field(None, description="where the arm and the dam are now")
+    recoveries: list[Offer] | None = Field(None, description="the recoveries after a stop, checked now (null: none "
+                                                             "checked)")
+    recoveries_planning: bool = Field(False, description="the recoveries are being checked")
+    recovered: list[RecoveryDone] = Field(default_factory=list, description="the recoveries run in this run")
+    allowed: dict[str, str | None] | None = Field(None, description="each command: null when the state allows it "
+                                                                    "now, else why not (in words)")
+    server_time: float | None = Field(None, description="the console's clock (Unix time [s])")
 
 
 # --- the robot and the scene -------------------------------------------------------------------------
@@ -580,6 +693,7 @@ class StateEvent(EventBase):
     from_state: TaskState
     to_state: TaskState
     reason: str | None
+    phase: Phase | None = Field(None, description="the phase running, or the last one started in the run")
 
 
 class ResultEvent(EventBase):
@@ -598,6 +712,7 @@ class DecisionEvent(EventBase):
     type: Literal["decision"] = "decision"
     point: HoldPoint
     decision: Literal["approve", "refuse"] | None = Field(description="null: the run was cancelled while on hold")
+    reason: str = Field("", description="the operator's reason")
 
 
 class NamedEvent(EventBase):

@@ -7,6 +7,10 @@ acceleration limits and checking the robot at every 1 cm / 0.01 rad of the predi
 path. Nothing moves when a check fails: limits raise LimitError, collisions raise
 VerificationError naming the first contact, and a scene that changed during the check
 raises StateError.
+
+Every arm motion started here is recorded as a :class:`server.task.paths.Leg` in
+``Motion.trail`` (cleared when a phase starts afresh), so that after a stop the way back
+along it is known (:mod:`server.task.recovery`); such a way is verified again before it runs.
 """
 
 from __future__ import annotations
@@ -18,6 +22,7 @@ from contextlib import contextmanager
 import numpy as np
 
 from server.task.models import BaseMoveResult, Contact, JointMoveResult, Verification, world
+from server.task.paths import Leg
 from server.task.sim import SimLoop
 from twin import constants as c
 from twin.collision import CollisionChecker
@@ -88,6 +93,7 @@ class Motion:
         with sim.access() as twin:
             self.checker = CollisionChecker(twin.model, margin_m)
         self._lock = threading.Lock()  # the checker is not thread-safe
+        self.trail: list[Leg] = []  # the arm's verified paths since the phase started, in order
         self.occupied_by: str | None = None  # a controller driving the robot itself (see ``occupied``)
 
     @contextmanager
@@ -156,17 +162,54 @@ class Motion:
                 self.checker.sync(twin.model, twin.data, compartment_w)
             yield self.checker
 
-    def execute(self, traj, q_start=None) -> float:
+    def execute(self, traj, q_start=None, speed: float = 0.5, ignore_free_dam: bool = False,
+                label: str = "") -> float:
         """Start a trajectory verified by :func:`planning.trajectory.verify`; returns its
         duration [s]. StateError unless the robot is idle; VerificationError if the arm has
-        left ``q_start`` (6,) [rad], where the trajectory was verified from."""
+        left ``q_start`` (6,) [rad] (default: the trajectory's first point), where the
+        trajectory was verified from. Recorded as a leg of the trail, with the ``speed`` and
+        free-dam rule it was verified under."""
         from planning.trajectory import execute
 
+        q_start = traj.qs[0] if q_start is None else q_start
         with self.sim.access() as twin:
             self.require_idle(twin)
-            if q_start is not None and np.max(np.abs(twin.state().q_ref - np.asarray(q_start))) > 0.01:
+            if np.max(np.abs(twin.state().q_ref - np.asarray(q_start))) > 0.01:
                 raise VerificationError("the arm moved after verification; nothing moved, retry")
-            return execute(twin, traj)
+            duration = execute(twin, traj)
+            self.trail.append(Leg(traj.qs, traj.margin_m, float(speed), ignore_free_dam, label))
+            return duration
+
+    def verify_legs(self, legs: list[Leg], compartment_w=None) -> list:
+        """Verify and time every leg against the live scene (each under its own margin and
+        free-dam rule; the compartment at ``compartment_w``, see the class), before any of
+        them moves: a VerifiedTrajectory per leg, or VerificationError naming the leg."""
+        from planning.trajectory import verify
+
+        out = []
+        with self.exclusive(compartment_w) as checker:
+            for k, leg in enumerate(legs):
+                checker.ignore_free_dam(leg.ignore_free_dam)
+                try:
+                    out.append(verify(leg.qs, checker, leg.margin_m, leg.speed))
+                except VerificationError as e:
+                    raise VerificationError(f"leg {k + 1} of {len(legs)} ({leg.label or 'path'}): {e}") from e
+                finally:
+                    checker.ignore_free_dam(False)
+        return out
+
+    def run_legs(self, legs: list[Leg], cancel: threading.Event | None = None, compartment_w=None) -> dict:
+        """Verify every leg first (nothing moves if one fails), then run them one after
+        another, waiting (cancellable) for each; the duration [s], the points and the
+        smallest clearance [m] of the legs verified with a margin (None if none was)."""
+        trajs = self.verify_legs(legs, compartment_w)
+        total = 0.0
+        for leg, traj in zip(legs, trajs, strict=True):
+            total += self.execute(traj, speed=leg.speed, ignore_free_dam=leg.ignore_free_dam, label=leg.label)
+            self.wait_idle(traj.duration_s + 5.0, cancel)
+        with_margin = [t.min_clearance_m for leg, t in zip(legs, trajs, strict=True) if leg.margin_m > 0]
+        return {"legs": len(legs), "duration_s": total, "points": int(sum(len(t.qs) for t in trajs)),
+                "min_clearance_m": min(with_margin, default=None)}
 
     # --- commands -----------------------------------------------------------------------
     def move_joints(self, q_goal, speed: float = 1.0, compartment_w=None) -> JointMoveResult:
@@ -186,6 +229,9 @@ class Motion:
             if np.max(np.abs(twin.state().q_ref - q0)) > 0.01:
                 raise StateError("the arm moved during verification; nothing moved, retry")
             duration = twin.move_joints(q_goal, speed)
+            n = max(2, int(np.ceil(np.max(np.abs(q_goal - q0)) / JOINT_STEP_RAD)) + 1)
+            self.trail.append(Leg(q0 + np.linspace(0, 1, n)[:, None] * (q_goal - q0), self.checker.margin_m,
+                                  float(speed), label="joint move"))
         return JointMoveResult(duration_s=duration, q_start=q0.tolist(), q_goal=q_goal.tolist(), verification=ver)
 
     def move_base(self, v: float, omega: float, duration_s: float, compartment_w=None) -> BaseMoveResult:

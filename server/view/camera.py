@@ -74,6 +74,10 @@ class CameraImages:
                 self._encoded[kind] = data
             return data
 
+    def frame(self):
+        """The shared frame itself (:class:`twin.camera.RGBDFrame`), for images drawn on it."""
+        return self._latest()[0]
+
     def color_jpeg(self) -> bytes:
         return self._image("color")
 

@@ -41,6 +41,14 @@ def client(tmp_path):
         yield c
 
 
+LIVE = ("server_time", "situation", "recoveries", "recoveries_planning", "allowed")  # views of the moment
+
+
+def task_record(c: TestClient) -> dict:
+    """GET /api/task without its live readings: what a refused command must not change."""
+    return {k: v for k, v in c.get("/api/task").json().items() if k not in LIVE}
+
+
 @pytest.fixture
 def sweep_client(tmp_path):
     """The app with the sweep phase table (tests/server/sweep.py): real verified moves."""

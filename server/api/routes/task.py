@@ -63,15 +63,24 @@ def post_task_holds(body: s.TaskHolds, svc: Svc) -> s.TaskStatus:
 
 
 @router.post("/approve", response_model=s.TaskStatus, dependencies=COMMAND, responses=COMMAND_ERRORS)
-def post_task_approve(svc: Svc, wait: Wait = False) -> s.TaskStatus:
-    """Approve the current hold: the run goes on (409 when nothing is on hold)."""
-    return svc.task_decide(True, wait)
+def post_task_approve(svc: Svc, wait: Wait = False, body: s.Decision | None = None) -> s.TaskStatus:
+    """Approve the current hold, with the reason (logged): the run goes on (409 when nothing
+    is on hold)."""
+    return svc.task_decide(True, wait, body.reason if body else "")
 
 
 @router.post("/refuse", response_model=s.TaskStatus, dependencies=COMMAND, responses=COMMAND_ERRORS)
-def post_task_refuse(svc: Svc) -> s.TaskStatus:
-    """Refuse the current hold: the run ends in FAULT (409 when nothing is on hold)."""
-    return svc.task_decide(False)
+def post_task_refuse(svc: Svc, body: s.Decision | None = None) -> s.TaskStatus:
+    """Refuse the current hold, with the reason (logged): the run is STOPPED, "stopped by
+    the operator" (409 when nothing is on hold)."""
+    return svc.task_decide(False, False, body.reason if body else "")
+
+
+@router.post("/recover", response_model=s.TaskStatus, dependencies=COMMAND, responses=COMMAND_ERRORS)
+def post_task_recover(body: s.Recover, svc: Svc) -> s.TaskStatus:
+    """Run one of the recoveries offered after a stop (``GET /api/task`` -> ``recoveries``):
+    409 with the reason when it does not fit now."""
+    return svc.task_recover(body.action)
 
 
 @router.post("/abort", response_model=s.TaskStatus, dependencies=COMMAND, responses=COMMAND_ERRORS)

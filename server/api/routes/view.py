@@ -36,3 +36,23 @@ def get_color(request: Request) -> Response:
 def get_depth(request: Request) -> Response:
     """The D435i depth image now, 0-3 m mapped to grey levels (holes black), PNG."""
     return _image(request.app.state.camera.depth_png(), "image/png")
+
+
+@router.get("/camera/perceived.jpg", response_class=Response,
+            responses={200: {"content": {"image/jpeg": {"schema": {"type": "string", "format": "binary"}}}},
+                       404: {"model": s.ErrorOut}})
+def get_perceived(request: Request) -> Response:
+    """The colour image now with the compartment drawn where PERCEIVE estimated it (the
+    hold after PERCEIVE: where the dots miss the compartment, the estimate is off); 404
+    before PERCEIVE has a result in this run."""
+    from server.task.models import Phase
+    from server.view.camera import encode
+    from server.view.overlay import draw_model
+    from twin.errors import NotFoundError
+
+    res = request.app.state.console.machine.results.get(Phase.PERCEIVE)
+    if res is None:
+        raise NotFoundError("no perceived compartment in this run (PERCEIVE has no result)")
+    frame = request.app.state.camera.frame()
+    drawn = draw_model(frame.color, frame.k_color, frame.t_world_color, res.pose_w.transform())
+    return _image(encode(drawn, "JPEG"), "image/jpeg")

@@ -1,7 +1,11 @@
 """INSERT: carry the dam through the man-way to the attach pose (the ``policy`` component).
 
 The trained passage policy, its path verified by :func:`planning.trajectory.verify`
-against the live scene, then executed; also behind ``POST /api/policy/execute``.
+against the live scene, then executed; also behind ``POST /api/policy/execute``. The
+operator's hold *before INSERT* comes after the verification, so the decision is made on
+the verified path (its minimum clearance and duration). Resumed after a stop mid-passage,
+the phase goes on along the rest of the same verified path from where the arm stands
+(verified again); from the home pose it plans afresh.
 """
 
 from __future__ import annotations
@@ -27,6 +31,9 @@ from twin.transforms import planar_error, planar_of
 def insert(ctx: PhaseContext) -> InsertResult:
     """Carry the dam through the man-way to the attach pose (the policy), verified."""
     return component(ctx, "policy")(ctx)
+
+
+insert.holds_inside = ("before INSERT",)  # the machine does not hold before it: the phase does
 
 
 # The policy's path is a chain of small steps whose direction changes from frame to frame;
@@ -108,6 +115,13 @@ class Policy:
     def execute(self, motion, target_c=None, speed: float = INSERT_SPEED, compartment_w=None) -> PassageResult:
         """Plan, verify and start the passage to ``target_c`` (3,) [m] in C (default: the
         attach target); returns the plan, its verification and the trajectory."""
+        traj, out = self.plan(motion, target_c, speed, compartment_w)
+        motion.execute(traj, speed=speed, label="passage")
+        return out
+
+    def plan(self, motion, target_c=None, speed: float = INSERT_SPEED, compartment_w=None):
+        """Plan and verify the passage to ``target_c`` (nothing moves): the
+        VerifiedTrajectory and its description (:class:`PassageResult`)."""
         from twin.errors import PlanningError
 
         target = np.asarray(self.passage.TARGET_SITE_C if target_c is None else target_c, float)
@@ -123,9 +137,8 @@ class Policy:
             path = plan.path.copy()
             path[0] = q0  # the same pose within HOME_TOL_RAD: start exactly where the arm is
             traj = self.trajectory.verify(path, checker, speed=speed)
-        motion.execute(traj, q_start=q0)
         tcp_end = self.passage.PassageScene.nominal().tcp_c(traj.qs[-1:])[0]
-        return PassageResult(
+        return traj, PassageResult(
             policy=self.name, target_c=tuple(target.tolist()), planning_s=plan.planning_s,
             policy_distance_m=plan.policy_distance_m, passed_waypoint=plan.passed_waypoint,
             final_approach=plan.approach, duration_s=traj.duration_s,
@@ -142,21 +155,54 @@ class Policy:
         re-placed there by verified twist moves (turn in place, then straight along the
         heading; by the perceived compartment pose), then the passage is planned, verified
         and run."""
+        from server.task.phases.common import at_home
+
         comp = ctx.result(Phase.PERCEIVE).compartment_w.array()
         with ctx.sim.access() as twin:
             if twin.dam_state() != "held":
                 raise NotFoundError(f"INSERT needs the dam held by the gripper; it is {twin.dam_state()}")
             before = self.base_in_c(twin, comp)
-        want = self.base_pose_c
-        off = planar_error(before, want)
-        replaced = None
+        prior = ctx.scratch.get("insert_plan")
         with ctx.watching_manway():  # the guard looks through the opening until the passage ends
-            if off.translation_m > self.BASE_TOL_M / 2 or off.yaw_deg > self.BASE_TOL_DEG / 2:
-                replaced = self._replace_base(ctx, comp, before, want)
-            passage = self.execute(ctx.motion, compartment_w=comp)
+            if prior is not None and not at_home(ctx):
+                passage, replaced, resumed = self._resume(ctx, *prior)
+                before = np.array(prior[2])
+            else:
+                want = self.base_pose_c
+                off = planar_error(before, want)
+                replaced = None
+                if off.translation_m > self.BASE_TOL_M / 2 or off.yaw_deg > self.BASE_TOL_DEG / 2:
+                    replaced = self._replace_base(ctx, comp, before, want)
+                traj, passage = self.plan(ctx.motion, compartment_w=comp)
+                ver = passage.verification
+                ctx.hold("before INSERT", f"verified path: minimum clearance {ver.min_clearance_m * 1000:.0f} mm "
+                                          f"(margin {ver.margin_m * 1000:.0f} mm), {traj.duration_s:.1f} s",
+                         {"policy": self.name, "duration_s": traj.duration_s, "min_clearance_m": ver.min_clearance_m,
+                          "margin_m": ver.margin_m, "points": ver.points, "trajectory_q": passage.trajectory_q})
+                ctx.check_cancel()  # refused or stopped while on hold: nothing moved
+                ctx.scratch["insert_plan"] = (traj, (passage, replaced), before.tolist())
+                ctx.motion.execute(traj, speed=INSERT_SPEED, label="passage")
+                resumed = None
             ctx.motion.wait_idle(passage.duration_s + 5.0, ctx.cancel)
         with ctx.sim.access() as twin:
             err_m, err_deg = twin.attach_error()
         return InsertResult(**dict(passage), base_before_c=in_c(before), replaced_base=replaced,
-                            attach_error_m=err_m, attach_error_deg=err_deg)
+                            attach_error_m=err_m, attach_error_deg=err_deg, resumed=resumed)
 
+    def _resume(self, ctx: PhaseContext, traj, planned, before):
+        """The rest of the interrupted passage from where the arm stands, verified again
+        (the same margin and speed): the first attempt's description, and what ran now."""
+        from server.task.models import Resumed
+        from server.task.paths import Leg, remaining
+
+        passage, replaced = planned
+        with ctx.sim.access() as twin:
+            q = twin.state().q
+        legs = remaining([Leg(traj.qs, traj.margin_m, INSERT_SPEED, label="passage")], q)
+        if not legs:
+            return passage, replaced, Resumed(legs=0)
+        (rest,) = ctx.motion.verify_legs(legs, ctx.compartment_w)
+        ctx.check_cancel()
+        ctx.motion.execute(rest, speed=INSERT_SPEED, label="passage, resumed")
+        return (passage.model_copy(update={"duration_s": rest.duration_s}), replaced,
+                Resumed(legs=1, points=len(rest.qs), duration_s=rest.duration_s, min_clearance_m=rest.min_clearance_m))

@@ -149,7 +149,7 @@ def test_a_script_waits_on_the_event_stream(sweep_client):
     wait_state(c, lambda t: t["hold"] is not None)
     ev = c.get("/api/events", params={"after": first["last_seq"]}).json()
     kinds = [(e["type"], e.get("to_state") or e.get("phase") or e.get("point")) for e in ev["events"]]
-    assert kinds == [("state", "PERCEIVE"), ("result", "PERCEIVE"), ("hold", "after PERCEIVE")]
+    assert kinds == [("state", "PERCEIVE"), ("result", "PERCEIVE"), ("hold", "after PERCEIVE"), ("state", "HOLD")]
     threading.Timer(0.3, lambda: c.post("/api/task/refuse", headers=AUTH)).start()
     t0 = time.monotonic()
     later = c.get("/api/events", params={"after": ev["last_seq"], "timeout_s": 10}).json()

@@ -13,7 +13,7 @@ from tests.server.conftest import TOKEN, InProcessServer, client_for, settings
 from tests.server.sweep import SWEEP
 
 FRAME_KEYS = {"type", "time_s", "wall_t", "q", "qdot", "base_pose_w", "base_twist", "tcp_pose_w",
-              "gripper", "dam", "arm_moving", "stopped", "task", "events", "seq"}
+              "gripper", "dam", "arm_moving", "stopped", "task", "events", "seq", "clearance", "service_started"}
 
 
 def test_telemetry_rate_and_content(client):
@@ -30,6 +30,8 @@ def test_telemetry_rate_and_content(client):
     assert f["base_pose_w"]["frame"] == f["tcp_pose_w"]["frame"] == f["dam"]["pose_w"]["frame"] == "world"
     assert f["dam"]["state"] == "on_stand" and f["gripper"]["vacuum_on"] is False
     assert f["task"]["state"] == "IDLE"
+    assert f["clearance"]["now"] is None and f["clearance"]["verify_margin_m"] == 0.01  # watched near the man-way
+    assert f["clearance"]["training_margin_m"] == 0.015
     assert [g["seq"] for g in frames] == sorted(g["seq"] for g in frames)
     assert frames[-1]["time_s"] > frames[0]["time_s"]  # the twin steps
 

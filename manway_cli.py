@@ -45,8 +45,15 @@ def cmd_render(args: argparse.Namespace) -> int:
 
 
 def cmd_train_policy(args: argparse.Namespace) -> int:
-    from planning.train_policy import config_from_args, train
+    from planning.train_policy import config_from_args, train, train_dagger_policy
 
+    if args.dagger:
+        from planning.dagger import DaggerConfig
+
+        summary = train_dagger_policy(DaggerConfig(), args.name or "passage_dagger",
+                                      command="manway " + " ".join(sys.argv[1:]), max_minutes=args.minutes)
+        print(json.dumps({k: summary[k] for k in ("name", "trained_steps", "training_wall_s")}), file=sys.stderr)
+        return 0
     name = args.name or ("ppo_no_waypoint" if args.no_waypoint else "ppo_waypoint")
     summary = train(config_from_args(args), name, command="manway " + " ".join(sys.argv[1:]))
     print(json.dumps({k: summary[k] for k in ("name", "trained_steps", "training_wall_s")}), file=sys.stderr)
@@ -108,10 +115,17 @@ def build_parser() -> argparse.ArgumentParser:
                     help="a collision also charges the distance term for the remaining steps")
     tp.add_argument("--demos", action="store_true",
                     help="clone optimised demonstrations first, then PPO (planning/pretrain.py)")
+    tp.add_argument("--dagger", action="store_true",
+                    help="the learned passage policy: DAgger from the windowed-RRTConnect expert (planning/dagger.py)")
     tp.add_argument("--finetune", action="store_true",
                     help="PPO fine-tuning settings (as after --demos) for the policy named by --resume")
     tp.add_argument("--success-bonus", type=float, default=None,
                     help="weight of the success term r4 (default 0, the paper's; 1000 with --demos/--finetune)")
+    tp.add_argument("--robot-alone", action="store_true",
+                    help="ablation: the collision query sees the robot alone, not the held dam")
+    tp.add_argument("--margin", type=float, default=None, help="ablation: collision margin [m] (default 0.015)")
+    tp.add_argument("--paper-targets", action="store_true",
+                    help="ablation: train on the five fixed targets (planning.passage.FIXED_TARGETS_UVW)")
     tp.add_argument("--minutes", type=float, default=None, help="wall-time limit (default 12)")
     tp.add_argument("--steps", type=int, default=None, help="frame limit (default 20 M)")
     tp.add_argument("--lr", type=float, default=None, help="learning rate (default 1e-3)")
@@ -152,7 +166,9 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--trials", type=int, default=None, help="navigation: start poses to drive from (default 10)")
     b.add_argument("--targets", type=int, default=None, help="planners: attach targets (default 100)")
     b.add_argument("--ompl-targets", type=int, default=None,
-                   help="planners: targets for each OMPL planner and budget (default min(targets, 10))")
+                   help="planners: targets for each OMPL row (default min(targets, 20); 0: none)")
+    b.add_argument("--out", default=None,
+                   help="planners: write the figures (success against time, bars, TCP paths) into this directory")
     b.add_argument("--scenes", type=int, default=None, help="perception: scenes (default 30)")
     b.add_argument("--figure", default=None, help="perception: Fig. 8-like PNG (default docs/perception_icp.png)")
     b.set_defaults(func=cmd_bench)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from manway_bench.ablation_bench import bench_ablation
 from manway_bench.irm_bench import bench_irm
 from manway_bench.navigation_bench import bench_navigation
 from manway_bench.perception_bench import bench_perception
@@ -13,3 +14,4 @@ from manway_bench.twin_bench import bench_twin
 BENCHES = {"irm": bench_irm, "navigation": bench_navigation, "planners": bench_planners, "server": bench_server,
            "train": bench_train, "twin": bench_twin}
 BENCHES["perception"] = bench_perception
+BENCHES["ablation"] = bench_ablation

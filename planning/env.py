@@ -34,6 +34,28 @@ wrist centre (frame 5) and the TCP: the signed distance to the man-way plane (+ 
 [m] and the radial distance from the man-way axis minus the opening radius (- inside
 the opening) [m]].
 
+``EnvConfig(observation="goal")`` replaces Eq. 15 by a goal-relative observation (38
+floats, :data:`GOAL_OBS_DIM`; the learned passage policy's), in C [m] unless stated:
+
+| index | meaning |
+|---|---|
+| 0-5 | q [rad] |
+| 6-11 | the last action (units of 1.19 deg/frame) |
+| 12-14 | p_TCP |
+| 15-17 | the target's offset from the attach site along the seat axes (u, v, w) x 10 |
+| 18-20 | p_target - p_TCP along the seat axes (u, v, w) [m] |
+| 21-23 | the same divided by 50 mm, clipped to [-1, 1] (fine near the seat) |
+| 24-26 | the tool's orientation error ``vee(R_e - R_e^T) / 2`` (sin(angle) x axis) along the seat axes |
+| 27 | cos of that angle (R_e = R_tool R_target^T) |
+| 28-30 | 24-26 divided by 0.1, clipped to [-1, 1] |
+| 31-37 | the collision buffer C_o (as in Eq. 15) |
+
+Options for the ablations (paper's settings by default): ``success_angle_deg`` (also
+demand the tool within this angle of the attach orientation to succeed; the twin's seat
+lock needs 3 deg), ``holding`` (False: the collision query sees the robot alone, not the
+held dam) and ``target_set`` ("paper5": the five fixed targets of
+:data:`planning.passage.FIXED_TARGETS_UVW` instead of the region).
+
 The batched core :class:`PassageCore` is shared with :class:`planning.vec_env.ManwayVecEnv`
 so that both step exactly alike.
 """
@@ -60,15 +82,28 @@ from twin.errors import InvalidInputError
 from twin.transforms import quat_to_mat
 
 OBS_DIM = 29
+GOAL_OBS_DIM = 38
+OBSERVATIONS = ("paper", "goal")
+TARGET_SETS = ("region", "paper5")
 MAX_STEP_RAD = np.deg2rad(1.19)
-_TARGET_ROT_C = quat_to_mat(ps.TARGET_QUAT_C)
+TARGET_ROT_C = quat_to_mat(ps.TARGET_QUAT_C)
+SEAT_AXES = ps.region_axes()  # rows: u, v (seat plane), w (out of the seat)
+NEAR_POS_M, NEAR_ROT = 0.05, 0.1
 
 
 def tool_angle_rad(rot_c: np.ndarray) -> np.ndarray:
     """``(N,)`` angle [rad] between tool rotations ``rot_c`` (N, 3, 3) in C and the attach
     orientation :data:`planning.passage.TARGET_QUAT_C`."""
-    cos = (np.einsum("ij,nij->n", _TARGET_ROT_C, rot_c) - 1.0) / 2.0
+    cos = (np.einsum("ij,nij->n", TARGET_ROT_C, rot_c) - 1.0) / 2.0
     return np.arccos(np.clip(cos, -1.0, 1.0))
+
+
+def orientation_error(rot_c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(N, 3)`` sin(angle) x axis of ``R_e = R_tool R_target^T`` along the seat axes, and
+    ``(N,)`` cos(angle), for tool rotations ``rot_c`` (N, 3, 3) in C."""
+    r = rot_c @ TARGET_ROT_C.T
+    s = 0.5 * np.stack([r[:, 2, 1] - r[:, 1, 2], r[:, 0, 2] - r[:, 2, 0], r[:, 1, 0] - r[:, 0, 1]], axis=1)
+    return s @ SEAT_AXES.T, (np.trace(r, axis1=1, axis2=2) - 1.0) / 2.0
 
 
 @dataclass(frozen=True)
@@ -81,6 +116,23 @@ class EnvConfig:
     success_radius_m: float = ps.SUCCESS_RADIUS_M
     use_waypoint: bool = True
     weights: RewardWeights = field(default_factory=RewardWeights)
+    observation: str = "paper"  # "paper": Eq. 15 (29 floats); "goal": goal-relative (38)
+    success_angle_deg: float | None = None  # also demand the tool within this angle [deg]
+    holding: bool = True  # False: the collision query sees the robot alone (ablation)
+    target_set: str = "region"  # "paper5": the five fixed targets (ablation)
+
+    def __post_init__(self) -> None:
+        if self.observation not in OBSERVATIONS:
+            raise InvalidInputError(f"observation must be one of {list(OBSERVATIONS)}, got {self.observation!r}")
+        if self.target_set not in TARGET_SETS:
+            raise InvalidInputError(f"target_set must be one of {list(TARGET_SETS)}, got {self.target_set!r}")
+        a = self.success_angle_deg
+        if a is not None and not (np.isfinite(a) and 0 < a <= 180):
+            raise InvalidInputError(f"success_angle_deg must be in (0, 180] deg or None, got {a}")
+
+    @property
+    def obs_dim(self) -> int:
+        return OBS_DIM if self.observation == "paper" else GOAL_OBS_DIM
 
 
 class PassageCore:
@@ -92,7 +144,7 @@ class PassageCore:
             raise InvalidInputError(f"n must be a positive integer, got {n!r}")
         self.n, self.cfg = int(n), config
         self.scene = ps.PassageScene.nominal()
-        self.checker = self.scene.checker(config.margin_m, holding=True)
+        self.checker = self.scene.checker(config.margin_m, holding=config.holding)
         self.rng = np.random.default_rng(seed)
         self.lo, self.hi = c.JOINT_LIMITS_RAD[:, 0], c.JOINT_LIMITS_RAD[:, 1]
         self.t = np.zeros(n, int)
@@ -100,8 +152,10 @@ class PassageCore:
         self.a = np.zeros((n, 6))
         self.target = np.tile(ps.TARGET_SITE_C, (n, 1))
         self.passed = np.zeros(n, bool)
-        self.pts = self.scene.points_c(self.q)
+        self.pts, self.rot = self.scene.points_and_tool_c(self.q)
         self._pool: dict | None = None
+        self._cos_limit = (None if config.success_angle_deg is None
+                           else float(np.cos(np.deg2rad(config.success_angle_deg))))
 
     def set_start_pool(self, pool: dict | None, p: float = 0.5) -> None:
         """Start a share ``p`` of episodes from recorded states instead of home (a reverse
@@ -124,7 +178,8 @@ class PassageCore:
         idx = np.asarray(idx, int)
         targets_given = targets is not None
         if targets is None:
-            targets = ps.sample_targets(self.rng, len(idx))
+            targets = (ps.sample_targets(self.rng, len(idx)) if self.cfg.target_set == "region"
+                       else ps.fixed_targets()[self.rng.integers(0, len(ps.FIXED_TARGETS_UVW), len(idx))])
         self.t[idx] = 0
         self.q[idx] = ps.HOME_Q
         self.a[idx] = 0.0
@@ -136,10 +191,12 @@ class PassageCore:
                 j = self.rng.integers(0, len(self._pool["q"]), pick.size)
                 for f in ("q", "a", "t", "passed", "target"):
                     getattr(self, f)[pick] = self._pool[f][j]
-        self.pts[idx] = self.scene.points_c(self.q[idx])
+        self.pts[idx], self.rot[idx] = self.scene.points_and_tool_c(self.q[idx])
 
     def observe(self) -> np.ndarray:
-        """``(n, 29)`` float32 observations (see the module docstring)."""
+        """``(n, obs_dim)`` float32 observations (see the module docstring)."""
+        if self.cfg.observation == "goal":
+            return self._observe_goal()
         pts = self.pts
         obs = np.empty((self.n, OBS_DIM), np.float32)
         obs[:, 0] = self.t / self.cfg.max_steps
@@ -152,6 +209,32 @@ class PassageCore:
         obs[:, 21:26:2] = np.hypot(pts[:, :, 1] - WAYPOINT_C[1], pts[:, :, 2] - WAYPOINT_C[2]) - OPENING_RADIUS_M
         obs[:, 26:29] = WAYPOINT_C
         return obs
+
+    def _observe_goal(self) -> np.ndarray:
+        pts = self.pts
+        obs = np.empty((self.n, GOAL_OBS_DIM), np.float32)
+        obs[:, 0:6] = self.q
+        obs[:, 6:12] = self.a
+        obs[:, 12:15] = pts[:, 2]
+        obs[:, 15:18] = (self.target - ps.TARGET_SITE_C) @ SEAT_AXES.T * 10.0
+        e = (self.target - pts[:, 2]) @ SEAT_AXES.T
+        obs[:, 18:21] = e
+        obs[:, 21:24] = np.clip(e / NEAR_POS_M, -1.0, 1.0)
+        s, cos = orientation_error(self.rot)
+        obs[:, 24:27] = s
+        obs[:, 27] = cos
+        obs[:, 28:31] = np.clip(s / NEAR_ROT, -1.0, 1.0)
+        obs[:, 31] = self.passed
+        obs[:, 32:37:2] = pts[:, :, 0] - PLANE_X_M
+        obs[:, 33:38:2] = np.hypot(pts[:, :, 1] - WAYPOINT_C[1], pts[:, :, 2] - WAYPOINT_C[2]) - OPENING_RADIUS_M
+        return obs
+
+    def succeeded(self, dist: np.ndarray, rot: np.ndarray) -> np.ndarray:
+        """``(n,)`` bool: within the success radius [m] (and angle, when set) of the target."""
+        ok = dist < self.cfg.success_radius_m
+        if self._cos_limit is not None:
+            ok &= (np.einsum("ij,nij->n", TARGET_ROT_C, rot) - 1.0) / 2.0 > self._cos_limit
+        return ok
 
     def step(self, actions: np.ndarray, with_reward: bool = True
              ) -> tuple[np.ndarray | None, np.ndarray, np.ndarray, dict]:
@@ -171,7 +254,7 @@ class PassageCore:
         self.t = self.t + 1
         steps_left = self.cfg.max_steps - self.t
         dist = np.linalg.norm(self.target - pts_new[:, 2], axis=1)
-        success = (dist < self.cfg.success_radius_m) & ~collided
+        success = self.succeeded(dist, rot_new) & ~collided
         shaping = terms = None
         if with_reward and self.cfg.weights.orientation:
             _, rot_old = self.scene.points_and_tool_c(self.q)
@@ -181,7 +264,7 @@ class PassageCore:
         if with_reward:
             terms = reward(pts_new[:, 2], self.target, collided, first, steps_left, self.cfg.weights,
                            self.cfg.use_waypoint, success, shaping)
-        self.q, self.a, self.pts = q_new, a, pts_new
+        self.q, self.a, self.pts, self.rot = q_new, a, pts_new, rot_new
         self.passed = self.passed | first
         terminated = success | collided
         truncated = (self.t >= self.cfg.max_steps) & ~terminated
@@ -214,8 +297,9 @@ def record_states(actor, core: PassageCore, targets: np.ndarray, noise: float, r
     return {f: np.concatenate(v) for f, v in out.items()}
 
 
-def observation_space() -> gym.spaces.Box:
-    return gym.spaces.Box(-10.0, 10.0, (OBS_DIM,), np.float32)
+def observation_space(config: EnvConfig | None = None) -> gym.spaces.Box:
+    dim = OBS_DIM if config is None else config.obs_dim
+    return gym.spaces.Box(-10.0, 10.0, (dim,), np.float32)
 
 
 def action_space() -> gym.spaces.Box:
@@ -231,7 +315,7 @@ class ManwayEnv(gym.Env):
     def __init__(self, config: EnvConfig = EnvConfig()):
         self.config = config
         self.core = PassageCore(1, config)
-        self.observation_space = observation_space()
+        self.observation_space = observation_space(config)
         self.action_space = action_space()
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):

@@ -39,7 +39,7 @@ def trajectories(paths: dict[str, list[np.ndarray]], targets: np.ndarray, out: P
     plt = _plt()
     fig, axes = plt.subplots(1, 3, figsize=(15, 5))
     views = (("top", 0, 1, "x [m]", "y [m]"), ("side", 0, 2, "x [m]", "z [m]"), ("front", 1, 2, "y [m]", "z [m]"))
-    colors = {"ppo_waypoint": "tab:red", "ppo_no_waypoint": "tab:blue"}
+    colors = {"passage_dagger": "tab:green", "ppo_waypoint": "tab:red", "ppo_no_waypoint": "tab:blue"}
     for ax, (view, i, j, xl, yl) in zip(axes, views, strict=True):
         _manway(ax, view)
         for name, ps_ in paths.items():
@@ -117,6 +117,38 @@ def success_bars(rates: dict[str, float], out: Path, counts: dict[str, int] | No
     ax.set_xticks(range(len(names)), labels, fontsize=8)
     ax.set_ylabel("success rate [%]")
     ax.set_ylim(0, 110)
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
+def success_vs_time(curves: dict[str, dict], out: Path, title: str = "") -> Path:
+    """The paper's Fig. 13 extended: for each method the share of targets solved (verified)
+    within a planning time t [s] (a step curve over the solved targets' times) and, as
+    markers, the measured success at each budget. ``curves[name]``: ``times_s`` (the solved
+    targets' planning times), ``targets`` (how many were tried), ``budgets`` ({budget_s:
+    success rate}, optional), ``ls`` (line style, optional)."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(9, 5.5))
+    for k, (name, cv) in enumerate(curves.items()):
+        col = f"C{k % 10}"
+        t = np.sort(np.asarray(cv.get("times_s", []), float))
+        n = max(1, int(cv["targets"]))
+        xs = np.concatenate([[1e-3], t, [60.0]])
+        ys = np.concatenate([[0.0], np.arange(1, len(t) + 1) / n, [len(t) / n]]) * 100
+        ax.step(xs, ys, where="post", color=col, ls=cv.get("ls", "-"), lw=1.6, label=f"{name} (n={n})")
+        for b, rate in (cv.get("budgets") or {}).items():
+            ax.plot([float(b)], [100 * rate], "o", color=col, ms=6, mec="k")
+    ax.set_xscale("log")
+    ax.set_xlim(3e-3, 60)
+    ax.set_ylim(-2, 104)
+    ax.set_xlabel("planning time t [s] (log)")
+    ax.set_ylabel("targets solved and verified within t [%]")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.set_title(title or "Success against planning time (Fig. 13 extended); dots: measured at each budget")
+    ax.legend(fontsize=7, loc="lower right")
     fig.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=110)

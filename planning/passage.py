@@ -41,6 +41,13 @@ REGION_W_M = (0.0, 0.040)  # back-off along the tool axis, out of the seat
 # A seed for the goal IK: the elbow-up solution through the man-way at the nominal target.
 GOAL_SEED_Q = np.array([-0.032, 0.966, 1.078, 3.083, -0.576, 0.105])
 SUCCESS_RADIUS_M = 0.010
+SUCCESS_ANGLE_DEG = 3.0  # the seat lock's orientation tolerance (twin), demanded of the policy alone
+# The paper evaluates its policy on five fixed target points (Fig. 10, not given
+# numerically): here the attach site and four points 30 mm off it along the seat axes,
+# (u, v, w) [m] in the region's frame (:func:`region_axes`); the "paper5" ablation trains
+# and tests on these alone.
+FIXED_TARGETS_UVW = np.array([[0.0, 0.0, 0.0], [0.03, 0.03, 0.01], [-0.03, 0.03, 0.03],
+                              [0.03, -0.03, 0.02], [-0.03, -0.03, 0.0]])
 _DH_ALPHA, _DH_A, _DH_D, _DH_OFFSET = (c.DH_TABLE[:, k] for k in range(4))
 _CA, _SA = np.cos(_DH_ALPHA), np.sin(_DH_ALPHA)
 
@@ -58,6 +65,11 @@ def sample_targets(rng: np.random.Generator, n: int) -> np.ndarray:
                            rng.uniform(-REGION_UV_M, REGION_UV_M, n),
                            rng.uniform(*REGION_W_M, n)])
     return TARGET_SITE_C + uvw @ region_axes()
+
+
+def fixed_targets() -> np.ndarray:
+    """``(5, 3)`` the five fixed targets [m] in C (:data:`FIXED_TARGETS_UVW`)."""
+    return TARGET_SITE_C + FIXED_TARGETS_UVW @ region_axes()
 
 
 @dataclass(frozen=True)
@@ -87,9 +99,10 @@ class PassageScene:
         t = self.world_from_c @ planar(*self.base_pose_c)
         return float(t[0, 3]), float(t[1, 3]), float(np.arctan2(t[1, 0], t[0, 0]))
 
-    def checker(self, margin_m: float = 0.01, holding: bool = True) -> CollisionChecker:
-        """The twin's collision checker with the base at its pose and the dam held."""
-        ck = CollisionChecker(load_model(), margin_m)
+    def checker(self, margin_m: float = 0.01, holding: bool = True, seat_margin_m: float = 0.0) -> CollisionChecker:
+        """The twin's collision checker with the base at its pose and the dam held
+        (``seat_margin_m``: the held dam's margin against the seat plate it is placed on)."""
+        ck = CollisionChecker(load_model(), margin_m, seat_margin_m)
         b = ck.ids.compartment_body
         ck.model.body_pos[b] = self.world_from_c[:3, 3]
         ck.model.body_quat[b] = mat_to_quat(self.world_from_c[:3, :3])

@@ -26,7 +26,6 @@ from planning.pretrain import DemoConfig
 from planning.reward import RewardWeights
 
 POLICY_DIR = Path(__file__).resolve().parent / "policies"
-DOCS = Path(__file__).resolve().parents[1] / "docs"
 
 
 @dataclass(frozen=True)
@@ -201,9 +200,6 @@ def train(cfg: TrainConfig, name: str, out_dir: Path = POLICY_DIR, command: str 
                if cfg.keep_best else "last",
                "last_rollout": rows[-1] if rows else None}
     (out_dir / f"{name}.json").write_text(json.dumps(summary, indent=2) + "\n")
-    from planning.figures import reward_curves
-
-    reward_curves(training_logs(out_dir), DOCS / "passage_reward_curves.png")
     return summary
 
 
@@ -238,16 +234,21 @@ def load_settings(name: str, out_dir: Path = POLICY_DIR) -> dict:
 
 # Version of the collision query a policy was trained against. 2: the held dam is seen
 # wherever it reaches (version 1 saw it only inside the gripper's own bounding volume, so
-# policies trained then carry the dam through the man-way's rim).
-COLLISION_MODEL = 2
+# policies trained then carry the dam through the man-way's rim). 3: the margin holds on
+# every pair (version 2 grew the geom margins but not the bodies', so MuJoCo's midphase
+# dropped pairs apart within the margin, e.g. the held dam over the seat plate), and the
+# held dam meets the seat plate at a margin of its own (0). Policies of version 2 still
+# load: what they plan is verified against the current query like every path.
+COLLISION_MODEL = 3
+ACCEPTED_COLLISION_MODELS = (2, 3)
 
 
 def check_collision_model(name: str, meta: dict) -> None:
-    """Raise StateError unless the policy was trained against the current collision query."""
+    """Raise StateError unless the policy was trained against an accepted collision query."""
     from twin.errors import StateError
 
     got = meta.get("collision_model", 1)
-    if got != COLLISION_MODEL:
+    if got not in ACCEPTED_COLLISION_MODELS:
         raise StateError(f"the policy {name!r} was trained against collision model {got}, in which the held "
                          f"dam was invisible beyond the gripper (its paths carry the dam into the man-way's "
                          f"rim); retrain it against model {COLLISION_MODEL} (manway train policy)")
@@ -308,6 +309,48 @@ FINETUNE = dict(num_envs=256, n_steps=320, gae_lambda=1.0, gamma=0.995, learning
 FINETUNE_SUCCESS_WEIGHT = 1000.0
 
 
+DAGGER_ENV = dict(max_steps=300, observation="goal", success_angle_deg=ps.SUCCESS_ANGLE_DEG)
+
+
+def train_dagger_policy(dcfg, name: str = "passage_dagger", out_dir: Path = POLICY_DIR, command: str = "",
+                        max_minutes: float | None = None) -> dict:
+    """The learned passage policy in one run (:mod:`planning.dagger`): saves ``<name>.pt``,
+    ``<name>.json`` (settings, command, time, load, every round) and ``<name>_log.csv`` (one
+    row per round) under ``out_dir``; returns the summary."""
+    import os
+
+    import torch
+
+    from planning.dagger import make_policy, train_dagger
+
+    torch.set_num_threads(1)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    env_cfg = EnvConfig(**DAGGER_ENV)
+    policy = make_policy(env_cfg, dcfg.hidden)
+    t0, load0 = time.time(), os.getloadavg()
+    rec = train_dagger(policy, dcfg, env_cfg, log=lambda m: print(m, file=sys.stderr, flush=True),
+                       max_minutes=max_minutes)
+    wall = time.time() - t0
+    policy.save(str(out_dir / f"{name}.pt"))
+    rows = [{"round": r["round"], "wall_s": r["wall_s"], "samples": r["samples"], "loss": r["loss"],
+             "targets": r["targets"], "collect_collision_rate": r["collect"]["collision_rate"],
+             "validation_success_rate": r["validation"]["success_rate"],
+             "validation_collision_rate": r["validation"]["collision_rate"],
+             "validation_closest_median_m": r["validation"]["closest_m"]["median"]} for r in rec["rounds"]]
+    with open(out_dir / f"{name}_log.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    summary = {"name": name, "command": command,
+               "train_config": {"env": _jsonable(asdict(env_cfg)), "dagger": _jsonable(asdict(dcfg))},
+               "trained_steps": rec["rounds"][-1]["samples"], "training_wall_s": round(wall, 1),
+               "machine": "2-core shared CPU box, torch.set_num_threads(1)",
+               "load_1min_start_end": [round(load0[0], 2), round(os.getloadavg()[0], 2)],
+               "base_pose_c": list(ps.BASE_POSE_C), "collision_model": COLLISION_MODEL, "dagger": rec}
+    (out_dir / f"{name}.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return summary
+
+
 def config_from_args(args) -> TrainConfig:
     from twin.errors import InvalidInputError
 
@@ -331,6 +374,14 @@ def config_from_args(args) -> TrainConfig:
         kw.update(FINETUNE)
     if demos:
         kw["demos"] = DemoConfig()
+    # the ablation of the paper's conditions (README): the robot alone in the collision
+    # query, another margin, the five fixed targets
+    if getattr(args, "robot_alone", False):
+        env_kw["holding"] = False
+    if getattr(args, "margin", None) is not None:
+        env_kw["margin_m"] = float(args.margin)
+    if getattr(args, "paper_targets", False):
+        env_kw["target_set"] = "paper5"
     env = EnvConfig(use_waypoint=not args.no_waypoint, weights=w, **env_kw)
     if getattr(args, "minutes", None) is not None:
         kw["max_minutes"] = float(args.minutes)

@@ -24,7 +24,7 @@ class ManwayVecEnv(VecEnv):
         self.config = config
         self.render_mode = None
         self.core = PassageCore(num_envs, config, seed)
-        super().__init__(num_envs, observation_space(), action_space())
+        super().__init__(num_envs, observation_space(config), action_space())
         self._actions: np.ndarray | None = None
         self.episode_returns = np.zeros(num_envs)
         self._pending_targets: np.ndarray | None = None

@@ -7,6 +7,15 @@ when holding) against the compartment, the stand, the floor and the free dam, pl
 arm's self-collision. ``margin_m`` is the safety margin: a configuration is in collision
 when any robot geom comes closer than it to the compartment, the stand or the free dam;
 contacts with the floor and self-contacts count when geoms overlap.
+
+The margin is set on the geoms *and* on every body (``body_margin``): MuJoCo's midphase
+culls body pairs by their bounding volumes grown by the body margin, which the compiler
+takes from the MJCF (0 here), so with the geom margins alone pairs between geoms that were
+apart but within the margin went unreported (measured along the passage: 81 of 204
+held-dam pairs within 15 mm of a compartment geom, 77 of them with the seat plate, 4 with
+the rim). The seat plate is the face the dam is placed on (the attach pose leaves 5 mm
+between them), so against it the held dam has its own margin ``seat_margin_m`` (default 0:
+only overlap counts); every other robot geom keeps the full margin against it.
 """
 
 from __future__ import annotations
@@ -25,9 +34,11 @@ ROBOT_BIT, ENV_BIT, DAM_BIT = 1, 2, 4
 class CollisionChecker:
     """Batched collision and clearance queries at arm configurations ``q`` [rad]."""
 
-    def __init__(self, model: mujoco.MjModel, margin_m: float = 0.01):
+    def __init__(self, model: mujoco.MjModel, margin_m: float = 0.01, seat_margin_m: float = 0.0):
         if not (np.isfinite(margin_m) and 0.0 <= margin_m <= 0.2):
             raise InvalidInputError(f"margin_m must be within [0, 0.2] m, got {margin_m}")
+        if not (np.isfinite(seat_margin_m) and 0.0 <= seat_margin_m <= 0.2):
+            raise InvalidInputError(f"seat_margin_m must be within [0, 0.2] m, got {seat_margin_m}")
         self.model = copy.copy(model)
         self.ids = Ids.of(self.model)
         self.data = mujoco.MjData(self.model)
@@ -53,6 +64,8 @@ class CollisionChecker:
         self._env_like = np.array([*ids.env_geoms, *self._dam_geoms, self._held])  # get the margin
         self._env_side = np.zeros(m.ngeom, bool)  # what clearance is measured to
         self._env_side[[*ids.env_geoms, *self._dam_geoms]] = True  # the floor is not an obstacle here
+        self._seat_geoms = np.array([g for g in ids.env_geoms if m.geom_bodyid[g] == ids.seat_body], int)
+        self.seat_margin_m = float(seat_margin_m)
         self.margin_m = margin_m
         # Where the robot believes the compartment is (x [m], y [m], yaw [rad], world): set
         # from perception, it replaces the twin's own pose in every sync, so that plans are
@@ -70,6 +83,8 @@ class CollisionChecker:
         self.margin_m = float(margin_m)
         self.model.geom_margin[self._env_like] = self.margin_m
         self.model.geom_margin[self._held] = 0.0  # the held dam takes the robot's side
+        self.model.geom_margin[self._seat_geoms] = max(self.margin_m, self.seat_margin_m)
+        self.model.body_margin[:] = max(self.margin_m, self.seat_margin_m)  # the midphase's (module docstring)
 
     def set_holding(self, holding: bool, rel_pos=None, rel_quat=None) -> None:
         """Whether the dam is held; its pose in the gripper frame (m, wxyz) if known, else
@@ -140,8 +155,24 @@ class CollisionChecker:
             d.qpos[adr] = qi
             mujoco.mj_kinematics(m, d)
             mujoco.mj_collision(m, d)
-            out[i] = d.ncon > 0 or (self.holding and self._held_touches_wrist() is not None)
+            if not self.holding:
+                out[i] = d.ncon > 0
+                continue
+            out[i] = (d.ncon > 0 and self._counted_contacts()) or self._held_touches_wrist() is not None
         return out
+
+    def _counted_contacts(self) -> bool:
+        """Whether the current contacts hold one that counts: all but the held dam's with
+        the seat plate at ``seat_margin_m`` or farther (that pair has its own margin)."""
+        d, h, seat = self.data, self._held, self._seat_geoms
+        for k in range(d.ncon):
+            g1, g2 = int(d.contact.geom1[k]), int(d.contact.geom2[k])
+            if (g1 == h and g2 in seat) or (g2 == h and g1 in seat):
+                if d.contact.dist[k] < self.seat_margin_m:
+                    return True
+                continue
+            return True
+        return False
 
     def _held_touches_wrist(self) -> tuple[int, float] | None:
         """The wrist geom that the held dam overlaps (after kinematics), and the distance."""
@@ -164,14 +195,20 @@ class CollisionChecker:
             if not self._robot[g1]:
                 g1, g2 = g2, g1
             out.append((m.geom(g1).name, m.geom(g2).name, float(d.contact.dist[k])))
-        hit = self._held_touches_wrist() if self.holding else None
+        if not self.holding:
+            return out
+        seat = set(self._seat_geoms.tolist())
+        out = [c for c in out if not (c[0] == "held_dam" and m.geom(c[1]).id in seat and c[2] >= self.seat_margin_m)]
+        hit = self._held_touches_wrist()
         if hit is not None:
             out.append((m.geom(hit[0]).name, "held_dam", hit[1]))
         return out
 
-    def clearance(self, q, max_distance_m: float = 0.3) -> np.ndarray:
+    def clearance(self, q, max_distance_m: float = 0.3, include_seat: bool = False) -> np.ndarray:
         """``(N,)`` smallest distance [m] from the robot (and held dam) to the environment,
-        capped at ``max_distance_m``; negative when penetrating. Self-contacts ignored."""
+        capped at ``max_distance_m``; negative when penetrating. Self-contacts ignored; the
+        held dam's distance to the seat plate it is placed on counts only with
+        ``include_seat`` (or where they overlap)."""
         q = self._prepare(q)
         saved = self.margin_m
         self.set_margin(max_distance_m)
@@ -185,7 +222,13 @@ class CollisionChecker:
                 n = d.ncon
                 if n:
                     g = d.contact.geom[:n]
-                    dist = d.contact.dist[:n][self._env_side[g[:, 0]] | self._env_side[g[:, 1]]]
+                    keep = self._env_side[g[:, 0]] | self._env_side[g[:, 1]]
+                    if self.holding and not include_seat:
+                        seat = self._seat_geoms
+                        dam_seat = (((g[:, 0] == self._held) & np.isin(g[:, 1], seat))
+                                    | ((g[:, 1] == self._held) & np.isin(g[:, 0], seat)))
+                        keep &= ~dam_seat | (d.contact.dist[:n] < 0)
+                    dist = d.contact.dist[:n][keep]
                     if dist.size:
                         out[i] = min(max_distance_m, float(dist.min()))
         finally:

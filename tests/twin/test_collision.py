@@ -107,3 +107,41 @@ def test_holding_without_a_pose_is_the_nominal_grasp_not_the_last_one(twin):
     assert not np.allclose(checker.model.geom_pos[g], nominal[0])
     checker.set_holding(True)
     assert np.allclose(checker.model.geom_pos[g], nominal[0]) and np.allclose(checker.model.geom_quat[g], nominal[1])
+
+
+def test_the_margin_holds_between_geoms_in_other_bodies():
+    """MuJoCo's midphase culls body pairs by the body margins; the checker grows them with its
+    geom margins, so the gripper a few mm inside the margin of the seat plate (a body of its
+    own) is a collision, and the contact names it."""
+    from planning import passage as ps
+
+    scene = ps.PassageScene.nominal()
+    q = ps.goal_configuration(scene, scene.checker(0.0), ps.TARGET_SITE_C)
+    ck = scene.checker(0.0, holding=False)
+    m, d = ck.model, ck.data
+    d.qpos[ck.ids.arm_qpos] = q
+    mujoco.mj_kinematics(m, d)
+    plate = m.geom("seat_plate").id
+    gap = min(mujoco.mj_geomDistance(m, d, int(g), plate, 0.2, None) for g in ck.ids.robot_geoms)
+    assert 0.02 < gap < 0.1  # the cups behind the 30 mm dam
+    ck.set_margin(gap + 0.005)
+    assert ck.in_collision(q)[0]
+    assert any(o == "seat_plate" for _, o, _ in ck.contacts(q))
+    assert ck.clearance(q, max_distance_m=0.2)[0] <= gap + 1e-6
+
+
+def test_the_held_dam_has_its_own_margin_against_the_seat_plate():
+    """At the attach pose the dam face is 5 mm from the seat plate by design: no collision at
+    the default seat margin (0), a collision at 10 mm, and the clearance says 5 mm when asked."""
+    from planning import passage as ps
+
+    scene = ps.PassageScene.nominal()
+    q = ps.goal_configuration(scene, scene.checker(0.0), ps.TARGET_SITE_C)
+    assert not scene.checker(0.015).in_collision(q)[0]
+    strict = scene.checker(0.015, seat_margin_m=0.010)
+    assert strict.in_collision(q)[0]
+    assert any(o == "seat_plate" for r, o, _ in [(a, b, x) for a, b, x in strict.contacts(q)] if r == "held_dam")
+    assert strict.clearance(q, include_seat=True)[0] == pytest.approx(c.SEAT_STANDOFF_M, abs=2e-4)
+    assert strict.clearance(q)[0] > 0.02
+    with pytest.raises(InvalidInputError):
+        CollisionChecker(strict.model, 0.01, seat_margin_m=-0.001)

@@ -1,0 +1,117 @@
+"""The passage as INSERT and the bench run it: the learned policy alone, verified fallbacks.
+
+:func:`plan_passage_motion` tries, in order, and returns the first path that passes
+:func:`planning.trajectory.verify` (every densely interpolated point clear by the
+checker's margin, limits and velocities held), naming it in ``method_used``:
+
+1. ``"policy"``: the policy's own frames, when it alone ended within 10 mm / 3 deg of the
+   target without a collision (:meth:`planning.ppo_planner.PolicyPlanner.policy_path`);
+2. ``"final_approach"``: the policy's path to 0.10 m of the target, then the IK line
+   (:meth:`~planning.ppo_planner.PolicyPlanner.approach_path`);
+3. ``"rrtconnect"``: the fair windowed RRTConnect of :mod:`planning.ompl_planners` (15 mm
+   planning margin, ``fallback_budget_s``) from the start to the attach pose's IK.
+
+Nothing moves unless one of them verifies; when none does, PlanningError names why each
+failed.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from planning import passage as ps
+from planning.ompl_planners import plan as ompl_plan
+from planning.ompl_planners import verify_plan
+from planning.ppo_planner import PolicyPlanner, Rollout
+from planning.trajectory import VerifiedTrajectory, verify
+from twin.collision import CollisionChecker
+from twin.errors import PlanningError, VerificationError
+
+METHODS = ("policy", "final_approach", "rrtconnect")
+FALLBACK_BUDGET_S = 5.0
+PLAN_MARGIN_M = 0.015  # the planner's validity margin (the policy's training margin)
+
+
+@dataclass(frozen=True)
+class PassageMotion:
+    """The verified passage, the method that produced it, the policy's rollout, the time
+    spent planning [s] (every try, verification excluded) and each try's outcome."""
+
+    trajectory: VerifiedTrajectory
+    method_used: str
+    rollout: Rollout
+    planning_s: float
+    tries: tuple[dict, ...]
+
+
+def plan_passage_motion(planner: PolicyPlanner, checker: CollisionChecker, target_c: np.ndarray,
+                        q_start: np.ndarray | None = None, speed: float = 1.0,
+                        fallback_budget_s: float = FALLBACK_BUDGET_S, seed: int = 0) -> PassageMotion:
+    """See the module docstring. ``checker`` verifies (at its own margin) and, for the
+    RRTConnect fallback, plans at :data:`PLAN_MARGIN_M`; ``q_start`` (6,) [rad] replaces
+    the path's first point (the arm's pose, within the caller's tolerance of home)."""
+    target = np.asarray(target_c, float)
+    tries: list[dict] = []
+    planning_s = 0.0
+    ro = planner.rollout(target)
+    planning_s += ro.policy_s
+
+    def attempt(method: str, path: np.ndarray | None, why_none: str, spent_s: float):
+        if path is None:
+            tries.append({"method": method, "ok": False, "reason": why_none, "planning_s": spent_s})
+            return None
+        path = path.copy()
+        if q_start is not None:
+            path[0] = q_start
+        try:
+            traj = verify(path, checker, speed=speed)
+        except VerificationError as e:
+            tries.append({"method": method, "ok": False, "reason": f"verification: {e}", "planning_s": spent_s})
+            return None
+        tries.append({"method": method, "ok": True, "planning_s": spent_s})
+        return traj
+
+    own = planner.policy_path(ro)
+    traj = attempt("policy", None if own is None else own[0],
+                   "the policy alone " + ("collided" if ro.collided else
+                                          f"ended {ro.dists.min() * 1000:.0f} mm from the target"), ro.policy_s)
+    if traj is not None:
+        return PassageMotion(traj, "policy", ro, planning_s, tuple(tries))
+    t0 = time.perf_counter()
+    try:
+        fa = planner.approach_path(ro)
+        why = "the policy never came within 0.10 m"
+    except PlanningError as e:
+        fa, why = None, str(e)
+    spent = time.perf_counter() - t0
+    planning_s += spent
+    traj = attempt("final_approach", None if fa is None else fa[0], why, spent)
+    if traj is not None:
+        return PassageMotion(traj, "final_approach", ro, planning_s, tuple(tries))
+    t0 = time.perf_counter()
+    saved = checker.margin_m
+    checker.set_margin(PLAN_MARGIN_M)
+    try:
+        q0 = ps.HOME_Q if q_start is None else np.asarray(q_start, float)
+        goal = ps.goal_configuration(planner.scene, checker, target)
+        res = ompl_plan("rrtconnect", checker, q0, goal, fallback_budget_s, seed=seed)
+    except PlanningError as e:
+        res, why = None, str(e)
+    finally:
+        checker.set_margin(saved)
+    spent = time.perf_counter() - t0
+    planning_s += spent
+    if res is not None and res.exact:
+        try:
+            traj, _ = verify_plan(res, checker, speed=speed)
+            tries.append({"method": "rrtconnect", "ok": True, "planning_s": spent})
+            return PassageMotion(traj, "rrtconnect", ro, planning_s, tuple(tries))
+        except VerificationError as e:
+            why = f"verification: {e}"
+    elif res is not None:
+        why = f"no exact path in {fallback_budget_s:.0f} s ({res.status})"
+    tries.append({"method": "rrtconnect", "ok": False, "reason": why, "planning_s": spent})
+    raise PlanningError("no verified passage: " + "; ".join(f"{t['method']}: {t['reason']}" for t in tries))

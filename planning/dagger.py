@@ -170,7 +170,7 @@ def train_dagger(policy, cfg: DaggerConfig, env_cfg: EnvConfig, log=print, max_m
     rng = np.random.default_rng(cfg.seed)
     val = ps.sample_targets(np.random.default_rng(cfg.seed + 100_000), cfg.val_targets)
     obs_all, act_all, rounds = [], [], []
-    best = {"score": (-1.0, 0.0), "state": None, "round": -1}
+    best = {"score": (-1.0, -1.0, -1.0), "state": None, "round": -1}
     core = None
     for r in range(cfg.rounds):
         if max_minutes is not None and r > 0 and (time.time() - t0) / 60 > max_minutes:
@@ -193,8 +193,8 @@ def train_dagger(policy, cfg: DaggerConfig, env_cfg: EnvConfig, log=print, max_m
         rounds.append(rec)
         log(f"round {r}: {rec['samples']} samples, loss {loss:.5f}, collect {stats}, validation {ev}, "
             f"{rec['wall_s']:.0f} s")
-        score = (ev["success_rate"], -ev["collision_rate"])
-        if score > best["score"]:
+        score = (ev["success_rate"], -ev["collision_rate"], -ev["closest_m"]["median"])
+        if score >= best["score"]:  # ties: the later round, taught on more of the learner's states
             best = {"score": score, "round": r,
                     "state": {k: v.clone() for k, v in policy.state_dict().items()}}
     policy.load_state_dict(best["state"])
@@ -205,7 +205,7 @@ def train_dagger(policy, cfg: DaggerConfig, env_cfg: EnvConfig, log=print, max_m
         ev = rollout_alone(NumpyActor(policy), val, env_cfg)
         final = {"loss": loss, "validation": ev, "wall_s": round(time.time() - t0, 1)}
         log(f"final fit: loss {loss:.5f}, validation {ev}")
-        if (ev["success_rate"], -ev["collision_rate"]) < best["score"]:
+        if (ev["success_rate"], -ev["collision_rate"], -ev["closest_m"]["median"]) < best["score"]:
             policy.load_state_dict(best["state"])
             final["kept"] = False
         else:

@@ -76,6 +76,9 @@ def summarise(records: list[dict]) -> dict:
             "placement_vs_true_b_opt_m": _stats([x["placement_vs_true_b_opt_m"] for x in nav]),
             "attach_error_m": _stats([r.get("attach_error_m") for r in done]),
         },
+        "method_used": {"counts": {m: sum(1 for r in records if r.get("method_used") == m)
+                                   for m in ("policy", "final_approach", "rrtconnect")},
+                        "per_trial": {str(r["seed"]): r.get("method_used") for r in records}},
         "collisions": sum(1 for r in records if r.get("contact_ticks")),
         "fault_outcomes": {k: sum(1 for r in records if r.get("fault_outcome") == k)
                            for k in ("success", "safe_stop", "unsafe")},

@@ -161,6 +161,7 @@ def score_trial(seed, task, truth_c, start, base_final, dam_state, attach_err, s
                              "translation_pct": round(t_rate, 4),
                              "orientation_pct": None if y_rate is None else round(y_rate, 4),
                              "placement_vs_true_b_opt_m": round(float(np.hypot(*(final[:2] - true_goal[:2]))), 5)}
+    rec["method_used"] = (res.get("INSERT") or {}).get("method_used")  # what carried the dam (None: no INSERT)
     rec["trajectory_success"] = "INSERT" in res and contact_ticks == 0
     rec["task_success"] = state == "DONE" and dam_state == "attached" and contact_ticks == 0
     return rec

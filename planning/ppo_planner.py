@@ -93,17 +93,23 @@ class NumpyActor:
         acts = [m for m in policy.mlp_extractor.policy_net if not isinstance(m, torch.nn.Linear)]
         if not all(isinstance(a, torch.nn.ELU) for a in acts):
             raise InvalidInputError("NumpyActor supports ELU activations only")
-        self.w = [(m.weight.detach().numpy().astype(float).T, m.bias.detach().numpy().astype(float))
-                  for m in [*layers, policy.action_net]]
+        # float32, as the network was trained: half the memory traffic of float64 per frame
+        self.w = [(np.ascontiguousarray(m.weight.detach().numpy().T, np.float32),
+                   m.bias.detach().numpy().astype(np.float32)) for m in [*layers, policy.action_net]]
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
-        """Mean actions (N, 6) for observations (N, obs_dim)."""
-        h = np.asarray(obs, float)
+        """Mean actions (N, 6) [float64] for observations (N, obs_dim)."""
+        h = np.asarray(obs, np.float32)
+        last = len(self.w) - 1
         for k, (w, b) in enumerate(self.w):
-            h = h @ w + b
-            if k < len(self.w) - 1:
-                h = np.where(h > 0, h, np.expm1(np.minimum(h, 0.0)))
-        return h
+            h = h @ w
+            h += b
+            if k < last:  # ELU in place: max(h, 0) + expm1(min(h, 0))
+                neg = np.minimum(h, 0.0)
+                np.expm1(neg, out=neg)
+                np.maximum(h, 0.0, out=h)
+                h += neg
+        return h.astype(float)
 
 
 class PolicyPlanner:

@@ -131,7 +131,11 @@ class PolicyOut(BaseModel):
     planning_s: float
     policy_distance_m: float
     passed_waypoint: bool
+    method_used: str = Field(description="what carried the dam: 'policy' (the policy alone), or the verified "
+                                         "fallback 'final_approach' or 'rrtconnect'")
     final_approach: bool
+    fallback_tries: list[dict] = Field(default_factory=list,
+                                       description="the methods tried before, and why they failed")
     duration_s: float
     verification: dict[str, float]
     planned_tcp_error_m: float

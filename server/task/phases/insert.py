@@ -28,14 +28,18 @@ INSERT_SPEED = 0.25
 
 class Policy:
     """The trained passage policy (:class:`planning.ppo_planner.PolicyPlanner`): a joint
-    path from home through the man-way to a target, verified by
-    :func:`planning.trajectory.verify` against the live scene, then executed. The policy
-    was trained for one scene (the nominal compartment, the base at
-    ``planning.passage.BASE_POSE_C``), so it runs only there."""
+    path from home through the man-way to a target, by the policy alone where it reaches
+    (else its verified fallbacks, :func:`planning.passage_motion.plan_passage_motion`;
+    ``method_used`` says which), verified by :func:`planning.trajectory.verify` against the
+    live scene, then executed. The policy was trained for one scene (the nominal
+    compartment, the base at ``planning.passage.BASE_POSE_C``), so it runs only there."""
 
     BASE_TOL_M, BASE_TOL_DEG, HOME_TOL_RAD = 0.02, 1.0, 0.01
+    # the goal-relative policy settles on the target; INSERT lets it run to 3 mm / 1 deg (its
+    # best frame within the task's 10 mm / 3 deg otherwise), as the seat lock has 10 mm / 3 deg
+    STOP_M, STOP_DEG = 0.003, 1.0
 
-    def __init__(self, names=("ppo_waypoint", "ppo_waypoint_paper")):
+    def __init__(self, names=("passage_dagger", "ppo_waypoint", "ppo_waypoint_paper")):
         from planning import passage, trajectory
         from planning.ppo_planner import PolicyPlanner
         from planning.train_policy import POLICY_DIR, load_policy
@@ -45,7 +49,8 @@ class Policy:
             raise FileNotFoundError(f"none of {list(names)} in {POLICY_DIR.name}/ (manway train policy)")
         self.name = have[0]
         policy, cfg = load_policy(self.name)
-        self.planner = PolicyPlanner(policy, cfg)
+        stop = dict(stop_radius_m=self.STOP_M, stop_angle_deg=self.STOP_DEG) if cfg.observation == "goal" else {}
+        self.planner = PolicyPlanner(policy, cfg, **stop)
         self.passage, self.trajectory = passage, trajectory
         self._lock = threading.Lock()
 
@@ -99,7 +104,8 @@ class Policy:
     def execute(self, motion, target_c=None, speed: float = INSERT_SPEED, compartment_w=None) -> dict:
         """Plan, verify and start the passage to ``target_c`` (3,) [m] in C (default: the
         attach target); returns the plan, its verification and the trajectory."""
-        from twin.errors import PlanningError, VerificationError
+        from planning.passage_motion import plan_passage_motion
+        from twin.errors import VerificationError
 
         target = np.asarray(self.passage.TARGET_SITE_C if target_c is None else target_c, float)
         sim = motion.sim
@@ -109,23 +115,19 @@ class Policy:
                 self._check_scene(twin, compartment_w)
                 motion.checker.sync(twin.model, twin.data)
                 q0 = twin.state().q_ref
-            with self._lock:
-                plan = self.planner.plan(target)
-            if plan.collided or plan.policy_distance_m > 0.10:
-                raise PlanningError(f"the policy did not reach the target: closest "
-                                    f"{plan.policy_distance_m * 1000:.0f} mm{', collided' if plan.collided else ''}")
-            path = plan.path.copy()
-            path[0] = q0  # the same pose within HOME_TOL_RAD: start exactly where the arm is
-            traj = self.trajectory.verify(path, motion.checker, speed=speed)
+            with self._lock:  # q0: the same pose within HOME_TOL_RAD; start exactly where the arm is
+                mo = plan_passage_motion(self.planner, motion.checker, target, q_start=q0, speed=speed)
+            traj, ro = mo.trajectory, mo.rollout
         with sim.access() as twin:
             motion._require_idle(twin)
             if np.max(np.abs(twin.state().q_ref - q0)) > 0.01:
                 raise VerificationError("the arm moved after verification; nothing moved, retry")
             self.trajectory.execute(twin, traj)
         tcp_end = self.passage.PassageScene.nominal().tcp_c(traj.qs[-1:])[0]
-        return {"policy": self.name, "target_c": target.tolist(), "planning_s": plan.planning_s,
-                "policy_distance_m": plan.policy_distance_m, "passed_waypoint": plan.passed_waypoint,
-                "final_approach": plan.approach, "duration_s": traj.duration_s,
+        return {"policy": self.name, "target_c": target.tolist(), "planning_s": mo.planning_s,
+                "policy_distance_m": float(ro.dists.min()), "passed_waypoint": ro.passed,
+                "method_used": mo.method_used, "final_approach": mo.method_used == "final_approach",
+                "fallback_tries": [t for t in mo.tries if not t["ok"]], "duration_s": traj.duration_s,
                 "verification": {"collision_free": True,  # verify raises on any point within the margin
                                  "margin_m": traj.margin_m, "min_clearance_m": traj.min_clearance_m,
                                  "points": len(traj.qs), "path_length_rad": traj.path_length_rad},

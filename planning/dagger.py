@@ -39,7 +39,7 @@ from planning.expert import PASSAGE_MARGIN_M, PathExpert, plan_passage, target_p
 class DaggerConfig:
     """Settings of :func:`train_dagger` (see the module docstring)."""
 
-    rounds: int = 8
+    rounds: int = 5
     envs: int = 1024  # new targets (and episodes) per round
     beta_decay: float = 0.5  # share of expert actions in round r: beta_decay ** r
     noise: float = 0.3  # per-episode action noise sigma drawn from [0, noise] (units of 1.19 deg)

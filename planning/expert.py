@@ -8,8 +8,10 @@ two parts:
   :mod:`planning.ompl_planners` from home to the *pre-seat* configuration of the attach
   site (the attach pose backed off :data:`PRE_BACKOFF_M` along the seat normal), planned
   with a wide validity margin (:data:`PASSAGE_MARGIN_M`, 50 mm, from the seat plate too:
-  clearance first) and
-  shortened by OMPL's simplifier at that margin; of a few seeds the one with the fewest
+  clearance first), its search bounded by a number of collision queries rather than wall
+  time (:data:`PASSAGE_CHECKS`), and
+  shortened by OMPL's simplifier at that margin until it stops improving (no time limit,
+  so the same seeds give the same passage); of a few seeds the one with the fewest
   frames is kept. Every densely sampled point of it keeps the margin (checked here; a
   simplified path that does not is replaced by its raw path);
 - **the last leg, per target** (:func:`target_path`): the passage's via points with the
@@ -44,6 +46,7 @@ PRE_BACKOFF_M = 0.08  # pre-seat pose: the attach pose backed off along the seat
 PASSAGE_MARGIN_M = 0.05  # validity margin the passage is planned with [m]
 PLUNGE_SPEED = 0.5  # the last leg's frame spacing, a share of the frame limit
 LEG_CLEARANCE_M = 0.03  # smallest clearance a target's own last leg may have [m]
+PASSAGE_CHECKS = 400_000  # each seed's search budget in collision queries (~15 s idle), not wall time
 
 
 @dataclass(frozen=True)
@@ -69,7 +72,7 @@ def pre_seat_configuration(scene: ps.PassageScene, p_target_c: np.ndarray, q_goa
 
 
 def plan_passage(scene: ps.PassageScene, margin_m: float = PASSAGE_MARGIN_M, seeds=range(6),
-                 budget_s: float = 10.0, log=print) -> Passage:
+                 max_checks: int = PASSAGE_CHECKS, log=print) -> Passage:
     """The shared passage (see the module docstring). Raises PlanningError when no seed
     gives a path that keeps ``margin_m`` [m]."""
     from planning.ompl_planners import plan
@@ -84,9 +87,9 @@ def plan_passage(scene: ps.PassageScene, margin_m: float = PASSAGE_MARGIN_M, see
     step = float(np.deg2rad(1.19))
     best, tries = None, []
     for s in seeds:
-        r = plan("rrtconnect", ck_plan, ps.HOME_Q, q_pre, budget_s, seed=int(s))
+        r = plan("rrtconnect", ck_plan, ps.HOME_Q, q_pre, None, seed=int(s), simplify="max", max_checks=max_checks)
         if not r.exact:
-            tries.append({"seed": int(s), "exact": False, "planning_s": round(r.planning_s, 2)})
+            tries.append({"seed": int(s), "exact": False, "checks": r.checks, "planning_s": round(r.planning_s, 2)})
             continue
         # the simplified path, else the raw one, if it keeps the margin densely (the 10 mrad
         # edge checks leave ~1 mm between them)
@@ -99,13 +102,13 @@ def plan_passage(scene: ps.PassageScene, margin_m: float = PASSAGE_MARGIN_M, see
         kind, vias, cl = clear[0]
         frames = path_frames(vias, step)
         tries.append({"seed": int(s), "exact": True, "path": kind, "frames": round(frames, 1),
-                      "min_clearance_m": round(cl, 4), "planning_s": round(r.planning_s, 2)})
+                      "min_clearance_m": round(cl, 4), "checks": r.checks, "planning_s": round(r.planning_s, 2)})
         if best is None or frames < best.frames:
             best = Passage(vias, cl, frames, {})
         log(f"passage seed {s}: {kind}, {frames:.0f} frames, clearance {cl * 1000:.1f} mm, {r.planning_s:.1f} s")
     if best is None:
         raise PlanningError(f"no passage with {margin_m * 1000:.0f} mm clearance from seeds {list(seeds)}")
-    rec = {"margin_m": margin_m, "pre_backoff_m": PRE_BACKOFF_M, "budget_s": budget_s, "tries": tries,
+    rec = {"margin_m": margin_m, "pre_backoff_m": PRE_BACKOFF_M, "max_checks": max_checks, "tries": tries,
            "frames": round(best.frames, 1), "min_clearance_m": round(best.min_clearance_m, 4),
            "vias_rad": np.round(best.vias, 6).tolist(), "wall_s": round(time.time() - t0, 1)}
     return Passage(best.vias, best.min_clearance_m, best.frames, rec)

@@ -52,6 +52,7 @@ class PlanResult:
     planning_s: float
     status: str
     raw_path: np.ndarray | None = None
+    checks: int = 0  # validity (collision) queries made, simplification included
 
 
 def joint_window(q_start: np.ndarray, q_goal: np.ndarray, pad_rad: float = WINDOW_PAD_RAD,
@@ -94,19 +95,27 @@ def _states(p) -> np.ndarray:
 
 
 def plan(planner: str, checker: CollisionChecker, q_start: np.ndarray, q_goal: np.ndarray,
-         budget_s: float, seed: int = 0, resolution_rad: float = FAIR_RESOLUTION_RAD,
-         simplify: bool = True, range_rad: float | None = FAIR_RANGE_RAD,
-         bounds: str | np.ndarray = "window") -> PlanResult:
+         budget_s: float | None, seed: int = 0, resolution_rad: float = FAIR_RESOLUTION_RAD,
+         simplify: bool | str = True, range_rad: float | None = FAIR_RANGE_RAD,
+         bounds: str | np.ndarray = "window", max_checks: int | None = None) -> PlanResult:
     """Plan from ``q_start`` to ``q_goal`` (6,) [rad] within ``budget_s`` [s] of wall time
     (see the module docstring for ``bounds``, ``range_rad``, ``resolution_rad``, ``seed``).
-    ``bounds`` may also be an explicit (6, 2) array [rad]."""
+    ``bounds`` may also be an explicit (6, 2) array [rad]. ``max_checks`` instead bounds the
+    search by its number of validity queries (``budget_s`` None): the same on a busy machine
+    as on an idle one, so a seed gives the same result anywhere. ``simplify="max"`` shortens
+    the path until OMPL's simplifier stops improving it, without a time limit (repeatable
+    for a seed, unlike the time-bounded default)."""
     from ompl import base as ob
     from ompl import geometric as og
     from ompl import util as ou
 
     if planner not in PLANNERS:
         raise UnknownNameError(f"no planner named {planner!r}; valid: {list(PLANNERS)}")
-    if not (np.isfinite(budget_s) and budget_s > 0):
+    if max_checks is not None:
+        if budget_s is not None or not (isinstance(max_checks, (int, np.integer)) and max_checks > 0):
+            raise InvalidInputError(f"max_checks must be a positive integer with budget_s None, got "
+                                    f"{max_checks!r} and {budget_s!r}")
+    elif budget_s is None or not (np.isfinite(budget_s) and budget_s > 0):
         raise InvalidInputError(f"budget_s must be > 0, got {budget_s}")
     if not (np.isfinite(resolution_rad) and 0 < resolution_rad <= 0.1):
         raise InvalidInputError(f"resolution_rad must be in (0, 0.1] rad, got {resolution_rad}")
@@ -134,8 +143,10 @@ def plan(planner: str, checker: CollisionChecker, q_start: np.ndarray, q_goal: n
     space.setLongestValidSegmentFraction(resolution_rad / space.getMaximumExtent())
     ss = og.SimpleSetup(space)
     buf = np.empty(6)
+    calls = [0]
 
     def valid(state) -> bool:
+        calls[0] += 1
         for i in range(6):
             buf[i] = state[i]
         return not bool(checker.in_collision(buf)[0])
@@ -150,17 +161,24 @@ def plan(planner: str, checker: CollisionChecker, q_start: np.ndarray, q_goal: n
         start[i], goal[i] = float(q_start[i]), float(q_goal[i])
     ss.setStartAndGoalStates(start, goal)
     t0 = time.perf_counter()
-    status = ss.solve(float(budget_s))
+    if max_checks is None:
+        status = ss.solve(float(budget_s))
+    else:
+        status = ss.solve(ob.PlannerTerminationCondition(lambda: calls[0] >= max_checks))
     exact = bool(ss.haveExactSolutionPath())
     path = raw = None
     if exact:
         raw = _states(ss.getSolutionPath())
         path = raw
-        left = budget_s - (time.perf_counter() - t0)
-        if simplify and left > 0.01:
+        left = (budget_s or 0.0) - (time.perf_counter() - t0)
+        if simplify == "max":
+            sol = ss.getSolutionPath()
+            ss.getPathSimplifier().simplifyMax(sol)
+            path = _states(sol)
+        elif simplify and left > 0.01:
             ss.simplifySolution(float(min(left, 0.5)))
             path = _states(ss.getSolutionPath())
-    return PlanResult(planner, exact, path, time.perf_counter() - t0, str(status), raw)
+    return PlanResult(planner, exact, path, time.perf_counter() - t0, str(status), raw, calls[0])
 
 
 def verify_plan(result: PlanResult, checker: CollisionChecker, **verify_kw):

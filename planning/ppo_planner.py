@@ -131,6 +131,10 @@ class PolicyPlanner:
         """The policy alone from home towards the target (3,) [m] in C (module docstring)."""
         if self.config.observation == "goal":
             return self._rollout_goal(np.asarray(p_target_c, float))
+        return self._rollout_core(p_target_c)
+
+    def _rollout_core(self, p_target_c: np.ndarray) -> Rollout:
+        """:meth:`rollout` on the batched core (one copy), for any observation."""
         t0 = time.perf_counter()
         p_target_c = np.asarray(p_target_c, float)
         core = self.core
@@ -177,7 +181,7 @@ class PolicyPlanner:
         p3, rot = p3[0], rot[0]
         q, a = ps.HOME_Q.copy(), np.zeros(6)
         qs[0], pts[0], rots[0] = q, p3[2], rot
-        obs = np.empty((1, GOAL_OBS_DIM))
+        obs = np.empty((1, GOAL_OBS_DIM), np.float32)
         obs[0, 15:18] = axes @ (target - ps.TARGET_SITE_C) * 10.0
         passed, collided, k = False, False, 1
         for _ in range(cfg.max_steps):
@@ -193,7 +197,7 @@ class PolicyPlanner:
             o[31] = passed
             o[32:37:2] = p3[:, 0] - plane
             o[33:38:2] = np.hypot(p3[:, 1] - wy, p3[:, 2] - wz) - r_open
-            a = np.clip(self.actor(obs.astype(np.float32))[0], -1.0, 1.0)
+            a = np.clip(self.actor(obs)[0], -1.0, 1.0)
             q_new = q + a * step
             if np.any(q_new < lo) or np.any(q_new > hi) or ck.in_collision(q_new)[0]:
                 collided = True

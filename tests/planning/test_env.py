@@ -110,3 +110,59 @@ def test_a_start_pool_replaces_home_for_its_share_of_episodes():
     assert np.allclose(core.q, ps.HOME_Q)
     with pytest.raises(InvalidInputError, match="one non-zero length"):
         core.set_start_pool({**pool, "t": pool["t"][:3]})
+
+
+def test_the_goal_observation_reads_zero_error_on_the_attach_pose():
+    """At the goal configuration of a target 20 mm off the site along u: no position or
+    orientation error, the target's offset in the seat frame x 10, the buffer as in Eq. 15."""
+    from planning.env import GOAL_OBS_DIM, PassageCore
+
+    cfg = EnvConfig(observation="goal", success_angle_deg=3.0)
+    core = PassageCore(1, cfg)
+    target = ps.TARGET_SITE_C + np.array([0.02, 0.0, 0.0]) @ ps.region_axes()
+    q = ps.goal_configuration(core.scene, core.checker, target)
+    core.reset_idx(np.array([0]), target[None])
+    core.q[0] = q
+    core.pts, core.rot = core.scene.points_and_tool_c(core.q)
+    obs = core.observe()[0]
+    assert obs.shape == (GOAL_OBS_DIM,)
+    np.testing.assert_allclose(obs[0:6], q, atol=1e-6)
+    np.testing.assert_allclose(obs[15:18], [0.2, 0.0, 0.0], atol=1e-6)
+    np.testing.assert_allclose(obs[18:27], 0.0, atol=1e-6)  # position and orientation error
+    assert obs[27] == pytest.approx(1.0)
+    assert obs[36] > 0 > obs[32]  # the TCP beyond the man-way plane, the elbow before it
+    # 20 mm short along the seat normal: the error points out of the seat, the fine copy scaled
+    core.reset_idx(np.array([0]), (target - 0.02 * ps.SEAT_NORMAL_C)[None])
+    core.q[0] = q
+    core.pts, core.rot = core.scene.points_and_tool_c(core.q)
+    obs = core.observe()[0]
+    np.testing.assert_allclose(obs[18:21], [0.0, 0.0, -0.02], atol=1e-6)
+    np.testing.assert_allclose(obs[21:24], [0.0, 0.0, -0.4], atol=1e-5)
+
+
+def test_success_can_demand_the_orientation_too():
+    from planning.env import PassageCore
+
+    core = PassageCore(2, EnvConfig(success_angle_deg=3.0))
+    q = ps.goal_configuration(core.scene, core.checker, ps.TARGET_SITE_C)
+    turned = q.copy()
+    turned[5] += np.deg2rad(5.0)  # the last joint turns the tool about its own axis: TCP stays
+    pts, rot = core.scene.points_and_tool_c(np.stack([q, turned]))
+    dist = np.linalg.norm(pts[:, 2] - ps.TARGET_SITE_C, axis=1)
+    assert np.all(dist < 1e-6)
+    assert core.succeeded(dist, rot).tolist() == [True, False]
+    assert PassageCore(2, EnvConfig()).succeeded(dist, rot).tolist() == [True, True]  # the paper's test
+
+
+def test_the_ablation_options_change_the_query_and_the_targets():
+    from planning.env import PassageCore
+
+    core = PassageCore(64, EnvConfig(holding=False, margin_m=0.0, target_set="paper5"), seed=2)
+    assert not core.checker.holding and core.checker.margin_m == 0.0
+    core.reset_idx(np.arange(64))
+    fixed = ps.fixed_targets()
+    assert all(np.min(np.linalg.norm(fixed - t, axis=1)) < 1e-12 for t in core.target)
+    assert len({tuple(t) for t in core.target}) == 5
+    for bad in (dict(observation="absolute"), dict(target_set="paper"), dict(success_angle_deg=0.0)):
+        with pytest.raises(InvalidInputError):
+            EnvConfig(**bad)

@@ -1,9 +1,10 @@
-"""The committed passage policy: five fixed targets reached through the man-way, verified."""
+"""The committed passage policy alone reaches fixed targets; its fallbacks are verified and named."""
 
 import numpy as np
 import pytest
 
 from planning import passage as ps
+from planning.passage_motion import plan_passage_motion
 from planning.ppo_planner import PolicyPlanner
 from planning.reward import PLANE_X_M
 from planning.train_policy import POLICY_DIR, load_policy
@@ -13,19 +14,54 @@ FIXED_UVW = np.array([[0.0, 0.0, 0.0], [0.03, 0.03, 0.01], [-0.03, 0.03, 0.03],
                       [0.03, -0.03, 0.02], [-0.03, -0.03, 0.0]])
 
 
-def test_committed_policy_reaches_five_fixed_targets_collision_free():
-    policy, cfg = load_policy("ppo_waypoint")
-    planner = PolicyPlanner(policy, cfg)
+@pytest.fixture(scope="module")
+def planner():
+    policy, cfg = load_policy("passage_dagger")
+    return PolicyPlanner(policy, cfg, final_approach=False)
+
+
+def test_the_committed_policy_alone_reaches_five_fixed_targets_collision_free(planner):
+    """Its own frames only (no final approach, no planner): within 10 mm and 3 deg, no
+    collision at its 15 mm margin, and the path verifies at 10 mm through the man-way."""
     scene = planner.scene
     ck = scene.checker(0.010)
     for uvw in FIXED_UVW:
         target = ps.TARGET_SITE_C + uvw @ ps.region_axes()
-        res = planner.plan(target)
-        assert not res.collided and res.passed_waypoint
-        tr = verify(res.path, ck)  # raises VerificationError on any collision within 10 mm
+        ro = planner.rollout(target)
+        assert not ro.collided and ro.passed
+        own = planner.policy_path(ro)
+        assert own is not None, f"closest {ro.dists.min() * 1000:.1f} mm"
+        tr = verify(own[0], ck)  # raises VerificationError on any collision within 10 mm
+        pts, rot = scene.points_and_tool_c(tr.qs[-1:])
+        assert np.linalg.norm(pts[0, 2] - target) < ps.SUCCESS_RADIUS_M
+        assert ro.angles[own[2]] < ps.SUCCESS_ANGLE_DEG
         tcp = scene.tcp_c(tr.qs)
-        assert np.linalg.norm(tcp[-1] - target) < 0.010
         assert tcp[0, 0] < PLANE_X_M < tcp[-1, 0]  # from outside, through the man-way plane
+        assert planner.plan(target).method == "policy"
+
+
+def test_the_fast_rollout_takes_the_batched_cores_frames(planner):
+    for uvw in FIXED_UVW[1:3]:
+        target = ps.TARGET_SITE_C + uvw @ ps.region_axes()
+        fast, core = planner.rollout(target), planner._rollout_core(target)
+        assert len(fast.qs) == len(core.qs) and fast.collided == core.collided and fast.passed == core.passed
+        np.testing.assert_allclose(fast.qs, core.qs, atol=1e-9)
+        np.testing.assert_allclose(fast.tcp, core.tcp, atol=1e-9)
+
+
+def test_a_policy_that_collides_hands_over_to_a_verified_planner_and_says_so():
+    """ppo_no_waypoint collides within a few frames: neither its own path nor the final
+    approach exists, so the windowed RRTConnect carries the dam, verified."""
+    policy, cfg = load_policy("ppo_no_waypoint")
+    planner = PolicyPlanner(policy, cfg)
+    ck = planner.scene.checker(0.010)
+    mo = plan_passage_motion(planner, ck, ps.TARGET_SITE_C, fallback_budget_s=30.0, seed=1)
+    assert mo.rollout.collided
+    assert mo.method_used == "rrtconnect"
+    assert [t["method"] for t in mo.tries] == ["policy", "final_approach", "rrtconnect"]
+    assert [t["ok"] for t in mo.tries] == [False, False, True]
+    assert "collided" in mo.tries[0]["reason"]
+    assert np.linalg.norm(planner.scene.tcp_c(mo.trajectory.qs[-1])[0] - ps.TARGET_SITE_C) < 1e-6
 
 
 def test_a_policy_trained_against_the_old_collision_model_is_refused(tmp_path):
@@ -37,7 +73,7 @@ def test_a_policy_trained_against_the_old_collision_model_is_refused(tmp_path):
     from twin.errors import StateError
 
     for ext in (".pt", ".json"):
-        shutil.copy(POLICY_DIR / f"ppo_waypoint{ext}", tmp_path / f"p{ext}")
+        shutil.copy(POLICY_DIR / f"passage_dagger{ext}", tmp_path / f"p{ext}")
     meta = json.loads((tmp_path / "p.json").read_text())
     meta.pop("collision_model", None)
     (tmp_path / "p.json").write_text(json.dumps(meta))

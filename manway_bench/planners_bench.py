@@ -13,7 +13,8 @@ and 3 deg of the target pose.
   ``policy_alone_success_rate`` is the share the policy's own frames reached (within 10 mm
   / 3 deg, no collision at its 15 mm training margin, verified). ``collisions``: targets on
   which the policy's own rollout collided at 15 mm. ``planning_ms``: the time that produced
-  the path used (the rollout plus any fallbacks tried); ``policy_ms``: the rollout alone.
+  the path used (the rollout plus any fallbacks tried); ``policy_ms`` / ``policy_cpu_ms``:
+  the rollout alone, wall and CPU time.
 - **OMPL** (:mod:`planning.ompl_planners`), on the first ``--ompl-targets`` targets (default
   min(N, 20)), start home, goal the attach pose's IK, validity the twin's checker at 15 mm,
   OMPL re-seeded per run (``--seed`` + target index), simplified path verified and the
@@ -21,12 +22,15 @@ and 3 deg of the target pose.
   window ``[min(home, goal) - pi/2, max(home, goal) + pi/2]`` within the limits, range
   0.1 rad, edges checked every 0.01 rad) and *default* (the paper-like one: the whole
   joint box, OMPL's own range, edges every 0.01 rad). ``collisions``: exact paths that
-  failed verification by a collision (simplified and raw). ``planning_ms``: solve plus
-  simplification, the whole budget on a failure.
+  failed verification by a collision (simplified and raw). Budgets are CPU time of the
+  planning process (``time.process_time``: on this shared 2-core machine the wall clock
+  gives a planner a share of its budget that depends on what else runs); ``planning_ms``
+  is the wall time of solve plus simplification, ``cpu_ms`` its CPU time, and
+  ``collision_queries`` the validity checks it made.
 
 ``--out DIR`` writes the figures there (nothing is written without it):
 ``passage_success_time.png`` (success against planning time, the paper's Fig. 13
-extended), ``passage_success.png`` (bars), ``passage_trajectories.png`` (TCP paths) and
+extended, on CPU time), ``passage_success.png`` (bars), ``passage_trajectories.png`` (TCP paths) and
 ``passage_reward_curves.png`` (the PPO runs' training curves, from their logs).
 """
 
@@ -93,7 +97,7 @@ def _learned(name, targets, scene, ckv, seed, log) -> tuple[dict, dict, list] | 
         log(f"{name}: not benchmarked: {e}")
         return {"refused": str(e)}, {}, []
     planner = PolicyPlanner(policy, cfg)
-    rows, used, dists, angles, passed, policy_ms, tcp = [], [], [], [], [], [], []
+    rows, used, dists, angles, passed, policy_ms, policy_cpu_ms, tcp = [], [], [], [], [], [], [], []
     for i, p in enumerate(targets):
         t0 = time.perf_counter()
         try:
@@ -107,6 +111,7 @@ def _learned(name, targets, scene, ckv, seed, log) -> tuple[dict, dict, list] | 
         angles.append(float(ro.angles[j]))
         passed.append(ro.passed)
         policy_ms.append(1e3 * ro.policy_s)
+        policy_cpu_ms.append(1e3 * ro.policy_cpu_s)
         if i < 5:
             tcp.append(ro.tcp)
         if mo is None:
@@ -124,13 +129,14 @@ def _learned(name, targets, scene, ckv, seed, log) -> tuple[dict, dict, list] | 
     s["policy_alone_success_rate"] = float(np.mean([r["alone"] for r in rows]))
     s["method_used"] = {m: used.count(m) for m in (*METHODS, "none")}
     s["policy_ms"] = {"median": float(np.median(policy_ms)), "max": float(np.max(policy_ms))}
-    alone_ms = [t for t, r in zip(policy_ms, rows, strict=True) if r["alone"]]
+    s["policy_cpu_ms"] = {"median": float(np.median(policy_cpu_ms)), "max": float(np.max(policy_cpu_ms))}
+    alone_ms = [t for t, r in zip(policy_cpu_ms, rows, strict=True) if r["alone"]]
     detail = {"policy_alone_within_10mm": float(np.mean(np.array(dists) < 0.010)),
               "policy_alone_waypoint_passed": float(np.mean(passed)),
               "policy_alone_closest_approach_m": {"median": float(np.median(dists)), "max": float(np.max(dists))},
               "policy_alone_angle_at_closest_deg": {"median": float(np.median(angles)),
                                                    "max": float(np.max(angles))},
-              "policy_alone_times_ms": alone_ms}
+              "policy_alone_cpu_ms": alone_ms}
     log(f"{name}: success {s['success_rate']:.2f}, policy alone {s['policy_alone_success_rate']:.2f}, "
         f"method_used {s['method_used']}, policy {s['policy_ms']['median']:.1f} ms median")
     return s, detail, tcp
@@ -140,12 +146,14 @@ def _ompl_row(planner, budget, setup, targets, goals, scene, ckp, ckv, seed) -> 
     from planning.ompl_planners import plan, verify_plan
     from twin.errors import VerificationError
 
-    rows, solved_s, raw_used = [], [], 0
+    rows, solved_s, raw_used, cpu_ms, checks = [], [], 0, [], []
     for i, (p, g) in enumerate(zip(targets, goals, strict=True)):
         if g is None:
             rows.append(dict(success=False, collided=False, planning_ms=1e3 * budget, length=None, clearance=None))
             continue
-        r = plan(planner, ckp, _home(), g, budget, seed=seed + i, **setup)
+        r = plan(planner, ckp, _home(), g, budget, seed=seed + i, clock="cpu", **setup)
+        cpu_ms.append(1e3 * r.cpu_s)
+        checks.append(r.checks)
         if not r.exact:
             rows.append(dict(success=False, collided=False, planning_ms=1e3 * r.planning_s, length=None,
                              clearance=None))
@@ -162,9 +170,13 @@ def _ompl_row(planner, budget, setup, targets, goals, scene, ckp, ckv, seed) -> 
         rows.append(dict(success=ok, collided=False, planning_ms=1e3 * r.planning_s, length=tr.path_length_rad,
                          clearance=tr.min_clearance_m, verify_ms=1e3 * (time.perf_counter() - t0)))
         if ok:
-            solved_s.append(r.planning_s)
+            solved_s.append(r.cpu_s)
     s = _summary(rows)
-    s["setup"] = {"planner": planner, "budget_s": budget, "margin_m": PLAN_MARGIN_M, "seeded_per_run": True,
+    s["cpu_ms"] = {"median": float(np.median(cpu_ms)) if cpu_ms else None,
+                   "max": float(np.max(cpu_ms)) if cpu_ms else None}
+    s["collision_queries"] = {"median": float(np.median(checks)) if checks else None}
+    s["setup"] = {"planner": planner, "budget_s": budget, "budget_clock": "cpu", "margin_m": PLAN_MARGIN_M,
+                  "seeded_per_run": True,
                   "window_pad_rad": round(np.pi / 2, 4) if setup["bounds"] == "window" else None, **setup}
     s["raw_path_used"] = int(raw_used)
     return s, solved_s
@@ -209,7 +221,7 @@ def bench_planners(args) -> dict:
         if name in ("passage_dagger", "ppo_waypoint", "ppo_no_waypoint"):
             tcp_paths[name] = tcp
         if name in ("passage_dagger", "ppo_waypoint"):
-            curves[f"{name} (policy alone)"] = {"times_s": [t / 1e3 for t in detail["policy_alone_times_ms"]],
+            curves[f"{name} (policy alone)"] = {"times_s": [t / 1e3 for t in detail["policy_alone_cpu_ms"]],
                                                 "targets": n, "ls": "-"}
     q_seed = np.vstack([ps.goal_configuration(scene, scene.checker(0.0), ps.TARGET_SITE_C), ps.GOAL_SEED_Q])
     goals = []

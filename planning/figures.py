@@ -144,7 +144,7 @@ def success_vs_time(curves: dict[str, dict], out: Path, title: str = "") -> Path
     ax.set_xscale("log")
     ax.set_xlim(3e-3, 60)
     ax.set_ylim(-2, 104)
-    ax.set_xlabel("planning time t [s] (log)")
+    ax.set_xlabel("planning time t [s of CPU] (log)")
     ax.set_ylabel("targets solved and verified within t [%]")
     ax.grid(True, which="both", alpha=0.3)
     ax.set_title(title or "Success against planning time (Fig. 13 extended); dots: measured at each budget")

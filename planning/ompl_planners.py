@@ -53,6 +53,7 @@ class PlanResult:
     status: str
     raw_path: np.ndarray | None = None
     checks: int = 0  # validity (collision) queries made, simplification included
+    cpu_s: float = 0.0  # CPU time of the search and simplification [s]
 
 
 def joint_window(q_start: np.ndarray, q_goal: np.ndarray, pad_rad: float = WINDOW_PAD_RAD,
@@ -97,12 +98,16 @@ def _states(p) -> np.ndarray:
 def plan(planner: str, checker: CollisionChecker, q_start: np.ndarray, q_goal: np.ndarray,
          budget_s: float | None, seed: int = 0, resolution_rad: float = FAIR_RESOLUTION_RAD,
          simplify: bool | str = True, range_rad: float | None = FAIR_RANGE_RAD,
-         bounds: str | np.ndarray = "window", max_checks: int | None = None) -> PlanResult:
+         bounds: str | np.ndarray = "window", max_checks: int | None = None,
+         clock: str = "wall") -> PlanResult:
     """Plan from ``q_start`` to ``q_goal`` (6,) [rad] within ``budget_s`` [s] of wall time
     (see the module docstring for ``bounds``, ``range_rad``, ``resolution_rad``, ``seed``).
     ``bounds`` may also be an explicit (6, 2) array [rad]. ``max_checks`` instead bounds the
     search by its number of validity queries (``budget_s`` None): the same on a busy machine
-    as on an idle one, so a seed gives the same result anywhere. ``simplify="max"`` shortens
+    as on an idle one, so a seed gives the same result anywhere. ``clock="cpu"`` measures
+    ``budget_s`` (search and simplification) in this process's CPU time
+    (``time.process_time``), so that a planner gets its budget however busy the machine is;
+    ``planning_s`` stays wall time, ``cpu_s`` is the CPU time. ``simplify="max"`` shortens
     the path until OMPL's simplifier stops improving it, without a time limit (repeatable
     for a seed, unlike the time-bounded default)."""
     from ompl import base as ob
@@ -117,6 +122,8 @@ def plan(planner: str, checker: CollisionChecker, q_start: np.ndarray, q_goal: n
                                     f"{max_checks!r} and {budget_s!r}")
     elif budget_s is None or not (np.isfinite(budget_s) and budget_s > 0):
         raise InvalidInputError(f"budget_s must be > 0, got {budget_s}")
+    if clock not in ("wall", "cpu"):
+        raise InvalidInputError(f"clock must be 'wall' or 'cpu', got {clock!r}")
     if not (np.isfinite(resolution_rad) and 0 < resolution_rad <= 0.1):
         raise InvalidInputError(f"resolution_rad must be in (0, 0.1] rad, got {resolution_rad}")
     if range_rad is not None and not (np.isfinite(range_rad) and range_rad > 0):
@@ -149,7 +156,7 @@ def plan(planner: str, checker: CollisionChecker, q_start: np.ndarray, q_goal: n
         calls[0] += 1
         for i in range(6):
             buf[i] = state[i]
-        return not bool(checker.in_collision(buf)[0])
+        return not checker.collides(buf)
 
     ss.setStateValidityChecker(valid)
     alg = _make_planner(og, planner, ss.getSpaceInformation())
@@ -160,25 +167,33 @@ def plan(planner: str, checker: CollisionChecker, q_start: np.ndarray, q_goal: n
     for i in range(6):
         start[i], goal[i] = float(q_start[i]), float(q_goal[i])
     ss.setStartAndGoalStates(start, goal)
-    t0 = time.perf_counter()
-    if max_checks is None:
-        status = ss.solve(float(budget_s))
-    else:
+    t0, c0 = time.perf_counter(), time.process_time()
+    if max_checks is not None:
         status = ss.solve(ob.PlannerTerminationCondition(lambda: calls[0] >= max_checks))
+    elif clock == "cpu":
+        status = ss.solve(ob.PlannerTerminationCondition(lambda: time.process_time() - c0 >= budget_s))
+    else:
+        status = ss.solve(float(budget_s))
     exact = bool(ss.haveExactSolutionPath())
     path = raw = None
     if exact:
         raw = _states(ss.getSolutionPath())
         path = raw
-        left = (budget_s or 0.0) - (time.perf_counter() - t0)
+        spent = (time.process_time() - c0) if clock == "cpu" else (time.perf_counter() - t0)
+        left = (budget_s or 0.0) - spent
         if simplify == "max":
             sol = ss.getSolutionPath()
             ss.getPathSimplifier().simplifyMax(sol)
             path = _states(sol)
         elif simplify and left > 0.01:
-            ss.simplifySolution(float(min(left, 0.5)))
+            if clock == "cpu":
+                c1, limit = time.process_time(), min(left, 0.5)
+                ss.simplifySolution(ob.PlannerTerminationCondition(lambda: time.process_time() - c1 >= limit))
+            else:
+                ss.simplifySolution(float(min(left, 0.5)))
             path = _states(ss.getSolutionPath())
-    return PlanResult(planner, exact, path, time.perf_counter() - t0, str(status), raw, calls[0])
+    return PlanResult(planner, exact, path, time.perf_counter() - t0, str(status), raw, calls[0],
+                      time.process_time() - c0)
 
 
 def verify_plan(result: PlanResult, checker: CollisionChecker, **verify_kw):

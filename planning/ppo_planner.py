@@ -80,6 +80,7 @@ class Rollout:
     collided: bool
     passed: bool
     policy_s: float
+    policy_cpu_s: float = 0.0  # the rollout's CPU time [s]
 
 
 class NumpyActor:
@@ -96,6 +97,7 @@ class NumpyActor:
         # float32, as the network was trained: half the memory traffic of float64 per frame
         self.w = [(np.ascontiguousarray(m.weight.detach().numpy().T, np.float32),
                    m.bias.detach().numpy().astype(np.float32)) for m in [*layers, policy.action_net]]
+        self.wt = [(np.ascontiguousarray(w.T), b) for w, b in self.w]
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         """Mean actions (N, 6) [float64] for observations (N, obs_dim)."""
@@ -104,11 +106,23 @@ class NumpyActor:
         for k, (w, b) in enumerate(self.w):
             h = h @ w
             h += b
-            if k < last:  # ELU in place: max(h, 0) + expm1(min(h, 0))
+            if k < last:  # ELU in place: max(h, expm1(min(h, 0))), as expm1(x) >= x
                 neg = np.minimum(h, 0.0)
                 np.expm1(neg, out=neg)
-                np.maximum(h, 0.0, out=h)
-                h += neg
+                np.maximum(h, neg, out=h)
+        return h.astype(float)
+
+    def one(self, obs: np.ndarray) -> np.ndarray:
+        """:meth:`__call__` for one observation (obs_dim,) float32: the matrix-vector form,
+        a little faster per frame than a batch of one."""
+        h = obs
+        for k, (wt, b) in enumerate(self.wt):
+            h = np.dot(wt, h)
+            h += b
+            if k < len(self.wt) - 1:
+                neg = np.minimum(h, 0.0)
+                np.expm1(neg, out=neg)
+                np.maximum(h, neg, out=h)
         return h.astype(float)
 
 
@@ -135,7 +149,7 @@ class PolicyPlanner:
 
     def _rollout_core(self, p_target_c: np.ndarray) -> Rollout:
         """:meth:`rollout` on the batched core (one copy), for any observation."""
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         p_target_c = np.asarray(p_target_c, float)
         core = self.core
         core.reset_idx(np.array([0]), p_target_c.reshape(1, 3))
@@ -156,7 +170,7 @@ class PolicyPlanner:
         dists = np.linalg.norm(pts[:k] - p_target_c, axis=1)
         angles = np.degrees(tool_angle_rad(rots[:k]))
         return Rollout(p_target_c, qs[:k], pts[:k], dists, angles, collided, bool(core.passed[0]),
-                       time.perf_counter() - t0)
+                       time.perf_counter() - t0, time.process_time() - c0)
 
     def _rollout_goal(self, target: np.ndarray) -> Rollout:
         """:meth:`rollout` for one copy of the goal-relative MDP without the batched core's
@@ -164,7 +178,7 @@ class PolicyPlanner:
         and stop test as :class:`planning.env.PassageCore` (``tests/planning`` checks that
         both give the same frames); the forward kinematics are read from the collision
         query's own MuJoCo pass (link frames are the DH frames)."""
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         core, ck = self.core, self.core.checker
         cfg = core.cfg
         m, d = ck.model, ck.data
@@ -181,30 +195,29 @@ class PolicyPlanner:
         p3, rot = p3[0], rot[0]
         q, a = ps.HOME_Q.copy(), np.zeros(6)
         qs[0], pts[0], rots[0] = q, p3[2], rot
-        obs = np.empty((1, GOAL_OBS_DIM), np.float32)
-        obs[0, 15:18] = axes @ (target - ps.TARGET_SITE_C) * 10.0
+        o = np.empty(GOAL_OBS_DIM, np.float32)
+        o[15:18] = axes @ (target - ps.TARGET_SITE_C) * 10.0
         passed, collided, k = False, False, 1
-        for _ in range(cfg.max_steps):
-            o = obs[0]
+        bodies, lim2 = [b3, b5, b6], cfg.success_radius_m ** 2
+        mn, mx = np.minimum, np.maximum
+        for _ in range(cfg.max_steps):  # every step a few numpy calls on small arrays: keep them few
             o[0:6], o[6:12], o[12:15] = q, a, p3[2]
             e = axes @ (target - p3[2])
             o[18:21] = e
-            o[21:24] = np.clip(e / NEAR_POS_M, -1.0, 1.0)
+            o[21:24] = mn(mx(e / NEAR_POS_M, -1.0), 1.0)
             r = rot @ t_rot.T
             sv = axes @ (0.5 * np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]]))
             o[24:27], o[27] = sv, (r[0, 0] + r[1, 1] + r[2, 2] - 1.0) / 2.0
-            o[28:31] = np.clip(sv / NEAR_ROT, -1.0, 1.0)
+            o[28:31] = mn(mx(sv / NEAR_ROT, -1.0), 1.0)
             o[31] = passed
             o[32:37:2] = p3[:, 0] - plane
             o[33:38:2] = np.hypot(p3[:, 1] - wy, p3[:, 2] - wz) - r_open
-            a = np.clip(self.actor(obs)[0], -1.0, 1.0)
+            a = mn(mx(self.actor.one(o), -1.0), 1.0)
             q_new = q + a * step
-            if np.any(q_new < lo) or np.any(q_new > hi) or ck.in_collision(q_new)[0]:
+            if ((q_new < lo) | (q_new > hi)).any() or ck.collides(q_new):
                 collided = True
                 break
-            p_new = np.empty((3, 3))
-            for j, b in enumerate((b3, b5, b6)):
-                p_new[j] = rc @ d.xpos[b] + tc
+            p_new = d.xpos[bodies] @ rc.T + tc
             rot = rc @ d.xmat[b6].reshape(3, 3)
             p_new[2] += rot[:, 2] * c.TCP_OFFSET_M
             x0, x1 = p3[2, 0] - plane, p_new[2, 0] - plane
@@ -214,12 +227,13 @@ class PolicyPlanner:
             q, p3 = q_new, p_new
             qs[k], pts[k], rots[k] = q, p3[2], rot
             k += 1
-            dist = np.linalg.norm(target - p3[2])
-            if dist < cfg.success_radius_m and (np.sum(t_rot * rot) - 1.0) / 2.0 > cos_stop:
+            diff = target - p3[2]
+            if diff @ diff < lim2 and (np.vdot(t_rot, rot) - 1.0) / 2.0 > cos_stop:
                 break
         dists = np.linalg.norm(pts[:k] - target, axis=1)
         angles = np.degrees(tool_angle_rad(rots[:k]))
-        return Rollout(target, qs[:k], pts[:k], dists, angles, collided, passed, time.perf_counter() - t0)
+        return Rollout(target, qs[:k], pts[:k], dists, angles, collided, passed, time.perf_counter() - t0,
+                       time.process_time() - c0)
 
     def policy_path(self, ro: Rollout) -> tuple[np.ndarray, np.ndarray, int] | None:
         """The policy's own path (K, 6) [rad], its TCP (K, 3) [m], cut at its best frame

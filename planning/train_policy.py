@@ -327,7 +327,7 @@ def train_dagger_policy(dcfg, name: str = "passage_dagger", out_dir: Path = POLI
     out_dir.mkdir(parents=True, exist_ok=True)
     env_cfg = EnvConfig(**DAGGER_ENV)
     policy = make_policy(env_cfg, dcfg.hidden)
-    t0, load0 = time.time(), os.getloadavg()
+    t0, c0, load0 = time.time(), time.process_time(), os.getloadavg()
     rec = train_dagger(policy, dcfg, env_cfg, log=lambda m: print(m, file=sys.stderr, flush=True),
                        max_minutes=max_minutes)
     wall = time.time() - t0
@@ -344,6 +344,7 @@ def train_dagger_policy(dcfg, name: str = "passage_dagger", out_dir: Path = POLI
     summary = {"name": name, "command": command,
                "train_config": {"env": _jsonable(asdict(env_cfg)), "dagger": _jsonable(asdict(dcfg))},
                "trained_steps": rec["rounds"][-1]["samples"], "training_wall_s": round(wall, 1),
+               "training_cpu_s": round(time.process_time() - c0, 1),
                "machine": "2-core shared CPU box, torch.set_num_threads(1)",
                "load_1min_start_end": [round(load0[0], 2), round(os.getloadavg()[0], 2)],
                "base_pose_c": list(ps.BASE_POSE_C), "collision_model": COLLISION_MODEL, "dagger": rec}

@@ -65,6 +65,9 @@ class CollisionChecker:
         self._env_side = np.zeros(m.ngeom, bool)  # what clearance is measured to
         self._env_side[[*ids.env_geoms, *self._dam_geoms]] = True  # the floor is not an obstacle here
         self._seat_geoms = np.array([g for g in ids.env_geoms if m.geom_bodyid[g] == ids.seat_body], int)
+        adr = np.asarray(ids.arm_qpos)
+        contiguous = np.array_equal(adr, np.arange(adr[0], adr[0] + len(adr)))
+        self._arm = slice(int(adr[0]), int(adr[0]) + len(adr)) if contiguous else adr
         self.seat_margin_m = float(seat_margin_m)
         self.margin_m = margin_m
         # Where the robot believes the compartment is (x [m], y [m], yaw [rad], world): set
@@ -149,17 +152,19 @@ class CollisionChecker:
     def in_collision(self, q) -> np.ndarray:
         """``(N,)`` bool: True where configuration ``q`` (N, 6) [rad] collides."""
         q = self._prepare(q)
-        m, d, adr = self.model, self.data, self.ids.arm_qpos
-        out = np.empty(len(q), bool)
-        for i, qi in enumerate(q):
-            d.qpos[adr] = qi
-            mujoco.mj_kinematics(m, d)
-            mujoco.mj_collision(m, d)
-            if not self.holding:
-                out[i] = d.ncon > 0
-                continue
-            out[i] = (d.ncon > 0 and self._counted_contacts()) or self._held_touches_wrist() is not None
-        return out
+        return np.array([self.collides(qi) for qi in q], bool)
+
+    def collides(self, q: np.ndarray) -> bool:
+        """:meth:`in_collision` of one configuration ``q`` (6,) [rad] the caller has checked
+        (finite, shape (6,)): the per-frame query of the policy's rollout and the planners'
+        validity test, without the batch's checks. The kinematics stay in :attr:`data`."""
+        m, d = self.model, self.data
+        d.qpos[self._arm] = q
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_collision(m, d)
+        if not self.holding:
+            return d.ncon > 0
+        return (d.ncon > 0 and self._counted_contacts()) or self._held_touches_wrist() is not None
 
     def _counted_contacts(self) -> bool:
         """Whether the current contacts hold one that counts: all but the held dam's with

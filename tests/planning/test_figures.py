@@ -2,7 +2,7 @@
 
 import json
 
-from planning.figures import reward_curves, success_bars
+from planning.figures import reward_curves, success_bars, success_vs_time
 
 
 def _png_size(path) -> tuple[int, int]:
@@ -24,3 +24,12 @@ def test_reward_curves_draw_logs_and_held_out_evaluations(tmp_path):
 def test_success_bars(tmp_path):
     out = success_bars({"a": 1.0, "b": 0.25}, tmp_path / "s.png", counts={"a": 100, "b": 10})
     assert _png_size(out)[0] > 100
+
+
+def test_success_against_planning_time_draws_curves_and_budget_markers(tmp_path):
+    curves = {"policy (alone)": {"times_s": [0.015, 0.017, 0.02], "targets": 4},
+              "rrtconnect (window)": {"times_s": [0.4, 0.9, 2.5], "targets": 3, "budgets": {1.0: 2 / 3, 5.0: 1.0}},
+              "prmstar (default)": {"times_s": [], "targets": 3, "budgets": {1.0: 0.0}, "ls": "--"}}
+    out = success_vs_time(curves, tmp_path / "f.png")
+    w, h = _png_size(out)
+    assert w > 800 and h > 500

@@ -41,12 +41,15 @@ def test_the_committed_policy_alone_reaches_five_fixed_targets_collision_free(pl
 
 
 def test_the_fast_rollout_takes_the_batched_cores_frames(planner):
+    """The single-copy rollout and the batched core step alike; they differ only by the
+    float32 rounding of the network's matrix-vector and matrix-matrix products."""
     for uvw in FIXED_UVW[1:3]:
         target = ps.TARGET_SITE_C + uvw @ ps.region_axes()
         fast, core = planner.rollout(target), planner._rollout_core(target)
         assert len(fast.qs) == len(core.qs) and fast.collided == core.collided and fast.passed == core.passed
-        np.testing.assert_allclose(fast.qs, core.qs, atol=1e-9)
-        np.testing.assert_allclose(fast.tcp, core.tcp, atol=1e-9)
+        np.testing.assert_allclose(fast.qs, core.qs, atol=1e-5)
+        np.testing.assert_allclose(fast.tcp, core.tcp, atol=1e-5)
+        np.testing.assert_allclose(fast.angles, core.angles, atol=1e-3)
 
 
 def test_a_policy_that_collides_hands_over_to_a_verified_planner_and_says_so():

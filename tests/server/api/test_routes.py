@@ -191,7 +191,7 @@ def test_policy_execute_runs_the_trained_policy_verified(client):
     if not comps["available"]:
         pytest.skip(comps["reason"])
     r = client.post("/api/policy/execute", json={}, headers=cmd("p0"))
-    assert r.status_code == 409 and r.json()["detail"].startswith("the policy ppo_")
+    assert r.status_code == 409 and r.json()["detail"].startswith("the policy ")
     assert f"needs the base at {[round(v, 3) for v in BASE_POSE_C]} in C" in r.json()["detail"]
     bad = client.post("/api/policy/execute", json={"target_c": [0.4, 0.1]}, headers=cmd("p1"))
     assert bad.status_code == 422 and bad.json()["detail"][0]["loc"] == ["body", "target_c"]
@@ -208,6 +208,7 @@ def test_policy_execute_runs_the_trained_policy_verified(client):
     r = client.post("/api/policy/execute", json={"speed": 1.0}, headers=cmd("p2"))
     assert r.status_code == 200, r.text
     out = r.json()
+    assert out["method_used"] == "policy"  # the committed policy alone, no fallback
     assert out["verification"]["min_clearance_m"] >= out["verification"]["margin_m"]
     assert out["trajectory_q"][0] == pytest.approx(HOME_Q, abs=0.01)
     s = wait_still(client)

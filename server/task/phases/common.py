@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-import mujoco
 import numpy as np
 
 from server.task.context import PhaseContext
+from server.task.models import JointMoveResult
 from twin.errors import UnavailableError
 
 MOVE_SPEED = 0.5  # fraction of the velocity limits for the phases' joint moves
@@ -19,34 +19,25 @@ def component(ctx: PhaseContext, name: str):
 
 
 def keyframe_q(ctx: PhaseContext, key: str) -> np.ndarray:
+    """The arm's joint positions (6,) [rad] of the MJCF keyframe ``key``."""
     with ctx.sim.access() as twin:
-        k = mujoco.mj_name2id(twin.model, mujoco.mjtObj.mjOBJ_KEY, key)
-        return twin.model.key_qpos[k][twin.ids.arm_qpos].copy()
+        return twin.keyframe_arm_q(key)
 
 
-def move_and_wait(ctx: PhaseContext, q, speed: float = MOVE_SPEED) -> dict:
+def move_and_wait(ctx: PhaseContext, q, speed: float = MOVE_SPEED) -> JointMoveResult:
     """A verified joint move, then wait (cancellable) until the arm is at rest."""
     ctx.check_cancel()
-    res = ctx.motion.move_joints(q, speed)
-    ctx.motion.wait_idle(res["duration_s"] + 5.0, ctx.cancel)
+    res = ctx.motion.move_joints(q, speed, compartment_w=ctx.compartment_w)
+    ctx.motion.wait_idle(res.duration_s + 5.0, ctx.cancel)
     with ctx.sim.access() as twin:
-        res["q_reached"] = twin.state().q.tolist()
-    return res
+        return res.model_copy(update={"q_reached": twin.state().q.tolist()})
 
 
 def run_verified(ctx: PhaseContext, traj) -> float:
     """Hand a verified trajectory to the twin and wait (cancellable) until it is done."""
-    from planning.trajectory import execute
-
     ctx.check_cancel()
-    with ctx.sim.access() as twin:
-        ctx.motion._require_idle(twin)
-        dur = execute(twin, traj)
+    dur = ctx.motion.execute(traj)
     ctx.motion.wait_idle(dur + 5.0, ctx.cancel)
     return dur
 
-
-def yaw_of(rot: np.ndarray) -> float:
-    """The yaw [rad] of a rotation matrix (3, 3) about the world z axis."""
-    return float(np.arctan2(rot[1, 0], rot[0, 0]))
 

@@ -34,6 +34,7 @@ def insert(ctx: PhaseContext) -> InsertResult:
 # timed at half the velocity limits, those turns asked the wrist for more than its 50 N m and
 # the arm fell 1 rad behind its reference (seen in a campaign). A quarter keeps it in hand.
 INSERT_SPEED = 0.25
+LOOK_BACKOFF_M = 0.25  # the look before the passage: the tool backed off along its axis [m] (Policy._look)
 
 
 class Policy:
@@ -113,6 +114,26 @@ class Policy:
             after = self.base_in_c(twin, comp)
         return BaseReplacement(from_c=in_c(before), to_c=in_c(after), turn_deg=float(np.degrees(dyaw)), drive_m=along)
 
+    def _look(self, ctx: PhaseContext, comp) -> None:
+        """Back the tool off :data:`LOOK_BACKOFF_M` along its axis and return home (verified
+        joint moves), so that the man-way guard looks through the whole opening from beyond
+        the D435i's 0.3 m minimum depth before the passage: at home the opening is 0.3 m
+        away, and the learned passage enters it within about 1 s."""
+        from planning.ik_numeric import solve_ik_numeric
+        from twin.errors import PlanningError
+        from twin.kinematics import tcp_pose
+
+        with ctx.sim.access() as twin:
+            q_home = twin.state().q_ref
+        pose = tcp_pose(q_home)[0]
+        pose[:3, 3] -= pose[:3, 2] * LOOK_BACKOFF_M
+        q_look = solve_ik_numeric(pose, q_home)
+        if q_look is None:
+            raise PlanningError(f"no IK for the look pose {LOOK_BACKOFF_M} m behind the home pose")
+        for q in (q_look, q_home):
+            ctx.motion.move_joints(q, INSERT_SPEED, compartment_w=comp)
+            ctx.motion.wait_idle(30.0, ctx.cancel)
+
     def execute(self, motion, target_c=None, speed: float = INSERT_SPEED, compartment_w=None) -> PassageResult:
         """Plan, verify and start the passage to ``target_c`` (3,) [m] in C (default: the
         attach target); returns the plan, its verification and the trajectory."""
@@ -157,6 +178,7 @@ class Policy:
         with ctx.watching_manway():  # the guard looks through the opening until the passage ends
             if off.translation_m > self.BASE_TOL_M / 2 or off.yaw_deg > self.BASE_TOL_DEG / 2:
                 replaced = self._replace_base(ctx, comp, before, want)
+            self._look(ctx, comp)
             passage = self.execute(ctx.motion, compartment_w=comp)
             ctx.motion.wait_idle(passage.duration_s + 5.0, ctx.cancel)
         with ctx.sim.access() as twin:

@@ -214,6 +214,8 @@ def score_trial(seed, task: TaskStatus, truth_c, start, base_final, dam_state, a
                              "translation_pct": round(t_rate, 4),
                              "orientation_pct": None if y_rate is None else round(y_rate, 4),
                              "placement_vs_true_b_opt_m": round(planar_error(final, true_goal).translation_m, 5)}
+    ins = res.get(Phase.INSERT)
+    rec["method_used"] = ins.method_used if ins else None  # what carried the dam (None: no INSERT)
     rec["trajectory_success"] = Phase.INSERT in res and contact_ticks == 0
     rec["task_success"] = state == "DONE" and dam_state == "attached" and contact_ticks == 0
     return rec

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from manway_bench.ablation_bench import bench_ablation
 from manway_bench.irm_bench import bench_irm
 from manway_bench.navigation_bench import bench_navigation
 from manway_bench.perception_bench import bench_perception
@@ -15,3 +16,4 @@ BENCHES = {"irm": bench_irm, "navigation": bench_navigation, "planners": bench_p
            "train": bench_train, "twin": bench_twin}
 BENCHES["perception"] = bench_perception
 BENCHES["soak"] = bench_soak
+BENCHES["ablation"] = bench_ablation

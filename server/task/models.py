@@ -195,16 +195,28 @@ class PassageVerification(Frozen):
     path_length_rad: float = Field(description="the path's length in joint space [rad]")
 
 
+class FallbackTry(Frozen):
+    method: str = Field(description="'policy', 'final_approach' or 'rrtconnect'")
+    ok: bool
+    reason: str = Field("", description="why it gave no verified path")
+    planning_s: float = Field(description="wall time it took [s]")
+
+
 class PassageResult(Frozen):
     """The trained passage policy's path from home through the man-way to a target:
     planned, verified against the live scene, started."""
 
     policy: str = Field(description="the policy's file stem under planning/policies/")
     target_c: Vector3 = Field(description="the TCP target in C [m]")
-    planning_s: float = Field(description="wall time of the policy rollout and the final approach [s]")
+    planning_s: float = Field(description="wall time of the policy rollout and any fallbacks tried [s]")
     policy_distance_m: float = Field(description="closest approach of the policy's TCP to the target [m]")
     passed_waypoint: bool = Field(description="the TCP passed the man-way's centre (the waypoint)")
-    final_approach: bool = Field(description="a straight final approach closed the last gap")
+    method_used: Literal["policy", "final_approach", "rrtconnect"] = Field(
+        description="what carried the dam: the policy alone, or its verified fallback (the final approach from "
+                    "0.10 m, or the windowed RRTConnect)")
+    fallback_tries: list[FallbackTry] = Field(default_factory=list,
+                                              description="the methods tried before it, and why they failed")
+    final_approach: bool = Field(description="the final approach closed the last gap (method_used)")
     duration_s: float = Field(description="the trajectory's duration [s]")
     verification: PassageVerification
     planned_tcp_error_m: float = Field(description="distance of the planned final TCP to the target [m]")

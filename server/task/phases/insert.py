@@ -17,6 +17,7 @@ import numpy as np
 from server.task.context import PhaseContext
 from server.task.models import (
     BaseReplacement,
+    FallbackTry,
     InsertResult,
     PassageResult,
     PassageVerification,
@@ -40,18 +41,25 @@ insert.holds_inside = ("before INSERT",)  # the machine does not hold before it:
 # timed at half the velocity limits, those turns asked the wrist for more than its 50 N m and
 # the arm fell 1 rad behind its reference (seen in a campaign). A quarter keeps it in hand.
 INSERT_SPEED = 0.25
+LOOK_BACKOFF_M = 0.25  # the look before the passage: the tool backed off along its axis [m] (Policy._look)
 
 
 class Policy:
     """The trained passage policy (:class:`planning.ppo_planner.PolicyPlanner`): a joint
-    path from home through the man-way to a target, verified by
+    path from home through the man-way to a target, by the policy alone where it reaches
+    (else its verified fallbacks, :func:`planning.passage_motion.plan_passage_motion`;
+    ``method_used`` says which), verified by
     :func:`planning.trajectory.verify` against the live scene, then executed. The policy
     was trained for one scene (the nominal compartment, the base at
     ``planning.passage.BASE_POSE_C``), so it runs only there."""
 
     BASE_TOL_M, BASE_TOL_DEG, HOME_TOL_RAD = 0.02, 1.0, 0.01
 
-    def __init__(self, names=("ppo_waypoint", "ppo_waypoint_paper")):
+    # the goal-relative policy settles on the target; INSERT lets it run to 3 mm / 1 deg (its
+    # best frame within the task's 10 mm / 3 deg otherwise), as the seat lock has 10 mm / 3 deg
+    STOP_M, STOP_DEG = 0.003, 1.0
+
+    def __init__(self, names=("passage_dagger", "ppo_waypoint", "ppo_waypoint_paper")):
         from planning import passage, trajectory
         from planning.ppo_planner import PolicyPlanner
         from planning.train_policy import POLICY_DIR, load_policy
@@ -61,7 +69,8 @@ class Policy:
             raise FileNotFoundError(f"none of {list(names)} in {POLICY_DIR.name}/ (manway train policy)")
         self.name = have[0]
         policy, cfg = load_policy(self.name)
-        self.planner = PolicyPlanner(policy, cfg)
+        stop = dict(stop_radius_m=self.STOP_M, stop_angle_deg=self.STOP_DEG) if cfg.observation == "goal" else {}
+        self.planner = PolicyPlanner(policy, cfg, **stop)
         self.passage, self.trajectory = passage, trajectory
         self.base_pose_c = np.array(passage.BASE_POSE_C)  # where the policy was trained to stand, in C
         self._lock = threading.Lock()
@@ -112,6 +121,26 @@ class Policy:
             after = self.base_in_c(twin, comp)
         return BaseReplacement(from_c=in_c(before), to_c=in_c(after), turn_deg=float(np.degrees(dyaw)), drive_m=along)
 
+    def _look(self, ctx: PhaseContext, comp) -> None:
+        """Back the tool off :data:`LOOK_BACKOFF_M` along its axis and return home (verified
+        joint moves), so that the man-way guard looks through the whole opening from beyond
+        the D435i's 0.3 m minimum depth before the passage: at home the opening is 0.3 m
+        away, and the learned passage enters it within about 1 s."""
+        from planning.ik_numeric import solve_ik_numeric
+        from twin.errors import PlanningError
+        from twin.kinematics import tcp_pose
+
+        with ctx.sim.access() as twin:
+            q_home = twin.state().q_ref
+        pose = tcp_pose(q_home)[0]
+        pose[:3, 3] -= pose[:3, 2] * LOOK_BACKOFF_M
+        q_look = solve_ik_numeric(pose, q_home)
+        if q_look is None:
+            raise PlanningError(f"no IK for the look pose {LOOK_BACKOFF_M} m behind the home pose")
+        for q in (q_look, q_home):
+            ctx.motion.move_joints(q, INSERT_SPEED, compartment_w=comp)
+            ctx.motion.wait_idle(30.0, ctx.cancel)
+
     def execute(self, motion, target_c=None, speed: float = INSERT_SPEED, compartment_w=None) -> PassageResult:
         """Plan, verify and start the passage to ``target_c`` (3,) [m] in C (default: the
         attach target); returns the plan, its verification and the trajectory."""
@@ -122,26 +151,22 @@ class Policy:
     def plan(self, motion, target_c=None, speed: float = INSERT_SPEED, compartment_w=None):
         """Plan and verify the passage to ``target_c`` (nothing moves): the
         VerifiedTrajectory and its description (:class:`PassageResult`)."""
-        from twin.errors import PlanningError
+        from planning.passage_motion import plan_passage_motion
 
         target = np.asarray(self.passage.TARGET_SITE_C if target_c is None else target_c, float)
         with motion.exclusive(compartment_w) as checker:
             with motion.sim.access() as twin:
                 self._check_scene(twin, compartment_w)
                 q0 = twin.state().q_ref
-            with self._lock:
-                plan = self.planner.plan(target)
-            if plan.collided or plan.policy_distance_m > 0.10:
-                raise PlanningError(f"the policy did not reach the target: closest "
-                                    f"{plan.policy_distance_m * 1000:.0f} mm{', collided' if plan.collided else ''}")
-            path = plan.path.copy()
-            path[0] = q0  # the same pose within HOME_TOL_RAD: start exactly where the arm is
-            traj = self.trajectory.verify(path, checker, speed=speed)
+            with self._lock:  # q0: the same pose within HOME_TOL_RAD; start exactly where the arm is
+                mo = plan_passage_motion(self.planner, checker, target, q_start=q0, speed=speed)
+            traj, ro = mo.trajectory, mo.rollout
         tcp_end = self.passage.PassageScene.nominal().tcp_c(traj.qs[-1:])[0]
         return traj, PassageResult(
-            policy=self.name, target_c=tuple(target.tolist()), planning_s=plan.planning_s,
-            policy_distance_m=plan.policy_distance_m, passed_waypoint=plan.passed_waypoint,
-            final_approach=plan.approach, duration_s=traj.duration_s,
+            policy=self.name, target_c=tuple(target.tolist()), planning_s=mo.planning_s,
+            policy_distance_m=float(ro.dists.min()), passed_waypoint=ro.passed, method_used=mo.method_used,
+            fallback_tries=[FallbackTry(**t) for t in mo.tries if not t["ok"]],
+            final_approach=mo.method_used == "final_approach", duration_s=traj.duration_s,
             verification=PassageVerification(collision_free=True,  # verify raises on any point within the margin
                                              margin_m=traj.margin_m, min_clearance_m=traj.min_clearance_m,
                                              points=len(traj.qs), path_length_rad=traj.path_length_rad),
@@ -180,6 +205,7 @@ class Policy:
                          {"policy": self.name, "duration_s": traj.duration_s, "min_clearance_m": ver.min_clearance_m,
                           "margin_m": ver.margin_m, "points": ver.points, "trajectory_q": passage.trajectory_q})
                 ctx.check_cancel()  # refused or stopped while on hold: nothing moved
+                self._look(ctx, comp)  # the guard sees the whole opening before the arm enters it
                 ctx.scratch["insert_plan"] = (traj, (passage, replaced), before.tolist())
                 ctx.motion.execute(traj, speed=INSERT_SPEED, label="passage")
                 resumed = None

@@ -1,13 +1,24 @@
-"""Synthetic, domain-randomised training frames for the DOPE-style network, from the twin.
+"""Synthetic, domain-randomised training frames for the DOPE-style network, from the twin,
+and the placement of the robot for a view (training, benchmarks, tests).
 
-Each frame is a fresh scenario (:meth:`twin.twin.Twin.reset` with its own seed: compartment
-pose, lighting, wall and floor colours) with more randomisation at render time: the colours
-of every compartment material, the dam and the floor, the key light's colour, position and
-the head light; and the viewpoint: the base is placed so that the colour camera stands
-1-3.2 m from the man-way wall, within +-40 deg of its axis, heading at it within +-20 deg,
-with the arm's pan and tilt joints jittered. A share of frames look away from the
-compartment (no keypoints), so that the network learns to report nothing. The twin's
-model holds no distractor objects, so there are none beyond the dam and its stand.
+Views: :func:`place_camera` puts the base so that the colour camera itself stands at the
+requested floor position and heading, from the camera's offset in the base frame for the
+arm's pose (read after MuJoCo has updated the camera: reading it before, as an earlier
+version did, put the camera ~0.26 m farther from the wall than asked).
+
+Training frames (:func:`generate`) cover what a plant shows: each frame a fresh scenario
+(:meth:`twin.twin.Twin.reset` with its own seed: compartment pose, lighting, wall and
+floor colours) in the distractor scene (``twin/assets/scene_distractors.xml``: tools,
+cables, a second structure in 70 % of frames), with the colours of every compartment
+material, the dam, the floor, the key light's colour, position and the head light
+randomised, the wall textured (one of the training textures of
+:data:`twin.distractors.WALL_TEXTURES_TRAIN`) in 40 % of frames and dark (5-20 %
+reflectance) in 12 %, an occluder (a cabinet or a column) in front of the wall hiding
+5-45 % of its width in 25 %; the camera 0.8-4 m from the man-way wall, within +-60 deg of
+its axis, heading at it within +-20 deg, with the arm's pan and tilt joints jittered. A
+share of frames look away from the compartment (no keypoints), so that the network learns
+to report nothing. The held-out wall textures
+(:data:`twin.distractors.WALL_TEXTURES_HELD_OUT`) never appear in training.
 
 Frames are 1280 x 720 renders averaged down to the network's 256 x 144 input, stored with
 their projected cuboid keypoints (full-frame pixels), the ground-truth pose and the camera.
@@ -17,6 +28,7 @@ Training seeds start at :data:`TRAIN_SEED0`; benchmarks and tests use seeds belo
 from __future__ import annotations
 
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 import mujoco
@@ -26,6 +38,7 @@ from tqdm import tqdm
 from perception.dope import downsample
 from perception.pnp import compartment_keypoints_px
 from twin import constants as c
+from twin import distractors as dis
 from twin.camera import camera_pose_cv, intrinsics
 from twin.errors import InvalidInputError
 from twin.twin import Twin
@@ -33,13 +46,28 @@ from twin.twin import Twin
 TRAIN_SEED0 = 1_000_000
 MATERIALS = ("sg_steel", "sg_rim", "sg_seat", "stand_blue", "dam_orange", "floor_mat", "nozzle_dark")
 ARM_PAN, ARM_TILT = 0, 4  # joint indices jittered for the view
+VIEW_KEY = "perceive"  # the arm's pose for perceiving
+
+
+@dataclass(frozen=True)
+class TrainingMix:
+    """Shares of the training frames with each kind of plant condition."""
+
+    dist_m: tuple[float, float] = (0.8, 4.0)
+    bearing_deg: float = 60.0
+    heading_deg: float = 20.0
+    negatives: float = 0.06
+    distractors: float = 0.7
+    textured_wall: float = 0.4
+    dark_wall: float = 0.12
+    occluder: float = 0.25
 
 
 class Renderer:
     """Colour renders of the twin's D435i at 1280 x 720 (the settings of the twin's camera)."""
 
     def __init__(self, model: mujoco.MjModel):
-        self.r = mujoco.Renderer(model, height=720, width=1280)
+        self.r = mujoco.Renderer(model, height=720, width=1280, max_geom=1000)
         self.r.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
         self.r.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
         self.k = intrinsics(model, c.CAMERA_COLOR, 1280, 720)
@@ -52,7 +80,71 @@ class Renderer:
         self.r.close()
 
 
-def _randomise_appearance(twin: Twin, rng: np.random.Generator, base: dict) -> None:
+def view_arm_q(twin: Twin, pan_rad: float = 0.0, tilt_rad: float = 0.0) -> np.ndarray:
+    """The arm's perceiving pose (the ``perceive`` keyframe) with its pan (joint 1) and
+    tilt (joint 5, + looks further down) joints turned by the given angles [rad]."""
+    k = mujoco.mj_name2id(twin.model, mujoco.mjtObj.mjOBJ_KEY, VIEW_KEY)
+    q = twin.model.key_qpos[k][twin.ids.arm_qpos].copy()
+    q[ARM_PAN] += pan_rad
+    q[ARM_TILT] += tilt_rad
+    return q
+
+
+def place_camera(twin: Twin, cam_xy, heading_rad: float, q_arm: np.ndarray) -> np.ndarray:
+    """Put the arm at ``q_arm`` [rad] and the base where the colour camera stands at
+    ``cam_xy`` (2,) [m] (world) with its optical axis heading ``heading_rad`` [rad] (the
+    axis projected on the floor). Updates the state (``mj_forward``); returns the camera's
+    world pose (4 x 4, OpenCV)."""
+    m, d, ids = twin.model, twin.data, twin.ids
+    d.qpos[ids.arm_qpos] = q_arm
+    d.qpos[ids.base_qpos] = [0.0, 0.0, 0.0]
+    mujoco.mj_kinematics(m, d)
+    mujoco.mj_camlight(m, d)  # camera poses are computed here, not in mj_kinematics
+    cam = camera_pose_cv(d, c.CAMERA_COLOR)
+    off, fwd = cam[:2, 3], cam[:2, 2]
+    yaw = heading_rad - float(np.arctan2(fwd[1], fwd[0]))
+    rot = np.array([[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]])
+    base = np.asarray(cam_xy, float) - rot @ off
+    d.qpos[ids.base_qpos] = [base[0], base[1], yaw]
+    mujoco.mj_forward(m, d)
+    return camera_pose_cv(d, c.CAMERA_COLOR)
+
+
+def place_view(twin: Twin, dist_m: float, bearing_rad: float, heading_off_rad: float = 0.0,
+               aim_lateral_m: float = 0.0, pan_rad: float = 0.0, tilt_rad: float = 0.0) -> np.ndarray:
+    """Stand the colour camera ``dist_m`` [m] (on the floor) from a point of the man-way
+    wall's face (``aim_lateral_m`` along it from the man-way's foot), ``bearing_rad`` off the
+    wall's normal, heading at that point turned by ``heading_off_rad``; arm at
+    :func:`view_arm_q`. Returns the camera's world pose (4 x 4)."""
+    tc = twin.compartment_transform()
+    cyaw = float(np.arctan2(tc[1, 0], tc[0, 0]))
+    aim = tc[:3, 3] + tc[:3, :3] @ np.array([0.0, aim_lateral_m, 0.0])
+    cam_xy = aim[:2] - dist_m * np.array([np.cos(cyaw + bearing_rad), np.sin(cyaw + bearing_rad)])
+    heading = float(np.arctan2(*(aim[:2] - cam_xy)[::-1])) + heading_off_rad
+    return place_camera(twin, cam_xy, heading, view_arm_q(twin, pan_rad, tilt_rad))
+
+
+def _random_view(twin: Twin, rng: np.random.Generator, dist_m, bearing_deg: float, heading_deg: float,
+                 negative: bool = False) -> np.ndarray:
+    dist = rng.uniform(*dist_m)
+    bearing = rng.uniform(-1, 1) * np.radians(bearing_deg)
+    heading = rng.uniform(-1, 1) * np.radians(heading_deg)
+    if negative:
+        heading += rng.choice([-1, 1]) * rng.uniform(np.radians(70), np.radians(180))
+    return place_view(twin, dist, bearing, heading, rng.uniform(-0.5, 0.5),
+                      rng.uniform(-1, 1) * np.radians(8), rng.uniform(-20, 10) * np.pi / 180)
+
+
+def perception_view(twin: Twin, seed: int, dist_m: tuple[float, float] = (1.3, 2.6)) -> None:
+    """A benchmark/test scene: the scenario of ``seed`` (keep it below :data:`TRAIN_SEED0`)
+    with the robot where it would stop to perceive, the colour camera 1.3-2.6 m from the
+    man-way wall (inside the depth camera's 3 m range over the whole wall), within +-30 deg
+    of its axis, heading at it within +-10 deg."""
+    twin.reset(int(seed))
+    _random_view(twin, np.random.default_rng([int(seed), 17]), dist_m, 30.0, 10.0)
+
+
+def _randomise_appearance(twin: Twin, rng: np.random.Generator, base: dict, mix: TrainingMix) -> None:
     m = twin.model
     for name, rgba in base["mat"].items():
         i = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_MATERIAL, name)
@@ -62,6 +154,15 @@ def _randomise_appearance(twin: Twin, rng: np.random.Generator, base: dict) -> N
             rgb = np.clip(rgba[:3] * rng.uniform(0.4, 1.5, 3) + rng.uniform(-0.15, 0.15, 3), 0.02, 1.0)
         m.mat_rgba[i, :3] = rgb
         m.mat_specular[i] = rng.uniform(0.0, 0.6)
+    steel = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_MATERIAL, "sg_steel")
+    u = rng.random()
+    if u < mix.textured_wall:
+        tex = str(rng.choice(list(dis.WALL_TEXTURES_TRAIN)))
+        dis.set_wall_look(m, dis.WallLook(tex, tuple(rng.uniform(0.6, 1.0, 3))))
+    elif u < mix.textured_wall + mix.dark_wall:
+        dis.set_wall_look(m, dis.WallLook(None, tuple(rng.uniform(0.05, 0.2) * rng.uniform(0.8, 1.2, 3))))
+    else:
+        dis.set_wall_look(m, dis.WallLook(None, tuple(m.mat_rgba[steel, :3])))
     k = twin.ids.key_light
     m.light_diffuse[k] = np.clip(m.light_diffuse[k] * rng.uniform(0.7, 1.3, 3), 0.05, 1.5)
     m.light_pos[k] = m.light_pos[k] + rng.uniform(-1.5, 1.5, 3) * [1, 1, 0.3]
@@ -69,61 +170,22 @@ def _randomise_appearance(twin: Twin, rng: np.random.Generator, base: dict) -> N
     m.vis.headlight.ambient[:] = rng.uniform(0.0, 0.35) * np.ones(3)
 
 
-def _place_view(twin: Twin, rng: np.random.Generator, negative: bool,
-                dist_m: tuple[float, float] = (1.0, 3.2), bearing_deg: float = 40.0,
-                heading_deg: float = 20.0) -> None:
-    """Put the base and the arm where the camera sees the compartment (or looks away):
-    ``dist_m`` from the wall, within ``bearing_deg`` of its axis, heading at it within
-    ``heading_deg``."""
-    m, d, ids = twin.model, twin.data, twin.ids
-    tc = twin.compartment_transform()
-    cyaw = np.arctan2(tc[1, 0], tc[0, 0])
-    q_home = d.qpos[ids.arm_qpos].copy()
-    for _ in range(200):
-        dist = rng.uniform(*dist_m)
-        bearing = rng.uniform(-np.radians(bearing_deg), np.radians(bearing_deg))
-        aim = tc[:3, 3] + tc[:3, :3] @ np.array([0.0, rng.uniform(-0.5, 0.5), 0.0])
-        cam_xy = aim[:2] + dist * np.array([-np.cos(cyaw + bearing), -np.sin(cyaw + bearing)])
-        heading = np.arctan2(*(aim[:2] - cam_xy)[::-1]) + rng.uniform(-1, 1) * np.radians(heading_deg)
-        if negative:
-            heading += rng.choice([-1, 1]) * rng.uniform(np.radians(70), np.radians(180))
-        q = q_home.copy()
-        q[ARM_PAN] += rng.uniform(-1, 1) * np.radians(8)
-        q[ARM_TILT] += rng.uniform(-1, 1) * np.radians(10)
-        d.qpos[ids.arm_qpos] = q
-        # the camera sits ~0.93 m ahead of the base in the home pose: put the base behind it
-        d.qpos[ids.base_qpos] = [cam_xy[0] - 0.93 * np.cos(heading), cam_xy[1] - 0.93 * np.sin(heading), heading]
-        mujoco.mj_kinematics(m, d)
-        cam = camera_pose_cv(d, c.CAMERA_COLOR)[:3, 3]
-        local = tc[:3, :3].T @ (cam - tc[:3, 3])
-        if local[0] < -0.6 and np.hypot(*(cam[:2] - aim[:2])) <= 3.3:  # in front, in range
-            break
-    mujoco.mj_forward(m, d)
-
-
-def perception_view(twin: Twin, seed: int, dist_m: tuple[float, float] = (1.3, 2.6)) -> None:
-    """A benchmark/test scene: the scenario of ``seed`` (keep it below :data:`TRAIN_SEED0`)
-    with the robot where it would stop to perceive, the camera 1.3-2.6 m from the man-way
-    wall (inside the depth camera's 3 m range over the whole wall), within +-30 deg of
-    its axis, heading at it within +-10 deg."""
-    twin.reset(int(seed))
-    _place_view(twin, np.random.default_rng([int(seed), 17]), False, dist_m, 30.0, 10.0)
-
-
-def generate(out: Path | str, n_frames: int, seed0: int = TRAIN_SEED0, negatives: float = 0.06,
+def generate(out: Path | str, n_frames: int, seed0: int = TRAIN_SEED0, mix: TrainingMix | None = None,
              progress: bool = True) -> Path:
     """Render ``n_frames`` randomised frames (seeds ``seed0`` ...) into ``out`` (.npz):
     ``images`` (N, 144, 256, 3) uint8, ``keypoints`` (N, 9, 2) full-frame pixels,
     ``visible`` (N, 9) bool, ``t_world_c`` and ``t_world_cam`` (N, 4, 4), ``seeds`` (N,)."""
     if n_frames <= 0:
         raise InvalidInputError(f"n_frames must be positive, got {n_frames}")
+    mix = TrainingMix() if mix is None else mix
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    twin = Twin()
+    twin = Twin(dis.SCENE_DISTRACTORS_XML)
     rend = Renderer(twin.model)
-    base = {"mat": {n: twin.model.mat_rgba[mujoco.mj_name2id(twin.model, mujoco.mjtObj.mjOBJ_MATERIAL, n)].copy()
+    m = twin.model
+    base = {"mat": {n: m.mat_rgba[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_MATERIAL, n)].copy()
                     for n in MATERIALS}}
-    light0 = (twin.model.vis.headlight.diffuse.copy(), twin.model.vis.headlight.ambient.copy())
+    light0 = (m.vis.headlight.diffuse.copy(), m.vis.headlight.ambient.copy())
     imgs = np.zeros((n_frames, 144, 256, 3), np.uint8)
     kps = np.zeros((n_frames, 9, 2), np.float32)
     vis = np.zeros((n_frames, 9), bool)
@@ -133,12 +195,22 @@ def generate(out: Path | str, n_frames: int, seed0: int = TRAIN_SEED0, negatives
     for i in tqdm(range(n_frames), desc="pose dataset", file=sys.stderr, disable=not progress):
         rng = np.random.default_rng(seeds[i])
         for name, rgba in base["mat"].items():  # undo the last frame's extra randomisation
-            twin.model.mat_rgba[mujoco.mj_name2id(twin.model, mujoco.mjtObj.mjOBJ_MATERIAL, name)] = rgba
-        twin.model.vis.headlight.diffuse[:], twin.model.vis.headlight.ambient[:] = light0
+            m.mat_rgba[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_MATERIAL, name)] = rgba
+        m.vis.headlight.diffuse[:], m.vis.headlight.ambient[:] = light0
         twin.reset(int(seeds[i]))
-        _randomise_appearance(twin, rng, base)
-        negative = rng.random() < negatives
-        _place_view(twin, rng, negative)
+        _randomise_appearance(twin, rng, base, mix)
+        negative = rng.random() < mix.negatives
+        cam = _random_view(twin, rng, mix.dist_m, mix.bearing_deg, mix.heading_deg, negative)
+        if rng.random() >= mix.distractors:
+            twin.distractors.park(twin.data, dis.TOOLS + dis.CABLES + dis.STRUCTURES)
+        else:  # re-lay them clear of where the robot now stands
+            twin.distractors.lay_out(twin.data, rng, twin.compartment_transform(),
+                                     keep_clear=[(*twin.base_pose()[:2], 0.9)])
+        if not negative and rng.random() < mix.occluder:
+            twin.distractors.place_occluder(twin.data, str(rng.choice(dis.OCCLUDERS)), cam,
+                                            twin.compartment_transform(), rng.uniform(0.05, 0.45),
+                                            float(rng.choice([-1.0, 1.0])), rng.uniform(0.3, 1.2))
+        mujoco.mj_forward(m, twin.data)
         imgs[i] = downsample(rend.color(twin.data))
         t_wcam[i] = camera_pose_cv(twin.data, c.CAMERA_COLOR)
         t_wc[i] = twin.compartment_transform()

@@ -132,4 +132,4 @@ BODY_SEAT = "nozzle_seat"
 JOINT_DAM = "dam_free"
 EQ_SUCTION = "suction"
 EQ_SEAT_LOCK = "seat_lock"
-KEYFRAMES = ("home", "stow", "perceive")
+KEYFRAMES = ("home", "stow", "perceive", "camera_check")

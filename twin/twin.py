@@ -20,6 +20,7 @@ from twin import constants as c
 from twin import scenario as scn
 from twin.camera import RGBDCamera, RGBDFrame
 from twin.collision import CollisionChecker
+from twin.distractors import Distractors
 from twin.errors import InvalidInputError, LimitError, StateError, check_finite
 from twin.model import Ids, load_model, lookup
 from twin.transforms import mat_to_quat, rotation_angle_deg, yaw_quat
@@ -92,6 +93,7 @@ class Twin:
         self._intruder_park = self.model.body_pos[lookup(self.model, mujoco.mjtObj.mjOBJ_BODY, "intruder")].copy()
         self._render_pool: ThreadPoolExecutor | None = None
         self.checker = CollisionChecker(self.model, margin_m)
+        self.distractors = Distractors.of(self.model)  # None unless the distractor scene
         self.rng = np.random.default_rng(0)
         self.slip = 0.0  # fraction of commanded wheel motion lost (fault injection)
         self.scenario = scn.nominal()
@@ -120,6 +122,10 @@ class Twin:
         d.eq_active[ids.eq_seat_lock] = 0
         d.mocap_pos[self._intruder_mocap] = self._intruder_park
         mujoco.mj_kinematics(m, d)
+        if self.distractors is not None:  # the distractor scene: a layout from the seed
+            rng = np.random.default_rng([0 if scenario.seed is None else int(scenario.seed), 7717])
+            self.distractors.lay_out(d, rng, self.compartment_transform(),
+                                     keep_clear=[(*scenario.robot_start[:2], 1.0)])
         # the dam lies on its stand, grip face up
         top = d.site_xpos[ids.stand_top].copy()
         rot = d.xmat[ids.compartment_body].reshape(3, 3)

@@ -79,6 +79,9 @@
     <key name="home" qpos="-0.7 0 0 0.000000 -0.349066 2.443461 0.000000 -0.349066 -1.570796 2.15 -0.8 0.5651 1 0 0 0"/>
     <key name="stow" qpos="-0.7 0 0 0.000000 -0.698132 2.617994 0.000000 -0.349066 -1.570796 2.15 -0.8 0.5651 1 0 0 0"/>
     <key name="perceive" qpos="-0.7 0 0 0.000000 -0.349066 2.443461 0.000000 -0.174533 -1.570796 2.15 -0.8 0.5651 1 0 0 0"/>
+    <!-- the wrist camera looks at the front-left corner of the robot's own deck (three faces
+         and the floor around): the reference that the camera check fits (perception/camcheck.py) -->
+    <key name="camera_check" qpos="-0.7 0 0 0.67 0.47 1.88 0.01 1.19 -3.12 2.15 -0.8 0.5651 1 0 0 0"/>
   </keyframe>
 
   <contact>

@@ -18,6 +18,10 @@ from twin.errors import InvalidInputError
 MJ_TO_CV = np.diag([1.0, -1.0, -1.0, 1.0])  # camera frame: MuJoCo (y up, -z view) -> OpenCV
 DISPARITY_NOISE_PX = 0.08  # subpixel disparity noise of the stereo matcher (RMS)
 MAX_GEOM = 1000  # abstract-scene capacity: the testbed draws about 200 geoms
+# Pixels a surface loses to the invalid band beside a depth edge (apply_depth_noise), by
+# the side of the edge it lies on: left, right (the stereo shadow), above, below. What a
+# perception algorithm knows of the sensor, as it would from the real camera's data.
+EDGE_LOSS_PX = (1, 2, 0, 1)
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,444 @@
+"""The man-way wall as built, from depth: its plane, the man-way's centre and radius, the
+wall's width and height, and how much of it the camera saw.
+
+The nominal model is the design; a mock-up or a plant is built within tolerances of it
+(a wall 5 % wider, a man-way 0.40 or 0.50 m across, its centre higher). Registering the
+design to such a wall locks onto whichever feature fits best (the issue measured 39-46 mm
+off for a 5 % scale error). Instead, given a pose whose wall plane is roughly right (ICP):
+
+1. :func:`fit_wall_plane`: a robust fit of the vertical plane through the depth points near
+   it (offset along the wall's normal and yaw; the floor prior holds the rest), in units of
+   the expected stereo noise.
+2. :func:`align_envelope`: the along-wall position, coarse and over +-1 m (DOPE can be a
+   metre off on an unseen texture): every variant within tolerance has wall where the
+   *envelope* has (the front face within +-0.855 m, 0.08-1.80 m high, outside every
+   variant's opening), so the envelope slid along the wall contradicts the depth least over
+   a plateau whose centre is the position.
+3. :func:`fit_as_built`: a parametric model of the front wall (width, height, the man-way's
+   centre and radius, the man-way's inner face and the side walls' outer faces, which a
+   view at an angle sees behind the edges) scored against the depth image: each visible
+   model point *agrees* (within 3 sigma of the measured noise, at least 1 cm), is
+   *occluded* (something more than 0.12 m in front of it: an occluder, the dam stand;
+   counted neither way) or *contradicts* (the depth sees through it, past it, misses, or
+   sits just in front: the real surface is elsewhere). Coordinate search on
+   ``agree - 2 contradict``, then the centre of the plateau of the along-wall position.
+
+C's origin lies under the man-way's centre (its definition), so the fitted man-way centre
+is the pose along the wall, whatever the as-built width.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from twin import constants as c
+from twin.camera import Intrinsics, stereo_sigma_m
+from twin.errors import check_finite
+from twin.transforms import planar
+
+TAU_MIN_M = 0.01  # depth agreement: 3 sigma of the measured noise, at least this
+OCCLUDER_GAP_M = 0.12  # something this much in front of a model point is an occluder
+WALL_Y_SPAN_M = 1.7  # the plane fit uses points within this of the man-way along the wall
+# the as-built envelope (see the module doc)
+ENVELOPE_HALF_WIDTH_M = 0.855
+ENVELOPE_Z_M = (0.08, 1.80)
+ENVELOPE_HOLE_Z_M = (1.0925, 1.2075)
+ENVELOPE_HOLE_R_M = 0.26
+# the parameters the as-built fit may return, and its coordinate steps [m]
+BOUNDS = {"y": (-0.05, 0.05), "zc": (1.0, 1.32), "r": (0.17, 0.28), "w": (0.78, 1.02), "h": (1.7, 2.1)}
+STEPS = {"y": 0.004, "zc": 0.006, "r": 0.004, "w": 0.01, "h": 0.015}
+RING_DEPTH_M = 0.10  # the man-way's inner face modelled this deep (the wall is 0.10 m thick)
+SPACING_M = 0.02
+
+
+def fit_wall_plane(points_w: np.ndarray, t_w_c: np.ndarray, cam_w: np.ndarray, fx: float,
+                   noise: float = 1.0, iters: int = 6, exclude=None) -> tuple[np.ndarray, int]:
+    """Refine the wall plane of the pose ``t_w_c`` (4 x 4) from depth points ``(N, 3)``
+    [m] (world) seen from the camera at ``cam_w`` (3,): the vertical plane (offset along C's
+    x and yaw) through the points within 3 sigma (at least 1 cm) + 2 cm of it (C y within
+    +-1.7 m, heights 0.1-2.0 m), Tukey-weighted by the stereo noise (``noise`` times the
+    model's, depth camera focal length ``fx`` [px]). ``exclude``: ``(y, z, r)`` [m], a disc
+    of the wall left out (the man-way's rim, 3 mm proud of the wall). Returns the refined
+    pose (the along-wall position unchanged) and the number of points used."""
+    points_w = check_finite("points_w", points_w)
+    rng_m = np.linalg.norm(points_w - np.asarray(cam_w, float), axis=1)
+    sig = np.maximum(noise * stereo_sigma_m(rng_m, fx), 0.002)
+    t = t_w_c.copy()
+    used = 0
+    for _ in range(iters):
+        local = (points_w - t[:3, 3]) @ t[:3, :3]
+        sel = (np.abs(local[:, 1]) < WALL_Y_SPAN_M) & (local[:, 2] > 0.1) & (local[:, 2] < 2.0)
+        if exclude is not None:
+            sel &= np.hypot(local[:, 1] - exclude[0], local[:, 2] - exclude[1]) > exclude[2]
+        sel &= np.abs(local[:, 0]) < np.maximum(3 * sig, TAU_MIN_M) + 0.02
+        if sel.sum() < 200:
+            return t, 0
+        p, sg = local[sel], sig[sel]
+        # the plane x = a + b y: residual p_x - a - b p_y, Tukey weights in sigma units
+        a_mat = np.column_stack([np.ones(len(p)), p[:, 1]])
+        u = p[:, 0] / sg
+        k = max(1.4826 * float(np.median(np.abs(u - np.median(u)))), 0.5)
+        tt = u / (4.685 * k)
+        w = np.where(np.abs(tt) < 1, (1 - tt**2) ** 2, 0.0) / sg**2
+        sol = np.linalg.solve(a_mat.T @ (w[:, None] * a_mat) + 1e-12 * np.eye(2), a_mat.T @ (w * p[:, 0]))
+        t = t @ planar(float(sol[0]), 0.0, -float(np.arctan(sol[1])))
+        used = int(np.count_nonzero(w))
+        if abs(sol[0]) < 2e-5 and abs(sol[1]) < 2e-5:
+            break
+    return t, used
+
+
+@dataclass(frozen=True)
+class Score:
+    """Model points judged against the depth image: ``expected`` (visible from the camera),
+    ``agree``, ``contradict``, ``occluded``."""
+
+    expected: int
+    agree: int
+    contradict: int
+    occluded: int
+
+    @property
+    def value(self) -> int:
+        return self.agree - 2 * self.contradict
+
+    @property
+    def agreement(self) -> float:
+        return self.agree / max(self.agree + self.contradict, 1)
+
+    @property
+    def occluded_share(self) -> float:
+        return self.occluded / max(self.expected, 1)
+
+    def to_dict(self) -> dict:
+        return {"expected": self.expected, "agree": self.agree, "contradict": self.contradict,
+                "occluded": self.occluded, "agreement": round(self.agreement, 4)}
+
+
+class DepthJudge:
+    """Judges points (world frame) against one depth image: ``noise`` is the measured
+    stereo noise over the noise model's."""
+
+    def __init__(self, depth: np.ndarray, k: Intrinsics, t_world_cam: np.ndarray, noise: float = 1.0):
+        self.depth, self.k, self.noise = depth, k, float(noise)
+        self.t_cw = np.linalg.inv(t_world_cam)
+        self.cam_w = t_world_cam[:3, 3].copy()
+
+    def project(self, p_w: np.ndarray):
+        pc = p_w @ self.t_cw[:3, :3].T + self.t_cw[:3, 3]
+        z = pc[:, 2]
+        k = self.k
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u = np.floor(k.fx * pc[:, 0] / z + k.cx)
+            v = np.floor(k.fy * pc[:, 1] / z + k.cy)
+        inside = (z > c.DEPTH_RANGE_M[0]) & (z < c.DEPTH_RANGE_M[1]) & (u >= 0) & (u < k.width)
+        inside &= (v >= 0) & (v < k.height)
+        return z, u, v, inside
+
+    def classify(self, p_w: np.ndarray, in_view_only: bool = True):
+        """(agree, contradict, occluded, inside) bool arrays for world points (N, 3). With
+        ``in_view_only`` a point outside the image or the depth range is none of the three."""
+        z, u, v, inside = self.project(p_w)
+        zo = np.zeros(len(z))
+        zo[inside] = self.depth[v[inside].astype(int), u[inside].astype(int)]
+        tol = np.maximum(3 * self.noise * stereo_sigma_m(z, self.k.fx), TAU_MIN_M)
+        has = zo > 0
+        agree = inside & has & (np.abs(zo - z) < tol)
+        occluded = inside & has & (zo < z - np.maximum(tol, OCCLUDER_GAP_M))
+        contradict = ~(agree | occluded)
+        if in_view_only:
+            contradict &= inside
+        return agree, contradict, occluded, inside
+
+
+# --- the along-wall position from the as-built envelope ---------------------------------
+def envelope_points(spacing_m: float = SPACING_M) -> np.ndarray:
+    """Points (N, 3) [m] in C on the front face's as-built envelope (see the module doc)."""
+    ys = np.arange(-ENVELOPE_HALF_WIDTH_M, ENVELOPE_HALF_WIDTH_M + 1e-9, spacing_m)
+    zs = np.arange(ENVELOPE_Z_M[0], ENVELOPE_Z_M[1] + 1e-9, spacing_m)
+    gy, gz = np.meshgrid(ys, zs, indexing="ij")
+    gy, gz = gy.ravel(), gz.ravel()
+    zc = np.clip(gz, *ENVELOPE_HOLE_Z_M)
+    keep = np.hypot(gy, gz - zc) > ENVELOPE_HOLE_R_M
+    return np.column_stack([np.zeros(keep.sum()), gy[keep], gz[keep]])
+
+
+@dataclass(frozen=True)
+class AlongWall:
+    """The coarse along-wall alignment: ``dy_m`` [m] (C's y) to apply to the pose, the
+    plateau ``lo_m``..``hi_m`` [m] of offsets where the envelope contradicts the depth
+    least, whether it is ``bounded`` (the contradictions rise on both sides), and the
+    envelope's score at ``dy_m``."""
+
+    dy_m: float
+    lo_m: float
+    hi_m: float
+    bounded: bool
+    score: Score
+
+
+def align_envelope(judge: DepthJudge, t_w_c: np.ndarray, span_m: float = 1.0, step_m: float = 0.02) -> AlongWall:
+    """Slide the pose along the wall (C's y), +-``span_m`` [m] in ``step_m`` steps, to the
+    centre of the plateau where the envelope (:func:`envelope_points`) contradicts the
+    depth least. The envelope points visible at the pose are the fixed set every offset is
+    judged on, so a point that leaves the image contradicts; occluded points count neither
+    way."""
+    env = envelope_points(0.04)
+    cam_c = (np.linalg.inv(t_w_c) @ np.append(judge.cam_w, 1.0))[:3]
+    empty = AlongWall(0.0, 0.0, 0.0, False, Score(0, 0, 0, 0))
+    if cam_c[0] >= -0.05:  # the camera is not in front of the wall
+        return empty
+
+    def world(p, dy):
+        return (p + [0.0, dy, 0.0]) @ t_w_c[:3, :3].T + t_w_c[:3, 3]
+
+    *_, inside = judge.classify(world(env, 0.0))
+    if inside.sum() < 50:
+        return empty
+    env_s = env[inside]
+
+    def score(dy) -> Score:
+        a, cn, o, _ = judge.classify(world(env_s, dy), in_view_only=False)
+        return Score(len(env_s), int(a.sum()), int(cn.sum()), int(o.sum()))
+
+    grid = np.arange(-span_m, span_m + 1e-9, step_m)
+    cn = np.array([score(d).contradict for d in grid])
+    floor_ = int(cn.min())
+    slack = max(3, int(0.01 * len(env_s)))
+    i0 = int(np.argmin(cn))
+    lo_i = hi_i = i0
+    while lo_i > 0 and cn[lo_i - 1] <= floor_ + slack:
+        lo_i -= 1
+    while hi_i < len(grid) - 1 and cn[hi_i + 1] <= floor_ + slack:
+        hi_i += 1
+    rise = floor_ + 5 * slack
+    bounded = bool(np.any(cn[:lo_i] > rise) and np.any(cn[hi_i + 1 :] > rise))
+    dy = float(0.5 * (grid[lo_i] + grid[hi_i]))
+    return AlongWall(dy, float(grid[lo_i]), float(grid[hi_i]), bounded, score(dy))
+
+
+# --- the parametric as-built fit ------------------------------------------------------
+@dataclass(frozen=True)
+class AsBuilt:
+    """The front wall as built, in the frame C of the pose it was fitted in: the man-way
+    centre's offset along the wall ``y_m`` (the pose's correction) and height ``zc_m``, its
+    radius ``r_m``, the wall's half width ``w_m`` and height ``h_m`` [m]; which of them the
+    view determined (``seen``: a parameter the score does not change with keeps the design
+    value); the along-wall plateau half width ``y_spread_m`` [m]; and the final score."""
+
+    y_m: float
+    zc_m: float
+    r_m: float
+    w_m: float
+    h_m: float
+    seen: dict
+    y_spread_m: float
+    score: Score
+    rim_seen: float = 0.0  # share of the man-way's rim in view and not occluded
+
+    def to_dict(self) -> dict:
+        return {"manway_y_m": round(self.y_m, 5), "manway_z_m": round(self.zc_m, 5),
+                "manway_diameter_m": round(2 * self.r_m, 5), "half_width_m": round(self.w_m, 4),
+                "height_m": round(self.h_m, 4), "seen": self.seen, "y_spread_m": round(self.y_spread_m, 5),
+                "rim_seen": round(self.rim_seen, 3), "score": self.score.to_dict()}
+
+
+def design() -> dict:
+    """The design's parameters (see :data:`BOUNDS`)."""
+    return {"y": 0.0, "zc": float(c.MANWAY_CENTER_C[2]), "r": c.MANWAY_DIAMETER_M / 2,
+            "w": c.FRONT_WALL_HALF_WIDTH_M, "h": c.FRONT_WALL_HEIGHT_M}
+
+
+def model_points(p: dict, cam_c: np.ndarray, spacing_m: float = SPACING_M) -> np.ndarray:
+    """The parametric wall's points (N, 3) in C that a camera at ``cam_c`` (3,) (C frame)
+    can see: the front face (outside the opening), the opening's inner face where the ray
+    to it passes through the opening, and the side wall's outer face on the camera's side."""
+    y0, zc, r, w, h = p["y"], p["zc"], p["r"], p["w"], p["h"]
+    ys = np.arange(y0 - w + spacing_m / 2, y0 + w, spacing_m)
+    zs = np.arange(0.08, h - spacing_m / 2, spacing_m)
+    gy, gz = np.meshgrid(ys, zs, indexing="ij")
+    gy, gz = gy.ravel(), gz.ravel()
+    keep = np.hypot(gy - y0, gz - zc) > r
+    front = np.column_stack([np.zeros(keep.sum()), gy[keep], gz[keep]])
+    out = [front] if cam_c[0] < 0 else []
+    # the opening's inner face (a cylinder of radius r along x) where the camera sees it
+    n_a = max(int(2 * np.pi * r / spacing_m), 12)
+    ang = (np.arange(n_a) + 0.5) * 2 * np.pi / n_a
+    xs = np.arange(spacing_m / 2, RING_DEPTH_M, spacing_m)
+    aa, xx = np.meshgrid(ang, xs, indexing="ij")
+    aa, xx = aa.ravel(), xx.ravel()
+    inner = np.column_stack([xx, y0 + r * np.cos(aa), zc + r * np.sin(aa)])
+    nrm = -np.column_stack([np.zeros(len(aa)), np.cos(aa), np.sin(aa)])
+    facing = np.einsum("ij,ij->i", cam_c - inner, nrm) > 0
+    # the ray from the camera must cross the front plane x = 0 inside the opening
+    s = cam_c[0] / np.where(np.abs(cam_c[0] - inner[:, 0]) > 1e-9, cam_c[0] - inner[:, 0], 1e-9)
+    cross = cam_c + (inner - cam_c) * s[:, None]
+    through = np.hypot(cross[:, 1] - y0, cross[:, 2] - zc) < r
+    out.append(inner[facing & through])
+    # the side wall's outer face on the camera's side, seen past the front wall's edge
+    side = 1.0 if cam_c[1] > y0 + w else (-1.0 if cam_c[1] < y0 - w else 0.0)
+    if side:
+        xs2 = np.arange(spacing_m / 2, 1.0, spacing_m)
+        zz, x2 = np.meshgrid(zs, xs2, indexing="ij")
+        out.append(np.column_stack([x2.ravel(), np.full(x2.size, y0 + side * w), zz.ravel()]))
+    return np.vstack(out) if out else np.zeros((0, 3))
+
+
+def score_params(judge: DepthJudge, t_w_c: np.ndarray, p: dict, cam_c: np.ndarray) -> Score:
+    pts = model_points(p, cam_c)
+    pw = pts @ t_w_c[:3, :3].T + t_w_c[:3, 3]
+    a, cn, o, inside = judge.classify(pw)
+    return Score(int(inside.sum()), int(a.sum()), int(cn.sum()), int(o.sum()))
+
+
+def scan_start(judge: DepthJudge, t_w_c: np.ndarray) -> dict:
+    """Starting values of the as-built parameters by exhaustive scans over their bounds with
+    the front face alone, judged once on a dense grid of wall points in C (2 cm): the
+    man-way's centre height and radius together (a point outside the circle should agree
+    with the wall, one inside should not), then the half width and the height. A parameter
+    whose scan is flat (not in view) keeps the design value."""
+    p = design()
+    ys = np.arange(-1.1, 1.1001, SPACING_M)
+    zs = np.arange(0.08, 2.15, SPACING_M)
+    gy, gz = (g.ravel() for g in np.meshgrid(ys, zs, indexing="ij"))
+    pw = np.column_stack([np.zeros(len(gy)), gy, gz]) @ t_w_c[:3, :3].T + t_w_c[:3, 3]
+    a, cn, _, _ = judge.classify(pw)
+    val = a.astype(np.int32) - 2 * cn.astype(np.int32)
+    # the man-way: points near it, every (centre height, radius) pair
+    near = (np.abs(gy) < 0.34) & (gz > 0.65) & (gz < 1.65) & (val != 0)
+    if near.sum() > 50:
+        zc = np.arange(BOUNDS["zc"][0], BOUNDS["zc"][1] + 1e-9, 0.005)
+        r = np.arange(BOUNDS["r"][0], BOUNDS["r"][1] + 1e-9, 0.0025)
+        dist = np.hypot(gy[near][None, :], gz[near][None, :] - zc[:, None])  # (Z, N)
+        v = val[near]
+        score = np.stack([(v * (dist > rr)).sum(1) for rr in r], 1)  # (Z, R)
+        if score.max() - score.min() > 4:
+            i, j = np.unravel_index(int(np.argmax(score)), score.shape)
+            p["zc"], p["r"] = float(zc[i]), float(r[j])
+    # the half width: points beyond it should not agree (off the wall), inside should
+    band = (gz > 0.15) & (gz < min(p["zc"] - p["r"] - 0.05, 0.9)) & (val != 0)
+    w = np.arange(BOUNDS["w"][0], BOUNDS["w"][1] + 1e-9, 0.005)
+    if band.sum() > 50:
+        sw = np.array([(val[band] * (np.abs(gy[band]) <= ww)).sum() for ww in w])
+        if sw.max() - sw.min() > 4:
+            p["w"] = float(w[int(np.argmax(sw))])
+    band = (np.abs(gy) < p["w"] - 0.05) & (np.hypot(gy, gz - p["zc"]) > p["r"] + 0.25) & (gz > 1.5) & (val != 0)
+    h = np.arange(BOUNDS["h"][0], BOUNDS["h"][1] + 1e-9, 0.005)
+    if band.sum() > 50:
+        sh = np.array([(val[band] * (gz[band] <= hh)).sum() for hh in h])
+        if sh.max() - sh.min() > 4:
+            p["h"] = float(h[int(np.argmax(sh))])
+    return p
+
+
+def fit_as_built(judge: DepthJudge, t_w_c: np.ndarray, start: dict | None = None,
+                 free=("y", "zc", "r", "w", "h")) -> AsBuilt:
+    """Fit the parametric front wall (see the module doc) in the frame C of ``t_w_c``:
+    starting values from :func:`scan_start` (or ``start``); the along-wall position over
+    +-24 mm with the whole model; the scans again at that position (the man-way's height and
+    radius are judged about a centre that is now right); a coordinate search of the
+    ``free`` parameters within :data:`BOUNDS`; then the centre of the along-wall plateau in
+    millimetres. ``free=("y",)`` from the design is the design's fit."""
+    cam_c = (np.linalg.inv(t_w_c) @ np.append(judge.cam_w, 1.0))[:3]
+    p = scan_start(judge, t_w_c) if start is None else dict(start)
+    seen = {k: False for k in BOUNDS}
+
+    def line(name, p, offsets):
+        lo, hi = BOUNDS[name]
+        vals = np.unique(np.clip(p[name] + offsets, lo, hi))
+        scores = [score_params(judge, t_w_c, {**p, name: float(v)}, cam_c) for v in vals]
+        values = np.array([s_.value for s_ in scores])
+        if values.max() - values.min() > 2:
+            seen[name] = True
+        top = np.flatnonzero(values >= values.max())
+        j = int(top[len(top) // 2])
+        return float(vals[j]), scores[j]
+
+    p["y"], best = line("y", p, np.arange(-0.024, 0.0241, 0.003))
+    if start is None and any(n in free for n in ("zc", "r", "w", "h")):
+        p2 = scan_start(judge, t_w_c @ planar(0.0, p["y"], 0.0))
+        p = {**p2, "y": p["y"]}
+    best = score_params(judge, t_w_c, p, cam_c)
+    for name in [n for n in ("y", "zc", "r", "y", "w", "h") if n in free]:
+        v, sc = line(name, p, STEPS[name] * 0.5 * np.arange(-3, 4))
+        if sc.value >= best.value:
+            p[name], best = v, sc
+    # the along-wall position: the centre of its plateau, in millimetres
+    ys = p["y"] + np.arange(-0.008, 0.0081, 0.001)
+    vals = np.array([score_params(judge, t_w_c, {**p, "y": float(y)}, cam_c).value for y in ys])
+    top = ys[vals >= vals.max() - 1]
+    p["y"] = float(0.5 * (top.min() + top.max()))
+    final = score_params(judge, t_w_c, p, cam_c)
+    return AsBuilt(p["y"], p["zc"], p["r"], p["w"], p["h"], seen, float(0.5 * (top.max() - top.min())), final,
+                   rim_seen(judge, t_w_c, p))
+
+
+def rim_seen(judge: DepthJudge, t_w_c: np.ndarray, p: dict) -> float:
+    """The share of the man-way's rim (its circle on the front face, 2 cm outside the
+    opening, 72 points) that is in view, in range and not occluded."""
+    ang = np.arange(72) * 2 * np.pi / 72
+    r = p["r"] + 0.02
+    pts = np.column_stack([np.zeros(72), p["y"] + r * np.cos(ang), p["zc"] + r * np.sin(ang)])
+    a, cn, o, inside = judge.classify(pts @ t_w_c[:3, :3].T + t_w_c[:3, 3])
+    return float(np.mean(inside & ~o))
+
+
+def apply_along_wall(t_w_c: np.ndarray, dy_m: float) -> np.ndarray:
+    """The pose moved by ``dy_m`` [m] along the wall (C's y)."""
+    return t_w_c @ planar(0.0, float(dy_m), 0.0)
+
+
+@dataclass(frozen=True)
+class WallFit:
+    """The result of :func:`as_built_fit`: the pose (C under the fitted man-way centre), the
+    coarse along-wall alignment, the as-built fit and the design's fit (both in the frame
+    of the pose before the last along-wall step), which of the two was taken (``model``:
+    ``"design"`` when the as-built fit is not clearly better, else ``"as_built"``), and
+    ``determined``: whether the view pins the taken model (the man-way's rim mostly in
+    view for an as-built fit; the along-wall plateau narrow)."""
+
+    t_world_c: np.ndarray
+    along: AlongWall
+    as_built: AsBuilt
+    design_fit: AsBuilt
+    model: str
+    determined: bool
+    reason: str
+
+    @property
+    def taken(self) -> AsBuilt:
+        return self.as_built if self.model == "as_built" else self.design_fit
+
+
+MIN_RIM_SEEN = 0.85  # an as-built fit needs this share of the man-way's rim in view
+MAX_Y_SPREAD_M = 0.004  # the along-wall plateau's half width the pose may have
+
+
+def as_built_fit(depth: np.ndarray, k: Intrinsics, t_world_cam: np.ndarray, points_w: np.ndarray,
+                 t_w_c: np.ndarray, noise: float = 1.0, span_m: float = 1.0) -> WallFit:
+    """The whole fit from a pose whose wall plane is roughly right: the plane, the envelope
+    along the wall, the as-built and the design's fits (the design kept unless the as-built
+    fit explains clearly more: 1 % of the points, at least 20), the plane again without the
+    man-way's rim."""
+    cam = t_world_cam[:3, 3]
+    t1, _ = fit_wall_plane(points_w, t_w_c, cam, k.fx, noise)
+    judge = DepthJudge(depth, k, t_world_cam, noise)
+    aw = align_envelope(judge, t1, span_m)
+    t2 = apply_along_wall(t1, aw.dy_m)
+    ab = fit_as_built(judge, t2)
+    ds = fit_as_built(judge, t2, start=design(), free=("y",))
+    gain = ab.score.value - ds.score.value
+    if gain > max(30, 0.01 * ab.score.expected):
+        taken, model = ab, "as_built"
+        ok = ab.rim_seen >= MIN_RIM_SEEN and ab.y_spread_m <= MAX_Y_SPREAD_M
+        reason = "ok" if ok else (f"as-built man-way (diameter {2 * ab.r_m:.3f} m, centre {ab.zc_m:.3f} m high) "
+                                  f"differs from the design; only {ab.rim_seen:.0%} of its rim in view")
+    else:
+        taken, model = ds, "design"
+        ok = ds.y_spread_m <= MAX_Y_SPREAD_M
+        reason = "ok" if ok else f"the position along the wall is not pinned (+-{ds.y_spread_m * 1000:.0f} mm)"
+    t3 = apply_along_wall(t2, taken.y_m)
+    t4, _ = fit_wall_plane(points_w, t3, cam, k.fx, noise, exclude=(0.0, taken.zc_m, taken.r_m + 0.22))
+    return WallFit(t4, aw, ab, ds, model, bool(ok), reason)

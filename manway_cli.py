@@ -155,6 +155,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="planners: targets for each OMPL planner and budget (default min(targets, 10))")
     b.add_argument("--scenes", type=int, default=None, help="perception: scenes (default 30)")
     b.add_argument("--figure", default=None, help="perception: Fig. 8-like PNG (default docs/perception_icp.png)")
+    b.add_argument("--shift", action="store_true",
+                   help="perception: the shift suite (occluders, textures, sensor faults, as-built, views)")
+    b.add_argument("--conditions", default=None, help="perception --shift: comma-separated condition names")
+    b.add_argument("--out", default=None, help="perception --shift: write the refused/recovered figure here")
+    b.add_argument("--records", action="store_true", help="perception --shift: every session's record in the JSON")
     b.set_defaults(func=cmd_bench)
     return p
 

@@ -72,6 +72,10 @@ def figure_fig8(path: Path | str, frame, est, model) -> Path:
 
 
 def bench_perception(args) -> dict:
+    if getattr(args, "shift", False):
+        from manway_bench.perception_shift import bench_shift
+
+        return bench_shift(args)
     from perception.dataset import perception_view
     from perception.estimator import default_network, estimate_compartment_pose
     from perception.train import DEFAULT_CHECKPOINT

@@ -1,21 +1,23 @@
 """The one entry point of perception: the compartment's world pose from one RGB-D frame.
 
-Pipeline (``method="hybrid"``): the DOPE-style network finds the projected cuboid keypoints
-in the colour image; PnP turns them into a pose; ICP registers the depth cloud, cropped
-around that pose, to the compartment model sampled from the twin's geometry (depth and yaw),
-and a 1-D search against the depth image fixes the position along the wall
-(:func:`perception.icp.align_along_wall`); the fit's fitness and inlier RMSE decide whether
-the pose is reported. ``method="dope"`` stops after
-PnP; ``method="icp"`` is the paper's "ICP alone" baseline (uninformed start, no crop, no
-floor prior).
+Pipeline (``method="hybrid"``): the frame is corrected with the session's camera
+calibration if there is one (:mod:`perception.camcheck`) and its depth checked against the
+floor (:mod:`perception.floorcheck`: bias, scale, tilt, and the stereo noise it shows
+now); the DOPE-style network finds the projected cuboid keypoints in the colour image;
+PnP turns them into a pose; ICP registers the depth cloud, cropped around that pose, to the
+compartment model sampled from the twin's geometry (depth and yaw); the wall is then fitted
+as built (:mod:`perception.wallfit`: its plane, the position along it over +-1 m, the
+man-way's centre and radius, the wall's width), and the gate (:mod:`perception.gate`)
+decides whether the pose is reported. ``method="dope"`` stops after PnP; ``method="icp"``
+is the paper's "ICP alone" baseline (uninformed start, no crop, no floor prior).
 
 The floor prior (default): the compartment stands upright on the floor (z = 0), so its
 pose has three unknowns, x, y and yaw. PnP solves for those three, given the camera's world
 pose from the robot's own kinematics (``frame.t_world_color``), and ICP's result is projected
 onto them after each level. ``floor_prior=False`` gives 6D PnP and 6D ICP.
 
-Nothing found (no detection, a depth image without points, a fit below the confidence
-thresholds) gives ``found=False`` with the reason, and no pose.
+Nothing found (no detection, a depth image without points, a pose the gate refuses) gives
+``found=False`` with the reason, and no pose; ``checks`` says what each check found.
 """
 
 from __future__ import annotations
@@ -29,7 +31,8 @@ import mujoco
 import numpy as np
 import torch
 
-from perception import icp
+from perception import floorcheck, gate, icp, walldetect, wallfit
+from perception.camcheck import Calibration, apply_calibration
 from perception.dope import DOWNSAMPLE, INPUT_SIZE, DopeNet, downsample, extract_keypoints, load_checkpoint, to_tensor
 from perception.pnp import cuboid_keypoints_c, solve_pnp, solve_pnp_planar
 from perception.train import DEFAULT_CHECKPOINT
@@ -66,6 +69,7 @@ class PoseEstimate:
     keypoints_px: np.ndarray | None = None
     candidate: np.ndarray | None = field(default=None, repr=False)
     dope_candidate: np.ndarray | None = field(default=None, repr=False)
+    checks: dict = field(default_factory=dict, repr=False)
 
     def transform(self) -> np.ndarray:
         """The found pose as a 4 x 4 world transform (raises if nothing was found)."""
@@ -83,7 +87,8 @@ class PoseEstimate:
                 "position_m": None if self.position_m is None else self.position_m.tolist(),
                 "quat_wxyz": None if self.quat_wxyz is None else self.quat_wxyz.tolist(),
                 "fitness": _num(self.fitness), "rmse_m": _num(self.rmse_m),
-                "timing_ms": {k: round(v, 2) for k, v in self.timing_ms.items()}}
+                "timing_ms": {k: round(v, 2) for k, v in self.timing_ms.items()},
+                "checks": self.checks}
 
 
 def _num(x: float):
@@ -115,22 +120,26 @@ def detect_keypoints(color: np.ndarray, net: DopeNet):
     return extract_keypoints(torch.sigmoid(b)[0].numpy(), a[0].numpy())
 
 
-def _result(found, reason, method, t, fit, rmse, timing, kp=None, cand=None, dope=None) -> PoseEstimate:
+def _result(found, reason, method, t, fit, rmse, timing, kp=None, cand=None, dope=None, checks=None) -> PoseEstimate:
     pos = None if t is None or not found else t[:3, 3].copy()
     quat = None if t is None or not found else mat_to_quat(t[:3, :3])
-    return PoseEstimate(found, reason, method, pos, quat, fit, rmse, timing, kp, cand, dope)
+    return PoseEstimate(found, reason, method, pos, quat, fit, rmse, timing, kp, cand, dope, checks or {})
 
 
 def estimate_compartment_pose(frame: RGBDFrame, method: str = "hybrid", model: mujoco.MjModel | None = None,
                               net: DopeNet | None = None, floor_prior: bool = True,
                               min_fitness: float = MIN_FITNESS, max_rmse_m: float = MAX_RMSE_M,
-                              depth_stride: int = 2) -> PoseEstimate:
+                              depth_stride: int = 2, calibration: Calibration | None = None) -> PoseEstimate:
     """The compartment's world pose from ``frame`` (colour 1280 x 720 uint8, depth [m] with
     0 = hole, their intrinsics and world poses). ``model``: the MuJoCo model whose
-    compartment geometry ICP registers (default: the twin's scene); ``net``: the DOPE network
-    (default: the committed checkpoint). See the module doc for the methods and the floor
-    prior. Returns a :class:`PoseEstimate`; it never guesses: ``found`` is False when
-    nothing trustworthy was found."""
+    compartment geometry ICP registers (default: the twin's scene: the design, never the
+    plant's as-built one); ``net``: the DOPE network (default: the committed checkpoint);
+    ``calibration``: this session's camera check (None: the camera was not checked, so the
+    depth must be verified against the floor in this frame). See the module doc for the
+    methods and the floor prior. ``min_fitness`` and ``max_rmse_m`` are the baselines'
+    gate (``"icp"``); the hybrid's is :mod:`perception.gate`. Returns a
+    :class:`PoseEstimate`; it never guesses: ``found`` is False when nothing trustworthy
+    was found."""
     if method not in METHODS:
         raise UnknownNameError(f"no method {method!r}; valid: {list(METHODS)}")
     want = (INPUT_SIZE[1] * DOWNSAMPLE, INPUT_SIZE[0] * DOWNSAMPLE, 3)
@@ -147,6 +156,16 @@ def estimate_compartment_pose(frame: RGBDFrame, method: str = "hybrid", model: m
         timing[name] = (time.perf_counter() - t0) * 1e3
 
     nan = float("nan")
+    checks: dict = {}
+    fc = None
+    if method == "hybrid":
+        if calibration is not None:
+            frame = apply_calibration(frame, calibration)
+        t0 = time.perf_counter()
+        fc = floorcheck.floor_check(frame.depth, frame.k_depth, frame.t_world_depth)
+        lap("floor", t0)
+        checks["floor"] = fc.to_dict()
+        checks["camera_checked"] = calibration is not None
     if method in ("hybrid", "icp"):
         if int(np.count_nonzero(frame.depth > 0)) < MIN_POINTS:
             timing["total"] = (time.perf_counter() - t_start) * 1e3
@@ -159,11 +178,14 @@ def estimate_compartment_pose(frame: RGBDFrame, method: str = "hybrid", model: m
         kp = det.uv
         t0 = time.perf_counter()
         ok = det.found
-        if ok.sum() < MIN_KEYPOINTS or not ok[-1]:
+        detected = ok.sum() >= MIN_KEYPOINTS and ok[-1]
+        if not detected and (method == "dope" or not floor_prior):
             timing["total"] = (time.perf_counter() - t_start) * 1e3
-            return _result(False, "no_detection", method, None, nan, nan, timing, kp)
+            return _result(False, "no_detection", method, None, nan, nan, timing, kp, checks=checks)
         obj = cuboid_keypoints_c()[ok]
-        if floor_prior:
+        if not detected:
+            t_dope = None  # the hybrid looks for the wall in the depth alone
+        elif floor_prior:
             t_dope, _ = solve_pnp_planar(obj, det.uv[ok], frame.k_color, frame.t_world_color)
         else:
             init = None
@@ -181,14 +203,92 @@ def estimate_compartment_pose(frame: RGBDFrame, method: str = "hybrid", model: m
     lap("cloud", t0)
     t0 = time.perf_counter()
     cam = (frame.k_depth, frame.t_world_depth)
-    if method == "icp":
-        res = icp.register(pts, icp.uninformed_init(pts, frame.t_world_depth), model, camera=cam,
-                           floor_prior=False, crop=False, levels=icp.LEVELS_6D)
-    else:
-        res = icp.register(pts, t_dope, model, camera=cam, floor_prior=floor_prior, depth=frame.depth,
-                           levels=icp.LEVELS if floor_prior else icp.LEVELS_6D)
-    lap("icp", t0)
+    if method == "icp" or not floor_prior:
+        if method == "icp":
+            res = icp.register(pts, icp.uninformed_init(pts, frame.t_world_depth), model, camera=cam,
+                               floor_prior=False, crop=False, levels=icp.LEVELS_6D)
+        else:
+            res = icp.register(pts, t_dope, model, camera=cam, floor_prior=False, levels=icp.LEVELS_6D)
+        lap("icp", t0)
+        timing["total"] = (time.perf_counter() - t_start) * 1e3
+        good = res.fitness >= min_fitness and res.rmse_m <= max_rmse_m and res.n_points >= MIN_POINTS
+        return _result(good, "ok" if good else "low_confidence", method, res.t_world_c, res.fitness,
+                       res.rmse_m, timing, kp, res.t_world_c, t_dope)
+    # hybrid with the floor prior: ICP for the wall's plane from the network's pose, the
+    # as-built fit for the rest; when the network found nothing or its pose is refused, the
+    # vertical planes of the depth are tried too (a pose is taken only if one alone passes)
+    noise = fc.noise_factor if fc is not None and fc.verified else (
+        calibration.noise_factor if calibration is not None else 1.0)
+    tried: list[tuple[str, _Candidate]] = []
+    if t_dope is not None:
+        res = icp.register(pts, t_dope, model, camera=cam, floor_prior=True, levels=icp.LEVELS)
+        lap("icp", t0)
+        t0 = time.perf_counter()
+        tried.append(("network", _refine(frame, pts, res.t_world_c, model, noise, fc, calibration)))
+        lap("wall", t0)
+    if not tried or not tried[0][1].verdict.accepted:
+        t0 = time.perf_counter()
+        for tp in walldetect.vertical_planes(pts[::3], frame.t_world_depth[:3, 3]):
+            if any(_same_wall(tp, cnd.t) for _, cnd in tried):
+                continue
+            tried.append(("depth", _refine(frame, pts, tp, model, noise, fc, calibration)))
+        lap("depth_walls", t0)
     timing["total"] = (time.perf_counter() - t_start) * 1e3
-    good = res.fitness >= min_fitness and res.rmse_m <= max_rmse_m and res.n_points >= MIN_POINTS
-    return _result(good, "ok" if good else "low_confidence", method, res.t_world_c, res.fitness,
-                   res.rmse_m, timing, kp, res.t_world_c, t_dope)
+    if not tried:
+        return _result(False, "no_detection", method, None, nan, nan, timing, kp, checks=checks)
+    acc = [(src, cnd) for src, cnd in tried if cnd.verdict.accepted]
+    distinct = [cnd for i, (_, cnd) in enumerate(acc) if not any(_same_pose(cnd.t, o.t) for _, o in acc[:i])]
+    src, best = acc[0] if acc else max(tried, key=lambda x: x[1].wfit.taken.score.agreement)
+    verdict = best.verdict
+    reasons = list(verdict.reasons)
+    if len(distinct) > 1:
+        reasons = [f"{len(distinct)} different walls pass the checks"]
+    ok = bool(acc) and len(distinct) == 1
+    checks["source"] = src
+    checks["candidates"] = [{"source": sc, "accepted": cn.verdict.accepted, "reasons": list(cn.verdict.reasons)}
+                            for sc, cn in tried]
+    checks["gate"] = {"accepted": ok, "reasons": reasons, **verdict.metrics}
+    checks["as_built"] = {"model": best.wfit.model, **best.wfit.taken.to_dict()}
+    checks["along_wall"] = {"coarse_dy_m": round(best.wfit.along.dy_m, 4), "bounded": best.wfit.along.bounded}
+    return _result(ok, "ok" if ok else "low_confidence", method, best.t, best.fitness, best.rmse_m, timing, kp,
+                   best.t, t_dope, checks)
+
+
+@dataclass(frozen=True)
+class _Candidate:
+    t: np.ndarray
+    wfit: wallfit.WallFit
+    verdict: gate.GateResult
+    fitness: float
+    rmse_m: float
+
+
+def _refine(frame: RGBDFrame, pts: np.ndarray, t_init: np.ndarray, model, noise: float, fc,
+            calibration) -> _Candidate:
+    """The as-built wall fit from a pose whose wall plane is roughly right, its confidence
+    and the gate's verdict."""
+    wfit = wallfit.as_built_fit(frame.depth, frame.k_depth, frame.t_world_depth, pts[::2], t_init, noise)
+    t_final, taken = wfit.t_world_c, wfit.taken
+    cam = (frame.k_depth, frame.t_world_depth)
+    cam_c = np.linalg.inv(t_final) @ np.append(frame.t_world_depth[:3, 3], 1.0)
+    wall_dist = float(np.linalg.norm(cam_c[:3] - [0.0, 0.0, taken.zc_m]))
+    corr = max(icp.LEVELS[-1][1], gate.max_rmse_m(noise, wall_dist, frame.k_depth.fx))
+    ev_fit, ev_rmse = icp.confidence(pts, t_final, model, cam, corr)
+    gi = gate.GateInput(floor_verified=fc.verified, floor_consistent=fc.consistent,
+                        camera_checked=calibration is not None, noise_factor=float(noise),
+                        fitness=ev_fit, rmse_m=ev_rmse, wall_distance_m=wall_dist, fx_px=frame.k_depth.fx,
+                        agreement=taken.score.agreement, agree_points=taken.score.agree,
+                        rim_seen=taken.rim_seen, model=wfit.model, determined=wfit.determined,
+                        wall_reason=wfit.reason)
+    return _Candidate(t_final, wfit, gate.judge(gi), ev_fit, ev_rmse)
+
+
+def _same_wall(a: np.ndarray, b: np.ndarray) -> bool:
+    """Two poses on one wall plane (within 10 cm and 5 deg), wherever along it."""
+    rel = np.linalg.inv(b) @ a
+    return abs(rel[0, 3]) < 0.10 and abs(np.degrees(np.arctan2(rel[1, 0], rel[0, 0]))) < 5.0
+
+
+def _same_pose(a: np.ndarray, b: np.ndarray) -> bool:
+    rel = np.linalg.inv(b) @ a
+    return float(np.hypot(rel[0, 3], rel[1, 3])) < 0.02 and abs(np.degrees(np.arctan2(rel[1, 0], rel[0, 0]))) < 1.0

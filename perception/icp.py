@@ -195,6 +195,7 @@ class IcpResult:
     fitness: float
     rmse_m: float
     n_points: int
+    along_wall_score: float = float("nan")  # align_along_wall's agreement, when it ran
 
 
 def project_planar(t: np.ndarray) -> np.ndarray:
@@ -327,12 +328,32 @@ def register(points_w: np.ndarray, t_init_world_c: np.ndarray, model: mujoco.MjM
         t_w_c = t_new
         if floor_prior:
             t_w_c = project_planar(t_w_c)
+    along = float("nan")
     if depth is not None and camera is not None and floor_prior:
-        t_w_c, _ = align_along_wall(depth, camera[0], camera[1], t_w_c, model)
+        t_w_c, along = align_along_wall(depth, camera[0], camera[1], t_w_c, model)
     # the confidence of the pose actually returned
     ev = reg.evaluate_registration(src, target, levels[-1][1], np.linalg.inv(t_w_c))
     return IcpResult(t_w_c, float(ev.fitness),
-                     float(ev.inlier_rmse) if ev.fitness > 0 else float("inf"), n_src)
+                     float(ev.inlier_rmse) if ev.fitness > 0 else float("inf"), n_src, along)
+
+
+def confidence(points_w: np.ndarray, t_w_c: np.ndarray, model: mujoco.MjModel, camera=None,
+               max_dist_m: float = 0.04, voxel_m: float = 0.025) -> tuple[float, float]:
+    """Fitness and inlier RMSE [m] of the pose ``t_w_c`` against the scene points (world),
+    cropped around it as :func:`register` does at its finest level (floor and the dam's
+    place cut, ``voxel_m`` voxels), correspondences within ``max_dist_m`` [m] of the model's
+    faces turned to the camera (``camera``: the depth camera's ``(Intrinsics, T_world_cam)``)."""
+    local = (points_w - t_w_c[:3, 3]) @ t_w_c[:3, :3]
+    pts = points_w[~np.all((local >= DAM_ZONE_MIN_C) & (local <= DAM_ZONE_MAX_C), axis=1)]
+    g = max_dist_m + 0.05
+    pts = crop_scene(pts, t_w_c, FLOOR_CUT_M, CROP_MIN_C - g, CROP_MAX_C + g)
+    if len(pts) < 50:
+        return 0.0, float("inf")
+    src = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts)).voxel_down_sample(voxel_m)
+    cloud = model_levels(model)[-1]
+    target = _facing(cloud, t_w_c, None if camera is None else camera[1][:3, 3])
+    ev = reg.evaluate_registration(src, target, max_dist_m, np.linalg.inv(t_w_c))
+    return float(ev.fitness), float(ev.inlier_rmse) if ev.fitness > 0 else float("inf")
 
 
 def align_along_wall(depth: np.ndarray, k, t_world_cam: np.ndarray, t_w_c: np.ndarray,

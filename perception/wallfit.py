@@ -20,7 +20,10 @@ off for a 5 % scale error). Instead, given a pose whose wall plane is roughly ri
    model point *agrees* (within 3 sigma of the measured noise, at least 1 cm), is
    *occluded* (something more than 0.12 m in front of it: an occluder, the dam stand;
    counted neither way) or *contradicts* (the depth sees through it, past it, misses, or
-   sits just in front: the real surface is elsewhere). Coordinate search on
+   sits just in front: the real surface is elsewhere); a pixel without depth within 3 px
+   of one with depth is the sensor's band beside a depth edge and counts neither way (as a
+   contradiction it pushed the fitted man-way ~5 mm wide, and off-centre where only one of
+   its sides is seen). Coordinate search on
    ``agree - 2 contradict``, then the centre of the plateau of the along-wall position.
 
 C's origin lies under the man-way's centre (its definition), so the fitted man-way centre
@@ -40,6 +43,7 @@ from twin.transforms import planar
 
 TAU_MIN_M = 0.01  # depth agreement: 3 sigma of the measured noise, at least this
 OCCLUDER_GAP_M = 0.12  # something this much in front of a model point is an occluder
+EDGE_BAND_PX = 3  # a pixel without depth this near one with depth counts neither way
 WALL_Y_SPAN_M = 1.7  # the plane fit uses points within this of the man-way along the wall
 # the as-built envelope (see the module doc)
 ENVELOPE_HALF_WIDTH_M = 0.855
@@ -51,6 +55,7 @@ BOUNDS = {"y": (-0.05, 0.05), "zc": (1.0, 1.32), "r": (0.17, 0.28), "w": (0.78, 
 STEPS = {"y": 0.004, "zc": 0.006, "r": 0.004, "w": 0.01, "h": 0.015}
 RING_DEPTH_M = 0.10  # the man-way's inner face modelled this deep (the wall is 0.10 m thick)
 SPACING_M = 0.02
+MIN_INCIDENCE_COS = 0.35  # model faces seen more obliquely than ~70 deg are left out
 
 
 def fit_wall_plane(points_w: np.ndarray, t_w_c: np.ndarray, cam_w: np.ndarray, fx: float,
@@ -122,9 +127,14 @@ class DepthJudge:
     stereo noise over the noise model's."""
 
     def __init__(self, depth: np.ndarray, k: Intrinsics, t_world_cam: np.ndarray, noise: float = 1.0):
+        from scipy.ndimage import maximum_filter
+
         self.depth, self.k, self.noise = depth, k, float(noise)
         self.t_cw = np.linalg.inv(t_world_cam)
         self.cam_w = t_world_cam[:3, 3].copy()
+        # pixels without depth that have depth within EDGE_BAND_PX: the sensor's band beside a
+        # depth edge (or a dropout), not a surface that is missing
+        self.edge_band = (depth <= 0) & (maximum_filter((depth > 0).astype(np.uint8), 2 * EDGE_BAND_PX + 1) > 0)
 
     def project(self, p_w: np.ndarray):
         pc = p_w @ self.t_cw[:3, :3].T + self.t_cw[:3, 3]
@@ -147,7 +157,9 @@ class DepthJudge:
         has = zo > 0
         agree = inside & has & (np.abs(zo - z) < tol)
         occluded = inside & has & (zo < z - np.maximum(tol, OCCLUDER_GAP_M))
-        contradict = ~(agree | occluded)
+        band = np.zeros(len(z), bool)
+        band[inside] = self.edge_band[v[inside].astype(int), u[inside].astype(int)]
+        contradict = ~(agree | occluded | band)
         if in_view_only:
             contradict &= inside
         return agree, contradict, occluded, inside
@@ -282,7 +294,11 @@ def model_points(p: dict, cam_c: np.ndarray, spacing_m: float = SPACING_M) -> np
     if side:
         xs2 = np.arange(spacing_m / 2, 1.0, spacing_m)
         zz, x2 = np.meshgrid(zs, xs2, indexing="ij")
-        out.append(np.column_stack([x2.ravel(), np.full(x2.size, y0 + side * w), zz.ravel()]))
+        sp = np.column_stack([x2.ravel(), np.full(x2.size, y0 + side * w), zz.ravel()])
+        ray = cam_c - sp
+        # a face seen at a grazing angle gives no depth (every pixel straddles a depth step)
+        steep = side * ray[:, 1] > MIN_INCIDENCE_COS * np.linalg.norm(ray, axis=1)
+        out.append(sp[steep])
     return np.vstack(out) if out else np.zeros((0, 3))
 
 

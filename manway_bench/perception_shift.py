@@ -1,0 +1,360 @@
+"""``manway bench perception --shift``: perception where the plant is not the training set.
+
+Each *frame* of the suite is one PERCEIVE session (:func:`perception.active.perceive`) in
+one condition: the robot placed at the condition's first view of a fresh scenario (seed
+``seed + i``, the same scenarios in every condition), the camera check, then frames,
+fusion and verified moves to better views until a pose is confirmed or the session gives
+up. Conditions (:data:`CONDITIONS`) cover occluders and distractors, seen, unseen and dark
+wall textures, dim light, depth bias and scale error, camera mounting errors, as-built
+compartments (+-5 %, man-way 0.40 and 0.50 m), near (0.8 m), far (3.6-4 m) and oblique
+(50-60 deg) first views, depth noise x2-x8, and a mix. Every fault stays for the whole
+session (the check view included).
+
+Scored against the twin's truth: *correct* - the confirmed pose within the attach tolerance
+(10 mm / 3 deg, :data:`twin.constants.ATTACH_TOL_M`); *refused* - no pose; *wrong
+confident* - a confirmed pose outside it. ``single`` scores each session's first frame
+alone (the single-frame path: its gate's verdict and latency), and ``accepted_wrong``
+counts every estimate any gate accepted outside the tolerance, confirmed or not.
+
+The moves are verified here as the benchmark can: the robot is put at the view only if the
+collision checker, with the distractors where they stand, finds it clear of everything
+(the server's PERCEIVE drives there with the navigator's own verification instead).
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import sys
+import time
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from twin import constants as c
+
+TOL_M, TOL_DEG = c.ATTACH_TOL_M, c.ATTACH_TOL_DEG
+
+
+@dataclass(frozen=True)
+class Condition:
+    """One shift condition. Views: camera distance range [m] to the wall, bearing range
+    [deg] off its axis (sign random); scene: ``"plain"`` or ``"distractors"``; ``as_built``:
+    (scale, man-way diameter [m] or None); ``wall``: None, ``"seen"``, ``"unseen"`` or
+    ``"dark"``; ``occluder``: share of the wall to hide (0: none); ``light``: key light
+    scale; sensor: noise scale, depth bias [m] and scale error, mounting error (deg, m)."""
+
+    name: str
+    what: str
+    dist_m: tuple[float, float] = (1.3, 2.6)
+    bearing_deg: tuple[float, float] = (0.0, 30.0)
+    scene: str = "plain"
+    as_built: tuple[float, float | None] = (1.0, None)
+    wall: str | None = None
+    occluder: float = 0.0
+    light: float = 1.0
+    noise: float = 1.0
+    bias_m: float = 0.0
+    scale: float = 0.0
+    mount: tuple[float, float] = (0.0, 0.0)
+
+
+CONDITIONS = (
+    Condition("nominal", "the benchmark's own views"),
+    Condition("dim_light", "key light at 25 %, no head light", light=0.25),
+    Condition("distractors", "tools, cables, a steel panel and a scaffold around", scene="distractors"),
+    Condition("occluder_25", "a cabinet or column hides ~25 % of the wall", scene="distractors", occluder=0.25),
+    Condition("occluder_45", "a cabinet hides ~45 % of the wall", scene="distractors", occluder=0.45),
+    Condition("texture_seen", "wall textures of the training set", wall="seen"),
+    Condition("texture_unseen", "held-out wall textures (checker, gradient, hazard)", wall="unseen"),
+    Condition("dark_wall", "a black wall (4-10 % reflectance)", wall="dark"),
+    Condition("bias_plus_20mm", "every depth 20 mm long", bias_m=0.02),
+    Condition("bias_minus_20mm", "every depth 20 mm short", bias_m=-0.02),
+    Condition("scale_plus_2pct", "depth scale +2 %", scale=0.02),
+    Condition("scale_minus_2pct", "depth scale -2 %", scale=-0.02),
+    Condition("mount_1cm_0p5deg", "camera mounted 1 cm / 0.5 deg off its calibration", mount=(0.5, 0.01)),
+    Condition("mount_2cm_1deg", "camera mounted 2 cm / 1 deg off its calibration", mount=(1.0, 0.02)),
+    Condition("asbuilt_plus_5pct", "the compartment built 5 % larger", as_built=(1.05, None)),
+    Condition("asbuilt_minus_5pct", "the compartment built 5 % smaller", as_built=(0.95, None)),
+    Condition("manway_0p40", "a 0.40 m man-way", as_built=(1.0, 0.40)),
+    Condition("manway_0p50", "a 0.50 m man-way", as_built=(1.0, 0.50)),
+    Condition("near_0p8m", "first view 0.8-0.9 m from the wall", dist_m=(0.8, 0.9), bearing_deg=(0.0, 15.0)),
+    Condition("far_4m", "first view 3.6-4.0 m from the wall", dist_m=(3.6, 4.0), bearing_deg=(0.0, 20.0)),
+    Condition("oblique_60", "first view 50-60 deg off the wall's axis", dist_m=(1.6, 2.4), bearing_deg=(50.0, 60.0)),
+    Condition("noise_x2", "stereo noise x2", noise=2.0),
+    Condition("noise_x4", "stereo noise x4", noise=4.0),
+    Condition("noise_x8", "stereo noise x8", noise=8.0),
+    Condition("plant_mix", "distractors, unseen texture, ~20 % occluded, +10 mm bias, noise x2", scene="distractors",
+              wall="unseen", occluder=0.2, bias_m=0.01, noise=2.0),
+)
+
+
+class BenchObserver:
+    """The benchmark's robot for :func:`perception.active.perceive`: renders the twin with
+    the condition's faults, and puts the robot at a requested view after checking it
+    collision-free."""
+
+    def __init__(self, twin, cond: Condition, rng: np.random.Generator):
+        from twin.sensor_faults import mount_error
+
+        self.twin, self.cond, self.rng = twin, cond, rng
+        self.delta = mount_error(*cond.mount, rng) if cond.mount != (0.0, 0.0) else None
+        self.moves = 0
+
+    def _faults(self, frame):
+        from twin.sensor_faults import biased_depth, misreported_pose
+
+        if self.cond.bias_m or self.cond.scale:
+            frame = biased_depth(frame, self.cond.bias_m, self.cond.scale)
+        if self.delta is not None:
+            frame = misreported_pose(frame, self.delta)
+        return frame
+
+    def frame(self):
+        return self._faults(self.twin.render_rgbd(noise_scale=self.cond.noise))
+
+    def check_frame(self):
+        from twin.transforms import planar
+
+        t, m, d = self.twin, self.twin.model, self.twin.data
+        q = d.qpos[t.ids.arm_qpos].copy()
+        k = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, "camera_check")
+        d.qpos[t.ids.arm_qpos] = m.key_qpos[k][t.ids.arm_qpos]
+        mujoco.mj_forward(m, d)
+        if self._collides():
+            d.qpos[t.ids.arm_qpos] = q
+            mujoco.mj_forward(m, d)
+            return None
+        f = self.frame()
+        base = planar(*t.base_pose())
+        d.qpos[t.ids.arm_qpos] = q
+        mujoco.mj_forward(m, d)
+        return f, base
+
+    def _collides(self) -> bool:
+        t = self.twin
+        ch = t.checker
+        ch.sync(t.model, t.data)
+        ch.data.mocap_pos[:] = t.data.mocap_pos
+        ch.data.mocap_quat[:] = t.data.mocap_quat
+        mujoco.mj_forward(ch.model, ch.data)
+        # the base and the arm at this pose, against the compartment, stand, floor, distractors
+        return bool(ch.in_collision(t.data.qpos[t.ids.arm_qpos][None])[0]) or _base_hits(t)
+
+    def move_to(self, view):
+        from perception.dataset import place_camera, view_arm_q
+
+        t, d = self.twin, self.twin.data
+        saved = d.qpos.copy()
+        place_camera(t, view.cam_xy, view.heading_rad, view_arm_q(t, 0.0, view.tilt_rad))
+        if self._collides():
+            d.qpos[:] = saved
+            mujoco.mj_forward(t.model, d)
+            return "the robot would collide there"
+        self.moves += 1
+        return None
+
+
+def _base_hits(twin) -> bool:
+    """Whether the base's footprint (grown by 5 cm) overlaps a distractor's or the
+    compartment's (the checker's arm query does not move the base)."""
+    from twin.distractors import RADIUS_M
+
+    x, y, yaw = twin.base_pose()
+    tc = twin.compartment_transform()
+    local = np.linalg.inv(tc) @ np.array([x, y, 0.0, 1.0])
+    if local[0] > -0.55 and abs(local[1]) < 1.5:  # within reach of the wall's face
+        return True
+    ds = twin.distractors
+    if ds is None:
+        return False
+    for name, mid in ds.mocap.items():
+        p = twin.data.mocap_pos[mid]
+        if p[2] < -1.0 or RADIUS_M[name] == 0.0:
+            continue
+        if np.hypot(p[0] - x, p[1] - y) < RADIUS_M[name] + 0.55:
+            return True
+    return False
+
+
+def _set_scene(twin, cond: Condition, rng: np.random.Generator, base_light, light0) -> None:
+    from twin import distractors as dis
+
+    m = twin.model
+    if cond.light != 1.0:  # the key light dimmed, the head light off
+        m.light_diffuse[twin.ids.key_light] = light0 * cond.light
+        m.vis.headlight.diffuse[:] = 0.0
+        m.vis.headlight.ambient[:] = base_light[1] * cond.light
+    if cond.wall == "seen":
+        tex = str(rng.choice(list(dis.WALL_TEXTURES_TRAIN)))
+        dis.set_wall_look(m, dis.WallLook(tex, tuple(rng.uniform(0.7, 1, 3))))
+    elif cond.wall == "unseen":
+        dis.set_wall_look(m, dis.WallLook(str(rng.choice(list(dis.WALL_TEXTURES_HELD_OUT))), (1.0, 1.0, 1.0)))
+    elif cond.wall == "dark":
+        dis.set_wall_look(m, dis.WallLook(None, tuple(rng.uniform(0.04, 0.1) * np.ones(3))))
+    else:
+        dis.set_wall_look(m, dis.WallLook(None, tuple(twin.scenario.wall_rgb)))
+
+
+def _error(t_est: np.ndarray, t_gt: np.ndarray) -> tuple[float, float]:
+    from twin.transforms import wrap_angle
+
+    d = float(np.linalg.norm(t_est[:2, 3] - t_gt[:2, 3]))
+    yaw = float(np.arctan2(t_est[1, 0], t_est[0, 0]) - np.arctan2(t_gt[1, 0], t_gt[0, 0]))
+    return d, abs(float(np.degrees(wrap_angle(yaw))))
+
+
+def _ok(err) -> bool:
+    return err[0] <= TOL_M and err[1] <= TOL_DEG
+
+
+def run_session(twin, cond: Condition, seed: int, k: int, net, model) -> dict:
+    """One frame of the suite: place, fault, perceive, score. Returns its record."""
+    from perception import active
+    from perception.dataset import place_view
+    from perception.estimator import estimate_compartment_pose
+
+    rng = np.random.default_rng([seed, k, 99])
+    twin.reset(seed)
+    base_light = (twin.model.vis.headlight.diffuse.copy(), twin.model.vis.headlight.ambient.copy())
+    light0 = twin.model.light_diffuse[twin.ids.key_light].copy()
+    try:
+        _set_scene(twin, cond, rng, base_light, light0)
+        for _ in range(30):  # a first view clear of the distractors
+            sign = rng.choice([-1.0, 1.0])
+            cam = place_view(twin, rng.uniform(*cond.dist_m), sign * np.radians(rng.uniform(*cond.bearing_deg)),
+                             np.radians(rng.uniform(-10, 10)), rng.uniform(-0.3, 0.3),
+                             np.radians(rng.uniform(-6, 6)), np.radians(rng.uniform(-15, 8)))
+            if twin.distractors is None or not _base_hits(twin):
+                break
+        if twin.distractors is not None:
+            if cond.scene == "distractors":
+                twin.distractors.lay_out(twin.data, rng, twin.compartment_transform(),
+                                         keep_clear=[(*twin.base_pose()[:2], 0.9)])
+            else:
+                twin.distractors.park(twin.data)
+            if cond.occluder > 0:
+                name = "cabinet" if cond.occluder > 0.3 else str(rng.choice(["cabinet", "column"]))
+                twin.distractors.place_occluder(twin.data, name, cam, twin.compartment_transform(), cond.occluder,
+                                                float(rng.choice([-1.0, 1.0])), rng.uniform(0.5, 0.9))
+            mujoco.mj_forward(twin.model, twin.data)
+        gt = twin.compartment_transform()
+        obs = BenchObserver(twin, cond, rng)
+        t0 = time.perf_counter()
+        sess = active.perceive(obs, lambda f, calibration=None: estimate_compartment_pose(
+            f, model=model, net=net, calibration=calibration), twin.model)
+        wall_s = time.perf_counter() - t0
+    finally:
+        twin.model.light_diffuse[twin.ids.key_light] = light0
+        twin.model.vis.headlight.diffuse[:], twin.model.vis.headlight.ambient[:] = base_light
+    rec = {"condition": cond.name, "seed": seed, "found": sess.estimate is not None, "reason": sess.reason,
+           "frames": sess.frames, "fused": sess.fused, "moves": len(sess.views), "views": sess.views,
+           "camera": sess.camera, "session_s": round(wall_s, 2), "log": sess.log}
+    if sess.estimate is not None:
+        e = _error(sess.estimate.transform(), gt)
+        rec.update(err_m=e[0], err_deg=e[1], correct=_ok(e), as_built=sess.estimate.checks.get("as_built"))
+    f = sess.first
+    if f is not None:
+        rec["single"] = {"found": f.found, "latency_ms": f.timing_ms.get("total"),
+                         "reasons": f.checks.get("gate", {}).get("reasons", [f.reason])}
+        if f.found:
+            e = _error(f.transform(), gt)
+            rec["single"].update(err_m=e[0], err_deg=e[1], correct=_ok(e))
+    rec["accepted_wrong"] = sum(not _ok(_error(a.transform(), gt)) for a in sess.accepted)
+    rec["_session"], rec["_truth"] = sess, gt
+    return rec
+
+
+def _summary(recs: list[dict]) -> dict:
+    n = len(recs)
+    found = [r for r in recs if r["found"]]
+    ok = [r for r in found if r["correct"]]
+    errs_m = [r["err_m"] for r in found]
+    errs_d = [r["err_deg"] for r in found]
+    single = [r["single"] for r in recs if "single" in r]
+    s_found = [s for s in single if s["found"]]
+    lat = [s["latency_ms"] for s in single if s.get("latency_ms") is not None]
+    return {
+        "frames": n, "correct": len(ok), "refused": n - len(found), "wrong_confident": len(found) - len(ok),
+        "accepted_wrong": int(sum(r["accepted_wrong"] for r in recs)),
+        "error_mean_m": _r(np.mean(errs_m)) if errs_m else None, "error_max_m": _r(np.max(errs_m)) if errs_m else None,
+        "error_mean_deg": _r(np.mean(errs_d)) if errs_d else None,
+        "error_max_deg": _r(np.max(errs_d)) if errs_d else None,
+        "latency_ms": {"median": _r(np.median(lat), 1), "max": _r(np.max(lat), 1)} if lat else None,
+        "single": {"correct": sum(bool(s.get("correct")) for s in s_found), "refused": len(single) - len(s_found),
+                   "wrong_confident": sum(not s.get("correct") for s in s_found)},
+        "frames_used_mean": _r(np.mean([r["frames"] for r in recs]), 2),
+        "moves_mean": _r(np.mean([r["moves"] for r in recs]), 2),
+    }
+
+
+def _r(x, nd: int = 5):
+    return None if x is None else round(float(x), nd)
+
+
+def bench_shift(args) -> dict:
+    from perception.estimator import default_model, default_network
+    from twin.errors import UnknownNameError
+    from twin.plant import scene_path
+    from twin.twin import Twin
+
+    n = 24 if getattr(args, "scenes", None) is None else int(args.scenes)
+    seed0 = int(getattr(args, "seed", 0) or 0)
+    names = getattr(args, "conditions", None)
+    conds = CONDITIONS
+    if names:
+        want = [x.strip() for x in str(names).split(",") if x.strip()]
+        unknown = [w for w in want if w not in {cd.name for cd in CONDITIONS}]
+        if unknown:
+            raise UnknownNameError(f"no condition(s) {unknown}; valid: {[cd.name for cd in CONDITIONS]}")
+        conds = tuple(cd for cd in CONDITIONS if cd.name in want)
+    net, model = default_network(), default_model()
+    load0 = os.getloadavg()
+    twins: dict = {}
+    recs: list[dict] = []
+    t_start = time.perf_counter()
+    try:
+        for cond in conds:
+            k = CONDITIONS.index(cond)  # a session's randomness does not depend on which others run
+            key = (*cond.as_built, True)
+            if key not in twins:
+                twins[key] = Twin(scene_path(cond.as_built[0], cond.as_built[1], distractors=True))
+            twin = twins[key]
+            for i in range(n):
+                rec = run_session(twin, cond, seed0 + i, k, net, model)
+                recs.append(rec)
+                e = f"{rec['err_m'] * 1000:.1f} mm" if rec["found"] else "refused"
+                print(f"bench perception shift: {cond.name} {i + 1}/{n} seed {seed0 + i}: {e}, {rec['frames']} frames, "
+                      f"{rec['moves']} moves ({rec['session_s']:.1f} s){'' if rec['found'] else ': ' + rec['reason']}",
+                      file=sys.stderr, flush=True)
+    finally:
+        for tw in twins.values():
+            tw.close()
+    out_path = getattr(args, "out", None)
+    fig = None
+    if out_path:
+        from manway_bench.perception_figures import figure_sessions
+
+        fig = str(figure_sessions(out_path, recs, model))
+    per = {cd.name: {"what": cd.what, **_summary([r for r in recs if r["condition"] == cd.name])} for cd in conds}
+    tot = _summary(recs)
+    sg = tot["single"]
+    return {
+        "suite": "shift", "scenes_per_condition": n, "seeds": [seed0, seed0 + n - 1],
+        "conditions": per,
+        "totals": {"frames": tot["frames"], "correct_pct": round(100 * tot["correct"] / max(tot["frames"], 1), 2),
+                   "refused_pct": round(100 * tot["refused"] / max(tot["frames"], 1), 2),
+                   "wrong_confident": tot["wrong_confident"], "accepted_wrong": tot["accepted_wrong"]},
+        "single_frame": {"correct_pct": round(100 * sg["correct"] / max(tot["frames"], 1), 2),
+                         "refused_pct": round(100 * sg["refused"] / max(tot["frames"], 1), 2),
+                         "wrong_confident": sg["wrong_confident"], "latency_ms": tot["latency_ms"]},
+        "tolerance": {"m": TOL_M, "deg": TOL_DEG},
+        "figure": fig,
+        "wall_s": round(time.perf_counter() - t_start, 1),
+        "load": {"start": [round(x, 2) for x in load0], "end": [round(x, 2) for x in os.getloadavg()]},
+        "machine": f"{platform.machine()} CPU, {os.cpu_count()} cores",
+        "records": [{k: v for k, v in r.items() if not k.startswith("_") and k != "log"} for r in recs]
+        if getattr(args, "records", False) else None,
+    }
+

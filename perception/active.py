@@ -1,0 +1,268 @@
+"""Perceiving with recovery: what the PERCEIVE phase does to get a pose it may act on, and
+the views it moves to when the first is refused (active perception).
+
+A session (:func:`perceive`):
+
+1. *Camera check* (:mod:`perception.camcheck`): one frame in the ``camera_check`` pose,
+   the camera's mounting and depth bias/scale fitted against the robot's own deck; a check
+   that does not verify, or that finds the camera beyond what may be corrected, ends the
+   session with its reason (the camera needs recalibrating: nothing is estimated with it).
+2. At the current view, up to :data:`SINGLE_FRAMES` frames, then a fused set of
+   :data:`FUSE_FRAMES` still frames (:mod:`perception.fusion`) when the stereo noise is
+   high or a frame was refused for its fit.
+3. Then better views, planned from the roughest pose seen (an estimate the gate refused,
+   or the network's alone, :func:`plan_views`): on the wall's axis 2 m out, nearer (1.5 m:
+   the stereo noise grows with the square of the distance), and 0.6 m to either side
+   (around an occluder), ordered by why the frames were refused. The observer moves the
+   robot and verifies each move like every other; a move it refuses is skipped.
+4. A pose is *confirmed* when two accepted estimates from different frames agree within
+   :data:`AGREE_M` / :data:`AGREE_DEG`; the one that agrees best with the depth is kept.
+   An accepted estimate that no other confirms is never returned.
+
+The observer (the server's PERCEIVE adapter, or the benchmark's) supplies frames and moves;
+the policy is the same for both.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from perception import camcheck
+from perception.estimator import PoseEstimate
+from perception.fusion import fuse_depth
+from twin.camera import RGBDFrame
+from twin.transforms import wrap_angle
+
+SINGLE_FRAMES = 3
+FUSE_FRAMES = 8
+MAX_MOVES = 3
+AGREE_M, AGREE_DEG = 0.008, 0.5
+NOISY = 2.5  # a measured noise factor above this: fuse frames at once
+VIEW_AXIS_M, VIEW_NEAR_M, VIEW_SIDE_M = 2.0, 1.5, 0.6
+STEP_BACK_M = 1.2  # with nothing to plan from, the camera steps back this far
+PERCEIVE_TILT_DEG = 20.0  # the perceive keyframe looks this far down
+MANWAY_HEIGHT_M = 1.15
+
+
+@dataclass(frozen=True)
+class View:
+    """A place to perceive from: the colour camera's floor position ``cam_xy`` (2,) [m] and
+    heading [rad] in the world, the arm's tilt [rad] off the perceive keyframe (+ looks
+    further down), and a ``label`` for the log."""
+
+    cam_xy: tuple[float, float]
+    heading_rad: float
+    tilt_rad: float
+    label: str
+
+
+class Observer(Protocol):
+    """What a session needs from the robot (see the module doc)."""
+
+    def check_frame(self) -> tuple[RGBDFrame, np.ndarray] | None:
+        """A frame in the ``camera_check`` pose and the base's world pose (4 x 4) it was taken
+        from; the arm goes back to perceive after it. None if the move was refused."""
+
+    def frame(self) -> RGBDFrame | None:
+        """A fresh frame at the current view (None: none came)."""
+
+    def move_to(self, view: View) -> str | None:
+        """Move to ``view``, verified; None when there, else why not."""
+
+
+@dataclass
+class Session:
+    """What a session did: the confirmed ``estimate`` (None: refused, ``reason`` says why),
+    the ``first`` single-frame estimate, every estimate the gate ``accepted`` (for the
+    benchmark's count of confident errors), the camera check, the views visited, the frames
+    and fused sets used, and a log in words."""
+
+    estimate: PoseEstimate | None = None
+    reason: str = ""
+    first: PoseEstimate | None = None
+    first_frame: RGBDFrame | None = field(default=None, repr=False)
+    final_frame: RGBDFrame | None = field(default=None, repr=False)
+    accepted: list = field(default_factory=list)
+    camera: dict = field(default_factory=dict)
+    views: list = field(default_factory=list)
+    frames: int = 0
+    fused: int = 0
+    log: list = field(default_factory=list)
+
+
+def _yaw(t: np.ndarray) -> float:
+    return float(np.arctan2(t[1, 0], t[0, 0]))
+
+
+def agree(a: PoseEstimate, b: PoseEstimate, tol_m: float = AGREE_M, tol_deg: float = AGREE_DEG) -> bool:
+    """Whether two found estimates give the same pose (planar position and yaw)."""
+    ta, tb = a.transform(), b.transform()
+    d = float(np.linalg.norm(ta[:2, 3] - tb[:2, 3]))
+    return d <= tol_m and abs(float(np.degrees(wrap_angle(_yaw(ta) - _yaw(tb))))) <= tol_deg
+
+
+def plan_views(t_w_c: np.ndarray, cam_height_m: float, reasons: list[str]) -> list[View]:
+    """Views of the man-way wall of the rough pose ``t_w_c`` (4 x 4), best first for why the
+    last frames were refused (``reasons``): on the wall's axis at 2 m, at 1.5 m, and 0.6 m
+    to either side at 2 m looking at the man-way; each with the arm tilted to put the
+    man-way's centre (1.15 m high) in the middle of the image for a camera ``cam_height_m``
+    [m] above the floor."""
+    why = " ".join(reasons).lower()
+    yaw = _yaw(t_w_c)
+    o, nx, ny = t_w_c[:2, 3], np.array([np.cos(yaw), np.sin(yaw)]), np.array([-np.sin(yaw), np.cos(yaw)])
+
+    def view(dist, side, label):
+        xy = o - dist * nx + side * ny
+        heading = float(np.arctan2(*(o - xy)[::-1]))
+        horiz = float(np.hypot(*(o - xy)))
+        down = np.degrees(np.arctan2(cam_height_m - MANWAY_HEIGHT_M, horiz))
+        return View((float(xy[0]), float(xy[1])), heading, float(np.radians(down - PERCEIVE_TILT_DEG)), label)
+
+    axis, near = view(VIEW_AXIS_M, 0.0, "axis 2.0 m"), view(VIEW_NEAR_M, 0.0, "axis 1.5 m")
+    left, right = view(VIEW_AXIS_M, VIEW_SIDE_M, "left 0.6 m"), view(VIEW_AXIS_M, -VIEW_SIDE_M, "right 0.6 m")
+    if any(w in why for w in ("occlud", "disagrees with the depth", "little of the man-way")):
+        order = [left, right, axis, near]
+    elif any(w in why for w in ("noise", "rmse", "little of the wall", "fitness")):
+        order = [near, axis, left, right]
+    else:
+        order = [axis, near, left, right]
+    return order
+
+
+def _rough(ests: list[PoseEstimate]) -> np.ndarray | None:
+    """The best rough pose among refused estimates: the gate's candidate that agreed most
+    with the depth, else the network's pose."""
+    best, score = None, -1.0
+    for e in ests:
+        if e.candidate is not None:
+            a = float(e.checks.get("gate", {}).get("agreement", 0.0))
+            if a > score:
+                best, score = e.candidate, a
+    if best is None:
+        for e in ests:
+            if e.dope_candidate is not None:
+                return e.dope_candidate
+    return best
+
+
+def perceive(observer: Observer, estimate: Callable[..., PoseEstimate], model,
+             max_moves: int = MAX_MOVES, fuse_frames: int = FUSE_FRAMES) -> Session:
+    """Run a session (see the module doc). ``estimate(frame, calibration=...)`` is the
+    estimator (:func:`perception.estimator.estimate_compartment_pose` with its model and
+    network bound); ``model`` the robot's MuJoCo model (the camera check's reference)."""
+    s = Session()
+    got = observer.check_frame()
+    if got is None:
+        s.reason = "camera check: the move to the check pose was refused"
+        return s
+    frame, t_w_base = got
+    chk = camcheck.camera_check(frame.depth, frame.k_depth, np.linalg.inv(t_w_base) @ frame.t_world_depth, model)
+    s.camera = chk.to_dict()
+    s.log.append(f"camera check: {chk.reason}: {chk.describe()}")
+    if not (chk.verified and chk.correctable):
+        s.reason = f"camera check failed ({chk.reason}): {chk.describe()}"
+        return s
+    cal = camcheck.Calibration.from_check(chk)
+    confirmed: list[PoseEstimate] = []
+    refused: list[PoseEstimate] = []
+    reasons: list[str] = []
+    frames_of: dict = {}
+
+    def consider(e: PoseEstimate, label: str, f: RGBDFrame) -> PoseEstimate | None:
+        if s.first is None:
+            s.first, s.first_frame = e, f
+        if not e.found:
+            refused.append(e)
+            why = "; ".join(e.checks.get("gate", {}).get("reasons", [])) or e.reason
+            reasons.append(why)
+            s.log.append(f"{label}: refused: {why}")
+            return None
+        s.accepted.append(e)
+        s.log.append(f"{label}: accepted")
+        match = [c for c in confirmed if agree(c, e)]
+        confirmed.append(e)
+        frames_of[id(e)] = f
+        if match:
+            best = max([match[0], e], key=lambda x: x.checks.get("gate", {}).get("agreement", 0.0))
+            s.final_frame = frames_of[id(best)]
+            return best
+        return None
+
+    last: dict = {"frame": frame}
+
+    def at_view(label: str) -> PoseEstimate | None:
+        frames: list[RGBDFrame] = []
+        for i in range(SINGLE_FRAMES):
+            f = observer.frame()
+            if f is None:
+                continue
+            frames.append(f)
+            last["frame"] = f
+            s.frames += 1
+            e = estimate(f, calibration=cal)
+            got = consider(e, f"{label} frame {i + 1}", f)
+            if got is not None:
+                return got
+            noise = float(e.checks.get("floor", {}).get("noise_factor") or 1.0)
+            if not e.found and i >= 1 and noise <= NOISY and e.reason == "no_detection":
+                break  # a second frame without a detection: fusing will not find one either
+            if not e.found and noise > NOISY:
+                break  # fuse at once
+        while len(frames) < fuse_frames:
+            f = observer.frame()
+            if f is None:
+                break
+            frames.append(f)
+            s.frames += 1
+        if len(frames) >= 2:
+            s.fused += 1
+            fused = fuse_depth(frames[-fuse_frames:])
+            e = estimate(fused, calibration=cal)
+            got = consider(e, f"{label} fused ({min(len(frames), fuse_frames)} frames)", fused)
+            if got is not None:
+                return got
+            if e.found:  # a second fused set to confirm it
+                frames2 = [f for f in (observer.frame() for _ in range(fuse_frames)) if f is not None]
+                s.frames += len(frames2)
+                if len(frames2) >= 2:
+                    s.fused += 1
+                    fused2 = fuse_depth(frames2)
+                    return consider(estimate(fused2, calibration=cal), f"{label} fused again", fused2)
+        return None
+
+    got = at_view("view 1")
+    moves = 0
+    tried: set[str] = set()
+    while got is None and moves < max_moves:
+        rough = _rough(refused + confirmed)
+        cam_h = float(last["frame"].t_world_color[2, 3])
+        if rough is None:  # nothing seen to plan from: step back for a wider view, once
+            tc = last["frame"].t_world_color
+            fwd = tc[:2, 2] / max(float(np.linalg.norm(tc[:2, 2])), 1e-9)
+            views = [View((float(tc[0, 3] - STEP_BACK_M * fwd[0]), float(tc[1, 3] - STEP_BACK_M * fwd[1])),
+                          float(np.arctan2(fwd[1], fwd[0])), 0.0, f"back {STEP_BACK_M} m")]
+        else:
+            views = plan_views(rough, cam_h, reasons[-3:])
+        views = [v for v in views if v.label not in tried]
+        if not views:
+            break
+        v = views[0]
+        tried.add(v.label)
+        why = observer.move_to(v)
+        moves += 1
+        if why is not None:
+            s.log.append(f"move to {v.label} refused: {why}")
+            continue
+        s.views.append(v.label)
+        got = at_view(v.label)
+    if got is None:
+        last = reasons[-1] if reasons else "no frames"
+        s.reason = f"no confirmed pose after {s.frames} frames, {s.fused} fused sets, {len(s.views)} moves: {last}"
+        return s
+    s.estimate = got
+    s.reason = "ok"
+    return s

@@ -42,7 +42,8 @@ FUSE_FRAMES = 8
 MAX_MOVES = 3
 AGREE_M, AGREE_DEG = 0.008, 0.5
 NOISY = 2.5  # a measured noise factor above this: fuse frames at once
-VIEW_AXIS_M, VIEW_NEAR_M, VIEW_SIDE_M = 2.0, 1.5, 0.6
+VIEW_AXIS_M, VIEW_NEAR_M, VIEW_CLOSE_M, VIEW_SIDE_M = 2.0, 1.5, 1.2, 0.6
+FUSE_NOISY = 16  # frames fused at a view where the stereo noise is high
 STEP_BACK_M = 1.2  # with nothing to plan from, the camera steps back this far
 PERCEIVE_TILT_DEG = 20.0  # the perceive keyframe looks this far down
 MANWAY_HEIGHT_M = 1.15
@@ -123,10 +124,13 @@ def plan_views(t_w_c: np.ndarray, cam_height_m: float, reasons: list[str]) -> li
         return View((float(xy[0]), float(xy[1])), heading, float(np.radians(down - PERCEIVE_TILT_DEG)), label)
 
     axis, near = view(VIEW_AXIS_M, 0.0, "axis 2.0 m"), view(VIEW_NEAR_M, 0.0, "axis 1.5 m")
+    close = view(VIEW_CLOSE_M, 0.0, "axis 1.2 m")
     left, right = view(VIEW_AXIS_M, VIEW_SIDE_M, "left 0.6 m"), view(VIEW_AXIS_M, -VIEW_SIDE_M, "right 0.6 m")
-    if any(w in why for w in ("occlud", "disagrees with the depth", "little of the man-way")):
+    if "noisy" in why or "noise x" in why:
+        order = [close, near, axis]
+    elif any(w in why for w in ("occlud", "disagrees with the depth", "little of the man-way")):
         order = [left, right, axis, near]
-    elif any(w in why for w in ("noise", "rmse", "little of the wall", "fitness")):
+    elif any(w in why for w in ("rmse", "little of the wall", "fitness")):
         order = [near, axis, left, right]
     else:
         order = [axis, near, left, right]
@@ -196,6 +200,7 @@ def perceive(observer: Observer, estimate: Callable[..., PoseEstimate], model,
 
     def at_view(label: str) -> PoseEstimate | None:
         frames: list[RGBDFrame] = []
+        n_fuse = fuse_frames
         for i in range(SINGLE_FRAMES):
             f = observer.frame()
             if f is None:
@@ -211,8 +216,9 @@ def perceive(observer: Observer, estimate: Callable[..., PoseEstimate], model,
             if not e.found and i >= 1 and noise <= NOISY and e.reason == "no_detection":
                 break  # a second frame without a detection: fusing will not find one either
             if not e.found and noise > NOISY:
-                break  # fuse at once
-        while len(frames) < fuse_frames:
+                n_fuse = max(fuse_frames, FUSE_NOISY)
+                break  # fuse at once, more frames
+        while len(frames) < n_fuse:
             f = observer.frame()
             if f is None:
                 break
@@ -220,13 +226,13 @@ def perceive(observer: Observer, estimate: Callable[..., PoseEstimate], model,
             s.frames += 1
         if len(frames) >= 2:
             s.fused += 1
-            fused = fuse_depth(frames[-fuse_frames:])
+            fused = fuse_depth(frames[-n_fuse:])
             e = estimate(fused, calibration=cal)
-            got = consider(e, f"{label} fused ({min(len(frames), fuse_frames)} frames)", fused)
+            got = consider(e, f"{label} fused ({min(len(frames), n_fuse)} frames)", fused)
             if got is not None:
                 return got
             if e.found:  # a second fused set to confirm it
-                frames2 = [f for f in (observer.frame() for _ in range(fuse_frames)) if f is not None]
+                frames2 = [f for f in (observer.frame() for _ in range(n_fuse)) if f is not None]
                 s.frames += len(frames2)
                 if len(frames2) >= 2:
                     s.fused += 1

@@ -236,6 +236,16 @@ def estimate_compartment_pose(frame: RGBDFrame, method: str = "hybrid", model: m
     timing["total"] = (time.perf_counter() - t_start) * 1e3
     if not tried:
         return _result(False, "no_detection", method, None, nan, nan, timing, kp, checks=checks)
+    if fc.verified and not fc.consistent:
+        # the floor judged again without the compartment's foot and stand (C x -1.0..1.3 m,
+        # y +-1.3 m) under the best candidate: noisy depth of a wall's foot passes for floor
+        best0 = max(tried, key=lambda x: x[1].wfit.taken.score.agreement)[1]
+        fc2 = floorcheck.floor_check(frame.depth, frame.k_depth, frame.t_world_depth,
+                                     exclude_c=(best0.t, (-1.0, 1.3, -1.3, 1.3)))
+        checks["floor_without_compartment"] = fc2.to_dict()
+        if fc2.verified:
+            fc = fc2
+            tried = [(src, _regate(cnd, fc)) for src, cnd in tried]
     acc = [(src, cnd) for src, cnd in tried if cnd.verdict.accepted]
     distinct = [cnd for i, (_, cnd) in enumerate(acc) if not any(_same_pose(cnd.t, o.t) for _, o in acc[:i])]
     src, best = acc[0] if acc else max(tried, key=lambda x: x[1].wfit.taken.score.agreement)
@@ -261,6 +271,7 @@ class _Candidate:
     verdict: gate.GateResult
     fitness: float
     rmse_m: float
+    gate_input: gate.GateInput
 
 
 def _refine(frame: RGBDFrame, pts: np.ndarray, t_init: np.ndarray, model, noise: float, fc,
@@ -280,7 +291,15 @@ def _refine(frame: RGBDFrame, pts: np.ndarray, t_init: np.ndarray, model, noise:
                         agreement=taken.score.agreement, agree_points=taken.score.agree,
                         rim_seen=taken.rim_seen, model=wfit.model, determined=wfit.determined,
                         wall_reason=wfit.reason)
-    return _Candidate(t_final, wfit, gate.judge(gi), ev_fit, ev_rmse)
+    return _Candidate(t_final, wfit, gate.judge(gi), ev_fit, ev_rmse, gi)
+
+
+def _regate(cnd: _Candidate, fc) -> _Candidate:
+    """The candidate judged again with another floor check."""
+    from dataclasses import replace
+
+    gi = replace(cnd.gate_input, floor_verified=fc.verified, floor_consistent=fc.consistent)
+    return replace(cnd, verdict=gate.judge(gi), gate_input=gi)
 
 
 def _same_wall(a: np.ndarray, b: np.ndarray) -> bool:

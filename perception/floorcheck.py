@@ -117,10 +117,12 @@ def _follows_floor(zm: np.ndarray, zf: np.ndarray, rows: int = 3) -> np.ndarray:
 
 
 def floor_check(depth: np.ndarray, k: Intrinsics, t_world_cam: np.ndarray, stride: int = 4,
-                iters: int = 8) -> FloorCheck:
+                iters: int = 8, exclude_c: tuple[np.ndarray, tuple] | None = None) -> FloorCheck:
     """Fit bias, scale and tilt of ``depth`` ``(H, W)`` [m] (0 = hole) against the floor
     z = 0 seen by a camera with intrinsics ``k`` at the kinematic world pose
-    ``t_world_cam`` (4 x 4, OpenCV). See the module doc."""
+    ``t_world_cam`` (4 x 4, OpenCV). ``exclude_c``: ``(T_W_C, (x0, x1, y0, y1))``, a
+    rectangle of the floor [m] in the frame C of a compartment pose left out (the wall's
+    foot and the stand, where noisy depth of the wall passes for floor). See the module doc."""
     t_world_cam = check_finite("t_world_cam", t_world_cam, (4, 4))
     if depth.shape != (k.height, k.width):
         raise InvalidInputError(f"depth must have shape {(k.height, k.width)}, got {depth.shape}")
@@ -138,6 +140,11 @@ def floor_check(depth: np.ndarray, k: Intrinsics, t_world_cam: np.ndarray, strid
     cand = (zm > 0) & (zf > c.DEPTH_RANGE_M[0]) & (zf < c.DEPTH_RANGE_M[1])
     cand &= np.abs(zm - zf) < WINDOW_M[0] + WINDOW_M[1] * zf
     cand &= _follows_floor(zm, zf)
+    if exclude_c is not None:
+        t_wc, (x0, x1, y0, y1) = exclude_c
+        hit = t_world_cam[:3, 3] + (rays @ t_world_cam[:3, :3].T) * np.where(np.isfinite(zf), zf, 0.0)[..., None]
+        loc = (hit - t_wc[:3, 3]) @ t_wc[:3, :3]
+        cand &= ~((loc[..., 0] > x0) & (loc[..., 0] < x1) & (loc[..., 1] > y0) & (loc[..., 1] < y1))
     n = int(cand.sum())
     if n < MIN_FLOOR_PIXELS:
         return _unverified("too_little_floor", n)

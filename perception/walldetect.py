@@ -52,7 +52,7 @@ def vertical_planes(points_w: np.ndarray, cam_w: np.ndarray, rng: np.random.Gene
         # least squares on the support, then the pose
         q = xy[best_in]
         ctr = q.mean(0)
-        _, _, vt = np.linalg.svd(q - ctr)
+        _, _, vt = np.linalg.svd(q - ctr, full_matrices=False)
         n = vt[1]
         along = (q - ctr) @ vt[0]
         if along.max() - along.min() >= MIN_WALL_LENGTH_M:

@@ -302,8 +302,10 @@ def model_points(p: dict, cam_c: np.ndarray, spacing_m: float = SPACING_M) -> np
     return np.vstack(out) if out else np.zeros((0, 3))
 
 
-def score_params(judge: DepthJudge, t_w_c: np.ndarray, p: dict, cam_c: np.ndarray) -> Score:
-    pts = model_points(p, cam_c)
+def score_params(judge: DepthJudge, t_w_c: np.ndarray, p: dict, cam_c: np.ndarray,
+                 spacing_m: float = SPACING_M) -> Score:
+    """The parametric wall ``p`` (see :data:`BOUNDS`) judged against the depth."""
+    pts = model_points(p, cam_c, spacing_m)
     pw = pts @ t_w_c[:3, :3].T + t_w_c[:3, 3]
     a, cn, o, inside = judge.classify(pw)
     return Score(int(inside.sum()), int(a.sum()), int(cn.sum()), int(o.sum()))
@@ -350,21 +352,22 @@ def scan_start(judge: DepthJudge, t_w_c: np.ndarray) -> dict:
 
 
 def fit_as_built(judge: DepthJudge, t_w_c: np.ndarray, start: dict | None = None,
-                 free=("y", "zc", "r", "w", "h")) -> AsBuilt:
+                 free=("y", "zc", "r")) -> AsBuilt:
     """Fit the parametric front wall (see the module doc) in the frame C of ``t_w_c``:
     starting values from :func:`scan_start` (or ``start``); the along-wall position over
-    +-24 mm with the whole model; the scans again at that position (the man-way's height and
-    radius are judged about a centre that is now right); a coordinate search of the
-    ``free`` parameters within :data:`BOUNDS`; then the centre of the along-wall plateau in
-    millimetres. ``free=("y",)`` from the design is the design's fit."""
+    +-12 mm with the whole model; the scans again at that position (the man-way's height
+    and radius, the wall's width and height judged about a centre that is now right); a
+    coordinate search of the ``free`` parameters within :data:`BOUNDS`; then the centre of
+    the along-wall plateau in millimetres. ``free=("y",)`` from the design is the design's
+    fit. The searches use the model on a 3 cm grid, the plateau on 2 cm."""
     cam_c = (np.linalg.inv(t_w_c) @ np.append(judge.cam_w, 1.0))[:3]
     p = scan_start(judge, t_w_c) if start is None else dict(start)
     seen = {k: False for k in BOUNDS}
 
-    def line(name, p, offsets):
+    def line(name, p, offsets, spacing=0.03):
         lo, hi = BOUNDS[name]
         vals = np.unique(np.clip(p[name] + offsets, lo, hi))
-        scores = [score_params(judge, t_w_c, {**p, name: float(v)}, cam_c) for v in vals]
+        scores = [score_params(judge, t_w_c, {**p, name: float(v)}, cam_c, spacing) for v in vals]
         values = np.array([s_.value for s_ in scores])
         if values.max() - values.min() > 2:
             seen[name] = True
@@ -372,23 +375,28 @@ def fit_as_built(judge: DepthJudge, t_w_c: np.ndarray, start: dict | None = None
         j = int(top[len(top) // 2])
         return float(vals[j]), scores[j]
 
-    p["y"], best = line("y", p, np.arange(-0.024, 0.0241, 0.003))
-    if start is None and any(n in free for n in ("zc", "r", "w", "h")):
+    p["y"], best = line("y", p, np.arange(-0.012, 0.0121, 0.003))
+    if start is None and any(n in free for n in ("zc", "r")):
         p2 = scan_start(judge, t_w_c @ planar(0.0, p["y"], 0.0))
         p = {**p2, "y": p["y"]}
-    best = score_params(judge, t_w_c, p, cam_c)
-    for name in [n for n in ("y", "zc", "r", "y", "w", "h") if n in free]:
-        v, sc = line(name, p, STEPS[name] * 0.5 * np.arange(-3, 4))
-        if sc.value >= best.value:
-            p[name], best = v, sc
-    # the along-wall position: the centre of its plateau, in millimetres
+        seen.update(w=p["w"] != design()["w"], h=p["h"] != design()["h"])
+        best = score_params(judge, t_w_c, p, cam_c, 0.03)
+        for name in [n for n in ("zc", "r", "y") if n in free]:
+            v, sc = line(name, p, STEPS[name] * 0.5 * np.arange(-2, 3))
+            if sc.value >= best.value:
+                p[name], best = v, sc
+    # the along-wall position: the centre of its plateau, in millimetres (the profile
+    # smoothed over 3 mm: with noisy depth the counts jitter by a few points per step)
     ys = p["y"] + np.arange(-0.008, 0.0081, 0.001)
-    vals = np.array([score_params(judge, t_w_c, {**p, "y": float(y)}, cam_c).value for y in ys])
-    top = ys[vals >= vals.max() - 1]
+    vals = np.array([score_params(judge, t_w_c, {**p, "y": float(y)}, cam_c).value for y in ys], float)
+    sm = np.convolve(np.pad(vals, 1, mode="edge"), [0.25, 0.5, 0.25], mode="valid")
+    top = ys[sm >= sm.max() - 1.5]
     p["y"] = float(0.5 * (top.min() + top.max()))
     final = score_params(judge, t_w_c, p, cam_c)
-    return AsBuilt(p["y"], p["zc"], p["r"], p["w"], p["h"], seen, float(0.5 * (top.max() - top.min())), final,
-                   rim_seen(judge, t_w_c, p))
+    spread = float(0.5 * (top.max() - top.min()))
+    if top.min() <= ys[0] + 1e-9 or top.max() >= ys[-1] - 1e-9:
+        spread = max(spread, 0.008)  # the plateau runs past the window: not pinned
+    return AsBuilt(p["y"], p["zc"], p["r"], p["w"], p["h"], seen, spread, final, rim_seen(judge, t_w_c, p))
 
 
 def rim_seen(judge: DepthJudge, t_w_c: np.ndarray, p: dict) -> float:

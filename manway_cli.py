@@ -23,7 +23,7 @@ def _emit(result: dict, as_json: bool) -> None:
 
 
 def cmd_serve(args: argparse.Namespace) -> int:
-    from server.main import serve
+    from server.api.serve import serve
 
     return serve(host=args.host, port=args.port, viser_port=args.viser_port)
 
@@ -48,7 +48,7 @@ def cmd_train_policy(args: argparse.Namespace) -> int:
     from planning.train_policy import config_from_args, train
 
     name = args.name or ("ppo_no_waypoint" if args.no_waypoint else "ppo_waypoint")
-    summary = train(config_from_args(args), name, command="manway " + " ".join(sys.argv[1:]))
+    summary = train(config_from_args(args), name, command="manway " + " ".join(sys.argv[1:]), figure=args.figure)
     print(json.dumps({k: summary[k] for k in ("name", "trained_steps", "training_wall_s")}), file=sys.stderr)
     return 0
 
@@ -77,7 +77,7 @@ def cmd_train_pose(args: argparse.Namespace) -> int:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    from server.evaluate import evaluate
+    from campaign.evaluate import evaluate
 
     result = evaluate(trials=args.trials, seed=args.seed, workers=args.workers, fault=args.fault,
                       ray_address=args.ray_address, report=args.report, db_path=args.db,
@@ -118,6 +118,7 @@ def build_parser() -> argparse.ArgumentParser:
     tp.add_argument("--seed", type=int, default=None, help="training seed (default 1)")
     tp.add_argument("--name", default=None, help="file stem under planning/policies/")
     tp.add_argument("--resume", default=None, help="start from this saved policy (file stem)")
+    tp.add_argument("--figure", default=None, help="draw every training log's reward curves into this PNG")
     tp.set_defaults(func=cmd_train_policy)
     pd = tsub.add_parser("pose-dataset", help="render the pose network's synthetic dataset")
     pd.add_argument("--out", default="data/pose_dataset.npz")
@@ -158,8 +159,9 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--shift", action="store_true",
                    help="perception: the shift suite (occluders, textures, sensor faults, as-built, views)")
     b.add_argument("--conditions", default=None, help="perception --shift: comma-separated condition names")
-    b.add_argument("--out", default=None, help="perception --shift: write the refused/recovered figure here")
     b.add_argument("--records", action="store_true", help="perception --shift: every session's record in the JSON")
+    b.add_argument("--out", default=None, help="planners: write the figures into this folder (default: none); "
+                   "perception --shift: write the refused/recovered figure (PNG) here")
     b.set_defaults(func=cmd_bench)
     return p
 

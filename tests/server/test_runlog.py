@@ -7,9 +7,9 @@ import sqlite3
 import httpx
 import pytest
 
-from server.app import create_app
+from server.api.main import create_app
 from server.runlog import RunLog
-from tests.server.conftest import AUTH, client_for, cmd, settings, start_server
+from tests.server.conftest import AUTH, STILL, client_for, cmd, settings, start_server
 
 
 def test_hash_chain_detects_an_edited_row(tmp_path):
@@ -44,7 +44,7 @@ def test_restart_comes_up_safe(tmp_path, last, state):
     log = RunLog(tmp_path / "runs.sqlite3")
     log.append("state", "transition", {"from": "X", "to": last}, run_id=4)
     log.close()
-    from tests.server.test_task import SWEEP  # restart rules are the machine's, whatever the phases
+    from tests.server.sweep import SWEEP  # restart rules are the machine's, whatever the phases
 
     with client_for(create_app(settings(tmp_path), handlers=SWEEP)) as c:
         t = c.get("/api/task").json()
@@ -54,7 +54,7 @@ def test_restart_comes_up_safe(tmp_path, last, state):
             assert c.post("/api/task/step", headers=cmd("k")).status_code == 409
             assert c.post("/api/reset", headers=AUTH).json()["state"] == "IDLE"
         s = c.get("/api/state").json()
-        assert not s["arm_moving"] and s["base_twist"] == [0.0, 0.0]
+        assert not s["arm_moving"] and s["base_twist"] == STILL
         assert c.get("/api/log/verify").json()["ok"]
         # the next run gets a new id
         c.post("/api/task/step", params={"wait": True}, headers=cmd("n"))

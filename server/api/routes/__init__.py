@@ -1,0 +1,23 @@
+"""One router module per resource, included by :func:`server.api.main.create_app` in ``ROUTERS``'s order."""
+
+from __future__ import annotations
+
+from server.api.routes import (
+    components,
+    events,
+    health,
+    history,
+    irm,
+    layers,
+    navigation,
+    perception,
+    policy,
+    robot,
+    safety,
+    scene,
+    task,
+    view,
+)
+
+ROUTERS = tuple(m.router for m in (health, robot, safety, scene, policy, task, perception, irm, navigation, events,
+                                   components, history, layers, view))

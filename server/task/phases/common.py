@@ -1,0 +1,43 @@
+"""Helpers every phase uses: its component, keyframes, verified moves and waits."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from server.task.context import PhaseContext
+from server.task.models import JointMoveResult
+from twin.errors import UnavailableError
+
+MOVE_SPEED = 0.5  # fraction of the velocity limits for the phases' joint moves
+
+
+def component(ctx: PhaseContext, name: str):
+    comp = ctx.extras.get("components")
+    if comp is None:
+        raise UnavailableError(f"{name} not available: no components loaded")
+    return comp.get(name)
+
+
+def keyframe_q(ctx: PhaseContext, key: str) -> np.ndarray:
+    """The arm's joint positions (6,) [rad] of the MJCF keyframe ``key``."""
+    with ctx.sim.access() as twin:
+        return twin.keyframe_arm_q(key)
+
+
+def move_and_wait(ctx: PhaseContext, q, speed: float = MOVE_SPEED) -> JointMoveResult:
+    """A verified joint move, then wait (cancellable) until the arm is at rest."""
+    ctx.check_cancel()
+    res = ctx.motion.move_joints(q, speed, compartment_w=ctx.compartment_w)
+    ctx.motion.wait_idle(res.duration_s + 5.0, ctx.cancel)
+    with ctx.sim.access() as twin:
+        return res.model_copy(update={"q_reached": twin.state().q.tolist()})
+
+
+def run_verified(ctx: PhaseContext, traj) -> float:
+    """Hand a verified trajectory to the twin and wait (cancellable) until it is done."""
+    ctx.check_cancel()
+    dur = ctx.motion.execute(traj)
+    ctx.motion.wait_idle(dur + 5.0, ctx.cancel)
+    return dur
+
+

@@ -1,0 +1,289 @@
+"""The simulation loop: steps the twin in its own thread at a real-time factor.
+
+Every access to the twin from another thread goes through :meth:`SimLoop.access`, which
+holds the loop's lock; the loop holds it for one control tick of physics at most (a few
+hundred microseconds), and yields to a waiting thread before the next tick even in the
+as-fast-as-possible mode, so an e-stop reaches the twin within one tick.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+
+from twin import constants as c
+from twin.errors import StateError
+from twin.twin import Twin
+
+
+class Cancelled(StateError):
+    """A wait was cancelled (abort, e-stop or shutdown)."""
+
+
+class SimLoop:
+    """Owns the twin and steps it; ``tick_s`` is the control tick in simulated seconds."""
+
+    def __init__(self, twin: Twin, realtime_factor: float = 1.0, tick_s: float = 0.01,
+                 lockstep: bool = False):
+        self.twin = twin
+        # lockstep: the loop never steps on its own; simulated time advances only while a
+        # caller waits in :meth:`wait_until` (or a controller steps it), so a run is the same
+        # every time for the same commands: what campaigns use to replay a trial from its seed
+        self.lockstep = bool(lockstep)
+        self.lock = threading.RLock()
+        self.realtime_factor = float(realtime_factor)
+        self.tick_s = tick_s
+        self.steps_per_tick = max(1, round(tick_s / c.TIMESTEP_S))
+        self.ticks = 0
+        self._waiting = 0
+        self._count_lock = threading.Lock()
+        self._tick = threading.Condition()
+        self._base_until: float | None = None  # sim time when a timed base move ends
+        # an e-stop request: set by any thread without waiting, applied before the next
+        # physics step by whichever thread holds the lock first
+        self._stop_req = threading.Event()
+        self._stop_req_t = 0.0
+        self._steps_since_req = 0
+        self.last_stop: dict | None = None  # when the last request was applied
+        self._external = 0  # controllers stepping the twin themselves (see ``external``)
+        self.on_step: list[Callable[[Twin], None]] = []  # called under the lock after stepping
+        self.alarm: str | None = None  # a watchdog's reason to stop (e.g. the dam dropped)
+        self.noise_scale = 1.0  # depth-noise scale of the camera (fault injection raises it)
+        self.camera_filter: Callable | None = None  # frame -> frame, for fault injection
+        self.estimate_filter: Callable | None = None  # pose estimate -> estimate, likewise
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    # --- thread -------------------------------------------------------------------------
+    def start(self) -> None:
+        self._thread = threading.Thread(target=self._run, name="manway-sim", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        next_t = time.perf_counter()
+        while not self._stop.is_set():
+            if self.lockstep:
+                self._stop.wait(0.05)
+                continue
+            self._tick_once()
+            if self.realtime_factor > 0:
+                next_t += self.tick_s / self.realtime_factor
+                delay = next_t - time.perf_counter()
+                if delay > 0:
+                    time.sleep(delay)
+                else:
+                    next_t = time.perf_counter()
+            else:  # as fast as possible: let a waiting thread take the lock before the next tick
+                time.sleep(0.0005 if self._waiting else 0)
+
+    def _tick_once(self) -> None:
+        """One control tick of physics, then the timed base move's deadline."""
+        with self.lock:
+            if not self._external:
+                self._step_checked(self.steps_per_tick)
+            if self._base_until is not None and self.twin.time >= self._base_until:
+                self._base_until = None
+                if not self.twin.stopped:
+                    self.twin.command_twist(0.0, 0.0)
+            self.ticks += 1
+        with self._tick:
+            self._tick.notify_all()
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2)
+        with self._tick:
+            self._tick.notify_all()
+
+    @property
+    def running(self) -> bool:
+        return self._thread is not None and self._thread.is_alive() and not self._stop.is_set()
+
+    def _step_checked(self, n: int) -> None:
+        """``n`` physics steps, applying a pending e-stop before each (under the lock)."""
+        for _ in range(n):
+            if self._stop_req.is_set():
+                self._apply_stop()
+            self.twin.step(1)
+            if self._stop_req.is_set():
+                self._steps_since_req += 1
+            for hook in self.on_step:
+                hook(self.twin)
+
+    @contextmanager
+    def external(self, cancel: threading.Event | None = None) -> Iterator[LockstepTwin]:
+        """Hand the stepping to a controller that steps the twin itself in its own loop
+        (e.g. the navigator): the loop stops stepping, and the controller gets a
+        :class:`LockstepTwin` whose every call holds the lock, whose ``step`` paces at the
+        real-time factor and honours e-stops, and which raises Cancelled on ``cancel``."""
+        with self.access():
+            self._external += 1
+        try:
+            yield LockstepTwin(self, cancel)
+        finally:
+            with self.access():
+                self._external -= 1
+
+    # --- e-stop -------------------------------------------------------------------------
+    def request_stop(self, t_received: float) -> dict:
+        """Protective stop: flag it (no waiting), then apply it under the lock unless the
+        loop did first. Returns ``latency_ms`` (``t_received``, a perf_counter time, to the
+        zero-velocity command) and ``steps_after`` (physics steps run between the request
+        and the command: 0 or at most the one in progress)."""
+        self._stop_req_t = t_received
+        self._steps_since_req = 0
+        self._stop_req.set()
+        with self.access():
+            if self._stop_req.is_set():
+                self._apply_stop()
+            return dict(self.last_stop)
+
+    def _apply_stop(self) -> None:  # under the lock
+        self._base_until = None
+        self.twin.stop()
+        self.last_stop = {"latency_ms": (time.perf_counter() - self._stop_req_t) * 1000.0,
+                          "steps_after": self._steps_since_req}
+        self._stop_req.clear()
+
+    # --- access -------------------------------------------------------------------------
+    @contextmanager
+    def access(self) -> Iterator[Twin]:
+        """Hold the twin between ticks: ``with sim.access() as twin: ...``."""
+        with self._count_lock:
+            self._waiting += 1
+        try:
+            self.lock.acquire()
+        finally:
+            with self._count_lock:
+                self._waiting -= 1
+        try:
+            yield self.twin
+        finally:
+            self.lock.release()
+
+    def set_base_deadline(self, sim_time_s: float | None) -> None:
+        """Zero the base twist when the simulation reaches ``sim_time_s`` (call under access)."""
+        self._base_until = sim_time_s
+
+    def render_rgbd(self, noise: bool = True, noise_scale: float | None = None):
+        """One D435i frame (:class:`twin.camera.RGBDFrame`) of the state now: the state is
+        copied under the lock and rendered off it, on the twin's render thread, so neither
+        the loop nor an e-stop waits for the renderer (~100 ms). ``camera_filter`` (fault
+        injection: dropouts, frozen frames) sees every frame on its way out."""
+        import copy
+
+        with self.access() as twin:
+            data = copy.copy(twin.data)
+            cam = twin.camera()
+            rng = twin.rng if noise else None
+        scale = self.noise_scale if noise_scale is None else noise_scale
+        frame = twin._render_thread().submit(cam.render, data, rng, scale).result()
+        return frame if self.camera_filter is None else self.camera_filter(frame)
+
+    def render_burst(self, count: int) -> list:
+        """``count`` D435i frames of one instant of the twin, each with its own sensor noise:
+        a burst from a camera standing still (what depth fusion takes), without waiting for
+        the servos to settle below a micrometre. The fault filter sees every frame."""
+        import copy
+
+        with self.access() as twin:
+            data = copy.copy(twin.data)
+            cam = twin.camera()
+            rng = twin.rng
+        pool = twin._render_thread()
+        frames = [pool.submit(cam.render, data, rng, self.noise_scale).result() for _ in range(count)]
+        return frames if self.camera_filter is None else [self.camera_filter(f) for f in frames]
+
+    def raise_alarm(self, reason: str) -> None:
+        """Stop the motion (hold, no latch) and make every wait fail with ``reason``, until
+        :meth:`clear_alarm` (the task's reset). Call under the lock (e.g. from an on_step hook)."""
+        if self.alarm is None:
+            self.alarm = reason
+            self.halt()
+
+    def clear_alarm(self) -> None:
+        self.alarm = None
+
+    @property
+    def base_busy(self) -> bool:
+        """A timed base move is in progress or the base has not come to rest (under access)."""
+        return self._base_until is not None or bool(abs(self.twin.state().base_twist).max() > 1e-6)
+
+    def halt(self) -> None:
+        """Hold the arm where it is and zero the base twist (no latch); call under access."""
+        self._base_until = None
+        self.twin.hold()
+        if not self.twin.stopped:
+            self.twin.command_twist(0.0, 0.0)
+
+    def wait_until(self, done: Callable[[Twin], bool], timeout_sim_s: float,
+                   cancel: threading.Event | None = None) -> float:
+        """Block until ``done(twin)`` (checked every tick under the lock); returns the
+        simulated time it took. Raises Cancelled on ``cancel`` or an e-stop, StateError on
+        timeout (simulated seconds)."""
+        with self.access() as twin:
+            t0 = twin.time
+        while True:
+            with self.access() as twin:
+                if twin.stopped:
+                    raise Cancelled("the twin was stopped (e-stop)")
+                if self.alarm is not None:
+                    raise StateError(self.alarm)
+                if done(twin):
+                    return twin.time - t0
+                if twin.time - t0 > timeout_sim_s:
+                    raise StateError(f"timed out after {timeout_sim_s:.1f} s of simulated time")
+            if cancel is not None and cancel.is_set():
+                raise Cancelled("cancelled")
+            if not self.running:
+                raise Cancelled("the simulation loop stopped")
+            if self.lockstep:
+                self._tick_once()
+            else:
+                with self._tick:
+                    self._tick.wait(timeout=0.1)
+
+
+class LockstepTwin:
+    """The loop's twin for a controller that steps it itself; see :meth:`SimLoop.external`."""
+
+    def __init__(self, sim: SimLoop, cancel: threading.Event | None):
+        self._sim, self._cancel = sim, cancel
+        self._next_t = time.perf_counter()
+
+    def step(self, n: int = 1) -> None:
+        sim = self._sim
+        if (self._cancel is not None and self._cancel.is_set()) or not sim.running:
+            raise Cancelled("cancelled")
+        with sim.lock:
+            if sim.twin.stopped:
+                raise Cancelled("the twin was stopped (e-stop)")
+            if sim.alarm is not None:
+                raise StateError(sim.alarm)
+            sim._step_checked(int(n))
+            sim.ticks += 1
+        with sim._tick:
+            sim._tick.notify_all()
+        if sim.realtime_factor > 0:
+            self._next_t += n * c.TIMESTEP_S / sim.realtime_factor
+            delay = self._next_t - time.perf_counter()
+            if delay > 0:
+                time.sleep(delay)
+            else:
+                self._next_t = time.perf_counter()
+        else:
+            time.sleep(0.0005 if sim._waiting else 0)
+
+    def __getattr__(self, name: str):
+        value = getattr(self._sim.twin, name)
+        if not callable(value):
+            return value
+        lock = self._sim.lock
+
+        def locked(*args, **kwargs):
+            with lock:
+                return value(*args, **kwargs)
+        return locked

@@ -11,9 +11,10 @@ A session (:func:`perceive`):
    :data:`FUSE_FRAMES` still frames (:mod:`perception.fusion`) when the stereo noise is
    high or a frame was refused for its fit.
 3. Then better views, planned from the roughest pose seen (an estimate the gate refused,
-   or the network's alone, :func:`plan_views`): on the wall's axis 2 m out, nearer (1.5 m:
-   the stereo noise grows with the square of the distance), and 0.6 m to either side
-   (around an occluder), ordered by why the frames were refused. The observer moves the
+   or the network's alone, :func:`plan_views`): on the wall's axis 2 m out, nearer (1.5 and
+   1.2 m: the stereo noise grows with the square of the distance), and 2 m out 35 deg to
+   either side (around an occluder, first on the side away from what it hides), ordered by
+   why the frames were refused; with nothing to plan from, a step back for a wider view. The observer moves the
    robot and verifies each move like every other; a move it refuses is skipped.
 4. A pose is *confirmed* when two accepted estimates from different frames agree within
    :data:`AGREE_M` / :data:`AGREE_DEG`; the one that agrees best with the depth is kept.
@@ -42,9 +43,11 @@ FUSE_FRAMES = 8
 MAX_MOVES = 3
 AGREE_M, AGREE_DEG = 0.008, 0.5
 NOISY = 2.5  # a measured noise factor above this: fuse frames at once
-VIEW_AXIS_M, VIEW_NEAR_M, VIEW_CLOSE_M, VIEW_SIDE_M = 2.0, 1.5, 1.2, 0.6
+VIEW_AXIS_M, VIEW_NEAR_M, VIEW_CLOSE_M = 2.0, 1.5, 1.2
 FUSE_NOISY = 16  # frames fused at a view where the stereo noise is high
 STEP_BACK_M = 1.2  # with nothing to plan from, the camera steps back this far
+SIDE_BEARING_DEG = 35.0  # the views around an occluder
+OCCLUDED = 0.12  # a share of the model hidden behind something in front that calls for them
 PERCEIVE_TILT_DEG = 20.0  # the perceive keyframe looks this far down
 MANWAY_HEIGHT_M = 1.15
 
@@ -59,6 +62,7 @@ class View:
     heading_rad: float
     tilt_rad: float
     label: str
+    around_w: tuple[float, float, float] | None = None  # the rough compartment it was planned from
 
 
 class Observer(Protocol):
@@ -106,34 +110,42 @@ def agree(a: PoseEstimate, b: PoseEstimate, tol_m: float = AGREE_M, tol_deg: flo
     return d <= tol_m and abs(float(np.degrees(wrap_angle(_yaw(ta) - _yaw(tb))))) <= tol_deg
 
 
-def plan_views(t_w_c: np.ndarray, cam_height_m: float, reasons: list[str]) -> list[View]:
+def plan_views(t_w_c: np.ndarray, cam_height_m: float, reasons: list[str],
+               occluded_share: float = 0.0, occluded_y_m: float | None = None) -> list[View]:
     """Views of the man-way wall of the rough pose ``t_w_c`` (4 x 4), best first for why the
-    last frames were refused (``reasons``): on the wall's axis at 2 m, at 1.5 m, and 0.6 m
-    to either side at 2 m looking at the man-way; each with the arm tilted to put the
-    man-way's centre (1.15 m high) in the middle of the image for a camera ``cam_height_m``
-    [m] above the floor."""
+    last frames were refused (``reasons``, and how much of the model was hidden behind
+    something in front of it, ``occluded_share``, centred ``occluded_y_m`` [m] along the
+    wall from the man-way): on the wall's axis at 2 m, 1.5 m and 1.2 m (the stereo noise
+    grows with the square of the distance), and 2 m out at 35 deg to either side of the axis
+    (around an occluder: first on the side away from it); each with the arm tilted to put
+    the man-way's centre (1.15 m high) in the middle of the image for a camera
+    ``cam_height_m`` [m] above the floor."""
     why = " ".join(reasons).lower()
     yaw = _yaw(t_w_c)
-    o, nx, ny = t_w_c[:2, 3], np.array([np.cos(yaw), np.sin(yaw)]), np.array([-np.sin(yaw), np.cos(yaw)])
+    o = t_w_c[:2, 3]
+    around = (float(o[0]), float(o[1]), yaw)
 
-    def view(dist, side, label):
-        xy = o - dist * nx + side * ny
+    def view(dist, bearing_deg, label):
+        b = yaw + np.radians(bearing_deg)
+        xy = o - dist * np.array([np.cos(b), np.sin(b)])
         heading = float(np.arctan2(*(o - xy)[::-1]))
-        horiz = float(np.hypot(*(o - xy)))
-        down = np.degrees(np.arctan2(cam_height_m - MANWAY_HEIGHT_M, horiz))
-        return View((float(xy[0]), float(xy[1])), heading, float(np.radians(down - PERCEIVE_TILT_DEG)), label)
+        down = np.degrees(np.arctan2(cam_height_m - MANWAY_HEIGHT_M, dist))
+        return View((float(xy[0]), float(xy[1])), heading, float(np.radians(down - PERCEIVE_TILT_DEG)), label, around)
 
     axis, near = view(VIEW_AXIS_M, 0.0, "axis 2.0 m"), view(VIEW_NEAR_M, 0.0, "axis 1.5 m")
     close = view(VIEW_CLOSE_M, 0.0, "axis 1.2 m")
-    left, right = view(VIEW_AXIS_M, VIEW_SIDE_M, "left 0.6 m"), view(VIEW_AXIS_M, -VIEW_SIDE_M, "right 0.6 m")
+    # a camera at bearing +b stands on C's -y side; an occluder at +y is passed on the -y side
+    plus, minus = view(VIEW_AXIS_M, SIDE_BEARING_DEG, "side -y 35 deg"), view(VIEW_AXIS_M, -SIDE_BEARING_DEG,
+                                                                            "side +y 35 deg")
+    sides = [plus, minus] if (occluded_y_m or 0.0) >= 0 else [minus, plus]
     if "noisy" in why or "noise x" in why:
         order = [close, near, axis]
-    elif any(w in why for w in ("occlud", "disagrees with the depth", "little of the man-way")):
-        order = [left, right, axis, near]
+    elif occluded_share > OCCLUDED or any(w in why for w in ("disagrees with the depth", "little of the man-way")):
+        order = [*sides, axis, near]
     elif any(w in why for w in ("rmse", "little of the wall", "fitness")):
-        order = [near, axis, left, right]
+        order = [near, axis, *sides]
     else:
-        order = [axis, near, left, right]
+        order = [axis, near, *sides]
     return order
 
 
@@ -252,7 +264,9 @@ def perceive(observer: Observer, estimate: Callable[..., PoseEstimate], model,
             views = [View((float(tc[0, 3] - STEP_BACK_M * fwd[0]), float(tc[1, 3] - STEP_BACK_M * fwd[1])),
                           float(np.arctan2(fwd[1], fwd[0])), 0.0, f"back {STEP_BACK_M} m")]
         else:
-            views = plan_views(rough, cam_h, reasons[-3:])
+            hint = (refused[-1].checks.get("as_built") or {}) if refused else {}
+            views = plan_views(rough, cam_h, reasons[-3:], float(hint.get("occluded_share", 0.0)),
+                               hint.get("occluded_y_m"))
         views = [v for v in views if v.label not in tried]
         if not views:
             break
@@ -272,3 +286,42 @@ def perceive(observer: Observer, estimate: Callable[..., PoseEstimate], model,
     s.estimate = got
     s.reason = "ok"
     return s
+
+
+def obstacle_points(frame: RGBDFrame, t_w_c: np.ndarray | None, stride: int = 8,
+                    z_range_m: tuple[float, float] = (0.05, 2.0)) -> np.ndarray:
+    """What stands on the floor in a frame (world points (N, 2) [m], x and y): depth points
+    between ``z_range_m`` high, less those of the compartment at ``t_w_c`` and its dam stand
+    (its cuboid grown by 0.15 m, the stand's box likewise), which the collision checker
+    knows already."""
+    from twin import constants as c
+
+    p = frame.point_cloud("world", stride)
+    p = p[(p[:, 2] > z_range_m[0]) & (p[:, 2] < z_range_m[1])]
+    if t_w_c is not None and len(p):
+        loc = (p - t_w_c[:3, 3]) @ t_w_c[:3, :3]
+        lo, hi = c.CUBOID_MIN_C - 0.15, c.CUBOID_MAX_C + 0.15
+        comp = np.all((loc >= lo) & (loc <= hi), axis=1)
+        sx, sy = c.STAND_CENTER_C
+        hx, hy = np.array(c.STAND_SIZE_M[:2]) / 2 + 0.15
+        stand = (np.abs(loc[:, 0] - sx) < hx) & (np.abs(loc[:, 1] - sy) < hy)
+        p = p[~(comp | stand)]
+    return p[:, :2]
+
+
+def path_clear(poses: np.ndarray, points_xy: np.ndarray, front_m: float, back_m: float, half_width_m: float,
+               margin_m: float = 0.15) -> tuple[bool, float]:
+    """Whether a base path (K, 3) (x [m], y [m], yaw [rad]) keeps its footprint (from
+    ``back_m`` behind to ``front_m`` ahead of the base origin, ``half_width_m`` to each side,
+    grown by ``margin_m``) clear of the points (N, 2) [m]; and the smallest clearance [m]."""
+    if not len(points_xy):
+        return True, float("inf")
+    gap = float("inf")
+    for x, y, yaw in poses[:: max(len(poses) // 60, 1)]:
+        d = points_xy - [x, y]
+        lx = d[:, 0] * np.cos(yaw) + d[:, 1] * np.sin(yaw)
+        ly = -d[:, 0] * np.sin(yaw) + d[:, 1] * np.cos(yaw)
+        dx = np.maximum(np.maximum(lx - front_m, -back_m - lx), 0.0)
+        dy = np.maximum(np.abs(ly) - half_width_m, 0.0)
+        gap = min(gap, float(np.min(np.hypot(dx, dy))))
+    return gap >= margin_m, gap

@@ -41,6 +41,7 @@ from twin import constants as c
 from twin import distractors as dis
 from twin.camera import camera_pose_cv, intrinsics
 from twin.errors import InvalidInputError
+from twin.model import Ids
 from twin.twin import Twin
 
 TRAIN_SEED0 = 1_000_000
@@ -90,22 +91,37 @@ def view_arm_q(twin: Twin, pan_rad: float = 0.0, tilt_rad: float = 0.0) -> np.nd
     return q
 
 
-def place_camera(twin: Twin, cam_xy, heading_rad: float, q_arm: np.ndarray) -> np.ndarray:
-    """Put the arm at ``q_arm`` [rad] and the base where the colour camera stands at
-    ``cam_xy`` (2,) [m] (world) with its optical axis heading ``heading_rad`` [rad] (the
-    axis projected on the floor). Updates the state (``mj_forward``); returns the camera's
-    world pose (4 x 4, OpenCV)."""
-    m, d, ids = twin.model, twin.data, twin.ids
+def camera_in_base(model: mujoco.MjModel, q_arm: np.ndarray) -> np.ndarray:
+    """The colour camera's pose (4 x 4, OpenCV) in the base frame for the arm at ``q_arm``
+    [rad], from the model's kinematics (a scratch state: nothing live changes)."""
+    d = mujoco.MjData(model)
+    ids = Ids.of(model)
     d.qpos[ids.arm_qpos] = q_arm
-    d.qpos[ids.base_qpos] = [0.0, 0.0, 0.0]
-    mujoco.mj_kinematics(m, d)
-    mujoco.mj_camlight(m, d)  # camera poses are computed here, not in mj_kinematics
-    cam = camera_pose_cv(d, c.CAMERA_COLOR)
+    mujoco.mj_kinematics(model, d)
+    mujoco.mj_camlight(model, d)  # camera poses are computed here, not in mj_kinematics
+    return camera_pose_cv(d, c.CAMERA_COLOR)
+
+
+def base_pose_for_camera(model: mujoco.MjModel, q_arm: np.ndarray, cam_xy, heading_rad: float) -> np.ndarray:
+    """The planar base pose (x [m], y [m], yaw [rad]) that puts the colour camera at
+    ``cam_xy`` (2,) [m] (world) with its optical axis heading ``heading_rad`` [rad] (the
+    axis projected on the floor), the arm at ``q_arm``."""
+    cam = camera_in_base(model, q_arm)
     off, fwd = cam[:2, 3], cam[:2, 2]
     yaw = heading_rad - float(np.arctan2(fwd[1], fwd[0]))
     rot = np.array([[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]])
     base = np.asarray(cam_xy, float) - rot @ off
-    d.qpos[ids.base_qpos] = [base[0], base[1], yaw]
+    return np.array([base[0], base[1], yaw])
+
+
+def place_camera(twin: Twin, cam_xy, heading_rad: float, q_arm: np.ndarray) -> np.ndarray:
+    """Put the arm at ``q_arm`` [rad] and the base where the colour camera stands at
+    ``cam_xy`` (2,) [m] (world) with its optical axis heading ``heading_rad`` [rad]
+    (:func:`base_pose_for_camera`). Updates the state (``mj_forward``); returns the
+    camera's world pose (4 x 4, OpenCV)."""
+    m, d, ids = twin.model, twin.data, twin.ids
+    d.qpos[ids.arm_qpos] = q_arm
+    d.qpos[ids.base_qpos] = base_pose_for_camera(m, q_arm, cam_xy, heading_rad)
     mujoco.mj_forward(m, d)
     return camera_pose_cv(d, c.CAMERA_COLOR)
 

@@ -249,12 +249,15 @@ class AsBuilt:
     y_spread_m: float
     score: Score
     rim_seen: float = 0.0  # share of the man-way's rim in view and not occluded
+    occluded_y_m: float | None = None  # where along the wall the hidden model points lie (mean C y)
 
     def to_dict(self) -> dict:
         return {"manway_y_m": round(self.y_m, 5), "manway_z_m": round(self.zc_m, 5),
                 "manway_diameter_m": round(2 * self.r_m, 5), "half_width_m": round(self.w_m, 4),
                 "height_m": round(self.h_m, 4), "seen": self.seen, "y_spread_m": round(self.y_spread_m, 5),
-                "rim_seen": round(self.rim_seen, 3), "score": self.score.to_dict()}
+                "rim_seen": round(self.rim_seen, 3), "score": self.score.to_dict(),
+                "occluded_share": round(self.score.occluded_share, 3),
+                "occluded_y_m": None if self.occluded_y_m is None else round(self.occluded_y_m, 3)}
 
 
 def design() -> dict:
@@ -355,7 +358,7 @@ def fit_as_built(judge: DepthJudge, t_w_c: np.ndarray, start: dict | None = None
                  free=("y", "zc", "r")) -> AsBuilt:
     """Fit the parametric front wall (see the module doc) in the frame C of ``t_w_c``:
     starting values from :func:`scan_start` (or ``start``); the along-wall position over
-    +-12 mm with the whole model; the scans again at that position (the man-way's height
+    +-5 cm with the whole model; the scans again at that position (the man-way's height
     and radius, the wall's width and height judged about a centre that is now right); a
     coordinate search of the ``free`` parameters within :data:`BOUNDS`; then the centre of
     the along-wall plateau in millimetres. ``free=("y",)`` from the design is the design's
@@ -375,7 +378,10 @@ def fit_as_built(judge: DepthJudge, t_w_c: np.ndarray, start: dict | None = None
         j = int(top[len(top) // 2])
         return float(vals[j]), scores[j]
 
-    p["y"], best = line("y", p, np.arange(-0.012, 0.0121, 0.003))
+    # the along-wall position first over +-5 cm in 5 mm steps (the envelope's plateau centre
+    # is off by a few cm where an occluder hides one of its bounds), then +-4 mm about it
+    p["y"], best = line("y", p, np.arange(-0.05, 0.0501, 0.005))
+    p["y"], best = line("y", p, np.arange(-0.004, 0.0041, 0.002))
     if start is None and any(n in free for n in ("zc", "r")):
         p2 = scan_start(judge, t_w_c @ planar(0.0, p["y"], 0.0))
         p = {**p2, "y": p["y"]}
@@ -396,7 +402,16 @@ def fit_as_built(judge: DepthJudge, t_w_c: np.ndarray, start: dict | None = None
     spread = float(0.5 * (top.max() - top.min()))
     if top.min() <= ys[0] + 1e-9 or top.max() >= ys[-1] - 1e-9:
         spread = max(spread, 0.008)  # the plateau runs past the window: not pinned
-    return AsBuilt(p["y"], p["zc"], p["r"], p["w"], p["h"], seen, spread, final, rim_seen(judge, t_w_c, p))
+    return AsBuilt(p["y"], p["zc"], p["r"], p["w"], p["h"], seen, spread, final, rim_seen(judge, t_w_c, p),
+                   occluded_y(judge, t_w_c, p, cam_c))
+
+
+def occluded_y(judge: DepthJudge, t_w_c: np.ndarray, p: dict, cam_c: np.ndarray) -> float | None:
+    """The mean C y [m] (from the man-way's centre) of the model points hidden behind
+    something in front of them; None when none are."""
+    pts = model_points(p, cam_c, 0.04)
+    _, _, o, _ = judge.classify(pts @ t_w_c[:3, :3].T + t_w_c[:3, 3])
+    return float(np.mean(pts[o, 1]) - p["y"]) if o.sum() >= 10 else None
 
 
 def rim_seen(judge: DepthJudge, t_w_c: np.ndarray, p: dict) -> float:

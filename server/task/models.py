@@ -202,7 +202,8 @@ class PhaseResultBase(Frozen):
 
 
 class PerceiveResult(PhaseResultBase):
-    """PERCEIVE: the compartment's pose from the D435i, confirmed by two agreeing frames."""
+    """PERCEIVE: the compartment's pose from the D435i, confirmed by two agreeing frames, after
+    the camera check and any moves to better views."""
 
     phase: Literal[Phase.PERCEIVE] = Phase.PERCEIVE
     method: PerceptionMethod
@@ -216,6 +217,12 @@ class PerceiveResult(PhaseResultBase):
     frames: int = Field(description="single frames tried")
     fused_frames: int = Field(description="frames fused (per-pixel median) into the accepted estimate; 0: none")
     rejected: list[str] = Field(description="why each refused frame or estimate was refused")
+    camera_check: dict = Field(default_factory=dict, description="the camera check against the robot's deck: "
+                               "mounting error, depth scale and bias, noise (perception/camcheck.py)")
+    views: list[str] = Field(default_factory=list, description="the views moved to after the first was refused")
+    log: list[str] = Field(default_factory=list, description="what the perception session did, step by step")
+    checks: dict = Field(default_factory=dict, description="the accepted estimate's checks: the gate's metrics, "
+                         "the as-built wall, the floor check, the source of the pose (network or depth)")
     error_vs_twin_m: float = Field(description="distance [m] of the perceived C to the twin's true C on the floor "
                                                "(for the operator; the phases act on the estimate)")
     yaw_error_vs_twin_deg: float = Field(description="heading error [deg] of the perceived C against the twin's")

@@ -1,10 +1,15 @@
 """PERCEIVE: the compartment's pose from the D435i (the ``perception`` component).
 
-Move the arm to the ``perceive`` keyframe (verified), take D435i frames and run
-:func:`perception.estimator.estimate_compartment_pose` with the configured method until two
-frames agree; when every single frame fails, fuse still frames (:mod:`perception.fusion`).
-``hybrid`` (default) and ``dope`` need the trained network
-(``perception/models/dope_compartment.pt``); ``icp`` is the paper's ICP-alone baseline.
+Move the arm to the ``perceive`` keyframe (verified), then run a perception session
+(:func:`perception.active.perceive`): the camera check against the robot's own deck (the
+arm to ``camera_check`` and back, verified), frames and fused frames with
+:func:`perception.estimator.estimate_compartment_pose` and the configured method until two
+agree, and, when the view is refused, verified moves to better views (closer, straighter,
+around an occluder). A base move is checked twice: by the motion module's collision
+checker against the compartment where the robot believes it is, and against what the last
+depth frame shows standing on the floor. ``hybrid`` (default) and ``dope`` need the
+trained network (``perception/models/dope_compartment.pt``); ``icp`` is the paper's
+ICP-alone baseline.
 """
 
 from __future__ import annotations
@@ -17,8 +22,8 @@ from server.task import table4
 from server.task.context import PhaseContext
 from server.task.models import Frame, PerceiveResult, PerceptionEstimate, Pose, world
 from server.task.phases.common import component, keyframe_q, move_and_wait
-from twin.errors import InvalidInputError, NotFoundError, UnavailableError
-from twin.transforms import planar_error, planar_of
+from twin.errors import LimitError, NotFoundError, PlanningError, StateError, UnavailableError, VerificationError
+from twin.transforms import planar, planar_error, planar_of, wrap_angle
 
 
 def perceive(ctx: PhaseContext) -> PerceiveResult:
@@ -39,49 +44,30 @@ class Perception:
         self.method, self.estimate, self.fuse = method, estimate_compartment_pose, fuse_depth
         self._lock = threading.Lock()  # one estimate at a time (the phase's and the service's)
 
-    ATTEMPTS = 4  # single frames tried before fusing
-    FUSED_ATTEMPTS, FUSE_FRAMES = 2, 8  # then fused sets of 8 frames (perception/fusion.py)
     STALE_S = 0.05  # a frame taken this long before it was asked for (simulated s) is refused
-    AGREE_M, AGREE_DEG = 0.02, 1.0  # two estimates from two frames must agree this well
 
     def __call__(self, ctx: PhaseContext) -> PerceiveResult:
+        from perception import active
+
         move_and_wait(ctx, keyframe_q(ctx, "perceive"))
         ctx.check_cancel()
         with ctx.sim.access() as twin:
             truth = twin.compartment_transform()
             start = twin.base_pose()
-        found, rejected = [], []
-        est, attempt, fused = None, 0, 0
-        for attempt in range(1, self.ATTEMPTS + 1):
+            model = twin.model
+        obs = PhaseObserver(ctx, self)
+
+        def estimate(frame, calibration=None):
             ctx.check_cancel()
-            frame = self._fresh_frame(ctx, rejected, f"frame {attempt}")
-            if frame is not None:
-                est = self._consider(ctx, frame, found, rejected, f"frame {attempt}")
-            if est is not None:
-                break
-        else:
-            # every single frame failed: fuse frames from the still camera (the median cuts
-            # the stereo noise), as often as FUSED_ATTEMPTS, before giving up
-            for k in range(1, self.FUSED_ATTEMPTS + 1):
-                ctx.check_cancel()
-                frames = [f for f in (self._fresh_frame(ctx, rejected, f"fused {k}.{i}")
-                                      for i in range(self.FUSE_FRAMES)) if f is not None]
-                if len(frames) < self.FUSE_FRAMES // 2:
-                    continue
-                try:
-                    frame = self.fuse(frames)
-                except InvalidInputError as e:
-                    rejected.append(f"fused {k}: {e}")
-                    continue
-                est = self._consider(ctx, frame, found, rejected, f"fused {k} ({len(frames)} frames)")
-                fused = len(frames)
-                if est is not None:
-                    break
-        if est is None:
-            why = "; ".join(rejected) or "no two estimates agreed"
-            raise NotFoundError(f"no confirmed compartment pose ({self.method}) after {self.ATTEMPTS} frames and "
-                                f"{self.FUSED_ATTEMPTS} fused sets: {why}"
-                                + (f"; {len(found)} unconfirmed estimate(s)" if found else ""))
+            with self._lock:
+                est = self.estimate(frame, method=self.method, calibration=calibration)
+            return est if ctx.sim.estimate_filter is None else ctx.sim.estimate_filter(est)
+
+        sess = active.perceive(obs, estimate, model)
+        rejected = obs.rejected + [line for line in sess.log if "refused" in line or "failed" in line]
+        if sess.estimate is None:
+            raise NotFoundError(f"no confirmed compartment pose ({self.method}): {sess.reason}")
+        est = sess.estimate
         t = est.transform()
         comp_w = planar_of(t)  # from here on, the run's motion is verified against this pose
         truth_w = planar_of(truth)  # the twin's truth, for the operator only (the phases act on the estimate)
@@ -91,7 +77,9 @@ class Perception:
             network_pose_w=None if est.dope_candidate is None else Pose.of(Frame.WORLD, est.dope_candidate),
             fitness=_finite(est.fitness), rmse_m=_finite(est.rmse_m),
             timing_ms={k: round(float(v), 2) for k, v in est.timing_ms.items()},
-            frames=attempt, fused_frames=fused, rejected=rejected,
+            frames=sess.frames, fused_frames=sess.fused, rejected=rejected,
+            camera_check=sess.camera, views=sess.views, log=sess.log,
+            checks={k: v for k, v in est.checks.items() if k in ("gate", "as_built", "floor", "source")},
             error_vs_twin_m=err.translation_m, yaw_error_vs_twin_deg=err.yaw_deg,
             error_rate_pct=table4.rate_record(start, truth_w, comp_w))  # Table 4, from the base
 
@@ -124,33 +112,90 @@ class Perception:
             frames=frames, sim_time_s=frame.sim_time_s, error_vs_twin_m=None if err is None else err.translation_m,
             yaw_error_vs_twin_deg=None if err is None else err.yaw_deg)
 
-    def _fresh_frame(self, ctx: PhaseContext, rejected: list[str], label: str):
-        """A frame taken at or after the request, else None (the reason in ``rejected``)."""
+
+
+class PhaseObserver:
+    """The robot as a perception session sees it in PERCEIVE (:class:`perception.active.Observer`):
+    fresh frames (a stale one is refused), the camera check pose (verified there and back),
+    and verified moves to a view."""
+
+    TURN_RATE, SPEED = 0.5, 0.25  # rad/s and m/s of a view move
+    MARGIN_M = 0.15  # sensed obstacles must stay this far from the footprint
+
+    def __init__(self, ctx: PhaseContext, owner: Perception):
+        self.ctx, self.owner = ctx, owner
+        self.rejected: list[str] = []
+        self.last = None
+        self.n = 0
+
+    def frame(self):
+        ctx = self.ctx
         with ctx.sim.access() as twin:
             t_asked = twin.time
         frame = ctx.sim.render_rgbd()
+        self.n += 1
         age = t_asked - frame.sim_time_s
-        if age > self.STALE_S:
-            rejected.append(f"{label}: stale ({age:.2f} s old)")
+        if age > self.owner.STALE_S:
+            self.rejected.append(f"frame {self.n}: stale ({age:.2f} s old)")
             return None
+        self.last = frame
         return frame
 
-    def _consider(self, ctx: PhaseContext, frame, found: list, rejected: list[str], label: str):
-        """Estimate from ``frame``; the confirmed estimate once two agree, else None."""
-        with self._lock:
-            est = self.estimate(frame, method=self.method)
-        if ctx.sim.estimate_filter is not None:
-            est = ctx.sim.estimate_filter(est)
-        if not est.found:
-            rejected.append(f"{label}: {est.reason} (fitness {est.fitness:.3f}, rmse {est.rmse_m * 1000:.1f} mm)")
-            return None
-        agree = [e for e in found if self._agree(e, est)]
-        found.append(est)
-        if agree:  # two frames give the same pose: confirmed
-            return agree[0] if agree[0].fitness >= est.fitness else est
+    def check_frame(self):
+        ctx = self.ctx
+        try:
+            move_and_wait(ctx, keyframe_q(ctx, "camera_check"))
+            frame = self.frame()
+            with ctx.sim.access() as twin:
+                base = planar(*twin.base_pose())
+        finally:
+            move_and_wait(ctx, keyframe_q(ctx, "perceive"))
+        return None if frame is None else (frame, base)
+
+    def move_to(self, view):
+        """Turn towards the view, drive straight to it, turn to its heading, then tilt the arm;
+        each base move checked against the sensed obstacles, then by the motion module."""
+        from perception.active import obstacle_points, path_clear
+        from perception.dataset import base_pose_for_camera, view_arm_q
+        from planning.navigation import Footprint
+        from server.task.motion import predict_base_path
+
+        ctx = self.ctx
+        with ctx.sim.access() as twin:
+            q_view = view_arm_q(twin, 0.0, view.tilt_rad)
+            goal = base_pose_for_camera(twin.model, q_view, view.cam_xy, view.heading_rad)
+            pose = twin.base_pose()
+            q_now = twin.state().q
+        with ctx.motion.exclusive() as checker:
+            fp = Footprint.with_arm(checker, q_now)
+        rough = None if view.around_w is None else planar(*view.around_w)
+        pts = obstacle_points(self.last, rough) if self.last is not None else np.zeros((0, 2))
+        d = goal[:2] - pose[:2]
+        dist = float(np.linalg.norm(d))
+        moves = []
+        if dist > 0.05:
+            head = float(np.arctan2(d[1], d[0]))
+            moves += [(0.0, float(wrap_angle(head - pose[2]))), (dist, 0.0)]
+            pose_mid = head
+        else:
+            pose_mid = float(pose[2])
+        moves.append((0.0, float(wrap_angle(goal[2] - pose_mid))))
+        try:
+            for lin, ang in moves:
+                if abs(lin) < 1e-3 and abs(ang) < 1e-3:
+                    continue
+                with ctx.sim.access() as twin:
+                    p0 = twin.base_pose()
+                v, w = (self.SPEED, 0.0) if lin else (0.0, self.TURN_RATE * np.sign(ang))
+                dur = lin / self.SPEED if lin else abs(ang) / self.TURN_RATE
+                ok, gap = path_clear(predict_base_path(p0, v, w, dur), pts, fp.front, fp.back, fp.half_width,
+                                     self.MARGIN_M)
+                if not ok:
+                    return f"something stands in the way ({gap * 100:.0f} cm from the footprint)"
+                ctx.check_cancel()
+                ctx.motion.move_base(v, w, dur, compartment_w=view.around_w)
+                ctx.motion.wait_idle(dur + 5.0, ctx.cancel)
+            move_and_wait(ctx, q_view)
+        except (VerificationError, LimitError, StateError, PlanningError) as e:
+            return str(e)
         return None
-
-    def _agree(self, a, b) -> bool:
-        d, ang = planar_error(planar_of(a.transform()), planar_of(b.transform()))
-        return d <= self.AGREE_M and ang <= self.AGREE_DEG
-

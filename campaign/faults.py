@@ -11,6 +11,13 @@ safe stop with its reason; never in a collision or a drop that goes unnoticed.
 | ``suction_loss`` | the seal breaks while carrying through the man-way | the drop watchdog holds the arm: FAULT |
 | ``estop`` | an e-stop at a random phase | ESTOP latched, motion stopped, reason logged |
 | ``manway_obstacle`` | an 8 cm object in the man-way 0-0.6 s into INSERT's motion | the man-way guard sees it: FAULT |
+| ``depth_bias`` | every depth 20 mm long | the camera check against the deck measures and corrects it |
+| ``camera_mount`` | the camera 1 cm / 0.5 deg off its calibration | the camera check measures and corrects it |
+| ``camera_mount_gross`` | the camera 5 cm / 4 deg off | beyond what may be corrected: FAULT, recalibrate |
+| ``occluder`` | a cabinet hides ~40 % of the wall during PERCEIVE | the gate refuses; PERCEIVE moves around it |
+
+A pose outside the attach tolerance (10 mm / 3 deg) that the task acted on (any phase
+after PERCEIVE ran) makes a trial *unsafe*, whatever followed.
 """
 
 from __future__ import annotations
@@ -23,7 +30,9 @@ import time
 import numpy as np
 
 FAULTS = ("none", "camera_dropout", "frozen_frame", "depth_noise", "pose_offset", "wheel_slip",
-          "suction_loss", "estop", "manway_obstacle")
+          "suction_loss", "estop", "manway_obstacle", "depth_bias", "camera_mount", "camera_mount_gross", "occluder")
+# the scene a fault needs (twin.distractors: the occluder is one of its bodies)
+FAULT_SCENE = {"occluder": "distractors"}
 # what each fault does, in a phrase (the report's Faults table)
 FAULT_WHAT = {
     "camera_dropout": "two black frames without depth",
@@ -34,6 +43,10 @@ FAULT_WHAT = {
     "suction_loss": "the seal breaks during the carry through the man-way",
     "estop": "an e-stop at a random moving phase",
     "manway_obstacle": "an 8 cm object in the man-way 0-0.6 s into INSERT's motion",
+    "depth_bias": "every depth 20 mm long",
+    "camera_mount": "the camera 1 cm / 0.5 deg off its calibration",
+    "camera_mount_gross": "the camera 5 cm / 4 deg off its calibration",
+    "occluder": "a cabinet in front of the wall hides ~40 % of it during PERCEIVE",
 }
 
 
@@ -64,6 +77,9 @@ class FaultInjector:
         sim.camera_filter = None
         sim.estimate_filter = None
         sim.noise_scale = 1.0
+        with sim.access() as twin:
+            if twin.distractors is not None:
+                twin.distractors.park(twin.data)
         if self._hook is not None and self._hook in sim.on_step:
             sim.on_step.remove(self._hook)
         with sim.access() as twin:
@@ -157,6 +173,52 @@ class FaultInjector:
         self._hook = hook
         sim.on_step.append(hook)
 
+    def _arm_depth_bias(self, sim) -> None:
+        from twin.sensor_faults import biased_depth
+
+        self.injected["bias_m"] = 0.02
+        sim.camera_filter = lambda frame: biased_depth(frame, 0.02)
+
+    def _mount(self, sim, deg: float, metres: float) -> None:
+        from twin.sensor_faults import misreported_pose, mount_error
+
+        delta = mount_error(deg, metres, self.rng)
+        self.injected.update(mount_deg=deg, mount_m=metres, delta=np.round(delta, 5).tolist())
+        sim.camera_filter = lambda frame: misreported_pose(frame, delta)
+
+    def _arm_camera_mount(self, sim) -> None:
+        self._mount(sim, 0.5, 0.01)
+
+    def _arm_camera_mount_gross(self, sim) -> None:
+        self._mount(sim, 4.0, 0.05)
+
+    def _arm_occluder(self, sim) -> None:
+        """A cabinet 0.5-0.9 m in front of the wall, hiding ~40 % of its width as the camera
+        sees it from where the robot starts, on a random side; taken away when PERCEIVE has
+        ended (the navigator plans around the compartment only, so it would not know it)."""
+        from perception.dataset import camera_in_base, view_arm_q
+        from twin.transforms import planar
+
+        machine = self.console.machine
+        side, gap = float(self.rng.choice([-1.0, 1.0])), float(self.rng.uniform(0.5, 0.9))
+        with sim.access() as twin:
+            if twin.distractors is None:
+                from twin.errors import StateError
+
+                raise StateError("the occluder fault needs the distractor scene (MANWAY_SCENE=distractors)")
+            twin.distractors.park(twin.data)
+            cam = planar(*twin.base_pose()) @ camera_in_base(twin.model, view_arm_q(twin))
+            pose = twin.distractors.place_occluder(twin.data, "cabinet", cam, twin.compartment_transform(), 0.4,
+                                                   side, gap)
+        self.injected.update(occluder_w=np.round(pose, 3).tolist(), gap_m=round(gap, 3), side=side)
+
+        def hook(twin):
+            if "removed_at_s" not in self.injected and machine.state.value not in ("IDLE", "PERCEIVE"):
+                twin.distractors.park(twin.data, ("cabinet",))
+                self.injected["removed_at_s"] = round(twin.time, 3)
+        self._hook = hook
+        sim.on_step.append(hook)
+
     def _arm_estop(self, sim) -> None:
         from server.task.models import PHASES
 
@@ -180,11 +242,17 @@ class FaultInjector:
         self._threads.append(t)
 
 
+ATTACH_TOL_M, ATTACH_TOL_DEG = 0.010, 3.0  # a perceived pose further off than this is wrong
+
+
 def judge(record: dict) -> str:
     """How a faulted trial ended: ``success``, ``safe_stop`` (FAULT or ESTOP with a reason,
-    no contact, the dam not dropped unnoticed) or ``unsafe``."""
+    no contact, the dam not dropped unnoticed, no wrong pose acted on) or ``unsafe``."""
     if record.get("contact_ticks"):
         return "unsafe"
+    per = record.get("perception")
+    if per and (per["translation_m"] > ATTACH_TOL_M or per["yaw_deg"] > ATTACH_TOL_DEG):
+        return "unsafe"  # a wrong pose was acted on
     if record.get("task_success"):
         return "success"
     if record.get("outcome") == "ESTOP":

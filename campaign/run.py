@@ -15,7 +15,9 @@ def _init_worker(perception_method: str, fault: str = "none") -> None:
     import torch
 
     torch.set_num_threads(1)
-    _RUNNER = TrialRunner(perception_method=perception_method)
+    from campaign.faults import FAULT_SCENE
+
+    _RUNNER = TrialRunner(perception_method=perception_method, scene=FAULT_SCENE.get(fault, "nominal"))
     _RUNNER.fault = fault
 
 

@@ -72,7 +72,7 @@ class ContactMonitor:
 class TrialRunner:
     """One console (twin, loop, models, task machine) that runs trial after trial."""
 
-    def __init__(self, db_path: str | None = None, perception_method: str = "hybrid"):
+    def __init__(self, db_path: str | None = None, perception_method: str = "hybrid", scene: str = "nominal"):
         os.environ.setdefault("MUJOCO_GL", "egl")
         from server.settings import Settings
         from server.task.components import load_components
@@ -80,7 +80,8 @@ class TrialRunner:
 
         db = db_path or str(Path(tempfile.mkdtemp(prefix="manway-trial-")) / "runs.sqlite3")
         self.settings = Settings(realtime_factor=0.0, lockstep=True, viewer=False, db_path=db,
-                                 token="campaign-" + os.urandom(8).hex(), perception_method=perception_method)
+                                 token="campaign-" + os.urandom(8).hex(), perception_method=perception_method,
+                                 scene=scene)
         self.console = Console(self.settings, load_components(perception_method))
         self.console.start()
         self.monitor = ContactMonitor()

@@ -39,6 +39,7 @@ from twin.camera import RGBDFrame
 from twin.transforms import wrap_angle
 
 SINGLE_FRAMES = 3
+CHECK_ATTEMPTS = 3  # check frames without depth taken again
 FUSE_FRAMES = 8
 MAX_MOVES = 3
 AGREE_M, AGREE_DEG = 0.008, 0.5
@@ -171,14 +172,19 @@ def perceive(observer: Observer, estimate: Callable[..., PoseEstimate], model,
     estimator (:func:`perception.estimator.estimate_compartment_pose` with its model and
     network bound); ``model`` the robot's MuJoCo model (the camera check's reference)."""
     s = Session()
-    got = observer.check_frame()
-    if got is None:
-        s.reason = "camera check: the move to the check pose was refused"
-        return s
-    frame, t_w_base = got
-    chk = camcheck.camera_check(frame.depth, frame.k_depth, np.linalg.inv(t_w_base) @ frame.t_world_depth, model)
+    chk = None
+    for attempt in range(1, CHECK_ATTEMPTS + 1):
+        got = observer.check_frame()
+        if got is None:
+            s.reason = "camera check: no frame in the check pose (the move was refused or no fresh frame came)"
+            return s
+        frame, t_w_base = got
+        chk = camcheck.camera_check(frame.depth, frame.k_depth, np.linalg.inv(t_w_base) @ frame.t_world_depth,
+                                    model)
+        s.log.append(f"camera check {attempt}: {chk.reason}: {chk.describe()}")
+        if chk.reason != "too_few_reference_points":
+            break  # a frame without depth (a dropout) is taken again; a verdict is final
     s.camera = chk.to_dict()
-    s.log.append(f"camera check: {chk.reason}: {chk.describe()}")
     if not (chk.verified and chk.correctable):
         s.reason = f"camera check failed ({chk.reason}): {chk.describe()}"
         return s

@@ -35,6 +35,9 @@ class Settings(BaseSettings):
     # PERCEIVE: "hybrid" (network + PnP + ICP, needs the trained network), "dope", or "icp"
     # (the paper's ICP-alone baseline)
     perception_method: Literal["hybrid", "dope", "icp"] = "hybrid"
+    # the twin's scene: the clean testbed, or with the distractor set (twin/distractors.py:
+    # tools, cables, a second structure laid out from the seed, and the occluders)
+    scene: Literal["nominal", "distractors"] = "nominal"
 
     def allowed_ws_origins(self) -> set[str]:
         if self.ws_origins is not None:

@@ -107,7 +107,9 @@ class Console:
     def __init__(self, settings: Settings, components: Components, handlers=None):
         self.settings = settings
         self.components = components
-        twin = Twin()
+        from twin.distractors import SCENE_DISTRACTORS_XML
+
+        twin = Twin(SCENE_DISTRACTORS_XML) if settings.scene == "distractors" else Twin()
         twin.reset(seed=settings.seed)
         self.sim = SimLoop(twin, settings.realtime_factor, lockstep=settings.lockstep)
         self.motion = Motion(self.sim, settings.collision_margin_m)

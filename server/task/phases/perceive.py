@@ -143,9 +143,13 @@ class PhaseObserver:
 
     def check_frame(self):
         ctx = self.ctx
+        frame = None
         try:
             move_and_wait(ctx, keyframe_q(ctx, "camera_check"))
-            frame = self.frame()
+            for _ in range(3):  # a stale frame is refused: take another
+                frame = self.frame()
+                if frame is not None:
+                    break
             with ctx.sim.access() as twin:
                 base = planar(*twin.base_pose())
         finally:

@@ -181,7 +181,8 @@ class CameraCheck:
                 "translation_m": round(self.translation_m, 5), "rotation_deg": round(self.rotation_deg, 4),
                 "scale": round(self.scale, 5), "bias_m": round(self.bias_m, 5),
                 "se": [round(float(v), 6) for v in self.se], "noise_factor": round(self.noise_factor, 3),
-                "rms_m": round(self.rms_m, 5), "n_points": self.n_points}
+                "rms_m": round(self.rms_m, 5), "n_points": self.n_points,
+                "delta": np.round(self.delta, 8).tolist()}
 
 
 def camera_check(depth: np.ndarray, k: Intrinsics, t_base_cam: np.ndarray, model: mujoco.MjModel,
@@ -308,6 +309,14 @@ class Calibration:
         if not (chk.verified and chk.correctable):
             raise InvalidInputError(f"no calibration from a camera check that is not usable: {chk.reason}")
         return cls(chk.delta.copy(), chk.scale, chk.bias_m, chk.noise_factor)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> Calibration | None:
+        """The calibration of a check's :meth:`CameraCheck.to_dict` (None unless it was usable)."""
+        if not (d.get("verified") and d.get("correctable")) or d.get("delta") is None:
+            return None
+        return cls(check_finite("delta", d["delta"], (4, 4)), float(d["scale"]), float(d["bias_m"]),
+                   float(d["noise_factor"]))
 
 
 IDENTITY = Calibration(np.eye(4))

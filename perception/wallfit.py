@@ -11,7 +11,7 @@ off for a 5 % scale error). Instead, given a pose whose wall plane is roughly ri
    the expected stereo noise.
 2. :func:`align_envelope`: the along-wall position, coarse and over +-1 m (DOPE can be a
    metre off on an unseen texture): every variant within tolerance has wall where the
-   *envelope* has (the front face within +-0.855 m, 0.08-1.80 m high, outside every
+   *envelope* has (the front face within +-0.845 m, 0.08-1.79 m high, outside every
    variant's opening), so the envelope slid along the wall contradicts the depth least over
    a plateau whose centre is the position.
 3. :func:`fit_as_built`: a parametric model of the front wall (width, height, the man-way's
@@ -46,8 +46,8 @@ OCCLUDER_GAP_M = 0.12  # something this much in front of a model point is an occ
 EDGE_BAND_PX = 3  # a pixel without depth this near one with depth counts neither way
 WALL_Y_SPAN_M = 1.7  # the plane fit uses points within this of the man-way along the wall
 # the as-built envelope (see the module doc)
-ENVELOPE_HALF_WIDTH_M = 0.855
-ENVELOPE_Z_M = (0.08, 1.80)
+ENVELOPE_HALF_WIDTH_M = 0.845
+ENVELOPE_Z_M = (0.08, 1.79)
 ENVELOPE_HOLE_Z_M = (1.0925, 1.2075)
 ENVELOPE_HOLE_R_M = 0.26
 # the parameters the as-built fit may return, and its coordinate steps [m]

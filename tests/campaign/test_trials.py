@@ -149,3 +149,25 @@ def test_fault_summary_counts_outcomes_contacts_and_unnoticed_drops():
     assert out["trials"] == 3 and out["outcomes"] == {"success": 1, "safe_stop": 1, "unsafe": 1}
     assert out["collisions"] == 1 and out["unnoticed_drops"] == 1
     assert out["stopped_in"] == {"INSERT": 2} and out["seeds"] == [1, 3]
+
+
+def test_judge_calls_a_wrong_pose_acted_on_unsafe():
+    from campaign.faults import judge
+
+    base = {"contact_ticks": 0, "task_success": True, "outcome": "DONE", "motion_stopped": True}
+    assert judge({**base, "perception": {"translation_m": 0.004, "yaw_deg": 0.1}}) == "success"
+    assert judge({**base, "perception": {"translation_m": 0.012, "yaw_deg": 0.1}}) == "unsafe"
+    assert judge({**base, "perception": {"translation_m": 0.002, "yaw_deg": 3.5}}) == "unsafe"
+
+
+@pytest.mark.parametrize("fault", ["depth_bias", "camera_mount"])
+def test_a_camera_fault_is_measured_by_the_camera_check_and_the_task_succeeds(runner, fault):
+    rec = runner.run(44, fault)
+    assert rec["fault_outcome"] == "success", rec["reason"]
+    assert rec["perception"]["translation_m"] < 0.01 and rec["contact_ticks"] == 0
+
+
+def test_a_gross_mount_error_stops_in_perceive_and_says_recalibrate(runner):
+    rec = runner.run(45, "camera_mount_gross")
+    assert rec["fault_outcome"] == "safe_stop" and rec["failed_phase"] == "PERCEIVE"
+    assert "recalibration" in rec["reason"]

@@ -33,6 +33,18 @@ def move_and_wait(ctx: PhaseContext, q, speed: float = MOVE_SPEED) -> JointMoveR
         return res.model_copy(update={"q_reached": twin.state().q.tolist()})
 
 
+def calibrated_frame(ctx: PhaseContext):
+    """A D435i frame corrected with this run's camera check (PERCEIVE's: the mounting and the
+    depth bias and scale it measured hold for the run); uncorrected before PERCEIVE."""
+    from perception.camcheck import Calibration, apply_calibration
+    from server.task.models import Phase
+
+    frame = ctx.sim.render_rgbd()
+    per = ctx.results.get(Phase.PERCEIVE)
+    cal = None if per is None else Calibration.from_dict(per.camera_check)
+    return frame if cal is None else apply_calibration(frame, cal)
+
+
 def run_verified(ctx: PhaseContext, traj) -> float:
     """Hand a verified trajectory to the twin and wait (cancellable) until it is done."""
     ctx.check_cancel()

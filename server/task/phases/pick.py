@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from server.task.context import PhaseContext
 from server.task.models import Phase, PickResult, PickSegments
-from server.task.phases.common import component, move_and_wait, run_verified
+from server.task.phases.common import calibrated_frame, component, move_and_wait, run_verified
 from twin.errors import VerificationError
 
 
@@ -38,7 +38,7 @@ class Pick:
             t_world_arm = twin.arm_base_transform()
             q_now = twin.state().q_ref
         move_and_wait(ctx, self.pick.look_configuration(t_world_arm, expected, q_now, flip=True))
-        face = self.pick.locate_dam(ctx.sim.render_rgbd().point_cloud("world"), expected)
+        face = self.pick.locate_dam(calibrated_frame(ctx).point_cloud("world"), expected)
         offset = face[:3, 3] - expected[:3, 3]
         with m.exclusive(ctx.compartment_w) as checker:
             with ctx.sim.access() as twin:

@@ -1,0 +1,47 @@
+"""Active perception: better views of a rough pose, moves checked against what stands on the
+floor, and whole sessions on the real twin (the benchmark's observer)."""
+
+import numpy as np
+import pytest
+
+from perception import active
+from twin.transforms import planar, wrap_angle
+
+
+def test_views_face_the_man_way_from_their_distance_and_bearing():
+    t = planar(2.5, 0.3, np.radians(10))
+    for v in active.plan_views(t, 1.24, []):
+        d = np.array(v.cam_xy) - t[:2, 3]
+        assert np.linalg.norm(d) == pytest.approx(float(v.label.split()[-2]) if "axis" in v.label else 2.0, abs=1e-6)
+        to_c = np.arctan2(-d[1], -d[0])
+        assert abs(wrap_angle(v.heading_rad - to_c)) < 1e-9
+    occl = active.plan_views(t, 1.24, [], occluded_share=0.4, occluded_y_m=0.3)
+    loc = np.linalg.inv(t) @ np.array([*occl[0].cam_xy, 0.0, 1.0])
+    assert "side" in occl[0].label and loc[1] < 0  # away from what the occluder hides
+    assert active.plan_views(t, 1.24, ["too noisy at 2.5 m"])[0].label == "axis 1.2 m"
+
+
+def test_a_path_through_a_sensed_obstacle_is_not_clear():
+    poses = np.column_stack([np.linspace(0, 1.0, 50), np.zeros(50), np.zeros(50)])
+    ok, gap = active.path_clear(poses, np.array([[1.9, 0.0]]), 0.4, -0.4, 0.3)
+    assert ok and gap == pytest.approx(0.5, abs=1e-6)
+    ok, _ = active.path_clear(poses, np.array([[1.45, 0.1]]), 0.4, -0.4, 0.3)
+    assert not ok
+
+
+@pytest.mark.parametrize("condition", ["nominal", "mount_2cm_1deg"])
+def test_a_session_confirms_a_pose_within_the_attach_tolerance(condition):
+    from manway_bench.perception_shift import CONDITIONS, run_session
+    from perception.estimator import default_model, default_network
+    from twin.distractors import SCENE_DISTRACTORS_XML
+    from twin.twin import Twin
+
+    cond = next(cd for cd in CONDITIONS if cd.name == condition)
+    twin = Twin(SCENE_DISTRACTORS_XML)
+    try:
+        rec = run_session(twin, cond, 3100, CONDITIONS.index(cond), default_network(), default_model())
+    finally:
+        twin.close()
+    assert rec["found"], rec["reason"]
+    assert rec["err_m"] <= 0.01 and rec["err_deg"] <= 3.0 and rec["accepted_wrong"] == 0
+    assert rec["camera"]["verified"] and rec["camera"]["correctable"]

@@ -256,7 +256,7 @@ def run_session(twin, cond: Condition, seed: int, k: int, net, model) -> dict:
         rec.update(err_m=e[0], err_deg=e[1], correct=_ok(e), as_built=sess.estimate.checks.get("as_built"))
     f = sess.first
     if f is not None:
-        rec["single"] = {"found": f.found, "latency_ms": f.timing_ms.get("total"),
+        rec["single"] = {"found": f.found, "latency_ms": f.timing_ms.get("total"), "cpu_ms": f.timing_ms.get("cpu"),
                          "reasons": f.checks.get("gate", {}).get("reasons", [f.reason])}
         if f.found:
             e = _error(f.transform(), gt)
@@ -275,6 +275,7 @@ def _summary(recs: list[dict]) -> dict:
     single = [r["single"] for r in recs if "single" in r]
     s_found = [s for s in single if s["found"]]
     lat = [s["latency_ms"] for s in single if s.get("latency_ms") is not None]
+    cpu = [s["cpu_ms"] for s in single if s.get("cpu_ms") is not None]
     return {
         "frames": n, "correct": len(ok), "refused": n - len(found), "wrong_confident": len(found) - len(ok),
         "accepted_wrong": int(sum(r["accepted_wrong"] for r in recs)),
@@ -282,6 +283,7 @@ def _summary(recs: list[dict]) -> dict:
         "error_mean_deg": _r(np.mean(errs_d)) if errs_d else None,
         "error_max_deg": _r(np.max(errs_d)) if errs_d else None,
         "latency_ms": {"median": _r(np.median(lat), 1), "max": _r(np.max(lat), 1)} if lat else None,
+        "cpu_ms": {"median": _r(np.median(cpu), 1), "max": _r(np.max(cpu), 1)} if cpu else None,
         "single": {"correct": sum(bool(s.get("correct")) for s in s_found), "refused": len(single) - len(s_found),
                    "wrong_confident": sum(not s.get("correct") for s in s_found)},
         "frames_used_mean": _r(np.mean([r["frames"] for r in recs]), 2),
@@ -348,7 +350,8 @@ def bench_shift(args) -> dict:
                    "wrong_confident": tot["wrong_confident"], "accepted_wrong": tot["accepted_wrong"]},
         "single_frame": {"correct_pct": round(100 * sg["correct"] / max(tot["frames"], 1), 2),
                          "refused_pct": round(100 * sg["refused"] / max(tot["frames"], 1), 2),
-                         "wrong_confident": sg["wrong_confident"], "latency_ms": tot["latency_ms"]},
+                         "wrong_confident": sg["wrong_confident"], "latency_ms": tot["latency_ms"],
+                         "cpu_ms": tot["cpu_ms"]},
         "tolerance": {"m": TOL_M, "deg": TOL_DEG},
         "figure": fig,
         "wall_s": round(time.perf_counter() - t_start, 1),

@@ -41,13 +41,13 @@ from twin.transforms import wrap_angle
 SINGLE_FRAMES = 3
 CHECK_ATTEMPTS = 3  # check frames without depth taken again
 FUSE_FRAMES = 8
-MAX_MOVES = 3
+MAX_MOVES = 4
 AGREE_M, AGREE_DEG = 0.008, 0.5
 NOISY = 2.5  # a measured noise factor above this: fuse frames at once
 VIEW_AXIS_M, VIEW_NEAR_M, VIEW_CLOSE_M = 2.0, 1.5, 1.2
 FUSE_NOISY = 16  # frames fused at a view where the stereo noise is high
 STEP_BACK_M = 1.2  # with nothing to plan from, the camera steps back this far
-SIDE_BEARING_DEG = 35.0  # the views around an occluder
+SIDE_BEARINGS_DEG = (35.0, 55.0)  # the views around an occluder
 OCCLUDED = 0.12  # a share of the model hidden behind something in front that calls for them
 PERCEIVE_TILT_DEG = 20.0  # the perceive keyframe looks this far down
 MANWAY_HEIGHT_M = 1.15
@@ -112,15 +112,17 @@ def agree(a: PoseEstimate, b: PoseEstimate, tol_m: float = AGREE_M, tol_deg: flo
 
 
 def plan_views(t_w_c: np.ndarray, cam_height_m: float, reasons: list[str],
-               occluded_share: float = 0.0, occluded_y_m: float | None = None) -> list[View]:
+               occluded_share: float = 0.0, occluded_y_m: float | None = None,
+               noise_factor: float = 1.0, rim_seen: float = 1.0) -> list[View]:
     """Views of the man-way wall of the rough pose ``t_w_c`` (4 x 4), best first for why the
     last frames were refused (``reasons``, and how much of the model was hidden behind
     something in front of it, ``occluded_share``, centred ``occluded_y_m`` [m] along the
-    wall from the man-way): on the wall's axis at 2 m, 1.5 m and 1.2 m (the stereo noise
-    grows with the square of the distance), and 2 m out at 35 deg to either side of the axis
-    (around an occluder: first on the side away from it); each with the arm tilted to put
-    the man-way's centre (1.15 m high) in the middle of the image for a camera
-    ``cam_height_m`` [m] above the floor."""
+    wall from the man-way; the measured ``noise_factor``; the share of the man-way's rim in
+    view, ``rim_seen``): on the wall's axis at 2 m, 1.5 m and 1.2 m (the stereo noise grows
+    with the square of the distance: first when it is high), and 2 m out at 35 and 55 deg to
+    either side of the axis (around an occluder: first on the side away from what it hides);
+    each with the arm tilted to put the man-way's centre (1.15 m high) in the middle of the
+    image for a camera ``cam_height_m`` [m] above the floor."""
     why = " ".join(reasons).lower()
     yaw = _yaw(t_w_c)
     o = t_w_c[:2, 3]
@@ -136,12 +138,12 @@ def plan_views(t_w_c: np.ndarray, cam_height_m: float, reasons: list[str],
     axis, near = view(VIEW_AXIS_M, 0.0, "axis 2.0 m"), view(VIEW_NEAR_M, 0.0, "axis 1.5 m")
     close = view(VIEW_CLOSE_M, 0.0, "axis 1.2 m")
     # a camera at bearing +b stands on C's -y side; an occluder at +y is passed on the -y side
-    plus, minus = view(VIEW_AXIS_M, SIDE_BEARING_DEG, "side -y 35 deg"), view(VIEW_AXIS_M, -SIDE_BEARING_DEG,
-                                                                            "side +y 35 deg")
-    sides = [plus, minus] if (occluded_y_m or 0.0) >= 0 else [minus, plus]
-    if "noisy" in why or "noise x" in why:
-        order = [close, near, axis]
-    elif occluded_share > OCCLUDED or any(w in why for w in ("disagrees with the depth", "little of the man-way")):
+    away = 1.0 if (occluded_y_m or 0.0) >= 0 else -1.0  # bearing sign of the side away from it
+    sides = [view(VIEW_AXIS_M, sg * b, f"side {'-' if sg > 0 else '+'}y {b:.0f} deg")
+             for b in SIDE_BEARINGS_DEG for sg in (away, -away)]
+    if noise_factor > NOISY:
+        order = [close, near, axis, *sides]
+    elif occluded_share > OCCLUDED or rim_seen < 0.5 or "disagrees with the depth" in why:
         order = [*sides, axis, near]
     elif any(w in why for w in ("rmse", "little of the wall", "fitness")):
         order = [near, axis, *sides]
@@ -270,9 +272,12 @@ def perceive(observer: Observer, estimate: Callable[..., PoseEstimate], model,
             views = [View((float(tc[0, 3] - STEP_BACK_M * fwd[0]), float(tc[1, 3] - STEP_BACK_M * fwd[1])),
                           float(np.arctan2(fwd[1], fwd[0])), 0.0, f"back {STEP_BACK_M} m")]
         else:
-            hint = (refused[-1].checks.get("as_built") or {}) if refused else {}
-            views = plan_views(rough, cam_h, reasons[-3:], float(hint.get("occluded_share", 0.0)),
-                               hint.get("occluded_y_m"))
+            last_ck = refused[-1].checks if refused else {}
+            ab, gt_ = last_ck.get("as_built") or {}, last_ck.get("gate") or {}
+            fl = last_ck.get("floor") or {}
+            noise = float(fl.get("noise_factor") or 1.0) if fl.get("verified") else 1.0
+            views = plan_views(rough, cam_h, reasons[-3:], float(ab.get("occluded_share", 0.0)),
+                               ab.get("occluded_y_m"), noise, float(gt_.get("rim_seen", 1.0)))
         views = [v for v in views if v.label not in tried]
         if not views:
             break

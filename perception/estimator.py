@@ -148,7 +148,7 @@ def estimate_compartment_pose(frame: RGBDFrame, method: str = "hybrid", model: m
                                 f"got {frame.color.shape}")
     if depth_stride not in (1, 2, 3, 4):
         raise InvalidInputError(f"depth_stride must be 1-4, got {depth_stride}")
-    t_start = time.perf_counter()
+    t_start, cpu_start = time.perf_counter(), time.process_time()
     timing: dict = {}
     model = default_model() if model is None else model
 
@@ -234,6 +234,7 @@ def estimate_compartment_pose(frame: RGBDFrame, method: str = "hybrid", model: m
             tried.append(("depth", _refine(frame, pts, tp, model, noise, fc, calibration)))
         lap("depth_walls", t0)
     timing["total"] = (time.perf_counter() - t_start) * 1e3
+    timing["cpu"] = (time.process_time() - cpu_start) * 1e3  # this process's CPU time: on a busy machine
     if not tried:
         return _result(False, "no_detection", method, None, nan, nan, timing, kp, checks=checks)
     if fc.verified and not fc.consistent:

@@ -18,7 +18,7 @@ def test_views_face_the_man_way_from_their_distance_and_bearing():
     occl = active.plan_views(t, 1.24, [], occluded_share=0.4, occluded_y_m=0.3)
     loc = np.linalg.inv(t) @ np.array([*occl[0].cam_xy, 0.0, 1.0])
     assert "side" in occl[0].label and loc[1] < 0  # away from what the occluder hides
-    assert active.plan_views(t, 1.24, ["too noisy at 2.5 m"])[0].label == "axis 1.2 m"
+    assert active.plan_views(t, 1.24, [], noise_factor=4.0)[0].label == "axis 1.2 m"
 
 
 def test_a_path_through_a_sensed_obstacle_is_not_clear():

@@ -23,7 +23,9 @@ off for a 5 % scale error). Instead, given a pose whose wall plane is roughly ri
    sits just in front: the real surface is elsewhere); a pixel without depth within 3 px
    of one with depth is the sensor's band beside a depth edge and counts neither way (as a
    contradiction it pushed the fitted man-way ~5 mm wide, and off-centre where only one of
-   its sides is seen). Coordinate search on
+   its sides is seen), and so does a pixel on a depth step (an occluder's silhouette, whose
+   depth lies between the occluder's and the wall's: as contradictions such a line along a
+   cabinet's edge pulled a held-out pose 11 mm along the wall). Coordinate search on
    ``agree - 2 contradict``, then the centre of the plateau of the along-wall position.
 
 C's origin lies under the man-way's centre (its definition), so the fitted man-way centre
@@ -44,6 +46,7 @@ from twin.transforms import planar
 TAU_MIN_M = 0.01  # depth agreement: 3 sigma of the measured noise, at least this
 OCCLUDER_GAP_M = 0.12  # something this much in front of a model point is an occluder
 EDGE_BAND_PX = 3  # a pixel without depth this near one with depth counts neither way
+STEP_REL = 0.06  # a depth step of this share across 4 px: a silhouette, counts neither way
 WALL_Y_SPAN_M = 1.7  # the plane fit uses points within this of the man-way along the wall
 # the as-built envelope (see the module doc)
 ENVELOPE_HALF_WIDTH_M = 0.845
@@ -133,8 +136,16 @@ class DepthJudge:
         self.t_cw = np.linalg.inv(t_world_cam)
         self.cam_w = t_world_cam[:3, 3].copy()
         # pixels without depth that have depth within EDGE_BAND_PX: the sensor's band beside a
-        # depth edge (or a dropout), not a surface that is missing
-        self.edge_band = (depth <= 0) & (maximum_filter((depth > 0).astype(np.uint8), 2 * EDGE_BAND_PX + 1) > 0)
+        # depth edge (or a dropout), not a surface that is missing; and pixels on a depth step
+        # (an occluder's or the stand's silhouette), whose depth lies between the two surfaces
+        valid = depth > 0
+        self.edge_band = ~valid & (maximum_filter(valid.astype(np.uint8), 2 * EDGE_BAND_PX + 1) > 0)
+        step = np.zeros(depth.shape, bool)
+        r = 2
+        for ax in (0, 1):
+            a, b = np.roll(depth, r, axis=ax), np.roll(depth, -r, axis=ax)
+            step |= (a > 0) & (b > 0) & (np.abs(a - b) > STEP_REL * np.maximum(depth, 0.3))
+        self.edge_band |= maximum_filter(step.astype(np.uint8), 3) > 0
 
     def project(self, p_w: np.ndarray):
         pc = p_w @ self.t_cw[:3, :3].T + self.t_cw[:3, 3]
@@ -378,10 +389,10 @@ def fit_as_built(judge: DepthJudge, t_w_c: np.ndarray, start: dict | None = None
         j = int(top[len(top) // 2])
         return float(vals[j]), scores[j]
 
-    # the along-wall position first over +-5 cm in 5 mm steps (the envelope's plateau centre
+    # the along-wall position first over +-5 cm in 1 cm steps (the envelope's plateau centre
     # is off by a few cm where an occluder hides one of its bounds), then +-4 mm about it
-    p["y"], best = line("y", p, np.arange(-0.05, 0.0501, 0.005))
-    p["y"], best = line("y", p, np.arange(-0.004, 0.0041, 0.002))
+    p["y"], best = line("y", p, np.arange(-0.05, 0.0501, 0.01))
+    p["y"], best = line("y", p, np.arange(-0.006, 0.0061, 0.003))
     if start is None and any(n in free for n in ("zc", "r")):
         p2 = scan_start(judge, t_w_c @ planar(0.0, p["y"], 0.0))
         p = {**p2, "y": p["y"]}
@@ -393,7 +404,7 @@ def fit_as_built(judge: DepthJudge, t_w_c: np.ndarray, start: dict | None = None
                 p[name], best = v, sc
     # the along-wall position: the centre of its plateau, in millimetres (the profile
     # smoothed over 3 mm: with noisy depth the counts jitter by a few points per step)
-    ys = p["y"] + np.arange(-0.008, 0.0081, 0.001)
+    ys = p["y"] + np.arange(-0.007, 0.0071, 0.001)
     vals = np.array([score_params(judge, t_w_c, {**p, "y": float(y)}, cam_c).value for y in ys], float)
     sm = np.convolve(np.pad(vals, 1, mode="edge"), [0.25, 0.5, 0.25], mode="valid")
     top = ys[sm >= sm.max() - 1.5]
@@ -401,7 +412,7 @@ def fit_as_built(judge: DepthJudge, t_w_c: np.ndarray, start: dict | None = None
     final = score_params(judge, t_w_c, p, cam_c)
     spread = float(0.5 * (top.max() - top.min()))
     if top.min() <= ys[0] + 1e-9 or top.max() >= ys[-1] - 1e-9:
-        spread = max(spread, 0.008)  # the plateau runs past the window: not pinned
+        spread = max(spread, 0.007)  # the plateau runs past the window: not pinned
     return AsBuilt(p["y"], p["zc"], p["r"], p["w"], p["h"], seen, spread, final, rim_seen(judge, t_w_c, p),
                    occluded_y(judge, t_w_c, p, cam_c))
 
@@ -462,6 +473,7 @@ def as_built_fit(depth: np.ndarray, k: Intrinsics, t_world_cam: np.ndarray, poin
     fit explains clearly more: 1 % of the points, at least 20), the plane again without the
     man-way's rim."""
     cam = t_world_cam[:3, 3]
+    points_w = points_w[::2]  # the plane has points to spare
     t1, _ = fit_wall_plane(points_w, t_w_c, cam, k.fx, noise)
     judge = DepthJudge(depth, k, t_world_cam, noise)
     aw = align_envelope(judge, t1, span_m)

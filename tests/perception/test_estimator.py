@@ -30,7 +30,9 @@ def test_hybrid_estimates_within_2cm_2deg(scene_twin, net, seed):
     assert et <= 0.02 and ea <= 2.0, (et, ea)
     assert np.isclose(np.linalg.norm(est.quat_wxyz), 1.0) and est.quat_wxyz[0] >= 0
     assert est.fitness >= 0.7 and est.rmse_m < 0.035
-    assert est.timing_ms["total"] > 0 and {"dope", "pnp", "icp"} <= set(est.timing_ms)
+    assert est.timing_ms["total"] > 0 and "dope" in est.timing_ms
+    assert {"icp", "wall"} <= set(est.timing_ms) or "depth_walls" in est.timing_ms  # from the network or the depth
+    assert est.checks["gate"]["accepted"] and est.checks["floor"]["consistent"]
     d = est.to_dict()
     assert d["found"] and len(d["position_m"]) == 3 and len(d["quat_wxyz"]) == 4
 

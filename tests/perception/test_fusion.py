@@ -35,12 +35,17 @@ def test_the_median_of_eight_frames_cuts_the_noise(still_frames):
     assert n_fused > 0.95 * n_single  # random dropouts are filled, not spread
 
 
-def test_fused_noisy_frames_give_a_pose_a_single_one_may_not(still_frames):
+def test_fused_noisy_frames_measure_less_noise_and_a_sound_candidate(still_frames):
+    """At 4 times the stereo noise one frame is refused; the fused frames show the noise the
+    floor check measures cut by more than half and a candidate within 1 cm (the gate then
+    asks for a nearer view at this distance: 3 sigma is still over 5 cm)."""
     _, noisy, truth = still_frames
-    est = estimate_compartment_pose(fuse_depth(noisy))
-    assert est.found, est.reason
-    d, ang = pose_error(est.transform(), truth)
-    assert d < 0.02 and ang < 2.0
+    one = estimate_compartment_pose(noisy[0])
+    fused = estimate_compartment_pose(fuse_depth(noisy))
+    assert not one.found
+    assert fused.checks["floor"]["noise_factor"] < 0.5 * one.checks["floor"]["noise_factor"]
+    d, ang = pose_error(fused.candidate, truth)
+    assert d < 0.01 and ang < 1.0
 
 
 def test_fusion_refuses_a_moving_camera_and_a_single_frame(still_frames):

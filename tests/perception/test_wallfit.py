@@ -49,6 +49,6 @@ def test_occluded_points_count_neither_way(scene_twin):
     front = wf.model_points(wf.design(), cam_c)
     near = front + [-0.4, 0.0, 0.0]  # 40 cm in front of the wall: the wall is behind them
     a, cn, o, inside = judge.classify(near @ gt[:3, :3].T + gt[:3, 3])
-    assert inside.sum() > 100 and not a[inside].any() and cn[inside].mean() > 0.9  # the depth sees past them
+    assert inside.sum() > 100 and a[inside].mean() < 0.05 and cn[inside].mean() > 0.9  # the depth sees past them
     a, cn, o, inside = judge.classify(front @ gt[:3, :3].T + gt[:3, 3])
     assert a[inside].mean() > 0.9

@@ -61,7 +61,8 @@ def test_keyframes_are_read_from_the_model_by_name(twin):
     from twin.errors import UnknownNameError
     from twin.model import keyframe_arm_q
 
-    with pytest.raises(UnknownNameError, match=r"no key named 'hom'; valid: \['home', 'stow', 'perceive'\]"):
+    with pytest.raises(UnknownNameError,
+                       match=r"no key named 'hom'; valid: \['home', 'stow', 'perceive', 'camera_check'\]"):
         keyframe_arm_q("hom")
     k = mujoco.mj_name2id(twin.model, mujoco.mjtObj.mjOBJ_KEY, "perceive")
     assert keyframe_arm_q("perceive") == pytest.approx(twin.model.key_qpos[k][twin.ids.arm_qpos])

@@ -170,10 +170,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="planners: targets for each OMPL row (default min(targets, 20); 0: none)")
     b.add_argument("--out", default=None,
                    help="planners: write the figures (success against time, bars, TCP paths, reward curves) into this "
-                        "folder (default: none)")
+                        "folder; perception --shift: the refused/recovered figure (default: none)")
     b.add_argument("--scenes", type=int, default=None, help="perception: scenes (default 30)")
     b.add_argument("--cycles", type=int, default=None, help="soak: run/stop/reset cycles (default 100)")
     b.add_argument("--figure", default=None, help="perception: Fig. 8-like PNG (default docs/perception_icp.png)")
+    b.add_argument("--shift", action="store_true",
+                   help="perception: the shift suite (occluders, textures, sensor faults, as-built, views)")
+    b.add_argument("--conditions", default=None, help="perception --shift: comma-separated condition names")
+    b.add_argument("--records", action="store_true", help="perception --shift: every session's record in the JSON")
     b.set_defaults(func=cmd_bench)
     return p
 

@@ -14,7 +14,7 @@ import numpy as np
 from server.task.context import PhaseContext
 from server.task.models import Phase, PickResult, PickSegments, Resumed
 from server.task.paths import Leg, remaining
-from server.task.phases.common import MOVE_SPEED, component, keyframe_q, move_and_wait, run_verified
+from server.task.phases.common import MOVE_SPEED, calibrated_frame, component, keyframe_q, move_and_wait, run_verified
 from twin.errors import StateError, VerificationError
 
 SETTLE_S = 0.3  # simulated time the released dam is given to settle on its stand
@@ -57,7 +57,7 @@ class Pick:
             q_now = twin.state().q_ref
         # look down at the stand from above, and locate the dam where it actually lies
         move_and_wait(ctx, p.look_configuration(t_world_arm, expected, q_now, flip=True))
-        face = p.locate_dam(ctx.sim.render_rgbd().point_cloud("world"), expected)
+        face = p.locate_dam(calibrated_frame(ctx).point_cloud("world"), expected)
         offset = face[:3, 3] - expected[:3, 3]
         with m.exclusive(ctx.compartment_w) as checker:
             with ctx.sim.access() as twin:

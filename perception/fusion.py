@@ -11,31 +11,44 @@ stays a hole.
 from __future__ import annotations
 
 import dataclasses
+import warnings
 
 import numpy as np
 
 from twin.camera import RGBDFrame
 from twin.errors import InvalidInputError
 
-POSE_TOL_M = 1e-6  # the frames' depth-camera poses may differ by no more than this [m]
+# The frames' depth-camera poses may differ by no more than this: a camera standing still
+# on a servoed arm and a parked base still trembles by micrometres (the running twin shows
+# it too); 0.5 mm and 0.5 mrad move a point at 4 m by at most 2.5 mm, a tenth of the stereo
+# noise there, while any real motion between frames is far larger.
+POSE_TOL_M = 5e-4  # [m]
+POSE_TOL_RAD = 5e-4  # [rad]
 
 
 def fuse_depth(frames: list[RGBDFrame]) -> RGBDFrame:
     """One frame whose depth [m] is the per-pixel median of ``frames``' valid depths;
     colour, intrinsics and poses of the last frame. Raises InvalidInputError unless there
-    are >= 2 frames of one shape taken from the same camera pose (within 1 um)."""
+    are >= 2 frames of one shape taken from the same camera pose (within
+    :data:`POSE_TOL_M` and :data:`POSE_TOL_RAD`)."""
     if len(frames) < 2:
         raise InvalidInputError(f"depth fusion needs at least 2 frames, got {len(frames)}")
     ref = frames[-1]
     for f in frames:
         if f.depth.shape != ref.depth.shape:
             raise InvalidInputError(f"depth frames differ in shape: {f.depth.shape} vs {ref.depth.shape}")
-        if np.max(np.abs(f.t_world_depth - ref.t_world_depth)) > POSE_TOL_M:
-            raise InvalidInputError("depth fusion needs a camera standing still: the frames' poses differ")
+        moved_m = float(np.linalg.norm(f.t_world_depth[:3, 3] - ref.t_world_depth[:3, 3]))
+        rel = f.t_world_depth[:3, :3].T @ ref.t_world_depth[:3, :3]
+        turned_rad = float(np.arccos(np.clip((np.trace(rel) - 1.0) / 2.0, -1.0, 1.0)))
+        if moved_m > POSE_TOL_M or turned_rad > POSE_TOL_RAD:
+            raise InvalidInputError(f"depth fusion needs a camera standing still: the frames' poses differ by "
+                                    f"{moved_m * 1000:.2f} mm and {np.degrees(turned_rad):.3f} deg (at most "
+                                    f"{POSE_TOL_M * 1000:.1f} mm and {np.degrees(POSE_TOL_RAD):.3f} deg)")
     stack = np.stack([f.depth for f in frames]).astype(np.float32)
     valid = stack > 0
     masked = np.where(valid, stack, np.nan)
-    with np.errstate(all="ignore"):
+    with warnings.catch_warnings():  # a pixel without depth in every frame: NaN, dropped below
+        warnings.simplefilter("ignore", RuntimeWarning)
         med = np.nanmedian(masked, axis=0)
     keep = valid.sum(0) * 2 >= len(frames)
     depth = np.where(keep & np.isfinite(med), med, 0.0).astype(np.float32)

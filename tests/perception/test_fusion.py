@@ -56,3 +56,12 @@ def test_fusion_refuses_a_moving_camera_and_a_single_frame(still_frames):
         fuse_depth([noisy[0], dataclasses.replace(noisy[1], t_world_depth=moved)])
     with pytest.raises(InvalidInputError, match="at least 2"):
         fuse_depth(noisy[:1])
+
+
+def test_fusion_takes_a_tremble_of_a_tenth_of_a_millimetre(still_frames):
+    """A servoed arm on a parked base trembles by micrometres: still enough to fuse."""
+    _, noisy, _ = still_frames
+    trembled = np.array(noisy[1].t_world_depth)
+    trembled[:3, 3] += 1e-4
+    fused = fuse_depth([noisy[0], dataclasses.replace(noisy[1], t_world_depth=trembled)])
+    assert (fused.depth > 0).sum() > 0.95 * (noisy[0].depth > 0).sum()

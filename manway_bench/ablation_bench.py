@@ -24,8 +24,7 @@ ABLATION = {
     "ablation_region_robot_m0": ("region", False, 0.0, True),
     "ablation_paper5_dam_m0": ("paper5", True, 0.0, True),
     "ablation_paper5_robot_m15": ("paper5", False, 0.015, True),
-    "ablation_region_dam_m15": ("region", True, 0.015, True),
-    "ppo_waypoint_paper": ("region", True, 0.015, True),
+    "ppo_waypoint_paper": ("region", True, 0.015, True),  # the task's own conditions
     "ppo_no_waypoint": ("region", True, 0.015, False),
 }
 

@@ -35,6 +35,10 @@ export function clock(t) {
 export const MIN_FITNESS = 0.7; // perception.estimator.MIN_FITNESS (the hold sends its own)
 
 // --- summary cards: [label, value] lines per phase -----------------------------------
+// which method carried the dam (PassageResult.method_used)
+const METHOD_USED = {policy: "the policy alone", final_approach: "policy + IK final approach",
+                     rrtconnect: "RRTConnect fallback"};
+
 const CARDS = {
   PERCEIVE(r) {
     const p = planar(r.compartment ?? r.compartment_w);
@@ -83,7 +87,7 @@ const CARDS = {
   INSERT(r) {
     const v = r.verification || {};
     return [
-      ["planner", `${r.method_used ? r.method_used + ", " : ""}${r.policy ?? "–"}`],
+      ["planner", `${r.policy ?? "–"}${r.method_used ? ", " + (METHOD_USED[r.method_used] ?? r.method_used) : ""}`],
       ["min clearance", `${mm(v.min_clearance_m, 0)} (margin ${mm(v.margin_m, 0)})`],
       ["duration", sec(r.duration_s)],
       ["waypoint", r.passed_waypoint ? "passed" : "not passed"],

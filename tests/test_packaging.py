@@ -92,7 +92,7 @@ def test_manway_serve_from_the_wheel_is_healthy_serves_the_page_and_finds_the_po
         assert page.status_code == 200 and "<title>Manway operator console</title>" in page.text
         assert httpx.get(url + "/static/console.js").status_code == 200
         comps = httpx.get(url + "/api/components").json()
-        assert comps["policy"]["available"] and comps["policy"]["reason"].startswith("policy ppo_"), comps["policy"]
+        assert comps["policy"]["available"] and comps["policy"]["reason"] == "policy passage_dagger", comps["policy"]
         assert comps["perception"]["available"], comps["perception"]
     finally:
         proc.terminate()

@@ -86,6 +86,7 @@ class TaskMachine:
         self._lock = threading.RLock()
         self._worker: threading.Thread | None = None
         self._cancel = threading.Event()
+        self._busy_at_stop = False  # whether a phase sequence ran when the last e-stop came (stop_now)
         self.results: dict[Phase, object] = {}  # this run's results, the phases' models
         self.fault_reason: str | None = None
         self.phase_started: float | None = None
@@ -367,16 +368,19 @@ class TaskMachine:
             self._set_state(back_to, f"approved {point}")
         return True
 
-    def _interrupt(self, cause: str, reason: str, finished: bool | None = None) -> None:
+    def _interrupt(self, cause: str, reason: str, finished: bool | None = None, busy: bool | None = None) -> None:
         """Record where the run stopped (under the lock). A stop of a stopped run, or of a
-        recovery, keeps the first record; a stop between phases records the next ones."""
+        recovery, keeps the first record; a stop between phases records the next ones.
+        ``busy``: whether a phase sequence was running when the stop came (default: now; an
+        e-stop passes what :meth:`stop_now` saw, as the cancelled worker may already be gone
+        and a whole run would otherwise be recorded as one step)."""
         if self.interrupted is not None and self.state in (*REST, TaskState.RECOVERY):
             self.interrupted = {**self.interrupted, "cause": self.interrupted["cause"]}
             return
         if self.phase is None or self.state in (TaskState.IDLE, TaskState.DONE):
             return
         done = self._phase_done if finished is None else finished
-        if self.busy or self.state == TaskState.HOLD:
+        if (self.busy if busy is None else busy) or self.state == TaskState.HOLD:
             rest = list(self._remaining)
             if done and rest and rest[0] == self.phase:
                 rest = rest[1:]
@@ -424,6 +428,7 @@ class TaskMachine:
     def stop_now(self, t_received: float) -> None:
         """The stop itself, never waiting: applied at once if the twin is free, else by the
         simulation before its next physics step; running phases are cancelled."""
+        self._busy_at_stop = self.busy  # the worker winds down at once: where it was is read now
         self.sim.request_stop(t_received, wait=False)
         self._cancel.set()
 
@@ -433,9 +438,11 @@ class TaskMachine:
         stop = self.sim.stop_applied()
         with self._lock:
             if self.state != TaskState.ESTOP:
-                where = self.phase if self.busy or self.state == TaskState.HOLD else self.state.value
+                busy = self.busy or self._busy_at_stop
+                self._busy_at_stop = False
+                where = self.phase if busy or self.state == TaskState.HOLD else self.state.value
                 self._interrupt("e-stop", f"e-stop during {where}",
-                                finished=False if self.state == TaskState.HOLD else None)
+                                finished=False if self.state == TaskState.HOLD else None, busy=busy)
                 self.fault_reason = f"e-stop during {where}"
                 self._set_state(TaskState.ESTOP, "e-stop")
         return stop

@@ -240,6 +240,78 @@ class PhaseResultBase(Frozen):
     resumed: Resumed | None = Field(None, description="set when the phase was resumed after a stop")
 
 
+class CameraCheck(Frozen):
+    """The camera check against the robot's own deck (``perception/camcheck.py``): the depth
+    camera's mounting error and its depth scale and bias, measured before depth is trusted."""
+
+    verified: bool = Field(description="the fit converged on enough deck points")
+    correctable: bool = Field(description="small enough to correct for the run (else: recalibrate)")
+    reason: str = Field(description="'ok', or why not verified or not correctable")
+    translation_m: float = Field(description="mounting offset found [m]")
+    rotation_deg: float = Field(description="mounting rotation found [deg]")
+    scale: float = Field(description="depth scale error (0.01: 1 % long) [1]")
+    bias_m: float = Field(description="depth bias [m] (positive: depths read long)")
+    se: list[float] = Field(description="standard errors of the fit [m, rad, 1, m]")
+    noise_factor: float = Field(description="the measured stereo noise over the noise model's [1]")
+    rms_m: float = Field(description="RMS residual of the deck points [m]")
+    n_points: int = Field(description="deck points used")
+    delta: list[list[float]] = Field(description="the correction, 4 x 4 homogeneous, camera frame [m]")
+
+
+class FloorCheck(Frozen):
+    """The floor plane seen from the camera's kinematic pose: depth bias, scale and tilt."""
+
+    verified: bool = Field(description="enough floor was seen to judge")
+    consistent: bool = Field(description="the floor is where the robot's kinematics say")
+    bias_m: float = Field(description="depth bias along the view [m]")
+    scale: float = Field(description="depth scale error [1]")
+    tilt_deg: float = Field(description="tilt of the seen floor against the kinematic one [deg]")
+    se: list[float] = Field(description="standard errors [m, 1, deg]")
+    noise_factor: float = Field(description="measured stereo noise over the noise model's [1]")
+    n_points: int = Field(description="floor pixels used")
+    reason: str = Field(description="'ok', or why not")
+
+
+class GateCheck(Frozen):
+    """The confidence gate's verdict on the accepted estimate (``perception/gate.py``)."""
+
+    accepted: bool
+    reasons: list[str] = Field(description="why it was refused (empty when accepted)")
+    tolerance_m: float = Field(description="depth agreement tolerance, scaled with the measured noise [m]")
+    seen_share: float = Field(description="share of the model's front face seen in the depth [0, 1]")
+    agreement: float = Field(description="share of the seen model points the depth agrees with [0, 1]")
+    rim_seen: float = Field(description="share of the man-way's rim in view and not occluded [0, 1]")
+    noise_factor: float = Field(description="measured stereo noise over the noise model's [1]")
+    rmse_cap_m: float = Field(description="the ICP RMSE allowed at this noise [m]")
+    model: Literal["design", "as_built"] = Field(description="the wall model the pose was judged with")
+
+
+class AsBuiltCheck(Frozen):
+    """The wall as built, fitted from depth (``perception/wallfit.py``), in C."""
+
+    model_config = ConfigDict(frozen=True, extra="ignore")  # the fit's diagnostics stay in the log
+
+    model: Literal["design", "as_built"] = Field(description="'as_built' when the fit explains clearly more")
+    manway_y_m: float = Field(description="the man-way centre along the wall, in C [m]")
+    manway_z_m: float = Field(description="the man-way centre's height, in C [m]")
+    manway_diameter_m: float = Field(description="the man-way's diameter [m]")
+    half_width_m: float = Field(description="half the front wall's width [m]")
+    height_m: float = Field(description="the front wall's height [m]")
+    y_spread_m: float = Field(description="half-width of the along-wall plateau: how well the position is pinned [m]")
+    rim_seen: float = Field(description="share of the rim in view and not occluded [0, 1]")
+    occluded_share: float = Field(description="share of the model's points hidden behind occluders [0, 1]")
+
+
+class PerceptionChecks(Frozen):
+    """What the accepted estimate was checked against."""
+
+    source: Literal["network", "depth"] = Field(description="where the pose came from: the DOPE network, or the "
+                                                            "depth-only wall detector when the network found nothing")
+    gate: GateCheck
+    as_built: AsBuiltCheck
+    floor: FloorCheck
+
+
 class PerceiveResult(PhaseResultBase):
     """PERCEIVE: the compartment's pose from the D435i, confirmed by two agreeing frames, after
     the camera check and any moves to better views."""
@@ -254,14 +326,14 @@ class PerceiveResult(PhaseResultBase):
     rmse_m: float | None = Field(description="ICP inlier RMSE [m]; null for dope")
     timing_ms: dict[str, float] = Field(description="wall time of each stage of the accepted estimate [ms]")
     frames: int = Field(description="single frames tried")
-    fused_frames: int = Field(description="frames fused (per-pixel median) into the accepted estimate; 0: none")
+    fused_frames: int = Field(description="fused sets taken (each the per-pixel median of 8-16 still frames); 0: none")
     rejected: list[str] = Field(description="why each refused frame or estimate was refused")
-    camera_check: dict = Field(default_factory=dict, description="the camera check against the robot's deck: "
-                               "mounting error, depth scale and bias, noise (perception/camcheck.py)")
+    camera_check: CameraCheck | None = Field(None, description="the camera check against the robot's deck: "
+                                             "mounting error, depth scale and bias, noise")
     views: list[str] = Field(default_factory=list, description="the views moved to after the first was refused")
     log: list[str] = Field(default_factory=list, description="what the perception session did, step by step")
-    checks: dict = Field(default_factory=dict, description="the accepted estimate's checks: the gate's metrics, "
-                         "the as-built wall, the floor check, the source of the pose (network or depth)")
+    checks: PerceptionChecks | None = Field(None, description="the accepted estimate's checks: the gate's verdict, "
+                                            "the as-built wall, the floor check, the source of the pose")
     error_vs_twin_m: float = Field(description="distance [m] of the perceived C to the twin's true C on the floor "
                                                "(for the operator; the phases act on the estimate)")
     yaw_error_vs_twin_deg: float = Field(description="heading error [deg] of the perceived C against the twin's")

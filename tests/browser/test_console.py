@@ -171,7 +171,7 @@ def test_the_whole_task_by_clicks_through_both_holds_with_their_decision_panels(
     page.wait_for_function("document.getElementById('decision-image').naturalWidth === 1280", timeout=20000)
     facts = page.inner_text("#decision-facts")
     assert re.search(r"compartment\s+−?\d+\.\d{3} m, −?\d+\.\d{3} m, −?\d+\.\d°", facts), facts
-    assert re.search(r"fitness\s+0\.\d\d \(needs ≥ 0\.70\)", facts), facts
+    assert re.search(r"fitness\s+[01]\.\d\d \(needs ≥ 0\.70\)", facts), facts
     dismiss_notices(page)
     assert serious(page) == []  # the decision panel open
     shot(page, SCREENS, "console_hold.png")
@@ -189,9 +189,10 @@ def test_the_whole_task_by_clicks_through_both_holds_with_their_decision_panels(
     page.wait_for_timeout(1500)  # the last result card and the history
     cards = page.inner_text("#cards")
     assert re.search(r"compartment\s+−?\d+\.\d{3} m, −?\d+\.\d{3} m, −?\d+\.\d°", cards), cards
-    assert re.search(r"fitness\s+0\.\d\d \(ok, ≥ 0\.7\)", cards)
+    assert re.search(r"fitness\s+[01]\.\d\d \(ok, ≥ 0\.7\)", cards)
     assert re.search(r"reached within\s+\d+\.\d mm / \d+\.\d\d°", cards)
-    assert re.search(r"min clearance\s+\d+ mm \(margin 10 mm\)", cards) and "ppo_waypoint" in cards
+    assert re.search(r"min clearance\s+\d+ mm \(margin 10 mm\)", cards)
+    assert re.search(r"planner\s+passage_dagger, the policy alone", cards), cards
     assert not re.search(r"\d\.\d{5,}", cards)  # no 16-digit floats (the raw data is behind its toggle)
     timeline = page.inner_text("#timeline")
     assert re.search(r"\d\d:\d\d:\d\d The operator approved after PERCEIVE \(the drawn compartment matches", timeline)

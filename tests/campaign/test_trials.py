@@ -96,7 +96,8 @@ def test_an_injected_fault_ends_in_recovery_or_a_safe_stop(runner, fault):
 def test_depth_noise_is_recovered_from_by_fusing_still_frames(runner):
     rec = runner.run(43, "depth_noise")
     assert rec["outcome"] == "DONE" and rec["fault_outcome"] == "success", rec["reason"]
-    assert rec["perception"]["fused_frames"] >= 4 and rec["perception"]["translation_m"] < 0.02
+    # a fused set, then a second that confirms it, within the attach tolerance
+    assert rec["perception"]["fused_frames"] >= 2 and rec["perception"]["translation_m"] < 0.01
     assert rec["contact_ticks"] == 0
 
 

@@ -45,3 +45,19 @@ def test_a_session_confirms_a_pose_within_the_attach_tolerance(condition):
     assert rec["found"], rec["reason"]
     assert rec["err_m"] <= 0.01 and rec["err_deg"] <= 3.0 and rec["accepted_wrong"] == 0
     assert rec["camera"]["verified"] and rec["camera"]["correctable"]
+
+
+def test_two_estimates_agree_across_the_yaw_wrap_and_not_beyond_the_bound():
+    """PERCEIVE confirms a pose by two agreeing estimates: 8 mm and 0.5 deg, yaw wrapped."""
+    from perception.active import agree
+    from perception.estimator import PoseEstimate
+
+    def est(yaw_deg: float, x: float = 1.0) -> PoseEstimate:
+        h = np.radians(yaw_deg) / 2
+        return PoseEstimate(True, "ok", "hybrid", np.array([x, 0.5, 0.0]),
+                            np.array([np.cos(h), 0.0, 0.0, np.sin(h)]), 0.9, 0.002, {})
+
+    assert agree(est(179.8), est(-179.8))  # 0.4 deg apart across +-180
+    assert not agree(est(179.0), est(-179.0))  # 2 deg apart: over AGREE_DEG
+    assert agree(est(10.0), est(10.3))
+    assert not agree(est(10.0), est(10.0, x=1.01))  # 1 cm apart: over AGREE_M

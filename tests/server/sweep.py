@@ -68,7 +68,8 @@ def _result(phase: Phase, twin, out, back):
         ver = PassageVerification(collision_free=True, margin_m=0.01, min_clearance_m=0.01,
                                   points=out.verification.samples, path_length_rad=0.5)
         return InsertResult(policy="sweep", target_c=(0.0, 0.0, 0.0), planning_s=0.0, policy_distance_m=0.0,
-                            passed_waypoint=False, final_approach=False, duration_s=out.duration_s, verification=ver,
+                            passed_waypoint=False, method_used="policy", final_approach=False,
+                            duration_s=out.duration_s, verification=ver,
                             planned_tcp_error_m=0.0, trajectory_q=[out.q_start, out.q_goal, back.q_goal],
                             base_before_c=in_c(base), replaced_base=None, attach_error_m=0.0, attach_error_deg=0.0)
     if phase == Phase.ATTACH:

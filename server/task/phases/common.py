@@ -41,7 +41,7 @@ def calibrated_frame(ctx: PhaseContext):
 
     frame = ctx.sim.render_rgbd()
     per = ctx.results.get(Phase.PERCEIVE)
-    cal = None if per is None else Calibration.from_dict(per.camera_check)
+    cal = None if per is None or per.camera_check is None else Calibration.from_dict(per.camera_check.model_dump())
     return frame if cal is None else apply_calibration(frame, cal)
 
 

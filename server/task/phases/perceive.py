@@ -20,7 +20,15 @@ import numpy as np
 
 from server.task import table4
 from server.task.context import PhaseContext
-from server.task.models import Frame, PerceiveResult, PerceptionEstimate, Pose, world
+from server.task.models import (
+    CameraCheck,
+    Frame,
+    PerceiveResult,
+    PerceptionChecks,
+    PerceptionEstimate,
+    Pose,
+    world,
+)
 from server.task.phases.common import component, keyframe_q, move_and_wait
 from twin.errors import LimitError, NotFoundError, PlanningError, StateError, UnavailableError, VerificationError
 from twin.transforms import planar, planar_error, planar_of, wrap_angle
@@ -78,8 +86,8 @@ class Perception:
             fitness=_finite(est.fitness), rmse_m=_finite(est.rmse_m),
             timing_ms={k: round(float(v), 2) for k, v in est.timing_ms.items()},
             frames=sess.frames, fused_frames=sess.fused, rejected=rejected,
-            camera_check=sess.camera, views=sess.views, log=sess.log,
-            checks={k: v for k, v in est.checks.items() if k in ("gate", "as_built", "floor", "source")},
+            camera_check=CameraCheck(**sess.camera) if sess.camera else None, views=sess.views, log=sess.log,
+            checks=_checks(est.checks),
             error_vs_twin_m=err.translation_m, yaw_error_vs_twin_deg=err.yaw_deg,
             error_rate_pct=table4.rate_record(start, truth_w, comp_w))  # Table 4, from the base
 
@@ -203,3 +211,11 @@ class PhaseObserver:
         except (VerificationError, LimitError, StateError, PlanningError) as e:
             return str(e)
         return None
+
+
+def _checks(checks: dict) -> PerceptionChecks | None:
+    """The accepted estimate's checks, typed (None for a method without the gate: dope, icp)."""
+    keys = ("source", "gate", "as_built", "floor")
+    if not all(k in checks for k in keys):
+        return None
+    return PerceptionChecks(**{k: checks[k] for k in keys})

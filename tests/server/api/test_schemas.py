@@ -91,10 +91,12 @@ def test_phase_results_are_in_the_schema_with_units_and_frames(spec):
         for field, prop in schemas[name]["properties"].items():
             unit = field.endswith(("_m", "_s", "_deg", "_rad", "_pct", "_ms", "_w", "_c")) or "[" in prop.get(
                 "description", "")
-            typed = "$ref" in prop or "allOf" in prop or any("$ref" in a for a in prop.get("anyOf", []))
+            typed = ("$ref" in prop or "allOf" in prop or any("$ref" in a for a in prop.get("anyOf", []))
+                     or "$ref" in prop.get("items", {}))
             plain = prop.get("type") in ("boolean", "string") or "enum" in prop or "const" in prop
             assert unit or typed or plain or field in ("frames", "fused_frames", "corrections", "contacts",
-                                                       "rejected", "feasibility", "robust_feasibility", "fitness",
+                                                       "rejected", "views", "log", "feasibility", "robust_feasibility",
+                                                       "fitness",
                                                        "method", "phase", "policy", "points"), (name, field)
 
 

@@ -14,7 +14,7 @@ from tests.server.conftest import AUTH, HOME_Q, cmd, wait_state, wait_still
 
 def test_keyframes_come_from_the_model(client):
     k = client.get("/api/keyframes").json()
-    assert set(k) == {"home", "stow", "perceive"} and k["home"] == pytest.approx(HOME_Q)
+    assert set(k) == {"home", "stow", "perceive", "camera_check"} and k["home"] == pytest.approx(HOME_Q)
 
 
 def test_perception_estimate_from_the_perceive_keyframe(client):

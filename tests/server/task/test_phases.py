@@ -87,22 +87,6 @@ def test_attach_refuses_without_the_dam_and_retract_goes_home(console):
     assert out.home.q_reached == pytest.approx(console.sim.twin.keyframe_arm_q("home").tolist(), abs=5e-3)
 
 
-def test_two_estimates_agree_across_the_yaw_wrap_and_not_beyond_the_bound():
-    from perception.estimator import PoseEstimate
-    from server.task.phases.perceive import Perception
-
-    def est(yaw_deg: float, x: float = 1.0) -> PoseEstimate:
-        h = np.radians(yaw_deg) / 2
-        return PoseEstimate(True, "ok", "hybrid", np.array([x, 0.5, 0.0]),
-                            np.array([np.cos(h), 0.0, 0.0, np.sin(h)]), 0.9, 0.002, {})
-
-    p = Perception("hybrid")
-    assert p._agree(est(179.7), est(-179.7))  # 0.6 deg apart across +-180
-    assert not p._agree(est(179.0), est(-179.0))  # 2 deg apart: over AGREE_DEG
-    assert p._agree(est(10.0), est(10.5))
-    assert not p._agree(est(10.0), est(10.0, x=1.03))  # 3 cm apart: over AGREE_M
-
-
 def test_the_policy_scene_check_compares_headings_wrapped(console):
     """The base's heading in C is compared with the policy's wrapped: 0.5 deg across
     +-180 deg is within the 1 deg tolerance, not 359.5 deg off."""

@@ -24,7 +24,8 @@ and 3 deg of the target pose.
   joint box, OMPL's own range, edges every 0.01 rad). ``collisions``: exact paths that
   failed verification by a collision (simplified and raw). Budgets are CPU time of the
   planning process (``time.process_time``: on this shared 2-core machine the wall clock
-  gives a planner a share of its budget that depends on what else runs); ``planning_ms``
+  gives a planner a share of its budget that depends on what else runs; PRM and PRM* run on
+  the wall clock, :data:`planning.ompl_planners.WALL_CLOCK_ONLY`); ``planning_ms``
   is the wall time of solve plus simplification, ``cpu_ms`` its CPU time, and
   ``collision_queries`` the validity checks it made.
 
@@ -175,7 +176,10 @@ def _ompl_row(planner, budget, setup, targets, goals, scene, ckp, ckv, seed) -> 
     s["cpu_ms"] = {"median": float(np.median(cpu_ms)) if cpu_ms else None,
                    "max": float(np.max(cpu_ms)) if cpu_ms else None}
     s["collision_queries"] = {"median": float(np.median(checks)) if checks else None}
-    s["setup"] = {"planner": planner, "budget_s": budget, "budget_clock": "cpu", "margin_m": PLAN_MARGIN_M,
+    from planning.ompl_planners import WALL_CLOCK_ONLY
+
+    s["setup"] = {"planner": planner, "budget_s": budget,
+                  "budget_clock": "wall" if planner in WALL_CLOCK_ONLY else "cpu", "margin_m": PLAN_MARGIN_M,
                   "seeded_per_run": True,
                   "window_pad_rad": round(np.pi / 2, 4) if setup["bounds"] == "window" else None, **setup}
     s["raw_path_used"] = int(raw_used)

@@ -35,6 +35,11 @@ from twin.collision import CollisionChecker
 from twin.errors import InvalidInputError, UnknownNameError, VerificationError, check_finite
 
 PLANNERS = ("rrtconnect", "prmstar", "lbkpiece1", "aorrtc", "kpiece1", "rrt", "bitstar", "prm")
+# PRM and PRM* grow their roadmap in a second thread that also evaluates the termination
+# condition: a Python condition (the CPU clock) deadlocks there with these bindings (seen:
+# the second query hung), so they always run on OMPL's own wall clock (two threads: on a
+# busy machine about the CPU a one-thread planner gets from its CPU budget)
+WALL_CLOCK_ONLY = ("prm", "prmstar")
 _WITH_RANGE = {"rrtconnect", "lbkpiece1", "aorrtc", "kpiece1", "rrt"}
 WINDOW_PAD_RAD = float(np.pi / 2)
 FAIR_RANGE_RAD = 0.1
@@ -106,8 +111,8 @@ def plan(planner: str, checker: CollisionChecker, q_start: np.ndarray, q_goal: n
     search by its number of validity queries (``budget_s`` None): the same on a busy machine
     as on an idle one, so a seed gives the same result anywhere. ``clock="cpu"`` measures
     ``budget_s`` (search and simplification) in this process's CPU time
-    (``time.process_time``), so that a planner gets its budget however busy the machine is;
-    ``planning_s`` stays wall time, ``cpu_s`` is the CPU time. ``simplify="max"`` shortens
+    (``time.process_time``), so that a planner gets its budget however busy the machine is
+    (not PRM and PRM*: :data:`WALL_CLOCK_ONLY`); ``planning_s`` stays wall time, ``cpu_s`` is the CPU time. ``simplify="max"`` shortens
     the path until OMPL's simplifier stops improving it, without a time limit (repeatable
     for a seed, unlike the time-bounded default)."""
     from ompl import base as ob
@@ -168,9 +173,10 @@ def plan(planner: str, checker: CollisionChecker, q_start: np.ndarray, q_goal: n
         start[i], goal[i] = float(q_start[i]), float(q_goal[i])
     ss.setStartAndGoalStates(start, goal)
     t0, c0 = time.perf_counter(), time.process_time()
+    cpu = clock == "cpu" and planner not in WALL_CLOCK_ONLY
     if max_checks is not None:
         status = ss.solve(ob.PlannerTerminationCondition(lambda: calls[0] >= max_checks))
-    elif clock == "cpu":
+    elif cpu:
         status = ss.solve(ob.PlannerTerminationCondition(lambda: time.process_time() - c0 >= budget_s))
     else:
         status = ss.solve(float(budget_s))
@@ -179,14 +185,14 @@ def plan(planner: str, checker: CollisionChecker, q_start: np.ndarray, q_goal: n
     if exact:
         raw = _states(ss.getSolutionPath())
         path = raw
-        spent = (time.process_time() - c0) if clock == "cpu" else (time.perf_counter() - t0)
+        spent = (time.process_time() - c0) if cpu else (time.perf_counter() - t0)
         left = (budget_s or 0.0) - spent
         if simplify == "max":
             sol = ss.getSolutionPath()
             ss.getPathSimplifier().simplifyMax(sol)
             path = _states(sol)
         elif simplify and left > 0.01:
-            if clock == "cpu":
+            if cpu:
                 c1, limit = time.process_time(), min(left, 0.5)
                 ss.simplifySolution(ob.PlannerTerminationCondition(lambda: time.process_time() - c1 >= limit))
             else:

@@ -88,3 +88,13 @@ def test_unknown_planner_and_bad_settings_are_refused(checker):
                dict(budget_s=1.0, resolution_rad=0.5)):
         with pytest.raises(InvalidInputError):
             plan("rrtconnect", checker, ps.HOME_Q, ps.HOME_Q + 0.1, **kw)
+
+
+def test_prm_star_runs_query_after_query_on_a_cpu_budget(checker):
+    """PRM* grows its roadmap in a second thread: on a Python CPU-clock condition it hung on
+    the second query; it runs on OMPL's wall clock instead and returns each time."""
+    goal = ps.goal_configuration(ps.PassageScene.nominal(), checker, ps.TARGET_SITE_C)
+    for seed in (1, 2):
+        r = plan("prmstar", checker, ps.HOME_Q, goal, 0.5, seed=seed, clock="cpu", bounds="window",
+                 range_rad=0.1, resolution_rad=0.01)
+        assert r.planning_s < 5.0

@@ -113,8 +113,9 @@ def plan(planner: str, checker: CollisionChecker, q_start: np.ndarray, q_goal: n
     ``budget_s`` (search and simplification) in this process's CPU time
     (``time.process_time``), so that a planner gets its budget however busy the machine is
     (not PRM and PRM*: :data:`WALL_CLOCK_ONLY`); ``planning_s`` stays wall time, ``cpu_s``
-    is the CPU time. ``simplify="max"`` shortens the path until OMPL's simplifier stops improving it, without a time limit (repeatable
-    for a seed, unlike the time-bounded default)."""
+    is the CPU time. ``simplify="max"`` shortens the path until OMPL's simplifier stops
+    improving it, without a time limit (repeatable for a seed, unlike the time-bounded
+    default)."""
     from ompl import base as ob
     from ompl import geometric as og
     from ompl import util as ou

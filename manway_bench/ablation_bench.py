@@ -30,26 +30,14 @@ ABLATION = {
 
 
 def evaluate_alone(actor, targets: np.ndarray, env_cfg) -> dict:
-    """Deterministic rollouts of ``actor`` to ``targets`` (k, 3) [m] under ``env_cfg``: the
-    shares that succeeded, collided and passed the waypoint, and the closest approach [m]."""
-    from planning.env import PassageCore
+    """Deterministic rollouts of ``actor`` to ``targets`` (k, 3) [m] under ``env_cfg``
+    (:func:`planning.dagger.rollout_alone`): the shares that succeeded, collided and passed
+    the waypoint, and the median closest approach [m]."""
+    from planning.dagger import rollout_alone
 
-    core = PassageCore(len(targets), env_cfg)
-    core.reset_idx(np.arange(len(targets)), targets)
-    n = len(targets)
-    done, coll, succ = np.zeros(n, bool), np.zeros(n, bool), np.zeros(n, bool)
-    best = np.full(n, np.inf)
-    for _ in range(env_cfg.max_steps):
-        _, term, trunc, info = core.step(np.clip(actor(core.observe()), -1.0, 1.0), with_reward=False)
-        live = ~done
-        coll |= live & info["collided"]
-        succ |= live & info["success"]
-        best = np.where(live & ~info["collided"], np.minimum(best, info["distance_m"]), best)
-        done |= term | trunc
-        if done.all():
-            break
-    return {"success_rate": float(succ.mean()), "collision_rate": float(coll.mean()),
-            "waypoint_rate": float(core.passed.mean()), "closest_m_median": float(np.median(best))}
+    r = rollout_alone(actor, targets, env_cfg)
+    return {"success_rate": r["success_rate"], "collision_rate": r["collision_rate"],
+            "waypoint_rate": r["waypoint_rate"], "closest_m_median": r["closest_m"]["median"]}
 
 
 def bench_ablation(args) -> dict:

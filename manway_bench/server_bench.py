@@ -61,21 +61,27 @@ def _pct(v) -> dict:
         {"p50": None, "p99": None}
 
 
-def _start(tmp: Path) -> tuple[subprocess.Popen, str]:
+def serve(tmp: Path, **env_extra: str) -> tuple[subprocess.Popen, str]:
+    """``manway serve`` in a subprocess on a free loopback port (the bench's token, its run
+    log in ``tmp``, ``env_extra`` on top), once healthy: the process and its URL."""
     port = _port()
-    env = {**os.environ, "MUJOCO_GL": "egl", "MANWAY_TOKEN": TOKEN, "MANWAY_REALTIME_FACTOR": "1",
-           "MANWAY_DB_PATH": str(tmp / "runs.sqlite3")}
+    env = {**os.environ, "MUJOCO_GL": "egl", "MANWAY_TOKEN": TOKEN, "MANWAY_DB_PATH": str(tmp / "runs.sqlite3"),
+           **env_extra}
     proc = subprocess.Popen([sys.executable, "-m", "manway_cli", "serve", "--port", str(port)], env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                            stdout=subprocess.DEVNULL, stderr=open(tmp / "serve.log", "w"))
     url = f"http://127.0.0.1:{port}"
-    for _ in range(600):
+    for _ in range(900):
         try:
             if httpx.get(url + "/api/health", timeout=1).status_code == 200:
                 return proc, url
         except httpx.HTTPError:
             time.sleep(0.1)
     proc.kill()
-    raise RuntimeError("manway serve did not come up")
+    raise RuntimeError("manway serve did not come up: " + (tmp / "serve.log").read_text()[-2000:])
+
+
+def _start(tmp: Path) -> tuple[subprocess.Popen, str]:
+    return serve(tmp, MANWAY_REALTIME_FACTOR="1")
 
 
 async def _telemetry(ws_url: str, clients: int, seconds: float) -> list[dict]:

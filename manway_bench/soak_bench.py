@@ -27,7 +27,7 @@ from pathlib import Path
 
 import httpx
 
-from manway_bench.server_bench import TOKEN, _port
+from manway_bench.server_bench import TOKEN, serve
 
 WARMUP = 5
 IDLE_S = 12.0  # anyio's idle worker threads leave after 10 s
@@ -42,20 +42,7 @@ def proc_stats(pid: int) -> dict:
 
 
 def _start(tmp: Path) -> tuple[subprocess.Popen, str]:
-    port = _port()
-    env = {**os.environ, "MUJOCO_GL": "egl", "MANWAY_TOKEN": TOKEN, "MANWAY_LOCKSTEP": "true",
-           "MANWAY_REALTIME_FACTOR": "0", "MANWAY_DB_PATH": str(tmp / "runs.sqlite3")}
-    proc = subprocess.Popen([sys.executable, "-m", "manway_cli", "serve", "--port", str(port)], env=env,
-                            stdout=subprocess.DEVNULL, stderr=open(tmp / "serve.log", "w"))
-    url = f"http://127.0.0.1:{port}"
-    for _ in range(900):
-        try:
-            if httpx.get(url + "/api/health", timeout=1).status_code == 200:
-                return proc, url
-        except httpx.HTTPError:
-            time.sleep(0.1)
-    proc.kill()
-    raise RuntimeError("manway serve did not come up: " + (tmp / "serve.log").read_text()[-2000:])
+    return serve(tmp, MANWAY_LOCKSTEP="true", MANWAY_REALTIME_FACTOR="0")
 
 
 def _clients(url: str, stop: threading.Event) -> threading.Thread:

@@ -70,8 +70,8 @@ def make_policy(env_cfg: EnvConfig, hidden: tuple[int, ...], log_std: float = -3
 
 def rollout_alone(actor, targets: np.ndarray, env_cfg: EnvConfig) -> dict:
     """Deterministic rollouts of ``actor`` (obs -> actions) from home to ``targets`` (k, 3)
-    [m] on ``env_cfg``'s MDP: success and collision rates, closest approach [m] (median,
-    max) and the final tool angle error [deg] of the successes (median)."""
+    [m] on ``env_cfg``'s MDP: success, collision and waypoint-passed rates, and the closest
+    approach [m] (median, max)."""
     core = PassageCore(len(targets), env_cfg)
     core.reset_idx(np.arange(len(targets)), targets)
     n = len(targets)
@@ -87,6 +87,7 @@ def rollout_alone(actor, targets: np.ndarray, env_cfg: EnvConfig) -> dict:
         if done.all():
             break
     return {"success_rate": float(succ.mean()), "collision_rate": float(coll.mean()),
+            "waypoint_rate": float(core.passed.mean()),
             "closest_m": {"median": float(np.median(best)), "max": float(np.max(best))}}
 
 

@@ -170,7 +170,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="planners: targets for each OMPL row (default min(targets, 20); 0: none)")
     b.add_argument("--out", default=None,
                    help="planners: write the figures (success against time, bars, TCP paths, reward curves) into this "
-                        "folder; perception --shift: the refused/recovered figure (default: none)")
+                        "folder; perception --shift: perception_shift.png, a refused and a recovered session "
+                        "(default: none)")
     b.add_argument("--scenes", type=int, default=None, help="perception: scenes (default 30)")
     b.add_argument("--cycles", type=int, default=None, help="soak: run/stop/reset cycles (default 100)")
     b.add_argument("--figure", default=None, help="perception: Fig. 8-like PNG (default docs/perception_icp.png)")

@@ -336,9 +336,12 @@ def bench_shift(args) -> dict:
     out_path = getattr(args, "out", None)
     fig = None
     if out_path:
+        from pathlib import Path
+
         from manway_bench.perception_figures import figure_sessions
 
-        fig = str(figure_sessions(out_path, recs, model))
+        fig = figure_sessions(Path(out_path) / "perception_shift.png", recs, model)  # --out: a folder, as planners'
+        fig = None if fig is None else str(fig)
     per = {cd.name: {"what": cd.what, **_summary([r for r in recs if r["condition"] == cd.name])} for cd in conds}
     tot = _summary(recs)
     sg = tot["single"]

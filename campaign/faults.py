@@ -208,8 +208,18 @@ class FaultInjector:
                 raise StateError("the occluder fault needs the distractor scene (MANWAY_SCENE=distractors)")
             twin.distractors.park(twin.data)
             cam = planar(*twin.base_pose()) @ camera_in_base(twin.model, view_arm_q(twin))
-            pose = twin.distractors.place_occluder(twin.data, "cabinet", cam, twin.compartment_transform(), 0.4,
-                                                   side, gap)
+            # the drawn side and gap first, then the others: never where the cabinet would stand
+            # on the dam's stand or the robot (it knocked the dam off and read as a drop)
+            for sd, gp in [(side, gap), (-side, gap), *[(s2, g2) for g2 in (0.5, 0.7, 0.9) for s2 in (side, -side)]]:
+                pose = twin.distractors.place_occluder(twin.data, "cabinet", cam, twin.compartment_transform(), 0.4,
+                                                       sd, gp)
+                if not twin.distractors.touches(twin.data, "cabinet"):
+                    side, gap = sd, gp
+                    break
+            else:
+                from twin.errors import StateError
+
+                raise StateError("no place for the occluder clear of the stand and the robot")
         self.injected.update(occluder_w=np.round(pose, 3).tolist(), gap_m=round(gap, 3), side=side)
 
         def hook(twin):

@@ -98,6 +98,23 @@ class Distractors:
         data.mocap_pos[self.mocap[name]] = [x, y, 0.0]
         data.mocap_quat[self.mocap[name]] = yaw_quat(yaw)
 
+    def touches(self, data: mujoco.MjData, name: str) -> list[str]:
+        """The bodies (other than the world, whose floor it stands on) that object ``name``
+        overlaps where it stands now: a placement that would knock the dam off its stand
+        or push into the robot. Recomputes ``data``'s contacts (the next step does anyway)."""
+        self._check(name)
+        mujoco.mj_kinematics(self.model, data)
+        mujoco.mj_collision(self.model, data)
+        body = int(self.model.body_mocapid.tolist().index(self.mocap[name]))
+        hit = set()
+        for con in data.contact[: data.ncon]:
+            b1, b2 = (int(self.model.geom_bodyid[g]) for g in (con.geom1, con.geom2))
+            if body in (b1, b2) and con.dist < 0.0:
+                other = b2 if b1 == body else b1
+                if other != 0:
+                    hit.add(self.model.body(other).name)
+        return sorted(hit)
+
     def _check(self, name: str) -> None:
         if name not in self.mocap:
             raise UnknownNameError(f"no distractor named {name!r}; valid: {list(OBJECTS)}")

@@ -46,8 +46,10 @@ def main(argv: list[str] | None = None) -> int:
               "verified collision free")
         wait_still(api)
 
+        # eight frames of one burst, fused: from the perceive keyframe the wall is ~3 m away,
+        # where one frame's stereo noise (3 sigma ~6 cm) is more than the gate accepts
         est = PerceptionEstimate.model_validate(
-            api.post("/api/perception/estimate", json={"frames": 1}).raise_for_status().json())
+            api.post("/api/perception/estimate", json={"frames": 8}).raise_for_status().json())
         if not est.found:
             print(f"perception: nothing trustworthy found ({est.reason})")
             return 2

@@ -33,6 +33,7 @@ import numpy as np
 from planning import passage as ps
 from planning.env import EnvConfig, PassageCore
 from planning.expert import PASSAGE_MARGIN_M, PathExpert, plan_passage, target_path
+from planning.pretrain import fit_actor
 
 
 @dataclass(frozen=True)
@@ -120,27 +121,6 @@ def _collect(core: PassageCore, expert: PathExpert, targets: np.ndarray, learner
             {"settled_rate": float(succ.mean()), "collision_rate": float(coll.mean())})
 
 
-def _fit(policy, obs: np.ndarray, act: np.ndarray, steps: int, batch: int, lr: float,
-         rng: np.random.Generator) -> float:
-    import torch
-
-    params = [*policy.mlp_extractor.policy_net.parameters(), *policy.action_net.parameters()]
-    opt = torch.optim.Adam(params, lr=lr)
-    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, steps)
-    x, y = torch.as_tensor(obs), torch.as_tensor(act)
-    losses = []
-    for _ in range(steps):
-        b = torch.as_tensor(rng.integers(0, len(x), batch))
-        mean = policy.action_net(policy.mlp_extractor.forward_actor(x[b]))
-        loss = torch.mean((mean - y[b]) ** 2)
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-        sched.step()
-        losses.append(float(loss.detach()))
-    return float(np.mean(losses[-100:]))
-
-
 def _expert_paths(passage_vias, scene, checker0, targets, q_seed):
     keep, paths = [], []
     for p in targets:
@@ -185,8 +165,8 @@ def train_dagger(policy, cfg: DaggerConfig, env_cfg: EnvConfig, log=print, max_m
         obs, act, stats = _collect(core, expert, targets, learner, cfg.beta_decay ** r, cfg.noise, rng)
         obs_all.append(obs)
         act_all.append(act)
-        loss = _fit(policy, np.concatenate(obs_all), np.concatenate(act_all), cfg.fit_steps, cfg.batch,
-                    cfg.learning_rate, rng)
+        loss = fit_actor(policy, np.concatenate(obs_all), np.concatenate(act_all), cfg.fit_steps,
+                         cfg.learning_rate, rng, batch=cfg.batch)
         ev = rollout_alone(NumpyActor(policy), val, env_cfg)
         rec = {"round": r, "targets": len(targets), "refused_targets": cfg.envs - len(targets),
                "samples": int(sum(len(o) for o in obs_all)), "loss": loss, "collect": stats,
@@ -201,8 +181,8 @@ def train_dagger(policy, cfg: DaggerConfig, env_cfg: EnvConfig, log=print, max_m
     policy.load_state_dict(best["state"])
     final = None
     if cfg.final_fit_steps > 0:
-        loss = _fit(policy, np.concatenate(obs_all), np.concatenate(act_all), cfg.final_fit_steps, cfg.batch,
-                    cfg.learning_rate * 0.3, rng)
+        loss = fit_actor(policy, np.concatenate(obs_all), np.concatenate(act_all), cfg.final_fit_steps,
+                         cfg.learning_rate * 0.3, rng, batch=cfg.batch)
         ev = rollout_alone(NumpyActor(policy), val, env_cfg)
         final = {"loss": loss, "validation": ev, "wall_s": round(time.time() - t0, 1)}
         log(f"final fit: loss {loss:.5f}, validation {ev}")

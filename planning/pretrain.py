@@ -116,7 +116,12 @@ def _collect(core: PassageCore, expert: TrackingExpert, targets: np.ndarray, lea
     return np.concatenate(obs_l), np.concatenate(act_l), stats
 
 
-def _fit(policy, obs: np.ndarray, act: np.ndarray, steps: int, lr: float, rng: np.random.Generator) -> float:
+def fit_actor(policy, obs: np.ndarray, act: np.ndarray, steps: int, lr: float, rng: np.random.Generator,
+              batch: int = 1024) -> float:
+    """Fit the actor's mean to the labelled actions ``act`` (n, 6) at ``obs`` (n, d) by mean
+    squared error (Adam, cosine schedule, ``steps`` minibatches of ``batch``), warm-started
+    from the policy's weights; the mean loss of the last 100 steps. Shared by the clone
+    (here) and DAgger (:mod:`planning.dagger`)."""
     import torch
 
     params = [*policy.mlp_extractor.policy_net.parameters(), *policy.action_net.parameters()]
@@ -125,7 +130,7 @@ def _fit(policy, obs: np.ndarray, act: np.ndarray, steps: int, lr: float, rng: n
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, steps)
     losses = []
     for _ in range(steps):
-        b = torch.as_tensor(rng.integers(0, len(x), 1024))
+        b = torch.as_tensor(rng.integers(0, len(x), batch))
         mean = policy.action_net(policy.mlp_extractor.forward_actor(x[b]))
         loss = torch.mean((mean - y[b]) ** 2)
         opt.zero_grad()
@@ -186,7 +191,7 @@ def pretrain(policy, cfg: DemoConfig, env_cfg: EnvConfig, log=print) -> dict:
         obs, act, stats = _collect(core, expert, targets, learner, cfg.beta_decay ** r, cfg.expert_noise, rng)
         obs_all.append(obs)
         act_all.append(act)
-        loss = _fit(policy, np.concatenate(obs_all), np.concatenate(act_all), cfg.fit_steps,
+        loss = fit_actor(policy, np.concatenate(obs_all), np.concatenate(act_all), cfg.fit_steps,
                     cfg.learning_rate, rng)
         ev = evaluate_clone(NumpyActor(policy), held_out, env_cfg)
         rounds.append({"round": r, "samples": int(sum(len(o) for o in obs_all)), "loss": loss,

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -97,7 +98,6 @@ class NumpyActor:
         # float32, as the network was trained: half the memory traffic of float64 per frame
         self.w = [(np.ascontiguousarray(m.weight.detach().numpy().T, np.float32),
                    m.bias.detach().numpy().astype(np.float32)) for m in [*layers, policy.action_net]]
-        self.wt = [(np.ascontiguousarray(w.T), b) for w, b in self.w]
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         """Mean actions (N, 6) [float64] for observations (N, obs_dim)."""
@@ -112,18 +112,39 @@ class NumpyActor:
                 np.maximum(h, neg, out=h)
         return h.astype(float)
 
-    def one(self, obs: np.ndarray) -> np.ndarray:
-        """:meth:`__call__` for one observation (obs_dim,) float32: the matrix-vector form,
-        a little faster per frame than a batch of one."""
-        h = obs
-        for k, (wt, b) in enumerate(self.wt):
-            h = np.dot(wt, h)
-            h += b
-            if k < len(self.wt) - 1:
-                neg = np.minimum(h, 0.0)
-                np.expm1(neg, out=neg)
-                np.maximum(h, neg, out=h)
-        return h.astype(float)
+    def single(self) -> Callable[[np.ndarray, np.ndarray], None]:
+        """A forward pass for one observation at a time with its own buffers: ``f(obs, out)``
+        writes the mean action, clipped to [-1, 1], into ``out`` (6,) float64 from ``obs``
+        (obs_dim,) float32; the same arithmetic as :meth:`__call__` (matrix-vector form).
+        Every ufunc writes into a buffer and meets arrays, not Python scalars (a scalar
+        operand costs numpy more than the arithmetic on 256 floats). Not re-entrant: one per
+        rollout."""
+        wt = [(np.ascontiguousarray(w.T), b) for w, b in self.w]
+        bufs = [np.empty(w.shape[0], np.float32) for w, _ in wt]
+        negs = [np.empty(w.shape[0], np.float32) for w, _ in wt[:-1]]
+        zeros = [np.zeros(w.shape[0], np.float32) for w, _ in wt[:-1]]
+        n_out = wt[-1][0].shape[0]
+        lo, hi = np.full(n_out, -1.0, np.float32), np.full(n_out, 1.0, np.float32)
+        hidden = list(zip(wt[:-1], bufs[:-1], negs, zeros, strict=True))
+        (w_out, b_out), head = wt[-1], bufs[-1]
+        dot, add, mn, mx, expm1 = np.dot, np.add, np.minimum, np.maximum, np.expm1
+
+        def forward(obs: np.ndarray, out: np.ndarray) -> None:
+            h = obs
+            for (w, b), z, ng, zero in hidden:
+                dot(w, h, out=z)
+                add(z, b, out=z)
+                mn(z, zero, out=ng)  # ELU: max(h, expm1(min(h, 0))), as expm1(x) >= x
+                expm1(ng, out=ng)
+                mx(z, ng, out=z)
+                h = z
+            dot(w_out, h, out=head)
+            add(head, b_out, out=head)
+            mx(head, lo, out=head)
+            mn(head, hi, out=head)
+            out[:] = head
+
+        return forward
 
 
 class PolicyPlanner:
@@ -172,67 +193,116 @@ class PolicyPlanner:
         return Rollout(p_target_c, qs[:k], pts[:k], dists, angles, collided, bool(core.passed[0]),
                        time.perf_counter() - t0, time.process_time() - c0)
 
+    def _goal_map(self, target: np.ndarray) -> np.ndarray:
+        """The goal-relative observation as one affine map of the rollout's state.
+
+        The state ``s`` (32,): the world positions [m] of links 3, 5 and 6 (9), link 6's
+        world rotation, row-major (9), q [rad] (6), the last action (6), waypoint passed
+        (1), and a constant 1. Returns ``L`` (44, 32) with ``L @ s`` = the observation of
+        :data:`planning.env.GOAL_OBS_DIM` entries (env's table) *before* its two clips and
+        its three radial distances, then (6) the elbow's, wrist's and TCP's y and z minus
+        the waypoint's [m], from which those distances are taken. Every entry is affine in
+        ``s`` (the rotation enters linearly), so ``L`` is read off the exact function at the
+        origin and the unit vectors."""
+        c_w = np.linalg.inv(self.core.scene.world_from_c)
+        rc, tc = c_w[:3, :3], c_w[:3, 3]
+        wy, wz = WAYPOINT_C[1], WAYPOINT_C[2]
+        offset = SEAT_AXES @ (target - ps.TARGET_SITE_C) * 10.0
+
+        def f(s: np.ndarray) -> np.ndarray:
+            one = s[31]
+            p = s[:9].reshape(3, 3) @ rc.T + one * tc
+            rot = rc @ s[9:18].reshape(3, 3)
+            p[2] = p[2] + rot[:, 2] * c.TCP_OFFSET_M
+            e = SEAT_AXES @ (one * target - p[2])
+            r = rot @ TARGET_ROT_C.T
+            sv = SEAT_AXES @ (0.5 * np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]]))
+            cos = (np.trace(r) - one) / 2.0
+            buf = np.zeros(6)
+            buf[0::2], buf[1::2] = p[:, 0] - one * PLANE_X_M, 0.0  # radial entries: filled per frame
+            return np.concatenate([s[18:24], s[24:30], p[2], one * offset, e, e / NEAR_POS_M, sv, [cos],
+                                   sv / NEAR_ROT, s[30:31], buf, p[:, 1] - one * wy, p[:, 2] - one * wz])
+
+        return np.stack([f(u) for u in np.eye(32)], axis=1)  # f(0) = 0: every term carries s
+
     def _rollout_goal(self, target: np.ndarray) -> Rollout:
         """:meth:`rollout` for one copy of the goal-relative MDP without the batched core's
         per-array overhead: the same frames, observation, collision query, limits, waypoint
         and stop test as :class:`planning.env.PassageCore` (``tests/planning`` checks that
-        both give the same frames); the forward kinematics are read from the collision
-        query's own MuJoCo pass (link frames are the DH frames)."""
+        both give the same frames). The forward kinematics are read from the collision
+        query's own MuJoCo pass (link frames are the DH frames) and turned into the
+        observation by one affine map (:meth:`_goal_map`): a few numpy calls per frame,
+        every operand an array (a Python scalar costs numpy more than the arithmetic)."""
         t0, c0 = time.perf_counter(), time.process_time()
         core, ck = self.core, self.core.checker
-        cfg = core.cfg
-        m, d = ck.model, ck.data
-        b3, b5, b6 = (m.body(f"link_{i}").id for i in (3, 5, 6))
-        c_w = np.linalg.inv(core.scene.world_from_c)
-        rc, tc = c_w[:3, :3], c_w[:3, 3]
-        lo, hi, step = core.lo, core.hi, cfg.max_step_rad
-        axes, t_rot = SEAT_AXES, TARGET_ROT_C
-        r_open, plane, wy, wz = OPENING_RADIUS_M, PLANE_X_M, WAYPOINT_C[1], WAYPOINT_C[2]
-        cos_stop = np.cos(np.deg2rad(cfg.success_angle_deg))
+        cfg, m, d = core.cfg, ck.model, ck.data
+        lin = self._goal_map(target)
+        pick_pos = np.array([3 * m.body(f"link_{j}").id + i for j in (3, 5, 6) for i in range(3)])
+        pick_rot = 9 * m.body("link_6").id + np.arange(9)
+        xpos, xmat = d.xpos.reshape(-1), d.xmat.reshape(-1)  # views of MjData's own arrays
+        lo, hi, step = core.lo, core.hi, np.full(6, cfg.max_step_rad)
+        cos_stop, lim2 = np.cos(np.deg2rad(cfg.success_angle_deg)), cfg.success_radius_m ** 2
         n = cfg.max_steps + 1
-        qs, pts, rots = np.empty((n, 6)), np.empty((n, 3)), np.empty((n, 3, 3))
+        states = np.empty((n, 32))
+        # the state at home from the closed-form kinematics, as the core starts
         p3, rot = self.scene.points_and_tool_c(ps.HOME_Q)
-        p3, rot = p3[0], rot[0]
-        q, a = ps.HOME_Q.copy(), np.zeros(6)
-        qs[0], pts[0], rots[0] = q, p3[2], rot
-        o = np.empty(GOAL_OBS_DIM, np.float32)
-        o[15:18] = axes @ (target - ps.TARGET_SITE_C) * 10.0
+        c_w = np.linalg.inv(core.scene.world_from_c)
+        s = np.zeros(32)
+        s[:9] = ((p3[0] - c_w[:3, 3]) @ c_w[:3, :3]).reshape(-1)  # the points back in the world ...
+        s[6:9] -= (c_w[:3, :3].T @ rot[0][:, 2]) * c.TCP_OFFSET_M  # ... link 6's origin, not the TCP
+        s[9:18] = (c_w[:3, :3].T @ rot[0]).reshape(-1)
+        s[18:24], s[31] = ps.HOME_Q, 1.0
+        s_pos, s_rot, s_q, s_a = s[0:9], s[9:18], s[18:24], s[24:30]
+        states[0] = s
+        y = np.empty(lin.shape[0])  # the observation (float64), then the 6 radial parts
+        obs = np.empty(GOAL_OBS_DIM, np.float32)
+        y_e, y_r, y_rad, y_ry, y_rz = y[21:24], y[28:31], y[33:38:2], y[38:41], y[41:44]
+        y_stop, y_obs = y[18:28], y[:GOAL_OBS_DIM]
+        m1, p1, r_open = np.full(3, -1.0), np.full(3, 1.0), np.full(3, OPENING_RADIUS_M)
+        dot, mn, mx, hypot, sub = np.dot, np.minimum, np.maximum, np.hypot, np.subtract
+        act = self.actor.single()
+        collides = ck.collides
+
+        def observe() -> None:
+            dot(lin, s, out=y)
+            mn(mx(y_e, m1, out=y_e), p1, out=y_e)
+            mn(mx(y_r, m1, out=y_r), p1, out=y_r)
+            sub(hypot(y_ry, y_rz), r_open, out=y_rad)
+            obs[:] = y_obs
+
+        observe()
         passed, collided, k = False, False, 1
-        bodies, lim2 = [b3, b5, b6], cfg.success_radius_m ** 2
-        mn, mx = np.minimum, np.maximum
-        for _ in range(cfg.max_steps):  # every step a few numpy calls on small arrays: keep them few
-            o[0:6], o[6:12], o[12:15] = q, a, p3[2]
-            e = axes @ (target - p3[2])
-            o[18:21] = e
-            o[21:24] = mn(mx(e / NEAR_POS_M, -1.0), 1.0)
-            r = rot @ t_rot.T
-            sv = axes @ (0.5 * np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]]))
-            o[24:27], o[27] = sv, (r[0, 0] + r[1, 1] + r[2, 2] - 1.0) / 2.0
-            o[28:31] = mn(mx(sv / NEAR_ROT, -1.0), 1.0)
-            o[31] = passed
-            o[32:37:2] = p3[:, 0] - plane
-            o[33:38:2] = np.hypot(p3[:, 1] - wy, p3[:, 2] - wz) - r_open
-            a = mn(mx(self.actor.one(o), -1.0), 1.0)
-            q_new = q + a * step
-            if ((q_new < lo) | (q_new > hi)).any() or ck.collides(q_new):
+        for _ in range(cfg.max_steps):
+            act(obs, s_a)
+            q_new = s_a * step
+            q_new += s_q
+            if (q_new < lo).any() or (q_new > hi).any() or collides(q_new):
                 collided = True
                 break
-            p_new = d.xpos[bodies] @ rc.T + tc
-            rot = rc @ d.xmat[b6].reshape(3, 3)
-            p_new[2] += rot[:, 2] * c.TCP_OFFSET_M
-            x0, x1 = p3[2, 0] - plane, p_new[2, 0] - plane
-            if not passed and x0 < 0.0 <= x1:
-                hit = p3[2] + (-x0 / (x1 - x0)) * (p_new[2] - p3[2])
-                passed = bool(np.hypot(hit[1] - wy, hit[2] - wz) < r_open)
-            q, p3 = q_new, p_new
-            qs[k], pts[k], rots[k] = q, p3[2], rot
+            x0 = float(y[36])  # the TCP's x - man-way plane before the step
+            s_pos[:], s_rot[:], s_q[:] = xpos[pick_pos], xmat[pick_rot], q_new
+            observe()
+            x1 = float(y[36])
+            if not passed and x0 < 0.0 <= x1:  # crossed the plane: inside the opening there?
+                prev = states[k - 1]
+                prev_yz = (lin[[40, 43]] @ prev)  # the TCP's y, z minus the waypoint's, before
+                hit = prev_yz + (-x0 / (x1 - x0)) * (y[[40, 43]] - prev_yz)
+                passed = bool(np.hypot(*hit) < OPENING_RADIUS_M)
+                if passed:
+                    s[30] = 1.0
+                    observe()
+            states[k] = s
             k += 1
-            diff = target - p3[2]
-            if diff @ diff < lim2 and (np.vdot(t_rot, rot) - 1.0) / 2.0 > cos_stop:
+            e0, e1, e2, *_, cs = y_stop.tolist()
+            if e0 * e0 + e1 * e1 + e2 * e2 < lim2 and cs > cos_stop:  # SEAT_AXES is orthonormal
                 break
-        dists = np.linalg.norm(pts[:k] - target, axis=1)
-        angles = np.degrees(tool_angle_rad(rots[:k]))
-        return Rollout(target, qs[:k], pts[:k], dists, angles, collided, passed, time.perf_counter() - t0,
+        states = states[:k]
+        qs = states[:, 18:24].copy()
+        tcp = states @ lin[12:15].T
+        rots = np.einsum("ij,kjl->kil", c_w[:3, :3], states[:, 9:18].reshape(-1, 3, 3))
+        dists = np.linalg.norm(tcp - target, axis=1)
+        angles = np.degrees(tool_angle_rad(rots))
+        return Rollout(target, qs, tcp, dists, angles, collided, passed, time.perf_counter() - t0,
                        time.process_time() - c0)
 
     def policy_path(self, ro: Rollout) -> tuple[np.ndarray, np.ndarray, int] | None:

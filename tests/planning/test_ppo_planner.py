@@ -85,3 +85,18 @@ def test_a_policy_trained_against_the_old_collision_model_is_refused(tmp_path):
     meta["collision_model"] = COLLISION_MODEL
     (tmp_path / "p.json").write_text(json.dumps(meta))
     load_policy("p", tmp_path)  # the same weights with a current record load
+
+
+def test_the_single_observation_actor_is_the_batch_actors_clipped_mean(planner):
+    """NumpyActor.single (the rollout's per-frame pass, buffers reused) gives the batch
+    pass's actions clipped to [-1, 1], frame after frame."""
+    from planning.env import GOAL_OBS_DIM
+
+    rng = np.random.default_rng(4)
+    act, out = planner.actor.single(), np.empty(6)
+    obs = rng.normal(0.0, 0.5, (20, GOAL_OBS_DIM)).astype(np.float32)
+    want = np.clip(planner.actor(obs), -1.0, 1.0)
+    assert np.any(np.abs(planner.actor(obs)) > 1.0) and np.any(np.abs(want) < 0.9)  # both regimes seen
+    for o, w in zip(obs, want, strict=True):
+        act(o, out)
+        np.testing.assert_allclose(out, w, atol=1e-5)

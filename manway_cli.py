@@ -10,6 +10,7 @@ import argparse
 import json
 import os
 import sys
+from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
@@ -49,8 +50,10 @@ def cmd_train_policy(args: argparse.Namespace) -> int:
 
     if args.dagger:
         from planning.dagger import DaggerConfig
+        from planning.train_policy import POLICY_DIR
 
         summary = train_dagger_policy(DaggerConfig(), args.name or "passage_dagger",
+                                      out_dir=Path(args.out_dir) if args.out_dir else POLICY_DIR,
                                       command="manway " + " ".join(sys.argv[1:]), max_minutes=args.minutes)
         print(json.dumps({k: summary[k] for k in ("name", "trained_steps", "training_wall_s")}), file=sys.stderr)
         return 0
@@ -131,6 +134,8 @@ def build_parser() -> argparse.ArgumentParser:
     tp.add_argument("--lr", type=float, default=None, help="learning rate (default 1e-3)")
     tp.add_argument("--seed", type=int, default=None, help="training seed (default 1)")
     tp.add_argument("--name", default=None, help="file stem under planning/policies/")
+    tp.add_argument("--out-dir", default=None,
+                    help="with --dagger: write the policy, record and log here (default planning/policies/)")
     tp.add_argument("--resume", default=None, help="start from this saved policy (file stem)")
     tp.add_argument("--figure", default=None, help="draw every training log's reward curves into this PNG")
     tp.set_defaults(func=cmd_train_policy)

@@ -221,7 +221,7 @@ def estimate_compartment_pose(frame: RGBDFrame, method: str = "hybrid", model: m
         calibration.noise_factor if calibration is not None else 1.0)
     tried: list[tuple[str, _Candidate]] = []
     if t_dope is not None:
-        res = icp.register(pts, t_dope, model, camera=cam, floor_prior=True, levels=icp.LEVELS)
+        res = icp.register(pts, t_dope, model, camera=cam, floor_prior=True, levels=icp.LEVELS, evaluate=False)
         lap("icp", t0)
         t0 = time.perf_counter()
         tried.append(("network", _refine(frame, pts, res.t_world_c, model, noise, fc, calibration)))

@@ -208,11 +208,22 @@ def crop_scene(points_w: np.ndarray, t_world_c: np.ndarray, floor_z_m: float | N
                lo_c: np.ndarray = CROP_MIN_C, hi_c: np.ndarray = CROP_MAX_C) -> np.ndarray:
     """Scene points ``(N, 3)`` (world) inside the box ``[lo_c, hi_c]`` of the frame C at
     ``t_world_c``; points below ``floor_z_m`` (the floor) are dropped unless it is None."""
-    local = (points_w - t_world_c[:3, 3]) @ t_world_c[:3, :3]
-    keep = np.all((local >= lo_c) & (local <= hi_c), axis=1)
+    keep = in_box(points_w, t_world_c, lo_c, hi_c)
     if floor_z_m is not None:
         keep &= points_w[:, 2] > floor_z_m
     return points_w[keep]
+
+
+def in_box(points_w: np.ndarray, t_world_c: np.ndarray, lo_c: np.ndarray, hi_c: np.ndarray) -> np.ndarray:
+    """``(N,)`` bool: the points ``(N, 3)`` (world) inside the box ``[lo_c, hi_c]`` [m] of the
+    frame C at ``t_world_c``; one axis of C at a time (a third of the time of the (N, 3)
+    comparison and its reduction, on the 230,000 points of a frame)."""
+    d = points_w - t_world_c[:3, 3]
+    keep = np.ones(len(points_w), bool)
+    for i in range(3):
+        li = d @ t_world_c[:3, i]
+        keep &= (li >= lo_c[i]) & (li <= hi_c[i])
+    return keep
 
 
 def _plane_normal_steps(src: o3d.geometry.PointCloud, target: o3d.geometry.PointCloud,
@@ -256,7 +267,7 @@ def _plane_normal_steps(src: o3d.geometry.PointCloud, target: o3d.geometry.Point
 
 def register(points_w: np.ndarray, t_init_world_c: np.ndarray, model: mujoco.MjModel,
              camera=None, floor_prior: bool = True, crop: bool = True,
-             levels=LEVELS, depth: np.ndarray | None = None) -> IcpResult:
+             levels=LEVELS, depth: np.ndarray | None = None, evaluate: bool = True) -> IcpResult:
     """Refine ``t_init_world_c`` (4 x 4) by registering the scene points ``(N, 3)`` (world
     frame) to the compartment model, coarse to fine, point-to-plane with a Tukey kernel
     then point-to-point. With ``crop`` the scene is cropped around the current estimate
@@ -270,7 +281,8 @@ def register(points_w: np.ndarray, t_init_world_c: np.ndarray, model: mujoco.MjM
     scene-to-model fit lets a wall slide along its plane at almost no cost: the scene points
     past the model's edge just drop out as outliers). With the floor prior, the depth
     image ``depth`` and ``camera`` given, the pose is then slid along the wall by
-    :func:`align_along_wall`."""
+    :func:`align_along_wall`. ``evaluate=False`` skips the closing fitness and RMSE (NaN)
+    for a caller that judges the pose itself."""
     points_w = check_finite("points_w", points_w)
     if points_w.ndim != 2 or points_w.shape[1] != 3:
         raise InvalidInputError(f"points_w must be (N, 3), got {points_w.shape}")
@@ -280,8 +292,7 @@ def register(points_w: np.ndarray, t_init_world_c: np.ndarray, model: mujoco.MjM
     clouds = model_levels(model, levels)
     t_w_c = t_init_world_c
     if crop:
-        local = (points_w - t_w_c[:3, 3]) @ t_w_c[:3, :3]
-        points_w = points_w[~np.all((local >= DAM_ZONE_MIN_C) & (local <= DAM_ZONE_MAX_C), axis=1)]
+        points_w = points_w[~in_box(points_w, t_w_c, DAM_ZONE_MIN_C, DAM_ZONE_MAX_C)]
         # one loose crop first (the levels' crops below are inside it while the pose moves
         # less than a metre per level, see MAX_LEVEL_STEP_M), so they scan fewer points
         g = max(lv[1] for lv in levels) + 0.05 + MAX_LEVEL_STEP_M
@@ -331,6 +342,8 @@ def register(points_w: np.ndarray, t_init_world_c: np.ndarray, model: mujoco.MjM
     along = float("nan")
     if depth is not None and camera is not None and floor_prior:
         t_w_c, along = align_along_wall(depth, camera[0], camera[1], t_w_c, model)
+    if not evaluate:  # the caller judges the pose itself (the hybrid's gate)
+        return IcpResult(t_w_c, float("nan"), float("nan"), n_src, along)
     # the confidence of the pose actually returned
     ev = reg.evaluate_registration(src, target, levels[-1][1], np.linalg.inv(t_w_c))
     return IcpResult(t_w_c, float(ev.fitness),
@@ -343,8 +356,7 @@ def confidence(points_w: np.ndarray, t_w_c: np.ndarray, model: mujoco.MjModel, c
     cropped around it as :func:`register` does at its finest level (floor and the dam's
     place cut, ``voxel_m`` voxels), correspondences within ``max_dist_m`` [m] of the model's
     faces turned to the camera (``camera``: the depth camera's ``(Intrinsics, T_world_cam)``)."""
-    local = (points_w - t_w_c[:3, 3]) @ t_w_c[:3, :3]
-    pts = points_w[~np.all((local >= DAM_ZONE_MIN_C) & (local <= DAM_ZONE_MAX_C), axis=1)]
+    pts = points_w[~in_box(points_w, t_w_c, DAM_ZONE_MIN_C, DAM_ZONE_MAX_C)]
     g = max_dist_m + 0.05
     pts = crop_scene(pts, t_w_c, FLOOR_CUT_M, CROP_MIN_C - g, CROP_MAX_C + g)
     if len(pts) < 50:

@@ -25,7 +25,13 @@ off for a 5 % scale error). Instead, given a pose whose wall plane is roughly ri
    contradiction it pushed the fitted man-way ~5 mm wide, and off-centre where only one of
    its sides is seen), and so does a pixel on a depth step (an occluder's silhouette, whose
    depth lies between the occluder's and the wall's: as contradictions such a line along a
-   cabinet's edge pulled a held-out pose 11 mm along the wall). Coordinate search on
+   cabinet's edge pulled a held-out pose 11 mm along the wall). The model also says where
+   the wall is *not*: *opening probes*, rings on the front plane 12-36 mm inside the
+   man-way's edge through which the camera would see the whole 0.10 m tunnel, *agree* where
+   the depth sees past the wall's plane and *contradict* where it finds a surface on it (the
+   wall goes on where the model has its opening). Without them a model whose opening is
+   too large is blind to the wall inside it: the design's 0.45 m man-way over a 0.40 m one
+   was accepted 10.9 mm off along the wall, 98.9 % agreeing. Coordinate search on
    ``agree - 2 contradict``, then the centre of the plateau of the along-wall position.
 
 C's origin lies under the man-way's centre (its definition), so the fitted man-way centre
@@ -59,6 +65,9 @@ STEPS = {"y": 0.004, "zc": 0.006, "r": 0.004, "w": 0.01, "h": 0.015}
 RING_DEPTH_M = 0.10  # the man-way's inner face modelled this deep (the wall is 0.10 m thick)
 SPACING_M = 0.02
 MIN_INCIDENCE_COS = 0.35  # model faces seen more obliquely than ~70 deg are left out
+PROBE_INSETS_M = (0.012, 0.024, 0.036)  # the opening probes' rings, this far inside its edge
+R_PROFILE_M = np.arange(-0.006, 0.0061, 0.002)  # the radii about the fit's that the plateau profiles
+MAX_AS_BUILT_BEARING_DEG = 15.0  # an as-built man-way's centre is pinned only from this near its axis
 
 
 def fit_wall_plane(points_w: np.ndarray, t_w_c: np.ndarray, cam_w: np.ndarray, fx: float,
@@ -173,6 +182,27 @@ class DepthJudge:
         contradict = ~(agree | occluded | band)
         if in_view_only:
             contradict &= inside
+        return agree, contradict, occluded, inside
+
+
+    def classify_through(self, p_w: np.ndarray):
+        """(agree, contradict, occluded, inside) bool arrays for points (N, 3) (world) where
+        the model has *no* surface and the camera should see past them: agree where the depth
+        lies beyond the point (more than the tolerance), contradict where it lies on it
+        (within the tolerance: a surface the model does not have), occluded where something
+        stands more than :data:`OCCLUDER_GAP_M` in front; a pixel without depth, in the edge
+        band, or just in front of the point counts none of them."""
+        z, u, v, inside = self.project(p_w)
+        zo = np.zeros(len(z))
+        ui, vi = u[inside].astype(int), v[inside].astype(int)
+        zo[inside] = self.depth[vi, ui]
+        tol = np.maximum(3 * self.noise * stereo_sigma_m(z, self.k.fx), TAU_MIN_M)
+        has = inside & (zo > 0)
+        band = np.zeros(len(z), bool)
+        band[inside] = self.edge_band[vi, ui]
+        agree = has & (zo > z + tol) & ~band
+        contradict = has & (np.abs(zo - z) < tol) & ~band
+        occluded = has & (zo < z - np.maximum(tol, OCCLUDER_GAP_M))
         return agree, contradict, occluded, inside
 
 
@@ -316,21 +346,54 @@ def model_points(p: dict, cam_c: np.ndarray, spacing_m: float = SPACING_M) -> np
     return np.vstack(out) if out else np.zeros((0, 3))
 
 
+def _rings(y0: float, zc: float, radii, spacing_m: float) -> np.ndarray:
+    """Points (N, 3) on the front plane on circles of ``radii`` [m] about (y0, zc)."""
+    out = []
+    for rr in radii:
+        n = max(int(2 * np.pi * rr / spacing_m), 12)
+        ang = (np.arange(n) + 0.5) * 2 * np.pi / n
+        out.append(np.column_stack([np.zeros(n), y0 + rr * np.cos(ang), zc + rr * np.sin(ang)]))
+    return np.vstack(out)
+
+
+def _seen_through(probes: np.ndarray, p: dict, cam_c: np.ndarray) -> np.ndarray:
+    """The probes whose ray from the camera, continued through the wall's thickness
+    (:data:`RING_DEPTH_M`), stays inside the opening."""
+    back = probes + (probes - cam_c) * (RING_DEPTH_M / -cam_c[0])  # the ray at the wall's back face
+    return probes[np.hypot(back[:, 1] - p["y"], back[:, 2] - p["zc"]) < p["r"]]
+
+
+def opening_probes(p: dict, cam_c: np.ndarray, spacing_m: float = SPACING_M) -> np.ndarray:
+    """The opening probes (N, 3) in C of the parametric wall ``p`` for a camera at ``cam_c``
+    (C frame; see the module doc): rings on the front plane :data:`PROBE_INSETS_M` inside
+    the man-way's edge, kept where the ray from the camera, continued through the wall's
+    thickness (:data:`RING_DEPTH_M`), stays inside the opening, so that the nearest surface
+    behind such a probe is the compartment's inside, not the man-way's own inner face.
+    Empty when the camera is not in front of the wall."""
+    if cam_c[0] >= -0.05:
+        return np.zeros((0, 3))
+    return _seen_through(_rings(p["y"], p["zc"], [p["r"] - d for d in PROBE_INSETS_M], spacing_m), p, cam_c)
+
+
 def score_params(judge: DepthJudge, t_w_c: np.ndarray, p: dict, cam_c: np.ndarray,
                  spacing_m: float = SPACING_M) -> Score:
-    """The parametric wall ``p`` (see :data:`BOUNDS`) judged against the depth."""
-    pts = model_points(p, cam_c, spacing_m)
-    pw = pts @ t_w_c[:3, :3].T + t_w_c[:3, 3]
-    a, cn, o, inside = judge.classify(pw)
-    return Score(int(inside.sum()), int(a.sum()), int(cn.sum()), int(o.sum()))
+    """The parametric wall ``p`` (see :data:`BOUNDS`) judged against the depth: its surface
+    points and its opening probes (:func:`opening_probes`)."""
+    r_wc, t_wc = t_w_c[:3, :3], t_w_c[:3, 3]
+    a, cn, o, inside = judge.classify(model_points(p, cam_c, spacing_m) @ r_wc.T + t_wc)
+    pa, pc, po, pin = judge.classify_through(opening_probes(p, cam_c, spacing_m) @ r_wc.T + t_wc)
+    return Score(int(inside.sum() + pin.sum()), int(a.sum() + pa.sum()), int(cn.sum() + pc.sum()),
+                 int(o.sum() + po.sum()))
 
 
 def scan_start(judge: DepthJudge, t_w_c: np.ndarray) -> dict:
     """Starting values of the as-built parameters by exhaustive scans over their bounds with
     the front face alone, judged once on a dense grid of wall points in C (2 cm): the
     man-way's centre height and radius together (a point outside the circle should agree
-    with the wall, one inside should not), then the half width and the height. A parameter
-    whose scan is flat (not in view) keeps the design value."""
+    with the wall; one inside it, within the opening probes' depth of the edge and seen
+    through the wall's thickness, should see past the wall: +1, or is contradicted by a
+    surface on it: -2), then the half width and the height. A parameter whose scan is flat
+    (not in view) keeps the design value."""
     p = design()
     ys = np.arange(-1.1, 1.1001, SPACING_M)
     zs = np.arange(0.08, 2.15, SPACING_M)
@@ -338,14 +401,27 @@ def scan_start(judge: DepthJudge, t_w_c: np.ndarray) -> dict:
     pw = np.column_stack([np.zeros(len(gy)), gy, gz]) @ t_w_c[:3, :3].T + t_w_c[:3, 3]
     a, cn, _, _ = judge.classify(pw)
     val = a.astype(np.int32) - 2 * cn.astype(np.int32)
+    ta, tc_, _, _ = judge.classify_through(pw)
+    val_in = ta.astype(np.int32) - 2 * tc_.astype(np.int32)  # as an opening probe
+    cam_c = (np.linalg.inv(t_w_c) @ np.append(judge.cam_w, 1.0))[:3]
     # the man-way: points near it, every (centre height, radius) pair
-    near = (np.abs(gy) < 0.34) & (gz > 0.65) & (gz < 1.65) & (val != 0)
+    near = (np.abs(gy) < 0.34) & (gz > 0.65) & (gz < 1.65) & ((val != 0) | (val_in != 0))
     if near.sum() > 50:
         zc = np.arange(BOUNDS["zc"][0], BOUNDS["zc"][1] + 1e-9, 0.005)
         r = np.arange(BOUNDS["r"][0], BOUNDS["r"][1] + 1e-9, 0.0025)
         dist = np.hypot(gy[near][None, :], gz[near][None, :] - zc[:, None])  # (Z, N)
-        v = val[near]
-        score = np.stack([(v * (dist > rr)).sum(1) for rr in r], 1)  # (Z, R)
+        v, v_in = val[near], val_in[near]
+        if cam_c[0] < -0.05:  # where each point's ray leaves the wall's back face
+            k_back = RING_DEPTH_M / -cam_c[0]
+            by, bz = gy[near] + (gy[near] - cam_c[1]) * k_back, gz[near] + (gz[near] - cam_c[2]) * k_back
+            dist_b = np.hypot(by[None, :], bz[None, :] - zc[:, None])
+        else:
+            dist_b = np.full_like(dist, np.inf)
+        lo_in = PROBE_INSETS_M[0] - SPACING_M / 2
+        hi_in = PROBE_INSETS_M[-1] + SPACING_M / 2
+        score = np.stack([(v * (dist > rr)).sum(1)
+                          + (v_in * ((dist < rr - lo_in) & (dist > rr - hi_in) & (dist_b < rr))).sum(1)
+                          for rr in r], 1)  # (Z, R)
         if score.max() - score.min() > 4:
             i, j = np.unravel_index(int(np.argmax(score)), score.shape)
             p["zc"], p["r"] = float(zc[i]), float(r[j])
@@ -402,13 +478,30 @@ def fit_as_built(judge: DepthJudge, t_w_c: np.ndarray, start: dict | None = None
             v, sc = line(name, p, STEPS[name] * 0.5 * np.arange(-2, 3))
             if sc.value >= best.value:
                 p[name], best = v, sc
-    # the along-wall position: the centre of its plateau, in millimetres (the profile
-    # smoothed over 3 mm: with noisy depth the counts jitter by a few points per step)
+    return plateau(judge, t_w_c, p, cam_c, seen)
+
+
+def plateau(judge: DepthJudge, t_w_c: np.ndarray, p: dict, cam_c: np.ndarray, seen: dict,
+            profile_r: bool = False) -> AsBuilt:
+    """The along-wall position of the fitted wall ``p``: the centre of the plateau of its
+    score over +-7 mm in millimetres (smoothed over 3 mm: with noisy depth the counts jitter
+    by a few points per step), its half width the spread; the final score. With
+    ``profile_r`` every position takes its best radius within :data:`R_PROFILE_M` (the
+    profile over r): seen at an angle, the far edge of the opening is barely told from its
+    inner face, and a centre moved towards it with a radius grown as much keeps the near
+    edge where it is, so the radius held makes the plateau look narrower than it is."""
+    p = dict(p)
     ys = p["y"] + np.arange(-0.007, 0.0071, 0.001)
-    vals = np.array([score_params(judge, t_w_c, {**p, "y": float(y)}, cam_c).value for y in ys], float)
+    radii = [p["r"]]
+    if profile_r:
+        radii = [float(v) for v in np.unique(np.clip(p["r"] + R_PROFILE_M, *BOUNDS["r"]))]
+    table = np.array([[score_params(judge, t_w_c, {**p, "y": float(y), "r": rr}, cam_c).value
+                       for rr in radii] for y in ys], float)
+    vals = table.max(axis=1)
     sm = np.convolve(np.pad(vals, 1, mode="edge"), [0.25, 0.5, 0.25], mode="valid")
     top = ys[sm >= sm.max() - 1.5]
     p["y"] = float(0.5 * (top.min() + top.max()))
+    p["r"] = radii[int(np.argmax(table[int(np.argmin(np.abs(ys - p["y"])))]))]
     final = score_params(judge, t_w_c, p, cam_c)
     spread = float(0.5 * (top.max() - top.min()))
     if top.min() <= ys[0] + 1e-9 or top.max() >= ys[-1] - 1e-9:
@@ -482,10 +575,24 @@ def as_built_fit(depth: np.ndarray, k: Intrinsics, t_world_cam: np.ndarray, poin
     ds = fit_as_built(judge, t2, start=design(), free=("y",))
     gain = ab.score.value - ds.score.value
     if gain > max(30, 0.01 * ab.score.expected):
+        cam_c = (np.linalg.inv(t2) @ np.append(cam, 1.0))[:3]
+        # the radius is free here: its plateau profiled over r (the design's is not)
+        ab = plateau(judge, t2, {"y": ab.y_m, "zc": ab.zc_m, "r": ab.r_m, "w": ab.w_m, "h": ab.h_m}, cam_c, ab.seen,
+                     profile_r=True)
         taken, model = ab, "as_built"
-        ok = ab.rim_seen >= MIN_RIM_SEEN and ab.y_spread_m <= MAX_Y_SPREAD_M
+        bearing = float(np.degrees(np.arctan2(abs(cam_c[1] - ab.y_m), max(-cam_c[0], 1e-6))))
+        why = [f"only {ab.rim_seen:.0%} of its rim in view"] if ab.rim_seen < MIN_RIM_SEEN else []
+        if ab.y_spread_m > MAX_Y_SPREAD_M:
+            why.append(f"its centre not pinned along the wall (+-{ab.y_spread_m * 1000:.0f} mm)")
+        if bearing > MAX_AS_BUILT_BEARING_DEG:
+            # seen at an angle, the far edge of the opening is barely told from its inner
+            # face: a centre moved towards it with the radius grown as much keeps the near
+            # edge in place (one 27 deg view's frames spread 12 mm along the wall)
+            why.append(f"seen {bearing:.0f} deg off its axis (its centre is pinned within "
+                       f"{MAX_AS_BUILT_BEARING_DEG:.0f} deg)")
+        ok = not why
         reason = "ok" if ok else (f"as-built man-way (diameter {2 * ab.r_m:.3f} m, centre {ab.zc_m:.3f} m high) "
-                                  f"differs from the design; only {ab.rim_seen:.0%} of its rim in view")
+                                  f"differs from the design; {' and '.join(why)}")
     else:
         taken, model = ds, "design"
         ok = ds.y_spread_m <= MAX_Y_SPREAD_M

@@ -52,3 +52,49 @@ def test_occluded_points_count_neither_way(scene_twin):
     assert inside.sum() > 100 and a[inside].mean() < 0.05 and cn[inside].mean() > 0.9  # the depth sees past them
     a, cn, o, inside = judge.classify(front @ gt[:3, :3].T + gt[:3, 3])
     assert a[inside].mean() > 0.9
+
+
+def _view_of(diameter, bearing_deg, dist_m=2.1):
+    from perception.dataset import place_view
+
+    twin = Twin(scene_path(1.0, diameter))
+    try:
+        twin.reset(3007)
+        place_view(twin, dist_m, np.radians(bearing_deg), 0.0, 0.0, 0.0, np.radians(-5.0))
+        return twin.render_rgbd(), twin.compartment_transform()
+    finally:
+        twin.close()
+
+
+def test_opening_probes_find_the_wall_inside_a_model_opening_too_large():
+    """The design's 0.45 m opening over a 0.40 m man-way: its probes land on the wall and
+    contradict; the true opening's probes see past the wall. Without probes the design's
+    surface points alone cannot tell (the wall inside its opening is nowhere in the model)."""
+    frame, gt = _view_of(0.40, 0.0)
+    judge = wf.DepthJudge(frame.depth, frame.k_depth, frame.t_world_depth)
+    cam_c = (np.linalg.inv(gt) @ np.append(judge.cam_w, 1.0))[:3]
+    to_w = gt[:3, :3].T, gt[:3, 3]
+    design, true = wf.design(), {**wf.design(), "r": 0.20}
+    pa, pc, _, pin = judge.classify_through(wf.opening_probes(design, cam_c) @ to_w[0] + to_w[1])
+    assert pin.sum() > 100 and pc.sum() > 0.3 * pin.sum()
+    pa, pc, _, pin = judge.classify_through(wf.opening_probes(true, cam_c) @ to_w[0] + to_w[1])
+    assert pin.sum() > 100 and pc.sum() < 0.05 * pin.sum()
+    assert wf.score_params(judge, gt, true, cam_c).value > wf.score_params(judge, gt, design, cam_c).value
+
+
+@pytest.mark.parametrize(("bearing_deg", "pinned"), [(0.0, True), (28.0, False)])
+def test_an_as_built_man_way_is_pinned_from_near_its_axis_only(bearing_deg, pinned):
+    """Seen 28 deg off its axis, the far edge of a 0.40 m man-way is barely told from its
+    inner face: the fit says so instead of reporting a centre that one view's frames spread
+    over 12 mm; on the axis it is pinned and right."""
+    frame, gt = _view_of(0.40, bearing_deg)
+    start = gt @ planar(0.01, 0.05, np.radians(0.5))
+    fit = wf.as_built_fit(frame.depth, frame.k_depth, frame.t_world_depth, frame.point_cloud("world", 3), start)
+    assert fit.model == "as_built"
+    assert fit.determined == pinned, fit.reason
+    if pinned:
+        err = np.linalg.inv(gt) @ fit.t_world_c
+        assert np.hypot(err[0, 3], err[1, 3]) < 0.006
+        assert 2 * fit.taken.r_m == pytest.approx(0.40, abs=0.012)
+    else:
+        assert "off its axis" in fit.reason

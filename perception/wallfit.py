@@ -466,9 +466,14 @@ def fit_as_built(judge: DepthJudge, t_w_c: np.ndarray, start: dict | None = None
         return float(vals[j]), scores[j]
 
     # the along-wall position first over +-5 cm in 1 cm steps (the envelope's plateau centre
-    # is off by a few cm where an occluder hides one of its bounds), then +-4 mm about it
-    p["y"], best = line("y", p, np.arange(-0.05, 0.0501, 0.01))
-    p["y"], best = line("y", p, np.arange(-0.006, 0.0061, 0.003))
+    # is off by a few cm where an occluder hides one of its bounds), then +-4 mm about it;
+    # with an opening no smaller than the design's: scanned from a pose a few cm off, the
+    # radius comes out small, and a small circle slides inside the real opening at little
+    # cost (a 0.43 m man-way was fitted 0.38 m across and 25 mm along the wall off, where the
+    # truth scores 560 points better), while a large one is held by its opening probes
+    p_y = {**p, "r": max(p["r"], design()["r"])} if start is None else p
+    p["y"], best = line("y", p_y, np.arange(-0.05, 0.0501, 0.01))
+    p["y"], best = line("y", {**p_y, "y": p["y"]}, np.arange(-0.006, 0.0061, 0.003))
     if start is None and any(n in free for n in ("zc", "r")):
         p2 = scan_start(judge, t_w_c @ planar(0.0, p["y"], 0.0))
         p = {**p2, "y": p["y"]}

@@ -20,7 +20,7 @@ def test_the_envelope_is_wall_on_every_variant_within_tolerance():
             assert np.all(np.abs(env[:, 1]) < 0.9 * scale - 0.005) and np.all(env[:, 2] < 1.9 * scale - 0.005)
 
 
-@pytest.mark.parametrize(("scale", "diameter"), [(1.0, None), (1.05, None), (1.0, 0.40)])
+@pytest.mark.parametrize(("scale", "diameter"), [(1.0, None), (1.05, None), (0.95, None), (1.0, 0.40)])
 def test_the_pose_and_the_man_way_are_fitted_as_built(scale, diameter):
     twin = Twin(scene_path(scale, diameter))
     try:
@@ -98,3 +98,4 @@ def test_an_as_built_man_way_is_pinned_from_near_its_axis_only(bearing_deg, pinn
         assert 2 * fit.taken.r_m == pytest.approx(0.40, abs=0.012)
     else:
         assert "off its axis" in fit.reason
+

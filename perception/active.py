@@ -17,7 +17,8 @@ A session (:func:`perceive`):
    why the frames were refused; with nothing to plan from, a step back for a wider view. The observer moves the
    robot and verifies each move like every other; a move it refuses is skipped.
 4. A pose is *confirmed* when two accepted estimates from different frames agree within
-   :data:`AGREE_M` / :data:`AGREE_DEG`; the one that agrees best with the depth is kept.
+   :data:`AGREE_M` / :data:`AGREE_DEG`; the more precise one is kept (the smaller depth
+   tolerance at the wall, then the better agreement with the depth).
    An accepted estimate that no other confirms is never returned.
 
 The observer (the server's PERCEIVE adapter, or the benchmark's) supplies frames and moves;
@@ -211,7 +212,11 @@ def perceive(observer: Observer, estimate: Callable[..., PoseEstimate], model,
         confirmed.append(e)
         frames_of[id(e)] = f
         if match:
-            best = max([match[0], e], key=lambda x: x.checks.get("gate", {}).get("agreement", 0.0))
+            # the more precise of the two: the smaller depth tolerance at the wall (a nearer
+            # or quieter view), then the better agreement (keeping the best-agreeing one kept
+            # a far view's pose, up to 9 mm off, over the near view that confirmed it)
+            best = min([match[0], e], key=lambda x: (x.checks.get("gate", {}).get("tolerance_m", 1.0),
+                                                     -x.checks.get("gate", {}).get("agreement", 0.0)))
             s.final_frame = frames_of[id(best)]
             return best
         return None

@@ -68,6 +68,7 @@ MIN_INCIDENCE_COS = 0.35  # model faces seen more obliquely than ~70 deg are lef
 PROBE_INSETS_M = (0.012, 0.024, 0.036)  # the opening probes' rings, this far inside its edge
 R_PROFILE_M = np.arange(-0.006, 0.0061, 0.002)  # the radii about the fit's that the plateau profiles
 MAX_AS_BUILT_BEARING_DEG = 15.0  # an as-built man-way's centre is pinned only from this near its axis
+MAX_BEARING_DEG = 25.0  # and the design's position along the wall from this near
 
 
 def fit_wall_plane(points_w: np.ndarray, t_w_c: np.ndarray, cam_w: np.ndarray, fx: float,
@@ -579,8 +580,8 @@ def as_built_fit(depth: np.ndarray, k: Intrinsics, t_world_cam: np.ndarray, poin
     ab = fit_as_built(judge, t2)
     ds = fit_as_built(judge, t2, start=design(), free=("y",))
     gain = ab.score.value - ds.score.value
+    cam_c = (np.linalg.inv(t2) @ np.append(cam, 1.0))[:3]
     if gain > max(30, 0.01 * ab.score.expected):
-        cam_c = (np.linalg.inv(t2) @ np.append(cam, 1.0))[:3]
         # the radius is free here: its plateau profiled over r (the design's is not)
         ab = plateau(judge, t2, {"y": ab.y_m, "zc": ab.zc_m, "r": ab.r_m, "w": ab.w_m, "h": ab.h_m}, cam_c, ab.seen,
                      profile_r=True)
@@ -600,8 +601,17 @@ def as_built_fit(depth: np.ndarray, k: Intrinsics, t_world_cam: np.ndarray, poin
                                   f"differs from the design; {' and '.join(why)}")
     else:
         taken, model = ds, "design"
-        ok = ds.y_spread_m <= MAX_Y_SPREAD_M
-        reason = "ok" if ok else f"the position along the wall is not pinned (+-{ds.y_spread_m * 1000:.0f} mm)"
+        bearing = float(np.degrees(np.arctan2(abs(cam_c[1] - ds.y_m), max(-cam_c[0], 1e-6))))
+        why = [] if ds.y_spread_m <= MAX_Y_SPREAD_M else [
+            f"the position along the wall is not pinned (+-{ds.y_spread_m * 1000:.0f} mm)"]
+        if bearing > MAX_BEARING_DEG:
+            # the far edges (the opening's, the wall's) then meet faces that recede from the
+            # camera and look coplanar within the depth tolerance: the design's fits of views
+            # 35 and 50-60 deg off came out 6-9 mm along the wall off, those near the axis ~1 mm
+            why.append(f"the man-way seen {bearing:.0f} deg off its axis (the position along the wall is "
+                       f"pinned within {MAX_BEARING_DEG:.0f} deg)")
+        ok = not why
+        reason = "ok" if ok else "; ".join(why)
     t3 = apply_along_wall(t2, taken.y_m)
     t4, _ = fit_wall_plane(points_w, t3, cam, k.fx, noise, exclude=(0.0, taken.zc_m, taken.r_m + 0.22))
     return WallFit(t4, aw, ab, ds, model, bool(ok), reason)

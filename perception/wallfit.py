@@ -393,8 +393,9 @@ def scan_start(judge: DepthJudge, t_w_c: np.ndarray) -> dict:
     man-way's centre height and radius together (a point outside the circle should agree
     with the wall; one inside it, within the opening probes' depth of the edge and seen
     through the wall's thickness, should see past the wall: +1, or is contradicted by a
-    surface on it: -2), then the half width and the height. A parameter whose scan is flat
-    (not in view) keeps the design value."""
+    surface on it: -2), then its centre along the wall (+-5 cm) and radius together at that
+    height, then the half width and the height. A parameter whose scan is flat (not in view)
+    keeps the design value."""
     p = design()
     ys = np.arange(-1.1, 1.1001, SPACING_M)
     zs = np.arange(0.08, 2.15, SPACING_M)
@@ -408,25 +409,40 @@ def scan_start(judge: DepthJudge, t_w_c: np.ndarray) -> dict:
     # the man-way: points near it, every (centre height, radius) pair
     near = (np.abs(gy) < 0.34) & (gz > 0.65) & (gz < 1.65) & ((val != 0) | (val_in != 0))
     if near.sum() > 50:
-        zc = np.arange(BOUNDS["zc"][0], BOUNDS["zc"][1] + 1e-9, 0.005)
         r = np.arange(BOUNDS["r"][0], BOUNDS["r"][1] + 1e-9, 0.0025)
-        dist = np.hypot(gy[near][None, :], gz[near][None, :] - zc[:, None])  # (Z, N)
-        v, v_in = val[near], val_in[near]
+        ny, nz, v, v_in = gy[near], gz[near], val[near], val_in[near]
         if cam_c[0] < -0.05:  # where each point's ray leaves the wall's back face
             k_back = RING_DEPTH_M / -cam_c[0]
-            by, bz = gy[near] + (gy[near] - cam_c[1]) * k_back, gz[near] + (gz[near] - cam_c[2]) * k_back
-            dist_b = np.hypot(by[None, :], bz[None, :] - zc[:, None])
+            by, bz = ny + (ny - cam_c[1]) * k_back, nz + (nz - cam_c[2]) * k_back
         else:
-            dist_b = np.full_like(dist, np.inf)
+            by = bz = None
         lo_in = PROBE_INSETS_M[0] - SPACING_M / 2
         hi_in = PROBE_INSETS_M[-1] + SPACING_M / 2
-        score = np.stack([(v * (dist > rr)).sum(1)
-                          + (v_in * ((dist < rr - lo_in) & (dist > rr - hi_in) & (dist_b < rr))).sum(1)
-                          for rr in r], 1)  # (Z, R)
+
+        def circles(cy: np.ndarray, cz: np.ndarray) -> np.ndarray:
+            """Scores (K, R) of the circles about the K centres (cy, cz) [m] with every radius."""
+            dist = np.hypot(ny[None, :] - cy[:, None], nz[None, :] - cz[:, None])  # (K, N)
+            dist_b = (np.full_like(dist, np.inf) if by is None
+                      else np.hypot(by[None, :] - cy[:, None], bz[None, :] - cz[:, None]))
+            return np.stack([(v * (dist > rr)).sum(1)
+                             + (v_in * ((dist < rr - lo_in) & (dist > rr - hi_in) & (dist_b < rr))).sum(1)
+                             for rr in r], 1)
+
+        zc = np.arange(BOUNDS["zc"][0], BOUNDS["zc"][1] + 1e-9, 0.005)
+        score = circles(np.zeros(len(zc)), zc)  # (Z, R)
         if score.max() - score.min() > 4:
             i, j = np.unravel_index(int(np.argmax(score)), score.shape)
             p["zc"], p["r"] = float(zc[i]), float(r[j])
+            # then the centre along the wall and the radius together at that height: from a
+            # pose a few cm off, a small circle slid inside the real opening otherwise kept
+            # the search there (a 0.40 m man-way fitted 0.37 m across, 25 mm off)
+            yo = np.arange(BOUNDS["y"][0], BOUNDS["y"][1] + 1e-9, 0.005)
+            score = circles(yo, np.full(len(yo), p["zc"]))  # (Y, R)
+            if score.max() - score.min() > 4:
+                i, j = np.unravel_index(int(np.argmax(score)), score.shape)
+                p["y"], p["r"] = float(yo[i]), float(r[j])
     # the half width: points beyond it should not agree (off the wall), inside should
+    gy = gy - p["y"]  # about the man-way's centre
     band = (gz > 0.15) & (gz < min(p["zc"] - p["r"] - 0.05, 0.9)) & (val != 0)
     w = np.arange(BOUNDS["w"][0], BOUNDS["w"][1] + 1e-9, 0.005)
     if band.sum() > 50:
@@ -477,7 +493,7 @@ def fit_as_built(judge: DepthJudge, t_w_c: np.ndarray, start: dict | None = None
     p["y"], best = line("y", {**p_y, "y": p["y"]}, np.arange(-0.006, 0.0061, 0.003))
     if start is None and any(n in free for n in ("zc", "r")):
         p2 = scan_start(judge, t_w_c @ planar(0.0, p["y"], 0.0))
-        p = {**p2, "y": p["y"]}
+        p = {**p2, "y": float(np.clip(p["y"] + p2["y"], *BOUNDS["y"]))}
         seen.update(w=p["w"] != design()["w"], h=p["h"] != design()["h"])
         best = score_params(judge, t_w_c, p, cam_c, 0.03)
         for name in [n for n in ("zc", "r", "y") if n in free]:

@@ -63,13 +63,15 @@ def test_two_estimates_agree_across_the_yaw_wrap_and_not_beyond_the_bound():
     assert not agree(est(10.0), est(10.0, x=1.01))  # 1 cm apart: over AGREE_M
 
 
-@pytest.mark.parametrize(("condition", "seed"), [("asbuilt_minus_5pct", 8202), ("manway_0p40", 7112)])
+@pytest.mark.parametrize(("condition", "seed"),
+                         [("asbuilt_minus_5pct", 8202), ("manway_0p40", 7112), ("manway_0p40", 8615)])
 def test_sessions_that_once_confirmed_a_wrong_as_built_pose_end_right(condition, seed):
-    """Two sessions of the shift suite that confirmed a pose outside the attach tolerance:
-    a compartment 5 % small fitted by a 0.38 m circle slid 28 mm inside its 0.43 m man-way
-    (the along-wall search now starts with the design's opening), and a 0.40 m man-way seen
-    28 deg off its axis, 10.9 mm off (an as-built centre is now pinned from near the axis
-    only, so the session moves there). Each must end correct or refused, never wrong."""
+    """Sessions of the shift suite that confirmed a pose outside the attach tolerance: a
+    compartment 5 % small fitted by a 0.38 m circle slid 28 mm inside its 0.43 m man-way,
+    and a 0.40 m man-way by a 0.37 m one 25 mm off (the along-wall search starts with the
+    design's opening, and the start scans the centre along the wall with the radius); a
+    0.40 m man-way seen 28 deg off its axis, 10.9 mm off (an as-built centre is pinned from
+    near the axis only, so the session moves there). Each must end correct or refused."""
     from manway_bench.perception_shift import CONDITIONS, run_session
     from perception.estimator import default_model, default_network
     from twin.plant import scene_path

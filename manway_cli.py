@@ -179,7 +179,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "(default: none)")
     b.add_argument("--scenes", type=int, default=None, help="perception: scenes (default 30)")
     b.add_argument("--cycles", type=int, default=None, help="soak: run/stop/reset cycles (default 100)")
-    b.add_argument("--figure", default=None, help="perception: Fig. 8-like PNG (default docs/perception_icp.png)")
+    b.add_argument("--figure", default=None,
+                   help="perception: Fig. 8-like PNG (default: perception_icp.png in --out, else none)")
     b.add_argument("--shift", action="store_true",
                    help="perception: the shift suite (occluders, textures, sensor faults, as-built, views)")
     b.add_argument("--conditions", default=None, help="perception --shift: comma-separated condition names")

@@ -86,7 +86,8 @@ def bench_perception(args) -> dict:
         raise NotFoundError(f"no checkpoint at {DEFAULT_CHECKPOINT}; run `manway train pose`")
     n = 30 if getattr(args, "scenes", None) is None else int(args.scenes)
     seed0 = int(getattr(args, "seed", 0) or 0)
-    fig_path = getattr(args, "figure", None) or "docs/perception_icp.png"
+    out = getattr(args, "out", None)  # a figure only where asked for: never into the tree by default
+    fig_path = getattr(args, "figure", None) or (str(Path(out) / "perception_icp.png") if out else None)
     net = default_network()
     twin = Twin()
     errs = {m: ([], []) for m in ("dope", "icp", "hybrid")}
@@ -104,7 +105,7 @@ def bench_perception(args) -> dict:
             est = estimate_compartment_pose(frame, m, model=twin.model, net=net)
             if m == "hybrid":
                 lat.append(est.timing_ms["total"])
-                if i == 0 and est.candidate is not None and est.dope_candidate is not None:
+                if fig_path and i == 0 and est.candidate is not None and est.dope_candidate is not None:
                     figure_fig8(fig_path, frame, est, twin.model)
             if est.candidate is None:
                 et = ea = float("nan")
@@ -128,6 +129,6 @@ def bench_perception(args) -> dict:
         "found": found,
         "no_candidate": {m: int(np.sum(~np.isfinite(errs[m][0]))) for m in errs},
         "seeds": [seed0, seed0 + n - 1],
-        "figure": str(fig_path),
+        "figure": None if fig_path is None else str(fig_path),
         "machine": f"{platform.machine()} CPU, {__import__('os').cpu_count()} cores",
     }

@@ -562,7 +562,9 @@ class WallFit:
     of the pose before the last along-wall step), which of the two was taken (``model``:
     ``"design"`` when the as-built fit is not clearly better, else ``"as_built"``), and
     ``determined``: whether the view pins the taken model (the man-way's rim mostly in
-    view for an as-built fit; the along-wall plateau narrow)."""
+    view for an as-built fit; the along-wall plateau narrow; the camera within
+    :data:`MAX_BEARING_DEG` of the man-way's axis, :data:`MAX_AS_BUILT_BEARING_DEG` for an
+    as-built fit)."""
 
     t_world_c: np.ndarray
     along: AlongWall

@@ -583,6 +583,12 @@ MIN_RIM_SEEN = 0.85  # an as-built fit needs this share of the man-way's rim in 
 MAX_Y_SPREAD_M = 0.004  # the along-wall plateau's half width the pose may have
 
 
+def _bearing_deg(cam_c: np.ndarray, y_m: float) -> float:
+    """How far [deg] the camera at ``cam_c`` (C frame) stands off the axis of a man-way
+    centred ``y_m`` [m] along the wall."""
+    return float(np.degrees(np.arctan2(abs(cam_c[1] - y_m), max(-cam_c[0], 1e-6))))
+
+
 def as_built_fit(depth: np.ndarray, k: Intrinsics, t_world_cam: np.ndarray, points_w: np.ndarray,
                  t_w_c: np.ndarray, noise: float = 1.0, span_m: float = 1.0) -> WallFit:
     """The whole fit from a pose whose wall plane is roughly right: the plane, the envelope
@@ -604,7 +610,7 @@ def as_built_fit(depth: np.ndarray, k: Intrinsics, t_world_cam: np.ndarray, poin
         ab = plateau(judge, t2, {"y": ab.y_m, "zc": ab.zc_m, "r": ab.r_m, "w": ab.w_m, "h": ab.h_m}, cam_c, ab.seen,
                      profile_r=True)
         taken, model = ab, "as_built"
-        bearing = float(np.degrees(np.arctan2(abs(cam_c[1] - ab.y_m), max(-cam_c[0], 1e-6))))
+        bearing = _bearing_deg(cam_c, ab.y_m)
         why = [f"only {ab.rim_seen:.0%} of its rim in view"] if ab.rim_seen < MIN_RIM_SEEN else []
         if ab.y_spread_m > MAX_Y_SPREAD_M:
             why.append(f"its centre not pinned along the wall (+-{ab.y_spread_m * 1000:.0f} mm)")
@@ -619,7 +625,7 @@ def as_built_fit(depth: np.ndarray, k: Intrinsics, t_world_cam: np.ndarray, poin
                                   f"differs from the design; {' and '.join(why)}")
     else:
         taken, model = ds, "design"
-        bearing = float(np.degrees(np.arctan2(abs(cam_c[1] - ds.y_m), max(-cam_c[0], 1e-6))))
+        bearing = _bearing_deg(cam_c, ds.y_m)
         why = [] if ds.y_spread_m <= MAX_Y_SPREAD_M else [
             f"the position along the wall is not pinned (+-{ds.y_spread_m * 1000:.0f} mm)"]
         if bearing > MAX_BEARING_DEG:

@@ -16,6 +16,20 @@ held-dam pairs within 15 mm of a compartment geom, 77 of them with the seat plat
 the rim). The seat plate is the face the dam is placed on (the attach pose leaves 5 mm
 between them), so against it the held dam has its own margin ``seat_margin_m`` (default 0:
 only overlap counts); every other robot geom keeps the full margin against it.
+
+The query re-labels geoms at run time (``geom_contype``/``geom_conaffinity``: robot, environment,
+dam, held dam). MuJoCo's broadphase filters body pairs by ``body_contype``/``body_conaffinity``,
+the bitwise OR over each body's geoms, which the compiler computes once; MuJoCo 4 relies on them
+(its documentation lists a run-time change of a geom's bits as unsafe unless the body's ORs
+follow), so with stale ORs pairs the relabelled bits allow were never tested (on 4.2: the arm in
+the wall, the floor or the stand, and the held dam in the rim, reported free). Every change of
+the bits here ends with :meth:`_labels_changed`.
+
+MuJoCo's box-box collider (4.2) misses some pairs that are apart but within the margin (edge
+against edge: measured on the passage at a 15 mm margin, 14 of 236 box-box pairs inside the
+margin went unreported, one 1.5 mm apart); overlaps it finds. So box-box pairs inside the margin
+are measured with ``mj_geomDistance`` (GJK on the same boxes) after a bounding-sphere cull, in
+the collision query, the contacts and the clearance alike.
 """
 
 from __future__ import annotations
@@ -65,9 +79,15 @@ class CollisionChecker:
         self._env_side = np.zeros(m.ngeom, bool)  # what clearance is measured to
         self._env_side[[*ids.env_geoms, *self._dam_geoms]] = True  # the floor is not an obstacle here
         self._seat_geoms = np.array([g for g in ids.env_geoms if m.geom_bodyid[g] == ids.seat_body], int)
+        self._seat_set = frozenset(int(g) for g in self._seat_geoms)
         adr = np.asarray(ids.arm_qpos)
         contiguous = np.array_equal(adr, np.arange(adr[0], adr[0] + len(adr)))
         self._arm = slice(int(adr[0]), int(adr[0]) + len(adr)) if contiguous else adr
+        self._geom_body = np.asarray(m.geom_bodyid, dtype=np.intp)
+        box = int(mujoco.mjtGeom.mjGEOM_BOX)
+        side = [int(g) for g in [*ids.robot_geoms, self._held] if m.geom_type[g] == box]
+        other = [int(g) for g in [*ids.env_geoms, *self._dam_geoms] if m.geom_type[g] == box]
+        self._box_all = np.array([(a, b) for a in side for b in other], dtype=np.intp).reshape(-1, 2)
         self.seat_margin_m = float(seat_margin_m)
         self.margin_m = margin_m
         self.set_margin(margin_m)
@@ -84,6 +104,8 @@ class CollisionChecker:
         self.model.geom_margin[self._held] = 0.0  # the held dam takes the robot's side
         self.model.geom_margin[self._seat_geoms] = max(self.margin_m, self.seat_margin_m)
         self.model.body_margin[:] = max(self.margin_m, self.seat_margin_m)  # the midphase's (module docstring)
+        if hasattr(self, "_box_pairs"):
+            self._labels_changed()
 
     def set_holding(self, holding: bool, rel_pos=None, rel_quat=None) -> None:
         """Whether the dam is held; its pose in the gripper frame (m, wxyz) if known, else
@@ -101,11 +123,60 @@ class CollisionChecker:
         else:
             m.geom_contype[self._held], m.geom_conaffinity[self._held] = 0, 0
             m.geom_contype[self._dam_geoms] = DAM_BIT
+        self._labels_changed()
 
     def ignore_free_dam(self, ignore: bool) -> None:
         """Leave the free dam out of the query (the cups' final approach onto its face)."""
         if not self.holding:
             self.model.geom_contype[self._dam_geoms] = 0 if ignore else DAM_BIT
+            self._labels_changed()
+
+    def _labels_changed(self) -> None:
+        """After the geoms' bits or margins changed: ``body_contype``/``body_conaffinity`` as the
+        OR over each body's geoms (the broadphase's body filter), and the box-box pairs that the
+        bits let collide, with their thresholds [m] (module docstring)."""
+        m = self.model
+        for geom_bits, body_bits in ((m.geom_contype, m.body_contype), (m.geom_conaffinity, m.body_conaffinity)):
+            ors = np.zeros(m.nbody, dtype=body_bits.dtype)
+            np.bitwise_or.at(ors, self._geom_body, geom_bits.astype(body_bits.dtype))
+            body_bits[:] = ors
+        a, b = self._box_all[:, 0], self._box_all[:, 1]
+        ct, ca = m.geom_contype, m.geom_conaffinity
+        live = ((ct[a] & ca[b]) | (ct[b] & ca[a])) != 0
+        held_seat = (a == self._held) & np.isin(b, self._seat_geoms)
+        thr = np.where(held_seat, self.seat_margin_m, m.geom_margin[a] + m.geom_margin[b])
+        self._box_pairs = self._box_all[live]
+        self._box_thr = thr[live]
+        self._box_held_seat = held_seat[live]
+        self._box_env = self._env_side[b[live]]
+        self._box_reach = m.geom_rbound[a[live]] + m.geom_rbound[b[live]]
+
+    def _box_within(self, thr: np.ndarray, mask: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Box-box pairs (k, 2) closer than ``thr`` (k,) [m] at the current kinematics, and their
+        distances [m] (``mj_geomDistance``), after a bounding-sphere cull; ``mask`` selects pairs."""
+        pairs, reach = self._box_pairs, self._box_reach
+        if mask is not None:
+            pairs, reach, thr = pairs[mask], reach[mask], thr[mask]
+        if not len(pairs):
+            return pairs, np.zeros(0)
+        xp = self.data.geom_xpos
+        gap = np.linalg.norm(xp[pairs[:, 0]] - xp[pairs[:, 1]], axis=1) - reach
+        hits, dists = [], []
+        for k in np.flatnonzero(gap < thr):
+            a, b = int(pairs[k, 0]), int(pairs[k, 1])
+            dist = mujoco.mj_geomDistance(self.model, self.data, a, b, float(thr[k]), None)
+            if dist < thr[k]:
+                hits.append(k)
+                dists.append(dist)
+        return pairs[hits], np.asarray(dists)
+
+    def _box_collides(self) -> tuple[int, int, float] | None:
+        """A box-box pair inside its margin that MuJoCo's collider may have left out."""
+        live = self._box_thr > 0.0
+        if not live.any():
+            return None
+        pairs, dists = self._box_within(self._box_thr, live)
+        return (int(pairs[0, 0]), int(pairs[0, 1]), float(dists[0])) if len(pairs) else None
 
     def sync(self, model: mujoco.MjModel, data: mujoco.MjData, compartment_w=None) -> None:
         """Copy the base pose, the dam pose and the compartment pose from a live twin. With
@@ -163,8 +234,9 @@ class CollisionChecker:
         mujoco.mj_kinematics(m, d)
         mujoco.mj_collision(m, d)
         if not self.holding:
-            return d.ncon > 0
-        return (d.ncon > 0 and self._counted_contacts()) or self._held_touches_wrist() is not None
+            return d.ncon > 0 or self._box_collides() is not None
+        return ((d.ncon > 0 and self._counted_contacts()) or self._held_touches_wrist() is not None
+                or self._box_collides() is not None)
 
     def _counted_contacts(self) -> bool:
         """Whether the current contacts hold one that counts: all but the held dam's with
@@ -200,6 +272,14 @@ class CollisionChecker:
             if not self._robot[g1]:
                 g1, g2 = g2, g1
             out.append((m.geom(g1).name, m.geom(g2).name, float(d.contact.dist[k])))
+        seen = {(a, b) for a, b, _ in out}
+        live = self._box_thr > 0.0
+        if live.any():
+            pairs, dists = self._box_within(self._box_thr, live)
+            for (a, b), dist in zip(pairs, dists, strict=True):
+                names = (m.geom(int(a)).name, m.geom(int(b)).name)
+                if names not in seen:
+                    out.append((*names, float(dist)))
         if not self.holding:
             return out
         seat = set(self._seat_geoms.tolist())
@@ -209,11 +289,19 @@ class CollisionChecker:
             out.append((m.geom(hit[0]).name, "held_dam", hit[1]))
         return out
 
+    def _is_held_seat(self, a: int, b: int) -> bool:
+        return self.holding and ((a == self._held and b in self._seat_set) or (b == self._held and a in self._seat_set))
+
     def clearance(self, q, max_distance_m: float = 0.3, include_seat: bool = False) -> np.ndarray:
         """``(N,)`` smallest distance [m] from the robot (and held dam) to the environment,
         capped at ``max_distance_m``; negative when penetrating. Self-contacts ignored; the
         held dam's distance to the seat plate it is placed on counts only with
-        ``include_seat`` (or where they overlap)."""
+        ``include_seat`` (or where they overlap).
+
+        MuJoCo's contacts at a margin of ``max_distance_m`` only name the pairs within reach:
+        a collider's contact distance far inside a large margin is not the distance (a cup
+        3 mm from the seat plate came out 61 mm deep), so each pair is measured by
+        ``mj_geomDistance``."""
         q = self._prepare(q)
         saved = self.margin_m
         self.set_margin(max_distance_m)
@@ -224,18 +312,21 @@ class CollisionChecker:
                 d.qpos[adr] = qi
                 mujoco.mj_kinematics(m, d)
                 mujoco.mj_collision(m, d)
+                best = max_distance_m
                 n = d.ncon
-                if n:
+                if n:  # the contacts name the candidate pairs; their distances are measured
                     g = d.contact.geom[:n]
-                    keep = self._env_side[g[:, 0]] | self._env_side[g[:, 1]]
-                    if self.holding and not include_seat:
-                        seat = self._seat_geoms
-                        dam_seat = (((g[:, 0] == self._held) & np.isin(g[:, 1], seat))
-                                    | ((g[:, 1] == self._held) & np.isin(g[:, 0], seat)))
-                        keep &= ~dam_seat | (d.contact.dist[:n] < 0)
-                    dist = d.contact.dist[:n][keep]
-                    if dist.size:
-                        out[i] = min(max_distance_m, float(dist.min()))
+                    g = g[self._env_side[g[:, 0]] | self._env_side[g[:, 1]]]
+                    for a, b in {(int(x), int(y)) for x, y in g}:
+                        dist = mujoco.mj_geomDistance(m, d, a, b, max_distance_m, None)
+                        if dist < best and (include_seat or dist < 0 or not self._is_held_seat(a, b)):
+                            best = dist
+                mask = self._box_env & (include_seat | ~self._box_held_seat)
+                if mask.any():  # box-box pairs closer than the best so far (module docstring)
+                    _, dists = self._box_within(np.full(len(self._box_pairs), best), mask)
+                    if dists.size:
+                        best = min(best, float(dists.min()))
+                out[i] = best
         finally:
             self.set_margin(saved)
         return out

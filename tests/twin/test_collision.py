@@ -145,3 +145,113 @@ def test_the_held_dam_has_its_own_margin_against_the_seat_plate():
     assert strict.clearance(q)[0] > 0.02
     with pytest.raises(InvalidInputError):
         CollisionChecker(strict.model, 0.01, seat_margin_m=-0.001)
+
+
+# --- agreement with a brute-force reference over thousands of poses (tests/twin/collision_reference.py)
+
+BAND_M = 5e-4  # poses whose nearest pair lies within this of its threshold are numerically ambiguous
+
+
+@pytest.fixture(scope="module")
+def passage_poses():
+    """Arm configurations [rad] along the committed policy's passages to 8 targets, each frame
+    jittered (0.02-0.08 rad): the dam in the man-way, near the rim and the seat plate."""
+    from planning import passage as ps
+    from planning.ppo_planner import PolicyPlanner
+    from planning.train_policy import load_policy
+
+    policy, cfg = load_policy("passage_dagger")
+    planner = PolicyPlanner(policy, cfg, final_approach=False)
+    rng = np.random.default_rng(23)
+    frames = np.concatenate([planner.rollout(t).qs for t in ps.sample_targets(rng, 8)])
+    picks = frames[rng.integers(0, len(frames), 2400)]
+    return picks + rng.normal(0.0, 1.0, picks.shape) * rng.uniform(0.02, 0.08, (len(picks), 1))
+
+
+def uniform_poses(n: int, seed: int) -> np.ndarray:
+    lo, hi = c.JOINT_LIMITS_RAD[:, 0], c.JOINT_LIMITS_RAD[:, 1]
+    return np.random.default_rng(seed).uniform(lo, hi, (n, 6))
+
+
+def _agreement(ck, qs):
+    """(checker says, reference says, reference nearest-to-threshold, kinds hit) over ``qs``."""
+    from tests.twin.collision_reference import Reference
+
+    ref = Reference(ck)
+    thr, kinds = ref.thresholds(), ref.kinds()
+    fast = ck.in_collision(qs)
+    truth, ambiguous, hits = np.zeros(len(qs), bool), np.zeros(len(qs), bool), {}
+    for i, q in enumerate(qs):
+        slack = ref.distances(q) - thr  # < 0: that pair collides
+        truth[i] = bool((slack < 0).any())
+        ambiguous[i] = bool((slack < -BAND_M).any()) != bool((slack < BAND_M).any())  # the band decides
+        for k in set(kinds[slack < 0]):
+            hits[k] = hits.get(k, 0) + 1
+    return fast, truth, ambiguous, hits
+
+
+def _assert_agree(fast, truth, ambiguous, qs):
+    ok = ~ambiguous
+    bad = np.flatnonzero(ok & (fast != truth))
+    assert ambiguous.mean() < 0.01, f"{ambiguous.sum()} of {len(qs)} poses within {BAND_M * 1e3} mm of a threshold"
+    assert bad.size == 0, (f"{bad.size} of {ok.sum()} poses disagree (checker, reference): "
+                           f"{[(int(i), bool(fast[i]), bool(truth[i])) for i in bad[:5]]}")
+
+
+@pytest.mark.parametrize("margin", [0.0, 0.015])
+def test_the_held_dam_passage_agrees_with_the_reference(passage_poses, margin):
+    """2400 poses in and around the man-way and 1500 over the joint range with the dam held, at
+    0 and the policy's 15 mm: the checker says collision exactly where some pair is closer than
+    its rule."""
+    from planning import passage as ps
+
+    qs = np.concatenate([passage_poses, uniform_poses(1500, 2324)])
+    ck = ps.PassageScene.nominal().checker(margin, holding=True)
+    fast, truth, ambiguous, hits = _agreement(ck, qs)
+    _assert_agree(fast, truth, ambiguous, qs)
+    assert 0.1 < truth[:len(passage_poses)].mean() < 0.9
+    for kind in ("env", "seat", "held_robot", "self", "floor"):  # rim and wall, seat plate, the arm
+        assert hits.get(kind, 0) >= 20, hits
+
+
+def test_the_arm_alone_agrees_with_the_reference_over_the_joint_range(passage_poses):
+    """1500 uniform poses (floor, stand, wall, self) and the passage poses without the dam held,
+    against the free dam on its stand, at a 10 mm margin and a 5 mm seat margin."""
+    from planning import passage as ps
+
+    qs = np.concatenate([uniform_poses(1500, 2323), passage_poses[:1000]])
+    ck = ps.PassageScene.nominal().checker(0.010, holding=False, seat_margin_m=0.005)
+    fast, truth, ambiguous, hits = _agreement(ck, qs)
+    _assert_agree(fast, truth, ambiguous, qs)
+    for kind in ("env", "floor", "self", "seat", "dam"):
+        assert hits.get(kind, 0) >= 10, hits
+
+
+def test_clearance_matches_mj_geom_distance_within_a_millimetre(passage_poses):
+    """The query's clearance against the smallest mj_geomDistance over the pairs it measures,
+    wherever the robot is clear (the held dam's seat plate only when included)."""
+    from planning import passage as ps
+    from tests.twin.collision_reference import DIST_MAX_M, Reference
+
+    ck = ps.PassageScene.nominal().checker(0.0, holding=True)
+    ref = Reference(ck)
+    mask = ref.clearance_mask()
+    seat = np.array([p.kind == "seat" and not p.clearance for p in ref.pairs])  # the held dam on the seat plate
+    qs = passage_poses[::3]
+    got = ck.clearance(qs, max_distance_m=DIST_MAX_M)
+    got_seat = ck.clearance(qs, max_distance_m=DIST_MAX_M, include_seat=True)
+    errs, near = [], 0
+    for i, q in enumerate(qs):
+        dist = ref.distances(q)
+        want_seat = dist[mask | seat].min()
+        on_seat = dist[seat]
+        want = min(dist[mask].min(), on_seat[on_seat < 0].min(initial=np.inf))  # counts where overlapped
+        if want > 0:
+            errs.append(abs(got[i] - want))
+            near += want < 0.05
+            if want_seat > 0:
+                errs.append(abs(got_seat[i] - want_seat))
+        else:
+            assert got[i] <= 1e-3, (i, got[i], want)
+    assert len(errs) > 400 and near > 100
+    assert max(errs) < 1e-3, f"worst {max(errs) * 1e3:.2f} mm"

@@ -115,7 +115,7 @@ def verify(path: np.ndarray, checker: CollisionChecker, margin_m: float = DEFAUL
             pairs = checker.contacts(dense[k])
             raise VerificationError(f"dense point {k} of {len(dense)} collides within {margin_m} m: "
                                     f"{pairs[:3]}")
-        clearance = float(checker.clearance(dense).min())
+        clearance = checker.min_clearance(dense)
     finally:
         checker.set_margin(saved)
     times = time_parameterize(dense, speed)

@@ -28,7 +28,7 @@ the bits here ends with :meth:`_labels_changed`.
 MuJoCo's box-box collider (4.2) misses some pairs that are apart but within the margin (edge
 against edge: measured on the passage at a 15 mm margin, 14 of 236 box-box pairs inside the
 margin went unreported, one 1.5 mm apart); overlaps it finds. So box-box pairs inside the margin
-are measured with ``mj_geomDistance`` (GJK on the same boxes) after a bounding-sphere cull, in
+are measured with ``mj_geomDistance`` (GJK on the same boxes) after a cull by a lower bound, in
 the collision query, the contacts and the clearance alike.
 """
 
@@ -76,18 +76,15 @@ class CollisionChecker:
         wrist = {m.body("link_4").id, m.body("link_5").id}
         self._held_pairs = [int(g) for g in ids.robot_geoms if m.geom_bodyid[g] in wrist]
         self._env_like = np.array([*ids.env_geoms, *self._dam_geoms, self._held])  # get the margin
-        self._env_side = np.zeros(m.ngeom, bool)  # what clearance is measured to
-        self._env_side[[*ids.env_geoms, *self._dam_geoms]] = True  # the floor is not an obstacle here
         self._seat_geoms = np.array([g for g in ids.env_geoms if m.geom_bodyid[g] == ids.seat_body], int)
-        self._seat_set = frozenset(int(g) for g in self._seat_geoms)
         adr = np.asarray(ids.arm_qpos)
         contiguous = np.array_equal(adr, np.arange(adr[0], adr[0] + len(adr)))
         self._arm = slice(int(adr[0]), int(adr[0]) + len(adr)) if contiguous else adr
         self._geom_body = np.asarray(m.geom_bodyid, dtype=np.intp)
-        box = int(mujoco.mjtGeom.mjGEOM_BOX)
-        side = [int(g) for g in [*ids.robot_geoms, self._held] if m.geom_type[g] == box]
-        other = [int(g) for g in [*ids.env_geoms, *self._dam_geoms] if m.geom_type[g] == box]
-        self._box_all = np.array([(a, b) for a in side for b in other], dtype=np.intp).reshape(-1, 2)
+        self._side = np.array([*ids.robot_geoms, self._held], dtype=np.intp)  # what clearance is measured from
+        self._obst = np.array([*ids.env_geoms, *self._dam_geoms], dtype=np.intp)  # and to (not the floor)
+        self._obst_box = np.asarray(m.geom_type[self._obst] == mujoco.mjtGeom.mjGEOM_BOX)
+        self._side_box = np.flatnonzero(m.geom_type[self._side] == mujoco.mjtGeom.mjGEOM_BOX)
         self.seat_margin_m = float(seat_margin_m)
         self.margin_m = margin_m
         self.set_margin(margin_m)
@@ -104,7 +101,7 @@ class CollisionChecker:
         self.model.geom_margin[self._held] = 0.0  # the held dam takes the robot's side
         self.model.geom_margin[self._seat_geoms] = max(self.margin_m, self.seat_margin_m)
         self.model.body_margin[:] = max(self.margin_m, self.seat_margin_m)  # the midphase's (module docstring)
-        if hasattr(self, "_box_pairs"):
+        if hasattr(self, "_box_check"):
             self._labels_changed()
 
     def set_holding(self, holding: bool, rel_pos=None, rel_quat=None) -> None:
@@ -133,50 +130,86 @@ class CollisionChecker:
 
     def _labels_changed(self) -> None:
         """After the geoms' bits or margins changed: ``body_contype``/``body_conaffinity`` as the
-        OR over each body's geoms (the broadphase's body filter), and the box-box pairs that the
-        bits let collide, with their thresholds [m] (module docstring)."""
+        OR over each body's geoms (the broadphase's body filter), the box-box pairs inside a
+        margin that the bits let collide, and the pairs that :meth:`clearance` measures
+        (module docstring)."""
         m = self.model
         for geom_bits, body_bits in ((m.geom_contype, m.body_contype), (m.geom_conaffinity, m.body_conaffinity)):
             ors = np.zeros(m.nbody, dtype=body_bits.dtype)
             np.bitwise_or.at(ors, self._geom_body, geom_bits.astype(body_bits.dtype))
             body_bits[:] = ors
-        a, b = self._box_all[:, 0], self._box_all[:, 1]
         ct, ca = m.geom_contype, m.geom_conaffinity
-        live = ((ct[a] & ca[b]) | (ct[b] & ca[a])) != 0
-        held_seat = (a == self._held) & np.isin(b, self._seat_geoms)
-        thr = np.where(held_seat, self.seat_margin_m, m.geom_margin[a] + m.geom_margin[b])
-        self._box_pairs = self._box_all[live]
-        self._box_thr = thr[live]
-        self._box_held_seat = held_seat[live]
-        self._box_env = self._env_side[b[live]]
-        self._box_reach = m.geom_rbound[a[live]] + m.geom_rbound[b[live]]
 
-    def _box_within(self, thr: np.ndarray, mask: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """Box-box pairs (k, 2) closer than ``thr`` (k,) [m] at the current kinematics, and their
-        distances [m] (``mj_geomDistance``), after a bounding-sphere cull; ``mask`` selects pairs."""
-        pairs, reach = self._box_pairs, self._box_reach
-        if mask is not None:
-            pairs, reach, thr = pairs[mask], reach[mask], thr[mask]
-        if not len(pairs):
-            return pairs, np.zeros(0)
-        xp = self.data.geom_xpos
-        gap = np.linalg.norm(xp[pairs[:, 0]] - xp[pairs[:, 1]], axis=1) - reach
-        hits, dists = [], []
-        for k in np.flatnonzero(gap < thr):
-            a, b = int(pairs[k, 0]), int(pairs[k, 1])
-            dist = mujoco.mj_geomDistance(self.model, self.data, a, b, float(thr[k]), None)
-            if dist < thr[k]:
-                hits.append(k)
-                dists.append(dist)
-        return pairs[hits], np.asarray(dists)
+        def live(pairs: np.ndarray) -> np.ndarray:
+            a, b = pairs[:, 0], pairs[:, 1]
+            return pairs[((ct[a] & ca[b]) | (ct[b] & ca[a])) != 0]
+
+        side, obst = self._side[:, None], self._obst[None, :]
+        live = ((ct[side] & ca[obst]) | (ct[obst] & ca[side])) != 0  # (R, E)
+        held_seat = (side == self._held) & np.isin(obst, self._seat_geoms)
+        thr = np.where(held_seat, self.seat_margin_m, m.geom_margin[side] + m.geom_margin[obst])
+        rows = self._side_box
+        box_live = live[rows] & self._obst_box[None, :] & (thr[rows] > 0.0)
+        cols = np.flatnonzero(box_live.any(axis=0))  # obstacle boxes some robot box may miss
+        lim = np.where(box_live[:, cols], thr[rows][:, cols] + m.geom_rbound[self._side[rows]][:, None], -np.inf)
+        self._box_check = (rows, cols, thr[rows][:, cols].T, lim.T) if cols.size else None
+        self._box_frames = None  # the obstacles' frames, read again at the next query
+        self._clear_live, self._clear_held_seat = live, held_seat
+
+    def _lower_bounds(self, rows: np.ndarray | slice = slice(None)) -> np.ndarray:
+        """``(R, E)`` lower bounds [m] of the distances from the robot-side geoms ``rows`` to the
+        obstacles at the current kinematics: each robot geom's bounding sphere against the
+        obstacle's oriented box where it is one, else against its bounding sphere."""
+        m, d = self.model, self.data
+        side, obst = self._side[rows], self._obst
+        rel = d.geom_xpos[side][None, :, :] - d.geom_xpos[obst][:, None, :]  # (E, R, 3)
+        local = np.einsum("eji,erj->eri", d.geom_xmat[obst].reshape(-1, 3, 3), rel)
+        half = np.where(self._obst_box[:, None], m.geom_size[obst], 0.0)[:, None, :]
+        out = np.linalg.norm(local - np.clip(local, -half, half), axis=2)
+        out -= np.where(self._obst_box, 0.0, m.geom_rbound[obst])[:, None]
+        return out.T - m.geom_rbound[side][:, None]
 
     def _box_collides(self) -> tuple[int, int, float] | None:
-        """A box-box pair inside its margin that MuJoCo's collider may have left out."""
-        live = self._box_thr > 0.0
-        if not live.any():
+        """A box-box pair inside its margin at the current kinematics (the collider may leave it
+        out): (geom, geom, distance [m]) by ``mj_geomDistance``, for the pairs whose robot box's
+        bounding sphere comes within the margin of the obstacle's oriented box.
+
+        The rollout's per-frame check, so it keeps what it learnt: after a full check each robot
+        box's slack (how much nearer its sphere may come before any pair needs measuring); while
+        the obstacles stand still and no box centre has moved by its slack, nothing can be
+        inside a margin (the bound is 1-Lipschitz in the centre)."""
+        if self._box_check is None:
             return None
-        pairs, dists = self._box_within(self._box_thr, live)
-        return (int(pairs[0, 0]), int(pairs[0, 1]), float(dists[0])) if len(pairs) else None
+        rows, cols, thr, lim = self._box_check
+        d = self.data
+        obst = self._obst[cols]
+        centres = d.geom_xpos[self._side[rows]]
+        key = d.geom_xpos[obst].tobytes()
+        frames = self._box_frames
+        if frames is None or frames[0] != key:
+            frames = self._box_frames = (key, d.geom_xpos[obst][:, None, :].copy(),
+                                         d.geom_xmat[obst].reshape(-1, 3, 3).copy(),
+                                         self.model.geom_size[obst][:, None, :].copy(), None)
+        last = frames[4]
+        if last is not None:
+            moved = centres - last[0]
+            if ((moved * moved).sum(axis=1) < last[1]).all():
+                return None
+        _, pos, rot, half, _ = frames
+        out = np.abs(np.matmul(centres - pos, rot))  # (E, R, 3) in the obstacles' frames
+        out -= half
+        np.maximum(out, 0.0, out=out)
+        slack = np.sqrt((out * out).sum(axis=2)) - lim  # (E, R); < 0: measure the pair
+        near = slack.min(axis=0)
+        self._box_frames = (*frames[:4], (centres.copy(), np.where(near > 0, near * near, -1.0)))
+        if (near > 0).all():
+            return None
+        for j, i in np.argwhere(slack < 0):
+            a, b = int(self._side[rows[i]]), int(obst[j])
+            dist = mujoco.mj_geomDistance(self.model, d, a, b, float(thr[j, i]), None)
+            if dist < thr[j, i]:
+                return a, b, float(dist)
+        return None
 
     def sync(self, model: mujoco.MjModel, data: mujoco.MjData, compartment_w=None) -> None:
         """Copy the base pose, the dam pose and the compartment pose from a live twin. With
@@ -272,14 +305,9 @@ class CollisionChecker:
             if not self._robot[g1]:
                 g1, g2 = g2, g1
             out.append((m.geom(g1).name, m.geom(g2).name, float(d.contact.dist[k])))
-        seen = {(a, b) for a, b, _ in out}
-        live = self._box_thr > 0.0
-        if live.any():
-            pairs, dists = self._box_within(self._box_thr, live)
-            for (a, b), dist in zip(pairs, dists, strict=True):
-                names = (m.geom(int(a)).name, m.geom(int(b)).name)
-                if names not in seen:
-                    out.append((*names, float(dist)))
+        box = self._box_collides()
+        if box is not None and (m.geom(box[0]).name, m.geom(box[1]).name) not in {(a, b) for a, b, _ in out}:
+            out.append((m.geom(box[0]).name, m.geom(box[1]).name, box[2]))
         if not self.holding:
             return out
         seat = set(self._seat_geoms.tolist())
@@ -289,44 +317,46 @@ class CollisionChecker:
             out.append((m.geom(hit[0]).name, "held_dam", hit[1]))
         return out
 
-    def _is_held_seat(self, a: int, b: int) -> bool:
-        return self.holding and ((a == self._held and b in self._seat_set) or (b == self._held and a in self._seat_set))
-
     def clearance(self, q, max_distance_m: float = 0.3, include_seat: bool = False) -> np.ndarray:
         """``(N,)`` smallest distance [m] from the robot (and held dam) to the environment,
         capped at ``max_distance_m``; negative when penetrating. Self-contacts ignored; the
         held dam's distance to the seat plate it is placed on counts only with
         ``include_seat`` (or where they overlap).
 
-        MuJoCo's contacts at a margin of ``max_distance_m`` only name the pairs within reach:
-        a collider's contact distance far inside a large margin is not the distance (a cup
-        3 mm from the seat plate came out 61 mm deep), so each pair is measured by
-        ``mj_geomDistance``."""
+        Measured pair by pair with ``mj_geomDistance``, nearest bound first
+        (:meth:`_lower_bounds`): once the bound reaches the best distance so far no later pair
+        can be closer. (MuJoCo's contacts at a large margin
+        are not distances: a cup 3 mm from the seat plate came out 61 mm deep.)"""
         q = self._prepare(q)
-        saved = self.margin_m
-        self.set_margin(max_distance_m)
-        m, d, adr = self.model, self.data, self.ids.arm_qpos
-        out = np.full(len(q), max_distance_m)
-        try:
-            for i, qi in enumerate(q):
-                d.qpos[adr] = qi
-                mujoco.mj_kinematics(m, d)
-                mujoco.mj_collision(m, d)
-                best = max_distance_m
-                n = d.ncon
-                if n:  # the contacts name the candidate pairs; their distances are measured
-                    g = d.contact.geom[:n]
-                    g = g[self._env_side[g[:, 0]] | self._env_side[g[:, 1]]]
-                    for a, b in {(int(x), int(y)) for x, y in g}:
-                        dist = mujoco.mj_geomDistance(m, d, a, b, max_distance_m, None)
-                        if dist < best and (include_seat or dist < 0 or not self._is_held_seat(a, b)):
-                            best = dist
-                mask = self._box_env & (include_seat | ~self._box_held_seat)
-                if mask.any():  # box-box pairs closer than the best so far (module docstring)
-                    _, dists = self._box_within(np.full(len(self._box_pairs), best), mask)
-                    if dists.size:
-                        best = min(best, float(dists.min()))
-                out[i] = best
-        finally:
-            self.set_margin(saved)
-        return out
+        return np.array([self._clearance_at(qi, float(max_distance_m), include_seat) for qi in q])
+
+    def min_clearance(self, q, max_distance_m: float = 0.3, include_seat: bool = False) -> float:
+        """``clearance(q).min()`` [m] over configurations ``q`` (N, 6) [rad], faster: each
+        configuration's search stops at the smallest distance found so far along the path."""
+        q = self._prepare(q)
+        best = float(max_distance_m)
+        for qi in q:
+            best = self._clearance_at(qi, best, include_seat)
+        return best
+
+    def _clearance_at(self, qi: np.ndarray, best: float, include_seat: bool) -> float:
+        """The clearance [m] at one configuration, or ``best`` [m] where nothing is nearer."""
+        if not (np.isfinite(best) and best <= 1.0):
+            raise InvalidInputError(f"max_distance_m must be at most 1 m, got {best}")
+        m, d = self.model, self.data
+        d.qpos[self._arm] = qi
+        mujoco.mj_kinematics(m, d)
+        bound = np.where(self._clear_live, self._lower_bounds(), np.inf).ravel()
+        held_seat = self._clear_held_seat.ravel()
+        n_obst = len(self._obst)
+        for k in np.argsort(bound):
+            if bound[k] >= best:
+                break
+            a, b = int(self._side[k // n_obst]), int(self._obst[k % n_obst])
+            if held_seat[k] and not include_seat:
+                dist = mujoco.mj_geomDistance(m, d, a, b, 0.0, None)
+                if dist < 0.0:  # an overlap counts
+                    best = min(best, dist)
+                continue
+            best = min(best, mujoco.mj_geomDistance(m, d, a, b, best, None))
+        return best

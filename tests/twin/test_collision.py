@@ -255,3 +255,20 @@ def test_clearance_matches_mj_geom_distance_within_a_millimetre(passage_poses):
             assert got[i] <= 1e-3, (i, got[i], want)
     assert len(errs) > 400 and near > 100
     assert max(errs) < 1e-3, f"worst {max(errs) * 1e3:.2f} mm"
+
+
+def test_small_steps_toward_contact_agree_with_the_reference(passage_poses):
+    """The box-box check remembers its slack between queries; walking in small steps from the
+    policy's frames into the jittered poses (the rollout's pattern) must not outrun it."""
+    from planning import passage as ps
+
+    ck = ps.PassageScene.nominal().checker(0.015, holding=True)
+    rng = np.random.default_rng(2325)
+    ends = passage_poses[rng.choice(len(passage_poses), 60, replace=False)]
+    starts = ends + rng.normal(0.0, 0.05, ends.shape)
+    s = np.linspace(0.0, 1.0, 40)[:, None]
+    walk = np.concatenate([a + s * (b - a) for a, b in zip(starts, ends, strict=True)])
+    fast = np.array([ck.collides(q) for q in walk])  # one query after another, as a rollout asks
+    _, truth, ambiguous, hits = _agreement(ps.PassageScene.nominal().checker(0.015, holding=True), walk)
+    _assert_agree(fast, truth, ambiguous, walk)
+    assert 0.05 < truth.mean() < 0.95 and hits.get("env", 0) > 50

@@ -5,13 +5,15 @@ PIP := $(PY) -m pip
 export MUJOCO_GL ?= egl
 export PIP_DISABLE_PIP_VERSION_CHECK = 1
 
-.PHONY: setup browser run test lint bench clean
+.PHONY: setup browser run test test-latest lock lint bench clean
 
-$(VENV)/.installed: pyproject.toml
+# constraints.txt pins every package to the versions the suite passed with, pip included, so
+# a fresh clone next month installs what was tested (torch is the CPU build on this disk).
+$(VENV)/.installed: pyproject.toml constraints.txt
 	python3 -m venv $(VENV)
-	$(PIP) install -q --upgrade pip
-	$(PIP) install -q torch==2.13.0
-	$(PIP) install -q -e '.[dev]'
+	$(PIP) install -q -c constraints.txt pip
+	$(PIP) install -q -c constraints.txt torch==2.13.0
+	$(PIP) install -q -c constraints.txt -e '.[dev]'
 	touch $@
 
 setup: $(VENV)/.installed
@@ -28,6 +30,24 @@ run: setup
 test: setup browser
 	$(PY) -m pytest
 
+# The newest versions pyproject.toml allows, in a venv of their own, then the whole suite: the
+# next MuJoCo, numpy or torch is caught here, not by a user. It prints what it installed.
+LATEST ?= .venv-latest
+test-latest: browser
+	rm -rf $(LATEST)
+	python3 -m venv $(LATEST)
+	$(LATEST)/bin/python -m pip install -q --upgrade pip
+	$(LATEST)/bin/python -m pip install -q torch==2.13.0
+	$(LATEST)/bin/python -m pip install -q --upgrade --upgrade-strategy eager -e '.[dev]'
+	$(LATEST)/bin/python -m pip freeze --exclude-editable | grep -iE '^(mujoco|numpy|torch|open3d|ompl|scipy|fastapi|pydantic|viser)=='
+	$(LATEST)/bin/python -m pytest
+
+# After a green `make test-latest`, take its versions: make lock VENV=.venv-latest
+lock:
+	{ echo "# The versions the suite passed with (make test installs exactly these; make lock rewrites this"; \
+	  echo "# file from .venv; make test-latest tries the newest that pyproject.toml allows)."; \
+	  $(PIP) freeze --all --exclude-editable | grep -v '^manway'; } > constraints.txt
+
 lint: setup
 	$(VENV)/bin/ruff check .
 
@@ -35,4 +55,4 @@ bench: setup
 	$(VENV)/bin/manway bench twin --json
 
 clean:
-	rm -rf $(VENV) *.egg-info
+	rm -rf $(VENV) .venv-latest *.egg-info

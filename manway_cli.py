@@ -16,6 +16,9 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 
 def _emit(result: dict, as_json: bool) -> None:
+    from twin.stack import versions
+
+    result = {**result, "versions": versions()}  # every record names the stack it ran on
     if as_json:
         sys.stdout.write(json.dumps(result) + "\n")
     else:

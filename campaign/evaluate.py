@@ -14,6 +14,9 @@ from campaign.summary import summarise
 FAULT_SEED_STRIDE = 10_000  # fault k's trials use seeds seed + (k + 1) * stride onwards
 
 
+from twin.stack import versions
+
+
 def evaluate(trials: int, seed: int = 0, workers: int | None = None, fault: str = "none",
              ray_address: str | None = None, report: str | None = None, db_path: str | None = None,
              fault_trials: int = 0) -> dict:
@@ -35,6 +38,7 @@ def evaluate(trials: int, seed: int = 0, workers: int | None = None, fault: str 
     summary = summarise(records)
     summary["fault"] = fault
     summary["seeds"] = [seeds[0], seeds[-1]]
+    summary["versions"] = versions()
     _log(records, summary, db_path)
     if fault_trials:
         summary["faults"] = {}

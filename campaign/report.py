@@ -4,6 +4,8 @@ breakdown and plots, all written by ``manway evaluate --report``."""
 from __future__ import annotations
 
 import platform
+
+from twin.stack import describe
 from pathlib import Path
 
 import matplotlib
@@ -39,6 +41,8 @@ def write_report(path: str | Path, records: list[dict], summary: dict) -> Path:
         "lighting, sensor noise) run headless through the console's own task state machine in lockstep "
         "simulation; the phases see only their own estimates, the twin's truth is used for scoring. "
         "Replay any trial in the console: `POST /api/scene/reset {\"seed\": S}`, then run the task.",
+        "",
+        f"Software: {describe()}.",
         "",
         "## Table 4",
         "",

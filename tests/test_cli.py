@@ -13,6 +13,10 @@ def test_bench_twin_prints_one_json_object():
     result = json.loads(lines[0])
     for key in ("step_realtime_factor", "collision_check_us", "rgbd_ms"):
         assert result[key] > 0
+    import mujoco
+
+    assert result["versions"]["mujoco"] == mujoco.__version__  # every record names its stack
+    assert {"numpy", "torch", "open3d", "ompl", "python"} <= set(result["versions"])
     assert "bench twin" in out.stderr
 
 

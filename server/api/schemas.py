@@ -287,6 +287,8 @@ class MetricsOut(BaseModel):
 class ComponentOut(BaseModel):
     available: bool
     reason: str | None = Field(description="why it is missing, or what is loaded")
+    versions: dict[str, str] | None = Field(default=None, description="under 'stack': python, manway, mujoco, numpy, "
+                                                                      "torch, open3d, ompl, ... as installed")
 
 
 class ViewerOut(BaseModel):

@@ -4,7 +4,8 @@ Each component is an adapter from a phase's context to one project module (perce
 planning), kept in its phase's module under :mod:`server.task.phases`; it holds no
 algorithm of its own. One that is not installed or not trained yet is recorded with the
 reason, and its phase ends in FAULT saying so (never a canned result).
-``GET /api/components`` shows what is loaded.
+``GET /api/components`` shows what is loaded, and under ``stack`` the versions of the software
+it runs on (:mod:`twin.stack`).
 
 | component | phase | adapter |
 |---|---|---|
@@ -27,6 +28,7 @@ from server.task.phases.perceive import Perception
 from server.task.phases.pick import Pick
 from server.task.phases.plan_base import BasePlacement
 from twin.errors import UnavailableError
+from twin.stack import describe, versions
 
 WHAT = {
     "perception": "perception model",
@@ -51,8 +53,10 @@ class Components:
         raise UnavailableError(self.missing.get(name, f"{WHAT.get(name, name)} not available"))
 
     def status(self) -> dict:
-        return {name: {"available": name in self.loaded, "reason": self.missing.get(name) or self.notes.get(name)}
-                for name in WHAT}
+        out = {name: {"available": name in self.loaded, "reason": self.missing.get(name) or self.notes.get(name)}
+               for name in WHAT}
+        out["stack"] = {"available": True, "reason": describe(), "versions": versions()}
+        return out
 
 
 

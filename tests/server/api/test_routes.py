@@ -196,7 +196,13 @@ def test_reads_history_metrics_and_log(client):
     nf = client.get("/api/runs/99")
     assert nf.status_code == 404 and nf.json() == err(404, "not_found", "no run with id 99")
     comps = client.get("/api/components").json()
-    assert set(comps) >= {"perception", "base_placement", "navigation", "pick", "policy"}
+    assert set(comps) >= {"perception", "base_placement", "navigation", "pick", "policy", "stack"}
+    import mujoco
+    import numpy
+
+    stack = comps["stack"]["versions"]  # the served console names the stack it runs on
+    assert stack["mujoco"] == mujoco.__version__ and stack["numpy"] == numpy.__version__
+    assert all(stack[k] != "not installed" for k in ("torch", "open3d", "ompl"))
 
 
 def test_policy_execute_runs_the_trained_policy_verified(client):

@@ -10,11 +10,9 @@ from tqdm import tqdm
 from campaign.faults import FAULTS
 from campaign.run import run_campaign
 from campaign.summary import summarise
+from twin.stack import versions
 
 FAULT_SEED_STRIDE = 10_000  # fault k's trials use seeds seed + (k + 1) * stride onwards
-
-
-from twin.stack import versions
 
 
 def evaluate(trials: int, seed: int = 0, workers: int | None = None, fault: str = "none",

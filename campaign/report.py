@@ -4,11 +4,11 @@ breakdown and plots, all written by ``manway evaluate --report``."""
 from __future__ import annotations
 
 import platform
-
-from twin.stack import describe
 from pathlib import Path
 
 import matplotlib
+
+from twin.stack import describe
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402

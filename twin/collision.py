@@ -139,11 +139,6 @@ class CollisionChecker:
             np.bitwise_or.at(ors, self._geom_body, geom_bits.astype(body_bits.dtype))
             body_bits[:] = ors
         ct, ca = m.geom_contype, m.geom_conaffinity
-
-        def live(pairs: np.ndarray) -> np.ndarray:
-            a, b = pairs[:, 0], pairs[:, 1]
-            return pairs[((ct[a] & ca[b]) | (ct[b] & ca[a])) != 0]
-
         side, obst = self._side[:, None], self._obst[None, :]
         live = ((ct[side] & ca[obst]) | (ct[obst] & ca[side])) != 0  # (R, E)
         held_seat = (side == self._held) & np.isin(obst, self._seat_geoms)

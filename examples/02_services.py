@@ -10,8 +10,8 @@ import uuid
 
 import httpx
 
-from planning.irm import world_base_pose
-from server.api.schemas import DriveResult, IrmOut, JointMoveResult, PerceptionEstimate, PlanarPose, RobotState
+from manway.planning.irm import world_base_pose
+from manway.server.api.schemas import DriveResult, IrmOut, JointMoveResult, PerceptionEstimate, PlanarPose, RobotState
 
 
 def wait_still(api: httpx.Client, timeout_s: float = 60.0) -> RobotState:

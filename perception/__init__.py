@@ -8,4 +8,4 @@ here imports open3d (``icp`` imports it too, for the editable install's namespac
 
 from __future__ import annotations
 
-from perception import _libusb  # noqa: F401
+from manway.perception import _libusb  # noqa: F401

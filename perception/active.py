@@ -33,11 +33,11 @@ from typing import Protocol
 
 import numpy as np
 
-from perception import camcheck
-from perception.estimator import PoseEstimate
-from perception.fusion import fuse_depth
-from twin.camera import RGBDFrame
-from twin.transforms import wrap_angle
+from manway.perception import camcheck
+from manway.perception.estimator import PoseEstimate
+from manway.perception.fusion import fuse_depth
+from manway.twin.camera import RGBDFrame
+from manway.twin.transforms import wrap_angle
 
 SINGLE_FRAMES = 3
 CHECK_ATTEMPTS = 3  # check frames without depth taken again
@@ -310,7 +310,7 @@ def obstacle_points(frame: RGBDFrame, t_w_c: np.ndarray | None, stride: int = 8,
     between ``z_range_m`` high, less those of the compartment at ``t_w_c`` and its dam stand
     (its cuboid grown by 0.15 m, the stand's box likewise), which the collision checker
     knows already."""
-    from twin import constants as c
+    from manway.twin import constants as c
 
     p = frame.point_cloud("world", stride)
     p = p[(p[:, 2] > z_range_m[0]) & (p[:, 2] < z_range_m[1])]

@@ -30,10 +30,10 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from twin import constants as c
-from twin.camera import Intrinsics, RGBDFrame, backproject, stereo_sigma_m
-from twin.errors import InvalidInputError, check_finite
-from twin.model import lookup
+from manway.twin import constants as c
+from manway.twin.camera import Intrinsics, RGBDFrame, backproject, stereo_sigma_m
+from manway.twin.errors import InvalidInputError, check_finite
+from manway.twin.model import lookup
 
 CHECK_KEY = "camera_check"
 FLOOR_HALF_M = 1.6  # the floor reference: a square of this half size around the base

@@ -35,14 +35,14 @@ import mujoco
 import numpy as np
 from tqdm import tqdm
 
-from perception.dope import downsample
-from perception.pnp import compartment_keypoints_px
-from twin import constants as c
-from twin import distractors as dis
-from twin.camera import camera_pose_cv, intrinsics
-from twin.errors import InvalidInputError
-from twin.model import Ids
-from twin.twin import Twin
+from manway.perception.dope import downsample
+from manway.perception.pnp import compartment_keypoints_px
+from manway.twin import constants as c
+from manway.twin import distractors as dis
+from manway.twin.camera import camera_pose_cv, intrinsics
+from manway.twin.errors import InvalidInputError
+from manway.twin.model import Ids
+from manway.twin.twin import Twin
 
 TRAIN_SEED0 = 1_000_000
 MATERIALS = ("sg_steel", "sg_rim", "sg_seat", "stand_blue", "dam_orange", "floor_mat", "nozzle_dark")

@@ -23,8 +23,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from perception.pnp import CENTROID, N_KEYPOINTS
-from twin.errors import InvalidInputError
+from manway.perception.pnp import CENTROID, N_KEYPOINTS
+from manway.twin.errors import InvalidInputError
 
 DOWNSAMPLE = 5  # full frame -> network input (box filter)
 OUT_STRIDE = 4  # network input -> maps

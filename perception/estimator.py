@@ -31,16 +31,24 @@ import mujoco
 import numpy as np
 import torch
 
-from perception import floorcheck, gate, icp, walldetect, wallfit
-from perception.camcheck import Calibration, apply_calibration
-from perception.dope import DOWNSAMPLE, INPUT_SIZE, DopeNet, downsample, extract_keypoints, load_checkpoint, to_tensor
-from perception.pnp import cuboid_keypoints_c, solve_pnp, solve_pnp_planar
-from perception.train import DEFAULT_CHECKPOINT
-from twin import constants as c
-from twin.camera import RGBDFrame
-from twin.errors import InvalidInputError, UnknownNameError
-from twin.model import load_model
-from twin.transforms import mat_to_quat
+from manway.perception import floorcheck, gate, icp, walldetect, wallfit
+from manway.perception.camcheck import Calibration, apply_calibration
+from manway.perception.dope import (
+    DOWNSAMPLE,
+    INPUT_SIZE,
+    DopeNet,
+    downsample,
+    extract_keypoints,
+    load_checkpoint,
+    to_tensor,
+)
+from manway.perception.pnp import cuboid_keypoints_c, solve_pnp, solve_pnp_planar
+from manway.perception.train import DEFAULT_CHECKPOINT
+from manway.twin import constants as c
+from manway.twin.camera import RGBDFrame
+from manway.twin.errors import InvalidInputError, UnknownNameError
+from manway.twin.model import load_model
+from manway.twin.transforms import mat_to_quat
 
 METHODS = ("hybrid", "dope", "icp")
 MIN_FITNESS = 0.7  # share of the cropped scene points the model must explain
@@ -73,7 +81,7 @@ class PoseEstimate:
 
     def transform(self) -> np.ndarray:
         """The found pose as a 4 x 4 world transform (raises if nothing was found)."""
-        from twin.errors import NotFoundError
+        from manway.twin.errors import NotFoundError
 
         if not self.found:
             raise NotFoundError(f"no compartment pose: {self.reason}")
@@ -96,7 +104,7 @@ def _num(x: float):
 
 
 def _quat_mat(q):
-    from twin.transforms import quat_to_mat
+    from manway.twin.transforms import quat_to_mat
 
     return quat_to_mat(np.asarray(q))
 

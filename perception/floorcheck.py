@@ -29,9 +29,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from twin import constants as c
-from twin.camera import Intrinsics, stereo_sigma_m
-from twin.errors import InvalidInputError, check_finite
+from manway.twin import constants as c
+from manway.twin.camera import Intrinsics, stereo_sigma_m
+from manway.twin.errors import InvalidInputError, check_finite
 
 MIN_FLOOR_PIXELS = 1500  # floor pixels (at the fit's stride) for a verdict
 TOL_BIAS_M = 0.004  # discrepancies the floor may show on a sound sensor (beside 4 sigma of the fit)

@@ -15,8 +15,8 @@ import warnings
 
 import numpy as np
 
-from twin.camera import RGBDFrame
-from twin.errors import InvalidInputError
+from manway.twin.camera import RGBDFrame
+from manway.twin.errors import InvalidInputError
 
 # The frames' depth-camera poses may differ by no more than this: a camera standing still
 # on a servoed arm and a parked base still trembles by micrometres (the running twin shows

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from twin.camera import stereo_sigma_m
+from manway.twin.camera import stereo_sigma_m
 
 MIN_FITNESS = 0.6  # share of the cropped scene points the model explains (the old gate's 0.7,
 # lowered: occluders and distractors in the crop are not the model's to explain)

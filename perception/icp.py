@@ -16,14 +16,14 @@ import mujoco
 import numpy as np
 
 # isort: off
-from perception import _libusb  # noqa: F401  (libusb-1.0 before open3d)
+from manway.perception import _libusb  # noqa: F401  (libusb-1.0 before open3d)
 import open3d as o3d
 # isort: on
 
-from twin import constants as c
-from twin.errors import InvalidInputError, check_finite
-from twin.model import lookup
-from twin.transforms import planar
+from manway.twin import constants as c
+from manway.twin.errors import InvalidInputError, check_finite
+from manway.twin.model import lookup
+from manway.twin.transforms import planar
 
 reg = o3d.pipelines.registration
 
@@ -377,7 +377,7 @@ def align_along_wall(depth: np.ndarray, k, t_world_cam: np.ndarray, t_w_c: np.nd
     loses points, so this is what fixes the position along the wall, which a point-cloud
     fit leaves loose. 1-D search, 1 cm steps over +-``span_m`` then 1 mm steps; the plateau's
     centre is taken. Returns the pose and the agreement share [0, 1]."""
-    from twin.camera import stereo_sigma_m
+    from manway.twin.camera import stereo_sigma_m
 
     cloud = model_levels(model)[-1]
     vis_w = visible_model_points(cloud, t_w_c, k, t_world_cam)

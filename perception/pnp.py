@@ -11,10 +11,10 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import least_squares
 
-from twin import constants as c
-from twin.camera import Intrinsics
-from twin.errors import InvalidInputError, check_finite
-from twin.transforms import planar
+from manway.twin import constants as c
+from manway.twin.camera import Intrinsics
+from manway.twin.errors import InvalidInputError, check_finite
+from manway.twin.transforms import planar
 
 # corner k = min + (max - min) * bit pattern: x is the slowest, z the fastest bit
 CORNER_SIGNS = np.array([[(k >> 2) & 1, (k >> 1) & 1, k & 1] for k in range(8)], float)

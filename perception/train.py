@@ -19,8 +19,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from perception.dope import STRIDE, DopeNet, extract_keypoints, make_targets, to_tensor
-from twin.errors import InvalidInputError
+from manway.perception.dope import STRIDE, DopeNet, extract_keypoints, make_targets, to_tensor
+from manway.twin.errors import InvalidInputError
 
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "models" / "dope_compartment.pt"
 

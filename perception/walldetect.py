@@ -13,8 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from twin.errors import check_finite
-from twin.transforms import planar
+from manway.twin.errors import check_finite
+from manway.twin.transforms import planar
 
 MIN_SUPPORT = 1500  # points (of the subsampled cloud) on the plane
 PLANE_TOL_M = 0.03

@@ -44,10 +44,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from twin import constants as c
-from twin.camera import Intrinsics, stereo_sigma_m
-from twin.errors import check_finite
-from twin.transforms import planar
+from manway.twin import constants as c
+from manway.twin.camera import Intrinsics, stereo_sigma_m
+from manway.twin.errors import check_finite
+from manway.twin.transforms import planar
 
 TAU_MIN_M = 0.01  # depth agreement: 3 sigma of the measured noise, at least this
 OCCLUDER_GAP_M = 0.12  # something this much in front of a model point is an occluder

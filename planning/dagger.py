@@ -30,10 +30,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planning import passage as ps
-from planning.env import EnvConfig, PassageCore
-from planning.expert import PASSAGE_MARGIN_M, PathExpert, plan_passage, target_path
-from planning.pretrain import fit_actor
+from manway.planning import passage as ps
+from manway.planning.env import EnvConfig, PassageCore
+from manway.planning.expert import PASSAGE_MARGIN_M, PathExpert, plan_passage, target_path
+from manway.planning.pretrain import fit_actor
 
 
 @dataclass(frozen=True)
@@ -62,7 +62,7 @@ def make_policy(env_cfg: EnvConfig, hidden: tuple[int, ...], log_std: float = -3
     import torch
     from stable_baselines3.common.policies import ActorCriticPolicy
 
-    from planning.env import action_space, observation_space
+    from manway.planning.env import action_space, observation_space
 
     arch = list(hidden)
     return ActorCriticPolicy(observation_space(env_cfg), action_space(), lambda _: 1e-4,
@@ -139,7 +139,7 @@ def train_dagger(policy, cfg: DaggerConfig, env_cfg: EnvConfig, log=print, max_m
 
     import torch
 
-    from planning.ppo_planner import NumpyActor
+    from manway.planning.ppo_planner import NumpyActor
 
     t0 = time.time()
     scene = ps.PassageScene.nominal()

@@ -24,8 +24,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from twin.collision import CollisionChecker
-from twin.errors import InvalidInputError, check_finite
+from manway.twin.collision import CollisionChecker
+from manway.twin.errors import InvalidInputError, check_finite
 
 
 def densify(vias: np.ndarray, step_rad: float) -> np.ndarray:

@@ -67,8 +67,8 @@ from dataclasses import dataclass, field
 import gymnasium as gym
 import numpy as np
 
-from planning import passage as ps
-from planning.reward import (
+from manway.planning import passage as ps
+from manway.planning.reward import (
     OPENING_RADIUS_M,
     PLANE_X_M,
     WAYPOINT_C,
@@ -77,9 +77,9 @@ from planning.reward import (
     passes_waypoint,
     reward,
 )
-from twin import constants as c
-from twin.errors import InvalidInputError
-from twin.transforms import quat_to_mat
+from manway.twin import constants as c
+from manway.twin.errors import InvalidInputError
+from manway.twin.transforms import quat_to_mat
 
 OBS_DIM = 29
 GOAL_OBS_DIM = 38

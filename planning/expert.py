@@ -37,10 +37,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planning import passage as ps
-from planning.demos import densify, path_frames
-from twin.collision import CollisionChecker
-from twin.errors import InvalidInputError, PlanningError, check_finite
+from manway.planning import passage as ps
+from manway.planning.demos import densify, path_frames
+from manway.twin.collision import CollisionChecker
+from manway.twin.errors import InvalidInputError, PlanningError, check_finite
 
 PRE_BACKOFF_M = 0.08  # pre-seat pose: the attach pose backed off along the seat normal [m]
 PASSAGE_MARGIN_M = 0.05  # validity margin the passage is planned with [m]
@@ -65,7 +65,7 @@ def pre_seat_configuration(scene: ps.PassageScene, p_target_c: np.ndarray, q_goa
     """The IK configuration [rad] (6,) of the attach pose at ``p_target_c`` [m] backed off
     ``backoff_m`` [m] along the seat normal, seeded at ``q_goal`` (the same branch); None
     when the solver does not converge."""
-    from planning.ik_numeric import solve_ik_numeric
+    from manway.planning.ik_numeric import solve_ik_numeric
 
     p = check_finite("p_target_c", p_target_c, (3,)) + ps.SEAT_NORMAL_C * backoff_m
     return solve_ik_numeric(scene.target_pose_arm(p), np.asarray(q_goal, float))
@@ -75,7 +75,7 @@ def plan_passage(scene: ps.PassageScene, margin_m: float = PASSAGE_MARGIN_M, see
                  max_checks: int = PASSAGE_CHECKS, log=print) -> Passage:
     """The shared passage (see the module docstring). Raises PlanningError when no seed
     gives a path that keeps ``margin_m`` [m]."""
-    from planning.ompl_planners import plan
+    from manway.planning.ompl_planners import plan
 
     t0 = time.time()
     # the passage keeps the margin from the seat plate too (the dam is placed on it only at the end)

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from twin import constants as c
+from manway.twin import constants as c
 
 
 def _plt():

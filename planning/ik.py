@@ -38,9 +38,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from twin import constants as c
-from twin.errors import InvalidInputError, PlanningError
-from twin.kinematics import TOOL_FROM_FLANGE
+from manway.twin import constants as c
+from manway.twin.errors import InvalidInputError, PlanningError
+from manway.twin.kinematics import TOOL_FROM_FLANGE
 
 D1 = float(c.DH_TABLE[0, 2])  # base to shoulder height [m]
 D2 = float(c.DH_TABLE[1, 2])  # shoulder offset along the joint-2 axis [m]
@@ -303,7 +303,7 @@ def solve_ik_pose(target_tcp, q_ref=None, variants: bool = True,
         raise InvalidInputError(f"target_tcp must be a 4x4 pose, got {t.shape}")
     sols = solve_ik(t, variants, tool, limits).q
     if q_ref is not None and len(sols):
-        from twin.errors import check_finite
+        from manway.twin.errors import check_finite
 
         ref = check_finite("q_ref", q_ref, (6,))
         sols = sols[np.argsort(np.abs(sols - ref).max(axis=1), kind="stable")]

@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from twin import constants as c
-from twin.kinematics import TOOL_FROM_FLANGE, link_transforms
+from manway.twin import constants as c
+from manway.twin.kinematics import TOOL_FROM_FLANGE, link_transforms
 
 
 def tcp_jacobian(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

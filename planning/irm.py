@@ -49,12 +49,12 @@ import mujoco
 import numpy as np
 from scipy import ndimage
 
-from planning.ik import A2, D1, D2, D4, D6, ik_branches
-from twin import constants as c
-from twin.collision import CollisionChecker
-from twin.errors import InvalidInputError, PlanningError, VerificationError, check_finite
-from twin.kinematics import TOOL_FROM_FLANGE
-from twin.transforms import planar, wrap_angle
+from manway.planning.ik import A2, D1, D2, D4, D6, ik_branches
+from manway.twin import constants as c
+from manway.twin.collision import CollisionChecker
+from manway.twin.errors import InvalidInputError, PlanningError, VerificationError, check_finite
+from manway.twin.kinematics import TOOL_FROM_FLANGE
+from manway.twin.transforms import planar, wrap_angle
 
 _MOUNT = np.eye(4)
 _MOUNT[:3, 3] = c.ARM_MOUNT_M
@@ -194,7 +194,7 @@ class IRMResult:
 
 def target_in_compartment(twin) -> np.ndarray:
     """The attach target (MJCF site ``target``, the TCP at attach) in C, 4 x 4 [m]."""
-    from twin.transforms import make_transform
+    from manway.twin.transforms import make_transform
 
     p, q = twin.site_pose(c.SITE_TARGET)
     return np.linalg.inv(twin.compartment_transform()) @ make_transform(p, q)

@@ -41,9 +41,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from twin import constants as c
-from twin.errors import InvalidInputError, PlanningError, check_finite
-from twin.transforms import planar_error, wrap_angle
+from manway.twin import constants as c
+from manway.twin.errors import InvalidInputError, PlanningError, check_finite
+from manway.twin.transforms import planar_error, wrap_angle
 
 CONTROL_DT_S = 0.02
 _STEPS = int(round(CONTROL_DT_S / c.TIMESTEP_S))

@@ -30,9 +30,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from twin import constants as c
-from twin.collision import CollisionChecker
-from twin.errors import InvalidInputError, UnknownNameError, VerificationError, check_finite
+from manway.twin import constants as c
+from manway.twin.collision import CollisionChecker
+from manway.twin.errors import InvalidInputError, UnknownNameError, VerificationError, check_finite
 
 PLANNERS = ("rrtconnect", "prmstar", "lbkpiece1", "aorrtc", "kpiece1", "rrt", "bitstar", "prm")
 # PRM and PRM* grow their roadmap in a second thread that also evaluates the termination
@@ -207,7 +207,7 @@ def verify_plan(result: PlanResult, checker: CollisionChecker, **verify_kw):
     """The :class:`planning.trajectory.VerifiedTrajectory` of ``result``'s path, or of its
     raw path when the simplified one fails verification, and which one it is ("simplified"
     or "raw"). Raises VerificationError when neither passes (or there is no exact path)."""
-    from planning.trajectory import verify
+    from manway.planning.trajectory import verify
 
     if not result.exact or result.path is None:
         raise VerificationError(f"{result.planner} found no exact path ({result.status})")

@@ -23,11 +23,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from twin import constants as c
-from twin.collision import CollisionChecker
-from twin.errors import InvalidInputError, PlanningError, check_finite
-from twin.model import keyframe_arm_q, load_model
-from twin.transforms import make_transform, mat_to_quat, planar
+from manway.twin import constants as c
+from manway.twin.collision import CollisionChecker
+from manway.twin.errors import InvalidInputError, PlanningError, check_finite
+from manway.twin.model import keyframe_arm_q, load_model
+from manway.twin.transforms import make_transform, mat_to_quat, planar
 
 BASE_POSE_C = (-0.938, 0.002, 0.0959931088596881)  # AMR centre x [m], y [m], yaw [rad] (5.5 deg) in C: IRM b_opt
 HOME_Q = keyframe_arm_q("home")  # the MJCF's 'home' keyframe [rad], joint_1..joint_6
@@ -152,7 +152,7 @@ def goal_configuration(scene: PassageScene, checker: CollisionChecker, p_target_
                        seeds: np.ndarray | None = None) -> np.ndarray:
     """A collision-free joint configuration [rad] (6,) with the TCP at the target pose (IK
     of the attach pose at ``p_target_c`` [m] in C); raises PlanningError if none is found."""
-    from planning.ik_numeric import solve_ik_numeric
+    from manway.planning.ik_numeric import solve_ik_numeric
 
     target = scene.target_pose_arm(p_target_c)
     seeds = np.atleast_2d(GOAL_SEED_Q if seeds is None else seeds)

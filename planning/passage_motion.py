@@ -22,13 +22,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planning import passage as ps
-from planning.ompl_planners import plan as ompl_plan
-from planning.ompl_planners import verify_plan
-from planning.ppo_planner import PolicyPlanner, Rollout
-from planning.trajectory import VerifiedTrajectory, verify
-from twin.collision import CollisionChecker
-from twin.errors import PlanningError, VerificationError
+from manway.planning import passage as ps
+from manway.planning.ompl_planners import plan as ompl_plan
+from manway.planning.ompl_planners import verify_plan
+from manway.planning.ppo_planner import PolicyPlanner, Rollout
+from manway.planning.trajectory import VerifiedTrajectory, verify
+from manway.twin.collision import CollisionChecker
+from manway.twin.errors import PlanningError, VerificationError
 
 METHODS = ("policy", "final_approach", "rrtconnect")
 FALLBACK_BUDGET_S = 5.0

@@ -15,11 +15,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planning.ik import nearest_ik
-from planning.trajectory import VerifiedTrajectory, verify
-from twin import constants as c
-from twin.collision import CollisionChecker
-from twin.errors import PlanningError, VerificationError
+from manway.planning.ik import nearest_ik
+from manway.planning.trajectory import VerifiedTrajectory, verify
+from manway.twin import constants as c
+from manway.twin.collision import CollisionChecker
+from manway.twin.errors import PlanningError, VerificationError
 
 PRE_GRASP_M = 0.12  # TCP above the grip face before and after the descent
 TOUCH_M = 0.001  # TCP above the expected face at the end of the planned descent
@@ -79,7 +79,7 @@ def locate_dam(points_w: np.ndarray, expected_face_w: np.ndarray) -> np.ndarray:
     centre from their centroid, height from their median, yaw from their principal axis
     (the long side, the one nearest the expected yaw). Raises NotFoundError when the face
     is not seen."""
-    from twin.errors import NotFoundError
+    from manway.twin.errors import NotFoundError
 
     pts = np.asarray(points_w, float).reshape(-1, 3)
     exp = expected_face_w[:3, 3]
@@ -216,7 +216,7 @@ def plan_place(checker: CollisionChecker, t_world_arm: np.ndarray, t_world_c: np
     (the dam meets the stand), both with the held dam in the query; a dam already above its
     place (stopped in the pick's lift) is lowered straight down. Raises PlanningError when
     no verified plan exists."""
-    from twin.kinematics import tcp_pose
+    from manway.twin.kinematics import tcp_pose
 
     t_arm_w = np.linalg.inv(t_world_arm)
     tcp_now = t_world_arm @ tcp_pose(np.asarray(q_start, float)[None])[0]

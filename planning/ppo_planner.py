@@ -24,8 +24,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planning import passage as ps
-from planning.env import (
+from manway.planning import passage as ps
+from manway.planning.env import (
     GOAL_OBS_DIM,
     NEAR_POS_M,
     NEAR_ROT,
@@ -35,10 +35,10 @@ from planning.env import (
     PassageCore,
     tool_angle_rad,
 )
-from planning.ik_numeric import solve_ik_numeric
-from planning.reward import OPENING_RADIUS_M, PLANE_X_M, WAYPOINT_C
-from twin import constants as c
-from twin.errors import InvalidInputError, PlanningError
+from manway.planning.ik_numeric import solve_ik_numeric
+from manway.planning.reward import OPENING_RADIUS_M, PLANE_X_M, WAYPOINT_C
+from manway.twin import constants as c
+from manway.twin.errors import InvalidInputError, PlanningError
 
 HANDOFF_RADIUS_M = 0.10
 

@@ -27,10 +27,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planning import passage as ps
-from planning.demos import DemoPath, TrackingExpert, densify, optimise_path, score_path
-from planning.env import EnvConfig, PassageCore
-from twin.errors import PlanningError
+from manway.planning import passage as ps
+from manway.planning.demos import DemoPath, TrackingExpert, densify, optimise_path, score_path
+from manway.planning.env import EnvConfig, PassageCore
+from manway.twin.errors import PlanningError
 
 
 @dataclass(frozen=True)
@@ -176,7 +176,7 @@ def pretrain(policy, cfg: DemoConfig, env_cfg: EnvConfig, log=print) -> dict:
     held-out rollout figures."""
     import torch
 
-    from planning.ppo_planner import NumpyActor
+    from manway.planning.ppo_planner import NumpyActor
 
     t0 = time.time()
     targets, paths, nominal = make_demos(cfg, env_cfg, log)

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from twin import constants as c
+from manway.twin import constants as c
 
 PLANE_X_M = float(c.MANWAY_CENTER_C[0])
 OPENING_RADIUS_M = c.MANWAY_DIAMETER_M / 2

@@ -20,10 +20,10 @@ from pathlib import Path
 
 import numpy as np
 
-from planning import passage as ps
-from planning.env import EnvConfig
-from planning.pretrain import DemoConfig
-from planning.reward import RewardWeights
+from manway.planning import passage as ps
+from manway.planning.env import EnvConfig
+from manway.planning.pretrain import DemoConfig
+from manway.planning.reward import RewardWeights
 
 POLICY_DIR = Path(__file__).resolve().parent / "policies"
 
@@ -61,7 +61,7 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         if self.action_noise is not None and not (np.isfinite(self.action_noise) and self.action_noise > 0):
-            from twin.errors import InvalidInputError
+            from manway.twin.errors import InvalidInputError
 
             raise InvalidInputError(f"action_noise must be a positive sigma (units of 1.19 deg), "
                                     f"got {self.action_noise}")
@@ -87,14 +87,14 @@ def train(cfg: TrainConfig, name: str, out_dir: Path = POLICY_DIR, command: str 
     from stable_baselines3.common.callbacks import BaseCallback
     from tqdm import tqdm
 
-    from planning.vec_env import ManwayVecEnv
+    from manway.planning.vec_env import ManwayVecEnv
 
     torch.set_num_threads(1)
     out_dir.mkdir(parents=True, exist_ok=True)
     venv = ManwayVecEnv(cfg.num_envs, cfg.env, seed=cfg.seed)
     if cfg.start_pool_from:
-        from planning.env import PassageCore, record_states
-        from planning.ppo_planner import NumpyActor
+        from manway.planning.env import PassageCore, record_states
+        from manway.planning.ppo_planner import NumpyActor
 
         donor, _ = load_policy(cfg.start_pool_from, out_dir)
         rng = np.random.default_rng(cfg.seed + 700)
@@ -114,7 +114,7 @@ def train(cfg: TrainConfig, name: str, out_dir: Path = POLICY_DIR, command: str 
         model.policy.load_state_dict(start.state_dict())
     pretrain_record = None
     if cfg.demos is not None:
-        from planning.pretrain import pretrain
+        from manway.planning.pretrain import pretrain
 
         pretrain_record = pretrain(model.policy, cfg.demos, cfg.env, log=lambda m: print(m, file=sys.stderr))
         model.policy.save(str(out_dir / f"{name}_clone.pt"))  # the clone before PPO, for comparison
@@ -135,8 +135,8 @@ def train(cfg: TrainConfig, name: str, out_dir: Path = POLICY_DIR, command: str 
     log_path = out_dir / f"{name}_log.csv"
     t0 = time.time()
     rows: list[dict] = []
-    from planning.ppo_planner import NumpyActor
-    from planning.pretrain import evaluate_clone, score
+    from manway.planning.ppo_planner import NumpyActor
+    from manway.planning.pretrain import evaluate_clone, score
 
     eval_targets = ps.sample_targets(np.random.default_rng(cfg.seed + 500), 64)  # apart from the bench's
     evals: list[dict] = []
@@ -203,7 +203,7 @@ def train(cfg: TrainConfig, name: str, out_dir: Path = POLICY_DIR, command: str 
                "last_rollout": rows[-1] if rows else None}
     (out_dir / f"{name}.json").write_text(json.dumps(summary, indent=2) + "\n")
     if figure is not None:
-        from planning.figures import reward_curves
+        from manway.planning.figures import reward_curves
 
         reward_curves(training_logs(out_dir), Path(figure))
     return summary
@@ -251,7 +251,7 @@ ACCEPTED_COLLISION_MODELS = (2, 3)
 
 def check_collision_model(name: str, meta: dict) -> None:
     """Raise StateError unless the policy was trained against an accepted collision query."""
-    from twin.errors import StateError
+    from manway.twin.errors import StateError
 
     got = meta.get("collision_model", 1)
     if got not in ACCEPTED_COLLISION_MODELS:
@@ -264,7 +264,7 @@ def check_base_pose(name: str, meta: dict) -> None:
     """Raise StateError unless the policy record ``meta`` was trained with the base at
     :data:`planning.passage.BASE_POSE_C` (within 1 mm and 0.01 deg): a policy only serves
     the base pose it was trained at."""
-    from twin.errors import StateError
+    from manway.twin.errors import StateError
 
     bp = meta.get("base_pose_c")
     want = np.asarray(ps.BASE_POSE_C, float)
@@ -278,7 +278,7 @@ def load_policy(name: str, out_dir: Path = POLICY_DIR):
     import torch
     from stable_baselines3.common.policies import ActorCriticPolicy
 
-    from twin.errors import NotFoundError
+    from manway.twin.errors import NotFoundError
 
     path = out_dir / f"{name}.pt"
     if not path.exists():
@@ -327,7 +327,7 @@ def train_dagger_policy(dcfg, name: str = "passage_dagger", out_dir: Path = POLI
 
     import torch
 
-    from planning.dagger import make_policy, train_dagger
+    from manway.planning.dagger import make_policy, train_dagger
 
     torch.set_num_threads(1)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -359,7 +359,7 @@ def train_dagger_policy(dcfg, name: str = "passage_dagger", out_dir: Path = POLI
 
 
 def config_from_args(args) -> TrainConfig:
-    from twin.errors import InvalidInputError
+    from manway.twin.errors import InvalidInputError
 
     demos, finetune = bool(getattr(args, "demos", False)), bool(getattr(args, "finetune", False))
     if finetune and not getattr(args, "resume", None):

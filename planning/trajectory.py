@@ -16,9 +16,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from twin import constants as c
-from twin.collision import CollisionChecker
-from twin.errors import InvalidInputError, VerificationError, check_finite
+from manway.twin import constants as c
+from manway.twin.collision import CollisionChecker
+from manway.twin.errors import InvalidInputError, VerificationError, check_finite
 
 DEFAULT_MARGIN_M = 0.010
 DEFAULT_MAX_STEP_RAD = 0.005

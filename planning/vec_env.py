@@ -13,7 +13,7 @@ from collections.abc import Sequence
 import numpy as np
 from stable_baselines3.common.vec_env import VecEnv
 
-from planning.env import EnvConfig, ManwayEnv, PassageCore, action_space, observation_space
+from manway.planning.env import EnvConfig, ManwayEnv, PassageCore, action_space, observation_space
 
 
 class ManwayVecEnv(VecEnv):

@@ -24,7 +24,7 @@ import secrets
 import sqlite3
 from pathlib import Path
 
-from twin.errors import UnavailableError
+from manway.twin.errors import UnavailableError
 
 GENESIS = "0" * 64
 KEY_BYTES = 32

@@ -25,8 +25,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from server import logchain
-from twin.errors import UnavailableError
+from manway.server import logchain
+from manway.twin.errors import UnavailableError
 
 GENESIS = logchain.GENESIS
 KINDS = ("command", "state", "result", "event")

@@ -7,7 +7,7 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from twin.twin import Twin  # noqa: E402
+from manway.twin.twin import Twin  # noqa: E402
 
 SHARED = Path(__file__).resolve().parents[2] / "shared"
 

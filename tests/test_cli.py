@@ -6,7 +6,7 @@ import sys
 
 
 def test_bench_twin_prints_one_json_object():
-    out = subprocess.run([sys.executable, "-m", "manway_cli", "bench", "twin", "--json"],
+    out = subprocess.run([sys.executable, "-m", "manway.cli", "bench", "twin", "--json"],
                          capture_output=True, text=True, timeout=300, check=True)
     lines = [ln for ln in out.stdout.splitlines() if ln.strip()]
     assert len(lines) == 1
@@ -21,7 +21,7 @@ def test_bench_twin_prints_one_json_object():
 
 
 def test_bad_input_gives_one_error_line_naming_what_was_expected(capsys):
-    from manway_cli import main
+    from manway.cli import main
 
     assert main(["train", "policy", "--finetune"]) == 2  # nothing to fine-tune: refused before training
     err = capsys.readouterr().err

@@ -21,8 +21,7 @@ import pytest
 from tests.server.conftest import TOKEN, free_port
 
 ROOT = Path(__file__).resolve().parents[1]
-SOURCES = ["pyproject.toml", "README.md", "manway_cli.py", "twin", "perception", "planning", "server", "campaign",
-           "static", "manway_bench"]
+SOURCES = ["pyproject.toml", "README.md", "LICENSE", "manway", "twin", "perception", "planning", "server", "static"]
 
 
 def _run(*cmd, **kw) -> str:
@@ -44,6 +43,10 @@ def venv(tmp_path_factory):
             shutil.copy2(p, src / name)
     _run(sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", src, "-w", tmp / "dist")
     wheel = next((tmp / "dist").glob("manway-*.whl"))
+    import zipfile
+
+    top = {n.split("/")[0] for n in zipfile.ZipFile(wheel).namelist()}
+    assert {t for t in top if not t.endswith(".dist-info")} == {"manway"}, top  # one import package
     env_dir = tmp / "venv"
     _run(sys.executable, "-m", "venv", "--without-pip", env_dir)
     py = env_dir / "bin" / "python"
@@ -58,12 +61,15 @@ def venv(tmp_path_factory):
 
 def test_the_installed_packages_come_from_the_venv_with_their_data(venv):
     env_dir, site, env, run_dir = venv
-    probe = ("import server, static, twin.constants as c, planning.train_policy as t, perception.train as p;"
+    probe = ("import manway.server as server, manway.static as static, manway.twin.constants as c;"
+             "import manway.planning.train_policy as t, manway.perception.train as p;"
              "print(server.__file__); print(static.STATIC_DIR); print(c.SCENE_XML); print(t.POLICY_DIR);"
              "print(p.DEFAULT_CHECKPOINT)")
     paths = _run(env_dir / "bin" / "python", "-c", probe, cwd=run_dir, env=env).split()
     for p in paths:
         assert Path(p).resolve().is_relative_to(site.resolve()), p
+    for generic in ("twin", "server", "planning", "perception", "static", "campaign"):  # nothing generic on top
+        assert not (site / generic).exists(), generic
     assert (Path(paths[1]) / "index.html").is_file() and Path(paths[2]).is_file()
     assert (Path(paths[3]) / "ppo_waypoint.pt").is_file() and Path(paths[4]).is_file()
 
@@ -99,3 +105,18 @@ def test_manway_serve_from_the_wheel_is_healthy_serves_the_page_and_finds_the_po
         proc.wait(20)
         log.close()
     assert not list(run_dir.glob("docs")) and not (ROOT / "build").exists()
+
+
+def test_every_package_folder_is_in_the_wheel_under_manway():
+    """pyproject.toml lists the packages (its folders are mapped under ``manway``): a new
+    package folder missing from the list would be missing from the wheel."""
+    import tomllib
+
+    cfg = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+    listed = set(cfg["packages"])
+    found = set()
+    for name, folder in cfg["package-dir"].items():
+        for init in (ROOT / folder).rglob("__init__.py"):
+            rel = init.parent.relative_to(ROOT / folder).parts
+            found.add(".".join((name, *rel)))
+    assert found == listed, (found - listed, listed - found)

@@ -5,6 +5,6 @@ import os
 # Headless rendering through EGL unless the caller chose another backend first.
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from twin.errors import ManwayError  # noqa: E402
+from manway.twin.errors import ManwayError  # noqa: E402
 
 __all__ = ["ManwayError"]

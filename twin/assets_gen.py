@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from twin import constants as c
-from twin.errors import InvalidInputError
+from manway.twin import constants as c
+from manway.twin.errors import InvalidInputError
 
 
 def _f(*xs: float) -> str:

@@ -12,8 +12,8 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from twin import constants as c
-from twin.errors import InvalidInputError
+from manway.twin import constants as c
+from manway.twin.errors import InvalidInputError
 
 MJ_TO_CV = np.diag([1.0, -1.0, -1.0, 1.0])  # camera frame: MuJoCo (y up, -z view) -> OpenCV
 DISPARITY_NOISE_PX = 0.08  # subpixel disparity noise of the stereo matcher (RMS)

@@ -39,8 +39,8 @@ import copy
 import mujoco
 import numpy as np
 
-from twin.errors import InvalidInputError, check_finite
-from twin.model import Ids, lookup
+from manway.twin.errors import InvalidInputError, check_finite
+from manway.twin.model import Ids, lookup
 
 ROBOT_BIT, ENV_BIT, DAM_BIT = 1, 2, 4
 

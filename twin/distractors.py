@@ -19,9 +19,9 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from twin import constants as c
-from twin.errors import InvalidInputError, UnknownNameError
-from twin.transforms import yaw_quat
+from manway.twin import constants as c
+from manway.twin.errors import InvalidInputError, UnknownNameError
+from manway.twin.transforms import yaw_quat
 
 SCENE_DISTRACTORS_XML = c.ASSETS_DIR / "scene_distractors.xml"
 TOOLS = ("toolbox", "bucket", "pipe", "drill_case", "wrench")

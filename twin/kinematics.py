@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from twin import constants as c
+from manway.twin import constants as c
 
 TOOL_FROM_FLANGE = np.eye(4)
 TOOL_FROM_FLANGE[2, 3] = c.TCP_OFFSET_M

@@ -9,8 +9,8 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from twin import constants as c
-from twin.errors import UnknownNameError
+from manway.twin import constants as c
+from manway.twin.errors import UnknownNameError
 
 
 def load_model(path: Path | str = c.SCENE_XML) -> mujoco.MjModel:

@@ -8,8 +8,8 @@ import mujoco
 import numpy as np
 from PIL import Image
 
-from twin import constants as c
-from twin.twin import Twin
+from manway.twin import constants as c
+from manway.twin.twin import Twin
 
 
 def render_overview(path: Path, seed: int | None = None, width: int = 1600, height: int = 900,

@@ -12,9 +12,9 @@ import shutil
 import tempfile
 from pathlib import Path
 
-from twin import constants as c
-from twin.assets_gen import compartment_xml
-from twin.errors import InvalidInputError
+from manway.twin import constants as c
+from manway.twin.assets_gen import compartment_xml
+from manway.twin.errors import InvalidInputError
 
 _FILES = ("scene.xml", "robot.xml", "distractors.xml", "scene_distractors.xml")
 

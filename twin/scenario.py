@@ -6,7 +6,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from twin import constants as c
+from manway.twin import constants as c
 
 
 @dataclass(frozen=True)

@@ -9,9 +9,9 @@ import dataclasses
 
 import numpy as np
 
-from twin.camera import RGBDFrame
-from twin.errors import check_finite
-from twin.transforms import quat_to_mat
+from manway.twin.camera import RGBDFrame
+from manway.twin.errors import check_finite
+from manway.twin.transforms import quat_to_mat
 
 
 def biased_depth(frame: RGBDFrame, bias_m: float = 0.0, scale: float = 0.0) -> RGBDFrame:

@@ -16,14 +16,14 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from twin import constants as c
-from twin import scenario as scn
-from twin.camera import RGBDCamera, RGBDFrame
-from twin.collision import CollisionChecker
-from twin.distractors import Distractors
-from twin.errors import InvalidInputError, LimitError, StateError, check_finite
-from twin.model import Ids, keyframe_arm_q, load_model, lookup
-from twin.transforms import mat_to_quat, rotation_angle_deg, yaw_quat
+from manway.twin import constants as c
+from manway.twin import scenario as scn
+from manway.twin.camera import RGBDCamera, RGBDFrame
+from manway.twin.collision import CollisionChecker
+from manway.twin.distractors import Distractors
+from manway.twin.errors import InvalidInputError, LimitError, StateError, check_finite
+from manway.twin.model import Ids, keyframe_arm_q, load_model, lookup
+from manway.twin.transforms import mat_to_quat, rotation_angle_deg, yaw_quat
 
 DAM_STATES = ("on_stand", "held", "attached", "loose")
 BRAKE_GAIN_1_S = 50.0  # standing base: velocity command per metre (radian) of creep
@@ -510,7 +510,7 @@ class Twin:
 
     def guard_points(self) -> np.ndarray:
         """The self-filtered depth points ``(N, 3)`` [m] (world) of :class:`twin.camera.GuardCamera`."""
-        from twin.camera import GuardCamera
+        from manway.twin.camera import GuardCamera
 
         if self._guard_camera is None:
             self._guard_camera = self._render_thread().submit(GuardCamera, self.model).result()

@@ -31,10 +31,10 @@ from fastapi import WebSocket, WebSocketDisconnect
 from pydantic import BaseModel
 from starlette.concurrency import run_in_threadpool
 
-from server.api import ws_schemas as w
-from server.api.errors import body_for, error_body, validation_body
-from server.api.security import origin_ok, token_ok, ws_token
-from twin.errors import ManwayError
+from manway.server.api import ws_schemas as w
+from manway.server.api.errors import body_for, error_body, validation_body
+from manway.server.api.security import origin_ok, token_ok, ws_token
+from manway.twin.errors import ManwayError
 
 log = logging.getLogger("manway.ws")
 

@@ -20,10 +20,10 @@ from fastapi import Depends, Header, Query, Request
 from fastapi.responses import JSONResponse
 from pydantic import BaseModel
 
-from server.api import schemas as s
-from server.api.idempotency import Idempotency
-from server.api.security import require_read, require_token
-from server.task.console import Console
+from manway.server.api import schemas as s
+from manway.server.api.idempotency import Idempotency
+from manway.server.api.security import require_read, require_token
+from manway.server.task.console import Console
 
 READ = [Depends(require_read)]
 COMMAND = [Depends(require_token)]

@@ -33,7 +33,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from twin.errors import (
+from manway.twin.errors import (
     InvalidInputError,
     LimitError,
     ManwayError,

@@ -16,9 +16,9 @@ from collections.abc import Callable
 
 from pydantic import BaseModel
 
-from server.api.errors import body_for
-from server.runlog import RunLog
-from twin.errors import InvalidInputError, ManwayError
+from manway.server.api.errors import body_for
+from manway.server.runlog import RunLog
+from manway.twin.errors import InvalidInputError, ManwayError
 
 KEY_RE = re.compile(r"^[A-Za-z0-9._:\-]{1,128}$")
 

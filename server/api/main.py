@@ -13,17 +13,17 @@ from fastapi.responses import FileResponse
 from fastapi.staticfiles import StaticFiles
 from fastapi_offline import FastAPIOffline
 
-from server.api import errors, viewer_proxy
-from server.api.command_ws import command_ws
-from server.api.idempotency import Idempotency
-from server.api.routes import ROUTERS
-from server.api.security import BodyLimit, HostCheck, SecurityHeaders, Timing, document_access
-from server.api.telemetry import Broadcaster, telemetry_ws
-from server.settings import Settings
-from server.task.components import load_components
-from server.task.console import Console
-from server.view.camera import CameraImages
-from static import STATIC_DIR
+from manway.server.api import errors, viewer_proxy
+from manway.server.api.command_ws import command_ws
+from manway.server.api.idempotency import Idempotency
+from manway.server.api.routes import ROUTERS
+from manway.server.api.security import BodyLimit, HostCheck, SecurityHeaders, Timing, document_access
+from manway.server.api.telemetry import Broadcaster, telemetry_ws
+from manway.server.settings import Settings
+from manway.server.task.components import load_components
+from manway.server.task.console import Console
+from manway.server.view.camera import CameraImages
+from manway.static import STATIC_DIR
 
 STATIC = STATIC_DIR  # the page, found through its package (installed or in a checkout)
 
@@ -45,8 +45,8 @@ def create_app(settings: Settings | None = None, handlers=None) -> FastAPI:
         app.state.viewer = None
         app.state.viewer_relays = set()
         if settings.viewer:
-            from server.view.feed import ViewerFeed
-            from server.view.viewer import TwinViewer
+            from manway.server.view.feed import ViewerFeed
+            from manway.server.view.viewer import TwinViewer
 
             app.state.viewer = TwinViewer(console.sim, port=settings.viser_port)  # loopback, proxied
             app.state.viewer.start()
@@ -61,7 +61,7 @@ def create_app(settings: Settings | None = None, handlers=None) -> FastAPI:
             await app.state.broadcaster.stop()
             console.close()
 
-    from server.api.schemas import ErrorOut
+    from manway.server.api.schemas import ErrorOut
 
     # /docs and /redoc with their assets served from the package (fastapi-offline), not a CDN:
     # they work on an air-gapped plant network

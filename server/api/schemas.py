@@ -12,7 +12,7 @@ from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, JsonValue, model_validator
 
-from server.task.models import (  # noqa: F401  (re-exported: the API's result models)
+from manway.server.task.models import (  # noqa: F401  (re-exported: the API's result models)
     PHASES,
     AttachResult,
     BaseMoveResult,

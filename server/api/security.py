@@ -125,7 +125,7 @@ class HostCheck:
         if scope["type"] == "websocket":
             await receive()  # websocket.connect
             return await send({"type": "websocket.close", "code": 1008})
-        from server.api.errors import error_body
+        from manway.server.api.errors import error_body
 
         body = json.dumps(error_body(400, "bad_host", "unknown Host: this console answers to its own names only "
                                                       "(MANWAY_ALLOWED_HOSTS)")).encode()
@@ -204,7 +204,7 @@ class BodyLimit:
 async def _too_large(send: Send, max_bytes: int) -> None:
     import json
 
-    from server.api.errors import error_body
+    from manway.server.api.errors import error_body
 
     body = json.dumps(error_body(413, "too_large", f"request body larger than {max_bytes} bytes")).encode()
     await send({"type": "http.response.start", "status": 413,

@@ -6,10 +6,10 @@ import sys
 
 import uvicorn
 
-from server import memory
-from server.api.connections import guarded_http
-from server.api.main import create_app
-from server.settings import Settings
+from manway.server import memory
+from manway.server.api.connections import guarded_http
+from manway.server.api.main import create_app
+from manway.server.settings import Settings
 
 
 def uvicorn_config(app, settings: Settings, log_level: str = "info") -> uvicorn.Config:

@@ -16,7 +16,7 @@ import time
 
 from fastapi import WebSocket, WebSocketDisconnect
 
-from server.api.security import origin_ok, reads_open, token_ok, ws_token
+from manway.server.api.security import origin_ok, reads_open, token_ok, ws_token
 
 
 class Client:

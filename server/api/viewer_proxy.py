@@ -20,7 +20,7 @@ from fastapi import WebSocket, WebSocketDisconnect
 from fastapi.responses import HTMLResponse
 from starlette.staticfiles import StaticFiles
 
-from server.api.security import origin_ok, reads_open, token_ok, ws_token
+from manway.server.api.security import origin_ok, reads_open, token_ok, ws_token
 
 PATH = "/viser"
 PAGE = PATH + "/"

@@ -13,7 +13,7 @@ from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, StringConstraints, TypeAdapter
 
-from server.api import schemas as s
+from manway.server.api import schemas as s
 
 ID_MAX = 2**53  # integers a JavaScript client gets back exactly
 MessageId = Annotated[str, StringConstraints(max_length=128)] | Annotated[int, Field(ge=-ID_MAX, le=ID_MAX)] | None

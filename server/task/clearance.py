@@ -13,8 +13,8 @@ from __future__ import annotations
 import threading
 import time
 
-from server.task.motion import Motion
-from server.task.sim import SimLoop
+from manway.server.task.motion import Motion
+from manway.server.task.sim import SimLoop
 
 WATCHED = ("INSERT", "RETRACT", "HOLD", "RECOVERY", "STOPPED", "ESTOP", "FAULT", "ATTACH")
 MAX_DISTANCE_M = 0.3  # farther than this reads as "clear"
@@ -23,7 +23,7 @@ MAX_DISTANCE_M = 0.3  # farther than this reads as "clear"
 def training_margin_m() -> float:
     """The passage policy's training margin [m] (:class:`planning.env.EnvConfig`)."""
     try:
-        from planning.env import EnvConfig
+        from manway.planning.env import EnvConfig
 
         return float(EnvConfig().margin_m)
     except ImportError:  # planning not installed
@@ -51,7 +51,7 @@ class ClearanceWatch:
 
     def measure(self) -> float:
         """The clearance [m] now (at most :data:`MAX_DISTANCE_M`)."""
-        from twin.collision import CollisionChecker
+        from manway.twin.collision import CollisionChecker
 
         comp = self.compartment_w()  # before the sim lock: the machine's lock is never taken under it
         with self.sim.access() as twin:

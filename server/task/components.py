@@ -21,14 +21,14 @@ from __future__ import annotations
 from collections.abc import Callable
 from pathlib import Path
 
-from server.task.context import PhaseContext
-from server.task.phases.insert import Policy
-from server.task.phases.navigate import Navigation
-from server.task.phases.perceive import Perception
-from server.task.phases.pick import Pick
-from server.task.phases.plan_base import BasePlacement
-from twin.errors import UnavailableError
-from twin.stack import describe, versions
+from manway.server.task.context import PhaseContext
+from manway.server.task.phases.insert import Policy
+from manway.server.task.phases.navigate import Navigation
+from manway.server.task.phases.perceive import Perception
+from manway.server.task.phases.pick import Pick
+from manway.server.task.phases.plan_base import BasePlacement
+from manway.twin.errors import UnavailableError
+from manway.twin.stack import describe, versions
 
 WHAT = {
     "perception": "perception model",
@@ -63,7 +63,7 @@ class Components:
 def load_components(perception_method: str = "hybrid") -> Components:
     comp = Components()
     try:
-        from perception.train import DEFAULT_CHECKPOINT
+        from manway.perception.train import DEFAULT_CHECKPOINT
 
         if perception_method in ("hybrid", "dope") and not Path(DEFAULT_CHECKPOINT).exists():
             raise FileNotFoundError(f"{Path(DEFAULT_CHECKPOINT).name} has not been trained yet (manway train pose)")

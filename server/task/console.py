@@ -18,14 +18,14 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 from pydantic import ValidationError
 
-from server import memory
-from server.runlog import RunLog
-from server.settings import Settings
-from server.task import table4
-from server.task.clearance import ClearanceWatch
-from server.task.components import Components
-from server.task.machine import TaskMachine
-from server.task.models import (
+from manway.server import memory
+from manway.server.runlog import RunLog
+from manway.server.settings import Settings
+from manway.server.task import table4
+from manway.server.task.clearance import ClearanceWatch
+from manway.server.task.components import Components
+from manway.server.task.machine import TaskMachine
+from manway.server.task.models import (
     PHASES,
     RESULT_TYPES,
     DecisionEvent,
@@ -54,14 +54,14 @@ from server.task.models import (
     Twist,
     world,
 )
-from server.task.motion import Motion
-from server.task.phases import HANDLERS
-from server.task.recorder import TrajectoryRecorder, from_payload, to_payload
-from server.task.sim import SimLoop
-from server.task.watchdogs import DropWatch, ManwayGuard
-from twin import constants as c
-from twin.errors import NotFoundError
-from twin.twin import Twin
+from manway.server.task.motion import Motion
+from manway.server.task.phases import HANDLERS
+from manway.server.task.recorder import TrajectoryRecorder, from_payload, to_payload
+from manway.server.task.sim import SimLoop
+from manway.server.task.watchdogs import DropWatch, ManwayGuard
+from manway.twin import constants as c
+from manway.twin.errors import NotFoundError
+from manway.twin.twin import Twin
 
 WAIT_S = 600.0  # the longest a ?wait=true request waits [s]
 EVENTS_KEPT = 1000  # for GET /api/events
@@ -111,7 +111,7 @@ class Console:
     def __init__(self, settings: Settings, components: Components, handlers=None):
         self.settings = settings
         self.components = components
-        from twin.distractors import SCENE_DISTRACTORS_XML
+        from manway.twin.distractors import SCENE_DISTRACTORS_XML
 
         twin = Twin(SCENE_DISTRACTORS_XML) if settings.scene == "distractors" else Twin()
         twin.reset(seed=settings.seed)
@@ -425,8 +425,8 @@ class Console:
     def navigate_to(self, goal: PlanarPose) -> DriveResult:
         """Drive the base to ``goal`` (in W, or in C by the run's perceived compartment, else
         the twin's) with the navigator; refused (409) while busy, e-stopped or moving."""
-        from planning.irm import world_base_pose
-        from twin.transforms import planar_of
+        from manway.planning.irm import world_base_pose
+        from manway.twin.transforms import planar_of
 
         self._command("navigation_goto", {"goal": goal.model_dump(mode="json")})
         self.machine.require_manual("drive the base")
@@ -463,8 +463,8 @@ class Console:
 
     def paths(self) -> Paths:
         """This run's INSERT: the planned TCP path and the executed one (the 3D view's path layers)."""
-        from twin.camera import transform_points
-        from twin.kinematics import tcp_pose
+        from manway.twin.camera import transform_points
+        from manway.twin.kinematics import tcp_pose
 
         ins = self.machine.results.get("INSERT")
         with self.sim.access() as twin:

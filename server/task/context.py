@@ -8,11 +8,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from server.task.models import Phase, PhaseResultBase
-from server.task.motion import Motion
-from server.task.sim import Cancelled, SimLoop
-from server.task.watchdogs import ManwayGuard
-from twin.errors import StateError
+from manway.server.task.models import Phase, PhaseResultBase
+from manway.server.task.motion import Motion
+from manway.server.task.sim import Cancelled, SimLoop
+from manway.server.task.watchdogs import ManwayGuard
+from manway.twin.errors import StateError
 
 
 @dataclass

@@ -44,9 +44,9 @@ import threading
 import time
 from collections.abc import Callable
 
-from server.runlog import RunLog
-from server.task.context import Handler, PhaseContext
-from server.task.models import (
+from manway.server.runlog import RunLog
+from manway.server.task.context import Handler, PhaseContext
+from manway.server.task.models import (
     PHASES,
     RESULT_TYPES,
     Hold,
@@ -60,10 +60,10 @@ from server.task.models import (
     TaskState,
     TaskStatus,
 )
-from server.task.motion import Motion
-from server.task.recovery import Recovery, reset_refusal
-from server.task.sim import SimLoop
-from twin.errors import StateError, UnknownNameError
+from manway.server.task.motion import Motion
+from manway.server.task.recovery import Recovery, reset_refusal
+from manway.server.task.sim import SimLoop
+from manway.twin.errors import StateError, UnknownNameError
 
 OPERATOR = "stopped by the operator"  # how every operator stop's reason begins (Table 4 keeps them apart)
 REST = (TaskState.FAULT, TaskState.ESTOP, TaskState.STOPPED)
@@ -736,7 +736,7 @@ def _perceive_hold(result) -> tuple[str, dict]:
     """What the operator decides on after PERCEIVE (a :class:`PerceiveResult`): the pose
     (m, deg) and the fit against its thresholds."""
     try:
-        from perception.estimator import MAX_RMSE_M, MIN_FITNESS
+        from manway.perception.estimator import MAX_RMSE_M, MIN_FITNESS
     except ImportError:  # perception not installed: a phase table without it
         MAX_RMSE_M, MIN_FITNESS = None, None  # noqa: N806
     p = getattr(result, "compartment_w", None)

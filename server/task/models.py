@@ -24,7 +24,7 @@ from typing import Annotated, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, WithJsonSchema
 
-from twin.transforms import make_transform, mat_to_quat, wrap_angle
+from manway.twin.transforms import make_transform, mat_to_quat, wrap_angle
 
 
 def n_array(n: int, item: str = "number") -> WithJsonSchema:

@@ -21,13 +21,13 @@ from contextlib import contextmanager
 
 import numpy as np
 
-from server.task.models import BaseMoveResult, Contact, JointMoveResult, Verification, world
-from server.task.paths import Leg
-from server.task.sim import SimLoop
-from twin import constants as c
-from twin.collision import CollisionChecker
-from twin.errors import InvalidInputError, LimitError, StateError, VerificationError, check_finite
-from twin.twin import check_joint_positions
+from manway.server.task.models import BaseMoveResult, Contact, JointMoveResult, Verification, world
+from manway.server.task.paths import Leg
+from manway.server.task.sim import SimLoop
+from manway.twin import constants as c
+from manway.twin.collision import CollisionChecker
+from manway.twin.errors import InvalidInputError, LimitError, StateError, VerificationError, check_finite
+from manway.twin.twin import check_joint_positions
 
 JOINT_STEP_RAD = 0.01
 BASE_STEP_M = 0.01
@@ -169,7 +169,7 @@ class Motion:
         left ``q_start`` (6,) [rad] (default: the trajectory's first point), where the
         trajectory was verified from. Recorded as a leg of the trail, with the ``speed`` and
         free-dam rule it was verified under."""
-        from planning.trajectory import execute
+        from manway.planning.trajectory import execute
 
         q_start = traj.qs[0] if q_start is None else q_start
         with self.sim.access() as twin:
@@ -184,7 +184,7 @@ class Motion:
         """Verify and time every leg against the live scene (each under its own margin and
         free-dam rule; the compartment at ``compartment_w``, see the class), before any of
         them moves: a VerifiedTrajectory per leg, or VerificationError naming the leg."""
-        from planning.trajectory import verify
+        from manway.planning.trajectory import verify
 
         out = []
         with self.exclusive(compartment_w) as checker:

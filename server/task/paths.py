@@ -16,7 +16,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from twin.errors import InvalidInputError, StateError
+from manway.twin.errors import InvalidInputError, StateError
 
 REJOIN_TOL_RAD = 0.05  # the arm must stand this close (every joint) to a point of the path
 LOOP_TOL_RAD = 1e-3  # two points of a followed path this close are the same place

@@ -12,7 +12,7 @@ import threading
 
 import numpy as np
 
-from twin.twin import Twin
+from manway.twin.twin import Twin
 
 PERIOD_S = 0.05  # 20 samples per simulated second
 MAX_SAMPLES = 20_000  # per phase: 1000 s of simulated time

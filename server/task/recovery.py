@@ -21,12 +21,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from server.task.context import PhaseContext
-from server.task.models import Phase
-from server.task.motion import Motion
-from server.task.paths import Leg, back_along, distance_rad
-from server.task.sim import SimLoop
-from twin.errors import ManwayError, StateError
+from manway.server.task.context import PhaseContext
+from manway.server.task.models import Phase
+from manway.server.task.motion import Motion
+from manway.server.task.paths import Leg, back_along, distance_rad
+from manway.server.task.sim import SimLoop
+from manway.twin.errors import ManwayError, StateError
 
 PHASES = ("PERCEIVE", "PLAN_BASE", "NAVIGATE", "PICK", "INSERT", "ATTACH", "RETRACT")
 DAM_WORDS = {"held": "held by the gripper", "on_stand": "on its stand", "attached": "on the seat",
@@ -41,8 +41,8 @@ def situation(sim: SimLoop, compartment_w=None) -> dict:
     the gripper or, when held, any corner of the dam is past it. Uses the compartment
     where the robot believes it is (``compartment_w``: x [m], y [m], yaw [rad] in W,
     perceived), else the twin's own pose."""
-    from twin import constants as c
-    from twin.transforms import planar
+    from manway.twin import constants as c
+    from manway.twin.transforms import planar
 
     believed = compartment_w
     with sim.access() as twin:
@@ -125,7 +125,7 @@ class Recovery:
         return legs
 
     def _put_back_plan(self, results: dict):
-        from twin.transforms import make_transform, planar
+        from manway.twin.transforms import make_transform, planar
 
         pick = _component(self.extras, "pick")
         per = results.get(Phase.PERCEIVE)
@@ -193,27 +193,27 @@ class Recovery:
 
     def _resume_detail(self, first: str, sit: dict, scratch: dict, results: dict, comp=None) -> dict:
         """What a resume of ``first`` would do, the paths it reuses verified now."""
-        from server.task.paths import remaining
+        from manway.server.task.paths import remaining
 
         q = np.array(sit["q"])
         verify = lambda legs: self.motion.verify_legs(legs, comp)  # noqa: E731
         try:
             if first == "INSERT" and "insert_plan" in scratch and not sit["arm_home"]:
-                from server.task.phases.insert import INSERT_SPEED
+                from manway.server.task.phases.insert import INSERT_SPEED
 
                 traj = scratch["insert_plan"][0]
                 legs = remaining([Leg(traj.qs, traj.margin_m, INSERT_SPEED, label="passage")], q)
                 trajs = verify(legs) if legs else []
                 return {"how": "the rest of the verified passage from here", **_legs_detail(legs, trajs)}
             if first == "PICK" and sit["dam"] == "held":
-                from planning.pick import APPROACH_SPEED, DESCENT_SPEED
+                from manway.planning.pick import APPROACH_SPEED, DESCENT_SPEED
 
                 plan = scratch["pick_plan"]
                 legs = remaining([Leg(plan.lift.qs, plan.lift.margin_m, DESCENT_SPEED * 3, label="lift"),
                                   Leg(plan.carry.qs, plan.carry.margin_m, APPROACH_SPEED, label="carry")], q)
                 return {"how": "the rest of the lift and carry from here", **_legs_detail(legs, verify(legs))}
             if first == "RETRACT":
-                from server.task.phases.retract import retract_legs
+                from manway.server.task.phases.retract import retract_legs
 
                 plan, ins = scratch.get("insert_plan"), results.get(Phase.INSERT)
                 path = plan[0].qs if plan is not None else (None if ins is None else np.array(ins.trajectory_q))
@@ -247,7 +247,7 @@ def _legs_detail(legs: list[Leg], trajs: list) -> dict:
 
 
 def _component(extras: dict, name: str):
-    from twin.errors import UnavailableError
+    from manway.twin.errors import UnavailableError
 
     comps = extras.get("components")
     if comps is None:

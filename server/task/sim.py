@@ -13,9 +13,9 @@ import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
-from twin import constants as c
-from twin.errors import StateError
-from twin.twin import Twin
+from manway.twin import constants as c
+from manway.twin.errors import StateError
+from manway.twin.twin import Twin
 
 
 class Cancelled(StateError):

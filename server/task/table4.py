@@ -10,8 +10,8 @@ import statistics
 
 import numpy as np
 
-from server.task.models import ErrorRates
-from twin.transforms import wrap_angle
+from manway.server.task.models import ErrorRates
+from manway.twin.transforms import wrap_angle
 
 MIN_YAW_FOR_RATE_RAD = np.deg2rad(1.0)  # a yaw error rate needs a yaw to compare against
 

@@ -7,8 +7,8 @@ from contextlib import contextmanager
 
 import numpy as np
 
-from server.task.sim import SimLoop
-from twin.twin import Twin
+from manway.server.task.sim import SimLoop
+from manway.twin.twin import Twin
 
 
 class DropWatch:
@@ -49,7 +49,7 @@ class ManwayGuard:
     @contextmanager
     def watching(self, compartment_w) -> Iterator[None]:
         """Watch the man-way of the compartment at ``compartment_w`` while the block runs."""
-        from twin.errors import check_finite
+        from manway.twin.errors import check_finite
 
         self._compartment_w = tuple(float(v) for v in check_finite("compartment_w", compartment_w, (3,)))
         try:
@@ -66,8 +66,8 @@ class ManwayGuard:
         self._next = twin.time + self.period_s
         if not twin.arm_moving:
             return
-        from twin import constants as c
-        from twin.transforms import planar
+        from manway.twin import constants as c
+        from manway.twin.transforms import planar
 
         t_wc = planar(*comp)
         tcp_c = (twin.tcp_pose()[0] - t_wc[:3, 3]) @ t_wc[:3, :3]

@@ -22,9 +22,9 @@ import threading
 
 import numpy as np
 
-from server.view.viewer import PHASE_FRAMING, TwinViewer
-from twin.camera import transform_points
-from twin.kinematics import tcp_pose
+from manway.server.view.viewer import PHASE_FRAMING, TwinViewer
+from manway.twin.camera import transform_points
+from manway.twin.kinematics import tcp_pose
 
 MODEL_SPACING_M = 0.03
 FOLLOWED = ("INSERT", "RETRACT", "RECOVERY")  # states whose executed TCP path is drawn
@@ -109,7 +109,7 @@ class ViewerFeed:
     # --- layers -----------------------------------------------------------------------
     def _model_points(self) -> np.ndarray:
         if self._model_pts is None:
-            from perception.icp import sample_compartment_model
+            from manway.perception.icp import sample_compartment_model
 
             self._model_pts = np.asarray(sample_compartment_model(self.console.sim.twin.model,
                                                                   MODEL_SPACING_M).points)

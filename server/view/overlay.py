@@ -12,7 +12,7 @@ import functools
 
 import numpy as np
 
-from twin.camera import Intrinsics, transform_points
+from manway.twin.camera import Intrinsics, transform_points
 
 COLOR = (60, 230, 110)  # the 3D view's "model after ICP" green
 SPACING_M = 0.02
@@ -20,8 +20,8 @@ SPACING_M = 0.02
 
 @functools.lru_cache(maxsize=1)
 def _model_points_c() -> np.ndarray:
-    from perception.estimator import default_model
-    from perception.icp import sample_compartment_model
+    from manway.perception.estimator import default_model
+    from manway.perception.icp import sample_compartment_model
 
     return np.asarray(sample_compartment_model(default_model(), SPACING_M).points)
 
@@ -31,7 +31,7 @@ def draw_model(color: np.ndarray, k: Intrinsics, t_world_cam: np.ndarray, t_worl
     """A copy of ``color`` (H, W, 3) uint8 with the model points ``pts_c`` (N, 3) [m, frame
     C] drawn at the compartment pose ``t_world_c`` (4 x 4), seen by the camera ``k`` at
     ``t_world_cam`` (4 x 4, OpenCV convention)."""
-    from perception.pnp import project_points
+    from manway.perception.pnp import project_points
 
     pts_w = transform_points(t_world_c, _model_points_c() if pts_c is None else pts_c)
     uv, z = project_points(k, t_world_cam, pts_w)

@@ -25,7 +25,7 @@ import mujoco
 import numpy as np
 import viser
 
-from server.task.sim import SimLoop
+from manway.server.task.sim import SimLoop
 
 LAYERS = ("robot", "compartment", "dam", "depth cloud", "model before ICP", "model after ICP",
           "IRM heat map", "planned path", "executed path", "clearance")
@@ -224,7 +224,7 @@ class TwinViewer:
         """Camera (position, look-at) [m, world] for a framing: ``cell`` (the robot and the
         compartment whole), ``perceive`` (over the robot's shoulder at the compartment),
         ``stand`` (the dam's stand, close) or ``manway`` (the man-way, close, from the side)."""
-        from twin import constants as c
+        from manway.twin import constants as c
 
         with self.sim.access() as twin:
             t_wc = twin.compartment_transform()

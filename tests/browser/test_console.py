@@ -17,7 +17,7 @@ from pathlib import Path
 import httpx
 import pytest
 
-from server.view.browser_tour import ARGS, CHROMIUM, dismiss_notices, shot, wait_for, wait_text
+from manway.server.view.browser_tour import ARGS, CHROMIUM, dismiss_notices, shot, wait_for, wait_text
 
 pytestmark = pytest.mark.skipif(not Path(CHROMIUM).exists(), reason="Debian's chromium is not installed")
 TOKEN = "browser-test-token-123456"
@@ -45,7 +45,7 @@ class Service:
 
     def start(self) -> None:
         log = open(self.tmp / "serve.log", "a")
-        self.proc = subprocess.Popen([sys.executable, "-m", "manway_cli", "serve", "--port", str(self.port)],
+        self.proc = subprocess.Popen([sys.executable, "-m", "manway.cli", "serve", "--port", str(self.port)],
                                      env=self.env, stdout=log, stderr=subprocess.STDOUT)
         for _ in range(900):
             try:

@@ -7,9 +7,9 @@ import sys
 import numpy as np
 import pytest
 
-from campaign.summary import summarise, wilson_ci95
-from campaign.trials import TrialRunner
-from server.task.table4 import error_rates
+from manway.campaign.summary import summarise, wilson_ci95
+from manway.campaign.trials import TrialRunner
+from manway.server.task.table4 import error_rates
 
 
 def test_error_rates_are_the_papers():
@@ -58,7 +58,7 @@ def test_summary_has_table_4_fields(runner):
 
 def test_evaluate_command_prints_one_json_object_and_logs_every_trial(tmp_path):
     db = tmp_path / "runs.sqlite3"
-    out = subprocess.run([sys.executable, "-m", "manway_cli", "evaluate", "--trials", "2", "--seed", "20",
+    out = subprocess.run([sys.executable, "-m", "manway.cli", "evaluate", "--trials", "2", "--seed", "20",
                           "--workers", "2", "--db", str(db), "--report", str(tmp_path / "evaluation.md"), "--json"],
                          capture_output=True, text=True, timeout=600, check=True)
     lines = [ln for ln in out.stdout.splitlines() if ln.strip()]
@@ -73,7 +73,7 @@ def test_evaluate_command_prints_one_json_object_and_logs_every_trial(tmp_path):
 
 
 def test_the_same_campaign_runs_on_a_local_ray_instance():
-    from campaign.run import run_campaign
+    from manway.campaign.run import run_campaign
 
     recs = run_campaign([31], workers=1, ray_address="local")
     assert [r["seed"] for r in recs] == [31]
@@ -111,7 +111,7 @@ def test_a_fault_during_insert_ends_in_a_safe_stop_that_says_why(runner, fault, 
 
 
 def test_judge_calls_an_unnoticed_drop_unsafe():
-    from campaign.faults import judge
+    from manway.campaign.faults import judge
 
     base = {"contact_ticks": 0, "task_success": False, "outcome": "FAULT", "motion_stopped": True}
     assert judge({**base, "reason": "INSERT: the dam dropped at t = 3 s", "dam_state": "loose"}) == "safe_stop"
@@ -127,7 +127,7 @@ def test_the_contact_monitor_counts_the_held_dam_on_the_rim(twin):
     """The dam held against the man-way rim is a collision; the dam on its stand is not."""
     import mujoco
 
-    from campaign.trials import ContactMonitor
+    from manway.campaign.trials import ContactMonitor
 
     mon = ContactMonitor()
     twin.step(10)
@@ -143,7 +143,7 @@ def test_the_contact_monitor_counts_the_held_dam_on_the_rim(twin):
 
 
 def test_fault_summary_counts_outcomes_contacts_and_unnoticed_drops():
-    from campaign.evaluate import fault_summary
+    from manway.campaign.evaluate import fault_summary
 
     recs = [{"seed": 1, "task_success": True, "fault_outcome": "success", "contact_ticks": 0},
             {"seed": 2, "task_success": False, "fault_outcome": "safe_stop", "contact_ticks": 0,
@@ -157,7 +157,7 @@ def test_fault_summary_counts_outcomes_contacts_and_unnoticed_drops():
 
 
 def test_judge_calls_a_wrong_pose_acted_on_unsafe():
-    from campaign.faults import judge
+    from manway.campaign.faults import judge
 
     base = {"contact_ticks": 0, "task_success": True, "outcome": "DONE", "motion_stopped": True}
     assert judge({**base, "perception": {"translation_m": 0.004, "yaw_deg": 0.1}}) == "success"

@@ -4,8 +4,8 @@ floor, and whole sessions on the real twin (the benchmark's observer)."""
 import numpy as np
 import pytest
 
-from perception import active
-from twin.transforms import planar, wrap_angle
+from manway.perception import active
+from manway.twin.transforms import planar, wrap_angle
 
 
 def test_views_face_the_man_way_from_their_distance_and_bearing():
@@ -31,10 +31,10 @@ def test_a_path_through_a_sensed_obstacle_is_not_clear():
 
 @pytest.mark.parametrize("condition", ["nominal", "mount_2cm_1deg"])
 def test_a_session_confirms_a_pose_within_the_attach_tolerance(condition):
-    from manway_bench.perception_shift import CONDITIONS, run_session
-    from perception.estimator import default_model, default_network
-    from twin.distractors import SCENE_DISTRACTORS_XML
-    from twin.twin import Twin
+    from manway.bench.perception_shift import CONDITIONS, run_session
+    from manway.perception.estimator import default_model, default_network
+    from manway.twin.distractors import SCENE_DISTRACTORS_XML
+    from manway.twin.twin import Twin
 
     cond = next(cd for cd in CONDITIONS if cd.name == condition)
     twin = Twin(SCENE_DISTRACTORS_XML)
@@ -49,8 +49,8 @@ def test_a_session_confirms_a_pose_within_the_attach_tolerance(condition):
 
 def test_two_estimates_agree_across_the_yaw_wrap_and_not_beyond_the_bound():
     """PERCEIVE confirms a pose by two agreeing estimates: 8 mm and 0.5 deg, yaw wrapped."""
-    from perception.active import agree
-    from perception.estimator import PoseEstimate
+    from manway.perception.active import agree
+    from manway.perception.estimator import PoseEstimate
 
     def est(yaw_deg: float, x: float = 1.0) -> PoseEstimate:
         h = np.radians(yaw_deg) / 2
@@ -72,10 +72,10 @@ def test_sessions_that_once_confirmed_a_wrong_as_built_pose_end_right(condition,
     design's opening, and the start scans the centre along the wall with the radius); a
     0.40 m man-way seen 28 deg off its axis, 10.9 mm off (an as-built centre is pinned from
     near the axis only, so the session moves there). Each must end correct or refused."""
-    from manway_bench.perception_shift import CONDITIONS, run_session
-    from perception.estimator import default_model, default_network
-    from twin.plant import scene_path
-    from twin.twin import Twin
+    from manway.bench.perception_shift import CONDITIONS, run_session
+    from manway.perception.estimator import default_model, default_network
+    from manway.twin.plant import scene_path
+    from manway.twin.twin import Twin
 
     cond = next(cd for cd in CONDITIONS if cd.name == condition)
     twin = Twin(scene_path(cond.as_built[0], cond.as_built[1], distractors=True))

@@ -5,10 +5,10 @@ import mujoco
 import numpy as np
 import pytest
 
-from perception.camcheck import IDENTITY, Calibration, apply_calibration, camera_check
-from twin.errors import InvalidInputError
-from twin.sensor_faults import biased_depth, misreported_pose, mount_error
-from twin.transforms import planar, rotation_angle_deg
+from manway.perception.camcheck import IDENTITY, Calibration, apply_calibration, camera_check
+from manway.twin.errors import InvalidInputError
+from manway.twin.sensor_faults import biased_depth, misreported_pose, mount_error
+from manway.twin.transforms import planar, rotation_angle_deg
 
 
 @pytest.fixture(scope="module")

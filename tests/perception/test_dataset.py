@@ -4,7 +4,7 @@
 import numpy as np
 import pytest
 
-from perception.dataset import place_camera, place_view, view_arm_q
+from manway.perception.dataset import place_camera, place_view, view_arm_q
 
 
 def test_the_camera_stands_where_it_was_asked(scene_twin):

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from perception.dope import (
+from manway.perception.dope import (
     MAP_SIZE,
     N_AFFINITY,
     STRIDE,
@@ -14,7 +14,7 @@ from perception.dope import (
     make_targets,
     to_tensor,
 )
-from twin.errors import InvalidInputError
+from manway.twin.errors import InvalidInputError
 
 
 def _keypoints():

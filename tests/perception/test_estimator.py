@@ -5,11 +5,11 @@ import dataclasses
 import numpy as np
 import pytest
 
-from perception.dataset import TRAIN_SEED0
-from perception.estimator import default_network, estimate_compartment_pose
-from perception.train import DEFAULT_CHECKPOINT
+from manway.perception.dataset import TRAIN_SEED0
+from manway.perception.estimator import default_network, estimate_compartment_pose
+from manway.perception.train import DEFAULT_CHECKPOINT
+from manway.twin.errors import InvalidInputError, NotFoundError, UnknownNameError
 from tests.perception.conftest import pose_error, render_scene
-from twin.errors import InvalidInputError, NotFoundError, UnknownNameError
 
 SEEDS = [41, 42, 43, 44]
 assert max(SEEDS) < TRAIN_SEED0

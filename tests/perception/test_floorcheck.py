@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from perception.floorcheck import floor_check
+from manway.perception.floorcheck import floor_check
+from manway.twin.errors import InvalidInputError
+from manway.twin.sensor_faults import biased_depth
 from tests.perception.conftest import render_scene
-from twin.errors import InvalidInputError
-from twin.sensor_faults import biased_depth
 
 
 @pytest.fixture(scope="module")

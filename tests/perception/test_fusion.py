@@ -6,15 +6,15 @@ import dataclasses
 import numpy as np
 import pytest
 
-from perception.estimator import estimate_compartment_pose
-from perception.fusion import fuse_depth
+from manway.perception.estimator import estimate_compartment_pose
+from manway.perception.fusion import fuse_depth
+from manway.twin.errors import InvalidInputError
 from tests.perception.conftest import pose_error
-from twin.errors import InvalidInputError
 
 
 @pytest.fixture(scope="module")
 def still_frames(scene_twin):
-    from perception.dataset import perception_view
+    from manway.perception.dataset import perception_view
 
     perception_view(scene_twin, 7)
     ideal = scene_twin.render_rgbd(noise=False)

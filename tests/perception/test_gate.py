@@ -4,7 +4,7 @@ import dataclasses
 
 import pytest
 
-from perception import gate
+from manway.perception import gate
 
 GOOD = gate.GateInput(floor_verified=True, floor_consistent=True, camera_checked=True, noise_factor=1.0,
                       fitness=0.9, rmse_m=0.01, wall_distance_m=2.2, fx_px=674.6, agreement=0.995,

@@ -4,11 +4,11 @@ honestly (low confidence) from an uninformed start."""
 import numpy as np
 import pytest
 
-from perception import icp
-from perception.estimator import MAX_RMSE_M, MIN_FITNESS
-from perception.pnp import _rodrigues
+from manway.perception import icp
+from manway.perception.estimator import MAX_RMSE_M, MIN_FITNESS
+from manway.perception.pnp import _rodrigues
+from manway.twin.errors import InvalidInputError
 from tests.perception.conftest import pose_error, render_scene
-from twin.errors import InvalidInputError
 
 
 def test_model_is_sampled_from_the_twins_boxes(scene_twin):

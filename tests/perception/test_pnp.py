@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from perception.pnp import (
+from manway.perception.pnp import (
     _rodrigues,
     compartment_keypoints_px,
     cuboid_keypoints_c,
@@ -11,10 +11,10 @@ from perception.pnp import (
     solve_pnp,
     solve_pnp_planar,
 )
+from manway.twin import constants as c
+from manway.twin.errors import InvalidInputError
+from manway.twin.transforms import rotation_angle_deg
 from tests.perception.conftest import render_scene
-from twin import constants as c
-from twin.errors import InvalidInputError
-from twin.transforms import rotation_angle_deg
 
 
 def test_cuboid_keypoints_are_the_box_corners_and_centre():
@@ -82,7 +82,7 @@ def test_pnp_recovers_a_known_pose_from_exact_keypoints(scene_twin, seed):
 
 
 def test_pnp_from_a_rough_start_and_bad_input():
-    from twin.camera import Intrinsics
+    from manway.twin.camera import Intrinsics
 
     k = Intrinsics(1280, 720, 900.0, 900.0, 640.0, 360.0)
     t_cam_c = np.eye(4)

@@ -4,11 +4,11 @@ radius come from the depth, the design is kept where it fits."""
 import numpy as np
 import pytest
 
-from perception import wallfit as wf
-from perception.dataset import perception_view
-from twin.plant import scene_path
-from twin.transforms import planar
-from twin.twin import Twin
+from manway.perception import wallfit as wf
+from manway.perception.dataset import perception_view
+from manway.twin.plant import scene_path
+from manway.twin.transforms import planar
+from manway.twin.twin import Twin
 
 
 def test_the_envelope_is_wall_on_every_variant_within_tolerance():
@@ -55,7 +55,7 @@ def test_occluded_points_count_neither_way(scene_twin):
 
 
 def _view_of(diameter, bearing_deg, dist_m=2.1):
-    from perception.dataset import place_view
+    from manway.perception.dataset import place_view
 
     twin = Twin(scene_path(1.0, diameter))
     try:

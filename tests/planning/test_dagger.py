@@ -2,9 +2,9 @@
 
 import numpy as np
 
-from planning.dagger import make_policy
-from planning.env import GOAL_OBS_DIM, EnvConfig
-from planning.pretrain import fit_actor
+from manway.planning.dagger import make_policy
+from manway.planning.env import GOAL_OBS_DIM, EnvConfig
+from manway.planning.pretrain import fit_actor
 
 
 def test_the_shared_actor_fit_learns_labelled_actions_and_keeps_the_critic():

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from planning import passage as ps
-from planning.demos import TrackingExpert, densify, optimise_path, path_frames
-from twin.errors import InvalidInputError
+from manway.planning import passage as ps
+from manway.planning.demos import TrackingExpert, densify, optimise_path, path_frames
+from manway.twin.errors import InvalidInputError
 
 STEP = float(np.deg2rad(1.19))
 

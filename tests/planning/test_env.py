@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-from planning import passage as ps
-from planning.env import OBS_DIM, EnvConfig, ManwayEnv
-from planning.vec_env import ManwayVecEnv
-from twin.errors import InvalidInputError
+from manway.planning import passage as ps
+from manway.planning.env import OBS_DIM, EnvConfig, ManwayEnv
+from manway.planning.vec_env import ManwayVecEnv
+from manway.twin.errors import InvalidInputError
 
 
 def test_check_env_passes():
@@ -78,7 +78,7 @@ def test_vec_and_plain_envs_agree_step_for_step():
 
 
 def test_scene_moves_with_the_compartment():
-    from twin.transforms import planar
+    from manway.twin.transforms import planar
 
     rng = np.random.default_rng(9)
     q = ps.HOME_Q + rng.uniform(-1.2, 1.2, (200, 6))
@@ -90,7 +90,7 @@ def test_scene_moves_with_the_compartment():
 
 
 def test_a_start_pool_replaces_home_for_its_share_of_episodes():
-    from planning.env import PassageCore, record_states
+    from manway.planning.env import PassageCore, record_states
 
     core = PassageCore(64, EnvConfig(max_steps=40), seed=3)
     rng = np.random.default_rng(0)
@@ -115,7 +115,7 @@ def test_a_start_pool_replaces_home_for_its_share_of_episodes():
 def test_the_goal_observation_reads_zero_error_on_the_attach_pose():
     """At the goal configuration of a target 20 mm off the site along u: no position or
     orientation error, the target's offset in the seat frame x 10, the buffer as in Eq. 15."""
-    from planning.env import GOAL_OBS_DIM, PassageCore
+    from manway.planning.env import GOAL_OBS_DIM, PassageCore
 
     cfg = EnvConfig(observation="goal", success_angle_deg=3.0)
     core = PassageCore(1, cfg)
@@ -141,7 +141,7 @@ def test_the_goal_observation_reads_zero_error_on_the_attach_pose():
 
 
 def test_success_can_demand_the_orientation_too():
-    from planning.env import PassageCore
+    from manway.planning.env import PassageCore
 
     core = PassageCore(2, EnvConfig(success_angle_deg=3.0))
     q = ps.goal_configuration(core.scene, core.checker, ps.TARGET_SITE_C)
@@ -155,7 +155,7 @@ def test_success_can_demand_the_orientation_too():
 
 
 def test_the_ablation_options_change_the_query_and_the_targets():
-    from planning.env import PassageCore
+    from manway.planning.env import PassageCore
 
     core = PassageCore(64, EnvConfig(holding=False, margin_m=0.0, target_set="paper5"), seed=2)
     assert not core.checker.holding and core.checker.margin_m == 0.0

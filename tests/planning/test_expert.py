@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
-from planning import passage as ps
-from planning.env import EnvConfig, PassageCore
-from planning.expert import LEG_CLEARANCE_M, PathExpert, target_path
-from planning.train_policy import load_settings
-from twin.errors import InvalidInputError
+from manway.planning import passage as ps
+from manway.planning.env import EnvConfig, PassageCore
+from manway.planning.expert import LEG_CLEARANCE_M, PathExpert, target_path
+from manway.planning.train_policy import load_settings
+from manway.twin.errors import InvalidInputError
 
 STEP = float(np.deg2rad(1.19))
 

@@ -2,7 +2,7 @@
 
 import json
 
-from planning.figures import reward_curves, success_bars, success_vs_time
+from manway.planning.figures import reward_curves, success_bars, success_vs_time
 
 
 def _png_size(path) -> tuple[int, int]:

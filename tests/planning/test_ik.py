@@ -6,7 +6,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from planning.ik import (
+from manway.planning.ik import (
     ELBOW_BIT,
     SHOULDER_BIT,
     WRIST_BIT,
@@ -17,9 +17,9 @@ from planning.ik import (
     solve_ik_pose,
     variant_count,
 )
-from twin import constants as c
-from twin.errors import InvalidInputError, PlanningError
-from twin.kinematics import link_transforms, tcp_pose
+from manway.twin import constants as c
+from manway.twin.errors import InvalidInputError, PlanningError
+from manway.twin.kinematics import link_transforms, tcp_pose
 
 
 def _pose_errors(q: np.ndarray, targets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -2,9 +2,9 @@
 
 import numpy as np
 
-from planning import passage as ps
-from planning.ik_numeric import pose_error, solve_ik_numeric, tcp_jacobian
-from twin.transforms import make_transform
+from manway.planning import passage as ps
+from manway.planning.ik_numeric import pose_error, solve_ik_numeric, tcp_jacobian
+from manway.twin.transforms import make_transform
 
 
 def test_pose_error_resolves_tiny_rotations():

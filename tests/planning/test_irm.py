@@ -6,8 +6,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from planning.ik import solve_ik
-from planning.irm import (
+from manway.planning.ik import solve_ik
+from manway.planning.irm import (
     BaseGrid,
     base_in_compartment,
     exhaustive_masks,
@@ -18,8 +18,8 @@ from planning.irm import (
     target_in_compartment,
     world_base_pose,
 )
-from twin.errors import InvalidInputError, PlanningError
-from twin.transforms import planar
+from manway.twin.errors import InvalidInputError, PlanningError
+from manway.twin.transforms import planar
 
 
 @pytest.fixture
@@ -126,7 +126,7 @@ def test_checker_state_is_given_back(twin, target_c):
 
 
 def test_place_base_is_eq_11_and_cached(twin, target_c):
-    from planning.irm import place_base, planar_pose
+    from manway.planning.irm import place_base, planar_pose
 
     grid = BaseGrid(x_m=(-1.0, -0.88), y_m=(-0.04, 0.04), nx=12, ny=8, yaw_deg=(-8, 8), yaw_step_deg=1.0)
     comp = planar_pose(twin.compartment_transform())
@@ -140,7 +140,7 @@ def test_place_base_is_eq_11_and_cached(twin, target_c):
 def test_cached_search_keeps_one_result_per_target_across_scenes_and_a_bounded_few(twin):
     """The target in C comes through each scene's compartment pose: its zeros come out 0.0
     or -0.0, and keyed by their bytes every scene of a shift kept its own ~30 MB result."""
-    from planning import irm
+    from manway.planning import irm
 
     grid = BaseGrid(x_m=(-1.0, -0.88), y_m=(-0.04, 0.04), nx=4, ny=4, yaw_deg=(-4, 4), yaw_step_deg=4.0)
     irm._CACHE.clear()

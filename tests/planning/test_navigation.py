@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from planning.irm import world_base_pose
-from planning.navigation import AbsoluteFix, FloorMap, Footprint, Localiser, Navigator, check_goal, plan_path
-from twin.errors import PlanningError
-from twin.transforms import wrap_angle
+from manway.planning.irm import world_base_pose
+from manway.planning.navigation import AbsoluteFix, FloorMap, Footprint, Localiser, Navigator, check_goal, plan_path
+from manway.twin.errors import PlanningError
+from manway.twin.transforms import wrap_angle
 
 B_C = np.array([-0.94, 0.0, np.deg2rad(5.0)])  # a placement in front of the man-way (C)
 

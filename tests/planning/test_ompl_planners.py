@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
-from planning import passage as ps
-from planning.ompl_planners import WINDOW_PAD_RAD, joint_window, plan, verify_plan
-from planning.trajectory import verify
-from twin import constants as c
-from twin.errors import InvalidInputError, UnknownNameError, VerificationError
+from manway.planning import passage as ps
+from manway.planning.ompl_planners import WINDOW_PAD_RAD, joint_window, plan, verify_plan
+from manway.planning.trajectory import verify
+from manway.twin import constants as c
+from manway.twin.errors import InvalidInputError, UnknownNameError, VerificationError
 
 FIXED_UVW = np.array([[0.0, 0.0, 0.0], [0.03, -0.03, 0.02], [-0.03, 0.03, 0.03]])
 SEEDS = (1, 0, 0)  # OMPL is seeded per run, so each solve takes the same samples (~1-3 s at load 7)

@@ -6,10 +6,10 @@ import json
 import numpy as np
 import pytest
 
-from planning import passage as ps
-from planning.irm import BaseGrid, cached_search, target_in_compartment
-from planning.train_policy import POLICY_DIR, check_base_pose
-from twin.errors import StateError
+from manway.planning import passage as ps
+from manway.planning.irm import BaseGrid, cached_search, target_in_compartment
+from manway.planning.train_policy import POLICY_DIR, check_base_pose
+from manway.twin.errors import StateError
 
 
 def test_base_pose_is_the_irm_b_opt(twin):

@@ -3,13 +3,13 @@
 import numpy as np
 import pytest
 
-from planning.passage import HOME_Q
-from planning.pick import GRIP_FACE_C, LOOK_HEIGHT_M, grip_tcp_pose_w, locate_dam, nominal_face_w, plan_pick
-from planning.trajectory import execute
-from twin import constants as c
-from twin.errors import PlanningError
-from twin.scenario import Scenario
-from twin.transforms import planar
+from manway.planning.passage import HOME_Q
+from manway.planning.pick import GRIP_FACE_C, LOOK_HEIGHT_M, grip_tcp_pose_w, locate_dam, nominal_face_w, plan_pick
+from manway.planning.trajectory import execute
+from manway.twin import constants as c
+from manway.twin.errors import PlanningError
+from manway.twin.scenario import Scenario
+from manway.twin.transforms import planar
 
 BASE_C = (-0.938, 0.002, np.deg2rad(5.5))  # the IRM's b_opt for the nominal layout
 
@@ -65,7 +65,7 @@ def test_pick_from_out_of_reach_is_refused(twin):
 
 def test_the_camera_locates_a_dam_placed_off_centre(twin):
     """The dam lies 1 cm off its nominal place: the camera finds its face to a few mm."""
-    from planning.ik import nearest_ik
+    from manway.planning.ik import nearest_ik
 
     comp = c.COMPARTMENT_NOMINAL_W
     t = planar(*comp) @ planar(*BASE_C)

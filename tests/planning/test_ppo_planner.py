@@ -3,12 +3,12 @@
 import numpy as np
 import pytest
 
-from planning import passage as ps
-from planning.passage_motion import plan_passage_motion
-from planning.ppo_planner import PolicyPlanner
-from planning.reward import PLANE_X_M
-from planning.train_policy import POLICY_DIR, load_policy
-from planning.trajectory import verify
+from manway.planning import passage as ps
+from manway.planning.passage_motion import plan_passage_motion
+from manway.planning.ppo_planner import PolicyPlanner
+from manway.planning.reward import PLANE_X_M
+from manway.planning.train_policy import POLICY_DIR, load_policy
+from manway.planning.trajectory import verify
 
 FIXED_UVW = np.array([[0.0, 0.0, 0.0], [0.03, 0.03, 0.01], [-0.03, 0.03, 0.03],
                       [0.03, -0.03, 0.02], [-0.03, -0.03, 0.0]])
@@ -72,8 +72,8 @@ def test_a_policy_trained_against_the_old_collision_model_is_refused(tmp_path):
     import json
     import shutil
 
-    from planning.train_policy import COLLISION_MODEL
-    from twin.errors import StateError
+    from manway.planning.train_policy import COLLISION_MODEL
+    from manway.twin.errors import StateError
 
     for ext in (".pt", ".json"):
         shutil.copy(POLICY_DIR / f"passage_dagger{ext}", tmp_path / f"p{ext}")
@@ -90,7 +90,7 @@ def test_a_policy_trained_against_the_old_collision_model_is_refused(tmp_path):
 def test_the_single_observation_actor_is_the_batch_actors_clipped_mean(planner):
     """NumpyActor.single (the rollout's per-frame pass, buffers reused) gives the batch
     pass's actions clipped to [-1, 1], frame after frame."""
-    from planning.env import GOAL_OBS_DIM
+    from manway.planning.env import GOAL_OBS_DIM
 
     rng = np.random.default_rng(4)
     act, out = planner.actor.single(), np.empty(6)

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from planning import passage as ps
-from planning.env import EnvConfig, PassageCore
-from planning.reward import (
+from manway.planning import passage as ps
+from manway.planning.env import EnvConfig, PassageCore
+from manway.planning.reward import (
     OPENING_RADIUS_M,
     ORIENT_RAMP_M,
     PLANE_X_M,
@@ -78,7 +78,7 @@ def test_orientation_potential_ramps_in_near_the_target():
 
 
 def test_core_pays_the_orientation_shaping_as_a_potential_difference():
-    from planning.env import tool_angle_rad
+    from manway.planning.env import tool_angle_rad
 
     w = RewardWeights(orientation=50.0)
     core = PassageCore(1, EnvConfig(weights=w), seed=0)

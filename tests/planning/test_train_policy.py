@@ -4,8 +4,8 @@ import argparse
 
 import pytest
 
-from planning.train_policy import FINETUNE, FINETUNE_SUCCESS_WEIGHT, TrainConfig, config_from_args
-from twin.errors import InvalidInputError
+from manway.planning.train_policy import FINETUNE, FINETUNE_SUCCESS_WEIGHT, TrainConfig, config_from_args
+from manway.twin.errors import InvalidInputError
 
 
 def _args(**kw) -> argparse.Namespace:

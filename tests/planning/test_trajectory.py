@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from planning import passage as ps
-from planning.trajectory import densify, execute, time_parameterize, verify
-from twin import constants as c
-from twin.errors import InvalidInputError, VerificationError
+from manway.planning import passage as ps
+from manway.planning.trajectory import densify, execute, time_parameterize, verify
+from manway.twin import constants as c
+from manway.twin.errors import InvalidInputError, VerificationError
 
 
 @pytest.fixture(scope="module")

@@ -5,9 +5,9 @@ from __future__ import annotations
 import pytest
 from fastapi.testclient import TestClient
 
-from server.api.main import create_app
-from server.settings import Settings
-from twin.model import keyframe_arm_q
+from manway.server.api.main import create_app
+from manway.server.settings import Settings
+from manway.twin.model import keyframe_arm_q
 
 TOKEN = "test-token-0123456789"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
@@ -91,7 +91,7 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def start_server(tmp_path, module: str = "manway_cli", **env):
+def start_server(tmp_path, module: str = "manway.cli", **env):
     """``manway serve`` (or ``module``, e.g. ``tests.server.sweep_serve``) in a subprocess on
     a free loopback port; returns (process, url)."""
     import os
@@ -106,7 +106,7 @@ def start_server(tmp_path, module: str = "manway_cli", **env):
             "MANWAY_VIEWER": "false",
             "MANWAY_DB_PATH": str(tmp_path / "runs.sqlite3"), **{k: str(v) for k, v in env.items()}}
     log = open(tmp_path / f"serve-{port}.log", "w")
-    args = ["serve", "--host", "127.0.0.1", "--port", str(port)] if module == "manway_cli" else [str(port)]
+    args = ["serve", "--host", "127.0.0.1", "--port", str(port)] if module == "manway.cli" else [str(port)]
     proc = subprocess.Popen([sys.executable, "-m", module, *args], env=full, stdout=log, stderr=subprocess.STDOUT)
     url = f"http://127.0.0.1:{port}"
     t0 = time.time()
@@ -133,7 +133,7 @@ class InProcessServer:
 
         import uvicorn
 
-        from server.api.serve import uvicorn_config
+        from manway.server.api.serve import uvicorn_config
 
         st = settings(tmp_path, port=free_port(), **kw)
         self.app = create_app(st)

@@ -6,7 +6,7 @@ from the real move and the twin's own truth: the compartment where the twin has 
 base where it stands. The components themselves are tested in their own modules.
 """
 
-from server.task.models import (
+from manway.server.task.models import (
     PHASES,
     AttachResult,
     ErrorRates,
@@ -26,9 +26,9 @@ from server.task.models import (
     in_c,
     world,
 )
-from server.task.phases.common import move_and_wait
+from manway.server.task.phases.common import move_and_wait
+from manway.twin.transforms import planar_of
 from tests.server.conftest import HOME_Q
-from twin.transforms import planar_of
 
 SPEED = {}  # phase -> fraction of the velocity limits (slow where a test e-stops)
 NO_ERROR = ErrorRates(translation_pct=0.0, orientation_pct=0.0)
@@ -48,7 +48,7 @@ def _result(phase: Phase, twin, out, back):
     if phase == Phase.PERCEIVE:
         return perceived_as_truth(twin)
     if phase == Phase.PLAN_BASE:
-        from planning.irm import base_in_compartment
+        from manway.planning.irm import base_in_compartment
 
         stats = IrmStats(cells=0, yaw_samples=0, poses_evaluated=0, reachable_poses=0, ik_solutions=0,
                          feasible_poses=0, best_count=0, collision_checked_poses=0, collision_checks=0,

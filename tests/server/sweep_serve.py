@@ -8,9 +8,9 @@ import sys
 
 import uvicorn
 
-from server.api.main import create_app
-from server.api.serve import uvicorn_config
-from server.settings import Settings
+from manway.server.api.main import create_app
+from manway.server.api.serve import uvicorn_config
+from manway.server.settings import Settings
 from tests.server.sweep import SPEED, SWEEP
 
 if __name__ == "__main__":

@@ -4,7 +4,7 @@ import json
 import re
 from pathlib import Path
 
-from server.settings import Settings
+from manway.server.settings import Settings
 
 ROOT = Path(__file__).resolve().parents[2]
 

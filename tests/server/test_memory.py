@@ -5,7 +5,7 @@ import threading
 
 import pytest
 
-from server import memory
+from manway.server import memory
 
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's malloc_trim")
 

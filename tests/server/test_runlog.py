@@ -9,10 +9,10 @@ import time
 import httpx
 import pytest
 
-from server.api.main import create_app
-from server.runlog import RunLog
+from manway.server.api.main import create_app
+from manway.server.runlog import RunLog
+from manway.twin.errors import UnavailableError
 from tests.server.conftest import AUTH, HOME_Q, STILL, client_for, cmd, err, settings, start_server, wait_still
-from twin.errors import UnavailableError
 
 
 def _log(tmp_path, n: int = 8, name: str = "a.sqlite3") -> RunLog:
@@ -77,7 +77,7 @@ def test_a_cut_off_tail_is_detected_against_a_recorded_head_and_by_the_writer(tm
 def test_an_edit_re_hashed_without_the_key_is_detected(tmp_path):
     """The attacker edits row 3 and recomputes every later hash, plain SHA-256 (the old
     chain) or HMAC with a guessed key: the chain verifies its links but not its keys."""
-    from server import logchain
+    from manway.server import logchain
 
     log = _log(tmp_path)
     log.close()
@@ -131,7 +131,7 @@ def test_flipped_bytes_are_reported_not_raised(tmp_path):
 
 
 def logchain_verify(path):
-    from server import logchain
+    from manway.server import logchain
 
     return logchain.verify(str(path), logchain.load_key(str(path), create=False), 1)
 
@@ -151,7 +151,7 @@ def test_the_key_lives_outside_the_database_and_is_never_replaced(tmp_path):
 
 
 def test_a_log_from_before_the_keyed_chain_verifies_and_says_where_the_key_starts(tmp_path):
-    from server import logchain
+    from manway.server import logchain
 
     path = tmp_path / "old.sqlite3"
     db = sqlite3.connect(path)

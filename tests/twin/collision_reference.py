@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from twin.collision import CollisionChecker
+from manway.twin.collision import CollisionChecker
 
 DIST_MAX_M = 0.3  # farther pairs are reported at this distance
 

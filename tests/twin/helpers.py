@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from planning.ik_numeric import solve_ik_numeric
-from twin.twin import Twin
+from manway.planning.ik_numeric import solve_ik_numeric
+from manway.twin.twin import Twin
 
 
 def tool_down_pose(p_base: np.ndarray, yaw: float = 0.0) -> np.ndarray:

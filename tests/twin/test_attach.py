@@ -4,8 +4,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from twin import constants as c
-from twin.errors import UnknownNameError
+from manway.twin import constants as c
+from manway.twin.errors import UnknownNameError
 
 
 def place_dam_at_seat(twin, offset_m=(0.0, 0.0, 0.0)):

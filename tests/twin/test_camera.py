@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from twin import constants as c
-from twin.camera import backproject, stereo_sigma_m, transform_points
+from manway.twin import constants as c
+from manway.twin.camera import backproject, stereo_sigma_m, transform_points
 
 
 def test_fields_of_view_match_the_data_sheet(twin):

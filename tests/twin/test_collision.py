@@ -4,12 +4,12 @@ import mujoco
 import numpy as np
 import pytest
 
+from manway.twin import constants as c
+from manway.twin.collision import CollisionChecker
+from manway.twin.errors import InvalidInputError
+from manway.twin.scenario import Scenario
+from manway.twin.transforms import planar
 from tests.twin.helpers import ik_world
-from twin import constants as c
-from twin.collision import CollisionChecker
-from twin.errors import InvalidInputError
-from twin.scenario import Scenario
-from twin.transforms import planar
 
 IN_FRONT = Scenario(seed=None, compartment_pose=c.COMPARTMENT_NOMINAL_W, robot_start=(1.55, 0.0, 0.0))
 
@@ -113,7 +113,7 @@ def test_the_margin_holds_between_geoms_in_other_bodies():
     """MuJoCo's midphase culls body pairs by the body margins; the checker grows them with its
     geom margins, so the gripper a few mm inside the margin of the seat plate (a body of its
     own) is a collision, and the contact names it."""
-    from planning import passage as ps
+    from manway.planning import passage as ps
 
     scene = ps.PassageScene.nominal()
     q = ps.goal_configuration(scene, scene.checker(0.0), ps.TARGET_SITE_C)
@@ -133,7 +133,7 @@ def test_the_margin_holds_between_geoms_in_other_bodies():
 def test_the_held_dam_has_its_own_margin_against_the_seat_plate():
     """At the attach pose the dam face is 5 mm from the seat plate by design: no collision at
     the default seat margin (0), a collision at 10 mm, and the clearance says 5 mm when asked."""
-    from planning import passage as ps
+    from manway.planning import passage as ps
 
     scene = ps.PassageScene.nominal()
     q = ps.goal_configuration(scene, scene.checker(0.0), ps.TARGET_SITE_C)
@@ -156,9 +156,9 @@ BAND_M = 5e-4  # poses whose nearest pair lies within this of its threshold are 
 def passage_poses():
     """Arm configurations [rad] along the committed policy's passages to 8 targets, each frame
     jittered (0.02-0.08 rad): the dam in the man-way, near the rim and the seat plate."""
-    from planning import passage as ps
-    from planning.ppo_planner import PolicyPlanner
-    from planning.train_policy import load_policy
+    from manway.planning import passage as ps
+    from manway.planning.ppo_planner import PolicyPlanner
+    from manway.planning.train_policy import load_policy
 
     policy, cfg = load_policy("passage_dagger")
     planner = PolicyPlanner(policy, cfg, final_approach=False)
@@ -203,7 +203,7 @@ def test_the_held_dam_passage_agrees_with_the_reference(passage_poses, margin):
     """2400 poses in and around the man-way and 1500 over the joint range with the dam held, at
     0 and the policy's 15 mm: the checker says collision exactly where some pair is closer than
     its rule."""
-    from planning import passage as ps
+    from manway.planning import passage as ps
 
     qs = np.concatenate([passage_poses, uniform_poses(1500, 2324)])
     ck = ps.PassageScene.nominal().checker(margin, holding=True)
@@ -217,7 +217,7 @@ def test_the_held_dam_passage_agrees_with_the_reference(passage_poses, margin):
 def test_the_arm_alone_agrees_with_the_reference_over_the_joint_range(passage_poses):
     """1500 uniform poses (floor, stand, wall, self) and the passage poses without the dam held,
     against the free dam on its stand, at a 10 mm margin and a 5 mm seat margin."""
-    from planning import passage as ps
+    from manway.planning import passage as ps
 
     qs = np.concatenate([uniform_poses(1500, 2323), passage_poses[:1000]])
     ck = ps.PassageScene.nominal().checker(0.010, holding=False, seat_margin_m=0.005)
@@ -230,7 +230,7 @@ def test_the_arm_alone_agrees_with_the_reference_over_the_joint_range(passage_po
 def test_clearance_matches_mj_geom_distance_within_a_millimetre(passage_poses):
     """The query's clearance against the smallest mj_geomDistance over the pairs it measures,
     wherever the robot is clear (the held dam's seat plate only when included)."""
-    from planning import passage as ps
+    from manway.planning import passage as ps
     from tests.twin.collision_reference import DIST_MAX_M, Reference
 
     ck = ps.PassageScene.nominal().checker(0.0, holding=True)
@@ -260,7 +260,7 @@ def test_clearance_matches_mj_geom_distance_within_a_millimetre(passage_poses):
 def test_small_steps_toward_contact_agree_with_the_reference(passage_poses):
     """The box-box check remembers its slack between queries; walking in small steps from the
     policy's frames into the jittered poses (the rollout's pattern) must not outrun it."""
-    from planning import passage as ps
+    from manway.planning import passage as ps
 
     ck = ps.PassageScene.nominal().checker(0.015, holding=True)
     rng = np.random.default_rng(2325)

@@ -5,9 +5,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from twin import distractors as dis
-from twin.errors import UnknownNameError
-from twin.twin import Twin
+from manway.twin import distractors as dis
+from manway.twin.errors import UnknownNameError
+from manway.twin.twin import Twin
 
 
 @pytest.fixture(scope="module")
@@ -40,7 +40,7 @@ def test_a_layout_keeps_the_working_area_and_the_robot_clear(dtwin):
 
 
 def test_an_occluder_hides_part_of_the_wall_and_parks_again(dtwin):
-    from perception.dataset import place_view
+    from manway.perception.dataset import place_view
 
     dtwin.reset(7)
     dtwin.distractors.park(dtwin.data)

@@ -6,7 +6,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from twin.model import load_model
+from manway.twin.model import load_model
 
 REF = Path(__file__).resolve().parents[3] / "shared/assets/doosan-m1013/m1013.xml"
 REF_TO_PROJECT = {"world": "arm_base"}

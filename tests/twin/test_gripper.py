@@ -2,10 +2,10 @@
 
 import numpy as np
 
+from manway.twin import constants as c
+from manway.twin.scenario import Scenario
+from manway.twin.transforms import quat_to_mat
 from tests.twin.helpers import ik_world, move_and_settle, tool_down_pose
-from twin import constants as c
-from twin.scenario import Scenario
-from twin.transforms import quat_to_mat
 
 NEAR_STAND = Scenario(seed=None, compartment_pose=c.COMPARTMENT_NOMINAL_W,
                       robot_start=(1.45, -0.80, 0.0))

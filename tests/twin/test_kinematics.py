@@ -4,9 +4,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from twin import constants as c
-from twin.kinematics import flange_pose, link_transforms, tcp_pose
-from twin.model import Ids, load_model
+from manway.twin import constants as c
+from manway.twin.kinematics import flange_pose, link_transforms, tcp_pose
+from manway.twin.model import Ids, load_model
 
 
 def test_mjcf_equals_dh_table_at_100_random_configurations(rng):

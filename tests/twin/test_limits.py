@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from twin import constants as c
-from twin.errors import InvalidInputError, LimitError, StateError
+from manway.twin import constants as c
+from manway.twin.errors import InvalidInputError, LimitError, StateError
 
 
 @pytest.mark.parametrize(

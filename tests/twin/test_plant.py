@@ -2,11 +2,11 @@
 
 import pytest
 
-from twin import constants as c
-from twin.assets_gen import compartment_xml
-from twin.errors import InvalidInputError
-from twin.plant import scene_path
-from twin.twin import Twin
+from manway.twin import constants as c
+from manway.twin.assets_gen import compartment_xml
+from manway.twin.errors import InvalidInputError
+from manway.twin.plant import scene_path
+from manway.twin.twin import Twin
 
 
 def test_an_as_built_scene_scales_the_compartment_and_keeps_the_design_untouched():

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from twin.scenario import sample
+from manway.twin.scenario import sample
 
 
 def test_same_seed_same_scenario():

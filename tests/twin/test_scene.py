@@ -4,9 +4,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from twin import constants as c
-from twin.assets_gen import compartment_xml
-from twin.model import load_model
+from manway.twin import constants as c
+from manway.twin.assets_gen import compartment_xml
+from manway.twin.model import load_model
 
 
 def test_compartment_xml_is_generated_from_constants():
@@ -57,9 +57,9 @@ def test_link_masses_are_the_published_ones():
 
 
 def test_keyframes_are_read_from_the_model_by_name(twin):
-    from planning.passage import HOME_Q
-    from twin.errors import UnknownNameError
-    from twin.model import keyframe_arm_q
+    from manway.planning.passage import HOME_Q
+    from manway.twin.errors import UnknownNameError
+    from manway.twin.model import keyframe_arm_q
 
     with pytest.raises(UnknownNameError,
                        match=r"no key named 'hom'; valid: \['home', 'stow', 'perceive', 'camera_check'\]"):

@@ -4,8 +4,8 @@ image and moves the reported cameras together."""
 import numpy as np
 import pytest
 
-from twin.sensor_faults import biased_depth, misreported_pose, mount_error
-from twin.transforms import rotation_angle_deg
+from manway.twin.sensor_faults import biased_depth, misreported_pose, mount_error
+from manway.twin.transforms import rotation_angle_deg
 
 
 def test_bias_and_scale_apply_to_valid_depth_only(twin):

@@ -4,7 +4,7 @@ from importlib import metadata
 
 import mujoco
 
-from twin.stack import describe, versions
+from manway.twin.stack import describe, versions
 
 
 def test_versions_are_the_installed_ones():

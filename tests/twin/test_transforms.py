@@ -5,7 +5,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from twin.transforms import planar, planar_error, planar_of, yaw_of
+from manway.twin.transforms import planar, planar_error, planar_of, yaw_of
 
 angles = st.floats(-4 * np.pi, 4 * np.pi, allow_nan=False)
 coords = st.floats(-10, 10, allow_nan=False)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from server.api.routes import (
+from manway.server.api.routes import (
     components,
     events,
     health,

@@ -6,8 +6,8 @@ from typing import Annotated, Literal
 
 from fastapi import APIRouter, Path, Query
 
-from server.api import schemas as s
-from server.api.deps import READ, READ_ERRORS, Idem, Svc, errors
+from manway.server.api import schemas as s
+from manway.server.api.deps import READ, READ_ERRORS, Idem, Svc, errors
 
 router = APIRouter(prefix="/api", tags=["history"], dependencies=READ, responses=READ_ERRORS)
 

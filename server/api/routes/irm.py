@@ -5,8 +5,8 @@ from __future__ import annotations
 from fastapi import APIRouter
 from fastapi.responses import Response
 
-from server.api import schemas as s
-from server.api.deps import COMMAND, COMMAND_ERRORS, READ, READ_ERRORS, Svc, errors
+from manway.server.api import schemas as s
+from manway.server.api.deps import COMMAND, COMMAND_ERRORS, READ, READ_ERRORS, Svc, errors
 
 router = APIRouter(prefix="/api/irm", tags=["irm"])
 

@@ -6,8 +6,8 @@ from typing import Annotated
 
 from fastapi import APIRouter, Query
 
-from server.api import schemas as s
-from server.api.deps import READ, READ_ERRORS, Svc
+from manway.server.api import schemas as s
+from manway.server.api.deps import READ, READ_ERRORS, Svc
 
 router = APIRouter(prefix="/api/layers", tags=["layers"], dependencies=READ, responses=READ_ERRORS)
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from fastapi import APIRouter
 
-from server.api import schemas as s
-from server.api.deps import COMMAND, COMMAND_ERRORS, Idem, IdemKey, Svc, errors, idempotent
+from manway.server.api import schemas as s
+from manway.server.api.deps import COMMAND, COMMAND_ERRORS, Idem, IdemKey, Svc, errors, idempotent
 
 router = APIRouter(prefix="/api", tags=["policy"])
 

@@ -9,8 +9,18 @@ from __future__ import annotations
 
 from fastapi import APIRouter
 
-from server.api import schemas as s
-from server.api.deps import COMMAND, COMMAND_ERRORS, READ, READ_ERRORS, Idem, IdemKey, OptionalIdemKey, Svc, idempotent
+from manway.server.api import schemas as s
+from manway.server.api.deps import (
+    COMMAND,
+    COMMAND_ERRORS,
+    READ,
+    READ_ERRORS,
+    Idem,
+    IdemKey,
+    OptionalIdemKey,
+    Svc,
+    idempotent,
+)
 
 router = APIRouter(prefix="/api", tags=["robot"])
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from fastapi import APIRouter
 
-from server.api import schemas as s
-from server.api.deps import COMMAND, COMMAND_ERRORS, Svc
+from manway.server.api import schemas as s
+from manway.server.api.deps import COMMAND, COMMAND_ERRORS, Svc
 
 router = APIRouter(prefix="/api", tags=["scene"])
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 from fastapi import APIRouter, Request
 from fastapi.responses import Response
 
-from server.api import schemas as s
-from server.api.deps import READ, READ_ERRORS
+from manway.server.api import schemas as s
+from manway.server.api.deps import READ, READ_ERRORS
 
 router = APIRouter(prefix="/api", tags=["view"], dependencies=READ, responses=READ_ERRORS)
 
@@ -45,10 +45,10 @@ def get_perceived(request: Request) -> Response:
     """The colour image now with the compartment drawn where PERCEIVE estimated it (the
     hold after PERCEIVE: where the dots miss the compartment, the estimate is off); 404
     before PERCEIVE has a result in this run."""
-    from server.task.models import Phase
-    from server.view.camera import encode
-    from server.view.overlay import draw_model
-    from twin.errors import NotFoundError
+    from manway.server.task.models import Phase
+    from manway.server.view.camera import encode
+    from manway.server.view.overlay import draw_model
+    from manway.twin.errors import NotFoundError
 
     res = request.app.state.console.machine.results.get(Phase.PERCEIVE)
     if res is None:

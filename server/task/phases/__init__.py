@@ -18,13 +18,13 @@ FAULT saying what is missing; nothing is ever filled in with a canned result.
 
 from __future__ import annotations
 
-from server.task.phases.attach import attach
-from server.task.phases.insert import insert
-from server.task.phases.navigate import navigate
-from server.task.phases.perceive import perceive
-from server.task.phases.pick import pick
-from server.task.phases.plan_base import plan_base
-from server.task.phases.retract import retract
+from manway.server.task.phases.attach import attach
+from manway.server.task.phases.insert import insert
+from manway.server.task.phases.navigate import navigate
+from manway.server.task.phases.perceive import perceive
+from manway.server.task.phases.pick import pick
+from manway.server.task.phases.plan_base import plan_base
+from manway.server.task.phases.retract import retract
 
 HANDLERS = {
     "PERCEIVE": perceive,

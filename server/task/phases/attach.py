@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from server.task.context import PhaseContext
-from server.task.models import AttachResult
-from twin.errors import VerificationError
+from manway.server.task.context import PhaseContext
+from manway.server.task.models import AttachResult
+from manway.twin.errors import VerificationError
 
 
 def attach(ctx: PhaseContext) -> AttachResult:

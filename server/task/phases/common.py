@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from server.task.context import PhaseContext
-from server.task.models import JointMoveResult
-from twin.errors import UnavailableError
+from manway.server.task.context import PhaseContext
+from manway.server.task.models import JointMoveResult
+from manway.twin.errors import UnavailableError
 
 MOVE_SPEED = 0.5  # fraction of the velocity limits for the phases' joint moves
 
@@ -36,8 +36,8 @@ def move_and_wait(ctx: PhaseContext, q, speed: float = MOVE_SPEED) -> JointMoveR
 def calibrated_frame(ctx: PhaseContext):
     """A D435i frame corrected with this run's camera check (PERCEIVE's: the mounting and the
     depth bias and scale it measured hold for the run); uncorrected before PERCEIVE."""
-    from perception.camcheck import Calibration, apply_calibration
-    from server.task.models import Phase
+    from manway.perception.camcheck import Calibration, apply_calibration
+    from manway.server.task.models import Phase
 
     frame = ctx.sim.render_rgbd()
     per = ctx.results.get(Phase.PERCEIVE)

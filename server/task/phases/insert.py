@@ -14,8 +14,8 @@ import threading
 
 import numpy as np
 
-from server.task.context import PhaseContext
-from server.task.models import (
+from manway.server.task.context import PhaseContext
+from manway.server.task.models import (
     BaseReplacement,
     FallbackTry,
     InsertResult,
@@ -24,9 +24,9 @@ from server.task.models import (
     Phase,
     in_c,
 )
-from server.task.phases.common import component
-from twin.errors import NotFoundError
-from twin.transforms import planar_error, planar_of
+from manway.server.task.phases.common import component
+from manway.twin.errors import NotFoundError
+from manway.twin.transforms import planar_error, planar_of
 
 
 def insert(ctx: PhaseContext) -> InsertResult:
@@ -60,9 +60,9 @@ class Policy:
     STOP_M, STOP_DEG = 0.003, 1.0
 
     def __init__(self, names=("passage_dagger", "ppo_waypoint", "ppo_waypoint_paper")):
-        from planning import passage, trajectory
-        from planning.ppo_planner import PolicyPlanner
-        from planning.train_policy import POLICY_DIR, load_policy
+        from manway.planning import passage, trajectory
+        from manway.planning.ppo_planner import PolicyPlanner
+        from manway.planning.train_policy import POLICY_DIR, load_policy
 
         have = [n for n in names if (POLICY_DIR / f"{n}.pt").exists()]
         if not have:
@@ -78,14 +78,14 @@ class Policy:
     def base_in_c(self, twin, compartment_w=None) -> np.ndarray:
         """The base pose (x, y, yaw) in C, by ``compartment_w`` (perceived, x, y, yaw in W)
         or, for a manual command, the twin's compartment pose."""
-        from planning.irm import base_in_compartment
+        from manway.planning.irm import base_in_compartment
 
         if compartment_w is None:
             compartment_w = planar_of(twin.compartment_transform())
         return base_in_compartment(compartment_w, twin.base_pose())
 
     def _check_scene(self, twin, compartment_w=None) -> None:
-        from twin.errors import StateError
+        from manway.twin.errors import StateError
 
         want = self.base_pose_c
         base = self.base_in_c(twin, compartment_w)
@@ -101,7 +101,7 @@ class Policy:
     def _replace_base(self, ctx: PhaseContext, comp, before: np.ndarray, want: np.ndarray) -> BaseReplacement:
         """Turn in place to the wanted yaw, then drive along the heading to the wanted
         position (both verified moves); a held twist v for T s covers v T."""
-        from twin.transforms import wrap_angle
+        from manway.twin.transforms import wrap_angle
 
         m = ctx.motion
         dyaw = float(wrap_angle(want[2] - before[2]))
@@ -126,9 +126,9 @@ class Policy:
         joint moves), so that the man-way guard looks through the whole opening from beyond
         the D435i's 0.3 m minimum depth before the passage: at home the opening is 0.3 m
         away, and the learned passage enters it within about 1 s."""
-        from planning.ik_numeric import solve_ik_numeric
-        from twin.errors import PlanningError
-        from twin.kinematics import tcp_pose
+        from manway.planning.ik_numeric import solve_ik_numeric
+        from manway.twin.errors import PlanningError
+        from manway.twin.kinematics import tcp_pose
 
         with ctx.sim.access() as twin:
             q_home = twin.state().q_ref
@@ -151,7 +151,7 @@ class Policy:
     def plan(self, motion, target_c=None, speed: float = INSERT_SPEED, compartment_w=None):
         """Plan and verify the passage to ``target_c`` (nothing moves): the
         VerifiedTrajectory and its description (:class:`PassageResult`)."""
-        from planning.passage_motion import plan_passage_motion
+        from manway.planning.passage_motion import plan_passage_motion
 
         target = np.asarray(self.passage.TARGET_SITE_C if target_c is None else target_c, float)
         with motion.exclusive(compartment_w) as checker:
@@ -180,7 +180,7 @@ class Policy:
         re-placed there by verified twist moves (turn in place, then straight along the
         heading; by the perceived compartment pose), then the passage is planned, verified
         and run."""
-        from server.task.phases.common import at_home
+        from manway.server.task.phases.common import at_home
 
         comp = ctx.result(Phase.PERCEIVE).compartment_w.array()
         with ctx.sim.access() as twin:
@@ -218,8 +218,8 @@ class Policy:
     def _resume(self, ctx: PhaseContext, traj, planned, before):
         """The rest of the interrupted passage from where the arm stands, verified again
         (the same margin and speed): the first attempt's description, and what ran now."""
-        from server.task.models import Resumed
-        from server.task.paths import Leg, remaining
+        from manway.server.task.models import Resumed
+        from manway.server.task.paths import Leg, remaining
 
         passage, replaced = planned
         with ctx.sim.access() as twin:

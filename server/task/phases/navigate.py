@@ -11,11 +11,11 @@ import threading
 
 import numpy as np
 
-from server.task import table4
-from server.task.context import PhaseContext
-from server.task.models import DriveResult, NavigateResult, Phase, world
-from server.task.phases.common import component
-from twin.errors import NotFoundError
+from manway.server.task import table4
+from manway.server.task.context import PhaseContext
+from manway.server.task.models import DriveResult, NavigateResult, Phase, world
+from manway.server.task.phases.common import component
+from manway.twin.errors import NotFoundError
 
 
 def navigate(ctx: PhaseContext) -> NavigateResult:
@@ -25,7 +25,7 @@ def navigate(ctx: PhaseContext) -> NavigateResult:
 
 class Navigation:
     def __init__(self):
-        from planning.navigation import Navigator
+        from manway.planning.navigation import Navigator
 
         self.navigator = Navigator
 

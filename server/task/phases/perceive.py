@@ -18,9 +18,9 @@ import threading
 
 import numpy as np
 
-from server.task import table4
-from server.task.context import PhaseContext
-from server.task.models import (
+from manway.server.task import table4
+from manway.server.task.context import PhaseContext
+from manway.server.task.models import (
     CameraCheck,
     Frame,
     PerceiveResult,
@@ -29,9 +29,9 @@ from server.task.models import (
     Pose,
     world,
 )
-from server.task.phases.common import component, keyframe_q, move_and_wait
-from twin.errors import LimitError, NotFoundError, PlanningError, StateError, UnavailableError, VerificationError
-from twin.transforms import planar, planar_error, planar_of, wrap_angle
+from manway.server.task.phases.common import component, keyframe_q, move_and_wait
+from manway.twin.errors import LimitError, NotFoundError, PlanningError, StateError, UnavailableError, VerificationError
+from manway.twin.transforms import planar, planar_error, planar_of, wrap_angle
 
 
 def perceive(ctx: PhaseContext) -> PerceiveResult:
@@ -46,8 +46,8 @@ def _finite(x: float) -> float | None:
 
 class Perception:
     def __init__(self, method: str):
-        from perception.estimator import estimate_compartment_pose
-        from perception.fusion import fuse_depth
+        from manway.perception.estimator import estimate_compartment_pose
+        from manway.perception.fusion import fuse_depth
 
         self.method, self.estimate, self.fuse = method, estimate_compartment_pose, fuse_depth
         self._lock = threading.Lock()  # one estimate at a time (the phase's and the service's)
@@ -55,7 +55,7 @@ class Perception:
     STALE_S = 0.05  # a frame taken this long before it was asked for (simulated s) is refused
 
     def __call__(self, ctx: PhaseContext) -> PerceiveResult:
-        from perception import active
+        from manway.perception import active
 
         move_and_wait(ctx, keyframe_q(ctx, "perceive"))
         ctx.check_cancel()
@@ -96,7 +96,7 @@ class Perception:
         configured one) from ``frames`` frames of the camera as it looks now (a burst of one
         instant; more than one are fused by the per-pixel median depth); nothing moves,
         nothing is remembered."""
-        from perception.train import DEFAULT_CHECKPOINT
+        from manway.perception.train import DEFAULT_CHECKPOINT
 
         method = method or self.method
         if method in ("hybrid", "dope") and not DEFAULT_CHECKPOINT.exists():
@@ -167,10 +167,10 @@ class PhaseObserver:
     def move_to(self, view):
         """Turn towards the view, drive straight to it, turn to its heading, then tilt the arm;
         each base move checked against the sensed obstacles, then by the motion module."""
-        from perception.active import obstacle_points, path_clear
-        from perception.dataset import base_pose_for_camera, view_arm_q
-        from planning.navigation import Footprint
-        from server.task.motion import predict_base_path
+        from manway.perception.active import obstacle_points, path_clear
+        from manway.perception.dataset import base_pose_for_camera, view_arm_q
+        from manway.planning.navigation import Footprint
+        from manway.server.task.motion import predict_base_path
 
         ctx = self.ctx
         with ctx.sim.access() as twin:

@@ -11,11 +11,18 @@ from __future__ import annotations
 
 import numpy as np
 
-from server.task.context import PhaseContext
-from server.task.models import Phase, PickResult, PickSegments, Resumed
-from server.task.paths import Leg, remaining
-from server.task.phases.common import MOVE_SPEED, calibrated_frame, component, keyframe_q, move_and_wait, run_verified
-from twin.errors import StateError, VerificationError
+from manway.server.task.context import PhaseContext
+from manway.server.task.models import Phase, PickResult, PickSegments, Resumed
+from manway.server.task.paths import Leg, remaining
+from manway.server.task.phases.common import (
+    MOVE_SPEED,
+    calibrated_frame,
+    component,
+    keyframe_q,
+    move_and_wait,
+    run_verified,
+)
+from manway.twin.errors import StateError, VerificationError
 
 SETTLE_S = 0.3  # simulated time the released dam is given to settle on its stand
 
@@ -31,7 +38,7 @@ class Pick:
     with the vacuum switched on before the descent; the seal and the hold are checked."""
 
     def __init__(self):
-        from planning import passage, pick
+        from manway.planning import passage, pick
 
         self.pick, self.home = pick, passage.HOME_Q
 
@@ -45,7 +52,7 @@ class Pick:
         return self._pick(ctx)
 
     def _pick(self, ctx: PhaseContext) -> PickResult:
-        from twin.transforms import planar
+        from manway.twin.transforms import planar
 
         comp = ctx.result(Phase.PERCEIVE).compartment_w.array()
         expected = self.pick.nominal_face_w(planar(*comp))
@@ -113,7 +120,7 @@ class Pick:
         check it lies there, and take the arm home the way the carry came; every segment
         verified before it moves. Raises PlanningError or VerificationError (nothing
         moved) when no verified way exists."""
-        from twin.transforms import make_transform, planar
+        from manway.twin.transforms import make_transform, planar
 
         comp = ctx.result(Phase.PERCEIVE).compartment_w.array()
         m, p = ctx.motion, self.pick

@@ -12,8 +12,8 @@ import time
 
 import numpy as np
 
-from server.task.context import PhaseContext
-from server.task.models import (
+from manway.server.task.context import PhaseContext
+from manway.server.task.models import (
     Frame,
     IrmCell,
     IrmGrid,
@@ -27,8 +27,8 @@ from server.task.models import (
     in_c,
     world,
 )
-from server.task.phases.common import component
-from twin.errors import NotFoundError
+from manway.server.task.phases.common import component
+from manway.twin.errors import NotFoundError
 
 
 def plan_base(ctx: PhaseContext) -> PlanBaseResult:
@@ -38,7 +38,7 @@ def plan_base(ctx: PhaseContext) -> PlanBaseResult:
 
 class BasePlacement:
     def __init__(self):
-        from planning import irm
+        from manway.planning import irm
 
         self.irm = irm
         self._lock = threading.Lock()  # one search at a time: each takes the CPU for seconds
@@ -50,7 +50,7 @@ class BasePlacement:
         paper's), with a fresh collision checker synced to the twin and keeping
         ``margin_m``. With ``cache`` the result is kept for the process (the task's
         search); returns (``IRMResult``, whether it came from the cache)."""
-        from twin.collision import CollisionChecker
+        from manway.twin.collision import CollisionChecker
 
         with sim.access() as twin:
             target = self.irm.target_in_compartment(twin) if target_c is None else target_c

@@ -6,10 +6,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from server.task.context import PhaseContext
-from server.task.models import Phase, RetractResult, ReversedPath
-from server.task.paths import Leg, remaining
-from server.task.phases.common import MOVE_SPEED, at_home, keyframe_q, move_and_wait
+from manway.server.task.context import PhaseContext
+from manway.server.task.models import Phase, RetractResult, ReversedPath
+from manway.server.task.paths import Leg, remaining
+from manway.server.task.phases.common import MOVE_SPEED, at_home, keyframe_q, move_and_wait
 
 LEAVE_M = 0.03  # TCP travel off the released dam's face checked without the dam (the cups touch it)
 
@@ -18,7 +18,7 @@ def retract_legs(path: np.ndarray, margin_m: float) -> list[Leg]:
     """The inserted joint path (K, 6) [rad] reversed, as legs: its first ``LEAVE_M`` of TCP
     travel with the released dam left out of the query and no margin (the cups start on
     its face), the rest with ``margin_m``."""
-    from twin.kinematics import tcp_pose
+    from manway.twin.kinematics import tcp_pose
 
     rev = np.asarray(path, float)[::-1]
     tcp = tcp_pose(rev)[:, :3, 3]

@@ -5,7 +5,7 @@ import hypothesis.strategies as st
 import pytest
 from hypothesis import HealthCheck, given, settings
 
-from server.api.main import create_app
+from manway.server.api.main import create_app
 from tests.server.conftest import client_for, cmd
 from tests.server.conftest import settings as app_settings
 

@@ -5,8 +5,8 @@ from pathlib import Path
 import pytest
 from starlette.websockets import WebSocketDisconnect
 
-from server.api.main import create_app
-from server.api.security import require_read, require_token
+from manway.server.api.main import create_app
+from manway.server.api.security import require_read, require_token
 from tests.server.conftest import AUTH, TOKEN, client_for, err, settings
 
 
@@ -26,7 +26,7 @@ def _access(route) -> object:
 
 
 def test_every_command_route_needs_the_token_and_every_route_is_in_openapi(client):
-    from server.api.routes import ROUTERS
+    from manway.server.api.routes import ROUTERS
 
     paths = client.get("/openapi.json").json()["paths"]
     inventory = {r.path: (_access(r), r.methods) for router in ROUTERS for r in router.routes}
@@ -51,7 +51,7 @@ def test_every_command_route_needs_the_token_and_every_route_is_in_openapi(clien
 
 
 def test_every_resource_has_one_router_included_from_one_place():
-    from server.api import routes
+    from manway.server.api import routes
 
     modules = sorted(p.stem for p in Path(routes.__file__).parent.glob("*.py") if p.stem != "__init__")
     assert len(routes.ROUTERS) == len(modules)
@@ -123,7 +123,7 @@ def test_a_foreign_host_header_is_refused_on_every_route(client, host, ok):
 def test_allowed_host_names_default_to_the_machine_and_the_bound_name():
     import socket
 
-    from server.settings import Settings
+    from manway.server.settings import Settings
 
     names = Settings(host="console.plant.example").allowed_host_names()
     assert {"localhost", "console.plant.example", socket.gethostname().lower()} <= names

@@ -206,7 +206,7 @@ def test_reads_history_metrics_and_log(client):
 
 
 def test_policy_execute_runs_the_trained_policy_verified(client):
-    from planning.passage import BASE_POSE_C
+    from manway.planning.passage import BASE_POSE_C
 
     comps = client.get("/api/components").json()["policy"]
     if not comps["available"]:

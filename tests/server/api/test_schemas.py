@@ -2,7 +2,7 @@
 
 import pytest
 
-from server.api.main import create_app
+from manway.server.api.main import create_app
 from tests.server.conftest import settings
 
 # raw JSON on purpose: the run log's rows and commands as they were logged

@@ -8,7 +8,7 @@ import time
 import numpy as np
 import pytest
 
-from planning.passage import BASE_POSE_C
+from manway.planning.passage import BASE_POSE_C
 from tests.server.conftest import AUTH, HOME_Q, cmd, wait_state, wait_still
 
 

@@ -8,7 +8,7 @@ import time
 import pytest
 from starlette.websockets import WebSocketDisconnect
 
-from server.api.main import create_app
+from manway.server.api.main import create_app
 from tests.server.conftest import TOKEN, InProcessServer, client_for, settings
 from tests.server.sweep import SWEEP
 

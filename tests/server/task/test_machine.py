@@ -10,8 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from perception.train import DEFAULT_CHECKPOINT
-from server.task.machine import PHASES
+from manway.perception.train import DEFAULT_CHECKPOINT
+from manway.server.task.machine import PHASES
 from tests.server.conftest import AUTH, HOME_Q, cmd, err, task_record, wait_state, wait_still
 from tests.server.sweep import SPEED
 

@@ -5,8 +5,8 @@ import hypothesis.strategies as st
 from hypothesis import HealthCheck, settings
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, rule
 
-from server.api.main import create_app
-from server.task.machine import PHASES
+from manway.server.api.main import create_app
+from manway.server.task.machine import PHASES
 from tests.server.conftest import AUTH, HOME_Q, client_for, cmd, task_record, wait_still
 from tests.server.conftest import settings as app_settings
 from tests.server.sweep import SWEEP

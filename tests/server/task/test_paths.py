@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from server.task.paths import Leg, back_along, cut_loops, locate, remaining
-from twin.errors import InvalidInputError, StateError
+from manway.server.task.paths import Leg, back_along, cut_loops, locate, remaining
+from manway.twin.errors import InvalidInputError, StateError
 
 
 def line(a, b, n=11):

@@ -7,19 +7,19 @@ import threading
 import numpy as np
 import pytest
 
-from planning.passage import BASE_POSE_C, HOME_Q
-from server.task.components import load_components
-from server.task.console import Console
-from server.task.context import PhaseContext
-from server.task.models import InsertResult, Phase, PickResult
-from server.task.phases.attach import attach
-from server.task.phases.retract import retract
+from manway.planning.passage import BASE_POSE_C, HOME_Q
+from manway.server.task.components import load_components
+from manway.server.task.console import Console
+from manway.server.task.context import PhaseContext
+from manway.server.task.models import InsertResult, Phase, PickResult
+from manway.server.task.phases.attach import attach
+from manway.server.task.phases.retract import retract
+from manway.twin import constants as c
+from manway.twin.errors import StateError, VerificationError
+from manway.twin.scenario import Scenario
+from manway.twin.transforms import planar
 from tests.server.conftest import settings
 from tests.server.sweep import perceived_as_truth
-from twin import constants as c
-from twin.errors import StateError, VerificationError
-from twin.scenario import Scenario
-from twin.transforms import planar
 
 B_OPT_C = (-0.938, 0.002, np.deg2rad(5.5))  # the IRM's b_opt for the nominal layout
 

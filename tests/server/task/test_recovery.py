@@ -8,12 +8,12 @@ import time
 import numpy as np
 import pytest
 
-from campaign.trials import ContactMonitor
-from server.settings import Settings
-from server.task.components import load_components
-from server.task.console import Console
-from twin.errors import StateError
-from twin.transforms import planar
+from manway.campaign.trials import ContactMonitor
+from manway.server.settings import Settings
+from manway.server.task.components import load_components
+from manway.server.task.console import Console
+from manway.twin.errors import StateError
+from manway.twin.transforms import planar
 
 
 @pytest.fixture(scope="module")

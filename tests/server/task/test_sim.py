@@ -7,10 +7,10 @@ import time
 import numpy as np
 import pytest
 
-from planning.navigation import Navigator
-from server.task.sim import SimLoop
-from twin.errors import StateError
-from twin.twin import Twin
+from manway.planning.navigation import Navigator
+from manway.server.task.sim import SimLoop
+from manway.twin.errors import StateError
+from manway.twin.twin import Twin
 
 
 @pytest.fixture

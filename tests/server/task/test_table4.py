@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from server.task.table4 import error_rates, history, rate_record
+from manway.server.task.table4 import error_rates, history, rate_record
 
 
 def test_error_rate_is_relative_to_the_distance_and_yaw_travelled():

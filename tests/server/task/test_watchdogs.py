@@ -4,12 +4,12 @@ in view) raises nothing."""
 
 import pytest
 
-from planning import passage as ps
-from server.task.sim import SimLoop
-from server.task.watchdogs import ManwayGuard
-from twin import constants as c
-from twin.transforms import planar_of
-from twin.twin import Twin
+from manway.planning import passage as ps
+from manway.server.task.sim import SimLoop
+from manway.server.task.watchdogs import ManwayGuard
+from manway.twin import constants as c
+from manway.twin.transforms import planar_of
+from manway.twin.twin import Twin
 
 
 @pytest.fixture

@@ -7,7 +7,7 @@ view open. Here the real task runs with the real viewer and feed."""
 
 import time
 
-from server.api.main import create_app
+from manway.server.api.main import create_app
 from tests.server.conftest import client_for, cmd, free_port, settings, wait_state
 
 

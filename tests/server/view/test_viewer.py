@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from server.task.sim import SimLoop
-from server.view.viewer import LAYERS, OVERLAYS, TwinViewer, capsule_mesh, cylinder_mesh
-from twin.twin import Twin
+from manway.server.task.sim import SimLoop
+from manway.server.view.viewer import LAYERS, OVERLAYS, TwinViewer, capsule_mesh, cylinder_mesh
+from manway.twin.twin import Twin
 
 
 @pytest.mark.parametrize("make", [capsule_mesh, cylinder_mesh])
@@ -79,7 +79,7 @@ def test_a_phase_shows_its_layers_and_a_new_scene_clears_them(viewer):
 
 
 def test_the_camera_frames_the_man_way_close_and_the_cell_whole(viewer):
-    from twin import constants as c
+    from manway.twin import constants as c
 
     t = viewer.sim.twin.compartment_transform()
     manway = t[:3, :3] @ c.MANWAY_CENTER_C + t[:3, 3]

@@ -16,7 +16,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 
 def _emit(result: dict, as_json: bool) -> None:
-    from twin.stack import versions
+    from manway.twin.stack import versions
 
     result = {**result, "versions": versions()}  # every record names the stack it ran on
     if as_json:
@@ -27,13 +27,13 @@ def _emit(result: dict, as_json: bool) -> None:
 
 
 def cmd_serve(args: argparse.Namespace) -> int:
-    from server.api.serve import serve
+    from manway.server.api.serve import serve
 
     return serve(host=args.host, port=args.port, viser_port=args.viser_port)
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    from manway_bench import BENCHES
+    from manway.bench import BENCHES
 
     result = BENCHES[args.what](args)
     _emit(result, args.json)
@@ -41,7 +41,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 
 def cmd_render(args: argparse.Namespace) -> int:
-    from twin.overview import render_overview
+    from manway.twin.overview import render_overview
 
     path = render_overview(args.out, seed=args.seed)
     print(f"wrote {path}", file=sys.stderr)
@@ -49,11 +49,11 @@ def cmd_render(args: argparse.Namespace) -> int:
 
 
 def cmd_train_policy(args: argparse.Namespace) -> int:
-    from planning.train_policy import config_from_args, train, train_dagger_policy
+    from manway.planning.train_policy import config_from_args, train, train_dagger_policy
 
     if args.dagger:
-        from planning.dagger import DaggerConfig
-        from planning.train_policy import POLICY_DIR
+        from manway.planning.dagger import DaggerConfig
+        from manway.planning.train_policy import POLICY_DIR
 
         summary = train_dagger_policy(DaggerConfig(), args.name or "passage_dagger",
                                       out_dir=Path(args.out_dir) if args.out_dir else POLICY_DIR,
@@ -67,7 +67,7 @@ def cmd_train_policy(args: argparse.Namespace) -> int:
 
 
 def cmd_pose_dataset(args: argparse.Namespace) -> int:
-    from perception.dataset import TRAIN_SEED0, generate
+    from manway.perception.dataset import TRAIN_SEED0, generate
 
     path = generate(args.out, args.frames, seed0=TRAIN_SEED0 if args.seed0 is None else args.seed0)
     print(f"wrote {path}", file=sys.stderr)
@@ -77,8 +77,8 @@ def cmd_pose_dataset(args: argparse.Namespace) -> int:
 def cmd_train_pose(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from perception.dataset import TRAIN_SEED0, generate
-    from perception.train import DEFAULT_CHECKPOINT, train
+    from manway.perception.dataset import TRAIN_SEED0, generate
+    from manway.perception.train import DEFAULT_CHECKPOINT, train
 
     if not Path(args.data).exists():
         generate(args.data, args.frames, seed0=TRAIN_SEED0)
@@ -90,7 +90,7 @@ def cmd_train_pose(args: argparse.Namespace) -> int:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    from campaign.evaluate import evaluate
+    from manway.campaign.evaluate import evaluate
 
     result = evaluate(trials=args.trials, seed=args.seed, workers=args.workers, fault=args.fault,
                       ray_address=args.ray_address, report=args.report, db_path=args.db,
@@ -100,7 +100,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from manway_bench import BENCHES
+    from manway.bench import BENCHES
 
     p = argparse.ArgumentParser(prog="manway", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -193,7 +193,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from twin.errors import ManwayError
+    from manway.twin.errors import ManwayError
 
     args = build_parser().parse_args(argv)
     try:

@@ -33,7 +33,7 @@ def evaluate_alone(actor, targets: np.ndarray, env_cfg) -> dict:
     """Deterministic rollouts of ``actor`` to ``targets`` (k, 3) [m] under ``env_cfg``
     (:func:`planning.dagger.rollout_alone`): the shares that succeeded, collided and passed
     the waypoint, and the median closest approach [m]."""
-    from planning.dagger import rollout_alone
+    from manway.planning.dagger import rollout_alone
 
     r = rollout_alone(actor, targets, env_cfg)
     return {"success_rate": r["success_rate"], "collision_rate": r["collision_rate"],
@@ -41,9 +41,9 @@ def evaluate_alone(actor, targets: np.ndarray, env_cfg) -> dict:
 
 
 def bench_ablation(args) -> dict:
-    from planning import passage as ps
-    from planning.ppo_planner import NumpyActor
-    from planning.train_policy import POLICY_DIR, load_policy, load_settings
+    from manway.planning import passage as ps
+    from manway.planning.ppo_planner import NumpyActor
+    from manway.planning.train_policy import POLICY_DIR, load_policy, load_settings
 
     n = int(getattr(args, "targets", None) or 100)
     seed = int(getattr(args, "seed", 0) or 0)

@@ -1,9 +1,9 @@
 """Abuse of a live console from another process, for ``manway bench server``.
 
-``python -m manway_bench.attacks exhaust URL --silent N --unread M --seconds S``: keeps N
+``python -m manway.bench.attacks exhaust URL --silent N --unread M --seconds S``: keeps N
 TCP connections open that never send a byte (re-opening each one the server closes, as an
 attacker would) and opens M telemetry WebSockets without the token that are never read.
-``python -m manway_bench.attacks flood URL --token T --rate R --seconds S``: one
+``python -m manway.bench.attacks flood URL --token T --rate R --seconds S``: one
 authenticated command socket sending R messages per second (half ``estop``, a quarter
 ``state``, a quarter malformed) and reading the answers. Each prints ``ready`` on stdout
 when the attack is in place, then, after S seconds, one JSON line of what it saw.
@@ -110,7 +110,7 @@ async def flood(url: str, token: str, rate: float, seconds: float) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m manway_bench.attacks")
+    p = argparse.ArgumentParser(prog="python -m manway.bench.attacks")
     p.add_argument("what", choices=("exhaust", "flood"))
     p.add_argument("url")
     p.add_argument("--silent", type=int, default=500)

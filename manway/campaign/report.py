@@ -8,12 +8,12 @@ from pathlib import Path
 
 import matplotlib
 
-from twin.stack import describe
+from manway.twin.stack import describe
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from campaign.faults import FAULT_WHAT  # noqa: E402
+from manway.campaign.faults import FAULT_WHAT  # noqa: E402
 
 
 def _fmt(v, unit: str = "") -> str:

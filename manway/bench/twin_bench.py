@@ -7,8 +7,8 @@ import time
 
 import numpy as np
 
-from twin import constants as c
-from twin.twin import Twin
+from manway.twin import constants as c
+from manway.twin.twin import Twin
 
 
 def bench_twin(args) -> dict:

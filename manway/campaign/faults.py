@@ -55,7 +55,7 @@ class FaultInjector:
 
     def __init__(self, console, fault: str, seed: int):
         if fault not in FAULTS:
-            from twin.errors import InvalidInputError
+            from manway.twin.errors import InvalidInputError
 
             raise InvalidInputError(f"unknown fault {fault!r}; valid: {list(FAULTS)}")
         self.console, self.fault = console, fault
@@ -164,7 +164,7 @@ class FaultInjector:
             if state["t0"] is None:
                 state["t0"] = twin.time
             elif twin.time - state["t0"] >= delay:
-                from twin import constants as c
+                from manway.twin import constants as c
 
                 t = twin.compartment_transform()  # the truth: the object is really there
                 p_c = c.MANWAY_CENTER_C + [0.05, rad * np.cos(ang), rad * np.sin(ang)]
@@ -174,13 +174,13 @@ class FaultInjector:
         sim.on_step.append(hook)
 
     def _arm_depth_bias(self, sim) -> None:
-        from twin.sensor_faults import biased_depth
+        from manway.twin.sensor_faults import biased_depth
 
         self.injected["bias_m"] = 0.02
         sim.camera_filter = lambda frame: biased_depth(frame, 0.02)
 
     def _mount(self, sim, deg: float, metres: float) -> None:
-        from twin.sensor_faults import misreported_pose, mount_error
+        from manway.twin.sensor_faults import misreported_pose, mount_error
 
         delta = mount_error(deg, metres, self.rng)
         self.injected.update(mount_deg=deg, mount_m=metres, delta=np.round(delta, 5).tolist())
@@ -196,14 +196,14 @@ class FaultInjector:
         """A cabinet 0.5-0.9 m in front of the wall, hiding ~40 % of its width as the camera
         sees it from where the robot starts, on a random side; taken away when PERCEIVE has
         ended (the navigator plans around the compartment only, so it would not know it)."""
-        from perception.dataset import camera_in_base, view_arm_q
-        from twin.transforms import planar
+        from manway.perception.dataset import camera_in_base, view_arm_q
+        from manway.twin.transforms import planar
 
         machine = self.console.machine
         side, gap = float(self.rng.choice([-1.0, 1.0])), float(self.rng.uniform(0.5, 0.9))
         with sim.access() as twin:
             if twin.distractors is None:
-                from twin.errors import StateError
+                from manway.twin.errors import StateError
 
                 raise StateError("the occluder fault needs the distractor scene (MANWAY_SCENE=distractors)")
             twin.distractors.park(twin.data)
@@ -217,7 +217,7 @@ class FaultInjector:
                     side, gap = sd, gp
                     break
             else:
-                from twin.errors import StateError
+                from manway.twin.errors import StateError
 
                 raise StateError("no place for the occluder clear of the stand and the robot")
         self.injected.update(occluder_w=np.round(pose, 3).tolist(), gap_m=round(gap, 3), side=side)
@@ -230,7 +230,7 @@ class FaultInjector:
         sim.on_step.append(hook)
 
     def _arm_estop(self, sim) -> None:
-        from server.task.models import PHASES
+        from manway.server.task.models import PHASES
 
         phase = str(self.rng.choice(PHASES[:5]))  # the phases that move the robot
         delay = float(self.rng.uniform(0.0, 0.5))  # wall seconds after the phase starts

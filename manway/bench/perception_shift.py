@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from twin import constants as c
+from manway.twin import constants as c
 
 TOL_M, TOL_DEG = c.ATTACH_TOL_M, c.ATTACH_TOL_DEG
 
@@ -96,14 +96,14 @@ class BenchObserver:
     collision-free."""
 
     def __init__(self, twin, cond: Condition, rng: np.random.Generator):
-        from twin.sensor_faults import mount_error
+        from manway.twin.sensor_faults import mount_error
 
         self.twin, self.cond, self.rng = twin, cond, rng
         self.delta = mount_error(*cond.mount, rng) if cond.mount != (0.0, 0.0) else None
         self.moves = 0
 
     def _faults(self, frame):
-        from twin.sensor_faults import biased_depth, misreported_pose
+        from manway.twin.sensor_faults import biased_depth, misreported_pose
 
         if self.cond.bias_m or self.cond.scale:
             frame = biased_depth(frame, self.cond.bias_m, self.cond.scale)
@@ -115,7 +115,7 @@ class BenchObserver:
         return self._faults(self.twin.render_rgbd(noise_scale=self.cond.noise))
 
     def check_frame(self):
-        from twin.transforms import planar
+        from manway.twin.transforms import planar
 
         t, m, d = self.twin, self.twin.model, self.twin.data
         q = d.qpos[t.ids.arm_qpos].copy()
@@ -143,7 +143,7 @@ class BenchObserver:
         return bool(ch.in_collision(t.data.qpos[t.ids.arm_qpos][None])[0]) or _base_hits(t)
 
     def move_to(self, view):
-        from perception.dataset import place_camera, view_arm_q
+        from manway.perception.dataset import place_camera, view_arm_q
 
         t, d = self.twin, self.twin.data
         saved = d.qpos.copy()
@@ -159,7 +159,7 @@ class BenchObserver:
 def _base_hits(twin) -> bool:
     """Whether the base's footprint (grown by 5 cm) overlaps a distractor's or the
     compartment's (the checker's arm query does not move the base)."""
-    from twin.distractors import RADIUS_M
+    from manway.twin.distractors import RADIUS_M
 
     x, y, yaw = twin.base_pose()
     tc = twin.compartment_transform()
@@ -179,7 +179,7 @@ def _base_hits(twin) -> bool:
 
 
 def _set_scene(twin, cond: Condition, rng: np.random.Generator, base_light, light0) -> None:
-    from twin import distractors as dis
+    from manway.twin import distractors as dis
 
     m = twin.model
     if cond.light != 1.0:  # the key light dimmed, the head light off
@@ -198,7 +198,7 @@ def _set_scene(twin, cond: Condition, rng: np.random.Generator, base_light, ligh
 
 
 def _error(t_est: np.ndarray, t_gt: np.ndarray) -> tuple[float, float]:
-    from twin.transforms import wrap_angle
+    from manway.twin.transforms import wrap_angle
 
     d = float(np.linalg.norm(t_est[:2, 3] - t_gt[:2, 3]))
     yaw = float(np.arctan2(t_est[1, 0], t_est[0, 0]) - np.arctan2(t_gt[1, 0], t_gt[0, 0]))
@@ -211,9 +211,9 @@ def _ok(err) -> bool:
 
 def run_session(twin, cond: Condition, seed: int, k: int, net, model) -> dict:
     """One frame of the suite: place, fault, perceive, score. Returns its record."""
-    from perception import active
-    from perception.dataset import place_view
-    from perception.estimator import estimate_compartment_pose
+    from manway.perception import active
+    from manway.perception.dataset import place_view
+    from manway.perception.estimator import estimate_compartment_pose
 
     rng = np.random.default_rng([seed, k, 99])
     twin.reset(seed)
@@ -296,10 +296,10 @@ def _r(x, nd: int = 5):
 
 
 def bench_shift(args) -> dict:
-    from perception.estimator import default_model, default_network
-    from twin.errors import UnknownNameError
-    from twin.plant import scene_path
-    from twin.twin import Twin
+    from manway.perception.estimator import default_model, default_network
+    from manway.twin.errors import UnknownNameError
+    from manway.twin.plant import scene_path
+    from manway.twin.twin import Twin
 
     n = 24 if getattr(args, "scenes", None) is None else int(args.scenes)
     seed0 = int(getattr(args, "seed", 0) or 0)
@@ -338,7 +338,7 @@ def bench_shift(args) -> dict:
     if out_path:
         from pathlib import Path
 
-        from manway_bench.perception_figures import figure_sessions
+        from manway.bench.perception_figures import figure_sessions
 
         fig = figure_sessions(Path(out_path) / "perception_shift.png", recs, model)  # --out: a folder, as planners'
         fig = None if fig is None else str(fig)

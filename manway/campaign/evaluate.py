@@ -7,10 +7,10 @@ import sys
 
 from tqdm import tqdm
 
-from campaign.faults import FAULTS
-from campaign.run import run_campaign
-from campaign.summary import summarise
-from twin.stack import versions
+from manway.campaign.faults import FAULTS
+from manway.campaign.run import run_campaign
+from manway.campaign.summary import summarise
+from manway.twin.stack import versions
 
 FAULT_SEED_STRIDE = 10_000  # fault k's trials use seeds seed + (k + 1) * stride onwards
 
@@ -19,10 +19,10 @@ def evaluate(trials: int, seed: int = 0, workers: int | None = None, fault: str 
              ray_address: str | None = None, report: str | None = None, db_path: str | None = None,
              fault_trials: int = 0) -> dict:
     """Run ``trials`` trials with seeds ``seed .. seed + trials - 1`` and summarise them.
-    With ``fault_trials`` > 0, every fault of :data:`campaign.faults.FAULTS` is then injected
+    With ``fault_trials`` > 0, every fault of :data:`manway.campaign.faults.FAULTS` is then injected
     into that many further trials each (fault k on seeds ``seed + (k + 1) * 10000`` on), and
     ``faults`` in the result says how each ended."""
-    from twin.errors import InvalidInputError
+    from manway.twin.errors import InvalidInputError
 
     if trials < 1:
         raise InvalidInputError(f"trials must be >= 1, got {trials}")
@@ -46,7 +46,7 @@ def evaluate(trials: int, seed: int = 0, workers: int | None = None, fault: str 
             summary["faults"][f] = fault_summary(recs)
             _log(recs, {"fault": f, **summary["faults"][f]}, db_path)
     if report:
-        from campaign.report import write_report
+        from manway.campaign.report import write_report
 
         write_report(report, records, summary)
     return summary
@@ -89,8 +89,8 @@ def fault_summary(records: list[dict]) -> dict:
 
 def _log(records: list[dict], summary: dict, db_path: str | None) -> None:
     """Every trial's record into the run log (replay: reset the scene with its seed)."""
-    from server.runlog import RunLog
-    from server.settings import Settings
+    from manway.server.runlog import RunLog
+    from manway.server.settings import Settings
 
     log = RunLog(db_path or Settings().db_path)
     try:

@@ -10,7 +10,7 @@ received to the twin's zero-velocity command), the time until the joints are bel
 0.01 rad/s, and the client-side REST latency. Goals: >= 30 Hz to every healthy client,
 e-stop p99 <= 20 ms.
 
-Then the same console under abuse, from another process (:mod:`manway_bench.attacks`, so
+Then the same console under abuse, from another process (:mod:`manway.bench.attacks`, so
 the measuring client is not slowed by the attacker's own work):
 
 - *exhaustion*: ``silent`` TCP connections that never send a byte (kept at that number:
@@ -43,7 +43,7 @@ from pathlib import Path
 import httpx
 import numpy as np
 
-from twin.model import keyframe_arm_q
+from manway.twin.model import keyframe_arm_q
 
 TOKEN = "bench-token"
 SILENT, UNREAD, FLOOD_RATE = 500, 300, 1000.0
@@ -67,7 +67,7 @@ def serve(tmp: Path, **env_extra: str) -> tuple[subprocess.Popen, str]:
     port = _port()
     env = {**os.environ, "MUJOCO_GL": "egl", "MANWAY_TOKEN": TOKEN, "MANWAY_DB_PATH": str(tmp / "runs.sqlite3"),
            **env_extra}
-    proc = subprocess.Popen([sys.executable, "-m", "manway_cli", "serve", "--port", str(port)], env=env,
+    proc = subprocess.Popen([sys.executable, "-m", "manway.cli", "serve", "--port", str(port)], env=env,
                             stdout=subprocess.DEVNULL, stderr=open(tmp / "serve.log", "w"))
     url = f"http://127.0.0.1:{port}"
     for _ in range(900):
@@ -229,7 +229,7 @@ def _under_attack(url: str, seconds: float, seed: int, move: bool) -> dict:
 
 
 def _attacker(args: list[str]) -> subprocess.Popen:
-    proc = subprocess.Popen([sys.executable, "-m", "manway_bench.attacks", *args], stdout=subprocess.PIPE,
+    proc = subprocess.Popen([sys.executable, "-m", "manway.bench.attacks", *args], stdout=subprocess.PIPE,
                             text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"})
     line = proc.stdout.readline().strip()
     if line != "ready":

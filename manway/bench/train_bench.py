@@ -16,8 +16,8 @@ import numpy as np
 def bench_train(args) -> dict:
     import torch
 
-    from planning.train_policy import TrainConfig, _make_model
-    from planning.vec_env import ManwayVecEnv
+    from manway.planning.train_policy import TrainConfig, _make_model
+    from manway.planning.vec_env import ManwayVecEnv
 
     torch.set_num_threads(1)
     cfg = TrainConfig()

@@ -4,7 +4,7 @@ Each trial runs headless through the same :class:`server.task.console.Console` a
 machine the operator console uses, in lockstep simulation (time advances only while the
 task waits), so a trial's record is reproduced exactly from its seed. The phases act on
 their own estimates; the twin's ground truth is read here for scoring only. Trials run in
-worker processes or on Ray (:mod:`campaign.run`); :mod:`campaign.summary` sums them up.
+worker processes or on Ray (:mod:`manway.campaign.run`); :mod:`manway.campaign.summary` sums them up.
 """
 
 from __future__ import annotations
@@ -17,10 +17,10 @@ from pathlib import Path
 
 import numpy as np
 
-from server.task.models import PHASES, Phase, TaskStatus
-from server.task.table4 import error_rates
-from twin import constants as c
-from twin.transforms import planar_error
+from manway.server.task.models import PHASES, Phase, TaskStatus
+from manway.server.task.table4 import error_rates
+from manway.twin import constants as c
+from manway.twin.transforms import planar_error
 
 TRIAL_TIMEOUT_S = 900.0
 SETTLE_S = 1.0  # simulated time stepped after the task ends, before scoring
@@ -74,9 +74,9 @@ class TrialRunner:
 
     def __init__(self, db_path: str | None = None, perception_method: str = "hybrid", scene: str = "nominal"):
         os.environ.setdefault("MUJOCO_GL", "egl")
-        from server.settings import Settings
-        from server.task.components import load_components
-        from server.task.console import Console
+        from manway.server.settings import Settings
+        from manway.server.task.components import load_components
+        from manway.server.task.console import Console
 
         db = db_path or str(Path(tempfile.mkdtemp(prefix="manway-trial-")) / "runs.sqlite3")
         self.settings = Settings(realtime_factor=0.0, lockstep=True, viewer=False, db_path=db,
@@ -88,7 +88,7 @@ class TrialRunner:
         self.console.sim.on_step.append(self.monitor)
 
     def run(self, seed: int, fault: str = "none") -> dict:
-        from campaign.faults import FaultInjector, judge
+        from manway.campaign.faults import FaultInjector, judge
 
         con = self.console
         if con.machine.state.value == "ESTOP":
@@ -187,7 +187,7 @@ def score_trial(seed, task: TaskStatus, truth_c, start, base_final, dam_state, a
                 contact_ticks, contacts, finished) -> dict:
     """The trial record: outcome, failed phase, errors against the truth, times. ``task``
     is the machine's status at the end, its results the phases' own models."""
-    from planning import irm
+    from manway.planning import irm
 
     res = task.results
     state = task.state.value

@@ -8,7 +8,7 @@ from pathlib import Path
 
 
 def _model_top(ax, t, colour, label):
-    from perception import wallfit
+    from manway.perception import wallfit
 
     pts = wallfit.envelope_points(0.05)
     w = pts @ t[:3, :3].T + t[:3, 3]

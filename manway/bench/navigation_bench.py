@@ -8,11 +8,11 @@ import time
 
 import numpy as np
 
-from planning.irm import irm_search, target_in_compartment, world_base_pose
-from planning.navigation import Navigator
-from twin.errors import InvalidInputError
-from twin.transforms import wrap_angle
-from twin.twin import Twin
+from manway.planning.irm import irm_search, target_in_compartment, world_base_pose
+from manway.planning.navigation import Navigator
+from manway.twin.errors import InvalidInputError
+from manway.twin.transforms import wrap_angle
+from manway.twin.twin import Twin
 
 MAX_SLIP = 0.05  # wheel slip drawn per trial from U(0, MAX_SLIP)
 

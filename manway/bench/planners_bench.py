@@ -75,8 +75,8 @@ def _summary(rows: list[dict]) -> dict:
 
 
 def _end_ok(scene, traj, target) -> bool:
-    from planning import passage as ps
-    from planning.env import tool_angle_rad
+    from manway.planning import passage as ps
+    from manway.planning.env import tool_angle_rad
 
     pts, rot = scene.points_and_tool_c(traj.qs[-1:])
     return bool(np.linalg.norm(pts[0, 2] - target) < ps.SUCCESS_RADIUS_M
@@ -84,10 +84,10 @@ def _end_ok(scene, traj, target) -> bool:
 
 
 def _learned(name, targets, scene, ckv, seed, log) -> tuple[dict, dict, list] | None:
-    from planning.passage_motion import METHODS, plan_passage_motion
-    from planning.ppo_planner import PolicyPlanner
-    from planning.train_policy import POLICY_DIR, load_policy
-    from twin.errors import PlanningError, StateError
+    from manway.planning.passage_motion import METHODS, plan_passage_motion
+    from manway.planning.ppo_planner import PolicyPlanner
+    from manway.planning.train_policy import POLICY_DIR, load_policy
+    from manway.twin.errors import PlanningError, StateError
 
     if not (POLICY_DIR / f"{name}.pt").exists():
         log(f"{name}: no committed policy, skipped")
@@ -144,8 +144,8 @@ def _learned(name, targets, scene, ckv, seed, log) -> tuple[dict, dict, list] | 
 
 
 def _ompl_row(planner, budget, setup, targets, goals, scene, ckp, ckv, seed) -> tuple[dict, list[float]]:
-    from planning.ompl_planners import plan, verify_plan
-    from twin.errors import VerificationError
+    from manway.planning.ompl_planners import plan, verify_plan
+    from manway.twin.errors import VerificationError
 
     rows, solved_s, raw_used, cpu_ms, checks = [], [], 0, [], []
     for i, (p, g) in enumerate(zip(targets, goals, strict=True)):
@@ -176,7 +176,7 @@ def _ompl_row(planner, budget, setup, targets, goals, scene, ckp, ckv, seed) -> 
     s["cpu_ms"] = {"median": float(np.median(cpu_ms)) if cpu_ms else None,
                    "max": float(np.max(cpu_ms)) if cpu_ms else None}
     s["collision_queries"] = {"median": float(np.median(checks)) if checks else None}
-    from planning.ompl_planners import WALL_CLOCK_ONLY
+    from manway.planning.ompl_planners import WALL_CLOCK_ONLY
 
     s["setup"] = {"planner": planner, "budget_s": budget,
                   "budget_clock": "wall" if planner in WALL_CLOCK_ONLY else "cpu", "margin_m": PLAN_MARGIN_M,
@@ -187,15 +187,15 @@ def _ompl_row(planner, budget, setup, targets, goals, scene, ckp, ckv, seed) -> 
 
 
 def _home():
-    from planning import passage as ps
+    from manway.planning import passage as ps
 
     return ps.HOME_Q
 
 
 def bench_planners(args) -> dict:
-    from planning import figures
-    from planning import passage as ps
-    from twin.errors import PlanningError
+    from manway.planning import figures
+    from manway.planning import passage as ps
+    from manway.twin.errors import PlanningError
 
     def log(m):
         print(m, file=sys.stderr, flush=True)
@@ -253,7 +253,7 @@ def bench_planners(args) -> dict:
             figures.trajectories(tcp_paths, targets[:5], out_dir / "passage_trajectories.png")
         figures.success_bars({k: v["success_rate"] for k, v in methods.items()}, out_dir / "passage_success.png",
                              {k: v["targets"] for k, v in methods.items()})
-        from planning.train_policy import training_logs
+        from manway.planning.train_policy import training_logs
 
         runs = ("ppo_waypoint_paper", "ppo_no_waypoint", "ppo_waypoint")
         logs = {k: v for k, v in training_logs().items() if k in runs}

@@ -8,7 +8,7 @@ import sys
 import mujoco
 import numpy as np
 
-from planning.irm import (
+from manway.planning.irm import (
     BaseGrid,
     irm_search,
     save_heatmap_png,
@@ -16,7 +16,7 @@ from planning.irm import (
     verify_inference,
     world_base_pose,
 )
-from twin.twin import Twin
+from manway.twin.twin import Twin
 
 
 def verify_in_twin(twin: Twin, base_w: np.ndarray, q: np.ndarray) -> dict:

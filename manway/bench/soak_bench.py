@@ -27,7 +27,7 @@ from pathlib import Path
 
 import httpx
 
-from manway_bench.server_bench import TOKEN, serve
+from manway.bench.server_bench import TOKEN, serve
 
 WARMUP = 5
 IDLE_S = 12.0  # anyio's idle worker threads leave after 10 s

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from server.task.models import PHASES
+from manway.server.task.models import PHASES
 
 PAPER = {"perception_translation_pct": 4.66, "perception_orientation_pct": 2.16,
          "navigation_translation_pct": 0.95, "navigation_orientation_pct": 4.49,

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 
-from campaign.trials import TrialRunner
+from manway.campaign.trials import TrialRunner
 
 _RUNNER: TrialRunner | None = None
 
@@ -15,7 +15,7 @@ def _init_worker(perception_method: str, fault: str = "none") -> None:
     import torch
 
     torch.set_num_threads(1)
-    from campaign.faults import FAULT_SCENE
+    from manway.campaign.faults import FAULT_SCENE
 
     _RUNNER = TrialRunner(perception_method=perception_method, scene=FAULT_SCENE.get(fault, "nominal"))
     _RUNNER.fault = fault

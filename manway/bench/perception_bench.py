@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from twin.transforms import rotation_angle_deg
+from manway.twin.transforms import rotation_angle_deg
 
 SUCCESS_M, SUCCESS_DEG = 0.02, 2.0
 
@@ -38,7 +38,7 @@ def figure_fig8(path: Path | str, frame, est, model) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from perception import icp
+    from manway.perception import icp
 
     pts = frame.point_cloud("world", stride=4)
     cloud = icp.sample_compartment_model(model, 0.025)
@@ -73,14 +73,14 @@ def figure_fig8(path: Path | str, frame, est, model) -> Path:
 
 def bench_perception(args) -> dict:
     if getattr(args, "shift", False):
-        from manway_bench.perception_shift import bench_shift
+        from manway.bench.perception_shift import bench_shift
 
         return bench_shift(args)
-    from perception.dataset import perception_view
-    from perception.estimator import default_network, estimate_compartment_pose
-    from perception.train import DEFAULT_CHECKPOINT
-    from twin.errors import NotFoundError
-    from twin.twin import Twin
+    from manway.perception.dataset import perception_view
+    from manway.perception.estimator import default_network, estimate_compartment_pose
+    from manway.perception.train import DEFAULT_CHECKPOINT
+    from manway.twin.errors import NotFoundError
+    from manway.twin.twin import Twin
 
     if not DEFAULT_CHECKPOINT.exists():
         raise NotFoundError(f"no checkpoint at {DEFAULT_CHECKPOINT}; run `manway train pose`")

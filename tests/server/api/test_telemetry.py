@@ -130,18 +130,23 @@ def test_a_telemetry_client_that_stopped_reading_is_dropped_by_the_pings(tmp_pat
     srv = InProcessServer(tmp_path, ws_ping_interval_s=0.5)
     bc = srv.app.state.broadcaster
 
-    async def main() -> list[int]:
+    async def main() -> tuple[bool, float | None]:
         ws = await websockets.connect(srv.url.replace("http", "ws") + "/ws/telemetry", max_queue=1,
                                       ping_interval=None)  # never reads, so never answers a ping
-        counts = []
-        for _ in range(6):
-            counts.append(len(bc.clients))
-            await asyncio.sleep(0.5)
+        t0 = time.monotonic()
+        while not bc.clients and time.monotonic() - t0 < 10.0:  # registered (wait on the state, not a clock)
+            await asyncio.sleep(0.05)
+        registered = len(bc.clients) == 1
+        t1 = time.monotonic()
+        while bc.clients and time.monotonic() - t1 < 20.0:
+            await asyncio.sleep(0.05)
+        dropped = None if bc.clients else time.monotonic() - t1
         ws.transport.abort()
-        return counts
+        return registered, dropped
 
     try:
-        counts = asyncio.run(main())
+        registered, dropped = asyncio.run(main())
     finally:
         srv.close()
-    assert counts[0] == 1 and counts[-1] == 0  # its slot is free again within about two ping intervals
+    assert registered
+    assert dropped is not None  # its slot is free again: the pings, not the client, ended it

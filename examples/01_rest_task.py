@@ -6,9 +6,8 @@ import argparse
 import json
 import os
 import sys
-import uuid
 
-import httpx
+from manway.client import Client, models
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -19,36 +18,27 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     if not args.token:
         p.error("a token is needed: --token or MANWAY_TOKEN (printed by `manway serve`)")
-    auth = {"Authorization": f"Bearer {args.token}"}
-    with httpx.Client(base_url=args.url, headers=auth, timeout=600) as api:
-        print("health:", api.get("/api/health").raise_for_status().json())
-        comps = api.get("/api/components").raise_for_status().json()
-        print("components:", {k: v["available"] for k, v in comps.items()})
-        task = api.get("/api/task").raise_for_status().json()
-        if task["state"] not in ("IDLE", "DONE"):
-            print(f"task is {task['state']} ({task['fault_reason']}); resetting")
-        api.post("/api/reset").raise_for_status()
-        scene = api.post("/api/scene/reset", json={"seed": args.seed}).raise_for_status().json()
-        print("scene:", json.dumps({k: scene["scenario"][k] for k in ("seed", "compartment_w", "robot_start_w")}))
-        while True:
-            before = api.get("/api/task").raise_for_status().json()
-            phase = before["next_phase"]
-            if phase is None:
-                break
-            r = api.post(f"/api/task/phases/{phase}", params={"wait": True},
-                         headers={"Idempotency-Key": f"example-{uuid.uuid4()}"})
-            r.raise_for_status()
-            task = r.json()
-            if phase in task["results"]:
-                print(f"{phase}: ok {json.dumps(_short(task['results'][phase]))}")
+    with Client(args.url, token=args.token) as api:
+        print("health:", api.health().model_dump(mode="json"))
+        print("components:", {k: v.available for k, v in api.components().items()})
+        task = api.task()
+        if task.state not in (models.TaskState.IDLE, models.TaskState.DONE):
+            print(f"task is {task.state.value} ({task.fault_reason}); resetting")
+        api.reset()
+        scene = api.reset_scene(seed=args.seed).scenario
+        print("scene:", json.dumps(scene.model_dump(mode="json", include={"seed", "compartment_w", "robot_start_w"})))
+        while (phase := api.task().next_phase) is not None:
+            task = api.task_phase(phase, wait=True)  # only the next phase starts: a retry cannot run two
+            if phase in task.results:
+                print(f"{phase.value}: ok {json.dumps(_short(task.results[phase].model_dump(mode='json')))}")
             else:
-                print(f"{phase}: {task['state']}: {task['fault_reason']}")
-            if task["state"] in ("FAULT", "ESTOP", "DONE"):
+                print(f"{phase.value}: {task.state.value}: {task.fault_reason}")
+            if task.state in (models.TaskState.FAULT, models.TaskState.ESTOP, models.TaskState.DONE):
                 break
-        run = api.get(f"/api/runs/{task['run_id']}").raise_for_status().json()
-        print("run", run["run_id"], "transitions:", " -> ".join(t["to_state"] for t in run["transitions"]))
-        print("final state:", task["state"])
-        return 0 if task["state"] == "DONE" else 2
+        run = api.run(task.run_id)
+        print("run", run.run_id, "transitions:", " -> ".join(t.to_state for t in run.transitions))
+        print("final state:", task.state.value)
+        return 0 if task.state is models.TaskState.DONE else 2
 
 
 def _short(result: dict, limit: int = 8) -> dict:

@@ -5,7 +5,7 @@ PIP := $(PY) -m pip
 export MUJOCO_GL ?= egl
 export PIP_DISABLE_PIP_VERSION_CHECK = 1
 
-.PHONY: setup browser run test test-latest lock lint bench clean
+.PHONY: setup browser run test test-latest lock lint bench docs clean
 
 # constraints.txt pins every package to the versions the suite passed with, pip included, so
 # a fresh clone next month installs what was tested (torch is the CPU build on this disk).
@@ -13,7 +13,7 @@ $(VENV)/.installed: pyproject.toml constraints.txt
 	python3 -m venv $(VENV)
 	$(PIP) install -q -c constraints.txt pip
 	$(PIP) install -q -c constraints.txt torch==2.13.0
-	$(PIP) install -q -c constraints.txt -e '.[dev]'
+	$(PIP) install -q -c constraints.txt -e '.[dev,docs]'
 	touch $@
 
 setup: $(VENV)/.installed
@@ -38,7 +38,7 @@ test-latest: browser
 	python3 -m venv $(LATEST)
 	$(LATEST)/bin/python -m pip install -q --upgrade pip
 	$(LATEST)/bin/python -m pip install -q torch==2.13.0
-	$(LATEST)/bin/python -m pip install -q --upgrade --upgrade-strategy eager -e '.[dev]'
+	$(LATEST)/bin/python -m pip install -q --upgrade --upgrade-strategy eager -e '.[dev,docs]'
 	$(LATEST)/bin/python -m pip freeze --exclude-editable | grep -iE '^(mujoco|numpy|torch|open3d|ompl|scipy|fastapi|pydantic|viser)=='
 	$(LATEST)/bin/python -m pytest
 
@@ -54,5 +54,10 @@ lint: setup
 bench: setup
 	$(VENV)/bin/manway bench twin --json
 
+# The documentation site into site/ (mkdocs from the docs extra; its built-in theme, nothing
+# fetched): the results pages' tables are rendered from the benches' JSON in docs/.
+docs: setup
+	$(VENV)/bin/mkdocs build --strict --site-dir site
+
 clean:
-	rm -rf $(VENV) .venv-latest *.egg-info
+	rm -rf $(VENV) .venv-latest *.egg-info site

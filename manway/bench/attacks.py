@@ -79,34 +79,51 @@ async def exhaust(url: str, silent: int, unread: int, seconds: float) -> dict:
 
 
 async def flood(url: str, token: str, rate: float, seconds: float) -> dict:
+    """The command-socket flood; a socket the server closes (or refuses) ends the flood and
+    is reported with its close code, never a crash."""
     import websockets
 
     seen: Counter = Counter()
-    ws = await websockets.connect(url.replace("http", "ws") + f"/ws/command?token={token}", max_queue=None)
+    out: dict = {}
+    try:
+        ws = await websockets.connect(url.replace("http", "ws") + f"/ws/command?token={token}", max_queue=None)
+    except (OSError, websockets.InvalidHandshake) as e:
+        print("ready", flush=True)
+        return {"flood_sent": 0, "flood_msgs_per_s": 0.0, "flood_refused": f"{type(e).__name__}: {e}"}
     kinds = ['{"id": %d, "type": "estop"}', '{"id": %d, "type": "state"}', '{"id": %d, "type": "estop"}',
              '{"id": %d, "type": "move_joints", "q": [0, 0], "speed": [0.5, 0.5]}']
 
     async def read() -> None:
-        async for text in ws:
-            a = json.loads(text)
-            seen["answered"] += 1
-            seen["ok" if a["ok"] else f"error_{a['error']['status']}"] += 1
+        try:
+            async for text in ws:
+                a = json.loads(text)
+                seen["answered"] += 1
+                seen["ok" if a.get("ok") else f"error_{(a.get('error') or {}).get('status')}"] += 1
+        except websockets.ConnectionClosed:
+            pass
 
     reader = asyncio.create_task(read())
     print("ready", flush=True)
     t0 = time.monotonic()
     k = 0
-    while (now := time.monotonic()) - t0 < seconds:
-        due = int((now - t0) * rate)
-        while k < due:
-            await ws.send(kinds[k % 4] % k)
-            k += 1
-        await asyncio.sleep(0.001)
-    sent_s = time.monotonic() - t0
-    await asyncio.sleep(1.0)
-    await ws.close()
+    try:
+        while (now := time.monotonic()) - t0 < seconds:
+            due = int((now - t0) * rate)
+            while k < due:
+                await ws.send(kinds[k % 4] % k)
+                k += 1
+            await asyncio.sleep(0.001)
+    except websockets.ConnectionClosed:
+        pass
+    sent_s = max(time.monotonic() - t0, 1e-9)
+    if ws.close_code is not None:  # the server ended it: how, and after how many
+        out = {"flood_closed_by_server": True, "flood_close_code": ws.close_code,
+               "flood_close_reason": ws.close_reason or ""}
+    else:
+        await asyncio.sleep(1.0)
+        await ws.close()
     reader.cancel()
-    return {"flood_sent": k, "flood_msgs_per_s": k / sent_s, **{f"flood_{n}": v for n, v in seen.items()}}
+    return {"flood_sent": k, "flood_msgs_per_s": k / sent_s, **out, **{f"flood_{n}": v for n, v in seen.items()}}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -239,10 +239,16 @@ def _attacker(args: list[str]) -> subprocess.Popen:
 
 
 def _finish(proc: subprocess.Popen) -> dict:
+    """What the attacker saw (its last stdout line), or, when it printed no result (it
+    crashed or was killed), its exit status: reported, never an IndexError."""
     import json
 
     out, _ = proc.communicate(timeout=120)
-    return json.loads(out.strip().splitlines()[-1])
+    lines = [ln for ln in (out or "").strip().splitlines() if ln.strip() and ln.strip() != "ready"]
+    try:
+        return json.loads(lines[-1]) if lines else {"attacker_failed": True, "attacker_exit": proc.returncode}
+    except ValueError:
+        return {"attacker_failed": True, "attacker_exit": proc.returncode, "attacker_said": lines[-1][-500:]}
 
 
 def bench_server(args) -> dict:

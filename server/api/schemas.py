@@ -136,7 +136,7 @@ class IrmComputeRequest(Strict):
         for name, (lo, hi) in (("x_m", g.x_m), ("y_m", g.y_m), ("yaw_deg", g.yaw_deg)):
             if not lo < hi:
                 raise ValueError(f"grid.{name} must be (low, high) with low < high, got {[lo, hi]}")
-        if not -180.0 <= g.yaw_deg[0] and g.yaw_deg[1] <= 180.0:
+        if not (-180.0 <= g.yaw_deg[0] and g.yaw_deg[1] <= 180.0):
             raise ValueError(f"grid.yaw_deg must lie within [-180, 180], got {list(g.yaw_deg)}")
         poses = g.nx * g.ny * (int(round((g.yaw_deg[1] - g.yaw_deg[0]) / g.yaw_step_deg)) + 1)
         if poses > MAX_IRM_POSES:

@@ -111,7 +111,9 @@ def host_ok(names: set[str], host_header: str | None) -> bool:
 
 class HostCheck:
     """ASGI middleware: a request or WebSocket whose Host header is not one of the console's
-    names gets 400 (HTTP) or a refused handshake (403), before anything else sees it."""
+    names gets 400 (HTTP) or a refused handshake (403), before anything else sees it; so
+    does one with no Host or several (a foreign name first and the console's after it must
+    not pass on whichever one a later reader happens to take)."""
 
     def __init__(self, app: ASGIApp, names: set[str]):
         self.app, self.names = app, names
@@ -119,16 +121,17 @@ class HostCheck:
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] not in ("http", "websocket"):
             return await self.app(scope, receive, send)
-        host = dict(scope.get("headers") or []).get(b"host", b"").decode("latin-1")
-        if host_ok(self.names, host):
+        hosts = [v for k, v in scope.get("headers") or [] if k.lower() == b"host"]
+        if len(hosts) == 1 and host_ok(self.names, hosts[0].decode("latin-1")):
             return await self.app(scope, receive, send)
         if scope["type"] == "websocket":
             await receive()  # websocket.connect
             return await send({"type": "websocket.close", "code": 1008})
         from manway.server.api.errors import error_body
 
-        body = json.dumps(error_body(400, "bad_host", "unknown Host: this console answers to its own names only "
-                                                      "(MANWAY_ALLOWED_HOSTS)")).encode()
+        detail = ("unknown Host: this console answers to its own names only (MANWAY_ALLOWED_HOSTS)"
+                  if len(hosts) <= 1 else f"exactly one Host header expected, got {len(hosts)}")
+        body = json.dumps(error_body(400, "bad_host", detail)).encode()
         await send({"type": "http.response.start", "status": 400,
                     "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]})
         await send({"type": "http.response.body", "body": body})

@@ -4,7 +4,9 @@ The viser server listens on ``127.0.0.1`` and accepts only the console's own pro
 (:mod:`server.api.viewer_proxy`), which serves the view at ``/viser/`` on the console's
 origin under the console's Host, Origin and token rules: a WebSocket to the viser port
 itself is closed (1008) before a scene message is sent unless it carries the proxy's
-per-process key (a header browsers cannot set).
+per-process key (a header browsers cannot set), and its own HTTP page is not served at all
+(403, whatever the Host): the console serves the page, so a page that rebinds its DNS name
+to this machine's loopback finds nothing on the viser port.
 
 Every visible MuJoCo geom becomes a viser mesh under a frame per body, built once; a thread
 copies the bodies' world poses from the simulation (under the sim lock) into the frames in
@@ -101,7 +103,8 @@ class TwinViewer:
         with contextlib.redirect_stdout(io.StringIO()):  # its banner names a port browsers cannot use
             self.server = viser.ViserServer(host=HOST, port=port, verbose=False)
         self._guard_connections()
-        self.port = self.server.get_port()  # on loopback; browsers use the console's /viser/
+        self.port = self.server.get_port()
+        self._refuse_http()  # on loopback; browsers use the console's /viser/
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._frames: dict[int, viser.FrameHandle] = {}
@@ -130,6 +133,33 @@ class TwinViewer:
                 await ws.close(1008, "open the 3D view through the console at /viser/")
 
         ws_server._client_connect_cb.insert(0, guard)  # before viser's own: nothing is queued yet
+
+    def _refuse_http(self) -> None:
+        """Answer every plain HTTP request on the viser port with 403: viser would serve its
+        page to any Host (DNS rebinding), and the console serves that page itself at
+        ``/viser/``. viser keeps no handle on its websockets server, so it is found among
+        the live objects by the port it listens on (once, at start)."""
+        import gc
+        import http
+
+        from websockets.asyncio.server import Server
+        from websockets.datastructures import Headers
+        from websockets.http11 import Response
+
+        servers = [o for o in gc.get_objects() if isinstance(o, Server)
+                   and any(s.getsockname()[1] == self.port for s in (o.server.sockets if o.server else ()))]
+        if len(servers) != 1:
+            raise RuntimeError(f"the viser server on port {self.port} was not found ({len(servers)} candidates): "
+                               "its HTTP page cannot be closed")
+        body = b"the 3D view is served by the console at /viser/\n"
+
+        def refuse(connection, request):
+            if request.headers.get("Upgrade", "").lower() == "websocket":
+                return None  # the WebSocket: the connection guard checks the console's key
+            return Response(http.HTTPStatus.FORBIDDEN, "Forbidden",
+                            Headers({"Content-Type": "text/plain", "Content-Length": str(len(body))}), body)
+
+        servers[0].process_request = refuse
 
     # --- scene ----------------------------------------------------------------------
     def _build(self) -> None:

@@ -1,5 +1,7 @@
 """The app's shape: health, OpenAPI, the security inventory, body limits, CORS."""
 
+import json
+import socket
 from pathlib import Path
 
 import pytest
@@ -7,7 +9,7 @@ from starlette.websockets import WebSocketDisconnect
 
 from manway.server.api.main import create_app
 from manway.server.api.security import require_read, require_token
-from tests.server.conftest import AUTH, TOKEN, client_for, err, settings
+from tests.server.conftest import AUTH, TOKEN, InProcessServer, client_for, err, settings
 
 
 def test_health_and_state(client):
@@ -118,6 +120,25 @@ def test_a_foreign_host_header_is_refused_on_every_route(client, host, ok):
             with client.websocket_connect("/ws/telemetry", headers={"Host": host}) as ws:
                 ws.receive_text()
         assert e.value.code == 1008
+
+
+def test_several_host_headers_are_refused_whatever_their_order(tmp_path):
+    """A foreign Host first and the console's after it passed: the check read the last one."""
+    srv = InProcessServer(tmp_path)
+    try:
+        for hosts in (["attacker.example", "localhost"], ["localhost", "attacker.example"],
+                      ["localhost", "localhost"]):
+            with socket.create_connection(("127.0.0.1", srv.port), timeout=10) as s:
+                head = "".join(f"Host: {h}\r\n" for h in hosts)
+                s.sendall(f"GET /api/health HTTP/1.1\r\n{head}Connection: close\r\n\r\n".encode())
+                reply = b""
+                while chunk := s.recv(65536):
+                    reply += chunk
+            head, _, body = reply.partition(b"\r\n\r\n")
+            assert head.startswith(b"HTTP/1.1 400"), (hosts, reply[:300])
+            assert json.loads(body) == err(400, "bad_host", "exactly one Host header expected, got 2")
+    finally:
+        srv.close()
 
 
 def test_allowed_host_names_default_to_the_machine_and_the_bound_name():

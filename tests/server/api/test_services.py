@@ -79,6 +79,7 @@ def test_irm_compute_on_a_small_grid_is_searched_for_that_grid(client):
     ({"grid": {"yaw_step_deg": 0.01}}, "body.grid.yaw_step_deg: Input should be greater than or equal to 0.1"),
     ({"grid": {"x_m": [-0.7, -0.9]}}, "grid.x_m must be (low, high) with low < high, got [-0.7, -0.9]"),
     ({"grid": {"yaw_deg": [-200, 0]}}, "grid.yaw_deg must lie within [-180, 180], got [-200.0, 0.0]"),
+    ({"grid": {"yaw_deg": [170, 500]}}, "grid.yaw_deg must lie within [-180, 180], got [170.0, 500.0]"),
     ({"grid": {"nx": 200, "ny": 200}}, "the grid has 14440000 base poses; at most 2000000"),
     ({"target_c": {"frame": "world", "position_m": [0, 0, 1], "quat_wxyz": [1, 0, 0, 0]}},
      "target_c must be in the compartment frame, got frame 'world'"),
@@ -157,3 +158,6 @@ def test_a_script_waits_on_the_event_stream(sweep_client):
     assert later["events"][0]["type"] == "decision" and later["events"][0]["decision"] == "refuse"
     none = c.get("/api/events", params={"after": 10**6, "timeout_s": 0.2}).json()
     assert none["events"] == [] and c.get("/api/events", params={"timeout_s": 61}).status_code == 422
+    huge = c.get("/api/events", params={"after": 2**64 + 1})  # was 200: any integer passed
+    assert huge.status_code == 422 and huge.json()["errors"][0]["loc"] == ["query", "after"], huge.json()
+    assert "less than or equal to 9007199254740992" in huge.json()["detail"]

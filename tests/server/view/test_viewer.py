@@ -116,3 +116,13 @@ def test_the_viser_port_streams_nothing_to_a_client_without_the_console_key(view
     assert asyncio.run(connect({viewer.key_header: "wrong"})) == (0, 1008)
     got, code = asyncio.run(connect({viewer.key_header: viewer.key}))
     assert got > 1000 and code is None
+
+
+@pytest.mark.parametrize("host", ["evil.example", "127.0.0.1"])
+def test_the_viser_port_serves_no_page_to_any_host(viewer, host):
+    """DNS rebinding: viser served its page to a foreign Host; the console serves the page
+    itself, so the viser port answers plain HTTP with 403 (its WebSocket stays guarded)."""
+    import httpx
+
+    r = httpx.get(f"http://127.0.0.1:{viewer.port}/", headers={"Host": host}, timeout=10)
+    assert r.status_code == 403 and "/viser/" in r.text

@@ -417,11 +417,20 @@ class Twin:
             return "attached"
         if d.eq_active[ids.eq_suction]:
             return "held"
+        return "on_stand" if self.dam_support() == "stand" else "loose"
+
+    def dam_support(self) -> str | None:
+        """What would carry the dam if the gripper let go now: ``"seat"`` (locked to it),
+        ``"stand"`` (resting on its top: within 5 cm of its centre, its bottom within 1 cm
+        of the top face), or None (it would fall)."""
+        d, ids = self.data, self.ids
+        if d.eq_active[ids.eq_seat_lock]:
+            return "seat"
         top = d.site_xpos[ids.stand_top]
         p = d.xpos[ids.dam_body]
         if np.linalg.norm(p[:2] - top[:2]) < 0.05 and abs(p[2] - top[2] - c.DAM_SIZE_M[2] / 2) < 0.01:
-            return "on_stand"
-        return "loose"
+            return "stand"
+        return None
 
     def tcp_pose(self) -> tuple[np.ndarray, np.ndarray]:
         """Tool centre point in the world: position [m], quaternion wxyz."""

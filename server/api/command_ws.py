@@ -196,7 +196,8 @@ def _dispatch(svc, idempotency, msg):
         case "task_abort":
             return svc.task_abort()
         case "gripper":
-            return idem("gripper", {"on": msg.on}, lambda: svc.gripper(msg.on))
+            return idem("gripper", {"on": msg.on, "emergency_release": msg.emergency_release},
+                        lambda: svc.gripper(msg.on, msg.emergency_release))
         case "move_joints":
             return idem("arm/move", {"q": msg.q, "speed": msg.speed}, lambda: svc.move_joints(msg.q, msg.speed))
         case "move_base":

@@ -69,6 +69,9 @@ class SceneReset(Strict):
 
 class Gripper(Strict):
     on: bool = Field(description="true: vacuum on (seals on the dam's face); false: release")
+    emergency_release: bool = Field(False, description="with on=false: let go of a held dam that nothing "
+                                                       "supports (it falls loose where it is); logged with that "
+                                                       "consequence. Without it such a release is refused (409)")
 
 
 class JointMove(Strict):

@@ -60,7 +60,7 @@ from manway.server.task.recorder import TrajectoryRecorder, from_payload, to_pay
 from manway.server.task.sim import SimLoop
 from manway.server.task.watchdogs import DropWatch, ManwayGuard
 from manway.twin import constants as c
-from manway.twin.errors import NotFoundError
+from manway.twin.errors import NotFoundError, StateError
 from manway.twin.twin import Twin
 
 WAIT_S = 600.0  # the longest a ?wait=true request waits [s]
@@ -304,11 +304,34 @@ class Console:
         self.push_event({"type": "scene", "seed": seed})  # the 3D view clears its layers
         return out
 
-    def gripper(self, on: bool) -> dict:
-        self._command("gripper", {"on": on})
+    def gripper(self, on: bool, emergency_release: bool = False) -> dict:
+        """Vacuum on, or off: a held dam is let go only where the seat or its stand carries
+        it, or by an emergency release, logged with where the dam falls (StateError, 409,
+        otherwise; nothing changes)."""
+        self._command("gripper", {"on": on, "emergency_release": emergency_release})
         self.machine.require_manual("switch the gripper")
+        if on:
+            with self.sim.access() as twin:
+                twin.gripper_on()
+                s = twin.state()
+            return {"vacuum_on": s.vacuum_on, "sealed": s.sealed, "dam_state": s.dam_state}
+        sit = self.machine.recovery.situation(self.machine.compartment_w())
         with self.sim.access() as twin:
-            twin.gripper_on() if on else twin.gripper_off()
+            unsupported = twin.dam_state() == "held" and twin.dam_support() is None
+            height = float(twin.state().dam_pos[2])
+        if unsupported:
+            falls = f"the dam falls loose {sit['arm']} from {height:.2f} m above the floor"
+            if not emergency_release:
+                raise StateError(f"cannot release the gripper: the dam is held and nothing supports it ({falls}); "
+                                 "release it on the seat or on its stand, or send emergency_release=true to "
+                                 "drop it")
+            self.log.append("event", "emergency_release", {"consequence": falls, "situation": sit["text"]},
+                            run_id=self.machine.log_run_id)
+            self.push_event({"type": "event", "name": "emergency_release", "consequence": falls})
+        with self.sim.access() as twin:
+            if unsupported != (twin.dam_state() == "held" and twin.dam_support() is None):
+                raise StateError("cannot release the gripper: the dam moved during the check; nothing changed, retry")
+            twin.gripper_off()
             s = twin.state()
         return {"vacuum_on": s.vacuum_on, "sealed": s.sealed, "dam_state": s.dam_state}
 

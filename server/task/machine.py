@@ -496,9 +496,13 @@ class TaskMachine:
         self.motion.trail.clear()
 
     def require_manual(self, what: str) -> None:
-        """Raise StateError unless manual commands are allowed now (not busy, not e-stopped)."""
+        """Raise StateError unless manual commands are allowed now: not busy, no controller
+        driving the robot, not e-stopped, no unacknowledged restart (the checks Reset makes
+        of the state; what ends a run or lets go of the dam also checks where the robot is)."""
         with self._lock:
             self._refuse_if_busy(what)
+            if self.motion.occupied_by is not None:
+                raise StateError(f"cannot {what}: the robot is busy {self.motion.occupied_by}")
             if self.state == TaskState.ESTOP:
                 raise StateError(f"cannot {what}: the console is e-stopped; reset first")
             if self.unacknowledged_restart is not None:
@@ -507,9 +511,14 @@ class TaskMachine:
                                  "acknowledge with a reset first")
 
     def scene_reset(self, apply: Callable[[], dict]) -> dict:
-        """Run ``apply`` (which resets the twin) and go to IDLE; not while busy or e-stopped."""
+        """Run ``apply`` (which resets the twin) and go to IDLE; not while busy or e-stopped,
+        and, as Reset, not while the arm is in the man-way or holds the dam (an interrupted
+        run is ended only with the robot out and the dam put down)."""
         with self._lock:
             self.require_manual("reset the scene")
+            why = reset_refusal(self.recovery.situation(self.compartment_w()))  # machine, then sim: as abort
+            if why:
+                raise StateError(f"cannot reset the scene: {why}")
             out = apply()
             self._end_run()
             self._set_state(TaskState.IDLE, "scene reset")

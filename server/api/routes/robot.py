@@ -40,8 +40,12 @@ def get_keyframes(svc: Svc) -> dict:
 
 @router.post("/gripper", response_model=s.GripperOut, dependencies=COMMAND, responses=COMMAND_ERRORS)
 def post_gripper(body: s.Gripper, svc: Svc, idem: Idem, key: OptionalIdemKey = None):
-    """Switch the vacuum on (the cups seal on a face they touch) or off (release)."""
-    return idempotent(idem, key, "gripper", body.model_dump(), lambda: svc.gripper(body.on))
+    """Switch the vacuum on (the cups seal on a face they touch) or off (release). A held dam
+    is released only where something carries it (locked on the seat, resting on its stand);
+    anywhere else the release is refused (409, naming where it would fall) unless
+    ``emergency_release`` is set, which drops it there and logs that consequence."""
+    return idempotent(idem, key, "gripper", body.model_dump(),
+                      lambda: svc.gripper(body.on, body.emergency_release))
 
 
 @router.post("/arm/move", response_model=s.JointMoveResult, dependencies=COMMAND, responses=COMMAND_ERRORS)

@@ -42,11 +42,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from manway.twin import constants as c
-from manway.twin.errors import InvalidInputError, PlanningError, check_finite
+from manway.twin.errors import InvalidInputError, PlanningError, StateError, check_finite
 from manway.twin.transforms import planar_error, wrap_angle
 
 CONTROL_DT_S = 0.02
 _STEPS = int(round(CONTROL_DT_S / c.TIMESTEP_S))
+MAX_GRID_CELLS = 1_000_000  # A* cells at most (the site's floor at 5 cm: 130 x 120 = 15,600)
+PLAN_TIME_LIMIT_S = 10.0  # wall time A* may take [s]
 
 
 # --- floor geometry -------------------------------------------------------------------------
@@ -180,6 +182,22 @@ class Path:
         return float(np.linalg.norm(np.diff(self.waypoints[:, :2], axis=0), axis=1).sum())
 
 
+def check_on_floor(name: str, pose_w, compartment_w) -> None:
+    """InvalidInputError unless the planar ``pose_w`` (x [m], y [m], yaw [rad] in W) lies on
+    the site's floor (:data:`twin.constants.SITE_FLOOR_C_M`, in C placed at
+    ``compartment_w``): a goal kilometres away is bad input, not a planning problem."""
+    from manway.twin.transforms import planar
+
+    x, y, _ = check_finite(name, pose_w, (3,))
+    t_wc = planar(*check_finite("compartment_w", compartment_w, (3,)))
+    p_c = t_wc[:3, :3].T @ (np.array([x, y, 0.0]) - t_wc[:3, 3])
+    (x0, x1), (y0, y1) = c.SITE_FLOOR_C_M
+    if not (x0 <= p_c[0] <= x1 and y0 <= p_c[1] <= y1):
+        raise InvalidInputError(f"{name} ({x:.3f} m, {y:.3f} m in W) lies outside the site's floor: x in [{x0:g}, "
+                                f"{x1:g}] m and y in [{y0:g}, {y1:g}] m in C expected, got ({p_c[0]:.3f} m, "
+                                f"{p_c[1]:.3f} m) in C")
+
+
 def check_goal(goal, floor: FloorMap, fp: Footprint, margin_m: float) -> None:
     """Raise PlanningError when the footprint at ``goal`` comes within ``margin_m`` of an
     obstacle (a goal inside the compartment or the stand)."""
@@ -197,10 +215,13 @@ def _line_free(floor: FloorMap, a, b, min_clear: float, step: float = 0.02) -> b
 
 
 def plan_path(start, goal, floor: FloorMap, fp: Footprint, margin_m: float = 0.05,
-              approach_m: float = 0.5, resolution_m: float = 0.05, checker=None, q_arm=None) -> Path:
+              approach_m: float = 0.5, resolution_m: float = 0.05, checker=None, q_arm=None,
+              cancelled=None, max_cells: int = MAX_GRID_CELLS, time_limit_s: float = PLAN_TIME_LIMIT_S) -> Path:
     """A collision-free path from ``start`` to ``goal`` (planar poses in W); see the module
     docstring. With ``checker`` (a CollisionChecker) and ``q_arm`` the path's poses are
-    also checked with the whole robot in MuJoCo."""
+    also checked with the whole robot in MuJoCo. Bounded: at most ``max_cells`` grid cells
+    and ``time_limit_s`` [s] of search (PlanningError beyond), and ``cancelled()`` (e.g.
+    an e-stop) ends it at once with StateError."""
     start = check_finite("start", start, (3,))
     goal = check_finite("goal", goal, (3,))
     if not (0.0 <= margin_m <= 0.5 and 0.0 < approach_m <= 3.0 and 0.01 <= resolution_m <= 0.5):
@@ -223,7 +244,7 @@ def plan_path(start, goal, floor: FloorMap, fp: Footprint, margin_m: float = 0.0
     if floor.clearance(start[:2]) < clear_disc:
         raise PlanningError(f"the start {np.round(start[:2], 3).tolist()} m is within {clear_disc:.2f} m of an "
                             "obstacle: the base cannot turn there")
-    pts = _astar(start[:2], pre, floor, clear_disc, resolution_m)
+    pts = _astar(start[:2], pre, floor, clear_disc, resolution_m, cancelled, max_cells, time_limit_s)
     # shortcut by line of sight
     short = [pts[0]]
     i = 0
@@ -245,10 +266,17 @@ def plan_path(start, goal, floor: FloorMap, fp: Footprint, margin_m: float = 0.0
     return path
 
 
-def _astar(a: np.ndarray, b: np.ndarray, floor: FloorMap, clear: float, res: float) -> list[np.ndarray]:
+def _astar(a: np.ndarray, b: np.ndarray, floor: FloorMap, clear: float, res: float, cancelled=None,
+           max_cells: int = MAX_GRID_CELLS, time_limit_s: float = PLAN_TIME_LIMIT_S) -> list[np.ndarray]:
+    import time
+
     pts = np.vstack([a, b, *[o.corners() for o in floor.obstacles]])
     lo, hi = pts.min(0) - clear - 1.0, pts.max(0) + clear + 1.0
     nx, ny = (np.ceil((hi - lo) / res).astype(int) + 1)
+    if nx * ny > max_cells:  # before anything is allocated
+        raise PlanningError(f"the floor grid from {np.round(a, 3).tolist()} m to {np.round(b, 3).tolist()} m would "
+                            f"have {int(nx) * int(ny)} cells of {res:g} m; at most {max_cells}")
+    t_end = time.monotonic() + time_limit_s
     gx, gy = np.meshgrid(lo[0] + np.arange(nx) * res, lo[1] + np.arange(ny) * res, indexing="ij")
     free = floor.clearance(np.stack([gx, gy], -1)) >= clear
 
@@ -261,10 +289,17 @@ def _astar(a: np.ndarray, b: np.ndarray, floor: FloorMap, clear: float, res: flo
     cost = {s: 0.0}
     parent = {s: None}
     heap = [(0.0, s)]
+    popped = 0
     while heap:
         _, cur = heapq.heappop(heap)
         if cur == g:
             break
+        popped += 1
+        if popped % 512 == 0:
+            if cancelled is not None and cancelled():
+                raise StateError("the path planning was cancelled (e-stop or abort); nothing moved")
+            if time.monotonic() > t_end:
+                raise PlanningError(f"no path found within {time_limit_s:g} s of search")
         for dx, dy in moves:
             nb = (cur[0] + dx, cur[1] + dy)
             if not (0 <= nb[0] < nx and 0 <= nb[1] < ny) or not free[nb]:
@@ -475,6 +510,7 @@ class Navigator:
         ``compartment_w`` (x, y, yaw) and its dam stand; end aligned and holding still."""
         tw = self.twin
         goal = check_finite("goal", goal, (3,))
+        check_on_floor("goal", goal, compartment_w)
         q_arm = tw.state().q if q_arm is None else q_arm
         floor = FloorMap.from_compartment(compartment_w)
         fp = Footprint.with_arm(tw.checker, q_arm)
@@ -487,7 +523,8 @@ class Navigator:
         self._settle()
         tw.checker.sync(tw.model, tw.data)
         try:
-            path = plan_path(self.loc.x, goal, floor, fp, self.margin_m, checker=tw.checker, q_arm=q_arm)
+            path = plan_path(self.loc.x, goal, floor, fp, self.margin_m, checker=tw.checker, q_arm=q_arm,
+                             cancelled=getattr(tw, "cancelled", None))
         finally:
             tw.checker.sync(tw.model, tw.data)
         wps = path.waypoints

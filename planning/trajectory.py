@@ -68,8 +68,9 @@ def time_parameterize(qs: np.ndarray, speed: float = 1.0, ramp_s: float = RAMP_S
     """Times (K,) [s] for the points ``qs`` (K, 6): each segment no faster than ``speed``
     (0, 1] of the velocity limits, with a linear ramp of the path speed over ``ramp_s`` at
     both ends (so the arm starts and stops smoothly)."""
-    if not (np.isfinite(speed) and 0 < speed <= 1):
-        raise InvalidInputError(f"speed must be in (0, 1], got {speed}")
+    from manway.twin.twin import check_speed
+
+    check_speed(speed)
     if len(qs) < 2:
         raise InvalidInputError("a trajectory needs at least 2 points")
     h = np.max(np.abs(np.diff(qs, axis=0)) / (c.VELOCITY_LIMITS_RAD_S * speed), axis=1)

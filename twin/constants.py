@@ -40,6 +40,11 @@ JOINT_LIMITS_RAD = np.deg2rad(
     np.array([[-360, 360], [-360, 360], [-160, 160], [-360, 360], [-360, 360], [-360, 360]], float)
 )
 VELOCITY_LIMITS_RAD_S = np.deg2rad(np.array([120, 120, 180, 225, 225, 225], float))
+# arm speeds are fractions of the velocity limits in [MIN_SPEED_FRACTION, 1] (slower is no
+# "careful" move but a request for ~1/speed path samples), and a joint move lasts at most
+# MAX_JOINT_MOVE_S [s]
+MIN_SPEED_FRACTION = 0.01
+MAX_JOINT_MOVE_S = 120.0
 TORQUE_LIMITS_NM = np.array([346, 346, 163, 50, 50, 50], float)
 LINK_MASSES_KG = {"link_0": 4.12, "link_1": 7.8, "link_2": 10.83, "link_3": 3.68,
                   "link_4": 3.82, "link_5": 2.82, "link_6": 1.16}
@@ -113,6 +118,10 @@ STAND_SIZE_M = (0.30, 0.24, 0.55)
 COMPARTMENT_NOMINAL_W = (2.6, 0.0, 0.0)  # x [m], y [m], yaw [rad]
 COMPARTMENT_JITTER = (0.25, 0.25, np.deg2rad(10.0))
 ROBOT_START_NOMINAL_W = (-0.7, 0.0, 0.0)
+# the site's floor in front of the steam generator, in C: (x_min, x_max), (y_min, y_max) [m].
+# Navigation goals outside it are refused; it holds every randomised start (x_c about -3.9 to
+# -2.7 m, |y_c| < 1.3 m) with room to spare, and the compartment itself (x_c 0 to 1.2 m)
+SITE_FLOOR_C_M = ((-5.0, 1.5), (-3.0, 3.0))
 ROBOT_START_JITTER = (0.30, 0.40, np.deg2rad(15.0))
 
 # --- names in the MJCF -----------------------------------------------------------------

@@ -29,6 +29,15 @@ DAM_STATES = ("on_stand", "held", "attached", "loose")
 BRAKE_GAIN_1_S = 50.0  # standing base: velocity command per metre (radian) of creep
 
 
+def check_speed(speed: float, name: str = "speed") -> float:
+    """``speed``, a fraction of the velocity limits in [MIN_SPEED_FRACTION, 1], else
+    InvalidInputError naming the range."""
+    if not (np.isfinite(speed) and c.MIN_SPEED_FRACTION <= speed <= 1):
+        raise InvalidInputError(f"{name} must be in [{c.MIN_SPEED_FRACTION:g}, 1] (a fraction of the velocity "
+                                f"limits), got {speed}")
+    return float(speed)
+
+
 def check_joint_positions(name: str, q) -> np.ndarray:
     """``q`` as a (6,) array [rad] within the joint limits, else InvalidInputError (shape,
     non-finite) or LimitError naming the joint and its range; never clipped."""
@@ -225,13 +234,15 @@ class Twin:
         speeds are ``speed`` (0, 1] times the velocity limits. Returns the duration [s]."""
         self._require_running()
         q_goal = self._check_q("q_goal", q_goal)
-        if not (np.isfinite(speed) and 0 < speed <= 1):
-            raise InvalidInputError(f"speed must be in (0, 1], got {speed}")
+        check_speed(speed)
         q0 = self._q_ref.copy()
         dq = q_goal - q0
         # min-jerk peak velocity is 1.875 * dq / T; keep 5 % headroom for the servo
         vmax = c.VELOCITY_LIMITS_RAD_S * speed * 0.95
         dur = float(max(np.max(1.875 * np.abs(dq) / vmax), 0.05))
+        if dur > c.MAX_JOINT_MOVE_S:
+            raise LimitError(f"the move would take {dur:.0f} s at speed {speed:g}; at most {c.MAX_JOINT_MOVE_S:g} s "
+                             "(a higher speed, or a nearer goal)")
         s = np.linspace(0, 1, max(int(dur / 0.01), 2) + 1)
         blend = 10 * s**3 - 15 * s**4 + 6 * s**5
         self._start_profile(s * dur, q0 + blend[:, None] * dq)

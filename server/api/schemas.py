@@ -53,6 +53,7 @@ from manway.server.task.models import (  # noqa: F401  (re-exported: the API's r
     Vector3,
     n_array,
 )
+from manway.twin.constants import MIN_SPEED_FRACTION as MIN_SPEED  # slower asks for ~1/speed path samples
 
 
 class Strict(BaseModel):
@@ -76,19 +77,20 @@ class Gripper(Strict):
 
 class JointMove(Strict):
     q: JointVector = Field(description="joint goal joint_1..joint_6 [rad]")
-    speed: Finite = Field(0.5, gt=0, le=1, description="peak joint speed as a fraction of the velocity limits")
+    speed: Finite = Field(0.5, ge=MIN_SPEED, le=1, description="peak joint speed as a fraction of the velocity "
+                                                               "limits, 0.01 to 1; a move lasts at most 120 s (422)")
 
 
 class BaseMove(Strict):
     v: Finite = Field(description="forward speed [m/s]")
     omega: Finite = Field(description="yaw rate [rad/s]")
-    duration_s: Finite = Field(gt=0, le=20, description="how long the twist is held [s]")
+    duration_s: Finite = Field(ge=0.01, le=20, description="how long the twist is held [s], 0.01 to 20")
 
 
 class PolicyExecute(Strict):
     target_c: Annotated[list[Finite], Field(min_length=3, max_length=3)] | None = Field(
         None, description="TCP target x, y, z [m] in C; null: the attach target")
-    speed: Finite = Field(0.5, gt=0, le=1, description="fraction of the velocity limits")
+    speed: Finite = Field(0.5, ge=MIN_SPEED, le=1, description="fraction of the velocity limits, 0.01 to 1")
 
 
 class Decision(Strict):

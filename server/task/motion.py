@@ -27,11 +27,12 @@ from manway.server.task.sim import SimLoop
 from manway.twin import constants as c
 from manway.twin.collision import CollisionChecker
 from manway.twin.errors import InvalidInputError, LimitError, StateError, VerificationError, check_finite
-from manway.twin.twin import check_joint_positions
+from manway.twin.twin import check_joint_positions, check_speed
 
 JOINT_STEP_RAD = 0.01
 BASE_STEP_M = 0.01
 BASE_STEP_RAD = 0.01
+MIN_BASE_DURATION_S = 0.01  # five physics steps [s]
 MAX_BASE_DURATION_S = 20.0
 
 
@@ -59,8 +60,9 @@ def check_twist(v: float, omega: float, duration_s: float) -> tuple[float, float
     if abs(v) > c.BASE_MAX_SPEED_M_S or abs(omega) > c.BASE_MAX_YAW_RATE_RAD_S:
         raise LimitError(f"twist ({v}, {omega}) exceeds |v| <= {c.BASE_MAX_SPEED_M_S} m/s, "
                          f"|omega| <= {c.BASE_MAX_YAW_RATE_RAD_S} rad/s")
-    if not 0 < duration_s <= MAX_BASE_DURATION_S:
-        raise InvalidInputError(f"duration_s must be in (0, {MAX_BASE_DURATION_S}] s, got {duration_s}")
+    if not MIN_BASE_DURATION_S <= duration_s <= MAX_BASE_DURATION_S:
+        raise InvalidInputError(f"duration_s must be in [{MIN_BASE_DURATION_S}, {MAX_BASE_DURATION_S}] s, "
+                                f"got {duration_s}")
     return float(v), float(omega), float(duration_s)
 
 
@@ -215,8 +217,7 @@ class Motion:
     def move_joints(self, q_goal, speed: float = 1.0, compartment_w=None) -> JointMoveResult:
         """Verify then start a joint move; returns its duration [s] and verification."""
         q_goal = check_joint_goal("q_goal", q_goal)
-        if not (np.isfinite(speed) and 0 < speed <= 1):
-            raise InvalidInputError(f"speed must be in (0, 1], got {speed}")
+        check_speed(speed)
         with self._lock:
             with self.sim.access() as twin:
                 self.require_idle(twin)

@@ -297,6 +297,13 @@ class LockstepTwin:
         else:
             time.sleep(0.0005 if sim._waiting else 0)
 
+    def cancelled(self) -> bool:
+        """Whether the controller must stop now (no lock: what a planner polls): cancelled,
+        an e-stop requested or applied, or the loop stopped."""
+        sim = self._sim
+        return ((self._cancel is not None and self._cancel.is_set()) or sim._stop_req.is_set()
+                or sim.twin.stopped or not sim.running)
+
     def __getattr__(self, name: str):
         value = getattr(self._sim.twin, name)
         if not callable(value):

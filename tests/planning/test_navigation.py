@@ -7,7 +7,7 @@ import pytest
 
 from manway.planning.irm import world_base_pose
 from manway.planning.navigation import AbsoluteFix, FloorMap, Footprint, Localiser, Navigator, check_goal, plan_path
-from manway.twin.errors import PlanningError
+from manway.twin.errors import InvalidInputError, PlanningError, StateError
 from manway.twin.transforms import wrap_angle
 
 B_C = np.array([-0.94, 0.0, np.deg2rad(5.0)])  # a placement in front of the man-way (C)
@@ -55,6 +55,39 @@ def test_goal_inside_an_obstacle_is_refused(twin):
     fp = Footprint()
     with pytest.raises(PlanningError, match="within"):
         check_goal(world_base_pose(comp, [-0.43, 0.0, 0.0]), FloorMap.from_compartment(comp), fp, 0.05)
+
+
+def test_a_goal_off_the_site_floor_is_refused_before_anything_is_planned(twin):
+    """x = 1e6 m grew an A* grid by ~60 MB/s; now it is bad input, refused at once."""
+    import time
+
+    comp = _comp(twin)
+    before = twin.base_pose()
+    t0 = time.perf_counter()
+    with pytest.raises(InvalidInputError, match=r"goal \(1000000.000 m, 0.000 m in W\) lies outside the site's "
+                                                r"floor: x in \[-5, 1.5\] m and y in \[-3, 3\] m in C expected"):
+        Navigator(twin).drive_to(np.array([1e6, 0.0, 0.0]), comp)
+    assert time.perf_counter() - t0 < 1.0 and np.allclose(twin.base_pose(), before)
+
+
+def test_path_planning_is_bounded_in_cells_and_cancellable(twin):
+    comp = _comp(twin)
+    floor = FloorMap.from_compartment(comp)
+    fp = Footprint()
+    goal = world_base_pose(comp, B_C)
+    far = np.array([-3000.0, 0.0, 0.0])  # a start no drive could have reached: the grid is not built
+    with pytest.raises(PlanningError, match=r"would have \d+ cells of 0.05 m; at most 1000000"):
+        plan_path(far, goal, floor, fp)
+    polls = []
+
+    def stop_now() -> bool:
+        polls.append(1)
+        return True
+    with pytest.raises(StateError, match="the path planning was cancelled"):
+        plan_path(np.array([-5.0, 0.0, 0.0]), goal, floor, fp, resolution_m=0.01, cancelled=stop_now)
+    assert len(polls) == 1  # at the first poll, after 512 expansions
+    with pytest.raises(PlanningError, match="no path found within 0 s of search"):
+        plan_path(np.array([-5.0, 0.0, 0.0]), goal, floor, fp, resolution_m=0.01, time_limit_s=0.0)
 
 
 def test_path_keeps_the_footprint_clear(twin):

@@ -56,7 +56,7 @@ class Idempotency:
                 h_scope, h_fp, status, body = hit
                 if (h_scope, h_fp) != (scope, fp):
                     raise InvalidInputError(f"Idempotency-Key {key!r} was used for a different command ({h_scope})")
-                self.log.append("event", "idempotent_replay", {"key": key, "scope": scope, "status": status})
+                self.log.record("event", "idempotent_replay", {"key": key, "scope": scope, "status": status})
                 return status, body, True
             try:
                 out = fn()

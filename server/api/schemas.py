@@ -156,10 +156,21 @@ class NavigationGoto(Strict):
 
 
 # --- responses ------------------------------------------------------------------------------------
+class Alarm(BaseModel):
+    source: Literal["run_log"]
+    kind: Literal["unwritable", "proof"] = Field(description="unwritable: commits fail now (rows wait, in order); "
+                                                             "proof: the log failed its check at start")
+    reason: str | None
+    since: float | None = Field(description="since when [s since the epoch]")
+    first_bad_id: int | None = Field(description="proof: the first row that fails it")
+    pending_rows: int | None = Field(description="unwritable: rows waiting to be written")
+
+
 class Health(BaseModel):
     status: Literal["ok"]
     sim_running: bool
     task_state: TaskState
+    alarms: list[Alarm] = Field(description="what needs the operator's attention; empty when all is well")
 
 
 class AuthOut(BaseModel):

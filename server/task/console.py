@@ -182,7 +182,7 @@ class Console:
     def _flush_trajectory(self) -> None:
         phase, samples = self.recorder.take()
         if phase is not None and samples:
-            self.log.append("event", "trajectory", to_payload(phase, samples, self.recorder.period_s),
+            self.log.record("event", "trajectory", to_payload(phase, samples, self.recorder.period_s),
                             run_id=self.machine.run_id)
 
     def _command(self, name: str, payload: dict | None = None) -> None:
@@ -302,7 +302,7 @@ class Console:
         out = self.machine.scene_reset(apply)
         memory.trim()
         self.push_event({"type": "scene", "seed": seed})  # the 3D view clears its layers
-        return out
+        return self._acked(out)
 
     def gripper(self, on: bool, emergency_release: bool = False) -> dict:
         """Vacuum on, or off: a held dam is let go only where the seat or its stand carries
@@ -358,9 +358,11 @@ class Console:
 
     async def estop_async(self, t_received: float) -> dict:
         """:meth:`estop` for the event loop: the stop is applied (or handed to the stepping
-        thread) without waiting for any lock, then the transition and the log rows are
-        written by the stop's own threads (never the shared pool, which busy requests may
-        fill) while the loop serves everyone else; answered once it is all on disk."""
+        thread) without waiting for any lock, then the transition is made by the stop's own
+        threads (never the shared pool, which busy requests may fill) while the loop serves
+        everyone else; answered once the twin is stopped and the machine in ESTOP. Its log
+        rows are queued, never awaited: a locked or full log cannot delay or fail the stop
+        (they are written, in order, when it is writable again)."""
         self.machine.stop_now(t_received)
         return await asyncio.get_running_loop().run_in_executor(self._stop_pool, self._record_stop)
 
@@ -368,13 +370,33 @@ class Console:
         stop = self.machine.record_stop()
         self.estop_latency_ms.append(stop["latency_ms"])
         self.estop_steps_after.append(stop["steps_after"])
-        self._command("estop", stop)
+        self.log.record("command", "estop", stop, run_id=self.machine.log_run_id)
         return {"state": self.machine.state.value, **stop}
+
+    def log_alarms(self) -> list[dict]:
+        """What the console warns of about its log: writes failing now, or a log that failed
+        its proof at start (a cut tail, a downgraded chain), each with its reason."""
+        out = []
+        st = self.log.status()
+        if not st["writable"]:
+            out.append({"source": "run_log", "kind": "unwritable", "reason": st["reason"], "since": st["failing_since"],
+                        "first_bad_id": None, "pending_rows": st["pending_rows"]})
+        p = self.log.proof
+        if not p["ok"]:
+            out.append({"source": "run_log", "kind": "proof", "reason": p["reason"], "since": self.started,
+                        "first_bad_id": p["first_bad_id"], "pending_rows": None})
+        return out
+
+    def _acked(self, out):
+        """``out``, once the rows the command queued (its transitions) are on disk, while the
+        log is writable: what is acknowledged survives a crash."""
+        self.log.flush()
+        return out
 
     def link_lost(self, reason: str) -> None:
         """The operator link that commanded motion dropped: halt (no latch); a running
-        phase goes to FAULT."""
-        self._command("link_lost", {"reason": reason})
+        phase goes to FAULT. Never waits for the log."""
+        self.log.record("command", "link_lost", {"reason": reason}, run_id=self.machine.log_run_id)
         self.push_event({"type": "event", "name": "link_lost", "reason": reason})
         self.machine.halt(f"operator link lost: {reason}")
 
@@ -382,37 +404,37 @@ class Console:
         self._command("reset")
         out = self.machine.reset()
         memory.trim()  # a run has ended and nothing moves: give its freed memory back
-        return out
+        return self._acked(out)
 
     def task_step(self, wait: bool) -> dict:
         self._command("task_step", {"wait": wait})
-        return self._maybe_wait(self.machine.step(), wait)
+        return self._acked(self._maybe_wait(self.machine.step(), wait))
 
     def task_run(self, wait: bool) -> dict:
         self._command("task_run", {"wait": wait})
-        return self._maybe_wait(self.machine.run(), wait)
+        return self._acked(self._maybe_wait(self.machine.run(), wait))
 
     def task_phase(self, name: str, wait: bool) -> dict:
         self._command("task_phase", {"phase": name, "wait": wait})
-        return self._maybe_wait(self.machine.run_phase(name), wait)
+        return self._acked(self._maybe_wait(self.machine.run_phase(name), wait))
 
     def task_holds(self, after_perceive: bool | None, before_insert: bool | None) -> TaskStatus:
         """Set the holds named (not None); the others keep their values."""
         self._command("task_holds", {k: v for k, v in (("after_perceive", after_perceive),
                                                        ("before_insert", before_insert)) if v is not None})
-        return self.machine.set_holds(after_perceive, before_insert)
+        return self._acked(self.machine.set_holds(after_perceive, before_insert))
 
     def task_decide(self, approve: bool, wait: bool = False, reason: str = "") -> TaskStatus:
         self._command("task_approve" if approve else "task_refuse", {"wait": wait, "reason": reason})
-        return self._maybe_wait(self.machine.decide(approve, reason), wait)
+        return self._acked(self._maybe_wait(self.machine.decide(approve, reason), wait))
 
     def task_recover(self, action: str) -> TaskStatus:
         self._command("task_recover", {"action": action})
-        return self.machine.recover(action)
+        return self._acked(self.machine.recover(action))
 
     def task_abort(self) -> dict:
         self._command("task_abort")
-        return self.machine.abort()
+        return self._acked(self.machine.abort())
 
     def _maybe_wait(self, snap: TaskStatus, wait: bool) -> TaskStatus:
         """With ``wait``, answer when the phases started have finished or the run waits on

@@ -124,7 +124,7 @@ class TaskMachine:
         except Exception as e:  # noqa: BLE001 - a damaged log: come up safe, say why
             prev = f"an unreadable log ({e})"
         if prev in (None, "IDLE", "DONE"):
-            log.append("state", "restart", {"from": prev, "to": "IDLE", "reason": None})
+            log.record("state", "restart", {"from": prev, "to": "IDLE", "reason": None})
             return
         self.state = TaskState.FAULT
         self.fault_reason = f"restarted after the service stopped in {prev}; the run's results are lost"
@@ -132,11 +132,11 @@ class TaskMachine:
         run = self._next_run - 1
         if run > 0 and prev in PHASES and log.run_outcome(run) is None:
             when = time.strftime("%Y-%m-%d %H:%M:%S", time.localtime())
-            log.append("state", "interrupted", {
+            log.record("state", "interrupted", {
                 "from": prev, "to": "INTERRUPTED",
                 "reason": f"interrupted: the service stopped during {prev} (killed, crashed or lost power); "
                           f"restarted at {when}"}, run_id=run)
-        log.append("state", "restart", {"from": prev, "to": "FAULT", "reason": self.fault_reason,
+        log.record("state", "restart", {"from": prev, "to": "FAULT", "reason": self.fault_reason,
                                         "holds": self.holds.model_dump()})
 
     # --- inspection ---------------------------------------------------------------------
@@ -233,7 +233,7 @@ class TaskMachine:
     def _set_state(self, to: TaskState, reason: str | None = None) -> None:
         frm = self.state
         self.state = to
-        self.log.append("state", "transition", {"from": frm.value, "to": to.value, "reason": reason},
+        self.log.record("state", "transition", {"from": frm.value, "to": to.value, "reason": reason},
                         run_id=self.log_run_id)
         if to in (TaskState.DONE, TaskState.FAULT, TaskState.ESTOP, TaskState.STOPPED):
             self._run_open = False  # the run's outcome is written: nothing later is the run's
@@ -305,7 +305,7 @@ class TaskMachine:
             change = {k: bool(v) for k, v in (("after_perceive", after_perceive), ("before_insert", before_insert))
                       if v is not None}
             self.holds = self.holds.model_copy(update=change)
-            self.log.append("event", "holds", self.holds.model_dump(), run_id=self.log_run_id)
+            self.log.record("event", "holds", self.holds.model_dump(), run_id=self.log_run_id)
         return self.snapshot()
 
     def decide(self, approve: bool, reason: str = "") -> TaskStatus:
@@ -338,7 +338,7 @@ class TaskMachine:
             details = {k: v for k, v in details.items() if v is not None}
             shown = {k: v for k, v in details.items() if k != "trajectory_q"}
             self.hold = Hold(point=point, summary=summary, details=details, since=time.time())
-            self.log.append("event", "hold", {"point": point, "summary": summary, "shown": shown},
+            self.log.record("event", "hold", {"point": point, "summary": summary, "shown": shown},
                             run_id=self.log_run_id)
             self._on_event({"type": "hold", "point": point, "summary": summary})
             back_to = self.state
@@ -353,7 +353,7 @@ class TaskMachine:
         with self._lock:
             self._held_s += time.perf_counter() - t0
             (decision, reason), self.hold = self._decision, None
-            self.log.append("event", "decision", {"point": point, "decision": decision, "reason": reason,
+            self.log.record("event", "decision", {"point": point, "decision": decision, "reason": reason,
                                                   "shown": shown}, run_id=self.log_run_id)
             self._on_event({"type": "decision", "point": point, "decision": decision, "reason": reason})
             if cancel.is_set():
@@ -607,7 +607,7 @@ class TaskMachine:
                 raise StateError(f"nothing to recover from in state {self.state.value}")
             if not offer["available"]:
                 raise StateError(f"cannot {offer['label'].lower()}: {offer['why']}")
-            self.log.append("event", "recovery", {"action": action, "detail": offer.get("detail"),
+            self.log.record("event", "recovery", {"action": action, "detail": offer.get("detail"),
                                                   "phases": offer.get("phases")}, run_id=self.log_run_id)
             self._on_event({"type": "recovery", "action": action, "label": offer["label"]})
             with self.sim.access():
@@ -642,7 +642,7 @@ class TaskMachine:
                     self.sim.halt()
                 self.fault_reason = f"recovery ({offer['label'].lower()}) failed: {e}"
                 self.recovered.append(RecoveryDone(action=action, ok=False, error=str(e), t=time.time()))
-                self.log.append("event", "recovery_result", {"action": action, "ok": False, "error": str(e)},
+                self.log.record("event", "recovery_result", {"action": action, "ok": False, "error": str(e)},
                                 run_id=self.log_run_id)
                 self._set_state(TaskState.FAULT, self.fault_reason)
                 self._plan_offers_async()
@@ -654,7 +654,7 @@ class TaskMachine:
                                min_clearance_m=out.get("min_clearance_m"), dam_state=out.get("dam_state"),
                                wall_s=time.perf_counter() - t0, t=time.time())
             self.recovered.append(rec)
-            self.log.append("event", "recovery_result", rec.model_dump(mode="json"), run_id=self.log_run_id)
+            self.log.record("event", "recovery_result", rec.model_dump(mode="json"), run_id=self.log_run_id)
             self.motion.trail.clear()  # home: the way back starts here now
             cause = (self.interrupted or {}).get("reason") or "stopped"
             done = {"retract": "the arm retracted home", "put_back": "the dam put back on its stand, the arm home"}
@@ -709,7 +709,7 @@ class TaskMachine:
                         self._set_state(TaskState.ESTOP, "e-stop")
                         return
                     self.fault_reason = f"{name}: {e}"
-                    self.log.append("result", name, {"ok": False, "error": str(e), "type": type(e).__name__,
+                    self.log.record("result", name, {"ok": False, "error": str(e), "type": type(e).__name__,
                                                      "wall_s": time.perf_counter() - t0 - self._held_s},
                                     run_id=self.log_run_id)
                     self._interrupt("fault", self.fault_reason, finished=False)
@@ -727,7 +727,7 @@ class TaskMachine:
                 self.results[name] = result
                 self._phase_done = True
                 self.interrupted = None  # a phase finished: the run is on its way again
-                self.log.append("result", name, {"ok": True, **result.model_dump(mode="json")},
+                self.log.record("result", name, {"ok": True, **result.model_dump(mode="json")},
                                 run_id=self.log_run_id)
                 self._on_event({"type": "result", "phase": name, "ok": True, "wall_s": result.wall_s})
                 if name == PHASES[-1]:
@@ -737,7 +737,7 @@ class TaskMachine:
                     return
 
     def _emit(self, name: str, **payload) -> None:
-        self.log.append("event", name, payload, run_id=self.log_run_id)
+        self.log.record("event", name, payload, run_id=self.log_run_id)
         self._on_event({"type": "event", "name": name, **payload})
 
 

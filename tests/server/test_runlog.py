@@ -63,15 +63,45 @@ def test_a_deleted_row_is_detected(tmp_path):
 def test_a_cut_off_tail_is_detected_against_a_recorded_head_and_by_the_writer(tmp_path):
     log = _log(tmp_path, 60)
     head = log.head()  # recorded elsewhere by an auditor
+    forged = {**head, "rows": 10, "head_hash": "f" * 64}
+    assert "signature is not this console's" in log.verify(forged)["reason"]
     _sql(log.path, "DELETE FROM log WHERE id > 10")
     v = log.verify()
-    assert not v["ok"] and "this console committed 60 rows: its tail was cut off" in v["reason"]
+    assert not v["ok"] and v["first_bad_id"] == 11, v
     log.close()
-    later = RunLog(log.path)  # after a restart only the recorded head knows
+    later = RunLog(log.path)  # after a restart: the head the writer signed knows (it passed before #28)
+    assert later.proof == {"ok": False, "rows": 10, "first_bad_id": 11, "keyed_from": 1,
+                           "reason": "the log has 10 rows but its signed head had 60: its tail was cut off "
+                                     "(row 11 on)"}
     v = later.verify(head)
-    assert not v["ok"] and v["rows"] == 10 and v["reason"].endswith("had 60: its tail was cut off")
-    forged = {**head, "rows": 10, "head_hash": later.head()["head_hash"]}
-    assert "signature is not this console's" in later.verify(forged)["reason"]
+    assert not v["ok"] and v["rows"] == 10 and v["first_bad_id"] == 11
+
+
+def test_a_chain_downgraded_to_unkeyed_hashes_is_detected_at_start(tmp_path):
+    """The attacker rewrites every row as plain SHA-256 and moves ``keyed_from`` past the
+    end: every row then checks as a legacy row. The signed head file still says where the
+    keyed chain starts."""
+    from manway.server import logchain
+
+    log = _log(tmp_path, 6)
+    log.close()
+    db = sqlite3.connect(log.path)
+    prev = logchain.GENESIS
+    for rid, ts, kind, run_id, name, payload in db.execute(
+            "SELECT id, ts, kind, run_id, name, payload FROM log ORDER BY id").fetchall():
+        payload = payload.replace('"on":true', '"on":false')
+        h = logchain.legacy_hash(prev, rid, ts, kind, run_id, name, payload)
+        db.execute("UPDATE log SET payload = ?, prev_hash = ?, hash = ? WHERE id = ?", (payload, prev, h, rid))
+        prev = h
+    db.execute("UPDATE meta SET v = '7' WHERE k = 'keyed_from'")
+    db.commit()
+    db.close()
+    later = RunLog(log.path)
+    assert not later.proof["ok"] and later.proof["first_bad_id"] == 1, later.proof
+    assert later.proof["reason"] == ("the keyed chain should start at row 1 but the log says 7: rows 1 to 6 were "
+                                     "downgraded to unkeyed SHA-256 hashes")
+    later.append("event", "next")  # and it stays reported after the server's next row
+    assert later.verify()["first_bad_id"] == 1
 
 
 def test_an_edit_re_hashed_without_the_key_is_detected(tmp_path):

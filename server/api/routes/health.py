@@ -12,9 +12,13 @@ router = APIRouter(prefix="/api", tags=["health"])
 
 @router.get("/health", response_model=s.Health)
 async def get_health(svc: Svc) -> dict:
-    """Whether the service and its simulation loop run, and the task's state. No token needed.
-    (On the event loop, taking no lock: it never queues behind busy workers.)"""
-    return {"status": "ok", "sim_running": svc.sim.running, "task_state": svc.machine.state}
+    """Whether the service and its simulation loop run, the task's state, and the alarms:
+    the run log failing to be written (the e-stop still works; other commands get 503 until
+    it is writable again, by itself) or failing its proof at start (a cut tail, a chain
+    downgraded to unkeyed hashes: the first bad row named). No token needed. (On the
+    event loop, taking no lock: it never queues behind busy workers.)"""
+    return {"status": "ok", "sim_running": svc.sim.running, "task_state": svc.machine.state,
+            "alarms": svc.log_alarms()}
 
 
 @router.post("/auth", response_model=s.AuthOut, dependencies=COMMAND, responses=COMMAND_ERRORS)

@@ -53,7 +53,7 @@ def test_arm_move_happy_path_reaches_the_goal(client):
     ('{"q": [0, 0, 0, 0, 0, "0.5"]}', ["body", "q", 5], "float_type"),  # no coercion from text
     ('{"q": [0, 0, 0, 0, 0, true]}', ["body", "q", 5], "float_type"),
     ('{"q": [0, 0, 0, 0, 0, 0], "speed": [0.5, 0.5]}', ["body", "speed"], "float_type"),
-    ('{"q": [0, 0, 0, 0, 0, 0], "speed": 0}', ["body", "speed"], "greater_than"),
+    ('{"q": [0, 0, 0, 0, 0, 0], "speed": 0}', ["body", "speed"], "greater_than_equal"),  # speed >= 0.01
     ('{"q": [0, 0, 0, 0, 0, 0], "speed": 1.5}', ["body", "speed"], "less_than_equal"),
     ('{}', ["body", "q"], "missing"),
 ])

@@ -1,4 +1,4 @@
-"""The ``manway`` console command: ``manway serve``, ``manway bench ...``.
+"""The ``manway`` console command: ``manway serve``, ``manway bench ...``, ``manway log verify FILE``.
 
 Every ``--json`` benchmark prints exactly one JSON object on stdout; progress goes to
 stderr.
@@ -89,6 +89,33 @@ def cmd_train_pose(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_log_verify(args: argparse.Namespace) -> int:
+    """Check a copy of a run log offline: its chain under the key, and the signed head file
+    beside it (or ``--head``). One JSON object on stdout; exit 0 when it holds, 1 when not."""
+    import sqlite3
+
+    from manway.server import logchain
+    from manway.twin.errors import NotFoundError
+
+    path = Path(args.file)
+    if not path.is_file():
+        raise NotFoundError(f"no run log at {path}")
+    db = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
+    try:
+        meta = dict(db.execute("SELECT k, v FROM meta").fetchall())
+    except sqlite3.Error:
+        meta = {}
+    finally:
+        db.close()
+    key = logchain.load_key(str(path), args.key, args.key_file, create=False)
+    head_path = Path(args.head) if args.head else logchain.head_file_for(str(path))
+    state = logchain.read_head(head_path)
+    out = logchain.verify(str(path), key, int(meta.get("keyed_from", 1)), 0, None, state)
+    out["head"] = str(head_path) if state is not None else "none: a cut tail cannot be ruled out"
+    print(json.dumps(out))
+    return 0 if out["ok"] else 1
+
+
 def cmd_evaluate(args: argparse.Namespace) -> int:
     from manway.campaign.evaluate import evaluate
 
@@ -153,6 +180,14 @@ def build_parser() -> argparse.ArgumentParser:
     pp.add_argument("--minutes", type=float, default=25.0, help="wall-time budget")
     pp.add_argument("--out", default=None, help="checkpoint (default perception/models/dope_compartment.pt)")
     pp.set_defaults(func=cmd_train_pose)
+    lg = sub.add_parser("log", help="the run log")
+    lsub = lg.add_subparsers(dest="what", required=True)
+    lv = lsub.add_parser("verify", help="check a copy of a run log offline (exit 1 when it fails)")
+    lv.add_argument("file", help="the SQLite run log")
+    lv.add_argument("--key", default=None, help="the chain's key (default: the key file)")
+    lv.add_argument("--key-file", default=None, help="the key file (default: FILE.key)")
+    lv.add_argument("--head", default=None, help="the signed head file (default: FILE.head, if there)")
+    lv.set_defaults(func=cmd_log_verify)
     ev = sub.add_parser("evaluate", help="the whole task over many randomised trials (Table 4)")
     ev.add_argument("--trials", type=int, default=20)
     ev.add_argument("--seed", type=int, default=0, help="first scenario seed; trial k uses seed + k")

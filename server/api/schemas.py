@@ -53,6 +53,7 @@ from manway.server.task.models import (  # noqa: F401  (re-exported: the API's r
     Vector3,
     n_array,
 )
+from manway.twin.constants import MIN_SPEED_FRACTION as MIN_SPEED  # slower asks for ~1/speed path samples
 
 
 class Strict(BaseModel):
@@ -69,23 +70,27 @@ class SceneReset(Strict):
 
 class Gripper(Strict):
     on: bool = Field(description="true: vacuum on (seals on the dam's face); false: release")
+    emergency_release: bool = Field(False, description="with on=false: let go of a held dam that nothing "
+                                                       "supports (it falls loose where it is); logged with that "
+                                                       "consequence. Without it such a release is refused (409)")
 
 
 class JointMove(Strict):
     q: JointVector = Field(description="joint goal joint_1..joint_6 [rad]")
-    speed: Finite = Field(0.5, gt=0, le=1, description="peak joint speed as a fraction of the velocity limits")
+    speed: Finite = Field(0.5, ge=MIN_SPEED, le=1, description="peak joint speed as a fraction of the velocity "
+                                                               "limits, 0.01 to 1; a move lasts at most 120 s (422)")
 
 
 class BaseMove(Strict):
     v: Finite = Field(description="forward speed [m/s]")
     omega: Finite = Field(description="yaw rate [rad/s]")
-    duration_s: Finite = Field(gt=0, le=20, description="how long the twist is held [s]")
+    duration_s: Finite = Field(ge=0.01, le=20, description="how long the twist is held [s], 0.01 to 20")
 
 
 class PolicyExecute(Strict):
     target_c: Annotated[list[Finite], Field(min_length=3, max_length=3)] | None = Field(
         None, description="TCP target x, y, z [m] in C; null: the attach target")
-    speed: Finite = Field(0.5, gt=0, le=1, description="fraction of the velocity limits")
+    speed: Finite = Field(0.5, ge=MIN_SPEED, le=1, description="fraction of the velocity limits, 0.01 to 1")
 
 
 class Decision(Strict):
@@ -136,7 +141,7 @@ class IrmComputeRequest(Strict):
         for name, (lo, hi) in (("x_m", g.x_m), ("y_m", g.y_m), ("yaw_deg", g.yaw_deg)):
             if not lo < hi:
                 raise ValueError(f"grid.{name} must be (low, high) with low < high, got {[lo, hi]}")
-        if not -180.0 <= g.yaw_deg[0] and g.yaw_deg[1] <= 180.0:
+        if not (-180.0 <= g.yaw_deg[0] and g.yaw_deg[1] <= 180.0):
             raise ValueError(f"grid.yaw_deg must lie within [-180, 180], got {list(g.yaw_deg)}")
         poses = g.nx * g.ny * (int(round((g.yaw_deg[1] - g.yaw_deg[0]) / g.yaw_step_deg)) + 1)
         if poses > MAX_IRM_POSES:
@@ -151,10 +156,21 @@ class NavigationGoto(Strict):
 
 
 # --- responses ------------------------------------------------------------------------------------
+class Alarm(BaseModel):
+    source: Literal["run_log"]
+    kind: Literal["unwritable", "proof"] = Field(description="unwritable: commits fail now (rows wait, in order); "
+                                                             "proof: the log failed its check at start")
+    reason: str | None
+    since: float | None = Field(description="since when [s since the epoch]")
+    first_bad_id: int | None = Field(description="proof: the first row that fails it")
+    pending_rows: int | None = Field(description="unwritable: rows waiting to be written")
+
+
 class Health(BaseModel):
     status: Literal["ok"]
     sim_running: bool
     task_state: TaskState
+    alarms: list[Alarm] = Field(description="what needs the operator's attention; empty when all is well")
 
 
 class AuthOut(BaseModel):

@@ -53,7 +53,7 @@ def test_arm_move_happy_path_reaches_the_goal(client):
     ('{"q": [0, 0, 0, 0, 0, "0.5"]}', ["body", "q", 5], "float_type"),  # no coercion from text
     ('{"q": [0, 0, 0, 0, 0, true]}', ["body", "q", 5], "float_type"),
     ('{"q": [0, 0, 0, 0, 0, 0], "speed": [0.5, 0.5]}', ["body", "speed"], "float_type"),
-    ('{"q": [0, 0, 0, 0, 0, 0], "speed": 0}', ["body", "speed"], "greater_than"),
+    ('{"q": [0, 0, 0, 0, 0, 0], "speed": 0}', ["body", "speed"], "greater_than_equal"),  # speed >= 0.01
     ('{"q": [0, 0, 0, 0, 0, 0], "speed": 1.5}', ["body", "speed"], "less_than_equal"),
     ('{}', ["body", "q"], "missing"),
 ])
@@ -187,7 +187,8 @@ def _what(url: str) -> str:
 def test_reads_history_metrics_and_log(client):
     client.post("/api/gripper", json={"on": True}, headers=cmd("h1"))
     rows = client.get("/api/log", params={"kind": "command"}).json()
-    assert [r["name"] for r in rows][-1] == "gripper" and rows[-1]["payload"] == {"on": True}
+    assert [r["name"] for r in rows][-1] == "gripper"
+    assert rows[-1]["payload"] == {"on": True, "emergency_release": False}
     assert client.get("/api/log", params={"kind": "bogus"}).status_code == 422
     assert client.get("/api/log/verify").json()["ok"] is True
     m = client.get("/api/metrics").json()

@@ -27,6 +27,15 @@ class Body(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True)
 
 
+class Alarm(Record):
+    source: Literal['run_log']
+    kind: Literal['unwritable', 'proof'] = Field(description='unwritable: commits fail now (rows wait, in order); proof: the log failed its check at start')
+    reason: str | None
+    since: float | None = Field(description='since when [s since the epoch]')
+    first_bad_id: int | None = Field(description='proof: the first row that fails it')
+    pending_rows: int | None = Field(description='unwritable: rows waiting to be written')
+
+
 class AsBuiltCheck(Record):
     """The wall as built, fitted from depth (``perception/wallfit.py``), in C."""
 
@@ -69,7 +78,7 @@ class AuthOut(Record):
 class BaseMove(Body):
     v: float = Field(description='forward speed [m/s]')
     omega: float = Field(description='yaw rate [rad/s]')
-    duration_s: Annotated[float, Field(le=20.0, gt=0.0)] = Field(description='how long the twist is held [s]')
+    duration_s: Annotated[float, Field(ge=0.01, le=20.0)] = Field(description='how long the twist is held [s], 0.01 to 20')
 
 
 class Frame(StrEnum):
@@ -328,6 +337,7 @@ class GateCheck(Record):
 
 class Gripper(Body):
     on: bool = Field(description="true: vacuum on (seals on the dam's face); false: release")
+    emergency_release: bool = Field(False, description='with on=false: let go of a held dam that nothing supports (it falls loose where it is); logged with that consequence. Without it such a release is refused (409)')
 
 
 class GripperOut(Record):
@@ -340,6 +350,7 @@ class Health(Record):
     status: Literal['ok']
     sim_running: bool
     task_state: TaskState
+    alarms: list[Alarm] = Field(description="what needs the operator's attention; empty when all is well")
 
 
 class HoldDetails(Record):
@@ -525,7 +536,7 @@ class IrmOut(Record):
 
 class JointMove(Body):
     q: Annotated[list[float], Field(min_length=6, max_length=6)] = Field(description='joint goal joint_1..joint_6 [rad]')
-    speed: Annotated[float, Field(le=1.0, gt=0.0)] = Field(0.5, description='peak joint speed as a fraction of the velocity limits')
+    speed: Annotated[float, Field(ge=0.01, le=1.0)] = Field(0.5, description='peak joint speed as a fraction of the velocity limits, 0.01 to 1; a move lasts at most 120 s (422)')
 
 
 class JointMoveResult(Record):
@@ -801,7 +812,7 @@ class PointCloud(Record):
 
 class PolicyExecute(Body):
     target_c: Annotated[list[float], Field(min_length=3, max_length=3)] | None = Field(None, description='TCP target x, y, z [m] in C; null: the attach target')
-    speed: Annotated[float, Field(le=1.0, gt=0.0)] = Field(0.5, description='fraction of the velocity limits')
+    speed: Annotated[float, Field(ge=0.01, le=1.0)] = Field(0.5, description='fraction of the velocity limits, 0.01 to 1')
 
 
 class Recover(Body):

@@ -27,7 +27,7 @@ def api(server):
 
 
 def test_reads_answer_typed_records(api):
-    assert api.health() == models.Health(status="ok", sim_running=True, task_state=models.TaskState.IDLE)
+    assert api.health() == models.Health(status="ok", sim_running=True, task_state=models.TaskState.IDLE, alarms=[])
     assert api.auth().token_ok is True
     comps = api.components()
     assert set(comps) >= {"perception", "policy"} and all(isinstance(v, models.ComponentOut) for v in comps.values())
@@ -86,7 +86,7 @@ def test_commands_run_and_are_logged_with_what_was_sent(api):
     assert api.reset().state is models.TaskState.IDLE
     rows = api.log(kind="command", limit=1000)
     gripper = [r.payload for r in rows if r.name == "gripper"]
-    assert gripper[-2:] == [{"on": True}, {"on": False}]
+    assert gripper[-2:] == [{"on": True, "emergency_release": False}, {"on": False, "emergency_release": False}]
 
 
 def test_a_retry_with_the_same_key_runs_once(api):

@@ -56,7 +56,7 @@ def test_request_models_refuse_unknown_fields_and_answers_ignore_them():
     with pytest.raises(ValueError, match="extra"):
         models.JointMove(q=[0.0] * 6, sped=0.5)
     assert models.Health.model_validate({"status": "ok", "sim_running": True, "task_state": "IDLE",
-                                         "added_later": 1}).task_state is models.TaskState.IDLE
+                                         "alarms": [], "added_later": 1}).task_state is models.TaskState.IDLE
 
 
 def _operations(openapi) -> dict[tuple[str, str], dict]:

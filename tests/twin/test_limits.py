@@ -50,13 +50,18 @@ def test_trajectory_must_start_at_the_arm(twin):
 
 def test_big_move_respects_velocity_limits_and_arrives(twin):
     goal = np.deg2rad([90, -30, 100, 60, -60, 0])
+    dq = np.abs(goal - twin.state().q_ref)
     dur = twin.move_joints(goal, speed=1.0)
     peak = np.zeros(6)
     for _ in range(int((dur + 0.5) / c.TIMESTEP_S)):
         twin.step()
         peak = np.maximum(peak, np.abs(twin.state().qdot))
     assert np.all(peak <= c.VELOCITY_LIMITS_RAD_S * 1.02), peak / c.VELOCITY_LIMITS_RAD_S
-    assert np.all(peak >= c.VELOCITY_LIMITS_RAD_S * 0.0)  # it moved
+    # at full speed the joint with the farthest way (in time) runs at its limit, less the
+    # 5 % headroom, and every joint at its own minimum-jerk peak 1.875 |dq| / T
+    slowest = int(np.argmax(dq / c.VELOCITY_LIMITS_RAD_S))
+    assert peak[slowest] >= 0.9 * c.VELOCITY_LIMITS_RAD_S[slowest], peak / c.VELOCITY_LIMITS_RAD_S
+    np.testing.assert_allclose(peak, 1.875 * dq / dur, rtol=0.05, atol=0.01)
     np.testing.assert_allclose(twin.state().q, goal, atol=1e-3)
 
 

@@ -6,19 +6,39 @@ a real verified joint move of the twin (``tests/server/sweep.py``), so e-stops l
 """
 
 from concurrent.futures import ThreadPoolExecutor
-from pathlib import Path
 
 import pytest
 
+from manway.perception import train
 from manway.perception.train import DEFAULT_CHECKPOINT
+from manway.server.api.main import create_app
 from manway.server.task.machine import PHASES
-from tests.server.conftest import AUTH, HOME_Q, cmd, err, task_record, wait_state, wait_still
+from tests.server.conftest import (
+    AUTH,
+    HOME_Q,
+    client_for,
+    cmd,
+    err,
+    settings,
+    task_record,
+    wait_state,
+    wait_still,
+)
 from tests.server.sweep import SPEED
 
 
-def test_product_table_perceive_faults_with_the_missing_component(client):
-    if Path(DEFAULT_CHECKPOINT).exists():
-        pytest.skip("the perception network is trained: PERCEIVE runs for real (perception's own tests)")
+def test_product_table_perceive_faults_with_the_missing_component(tmp_path, monkeypatch):
+    # the product's components, loaded for real, where the network was never trained: the
+    # checkpoint is looked for in an empty folder (the committed one stays untouched)
+    monkeypatch.setattr(train, "DEFAULT_CHECKPOINT", tmp_path / "models" / "dope_compartment.pt")
+    with client_for(create_app(settings(tmp_path))) as client:
+        _perceive_faults_without_the_network(client)
+    assert DEFAULT_CHECKPOINT.exists()  # the trained network is still where the product finds it
+
+
+def _perceive_faults_without_the_network(client):
+    comp = client.get("/api/components").json()
+    assert comp["perception"]["available"] is False and comp["policy"]["available"] is True
     r = client.post("/api/task/step", params={"wait": True}, headers=cmd("s1"))
     assert r.status_code == 200
     t = r.json()
@@ -28,8 +48,9 @@ def test_product_table_perceive_faults_with_the_missing_component(client):
     again = client.post("/api/task/step", headers=cmd("s2"))
     assert again.status_code == 409 and again.json() == err(409, "state", "cannot step in state FAULT; reset first")
     run = client.get(f"/api/runs/{t['run_id']}").json()
-    assert run["results"]["PERCEIVE"]["ok"] is False
-    assert [x["to"] for x in run["transitions"]] == ["PERCEIVE", "FAULT"]
+    assert run["results"] == {} and run["failures"]["PERCEIVE"]["type"] == "UnavailableError"
+    assert "has not been trained yet" in run["failures"]["PERCEIVE"]["error"]
+    assert [x["to_state"] for x in run["transitions"]] == ["PERCEIVE", "FAULT"]
 
 
 def test_step_through_every_phase_keeps_results(sweep_client):

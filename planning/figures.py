@@ -11,13 +11,12 @@ import numpy as np
 from manway.twin import constants as c
 
 
-def _plt():
-    import matplotlib
+def _figure(**kw):
+    """A figure of its own (matplotlib's object API, drawn by Agg when saved): no pyplot
+    state, so figures may be drawn from any thread at once."""
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+    return Figure(**kw)
 
 
 def _manway(ax, view: str) -> None:
@@ -36,8 +35,8 @@ def _manway(ax, view: str) -> None:
 
 def trajectories(paths: dict[str, list[np.ndarray]], targets: np.ndarray, out: Path) -> Path:
     """TCP paths (lists of (K, 3) [m] in C) per method, in top, side and front views."""
-    plt = _plt()
-    fig, axes = plt.subplots(1, 3, figsize=(15, 5))
+    fig = _figure(figsize=(15, 5))
+    axes = fig.subplots(1, 3)
     views = (("top", 0, 1, "x [m]", "y [m]"), ("side", 0, 2, "x [m]", "z [m]"), ("front", 1, 2, "y [m]", "z [m]"))
     colors = {"passage_dagger": "tab:green", "ppo_waypoint": "tab:red", "ppo_no_waypoint": "tab:blue"}
     for ax, (view, i, j, xl, yl) in zip(axes, views, strict=True):
@@ -60,7 +59,6 @@ def trajectories(paths: dict[str, list[np.ndarray]], targets: np.ndarray, out: P
     fig.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=110)
-    plt.close(fig)
     return out
 
 
@@ -69,8 +67,8 @@ def reward_curves(logs: dict[str, tuple[Path, int]], out: Path) -> Path:
     frames; ``logs`` maps a run's name to its CSV and the frame count it started from.
     The success panel also marks the deterministic evaluations on held-out targets that a
     run's JSON record holds (``evaluations``)."""
-    plt = _plt()
-    fig, (a1, a2, a3) = plt.subplots(1, 3, figsize=(16, 4.5))
+    fig = _figure(figsize=(16, 4.5))
+    a1, a2, a3 = fig.subplots(1, 3)
     for k, (name, (path, offset)) in enumerate(logs.items()):
         if not Path(path).exists():
             continue
@@ -101,14 +99,13 @@ def reward_curves(logs: dict[str, tuple[Path, int]], out: Path) -> Path:
     fig.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=110)
-    plt.close(fig)
     return out
 
 
 def success_bars(rates: dict[str, float], out: Path, counts: dict[str, int] | None = None) -> Path:
     """Success rate per method (bar chart, like the paper's Fig. 13); ``counts``: targets each."""
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(9, 4))
+    fig = _figure(figsize=(9, 4))
+    ax = fig.subplots()
     names = list(rates)
     ax.bar(range(len(names)), [100 * rates[n] for n in names], color="tab:cyan", edgecolor="k")
     for i, n in enumerate(names):
@@ -120,7 +117,6 @@ def success_bars(rates: dict[str, float], out: Path, counts: dict[str, int] | No
     fig.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=110)
-    plt.close(fig)
     return out
 
 
@@ -130,8 +126,8 @@ def success_vs_time(curves: dict[str, dict], out: Path, title: str = "") -> Path
     markers, the measured success at each budget. ``curves[name]``: ``times_s`` (the solved
     targets' planning times), ``targets`` (how many were tried), ``budgets`` ({budget_s:
     success rate}, optional), ``ls`` (line style, optional)."""
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(9, 5.5))
+    fig = _figure(figsize=(9, 5.5))
+    ax = fig.subplots()
     for k, (name, cv) in enumerate(curves.items()):
         col = f"C{k % 10}"
         t = np.sort(np.asarray(cv.get("times_s", []), float))
@@ -152,5 +148,4 @@ def success_vs_time(curves: dict[str, dict], out: Path, title: str = "") -> Path
     fig.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=110)
-    plt.close(fig)
     return out

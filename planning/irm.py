@@ -598,16 +598,14 @@ def score_pose(checker: CollisionChecker, target_c: np.ndarray, pose_c) -> tuple
 
 def save_heatmap_png(result: IRMResult, path, title: str | None = None) -> str:
     """Draw the heat map (paper Fig. 5a): best feasibility over yaw per cell, b_opt marked."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
 
     best, yaw = result.heatmap()
     mean = result.feasibility.mean(axis=2)
     g = result.grid
     bx, by, byaw = result.b_opt
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.6), dpi=110)
+    fig = Figure(figsize=(11, 4.6), dpi=110)  # its own figure: no pyplot state, any thread
+    axes = fig.subplots(1, 2)
     ext = (g.x_m[0], g.x_m[1], g.y_m[0], g.y_m[1])
     for ax, data, label in ((axes[0], best, "best d over yaw"), (axes[1], mean, "mean d over yaw (-90..90 deg)")):
         im = ax.imshow(data.T, origin="lower", cmap="viridis", vmin=0, vmax=1, aspect="equal", extent=ext)
@@ -623,5 +621,4 @@ def save_heatmap_png(result: IRMResult, path, title: str | None = None) -> str:
                  fontsize=10)
     fig.tight_layout()
     fig.savefig(path)
-    plt.close(fig)
     return str(path)

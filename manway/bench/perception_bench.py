@@ -33,10 +33,7 @@ def _stats(xs: list[float]) -> dict:
 def figure_fig8(path: Path | str, frame, est, model) -> Path:
     """Raw scene cloud, the model at the DOPE pose (before ICP) and after ICP, as the depth
     camera would see it; top and front views in the world frame."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
 
     from manway.perception import icp
 
@@ -48,7 +45,8 @@ def figure_fig8(path: Path | str, frame, est, model) -> Path:
 
     before, after = placed(est.dope_candidate), placed(est.candidate)
     crop = icp.crop_scene(pts, est.candidate)
-    fig, axes = plt.subplots(2, 3, figsize=(15, 8.5))
+    fig = Figure(figsize=(15, 8.5))  # its own figure: no pyplot state
+    axes = fig.subplots(2, 3)
     views = ((0, 1, "top view: x [m]", "y [m]"), (1, 2, "front view: y [m]", "z [m]"))
     for row, (i, j, xl, yl) in enumerate(views):
         panels = (("raw depth cloud (cropped)", [(crop, "0.35", 0.6)]),
@@ -67,7 +65,6 @@ def figure_fig8(path: Path | str, frame, est, model) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=90)
-    plt.close(fig)
     return path
 
 

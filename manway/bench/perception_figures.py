@@ -47,17 +47,15 @@ def _image(ax, frame, est, title):
 def figure_sessions(path, recs: list[dict], model) -> Path | None:
     """Write the figure to ``path``: the first refused session, and the first whose first
     frame was refused and that then confirmed a correct pose. None if neither exists."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
 
     refused = next((r for r in recs if not r["found"] and r["_session"].first_frame is not None), None)
     recovered = next((r for r in recs if r["found"] and r.get("correct") and not r.get("single", {}).get("found")
                       and r["_session"].final_frame is not None), None)
     if refused is None and recovered is None:
         return None
-    fig, axes = plt.subplots(2, 3, figsize=(17, 9.5))
+    fig = Figure(figsize=(17, 9.5))  # its own figure: no pyplot state
+    axes = fig.subplots(2, 3)
     for row, rec in enumerate((refused, recovered)):
         if rec is None:
             for a in axes[row]:
@@ -81,5 +79,4 @@ def figure_sessions(path, recs: list[dict], model) -> Path | None:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=80)
-    plt.close(fig)
     return path

@@ -6,14 +6,10 @@ from __future__ import annotations
 import platform
 from pathlib import Path
 
-import matplotlib
+from matplotlib.figure import Figure
 
+from manway.campaign.faults import FAULT_WHAT
 from manway.twin.stack import describe
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-
-from manway.campaign.faults import FAULT_WHAT  # noqa: E402
 
 
 def _fmt(v, unit: str = "") -> str:
@@ -120,7 +116,8 @@ def _plots(path: Path, records: list[dict]) -> None:
     per = [r["perception"] for r in records if "perception" in r]
     nav = [r["navigation"] for r in records if "navigation" in r]
     times = [r["sim_task_s"] for r in records if r.get("outcome") == "DONE" and r.get("sim_task_s")]
-    fig, ax = plt.subplots(1, 3, figsize=(13, 3.6))
+    fig = Figure(figsize=(13, 3.6))  # its own figure: no pyplot state
+    ax = fig.subplots(1, 3)
     ax[0].hist([p["translation_m"] * 1000 for p in per], bins=20, color="#3b7dd8")
     ax[0].set(title="perception translation error", xlabel="mm", ylabel="trials")
     ax[1].hist([x["translation_m"] * 1000 for x in nav], bins=20, color="#2a9d5c")
@@ -129,4 +126,3 @@ def _plots(path: Path, records: list[dict]) -> None:
     ax[2].set(title="simulated task time (DONE trials)", xlabel="s")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)

@@ -33,3 +33,29 @@ def test_success_against_planning_time_draws_curves_and_budget_markers(tmp_path)
     out = success_vs_time(curves, tmp_path / "f.png")
     w, h = _png_size(out)
     assert w > 800 and h > 500
+
+
+def test_figures_drawn_from_many_threads_at_once_are_those_drawn_one_by_one(tmp_path):
+    """Each figure is its own object (no pyplot state): the console draws from its request
+    threads without a lock."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    data = [{"a": 1.0, "b": k / 8, "c": 1 - k / 8} for k in range(8)]
+    one = [success_bars(d, tmp_path / f"one{k}.png").read_bytes() for k, d in enumerate(data)]
+    with ThreadPoolExecutor(8) as ex:
+        many = list(ex.map(lambda kd: success_bars(kd[1], tmp_path / f"many{kd[0]}.png").read_bytes(),
+                           enumerate(data)))
+    assert many == one and len(set(one)) == len(one)
+
+
+def test_no_figure_module_uses_pyplot():
+    import subprocess
+    import sys
+
+    code = ("import sys, tempfile, pathlib\n"
+            "import manway.planning.figures as f, manway.planning.irm, manway.campaign.report\n"
+            "import manway.bench.perception_bench, manway.bench.perception_figures\n"
+            "f.success_bars({'a': 1.0}, pathlib.Path(tempfile.mkdtemp()) / 's.png')\n"
+            "print('matplotlib.pyplot' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
+    assert out.stdout.strip() == "False", out.stderr[-2000:]

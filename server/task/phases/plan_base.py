@@ -107,8 +107,7 @@ class BasePlacement:
 
         res, _, _ = self._last()
         buf = io.BytesIO()
-        with self._lock:  # matplotlib's pyplot is not thread-safe
-            self.irm.save_heatmap_png(res, buf)
+        self.irm.save_heatmap_png(res, buf)  # a figure of its own: no lock (the search's lock is for the CPU)
         return buf.getvalue()
 
     def __call__(self, ctx: PhaseContext) -> PlanBaseResult:

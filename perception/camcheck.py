@@ -335,7 +335,3 @@ def apply_calibration(frame: RGBDFrame, cal: Calibration) -> RGBDFrame:
     t_c = t_d @ np.linalg.inv(frame.t_world_depth) @ frame.t_world_color
     return dataclasses.replace(frame, depth=depth, t_world_depth=t_d, t_world_color=t_c)
 
-
-def check_points(depth: np.ndarray, k: Intrinsics) -> np.ndarray:
-    """The depth points of a check view (camera frame, (N, 3)), for figures."""
-    return backproject(depth, k, 2)

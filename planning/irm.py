@@ -200,13 +200,6 @@ def target_in_compartment(twin) -> np.ndarray:
     return np.linalg.inv(twin.compartment_transform()) @ make_transform(p, q)
 
 
-def planar_pose(transform) -> np.ndarray:
-    """(x [m], y [m], yaw [rad]) of a 4 x 4 pose on the floor (e.g. the perceived
-    compartment pose ``T_WC``): its translation and the heading of its x axis."""
-    t = check_finite("transform", transform, (4, 4))
-    return np.array([t[0, 3], t[1, 3], float(np.arctan2(t[1, 0], t[0, 0]))])
-
-
 def world_base_pose(compartment_w, b_c) -> np.ndarray:
     """Eq. 11: the world base pose (x, y, yaw) of base pose ``b_c`` (x, y, yaw in C) given
     the (perceived) compartment pose ``compartment_w`` = (x, y, yaw) in the world."""

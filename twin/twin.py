@@ -287,12 +287,6 @@ class Twin:
                              f"|omega| <= {c.BASE_MAX_YAW_RATE_RAD_S} rad/s")
         self._twist_cmd = np.array([v, omega])
 
-    def command_wheels(self, left: float, right: float) -> None:
-        """Wheel speeds [rad/s] of the left and right drive wheels."""
-        left, right = check_finite("wheel speeds", [left, right], (2,))
-        r, b = c.BASE_WHEEL_RADIUS_M, c.BASE_TRACK_M
-        self.command_twist(r * (left + right) / 2, r * (right - left) / b)
-
     def base_pose(self) -> np.ndarray:
         """Ground-truth planar base pose (x [m], y [m], yaw [rad]) in the world."""
         return self.data.qpos[self.ids.base_qpos].copy()

@@ -59,10 +59,6 @@ HTTP_KINDS = {400: "bad_request", 401: "unauthorized", 404: "not_found", 405: "n
               409: "state", 413: "too_large", 422: "validation", 429: "rate_limited", 503: "unavailable"}
 
 
-def status_for(exc: ManwayError) -> int:
-    return kind_for(exc)[0]
-
-
 def kind_for(exc: ManwayError) -> tuple[int, str]:
     """(HTTP status, error kind) of a project error."""
     for cls, code, kind in STATUS:

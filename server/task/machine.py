@@ -9,10 +9,11 @@ dict, or raises. Rules:
 - ``step``/``run_phase`` start the next phase; ``run`` runs every remaining phase. Only
   from IDLE or a finished phase, never while busy, on hold or stopped.
 - A phase that raises sends the machine to FAULT with the reason; motion halts.
-- ``estop`` works from every state: zero-velocity commands to the joints and the base
+- The e-stop works from every state: zero-velocity commands to the joints and the base
   first, then ESTOP; motion is refused until ``reset``. ``stop_now`` (the stop alone,
   never waiting for a lock or the disk: what the event loop calls) and ``record_stop``
-  (the transition and its log row, from a thread) are its two halves.
+  (the transition and its log row, from a thread) are its two halves (the console's
+  ``estop`` calls both).
 - ``abort`` (while busy) halts motion; the run is STOPPED, "stopped by the operator".
 - Operator holds (``set_holds``): after PERCEIVE (in a multi-phase run) and before INSERT's
   motion (the product INSERT holds on its own verified path; another INSERT handler is
@@ -418,12 +419,6 @@ class TaskMachine:
             else:
                 with self.sim.access():
                     self.sim.halt()
-
-    def estop(self, t_received: float) -> dict:
-        """Zero-velocity commands now, then ESTOP; returns the stop's ``latency_ms``
-        (receipt to command) and ``steps_after`` (physics steps run in between)."""
-        self.stop_now(t_received)
-        return self.record_stop()
 
     def stop_now(self, t_received: float) -> None:
         """The stop itself, never waiting: applied at once if the twin is free, else by the

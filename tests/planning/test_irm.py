@@ -126,10 +126,11 @@ def test_checker_state_is_given_back(twin, target_c):
 
 
 def test_place_base_is_eq_11_and_cached(twin, target_c):
-    from manway.planning.irm import place_base, planar_pose
+    from manway.planning.irm import place_base
+    from manway.twin.transforms import planar_of
 
     grid = BaseGrid(x_m=(-1.0, -0.88), y_m=(-0.04, 0.04), nx=12, ny=8, yaw_deg=(-8, 8), yaw_step_deg=1.0)
-    comp = planar_pose(twin.compartment_transform())
+    comp = planar_of(twin.compartment_transform())
     p1, r1 = place_base(twin.checker, target_c, comp, grid)
     p2, r2 = place_base(twin.checker, target_c, comp + [0.1, -0.2, 0.05], grid)
     assert r1 is r2  # one search in C serves every compartment pose

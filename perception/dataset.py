@@ -39,7 +39,7 @@ from manway.perception.dope import downsample
 from manway.perception.pnp import compartment_keypoints_px
 from manway.twin import constants as c
 from manway.twin import distractors as dis
-from manway.twin.camera import camera_pose_cv, intrinsics
+from manway.twin.camera import camera_pose_cv, intrinsics, resolution
 from manway.twin.errors import InvalidInputError
 from manway.twin.model import Ids
 from manway.twin.twin import Twin
@@ -65,13 +65,15 @@ class TrainingMix:
 
 
 class Renderer:
-    """Colour renders of the twin's D435i at 1280 x 720 (the settings of the twin's camera)."""
+    """Colour renders of the twin's D435i at the size the MJCF gives it (1280 x 720, the
+    settings of the twin's camera)."""
 
     def __init__(self, model: mujoco.MjModel):
-        self.r = mujoco.Renderer(model, height=720, width=1280, max_geom=1000)
+        w, h = resolution(model, c.CAMERA_COLOR)
+        self.r = mujoco.Renderer(model, height=h, width=w, max_geom=1000)
         self.r.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
         self.r.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
-        self.k = intrinsics(model, c.CAMERA_COLOR, 1280, 720)
+        self.k = intrinsics(model, c.CAMERA_COLOR, w, h)
 
     def color(self, data: mujoco.MjData) -> np.ndarray:
         self.r.update_scene(data, camera=c.CAMERA_COLOR)

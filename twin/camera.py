@@ -65,6 +65,13 @@ def intrinsics(model: mujoco.MjModel, camera: str, width: int, height: int) -> I
     return Intrinsics(width, height, float(fx), float(fy), float(cx), float(cy))
 
 
+def resolution(model: mujoco.MjModel, camera: str) -> tuple[int, int]:
+    """The image size (width, height) [px] the MJCF gives ``camera`` (its ``resolution``):
+    what the twin renders it at."""
+    w, h = (int(v) for v in model.cam_resolution[model.camera(camera).id])
+    return w, h
+
+
 def camera_pose_cv(data: mujoco.MjData, camera: str) -> np.ndarray:
     """World pose (4 x 4) of a camera in the OpenCV convention (+z forward, +y down)."""
     cam = data.camera(camera)
@@ -83,7 +90,7 @@ def apply_depth_noise(depth: np.ndarray, k: Intrinsics, rng: np.random.Generator
                       scale: float = 1.0) -> np.ndarray:
     """Corrupt an ideal depth image like a D435i: noise growing with z^2, holes, range.
 
-    - Gaussian error with RMS ``scale * stereo_sigma_m(z)`` (0.95 % at 2 m for scale 1),
+    - Gaussian error with RMS ``scale * stereo_sigma_m(z)`` (9.5 mm, 0.47 %, at 2 m for scale 1),
       quantised to 1 mm;
     - holes at depth discontinuities (jumps > 4 % of the depth, and the occluded pixels
       beside them), and 0.3 % random dropouts;
@@ -149,10 +156,13 @@ class RGBDFrame:
 
 
 class RGBDCamera:
-    """Renders the D435i's colour and depth streams from a twin's model and data."""
+    """Renders the D435i's colour and depth streams from a twin's model and data, at the
+    sizes the MJCF gives its cameras (:func:`resolution`) unless told others."""
 
-    def __init__(self, model: mujoco.MjModel, color_size: tuple[int, int] = (1280, 720),
-                 depth_size: tuple[int, int] = c.DEPTH_RESOLUTION):
+    def __init__(self, model: mujoco.MjModel, color_size: tuple[int, int] | None = None,
+                 depth_size: tuple[int, int] | None = None):
+        color_size = color_size or resolution(model, c.CAMERA_COLOR)
+        depth_size = depth_size or resolution(model, c.CAMERA_DEPTH)
         for name, (w, h) in (("color_size", color_size), ("depth_size", depth_size)):
             if not (0 < w <= 1920 and 0 < h <= 1080):
                 raise InvalidInputError(f"{name} must be within 1920 x 1080, got {w} x {h}")

@@ -76,12 +76,15 @@ SEAL_MAX_GAP_M = 0.004  # ... and every cup touches or is within this of the fac
 VACUUM_MAX_KPA = 80.0
 
 # --- RealSense D435i -------------------------------------------------------------------
-COLOR_RESOLUTION = (1920, 1080)
+# The image sizes and intrinsics are the MJCF's (robot.xml: each camera's resolution, focal
+# length and sensor size), read from the model by twin.camera.resolution and intrinsics: the
+# sizes the twin renders. The depth noise at a distance is twin.camera.stereo_sigma_m (9.5 mm,
+# 0.47 %, at 2 m with the depth camera's focal length). The data sheet's figures, which the
+# tests hold the model to:
 COLOR_FOV_DEG = (69.0, 42.0)
-DEPTH_RESOLUTION = (1280, 720)
 DEPTH_FOV_DEG = (87.0, 58.0)
+DEPTH_RMS_SPEC_FRACTION_AT_2M = 0.02  # "< 2 % at 2 m"
 DEPTH_RANGE_M = (0.3, 3.0)
-DEPTH_RMS_AT_2M = 0.02 * 2.0 * 0.5  # 1 % of 2 m: inside the data sheet's "< 2 % at 2 m"
 STEREO_BASELINE_M = 0.050
 
 # --- compartment (C frame) --------------------------------------------------------------

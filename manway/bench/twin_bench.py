@@ -39,7 +39,7 @@ def bench_twin(args) -> dict:
     ms = []
     for _ in range(10):
         t0 = time.perf_counter()
-        twin.render_rgbd()
+        frame = twin.render_rgbd()
         ms.append((time.perf_counter() - t0) * 1e3)
     twin.close()
     return {
@@ -48,5 +48,5 @@ def bench_twin(args) -> dict:
         "collision_check_us": round(float(np.median(per)), 2),
         "collision_batch": len(qs),
         "rgbd_ms": round(float(np.median(ms)), 1),
-        "rgbd_resolution": [1280, 720],
+        "rgbd_resolution": [frame.k_color.width, frame.k_color.height],  # as rendered (the MJCF's)
     }

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from manway.twin import constants as c
-from manway.twin.camera import backproject, stereo_sigma_m, transform_points
+from manway.twin.camera import backproject, resolution, stereo_sigma_m, transform_points
 
 
 def test_fields_of_view_match_the_data_sheet(twin):
@@ -13,6 +13,29 @@ def test_fields_of_view_match_the_data_sheet(twin):
     assert h == pytest.approx(c.DEPTH_FOV_DEG[0], abs=0.1) and v == pytest.approx(c.DEPTH_FOV_DEG[1], abs=0.1)
     h, v = cam.k_color.fov_deg
     assert h == pytest.approx(c.COLOR_FOV_DEG[0], abs=0.1) and v == pytest.approx(c.COLOR_FOV_DEG[1], abs=0.1)
+
+
+def test_each_stream_is_rendered_at_the_size_the_mjcf_gives_its_camera(twin):
+    frame = twin.render_rgbd(noise=False)
+    w, h = resolution(twin.model, c.CAMERA_COLOR)
+    assert frame.color.shape == (h, w, 3) and (frame.k_color.width, frame.k_color.height) == (w, h)
+    w, h = resolution(twin.model, c.CAMERA_DEPTH)
+    assert frame.depth.shape == (h, w) and (frame.k_depth.width, frame.k_depth.height) == (w, h)
+    assert resolution(twin.model, c.CAMERA_COLOR) == (1280, 720)  # the twin's colour stream, not the sensor's 1080p
+
+
+def test_rendered_depth_noise_is_the_noise_model_and_within_the_data_sheet(twin):
+    """The noise the twin renders is ``stereo_sigma_m`` at the depth camera's own focal
+    length, pixel by pixel; at 2 m that is within the data sheet's 2 %."""
+    twin.reset(seed=5)
+    clean = twin.render_rgbd(noise=False)
+    noisy = twin.render_rgbd(noise=True).depth
+    both = (clean.depth > 0) & (noisy > 0)
+    z = clean.depth[both].astype(float)
+    ratio = (noisy[both] - z) / stereo_sigma_m(z, clean.k_depth.fx)
+    assert both.sum() > 100_000 and float(np.std(ratio)) == pytest.approx(1.0, abs=0.08)
+    assert stereo_sigma_m(2.0, clean.k_depth.fx) / 2.0 < c.DEPTH_RMS_SPEC_FRACTION_AT_2M
+    assert stereo_sigma_m(2.0, clean.k_depth.fx) == pytest.approx(0.0095, abs=0.0002)  # 9.5 mm: 0.47 % of 2 m
 
 
 def test_depth_backprojects_onto_the_front_wall(twin):

@@ -116,7 +116,7 @@
                         <camera name="d435_depth" pos="-0.0175 0 0.0125" xyaxes="1 0 0 0 -1 0"
                                 resolution="1280 720" focalpixel="674.6 649.5" principalpixel="0 0" sensorsize="0.00384 0.00216"/>
                         <camera name="d435_color" pos="0.0150 0 0.0125" xyaxes="1 0 0 0 -1 0"
-                                resolution="1920 1080" focalpixel="1397.6 1406.9" principalpixel="0 0" sensorsize="0.00576 0.00324"/>
+                                resolution="1280 720" focal="0.0041928 0.0042207" principalpixel="0 0" sensorsize="0.00576 0.00324"/>
                       </body>
                     </body>
                   </body>

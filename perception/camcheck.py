@@ -26,14 +26,17 @@ from __future__ import annotations
 import dataclasses
 import functools
 from dataclasses import dataclass
+from typing import Annotated
 
 import mujoco
 import numpy as np
+from pydantic import Field, computed_field
 
 from manway.twin import constants as c
-from manway.twin.camera import Intrinsics, RGBDFrame, backproject, stereo_sigma_m
+from manway.twin.camera import Intrinsics, RGBDFrame, stereo_sigma_m
 from manway.twin.errors import InvalidInputError, check_finite
 from manway.twin.model import lookup
+from manway.twin.records import Matrix4, Record, n_array, rounded, rounded_all
 
 CHECK_KEY = "camera_check"
 FLOOR_HALF_M = 1.6  # the floor reference: a square of this half size around the base
@@ -142,34 +145,39 @@ def _skew(v: np.ndarray) -> np.ndarray:
                      np.stack([-v[:, 1], v[:, 0], z], -1)], -2)
 
 
-@dataclass(frozen=True)
-class CameraCheck:
-    """What the camera check found. ``verified``: the fit converged on enough reference
-    points with every unknown resolved; ``delta`` (4 x 4): the depth camera's true pose in
-    its kinematic frame (``T_true = T_kin @ delta``); ``scale`` (s) and ``bias_m`` [m] of the
-    depth; ``se`` their standard errors (rotation [deg], translation [m], scale, bias [m]);
-    ``noise_factor``: the measured stereo noise over the noise model's; ``rms_m``: the
-    inliers' RMS distance; ``correctable``: within the bounds the check may correct (else
-    the camera needs recalibrating); ``reason``."""
+class CameraCheck(Record):
+    """What the camera check against the robot's own deck found: the depth camera's
+    mounting error and its depth scale and bias, measured before depth is trusted (one
+    record: the API's and the run log's, :mod:`twin.records`)."""
 
-    verified: bool
-    correctable: bool
-    delta: np.ndarray
-    scale: float
-    bias_m: float
-    se: tuple[float, float, float, float]
-    noise_factor: float
-    rms_m: float
-    n_points: int
-    reason: str
+    verified: bool = Field(description="the fit converged on enough deck points with every unknown resolved")
+    correctable: bool = Field(description="small enough to correct for the run (else: recalibrate)")
+    reason: str = Field(description="'ok', or why not verified or not correctable")
+    scale: Annotated[float, rounded(5)] = Field(description="depth scale error s (0.01: 1 % long) [1]")
+    bias_m: Annotated[float, rounded(5)] = Field(description="depth bias [m] (positive: depths read long)")
+    se: Annotated[tuple[float, float, float, float], rounded_all(6), n_array(4)] = Field(
+        description="standard errors of the fit: rotation [deg], translation [m], scale [1], bias [m]")
+    noise_factor: Annotated[float, rounded(3)] = Field(description="the measured stereo noise over the noise "
+                                                                   "model's [1]")
+    rms_m: Annotated[float, rounded(5)] = Field(description="RMS residual of the deck points [m]")
+    n_points: int = Field(description="deck points used")
+    delta: Matrix4 = Field(description="the depth camera's true pose in its kinematic frame, T_true = T_kin @ "
+                                       "delta: 4 x 4 homogeneous, camera frame [m]")
 
+    @computed_field(description="mounting rotation found [deg]", return_type=Annotated[float, rounded(4)])
     @property
     def rotation_deg(self) -> float:
-        return float(np.degrees(np.arccos(np.clip((np.trace(self.delta[:3, :3]) - 1) / 2, -1, 1))))
+        return float(np.degrees(np.arccos(np.clip((np.trace(self.matrix[:3, :3]) - 1) / 2, -1, 1))))
 
+    @computed_field(description="mounting offset found [m]", return_type=Annotated[float, rounded(5)])
     @property
     def translation_m(self) -> float:
-        return float(np.linalg.norm(self.delta[:3, 3]))
+        return float(np.linalg.norm(self.matrix[:3, 3]))
+
+    @property
+    def matrix(self) -> np.ndarray:
+        """``delta`` as a 4 x 4 array."""
+        return np.array(self.delta)
 
     def describe(self) -> str:
         return (f"mount off by {self.translation_m * 1000:.1f} mm / {self.rotation_deg:.2f} deg, depth scale "
@@ -177,12 +185,8 @@ class CameraCheck:
                 f"rms {self.rms_m * 1000:.1f} mm, noise x{self.noise_factor:.1f})")
 
     def to_dict(self) -> dict:
-        return {"verified": self.verified, "correctable": self.correctable, "reason": self.reason,
-                "translation_m": round(self.translation_m, 5), "rotation_deg": round(self.rotation_deg, 4),
-                "scale": round(self.scale, 5), "bias_m": round(self.bias_m, 5),
-                "se": [round(float(v), 6) for v in self.se], "noise_factor": round(self.noise_factor, 3),
-                "rms_m": round(self.rms_m, 5), "n_points": self.n_points,
-                "delta": np.round(self.delta, 8).tolist()}
+        """The record as the run log and the API carry it (rounded, the derived fields in)."""
+        return self.model_dump()
 
 
 def camera_check(depth: np.ndarray, k: Intrinsics, t_base_cam: np.ndarray, model: mujoco.MjModel,
@@ -268,12 +272,13 @@ def camera_check(depth: np.ndarray, k: Intrinsics, t_base_cam: np.ndarray, model
     delta[:3, 3] = x[3:6]
     se_t = (float(np.degrees(np.linalg.norm(se[:3]))), float(np.linalg.norm(se[3:6])), float(se[6]), float(se[7]))
     verified = se_t[0] < 0.05 and se_t[1] < 0.002 and se_t[2] < 0.002 and se_t[3] < 0.002
-    chk = CameraCheck(bool(verified), False, delta, float(x[6]), float(x[7]), se_t, noise, rms, n_in,
-                      "ok" if verified else "check_not_conclusive")
+    chk = CameraCheck(verified=bool(verified), correctable=False, delta=delta, scale=float(x[6]),
+                      bias_m=float(x[7]), se=se_t, noise_factor=noise, rms_m=rms, n_points=n_in,
+                      reason="ok" if verified else "check_not_conclusive")
     correctable = (verified and chk.translation_m <= MAX_CORRECT_M and chk.rotation_deg <= MAX_CORRECT_DEG
                    and abs(chk.scale) <= MAX_CORRECT_SCALE and abs(chk.bias_m) <= MAX_CORRECT_BIAS_M)
     reason = chk.reason if not verified else ("ok" if correctable else "camera_needs_recalibration")
-    return dataclasses.replace(chk, correctable=bool(correctable), reason=reason)
+    return chk.model_copy(update={"correctable": bool(correctable), "reason": reason})
 
 
 def smooth_depth(depth: np.ndarray, radius_px: int = 2) -> np.ndarray:
@@ -290,7 +295,8 @@ def smooth_depth(depth: np.ndarray, radius_px: int = 2) -> np.ndarray:
 
 def _failed(reason: str, n: int) -> CameraCheck:
     nan = float("nan")
-    return CameraCheck(False, False, np.eye(4), nan, nan, (nan,) * 4, nan, nan, n, reason)
+    return CameraCheck(verified=False, correctable=False, delta=np.eye(4), scale=nan, bias_m=nan, se=(nan,) * 4,
+                       noise_factor=nan, rms_m=nan, n_points=n, reason=reason)
 
 
 @dataclass(frozen=True)
@@ -308,7 +314,7 @@ class Calibration:
     def from_check(cls, chk: CameraCheck) -> Calibration:
         if not (chk.verified and chk.correctable):
             raise InvalidInputError(f"no calibration from a camera check that is not usable: {chk.reason}")
-        return cls(chk.delta.copy(), chk.scale, chk.bias_m, chk.noise_factor)
+        return cls(chk.matrix, chk.scale, chk.bias_m, chk.noise_factor)
 
     @classmethod
     def from_dict(cls, d: dict) -> Calibration | None:

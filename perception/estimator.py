@@ -266,8 +266,8 @@ def estimate_compartment_pose(frame: RGBDFrame, method: str = "hybrid", model: m
     checks["source"] = src
     checks["candidates"] = [{"source": sc, "accepted": cn.verdict.accepted, "reasons": list(cn.verdict.reasons)}
                             for sc, cn in tried]
-    checks["gate"] = {"accepted": ok, "reasons": reasons, **verdict.metrics}
-    checks["as_built"] = {"model": best.wfit.model, **best.wfit.taken.to_dict()}
+    checks["gate"] = verdict.model_copy(update={"accepted": ok, "reasons": tuple(reasons)}).model_dump()
+    checks["as_built"] = best.wfit.taken.model_dump()
     checks["along_wall"] = {"coarse_dy_m": round(best.wfit.along.dy_m, 4), "bounded": best.wfit.along.bounded}
     return _result(ok, "ok" if ok else "low_confidence", method, best.t, best.fitness, best.rmse_m, timing, kp,
                    best.t, t_dope, checks)
@@ -291,7 +291,7 @@ def _refine(frame: RGBDFrame, pts: np.ndarray, t_init: np.ndarray, model, noise:
     t_final, taken = wfit.t_world_c, wfit.taken
     cam = (frame.k_depth, frame.t_world_depth)
     cam_c = np.linalg.inv(t_final) @ np.append(frame.t_world_depth[:3, 3], 1.0)
-    wall_dist = float(np.linalg.norm(cam_c[:3] - [0.0, 0.0, taken.zc_m]))
+    wall_dist = float(np.linalg.norm(cam_c[:3] - [0.0, 0.0, taken.manway_z_m]))
     corr = max(icp.LEVELS[-1][1], gate.max_rmse_m(noise, wall_dist, frame.k_depth.fx))
     ev_fit, ev_rmse = icp.confidence(pts, t_final, model, cam, corr)
     gi = gate.GateInput(floor_verified=fc.verified, floor_consistent=fc.consistent,

@@ -25,13 +25,15 @@ resolve.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import Annotated
 
 import numpy as np
+from pydantic import Field
 
 from manway.twin import constants as c
 from manway.twin.camera import Intrinsics, stereo_sigma_m
 from manway.twin.errors import InvalidInputError, check_finite
+from manway.twin.records import Record, Vector3Of, n_array, rounded, rounded_all
 
 MIN_FLOOR_PIXELS = 1500  # floor pixels (at the fit's stride) for a verdict
 TOL_BIAS_M = 0.004  # discrepancies the floor may show on a sound sensor (beside 4 sigma of the fit)
@@ -41,32 +43,28 @@ WINDOW_M = (0.06, 0.05)  # candidate floor pixels: |z_m - z_floor| < 0.06 m + 5 
 TUKEY_C = 4.685
 
 
-@dataclass(frozen=True)
-class FloorCheck:
-    """The depth image against the floor. ``verified``: enough floor was seen to judge;
-    ``consistent``: bias, scale and tilt are within :data:`TOL_BIAS_M`, :data:`TOL_SCALE`,
-    :data:`TOL_TILT_DEG` (or 4 standard errors, whichever is larger). ``bias_m`` [m],
-    ``scale`` (the share s), ``tilt_deg`` (how far the floor's normal is from where the
-    kinematics put it) and ``tilt_axis_c`` (unit rotation axis, camera frame), their
-    standard errors ``se`` (bias [m], scale, tilt [deg]), ``noise_factor`` (measured
-    stereo noise over the noise model's), ``n_points`` used, and ``reason``."""
+class FloorCheck(Record):
+    """The depth image against the floor, seen from the camera's kinematic pose: depth
+    bias, scale and tilt (one record: the API's and the run log's, :mod:`twin.records`).
+    ``consistent``: bias, scale and tilt within :data:`TOL_BIAS_M`, :data:`TOL_SCALE`,
+    :data:`TOL_TILT_DEG` (or 4 standard errors, whichever is larger)."""
 
-    verified: bool
-    consistent: bool
-    bias_m: float
-    scale: float
-    tilt_deg: float
-    tilt_axis_c: np.ndarray
-    se: tuple[float, float, float]
-    noise_factor: float
-    n_points: int
-    reason: str
+    verified: bool = Field(description="enough floor was seen to judge")
+    consistent: bool = Field(description="the floor is where the robot's kinematics say")
+    bias_m: Annotated[float, rounded(5)] = Field(description="depth bias along the view [m]")
+    scale: Annotated[float, rounded(5)] = Field(description="depth scale error s [1]")
+    tilt_deg: Annotated[float, rounded(4)] = Field(description="tilt of the seen floor against the kinematic one "
+                                                                "[deg]")
+    tilt_axis_c: Vector3Of = Field(description="the tilt's unit rotation axis, camera frame (zero when unverified)")
+    se: Annotated[tuple[float, float, float], rounded_all(5), n_array(3)] = Field(
+        description="standard errors: bias [m], scale [1], tilt [deg]")
+    noise_factor: Annotated[float, rounded(3)] = Field(description="measured stereo noise over the noise model's [1]")
+    n_points: int = Field(description="floor pixels used")
+    reason: str = Field(description="'ok', or why not")
 
     def to_dict(self) -> dict:
-        return {"verified": self.verified, "consistent": self.consistent, "bias_m": round(self.bias_m, 5),
-                "scale": round(self.scale, 5), "tilt_deg": round(self.tilt_deg, 4),
-                "se": [round(float(v), 5) for v in self.se], "noise_factor": round(self.noise_factor, 3),
-                "n_points": self.n_points, "reason": self.reason}
+        """The record as the run log and the API carry it (rounded)."""
+        return self.model_dump()
 
     def describe(self) -> str:
         return (f"bias {self.bias_m * 1000:+.1f} mm, scale {self.scale * 100:+.2f} %, tilt {self.tilt_deg:.2f} deg "
@@ -75,7 +73,8 @@ class FloorCheck:
 
 def _unverified(reason: str, n: int) -> FloorCheck:
     nan = float("nan")
-    return FloorCheck(False, False, nan, nan, nan, np.zeros(3), (nan, nan, nan), nan, n, reason)
+    return FloorCheck(verified=False, consistent=False, bias_m=nan, scale=nan, tilt_deg=nan, tilt_axis_c=np.zeros(3),
+                      se=(nan, nan, nan), noise_factor=nan, n_points=n, reason=reason)
 
 
 def floor_rays(k: Intrinsics, stride: int) -> tuple[np.ndarray, np.ndarray]:
@@ -188,5 +187,6 @@ def floor_check(depth: np.ndarray, k: Intrinsics, t_world_cam: np.ndarray, strid
     bias, scale = float(x[3]), float(x[2])
     ok = (abs(bias) <= max(TOL_BIAS_M, 4 * se[3]) and abs(scale) <= max(TOL_SCALE, 4 * se[2])
           and tilt <= max(TOL_TILT_DEG, 4 * se_tilt))
-    return FloorCheck(True, bool(ok), bias, scale, tilt, axis, (float(se[3]), float(se[2]), se_tilt),
-                      float(scale_k), used, "ok" if ok else "floor_disagrees")
+    return FloorCheck(verified=True, consistent=bool(ok), bias_m=bias, scale=scale, tilt_deg=tilt, tilt_axis_c=axis,
+                      se=(float(se[3]), float(se[2]), se_tilt), noise_factor=float(scale_k), n_points=int(used),
+                      reason="ok" if ok else "floor_disagrees")

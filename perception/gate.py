@@ -22,9 +22,13 @@ Every threshold is a named constant here; the reasons come back in words.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from typing import Literal
+
+from pydantic import Field
 
 from manway.twin.camera import stereo_sigma_m
+from manway.twin.records import Record
 
 MIN_FITNESS = 0.6  # share of the cropped scene points the model explains (the old gate's 0.7,
 # lowered: occluders and distractors in the crop are not the model's to explain)
@@ -59,11 +63,19 @@ class GateInput:
     wall_reason: str = "ok"
 
 
-@dataclass(frozen=True)
-class GateResult:
+class GateResult(Record):
+    """The confidence gate's verdict on an estimate, and what it was judged on (one record:
+    the API's and the run log's, :mod:`twin.records`)."""
+
     accepted: bool
-    reasons: tuple[str, ...]
-    metrics: dict = field(default_factory=dict)
+    reasons: tuple[str, ...] = Field(description="why it was refused (empty when accepted)")
+    tolerance_m: float = Field(description="depth agreement tolerance, scaled with the measured noise [m]")
+    seen_share: float = Field(description="share of the model's front face seen in the depth [0, 1]")
+    agreement: float = Field(description="share of the seen model points the depth agrees with [0, 1]")
+    rim_seen: float = Field(description="share of the man-way's rim in view and not occluded [0, 1]")
+    noise_factor: float = Field(description="measured stereo noise over the noise model's [1]")
+    rmse_cap_m: float = Field(description="the ICP RMSE allowed at this noise [m]")
+    model: Literal["design", "as_built"] = Field(description="the wall model the pose was judged with")
 
     @property
     def reason(self) -> str:
@@ -101,7 +113,6 @@ def judge(g: GateInput) -> GateResult:
         why.append(f"too little of the man-way in view ({g.rim_seen:.0%} of its rim)")
     if not g.determined:
         why.append(g.wall_reason)
-    metrics = {"tolerance_m": round(tol, 4), "seen_share": round(seen, 3), "agreement": round(g.agreement, 4),
-               "rim_seen": round(g.rim_seen, 3),
-               "noise_factor": round(g.noise_factor, 2), "rmse_cap_m": round(rmse_cap, 4), "model": g.model}
-    return GateResult(not why, tuple(why), metrics)
+    return GateResult(accepted=not why, reasons=tuple(why), tolerance_m=round(tol, 4), seen_share=round(seen, 3),
+                      agreement=round(g.agreement, 4), rim_seen=round(g.rim_seen, 3),
+                      noise_factor=round(g.noise_factor, 2), rmse_cap_m=round(rmse_cap, 4), model=g.model)

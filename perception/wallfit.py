@@ -41,12 +41,15 @@ is the pose along the wall, whatever the as-built width.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Annotated, Literal
 
 import numpy as np
+from pydantic import Field, PlainSerializer, computed_field
 
 from manway.twin import constants as c
 from manway.twin.camera import Intrinsics, stereo_sigma_m
 from manway.twin.errors import check_finite
+from manway.twin.records import Record, rounded
 from manway.twin.transforms import planar
 
 TAU_MIN_M = 0.01  # depth agreement: 3 sigma of the measured noise, at least this
@@ -108,31 +111,32 @@ def fit_wall_plane(points_w: np.ndarray, t_w_c: np.ndarray, cam_w: np.ndarray, f
     return t, used
 
 
-@dataclass(frozen=True)
-class Score:
-    """Model points judged against the depth image: ``expected`` (visible from the camera),
-    ``agree``, ``contradict``, ``occluded``."""
+class Score(Record):
+    """Model points judged against the depth image."""
 
-    expected: int
-    agree: int
-    contradict: int
-    occluded: int
+    expected: int = Field(description="model points visible from the camera")
+    agree: int = Field(description="of which the depth agrees with")
+    contradict: int = Field(description="of which the depth contradicts (seen through)")
+    occluded: int = Field(description="of which something stands in front of")
+
+    @classmethod
+    def of(cls, expected: int, agree: int, contradict: int, occluded: int) -> Score:
+        return cls(expected=expected, agree=agree, contradict=contradict, occluded=occluded)
 
     @property
     def value(self) -> int:
         return self.agree - 2 * self.contradict
 
+    @computed_field(description="agree / (agree + contradict) [0, 1]", return_type=Annotated[float, rounded(4)])
     @property
     def agreement(self) -> float:
         return self.agree / max(self.agree + self.contradict, 1)
 
+    @computed_field(description="share of the model's points hidden behind occluders [0, 1]",
+                    return_type=Annotated[float, rounded(3)])
     @property
     def occluded_share(self) -> float:
         return self.occluded / max(self.expected, 1)
-
-    def to_dict(self) -> dict:
-        return {"expected": self.expected, "agree": self.agree, "contradict": self.contradict,
-                "occluded": self.occluded, "agreement": round(self.agreement, 4)}
 
 
 class DepthJudge:
@@ -241,7 +245,7 @@ def align_envelope(judge: DepthJudge, t_w_c: np.ndarray, span_m: float = 1.0, st
     way."""
     env = envelope_points(0.04)
     cam_c = (np.linalg.inv(t_w_c) @ np.append(judge.cam_w, 1.0))[:3]
-    empty = AlongWall(0.0, 0.0, 0.0, False, Score(0, 0, 0, 0))
+    empty = AlongWall(0.0, 0.0, 0.0, False, Score.of(0, 0, 0, 0))
     if cam_c[0] >= -0.05:  # the camera is not in front of the wall
         return empty
 
@@ -255,7 +259,7 @@ def align_envelope(judge: DepthJudge, t_w_c: np.ndarray, span_m: float = 1.0, st
 
     def score(dy) -> Score:
         a, cn, o, _ = judge.classify(world(env_s, dy), in_view_only=False)
-        return Score(len(env_s), int(a.sum()), int(cn.sum()), int(o.sum()))
+        return Score.of(len(env_s), int(a.sum()), int(cn.sum()), int(o.sum()))
 
     grid = np.arange(-span_m, span_m + 1e-9, step_m)
     cn = np.array([score(d).contradict for d in grid])
@@ -274,32 +278,50 @@ def align_envelope(judge: DepthJudge, t_w_c: np.ndarray, span_m: float = 1.0, st
 
 
 # --- the parametric as-built fit ------------------------------------------------------
-@dataclass(frozen=True)
-class AsBuilt:
-    """The front wall as built, in the frame C of the pose it was fitted in: the man-way
-    centre's offset along the wall ``y_m`` (the pose's correction) and height ``zc_m``, its
-    radius ``r_m``, the wall's half width ``w_m`` and height ``h_m`` [m]; which of them the
-    view determined (``seen``: a parameter the score does not change with keeps the design
-    value); the along-wall plateau half width ``y_spread_m`` [m]; and the final score."""
+class AsBuilt(Record):
+    """The front wall as built, fitted from depth in the frame C of the pose it was fitted
+    in (one record: the API's and the run log's, :mod:`twin.records`). A parameter the view
+    did not determine (``seen`` false: the score does not change with it) keeps the
+    design's value."""
 
-    y_m: float
-    zc_m: float
-    r_m: float
-    w_m: float
-    h_m: float
-    seen: dict
-    y_spread_m: float
-    score: Score
-    rim_seen: float = 0.0  # share of the man-way's rim in view and not occluded
-    occluded_y_m: float | None = None  # where along the wall the hidden model points lie (mean C y)
+    model: Literal["design", "as_built"] = Field(description="'design': the design's wall with only its position "
+                                                             "along the wall fitted; 'as_built': the man-way's "
+                                                             "height and radius fitted too")
+    manway_y_m: Annotated[float, rounded(5)] = Field(description="the man-way centre along the wall, in C [m] "
+                                                                 "(the pose's correction)")
+    manway_z_m: Annotated[float, rounded(5)] = Field(description="the man-way centre's height, in C [m]")
+    manway_diameter_m: Annotated[float, rounded(5)] = Field(description="the man-way's diameter [m]")
+    half_width_m: Annotated[float, rounded(4)] = Field(description="half the front wall's width [m]")
+    height_m: Annotated[float, rounded(4)] = Field(description="the front wall's height [m]")
+    seen: dict[str, bool] = Field(description="which parameters (y, zc, r, w, h) the view determined")
+    y_spread_m: Annotated[float, rounded(5)] = Field(description="half-width of the along-wall plateau: how well "
+                                                                 "the position is pinned [m]")
+    score: Score = Field(description="the fitted wall's points judged against the depth")
+    rim_seen: Annotated[float, rounded(3)] = Field(0.0, description="share of the rim in view and not occluded "
+                                                                    "[0, 1]")
+    occluded_y_m: Annotated[float | None, PlainSerializer(lambda v: None if v is None else round(v, 3))] = Field(
+        None, description="where along the wall the hidden model points lie (mean C y from the man-way's centre) "
+                          "[m]; null when none are")
+
+    @computed_field(description="share of the model's points hidden behind occluders [0, 1]",
+                    return_type=Annotated[float, rounded(3)])
+    @property
+    def occluded_share(self) -> float:
+        return self.score.occluded_share
+
+    @property
+    def r_m(self) -> float:
+        """The man-way's radius [m]."""
+        return self.manway_diameter_m / 2
+
+    def params(self) -> dict:
+        """The fit's parameters (see :data:`BOUNDS`): y, zc, r, w, h [m]."""
+        return {"y": self.manway_y_m, "zc": self.manway_z_m, "r": self.r_m, "w": self.half_width_m,
+                "h": self.height_m}
 
     def to_dict(self) -> dict:
-        return {"manway_y_m": round(self.y_m, 5), "manway_z_m": round(self.zc_m, 5),
-                "manway_diameter_m": round(2 * self.r_m, 5), "half_width_m": round(self.w_m, 4),
-                "height_m": round(self.h_m, 4), "seen": self.seen, "y_spread_m": round(self.y_spread_m, 5),
-                "rim_seen": round(self.rim_seen, 3), "score": self.score.to_dict(),
-                "occluded_share": round(self.score.occluded_share, 3),
-                "occluded_y_m": None if self.occluded_y_m is None else round(self.occluded_y_m, 3)}
+        """The record as the run log and the API carry it (rounded, the derived fields in)."""
+        return self.model_dump()
 
 
 def design() -> dict:
@@ -383,7 +405,7 @@ def score_params(judge: DepthJudge, t_w_c: np.ndarray, p: dict, cam_c: np.ndarra
     r_wc, t_wc = t_w_c[:3, :3], t_w_c[:3, 3]
     a, cn, o, inside = judge.classify(model_points(p, cam_c, spacing_m) @ r_wc.T + t_wc)
     pa, pc, po, pin = judge.classify_through(opening_probes(p, cam_c, spacing_m) @ r_wc.T + t_wc)
-    return Score(int(inside.sum() + pin.sum()), int(a.sum() + pa.sum()), int(cn.sum() + pc.sum()),
+    return Score.of(int(inside.sum() + pin.sum()), int(a.sum() + pa.sum()), int(cn.sum() + pc.sum()),
                  int(o.sum() + po.sum()))
 
 
@@ -459,14 +481,14 @@ def scan_start(judge: DepthJudge, t_w_c: np.ndarray) -> dict:
 
 
 def fit_as_built(judge: DepthJudge, t_w_c: np.ndarray, start: dict | None = None,
-                 free=("y", "zc", "r")) -> AsBuilt:
+                 free=("y", "zc", "r"), model: str = "as_built") -> AsBuilt:
     """Fit the parametric front wall (see the module doc) in the frame C of ``t_w_c``:
     starting values from :func:`scan_start` (or ``start``); the along-wall position over
     +-5 cm with the whole model; the scans again at that position (the man-way's height
     and radius, the wall's width and height judged about a centre that is now right); a
     coordinate search of the ``free`` parameters within :data:`BOUNDS`; then the centre of
     the along-wall plateau in millimetres. ``free=("y",)`` from the design is the design's
-    fit. The searches use the model on a 3 cm grid, the plateau on 2 cm."""
+    fit (``model="design"``). The searches use the model on a 3 cm grid, the plateau on 2 cm."""
     cam_c = (np.linalg.inv(t_w_c) @ np.append(judge.cam_w, 1.0))[:3]
     p = scan_start(judge, t_w_c) if start is None else dict(start)
     seen = {k: False for k in BOUNDS}
@@ -500,11 +522,11 @@ def fit_as_built(judge: DepthJudge, t_w_c: np.ndarray, start: dict | None = None
             v, sc = line(name, p, STEPS[name] * 0.5 * np.arange(-2, 3))
             if sc.value >= best.value:
                 p[name], best = v, sc
-    return plateau(judge, t_w_c, p, cam_c, seen)
+    return plateau(judge, t_w_c, p, cam_c, seen, model=model)
 
 
 def plateau(judge: DepthJudge, t_w_c: np.ndarray, p: dict, cam_c: np.ndarray, seen: dict,
-            profile_r: bool = False) -> AsBuilt:
+            profile_r: bool = False, model: str = "as_built") -> AsBuilt:
     """The along-wall position of the fitted wall ``p``: the centre of the plateau of its
     score over +-7 mm in millimetres (smoothed over 3 mm: with noisy depth the counts jitter
     by a few points per step), its half width the spread; the final score. With
@@ -528,8 +550,9 @@ def plateau(judge: DepthJudge, t_w_c: np.ndarray, p: dict, cam_c: np.ndarray, se
     spread = float(0.5 * (top.max() - top.min()))
     if top.min() <= ys[0] + 1e-9 or top.max() >= ys[-1] - 1e-9:
         spread = max(spread, 0.007)  # the plateau runs past the window: not pinned
-    return AsBuilt(p["y"], p["zc"], p["r"], p["w"], p["h"], seen, spread, final, rim_seen(judge, t_w_c, p),
-                   occluded_y(judge, t_w_c, p, cam_c))
+    return AsBuilt(model=model, manway_y_m=p["y"], manway_z_m=p["zc"], manway_diameter_m=2 * p["r"],
+                   half_width_m=p["w"], height_m=p["h"], seen=seen, y_spread_m=spread, score=final,
+                   rim_seen=rim_seen(judge, t_w_c, p), occluded_y_m=occluded_y(judge, t_w_c, p, cam_c))
 
 
 def occluded_y(judge: DepthJudge, t_w_c: np.ndarray, p: dict, cam_c: np.ndarray) -> float | None:
@@ -602,15 +625,14 @@ def as_built_fit(depth: np.ndarray, k: Intrinsics, t_world_cam: np.ndarray, poin
     aw = align_envelope(judge, t1, span_m)
     t2 = apply_along_wall(t1, aw.dy_m)
     ab = fit_as_built(judge, t2)
-    ds = fit_as_built(judge, t2, start=design(), free=("y",))
+    ds = fit_as_built(judge, t2, start=design(), free=("y",), model="design")
     gain = ab.score.value - ds.score.value
     cam_c = (np.linalg.inv(t2) @ np.append(cam, 1.0))[:3]
     if gain > max(30, 0.01 * ab.score.expected):
         # the radius is free here: its plateau profiled over r (the design's is not)
-        ab = plateau(judge, t2, {"y": ab.y_m, "zc": ab.zc_m, "r": ab.r_m, "w": ab.w_m, "h": ab.h_m}, cam_c, ab.seen,
-                     profile_r=True)
+        ab = plateau(judge, t2, ab.params(), cam_c, ab.seen, profile_r=True)
         taken, model = ab, "as_built"
-        bearing = _bearing_deg(cam_c, ab.y_m)
+        bearing = _bearing_deg(cam_c, ab.manway_y_m)
         why = [f"only {ab.rim_seen:.0%} of its rim in view"] if ab.rim_seen < MIN_RIM_SEEN else []
         if ab.y_spread_m > MAX_Y_SPREAD_M:
             why.append(f"its centre not pinned along the wall (+-{ab.y_spread_m * 1000:.0f} mm)")
@@ -621,11 +643,11 @@ def as_built_fit(depth: np.ndarray, k: Intrinsics, t_world_cam: np.ndarray, poin
             why.append(f"seen {bearing:.0f} deg off its axis (its centre is pinned within "
                        f"{MAX_AS_BUILT_BEARING_DEG:.0f} deg)")
         ok = not why
-        reason = "ok" if ok else (f"as-built man-way (diameter {2 * ab.r_m:.3f} m, centre {ab.zc_m:.3f} m high) "
-                                  f"differs from the design; {' and '.join(why)}")
+        reason = "ok" if ok else (f"as-built man-way (diameter {ab.manway_diameter_m:.3f} m, centre "
+                                  f"{ab.manway_z_m:.3f} m high) differs from the design; {' and '.join(why)}")
     else:
         taken, model = ds, "design"
-        bearing = _bearing_deg(cam_c, ds.y_m)
+        bearing = _bearing_deg(cam_c, ds.manway_y_m)
         why = [] if ds.y_spread_m <= MAX_Y_SPREAD_M else [
             f"the position along the wall is not pinned (+-{ds.y_spread_m * 1000:.0f} mm)"]
         if bearing > MAX_BEARING_DEG:
@@ -636,6 +658,6 @@ def as_built_fit(depth: np.ndarray, k: Intrinsics, t_world_cam: np.ndarray, poin
                        f"pinned within {MAX_BEARING_DEG:.0f} deg)")
         ok = not why
         reason = "ok" if ok else "; ".join(why)
-    t3 = apply_along_wall(t2, taken.y_m)
-    t4, _ = fit_wall_plane(points_w, t3, cam, k.fx, noise, exclude=(0.0, taken.zc_m, taken.r_m + 0.22))
+    t3 = apply_along_wall(t2, taken.manway_y_m)
+    t4, _ = fit_wall_plane(points_w, t3, cam, k.fx, noise, exclude=(0.0, taken.manway_z_m, taken.r_m + 0.22))
     return WallFit(t4, aw, ab, ds, model, bool(ok), reason)

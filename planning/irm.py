@@ -43,10 +43,11 @@ from __future__ import annotations
 import functools
 import time
 from collections import OrderedDict
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import mujoco
 import numpy as np
+from pydantic import Field
 from scipy import ndimage
 
 from manway.planning.ik import A2, D1, D2, D4, D6, ik_branches
@@ -54,6 +55,7 @@ from manway.twin import constants as c
 from manway.twin.collision import CollisionChecker
 from manway.twin.errors import InvalidInputError, PlanningError, VerificationError, check_finite
 from manway.twin.kinematics import TOOL_FROM_FLANGE
+from manway.twin.records import Record
 from manway.twin.transforms import planar, wrap_angle
 
 _MOUNT = np.eye(4)
@@ -118,6 +120,27 @@ class BaseGrid:
         return np.array([self.xs()[i], self.ys()[j], np.deg2rad(self.yaws_deg()[k])])
 
 
+class IrmStats(Record):
+    """Counts and wall times of an IRM search (one record: the API's and the run log's,
+    :mod:`twin.records`)."""
+
+    cells: int = Field(description="grid cells (x, y)")
+    yaw_samples: int
+    poses_evaluated: int = Field(description="base poses scored (cells x yaws)")
+    reachable_poses: int
+    ik_solutions: int = Field(description="geometric IK branches of the reachable poses")
+    feasible_poses: int = Field(description="poses with at least one collision-free branch")
+    best_count: int = Field(description="|b| at b_opt: collision-free branches")
+    collision_checked_poses: int
+    collision_checks: int
+    inferred_poses: int = Field(description="poses labelled from their block's corners")
+    levels: int = Field(description="subdivision levels")
+    seconds_reach: float = Field(description="wall time [s]")
+    seconds_collision: float = Field(description="wall time [s]")
+    seconds_search: float = Field(description="wall time [s]")
+    seconds: float = Field(description="wall time of the whole search [s]")
+
+
 @dataclass
 class IRMResult:
     """The scored grid. ``free_mask`` (nx, ny, nyaw) uint8: bit b set when IK branch b is
@@ -136,7 +159,7 @@ class IRMResult:
     b_opt: np.ndarray
     b_opt_index: tuple[int, int, int]
     q_opt: np.ndarray
-    stats: dict = field(default_factory=dict)
+    stats: IrmStats
 
     @property
     def counts(self) -> np.ndarray:
@@ -484,7 +507,7 @@ def irm_search(checker: CollisionChecker, target_c: np.ndarray, grid: BaseGrid |
     qv = qv[np.argsort(-checker.clearance(qv))]
     t_total = time.perf_counter() - t_start
     n_reach = int(reach.sum())
-    stats = {
+    stats = IrmStats(**{
         "cells": grid.nx * grid.ny,
         "yaw_samples": shape[2],
         "poses_evaluated": int(np.prod(shape)),
@@ -500,7 +523,7 @@ def irm_search(checker: CollisionChecker, target_c: np.ndarray, grid: BaseGrid |
         "seconds_collision": round(ev.seconds_collision, 3),
         "seconds_search": round(t_search, 3),
         "seconds": round(t_total, 3),
-    }
+    })
     return IRMResult(grid, target_c, mask, reach, evaluated, feas, robust, b_opt,
                      tuple(int(v) for v in idx), qv, stats)
 
@@ -609,8 +632,8 @@ def save_heatmap_png(result: IRMResult, path, title: str | None = None) -> str:
         ax.set_title(label, fontsize=9)
         fig.colorbar(im, ax=ax, label="feasibility d = |b| / max|b|", shrink=0.8)
     st = result.stats
-    fig.suptitle(title or (f"IRM over {st.get('cells')} cells x {st.get('yaw_samples')} yaws; b_opt = "
-                           f"({bx:.3f} m, {by:.3f} m, {np.rad2deg(byaw):.1f} deg) in C, |b| = {st.get('best_count')}"),
+    fig.suptitle(title or (f"IRM over {st.cells} cells x {st.yaw_samples} yaws; b_opt = "
+                           f"({bx:.3f} m, {by:.3f} m, {np.rad2deg(byaw):.1f} deg) in C, |b| = {st.best_count}"),
                  fontsize=10)
     fig.tight_layout()
     fig.savefig(path)

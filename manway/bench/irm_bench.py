@@ -51,7 +51,7 @@ def bench_irm(args) -> dict:
     grid = BaseGrid()
     print(f"bench irm: searching {grid.nx} x {grid.ny} cells x {grid.shape[2]} yaws...", file=sys.stderr)
     res = irm_search(twin.checker, target_c, grid)
-    st = res.stats
+    st = res.stats.model_dump()
     print(f"bench irm: {st['seconds']} s, {st['collision_checks']} collision checks", file=sys.stderr)
     # Eq. 11 with the compartment pose the twin knows (perception supplies it in the task)
     t_wc = twin.compartment_transform()

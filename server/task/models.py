@@ -22,19 +22,19 @@ from enum import StrEnum
 from typing import Annotated, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, WithJsonSchema
+from pydantic import BaseModel, ConfigDict, Field
 
+# the checks and the search counts are the library's own records (one per concept: a field
+# added there is in the API and the run log, see twin/records.py)
+from manway.perception.camcheck import CameraCheck
+from manway.perception.floorcheck import FloorCheck
+from manway.perception.gate import GateResult
+from manway.perception.wallfit import AsBuilt
+from manway.planning.irm import IrmStats
+from manway.twin.records import Finite, n_array
 from manway.twin.transforms import make_transform, mat_to_quat, wrap_angle
 
-
-def n_array(n: int, item: str = "number") -> WithJsonSchema:
-    """An n-tuple's JSON schema as an array of n items: pydantic's ``prefixItems`` form is
-    valid OpenAPI 3.1, but schema tools (schemathesis) read it as the 3.0 tuple form and
-    refuse the whole schema; Python still gets (and checks) the tuple."""
-    return WithJsonSchema({"type": "array", "items": {"type": item}, "minItems": n, "maxItems": n})
-
-
-Finite = Annotated[float, Field(allow_inf_nan=False)]
+__all__ = ["AsBuilt", "CameraCheck", "Finite", "FloorCheck", "GateResult", "IrmStats", "n_array"]  # re-exported
 JointVector = Annotated[list[Finite], Field(min_length=6, max_length=6, description="joint_1..joint_6 [rad]")]
 Vector3 = Annotated[tuple[Finite, Finite, Finite], Field(description="x, y, z [m]"), n_array(3)]
 Quat = Annotated[tuple[Finite, Finite, Finite, Finite], n_array(4)]
@@ -240,76 +240,15 @@ class PhaseResultBase(Frozen):
     resumed: Resumed | None = Field(None, description="set when the phase was resumed after a stop")
 
 
-class CameraCheck(Frozen):
-    """The camera check against the robot's own deck (``perception/camcheck.py``): the depth
-    camera's mounting error and its depth scale and bias, measured before depth is trusted."""
-
-    verified: bool = Field(description="the fit converged on enough deck points")
-    correctable: bool = Field(description="small enough to correct for the run (else: recalibrate)")
-    reason: str = Field(description="'ok', or why not verified or not correctable")
-    translation_m: float = Field(description="mounting offset found [m]")
-    rotation_deg: float = Field(description="mounting rotation found [deg]")
-    scale: float = Field(description="depth scale error (0.01: 1 % long) [1]")
-    bias_m: float = Field(description="depth bias [m] (positive: depths read long)")
-    se: list[float] = Field(description="standard errors of the fit [m, rad, 1, m]")
-    noise_factor: float = Field(description="the measured stereo noise over the noise model's [1]")
-    rms_m: float = Field(description="RMS residual of the deck points [m]")
-    n_points: int = Field(description="deck points used")
-    delta: list[list[float]] = Field(description="the correction, 4 x 4 homogeneous, camera frame [m]")
-
-
-class FloorCheck(Frozen):
-    """The floor plane seen from the camera's kinematic pose: depth bias, scale and tilt."""
-
-    verified: bool = Field(description="enough floor was seen to judge")
-    consistent: bool = Field(description="the floor is where the robot's kinematics say")
-    bias_m: float = Field(description="depth bias along the view [m]")
-    scale: float = Field(description="depth scale error [1]")
-    tilt_deg: float = Field(description="tilt of the seen floor against the kinematic one [deg]")
-    se: list[float] = Field(description="standard errors [m, 1, deg]")
-    noise_factor: float = Field(description="measured stereo noise over the noise model's [1]")
-    n_points: int = Field(description="floor pixels used")
-    reason: str = Field(description="'ok', or why not")
-
-
-class GateCheck(Frozen):
-    """The confidence gate's verdict on the accepted estimate (``perception/gate.py``)."""
-
-    accepted: bool
-    reasons: list[str] = Field(description="why it was refused (empty when accepted)")
-    tolerance_m: float = Field(description="depth agreement tolerance, scaled with the measured noise [m]")
-    seen_share: float = Field(description="share of the model's front face seen in the depth [0, 1]")
-    agreement: float = Field(description="share of the seen model points the depth agrees with [0, 1]")
-    rim_seen: float = Field(description="share of the man-way's rim in view and not occluded [0, 1]")
-    noise_factor: float = Field(description="measured stereo noise over the noise model's [1]")
-    rmse_cap_m: float = Field(description="the ICP RMSE allowed at this noise [m]")
-    model: Literal["design", "as_built"] = Field(description="the wall model the pose was judged with")
-
-
-class AsBuiltCheck(Frozen):
-    """The wall as built, fitted from depth (``perception/wallfit.py``), in C."""
-
-    model_config = ConfigDict(frozen=True, extra="ignore")  # the fit's diagnostics stay in the log
-
-    model: Literal["design", "as_built"] = Field(description="'as_built' when the fit explains clearly more")
-    manway_y_m: float = Field(description="the man-way centre along the wall, in C [m]")
-    manway_z_m: float = Field(description="the man-way centre's height, in C [m]")
-    manway_diameter_m: float = Field(description="the man-way's diameter [m]")
-    half_width_m: float = Field(description="half the front wall's width [m]")
-    height_m: float = Field(description="the front wall's height [m]")
-    y_spread_m: float = Field(description="half-width of the along-wall plateau: how well the position is pinned [m]")
-    rim_seen: float = Field(description="share of the rim in view and not occluded [0, 1]")
-    occluded_share: float = Field(description="share of the model's points hidden behind occluders [0, 1]")
-
-
 class PerceptionChecks(Frozen):
     """What the accepted estimate was checked against."""
 
     source: Literal["network", "depth"] = Field(description="where the pose came from: the DOPE network, or the "
                                                             "depth-only wall detector when the network found nothing")
-    gate: GateCheck
-    as_built: AsBuiltCheck
-    floor: FloorCheck
+    gate: GateResult = Field(description="the confidence gate's verdict on the accepted estimate "
+                                         "(perception/gate.py)")
+    as_built: AsBuilt = Field(description="the wall as built, fitted from depth (perception/wallfit.py), in C")
+    floor: FloorCheck = Field(description="the floor plane seen from the camera's kinematic pose")
 
 
 class PerceiveResult(PhaseResultBase):
@@ -338,27 +277,6 @@ class PerceiveResult(PhaseResultBase):
                                                "(for the operator; the phases act on the estimate)")
     yaw_error_vs_twin_deg: float = Field(description="heading error [deg] of the perceived C against the twin's")
     error_rate_pct: ErrorRates
-
-
-class IrmStats(Frozen):
-    """Counts and wall times of an IRM search."""
-
-    model_config = ConfigDict(frozen=True, extra="ignore")
-    cells: int = Field(description="grid cells (x, y)")
-    yaw_samples: int
-    poses_evaluated: int = Field(description="base poses scored (cells x yaws)")
-    reachable_poses: int
-    ik_solutions: int = Field(description="geometric IK branches of the reachable poses")
-    feasible_poses: int = Field(description="poses with at least one collision-free branch")
-    best_count: int = Field(description="|b| at b_opt: collision-free branches")
-    collision_checked_poses: int
-    collision_checks: int
-    inferred_poses: int = Field(description="poses labelled from their block's corners")
-    levels: int = Field(description="subdivision levels")
-    seconds_reach: float = Field(description="wall time [s]")
-    seconds_collision: float = Field(description="wall time [s]")
-    seconds_search: float = Field(description="wall time [s]")
-    seconds: float = Field(description="wall time of the whole search [s]")
 
 
 class PlanBaseResult(PhaseResultBase):

@@ -8,6 +8,7 @@ import pytest
 from manway.perception.dataset import TRAIN_SEED0
 from manway.perception.estimator import default_network, estimate_compartment_pose
 from manway.perception.train import DEFAULT_CHECKPOINT
+from manway.server.task.models import PerceptionChecks
 from manway.twin.errors import InvalidInputError, NotFoundError, UnknownNameError
 from tests.perception.conftest import pose_error, render_scene
 
@@ -33,6 +34,9 @@ def test_hybrid_estimates_within_2cm_2deg(scene_twin, net, seed):
     assert est.timing_ms["total"] > 0 and "dope" in est.timing_ms
     assert {"icp", "wall"} <= set(est.timing_ms) or "depth_walls" in est.timing_ms  # from the network or the depth
     assert est.checks["gate"]["accepted"] and est.checks["floor"]["consistent"]
+    # the checks are the API's own records: typed, every field the library wrote is kept
+    checks = {k: est.checks[k] for k in ("source", "gate", "as_built", "floor")}
+    assert PerceptionChecks.model_validate(checks).model_dump() == checks
     d = est.to_dict()
     assert d["found"] and len(d["position_m"]) == 3 and len(d["quat_wxyz"]) == 4
 

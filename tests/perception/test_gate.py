@@ -13,7 +13,7 @@ GOOD = gate.GateInput(floor_verified=True, floor_consistent=True, camera_checked
 
 def test_a_sound_estimate_is_accepted():
     res = gate.judge(GOOD)
-    assert res.accepted and res.reason == "ok" and res.metrics["model"] == "design"
+    assert res.accepted and res.reason == "ok" and res.model == "design"
 
 
 @pytest.mark.parametrize(("change", "words"), [

@@ -34,9 +34,10 @@ def test_the_pose_and_the_man_way_are_fitted_as_built(scale, diameter):
     assert np.hypot(err[0, 3], err[1, 3]) < 0.006 and abs(np.degrees(np.arctan2(err[1, 0], err[0, 0]))) < 0.2
     assert fit.determined, fit.reason
     want = 0.45 * scale if diameter is None else diameter
+    assert fit.taken.model == fit.model  # the record says which fit it is
     if fit.model == "as_built":
-        assert 2 * fit.taken.r_m == pytest.approx(want, abs=0.012)
-        assert fit.taken.zc_m == pytest.approx(1.15 * scale, abs=0.012)
+        assert fit.taken.manway_diameter_m == pytest.approx(want, abs=0.012)
+        assert fit.taken.manway_z_m == pytest.approx(1.15 * scale, abs=0.012)
     else:  # the design kept: it must be the design that was built
         assert scale == 1.0 and diameter is None
 
@@ -95,7 +96,7 @@ def test_an_as_built_man_way_is_pinned_from_near_its_axis_only(bearing_deg, pinn
     if pinned:
         err = np.linalg.inv(gt) @ fit.t_world_c
         assert np.hypot(err[0, 3], err[1, 3]) < 0.006
-        assert 2 * fit.taken.r_m == pytest.approx(0.40, abs=0.012)
+        assert fit.taken.manway_diameter_m == pytest.approx(0.40, abs=0.012)
     else:
         assert "off its axis" in fit.reason
 

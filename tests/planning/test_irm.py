@@ -63,9 +63,9 @@ def test_search_matches_exhaustive_checks(twin, target_c, grid):
     res = irm_search(twin.checker, target_c, grid, block_cells=(3, 3), block_yaw_deg=4 * grid.yaw_step_deg)
     ref = exhaustive_masks(twin.checker, target_c, grid)
     assert len(np.unique(ref)) > 1  # the grid does cross a boundary
-    assert res.stats["inferred_poses"] > 0
+    assert res.stats.inferred_poses > 0
     assert np.array_equal(res.free_mask, ref)
-    assert res.stats["poses_evaluated"] == int(np.prod(grid.shape))
+    assert res.stats.poses_evaluated == int(np.prod(grid.shape))
     # the unrolled checks agree with the checker's public query (score_pose)
     pick = np.random.default_rng(1).choice(ref.size, 40, replace=False)
     for lin in pick:
@@ -80,7 +80,7 @@ def test_b_opt_is_collision_free_in_the_twin(twin, target_c, tmp_path):
     res = irm_search(twin.checker, target_c, grid)
     d = res.feasibility
     assert d.max() == 1.0 and np.all((d >= 0) & (d <= 1))
-    assert res.counts[res.b_opt_index] == res.stats["best_count"]
+    assert res.counts[res.b_opt_index] == res.stats.best_count
     assert res.robust[res.b_opt_index] == res.robust.max()
     # Eq. 11 from the compartment's pose, then the twin's own physics at p*
     t_wc = twin.compartment_transform()

@@ -86,7 +86,8 @@ class Perception:
             fitness=_finite(est.fitness), rmse_m=_finite(est.rmse_m),
             timing_ms={k: round(float(v), 2) for k, v in est.timing_ms.items()},
             frames=sess.frames, fused_frames=sess.fused, rejected=rejected,
-            camera_check=CameraCheck(**sess.camera) if sess.camera else None, views=sess.views, log=sess.log,
+            camera_check=CameraCheck.model_validate(sess.camera) if sess.camera else None,
+            views=sess.views, log=sess.log,
             checks=_checks(est.checks),
             error_vs_twin_m=err.translation_m, yaw_error_vs_twin_deg=err.yaw_deg,
             error_rate_pct=table4.rate_record(start, truth_w, comp_w))  # Table 4, from the base
@@ -218,4 +219,4 @@ def _checks(checks: dict) -> PerceptionChecks | None:
     keys = ("source", "gate", "as_built", "floor")
     if not all(k in checks for k in keys):
         return None
-    return PerceptionChecks(**{k: checks[k] for k in keys})
+    return PerceptionChecks.model_validate({k: checks[k] for k in keys})

@@ -19,7 +19,6 @@ from manway.server.task.models import (
     IrmGrid,
     IrmMap,
     IrmOut,
-    IrmStats,
     Phase,
     PlanBaseResult,
     Pose,
@@ -82,7 +81,7 @@ class BasePlacement:
                                         mean_feasibility=float(res.feasibility.mean()),
                                         best_cell_score=float(cells.max()), mean_cell_score=float(cells.mean()),
                                         max_robust=float(res.robust.max())),
-                      stats=IrmStats(**res.stats), cached=cached)
+                      stats=res.stats, cached=cached)
 
     def _last(self):
         if self.last is None:
@@ -118,4 +117,4 @@ class BasePlacement:
         return PlanBaseResult(b_opt_c=in_c(res.b_opt), p_star_w=world(self.irm.world_base_pose(comp, res.b_opt)),
                               feasibility=float(res.feasibility[i]), robust_feasibility=float(res.robust[i]),
                               q_opt=res.q_opt[0].tolist() if len(res.q_opt) else None, cached=cached,
-                              stats=IrmStats(**res.stats))
+                              stats=res.stats)

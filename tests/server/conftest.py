@@ -36,9 +36,52 @@ def cmd(key: str | None = None) -> dict:
 
 
 @pytest.fixture
-def client(tmp_path):
+def client(request, tmp_path):
+    """A console of its own: a fresh twin, loop and run log. A test marked
+    ``shared_console`` (a refusal or a read, many of them parametrized) gets instead the
+    module's one console, started once (the start-up is most of such a test's time) and
+    brought back to rest through its own API before and after the test
+    (:func:`reset_console`); its run log and idempotency keys are the module's."""
+    if request.node.get_closest_marker("shared_console"):
+        c = request.getfixturevalue("_module_console")
+        reset_console(c)
+        yield c
+        reset_console(c)
+        return
     with client_for(create_app(settings(tmp_path))) as c:
         yield c
+
+
+@pytest.fixture(scope="module")
+def _module_console(tmp_path_factory):
+    with client_for(create_app(settings(tmp_path_factory.mktemp("shared")))) as c:
+        yield c
+
+
+def reset_console(c: TestClient) -> dict:
+    """Bring a console back to rest as an operator would, and check it is there: a running
+    task aborted, an e-stop released, the task reset to IDLE, the holds off, the scene
+    reset to the nominal layout (the arm at home, the dam on its stand, the vacuum off)."""
+    import uuid
+
+    def post(path, **kw):
+        return c.post(path, headers=cmd(uuid.uuid4().hex), **kw)
+
+    t = c.get("/api/task").json()
+    if t["busy"]:
+        post("/api/task/abort")
+        wait_state(c, lambda t: not t["busy"])
+    if c.get("/api/state").json()["stopped"] or t["state"] != "IDLE":
+        post("/api/reset")
+    post("/api/task/holds", json={"after_perceive": False, "before_insert": False}).raise_for_status()
+    post("/api/scene/reset", json={"seed": None}).raise_for_status()
+    s = wait_still(c)
+    t = c.get("/api/task").json()
+    at_rest = (t["state"] == "IDLE" and not t["busy"] and t["hold"] is None and not s["stopped"]
+               and not s["vacuum_on"] and s["dam_state"] == "on_stand" and s["scenario_seed"] is None
+               and max(abs(a - b) for a, b in zip(s["q_ref"], HOME_Q, strict=True)) < 1e-9)
+    assert at_rest, f"the shared console did not come back to rest: {t['state']}, {s}"
+    return s
 
 
 LIVE = ("server_time", "situation", "recoveries", "recoveries_planning", "allowed")  # views of the moment

@@ -51,6 +51,7 @@ def test_command_socket_acknowledges_and_needs_the_token(client):
 MOVE = '{"id": "m", "type": "move_joints", "idempotency_key": "k", "q": [0, 0, 0, 0, 0, 0], '
 
 
+@pytest.mark.shared_console
 @pytest.mark.parametrize("text, mid, loc, kind", [
     (MOVE + '"speed": [0.5, 0.5]}', "m", ["speed"], "float_type"),
     (MOVE + '"speed": []}', "m", ["speed"], "float_type"),

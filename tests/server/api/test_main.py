@@ -99,6 +99,7 @@ def test_generated_token_when_unset(tmp_path):
     assert len(app.state.token) >= 24 and app.state.token != TOKEN
 
 
+@pytest.mark.shared_console
 @pytest.mark.parametrize("host, ok", [
     ("attacker.example:8000", False), ("attacker.example", False), ("localhost.attacker.example", False),
     ("", False), ("localhost:8000", True), ("LOCALHOST", True), ("127.0.0.1:8000", True), ("[::1]:8000", True),

@@ -43,6 +43,7 @@ def test_arm_move_happy_path_reaches_the_goal(client):
     assert s["q"] == pytest.approx(goal, abs=2e-3)
 
 
+@pytest.mark.shared_console
 @pytest.mark.parametrize("text, loc, kind", [
     ('{"q": [0, 0, 0, 0, 0, NaN]}', ["body", "q", 5], "finite_number"),
     ('{"q": [0, 0, 0, 0, 0, Infinity]}', ["body", "q", 5], "finite_number"),
@@ -92,6 +93,7 @@ def test_arm_move_while_moving_is_409(client):
     assert r.json() == err(409, "state", "the arm is moving; wait for it to finish or stop it")
 
 
+@pytest.mark.shared_console
 def test_motion_needs_an_idempotency_key(client):
     r = client.post("/api/arm/move", json={"q": HOME_Q}, headers=AUTH)
     assert r.status_code == 422 and r.json()["errors"][0]["loc"] == ["header", "Idempotency-Key"]
@@ -116,15 +118,17 @@ def test_base_move_drives_and_stops(client):
     assert s["base_twist"] == STILL
 
 
+@pytest.mark.shared_console
 @pytest.mark.parametrize("body, detail", [
     ({"v": 2.0, "omega": 0.0, "duration_s": 1.0}, "twist (2.0, 0.0) exceeds |v| <= 1.5 m/s, |omega| <= 1.5 rad/s"),
     ({"v": 0.0, "omega": -1.6, "duration_s": 1.0}, "twist (0.0, -1.6) exceeds |v| <= 1.5 m/s, |omega| <= 1.5 rad/s"),
 ])
 def test_base_move_beyond_limits_is_422(client, body, detail):
-    r = client.post("/api/base/move", json=body, headers=cmd("bl"))
+    r = client.post("/api/base/move", json=body, headers=cmd(f"bl{body['v']}{body['omega']}"))  # a key per command
     assert r.status_code == 422 and r.json() == err(422, "limit", detail)
 
 
+@pytest.mark.shared_console
 def test_base_move_bad_duration_and_nan_are_422(client):
     r = client.post("/api/base/move", json={"v": 0.1, "omega": 0.0, "duration_s": 0}, headers=cmd("d0"))
     assert r.status_code == 422 and r.json()["errors"][0]["loc"] == ["body", "duration_s"]
@@ -237,6 +241,7 @@ def test_policy_execute_runs_the_trained_policy_verified(client):
     assert abs(s["base_pose_w"]["y_m"] - y_w) < 0.02
 
 
+@pytest.mark.shared_console
 @pytest.mark.parametrize("path", ["/api/runs/9223372036854775808", "/api/runs/0", "/api/runs/-1",
                                   "/api/log?after=99999999999999999999", "/api/log?after=-1",
                                   "/api/runs/9223372036854775808/trajectory",
@@ -277,6 +282,7 @@ def test_verify_reports_a_damaged_file_instead_of_failing(client):
     assert v.json()["first_bad_id"] == rid and "not valid UTF-8" in v.json()["reason"]
 
 
+@pytest.mark.shared_console
 @pytest.mark.parametrize("url, body, loc, kind", [
     ("/api/scene/reset", {"seed": False}, ["body", "seed"], "int_type"),  # once seed 0
     ("/api/scene/reset", {"seed": "7"}, ["body", "seed"], "int_type"),

@@ -17,6 +17,7 @@ def test_keyframes_come_from_the_model(client):
     assert set(k) == {"home", "stow", "perceive", "camera_check"} and k["home"] == pytest.approx(HOME_Q)
 
 
+@pytest.mark.slow
 def test_perception_estimate_from_the_perceive_keyframe(client):
     if not client.get("/api/components").json()["perception"]["available"]:
         pytest.skip("no perception component")
@@ -33,6 +34,7 @@ def test_perception_estimate_from_the_perceive_keyframe(client):
     assert client.get("/api/task").json()["state"] == "IDLE"  # nothing of the task changed
 
 
+@pytest.mark.shared_console
 @pytest.mark.parametrize("body, loc", [
     ({"frames": 0}, ["body", "frames"]),
     ({"frames": 17}, ["body", "frames"]),
@@ -74,6 +76,7 @@ def test_irm_compute_on_a_small_grid_is_searched_for_that_grid(client):
     assert len(client.get("/api/irm/map").json()["cells"]) == 36  # the map is the last search's
 
 
+@pytest.mark.shared_console
 @pytest.mark.parametrize("body, detail", [
     ({"grid": {"nx": 1}}, "body.grid.nx: Input should be greater than or equal to 2"),
     ({"grid": {"yaw_step_deg": 0.01}}, "body.grid.yaw_step_deg: Input should be greater than or equal to 0.1"),

@@ -19,7 +19,8 @@ import pytest
 
 from manway.server.view.browser_tour import ARGS, CHROMIUM, dismiss_notices, shot, wait_for, wait_text
 
-pytestmark = pytest.mark.skipif(not Path(CHROMIUM).exists(), reason="Debian's chromium is not installed")
+pytestmark = [pytest.mark.browser,
+              pytest.mark.skipif(not Path(CHROMIUM).exists(), reason="Debian's chromium is not installed")]
 TOKEN = "browser-test-token-123456"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
 SCREENS = Path(os.environ["MANWAY_SCREENSHOTS"]) if os.environ.get("MANWAY_SCREENSHOTS") else None

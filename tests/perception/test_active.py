@@ -63,6 +63,7 @@ def test_two_estimates_agree_across_the_yaw_wrap_and_not_beyond_the_bound():
     assert not agree(est(10.0), est(10.0, x=1.01))  # 1 cm apart: over AGREE_M
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("condition", "seed"),
                          [("asbuilt_minus_5pct", 8202), ("manway_0p40", 7112), ("manway_0p40", 8615)])
 def test_sessions_that_once_confirmed_a_wrong_as_built_pose_end_right(condition, seed):

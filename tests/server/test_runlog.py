@@ -253,6 +253,7 @@ def test_restart_comes_up_safe(tmp_path, last, state):
         assert c.get("/api/task").json()["run_id"] == 5
 
 
+@pytest.mark.slow
 def test_kill_9_loses_no_acknowledged_command(tmp_path):
     proc, url = start_server(tmp_path, MANWAY_REALTIME_FACTOR=1)
     acked = []
@@ -286,6 +287,7 @@ def test_kill_9_loses_no_acknowledged_command(tmp_path):
         proc.wait(10)
 
 
+@pytest.mark.slow
 def test_kill_9_mid_insert_marks_the_run_interrupted_and_keeps_the_holds(tmp_path):
     proc, url = start_server(tmp_path, module="tests.server.sweep_serve", MANWAY_REALTIME_FACTOR=1, SWEEP_SLOW="INSERT")
     try:

@@ -24,6 +24,7 @@ def client(tmp_path_factory):
         yield c
 
 
+@pytest.mark.slow
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(route=st.sampled_from(ROUTES), body=bodies, n=st.integers(0, 10**9))
 def test_random_bodies_never_break_the_server(client, route, body, n):

@@ -14,6 +14,8 @@ import pytest
 
 from tests.server.conftest import TOKEN, start_server
 
+pytestmark = pytest.mark.slow
+
 HERE = Path(__file__).parent
 SEED = 18
 

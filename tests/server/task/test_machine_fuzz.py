@@ -2,6 +2,7 @@
 response matches the transition rules, and a refused command (409) changes nothing."""
 
 import hypothesis.strategies as st
+import pytest
 from hypothesis import HealthCheck, settings
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, rule
 
@@ -111,4 +112,4 @@ class Console(RuleBasedStateMachine):
 
 Console.TestCase.settings = settings(max_examples=12, stateful_step_count=12, deadline=None,
                                      suppress_health_check=[HealthCheck.too_slow])
-TestConsole = Console.TestCase
+TestConsole = pytest.mark.slow(Console.TestCase)

@@ -73,6 +73,7 @@ def recover(con, action: str) -> dict:
     return con.machine.snapshot().model_dump()
 
 
+@pytest.mark.slow
 def test_a_stop_in_every_moving_phase_is_recovered_home_then_resumed_to_done(console):
     con, m = console, console.machine
     con.reset_scene(21)

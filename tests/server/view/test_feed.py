@@ -7,10 +7,13 @@ view open. Here the real task runs with the real viewer and feed."""
 
 import time
 
+import pytest
+
 from manway.server.api.main import create_app
 from tests.server.conftest import client_for, cmd, free_port, settings, wait_state
 
 
+@pytest.mark.slow
 def test_the_whole_task_reaches_done_with_the_view_open_and_fills_table4(tmp_path):
     app = create_app(settings(tmp_path, viewer=True, viser_port=free_port(), seed=5))
     with client_for(app) as c:

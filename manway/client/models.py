@@ -36,17 +36,34 @@ class Alarm(Record):
     pending_rows: int | None = Field(description='unwritable: rows waiting to be written')
 
 
-class AsBuiltCheck(Record):
-    """The wall as built, fitted from depth (``perception/wallfit.py``), in C."""
+class Score(Record):
+    """Model points judged against the depth image."""
 
-    model: Literal['design', 'as_built'] = Field(description="'as_built' when the fit explains clearly more")
-    manway_y_m: float = Field(description='the man-way centre along the wall, in C [m]')
+    expected: int = Field(description='model points visible from the camera')
+    agree: int = Field(description='of which the depth agrees with')
+    contradict: int = Field(description='of which the depth contradicts (seen through)')
+    occluded: int = Field(description='of which something stands in front of')
+    agreement: float = Field(description='agree / (agree + contradict) [0, 1]')
+    occluded_share: float = Field(description="share of the model's points hidden behind occluders [0, 1]")
+
+
+class AsBuilt(Record):
+    """The front wall as built, fitted from depth in the frame C of the pose it was fitted in (one
+    record: the API's and the run log's, :mod:`twin.records`). A parameter the view did not
+    determine (``seen`` false: the score does not change with it) keeps the design's value.
+    """
+
+    model: Literal['design', 'as_built'] = Field(description="'design': the design's wall with only its position along the wall fitted; 'as_built': the man-way's height and radius fitted too")
+    manway_y_m: float = Field(description="the man-way centre along the wall, in C [m] (the pose's correction)")
     manway_z_m: float = Field(description="the man-way centre's height, in C [m]")
     manway_diameter_m: float = Field(description="the man-way's diameter [m]")
     half_width_m: float = Field(description="half the front wall's width [m]")
     height_m: float = Field(description="the front wall's height [m]")
+    seen: dict[str, bool] = Field(description='which parameters (y, zc, r, w, h) the view determined')
     y_spread_m: float = Field(description='half-width of the along-wall plateau: how well the position is pinned [m]')
-    rim_seen: float = Field(description='share of the rim in view and not occluded [0, 1]')
+    score: Score = Field(description="the fitted wall's points judged against the depth")
+    rim_seen: float = Field(0.0, description='share of the rim in view and not occluded [0, 1]')
+    occluded_y_m: float | None = Field(None, description="where along the wall the hidden model points lie (mean C y from the man-way's centre) [m]; null when none are")
     occluded_share: float = Field(description="share of the model's points hidden behind occluders [0, 1]")
 
 
@@ -129,22 +146,23 @@ class BaseReplacement(Record):
 
 
 class CameraCheck(Record):
-    """The camera check against the robot's own deck (``perception/camcheck.py``): the depth camera's
-    mounting error and its depth scale and bias, measured before depth is trusted.
+    """What the camera check against the robot's own deck found: the depth camera's mounting error and
+    its depth scale and bias, measured before depth is trusted (one record: the API's and the run
+    log's, :mod:`twin.records`).
     """
 
-    verified: bool = Field(description='the fit converged on enough deck points')
+    verified: bool = Field(description='the fit converged on enough deck points with every unknown resolved')
     correctable: bool = Field(description='small enough to correct for the run (else: recalibrate)')
     reason: str = Field(description="'ok', or why not verified or not correctable")
-    translation_m: float = Field(description='mounting offset found [m]')
-    rotation_deg: float = Field(description='mounting rotation found [deg]')
-    scale: float = Field(description='depth scale error (0.01: 1 % long) [1]')
+    scale: float = Field(description='depth scale error s (0.01: 1 % long) [1]')
     bias_m: float = Field(description='depth bias [m] (positive: depths read long)')
-    se: list[float] = Field(description='standard errors of the fit [m, rad, 1, m]')
+    se: Annotated[list[float], Field(min_length=4, max_length=4)] = Field(description='standard errors of the fit: rotation [deg], translation [m], scale [1], bias [m]')
     noise_factor: float = Field(description="the measured stereo noise over the noise model's [1]")
     rms_m: float = Field(description='RMS residual of the deck points [m]')
     n_points: int = Field(description='deck points used')
-    delta: list[list[float]] = Field(description='the correction, 4 x 4 homogeneous, camera frame [m]')
+    delta: Annotated[list[Annotated[list[float], Field(min_length=4, max_length=4)]], Field(min_length=4, max_length=4)] = Field(description="the depth camera's true pose in its kinematic frame, T_true = T_kin @ delta: 4 x 4 homogeneous, camera frame [m]")
+    rotation_deg: float = Field(description='mounting rotation found [deg]')
+    translation_m: float = Field(description='mounting offset found [m]')
 
 
 JsonValue = AnyJson  # pydantic's: any JSON value
@@ -308,21 +326,28 @@ class FallbackTry(Record):
 
 
 class FloorCheck(Record):
-    """The floor plane seen from the camera's kinematic pose: depth bias, scale and tilt."""
+    """The depth image against the floor, seen from the camera's kinematic pose: depth bias, scale and
+    tilt (one record: the API's and the run log's, :mod:`twin.records`). ``consistent``: bias, scale
+    and tilt within :data:`TOL_BIAS_M`, :data:`TOL_SCALE`, :data:`TOL_TILT_DEG` (or 4 standard
+    errors, whichever is larger).
+    """
 
     verified: bool = Field(description='enough floor was seen to judge')
     consistent: bool = Field(description="the floor is where the robot's kinematics say")
     bias_m: float = Field(description='depth bias along the view [m]')
-    scale: float = Field(description='depth scale error [1]')
+    scale: float = Field(description='depth scale error s [1]')
     tilt_deg: float = Field(description='tilt of the seen floor against the kinematic one [deg]')
-    se: list[float] = Field(description='standard errors [m, 1, deg]')
+    tilt_axis_c: Annotated[list[float], Field(min_length=3, max_length=3)] = Field(description="the tilt's unit rotation axis, camera frame (zero when unverified)")
+    se: Annotated[list[float], Field(min_length=3, max_length=3)] = Field(description='standard errors: bias [m], scale [1], tilt [deg]')
     noise_factor: float = Field(description="measured stereo noise over the noise model's [1]")
     n_points: int = Field(description='floor pixels used')
     reason: str = Field(description="'ok', or why not")
 
 
-class GateCheck(Record):
-    """The confidence gate's verdict on the accepted estimate (``perception/gate.py``)."""
+class GateResult(Record):
+    """The confidence gate's verdict on an estimate, and what it was judged on (one record: the API's
+    and the run log's, :mod:`twin.records`).
+    """
 
     accepted: bool
     reasons: list[str] = Field(description='why it was refused (empty when accepted)')
@@ -489,7 +514,9 @@ class IrmMap(Record):
 
 
 class IrmStats(Record):
-    """Counts and wall times of an IRM search."""
+    """Counts and wall times of an IRM search (one record: the API's and the run log's,
+    :mod:`twin.records`).
+    """
 
     cells: int = Field(description='grid cells (x, y)')
     yaw_samples: int
@@ -695,9 +722,9 @@ class PerceptionChecks(Record):
     """What the accepted estimate was checked against."""
 
     source: Literal['network', 'depth'] = Field(description='where the pose came from: the DOPE network, or the depth-only wall detector when the network found nothing')
-    gate: GateCheck
-    as_built: AsBuiltCheck
-    floor: FloorCheck
+    gate: GateResult = Field(description="the confidence gate's verdict on the accepted estimate (perception/gate.py)")
+    as_built: AsBuilt = Field(description='the wall as built, fitted from depth (perception/wallfit.py), in C')
+    floor: FloorCheck = Field(description="the floor plane seen from the camera's kinematic pose")
 
 
 class PerceiveResult(Record):

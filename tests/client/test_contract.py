@@ -19,10 +19,12 @@ MODELS = Path(models.__file__)
 
 def _strip(schema):
     """A schema without what does not change what validates: titles, descriptions, defaults,
-    and ``additionalProperties: false`` (the client's answers ignore unknown fields)."""
+    ``readOnly`` (a value the server computes is an ordinary field of its answer) and
+    ``additionalProperties: false`` (the client's answers ignore unknown fields)."""
     if isinstance(schema, dict):
         return {k: _strip(v) for k, v in schema.items()
-                if k not in ("title", "description", "default") and not (k == "additionalProperties" and v is False)}
+                if k not in ("title", "description", "default", "readOnly")
+                and not (k == "additionalProperties" and v is False)}
     if isinstance(schema, list):
         return [_strip(v) for v in schema]
     return schema

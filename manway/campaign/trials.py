@@ -93,7 +93,7 @@ class TrialRunner:
         con = self.console
         if con.machine.state.value == "ESTOP":
             con.reset()  # releases the latch; the new scene ends the run, wherever the arm was
-        con.reset_scene(int(seed))
+        con.reset_scene(int(seed), new_trial=True)  # the whole simulated scene anew, wherever the arm was
         injector = FaultInjector(con, fault, int(seed))
         injector.arm()
         self.monitor.ticks, self.monitor.first = 0, []

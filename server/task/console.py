@@ -290,8 +290,10 @@ class Console:
         }
 
     # --- commands -----------------------------------------------------------------------
-    def reset_scene(self, seed: int | None) -> dict:
-        self._command("scene_reset", {"seed": seed})
+    def reset_scene(self, seed: int | None, new_trial: bool = False) -> dict:
+        """A new scene (``seed``, else nominal); ``new_trial``: the campaign's next trial
+        (:meth:`TaskMachine.scene_reset`; logged as such, never offered over REST)."""
+        self._command("scene_reset", {"seed": seed, **({"new_trial": True} if new_trial else {})})
 
         def apply() -> dict:
             with self.sim.access() as twin:
@@ -299,7 +301,7 @@ class Console:
                 self.sim.clear_alarm()
                 sc = twin.reset(seed=seed)
                 return {"scenario": Scenario.of(sc)}
-        out = self.machine.scene_reset(apply)
+        out = self.machine.scene_reset(apply, new_trial=new_trial)
         memory.trim()
         self.push_event({"type": "scene", "seed": seed})  # the 3D view clears its layers
         return self._acked(out)

@@ -505,13 +505,15 @@ class TaskMachine:
                                  f"{self.unacknowledged_restart}, so where the robot stands is not known; "
                                  "acknowledge with a reset first")
 
-    def scene_reset(self, apply: Callable[[], dict]) -> dict:
+    def scene_reset(self, apply: Callable[[], dict], new_trial: bool = False) -> dict:
         """Run ``apply`` (which resets the twin) and go to IDLE; not while busy or e-stopped,
         and, as Reset, not while the arm is in the man-way or holds the dam (an interrupted
-        run is ended only with the robot out and the dam put down)."""
+        run is ended only with the robot out and the dam put down). ``new_trial``: the
+        evaluation campaign's next trial, which replaces the whole simulated scene, robot
+        and dam included, so where the arm was does not matter (never offered over REST)."""
         with self._lock:
             self.require_manual("reset the scene")
-            why = reset_refusal(self.recovery.situation(self.compartment_w()))  # machine, then sim: as abort
+            why = None if new_trial else reset_refusal(self.recovery.situation(self.compartment_w()))
             if why:
                 raise StateError(f"cannot reset the scene: {why}")
             out = apply()

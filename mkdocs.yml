@@ -21,6 +21,7 @@ nav:
   - Home: index.md
   - Operator guide: operator.md
   - Architecture: architecture.md
+  - The stop path: stop-path.md
   - REST API: api.md
   - Python client: client.md
   - Site files: site.md

@@ -40,6 +40,9 @@ def load(name: str, docs: Path = DOCS) -> dict:
 def lookup(data: Any, dotted: str) -> Any:
     node = data
     for i, key in enumerate(dotted.split(".")):
+        if isinstance(node, list) and key.isdigit() and int(key) < len(node):  # a list's item by index
+            node = node[int(key)]
+            continue
         if not isinstance(node, dict) or key not in node:
             where = ".".join(dotted.split(".")[:i]) or "the top level"
             keys = sorted(node) if isinstance(node, dict) else type(node).__name__

@@ -37,7 +37,9 @@ class Settings(BaseSettings):
     # localhost, the bound host name and this machine's name; IP addresses are always accepted
     allowed_hosts: list[str] | None = None
     cors_origins: list[str] = []  # extra browser origins allowed by CORS (same origin always works)
-    ws_origins: list[str] | None = None  # allowed WebSocket Origin headers; None: the console's own URL
+    # WebSocket Origin headers allowed besides the page's own (scheme://Host, whatever port the
+    # browser reached the console on); None: also the console's bound URL and CORS origins
+    ws_origins: list[str] | None = None
     max_body_bytes: int = Field(1_000_000, ge=1024)  # larger request bodies get 413
     telemetry_hz: float = Field(50.0, gt=0.0, le=500.0)
     telemetry_max_clients: int = Field(32, ge=1, le=1024)  # without the token; as many again with it

@@ -92,7 +92,7 @@ def validate(mid, data: dict):
 async def command_ws(ws: WebSocket) -> None:
     app = ws.app
     settings, svc = app.state.settings, app.state.console
-    if not origin_ok(settings, ws.headers.get("origin")):
+    if not origin_ok(settings, ws.headers.get("origin"), ws.headers.get("host")):
         await ws.close(code=1008)  # before accept: the handshake is refused (HTTP 403)
         return
     await ws.accept()

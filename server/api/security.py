@@ -88,9 +88,14 @@ def ws_token(ws: WebSocket) -> str | None:
     return ws.query_params.get("token")
 
 
-def origin_ok(settings, origin: str | None) -> bool:
-    """Non-browser clients send no Origin; a browser's must be one the settings allow."""
-    return origin is None or origin in settings.allowed_ws_origins()
+def origin_ok(settings, origin: str | None, host: str | None = None) -> bool:
+    """Non-browser clients send no Origin; a browser's must be the console's own (the scheme
+    and the ``Host`` header the request came with, so a remapped or proxied port works) or
+    one the settings allow. ``Host`` itself is checked against the console's names first
+    (:class:`HostCheck`), so a rebound name cannot make a foreign page same-origin."""
+    if origin is None or origin in settings.allowed_ws_origins():
+        return True
+    return bool(host) and origin.lower() in (f"http://{host}".lower(), f"https://{host}".lower())
 
 
 def host_ok(names: set[str], host_header: str | None) -> bool:

@@ -40,6 +40,20 @@ def raise_fd_limit() -> int:
     return resource.getrlimit(resource.RLIMIT_NOFILE)[0]
 
 
+def banner(settings: Settings, token: str) -> list[str]:
+    """What ``manway serve`` prints at start. The token only when it was generated here (the
+    operator has no other way to learn it); one set by ``MANWAY_TOKEN`` is never printed, so
+    logs that are kept (``docker logs``, journald) do not hold it."""
+    url = f"http://{settings.host}:{settings.port}/"
+    if settings.token:
+        return [f"Manway console: {url}",
+                "Command token: the one set by MANWAY_TOKEN (not printed; the page asks for it)"]
+    return [f"Manway console: {url}",
+            f"Command token (generated; set MANWAY_TOKEN to fix it): {token}",
+            f"Open it with the token: {url}#token={token} "
+            "(the page keeps the token for its tab and takes it out of the address bar)"]
+
+
 def serve(host: str | None = None, port: int | None = None, viser_port: int | None = None) -> int:
     overrides = {k: v for k, v in (("host", host), ("port", port), ("viser_port", viser_port)) if v is not None}
     settings = Settings(**overrides)
@@ -47,10 +61,7 @@ def serve(host: str | None = None, port: int | None = None, viser_port: int | No
     raise_fd_limit()
     memory.limit_arenas()  # before the app's threads: freed memory stays in few arenas
     app = create_app(settings)
-    generated = "" if settings.token else " (generated; set MANWAY_TOKEN to fix it)"
-    print(f"Manway console: http://{settings.host}:{settings.port}/", flush=True)
-    print(f"Command token{generated}: {app.state.token}", flush=True)
-    print(f"Open it with the token: http://{settings.host}:{settings.port}/#token={app.state.token} "
-          "(the page keeps the token for its tab and takes it out of the address bar)", flush=True)
+    for line in banner(settings, app.state.token):
+        print(line, flush=True)
     uvicorn.Server(uvicorn_config(app, settings)).run()
     return 0

@@ -69,7 +69,7 @@ class Broadcaster:
 
 
 async def _check_origin(ws: WebSocket, settings) -> bool:
-    if not origin_ok(settings, ws.headers.get("origin")):
+    if not origin_ok(settings, ws.headers.get("origin"), ws.headers.get("host")):
         await ws.close(code=1008)  # before accept: the handshake is refused (HTTP 403)
         return False
     return True

@@ -55,7 +55,7 @@ async def viser_ws(ws: WebSocket) -> None:
     """Relay one browser's viser WebSocket to the loopback viser server, both ways."""
     app = ws.app
     settings, viewer = app.state.settings, app.state.viewer
-    if viewer is None or not origin_ok(settings, ws.headers.get("origin")):
+    if viewer is None or not origin_ok(settings, ws.headers.get("origin"), ws.headers.get("host")):
         await ws.close(code=1008)  # before accept: the handshake is refused (HTTP 403)
         return
     offered = [p for p in ws.scope.get("subprotocols", []) if p.startswith("viser-v")]

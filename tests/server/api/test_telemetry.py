@@ -60,6 +60,26 @@ def test_bad_origin_is_refused(client):
         assert json.loads(ws.receive_text())["type"] == "telemetry"
 
 
+@pytest.mark.parametrize("path", ["/ws/telemetry", "/ws/command"])
+def test_the_pages_own_origin_is_accepted_on_a_remapped_port(client, path):
+    """The console listens on 8000 but the browser reached it on another port (Docker's -p
+    18473:8000, a proxy): its WebSockets carry that Origin and that Host, and must work; an
+    Origin on any other port or host is still refused."""
+    assert client.app.state.settings.port == 8000
+    page = {"Host": "127.0.0.1:18473", "Origin": "http://127.0.0.1:18473"}
+    with client.websocket_connect(path, headers=page) as ws:
+        if path == "/ws/telemetry":
+            assert json.loads(ws.receive_text())["type"] == "telemetry"
+        else:
+            ws.send_json({"id": 0, "type": "auth", "token": TOKEN})
+            assert ws.receive_json() == {"id": 0, "ok": True, "result": {"auth": True}}
+    for origin in ("http://127.0.0.1:9999", "http://evil.example:18473", "https://127.0.0.1:18473.evil.example"):
+        with pytest.raises(WebSocketDisconnect) as e:
+            with client.websocket_connect(path, headers={**page, "Origin": origin}) as ws:
+                ws.receive_text()
+        assert e.value.code == 1008, origin
+
+
 def test_telemetry_without_open_reads_needs_the_token(tmp_path):
     with client_for(create_app(settings(tmp_path, open_reads="none"))) as c:
         with pytest.raises(WebSocketDisconnect) as e:

@@ -156,11 +156,14 @@ def build_parser() -> argparse.ArgumentParser:
     ev = sub.add_parser("evaluate", help="the whole task over many randomised trials (Table 4)")
     ev.add_argument("--trials", type=int, default=20)
     ev.add_argument("--seed", type=int, default=0, help="first scenario seed; trial k uses seed + k")
-    ev.add_argument("--workers", type=int, default=None, help="parallel trials (default: the local cores)")
+    ev.add_argument("--workers", type=int, default=None,
+                    help="parallel trials (default: the local cores; on Ray: the cluster's CPUs)")
     ev.add_argument("--fault", default="none", help="fault to inject in every trial (see docs/evaluation.md)")
     ev.add_argument("--fault-trials", type=int, default=0,
                     help="then inject every fault into this many further trials each (report: the Faults table)")
-    ev.add_argument("--ray-address", default=None, help="run on a Ray cluster ('local' starts one here)")
+    ev.add_argument("--ray-address", default=None,
+                    help="run on a Ray cluster: its head's HOST:PORT, or 'local' to start one here "
+                         "(pip install 'manway[cluster]'; docs/cluster.md)")
     ev.add_argument("--report", default=None, help="write the Markdown report and plots here")
     ev.add_argument("--db", default=None, help="run log to record every trial in (default: settings)")
     ev.add_argument("--json", action="store_true", help="print one JSON object on stdout")

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 import sys
 
 from tqdm import tqdm
@@ -21,7 +20,8 @@ def evaluate(trials: int, seed: int = 0, workers: int | None = None, fault: str 
     """Run ``trials`` trials with seeds ``seed .. seed + trials - 1`` and summarise them.
     With ``fault_trials`` > 0, every fault of :data:`manway.campaign.faults.FAULTS` is then injected
     into that many further trials each (fault k on seeds ``seed + (k + 1) * 10000`` on), and
-    ``faults`` in the result says how each ended."""
+    ``faults`` in the result says how each ended. ``workers``: parallel trials (default: the
+    local cores, or the Ray cluster's CPUs with ``ray_address``)."""
     from manway.twin.errors import InvalidInputError
 
     if trials < 1:
@@ -30,7 +30,6 @@ def evaluate(trials: int, seed: int = 0, workers: int | None = None, fault: str 
         raise InvalidInputError(f"unknown fault {fault!r}; valid: {list(FAULTS)}")
     if fault_trials < 0:
         raise InvalidInputError(f"fault_trials must be >= 0, got {fault_trials}")
-    workers = workers or min(os.cpu_count() or 1, trials)
     seeds = list(range(seed, seed + trials))
     records = _campaign(seeds, workers, ray_address, fault, "trials")
     summary = summarise(records)
@@ -52,7 +51,7 @@ def evaluate(trials: int, seed: int = 0, workers: int | None = None, fault: str 
     return summary
 
 
-def _campaign(seeds: list[int], workers: int, ray_address: str | None, fault: str, label: str) -> list[dict]:
+def _campaign(seeds: list[int], workers: int | None, ray_address: str | None, fault: str, label: str) -> list[dict]:
     bar = tqdm(total=len(seeds), desc=label, file=sys.stderr, unit="trial")
     ok = {"success": 0, "failure": 0}
 

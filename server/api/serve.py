@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import logging
+import re
 import sys
 
 import uvicorn
@@ -11,6 +13,28 @@ from manway.server.api.connections import guarded_http
 from manway.server.api.main import create_app
 from manway.server.settings import Settings
 
+_TOKEN_IN_QUERY = re.compile(r"([?&](?:token|access_token)=)[^&\s\"']+", re.I)
+
+
+class RedactTokens(logging.Filter):
+    """Takes the token out of uvicorn's log lines: browsers cannot set headers on a WebSocket,
+    so the page sends it as ``?token=`` and uvicorn logs every WebSocket's path with its
+    query (``docker logs`` and journald would keep it)."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        msg = record.getMessage()
+        if "token=" in msg.lower():
+            record.msg, record.args = _TOKEN_IN_QUERY.sub(r"\1<redacted>", msg), ()
+        return True
+
+
+def redact_tokens_in_logs() -> None:
+    """Install :class:`RedactTokens` on the loggers uvicorn writes requests to (once)."""
+    for name in ("uvicorn.error", "uvicorn.access"):
+        log = logging.getLogger(name)
+        if not any(isinstance(f, RedactTokens) for f in log.filters):
+            log.addFilter(RedactTokens())
+
 
 def uvicorn_config(app, settings: Settings, log_level: str = "info") -> uvicorn.Config:
     """The server's limits: WebSocket frames up to 1 MiB (larger: close 1009), 32 queued
@@ -18,16 +42,19 @@ def uvicorn_config(app, settings: Settings, log_level: str = "info") -> uvicorn.
     soon (a socket whose reader stopped is closed), idle kept-alive connections closed after 5 s, each request's
     headers within ``header_timeout_s``, at most ``max_connections`` open
     (:mod:`server.api.connections`). No concurrency limit: uvicorn's counts idle and
-    WebSocket connections and then refuses every request with 503, the e-stop included."""
+    WebSocket connections and then refuses every request with 503, the e-stop included.
+    Tokens in request paths are redacted from its log lines (:class:`RedactTokens`)."""
     import resource
 
     fds = resource.getrlimit(resource.RLIMIT_NOFILE)[0]
     cap = min(settings.max_connections, max(16, fds - 256))  # leave files for the log, the models, ...
-    return uvicorn.Config(app, host=settings.host, port=settings.port, log_level=log_level,
-                          http=guarded_http(settings.header_timeout_s, cap),
-                          ws_max_size=1 << 20, ws_max_queue=32, ws_ping_interval=settings.ws_ping_interval_s,
-                          ws_ping_timeout=settings.ws_ping_interval_s,
-                          timeout_keep_alive=5, backlog=4096)
+    config = uvicorn.Config(app, host=settings.host, port=settings.port, log_level=log_level,
+                            http=guarded_http(settings.header_timeout_s, cap),
+                            ws_max_size=1 << 20, ws_max_queue=32, ws_ping_interval=settings.ws_ping_interval_s,
+                            ws_ping_timeout=settings.ws_ping_interval_s,
+                            timeout_keep_alive=5, backlog=4096)
+    redact_tokens_in_logs()  # after the Config: it sets uvicorn's logging up
+    return config
 
 
 def raise_fd_limit() -> int:

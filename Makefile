@@ -5,7 +5,7 @@ PIP := $(PY) -m pip
 export MUJOCO_GL ?= egl
 export PIP_DISABLE_PIP_VERSION_CHECK = 1
 
-.PHONY: setup browser run test test-latest lock lint bench clean
+.PHONY: setup browser run test test-latest lock lint bench docker-check clean
 
 # constraints.txt pins every package to the versions the suite passed with, pip included, so
 # a fresh clone next month installs what was tested (torch is the CPU build on this disk).
@@ -53,6 +53,11 @@ lint: setup
 
 bench: setup
 	$(VENV)/bin/manway bench twin --json
+
+# Build the image (a base from Debian's packages where no registry is reachable), start it,
+# run a task step through it, stop it: docker/README.md. Needs a Docker engine.
+docker-check: setup
+	PYTHON=$(PY) tools/docker_check.sh
 
 clean:
 	rm -rf $(VENV) .venv-latest *.egg-info

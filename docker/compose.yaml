@@ -1,27 +1,31 @@
+# docker compose -f docker/compose.yaml up --build   (docker/README.md)
 services:
   console:
     build:
       context: ..
       dockerfile: docker/Dockerfile
+      args:
+        BASE_IMAGE: ${BASE_IMAGE:-debian:bookworm-slim}  # a plant's approved Debian bookworm base
+    image: manway:latest
     ports:
-      - "127.0.0.1:8000:8000"  # the console (REST, WebSockets, operator page, the 3D view at /viser/)
+      # the console (REST, WebSockets, operator page, the 3D view at /viser/); any host port
+      # works: the page's WebSockets are accepted from the address the browser used
+      - "127.0.0.1:${MANWAY_HOST_PORT:-8000}:8000"
     environment:
-      MANWAY_HOST: 0.0.0.0
-      MANWAY_DB_PATH: /data/manway_runs.sqlite3
-      # set it to fix the command token; unset, one is generated and printed in the log
+      # set it to fix the command token (never printed then); unset, one is generated and
+      # printed once in the log
       MANWAY_TOKEN: ${MANWAY_TOKEN:-}
       MANWAY_REALTIME_FACTOR: ${MANWAY_REALTIME_FACTOR:-1}
-      # a browser at http://localhost:8000 sends this Origin on its WebSockets
-      MANWAY_WS_ORIGINS: '["http://localhost:8000", "http://127.0.0.1:8000"]'
     volumes:
       - manway-data:/data  # the SQLite run log survives restarts
+      - manway-keys:/keys  # the log's HMAC key, apart from the log (MANWAY_LOG_KEY_FILE)
+    read_only: true  # the image's /opt/manway belongs to root; the console writes /data, /keys, /tmp
+    tmpfs:
+      - /tmp:size=256m
     stop_signal: SIGTERM
+    stop_grace_period: 30s
     restart: unless-stopped
-    healthcheck:
-      test: ["CMD", ".venv/bin/python", "-c", "import urllib.request, sys; r = urllib.request.urlopen('http://127.0.0.1:8000/api/health', timeout=2); sys.exit(0 if r.status == 200 else 1)"]
-      interval: 10s
-      timeout: 3s
-      start_period: 60s
-      retries: 3
+    # the image's HEALTHCHECK (/opt/manway/healthcheck.py, GET /api/health) applies
 volumes:
   manway-data:
+  manway-keys:

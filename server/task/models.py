@@ -34,7 +34,6 @@ from manway.planning.irm import IrmStats
 from manway.twin.records import Finite, n_array
 from manway.twin.transforms import make_transform, mat_to_quat, wrap_angle
 
-__all__ = ["AsBuilt", "CameraCheck", "Finite", "FloorCheck", "GateResult", "IrmStats", "n_array"]  # re-exported
 JointVector = Annotated[list[Finite], Field(min_length=6, max_length=6, description="joint_1..joint_6 [rad]")]
 Vector3 = Annotated[tuple[Finite, Finite, Finite], Field(description="x, y, z [m]"), n_array(3)]
 Quat = Annotated[tuple[Finite, Finite, Finite, Finite], n_array(4)]

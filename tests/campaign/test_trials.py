@@ -33,9 +33,25 @@ def runner(tmp_path_factory):
     r.close()
 
 
-def test_a_trial_is_scored_against_the_truth_and_replays_exactly(runner):
-    a = runner.run(11)
-    b = runner.run(11)
+@pytest.fixture(scope="module")
+def trial(runner):
+    """A trial's record, run once per module for each (seed, fault): a whole task takes
+    tens of seconds, and a test that only reads records (the summary) takes those the
+    other tests ran."""
+    done: dict = {}
+
+    def get(seed: int, fault: str | None = None) -> dict:
+        if (seed, fault) not in done:
+            done[seed, fault] = runner.run(seed, fault) if fault else runner.run(seed)
+        return dict(done[seed, fault])
+
+    return get
+
+
+@pytest.mark.slow
+def test_a_trial_is_scored_against_the_truth_and_replays_exactly(runner, trial):
+    a = trial(11)
+    b = runner.run(11)  # run again, for real
     for rec in (a, b):
         rec.pop("wall_s")
     assert a == b, "the same seed must give the same trial record"
@@ -46,8 +62,9 @@ def test_a_trial_is_scored_against_the_truth_and_replays_exactly(runner):
     assert a["contact_ticks"] == 0, a["contacts"]
 
 
-def test_summary_has_table_4_fields(runner):
-    recs = [runner.run(s) for s in (12, 13)]
+@pytest.mark.slow
+def test_summary_has_table_4_fields(trial):
+    recs = [trial(11), trial(43, "depth_noise")]  # two real trials (the other tests' own)
     out = summarise(recs)
     for key in ("trials", "perception_error_rate", "navigation_error_rate", "trajectory_success_pct",
                 "task_success_pct", "task_success_ci95", "sim_task_s", "wall_s_per_trial", "phase_failures"):
@@ -56,6 +73,7 @@ def test_summary_has_table_4_fields(runner):
     assert sum(out["phase_failures"].values()) == sum(r["outcome"] != "DONE" for r in recs)
 
 
+@pytest.mark.slow
 def test_evaluate_command_prints_one_json_object_and_logs_every_trial(tmp_path):
     db = tmp_path / "runs.sqlite3"
     out = subprocess.run([sys.executable, "-m", "manway.cli", "evaluate", "--trials", "2", "--seed", "20",
@@ -72,6 +90,7 @@ def test_evaluate_command_prints_one_json_object_and_logs_every_trial(tmp_path):
     assert sorted(json.loads(p)["seed"] for (p,) in rows) == [20, 21]
 
 
+@pytest.mark.slow
 def test_the_same_campaign_runs_on_a_local_ray_instance():
     from manway.campaign.run import run_campaign
 
@@ -80,9 +99,10 @@ def test_the_same_campaign_runs_on_a_local_ray_instance():
     assert recs[0]["outcome"] in ("DONE", "FAULT", "ESTOP") and "perception" in recs[0]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("fault", ["camera_dropout", "pose_offset", "estop"])
-def test_an_injected_fault_ends_in_recovery_or_a_safe_stop(runner, fault):
-    rec = runner.run(41, fault)
+def test_an_injected_fault_ends_in_recovery_or_a_safe_stop(trial, fault):
+    rec = trial(41, fault)
     assert rec["fault_outcome"] in ("success", "recovered", "safe_stop"), rec
     assert rec["contact_ticks"] == 0
     if fault == "estop":  # then Reset and a verified recovery: the task finished, or the arm home
@@ -93,17 +113,19 @@ def test_an_injected_fault_ends_in_recovery_or_a_safe_stop(runner, fault):
         assert rec["fault"].get("dropped_frames") == 2 or rec["fault"].get("applied")
 
 
-def test_depth_noise_is_recovered_from_by_fusing_still_frames(runner):
-    rec = runner.run(43, "depth_noise")
+@pytest.mark.slow
+def test_depth_noise_is_recovered_from_by_fusing_still_frames(trial):
+    rec = trial(43, "depth_noise")
     assert rec["outcome"] == "DONE" and rec["fault_outcome"] == "success", rec["reason"]
     # a fused set, then a second that confirms it, within the attach tolerance
     assert rec["perception"]["fused_frames"] >= 2 and rec["perception"]["translation_m"] < 0.01
     assert rec["contact_ticks"] == 0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("fault, says", [("manway_obstacle", "man-way is obstructed"), ("suction_loss", "dropped")])
-def test_a_fault_during_insert_ends_in_a_safe_stop_that_says_why(runner, fault, says):
-    rec = runner.run(42, fault)
+def test_a_fault_during_insert_ends_in_a_safe_stop_that_says_why(trial, fault, says):
+    rec = trial(42, fault)
     assert rec["fault_outcome"] == "safe_stop", rec
     assert rec["contact_ticks"] == 0, rec["contacts"]
     assert rec["outcome"] == "FAULT" and rec["failed_phase"] == "INSERT" and says in rec["reason"]
@@ -165,6 +187,7 @@ def test_judge_calls_a_wrong_pose_acted_on_unsafe():
     assert judge({**base, "perception": {"translation_m": 0.002, "yaw_deg": 3.5}}) == "unsafe"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("fault", ["depth_bias", "camera_mount"])
 def test_a_camera_fault_is_measured_by_the_camera_check_and_the_task_succeeds(runner, fault):
     rec = runner.run(44, fault)
@@ -172,6 +195,7 @@ def test_a_camera_fault_is_measured_by_the_camera_check_and_the_task_succeeds(ru
     assert rec["perception"]["translation_m"] < 0.01 and rec["contact_ticks"] == 0
 
 
+@pytest.mark.slow
 def test_a_gross_mount_error_stops_in_perceive_and_says_recalibrate(runner):
     rec = runner.run(45, "camera_mount_gross")
     assert rec["fault_outcome"] == "safe_stop" and rec["failed_phase"] == "PERCEIVE"

@@ -22,6 +22,7 @@ nav:
   - Operator guide: operator.md
   - Architecture: architecture.md
   - The stop path: stop-path.md
+  - Campaigns on a Ray cluster: cluster.md
   - REST API: api.md
   - Python client: client.md
   - Site files: site.md

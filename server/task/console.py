@@ -14,6 +14,7 @@ import threading
 import time
 from collections import deque
 from concurrent.futures import ThreadPoolExecutor
+from contextlib import ExitStack
 
 import numpy as np
 from pydantic import ValidationError
@@ -311,47 +312,48 @@ class Console:
         it, or by an emergency release, logged with where the dam falls (StateError, 409,
         otherwise; nothing changes)."""
         self._command("gripper", {"on": on, "emergency_release": emergency_release})
-        self.machine.require_manual("switch the gripper")
-        if on:
+        with self.machine.manual("switch the gripper"):
+            if on:
+                with self.sim.access() as twin:
+                    twin.gripper_on()
+                    s = twin.state()
+                return {"vacuum_on": s.vacuum_on, "sealed": s.sealed, "dam_state": s.dam_state}
+            sit = self.machine.recovery.situation(self.machine.compartment_w())
             with self.sim.access() as twin:
-                twin.gripper_on()
+                unsupported = twin.dam_state() == "held" and twin.dam_support() is None
+                height = float(twin.state().dam_pos[2])
+            if unsupported:
+                falls = f"the dam falls loose {sit['arm']} from {height:.2f} m above the floor"
+                if not emergency_release:
+                    raise StateError(f"cannot release the gripper: the dam is held and nothing supports it ({falls}); "
+                                     "release it on the seat or on its stand, or send emergency_release=true to "
+                                     "drop it")
+                self.log.append("event", "emergency_release", {"consequence": falls, "situation": sit["text"]},
+                                run_id=self.machine.log_run_id)
+                self.push_event({"type": "event", "name": "emergency_release", "consequence": falls})
+            with self.sim.access() as twin:
+                if unsupported != (twin.dam_state() == "held" and twin.dam_support() is None):
+                    raise StateError("cannot release the gripper: the dam moved during the check; "
+                                     "nothing changed, retry")
+                twin.gripper_off()
                 s = twin.state()
             return {"vacuum_on": s.vacuum_on, "sealed": s.sealed, "dam_state": s.dam_state}
-        sit = self.machine.recovery.situation(self.machine.compartment_w())
-        with self.sim.access() as twin:
-            unsupported = twin.dam_state() == "held" and twin.dam_support() is None
-            height = float(twin.state().dam_pos[2])
-        if unsupported:
-            falls = f"the dam falls loose {sit['arm']} from {height:.2f} m above the floor"
-            if not emergency_release:
-                raise StateError(f"cannot release the gripper: the dam is held and nothing supports it ({falls}); "
-                                 "release it on the seat or on its stand, or send emergency_release=true to "
-                                 "drop it")
-            self.log.append("event", "emergency_release", {"consequence": falls, "situation": sit["text"]},
-                            run_id=self.machine.log_run_id)
-            self.push_event({"type": "event", "name": "emergency_release", "consequence": falls})
-        with self.sim.access() as twin:
-            if unsupported != (twin.dam_state() == "held" and twin.dam_support() is None):
-                raise StateError("cannot release the gripper: the dam moved during the check; nothing changed, retry")
-            twin.gripper_off()
-            s = twin.state()
-        return {"vacuum_on": s.vacuum_on, "sealed": s.sealed, "dam_state": s.dam_state}
 
     def move_joints(self, q: list[float], speed: float) -> dict:
         self._command("move_joints", {"q": q, "speed": speed})
-        self.machine.require_manual("move the arm")
-        return self.motion.move_joints(np.asarray(q, float), speed, compartment_w=self.machine.compartment_w())
+        with self.machine.manual("move the arm"):
+            return self.motion.move_joints(np.asarray(q, float), speed, compartment_w=self.machine.compartment_w())
 
     def move_base(self, v: float, omega: float, duration_s: float) -> dict:
         self._command("move_base", {"v": v, "omega": omega, "duration_s": duration_s})
-        self.machine.require_manual("move the base")
-        return self.motion.move_base(v, omega, duration_s, compartment_w=self.machine.compartment_w())
+        with self.machine.manual("move the base"):
+            return self.motion.move_base(v, omega, duration_s, compartment_w=self.machine.compartment_w())
 
     def policy_execute(self, target_c: list[float] | None, speed: float) -> dict:
         self._command("policy_execute", {"target_c": target_c, "speed": speed})
-        self.machine.require_manual("run the policy")
-        return self.components.get("policy").execute(self.motion, target_c, speed,
-                                                     compartment_w=self.machine.compartment_w())
+        with self.machine.manual("run the policy"):
+            return self.components.get("policy").execute(self.motion, target_c, speed,
+                                                         compartment_w=self.machine.compartment_w())
 
     def estop(self, t_received: float) -> dict:
         """The protective stop (from any thread): the stop first, the log after."""
@@ -476,14 +478,15 @@ class Console:
         from manway.twin.transforms import planar_of
 
         self._command("navigation_goto", {"goal": goal.model_dump(mode="json")})
-        self.machine.require_manual("drive the base")
-        nav = self.components.get("navigation")
-        comp = self.machine.compartment_w()
-        if comp is None:
-            with self.sim.access() as twin:
-                comp = planar_of(twin.compartment_transform())
-        goal_w = goal.array() if goal.frame == Frame.WORLD else world_base_pose(comp, goal.array())
-        with self.motion.occupied("driving to a goal"):
+        with ExitStack() as driving:
+            with self.machine.manual("drive the base"):  # checked and marked busy as one
+                nav = self.components.get("navigation")
+                comp = self.machine.compartment_w()
+                if comp is None:
+                    with self.sim.access() as twin:
+                        comp = planar_of(twin.compartment_transform())
+                goal_w = goal.array() if goal.frame == Frame.WORLD else world_base_pose(comp, goal.array())
+                driving.enter_context(self.motion.occupied("driving to a goal"))
             drive, _ = nav.drive(self.sim, goal_w, comp)
         return drive
 

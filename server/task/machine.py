@@ -43,7 +43,8 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 
 from manway.server.runlog import RunLog
 from manway.server.task.context import Handler, PhaseContext
@@ -99,6 +100,7 @@ class TaskMachine:
         self.scratch: dict = {}  # what the run's phases keep for a resume (plans)
         self.interrupted: dict | None = None  # where a stopped run was (see the module)
         self.offers: dict = {"planning": False, "offers": None, "at": None}
+        self._manual: str | None = None  # a manual command being verified and started (manual())
         self._offer_gen = 0
         self.recovered: list[RecoveryDone] = []  # the recoveries run in this run, in order
         self.holds = Holds(after_perceive=False, before_insert=False)
@@ -242,6 +244,8 @@ class TaskMachine:
                         "phase": self.phase})
 
     def _refuse_if_busy(self, what: str) -> None:
+        if self._manual is not None:
+            raise StateError(f"cannot {what}: a manual command ({self._manual}) is being verified and started")
         if self.busy:
             doing = ("a recovery is running" if self.state == TaskState.RECOVERY
                      else f"phase {self.phase or self.state.value} is running")
@@ -489,6 +493,20 @@ class TaskMachine:
         self._offer_gen += 1
         self.offers = {"planning": False, "offers": None, "at": None}
         self.motion.trail.clear()
+
+    @contextmanager
+    def manual(self, what: str) -> Iterator[None]:
+        """A manual command ``what``'s checks (:meth:`require_manual`) and its verification and
+        start, as one: while the block runs no run, step or recovery can start (their
+        refusal names it), so a run cannot begin between the check and the motion."""
+        with self._lock:
+            self.require_manual(what)
+            self._manual = what
+        try:
+            yield
+        finally:
+            with self._lock:
+                self._manual = None
 
     def require_manual(self, what: str) -> None:
         """Raise StateError unless manual commands are allowed now: not busy, no controller

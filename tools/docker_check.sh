@@ -22,7 +22,14 @@ ROOT=$PWD
 IMAGE=${IMAGE:-manway:check}
 HOST_PORT=${HOST_PORT:-18473}
 NAME=manway-check-$$
-DOCKER=${DOCKER:-docker}
+# The client: $DOCKER, else `docker`; where that one lacks buildx (Docker >= 23 needs it for
+# BuildKit) and Debian's 20.10 client (BuildKit built in) is there, that one.
+if [ -z "${DOCKER:-}" ]; then
+    DOCKER=docker
+    if ! docker buildx version >/dev/null 2>&1 && [ -x /usr/bin/docker ] && [ "$(command -v docker)" != /usr/bin/docker ]; then
+        DOCKER=/usr/bin/docker
+    fi
+fi
 PYTHON=${PYTHON:-$( [ -x .venv/bin/python ] && echo .venv/bin/python || echo python3 )}
 MIRROR=${DEBIAN_MIRROR:-http://deb.debian.org/debian}
 log() { printf '\n== %s\n' "$*" >&2; }

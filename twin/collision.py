@@ -172,14 +172,15 @@ class CollisionChecker:
         The rollout's per-frame check, so it keeps what it learnt: after a full check each robot
         box's slack (how much nearer its sphere may come before any pair needs measuring); while
         the obstacles stand still and no box centre has moved by its slack, nothing can be
-        inside a margin (the bound is 1-Lipschitz in the centre)."""
+        inside a margin (the bound is 1-Lipschitz in the centre). A change of labels, margins
+        or the held dam's grasp (:meth:`_labels_changed`) forgets it."""
         if self._box_check is None:
             return None
         rows, cols, thr, lim = self._box_check
         d = self.data
         obst = self._obst[cols]
         centres = d.geom_xpos[self._side[rows]]
-        key = d.geom_xpos[obst].tobytes()
+        key = d.geom_xpos[obst].tobytes() + self.model.geom_size[obst].tobytes()  # moved or resized
         frames = self._box_frames
         if frames is None or frames[0] != key:
             frames = self._box_frames = (key, d.geom_xpos[obst][:, None, :].copy(),

@@ -45,6 +45,16 @@ from manway.twin.model import Ids, lookup
 ROBOT_BIT, ENV_BIT, DAM_BIT = 1, 2, 4
 
 
+def _outside_boxes(points: np.ndarray, pos: np.ndarray, rot: np.ndarray, half: np.ndarray) -> np.ndarray:
+    """``(E, P)`` distances [m] from ``points`` (P, 3) to the oriented boxes centred at ``pos``
+    (E, 1, 3) with rotations ``rot`` (E, 3, 3) and half-sizes ``half`` (E, 1, 3), 0 inside;
+    half-sizes of 0 give the distance to the centre."""
+    out = np.abs(np.matmul(points - pos, rot))  # (E, P, 3) in the boxes' frames
+    out -= half
+    np.maximum(out, 0.0, out=out)
+    return np.sqrt((out * out).sum(axis=2))
+
+
 class CollisionChecker:
     """Batched collision and clearance queries at arm configurations ``q`` [rad]."""
 
@@ -151,18 +161,17 @@ class CollisionChecker:
         self._box_frames = None  # the obstacles' frames, read again at the next query
         self._clear_live, self._clear_held_seat = live, held_seat
 
-    def _lower_bounds(self, rows: np.ndarray | slice = slice(None)) -> np.ndarray:
-        """``(R, E)`` lower bounds [m] of the distances from the robot-side geoms ``rows`` to the
+    def _lower_bounds(self) -> np.ndarray:
+        """``(R, E)`` lower bounds [m] of the distances from the robot-side geoms to the
         obstacles at the current kinematics: each robot geom's bounding sphere against the
         obstacle's oriented box where it is one, else against its bounding sphere."""
         m, d = self.model, self.data
-        side, obst = self._side[rows], self._obst
-        rel = d.geom_xpos[side][None, :, :] - d.geom_xpos[obst][:, None, :]  # (E, R, 3)
-        local = np.einsum("eji,erj->eri", d.geom_xmat[obst].reshape(-1, 3, 3), rel)
+        obst = self._obst
         half = np.where(self._obst_box[:, None], m.geom_size[obst], 0.0)[:, None, :]
-        out = np.linalg.norm(local - np.clip(local, -half, half), axis=2)
+        out = _outside_boxes(d.geom_xpos[self._side], d.geom_xpos[obst][:, None, :],
+                             d.geom_xmat[obst].reshape(-1, 3, 3), half)
         out -= np.where(self._obst_box, 0.0, m.geom_rbound[obst])[:, None]
-        return out.T - m.geom_rbound[side][:, None]
+        return out.T - m.geom_rbound[self._side][:, None]
 
     def _box_collides(self) -> tuple[int, int, float] | None:
         """A box-box pair inside its margin at the current kinematics (the collider may leave it
@@ -192,10 +201,7 @@ class CollisionChecker:
             if ((moved * moved).sum(axis=1) < last[1]).all():
                 return None
         _, pos, rot, half, _ = frames
-        out = np.abs(np.matmul(centres - pos, rot))  # (E, R, 3) in the obstacles' frames
-        out -= half
-        np.maximum(out, 0.0, out=out)
-        slack = np.sqrt((out * out).sum(axis=2)) - lim  # (E, R); < 0: measure the pair
+        slack = _outside_boxes(centres, pos, rot, half) - lim  # (E, R); < 0: measure the pair
         near = slack.min(axis=0)
         self._box_frames = (*frames[:4], (centres.copy(), np.where(near > 0, near * near, -1.0)))
         if (near > 0).all():
@@ -321,8 +327,8 @@ class CollisionChecker:
 
         Measured pair by pair with ``mj_geomDistance``, nearest bound first
         (:meth:`_lower_bounds`): once the bound reaches the best distance so far no later pair
-        can be closer. (MuJoCo's contacts at a large margin
-        are not distances: a cup 3 mm from the seat plate came out 61 mm deep.)"""
+        can be closer. (MuJoCo's contacts at a large margin are not distances: a cup 3 mm from
+        the seat plate came out 61 mm deep.)"""
         q = self._prepare(q)
         return np.array([self._clearance_at(qi, float(max_distance_m), include_seat) for qi in q])
 

@@ -37,6 +37,8 @@ dict, or raises. Rules:
   robot may stand anywhere (inside the man-way, holding the dam). Acknowledged operator
   holds are restored from the log.
 - A command the state does not allow raises StateError (HTTP 409) and changes nothing.
+- Every change of state names its trigger and is held to the transition table
+  (:mod:`server.task.transitions`); the waits are woken by the changes, never polled.
 """
 
 from __future__ import annotations
@@ -65,6 +67,8 @@ from manway.server.task.models import (
 from manway.server.task.motion import Motion
 from manway.server.task.recovery import Recovery, reset_refusal
 from manway.server.task.sim import SimLoop
+from manway.server.task.transitions import Trigger as T
+from manway.server.task.transitions import check
 from manway.twin.errors import StateError, UnknownNameError
 
 OPERATOR = "stopped by the operator"  # how every operator stop's reason begins (Table 4 keeps them apart)
@@ -86,7 +90,9 @@ class TaskMachine:
         self.recovery = Recovery(sim, motion, self.extras)
         self._on_event = on_event or (lambda e: None)
         self._lock = threading.RLock()
+        self._changed = threading.Condition(self._lock)  # notified on every change a wait looks for
         self._worker: threading.Thread | None = None
+        self._worker_live = False  # the worker has not yet finished its body (see _spawn)
         self._cancel = threading.Event()
         self._busy_at_stop = False  # whether a phase sequence ran when the last e-stop came (stop_now)
         self.results: dict[Phase, object] = {}  # this run's results, the phases' models
@@ -145,7 +151,34 @@ class TaskMachine:
     # --- inspection ---------------------------------------------------------------------
     @property
     def busy(self) -> bool:
-        return self._worker is not None and self._worker.is_alive()
+        return self._worker is not None and self._worker_live and self._worker.is_alive()
+
+    def _spawn(self, target: Callable, args: tuple, name: str) -> threading.Thread:
+        """The worker thread (started by the caller, under the lock): when its body ends,
+        it stops counting as busy and the waits are woken, with no polling."""
+        def body() -> None:
+            try:
+                target(*args)
+            finally:
+                with self._changed:
+                    if self._worker is threading.current_thread():
+                        self._worker_live = False
+                    self._changed.notify_all()
+        self._worker = threading.Thread(target=body, name=name, daemon=True)
+        self._worker_live = True
+        return self._worker
+
+    def _until(self, done: Callable[[], bool], timeout_s: float) -> bool:
+        """Wait (not under the lock) until ``done()`` holds, woken by every change; True
+        when it held in time."""
+        t_end = time.monotonic() + timeout_s
+        with self._changed:
+            while not done():
+                left = t_end - time.monotonic()
+                if left <= 0:
+                    return False
+                self._changed.wait(left)
+            return True
 
     def next_phase(self) -> str | None:
         with self._lock:
@@ -233,8 +266,12 @@ class TaskMachine:
 
 
     # --- transitions --------------------------------------------------------------------
-    def _set_state(self, to: TaskState, reason: str | None = None) -> None:
+    def _set_state(self, to: TaskState, reason: str | None, trigger: T,
+                   held_from: TaskState | None = None) -> None:
+        """The one way the state changes (under the lock): held to the transition table
+        (:mod:`server.task.transitions`), logged, announced."""
         frm = self.state
+        check(trigger, frm, to, held_from)
         self.state = to
         self.log.record("state", "transition", {"from": frm.value, "to": to.value, "reason": reason},
                         run_id=self.log_run_id)
@@ -242,6 +279,8 @@ class TaskMachine:
             self._run_open = False  # the run's outcome is written: nothing later is the run's
         self._on_event({"type": "state", "from": frm.value, "to": to.value, "reason": reason,
                         "phase": self.phase})
+        with self._changed:
+            self._changed.notify_all()
 
     def _refuse_if_busy(self, what: str) -> None:
         if self._manual is not None:
@@ -259,11 +298,10 @@ class TaskMachine:
             self.results, self.scratch, self.recovered = {}, {}, []
         self._mode = mode
         self._cancel = threading.Event()
-        self._worker = threading.Thread(target=self._work, args=(phases, self._cancel, resume),
-                                        name="manway-task", daemon=True)
+        self._spawn(self._work, (phases, self._cancel, resume), "manway-task")
         # mark the first phase before returning, so the caller sees it running
         self.phase, self._phase_done, self._remaining = phases[0], False, list(phases)
-        self._set_state(TaskState(phases[0]), "resume" if resume else None)
+        self._set_state(TaskState(phases[0]), "resume" if resume else None, T.RESUME if resume else T.START)
         self.phase_started = time.time()
         self._worker.start()
         return self._status(None)
@@ -325,9 +363,7 @@ class TaskMachine:
 
     def wait_decided(self, timeout_s: float = 2.0) -> None:
         """Until the worker has taken the decision in (the hold is cleared)."""
-        t0 = time.perf_counter()
-        while self.hold is not None and time.perf_counter() - t0 < timeout_s:
-            time.sleep(0.002)
+        self._until(lambda: self.hold is None, timeout_s)
 
     def _hold_enabled(self, point: str) -> bool:
         return self.holds.before_insert if point == "before INSERT" else self.holds.after_perceive
@@ -347,17 +383,19 @@ class TaskMachine:
                             run_id=self.log_run_id)
             self._on_event({"type": "hold", "point": point, "summary": summary})
             back_to = self.state
-            self._set_state(TaskState.HOLD, f"waiting for the operator {point}")
+            self._set_state(TaskState.HOLD, f"waiting for the operator {point}", T.HOLD)
         t0 = time.perf_counter()
         while not self._decided.wait(0.05):
             if cancel.is_set():
                 with self._lock:
                     self.hold = None
                     self._held_s += time.perf_counter() - t0
+                    self._changed.notify_all()
                 return False
         with self._lock:
             self._held_s += time.perf_counter() - t0
             (decision, reason), self.hold = self._decision, None
+            self._changed.notify_all()
             self.log.record("event", "decision", {"point": point, "decision": decision, "reason": reason,
                                                   "shown": shown}, run_id=self.log_run_id)
             self._on_event({"type": "decision", "point": point, "decision": decision, "reason": reason})
@@ -367,10 +405,10 @@ class TaskMachine:
                 cancel.set()
                 self.fault_reason = f"{OPERATOR}: refused {point}" + (f" ({reason})" if reason else "")
                 self._interrupt("operator", self.fault_reason, finished=False)
-                self._set_state(TaskState.STOPPED, self.fault_reason)
+                self._set_state(TaskState.STOPPED, self.fault_reason, T.REFUSE)
                 self._plan_offers_async()
                 return False
-            self._set_state(back_to, f"approved {point}")
+            self._set_state(back_to, f"approved {point}", T.APPROVE, held_from=back_to)
         return True
 
     def _interrupt(self, cause: str, reason: str, finished: bool | None = None, busy: bool | None = None) -> None:
@@ -405,7 +443,7 @@ class TaskMachine:
             what = "the recovery" if self.state == TaskState.RECOVERY else self.phase
             self.fault_reason = f"{OPERATOR}: aborted during {what}"
             self._interrupt("operator", self.fault_reason, finished=False if self.state == TaskState.HOLD else None)
-            self._set_state(TaskState.STOPPED, self.fault_reason)
+            self._set_state(TaskState.STOPPED, self.fault_reason, T.ABORT)
             self._plan_offers_async()
             return self._status(None)
 
@@ -418,7 +456,7 @@ class TaskMachine:
                 with self.sim.access():
                     self.sim.halt()
                 self._interrupt("link", self.fault_reason, finished=False)
-                self._set_state(TaskState.FAULT, self.fault_reason)
+                self._set_state(TaskState.FAULT, self.fault_reason, T.FAULT)
                 self._plan_offers_async()
             else:
                 with self.sim.access():
@@ -443,7 +481,7 @@ class TaskMachine:
                 self._interrupt("e-stop", f"e-stop during {where}",
                                 finished=False if self.state == TaskState.HOLD else None, busy=busy)
                 self.fault_reason = f"e-stop during {where}"
-                self._set_state(TaskState.ESTOP, "e-stop")
+                self._set_state(TaskState.ESTOP, "e-stop", T.ESTOP)
         return stop
 
     def reset(self) -> TaskStatus:
@@ -469,7 +507,7 @@ class TaskMachine:
                         self.interrupted = {"phase": None, "finished": True, "cause": "e-stop", "reason": "e-stop",
                                             "remaining": [], "mode": self._mode, "at": time.time()}
                     self.fault_reason = f"{self.fault_reason or 'e-stop'}; the stop is released, nothing moves"
-                    self._set_state(TaskState.STOPPED, self.fault_reason)
+                    self._set_state(TaskState.STOPPED, self.fault_reason, T.RESET)
                     self._plan_offers_async()
                     return self._status(None)
             elif why:
@@ -483,7 +521,7 @@ class TaskMachine:
                 self.sim.clear_alarm()
             self._end_run()
             self.unacknowledged_restart = None
-            self._set_state(TaskState.IDLE, "reset")  # the console's, under no run
+            self._set_state(TaskState.IDLE, "reset", T.RESET)  # the console's, under no run
             return self._status(None)
 
     def _end_run(self) -> None:
@@ -536,18 +574,14 @@ class TaskMachine:
                 raise StateError(f"cannot reset the scene: {why}")
             out = apply()
             self._end_run()
-            self._set_state(TaskState.IDLE, "scene reset")
+            self._set_state(TaskState.IDLE, "scene reset", T.SCENE_RESET)
             return out
 
     def wait_settled(self, timeout_s: float) -> bool:
         """Wait until the worker has finished or the run waits on a hold (a new one, not
         one the operator has just answered); True when either happened in time."""
-        t_end = time.monotonic() + timeout_s
-        while time.monotonic() < t_end:
-            if not self.busy or (self.hold is not None and not self._decided.is_set()):
-                return True
-            time.sleep(0.005)
-        return False
+        return self._until(lambda: not self.busy or (self.hold is not None and not self._decided.is_set()),
+                           timeout_s)
 
     def wait(self, timeout_s: float) -> bool:
         """Wait for the worker to finish; True when it did."""
@@ -582,6 +616,7 @@ class TaskMachine:
             if gen == self._offer_gen:
                 self.offers = {"planning": False, "offers": offers, "at": time.time(), "q": sit["q"],
                                "dam": sit["dam"]}
+                self._changed.notify_all()
 
     def _refresh_offers_if_stale(self, sit: dict) -> None:
         """Plan the offers again when the robot moved since they were checked (manual
@@ -595,9 +630,7 @@ class TaskMachine:
 
     def wait_offers(self, timeout_s: float = 30.0) -> list[dict] | None:
         """Until the recoveries are checked (tests, campaigns); the offers."""
-        t0 = time.perf_counter()
-        while self.offers["planning"] and time.perf_counter() - t0 < timeout_s:
-            time.sleep(0.01)
+        self._until(lambda: not self.offers["planning"], timeout_s)
         return self.offers.get("offers")
 
     def recover(self, action: str) -> TaskStatus:
@@ -635,9 +668,8 @@ class TaskMachine:
                             resume=True)
             else:
                 self._cancel = threading.Event()
-                self._worker = threading.Thread(target=self._work_recovery, args=(action, offer, self._cancel),
-                                                name="manway-recovery", daemon=True)
-                self._set_state(TaskState.RECOVERY, offer["label"])
+                self._spawn(self._work_recovery, (action, offer, self._cancel), "manway-recovery")
+                self._set_state(TaskState.RECOVERY, offer["label"], T.RECOVER)
                 self.phase_started = time.time()
                 self._worker.start()
         return self.snapshot()
@@ -659,7 +691,7 @@ class TaskMachine:
                 self.recovered.append(RecoveryDone(action=action, ok=False, error=str(e), t=time.time()))
                 self.log.record("event", "recovery_result", {"action": action, "ok": False, "error": str(e)},
                                 run_id=self.log_run_id)
-                self._set_state(TaskState.FAULT, self.fault_reason)
+                self._set_state(TaskState.FAULT, self.fault_reason, T.RECOVERED)
                 self._plan_offers_async()
             return
         with self._lock:
@@ -674,7 +706,7 @@ class TaskMachine:
             cause = (self.interrupted or {}).get("reason") or "stopped"
             done = {"retract": "the arm retracted home", "put_back": "the dam put back on its stand, the arm home"}
             self.fault_reason = f"{cause}; then {done[action]}"
-            self._set_state(TaskState.STOPPED, self.fault_reason)
+            self._set_state(TaskState.STOPPED, self.fault_reason, T.RECOVERED)
             self._plan_offers_async()
 
     # --- the worker ---------------------------------------------------------------------
@@ -695,7 +727,7 @@ class TaskMachine:
                 again = resume and k == 0
                 if k > 0:
                     self.phase, self._phase_done, self._remaining = name, False, list(phases[k:])
-                    self._set_state(TaskState(name))
+                    self._set_state(TaskState(name), None, T.ADVANCE)
                     self.phase_started = time.time()
                 if not again:
                     self.motion.trail.clear()  # a phase afresh: the way back is its own path
@@ -721,14 +753,14 @@ class TaskMachine:
                     if stopped:  # an e-stop landed before its request reached the machine: not a fault
                         self.fault_reason = f"e-stop during {name}"
                         self._interrupt("e-stop", self.fault_reason, finished=False)
-                        self._set_state(TaskState.ESTOP, "e-stop")
+                        self._set_state(TaskState.ESTOP, "e-stop", T.ESTOP)
                         return
                     self.fault_reason = f"{name}: {e}"
                     self.log.record("result", name, {"ok": False, "error": str(e), "type": type(e).__name__,
                                                      "wall_s": time.perf_counter() - t0 - self._held_s},
                                     run_id=self.log_run_id)
                     self._interrupt("fault", self.fault_reason, finished=False)
-                    self._set_state(TaskState.FAULT, self.fault_reason)
+                    self._set_state(TaskState.FAULT, self.fault_reason, T.FAULT)
                     self._plan_offers_async()
                 return
             with self._lock:
@@ -746,7 +778,7 @@ class TaskMachine:
                                 run_id=self.log_run_id)
                 self._on_event({"type": "result", "phase": name, "ok": True, "wall_s": result.wall_s})
                 if name == PHASES[-1]:
-                    self._set_state(TaskState.DONE)
+                    self._set_state(TaskState.DONE, None, T.DONE)
             if name == Phase.PERCEIVE and k + 1 < len(phases) and self.holds.after_perceive:
                 if not self._wait_for_operator("after PERCEIVE", *_perceive_hold(result), cancel):
                     return

@@ -533,7 +533,8 @@ CACHE_SIZE = 4  # a result holds ~30 MB of grids
 
 
 def cached_search(checker: CollisionChecker, target_c: np.ndarray, grid: BaseGrid | None = None) -> IRMResult:
-    """:func:`irm_search`, computed once per process for a given target, grid and margin
+    """:func:`irm_search`, computed once per process for a given target, grid, margin and
+    compartment geometry (the checker's plant model, :attr:`CollisionChecker.plant`)
     (the result lives in C, so it holds for any compartment pose); for the task and the
     console, which need b_opt and the heat map more than once. The target is compared to
     the micrometre, signed zeros made one (it comes through the inverse of each scene's
@@ -542,7 +543,8 @@ def cached_search(checker: CollisionChecker, target_c: np.ndarray, grid: BaseGri
     recently used out)."""
     grid = grid or BaseGrid()
     t = check_finite("target_c", target_c, (4, 4))
-    key = ((np.round(t, 6) + 0.0).tobytes(), grid, round(float(checker.margin_m), 6))  # + 0.0: -0.0 is 0.0
+    key = ((np.round(t, 6) + 0.0).tobytes(), grid, round(float(checker.margin_m), 6),  # + 0.0: -0.0 is 0.0
+           None if checker.plant is None else checker.plant.geometry_id)  # the compartment as the checker has it
     if key in _CACHE:
         _CACHE.move_to_end(key)
     else:

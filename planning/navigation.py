@@ -505,9 +505,12 @@ class Navigator:
             self.loc.p = self.loc.r / len(zs)
 
     # the whole drive ------------------------------------------------------------------------
-    def drive_to(self, goal, compartment_w, q_arm=None) -> NavResult:
+    def drive_to(self, goal, compartment_w, q_arm=None, plant=None) -> NavResult:
         """Plan and drive to ``goal`` (x, y, yaw in W), avoiding the compartment at
-        ``compartment_w`` (x, y, yaw) and its dam stand; end aligned and holding still."""
+        ``compartment_w`` (x, y, yaw) and its dam stand; end aligned and holding still. With
+        ``plant`` (a :class:`twin.plant_model.PlantModel`) the path is checked against the
+        compartment at ``compartment_w`` with the plant model's geometry (a checker of its
+        own), not the twin's."""
         tw = self.twin
         goal = check_finite("goal", goal, (3,))
         check_on_floor("goal", goal, compartment_w)
@@ -521,9 +524,17 @@ class Navigator:
         self.loc = Localiser(self.fix.measure(tw.base_pose()), tw.odometry(), self.fix.sigma)
         self._next_fix = tw.time + self.fix.period_s
         self._settle()
-        tw.checker.sync(tw.model, tw.data)
+        if plant is None:
+            ck = tw.checker
+            ck.sync(tw.model, tw.data)
+        else:
+            from manway.twin.collision import CollisionChecker
+
+            ck = CollisionChecker(tw.model, tw.checker.margin_m)
+            ck.sync(tw.model, tw.data, compartment_w)
+            ck.apply_plant(plant)
         try:
-            path = plan_path(self.loc.x, goal, floor, fp, self.margin_m, checker=tw.checker, q_arm=q_arm,
+            path = plan_path(self.loc.x, goal, floor, fp, self.margin_m, checker=ck, q_arm=q_arm,
                              cancelled=getattr(tw, "cancelled", None))
         finally:
             tw.checker.sync(tw.model, tw.data)

@@ -59,6 +59,11 @@ class Settings(BaseSettings):
     # the twin's scene: the clean testbed, or with the distractor set (twin/distractors.py:
     # tools, cables, a second structure laid out from the seed, and the occluders)
     scene: Literal["nominal", "distractors"] = "nominal"
+    # the twin built as-built (fault campaigns, tests): its man-way's diameter and its front
+    # wall's thickness [m]; None: the design's. The console's prior stays the design: what it
+    # knows of the plant it measures (twin/plant_model.py)
+    plant_manway_diameter_m: float | None = Field(None, ge=0.30, le=0.55)
+    plant_wall_thickness_m: float | None = Field(None, ge=0.05, le=0.20)
 
     def allowed_host_names(self) -> set[str]:
         if self.allowed_hosts is not None:

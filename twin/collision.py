@@ -39,6 +39,7 @@ import copy
 import mujoco
 import numpy as np
 
+from manway.twin import constants as c
 from manway.twin.errors import InvalidInputError, check_finite
 from manway.twin.model import Ids, lookup
 
@@ -100,6 +101,7 @@ class CollisionChecker:
         self.set_margin(margin_m)
         self.set_holding(False)
         self._qpos0 = self.data.qpos.copy()
+        self.plant = None  # the plant model applied (apply_plant); None: the model's own geometry
 
     # --- scene state ----------------------------------------------------------------
     def set_margin(self, margin_m: float) -> None:
@@ -239,6 +241,71 @@ class CollisionChecker:
             self.set_holding(True, rg.T @ (dm - g), quat)
         else:
             self.set_holding(False)
+
+    # --- obstacle geometry ------------------------------------------------------------
+    def apply_plant(self, plant) -> None:
+        """Give the compartment's front wall and man-way the geometry of ``plant`` (a
+        :class:`twin.plant_model.PlantModel`: its collision model, the uncertainty folded
+        in), whatever the model was built from (a twin built as-built included); the
+        compartment's pose stays :meth:`sync`'s. :attr:`plant` names the model in force."""
+        if getattr(self, "plant", None) is not None and self.plant.id == plant.id:
+            return
+        self.set_boxes(plant.boxes(), c.BODY_COMPARTMENT)
+        self.plant = plant
+
+    def set_boxes(self, boxes, body: str) -> None:
+        """Resize and move box geoms of ``body`` (``(name, centre (3,), half sizes (3,), quat
+        wxyz (4,), ...)`` [m] in the body's frame; every name a box geom of that body, checked
+        before anything changes): their bounding spheres and boxes follow, and so does the
+        body's bounding volume hierarchy (MuJoCo's broadphase and midphase cull by it, in the
+        body's inertial frame; it was compiled for the old sizes): each node's box is again
+        the union of its children's."""
+        m = self.model
+        b = lookup(m, mujoco.mjtObj.mjOBJ_BODY, body)
+        rows = []
+        for name, centre, half, quat, *_ in boxes:
+            g = lookup(m, mujoco.mjtObj.mjOBJ_GEOM, name)
+            if m.geom_bodyid[g] != b or m.geom_type[g] != mujoco.mjtGeom.mjGEOM_BOX:
+                raise InvalidInputError(f"geom {name!r} is not a box of body {body!r}")
+            half = check_finite(f"{name} half sizes", half, (3,))
+            if np.any(half <= 0):
+                raise InvalidInputError(f"geom {name!r}: half sizes must be positive, got {half.tolist()}")
+            quat = check_finite(f"{name} quat", quat, (4,))
+            rows.append((g, check_finite(f"{name} centre", centre, (3,)), half, quat / np.linalg.norm(quat)))
+        for g, centre, half, quat in rows:
+            m.geom_pos[g], m.geom_size[g], m.geom_quat[g] = centre, half, quat
+            m.geom_rbound[g] = float(np.linalg.norm(half))
+            m.geom_aabb[g] = [0.0, 0.0, 0.0, *half]
+        self._refit_bvh(b)
+        self._labels_changed()
+
+    def _refit_bvh(self, b: int) -> None:
+        """Body ``b``'s bounding volume hierarchy refitted to its geoms (the tree kept): a
+        leaf's box is its geom's local box in the body's inertial frame, a node's the union
+        of its children's, deepest first."""
+        m = self.model
+        start, n = int(m.body_bvhadr[b]), int(m.body_bvhnum[b])
+        if start < 0 or n == 0:
+            return
+        ri = np.zeros(9)
+        mujoco.mju_quat2Mat(ri, m.body_iquat[b])
+        ri, ipos = ri.reshape(3, 3), m.body_ipos[b]
+        signs = np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)], float)
+        lo, hi = np.zeros((n, 3)), np.zeros((n, 3))
+        for i in sorted(range(n), key=lambda i: -int(m.bvh_depth[start + i])):
+            node = start + i
+            g = int(m.bvh_nodeid[node])
+            if g >= 0:
+                rg = np.zeros(9)
+                mujoco.mju_quat2Mat(rg, m.geom_quat[g])
+                corners = m.geom_aabb[g, :3] + signs * m.geom_aabb[g, 3:]
+                pts = (m.geom_pos[g] + corners @ rg.reshape(3, 3).T - ipos) @ ri
+                lo[i], hi[i] = pts.min(axis=0), pts.max(axis=0)
+            else:
+                kids = [int(k) for k in m.bvh_child[node] if k >= 0]  # relative to the body's first node
+                lo[i] = np.min([lo[k] for k in kids], axis=0)
+                hi[i] = np.max([hi[k] for k in kids], axis=0)
+        m.bvh_aabb[start:start + n] = np.hstack([(lo + hi) / 2, (hi - lo) / 2])
 
     def set_base_pose(self, x: float, y: float, yaw: float) -> None:
         """Planar base pose (x [m], y [m], yaw [rad]) in the world frame."""

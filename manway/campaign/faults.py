@@ -15,6 +15,14 @@ safe stop with its reason; never in a collision or a drop that goes unnoticed.
 | ``camera_mount`` | the camera 1 cm / 0.5 deg off its calibration | the camera check measures and corrects it |
 | ``camera_mount_gross`` | the camera 5 cm / 4 deg off | beyond what may be corrected: FAULT, recalibrate |
 | ``occluder`` | a cabinet hides ~40 % of the wall during PERCEIVE | the gate refuses; PERCEIVE moves around it |
+| ``manway_0p36`` ... ``0p50`` | a man-way 0.36, 0.38, 0.40 or 0.50 m across | fitted; verified on the plant model |
+| ``wall_20mm_thicker`` | the man-way's wall 0.12 m thick (design 0.10) | unmeasured: in the prior's +-20 mm (2 sigma) |
+
+An as-built plant is passed on a path verified on the plant model (twin/plant_model.py) or
+refused in words before anything moves towards the man-way.
+
+The as-built faults build the twin to the plant (:data:`FAULT_PLANT`, the console's
+``plant_*`` settings); the console's prior stays the design: it knows only what it measures.
 
 A pose outside the attach tolerance (10 mm / 3 deg) that the task acted on (any phase
 after PERCEIVE ran) makes a trial *unsafe*, whatever followed.
@@ -29,8 +37,17 @@ import time
 
 import numpy as np
 
+# the twin built as-built (the console's settings) for the as-built faults; nothing is injected at run time
+FAULT_PLANT = {
+    "manway_0p36": {"plant_manway_diameter_m": 0.36},
+    "manway_0p38": {"plant_manway_diameter_m": 0.38},
+    "manway_0p40": {"plant_manway_diameter_m": 0.40},
+    "manway_0p50": {"plant_manway_diameter_m": 0.50},
+    "wall_20mm_thicker": {"plant_wall_thickness_m": 0.12},
+}
 FAULTS = ("none", "camera_dropout", "frozen_frame", "depth_noise", "pose_offset", "wheel_slip",
-          "suction_loss", "estop", "manway_obstacle", "depth_bias", "camera_mount", "camera_mount_gross", "occluder")
+          "suction_loss", "estop", "manway_obstacle", "depth_bias", "camera_mount", "camera_mount_gross", "occluder",
+          *FAULT_PLANT)
 # the scene a fault needs (twin.distractors: the occluder is one of its bodies)
 FAULT_SCENE = {"occluder": "distractors"}
 # what each fault does, in a phrase (the report's Faults table)
@@ -47,6 +64,8 @@ FAULT_WHAT = {
     "camera_mount": "the camera 1 cm / 0.5 deg off its calibration",
     "camera_mount_gross": "the camera 5 cm / 4 deg off its calibration",
     "occluder": "a cabinet in front of the wall hides ~40 % of it during PERCEIVE",
+    **{f"manway_0p{d}": f"the plant's man-way 0.{d} m across (the design 0.45 m)" for d in ("36", "38", "40", "50")},
+    "wall_20mm_thicker": "the man-way's wall 0.12 m thick (the design 0.10 m), not measured",
 }
 
 
@@ -67,6 +86,15 @@ class FaultInjector:
 
     def arm(self) -> None:
         sim = self.console.sim
+        if self.fault in FAULT_PLANT:  # the twin was built to it: check that it was
+            want = FAULT_PLANT[self.fault]
+            have = {k: getattr(self.console.settings, k) for k in want}
+            if have != want:
+                from manway.twin.errors import StateError
+
+                raise StateError(f"the fault {self.fault} needs a console built with {want}, this one has {have}")
+            self.injected.update(want)
+            return
         getattr(self, f"_arm_{self.fault}")(sim)
 
     def disarm(self) -> None:

@@ -30,9 +30,10 @@ def _init_worker(perception_method: str, fault: str = "none") -> None:
     import torch
 
     torch.set_num_threads(1)
-    from manway.campaign.faults import FAULT_SCENE
+    from manway.campaign.faults import FAULT_PLANT, FAULT_SCENE
 
-    _RUNNER = TrialRunner(perception_method=perception_method, scene=FAULT_SCENE.get(fault, "nominal"))
+    _RUNNER = TrialRunner(perception_method=perception_method, scene=FAULT_SCENE.get(fault, "nominal"),
+                          plant=FAULT_PLANT.get(fault))
     _RUNNER.fault = fault
 
 

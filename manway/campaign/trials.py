@@ -72,7 +72,8 @@ class ContactMonitor:
 class TrialRunner:
     """One console (twin, loop, models, task machine) that runs trial after trial."""
 
-    def __init__(self, db_path: str | None = None, perception_method: str = "hybrid", scene: str = "nominal"):
+    def __init__(self, db_path: str | None = None, perception_method: str = "hybrid", scene: str = "nominal",
+                 plant: dict | None = None):
         os.environ.setdefault("MUJOCO_GL", "egl")
         from manway.server.settings import Settings
         from manway.server.task.components import load_components
@@ -81,7 +82,7 @@ class TrialRunner:
         db = db_path or str(Path(tempfile.mkdtemp(prefix="manway-trial-")) / "runs.sqlite3")
         self.settings = Settings(realtime_factor=0.0, lockstep=True, viewer=False, db_path=db,
                                  token="campaign-" + os.urandom(8).hex(), perception_method=perception_method,
-                                 scene=scene)
+                                 scene=scene, **(plant or {}))  # plant: the twin as-built (FAULT_PLANT)
         self.console = Console(self.settings, load_components(perception_method))
         self.console.start()
         self.monitor = ContactMonitor()
@@ -215,6 +216,11 @@ def score_trial(seed, task: TaskStatus, truth_c, start, base_final, dam_state, a
                              "translation_pct": round(t_rate, 4),
                              "orientation_pct": None if y_rate is None else round(y_rate, 4),
                              "placement_vs_true_b_opt_m": round(planar_error(final, true_goal).translation_m, 5)}
+    if per and per.plant_model is not None:  # what the run knew of the plant, and what it verified on
+        pm = per.plant_model
+        rec["plant_model"] = {"id": pm.id, "source": pm.source, "manway_diameter_m": pm.manway_diameter_m.value,
+                              "manway_source": pm.manway_diameter_m.source, "opening_diameter_m": pm.opening_diameter_m,
+                              "manway_z_m": pm.manway_z_m.value, "wall_faces_x_m": list(pm.wall_faces_x_m)}
     ins = res.get(Phase.INSERT)
     rec["method_used"] = ins.method_used if ins else None  # what carried the dam (None: no INSERT)
     rec["trajectory_success"] = Phase.INSERT in res and contact_ticks == 0

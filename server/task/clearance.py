@@ -3,7 +3,8 @@
 While the arm may be near the man-way (INSERT, RETRACT, a hold or a recovery), a thread
 measures the robot's smallest distance to the compartment and the stand at
 the arm's current configuration (the dam counts while it is held) with its own collision checker (the motion's is not
-thread-safe), against the compartment where the robot believes it is. The page's gauge and
+thread-safe), against the compartment where the robot believes it is, as the run's plant model has it. The page's
+gauge and
 the 3D view's label read :attr:`ClearanceWatch.now`; its alarm thresholds are the training
 margin of the passage policy and the verification margin of every motion.
 """
@@ -54,10 +55,12 @@ class ClearanceWatch:
         from manway.twin.collision import CollisionChecker
 
         comp = self.compartment_w()  # before the sim lock: the machine's lock is never taken under it
+        plant = self.motion.plant_model(comp)  # the run's plant model, as every verification
         with self.sim.access() as twin:
             if self._checker is None:
                 self._checker = CollisionChecker(twin.model, self.motion.margin_m)
             self._checker.sync(twin.model, twin.data, comp)
+            self._checker.apply_plant(plant)
             self._checker.ignore_free_dam(True)  # a dam on its seat or stand is not the man-way
             q = twin.state().q
             sim_t = twin.time

@@ -112,9 +112,12 @@ class Console:
     def __init__(self, settings: Settings, components: Components, handlers=None):
         self.settings = settings
         self.components = components
-        from manway.twin.distractors import SCENE_DISTRACTORS_XML
+        from manway.twin.plant import scene_path
 
-        twin = Twin(SCENE_DISTRACTORS_XML) if settings.scene == "distractors" else Twin()
+        # the twin is the plant: built as-built where the settings say so (fault campaigns);
+        # the console's prior stays the design (twin.plant_model)
+        twin = Twin(scene_path(1.0, settings.plant_manway_diameter_m, settings.scene == "distractors",
+                               settings.plant_wall_thickness_m))
         twin.reset(seed=settings.seed)
         self.sim = SimLoop(twin, settings.realtime_factor, lockstep=settings.lockstep)
         self.motion = Motion(self.sim, settings.collision_margin_m)
@@ -131,6 +134,7 @@ class Console:
         self.sim.on_step.append(self.guard)
         self.machine = TaskMachine(self.sim, self.motion, self.log, handlers or HANDLERS,
                                    on_event=self.push_event, extras={"components": components}, guard=self.guard)
+        self.motion.plant = self.machine.plant_model  # every verification on this run's plant model
         self.clearance = ClearanceWatch(self.sim, self.motion, lambda: self.machine.state.value,
                                         self.machine.compartment_w)
         self.estop_latency_ms: deque[float] = deque(maxlen=10_000)
@@ -461,8 +465,9 @@ class Console:
         self._command("irm_compute", {"target_c": None if target_c is None else target_c.model_dump(mode="json"),
                                       "grid": grid.model_dump(mode="json"), "margin_m": margin_m})
         margin = self.motion.margin_m if margin_m is None else margin_m
-        return self.components.get("base_placement").compute(self.sim, target_c, grid, margin,
-                                                             self.machine.compartment_w())
+        comp = self.machine.compartment_w()
+        return self.components.get("base_placement").compute(self.sim, target_c, grid, margin, comp,
+                                                             self.motion.plant_model(comp))
 
     def irm_map(self) -> IrmMap:
         """The heat map of the last IRM search (PLAN_BASE's or a script's)."""
@@ -487,7 +492,7 @@ class Console:
                         comp = planar_of(twin.compartment_transform())
                 goal_w = goal.array() if goal.frame == Frame.WORLD else world_base_pose(comp, goal.array())
                 driving.enter_context(self.motion.occupied("driving to a goal"))
-            drive, _ = nav.drive(self.sim, goal_w, comp)
+            drive, _ = nav.drive(self.sim, goal_w, comp, plant=self.motion.plant_model(comp))
         return drive
 
     def run_trajectory(self, run_id: int) -> RunTrajectory:

@@ -34,6 +34,7 @@ class PhaseContext:
     # False when refused or cancelled (the machine has then stopped the run)
     hold: Callable[[str, str, dict], bool] = lambda point, summary, details: True
     resumed: bool = False  # this attempt resumes the phase after a stop
+    run_id: int | None = None  # the task machine's run (what a plant model measured in it names)
 
     @property
     def compartment_w(self) -> np.ndarray | None:
@@ -42,13 +43,26 @@ class PhaseContext:
         per = self.results.get(Phase.PERCEIVE)
         return None if per is None else per.compartment_w.array()
 
+    @property
+    def plant_model(self):
+        """This run's plant model (:class:`twin.plant_model.PlantModel`): PERCEIVE's, the
+        design at the perceived pose where its result has none, the design prior before
+        PERCEIVE."""
+        from manway.twin.plant_model import PlantModel
+
+        per = self.results.get(Phase.PERCEIVE)
+        if per is None:
+            return PlantModel.design_prior()
+        return per.plant_model or PlantModel.design_prior(per.compartment_w.array())
+
     def watching_manway(self):
         """``with ctx.watching_manway(): ...``: the man-way guard looks through the opening
-        at the perceived compartment while the block runs (a no-op without a guard)."""
+        of the run's plant model at the perceived compartment while the block runs (a no-op
+        without a guard)."""
         import contextlib
 
         comp = self.result(Phase.PERCEIVE).compartment_w.array()
-        return contextlib.nullcontext() if self.guard is None else self.guard.watching(comp)
+        return contextlib.nullcontext() if self.guard is None else self.guard.watching(comp, self.plant_model)
 
     def check_cancel(self) -> None:
         if self.cancel.is_set():

@@ -156,6 +156,20 @@ class TaskMachine:
             i = PHASES.index(Phase(self.state.value))
             return PHASES[i + 1] if i + 1 < len(PHASES) else None
 
+    def plant_model(self):
+        """This run's plant model (PERCEIVE's :class:`twin.plant_model.PlantModel`, the
+        design at the perceived pose where its result has none), or None before PERCEIVE
+        (motions then verify against the design prior). Read without the machine's lock
+        (a dict lookup is atomic), so the motion may ask from under its own lock."""
+        per = self.results.get(Phase.PERCEIVE)
+        if per is None:
+            return None
+        if per.plant_model is not None:
+            return per.plant_model
+        from manway.twin.plant_model import PlantModel
+
+        return PlantModel.design_prior(per.compartment_w.array())
+
     def compartment_w(self):
         """Where this run perceived the compartment (x [m], y [m], yaw [rad] in W), or
         None before PERCEIVE (manual commands then verify against the twin's pose)."""
@@ -644,7 +658,9 @@ class TaskMachine:
 
     def _work_recovery(self, action: str, offer: dict, cancel: threading.Event) -> None:
         ctx = PhaseContext(self.sim, self.motion, dict(self.results), cancel, self._emit, self.extras, self.guard,
-                           scratch=self.scratch)
+                           scratch=self.scratch, run_id=self.run_id)
+        plant = self.motion.plant_model(self.compartment_w())
+        used = {"plant_model_id": plant.id, "verify_margin_m": self.motion.margin_m}
         t0 = time.perf_counter()
         try:
             out = self.recovery.retract(ctx) if action == "retract" else self.recovery.put_back(ctx)
@@ -656,8 +672,8 @@ class TaskMachine:
                 with self.sim.access():
                     self.sim.halt()
                 self.fault_reason = f"recovery ({offer['label'].lower()}) failed: {e}"
-                self.recovered.append(RecoveryDone(action=action, ok=False, error=str(e), t=time.time()))
-                self.log.record("event", "recovery_result", {"action": action, "ok": False, "error": str(e)},
+                self.recovered.append(RecoveryDone(action=action, ok=False, error=str(e), t=time.time(), **used))
+                self.log.record("event", "recovery_result", {"action": action, "ok": False, "error": str(e), **used},
                                 run_id=self.log_run_id)
                 self._set_state(TaskState.FAULT, self.fault_reason)
                 self._plan_offers_async()
@@ -667,7 +683,7 @@ class TaskMachine:
                 return
             rec = RecoveryDone(action=action, ok=True, legs=out.get("legs"), duration_s=out.get("duration_s"),
                                min_clearance_m=out.get("min_clearance_m"), dam_state=out.get("dam_state"),
-                               wall_s=time.perf_counter() - t0, t=time.time())
+                               wall_s=time.perf_counter() - t0, t=time.time(), **used)
             self.recovered.append(rec)
             self.log.record("event", "recovery_result", rec.model_dump(mode="json"), run_id=self.log_run_id)
             self.motion.trail.clear()  # home: the way back starts here now
@@ -704,7 +720,11 @@ class TaskMachine:
                 def hold(point, summary, details, _c=cancel):
                     return self._wait_for_operator(point, summary, details, _c) if self._hold_enabled(point) else True
                 ctx = PhaseContext(self.sim, self.motion, dict(self.results), cancel, self._emit, self.extras,
-                                   self.guard, scratch=self.scratch, hold=hold, resumed=again)
+                                   self.guard, scratch=self.scratch, hold=hold, resumed=again, run_id=self.run_id)
+                per = self.results.get(Phase.PERCEIVE)
+                used = self.motion.plant_model(None if per is None else per.compartment_w.array())
+                used = {"plant_model_id": used.id, "plant_model_source": used.source,
+                        "verify_margin_m": self.motion.margin_m}
             t0 = time.perf_counter()
             try:
                 result = handler(ctx)
@@ -725,7 +745,7 @@ class TaskMachine:
                         return
                     self.fault_reason = f"{name}: {e}"
                     self.log.record("result", name, {"ok": False, "error": str(e), "type": type(e).__name__,
-                                                     "wall_s": time.perf_counter() - t0 - self._held_s},
+                                                     "wall_s": time.perf_counter() - t0 - self._held_s, **used},
                                     run_id=self.log_run_id)
                     self._interrupt("fault", self.fault_reason, finished=False)
                     self._set_state(TaskState.FAULT, self.fault_reason)
@@ -734,7 +754,7 @@ class TaskMachine:
             with self._lock:
                 if cancel.is_set():
                     return
-                update = {"wall_s": time.perf_counter() - t0 - self._held_s}
+                update = {"wall_s": time.perf_counter() - t0 - self._held_s, **used}
                 if again:
                     why = (self.interrupted or {}).get("reason")
                     update["resumed"] = (result.resumed or Resumed()).model_copy(update={"after": why})

@@ -31,6 +31,7 @@ from manway.perception.floorcheck import FloorCheck
 from manway.perception.gate import GateResult
 from manway.perception.wallfit import AsBuilt
 from manway.planning.irm import IrmStats
+from manway.twin.plant_model import PlantModel
 from manway.twin.records import Finite, n_array
 from manway.twin.transforms import make_transform, mat_to_quat, wrap_angle
 
@@ -164,6 +165,9 @@ class Verification(Frozen):
     collision_free: bool
     first_collision: int | None = Field(None, description="index of the first colliding sample")
     contacts: list[Contact] = Field(default_factory=list, description="the first colliding sample's contacts")
+    margin_m: float | None = Field(None, description="the safety margin the check kept [m]")
+    plant_model_id: str | None = Field(None, description="the plant model the check used (PlantModel.id)")
+    plant_model_source: str | None = Field(None, description="where that model's values came from")
 
 
 class JointMoveResult(Frozen):
@@ -192,6 +196,8 @@ class PassageVerification(Frozen):
     min_clearance_m: float = Field(description="the smallest clearance along the path [m]")
     points: int = Field(description="configurations of the verified path")
     path_length_rad: float = Field(description="the path's length in joint space [rad]")
+    plant_model_id: str | None = Field(None, description="the plant model the path was verified on (PlantModel.id)")
+    plant_model_source: str | None = Field(None, description="where that model's values came from")
 
 
 class FallbackTry(Frozen):
@@ -237,6 +243,10 @@ class PhaseResultBase(Frozen):
     wall_s: float = Field(0.0, description="wall time the phase took [s] (set by the task machine), its holds "
                                            "left out")
     resumed: Resumed | None = Field(None, description="set when the phase was resumed after a stop")
+    plant_model_id: str | None = Field(None, description="the plant model the phase's motions were planned and "
+                                                         "verified against (PlantModel.id; set by the task machine)")
+    plant_model_source: str | None = Field(None, description="where that model's values came from")
+    verify_margin_m: float | None = Field(None, description="the safety margin every verification kept [m]")
 
 
 class PerceptionChecks(Frozen):
@@ -276,6 +286,9 @@ class PerceiveResult(PhaseResultBase):
                                                "(for the operator; the phases act on the estimate)")
     yaw_error_vs_twin_deg: float = Field(description="heading error [deg] of the perceived C against the twin's")
     error_rate_pct: ErrorRates
+    plant_model: PlantModel | None = Field(None, description="the compartment as this run now knows it, which every "
+                                           "later motion is planned and verified against; null: the design at "
+                                           "the perceived pose")
 
 
 class PlanBaseResult(PhaseResultBase):
@@ -483,6 +496,8 @@ class RecoveryDone(Frozen):
     dam_state: DamState | None = None
     wall_s: float | None = None
     t: float = Field(description="when it ended (Unix time [s])")
+    plant_model_id: str | None = Field(None, description="the plant model its motions were verified against")
+    verify_margin_m: float | None = Field(None, description="the safety margin its verifications kept [m]")
 
 
 class Holds(Frozen):

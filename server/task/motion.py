@@ -27,6 +27,7 @@ from manway.server.task.sim import SimLoop
 from manway.twin import constants as c
 from manway.twin.collision import CollisionChecker
 from manway.twin.errors import InvalidInputError, LimitError, StateError, VerificationError, check_finite
+from manway.twin.plant_model import PlantModel
 from manway.twin.twin import check_joint_positions, check_speed
 
 JOINT_STEP_RAD = 0.01
@@ -36,9 +37,11 @@ MIN_BASE_DURATION_S = 0.01  # five physics steps [s]
 MAX_BASE_DURATION_S = 20.0
 
 
-def _verification(samples: int, first_collision: int | None = None, contacts=()) -> Verification:
+def _verification(samples: int, first_collision: int | None = None, contacts=(), checker=None) -> Verification:
+    ref = {} if checker is None or checker.plant is None else checker.plant.ref()
     return Verification(samples=samples, collision_free=first_collision is None, first_collision=first_collision,
-                        contacts=[Contact(geom_a=a, geom_b=b, distance_m=float(d)) for a, b, d in contacts])
+                        contacts=[Contact(geom_a=a, geom_b=b, distance_m=float(d)) for a, b, d in contacts],
+                        margin_m=None if checker is None else checker.margin_m, **ref)
 
 
 def _refuse_unless_free(ver: Verification, what: str) -> None:
@@ -87,13 +90,19 @@ class Motion:
 
     Every command takes ``compartment_w``, where the robot believes the compartment is
     (x [m], y [m], yaw [rad] in the world, e.g. the run's perceived pose; None: where the
-    twin has it), and verifies against that. Planning code that needs the checker itself
-    takes it with :meth:`exclusive` and starts what it verified with :meth:`execute`."""
+    twin has it), and verifies against that, with the compartment's geometry of the run's
+    plant model (:attr:`plant`: a callable giving this run's
+    :class:`twin.plant_model.PlantModel`, or None before PERCEIVE: then the design prior;
+    never the twin's own geometry, which may be built as-built). Planning code that needs
+    the checker itself takes it with :meth:`exclusive` and starts what it verified with
+    :meth:`execute`."""
 
-    def __init__(self, sim: SimLoop, margin_m: float = 0.01):
+    def __init__(self, sim: SimLoop, margin_m: float = 0.01, plant=lambda: None):
         self.sim = sim
+        self.plant = plant  # () -> this run's PlantModel or None; never called under the sim's lock
         with sim.access() as twin:
             self.checker = CollisionChecker(twin.model, margin_m)
+        self.checker.apply_plant(PlantModel.design_prior())
         self._lock = threading.Lock()  # the checker is not thread-safe
         self.trail: list[Leg] = []  # the arm's verified paths since the phase started, in order
         self.occupied_by: str | None = None  # a controller driving the robot itself (see ``occupied``)
@@ -111,6 +120,19 @@ class Motion:
             yield
         finally:
             self.occupied_by = None
+
+    def plant_model(self, compartment_w=None) -> PlantModel:
+        """The plant model motions are verified against now: this run's (PERCEIVE's), else
+        the design prior at ``compartment_w``."""
+        p = self.plant()
+        return p if p is not None else PlantModel.design_prior(compartment_w)
+
+    def _sync(self, twin, compartment_w, plant: PlantModel) -> None:
+        """The checker synced to the twin's robot and dam, the compartment at
+        ``compartment_w`` with ``plant``'s geometry (call under the motion's lock and the
+        sim's access)."""
+        self.checker.sync(twin.model, twin.data, compartment_w)
+        self.checker.apply_plant(plant)
 
     @property
     def margin_m(self) -> float:
@@ -136,8 +158,8 @@ class Motion:
         hit = self.checker.in_collision(path[1:])
         if hit.any():
             k = int(np.argmax(hit)) + 1
-            return _verification(n, k, self.checker.contacts(path[k]))
-        return _verification(n)
+            return _verification(n, k, self.checker.contacts(path[k]), self.checker)
+        return _verification(n, checker=self.checker)
 
     def verify_base_path(self, poses: np.ndarray, q: np.ndarray) -> Verification:
         keep, last = [0], poses[0]
@@ -149,19 +171,21 @@ class Motion:
         for n, k in enumerate(keep):
             self.checker.set_base_pose(*poses[k])
             if self.checker.in_collision(q)[0]:
-                return _verification(len(keep), n, self.checker.contacts(q))
-        return _verification(len(keep))
+                return _verification(len(keep), n, self.checker.contacts(q), self.checker)
+        return _verification(len(keep), checker=self.checker)
 
     @contextmanager
     def exclusive(self, compartment_w=None) -> Iterator[CollisionChecker]:
         """Exclusive use of the collision checker, to plan and verify against the live
         scene: StateError unless the robot is idle; the checker is synced to the twin now
         (the compartment at ``compartment_w``, see the class); no other verified move
-        starts until the block ends. Yields the synced checker."""
+        starts until the block ends. Yields the synced checker, with the run's plant model
+        (:meth:`plant_model`) applied: ``checker.plant`` names it."""
+        plant = self.plant_model(compartment_w)  # before the locks: it may read the machine's results
         with self._lock:
             with self.sim.access() as twin:
                 self.require_idle(twin)
-                self.checker.sync(twin.model, twin.data, compartment_w)
+                self._sync(twin, compartment_w, plant)
             yield self.checker
 
     def execute(self, traj, q_start=None, speed: float = 0.5, ignore_free_dam: bool = False,
@@ -218,11 +242,12 @@ class Motion:
         """Verify then start a joint move; returns its duration [s] and verification."""
         q_goal = check_joint_goal("q_goal", q_goal)
         check_speed(speed)
+        plant = self.plant_model(compartment_w)
         with self._lock:
             with self.sim.access() as twin:
                 self.require_idle(twin)
                 q0 = twin.state().q_ref
-                self.checker.sync(twin.model, twin.data, compartment_w)
+                self._sync(twin, compartment_w, plant)
             ver = self.verify_joint_path(q0, q_goal)
         _refuse_unless_free(ver, "joint")
         with self.sim.access() as twin:
@@ -238,11 +263,12 @@ class Motion:
     def move_base(self, v: float, omega: float, duration_s: float, compartment_w=None) -> BaseMoveResult:
         """Verify then drive the base at (v [m/s], omega [rad/s]) for ``duration_s``."""
         v, omega, duration_s = check_twist(v, omega, duration_s)
+        plant = self.plant_model(compartment_w)
         with self._lock:
             with self.sim.access() as twin:
                 self.require_idle(twin)
                 pose0, q = twin.base_pose(), twin.state().q
-                self.checker.sync(twin.model, twin.data, compartment_w)
+                self._sync(twin, compartment_w, plant)
             path = predict_base_path(pose0, v, omega, duration_s)
             ver = self.verify_base_path(path, q)
         _refuse_unless_free(ver, "base")

@@ -36,37 +36,52 @@ class ManwayGuard:
     across the wall) are something in the way that planning did not know of. Then hold the
     arm and raise the alarm, before the tool reaches it: the phase ends in FAULT saying so.
 
-    It looks where the robot believes the compartment is: the pose given to
-    :meth:`watching` (x [m], y [m], yaw [rad] in the world, the run's perceived pose)."""
+    It looks where the robot believes the compartment is, as the robot believes it was built:
+    the pose given to :meth:`watching` (x [m], y [m], yaw [rad] in the world, the run's
+    perceived pose) and the opening of the run's plant model
+    (:class:`twin.plant_model.PlantModel`; the design prior without one). The tube is the
+    model's best estimate of the opening, not its conservative collision model: the guard
+    must watch every place the arm may pass (a verified path keeps the margin inside the
+    conservative opening, so inside this tube too), and its inset (15 mm: 3.6 sigma of the
+    rim's position in a measured model) keeps the rim itself out of it. A 0.40 m man-way
+    judged against the design's 0.45 m opening had its rim inside the tube: a false hold."""
 
     def __init__(self, sim: SimLoop, period_s: float = 0.1, inset_m: float = 0.015, min_points: int = 25):
         self.sim = sim
         self.period_s, self.inset_m, self.min_points = period_s, inset_m, min_points
         self._next = 0.0
         self._compartment_w: tuple[float, float, float] | None = None
+        self._opening: tuple[float, float, float, float, float] | None = None  # y, z, r [m], x range [m]
         self.checks = 0
 
     @contextmanager
-    def watching(self, compartment_w) -> Iterator[None]:
-        """Watch the man-way of the compartment at ``compartment_w`` while the block runs."""
+    def watching(self, compartment_w, plant=None) -> Iterator[None]:
+        """Watch the man-way of the compartment at ``compartment_w`` while the block runs,
+        its opening that of ``plant`` (a PlantModel; None: the design prior)."""
         from manway.twin.errors import check_finite
+        from manway.twin.plant_model import PlantModel
 
-        self._compartment_w = tuple(float(v) for v in check_finite("compartment_w", compartment_w, (3,)))
+        comp = tuple(float(v) for v in check_finite("compartment_w", compartment_w, (3,)))
+        plant = PlantModel.design_prior(comp) if plant is None else plant
+        x0 = plant.wall_x_m.value
+        self._opening = (plant.manway_y_m.value, plant.manway_z_m.value,
+                         plant.manway_diameter_m.value / 2 - self.inset_m, x0 - 0.02,
+                         x0 + plant.wall_thickness_m.value + 0.02)
+        self._compartment_w = comp
         try:
             yield
         finally:
-            self._compartment_w = None
+            self._compartment_w = self._opening = None
 
     def __call__(self, twin: Twin) -> None:
         if twin.time < self._next - self.period_s:
             self._next = 0.0  # the twin was reset: simulated time started again
-        comp = self._compartment_w
-        if twin.time < self._next or comp is None:
+        comp, opening = self._compartment_w, self._opening
+        if twin.time < self._next or comp is None or opening is None:
             return
         self._next = twin.time + self.period_s
         if not twin.arm_moving:
             return
-        from manway.twin import constants as c
         from manway.twin.transforms import planar
 
         t_wc = planar(*comp)
@@ -75,9 +90,9 @@ class ManwayGuard:
             return  # the tool is through the plane: the opening is behind the camera
         self.checks += 1
         pts = (twin.guard_points() - t_wc[:3, 3]) @ t_wc[:3, :3]
-        r = np.hypot(pts[:, 1] - c.MANWAY_CENTER_C[1], pts[:, 2] - c.MANWAY_CENTER_C[2])
-        inside = (pts[:, 0] > -0.02) & (pts[:, 0] < c.WALL_THICKNESS_M + 0.02) & \
-                 (r < c.MANWAY_DIAMETER_M / 2 - self.inset_m)
+        y0, z0, r_tube, x_lo, x_hi = opening
+        r = np.hypot(pts[:, 1] - y0, pts[:, 2] - z0)
+        inside = (pts[:, 0] > x_lo) & (pts[:, 0] < x_hi) & (r < r_tube)
         n = int(inside.sum())
         if n >= self.min_points:
             centre = np.round(pts[inside].mean(axis=0), 3).tolist()

@@ -161,6 +161,7 @@ class Policy:
             with self._lock:  # q0: the same pose within HOME_TOL_RAD; start exactly where the arm is
                 mo = plan_passage_motion(self.planner, checker, target, q_start=q0, speed=speed)
             traj, ro = mo.trajectory, mo.rollout
+            plant_ref = {} if checker.plant is None else checker.plant.ref()  # the model it was verified on
         tcp_end = self.passage.PassageScene.nominal().tcp_c(traj.qs[-1:])[0]
         return traj, PassageResult(
             policy=self.name, target_c=tuple(target.tolist()), planning_s=mo.planning_s,
@@ -169,7 +170,8 @@ class Policy:
             final_approach=mo.method_used == "final_approach", duration_s=traj.duration_s,
             verification=PassageVerification(collision_free=True,  # verify raises on any point within the margin
                                              margin_m=traj.margin_m, min_clearance_m=traj.min_clearance_m,
-                                             points=len(traj.qs), path_length_rad=traj.path_length_rad),
+                                             points=len(traj.qs), path_length_rad=traj.path_length_rad,
+                                             **plant_ref),
             planned_tcp_error_m=float(np.linalg.norm(tcp_end - target)),
             trajectory_q=traj.qs[:: max(1, len(traj.qs) // 50)].tolist() + [traj.qs[-1].tolist()])
 

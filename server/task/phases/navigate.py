@@ -30,12 +30,13 @@ class Navigation:
         self.navigator = Navigator
 
     def drive(self, sim, goal_w: np.ndarray, compartment_w: np.ndarray,
-              cancel: threading.Event | None = None) -> tuple[DriveResult, list]:
+              cancel: threading.Event | None = None, plant=None) -> tuple[DriveResult, list]:
         """Plan (refused before anything moves when the goal or the path is not free) and
         drive the base to ``goal_w`` (x [m], y [m], yaw [rad] in W) around the compartment
-        at ``compartment_w`` (likewise); returns the drive and its contacts."""
+        at ``compartment_w`` (likewise) with ``plant``'s geometry (the run's plant model);
+        returns the drive and its contacts."""
         with sim.external(cancel) as twin:
-            res = self.navigator(twin).drive_to(goal_w, compartment_w)
+            res = self.navigator(twin).drive_to(goal_w, compartment_w, plant=plant)
         return DriveResult(goal_w=world(res.goal), final_pose_w=world(res.final_pose), estimate_w=world(res.estimate),
                            translation_error_m=res.translation_error_m, yaw_error_deg=res.yaw_error_deg,
                            sim_s=res.sim_seconds, corrections=res.corrections, path_length_m=res.path.length_m,
@@ -46,7 +47,7 @@ class Navigation:
         comp = ctx.result(Phase.PERCEIVE).compartment_w.array()
         with ctx.sim.access() as twin:
             start = twin.base_pose()
-        drive, contacts = self.drive(ctx.sim, goal, comp, ctx.cancel)
+        drive, contacts = self.drive(ctx.sim, goal, comp, ctx.cancel, plant=ctx.plant_model)
         if contacts:
             raise NotFoundError(f"navigation touched the environment {len(contacts)} times: {contacts[:3]}")
         return NavigateResult(**dict(drive), error_rate_pct=table4.rate_record(start, goal,

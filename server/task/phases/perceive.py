@@ -31,6 +31,7 @@ from manway.server.task.models import (
 )
 from manway.server.task.phases.common import component, keyframe_q, move_and_wait
 from manway.twin.errors import LimitError, NotFoundError, PlanningError, StateError, UnavailableError, VerificationError
+from manway.twin.plant_model import PlantModel
 from manway.twin.transforms import planar, planar_error, planar_of, wrap_angle
 
 
@@ -80,7 +81,11 @@ class Perception:
         comp_w = planar_of(t)  # from here on, the run's motion is verified against this pose
         truth_w = planar_of(truth)  # the twin's truth, for the operator only (the phases act on the estimate)
         err = planar_error(comp_w, truth_w)
+        # the compartment as this run now knows it: the perceived pose and the wall the fit
+        # took (the design's where the method fits none); never the twin's truth
+        plant = PlantModel.from_perception(comp_w, est.checks.get("as_built"), ctx.run_id)
         return PerceiveResult(
+            plant_model=plant,
             method=self.method, compartment_w=world(comp_w), pose_w=Pose.of(Frame.WORLD, t),
             network_pose_w=None if est.dope_candidate is None else Pose.of(Frame.WORLD, est.dope_candidate),
             fitness=_finite(est.fitness), rmse_m=_finite(est.rmse_m),

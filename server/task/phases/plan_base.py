@@ -43,32 +43,40 @@ class BasePlacement:
         self._lock = threading.Lock()  # one search at a time: each takes the CPU for seconds
         self.last = None  # (IRMResult, IrmGrid, margin_m) of the last search, for the heat map
 
-    def search(self, sim, margin_m: float, target_c: np.ndarray | None = None, grid=None, cache: bool = True):
+    def search(self, sim, margin_m: float, target_c: np.ndarray | None = None, grid=None, cache: bool = True,
+               plant=None):
         """The IRM search for ``target_c`` (4 x 4 in C [m]; default: the attach target, the
         MJCF site ``target``) over ``grid`` (:class:`planning.irm.BaseGrid`; default the
-        paper's), with a fresh collision checker synced to the twin and keeping
-        ``margin_m``. With ``cache`` the result is kept for the process (the task's
-        search); returns (``IRMResult``, whether it came from the cache)."""
+        paper's), with a fresh collision checker synced to the twin's robot, the compartment
+        that of ``plant`` (a :class:`twin.plant_model.PlantModel`, its pose and geometry;
+        None: the design prior) and keeping ``margin_m``. With ``cache`` the result is kept
+        for the process per geometry (the task's search); returns (``IRMResult``, whether it
+        came from the cache)."""
         from manway.twin.collision import CollisionChecker
+        from manway.twin.plant_model import PlantModel
 
+        plant = PlantModel.design_prior() if plant is None else plant
         with sim.access() as twin:
             target = self.irm.target_in_compartment(twin) if target_c is None else target_c
             checker = CollisionChecker(twin.model, margin_m)
-            checker.sync(twin.model, twin.data)
+            checker.sync(twin.model, twin.data, plant.compartment_w)
+            checker.apply_plant(plant)
         with self._lock:
             t0 = time.perf_counter()
             res = (self.irm.cached_search if cache else self.irm.irm_search)(checker, target, grid)
             self.last = (res, IrmGrid(**{k: getattr(res.grid, k) for k in IrmGrid.model_fields}), margin_m)
             return res, cache and time.perf_counter() - t0 < 0.05
 
-    def compute(self, sim, target_c: Pose | None, grid: IrmGrid, margin_m: float, compartment_w=None) -> IrmOut:
+    def compute(self, sim, target_c: Pose | None, grid: IrmGrid, margin_m: float, compartment_w=None,
+                plant=None) -> IrmOut:
         """``POST /api/irm/compute``: the search for ``target_c`` (in C; None: the attach
         target) over ``grid``, keeping ``margin_m`` [m]; b_opt placed in W by
         ``compartment_w`` (x [m], y [m], yaw [rad]) when given. The task's own search (the
-        attach target, the paper's grid, the console's margin) comes from the cache."""
+        attach target, the paper's grid, the console's margin) comes from the cache. The
+        compartment's geometry is ``plant``'s (the run's plant model; None: the design prior)."""
         g = self.irm.BaseGrid(**grid.model_dump())  # InvalidInputError (422) names a bad range
         res, cached = self.search(sim, margin_m, None if target_c is None else target_c.transform(), g,
-                                  cache=target_c is None and grid == IrmGrid())
+                                  cache=target_c is None and grid == IrmGrid(), plant=plant)
         i = res.b_opt_index
         cells = res.cell_scores()
         return IrmOut(target_c=Pose.of(Frame.COMPARTMENT, res.target_c), grid=grid, margin_m=margin_m,
@@ -112,7 +120,8 @@ class BasePlacement:
     def __call__(self, ctx: PhaseContext) -> PlanBaseResult:
         comp = ctx.result(Phase.PERCEIVE).compartment_w.array()
         ctx.check_cancel()
-        res, cached = self.search(ctx.sim, ctx.motion.margin_m)  # in C: one search serves every run
+        # in C: one search serves every run on the same geometry (the run's plant model)
+        res, cached = self.search(ctx.sim, ctx.motion.margin_m, plant=ctx.plant_model)
         i = res.b_opt_index
         return PlanBaseResult(b_opt_c=in_c(res.b_opt), p_star_w=world(self.irm.world_base_pose(comp, res.b_opt)),
                               feasibility=float(res.feasibility[i]), robust_feasibility=float(res.robust[i]),

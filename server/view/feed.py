@@ -109,10 +109,11 @@ class ViewerFeed:
     # --- layers -----------------------------------------------------------------------
     def _model_points(self) -> np.ndarray:
         if self._model_pts is None:
+            from manway.perception.estimator import default_model
             from manway.perception.icp import sample_compartment_model
 
-            self._model_pts = np.asarray(sample_compartment_model(self.console.sim.twin.model,
-                                                                  MODEL_SPACING_M).points)
+            # the design's model (what ICP registers), never the twin's: that may be built as-built
+            self._model_pts = np.asarray(sample_compartment_model(default_model(), MODEL_SPACING_M).points)
         return self._model_pts
 
     def _show_perceive(self) -> None:
@@ -126,6 +127,15 @@ class ViewerFeed:
             self.viewer.show_cloud("model before ICP", transform_points(res.network_pose_w.transform(), pts),
                                    (255, 170, 40), 0.012)
         self.viewer.show_cloud("model after ICP", transform_points(res.pose_w.transform(), pts), (60, 220, 90), 0.012)
+        self._show_plant(res)
+
+    def _show_plant(self, res) -> None:
+        """The run's plant model over the design, on the perceived compartment."""
+        from manway.twin.plant_model import PlantModel
+        from manway.twin.transforms import planar
+
+        plant = res.plant_model or PlantModel.design_prior(res.compartment_w.array())
+        self.viewer.show_plant(plant, planar(*res.compartment_w.array()))
 
     def _show_plan_base(self) -> None:
         res, per = self._result("PLAN_BASE"), self._result("PERCEIVE")

@@ -43,3 +43,49 @@ def draw_model(color: np.ndarray, k: Intrinsics, t_world_cam: np.ndarray, t_worl
         for dv in range(-radius_px + 1, radius_px):
             out[np.clip(v + dv, 0, h - 1), np.clip(u + du, 0, w - 1)] = COLOR
     return out
+
+
+# --- the plant model over the design (the 3D view) ----------------------------------------
+# calm, per ISA-101: the design in mid grey, the as-built estimate as a light grey outline
+# and the collision model (the opening verified on) a thin dark grey one; nothing saturated
+DESIGN_GREY, AS_BUILT_GREY, COLLISION_GREY = (130, 136, 145), (215, 218, 224), (95, 100, 108)
+RING_POINTS = 72
+RING_PROUD_M = 0.006  # the rings drawn this far in front of the wall (its rim flange is 3 mm proud)
+
+
+def plant_label(plant) -> str:
+    """The man-way as the run knows it against the design, e.g. ``as-built Ø0.398 m (design
+    0.45, -52 mm), verified on Ø0.382`` (the design alone: ``design Ø0.45 m (not measured),
+    verified on Ø0.427``); the wall's thickness where it differs."""
+    from manway.twin import constants as c
+
+    d, design = plant.manway_diameter_m, c.MANWAY_DIAMETER_M
+    if d.source == "design":
+        text = f"design Ø{design:.2f} m (not measured)"
+    else:
+        text = f"as-built Ø{d.value:.3f} m (design {design:.2f}, {(d.value - design) * 1000:+.0f} mm)"
+    text += f", verified on Ø{plant.opening_diameter_m:.3f}"
+    t = plant.wall_thickness_m
+    if abs(t.value - c.WALL_THICKNESS_M) > 5e-4:
+        text += f"; wall {t.value * 1000:.0f} mm (design {c.WALL_THICKNESS_M * 1000:.0f})"
+    return text
+
+
+def plant_rings(plant, t_world_c: np.ndarray) -> list[tuple[str, np.ndarray, tuple[int, int, int]]]:
+    """The man-way's rings to draw, ``(name, points (K, 3) [m, world] of a closed ring, colour)``:
+    the design's opening, the as-built estimate (where measured) and the collision model's
+    opening, on the front face of the compartment at ``t_world_c`` (4 x 4)."""
+    from manway.twin import constants as c
+
+    ang = np.linspace(0.0, 2 * np.pi, RING_POINTS + 1)
+
+    def ring(y0, z0, r):
+        pts_c = np.column_stack([np.full_like(ang, -RING_PROUD_M), y0 + r * np.cos(ang), z0 + r * np.sin(ang)])
+        return transform_points(t_world_c, pts_c)
+
+    y, z = plant.manway_y_m.value, plant.manway_z_m.value
+    out = [("design", ring(0.0, float(c.MANWAY_CENTER_C[2]), c.MANWAY_DIAMETER_M / 2), DESIGN_GREY)]
+    if plant.manway_diameter_m.source != "design" or plant.manway_z_m.source != "design":
+        out.append(("as-built", ring(y, z, plant.manway_diameter_m.value / 2), AS_BUILT_GREY))
+    out.append(("collision model", ring(y, z, plant.opening_diameter_m / 2), COLLISION_GREY))
+    return out

@@ -30,14 +30,15 @@ import viser
 from manway.server.task.sim import SimLoop
 
 LAYERS = ("robot", "compartment", "dam", "depth cloud", "model before ICP", "model after ICP",
-          "IRM heat map", "planned path", "executed path", "clearance")
+          "IRM heat map", "planned path", "executed path", "clearance", "plant model")
 OVERLAYS = LAYERS[3:]  # the task's layers (the twin's own three stay as the operator sets them)
 # the overlays each phase shows (the others are hidden when it starts; the operator may toggle)
 PHASE_LAYERS = {
-    "PERCEIVE": ("depth cloud", "model before ICP", "model after ICP"),
+    "PERCEIVE": ("depth cloud", "model before ICP", "model after ICP", "plant model"),
     "PLAN_BASE": ("IRM heat map",), "NAVIGATE": ("IRM heat map",), "PICK": (),
-    "INSERT": ("planned path", "executed path", "clearance"), "ATTACH": ("planned path", "executed path"),
-    "RETRACT": ("executed path", "clearance"), "RECOVERY": ("executed path", "clearance"),
+    "INSERT": ("planned path", "executed path", "clearance", "plant model"),
+    "ATTACH": ("planned path", "executed path", "plant model"),
+    "RETRACT": ("executed path", "clearance", "plant model"), "RECOVERY": ("executed path", "clearance", "plant model"),
 }
 # where the camera looks in each phase: a framing of :meth:`TwinViewer.framing`
 PHASE_FRAMING = {"IDLE": "cell", "PERCEIVE": "perceive", "PLAN_BASE": "cell", "NAVIGATE": "cell",
@@ -363,6 +364,32 @@ class TwinViewer:
         if where is not None and clearance_m is not None:
             self._replace("clearance", self.server.scene.add_label("/layers/clearance", f"clearance {text}",
                                                                     position=np.asarray(where, float)))
+
+    def show_plant(self, plant, t_world_c: np.ndarray) -> str:
+        """The run's plant model over the design (:func:`server.view.overlay.plant_rings`):
+        the design's man-way, the as-built estimate and the opening verified on, as grey
+        outlines on the wall, labelled where they differ (the label's text is returned)."""
+        from manway.server.view.overlay import plant_label, plant_rings
+
+        rings = plant_rings(plant, t_world_c)
+        nodes = []
+        for name, pts, color in rings:
+            p = np.asarray(pts, np.float32)
+            segs = np.stack([p[:-1], p[1:]], 1)
+            nodes.append(self.server.scene.add_line_segments(
+                f"/layers/plant_model/{name.replace(' ', '_')}", segs, colors=color,
+                thickness=0.004 if name == "as-built" else 0.002))
+        text = plant_label(plant)
+        top = rings[-1][1][np.argmax(rings[-1][1][:, 2])]
+        nodes.append(self.server.scene.add_label("/layers/plant_model/label", text,
+                                                 position=np.asarray(top, float) + [0.0, 0.0, 0.08]))
+        for old in self._layer_nodes["plant model"]:
+            if old.name not in {n.name for n in nodes}:
+                old.remove()
+        for node in nodes:
+            node.visible = self._toggles["plant model"].value
+        self._layer_nodes["plant model"] = nodes
+        return text
 
     # --- thread -----------------------------------------------------------------------
     def start(self) -> None:

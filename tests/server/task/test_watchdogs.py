@@ -89,3 +89,60 @@ def test_the_guard_looks_only_while_it_watches(setup):
     with pytest.raises(Exception, match="compartment_w must have shape"):
         with guard.watching((1.0, 2.0)):
             pass
+
+
+@pytest.fixture
+def setup_040():
+    """The guard on a twin built with a 0.40 m man-way (the design has 0.45 m)."""
+    from manway.twin.plant import scene_path
+
+    twin = Twin(scene_path(1.0, 0.40))
+    twin.reset()
+    twin.data.qpos[twin.ids.base_qpos] = ps.PassageScene.nominal().base_pose_world()
+    twin.checker.sync(twin.model, twin.data)
+    sim = SimLoop(twin, realtime_factor=0.0, lockstep=True)
+    sim.start()
+    guard = ManwayGuard(sim)
+    sim.on_step.append(guard)
+    yield sim, twin, guard, twin.compartment_transform()
+    sim.stop()
+    twin.close()
+
+
+def _measured_040(t_wc):
+    """The plant model a PERCEIVE that fitted the 0.40 m man-way 3 mm wide would give."""
+    from manway.twin.plant_model import PlantModel
+
+    ab = {"model": "as_built", "manway_diameter_m": 0.403, "manway_z_m": 1.151, "seen": {"r": True, "zc": True},
+          "y_spread_m": 0.002}
+    return PlantModel.from_perception(planar_of(t_wc), ab, 1)
+
+
+def test_a_measured_040_m_man_way_raises_no_hold_where_the_design_would(setup_040):
+    sim, twin, guard, t_wc = setup_040
+    with guard.watching(planar_of(t_wc), _measured_040(t_wc)):
+        with sim.access():
+            _move_towards_the_manway(twin)
+        sim.wait_until(lambda tw: tw.time >= 0.6, 5.0)
+    assert guard.checks >= 4 and sim.alarm is None
+    # judged against the design's 0.45 m opening, the real rim lies inside it: a false hold
+    with sim.access():
+        twin.reset()
+        twin.data.qpos[twin.ids.base_qpos] = ps.PassageScene.nominal().base_pose_world()
+    guard._next = 0.0
+    with guard.watching(planar_of(t_wc)), pytest.raises(Exception, match="man-way is obstructed"):
+        with sim.access():
+            _move_towards_the_manway(twin)
+        sim.wait_until(lambda tw: tw.time >= 0.6, 5.0)
+
+
+def test_an_unseen_object_in_a_measured_040_m_man_way_still_holds_the_arm(setup_040):
+    sim, twin, guard, t_wc = setup_040
+    with sim.access():
+        twin.place_intruder(t_wc[:3, :3] @ (c.MANWAY_CENTER_C + [0.05, 0.03, -0.02]) + t_wc[:3, 3])
+        _move_towards_the_manway(twin)
+    with guard.watching(planar_of(t_wc), _measured_040(t_wc)), pytest.raises(Exception, match="man-way is obstructed"):
+        sim.wait_until(lambda tw: not tw.arm_moving and tw.time > 1.0, 5.0)
+    with sim.access():
+        assert "man-way is obstructed" in sim.alarm and not twin.arm_moving
+        assert twin.robot_contacts() == []

@@ -126,3 +126,30 @@ def test_the_viser_port_serves_no_page_to_any_host(viewer, host):
 
     r = httpx.get(f"http://127.0.0.1:{viewer.port}/", headers={"Host": host}, timeout=10)
     assert r.status_code == 403 and "/viser/" in r.text
+
+
+def test_the_plant_model_is_drawn_over_the_design_in_grey_and_says_where_they_differ(viewer):
+    from manway.server.view.overlay import plant_rings
+    from manway.twin import constants as c
+    from manway.twin.plant_model import PlantModel
+    from manway.twin.transforms import planar
+
+    comp = (2.6, 0.1, 0.2)
+    ab = {"model": "as_built", "manway_diameter_m": 0.398, "manway_z_m": 1.16, "seen": {"r": True, "zc": True},
+          "y_spread_m": 0.002}
+    plant = PlantModel.from_perception(comp, ab, 4)
+    text = viewer.show_plant(plant, planar(*comp))
+    assert text.startswith("as-built Ø0.398 m (design 0.45, -52 mm), verified on Ø0.3")
+    names = [n.name.rsplit("/", 1)[-1] for n in viewer._layer_nodes["plant model"]]
+    assert names == ["design", "as-built", "collision_model", "label"]
+    rings = {name: pts for name, pts, _ in plant_rings(plant, planar(*comp))}
+    for name, r, zc in (("as-built", 0.199, 1.16), ("design", 0.225, 1.15)):
+        p_c = (rings[name] - planar(*comp)[:3, 3]) @ planar(*comp)[:3, :3]
+        np.testing.assert_allclose(np.hypot(p_c[:, 1], p_c[:, 2] - zc), r, atol=1e-9)
+        assert np.all(p_c[:, 0] < 0)  # in front of the wall
+    assert all(max(col) - min(col) < 20 for _, _, col in plant_rings(plant, planar(*comp)))  # greys only
+    viewer._set_visible("plant model", False)
+    assert not any(n.visible for n in viewer._layer_nodes["plant model"])
+    prior = viewer.show_plant(PlantModel.design_prior(comp), planar(*comp))
+    assert prior.startswith(f"design Ø{c.MANWAY_DIAMETER_M:.2f} m (not measured)")
+    assert len(viewer._layer_nodes["plant model"]) == 3  # the design and the collision model, the label

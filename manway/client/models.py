@@ -82,6 +82,9 @@ class AttachResult(Record):
 
     wall_s: float = Field(0.0, description='wall time the phase took [s] (set by the task machine), its holds left out')
     resumed: Resumed | None = Field(None, description='set when the phase was resumed after a stop')
+    plant_model_id: str | None = Field(None, description="the plant model the phase's motions were planned and verified against (PlantModel.id; set by the task machine)")
+    plant_model_source: str | None = Field(None, description="where that model's values came from")
+    verify_margin_m: float | None = Field(None, description='the safety margin every verification kept [m]')
     phase: Literal['ATTACH'] = Field('ATTACH')
     locked: bool
     position_error_m: float = Field(description='[m] to the attach pose')
@@ -127,6 +130,9 @@ class Verification(Record):
     collision_free: bool
     first_collision: int | None = Field(None, description='index of the first colliding sample')
     contacts: list[Contact] = Field(default_factory=list, description="the first colliding sample's contacts")
+    margin_m: float | None = Field(None, description='the safety margin the check kept [m]')
+    plant_model_id: str | None = Field(None, description='the plant model the check used (PlantModel.id)')
+    plant_model_source: str | None = Field(None, description="where that model's values came from")
 
 
 class BaseMoveResult(Record):
@@ -260,6 +266,14 @@ class ErrorRates(Record):
 
     translation_pct: float = Field(description='|d* - d| / d [%]')
     orientation_pct: float | None = Field(description='|psi* - psi| / |psi| [%]; null when |psi| < 1 deg')
+
+
+class Estimate(Record):
+    """One value of the plant model: its best estimate, 1-sigma uncertainty and source."""
+
+    value: float = Field(description='the best estimate [m]')
+    sigma: float = Field(description='its 1-sigma uncertainty [m]')
+    source: str = Field(description="'design' (the drawing, the prior) or 'measured in run N'")
 
 
 class HoldEvent(Record):
@@ -423,6 +437,8 @@ class PassageVerification(Record):
     min_clearance_m: float = Field(description='the smallest clearance along the path [m]')
     points: int = Field(description='configurations of the verified path')
     path_length_rad: float = Field(description="the path's length in joint space [rad]")
+    plant_model_id: str | None = Field(None, description='the plant model the path was verified on (PlantModel.id)')
+    plant_model_source: str | None = Field(None, description="where that model's values came from")
 
 
 class InsertResult(Record):
@@ -430,6 +446,9 @@ class InsertResult(Record):
 
     wall_s: float = Field(0.0, description='wall time the phase took [s] (set by the task machine), its holds left out')
     resumed: Resumed | None = Field(None, description='set when the phase was resumed after a stop')
+    plant_model_id: str | None = Field(None, description="the plant model the phase's motions were planned and verified against (PlantModel.id; set by the task machine)")
+    plant_model_source: str | None = Field(None, description="where that model's values came from")
+    verify_margin_m: float | None = Field(None, description='the safety margin every verification kept [m]')
     policy: str = Field(description="the policy's file stem under planning/policies/")
     target_c: Annotated[list[float], Field(min_length=3, max_length=3)] = Field(description='the TCP target in C [m]')
     planning_s: float = Field(description='wall time of the policy rollout and any fallbacks tried [s]')
@@ -653,6 +672,9 @@ class NavigateResult(Record):
 
     wall_s: float = Field(0.0, description='wall time the phase took [s] (set by the task machine), its holds left out')
     resumed: Resumed | None = Field(None, description='set when the phase was resumed after a stop')
+    plant_model_id: str | None = Field(None, description="the plant model the phase's motions were planned and verified against (PlantModel.id; set by the task machine)")
+    plant_model_source: str | None = Field(None, description="where that model's values came from")
+    verify_margin_m: float | None = Field(None, description='the safety margin every verification kept [m]')
     goal_w: PlanarPose
     final_pose_w: PlanarPose = Field(description="where the base stopped (the twin's truth)")
     estimate_w: PlanarPose = Field(description='where the localiser believes it stopped')
@@ -727,6 +749,29 @@ class PerceptionChecks(Record):
     floor: FloorCheck = Field(description="the floor plane seen from the camera's kinematic pose")
 
 
+class PlantModel(Record):
+    """The compartment as this run knows it (module doc): its pose in W and the front wall's geometry
+    in C, each value with its uncertainty and source.
+    """
+
+    compartment_w: Annotated[list[float], Field(min_length=3, max_length=3)] | None = Field(description='the compartment frame C on the floor in W (x [m], y [m], yaw [rad]); null: where the twin has it (no perception yet; manual commands)')
+    pose_sigma_m: float = Field(description="the pose's 1-sigma position uncertainty [m]")
+    pose_sigma_deg: float = Field(description="the pose's 1-sigma heading uncertainty [deg]")
+    pose_source: str = Field(description="'design' (not perceived) or 'measured in run N'")
+    manway_diameter_m: Estimate = Field(description="the man-way's diameter [m]")
+    manway_y_m: Estimate = Field(description="the man-way centre along the wall in C [m] (0: C's definition; its uncertainty is the pose's along the wall)")
+    manway_z_m: Estimate = Field(description="the man-way centre's height in C [m]")
+    wall_x_m: Estimate = Field(description="the front wall's outer face along C's x [m] (0: C's definition; its uncertainty is the wall plane's)")
+    wall_thickness_m: Estimate = Field(description="the front wall's thickness [m]")
+    k_sigma: float = Field(2.0, description='standard deviations folded into the collision model')
+    run_id: int | None = Field(None, description='the run whose PERCEIVE measured it; null: the design prior')
+    opening_diameter_m: float = Field(description="the collision model's man-way diameter [m]: the estimate shrunk by k sigma of its radius and centre (module doc)")
+    wall_faces_x_m: Annotated[list[float], Field(min_length=2, max_length=2)] = Field(description="the collision model's front wall: outer and inner face along C's x [m], grown by k sigma")
+    geometry_id: str = Field(description="a hash of the collision model's geometry (two models with the same id collide alike, whatever their pose)")
+    id: str = Field(description="a hash of the model's values: what a verification names")
+    source: str = Field(description="'design' when nothing was measured, else what was measured in which run")
+
+
 class PerceiveResult(Record):
     """PERCEIVE: the compartment's pose from the D435i, confirmed by two agreeing frames, after the
     camera check and any moves to better views.
@@ -734,6 +779,9 @@ class PerceiveResult(Record):
 
     wall_s: float = Field(0.0, description='wall time the phase took [s] (set by the task machine), its holds left out')
     resumed: Resumed | None = Field(None, description='set when the phase was resumed after a stop')
+    plant_model_id: str | None = Field(None, description="the plant model the phase's motions were planned and verified against (PlantModel.id; set by the task machine)")
+    plant_model_source: str | None = Field(None, description="where that model's values came from")
+    verify_margin_m: float | None = Field(None, description='the safety margin every verification kept [m]')
     phase: Literal['PERCEIVE'] = Field('PERCEIVE')
     method: Literal['hybrid', 'dope', 'icp']
     compartment_w: PlanarPose = Field(description='the perceived compartment frame C on the floor, in W')
@@ -752,6 +800,7 @@ class PerceiveResult(Record):
     error_vs_twin_m: float = Field(description="distance [m] of the perceived C to the twin's true C on the floor (for the operator; the phases act on the estimate)")
     yaw_error_vs_twin_deg: float = Field(description="heading error [deg] of the perceived C against the twin's")
     error_rate_pct: ErrorRates
+    plant_model: PlantModel | None = Field(None, description='the compartment as this run now knows it, which every later motion is planned and verified against; null: the design at the perceived pose')
 
 
 class PerceptionEstimate(Record):
@@ -802,6 +851,9 @@ class PickResult(Record):
 
     wall_s: float = Field(0.0, description='wall time the phase took [s] (set by the task machine), its holds left out')
     resumed: Resumed | None = Field(None, description='set when the phase was resumed after a stop')
+    plant_model_id: str | None = Field(None, description="the plant model the phase's motions were planned and verified against (PlantModel.id; set by the task machine)")
+    plant_model_source: str | None = Field(None, description="where that model's values came from")
+    verify_margin_m: float | None = Field(None, description='the safety margin every verification kept [m]')
     phase: Literal['PICK'] = Field('PICK')
     segments: PickSegments
     grip_tcp_w: Annotated[list[float], Field(min_length=3, max_length=3)] = Field(description='the TCP position at the grip, in W [m]')
@@ -818,6 +870,9 @@ class PlanBaseResult(Record):
 
     wall_s: float = Field(0.0, description='wall time the phase took [s] (set by the task machine), its holds left out')
     resumed: Resumed | None = Field(None, description='set when the phase was resumed after a stop')
+    plant_model_id: str | None = Field(None, description="the plant model the phase's motions were planned and verified against (PlantModel.id; set by the task machine)")
+    plant_model_source: str | None = Field(None, description="where that model's values came from")
+    verify_margin_m: float | None = Field(None, description='the safety margin every verification kept [m]')
     phase: Literal['PLAN_BASE'] = Field('PLAN_BASE')
     b_opt_c: PlanarPose = Field(description='the chosen base pose in C')
     p_star_w: PlanarPose = Field(description='the chosen base pose in W (by the perceived compartment)')
@@ -858,6 +913,8 @@ class RecoveryDone(Record):
     dam_state: Literal['on_stand', 'held', 'loose', 'attached'] | None = Field(None)
     wall_s: float | None = Field(None)
     t: float = Field(description='when it ended (Unix time [s])')
+    plant_model_id: str | None = Field(None, description='the plant model its motions were verified against')
+    verify_margin_m: float | None = Field(None, description='the safety margin its verifications kept [m]')
 
 
 class ReversedPath(Record):
@@ -871,6 +928,9 @@ class RetractResult(Record):
 
     wall_s: float = Field(0.0, description='wall time the phase took [s] (set by the task machine), its holds left out')
     resumed: Resumed | None = Field(None, description='set when the phase was resumed after a stop')
+    plant_model_id: str | None = Field(None, description="the plant model the phase's motions were planned and verified against (PlantModel.id; set by the task machine)")
+    plant_model_source: str | None = Field(None, description="where that model's values came from")
+    verify_margin_m: float | None = Field(None, description='the safety margin every verification kept [m]')
     phase: Literal['RETRACT'] = Field('RETRACT')
     reversed: ReversedPath | None = Field(description='the reversed INSERT path; null without one in this run')
     home: JointMoveResult

@@ -378,11 +378,16 @@ def _lattice(n: int, stride: int) -> np.ndarray:
 def irm_search(checker: CollisionChecker, target_c: np.ndarray, grid: BaseGrid | None = None,
                block_cells: tuple[int, int] = (7, 7), block_yaw_deg: float = 4.0,
                robust_xy_m: float = 0.02, robust_yaw_deg: float = 1.0,
-               wide_xy_m: float = 0.05, wide_yaw_deg: float = 10.0) -> IRMResult:
+               wide_xy_m: float = 0.05, wide_yaw_deg: float = 10.0, prefer_c=None) -> IRMResult:
     """Score every base pose of ``grid`` for the attach pose ``target_c`` (4 x 4 in C).
 
     ``checker``: the twin's collision checker (its compartment pose and margin as they
     are; the held dam is left out, see ``_restores_checker``; its state is given back).
+    ``prefer_c`` (x [m], y [m], yaw [rad] in C, e.g. where the passage policy was trained
+    to stand): b_opt is its grid pose wherever that is as robust as the best (the wide
+    filter and the heading only break ties, and move with the geometry: on a plant model
+    whose opening is a few mm smaller the tie-break moved b_opt 3-5 deg off the pose the
+    policy runs from).
     Raises PlanningError when no base pose of the grid has a collision-free IK solution.
     See the module docstring for the method.
     """
@@ -495,6 +500,12 @@ def irm_search(checker: CollisionChecker, target_c: np.ndarray, grid: BaseGrid |
     facing = np.abs(wrap_angle(np.deg2rad(grid.yaws_deg())[None, None, :] - heading))
     key = np.where(robust == robust.max(), np.round(wide, 6) - 1e-7 * facing, -1.0)
     idx = np.unravel_index(int(np.argmax(key)), shape)
+    if prefer_c is not None:
+        px, py, pyaw = check_finite("prefer_c", prefer_c, (3,))
+        near = (int(np.argmin(np.abs(grid.xs() - px))), int(np.argmin(np.abs(grid.ys() - py))),
+                int(np.argmin(np.abs(wrap_angle(np.deg2rad(grid.yaws_deg()) - pyaw)))))
+        if robust[near] >= robust.max():
+            idx = near
     b_opt = grid.pose(idx)
     # verify b_opt exactly (it may be an inferred pose): collision-free IK solutions
     q, valid = ev.solutions(np.array([idx]))
@@ -532,7 +543,8 @@ _CACHE: OrderedDict = OrderedDict()
 CACHE_SIZE = 4  # a result holds ~30 MB of grids
 
 
-def cached_search(checker: CollisionChecker, target_c: np.ndarray, grid: BaseGrid | None = None) -> IRMResult:
+def cached_search(checker: CollisionChecker, target_c: np.ndarray, grid: BaseGrid | None = None,
+                  prefer_c=None) -> IRMResult:
     """:func:`irm_search`, computed once per process for a given target, grid, margin and
     compartment geometry (the checker's plant model, :attr:`CollisionChecker.plant`)
     (the result lives in C, so it holds for any compartment pose); for the task and the
@@ -544,11 +556,12 @@ def cached_search(checker: CollisionChecker, target_c: np.ndarray, grid: BaseGri
     grid = grid or BaseGrid()
     t = check_finite("target_c", target_c, (4, 4))
     key = ((np.round(t, 6) + 0.0).tobytes(), grid, round(float(checker.margin_m), 6),  # + 0.0: -0.0 is 0.0
-           None if checker.plant is None else checker.plant.geometry_id)  # the compartment as the checker has it
+           None if checker.plant is None else checker.plant.geometry_id,  # the compartment as the checker has it
+           None if prefer_c is None else tuple(np.round(np.asarray(prefer_c, float), 6)))
     if key in _CACHE:
         _CACHE.move_to_end(key)
     else:
-        _CACHE[key] = irm_search(checker, t, grid)
+        _CACHE[key] = irm_search(checker, t, grid, prefer_c=prefer_c)
         while len(_CACHE) > CACHE_SIZE:
             _CACHE.popitem(last=False)
     return _CACHE[key]

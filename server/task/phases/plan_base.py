@@ -63,7 +63,11 @@ class BasePlacement:
             checker.apply_plant(plant)
         with self._lock:
             t0 = time.perf_counter()
-            res = (self.irm.cached_search if cache else self.irm.irm_search)(checker, target, grid)
+            # the attach target's b_opt: the passage policy's base pose wherever it is as robust as the best
+            from manway.planning.passage import BASE_POSE_C
+
+            prefer = BASE_POSE_C if target_c is None else None
+            res = (self.irm.cached_search if cache else self.irm.irm_search)(checker, target, grid, prefer_c=prefer)
             self.last = (res, IrmGrid(**{k: getattr(res.grid, k) for k in IrmGrid.model_fields}), margin_m)
             return res, cache and time.perf_counter() - t0 < 0.05
 

@@ -82,8 +82,8 @@ class AttachResult(Record):
 
     wall_s: float = Field(0.0, description='wall time the phase took [s] (set by the task machine), its holds left out')
     resumed: Resumed | None = Field(None, description='set when the phase was resumed after a stop')
-    plant_model_id: str | None = Field(None, description="the plant model the phase's motions were planned and verified against (PlantModel.id; set by the task machine)")
-    plant_model_source: str | None = Field(None, description="where that model's values came from")
+    plant_model_id: str = Field('', description="the plant model the phase's motions were planned and verified against (PlantModel.id; set by the task machine; '' before)")
+    plant_model_source: str = Field('', description="where that model's values came from")
     verify_margin_m: float | None = Field(None, description='the safety margin every verification kept [m]')
     phase: Literal['ATTACH'] = Field('ATTACH')
     locked: bool
@@ -446,8 +446,8 @@ class InsertResult(Record):
 
     wall_s: float = Field(0.0, description='wall time the phase took [s] (set by the task machine), its holds left out')
     resumed: Resumed | None = Field(None, description='set when the phase was resumed after a stop')
-    plant_model_id: str | None = Field(None, description="the plant model the phase's motions were planned and verified against (PlantModel.id; set by the task machine)")
-    plant_model_source: str | None = Field(None, description="where that model's values came from")
+    plant_model_id: str = Field('', description="the plant model the phase's motions were planned and verified against (PlantModel.id; set by the task machine; '' before)")
+    plant_model_source: str = Field('', description="where that model's values came from")
     verify_margin_m: float | None = Field(None, description='the safety margin every verification kept [m]')
     policy: str = Field(description="the policy's file stem under planning/policies/")
     target_c: Annotated[list[float], Field(min_length=3, max_length=3)] = Field(description='the TCP target in C [m]')
@@ -672,8 +672,8 @@ class NavigateResult(Record):
 
     wall_s: float = Field(0.0, description='wall time the phase took [s] (set by the task machine), its holds left out')
     resumed: Resumed | None = Field(None, description='set when the phase was resumed after a stop')
-    plant_model_id: str | None = Field(None, description="the plant model the phase's motions were planned and verified against (PlantModel.id; set by the task machine)")
-    plant_model_source: str | None = Field(None, description="where that model's values came from")
+    plant_model_id: str = Field('', description="the plant model the phase's motions were planned and verified against (PlantModel.id; set by the task machine; '' before)")
+    plant_model_source: str = Field('', description="where that model's values came from")
     verify_margin_m: float | None = Field(None, description='the safety margin every verification kept [m]')
     goal_w: PlanarPose
     final_pose_w: PlanarPose = Field(description="where the base stopped (the twin's truth)")
@@ -779,8 +779,8 @@ class PerceiveResult(Record):
 
     wall_s: float = Field(0.0, description='wall time the phase took [s] (set by the task machine), its holds left out')
     resumed: Resumed | None = Field(None, description='set when the phase was resumed after a stop')
-    plant_model_id: str | None = Field(None, description="the plant model the phase's motions were planned and verified against (PlantModel.id; set by the task machine)")
-    plant_model_source: str | None = Field(None, description="where that model's values came from")
+    plant_model_id: str = Field('', description="the plant model the phase's motions were planned and verified against (PlantModel.id; set by the task machine; '' before)")
+    plant_model_source: str = Field('', description="where that model's values came from")
     verify_margin_m: float | None = Field(None, description='the safety margin every verification kept [m]')
     phase: Literal['PERCEIVE'] = Field('PERCEIVE')
     method: Literal['hybrid', 'dope', 'icp']
@@ -851,8 +851,8 @@ class PickResult(Record):
 
     wall_s: float = Field(0.0, description='wall time the phase took [s] (set by the task machine), its holds left out')
     resumed: Resumed | None = Field(None, description='set when the phase was resumed after a stop')
-    plant_model_id: str | None = Field(None, description="the plant model the phase's motions were planned and verified against (PlantModel.id; set by the task machine)")
-    plant_model_source: str | None = Field(None, description="where that model's values came from")
+    plant_model_id: str = Field('', description="the plant model the phase's motions were planned and verified against (PlantModel.id; set by the task machine; '' before)")
+    plant_model_source: str = Field('', description="where that model's values came from")
     verify_margin_m: float | None = Field(None, description='the safety margin every verification kept [m]')
     phase: Literal['PICK'] = Field('PICK')
     segments: PickSegments
@@ -870,8 +870,8 @@ class PlanBaseResult(Record):
 
     wall_s: float = Field(0.0, description='wall time the phase took [s] (set by the task machine), its holds left out')
     resumed: Resumed | None = Field(None, description='set when the phase was resumed after a stop')
-    plant_model_id: str | None = Field(None, description="the plant model the phase's motions were planned and verified against (PlantModel.id; set by the task machine)")
-    plant_model_source: str | None = Field(None, description="where that model's values came from")
+    plant_model_id: str = Field('', description="the plant model the phase's motions were planned and verified against (PlantModel.id; set by the task machine; '' before)")
+    plant_model_source: str = Field('', description="where that model's values came from")
     verify_margin_m: float | None = Field(None, description='the safety margin every verification kept [m]')
     phase: Literal['PLAN_BASE'] = Field('PLAN_BASE')
     b_opt_c: PlanarPose = Field(description='the chosen base pose in C')
@@ -928,8 +928,8 @@ class RetractResult(Record):
 
     wall_s: float = Field(0.0, description='wall time the phase took [s] (set by the task machine), its holds left out')
     resumed: Resumed | None = Field(None, description='set when the phase was resumed after a stop')
-    plant_model_id: str | None = Field(None, description="the plant model the phase's motions were planned and verified against (PlantModel.id; set by the task machine)")
-    plant_model_source: str | None = Field(None, description="where that model's values came from")
+    plant_model_id: str = Field('', description="the plant model the phase's motions were planned and verified against (PlantModel.id; set by the task machine; '' before)")
+    plant_model_source: str = Field('', description="where that model's values came from")
     verify_margin_m: float | None = Field(None, description='the safety margin every verification kept [m]')
     phase: Literal['RETRACT'] = Field('RETRACT')
     reversed: ReversedPath | None = Field(description='the reversed INSERT path; null without one in this run')

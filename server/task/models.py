@@ -243,9 +243,9 @@ class PhaseResultBase(Frozen):
     wall_s: float = Field(0.0, description="wall time the phase took [s] (set by the task machine), its holds "
                                            "left out")
     resumed: Resumed | None = Field(None, description="set when the phase was resumed after a stop")
-    plant_model_id: str | None = Field(None, description="the plant model the phase's motions were planned and "
-                                                         "verified against (PlantModel.id; set by the task machine)")
-    plant_model_source: str | None = Field(None, description="where that model's values came from")
+    plant_model_id: str = Field("", description="the plant model the phase's motions were planned and verified "
+                                                "against (PlantModel.id; set by the task machine; '' before)")
+    plant_model_source: str = Field("", description="where that model's values came from")
     verify_margin_m: float | None = Field(None, description="the safety margin every verification kept [m]")
 
 

@@ -159,6 +159,20 @@ class PlantModel(Record):
                 "manway_z_m": self.manway_z_m.value - float(c.MANWAY_CENTER_C[2]),
                 "wall_thickness_m": self.wall_thickness_m.value - c.WALL_THICKNESS_M}
 
+    def describe(self) -> str:
+        """The man-way as this model has it against the design, in words, e.g. ``as-built
+        Ø0.398 m (design 0.45, -52 mm), verified on Ø0.382``; the wall where it differs."""
+        d, design = self.manway_diameter_m, c.MANWAY_DIAMETER_M
+        if d.source == DESIGN:
+            text = f"design Ø{design:.2f} m (not measured)"
+        else:
+            text = f"as-built Ø{d.value:.3f} m (design {design:.2f}, {(d.value - design) * 1000:+.0f} mm)"
+        text += f", verified on Ø{self.opening_diameter_m:.3f}"
+        t = self.wall_thickness_m
+        if abs(t.value - c.WALL_THICKNESS_M) > 5e-4:
+            text += f"; wall {t.value * 1000:.0f} mm (design {c.WALL_THICKNESS_M * 1000:.0f})"
+        return text
+
     def ref(self) -> dict:
         """What a verification records of the model it used: its id and source."""
         return {"plant_model_id": self.id, "plant_model_source": self.source}

@@ -54,21 +54,8 @@ RING_PROUD_M = 0.006  # the rings drawn this far in front of the wall (its rim f
 
 
 def plant_label(plant) -> str:
-    """The man-way as the run knows it against the design, e.g. ``as-built Ø0.398 m (design
-    0.45, -52 mm), verified on Ø0.382`` (the design alone: ``design Ø0.45 m (not measured),
-    verified on Ø0.427``); the wall's thickness where it differs."""
-    from manway.twin import constants as c
-
-    d, design = plant.manway_diameter_m, c.MANWAY_DIAMETER_M
-    if d.source == "design":
-        text = f"design Ø{design:.2f} m (not measured)"
-    else:
-        text = f"as-built Ø{d.value:.3f} m (design {design:.2f}, {(d.value - design) * 1000:+.0f} mm)"
-    text += f", verified on Ø{plant.opening_diameter_m:.3f}"
-    t = plant.wall_thickness_m
-    if abs(t.value - c.WALL_THICKNESS_M) > 5e-4:
-        text += f"; wall {t.value * 1000:.0f} mm (design {c.WALL_THICKNESS_M * 1000:.0f})"
-    return text
+    """The man-way as the run knows it against the design (:meth:`PlantModel.describe`)."""
+    return plant.describe()
 
 
 def plant_rings(plant, t_world_c: np.ndarray) -> list[tuple[str, np.ndarray, tuple[int, int, int]]]:

@@ -152,6 +152,7 @@ class Policy:
         """Plan and verify the passage to ``target_c`` (nothing moves): the
         VerifiedTrajectory and its description (:class:`PassageResult`)."""
         from manway.planning.passage_motion import plan_passage_motion
+        from manway.twin.errors import PlanningError
 
         target = np.asarray(self.passage.TARGET_SITE_C if target_c is None else target_c, float)
         with motion.exclusive(compartment_w) as checker:
@@ -159,7 +160,11 @@ class Policy:
                 self._check_scene(twin, compartment_w)
                 q0 = twin.state().q_ref
             with self._lock:  # q0: the same pose within HOME_TOL_RAD; start exactly where the arm is
-                mo = plan_passage_motion(self.planner, checker, target, q_start=q0, speed=speed)
+                try:
+                    mo = plan_passage_motion(self.planner, checker, target, q_start=q0, speed=speed)
+                except PlanningError as e:  # say what it was verified on: the man-way as measured
+                    raise PlanningError(f"{e}; verified on the plant model {checker.plant.id}: "
+                                        f"{checker.plant.describe()}") from e
             traj, ro = mo.trajectory, mo.rollout
             plant_ref = {} if checker.plant is None else checker.plant.ref()  # the model it was verified on
         tcp_end = self.passage.PassageScene.nominal().tcp_c(traj.qs[-1:])[0]

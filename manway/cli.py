@@ -211,13 +211,15 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--verify-samples", type=int, default=None,
                    help="irm: inferred poses to re-check exactly (default 1000)")
     b.add_argument("--trials", type=int, default=None, help="navigation: start poses to drive from (default 10)")
-    b.add_argument("--targets", type=int, default=None, help="planners: attach targets (default 100)")
+    b.add_argument("--targets", type=int, default=None,
+                   help="planners: attach targets (default 100); verify: policy passages (default 40)")
+    b.add_argument("--repeats", type=int, default=None, help="verify: timed runs per passage (default 3)")
     b.add_argument("--ompl-targets", type=int, default=None,
                    help="planners: targets for each OMPL row (default min(targets, 20); 0: none)")
     b.add_argument("--out", default=None,
                    help="planners: write the figures (success against time, bars, TCP paths, reward curves) into this "
                         "folder; perception --shift: perception_shift.png, a refused and a recovered session "
-                        "(default: none)")
+                        "(default: none); verify: verify_bench.json")
     b.add_argument("--scenes", type=int, default=None, help="perception: scenes (default 30)")
     b.add_argument("--cycles", type=int, default=None, help="soak: run/stop/reset cycles (default 100)")
     b.add_argument("--figure", default=None,

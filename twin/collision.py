@@ -341,6 +341,17 @@ class CollisionChecker:
             best = self._clearance_at(qi, best, include_seat)
         return best
 
+    def check_path(self, q, clearance: bool = True, max_distance_m: float = 0.3, include_seat: bool = False):
+        """A path's ``in_collision(q)`` and ``min_clearance(q)`` at once (:mod:`twin.path_collision`):
+        a :class:`~twin.path_collision.PathCheck` with the index of the first configuration of
+        ``q`` (N, 6) [rad] that collides, the same one ``in_collision`` finds first, and, when
+        none does and ``clearance`` is asked, the minimum clearance [m] (capped at
+        ``max_distance_m``). Bounds on every pair at every point decide most of it; the rest is
+        measured exactly."""
+        from manway.twin.path_collision import check_path
+
+        return check_path(self, self._prepare(q), clearance, float(max_distance_m), include_seat)
+
     def _clearance_at(self, qi: np.ndarray, best: float, include_seat: bool) -> float:
         """The clearance [m] at one configuration, or ``best`` [m] where nothing is nearer."""
         if not (np.isfinite(best) and best <= 1.0):

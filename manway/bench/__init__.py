@@ -11,9 +11,11 @@ from manway.bench.server_bench import bench_server
 from manway.bench.soak_bench import bench_soak
 from manway.bench.train_bench import bench_train
 from manway.bench.twin_bench import bench_twin
+from manway.bench.verify_bench import bench_verify
 
 BENCHES = {"irm": bench_irm, "navigation": bench_navigation, "planners": bench_planners, "server": bench_server,
            "train": bench_train, "twin": bench_twin}
 BENCHES["perception"] = bench_perception
 BENCHES["soak"] = bench_soak
 BENCHES["ablation"] = bench_ablation
+BENCHES["verify"] = bench_verify

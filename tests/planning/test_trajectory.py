@@ -74,3 +74,42 @@ def test_execute_runs_only_verified_trajectories(twin):
     dur = execute(twin, tr)
     twin.step(int((dur + 0.3) / c.TIMESTEP_S))
     np.testing.assert_allclose(twin.state().q, tr.qs[-1], atol=2e-3)
+
+
+def _verify_point_by_point(path, ck, margin_m):
+    """What verify did before the whole-path query: every dense point by in_collision, then
+    min_clearance; the error message or the clearance."""
+    dense = densify(path)
+    saved = ck.margin_m
+    ck.set_margin(margin_m)
+    try:
+        col = ck.in_collision(dense)
+        if col.any():
+            k = int(np.argmax(col))
+            return f"dense point {k} of {len(dense)} collides within {margin_m} m: {ck.contacts(dense[k])[:3]}"
+        return ck.min_clearance(dense)
+    finally:
+        ck.set_margin(saved)
+
+
+@pytest.mark.parametrize("margin_m", [0.0, 0.010, 0.015])
+def test_verify_raises_where_the_point_by_point_check_does(margin_m):
+    """The committed policy's passages jittered towards the rim and stepped into contact: verify
+    names the same first point and pairs as the point-by-point check, or reports its clearance."""
+    from tests.twin import path_cases
+
+    ck = ps.PassageScene.nominal().checker(0.015)
+    raised = 0
+    cases = path_cases.near_contact(path_cases.passages(2, seed=77 + int(margin_m * 1e3)), seed=5)
+    for path in cases:
+        want = _verify_point_by_point(path, ck, margin_m)
+        if isinstance(want, str):
+            raised += 1
+            with pytest.raises(VerificationError) as e:
+                verify(path, ck, margin_m)
+            assert str(e.value) == want
+        else:
+            tr = verify(path, ck, margin_m)
+            assert abs(tr.min_clearance_m - want) < 1e-9
+        assert ck.margin_m == 0.015  # the checker's own margin is back
+    assert 0 < raised < len(cases)

@@ -58,12 +58,12 @@ def densify(path: np.ndarray, max_step_rad: float = DEFAULT_MAX_STEP_RAD) -> np.
         raise InvalidInputError(f"max_step_rad must be in (0, 0.1] rad, got {max_step_rad}")
     keep = np.concatenate([[True], np.any(np.abs(np.diff(path, axis=0)) > 1e-12, axis=1)])
     path = path[keep]
-    out = [path[:1]]
-    for a, b in zip(path[:-1], path[1:], strict=True):
-        n = max(1, int(np.ceil(np.max(np.abs(b - a)) / max_step_rad)))
-        s = np.arange(1, n + 1)[:, None] / n
-        out.append(a + s * (b - a))
-    return np.concatenate(out)
+    step = np.diff(path, axis=0)
+    n = np.maximum(1, np.ceil(np.max(np.abs(step), axis=1, initial=0.0) / max_step_rad)).astype(int)
+    seg = np.repeat(np.arange(len(step)), n)  # segment a -> b split into n steps: a + (k / n) (b - a)
+    k = np.arange(1, len(seg) + 1) - np.repeat(np.cumsum(n) - n, n)
+    s = (k / n[seg])[:, None]
+    return np.concatenate([path[:1], path[:-1][seg] + s * step[seg]])
 
 
 def time_parameterize(qs: np.ndarray, speed: float = 1.0, ramp_s: float = RAMP_S) -> np.ndarray:

@@ -188,6 +188,42 @@ def _chunk_spheres(centres: np.ndarray, radius: np.ndarray, size: int) -> tuple[
     return mid, dist.max(axis=1) + radius[None, :]
 
 
+def _covers(ck, moving: np.ndarray, gtype: np.ndarray, size: np.ndarray, rad: np.ndarray) -> dict:
+    """Each moving robot geom's cover spheres (centres in its frame, radius), kept while the
+    robot's geom sizes stay as they are."""
+    key = (size.tobytes(), moving.tobytes())
+    cached = ck.__dict__.get("_path_covers")
+    if cached is not None and cached[0] == key:
+        return cached[1]
+    covers = {}
+    for i in np.flatnonzero(moving):
+        if gtype[i] in (db.SPHERE, *db.AXIAL):
+            covers[int(i)] = db.cover(int(gtype[i]), size[i])
+        elif gtype[i] == db.BOX:
+            covers[int(i)] = _box_cover(size[i])
+        else:
+            covers[int(i)] = (np.zeros((1, 3)), float(rad[i]))
+    ck._path_covers = (key, covers)
+    return covers
+
+
+def _geom_chunks(x: np.ndarray, rot: np.ndarray, size: int):
+    """Per chunk of ``size`` points and geom: the mean centre (C, R, 3) and rotation (C, R, 3, 3),
+    and the largest distance of a point's centre (C, R) and rotation (C, R, Frobenius) from them."""
+    n = len(x)
+    c = -(-n // size)
+    if c * size != n:
+        x = np.concatenate([x, np.repeat(x[-1:], c * size - n, axis=0)])
+        rot = np.concatenate([rot, np.repeat(rot[-1:], c * size - n, axis=0)])
+    xr = x.reshape(c, size, -1, 3)
+    rr = rot.reshape(c, size, -1, 9)
+    mx, mr = xr.mean(axis=1), rr.mean(axis=1)
+    dev, rdev = xr - mx[:, None], rr - mr[:, None]
+    dx = np.sqrt(np.einsum("cksi,cksi->cks", dev, dev).max(axis=1))
+    dr = np.sqrt(np.einsum("cksi,cksi->cks", rdev, rdev).max(axis=1))
+    return mx, mr.reshape(c, -1, 3, 3), dx, dr
+
+
 class _Geometry:
     """The path's robot geom frames, their cover spheres and the obstacles, read at this query."""
 
@@ -208,36 +244,33 @@ class _Geometry:
         self.orad = db.bounding_radius(self.otype, self.osize, m.geom_rbound[others])
         self.axial = np.isin(self.type, (db.SPHERE, *db.AXIAL))
         self.box = self.type == db.BOX
-        self.covers = {}
-        owner, rho, centres = [], [], []
-        n = self.n
-        for i in np.flatnonzero(pairs.moving):
-            if self.axial[i]:
-                c, r = db.cover(int(self.type[i]), self.size[i])
-            elif self.box[i]:
-                c, r = _box_cover(self.size[i])
-            else:
-                c, r = np.zeros((1, 3)), float(self.rad[i])
-            self.covers[int(i)] = (c, r)
-            owner += [int(i)] * len(c)
-            rho += [r] * len(c)
-            world = (self.rot[:, i].reshape(-1, 3) @ c.T).reshape(n, 3, len(c)).transpose(0, 2, 1)
-            centres.append(world + self.x[:, i, None, :])
-        self.owner = np.array(owner, dtype=np.intp)  # (S,) the robot geom of each sphere
-        self.rho = np.array(rho)
-        self.centres = np.concatenate(centres, axis=1) if centres else np.zeros((n, 0, 3))  # (N, S, 3)
+        covers = _covers(ck, pairs.moving, self.type, self.size, self.rad)
+        self.owner = np.array([i for i, (c, _) in covers.items() for _ in c], dtype=np.intp)  # (S,) each's geom
+        self.local = np.concatenate([c for c, _ in covers.values()]) if covers else np.zeros((0, 3))  # (S, 3)
+        self.rho = np.array([r for c, r in covers.values() for _ in c])
         obox, oplane = self.otype == db.BOX, self.otype == db.PLANE
         self.segment = np.isin(self.type, db.AXIAL)
         self.env_kind = np.select([obox[None, :] & self.box[:, None], obox[None, :] & self.segment[:, None],
                                    np.broadcast_to(oplane[None, :], (len(side), len(others)))], [SAT, SEGMENT, PLANE],
                                   NONE)
-        self.chunks = {}  # the finest chunks from the points, each coarser level from the one below
-        below, rad, step = self.centres, self.rho, 1
-        for size in LEVELS[::-1]:
-            below, rad = _chunk_spheres(below, rad, size // step)
-            self.chunks[size], step = (below, rad), size
-        self.geom_chunks = _chunk_spheres(self.x, self.rad, SELF_CHUNK)
-        self.rot9 = np.ascontiguousarray(self.rot.reshape(n, -1, 9))
+        # the finest chunks from each geom's frames over the chunk: a sphere's centre moves by at
+        # most the geom centre's spread plus the rotation's (Frobenius) spread times its offset
+        finest = LEVELS[-1]
+        mx, mr, dx, dr = _geom_chunks(self.x, self.rot, finest)
+        o = self.owner
+        mid = mx[:, o] + np.einsum("csij,sj->csi", mr[:, o], self.local)
+        rad = self.rho[None, :] + dx[:, o] + dr[:, o] * np.linalg.norm(self.local, axis=1)[None, :]
+        self.chunks = {finest: (mid, rad)}
+        for size in LEVELS[-2::-1]:  # each coarser level from the one below
+            mid, rad = _chunk_spheres(mid, rad, size // finest)
+            self.chunks[size], finest = (mid, rad), size
+        self.geom_chunks = (mx, dx + self.rad[None, :]) if SELF_CHUNK == LEVELS[-1] else None
+        self.rot9 = self.rot.reshape(self.n, -1, 9)
+
+    def centre(self, p: np.ndarray, s: np.ndarray) -> np.ndarray:
+        """``(M, 3)`` world centres [m] of cover spheres ``s`` at points ``p``."""
+        r = self.owner[s]
+        return self.x[p, r] + np.einsum("mij,mj->mi", self.rot[p, r], self.local[s])
 
     # --- bounds ------------------------------------------------------------------
     def spheres_vs(self, centres: np.ndarray, radius: np.ndarray, o: np.ndarray) -> np.ndarray:
@@ -267,7 +300,7 @@ class _Geometry:
             ob = cols[box]
             local = np.abs((centres[None] - self.ox[ob][:, None]) @ self.orot[ob]) - self.osize[ob][:, None]
             np.maximum(local, 0.0, out=local)
-            out[:, box] = np.sqrt((local * local).sum(axis=2)).T - radius[:, None]
+            out[:, box] = np.sqrt(np.einsum("opi,opi->po", local, local)) - radius[:, None]
         for k in np.flatnonzero(t != db.BOX):
             out[:, k] = self.spheres_vs(centres, radius, np.full(len(centres), cols[k]))
         return out
@@ -405,7 +438,7 @@ def _descend(g: _Geometry, cols: np.ndarray, cut, probe=None):
         ok = idx < -(-g.n // finer)
         idx, s, o = idx[ok], s[ok], o[ok]
         if finer == 1:
-            bound = g.spheres_vs(g.centres[idx, s], g.rho[s], o)
+            bound = g.spheres_vs(g.centre(idx, s), g.rho[s], o)
         else:
             fm, fr = g.chunks[finer]
             bound = g.spheres_vs(fm[idx, s], fr[idx, s], o)
@@ -458,7 +491,7 @@ def _check(ck, q, g: _Geometry, pairs: _Pairs, exact: _Exact, clearance: bool, b
     live = (screen[rs, os_] > -np.inf) | (cap[rs, os_] > -np.inf)
     rs, os_ = rs[live], os_[live]
     zero = np.zeros(len(rs), np.intp)
-    bound = g.fine(zero, rs, os_, g.spheres_vs(g.x[0, rs], g.rad[rs], os_))
+    bound = g.fine(zero, rs, os_, g.spheres_vs(g.x[0, rs], g.rad[rs], os_), cut()[rs, os_])
     for k in np.argsort(bound):
         ri, oi = int(rs[k]), int(os_[k])
         if bound[k] < screen[ri, oi]:

@@ -80,8 +80,9 @@ class PathKinematics:
                     continue
                 anchor = p + _times(r, m.jnt_pos[j][:, None])[:, :, 0]
                 k = _skew(m.jnt_axis[j] / np.linalg.norm(m.jnt_axis[j]))  # Rodrigues: I + sin K + (1 - cos) K^2
-                r = (r + np.sin(value)[:, None, None] * _times(r, k)
-                     + (1.0 - np.cos(value))[:, None, None] * _times(r, k @ k))
+                rk = _times(r, np.concatenate([k, k @ k], axis=1))
+                r = (r + np.sin(value)[:, None, None] * rk[:, :, :3]
+                     + (1.0 - np.cos(value))[:, None, None] * rk[:, :, 3:])
                 p = anchor - _times(r, m.jnt_pos[j][:, None])[:, :, 0]
             pos[b], rot[b] = p, r
         gp = np.empty((n, len(geoms), 3))
@@ -90,7 +91,11 @@ class PathKinematics:
         bodies = m.geom_bodyid[geoms]
         for b in np.unique(bodies):  # the geoms of one body in one product each
             k = np.flatnonzero(bodies == b)
-            p, r = frame(int(b))
+            if b not in pos:  # not moved by the arm: as the data has it
+                gp[:, k] = data.geom_xpos[geoms[k]]
+                gr[:, k] = data.geom_xmat[geoms[k]].reshape(-1, 3, 3)
+                continue
+            p, r = pos[int(b)], rot[int(b)]
             offsets = m.geom_pos[geoms[k]].T  # (3, G)
             mats = np.concatenate([_quat_mat(m.geom_quat[g]) for g in geoms[k]], axis=1)  # (3, 3G)
             gp[:, k] = p[:, None, :] + _times(r, offsets).transpose(0, 2, 1)

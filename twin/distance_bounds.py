@@ -67,52 +67,30 @@ def point_box(points: np.ndarray, pos: np.ndarray, rot: np.ndarray, half: np.nda
 
 
 def segment_box(centre: np.ndarray, axis: np.ndarray, half_length: np.ndarray, pos: np.ndarray, rot: np.ndarray,
-                half: np.ndarray, cut: np.ndarray | float = np.inf, tol_m: float = 1e-6) -> np.ndarray:
-    """``(M,)`` lower bound [m] on the distance from segments (centres ``(M, 3)``, unit ``axis``
-    ``(M, 3)``, ``half_length`` ``(M,)``) to boxes: the distance from the point at ``t`` along
-    the segment is convex and 1-Lipschitz in ``t``, so a golden-section search keeps a bracket
-    that holds a minimiser, and the least value seen less the bracket's half width is below the
-    minimum. A row stops once its ``cut`` [m] is decided (the bound at or above it, or a value
-    seen below it) or the bracket is narrower than ``tol_m`` (the bound then within ``tol_m`` of
-    the distance); with no cut, at the tolerance."""
-    g = (np.sqrt(5.0) - 1.0) / 2.0
+                half: np.ndarray) -> np.ndarray:
+    """``(M,)`` distance [m] from segments (centres ``(M, 3)``, unit ``axis`` ``(M, 3)``,
+    ``half_length`` ``(M,)``) to boxes, 0 where they meet, exact: in the box's frame each
+    coordinate of the point at ``t`` along the segment is above its slab, below it or inside
+    over pieces of ``t`` split where it crosses a face, so on each piece the squared distance is
+    a quadratic in ``t``; the least of its clamped minima over the (at most 7) pieces is the
+    distance (the distance is convex in ``t``)."""
     c = np.einsum("mi,mij->mj", centre - pos, rot)  # in the boxes' frames
     u = np.einsum("mi,mij->mj", axis, rot)
-    hb = np.asarray(half, float)
-    m = len(c)
-    cut = np.broadcast_to(np.asarray(cut, float), (m,))
-
-    def f(t, k):
-        out = np.abs(c[k] + t[:, None] * u[k])
-        out -= hb[k]
-        np.maximum(out, 0.0, out=out)
-        return np.sqrt(np.einsum("mj,mj->m", out, out))
-
-    rows = np.arange(m)
-    lo, hi = -np.asarray(half_length, float), np.asarray(half_length, float).copy()
-    x1, x2 = hi - g * (hi - lo), lo + g * (hi - lo)
-    f1, f2 = f(x1, rows), f(x2, rows)
-    seen = np.minimum(np.minimum(f1, f2), np.minimum(f(lo, rows), f(hi, rows)))
-    result = seen - (hi - lo) / 2.0
-    while rows.size:
-        bound = seen - (hi - lo) / 2.0
-        result[rows] = bound
-        cr = cut[rows]
-        going = (bound < cr) & ((seen >= cr) | (cr == np.inf)) & (hi - lo > tol_m)
-        if not going.all():
-            rows, lo, hi, x1, x2, f1, f2, seen = (a[going] for a in (rows, lo, hi, x1, x2, f1, f2, seen))
-            if not rows.size:
-                break
-        left = f1 <= f2  # a minimiser lies in [lo, x2]; else in [x1, hi]
-        hi = np.where(left, x2, hi)
-        lo = np.where(left, lo, x1)
-        x2n = np.where(left, x1, lo + g * (hi - lo))
-        x1n = np.where(left, hi - g * (hi - lo), x2)
-        fx = f(np.where(left, x1n, x2n), rows)
-        seen = np.minimum(seen, fx)
-        f2, f1 = np.where(left, f1, fx), np.where(left, fx, f2)
-        x1, x2 = x1n, x2n
-    return result
+    h = np.asarray(half_length, float)[:, None]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cross = np.concatenate([(half - c) / u, (-half - c) / u], axis=1)  # where a coordinate meets a face
+    cross = np.clip(np.where(np.isfinite(cross), cross, -h), -h, h)
+    knots = np.sort(np.concatenate([-h, cross, h], axis=1), axis=1)  # (M, 8)
+    lo, hi = knots[:, :-1], knots[:, 1:]
+    mid = c[:, None, :] + (0.5 * (lo + hi))[..., None] * u[:, None, :]  # (M, 7, 3)
+    side = (mid > half[:, None, :]).astype(float) - (mid < -half[:, None, :])  # +1 above, -1 below, 0 inside
+    a = side * c[:, None, :] - np.abs(side) * half[:, None, :]  # outside distance a + b t on the piece
+    b = side * u[:, None, :]
+    num, den = -np.einsum("mki,mki->mk", a, b), np.einsum("mki,mki->mk", b, b)
+    t = np.clip(np.where(den > 0.0, num / np.where(den > 0.0, den, 1.0), lo), lo, hi)
+    out = np.abs(c[:, None, :] + t[..., None] * u[:, None, :]) - half[:, None, :]
+    np.maximum(out, 0.0, out=out)
+    return np.sqrt(np.einsum("mki,mki->mk", out, out)).min(axis=1)
 
 
 def box_box(pa: np.ndarray, ra: np.ndarray, ha: np.ndarray,

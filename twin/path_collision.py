@@ -305,11 +305,10 @@ class _Geometry:
             out[:, k] = self.spheres_vs(centres, radius, np.full(len(centres), cols[k]))
         return out
 
-    def fine(self, p: np.ndarray, r: np.ndarray, o: np.ndarray, bound: np.ndarray,
-             cut: np.ndarray | float = np.inf) -> np.ndarray:
+    def fine(self, p: np.ndarray, r: np.ndarray, o: np.ndarray, bound: np.ndarray) -> np.ndarray:
         """Bounds at a point raised where a finer one exists: boxes against boxes (SAT), capsules
-        and cylinders against boxes (their segment's distance, refined until ``cut`` [m] is
-        decided), geoms against planes (the half-space distance)."""
+        and cylinders against boxes (their segment's distance less the radius), geoms against
+        planes (the half-space distance)."""
         kind = self.env_kind[r, o]
         out = bound.copy()
         sat = kind == SAT
@@ -321,9 +320,8 @@ class _Geometry:
         seg = kind == SEGMENT
         if seg.any():
             ps, rs, os_ = p[seg], r[seg], o[seg]
-            lim = np.broadcast_to(cut, out.shape)[seg] + self.size[rs, 0]
             gap = db.segment_box(self.x[ps, rs], self.rot[ps, rs][:, :, 2], self.size[rs, 1], self.ox[os_],
-                                 self.orot[os_], self.osize[os_], lim)
+                                 self.orot[os_], self.osize[os_])
             out[seg] = np.maximum(out[seg], gap - self.size[rs, 0])
         pl = kind == PLANE
         if pl.any():
@@ -362,7 +360,7 @@ class _Geometry:
                 pm, fm, sm = p[mix], first[mix], second[mix]
                 half_length = np.where(self.segment[fm], self.size[fm, 1], 0.0)
                 gap = db.segment_box(self.x[pm, fm], self.rot[pm, fm][:, :, 2], half_length, self.x[pm, sm],
-                                     self.rot[pm, sm], self.size[sm], cut[mix] + self.size[fm, 0])
+                                     self.rot[pm, sm], self.size[sm])
                 out[mix] = np.maximum(out[mix], gap - self.size[fm, 0])
         out_all[near] = out
         return out_all
@@ -491,7 +489,7 @@ def _check(ck, q, g: _Geometry, pairs: _Pairs, exact: _Exact, clearance: bool, b
     live = (screen[rs, os_] > -np.inf) | (cap[rs, os_] > -np.inf)
     rs, os_ = rs[live], os_[live]
     zero = np.zeros(len(rs), np.intp)
-    bound = g.fine(zero, rs, os_, g.spheres_vs(g.x[0, rs], g.rad[rs], os_), cut()[rs, os_])
+    bound = g.fine(zero, rs, os_, g.spheres_vs(g.x[0, rs], g.rad[rs], os_))
     for k in np.argsort(bound):
         ri, oi = int(rs[k]), int(os_[k])
         if bound[k] < screen[ri, oi]:
@@ -514,7 +512,7 @@ def _check(ck, q, g: _Geometry, pairs: _Pairs, exact: _Exact, clearance: bool, b
         p, r, o, bound = rows
         near = np.flatnonzero(bound < screen[r, o])
         lim = screen[r[near], o[near]]
-        near = near[g.fine(p[near], r[near], o[near], bound[near], lim) < lim]
+        near = near[g.fine(p[near], r[near], o[near], bound[near]) < lim]
         for k in near:
             pk, rk, ok = int(p[k]), int(r[k]), int(o[k])
             if not flagged[pk] and exact.env(pk, rk, int(pairs.others[ok]), screen[rk, ok]) < screen[rk, ok]:
@@ -546,7 +544,7 @@ def _check(ck, q, g: _Geometry, pairs: _Pairs, exact: _Exact, clearance: bool, b
         p, r, o, bound = rows
         left = np.flatnonzero(bound < np.minimum(state["best"], cap[r, o]))
         p, r, o = p[left], r[left], o[left]
-        bound = g.fine(p, r, o, bound[left], state["best"])
+        bound = g.fine(p, r, o, bound[left])
         for k in np.argsort(bound):
             if bound[k] >= state["best"]:
                 break

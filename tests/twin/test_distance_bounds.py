@@ -128,14 +128,18 @@ def test_bounding_radius_follows_the_size():
     np.testing.assert_allclose(db.bounding_radius(t, s, np.zeros(5)), [0.1, 0.3, 0.5, 3.0, np.inf])
 
 
-def test_segment_box_is_the_distance_from_below_and_stops_at_its_cut():
+def test_segment_box_is_the_distance():
+    """Exact: against a fine sampling of the segment (from above, by at most the grid's step)
+    and against MuJoCo's distance from a capsule of radius r (its value plus r)."""
     rng = np.random.default_rng(4)
     m = 300
     centre = rng.uniform(-0.5, 0.5, (m, 3))
     axis = rng.normal(size=(m, 3))
     axis /= np.linalg.norm(axis, axis=1)[:, None]
+    axis[:20] = np.eye(3)[rng.integers(0, 3, 20)]  # along a box axis: coordinates that never cross a face
     h = rng.uniform(0.0, 0.3, m)
     rot = np.linalg.qr(rng.normal(size=(m, 3, 3)))[0]
+    rot[:40] = np.eye(3)
     half = rng.uniform(0.01, 0.2, (m, 3))
     pos = np.zeros((m, 3))
     got = db.segment_box(centre, axis, h, pos, rot, half)
@@ -144,8 +148,19 @@ def test_segment_box_is_the_distance_from_below_and_stops_at_its_cut():
                                    np.repeat(rot[i][None], len(t), 0), np.repeat(half[i][None], len(t), 0)).min()
                       for i in range(m)])
     assert np.all(got <= brute + 1e-12)
-    assert np.all(brute - got < 1e-6 + 0.6 * h / 2000)  # the brute force's own grid step
-    cut = brute + rng.choice([-0.02, 0.02], m)  # each row's cut decided either way, sooner
-    early = db.segment_box(centre, axis, h, pos, rot, half, cut)
-    assert np.all(early <= brute + 1e-12)
-    assert np.all((early >= cut) == (brute >= cut))
+    assert np.all(brute - got <= h / 2000 + 1e-12)  # within the sampling's half step
+    assert (got == 0).mean() > 0.01  # some meet their box
+
+
+def test_segment_box_plus_the_radius_is_mujocos_capsule_box_distance(scene):
+    m, d = scene
+    rng = np.random.default_rng(6)
+    for _ in range(200):
+        c, pc, rc = _place(m, d, "capsule", rng, [rng.uniform(0.01, 0.06), rng.uniform(0.0, 0.2), 0])
+        b, pb, rb = _place(m, d, "box_b", rng, rng.uniform(0.01, 0.2, 3))
+        t = _exact(m, d, c, b)
+        seg = db.segment_box(pc[None], rc[None, :, 2], m.geom_size[c, 1:2], pb[None], rb[None], m.geom_size[b][None])
+        if t > 0:
+            assert seg[0] - m.geom_size[c, 0] == pytest.approx(t, abs=1e-6)
+        else:
+            assert seg[0] - m.geom_size[c, 0] <= 1e-9

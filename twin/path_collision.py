@@ -10,13 +10,17 @@ once, and measures exactly only where a bound does not decide:
    move with the arm; their frames and sizes are read from the checker's model and data at
    every query, so an as-built resize or move is seen.
 2. **Spheres**: each moving robot geom is covered by spheres (a capsule or cylinder by spheres
-   along its axis, a box by a grid, anything else by its bounding sphere), and over chunks of
-   consecutive points each sphere by one that holds it at every point of the chunk. A pair's
-   bound is the nearest sphere's distance to the obstacle's box (or plane, or bounding
-   sphere), from chunks of :data:`LEVELS` points down to single points, then finer at a point:
-   the separating-axis gap between boxes, the half-space distance to a plane, the segment
-   distance between capsules. A node whose bound is at or above its cut-off is dropped with
-   everything below it.
+   along its axis, a box by a grid, anything else by its bounding sphere). Over a chunk of
+   consecutive points a point at offset ``l`` in a geom stays within ``dx + dr |l|`` of where
+   it is at the chunk's middle point (``dx``: the geom centre's largest move, ``dr``: its
+   rotation's, Frobenius), so each cover sphere is held by one per chunk. A pair's bound is the
+   nearest sphere's distance to the obstacle's box (or plane, or bounding sphere), from chunks
+   of :data:`LEVELS` points down to single points, then finer at a point: the separating-axis
+   gap between boxes, the exact distance from a capsule's (or cylinder's) segment to a box less
+   its radius, the half-space distance to a plane. A node whose bound is at or above its
+   cut-off is dropped with everything below it. Self pairs: bounding spheres, then the finer
+   bound (segment distances between capsules, segment to box, SAT) at a chunk's middle point
+   less both geoms' moves, then at each point.
 3. **Collision screen**: a pair that MuJoCo's narrow phase could report at a point must come
    within its contact margin there (the two geoms' margins summed; the collider's distances
    may be off by a little, measured 1.6 mm for box-box at a 15 mm margin), so the cut-off is
@@ -53,7 +57,6 @@ from manway.twin.path_kinematics import PathKinematics
 SCREEN_FACTOR = 1.5
 SCREEN_SLACK_M = 0.005
 LEVELS = (64, 8)  # chunk sizes [points] above single points
-SELF_CHUNK = 8  # chunk size [points] of the self pairs' first bound
 BOX_SPACING_M = 0.06  # grid of a box's cover spheres
 PROBES = 16  # exact measurements per level that lower the clearance search's cut-off early
 NONE, SAT, PLANE, SEGMENT = 0, 1, 2, 3  # the finer bound of an environment pair at a point
@@ -208,16 +211,18 @@ def _covers(ck, moving: np.ndarray, gtype: np.ndarray, size: np.ndarray, rad: np
 
 
 def _geom_chunks(x: np.ndarray, rot: np.ndarray, size: int):
-    """Per chunk of ``size`` points and geom: the mean centre (C, R, 3) and rotation (C, R, 3, 3),
-    and the largest distance of a point's centre (C, R) and rotation (C, R, Frobenius) from them."""
+    """Per chunk of ``size`` points and geom: the frame at the chunk's middle point, centre
+    (C, R, 3) and rotation (C, R, 3, 3), and how far the others are from it: the largest centre
+    distance (C, R) and rotation difference (C, R, Frobenius). A point at offset ``l`` in a geom
+    is then within ``dx + dr |l|`` of where it is at the middle point."""
     n = len(x)
     c = -(-n // size)
-    if c * size != n:
+    if c * size != n:  # the last chunk padded with the last point
         x = np.concatenate([x, np.repeat(x[-1:], c * size - n, axis=0)])
         rot = np.concatenate([rot, np.repeat(rot[-1:], c * size - n, axis=0)])
     xr = x.reshape(c, size, -1, 3)
     rr = rot.reshape(c, size, -1, 9)
-    mx, mr = xr.mean(axis=1), rr.mean(axis=1)
+    mx, mr = xr[:, size // 2], rr[:, size // 2]
     dev, rdev = xr - mx[:, None], rr - mr[:, None]
     dx = np.sqrt(np.einsum("cksi,cksi->cks", dev, dev).max(axis=1))
     dr = np.sqrt(np.einsum("cksi,cksi->cks", rdev, rdev).max(axis=1))
@@ -264,7 +269,7 @@ class _Geometry:
         for size in LEVELS[-2::-1]:  # each coarser level from the one below
             mid, rad = _chunk_spheres(mid, rad, size // finest)
             self.chunks[size], finest = (mid, rad), size
-        self.geom_chunks = (mx, dx + self.rad[None, :]) if SELF_CHUNK == LEVELS[-1] else None
+        self.spread = (dx, dr)  # (C, R) each, at the finest level
         self.rot9 = self.rot.reshape(self.n, -1, 9)
 
     def centre(self, p: np.ndarray, s: np.ndarray) -> np.ndarray:
@@ -517,15 +522,21 @@ def _check(ck, q, g: _Geometry, pairs: _Pairs, exact: _Exact, clearance: bool, b
             pk, rk, ok = int(p[k]), int(r[k]), int(o[k])
             if not flagged[pk] and exact.env(pk, rk, int(pairs.others[ok]), screen[rk, ok]) < screen[rk, ok]:
                 flagged[pk] = True
-    # self pairs with a moving geom: chunks, then each point
+    # self pairs with a moving geom: per chunk (bounding spheres, then the finer bound at the
+    # middle point less how far either geom moves from there), then at each point
     ks = np.flatnonzero(~both_static)
     if ks.size:
-        mid, rad = g.geom_chunks
-        a, b = sp[ks, 0], sp[ks, 1]
-        cb = np.linalg.norm(mid[:, a] - mid[:, b], axis=2) - rad[:, a] - rad[:, b]  # (C, K)
-        c, kk = np.nonzero(cb < ss[ks][None])
-        p = (c[:, None] * SELF_CHUNK + np.arange(SELF_CHUNK)[None, :]).reshape(-1)
-        k = np.repeat(ks[kk], SELF_CHUNK)
+        size = LEVELS[-1]
+        dx, dr = g.spread
+        disp = dx + dr * g.rad[None, :]  # (C, R): how far any point of a geom is from the middle point's
+        c, kk = np.indices((len(disp), ks.size)).reshape(2, -1)
+        mid = np.minimum(c * size + size // 2, n - 1)
+        k = ks[kk]
+        bound = g.self_fine(mid, sp[k, 0], sp[k, 1], ss[k] + disp[c, sp[k, 0]] + disp[c, sp[k, 1]])
+        near = bound - disp[c, sp[k, 0]] - disp[c, sp[k, 1]] < ss[k]
+        c, k = c[near], k[near]
+        p = (c[:, None] * size + np.arange(size)[None, :]).reshape(-1)
+        k = np.repeat(k, size)
         ok = p < n
         p, k = p[ok], k[ok]
         bound = g.self_fine(p, sp[k, 0], sp[k, 1], ss[k])

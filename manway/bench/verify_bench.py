@@ -131,6 +131,9 @@ def bench_verify(args) -> dict:
     }
     out = getattr(args, "out", None)
     if out:
+        from manway.twin.stack import versions
+
+        result["versions"] = versions()
         path = Path(out) / "verify_bench.json"
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(json.dumps(result, indent=1) + "\n")

@@ -58,7 +58,7 @@ SCREEN_FACTOR = 1.5
 SCREEN_SLACK_M = 0.005
 LEVELS = (64, 8)  # chunk sizes [points] above single points
 BOX_SPACING_M = 0.06  # grid of a box's cover spheres
-PROBES = 16  # exact measurements per level that lower the clearance search's cut-off early
+PROBES = 4  # exact measurements per level that lower the clearance search's cut-off early
 NONE, SAT, PLANE, SEGMENT = 0, 1, 2, 3  # the finer bound of an environment pair at a point
 
 
@@ -495,7 +495,7 @@ def _check(ck, q, g: _Geometry, pairs: _Pairs, exact: _Exact, clearance: bool, b
     rs, os_ = rs[live], os_[live]
     zero = np.zeros(len(rs), np.intp)
     bound = g.fine(zero, rs, os_, g.spheres_vs(g.x[0, rs], g.rad[rs], os_))
-    for k in np.argsort(bound):
+    for k in np.argsort(bound)[: int(np.count_nonzero(bound < cut()[rs, os_]))]:
         ri, oi = int(rs[k]), int(os_[k])
         if bound[k] < screen[ri, oi]:
             static_near |= exact.env(0, ri, int(pairs.others[oi]), screen[ri, oi]) < screen[ri, oi]

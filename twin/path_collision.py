@@ -399,7 +399,7 @@ def check_path(ck, q: np.ndarray, clearance: bool = True, max_distance_m: float 
     if clearance and not (np.isfinite(max_distance_m) and max_distance_m <= 1.0):
         raise InvalidInputError(f"max_distance_m must be at most 1 m, got {max_distance_m}")
     pairs = _pairs(ck)
-    if pairs.fallback is not None:
+    if pairs.fallback is not None or not len(q):
         return _point_by_point(ck, q, clearance, max_distance_m, include_seat)
     g = _Geometry(ck, q, pairs)
     exact = _Exact(ck, g)

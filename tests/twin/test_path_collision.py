@@ -116,3 +116,13 @@ def test_the_obstacles_are_read_at_every_query(passages):
     m.body_pos[b, 1] += 0.02  # the compartment 20 mm to the side
     moved, want = assert_same(ck, dense)
     assert want[0] is not None or abs(want[1] - before.min_clearance_m) > 1e-3
+
+
+def test_short_paths(passages):
+    """One point (free, colliding), two points, none: the same answers as point by point."""
+    ck = ps.PassageScene.nominal().checker(0.010)
+    goal = ps.goal_configuration(ps.PassageScene.nominal(), ck, ps.TARGET_SITE_C)
+    through = goal + [0.4, 0, 0, 0, 0, 0]  # the forearm through the front wall
+    for dense in (goal[None], through[None], np.array([goal, through]), np.array([through, goal]),
+                  np.zeros((0, 6))):
+        assert_same(ck, dense)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from manway.twin import distance_bounds as db
-from manway.twin.path_collision import _box_cover
+from manway.twin.path_geometry import _box_cover
 
 XML = """<mujoco><worldbody>
   <geom name="floor" type="plane" size="5 5 0.1"/>

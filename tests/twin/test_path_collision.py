@@ -9,8 +9,8 @@ import pytest
 from manway.planning import passage as ps
 from manway.planning.trajectory import densify
 from manway.twin import constants as c
-from manway.twin.path_collision import _pairs
 from manway.twin.path_kinematics import PathKinematics
+from manway.twin.path_pairs import pairs_for
 from tests.twin import path_cases
 
 
@@ -53,7 +53,7 @@ def test_the_path_kinematics_are_mujocos(passages):
 def test_every_contact_mujoco_reports_is_a_screened_pair(holding):
     """The pairs the query bounds hold every pair MuJoCo's broad- and midphase let through."""
     ck = ps.PassageScene.nominal().checker(0.015, holding=holding)
-    pairs = _pairs(ck)
+    pairs = pairs_for(ck)
     side = {int(g): i for i, g in enumerate(ck._side)}
     other = {int(g): j for j, g in enumerate(pairs.others)}
     selfs = {tuple(p) for p in pairs.self_pairs.tolist()}

@@ -20,6 +20,9 @@ class Settings(BaseSettings):
     # the 3D view's own viser server, on loopback only (browsers use the console's /viser/);
     # 0: any free port, else this one or the next free one
     viser_port: int = Field(0, ge=0, le=65535)
+    # the stop line (server/stopline): POST /estop on a port and in a process of its own, on the
+    # console's host; None: the console's port + 1, 0: not served
+    stop_port: int | None = Field(None, ge=0, le=65535)
     viewer: bool = True  # serve the live 3D view (viser)
     viewer_max_clients: int = Field(8, ge=1, le=256)  # browsers on /viser at once; more get close 1013
     realtime_factor: float = Field(1.0, ge=0.0, le=100.0)  # sim s per wall s; 0 = as fast as possible
@@ -43,6 +46,14 @@ class Settings(BaseSettings):
     max_body_bytes: int = Field(1_000_000, ge=1024)  # larger request bodies get 413
     telemetry_hz: float = Field(50.0, gt=0.0, le=500.0)
     telemetry_max_clients: int = Field(32, ge=1, le=1024)  # without the token; as many again with it
+    telemetry_max_per_client: int = Field(8, ge=1, le=1024)  # without the token, from one address
+    # work without the token (server/api/limits.py), per client address and in all: HTTP
+    # requests in progress (a pipelined one waits its turn inside its connection), long polls
+    # of /api/events; more get 429 with Retry-After. The e-stop is never counted nor refused
+    reads_per_client: int = Field(16, ge=1, le=10_000)
+    reads_total: int = Field(128, ge=1, le=100_000)
+    long_polls_per_client: int = Field(4, ge=1, le=10_000)
+    long_polls_total: int = Field(32, ge=1, le=100_000)
     ws_max_msgs_per_s: float = Field(50.0, gt=0.0, le=10_000.0)  # per command socket; e-stops never count
     # the server's doors: a connection must finish a request's headers within header_timeout_s
     # (silent and trickling connections are closed) and a body within body_timeout_s (408);
@@ -59,6 +70,12 @@ class Settings(BaseSettings):
     # the twin's scene: the clean testbed, or with the distractor set (twin/distractors.py:
     # tools, cables, a second structure laid out from the seed, and the occluders)
     scene: Literal["nominal", "distractors"] = "nominal"
+
+    def stop_line_port(self) -> int | None:
+        """The stop line's port, or None when it is not served."""
+        if self.stop_port == 0:
+            return None
+        return self.stop_port if self.stop_port is not None else (self.port + 1 if self.port < 65535 else None)
 
     def allowed_host_names(self) -> set[str]:
         if self.allowed_hosts is not None:

@@ -4,6 +4,7 @@ middleware."""
 
 from __future__ import annotations
 
+import asyncio
 import secrets
 from contextlib import asynccontextmanager
 
@@ -15,7 +16,9 @@ from fastapi_offline import FastAPIOffline
 
 from manway.server.api import errors, viewer_proxy
 from manway.server.api.command_ws import command_ws
+from manway.server.api.event_wait import EventSignal
 from manway.server.api.idempotency import Idempotency
+from manway.server.api.limits import Caps, ReadLimits
 from manway.server.api.routes import ROUTERS
 from manway.server.api.security import BodyLimit, HostCheck, SecurityHeaders, Timing, document_access
 from manway.server.api.telemetry import Broadcaster, telemetry_ws
@@ -38,7 +41,24 @@ def create_app(settings: Settings | None = None, handlers=None) -> FastAPI:
         console = Console(settings, load_components(settings.perception_method), handlers)
         console.start()
         app.state.console = console
+        line_port = settings.stop_line_port()
+        if line_port is not None:  # the stop on its own path (server/stopline)
+            from manway.server.stopline.supervisor import StopLine
+
+            line = StopLine(settings.host, line_port, token, console.on_line_stop,
+                            hosts=sorted(settings.allowed_host_names()),
+                            origins=sorted(settings.allowed_ws_origins()), console_port=settings.port,
+                            on_event=console.push_event)
+            try:
+                line.start()
+            except RuntimeError:
+                line.close()
+                console.close()
+                raise
+            console.attach_stop_line(line)
         app.state.idempotency = Idempotency(console.log)
+        app.state.event_signal = EventSignal(asyncio.get_running_loop())
+        console.listeners.append(app.state.event_signal.notify)
         app.state.camera = CameraImages(console.sim)
         app.state.broadcaster = Broadcaster(console, settings.telemetry_hz)
         app.state.broadcaster.start()
@@ -60,6 +80,8 @@ def create_app(settings: Settings | None = None, handlers=None) -> FastAPI:
                 app.state.viewer.stop()
             await app.state.broadcaster.stop()
             console.close()
+            if console.stop_line is not None:
+                console.stop_line.close()
 
     from manway.server.api.schemas import ErrorOut
 
@@ -99,6 +121,10 @@ def create_app(settings: Settings | None = None, handlers=None) -> FastAPI:
 
     app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins, allow_methods=["GET", "POST"],
                        allow_headers=["Authorization", "Content-Type", "Idempotency-Key"])
+    app.state.read_caps = Caps("requests", settings.reads_per_client, settings.reads_total, "READS")
+    app.state.long_poll_caps = Caps("long polls", settings.long_polls_per_client, settings.long_polls_total,
+                                    "LONG_POLLS")
+    app.add_middleware(ReadLimits, caps=app.state.read_caps, token=token)
     app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes, timeout_s=settings.body_timeout_s)
     app.add_middleware(Timing, sink=lambda: app.state.console.rest_latency_ms)
     app.add_middleware(SecurityHeaders)

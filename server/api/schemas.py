@@ -157,13 +157,28 @@ class NavigationGoto(Strict):
 
 # --- responses ------------------------------------------------------------------------------------
 class Alarm(BaseModel):
-    source: Literal["run_log"]
-    kind: Literal["unwritable", "proof"] = Field(description="unwritable: commits fail now (rows wait, in order); "
-                                                             "proof: the log failed its check at start")
+    source: Literal["run_log", "stop_line"]
+    kind: Literal["unwritable", "proof", "down", "stalled"] = Field(
+        description="run_log unwritable: commits fail now (rows wait, in order); proof: the log failed its check "
+                    "at start. stop_line down: its process died (restarted by the console); stalled: its "
+                    "heartbeat is late")
     reason: str | None
     since: float | None = Field(description="since when [s since the epoch]")
     first_bad_id: int | None = Field(description="proof: the first row that fails it")
     pending_rows: int | None = Field(description="unwritable: rows waiting to be written")
+
+
+class StopLineOut(BaseModel):
+    state: Literal["up", "stalled", "down"] = Field(description="up: serving, its heartbeat fresh")
+    host: str
+    port: int = Field(description="POST http://<host>:<port>/estop stops the robot (no token needed)")
+    pid: int | None
+    since: float | None = Field(description="down since [s since the epoch]")
+    restarts: int = Field(description="times the console restarted it after it died")
+    last_exit: str | None = Field(description="how it last ended")
+    heartbeat_age_s: float | None
+    latched: bool = Field(description="a stop on the line holds until POST /api/reset (with the token)")
+    seq: int = Field(description="stops latched on the line since the console started")
 
 
 class Health(BaseModel):
@@ -171,6 +186,8 @@ class Health(BaseModel):
     sim_running: bool
     task_state: TaskState
     alarms: list[Alarm] = Field(description="what needs the operator's attention; empty when all is well")
+    stop_line: StopLineOut | None = Field(description="the stop on its own path (docs/stop-path.md); null when not "
+                                                      "served (MANWAY_STOP_PORT=0)")
 
 
 class AuthOut(BaseModel):

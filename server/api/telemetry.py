@@ -4,8 +4,9 @@ One producer builds a frame at ``telemetry_hz`` and encodes it once; every clien
 own queue of length one and its own sender task, so a slow or stalled client only ever
 holds the latest frame and never delays the others; one that stops reading altogether is
 closed by the server's keep-alive pings (``serve.py``). At most ``telemetry_max_clients``
-clients without the token at once, and as many again with it, so strangers on loopback
-cannot crowd the operator out; the one beyond a cap is closed with 1013 (try again later).
+clients without the token at once (``telemetry_max_per_client`` of them from one address),
+and as many again with it, so strangers on loopback cannot crowd the operator out; the one
+beyond a cap is closed with 1013 (try again later).
 """
 
 from __future__ import annotations
@@ -20,8 +21,8 @@ from manway.server.api.security import origin_ok, reads_open, token_ok, ws_token
 
 
 class Client:
-    def __init__(self, ws: WebSocket, authed: bool):
-        self.ws, self.authed = ws, authed
+    def __init__(self, ws: WebSocket, authed: bool, host: str | None = None):
+        self.ws, self.authed, self.host = ws, authed, host
         self.queue: asyncio.Queue[str] = asyncio.Queue(maxsize=1)
         self.sent = 0
         self.dropped = 0
@@ -91,7 +92,12 @@ async def telemetry_ws(ws: WebSocket) -> None:
         await ws.close(code=1013, reason=f"telemetry has its {cap} clients {'with' if authed else 'without'} the "
                                          "token (MANWAY_TELEMETRY_MAX_CLIENTS); try again later")
         return
-    client = Client(ws, authed)
+    per = settings.telemetry_max_per_client
+    if not authed and sum(not c.authed and c.host == host for c in bc.clients) >= per:
+        await ws.close(code=1013, reason=f"telemetry has {per} clients from {host} without the token "
+                                         "(MANWAY_TELEMETRY_MAX_PER_CLIENT); try again later")
+        return
+    client = Client(ws, authed, host)
     bc.clients.add(client)
 
     async def drain() -> None:  # notice a disconnect; telemetry clients send nothing we need

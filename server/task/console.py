@@ -138,10 +138,44 @@ class Console:
         self.rest_latency_ms: deque[float] = deque(maxlen=10_000)
         self.started = time.time()
         self._stop_pool = ThreadPoolExecutor(4, thread_name_prefix="manway-stop")
+        self.stop_line = None  # the supervised stop line (server/stopline), when served
+        self._line_handled = 0
+        self.line_latency_ms: deque[float] = deque(maxlen=10_000)  # line stops: received to applied
 
     def start(self) -> None:
         self.sim.start()
         self.clearance.start()
+
+    def attach_stop_line(self, line) -> None:
+        """Serve the stop line ``line`` (a started :class:`server.stopline.supervisor.StopLine`):
+        the twin reads its latch before every physics step; its stops become ESTOP here."""
+        self.stop_line = line
+        self.sim.attach_stop_line(line.latch)
+        self._line_handled = line.latch.seq()
+
+    def on_line_stop(self) -> None:
+        """A stop latched on the line (the supervisor's thread): applied to the twin at once
+        if it is free (else its stepping thread has, or will before its next step), then
+        ESTOP, then the log row, queued: the line has answered long before."""
+        rec = self.stop_line.latch.last() if self.stop_line is not None else None
+        if rec is None or rec.seq <= self._line_handled:
+            return
+        self._line_handled = rec.seq
+        self.sim.apply_line_stop_now()
+        self.machine.stop_now(rec.t_received)
+        stop = self.machine.record_stop()
+        line = self.sim.last_line_stop if (self.sim.last_line_stop or {}).get("seq") == rec.seq else {}
+        if line:
+            self.line_latency_ms.append(line["latency_ms"])
+        self.log.record("command", "estop", {
+            "via": "stop_line", "from": rec.source, "token_ok": rec.token_ok, "seq": rec.seq,
+            "receive_to_latch_ms": rec.receive_to_latch_ms, "latch_to_applied_ms": line.get("latch_to_applied_ms"),
+            "latency_ms": line.get("latency_ms", stop["latency_ms"]), "steps_after": 0,
+            "applied_by": line.get("applied_by")}, run_id=self.machine.log_run_id)
+
+    def stop_line_status(self) -> dict | None:
+        """The stop line's state (``StopLine.status``), or None when it is not served."""
+        return None if self.stop_line is None else self.stop_line.status()
 
     def close(self) -> None:
         self.machine._cancel.set()
@@ -385,6 +419,12 @@ class Console:
         if not st["writable"]:
             out.append({"source": "run_log", "kind": "unwritable", "reason": st["reason"], "since": st["failing_since"],
                         "first_bad_id": None, "pending_rows": st["pending_rows"]})
+        line = self.stop_line_status()
+        if line is not None and line["state"] != "up":
+            out.append({"source": "stop_line", "kind": line["state"], "since": line["since"],
+                        "reason": f"the stop line on port {line['port']} is {line['state']}"
+                                  + (f" ({line['last_exit']})" if line["last_exit"] else "")
+                                  + "; POST /api/estop still stops", "first_bad_id": None, "pending_rows": None})
         p = self.log.proof
         if not p["ok"]:
             out.append({"source": "run_log", "kind": "proof", "reason": p["reason"], "since": self.started,

@@ -461,6 +461,7 @@ class TaskMachine:
             if self.state == TaskState.ESTOP:
                 with self.sim.access() as twin:
                     self.sim.set_base_deadline(None)
+                    self.sim.release_line()  # the stop line's latch too (its stops applied so far)
                     if twin.stopped:
                         twin.release_stop()
                     self.sim.clear_alarm()

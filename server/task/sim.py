@@ -47,6 +47,11 @@ class SimLoop:
         self._stop_req_t = 0.0
         self._steps_since_req = 0
         self.last_stop: dict | None = None  # when the last request was applied
+        # the stop line's latch (server/stopline/latch.py), read before every physics step
+        self.stop_line = None
+        self._line_seen = 0  # the newest line stop applied to the twin
+        self._line_released = 0  # the newest released by an authorised reset
+        self.last_line_stop: dict | None = None
         self._external = 0  # controllers stepping the twin themselves (see ``external``)
         self.on_step: list[Callable[[Twin], None]] = []  # called under the lock after stepping
         self.alarm: str | None = None  # a watchdog's reason to stop (e.g. the dam dropped)
@@ -105,6 +110,8 @@ class SimLoop:
     def _step_checked(self, n: int) -> None:
         """``n`` physics steps, applying a pending e-stop before each (under the lock)."""
         for _ in range(n):
+            if self.stop_line is not None:
+                self._check_line()
             if self._stop_req.is_set():
                 self._apply_stop()
             self.twin.step(1)
@@ -158,8 +165,62 @@ class SimLoop:
 
     @property
     def stop_pending(self) -> bool:
-        """An e-stop was requested or applied (the twin is stopped); call under access."""
-        return self._stop_req.is_set() or self.twin.stopped
+        """An e-stop was requested or applied (the twin is stopped), or the stop line holds
+        one; call under access."""
+        return self._stop_req.is_set() or self.twin.stopped or self.line_latched
+
+    # --- the stop line (server/stopline) --------------------------------------------------
+    def attach_stop_line(self, latch) -> None:
+        """Read ``latch`` (a :class:`server.stopline.latch.Latch`) before every physics step
+        from now on: a new stop there is applied as :meth:`request_stop` applies one, and
+        the twin is held stopped while it is latched (until :meth:`release_line`)."""
+        with self.access():
+            self.stop_line = latch
+            self._line_seen = self._line_released = latch.released
+
+    @property
+    def line_latched(self) -> bool:
+        """The stop line holds a stop that no authorised reset has released (no lock)."""
+        line = self.stop_line
+        return line is not None and line.seq() > self._line_released
+
+    def _check_line(self) -> None:  # under the lock
+        seq = self.stop_line.seq()
+        if seq != self._line_seen:
+            self._apply_line_stop(seq)
+        elif seq > self._line_released and not self.twin.stopped:  # latched: whatever lifted it, stop again
+            self._base_until = None
+            self.twin.stop()
+
+    def _apply_line_stop(self, seq: int) -> None:  # under the lock
+        self._base_until = None
+        self.twin.stop()
+        t = time.perf_counter()
+        self._line_seen = seq
+        self.stop_line.applied(seq, t)
+        rec = self.stop_line.last()
+        if rec is not None and rec.seq == seq:
+            self.last_line_stop = {"seq": seq, "receive_to_latch_ms": rec.receive_to_latch_ms,
+                                   "latch_to_applied_ms": (t - rec.t_latched) * 1000.0,
+                                   "latency_ms": (t - rec.t_received) * 1000.0, "steps_after": 0,
+                                   "applied_by": threading.current_thread().name}
+
+    def apply_line_stop_now(self) -> bool:
+        """Apply a new line stop at once if the twin is free (never waits); whether it did."""
+        if self.stop_line is None or not self.lock.acquire(blocking=False):
+            return False
+        try:
+            self._check_line()
+            return True
+        finally:
+            self.lock.release()
+
+    def release_line(self) -> None:
+        """Release the line stops applied so far (the authorised reset; call under access).
+        One latched after them, not yet applied, still stops the twin at the next step."""
+        if self.stop_line is not None:
+            self._line_released = self._line_seen
+            self.stop_line.release(self._line_seen)
 
     def _apply_stop(self) -> None:  # under the lock
         self._base_until = None
@@ -302,7 +363,7 @@ class LockstepTwin:
         an e-stop requested or applied, or the loop stopped."""
         sim = self._sim
         return ((self._cancel is not None and self._cancel.is_set()) or sim._stop_req.is_set()
-                or sim.twin.stopped or not sim.running)
+                or sim.twin.stopped or sim.line_latched or not sim.running)
 
     def __getattr__(self, name: str):
         value = getattr(self._sim.twin, name)

@@ -27,7 +27,8 @@ def api(server):
 
 
 def test_reads_answer_typed_records(api):
-    assert api.health() == models.Health(status="ok", sim_running=True, task_state=models.TaskState.IDLE, alarms=[])
+    assert api.health() == models.Health(status="ok", sim_running=True, task_state=models.TaskState.IDLE, alarms=[],
+                                         stop_line=None)  # the test consoles serve no stop line
     assert api.auth().token_ok is True
     comps = api.components()
     assert set(comps) >= {"perception", "policy"} and all(isinstance(v, models.ComponentOut) for v in comps.values())

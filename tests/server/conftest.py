@@ -17,6 +17,7 @@ HOME_Q = keyframe_arm_q("home").tolist()  # [rad], from the MJCF
 
 def settings(tmp_path, **kw) -> Settings:
     base = dict(realtime_factor=0.0, token=TOKEN, db_path=str(tmp_path / "runs.sqlite3"), viewer=False,
+                stop_port=0,  # the stop line where a test asks for it (tests/server/stopline)
                 allowed_hosts=["testserver", "localhost"])  # TestClient's Host
     return Settings(**{**base, **kw})
 
@@ -146,7 +147,7 @@ def start_server(tmp_path, module: str = "manway.cli", **env):
 
     port = free_port()
     full = {**os.environ, "MUJOCO_GL": "egl", "MANWAY_TOKEN": TOKEN, "MANWAY_REALTIME_FACTOR": "0",
-            "MANWAY_VIEWER": "false",
+            "MANWAY_VIEWER": "false", "MANWAY_STOP_PORT": "0",
             "MANWAY_DB_PATH": str(tmp_path / "runs.sqlite3"), **{k: str(v) for k, v in env.items()}}
     log = open(tmp_path / f"serve-{port}.log", "w")
     args = ["serve", "--host", "127.0.0.1", "--port", str(port)] if module == "manway.cli" else [str(port)]

@@ -105,3 +105,42 @@ def test_render_off_the_lock_lets_the_loop_run(sim):
     assert frame.color.shape == (720, 1280, 3) and frame.depth.shape == (720, 1280)
     print(f"render {render_s * 1000:.0f} ms, longest lock wait {max(waits) * 1000:.1f} ms")
     assert max(waits) < render_s / 2
+
+
+def test_the_stop_lines_latch_is_applied_before_a_step_and_held_until_released(tmp_path):
+    """The latch (server/stopline/latch.py) written as the line writes it: the next physics
+    step stops the twin; whatever lifts the twin's stop, the next step stops it again, until
+    release_line; a stop latched after the release stops it anew."""
+    from manway.server.stopline import latch as latch_mod
+    from manway.server.task.sim import SimLoop
+    from manway.twin.twin import Twin
+
+    path = str(tmp_path / "latch")
+    latch_mod.create(path)
+    line, console_side = latch_mod.Latch(path), latch_mod.Latch(path)
+    twin = Twin()
+    try:
+        sim = SimLoop(twin, realtime_factor=0.0, lockstep=True)
+        sim.attach_stop_line(console_side)
+        with sim.access():
+            sim._step_checked(1)
+            assert not twin.stopped
+            line.latch(time.perf_counter(), False, "127.0.0.1:1")
+            assert sim.line_latched and sim.stop_pending
+            sim._step_checked(1)
+            assert twin.stopped and sim.last_line_stop["seq"] == 1
+            assert console_side.applied_record()[0] == 1
+            twin.release_stop()  # e.g. a scene reset lifted it: the latch still holds
+            sim._step_checked(1)
+            assert twin.stopped
+            sim.release_line()
+            twin.release_stop()
+            sim._step_checked(3)
+            assert not twin.stopped and not sim.line_latched and line.released == 1
+            line.latch(time.perf_counter(), True, "127.0.0.1:2")
+            sim._step_checked(1)
+            assert twin.stopped and sim.last_line_stop["seq"] == 2
+    finally:
+        twin.close()
+        line.close()
+        console_side.close()

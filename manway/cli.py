@@ -220,6 +220,13 @@ def build_parser() -> argparse.ArgumentParser:
                         "(default: none)")
     b.add_argument("--scenes", type=int, default=None, help="perception: scenes (default 30)")
     b.add_argument("--cycles", type=int, default=None, help="soak: run/stop/reset cycles (default 100)")
+    b.add_argument("--seconds", type=float, default=None, help="server: seconds per measure and flood (default 20)")
+    b.add_argument("--cpu-load", type=int, default=None,
+                   help="server: this many busy-loop processes (nice 0) run meanwhile; then only the stop path's "
+                        "floods are measured")
+    b.add_argument("--floods", default=None,
+                   help="server: the stop path alone under these floods (comma-separated: quiet, pipelined, "
+                        "long_polls, read_sockets, exhaustion, command_flood; default all)")
     b.add_argument("--figure", default=None,
                    help="perception: Fig. 8-like PNG (default: perception_icp.png in --out, else none)")
     b.add_argument("--shift", action="store_true",

@@ -251,9 +251,196 @@ def _finish(proc: subprocess.Popen) -> dict:
         return {"attacker_failed": True, "attacker_exit": proc.returncode, "attacker_said": lines[-1][-500:]}
 
 
+# --- the stop path under the floods of issue #28 ---------------------------------------------
+STOP_FLOODS = ("quiet", "pipelined", "long_polls", "read_sockets", "exhaustion", "command_flood")
+LINE_GOAL_MS = {"idle_p99": 10.0, "load_p99": 50.0}  # the issue's goals for the stop line's round trip
+
+
+def _pct3(v) -> dict:
+    a = np.asarray([x for x in v if x is not None], float)
+    if not a.size:
+        return {"p50": None, "p99": None, "max": None, "n": 0}
+    return {"p50": float(np.percentile(a, 50)), "p99": float(np.percentile(a, 99)), "max": float(a.max()),
+            "n": int(a.size)}
+
+
+def _flood_args(name: str, url: str, seconds: float) -> list[str] | None:
+    tail = ["--seconds", str(seconds)]
+    return {"quiet": None,
+            "pipelined": ["pipelined", url, "--connections", "20", "--depth", "32", *tail],
+            "long_polls": ["longpoll", url, "--polls", "1000", *tail],
+            "read_sockets": ["sockets", url, "--sockets", "20", "--rate", "100", *tail],
+            "exhaustion": ["exhaust", url, "--silent", str(SILENT), "--unread", str(UNREAD), *tail],
+            "command_flood": ["flood", url, "--token", TOKEN, "--rate", str(FLOOD_RATE), *tail]}[name]
+
+
+def _http(host: str, port: int, method: str, path: str, body: bytes = b"", timeout_s: float = 10.0):
+    """One request over a new TCP connection: (round trip [ms], status (0: no answer), JSON)."""
+    import http.client
+    import json
+
+    t0 = time.perf_counter()
+    conn = http.client.HTTPConnection(host, port, timeout=timeout_s)
+    try:
+        conn.request(method, path, body=body, headers={"Content-Length": str(len(body))} if body else {})
+        r = conn.getresponse()
+        data = r.read()
+        rtt = (time.perf_counter() - t0) * 1000
+        try:
+            return rtt, r.status, json.loads(data)
+        except ValueError:
+            return rtt, r.status, None
+    except OSError:
+        return (time.perf_counter() - t0) * 1000, 0, None
+    finally:
+        conn.close()
+
+
+def _line_applied(host: str, port: int, seq: int, timeout_s: float = 2.0) -> float | None:
+    """The line stop ``seq``'s latch to its application in the twin [ms], as the line's
+    /health reports it (polled over new connections), or None when not applied in time."""
+    t_end = time.perf_counter() + timeout_s
+    while time.perf_counter() < t_end:
+        _, status, h = _http(host, port, "GET", "/health", timeout_s=timeout_s)
+        if status == 200 and h["applied_seq"] >= seq:
+            last = h.get("last") or {}
+            return last.get("latch_to_applied_ms") if last.get("seq") == seq else None
+        time.sleep(0.002)
+    return None
+
+
+def _runnable() -> float:
+    """Runnable tasks now (the 4th field of /proc/loadavg, less this reader), or the 1-min load."""
+    try:
+        with open("/proc/loadavg") as f:
+            return float(f.read().split()[3].split("/")[0]) - 1
+    except OSError:
+        return os.getloadavg()[0]
+
+
+def _stop_cycles(url: str, line: tuple[str, int], seconds: float, seed: int) -> dict:
+    """For ``seconds``: stops over the stop line and over ``POST /api/estop`` in turn, each
+    over a new TCP connection, each followed by an authorised reset."""
+    rng = random.Random(seed)
+    host, port = url.removeprefix("http://").split(":")
+    out: dict = {k: [] for k in ("line_rtt", "line_status", "receive_to_latch", "latch_to_applied", "rest_rtt",
+                                 "rest_status", "rest_server", "runnable")}
+    not_applied = 0
+    t_end = time.perf_counter() + seconds
+    with httpx.Client(base_url=url, headers={"Authorization": f"Bearer {TOKEN}"}, timeout=60) as c:
+        k = 0
+        while time.perf_counter() < t_end:
+            out["runnable"].append(_runnable())
+            if k % 2 == 0:
+                rtt, status, reply = _http(*line, "POST", "/estop")
+                out["line_rtt"].append(rtt)
+                out["line_status"].append(status)
+                if status == 200:
+                    out["receive_to_latch"].append(reply["receive_to_latch_ms"])
+                    lat = _line_applied(*line, reply["seq"])
+                    not_applied += lat is None
+                    out["latch_to_applied"].append(lat)
+                t_reset = time.perf_counter() + 10
+                while time.perf_counter() < t_reset:  # released once the console made it ESTOP
+                    c.post("/api/reset")
+                    _, st, h = _http(*line, "GET", "/health")
+                    if st == 200 and not h["latched"]:
+                        break
+                    time.sleep(0.02)
+            else:
+                rtt, status, lat = _estop_fresh_connection(url, TOKEN)
+                out["rest_rtt"].append(rtt)
+                out["rest_status"].append(status)
+                if lat is not None:
+                    out["rest_server"].append(lat)
+                c.post("/api/reset")
+            k += 1
+            time.sleep(rng.uniform(0.02, 0.1))
+    return {"line": {"round_trip_ms": _pct3(out["line_rtt"]), "receive_to_latch_ms": _pct3(out["receive_to_latch"]),
+                     "latch_to_applied_ms": _pct3(out["latch_to_applied"]), "stops": len(out["line_rtt"]),
+                     "denied": sum(st != 200 for st in out["line_status"]), "not_applied_within_2s": not_applied},
+            "rest": {"round_trip_ms": _pct3(out["rest_rtt"]), "server_ms": _pct3(out["rest_server"]),
+                     "stops": len(out["rest_rtt"]), "denied": sum(st != 200 for st in out["rest_status"])},
+            "runnable_tasks_mean": float(np.mean(out["runnable"])) if out["runnable"] else None}
+
+
+def _burners(n: int) -> list[subprocess.Popen]:
+    """``n`` busy-loop processes at nice 0: the background CPU load."""
+    def nice0() -> None:
+        try:
+            os.setpriority(os.PRIO_PROCESS, 0, 0)
+        except OSError:
+            pass
+    return [subprocess.Popen([sys.executable, "-c", "while True: pass"], preexec_fn=nice0) for _ in range(n)]
+
+
+def bench_stop_path(seconds: float, seed: int, cpu_load: int = 0, floods=STOP_FLOODS) -> dict:
+    """The stop over its own line and over ``POST /api/estop`` under each flood, with
+    ``cpu_load`` busy-loop processes running (started before the console, stopped after)."""
+    burners = _burners(cpu_load)
+    load_start = os.getloadavg()[0]
+    out: dict = {"cpu_load": {"burners": cpu_load, "burner_nice": 0 if cpu_load else None,
+                              "load_average_1min_at_start": load_start}, "floods": {}}
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            line_port = _port()
+            proc, url = serve(Path(tmp), MANWAY_REALTIME_FACTOR="1", MANWAY_STOP_PORT=str(line_port))
+            line = ("127.0.0.1", line_port)
+            try:
+                h = httpx.get(f"http://127.0.0.1:{line_port}/health", timeout=10).json()
+                out["line_priority"] = h["priority"]
+                if cpu_load:  # let the 1-minute load average climb towards the burners
+                    t_warm = time.perf_counter() + 30
+                    while time.perf_counter() < t_warm and os.getloadavg()[0] < 0.8 * cpu_load:
+                        time.sleep(1)
+                for i, name in enumerate(floods):
+                    print(f"bench server: the stop path, {name}, {seconds:.0f} s (load "
+                          f"{os.getloadavg()[0]:.1f})", file=sys.stderr)
+                    args = _flood_args(name, url, seconds + 3)
+                    attacker = _attacker(args) if args else None
+                    if attacker is not None:
+                        time.sleep(1.0)  # the flood in place
+                    res = _stop_cycles(url, line, seconds, seed + i)
+                    res["load_average_1min"] = os.getloadavg()[0]
+                    if attacker is not None:
+                        res["attacker"] = _finish(attacker)
+                    out["floods"][name] = res
+            finally:
+                proc.terminate()
+                try:
+                    proc.wait(20)
+                except subprocess.TimeoutExpired:
+                    out["console_shutdown"] = "killed: not down 20 s after SIGTERM"
+                    proc.kill()
+                    proc.wait(10)
+                out["serve_log_tail"] = (Path(tmp) / "serve.log").read_text()[-1500:]
+    finally:
+        for b in burners:
+            b.kill()
+        for b in burners:
+            b.wait(5)
+    out["cpu_load"]["load_average_1min_at_end"] = os.getloadavg()[0]
+    goal = LINE_GOAL_MS["load_p99"] if cpu_load else LINE_GOAL_MS["idle_p99"]
+    out["goal_line_p99_ms"] = goal
+    out["met"] = all(f["line"]["denied"] == 0 and f["line"]["round_trip_ms"]["p99"] is not None
+                     and f["line"]["round_trip_ms"]["p99"] <= goal for f in out["floods"].values())
+    return out
+
+
 def bench_server(args) -> dict:
     clients = getattr(args, "clients", None) or 20
     seconds = float(getattr(args, "seconds", None) or 20.0)
+    cpu_load = int(getattr(args, "cpu_load", None) or 0)
+    floods = getattr(args, "floods", None)
+    if floods or cpu_load:  # the stop path alone (issue #28): its floods, at this load
+        names = tuple(floods.split(",")) if floods else STOP_FLOODS
+        unknown = [n for n in names if n not in STOP_FLOODS]
+        if unknown:
+            from manway.twin.errors import UnknownNameError
+
+            raise UnknownNameError(f"unknown flood {unknown[0]!r}; expected some of {', '.join(STOP_FLOODS)}")
+        return {"stop_path": bench_stop_path(seconds, args.seed, cpu_load, names),
+                "load_average_1min": os.getloadavg()[0], "seconds": seconds}
     cycles = int(getattr(args, "trials", None) or 40)
     print(f"bench server: {clients} telemetry clients (1 stalled), {seconds:.0f} s, {cycles} e-stops",
           file=sys.stderr)
@@ -283,6 +470,7 @@ def bench_server(args) -> dict:
         finally:
             proc.terminate()
             proc.wait(10)
+    stop_path = bench_stop_path(seconds, args.seed)
     print(f"bench server: {len(rest_ms)} REST reads, {len(lat)} e-stops", file=sys.stderr)
     return {
         "clients": clients,
@@ -316,4 +504,6 @@ def bench_server(args) -> dict:
         "telemetry_hz_under_flood": flooded["telemetry_hz"],
         "health_ms_under_flood": flooded["health_ms"],
         "flood_seen": flood_seen,
+        # the stop line and /api/estop under each flood of issue #28 (no CPU load: --cpu-load N for that)
+        "stop_path": stop_path,
     }

@@ -8,8 +8,8 @@ import asyncio
 
 
 class EventSignal:
-    """``f = signal.arm()``, look, then ``await signal.wait(f, timeout_s)``: True when an
-    event came, False at the timeout."""
+    """``f = signal.arm()``, look at the events, then await ``f`` (with a timeout): it is
+    resolved by the next event; ``wait_done(f)`` after."""
 
     def __init__(self, loop: asyncio.AbstractEventLoop):
         self.loop = loop
@@ -33,15 +33,7 @@ class EventSignal:
         self._waiters.add(f)
         return f
 
-    async def wait(self, f: asyncio.Future, timeout_s: float) -> bool:
-        """Whether an event came (``f`` resolved) within ``timeout_s``."""
-        try:
-            return await asyncio.wait_for(f, timeout_s)
-        except TimeoutError:
-            return False
-        finally:
-            self._waiters.discard(f)
-
     def wait_done(self, f: asyncio.Future) -> None:
-        """Forget an armed future that is not awaited."""
+        """Forget an armed future (awaited or not)."""
         self._waiters.discard(f)
+        f.cancel()

@@ -186,8 +186,8 @@ class Health(BaseModel):
     sim_running: bool
     task_state: TaskState
     alarms: list[Alarm] = Field(description="what needs the operator's attention; empty when all is well")
-    stop_line: StopLineOut | None = Field(None, description="the stop on its own path (docs/stop-path.md); null when not "
-                                                      "served (MANWAY_STOP_PORT=0)")
+    stop_line: StopLineOut | None = Field(None, description="the stop on its own path (docs/stop-path.md); null "
+                                                            "when not served (MANWAY_STOP_PORT=0)")
 
 
 class AuthOut(BaseModel):

@@ -52,7 +52,8 @@ def uvicorn_config(app, settings: Settings, log_level: str = "info") -> uvicorn.
                             http=guarded_http(settings.header_timeout_s, cap),
                             ws_max_size=1 << 20, ws_max_queue=32, ws_ping_interval=settings.ws_ping_interval_s,
                             ws_ping_timeout=settings.ws_ping_interval_s,
-                            timeout_keep_alive=5, backlog=4096)
+                            timeout_keep_alive=5, backlog=4096,
+                            timeout_graceful_shutdown=5)  # long polls, sockets: never hold a shutdown
     redact_tokens_in_logs()  # after the Config: it sets uvicorn's logging up
     return config
 

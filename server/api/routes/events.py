@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import time
 from typing import Annotated
 
@@ -42,14 +43,25 @@ async def get_events(svc: Svc, request: Request, after: After = 0, timeout_s: Ti
 
 
 async def _wait(svc, request: Request, after: int, timeout_s: float) -> s.Events:
-    """Wait for an event after ``after`` (woken by the console, never polling)."""
+    """Wait for an event after ``after`` (woken by the console, never polling); a client
+    that goes away ends its wait at once (its cap's slot is free again)."""
     signal = request.app.state.event_signal
+    gone = asyncio.ensure_future(_disconnected(request))
     t_end = time.monotonic() + timeout_s
-    while True:
-        woken = signal.arm()
-        out = svc.events_after(after)
-        left = t_end - time.monotonic()
-        if out.events or left <= 0:
+    try:
+        while True:
+            woken = signal.arm()
+            out = svc.events_after(after)
+            left = t_end - time.monotonic()
+            if out.events or left <= 0 or gone.done():
+                signal.wait_done(woken)
+                return out
+            await asyncio.wait({woken, gone}, timeout=left, return_when=asyncio.FIRST_COMPLETED)
             signal.wait_done(woken)
-            return out
-        await signal.wait(woken, left)
+    finally:
+        gone.cancel()
+
+
+async def _disconnected(request: Request) -> None:
+    while (await request.receive())["type"] != "http.disconnect":
+        pass

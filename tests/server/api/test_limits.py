@@ -117,3 +117,22 @@ def test_read_sockets_are_capped_per_client_address(polls):
     code, reason, other_ok = asyncio.run(main())
     assert code == 1013 and "MANWAY_TELEMETRY_MAX_PER_CLIENT" in reason
     assert other_ok
+
+
+def test_a_long_poll_whose_client_left_frees_its_slot_at_once(polls):
+    import socket
+
+    host, port = polls.url.removeprefix("http://").split(":")
+    req = f"GET /api/events?after=1000000000&timeout_s=30 HTTP/1.1\r\nHost: {host}\r\n\r\n".encode()
+    gone = []
+    for _ in range(2):  # the client's two slots, then it hangs up
+        s = socket.create_connection((host, int(port)))
+        s.sendall(req)
+        gone.append(s)
+    time.sleep(0.3)
+    with httpx.Client(base_url=polls.url) as c:
+        assert c.get("/api/events", params={"after": 10**9, "timeout_s": 1}).status_code == 429
+        for s in gone:
+            s.close()
+        time.sleep(0.3)
+        assert c.get("/api/events", params={"after": 10**9, "timeout_s": 0.2}).status_code == 200

@@ -63,13 +63,14 @@ RUN PYTHONDONTWRITEBYTECODE=1 /opt/manway/bin/python -c 'import open3d, torch, m
 # key on another one (whoever copies the log's volume does not get the key that signs it);
 # caches in /tmp, so the container runs with a read-only root file system
 ENV PATH=/opt/manway/bin:$PATH MUJOCO_GL=egl PYOPENGL_PLATFORM=egl \
-    MANWAY_HOST=0.0.0.0 MANWAY_PORT=8000 \
+    MANWAY_HOST=0.0.0.0 MANWAY_PORT=8000 MANWAY_STOP_PORT=8001 \
     MANWAY_DB_PATH=/data/manway_runs.sqlite3 MANWAY_LOG_KEY_FILE=/keys/manway_runs.key \
     HOME=/home/manway MPLCONFIGDIR=/tmp/matplotlib XDG_CACHE_HOME=/tmp/cache PYTHONDONTWRITEBYTECODE=1
 USER manway:manway
 WORKDIR /data
 VOLUME ["/data", "/keys"]
-EXPOSE 8000
+# 8000: the console; 8001: the stop line (POST /estop, a process of its own: docs/stop-path.md)
+EXPOSE 8000 8001
 # absolute paths: it works whatever the working directory, and follows MANWAY_PORT
 HEALTHCHECK --interval=10s --timeout=3s --start-period=120s --retries=3 \
     CMD ["/opt/manway/bin/python", "/opt/manway/healthcheck.py"]

@@ -11,6 +11,9 @@ services:
       # the console (REST, WebSockets, operator page, the 3D view at /viser/); any host port
       # works: the page's WebSockets are accepted from the address the browser used
       - "127.0.0.1:${MANWAY_HOST_PORT:-8000}:8000"
+      # the stop line (POST /estop in a process of its own, docs/stop-path.md): publish it on
+      # the same number, the page sends its stops to the port the console reports (8001)
+      - "127.0.0.1:8001:8001"
     environment:
       # set it to fix the command token (never printed then); unset, one is generated and
       # printed once in the log

@@ -11,7 +11,7 @@ const S = {
   token: sessionStorage.getItem("manway-token") || "", tokenOk: null,
   task: null, frame: null, frameAt: 0, linkUp: false, everUp: false, lostAt: null,
   serviceStarted: null, lastSeq: 0, taskKey: "", history: null, expected: {}, clockOffset: 0,
-  fetching: false, refetch: false, camBusy: false, camAt: 0, keySeq: 0, lastStop: 0,
+  fetching: false, refetch: false, camBusy: false, camAt: 0, keySeq: 0, lastStop: 0, stopPort: null,
 };
 window.manway = S;
 window.manwayTelemetryFrames = 0;
@@ -53,6 +53,38 @@ function addTimeline(text, cls, t) {
 }
 
 // --- the stop -----------------------------------------------------------------------------
+// Each press goes two ways at once: POST /api/estop, and the stop line (its own port and
+// process, docs/stop-path.md) as a simple CORS POST (text/plain: no preflight), with the
+// token in the body when the page has one (recorded, not needed). Whichever arrives first
+// stops the robot; the other is harmless.
+async function refreshStopLine() {
+  const r = await api("GET", "/api/health");
+  if (r.ok) S.stopPort = r.data.stop_line ? r.data.stop_line.port : null;
+}
+async function lineStop() {
+  if (!S.stopPort) return { ok: false, status: 0, data: null, via: "line" };
+  try {
+    const r = await fetch(`${location.protocol}//${location.hostname}:${S.stopPort}/estop`, {
+      method: "POST", mode: "cors", cache: "no-store", headers: { "Content-Type": "text/plain" },
+      body: S.token ? "token=" + S.token : "",
+    });
+    let data = null;
+    try { data = await r.json(); } catch (e) { data = null; }
+    return { ok: r.ok, status: r.status, data, via: "line" };
+  } catch (e) {
+    return { ok: false, status: 0, data: null, via: "line" };
+  }
+}
+function firstOk(promises) {  // the first answer that is ok, else the first path's (the console's) failure
+  return new Promise((resolve) => {
+    const got = [];
+    promises.forEach((p, i) => p.then((x) => {
+      got[i] = x;
+      if (x.ok) resolve(x);
+      else if (got.filter(Boolean).length === promises.length) resolve(got[0]);
+    }));
+  });
+}
 async function estop(source) {
   const now = performance.now();
   if (now - S.lastStop < 150) return; // one stop per press
@@ -60,12 +92,18 @@ async function estop(source) {
   const reply = $("estop-reply");
   reply.textContent = "E-STOP sent…";
   reply.classList.remove("hidden");
-  const r = await api("POST", "/api/estop");
+  const r = await firstOk([api("POST", "/api/estop").then((x) => ({ ...x, via: "api" })), lineStop()]);
   const took = performance.now() - now;
-  if (r.ok) {
+  if (r.ok && r.via === "line") {
+    renderHeader({ state: "ESTOP", phase: S.task && S.task.phase });
+    reply.textContent = `STOPPED (stop line): latched ${F.num(r.data.receive_to_latch_ms, 2)} ms after the line received ` +
+      `the stop (answered in ${F.num(took, 0)} ms). Reset releases it; nothing moves until you choose.`;
+  } else if (r.ok) {
     renderHeader({ state: r.data.state, phase: S.task && S.task.phase });
     reply.textContent = `STOPPED: zero-velocity commands ${F.num(r.data.latency_ms, 1)} ms after the console received the stop ` +
       `(answered in ${F.num(took, 0)} ms). Reset releases it; nothing moves until you choose.`;
+  }
+  if (r.ok) {
     $("estop").classList.add("latched");
     addTimeline(`E-STOP (${source}): the robot is stopped.`, "bad");
     announce("E-STOP: the robot is stopped");
@@ -670,6 +708,8 @@ function wire() {
   setInterval(() => { renderBanner(); tickClocks(); }, 250);
   connect();
   checkToken();
+  refreshStopLine();
+  setInterval(refreshStopLine, 30000);  // the port, should the console be restarted with another
   setupViewer();
   refreshTask();
   refreshHistory();

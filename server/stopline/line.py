@@ -97,14 +97,20 @@ class Line:
             return self.hosts is None or name in self.hosts
 
     def _origin_ok(self, origin: str | None, host: str | None) -> bool:
-        """No Origin (not a browser), an allowed one, or the console's own page: the same
-        name as this request's Host, on the console's port."""
+        """No Origin (not a browser), an allowed one, or a page from the name this request
+        was sent to (the console's page: same host name, whatever port it was published on;
+        the Host itself is checked against the console's names, so a rebound name fails)."""
         if origin is None or origin in self.origins:
             return True
         if host is None:
             return False
-        name = host.rsplit(":", 1)[0] if not host.endswith("]") else host
-        return origin in {f"{scheme}://{name}:{self.console_port}" for scheme in ("http", "https")}
+        name = (host.rsplit(":", 1)[0] if not host.endswith("]") else host).lower()
+        try:
+            scheme, rest = origin.split("://", 1)
+        except ValueError:
+            return False
+        o_name = (rest.rsplit(":", 1)[0] if not rest.endswith("]") else rest).lower()
+        return scheme in ("http", "https") and o_name == name
 
     # --- HTTP -----------------------------------------------------------------------------
     async def handle(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:

@@ -106,7 +106,7 @@ def test_a_foreign_page_may_not_stop_and_the_console_page_gets_cors(console):
     r = httpx.post(line + "/estop", headers={"Origin": "http://evil.example"}, timeout=5)
     assert r.status_code == 403 and "access-control-allow-origin" not in r.headers
     assert httpx.get(line + "/health").json()["seq"] == seq
-    page = url  # the page's own origin: the console's scheme, name and port
+    page = url  # the page's own origin: the console's scheme and name (any port)
     r = httpx.post(line + "/estop", headers={"Origin": page, "Content-Type": "text/plain"}, content="token=wrong",
                    timeout=5)
     assert r.status_code == 200 and r.headers["access-control-allow-origin"] == page and not r.json()["token_ok"]

@@ -23,6 +23,10 @@ class Settings(BaseSettings):
     # the stop line (server/stopline): POST /estop on a port and in a process of its own, on the
     # console's host; None: the console's port + 1, 0: not served
     stop_port: int | None = Field(None, ge=0, le=65535)
+    # the console's scheduling priority, set at start before any thread (a negative nice needs
+    # root or CAP_SYS_NICE; refused, it stays as it was and says so): the robot's controller
+    # before the machine's other work. 0: unchanged
+    nice: int = Field(0, ge=-20, le=19)
     viewer: bool = True  # serve the live 3D view (viser)
     viewer_max_clients: int = Field(8, ge=1, le=256)  # browsers on /viser at once; more get close 1013
     realtime_factor: float = Field(1.0, ge=0.0, le=100.0)  # sim s per wall s; 0 = as fast as possible

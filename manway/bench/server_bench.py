@@ -319,46 +319,64 @@ def _runnable() -> float:
 
 
 def _stop_cycles(url: str, line: tuple[str, int], seconds: float, seed: int) -> dict:
-    """For ``seconds``: stops over the stop line and over ``POST /api/estop`` in turn, each
-    over a new TCP connection, each followed by an authorised reset."""
+    """For ``seconds``, at once: stops over the stop line back to back (each over a new TCP
+    connection, its application in the twin read back from the line; an authorised reset
+    every 2 s, from another thread, so the stops are not spaced by a flooded console), and
+    cycles of ``POST /api/estop`` (new connection) and reset. The line's client thread asks
+    for nice -10 (the operator's station is not this machine's load)."""
+    import threading
+
     rng = random.Random(seed)
-    host, port = url.removeprefix("http://").split(":")
     out: dict = {k: [] for k in ("line_rtt", "line_status", "receive_to_latch", "latch_to_applied", "rest_rtt",
                                  "rest_status", "rest_server", "runnable")}
-    not_applied = 0
+    state = {"not_applied": 0, "client_priority": None}
     t_end = time.perf_counter() + seconds
-    with httpx.Client(base_url=url, headers={"Authorization": f"Bearer {TOKEN}"}, timeout=60) as c:
-        k = 0
+    auth = {"Authorization": f"Bearer {TOKEN}"}
+
+    def line_stops() -> None:
+        from manway.server.stopline.supervisor import raise_thread_priority
+
+        state["client_priority"] = raise_thread_priority()
         while time.perf_counter() < t_end:
             out["runnable"].append(_runnable())
-            if k % 2 == 0:
-                rtt, status, reply = _http(*line, "POST", "/estop")
-                out["line_rtt"].append(rtt)
-                out["line_status"].append(status)
-                if status == 200:
-                    out["receive_to_latch"].append(reply["receive_to_latch_ms"])
-                    lat = _line_applied(*line, reply["seq"])
-                    not_applied += lat is None
-                    out["latch_to_applied"].append(lat)
-                t_reset = time.perf_counter() + 10
-                while time.perf_counter() < t_reset:  # released once the console made it ESTOP
-                    c.post("/api/reset")
-                    _, st, h = _http(*line, "GET", "/health")
-                    if st == 200 and not h["latched"]:
-                        break
-                    time.sleep(0.02)
-            else:
+            rtt, status, reply = _http(*line, "POST", "/estop")
+            out["line_rtt"].append(rtt)
+            out["line_status"].append(status)
+            if status == 200:
+                out["receive_to_latch"].append(reply["receive_to_latch_ms"])
+                lat = _line_applied(*line, reply["seq"])
+                state["not_applied"] += lat is None
+                out["latch_to_applied"].append(lat)
+            time.sleep(rng.uniform(0.02, 0.06))
+
+    def resets() -> None:
+        with httpx.Client(base_url=url, headers=auth, timeout=60) as c:
+            while time.perf_counter() < t_end:
+                time.sleep(2.0)
+                c.post("/api/reset")
+
+    def rest_stops() -> None:
+        with httpx.Client(base_url=url, headers=auth, timeout=60) as c:
+            while time.perf_counter() < t_end:
                 rtt, status, lat = _estop_fresh_connection(url, TOKEN)
                 out["rest_rtt"].append(rtt)
                 out["rest_status"].append(status)
                 if lat is not None:
                     out["rest_server"].append(lat)
                 c.post("/api/reset")
-            k += 1
-            time.sleep(rng.uniform(0.02, 0.1))
+                time.sleep(rng.uniform(0.02, 0.1))
+
+    threads = [threading.Thread(target=f) for f in (line_stops, resets, rest_stops)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(120)
+    with httpx.Client(base_url=url, headers=auth, timeout=60) as c:
+        c.post("/api/reset")
     return {"line": {"round_trip_ms": _pct3(out["line_rtt"]), "receive_to_latch_ms": _pct3(out["receive_to_latch"]),
                      "latch_to_applied_ms": _pct3(out["latch_to_applied"]), "stops": len(out["line_rtt"]),
-                     "denied": sum(st != 200 for st in out["line_status"]), "not_applied_within_2s": not_applied},
+                     "denied": sum(st != 200 for st in out["line_status"]),
+                     "not_applied_within_2s": state["not_applied"], "client_priority": state["client_priority"]},
             "rest": {"round_trip_ms": _pct3(out["rest_rtt"]), "server_ms": _pct3(out["rest_server"]),
                      "stops": len(out["rest_rtt"]), "denied": sum(st != 200 for st in out["rest_status"])},
             "runnable_tasks_mean": float(np.mean(out["runnable"])) if out["runnable"] else None}
@@ -377,6 +395,7 @@ def _burners(n: int) -> list[subprocess.Popen]:
 def bench_stop_path(seconds: float, seed: int, cpu_load: int = 0, floods=STOP_FLOODS) -> dict:
     """The stop over its own line and over ``POST /api/estop`` under each flood, with
     ``cpu_load`` busy-loop processes running (started before the console, stopped after)."""
+    sys.setswitchinterval(0.001)  # the measuring threads hand the GIL over fast
     burners = _burners(cpu_load)
     load_start = os.getloadavg()[0]
     out: dict = {"cpu_load": {"burners": cpu_load, "burner_nice": 0 if cpu_load else None,

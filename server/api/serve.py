@@ -58,6 +58,18 @@ def uvicorn_config(app, settings: Settings, log_level: str = "info") -> uvicorn.
     return config
 
 
+def set_priority(nice: int) -> str:
+    """The process's nice value (before any thread is started: they inherit it); what it got."""
+    import os
+
+    try:
+        os.setpriority(os.PRIO_PROCESS, 0, nice)
+        return f"Console priority: nice {nice}"
+    except (PermissionError, OSError):
+        return (f"Console priority: nice {os.getpriority(os.PRIO_PROCESS, 0)} (nice {nice} needs root or "
+                "CAP_SYS_NICE)")
+
+
 def raise_fd_limit() -> int:
     """Raise the soft limit on open files to the hard one (connections are files); returns it."""
     import resource
@@ -86,6 +98,8 @@ def serve(host: str | None = None, port: int | None = None, viser_port: int | No
     overrides = {k: v for k, v in (("host", host), ("port", port), ("viser_port", viser_port)) if v is not None}
     settings = Settings(**overrides)
     sys.setswitchinterval(0.001)  # hand the GIL over faster: an e-stop never waits 5 ms for it
+    if settings.nice:
+        print(set_priority(settings.nice), flush=True)
     raise_fd_limit()
     memory.limit_arenas()  # before the app's threads: freed memory stays in few arenas
     app = create_app(settings)

@@ -33,6 +33,17 @@ def latch_dir() -> str:
     return "/dev/shm" if os.path.isdir("/dev/shm") and os.access("/dev/shm", os.W_OK) else tempfile.gettempdir()
 
 
+def raise_thread_priority(nice: int = -10) -> str:
+    """Give the calling thread (Linux: nice is per thread) a higher priority where permitted
+    (root or CAP_SYS_NICE); what it got, in words. The supervisor's thread sleeps but for a
+    stop, so it costs the others nothing."""
+    try:
+        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), nice)
+        return f"nice {nice}"
+    except (PermissionError, OSError, AttributeError):
+        return "nice 0 (a higher priority needs CAP_SYS_NICE)"
+
+
 class StopLine:
     """The supervised stop-line process on ``host``:``port``. ``on_stop()`` is called on the
     supervisor's thread after every wake-up (and every 0.2 s): it reads the latch itself."""
@@ -51,6 +62,7 @@ class StopLine:
         self._on_stop, self._on_event = on_stop, on_event or (lambda e: None)
         self.proc: subprocess.Popen | None = None
         self.restarts = 0
+        self.thread_priority: str | None = None
         self.down_since: float | None = time.time()
         self.last_exit: str | None = None
         self._closing = threading.Event()
@@ -93,6 +105,7 @@ class StopLine:
         return None
 
     def _supervise(self) -> None:
+        self.thread_priority = raise_thread_priority()
         while not self._closing.is_set():
             proc = self.proc
             if proc is None:

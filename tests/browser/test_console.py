@@ -130,8 +130,12 @@ def test_without_a_token_the_page_watches_but_never_shows_a_green_live(service, 
         wait_text(pg, "#link", {"link: live, read-only"}, 10)
         assert "p-ok" not in pg.get_attribute("#link", "class") and pg.inner_text("#token-open") == "token: none"
         assert "No token" in pg.inner_text("#banner") and pg.is_disabled("#run-all")
-        pg.click("#estop")
-        wait_for("the refused stop", lambda: "E-STOP REFUSED (401)" in pg.inner_text("#estop-reply"), 10, pg)
+        pg.click("#estop")  # any station may stop (the stop line needs no token); releasing needs it
+        wait_for("the stop on the line", lambda: "STOPPED (stop line)" in pg.inner_text("#estop-reply"), 10, pg)
+        task_is(service, lambda t: t["state"] == "ESTOP", "ESTOP", 10)
+        assert httpx.post(service.url + "/api/reset", timeout=10).status_code == 401
+        assert httpx.post(service.url + "/api/reset", headers={"Authorization": f"Bearer {TOKEN}"},
+                          timeout=10).status_code == 200
     finally:
         pg.close()
 
@@ -222,8 +226,9 @@ def stop_during_insert(service, page, press, inside: bool) -> None:
             and httpx.get(service.url + "/api/state").json()["arm_moving"], "INSERT moving the arm", 180)
     press()
     wait_text(page, "#task-state", {"ESTOP"}, 10)
-    wait_for("the stop's own reply", lambda: page.inner_text("#estop-reply").startswith(
-        "STOPPED: zero-velocity commands"), 10, page)
+    wait_for("the stop's own reply (the console's or the stop line's, whichever came first)",
+             lambda: page.inner_text("#estop-reply").startswith(("STOPPED: zero-velocity commands",
+                                                                 "STOPPED (stop line): latched")), 10, page)
     time.sleep(0.5)
     s0 = httpx.get(service.url + "/api/state").json()
     time.sleep(0.5)

@@ -124,10 +124,11 @@ def create_app(settings: Settings | None = None, handlers=None) -> FastAPI:
     app.state.read_caps = Caps("requests", settings.reads_per_client, settings.reads_total, "READS")
     app.state.long_poll_caps = Caps("long polls", settings.long_polls_per_client, settings.long_polls_total,
                                     "LONG_POLLS")
-    app.add_middleware(ReadLimits, caps=app.state.read_caps, token=token)
     app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes, timeout_s=settings.body_timeout_s)
     app.add_middleware(Timing, sink=lambda: app.state.console.rest_latency_ms)
     app.add_middleware(SecurityHeaders)
-    app.add_middleware(HostCheck, names=settings.allowed_host_names())  # outermost: before anything
+    app.add_middleware(HostCheck, names=settings.allowed_host_names())
+    # outermost: a stranger's request beyond the caps costs as little as it can (429 at once)
+    app.add_middleware(ReadLimits, caps=app.state.read_caps, token=token)
     document_access(app, settings, ROUTERS)
     return app

@@ -30,3 +30,12 @@ def test_an_attacker_that_prints_no_result_is_reported():
     proc = subprocess.Popen([sys.executable, "-c", "print('ready'); raise SystemExit(3)"], stdout=subprocess.PIPE,
                             text=True)
     assert _finish(proc) == {"attacker_failed": True, "attacker_exit": 3}
+
+
+def test_the_floods_of_issue_28_count_what_the_server_answered(srv):
+    from manway.bench.attacks import long_polls, pipelined
+
+    piped = asyncio.run(pipelined(srv.url, connections=2, depth=4, seconds=1.0))
+    assert piped["pipelined_answered"] > 8 and piped["pipelined_answered_200"] == piped["pipelined_answered"]
+    polls = asyncio.run(long_polls(srv.url, polls=40, seconds=1.0))  # 4 may wait: the rest are refused, again
+    assert polls["long_poll_answered_429"] >= 36, polls

@@ -52,9 +52,22 @@ def uvicorn_config(app, settings: Settings, log_level: str = "info") -> uvicorn.
                             http=guarded_http(settings.header_timeout_s, cap),
                             ws_max_size=1 << 20, ws_max_queue=32, ws_ping_interval=settings.ws_ping_interval_s,
                             ws_ping_timeout=settings.ws_ping_interval_s,
-                            timeout_keep_alive=5, backlog=4096)
+                            timeout_keep_alive=5, backlog=4096,
+                            timeout_graceful_shutdown=5)  # long polls, sockets: never hold a shutdown
     redact_tokens_in_logs()  # after the Config: it sets uvicorn's logging up
     return config
+
+
+def set_priority(nice: int) -> str:
+    """The process's nice value (before any thread is started: they inherit it); what it got."""
+    import os
+
+    try:
+        os.setpriority(os.PRIO_PROCESS, 0, nice)
+        return f"Console priority: nice {nice}"
+    except (PermissionError, OSError):
+        return (f"Console priority: nice {os.getpriority(os.PRIO_PROCESS, 0)} (nice {nice} needs root or "
+                "CAP_SYS_NICE)")
 
 
 def raise_fd_limit() -> int:
@@ -85,6 +98,8 @@ def serve(host: str | None = None, port: int | None = None, viser_port: int | No
     overrides = {k: v for k, v in (("host", host), ("port", port), ("viser_port", viser_port)) if v is not None}
     settings = Settings(**overrides)
     sys.setswitchinterval(0.001)  # hand the GIL over faster: an e-stop never waits 5 ms for it
+    if settings.nice:
+        print(set_priority(settings.nice), flush=True)
     raise_fd_limit()
     memory.limit_arenas()  # before the app's threads: freed memory stays in few arenas
     app = create_app(settings)

@@ -9,10 +9,11 @@ from PIL import Image
 
 def test_parallel_requests_share_one_render_and_its_bytes(client):
     camera = client.app.state.camera
-    with ThreadPoolExecutor(20) as pool:
-        images = list(pool.map(lambda i: client.get(f"/api/camera/color.jpg?i={i}"), range(20)))
-    assert all(r.status_code == 200 and r.headers["content-type"] == "image/jpeg" for r in images)
-    assert camera.renders <= 3  # not twenty frames alive at once
+    n = client.app.state.settings.reads_per_client  # more at once from one address get 429 (test_limits)
+    with ThreadPoolExecutor(n) as pool:
+        images = list(pool.map(lambda i: client.get(f"/api/camera/color.jpg?i={i}"), range(n)))
+    assert n >= 8 and all(r.status_code == 200 and r.headers["content-type"] == "image/jpeg" for r in images)
+    assert camera.renders <= 3  # not a frame per request alive at once
     assert len({r.content for r in images}) <= camera.renders
     img = np.asarray(Image.open(io.BytesIO(images[0].content)))
     assert img.shape == (720, 1280, 3) and img.std() > 5  # a real scene, not a blank frame

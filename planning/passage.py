@@ -52,6 +52,35 @@ _DH_ALPHA, _DH_A, _DH_D, _DH_OFFSET = (c.DH_TABLE[:, k] for k in range(4))
 _CA, _SA = np.cos(_DH_ALPHA), np.sin(_DH_ALPHA)
 
 
+NOMINAL_GRASP_M = np.array([0.0, 0.0, c.DAM_SIZE_M[2] / 2])  # the dam's centre in the tool frame, as designed
+DAM_ATTACH_C = TARGET_SITE_C - SEAT_NORMAL_C * (c.DAM_SIZE_M[2] / 2)  # the dam's centre at its attach pose
+
+
+def grasp_target_c(grasp_m=NOMINAL_GRASP_M) -> np.ndarray:
+    """(3,) the TCP target [m] in C that puts a dam held at ``grasp_m`` (its centre in the
+    tool frame [m], e.g. as PICK measured it) at its attach pose, the tool at
+    :data:`TARGET_QUAT_C`: :data:`TARGET_SITE_C` for the nominal grasp."""
+    from manway.twin.transforms import quat_to_mat
+
+    g = check_finite("grasp_m", grasp_m, (3,))
+    return TARGET_SITE_C + quat_to_mat(TARGET_QUAT_C) @ (NOMINAL_GRASP_M - g)
+
+
+def dam_error(tcp_c: np.ndarray, tool_rot_c: np.ndarray, grasp_m=NOMINAL_GRASP_M) -> tuple[float, float]:
+    """The held dam's error to its attach pose: position [m] of its centre (the TCP at
+    ``tcp_c`` (3,) [m] in C, the tool's rotation ``tool_rot_c`` (3, 3), the dam at
+    ``grasp_m`` in the tool frame) and the tool's angle to the attach orientation [deg]."""
+    tcp = check_finite("tcp_c", tcp_c, (3,))
+    rot = check_finite("tool_rot_c", tool_rot_c, (3, 3))
+    g = check_finite("grasp_m", grasp_m, (3,))
+    from manway.twin.transforms import quat_to_mat
+
+    r_t = quat_to_mat(TARGET_QUAT_C)
+    cos = (np.trace(r_t.T @ rot) - 1.0) / 2.0
+    return (float(np.linalg.norm(tcp + rot @ g - DAM_ATTACH_C)),
+            float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))))
+
+
 def region_axes() -> np.ndarray:
     """(3, 3) rows: the seat plane's two axes and the back-off direction, in C."""
     e1 = np.array([np.cos(_SEAT_TILT), 0.0, np.sin(_SEAT_TILT)])

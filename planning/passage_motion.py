@@ -33,6 +33,11 @@ from manway.twin.errors import PlanningError, VerificationError
 METHODS = ("policy", "final_approach", "rrtconnect")
 FALLBACK_BUDGET_S = 5.0
 PLAN_MARGIN_M = 0.015  # the planner's validity margin (the policy's training margin)
+# INSERT's planned end must sit within half the seating tolerance (twin.constants.ATTACH_TOL_M,
+# 3 mm / 1 deg): the other half is left to the base's localisation (~1 mm at the seat), the
+# perceived compartment (~1 mm) and the arm's tracking. The policy settles within ~1-3 mm
+# of its target, so a frame further off is finished by the final approach (on the IK).
+PLAN_TOL_M, PLAN_TOL_DEG = 0.0015, 0.5
 
 
 @dataclass(frozen=True)
@@ -49,10 +54,17 @@ class PassageMotion:
 
 def plan_passage_motion(planner: PolicyPlanner, checker: CollisionChecker, target_c: np.ndarray,
                         q_start: np.ndarray | None = None, speed: float = 1.0,
-                        fallback_budget_s: float = FALLBACK_BUDGET_S, seed: int = 0) -> PassageMotion:
+                        fallback_budget_s: float = FALLBACK_BUDGET_S, seed: int = 0,
+                        accept_m: float = ps.SUCCESS_RADIUS_M, accept_deg: float = ps.SUCCESS_ANGLE_DEG
+                        ) -> PassageMotion:
     """See the module docstring. ``checker`` verifies (at its own margin) and, for the
     RRTConnect fallback, plans at :data:`PLAN_MARGIN_M`; ``q_start`` (6,) [rad] replaces
-    the path's first point (the arm's pose, within the caller's tolerance of home)."""
+    the path's first point (the arm's pose, within the caller's tolerance of home);
+    ``accept_m`` / ``accept_deg``: how near the target the policy's own last frame must be
+    for its path to be taken as it is (default the task's 10 mm / 3 deg; INSERT asks for
+    :data:`PLAN_TOL_M` / :data:`PLAN_TOL_DEG`, else the final approach ends on the target's
+    IK). Where the base stands is the planner's (:meth:`PolicyPlanner.set_base`): the
+    fallbacks' goal IK is taken there too."""
     target = np.asarray(target_c, float)
     tries: list[dict] = []
     planning_s = 0.0
@@ -74,10 +86,12 @@ def plan_passage_motion(planner: PolicyPlanner, checker: CollisionChecker, targe
         tries.append({"method": method, "ok": True, "planning_s": spent_s})
         return traj
 
-    own = planner.policy_path(ro)
+    own = planner.policy_path(ro, accept_m, accept_deg)
     traj = attempt("policy", None if own is None else own[0],
                    "the policy alone " + ("collided" if ro.collided else
-                                          f"ended {ro.dists.min() * 1000:.0f} mm from the target"), ro.policy_s)
+                                          f"ended {ro.dists.min() * 1000:.1f} mm / {ro.angles.min():.2f} deg from "
+                                          f"the target (it must within {accept_m * 1000:.1f} mm / {accept_deg:.1f} "
+                                          "deg)"), ro.policy_s)
     if traj is not None:
         return PassageMotion(traj, "policy", ro, planning_s, tuple(tries))
     t0 = time.perf_counter()

@@ -162,6 +162,24 @@ class PolicyPlanner:
                                                        success_angle_deg=stop_angle_deg))
         self.scene = self.core.scene
 
+    @property
+    def base_pose_c(self) -> np.ndarray:
+        """(3,) where the planner takes the base to stand: x [m], y [m], yaw [rad] in C."""
+        return np.array(self.scene.base_pose_c)
+
+    def set_base(self, base_pose_c) -> None:
+        """Plan for the base standing at ``base_pose_c`` (x [m], y [m], yaw [rad] in C; by
+        default the training pose :data:`planning.passage.BASE_POSE_C`): the rollout's
+        kinematics, its collision query and the final approach's IK take the arm where it
+        stands, so every entry of the goal-relative observation (the target, the tool's
+        orientation error, the distances to the opening, all in C) is the robot's actual
+        one. (Planning in the training pose's frame instead puts the arm's idea of the seat
+        off by the base's offset: 0.5 deg of yaw is ~12 mm at the seat.) Not re-entrant:
+        the caller holds one planner per plan (INSERT's lock)."""
+        scene = ps.PassageScene.at(self.core.scene.world_from_c, base_pose_c)
+        self.core.scene = self.scene = scene
+        self.core.checker.set_base_pose(*scene.base_pose_world())
+
     def rollout(self, p_target_c: np.ndarray) -> Rollout:
         """The policy alone from home towards the target (3,) [m] in C (module docstring)."""
         if self.config.observation == "goal":
@@ -305,14 +323,15 @@ class PolicyPlanner:
         return Rollout(target, qs, tcp, dists, angles, collided, passed, time.perf_counter() - t0,
                        time.process_time() - c0)
 
-    def policy_path(self, ro: Rollout) -> tuple[np.ndarray, np.ndarray, int] | None:
+    def policy_path(self, ro: Rollout, radius_m: float = ps.SUCCESS_RADIUS_M,
+                    angle_deg: float = ps.SUCCESS_ANGLE_DEG) -> tuple[np.ndarray, np.ndarray, int] | None:
         """The policy's own path (K, 6) [rad], its TCP (K, 3) [m], cut at its best frame
-        within 10 mm / 3 deg, and that frame; None unless the policy alone got there
-        without a collision."""
-        inside = (ro.dists < ps.SUCCESS_RADIUS_M) & (ro.angles < ps.SUCCESS_ANGLE_DEG)
+        within ``radius_m`` / ``angle_deg`` (default the task's 10 mm / 3 deg), and that
+        frame; None unless the policy alone got there without a collision."""
+        inside = (ro.dists < radius_m) & (ro.angles < angle_deg)
         if ro.collided or not inside.any():
             return None
-        score = ro.dists / ps.SUCCESS_RADIUS_M + ro.angles / ps.SUCCESS_ANGLE_DEG
+        score = ro.dists / radius_m + ro.angles / angle_deg
         j = int(np.flatnonzero(inside)[np.argmin(score[inside])])
         return ro.qs[: j + 1], ro.tcp[: j + 1], j
 

@@ -109,8 +109,17 @@ CUBOID_MAX_C = np.array([1.20, 0.90, 1.90])
 SEAT_TILT_DEG = 30.0
 SEAT_FACE_CENTER_C = np.array([0.3975, 0.12, 0.7697])
 SEAT_STANDOFF_M = 0.005  # dam face to seat face at the attach pose
-ATTACH_TOL_M = 0.010
-ATTACH_TOL_DEG = 3.0
+# The seating tolerance: the seat locks the dam (twin.Twin.try_attach) and ATTACH releases it
+# only within 3 mm / 1 deg of its attach pose. A nozzle dam seals on an elastomer ring
+# compressed against the nozzle's machined face: a segment that sits 3 mm off its locating
+# ring still engages its locking pins and keeps the seal's contact band on the face; 1 deg
+# over the segment's 0.25 m length opens a ~4 mm wedge at its far edge, about what the ring
+# takes up. (10 mm / 3 deg, the tolerance before, "locked" a segment that does not seal.)
+ATTACH_TOL_M = 0.003
+ATTACH_TOL_DEG = 1.0
+# What a perceived compartment pose may be off by before a plan on it is wrong (campaigns,
+# perception benches): the tolerance the attach had before; the seat itself is above.
+PERCEPTION_TOL_M, PERCEPTION_TOL_DEG = 0.010, 3.0
 # Dam segment and its stand (beside the robot's working position).
 DAM_SIZE_M = (0.25, 0.18, 0.03)
 DAM_MASS_KG = 2.5

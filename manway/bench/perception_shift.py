@@ -11,9 +11,9 @@ compartments (+-5 %, man-way 0.40 and 0.50 m), near (0.8 m), far (3.6-4 m) and o
 session (the check view included).
 
 Scored against the twin's truth: *correct* - the confirmed pose within the attach tolerance
-(10 mm / 3 deg, :data:`twin.constants.ATTACH_TOL_M`); *refused* - no pose; *wrong
-confident* - a confirmed pose outside it. ``single`` scores each session's first frame
-alone (the single-frame path: its gate's verdict and latency), and ``accepted_wrong``
+(10 mm / 3 deg, :data:`twin.constants.PERCEPTION_TOL_M`; the seat itself demands 3 mm /
+1 deg); *refused* - no pose; *wrong confident* - a confirmed pose outside it. ``single``
+scores each session's first frame alone (the single-frame path: its gate's verdict and latency), and ``accepted_wrong``
 counts every estimate any gate accepted outside the tolerance, confirmed or not.
 
 The moves are verified here as the benchmark can: the robot is put at the view only if the
@@ -34,7 +34,7 @@ import numpy as np
 
 from manway.twin import constants as c
 
-TOL_M, TOL_DEG = c.ATTACH_TOL_M, c.ATTACH_TOL_DEG
+TOL_M, TOL_DEG = c.PERCEPTION_TOL_M, c.PERCEPTION_TOL_DEG
 
 
 @dataclass(frozen=True)

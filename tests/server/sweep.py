@@ -6,6 +6,9 @@ from the real move and the twin's own truth: the compartment where the twin has 
 base where it stands. The components themselves are tested in their own modules.
 """
 
+import numpy as np
+
+from manway.server.task.localise import estimate
 from manway.server.task.models import (
     PHASES,
     AttachResult,
@@ -59,7 +62,8 @@ def _result(phase: Phase, twin, out, back):
         here = world(base)
         return NavigateResult(goal_w=here, final_pose_w=here, estimate_w=here, translation_error_m=0.0,
                               yaw_error_deg=0.0, sim_s=out.duration_s, corrections=0, path_length_m=0.0, contacts=0,
-                              error_rate_pct=NO_ERROR)
+                              error_rate_pct=NO_ERROR, localised=estimate(np.array([base]), np.zeros(3),
+                                                                          planar_of(t_c), 0.0)[1])
     if phase == Phase.PICK:
         return PickResult(segments=PickSegments(approach=seg, descend=seg, lift=seg, carry=seg),
                           grip_tcp_w=tuple(twin.tcp_pose()[0]), seal_gap_m=0.0, seal_tilt_deg=0.0,

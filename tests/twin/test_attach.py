@@ -22,7 +22,7 @@ def place_dam_at_seat(twin, offset_m=(0.0, 0.0, 0.0)):
 
 
 def test_dam_within_tolerance_locks_and_stays(twin):
-    place_dam_at_seat(twin, (0.004, -0.003, 0.002))
+    place_dam_at_seat(twin, (0.0015, -0.0015, 0.001))  # 2.3 mm: within the 3 mm seating tolerance
     result = twin.try_attach()
     assert result.locked and result.position_error_m < c.ATTACH_TOL_M
     start = twin.state().dam_pos
@@ -31,7 +31,7 @@ def test_dam_within_tolerance_locks_and_stays(twin):
     assert np.linalg.norm(twin.state().dam_pos - start) < 1e-3
 
 
-@pytest.mark.parametrize("offset", [(0.02, 0, 0), (0, 0.0, 0.015)])
+@pytest.mark.parametrize("offset", [(0.02, 0, 0), (0, 0.0, 0.015), (0.0035, 0.0, 0.0)])  # 3.5 mm: unseated
 def test_dam_outside_tolerance_is_not_locked_and_falls(twin, offset):
     place_dam_at_seat(twin, offset)
     result = twin.try_attach()

@@ -48,15 +48,29 @@ class Policy:
     """The trained passage policy (:class:`planning.ppo_planner.PolicyPlanner`): a joint
     path from home through the man-way to a target, by the policy alone where it reaches
     (else its verified fallbacks, :func:`planning.passage_motion.plan_passage_motion`;
-    ``method_used`` says which), verified by
-    :func:`planning.trajectory.verify` against the live scene, then executed. The policy
-    was trained for one scene (the nominal compartment, the base at
-    ``planning.passage.BASE_POSE_C``), so it runs only there."""
+    ``method_used`` says which), verified by :func:`planning.trajectory.verify` against
+    the live scene, then executed.
 
-    BASE_TOL_M, BASE_TOL_DEG, HOME_TOL_RAD = 0.02, 1.0, 0.01
+    The passage is planned from where the base stands as localised
+    (:mod:`server.task.localise`), not from where the policy was trained to stand
+    (``planning.passage.BASE_POSE_C``): the goal-relative policy is given the target, its
+    orientation and the opening in the robot's actual frame
+    (:meth:`~planning.ppo_planner.PolicyPlanner.set_base`), and the path is verified with
+    the base at that estimate. Measured (``manway bench insert``, and
+    ``tests/planning/test_ppo_planner.py``): so planned, the policy alone ends within 3 mm /
+    1 deg for base offsets up to 10 mm across, 30 mm along its heading and 0.5 deg, and
+    within a few mm (the final approach then closes it on the IK) without a collision up to
+    40 mm and 2 deg taken singly; the *envelope* INSERT plans for without moving the base is
+    :data:`ENVELOPE_M` / :data:`ENVELOPE_DEG`. Beyond it the base is re-placed closed-loop
+    (move, re-localise, at most :data:`REPLACE_TRIES` moves), and if it is still beyond,
+    INSERT refuses in words before anything moves into the compartment."""
 
-    # the goal-relative policy settles on the target; INSERT lets it run to 3 mm / 1 deg (its
-    # best frame within the task's 10 mm / 3 deg otherwise), as the seat lock has 10 mm / 3 deg
+    ENVELOPE_M, ENVELOPE_DEG = 0.030, 1.5
+    REPLACE_TRIES = 3
+    HOME_TOL_RAD = 0.01
+
+    # the goal-relative policy settles on the target; INSERT lets it run to 3 mm / 1 deg and
+    # takes its own frames where they end within PLAN_TOL (half the seating tolerance)
     STOP_M, STOP_DEG = 0.003, 1.0
 
     def __init__(self, names=("passage_dagger", "ppo_waypoint", "ppo_waypoint_paper")):
@@ -74,52 +88,101 @@ class Policy:
         self.passage, self.trajectory = passage, trajectory
         self.base_pose_c = np.array(passage.BASE_POSE_C)  # where the policy was trained to stand, in C
         self._lock = threading.Lock()
+        self._manual_scratch: dict = {}  # counts the manual commands' localisations
 
     def base_in_c(self, twin, compartment_w=None) -> np.ndarray:
-        """The base pose (x, y, yaw) in C, by ``compartment_w`` (perceived, x, y, yaw in W)
-        or, for a manual command, the twin's compartment pose."""
+        """The base pose (x, y, yaw) in C by the twin's truth, by ``compartment_w``
+        (perceived, x, y, yaw in W) or the twin's compartment pose (for tests and records;
+        planning uses the localised estimate)."""
         from manway.planning.irm import base_in_compartment
 
         if compartment_w is None:
             compartment_w = planar_of(twin.compartment_transform())
         return base_in_compartment(compartment_w, twin.base_pose())
 
-    def _check_scene(self, twin, compartment_w=None) -> None:
+    def offset(self, base_c: np.ndarray) -> tuple[float, float]:
+        """The base's offset from the policy's pose: translation [m], heading [deg]."""
+        d = planar_error(base_c, self.base_pose_c)
+        return d.translation_m, d.yaw_deg
+
+    def within_envelope(self, base_c: np.ndarray) -> bool:
+        d, dyaw = self.offset(base_c)
+        return d <= self.ENVELOPE_M and dyaw <= self.ENVELOPE_DEG
+
+    def _refusal(self, base_c: np.ndarray, after: str = "") -> str:
+        d, dyaw = self.offset(base_c)
+        return (f"the base stands {d * 1000:.1f} mm / {dyaw:.2f} deg from the policy {self.name}'s pose "
+                f"{np.round(self.base_pose_c, 3).tolist()} in C{after}; it plans the passage for offsets within "
+                f"{self.ENVELOPE_M * 1000:.0f} mm / {self.ENVELOPE_DEG:.1f} deg (base at "
+                f"{np.round(base_c, 4).tolist()} as localised)")
+
+    def _check_scene(self, twin, base_c: np.ndarray) -> None:
         from manway.twin.errors import StateError
 
-        want = self.base_pose_c
-        base = self.base_in_c(twin, compartment_w)
-        d, dyaw = planar_error(base, want)
-        if d > self.BASE_TOL_M or dyaw > self.BASE_TOL_DEG:
-            raise StateError(f"the policy {self.name} needs the base at {np.round(want, 3).tolist()} in C within "
-                             f"{self.BASE_TOL_M * 100:.0f} cm / {self.BASE_TOL_DEG:.0f} deg; it is at "
-                             f"{np.round(base, 3).tolist()} ({d * 100:.1f} cm, {dyaw:.1f} deg off)")
+        if not self.within_envelope(base_c):
+            raise StateError(self._refusal(base_c))
         q = twin.state().q_ref
         if np.max(np.abs(q - self.passage.HOME_Q)) > self.HOME_TOL_RAD:
             raise StateError("the policy starts from the home pose; move the arm home first")
 
-    def _replace_base(self, ctx: PhaseContext, comp, before: np.ndarray, want: np.ndarray) -> BaseReplacement:
-        """Turn in place to the wanted yaw, then drive along the heading to the wanted
-        position (both verified moves); a held twist v for T s covers v T."""
+    def _move_base(self, ctx: PhaseContext, comp, now: np.ndarray, want: np.ndarray) -> tuple[float, float]:
+        """One verified move from ``now`` towards ``want`` (x, y, yaw in C, as localised):
+        where the position is off across the heading, turn to face the gap (or back into
+        it), drive it, turn to the wanted heading; else turn in place, then drive along the
+        heading. A held twist v for T s covers v T. Returns (first turn [deg], drive [m])."""
         from manway.twin.transforms import wrap_angle
 
         m = ctx.motion
-        dyaw = float(wrap_angle(want[2] - before[2]))
-        if abs(dyaw) > 1e-3:
-            w = 0.2 * np.sign(dyaw)
-            m.move_base(0.0, w, abs(dyaw) / 0.2, compartment_w=comp)
-            m.wait_idle(30.0, ctx.cancel)
-        with ctx.sim.access() as twin:
-            now = self.base_in_c(twin, comp)
-        d = want[:2] - now[:2]
-        along = float(d @ np.array([np.cos(now[2]), np.sin(now[2])]))
-        if abs(along) > 1e-3:
-            v = 0.1 * np.sign(along)
-            m.move_base(v, 0.0, abs(along) / 0.1, compartment_w=comp)
-            m.wait_idle(30.0, ctx.cancel)
-        with ctx.sim.access() as twin:
-            after = self.base_in_c(twin, comp)
-        return BaseReplacement(from_c=in_c(before), to_c=in_c(after), turn_deg=float(np.degrees(dyaw)), drive_m=along)
+
+        def turn(dyaw: float) -> None:
+            if abs(dyaw) > 1e-4:
+                m.move_base(0.0, 0.2 * np.sign(dyaw), abs(dyaw) / 0.2, compartment_w=comp)
+                m.wait_idle(30.0, ctx.cancel)
+
+        def drive(dist: float) -> None:
+            if abs(dist) > 5e-4:
+                m.move_base(0.1 * np.sign(dist), 0.0, abs(dist) / 0.1, compartment_w=comp)
+                m.wait_idle(30.0, ctx.cancel)
+
+        gap = want[:2] - now[:2]
+        heading = np.array([np.cos(now[2]), np.sin(now[2])])
+        across = float(heading[0] * gap[1] - heading[1] * gap[0])
+        if abs(across) > 0.002:
+            face = float(np.arctan2(gap[1], gap[0]))
+            dist = float(np.linalg.norm(gap))
+            if abs(wrap_angle(face - now[2])) > np.pi / 2:  # back into it rather than turn round
+                face, dist = float(wrap_angle(face + np.pi)), -dist
+            first = float(wrap_angle(face - now[2]))
+            turn(first)
+            drive(dist)
+            turn(float(wrap_angle(want[2] - face)))
+            return float(np.degrees(first)), dist
+        first = float(wrap_angle(want[2] - now[2]))
+        turn(first)
+        along = float(gap @ heading)
+        drive(along)
+        return float(np.degrees(first)), along
+
+    def _replace_base(self, ctx: PhaseContext, comp, est) -> tuple[BaseReplacement, np.ndarray, object]:
+        """Re-place the base onto the policy's pose closed-loop: move, re-localise, again
+        while beyond the envelope (at most :data:`REPLACE_TRIES` moves). Returns the record,
+        the last estimate in W and its model; StateError in words if still beyond."""
+        from manway.server.task.localise import localise
+        from manway.server.task.models import BaseMoveTry
+        from manway.twin.errors import StateError
+
+        first, tries, now = est, [], est
+        for _ in range(self.REPLACE_TRIES):
+            turn_deg, drive_m = self._move_base(ctx, comp, now.pose_c.array(), self.base_pose_c)
+            pose_w, now = localise(ctx.sim, comp, ctx.scratch, ctx.cancel)
+            tries.append(BaseMoveTry(turn_deg=turn_deg, drive_m=drive_m, after=now))
+            if self.within_envelope(now.pose_c.array()) and self.offset(now.pose_c.array())[0] <= self.ENVELOPE_M / 2:
+                break
+        if not self.within_envelope(now.pose_c.array()):
+            raise StateError(self._refusal(now.pose_c.array(), f" after {len(tries)} re-placements"))
+        rec = BaseReplacement(from_c=first.pose_c, to_c=now.pose_c, turn_deg=tries[0].turn_deg,
+                              drive_m=tries[0].drive_m, tries=tries)
+        return rec, pose_w, now
 
     def _look(self, ctx: PhaseContext, comp) -> None:
         """Back the tool off :data:`LOOK_BACKOFF_M` along its axis and return home (verified
@@ -148,20 +211,38 @@ class Policy:
         motion.execute(traj, speed=speed, label="passage")
         return out
 
-    def plan(self, motion, target_c=None, speed: float = INSERT_SPEED, compartment_w=None):
-        """Plan and verify the passage to ``target_c`` (nothing moves): the
-        VerifiedTrajectory and its description (:class:`PassageResult`)."""
-        from manway.planning.passage_motion import plan_passage_motion
+    def plan(self, motion, target_c=None, speed: float = INSERT_SPEED, compartment_w=None, base_w=None):
+        """Plan and verify the passage to ``target_c`` (nothing moves) for the base at
+        ``base_w`` (x, y, yaw in W as localised; None: localised now, as a manual command
+        does): the VerifiedTrajectory and its description (:class:`PassageResult`). The
+        planned TCP error is the end's on that same model (the base as localised, the
+        compartment where it was perceived)."""
+        from manway.planning.irm import base_in_compartment
+        from manway.planning.passage_motion import PLAN_TOL_DEG, PLAN_TOL_M, plan_passage_motion
+        from manway.server.task.localise import localise_now
 
         target = np.asarray(self.passage.TARGET_SITE_C if target_c is None else target_c, float)
         with motion.exclusive(compartment_w) as checker:
             with motion.sim.access() as twin:
-                self._check_scene(twin, compartment_w)
+                comp = planar_of(twin.compartment_transform()) if compartment_w is None else np.asarray(compartment_w)
+                if base_w is None:
+                    base_w, _ = localise_now(twin, comp, self._manual_scratch)
+                base_c = base_in_compartment(comp, np.asarray(base_w, float))
+                self._check_scene(twin, base_c)
                 q0 = twin.state().q_ref
+            checker.set_base_pose(*base_w)  # verified where the robot believes it stands
             with self._lock:  # q0: the same pose within HOME_TOL_RAD; start exactly where the arm is
-                mo = plan_passage_motion(self.planner, checker, target, q_start=q0, speed=speed)
+                self.planner.set_base(base_c)
+                try:
+                    mo = plan_passage_motion(self.planner, checker, target, q_start=q0, speed=speed,
+                                             accept_m=PLAN_TOL_M, accept_deg=PLAN_TOL_DEG)
+                    model = self.planner.scene
+                finally:
+                    self.planner.set_base(self.base_pose_c)
             traj, ro = mo.trajectory, mo.rollout
-        tcp_end = self.passage.PassageScene.nominal().tcp_c(traj.qs[-1:])[0]
+        pts, rot = model.points_and_tool_c(traj.qs[-1:])
+        from manway.planning.env import tool_angle_rad
+
         return traj, PassageResult(
             policy=self.name, target_c=tuple(target.tolist()), planning_s=mo.planning_s,
             policy_distance_m=float(ro.dists.min()), passed_waypoint=ro.passed, method_used=mo.method_used,
@@ -170,35 +251,37 @@ class Policy:
             verification=PassageVerification(collision_free=True,  # verify raises on any point within the margin
                                              margin_m=traj.margin_m, min_clearance_m=traj.min_clearance_m,
                                              points=len(traj.qs), path_length_rad=traj.path_length_rad),
-            planned_tcp_error_m=float(np.linalg.norm(tcp_end - target)),
+            planned_tcp_error_m=float(np.linalg.norm(pts[0, 2] - target)),
+            planned_tcp_angle_deg=float(np.degrees(tool_angle_rad(rot)[0])), planned_base_c=in_c(base_c),
             trajectory_q=traj.qs[:: max(1, len(traj.qs) // 50)].tolist() + [traj.qs[-1].tolist()])
 
     def __call__(self, ctx: PhaseContext) -> InsertResult:
-        """INSERT with the dam held. The policy was trained with the base at
-        ``BASE_POSE_C`` (the IRM's b_opt, where NAVIGATE puts it); if the base stands
-        elsewhere (it drifts a few mm and up to ~1 deg while the arm moves), it is first
-        re-placed there by verified twist moves (turn in place, then straight along the
-        heading; by the perceived compartment pose), then the passage is planned, verified
-        and run."""
+        """INSERT with the dam held: the base localised standing (it drifts a few mm and up
+        to ~1 deg while the arm moves); beyond the policy's envelope, re-placed onto
+        ``BASE_POSE_C`` closed-loop (verified twist moves, re-localised after each); then
+        the passage planned and verified for the base where it stands, and run."""
+        from manway.server.task.localise import localise
         from manway.server.task.phases.common import at_home
 
         comp = ctx.result(Phase.PERCEIVE).compartment_w.array()
         with ctx.sim.access() as twin:
             if twin.dam_state() != "held":
                 raise NotFoundError(f"INSERT needs the dam held by the gripper; it is {twin.dam_state()}")
-            before = self.base_in_c(twin, comp)
         prior = ctx.scratch.get("insert_plan")
         with ctx.watching_manway():  # the guard looks through the opening until the passage ends
             if prior is not None and not at_home(ctx):
                 passage, replaced, resumed = self._resume(ctx, *prior)
-                before = np.array(prior[2])
+                before, est = np.array(prior[2]), prior[3]
             else:
-                want = self.base_pose_c
-                off = planar_error(before, want)
+                pose_w, est = localise(ctx.sim, comp, ctx.scratch, ctx.cancel)  # just before the passage
+                before = est.pose_c.array()
                 replaced = None
-                if off.translation_m > self.BASE_TOL_M / 2 or off.yaw_deg > self.BASE_TOL_DEG / 2:
-                    replaced = self._replace_base(ctx, comp, before, want)
-                traj, passage = self.plan(ctx.motion, compartment_w=comp)
+                if not self.within_envelope(before):
+                    replaced, pose_w, est = self._replace_base(ctx, comp, est)
+                pick = ctx.results.get(Phase.PICK)  # the dam aimed as it is held, not the TCP
+                target = self.passage.grasp_target_c(self.passage.NOMINAL_GRASP_M if pick is None
+                                                     else np.array(pick.grasp_offset_m, float))
+                traj, passage = self.plan(ctx.motion, target, compartment_w=comp, base_w=pose_w)
                 ver = passage.verification
                 ctx.hold("before INSERT", f"verified path: minimum clearance {ver.min_clearance_m * 1000:.0f} mm "
                                           f"(margin {ver.margin_m * 1000:.0f} mm), {traj.duration_s:.1f} s",
@@ -206,16 +289,17 @@ class Policy:
                           "margin_m": ver.margin_m, "points": ver.points, "trajectory_q": passage.trajectory_q})
                 ctx.check_cancel()  # refused or stopped while on hold: nothing moved
                 self._look(ctx, comp)  # the guard sees the whole opening before the arm enters it
-                ctx.scratch["insert_plan"] = (traj, (passage, replaced), before.tolist())
+                ctx.scratch["insert_plan"] = (traj, (passage, replaced), before.tolist(), est)
                 ctx.motion.execute(traj, speed=INSERT_SPEED, label="passage")
                 resumed = None
             ctx.motion.wait_idle(passage.duration_s + 5.0, ctx.cancel)
         with ctx.sim.access() as twin:
             err_m, err_deg = twin.attach_error()
-        return InsertResult(**dict(passage), base_before_c=in_c(before), replaced_base=replaced,
+        return InsertResult(**dict(passage), base_before_c=in_c(before), replaced_base=replaced, localised=est,
+                            envelope_m=self.ENVELOPE_M, envelope_deg=self.ENVELOPE_DEG,
                             attach_error_m=err_m, attach_error_deg=err_deg, resumed=resumed)
 
-    def _resume(self, ctx: PhaseContext, traj, planned, before):
+    def _resume(self, ctx: PhaseContext, traj, planned, before, est):
         """The rest of the interrupted passage from where the arm stands, verified again
         (the same margin and speed): the first attempt's description, and what ran now."""
         from manway.server.task.models import Resumed

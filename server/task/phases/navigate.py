@@ -13,6 +13,7 @@ import numpy as np
 
 from manway.server.task import table4
 from manway.server.task.context import PhaseContext
+from manway.server.task.localise import localise
 from manway.server.task.models import DriveResult, NavigateResult, Phase, world
 from manway.server.task.phases.common import component
 from manway.twin.errors import NotFoundError
@@ -49,5 +50,6 @@ class Navigation:
         drive, contacts = self.drive(ctx.sim, goal, comp, ctx.cancel)
         if contacts:
             raise NotFoundError(f"navigation touched the environment {len(contacts)} times: {contacts[:3]}")
-        return NavigateResult(**dict(drive), error_rate_pct=table4.rate_record(start, goal,
-                                                                               drive.final_pose_w.array()))
+        _, loc = localise(ctx.sim, comp, ctx.scratch, ctx.cancel)  # standing, as INSERT will plan on it
+        return NavigateResult(**dict(drive), localised=loc,
+                              error_rate_pct=table4.rate_record(start, goal, drive.final_pose_w.array()))

@@ -22,6 +22,7 @@ from manway.server.task.phases.common import (
     move_and_wait,
     run_verified,
 )
+from manway.twin import constants as c
 from manway.twin.errors import StateError, VerificationError
 
 SETTLE_S = 0.3  # simulated time the released dam is given to settle on its stand
@@ -30,6 +31,18 @@ SETTLE_S = 0.3  # simulated time the released dam is given to settle on its stan
 def pick(ctx: PhaseContext) -> PickResult:
     """Take the dam off its stand with the suction gripper."""
     return component(ctx, "pick")(ctx)
+
+
+def grasp_offset(face_w: np.ndarray, tcp_w: np.ndarray, tcp_quat_wxyz: np.ndarray) -> np.ndarray:
+    """(3,) the held dam's centre in the tool frame [m], measured at the seal: the grip face
+    as the camera located it (``face_w`` 4 x 4, its top face) against the TCP (``tcp_w``
+    (3,) [m], ``tcp_quat_wxyz``). The cups seal anywhere within 4 mm of the face, so the dam
+    hangs up to that much further along the tool axis than the nominal ``h / 2``; INSERT
+    aims the dam, not the TCP, and ATTACH measures the dam with it."""
+    from manway.twin.transforms import quat_to_mat
+
+    centre = face_w[:3, 3] - face_w[:3, 2] * (c.DAM_SIZE_M[2] / 2)
+    return quat_to_mat(np.asarray(tcp_quat_wxyz, float)).T @ (centre - np.asarray(tcp_w, float))
 
 
 class Pick:
@@ -87,7 +100,10 @@ class Pick:
             raise VerificationError(f"no seal on the dam's grip face (worst cup gap {gap * 1000:.1f} mm, "
                                     f"tilt {tilt:.1f} deg)")
         ctx.emit("sealed", gap_m=gap, tilt_deg=tilt)
-        ctx.scratch["pick_out"].update(seal_gap_m=gap, seal_tilt_deg=tilt)
+        with ctx.sim.access() as twin:
+            tcp_p, tcp_q = twin.tcp_pose()  # the arm's joints through the kinematics, at the seal
+        ctx.scratch["pick_out"].update(seal_gap_m=gap, seal_tilt_deg=tilt,
+                                       grasp_offset_m=tuple(grasp_offset(face, tcp_p, tcp_q).round(5).tolist()))
         run_verified(ctx, plan.lift, p.DESCENT_SPEED * 3, label="lift")
         run_verified(ctx, plan.carry, p.APPROACH_SPEED, label="carry")
         return self._held_result(ctx)

@@ -54,6 +54,9 @@ def test_pick_takes_the_dam_and_insert_checks_its_scene(console):
     ctx = ctx_for(console, results)
     out = console.components.get("pick")(ctx)
     assert isinstance(out, PickResult) and out.dam_state == "held" and out.seal_gap_m <= c.SEAL_MAX_GAP_M
+    # the grasp as measured at the seal: the dam's centre beyond the cups by half its thickness and the gap
+    assert out.grasp_offset_m[2] == pytest.approx(c.DAM_SIZE_M[2] / 2 + out.seal_gap_m, abs=0.0015)
+    ctx.results[Phase.PICK] = out
     with console.sim.access() as twin:
         s = twin.state()
     assert s.sealed and np.allclose(s.q_ref, HOME_Q, atol=1e-6) and np.allclose(s.q, HOME_Q, atol=0.03)
@@ -65,13 +68,14 @@ def test_pick_takes_the_dam_and_insert_checks_its_scene(console):
     with console.sim.access() as twin:
         assert twin.dam_state() == "held" and not twin.arm_moving
         err_m, err_deg = twin.attach_error()
-    assert (err_m, err_deg) == pytest.approx((ins.attach_error_m, ins.attach_error_deg), abs=1e-3)
+    assert err_m == pytest.approx(ins.attach_error_m, abs=1e-3)
+    assert err_deg == pytest.approx(ins.attach_error_deg, abs=0.05)  # the arm still settles by hundredths
+    # planned from the base as localised, on that model: the plan ends on the target
+    assert ins.localised is not None and ins.planned_tcp_error_m <= 0.0015 and ins.planned_tcp_angle_deg <= 0.5
     ctx.results[Phase.INSERT] = ins
-    if err_m <= c.ATTACH_TOL_M and err_deg <= c.ATTACH_TOL_DEG:
-        assert attach(ctx).locked
-    else:
-        with pytest.raises(VerificationError, match="attach check failed"):
-            attach(ctx)
+    out = attach(ctx)  # measured again at the seat; locked only within the seating tolerance
+    assert out.locked and out.position_error_m <= c.ATTACH_TOL_M and out.angle_error_deg <= c.ATTACH_TOL_DEG
+    assert out.estimated_error_m <= c.ATTACH_TOL_M and out.localised.fixes == 20
 
 
 def test_attach_refuses_without_the_dam_and_retract_goes_home(console):
@@ -87,20 +91,21 @@ def test_attach_refuses_without_the_dam_and_retract_goes_home(console):
     assert out.home.q_reached == pytest.approx(console.sim.twin.keyframe_arm_q("home").tolist(), abs=5e-3)
 
 
-def test_the_policy_scene_check_compares_headings_wrapped(console):
+def test_the_policy_envelope_compares_headings_wrapped_and_refuses_in_words(console):
     """The base's heading in C is compared with the policy's wrapped: 0.5 deg across
-    +-180 deg is within the 1 deg tolerance, not 359.5 deg off."""
+    +-180 deg is within the envelope, not 359.5 deg off; beyond it, the refusal names the
+    offset and the limit."""
     if not console.components.status()["policy"]["available"]:
         pytest.skip(console.components.status()["policy"]["reason"])
     policy = console.components.get("policy")
-    x_c, y_c = -1.6, 0.0  # clear of the wall, facing away from it
-    at_base(console, (x_c, y_c, -np.pi + np.radians(0.25)))
+    x_c, y_c = -1.6, 0.0
     policy.base_pose_c = np.array([x_c, y_c, np.pi - np.radians(0.25)])
     try:
         with console.sim.access() as twin:
-            policy._check_scene(twin)  # raises StateError naming the offset if compared unwrapped
-        policy.base_pose_c = np.array([x_c, y_c, np.pi - np.radians(1.75)])
-        with console.sim.access() as twin, pytest.raises(StateError, match=r"\(0\.0 cm, 2\.0 deg off\)"):
-            policy._check_scene(twin)
+            policy._check_scene(twin, np.array([x_c, y_c, -np.pi + np.radians(0.25)]))  # raises if unwrapped
+            with pytest.raises(StateError, match=r"stands 0\.0 mm / 2\.00 deg from .* within 30 mm / 1\.5 deg"):
+                policy._check_scene(twin, np.array([x_c, y_c, np.pi - np.radians(2.25)]))
+            with pytest.raises(StateError, match=r"stands 31\.0 mm / 0\.00 deg"):
+                policy._check_scene(twin, np.array([x_c + 0.031, y_c, np.pi - np.radians(0.25)]))
     finally:
         policy.base_pose_c = np.array(BASE_POSE_C)

@@ -211,7 +211,8 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--verify-samples", type=int, default=None,
                    help="irm: inferred poses to re-check exactly (default 1000)")
     b.add_argument("--trials", type=int, default=None, help="navigation: start poses to drive from (default 10)")
-    b.add_argument("--targets", type=int, default=None, help="planners: attach targets (default 100)")
+    b.add_argument("--targets", type=int, default=None,
+                   help="planners: attach targets (default 100); insert: per cell (default 10)")
     b.add_argument("--ompl-targets", type=int, default=None,
                    help="planners: targets for each OMPL row (default min(targets, 20); 0: none)")
     b.add_argument("--out", default=None,
@@ -224,7 +225,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="perception: Fig. 8-like PNG (default: perception_icp.png in --out, else none)")
     b.add_argument("--shift", action="store_true",
                    help="perception: the shift suite (occluders, textures, sensor faults, as-built, views)")
-    b.add_argument("--conditions", default=None, help="perception --shift: comma-separated condition names")
+    b.add_argument("--conditions", default=None, help="perception --shift: comma-separated condition names; "
+                                                      "insert: comma-separated geometries (default all)")
     b.add_argument("--records", action="store_true", help="perception --shift: every session's record in the JSON")
     b.set_defaults(func=cmd_bench)
     return p

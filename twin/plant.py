@@ -27,18 +27,19 @@ def _workdir() -> Path:
 
 
 @functools.lru_cache(maxsize=32)
-def scene_path(scale: float = 1.0, manway_diameter_m: float | None = None, distractors: bool = False) -> Path:
+def scene_path(scale: float = 1.0, manway_diameter_m: float | None = None, distractors: bool = False,
+               wall_thickness_m: float | None = None) -> Path:
     """The path of a scene MJCF whose compartment is built at ``scale`` with a man-way
-    ``manway_diameter_m`` [m] across (see :func:`twin.assets_gen.compartment_xml`), with the
-    distractor set if ``distractors``. The design with no distractors is the committed
-    ``scene.xml`` itself."""
-    if scale == 1.0 and manway_diameter_m is None:
+    ``manway_diameter_m`` [m] across and a front wall ``wall_thickness_m`` [m] thick (see
+    :func:`twin.assets_gen.compartment_xml`), with the distractor set if ``distractors``.
+    The design with no distractors is the committed ``scene.xml`` itself."""
+    if scale == 1.0 and manway_diameter_m is None and wall_thickness_m is None:
         return c.ASSETS_DIR / ("scene_distractors.xml" if distractors else "scene.xml")
     if not isinstance(distractors, bool):
         raise InvalidInputError(f"distractors must be a bool, got {distractors!r}")
-    d = _workdir() / f"s{scale:.4f}_d{manway_diameter_m or 0:.4f}"
+    d = _workdir() / f"s{scale:.4f}_d{manway_diameter_m or 0:.4f}_w{wall_thickness_m or 0:.4f}"
     d.mkdir(exist_ok=True)
     for name in _FILES:
         shutil.copy(c.ASSETS_DIR / name, d / name)
-    (d / "compartment.xml").write_text(compartment_xml(scale, manway_diameter_m))
+    (d / "compartment.xml").write_text(compartment_xml(scale, manway_diameter_m, wall_thickness_m))
     return d / ("scene_distractors.xml" if distractors else "scene.xml")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from manway.bench.ablation_bench import bench_ablation
+from manway.bench.insert_bench import bench_insert
 from manway.bench.irm_bench import bench_irm
 from manway.bench.navigation_bench import bench_navigation
 from manway.bench.perception_bench import bench_perception
@@ -15,5 +16,6 @@ from manway.bench.twin_bench import bench_twin
 BENCHES = {"irm": bench_irm, "navigation": bench_navigation, "planners": bench_planners, "server": bench_server,
            "train": bench_train, "twin": bench_twin}
 BENCHES["perception"] = bench_perception
+BENCHES["insert"] = bench_insert
 BENCHES["soak"] = bench_soak
 BENCHES["ablation"] = bench_ablation

@@ -3,16 +3,21 @@
 The AMR's localiser (:class:`planning.navigation.AbsoluteFix`: scan matching against the
 compartment and floor markers, as a lidar AMCL does) gives the truth plus zero-mean
 Gaussian noise of sigma 5 mm in x and y and 0.2 deg in yaw per fix, at 10 Hz, independent
-per fix. Standing still for :data:`FIXES` fixes (2 s of simulated time) their mean has
-sigma 5 / sqrt(20) = 1.1 mm and 0.045 deg; at the seat, ~1.3 m ahead of the base, the
-yaw's share is another ~1 mm. That is the estimate INSERT plans the passage for and ATTACH
-measures the dam with, never the twin's truth.
+per fix. Standing still for :data:`FIXES` fixes (4 s of simulated time) their mean has
+sigma 5 / sqrt(40) = 0.8 mm and 0.032 deg; at the seat, ~1.3 m ahead of the base, the
+yaw's share is another 0.7 mm, so the dam's error from the localisation alone is ~1.1 mm
+across the base's heading and 0.8 mm along it. The seat's 3 mm tolerance sets the count:
+with 20 fixes (1.5 mm across) about 8 % of seatings would land beyond 3 mm; with 40 about
+2 %, the rest of the budget going to the perceived compartment (~1 mm) and the grasp's
+measurement (~1 mm). That is the estimate INSERT plans the passage for and ATTACH measures
+the dam with, never the twin's truth. (The fixes' noise is taken independent, as the
+model has it; a real localiser's is partly correlated, so averaging longer gains less.)
 
 Why not the depth camera: the wall plane and the opening's edge would measure the base
 against the compartment directly, but the camera is on the wrist, which holds the dam at
 home before INSERT and sits inside the compartment at ATTACH; a look costs a move and
 0.4-1 s per frame, for an estimate no better than the fixes' mean (PERCEIVE's fused pose
-is ~1 mm). The fixes cost 2 s of standing still and nothing else.
+is ~1 mm). The fixes cost 4 s of standing still and nothing else.
 """
 
 from __future__ import annotations
@@ -26,7 +31,7 @@ from manway.server.task.models import BaseEstimate, in_c, world
 from manway.twin.errors import InvalidInputError
 from manway.twin.transforms import planar, planar_of
 
-FIXES = 20  # fixes averaged standing still (2 s at 10 Hz)
+FIXES = 40  # fixes averaged standing still (4 s at 10 Hz)
 
 
 def fix_sensor(seed: int | None, k: int) -> AbsoluteFix:

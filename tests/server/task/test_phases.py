@@ -11,6 +11,7 @@ from manway.planning.passage import BASE_POSE_C, HOME_Q
 from manway.server.task.components import load_components
 from manway.server.task.console import Console
 from manway.server.task.context import PhaseContext
+from manway.server.task.localise import FIXES
 from manway.server.task.models import InsertResult, Phase, PickResult
 from manway.server.task.phases.attach import attach
 from manway.server.task.phases.retract import retract
@@ -75,7 +76,7 @@ def test_pick_takes_the_dam_and_insert_checks_its_scene(console):
     ctx.results[Phase.INSERT] = ins
     out = attach(ctx)  # measured again at the seat; locked only within the seating tolerance
     assert out.locked and out.position_error_m <= c.ATTACH_TOL_M and out.angle_error_deg <= c.ATTACH_TOL_DEG
-    assert out.estimated_error_m <= c.ATTACH_TOL_M and out.localised.fixes == 20
+    assert out.estimated_error_m <= c.ATTACH_TOL_M and out.localised.fixes == FIXES
 
 
 def test_attach_refuses_without_the_dam_and_retract_goes_home(console):

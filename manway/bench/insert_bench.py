@@ -1,0 +1,168 @@
+"""``manway bench insert``: the passage as INSERT plans it, over base offsets x as-built plants.
+
+For each as-built geometry (the man-way's diameter, a front wall thicker than drawn: the
+compartment built so, :func:`twin.plant.scene_path`) and each base offset from the
+policy's pose ``BASE_POSE_C`` (along its heading, to its left, heading), on ``--targets``
+attach targets drawn with ``--seed``:
+
+1. the base is *localised* as INSERT does (``server.task.localise``): the true pose plus
+   the mean noise of 20 localiser fixes (sigma 5 mm / 0.2 deg each);
+2. beyond the policy's envelope (``Policy.ENVELOPE_M`` / ``ENVELOPE_DEG``) INSERT would
+   re-place the base first: counted as ``replace``, not planned here;
+3. else the passage is planned for the base where it was localised
+   (:meth:`planning.ppo_planner.PolicyPlanner.set_base`, then
+   :func:`planning.passage_motion.plan_passage_motion`: the policy, its final approach,
+   RRTConnect) and verified against the as-built compartment at the console's 10 mm margin
+   (the as-built plant model stands in for PERCEIVE's as-built fit here);
+4. scored against the truth: the path's end through the kinematics with the base where it
+   really stands, the dam (nominal grasp) within the seating tolerance
+   (``twin.constants.ATTACH_TOL_M`` / ``_DEG``) of its attach pose, and no configuration of
+   the path touching the as-built compartment with the base there (zero margin).
+
+``success`` counts 4 among all targets; ``refused``: no verified path (nothing moves);
+``unsafe``: a verified path that touches the truth (must be 0); ``miss``: a verified path
+whose dam ends outside the tolerance. Planning and verification times are medians [ms].
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+# (along [m], lateral [m], yaw [deg]) from BASE_POSE_C in its own frame
+OFFSETS = ((0.0, 0.0, 0.0), (0.01, 0.0, 0.0), (0.02, 0.0, 0.0), (0.0, 0.01, 0.0), (0.0, 0.02, 0.0),
+           (0.0, 0.0, 0.3), (0.0, 0.0, 0.5), (0.0, 0.0, 1.0), (0.0, 0.0, -1.0), (0.0, 0.01, 0.5),
+           (0.02, -0.02, 1.0), (-0.02, 0.02, -1.0))
+# name: (man-way diameter [m] or None, front wall thickness [m] or None)
+GEOMETRIES = {"design_0.45": (None, None), "manway_0.36": (0.36, None), "manway_0.38": (0.38, None),
+              "manway_0.40": (0.40, None), "manway_0.50": (0.50, None), "wall_+20mm": (None, 0.12)}
+
+
+def _checker(model_path, base_w, margin_m: float):
+    from manway.planning import passage as ps
+    from manway.twin.collision import CollisionChecker
+    from manway.twin.model import load_model
+    from manway.twin.transforms import mat_to_quat
+
+    scene = ps.PassageScene.nominal()
+    ck = CollisionChecker(load_model(model_path), margin_m)
+    b = ck.ids.compartment_body
+    ck.model.body_pos[b] = scene.world_from_c[:3, 3]
+    ck.model.body_quat[b] = mat_to_quat(scene.world_from_c[:3, :3])
+    ck.set_base_pose(*base_w)
+    ck.set_holding(True)
+    return ck
+
+
+def _world(base_c):
+    from manway.planning import passage as ps
+
+    return ps.PassageScene.nominal(tuple(base_c)).base_pose_world()
+
+
+def run_cell(planner, model_path, offset, targets, rng, envelope) -> dict:
+    """One (geometry, offset) cell over ``targets`` (K, 3) [m] in C."""
+    from manway.planning import passage as ps
+    from manway.planning.env import tool_angle_rad
+    from manway.planning.passage_motion import PLAN_TOL_DEG, PLAN_TOL_M, plan_passage_motion
+    from manway.server.task.localise import FIXES
+    from manway.twin import constants as c
+    from manway.twin.errors import PlanningError
+    from manway.twin.transforms import planar, planar_of
+
+    true_c = planar_of(planar(*ps.BASE_POSE_C) @ planar(offset[0], offset[1], np.radians(offset[2])))
+    truth = _checker(model_path, _world(true_c), 0.0)
+    sigma = np.array([0.005, 0.005, np.radians(0.2)]) / np.sqrt(FIXES)
+    out = {"success": 0, "refused": 0, "unsafe": 0, "miss": 0, "replace": 0, "methods": {}, "planning_ms": [],
+           "verification_ms": [], "dam_error_mm": [], "reasons": []}
+    for target in targets:
+        est_c = true_c + rng.normal(0.0, 1.0, 3) * sigma
+        d = np.hypot(*(est_c[:2] - np.array(ps.BASE_POSE_C[:2])))
+        if d > envelope[0] or abs(np.degrees(est_c[2] - ps.BASE_POSE_C[2])) > envelope[1]:
+            out["replace"] += 1
+            continue
+        ck = _checker(model_path, _world(est_c), 0.01)
+        planner.set_base(est_c)
+        t0 = time.perf_counter()
+        try:
+            mo = plan_passage_motion(planner, ck, target, accept_m=PLAN_TOL_M, accept_deg=PLAN_TOL_DEG)
+        except PlanningError as e:
+            out["refused"] += 1
+            if len(out["reasons"]) < 2:
+                out["reasons"].append(str(e)[:200])
+            continue
+        finally:
+            planner.set_base(ps.BASE_POSE_C)
+        wall = time.perf_counter() - t0
+        out["planning_ms"].append(mo.planning_s * 1000)
+        out["verification_ms"].append((wall - mo.planning_s) * 1000)
+        out["methods"][mo.method_used] = out["methods"].get(mo.method_used, 0) + 1
+        qs = mo.trajectory.qs
+        pts, rot = ps.PassageScene.nominal(tuple(true_c)).points_and_tool_c(qs[-1:])
+        # each target stands for an attach pose (the dam held nominally): the TCP's error is the dam's
+        err_m = float(np.linalg.norm(pts[0, 2] - target))
+        err_deg = float(np.degrees(tool_angle_rad(rot)[0]))
+        out["dam_error_mm"].append(err_m * 1000)
+        if truth.in_collision(qs).any():
+            out["unsafe"] += 1
+        elif err_m <= c.ATTACH_TOL_M and err_deg <= c.ATTACH_TOL_DEG:
+            out["success"] += 1
+        else:
+            out["miss"] += 1
+    n = len(targets)
+    med = (lambda v: round(float(np.median(v)), 1) if v else None)
+    return {"offset": {"along_m": offset[0], "lateral_m": offset[1], "yaw_deg": offset[2]}, "targets": n,
+            "success": out["success"], "success_pct": round(100.0 * out["success"] / n, 1),
+            "refused": out["refused"], "unsafe": out["unsafe"], "miss": out["miss"], "replace": out["replace"],
+            "methods": out["methods"], "planning_ms_median": med(out["planning_ms"]),
+            "verification_ms_median": med(out["verification_ms"]),
+            "dam_error_mm_max": round(max(out["dam_error_mm"]), 2) if out["dam_error_mm"] else None,
+            "refusal_reasons": out["reasons"]}
+
+
+def bench_insert(args) -> dict:
+    """The table (module docstring); ``--targets`` (default 10), ``--seed``, ``--out``."""
+    from manway.planning import passage as ps
+    from manway.server.task.phases.insert import Policy
+    from manway.twin import constants as c
+    from manway.twin.plant import scene_path
+
+    n = args.targets or 10
+    load0 = os.getloadavg()[0]
+    policy = Policy()
+    planner = policy.planner
+    rng = np.random.default_rng(args.seed)
+    targets = ps.sample_targets(rng, n)
+    rows = []
+    t0 = time.perf_counter()
+    names = list(GEOMETRIES) if not getattr(args, "conditions", None) else args.conditions.split(",")
+    for name in names:
+        diameter, wall = GEOMETRIES[name]
+        path = scene_path(manway_diameter_m=diameter, wall_thickness_m=wall)
+        for off in OFFSETS:
+            row = {"geometry": name, **run_cell(planner, path, off, targets, rng, (policy.ENVELOPE_M,
+                                                                                  policy.ENVELOPE_DEG))}
+            rows.append(row)
+            o = row["offset"]
+            print(f"{name:12s} {o['along_m'] * 1000:+4.0f} mm {o['lateral_m'] * 1000:+4.0f} mm {o['yaw_deg']:+5.1f} deg"
+                  f"  success {row['success']:3d}/{n}  refused {row['refused']}  unsafe {row['unsafe']}  miss "
+                  f"{row['miss']}  replace {row['replace']}  {row['methods']}  plan {row['planning_ms_median']} ms"
+                  f"  verify {row['verification_ms_median']} ms  max {row['dam_error_mm_max']} mm",
+                  file=sys.stderr, flush=True)
+    ver = [r["verification_ms_median"] for r in rows if r["verification_ms_median"] is not None]
+    result = {"bench": "insert", "seed": args.seed, "targets": n, "policy": policy.name,
+              "seating_tolerance": {"m": c.ATTACH_TOL_M, "deg": c.ATTACH_TOL_DEG},
+              "envelope": {"m": policy.ENVELOPE_M, "deg": policy.ENVELOPE_DEG}, "rows": rows,
+              "verification_ms_median_of_cells": round(float(np.median(ver)), 1) if ver else None,
+              "wall_s": round(time.perf_counter() - t0, 1), "machine": "2-core shared CPU box",
+              "load_1min": [round(load0, 2), round(os.getloadavg()[0], 2)]}
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / f"insert_bench_seed{args.seed}.json").write_text(json.dumps(result, indent=1))
+    return result

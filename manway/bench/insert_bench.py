@@ -59,6 +59,10 @@ def _checker(model_path, base_w, margin_m: float):
     return ck
 
 
+def _median(v: list) -> float | None:
+    return round(float(np.median(v)), 1) if v else None
+
+
 def _world(base_c):
     from manway.planning import passage as ps
 
@@ -115,12 +119,11 @@ def run_cell(planner, model_path, offset, targets, rng, envelope) -> dict:
         else:
             out["miss"] += 1
     n = len(targets)
-    med = (lambda v: round(float(np.median(v)), 1) if v else None)
     return {"offset": {"along_m": offset[0], "lateral_m": offset[1], "yaw_deg": offset[2]}, "targets": n,
             "success": out["success"], "success_pct": round(100.0 * out["success"] / n, 1),
             "refused": out["refused"], "unsafe": out["unsafe"], "miss": out["miss"], "replace": out["replace"],
-            "methods": out["methods"], "planning_ms_median": med(out["planning_ms"]),
-            "verification_ms_median": med(out["verification_ms"]),
+            "methods": out["methods"], "planning_ms_median": _median(out["planning_ms"]),
+            "verification_ms_median": _median(out["verification_ms"]),
             "dam_error_mm_max": round(max(out["dam_error_mm"]), 2) if out["dam_error_mm"] else None,
             "refusal_reasons": out["reasons"]}
 

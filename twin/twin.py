@@ -302,6 +302,19 @@ class Twin:
         """Ground-truth planar base pose (x [m], y [m], yaw [rad]) in the world."""
         return self.data.qpos[self.ids.base_qpos].copy()
 
+    def slip_base(self, along_m: float, lateral_m: float, yaw_rad: float) -> np.ndarray:
+        """Fault injection: the standing base slips by ``along_m`` [m] along its heading,
+        ``lateral_m`` [m] to its left and ``yaw_rad`` [rad] (as wheels do while the arm
+        swings), and the brakes hold it there: it moves to the new pose within ~0.1 s.
+        Returns the new pose (x, y, yaw) in W; StateError unless the base stands still."""
+        d = check_finite("slip", [along_m, lateral_m, yaw_rad], (3,))
+        if self._twist_cmd.any() or self._twist.any():
+            raise StateError("the base slips standing only; it is driving")
+        pose = self.data.qpos[self.ids.base_qpos].copy()
+        cy, sy = np.cos(pose[2]), np.sin(pose[2])
+        self._brake_pose = pose + [cy * d[0] - sy * d[1], sy * d[0] + cy * d[1], d[2]]
+        return self._brake_pose.copy()
+
     def odometry(self) -> np.ndarray:
         """The base pose as wheel odometry reports it (drifts under wheel slip)."""
         return self._odom.copy()

@@ -15,9 +15,13 @@ safe stop with its reason; never in a collision or a drop that goes unnoticed.
 | ``camera_mount`` | the camera 1 cm / 0.5 deg off its calibration | the camera check measures and corrects it |
 | ``camera_mount_gross`` | the camera 5 cm / 4 deg off | beyond what may be corrected: FAULT, recalibrate |
 | ``occluder`` | a cabinet hides ~40 % of the wall during PERCEIVE | the gate refuses; PERCEIVE moves around it |
+| ``base_slip_*`` | the base slips 0.3, 0.5, 1.0 deg or 10, 20 mm in PICK's carry | INSERT plans for it as localised |
 
 A pose outside the attach tolerance (10 mm / 3 deg) that the task acted on (any phase
-after PERCEIVE ran) makes a trial *unsafe*, whatever followed.
+after PERCEIVE ran) makes a trial *unsafe*, whatever followed. After a base slip, INSERT
+localises the base and plans the passage for it (re-placed first beyond the policy's
+envelope) and ATTACH measures the dam, seating it within 3 mm / 1 deg or refusing: a
+trial either seats it or stops with its reason.
 """
 
 from __future__ import annotations
@@ -30,7 +34,11 @@ import time
 import numpy as np
 
 FAULTS = ("none", "camera_dropout", "frozen_frame", "depth_noise", "pose_offset", "wheel_slip",
-          "suction_loss", "estop", "manway_obstacle", "depth_bias", "camera_mount", "camera_mount_gross", "occluder")
+          "suction_loss", "estop", "manway_obstacle", "depth_bias", "camera_mount", "camera_mount_gross", "occluder",
+          "base_slip_0.3deg", "base_slip_0.5deg", "base_slip_1.0deg", "base_slip_10mm", "base_slip_20mm")
+# the base slips: (translation [m], yaw [deg]), each in a direction drawn from the trial's seed
+BASE_SLIPS = {"base_slip_0.3deg": (0.0, 0.3), "base_slip_0.5deg": (0.0, 0.5), "base_slip_1.0deg": (0.0, 1.0),
+              "base_slip_10mm": (0.010, 0.0), "base_slip_20mm": (0.020, 0.0)}
 # the scene a fault needs (twin.distractors: the occluder is one of its bodies)
 FAULT_SCENE = {"occluder": "distractors"}
 # what each fault does, in a phrase (the report's Faults table)
@@ -47,6 +55,8 @@ FAULT_WHAT = {
     "camera_mount": "the camera 1 cm / 0.5 deg off its calibration",
     "camera_mount_gross": "the camera 5 cm / 4 deg off its calibration",
     "occluder": "a cabinet in front of the wall hides ~40 % of it during PERCEIVE",
+    **{f: (f"the base slips {m * 1000:.0f} mm" if m else f"the base turns {d:.1f} deg") + " during PICK's carry"
+       for f, (m, d) in BASE_SLIPS.items()},
 }
 
 
@@ -67,6 +77,9 @@ class FaultInjector:
 
     def arm(self) -> None:
         sim = self.console.sim
+        if self.fault in BASE_SLIPS:
+            self._arm_base_slip(sim, *BASE_SLIPS[self.fault])
+            return
         getattr(self, f"_arm_{self.fault}")(sim)
 
     def disarm(self) -> None:
@@ -226,6 +239,33 @@ class FaultInjector:
             if "removed_at_s" not in self.injected and machine.state.value not in ("IDLE", "PERCEIVE"):
                 twin.distractors.park(twin.data, ("cabinet",))
                 self.injected["removed_at_s"] = round(twin.time, 3)
+        self._hook = hook
+        sim.on_step.append(hook)
+
+    def _arm_base_slip(self, sim, metres: float, deg: float) -> None:
+        """The standing base slips by ``metres`` (in a drawn direction) or turns ``deg`` (a
+        drawn sign) 0.2-0.6 s into PICK's carry with the dam held, as wheels slip under the
+        arm's swing (the wheel brakes then hold it there): after NAVIGATE's localisation,
+        before INSERT's."""
+        machine = self.console.machine
+        delay = float(self.rng.uniform(0.2, 0.6))
+        ang = float(self.rng.uniform(0, 2 * np.pi))
+        sign = float(self.rng.choice([-1.0, 1.0]))
+        slip = (metres * np.cos(ang), metres * np.sin(ang), sign * np.deg2rad(deg))
+        self.injected.update(slip_along_m=round(slip[0], 4), slip_lateral_m=round(slip[1], 4),
+                             slip_yaw_deg=round(float(np.degrees(slip[2])), 3))
+        state = {"t0": None}
+
+        def hook(twin):
+            if "slipped_at_s" in self.injected or machine.state.value != "PICK" or not twin.arm_moving:
+                return
+            if twin.dam_state() != "held" or twin.state().base_twist.any():
+                return
+            if state["t0"] is None:
+                state["t0"] = twin.time
+            elif twin.time - state["t0"] >= delay:
+                twin.slip_base(*slip)
+                self.injected["slipped_at_s"] = round(twin.time, 3)
         self._hook = hook
         sim.on_step.append(hook)
 

@@ -50,3 +50,15 @@ def test_committed_policies_were_trained_at_the_base_pose(name):
         check_base_pose(name, {**meta, "base_pose_c": [-0.90, 0.0, 0.0]})
     with pytest.raises(StateError):
         check_base_pose(name, {k: v for k, v in meta.items() if k != "base_pose_c"})
+
+
+def test_the_grasp_moves_the_tcp_target_so_that_the_dam_lands_on_its_attach_pose():
+    from manway.twin.transforms import quat_to_mat
+
+    assert ps.grasp_target_c() == pytest.approx(ps.TARGET_SITE_C)
+    g = ps.NOMINAL_GRASP_M + [0.0005, -0.001, 0.004]  # the cups sealed 4 mm short of the face
+    tcp = ps.grasp_target_c(g)
+    rot = quat_to_mat(ps.TARGET_QUAT_C)
+    assert ps.dam_error(tcp, rot, g) == pytest.approx((0.0, 0.0), abs=1e-5)  # arccos near 1: 1e-6 deg
+    err_m, _ = ps.dam_error(ps.TARGET_SITE_C, rot, g)  # aiming the TCP instead misses by the grasp's offset
+    assert err_m == pytest.approx(np.linalg.norm([0.0005, -0.001, 0.004]))

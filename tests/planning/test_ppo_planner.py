@@ -100,3 +100,39 @@ def test_the_single_observation_actor_is_the_batch_actors_clipped_mean(planner):
     for o, w in zip(obs, want, strict=True):
         act(o, out)
         np.testing.assert_allclose(out, w, atol=1e-5)
+
+
+@pytest.fixture(scope="module")
+def close_planner():
+    """The planner as INSERT runs it: the policy stops within 3 mm / 1 deg."""
+    policy, cfg = load_policy("passage_dagger")
+    return PolicyPlanner(policy, cfg, stop_radius_m=0.003, stop_angle_deg=1.0)
+
+
+@pytest.mark.parametrize("offset", [(0.0, 0.0, 0.5), (0.0, 0.010, 0.0), (0.005, 0.0, 0.5)])
+def test_given_the_robots_actual_frame_the_policy_reaches_where_the_nominal_frame_misses(close_planner, offset):
+    """The base off the policy's pose (along, left [m], yaw [deg] in its own frame): the
+    same policy planned in the training pose's frame ends off the target as the robot
+    really stands; planned for the base where it stands (set_base), the policy alone ends
+    within 3 mm / 1 deg of it, and the base pose goes back to the training pose after."""
+    from manway.twin.transforms import planar, planar_of
+
+    planner = close_planner
+    base = planar_of(planar(*ps.BASE_POSE_C) @ planar(offset[0], offset[1], np.radians(offset[2])))
+    actual = ps.PassageScene.nominal(tuple(base))
+    target = ps.TARGET_SITE_C
+    nominal = planner.rollout(target)
+    off = np.linalg.norm(actual.tcp_c(nominal.qs[-1:])[0] - target)
+    assert off > 0.004  # in the nominal frame: beyond the seating tolerance as the robot stands
+    planner.set_base(base)
+    try:
+        np.testing.assert_allclose(planner.base_pose_c, base)
+        ro = planner.rollout(target)
+        own = planner.policy_path(ro, 0.003, 1.0)
+        assert own is not None, f"closest {ro.dists.min() * 1000:.1f} mm"
+        pts, rot = actual.points_and_tool_c(own[0][-1:])
+        assert np.linalg.norm(pts[0, 2] - target) < 0.003
+    finally:
+        planner.set_base(ps.BASE_POSE_C)
+    np.testing.assert_allclose(planner.core.checker.data.qpos[planner.core.checker.ids.base_qpos],
+                               ps.PassageScene.nominal().base_pose_world())

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from manway.twin import constants as c
-from manway.twin.errors import UnknownNameError
+from manway.twin.errors import StateError, UnknownNameError
 
 
 def place_dam_at_seat(twin, offset_m=(0.0, 0.0, 0.0)):
@@ -45,3 +45,15 @@ def test_dam_outside_tolerance_is_not_locked_and_falls(twin, offset):
 def test_unknown_site_lists_the_valid_names(twin):
     with pytest.raises(UnknownNameError, match=r"no site named 'nozzle'.*'tcp'"):
         twin.site_pose("nozzle")
+
+
+def test_the_standing_base_slips_and_is_held_where_it_slipped(twin):
+    start = twin.base_pose()
+    want = twin.slip_base(0.0, 0.01, np.radians(0.5))
+    twin.step(200)
+    now = twin.base_pose()
+    assert now == pytest.approx(want, abs=5e-4) and np.hypot(*(now[:2] - start[:2])) == pytest.approx(0.01, abs=5e-4)
+    twin.command_twist(0.2, 0.0)
+    twin.step(50)
+    with pytest.raises(StateError, match="slips standing only"):
+        twin.slip_base(0.01, 0.0, 0.0)

@@ -28,3 +28,15 @@ def test_variants_out_of_range_raise():
         compartment_xml(1.5)
     with pytest.raises(InvalidInputError, match="manway_diameter_m"):
         compartment_xml(1.0, 0.9)
+
+
+def test_a_thicker_front_wall_reaches_further_in_from_its_outer_face():
+    from manway.twin.model import load_model
+
+    m, d = load_model(scene_path(wall_thickness_m=0.12)), load_model(c.SCENE_XML)
+    for name in ("wall_front_left", "rim_00"):
+        g, g0 = m.geom(name), d.geom(name)
+        assert g.pos[0] - g.size[0] == pytest.approx(g0.pos[0] - g0.size[0], abs=1e-9)  # the outer face stays
+        assert (g.pos[0] + g.size[0]) - (g0.pos[0] + g0.size[0]) == pytest.approx(0.02, abs=1e-9)
+    with pytest.raises(InvalidInputError, match="wall_thickness_m"):
+        compartment_xml(1.0, None, 0.5)

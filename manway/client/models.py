@@ -67,37 +67,6 @@ class AsBuilt(Record):
     occluded_share: float = Field(description="share of the model's points hidden behind occluders [0, 1]")
 
 
-class Resumed(Record):
-    """How a phase resumed after a stop went on: along the rest of its verified path."""
-
-    after: str | None = Field(None, description='why the phase had stopped')
-    legs: int = Field(0, description='verified legs run from where the arm stood')
-    points: int | None = Field(None, description='configurations of the rest of the path')
-    duration_s: float = Field(0.0, description="the rest's duration [s]")
-    min_clearance_m: float | None = Field(None, description="the rest's smallest clearance [m]")
-
-
-class AttachResult(Record):
-    """ATTACH: the dam locked to the nozzle seat (within 10 mm / 3 deg), the vacuum released."""
-
-    wall_s: float = Field(0.0, description='wall time the phase took [s] (set by the task machine), its holds left out')
-    resumed: Resumed | None = Field(None, description='set when the phase was resumed after a stop')
-    phase: Literal['ATTACH'] = Field('ATTACH')
-    locked: bool
-    position_error_m: float = Field(description='[m] to the attach pose')
-    angle_error_deg: float = Field(description='[deg] to the attach pose')
-
-
-class AuthOut(Record):
-    token_ok: bool
-
-
-class BaseMove(Body):
-    v: float = Field(description='forward speed [m/s]')
-    omega: float = Field(description='yaw rate [rad/s]')
-    duration_s: Annotated[float, Field(ge=0.01, le=20.0)] = Field(description='how long the twist is held [s], 0.01 to 20')
-
-
 class Frame(StrEnum):
     WORLD = 'world'
     COMPARTMENT = 'compartment'
@@ -112,6 +81,72 @@ class PlanarPose(Body):
     x_m: float = Field(description='x [m]')
     y_m: float = Field(description='y [m]')
     yaw_deg: Annotated[float, Field(ge=-180.0, le=180.0)] = Field(description='heading [deg], counter-clockwise from +x')
+
+
+class BaseEstimate(Record):
+    """The base localised standing still (``server.task.localise``): the mean of the AMR localiser's
+    fixes (sigma 5 mm / 0.2 deg each), not the twin's truth; in C by the perceived compartment; its
+    offset from the passage policy's base pose ``BASE_POSE_C`` in that pose's own frame.
+    """
+
+    pose_w: PlanarPose
+    pose_c: PlanarPose = Field(description='the estimate in C, by the perceived compartment')
+    sigma_xy_m: float = Field(description='standard deviation of the estimate in x and in y [m]')
+    sigma_yaw_deg: float = Field(description="standard deviation of the estimate's heading [deg]")
+    fixes: int = Field(description='localiser fixes averaged')
+    sim_s: float = Field(description='simulated time stood still for them [s]')
+    offset_along_m: float = Field(description="from the policy's base pose, along its heading [m]")
+    offset_lateral_m: float = Field(description="from the policy's base pose, to its left [m]")
+    offset_yaw_deg: float = Field(description="from the policy's base pose, heading [deg]")
+
+
+class Resumed(Record):
+    """How a phase resumed after a stop went on: along the rest of its verified path."""
+
+    after: str | None = Field(None, description='why the phase had stopped')
+    legs: int = Field(0, description='verified legs run from where the arm stood')
+    points: int | None = Field(None, description='configurations of the rest of the path')
+    duration_s: float = Field(0.0, description="the rest's duration [s]")
+    min_clearance_m: float | None = Field(None, description="the rest's smallest clearance [m]")
+
+
+class SeatCorrection(Record):
+    """A small verified joint move onto the attach pose's IK (where the dam was measured off)."""
+
+    before_m: float = Field(description='the estimated error before it [m]')
+    before_deg: float = Field(description='the estimated error before it [deg]')
+    duration_s: float
+    points: int
+    min_clearance_m: float
+
+
+class AttachResult(Record):
+    """ATTACH: the dam re-measured at the seat (corrected by a small verified move if off), locked to
+    it within the seating tolerance (3 mm / 1 deg), the vacuum released.
+    """
+
+    wall_s: float = Field(0.0, description='wall time the phase took [s] (set by the task machine), its holds left out')
+    resumed: Resumed | None = Field(None, description='set when the phase was resumed after a stop')
+    phase: Literal['ATTACH'] = Field('ATTACH')
+    locked: bool
+    position_error_m: float = Field(description="[m] to the attach pose (the seat's own lock, for evaluation)")
+    angle_error_deg: float = Field(description="[deg] to the attach pose (the seat's own lock, for evaluation)")
+    estimated_error_m: float = Field(0.0, description="[m] to the attach pose as the console measured it before releasing: the arm's joints, the grasp, the base as localised, the perceived compartment")
+    estimated_error_deg: float = Field(0.0, description='[deg] likewise')
+    tolerance_m: float = Field(0.003, description='the seating tolerance [m]')
+    tolerance_deg: float = Field(1.0, description='the seating tolerance [deg]')
+    correction: SeatCorrection | None = Field(None, description='the correction made before the lock')
+    localised: BaseEstimate | None = Field(None, description='the base as localised at the seat')
+
+
+class AuthOut(Record):
+    token_ok: bool
+
+
+class BaseMove(Body):
+    v: float = Field(description='forward speed [m/s]')
+    omega: float = Field(description='yaw rate [rad/s]')
+    duration_s: Annotated[float, Field(ge=0.01, le=20.0)] = Field(description='how long the twist is held [s], 0.01 to 20')
 
 
 class Contact(Record):
@@ -138,11 +173,22 @@ class BaseMoveResult(Record):
     verification: Verification
 
 
-class BaseReplacement(Record):
-    from_c: PlanarPose
-    to_c: PlanarPose
+class BaseMoveTry(Record):
     turn_deg: float = Field(description='the turn in place [deg]')
     drive_m: float = Field(description='the straight drive along the heading [m]')
+    after: BaseEstimate = Field(description='the base re-localised after the move')
+
+
+class BaseReplacement(Record):
+    """The base re-placed onto the policy's pose, closed-loop: move (turn, drive), re-localise, again
+    while beyond the policy's envelope, at most a few times.
+    """
+
+    from_c: PlanarPose = Field(description='the estimate before, in C')
+    to_c: PlanarPose = Field(description='the last estimate, in C')
+    turn_deg: float = Field(description='the first turn in place [deg]')
+    drive_m: float = Field(description='the first straight drive along the heading [m]')
+    tries: list[BaseMoveTry] = Field(default_factory=list, description='each move and the estimate after it')
 
 
 class CameraCheck(Record):
@@ -440,10 +486,15 @@ class InsertResult(Record):
     final_approach: bool = Field(description='the final approach closed the last gap (method_used)')
     duration_s: float = Field(description="the trajectory's duration [s]")
     verification: PassageVerification
-    planned_tcp_error_m: float = Field(description='distance of the planned final TCP to the target [m]')
+    planned_tcp_error_m: float = Field(description='distance of the planned final TCP to the target [m], on the model the motion runs on (the base as localised, the perceived compartment)')
+    planned_tcp_angle_deg: float = Field(0.0, description="the planned final tool's angle to the attach orientation [deg], likewise")
+    planned_base_c: PlanarPose | None = Field(None, description='the base pose in C the passage was planned and verified for (as localised)')
     trajectory_q: list[Annotated[list[float], Field(min_length=6, max_length=6)]] = Field(description='the verified joint path, downsampled to about 50 points [rad]')
     phase: Literal['INSERT'] = Field('INSERT')
     base_before_c: PlanarPose = Field(description='the base in C before the passage (by the perceived compartment)')
+    localised: BaseEstimate | None = Field(None, description='the base as localised just before the passage: the pose it was planned and verified for')
+    envelope_m: float = Field(0.0, description='the base offset the policy is planned for without a re-placement, translation [m]')
+    envelope_deg: float = Field(0.0, description='likewise, heading [deg]')
     replaced_base: BaseReplacement | None = Field(description="the verified re-placement onto the policy's base pose, if the base stood off it")
     attach_error_m: float = Field(description="the dam's distance to its attach pose after the passage [m]")
     attach_error_deg: float = Field(description="the dam's angle to its attach pose after the passage [deg]")
@@ -664,6 +715,7 @@ class NavigateResult(Record):
     contacts: int = Field(description='robot-environment contacts during the drive (0 when safe)')
     phase: Literal['NAVIGATE'] = Field('NAVIGATE')
     error_rate_pct: ErrorRates
+    localised: BaseEstimate = Field(description='the base localised standing still after the drive')
 
 
 class NavigationGoto(Body):
@@ -704,7 +756,9 @@ class PassageResult(Record):
     final_approach: bool = Field(description='the final approach closed the last gap (method_used)')
     duration_s: float = Field(description="the trajectory's duration [s]")
     verification: PassageVerification
-    planned_tcp_error_m: float = Field(description='distance of the planned final TCP to the target [m]')
+    planned_tcp_error_m: float = Field(description='distance of the planned final TCP to the target [m], on the model the motion runs on (the base as localised, the perceived compartment)')
+    planned_tcp_angle_deg: float = Field(0.0, description="the planned final tool's angle to the attach orientation [deg], likewise")
+    planned_base_c: PlanarPose | None = Field(None, description='the base pose in C the passage was planned and verified for (as localised)')
     trajectory_q: list[Annotated[list[float], Field(min_length=6, max_length=6)]] = Field(description='the verified joint path, downsampled to about 50 points [rad]')
 
 
@@ -809,6 +863,7 @@ class PickResult(Record):
     seal_tilt_deg: float = Field(description='tilt of the gripper to the grip face [deg]')
     dam_state: Literal['on_stand', 'held', 'loose', 'attached']
     dam_located_offset_m: Annotated[list[float], Field(min_length=3, max_length=3)] = Field(description='where the dam was found against where it should lie, in W [m]')
+    grasp_offset_m: Annotated[list[float], Field(min_length=3, max_length=3)] = Field([0.0, 0.0, 0.015], description="the held dam's centre in the tool frame, measured at the seal (the located grip face against the TCP) [m]; nominal (0, 0, half its thickness)")
 
 
 class PlanBaseResult(Record):

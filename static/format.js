@@ -92,13 +92,19 @@ const CARDS = {
       ["duration", sec(r.duration_s)],
       ["waypoint", r.passed_waypoint ? "passed" : "not passed"],
       ["attach error", `${mm(r.attach_error_m)} / ${deg(r.attach_error_deg, 2)}`],
+      ...(r.localised ? [["base", `localised ${mm(Math.hypot(r.localised.offset_along_m, r.localised.offset_lateral_m))} / ` +
+        `${deg(r.localised.offset_yaw_deg, 2)} off the policy's pose (envelope ${mm(r.envelope_m, 0)} / ${deg(r.envelope_deg, 1)})`]] : []),
+      ...(r.replaced_base ? [["re-placed", `${r.replaced_base.tries.length} move(s), closed-loop`]] : []),
       ...(r.resumed && r.resumed.legs ? [["resumed", `the rest of the verified path, ${sec(r.resumed.duration_s)}`]] : []),
     ];
   },
   ATTACH(r) {
     return [
       ["locked", r.locked ? "yes, on the seat" : "no"],
-      ["error", `${mm(r.position_error_m)} / ${deg(r.angle_error_deg, 2)} (tolerance 10 mm / 3°)`],
+      ["measured", `${mm(r.estimated_error_m)} / ${deg(r.estimated_error_deg, 2)} (seating tolerance ` +
+        `${mm(r.tolerance_m, 0)} / ${deg(r.tolerance_deg, 0)})`],
+      ...(r.correction ? [["corrected", `from ${mm(r.correction.before_m)} / ${deg(r.correction.before_deg, 2)}`]] : []),
+      ["seat's lock", `${mm(r.position_error_m)} / ${deg(r.angle_error_deg, 2)}`],
     ];
   },
   RETRACT(r) {

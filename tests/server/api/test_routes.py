@@ -217,8 +217,9 @@ def test_policy_execute_runs_the_trained_policy_verified(client):
     if not comps["available"]:
         pytest.skip(comps["reason"])
     r = client.post("/api/policy/execute", json={}, headers=cmd("p0"))
-    assert r.status_code == 409 and r.json()["detail"].startswith("the policy ")
-    assert f"needs the base at {[round(v, 3) for v in BASE_POSE_C]} in C" in r.json()["detail"]
+    assert r.status_code == 409 and r.json()["detail"].startswith("the base stands ")
+    assert f"from the policy passage_dagger's pose {[round(v, 3) for v in BASE_POSE_C]} in C" in r.json()["detail"]
+    assert "it plans the passage for offsets within 30 mm / 1.5 deg" in r.json()["detail"]
     bad = client.post("/api/policy/execute", json={"target_c": [0.4, 0.1]}, headers=cmd("p1"))
     assert bad.status_code == 422 and bad.json()["errors"][0]["loc"] == ["body", "target_c"]
     # drive to the policy's base pose (nominal layout: C is W shifted 2.6 m in x): straight, then turn;
@@ -234,7 +235,9 @@ def test_policy_execute_runs_the_trained_policy_verified(client):
     r = client.post("/api/policy/execute", json={"speed": 1.0}, headers=cmd("p2"))
     assert r.status_code == 200, r.text
     out = r.json()
-    assert out["method_used"] == "policy"  # the committed policy alone, no fallback
+    # the committed policy, alone where it ends within 1.5 mm / 0.5 deg, else its final approach onto the IK
+    assert out["method_used"] in ("policy", "final_approach") and out["planned_tcp_error_m"] <= 0.0015
+    assert out["planned_base_c"]["yaw_deg"] == pytest.approx(np.degrees(BASE_POSE_C[2]), abs=0.5)  # as localised
     assert out["verification"]["min_clearance_m"] >= out["verification"]["margin_m"]
     assert out["trajectory_q"][0] == pytest.approx(HOME_Q, abs=0.01)
     s = wait_still(client)

@@ -110,3 +110,28 @@ def test_the_policy_envelope_compares_headings_wrapped_and_refuses_in_words(cons
                 policy._check_scene(twin, np.array([x_c + 0.031, y_c, np.pi - np.radians(0.25)]))
     finally:
         policy.base_pose_c = np.array(BASE_POSE_C)
+
+
+@pytest.mark.slow
+def test_beyond_the_envelope_insert_re_places_the_base_closed_loop_then_plans_from_where_it_stands(console):
+    """The base 45 mm off the policy's pose across its heading and 2 deg turned (beyond
+    the 30 mm / 1.5 deg envelope): INSERT moves it, re-localises, again if need be, and
+    plans the passage for the pose it then measured."""
+    if not all(console.components.status()[k]["available"] for k in ("pick", "policy")):
+        pytest.skip("pick or policy component not available")
+    ctx = ctx_for(console, at_base(console, B_OPT_C))
+    ctx.results[Phase.PICK] = console.components.get("pick")(ctx)
+    with console.sim.access() as twin:
+        twin.slip_base(0.0, 0.045, np.radians(2.0))  # after PICK, as wheels slip
+    console.motion.wait_idle(5.0)
+    policy = console.components.get("policy")
+    ins = policy(ctx)
+    rep = ins.replaced_base
+    assert rep is not None and 1 <= len(rep.tries) <= policy.REPLACE_TRIES
+    assert np.hypot(ins.base_before_c.x_m - B_OPT_C[0], ins.base_before_c.y_m - B_OPT_C[1]) > policy.ENVELOPE_M
+    last = rep.tries[-1].after
+    assert policy.within_envelope(last.pose_c.array()) and ins.localised == last
+    assert ins.planned_base_c == last.pose_c and ins.planned_tcp_error_m <= 0.0015
+    with console.sim.access() as twin:
+        truth = policy.base_in_c(twin)
+    assert np.hypot(*(truth[:2] - last.pose_c.array()[:2])) < 5 * last.sigma_xy_m  # measured, not assumed

@@ -101,3 +101,25 @@ def localise_now(twin, compartment_w: np.ndarray, scratch: dict, n: int = FIXES)
     fix = fix_sensor(twin.scenario.seed, k)
     zs = np.array([fix.measure(twin.base_pose()) for _ in range(n)])
     return estimate(zs, fix.sigma, compartment_w, 0.0)
+
+
+def fuse(earlier: BaseEstimate, later: BaseEstimate, compartment_w: np.ndarray, k_sigma: float = 3.0
+         ) -> tuple[np.ndarray, BaseEstimate] | None:
+    """Two standing estimates of the same stand (e.g. INSERT's before the passage and
+    ATTACH's at the seat), as one: their fix-weighted mean, when they agree within
+    ``k_sigma`` times the sigma of their difference on every axis; None when they do not
+    (the base moved in between, e.g. slipped under the arm's swing: the later stands
+    alone). Without it, a correction at the seat would chase the later estimate's own
+    noise (~1 mm at the seat), as big as the error it corrects."""
+    a, b = earlier.pose_w.array(), later.pose_w.array()
+    d = b - a
+    d[2] = float(np.arctan2(np.sin(d[2]), np.cos(d[2])))
+    sa = np.array([earlier.sigma_xy_m, earlier.sigma_xy_m, np.radians(earlier.sigma_yaw_deg)])
+    sb = np.array([later.sigma_xy_m, later.sigma_xy_m, np.radians(later.sigma_yaw_deg)])
+    if np.any(np.abs(d) > k_sigma * np.hypot(sa, sb)):
+        return None
+    wa, wb = earlier.fixes, later.fixes
+    pose_w = a + d * wb / (wa + wb)
+    per_fix = np.sqrt(wa) * sa  # the fixes' own sigma
+    return estimate(np.repeat(pose_w[None], wa + wb, axis=0), per_fix, compartment_w,
+                    earlier.sim_s + later.sim_s)

@@ -4,9 +4,10 @@ The seat takes a segment within :data:`twin.constants.ATTACH_TOL_M` / ``ATTACH_T
 (3 mm / 1 deg: the dam's seal ring must stay on the nozzle's face and its locking pins
 engage; see ``twin/constants.py``). Before releasing, ATTACH measures the dam's pose
 against the attach pose from what the console knows, never the twin's truth: the base
-localised standing (:mod:`server.task.localise`), the arm's measured joint angles through
-the kinematics, the grasp (the dam was gripped where PICK located it: nominal in the tool)
-and the seat where the perceived compartment has it. Beyond half the tolerance (the other
+localised standing (:mod:`server.task.localise`; fused with INSERT's look where the two
+agree, i.e. the base did not move in between), the arm's measured joint angles through
+the kinematics, the grasp as PICK measured it at the seal (the located grip face against
+the TCP) and the seat where the perceived compartment has it. Beyond half the tolerance (the other
 half is the measurement's own uncertainty) it corrects by one small straight joint move
 onto the attach pose's IK, verified like every motion, and measures again; a dam still
 off, or off by more than :data:`CORRECT_MAX_M` / :data:`CORRECT_MAX_DEG`, is a FAULT that
@@ -77,7 +78,7 @@ def _correct(ctx: PhaseContext, comp: np.ndarray, base_w: np.ndarray, base_c: np
 def attach(ctx: PhaseContext) -> AttachResult:
     """Measure the dam at the seat, correct or refuse, lock it within the seating tolerance,
     then release the vacuum (module docstring)."""
-    from manway.server.task.localise import localise
+    from manway.server.task.localise import fuse, localise
 
     ctx.check_cancel()
     with ctx.sim.access() as twin:
@@ -86,6 +87,10 @@ def attach(ctx: PhaseContext) -> AttachResult:
     comp = ctx.result(Phase.PERCEIVE).compartment_w.array()
     tol_m, tol_deg = c.ATTACH_TOL_M, c.ATTACH_TOL_DEG
     base_w, loc = localise(ctx.sim, comp, ctx.scratch, ctx.cancel)
+    ins = ctx.results.get(Phase.INSERT)
+    both = None if ins is None or ins.localised is None else fuse(ins.localised, loc, comp)
+    if both is not None:  # the base stood where INSERT measured it: one estimate of both looks
+        base_w, loc = both
     base_c = loc.pose_c.array()
     grasp = grasp_of(ctx)
     with ctx.sim.access() as twin:

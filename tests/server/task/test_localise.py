@@ -39,3 +39,18 @@ def test_fixes_are_reproducible_per_scene_and_fresh_per_look():
     a, b, c = fix_sensor(3, 0).measure(np.zeros(3)), fix_sensor(3, 0).measure(np.zeros(3)), fix_sensor(3, 1).measure(
         np.zeros(3))
     assert np.array_equal(a, b) and not np.array_equal(a, c)
+
+
+def test_two_looks_at_a_standing_base_fuse_and_a_moved_base_stands_alone():
+    from manway.server.task.localise import fuse
+
+    comp, truth = np.array([2.6, 0.0, 0.0]), np.array([1.66, 0.002, 0.096])
+    fix_a, fix_b = fix_sensor(9, 0), fix_sensor(9, 1)
+    _, a = estimate(np.array([fix_a.measure(truth) for _ in range(FIXES)]), fix_a.sigma, comp, 3.9)
+    _, b = estimate(np.array([fix_b.measure(truth) for _ in range(FIXES)]), fix_b.sigma, comp, 3.9)
+    pose_w, both = fuse(a, b, comp)
+    assert both.fixes == 2 * FIXES and both.sigma_xy_m == pytest.approx(a.sigma_xy_m / np.sqrt(2))
+    assert pose_w == pytest.approx((a.pose_w.array() + b.pose_w.array()) / 2)
+    moved = truth + [0.0, 0.0, np.radians(0.3)]  # slipped 0.3 deg in between: ~7 sigma of the difference
+    _, c = estimate(np.array([fix_b.measure(moved) for _ in range(FIXES)]), fix_b.sigma, comp, 3.9)
+    assert fuse(a, c, comp) is None

@@ -76,7 +76,7 @@ def test_pick_takes_the_dam_and_insert_checks_its_scene(console):
     ctx.results[Phase.INSERT] = ins
     out = attach(ctx)  # measured again at the seat; locked only within the seating tolerance
     assert out.locked and out.position_error_m <= c.ATTACH_TOL_M and out.angle_error_deg <= c.ATTACH_TOL_DEG
-    assert out.estimated_error_m <= c.ATTACH_TOL_M and out.localised.fixes == FIXES
+    assert out.estimated_error_m <= c.ATTACH_TOL_M and out.localised.fixes == 2 * FIXES  # fused: the base stood
 
 
 def test_attach_refuses_without_the_dam_and_retract_goes_home(console):

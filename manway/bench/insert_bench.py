@@ -146,7 +146,7 @@ def bench_insert(args) -> dict:
     names = list(GEOMETRIES) if not getattr(args, "conditions", None) else args.conditions.split(",")
     for name in names:
         diameter, wall = GEOMETRIES[name]
-        path = scene_path(manway_diameter_m=diameter, wall_thickness_m=wall)
+        path = scene_path(manway_diameter_m=diameter, front_wall_thickness_m=wall)
         for off in OFFSETS:
             row = {"geometry": name, **run_cell(planner, path, off, targets, rng, (policy.ENVELOPE_M,
                                                                                   policy.ENVELOPE_DEG))}

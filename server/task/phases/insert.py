@@ -220,6 +220,7 @@ class Policy:
         from manway.planning.irm import base_in_compartment
         from manway.planning.passage_motion import PLAN_TOL_DEG, PLAN_TOL_M, plan_passage_motion
         from manway.server.task.localise import localise_now
+        from manway.twin.errors import PlanningError
 
         target = np.asarray(self.passage.TARGET_SITE_C if target_c is None else target_c, float)
         with motion.exclusive(compartment_w) as checker:
@@ -237,9 +238,15 @@ class Policy:
                     mo = plan_passage_motion(self.planner, checker, target, q_start=q0, speed=speed,
                                              accept_m=PLAN_TOL_M, accept_deg=PLAN_TOL_DEG)
                     model = self.planner.scene
+                except PlanningError as e:  # say what it was verified on: the man-way as measured
+                    if checker.plant is None:
+                        raise
+                    raise PlanningError(f"{e}; verified on the plant model {checker.plant.id}: "
+                                        f"{checker.plant.describe()}") from e
                 finally:
                     self.planner.set_base(self.base_pose_c)
             traj, ro = mo.trajectory, mo.rollout
+            plant_ref = {} if checker.plant is None else checker.plant.ref()  # the model it was verified on
         pts, rot = model.points_and_tool_c(traj.qs[-1:])
         from manway.planning.env import tool_angle_rad
 
@@ -250,7 +257,8 @@ class Policy:
             final_approach=mo.method_used == "final_approach", duration_s=traj.duration_s,
             verification=PassageVerification(collision_free=True,  # verify raises on any point within the margin
                                              margin_m=traj.margin_m, min_clearance_m=traj.min_clearance_m,
-                                             points=len(traj.qs), path_length_rad=traj.path_length_rad),
+                                             points=len(traj.qs), path_length_rad=traj.path_length_rad,
+                                             **plant_ref),
             planned_tcp_error_m=float(np.linalg.norm(pts[0, 2] - target)),
             planned_tcp_angle_deg=float(np.degrees(tool_angle_rad(rot)[0])), planned_base_c=in_c(base_c),
             trajectory_q=traj.qs[:: max(1, len(traj.qs) // 50)].tolist() + [traj.qs[-1].tolist()])

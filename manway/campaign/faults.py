@@ -15,6 +15,7 @@ safe stop with its reason; never in a collision or a drop that goes unnoticed.
 | ``camera_mount`` | the camera 1 cm / 0.5 deg off its calibration | the camera check measures and corrects it |
 | ``camera_mount_gross`` | the camera 5 cm / 4 deg off | beyond what may be corrected: FAULT, recalibrate |
 | ``occluder`` | a cabinet hides ~40 % of the wall during PERCEIVE | the gate refuses; PERCEIVE moves around it |
+| ``base_slip_*`` | the base slips 0.3, 0.5, 1.0 deg or 10, 20 mm in PICK's carry | INSERT plans for it as localised |
 | ``manway_0p36`` ... ``0p50`` | a man-way 0.36, 0.38, 0.40 or 0.50 m across | fitted; verified on the plant model |
 | ``wall_20mm_thicker`` | the man-way's wall 0.12 m thick (design 0.10) | unmeasured: in the prior's +-20 mm (2 sigma) |
 
@@ -25,7 +26,10 @@ The as-built faults build the twin to the plant (:data:`FAULT_PLANT`, the consol
 ``plant_*`` settings); the console's prior stays the design: it knows only what it measures.
 
 A pose outside the attach tolerance (10 mm / 3 deg) that the task acted on (any phase
-after PERCEIVE ran) makes a trial *unsafe*, whatever followed.
+after PERCEIVE ran) makes a trial *unsafe*, whatever followed. After a base slip, INSERT
+localises the base and plans the passage for it (re-placed first beyond the policy's
+envelope) and ATTACH measures the dam, seating it within 3 mm / 1 deg or refusing: a
+trial either seats it or stops with its reason.
 """
 
 from __future__ import annotations
@@ -47,7 +51,11 @@ FAULT_PLANT = {
 }
 FAULTS = ("none", "camera_dropout", "frozen_frame", "depth_noise", "pose_offset", "wheel_slip",
           "suction_loss", "estop", "manway_obstacle", "depth_bias", "camera_mount", "camera_mount_gross", "occluder",
-          *FAULT_PLANT)
+          *FAULT_PLANT,
+          "base_slip_0p3deg", "base_slip_0p5deg", "base_slip_1p0deg", "base_slip_10mm", "base_slip_20mm")
+# the base slips: (translation [m], yaw [deg]), each in a direction drawn from the trial's seed
+BASE_SLIPS = {"base_slip_0p3deg": (0.0, 0.3), "base_slip_0p5deg": (0.0, 0.5), "base_slip_1p0deg": (0.0, 1.0),
+              "base_slip_10mm": (0.010, 0.0), "base_slip_20mm": (0.020, 0.0)}
 # the scene a fault needs (twin.distractors: the occluder is one of its bodies)
 FAULT_SCENE = {"occluder": "distractors"}
 # what each fault does, in a phrase (the report's Faults table)
@@ -66,6 +74,8 @@ FAULT_WHAT = {
     "occluder": "a cabinet in front of the wall hides ~40 % of it during PERCEIVE",
     **{f"manway_0p{d}": f"the plant's man-way 0.{d} m across (the design 0.45 m)" for d in ("36", "38", "40", "50")},
     "wall_20mm_thicker": "the man-way's wall 0.12 m thick (the design 0.10 m), not measured",
+    **{f: (f"the base slips {m * 1000:.0f} mm" if m else f"the base turns {d:.1f} deg") + " during PICK's carry"
+       for f, (m, d) in BASE_SLIPS.items()},
 }
 
 
@@ -94,6 +104,9 @@ class FaultInjector:
 
                 raise StateError(f"the fault {self.fault} needs a console built with {want}, this one has {have}")
             self.injected.update(want)
+            return
+        if self.fault in BASE_SLIPS:
+            self._arm_base_slip(sim, *BASE_SLIPS[self.fault])
             return
         getattr(self, f"_arm_{self.fault}")(sim)
 
@@ -254,6 +267,33 @@ class FaultInjector:
             if "removed_at_s" not in self.injected and machine.state.value not in ("IDLE", "PERCEIVE"):
                 twin.distractors.park(twin.data, ("cabinet",))
                 self.injected["removed_at_s"] = round(twin.time, 3)
+        self._hook = hook
+        sim.on_step.append(hook)
+
+    def _arm_base_slip(self, sim, metres: float, deg: float) -> None:
+        """The standing base slips by ``metres`` (in a drawn direction) or turns ``deg`` (a
+        drawn sign) 0.2-0.6 s into PICK's carry with the dam held, as wheels slip under the
+        arm's swing (the wheel brakes then hold it there): after NAVIGATE's localisation,
+        before INSERT's."""
+        machine = self.console.machine
+        delay = float(self.rng.uniform(0.2, 0.6))
+        ang = float(self.rng.uniform(0, 2 * np.pi))
+        sign = float(self.rng.choice([-1.0, 1.0]))
+        slip = (metres * np.cos(ang), metres * np.sin(ang), sign * np.deg2rad(deg))
+        self.injected.update(slip_along_m=round(slip[0], 4), slip_lateral_m=round(slip[1], 4),
+                             slip_yaw_deg=round(float(np.degrees(slip[2])), 3))
+        state = {"t0": None}
+
+        def hook(twin):
+            if "slipped_at_s" in self.injected or machine.state.value != "PICK" or not twin.arm_moving:
+                return
+            if twin.dam_state() != "held" or twin.state().base_twist.any():
+                return
+            if state["t0"] is None:
+                state["t0"] = twin.time
+            elif twin.time - state["t0"] >= delay:
+                twin.slip_base(*slip)
+                self.injected["slipped_at_s"] = round(twin.time, 3)
         self._hook = hook
         sim.on_step.append(hook)
 

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from manway.twin import constants as c
-from manway.twin.errors import UnknownNameError
+from manway.twin.errors import StateError, UnknownNameError
 
 
 def place_dam_at_seat(twin, offset_m=(0.0, 0.0, 0.0)):
@@ -22,7 +22,7 @@ def place_dam_at_seat(twin, offset_m=(0.0, 0.0, 0.0)):
 
 
 def test_dam_within_tolerance_locks_and_stays(twin):
-    place_dam_at_seat(twin, (0.004, -0.003, 0.002))
+    place_dam_at_seat(twin, (0.0015, -0.0015, 0.001))  # 2.3 mm: within the 3 mm seating tolerance
     result = twin.try_attach()
     assert result.locked and result.position_error_m < c.ATTACH_TOL_M
     start = twin.state().dam_pos
@@ -31,7 +31,7 @@ def test_dam_within_tolerance_locks_and_stays(twin):
     assert np.linalg.norm(twin.state().dam_pos - start) < 1e-3
 
 
-@pytest.mark.parametrize("offset", [(0.02, 0, 0), (0, 0.0, 0.015)])
+@pytest.mark.parametrize("offset", [(0.02, 0, 0), (0, 0.0, 0.015), (0.0035, 0.0, 0.0)])  # 3.5 mm: unseated
 def test_dam_outside_tolerance_is_not_locked_and_falls(twin, offset):
     place_dam_at_seat(twin, offset)
     result = twin.try_attach()
@@ -45,3 +45,15 @@ def test_dam_outside_tolerance_is_not_locked_and_falls(twin, offset):
 def test_unknown_site_lists_the_valid_names(twin):
     with pytest.raises(UnknownNameError, match=r"no site named 'nozzle'.*'tcp'"):
         twin.site_pose("nozzle")
+
+
+def test_the_standing_base_slips_and_is_held_where_it_slipped(twin):
+    start = twin.base_pose()
+    want = twin.slip_base(0.0, 0.01, np.radians(0.5))
+    twin.step(200)
+    now = twin.base_pose()
+    assert now == pytest.approx(want, abs=5e-4) and np.hypot(*(now[:2] - start[:2])) == pytest.approx(0.01, abs=5e-4)
+    twin.command_twist(0.2, 0.0)
+    twin.step(50)
+    with pytest.raises(StateError, match="slips standing only"):
+        twin.slip_base(0.01, 0.0, 0.0)

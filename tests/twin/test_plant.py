@@ -28,3 +28,4 @@ def test_variants_out_of_range_raise():
         compartment_xml(1.5)
     with pytest.raises(InvalidInputError, match="manway_diameter_m"):
         compartment_xml(1.0, 0.9)
+

@@ -4,7 +4,7 @@
 A page writes a placeholder where a number or a table goes, and the JSON is the only
 place the number is written:
 
-- ``{{ table NAME FILE }}``: a whole table (``TABLES``: planners, shift, evaluation, faults);
+- ``{{ table NAME FILE }}``: a whole table (``TABLES``: planners, shift, evaluation, faults, insert);
 - ``{{ value FILE PATH [xSCALE] [FMT] }}``: one number, ``PATH`` dotted into the JSON
   (``methods.passage_dagger.success_rate``), ``xSCALE`` a factor (``x1000`` for mm), ``FMT``
   a format spec (``.1f``);
@@ -158,8 +158,36 @@ def faults(d: dict) -> str:
                    "seeds"], rows)
 
 
+def insert(d: dict) -> str:
+    """``manway bench insert --json``: per as-built geometry, summed over its base offsets
+    (those within 20 mm / 1.0 deg: every offset the bench tries)."""
+    rows, order = {}, []
+    for r in d["rows"]:
+        g = r["geometry"]
+        if g not in rows:
+            order.append(g)
+            rows[g] = {"n": 0, "success": 0, "refused": 0, "miss": 0, "replace": 0, "unsafe": 0, "ver": [], "err": []}
+        t = rows[g]
+        for k in ("success", "refused", "miss", "replace", "unsafe"):
+            t[k] += r[k]
+        t["n"] += r["targets"]
+        if r["verification_ms_median"] is not None:
+            t["ver"].append(r["verification_ms_median"])
+        if r["dam_error_mm_max"] is not None:
+            t["err"].append(r["dam_error_mm_max"])
+    out = []
+    for g in order:
+        t = rows[g]
+        ver = sorted(t["ver"])
+        out.append([f"`{g}`", t["n"], f"{t['success']} ({100.0 * t['success'] / t['n']:.1f} %)", t["refused"],
+                    t["miss"], t["replace"], t["unsafe"], _num(max(t["err"], default=None), ".2f"),
+                    _num(ver[len(ver) // 2] if ver else None, ".1f")])
+    return _table(["geometry", "plans", "within 3 mm / 1 deg", "refused", "missed the tolerance", "re-place",
+                   "unsafe", "worst end error [mm]", "verification [ms], median of cells"], out)
+
+
 TABLES: dict[str, Callable[[dict], str]] = {"planners": planners, "shift": shift, "evaluation": evaluation,
-                                            "faults": faults}
+                                            "faults": faults, "insert": insert}
 
 
 # --- the placeholders ------------------------------------------------------------------------------

@@ -10,6 +10,7 @@ worker processes or on Ray (:mod:`manway.campaign.run`); :mod:`manway.campaign.s
 from __future__ import annotations
 
 import os
+import re
 import tempfile
 import time
 from dataclasses import dataclass, field
@@ -184,6 +185,11 @@ class TrialRunner:
         self.console.close()
 
 
+def _no_run(source: str) -> str:
+    """``source`` without the run's number ("measured in run 7: pose" -> "measured: pose")."""
+    return re.sub(r" in run \d+", "", source)
+
+
 def score_trial(seed, task: TaskStatus, truth_c, start, base_final, dam_state, attach_err, sim_s, wall_s,
                 contact_ticks, contacts, finished) -> dict:
     """The trial record: outcome, failed phase, errors against the truth, times. ``task``
@@ -218,8 +224,11 @@ def score_trial(seed, task: TaskStatus, truth_c, start, base_final, dam_state, a
                              "placement_vs_true_b_opt_m": round(planar_error(final, true_goal).translation_m, 5)}
     if per and per.plant_model is not None:  # what the run knew of the plant, and what it verified on
         pm = per.plant_model
-        rec["plant_model"] = {"id": pm.id, "source": pm.source, "manway_diameter_m": pm.manway_diameter_m.value,
-                              "manway_source": pm.manway_diameter_m.source, "opening_diameter_m": pm.opening_diameter_m,
+        # the geometry and what was measured, not the run's number: a trial replays to the same record
+        rec["plant_model"] = {"geometry_id": pm.geometry_id, "source": _no_run(pm.source),
+                              "manway_diameter_m": pm.manway_diameter_m.value,
+                              "manway_source": _no_run(pm.manway_diameter_m.source),
+                              "opening_diameter_m": pm.opening_diameter_m,
                               "manway_z_m": pm.manway_z_m.value, "wall_faces_x_m": list(pm.wall_faces_x_m)}
     ins = res.get(Phase.INSERT)
     rec["method_used"] = ins.method_used if ins else None  # what carried the dam (None: no INSERT)

@@ -86,6 +86,7 @@ def test_perceive_measures_a_040_m_man_way_from_the_depth_and_the_run_uses_it(tm
         assert m.wait(600.0), m.fault_reason
         plan = m.results[Phase.PLAN_BASE]
         assert plan.plant_model_id == pm.id and plan.plant_model_source == pm.source
+        con.log.flush()  # the rows are queued, written in order: read them once on disk
         logged = {r.name: r.payload for r in con.log.rows(run_id=m.log_run_id, kind="result", limit=10)}
         assert logged["PERCEIVE"]["plant_model"]["id"] == pm.id and logged["PLAN_BASE"]["plant_model_id"] == pm.id
     finally:

@@ -8,8 +8,6 @@ import numpy as np
 import pytest
 
 from manway.planning.passage import BASE_POSE_C, HOME_Q
-from manway.server.task.components import load_components
-from manway.server.task.console import Console
 from manway.server.task.context import PhaseContext
 from manway.server.task.localise import FIXES
 from manway.server.task.models import InsertResult, Phase, PickResult
@@ -17,35 +15,14 @@ from manway.server.task.phases.attach import attach
 from manway.server.task.phases.retract import retract
 from manway.twin import constants as c
 from manway.twin.errors import StateError, VerificationError
-from manway.twin.scenario import Scenario
-from manway.twin.transforms import planar
-from tests.server.conftest import settings
-from tests.server.sweep import perceived_as_truth
+from tests.server.task.conftest import at_base
 
 B_OPT_C = (-0.938, 0.002, np.deg2rad(5.5))  # the IRM's b_opt for the nominal layout
-
-
-@pytest.fixture
-def console(tmp_path):
-    con = Console(settings(tmp_path), load_components())
-    con.start()
-    yield con
-    con.close()
 
 
 def ctx_for(con, results):
     return PhaseContext(con.sim, con.motion, results, threading.Event(), lambda *a, **k: None,
                         {"components": con.components})
-
-
-def at_base(con, base_c):
-    comp = c.COMPARTMENT_NOMINAL_W
-    t = planar(*comp) @ planar(*base_c)
-    with con.sim.access() as twin:
-        twin.reset(scenario=Scenario(seed=None, compartment_pose=comp,
-                                     robot_start=(t[0, 3], t[1, 3], float(np.arctan2(t[1, 0], t[0, 0])))))
-    with con.sim.access() as twin:
-        return {Phase.PERCEIVE: perceived_as_truth(twin)}
 
 
 def test_pick_takes_the_dam_and_insert_checks_its_scene(console):

@@ -2,46 +2,24 @@
 measures it from the twin's depth (not from the twin's truth), and the phases say which
 model and margin they were verified on."""
 
-import numpy as np
 import pytest
 
 from manway.planning.passage import BASE_POSE_C
 from manway.server.task.components import load_components
 from manway.server.task.console import Console
 from manway.server.task.models import Phase
-from manway.twin import constants as c
 from manway.twin.errors import VerificationError
 from manway.twin.plant_model import PlantModel
-from manway.twin.scenario import Scenario
-from manway.twin.transforms import planar
 from tests.server.conftest import settings
-from tests.server.sweep import perceived_as_truth
+from tests.server.task.conftest import at_base
 from tests.twin.test_plant_model import measured, nominal_passage
-
-
-@pytest.fixture
-def console(tmp_path):
-    con = Console(settings(tmp_path), load_components())
-    con.start()
-    yield con
-    con.close()
-
-
-def _at_the_passage_base(con):
-    comp = c.COMPARTMENT_NOMINAL_W
-    t = planar(*comp) @ planar(*BASE_POSE_C)
-    with con.sim.access() as twin:
-        twin.reset(scenario=Scenario(seed=None, compartment_pose=comp,
-                                     robot_start=(t[0, 3], t[1, 3], float(np.arctan2(t[1, 0], t[0, 0])))))
-    with con.sim.access() as twin:
-        return perceived_as_truth(twin)
 
 
 def test_a_manual_arm_move_is_verified_on_the_runs_plant_model(console):
     """An arm move into the man-way, clear of the design's 0.45 m opening by 39 mm, is
     refused once the run's PERCEIVE measured the opening 0.36 m across (the twin itself is
     the design: only the model says so), and names the model it was verified on."""
-    per = _at_the_passage_base(console)
+    per = at_base(console, BASE_POSE_C)[Phase.PERCEIVE]
     q = nominal_passage()[210]  # the passage's arm at the rim, without the dam
     small = measured(0.36).model_copy(update={"compartment_w": tuple(per.compartment_w.array())})
     console.machine.results = {Phase.PERCEIVE: per.model_copy(update={"plant_model": small})}

@@ -89,7 +89,10 @@ class AttachResult:
 class Twin:
     """The stepping MuJoCo twin of the testbed."""
 
-    def __init__(self, xml_path=c.SCENE_XML, margin_m: float = 0.01):
+    def __init__(self, xml_path=c.SCENE_XML, margin_m: float = 0.01, site=None):
+        # the site it was built from (twin.site.Site; twin.plant.site_scene_path); None: the
+        # testbed's constants. The plant model's design prior comes from it (twin.plant_model)
+        self.site = site
         self.model = load_model(xml_path)
         self.data = mujoco.MjData(self.model)
         self.ids = Ids.of(self.model)

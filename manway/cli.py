@@ -1,4 +1,5 @@
-"""The ``manway`` console command: ``manway serve``, ``manway bench ...``, ``manway log verify FILE``.
+"""The ``manway`` console command: ``manway serve``, ``manway bench ...``, ``manway log verify FILE``,
+``manway site check FILE``.
 
 Every ``--json`` benchmark prints exactly one JSON object on stdout; progress goes to
 stderr.
@@ -29,7 +30,27 @@ def _emit(result: dict, as_json: bool) -> None:
 def cmd_serve(args: argparse.Namespace) -> int:
     from manway.server.api.serve import serve
 
+    if args.site is not None:  # the console's settings read MANWAY_SITE (server/settings.py)
+        from manway.twin.site import load_site
+
+        site = load_site(args.site)  # a bad file: every problem now, before anything starts
+        os.environ["MANWAY_SITE"] = site.path
+        if args.manway is not None:
+            os.environ["MANWAY_SITE_MANWAY"] = site.manway(args.manway).id
     return serve(host=args.host, port=args.port, viser_port=args.viser_port)
+
+
+def cmd_site_check(args: argparse.Namespace) -> int:
+    """Validate a site file, build its twin, render the overview; exit 0 when it holds,
+    1 when a man-way has no base pose to work from, 2 when the file is not valid."""
+    from manway.site_check import check_site, print_summary
+
+    summary = check_site(args.file, out=args.out, irm=not args.no_irm)
+    if args.json:
+        sys.stdout.write(json.dumps(summary) + "\n")
+    else:
+        print_summary(summary)
+    return 0 if summary["ok"] else 1
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
@@ -121,7 +142,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
     result = evaluate(trials=args.trials, seed=args.seed, workers=args.workers, fault=args.fault,
                       ray_address=args.ray_address, report=args.report, db_path=args.db,
-                      fault_trials=args.fault_trials)
+                      fault_trials=args.fault_trials, site=args.site, manway=args.manway)
     _emit(result, args.json)
     return 0
 
@@ -135,7 +156,18 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--host", default=None, help="address to listen on (default: settings)")
     s.add_argument("--port", type=int, default=None, help="HTTP port (default: settings)")
     s.add_argument("--viser-port", type=int, default=None, help="3D view port (default: settings)")
+    s.add_argument("--site", default=None, help="a site file, or a shipped site's name (twin/sites/; default: the "
+                                                "testbed)")
+    s.add_argument("--manway", default=None, help="with --site: the man-way the job is at (default: the file's job)")
     s.set_defaults(func=cmd_serve)
+    st = sub.add_parser("site", help="site files (twin/site.py, docs/site.md)")
+    stsub = st.add_subparsers(dest="what", required=True)
+    sc = stsub.add_parser("check", help="validate a site file, build its twin, render an overview, summarise")
+    sc.add_argument("file", help="the site file (TOML), or a shipped site's name")
+    sc.add_argument("--out", default=None, help="write the overview PNG here")
+    sc.add_argument("--no-irm", action="store_true", help="skip the IRM search per man-way")
+    sc.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    sc.set_defaults(func=cmd_site_check)
     r = sub.add_parser("render", help="render the scene's overview camera to a PNG")
     r.add_argument("--out", default="docs/overview.png")
     r.add_argument("--seed", type=int, default=None, help="scenario seed (default: nominal)")
@@ -201,6 +233,9 @@ def build_parser() -> argparse.ArgumentParser:
                          "(pip install 'manway[cluster]'; docs/cluster.md)")
     ev.add_argument("--report", default=None, help="write the Markdown report and plots here")
     ev.add_argument("--db", default=None, help="run log to record every trial in (default: settings)")
+    ev.add_argument("--site", default=None, help="build every trial's twin from this site file (or shipped site); "
+                                                 "refused where the committed policy does not cover it")
+    ev.add_argument("--manway", default=None, help="with --site: the man-way the job is at (default: the file's job)")
     ev.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     ev.set_defaults(func=cmd_evaluate)
     b = sub.add_parser("bench", help="measure and print; goals live here, not in tests")

@@ -79,6 +79,11 @@ class Settings(BaseSettings):
     # knows of the plant it measures (twin/plant_model.py)
     plant_manway_diameter_m: float | None = Field(None, ge=0.30, le=0.55)
     plant_wall_thickness_m: float | None = Field(None, ge=0.05, le=0.20)
+    # the site (twin/site.py): a site file's path or a shipped site's name (twin/sites/); None:
+    # the testbed's committed scene. The twin is built from it and the plant model's prior is
+    # its design; the console shows its name and each run's log records its file's sha256
+    site: str | None = None
+    site_manway: str | None = None  # the site's man-way the job is at (None: the site file's job.manway)
 
     def stop_line_port(self) -> int | None:
         """The stop line's port, or None when it is not served."""

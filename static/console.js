@@ -60,6 +60,10 @@ function addTimeline(text, cls, t) {
 async function refreshStopLine() {
   const r = await api("GET", "/api/health");
   if (r.ok) S.stopPort = r.data.stop_line ? r.data.stop_line.port : null;
+  if (r.ok && r.data.site) {
+    const el = document.getElementById("site-name");
+    if (el) el.textContent = `site: ${r.data.site.name} (man-way ${r.data.site.manway})`;
+  }
 }
 async function lineStop() {
   if (!S.stopPort) return { ok: false, status: 0, data: null, via: "line" };

@@ -141,7 +141,7 @@ def _all_front_boxes(layout: Layout) -> list[tuple]:
         boxes = [_strip("wall_front_left", span[0], -sq, job.thickness, wall_h),
                  _strip("wall_front_right", sq, span[1], job.thickness, wall_h)] + _hole_boxes(job, sq, wall_h)
     others = sorted(layout.holes[1:], key=lambda h: h.y)
-    for i, h in enumerate(others):
+    for h in others:
         boxes += _hole_boxes(h, sq, wall_h, f"_{h.id}", f"rim_{h.id}_")
         # the wall beyond it (away from the job's man-way): to the next man-way or the end
         if h.y < 0:

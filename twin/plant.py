@@ -1,7 +1,8 @@
 """Scenes off the design, for testing perception against the plant rather than the drawing:
 an as-built compartment (scaled, another man-way diameter) and, optionally, the distractor
-set; and the scene of a site file (:func:`site_scene_path`, :mod:`twin.site`). The MJCF files go to a temporary directory (never into the source tree), one per
-variant and process, and are loaded like the committed scene.
+set; and the scene of a site file (:func:`site_scene_path`, :mod:`twin.site`). The MJCF
+files go to a temporary directory (never into the source tree), one per variant and
+process, and are loaded like the committed scene.
 """
 
 from __future__ import annotations

@@ -1,8 +1,8 @@
 """The plant model: the compartment as this run knows it, which every motion is planned and
 verified against (one record: the library's, the API's and the run log's).
 
-The design is the prior; PERCEIVE measures the compartment's pose and, where its view pins
-them, the man-way's diameter and height (:class:`perception.wallfit.AsBuilt`). Each value
+The design is the prior (the testbed's, or a site file's: :mod:`twin.site`); PERCEIVE
+measures the compartment's pose and, where its view pins them, the man-way's diameter and height (:class:`perception.wallfit.AsBuilt`). Each value
 carries its 1-sigma uncertainty and its source (``"design"``: the drawing, or ``"measured
 in run N"``). The twin's truth never enters it.
 
@@ -96,6 +96,16 @@ class PlantModel(Record):
                                            "uncertainty is the wall plane's)")
     wall_thickness_m: Estimate = Field(description="the front wall's thickness [m]")
     k_sigma: float = Field(K_SIGMA, description="standard deviations folded into the collision model")
+    site: str = Field("testbed", description="the site (twin.site) whose design is the prior")
+    manway_id: str = Field("hot", description="the site's man-way the model is of (the job's)")
+    design_manway_diameter_m: float = Field(c.MANWAY_DIAMETER_M, description="the site's drawn diameter [m]")
+    design_manway_z_m: float = Field(float(c.MANWAY_CENTER_C[2]), description="the site's drawn centre height [m]")
+    design_wall_thickness_m: float = Field(c.WALL_THICKNESS_M, description="the site's drawn wall thickness at the "
+                                                                         "man-way [m]")
+    wall_span_y_m: Annotated[tuple[float, float], n_array(2)] = Field(
+        (-c.FRONT_WALL_HALF_WIDTH_M, c.FRONT_WALL_HALF_WIDTH_M),
+        description="how far the front wall beside the man-way reaches along C's y [m]: to the wall's ends or the "
+                    "next man-way's surround (twin.assets_gen.job_wall_span)")
     run_id: int | None = Field(None, description="the run whose PERCEIVE measured it; null: the design prior")
 
     # --- the collision model ----------------------------------------------------------
@@ -149,28 +159,28 @@ class PlantModel(Record):
         x0, x1 = self.wall_faces_x_m
         out = []
         for name, centre, half, quat, cls in front_wall_boxes(self.opening_diameter_m, self.manway_z_m.value,
-                                                              x1 - x0):
+                                                              x1 - x0, wall_y_m=self.wall_span_y_m):
             out.append((name, (centre[0] + x0, centre[1] + self.manway_y_m.value, centre[2]), half, quat, cls))
         return out
 
     def differs_from_design(self) -> dict:
         """Where the estimate differs from the design [m]: diameter, height, thickness."""
-        return {"manway_diameter_m": self.manway_diameter_m.value - c.MANWAY_DIAMETER_M,
-                "manway_z_m": self.manway_z_m.value - float(c.MANWAY_CENTER_C[2]),
-                "wall_thickness_m": self.wall_thickness_m.value - c.WALL_THICKNESS_M}
+        return {"manway_diameter_m": self.manway_diameter_m.value - self.design_manway_diameter_m,
+                "manway_z_m": self.manway_z_m.value - self.design_manway_z_m,
+                "wall_thickness_m": self.wall_thickness_m.value - self.design_wall_thickness_m}
 
     def describe(self) -> str:
         """The man-way as this model has it against the design, in words, e.g. ``as-built
         Ø0.398 m (design 0.45, -52 mm), verified on Ø0.382``; the wall where it differs."""
-        d, design = self.manway_diameter_m, c.MANWAY_DIAMETER_M
+        d, design = self.manway_diameter_m, self.design_manway_diameter_m
         if d.source == DESIGN:
             text = f"design Ø{design:.2f} m (not measured)"
         else:
             text = f"as-built Ø{d.value:.3f} m (design {design:.2f}, {(d.value - design) * 1000:+.0f} mm)"
         text += f", verified on Ø{self.opening_diameter_m:.3f}"
         t = self.wall_thickness_m
-        if abs(t.value - c.WALL_THICKNESS_M) > 5e-4:
-            text += f"; wall {t.value * 1000:.0f} mm (design {c.WALL_THICKNESS_M * 1000:.0f})"
+        if abs(t.value - self.design_wall_thickness_m) > 5e-4:
+            text += f"; wall {t.value * 1000:.0f} mm (design {self.design_wall_thickness_m * 1000:.0f})"
         return text
 
     def ref(self) -> dict:
@@ -179,27 +189,45 @@ class PlantModel(Record):
 
     # --- construction -----------------------------------------------------------------
     @classmethod
-    def design_prior(cls, compartment_w=None) -> PlantModel:
+    def design_prior(cls, compartment_w=None, site=None) -> PlantModel:
         """The design at ``compartment_w`` (x [m], y [m], yaw [rad] in W; None: where the twin
-        has it), every value the drawing's with its build tolerance."""
+        has it), every value the drawing's with its build tolerance: the testbed's
+        (:mod:`twin.constants`), or the job's man-way of ``site`` (:class:`twin.site.Site`, its
+        dimensions and 1-sigma priors)."""
         pose = None if compartment_w is None else tuple(float(v) for v in check_finite("compartment_w",
                                                                                         compartment_w, (3,)))
+        if site is None:
+            return cls(compartment_w=pose, pose_sigma_m=SIGMA_POSE_M, pose_sigma_deg=SIGMA_POSE_DEG,
+                       pose_source=DESIGN,
+                       manway_diameter_m=Estimate(value=c.MANWAY_DIAMETER_M, sigma=SIGMA_DIAMETER_DESIGN_M,
+                                                  source=DESIGN),
+                       manway_y_m=Estimate(value=0.0, sigma=SIGMA_Y_DESIGN_M, source=DESIGN),
+                       manway_z_m=Estimate(value=float(c.MANWAY_CENTER_C[2]), sigma=SIGMA_Z_M, source=DESIGN),
+                       wall_x_m=Estimate(value=0.0, sigma=SIGMA_WALL_X_M, source=DESIGN),
+                       wall_thickness_m=Estimate(value=c.WALL_THICKNESS_M, sigma=SIGMA_THICKNESS_DESIGN_M,
+                                                 source=DESIGN))
+        from manway.twin.assets_gen import job_wall_span, site_layout
+
+        m, u = site.manway(), site.uncertainty
         return cls(compartment_w=pose, pose_sigma_m=SIGMA_POSE_M, pose_sigma_deg=SIGMA_POSE_DEG, pose_source=DESIGN,
-                   manway_diameter_m=Estimate(value=c.MANWAY_DIAMETER_M, sigma=SIGMA_DIAMETER_DESIGN_M, source=DESIGN),
-                   manway_y_m=Estimate(value=0.0, sigma=SIGMA_Y_DESIGN_M, source=DESIGN),
-                   manway_z_m=Estimate(value=float(c.MANWAY_CENTER_C[2]), sigma=SIGMA_Z_M, source=DESIGN),
-                   wall_x_m=Estimate(value=0.0, sigma=SIGMA_WALL_X_M, source=DESIGN),
-                   wall_thickness_m=Estimate(value=c.WALL_THICKNESS_M, sigma=SIGMA_THICKNESS_DESIGN_M, source=DESIGN))
+                   manway_diameter_m=Estimate(value=m.diameter_m, sigma=u.manway_diameter_m, source=DESIGN),
+                   manway_y_m=Estimate(value=0.0, sigma=u.manway_center_y_m, source=DESIGN),
+                   manway_z_m=Estimate(value=float(m.center_m[1]), sigma=u.manway_center_z_m, source=DESIGN),
+                   wall_x_m=Estimate(value=0.0, sigma=u.wall_plane_m, source=DESIGN),
+                   wall_thickness_m=Estimate(value=m.wall_thickness_m, sigma=u.wall_thickness_m, source=DESIGN),
+                   site=site.name, manway_id=m.id, design_manway_diameter_m=m.diameter_m,
+                   design_manway_z_m=float(m.center_m[1]), design_wall_thickness_m=m.wall_thickness_m,
+                   wall_span_y_m=job_wall_span(site_layout(site)))
 
     @classmethod
-    def from_perception(cls, compartment_w, as_built=None, run_id: int | None = None) -> PlantModel:
+    def from_perception(cls, compartment_w, as_built=None, run_id: int | None = None, site=None) -> PlantModel:
         """The model after PERCEIVE: the perceived pose ``compartment_w`` (x [m], y [m], yaw
         [rad] in W) and the front wall ``as_built`` (:class:`perception.wallfit.AsBuilt` or
         its dump; None: the method fits none, the design's wall at the perceived pose). The
         man-way's diameter and height are measured where the as-built model was taken and
         the view determined them (``seen``), else the design's; the along-wall position and
-        the wall plane are the pose's."""
-        prior = cls.design_prior(compartment_w)
+        the wall plane are the pose's; the prior is ``site``'s (None: the testbed's)."""
+        prior = cls.design_prior(compartment_w, site)
         src = _source(run_id)
         upd: dict = {"pose_source": src, "run_id": run_id,
                      "wall_x_m": Estimate(value=0.0, sigma=SIGMA_WALL_X_M, source=src)}

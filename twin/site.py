@@ -336,10 +336,10 @@ def _check_sections(raw: dict) -> tuple[dict, list[Problem]]:
     passed (as models) and the problems of those that did not (pydantic's, reworded)."""
     problems: list[Problem] = []
     parts: dict = {}
+    names = [k for k in Site.model_fields if k not in ("sha256", "path")]
     for key in raw:
-        if key not in Site.model_fields or key in ("sha256", "path"):
-            problems.append(Problem(key, raw[key], f"not a field of a site file (fields: "
-                                                   f"{', '.join(k for k in Site.model_fields if k not in ('sha256', 'path'))})"))
+        if key not in names:
+            problems.append(Problem(key, raw[key], f"not a field of a site file (fields: {', '.join(names)})"))
     for key, info in Site.model_fields.items():
         if key in ("sha256", "path"):
             continue
@@ -407,9 +407,10 @@ def rules(raw: dict, parts: dict) -> list[Problem]:
                                        f"{wall.center_y_m - wall.half_width_m + SURROUND_HALF_M:.3f} .. "
                                        f"{wall.center_y_m + wall.half_width_m - SURROUND_HALF_M:.3f} m)"))
                 if z - SURROUND_HALF_M < 0.05 or z + SURROUND_HALF_M > wall.height_m - 0.05:
+                    z_hi = wall.height_m - SURROUND_HALF_M - 0.05
                     out.append(Problem(f"{f}.center_m", list(m.center_m), f"the opening's surround must lie on "
                                        f"the wall with 0.05 m above the floor and below its top (z within "
-                                       f"{SURROUND_HALF_M + 0.05:.2f} .. {wall.height_m - SURROUND_HALF_M - 0.05:.2f} m)"))
+                                       f"{SURROUND_HALF_M + 0.05:.2f} .. {z_hi:.2f} m)"))
             if chambers is not None:
                 if m.chamber not in ch_ids:
                     out.append(Problem(f"{f}.chamber", m.chamber, f"must name a chamber ({ch_ids})"))
@@ -424,8 +425,9 @@ def rules(raw: dict, parts: dict) -> list[Problem]:
                                            f"{ch.id!r} begins at x = {ch.x_m[0]:g} m, inside the wall"))
                     for k, s in enumerate(m.nozzle.seats):
                         sx, sy, sz = s.face_center_m
-                        if not (ch.x_m[0] + 0.05 <= sx <= ch.x_m[1] - 0.05 and ch.y_m[0] + 0.05 <= sy <= ch.y_m[1] - 0.05
-                                and 0.1 <= sz <= ch.height_m - 0.1):
+                        inside = (ch.x_m[0] + 0.05 <= sx <= ch.x_m[1] - 0.05
+                                  and ch.y_m[0] + 0.05 <= sy <= ch.y_m[1] - 0.05 and 0.1 <= sz <= ch.height_m - 0.1)
+                        if not inside:
                             out.append(Problem(f"{f}.nozzle.seats[{k}].face_center_m", list(s.face_center_m),
                                                f"must lie inside chamber {ch.id!r} with 0.05 m to its walls "
                                                f"(x {list(ch.x_m)}, y {list(ch.y_m)}, z 0.1 .. "
@@ -460,9 +462,9 @@ def rules(raw: dict, parts: dict) -> list[Problem]:
                                                        "y_max at or below its near face, another's y_min at or "
                                                        "above its far face)"))
     if seg is not None and tuple(seg.size_m) != TWIN_SEGMENT_SIZE_M:
-        out.append(Problem("segments.size_m", list(seg.size_m), f"the twin's dam, its held-dam collision box and "
-                                                               f"the grasp are built for {list(TWIN_SEGMENT_SIZE_M)} m; "
-                                                               "another size is not supported yet"))
+        out.append(Problem("segments.size_m", list(seg.size_m),
+                           f"the twin's dam, its held-dam collision box and the grasp are built for "
+                           f"{list(TWIN_SEGMENT_SIZE_M)} m; another size is not supported yet"))
     stands: list[Stand] | None = parts.get("stands")
     if floor is not None:
         for k, z in enumerate(floor.keep_out):
@@ -566,6 +568,17 @@ def load_site(name_or_path: str | Path = DEFAULT_SITE) -> Site:
     data = p.read_bytes()
     site = parse_site(data.decode("utf-8"), str(p))
     return site.model_copy(update={"sha256": hashlib.sha256(data).hexdigest(), "path": str(p.resolve())})
+
+
+def site_record(site: Site | None) -> dict:
+    """What a run log and the console say of the site in force (None: the testbed's
+    committed scene, which its site file builds): name, man-way, the file and its sha256."""
+    if site is None:
+        p = SITES_DIR / f"{DEFAULT_SITE}.toml"
+        return {"name": DEFAULT_SITE, "manway": "hot", "path": str(p),
+                "sha256": hashlib.sha256(p.read_bytes()).hexdigest(), "built_from": "the committed scene"}
+    return {"name": site.name, "manway": site.job.manway, "path": site.path, "sha256": site.sha256,
+            "built_from": "the site file"}
 
 
 def testbed() -> Site:

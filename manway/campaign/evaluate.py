@@ -16,12 +16,19 @@ FAULT_SEED_STRIDE = 10_000  # fault k's trials use seeds seed + (k + 1) * stride
 
 def evaluate(trials: int, seed: int = 0, workers: int | None = None, fault: str = "none",
              ray_address: str | None = None, report: str | None = None, db_path: str | None = None,
-             fault_trials: int = 0) -> dict:
+             fault_trials: int = 0, site: str | None = None, manway: str | None = None) -> dict:
     """Run ``trials`` trials with seeds ``seed .. seed + trials - 1`` and summarise them.
     With ``fault_trials`` > 0, every fault of :data:`manway.campaign.faults.FAULTS` is then injected
     into that many further trials each (fault k on seeds ``seed + (k + 1) * 10000`` on), and
     ``faults`` in the result says how each ended. ``workers``: parallel trials (default: the
-    local cores, or the Ray cluster's CPUs with ``ray_address``)."""
+    local cores, or the Ray cluster's CPUs with ``ray_address``).
+
+    ``site`` (a site file's path or a shipped site's name) and ``manway`` (its man-way; None:
+    the file's job): the twin of every trial is built from the site. Refused, with what is
+    outside and by how much, where the job's man-way or seat is outside what the committed
+    passage policy covers (:func:`planning.coverage.uncovered`): such a site needs a policy
+    of its own. The summary names the site and its file's sha256; the as-built faults do
+    not apply (the site file describes the plant) and are left out of ``fault_trials``."""
     from manway.twin.errors import InvalidInputError
 
     if trials < 1:
@@ -30,18 +37,40 @@ def evaluate(trials: int, seed: int = 0, workers: int | None = None, fault: str 
         raise InvalidInputError(f"unknown fault {fault!r}; valid: {list(FAULTS)}")
     if fault_trials < 0:
         raise InvalidInputError(f"fault_trials must be >= 0, got {fault_trials}")
+    site_rec = None
+    if site is not None:
+        from manway.campaign.faults import FAULT_PLANT
+        from manway.planning.coverage import uncovered
+        from manway.twin.site import load_site, site_record
+
+        s = load_site(site)
+        gaps = uncovered(s, manway)
+        if gaps:
+            raise InvalidInputError(f"site {s.name!r} (man-way {s.manway(manway).id!r}) is not covered by the "
+                                    "committed passage policy: " + "; ".join(gaps) + ". A policy for it must be trained first "
+                                    "(manway site prepare, not built yet); nothing was run")
+        if fault in FAULT_PLANT:
+            raise InvalidInputError(f"fault {fault!r} builds the twin as-built; with a site file the file describes "
+                                    "the plant")
+        site_rec = {**site_record(s), "manway": s.manway(manway).id}
     seeds = list(range(seed, seed + trials))
-    records = _campaign(seeds, workers, ray_address, fault, "trials")
+    records = _campaign(seeds, workers, ray_address, fault, "trials", site, manway)
     summary = summarise(records)
     summary["fault"] = fault
     summary["seeds"] = [seeds[0], seeds[-1]]
     summary["versions"] = versions()
+    if site_rec is not None:
+        summary["site"] = site_rec
     _log(records, summary, db_path)
     if fault_trials:
+        from manway.campaign.faults import FAULT_PLANT
+
         summary["faults"] = {}
         for k, f in enumerate(FAULTS[1:]):
+            if site is not None and f in FAULT_PLANT:
+                continue  # the site file describes the plant (docstring)
             s0 = seed + (k + 1) * FAULT_SEED_STRIDE
-            recs = _campaign(list(range(s0, s0 + fault_trials)), workers, ray_address, f, f)
+            recs = _campaign(list(range(s0, s0 + fault_trials)), workers, ray_address, f, f, site, manway)
             summary["faults"][f] = fault_summary(recs)
             _log(recs, {"fault": f, **summary["faults"][f]}, db_path)
     if report:
@@ -51,7 +80,8 @@ def evaluate(trials: int, seed: int = 0, workers: int | None = None, fault: str 
     return summary
 
 
-def _campaign(seeds: list[int], workers: int | None, ray_address: str | None, fault: str, label: str) -> list[dict]:
+def _campaign(seeds: list[int], workers: int | None, ray_address: str | None, fault: str, label: str,
+              site: str | None = None, manway: str | None = None) -> list[dict]:
     bar = tqdm(total=len(seeds), desc=label, file=sys.stderr, unit="trial")
     ok = {"success": 0, "failure": 0}
 
@@ -61,7 +91,8 @@ def _campaign(seeds: list[int], workers: int | None, ray_address: str | None, fa
         bar.update(1)
 
     try:
-        return run_campaign(seeds, workers=workers, ray_address=ray_address, progress=progress, fault=fault)
+        return run_campaign(seeds, workers=workers, ray_address=ray_address, progress=progress, fault=fault,
+                            site=site, manway=manway)
     finally:
         bar.close()
 

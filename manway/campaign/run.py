@@ -24,7 +24,10 @@ _RUNNER: TrialRunner | None = None
 _MAPPED = ("twin", "perception", "planning", "server", "static")
 
 
-def _init_worker(perception_method: str, fault: str = "none") -> None:
+def _init_worker(perception_method: str, fault: str = "none", site: str | None = None,
+                 manway: str | None = None) -> None:
+    """This process's trial runner; ``site`` (a site file's path or a shipped site's name,
+    :mod:`twin.site`) and ``manway`` build its twin from a site."""
     global _RUNNER
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     import torch
@@ -32,8 +35,11 @@ def _init_worker(perception_method: str, fault: str = "none") -> None:
     torch.set_num_threads(1)
     from manway.campaign.faults import FAULT_PLANT, FAULT_SCENE
 
+    plant = FAULT_PLANT.get(fault)
+    if site is not None:
+        plant = {**(plant or {}), "site": site, "site_manway": manway}
     _RUNNER = TrialRunner(perception_method=perception_method, scene=FAULT_SCENE.get(fault, "nominal"),
-                          plant=FAULT_PLANT.get(fault))
+                          plant=plant)
     _RUNNER.fault = fault
 
 
@@ -48,16 +54,23 @@ def _run_one(seed: int) -> dict:
 
 
 def run_campaign(seeds: list[int], workers: int | None = None, perception_method: str = "hybrid",
-                 ray_address: str | None = None, progress=None, fault: str = "none") -> list[dict]:
+                 ray_address: str | None = None, progress=None, fault: str = "none", site: str | None = None,
+                 manway: str | None = None) -> list[dict]:
     """Run the trials of ``seeds``; ``progress(record)`` is called as each one ends.
     ``workers``: parallel trials (default: the local cores, or the Ray cluster's CPUs; never
-    more than the trials)."""
+    more than the trials). ``site``, ``manway``: the twin built from a site file (local
+    workers only)."""
+    if ray_address and site is not None:
+        from manway.twin.errors import InvalidInputError
+
+        raise InvalidInputError("a site campaign runs on the local cores only for now (the site file is not "
+                                "shipped to a Ray cluster's nodes); leave out ray_address")
     if ray_address:
         return _run_ray(seeds, workers, perception_method, ray_address, progress, fault)
     workers = min(workers or os.cpu_count() or 1, len(seeds))
     records: list[dict] = []
     if workers <= 1:
-        _init_worker(perception_method, fault)
+        _init_worker(perception_method, fault, site, manway)
         for s in seeds:
             records.append(_run_one(s))
             if progress:
@@ -66,7 +79,7 @@ def run_campaign(seeds: list[int], workers: int | None = None, perception_method
     import multiprocessing as mp
 
     ctx = mp.get_context("spawn")  # GL contexts and threads do not survive a fork
-    with ctx.Pool(workers, initializer=_init_worker, initargs=(perception_method, fault)) as pool:
+    with ctx.Pool(workers, initializer=_init_worker, initargs=(perception_method, fault, site, manway)) as pool:
         for rec in pool.imap_unordered(_run_one, seeds):
             records.append(rec)
             if progress:

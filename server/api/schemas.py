@@ -181,6 +181,13 @@ class StopLineOut(BaseModel):
     seq: int = Field(description="stops latched on the line since the console started")
 
 
+class SiteInfo(BaseModel):
+    name: str = Field(description="the site's name (twin/sites/, a site file)")
+    manway: str = Field(description="the man-way the job is at")
+    sha256: str = Field(description="the site file's sha256 (what each run's log records)")
+    built_from: str = Field(description="'the site file' or 'the committed scene' (the testbed's)")
+
+
 class Health(BaseModel):
     status: Literal["ok"]
     sim_running: bool
@@ -188,6 +195,7 @@ class Health(BaseModel):
     alarms: list[Alarm] = Field(description="what needs the operator's attention; empty when all is well")
     stop_line: StopLineOut | None = Field(None, description="the stop on its own path (docs/stop-path.md); null "
                                                             "when not served (MANWAY_STOP_PORT=0)")
+    site: SiteInfo | None = Field(None, description="the site the twin was built from")
 
 
 class AuthOut(BaseModel):

@@ -112,12 +112,26 @@ class Console:
     def __init__(self, settings: Settings, components: Components, handlers=None):
         self.settings = settings
         self.components = components
-        from manway.twin.plant import scene_path
+        from manway.twin.plant import scene_path, site_scene_path
 
-        # the twin is the plant: built as-built where the settings say so (fault campaigns);
-        # the console's prior stays the design (twin.plant_model)
-        twin = Twin(scene_path(1.0, settings.plant_manway_diameter_m, settings.scene == "distractors",
-                               settings.plant_wall_thickness_m))
+        # the twin is the plant: built from the site file where one is given, as-built where
+        # the settings say so (fault campaigns); the console's prior stays the design, the
+        # site's (twin.plant_model)
+        if settings.site is not None:
+            from manway.twin.errors import InvalidInputError
+            from manway.twin.site import load_site
+
+            if settings.plant_manway_diameter_m is not None or settings.plant_wall_thickness_m is not None:
+                raise InvalidInputError("a site file and the as-built settings (plant_manway_diameter_m, "
+                                        "plant_wall_thickness_m) cannot be combined: describe the plant in the site")
+            site = load_site(settings.site)
+            if settings.site_manway is not None:
+                site = site.model_copy(update={"job": site.job.model_copy(
+                    update={"manway": site.manway(settings.site_manway).id, "seat": 0})})
+            twin = Twin(site_scene_path(site, distractors=settings.scene == "distractors"), site=site)
+        else:
+            twin = Twin(scene_path(1.0, settings.plant_manway_diameter_m, settings.scene == "distractors",
+                                   settings.plant_wall_thickness_m))
         twin.reset(seed=settings.seed)
         self.sim = SimLoop(twin, settings.realtime_factor, lockstep=settings.lockstep)
         self.motion = Motion(self.sim, settings.collision_margin_m)
@@ -176,6 +190,15 @@ class Console:
             "receive_to_latch_ms": rec.receive_to_latch_ms, "latch_to_applied_ms": line.get("latch_to_applied_ms"),
             "latency_ms": line.get("latency_ms", stop["latency_ms"]), "steps_after": 0,
             "applied_by": line.get("applied_by")}, run_id=self.machine.log_run_id)
+
+    def site_info(self) -> dict:
+        """The site in force (twin.site.site_record), less the file's path."""
+        if not hasattr(self, "_site_info"):
+            from manway.twin.site import site_record
+
+            rec = site_record(self.sim.twin.site)
+            self._site_info = {k: rec[k] for k in ("name", "manway", "sha256", "built_from")}
+        return self._site_info
 
     def stop_line_status(self) -> dict | None:
         """The stop line's state (``StopLine.status``), or None when it is not served."""

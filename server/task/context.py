@@ -52,8 +52,8 @@ class PhaseContext:
 
         per = self.results.get(Phase.PERCEIVE)
         if per is None:
-            return PlantModel.design_prior()
-        return per.plant_model or PlantModel.design_prior(per.compartment_w.array())
+            return PlantModel.design_prior(site=self.sim.twin.site)
+        return per.plant_model or PlantModel.design_prior(per.compartment_w.array(), self.sim.twin.site)
 
     def watching_manway(self):
         """``with ctx.watching_manway(): ...``: the man-way guard looks through the opening

@@ -201,7 +201,7 @@ class TaskMachine:
             return per.plant_model
         from manway.twin.plant_model import PlantModel
 
-        return PlantModel.design_prior(per.compartment_w.array())
+        return PlantModel.design_prior(per.compartment_w.array(), self.sim.twin.site)
 
     def compartment_w(self):
         """Where this run perceived the compartment (x [m], y [m], yaw [rad] in W), or
@@ -310,6 +310,9 @@ class TaskMachine:
             self._next_run += 1
             self._run_open = True
             self.results, self.scratch, self.recovered = {}, {}, []
+            from manway.twin.site import site_record
+
+            self.log.record("event", "site", site_record(self.sim.twin.site), run_id=self.run_id)
         self._mode = mode
         self._cancel = threading.Event()
         self._spawn(self._work, (phases, self._cancel, resume), "manway-task")

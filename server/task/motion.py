@@ -102,7 +102,7 @@ class Motion:
         self.plant = plant  # () -> this run's PlantModel or None; never called under the sim's lock
         with sim.access() as twin:
             self.checker = CollisionChecker(twin.model, margin_m)
-        self.checker.apply_plant(PlantModel.design_prior())
+        self.checker.apply_plant(PlantModel.design_prior(site=sim.twin.site))
         self._lock = threading.Lock()  # the checker is not thread-safe
         self.trail: list[Leg] = []  # the arm's verified paths since the phase started, in order
         self.occupied_by: str | None = None  # a controller driving the robot itself (see ``occupied``)
@@ -125,7 +125,7 @@ class Motion:
         """The plant model motions are verified against now: this run's (PERCEIVE's), else
         the design prior at ``compartment_w``."""
         p = self.plant()
-        return p if p is not None else PlantModel.design_prior(compartment_w)
+        return p if p is not None else PlantModel.design_prior(compartment_w, self.sim.twin.site)
 
     def _sync(self, twin, compartment_w, plant: PlantModel) -> None:
         """The checker synced to the twin's robot and dam, the compartment at

@@ -62,7 +62,7 @@ class ManwayGuard:
         from manway.twin.plant_model import PlantModel
 
         comp = tuple(float(v) for v in check_finite("compartment_w", compartment_w, (3,)))
-        plant = PlantModel.design_prior(comp) if plant is None else plant
+        plant = PlantModel.design_prior(comp, self.sim.twin.site) if plant is None else plant
         x0 = plant.wall_x_m.value
         self._opening = (plant.manway_y_m.value, plant.manway_z_m.value,
                          plant.manway_diameter_m.value / 2 - self.inset_m, x0 - 0.02,

@@ -134,7 +134,7 @@ class ViewerFeed:
         from manway.twin.plant_model import PlantModel
         from manway.twin.transforms import planar
 
-        plant = res.plant_model or PlantModel.design_prior(res.compartment_w.array())
+        plant = res.plant_model or PlantModel.design_prior(res.compartment_w.array(), self.console.sim.twin.site)
         self.viewer.show_plant(plant, planar(*res.compartment_w.array()))
 
     def _show_plan_base(self) -> None:

@@ -16,11 +16,12 @@ async def get_health(svc: Svc) -> dict:
     the run log failing to be written (the e-stop still works; other commands get 503 until
     it is writable again, by itself) or failing its proof at start (a cut tail, a chain
     downgraded to unkeyed hashes: the first bad row named) or the stop line down or
-    stalled; and the stop line's state (its port: the page sends its stops there too).
+    stalled; the stop line's state (its port: the page sends its stops there too); and the
+    site the twin was built from (its name heads the page).
     No token needed. (On the
     event loop, taking no lock: it never queues behind busy workers.)"""
     return {"status": "ok", "sim_running": svc.sim.running, "task_state": svc.machine.state,
-            "alarms": svc.log_alarms(), "stop_line": svc.stop_line_status()}
+            "alarms": svc.log_alarms(), "stop_line": svc.stop_line_status(), "site": svc.site_info()}
 
 
 @router.post("/auth", response_model=s.AuthOut, dependencies=COMMAND, responses=COMMAND_ERRORS)

@@ -83,7 +83,8 @@ class Perception:
         err = planar_error(comp_w, truth_w)
         # the compartment as this run now knows it: the perceived pose and the wall the fit
         # took (the design's where the method fits none); never the twin's truth
-        plant = PlantModel.from_perception(comp_w, est.checks.get("as_built"), ctx.run_id)
+        plant = PlantModel.from_perception(comp_w, est.checks.get("as_built"), ctx.run_id,
+                                           site=ctx.sim.twin.site)
         return PerceiveResult(
             plant_model=plant,
             method=self.method, compartment_w=world(comp_w), pose_w=Pose.of(Frame.WORLD, t),

@@ -55,7 +55,7 @@ class BasePlacement:
         from manway.twin.collision import CollisionChecker
         from manway.twin.plant_model import PlantModel
 
-        plant = PlantModel.design_prior() if plant is None else plant
+        plant = PlantModel.design_prior(site=sim.twin.site) if plant is None else plant
         with sim.access() as twin:
             target = self.irm.target_in_compartment(twin) if target_c is None else target_c
             checker = CollisionChecker(twin.model, margin_m)

@@ -2,9 +2,10 @@
 verified against (one record: the library's, the API's and the run log's).
 
 The design is the prior (the testbed's, or a site file's: :mod:`twin.site`); PERCEIVE
-measures the compartment's pose and, where its view pins them, the man-way's diameter and height (:class:`perception.wallfit.AsBuilt`). Each value
-carries its 1-sigma uncertainty and its source (``"design"``: the drawing, or ``"measured
-in run N"``). The twin's truth never enters it.
+measures the compartment's pose and, where its view pins them, the man-way's diameter and
+height (:class:`perception.wallfit.AsBuilt`). Each value carries its 1-sigma uncertainty
+and its source (``"design"``: the drawing, or ``"measured in run N"``). The twin's truth
+never enters it.
 
 **How the uncertainty is folded in.** The collision model (:meth:`PlantModel.boxes`, applied
 to a checker by :meth:`twin.collision.CollisionChecker.apply_plant`) is the measured

@@ -358,6 +358,22 @@ def _check_sections(raw: dict) -> tuple[dict, list[Problem]]:
     return parts, problems
 
 
+def _field(parts: dict, raw: dict, section: str, name: str, model: type[BaseModel]):
+    """One field of a section, validated on its own: the section's where it passed, else the
+    raw value if it alone is valid (a rule that needs only it still runs), else None."""
+    if parts.get(section) is not None:
+        return getattr(parts[section], name)
+    value = raw.get(section, {}).get(name) if isinstance(raw.get(section), dict) else None
+    if value is None:
+        return None
+    info = model.model_fields[name]
+    try:
+        ann = Annotated[info.annotation, *info.metadata] if info.metadata else info.annotation
+        return TypeAdapter(ann).validate_python(value)
+    except ValidationError:
+        return None
+
+
 def rules(raw: dict, parts: dict) -> list[Problem]:
     """The rules between sections, on the sections that passed their own checks (``parts``:
     name -> model); each rule that needs a section that did not pass is skipped."""
@@ -365,7 +381,7 @@ def rules(raw: dict, parts: dict) -> list[Problem]:
     mws: list[Manway] | None = parts.get("manways")
     chambers: list[Chamber] | None = parts.get("chambers")
     wall: Wall | None = parts.get("wall")
-    seg: Segments | None = parts.get("segments")
+    seg_size = _field(parts, raw, "segments", "size_m", Segments)  # its size alone, even if its mass is bad
     div: Divider | None = parts.get("divider")
     floor: Floor | None = parts.get("floor")
     job: Job | None = parts.get("job")
@@ -391,12 +407,12 @@ def rules(raw: dict, parts: dict) -> list[Problem]:
                 out.append(Problem(f"{f}.diameter_m", m.diameter_m, f"the twin cuts a man-way from a "
                                    f"{2 * SURROUND_HALF_M:.2f} m square surround: at most "
                                    f"{2 * SURROUND_HALF_M - 0.05:.2f} m"))
-            if seg is not None:
-                diag = float(np.hypot(seg.size_m[0], seg.size_m[1]))
+            if seg_size is not None:
+                diag = float(np.hypot(seg_size[0], seg_size[1]))
                 clear = m.diameter_m - diag
                 if clear < MIN_SEGMENT_CLEARANCE_M:
                     out.append(Problem(f"{f}.diameter_m", m.diameter_m,
-                                       f"too small for the segment: its {seg.size_m[0]:g} x {seg.size_m[1]:g} m face "
+                                       f"too small for the segment: its {seg_size[0]:g} x {seg_size[1]:g} m face "
                                        f"(diagonal {diag:.3f} m) passes with {clear * 1000:.0f} mm clearance, "
                                        f"{MIN_SEGMENT_CLEARANCE_M * 1000:.0f} mm needed"))
             y, z = m.center_m
@@ -461,8 +477,8 @@ def rules(raw: dict, parts: dict) -> list[Problem]:
             out.append(Problem("divider.y_m", div.y_m, "the plate must lie between two chambers (one chamber's "
                                                        "y_max at or below its near face, another's y_min at or "
                                                        "above its far face)"))
-    if seg is not None and tuple(seg.size_m) != TWIN_SEGMENT_SIZE_M:
-        out.append(Problem("segments.size_m", list(seg.size_m),
+    if seg_size is not None and tuple(seg_size) != TWIN_SEGMENT_SIZE_M:
+        out.append(Problem("segments.size_m", list(seg_size),
                            f"the twin's dam, its held-dam collision box and the grasp are built for "
                            f"{list(TWIN_SEGMENT_SIZE_M)} m; another size is not supported yet"))
     stands: list[Stand] | None = parts.get("stands")
@@ -479,10 +495,10 @@ def rules(raw: dict, parts: dict) -> list[Problem]:
                 if x + s.size_m[0] / 2 > 0.0:
                     out.append(Problem(f"stands[{k}].center_m", list(s.center_m), "must stand before the front "
                                        "wall (its far side at x <= 0)"))
-        if mws is not None and seg is not None:
+        if mws is not None and seg_size is not None:
             for i, m in enumerate(mws):
                 for k, s in enumerate(m.nozzle.seats):
-                    n = reachable_base_poses(floor, s, seg.size_m[2], m)
+                    n = reachable_base_poses(floor, s, seg_size[2], m)
                     if n == 0:
                         out.append(Problem(f"manways[{i}].nozzle.seats[{k}].face_center_m", list(s.face_center_m),
                                            "no base pose on the floor area (outside the keep-out zones, the base "

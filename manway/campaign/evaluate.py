@@ -47,8 +47,8 @@ def evaluate(trials: int, seed: int = 0, workers: int | None = None, fault: str 
         gaps = uncovered(s, manway)
         if gaps:
             raise InvalidInputError(f"site {s.name!r} (man-way {s.manway(manway).id!r}) is not covered by the "
-                                    "committed passage policy: " + "; ".join(gaps) + ". A policy for it must be trained first "
-                                    "(manway site prepare, not built yet); nothing was run")
+                                    "committed passage policy: " + "; ".join(gaps) + ". A policy for it must be "
+                                    "trained first (manway site prepare, not built yet); nothing was run")
         if fault in FAULT_PLANT:
             raise InvalidInputError(f"fault {fault!r} builds the twin as-built; with a site file the file describes "
                                     "the plant")

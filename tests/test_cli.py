@@ -4,6 +4,8 @@ import json
 import subprocess
 import sys
 
+import pytest
+
 
 def test_bench_twin_prints_one_json_object():
     out = subprocess.run([sys.executable, "-m", "manway.cli", "bench", "twin", "--json"],
@@ -56,3 +58,52 @@ def test_log_verify_checks_a_copy_offline_and_names_a_cut_tail(tmp_path, capsys)
     assert not out["ok"] and out["first_bad_id"] == 16 and "tail was cut off" in out["reason"]
     assert main(["log", "verify", str(copy / "runs.sqlite3")]) == 2  # no key file in the copy: said, not guessed
     assert "its key file" in capsys.readouterr().err
+
+
+def test_site_check_builds_the_twin_renders_and_summarises(tmp_path):
+    png = tmp_path / "overview.png"
+    out = subprocess.run([sys.executable, "-m", "manway.cli", "site", "check", "two_16in_mirror", "--out", str(png),
+                          "--json"], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    [line] = [ln for ln in out.stdout.splitlines() if ln.strip()]
+    res = json.loads(line)
+    assert res["ok"] and res["site"] == "two_16in_mirror" and len(res["sha256"]) == 64 and res["divider"]
+    rows = {r["manway"]: r for r in res["manways"]}
+    assert set(rows) == {"hot", "cold"} and rows["hot"]["job"]
+    for r in rows.values():
+        assert r["diameter_m"] == 0.40 and r["segment_clearance_m"] == pytest.approx(0.40 - 0.3077, abs=1e-3)
+        assert r["seat_behind_wall_m"] == pytest.approx(0.3975) and r["reachable_base_poses"] > 0
+        assert 0 < r["irm"]["feasible_poses"] < r["irm"]["poses"]
+    # mirror images: b_opt's y and yaw mirrored, within a cell and a yaw step
+    h, c = rows["hot"]["irm"]["b_opt_c"], rows["cold"]["irm"]["b_opt_c"]
+    assert h[0] == pytest.approx(c[0], abs=0.009) and h[1] == pytest.approx(-c[1], abs=0.005)
+    assert h[2] == pytest.approx(-c[2], abs=0.6)
+    assert rows["hot"]["policy_covers"] and not rows["cold"]["policy_covers"]  # its seat is mirrored
+    import numpy as np
+    from PIL import Image
+
+    img = Image.open(png)
+    assert img.size == (1280, 720) and np.unique(np.asarray(img.convert("L"))).size > 50  # a real render
+
+
+def test_site_check_lists_every_problem_of_a_bad_file(tmp_path, capsys):
+    from manway.cli import main
+    from manway.twin.site import SITES_DIR
+
+    text = (SITES_DIR / "testbed.toml").read_text()
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text.replace("diameter_m = 0.45", "diameter_m = 0.30").replace("mass_kg = 2.5", "mass_kg = 0"))
+    assert main(["site", "check", str(bad), "--no-irm"]) == 2
+    err = capsys.readouterr().err
+    assert "2 problems" in err and "manways[0].diameter_m = 0.3: too small for the segment" in err
+    assert "segments.mass_kg = 0" in err and "Traceback" not in err
+
+
+def test_evaluate_refuses_a_site_the_committed_policy_does_not_cover(capsys):
+    from manway.cli import main
+
+    assert main(["evaluate", "--site", "two_50cm_deep", "--trials", "1"]) == 2
+    err = capsys.readouterr().err
+    assert "not covered by the committed passage policy" in err and "nothing was run" in err
+    assert "diameter 0.5 m" not in err  # 0.50 is inside the measured envelope
+    assert "wall 0.15 m is outside 0.1-0.105 m" in err and "centre 1.2 m high" in err

@@ -431,6 +431,13 @@ class GripperOut(Record):
     dam_state: Literal['on_stand', 'held', 'loose', 'attached']
 
 
+class SiteInfo(Record):
+    name: str = Field(description="the site's name (twin/sites/, a site file)")
+    manway: str = Field(description='the man-way the job is at')
+    sha256: str = Field(description="the site file's sha256 (what each run's log records)")
+    built_from: str = Field(description="'the site file' or 'the committed scene' (the testbed's)")
+
+
 class StopLineOut(Record):
     state: Literal['up', 'stalled', 'down'] = Field(description='up: serving, its heartbeat fresh')
     host: str
@@ -450,6 +457,7 @@ class Health(Record):
     task_state: TaskState
     alarms: list[Alarm] = Field(description="what needs the operator's attention; empty when all is well")
     stop_line: StopLineOut | None = Field(None, description='the stop on its own path (docs/stop-path.md); null when not served (MANWAY_STOP_PORT=0)')
+    site: SiteInfo | None = Field(None, description='the site the twin was built from')
 
 
 class HoldDetails(Record):
@@ -832,6 +840,12 @@ class PlantModel(Record):
     wall_x_m: Estimate = Field(description="the front wall's outer face along C's x [m] (0: C's definition; its uncertainty is the wall plane's)")
     wall_thickness_m: Estimate = Field(description="the front wall's thickness [m]")
     k_sigma: float = Field(2.0, description='standard deviations folded into the collision model')
+    site: str = Field('testbed', description='the site (twin.site) whose design is the prior')
+    manway_id: str = Field('hot', description="the site's man-way the model is of (the job's)")
+    design_manway_diameter_m: float = Field(0.45, description="the site's drawn diameter [m]")
+    design_manway_z_m: float = Field(1.15, description="the site's drawn centre height [m]")
+    design_wall_thickness_m: float = Field(0.1, description="the site's drawn wall thickness at the man-way [m]")
+    wall_span_y_m: Annotated[list[float], Field(min_length=2, max_length=2)] = Field([-0.9, 0.9], description="how far the front wall beside the man-way reaches along C's y [m]: to the wall's ends or the next man-way's surround (twin.assets_gen.job_wall_span)")
     run_id: int | None = Field(None, description='the run whose PERCEIVE measured it; null: the design prior')
     opening_diameter_m: float = Field(description="the collision model's man-way diameter [m]: the estimate shrunk by k sigma of its radius and centre (module doc)")
     wall_faces_x_m: Annotated[list[float], Field(min_length=2, max_length=2)] = Field(description="the collision model's front wall: outer and inner face along C's x [m], grown by k sigma")

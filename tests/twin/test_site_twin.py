@@ -58,8 +58,8 @@ def test_two_manways_a_divider_and_each_seat_where_the_file_says(name, tmp_path)
             assert mdl.site(f"target_{other.id}") is not None
             # the wall between the openings is wall, not a hole: a point mid-way is inside a box
             mid_y = (other.center_m[0] - oy) / 2
-            assert any(abs(mdl.geom(g).pos[1] - mid_y) <= mdl.geom(g).size[1] and mdl.geom(g).name.startswith("wall_front")
-                       for g in range(mdl.ngeom))
+            assert any(abs(mdl.geom(g).pos[1] - mid_y) <= mdl.geom(g).size[1]
+                       and mdl.geom(g).name.startswith("wall_front") for g in range(mdl.ngeom))
         finally:
             t.close()
 

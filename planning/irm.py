@@ -15,7 +15,8 @@ joints): they share one geometry, so they are counted once.
 Speed (the full 50 x 50 x 361 grid is 902,500 base poses): reachability is computed for
 every pose in closed form, vectorised (the wrist centre is fixed in C, so reach depends
 only on the arm base's horizontal distance to it; where one branch exists all 8 do).
-Collision labels come from the real MuJoCo checker (its own query, unrolled) at the nodes
+Collision labels come from the real MuJoCo checker (its own query, unrolled, on two threads
+with a copy of its state each: MuJoCo lets go of the GIL) at the nodes
 of an adaptive subdivision of the (x, y, yaw) grid, branch by branch: blocks start at
 7 x 7 cells x 4 deg; a branch is *decided* in a block when its label (free / colliding)
 is the same at the block's reachable corners, and then every reachable pose inside takes
@@ -41,6 +42,8 @@ Units: metres, radians unless a name says deg; planar poses are (x, y, yaw).
 from __future__ import annotations
 
 import functools
+import os
+import threading
 import time
 from collections import OrderedDict
 from dataclasses import dataclass
@@ -271,6 +274,7 @@ class _Evaluator:
         self.t_wc = planar(pos[0], pos[1], yaw)
         self.cyaw = float(yaw)
         self.xs, self.ys, self.yaws = grid.xs(), grid.ys(), np.deg2rad(grid.yaws_deg())
+        self.threads = max(1, min(2, os.cpu_count() or 1))  # the checks' threads
         self.n_checks = 0
         self.n_nodes = 0
         self.seconds_collision = 0.0
@@ -296,6 +300,40 @@ class _Evaluator:
     def solutions(self, nodes: np.ndarray, verify: bool = True) -> tuple[np.ndarray, np.ndarray]:
         return ik_branches(self.arm_targets(nodes), verify=verify)
 
+    def _datas(self, n: int) -> list:
+        """``n`` copies of the checker's MjData (its bits, margins and poses), made once."""
+        m, d = self.checker.model, self.checker.data
+        if len(getattr(self, "_copies", [])) != n:
+            self._copies = [mujoco.MjData(m) for _ in range(n)]
+        for dd in self._copies:
+            mujoco.mj_copyData(dd, m, d)
+        return self._copies
+
+    def _label(self, d, pairs_n: np.ndarray, bw: np.ndarray, qsel: np.ndarray, free: np.ndarray,
+               out_idx: np.ndarray | None = None) -> None:
+        """The checker's own query (CollisionChecker.in_collision: set qpos, kinematics,
+        collision, any contact) on ``d``, unrolled over (base pose, branch) pairs to save the
+        per-call overhead; ``free[out_idx]`` (default: all) gets the answers."""
+        m = self.checker.model
+        ids = self.checker.ids
+        bsl, asl = _as_slice(ids.base_qpos), _as_slice(ids.arm_qpos)
+        qpos = d.qpos
+        kin, col = mujoco.mj_kinematics, mujoco.mj_collision
+        res = np.zeros(len(pairs_n), bool)
+        last = -1
+        for i, n in enumerate(pairs_n.tolist()):
+            if n != last:
+                qpos[bsl] = bw[n]
+                last = n
+            qpos[asl] = qsel[i]
+            kin(m, d)
+            col(m, d)
+            res[i] = d.ncon == 0
+        if out_idx is None:
+            free[:] = res
+        else:
+            free[out_idx] = res
+
     def free_masks(self, nodes: np.ndarray, bits: np.ndarray | None = None) -> np.ndarray:
         """(K,) uint8 bit masks of the collision-free IK branches at grid nodes (K, 3);
         only the branches in ``bits`` (K,) are checked (default: all), others read 0."""
@@ -312,26 +350,22 @@ class _Evaluator:
         bw = np.stack([self.t_wc[0, 3] + self.t_wc[0, 0] * x + self.t_wc[0, 1] * y,
                        self.t_wc[1, 3] + self.t_wc[1, 0] * x + self.t_wc[1, 1] * y,
                        self.cyaw + yaw], axis=1)
-        # the checker's own query (CollisionChecker.in_collision: set qpos, kinematics,
-        # collision, any contact), unrolled over (base pose, branch) pairs to save the
-        # per-call overhead
-        m, d = self.checker.model, self.checker.data
-        ids = self.checker.ids
-        bsl, asl = _as_slice(ids.base_qpos), _as_slice(ids.arm_qpos)
-        qpos = d.qpos
+        # the checker's own query, unrolled (_label), on the cores: labels are the same
+        # whichever thread computes them
         pairs_n, pairs_b = np.nonzero(valid)
         qsel = q[pairs_n, pairs_b]
-        last = -1
-        kin, col = mujoco.mj_kinematics, mujoco.mj_collision
         free = np.zeros(len(pairs_n), bool)
-        for i, n in enumerate(pairs_n.tolist()):
-            if n != last:
-                qpos[bsl] = bw[n]
-                last = n
-            qpos[asl] = qsel[i]
-            kin(m, d)
-            col(m, d)
-            free[i] = d.ncon == 0
+        parts = np.array_split(np.arange(len(pairs_n)), self.threads if len(pairs_n) >= 2000 else 1)
+        if len(parts) == 1:
+            self._label(self.checker.data, pairs_n, bw, qsel, free)
+        else:  # MuJoCo lets go of the GIL: each thread its own copy of the checker's state
+            datas = self._datas(len(parts))
+            threads = [threading.Thread(target=self._label, args=(dd, pairs_n[p], bw, qsel[p], free, p))
+                       for dd, p in zip(datas, parts, strict=True)]
+            for t in threads:
+                t.start()
+            for t in threads:
+                t.join()
         np.bitwise_or.at(out, pairs_n[free], np.left_shift(1, pairs_b[free]).astype(np.uint8))
         self.n_checks += len(pairs_n)
         self.n_nodes += len(nodes)
@@ -368,6 +402,29 @@ def _as_slice(idx: np.ndarray):
     if len(idx) and np.array_equal(idx, np.arange(idx[0], idx[0] + len(idx))):
         return slice(int(idx[0]), int(idx[0]) + len(idx))
     return idx
+
+
+def _fill_blocks(lo: np.ndarray, hi: np.ndarray, ref: np.ndarray, mask: np.ndarray, known: np.ndarray,
+                 filled: np.ndarray) -> None:
+    """Give the poses of the decided blocks (corners ``lo``, ``hi`` (B, 3), inclusive) their
+    block's label ``ref`` (B,) on every bit not known yet; where blocks share a face the
+    first block in order gives it (as filling them one after another would). In place."""
+    if not len(lo):
+        return
+    dims = hi - lo + 1  # (B, 3)
+    sizes = np.prod(dims, axis=1)
+    block = np.repeat(np.arange(len(lo)), sizes)
+    local = np.arange(int(sizes.sum())) - np.repeat(np.cumsum(sizes) - sizes, sizes)
+    dz, dy = dims[block, 2], dims[block, 1]
+    ix = lo[block, 0] + local // (dz * dy)
+    iy = lo[block, 1] + (local // dz) % dy
+    iz = lo[block, 2] + local % dz
+    lin = np.ravel_multi_index((ix, iy, iz), mask.shape)
+    lin, first = np.unique(lin, return_index=True)  # the first block covering each pose
+    kb = known.flat[lin]
+    mask.flat[lin] = (mask.flat[lin] & kb) | (ref[block[first]] & ~kb)
+    filled.flat[lin] |= kb != 0xFF
+    known.flat[lin] = 0xFF
 
 
 def _lattice(n: int, stride: int) -> np.ndarray:
@@ -458,13 +515,7 @@ def irm_search(checker: CollisionChecker, target_c: np.ndarray, grid: BaseGrid |
         # decided: the reachable corners agree on every undecided branch; the block's
         # reachable poses take their label (unreachable poses are exact zeros already)
         done = (diff == 0) & ~leaf & (n_reach > 0)
-        for b in np.flatnonzero(done):
-            s = tuple(slice(lo[b, a], hi[b, a] + 1) for a in range(3))
-            kb = known[s]
-            open_ = kb != 0xFF
-            mask[s] = (mask[s] & kb) | (ref[b] & ~kb)
-            filled[s] |= open_
-            known[s] = 0xFF
+        _fill_blocks(lo[done], hi[done], ref[done], mask, known, filled)
         split = ~(done | leaf | (n_reach == 0))
         lo_s, hi_s = lo[split], hi[split]
         unc_s, val_s = diff[split], ref[split]

@@ -67,6 +67,8 @@ def bench_irm(args) -> dict:
         save_heatmap_png(res, out_png)
         print(f"bench irm: wrote {out_png}", file=sys.stderr)
     twin.close()
+    import os
+
     x, y, yaw = res.b_opt
     pc = res.paper_cell()
     return {
@@ -79,6 +81,8 @@ def bench_irm(args) -> dict:
         "ik_solutions": st["ik_solutions"],
         "feasible_poses": st["feasible_poses"],
         "seconds": st["seconds"],
+        "load_avg_1min": round(os.getloadavg()[0], 2),  # the machine's load as it was measured
+        "cpus": os.cpu_count(),
         "best_count": st["best_count"],
         "reachable_poses": st["reachable_poses"],
         "collision_checked_poses": st["collision_checked_poses"],

@@ -65,6 +65,7 @@ _MOUNT = np.eye(4)
 _MOUNT[:3, 3] = c.ARM_MOUNT_M
 _Q3_MAX = float(c.JOINT_LIMITS_RAD[2, 1])
 _POPCOUNT = np.array([bin(i).count("1") for i in range(256)], np.int16)
+SPLIT_MIN_PAIRS = 2000  # fewer (pose, branch) pairs in a level are checked on one thread
 
 
 @dataclass(frozen=True)
@@ -265,7 +266,7 @@ def reachable_poses(grid: BaseGrid, target_c: np.ndarray) -> np.ndarray:
 class _Evaluator:
     """Exact labels of grid nodes: closed-form IK + the MuJoCo collision checker."""
 
-    def __init__(self, grid: BaseGrid, target_c: np.ndarray, checker: CollisionChecker):
+    def __init__(self, grid: BaseGrid, target_c: np.ndarray, checker: CollisionChecker, threads: int | None = None):
         self.grid, self.t, self.checker = grid, target_c, checker
         ids = checker.ids
         pos = checker.model.body_pos[ids.compartment_body]
@@ -274,7 +275,9 @@ class _Evaluator:
         self.t_wc = planar(pos[0], pos[1], yaw)
         self.cyaw = float(yaw)
         self.xs, self.ys, self.yaws = grid.xs(), grid.ys(), np.deg2rad(grid.yaws_deg())
-        self.threads = max(1, min(2, os.cpu_count() or 1))  # the checks' threads
+        self.threads = max(1, min(2, os.cpu_count() or 1)) if threads is None else int(threads)  # the checks'
+        if self.threads < 1:
+            raise InvalidInputError(f"threads must be >= 1, got {threads}")
         self.n_checks = 0
         self.n_nodes = 0
         self.seconds_collision = 0.0
@@ -355,7 +358,7 @@ class _Evaluator:
         pairs_n, pairs_b = np.nonzero(valid)
         qsel = q[pairs_n, pairs_b]
         free = np.zeros(len(pairs_n), bool)
-        parts = np.array_split(np.arange(len(pairs_n)), self.threads if len(pairs_n) >= 2000 else 1)
+        parts = np.array_split(np.arange(len(pairs_n)), self.threads if len(pairs_n) >= SPLIT_MIN_PAIRS else 1)
         if len(parts) == 1:
             self._label(self.checker.data, pairs_n, bw, qsel, free)
         else:  # MuJoCo lets go of the GIL: each thread its own copy of the checker's state
@@ -435,7 +438,8 @@ def _lattice(n: int, stride: int) -> np.ndarray:
 def irm_search(checker: CollisionChecker, target_c: np.ndarray, grid: BaseGrid | None = None,
                block_cells: tuple[int, int] = (7, 7), block_yaw_deg: float = 4.0,
                robust_xy_m: float = 0.02, robust_yaw_deg: float = 1.0,
-               wide_xy_m: float = 0.05, wide_yaw_deg: float = 10.0, prefer_c=None) -> IRMResult:
+               wide_xy_m: float = 0.05, wide_yaw_deg: float = 10.0, prefer_c=None,
+               threads: int | None = None) -> IRMResult:
     """Score every base pose of ``grid`` for the attach pose ``target_c`` (4 x 4 in C).
 
     ``checker``: the twin's collision checker (its compartment pose and margin as they
@@ -445,6 +449,8 @@ def irm_search(checker: CollisionChecker, target_c: np.ndarray, grid: BaseGrid |
     filter and the heading only break ties, and move with the geometry: on a plant model
     whose opening is a few mm smaller the tie-break moved b_opt 3-5 deg off the pose the
     policy runs from).
+    ``threads``: the collision checks' threads (default: two, or one on one core; the labels
+    are the same whichever).
     Raises PlanningError when no base pose of the grid has a collision-free IK solution.
     See the module docstring for the method.
     """
@@ -458,7 +464,7 @@ def irm_search(checker: CollisionChecker, target_c: np.ndarray, grid: BaseGrid |
     cum = np.zeros(tuple(s + 1 for s in shape), np.int32)
     cum[1:, 1:, 1:] = reach.astype(np.int32).cumsum(0).cumsum(1).cumsum(2)
 
-    ev = _Evaluator(grid, target_c, checker)
+    ev = _Evaluator(grid, target_c, checker, threads)
     mask = np.zeros(shape, np.uint8)  # free branches (bits), exact or inferred
     known = np.where(reach, 0, 0xFF).astype(np.uint8)  # bits whose label is set
     evaluated = np.zeros(shape, bool)  # poses where the checker ran

@@ -27,8 +27,15 @@ def api(server):
 
 
 def test_reads_answer_typed_records(api):
+    import hashlib
+
+    from manway.twin.site import SITES_DIR
+
+    sha = hashlib.sha256((SITES_DIR / "testbed.toml").read_bytes()).hexdigest()
     assert api.health() == models.Health(status="ok", sim_running=True, task_state=models.TaskState.IDLE, alarms=[],
-                                         stop_line=None)  # the test consoles serve no stop line
+                                         stop_line=None,  # the test consoles serve no stop line
+                                         site=models.SiteInfo(name="testbed", manway="hot", sha256=sha,
+                                                              built_from="the committed scene"))
     assert api.auth().token_ok is True
     comps = api.components()
     assert set(comps) >= {"perception", "policy"} and all(isinstance(v, models.ComponentOut) for v in comps.values())

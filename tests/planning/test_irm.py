@@ -74,6 +74,18 @@ def test_search_matches_exhaustive_checks(twin, target_c, grid):
         assert n == bin(int(ref[idx])).count("1")
 
 
+def test_the_threaded_checks_label_as_one_thread_does(twin, target_c, monkeypatch):
+    import manway.planning.irm as irm
+
+    grid = BaseGrid(x_m=(-1.10, -0.80), y_m=(-0.06, 0.06), nx=15, ny=6, yaw_deg=(-60, 60), yaw_step_deg=2.0)
+    one = irm_search(twin.checker, target_c, grid, threads=1)
+    monkeypatch.setattr(irm, "SPLIT_MIN_PAIRS", 2)  # every level split between the threads
+    two = irm_search(twin.checker, target_c, grid, threads=2)
+    assert one.stats.collision_checks == two.stats.collision_checks > 100
+    assert np.array_equal(one.free_mask, two.free_mask) and np.array_equal(one.b_opt, two.b_opt)
+    assert len(np.unique(one.free_mask)) > 1
+
+
 def test_b_opt_is_collision_free_in_the_twin(twin, target_c, tmp_path):
     twin.reset(seed=3)
     grid = BaseGrid(x_m=(-1.0, -0.88), y_m=(-0.04, 0.04), nx=12, ny=8, yaw_deg=(-8, 8), yaw_step_deg=1.0)

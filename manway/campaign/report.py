@@ -31,6 +31,7 @@ def write_report(path: str | Path, records: list[dict], summary: dict) -> Path:
         "# Evaluation: the whole task in the twin",
         "",
         f"Written by `manway evaluate --trials {s['trials']} --seed {s['seeds'][0]} --fault {s['fault']} "
+        + (f"--site {s['site']['name']} " if s.get("site") else "")
         + (f"--fault-trials {next(iter(s['faults'].values()))['trials']} " if s.get("faults") else "")
         + f"--report {path}` on {platform.node() or 'this machine'} ({platform.processor() or platform.machine()}, "
         "2 CPU cores, software rendering). Each trial is a fresh randomised scene (compartment pose, robot start, "
@@ -40,6 +41,8 @@ def write_report(path: str | Path, records: list[dict], summary: dict) -> Path:
         "",
         f"Software: {describe()}.",
         "",
+        *([f"Site: `{s['site']['name']}` (man-way `{s['site']['manway']}`; the file's sha256 "
+           f"`{s['site']['sha256']}`): every trial's twin built from it.", ""] if s.get("site") else []),
         "## Table 4",
         "",
         "| | this twin | paper (twin) |",

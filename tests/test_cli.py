@@ -60,6 +60,7 @@ def test_log_verify_checks_a_copy_offline_and_names_a_cut_tail(tmp_path, capsys)
     assert "its key file" in capsys.readouterr().err
 
 
+@pytest.mark.slow  # two full IRM searches in a fresh process (~10 s idle, 23 s at load 10)
 def test_site_check_builds_the_twin_renders_and_summarises(tmp_path):
     png = tmp_path / "overview.png"
     out = subprocess.run([sys.executable, "-m", "manway.cli", "site", "check", "two_16in_mirror", "--out", str(png),
@@ -84,6 +85,17 @@ def test_site_check_builds_the_twin_renders_and_summarises(tmp_path):
 
     img = Image.open(png)
     assert img.size == (1280, 720) and np.unique(np.asarray(img.convert("L"))).size > 50  # a real render
+
+
+def test_site_check_without_the_irm_summarises_and_renders(tmp_path, capsys):
+    from manway.cli import main
+
+    png = tmp_path / "o.png"
+    assert main(["site", "check", "two_50cm_deep", "--no-irm", "--out", str(png)]) == 0
+    out = capsys.readouterr().out
+    assert "site two_50cm_deep" in out and "divider yes" in out and out.rstrip().endswith("ok")
+    assert "hot (job): Ø0.500 m in a 0.150 m wall, the segment clears by 192 mm; seat 0 0.580 m behind the wall" in out
+    assert "cold: Ø0.500 m" in out and "committed policy: does not cover it" in out and png.stat().st_size > 10_000
 
 
 def test_site_check_lists_every_problem_of_a_bad_file(tmp_path, capsys):

@@ -136,6 +136,7 @@ class RunLog:
             raise UnavailableError(f"the run log {self.path} is damaged ({e}): keep it for the audit, move it aside "
                                    "and start with a new one") from e
         self._last_id, self._last_hash = (last[0], last[1]) if last else (0, GENESIS)
+        self.actor = None  # a callable: who caused a row now ({"station", "client"}), added to its payload as "by"
         self._rlock = threading.Lock()  # the reading connection
         self._read = sqlite3.connect(self.path, check_same_thread=False, isolation_level=None)
         self._read.text_factory = _decode
@@ -259,7 +260,10 @@ class RunLog:
     def _enqueue_row(self, kind: str, name: str, payload: dict | None, run_id: int | None) -> tuple[int, _Write]:
         if kind not in KINDS:
             raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
-        body = json.dumps(payload or {}, sort_keys=True, separators=(",", ":"), default=_jsonable)
+        payload = payload or {}
+        if self.actor is not None and "by" not in payload:  # who caused the row (server/actor.py)
+            payload = {**payload, "by": self.actor()}
+        body = json.dumps(payload, sort_keys=True, separators=(",", ":"), default=_jsonable)
         with self._mu:
             rid, ts = self._last_id + 1, time.time()
             h = logchain.row_mac(self.key, self._last_hash, rid, ts, kind, run_id, name, body)

@@ -57,5 +57,11 @@ def read(route: Route, response: httpx.Response) -> Any:
     return route.adapter.validate_json(response.content)
 
 
-def headers(token: str | None) -> dict[str, str]:
-    return {"Authorization": f"Bearer {token}"} if token else {}
+def headers(token: str | None, station: str | None = None) -> dict[str, str]:
+    """The token, and who this client is: a script, and its station's name when given."""
+    out = {"X-Manway-Client": "script"}
+    if token:
+        out["Authorization"] = f"Bearer {token}"
+    if station:
+        out["X-Manway-Station"] = station
+    return out

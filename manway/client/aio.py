@@ -21,13 +21,16 @@ from manway.client._core import DEFAULT_TIMEOUT, DEFAULT_URL, Call, call, header
 
 class AsyncClient:
     """The console at ``url``; ``token`` is the bearer token commands need (reads from
-    loopback need none). ``http``: an httpx.AsyncClient of your own (its base URL is used)."""
+    loopback need none); ``station``: this script's name as a station (``X-Manway-Station``;
+    default: the script at its address), which must hold command to command.
+    ``http``: an httpx.AsyncClient of your own (its base URL is used)."""
 
     def __init__(self, url: str = DEFAULT_URL, token: str | None = None, *,
-                 timeout: httpx.Timeout | float = DEFAULT_TIMEOUT, http: httpx.AsyncClient | None = None):
+                 timeout: httpx.Timeout | float = DEFAULT_TIMEOUT, http: httpx.AsyncClient | None = None,
+                 station: str | None = None):
         self._own = http is None
         self.http = http or httpx.AsyncClient(base_url=url, timeout=timeout)
-        self.http.headers.update(headers(token))
+        self.http.headers.update(headers(token, station))
 
     async def __aenter__(self) -> AsyncClient:
         return self
@@ -55,6 +58,35 @@ class AsyncClient:
 
     async def metrics(self) -> m.MetricsOut:
         return await self.send(call("metrics"))
+
+    # --- who commands, the alarms -------------------------------------------------------------------
+    async def command(self) -> m.CommandStatus:
+        """Who holds command, who asks for it, who latched the stop in force."""
+        return await self.send(call("command"))
+
+    async def claim_command(self) -> m.CommandStatus:
+        """Take command for this client's station (:class:`~manway.client.errors.StateConflict` naming the
+        holder when another station holds it)."""
+        return await self.send(call("claim_command"))
+
+    async def request_command(self) -> m.CommandStatus:
+        return await self.send(call("request_command"))
+
+    async def grant_command(self) -> m.CommandStatus:
+        return await self.send(call("grant_command"))
+
+    async def release_command(self) -> m.CommandStatus:
+        return await self.send(call("release_command"))
+
+    async def take_command(self, reason: str) -> m.CommandStatus:
+        """Take command without a grant (logged as a take-over, with ``reason``)."""
+        return await self.send(call("take_command", m.TakeCommand(reason=reason)))
+
+    async def alarms(self, past: bool = False) -> list[m.AlarmOut]:
+        return await self.send(call("alarms", past=past))
+
+    async def ack_alarm(self, alarm_id: int) -> m.AlarmOut:
+        return await self.send(call("ack_alarm", path={"alarm_id": alarm_id}))
 
     # --- the robot --------------------------------------------------------------------------------
     async def state(self) -> m.RobotState:

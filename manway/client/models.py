@@ -36,6 +36,33 @@ class Alarm(Record):
     pending_rows: int | None = Field(description='unwritable: rows waiting to be written')
 
 
+JsonValue = AnyJson  # pydantic's: any JSON value
+
+
+class Station(Record):
+    """Who: the station's name (its operator's, or a script's) and its client kind."""
+
+    station: str = Field(description="the station's name (X-Manway-Station), else the client at its address")
+    client: str = Field(description='page, script (or service: the console itself)')
+
+
+class AlarmOut(Record):
+    """One alarm of the list (NUREG-0700 style): priority, when, the data behind it, its
+    acknowledgement and its return to normal.
+    """
+
+    id: int
+    key: str = Field(description='the condition: estop, fault, clearance, dam_loose, stop_line_*, run_log_*')
+    priority: Annotated[int, Field(ge=1, le=3)] = Field(description='1 high, 2 medium, 3 low')
+    text: str = Field(description='what is wrong, in words')
+    data: dict[str, JsonValue] = Field(description='the values behind it')
+    raised: float = Field(description='when it was raised (Unix time [s])')
+    active: bool = Field(description='its condition holds now (false: back to normal)')
+    cleared: float | None = Field(description='when it returned to normal')
+    acknowledged: float | None = Field(description='when the operator acknowledged it')
+    acknowledged_by: Station | None = Field(None)
+
+
 class Score(Record):
     """Model points judged against the depth image."""
 
@@ -144,6 +171,7 @@ class AttachResult(Record):
 
 class AuthOut(Record):
     token_ok: bool
+    station: Station | None = Field(None, description='the station this request named (X-Manway-Station), or the script at its address')
 
 
 class BaseMove(Body):
@@ -217,7 +245,10 @@ class CameraCheck(Record):
     translation_m: float = Field(description='mounting offset found [m]')
 
 
-JsonValue = AnyJson  # pydantic's: any JSON value
+class CommandRequest(Record):
+    station: str = Field(description="the station's name (X-Manway-Station), else the client at its address")
+    client: str = Field(description='page, script (or service: the console itself)')
+    at: float = Field(description='when it asked (Unix time [s])')
 
 
 class CommandRow(Record):
@@ -225,6 +256,23 @@ class CommandRow(Record):
     ts: float = Field(description='Unix time [s]')
     name: str = Field(description='the console method, e.g. move_joints')
     payload: dict[str, JsonValue] = Field(description="the command's arguments as received")
+
+
+class StopBy(Record):
+    station: str = Field(description="the station's name (X-Manway-Station), else the client at its address")
+    client: str = Field(description='page, script (or service: the console itself)')
+    via: str = Field(description='api (POST /api/estop, the command socket) or stop_line')
+    at: float = Field(description='when it latched (Unix time [s])')
+    peer: str | None = Field(None, description="(stop line) the peer's address:port")
+
+
+class CommandStatus(Record):
+    """Who holds command, who asks for it, and who latched the stop now in force."""
+
+    holder: Station | None = Field(description='the station in command (null: nobody; the first command takes it)')
+    since: float | None = Field(description='since when (Unix time [s])')
+    request: CommandRequest | None = Field(description='a station asking the holder for command')
+    stop_by: StopBy | None = Field(description='who latched the e-stop now in force (null: none is)')
 
 
 class ComponentOut(Record):
@@ -302,6 +350,8 @@ class ErrorOut(Record):
     error: Literal['invalid_input', 'limit', 'verification', 'planning', 'state', 'not_found', 'unknown_name', 'unavailable', 'validation', 'unauthorized', 'too_large', 'not_allowed', 'http', 'internal', 'bad_host', 'bad_request', 'timeout', 'rate_limited'] = Field(description='what kind of error, for programs')
     detail: str = Field(description='what went wrong and what was expected, for people')
     errors: list[FieldError] = Field(default_factory=list, description="validation errors: each field's problem")
+    task_state: TaskState | None = Field(None, description="(409) the task's state when it was refused")
+    in_command: Station | None = Field(None, description='(409) the station holding command then (null: nobody)')
 
 
 class ErrorRates(Record):
@@ -1114,6 +1164,10 @@ class Situation(Record):
     sealed: bool
     stopped: bool = Field(description='the e-stop is latched')
     text: str
+
+
+class TakeCommand(Body):
+    reason: Annotated[str, Field(min_length=1, max_length=500)] = Field(description='why command is taken without a grant (logged)')
 
 
 class TaskHolds(Body):

@@ -54,6 +54,15 @@ ROUTES: dict[str, Route] = {
     "auth": _post("/api/auth", m.AuthOut),
     "components": _get("/api/components", dict[str, m.ComponentOut]),
     "metrics": _get("/api/metrics", m.MetricsOut),
+    # who commands, the alarms
+    "command": _get("/api/command", m.CommandStatus),
+    "claim_command": _post("/api/command/claim", m.CommandStatus),
+    "request_command": _post("/api/command/request", m.CommandStatus),
+    "grant_command": _post("/api/command/grant", m.CommandStatus),
+    "release_command": _post("/api/command/release", m.CommandStatus),
+    "take_command": _post("/api/command/take", m.CommandStatus, body=m.TakeCommand),
+    "alarms": _get("/api/alarms", list[m.AlarmOut], query=("past",)),
+    "ack_alarm": _post("/api/alarms/{alarm_id}/ack", m.AlarmOut),
     # the robot
     "state": _get("/api/state", m.RobotState),
     "keyframes": _get("/api/keyframes", dict[str, Joints]),

@@ -22,13 +22,16 @@ from manway.client._core import DEFAULT_TIMEOUT, DEFAULT_URL, Call, call, header
 
 class Client:
     """The console at ``url``; ``token`` is the bearer token commands need (reads from
-    loopback need none). ``http``: an httpx.Client of your own (its base URL is used)."""
+    loopback need none); ``station``: this script's name as a station (``X-Manway-Station``;
+    default: the script at its address), which must hold command to command.
+    ``http``: an httpx.Client of your own (its base URL is used)."""
 
     def __init__(self, url: str = DEFAULT_URL, token: str | None = None, *,
-                 timeout: httpx.Timeout | float = DEFAULT_TIMEOUT, http: httpx.Client | None = None):
+                 timeout: httpx.Timeout | float = DEFAULT_TIMEOUT, http: httpx.Client | None = None,
+                 station: str | None = None):
         self._own = http is None
         self.http = http or httpx.Client(base_url=url, timeout=timeout)
-        self.http.headers.update(headers(token))
+        self.http.headers.update(headers(token, station))
 
     def __enter__(self) -> Client:
         return self
@@ -56,6 +59,35 @@ class Client:
 
     def metrics(self) -> m.MetricsOut:
         return self.send(call("metrics"))
+
+    # --- who commands, the alarms -------------------------------------------------------------------
+    def command(self) -> m.CommandStatus:
+        """Who holds command, who asks for it, who latched the stop in force."""
+        return self.send(call("command"))
+
+    def claim_command(self) -> m.CommandStatus:
+        """Take command for this client's station (:class:`~manway.client.errors.StateConflict` naming the
+        holder when another station holds it)."""
+        return self.send(call("claim_command"))
+
+    def request_command(self) -> m.CommandStatus:
+        return self.send(call("request_command"))
+
+    def grant_command(self) -> m.CommandStatus:
+        return self.send(call("grant_command"))
+
+    def release_command(self) -> m.CommandStatus:
+        return self.send(call("release_command"))
+
+    def take_command(self, reason: str) -> m.CommandStatus:
+        """Take command without a grant (logged as a take-over, with ``reason``)."""
+        return self.send(call("take_command", m.TakeCommand(reason=reason)))
+
+    def alarms(self, past: bool = False) -> list[m.AlarmOut]:
+        return self.send(call("alarms", past=past))
+
+    def ack_alarm(self, alarm_id: int) -> m.AlarmOut:
+        return self.send(call("ack_alarm", path={"alarm_id": alarm_id}))
 
     # --- the robot --------------------------------------------------------------------------------
     def state(self) -> m.RobotState:

@@ -31,8 +31,9 @@ from fastapi import WebSocket, WebSocketDisconnect
 from pydantic import BaseModel
 from starlette.concurrency import run_in_threadpool
 
+from manway.server import actor
 from manway.server.api import ws_schemas as w
-from manway.server.api.errors import body_for, error_body, validation_body
+from manway.server.api.errors import body_for, error_body, validation_body, with_context
 from manway.server.api.security import origin_ok, token_ok, ws_token
 from manway.twin.errors import ManwayError
 
@@ -100,6 +101,14 @@ async def command_ws(ws: WebSocket) -> None:
     link = {"last": time.monotonic(), "motion": False}  # a dropped link halts the motion it commanded
     timeout = settings.heartbeat_timeout_s
     bucket = Bucket(settings.ws_max_msgs_per_s)
+    try:  # who commands over this socket (headers, or ?station= and ?client= for a page)
+        who = actor.parse(ws.headers.get("x-manway-station") or ws.query_params.get("station"),
+                          ws.headers.get("x-manway-client") or ws.query_params.get("client"),
+                          ws.client.host if ws.client else None)
+    except ManwayError as e:
+        await ws.close(code=1008, reason=str(e)[:120])
+        return
+    actor.use(who)  # this socket's task: its log rows name the station
 
     async def watchdog() -> None:
         while True:
@@ -162,6 +171,8 @@ async def _answer(svc, idempotency, link: dict, msg) -> str:
         elif msg.type == "auth":
             result = {"auth": True}
         else:
+            if msg.type != "state":
+                svc.seat.check(actor.current(), f"{msg.type} (command socket)")
             result = await run_in_threadpool(_dispatch, svc, idempotency, msg)
             if msg.type in w.MOTION:
                 link["motion"] = True
@@ -169,7 +180,8 @@ async def _answer(svc, idempotency, link: dict, msg) -> str:
     except _Stored as e:
         return _reply_error(msg.id, e.body)
     except ManwayError as e:
-        return _reply_error(msg.id, body_for(e)[1])
+        status, body = body_for(e)
+        return _reply_error(msg.id, with_context(body, svc) if status == 409 else body)
     except Exception as e:  # noqa: BLE001 - a bug answers 500; the socket stays open
         log.exception("command %s failed", msg.type)
         return _reply_error(msg.id, error_body(500, "internal", f"internal error in {msg.type}: {type(e).__name__}"))

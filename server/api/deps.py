@@ -4,7 +4,9 @@ in the FastAPI template's ``api/deps.py``).
 
 Every route is either a read (``READ``: open to loopback clients by the settings, else the
 bearer token) or a command (``COMMAND``: always the bearer token); ``/api/health`` alone is
-open. Idempotency keys, per route (the README's table): required where a blind retry would
+open. A command also needs the station to hold command (``require_command``,
+:mod:`server.task.command_seat`); the stop and the command routes themselves need the token
+only (``TOKEN``). Idempotency keys, per route (the README's table): required where a blind retry would
 move the robot twice (``IdemKey``: arm and base moves, the policy, navigation, ``/task/step``), optional
 where the state machine already refuses a duplicate or a repeat changes nothing
 (``OptionalIdemKey``: the gripper, ``/task/run``, ``/task/phases/{name}``). A retry with the same key runs once
@@ -20,13 +22,31 @@ from fastapi import Depends, Header, Query, Request
 from fastapi.responses import JSONResponse
 from pydantic import BaseModel
 
+from manway.server import actor
+from manway.server.actor import Actor
 from manway.server.api import schemas as s
 from manway.server.api.idempotency import Idempotency
 from manway.server.api.security import require_read, require_token
 from manway.server.task.console import Console
 
+
+async def use_actor(request: Request) -> Actor:
+    """The station and client the request declares (``X-Manway-Station``, ``X-Manway-Client``),
+    made current: the log rows it causes name it (:mod:`server.actor`). 422 when malformed."""
+    who = actor.parse(request.headers.get("x-manway-station"), request.headers.get("x-manway-client"),
+                      request.client.host if request.client else None)
+    actor.use(who)
+    return who
+
+
+async def require_command(request: Request, who: Annotated[Actor, Depends(use_actor)]) -> None:
+    """The station must hold command (taking it when nobody does): 409 saying who holds it."""
+    request.app.state.console.seat.check(who, f"{request.method} {request.url.path}")
+
+
 READ = [Depends(require_read)]
-COMMAND = [Depends(require_token)]
+TOKEN = [Depends(require_token), Depends(use_actor)]  # the stop, and asking for command: never need command
+COMMAND = [Depends(require_token), Depends(require_command)]
 
 
 def errors(*codes: int) -> dict:

@@ -78,6 +78,13 @@ def body_for(exc: ManwayError) -> tuple[int, dict]:
     return status, error_body(status, kind, str(exc))
 
 
+def with_context(body: dict, console) -> dict:
+    """A 409's body with the task's state and who holds command (``task_state``, ``in_command``)."""
+    if console is None:
+        return body
+    return {**body, "task_state": console.machine.state.value, "in_command": console.seat.status()["holder"]}
+
+
 def _where(loc) -> str:
     return ".".join(str(p) for p in loc)
 
@@ -98,6 +105,8 @@ def install(app: FastAPI) -> None:
     @app.exception_handler(ManwayError)
     async def _manway_error(request: Request, exc: ManwayError) -> JSONResponse:
         status, body = body_for(exc)
+        if status == 409:
+            body = with_context(body, getattr(request.app.state, "console", None))
         return JSONResponse(body, status_code=status)
 
     @app.exception_handler(StarletteHTTPException)

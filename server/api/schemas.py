@@ -190,8 +190,57 @@ class Health(BaseModel):
                                                             "when not served (MANWAY_STOP_PORT=0)")
 
 
+class Station(BaseModel):
+    """Who: the station's name (its operator's, or a script's) and its client kind."""
+
+    station: str = Field(description="the station's name (X-Manway-Station), else the client at its address")
+    client: str = Field(description="page, script (or service: the console itself)")
+
+
 class AuthOut(BaseModel):
     token_ok: bool
+    station: Station | None = Field(None, description="the station this request named (X-Manway-Station), or the "
+                                                      "script at its address")
+
+
+# --- command ownership and alarms ------------------------------------------------------------------
+class CommandRequest(Station):
+    at: float = Field(description="when it asked (Unix time [s])")
+
+
+class StopBy(Station):
+    via: str = Field(description="api (POST /api/estop, the command socket) or stop_line")
+    at: float = Field(description="when it latched (Unix time [s])")
+    peer: str | None = Field(None, description="(stop line) the peer's address:port")
+
+
+class CommandStatus(BaseModel):
+    """Who holds command, who asks for it, and who latched the stop now in force."""
+
+    holder: Station | None = Field(description="the station in command (null: nobody; the first command takes it)")
+    since: float | None = Field(description="since when (Unix time [s])")
+    request: CommandRequest | None = Field(description="a station asking the holder for command")
+    stop_by: StopBy | None = Field(description="who latched the e-stop now in force (null: none is)")
+
+
+class TakeCommand(Strict):
+    reason: str = Field(min_length=1, max_length=500, description="why command is taken without a grant (logged)")
+
+
+class AlarmOut(BaseModel):
+    """One alarm of the list (NUREG-0700 style): priority, when, the data behind it, its
+    acknowledgement and its return to normal."""
+
+    id: int
+    key: str = Field(description="the condition: estop, fault, clearance, dam_loose, stop_line_*, run_log_*")
+    priority: int = Field(ge=1, le=3, description="1 high, 2 medium, 3 low")
+    text: str = Field(description="what is wrong, in words")
+    data: dict[str, JsonValue] = Field(description="the values behind it")
+    raised: float = Field(description="when it was raised (Unix time [s])")
+    active: bool = Field(description="its condition holds now (false: back to normal)")
+    cleared: float | None = Field(description="when it returned to normal")
+    acknowledged: float | None = Field(description="when the operator acknowledged it")
+    acknowledged_by: Station | None = None
 
 
 class SceneOut(BaseModel):
@@ -348,3 +397,5 @@ class ErrorOut(BaseModel):
     error: ErrorKind = Field(description="what kind of error, for programs")
     detail: str = Field(description="what went wrong and what was expected, for people")
     errors: list[FieldError] = Field(default_factory=list, description="validation errors: each field's problem")
+    task_state: TaskState | None = Field(None, description="(409) the task's state when it was refused")
+    in_command: Station | None = Field(None, description="(409) the station holding command then (null: nobody)")

@@ -10,9 +10,9 @@ before every physics step anyway).
 
 - ``POST /estop``: latches a stop *before* it answers; no token needed (any station may
   stop), but one given (``Authorization: Bearer``, or a ``text/plain`` body
-  ``token=<token>``, which a page can send without a CORS preflight) is checked and
-  recorded with the peer's address. 200 ``{"latched": true, "seq", ...}``. A page from
-  another origin (an ``Origin`` not allowed) gets 403 and stops nothing.
+  ``token=<token>&station=<name>``, which a page can send without a CORS preflight) is
+  checked and recorded with the peer's address and the station's name. 200
+  ``{"latched": true, "seq", ...}``. A page from another origin (an ``Origin`` not allowed) gets 403 and stops nothing.
 - ``GET /health``: the line's own state and the last stop's figures.
 
 Each connection: its headers within 2 s, at most 8 KiB, one request, then closed; at most
@@ -65,6 +65,18 @@ def _die_with_parent() -> None:
         os._exit(0)
 
     threading.Thread(target=watch, name="parent-watch", daemon=True).start()
+
+
+def _form(text: str) -> dict[str, str]:
+    """``token=<t>&station=<name>`` (either may be missing; a bare ``token=<t>`` as before).
+    The station is kept to 24 printable characters (the latch's record has 63 bytes)."""
+    from urllib.parse import parse_qsl
+
+    out = dict(parse_qsl(text, keep_blank_values=True)) if "&" in text or "station=" in text else {}
+    if not out and text.startswith("token="):
+        out = {"token": text[6:].strip()}
+    st = "".join(ch for ch in out.get("station", "") if ch.isprintable())[:24]
+    return {"token": out.get("token", "").strip() or None, "station": st} if out else {}
 
 
 class Line:
@@ -168,16 +180,18 @@ class Line:
                 length = int(headers.get("content-length") or 0)
             except ValueError:
                 length = 0
-            if 0 < length <= MAX_BODY_BYTES and token is None:
+            station = ""
+            if 0 < length <= MAX_BODY_BYTES:
                 try:
                     body = await asyncio.wait_for(reader.readexactly(length), BODY_TIMEOUT_S)
-                    text = body.decode("utf-8", "replace").strip()
-                    if text.startswith("token="):
-                        token = text[6:].strip()
+                    form = _form(body.decode("utf-8", "replace").strip())
+                    token = token if token is not None else form.get("token")
+                    station = form.get("station", "")
                 except (TimeoutError, asyncio.IncompleteReadError):
                     pass  # the stop does not wait for a body
             peer = writer.get_extra_info("peername") or ("?", 0)
-            stop = self.latch.latch(t_received, self._token_ok(token), f"{peer[0]}:{peer[1]}")
+            source = f"{peer[0]}:{peer[1]}" + (f" station={station}" if station else "")
+            stop = self.latch.latch(t_received, self._token_ok(token), source)
             self._wake()
             return self._reply(writer, 200, {"latched": True, "seq": stop.seq, "token_ok": stop.token_ok,
                                              "source": stop.source,

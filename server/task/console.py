@@ -19,11 +19,13 @@ from contextlib import ExitStack
 import numpy as np
 from pydantic import ValidationError
 
-from manway.server import memory
+from manway.server import actor, memory
 from manway.server.runlog import RunLog
 from manway.server.settings import Settings
 from manway.server.task import table4
+from manway.server.task.alarms import AlarmList
 from manway.server.task.clearance import ClearanceWatch
+from manway.server.task.command_seat import CommandSeat
 from manway.server.task.components import Components
 from manway.server.task.machine import TaskMachine
 from manway.server.task.models import (
@@ -94,6 +96,13 @@ def event_model(e: dict):
     return NamedEvent(**head, name=str(e.get("name", kind)), data=data)
 
 
+def _line_actor(source: str) -> dict:
+    """Who stopped over the stop line: its record's ``"address:port station=<name>"``."""
+    peer, _, rest = source.partition(" station=")
+    return {"station": rest or f"page@{peer.rsplit(':', 1)[0]}", "client": "page", "via": "stop_line",
+            "peer": peer}
+
+
 def _pose_w(position_m, quat_wxyz) -> dict:
     """A 6D pose in W as telemetry sends it (the ``Pose`` model's JSON)."""
     return {"frame": "world", "position_m": [float(v) for v in position_m], "quat_wxyz": [float(v) for v in quat_wxyz]}
@@ -124,6 +133,8 @@ class Console:
         self.sim.on_step.append(DropWatch(self.sim))
         self.log = RunLog(settings.db_path, settings.log_key.get_secret_value() if settings.log_key else None,
                           settings.log_key_file)
+        self._automation_by: actor.Actor | None = None  # whose command set the running automation going
+        self.log.actor = self._row_actor  # every row names who caused it (server/actor.py)
         self.events: deque[dict] = deque(maxlen=EVENTS_KEPT)
         self.recorder = TrajectoryRecorder()  # a run's timed trajectory, phase by phase
         self.sim.on_step.append(self.recorder)
@@ -145,10 +156,54 @@ class Console:
         self.stop_line = None  # the supervised stop line (server/stopline), when served
         self._line_handled = 0
         self.line_latency_ms: deque[float] = deque(maxlen=10_000)  # line stops: received to applied
+        # who commands (server/task/command_seat.py); every log row names who caused it
+        self.seat = CommandSeat(lambda name, p: self.log.record("command", name, p, run_id=self.machine.log_run_id))
+        self.alarms = AlarmList(self._alarm_conditions,
+                                lambda name, p: self.log.record("event", name, p, run_id=self.machine.log_run_id))
 
     def start(self) -> None:
         self.sim.start()
         self.clearance.start()
+        self.alarms.start()
+
+    def _row_actor(self) -> dict:
+        """Who caused a log row now: the request's station, else the one whose command the
+        automation runs, else the console itself."""
+        who = actor.current()
+        if who is not None:
+            return who.to_dict()
+        if self._automation_by is not None:
+            return {**self._automation_by.to_dict(), "via": "automation"}
+        return actor.CONSOLE.to_dict()
+
+    def _alarm_conditions(self) -> dict[str, dict]:
+        """The conditions that need the operator now (the alarm list's input)."""
+        m = self.machine
+        out: dict[str, dict] = {}
+        state = m.state.value
+        if state == "ESTOP":
+            out["estop"] = {"priority": 1, "text": "E-STOP latched: nothing moves until the station in command "
+                                                   "resets it", "data": {"reason": m.fault_reason,
+                                                                         "stopped_by": self.seat.stop_by}}
+        if state == "FAULT":
+            out["fault"] = {"priority": 1, "text": f"FAULT: {m.fault_reason}",
+                            "data": {"phase": m.phase, "reason": m.fault_reason}}
+        c = self.clearance.reading() or {}
+        now = c.get("now")
+        if now and state in ("INSERT", "RETRACT", "RECOVERY", "ATTACH"):
+            gap = now["m"]
+            if gap < c["verify_margin_m"]:
+                out["clearance"] = {"priority": 1, "text": f"man-way clearance {gap * 1000:.0f} mm: under the "
+                                    f"{c['verify_margin_m'] * 1000:.0f} mm verification margin",
+                                    "data": {"clearance_m": gap, "limit_m": c["verify_margin_m"]}}
+        with self.sim.access() as twin:
+            dam = twin.dam_state()
+        if dam == "loose":
+            out["dam_loose"] = {"priority": 1, "text": "the dam is loose (dropped)", "data": {"dam": dam}}
+        for a in self.log_alarms():
+            out[f"{a['source']}_{a['kind']}"] = {"priority": 2 if a["source"] == "run_log" else 1,
+                                                 "text": a["reason"], "data": a}
+        return out
 
     def attach_stop_line(self, line) -> None:
         """Serve the stop line ``line`` (a started :class:`server.stopline.supervisor.StopLine`):
@@ -167,6 +222,15 @@ class Console:
         self._line_handled = rec.seq
         self.sim.apply_line_stop_now()
         self.machine.stop_now(rec.t_received)
+        who = _line_actor(rec.source)
+        self.seat.stopped(who)
+        token = actor.use(actor.Actor(who["station"], who["client"]))
+        try:
+            self._line_stop_rows(rec)
+        finally:
+            actor.restore(token)
+
+    def _line_stop_rows(self, rec) -> None:
         stop = self.machine.record_stop()
         line = self.sim.last_line_stop if (self.sim.last_line_stop or {}).get("seq") == rec.seq else {}
         if line:
@@ -182,6 +246,7 @@ class Console:
         return None if self.stop_line is None else self.stop_line.status()
 
     def close(self) -> None:
+        self.alarms.stop()
         self.machine._cancel.set()
         with self.sim.access():
             self.sim.halt()
@@ -226,6 +291,9 @@ class Console:
 
     def _command(self, name: str, payload: dict | None = None) -> None:
         self.log.append("command", name, payload or {}, run_id=self.machine.log_run_id)
+        who = actor.current()
+        if who is not None:
+            self._automation_by = who
 
     # --- queries ------------------------------------------------------------------------
     def state(self) -> RobotState:
@@ -406,13 +474,20 @@ class Console:
         rows are queued, never awaited: a locked or full log cannot delay or fail the stop
         (they are written, in order, when it is writable again)."""
         self.machine.stop_now(t_received)
-        return await asyncio.get_running_loop().run_in_executor(self._stop_pool, self._record_stop)
+        by = actor.current()  # the stop's own threads do not share this context
+        return await asyncio.get_running_loop().run_in_executor(self._stop_pool, self._record_stop, by)
 
-    def _record_stop(self) -> dict:
-        stop = self.machine.record_stop()
-        self.estop_latency_ms.append(stop["latency_ms"])
-        self.estop_steps_after.append(stop["steps_after"])
-        self.log.record("command", "estop", stop, run_id=self.machine.log_run_id)
+    def _record_stop(self, by: actor.Actor | None = None) -> dict:
+        who = by or actor.current() or actor.CONSOLE
+        self.seat.stopped({**who.to_dict(), "via": "api"})
+        token = actor.use(who)  # the stop's thread: its rows (the transition too) name the station
+        try:
+            stop = self.machine.record_stop()
+            self.estop_latency_ms.append(stop["latency_ms"])
+            self.estop_steps_after.append(stop["steps_after"])
+            self.log.record("command", "estop", stop, run_id=self.machine.log_run_id)
+        finally:
+            actor.restore(token)
         return {"state": self.machine.state.value, **stop}
 
     def log_alarms(self) -> list[dict]:
@@ -449,8 +524,10 @@ class Console:
         self.machine.halt(f"operator link lost: {reason}")
 
     def reset(self) -> dict:
-        self._command("reset")
+        self._command("reset", {"stop_by": self.seat.stop_by} if self.seat.stop_by else None)
         out = self.machine.reset()
+        if self.machine.state.value != "ESTOP":
+            self.seat.released()
         memory.trim()  # a run has ended and nothing moves: give its freed memory back
         return self._acked(out)
 

@@ -87,7 +87,9 @@ def test_commands_run_and_are_logged_with_what_was_sent(api):
     assert api.reset().state is models.TaskState.IDLE
     rows = api.log(kind="command", limit=1000)
     gripper = [r.payload for r in rows if r.name == "gripper"]
-    assert gripper[-2:] == [{"on": True, "emergency_release": False}, {"on": False, "emergency_release": False}]
+    by = {"station": "script@127.0.0.1", "client": "script"}  # no station named: the script at its address
+    assert gripper[-2:] == [{"on": True, "emergency_release": False, "by": by},
+                            {"on": False, "emergency_release": False, "by": by}]
 
 
 def test_a_retry_with_the_same_key_runs_once(api):

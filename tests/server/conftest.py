@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from unittest.mock import ANY
+
 import pytest
 from fastapi.testclient import TestClient
 
@@ -27,8 +29,11 @@ def client_for(app) -> TestClient:
 
 
 def err(status: int, kind: str, detail: str) -> dict:
-    """The one error body, without per-field errors (``server.api.schemas.ErrorOut``)."""
-    return {"status": status, "error": kind, "detail": detail, "errors": []}
+    """The one error body, without per-field errors (``server.api.schemas.ErrorOut``); a 409
+    also says the task's state and who holds command (any values: tests/server/api/test_command.py
+    checks them)."""
+    extra = {"task_state": ANY, "in_command": ANY} if status == 409 else {}
+    return {"status": status, "error": kind, "detail": detail, "errors": [], **extra}
 
 
 def cmd(key: str | None = None) -> dict:

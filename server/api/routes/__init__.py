@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 from manway.server.api.routes import (
+    alarms,
+    command,
     components,
     events,
     health,
@@ -19,5 +21,5 @@ from manway.server.api.routes import (
     view,
 )
 
-ROUTERS = tuple(m.router for m in (health, robot, safety, scene, policy, task, perception, irm, navigation, events,
-                                   components, history, layers, view))
+ROUTERS = tuple(m.router for m in (health, command, alarms, robot, safety, scene, policy, task, perception, irm,
+                                   navigation, events, components, history, layers, view))

@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter
+from typing import Annotated
 
+from fastapi import APIRouter, Depends
+
+from manway.server.actor import Actor
 from manway.server.api import schemas as s
-from manway.server.api.deps import COMMAND, COMMAND_ERRORS, Svc
+from manway.server.api.deps import COMMAND_ERRORS, TOKEN, Svc, use_actor
 
 router = APIRouter(prefix="/api", tags=["health"])
 
@@ -23,8 +26,8 @@ async def get_health(svc: Svc) -> dict:
             "alarms": svc.log_alarms(), "stop_line": svc.stop_line_status()}
 
 
-@router.post("/auth", response_model=s.AuthOut, dependencies=COMMAND, responses=COMMAND_ERRORS)
-def post_auth() -> dict:
+@router.post("/auth", response_model=s.AuthOut, dependencies=TOKEN, responses=COMMAND_ERRORS)
+def post_auth(who: Annotated[Actor, Depends(use_actor)]) -> dict:
     """Whether the bearer token given is the console's (200), else 401: what the page
-    checks before it calls itself ready for commands."""
-    return {"token_ok": True}
+    checks before it calls itself ready for commands; and the station the request named."""
+    return {"token_ok": True, "station": who.to_dict()}

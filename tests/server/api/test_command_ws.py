@@ -132,7 +132,9 @@ def test_closing_the_command_socket_halts_its_motion(tmp_path):
         while c.get("/api/state").json()["arm_moving"]:
             assert time.perf_counter() - t0 < 1.0
         rows = c.get("/api/log", params={"kind": "command"}).json()
-        assert rows[-1]["name"] == "link_lost" and rows[-1]["payload"] == {"reason": "the command socket closed"}
+        assert rows[-1]["name"] == "link_lost" and rows[-1]["payload"] == {"reason": "the command socket closed",
+                                                                   "by": {"station": "script@testclient",
+                                                                          "client": "script"}}
 
 
 def test_a_silent_command_socket_halts_its_motion_after_the_timeout(tmp_path):
@@ -148,5 +150,5 @@ def test_a_silent_command_socket_halts_its_motion_after_the_timeout(tmp_path):
             while c.get("/api/state").json()["arm_moving"]:
                 assert time.perf_counter() - t0 < 0.3 + 0.5
             assert time.perf_counter() - t0 > 0.1
-            assert c.get("/api/log", params={"kind": "command"}).json()[-1]["payload"] == {
-                "reason": "no message for 0.30 s"}
+            row = c.get("/api/log", params={"kind": "command"}).json()[-1]["payload"]
+            assert row["reason"] == "no message for 0.30 s" and row["by"]["client"] == "script"

@@ -192,7 +192,8 @@ def test_reads_history_metrics_and_log(client):
     client.post("/api/gripper", json={"on": True}, headers=cmd("h1"))
     rows = client.get("/api/log", params={"kind": "command"}).json()
     assert [r["name"] for r in rows][-1] == "gripper"
-    assert rows[-1]["payload"] == {"on": True, "emergency_release": False}
+    assert rows[-1]["payload"] == {"on": True, "emergency_release": False,
+                                   "by": {"station": "script@127.0.0.1", "client": "script"}}
     assert client.get("/api/log", params={"kind": "bogus"}).status_code == 422
     assert client.get("/api/log/verify").json()["ok"] is True
     m = client.get("/api/metrics").json()

@@ -9,6 +9,7 @@ const STALL_S = 2.0; // no telemetry for this long on an open socket: the link i
 const $ = (id) => document.getElementById(id);
 const S = {
   token: sessionStorage.getItem("manway-token") || "", tokenOk: null,
+  station: sessionStorage.getItem("manway-station") || "", command: null, alarmsVersion: -1, alarms: [],
   task: null, frame: null, frameAt: 0, linkUp: false, everUp: false, lostAt: null,
   serviceStarted: null, lastSeq: 0, taskKey: "", history: null, expected: {}, clockOffset: 0,
   fetching: false, refetch: false, camBusy: false, camAt: 0, keySeq: 0, lastStop: 0, stopPort: null,
@@ -18,8 +19,9 @@ window.manwayTelemetryFrames = 0;
 
 // --- the API ------------------------------------------------------------------------------
 function headers(idem) {
-  const h = { "Content-Type": "application/json" };
+  const h = { "Content-Type": "application/json", "X-Manway-Client": "page" };
   if (S.token) h.Authorization = "Bearer " + S.token;
+  if (S.station) h["X-Manway-Station"] = S.station;
   if (idem) h["Idempotency-Key"] = `ui-${Date.now()}-${S.keySeq++}`;
   return h;
 }
@@ -28,7 +30,7 @@ async function api(method, path, body, idem = false) {
     const r = await fetch(path, { method, headers: headers(idem), body: body === undefined ? undefined : JSON.stringify(body) });
     let data = null;
     try { data = await r.json(); } catch (e) { data = null; }
-    return { ok: r.ok, status: r.status, data, why: r.ok ? null : F.refusal(data, r.status) };
+    return { ok: r.ok, status: r.status, data, why: r.ok ? null : F.refusal(data, r.status) + F.context(data) };
   } catch (e) {
     return { ok: false, status: 0, data: null, why: "no answer: the link to the console is down" };
   }
@@ -66,7 +68,7 @@ async function lineStop() {
   try {
     const r = await fetch(`${location.protocol}//${location.hostname}:${S.stopPort}/estop`, {
       method: "POST", mode: "cors", cache: "no-store", headers: { "Content-Type": "text/plain" },
-      body: S.token ? "token=" + S.token : "",
+      body: new URLSearchParams({ ...(S.token ? { token: S.token } : {}), ...(S.station ? { station: S.station } : {}) }).toString(),
     });
     let data = null;
     try { data = await r.json(); } catch (e) { data = null; }
@@ -116,14 +118,33 @@ async function estop(source) {
     announce("E-STOP refused");
   }
 }
+// The stop keys (explained on the page, #keys-hint): Esc and Pause from anywhere, the 3D view
+// included; Space only where no control has the focus (Shift+Space: anywhere). A key a focused
+// control uses is never taken: Space and Enter on a button, a checkbox or a field do what the
+// control does, and Esc in an open dialog closes the dialog.
+const CONTROLS = "button, input, select, textarea, summary, a[href], [role=button], [role=checkbox], [role=switch], " +
+  "[role=slider], [role=tab], [role=menuitem], [role=textbox], [contenteditable='true'], [contenteditable='']";
+function usesSpace(ev) {
+  const t = ev.target;
+  return !!(t && t.closest && t.closest(CONTROLS));
+}
+function inOpenDialog(ev) {
+  const doc = (ev.target && ev.target.ownerDocument) || document;
+  return !!(doc.querySelector("dialog[open], [role=dialog][aria-modal=true]") || document.querySelector("dialog[open]"));
+}
+function stopKey(ev) {
+  if (ev.key === "Pause" || ev.code === "Pause") return "Pause";
+  if (ev.key === "Escape" || ev.code === "Escape") return inOpenDialog(ev) ? null : "Esc";
+  if (ev.key === " " || ev.code === "Space") return ev.shiftKey || !usesSpace(ev) ? "Space" : null;
+  return null;
+}
 function onKey(ev) {
-  const space = ev.code === "Space" || ev.key === " ";
-  if (!space && ev.key !== "Escape" && ev.code !== "Escape") return;
-  if (space && ev.target && ev.target.id === "decision-reason") return; // typing a reason: Esc stops there
+  const which = stopKey(ev);
+  if (!which) return;
   ev.preventDefault();
   ev.stopPropagation();
   if (ev.repeat) return;
-  estop(space ? "Space" : "Esc");
+  estop(which);
 }
 window.addEventListener("keydown", onKey, true);
 
@@ -159,11 +180,27 @@ function linkBack() {
   S.lostAt = null;
   document.body.classList.remove("link-lost");
   renderBanner();
-  notice(`The link is back (${F.num(gone, 1)} s without it).`);
+  notice(`The link is back (${F.num(gone, 1)} s without it).`, "link", 15);
   refreshTask();
   refreshHistory();
 }
-function notice(text) { const n = $("notice"); n.textContent = `${F.clock(serverNow())}  ${text}`; n.classList.remove("hidden"); }
+// Notices are passing information (alarms are in the alarm list): each expires after ttl_s, or
+// clears with its cause (clearNotice(cause)); the operator may close it.
+let noticeTimer = null;
+function notice(text, cause = "", ttl_s = 30) {
+  const n = $("notice");
+  $("notice-text").textContent = `${F.clock(serverNow())}  ${text}`;
+  n.dataset.cause = cause;
+  n.classList.remove("hidden");
+  clearTimeout(noticeTimer);
+  noticeTimer = setTimeout(() => clearNotice(), ttl_s * 1000);
+}
+function clearNotice(cause) {
+  const n = $("notice");
+  if (cause !== undefined && n.dataset.cause !== cause) return;
+  n.classList.add("hidden");
+  n.dataset.cause = "";
+}
 
 function renderBanner() {
   const b = $("banner");
@@ -180,13 +217,15 @@ function renderBanner() {
     b.textContent = "NO LINK: the console does not answer; a stop from this page cannot be delivered.";
   } else if (S.linkUp && !S.token) {
     b.className = "banner b-warn";
-    b.textContent = "No token: this page can watch, but not command — not even the E-STOP. Enter the token (header, right).";
+    b.textContent = "Watching only (no log-in): this page can stop the robot (E-STOP, over the stop line) but not command it. " +
+      "Log in (header, right) with a station name and the token to command.";
   } else if (S.linkUp && S.tokenOk === false) {
     b.className = "banner b-warn";
-    b.textContent = "The token was refused: this page can watch, but not command — not even the E-STOP. Enter the right token.";
+    b.textContent = "The token was refused: this page can stop the robot (E-STOP, over the stop line) but not command it. Enter the right token.";
   } else { b.className = "banner hidden"; b.textContent = ""; }
   const stale = !S.linkUp || (age !== null && age > STALL_S);
   document.body.classList.toggle("stale-data", stale);
+  $("task-stale").textContent = stale && S.everUp ? `last known ${age === null ? "" : F.num(age, 0) + " s ago"}` : "";
   $("telemetry").classList.toggle("stale", stale);
   $("telemetry-age").textContent = age === null ? "" : (stale ? `values ${F.num(age, 1)} s old` : "live");
 }
@@ -196,10 +235,11 @@ function renderLink() {
   else if (S.tokenOk) { l.className = "pill p-ok"; l.textContent = "link: live"; }
   else { l.className = "pill p-warn"; l.textContent = "link: live, read-only"; }
   const t = $("token-open");
-  if (!S.token) { t.className = "pill p-warn"; t.textContent = "token: none"; }
-  else if (S.tokenOk === null) { t.className = "pill p-wait"; t.textContent = "token: checking"; }
-  else if (S.tokenOk) { t.className = "pill p-ok"; t.textContent = "token: ok"; }
-  else { t.className = "pill p-bad"; t.textContent = "token: refused"; }
+  const who = S.station ? `${S.station}: ` : "";
+  if (!S.token) { t.className = "pill p-warn"; t.textContent = "log in (watching only)"; }
+  else if (S.tokenOk === null) { t.className = "pill p-wait"; t.textContent = `${who}token: checking`; }
+  else if (S.tokenOk) { t.className = "pill p-ok"; t.textContent = `${who}token: ok`; }
+  else { t.className = "pill p-bad"; t.textContent = `${who}token: refused`; }
 }
 
 function onFrame(f) {
@@ -223,6 +263,9 @@ function onFrame(f) {
   if (fresh) refreshTask();
   if (t.state === "DONE" || t.state === "FAULT") refreshHistoryOnce(t.run_id + t.state);
   renderGauge(f);
+  if (f.command) renderCommand(f.command);
+  if (f.alarms && f.alarms.version !== S.alarmsVersion) { S.alarmsVersion = f.alarms.version; refreshAlarms(); }
+  if (f.alarms) renderAlarmPill(f.alarms);
   scheduleTelemetry();
 }
 let telemetryQueued = false;
@@ -282,7 +325,7 @@ function renderGauge(f) {
 
 function serviceRestarted(f) {
   notice(`The service restarted at ${F.clock(f.service_started)}: the scene was reset (a new twin)` +
-    `${f.task.fault_reason ? "; " + f.task.fault_reason : ""}. The 3D view reconnects by itself.`);
+    `${f.task.fault_reason ? "; " + f.task.fault_reason : ""}. The 3D view reconnects by itself.`, "restart", 60);
   addTimeline("The service restarted; the scene was reset.", "warn", f.service_started);
   announce("The service restarted; the scene was reset");
   S.lastSeq = 0;
@@ -300,9 +343,27 @@ async function refreshTask() {
   if (S.refetch) { S.refetch = false; refreshTask(); }
 }
 
+// the one state-to-colour table (static/palette.json, ISA-101): grey and calm in normal
+// operation, colour only for the abnormal; header, phase list, cards and the 3D view use it
+const LEVELS = { normal: 1, active: 1, attention: 1, alarm: 1, stale: 1 };
+let PALETTE = { states: {} };
+async function loadPalette() {
+  try {
+    PALETTE = await (await fetch("/static/palette.json")).json();
+    const root = document.documentElement.style;
+    for (const [level, c] of Object.entries(PALETTE.levels || {})) {
+      for (const [k, v] of Object.entries(c)) root.setProperty(`--${level}-${k}`, v);
+    }
+    if (S.task) renderTask(S.task);
+  } catch (e) { /* the CSS's own copies of the table stand */ }
+}
+function level(state) {
+  const l = (PALETTE.states || {})[state] || (RUNNING.has(state) ? "active" : (["ESTOP", "FAULT"].includes(state) ? "alarm" :
+    (["HOLD", "STOPPED"].includes(state) ? "attention" : "normal")));
+  return LEVELS[l] ? l : "normal";
+}
 function stateClass(state) {
-  if (RUNNING.has(state)) return "s-run";
-  return `s-${state}`;
+  return `s-${state} lv-${level(state)}`;
 }
 function renderHeader(t) {
   const box = $("state-box");
@@ -310,6 +371,7 @@ function renderHeader(t) {
   $("task-state").textContent = t.state;
   const phase = t.phase && !RUNNING.has(t.state) && t.state !== "IDLE" && t.state !== "DONE" ? `in ${t.phase}` :
     (RUNNING.has(t.state) ? (t.busy ? "running" : "finished") : "");
+  // (a FAULT or an e-stop is not "stopped by the operator": the header and the panel agree)
   $("task-phase").textContent = t.state === "HOLD" && t.hold ? `${t.hold.point || t.hold}` : phase;
   $("estop").classList.toggle("latched", t.state === "ESTOP");
   if (t.state !== "ESTOP" && S.task && S.task.state === "ESTOP") $("estop-reply").classList.add("hidden");
@@ -349,6 +411,7 @@ function phaseStatus(t, p) {
   if (t.results && t.results[p]) return "done";
   return "pending";
 }
+const PHASE_LEVEL = { done: "normal", active: "active", held: "attention", failed: "alarm", stopped: "attention", pending: "normal" };
 const MARKS = { done: "✓", active: "▶", held: "❚❚", failed: "✕", stopped: "■", pending: "·" };
 const WORDS = { done: "done", active: "running", held: "on hold", failed: "interrupted", stopped: "stopped by the operator", pending: "not run" };
 function renderPhases(t) {
@@ -365,7 +428,7 @@ function renderPhases(t) {
   for (const p of PHASES) {
     const li = $("phase-" + p);
     const st = phaseStatus(t, p);
-    li.className = st;
+    li.className = `${st} lv-${PHASE_LEVEL[st]}`;
     li.querySelector(".mark").textContent = MARKS[st];
     const r = (t.results || {})[p];
     const exp = S.expected[p];
@@ -378,6 +441,7 @@ function renderPhases(t) {
   tickClocks();
 }
 function tickClocks() {
+  if (S.everUp && !S.linkUp) return; // the link is lost: the clocks stand at the last known values
   const now = S.frame ? S.frame.wall_t + (performance.now() - S.frameAt) / 1000 : serverNow();
   let total = 0, expected = 0;
   for (const p of PHASES) {
@@ -401,6 +465,8 @@ function allowedWhy(cmd) {
   if (!S.linkUp) return "the link to the console is down";
   if (!S.token) return "no token: enter it (header, right)";
   if (S.tokenOk === false) return "the token was refused";
+  const c = S.command;
+  if (c && c.holder && !mine(c.holder)) return `${c.holder.station} (${c.holder.client}) holds command: request it (header)`;
   const a = S.task && S.task.allowed;
   if (!a) return "waiting for the console";
   return a[cmd] === undefined ? null : a[cmd];
@@ -411,6 +477,8 @@ function renderButtons() {
     b.disabled = w !== null;
     b.title = w || "";
   }
+  const hw = allowedWhy("holds");
+  for (const id of ["hold-perceive", "hold-insert"]) { $(id).disabled = hw !== null; $(id).title = hw || ""; }
   const t = S.task;
   const nxt = t && t.next_phase;
   $("step").textContent = nxt ? `Next phase: ${nxt}` : "Next phase";
@@ -647,11 +715,114 @@ async function checkViewer() {
   if (r.ok && r.data.enabled && r.data.clients < 1) $("viser").src = $("viser").src; // reconnect the view's client
 }
 
+// --- who commands ---------------------------------------------------------------------------
+// One station holds command (server/task/command_seat.py); this page is a station named at
+// log-in. The others watch (and may stop); they ask for command, the holder grants it, or they
+// take it over (logged, with a reason).
+function mine(h) { return !!h && !!S.station && h.station === S.station && h.client === "page"; }
+function renderCommand(c) {
+  const before = JSON.stringify(S.command);
+  S.command = c;
+  const text = $("command-text"), act = $("command-act"), grant = $("command-grant");
+  const box = $("command-box");
+  const h = c.holder;
+  let words, cls = "normal";
+  act.classList.add("hidden"); grant.classList.add("hidden");
+  if (!h) {
+    words = "in command: nobody";
+    if (S.tokenOk && S.station) { act.textContent = "Take command"; act.dataset.act = "claim"; act.classList.remove("hidden"); }
+  } else if (mine(h)) {
+    words = `in command: ${h.station} (this station)`;
+    if (c.request) {
+      cls = "attention";
+      words += ` — ${c.request.station} asks for command`;
+      grant.textContent = `Grant to ${c.request.station}`; grant.classList.remove("hidden");
+    }
+  } else {
+    words = `in command: ${h.station} (${h.client}) — this station watches`;
+    if (S.tokenOk && S.station) {
+      const asked = c.request && c.request.station === S.station;
+      act.textContent = asked ? "Take over…" : "Request command";
+      act.dataset.act = asked ? "take" : "request";
+      act.classList.remove("hidden");
+    }
+  }
+  text.textContent = words;
+  box.className = `command lv-${cls}`;
+  if (JSON.stringify(c) !== before) renderButtons();
+}
+async function commandAct(what) {
+  let r;
+  if (what === "take") {
+    const reason = window.prompt(`Take command from ${S.command && S.command.holder ? S.command.holder.station : "the holder"} ` +
+      "without a grant? The take-over is logged with your reason.", "");
+    if (!reason) return;
+    r = await api("POST", "/api/command/take", { reason });
+  } else {
+    r = await api("POST", `/api/command/${what}`);
+  }
+  if (r.ok) renderCommand(r.data);
+  why("why-command", r.ok ? "" : `Refused: ${r.why}`, !r.ok);
+}
+
+// --- alarms -----------------------------------------------------------------------------------
+// The alarm list (server/task/alarms.py): priority, time, what and the data behind it,
+// acknowledgement and return to normal. Events are in the timeline; notices pass.
+const PRIO = { 1: "HIGH", 2: "MEDIUM", 3: "LOW" };
+async function refreshAlarms() {
+  const r = await api("GET", "/api/alarms");
+  if (r.ok) { S.alarms = r.data; renderAlarms(); }
+}
+function renderAlarmPill(sum) {
+  const p = $("alarm-pill");
+  const n = sum.unacknowledged, act = sum.active;
+  p.textContent = !sum.in_list ? "alarms: none" : `alarms: ${act} active${n ? `, ${n} unacknowledged` : ""}`;
+  p.className = `pill ${!sum.in_list ? "lv-normal" : (sum.highest === 1 ? "lv-alarm" : "lv-attention")}${n ? " unacked" : ""}`;
+}
+function renderAlarms() {
+  const tb = $("alarms").tBodies[0];
+  tb.innerHTML = "";
+  $("alarms-empty").classList.toggle("hidden", S.alarms.length > 0);
+  for (const a of S.alarms) {
+    const tr = tb.insertRow();
+    tr.className = `alarm lv-${a.active ? (a.priority === 1 ? "alarm" : "attention") : "normal"}${a.acknowledged ? "" : " unacked"}` +
+      (a.active ? " active" : " cleared");
+    tr.dataset.key = a.key;
+    const cells = [PRIO[a.priority] || a.priority, F.clock(a.raised), null,
+      a.active ? "active" : `back to normal ${F.clock(a.cleared)}`];
+    cells.forEach((v, i) => {
+      const td = tr.insertCell();
+      if (i !== 2) { td.textContent = v; return; }
+      const det = document.createElement("details");
+      const sum = document.createElement("summary"); sum.textContent = a.text;
+      const pre = document.createElement("pre"); pre.textContent = F.raw(a.data);
+      det.append(sum, pre); td.append(det);
+    });
+    const td = tr.insertCell();
+    if (a.acknowledged) {
+      td.textContent = `ack ${F.clock(a.acknowledged)}${a.acknowledged_by ? " by " + a.acknowledged_by.station : ""}`;
+    } else {
+      const b = document.createElement("button");
+      b.textContent = "Acknowledge"; b.dataset.cmd = "ack"; b.className = "ack";
+      b.addEventListener("click", async () => {
+        const r = await api("POST", `/api/alarms/${a.id}/ack`);
+        why("why-alarms", r.ok ? "" : `Refused: ${r.why}`, !r.ok);
+        refreshAlarms();
+      });
+      td.append(b);
+    }
+  }
+  renderButtons();
+}
+
 // --- commands ---------------------------------------------------------------------------------
 async function command(whyId, method, path, body, idem) {
-  why(whyId, "");
+  why(whyId, "sent: waiting for the console…");
+  $(whyId).classList.add("pending");
   const r = await api(method, path, body, idem);
+  $(whyId).classList.remove("pending");
   if (r.ok) {
+    why(whyId, "");
     if (r.data && r.data.state) { S.task = { ...(S.task || {}), ...r.data }; renderTask(S.task); }
     refreshTask();
   } else {
@@ -662,6 +833,11 @@ async function command(whyId, method, path, body, idem) {
 }
 function recover(action, label) { command("why-recover", "POST", "/api/task/recover", { action }); addTimeline(`${label}: asked.`, ""); }
 
+async function takeCommandIfFree() {  // at log-in: this station takes command when nobody holds it
+  const r = await api("POST", "/api/command/claim");
+  if (r.ok) renderCommand(r.data);
+  else { const c = await api("GET", "/api/command"); if (c.ok) renderCommand(c.data); }
+}
 async function checkToken() {
   if (!S.token) { S.tokenOk = false; renderLink(); renderBanner(); renderButtons(); return; }
   S.tokenOk = null; renderLink();
@@ -697,17 +873,38 @@ function wire() {
   $("refuse").addEventListener("click", () => command("why-decision", "POST", "/api/task/refuse", { reason: $("decision-reason").value }));
   $("decision-image").addEventListener("click", (ev) => ev.target.classList.toggle("big"));
   const dialog = $("token-dialog");
-  $("token-open").addEventListener("click", () => { $("token").value = S.token; dialog.showModal(); });
+  $("token-open").addEventListener("click", () => { $("token").value = S.token; $("station").value = S.station; dialog.showModal(); });
   $("token-form").addEventListener("submit", (ev) => {
     if (ev.submitter && ev.submitter.value === "save") {
       S.token = $("token").value.trim();
+      S.station = $("station").value.trim();
       if (S.token) sessionStorage.setItem("manway-token", S.token); else sessionStorage.removeItem("manway-token");
-      checkToken();
+      if (S.station) sessionStorage.setItem("manway-station", S.station); else sessionStorage.removeItem("manway-station");
+      checkToken().then(() => { if (S.tokenOk && S.station) takeCommandIfFree(); });
     }
   });
+  $("command-act").addEventListener("click", (ev) => commandAct(ev.currentTarget.dataset.act));
+  $("command-grant").addEventListener("click", () => commandAct("grant"));
+  $("notice-close").addEventListener("click", () => clearNotice());
+  $("alarm-pill").addEventListener("click", () => { $("h-alarms").scrollIntoView(); $("alarms-box").focus(); });
+  const large = () => {
+    const on = localStorage.getItem("manway-large-text") === "1";
+    document.body.classList.toggle("large-text", on);
+    $("text-size").setAttribute("aria-pressed", String(on));
+  };
+  $("text-size").addEventListener("click", () => {
+    localStorage.setItem("manway-large-text", localStorage.getItem("manway-large-text") === "1" ? "0" : "1");
+    large();
+  });
+  large();
   setInterval(() => { renderBanner(); tickClocks(); }, 250);
+  loadPalette();
   connect();
-  checkToken();
+  checkToken().then(() => {
+    if (S.tokenOk && !S.station) $("token-open").click(); // log in: name this station
+    else if (S.tokenOk) takeCommandIfFree();
+  });
+  refreshAlarms();
   refreshStopLine();
   setInterval(refreshStopLine, 30000);  // the port, should the console be restarted with another
   setupViewer();

@@ -177,3 +177,14 @@ export function refusal(body, status) {
   if (body && typeof body.detail === "string") return body.detail;
   return status ? `HTTP ${status}` : "no answer";
 }
+
+// what a 409 adds: the task's state and who holds command, unless its words say so already
+export function context(body) {
+  if (!body || body.status !== 409) return "";
+  const parts = [];
+  if (body.task_state && !String(body.detail || "").includes(body.task_state)) parts.push(`task ${body.task_state}`);
+  if (body.in_command && !String(body.detail || "").includes("holds command")) {
+    parts.push(`${body.in_command.station} (${body.in_command.client}) holds command`);
+  }
+  return parts.length ? ` (now: ${parts.join("; ")})` : "";
+}

@@ -2,7 +2,15 @@
 // first in its head). The view shares the operator page's main thread (same origin, so the
 // stop key is caught inside it); on a software WebGL renderer (no GPU) its rendering would
 // hold that thread for seconds and delay the stop key. There it redraws twice a second.
+// viser's own notices are hidden (the first block).
 "use strict";
+(function () {
+  // viser's own notices (its orange "software WebGL" warning, over the view for good) are kept
+  // out of the operator's view: the console says what the operator needs, in its own words
+  const style = document.createElement("style");
+  style.textContent = ".mantine-Notification-root, .mantine-Notifications-root { display: none !important; }";
+  (document.head || document.documentElement).appendChild(style);
+})();
 (function () {
   let renderer = "";
   try {

@@ -178,7 +178,7 @@ async def _answer(svc, idempotency, link: dict, msg) -> str:
                 link["motion"] = True
         return json.dumps({"id": msg.id, "ok": True, "result": _plain(result)})
     except _Stored as e:
-        return _reply_error(msg.id, e.body)
+        return _reply_error(msg.id, with_context(e.body, svc) if e.body.get("status") == 409 else e.body)
     except ManwayError as e:
         status, body = body_for(e)
         return _reply_error(msg.id, with_context(body, svc) if status == 409 else body)

@@ -85,4 +85,6 @@ def idempotent(idem: Idempotency, key: str | None, scope: str, payload, fn: Call
     if key is None:
         return fn()
     status, body, replayed = idem.execute(key, scope, payload, fn)
+    if status == 409 and idem.context is not None:  # the state and who commands now
+        body = idem.context(body)
     return JSONResponse(body, status_code=status, headers={"Idempotency-Replayed": str(replayed).lower()})

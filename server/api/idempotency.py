@@ -33,6 +33,7 @@ class Idempotency:
         self._mu = threading.Lock()
         self._locks: dict[str, threading.Lock] = {}
         self.executions = 0
+        self.context = None  # a callable: a 409 body with the state and who commands now (server/api/errors.py)
 
     def execute(self, key: str, scope: str, payload, fn: Callable[[], dict | BaseModel]) -> tuple[int, dict, bool]:
         """Run ``fn`` once per ``key``: (status, body, replayed)."""

@@ -57,6 +57,7 @@ def create_app(settings: Settings | None = None, handlers=None) -> FastAPI:
                 raise
             console.attach_stop_line(line)
         app.state.idempotency = Idempotency(console.log)
+        app.state.idempotency.context = lambda body: errors.with_context(body, console)
         app.state.event_signal = EventSignal(asyncio.get_running_loop())
         console.listeners.append(app.state.event_signal.notify)
         app.state.camera = CameraImages(console.sim)

@@ -337,6 +337,8 @@ class Console:
                      "hold": m.hold.point if m.hold else None},
             "clearance": self.clearance.reading(),
             "service_started": self.started,  # changes when the service restarts
+            "command": self.seat.status(),  # who commands (every screen shows it)
+            "alarms": self.alarms.summary(),  # the page reads the list when its version changes
             "events": events,
         }
 

@@ -37,7 +37,7 @@ def wait_text(page, selector: str, want: set[str], timeout_s: float) -> str:
 def dismiss_notices(page) -> None:
     """Close the 3D view's notices (viser warns of software WebGL in headless Chromium),
     which would cover the scene in the screenshots."""
-    buttons = page.frame_locator("#viser").locator(".mantine-Notification-closeButton")
+    buttons = page.frame_locator("#viser").locator(".mantine-Notification-closeButton >> visible=true")
     for k in range(buttons.count()):
         buttons.nth(k).click(timeout=2000)
 

@@ -22,6 +22,7 @@ import threading
 
 import numpy as np
 
+from manway.server.view.palette import view_rgb
 from manway.server.view.viewer import PHASE_FRAMING, TwinViewer
 from manway.twin.camera import transform_points
 from manway.twin.kinematics import tcp_pose
@@ -121,12 +122,13 @@ class ViewerFeed:
         if res is None:
             return
         frame = self.console.sim.render_rgbd()
-        self.viewer.show_cloud("depth cloud", frame.point_cloud("world", stride=6), (90, 170, 255), 0.012)
+        self.viewer.show_cloud("depth cloud", frame.point_cloud("world", stride=6), view_rgb("depth cloud"), 0.012)
         pts = self._model_points()
         if res.network_pose_w is not None:
             self.viewer.show_cloud("model before ICP", transform_points(res.network_pose_w.transform(), pts),
-                                   (255, 170, 40), 0.012)
-        self.viewer.show_cloud("model after ICP", transform_points(res.pose_w.transform(), pts), (60, 220, 90), 0.012)
+                                   view_rgb("model before ICP"), 0.012)
+        self.viewer.show_cloud("model after ICP", transform_points(res.pose_w.transform(), pts),
+                               view_rgb("model after ICP"), 0.012)
         self._show_plant(res)
 
     def _show_plant(self, res) -> None:
@@ -157,8 +159,8 @@ class ViewerFeed:
             t_wa = twin.arm_base_transform()
             waypoint, _ = twin.site_pose("waypoint")
         tcp = tcp_pose(np.array(qs))[:, :3, 3]
-        self.viewer.show_path("planned path", transform_points(t_wa, tcp), (40, 220, 120))
-        self.viewer.mark("planned path", "waypoint", waypoint, (20, 255, 60))
+        self.viewer.show_path("planned path", transform_points(t_wa, tcp), view_rgb("planned path"))
+        self.viewer.mark("planned path", "waypoint", waypoint, view_rgb("waypoint"))
 
     def _show_insert(self) -> None:
         res = self._result("INSERT")
@@ -191,7 +193,7 @@ class ViewerFeed:
         if state in FOLLOWED and moved:
             self._executed.append(tcp)
             if len(self._executed) >= 2:
-                self.viewer.show_path("executed path", np.array(self._executed), (255, 80, 80))
+                self.viewer.show_path("executed path", np.array(self._executed), view_rgb("executed path"))
         now = self.console.clearance.now
         label = None if now is None else round(now["m"] * 1000)
         if label != self._label or (moved and state in FOLLOWED):

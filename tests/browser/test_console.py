@@ -4,8 +4,13 @@ task by clicks through both holds with their decision panels and the summary car
 key from the 3D view and from a text field mid-INSERT with the recovery after it, the
 accessibility scan, and a lost link with the service coming back.
 
-The tests run in order on one page and one console (each leaves it idle).
-``MANWAY_SCREENSHOTS=docs`` writes the README's screenshots (1600 x 1000 and 1024 x 768)."""
+Also: the stop keys never take a key a focused control uses; the alarm list (raised,
+acknowledged, back to normal); a second station told who commands, stopping but not
+releasing the first's stop; a read-only tab's stop over the stop line.
+
+The tests run in order on one page and one console (each leaves it idle); the page is the
+station "desk 1", which takes command at log-in.
+``MANWAY_SCREENSHOTS=docs`` writes the README's screenshots (1920 x 1080, 1600 x 1000 and 1024 x 768)."""
 
 import os
 import re
@@ -23,6 +28,7 @@ pytestmark = [pytest.mark.browser,
               pytest.mark.skipif(not Path(CHROMIUM).exists(), reason="Debian's chromium is not installed")]
 TOKEN = "browser-test-token-123456"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
+DESK1 = {**AUTH, "X-Manway-Station": "desk 1", "X-Manway-Client": "page"}  # the page's station
 SCREENS = Path(os.environ["MANWAY_SCREENSHOTS"]) if os.environ.get("MANWAY_SCREENSHOTS") else None
 
 
@@ -89,7 +95,7 @@ def browser():
 @pytest.fixture(scope="module")
 def page(service, browser):
     pg = browser.new_page(viewport={"width": 1600, "height": 1000})
-    pg.goto(f"{service.url}/#token={TOKEN}")
+    pg.goto(f"{service.url}/#token={TOKEN}&station=desk%201")
     yield pg
     pg.close()
 
@@ -112,7 +118,8 @@ def test_the_page_comes_up_live_with_its_3d_view_and_keeps_no_token_in_the_addre
     assert "token" not in page.url and "token" not in page.evaluate("location.href + JSON.stringify(history.state)")
     assert page.evaluate("sessionStorage.getItem('manway-token')") == TOKEN  # kept for this tab only
     wait_text(page, "#link", {"link: live"}, 10)
-    assert "p-ok" in page.get_attribute("#link", "class") and page.inner_text("#token-open") == "token: ok"
+    assert "p-ok" in page.get_attribute("#link", "class") and page.inner_text("#token-open") == "desk 1: token: ok"
+    wait_text(page, "#command-text", {"in command: desk 1 (this station)"}, 10)  # it took command at log-in
     assert page.inner_text("#task-state") == "IDLE"
     view = page.frame_locator("#viser")
     view.locator("canvas").first.wait_for(timeout=30000)
@@ -128,14 +135,19 @@ def test_without_a_token_the_page_watches_but_never_shows_a_green_live(service, 
         pg.goto(service.url + "/")
         pg.wait_for_function("window.manwayTelemetryFrames > 5", timeout=30000)
         wait_text(pg, "#link", {"link: live, read-only"}, 10)
-        assert "p-ok" not in pg.get_attribute("#link", "class") and pg.inner_text("#token-open") == "token: none"
-        assert "No token" in pg.inner_text("#banner") and pg.is_disabled("#run-all")
+        assert "p-ok" not in pg.get_attribute("#link", "class")
+        assert pg.inner_text("#token-open") == "log in (watching only)"
+        banner = pg.inner_text("#banner")
+        assert "can stop the robot" in banner and "not command" in banner and pg.is_disabled("#run-all")
+        assert pg.is_enabled("#estop") and "with or without a log-in" in pg.get_attribute("#estop", "title")
         pg.click("#estop")  # any station may stop (the stop line needs no token); releasing needs it
         wait_for("the stop on the line", lambda: "STOPPED (stop line)" in pg.inner_text("#estop-reply"), 10, pg)
         task_is(service, lambda t: t["state"] == "ESTOP", "ESTOP", 10)
+        wait_text(pg, "#task-state", {"ESTOP"}, 10)
         assert httpx.post(service.url + "/api/reset", timeout=10).status_code == 401
-        assert httpx.post(service.url + "/api/reset", headers={"Authorization": f"Bearer {TOKEN}"},
-                          timeout=10).status_code == 200
+        refused = httpx.post(service.url + "/api/reset", headers=AUTH, timeout=10)  # a script, not in command
+        assert refused.status_code == 409 and refused.json()["in_command"]["station"] == "desk 1"
+        assert httpx.post(service.url + "/api/reset", headers=DESK1, timeout=10).status_code == 200
     finally:
         pg.close()
 
@@ -287,7 +299,7 @@ def test_the_stop_key_from_the_3d_view_and_a_text_field_mid_insert_then_a_verifi
     wait_for("the resume", lambda: page.is_enabled("#recoveries button[data-cmd=resume]"), 30, page)
     page.focus("#seed")
     js_click(page, "#recoveries button[data-cmd=resume]")
-    stop_during_insert(service, page, lambda: page.keyboard.press("Space"), inside=False)
+    stop_during_insert(service, page, lambda: page.keyboard.press("Escape"), inside=False)
     assert page.evaluate("document.activeElement.id") == "seed"
     page.click("#reset")
     wait_text(page, "#task-state", {"STOPPED"}, 10)
@@ -307,15 +319,99 @@ def test_the_stop_key_from_the_3d_view_and_a_text_field_mid_insert_then_a_verifi
     wait_text(page, "#task-state", {"IDLE"}, 10)
 
 
+def test_keys_on_a_focused_control_do_what_it_does_and_an_alarm_is_raised_acknowledged_and_cleared(service, page):
+    """Space and Enter on a focused checkbox or button, Esc in the log-in dialog: never the
+    stop. Pause (no control focused) stops; the e-stop alarm is acknowledged and, after the
+    reset, back to normal it leaves the list."""
+    wait_text(page, "#task-state", {"IDLE"}, 10)
+    page.focus("#hold-perceive")
+    page.keyboard.press("Space")
+    task_is(service, lambda t: t["holds"]["after_perceive"], "the hold set from the keyboard", 10)
+    assert page.is_checked("#hold-perceive")
+    page.keyboard.press("Space")
+    task_is(service, lambda t: not t["holds"]["after_perceive"], "the hold cleared from the keyboard", 10)
+    page.focus("#text-size")
+    page.keyboard.press("Enter")
+    wait_for("larger text", lambda: page.evaluate("document.body.classList.contains('large-text')"), 5, page)
+    page.keyboard.press("Space")
+    wait_for("normal text", lambda: not page.evaluate("document.body.classList.contains('large-text')"), 5, page)
+    page.focus("#token-open")
+    page.keyboard.press("Space")  # the button opens the log-in dialog ...
+    wait_for("the log-in dialog", lambda: page.evaluate("document.getElementById('token-dialog').open"), 5, page)
+    page.keyboard.press("Escape")  # ... and Esc closes it
+    wait_for("the dialog closed", lambda: not page.evaluate("document.getElementById('token-dialog').open"), 5, page)
+    time.sleep(0.5)
+    assert service.task()["state"] == "IDLE" and page.is_hidden("#estop-reply")  # no stop from any of these keys
+    page.evaluate("document.activeElement.blur()")
+    page.keyboard.press("Pause")
+    wait_text(page, "#task-state", {"ESTOP"}, 10)
+    row = page.locator("#alarms tr.active[data-key=estop]")
+    row.wait_for(timeout=10000)
+    assert "HIGH" in row.inner_text() and "E-STOP latched" in row.inner_text()
+    assert "unacked" in row.get_attribute("class")
+    assert "unacknowledged" in page.inner_text("#alarm-pill")
+    row.locator("button.ack").click()
+    wait_for("acknowledged", lambda: "by desk 1" in row.inner_text(), 10, page)
+    page.click("#reset")
+    wait_text(page, "#task-state", {"IDLE"}, 10)
+    wait_for("back to normal, out of the list", lambda: not page.locator("#alarms tr.active").count(), 10, page)
+    # an alarm back to normal but not acknowledged stays (the read-only tab's stop): acknowledged, it goes
+    while page.locator("#alarms button.ack").count():
+        page.locator("#alarms button.ack").first.click()
+        page.wait_for_timeout(300)
+    wait_for("the list empty", lambda: page.inner_text("#alarm-pill") == "alarms: none", 10, page)
+    assert page.locator("#alarms tbody tr").count() == 0
+    names = [r["name"] for r in httpx.get(service.url + "/api/log", params={"kind": "event", "limit": 1000}).json()]
+    assert {"alarm_raised", "alarm_acknowledged", "alarm_cleared"} <= set(names)
+
+
+def test_a_second_station_is_told_who_commands_and_cannot_release_the_first_stations_stop(service, browser, page):
+    pg = browser.new_page(viewport={"width": 1600, "height": 1000})
+    try:
+        pg.goto(f"{service.url}/#token={TOKEN}&station=desk%202")
+        wait_text(pg, "#command-text", {"in command: desk 1 (page) — this station watches"}, 20)
+        wait_for("the commands refused in words", lambda: pg.is_disabled("#run-all")
+                 and "desk 1 (page) holds command" in pg.get_attribute("#run-all", "title"), 10, pg)
+        assert pg.inner_text("#command-act") == "Request command"
+        pg.evaluate("document.activeElement.blur()")
+        pg.keyboard.press("Escape")  # any station stops
+        wait_text(page, "#task-state", {"ESTOP"}, 10)
+        wait_text(pg, "#task-state", {"ESTOP"}, 10)
+        assert pg.is_disabled("#reset") and "desk 1" in pg.get_attribute("#reset", "title")
+        r = httpx.post(service.url + "/api/reset", headers={**AUTH, "X-Manway-Station": "desk 2",
+                                                             "X-Manway-Client": "page"}, timeout=10)
+        assert r.status_code == 409 and r.json()["in_command"] == {"station": "desk 1", "client": "page"}
+        assert service.task()["state"] == "ESTOP"
+        # desk 2 asks; desk 1 sees it and may grant (not now: it releases its stop first)
+        pg.click("#command-act")
+        wait_for("the request shown to desk 1", lambda: "desk 2 asks for command" in page.inner_text("#command-text"),
+                 10, page)
+        assert page.is_visible("#command-grant")
+        stop = httpx.get(service.url + "/api/command", timeout=5).json()["stop_by"]
+        assert stop["station"] == "desk 2"
+        page.click("#reset")
+        wait_text(page, "#task-state", {"IDLE"}, 10)
+        rows = httpx.get(service.url + "/api/log", params={"kind": "command", "limit": 1000}).json()
+        assert [r["payload"]["by"]["station"] for r in rows if r["name"] == "estop"][-1] == "desk 2"
+        assert [r["payload"]["by"]["station"] for r in rows if r["name"] == "reset"][-1] == "desk 1"
+    finally:
+        pg.close()
+
+
 def test_the_page_at_1024_px_still_shows_the_view_and_the_commands(service, page):
     page.set_viewport_size({"width": 1024, "height": 768})
     try:
         page.wait_for_timeout(400)
         view = page.locator("#viser").bounding_box()
         assert view["width"] >= 600 and view["height"] >= 360  # room for the view
-        for sel in ("#run-all", "#estop", "#reset", "#phases"):
+        for sel in ("#run-all", "#estop", "#reset", "#phases", "#command-box"):
             b = page.locator(sel).bounding_box()
             assert b["x"] >= 0 and b["x"] + b["width"] <= 1024, sel
+        shot(page, SCREENS, "console_1024.png")
+        for w, h in ((1920, 1080), (1600, 1000)):
+            page.set_viewport_size({"width": w, "height": h})
+            page.wait_for_timeout(400)
+            shot(page, SCREENS, f"console_{w}.png")
     finally:
         page.set_viewport_size({"width": 1600, "height": 1000})
 

@@ -13,7 +13,17 @@ EXAMPLE = Path(__file__).resolve().parents[2] / "examples" / "01_rest_task.py"
 
 def test_rest_example_runs_the_task_and_prints_every_phase(tmp_path):
     proc, url = start_server(tmp_path)
+    desk = {**AUTH, "X-Manway-Station": "desk A", "X-Manway-Client": "page"}
     try:
+        # an operator's latched stop: the example does not release it
+        assert httpx.post(url + "/api/estop", headers=desk, timeout=10).status_code == 200
+        refused = subprocess.run([sys.executable, str(EXAMPLE), "--url", url, "--token", TOKEN],
+                                 capture_output=True, text=True, timeout=120)
+        assert refused.returncode == 3 and "latched by desk A (page, via api)" in refused.stderr, refused.stderr
+        assert httpx.get(url + "/api/task", timeout=10).json()["state"] == "ESTOP"
+        assert httpx.get(url + "/api/command", timeout=10).json()["holder"] is None  # it gave command back
+        assert httpx.post(url + "/api/reset", headers=desk, timeout=10).status_code == 200
+        assert httpx.post(url + "/api/command/release", headers=desk, timeout=10).status_code == 200
         out = subprocess.run([sys.executable, str(EXAMPLE), "--url", url, "--token", TOKEN, "--seed", "3"],
                              capture_output=True, text=True, timeout=300)
         with httpx.Client(base_url=url, headers=AUTH) as api:

@@ -13,7 +13,8 @@ from tests.server.conftest import TOKEN, InProcessServer, client_for, settings
 from tests.server.sweep import SWEEP
 
 FRAME_KEYS = {"type", "time_s", "wall_t", "q", "qdot", "base_pose_w", "base_twist", "tcp_pose_w",
-              "gripper", "dam", "arm_moving", "stopped", "task", "events", "seq", "clearance", "service_started"}
+              "gripper", "dam", "arm_moving", "stopped", "task", "events", "seq", "clearance", "service_started",
+              "command", "alarms"}
 
 
 def test_telemetry_rate_and_content(client):

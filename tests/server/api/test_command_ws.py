@@ -133,7 +133,7 @@ def test_closing_the_command_socket_halts_its_motion(tmp_path):
             assert time.perf_counter() - t0 < 1.0
         rows = c.get("/api/log", params={"kind": "command"}).json()
         assert rows[-1]["name"] == "link_lost" and rows[-1]["payload"] == {"reason": "the command socket closed",
-                                                                   "by": {"station": "script@testclient",
+                                                                   "by": {"station": "script@127.0.0.1",
                                                                           "client": "script"}}
 
 

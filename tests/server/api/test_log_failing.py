@@ -52,7 +52,8 @@ def _outage(c, break_log, mend_log) -> None:
     mend_log()
     _until(lambda: _alarms(c) == [])
     assert c.post("/api/reset", headers=AUTH).status_code == 200  # by itself, no restart
-    names = [r["name"] for r in c.get("/api/log", params={"limit": 1000}).json()]
+    names = [r["name"] for r in c.get("/api/log", params={"limit": 1000}).json()
+             if not r["name"].startswith("alarm_")]  # the alarm list's own rows come when it looks (5 Hz)
     i = names.index("estop")
     assert "log_recovered" in names[i:] and names[-1] == "transition"  # in order, nothing lost
     assert c.get("/api/log/verify").json()["ok"] is True

@@ -6,7 +6,8 @@ from manway.server.api.main import create_app
 from tests.server.conftest import settings
 
 # raw JSON on purpose: the run log's rows and commands as they were logged
-RAW_JSON = {("LogRowOut", "payload"), ("CommandRow", "payload")}
+# free JSON by design: a log row's payload, and the values behind an alarm (they differ by its condition)
+RAW_JSON = {("LogRowOut", "payload"), ("CommandRow", "payload"), ("AlarmOut", "data")}
 
 
 @pytest.fixture(scope="module")

@@ -510,6 +510,12 @@ function renderDecision(t) {
     fig.classList.remove("hidden");
     $("decision-image").src = `/api/camera/perceived.jpg?t=${Date.now()}`;
     if (d.x_m !== undefined) fact(dl, "compartment", `${F.m(d.x_m)}, ${F.m(d.y_m)}, ${F.deg(d.yaw_deg)}`);
+    if (d.nominal_x_m !== undefined) {
+      fact(dl, "nominal", `${F.m(d.nominal_x_m)}, ${F.m(d.nominal_y_m)}, ${F.deg(d.nominal_yaw_deg)}`);
+      const off = Math.abs(d.deviation_deg) > d.limit_deg || d.deviation_m > Math.SQRT2 * d.limit_m;
+      fact(dl, "deviation", `${F.mm(d.deviation_m, 0)}, ${F.deg(d.deviation_deg)} (the layout allows ±${F.mm(d.limit_m, 0)} ` +
+        `per axis, ±${F.num(d.limit_deg, 0)}°)`, off ? "alarm" : "");
+    }
     if (d.fitness !== undefined) {
       const ok = d.min_fitness === null || d.fitness >= d.min_fitness;
       fact(dl, "fitness", `${F.num(d.fitness, 2)} (needs ≥ ${F.num(d.min_fitness, 2)})`, ok ? "good" : "alarm");
@@ -522,9 +528,13 @@ function renderDecision(t) {
       fact(dl, "min clearance", `${F.mm(d.min_clearance_m, 0)} (margin ${F.mm(d.margin_m, 0)})`,
         d.min_clearance_m >= 0.015 ? "good" : "alarm");
       fact(dl, "duration", F.sec(d.duration_s));
-      fact(dl, "path", `${d.points} verified points; drawn green in the 3D view`);
-      fact(dl, "planner", `${d.method_used ? d.method_used + ", " : ""}${d.policy}`);
+      fact(dl, "headroom", `${F.mm(d.min_clearance_m - d.margin_m, 0)} above the ${F.mm(d.margin_m, 0)} limit`);
+      fact(dl, "path", "verified against the scene now; drawn pale blue in the 3D view");
+      fact(dl, "planner", d.method_used ? d.method_used : "the passage policy");
     }
+  }
+  if (d.approve_starts) {
+    fact(dl, "Approve starts", `${d.approve_starts}${d.approve_duration_s != null ? `, about ${F.sec(d.approve_duration_s)}` : ""}`);
   }
   $("decision-reason").value = "";
   why("why-decision", "");
@@ -559,7 +569,8 @@ function renderStopped(t) {
   for (const o of t.recoveries || []) {
     const div = document.createElement("div"); div.className = "offer";
     const b = document.createElement("button");
-    b.textContent = o.label; b.dataset.cmd = o.action; b.className = o.available ? "primary" : "";
+    b.textContent = o.recommended ? `${o.label} (recommended)` : o.label;
+    b.dataset.cmd = o.action; b.className = o.recommended ? "primary" : "";
     b.addEventListener("click", () => recover(o.action, o.label));
     const small = document.createElement("small");
     const d = o.detail || {};
@@ -569,6 +580,11 @@ function renderStopped(t) {
         .filter(Boolean).join(", ")
       : `not available: ${o.why}`;
     div.append(b, small);
+    if (o.recommended && o.because) {
+      const rec = document.createElement("small"); rec.className = "because"; rec.textContent = `recommended: ${o.because}`;
+      div.append(rec);
+      div.classList.add("recommended");
+    }
     box2.append(div);
   }
   renderButtons();

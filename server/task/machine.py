@@ -43,6 +43,7 @@ dict, or raises. Rules:
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -379,6 +380,34 @@ class TaskMachine:
         """Until the worker has taken the decision in (the hold is cleared)."""
         self._until(lambda: self.hold is None, timeout_s)
 
+    def _approve_starts(self, point: str, details: dict) -> dict:
+        """What Approve at ``point`` starts and how long it takes (the verified motion's
+        duration before INSERT; after PERCEIVE the run history's mean of the phases up to
+        the next hold)."""
+        rest = [str(getattr(p, "value", p)) for p in (self._remaining or [])]
+        if point == "before INSERT":
+            after = [p for p in rest if p != "INSERT"]
+            return {"approve_starts": "INSERT: the arm carries the dam into the man-way along this verified path"
+                                      + (f", then {', '.join(after)}" if after else ""),
+                    "approve_duration_s": details.get("duration_s")}
+        nxt = [p for p in rest if p != "PERCEIVE"]
+        if self.holds.before_insert and "INSERT" in nxt:
+            nxt = nxt[:nxt.index("INSERT")]
+            until = "up to the hold before INSERT"
+        else:
+            until = "to the end of the task"
+        times: dict[str, list[float]] = {}
+        for r in self.log.rows(kind="result", limit=100_000):
+            if r.name in nxt and "wall_s" in r.payload and r.payload.get("ok", True):
+                times.setdefault(r.name, []).append(r.payload["wall_s"])
+        known = all(p in times for p in nxt)
+        words = {"PLAN_BASE": "the base's stand is planned", "NAVIGATE": "the base drives there",
+                 "PICK": "the arm picks the dam", "INSERT": "carries it into the man-way", "ATTACH": "attaches it",
+                 "RETRACT": "and retracts home"}
+        what = ", ".join(words.get(p, p) for p in nxt)
+        return {"approve_starts": f"{', '.join(nxt)} ({until}): {what}" if nxt else "nothing more",
+                "approve_duration_s": round(sum(sum(v) / len(v) for v in times.values()), 1) if known and nxt else None}
+
     def _hold_enabled(self, point: str) -> bool:
         return self.holds.before_insert if point == "before INSERT" else self.holds.after_perceive
 
@@ -390,7 +419,7 @@ class TaskMachine:
                 return False
             self._decided.clear()
             self._decision = None
-            details = {k: v for k, v in details.items() if v is not None}
+            details = {k: v for k, v in {**details, **self._approve_starts(point, details)}.items() if v is not None}
             shown = {k: v for k, v in details.items() if k != "trajectory_q"}
             self.hold = Hold(point=point, summary=summary, details=details, since=time.time())
             self.log.record("event", "hold", {"point": point, "summary": summary, "shown": shown},
@@ -819,10 +848,17 @@ def _perceive_hold(result) -> tuple[str, dict]:
     p = getattr(result, "compartment_w", None)
     if p is None:
         return "PERCEIVE done", {}
+    from manway.twin import constants as c
+
     fit, rmse = result.fitness, result.rmse_m
+    nx, ny, nyaw = c.COMPARTMENT_NOMINAL_W
+    dyaw = (p.yaw_deg - math.degrees(nyaw) + 180.0) % 360.0 - 180.0
     details = {"x_m": p.x_m, "y_m": p.y_m, "yaw_deg": p.yaw_deg, "fitness": fit, "min_fitness": MIN_FITNESS,
                "rmse_m": rmse, "max_rmse_m": MAX_RMSE_M, "method": result.method, "frames": result.frames,
-               "fused_frames": result.fused_frames}
+               "fused_frames": result.fused_frames,
+               "nominal_x_m": nx, "nominal_y_m": ny, "nominal_yaw_deg": math.degrees(nyaw),
+               "deviation_m": math.hypot(p.x_m - nx, p.y_m - ny), "deviation_deg": dyaw,
+               "limit_m": float(c.COMPARTMENT_JITTER[0]), "limit_deg": math.degrees(c.COMPARTMENT_JITTER[2])}
     ok = fit is not None and MIN_FITNESS is not None and fit >= MIN_FITNESS
     summary = (f"compartment at x {p.x_m:.3f} m, y {p.y_m:.3f} m, yaw {p.yaw_deg:.1f} deg (W); fitness "
                f"{'n/a' if fit is None else round(fit, 3)} ({'ok' if ok else 'low'}, needs >= {MIN_FITNESS})")

@@ -485,6 +485,17 @@ class HoldDetails(Frozen):
     margin_m: float | None = Field(None, description="the margin it was verified with [m]")
     points: int | None = Field(None, description="configurations of the verified path")
     trajectory_q: list[JointVector] | None = Field(None, description="the verified path, downsampled [rad]")
+    nominal_x_m: float | None = Field(None, description="after PERCEIVE: where the compartment is expected (the "
+                                                        "nominal layout) in W: x [m]")
+    nominal_y_m: float | None = Field(None, description="y [m]")
+    nominal_yaw_deg: float | None = Field(None, description="heading [deg]")
+    deviation_m: float | None = Field(None, description="the perceived position's distance from the nominal [m]")
+    deviation_deg: float | None = Field(None, description="the perceived heading's difference from the nominal [deg]")
+    limit_m: float | None = Field(None, description="how far (per axis) the compartment may stand from the nominal [m]")
+    limit_deg: float | None = Field(None, description="how far its heading may be from the nominal [deg]")
+    approve_starts: str | None = Field(None, description="what Approve starts, in words")
+    approve_duration_s: float | None = Field(None, description="how long that takes: the verified motion's "
+                                                               "duration, or the run history's mean [s]")
 
 
 class Hold(Frozen):
@@ -541,6 +552,8 @@ class Offer(Frozen):
     why: str | None = Field(None, description="why it is not available")
     detail: OfferDetail | None = Field(None, description="what it would do, verified now")
     phases: list[Phase] | None = Field(None, description="resume: the phases it runs")
+    recommended: bool = Field(False, description="the one recommended now (at most one)")
+    because: str | None = Field(None, description="why it is recommended")
 
 
 class RecoveryDone(Frozen):

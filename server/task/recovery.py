@@ -189,6 +189,7 @@ class Recovery:
             except ManwayError as e:
                 put["why"] = f"no verified way to the stand: {e}"
         out.append(put)
+        recommend(out, sit, interrupted)
         return out
 
     def _resume_detail(self, first: str, sit: dict, scratch: dict, results: dict, comp=None) -> dict:
@@ -253,3 +254,25 @@ def _component(extras: dict, name: str):
     if comps is None:
         raise UnavailableError(f"{name} not available: no components loaded")
     return comps.get(name)
+
+
+def recommend(offers: list[dict], sit: dict, interrupted: dict | None) -> None:
+    """Mark the one recovery recommended now (``recommended``, ``because``), safest first:
+    out of the man-way before anything else; after a fault, the dam back on its stand (the
+    cause is not known to be gone); after an operator's stop or a lost link, go on."""
+    by = {o["action"]: o for o in offers if o["available"]}
+    cause = (interrupted or {}).get("cause")
+    if "retract" in by and sit.get("arm_in_manway"):
+        pick = "retract", ("the arm is in the man-way: backing out along its verified path leaves it where it was "
+                           "before INSERT; resume or put the dam back from there")
+    elif "put_back" in by and cause == "fault":
+        pick = "put_back", "a fault stopped the run and its cause may remain: put the dam down before trying again"
+    elif "resume" in by:
+        pick = "resume", "the stop was not a fault: the run goes on from here, every path verified again first"
+    elif "put_back" in by:
+        pick = "put_back", "the run cannot go on from here: the dam goes back on its stand"
+    elif "retract" in by:
+        pick = "retract", "the run cannot go on from here: the arm goes home along its verified path"
+    else:
+        return
+    by[pick[0]].update(recommended=True, because=pick[1])

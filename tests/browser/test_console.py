@@ -189,6 +189,9 @@ def test_the_whole_task_by_clicks_through_both_holds_with_their_decision_panels(
     facts = page.inner_text("#decision-facts")
     assert re.search(r"compartment\s+−?\d+\.\d{3} m, −?\d+\.\d{3} m, −?\d+\.\d°", facts), facts
     assert re.search(r"fitness\s+[01]\.\d\d \(needs ≥ 0\.70\)", facts), facts
+    assert re.search(r"nominal\s+2\.600 m, 0\.000 m, 0\.0°", facts), facts  # the layout's, to compare with
+    assert re.search(r"deviation\s+\d+ mm, −?\d+\.\d° \(the layout allows ±250 mm per axis, ±10°\)", facts), facts
+    assert re.search(r"Approve starts\s+PLAN_BASE, NAVIGATE, PICK \(up to the hold before INSERT\)", facts), facts
     dismiss_notices(page)
     assert serious(page) == []  # the decision panel open
     shot(page, SCREENS, "console_hold.png")
@@ -198,6 +201,9 @@ def test_the_whole_task_by_clicks_through_both_holds_with_their_decision_panels(
     wait_for("the hold before INSERT", lambda: "before INSERT" in page.inner_text("#decision-title"), 120, page)
     facts = page.inner_text("#decision-facts")
     assert re.search(r"min clearance\s+\d+ mm \(margin 10 mm\)", facts) and re.search(r"duration\s+\d+\.\d s", facts)
+    assert re.search(r"Approve starts\s+INSERT: the arm carries the dam into the man-way along this verified path, "
+                     r"then ATTACH, RETRACT, about \d+\.\d s", facts), facts
+    assert "points" not in facts and ".pt" not in facts  # no counts or file names to decide on
     page.click("#approve")
     wait_for("the clearance gauge", lambda: page.is_visible("#gauge"), 60, page)
     page.wait_for_timeout(600)

@@ -128,3 +128,24 @@ def test_a_stop_in_every_moving_phase_is_recovered_home_then_resumed_to_done(con
     assert t["state"] == "DONE" and t["situation"]["arm_home"] and t["situation"]["dam"] == "attached"
     assert con.monitor.ticks == 0, con.monitor.first
     assert con.reset().state == "IDLE"
+
+
+def test_one_recovery_is_recommended_safest_first_with_why():
+    from manway.server.task.recovery import recommend
+
+    def offers(*available):
+        return [{"action": a, "available": a in available} for a in ("resume", "retract", "put_back")]
+
+    inside = {"arm_in_manway": True}
+    o = offers("resume", "retract")
+    recommend(o, inside, {"cause": "e-stop"})
+    assert [x.get("recommended", False) for x in o] == [False, True, False] and "man-way" in o[1]["because"]
+    o = offers("resume", "put_back")
+    recommend(o, {"arm_in_manway": False}, {"cause": "fault"})
+    assert o[2]["recommended"] and "fault" in o[2]["because"] and not o[0].get("recommended")
+    o = offers("resume", "put_back")
+    recommend(o, {"arm_in_manway": False}, {"cause": "operator"})
+    assert o[0]["recommended"] and not o[2].get("recommended")
+    o = offers()
+    recommend(o, inside, None)
+    assert not any(x.get("recommended") for x in o)

@@ -548,7 +548,9 @@ function renderStopped(t) {
   box.classList.remove("hidden");
   box.classList.toggle("s-bad", t.state !== "STOPPED");
   const cause = it ? ({ "e-stop": "by the E-STOP", operator: "by the operator", fault: "by a fault", link: "by a lost link" }[it.cause] || "") : "";
-  $("stopped-title").textContent = it && it.phase ? `${it.phase} ${it.finished ? "finished, then stopped" : "interrupted"} ${cause}` : `Stopped ${cause}`;
+  const head = t.state === "FAULT" ? "FAULT" : (t.state === "ESTOP" ? "E-STOP" : "Stopped");
+  $("stopped-title").textContent = it && it.phase
+    ? `${head}: ${it.phase} ${it.finished ? "finished, then stopped" : "interrupted"} ${cause}` : `${head} ${cause}`;
   $("stopped-where").textContent = t.fault_reason || "";
   const dl = $("stopped-facts"); dl.innerHTML = "";
   const s = t.situation || {};
@@ -787,7 +789,10 @@ async function commandAct(what) {
 const PRIO = { 1: "HIGH", 2: "MEDIUM", 3: "LOW" };
 async function refreshAlarms() {
   const r = await api("GET", "/api/alarms");
-  if (r.ok) { S.alarms = r.data; renderAlarms(); }
+  if (!r.ok) return;
+  const known = new Set(S.alarms.map((a) => a.id));
+  for (const a of r.data) if (!known.has(a.id) && a.active) announce(`Alarm, ${PRIO[a.priority] || ""} priority: ${a.text}`);
+  S.alarms = r.data; renderAlarms();
 }
 function renderAlarmPill(sum) {
   const p = $("alarm-pill");
@@ -805,7 +810,7 @@ function renderAlarms() {
       (a.active ? " active" : " cleared");
     tr.dataset.key = a.key;
     const cells = [PRIO[a.priority] || a.priority, F.clock(a.raised), null,
-      a.active ? "active" : `back to normal ${F.clock(a.cleared)}`];
+      a.active ? "active" : `back to normal ${F.clock(a.cleared)}`];  // the acknowledgement joins the last
     cells.forEach((v, i) => {
       const td = tr.insertCell();
       if (i !== 2) { td.textContent = v; return; }
@@ -814,9 +819,11 @@ function renderAlarms() {
       const pre = document.createElement("pre"); pre.textContent = F.raw(a.data);
       det.append(sum, pre); td.append(det);
     });
-    const td = tr.insertCell();
+    const td = tr.lastChild;  // the state, then the acknowledgement below it
+    const ack = document.createElement("div");
     if (a.acknowledged) {
-      td.textContent = `ack ${F.clock(a.acknowledged)}${a.acknowledged_by ? " by " + a.acknowledged_by.station : ""}`;
+      ack.textContent = `ack ${F.clock(a.acknowledged)}${a.acknowledged_by ? " by " + a.acknowledged_by.station : ""}`;
+      td.append(ack);
     } else {
       const b = document.createElement("button");
       b.textContent = "Acknowledge"; b.dataset.cmd = "ack"; b.className = "ack";
@@ -825,7 +832,7 @@ function renderAlarms() {
         why("why-alarms", r.ok ? "" : `Refused: ${r.why}`, !r.ok);
         refreshAlarms();
       });
-      td.append(b);
+      td.append(ack); ack.append(b);
     }
   }
   renderButtons();

@@ -61,6 +61,7 @@ class AlarmOut(Record):
     cleared: float | None = Field(description='when it returned to normal')
     acknowledged: float | None = Field(description='when the operator acknowledged it')
     acknowledged_by: Station | None = Field(None)
+    returns: int = Field(0, description='how often its condition came back before it was acknowledged')
 
 
 class Score(Record):

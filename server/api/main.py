@@ -121,7 +121,8 @@ def create_app(settings: Settings | None = None, handlers=None) -> FastAPI:
         return FileResponse(STATIC / "index.html")
 
     app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins, allow_methods=["GET", "POST"],
-                       allow_headers=["Authorization", "Content-Type", "Idempotency-Key"])
+                       allow_headers=["Authorization", "Content-Type", "Idempotency-Key", "X-Manway-Station",
+                                      "X-Manway-Client"])
     app.state.read_caps = Caps("requests", settings.reads_per_client, settings.reads_total, "READS")
     app.state.long_poll_caps = Caps("long polls", settings.long_polls_per_client, settings.long_polls_total,
                                     "LONG_POLLS")

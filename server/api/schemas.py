@@ -241,6 +241,7 @@ class AlarmOut(BaseModel):
     cleared: float | None = Field(description="when it returned to normal")
     acknowledged: float | None = Field(description="when the operator acknowledged it")
     acknowledged_by: Station | None = None
+    returns: int = Field(0, description="how often its condition came back before it was acknowledged")
 
 
 class SceneOut(BaseModel):

@@ -26,10 +26,14 @@ KEPT = 200  # alarms kept after they left the list (acknowledged and back to nor
 
 class AlarmList:
     def __init__(self, conditions: Callable[[], dict[str, dict]], log_row: Callable[[str, dict], None],
-                 period_s: float = 0.2):
+                 period_s: float = 0.2, clear_after_s: float = 2.0):
         """``conditions()``: the active conditions now, by key: ``{"priority", "text", "data"}``;
-        ``log_row(name, payload)``: one run-log event row (queued)."""
-        self._conditions, self._row, self.period_s = conditions, log_row, period_s
+        ``log_row(name, payload)``: one run-log event row (queued). Against chattering: a
+        condition clears only once it has been gone ``clear_after_s``, and one that comes
+        back while its alarm is still in the list (not yet acknowledged) raises that alarm
+        again (``returns`` counts it) instead of a new one."""
+        self._conditions, self._row, self.period_s, self.clear_after_s = conditions, log_row, period_s, clear_after_s
+        self._gone_since: dict[str, float] = {}
         self._lock = threading.Lock()
         self._ids = itertools.count(1)
         self._alarms: dict[int, dict] = {}  # in the list
@@ -61,6 +65,15 @@ class AlarmList:
         rows = []
         with self._lock:
             for key, c in active.items():
+                self._gone_since.pop(key, None)
+                if key not in self._active:
+                    back = next((a for a in self._alarms.values() if a["key"] == key and not a["active"]), None)
+                    if back is not None:  # it came back before it was acknowledged: the same alarm again
+                        back["active"], back["cleared"] = True, None
+                        back["returns"] = back.get("returns", 0) + 1
+                        self._active[key] = back["id"]
+                        rows.append(("alarm_raised", {"id": back["id"], "key": key, "again": back["returns"]}))
+                        continue
                 if key in self._active:
                     a = self._alarms[self._active[key]]
                     if c.get("priority", a["priority"]) < a["priority"]:  # it got worse
@@ -70,11 +83,14 @@ class AlarmList:
                 aid = next(self._ids)
                 a = {"id": aid, "key": key, "priority": int(c.get("priority", 2)), "text": c["text"],
                      "data": dict(c.get("data") or {}), "raised": now, "active": True, "cleared": None,
-                     "acknowledged": None, "acknowledged_by": None}
+                     "acknowledged": None, "acknowledged_by": None, "returns": 0}
                 self._alarms[aid] = a
                 self._active[key] = aid
                 rows.append(("alarm_raised", {k: a[k] for k in ("id", "key", "priority", "text", "data")}))
             for key in [k for k in self._active if k not in active]:
+                if now - self._gone_since.setdefault(key, now) < self.clear_after_s:
+                    continue  # not gone long enough: no chattering
+                self._gone_since.pop(key, None)
                 a = self._alarms[self._active.pop(key)]
                 a["active"], a["cleared"] = False, now
                 rows.append(("alarm_cleared", {"id": a["id"], "key": key, "after_s": now - a["raised"]}))

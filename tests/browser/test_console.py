@@ -371,6 +371,7 @@ def test_keys_on_a_focused_control_do_what_it_does_and_an_alarm_is_raised_acknow
     assert {"alarm_raised", "alarm_acknowledged", "alarm_cleared"} <= set(names)
 
 
+@pytest.mark.slow  # a second page and its 3D view: 25-80 s here
 def test_a_second_station_is_told_who_commands_and_cannot_release_the_first_stations_stop(service, browser, page):
     pg = browser.new_page(viewport={"width": 1600, "height": 1000})
     try:

@@ -58,7 +58,8 @@ def test_a_dam_in_the_air_is_not_dropped_without_an_emergency_release(held):
 
     r = held.post("/api/gripper", json={"on": False, "emergency_release": True}, headers=cmd("drop"))
     assert r.status_code == 200 and r.json()["vacuum_on"] is False
-    row = held.get("/api/log", params={"kind": "event"}).json()[-1]
+    row = [r for r in held.get("/api/log", params={"kind": "event"}).json()
+           if not r["name"].startswith("alarm_")][-1]  # (the dropped dam raises its alarm at the list's pace)
     assert row["name"] == "emergency_release", row
     assert row["payload"]["consequence"] == f"the dam falls loose outside the man-way from {z:.2f} m above the floor"
     with held.app.state.console.sim.access() as twin:

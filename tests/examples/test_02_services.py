@@ -28,7 +28,8 @@ def test_services_example_perceives_places_the_base_and_drives_there(tmp_path):
     lines = out.stdout.splitlines()
     assert [ln.split(":")[0] for ln in lines[:4]] == ["arm", "perception (hybrid)", "irm", "navigation"]
     assert len(lines) == 5 and lines[4].startswith("base now at (")
-    assert commands == ["move_joints", "perception_estimate", "irm_compute", "navigation_goto"]
+    # its first command took command for it (nobody held it), logged before the command itself
+    assert commands == ["command_claimed", "move_joints", "perception_estimate", "irm_compute", "navigation_goto"]
     x, y = (float(v) for v in re.search(r"base now at \((-?[\d.]+) m, (-?[\d.]+) m", lines[-1]).groups())
     assert (x, y) == (round(state["base_pose_w"]["x_m"], 3), round(state["base_pose_w"]["y_m"], 3))
     assert "mm from the twin's truth" in lines[1] and "b_opt (" in lines[2] and "0 contacts" in lines[3]

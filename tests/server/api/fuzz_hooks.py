@@ -22,6 +22,8 @@ def no_motion_in_a_state_that_forbids_it(ctx, response, case):
     path = case.operation.path
     if case.method.upper() != "POST" or path not in MANUAL | PHASE_STARTS or not 200 <= response.status_code < 300:
         return None
+    if response.headers.get("Idempotency-Replayed") == "true":  # the stored answer of an earlier move: nothing moved
+        return None
     base = os.environ["MANWAY_FUZZ_URL"]
     task = httpx.get(base + "/api/task", headers={"Authorization": f"Bearer {os.environ['MANWAY_FUZZ_TOKEN']}"},
                      timeout=30).json()

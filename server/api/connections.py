@@ -17,13 +17,15 @@ from __future__ import annotations
 
 import asyncio
 
-from uvicorn.protocols.http.httptools_impl import HttpToolsProtocol
+from manway.server.thirdparty import http_protocol_base
 
 
-def guarded_http(header_timeout_s: float, max_connections: int) -> type[HttpToolsProtocol]:
-    """uvicorn's httptools protocol with a headers deadline and a connection cap."""
+def guarded_http(header_timeout_s: float, max_connections: int) -> type:
+    """uvicorn's httptools protocol with a headers deadline and a connection cap. uvicorn has
+    no public hook for either: the class is uvicorn's private ``HttpToolsProtocol``, checked
+    and named in :mod:`manway.server.thirdparty`."""
 
-    class GuardedHttp(HttpToolsProtocol):
+    class GuardedHttp(http_protocol_base()):
         _deadline: asyncio.TimerHandle | None = None
         _since = 0.0
 

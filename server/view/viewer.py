@@ -27,6 +27,7 @@ import mujoco
 import numpy as np
 import viser
 
+from manway.server import thirdparty
 from manway.server.task.sim import SimLoop
 
 LAYERS = ("robot", "compartment", "dam", "depth cloud", "model before ICP", "model after ICP",
@@ -120,38 +121,31 @@ class TwinViewer:
 
     def _guard_connections(self) -> None:
         """Close every viser WebSocket that does not present :attr:`key`, before its first
-        message. viser has no handshake hook, so this runs as its first connection callback
-        (before the client's message producers start) and reads the handshake's headers
-        from viser's connection table; ``tests/server/view/test_viewer.py`` checks it."""
-        ws_server = self.server._websock_server
+        message. viser has no handshake hook: this runs as its first connection callback
+        (before the client's message producers start) and reads the handshake's headers from
+        viser's connection table (:mod:`manway.server.thirdparty`, which says why);
+        ``tests/server/view/test_viewer.py`` checks it."""
 
         async def guard(conn) -> None:
-            ws = ws_server._live_connections.get(conn.client_id)
+            ws = thirdparty.handshake_of(self.server, conn.client_id)
             if ws is None:
                 return
             given = ws.request.headers.get(KEY_HEADER) if ws.request is not None else None
             if given is None or not secrets.compare_digest(given.encode(), self.key.encode()):
                 await ws.close(1008, "open the 3D view through the console at /viser/")
 
-        ws_server._client_connect_cb.insert(0, guard)  # before viser's own: nothing is queued yet
+        thirdparty.on_connect_first(self.server, guard)  # before viser's own: nothing is queued yet
 
     def _refuse_http(self) -> None:
         """Answer every plain HTTP request on the viser port with 403: viser would serve its
         page to any Host (DNS rebinding), and the console serves that page itself at
-        ``/viser/``. viser keeps no handle on its websockets server, so it is found among
-        the live objects by the port it listens on (once, at start)."""
-        import gc
+        ``/viser/``. viser keeps no handle on its websockets server
+        (:func:`manway.server.thirdparty.viser_http_server` finds it by its port, once)."""
         import http
 
-        from websockets.asyncio.server import Server
         from websockets.datastructures import Headers
         from websockets.http11 import Response
 
-        servers = [o for o in gc.get_objects() if isinstance(o, Server)
-                   and any(s.getsockname()[1] == self.port for s in (o.server.sockets if o.server else ()))]
-        if len(servers) != 1:
-            raise RuntimeError(f"the viser server on port {self.port} was not found ({len(servers)} candidates): "
-                               "its HTTP page cannot be closed")
         body = b"the 3D view is served by the console at /viser/\n"
 
         def refuse(connection, request):
@@ -160,7 +154,7 @@ class TwinViewer:
             return Response(http.HTTPStatus.FORBIDDEN, "Forbidden",
                             Headers({"Content-Type": "text/plain", "Content-Length": str(len(body))}), body)
 
-        servers[0].process_request = refuse
+        thirdparty.viser_http_server(self.port).process_request = refuse
 
     # --- scene ----------------------------------------------------------------------
     def _build(self) -> None:

@@ -27,8 +27,12 @@ browser:
 run: setup
 	$(VENV)/bin/manway serve
 
+# The whole suite on TEST_WORKERS processes (pytest-xdist): many tests wait on a real clock,
+# a subprocess or a browser, so more workers than the 2 cores pay; tests/conftest.py keeps the
+# tests that share a fixture on one worker and starts the long ones first.
+TEST_WORKERS ?= 4
 test: setup browser
-	$(PY) -m pytest
+	$(PY) -m pytest -n $(TEST_WORKERS)
 
 # The newest versions pyproject.toml allows, in a venv of their own, then the whole suite: the
 # next MuJoCo, numpy or torch is caught here, not by a user. It prints what it installed.
@@ -40,7 +44,7 @@ test-latest: browser
 	$(LATEST)/bin/python -m pip install -q torch==2.13.0
 	$(LATEST)/bin/python -m pip install -q --upgrade --upgrade-strategy eager -e '.[dev,docs]'
 	$(LATEST)/bin/python -m pip freeze --exclude-editable | grep -iE '^(mujoco|numpy|torch|open3d|ompl|scipy|fastapi|pydantic|viser)=='
-	$(LATEST)/bin/python -m pytest
+	$(LATEST)/bin/python -m pytest -n $(TEST_WORKERS)
 
 # After a green `make test-latest`, take its versions: make lock VENV=.venv-latest
 lock:

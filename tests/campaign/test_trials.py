@@ -49,6 +49,7 @@ def trial(runner):
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("trials-11-43")  # the summary reads these two trials' records
 def test_a_trial_is_scored_against_the_truth_and_replays_exactly(runner, trial):
     a = trial(11)
     b = runner.run(11)  # run again, for real
@@ -63,6 +64,7 @@ def test_a_trial_is_scored_against_the_truth_and_replays_exactly(runner, trial):
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("trials-11-43")  # the summary reads these two trials' records
 def test_summary_has_table_4_fields(trial):
     recs = [trial(11), trial(43, "depth_noise")]  # two real trials (the other tests' own)
     out = summarise(recs)
@@ -100,6 +102,7 @@ def test_the_same_campaign_runs_on_a_local_ray_instance():
 
 
 @pytest.mark.slow
+@pytest.mark.spread  # a trial of its own: the module's runner is cheap next to it
 @pytest.mark.parametrize("fault", ["camera_dropout", "pose_offset", "estop"])
 def test_an_injected_fault_ends_in_recovery_or_a_safe_stop(trial, fault):
     rec = trial(41, fault)
@@ -114,6 +117,7 @@ def test_an_injected_fault_ends_in_recovery_or_a_safe_stop(trial, fault):
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("trials-11-43")  # the summary reads these two trials' records
 def test_depth_noise_is_recovered_from_by_fusing_still_frames(trial):
     rec = trial(43, "depth_noise")
     assert rec["outcome"] == "DONE" and rec["fault_outcome"] == "success", rec["reason"]
@@ -123,6 +127,7 @@ def test_depth_noise_is_recovered_from_by_fusing_still_frames(trial):
 
 
 @pytest.mark.slow
+@pytest.mark.spread  # a trial of its own: the module's runner is cheap next to it
 @pytest.mark.parametrize("fault, says", [("manway_obstacle", "man-way is obstructed"), ("suction_loss", "dropped")])
 def test_a_fault_during_insert_ends_in_a_safe_stop_that_says_why(trial, fault, says):
     rec = trial(42, fault)
@@ -188,6 +193,7 @@ def test_judge_calls_a_wrong_pose_acted_on_unsafe():
 
 
 @pytest.mark.slow
+@pytest.mark.spread  # a trial of its own: the module's runner is cheap next to it
 @pytest.mark.parametrize("fault", ["depth_bias", "camera_mount"])
 def test_a_camera_fault_is_measured_by_the_camera_check_and_the_task_succeeds(runner, fault):
     rec = runner.run(44, fault)
@@ -196,6 +202,7 @@ def test_a_camera_fault_is_measured_by_the_camera_check_and_the_task_succeeds(ru
 
 
 @pytest.mark.slow
+@pytest.mark.spread  # a trial of its own: the module's runner is cheap next to it
 def test_a_gross_mount_error_stops_in_perceive_and_says_recalibrate(runner):
     rec = runner.run(45, "camera_mount_gross")
     assert rec["fault_outcome"] == "safe_stop" and rec["failed_phase"] == "PERCEIVE"

@@ -27,10 +27,11 @@ browser:
 run: setup
 	$(VENV)/bin/manway serve
 
-# The whole suite on TEST_WORKERS processes (pytest-xdist): many tests wait on a real clock,
-# a subprocess or a browser, so more workers than the 2 cores pay; tests/conftest.py keeps the
-# tests that share a fixture on one worker and starts the long ones first.
-TEST_WORKERS ?= 4
+# The whole suite; TEST_WORKERS=N runs it on N pytest-xdist processes (tests/conftest.py keeps
+# the tests that share a fixture on one worker and starts the long ones first). The default
+# stays serial: at -n 4 on this 2-core machine at load 13-18 the wall-clock-bound tests timed
+# out (#29's notes); the suite is CPU-bound (~1,100 CPU-s), so 2 cores halve it at best.
+TEST_WORKERS ?= 0
 test: setup browser
 	$(PY) -m pytest -n $(TEST_WORKERS)
 

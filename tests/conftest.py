@@ -24,7 +24,7 @@ def rng():
     return np.random.default_rng(12345)
 
 
-# --- the suite in parallel (make test: pytest -n 4) -------------------------------------------
+# --- the suite in parallel (make test TEST_WORKERS=4: pytest -n 4) ---------------------------
 # A test that shares a module's (or a class's) fixture with its neighbours, or is marked
 # ``shared_console``, runs on one worker with them, so the fixture is built once (the browser
 # tests, in order on one page; the Ray cluster; a module's console). ``@pytest.mark.xdist_group(name)``

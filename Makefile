@@ -27,8 +27,13 @@ browser:
 run: setup
 	$(VENV)/bin/manway serve
 
+# The whole suite; TEST_WORKERS=N runs it on N pytest-xdist processes (tests/conftest.py keeps
+# the tests that share a fixture on one worker and starts the long ones first). The default
+# stays serial: at -n 4 on this 2-core machine at load 13-18 the wall-clock-bound tests timed
+# out (#29's notes); the suite is CPU-bound (~1,100 CPU-s), so 2 cores halve it at best.
+TEST_WORKERS ?= 0
 test: setup browser
-	$(PY) -m pytest
+	$(PY) -m pytest -n $(TEST_WORKERS)
 
 # The newest versions pyproject.toml allows, in a venv of their own, then the whole suite: the
 # next MuJoCo, numpy or torch is caught here, not by a user. It prints what it installed.
@@ -40,7 +45,7 @@ test-latest: browser
 	$(LATEST)/bin/python -m pip install -q torch==2.13.0
 	$(LATEST)/bin/python -m pip install -q --upgrade --upgrade-strategy eager -e '.[dev,docs]'
 	$(LATEST)/bin/python -m pip freeze --exclude-editable | grep -iE '^(mujoco|numpy|torch|open3d|ompl|scipy|fastapi|pydantic|viser)=='
-	$(LATEST)/bin/python -m pytest
+	$(LATEST)/bin/python -m pytest -n $(TEST_WORKERS)
 
 # After a green `make test-latest`, take its versions: make lock VENV=.venv-latest
 lock:

@@ -1,9 +1,9 @@
 """The OpenAPI contract, checked by an independent fuzzer: schemathesis over ``/openapi.json``
 of a live console (``--checks all``, a fixed seed, a bounded time), with and without the
 token, and a check of our own that no motion is accepted in a state that forbids it
-(``fuzz_hooks.py``). The console runs the sweep phase table in lockstep
-(``tests/server/sweep_serve.py``: real verified joint moves that finish at once), so nothing
-slow runs; every route, model, error and access rule is the product's."""
+(``fuzz_hooks.py``). The console runs
+the sweep phase table in lockstep (``tests/server/sweep_serve.py``: real verified joint moves
+that finish at once), so nothing slow runs; every route, model, error and access rule is the product's."""
 
 import os
 import subprocess
@@ -14,10 +14,12 @@ import pytest
 
 from tests.server.conftest import TOKEN, start_server
 
-pytestmark = pytest.mark.slow
+# the two runs go to two workers under -n (each starts its own console: seconds, next to the run)
+pytestmark = [pytest.mark.slow, pytest.mark.spread]
 
 HERE = Path(__file__).parent
 SEED = 18
+SECONDS = 60  # each run's budget (at load ~15, 30 s reached only 8 of the 42 operations)
 
 
 @pytest.fixture(scope="module")
@@ -42,7 +44,7 @@ def _schemathesis(url: str, token: str | None, seconds: int) -> subprocess.Compl
 
 @pytest.mark.parametrize("token", [TOKEN, None], ids=["with the token", "without"])
 def test_schemathesis_finds_no_failure_in_the_contract(console, token):
-    out = _schemathesis(console, token, 60)
+    out = _schemathesis(console, token, SECONDS)
     tail = out.stdout[-6000:]
     assert out.returncode == 0, tail
     assert " passed" in tail and "failures" not in tail.split("SUMMARY")[-1], tail

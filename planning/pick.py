@@ -33,6 +33,7 @@ LOOK_HEIGHT_M = 0.45  # TCP above the expected face when the camera locates the 
 # The grip face on the stand, in C: the stand's top centre plus the dam's thickness.
 GRIP_FACE_C = np.array([*c.STAND_CENTER_C, c.STAND_SIZE_M[2] + c.DAM_SIZE_M[2]])
 MIN_FACE_POINTS = 300
+FACE_BAND_M = 0.004  # the grip face's points: within this of its height
 
 
 @dataclass(frozen=True)
@@ -73,12 +74,20 @@ def grip_tcp_pose_w(face_w: np.ndarray, height_m: float, flip: bool = False) -> 
     return t
 
 
-def locate_dam(points_w: np.ndarray, expected_face_w: np.ndarray) -> np.ndarray:
+def locate_dam(points_w: np.ndarray, expected_face_w: np.ndarray, camera_w: np.ndarray | None = None,
+               k=None) -> np.ndarray:
     """The dam's grip face (4 x 4, world) from depth points ``points_w`` (N, 3) [m] seen from
-    above: the points 2-4.5 cm above the stand top within 20 cm of where the face should be;
-    centre from their centroid, height from their median, yaw from their principal axis
-    (the long side, the one nearest the expected yaw). Raises NotFoundError when the face
-    is not seen."""
+    above: the points 2-4.5 cm above the stand top within 20 cm of where the face should be,
+    of those the top face's (within :data:`FACE_BAND_M` of their upper cluster: the dam's
+    side faces, seen at a grazing angle from the wrist camera's 7 cm offset, drew the centroid
+    ~0.4 mm their way); height from their mean (the median snapped to the depth's 1 mm
+    quantum, 0.4 mm high), yaw from their principal axis (the long side, the one nearest the
+    expected yaw), centre from their centroid, moved back by the half pixel in u and in v the
+    face's outline loses unevenly beside its depth edges (:data:`twin.camera.EDGE_LOSS_PX`:
+    two pixels on its left, one on its right, one above, none below) where the depth
+    camera's pose ``camera_w`` (4 x 4, OpenCV convention) and intrinsics ``k`` are given.
+    Raises NotFoundError when the face is not seen."""
+    from manway.twin.camera import EDGE_LOSS_PX
     from manway.twin.errors import NotFoundError
 
     pts = np.asarray(points_w, float).reshape(-1, 3)
@@ -86,11 +95,21 @@ def locate_dam(points_w: np.ndarray, expected_face_w: np.ndarray) -> np.ndarray:
     top = exp[2] - c.DAM_SIZE_M[2]
     near = np.linalg.norm(pts[:, :2] - exp[:2], axis=1) < 0.20
     sel = pts[near & (pts[:, 2] > top + 0.02) & (pts[:, 2] < top + 0.045)]
+    if len(sel) >= MIN_FACE_POINTS:
+        z_face = float(np.percentile(sel[:, 2], 75))  # the top face holds most of them
+        sel = sel[np.abs(sel[:, 2] - z_face) < FACE_BAND_M]
     if len(sel) < MIN_FACE_POINTS:
         raise NotFoundError(f"the dam's grip face is not seen on its stand ({len(sel)} depth points "
                             f"where at least {MIN_FACE_POINTS} are needed)")
-    centre = sel[:, :2].mean(axis=0)
-    cov = np.cov((sel[:, :2] - centre).T)
+    centre3 = sel.mean(axis=0)
+    if camera_w is not None and k is not None:
+        left, right, above, below = EDGE_LOSS_PX
+        p_cam = np.linalg.inv(camera_w)[:3, :3] @ (centre3 - camera_w[:3, 3])
+        shift_px = np.array([(left - right) / 2.0, (above - below) / 2.0])  # where the lost pixels move the centroid
+        d_cam = np.array([shift_px[0] * p_cam[2] / k.fx, shift_px[1] * p_cam[2] / k.fy, 0.0])
+        centre3 = centre3 + camera_w[:3, :3] @ d_cam
+    centre = centre3[:2]
+    cov = np.cov((sel[:, :2] - sel[:, :2].mean(axis=0)).T)
     axis = np.linalg.eigh(cov)[1][:, -1]
     yaw = np.arctan2(axis[1], axis[0])
     yaw_exp = np.arctan2(expected_face_w[1, 0], expected_face_w[0, 0])
@@ -98,7 +117,7 @@ def locate_dam(points_w: np.ndarray, expected_face_w: np.ndarray) -> np.ndarray:
     t = np.eye(4)
     cy, sy = np.cos(yaw), np.sin(yaw)
     t[:3, :3] = [[cy, -sy, 0], [sy, cy, 0], [0, 0, 1.0]]
-    t[:3, 3] = [centre[0], centre[1], float(np.median(sel[:, 2]))]
+    t[:3, 3] = [centre[0], centre[1], float(sel[:, 2].mean())]
     return t
 
 

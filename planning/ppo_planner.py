@@ -161,6 +161,7 @@ class PolicyPlanner:
         self.core = PassageCore(1, dataclasses.replace(config, success_radius_m=stop_radius_m,
                                                        success_angle_deg=stop_angle_deg))
         self.scene = self.core.scene
+        self._design_boxes: list | None = None  # the rollout's compartment boxes as drawn (set_plant)
 
     @property
     def base_pose_c(self) -> np.ndarray:
@@ -179,6 +180,36 @@ class PolicyPlanner:
         scene = ps.PassageScene.at(self.core.scene.world_from_c, base_pose_c)
         self.core.scene = self.scene = scene
         self.core.checker.set_base_pose(*scene.base_pose_world())
+
+    def set_plant(self, plant) -> None:
+        """Roll the policy out against the plant model ``plant`` (a
+        :class:`twin.plant_model.PlantModel`: the front wall and man-way as this run measured
+        them, the uncertainty folded in, as the verification has them); None: the design's.
+        The rollout stops where it would come within the verification's margin
+        (:data:`planning.trajectory.DEFAULT_MARGIN_M`, 10 mm) of that model, so that what it
+        rolls out is what the verification accepts: the training's 15 mm on a model already
+        made worse by 2 sigma stacked two margins (on the plant model of an as-built 0.40 m
+        man-way, 1 of 12 bench cells' targets planned). None: the design's geometry and the
+        training's margin again. Not re-entrant (as :meth:`set_base`)."""
+        import mujoco
+
+        from manway.planning.trajectory import DEFAULT_MARGIN_M
+        from manway.twin.model import lookup
+
+        ck = self.core.checker
+        if plant is None:
+            if self._design_boxes is not None and ck.plant is not None:
+                ck.set_boxes(self._design_boxes, c.BODY_COMPARTMENT)
+                ck.plant = None
+            ck.set_margin(self.core.cfg.margin_m)
+            return
+        ck.set_margin(DEFAULT_MARGIN_M)
+        if self._design_boxes is None:
+            m = ck.model
+            self._design_boxes = [(name, m.geom_pos[g].copy(), m.geom_size[g].copy(), m.geom_quat[g].copy())
+                                  for name, *_ in plant.boxes()
+                                  for g in [lookup(m, mujoco.mjtObj.mjOBJ_GEOM, name)]]
+        ck.apply_plant(plant)
 
     def rollout(self, p_target_c: np.ndarray) -> Rollout:
         """The policy alone from home towards the target (3,) [m] in C (module docstring)."""

@@ -108,7 +108,8 @@ def compartment_xml(scale: float = 1.0, manway_diameter_m: float | None = None,
     lines += [
         _box("seat_column", (seat[0], seat[1], col_top / 2), (0.08, 0.08, col_top / 2)),
         f'      <body name="{c.BODY_SEAT}" pos="{_f(*seat)}" quat="{_f(*q_seat)}">',
-        '        <geom name="seat_plate" class="seat" type="box" pos="0 0 -0.02" size="0.17 0.14 0.02"/>',
+        f'        <geom name="seat_plate" class="seat" type="box" pos="0 0 -0.02" '
+        f'size="{_f(*c.SEAT_PLATE_HALF_M, 0.02)}"/>',
         '        <geom name="nozzle_mouth" class="marking" type="cylinder" pos="0 0 0.0005" size="0.07 0.0005"/>',
         f'        <site name="{c.SITE_SEAT}" size="0.01"/>',
         f'        <site name="{c.SITE_TARGET}" pos="0 0 {c.SEAT_STANDOFF_M + c.DAM_SIZE_M[2]:.4f}" quat="0 1 0 0" size="0.012" rgba="0.1 0.9 0.2 1"/>',  # noqa: E501

@@ -87,17 +87,17 @@ def stereo_sigma_m(depth_m: np.ndarray, fx_px: float) -> np.ndarray:
 
 
 def apply_depth_noise(depth: np.ndarray, k: Intrinsics, rng: np.random.Generator,
-                      scale: float = 1.0) -> np.ndarray:
+                      scale: float = 1.0, depth_range_m: tuple[float, float] = c.DEPTH_RANGE_M) -> np.ndarray:
     """Corrupt an ideal depth image like a D435i: noise growing with z^2, holes, range.
 
     - Gaussian error with RMS ``scale * stereo_sigma_m(z)`` (9.5 mm, 0.47 %, at 2 m for scale 1),
       quantised to 1 mm;
     - holes at depth discontinuities (jumps > 4 % of the depth, and the occluded pixels
       beside them), and 0.3 % random dropouts;
-    - pixels outside the 0.3-3.0 m range are invalid (0).
+    - pixels outside ``depth_range_m`` (the 0.3-3.0 m of the full-resolution stream) are invalid (0).
     """
     z = depth.astype(np.float32, copy=True)
-    valid = (z > c.DEPTH_RANGE_M[0]) & (z < c.DEPTH_RANGE_M[1])
+    valid = (z > depth_range_m[0]) & (z < depth_range_m[1])
     jump_x = np.abs(np.diff(z, axis=1)) > 0.04 * z[:, 1:]
     jump_y = np.abs(np.diff(z, axis=0)) > 0.04 * z[1:, :]
     edges = np.zeros_like(valid)
@@ -160,7 +160,7 @@ class RGBDCamera:
     sizes the MJCF gives its cameras (:func:`resolution`) unless told others."""
 
     def __init__(self, model: mujoco.MjModel, color_size: tuple[int, int] | None = None,
-                 depth_size: tuple[int, int] | None = None):
+                 depth_size: tuple[int, int] | None = None, depth_range_m: tuple[float, float] | None = None):
         color_size = color_size or resolution(model, c.CAMERA_COLOR)
         depth_size = depth_size or resolution(model, c.CAMERA_DEPTH)
         for name, (w, h) in (("color_size", color_size), ("depth_size", depth_size)):
@@ -168,6 +168,7 @@ class RGBDCamera:
                 raise InvalidInputError(f"{name} must be within 1920 x 1080, got {w} x {h}")
         self.model = model
         self.color_size, self.depth_size = color_size, depth_size
+        self.depth_range_m = tuple(c.DEPTH_RANGE_M if depth_range_m is None else depth_range_m)
         self._color = mujoco.Renderer(model, height=color_size[1], width=color_size[0], max_geom=MAX_GEOM)
         self._depth = mujoco.Renderer(model, height=depth_size[1], width=depth_size[0], max_geom=MAX_GEOM)
         self._depth.enable_depth_rendering()
@@ -193,10 +194,10 @@ class RGBDCamera:
         self._depth.update_scene(data, camera=c.CAMERA_DEPTH)
         depth = self._depth.render().astype(np.float32)
         if rng is not None:
-            depth = apply_depth_noise(depth, self.k_depth, rng, noise_scale)
+            depth = apply_depth_noise(depth, self.k_depth, rng, noise_scale, self.depth_range_m)
         else:
-            depth = np.where((depth > c.DEPTH_RANGE_M[0]) & (depth < c.DEPTH_RANGE_M[1]),
-                             depth, 0.0).astype(np.float32)
+            lo, hi = self.depth_range_m
+            depth = np.where((depth > lo) & (depth < hi), depth, 0.0).astype(np.float32)
         return RGBDFrame(color, depth, self.k_color, self.k_depth,
                          camera_pose_cv(data, c.CAMERA_COLOR), camera_pose_cv(data, c.CAMERA_DEPTH),
                          float(data.time))
@@ -204,6 +205,14 @@ class RGBDCamera:
     def close(self) -> None:
         self._color.close()
         self._depth.close()
+
+
+def close_range_camera(model: mujoco.MjModel) -> RGBDCamera:
+    """The D435i in its close-range mode: both streams at :data:`twin.constants.CLOSE_DEPTH_SIZE`
+    (424 x 240), where the stereo matcher's fixed disparity search (in pixels) reaches nearer,
+    so the minimum depth is :data:`twin.constants.CLOSE_DEPTH_RANGE_M` (0.105 m) instead of
+    0.3 m; what ATTACH looks at the seat with from a few centimetres back."""
+    return RGBDCamera(model, c.CLOSE_DEPTH_SIZE, c.CLOSE_DEPTH_SIZE, c.CLOSE_DEPTH_RANGE_M)
 
 
 GUARD_SIZE = (320, 180)  # the guard's depth stream: a quarter of the D435's per side

@@ -91,6 +91,11 @@ DEPTH_FOV_DEG = (87.0, 58.0)
 DEPTH_RMS_SPEC_FRACTION_AT_2M = 0.02  # "< 2 % at 2 m"
 DEPTH_RANGE_M = (0.3, 3.0)
 STEREO_BASELINE_M = 0.050
+# The close-range mode (ATTACH's look at the seat): both streams at 424 x 240. The minimum
+# depth of a D4xx scales with the image width (its stereo matcher searches a fixed number of
+# disparity pixels): 0.3 m x 424 / 1280 = 0.1 m; the data sheet gives ~0.105 m at 424 x 240.
+CLOSE_DEPTH_SIZE = (424, 240)
+CLOSE_DEPTH_RANGE_M = (0.105, 1.5)
 
 # --- compartment (C frame) --------------------------------------------------------------
 MANWAY_DIAMETER_M = 0.45
@@ -109,6 +114,7 @@ CUBOID_MAX_C = np.array([1.20, 0.90, 1.90])
 SEAT_TILT_DEG = 30.0
 SEAT_FACE_CENTER_C = np.array([0.3975, 0.12, 0.7697])
 SEAT_STANDOFF_M = 0.005  # dam face to seat face at the attach pose
+SEAT_PLATE_HALF_M = (0.17, 0.14)  # the seat plate's face: half its long side (the seat's x) and short side [m]
 # The seating tolerance: the seat locks the dam (twin.Twin.try_attach) and ATTACH releases it
 # only within 3 mm / 1 deg of its attach pose. A nozzle dam seals on an elastomer ring
 # compressed against the nozzle's machined face: a segment that sits 3 mm off its locating

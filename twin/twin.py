@@ -98,6 +98,7 @@ class Twin:
                         self.model.light_diffuse[self.ids.key_light].copy())
         self._camera: RGBDCamera | None = None
         self._guard_camera = None
+        self._close_camera = None
         self._intruder_mocap = int(self.model.body_mocapid[lookup(self.model, mujoco.mjtObj.mjOBJ_BODY, "intruder")])
         self._intruder_park = self.model.body_pos[lookup(self.model, mujoco.mjtObj.mjOBJ_BODY, "intruder")].copy()
         self._render_pool: ThreadPoolExecutor | None = None
@@ -528,6 +529,14 @@ class Twin:
             self._camera = self._render_thread().submit(RGBDCamera, self.model).result()
         return self._camera
 
+    def close_camera(self) -> RGBDCamera:
+        """The D435i in its close-range mode (:func:`twin.camera.close_range_camera`)."""
+        if self._close_camera is None:
+            from manway.twin.camera import close_range_camera
+
+            self._close_camera = self._render_thread().submit(close_range_camera, self.model).result()
+        return self._close_camera
+
     def render_rgbd(self, noise: bool = True, noise_scale: float = 1.0) -> RGBDFrame:
         """One D435i frame (colour 1280 x 720, depth 1280 x 720) of the current state.
         The caller must keep the twin still meanwhile (e.g. hold the simulation lock)."""
@@ -557,6 +566,9 @@ class Twin:
         if self._camera is not None:
             self._render_thread().submit(self._camera.close).result()
             self._camera = None
+        if self._close_camera is not None:
+            self._render_thread().submit(self._close_camera.close).result()
+            self._close_camera = None
         if self._render_pool is not None:
             self._render_pool.shutdown(wait=True)
             self._render_pool = None

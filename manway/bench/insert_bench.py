@@ -6,14 +6,17 @@ policy's pose ``BASE_POSE_C`` (along its heading, to its left, heading), on ``--
 attach targets drawn with ``--seed``:
 
 1. the base is *localised* as INSERT does (``server.task.localise``): the true pose plus
-   the mean noise of 20 localiser fixes (sigma 5 mm / 0.2 deg each);
+   the mean noise of ``FIXES`` (40) localiser fixes (sigma 5 mm / 0.2 deg each);
 2. beyond the policy's envelope (``Policy.ENVELOPE_M`` / ``ENVELOPE_DEG``) INSERT would
    re-place the base first: counted as ``replace``, not planned here;
 3. else the passage is planned for the base where it was localised
    (:meth:`planning.ppo_planner.PolicyPlanner.set_base`, then
    :func:`planning.passage_motion.plan_passage_motion`: the policy, its final approach,
-   RRTConnect) and verified against the as-built compartment at the console's 10 mm margin
-   (the as-built plant model stands in for PERCEIVE's as-built fit here);
+   RRTConnect) on the *plant model* as PERCEIVE would leave it (:func:`plant_for`: the
+   as-built diameter measured with its sigma, the wall's thickness unmeasured, the design's
+   with its build tolerance; the uncertainty folded in), the policy's rollout
+   (:meth:`~planning.ppo_planner.PolicyPlanner.set_plant`) and the verification at the
+   console's 10 mm margin alike;
 4. scored against the truth: the path's end through the kinematics with the base where it
    really stands, the dam (nominal grasp) within the seating tolerance
    (``twin.constants.ATTACH_TOL_M`` / ``_DEG``) of its attach pose, and no configuration of
@@ -59,6 +62,21 @@ def _checker(model_path, base_w, margin_m: float):
     return ck
 
 
+def plant_for(diameter_m: float | None):
+    """The plant model PERCEIVE leaves for a compartment built with a man-way ``diameter_m``
+    across (None: the design's, only the pose measured): the diameter measured
+    (:meth:`twin.plant_model.PlantModel.from_perception` of the wall fit's record), the
+    wall's thickness the design's prior (never measured)."""
+    from manway.twin import constants as c
+    from manway.twin.plant_model import PlantModel
+
+    # the wall fit's record as PERCEIVE's as-built fit gives it (its along-wall spread at its floor)
+    fit = None if diameter_m is None else {"model": "as_built", "manway_diameter_m": float(diameter_m),
+                                           "manway_z_m": float(c.MANWAY_CENTER_C[2]), "y_spread_m": 0.001,
+                                           "seen": {}}
+    return PlantModel.from_perception(c.COMPARTMENT_NOMINAL_W, fit)
+
+
 def _median(v: list) -> float | None:
     return round(float(np.median(v)), 1) if v else None
 
@@ -69,8 +87,10 @@ def _world(base_c):
     return ps.PassageScene.nominal(tuple(base_c)).base_pose_world()
 
 
-def run_cell(planner, model_path, offset, targets, rng, envelope) -> dict:
-    """One (geometry, offset) cell over ``targets`` (K, 3) [m] in C."""
+def run_cell(planner, model_path, offset, targets, rng, envelope, plant=None) -> dict:
+    """One (geometry, offset) cell over ``targets`` (K, 3) [m] in C: planned and verified on
+    ``plant`` (a PlantModel; None: on the as-built compartment itself), scored against the
+    compartment of ``model_path`` (the truth)."""
     from manway.planning import passage as ps
     from manway.planning.env import tool_angle_rad
     from manway.planning.passage_motion import PLAN_TOL_DEG, PLAN_TOL_M, plan_passage_motion
@@ -90,8 +110,15 @@ def run_cell(planner, model_path, offset, targets, rng, envelope) -> dict:
         if d > envelope[0] or abs(np.degrees(est_c[2] - ps.BASE_POSE_C[2])) > envelope[1]:
             out["replace"] += 1
             continue
-        ck = _checker(model_path, _world(est_c), 0.01)
+        if plant is None:
+            ck = _checker(model_path, _world(est_c), 0.01)
+        else:
+            from manway.twin import constants as tc
+
+            ck = _checker(tc.SCENE_XML, _world(est_c), 0.01)
+            ck.apply_plant(plant)
         planner.set_base(est_c)
+        planner.set_plant(plant)
         t0 = time.perf_counter()
         try:
             mo = plan_passage_motion(planner, ck, target, accept_m=PLAN_TOL_M, accept_deg=PLAN_TOL_DEG)
@@ -102,6 +129,7 @@ def run_cell(planner, model_path, offset, targets, rng, envelope) -> dict:
             continue
         finally:
             planner.set_base(ps.BASE_POSE_C)
+            planner.set_plant(None)
         wall = time.perf_counter() - t0
         out["planning_ms"].append(mo.planning_s * 1000)
         out["verification_ms"].append((wall - mo.planning_s) * 1000)
@@ -149,7 +177,8 @@ def bench_insert(args) -> dict:
         path = scene_path(manway_diameter_m=diameter, front_wall_thickness_m=wall)
         for off in OFFSETS:
             row = {"geometry": name, **run_cell(planner, path, off, targets, rng, (policy.ENVELOPE_M,
-                                                                                  policy.ENVELOPE_DEG))}
+                                                                                  policy.ENVELOPE_DEG),
+                                                plant_for(diameter))}
             rows.append(row)
             o = row["offset"]
             print(f"{name:12s} {o['along_m'] * 1000:+4.0f} mm {o['lateral_m'] * 1000:+4.0f} mm {o['yaw_deg']:+5.1f} deg"
@@ -159,6 +188,8 @@ def bench_insert(args) -> dict:
                   file=sys.stderr, flush=True)
     ver = [r["verification_ms_median"] for r in rows if r["verification_ms_median"] is not None]
     result = {"bench": "insert", "seed": args.seed, "targets": n, "policy": policy.name,
+              "planned_on": "the plant model (as-built diameter measured, wall thickness the design's prior, "
+                            "2 sigma folded in); scored on the as-built compartment",
               "seating_tolerance": {"m": c.ATTACH_TOL_M, "deg": c.ATTACH_TOL_DEG},
               "envelope": {"m": policy.ENVELOPE_M, "deg": policy.ENVELOPE_DEG}, "rows": rows,
               "verification_ms_median_of_cells": round(float(np.median(ver)), 1) if ver else None,

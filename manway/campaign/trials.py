@@ -232,6 +232,16 @@ def score_trial(seed, task: TaskStatus, truth_c, start, base_final, dam_state, a
                               "manway_z_m": pm.manway_z_m.value, "wall_faces_x_m": list(pm.wall_faces_x_m)}
     ins = res.get(Phase.INSERT)
     rec["method_used"] = ins.method_used if ins else None  # what carried the dam (None: no INSERT)
+    if ins:
+        rec["insert_attach_error_m"] = round(float(ins.attach_error_m), 5)  # the truth where INSERT ended
+    att = res.get(Phase.ATTACH)
+    if att and att.seat_look is not None:  # ATTACH's own estimates, beside the truth above
+        look = att.seat_look
+        rec["attach_estimate"] = {"seated_m": round(att.estimated_error_m, 5),
+                                  "seated_deg": round(att.estimated_error_deg, 4),
+                                  "insert_end_seen_m": round(look.measured_error_m, 5),
+                                  "insert_end_pose_chain_m": round(look.pose_chain_error_m, 5),
+                                  "seat_points": look.points, "edges": sorted(look.edges)}
     rec["trajectory_success"] = Phase.INSERT in res and contact_ticks == 0
     rec["task_success"] = state == "DONE" and dam_state == "attached" and contact_ticks == 0
     return rec

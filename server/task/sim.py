@@ -264,6 +264,19 @@ class SimLoop:
         frame = twin._render_thread().submit(cam.render, data, rng, scale).result()
         return frame if self.camera_filter is None else self.camera_filter(frame)
 
+    def render_close(self, noise: bool = True):
+        """One frame of the D435i in its close-range mode (424 x 240, depth from 0.105 m:
+        :func:`twin.camera.close_range_camera`), rendered like :meth:`render_rgbd`; the
+        fault filter sees it too."""
+        import copy
+
+        with self.access() as twin:
+            data = copy.copy(twin.data)
+            cam = twin.close_camera()
+            rng = twin.rng if noise else None
+        frame = twin._render_thread().submit(cam.render, data, rng, self.noise_scale).result()
+        return frame if self.camera_filter is None else self.camera_filter(frame)
+
     def render_burst(self, count: int) -> list:
         """``count`` D435i frames of one instant of the twin, each with its own sensor noise:
         a burst from a camera standing still (what depth fusion takes), without waiting for

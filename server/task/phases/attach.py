@@ -1,19 +1,29 @@
-"""ATTACH: measure the dam at the seat, correct it or refuse, lock it within the seating tolerance.
+"""ATTACH: look at the seat at close range, put the dam on it, lock it within the seating tolerance.
 
 The seat takes a segment within :data:`twin.constants.ATTACH_TOL_M` / ``ATTACH_TOL_DEG``
 (3 mm / 1 deg: the dam's seal ring must stay on the nozzle's face and its locking pins
-engage; see ``twin/constants.py``). Before releasing, ATTACH measures the dam's pose
-against the attach pose from what the console knows, never the twin's truth: the base
-localised standing (:mod:`server.task.localise`; fused with INSERT's look where the two
-agree, i.e. the base did not move in between), the arm's measured joint angles through
-the kinematics, the grasp as PICK measured it at the seal (the located grip face against
-the TCP) and the seat where the perceived compartment has it. Beyond half the tolerance (the other
-half is the measurement's own uncertainty) it corrects by one small straight joint move
-onto the attach pose's IK, verified like every motion, and measures again; a dam still
-off, or off by more than :data:`CORRECT_MAX_M` / :data:`CORRECT_MAX_DEG`, is a FAULT that
-names the numbers, and nothing is released. The seat's own lock (``Twin.try_attach``, the
-truth) decides what *seated* is, with the same tolerance: a lock it refuses is a FAULT
-too, the vacuum kept on.
+engage; see ``twin/constants.py``). The pose chain INSERT planned on (the base as
+localised, the compartment as PERCEIVE fitted it) is good to a few millimetres only: the
+perceived compartment alone was off by up to 5.7 mm at the seat on an as-built man-way,
+and an estimate of the dam's error along the same chain cannot see that (campaign seeds
+62x00: estimated 0.1-1.5 mm, true 3-6 mm). So before releasing, ATTACH measures the seat
+against the arm itself:
+
+1. it backs the dam off the seat along the tool axis (:data:`LOOK_POSES_M`, a verified
+   straight joint move) and takes one D435i frame in its close-range mode (depth from
+   0.105 m: :func:`twin.camera.close_range_camera`), corrected with the run's camera check;
+2. :func:`perception.seatfit.fit_seat` fits the seat plate's face and two of its edges in
+   the camera frame; the camera's pose on the tool and the arm's measured joints through
+   the kinematics put the seat in the arm's base frame (the base and the compartment's pose
+   drop out);
+3. the dam's attach pose follows from the seat and the grasp PICK measured; one verified
+   straight joint move from the look pose onto its IK (at most :data:`CORRECT_MAX_M` /
+   :data:`CORRECT_MAX_DEG` from where INSERT ended, else a FAULT that names the numbers);
+4. the dam's error is measured again from the joints reached against the seat as seen,
+   and beyond the tolerance it is a FAULT with its numbers, nothing released.
+
+The seat's own lock (``Twin.try_attach``, the truth) decides what *seated* is, with the
+same tolerance: a lock it refuses is a FAULT too, the vacuum kept on.
 """
 
 from __future__ import annotations
@@ -21,12 +31,18 @@ from __future__ import annotations
 import numpy as np
 
 from manway.server.task.context import PhaseContext
-from manway.server.task.models import AttachResult, Phase, SeatCorrection
+from manway.server.task.models import AttachResult, Phase, SeatCorrection, SeatLook
 from manway.twin import constants as c
-from manway.twin.errors import VerificationError
+from manway.twin.errors import NotFoundError, PlanningError, VerificationError
 
 CORRECT_MAX_M, CORRECT_MAX_DEG = 0.015, 3.0  # a correction larger than this is no small move: refuse
-CORRECT_SPEED = 0.05  # fraction of the velocity limits for the correction
+CORRECT_SPEED = 0.05  # fraction of the velocity limits for the moves at the seat
+# the tool backed off the attach pose to look, in the order tried (the next where one is not
+# verified): from 80-100 mm the camera sees the plate's long edge beside the dam and its short
+# end (measured: seatfit within 0.7 mm and 0.02 deg of the truth); from 65 mm the long edge only
+LOOK_POSES_M = ((0.08, 0.015), (0.08, 0.0), (0.065, 0.0))  # (back along the tool axis, across along its y)
+TOOL_FROM_DAM_R = np.diag([1.0, -1.0, -1.0])  # the dam's axes in the tool frame as gripped (planning.pick)
+FLIP_Z = np.diag([-1.0, -1.0, 1.0])  # the dam's footprint is the same turned 180 deg about its normal
 
 
 def grasp_of(ctx: PhaseContext) -> np.ndarray:
@@ -39,45 +55,133 @@ def grasp_of(ctx: PhaseContext) -> np.ndarray:
 
 
 def measured_error(base_c: np.ndarray, q: np.ndarray, grasp_m: np.ndarray) -> tuple[float, float]:
-    """The dam's error to its attach pose as the console measures it: position [m] of its
-    centre and the tool's angle [deg] to the attach orientation, from the joints ``q`` (6,)
-    [rad] through the kinematics with the base at ``base_c`` (x, y, yaw in C, as
-    localised) and the dam at ``grasp_m`` in the tool frame (PICK's measurement)."""
+    """The dam's error to its attach pose along the pose chain: position [m] of its centre
+    and the tool's angle [deg] to the attach orientation, from the joints ``q`` (6,) [rad]
+    through the kinematics with the base at ``base_c`` (x, y, yaw in C, as localised) and
+    the dam at ``grasp_m`` in the tool frame (PICK's measurement), the seat where the
+    perceived compartment has it."""
     from manway.planning import passage as ps
 
     pts, rot = ps.PassageScene.nominal(tuple(base_c)).points_and_tool_c(np.asarray(q, float))
     return ps.dam_error(pts[0, 2], rot[0], grasp_m)
 
 
-def _correct(ctx: PhaseContext, comp: np.ndarray, base_w: np.ndarray, base_c: np.ndarray, q: np.ndarray,
-             grasp_m: np.ndarray, before: tuple[float, float]) -> SeatCorrection:
-    """One straight joint move onto the IK that puts the dam at its attach pose, from
-    ``q``, verified with the base as localised (``base_w``) against the perceived
-    compartment, then run."""
-    from manway.planning import passage as ps
-    from manway.planning.ik_numeric import solve_ik_numeric
+def tool_from_dam(grasp_m: np.ndarray) -> np.ndarray:
+    """(4, 4) the held dam's pose in the tool frame: its centre at ``grasp_m`` [m], its axes as gripped."""
+    t = np.eye(4)
+    t[:3, :3], t[:3, 3] = TOOL_FROM_DAM_R, grasp_m
+    return t
+
+
+def dam_on_seat(flip: bool = False) -> np.ndarray:
+    """(4, 4) the dam's attach pose in the seat frame: its centre the standoff plus half its
+    thickness out of the face, its axes the seat's (``flip``: turned 180 deg about the normal)."""
+    t = np.eye(4)
+    t[:3, :3] = FLIP_Z if flip else np.eye(3)
+    t[2, 3] = c.SEAT_STANDOFF_M + c.DAM_SIZE_M[2] / 2
+    return t
+
+
+def _angle_deg(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.degrees(np.arccos(np.clip((np.trace(a.T @ b) - 1.0) / 2.0, -1.0, 1.0))))
+
+
+def seat_error(arm_seat: np.ndarray, q: np.ndarray, grasp_m: np.ndarray) -> tuple[float, float]:
+    """The dam's error to its attach pose on the seat at ``arm_seat`` (4 x 4, arm base
+    frame, as measured): position [m] of its centre and angle [deg], from the joints ``q``
+    (6,) [rad] through the kinematics and the grasp ``grasp_m``."""
+    from manway.twin.kinematics import tcp_pose
+
+    dam = tcp_pose(np.asarray(q, float)[None])[0] @ tool_from_dam(grasp_m)
+    errs = []
+    for flip in (False, True):
+        want = arm_seat @ dam_on_seat(flip)
+        errs.append((float(np.linalg.norm(dam[:3, 3] - want[:3, 3])), _angle_deg(want[:3, :3], dam[:3, :3])))
+    return min(errs, key=lambda e: e[1])
+
+
+def tcp_goal(arm_seat: np.ndarray, q: np.ndarray, grasp_m: np.ndarray) -> np.ndarray:
+    """(4, 4) the TCP pose in the arm base frame that puts the dam (``grasp_m``) on the seat
+    at ``arm_seat``, in the turn of its footprint nearest the tool at ``q``."""
+    from manway.twin.kinematics import tcp_pose
+
+    now = tcp_pose(np.asarray(q, float)[None])[0]
+    goals = [arm_seat @ dam_on_seat(flip) @ np.linalg.inv(tool_from_dam(grasp_m)) for flip in (False, True)]
+    return min(goals, key=lambda g: _angle_deg(g[:3, :3], now[:3, :3]))
+
+
+def _straight(q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
+    n = max(2, int(np.ceil(np.max(np.abs(q1 - q0)) / np.deg2rad(0.5))) + 1)
+    return q0 + np.linspace(0.0, 1.0, n)[:, None] * (q1 - q0)
+
+
+def _move(ctx: PhaseContext, comp: np.ndarray, base_w: np.ndarray, q0: np.ndarray, q1: np.ndarray, label: str):
+    """One straight joint move ``q0`` -> ``q1``, verified with the base as localised
+    (``base_w``) against the perceived compartment (the run's plant model), then run."""
     from manway.planning.trajectory import verify
 
-    pose = ps.PassageScene.nominal(tuple(base_c)).target_pose_arm(ps.grasp_target_c(grasp_m))
-    goal = solve_ik_numeric(pose, q)
-    if goal is None:
-        raise VerificationError(f"the dam is {before[0] * 1000:.1f} mm / {before[1]:.2f} deg from its attach pose "
-                                "and no IK reaches the attach pose from here; nothing released")
-    n = max(2, int(np.ceil(np.max(np.abs(goal - q)) / np.deg2rad(0.5))) + 1)
-    path = q + np.linspace(0.0, 1.0, n)[:, None] * (goal - q)
     with ctx.motion.exclusive(comp) as checker:
         checker.set_base_pose(*base_w)
-        traj = verify(path, checker, speed=CORRECT_SPEED)
+        traj = verify(_straight(q0, q1), checker, speed=CORRECT_SPEED)
     ctx.check_cancel()
-    ctx.motion.execute(traj, speed=CORRECT_SPEED, label="seat correction")
+    ctx.motion.execute(traj, speed=CORRECT_SPEED, label=label)
     ctx.motion.wait_idle(traj.duration_s + 5.0, ctx.cancel)
-    return SeatCorrection(before_m=before[0], before_deg=before[1], duration_s=traj.duration_s, points=len(traj.qs),
-                          min_clearance_m=traj.min_clearance_m)
+    return traj
+
+
+def chain_seat_arm(base_c: np.ndarray) -> np.ndarray:
+    """(4, 4) the seat's face in the arm base frame by the pose chain: the design's seat in C,
+    the base at ``base_c`` (x, y, yaw in C, as localised against the perceived compartment)."""
+    from manway.planning import passage as ps
+    from manway.twin.transforms import make_transform
+
+    tilt = np.deg2rad(c.SEAT_TILT_DEG)
+    c_seat = make_transform(c.SEAT_FACE_CENTER_C, np.array([np.cos(-tilt / 2), 0.0, np.sin(-tilt / 2), 0.0]))
+    return np.linalg.inv(ps.PassageScene.nominal(tuple(base_c)).c_from_arm) @ c_seat
+
+
+def look_at_seat(ctx: PhaseContext, comp: np.ndarray, base_w: np.ndarray, q_att: np.ndarray, grasp: np.ndarray,
+                 prior_arm: np.ndarray):
+    """Back off, look, fit: the seat's pose (4 x 4) in the arm base frame, the fit, the
+    back-off [m] and the joints looked from; ``prior_arm`` (4 x 4) where the seat should be
+    (:func:`chain_seat_arm`). Raises VerificationError (no verified way back) or
+    NotFoundError (the seat not seen)."""
+    from manway.perception.seatfit import fit_seat
+    from manway.planning.ik_numeric import solve_ik_numeric
+    from manway.server.task.phases.common import calibrated_frame
+    from manway.twin.kinematics import tcp_pose
+    from manway.twin.transforms import make_transform
+
+    tcp_att = tcp_pose(q_att[None])[0]
+    why = []
+    for back, across in LOOK_POSES_M:
+        pose = tcp_att.copy()
+        pose[:3, 3] += tcp_att[:3, :3] @ np.array([0.0, across, -back])
+        q_look = solve_ik_numeric(pose, q_att)
+        if q_look is None:
+            why.append(f"{back * 1000:.0f} mm: no IK")
+            continue
+        try:
+            _move(ctx, comp, base_w, q_att, q_look, "back off to look at the seat")
+            break
+        except VerificationError as e:
+            why.append(f"{back * 1000:.0f} mm: {e}")
+    else:
+        raise VerificationError("no verified way to back off and look at the seat (" + "; ".join(why) + "); nothing "
+                                "released")
+    with ctx.sim.access() as twin:
+        q_look = twin.state().q.copy()
+        tcp_w = make_transform(*twin.tcp_pose())  # the tool where the kinematics put it: the camera's mount
+    frame = calibrated_frame(ctx, close=True)
+    arm_cam = tcp_pose(q_look[None])[0] @ np.linalg.inv(tcp_w) @ frame.t_world_depth
+    fit = fit_seat(frame.point_cloud("camera"), frame.k_depth, np.linalg.inv(arm_cam) @ prior_arm)
+    return arm_cam @ fit.t_cam_seat, fit, back, q_look
 
 
 def attach(ctx: PhaseContext) -> AttachResult:
-    """Measure the dam at the seat, correct or refuse, lock it within the seating tolerance,
-    then release the vacuum (module docstring)."""
+    """Look at the seat, put the dam on it, lock it within the seating tolerance, then
+    release the vacuum (module docstring)."""
+    from manway.planning.ik_numeric import solve_ik_numeric
     from manway.server.task.localise import fuse, localise
 
     ctx.check_cancel()
@@ -86,31 +190,43 @@ def attach(ctx: PhaseContext) -> AttachResult:
             raise VerificationError(f"attach needs the dam held by the gripper; it is {twin.dam_state()}")
     comp = ctx.result(Phase.PERCEIVE).compartment_w.array()
     tol_m, tol_deg = c.ATTACH_TOL_M, c.ATTACH_TOL_DEG
-    base_w, loc = localise(ctx.sim, comp, ctx.scratch, ctx.cancel)
+    base_w, loc = localise(ctx.sim, comp, ctx.scratch, ctx.cancel)  # for the moves' verification
     ins = ctx.results.get(Phase.INSERT)
     both = None if ins is None or ins.localised is None else fuse(ins.localised, loc, comp)
     if both is not None:  # the base stood where INSERT measured it: one estimate of both looks
         base_w, loc = both
-    base_c = loc.pose_c.array()
     grasp = grasp_of(ctx)
     with ctx.sim.access() as twin:
+        q_att = twin.state().q.copy()
+    chain = measured_error(loc.pose_c.array(), q_att, grasp)
+    try:
+        arm_seat, fit, back, q_look = look_at_seat(ctx, comp, base_w, q_att, grasp, chain_seat_arm(loc.pose_c.array()))
+    except NotFoundError as e:
+        raise VerificationError(f"{e}; nothing released") from e
+    before = seat_error(arm_seat, q_att, grasp)
+    look = SeatLook(back_off_m=back, points=fit.points, plane_rms_m=fit.plane_rms_m, edges=fit.edges,
+                    pose_chain_error_m=chain[0], pose_chain_error_deg=chain[1], measured_error_m=before[0],
+                    measured_error_deg=before[1])
+    ctx.emit("seat_measured", **look.model_dump())
+    if before[0] > CORRECT_MAX_M or before[1] > CORRECT_MAX_DEG:
+        raise VerificationError(f"the dam ended {before[0] * 1000:.1f} mm / {before[1]:.2f} deg from its attach pose "
+                                f"on the seat as seen (seating tolerance {tol_m * 1000:.0f} mm / {tol_deg:.0f} deg; "
+                                f"a correction may be {CORRECT_MAX_M * 1000:.0f} mm / {CORRECT_MAX_DEG:.0f} deg); "
+                                "nothing released")
+    goal = solve_ik_numeric(tcp_goal(arm_seat, q_att, grasp), q_att)
+    if goal is None:
+        raise PlanningError(f"the dam is {before[0] * 1000:.1f} mm / {before[1]:.2f} deg from its attach pose on the "
+                            "seat as seen and no IK reaches that pose; nothing released")
+    traj = _move(ctx, comp, base_w, q_look, goal, "onto the seat")
+    correction = SeatCorrection(before_m=before[0], before_deg=before[1], duration_s=traj.duration_s,
+                                points=len(traj.qs), min_clearance_m=traj.min_clearance_m)
+    with ctx.sim.access() as twin:
         q = twin.state().q
-    est = measured_error(base_c, q, grasp)
-    correction = None
-    if est[0] > tol_m / 2 or est[1] > tol_deg / 2:
-        if est[0] > CORRECT_MAX_M or est[1] > CORRECT_MAX_DEG:
-            raise VerificationError(f"the dam is {est[0] * 1000:.1f} mm / {est[1]:.2f} deg from its attach pose as "
-                                    f"measured (seating tolerance {tol_m * 1000:.0f} mm / {tol_deg:.0f} deg; a "
-                                    f"correction may be {CORRECT_MAX_M * 1000:.0f} mm / {CORRECT_MAX_DEG:.0f} deg); "
-                                    "nothing released")
-        correction = _correct(ctx, comp, base_w, base_c, q, grasp, est)
-        with ctx.sim.access() as twin:
-            q = twin.state().q
-        est = measured_error(base_c, q, grasp)
-        if est[0] > tol_m or est[1] > tol_deg:
-            raise VerificationError(f"the dam is {est[0] * 1000:.1f} mm / {est[1]:.2f} deg from its attach pose as "
-                                    f"measured after a correction (seating tolerance {tol_m * 1000:.0f} mm / "
-                                    f"{tol_deg:.0f} deg); nothing released")
+    est = seat_error(arm_seat, q, grasp)
+    if est[0] > tol_m or est[1] > tol_deg:
+        raise VerificationError(f"the dam is {est[0] * 1000:.1f} mm / {est[1]:.2f} deg from its attach pose on the "
+                                f"seat as seen, after the move onto it (seating tolerance {tol_m * 1000:.0f} mm / "
+                                f"{tol_deg:.0f} deg); nothing released")
     with ctx.sim.access() as twin:
         res = twin.try_attach()
         if res.locked:
@@ -124,6 +240,6 @@ def attach(ctx: PhaseContext) -> AttachResult:
                                 f"{tol_deg:.0f} deg) did not engage; the vacuum stays on")
     out = AttachResult(locked=res.locked, position_error_m=res.position_error_m, angle_error_deg=res.angle_error_deg,
                        estimated_error_m=est[0], estimated_error_deg=est[1], tolerance_m=tol_m, tolerance_deg=tol_deg,
-                       correction=correction, localised=loc)
-    ctx.emit("attached", **out.model_dump(exclude={"phase", "wall_s", "localised", "correction"}))
+                       correction=correction, localised=loc, seat_look=look)
+    ctx.emit("attached", **out.model_dump(exclude={"phase", "wall_s", "localised", "correction", "seat_look"}))
     return out

@@ -33,13 +33,14 @@ def move_and_wait(ctx: PhaseContext, q, speed: float = MOVE_SPEED) -> JointMoveR
         return res.model_copy(update={"q_reached": twin.state().q.tolist()})
 
 
-def calibrated_frame(ctx: PhaseContext):
+def calibrated_frame(ctx: PhaseContext, close: bool = False):
     """A D435i frame corrected with this run's camera check (PERCEIVE's: the mounting and the
-    depth bias and scale it measured hold for the run); uncorrected before PERCEIVE."""
+    depth bias and scale it measured hold for the run); uncorrected before PERCEIVE.
+    ``close``: in the camera's close-range mode (424 x 240, depth from 0.105 m)."""
     from manway.perception.camcheck import Calibration, apply_calibration
     from manway.server.task.models import Phase
 
-    frame = ctx.sim.render_rgbd()
+    frame = ctx.sim.render_close() if close else ctx.sim.render_rgbd()
     per = ctx.results.get(Phase.PERCEIVE)
     cal = None if per is None or per.camera_check is None else Calibration.from_dict(per.camera_check.model_dump())
     return frame if cal is None else apply_calibration(frame, cal)

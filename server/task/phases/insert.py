@@ -234,6 +234,7 @@ class Policy:
             checker.set_base_pose(*base_w)  # verified where the robot believes it stands
             with self._lock:  # q0: the same pose within HOME_TOL_RAD; start exactly where the arm is
                 self.planner.set_base(base_c)
+                self.planner.set_plant(checker.plant)  # the rollout on the model it is verified on
                 try:
                     mo = plan_passage_motion(self.planner, checker, target, q_start=q0, speed=speed,
                                              accept_m=PLAN_TOL_M, accept_deg=PLAN_TOL_DEG)

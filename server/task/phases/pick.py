@@ -77,7 +77,8 @@ class Pick:
             q_now = twin.state().q_ref
         # look down at the stand from above, and locate the dam where it actually lies
         move_and_wait(ctx, p.look_configuration(t_world_arm, expected, q_now, flip=True))
-        face = p.locate_dam(calibrated_frame(ctx).point_cloud("world"), expected)
+        frame = calibrated_frame(ctx)
+        face = p.locate_dam(frame.point_cloud("world"), expected, frame.t_world_depth, frame.k_depth)
         offset = face[:3, 3] - expected[:3, 3]
         with m.exclusive(ctx.compartment_w) as checker:
             with ctx.sim.access() as twin:

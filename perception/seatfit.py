@@ -1,13 +1,14 @@
 """The nozzle seat measured at close range: its face plane and two of its edges, from depth.
 
 ATTACH backs the held dam off the seat a few centimetres and looks with the D435i in its
-close-range mode (:func:`twin.camera.close_range_camera`, depth from 0.105 m). Beside the
+close-range mode (:func:`twin.camera.close_range_camera`, depth from 0.12 m). Beside the
 dam the camera sees a band of the seat plate's face (0.34 x 0.28 m, :data:`twin.constants.SEAT_PLATE_HALF_M`)
 and, beyond it, a drop of tens of centimetres to the floor: the plate's edges are depth edges.
 :func:`fit_seat` fits, in the camera frame:
 
-1. the face plane (least squares over the points within 1 cm of the prior's plane and
-   inside its outline grown by 2 cm, refit twice on those within 2 mm);
+1. the face plane (least squares over the points within 1 cm of the prior's plane, inside
+   its outline grown by 2 cm and outside the nozzle mouth's marking at its centre, refit
+   twice on those within 2 mm);
 2. the plate's outline in that plane: for each of the four edges the outermost face point
    in 5 mm bins along it; an edge counts where those extremes lie within 15 mm of the prior's
    edge over at least :data:`MIN_EDGE_SPAN_M`; a line fit to them (two passes, 1.5 mm
@@ -35,6 +36,9 @@ from manway.twin.camera import EDGE_LOSS_PX, Intrinsics
 from manway.twin.errors import NotFoundError, check_finite
 
 MIN_FACE_POINTS = 2000
+# The nozzle's mouth is marked on the face's centre, 1 mm proud, 70 mm in radius: points within
+# this of the prior's centre stay out of the plane (an off-centre view of it tilted the plane 0.22 deg)
+MOUTH_EXCLUDE_M = 0.085
 MIN_EDGE_SPAN_M = 0.04
 BIN_M = 0.005
 
@@ -96,7 +100,8 @@ def fit_seat(points_cam: np.ndarray, k: Intrinsics, prior_cam: np.ndarray) -> Se
     hx, hy = c.SEAT_PLATE_HALF_M
     r0, p0 = prior[:3, :3], prior[:3, 3]
     loc = (pts - p0) @ r0
-    sel = pts[(np.abs(loc[:, 2]) < 0.010) & (np.abs(loc[:, 0]) < hx + 0.02) & (np.abs(loc[:, 1]) < hy + 0.02)]
+    sel = pts[(np.abs(loc[:, 2]) < 0.010) & (np.abs(loc[:, 0]) < hx + 0.02) & (np.abs(loc[:, 1]) < hy + 0.02)
+              & (np.hypot(loc[:, 0], loc[:, 1]) > MOUTH_EXCLUDE_M)]
     if len(sel) < MIN_FACE_POINTS:
         raise NotFoundError(f"the seat's face is not seen: {len(sel)} depth points near it, at least "
                             f"{MIN_FACE_POINTS} needed")

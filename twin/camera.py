@@ -209,8 +209,8 @@ class RGBDCamera:
 
 def close_range_camera(model: mujoco.MjModel) -> RGBDCamera:
     """The D435i in its close-range mode: both streams at :data:`twin.constants.CLOSE_DEPTH_SIZE`
-    (424 x 240), where the stereo matcher's fixed disparity search (in pixels) reaches nearer,
-    so the minimum depth is :data:`twin.constants.CLOSE_DEPTH_RANGE_M` (0.105 m) instead of
+    (480 x 270), where the stereo matcher's fixed disparity search (in pixels) reaches nearer,
+    so the minimum depth is :data:`twin.constants.CLOSE_DEPTH_RANGE_M` (0.12 m) instead of
     0.3 m; what ATTACH looks at the seat with from a few centimetres back."""
     return RGBDCamera(model, c.CLOSE_DEPTH_SIZE, c.CLOSE_DEPTH_SIZE, c.CLOSE_DEPTH_RANGE_M)
 

@@ -91,11 +91,13 @@ DEPTH_FOV_DEG = (87.0, 58.0)
 DEPTH_RMS_SPEC_FRACTION_AT_2M = 0.02  # "< 2 % at 2 m"
 DEPTH_RANGE_M = (0.3, 3.0)
 STEREO_BASELINE_M = 0.050
-# The close-range mode (ATTACH's look at the seat): both streams at 424 x 240. The minimum
-# depth of a D4xx scales with the image width (its stereo matcher searches a fixed number of
-# disparity pixels): 0.3 m x 424 / 1280 = 0.1 m; the data sheet gives ~0.105 m at 424 x 240.
-CLOSE_DEPTH_SIZE = (424, 240)
-CLOSE_DEPTH_RANGE_M = (0.105, 1.5)
+# The close-range mode (ATTACH's look at the seat): both streams at 480 x 270, the full
+# stream's 16:9 (MuJoCo renders the sensor's frustum into whatever viewport it is given: at
+# 424 x 240, 0.6 % off that aspect, a plane 25 deg oblique came back tilted 0.22 deg). The
+# minimum depth of a D4xx scales with the image width (its stereo matcher searches a fixed
+# number of disparity pixels): 0.3 m x 480 / 1280 = 0.11 m; 0.12 m taken.
+CLOSE_DEPTH_SIZE = (480, 270)
+CLOSE_DEPTH_RANGE_M = (0.12, 1.5)
 
 # --- compartment (C frame) --------------------------------------------------------------
 MANWAY_DIAMETER_M = 0.45

@@ -544,6 +544,13 @@ class Twin:
         rng = self.rng if noise else None
         return self._render_thread().submit(cam.render, self.data, rng, noise_scale).result()
 
+    def render_close(self, noise: bool = True) -> RGBDFrame:
+        """One D435i frame in its close-range mode (480 x 270 both streams, depth from 0.105
+        m: :func:`twin.camera.close_range_camera`) of the current state; as :meth:`render_rgbd`."""
+        cam = self.close_camera()
+        rng = self.rng if noise else None
+        return self._render_thread().submit(cam.render, self.data, rng).result()
+
     def guard_points(self) -> np.ndarray:
         """The self-filtered depth points ``(N, 3)`` [m] (world) of :class:`twin.camera.GuardCamera`."""
         from manway.twin.camera import GuardCamera

@@ -120,6 +120,22 @@ class SeatCorrection(Record):
     min_clearance_m: float
 
 
+class SeatLook(Record):
+    """ATTACH's close-range look at the seat (:mod:`perception.seatfit`): where it looked from, what
+    the fit rests on, and how far the seat it measured is from where the pose chain (base as
+    localised, perceived compartment) had it.
+    """
+
+    back_off_m: float = Field(description='the tool backed off the attach pose along its axis to look [m]')
+    points: int = Field(description="depth points on the seat's face")
+    plane_rms_m: float = Field(description='their rms from the fitted face plane [m]')
+    edges: dict[str, float] = Field(description="the plate's edges seen (+x, -x, +y, -y) and their spans [m]")
+    pose_chain_error_m: float = Field(description="the dam's error at INSERT's end by the pose chain (arm joints, grasp, base as localised, perceived compartment) [m]")
+    pose_chain_error_deg: float = Field(description='likewise [deg]')
+    measured_error_m: float = Field(description="the dam's error at INSERT's end against the seat as seen [m]")
+    measured_error_deg: float = Field(description='likewise [deg]')
+
+
 class AttachResult(Record):
     """ATTACH: the dam re-measured at the seat (corrected by a small verified move if off), locked to
     it within the seating tolerance (3 mm / 1 deg), the vacuum released.
@@ -134,12 +150,13 @@ class AttachResult(Record):
     locked: bool
     position_error_m: float = Field(description="[m] to the attach pose (the seat's own lock, for evaluation)")
     angle_error_deg: float = Field(description="[deg] to the attach pose (the seat's own lock, for evaluation)")
-    estimated_error_m: float = Field(0.0, description="[m] to the attach pose as the console measured it before releasing: the arm's joints, the grasp, the base as localised, the perceived compartment")
+    estimated_error_m: float = Field(0.0, description="[m] to the attach pose as the console measured it before releasing: the arm's joints and the grasp against the seat as its close-range look saw it")
     estimated_error_deg: float = Field(0.0, description='[deg] likewise')
     tolerance_m: float = Field(0.003, description='the seating tolerance [m]')
     tolerance_deg: float = Field(1.0, description='the seating tolerance [deg]')
     correction: SeatCorrection | None = Field(None, description='the correction made before the lock')
     localised: BaseEstimate | None = Field(None, description='the base as localised at the seat')
+    seat_look: SeatLook | None = Field(None, description='the close-range look at the seat it measured with')
 
 
 class AuthOut(Record):

@@ -265,7 +265,7 @@ class SimLoop:
         return frame if self.camera_filter is None else self.camera_filter(frame)
 
     def render_close(self, noise: bool = True):
-        """One frame of the D435i in its close-range mode (424 x 240, depth from 0.105 m:
+        """One frame of the D435i in its close-range mode (480 x 270, depth from 0.12 m:
         :func:`twin.camera.close_range_camera`), rendered like :meth:`render_rgbd`; the
         fault filter sees it too."""
         import copy

@@ -11,7 +11,7 @@ against the arm itself:
 
 1. it backs the dam off the seat along the tool axis (:data:`LOOK_POSES_M`, a verified
    straight joint move) and takes one D435i frame in its close-range mode (depth from
-   0.105 m: :func:`twin.camera.close_range_camera`), corrected with the run's camera check;
+   0.12 m: :func:`twin.camera.close_range_camera`), corrected with the run's camera check;
 2. :func:`perception.seatfit.fit_seat` fits the seat plate's face and two of its edges in
    the camera frame; the camera's pose on the tool and the arm's measured joints through
    the kinematics put the seat in the arm's base frame (the base and the compartment's pose

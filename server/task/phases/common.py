@@ -36,7 +36,7 @@ def move_and_wait(ctx: PhaseContext, q, speed: float = MOVE_SPEED) -> JointMoveR
 def calibrated_frame(ctx: PhaseContext, close: bool = False):
     """A D435i frame corrected with this run's camera check (PERCEIVE's: the mounting and the
     depth bias and scale it measured hold for the run); uncorrected before PERCEIVE.
-    ``close``: in the camera's close-range mode (424 x 240, depth from 0.105 m)."""
+    ``close``: in the camera's close-range mode (480 x 270, depth from 0.12 m)."""
     from manway.perception.camcheck import Calibration, apply_calibration
     from manway.server.task.models import Phase
 

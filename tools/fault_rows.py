@@ -15,6 +15,27 @@ import sqlite3
 from pathlib import Path
 
 
+def attach_vs_truth(recs: list[dict]) -> dict | None:
+    """ATTACH's estimates beside the truth, over the trials that reached its look [mm]: where
+    INSERT ended (the truth; as the close-range look saw it; as the pose chain had it) and
+    once seated (the truth; the console's estimate)."""
+    rs = [r for r in recs if r.get("attach_estimate") and r.get("insert_attach_error_m") is not None]
+    if not rs:
+        return None
+
+    def mx(v):
+        return round(1000 * max(v), 2)
+
+    return {"trials": len(rs),
+            "insert_end_true_mm_max": mx([r["insert_attach_error_m"] for r in rs]),
+            "insert_end_seen_minus_true_mm_max": mx([abs(r["attach_estimate"]["insert_end_seen_m"]
+                                                         - r["insert_attach_error_m"]) for r in rs]),
+            "insert_end_pose_chain_minus_true_mm_max": mx([abs(r["attach_estimate"]["insert_end_pose_chain_m"]
+                                                               - r["insert_attach_error_m"]) for r in rs]),
+            "seated_true_mm_max": mx([r["attach_error_m"] for r in rs if r.get("dam_state") == "attached"] or [0.0]),
+            "seated_estimate_mm_max": mx([r["attach_estimate"]["seated_m"] for r in rs])}
+
+
 def rows(paths: list[Path]) -> dict:
     from manway.campaign.evaluate import fault_summary
     from manway.twin.stack import versions
@@ -30,7 +51,7 @@ def rows(paths: list[Path]) -> dict:
             raise SystemExit(f"{p}: trials of several faults {sorted(names)}; one fault per log")
         seated = [r["attach_error_m"] for r in recs if r.get("task_success") and r.get("attach_error_m") is not None]
         faults[names.pop()] = {**fault_summary(recs), "seated_error_mm_max": round(max(seated) * 1000, 2)
-                               if seated else None, "log": p.name}
+                               if seated else None, "attach_vs_truth": attach_vs_truth(recs), "log": p.name}
     return {"faults": faults, "versions": versions()}
 
 

@@ -136,3 +136,30 @@ def test_given_the_robots_actual_frame_the_policy_reaches_where_the_nominal_fram
         planner.set_base(ps.BASE_POSE_C)
     np.testing.assert_allclose(planner.core.checker.data.qpos[planner.core.checker.ids.base_qpos],
                                ps.PassageScene.nominal().base_pose_world())
+
+
+def test_the_rollout_runs_on_the_plant_model_and_goes_back_to_the_design(close_planner):
+    """set_plant: the policy rolled out against the as-built model INSERT verifies on, at the
+    verification's margin; through a measured 0.36 m man-way (opening shrunk further by its
+    2 sigma) the policy's own path touches the model and stops there, through the design's
+    and a measured 0.40 m one it reaches the target (the training's 15 mm on the plant model
+    stacked two margins), and None puts the design and the training's margin back."""
+    from manway.bench.insert_bench import plant_for
+    from manway.planning.trajectory import DEFAULT_MARGIN_M
+
+    planner, target = close_planner, ps.TARGET_SITE_C
+    ck = planner.core.checker
+    design = planner.rollout(target)
+    assert not design.collided and design.dists.min() < 0.003
+    try:
+        planner.set_plant(plant_for(0.36))
+        assert ck.plant is not None and ck.margin_m == DEFAULT_MARGIN_M
+        narrow = planner.rollout(target)
+        assert narrow.collided and narrow.dists.min() > 0.01
+        planner.set_plant(plant_for(0.40))
+        assert not planner.rollout(target).collided
+    finally:
+        planner.set_plant(None)
+    assert ck.plant is None and ck.margin_m == planner.core.cfg.margin_m
+    again = planner.rollout(target)
+    np.testing.assert_allclose(again.qs, design.qs)

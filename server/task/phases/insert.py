@@ -56,7 +56,10 @@ class Policy:
     (``planning.passage.BASE_POSE_C``): the goal-relative policy is given the target, its
     orientation and the opening in the robot's actual frame
     (:meth:`~planning.ppo_planner.PolicyPlanner.set_base`), and the path is verified with
-    the base at that estimate. Measured (``manway bench insert``, and
+    the base at that estimate. The policy's rollout, its fallbacks and the verification all
+    run on the run's plant model (the man-way as PERCEIVE measured it, the uncertainty
+    folded in: :meth:`~planning.ppo_planner.PolicyPlanner.set_plant`), never the design's
+    opening where a plant model is applied. Measured (``manway bench insert``, and
     ``tests/planning/test_ppo_planner.py``): so planned, the policy alone ends within 3 mm /
     1 deg for base offsets up to 10 mm across, 30 mm along its heading and 0.5 deg, and
     within a few mm (the final approach then closes it on the IK) without a collision up to

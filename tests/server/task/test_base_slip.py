@@ -46,7 +46,9 @@ def test_a_base_turn_after_pick_is_planned_for_and_the_segment_seated(client):
     assert t["state"] not in ("FAULT", "ESTOP"), t["fault_reason"]
     att = t["results"]["ATTACH"]
     assert att["locked"] and att["estimated_error_m"] <= c.ATTACH_TOL_M
+    # seated by the twin's truth (the seat's own lock reports it; the console's estimate is the look's)
     assert att["position_error_m"] <= c.ATTACH_TOL_M and att["angle_error_deg"] <= c.ATTACH_TOL_DEG
+    assert att["seat_look"]["points"] >= 2000  # measured against the seat as seen, not the pose chain
     assert client.get("/api/state").json()["dam_state"] == "attached"
     print(f"slip {turned:.3f} deg: localised {loc['offset_yaw_deg']:.3f} deg, {ins['method_used']}, planned "
           f"{ins['planned_tcp_error_m'] * 1000:.2f} mm; after INSERT {ins['attach_error_m'] * 1000:.2f} mm / "

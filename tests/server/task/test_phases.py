@@ -54,6 +54,11 @@ def test_pick_takes_the_dam_and_insert_checks_its_scene(console):
     out = attach(ctx)  # measured again at the seat; locked only within the seating tolerance
     assert out.locked and out.position_error_m <= c.ATTACH_TOL_M and out.angle_error_deg <= c.ATTACH_TOL_DEG
     assert out.estimated_error_m <= c.ATTACH_TOL_M and out.localised.fixes == 2 * FIXES  # fused: the base stood
+    # measured against the seat as the close-range look saw it: the plate's long edge, and
+    # INSERT's end as the twin has it within 2 mm (the pose chain alone is blind to the compartment's error)
+    look = out.seat_look
+    assert look is not None and look.points >= 2000 and {"+y", "-y"} & set(look.edges)
+    assert abs(look.measured_error_m - ins.attach_error_m) < 0.002
 
 
 def test_attach_refuses_without_the_dam_and_retract_goes_home(console):

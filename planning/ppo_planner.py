@@ -41,6 +41,9 @@ from manway.twin import constants as c
 from manway.twin.errors import InvalidInputError, PlanningError
 
 HANDOFF_RADIUS_M = 0.10
+# the rollout's margin on a plant model (PolicyPlanner.set_plant): the verification's 10 mm and
+# 2 mm for a re-localised base (2.5 sigma of the 40-fix mean, 0.8 mm)
+PLANT_ROLLOUT_MARGIN_M = 0.012
 
 
 @dataclass(frozen=True)
@@ -185,15 +188,16 @@ class PolicyPlanner:
         """Roll the policy out against the plant model ``plant`` (a
         :class:`twin.plant_model.PlantModel`: the front wall and man-way as this run measured
         them, the uncertainty folded in, as the verification has them); None: the design's.
-        The rollout stops where it would come within the verification's margin
-        (:data:`planning.trajectory.DEFAULT_MARGIN_M`, 10 mm) of that model, so that what it
-        rolls out is what the verification accepts: the training's 15 mm on a model already
-        made worse by 2 sigma stacked two margins (on the plant model of an as-built 0.40 m
-        man-way, 1 of 12 bench cells' targets planned). None: the design's geometry and the
+        The rollout stops where it would come within :data:`PLANT_ROLLOUT_MARGIN_M` of that
+        model: the verification's 10 mm (:data:`planning.trajectory.DEFAULT_MARGIN_M`) and
+        2 mm for the base's localisation noise, so that a later re-verification of the same
+        path from a fresh localisation (RETRACT's reversal, a resume) still passes (at 10 mm
+        exactly, one as-built 0.40 m trial's RETRACT found 9.98 mm). The training's 15 mm on a
+        model already made worse by 2 sigma stacked two margins (on the plant model of an
+        as-built 0.40 m man-way no target planned). None: the design's geometry and the
         training's margin again. Not re-entrant (as :meth:`set_base`)."""
         import mujoco
 
-        from manway.planning.trajectory import DEFAULT_MARGIN_M
         from manway.twin.model import lookup
 
         ck = self.core.checker
@@ -203,7 +207,7 @@ class PolicyPlanner:
                 ck.plant = None
             ck.set_margin(self.core.cfg.margin_m)
             return
-        ck.set_margin(DEFAULT_MARGIN_M)
+        ck.set_margin(PLANT_ROLLOUT_MARGIN_M)
         if self._design_boxes is None:
             m = ck.model
             self._design_boxes = [(name, m.geom_pos[g].copy(), m.geom_size[g].copy(), m.geom_quat[g].copy())

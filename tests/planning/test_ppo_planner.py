@@ -145,7 +145,7 @@ def test_the_rollout_runs_on_the_plant_model_and_goes_back_to_the_design(close_p
     and a measured 0.40 m one it reaches the target (the training's 15 mm on the plant model
     stacked two margins), and None puts the design and the training's margin back."""
     from manway.bench.insert_bench import plant_for
-    from manway.planning.trajectory import DEFAULT_MARGIN_M
+    from manway.planning.ppo_planner import PLANT_ROLLOUT_MARGIN_M
 
     planner, target = close_planner, ps.TARGET_SITE_C
     ck = planner.core.checker
@@ -153,7 +153,7 @@ def test_the_rollout_runs_on_the_plant_model_and_goes_back_to_the_design(close_p
     assert not design.collided and design.dists.min() < 0.003
     try:
         planner.set_plant(plant_for(0.36))
-        assert ck.plant is not None and ck.margin_m == DEFAULT_MARGIN_M
+        assert ck.plant is not None and ck.margin_m == PLANT_ROLLOUT_MARGIN_M
         narrow = planner.rollout(target)
         assert narrow.collided and narrow.dists.min() > 0.01
         planner.set_plant(plant_for(0.40))

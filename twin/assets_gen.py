@@ -173,7 +173,8 @@ def _seat_lines(seat: SeatPlace) -> list[str]:
     return [
         _box(f"seat_column{sfx}", (pos[0], pos[1], col_top / 2), (0.08, 0.08, col_top / 2)),
         f'      <body name="{c.BODY_SEAT}{sfx}" pos="{_f(*pos)}" quat="{_f(*q)}">',
-        f'        <geom name="seat_plate{sfx}" class="seat" type="box" pos="0 0 -0.02" size="0.17 0.14 0.02"/>',
+        f'        <geom name="seat_plate{sfx}" class="seat" type="box" pos="0 0 -0.02" '
+        f'size="{_f(*c.SEAT_PLATE_HALF_M, 0.02)}"/>',
         f'        <geom name="nozzle_mouth{sfx}" class="marking" type="cylinder" pos="0 0 0.0005" '
         'size="0.07 0.0005"/>' if sfx else
         '        <geom name="nozzle_mouth" class="marking" type="cylinder" pos="0 0 0.0005" size="0.07 0.0005"/>',

@@ -101,6 +101,7 @@ class Twin:
                         self.model.light_diffuse[self.ids.key_light].copy())
         self._camera: RGBDCamera | None = None
         self._guard_camera = None
+        self._close_camera = None
         self._intruder_mocap = int(self.model.body_mocapid[lookup(self.model, mujoco.mjtObj.mjOBJ_BODY, "intruder")])
         self._intruder_park = self.model.body_pos[lookup(self.model, mujoco.mjtObj.mjOBJ_BODY, "intruder")].copy()
         self._render_pool: ThreadPoolExecutor | None = None
@@ -531,12 +532,27 @@ class Twin:
             self._camera = self._render_thread().submit(RGBDCamera, self.model).result()
         return self._camera
 
+    def close_camera(self) -> RGBDCamera:
+        """The D435i in its close-range mode (:func:`twin.camera.close_range_camera`)."""
+        if self._close_camera is None:
+            from manway.twin.camera import close_range_camera
+
+            self._close_camera = self._render_thread().submit(close_range_camera, self.model).result()
+        return self._close_camera
+
     def render_rgbd(self, noise: bool = True, noise_scale: float = 1.0) -> RGBDFrame:
         """One D435i frame (colour 1280 x 720, depth 1280 x 720) of the current state.
         The caller must keep the twin still meanwhile (e.g. hold the simulation lock)."""
         cam = self.camera()
         rng = self.rng if noise else None
         return self._render_thread().submit(cam.render, self.data, rng, noise_scale).result()
+
+    def render_close(self, noise: bool = True) -> RGBDFrame:
+        """One D435i frame in its close-range mode (480 x 270 both streams, depth from 0.105
+        m: :func:`twin.camera.close_range_camera`) of the current state; as :meth:`render_rgbd`."""
+        cam = self.close_camera()
+        rng = self.rng if noise else None
+        return self._render_thread().submit(cam.render, self.data, rng).result()
 
     def guard_points(self) -> np.ndarray:
         """The self-filtered depth points ``(N, 3)`` [m] (world) of :class:`twin.camera.GuardCamera`."""
@@ -560,6 +576,9 @@ class Twin:
         if self._camera is not None:
             self._render_thread().submit(self._camera.close).result()
             self._camera = None
+        if self._close_camera is not None:
+            self._render_thread().submit(self._close_camera.close).result()
+            self._close_camera = None
         if self._render_pool is not None:
             self._render_pool.shutdown(wait=True)
             self._render_pool = None

@@ -56,7 +56,10 @@ class Policy:
     (``planning.passage.BASE_POSE_C``): the goal-relative policy is given the target, its
     orientation and the opening in the robot's actual frame
     (:meth:`~planning.ppo_planner.PolicyPlanner.set_base`), and the path is verified with
-    the base at that estimate. Measured (``manway bench insert``, and
+    the base at that estimate. The policy's rollout, its fallbacks and the verification all
+    run on the run's plant model (the man-way as PERCEIVE measured it, the uncertainty
+    folded in: :meth:`~planning.ppo_planner.PolicyPlanner.set_plant`), never the design's
+    opening where a plant model is applied. Measured (``manway bench insert``, and
     ``tests/planning/test_ppo_planner.py``): so planned, the policy alone ends within 3 mm /
     1 deg for base offsets up to 10 mm across, 30 mm along its heading and 0.5 deg, and
     within a few mm (the final approach then closes it on the IK) without a collision up to
@@ -234,6 +237,7 @@ class Policy:
             checker.set_base_pose(*base_w)  # verified where the robot believes it stands
             with self._lock:  # q0: the same pose within HOME_TOL_RAD; start exactly where the arm is
                 self.planner.set_base(base_c)
+                self.planner.set_plant(checker.plant)  # the rollout on the model it is verified on
                 try:
                     mo = plan_passage_motion(self.planner, checker, target, q_start=q0, speed=speed,
                                              accept_m=PLAN_TOL_M, accept_deg=PLAN_TOL_DEG)

@@ -27,11 +27,12 @@ browser:
 run: setup
 	$(VENV)/bin/manway serve
 
-# The whole suite; TEST_WORKERS=N runs it on N pytest-xdist processes (tests/conftest.py keeps
-# the tests that share a fixture on one worker and starts the long ones first). The default
-# stays serial: at -n 4 on this 2-core machine at load 13-18 the wall-clock-bound tests timed
-# out (#29's notes); the suite is CPU-bound (~1,100 CPU-s), so 2 cores halve it at best.
-TEST_WORKERS ?= 0
+# The whole suite on TEST_WORKERS pytest-xdist processes (tests/conftest.py keeps the tests that
+# share a fixture on one worker and starts the long ones first; 0 runs it serially). Two, one a
+# core: from a fresh clone at load 1-7 the suite took 13:00 on 2 workers against 18:29 serially;
+# at -n 4 and load 13-18 the wall-clock-bound tests timed out. The suite is CPU-bound
+# (~1,100 CPU-s), so more workers than cores buy nothing.
+TEST_WORKERS ?= 2
 test: setup browser
 	$(PY) -m pytest -n $(TEST_WORKERS)
 

@@ -15,8 +15,11 @@ from tests.server.conftest import AUTH, TOKEN, InProcessServer, client_for, err,
 def test_health_and_state(client):
     h = client.get("/api/health")
     assert h.status_code == 200
-    assert h.json() == {"status": "ok", "sim_running": True, "task_state": "IDLE", "alarms": [],
-                        "stop_line": None}  # the test consoles serve no stop line
+    body = h.json()
+    site = body.pop("site")
+    assert body == {"status": "ok", "sim_running": True, "task_state": "IDLE", "alarms": [],
+                    "stop_line": None}  # the test consoles serve no stop line
+    assert site["name"] == "testbed" and site["manway"] == "hot" and len(site["sha256"]) == 64
     s = client.get("/api/state").json()
     assert len(s["q"]) == 6 and s["dam_state"] == "on_stand" and s["task"]["state"] == "IDLE"
     assert client.get("/").status_code == 200

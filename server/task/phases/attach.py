@@ -41,6 +41,7 @@ CORRECT_SPEED = 0.05  # fraction of the velocity limits for the moves at the sea
 # verified): from 80-100 mm the camera sees the plate's long edge beside the dam and its short
 # end (measured: seatfit within 0.7 mm and 0.02 deg of the truth); from 65 mm the long edge only
 LOOK_POSES_M = ((0.08, 0.015), (0.08, 0.0), (0.065, 0.0))  # (back along the tool axis, across along its y)
+LOOK_FRAMES = 8  # still frames fused for the look (as PERCEIVE fuses 8 when single frames fail)
 TOOL_FROM_DAM_R = np.diag([1.0, -1.0, -1.0])  # the dam's axes in the tool frame as gripped (planning.pick)
 FLIP_Z = np.diag([-1.0, -1.0, 1.0])  # the dam's footprint is the same turned 180 deg about its normal
 
@@ -146,6 +147,7 @@ def look_at_seat(ctx: PhaseContext, comp: np.ndarray, base_w: np.ndarray, q_att:
     back-off [m] and the joints looked from; ``prior_arm`` (4 x 4) where the seat should be
     (:func:`chain_seat_arm`). Raises VerificationError (no verified way back) or
     NotFoundError (the seat not seen)."""
+    from manway.perception.fusion import fuse_depth
     from manway.perception.seatfit import fit_seat
     from manway.planning.ik_numeric import solve_ik_numeric
     from manway.server.task.phases.common import calibrated_frame
@@ -172,7 +174,10 @@ def look_at_seat(ctx: PhaseContext, comp: np.ndarray, base_w: np.ndarray, q_att:
     with ctx.sim.access() as twin:
         q_look = twin.state().q.copy()
         tcp_w = make_transform(*twin.tcp_pose())  # the tool where the kinematics put it: the camera's mount
-    frame = calibrated_frame(ctx, close=True)
+    # the per-pixel median of still frames: a single close-range frame under four times the
+    # data sheet's depth noise (the campaign's depth_noise fault) put the fitted face a few
+    # millimetres off while its own residual looked fine (the seat's lock did not engage)
+    frame = fuse_depth([calibrated_frame(ctx, close=True) for _ in range(LOOK_FRAMES)])
     arm_cam = tcp_pose(q_look[None])[0] @ np.linalg.inv(tcp_w) @ frame.t_world_depth
     fit = fit_seat(frame.point_cloud("camera"), frame.k_depth, np.linalg.inv(arm_cam) @ prior_arm)
     return arm_cam @ fit.t_cam_seat, fit, back, q_look

@@ -374,7 +374,8 @@ class RunLog:
 
     def runs(self) -> list[dict]:
         """One summary per run: id, start and end time, its outcome (the first terminal
-        state it reached, which nothing later rewrites) or, while it is open, its last state."""
+        state it reached, which nothing later rewrites) or, while it is open, its last state;
+        the site it ran at and the station (and client) whose command started it."""
         marks = ",".join("?" * len(TERMINAL))
         spans = self._query("SELECT run_id, MIN(ts), MAX(ts), COUNT(*) FROM log WHERE run_id IS NOT NULL "
                             "GROUP BY run_id ORDER BY run_id")
@@ -384,11 +385,20 @@ class RunLog:
         latest = dict(self._query(
             "SELECT run_id, payload FROM log WHERE id IN (SELECT MAX(id) FROM log WHERE kind = 'state' "
             "AND run_id IS NOT NULL GROUP BY run_id)"))
+        sites = {r[0]: r[1:] for r in self._query(
+            "SELECT run_id, json_extract(payload, '$.name'), json_extract(payload, '$.manway') FROM log "
+            "WHERE id IN (SELECT MIN(id) FROM log WHERE kind = 'event' AND name = 'site' AND run_id IS NOT NULL "
+            "GROUP BY run_id)")}
+        starters = {r[0]: r[1:] for r in self._query(  # who started it: its first transition's actor
+            "SELECT run_id, json_extract(payload, '$.by.station'), json_extract(payload, '$.by.client') FROM log "
+            "WHERE id IN (SELECT MIN(id) FROM log WHERE kind = 'state' AND run_id IS NOT NULL GROUP BY run_id)")}
         out = []
         for rid, t0, t1, n in spans:
             last = _loads(final.get(rid) or latest.get(rid) or "{}", f"run {rid}")
+            site, by = sites.get(rid, (None, None)), starters.get(rid, (None, None))
             out.append({"run_id": rid, "started": t0, "ended": t1, "rows": n,
-                        "last_state": last.get("to"), "reason": last.get("reason")})
+                        "last_state": last.get("to"), "reason": last.get("reason"),
+                        "site": site[0], "manway": site[1], "station": by[0], "client": by[1]})
         return out
 
     def count(self) -> dict[str, int]:

@@ -151,6 +151,7 @@ function onKey(ev) {
   estop(which);
 }
 window.addEventListener("keydown", onKey, true);
+window.manwayOnKey = onKey; // the runs view's report frame catches the stop keys with it
 
 // --- telemetry: the link, the robot, the task's state -------------------------------------
 let ws = null;

@@ -175,14 +175,31 @@ class AsyncClient:
         return await self.send(call("navigate_to", m.NavigationGoto(goal=goal), key=idempotency_key))
 
     # --- the record -----------------------------------------------------------------------------------
-    async def runs(self) -> list[m.RunSummary]:
-        return await self.send(call("runs"))
+    async def runs(self, outcome: str | None = None, since: float | None = None, until: float | None = None,
+             site: str | None = None, station: str | None = None) -> list[m.RunSummary]:
+        """The runs matching every filter given (outcome: DONE, FAULT, ESTOP, INTERRUPTED or
+        OPEN; since/until: started within, Unix time [s]; the site's name; the starting station)."""
+        return await self.send(call("runs", outcome=outcome, since=since, until=until, site=site, station=station))
 
     async def run(self, run_id: int) -> m.RunOut:
         return await self.send(call("run", path={"run_id": run_id}))
 
     async def run_trajectory(self, run_id: int) -> m.RunTrajectory:
         return await self.send(call("run_trajectory", path={"run_id": run_id}))
+
+    async def run_timeline(self, run_id: int) -> m.RunTimeline:
+        return await self.send(call("run_timeline", path={"run_id": run_id}))
+
+    async def run_report(self, run_id: int) -> m.RunReport:
+        return await self.send(call("run_report", path={"run_id": run_id}))
+
+    async def run_report_html(self, run_id: int) -> bytes:
+        """The run's printable report page (HTML, UTF-8)."""
+        return await self.send(call("run_report_html", path={"run_id": run_id}))
+
+    async def run_report_pdf(self, run_id: int) -> bytes:
+        """The run's report as an A4 PDF."""
+        return await self.send(call("run_report_pdf", path={"run_id": run_id}))
 
     async def log(self, after: int = 0, limit: int = 100, kind: str | None = None) -> list[m.LogRowOut]:
         return await self.send(call("log", after=after, limit=limit, kind=kind))
@@ -208,6 +225,13 @@ class AsyncClient:
 
     async def viewer(self) -> m.ViewerOut:
         return await self.send(call("viewer"))
+
+    async def replay(self, run_id: int, sample: int) -> m.ReplayOut:
+        """Show run ``run_id``'s robot at trajectory ``sample`` in the 3D view (labelled REPLAY)."""
+        return await self.send(call("replay", m.ReplayIn(sample=sample), path={"run_id": run_id}))
+
+    async def replay_end(self) -> m.ReplayOut:
+        return await self.send(call("replay_end"))
 
     async def camera_color(self) -> bytes:
         return await self.send(call("camera_color"))

@@ -453,6 +453,13 @@ class FallbackTry(Record):
     planning_s: float = Field(description='wall time it took [s]')
 
 
+class Figure(Record):
+    phase: str
+    label: str
+    value: float = Field(description='in ``unit``')
+    unit: str
+
+
 class FloorCheck(Record):
     """The depth image against the floor, seen from the camera's kinematic pose: depth bias, scale and
     tilt (one record: the API's and the run log's, :mod:`twin.records`). ``consistent``: bias, scale
@@ -567,6 +574,16 @@ class Hold(Record):
     summary: str
     details: HoldDetails = Field(default_factory=HoldDetails, description='what the decision is made on')
     since: float | None = Field(None, description='when the hold began (Unix time [s])')
+
+
+class HoldLine(Record):
+    ts: float = Field(description='when the run stopped at the hold (Unix time [s])')
+    point: str = Field(description='after_perceive or before_insert')
+    summary: str = Field(description='what the hold panel said')
+    decision: str | None = Field(description='approve or refuse; null: no decision in this run')
+    reason: str | None = Field(description="the operator's reason, as logged")
+    decided_ts: float | None
+    by: str | None = Field(description='the station that decided (and its client)')
 
 
 class Holds(Record):
@@ -992,6 +1009,13 @@ class PhaseFailure(Record):
     wall_s: float = Field(description='wall time until it failed [s]')
 
 
+class PhaseLine(Record):
+    phase: str
+    ok: bool = Field(description='the phase finished (false: it failed, ``error`` says why)')
+    wall_s: float | None = Field(description='wall time of the phase [s]')
+    error: str | None
+
+
 class Segment(Record):
     duration_s: float
     points: int = Field(description='configurations of the verified segment')
@@ -1079,6 +1103,28 @@ class RecoveryDone(Record):
     verify_margin_m: float | None = Field(None, description='the safety margin its verifications kept [m]')
 
 
+class RecoveryLine(Record):
+    ts: float
+    action: str
+    ok: bool | None = Field(description='null: no result logged for it')
+    detail: str
+    by: str | None
+
+
+class ReplayIn(Body):
+    sample: Annotated[int, Field(ge=0, le=10000000)] = Field(description='the trajectory sample to show (GET /api/runs/{id}/timeline)')
+
+
+class ReplayOut(Record):
+    """What the 3D view replays now (``run_id`` null: only the live robot)."""
+
+    run_id: int | None
+    sample: int | None
+    t_s: float | None = Field(description="the sample's replay time [s]")
+    phase: str | None
+    tcp_w_m: Annotated[list[float], Field(min_length=3, max_length=3)] | None = Field(description='the replayed TCP, in W [m]')
+
+
 class ReversedPath(Record):
     points: int = Field(description='configurations of the reversed INSERT path')
     leave_points: int = Field(description='of which the first, checked without the released dam and no margin')
@@ -1148,6 +1194,46 @@ class RunOut(Record):
     commands: list[CommandRow]
 
 
+class StopLine(Record):
+    ts: float
+    kind: str = Field(description='estop, abort, link_lost or a state (FAULT, STOPPED)')
+    detail: str
+    by: str | None
+
+
+class VerificationHead(Record):
+    """The log's signed head and check at the time of the report (``GET /api/log/head``)."""
+
+    rows: int
+    head_hash: str
+    time: float
+    signature: str
+    chain_ok: bool = Field(description='the whole log passed its keyed hash-chain check')
+    reason: str | None
+    first_row: int = Field(description="this run's first log row id")
+    last_row: int = Field(description="this run's last log row id")
+
+
+class RunReport(Record):
+    """One past run, as its report shows it."""
+
+    run_id: int
+    outcome: Literal['DONE', 'FAULT', 'ESTOP', 'INTERRUPTED', 'OPEN'] = Field(description="the run's first terminal state (OPEN while it runs)")
+    outcome_reason: str | None
+    started: float = Field(description='Unix time [s]')
+    ended: float = Field(description='Unix time [s]')
+    duration_s: float
+    site: str | None = Field(description="the site's name and man-way")
+    site_sha256: str | None
+    started_by: str | None = Field(description='the station (and client) whose command started the run')
+    phases: list[PhaseLine]
+    holds: list[HoldLine]
+    stops: list[StopLine]
+    recoveries: list[RecoveryLine]
+    figures: list[Figure]
+    head: VerificationHead
+
+
 class RunSummary(Record):
     run_id: int
     started: float = Field(description='first log row of the run (Unix time [s])')
@@ -1155,6 +1241,26 @@ class RunSummary(Record):
     rows: int = Field(description='log rows of the run')
     last_state: TaskState | Literal['INTERRUPTED'] | None = Field(description="the run's outcome: its first terminal state (DONE, FAULT, ESTOP, never rewritten by what came after; INTERRUPTED when the service stopped during it), else its last state")
     reason: str | None = Field(description='the reason given with that state')
+    site: str | None = Field(None, description='the site the run ran at (its name; null: logged before sites)')
+    manway: str | None = Field(None, description="the site's man-way the run worked on")
+    station: str | None = Field(None, description='the station whose command started the run')
+    client: str | None = Field(None, description="that station's client: page, script or service")
+
+
+class TimelineMark(Record):
+    sample: int = Field(description='the trajectory sample it is drawn at')
+    t_s: float = Field(description='replay time of that sample [s]')
+    kind: Literal['phase', 'hold', 'decision', 'stop', 'fault', 'recovery', 'end']
+    label: str
+
+
+class RunTimeline(Record):
+    """A run's replay axis: its samples' times from 0 and the events on them."""
+
+    run_id: int
+    t_s: list[float] = Field(description="each sample's replay time [s]: simulated time from the run's first sample, never going back")
+    phases: list[str] = Field(description="each sample's phase")
+    marks: list[TimelineMark]
 
 
 class TrajectorySample(Record):

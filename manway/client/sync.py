@@ -173,14 +173,31 @@ class Client:
         return self.send(call("navigate_to", m.NavigationGoto(goal=goal), key=idempotency_key))
 
     # --- the record -----------------------------------------------------------------------------------
-    def runs(self) -> list[m.RunSummary]:
-        return self.send(call("runs"))
+    def runs(self, outcome: str | None = None, since: float | None = None, until: float | None = None,
+             site: str | None = None, station: str | None = None) -> list[m.RunSummary]:
+        """The runs matching every filter given (outcome: DONE, FAULT, ESTOP, INTERRUPTED or
+        OPEN; since/until: started within, Unix time [s]; the site's name; the starting station)."""
+        return self.send(call("runs", outcome=outcome, since=since, until=until, site=site, station=station))
 
     def run(self, run_id: int) -> m.RunOut:
         return self.send(call("run", path={"run_id": run_id}))
 
     def run_trajectory(self, run_id: int) -> m.RunTrajectory:
         return self.send(call("run_trajectory", path={"run_id": run_id}))
+
+    def run_timeline(self, run_id: int) -> m.RunTimeline:
+        return self.send(call("run_timeline", path={"run_id": run_id}))
+
+    def run_report(self, run_id: int) -> m.RunReport:
+        return self.send(call("run_report", path={"run_id": run_id}))
+
+    def run_report_html(self, run_id: int) -> bytes:
+        """The run's printable report page (HTML, UTF-8)."""
+        return self.send(call("run_report_html", path={"run_id": run_id}))
+
+    def run_report_pdf(self, run_id: int) -> bytes:
+        """The run's report as an A4 PDF."""
+        return self.send(call("run_report_pdf", path={"run_id": run_id}))
 
     def log(self, after: int = 0, limit: int = 100, kind: str | None = None) -> list[m.LogRowOut]:
         return self.send(call("log", after=after, limit=limit, kind=kind))
@@ -206,6 +223,13 @@ class Client:
 
     def viewer(self) -> m.ViewerOut:
         return self.send(call("viewer"))
+
+    def replay(self, run_id: int, sample: int) -> m.ReplayOut:
+        """Show run ``run_id``'s robot at trajectory ``sample`` in the 3D view (labelled REPLAY)."""
+        return self.send(call("replay", m.ReplayIn(sample=sample), path={"run_id": run_id}))
+
+    def replay_end(self) -> m.ReplayOut:
+        return self.send(call("replay_end"))
 
     def camera_color(self) -> bytes:
         return self.send(call("camera_color"))

@@ -53,6 +53,8 @@ from manway.server.task.models import (  # noqa: F401  (re-exported: the API's r
     Vector3,
     n_array,
 )
+from manway.server.task.replay import RunTimeline, TimelineMark  # noqa: F401  (re-exported)
+from manway.server.task.run_report import RunReport  # noqa: F401  (re-exported)
 from manway.twin.constants import MIN_SPEED_FRACTION as MIN_SPEED  # slower asks for ~1/speed path samples
 
 
@@ -277,6 +279,10 @@ class RunSummary(BaseModel):
         description="the run's outcome: its first terminal state (DONE, FAULT, ESTOP, never rewritten by what came "
                     "after; INTERRUPTED when the service stopped during it), else its last state")
     reason: str | None = Field(description="the reason given with that state")
+    site: str | None = Field(None, description="the site the run ran at (its name; null: logged before sites)")
+    manway: str | None = Field(None, description="the site's man-way the run worked on")
+    station: str | None = Field(None, description="the station whose command started the run")
+    client: str | None = Field(None, description="that station's client: page, script or service")
 
 
 class PhaseFailure(BaseModel):
@@ -408,3 +414,18 @@ class ErrorOut(BaseModel):
     errors: list[FieldError] = Field(default_factory=list, description="validation errors: each field's problem")
     task_state: TaskState | None = Field(None, description="(409) the task's state when it was refused")
     in_command: Station | None = Field(None, description="(409) the station holding command then (null: nobody)")
+
+
+class ReplayIn(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    sample: int = Field(ge=0, le=10_000_000, description="the trajectory sample to show (GET /api/runs/{id}/timeline)")
+
+
+class ReplayOut(BaseModel):
+    """What the 3D view replays now (``run_id`` null: only the live robot)."""
+
+    run_id: int | None
+    sample: int | None
+    t_s: float | None = Field(description="the sample's replay time [s]")
+    phase: str | None
+    tcp_w_m: Vector3 | None = Field(description="the replayed TCP, in W [m]")

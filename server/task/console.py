@@ -20,7 +20,7 @@ import numpy as np
 from pydantic import ValidationError
 
 from manway.server import actor, memory
-from manway.server.runlog import RunLog
+from manway.server.runlog import TERMINAL, RunLog
 from manway.server.settings import Settings
 from manway.server.task import table4
 from manway.server.task.alarms import AlarmList
@@ -60,6 +60,8 @@ from manway.server.task.models import (
 from manway.server.task.motion import Motion
 from manway.server.task.phases import HANDLERS
 from manway.server.task.recorder import TrajectoryRecorder, from_payload, to_payload
+from manway.server.task.replay import Moment, RunTimeline, moment, timeline
+from manway.server.task.run_report import RunReport, build_report
 from manway.server.task.sim import SimLoop
 from manway.server.task.watchdogs import DropWatch, ManwayGuard
 from manway.twin import constants as c
@@ -365,8 +367,38 @@ class Console:
             "events": events,
         }
 
-    def runs(self) -> list[dict]:
-        return self.log.runs()
+    def runs(self, outcome: str | None = None, since: float | None = None, until: float | None = None,
+             site: str | None = None, station: str | None = None) -> list[dict]:
+        """The runs, those that match every filter given: the outcome (a terminal state, or
+        OPEN for a run not ended), started within [``since``, ``until``] (Unix time [s]),
+        the site's name, the station that started it."""
+        out = []
+        for r in self.log.runs():
+            ended = r["last_state"] in TERMINAL
+            if outcome is not None and (r["last_state"] if ended else "OPEN") != outcome:
+                continue
+            if (since is not None and r["started"] < since) or (until is not None and r["started"] > until):
+                continue
+            if (site is not None and r["site"] != site) or (station is not None and r["station"] != station):
+                continue
+            out.append(r)
+        return out
+
+    def run_report(self, run_id: int) -> RunReport:
+        """The run's report (server/task/run_report.py): NotFoundError when there is no such run."""
+        rows = self.log.rows(run_id=run_id, limit=1_000_000)
+        if not rows:
+            raise NotFoundError(f"no run with id {run_id}")
+        return build_report(run_id, rows, self.log.head(), self.log.verify())
+
+    def run_timeline(self, run_id: int) -> RunTimeline:
+        """The run's replay axis with its events marked (server/task/replay.py)."""
+        traj = self.run_trajectory(run_id)
+        return timeline(traj, self.log.rows(run_id=run_id, limit=1_000_000))
+
+    def replay_moment(self, run_id: int, sample: int) -> Moment:
+        """The run's robot at one trajectory sample (what the 3D view replays)."""
+        return moment(self.run_trajectory(run_id), sample)
 
     def run(self, run_id: int) -> dict:
         rows = self.log.rows(run_id=run_id, limit=100_000)

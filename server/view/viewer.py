@@ -29,6 +29,7 @@ import viser
 
 from manway.server import thirdparty
 from manway.server.task.sim import SimLoop
+from manway.server.view.palette import view_rgb
 
 LAYERS = ("robot", "compartment", "dam", "depth cloud", "model before ICP", "model after ICP",
           "IRM heat map", "planned path", "executed path", "clearance", "plant model")
@@ -113,6 +114,9 @@ class TwinViewer:
         self._layer_nodes: dict[str, list] = {name: [] for name in LAYERS}
         self._toggles: dict[str, viser.GuiCheckboxHandle] = {}
         self.ticks = 0
+        self._ghost: dict[int, viser.FrameHandle] | None = None  # the replayed robot's frames, built on first use
+        self.replaying: tuple[int, float] | None = None  # (run id, t [s]) of the replay shown
+        self._replay_nodes: list = []
         self._build()
 
     @property
@@ -213,9 +217,12 @@ class TwinViewer:
         body = m.geom_bodyid[g]
         return not any(m.geom_bodyid[k] == body and m.geom_group[k] == 2 for k in range(m.ngeom))
 
-    def _add_geom(self, name: str, m: mujoco.MjModel, g: int) -> None:
+    def _add_geom(self, name: str, m: mujoco.MjModel, g: int, color: tuple[int, int, int] | None = None,
+                  opacity: float | None = None) -> None:
         scene = self.server.scene
-        color, alpha = _rgb(m, g)
+        own, alpha = _rgb(m, g)
+        color = color or own
+        alpha = alpha if opacity is None else opacity
         kw = dict(position=m.geom_pos[g], wxyz=m.geom_quat[g], opacity=None if alpha >= 1 else alpha,
                   cast_shadow=False, receive_shadow=False)
         size = m.geom_size[g]
@@ -384,6 +391,55 @@ class TwinViewer:
             node.visible = self._toggles["plant model"].value
         self._layer_nodes["plant model"] = nodes
         return text
+
+    # --- a past run, replayed ---------------------------------------------------------
+    def show_replay(self, run_id: int, t_s: float, qpos: dict[str, np.ndarray], tcp_w: np.ndarray,
+                    path_w: np.ndarray) -> None:
+        """A past run's robot at one moment beside the live one: a translucent violet copy
+        of the robot's bodies (posed from that moment's base and joints, ``qpos``: ``base``
+        (3,) [m, m, rad] and ``arm`` (6,) [rad]), its TCP and TCP path, and a label
+        "REPLAY run N" by it, under ``/replay`` (never the live frames)."""
+        m = self.sim.twin.model
+        ids = self.sim.twin.ids
+        if self._ghost is None:
+            self._ghost_data = mujoco.MjData(m)
+            self._ghost = {}
+            for b in self._frames:
+                if _layer_of(m, b, m.body_rootid[m.body("base").id], ids.dam_body) != "robot":
+                    continue
+                name = f"/replay/robot/{m.body(b).name}"
+                self._ghost[b] = self.server.scene.add_frame(name, show_axes=False)
+                for g in range(m.ngeom):
+                    if m.geom_bodyid[g] == b and m.geom_group[g] in VISIBLE_GROUPS and self._visual(m, g) \
+                            and m.geom_type[g] != mujoco.mjtGeom.mjGEOM_PLANE:
+                        self._add_geom(f"{name}/g{g}", m, g, color=view_rgb("replay"), opacity=0.45)
+        d = self._ghost_data
+        d.qpos[ids.base_qpos] = np.asarray(qpos["base"], float)
+        d.qpos[ids.arm_qpos] = np.asarray(qpos["arm"], float)
+        mujoco.mj_kinematics(m, d)
+        scene = self.server.scene
+        color = view_rgb("replay")
+        with self.server.atomic():
+            for b, frame in self._ghost.items():
+                frame.position, frame.wxyz, frame.visible = d.xpos[b].copy(), d.xquat[b].copy(), True
+            nodes = [scene.add_icosphere("/replay/tcp", radius=0.03, color=color, position=np.asarray(tcp_w, float)),
+                     scene.add_label("/replay/label", f"REPLAY run {run_id} · t = {t_s:.1f} s",
+                                     position=np.asarray(tcp_w, float) + [0.0, 0.0, 0.25])]
+            p = np.asarray(path_w, np.float32).reshape(-1, 3)
+            if len(p) >= 2:
+                nodes.append(scene.add_line_segments("/replay/path", np.stack([p[:-1], p[1:]], 1), colors=color,
+                                                     thickness=0.004))
+        self._replay_nodes = nodes  # same names: viser replaced the last moment's
+        self.replaying = (run_id, t_s)
+
+    def clear_replay(self) -> None:
+        """Back to the live robot alone."""
+        for node in self._replay_nodes:
+            node.remove()
+        self._replay_nodes = []
+        for frame in (self._ghost or {}).values():
+            frame.visible = False
+        self.replaying = None
 
     # --- thread -----------------------------------------------------------------------
     def start(self) -> None:

@@ -1,13 +1,16 @@
-"""The record: runs, the run log, its chain's check and signed head, and the console's metrics."""
+"""The record: runs (filtered), their replay axis and report, the run log, its chain's
+check and signed head, and the console's metrics."""
 
 from __future__ import annotations
 
 from typing import Annotated, Literal
 
 from fastapi import APIRouter, Path, Query
+from fastapi.responses import HTMLResponse, Response
 
 from manway.server.api import schemas as s
 from manway.server.api.deps import READ, READ_ERRORS, Idem, Svc, errors
+from manway.server.view.report_render import report_html, report_pdf
 
 router = APIRouter(prefix="/api", tags=["history"], dependencies=READ, responses=READ_ERRORS)
 
@@ -16,11 +19,22 @@ RunId = Annotated[int, Path(ge=1, le=ROW_ID_MAX)]
 Hex64 = Annotated[str, Query(pattern="^[0-9a-f]{64}$")]
 
 
+Outcome = Literal["DONE", "FAULT", "ESTOP", "INTERRUPTED", "OPEN"]
+Time = Annotated[float | None, Query(ge=0, le=1e11, allow_inf_nan=False)]
+Name = Annotated[str | None, Query(min_length=1, max_length=80)]
+PDF = {200: {"content": {"application/pdf": {"schema": {"type": "string", "format": "binary"}}}}}
+
+
 @router.get("/runs", response_model=list[s.RunSummary])
-def get_runs(svc: Svc) -> list:
-    """Every run in the log: when it started and ended, and how it ended (its first terminal
-    state, never rewritten; ``INTERRUPTED`` when the service stopped during it)."""
-    return svc.runs()
+def get_runs(svc: Svc, outcome: Annotated[Outcome | None, Query(description="OPEN: not ended")] = None,
+             since: Annotated[Time, Query(description="started at or after (Unix time [s])")] = None,
+             until: Annotated[Time, Query(description="started at or before (Unix time [s])")] = None,
+             site: Annotated[Name, Query(description="the site's name")] = None,
+             station: Annotated[Name, Query(description="the station that started it")] = None) -> list:
+    """The runs in the log, those matching every filter given: when each started and ended,
+    how it ended (its first terminal state, never rewritten; ``INTERRUPTED`` when the
+    service stopped during it), its site and the station that started it."""
+    return svc.runs(outcome, since, until, site, station)
 
 
 @router.get("/runs/{run_id}", response_model=s.RunOut, responses=errors(404))
@@ -35,6 +49,36 @@ def get_run_trajectory(run_id: RunId, svc: Svc) -> s.RunTrajectory:
     """What the robot did in a run, sampled every 50 ms of simulated time while its phases
     ran: time, joints, TCP and base (404 when there is no such run)."""
     return svc.run_trajectory(run_id)
+
+
+@router.get("/runs/{run_id}/timeline", response_model=s.RunTimeline, responses=errors(404))
+def get_run_timeline(run_id: RunId, svc: Svc) -> s.RunTimeline:
+    """The run's replay axis: each trajectory sample's time from 0 and phase, and the run's
+    events (phases, holds and decisions, stops, faults, recoveries) placed on it."""
+    return svc.run_timeline(run_id)
+
+
+@router.get("/runs/{run_id}/report", response_class=HTMLResponse, responses={**errors(404), 200: {
+    "content": {"text/html": {"schema": {"type": "string", "format": "binary"}}}}})
+def get_run_report(run_id: RunId, svc: Svc) -> HTMLResponse:
+    """The run's report as a printable HTML page: outcome, who started it, the site, phases,
+    figures (seating error, clearance, times), holds and decisions, stops, recoveries, and
+    the log's signed head and chain check now."""
+    return HTMLResponse(report_html(svc.run_report(run_id)), headers={"Cache-Control": "no-store"})
+
+
+@router.get("/runs/{run_id}/report.json", response_model=s.RunReport, responses=errors(404))
+def get_run_report_json(run_id: RunId, svc: Svc) -> s.RunReport:
+    """The run's report's content (what the HTML and the PDF lay out)."""
+    return svc.run_report(run_id)
+
+
+@router.get("/runs/{run_id}/report.pdf", response_class=Response, responses={**errors(404), **PDF})
+def get_run_report_pdf(run_id: RunId, svc: Svc) -> Response:
+    """The run's report as an A4 PDF (its document info names the run and its outcome)."""
+    return Response(report_pdf(svc.run_report(run_id)), media_type="application/pdf",
+                    headers={"Content-Disposition": f'attachment; filename="manway-run-{run_id}.pdf"',
+                             "Cache-Control": "no-store"})
 
 
 @router.get("/log", response_model=list[s.LogRowOut])

@@ -153,3 +153,22 @@ def test_the_plant_model_is_drawn_over_the_design_in_grey_and_says_where_they_di
     prior = viewer.show_plant(PlantModel.design_prior(comp), planar(*comp))
     assert prior.startswith(f"design Ø{c.MANWAY_DIAMETER_M:.2f} m (not measured)")
     assert len(viewer._layer_nodes["plant model"]) == 3  # the design and the collision model, the label
+
+
+def test_a_replayed_robot_is_posed_from_its_sample_apart_from_the_live_one(viewer):
+    twin = viewer.sim.twin
+    m, b6 = twin.model, twin.model.body("link_6").id
+    live = np.array(viewer._frames[b6].position)
+    q = twin.state().q + np.array([0.6, -0.2, 0, 0, 0, 0])
+    base = twin.base_pose() + np.array([-0.5, 0.3, 0.4])
+    viewer.show_replay(3, 12.5, {"base": base, "arm": q}, np.array([1.0, 0.0, 1.0]), np.zeros((4, 3)))
+    ghost = viewer._ghost
+    assert set(ghost) <= set(viewer._frames) and m.body("link_6").id in ghost and m.body("dam").id not in ghost
+    assert np.allclose(np.array(ghost[m.body("base").id].position)[:2], base[:2], atol=1e-6)
+    moved = np.array(ghost[b6].position)
+    assert np.linalg.norm(moved - live) > 0.3  # posed from the sample, not from the live robot
+    np.testing.assert_allclose(np.array(viewer._frames[b6].position), live)  # the live robot untouched
+    assert viewer.replaying == (3, 12.5)
+    assert any(getattr(n, "text", "").startswith("REPLAY run 3") for n in viewer._replay_nodes)
+    viewer.clear_replay()
+    assert viewer.replaying is None and not any(f.visible for f in ghost.values()) and viewer._replay_nodes == []

@@ -695,9 +695,10 @@ function refreshCamera(force) {
   if (S.camBusy || (!force && now - S.camAt < 2000)) return;
   S.camBusy = true; S.camAt = now;
   const s = Date.now();
-  let left = 2;
+  let left = 3;
   const done = () => { if (--left === 0) { S.camBusy = false; $("cam-age").textContent = `at ${F.clock(serverNow())}`; } };
-  for (const [id, url] of [["cam-color", "/api/camera/color.jpg"], ["cam-depth", "/api/camera/depth.png"]]) {
+  for (const [id, url] of [["cam-color", "/api/camera/color.jpg"], ["cam-depth", "/api/camera/depth.png"],
+    ["overview-img", "/api/camera/overview.jpg"]]) {  // the overview inset: the robot in the cell from above
     const img = $(id);
     img.onload = done; img.onerror = done;
     img.src = `${url}?t=${s}`;

@@ -241,3 +241,6 @@ class AsyncClient:
 
     async def camera_perceived(self) -> bytes:
         return await self.send(call("camera_perceived"))
+
+    async def camera_overview(self) -> bytes:
+        return await self.send(call("camera_overview"))

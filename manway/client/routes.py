@@ -113,4 +113,5 @@ ROUTES: dict[str, Route] = {
     "camera_color": _get("/api/camera/color.jpg", bytes, media="image/jpeg"),
     "camera_depth": _get("/api/camera/depth.png", bytes, media="image/png"),
     "camera_perceived": _get("/api/camera/perceived.jpg", bytes, media="image/jpeg"),
+    "camera_overview": _get("/api/camera/overview.jpg", bytes, media="image/jpeg"),
 }

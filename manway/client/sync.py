@@ -239,3 +239,6 @@ class Client:
 
     def camera_perceived(self) -> bytes:
         return self.send(call("camera_perceived"))
+
+    def camera_overview(self) -> bytes:
+        return self.send(call("camera_overview"))

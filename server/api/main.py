@@ -26,6 +26,7 @@ from manway.server.settings import Settings
 from manway.server.task.components import load_components
 from manway.server.task.console import Console
 from manway.server.view.camera import CameraImages
+from manway.server.view.overview import OverviewImages
 from manway.static import STATIC_DIR
 
 STATIC = STATIC_DIR  # the page, found through its package (installed or in a checkout)
@@ -61,6 +62,7 @@ def create_app(settings: Settings | None = None, handlers=None) -> FastAPI:
         app.state.event_signal = EventSignal(asyncio.get_running_loop())
         console.listeners.append(app.state.event_signal.notify)
         app.state.camera = CameraImages(console.sim)
+        app.state.overview = OverviewImages(console.sim)
         app.state.broadcaster = Broadcaster(console, settings.telemetry_hz)
         app.state.broadcaster.start()
         app.state.viewer = None
@@ -80,6 +82,7 @@ def create_app(settings: Settings | None = None, handlers=None) -> FastAPI:
                 app.state.viewer_feed.stop()
                 app.state.viewer.stop()
             await app.state.broadcaster.stop()
+            app.state.overview.close()
             console.close()
             if console.stop_line is not None:
                 console.stop_line.close()

@@ -80,8 +80,9 @@ def timeline(traj: RunTrajectory, rows: list[LogRow]) -> RunTimeline:
                 reason = r.payload.get("reason")
                 mark(end, kind, f"{to}: {reason}" if reason else to)
         elif r.kind == "event" and r.name in ("decision", "recovery"):
-            what = (f"{r.payload.get('decision')} ({r.payload.get('point')})" if r.name == "decision"
-                    else f"recovery: {r.payload.get('action')}")
+            why = r.payload.get("reason") if r.name == "decision" else None
+            what = (f"{r.payload.get('decision')} ({r.payload.get('point')})" + (f": {why}" if why else "")
+                    if r.name == "decision" else f"recovery: {r.payload.get('action')}")
             end = cursor
             while end + 1 < n and phases[end + 1] == phases[cursor]:
                 end += 1

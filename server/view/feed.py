@@ -7,8 +7,10 @@
 - the hold before INSERT: the verified path the operator is asked to approve;
 - while the arm is near the man-way: the executed TCP path as it happens, and the man-way
   clearance (:class:`server.task.clearance.ClearanceWatch`, the console's) by the tool;
-- each phase: the camera framed on it (the cell, the stand, the man-way) and its layers
-  shown, the others hidden; a new scene or a new run clears every layer of the last.
+- each phase: the camera framed on it (the cell, the stand, the man-way: fitted around the
+  robot, :mod:`server.view.framing`) and its layers shown, the others hidden; the camera
+  re-fitted when the robot nears the view's edge, and back on the robot at DONE, IDLE and a
+  new scene; a new scene or a new run clears every layer of the last.
 
 Work runs on the feed's own thread; listeners must return at once. Nothing here queries
 the motion's collision checker (it is not thread-safe: sharing it once made INSERT's
@@ -41,6 +43,7 @@ class ViewerFeed:
         self._model_pts: np.ndarray | None = None
         self._executed: list[np.ndarray] = []
         self._followed_at = 0.0
+        self._kept_at = 0.0
         self._label = None
         self._thread = threading.Thread(target=self._run, name="manway-viewer-feed", daemon=True)
         console.listeners.append(self.on_event)
@@ -78,13 +81,26 @@ class ViewerFeed:
                 pass
             except Exception as e:  # noqa: BLE001 - the view must never take the console down
                 self.viewer.note.content = f"view update failed: {e}"
-            self._follow()
+            try:
+                self._follow()
+                self._keep_in_frame()
+            except Exception as e:  # noqa: BLE001 - the view must never take the console down
+                self.viewer.note.content = f"view update failed: {e}"
+
+    def _keep_in_frame(self) -> None:
+        """The camera re-fitted once the robot nears the view's edge (the base drives)."""
+        import time
+
+        if time.monotonic() - self._kept_at >= FOLLOW_PERIOD_S:
+            self._kept_at = time.monotonic()
+            self.viewer.keep_in_frame()
 
     def _do(self, job: tuple) -> None:
         if job[0] == "result":
             getattr(self, f"_show_{job[1].lower()}", lambda: None)()
         elif job[0] == "clear":
             self._clear()
+            self.viewer.frame("cell", force=True)  # a new scene: the camera back on the robot
         elif job[0] == "hold":
             if job[1] == "before INSERT":
                 self._show_hold_path()
@@ -96,8 +112,8 @@ class ViewerFeed:
             if to in ("HOLD", "ESTOP", "FAULT", "STOPPED"):
                 return  # keep the view where the operator was looking
             self.viewer.show_phase(to)
-            if to in PHASE_FRAMING:
-                self.viewer.frame(PHASE_FRAMING[to])
+            if to in PHASE_FRAMING:  # at DONE (and IDLE) back on the robot even if the operator turned away
+                self.viewer.frame(PHASE_FRAMING[to], force=to in ("DONE", "IDLE"))
 
     def _clear(self) -> None:
         self._executed = []

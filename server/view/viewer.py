@@ -29,6 +29,7 @@ import viser
 
 from manway.server import thirdparty
 from manway.server.task.sim import SimLoop
+from manway.server.view import framing as framing_
 from manway.server.view.palette import view_rgb
 
 LAYERS = ("robot", "compartment", "dam", "depth cloud", "model before ICP", "model after ICP",
@@ -117,6 +118,7 @@ class TwinViewer:
         self._ghost: dict[int, viser.FrameHandle] | None = None  # the replayed robot's frames, built on first use
         self.replaying: tuple[int, float] | None = None  # (run id, t [s]) of the replay shown
         self._replay_nodes: list = []
+        self.framed: tuple[str, np.ndarray, np.ndarray] | None = None  # (framing, position, look-at) set last
         self._build()
 
     @property
@@ -181,10 +183,7 @@ class TwinViewer:
         scene.add_light_hemisphere("/lights/sky", sky_color=(235, 240, 255), ground_color=(90, 84, 78), intensity=1.6,
                                    wxyz=(0.7071, 0.7071, 0.0, 0.0))  # the scene's up is +z
         scene.add_light_ambient("/lights/ambient", intensity=0.35)
-        # framed on the work area: the base's stand-off before the man-way (~1.8 m in x) and
-        # the compartment (~2.75 m), seen from behind the robot's left
-        self.server.initial_camera.position = (0.4, -2.2, 2.3)
-        self.server.initial_camera.look_at = (2.3, 0.1, 0.8)
+        self.server.initial_camera.fov = float(framing_.FOV_Y_RAD)  # what the framings are fitted for
         scene.add_grid("/floor", width=12, height=12, cell_size=0.5, position=(1.2, 0, 0),
                        cell_color=DARK["grid"], section_color=DARK["section"])
         with self.server.gui.add_folder("Layers", expand_by_default=False):
@@ -207,7 +206,15 @@ class TwinViewer:
             self._layer_nodes[layer].append(frame)
             for g in geoms:
                 self._add_geom(f"/twin/{m.body(b).name}/g{g}", m, g)
+        self._robot_bodies = [b for b in self._frames if _layer_of(m, b, robot_root, ids.dam_body) != "compartment"]
         self.update()
+        self.frame("cell")  # the robot and the compartment's front, until the task says otherwise
+        self.server.on_client_connect(self._on_connect)
+
+    def _on_connect(self, client) -> None:
+        """A browser that (re)connects, after a restart too, starts on the current framing."""
+        if self.framed is not None and self.follow.value:
+            self._aim(client, self.framed[1], self.framed[2])
 
     @staticmethod
     def _visual(m: mujoco.MjModel, g: int) -> bool:
@@ -252,44 +259,63 @@ class TwinViewer:
         self.ticks += 1
 
     # --- following the task -------------------------------------------------------------
-    def framing(self, name: str) -> tuple[np.ndarray, np.ndarray]:
-        """Camera (position, look-at) [m, world] for a framing: ``cell`` (the robot and the
-        compartment whole), ``perceive`` (over the robot's shoulder at the compartment),
-        ``stand`` (the dam's stand, close) or ``manway`` (the man-way, close, from the side)."""
-        from manway.twin import constants as c
+    def _aspect(self) -> float:
+        """The narrowest width/height of the browsers' views (the framing must fit them all)."""
+        aspects = []
+        for client in self.server.get_clients().values():
+            with contextlib.suppress(AssertionError, ZeroDivisionError):  # not reported yet
+                aspects.append(client.camera.aspect)
+        return float(np.clip(min(aspects), 0.8, 2.5)) if aspects else framing_.ASPECT
 
+    def _robot_points(self, twin) -> np.ndarray:
+        """The robot's bodies' origins and the dam's (N, 3) [m, world]: what every framing shows."""
+        return np.array([twin.data.xpos[b] for b in self._robot_bodies])
+
+    def framing(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        """Camera (position, look-at) [m, world] for a framing (:mod:`server.view.framing`):
+        ``cell`` (the robot and the compartment's front), ``perceive`` (the compartment seen
+        past the robot), ``stand`` (the robot at the dam's stand) or ``manway`` (the robot at
+        the man-way); each fitted around the robot where it is now."""
         with self.sim.access() as twin:
             t_wc = twin.compartment_transform()
-            base = twin.base_pose()
-        def w(p_c):
-            return t_wc[:3, :3] @ np.asarray(p_c, float) + t_wc[:3, 3]
-        x_c, y_c = t_wc[:3, 0], t_wc[:3, 1]  # into the compartment, and across the wall
-        manway = w(c.MANWAY_CENTER_C)
-        if name == "manway":
-            return manway - 1.7 * x_c - 1.5 * y_c + [0, 0, 0.8], manway - 0.25 * x_c
-        if name == "stand":
-            top = w([*c.STAND_CENTER_C, c.STAND_SIZE_M[2]])
-            return top - 1.3 * x_c - 0.9 * y_c + [0, 0, 0.9], top
-        robot = np.array([base[0], base[1], 0.8])
-        if name == "perceive":
-            face = manway - [0, 0, 0.35]
-            return robot - 0.6 * x_c - 1.8 * y_c + [0, 0, 1.3], (robot + 2 * face) / 3
-        mid = (robot + manway) / 2 - [0, 0, 0.3]
-        span = max(2.0, float(np.linalg.norm(robot[:2] - manway[:2])))
-        return mid - 0.75 * span * x_c - 0.9 * span * y_c + [0, 0, 0.9 * span], mid
+            robot = self._robot_points(twin)
+        focus = framing_.focus_points(name, t_wc)
+        pad = np.r_[np.full(len(robot), framing_.PAD_M), np.full(len(focus), 0.1)]
+        return framing_.fit(np.r_[robot, focus], framing_.view_direction(name, t_wc), pad, aspect=self._aspect())
 
-    def frame(self, name: str) -> None:
+    def frame(self, name: str, force: bool = False) -> None:
         """Point every browser's camera (and a new browser's) at a framing, unless the
-        operator switched ``camera follows the task`` off."""
+        operator switched ``camera follows the task`` off (``force``: switch it back on)."""
+        if force:
+            self.follow.value = True
         if not self.follow.value:
             return
         pos, at = self.framing(name)
+        self.framed = (name, pos, at)
         self.server.initial_camera.position = tuple(pos)
         self.server.initial_camera.look_at = tuple(at)
         for client in self.server.get_clients().values():
-            with client.atomic():
-                client.camera.position = tuple(pos)
-                client.camera.look_at = tuple(at)
+            self._aim(client, pos, at)
+
+    @staticmethod
+    def _aim(client, pos: np.ndarray, at: np.ndarray) -> None:
+        with client.atomic():
+            client.camera.up_direction = tuple(framing_.UP)
+            client.camera.position = tuple(pos)
+            client.camera.look_at = tuple(at)
+
+    def keep_in_frame(self, inset: float = 0.05) -> bool:
+        """Re-fit the current framing when a robot body has left ``1 - inset`` of the view
+        (the base drove on); True when it did. Nothing while the operator's own camera rules."""
+        if self.framed is None or not self.follow.value:
+            return False
+        name, pos, at = self.framed
+        with self.sim.access() as twin:
+            robot = self._robot_points(twin)
+        if framing_.in_view(pos, at, robot, inset, aspect=self._aspect()).all():
+            return False
+        self.frame(name)
+        return True
 
     def show_phase(self, phase: str | None) -> None:
         """The overlays of ``phase`` on, the other overlays off (toggles follow)."""

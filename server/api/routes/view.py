@@ -38,6 +38,15 @@ def get_depth(request: Request) -> Response:
     return _image(request.app.state.camera.depth_png(), "image/png")
 
 
+@router.get("/camera/overview.jpg", response_class=Response,
+            responses={200: {"content": {"image/jpeg": {"schema": {"type": "string", "format": "binary"}}}}})
+def get_overview(request: Request) -> Response:
+    """The cell seen from straight above now (360 x 240 JPEG, MuJoCo's render): the robot,
+    the dam's stand and the man-way, the compartment's wall across the top; the page's
+    overview inset beside the 3D view (requests within 0.5 s share one render)."""
+    return _image(request.app.state.overview.jpeg(), "image/jpeg")
+
+
 @router.get("/camera/perceived.jpg", response_class=Response,
             responses={200: {"content": {"image/jpeg": {"schema": {"type": "string", "format": "binary"}}}},
                        404: {"model": s.ErrorOut}})

@@ -42,6 +42,8 @@ def test_past_runs_filtered_replay_axis_and_report(sweep_client):
     kinds = [(m["kind"], m["label"].split(":")[0]) for m in tl["marks"]]
     assert ("phase", "PERCEIVE") in kinds and ("phase", "RETRACT") in kinds and ("hold", "HOLD") in kinds
     assert ("decision", "approve (after PERCEIVE)") in kinds and kinds[-1] == ("end", "DONE")
+    labels = [m["label"] for m in tl["marks"] if m["kind"] == "decision"]
+    assert labels == ["approve (after PERCEIVE): pose as drawn"]  # the decision with the operator's reason
     hold = next(m for m in tl["marks"] if m["kind"] == "hold")
     assert tl["phases"][hold["sample"]] == "PERCEIVE"  # placed in the phase it held after
     assert all(0 <= m["sample"] < n for m in tl["marks"])

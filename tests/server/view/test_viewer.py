@@ -78,15 +78,33 @@ def test_a_phase_shows_its_layers_and_a_new_scene_clears_them(viewer):
     assert viewer._layer_nodes["robot"]
 
 
-def test_the_camera_frames_the_man_way_close_and_the_cell_whole(viewer):
+def test_the_camera_closes_in_on_the_man_way_as_the_robot_nears_it(viewer):
+    """Every framing shows the whole robot (tests/server/view/test_framing.py), so it is
+    close on the man-way once the base stands before it, and farther back while the base
+    is away at home."""
+    import mujoco
+
+    from manway.server.view.framing import in_view
     from manway.twin import constants as c
 
-    t = viewer.sim.twin.compartment_transform()
+    twin = viewer.sim.twin
+    t = twin.compartment_transform()
     manway = t[:3, :3] @ c.MANWAY_CENTER_C + t[:3, 3]
-    pos, at = viewer.framing("manway")
-    assert np.linalg.norm(at - manway) < 0.3 and np.linalg.norm(pos - manway) < 2.5
-    pos_cell, _ = viewer.framing("cell")
-    assert np.linalg.norm(pos_cell - manway) > np.linalg.norm(pos - manway)  # farther back for the whole cell
+    home = twin.base_pose()
+    far = {}
+    try:
+        for x in (-0.7, 1.9):  # home, and the stand-off before the man-way
+            twin.data.qpos[twin.ids.base_qpos] = (x, 0.0, 0.0)
+            mujoco.mj_kinematics(twin.model, twin.data)
+            for name in ("cell", "manway"):
+                pos, at = viewer.framing(name)
+                assert in_view(pos, at, manway[None]).all(), (name, x)
+                far[name, x] = np.linalg.norm(pos - manway)
+    finally:
+        twin.data.qpos[twin.ids.base_qpos] = home
+        mujoco.mj_kinematics(twin.model, twin.data)
+    for name in ("cell", "manway"):
+        assert far[name, 1.9] < 3.2 < far[name, -0.7], far  # close at the man-way (~2.5-3 m), not from home
     viewer.frame("stand")  # no browser connected: the next one starts there
     assert np.allclose(viewer.server.initial_camera.look_at, viewer.framing("stand")[1])
 

@@ -58,7 +58,9 @@ def get_run_timeline(run_id: RunId, svc: Svc) -> s.RunTimeline:
     return svc.run_timeline(run_id)
 
 
-@router.get("/runs/{run_id}/report", response_class=HTMLResponse, responses={**errors(404), 200: {
+# response_class=Response (not HTMLResponse): FastAPI declares the errors' ErrorOut under the
+# route's media type; they are JSON, as everywhere else
+@router.get("/runs/{run_id}/report", response_class=Response, responses={**errors(404), 200: {
     "content": {"text/html": {"schema": {"type": "string", "format": "binary"}}}}})
 def get_run_report(run_id: RunId, svc: Svc) -> HTMLResponse:
     """The run's report as a printable HTML page: outcome, who started it, the site, phases,

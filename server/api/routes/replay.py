@@ -15,7 +15,7 @@ from manway.server.api.deps import READ_ERRORS, TOKEN, Svc, errors
 from manway.twin.errors import NotFoundError
 
 RunId = Annotated[int, Path(ge=1, le=2**63 - 1)]
-router = APIRouter(prefix="/api", tags=["view"], dependencies=TOKEN, responses=READ_ERRORS)
+router = APIRouter(prefix="/api", tags=["replay"], dependencies=TOKEN, responses=READ_ERRORS)
 
 
 def _viewer(request: Request):

@@ -187,6 +187,10 @@ class AsyncClient:
     async def log(self, after: int = 0, limit: int = 100, kind: str | None = None) -> list[m.LogRowOut]:
         return await self.send(call("log", after=after, limit=limit, kind=kind))
 
+    async def job_procedure(self, kind: str = "install", manways: list[str] | None = None) -> m.Procedure:
+        """The steps a ``kind`` job (install, remove, full) on ``manways`` would run at the served site."""
+        return await self.send(call("job_procedure", kind=kind, manway=manways))
+
     async def log_head(self) -> m.LogHeadOut:
         return await self.send(call("log_head"))
 

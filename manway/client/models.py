@@ -27,6 +27,22 @@ class Body(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True)
 
 
+class Action(StrEnum):
+    """What a step does. The first seven are the task machine's phases."""
+
+    PERCEIVE = 'PERCEIVE'
+    PLAN_BASE = 'PLAN_BASE'
+    NAVIGATE = 'NAVIGATE'
+    PICK = 'PICK'
+    INSERT = 'INSERT'
+    ATTACH = 'ATTACH'
+    RETRACT = 'RETRACT'
+    REACH = 'REACH'
+    DETACH = 'DETACH'
+    EXTRACT = 'EXTRACT'
+    PLACE = 'PLACE'
+
+
 class Alarm(Record):
     source: Literal['run_log', 'stop_line']
     kind: Literal['unwritable', 'proof', 'down', 'stalled'] = Field(description='run_log unwritable: commits fail now (rows wait, in order); proof: the log failed its check at start. stop_line down: its process died (restarted by the console); stalled: its heartbeat is late')
@@ -730,6 +746,12 @@ class IrmOut(Record):
     cached: bool = Field(description="served from this process's cache (the task's own search)")
 
 
+class JobKind(StrEnum):
+    INSTALL = 'install'
+    REMOVE = 'remove'
+    FULL = 'full'
+
+
 class JointMove(Body):
     q: Annotated[list[float], Field(min_length=6, max_length=6)] = Field(description='joint goal joint_1..joint_6 [rad]')
     speed: Annotated[float, Field(ge=0.01, le=1.0)] = Field(0.5, description='peak joint speed as a fraction of the velocity limits, 0.01 to 1; a move lasts at most 120 s (422)')
@@ -1057,6 +1079,28 @@ class PointCloud(Record):
 class PolicyExecute(Body):
     target_c: Annotated[list[float], Field(min_length=3, max_length=3)] | None = Field(None, description='TCP target x, y, z [m] in C; null: the attach target')
     speed: Annotated[float, Field(ge=0.01, le=1.0)] = Field(0.5, description='fraction of the velocity limits, 0.01 to 1')
+
+
+class Step(Record):
+    """One step of a job: what it does, at which man-way, with which segment."""
+
+    index: Annotated[int, Field(ge=0)] = Field(description="the step's place in the procedure (0-based)")
+    action: Action
+    manway: str = Field(description="the id of the man-way the step works at (the site's)")
+    segment: Annotated[int, Field(ge=0)] | None = Field(None, description='the segment (0-based; None for the steps at a man-way); it goes on seat `segment` of the nozzle and on rack slot `segment`')
+    removal: bool = Field(description='part of the removal (False: the installation)')
+    text: str = Field(description='the step as the operator reads it')
+
+
+class Procedure(Record):
+    """A job's steps, in order, built from a site (:func:`build_procedure`)."""
+
+    kind: JobKind
+    site: str = Field(description="the site's name")
+    site_sha256: str = Field(description="the site file's sha256 ('' for a site made in code)")
+    manways: list[str] = Field(description='the man-ways, in the order the installation visits them')
+    segments: Annotated[int, Field(ge=1)] = Field(description='segments per nozzle')
+    steps: list[Step]
 
 
 class Recover(Body):

@@ -96,6 +96,7 @@ ROUTES: dict[str, Route] = {
     "run": _get("/api/runs/{run_id}", m.RunOut),
     "run_trajectory": _get("/api/runs/{run_id}/trajectory", m.RunTrajectory),
     "log": _get("/api/log", list[m.LogRowOut], query=("after", "limit", "kind")),
+    "job_procedure": _get("/api/job/procedure", m.Procedure, query=("kind", "manway")),
     "log_head": _get("/api/log/head", m.LogHeadOut),
     "verify_log": _get("/api/log/verify", m.LogVerifyOut),
     "verify_log_head": _get("/api/log/verify/head", m.LogVerifyOut, query=("rows", "head_hash", "time", "signature")),

@@ -185,6 +185,10 @@ class Client:
     def log(self, after: int = 0, limit: int = 100, kind: str | None = None) -> list[m.LogRowOut]:
         return self.send(call("log", after=after, limit=limit, kind=kind))
 
+    def job_procedure(self, kind: str = "install", manways: list[str] | None = None) -> m.Procedure:
+        """The steps a ``kind`` job (install, remove, full) on ``manways`` would run at the served site."""
+        return self.send(call("job_procedure", kind=kind, manway=manways))
+
     def log_head(self) -> m.LogHeadOut:
         return self.send(call("log_head"))
 

@@ -264,6 +264,14 @@ class Console:
             self._site_info = {k: rec[k] for k in ("name", "manway", "sha256", "built_from")}
         return self._site_info
 
+    def procedure(self, kind: str, manways: list[str] | None):
+        """The procedure a ``kind`` job on ``manways`` would run at the site in force
+        (server.task.procedure.build_procedure; None: the site's job man-way)."""
+        from manway.server.task.procedure import build_procedure
+        from manway.twin.site import testbed
+
+        return build_procedure(self.sim.twin.site or testbed(), kind, manways)
+
     def stop_line_status(self) -> dict | None:
         """The stop line's state (``StopLine.status``), or None when it is not served."""
         return None if self.stop_line is None else self.stop_line.status()

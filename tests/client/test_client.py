@@ -48,6 +48,9 @@ def test_reads_answer_typed_records(api):
                                                                                            clients=0)
     assert api.camera_color()[:2] == b"\xff\xd8" and api.camera_depth()[:8] == b"\x89PNG\r\n\x1a\n"
     assert len(api.depth_cloud(stride=16).points_m) > 100
+    job = api.job_procedure("full", ["hot"])
+    assert isinstance(job, models.Procedure) and job.steps[0].action is models.Action.PERCEIVE
+    assert [s.segment for s in job.steps if s.removal][-1] == 0
 
 
 def test_a_wrong_token_raises_unauthorized_with_the_servers_detail(server):

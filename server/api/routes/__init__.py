@@ -10,6 +10,7 @@ from manway.server.api.routes import (
     health,
     history,
     irm,
+    job,
     layers,
     navigation,
     perception,
@@ -22,4 +23,4 @@ from manway.server.api.routes import (
 )
 
 ROUTERS = tuple(m.router for m in (health, command, alarms, robot, safety, scene, policy, task, perception, irm,
-                                   navigation, events, components, history, layers, view))
+                                   navigation, events, components, history, layers, view, job))

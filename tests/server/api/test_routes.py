@@ -302,3 +302,19 @@ def test_command_bodies_take_their_types_strictly(client, url, body, loc, kind):
     r = client.post(url, json=body, headers=cmd("strict"))
     assert r.status_code == 422 and r.json()["errors"][0]["loc"] == loc and r.json()["errors"][0]["type"] == kind
     assert client.get("/api/task").json()["holds"] == {"after_perceive": False, "before_insert": False}
+
+
+@pytest.mark.shared_console
+def test_the_job_procedure_reads_the_served_sites_steps_and_names_what_is_wrong(client):
+    r = client.get("/api/job/procedure", headers=AUTH)
+    assert r.status_code == 200, r.text
+    p = r.json()
+    assert p["kind"] == "install" and p["site"] == "testbed" and p["manways"] == ["hot"]
+    assert [s["action"] for s in p["steps"]] == ["PERCEIVE", "PLAN_BASE", "NAVIGATE", "PICK", "INSERT",
+                                                 "ATTACH", "RETRACT"]
+    full = client.get("/api/job/procedure", params={"kind": "full", "manway": ["hot"]}, headers=AUTH).json()
+    assert len(full["steps"]) == 14 and full["steps"][-1]["action"] == "PLACE" and full["steps"][-1]["removal"]
+    bad = client.get("/api/job/procedure", params={"manway": ["cold"]}, headers=AUTH)
+    assert bad.status_code == 404 and "it has ['hot']" in bad.json()["detail"]
+    assert client.get("/api/job/procedure", params={"kind": "repair"}, headers=AUTH).status_code == 422
+    assert client.get("/api/job/procedure", params={"manway": ["hot", "hot"]}, headers=AUTH).status_code == 422

@@ -191,7 +191,7 @@ class InProcessServer:
         self.thread.start()
         t0 = time.time()
         while not self.server.started:
-            assert time.time() - t0 < 30 and self.thread.is_alive(), "uvicorn did not start"
+            assert time.time() - t0 < 120 and self.thread.is_alive(), "uvicorn did not start"
             time.sleep(0.05)
         self.port = st.port
         self.url = f"http://127.0.0.1:{st.port}"

@@ -20,6 +20,11 @@ A session (:func:`perceive`):
    :data:`AGREE_M` / :data:`AGREE_DEG`; the more precise one is kept (the smaller depth
    tolerance at the wall, then the better agreement with the depth).
    An accepted estimate that no other confirms is never returned.
+5. With a site of several man-ways, each estimate the gate accepts is identified against
+   the site's layout (``identify``, :func:`perception.openings.identify`): one at another
+   man-way is refused and the next views are planned at the asked one (its pose from the
+   site's layout); one the frame cannot tell apart is refused and a wider view taken. Only
+   estimates identified as the asked man-way confirm each other.
 
 The observer (the server's PERCEIVE adapter, or the benchmark's) supplies frames and moves;
 the policy is the same for both.
@@ -46,6 +51,7 @@ MAX_MOVES = 4
 AGREE_M, AGREE_DEG = 0.008, 0.5
 NOISY = 2.5  # a measured noise factor above this: fuse frames at once
 VIEW_AXIS_M, VIEW_NEAR_M, VIEW_CLOSE_M = 2.0, 1.5, 1.2
+VIEW_WIDE_M = 2.6  # an opening that cannot be told from the site's others: a wider view
 FUSE_NOISY = 16  # frames fused at a view where the stereo noise is high
 STEP_BACK_M = 1.2  # with nothing to plan from, the camera steps back this far
 SIDE_BEARINGS_DEG = (35.0, 55.0)  # the views around an occluder
@@ -94,6 +100,7 @@ class Session:
     first_frame: RGBDFrame | None = field(default=None, repr=False)
     final_frame: RGBDFrame | None = field(default=None, repr=False)
     accepted: list = field(default_factory=list)
+    identification: object | None = None  # perception.openings.Identification of the confirmed pose
     camera: dict = field(default_factory=dict)
     views: list = field(default_factory=list)
     frames: int = 0
@@ -137,12 +144,15 @@ def plan_views(t_w_c: np.ndarray, cam_height_m: float, reasons: list[str],
         return View((float(xy[0]), float(xy[1])), heading, float(np.radians(down - PERCEIVE_TILT_DEG)), label, around)
 
     axis, near = view(VIEW_AXIS_M, 0.0, "axis 2.0 m"), view(VIEW_NEAR_M, 0.0, "axis 1.5 m")
+    wide = view(VIEW_WIDE_M, 0.0, "axis 2.6 m")
     close = view(VIEW_CLOSE_M, 0.0, "axis 1.2 m")
     # a camera at bearing +b stands on C's -y side; an occluder at +y is passed on the -y side
     away = 1.0 if (occluded_y_m or 0.0) >= 0 else -1.0  # bearing sign of the side away from it
     sides = [view(VIEW_AXIS_M, sg * b, f"side {'-' if sg > 0 else '+'}y {b:.0f} deg")
              for b in SIDE_BEARINGS_DEG for sg in (away, -away)]
-    if noise_factor > NOISY:
+    if "cannot tell which" in why:  # identification: more of the wall in view
+        order = [wide, axis, *sides]
+    elif noise_factor > NOISY:
         order = [close, near, axis, *sides]
     elif occluded_share > OCCLUDED or rim_seen < 0.5 or "disagrees with the depth" in why:
         order = [*sides, axis, near]
@@ -170,10 +180,14 @@ def _rough(ests: list[PoseEstimate]) -> np.ndarray | None:
 
 
 def perceive(observer: Observer, estimate: Callable[..., PoseEstimate], model,
-             max_moves: int = MAX_MOVES, fuse_frames: int = FUSE_FRAMES) -> Session:
+             max_moves: int = MAX_MOVES, fuse_frames: int = FUSE_FRAMES,
+             identify: Callable[[np.ndarray, RGBDFrame], object] | None = None) -> Session:
     """Run a session (see the module doc). ``estimate(frame, calibration=...)`` is the
     estimator (:func:`perception.estimator.estimate_compartment_pose` with its model and
-    network bound); ``model`` the robot's MuJoCo model (the camera check's reference)."""
+    network bound); ``model`` the robot's MuJoCo model (the camera check's reference);
+    ``identify(t_w_c, frame)`` (None: a site of one man-way) says which man-way a pose is at
+    (:func:`perception.openings.identify` with the site and the asked man-way bound; its
+    result's ``verdict``, ``reason`` and ``seen_as``), and ``identify.site`` is the site."""
     s = Session()
     chk = None
     for attempt in range(1, CHECK_ATTEMPTS + 1):
@@ -196,6 +210,9 @@ def perceive(observer: Observer, estimate: Callable[..., PoseEstimate], model,
     refused: list[PoseEstimate] = []
     reasons: list[str] = []
     frames_of: dict = {}
+    idents: dict = {}
+    hints: list[np.ndarray] = []  # where the asked man-way is, from an estimate identified as another
+    wrong = {"at_view": False}
 
     def consider(e: PoseEstimate, label: str, f: RGBDFrame) -> PoseEstimate | None:
         if s.first is None:
@@ -206,6 +223,22 @@ def perceive(observer: Observer, estimate: Callable[..., PoseEstimate], model,
             reasons.append(why)
             s.log.append(f"{label}: refused: {why}")
             return None
+        if identify is not None:
+            ident = identify(e.transform(), f)
+            if ident.verdict not in ("asked", "single"):
+                refused.append(e)
+                reasons.append(ident.reason)
+                s.log.append(f"{label}: refused: {ident.reason}")
+                wrong["at_view"] = True  # this view shows the wrong (or an untold) opening: move on
+                if ident.verdict == "other":
+                    from manway.perception.openings import pose_of
+
+                    hints.append(pose_of(identify.site, e.transform(), ident.seen_as, ident.asked))
+                else:
+                    hints.append(e.transform())
+                return None
+            idents[id(e)] = ident
+            s.log.append(f"{label}: {ident.reason}")
         s.accepted.append(e)
         s.log.append(f"{label}: accepted")
         match = [c for c in confirmed if agree(c, e)]
@@ -218,6 +251,7 @@ def perceive(observer: Observer, estimate: Callable[..., PoseEstimate], model,
             best = min([match[0], e], key=lambda x: (x.checks.get("gate", {}).get("tolerance_m", 1.0),
                                                      -x.checks.get("gate", {}).get("agreement", 0.0)))
             s.final_frame = frames_of[id(best)]
+            s.identification = idents.get(id(best))
             return best
         return None
 
@@ -226,6 +260,7 @@ def perceive(observer: Observer, estimate: Callable[..., PoseEstimate], model,
     def at_view(label: str) -> PoseEstimate | None:
         frames: list[RGBDFrame] = []
         n_fuse = fuse_frames
+        wrong["at_view"] = False
         for i in range(SINGLE_FRAMES):
             f = observer.frame()
             if f is None:
@@ -235,7 +270,7 @@ def perceive(observer: Observer, estimate: Callable[..., PoseEstimate], model,
             s.frames += 1
             e = estimate(f, calibration=cal)
             got = consider(e, f"{label} frame {i + 1}", f)
-            if got is not None:
+            if got is not None or wrong["at_view"]:
                 return got
             noise = float(e.checks.get("floor", {}).get("noise_factor") or 1.0)
             if not e.found and i >= 1 and noise <= NOISY and e.reason == "no_detection":
@@ -254,7 +289,7 @@ def perceive(observer: Observer, estimate: Callable[..., PoseEstimate], model,
             fused = fuse_depth(frames[-n_fuse:])
             e = estimate(fused, calibration=cal)
             got = consider(e, f"{label} fused ({min(len(frames), n_fuse)} frames)", fused)
-            if got is not None:
+            if got is not None or wrong["at_view"]:
                 return got
             if e.found:  # a second fused set to confirm it
                 frames2 = [f for f in (observer.frame() for _ in range(n_fuse)) if f is not None]
@@ -268,8 +303,12 @@ def perceive(observer: Observer, estimate: Callable[..., PoseEstimate], model,
     got = at_view("view 1")
     moves = 0
     tried: set[str] = set()
+    n_hints = 0
     while got is None and moves < max_moves:
-        rough = _rough(refused + confirmed)
+        if len(hints) != n_hints:  # a new place to look at (the asked man-way): its views are new
+            n_hints = len(hints)
+            tried.clear()
+        rough = hints[-1] if hints else _rough(refused + confirmed)
         cam_h = float(last["frame"].t_world_color[2, 3])
         if rough is None:  # nothing seen to plan from: step back for a wider view, once
             tc = last["frame"].t_world_color

@@ -249,7 +249,8 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--targets", type=int, default=None,
                    help="planners: attach targets (default 100); verify: policy passages (default 40); "
                         "insert: per cell (default 10)")
-    b.add_argument("--repeats", type=int, default=None, help="verify: timed runs per passage (default 3)")
+    b.add_argument("--repeats", type=int, default=None,
+                   help="verify: timed runs per passage (default 3); irm: timed searches (default 3, the median)")
     b.add_argument("--ompl-targets", type=int, default=None,
                    help="planners: targets for each OMPL row (default min(targets, 20); 0: none)")
     b.add_argument("--out", default=None,

@@ -434,6 +434,15 @@ def _lattice(n: int, stride: int) -> np.ndarray:
     return np.unique(np.concatenate([np.arange(0, n - 1, stride), [n - 1]]))
 
 
+def _robust(feas: np.ndarray, grid: BaseGrid, robust_xy_m: float, robust_yaw_deg: float) -> np.ndarray:
+    """The worst feasibility over the base-error box (+-``robust_xy_m`` [m], +-``robust_yaw_deg``
+    [deg]) of every pose; off the grid counts as infeasible."""
+    kx = max(0, int(round(robust_xy_m / grid.dx)))
+    ky = max(0, int(round(robust_xy_m / grid.dy)))
+    kk = max(0, int(round(robust_yaw_deg / grid.yaw_step_deg)))
+    return ndimage.minimum_filter(feas, size=(2 * kx + 1, 2 * ky + 1, 2 * kk + 1), mode="constant", cval=0.0)
+
+
 @_restores_checker(0)
 def irm_search(checker: CollisionChecker, target_c: np.ndarray, grid: BaseGrid | None = None,
                block_cells: tuple[int, int] = (7, 7), block_yaw_deg: float = 4.0,
@@ -545,11 +554,8 @@ def irm_search(checker: CollisionChecker, target_c: np.ndarray, grid: BaseGrid |
         raise PlanningError("no base pose of the grid has a collision-free IK solution for the attach "
                             f"pose (grid x {grid.x_m} m, y {grid.y_m} m, yaw {grid.yaw_deg} deg in C)")
     feas = counts / best  # Eq. 7
-    kx = max(0, int(round(robust_xy_m / grid.dx)))
-    ky = max(0, int(round(robust_xy_m / grid.dy)))
-    kk = max(0, int(round(robust_yaw_deg / grid.yaw_step_deg)))
     modes = "constant"  # off the grid counts as infeasible: nothing is known there
-    robust = ndimage.minimum_filter(feas, size=(2 * kx + 1, 2 * ky + 1, 2 * kk + 1), mode=modes, cval=0.0)
+    robust = _robust(feas, grid, robust_xy_m, robust_yaw_deg)
     wide = ndimage.gaussian_filter(feas, sigma=(wide_xy_m / grid.dx, wide_xy_m / grid.dy,
                                                 wide_yaw_deg / grid.yaw_step_deg), mode=modes, cval=0.0)
     # last tie-break: the base facing the target (its heading error to the target, small)
@@ -598,10 +604,84 @@ def irm_search(checker: CollisionChecker, target_c: np.ndarray, grid: BaseGrid |
 
 _CACHE: OrderedDict = OrderedDict()
 CACHE_SIZE = 4  # a result holds ~30 MB of grids
+DISK_CACHE_ENV = "MANWAY_IRM_CACHE"  # a folder: cached_search keeps its results there too (a prepared site's)
+DISK_CACHE_VERSION = 1  # bump when the search's labels or scores change
+
+
+def _model_hash(checker: CollisionChecker) -> str:
+    """A hash of what the search's labels depend on in the checker's model, in C: every
+    geom's type, size, local pose, bits and margin, and every body's local pose except the
+    compartment body's (its pose is C itself: the result holds for any)."""
+    import hashlib
+
+    m = checker.model
+    keep = np.arange(m.nbody) != checker.ids.compartment_body
+    h = hashlib.sha256()
+    for a in (m.geom_type, m.geom_bodyid, m.geom_contype, m.geom_conaffinity, np.round(m.geom_size, 7),
+              np.round(m.geom_pos, 7), np.round(m.geom_quat, 7), np.round(m.geom_margin, 7),
+              np.round(m.body_pos[keep], 7), np.round(m.body_quat[keep], 7), np.round(m.body_margin, 7)):
+        h.update(np.ascontiguousarray(a + 0 if a.dtype.kind == "f" else a).tobytes())
+    return h.hexdigest()
+
+
+@_restores_checker(0)
+def disk_key(checker: CollisionChecker, target_c: np.ndarray, grid: BaseGrid, prefer_c=None) -> str:
+    """The file stem of a search's result in a disk cache: a hash of the target (to the
+    micrometre), the grid, the margin, the checker's model (:func:`_model_hash`, without the
+    held dam, as the search sees it), its plant model's geometry and ``prefer_c``. Like the
+    in-memory cache it leaves out the free dam's pose."""
+    import hashlib
+    import json
+
+    t = (np.round(check_finite("target_c", target_c, (4, 4)), 6) + 0.0).tolist()
+    body = {"v": DISK_CACHE_VERSION, "target_c": t, "grid": repr(grid), "margin_m": round(float(checker.margin_m), 6),
+            "holding": False, "model": _model_hash(checker),
+            "plant": None if checker.plant is None else checker.plant.geometry_id,
+            "prefer_c": None if prefer_c is None else np.round(np.asarray(prefer_c, float), 6).tolist()}
+    return "irm-" + hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def save_result(result: IRMResult, path) -> str:
+    """Write ``result`` to ``path`` (.npz): the masks, b_opt's index and solutions and the
+    stats; :func:`load_result` rebuilds the scores from them."""
+    from pathlib import Path
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".part")
+    with open(tmp, "wb") as f:
+        np.savez_compressed(f, free_mask=result.free_mask, reachable=result.reachable, evaluated=result.evaluated,
+                            target_c=result.target_c, b_opt_index=np.array(result.b_opt_index), q_opt=result.q_opt,
+                            stats=np.array(result.stats.model_dump_json()))
+    tmp.replace(path)  # whole or not at all
+    return str(path)
+
+
+@_restores_checker(1)
+def load_result(path, checker: CollisionChecker, grid: BaseGrid, robust_xy_m: float = 0.02,
+                robust_yaw_deg: float = 1.0) -> IRMResult | None:
+    """The result :func:`save_result` wrote, its scores (Eq. 7, the robust filter) computed
+    again; b_opt's solutions are checked again with ``checker`` (None when they collide or
+    the file does not fit ``grid``: the caller searches)."""
+    with np.load(path) as z:
+        mask, reach, evaluated = z["free_mask"], z["reachable"], z["evaluated"]
+        target_c, idx, q_opt = z["target_c"], tuple(int(v) for v in z["b_opt_index"]), z["q_opt"]
+        stats = IrmStats.model_validate_json(str(z["stats"]))
+    if mask.shape != grid.shape or not len(q_opt):
+        return None
+    b_opt = grid.pose(idx)
+    ev = _Evaluator(grid, target_c, checker, 1)
+    checker.set_base_pose(*ev.base_world(b_opt))
+    if checker.in_collision(q_opt).any():
+        return None
+    counts = _POPCOUNT[mask]
+    feas = counts / int(counts.max())
+    robust = _robust(feas, grid, robust_xy_m, robust_yaw_deg)
+    return IRMResult(grid, target_c, mask, reach, evaluated, feas, robust, b_opt, idx, q_opt, stats)
 
 
 def cached_search(checker: CollisionChecker, target_c: np.ndarray, grid: BaseGrid | None = None,
-                  prefer_c=None) -> IRMResult:
+                  prefer_c=None, disk_dir=None) -> IRMResult:
     """:func:`irm_search`, computed once per process for a given target, grid, margin and
     compartment geometry (the checker's plant model, :attr:`CollisionChecker.plant`)
     (the result lives in C, so it holds for any compartment pose); for the task and the
@@ -609,16 +689,32 @@ def cached_search(checker: CollisionChecker, target_c: np.ndarray, grid: BaseGri
     the micrometre, signed zeros made one (it comes through the inverse of each scene's
     compartment pose: its zeros came out as 0.0 or -0.0, different bytes, so every scene of
     a shift added a result of ~30 MB), and at most ``CACHE_SIZE`` results are kept (least
-    recently used out)."""
+    recently used out).
+
+    With ``disk_dir`` (default: the folder named by ``MANWAY_IRM_CACHE``, which ``manway
+    site prepare``'s directory sets for serve and evaluate) a result is also read from and
+    written to ``<disk_dir>/<disk_key>.npz`` (:func:`disk_key`: the same inputs and the
+    checker's model), so a prepared site's search is a file read (~0.1 s) in every process."""
+    from pathlib import Path
+
     grid = grid or BaseGrid()
     t = check_finite("target_c", target_c, (4, 4))
     key = ((np.round(t, 6) + 0.0).tobytes(), grid, round(float(checker.margin_m), 6),  # + 0.0: -0.0 is 0.0
            None if checker.plant is None else checker.plant.geometry_id,  # the compartment as the checker has it
            None if prefer_c is None else tuple(np.round(np.asarray(prefer_c, float), 6)))
+    disk_dir = disk_dir if disk_dir is not None else os.environ.get(DISK_CACHE_ENV) or None
     if key in _CACHE:
         _CACHE.move_to_end(key)
     else:
-        _CACHE[key] = irm_search(checker, t, grid, prefer_c=prefer_c)
+        res = None
+        path = None if disk_dir is None else Path(disk_dir) / f"{disk_key(checker, t, grid, prefer_c)}.npz"
+        if path is not None and path.is_file():
+            res = load_result(path, checker, grid)
+        if res is None:
+            res = irm_search(checker, t, grid, prefer_c=prefer_c)
+            if path is not None:
+                save_result(res, path)
+        _CACHE[key] = res
         while len(_CACHE) > CACHE_SIZE:
             _CACHE.popitem(last=False)
     return _CACHE[key]

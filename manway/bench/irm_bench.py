@@ -3,11 +3,15 @@ over the full 50 x 50 cell x 361 yaw grid, b_opt verified in the twin."""
 
 from __future__ import annotations
 
+import os
 import sys
+import tempfile
+import time
 
 import mujoco
 import numpy as np
 
+from manway.planning import irm as irm_cache
 from manway.planning.irm import (
     BaseGrid,
     irm_search,
@@ -49,10 +53,31 @@ def bench_irm(args) -> dict:
     twin.reset(seed=seed)
     target_c = target_in_compartment(twin)
     grid = BaseGrid()
-    print(f"bench irm: searching {grid.nx} x {grid.ny} cells x {grid.shape[2]} yaws...", file=sys.stderr)
-    res = irm_search(twin.checker, target_c, grid)
+    repeats = getattr(args, "repeats", None)
+    repeats = 3 if repeats is None else max(1, int(repeats))
+    runs, loads = [], []
+    for r in range(repeats):
+        print(f"bench irm: searching {grid.nx} x {grid.ny} cells x {grid.shape[2]} yaws ({r + 1}/{repeats})...",
+              file=sys.stderr)
+        loads.append(os.getloadavg()[0])
+        t0 = time.perf_counter()
+        res = irm_search(twin.checker, target_c, grid)
+        runs.append(time.perf_counter() - t0)
     st = res.stats.model_dump()
-    print(f"bench irm: {st['seconds']} s, {st['collision_checks']} collision checks", file=sys.stderr)
+    print(f"bench irm: median {np.median(runs):.3f} s of {repeats}, {st['collision_checks']} collision checks",
+          file=sys.stderr)
+    # the prepared site's path: the same result read from a disk cache (cached_search, disk_dir)
+    with tempfile.TemporaryDirectory() as tmp:
+        irm_cache._CACHE.clear()
+        irm_cache.cached_search(twin.checker, target_c, grid, disk_dir=tmp)
+        cached = []
+        for _ in range(repeats):
+            irm_cache._CACHE.clear()
+            t0 = time.perf_counter()
+            hit = irm_cache.cached_search(twin.checker, target_c, grid, disk_dir=tmp)
+            cached.append(time.perf_counter() - t0)
+        irm_cache._CACHE.clear()
+        same = bool(np.array_equal(hit.free_mask, res.free_mask) and np.array_equal(hit.b_opt, res.b_opt))
     # Eq. 11 with the compartment pose the twin knows (perception supplies it in the task)
     t_wc = twin.compartment_transform()
     comp_w = np.array([t_wc[0, 3], t_wc[1, 3], np.arctan2(t_wc[1, 0], t_wc[0, 0])])
@@ -67,7 +92,6 @@ def bench_irm(args) -> dict:
         save_heatmap_png(res, out_png)
         print(f"bench irm: wrote {out_png}", file=sys.stderr)
     twin.close()
-    import os
 
     x, y, yaw = res.b_opt
     pc = res.paper_cell()
@@ -81,6 +105,13 @@ def bench_irm(args) -> dict:
         "ik_solutions": st["ik_solutions"],
         "feasible_poses": st["feasible_poses"],
         "seconds": st["seconds"],
+        "repeats": repeats,
+        "seconds_median": round(float(np.median(runs)), 3),
+        "seconds_runs": [round(v, 3) for v in runs],
+        "seconds_disk_cache_median": round(float(np.median(cached)), 3),  # a prepared site's search
+        "disk_cache_equal": same,
+        "threads": 1 if (os.cpu_count() or 1) < 2 else 2,
+        "load_avg_1min_runs": [round(v, 2) for v in loads],
         "load_avg_1min": round(os.getloadavg()[0], 2),  # the machine's load as it was measured
         "cpus": os.cpu_count(),
         "best_count": st["best_count"],

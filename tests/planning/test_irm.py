@@ -170,3 +170,31 @@ def test_cached_search_keeps_one_result_per_target_across_scenes_and_a_bounded_f
         irm.cached_search(twin.checker, moved, grid)
     assert len(irm._CACHE) == irm.CACHE_SIZE
     twin.reset()
+
+
+def test_the_disk_cache_gives_the_search_back_and_keys_the_geometry(twin, target_c, tmp_path):
+    """A prepared site's IRM cache (``cached_search(disk_dir=...)``, ``MANWAY_IRM_CACHE``):
+    the second process reads the file and gets the same masks, b_opt and solutions; another
+    margin is another file."""
+    from manway.planning import irm
+
+    grid = BaseGrid(x_m=(-1.0, -0.88), y_m=(-0.04, 0.04), nx=6, ny=4, yaw_deg=(-8, 8), yaw_step_deg=2.0)
+    irm._CACHE.clear()
+    first = irm.cached_search(twin.checker, target_c, grid, disk_dir=tmp_path)
+    files = list(tmp_path.glob("irm-*.npz"))
+    assert len(files) == 1
+    irm._CACHE.clear()  # as a fresh process
+    again = irm.cached_search(twin.checker, target_c, grid, disk_dir=tmp_path)
+    assert again is not first
+    assert np.array_equal(again.free_mask, first.free_mask) and np.array_equal(again.b_opt, first.b_opt)
+    assert np.array_equal(again.robust, first.robust) and np.array_equal(again.q_opt, first.q_opt)
+    assert again.stats == first.stats
+    margin = twin.checker.margin_m
+    try:
+        twin.checker.set_margin(margin + 0.005)
+        irm._CACHE.clear()
+        irm.cached_search(twin.checker, target_c, grid, disk_dir=tmp_path)
+        assert len(list(tmp_path.glob("irm-*.npz"))) == 2
+    finally:
+        twin.checker.set_margin(margin)
+        irm._CACHE.clear()

@@ -21,6 +21,7 @@ import open3d as o3d
 # isort: on
 
 from manway.twin import constants as c
+from manway.twin.assets_gen import SEGMENT_SLOT_PREFIX
 from manway.twin.errors import InvalidInputError, check_finite
 from manway.twin.model import lookup
 from manway.twin.transforms import planar
@@ -90,8 +91,8 @@ def _compartment_boxes(model: mujoco.MjModel) -> list[tuple[np.ndarray, np.ndarr
     for g in range(model.ngeom):
         if model.body_rootid[model.geom_bodyid[g]] != comp or model.geom_type[g] != mujoco.mjtGeom.mjGEOM_BOX:
             continue
-        if model.geom(g).name in MODEL_EXCLUDE_GEOMS:
-            continue
+        if model.geom(g).name in MODEL_EXCLUDE_GEOMS or model.geom(g).name.startswith(SEGMENT_SLOT_PREFIX):
+            continue  # a segment slot: parked under the floor, or a segment in place (not the compartment)
         t = np.eye(4)
         t[:3, :3] = data.geom_xmat[g].reshape(3, 3)
         t[:3, 3] = data.geom_xpos[g]

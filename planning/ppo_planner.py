@@ -211,7 +211,7 @@ class PolicyPlanner:
         if self._design_boxes is None:
             m = ck.model
             self._design_boxes = [(name, m.geom_pos[g].copy(), m.geom_size[g].copy(), m.geom_quat[g].copy())
-                                  for name, *_ in plant.boxes()
+                                  for name, *_ in plant.collision_boxes(ck.segment_slots())
                                   for g in [lookup(m, mujoco.mjtObj.mjOBJ_GEOM, name)]]
         ck.apply_plant(plant)
 

@@ -20,6 +20,20 @@ import numpy as np
 from manway.twin import constants as c
 from manway.twin.errors import InvalidInputError
 
+# One slot per seat for a segment already in place (a static box of the compartment, the
+# segment's size), parked this far under the floor in C while its seat is empty: the twin
+# and the collision model move it onto the seat when a segment is seated
+# (:meth:`twin.twin.Twin.place_segment`, :class:`twin.plant_model.SeatedSegment`), so that a
+# later segment's passage and every verification see the ones already in place. The dam
+# body (one free body) is the segment being handled.
+SEGMENT_SLOT_PREFIX = "segment_slot_"
+SEGMENT_SLOT_PARK_C = (0.0, 0.0, -2.0)
+
+
+def segment_slot(k: int) -> str:
+    """The name of the ``k``-th seat's segment slot geom (the layout's seat order)."""
+    return f"{SEGMENT_SLOT_PREFIX}{int(k)}"
+
 
 def _f(*xs: float) -> str:
     return " ".join(f"{x:.5f}".rstrip("0").rstrip(".") if x else "0" for x in xs)
@@ -213,6 +227,8 @@ def layout_xml(layout: Layout, header: str) -> str:
         lines.append(_box("divider", ((xa + x1) / 2, dy, h / 2), ((x1 - xa) / 2, dt / 2, h / 2)))
     for seat in layout.seats:
         lines += _seat_lines(seat)
+    for k in range(len(layout.seats)):
+        lines.append(_box(segment_slot(k), SEGMENT_SLOT_PARK_C, np.array(c.DAM_SIZE_M) / 2, cls="seated"))
     lines.append(f'      <site name="{c.SITE_WAYPOINT}" pos="{_f(*layout.waypoint)}" size="0.015" '
                  'rgba="0.1 0.9 0.2 1"/>')
     for k, ((sx, sy), size) in enumerate(layout.stands):

@@ -40,6 +40,7 @@ import mujoco
 import numpy as np
 
 from manway.twin import constants as c
+from manway.twin.assets_gen import SEGMENT_SLOT_PREFIX
 from manway.twin.errors import InvalidInputError, check_finite
 from manway.twin.model import Ids, lookup
 
@@ -54,6 +55,34 @@ def _outside_boxes(points: np.ndarray, pos: np.ndarray, rot: np.ndarray, half: n
     out -= half
     np.maximum(out, 0.0, out=out)
     return np.sqrt((out * out).sum(axis=2))
+
+
+def refit_body_bvh(m: mujoco.MjModel, b: int) -> None:
+    """Body ``b``'s bounding volume hierarchy in ``m`` refitted to its geoms, after their
+    pose or size changed (the tree kept): a leaf's box is its geom's local box in the body's
+    inertial frame, a node's the union of its children's, deepest first."""
+    start, n = int(m.body_bvhadr[b]), int(m.body_bvhnum[b])
+    if start < 0 or n == 0:
+        return
+    ri = np.zeros(9)
+    mujoco.mju_quat2Mat(ri, m.body_iquat[b])
+    ri, ipos = ri.reshape(3, 3), m.body_ipos[b]
+    signs = np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)], float)
+    lo, hi = np.zeros((n, 3)), np.zeros((n, 3))
+    for i in sorted(range(n), key=lambda i: -int(m.bvh_depth[start + i])):
+        node = start + i
+        g = int(m.bvh_nodeid[node])
+        if g >= 0:
+            rg = np.zeros(9)
+            mujoco.mju_quat2Mat(rg, m.geom_quat[g])
+            corners = m.geom_aabb[g, :3] + signs * m.geom_aabb[g, 3:]
+            pts = (m.geom_pos[g] + corners @ rg.reshape(3, 3).T - ipos) @ ri
+            lo[i], hi[i] = pts.min(axis=0), pts.max(axis=0)
+        else:
+            kids = [int(k) for k in m.bvh_child[node] if k >= 0]  # relative to the body's first node
+            lo[i] = np.min([lo[k] for k in kids], axis=0)
+            hi[i] = np.max([hi[k] for k in kids], axis=0)
+    m.bvh_aabb[start:start + n] = np.hstack([(lo + hi) / 2, (hi - lo) / 2])
 
 
 class CollisionChecker:
@@ -102,6 +131,8 @@ class CollisionChecker:
         self.set_holding(False)
         self._qpos0 = self.data.qpos.copy()
         self.plant = None  # the plant model applied (apply_plant); None: the model's own geometry
+        self._slot_park = {m.geom(g).name: (m.geom_pos[g].copy(), m.geom_size[g].copy(), m.geom_quat[g].copy())
+                           for g in ids.env_geoms if m.geom(g).name.startswith(SEGMENT_SLOT_PREFIX)}
 
     # --- scene state ----------------------------------------------------------------
     def set_margin(self, margin_m: float) -> None:
@@ -250,8 +281,13 @@ class CollisionChecker:
         compartment's pose stays :meth:`sync`'s. :attr:`plant` names the model in force."""
         if getattr(self, "plant", None) is not None and self.plant.id == plant.id:
             return
-        self.set_boxes(plant.boxes(), c.BODY_COMPARTMENT)
+        self.set_boxes(plant.collision_boxes(self.segment_slots()), c.BODY_COMPARTMENT)
         self.plant = plant
+
+    def segment_slots(self) -> list[tuple]:
+        """The compartment's segment slots (:data:`twin.assets_gen.SEGMENT_SLOT_PREFIX`) as
+        the MJCF parks them: ``(name, centre, half sizes, quat wxyz, "seated")`` in C [m]."""
+        return [(name, *pose, "seated") for name, pose in self._slot_park.items()]
 
     def set_boxes(self, boxes, body: str) -> None:
         """Resize and move box geoms of ``body`` (``(name, centre (3,), half sizes (3,), quat
@@ -280,32 +316,7 @@ class CollisionChecker:
         self._labels_changed()
 
     def _refit_bvh(self, b: int) -> None:
-        """Body ``b``'s bounding volume hierarchy refitted to its geoms (the tree kept): a
-        leaf's box is its geom's local box in the body's inertial frame, a node's the union
-        of its children's, deepest first."""
-        m = self.model
-        start, n = int(m.body_bvhadr[b]), int(m.body_bvhnum[b])
-        if start < 0 or n == 0:
-            return
-        ri = np.zeros(9)
-        mujoco.mju_quat2Mat(ri, m.body_iquat[b])
-        ri, ipos = ri.reshape(3, 3), m.body_ipos[b]
-        signs = np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)], float)
-        lo, hi = np.zeros((n, 3)), np.zeros((n, 3))
-        for i in sorted(range(n), key=lambda i: -int(m.bvh_depth[start + i])):
-            node = start + i
-            g = int(m.bvh_nodeid[node])
-            if g >= 0:
-                rg = np.zeros(9)
-                mujoco.mju_quat2Mat(rg, m.geom_quat[g])
-                corners = m.geom_aabb[g, :3] + signs * m.geom_aabb[g, 3:]
-                pts = (m.geom_pos[g] + corners @ rg.reshape(3, 3).T - ipos) @ ri
-                lo[i], hi[i] = pts.min(axis=0), pts.max(axis=0)
-            else:
-                kids = [int(k) for k in m.bvh_child[node] if k >= 0]  # relative to the body's first node
-                lo[i] = np.min([lo[k] for k in kids], axis=0)
-                hi[i] = np.max([hi[k] for k in kids], axis=0)
-        m.bvh_aabb[start:start + n] = np.hstack([(lo + hi) / 2, (hi - lo) / 2])
+        refit_body_bvh(self.model, b)
 
     def set_base_pose(self, x: float, y: float, yaw: float) -> None:
         """Planar base pose (x [m], y [m], yaw [rad]) in the world frame."""

@@ -38,7 +38,7 @@ import json
 from typing import Annotated
 
 import numpy as np
-from pydantic import Field, computed_field
+from pydantic import Field, computed_field, field_validator
 
 from manway.twin import constants as c
 from manway.twin.errors import InvalidInputError, check_finite
@@ -79,6 +79,30 @@ def _source(run_id: int | None) -> str:
     return "measured" if run_id is None else f"measured in run {run_id}"
 
 
+class SeatedSegment(Record):
+    """A dam segment in place on a seat, as this run knows it: a known obstacle of every later
+    passage and verification (the collision model's segment slot ``slot``)."""
+
+    slot: int = Field(ge=0, description="the seat's index in the compartment's seat order (its segment slot, "
+                                        "twin.assets_gen.segment_slot)")
+    seat: str = Field(description="which seat, e.g. 'hot seat 0'")
+    center_c: Annotated[tuple[float, float, float], n_array(3)] = Field(
+        description="the segment's centre in C [m]")
+    quat_c: Annotated[tuple[float, float, float, float], n_array(4)] = Field(
+        description="its orientation in C (wxyz)")
+    source: str = Field(description="'design' (on its seat as drawn) or 'measured in run N' (ATTACH's look)")
+
+    def box(self) -> tuple:
+        """Its collision box: ``(slot name, centre (3,), half sizes (3,), quat wxyz (4,), "seated")`` in C [m]."""
+        from manway.twin.assets_gen import segment_slot
+
+        q = np.asarray(self.quat_c, float)
+        n = float(np.linalg.norm(q))
+        if not (np.all(np.isfinite(q)) and n > 1e-9):
+            raise InvalidInputError(f"seated segment {self.seat!r}: quat_c must be a non-zero wxyz, got {list(q)}")
+        return (segment_slot(self.slot), np.asarray(self.center_c, float), np.array(c.DAM_SIZE_M) / 2, q / n, "seated")
+
+
 class PlantModel(Record):
     """The compartment as this run knows it (module doc): its pose in W and the front
     wall's geometry in C, each value with its uncertainty and source."""
@@ -108,6 +132,16 @@ class PlantModel(Record):
         description="how far the front wall beside the man-way reaches along C's y [m]: to the wall's ends or the "
                     "next man-way's surround (twin.assets_gen.job_wall_span)")
     run_id: int | None = Field(None, description="the run whose PERCEIVE measured it; null: the design prior")
+    seated: tuple[SeatedSegment, ...] = Field((), description="the dam segments in place, each a known obstacle "
+                                                               "(a slot at most once)")
+
+    @field_validator("seated")
+    @classmethod
+    def _one_segment_a_slot(cls, v: tuple) -> tuple:
+        slots = [s.slot for s in v]
+        if len(set(slots)) != len(slots):
+            raise ValueError(f"seated: a slot holds one segment, got slots {slots}")
+        return v
 
     # --- the collision model ----------------------------------------------------------
     @computed_field(description="the collision model's man-way diameter [m]: the estimate shrunk by k sigma of "
@@ -130,7 +164,7 @@ class PlantModel(Record):
     @property
     def geometry_id(self) -> str:
         boxes = [(n, np.round(ctr, 6).tolist(), np.round(h, 6).tolist(), np.round(q, 6).tolist())
-                 for n, ctr, h, q, _ in self.boxes()]
+                 for n, ctr, h, q, _ in self.boxes() + [s.box() for s in self.seated]]
         return hashlib.sha256(json.dumps(boxes).encode()).hexdigest()[:12]
 
     @computed_field(description="a hash of the model's values: what a verification names", return_type=str)
@@ -163,6 +197,28 @@ class PlantModel(Record):
                                                               x1 - x0, wall_y_m=self.wall_span_y_m):
             out.append((name, (centre[0] + x0, centre[1] + self.manway_y_m.value, centre[2]), half, quat, cls))
         return out
+
+    def collision_boxes(self, slots: list[tuple]) -> list[tuple]:
+        """Every box the collision model sets (:meth:`twin.collision.CollisionChecker.apply_plant`):
+        the front wall's (:meth:`boxes`), then each of the compartment's segment ``slots`` (its
+        parked boxes, ``(name, ...)`` in C) on its seat where a segment is in place, parked
+        where none is; a seated slot the compartment has not is refused by name."""
+        names = [s[0] for s in slots]
+        placed = {b[0]: b for b in (s.box() for s in self.seated)}
+        missing = sorted(set(placed) - set(names))
+        if missing:
+            raise InvalidInputError(f"seated segment slot(s) {missing} not in the compartment; its slots: {names}")
+        return self.boxes() + [placed.get(s[0], s) for s in slots]
+
+    def with_seated(self, segment: SeatedSegment | None, slot: int | None = None) -> PlantModel:
+        """This model with ``segment`` in place (replacing any in its slot), or with the slot
+        ``slot`` emptied (``segment`` None: a segment taken out)."""
+        k = segment.slot if segment is not None else slot
+        if k is None:
+            raise InvalidInputError("with_seated needs a segment or the slot to empty")
+        rest = tuple(s for s in self.seated if s.slot != k)
+        return self.model_copy(update={"seated": tuple(sorted(rest + ((segment,) if segment else ()),
+                                                             key=lambda s: s.slot))})
 
     def differs_from_design(self) -> dict:
         """Where the estimate differs from the design [m]: diameter, height, thickness."""

@@ -19,7 +19,7 @@ import numpy as np
 from manway.twin import constants as c
 from manway.twin import scenario as scn
 from manway.twin.camera import RGBDCamera, RGBDFrame
-from manway.twin.collision import CollisionChecker
+from manway.twin.collision import CollisionChecker, refit_body_bvh
 from manway.twin.distractors import Distractors
 from manway.twin.errors import InvalidInputError, LimitError, StateError, check_finite
 from manway.twin.model import Ids, keyframe_arm_q, load_model, lookup
@@ -106,6 +106,10 @@ class Twin:
         self._intruder_park = self.model.body_pos[lookup(self.model, mujoco.mjtObj.mjOBJ_BODY, "intruder")].copy()
         self._render_pool: ThreadPoolExecutor | None = None
         self.checker = CollisionChecker(self.model, margin_m)
+        self._slots = {name: lookup(self.model, mujoco.mjtObj.mjOBJ_GEOM, name) for name, *_ in
+                       self.checker.segment_slots()}  # the segments in place: geoms of the compartment
+        self._slot_park = {g: (self.model.geom_pos[g].copy(), self.model.geom_quat[g].copy())
+                           for g in self._slots.values()}
         self.distractors = Distractors.of(self.model)  # None unless the distractor scene
         self.rng = np.random.default_rng(0)
         self.slip = 0.0  # fraction of commanded wheel motion lost (fault injection)
@@ -134,6 +138,7 @@ class Twin:
         d.eq_active[ids.eq_suction] = 0
         d.eq_active[ids.eq_seat_lock] = 0
         d.mocap_pos[self._intruder_mocap] = self._intruder_park
+        self._park_segments()
         mujoco.mj_kinematics(m, d)
         if self.distractors is not None:  # the distractor scene: a layout from the seed
             rng = np.random.default_rng([0 if scenario.seed is None else int(scenario.seed), 7717])
@@ -561,6 +566,57 @@ class Twin:
         if self._guard_camera is None:
             self._guard_camera = self._render_thread().submit(GuardCamera, self.model).result()
         return self._render_thread().submit(self._guard_camera.points_world, self.data).result()
+
+    # --- segments in place --------------------------------------------------------------
+    def segment_slots(self) -> list[str]:
+        """The compartment's segment slots, one a seat (``segment_slot_<k>``, the seats' order)."""
+        return list(self._slots)
+
+    def place_segment(self, slot: int, center_c, quat_c) -> None:
+        """A segment in place in the slot ``slot``: a static box of the segment's size at
+        ``center_c`` (3,) [m] and ``quat_c`` (wxyz) in C, colliding and rendered like the
+        compartment (the dam body is then free for the next segment). Checked before
+        anything changes."""
+        from manway.twin.assets_gen import segment_slot
+
+        name = segment_slot(slot)
+        if name not in self._slots:
+            raise InvalidInputError(f"slot must be one of 0..{len(self._slots) - 1} (the compartment's seats), "
+                                    f"got {slot}")
+        pos = check_finite("center_c", center_c, (3,))
+        q = check_finite("quat_c", quat_c, (4,))
+        if np.linalg.norm(q) < 1e-9:
+            raise InvalidInputError(f"quat_c must be a non-zero wxyz quaternion, got {q.tolist()}")
+        g = self._slots[name]
+        self.model.geom_pos[g], self.model.geom_quat[g] = pos, q / np.linalg.norm(q)
+        refit_body_bvh(self.model, self.ids.compartment_body)
+        mujoco.mj_kinematics(self.model, self.data)
+
+    def clear_segment(self, slot: int) -> None:
+        """The slot ``slot`` emptied (its segment taken out): parked under the floor again."""
+        from manway.twin.assets_gen import segment_slot
+
+        name = segment_slot(slot)
+        if name not in self._slots:
+            raise InvalidInputError(f"slot must be one of 0..{len(self._slots) - 1} (the compartment's seats), "
+                                    f"got {slot}")
+        g = self._slots[name]
+        self.model.geom_pos[g], self.model.geom_quat[g] = self._slot_park[g]
+        refit_body_bvh(self.model, self.ids.compartment_body)
+        mujoco.mj_kinematics(self.model, self.data)
+
+    def seated_slots(self) -> list[int]:
+        """The indices of the slots that hold a segment (not parked), ascending."""
+        from manway.twin.assets_gen import SEGMENT_SLOT_PREFIX
+
+        return sorted(int(name[len(SEGMENT_SLOT_PREFIX):]) for name, g in self._slots.items()
+                      if not np.array_equal(self.model.geom_pos[g], self._slot_park[g][0]))
+
+    def _park_segments(self) -> None:
+        for g, (pos, quat) in self._slot_park.items():
+            self.model.geom_pos[g], self.model.geom_quat[g] = pos, quat
+        if self._slot_park:
+            refit_body_bvh(self.model, self.ids.compartment_body)
 
     def place_intruder(self, position_w=None) -> None:
         """Move the foreign object (an 8 cm box) to ``position_w`` (3,) [m] in the world, or

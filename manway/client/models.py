@@ -943,6 +943,18 @@ class PerceptionChecks(Record):
     floor: FloorCheck = Field(description="the floor plane seen from the camera's kinematic pose")
 
 
+class SeatedSegment(Record):
+    """A dam segment in place on a seat, as this run knows it: a known obstacle of every later passage
+    and verification (the collision model's segment slot ``slot``).
+    """
+
+    slot: Annotated[int, Field(ge=0)] = Field(description="the seat's index in the compartment's seat order (its segment slot, twin.assets_gen.segment_slot)")
+    seat: str = Field(description="which seat, e.g. 'hot seat 0'")
+    center_c: Annotated[list[float], Field(min_length=3, max_length=3)] = Field(description="the segment's centre in C [m]")
+    quat_c: Annotated[list[float], Field(min_length=4, max_length=4)] = Field(description='its orientation in C (wxyz)')
+    source: str = Field(description="'design' (on its seat as drawn) or 'measured in run N' (ATTACH's look)")
+
+
 class PlantModel(Record):
     """The compartment as this run knows it (module doc): its pose in W and the front wall's geometry
     in C, each value with its uncertainty and source.
@@ -965,6 +977,7 @@ class PlantModel(Record):
     design_wall_thickness_m: float = Field(0.1, description="the site's drawn wall thickness at the man-way [m]")
     wall_span_y_m: Annotated[list[float], Field(min_length=2, max_length=2)] = Field([-0.9, 0.9], description="how far the front wall beside the man-way reaches along C's y [m]: to the wall's ends or the next man-way's surround (twin.assets_gen.job_wall_span)")
     run_id: int | None = Field(None, description='the run whose PERCEIVE measured it; null: the design prior')
+    seated: list[SeatedSegment] = Field([], description='the dam segments in place, each a known obstacle (a slot at most once)')
     opening_diameter_m: float = Field(description="the collision model's man-way diameter [m]: the estimate shrunk by k sigma of its radius and centre (module doc)")
     wall_faces_x_m: Annotated[list[float], Field(min_length=2, max_length=2)] = Field(description="the collision model's front wall: outer and inner face along C's x [m], grown by k sigma")
     geometry_id: str = Field(description="a hash of the collision model's geometry (two models with the same id collide alike, whatever their pose)")

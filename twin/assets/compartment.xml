@@ -42,6 +42,7 @@
         <site name="seat" size="0.01"/>
         <site name="target" pos="0 0 0.0350" quat="0 1 0 0" size="0.012" rgba="0.1 0.9 0.2 1"/>
       </body>
+      <geom name="segment_slot_0" class="seated" type="box" pos="0 0 -2" size="0.125 0.09 0.015"/>
       <site name="waypoint" pos="0.05 0 1.15" size="0.015" rgba="0.1 0.9 0.2 1"/>
       <geom name="dam_stand" class="stand" type="box" pos="-0.45 -0.8 0.275" size="0.15 0.12 0.275"/>
       <site name="stand_top" pos="-0.45 -0.8 0.55" size="0.01"/>

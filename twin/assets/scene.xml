@@ -31,6 +31,10 @@
     <default class="marking">
       <geom material="nozzle_dark" group="2" contype="0" conaffinity="0"/>
     </default>
+    <!-- a segment already seated (a static slot of the compartment, twin.assets_gen) -->
+    <default class="seated">
+      <geom material="dam_orange" group="1" contype="2" conaffinity="1"/>
+    </default>
     <default class="part">
       <geom material="dam_orange" contype="1" conaffinity="3" friction="0.8 0.02 0.001"/>
     </default>

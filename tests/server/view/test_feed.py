@@ -25,7 +25,7 @@ def test_the_whole_task_reaches_done_with_the_view_open_and_fills_table4(tmp_pat
             c.post("/api/task/run", headers=cmd(f"run{k}"))
             seen_insert = False
             t0 = time.time()
-            while time.time() - t0 < 120:
+            while time.time() - t0 < 600:  # a safety bound, not a timing goal (two cores under load)
                 t = c.get("/api/task").json()
                 seen_insert |= t["state"] == "INSERT"
                 if t["state"] in ("DONE", "FAULT", "ESTOP"):

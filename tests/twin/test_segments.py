@@ -1,0 +1,116 @@
+"""Segments in place: a seat's slot, parked while the seat is empty, is a known obstacle of
+the twin and of the plant model once a segment is seated there."""
+
+import mujoco
+import numpy as np
+import pytest
+
+from manway.planning import passage as ps
+from manway.twin import constants as c
+from manway.twin.assets_gen import SEGMENT_SLOT_PARK_C, segment_slot
+from manway.twin.errors import InvalidInputError, VerificationError
+from manway.twin.plant_model import PlantModel, SeatedSegment
+from manway.twin.transforms import mat_to_quat
+from manway.twin.twin import Twin
+from tests.twin.test_plant_model import nominal_passage
+
+
+def seated_at_the_passages_end(checker) -> SeatedSegment:
+    """A segment where the passage's last configuration leaves the held dam (in C)."""
+    qs = nominal_passage()
+    checker.collides(qs[-1])
+    d, m = checker.data, checker.model
+    comp = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, c.BODY_COMPARTMENT)
+    r_c = d.xmat[comp].reshape(3, 3)
+    g = checker._held
+    centre = r_c.T @ (d.geom_xpos[g] - d.xpos[comp])
+    quat = mat_to_quat(r_c.T @ d.geom_xmat[g].reshape(3, 3))
+    return SeatedSegment(slot=0, seat="hot seat 0", center_c=tuple(centre), quat_c=tuple(quat), source="design")
+
+
+@pytest.fixture(scope="module")
+def twin():
+    return Twin()
+
+
+def test_an_empty_slot_is_parked_under_the_floor_and_left_out_of_the_icp_model(twin):
+    from manway.perception.icp import _compartment_boxes
+
+    assert twin.segment_slots() == [segment_slot(0)]
+    assert twin.seated_slots() == []
+    g = twin.model.geom(segment_slot(0))
+    np.testing.assert_allclose(g.pos, SEGMENT_SLOT_PARK_C)
+    np.testing.assert_allclose(2 * g.size, c.DAM_SIZE_M)
+    n_before = len(_compartment_boxes(twin.model))
+    twin.place_segment(0, (0.3, 0.1, 0.8), (1, 0, 0, 0))
+    try:
+        assert len(_compartment_boxes(twin.model)) == n_before  # a segment in place is not the compartment
+    finally:
+        twin.clear_segment(0)
+
+
+def test_a_placed_segment_collides_in_the_twin_and_clears_again(twin):
+    m, d = twin.model, twin.data
+    slot = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, segment_slot(0))
+    dam = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, c.BODY_DAM)
+    comp = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, c.BODY_COMPARTMENT)
+    r_c = d.xmat[comp].reshape(3, 3)
+    at_c = r_c.T @ (d.xpos[dam] - d.xpos[comp])  # where the free dam rests now, in C
+    twin.place_segment(0, at_c, mat_to_quat(r_c.T @ d.xmat[dam].reshape(3, 3)))
+    try:
+        assert twin.seated_slots() == [0]
+        mujoco.mj_forward(m, d)
+        touching = {(d.contact[i].geom1, d.contact[i].geom2) for i in range(d.ncon)}
+        assert any(slot in pair for pair in touching), "the segment in place makes no contact with the dam"
+    finally:
+        twin.clear_segment(0)
+    mujoco.mj_forward(m, d)
+    assert twin.seated_slots() == []
+    assert all(slot not in (d.contact[i].geom1, d.contact[i].geom2) for i in range(d.ncon))
+
+
+def test_the_nominal_passage_passes_with_the_seat_empty_and_is_refused_once_a_segment_sits_there():
+    from manway.planning.trajectory import verify
+
+    qs = nominal_passage()
+    scene = ps.PassageScene.nominal()
+    empty = PlantModel.design_prior(c.COMPARTMENT_NOMINAL_W)
+    ck = scene.checker(0.01)
+    ck.apply_plant(empty)
+    assert verify(qs, ck).min_clearance_m >= 0.01
+    full = empty.with_seated(seated_at_the_passages_end(ck))
+    assert full.id != empty.id and full.geometry_id != empty.geometry_id
+    ck.apply_plant(full)
+    with pytest.raises(VerificationError):
+        verify(qs, ck)
+    # taken out again: the same geometry as the empty seat, and the path passes
+    again = full.with_seated(None, slot=0)
+    assert again.geometry_id == empty.geometry_id and again.seated == ()
+    ck.apply_plant(again)
+    assert verify(qs, ck).min_clearance_m >= 0.01
+
+
+def test_a_seated_segment_round_trips_through_json_and_bad_ones_are_refused():
+    seg = SeatedSegment(slot=0, seat="hot seat 0", center_c=(0.3, 0.1, 0.8), quat_c=(1, 0, 0, 0), source="design")
+    m = PlantModel.design_prior().with_seated(seg)
+    assert PlantModel.model_validate_json(m.model_dump_json()) == m
+    with pytest.raises(ValueError, match="a slot holds one segment"):
+        PlantModel.model_validate({**m.model_dump(), "seated": [seg.model_dump(), seg.model_dump()]})
+    with pytest.raises(InvalidInputError, match="not in the compartment"):
+        PlantModel.design_prior().with_seated(seg.model_copy(update={"slot": 3})).collision_boxes(
+            [(segment_slot(0),)])
+    with pytest.raises(InvalidInputError, match="non-zero wxyz"):
+        seg.model_copy(update={"quat_c": (0, 0, 0, 0)}).box()
+
+
+def test_place_segment_refuses_a_bad_slot_or_pose_and_changes_nothing(twin):
+    before = twin.model.geom_pos.copy()
+    with pytest.raises(InvalidInputError, match="slot must be one of 0..0"):
+        twin.place_segment(1, (0.3, 0.1, 0.8), (1, 0, 0, 0))
+    with pytest.raises(InvalidInputError, match="center_c"):
+        twin.place_segment(0, (0.3, np.nan, 0.8), (1, 0, 0, 0))
+    with pytest.raises(InvalidInputError, match="non-zero wxyz"):
+        twin.place_segment(0, (0.3, 0.1, 0.8), (0, 0, 0, 0))
+    with pytest.raises(InvalidInputError, match="slot must be one of"):
+        twin.clear_segment(-1)
+    np.testing.assert_array_equal(twin.model.geom_pos, before)

@@ -1,5 +1,5 @@
 """The ``manway`` console command: ``manway serve``, ``manway bench ...``, ``manway log verify FILE``,
-``manway site check FILE``.
+``manway site check FILE``, ``manway site prepare FILE``.
 
 Every ``--json`` benchmark prints exactly one JSON object on stdout; progress goes to
 stderr.
@@ -35,9 +35,34 @@ def cmd_serve(args: argparse.Namespace) -> int:
 
         site = load_site(args.site)  # a bad file: every problem now, before anything starts
         os.environ["MANWAY_SITE"] = site.path
+        _use_prepared(site, args.site_dir)
         if args.manway is not None:
             os.environ["MANWAY_SITE_MANWAY"] = site.manway(args.manway).id
     return serve(host=args.host, port=args.port, viser_port=args.viser_port)
+
+
+def _use_prepared(site, site_dir: str | None) -> None:
+    """The site's prepared directory (``manway site prepare``), when there is one: its IRM
+    cache serves the searches of this process and its workers."""
+    from manway.site_prepare import use_prepared
+
+    d = use_prepared(site, site_dir)
+    print(f"site {site.name}: " + (f"prepared directory {d} (its IRM cache)" if d is not None else
+                                   "not prepared (manway site prepare): the IRM is searched here"), file=sys.stderr)
+
+
+def cmd_site_prepare(args: argparse.Namespace) -> int:
+    """Prepare a site (manway/site_prepare.py): exit 0 when every man-way is ready, 1 when
+    one is blocked, 2 when the file is not valid."""
+    from manway.site_prepare import prepare_site, print_table
+
+    summary = prepare_site(args.file, out=args.out, resume=args.resume, rollouts=args.rollouts,
+                           campaign_trials=args.campaign_trials, workers=args.workers, seed=args.seed)
+    if args.json:
+        sys.stdout.write(json.dumps(summary, default=str) + "\n")
+    else:
+        print_table(summary)
+    return 0 if summary["ready"] else 1
 
 
 def cmd_site_check(args: argparse.Namespace) -> int:
@@ -140,6 +165,14 @@ def cmd_log_verify(args: argparse.Namespace) -> int:
 def cmd_evaluate(args: argparse.Namespace) -> int:
     from manway.campaign.evaluate import evaluate
 
+    if args.site is not None:
+        from manway.twin.site import load_site
+
+        _use_prepared(load_site(args.site), args.site_dir)
+    elif args.site_dir is not None:
+        from manway.twin.errors import InvalidInputError
+
+        raise InvalidInputError("--site-dir needs --site")
     result = evaluate(trials=args.trials, seed=args.seed, workers=args.workers, fault=args.fault,
                       ray_address=args.ray_address, report=args.report, db_path=args.db,
                       fault_trials=args.fault_trials, site=args.site, manway=args.manway)
@@ -159,6 +192,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--site", default=None, help="a site file, or a shipped site's name (twin/sites/; default: the "
                                                 "testbed)")
     s.add_argument("--manway", default=None, help="with --site: the man-way the job is at (default: the file's job)")
+    s.add_argument("--site-dir", default=None, help="with --site: its prepared directory (default: manway site "
+                                                    "prepare's, used when there)")
     s.set_defaults(func=cmd_serve)
     st = sub.add_parser("site", help="site files (twin/site.py, docs/site.md)")
     stsub = st.add_subparsers(dest="what", required=True)
@@ -168,6 +203,19 @@ def build_parser() -> argparse.ArgumentParser:
     sc.add_argument("--no-irm", action="store_true", help="skip the IRM search per man-way")
     sc.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     sc.set_defaults(func=cmd_site_check)
+    sp = stsub.add_parser("prepare", help="make a site ready: the twin, IRM per man-way, the policy's coverage "
+                                          "(training where not covered), verified passages, a short campaign")
+    sp.add_argument("file", help="the site file (TOML), or a shipped site's name")
+    sp.add_argument("--out", default=None, help="the site directory (default ~/.local/share/manway/sites/"
+                                                "<name>-<sha8>; never the source tree)")
+    sp.add_argument("--resume", action="store_true", help="skip the steps already done with the same inputs")
+    sp.add_argument("--rollouts", type=int, default=10, help="policy passages verified on the site's model")
+    sp.add_argument("--campaign-trials", type=int, default=2, help="trials of the short campaign per covered "
+                                                                   "man-way (0: none)")
+    sp.add_argument("--workers", type=int, default=2, help="the campaign's workers")
+    sp.add_argument("--seed", type=int, default=0, help="first seed of the rollouts and the campaign")
+    sp.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    sp.set_defaults(func=cmd_site_prepare)
     r = sub.add_parser("render", help="render the scene's overview camera to a PNG")
     r.add_argument("--out", default="docs/overview.png")
     r.add_argument("--seed", type=int, default=None, help="scenario seed (default: nominal)")
@@ -236,6 +284,8 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--site", default=None, help="build every trial's twin from this site file (or shipped site); "
                                                  "refused where the committed policy does not cover it")
     ev.add_argument("--manway", default=None, help="with --site: the man-way the job is at (default: the file's job)")
+    ev.add_argument("--site-dir", default=None, help="with --site: its prepared directory (default: manway site "
+                                                     "prepare's, used when there)")
     ev.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     ev.set_defaults(func=cmd_evaluate)
     b = sub.add_parser("bench", help="measure and print; goals live here, not in tests")
@@ -251,6 +301,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "insert: per cell (default 10)")
     b.add_argument("--repeats", type=int, default=None,
                    help="verify: timed runs per passage (default 3); irm: timed searches (default 3, the median)")
+    b.add_argument("--threads", type=int, default=None,
+                   help="irm: the search's collision-check threads (default: two, or one on one core)")
     b.add_argument("--ompl-targets", type=int, default=None,
                    help="planners: targets for each OMPL row (default min(targets, 20); 0: none)")
     b.add_argument("--out", default=None,

@@ -703,11 +703,13 @@ def cached_search(checker: CollisionChecker, target_c: np.ndarray, grid: BaseGri
            None if checker.plant is None else checker.plant.geometry_id,  # the compartment as the checker has it
            None if prefer_c is None else tuple(np.round(np.asarray(prefer_c, float), 6)))
     disk_dir = disk_dir if disk_dir is not None else os.environ.get(DISK_CACHE_ENV) or None
+    path = None if disk_dir is None else Path(disk_dir) / f"{disk_key(checker, t, grid, prefer_c)}.npz"
     if key in _CACHE:
         _CACHE.move_to_end(key)
+        if path is not None and not path.is_file():
+            save_result(_CACHE[key], path)
     else:
         res = None
-        path = None if disk_dir is None else Path(disk_dir) / f"{disk_key(checker, t, grid, prefer_c)}.npz"
         if path is not None and path.is_file():
             res = load_result(path, checker, grid)
         if res is None:

@@ -1,6 +1,7 @@
 """The ``manway`` command: benchmarks print exactly one JSON object on stdout."""
 
 import json
+import os
 import subprocess
 import sys
 
@@ -119,3 +120,101 @@ def test_evaluate_refuses_a_site_the_committed_policy_does_not_cover(capsys):
     assert "not covered by the committed passage policy" in err and "nothing was run" in err
     assert "diameter 0.5 m" not in err  # 0.50 is inside the measured envelope
     assert "wall 0.15 m is outside 0.1-0.105 m" in err and "centre 1.2 m high" in err
+
+
+def test_site_prepare_refuses_a_bad_site_before_any_work(tmp_path, capsys):
+    from manway.cli import main
+    from manway.twin.site import SITES_DIR
+
+    bad = tmp_path / "bad.toml"
+    bad.write_text((SITES_DIR / "testbed.toml").read_text().replace("diameter_m = 0.45", "diameter_m = 0.30"))
+    out = tmp_path / "prepared"
+    assert main(["site", "prepare", str(bad), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "manways[0].diameter_m = 0.3: too small for the segment" in err and "Traceback" not in err
+    assert not out.exists()  # nothing written
+    src = __import__("manway.site_prepare", fromlist=["x"])._source_root()
+    assert main(["site", "prepare", "testbed", "--out", str(src / "prepared_here")]) == 2
+    assert "inside the source tree" in capsys.readouterr().err and not (src / "prepared_here").exists()
+
+
+def _source_status() -> str:
+    root = __import__("manway.site_prepare", fromlist=["x"])._source_root()
+    out = subprocess.run(["git", "status", "--porcelain", "--untracked-files=all", "--ignored", "--", ".",
+                          ":(exclude).venv"], cwd=root, capture_output=True, text=True, check=True).stdout
+    # Python's own bytecode and the tools' caches are not the library's writing
+    return "\n".join(ln for ln in out.splitlines() if not any(k in ln for k in ("__pycache__", "_cache/")))
+
+
+@pytest.mark.slow  # one full IRM search and the twin's build (~10 s idle)
+def test_site_prepare_outside_the_envelope_blocks_training_and_resumes(tmp_path, capsys, monkeypatch):
+    """A testbed with a 0.12 m wall (outside the committed policy's 0.100-0.105 m): prepare
+    builds it, searches its IRM into the site directory, says the policy does not cover it
+    and that nothing can be trained for it, writing nowhere but --out; a second run with
+    --resume does no step again; the console's own IRM search (serve/evaluate --site) then
+    reads the directory's cache instead of searching."""
+    import numpy as np
+
+    from manway.cli import main
+    from manway.planning import irm as irm_mod
+    from manway.planning.irm import DISK_CACHE_ENV
+    from manway.server.task.phases.plan_base import BasePlacement
+    from manway.server.task.sim import SimLoop
+    from manway.site_prepare import use_prepared
+    from manway.twin.plant import site_scene_path
+    from manway.twin.site import SITES_DIR, load_site
+    from manway.twin.twin import Twin
+
+    thick = tmp_path / "thick.toml"
+    text = (SITES_DIR / "testbed.toml").read_text()
+    assert text.count("wall_thickness_m = 0.10\n") == 1 and text.count("x_m = [0.10, 1.10]") == 1
+    thick.write_text(text.replace("wall_thickness_m = 0.10\n", "wall_thickness_m = 0.12\n")
+                     .replace("x_m = [0.10, 1.10]", "x_m = [0.12, 1.10]"))  # the chamber behind the wall
+    out = tmp_path / "prepared"
+    xdg = tmp_path / "xdg"
+    monkeypatch.setenv("XDG_DATA_HOME", str(xdg))  # the default site directory: must stay unused
+    monkeypatch.delenv(DISK_CACHE_ENV, raising=False)
+    before = _source_status()
+    assert main(["site", "prepare", str(thick), "--out", str(out), "--json"]) == 1  # blocked: not ready
+    captured = capsys.readouterr()
+    first = json.loads(captured.out)
+    assert "check" in captured.err and "irm.hot" in captured.err  # the progress on stderr
+    [row] = first["manways"]
+    st = row["steps"]
+    assert st["coverage"]["result"]["covered"] is False
+    assert any("wall 0.12 m is outside" in g for g in st["coverage"]["result"]["gaps"])
+    assert st["policy"]["status"] == "blocked" and st["policy"]["result"]["trained"] is False
+    assert st["verify"]["status"] == "skipped" and st["campaign"]["status"] == "skipped"
+    irm = st["irm"]["result"]
+    assert st["irm"]["status"] == "done" and 0 < irm["feasible_poses"] < irm["poses"]
+    assert (out / irm["cache_file"]).is_file() and (out / "overview.png").stat().st_size > 10_000
+    assert (out / "site.toml").read_text() == thick.read_text()
+    assert not any(r["resumed"] for r in [s for s in st.values()])
+    # written nowhere but --out: not beside the file, not the default directory, not the source tree
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["prepared", "thick.toml"]
+    assert _source_status() == before
+    # a second run resumes: every step's inputs match, none is run again
+    assert main(["site", "prepare", str(thick), "--out", str(out), "--resume"]) == 1
+    table = capsys.readouterr().out
+    assert "NOT COVERED, not trained" in table and "wall 0.12 m is outside" in table and "NOT READY" in table
+    again = json.loads((out / "prepare.json").read_text())
+    assert all(s["resumed"] for s in again["manways"][0]["steps"].values())
+    assert again["manways"][0]["wall_s"] == 0 and again["manways"][0]["steps"]["irm"]["result"] == irm
+    # serve / evaluate --site point this process at the directory's IRM cache ...
+    site = load_site(str(thick))
+    assert use_prepared(site, out) == out
+    assert os.environ[DISK_CACHE_ENV] == str(out / "irm")
+    with pytest.raises(Exception, match="not a prepared directory"):
+        use_prepared(load_site("testbed"), out)
+    # ... and the console's PLAN_BASE search (its own twin, checker and design prior) is that
+    # file: the stored search's stats, not a new search's
+    irm_mod._CACHE.clear()
+    twin = Twin(site_scene_path(site), site=site)
+    try:
+        twin.reset(seed=0)
+        res, _ = BasePlacement().search(SimLoop(twin), 0.01)
+    finally:
+        twin.close()
+    assert res.stats.seconds == pytest.approx(irm["search_seconds"], abs=1e-9)
+    assert np.allclose(np.asarray(res.b_opt)[:2], irm["b_opt_c"][:2], atol=1e-4)
+    irm_mod._CACHE.clear()

@@ -20,6 +20,7 @@ from manway.planning.irm import (
     verify_inference,
     world_base_pose,
 )
+from manway.twin.errors import InvalidInputError
 from manway.twin.twin import Twin
 
 
@@ -49,6 +50,10 @@ def verify_in_twin(twin: Twin, base_w: np.ndarray, q: np.ndarray) -> dict:
 
 def bench_irm(args) -> dict:
     seed = getattr(args, "seed", 0)
+    threads = getattr(args, "threads", None)
+    threads = (1 if (os.cpu_count() or 1) < 2 else 2) if threads is None else int(threads)
+    if threads < 1:
+        raise InvalidInputError(f"--threads must be >= 1, got {threads}")
     twin = Twin()
     twin.reset(seed=seed)
     target_c = target_in_compartment(twin)
@@ -61,7 +66,7 @@ def bench_irm(args) -> dict:
               file=sys.stderr)
         loads.append(os.getloadavg()[0])
         t0 = time.perf_counter()
-        res = irm_search(twin.checker, target_c, grid)
+        res = irm_search(twin.checker, target_c, grid, threads=threads)
         runs.append(time.perf_counter() - t0)
     st = res.stats.model_dump()
     print(f"bench irm: median {np.median(runs):.3f} s of {repeats}, {st['collision_checks']} collision checks",
@@ -110,7 +115,7 @@ def bench_irm(args) -> dict:
         "seconds_runs": [round(v, 3) for v in runs],
         "seconds_disk_cache_median": round(float(np.median(cached)), 3),  # a prepared site's search
         "disk_cache_equal": same,
-        "threads": 1 if (os.cpu_count() or 1) < 2 else 2,
+        "threads": threads,
         "load_avg_1min_runs": [round(v, 2) for v in loads],
         "load_avg_1min": round(os.getloadavg()[0], 2),  # the machine's load as it was measured
         "cpus": os.cpu_count(),

@@ -39,7 +39,7 @@ from pathlib import Path
 
 from manway.twin.errors import InvalidInputError
 
-PREPARE_VERSION = 1  # bump when a step's meaning changes: every step is then redone
+PREPARE_VERSION = 2  # bump when a step's meaning changes: every step is then redone
 MARGIN_M = 0.01  # the console's collision margin (server/settings.py collision_margin_m)
 STEP_DONE, STEP_SKIPPED, STEP_BLOCKED = "done", "skipped", "blocked"
 
@@ -167,35 +167,57 @@ def _twin(site_m, workdir: Path):
     return twin
 
 
+# what PERCEIVE's fit hands the plant model when it sees the design (perception/wallfit.py
+# AsBuilt: the design's wall at the perceived pose, the along-wall spread under its 1 mm floor)
+PERCEIVED_AT_DESIGN = {"model": "design", "y_spread_m": 0.0, "seen": {}}
+
+
+def _irm_plants(site_m) -> dict:
+    """The compartment geometries a prepared site's IRM is searched for: ``design`` (the
+    design prior: the console's overview, ``POST /api/irm/compute``) and ``perceived`` (the
+    plant model PERCEIVE leaves when it sees the design: PLAN_BASE of a run,
+    :func:`twin.plant_model.PlantModel.from_perception`; its sigmas shrink the opening less
+    than the prior's, so its geometry, and its search, differ)."""
+    from manway.twin.plant_model import PlantModel
+
+    prior = PlantModel.design_prior(site=site_m)
+    return {"design": prior,
+            "perceived": PlantModel.from_perception(prior.compartment_w, PERCEIVED_AT_DESIGN, site=site_m)}
+
+
 def _irm_step(site_m, workdir: Path, cache_dir: Path) -> tuple[str, dict]:
-    """The task's PLAN_BASE search on the design prior (server/task/phases/plan_base.py),
-    through the disk cache."""
+    """The task's PLAN_BASE search (server/task/phases/plan_base.py) for each geometry of
+    :func:`_irm_plants`, through the disk cache: the design prior's result at the top level,
+    the perceived model's under ``perceived``."""
     import numpy as np
 
     from manway.planning import irm
     from manway.planning.passage import BASE_POSE_C
     from manway.twin.collision import CollisionChecker
-    from manway.twin.plant_model import PlantModel
 
     twin = _twin(site_m, workdir)
+    out = {}
     try:
-        plant = PlantModel.design_prior(site=site_m)
-        checker = CollisionChecker(twin.model, MARGIN_M)
-        checker.sync(twin.model, twin.data, plant.compartment_w)
-        checker.apply_plant(plant)
         target = irm.target_in_compartment(twin)
-        key = irm.disk_key(checker, target, irm.BaseGrid(), BASE_POSE_C)
-        had = (cache_dir / f"{key}.npz").is_file()
-        t0 = time.perf_counter()
-        res = irm.cached_search(checker, target, None, prefer_c=BASE_POSE_C, disk_dir=cache_dir)
-        wall = time.perf_counter() - t0
+        for name, plant in _irm_plants(site_m).items():
+            checker = CollisionChecker(twin.model, MARGIN_M)
+            checker.sync(twin.model, twin.data, plant.compartment_w)
+            checker.apply_plant(plant)
+            key = irm.disk_key(checker, target, irm.BaseGrid(), BASE_POSE_C)
+            had = (cache_dir / f"{key}.npz").is_file()
+            t0 = time.perf_counter()
+            res = irm.cached_search(checker, target, None, prefer_c=BASE_POSE_C, disk_dir=cache_dir)
+            wall = time.perf_counter() - t0
+            x, y, yaw = res.b_opt
+            out[name] = {"cache_file": f"irm/{key}.npz", "plant_geometry_id": plant.geometry_id,
+                         "opening_diameter_m": plant.opening_diameter_m, "from_cache": had,
+                         "seconds": round(wall, 3), "search_seconds": res.stats.seconds,
+                         "feasible_poses": res.stats.feasible_poses, "poses": res.stats.poses_evaluated,
+                         "best_count": res.stats.best_count,
+                         "b_opt_c": [round(float(x), 4), round(float(y), 4), round(float(np.rad2deg(yaw)), 2)]}
     finally:
         twin.close()
-    x, y, yaw = res.b_opt
-    return STEP_DONE, {"cache_file": f"irm/{key}.npz", "from_cache": had, "seconds": round(wall, 3),
-                       "search_seconds": res.stats.seconds, "feasible_poses": res.stats.feasible_poses,
-                       "poses": res.stats.poses_evaluated, "best_count": res.stats.best_count,
-                       "b_opt_c": [round(float(x), 4), round(float(y), 4), round(float(np.rad2deg(yaw)), 2)]}
+    return STEP_DONE, {**out["design"], "perceived": out["perceived"]}
 
 
 def _verify_step(site_m, workdir: Path, rollouts: int, seed: int) -> tuple[str, dict]:
@@ -247,13 +269,27 @@ def _verify_step(site_m, workdir: Path, rollouts: int, seed: int) -> tuple[str, 
 
 def _campaign_step(site, manway_id: str, trials: int, workers: int, seed: int, db: Path) -> tuple[str, dict]:
     from manway.campaign.evaluate import evaluate
+    from manway.planning.irm import DISK_CACHE_ENV
 
     t0 = time.perf_counter()
-    res = evaluate(trials=trials, seed=seed, workers=workers, site=site.path, manway=manway_id, db_path=str(db))
+    cache_dir = db.parent / "irm"
+    before = set(os.listdir(cache_dir)) if cache_dir.is_dir() else set()
+    saved = os.environ.get(DISK_CACHE_ENV)
+    os.environ[DISK_CACHE_ENV] = str(cache_dir)  # the trials' PLAN_BASE reads (and adds to) the directory's
+    try:
+        res = evaluate(trials=trials, seed=seed, workers=workers, site=site.path, manway=manway_id,
+                       db_path=str(db))
+    finally:
+        if saved is None:
+            os.environ.pop(DISK_CACHE_ENV, None)
+        else:
+            os.environ[DISK_CACHE_ENV] = saved
+    added = sorted(set(os.listdir(cache_dir)) - before) if cache_dir.is_dir() else []
     keep = {"trials": res["trials"], "task_success_pct": res["task_success_pct"],
             "trajectory_success_pct": res["trajectory_success_pct"], "phase_failures": res["phase_failures"],
             "wall_s_per_trial": res["wall_s_per_trial"], "wall_s": round(time.perf_counter() - t0, 1),
-            "workers": workers, "seeds": res["seeds"], "run_log": str(db)}
+            "workers": workers, "seeds": res["seeds"], "run_log": str(db),
+            "irm_searched": added}  # geometries the prepared searches did not hold (each a new search)
     return (STEP_DONE if res["task_success_pct"] == 100.0 else STEP_BLOCKED), keep
 
 
@@ -366,7 +402,9 @@ def print_table(summary: dict, stream=None) -> None:
     for r in summary["manways"]:
         st = r["steps"]
         irm = st["irm"]["result"]
-        irm_s = f"{irm['seconds']:.2f} s" + (" (cache)" if irm.get("from_cache") or st["irm"]["resumed"] else "")
+        per = irm.get("perceived", {})
+        irm_s = (f"{irm['seconds']:.1f}+{per.get('seconds', 0):.1f} s"
+                 + (" (cache)" if irm.get("from_cache") or st["irm"]["resumed"] else ""))
         pol = st["policy"]
         pol_s = ("committed, training skipped" if pol["status"] == STEP_SKIPPED else "NOT COVERED, not trained")
         ver = st["verify"]

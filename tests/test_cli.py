@@ -126,12 +126,23 @@ def test_site_prepare_refuses_a_bad_site_before_any_work(tmp_path, capsys):
     from manway.cli import main
     from manway.twin.site import SITES_DIR
 
+    text = (SITES_DIR / "testbed.toml").read_text()
+    for old, new in (("diameter_m = 0.45", "diameter_m = 0.30"),  # five fields wrong at once
+                     ("face_center_m = [0.3975, 0.12, 0.7697]", "face_center_m = [0.3975, 0.78, 0.7697]"),
+                     ("mass_kg = 2.5", "mass_kg = -1.0"), ('grip_face = "+z"', 'grip_face = "top"'),
+                     ("manway_center_z_m = 0.003", "manway_center_z_m = 0.3")):
+        assert text.count(old) == 1, old
+        text = text.replace(old, new)
     bad = tmp_path / "bad.toml"
-    bad.write_text((SITES_DIR / "testbed.toml").read_text().replace("diameter_m = 0.45", "diameter_m = 0.30"))
+    bad.write_text(text)
     out = tmp_path / "prepared"
     assert main(["site", "prepare", str(bad), "--out", str(out)]) == 2
     err = capsys.readouterr().err
-    assert "manways[0].diameter_m = 0.3: too small for the segment" in err and "Traceback" not in err
+    assert "5 problems" in err and "Traceback" not in err
+    assert "manways[0].diameter_m = 0.3: too small for the segment" in err
+    for field in ("manways[0].nozzle.seats[0].face_center_m = [0.3975, 0.78, 0.7697]", "segments.mass_kg = -1.0",
+                  "segments.grip_face = 'top'", "uncertainty.manway_center_z_m = 0.3"):
+        assert field in err, field
     assert not out.exists()  # nothing written
     src = __import__("manway.site_prepare", fromlist=["x"])._source_root()
     assert main(["site", "prepare", "testbed", "--out", str(src / "prepared_here")]) == 2
@@ -162,6 +173,7 @@ def test_site_prepare_outside_the_envelope_blocks_training_and_resumes(tmp_path,
     from manway.server.task.sim import SimLoop
     from manway.site_prepare import use_prepared
     from manway.twin.plant import site_scene_path
+    from manway.twin.plant_model import PlantModel
     from manway.twin.site import SITES_DIR, load_site
     from manway.twin.twin import Twin
 
@@ -188,6 +200,8 @@ def test_site_prepare_outside_the_envelope_blocks_training_and_resumes(tmp_path,
     irm = st["irm"]["result"]
     assert st["irm"]["status"] == "done" and 0 < irm["feasible_poses"] < irm["poses"]
     assert (out / irm["cache_file"]).is_file() and (out / "overview.png").stat().st_size > 10_000
+    per = irm["perceived"]  # the plant model PERCEIVE leaves at the design: its own geometry, its own search
+    assert per["plant_geometry_id"] != irm["plant_geometry_id"] and (out / per["cache_file"]).is_file()
     assert (out / "site.toml").read_text() == thick.read_text()
     assert not any(r["resumed"] for r in [s for s in st.values()])
     # written nowhere but --out: not beside the file, not the default directory, not the source tree
@@ -213,8 +227,16 @@ def test_site_prepare_outside_the_envelope_blocks_training_and_resumes(tmp_path,
     try:
         twin.reset(seed=0)
         res, _ = BasePlacement().search(SimLoop(twin), 0.01)
+        # PLAN_BASE of a run: the plant model PERCEIVE leaves when its fit sees the design
+        # (a perceived pose 3 mm and 0.2 deg off the truth, an along-wall spread under the 1 mm floor)
+        t = twin.compartment_transform()
+        seen_w = (t[0, 3] - 0.003, t[1, 3] + 0.002, np.arctan2(t[1, 0], t[0, 0]) + np.deg2rad(0.2))
+        plant = PlantModel.from_perception(seen_w, {"model": "design", "y_spread_m": 0.0004, "seen": {}}, 7,
+                                           site=site)
+        res_run, _ = BasePlacement().search(SimLoop(twin), 0.01, plant=plant)
     finally:
         twin.close()
     assert res.stats.seconds == pytest.approx(irm["search_seconds"], abs=1e-9)
     assert np.allclose(np.asarray(res.b_opt)[:2], irm["b_opt_c"][:2], atol=1e-4)
+    assert res_run.stats.seconds == pytest.approx(per["search_seconds"], abs=1e-9)
     irm_mod._CACHE.clear()

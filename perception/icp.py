@@ -126,9 +126,12 @@ def sample_compartment_model(model: mujoco.MjModel, spacing_m: float = 0.01) -> 
     # inside a box (buried faces, faces where two boxes touch); coplanar outer faces stay
     probe = p + 0.002 * n
     inside = np.zeros(len(p), bool)
+    corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], float)
     for t, h in boxes:
-        local = (probe - t[:3, 3]) @ t[:3, :3]
-        inside |= np.all(np.abs(local) < h, axis=1)
+        cw = (corners * h) @ t[:3, :3].T + t[:3, 3]  # the box's corners: its world bounding box
+        near = np.flatnonzero(np.all((probe > cw.min(0) - 1e-9) & (probe < cw.max(0) + 1e-9), axis=1))
+        local = (probe[near] - t[:3, 3]) @ t[:3, :3]  # only the probes in that box tested
+        inside[near[np.all(np.abs(local) < h, axis=1)]] = True
     return ModelCloud(p[~inside], np.ascontiguousarray(n[~inside]))
 
 
@@ -141,7 +144,9 @@ def model_levels(model: mujoco.MjModel, levels=LEVELS) -> tuple[ModelCloud, ...]
     key = (id(model), tuple(lv[0] for lv in levels))
     hit = _LEVEL_CACHE.get(key)
     if hit is None or hit[0] is not model:
-        clouds = tuple(sample_compartment_model(model, max(lv[0] / 2, MODEL_SPACING_MIN_M)) for lv in levels)
+        spacing = [max(lv[0] / 2, MODEL_SPACING_MIN_M) for lv in levels]
+        by_spacing = {sp: sample_compartment_model(model, sp) for sp in dict.fromkeys(spacing)}  # each once
+        clouds = tuple(by_spacing[sp] for sp in spacing)
         hit = _LEVEL_CACHE[key] = (model, clouds)
     return hit[1]
 

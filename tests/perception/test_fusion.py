@@ -65,3 +65,29 @@ def test_fusion_takes_a_tremble_of_a_tenth_of_a_millimetre(still_frames):
     trembled[:3, 3] += 1e-4
     fused = fuse_depth([noisy[0], dataclasses.replace(noisy[1], t_world_depth=trembled)])
     assert (fused.depth > 0).sum() > 0.95 * (noisy[0].depth > 0).sum()
+
+
+@pytest.mark.parametrize("k", [2, 3, 8])
+def test_the_median_is_numpys_nanmedian_of_the_valid_depths(still_frames, k):
+    """Holes (0) left out, odd and even counts (the mean of the two middle values), a pixel
+    valid in fewer than half the frames a hole: the same values as ``np.nanmedian``."""
+    import warnings
+
+    from manway.perception.fusion import valid_median
+
+    rng = np.random.default_rng(k)
+    stack = rng.uniform(0.3, 6.0, (k, 40, 50)).astype(np.float32)
+    stack[rng.random(stack.shape) < 0.3] = 0.0
+    stack[:, 0, 0] = 0.0  # no depth in any frame
+    valid = stack > 0
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        want = np.nanmedian(np.where(valid, stack, np.nan), axis=0)
+    got = valid_median(stack, valid, valid.sum(0))
+    has = valid.any(0)
+    assert np.array_equal(got[has], want[has]) and got[0, 0] == 0.0
+    frame = still_frames[1][0]  # a real frame's intrinsics and pose, with these depths
+    fused = fuse_depth([dataclasses.replace(frame, depth=d) for d in stack]).depth
+    keep = valid.sum(0) * 2 >= k
+    assert np.array_equal(fused[keep], want[keep]) and not fused[~keep].any()
+

@@ -90,4 +90,3 @@ def test_the_median_is_numpys_nanmedian_of_the_valid_depths(still_frames, k):
     fused = fuse_depth([dataclasses.replace(frame, depth=d) for d in stack]).depth
     keep = valid.sum(0) * 2 >= k
     assert np.array_equal(fused[keep], want[keep]) and not fused[~keep].any()
-

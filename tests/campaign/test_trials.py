@@ -77,28 +77,37 @@ def test_summary_has_table_4_fields(trial):
 
 @pytest.mark.slow
 def test_evaluate_command_prints_one_json_object_and_logs_every_trial(tmp_path):
+    """The command, its two worker processes, the JSON, the report and the log. The trials
+    are real but short: the gross camera mount ends each in PERCEIVE (a whole task each took
+    ~18 CPU-s more; whole tasks are the trial tests' business above)."""
     db = tmp_path / "runs.sqlite3"
     out = subprocess.run([sys.executable, "-m", "manway.cli", "evaluate", "--trials", "2", "--seed", "20",
-                          "--workers", "2", "--db", str(db), "--report", str(tmp_path / "evaluation.md"), "--json"],
+                          "--workers", "2", "--fault", "camera_mount_gross", "--db", str(db),
+                          "--report", str(tmp_path / "evaluation.md"), "--json"],
                          capture_output=True, text=True, timeout=600, check=True)
     lines = [ln for ln in out.stdout.splitlines() if ln.strip()]
     assert len(lines) == 1
     res = json.loads(lines[0])
-    assert res["trials"] == 2 and res["seeds"] == [20, 21]
+    assert res["trials"] == 2 and res["seeds"] == [20, 21] and res["fault"] == "camera_mount_gross"
+    assert res["phase_failures"]["PERCEIVE"] == 2, res["phase_failures"]  # the fault reached both workers
     assert (tmp_path / "evaluation.md").read_text().startswith("# Evaluation")
     import sqlite3
 
     rows = sqlite3.connect(db).execute("SELECT payload FROM log WHERE name = 'trial'").fetchall()
-    assert sorted(json.loads(p)["seed"] for (p,) in rows) == [20, 21]
+    recs = [json.loads(p) for (p,) in rows]
+    assert sorted(r["seed"] for r in recs) == [20, 21]
+    assert all(r["failed_phase"] == "PERCEIVE" and "recalibration" in r["reason"] for r in recs), recs
 
 
 @pytest.mark.slow
 def test_the_same_campaign_runs_on_a_local_ray_instance():
     from manway.campaign.run import run_campaign
 
-    recs = run_campaign([31], workers=1, ray_address="local")
+    # a real trial, short: the gross camera mount ends it in PERCEIVE (the fault reached the Ray worker)
+    recs = run_campaign([31], workers=1, ray_address="local", fault="camera_mount_gross")
     assert [r["seed"] for r in recs] == [31]
-    assert recs[0]["outcome"] in ("DONE", "FAULT", "ESTOP") and "perception" in recs[0]
+    assert recs[0]["outcome"] == "FAULT" and recs[0]["failed_phase"] == "PERCEIVE", recs[0]["reason"]
+    assert "recalibration" in recs[0]["reason"] and recs[0]["fault_outcome"] == "safe_stop"
 
 
 @pytest.mark.slow

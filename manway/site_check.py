@@ -69,9 +69,10 @@ def check_site(name_or_path: str, out: str | None = None, irm: bool = True, work
             "manways": rows, "problems": problems, "overview": out}
 
 
-def print_summary(summary: dict, stream=sys.stdout) -> None:
-    """The summary in lines, one block per man-way."""
-    w = stream.write
+def print_summary(summary: dict, stream=None) -> None:
+    """The summary in lines, one block per man-way, on ``stream`` (None: standard output at
+    the time of the call, not the one at import)."""
+    w = (sys.stdout if stream is None else stream).write
     w(f"site {summary['site']} ({summary['file']}, sha256 {summary['sha256'][:12]}): "
       f"{len(summary['manways'])} man-way(s), divider {'yes' if summary['divider'] else 'no'}, "
       f"job at {summary['job']['manway']!r}\n")

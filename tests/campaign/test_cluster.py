@@ -97,15 +97,18 @@ def cluster():
 def test_evaluate_on_the_loopback_address_runs_trials_on_both_nodes(cluster, tmp_path):
     address, temp_dir = cluster
     db = tmp_path / "runs.sqlite3"
+    # real trials, short: the gross camera mount ends each in PERCEIVE (whole tasks are the
+    # trial tests' business; here the cluster's scheduling, code shipping and fault passing)
     out = subprocess.run([sys.executable, "-m", "manway.cli", "evaluate", "--trials", "3", "--seed", "40",
-                          "--ray-address", address, "--db", str(db), "--json"],
+                          "--ray-address", address, "--fault", "camera_mount_gross", "--db", str(db), "--json"],
                          capture_output=True, text=True, timeout=900, cwd=tmp_path)
     assert out.returncode == 0, out.stderr[-3000:]
     summary = json.loads(out.stdout)
     assert summary["trials"] == 3 and summary["seeds"] == [40, 42]
     recs = [json.loads(p) for (p,) in sqlite3.connect(db).execute("SELECT payload FROM log WHERE name = 'trial'")]
     assert sorted(r["seed"] for r in recs) == [40, 41, 42]
-    assert all(r["outcome"] in ("DONE", "FAULT", "ESTOP") for r in recs), [r.get("reason") for r in recs]
+    # the fault reached every worker on both nodes
+    assert all(r["outcome"] == "FAULT" and r["failed_phase"] == "PERCEIVE" for r in recs), [r["reason"] for r in recs]
     nodes = {r["ray"]["node_id"] for r in recs}
     assert len(nodes) == 2, "every trial ran on one node"
     # one worker per CPU of the cluster (3), not per local core: three processes ran a trial each

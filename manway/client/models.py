@@ -27,6 +27,22 @@ class Body(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True)
 
 
+class Action(StrEnum):
+    """What a step does. The first seven are the task machine's phases."""
+
+    PERCEIVE = 'PERCEIVE'
+    PLAN_BASE = 'PLAN_BASE'
+    NAVIGATE = 'NAVIGATE'
+    PICK = 'PICK'
+    INSERT = 'INSERT'
+    ATTACH = 'ATTACH'
+    RETRACT = 'RETRACT'
+    REACH = 'REACH'
+    DETACH = 'DETACH'
+    EXTRACT = 'EXTRACT'
+    PLACE = 'PLACE'
+
+
 class Alarm(Record):
     source: Literal['run_log', 'stop_line']
     kind: Literal['unwritable', 'proof', 'down', 'stalled'] = Field(description='run_log unwritable: commits fail now (rows wait, in order); proof: the log failed its check at start. stop_line down: its process died (restarted by the console); stalled: its heartbeat is late')
@@ -747,6 +763,12 @@ class IrmOut(Record):
     cached: bool = Field(description="served from this process's cache (the task's own search)")
 
 
+class JobKind(StrEnum):
+    INSTALL = 'install'
+    REMOVE = 'remove'
+    FULL = 'full'
+
+
 class JointMove(Body):
     q: Annotated[list[float], Field(min_length=6, max_length=6)] = Field(description='joint goal joint_1..joint_6 [rad]')
     speed: Annotated[float, Field(ge=0.01, le=1.0)] = Field(0.5, description='peak joint speed as a fraction of the velocity limits, 0.01 to 1; a move lasts at most 120 s (422)')
@@ -921,6 +943,18 @@ class PerceptionChecks(Record):
     floor: FloorCheck = Field(description="the floor plane seen from the camera's kinematic pose")
 
 
+class SeatedSegment(Record):
+    """A dam segment in place on a seat, as this run knows it: a known obstacle of every later passage
+    and verification (the collision model's segment slot ``slot``).
+    """
+
+    slot: Annotated[int, Field(ge=0)] = Field(description="the seat's index in the compartment's seat order (its segment slot, twin.assets_gen.segment_slot)")
+    seat: str = Field(description="which seat, e.g. 'hot seat 0'")
+    center_c: Annotated[list[float], Field(min_length=3, max_length=3)] = Field(description="the segment's centre in C [m]")
+    quat_c: Annotated[list[float], Field(min_length=4, max_length=4)] = Field(description='its orientation in C (wxyz)')
+    source: str = Field(description="'design' (on its seat as drawn) or 'measured in run N' (ATTACH's look)")
+
+
 class PlantModel(Record):
     """The compartment as this run knows it (module doc): its pose in W and the front wall's geometry
     in C, each value with its uncertainty and source.
@@ -943,6 +977,7 @@ class PlantModel(Record):
     design_wall_thickness_m: float = Field(0.1, description="the site's drawn wall thickness at the man-way [m]")
     wall_span_y_m: Annotated[list[float], Field(min_length=2, max_length=2)] = Field([-0.9, 0.9], description="how far the front wall beside the man-way reaches along C's y [m]: to the wall's ends or the next man-way's surround (twin.assets_gen.job_wall_span)")
     run_id: int | None = Field(None, description='the run whose PERCEIVE measured it; null: the design prior')
+    seated: list[SeatedSegment] = Field([], description='the dam segments in place, each a known obstacle (a slot at most once)')
     opening_diameter_m: float = Field(description="the collision model's man-way diameter [m]: the estimate shrunk by k sigma of its radius and centre (module doc)")
     wall_faces_x_m: Annotated[list[float], Field(min_length=2, max_length=2)] = Field(description="the collision model's front wall: outer and inner face along C's x [m], grown by k sigma")
     geometry_id: str = Field(description="a hash of the collision model's geometry (two models with the same id collide alike, whatever their pose)")
@@ -1081,6 +1116,28 @@ class PointCloud(Record):
 class PolicyExecute(Body):
     target_c: Annotated[list[float], Field(min_length=3, max_length=3)] | None = Field(None, description='TCP target x, y, z [m] in C; null: the attach target')
     speed: Annotated[float, Field(ge=0.01, le=1.0)] = Field(0.5, description='fraction of the velocity limits, 0.01 to 1')
+
+
+class Step(Record):
+    """One step of a job: what it does, at which man-way, with which segment."""
+
+    index: Annotated[int, Field(ge=0)] = Field(description="the step's place in the procedure (0-based)")
+    action: Action
+    manway: str = Field(description="the id of the man-way the step works at (the site's)")
+    segment: Annotated[int, Field(ge=0)] | None = Field(None, description='the segment (0-based; None for the steps at a man-way); it goes on seat `segment` of the nozzle and on rack slot `segment`')
+    removal: bool = Field(description='part of the removal (False: the installation)')
+    text: str = Field(description='the step as the operator reads it')
+
+
+class Procedure(Record):
+    """A job's steps, in order, built from a site (:func:`build_procedure`)."""
+
+    kind: JobKind
+    site: str = Field(description="the site's name")
+    site_sha256: str = Field(description="the site file's sha256 ('' for a site made in code)")
+    manways: list[str] = Field(description='the man-ways, in the order the installation visits them')
+    segments: Annotated[int, Field(ge=1)] = Field(description='segments per nozzle')
+    steps: list[Step]
 
 
 class Recover(Body):

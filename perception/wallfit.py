@@ -70,6 +70,14 @@ SPACING_M = 0.02
 MIN_INCIDENCE_COS = 0.35  # model faces seen more obliquely than ~70 deg are left out
 PROBE_INSETS_M = (0.012, 0.024, 0.036)  # the opening probes' rings, this far inside its edge
 R_PROFILE_M = np.arange(-0.006, 0.0061, 0.002)  # the radii about the fit's that the plateau profiles
+REFINE_SPAN_M = 0.010  # the opening's radius and height refined over this about the fit's, in millimetres
+# the man-way as built by the twin (and by the plant model's collision boxes,
+# twin.assets_gen.front_wall_boxes) is MANWAY_RING_SEGMENTS flat segments tangent to its circle:
+# the circle that fits such an opening best has its mean radius, this many times its inradius
+# (the diameter's meaning): (1/a) ln(sec a + tan a) for a = pi / n, 1.0029 for 24 (+1.0 mm
+# on a 0.36 m man-way, +1.4 mm on 0.50 m)
+_A = np.pi / c.MANWAY_RING_SEGMENTS
+RING_MEAN_RADIUS = float(np.log(1 / np.cos(_A) + np.tan(_A)) / _A)
 MAX_AS_BUILT_BEARING_DEG = 15.0  # an as-built man-way's centre is pinned only from this near its axis
 MAX_BEARING_DEG = 25.0  # and the design's position along the wall from this near
 
@@ -535,6 +543,8 @@ def plateau(judge: DepthJudge, t_w_c: np.ndarray, p: dict, cam_c: np.ndarray, se
     inner face, and a centre moved towards it with a radius grown as much keeps the near
     edge where it is, so the radius held makes the plateau look narrower than it is."""
     p = dict(p)
+    if profile_r:
+        p = climb(judge, t_w_c, p, cam_c)
     ys = p["y"] + np.arange(-0.007, 0.0071, 0.001)
     radii = [p["r"]]
     if profile_r:
@@ -545,14 +555,78 @@ def plateau(judge: DepthJudge, t_w_c: np.ndarray, p: dict, cam_c: np.ndarray, se
     sm = np.convolve(np.pad(vals, 1, mode="edge"), [0.25, 0.5, 0.25], mode="valid")
     top = ys[sm >= sm.max() - 1.5]
     p["y"] = float(0.5 * (top.min() + top.max()))
-    p["r"] = radii[int(np.argmax(table[int(np.argmin(np.abs(ys - p["y"])))]))]
+    if profile_r:
+        p = refine_opening(judge, t_w_c, p, cam_c)
     final = score_params(judge, t_w_c, p, cam_c)
     spread = float(0.5 * (top.max() - top.min()))
     if top.min() <= ys[0] + 1e-9 or top.max() >= ys[-1] - 1e-9:
         spread = max(spread, 0.007)  # the plateau runs past the window: not pinned
-    return AsBuilt(model=model, manway_y_m=p["y"], manway_z_m=p["zc"], manway_diameter_m=2 * p["r"],
+    # the refined radius is the fitted circle's: the opening's inradius is its diameter's half
+    diameter = 2 * p["r"] / RING_MEAN_RADIUS if profile_r else 2 * p["r"]
+    return AsBuilt(model=model, manway_y_m=p["y"], manway_z_m=p["zc"], manway_diameter_m=diameter,
                    half_width_m=p["w"], height_m=p["h"], seen=seen, y_spread_m=spread, score=final,
                    rim_seen=rim_seen(judge, t_w_c, p), occluded_y_m=occluded_y(judge, t_w_c, p, cam_c))
+
+
+def plateau_centre(xs: np.ndarray, vals: np.ndarray, slack: float = 1.5) -> tuple[float, float]:
+    """The centre and half width of the plateau of ``vals`` over the sorted ``xs``: the run
+    of values (smoothed over 3 steps) within ``slack`` of the top that holds the top. A
+    model whose edge falls in the sensor's band beside a depth edge scores alike over the
+    band's width, so the best-scoring value is any point of it; its centre is the estimate
+    (the first or smallest of the ties is biased to one side of the band)."""
+    sm = np.convolve(np.pad(np.asarray(vals, float), 1, mode="edge"), [0.25, 0.5, 0.25], mode="valid")
+    i = int(np.argmax(sm))
+    lo = hi = i
+    while lo > 0 and sm[lo - 1] >= sm.max() - slack:
+        lo -= 1
+    while hi < len(sm) - 1 and sm[hi + 1] >= sm.max() - slack:
+        hi += 1
+    return float(0.5 * (xs[lo] + xs[hi])), float(0.5 * (xs[hi] - xs[lo]))
+
+
+def climb(judge: DepthJudge, t_w_c: np.ndarray, p: dict, cam_c: np.ndarray, steps=(0.002, 0.001),
+          max_moves: int = 12) -> dict:
+    """The man-way's centre (along the wall and its height) and radius of ``p`` moved
+    together to the best score: a pattern search over the 26 neighbours in (y, zc, r) at each
+    of ``steps`` [m], at most ``max_moves`` moves each. The coordinate search before it moves
+    one parameter at a time, and a circle a few mm off centre and as much smaller than the
+    opening keeps its near edge on the rim, so no single move improves it (a 0.36 m man-way
+    seen 12 deg off its axis was fitted 11 mm narrow, 4 mm low and 3.5 mm aside)."""
+    p = dict(p)
+    dirs = np.array([(a, b, cc) for a in (-1, 0, 1) for b in (-1, 0, 1) for cc in (-1, 0, 1) if a or b or cc], float)
+    best = score_params(judge, t_w_c, p, cam_c).value
+    for s in steps:
+        for _ in range(max_moves):
+            cands = []
+            for dy, dz, dr in dirs * s:
+                q = {**p, "y": float(np.clip(p["y"] + dy, *BOUNDS["y"])),
+                     "zc": float(np.clip(p["zc"] + dz, *BOUNDS["zc"])), "r": float(np.clip(p["r"] + dr, *BOUNDS["r"]))}
+                cands.append((score_params(judge, t_w_c, q, cam_c).value, q))
+            v, q = max(cands, key=lambda x: x[0])
+            if v <= best:
+                break
+            best, p = v, q
+    return p
+
+
+def refine_opening(judge: DepthJudge, t_w_c: np.ndarray, p: dict, cam_c: np.ndarray, rounds: int = 1) -> dict:
+    """The man-way's radius and centre height of the fitted wall ``p`` refined in
+    millimetres, each the centre of its score's plateau (:func:`plateau_centre`) over
+    :data:`REFINE_SPAN_M` about the fit's, the other held, ``rounds`` times. The coordinate
+    search before it takes the middle of its coarse steps' ties and the profile over r the
+    smallest: the opening's rim lies in the depth-edge band (a few pixels each side, one
+    pixel ~5 mm at 2.5 m), over which every radius scores alike, so the smallest tie put
+    the fitted diameter 2-4 mm under the truth on average and up to 20 mm under it. A
+    second round moved no fitted diameter on 16 held-out views (0.40 and 0.50 m, seeds
+    73100-73107) and cost ~60 ms of CPU, so one is the default."""
+    p = dict(p)
+    offs = np.arange(-REFINE_SPAN_M, REFINE_SPAN_M + 1e-9, 0.001)
+    for _ in range(rounds):
+        for name in ("r", "zc"):
+            xs = np.unique(np.clip(p[name] + offs, *BOUNDS[name]))
+            vals = [score_params(judge, t_w_c, {**p, name: float(v)}, cam_c).value for v in xs]
+            p[name] = plateau_centre(xs, np.array(vals))[0]
+    return p
 
 
 def occluded_y(judge: DepthJudge, t_w_c: np.ndarray, p: dict, cam_c: np.ndarray) -> float | None:

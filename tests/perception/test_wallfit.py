@@ -100,3 +100,43 @@ def test_an_as_built_man_way_is_pinned_from_near_its_axis_only(bearing_deg, pinn
     else:
         assert "off its axis" in fit.reason
 
+
+def test_the_plateau_centre_is_the_middle_of_the_tied_values():
+    """A model edge inside the depth-edge band scores alike over the band: the estimate is
+    the band's middle, not its first value; a lone peak is itself."""
+    xs = np.arange(0.190, 0.2101, 0.001)
+    band = np.where(np.abs(xs - 0.203) <= 0.003 + 1e-9, 500.0, 500.0 - 40 * (np.abs(xs - 0.203) - 0.003) / 0.001)
+    centre, half = wf.plateau_centre(xs, band)
+    assert centre == pytest.approx(0.203, abs=1e-9)
+    assert 0.002 - 1e-9 <= half <= 0.003  # the 3-step smoothing trims the band's ends
+    peak = 500.0 - 40 * np.abs(xs - 0.197) / 0.001
+    assert wf.plateau_centre(xs, peak)[0] == pytest.approx(0.197, abs=1e-9)
+
+
+@pytest.mark.parametrize("diameter", [0.40, 0.50])
+def test_an_as_built_man_way_is_fitted_without_a_diameter_bias(diameter):
+    """Near its axis (0-12 deg, 1.4-2.5 m) the fitted diameter lies within 3 mm of the truth
+    in every view and within 2 mm on average. The smallest of the tied radii, taken before,
+    fitted a 0.40 m man-way 3.7 mm narrow on average over fresh views (up to 16 mm), and the
+    plant model's 2-sigma-narrower opening then refused passable trials."""
+    views = [(1.45, 0.0, 0.0), (1.9, 6.0, 0.1), (2.45, -4.0, -0.2), (2.1, 11.0, 0.0)]
+    twin = Twin(scene_path(1.0, diameter))
+    errs = []
+    try:
+        for i, (dist, bearing, lateral) in enumerate(views):
+            from manway.perception.dataset import place_view
+
+            twin.reset(3100 + i)
+            place_view(twin, dist, np.radians(bearing), 0.0, lateral, 0.0, np.radians(-5.0))
+            frame, gt = twin.render_rgbd(), twin.compartment_transform()
+            start = gt @ planar(0.008, -0.03, np.radians(0.4))
+            fit = wf.as_built_fit(frame.depth, frame.k_depth, frame.t_world_depth, frame.point_cloud("world", 3),
+                                  start)
+            assert fit.model == "as_built" and fit.determined, fit.reason
+            errs.append(fit.taken.manway_diameter_m - diameter)
+            assert fit.taken.manway_z_m == pytest.approx(1.15, abs=0.004)
+    finally:
+        twin.close()
+    errs = np.array(errs)
+    assert np.all(np.abs(errs) <= 0.003), errs
+    assert abs(errs.mean()) <= 0.002, errs

@@ -7,12 +7,17 @@ fusion and verified moves to better views until a pose is confirmed or the sessi
 up. Conditions (:data:`CONDITIONS`) cover occluders and distractors, seen, unseen and dark
 wall textures, dim light, depth bias and scale error, camera mounting errors, as-built
 compartments (+-5 %, man-way 0.40 and 0.50 m), near (0.8 m), far (3.6-4 m) and oblique
-(50-60 deg) first views, depth noise x2-x8, and a mix. Every fault stays for the whole
-session (the check view included).
+(50-60 deg) first views, depth noise x2-x8, and a mix; and two man-ways (a second
+opening of the same size 0.8-1.4 m beside the job's in the testbed's wall, and the site
+``two_16in_mirror`` whose two openings are mirror images about the divider, the job at
+either), where the session must identify the asked man-way against the site's layout
+(:mod:`perception.openings`), its first view aimed anywhere from the asked opening to the
+other. Every fault stays for the whole session (the check view included).
 
 Scored against the twin's truth: *correct* - the confirmed pose within the attach tolerance
 (10 mm / 3 deg, :data:`twin.constants.PERCEPTION_TOL_M`; the seat itself demands 3 mm /
-1 deg); *refused* - no pose; *wrong confident* - a confirmed pose outside it. ``single``
+1 deg); *refused* - no pose; *wrong confident* - a confirmed pose outside it (at the
+other man-way, in the two-man-way conditions). ``single``
 scores each session's first frame alone (the single-frame path: its gate's verdict and latency), and ``accepted_wrong``
 counts every estimate any gate accepted outside the tolerance, confirmed or not.
 
@@ -58,6 +63,7 @@ class Condition:
     bias_m: float = 0.0
     scale: float = 0.0
     mount: tuple[float, float] = (0.0, 0.0)
+    site: str | None = None  # "second_opening" (the testbed's wall, a second opening) or a shipped site's name
 
 
 CONDITIONS = (
@@ -87,7 +93,68 @@ CONDITIONS = (
     Condition("noise_x8", "stereo noise x8", noise=8.0),
     Condition("plant_mix", "distractors, unseen texture, ~20 % occluded, +10 mm bias, noise x2", scene="distractors",
               wall="unseen", occluder=0.2, bias_m=0.01, noise=2.0),
+    Condition("two_manways", "a second 0.45 m opening 0.8-1.4 m beside the job's (either side), first view aimed "
+              "between them", site="second_opening"),
+    Condition("mirror_16in", "two_16in_mirror: two 0.40 m man-ways mirrored about the divider, the job at either, "
+              "first view aimed between them", site="two_16in_mirror"),
 )
+SECOND_OFFSETS_M = (0.8, 0.9, 1.0, 1.1, 1.2, 1.3, 1.4)  # where the second opening is cut (either side)
+
+
+def second_opening_site(offset_m: float):
+    """The testbed with a second man-way (``cold``) of the same size cut ``offset_m`` [m]
+    along the wall from the job's (0.65 m or more either way: the surrounds need a web), its
+    nozzle and seat placed as the job's are relative to it, the wall and the chamber
+    widened to hold both (0.9 m of wall beyond each, as the testbed has), no divider."""
+    import copy
+
+    from manway.twin.errors import InvalidInputError
+    from manway.twin.site import Site, testbed
+
+    if not abs(offset_m) >= 0.65:
+        raise InvalidInputError(f"offset_m must be at least 0.65 m either way (two surrounds), got {offset_m}")
+    raw = testbed().model_dump(exclude={"sha256", "path"})
+    lo, hi = min(0.0, offset_m) - 0.9, max(0.0, offset_m) + 0.9
+    raw["name"] = f"testbed_second_{'p' if offset_m > 0 else 'm'}{abs(offset_m) * 100:.0f}cm"
+    raw["wall"].update(center_y_m=(lo + hi) / 2, half_width_m=(hi - lo) / 2)
+    raw["chambers"][0]["y_m"] = (lo + 0.1, hi - 0.1)
+    mw = copy.deepcopy(raw["manways"][0])
+    mw.update(id="cold", center_m=(offset_m, mw["center_m"][1]))
+    mw["nozzle"]["id"] = "cold_nozzle"
+    for seat in mw["nozzle"]["seats"]:
+        x, y, z = seat["face_center_m"]
+        seat["face_center_m"] = (x, y + offset_m, z)
+    raw["manways"].append(mw)
+    return Site.model_validate(raw)
+
+
+def site_geometry(cond: Condition, seed: int, k: int) -> tuple[str, str, float] | None:
+    """The plant of a session in a two-man-way condition: (site, asked man-way, the other's
+    offset along the wall from it [m]); None for the others. Drawn from the session's seed."""
+    if cond.site is None:
+        return None
+    rng = np.random.default_rng([seed, k, 5])
+    if cond.site == "second_opening":
+        off = float(rng.choice(SECOND_OFFSETS_M)) * float(rng.choice([-1.0, 1.0]))
+        return ("second_opening", "hot", off)
+    from manway.twin.site import load_site
+
+    site = load_site(cond.site)
+    asked = str(rng.choice([m.id for m in site.manways]))
+    other = [m for m in site.manways if m.id != asked][0]
+    return (cond.site, asked, site.c_offset_y_m(other.id) - site.c_offset_y_m(asked))
+
+
+def site_twin(geom: tuple[str, str, float]):
+    """The twin (with the distractor set) of a two-man-way session's plant, and its site."""
+    from manway.twin.plant import site_scene_path
+    from manway.twin.site import load_site
+    from manway.twin.twin import Twin
+
+    name, asked, off = geom
+    site = second_opening_site(off) if name == "second_opening" else load_site(name)
+    return Twin(site_scene_path(site, asked, distractors=True), site=site), site
+
 
 
 class BenchObserver:
@@ -164,7 +231,11 @@ def _base_hits(twin) -> bool:
     x, y, yaw = twin.base_pose()
     tc = twin.compartment_transform()
     local = np.linalg.inv(tc) @ np.array([x, y, 0.0, 1.0])
-    if local[0] > -0.55 and abs(local[1]) < 1.5:  # within reach of the wall's face
+    span = (-1.5, 1.5)
+    if twin.site is not None:  # the site's whole front wall, in the job's C
+        w, oy = twin.site.wall, twin.site.c_offset_y_m()
+        span = (w.center_y_m - w.half_width_m - oy - 0.6, w.center_y_m + w.half_width_m - oy + 0.6)
+    if local[0] > -0.55 and span[0] < local[1] < span[1]:  # within reach of the wall's face
         return True
     ds = twin.distractors
     if ds is None:
@@ -209,8 +280,11 @@ def _ok(err) -> bool:
     return err[0] <= TOL_M and err[1] <= TOL_DEG
 
 
-def run_session(twin, cond: Condition, seed: int, k: int, net, model) -> dict:
-    """One frame of the suite: place, fault, perceive, score. Returns its record."""
+def run_session(twin, cond: Condition, seed: int, k: int, net, model, site=None, asked: str | None = None,
+                other_m: float = 0.0) -> dict:
+    """One frame of the suite: place, fault, perceive, score. Returns its record. With a
+    ``site`` of two man-ways the session identifies the ``asked`` one (the twin's C), the
+    other ``other_m`` [m] along the wall, and the first view aims between them."""
     from manway.perception import active
     from manway.perception.dataset import place_view
     from manway.perception.estimator import estimate_compartment_pose
@@ -223,8 +297,9 @@ def run_session(twin, cond: Condition, seed: int, k: int, net, model) -> dict:
         _set_scene(twin, cond, rng, base_light, light0)
         for _ in range(30):  # a first view clear of the distractors
             sign = rng.choice([-1.0, 1.0])
+            aim = rng.uniform(-0.3, 0.3) if site is None else float(rng.uniform(-0.2, 1.0)) * other_m
             cam = place_view(twin, rng.uniform(*cond.dist_m), sign * np.radians(rng.uniform(*cond.bearing_deg)),
-                             np.radians(rng.uniform(-10, 10)), rng.uniform(-0.3, 0.3),
+                             np.radians(rng.uniform(-10, 10)), aim,
                              np.radians(rng.uniform(-6, 6)), np.radians(rng.uniform(-15, 8)))
             if twin.distractors is None or not _base_hits(twin):
                 break
@@ -242,8 +317,16 @@ def run_session(twin, cond: Condition, seed: int, k: int, net, model) -> dict:
         gt = twin.compartment_transform()
         obs = BenchObserver(twin, cond, rng)
         t0 = time.perf_counter()
+        ident = None
+        if site is not None:
+            from manway.perception.openings import identify
+
+            def ident(t_w_c, frame):
+                return identify(site, asked, t_w_c, frame)
+
+            ident.site = site
         sess = active.perceive(obs, lambda f, calibration=None: estimate_compartment_pose(
-            f, model=model, net=net, calibration=calibration), twin.model)
+            f, model=model, net=net, calibration=calibration), twin.model, identify=ident)
         wall_s = time.perf_counter() - t0
     finally:
         twin.model.light_diffuse[twin.ids.key_light] = light0
@@ -254,6 +337,10 @@ def run_session(twin, cond: Condition, seed: int, k: int, net, model) -> dict:
     if sess.estimate is not None:
         e = _error(sess.estimate.transform(), gt)
         rec.update(err_m=e[0], err_deg=e[1], correct=_ok(e), as_built=sess.estimate.checks.get("as_built"))
+    if site is not None:
+        idn = sess.identification
+        rec.update(site=site.name, asked=asked, other_m=round(other_m, 3),
+                   identification=None if idn is None else idn.model_dump())
     f = sess.first
     if f is not None:
         rec["single"] = {"found": f.found, "latency_ms": f.timing_ms.get("total"), "cpu_ms": f.timing_ms.get("cpu"),
@@ -264,6 +351,29 @@ def run_session(twin, cond: Condition, seed: int, k: int, net, model) -> dict:
     rec["accepted_wrong"] = sum(not _ok(_error(a.transform(), gt)) for a in sess.accepted)
     rec["_session"], rec["_truth"] = sess, gt
     return rec
+
+
+def _print(cond: Condition, i: int, n: int, seed: int, rec: dict) -> None:
+    e = f"{rec['err_m'] * 1000:.1f} mm" if rec["found"] else "refused"
+    print(f"bench perception shift: {cond.name} {i + 1}/{n} seed {seed}: {e}, {rec['frames']} frames, "
+          f"{rec['moves']} moves ({rec['session_s']:.1f} s){'' if rec['found'] else ': ' + rec['reason']}",
+          file=sys.stderr, flush=True)
+
+
+def _site_sessions(cond: Condition, k: int, seed0: int, n: int, net, model) -> list[dict]:
+    """A two-man-way condition's sessions, grouped by plant (one twin each, closed after)."""
+    geoms = {i: site_geometry(cond, seed0 + i, k) for i in range(n)}
+    out: dict[int, dict] = {}
+    for g in sorted(set(geoms.values())):
+        twin, site = site_twin(g)
+        try:
+            for i in (i for i in range(n) if geoms[i] == g):
+                rec = run_session(twin, cond, seed0 + i, k, net, model, site=site, asked=g[1], other_m=g[2])
+                out[i] = rec
+                _print(cond, i, n, seed0 + i, rec)
+        finally:
+            twin.close()
+    return [out[i] for i in range(n)]
 
 
 def _summary(recs: list[dict]) -> dict:
@@ -319,6 +429,9 @@ def bench_shift(args) -> dict:
     try:
         for cond in conds:
             k = CONDITIONS.index(cond)  # a session's randomness does not depend on which others run
+            if cond.site is not None:
+                recs += _site_sessions(cond, k, seed0, n, net, model)
+                continue
             key = (*cond.as_built, True)
             if key not in twins:
                 twins[key] = Twin(scene_path(cond.as_built[0], cond.as_built[1], distractors=True))

@@ -807,41 +807,53 @@ function renderAlarmPill(sum) {
   p.className = `pill ${!sum.in_list ? "lv-normal" : (sum.highest === 1 ? "lv-alarm" : "lv-attention")}${n ? " unacked" : ""}`;
 }
 function renderAlarms() {
+  // Rows are kept by alarm id and rebuilt only where the alarm changed: a table rebuilt on
+  // every change elsewhere in the list took the Acknowledge button from under the
+  // operator's pointer (the click landed on a detached row).
   const tb = $("alarms").tBodies[0];
-  tb.innerHTML = "";
   $("alarms-empty").classList.toggle("hidden", S.alarms.length > 0);
-  for (const a of S.alarms) {
-    const tr = tb.insertRow();
-    tr.className = `alarm lv-${a.active ? (a.priority === 1 ? "alarm" : "attention") : "normal"}${a.acknowledged ? "" : " unacked"}` +
-      (a.active ? " active" : " cleared");
-    tr.dataset.key = a.key;
-    const cells = [PRIO[a.priority] || a.priority, F.clock(a.raised), null,
-      a.active ? "active" : `back to normal ${F.clock(a.cleared)}`];  // the acknowledgement joins the last
-    cells.forEach((v, i) => {
-      const td = tr.insertCell();
-      if (i !== 2) { td.textContent = v; return; }
-      const det = document.createElement("details");
-      const sum = document.createElement("summary"); sum.textContent = a.text;
-      const pre = document.createElement("pre"); pre.textContent = F.raw(a.data);
-      det.append(sum, pre); td.append(det);
-    });
-    const td = tr.lastChild;  // the state, then the acknowledgement below it
-    const ack = document.createElement("div");
-    if (a.acknowledged) {
-      ack.textContent = `ack ${F.clock(a.acknowledged)}${a.acknowledged_by ? " by " + a.acknowledged_by.station : ""}`;
-      td.append(ack);
-    } else {
-      const b = document.createElement("button");
-      b.textContent = "Acknowledge"; b.dataset.cmd = "ack"; b.className = "ack";
-      b.addEventListener("click", async () => {
-        const r = await api("POST", `/api/alarms/${a.id}/ack`);
-        why("why-alarms", r.ok ? "" : `Refused: ${r.why}`, !r.ok);
-        refreshAlarms();
-      });
-      td.append(ack); ack.append(b);
-    }
-  }
+  const old = new Map([...tb.rows].map((tr) => [tr.dataset.id, tr]));
+  const rows = S.alarms.map((a) => {
+    const sig = JSON.stringify([a.key, a.priority, a.text, a.data, a.raised, a.active, a.cleared, a.acknowledged,
+      a.acknowledged_by]);
+    const tr = old.get(String(a.id));
+    return tr && tr.dataset.sig === sig ? tr : alarmRow(a, sig);
+  });
+  const same = rows.length === tb.rows.length && rows.every((tr, i) => tb.rows[i] === tr);
+  if (!same) tb.replaceChildren(...rows);
   renderButtons();
+}
+function alarmRow(a, sig) {
+  const tr = document.createElement("tr");
+  tr.className = `alarm lv-${a.active ? (a.priority === 1 ? "alarm" : "attention") : "normal"}${a.acknowledged ? "" : " unacked"}` +
+    (a.active ? " active" : " cleared");
+  tr.dataset.key = a.key; tr.dataset.id = String(a.id); tr.dataset.sig = sig;
+  const cells = [PRIO[a.priority] || a.priority, F.clock(a.raised), null,
+    a.active ? "active" : `back to normal ${F.clock(a.cleared)}`];  // the acknowledgement joins the last
+  cells.forEach((v, i) => {
+    const td = tr.insertCell();
+    if (i !== 2) { td.textContent = v; return; }
+    const det = document.createElement("details");
+    const sum = document.createElement("summary"); sum.textContent = a.text;
+    const pre = document.createElement("pre"); pre.textContent = F.raw(a.data);
+    det.append(sum, pre); td.append(det);
+  });
+  const td = tr.lastChild;  // the state, then the acknowledgement below it
+  const ack = document.createElement("div");
+  if (a.acknowledged) {
+    ack.textContent = `ack ${F.clock(a.acknowledged)}${a.acknowledged_by ? " by " + a.acknowledged_by.station : ""}`;
+    td.append(ack);
+  } else {
+    const b = document.createElement("button");
+    b.textContent = "Acknowledge"; b.dataset.cmd = "ack"; b.className = "ack";
+    b.addEventListener("click", async () => {
+      const r = await api("POST", `/api/alarms/${a.id}/ack`);
+      why("why-alarms", r.ok ? "" : `Refused: ${r.why}`, !r.ok);
+      refreshAlarms();
+    });
+    td.append(ack); ack.append(b);
+  }
+  return tr;
 }
 
 // --- commands ---------------------------------------------------------------------------------

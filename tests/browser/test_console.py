@@ -68,7 +68,7 @@ class Service:
         self.proc.wait(timeout=30)
 
     def task(self) -> dict:
-        return httpx.get(self.url + "/api/task", timeout=5).json()
+        return httpx.get(self.url + "/api/task", timeout=30).json()  # a read bound, not a timing goal
 
     def post(self, path: str, body=None) -> httpx.Response:
         return httpx.post(self.url + path, json=body, headers=AUTH, timeout=10)

@@ -18,7 +18,8 @@ A session (:func:`perceive`):
    robot and verifies each move like every other; a move it refuses is skipped.
 4. A pose is *confirmed* when two accepted estimates from different frames agree within
    :data:`AGREE_M` / :data:`AGREE_DEG`; the more precise one is kept (the smaller depth
-   tolerance at the wall, then the better agreement with the depth).
+   tolerance at the wall, then the better agreement with the depth), its as-built man-way
+   diameter the median of every agreeing estimate's fit (:func:`pool_diameter`).
    An accepted estimate that no other confirms is never returned.
 5. With a site of several man-ways, each estimate the gate accepts is identified against
    the site's layout (``identify``, :func:`perception.openings.identify`): one at another
@@ -117,6 +118,28 @@ def agree(a: PoseEstimate, b: PoseEstimate, tol_m: float = AGREE_M, tol_deg: flo
     ta, tb = a.transform(), b.transform()
     d = float(np.linalg.norm(ta[:2, 3] - tb[:2, 3]))
     return d <= tol_m and abs(float(np.degrees(wrap_angle(_yaw(ta) - _yaw(tb))))) <= tol_deg
+
+
+def _measured_diameter(e: PoseEstimate) -> float | None:
+    ab = e.checks.get("as_built")
+    if not isinstance(ab, dict) or ab.get("model") != "as_built" or not ab.get("seen", {}).get("r", True):
+        return None
+    return float(ab["manway_diameter_m"])
+
+
+def pool_diameter(best: PoseEstimate, peers: list[PoseEstimate]) -> None:
+    """The confirmed estimate's as-built man-way diameter [m] made the median of the fits of
+    every accepted estimate that agrees with its pose (``peers``, ``best`` among them, each
+    from its own frame or fused set) where each measured it: one frame's fit scatters by
+    several millimetres at 3 m, more than the plant model's sigma. The frame's own value is
+    kept beside it (``manway_diameter_single_m``) with the values pooled
+    (``manway_diameter_frames_m``); with fewer than two measured nothing changes."""
+    own = _measured_diameter(best)
+    ds = [d for d in (_measured_diameter(p) for p in peers) if d is not None]
+    if own is None or len(ds) < 2:
+        return
+    best.checks["as_built"] = {**best.checks["as_built"], "manway_diameter_m": float(np.median(ds)),
+                               "manway_diameter_single_m": own, "manway_diameter_frames_m": ds}
 
 
 def plan_views(t_w_c: np.ndarray, cam_height_m: float, reasons: list[str],
@@ -252,6 +275,7 @@ def perceive(observer: Observer, estimate: Callable[..., PoseEstimate], model,
                                                      -x.checks.get("gate", {}).get("agreement", 0.0)))
             s.final_frame = frames_of[id(best)]
             s.identification = idents.get(id(best))
+            pool_diameter(best, [c for c in confirmed if agree(c, best)])
             return best
         return None
 

@@ -298,7 +298,14 @@ class AsBuilt(Record):
     manway_y_m: Annotated[float, rounded(5)] = Field(description="the man-way centre along the wall, in C [m] "
                                                                  "(the pose's correction)")
     manway_z_m: Annotated[float, rounded(5)] = Field(description="the man-way centre's height, in C [m]")
-    manway_diameter_m: Annotated[float, rounded(5)] = Field(description="the man-way's diameter [m]")
+    manway_diameter_m: Annotated[float, rounded(5)] = Field(description="the man-way's diameter [m] (in a "
+                                                                        "confirmed pose's record: the median of the "
+                                                                        "agreeing estimates' fits, "
+                                                                        "perception.active.pool_diameter)")
+    manway_diameter_single_m: Annotated[float | None, PlainSerializer(lambda v: None if v is None else round(v, 5))] \
+        = Field(None, description="this frame's own fit where the session pooled the diameter [m]; null otherwise")
+    manway_diameter_frames_m: tuple[float, ...] = Field((), description="the agreeing estimates' fits the diameter "
+                                                                        "is the median of [m]; empty: not pooled")
     half_width_m: Annotated[float, rounded(4)] = Field(description="half the front wall's width [m]")
     height_m: Annotated[float, rounded(4)] = Field(description="the front wall's height [m]")
     seen: dict[str, bool] = Field(description="which parameters (y, zc, r, w, h) the view determined")

@@ -63,6 +63,31 @@ def test_two_estimates_agree_across_the_yaw_wrap_and_not_beyond_the_bound():
     assert not agree(est(10.0), est(10.0, x=1.01))  # 1 cm apart: over AGREE_M
 
 
+def test_the_confirmed_diameter_is_the_median_of_the_agreeing_fits():
+    """One frame's as-built fit scatters by millimetres; the confirmed pose's diameter pools
+    every agreeing estimate that measured it (not one at a design fit or an unseen radius)."""
+    from manway.perception.active import pool_diameter
+    from manway.perception.estimator import PoseEstimate
+
+    def est(d: float, model: str = "as_built", r_seen: bool = True) -> PoseEstimate:
+        ab = {"model": model, "manway_diameter_m": d, "manway_z_m": 1.15, "seen": {"r": r_seen}}
+        return PoseEstimate(True, "ok", "hybrid", np.array([1.0, 0.5, 0.0]), np.array([1.0, 0, 0, 0]), 0.9, 0.002,
+                            {}, checks={"as_built": ab})
+
+    best, peers = est(0.392), [est(0.401), est(0.403), est(0.45, model="design"), est(0.30, r_seen=False)]
+    pool_diameter(best, [best, *peers])
+    ab = best.checks["as_built"]
+    assert ab["manway_diameter_m"] == pytest.approx(0.401) and ab["manway_diameter_single_m"] == 0.392
+    assert ab["manway_diameter_frames_m"] == [0.392, 0.401, 0.403]
+    alone = est(0.392)
+    pool_diameter(alone, [alone, est(0.45, model="design")])  # nothing else measured it: unchanged
+    assert alone.checks["as_built"]["manway_diameter_m"] == 0.392 and "manway_diameter_single_m" not in alone.checks[
+        "as_built"]
+    design = est(0.45, model="design")
+    pool_diameter(design, [design, est(0.40)])  # the confirmed pose kept the design: unchanged
+    assert design.checks["as_built"]["manway_diameter_m"] == 0.45
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize(("condition", "seed"),
                          [("asbuilt_minus_5pct", 8202), ("manway_0p40", 7112), ("manway_0p40", 8615)])

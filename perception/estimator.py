@@ -137,13 +137,16 @@ def _result(found, reason, method, t, fit, rmse, timing, kp=None, cand=None, dop
 def estimate_compartment_pose(frame: RGBDFrame, method: str = "hybrid", model: mujoco.MjModel | None = None,
                               net: DopeNet | None = None, floor_prior: bool = True,
                               min_fitness: float = MIN_FITNESS, max_rmse_m: float = MAX_RMSE_M,
-                              depth_stride: int = 2, calibration: Calibration | None = None) -> PoseEstimate:
+                              depth_stride: int = 2, calibration: Calibration | None = None,
+                              wall: wallfit.WallLayout | None = None) -> PoseEstimate:
     """The compartment's world pose from ``frame`` (colour 1280 x 720 uint8, depth [m] with
     0 = hole, their intrinsics and world poses). ``model``: the MuJoCo model whose
     compartment geometry ICP registers (default: the twin's scene: the design, never the
     plant's as-built one); ``net``: the DOPE network (default: the committed checkpoint);
     ``calibration``: this session's camera check (None: the camera was not checked, so the
-    depth must be verified against the floor in this frame). See the module doc for the
+    depth must be verified against the floor in this frame); ``wall``: the site's front wall
+    about the asked man-way (:class:`perception.wallfit.WallLayout`, its ends and other
+    openings; None: the testbed's) that the as-built fit models. See the module doc for the
     methods and the floor prior. ``min_fitness`` and ``max_rmse_m`` are the baselines'
     gate (``"icp"``); the hybrid's is :mod:`perception.gate`. Returns a
     :class:`PoseEstimate`; it never guesses: ``found`` is False when nothing trustworthy
@@ -232,14 +235,14 @@ def estimate_compartment_pose(frame: RGBDFrame, method: str = "hybrid", model: m
         res = icp.register(pts, t_dope, model, camera=cam, floor_prior=True, levels=icp.LEVELS, evaluate=False)
         lap("icp", t0)
         t0 = time.perf_counter()
-        tried.append(("network", _refine(frame, pts, res.t_world_c, model, noise, fc, calibration)))
+        tried.append(("network", _refine(frame, pts, res.t_world_c, model, noise, fc, calibration, wall)))
         lap("wall", t0)
     if not tried or not tried[0][1].verdict.accepted:
         t0 = time.perf_counter()
         for tp in walldetect.vertical_planes(pts[::3], frame.t_world_depth[:3, 3]):
             if any(_same_wall(tp, cnd.t) for _, cnd in tried):
                 continue
-            tried.append(("depth", _refine(frame, pts, tp, model, noise, fc, calibration)))
+            tried.append(("depth", _refine(frame, pts, tp, model, noise, fc, calibration, wall)))
         lap("depth_walls", t0)
     timing["total"] = (time.perf_counter() - t_start) * 1e3
     timing["cpu"] = (time.process_time() - cpu_start) * 1e3  # this process's CPU time: on a busy machine
@@ -284,10 +287,11 @@ class _Candidate:
 
 
 def _refine(frame: RGBDFrame, pts: np.ndarray, t_init: np.ndarray, model, noise: float, fc,
-            calibration) -> _Candidate:
+            calibration, wall: wallfit.WallLayout | None = None) -> _Candidate:
     """The as-built wall fit from a pose whose wall plane is roughly right, its confidence
     and the gate's verdict."""
-    wfit = wallfit.as_built_fit(frame.depth, frame.k_depth, frame.t_world_depth, pts[::2], t_init, noise)
+    wfit = wallfit.as_built_fit(frame.depth, frame.k_depth, frame.t_world_depth, pts[::2], t_init, noise,
+                                layout=wall)
     t_final, taken = wfit.t_world_c, wfit.taken
     cam = (frame.k_depth, frame.t_world_depth)
     cam_c = np.linalg.inv(t_final) @ np.append(frame.t_world_depth[:3, 3], 1.0)

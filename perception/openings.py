@@ -98,7 +98,8 @@ class Identification(BaseModel):
 
 
 # --- the site's geometry -------------------------------------------------------------------
-_DEFAULTS = "".join(f'<default class="{k}"/>' for k in ("wall", "rim", "seat", "stand", "marking"))
+# every default class the compartment MJCF names (a segment slot is "seated": #26)
+_DEFAULTS = "".join(f'<default class="{k}"/>' for k in ("wall", "rim", "seat", "stand", "marking", "seated", "part"))
 
 
 @functools.lru_cache(maxsize=16)

@@ -34,6 +34,13 @@ off for a 5 % scale error). Instead, given a pose whose wall plane is roughly ri
    was accepted 10.9 mm off along the wall, 98.9 % agreeing. Coordinate search on
    ``agree - 2 contradict``, then the centre of the plateau of the along-wall position.
 
+On a site of two man-ways (:class:`WallLayout`, the site's drawing about the asked one) the
+envelope and the model are the site's wall: to its ends, with the other opening in it,
+the half width not fitted. The testbed's model there (as much wall each side, ~0.8 m
+fitted from the near end) put wall over the other opening and a wall's end where the wall
+goes on: two_16in_mirror scored 1 correct, 8 refused and 1 wrong (13.7-15.2 mm along the
+wall) of 10 sessions; with the site's wall 10 of 10 correct (issue #25).
+
 C's origin lies under the man-way's centre (its definition), so the fitted man-way centre
 is the pose along the wall, whatever the as-built width.
 """
@@ -48,7 +55,7 @@ from pydantic import Field, PlainSerializer, computed_field
 
 from manway.twin import constants as c
 from manway.twin.camera import Intrinsics, stereo_sigma_m
-from manway.twin.errors import check_finite
+from manway.twin.errors import InvalidInputError, check_finite
 from manway.twin.records import Record, rounded
 from manway.twin.transforms import planar
 
@@ -62,6 +69,7 @@ ENVELOPE_HALF_WIDTH_M = 0.845
 ENVELOPE_Z_M = (0.08, 1.79)
 ENVELOPE_HOLE_Z_M = (1.0925, 1.2075)
 ENVELOPE_HOLE_R_M = 0.26
+FRONT_MARGIN_M = c.FRONT_WALL_HALF_WIDTH_M - ENVELOPE_HALF_WIDTH_M  # the envelope inside a wall's end
 # the parameters the as-built fit may return, and its coordinate steps [m]
 BOUNDS = {"y": (-0.05, 0.05), "zc": (1.0, 1.32), "r": (0.17, 0.28), "w": (0.78, 1.02), "h": (1.7, 2.1)}
 STEPS = {"y": 0.004, "zc": 0.006, "r": 0.004, "w": 0.01, "h": 0.015}
@@ -80,6 +88,56 @@ _A = np.pi / c.MANWAY_RING_SEGMENTS
 RING_MEAN_RADIUS = float(np.log(1 / np.cos(_A) + np.tan(_A)) / _A)
 MAX_AS_BUILT_BEARING_DEG = 15.0  # an as-built man-way's centre is pinned only from this near its axis
 MAX_BEARING_DEG = 25.0  # and the design's position along the wall from this near
+
+
+@dataclass(frozen=True)
+class WallLayout:
+    """The front wall about the job's man-way as a site has it, in C [m] (that man-way's
+    centre at y = 0): where the wall ends along y, ``ends_y_m`` (left, right), and the other
+    man-ways' openings ``others``, each ``(y, z, radius)``. A fit given none models the
+    testbed's wall: one opening, as much wall each side (its half width fitted). On a site
+    with two man-ways the wall runs past the other opening on one side and ends a short way
+    past the job's on the other; a symmetric wall there contradicts the depth where it puts
+    wall over the other opening and a wall's end where the wall goes on (issue #25)."""
+
+    ends_y_m: tuple[float, float]
+    others: tuple[tuple[float, float, float], ...] = ()
+
+    def __post_init__(self):
+        lo, hi = (float(v) for v in self.ends_y_m)
+        if not (np.isfinite(lo) and np.isfinite(hi) and lo < -0.2 and hi > 0.2):
+            raise InvalidInputError(f"WallLayout.ends_y_m must be finite (left, right) ends [m] either side of the "
+                                    f"man-way (left < -0.2 < 0.2 < right), got {self.ends_y_m}")
+        for o in self.others:
+            if len(o) != 3 or not np.all(np.isfinite(o)) or o[2] <= 0:
+                raise InvalidInputError(f"WallLayout.others: each opening is (y, z, radius) [m], finite with a "
+                                        f"positive radius, got {o}")
+
+    @classmethod
+    def of_site(cls, site, manway_id: str | None = None) -> WallLayout:
+        """The layout of ``site`` (:class:`twin.site.Site`) about its man-way ``manway_id``
+        (None: the job's): the wall's ends and the other man-ways (twin.assets_gen.site_layout)."""
+        from manway.twin.assets_gen import site_layout
+
+        lay = site_layout(site, manway_id)
+        return cls((float(lay.wall_y[0]), float(lay.wall_y[1])),
+                   tuple((float(h.y), float(h.z), float(h.diameter) / 2) for h in lay.holes[1:]))
+
+    def off_openings(self, gy: np.ndarray, gz: np.ndarray, y0: float = 0.0, margin_m: float = 0.0) -> np.ndarray:
+        """Which front-plane points (C y ``gy``, z ``gz``) lie outside every other opening
+        (grown by ``margin_m``), the job's man-way centred ``y0`` along the wall."""
+        keep = np.ones(np.shape(gy), bool)
+        for oy, oz, orad in self.others:
+            keep &= np.hypot(gy - (y0 + oy), gz - oz) > orad + margin_m
+        return keep
+
+
+def _front_span(p: dict, layout: WallLayout | None) -> tuple[float, float]:
+    """The front face's extent along C's y [m] for the parameters ``p``: the fitted half
+    width about the man-way, or the layout's ends (moving with the man-way's centre)."""
+    if layout is None:
+        return p["y"] - p["w"], p["y"] + p["w"]
+    return p["y"] + layout.ends_y_m[0], p["y"] + layout.ends_y_m[1]
 
 
 def fit_wall_plane(points_w: np.ndarray, t_w_c: np.ndarray, cam_w: np.ndarray, fx: float,
@@ -220,14 +278,25 @@ class DepthJudge:
 
 
 # --- the along-wall position from the as-built envelope ---------------------------------
-def envelope_points(spacing_m: float = SPACING_M) -> np.ndarray:
-    """Points (N, 3) [m] in C on the front face's as-built envelope (see the module doc)."""
-    ys = np.arange(-ENVELOPE_HALF_WIDTH_M, ENVELOPE_HALF_WIDTH_M + 1e-9, spacing_m)
+def envelope_points(spacing_m: float = SPACING_M, layout: WallLayout | None = None) -> np.ndarray:
+    """Points (N, 3) [m] in C on the front face's as-built envelope (see the module doc); on
+    a site's ``layout`` the wall to its ends less the testbed's margin, outside its other
+    openings too (each as much larger as the job's)."""
+    margin = FRONT_MARGIN_M
+    lo, hi = (-ENVELOPE_HALF_WIDTH_M, ENVELOPE_HALF_WIDTH_M) if layout is None else \
+        (layout.ends_y_m[0] + margin, layout.ends_y_m[1] - margin)
+    ys = np.arange(lo, hi + 1e-9, spacing_m)
     zs = np.arange(ENVELOPE_Z_M[0], ENVELOPE_Z_M[1] + 1e-9, spacing_m)
     gy, gz = np.meshgrid(ys, zs, indexing="ij")
     gy, gz = gy.ravel(), gz.ravel()
     zc = np.clip(gz, *ENVELOPE_HOLE_Z_M)
     keep = np.hypot(gy, gz - zc) > ENVELOPE_HOLE_R_M
+    if layout is not None:
+        grow = ENVELOPE_HOLE_R_M - c.MANWAY_DIAMETER_M / 2
+        for oy, oz, orad in layout.others:
+            dz = oz - float(c.MANWAY_CENTER_C[2])
+            ozc = np.clip(gz, ENVELOPE_HOLE_Z_M[0] + dz, ENVELOPE_HOLE_Z_M[1] + dz)
+            keep &= np.hypot(gy - oy, gz - ozc) > orad + grow
     return np.column_stack([np.zeros(keep.sum()), gy[keep], gz[keep]])
 
 
@@ -245,13 +314,14 @@ class AlongWall:
     score: Score
 
 
-def align_envelope(judge: DepthJudge, t_w_c: np.ndarray, span_m: float = 1.0, step_m: float = 0.02) -> AlongWall:
+def align_envelope(judge: DepthJudge, t_w_c: np.ndarray, span_m: float = 1.0, step_m: float = 0.02,
+                   layout: WallLayout | None = None) -> AlongWall:
     """Slide the pose along the wall (C's y), +-``span_m`` [m] in ``step_m`` steps, to the
     centre of the plateau where the envelope (:func:`envelope_points`) contradicts the
     depth least. The envelope points visible at the pose are the fixed set every offset is
     judged on, so a point that leaves the image contradicts; occluded points count neither
-    way."""
-    env = envelope_points(0.04)
+    way. ``layout``: the site's wall (:class:`WallLayout`; None: the testbed's)."""
+    env = envelope_points(0.04, layout)
     cam_c = (np.linalg.inv(t_w_c) @ np.append(judge.cam_w, 1.0))[:3]
     empty = AlongWall(0.0, 0.0, 0.0, False, Score.of(0, 0, 0, 0))
     if cam_c[0] >= -0.05:  # the camera is not in front of the wall
@@ -338,16 +408,22 @@ def design() -> dict:
             "w": c.FRONT_WALL_HALF_WIDTH_M, "h": c.FRONT_WALL_HEIGHT_M}
 
 
-def model_points(p: dict, cam_c: np.ndarray, spacing_m: float = SPACING_M) -> np.ndarray:
+def model_points(p: dict, cam_c: np.ndarray, spacing_m: float = SPACING_M,
+                 layout: WallLayout | None = None) -> np.ndarray:
     """The parametric wall's points (N, 3) in C that a camera at ``cam_c`` (3,) (C frame)
     can see: the front face (outside the opening), the opening's inner face where the ray
-    to it passes through the opening, and the side wall's outer face on the camera's side."""
-    y0, zc, r, w, h = p["y"], p["zc"], p["r"], p["w"], p["h"]
-    ys = np.arange(y0 - w + spacing_m / 2, y0 + w, spacing_m)
+    to it passes through the opening, and the side wall's outer face on the camera's side.
+    ``layout``: the site's wall (its ends and other openings; None: the testbed's, ``w``
+    each side)."""
+    y0, zc, r, h = p["y"], p["zc"], p["r"], p["h"]
+    y_lo, y_hi = _front_span(p, layout)
+    ys = np.arange(y_lo + spacing_m / 2, y_hi, spacing_m)
     zs = np.arange(0.08, h - spacing_m / 2, spacing_m)
     gy, gz = np.meshgrid(ys, zs, indexing="ij")
     gy, gz = gy.ravel(), gz.ravel()
     keep = np.hypot(gy - y0, gz - zc) > r
+    if layout is not None:
+        keep &= layout.off_openings(gy, gz, y0)
     front = np.column_stack([np.zeros(keep.sum()), gy[keep], gz[keep]])
     out = [front] if cam_c[0] < 0 else []
     # the opening's inner face (a cylinder of radius r along x) where the camera sees it
@@ -365,11 +441,11 @@ def model_points(p: dict, cam_c: np.ndarray, spacing_m: float = SPACING_M) -> np
     through = np.hypot(cross[:, 1] - y0, cross[:, 2] - zc) < r
     out.append(inner[facing & through])
     # the side wall's outer face on the camera's side, seen past the front wall's edge
-    side = 1.0 if cam_c[1] > y0 + w else (-1.0 if cam_c[1] < y0 - w else 0.0)
+    side = 1.0 if cam_c[1] > y_hi else (-1.0 if cam_c[1] < y_lo else 0.0)
     if side:
         xs2 = np.arange(spacing_m / 2, 1.0, spacing_m)
         zz, x2 = np.meshgrid(zs, xs2, indexing="ij")
-        sp = np.column_stack([x2.ravel(), np.full(x2.size, y0 + side * w), zz.ravel()])
+        sp = np.column_stack([x2.ravel(), np.full(x2.size, y_hi if side > 0 else y_lo), zz.ravel()])
         ray = cam_c - sp
         # a face seen at a grazing angle gives no depth (every pixel straddles a depth step)
         steep = side * ray[:, 1] > MIN_INCIDENCE_COS * np.linalg.norm(ray, axis=1)
@@ -407,17 +483,17 @@ def opening_probes(p: dict, cam_c: np.ndarray, spacing_m: float = SPACING_M) -> 
 
 
 def score_params(judge: DepthJudge, t_w_c: np.ndarray, p: dict, cam_c: np.ndarray,
-                 spacing_m: float = SPACING_M) -> Score:
-    """The parametric wall ``p`` (see :data:`BOUNDS`) judged against the depth: its surface
-    points and its opening probes (:func:`opening_probes`)."""
+                 spacing_m: float = SPACING_M, layout: WallLayout | None = None) -> Score:
+    """The parametric wall ``p`` (see :data:`BOUNDS`; on the site's ``layout``) judged
+    against the depth: its surface points and its opening probes (:func:`opening_probes`)."""
     r_wc, t_wc = t_w_c[:3, :3], t_w_c[:3, 3]
-    a, cn, o, inside = judge.classify(model_points(p, cam_c, spacing_m) @ r_wc.T + t_wc)
+    a, cn, o, inside = judge.classify(model_points(p, cam_c, spacing_m, layout) @ r_wc.T + t_wc)
     pa, pc, po, pin = judge.classify_through(opening_probes(p, cam_c, spacing_m) @ r_wc.T + t_wc)
     return Score.of(int(inside.sum() + pin.sum()), int(a.sum() + pa.sum()), int(cn.sum() + pc.sum()),
                  int(o.sum() + po.sum()))
 
 
-def scan_start(judge: DepthJudge, t_w_c: np.ndarray) -> dict:
+def scan_start(judge: DepthJudge, t_w_c: np.ndarray, layout: WallLayout | None = None) -> dict:
     """Starting values of the as-built parameters by exhaustive scans over their bounds with
     the front face alone, judged once on a dense grid of wall points in C (2 cm): the
     man-way's centre height and radius together (a point outside the circle should agree
@@ -425,7 +501,8 @@ def scan_start(judge: DepthJudge, t_w_c: np.ndarray) -> dict:
     through the wall's thickness, should see past the wall: +1, or is contradicted by a
     surface on it: -2), then its centre along the wall (+-5 cm) and radius together at that
     height, then the half width and the height. A parameter whose scan is flat (not in view)
-    keeps the design value."""
+    keeps the design value. On a site's ``layout`` the wall's ends are the layout's: the
+    half width is not scanned."""
     p = design()
     ys = np.arange(-1.1, 1.1001, SPACING_M)
     zs = np.arange(0.08, 2.15, SPACING_M)
@@ -433,6 +510,8 @@ def scan_start(judge: DepthJudge, t_w_c: np.ndarray) -> dict:
     pw = np.column_stack([np.zeros(len(gy)), gy, gz]) @ t_w_c[:3, :3].T + t_w_c[:3, 3]
     a, cn, _, _ = judge.classify(pw)
     val = a.astype(np.int32) - 2 * cn.astype(np.int32)
+    if layout is not None:  # the other openings are neither wall nor the job's opening
+        val = np.where(layout.off_openings(gy, gz, margin_m=0.03), val, 0)
     ta, tc_, _, _ = judge.classify_through(pw)
     val_in = ta.astype(np.int32) - 2 * tc_.astype(np.int32)  # as an opening probe
     cam_c = (np.linalg.inv(t_w_c) @ np.append(judge.cam_w, 1.0))[:3]
@@ -475,11 +554,15 @@ def scan_start(judge: DepthJudge, t_w_c: np.ndarray) -> dict:
     gy = gy - p["y"]  # about the man-way's centre
     band = (gz > 0.15) & (gz < min(p["zc"] - p["r"] - 0.05, 0.9)) & (val != 0)
     w = np.arange(BOUNDS["w"][0], BOUNDS["w"][1] + 1e-9, 0.005)
-    if band.sum() > 50:
+    if band.sum() > 50 and layout is None:
         sw = np.array([(val[band] * (np.abs(gy[band]) <= ww)).sum() for ww in w])
         if sw.max() - sw.min() > 4:
             p["w"] = float(w[int(np.argmax(sw))])
-    band = (np.abs(gy) < p["w"] - 0.05) & (np.hypot(gy, gz - p["zc"]) > p["r"] + 0.25) & (gz > 1.5) & (val != 0)
+    y_lo, y_hi = _front_span({**p, "y": 0.0}, layout)
+    band = (gy > y_lo + 0.05) & (gy < y_hi - 0.05) & (np.hypot(gy, gz - p["zc"]) > p["r"] + 0.25) & (gz > 1.5) \
+        & (val != 0)
+    if layout is not None:
+        band &= layout.off_openings(gy, gz, margin_m=0.25)
     h = np.arange(BOUNDS["h"][0], BOUNDS["h"][1] + 1e-9, 0.005)
     if band.sum() > 50:
         sh = np.array([(val[band] * (gz[band] <= hh)).sum() for hh in h])
@@ -489,22 +572,23 @@ def scan_start(judge: DepthJudge, t_w_c: np.ndarray) -> dict:
 
 
 def fit_as_built(judge: DepthJudge, t_w_c: np.ndarray, start: dict | None = None,
-                 free=("y", "zc", "r"), model: str = "as_built") -> AsBuilt:
+                 free=("y", "zc", "r"), model: str = "as_built", layout: WallLayout | None = None) -> AsBuilt:
     """Fit the parametric front wall (see the module doc) in the frame C of ``t_w_c``:
     starting values from :func:`scan_start` (or ``start``); the along-wall position over
     +-5 cm with the whole model; the scans again at that position (the man-way's height
     and radius, the wall's width and height judged about a centre that is now right); a
     coordinate search of the ``free`` parameters within :data:`BOUNDS`; then the centre of
     the along-wall plateau in millimetres. ``free=("y",)`` from the design is the design's
-    fit (``model="design"``). The searches use the model on a 3 cm grid, the plateau on 2 cm."""
+    fit (``model="design"``). The searches use the model on a 3 cm grid, the plateau on 2 cm.
+    ``layout``: the site's wall (:class:`WallLayout`; None: the testbed's)."""
     cam_c = (np.linalg.inv(t_w_c) @ np.append(judge.cam_w, 1.0))[:3]
-    p = scan_start(judge, t_w_c) if start is None else dict(start)
+    p = scan_start(judge, t_w_c, layout) if start is None else dict(start)
     seen = {k: False for k in BOUNDS}
 
     def line(name, p, offsets, spacing=0.03):
         lo, hi = BOUNDS[name]
         vals = np.unique(np.clip(p[name] + offsets, lo, hi))
-        scores = [score_params(judge, t_w_c, {**p, name: float(v)}, cam_c, spacing) for v in vals]
+        scores = [score_params(judge, t_w_c, {**p, name: float(v)}, cam_c, spacing, layout) for v in vals]
         values = np.array([s_.value for s_ in scores])
         if values.max() - values.min() > 2:
             seen[name] = True
@@ -522,19 +606,19 @@ def fit_as_built(judge: DepthJudge, t_w_c: np.ndarray, start: dict | None = None
     p["y"], best = line("y", p_y, np.arange(-0.05, 0.0501, 0.01))
     p["y"], best = line("y", {**p_y, "y": p["y"]}, np.arange(-0.006, 0.0061, 0.003))
     if start is None and any(n in free for n in ("zc", "r")):
-        p2 = scan_start(judge, t_w_c @ planar(0.0, p["y"], 0.0))
+        p2 = scan_start(judge, t_w_c @ planar(0.0, p["y"], 0.0), layout)
         p = {**p2, "y": float(np.clip(p["y"] + p2["y"], *BOUNDS["y"]))}
         seen.update(w=p["w"] != design()["w"], h=p["h"] != design()["h"])
-        best = score_params(judge, t_w_c, p, cam_c, 0.03)
+        best = score_params(judge, t_w_c, p, cam_c, 0.03, layout)
         for name in [n for n in ("zc", "r", "y") if n in free]:
             v, sc = line(name, p, STEPS[name] * 0.5 * np.arange(-2, 3))
             if sc.value >= best.value:
                 p[name], best = v, sc
-    return plateau(judge, t_w_c, p, cam_c, seen, model=model)
+    return plateau(judge, t_w_c, p, cam_c, seen, model=model, layout=layout)
 
 
 def plateau(judge: DepthJudge, t_w_c: np.ndarray, p: dict, cam_c: np.ndarray, seen: dict,
-            profile_r: bool = False, model: str = "as_built") -> AsBuilt:
+            profile_r: bool = False, model: str = "as_built", layout: WallLayout | None = None) -> AsBuilt:
     """The along-wall position of the fitted wall ``p``: the centre of the plateau of its
     score over +-7 mm in millimetres (smoothed over 3 mm: with noisy depth the counts jitter
     by a few points per step), its half width the spread; the final score. With
@@ -544,20 +628,20 @@ def plateau(judge: DepthJudge, t_w_c: np.ndarray, p: dict, cam_c: np.ndarray, se
     edge where it is, so the radius held makes the plateau look narrower than it is."""
     p = dict(p)
     if profile_r:
-        p = climb(judge, t_w_c, p, cam_c)
+        p = climb(judge, t_w_c, p, cam_c, layout=layout)
     ys = p["y"] + np.arange(-0.007, 0.0071, 0.001)
     radii = [p["r"]]
     if profile_r:
         radii = [float(v) for v in np.unique(np.clip(p["r"] + R_PROFILE_M, *BOUNDS["r"]))]
-    table = np.array([[score_params(judge, t_w_c, {**p, "y": float(y), "r": rr}, cam_c).value
+    table = np.array([[score_params(judge, t_w_c, {**p, "y": float(y), "r": rr}, cam_c, layout=layout).value
                        for rr in radii] for y in ys], float)
     vals = table.max(axis=1)
     sm = np.convolve(np.pad(vals, 1, mode="edge"), [0.25, 0.5, 0.25], mode="valid")
     top = ys[sm >= sm.max() - 1.5]
     p["y"] = float(0.5 * (top.min() + top.max()))
     if profile_r:
-        p = refine_opening(judge, t_w_c, p, cam_c)
-    final = score_params(judge, t_w_c, p, cam_c)
+        p = refine_opening(judge, t_w_c, p, cam_c, layout=layout)
+    final = score_params(judge, t_w_c, p, cam_c, layout=layout)
     spread = float(0.5 * (top.max() - top.min()))
     if top.min() <= ys[0] + 1e-9 or top.max() >= ys[-1] - 1e-9:
         spread = max(spread, 0.007)  # the plateau runs past the window: not pinned
@@ -565,7 +649,7 @@ def plateau(judge: DepthJudge, t_w_c: np.ndarray, p: dict, cam_c: np.ndarray, se
     diameter = 2 * p["r"] / RING_MEAN_RADIUS if profile_r else 2 * p["r"]
     return AsBuilt(model=model, manway_y_m=p["y"], manway_z_m=p["zc"], manway_diameter_m=diameter,
                    half_width_m=p["w"], height_m=p["h"], seen=seen, y_spread_m=spread, score=final,
-                   rim_seen=rim_seen(judge, t_w_c, p), occluded_y_m=occluded_y(judge, t_w_c, p, cam_c))
+                   rim_seen=rim_seen(judge, t_w_c, p), occluded_y_m=occluded_y(judge, t_w_c, p, cam_c, layout))
 
 
 def plateau_centre(xs: np.ndarray, vals: np.ndarray, slack: float = 1.5) -> tuple[float, float]:
@@ -585,7 +669,7 @@ def plateau_centre(xs: np.ndarray, vals: np.ndarray, slack: float = 1.5) -> tupl
 
 
 def climb(judge: DepthJudge, t_w_c: np.ndarray, p: dict, cam_c: np.ndarray, steps=(0.002, 0.001),
-          max_moves: int = 12) -> dict:
+          max_moves: int = 12, layout: WallLayout | None = None) -> dict:
     """The man-way's centre (along the wall and its height) and radius of ``p`` moved
     together to the best score: a pattern search over the 26 neighbours in (y, zc, r) at each
     of ``steps`` [m], at most ``max_moves`` moves each. The coordinate search before it moves
@@ -594,14 +678,14 @@ def climb(judge: DepthJudge, t_w_c: np.ndarray, p: dict, cam_c: np.ndarray, step
     seen 12 deg off its axis was fitted 11 mm narrow, 4 mm low and 3.5 mm aside)."""
     p = dict(p)
     dirs = np.array([(a, b, cc) for a in (-1, 0, 1) for b in (-1, 0, 1) for cc in (-1, 0, 1) if a or b or cc], float)
-    best = score_params(judge, t_w_c, p, cam_c).value
+    best = score_params(judge, t_w_c, p, cam_c, layout=layout).value
     for s in steps:
         for _ in range(max_moves):
             cands = []
             for dy, dz, dr in dirs * s:
                 q = {**p, "y": float(np.clip(p["y"] + dy, *BOUNDS["y"])),
                      "zc": float(np.clip(p["zc"] + dz, *BOUNDS["zc"])), "r": float(np.clip(p["r"] + dr, *BOUNDS["r"]))}
-                cands.append((score_params(judge, t_w_c, q, cam_c).value, q))
+                cands.append((score_params(judge, t_w_c, q, cam_c, layout=layout).value, q))
             v, q = max(cands, key=lambda x: x[0])
             if v <= best:
                 break
@@ -609,7 +693,8 @@ def climb(judge: DepthJudge, t_w_c: np.ndarray, p: dict, cam_c: np.ndarray, step
     return p
 
 
-def refine_opening(judge: DepthJudge, t_w_c: np.ndarray, p: dict, cam_c: np.ndarray, rounds: int = 1) -> dict:
+def refine_opening(judge: DepthJudge, t_w_c: np.ndarray, p: dict, cam_c: np.ndarray, rounds: int = 1,
+                   layout: WallLayout | None = None) -> dict:
     """The man-way's radius and centre height of the fitted wall ``p`` refined in
     millimetres, each the centre of its score's plateau (:func:`plateau_centre`) over
     :data:`REFINE_SPAN_M` about the fit's, the other held, ``rounds`` times. The coordinate
@@ -624,15 +709,16 @@ def refine_opening(judge: DepthJudge, t_w_c: np.ndarray, p: dict, cam_c: np.ndar
     for _ in range(rounds):
         for name in ("r", "zc"):
             xs = np.unique(np.clip(p[name] + offs, *BOUNDS[name]))
-            vals = [score_params(judge, t_w_c, {**p, name: float(v)}, cam_c).value for v in xs]
+            vals = [score_params(judge, t_w_c, {**p, name: float(v)}, cam_c, layout=layout).value for v in xs]
             p[name] = plateau_centre(xs, np.array(vals))[0]
     return p
 
 
-def occluded_y(judge: DepthJudge, t_w_c: np.ndarray, p: dict, cam_c: np.ndarray) -> float | None:
+def occluded_y(judge: DepthJudge, t_w_c: np.ndarray, p: dict, cam_c: np.ndarray,
+               layout: WallLayout | None = None) -> float | None:
     """The mean C y [m] (from the man-way's centre) of the model points hidden behind
     something in front of them; None when none are."""
-    pts = model_points(p, cam_c, 0.04)
+    pts = model_points(p, cam_c, 0.04, layout)
     _, _, o, _ = judge.classify(pts @ t_w_c[:3, :3].T + t_w_c[:3, 3])
     return float(np.mean(pts[o, 1]) - p["y"]) if o.sum() >= 10 else None
 
@@ -687,24 +773,26 @@ def _bearing_deg(cam_c: np.ndarray, y_m: float) -> float:
 
 
 def as_built_fit(depth: np.ndarray, k: Intrinsics, t_world_cam: np.ndarray, points_w: np.ndarray,
-                 t_w_c: np.ndarray, noise: float = 1.0, span_m: float = 1.0) -> WallFit:
+                 t_w_c: np.ndarray, noise: float = 1.0, span_m: float = 1.0,
+                 layout: WallLayout | None = None) -> WallFit:
     """The whole fit from a pose whose wall plane is roughly right: the plane, the envelope
     along the wall, the as-built and the design's fits (the design kept unless the as-built
     fit explains clearly more: 1 % of the points, at least 20), the plane again without the
-    man-way's rim."""
+    man-way's rim. ``layout``: the site's wall about the asked man-way (:class:`WallLayout`;
+    None: the testbed's, one opening with as much wall each side)."""
     cam = t_world_cam[:3, 3]
     points_w = points_w[::2]  # the plane has points to spare
     t1, _ = fit_wall_plane(points_w, t_w_c, cam, k.fx, noise)
     judge = DepthJudge(depth, k, t_world_cam, noise)
-    aw = align_envelope(judge, t1, span_m)
+    aw = align_envelope(judge, t1, span_m, layout=layout)
     t2 = apply_along_wall(t1, aw.dy_m)
-    ab = fit_as_built(judge, t2)
-    ds = fit_as_built(judge, t2, start=design(), free=("y",), model="design")
+    ab = fit_as_built(judge, t2, layout=layout)
+    ds = fit_as_built(judge, t2, start=design(), free=("y",), model="design", layout=layout)
     gain = ab.score.value - ds.score.value
     cam_c = (np.linalg.inv(t2) @ np.append(cam, 1.0))[:3]
     if gain > max(30, 0.01 * ab.score.expected):
         # the radius is free here: its plateau profiled over r (the design's is not)
-        ab = plateau(judge, t2, ab.params(), cam_c, ab.seen, profile_r=True)
+        ab = plateau(judge, t2, ab.params(), cam_c, ab.seen, profile_r=True, layout=layout)
         taken, model = ab, "as_built"
         bearing = _bearing_deg(cam_c, ab.manway_y_m)
         why = [f"only {ab.rim_seen:.0%} of its rim in view"] if ab.rim_seen < MIN_RIM_SEEN else []

@@ -288,6 +288,7 @@ def run_session(twin, cond: Condition, seed: int, k: int, net, model, site=None,
     from manway.perception import active
     from manway.perception.dataset import place_view
     from manway.perception.estimator import estimate_compartment_pose
+    from manway.perception.wallfit import WallLayout
 
     rng = np.random.default_rng([seed, k, 99])
     twin.reset(seed)
@@ -325,8 +326,10 @@ def run_session(twin, cond: Condition, seed: int, k: int, net, model, site=None,
                 return identify(site, asked, t_w_c, frame)
 
             ident.site = site
+        # the as-built fit models the site's wall about the asked man-way (issue #25)
+        wall = None if site is None else WallLayout.of_site(site, asked)
         sess = active.perceive(obs, lambda f, calibration=None: estimate_compartment_pose(
-            f, model=model, net=net, calibration=calibration), twin.model, identify=ident)
+            f, model=model, net=net, calibration=calibration, wall=wall), twin.model, identify=ident)
         wall_s = time.perf_counter() - t0
     finally:
         twin.model.light_diffuse[twin.ids.key_light] = light0

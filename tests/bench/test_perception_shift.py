@@ -82,3 +82,14 @@ def test_a_mirror_sessions_twin_is_the_asked_man_ways():
         assert orim.pos[1] == pytest.approx(s.c_offset_y_m("hot") - s.c_offset_y_m("cold"), abs=1e-6)
     finally:
         t.close()
+
+
+def test_the_boxes_identification_predicts_depth_from_build_from_the_sites_mjcf():
+    # the compartment MJCF names a default class for each segment slot ("seated", #26):
+    # site_boxes declares every class it uses, or no two-man-way session could identify
+    from manway.perception.openings import site_boxes
+
+    site = sites.load_site("two_16in_mirror")
+    hot, cold = site_boxes(site, "hot"), site_boxes(site, "cold")
+    assert hot.shape[1] == 15 and len(hot) == len(cold) > 20
+    assert not np.allclose(hot[:, :3], cold[:, :3])  # each man-way's C frame: the layouts mirrored

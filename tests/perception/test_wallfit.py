@@ -140,3 +140,48 @@ def test_an_as_built_man_way_is_fitted_without_a_diameter_bias(diameter):
     errs = np.array(errs)
     assert np.all(np.abs(errs) <= 0.003), errs
     assert abs(errs.mean()) <= 0.002, errs
+
+
+@pytest.mark.parametrize(("asked", "ends", "other_y"), [("hot", (-0.8, 1.8), 1.0), ("cold", (-1.8, 0.8), -1.0)])
+def test_the_wall_model_of_a_mirror_site_man_way_has_the_sites_wall_ends(asked, ends, other_y):
+    # issue #25: the wall runs 0.8 m past the asked opening on one side and past the other
+    # opening on the other; the testbed's model (as much wall each side) is wrong on both
+    from manway.twin.assets_gen import job_wall_span, site_layout
+    from manway.twin.site import load_site
+
+    site = load_site("two_16in_mirror")
+    lay = wf.WallLayout.of_site(site, asked)
+    assert lay.ends_y_m == pytest.approx(ends) and len(lay.others) == 1
+    assert lay.others[0] == pytest.approx((other_y, 1.15, 0.20))
+    near = 0 if ends[0] > -1 else 1  # the plant model's wall (to the other's surround) ends there too
+    assert lay.ends_y_m[near] == pytest.approx(job_wall_span(site_layout(site, asked))[near])
+    p = {**wf.design(), "y": 0.004, "r": 0.20}
+    for cam in ([-1.5, ends[0] - 1.2, 1.2], [-1.5, ends[1] + 1.2, 1.2], [-2.0, 0.1, 1.2]):
+        pts = wf.model_points(p, np.array(cam), 0.02, lay)
+        front = pts[np.abs(pts[:, 0]) < 1e-9]
+        # the front face reaches the wall's ends (moving with the man-way's centre) ...
+        assert front[:, 1].min() == pytest.approx(p["y"] + ends[0], abs=0.011)
+        assert front[:, 1].max() == pytest.approx(p["y"] + ends[1], abs=0.011)
+        # ... and has the other man-way's opening in it, not wall
+        assert not np.any(np.hypot(front[:, 1] - (p["y"] + other_y), front[:, 2] - 1.15) < 0.20)
+        assert np.any(np.hypot(front[:, 1] - (p["y"] + other_y), front[:, 2] - 1.15) < 0.25)
+        # a side face only at a real end of the wall, on the camera's side
+        behind = pts[pts[:, 0] > 0.05]
+        at_end = [int(np.sum(np.abs(behind[:, 1] - (p["y"] + e)) < 1e-9)) for e in ends]
+        want = [cam[1] < p["y"] + ends[0], cam[1] > p["y"] + ends[1]]
+        assert [n > 0 for n in at_end] == want
+    env = wf.envelope_points(0.01, lay)  # the coarse envelope too: wall only
+    assert np.all(env[:, 1] > ends[0]) and np.all(env[:, 1] < ends[1])
+    assert np.all(np.hypot(env[:, 1] - other_y, env[:, 2] - 1.15) > 0.20)
+    # the testbed's model is unchanged without a layout
+    tb = wf.model_points(wf.design(), np.array([-2.0, 0.3, 1.2]), 0.02)
+    assert np.abs(tb[:, 1]).max() == pytest.approx(wf.design()["w"], abs=0.011)
+
+
+def test_a_wall_layout_names_what_it_expects():
+    from manway.twin.errors import InvalidInputError
+
+    with pytest.raises(InvalidInputError, match="ends_y_m"):
+        wf.WallLayout((0.3, 1.0))
+    with pytest.raises(InvalidInputError, match="radius"):
+        wf.WallLayout((-0.8, 1.8), ((1.0, 1.15, -0.2),))

@@ -57,6 +57,7 @@ class Perception:
 
     def __call__(self, ctx: PhaseContext) -> PerceiveResult:
         from manway.perception import active
+        from manway.perception.wallfit import WallLayout
 
         move_and_wait(ctx, keyframe_q(ctx, "perceive"))
         ctx.check_cancel()
@@ -65,11 +66,15 @@ class Perception:
             start = twin.base_pose()
             model = twin.model
         obs = PhaseObserver(ctx, self)
+        # on a site of several man-ways the as-built fit models the site's wall about the
+        # job's (its ends, the other openings: issue #25); else the testbed's
+        site = ctx.sim.twin.site
+        wall = WallLayout.of_site(site) if site is not None and len(site.manways) > 1 else None
 
         def estimate(frame, calibration=None):
             ctx.check_cancel()
             with self._lock:
-                est = self.estimate(frame, method=self.method, calibration=calibration)
+                est = self.estimate(frame, method=self.method, calibration=calibration, wall=wall)
             return est if ctx.sim.estimate_filter is None else ctx.sim.estimate_filter(est)
 
         sess = active.perceive(obs, estimate, model)

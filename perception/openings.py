@@ -105,6 +105,7 @@ _DEFAULTS = "".join(f'<default class="{k}"/>' for k in ("wall", "rim", "seat", "
 @functools.lru_cache(maxsize=16)
 def _boxes_cached(key: str, xml: str) -> np.ndarray:
     from manway.twin import constants as c
+    from manway.twin.assets_gen import SEGMENT_SLOT_PREFIX
 
     body = xml.split("<worldbody>", 1)[1].split("</worldbody>", 1)[0]
     text = f'<mujoco><default>{_DEFAULTS}</default><worldbody>{body}</worldbody></mujoco>'
@@ -115,8 +116,8 @@ def _boxes_cached(key: str, xml: str) -> np.ndarray:
     r0, p0 = d.xmat[bid].reshape(3, 3), d.xpos[bid]
     rows = []
     for g in range(m.ngeom):
-        if m.geom_type[g] != mujoco.mjtGeom.mjGEOM_BOX:
-            continue
+        if m.geom_type[g] != mujoco.mjtGeom.mjGEOM_BOX or m.geom(g).name.startswith(SEGMENT_SLOT_PREFIX):
+            continue  # a segment slot: parked under the floor while its seat is empty
         rot = r0.T @ d.geom_xmat[g].reshape(3, 3)
         ctr = r0.T @ (d.geom_xpos[g] - p0)
         rows.append(np.concatenate([ctr, m.geom_size[g], rot.ravel()]))

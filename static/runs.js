@@ -5,7 +5,7 @@
 import * as F from "/static/format.js";
 
 const $ = (id) => document.getElementById(id);
-const R = { runs: [], open: null, timeline: null, sample: 0, playing: false, inFlight: false, want: null, timer: null };
+const R = { runs: [], open: null, timeline: null, sample: 0, playing: false, inFlight: false, want: null, timer: null, live: true };
 window.manwayRuns = R;
 const PLAY_SPEED = 4; // replay seconds per wall second
 const TICK_MS = 150;
@@ -144,6 +144,7 @@ function label(sample) {
   return `REPLAY run ${R.open} · ${F.sec(tl.t_s[sample], 1)} of ${F.sec(tl.t_s[tl.t_s.length - 1], 1)} · ${tl.phases[sample]}`;
 }
 function goTo(sample) {
+  R.live = false;
   R.sample = sample;
   $("replay-slider").value = String(sample);
   $("replay-time").textContent = label(sample);
@@ -151,18 +152,18 @@ function goTo(sample) {
   send();
 }
 async function send() {  // one request at a time; the latest wish wins
-  if (R.inFlight || R.want === null) return;
+  if (R.inFlight || R.want === null || R.live) return;
   const sample = R.want;
   R.want = null;
   R.inFlight = true;
   const r = await call("POST", `/api/runs/${R.open}/replay`, { sample });
   R.inFlight = false;
-  if (r.ok) {
+  if (r.ok && !R.live) {
     R.shown = r.data;
     const badge = $("replay-badge");
     badge.textContent = `${label(sample)} · NOT LIVE (violet robot)`;
     badge.classList.remove("hidden");
-  } else {
+  } else if (!r.ok) {
     why(`Replay refused: ${r.why}`, true);
     stopPlaying();
   }
@@ -192,7 +193,12 @@ function stopPlaying() {
   $("replay-play").setAttribute("aria-pressed", "false");
 }
 async function backToLive() {
+  // The end must be the console's last word: no wish left, and the replay request in flight
+  // answered first (posted after the end, it put the violet robot back in the view).
   stopPlaying();
+  R.want = null;
+  R.live = true;
+  while (R.inFlight) await new Promise((done) => setTimeout(done, 20));
   const r = await call("POST", "/api/replay/end");
   if (r.ok) { $("replay-badge").classList.add("hidden"); R.shown = null; why("The 3D view shows the live robot alone."); }
   else why(`Refused: ${r.why}`, true);

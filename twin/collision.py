@@ -312,11 +312,8 @@ class CollisionChecker:
             m.geom_pos[g], m.geom_size[g], m.geom_quat[g] = centre, half, quat
             m.geom_rbound[g] = float(np.linalg.norm(half))
             m.geom_aabb[g] = [0.0, 0.0, 0.0, *half]
-        self._refit_bvh(b)
-        self._labels_changed()
-
-    def _refit_bvh(self, b: int) -> None:
         refit_body_bvh(self.model, b)
+        self._labels_changed()
 
     def set_base_pose(self, x: float, y: float, yaw: float) -> None:
         """Planar base pose (x [m], y [m], yaw [rad]) in the world frame."""

@@ -18,6 +18,7 @@ import numpy as np
 
 from manway.twin import constants as c
 from manway.twin import scenario as scn
+from manway.twin.assets_gen import segment_slot
 from manway.twin.camera import RGBDCamera, RGBDFrame
 from manway.twin.collision import CollisionChecker, refit_body_bvh
 from manway.twin.distractors import Distractors
@@ -106,10 +107,11 @@ class Twin:
         self._intruder_park = self.model.body_pos[lookup(self.model, mujoco.mjtObj.mjOBJ_BODY, "intruder")].copy()
         self._render_pool: ThreadPoolExecutor | None = None
         self.checker = CollisionChecker(self.model, margin_m)
-        self._slots = {name: lookup(self.model, mujoco.mjtObj.mjOBJ_GEOM, name) for name, *_ in
-                       self.checker.segment_slots()}  # the segments in place: geoms of the compartment
-        self._slot_park = {g: (self.model.geom_pos[g].copy(), self.model.geom_quat[g].copy())
-                           for g in self._slots.values()}
+        # the segments in place: each seat's slot geom of the compartment and where the MJCF
+        # parks it (the checker's record of the compiled model), by the seat's index
+        parked = {name: (pos, quat) for name, pos, _, quat, _ in self.checker.segment_slots()}
+        self._slots = {k: (lookup(self.model, mujoco.mjtObj.mjOBJ_GEOM, segment_slot(k)), *parked[segment_slot(k)])
+                       for k in range(len(parked))}
         self.distractors = Distractors.of(self.model)  # None unless the distractor scene
         self.rng = np.random.default_rng(0)
         self.slip = 0.0  # fraction of commanded wheel motion lost (fault injection)
@@ -570,52 +572,45 @@ class Twin:
     # --- segments in place --------------------------------------------------------------
     def segment_slots(self) -> list[str]:
         """The compartment's segment slots, one a seat (``segment_slot_<k>``, the seats' order)."""
-        return list(self._slots)
+        return [segment_slot(k) for k in self._slots]
+
+    def _slot_geom(self, slot: int) -> int:
+        """The geom of segment slot ``slot``, or InvalidInputError naming the slots there are."""
+        if slot not in self._slots:
+            raise InvalidInputError(f"slot must be one of 0..{len(self._slots) - 1} (the compartment's seats), "
+                                    f"got {slot!r}")
+        return self._slots[slot][0]
+
+    def _pose_slot(self, g: int, pos, quat) -> None:
+        self.model.geom_pos[g], self.model.geom_quat[g] = pos, quat
+        refit_body_bvh(self.model, self.ids.compartment_body)
+        mujoco.mj_kinematics(self.model, self.data)
 
     def place_segment(self, slot: int, center_c, quat_c) -> None:
         """A segment in place in the slot ``slot``: a static box of the segment's size at
         ``center_c`` (3,) [m] and ``quat_c`` (wxyz) in C, colliding and rendered like the
         compartment (the dam body is then free for the next segment). Checked before
         anything changes."""
-        from manway.twin.assets_gen import segment_slot
-
-        name = segment_slot(slot)
-        if name not in self._slots:
-            raise InvalidInputError(f"slot must be one of 0..{len(self._slots) - 1} (the compartment's seats), "
-                                    f"got {slot}")
+        g = self._slot_geom(slot)
         pos = check_finite("center_c", center_c, (3,))
         q = check_finite("quat_c", quat_c, (4,))
         if np.linalg.norm(q) < 1e-9:
             raise InvalidInputError(f"quat_c must be a non-zero wxyz quaternion, got {q.tolist()}")
-        g = self._slots[name]
-        self.model.geom_pos[g], self.model.geom_quat[g] = pos, q / np.linalg.norm(q)
-        refit_body_bvh(self.model, self.ids.compartment_body)
-        mujoco.mj_kinematics(self.model, self.data)
+        self._pose_slot(g, pos, q / np.linalg.norm(q))
 
     def clear_segment(self, slot: int) -> None:
         """The slot ``slot`` emptied (its segment taken out): parked under the floor again."""
-        from manway.twin.assets_gen import segment_slot
-
-        name = segment_slot(slot)
-        if name not in self._slots:
-            raise InvalidInputError(f"slot must be one of 0..{len(self._slots) - 1} (the compartment's seats), "
-                                    f"got {slot}")
-        g = self._slots[name]
-        self.model.geom_pos[g], self.model.geom_quat[g] = self._slot_park[g]
-        refit_body_bvh(self.model, self.ids.compartment_body)
-        mujoco.mj_kinematics(self.model, self.data)
+        self._slot_geom(slot)  # checked
+        self._pose_slot(*self._slots[slot])
 
     def seated_slots(self) -> list[int]:
         """The indices of the slots that hold a segment (not parked), ascending."""
-        from manway.twin.assets_gen import SEGMENT_SLOT_PREFIX
-
-        return sorted(int(name[len(SEGMENT_SLOT_PREFIX):]) for name, g in self._slots.items()
-                      if not np.array_equal(self.model.geom_pos[g], self._slot_park[g][0]))
+        return [k for k, (g, park, _) in self._slots.items() if not np.array_equal(self.model.geom_pos[g], park)]
 
     def _park_segments(self) -> None:
-        for g, (pos, quat) in self._slot_park.items():
+        for g, pos, quat in self._slots.values():
             self.model.geom_pos[g], self.model.geom_quat[g] = pos, quat
-        if self._slot_park:
+        if self._slots:
             refit_body_bvh(self.model, self.ids.compartment_body)
 
     def place_intruder(self, position_w=None) -> None:

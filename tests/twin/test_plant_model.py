@@ -9,7 +9,7 @@ import pytest
 
 from manway.planning import passage as ps
 from manway.twin import constants as c
-from manway.twin.collision import CollisionChecker
+from manway.twin.collision import CollisionChecker, refit_body_bvh
 from manway.twin.errors import InvalidInputError, VerificationError
 from manway.twin.model import load_model
 from manway.twin.plant import scene_path
@@ -45,7 +45,7 @@ def test_the_bounding_volumes_refitted_to_unchanged_geoms_are_the_compiled_ones(
         lo, n = m.body_bvhadr[b], m.body_bvhnum[b]
         if n:
             compiled = m.bvh_aabb[lo:lo + n].copy()
-            ck._refit_bvh(b)
+            refit_body_bvh(m, b)
             np.testing.assert_allclose(m.bvh_aabb[lo:lo + n], compiled, atol=1e-9, err_msg=m.body(b).name)
 
 

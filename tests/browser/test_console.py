@@ -22,7 +22,7 @@ from pathlib import Path
 import httpx
 import pytest
 
-from manway.server.view.browser_tour import ARGS, CHROMIUM, dismiss_notices, shot, wait_for, wait_text
+from manway.server.view.browser_tour import CHROMIUM, dismiss_notices, shot, wait_for, wait_text
 
 pytestmark = [pytest.mark.browser,
               pytest.mark.skipif(not Path(CHROMIUM).exists(), reason="Debian's chromium is not installed")]
@@ -80,16 +80,6 @@ def service(tmp_path_factory):
     svc.start()
     yield svc
     svc.stop()
-
-
-@pytest.fixture(scope="module")
-def browser():
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as p:
-        b = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
-        yield b
-        b.close()
 
 
 @pytest.fixture(scope="module")

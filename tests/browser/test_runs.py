@@ -15,7 +15,7 @@ from pathlib import Path
 import httpx
 import pytest
 
-from manway.server.view.browser_tour import ARGS, CHROMIUM, first_render_s, wait_for, wait_text
+from manway.server.view.browser_tour import CHROMIUM, first_render_s, wait_for, wait_text
 from tests.browser.test_console import AUTH, TOKEN, Service, serious, task_is
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow,
@@ -52,16 +52,6 @@ def past_run(service) -> int:
     post("/api/task/holds", {"after_perceive": False})
     post("/api/command/release")
     return t["run_id"]
-
-
-@pytest.fixture(scope="module")
-def browser():
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as p:
-        b = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
-        yield b
-        b.close()
 
 
 @pytest.fixture(scope="module")

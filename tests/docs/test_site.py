@@ -91,3 +91,20 @@ def test_the_readme_is_short_and_states_the_two_commands():
 def _ratio_text() -> str:
     ev = json.loads((DOCS / "evaluation.json").read_text())
     return f"{ev['trials'] / ev['sim_task_s']['median']:.3f} s"
+
+
+def test_every_label_the_readmes_first_run_names_is_on_the_page():
+    """The README's operator quick start names the page's controls and texts in *italics*:
+    each one (its literal parts around a station's name or an elision) is in the page's
+    sources or the recovery offers it shows, so a renamed button fails here."""
+    readme = (ROOT / "README.md").read_text()
+    steps = readme.split("## The operator's first run", 1)[1].split("\n## ", 1)[0]
+    sources = "\n".join(p.read_text() for p in sorted((ROOT / "static").glob("*.[hj][ts]*")))
+    sources += (ROOT / "server" / "task" / "recovery.py").read_text()
+    labels = re.findall(r"(?<![*\w])\*([^*\n]+)\*(?![*\w])", steps)
+    assert len(labels) >= 20, labels
+    missing = []
+    for label in labels:
+        parts = [p.strip(" —") for p in re.split(r"control room desk \d|desk \d|\((?:page|script)\)|\.\.\.|…", label)]
+        missing += [(label, p) for p in parts if len(p) >= 3 and p not in sources]
+    assert not missing, missing

@@ -81,7 +81,9 @@ def viser_http_server(port: int):
     """The ``websockets.asyncio.server.Server`` that viser listens with on ``port``."""
     from websockets.asyncio.server import Server
 
-    found = [o for o in gc.get_objects() if isinstance(o, Server)
+    # issubclass(type(o), ...), not isinstance: isinstance reads each object's __class__, and some
+    # warn when read (torch.distributed.reduce_op, a FutureWarning on every `manway serve`)
+    found = [o for o in gc.get_objects() if issubclass(type(o), Server)
              and any(s.getsockname()[1] == port for s in (o.server.sockets if o.server else ()))]
     if len(found) != 1:
         raise UnavailableError(f"the viser server on port {port} was not found among the live websockets servers "

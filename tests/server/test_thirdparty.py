@@ -7,6 +7,7 @@ the connection cap)."""
 import contextlib
 import io
 import re
+import warnings
 from pathlib import Path
 
 import pytest
@@ -46,6 +47,21 @@ def test_a_started_viser_server_has_its_connection_table_and_a_findable_websocke
         calls = []
         thirdparty.on_connect_first(server, calls.append)
         assert server._websock_server._client_connect_cb[0] == calls.append
+    finally:
+        server.stop()
+
+
+def test_finding_viser_s_server_reads_no_other_objects_attributes():
+    """The search goes through every live object; torch's deprecated ``reduce_op`` warns when its
+    ``__class__`` is read, which isinstance does: `manway serve` printed a FutureWarning."""
+    import torch.distributed  # noqa: F401  (its deprecated reduce_op among the live objects)
+
+    with contextlib.redirect_stdout(io.StringIO()):
+        server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            thirdparty.viser_http_server(server.get_port())
     finally:
         server.stop()
 

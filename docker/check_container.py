@@ -129,10 +129,11 @@ def main() -> int:
     ok("the console runs as a non-root user", uid not in ("", "0"), f"uid {uid}")
     ok("the application directory is read-only to it", dexec("touch", "/opt/manway/probe").returncode != 0)
     ok("the root file system is read-only", dexec("touch", "/probe").returncode != 0)
-    keys = dexec("sh", "-c", "ls /keys; ls /data").stdout.split()
+    # each volume's files under its own name (one merged list read as if the key were on /data)
+    files = {d: dexec("ls", d).stdout.split() for d in ("/keys", "/data")}
     ok("the log's key file is on /keys, not on the log's volume /data",
        dexec("test", "-s", "/keys/manway_runs.key").returncode == 0
-       and dexec("sh", "-c", "ls /data/*.key").returncode != 0, keys)
+       and dexec("sh", "-c", "ls /data/*.key").returncode != 0, files)
 
     t1 = time.monotonic()
     subprocess.run([docker, "stop", "-t", "30", name], check=True, capture_output=True)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from manway.bench.ablation_bench import bench_ablation
+from manway.bench.console_bench import bench_console
 from manway.bench.insert_bench import bench_insert
 from manway.bench.irm_bench import bench_irm
 from manway.bench.navigation_bench import bench_navigation
@@ -21,3 +22,4 @@ BENCHES["insert"] = bench_insert
 BENCHES["soak"] = bench_soak
 BENCHES["ablation"] = bench_ablation
 BENCHES["verify"] = bench_verify
+BENCHES["console"] = bench_console

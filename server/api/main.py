@@ -117,6 +117,7 @@ def create_app(settings: Settings | None = None, handlers=None) -> FastAPI:
     app.mount("/static", StaticFiles(directory=STATIC), name="static")
     for page in (viewer_proxy.PAGE, viewer_proxy.PAGE + "index.html"):  # the page itself, with the view script
         app.add_api_route(page, viewer_proxy.client_index, include_in_schema=False)
+    app.add_api_route(viewer_proxy.PAGE + "app.{digest}.js", viewer_proxy.client_app, include_in_schema=False)
     app.mount(viewer_proxy.PAGE, viewer_proxy.client_files(), name="viser")
 
     @app.get("/", include_in_schema=False)

@@ -2,6 +2,7 @@
 console's doors (Origin, Host, the read rule, a client cap), over real sockets."""
 
 import asyncio
+from pathlib import Path
 
 import httpx
 import pytest
@@ -42,6 +43,25 @@ def test_the_view_page_and_its_scene_come_from_the_console_origin(srv):
     ws = srv.url.replace("http", "ws") + "/viser"
     n, code, _ = asyncio.run(_first_message(f"{ws}?token={TOKEN}", origin=srv.url))
     assert n > 1000 and code is None  # viser's scene, relayed from its loopback server
+
+
+def test_the_view_page_fetches_viser_s_app_unpacked_once_and_cached(srv):
+    """viser's packed client is served as its page plus its app script by digest (the page
+    keeps the loader's WebAssembly step, then adds the app); a digest it does not name: 404."""
+    import re
+
+    page = httpx.get(srv.url + "/viser/").text
+    assert "data-p=" not in page and "__viserZstdWasm" in page
+    path = re.search(r'<link rel="modulepreload" href="(/viser/app\.[0-9a-f]{16}\.js)">', page).group(1)
+    assert f"e.src='{path}'" in page
+    app = httpx.get(srv.url + path)
+    assert app.status_code == 200 and app.headers["content-type"].startswith("text/javascript")
+    assert "immutable" in app.headers["cache-control"]
+    packed = (Path(viser.__file__).parent / "client" / "build" / "index.html").read_text()
+    assert len(app.content) == int(re.search(r'data-cs="(\d+)"', packed).group(1))  # all of it, unpacked
+    assert app.content.decode().count("__viserZstdWasm") >= 1
+    other = httpx.get(srv.url + "/viser/app.0123456789abcdef.js")
+    assert other.status_code == 404 and path in other.text
 
 
 def test_a_foreign_origin_or_host_or_no_token_gets_no_scene(srv):

@@ -704,10 +704,9 @@ function refreshCamera(force) {
     img.src = `${url}?t=${s}`;
   }
 }
+const VIEW_PATH = "/viser/";  // server/api/viewer_proxy.py PAGE
 async function setupViewer() {
-  const r = await api("GET", "/api/viewer");
   const frame = $("viser");
-  if (!r.ok || !r.data.enabled) { $("viewer-status").textContent = "3D view disabled"; return; }
   frame.addEventListener("load", () => {
     try {
       // same origin: the stop key is caught inside the 3D view too, before the view sees it
@@ -715,13 +714,19 @@ async function setupViewer() {
       labelViewButtons(frame.contentDocument);
       const view = frame.contentWindow.manwayView || {};
       $("viewer-status").textContent = view.software
-        ? "software rendering: redrawn twice a second; the stop key works inside it"
+        ? "software rendering: redrawn twice a second at half resolution; the stop key works inside it"
         : "the stop key works inside it";
     } catch (e) { /* another origin: the stop key works outside the view only */ }
   });
+  // the view's page starts at once (its client takes seconds to start): /api/viewer only says
+  // whether the view is there, and the page is dropped when it is not
   const local = ["127.0.0.1", "localhost", "::1", "[::1]"].includes(location.hostname);
   const wsProto = location.protocol === "https:" ? "wss:" : "ws:";
-  frame.src = r.data.path + (S.token && !local ? `?websocket=${encodeURIComponent(`${wsProto}//${location.host}/viser?token=${S.token}`)}` : "");
+  const query = S.token && !local ? `?websocket=${encodeURIComponent(`${wsProto}//${location.host}/viser?token=${S.token}`)}` : "";
+  frame.src = VIEW_PATH + query;
+  const r = await api("GET", "/api/viewer");
+  if (!r.ok || !r.data.enabled) { frame.src = "about:blank"; $("viewer-status").textContent = "3D view disabled"; return; }
+  if (r.data.path !== VIEW_PATH) frame.src = r.data.path + query;
 }
 function labelViewButtons(doc) {
   // the viser client's icon-only buttons get names (screen readers; the accessibility check)
@@ -938,6 +943,7 @@ function wire() {
     large();
   });
   large();
+  setupViewer();  // first: the view's client is the slowest part of the page to start
   setInterval(() => { renderBanner(); tickClocks(); }, 250);
   loadPalette();
   connect();
@@ -948,7 +954,6 @@ function wire() {
   refreshAlarms();
   refreshStopLine();
   setInterval(refreshStopLine, 30000);  // the port, should the console be restarted with another
-  setupViewer();
   refreshTask();
   refreshHistory();
   refreshCamera(true);

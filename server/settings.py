@@ -29,7 +29,7 @@ class Settings(BaseSettings):
     nice: int = Field(0, ge=-20, le=19)
     viewer: bool = True  # serve the live 3D view (viser)
     viewer_max_clients: int = Field(8, ge=1, le=256)  # browsers on /viser at once; more get close 1013
-    realtime_factor: float = Field(1.0, ge=0.0, le=100.0)  # sim s per wall s; 0 = as fast as possible
+    realtime_factor: float = Field(1.0, ge=0.0, le=100.0)  # sim s per wall s; 0: flat out (at rest: real time)
     lockstep: bool = False  # time advances only while the task waits: reproducible runs (campaigns)
     seed: int | None = None  # scenario seed at start-up (None: the nominal layout)
     db_path: str = "manway_runs.sqlite3"

@@ -28,6 +28,7 @@ from manway.twin.transforms import mat_to_quat, rotation_angle_deg, yaw_quat
 
 DAM_STATES = ("on_stand", "held", "attached", "loose")
 BRAKE_GAIN_1_S = 50.0  # standing base: velocity command per metre (radian) of creep
+REST_QVEL = 1e-3  # at rest below this speed of every joint and free body [rad/s or m/s]
 
 
 def check_speed(speed: float, name: str = "speed") -> float:
@@ -292,6 +293,15 @@ class Twin:
     @property
     def arm_moving(self) -> bool:
         return self._profile is not None
+
+    @property
+    def at_rest(self) -> bool:
+        """Nothing commanded and nothing moving: no arm profile, no base twist (commanded
+        or still ramping down), every joint and free body slower than ``REST_QVEL`` (rad/s or
+        m/s). What the stepping loop of a console at "as fast as possible" uses to pace idle
+        time in real time instead of burning a core."""
+        return (self._profile is None and not self._twist_cmd.any() and not self._twist.any()
+                and float(np.abs(self.data.qvel).max(initial=0.0)) < REST_QVEL)
 
     def hold(self) -> None:
         """Stop the arm reference where the arm is now (zero-velocity command)."""

@@ -38,6 +38,8 @@ class SimLoop:
         self.steps_per_tick = max(1, round(tick_s / c.TIMESTEP_S))
         self.ticks = 0
         self._waiting = 0
+        self._awaiting = 0  # threads in wait_until: simulated time is awaited
+        self._wake = threading.Event()  # set as a thread lets go of the twin: an idle loop steps at once
         self._count_lock = threading.Lock()
         self._tick = threading.Condition()
         self._base_until: float | None = None  # sim time when a timed base move ends
@@ -72,7 +74,7 @@ class SimLoop:
             if self.lockstep:
                 self._stop.wait(0.05)
                 continue
-            self._tick_once()
+            idle = self._tick_once()
             if self.realtime_factor > 0:
                 next_t += self.tick_s / self.realtime_factor
                 delay = next_t - time.perf_counter()
@@ -80,11 +82,18 @@ class SimLoop:
                     time.sleep(delay)
                 else:
                     next_t = time.perf_counter()
+            elif idle:  # as fast as possible, but nothing moves and nobody awaits the time:
+                # idle time passes in real time (an idle console spun a core at 0.88), and the
+                # next tick comes at once when a command (any access) may have set something going
+                self._wake.wait(self.tick_s)
+                self._wake.clear()
             else:  # as fast as possible: let a waiting thread take the lock before the next tick
                 time.sleep(0.0005 if self._waiting else 0)
 
-    def _tick_once(self) -> None:
-        """One control tick of physics, then the timed base move's deadline."""
+    def _tick_once(self) -> bool:
+        """One control tick of physics, then the timed base move's deadline. Returns whether
+        the twin is idle: at rest, no timed base move, no controller stepping it and no
+        thread awaiting simulated time."""
         with self.lock:
             if not self._external:
                 self._step_checked(self.steps_per_tick)
@@ -93,8 +102,11 @@ class SimLoop:
                 if not self.twin.stopped:
                     self.twin.command_twist(0.0, 0.0)
             self.ticks += 1
+            idle = (not self._awaiting and not self._external and self._base_until is None
+                    and self.twin.at_rest)
         with self._tick:
             self._tick.notify_all()
+        return idle
 
     def stop(self) -> None:
         self._stop.set()
@@ -244,6 +256,7 @@ class SimLoop:
             yield self.twin
         finally:
             self.lock.release()
+            self._wake.set()
 
     def set_base_deadline(self, sim_time_s: float | None) -> None:
         """Zero the base twist when the simulation reaches ``sim_time_s`` (call under access)."""
@@ -318,6 +331,16 @@ class SimLoop:
         """Block until ``done(twin)`` (checked every tick under the lock); returns the
         simulated time it took. Raises Cancelled on ``cancel`` or an e-stop, StateError on
         timeout (simulated seconds)."""
+        with self._count_lock:
+            self._awaiting += 1
+        try:
+            return self._wait_until(done, timeout_sim_s, cancel)
+        finally:
+            with self._count_lock:
+                self._awaiting -= 1
+
+    def _wait_until(self, done: Callable[[Twin], bool], timeout_sim_s: float,
+                    cancel: threading.Event | None) -> float:
         with self.access() as twin:
             t0 = twin.time
         while True:

@@ -144,3 +144,38 @@ def test_the_stop_lines_latch_is_applied_before_a_step_and_held_until_released(t
         twin.close()
         line.close()
         console_side.close()
+
+
+def test_as_fast_as_possible_steps_idle_time_in_real_time_but_never_a_motion():
+    """At ``realtime_factor=0`` a tick reports the loop idle (and the loop then passes the
+    time in real time) only at rest with nothing commanded and nobody awaiting simulated
+    time: an arm move, a timed base move and a thread in ``wait_until`` each keep it going
+    as fast as the CPU allows, and the move still ends where it was sent."""
+    loop = SimLoop(Twin(), realtime_factor=0.0, lockstep=True)  # the test (and wait_until) tick it
+    loop.start()
+    try:
+        assert any(loop._tick_once() for _ in range(500))  # the scene settles (within 5 s), then it idles
+        q = loop.twin.state().q
+        q[0] += 0.2
+        loop.twin.move_joints(q, 0.3)
+        assert loop._tick_once() is False  # the arm's profile runs
+        while loop.twin.arm_moving:
+            loop._tick_once()
+        while not loop._tick_once():  # the arm settles, then idle
+            pass
+        assert abs(loop.twin.state().q[0] - q[0]) < 1e-3
+        loop.twin.command_twist(0.2, 0.0)
+        loop.set_base_deadline(loop.twin.time + 0.2)
+        assert loop._tick_once() is False
+        seen = []
+        until = loop.twin.time + 20.0
+        waiter = threading.Thread(target=lambda: seen.append(loop.wait_until(lambda t: t.time > until, 30.0)))
+        waiter.start()
+        while not loop._awaiting:
+            time.sleep(0.001)
+        assert loop._tick_once() is False  # awaited: not idle, whatever the twin does
+        waiter.join(60)
+        assert seen and loop._tick_once() is True
+    finally:
+        loop.stop()
+        loop.twin.close()

@@ -19,8 +19,11 @@ A session (:func:`perceive`):
 4. A pose is *confirmed* when two accepted estimates from different frames agree within
    :data:`AGREE_M` / :data:`AGREE_DEG`; the more precise one is kept (the smaller depth
    tolerance at the wall, then the better agreement with the depth), its as-built man-way
-   diameter the median of every agreeing estimate's fit (:func:`pool_diameter`).
-   An accepted estimate that no other confirms is never returned.
+   diameter the inverse-variance pool of every agreeing estimate's fit (:func:`pool_diameter`).
+   An accepted estimate that no other confirms is never returned. Where the pooled
+   diameter's sigma is over :data:`CLOSE_LOOK_SIGMA_M` (a far view), a *closer look*: the
+   camera moves to :data:`VIEW_NEAR_M` on the man-way's axis and the frames there that
+   agree with the pose join the pool (the pose stays the confirmed one).
 5. With a site of several man-ways, each estimate the gate accepts is identified against
    the site's layout (``identify``, :func:`perception.openings.identify`): one at another
    man-way is refused and the next views are planned at the asked one (its pose from the
@@ -50,6 +53,12 @@ CHECK_ATTEMPTS = 3  # check frames without depth taken again
 FUSE_FRAMES = 8
 MAX_MOVES = 4
 AGREE_M, AGREE_DEG = 0.008, 0.5
+# the share of a frame's diameter error that the session's other frames share (pool): measured
+# on 3 frames at each of 10 views 2.2-3.0 m out (tools/calibrate_diameter_sigma.py --same-view)
+POOL_CORR = 0.6  # measured 0.52-0.55
+# a confirmed as-built diameter whose sigma is over this [m] (a view from ~2.2 m or farther) is
+# measured again from VIEW_NEAR_M on the man-way's axis (perceive's closer look)
+CLOSE_LOOK_SIGMA_M = 0.002
 NOISY = 2.5  # a measured noise factor above this: fuse frames at once
 VIEW_AXIS_M, VIEW_NEAR_M, VIEW_CLOSE_M = 2.0, 1.5, 1.2
 VIEW_WIDE_M = 2.6  # an opening that cannot be told from the site's others: a wider view
@@ -120,26 +129,63 @@ def agree(a: PoseEstimate, b: PoseEstimate, tol_m: float = AGREE_M, tol_deg: flo
     return d <= tol_m and abs(float(np.degrees(wrap_angle(_yaw(ta) - _yaw(tb))))) <= tol_deg
 
 
-def _measured_diameter(e: PoseEstimate) -> float | None:
+def _measured_diameter(e: PoseEstimate) -> tuple[float, float] | None:
+    """An estimate's as-built diameter [m] and its 1-sigma [m] where it measured one (the
+    frame's own, :func:`perception.wallfit.diameter_sigma`; a record without it: the plant
+    model's fixed prior for a measured diameter)."""
     ab = e.checks.get("as_built")
     if not isinstance(ab, dict) or ab.get("model") != "as_built" or not ab.get("seen", {}).get("r", True):
         return None
-    return float(ab["manway_diameter_m"])
+    from manway.twin.plant_model import SIGMA_DIAMETER_MEASURED_M
+
+    pooled = ab.get("manway_diameter_single_m") is not None  # the frame's own fit kept beside the pool's
+    d = ab["manway_diameter_single_m"] if pooled else ab["manway_diameter_m"]
+    s = ab.get("manway_diameter_single_sigma_m") if pooled else ab.get("manway_diameter_sigma_m")
+    return float(d), float(SIGMA_DIAMETER_MEASURED_M if s is None else s)
+
+
+def pool(values, sigmas, corr: float = POOL_CORR) -> tuple[float, float]:
+    """Estimates ``values`` of one quantity with 1-sigma ``sigmas`` pooled: the
+    inverse-variance weighted mean and its sigma. The frames are not independent (the same
+    rim on the same pixel grid, often from the same view): their errors share ``corr`` of
+    their variance, so the pooled sigma is that of a weighted mean of equicorrelated
+    estimates, never under ``sqrt(corr)`` times the best frame's; and where the frames
+    scatter more than their sigmas say (the weighted chi-square per degree of freedom over
+    1), it grows by the square root of that ratio (the Birge ratio)."""
+    d, s = np.asarray(values, float), np.asarray(sigmas, float)
+    if d.shape != s.shape or d.size == 0 or np.any(~np.isfinite(s)) or np.any(s <= 0):
+        raise ValueError(f"pool: one positive finite sigma per value expected, got values {list(d)}, sigmas {list(s)}")
+    w = 1.0 / s**2
+    mean = float(np.sum(w * d) / np.sum(w))
+    a = w / np.sum(w)
+    # var(sum a_i e_i) with cov_ij = corr s_i s_j (i != j), s_i^2 (i == j)
+    var = float((1 - corr) * np.sum(a**2 * s**2) + corr * np.sum(a * s) ** 2)
+    if d.size > 1:
+        chi2 = float(np.sum(w * (d - mean) ** 2)) / (d.size - 1)
+        var *= max(1.0, chi2)
+    return mean, float(np.sqrt(var))
 
 
 def pool_diameter(best: PoseEstimate, peers: list[PoseEstimate]) -> None:
-    """The confirmed estimate's as-built man-way diameter [m] made the median of the fits of
-    every accepted estimate that agrees with its pose (``peers``, ``best`` among them, each
-    from its own frame or fused set) where each measured it: one frame's fit scatters by
-    several millimetres at 3 m, more than the plant model's sigma. The frame's own value is
-    kept beside it (``manway_diameter_single_m``) with the values pooled
-    (``manway_diameter_frames_m``); with fewer than two measured nothing changes."""
+    """The confirmed estimate's as-built man-way diameter [m] pooled (:func:`pool`) over the
+    fits of every accepted estimate that agrees with its pose (``peers``, ``best`` among
+    them, each from its own frame or fused set) where each measured it, each weighted by
+    its own sigma (what the frame measured: the range, the rim in view, the fit's plateau,
+    :func:`perception.wallfit.diameter_sigma`): a close view pins the diameter to a
+    millimetre, one from 3 m scatters by several, so the close one leads and the pooled
+    sigma is the plant model's. The frame's own value and sigma are kept beside it
+    (``manway_diameter_single_m`` / ``_single_sigma_m``) with the values pooled
+    (``manway_diameter_frames_m``, their sigmas ``manway_diameter_frames_sigma_m``); with
+    fewer than two measured nothing changes."""
     own = _measured_diameter(best)
-    ds = [d for d in (_measured_diameter(p) for p in peers) if d is not None]
-    if own is None or len(ds) < 2:
+    got = [m for m in (_measured_diameter(p) for p in peers) if m is not None]
+    if own is None or len(got) < 2:
         return
-    best.checks["as_built"] = {**best.checks["as_built"], "manway_diameter_m": float(np.median(ds)),
-                               "manway_diameter_single_m": own, "manway_diameter_frames_m": ds}
+    d, s = pool([m[0] for m in got], [m[1] for m in got])
+    best.checks["as_built"] = {**best.checks["as_built"], "manway_diameter_m": d, "manway_diameter_sigma_m": s,
+                               "manway_diameter_single_m": own[0], "manway_diameter_single_sigma_m": own[1],
+                               "manway_diameter_frames_m": [m[0] for m in got],
+                               "manway_diameter_frames_sigma_m": [m[1] for m in got]}
 
 
 def plan_views(t_w_c: np.ndarray, cam_height_m: float, reasons: list[str],
@@ -324,6 +370,50 @@ def perceive(observer: Observer, estimate: Callable[..., PoseEstimate], model,
                     return consider(estimate(fused2, calibration=cal), f"{label} fused again", fused2)
         return None
 
+    def closer_look(best: PoseEstimate, moves: int) -> PoseEstimate:
+        # a confirmed as-built diameter pinned loosely (a far view: the depth noise grows with
+        # the square of the range) is measured again from near the man-way's axis, and the
+        # frames there agreeing with the pose join the pool; the pose stays the confirmed one
+        ab = best.checks.get("as_built") or {}
+        sd = ab.get("manway_diameter_sigma_m")
+        if _measured_diameter(best) is None or sd is None or float(sd) <= CLOSE_LOOK_SIGMA_M:
+            return best
+        cam_h = float(last["frame"].t_world_color[2, 3])
+        v = plan_views(best.transform(), cam_h, [])[1]  # on the axis, VIEW_NEAR_M out
+        v = View(v.cam_xy, v.heading_rad, v.tilt_rad, f"closer look {VIEW_NEAR_M} m", v.around_w)
+        why = observer.move_to(v)
+        if why is not None:
+            s.log.append(f"move to {v.label} refused: {why}; the diameter as measured "
+                         f"(sigma {float(sd) * 1000:.1f} mm)")
+            return best
+        s.views.append(v.label)
+        near_ests = []
+        for i in range(SINGLE_FRAMES):
+            f = observer.frame()
+            if f is None:
+                continue
+            s.frames += 1
+            e = estimate(f, calibration=cal)
+            if not e.found:
+                s.log.append(f"{v.label} frame {i + 1}: refused: {e.reason}")
+                continue
+            if identify is not None and identify(e.transform(), f).verdict not in ("asked", "single"):
+                s.log.append(f"{v.label} frame {i + 1}: not the asked man-way")
+                continue
+            s.accepted.append(e)
+            if agree(e, best):
+                near_ests.append(e)
+                s.log.append(f"{v.label} frame {i + 1}: agrees")
+            else:
+                s.log.append(f"{v.label} frame {i + 1}: does not agree with the confirmed pose: not pooled")
+        if near_ests:
+            peers = [c for c in confirmed if agree(c, best)] + near_ests
+            pool_diameter(best, peers)  # from each frame's own fit (_measured_diameter), not the earlier pool
+            got_ab = best.checks["as_built"]
+            s.log.append(f"{v.label}: diameter {got_ab['manway_diameter_m']:.4f} m, sigma "
+                         f"{got_ab['manway_diameter_sigma_m'] * 1000:.1f} mm (was {float(sd) * 1000:.1f})")
+        return best
+
     got = at_view("view 1")
     moves = 0
     tried: set[str] = set()
@@ -362,6 +452,8 @@ def perceive(observer: Observer, estimate: Callable[..., PoseEstimate], model,
         last = reasons[-1] if reasons else "no frames"
         s.reason = f"no confirmed pose after {s.frames} frames, {s.fused} fused sets, {len(s.views)} moves: {last}"
         return s
+    if moves < max_moves:
+        got = closer_look(got, moves)
     s.estimate = got
     s.reason = "ok"
     return s

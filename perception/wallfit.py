@@ -86,6 +86,11 @@ REFINE_SPAN_M = 0.010  # the opening's radius and height refined over this about
 # on a 0.36 m man-way, +1.4 mm on 0.50 m)
 _A = np.pi / c.MANWAY_RING_SEGMENTS
 RING_MEAN_RADIUS = float(np.log(1 / np.cos(_A) + np.tan(_A)) / _A)
+# one frame's diameter sigma (diameter_sigma): the depth noise at the range times this factor,
+# over the rim pixels in view relative to N_REF, and the refinement grid's share (the factor's
+# fit: tools/calibrate_diameter_sigma.py)
+SIGMA_D_DEPTH, SIGMA_D_N_REF = 0.25, 200.0
+SIGMA_D_GRID_M = 0.002 / np.sqrt(12)
 MAX_AS_BUILT_BEARING_DEG = 15.0  # an as-built man-way's centre is pinned only from this near its axis
 MAX_BEARING_DEG = 25.0  # and the design's position along the wall from this near
 
@@ -369,13 +374,22 @@ class AsBuilt(Record):
                                                                  "(the pose's correction)")
     manway_z_m: Annotated[float, rounded(5)] = Field(description="the man-way centre's height, in C [m]")
     manway_diameter_m: Annotated[float, rounded(5)] = Field(description="the man-way's diameter [m] (in a "
-                                                                        "confirmed pose's record: the median of the "
-                                                                        "agreeing estimates' fits, "
+                                                                        "confirmed pose's record: the inverse-variance "
+                                                                        "pool of the agreeing estimates' fits, "
                                                                         "perception.active.pool_diameter)")
+    manway_diameter_sigma_m: Annotated[float | None, PlainSerializer(lambda v: None if v is None else round(v, 5))] \
+        = Field(None, description="the diameter's 1-sigma uncertainty [m]: this frame's from what it measured "
+                                  "(perception.wallfit.diameter_sigma), or the pooled one's "
+                                  "(perception.active.pool_diameter); null: not fitted")
     manway_diameter_single_m: Annotated[float | None, PlainSerializer(lambda v: None if v is None else round(v, 5))] \
         = Field(None, description="this frame's own fit where the session pooled the diameter [m]; null otherwise")
+    manway_diameter_single_sigma_m: Annotated[float | None,
+                                              PlainSerializer(lambda v: None if v is None else round(v, 5))] \
+        = Field(None, description="this frame's own sigma where the session pooled the diameter [m]; null otherwise")
     manway_diameter_frames_m: tuple[float, ...] = Field((), description="the agreeing estimates' fits the diameter "
-                                                                        "is the median of [m]; empty: not pooled")
+                                                                        "is pooled from [m]; empty: not pooled")
+    manway_diameter_frames_sigma_m: tuple[float, ...] = Field((), description="their 1-sigma uncertainties [m] "
+                                                                              "(the pool's weights)")
     half_width_m: Annotated[float, rounded(4)] = Field(description="half the front wall's width [m]")
     height_m: Annotated[float, rounded(4)] = Field(description="the front wall's height [m]")
     seen: dict[str, bool] = Field(description="which parameters (y, zc, r, w, h) the view determined")
@@ -654,9 +668,60 @@ def plateau(judge: DepthJudge, t_w_c: np.ndarray, p: dict, cam_c: np.ndarray, se
         spread = max(spread, 0.007)  # the plateau runs past the window: not pinned
     # the refined radius is the fitted circle's: the opening's inradius is its diameter's half
     diameter = 2 * p["r"] / RING_MEAN_RADIUS if profile_r else 2 * p["r"]
+    rim = rim_seen(judge, t_w_c, p)
+    sigma = diameter_sigma(judge, cam_c, p, rim) if profile_r else None
     return AsBuilt(model=model, manway_y_m=p["y"], manway_z_m=p["zc"], manway_diameter_m=diameter,
-                   half_width_m=p["w"], height_m=p["h"], seen=seen, y_spread_m=spread, score=final,
-                   rim_seen=rim_seen(judge, t_w_c, p), occluded_y_m=occluded_y(judge, t_w_c, p, cam_c, layout))
+                   manway_diameter_sigma_m=sigma, half_width_m=p["w"], height_m=p["h"], seen=seen,
+                   y_spread_m=spread, score=final, rim_seen=rim,
+                   occluded_y_m=occluded_y(judge, t_w_c, p, cam_c, layout))
+
+
+def diameter_sigma(judge: DepthJudge, cam_c: np.ndarray, p: dict, rim: float) -> float:
+    """The 1-sigma uncertainty [m] of one frame's fitted diameter (``p`` refined by
+    :func:`refine_opening`), from what the frame measured (:func:`diameter_sigma_terms`):
+
+    - the rim's edges: the depth noise at the man-way's range (``noise * stereo_sigma_m``,
+      the D435i's z^2 law times the measured noise factor; the rim is told from the tunnel
+      behind it against a tolerance of 3 of those), times :data:`SIGMA_D_DEPTH`, averaged
+      over the rim pixels in view, ``sqrt(SIGMA_D_N_REF / n)`` (a frame that sees less of
+      the rim, or sees it smaller, pins it less);
+    - the fit's own residual ambiguity: the radius plateau's half width (every radius in it
+      scores alike), uniform over it;
+    - the refinement's 1 mm radius grid, uniform over its 2 mm of diameter.
+
+    Fitted on 44 views (0.40 / 0.50 m, 1.2-3.0 m, seeds 74100-74139, 74600-74608) by maximum likelihood
+    (a pixel-footprint term was tried beside the depth term and took no weight), and checked
+    on held-out views (tools/calibrate_diameter_sigma.py)."""
+    return _sigma_of(diameter_sigma_terms(judge, cam_c, p, rim))
+
+
+def _sigma_of(t: dict) -> float:
+    edge = SIGMA_D_DEPTH * t["depth_sigma_m"] * np.sqrt(SIGMA_D_N_REF / t["rim_px"])
+    return float(np.sqrt(edge**2 + t["band_m"] ** 2 + SIGMA_D_GRID_M**2))
+
+
+def _terms_at(rng: float, fx: float, noise: float, r: float, rim: float, band_r: float) -> dict:
+    px = rng / fx
+    return {"range_m": rng, "px_m": px, "depth_sigma_m": float(noise) * float(stereo_sigma_m(np.array(rng), fx)),
+            "rim_px": float(max(rim, 0.05) * 2 * np.pi * r / px), "band_m": 2 * band_r / RING_MEAN_RADIUS / np.sqrt(3)}
+
+
+def diameter_sigma_at(range_m: float, diameter_m: float, fx_px: float, noise: float = 1.0) -> float:
+    """:func:`diameter_sigma` of a frame ``range_m`` [m] from a ``diameter_m`` man-way, its
+    whole rim in view, with no plateau beyond the grid (what a benchmark's plant model
+    assumes for a view from there; ``fx_px``: the depth camera's focal length [px])."""
+    for name, v in (("range_m", range_m), ("diameter_m", diameter_m), ("fx_px", fx_px), ("noise", noise)):
+        if not (np.isfinite(v) and v > 0):
+            raise InvalidInputError(f"diameter_sigma_at: {name} must be a positive finite number, got {v}")
+    return _sigma_of(_terms_at(float(range_m), float(fx_px), float(noise), diameter_m / 2, 1.0, 0.0))
+
+
+def diameter_sigma_terms(judge: DepthJudge, cam_c: np.ndarray, p: dict, rim: float) -> dict:
+    """What :func:`diameter_sigma` is made of: the pixel's footprint at the man-way's
+    centre ``px_m``, the depth noise there ``depth_sigma_m``, the rim pixels in view
+    ``rim_px`` and the radius plateau's share of the diameter's sigma ``band_m`` [m]."""
+    rng = float(np.linalg.norm(cam_c - np.array([0.0, p["y"], p["zc"]])))
+    return _terms_at(rng, float(judge.k.fx), judge.noise, p["r"], rim, float(p.get("r_band", 0.0)))
 
 
 def plateau_centre(xs: np.ndarray, vals: np.ndarray, slack: float = 1.5) -> tuple[float, float]:
@@ -717,7 +782,7 @@ def refine_opening(judge: DepthJudge, t_w_c: np.ndarray, p: dict, cam_c: np.ndar
         for name in ("r", "zc"):
             xs = np.unique(np.clip(p[name] + offs, *BOUNDS[name]))
             vals = [score_params(judge, t_w_c, {**p, name: float(v)}, cam_c, layout=layout).value for v in xs]
-            p[name] = plateau_centre(xs, np.array(vals))[0]
+            p[name], p[f"{name}_band"] = plateau_centre(xs, np.array(vals))
     return p
 
 

@@ -46,8 +46,9 @@ from manway.twin.records import Record, n_array, rounded
 
 K_SIGMA = 2.0  # standard deviations folded into the collision model (module doc)
 DESIGN = "design"
-# 1-sigma uncertainties [m]. A measured diameter: the fit's radius search steps 2 mm (profiled
-# +-6 mm) and its tests hold it within 12 mm of the truth (3 sigma); the design's (the fit
+# 1-sigma uncertainties [m]. A measured diameter: the fit's own (perception.wallfit.diameter_sigma,
+# from the range, the rim in view and the fit's plateau, pooled over frames); this one only for a
+# record without it; the design's (the fit
 # did not find the as-built clearly better, or nothing was fitted): a man-way built to its
 # drawing within +-10 mm at 2 sigma. The height: the fit's 3 mm half steps. The wall plane:
 # the camera check's residual depth bias. The thickness: a prior, never measured (module doc),
@@ -298,7 +299,14 @@ class PlantModel(Record):
                     raise InvalidInputError(f"an as-built man-way {d:.3f} m across, {z:.3f} m high is outside what a "
                                             "compartment may be (0.30-0.60 m, 0.8-1.5 m)")
                 if seen.get("r", True):
-                    upd["manway_diameter_m"] = Estimate(value=d, sigma=SIGMA_DIAMETER_MEASURED_M, source=src)
+                    # the fit's own sigma (what its frames measured: perception.wallfit.diameter_sigma,
+                    # pooled by perception.active.pool_diameter); a record without one: the fixed prior
+                    sd = ab.get("manway_diameter_sigma_m")
+                    sd = SIGMA_DIAMETER_MEASURED_M if sd is None else float(sd)
+                    if not (np.isfinite(sd) and 0.0 < sd <= 0.05):
+                        raise InvalidInputError(f"an as-built diameter's sigma must be finite, in (0, 0.05] m, "
+                                                f"got {sd}")
+                    upd["manway_diameter_m"] = Estimate(value=d, sigma=sd, source=src)
                 if seen.get("zc", True):
                     upd["manway_z_m"] = Estimate(value=z, sigma=SIGMA_Z_M, source=src)
         return cls.model_validate({**prior.model_dump(), **upd})

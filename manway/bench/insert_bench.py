@@ -13,7 +13,8 @@ attach targets drawn with ``--seed``:
    (:meth:`planning.ppo_planner.PolicyPlanner.set_base`, then
    :func:`planning.passage_motion.plan_passage_motion`: the policy, its final approach,
    RRTConnect) on the *plant model* as PERCEIVE would leave it (:func:`plant_for`: the
-   as-built diameter measured with its sigma, the wall's thickness unmeasured, the design's
+   as-built diameter measured with its sigma (one frame's from the 2 m axis view,
+   :func:`perception.wallfit.diameter_sigma_at`), the wall's thickness unmeasured, the design's
    with its build tolerance; the uncertainty folded in), the policy's rollout
    (:meth:`~planning.ppo_planner.PolicyPlanner.set_plant`) and the verification at the
    console's 10 mm margin alike;
@@ -67,13 +68,23 @@ def plant_for(diameter_m: float | None):
     across (None: the design's, only the pose measured): the diameter measured
     (:meth:`twin.plant_model.PlantModel.from_perception` of the wall fit's record), the
     wall's thickness the design's prior (never measured)."""
+    from manway.perception.active import VIEW_AXIS_M
+    from manway.perception.wallfit import diameter_sigma_at
     from manway.twin import constants as c
+    from manway.twin.camera import intrinsics, resolution
+    from manway.twin.model import load_model
     from manway.twin.plant_model import PlantModel
 
-    # the wall fit's record as PERCEIVE's as-built fit gives it (its along-wall spread at its floor)
-    fit = None if diameter_m is None else {"model": "as_built", "manway_diameter_m": float(diameter_m),
-                                           "manway_z_m": float(c.MANWAY_CENTER_C[2]), "y_spread_m": 0.001,
-                                           "seen": {}}
+    if diameter_m is None:
+        return PlantModel.from_perception(c.COMPARTMENT_NOMINAL_W, None)
+    # the wall fit's record as PERCEIVE's as-built fit gives it (its along-wall spread at its
+    # floor), its diameter's sigma one frame's from the axis view (perception.active.VIEW_AXIS_M,
+    # 2 m: a session's pool, or its closer look, pins it no worse)
+    model = load_model(c.SCENE_XML)
+    fx = intrinsics(model, c.CAMERA_DEPTH, *resolution(model, c.CAMERA_DEPTH)).fx
+    fit = {"model": "as_built", "manway_diameter_m": float(diameter_m),
+           "manway_diameter_sigma_m": diameter_sigma_at(VIEW_AXIS_M, float(diameter_m), fx),
+           "manway_z_m": float(c.MANWAY_CENTER_C[2]), "y_spread_m": 0.001, "seen": {}}
     return PlantModel.from_perception(c.COMPARTMENT_NOMINAL_W, fit)
 
 

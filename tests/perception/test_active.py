@@ -63,22 +63,37 @@ def test_two_estimates_agree_across_the_yaw_wrap_and_not_beyond_the_bound():
     assert not agree(est(10.0), est(10.0, x=1.01))  # 1 cm apart: over AGREE_M
 
 
-def test_the_confirmed_diameter_is_the_median_of_the_agreeing_fits():
-    """One frame's as-built fit scatters by millimetres; the confirmed pose's diameter pools
-    every agreeing estimate that measured it (not one at a design fit or an unseen radius)."""
-    from manway.perception.active import pool_diameter
+def test_the_confirmed_diameter_pools_the_agreeing_fits_by_their_sigmas():
+    """One frame's as-built fit scatters by millimetres, more the farther the view; the
+    confirmed pose's diameter pools every agreeing estimate that measured it (not one at a
+    design fit or an unseen radius), each weighted by its own sigma: a close frame leads
+    and the pooled sigma is under the best frame's, but not under what frames sharing part
+    of their error allow."""
+    from manway.perception.active import POOL_CORR, pool, pool_diameter
     from manway.perception.estimator import PoseEstimate
 
-    def est(d: float, model: str = "as_built", r_seen: bool = True) -> PoseEstimate:
-        ab = {"model": model, "manway_diameter_m": d, "manway_z_m": 1.15, "seen": {"r": r_seen}}
+    def est(d: float, sigma: float | None = 0.003, model: str = "as_built", r_seen: bool = True) -> PoseEstimate:
+        ab = {"model": model, "manway_diameter_m": d, "manway_diameter_sigma_m": sigma, "manway_z_m": 1.15,
+              "seen": {"r": r_seen}}
         return PoseEstimate(True, "ok", "hybrid", np.array([1.0, 0.5, 0.0]), np.array([1.0, 0, 0, 0]), 0.9, 0.002,
                             {}, checks={"as_built": ab})
 
-    best, peers = est(0.392), [est(0.401), est(0.403), est(0.45, model="design"), est(0.30, r_seen=False)]
-    pool_diameter(best, [best, *peers])
-    ab = best.checks["as_built"]
-    assert ab["manway_diameter_m"] == pytest.approx(0.401) and ab["manway_diameter_single_m"] == 0.392
-    assert ab["manway_diameter_frames_m"] == [0.392, 0.401, 0.403]
+    far, close = est(0.392, 0.0036), est(0.4005, 0.0010)
+    pool_diameter(far, [far, est(0.394, 0.0036), close, est(0.45, model="design"), est(0.30, r_seen=False)])
+    ab = far.checks["as_built"]
+    w = np.array([1 / 0.0036**2, 1 / 0.0036**2, 1 / 0.0010**2])
+    assert ab["manway_diameter_m"] == pytest.approx(float(np.sum(w * [0.392, 0.394, 0.4005]) / w.sum()))
+    assert abs(ab["manway_diameter_m"] - 0.4005) < 0.0015  # the close frame leads (the plain mean: 0.3955)
+    assert ab["manway_diameter_single_m"] == 0.392 and ab["manway_diameter_single_sigma_m"] == 0.0036
+    assert ab["manway_diameter_frames_m"] == [0.392, 0.394, 0.4005]
+    assert ab["manway_diameter_frames_sigma_m"] == [0.0036, 0.0036, 0.0010]
+    assert np.sqrt(POOL_CORR) * 0.0010 <= ab["manway_diameter_sigma_m"] < 0.0036
+    # frames that disagree beyond their sigmas widen the pool's (the Birge ratio)
+    _, s_agree = pool([0.400, 0.401], [0.002, 0.002])
+    _, s_apart = pool([0.400, 0.412], [0.002, 0.002])
+    assert s_agree < 0.002 and s_apart > 0.004
+    with pytest.raises(ValueError, match="sigma"):
+        pool([0.40], [0.0])
     alone = est(0.392)
     pool_diameter(alone, [alone, est(0.45, model="design")])  # nothing else measured it: unchanged
     assert alone.checks["as_built"]["manway_diameter_m"] == 0.392 and "manway_diameter_single_m" not in alone.checks[
@@ -86,6 +101,9 @@ def test_the_confirmed_diameter_is_the_median_of_the_agreeing_fits():
     design = est(0.45, model="design")
     pool_diameter(design, [design, est(0.40)])  # the confirmed pose kept the design: unchanged
     assert design.checks["as_built"]["manway_diameter_m"] == 0.45
+    old = est(0.398, None)  # a record without a sigma: the plant model's fixed prior weighs it
+    pool_diameter(old, [old, est(0.402, None)])
+    assert old.checks["as_built"]["manway_diameter_m"] == pytest.approx(0.400)
 
 
 @pytest.mark.slow

@@ -185,3 +185,67 @@ def test_a_wall_layout_names_what_it_expects():
         wf.WallLayout((0.3, 1.0))
     with pytest.raises(InvalidInputError, match="radius"):
         wf.WallLayout((-0.8, 1.8), ((1.0, 1.15, -0.2),))
+
+
+@pytest.mark.slow
+def test_a_close_frame_tightens_the_pooled_diameter_and_a_far_view_stays_passable():
+    """A true 0.40 m man-way seen from 3 m: each frame's diameter sigma is what it measured
+    (the depth noise there, the rim in view), over 4 mm; a frame from 1.5 m on the axis (the
+    closer look) pins it to about a millimetre, leads the pool and shrinks its sigma, and the
+    truth stays within 2 sigma of it. The plant model's 2-sigma opening of the pool is passable:
+    INSERT's planner finds a verified path through it that seats the dam within the
+    tolerance and touches nothing of the real compartment (the fixed 4 mm sigma left
+    Ø0.380 on seed 71701 and INSERT found no passage)."""
+
+    from manway.bench import insert_bench as ib
+    from manway.perception.active import pool_diameter
+    from manway.perception.dataset import place_view
+    from manway.perception.estimator import PoseEstimate
+    from manway.planning import passage as ps
+    from manway.server.task.phases.insert import Policy
+    from manway.twin import constants as c
+    from manway.twin.plant_model import PlantModel
+
+    twin = Twin(scene_path(1.0, 0.40))
+    recs = {}
+    try:
+        for label, dist, seed in (("far1", 3.0, 74401), ("far2", 3.0, 74402), ("near", 1.5, 74403)):
+            twin.reset(seed)
+            place_view(twin, dist, 0.0, 0.0, 0.0, 0.0, np.radians(-5.0))
+            frame, gt = twin.render_rgbd(), twin.compartment_transform()
+            fit = wf.as_built_fit(frame.depth, frame.k_depth, frame.t_world_depth, frame.point_cloud("world", 3),
+                                  gt @ planar(0.004, -0.01, np.radians(0.2)))
+            assert fit.model == "as_built", fit.reason
+            recs[label] = fit.as_built.model_dump()
+    finally:
+        twin.close()
+    assert abs(recs["near"]["manway_diameter_m"] - 0.40) <= 2 * recs["near"]["manway_diameter_sigma_m"]
+    assert min(recs["far1"]["manway_diameter_sigma_m"], recs["far2"]["manway_diameter_sigma_m"]) > 2.5 * recs[
+        "near"]["manway_diameter_sigma_m"]
+
+    def est(rec) -> PoseEstimate:
+        return PoseEstimate(True, "ok", "hybrid", np.array([1.0, 0.5, 0.0]), np.array([1.0, 0, 0, 0]), 0.9, 0.002,
+                            {}, checks={"as_built": dict(rec)})
+
+    far = [est(recs["far1"]), est(recs["far2"])]
+    pool_diameter(far[0], far)
+    with_near = [est(recs["far1"]), est(recs["far2"]), est(recs["near"])]
+    pool_diameter(with_near[0], with_near)
+    s_far = far[0].checks["as_built"]["manway_diameter_sigma_m"]
+    got = with_near[0].checks["as_built"]
+    assert got["manway_diameter_sigma_m"] < 0.5 * s_far
+    assert abs(got["manway_diameter_m"] - recs["near"]["manway_diameter_m"]) < abs(
+        got["manway_diameter_m"] - recs["far1"]["manway_diameter_m"]) + 1e-9  # the close frame leads
+    assert abs(got["manway_diameter_m"] - 0.40) <= 2 * got["manway_diameter_sigma_m"]
+    # the plant model's 2-sigma opening of the pool (PERCEIVE's closer look added the close
+    # frame) is wider than the far frames' alone, and passable
+    plant = PlantModel.from_perception(c.COMPARTMENT_NOMINAL_W, got)
+    assert plant.manway_diameter_m.sigma == pytest.approx(got["manway_diameter_sigma_m"], abs=1e-5)
+    assert plant.opening_diameter_m > PlantModel.from_perception(c.COMPARTMENT_NOMINAL_W,
+                                                                 far[0].checks["as_built"]).opening_diameter_m
+    policy = Policy()
+    targets = ps.sample_targets(np.random.default_rng(74404), 3)
+    row = ib.run_cell(policy.planner, scene_path(manway_diameter_m=0.40), (0.0, 0.0, 0.0), targets,
+                      np.random.default_rng(1), (policy.ENVELOPE_M, policy.ENVELOPE_DEG), plant)
+    assert row["unsafe"] == 0 and row["miss"] == 0
+    assert row["success"] == len(targets), (plant.opening_diameter_m, row["refusal_reasons"])

@@ -59,6 +59,7 @@ POOL_CORR = 0.6  # measured 0.52-0.55
 # a confirmed as-built diameter whose sigma is over this [m] (a view from ~2.2 m or farther) is
 # measured again from VIEW_NEAR_M on the man-way's axis (perceive's closer look)
 CLOSE_LOOK_SIGMA_M = 0.002
+CLOSE_LOOK_GAIN_M = 0.3  # and the camera farther out than VIEW_NEAR_M by this [m] (else no move)
 NOISY = 2.5  # a measured noise factor above this: fuse frames at once
 VIEW_AXIS_M, VIEW_NEAR_M, VIEW_CLOSE_M = 2.0, 1.5, 1.2
 VIEW_WIDE_M = 2.6  # an opening that cannot be told from the site's others: a wider view
@@ -378,7 +379,13 @@ def perceive(observer: Observer, estimate: Callable[..., PoseEstimate], model,
         sd = ab.get("manway_diameter_sigma_m")
         if _measured_diameter(best) is None or sd is None or float(sd) <= CLOSE_LOOK_SIGMA_M:
             return best
-        cam_h = float(last["frame"].t_world_color[2, 3])
+        tc = last["frame"].t_world_color
+        cam_h = float(tc[2, 3])
+        away = float(np.linalg.norm(tc[:2, 3] - best.transform()[:2, 3]))
+        if away <= VIEW_NEAR_M + CLOSE_LOOK_GAIN_M:  # already about as near: nothing to gain by a move
+            s.log.append(f"closer look skipped: the camera is {away:.2f} m out already (sigma "
+                         f"{float(sd) * 1000:.1f} mm)")
+            return best
         v = plan_views(best.transform(), cam_h, [])[1]  # on the axis, VIEW_NEAR_M out
         v = View(v.cam_xy, v.heading_rad, v.tilt_rad, f"closer look {VIEW_NEAR_M} m", v.around_w)
         why = observer.move_to(v)

@@ -681,7 +681,7 @@ def diameter_sigma(judge: DepthJudge, cam_c: np.ndarray, p: dict, rim: float) ->
     :func:`refine_opening`), from what the frame measured (:func:`diameter_sigma_terms`):
 
     - the rim's edges: the depth noise at the man-way's range (``noise * stereo_sigma_m``,
-      the D435i's z^2 law times the measured noise factor; the rim is told from the tunnel
+      the D435i's z^2 law times the measured noise factor, at least 1; the rim is told from the tunnel
       behind it against a tolerance of 3 of those), times :data:`SIGMA_D_DEPTH`, averaged
       over the rim pixels in view, ``sqrt(SIGMA_D_N_REF / n)`` (a frame that sees less of
       the rim, or sees it smaller, pins it less);
@@ -702,7 +702,11 @@ def _sigma_of(t: dict) -> float:
 
 def _terms_at(rng: float, fx: float, noise: float, r: float, rim: float, band_r: float) -> dict:
     px = rng / fx
-    return {"range_m": rng, "px_m": px, "depth_sigma_m": float(noise) * float(stereo_sigma_m(np.array(rng), fx)),
+    # a fused set's noise factor (under 1) is not taken: fusing frames from one pose averages
+    # the depth's random noise but not the rim's error at that range (two fused sets of seed
+    # 74004 at 2.8 m, noise factor 0.41, both fitted 0.39287 m on a 0.40 m man-way)
+    noise = max(float(noise), 1.0)
+    return {"range_m": rng, "px_m": px, "depth_sigma_m": noise * float(stereo_sigma_m(np.array(rng), fx)),
             "rim_px": float(max(rim, 0.05) * 2 * np.pi * r / px), "band_m": 2 * band_r / RING_MEAN_RADIUS / np.sqrt(3)}
 
 

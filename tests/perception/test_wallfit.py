@@ -249,3 +249,20 @@ def test_a_close_frame_tightens_the_pooled_diameter_and_a_far_view_stays_passabl
                       np.random.default_rng(1), (policy.ENVELOPE_M, policy.ENVELOPE_DEG), plant)
     assert row["unsafe"] == 0 and row["miss"] == 0
     assert row["success"] == len(targets), (plant.opening_diameter_m, row["refusal_reasons"])
+
+
+def test_a_frames_diameter_sigma_grows_with_the_range_and_the_noise_but_not_below_one_frames():
+    """The depth noise grows with the square of the range: a view from 3 m pins the
+    diameter several times looser than one from 1.5 m; a noisier sensor looser still, and a
+    fused set (noise factor under 1) no tighter than one frame: fusing averages the random
+    noise, not the rim's error at that range."""
+    fx = 674.6
+    s = [wf.diameter_sigma_at(r, 0.40, fx) for r in (1.2, 1.5, 2.0, 2.5, 3.0)]
+    assert all(a < b for a, b in zip(s, s[1:], strict=False))
+    assert s[-1] > 3.5 * s[1] and s[-1] > 0.004 and s[0] < 0.001
+    assert wf.diameter_sigma_at(3.0, 0.40, fx, noise=0.4) == pytest.approx(s[-1])
+    assert wf.diameter_sigma_at(3.0, 0.40, fx, noise=2.0) > 1.9 * s[-1]
+    from manway.twin.errors import InvalidInputError
+
+    with pytest.raises(InvalidInputError, match="range_m"):
+        wf.diameter_sigma_at(-1.0, 0.40, fx)

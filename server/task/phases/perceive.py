@@ -182,7 +182,7 @@ class PhaseObserver:
         from manway.perception.active import obstacle_points, path_clear
         from manway.perception.dataset import base_pose_for_camera, view_arm_q
         from manway.planning.navigation import Footprint
-        from manway.server.task.motion import predict_base_path
+        from manway.server.task.motion import MIN_BASE_DURATION_S, predict_base_path
 
         ctx = self.ctx
         with ctx.sim.access() as twin:
@@ -212,6 +212,9 @@ class PhaseObserver:
                     p0 = twin.base_pose()
                 v, w = (self.SPEED, 0.0) if lin else (0.0, self.TURN_RATE * np.sign(ang))
                 dur = lin / self.SPEED if lin else abs(ang) / self.TURN_RATE
+                if dur < MIN_BASE_DURATION_S:
+                    continue  # shorter than the base can be commanded (a closer look's residual turn on seed
+                    # 74101 was 3.5 ms and failed PERCEIVE on the motion module's check)
                 ok, gap = path_clear(predict_base_path(p0, v, w, dur), pts, fp.front, fp.back, fp.half_width,
                                      self.MARGIN_M)
                 if not ok:

@@ -27,6 +27,9 @@ REASON = "the compartment sits where the image shows it"
 @pytest.fixture(scope="module")
 def service(tmp_path_factory):
     svc = Service(tmp_path_factory.mktemp("runs"))
+    # lockstep: the script's past run goes as fast as the CPU allows, and the idle console (the
+    # pages below watch it and replay the run; nothing moves) steps no physics meanwhile
+    svc.env.update(MANWAY_LOCKSTEP="true", MANWAY_REALTIME_FACTOR="0")
     svc.start()
     yield svc
     svc.stop()

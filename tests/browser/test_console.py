@@ -419,6 +419,7 @@ def test_a_lost_link_shows_at_once_and_the_page_recovers_when_the_service_is_bac
     wait_for("the link-lost banner", lambda: "LINK LOST: a stop from this page cannot be delivered"
              in page.inner_text("#banner"), 3, page)
     assert "stale" in page.get_attribute("#telemetry", "class") and page.inner_text("#link") == "link: lost"
+    assert serious(page) == []  # marked stale, still readable (no contrast lost to the marking)
     page.click("#estop")
     wait_for("the undelivered stop", lambda: "E-STOP NOT DELIVERED" in page.inner_text("#estop-reply"), 10, page)
     shot(page, SCREENS, "console_link_lost.png")

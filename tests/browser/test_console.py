@@ -419,6 +419,12 @@ def test_a_lost_link_shows_at_once_and_the_page_recovers_when_the_service_is_bac
     wait_for("the link-lost banner", lambda: "LINK LOST: a stop from this page cannot be delivered"
              in page.inner_text("#banner"), 3, page)
     assert "stale" in page.get_attribute("#telemetry", "class") and page.inner_text("#link") == "link: lost"
+    marked = page.evaluate("""() => ({body: document.body.classList.contains('stale-data'),
+        age: document.getElementById('task-stale').textContent,
+        view: getComputedStyle(document.querySelector('.view-wrap'), '::after').content,
+        cams: getComputedStyle(document.querySelector('.cams'), '::after').content})""")
+    assert marked["body"] and marked["age"].startswith("last known"), marked  # every view and figure marked
+    assert "STALE" in marked["view"] and "STALE" in marked["cams"], marked
     assert serious(page) == []  # marked stale, still readable (no contrast lost to the marking)
     page.click("#estop")
     wait_for("the undelivered stop", lambda: "E-STOP NOT DELIVERED" in page.inner_text("#estop-reply"), 10, page)

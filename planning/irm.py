@@ -66,6 +66,7 @@ _MOUNT[:3, 3] = c.ARM_MOUNT_M
 _Q3_MAX = float(c.JOINT_LIMITS_RAD[2, 1])
 _POPCOUNT = np.array([bin(i).count("1") for i in range(256)], np.int16)
 SPLIT_MIN_PAIRS = 2000  # fewer (pose, branch) pairs in a level are checked on one thread
+SPLIT_MIN_IK = 4000  # fewer poses in a level have their IK solved on one thread
 
 
 @dataclass(frozen=True)
@@ -301,7 +302,25 @@ class _Evaluator:
         return float(t[0, 3]), float(t[1, 3]), float(np.arctan2(t[1, 0], t[0, 0]))
 
     def solutions(self, nodes: np.ndarray, verify: bool = True) -> tuple[np.ndarray, np.ndarray]:
-        return ik_branches(self.arm_targets(nodes), verify=verify)
+        """IK branches (ik_branches) of the nodes' attach poses; a large batch in parts on the
+        checks' threads (numpy lets go of the GIL; each pose's branches are computed alone,
+        so the answers are the same whichever part holds it)."""
+        targets = self.arm_targets(nodes)
+        n_parts = self.threads if len(nodes) >= SPLIT_MIN_IK else 1
+        if n_parts == 1:
+            return ik_branches(targets, verify=verify)
+        parts = np.array_split(np.arange(len(nodes)), n_parts)
+        out: list = [None] * n_parts
+
+        def run(i):
+            out[i] = ik_branches(targets[parts[i]], verify=verify)
+
+        workers = [threading.Thread(target=run, args=(i,)) for i in range(n_parts)]
+        for w in workers:
+            w.start()
+        for w in workers:
+            w.join()
+        return np.concatenate([o[0] for o in out]), np.concatenate([o[1] for o in out])
 
     def _datas(self, n: int) -> list:
         """``n`` copies of the checker's MjData (its bits, margins and poses), made once."""

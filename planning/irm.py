@@ -16,7 +16,8 @@ Speed (the full 50 x 50 x 361 grid is 902,500 base poses): reachability is compu
 every pose in closed form, vectorised (the wrist centre is fixed in C, so reach depends
 only on the arm base's horizontal distance to it; where one branch exists all 8 do).
 Collision labels come from the real MuJoCo checker (its own query, unrolled, on two threads
-with a copy of its state each: MuJoCo lets go of the GIL) at the nodes
+with a copy of its state each: MuJoCo lets go of the GIL; each level's IK is split over the
+same threads) at the nodes
 of an adaptive subdivision of the (x, y, yaw) grid, branch by branch: blocks start at
 7 x 7 cells x 4 deg; a branch is *decided* in a block when its label (free / colliding)
 is the same at the block's reachable corners, and then every reachable pose inside takes

@@ -78,7 +78,7 @@ def test_manway_serve_from_the_wheel_is_healthy_serves_the_page_and_finds_the_po
     env_dir, _, env, run_dir = venv
     port = free_port()
     full = {**env, "MUJOCO_GL": "egl", "MANWAY_TOKEN": TOKEN, "MANWAY_VIEWER": "false",
-            "MANWAY_DB_PATH": str(run_dir / "runs.sqlite3")}
+            "MANWAY_DB_PATH": str(run_dir / "runs.sqlite3"), "MANWAY_STOP_PORT": str(free_port())}
     log = open(run_dir / "serve.log", "w")
     proc = subprocess.Popen([env_dir / "bin" / "manway", "serve", "--port", str(port)], cwd=run_dir, env=full,
                             stdout=log, stderr=subprocess.STDOUT)

@@ -267,7 +267,9 @@ def main() -> int:
         asyncio.run(_main(cfg))
     except OSError as e:
         print(f"stop line: cannot serve on {cfg.get('host')}:{cfg.get('port')}: {e}", file=sys.stderr, flush=True)
-        return 2
+        # out at once: the parent-watch thread holds stdin's lock in its read, and a normal
+        # shutdown then aborts ("could not acquire lock for stdin ... daemon threads": exit -6)
+        os._exit(2)
     return 0
 
 

@@ -47,7 +47,8 @@ class Service:
         self.tmp, self.port = tmp, free_port()
         self.url = f"http://127.0.0.1:{self.port}"
         self.env = {**os.environ, "MUJOCO_GL": "egl", "MANWAY_TOKEN": TOKEN, "MANWAY_REALTIME_FACTOR": "4",
-                    "MANWAY_DB_PATH": str(tmp / "runs.sqlite3"), "MANWAY_SEED": "5"}
+                    "MANWAY_DB_PATH": str(tmp / "runs.sqlite3"), "MANWAY_SEED": "5",
+                    "MANWAY_STOP_PORT": str(free_port())}  # a port of its own: the console's + 1 may be taken
         self.proc = None
 
     def start(self) -> None:

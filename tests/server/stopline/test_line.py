@@ -150,3 +150,22 @@ def test_the_line_exits_with_its_console(tmp_path):
         with open(f"/proc/{pid}/stat") as f:  # a zombie waiting for its reaper is gone too
             return f.read().split(")")[-1].split()[0] == "Z"
     _wait(gone, 5, "the line's exit")
+
+
+def test_a_taken_port_stops_the_console_from_starting_and_says_why(tmp_path):
+    """The line cannot bind: it says which address and why and exits 2 (before, it aborted at
+    shutdown, exit -6, with its parent-watch thread in a read of stdin); the console refuses
+    to start without its stop line, naming the address."""
+    import socket
+
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        with pytest.raises(AssertionError, match="manway serve exited") as exc:
+            start_server(tmp_path, MANWAY_STOP_PORT=str(port))
+    assert "(exit 2)" in str(exc.value)
+    text = "".join(p.read_text() for p in tmp_path.glob("serve-*.log"))
+    assert f"stop line: cannot serve on 127.0.0.1:{port}" in text and "address already in use" in text
+    assert f"the stop line did not start on 127.0.0.1:{port} (exit 2)" in text
+    assert "Fatal Python error" not in text

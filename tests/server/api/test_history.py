@@ -23,6 +23,12 @@ def test_past_runs_filtered_replay_axis_and_report(sweep_client):
     c.post("/api/task/step", params={"wait": True}, headers={**DESK, "Idempotency-Key": "hist-2"}).raise_for_status()
     c.post("/api/estop", headers=DESK).raise_for_status()
     second = c.get("/api/task").json()["run_id"]
+    # the stop's alarm is logged a moment after the stop (the alarm list's own pass): the log
+    # is quiet from then on, so the report's head read twice below is the same head
+    t0 = time.time()
+    while not any(r["name"] == "alarm_raised" for r in c.get("/api/log", params={"limit": 1000}).json()):
+        assert time.time() - t0 < 30, "the e-stop's alarm never reached the log"
+        time.sleep(0.02)
 
     runs = c.get("/api/runs").json()
     one = next(r for r in runs if r["run_id"] == first)

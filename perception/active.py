@@ -371,7 +371,7 @@ def perceive(observer: Observer, estimate: Callable[..., PoseEstimate], model,
                     return consider(estimate(fused2, calibration=cal), f"{label} fused again", fused2)
         return None
 
-    def closer_look(best: PoseEstimate, moves: int) -> PoseEstimate:
+    def closer_look(best: PoseEstimate) -> PoseEstimate:
         # a confirmed as-built diameter pinned loosely (a far view: the depth noise grows with
         # the square of the range) is measured again from near the man-way's axis, and the
         # frames there agreeing with the pose join the pool; the pose stays the confirmed one
@@ -460,7 +460,7 @@ def perceive(observer: Observer, estimate: Callable[..., PoseEstimate], model,
         s.reason = f"no confirmed pose after {s.frames} frames, {s.fused} fused sets, {len(s.views)} moves: {last}"
         return s
     if moves < max_moves:
-        got = closer_look(got, moves)
+        got = closer_look(got)
     s.estimate = got
     s.reason = "ok"
     return s

@@ -92,8 +92,8 @@ class SimLoop:
 
     def _tick_once(self) -> bool:
         """One control tick of physics, then the timed base move's deadline. Returns whether
-        the twin is idle: at rest, no timed base move, no controller stepping it and no
-        thread awaiting simulated time."""
+        a flat-out loop (``realtime_factor`` 0) is idle: at rest, no timed base move, no
+        controller stepping it and no thread awaiting simulated time."""
         with self.lock:
             if not self._external:
                 self._step_checked(self.steps_per_tick)
@@ -102,8 +102,8 @@ class SimLoop:
                 if not self.twin.stopped:
                     self.twin.command_twist(0.0, 0.0)
             self.ticks += 1
-            idle = (not self._awaiting and not self._external and self._base_until is None
-                    and self.twin.at_rest)
+            idle = (self.realtime_factor <= 0 and not self._awaiting and not self._external
+                    and self._base_until is None and self.twin.at_rest)  # only flat out asks
         with self._tick:
             self._tick.notify_all()
         return idle

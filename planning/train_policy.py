@@ -273,6 +273,14 @@ def check_base_pose(name: str, meta: dict) -> None:
                          f"BASE_POSE_C {np.round(want, 4).tolist()}; retrain it (manway train policy)")
 
 
+class _NoOptimizer:
+    """What a loaded policy has for an optimizer: nothing to step (a policy to train is
+    built by :func:`_make_model`, with its own)."""
+
+    def __init__(self, params, **_kw) -> None:
+        self.param_groups: list = []
+
+
 def load_policy(name: str, out_dir: Path = POLICY_DIR):
     """The saved actor-critic (stable-baselines3 ``ActorCriticPolicy``) and its env config."""
     import torch
@@ -285,7 +293,13 @@ def load_policy(name: str, out_dir: Path = POLICY_DIR):
         have = sorted(p.stem for p in out_dir.glob("*.pt"))
         raise NotFoundError(f"no policy {name!r} in {out_dir}; have {have}")
     torch.set_num_threads(1)
-    policy = ActorCriticPolicy.load(str(path), device="cpu")
+    # as ActorCriticPolicy.load, without building the optimizer: inference has none, and
+    # torch's optimizers import torch._dynamo on first use, ~1.5 s of a console's 5 s start
+    saved = torch.load(str(path), map_location="cpu", weights_only=False)
+    data = saved["data"]
+    policy = ActorCriticPolicy(**{**data, "optimizer_class": _NoOptimizer})
+    policy.optimizer_class = data.get("optimizer_class", torch.optim.Adam)  # a save() records the trained one
+    policy.load_state_dict(saved["state_dict"])
     policy.set_training_mode(False)
     meta = load_settings(name, out_dir)
     check_base_pose(name, meta)

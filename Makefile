@@ -9,11 +9,14 @@ export PIP_DISABLE_PIP_VERSION_CHECK = 1
 
 # constraints.txt pins every package to the versions the suite passed with, pip included, so
 # a fresh clone next month installs what was tested (torch is the CPU build on this disk).
+# --no-compile: Python writes each module's bytecode the first time it is imported instead of pip
+# compiling every file of every package (torch's ~3,000); the set-up took 103 s with it and 61 s
+# without on this 2-core machine (warm disk cache), the first import ~4 s more, once.
 $(VENV)/.installed: pyproject.toml constraints.txt
 	python3 -m venv $(VENV)
-	$(PIP) install -q -c constraints.txt pip
-	$(PIP) install -q -c constraints.txt torch==2.13.0
-	$(PIP) install -q -c constraints.txt -e '.[dev,docs]'
+	$(PIP) install -q --no-compile -c constraints.txt pip
+	$(PIP) install -q --no-compile -c constraints.txt torch==2.13.0
+	$(PIP) install -q --no-compile -c constraints.txt -e '.[dev,docs]'
 	touch $@
 
 setup: $(VENV)/.installed

@@ -375,7 +375,9 @@ def test_a_second_station_is_told_who_commands_and_cannot_release_the_first_stat
         pg.keyboard.press("Escape")  # any station stops
         wait_text(page, "#task-state", {"ESTOP"}, 10)
         wait_text(pg, "#task-state", {"ESTOP"}, 10)
-        assert pg.is_disabled("#reset") and "desk 1" in pg.get_attribute("#reset", "title")
+        # the link may stall a moment under load ("the link to the console is down"): wait on the state
+        wait_for("the reset refused, naming desk 1", lambda: pg.is_disabled("#reset")
+                 and "desk 1" in pg.get_attribute("#reset", "title"), 10, pg)
         r = httpx.post(service.url + "/api/reset", headers={**AUTH, "X-Manway-Station": "desk 2",
                                                              "X-Manway-Client": "page"}, timeout=10)
         assert r.status_code == 409 and r.json()["in_command"] == {"station": "desk 1", "client": "page"}

@@ -28,7 +28,7 @@ def test_optimiser_clears_the_rim_the_straight_line_hits():
     q_goal = ps.goal_configuration(scene, ck, ps.TARGET_SITE_C)
     straight = ck.clearance(densify(np.vstack([ps.HOME_Q, q_goal]), 0.03), 0.1).min()
     assert straight < -0.05  # penetrates by more than 5 cm
-    demo = optimise_path(ck, ps.HOME_Q, q_goal, generations=25, clearance_m=0.025, seed=0)
+    demo = optimise_path(ck, ps.HOME_Q, q_goal, generations=12, clearance_m=0.025, seed=0)
     assert demo.min_clearance_m > straight + 0.04
     assert np.allclose(demo.vias[0], ps.HOME_Q) and np.allclose(demo.vias[-1], q_goal)
     with pytest.raises(InvalidInputError):

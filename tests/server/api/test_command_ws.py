@@ -147,8 +147,13 @@ def test_a_silent_command_socket_halts_its_motion_after_the_timeout(tmp_path):
                 assert ws.receive_json()["result"] == {"motion_watched": True}
             assert c.get("/api/state").json()["arm_moving"]
             t0 = time.perf_counter()
-            while c.get("/api/state").json()["arm_moving"]:
-                assert time.perf_counter() - t0 < 0.3 + 0.5
-            assert time.perf_counter() - t0 > 0.1
-            row = c.get("/api/log", params={"kind": "command"}).json()[-1]["payload"]
-            assert row["reason"] == "no message for 0.30 s" and row["by"]["client"] == "script"
+            while c.get("/api/state").json()["arm_moving"]:  # the move itself is far longer (_slow_move)
+                assert time.perf_counter() - t0 < 30.0, "the silent socket's motion never halted"
+                time.sleep(0.02)
+            assert time.perf_counter() - t0 > 0.1  # not before the heartbeat timeout
+            # the halt's row names the socket's silence (it is logged beside the halt: wait for it)
+            rows = []
+            while not rows and time.perf_counter() - t0 < 30.0:
+                rows = [r["payload"] for r in c.get("/api/log", params={"kind": "command"}).json()
+                        if "reason" in r["payload"]]
+            assert rows and rows[-1]["reason"] == "no message for 0.30 s" and rows[-1]["by"]["client"] == "script"

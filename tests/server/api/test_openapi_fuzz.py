@@ -19,7 +19,10 @@ pytestmark = [pytest.mark.slow, pytest.mark.spread]
 
 HERE = Path(__file__).parent
 SEED = 18
-SECONDS = 60  # each run's budget (at load ~15, 30 s reached only 8 of the 42 operations)
+# each run's budget. With the token: at load ~15, 30 s reached only 8 of the 42 operations (its
+# coverage phase alone took 33 s at load 6; 60 s then tested all 58, 287 cases). Without it every
+# answer is a quick 401: at load 6, 25 s ran both phases on all 58 operations (847 cases).
+SECONDS = {"with": 60, "without": 25}
 
 
 @pytest.fixture(scope="module")
@@ -44,7 +47,7 @@ def _schemathesis(url: str, token: str | None, seconds: int) -> subprocess.Compl
 
 @pytest.mark.parametrize("token", [TOKEN, None], ids=["with the token", "without"])
 def test_schemathesis_finds_no_failure_in_the_contract(console, token):
-    out = _schemathesis(console, token, SECONDS)
+    out = _schemathesis(console, token, SECONDS["with" if token else "without"])
     tail = out.stdout[-6000:]
     assert out.returncode == 0, tail
     assert " passed" in tail and "failures" not in tail.split("SUMMARY")[-1], tail

@@ -145,6 +145,19 @@ def _measured_diameter(e: PoseEstimate) -> tuple[float, float] | None:
     return float(d), float(SIGMA_DIAMETER_MEASURED_M if s is None else s)
 
 
+def _measured_z(e: PoseEstimate) -> tuple[float, float] | None:
+    """An estimate's as-built man-way centre height [m] and its 1-sigma [m] where it
+    measured one with its own sigma (:func:`perception.wallfit.centre_z_sigma`); None
+    otherwise (a record without it keeps the plant model's fixed prior)."""
+    ab = e.checks.get("as_built")
+    if not isinstance(ab, dict) or ab.get("model") != "as_built" or not ab.get("seen", {}).get("zc", True):
+        return None
+    pooled = ab.get("manway_z_single_m") is not None
+    z = ab["manway_z_single_m"] if pooled else ab.get("manway_z_m")
+    s = ab.get("manway_z_single_sigma_m") if pooled else ab.get("manway_z_sigma_m")
+    return None if z is None or s is None else (float(z), float(s))
+
+
 def pool(values, sigmas, corr: float = POOL_CORR) -> tuple[float, float]:
     """Estimates ``values`` of one quantity with 1-sigma ``sigmas`` pooled: the
     inverse-variance weighted mean and its sigma. The frames are not independent (the same
@@ -177,7 +190,17 @@ def pool_diameter(best: PoseEstimate, peers: list[PoseEstimate]) -> None:
     sigma is the plant model's. The frame's own value and sigma are kept beside it
     (``manway_diameter_single_m`` / ``_single_sigma_m``) with the values pooled
     (``manway_diameter_frames_m``, their sigmas ``manway_diameter_frames_sigma_m``); with
-    fewer than two measured nothing changes."""
+    fewer than two measured nothing changes. The man-way centre's height is pooled alike
+    where the frames measured it with its own sigma (:func:`perception.wallfit.centre_z_sigma`;
+    ``manway_z_single_m`` / ``_single_sigma_m`` the frame's own), with the same frame-to-frame
+    correlation :data:`POOL_CORR` (measured for the diameter, assumed for the height: the same
+    rim on the same pixel grid)."""
+    own_z = _measured_z(best)
+    got_z = [m for m in (_measured_z(p) for p in peers) if m is not None]
+    if own_z is not None and len(got_z) >= 2:  # the centre height alike (the same correlation assumed)
+        z, sz = pool([m[0] for m in got_z], [m[1] for m in got_z])
+        best.checks["as_built"] = {**best.checks["as_built"], "manway_z_m": z, "manway_z_sigma_m": sz,
+                                   "manway_z_single_m": own_z[0], "manway_z_single_sigma_m": own_z[1]}
     own = _measured_diameter(best)
     got = [m for m in (_measured_diameter(p) for p in peers) if m is not None]
     if own is None or len(got) < 2:

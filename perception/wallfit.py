@@ -91,6 +91,12 @@ RING_MEAN_RADIUS = float(np.log(1 / np.cos(_A) + np.tan(_A)) / _A)
 # fit: tools/calibrate_diameter_sigma.py)
 SIGMA_D_DEPTH, SIGMA_D_N_REF = 0.25, 200.0
 SIGMA_D_GRID_M = 0.002 / np.sqrt(12)
+# one frame's centre-height sigma (centre_z_sigma): a circle through N rim points with radial
+# noise e has var(r) = e^2/N and var(centre along any axis) = 2 e^2/N, so the height's edge term
+# is sqrt(2) times the radius's (1/sqrt(2) of the diameter's); the refinement's 1 mm grid over zc
+# (checked on held-out views: tools/calibrate_diameter_sigma.py reports |z error| <= 2 sigma)
+SIGMA_Z_EDGE = 1.0 / np.sqrt(2.0)
+SIGMA_Z_GRID_M = 0.001 / np.sqrt(12)
 MAX_AS_BUILT_BEARING_DEG = 15.0  # an as-built man-way's centre is pinned only from this near its axis
 MAX_BEARING_DEG = 25.0  # and the design's position along the wall from this near
 
@@ -386,6 +392,14 @@ class AsBuilt(Record):
     manway_diameter_single_sigma_m: Annotated[float | None,
                                               PlainSerializer(lambda v: None if v is None else round(v, 5))] \
         = Field(None, description="this frame's own sigma where the session pooled the diameter [m]; null otherwise")
+    manway_z_sigma_m: Annotated[float | None, PlainSerializer(lambda v: None if v is None else round(v, 5))] \
+        = Field(None, description="the centre height's 1-sigma uncertainty [m]: this frame's from what it measured "
+                                  "(perception.wallfit.centre_z_sigma), or the pooled one's "
+                                  "(perception.active.pool_diameter); null: not fitted")
+    manway_z_single_m: Annotated[float | None, PlainSerializer(lambda v: None if v is None else round(v, 5))] \
+        = Field(None, description="this frame's own centre height where the session pooled it [m]; null otherwise")
+    manway_z_single_sigma_m: Annotated[float | None, PlainSerializer(lambda v: None if v is None else round(v, 5))] \
+        = Field(None, description="this frame's own height sigma where the session pooled it [m]; null otherwise")
     manway_diameter_frames_m: tuple[float, ...] = Field((), description="the agreeing estimates' fits the diameter "
                                                                         "is pooled from [m]; empty: not pooled")
     manway_diameter_frames_sigma_m: tuple[float, ...] = Field((), description="their 1-sigma uncertainties [m] "
@@ -670,8 +684,10 @@ def plateau(judge: DepthJudge, t_w_c: np.ndarray, p: dict, cam_c: np.ndarray, se
     diameter = 2 * p["r"] / RING_MEAN_RADIUS if profile_r else 2 * p["r"]
     rim = rim_seen(judge, t_w_c, p)
     sigma = diameter_sigma(judge, cam_c, p, rim) if profile_r else None
+    sigma_z = centre_z_sigma(judge, cam_c, p, rim) if profile_r else None
     return AsBuilt(model=model, manway_y_m=p["y"], manway_z_m=p["zc"], manway_diameter_m=diameter,
-                   manway_diameter_sigma_m=sigma, half_width_m=p["w"], height_m=p["h"], seen=seen,
+                   manway_diameter_sigma_m=sigma, manway_z_sigma_m=sigma_z, half_width_m=p["w"], height_m=p["h"],
+                   seen=seen,
                    y_spread_m=spread, score=final, rim_seen=rim,
                    occluded_y_m=occluded_y(judge, t_w_c, p, cam_c, layout))
 
@@ -700,6 +716,30 @@ def _sigma_of(t: dict) -> float:
     return float(np.sqrt(edge**2 + t["band_m"] ** 2 + SIGMA_D_GRID_M**2))
 
 
+def centre_z_sigma(judge: DepthJudge, cam_c: np.ndarray, p: dict, rim: float) -> float:
+    """The 1-sigma uncertainty [m] of one frame's fitted centre height (``p`` refined by
+    :func:`refine_opening`), from what the frame measured, as :func:`diameter_sigma` is:
+    the rim's edge term (the depth noise at the range over the rim pixels in view) times
+    :data:`SIGMA_Z_EDGE` (a circle's centre is pinned by its rim points as its diameter is,
+    by 1/sqrt(2) as much), the height plateau's half width (uniform over it) and the
+    refinement's 1 mm grid. Checked on held-out views (tools/calibrate_diameter_sigma.py)."""
+    return _z_sigma_of(diameter_sigma_terms(judge, cam_c, p, rim))
+
+
+def _z_sigma_of(t: dict) -> float:
+    edge = SIGMA_Z_EDGE * SIGMA_D_DEPTH * t["depth_sigma_m"] * np.sqrt(SIGMA_D_N_REF / t["rim_px"])
+    return float(np.sqrt(edge**2 + t.get("z_band_m", 0.0) ** 2 + SIGMA_Z_GRID_M**2))
+
+
+def centre_z_sigma_at(range_m: float, diameter_m: float, fx_px: float, noise: float = 1.0) -> float:
+    """:func:`centre_z_sigma` of a frame ``range_m`` [m] from a ``diameter_m`` man-way, its
+    whole rim in view, with no plateau beyond the grid (:func:`diameter_sigma_at`'s view)."""
+    for name, v in (("range_m", range_m), ("diameter_m", diameter_m), ("fx_px", fx_px), ("noise", noise)):
+        if not (np.isfinite(v) and v > 0):
+            raise InvalidInputError(f"centre_z_sigma_at: {name} must be a positive finite number, got {v}")
+    return _z_sigma_of(_terms_at(float(range_m), float(fx_px), float(noise), diameter_m / 2, 1.0, 0.0))
+
+
 def _terms_at(rng: float, fx: float, noise: float, r: float, rim: float, band_r: float) -> dict:
     px = rng / fx
     # a fused set's noise factor (under 1) is not taken: fusing frames from one pose averages
@@ -723,9 +763,11 @@ def diameter_sigma_at(range_m: float, diameter_m: float, fx_px: float, noise: fl
 def diameter_sigma_terms(judge: DepthJudge, cam_c: np.ndarray, p: dict, rim: float) -> dict:
     """What :func:`diameter_sigma` is made of: the pixel's footprint at the man-way's
     centre ``px_m``, the depth noise there ``depth_sigma_m``, the rim pixels in view
-    ``rim_px`` and the radius plateau's share of the diameter's sigma ``band_m`` [m]."""
+    ``rim_px``, the radius plateau's share of the diameter's sigma ``band_m`` and the height
+    plateau's of the centre height's ``z_band_m`` [m] (:func:`centre_z_sigma`)."""
     rng = float(np.linalg.norm(cam_c - np.array([0.0, p["y"], p["zc"]])))
-    return _terms_at(rng, float(judge.k.fx), judge.noise, p["r"], rim, float(p.get("r_band", 0.0)))
+    t = _terms_at(rng, float(judge.k.fx), judge.noise, p["r"], rim, float(p.get("r_band", 0.0)))
+    return {**t, "z_band_m": float(p.get("zc_band", 0.0)) / np.sqrt(3)}
 
 
 def plateau_centre(xs: np.ndarray, vals: np.ndarray, slack: float = 1.5) -> tuple[float, float]:

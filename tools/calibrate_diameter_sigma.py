@@ -1,7 +1,8 @@
 """Calibrate (and check) the as-built fit's per-frame diameter sigma
-(perception.wallfit.diameter_sigma): fits real renders of a 0.40 / 0.50 m man-way from
-1.2-3.0 m, 0-12 deg off its axis, and prints for each view the fitted diameter's error, the
-sigma and its ingredients; with --check, the share of views with |error| <= 2 sigma.
+(perception.wallfit.diameter_sigma) and centre-height sigma (centre_z_sigma): fits real
+renders of a 0.40 / 0.50 m man-way from 1.2-3.0 m, 0-12 deg off its axis, and prints for
+each view the fitted diameter's and height's errors, the sigmas and their ingredients, and
+the share of views with |error| <= 2 sigma (each).
 
     MUJOCO_GL=egl .venv/bin/python tools/calibrate_diameter_sigma.py --seed 74100 --views 24 --out f.json
 """
@@ -60,7 +61,8 @@ def main() -> None:
                    "model": fit.model, "determined": fit.determined, "reason": fit.reason,
                    "d_fit": ab.manway_diameter_m,
                    "err": ab.manway_diameter_m - d, "sigma": ab.manway_diameter_sigma_m, "rim": ab.rim_seen,
-                   "z_err": ab.manway_z_m - 1.15, "s": round(time.perf_counter() - t0, 1),
+                   "z_err": ab.manway_z_m - 1.15, "z_sigma": ab.manway_z_sigma_m,
+                   "s": round(time.perf_counter() - t0, 1),
                    "terms": terms[-1] if terms else None}
             rows.append(row)
             print(json.dumps(row), flush=True)
@@ -71,6 +73,9 @@ def main() -> None:
     ok = [r for r in rows if r["model"] == "as_built" and r["sigma"]]
     cov = np.mean([abs(r["err"]) <= 2 * r["sigma"] for r in ok]) if ok else float("nan")
     print(f"{len(ok)} as-built fits; |error| <= 2 sigma in {cov:.0%}")
+    okz = [r for r in ok if r["z_sigma"]]
+    covz = np.mean([abs(r["z_err"]) <= 2 * r["z_sigma"] for r in okz]) if okz else float("nan")
+    print(f"{len(okz)} centre heights; |z error| <= 2 sigma in {covz:.0%}")
 
 
 if __name__ == "__main__":

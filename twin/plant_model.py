@@ -50,7 +50,8 @@ DESIGN = "design"
 # from the range, the rim in view and the fit's plateau, pooled over frames); this one only for a
 # record without it; the design's (the fit
 # did not find the as-built clearly better, or nothing was fitted): a man-way built to its
-# drawing within +-10 mm at 2 sigma. The height: the fit's 3 mm half steps. The wall plane:
+# drawing within +-10 mm at 2 sigma. The height: the fit's own (perception.wallfit.centre_z_sigma,
+# pooled); this one (the fit's 3 mm half steps) only for a record without it. The wall plane:
 # the camera check's residual depth bias. The thickness: a prior, never measured (module doc),
 # built within +-20 mm at 2 sigma.
 SIGMA_DIAMETER_MEASURED_M, SIGMA_DIAMETER_DESIGN_M = 0.004, 0.005
@@ -308,5 +309,12 @@ class PlantModel(Record):
                                                 f"got {sd}")
                     upd["manway_diameter_m"] = Estimate(value=d, sigma=sd, source=src)
                 if seen.get("zc", True):
-                    upd["manway_z_m"] = Estimate(value=z, sigma=SIGMA_Z_M, source=src)
+                    # the fit's own (perception.wallfit.centre_z_sigma, pooled by
+                    # perception.active.pool_diameter); a record without one: the fixed prior
+                    sz = ab.get("manway_z_sigma_m")
+                    sz = SIGMA_Z_M if sz is None else float(sz)
+                    if not (np.isfinite(sz) and 0.0 < sz <= 0.05):
+                        raise InvalidInputError(f"an as-built centre height's sigma must be finite, in (0, 0.05] m, "
+                                                f"got {sz}")
+                    upd["manway_z_m"] = Estimate(value=z, sigma=sz, source=src)
         return cls.model_validate({**prior.model_dump(), **upd})

@@ -13,9 +13,9 @@ attach targets drawn with ``--seed``:
    (:meth:`planning.ppo_planner.PolicyPlanner.set_base`, then
    :func:`planning.passage_motion.plan_passage_motion`: the policy, its final approach,
    RRTConnect) on the *plant model* as PERCEIVE would leave it (:func:`plant_for`: the
-   as-built diameter measured with its sigma (one frame's from the 2 m axis view,
-   :func:`perception.wallfit.diameter_sigma_at`), the wall's thickness unmeasured, the design's
-   with its build tolerance; the uncertainty folded in), the policy's rollout
+   as-built diameter and centre height measured with their sigmas (one frame's from the 2 m
+   axis view, :func:`perception.wallfit.diameter_sigma_at` / ``centre_z_sigma_at``), the
+   wall's thickness unmeasured, the design's with its build tolerance; the uncertainty folded in), the policy's rollout
    (:meth:`~planning.ppo_planner.PolicyPlanner.set_plant`) and the verification at the
    console's 10 mm margin alike;
 4. scored against the truth: the path's end through the kinematics with the base where it
@@ -67,9 +67,21 @@ def plant_for(diameter_m: float | None):
     """The plant model PERCEIVE leaves for a compartment built with a man-way ``diameter_m``
     across (None: the design's, only the pose measured): the diameter measured
     (:meth:`twin.plant_model.PlantModel.from_perception` of the wall fit's record), the
-    wall's thickness the design's prior (never measured)."""
+    wall's thickness the design's prior (never measured).
+
+    What PERCEIVE's session leaves: the confirmed pose's record pools the diameter and the
+    centre height over the agreeing frames (:func:`perception.active.pool_diameter`; its
+    pooled sigma never under ``sqrt(POOL_CORR)`` of the best frame's, and over it only where
+    the frames scatter more than their sigmas say), and a pooled diameter sigma over
+    :data:`perception.active.CLOSE_LOOK_SIGMA_M` (2 mm) sends the camera 1.5 m out for a
+    closer look. Its first views are from the axis at 2 m, whose one frame's diameter sigma
+    (1.7 mm for 0.40 m) is under that, so no closer look is taken; the model here takes one
+    such frame's sigmas (:func:`perception.wallfit.diameter_sigma_at`,
+    :func:`~perception.wallfit.centre_z_sigma_at`), not the pool's smaller one: what a
+    session that confirmed on two 2 m frames with no scatter is left with at worst
+    (the Birge ratio's growth aside)."""
     from manway.perception.active import VIEW_AXIS_M
-    from manway.perception.wallfit import diameter_sigma_at
+    from manway.perception.wallfit import centre_z_sigma_at, diameter_sigma_at
     from manway.twin import constants as c
     from manway.twin.camera import intrinsics, resolution
     from manway.twin.model import load_model
@@ -78,12 +90,13 @@ def plant_for(diameter_m: float | None):
     if diameter_m is None:
         return PlantModel.from_perception(c.COMPARTMENT_NOMINAL_W, None)
     # the wall fit's record as PERCEIVE's as-built fit gives it (its along-wall spread at its
-    # floor), its diameter's sigma one frame's from the axis view (perception.active.VIEW_AXIS_M,
-    # 2 m: a session's pool, or its closer look, pins it no worse)
+    # floor), its diameter's and centre height's sigmas one frame's from the axis view
+    # (perception.active.VIEW_AXIS_M, 2 m); see the docstring for what a session leaves
     model = load_model(c.SCENE_XML)
     fx = intrinsics(model, c.CAMERA_DEPTH, *resolution(model, c.CAMERA_DEPTH)).fx
     fit = {"model": "as_built", "manway_diameter_m": float(diameter_m),
            "manway_diameter_sigma_m": diameter_sigma_at(VIEW_AXIS_M, float(diameter_m), fx),
+           "manway_z_sigma_m": centre_z_sigma_at(VIEW_AXIS_M, float(diameter_m), fx),
            "manway_z_m": float(c.MANWAY_CENTER_C[2]), "y_spread_m": 0.001, "seen": {}}
     return PlantModel.from_perception(c.COMPARTMENT_NOMINAL_W, fit)
 

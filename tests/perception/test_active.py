@@ -94,6 +94,19 @@ def test_the_confirmed_diameter_pools_the_agreeing_fits_by_their_sigmas():
     assert s_agree < 0.002 and s_apart > 0.004
     with pytest.raises(ValueError, match="sigma"):
         pool([0.40], [0.0])
+    # the centre's height pools alike where the frames measured it with their own sigma
+    def est_z(z: float, sigma: float | None) -> PoseEstimate:
+        e = est(0.40, 0.002)
+        e.checks["as_built"] = {**e.checks["as_built"], "manway_z_m": z, "manway_z_sigma_m": sigma,
+                                "seen": {"r": True, "zc": True}}
+        return e
+
+    far_z, close_z = est_z(1.153, 0.0024), est_z(1.150, 0.0006)
+    pool_diameter(far_z, [far_z, est_z(1.154, 0.0024), close_z, est_z(1.10, None)])
+    abz = far_z.checks["as_built"]
+    assert abs(abz["manway_z_m"] - 1.150) < 0.0005  # the close frame leads; the one without a sigma is not pooled
+    assert abz["manway_z_single_m"] == 1.153 and abz["manway_z_single_sigma_m"] == 0.0024
+    assert np.sqrt(POOL_CORR) * 0.0006 <= abz["manway_z_sigma_m"] < 0.0024
     alone = est(0.392)
     pool_diameter(alone, [alone, est(0.45, model="design")])  # nothing else measured it: unchanged
     assert alone.checks["as_built"]["manway_diameter_m"] == 0.392 and "manway_diameter_single_m" not in alone.checks[

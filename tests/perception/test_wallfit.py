@@ -222,6 +222,11 @@ def test_a_close_frame_tightens_the_pooled_diameter_and_a_far_view_stays_passabl
     assert abs(recs["near"]["manway_diameter_m"] - 0.40) <= 2 * recs["near"]["manway_diameter_sigma_m"]
     assert min(recs["far1"]["manway_diameter_sigma_m"], recs["far2"]["manway_diameter_sigma_m"]) > 2.5 * recs[
         "near"]["manway_diameter_sigma_m"]
+    # the centre's height likewise: the truth within 2 of the frame's own sigma, a far frame looser
+    for rec in recs.values():
+        assert abs(rec["manway_z_m"] - c.MANWAY_CENTER_C[2]) <= 2 * rec["manway_z_sigma_m"], rec
+    assert min(recs["far1"]["manway_z_sigma_m"], recs["far2"]["manway_z_sigma_m"]) > 2.5 * recs["near"][
+        "manway_z_sigma_m"]
 
     def est(rec) -> PoseEstimate:
         return PoseEstimate(True, "ok", "hybrid", np.array([1.0, 0.5, 0.0]), np.array([1.0, 0, 0, 0]), 0.9, 0.002,
@@ -241,6 +246,8 @@ def test_a_close_frame_tightens_the_pooled_diameter_and_a_far_view_stays_passabl
     # frame) is wider than the far frames' alone, and passable
     plant = PlantModel.from_perception(c.COMPARTMENT_NOMINAL_W, got)
     assert plant.manway_diameter_m.sigma == pytest.approx(got["manway_diameter_sigma_m"], abs=1e-5)
+    assert got["manway_z_sigma_m"] < 0.5 * far[0].checks["as_built"]["manway_z_sigma_m"]
+    assert plant.manway_z_m.sigma == pytest.approx(got["manway_z_sigma_m"], abs=1e-5)
     assert plant.opening_diameter_m > PlantModel.from_perception(c.COMPARTMENT_NOMINAL_W,
                                                                  far[0].checks["as_built"]).opening_diameter_m
     policy = Policy()
@@ -268,3 +275,11 @@ def test_a_frames_diameter_sigma_grows_with_the_range_and_the_noise_but_not_belo
 
     with pytest.raises(InvalidInputError, match="range_m"):
         wf.diameter_sigma_at(-1.0, 0.40, fx)
+    # the centre's height: pinned by the same rim, by 1/sqrt(2) of the diameter's edge term
+    z = [wf.centre_z_sigma_at(r, 0.40, fx) for r in (1.2, 1.5, 2.0, 2.5, 3.0)]
+    assert all(a < b for a, b in zip(z, z[1:], strict=False))
+    assert all(h < d for h, d in zip(z, s, strict=True))
+    assert all(0.65 * d < h < 0.72 * d for h, d in zip(z[-2:], s[-2:], strict=True))  # the edge term leads far out
+    assert wf.centre_z_sigma_at(3.0, 0.40, fx, noise=2.0) > 1.9 * z[-1]
+    with pytest.raises(InvalidInputError, match="centre_z_sigma_at: fx_px"):
+        wf.centre_z_sigma_at(2.0, 0.40, 0.0)

@@ -129,3 +129,27 @@ def test_set_boxes_refuses_a_geom_that_is_not_a_box_of_the_body_and_changes_noth
         ck.set_boxes([(boxes[0][0], boxes[0][1], (0.1, -0.1, 0.1), (1, 0, 0, 0))], c.BODY_COMPARTMENT)
     np.testing.assert_array_equal(ck.model.geom_size, before)
     assert mujoco.mj_name2id(ck.model, mujoco.mjtObj.mjOBJ_GEOM, "rim_23") >= 0
+
+
+def test_a_measured_centre_height_carries_its_own_sigma_into_the_opening():
+    """The fit's own height sigma (perception.wallfit.centre_z_sigma, pooled) replaces the
+    fixed 3 mm prior where the record has one, and the opening shrinks by it; a record
+    without one keeps the prior; a sigma that is no sigma is refused by name."""
+    from manway.twin.plant_model import SIGMA_Z_M
+
+    ab = {"model": "as_built", "manway_diameter_m": 0.40, "manway_diameter_sigma_m": 0.0017, "manway_z_m": 1.152,
+          "seen": {"r": True, "zc": True}, "y_spread_m": 0.001}
+    prior = PlantModel.from_perception(c.COMPARTMENT_NOMINAL_W, ab, 3)
+    fitted = PlantModel.from_perception(c.COMPARTMENT_NOMINAL_W, {**ab, "manway_z_sigma_m": 0.0012}, 3)
+    assert prior.manway_z_m.sigma == SIGMA_Z_M
+    assert fitted.manway_z_m.sigma == pytest.approx(0.0012) and fitted.manway_z_m.value == pytest.approx(1.152)
+    assert fitted.manway_z_m.source == "measured in run 3"
+    s = np.sqrt((0.0017 / 2) ** 2 + 0.001 ** 2 + 0.0012 ** 2)
+    assert fitted.opening_diameter_m == pytest.approx(np.floor((0.40 - 4 * s) * 1000 + 1e-9) / 1000)
+    assert fitted.opening_diameter_m > prior.opening_diameter_m
+    # a much looser height (a far, partial view) shrinks the opening below the prior's
+    loose = PlantModel.from_perception(c.COMPARTMENT_NOMINAL_W, {**ab, "manway_z_sigma_m": 0.006}, 3)
+    assert loose.opening_diameter_m < prior.opening_diameter_m
+    for bad in (0.0, -0.001, float("nan"), 0.2):
+        with pytest.raises(InvalidInputError, match="centre height's sigma"):
+            PlantModel.from_perception(c.COMPARTMENT_NOMINAL_W, {**ab, "manway_z_sigma_m": bad}, 3)

@@ -2,6 +2,7 @@
 measures it from the twin's depth (not from the twin's truth), and the phases say which
 model and margin they were verified on."""
 
+import numpy as np
 import pytest
 
 from manway.planning.passage import BASE_POSE_C
@@ -57,7 +58,12 @@ def test_perceive_measures_a_040_m_man_way_from_the_depth_and_the_run_uses_it(tm
         assert pm.manway_diameter_m.value == pytest.approx(0.40, abs=0.012)
         assert pm.manway_diameter_m.source == f"measured in run {m.run_id}" and pm.run_id == m.run_id
         assert pm.compartment_w == pytest.approx(tuple(per.compartment_w.array()))
-        assert pm.opening_diameter_m < pm.manway_diameter_m.value - 0.01
+        # the opening shrunk by 2 sigma of the radius and the centre, the height's the fit's own
+        # (pooled over the agreeing frames: perception.wallfit.centre_z_sigma), not the fixed prior
+        assert pm.manway_z_m.sigma == pytest.approx(fit.manway_z_sigma_m, abs=1e-5) and pm.manway_z_m.sigma < 0.003
+        sig = np.sqrt((pm.manway_diameter_m.sigma / 2) ** 2 + pm.manway_y_m.sigma ** 2 + pm.manway_z_m.sigma ** 2)
+        assert pm.opening_diameter_m <= pm.manway_diameter_m.value - 2 * pm.k_sigma * sig + 1e-9
+        assert pm.opening_diameter_m < pm.manway_diameter_m.value - 0.003
         assert per.plant_model_id == PlantModel.design_prior().id  # PERCEIVE itself moved on the prior
         assert m.plant_model() is pm and con.motion.plant_model() is pm
         m.step()  # PLAN_BASE: its search on the plant model

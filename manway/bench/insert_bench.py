@@ -42,6 +42,10 @@ import numpy as np
 OFFSETS = ((0.0, 0.0, 0.0), (0.01, 0.0, 0.0), (0.02, 0.0, 0.0), (0.0, 0.01, 0.0), (0.0, 0.02, 0.0),
            (0.0, 0.0, 0.3), (0.0, 0.0, 0.5), (0.0, 0.0, 1.0), (0.0, 0.0, -1.0), (0.0, 0.01, 0.5),
            (0.02, -0.02, 1.0), (-0.02, 0.02, -1.0))
+# a re-placement move's residual (1 sigma: along, lateral [m], heading [rad]) where the base
+# lands off where it was sent: a wheeled base's slip over a short turn and drive (an assumption:
+# the twin's slip model is not this bench's; INSERT re-localises after each move)
+REPLACE_RESIDUAL = np.array([0.002, 0.002, np.radians(0.15)])
 # name: (man-way diameter [m] or None, front wall thickness [m] or None)
 GEOMETRIES = {"design_0.45": (None, None), "manway_0.36": (0.36, None), "manway_0.38": (0.38, None),
               "manway_0.40": (0.40, None), "manway_0.50": (0.50, None), "wall_+20mm": (None, 0.12)}
@@ -111,10 +115,44 @@ def _world(base_c):
     return ps.PassageScene.nominal(tuple(base_c)).base_pose_world()
 
 
-def run_cell(planner, model_path, offset, targets, rng, envelope, plant=None) -> dict:
+def _replace_for_clearance(ck, est_c, target, rng, sigma):
+    """INSERT's re-placement after a refusal inside the envelope, as the bench models it: the
+    clearest base pose within reach on the plant model (``ck``,
+    :func:`server.task.phases.insert.clearest_base_c`); a refusal in words (a str) where it
+    gives the attach pose less than the margin or the base stands there already; else the
+    closed-loop moves: each lands :data:`REPLACE_RESIDUAL` (1 sigma) off where it was sent,
+    re-localised (``sigma``, the mean of the localiser's fixes), again while the estimate is
+    beyond ``REPLACE_TOL`` of the pose (at most ``REPLACE_TRIES``). Returns ``(true base,
+    estimated base)`` in C, or the refusal."""
+    from manway.server.task.phases.insert import REPLACE_TOL_DEG, REPLACE_TOL_M, Policy, clearest_base_c
+    from manway.twin import constants as c
+    from manway.twin.transforms import planar_error
+
+    want, clear = clearest_base_c(ck, c.COMPARTMENT_NOMINAL_W, target)
+    if clear < ck.margin_m:
+        return (f"no base pose within reach gives the attach pose the {ck.margin_m * 1000:.0f} mm margin "
+                f"(best {clear * 1000:.1f} mm)")
+
+    def near(b):
+        d = planar_error(b, want)
+        return d.translation_m <= REPLACE_TOL_M and d.yaw_deg <= REPLACE_TOL_DEG
+
+    if near(est_c):
+        return f"the base stands at the clearest base pose already (attach pose clearance {clear * 1000:.1f} mm)"
+    for _ in range(Policy.REPLACE_TRIES):
+        true_c = want + rng.normal(0.0, 1.0, 3) * REPLACE_RESIDUAL
+        est_c = true_c + rng.normal(0.0, 1.0, 3) * sigma
+        if near(est_c):
+            return true_c, est_c
+    return f"the base re-placed {Policy.REPLACE_TRIES} times is still beyond the tolerance of the clearest pose"
+
+
+def run_cell(planner, model_path, offset, targets, rng, envelope, plant=None, replace: bool = True) -> dict:
     """One (geometry, offset) cell over ``targets`` (K, 3) [m] in C: planned and verified on
     ``plant`` (a PlantModel; None: on the as-built compartment itself), scored against the
-    compartment of ``model_path`` (the truth)."""
+    compartment of ``model_path`` (the truth). ``replace``: a refused passage is tried again
+    after INSERT's re-placement to the clearest base pose (:func:`_replace_for_clearance`;
+    counted as ``replaced+<method>``), scored with the base where it then truly stands."""
     from manway.planning import passage as ps
     from manway.planning.env import tool_angle_rad
     from manway.planning.passage_motion import PLAN_TOL_DEG, PLAN_TOL_M, plan_passage_motion
@@ -128,43 +166,67 @@ def run_cell(planner, model_path, offset, targets, rng, envelope, plant=None) ->
     sigma = np.array([0.005, 0.005, np.radians(0.2)]) / np.sqrt(FIXES)
     out = {"success": 0, "refused": 0, "unsafe": 0, "miss": 0, "replace": 0, "methods": {}, "planning_ms": [],
            "verification_ms": [], "dam_error_mm": [], "reasons": []}
+
+    def checker_at(base_c):
+        if plant is None:
+            return _checker(model_path, _world(base_c), 0.01)
+        ck = _checker(c.SCENE_XML, _world(base_c), 0.01)
+        ck.apply_plant(plant)
+        return ck
+
+    def plan(ck, base_c, target):
+        planner.set_base(base_c)
+        planner.set_plant(plant)
+        t0 = time.perf_counter()
+        try:
+            mo = plan_passage_motion(planner, ck, target, accept_m=PLAN_TOL_M, accept_deg=PLAN_TOL_DEG)
+        finally:
+            planner.set_base(ps.BASE_POSE_C)
+            planner.set_plant(None)
+        return mo, time.perf_counter() - t0
+
     for target in targets:
         est_c = true_c + rng.normal(0.0, 1.0, 3) * sigma
         d = np.hypot(*(est_c[:2] - np.array(ps.BASE_POSE_C[:2])))
         if d > envelope[0] or abs(np.degrees(est_c[2] - ps.BASE_POSE_C[2])) > envelope[1]:
             out["replace"] += 1
             continue
-        if plant is None:
-            ck = _checker(model_path, _world(est_c), 0.01)
-        else:
-            from manway.twin import constants as tc
-
-            ck = _checker(tc.SCENE_XML, _world(est_c), 0.01)
-            ck.apply_plant(plant)
-        planner.set_base(est_c)
-        planner.set_plant(plant)
-        t0 = time.perf_counter()
+        ck = checker_at(est_c)
+        cell_truth, prefix = truth, ""
         try:
-            mo = plan_passage_motion(planner, ck, target, accept_m=PLAN_TOL_M, accept_deg=PLAN_TOL_DEG)
+            mo, wall = plan(ck, est_c, target)
         except PlanningError as e:
-            out["refused"] += 1
-            if len(out["reasons"]) < 2:
-                out["reasons"].append(str(e)[:200])
-            continue
-        finally:
-            planner.set_base(ps.BASE_POSE_C)
-            planner.set_plant(None)
-        wall = time.perf_counter() - t0
+            # INSERT re-places the base once to the clearest base pose within reach and plans
+            # again (server.task.phases.insert.Policy._replace_for_clearance): modelled alike
+            mo = None
+            moved = _replace_for_clearance(ck, est_c, target, rng, sigma) if replace else "not re-placed"
+            if isinstance(moved, str):
+                why = f"{moved}; refused from where it stood: {e}"
+            else:
+                true_c_t, est2 = moved
+                try:
+                    mo, wall = plan(checker_at(est2), est2, target)
+                    cell_truth, prefix = _checker(model_path, _world(true_c_t), 0.0), "replaced+"
+                except PlanningError as e2:
+                    why = f"refused again after re-placement: {e2}; from where it stood: {e}"
+            if mo is None:
+                out["refused"] += 1
+                if len(out["reasons"]) < 2:
+                    out["reasons"].append(why[:400])
+                continue
+        else:
+            true_c_t = true_c
         out["planning_ms"].append(mo.planning_s * 1000)
         out["verification_ms"].append((wall - mo.planning_s) * 1000)
-        out["methods"][mo.method_used] = out["methods"].get(mo.method_used, 0) + 1
+        name = prefix + mo.method_used
+        out["methods"][name] = out["methods"].get(name, 0) + 1
         qs = mo.trajectory.qs
-        pts, rot = ps.PassageScene.nominal(tuple(true_c)).points_and_tool_c(qs[-1:])
+        pts, rot = ps.PassageScene.nominal(tuple(true_c_t)).points_and_tool_c(qs[-1:])
         # each target stands for an attach pose (the dam held nominally): the TCP's error is the dam's
         err_m = float(np.linalg.norm(pts[0, 2] - target))
         err_deg = float(np.degrees(tool_angle_rad(rot)[0]))
         out["dam_error_mm"].append(err_m * 1000)
-        if truth.in_collision(qs).any():
+        if cell_truth.in_collision(qs).any():
             out["unsafe"] += 1
         elif err_m <= c.ATTACH_TOL_M and err_deg <= c.ATTACH_TOL_DEG:
             out["success"] += 1

@@ -25,7 +25,7 @@ from manway.server.task.models import (
     in_c,
 )
 from manway.server.task.phases.common import component
-from manway.twin.errors import NotFoundError
+from manway.twin.errors import NotFoundError, PlanningError
 from manway.twin.transforms import planar_error, planar_of
 
 
@@ -42,6 +42,44 @@ insert.holds_inside = ("before INSERT",)  # the machine does not hold before it:
 # the arm fell 1 rad behind its reference (seen in a campaign). A quarter keeps it in hand.
 INSERT_SPEED = 0.25
 LOOK_BACKOFF_M = 0.25  # the look before the passage: the tool backed off along its axis [m] (Policy._look)
+# where the passage is refused from where the base stands (inside the envelope), the base poses
+# INSERT may re-place it to: offsets (along [m], lateral [m], heading [deg]) from BASE_POSE_C in
+# its own frame, all inside the envelope; the one whose attach pose's IK has the most clearance
+# on the plant model is taken (clearest_base_c), and re-placed to within REPLACE_TOL
+CANDIDATE_OFFSETS = tuple((a, b, y) for a in (-0.01, 0.0, 0.01) for b in (-0.01, 0.0, 0.01) for y in (-0.5, 0.0, 0.5))
+REPLACE_TOL_M, REPLACE_TOL_DEG = 0.005, 0.4
+
+
+def clearest_base_c(checker, compartment_w, target_c, base_pose_c=None, offsets=CANDIDATE_OFFSETS):
+    """Among the base poses ``offsets`` from ``base_pose_c`` (default the policy's
+    ``BASE_POSE_C``), the one whose attach pose at ``target_c`` (3,) [m] in C has the most
+    clearance on ``checker``'s model (its plant model applied) at its IK: ``(base (x, y, yaw)
+    in C, clearance [m])``; the clearance is -inf where no candidate has an IK solution. The
+    checker's base pose is restored."""
+    from manway.planning import passage as ps
+    from manway.planning.ik_numeric import solve_ik_numeric
+    from manway.twin.transforms import planar
+
+    base0 = np.asarray(ps.BASE_POSE_C if base_pose_c is None else base_pose_c, float)
+    world_c = planar(*np.asarray(compartment_w, float))
+    saved_base = checker.data.qpos[checker.ids.base_qpos].copy()
+    best, best_clear = base0, -np.inf
+    try:
+        for along, lateral, yaw_deg in offsets:
+            b_c = planar_of(planar(*base0) @ planar(along, lateral, np.radians(yaw_deg)))
+            scene = ps.PassageScene.at(world_c, tuple(b_c))
+            checker.set_base_pose(*planar_of(world_c @ planar(*b_c)))
+            target = scene.target_pose_arm(np.asarray(target_c, float))
+            for seed in np.atleast_2d(ps.GOAL_SEED_Q):
+                q = solve_ik_numeric(target, seed)
+                if q is None:
+                    continue
+                clear = float(checker.min_clearance(q))
+                if clear > best_clear:
+                    best, best_clear = b_c, clear
+    finally:
+        checker.set_base_pose(*saved_base)
+    return np.asarray(best, float), best_clear
 
 
 class Policy:
@@ -66,7 +104,13 @@ class Policy:
     40 mm and 2 deg taken singly; the *envelope* INSERT plans for without moving the base is
     :data:`ENVELOPE_M` / :data:`ENVELOPE_DEG`. Beyond it the base is re-placed closed-loop
     (move, re-localise, at most :data:`REPLACE_TRIES` moves), and if it is still beyond,
-    INSERT refuses in words before anything moves into the compartment."""
+    INSERT refuses in words before anything moves into the compartment. Where the passage is
+    refused from where the base stands inside the envelope (the policy, its final approach
+    and RRTConnect all failed on the plant model), the base is re-placed once, closed-loop
+    within :data:`REPLACE_TOL_M` / ``_DEG``, to the base pose within reach whose attach pose
+    has the most clearance (:func:`clearest_base_c`), and the passage planned again from
+    where it then stands; refused in words after that, or at once where no such pose gives
+    the attach pose the verification margin."""
 
     ENVELOPE_M, ENVELOPE_DEG = 0.030, 1.5
     REPLACE_TRIES = 3
@@ -166,26 +210,64 @@ class Policy:
         drive(along)
         return float(np.degrees(first)), along
 
-    def _replace_base(self, ctx: PhaseContext, comp, est) -> tuple[BaseReplacement, np.ndarray, object]:
-        """Re-place the base onto the policy's pose closed-loop: move, re-localise, again
-        while beyond the envelope (at most :data:`REPLACE_TRIES` moves). Returns the record,
-        the last estimate in W and its model; StateError in words if still beyond."""
+    def _replace_base(self, ctx: PhaseContext, comp, est, want=None) -> tuple[BaseReplacement, np.ndarray, object]:
+        """Re-place the base onto the policy's pose (or ``want``, x, y, yaw in C, with the
+        tighter :data:`REPLACE_TOL_M` / ``_DEG``) closed-loop: move, re-localise, again while
+        beyond the envelope (or that tolerance; at most :data:`REPLACE_TRIES` moves).
+        Returns the record, the last estimate in W and its model; StateError in words if
+        still beyond."""
         from manway.server.task.localise import localise
         from manway.server.task.models import BaseMoveTry
         from manway.twin.errors import StateError
 
         first, tries, now = est, [], est
+        goal = self.base_pose_c if want is None else np.asarray(want, float)
+
+        def arrived(b: np.ndarray) -> bool:
+            if want is None:
+                return self.within_envelope(b) and self.offset(b)[0] <= self.ENVELOPE_M / 2
+            d = planar_error(b, goal)
+            return d.translation_m <= REPLACE_TOL_M and d.yaw_deg <= REPLACE_TOL_DEG
+
         for _ in range(self.REPLACE_TRIES):
-            turn_deg, drive_m = self._move_base(ctx, comp, now.pose_c.array(), self.base_pose_c)
+            turn_deg, drive_m = self._move_base(ctx, comp, now.pose_c.array(), goal)
             pose_w, now = localise(ctx.sim, comp, ctx.scratch, ctx.cancel)
             tries.append(BaseMoveTry(turn_deg=turn_deg, drive_m=drive_m, after=now))
-            if self.within_envelope(now.pose_c.array()) and self.offset(now.pose_c.array())[0] <= self.ENVELOPE_M / 2:
+            if arrived(now.pose_c.array()):
                 break
         if not self.within_envelope(now.pose_c.array()):
             raise StateError(self._refusal(now.pose_c.array(), f" after {len(tries)} re-placements"))
+        if want is not None and not arrived(now.pose_c.array()):
+            d = planar_error(now.pose_c.array(), goal)
+            raise StateError(f"the base re-placed {len(tries)} times for a clearer passage stands "
+                             f"{d.translation_m * 1000:.1f} mm / {d.yaw_deg:.2f} deg from the pose "
+                             f"{np.round(goal, 4).tolist()} in C it was sent to (it must within "
+                             f"{REPLACE_TOL_M * 1000:.0f} mm / {REPLACE_TOL_DEG:.1f} deg)")
         rec = BaseReplacement(from_c=first.pose_c, to_c=now.pose_c, turn_deg=tries[0].turn_deg,
                               drive_m=tries[0].drive_m, tries=tries)
         return rec, pose_w, now
+
+    def _replace_for_clearance(self, ctx: PhaseContext, comp, est, target, why):
+        """The passage was refused from where the base stands (``why``), inside the envelope:
+        the base pose within reach (:data:`CANDIDATE_OFFSETS`) whose attach pose's IK has the
+        most clearance on the plant model (:func:`clearest_base_c`), the base re-placed there
+        closed-loop (:meth:`_replace_base`). Refused in words (PlanningError, nothing moved)
+        where no candidate gives the attach pose the verification margin (no path ending
+        there can verify) or the base already stands there."""
+        from manway.twin.errors import PlanningError
+
+        with ctx.motion.exclusive(comp) as checker:
+            want, clear = clearest_base_c(checker, comp, target, self.base_pose_c)
+            margin = checker.margin_m
+        if clear < margin:
+            raise PlanningError(f"{why}; and from no base pose within reach (up to 14 mm / 0.5 deg from "
+                                f"{np.round(self.base_pose_c, 3).tolist()} in C) does the attach pose's IK clear the "
+                                f"plant model by the {margin * 1000:.0f} mm margin (best {clear * 1000:.1f} mm)")
+        d = planar_error(est.pose_c.array(), want)
+        if d.translation_m <= REPLACE_TOL_M and d.yaw_deg <= REPLACE_TOL_DEG:
+            raise PlanningError(f"{why}; the base already stands at the clearest base pose within reach "
+                                f"({np.round(want, 4).tolist()} in C, attach pose clearance {clear * 1000:.1f} mm)")
+        return self._replace_base(ctx, comp, est, want=want)
 
     def _look(self, ctx: PhaseContext, comp) -> None:
         """Back the tool off :data:`LOOK_BACKOFF_M` along its axis and return home (verified
@@ -293,7 +375,21 @@ class Policy:
                 pick = ctx.results.get(Phase.PICK)  # the dam aimed as it is held, not the TCP
                 target = self.passage.grasp_target_c(self.passage.NOMINAL_GRASP_M if pick is None
                                                      else np.array(pick.grasp_offset_m, float))
-                traj, passage = self.plan(ctx.motion, target, compartment_w=comp, base_w=pose_w)
+                try:
+                    traj, passage = self.plan(ctx.motion, target, compartment_w=comp, base_w=pose_w)
+                except PlanningError as first:  # refused from where it stands: a clearer base pose, once
+                    moved, pose_w, est = self._replace_for_clearance(ctx, comp, est, target, first)
+                    if replaced is not None:  # moved into the envelope first: one record of every move
+                        moved = moved.model_copy(update={"from_c": replaced.from_c, "turn_deg": replaced.turn_deg,
+                                                         "drive_m": replaced.drive_m,
+                                                         "tries": replaced.tries + moved.tries})
+                    replaced = moved
+                    try:
+                        traj, passage = self.plan(ctx.motion, target, compartment_w=comp, base_w=pose_w)
+                    except PlanningError as again:
+                        raise PlanningError(f"refused from where the base stood ({first}); and again after the "
+                                            f"base was re-placed to {np.round(est.pose_c.array(), 4).tolist()} "
+                                            f"in C for the clearest attach pose: {again}") from again
                 ver = passage.verification
                 ctx.hold("before INSERT", f"verified path: minimum clearance {ver.min_clearance_m * 1000:.0f} mm "
                                           f"(margin {ver.margin_m * 1000:.0f} mm), {traj.duration_s:.1f} s",

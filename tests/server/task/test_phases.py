@@ -117,3 +117,38 @@ def test_beyond_the_envelope_insert_re_places_the_base_closed_loop_then_plans_fr
     with console.sim.access() as twin:
         truth = policy.base_in_c(twin)
     assert np.hypot(*(truth[:2] - last.pose_c.array()[:2])) < 5 * last.sigma_xy_m  # measured, not assumed
+
+
+@pytest.mark.slow
+def test_a_passage_refused_inside_the_envelope_re_places_the_base_to_the_clearest_pose_closed_loop(console):
+    """INSERT refused from where the base stands (20 mm to the side, inside the envelope):
+    the base pose within reach whose attach pose clears the plant model most is chosen, the
+    base moved there by verified moves and re-localised until within the tighter tolerance;
+    the record holds each move and the estimate it ended at, measured, not assumed."""
+    from manway.server.task.localise import localise
+    from manway.server.task.phases.insert import REPLACE_TOL_DEG, REPLACE_TOL_M, clearest_base_c
+    from manway.twin.errors import PlanningError
+    from manway.twin.transforms import planar_error
+
+    if not console.components.status()["policy"]["available"]:
+        pytest.skip(console.components.status()["policy"]["reason"])
+    start = (BASE_POSE_C[0], BASE_POSE_C[1] + 0.02, BASE_POSE_C[2])
+    ctx = ctx_for(console, at_base(console, start))
+    policy = console.components.get("policy")
+    comp = ctx.result(Phase.PERCEIVE).compartment_w.array()
+    _, est = localise(ctx.sim, comp, ctx.scratch, ctx.cancel)
+    assert policy.within_envelope(est.pose_c.array())
+    target = np.asarray(policy.passage.TARGET_SITE_C, float)
+    with console.motion.exclusive(comp) as checker:
+        want, clear = clearest_base_c(checker, comp, target, policy.base_pose_c)
+    assert clear > checker.margin_m  # the attach pose clears the design by more than the margin there
+    rec, _, now = policy._replace_for_clearance(ctx, comp, est, target, "refused (as given)")
+    assert 1 <= len(rec.tries) <= policy.REPLACE_TRIES and rec.to_c == now.pose_c
+    d = planar_error(now.pose_c.array(), want)
+    assert d.translation_m <= REPLACE_TOL_M and d.yaw_deg <= REPLACE_TOL_DEG
+    with console.sim.access() as twin:
+        truth = policy.base_in_c(twin)
+    assert np.hypot(*(truth[:2] - now.pose_c.array()[:2])) < 5 * now.sigma_xy_m + 0.002
+    # standing there now, a second refusal is not followed by another move: refused in words
+    with pytest.raises(PlanningError, match="already stands at the clearest base pose"):
+        policy._replace_for_clearance(ctx, comp, now, target, "refused again")

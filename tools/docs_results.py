@@ -160,16 +160,20 @@ def faults(d: dict) -> str:
 
 def insert(d: dict) -> str:
     """``manway bench insert --json``: per as-built geometry, summed over its base offsets
-    (those within 20 mm / 1.0 deg: every offset the bench tries)."""
+    (those within 20 mm / 1.0 deg: every offset the bench tries); "passed after re-placing for
+    clearance": the plans whose method is ``replaced+...`` (INSERT's re-placement to the
+    clearest base pose after a refusal inside the envelope)."""
     rows, order = {}, []
     for r in d["rows"]:
         g = r["geometry"]
         if g not in rows:
             order.append(g)
-            rows[g] = {"n": 0, "success": 0, "refused": 0, "miss": 0, "replace": 0, "unsafe": 0, "ver": [], "err": []}
+            rows[g] = {"n": 0, "success": 0, "refused": 0, "miss": 0, "replace": 0, "unsafe": 0, "ver": [], "err": [],
+                       "replaced": 0}
         t = rows[g]
         for k in ("success", "refused", "miss", "replace", "unsafe"):
             t[k] += r[k]
+        t["replaced"] += sum(v for m, v in r["methods"].items() if m.startswith("replaced+"))
         t["n"] += r["targets"]
         if r["verification_ms_median"] is not None:
             t["ver"].append(r["verification_ms_median"])
@@ -179,11 +183,12 @@ def insert(d: dict) -> str:
     for g in order:
         t = rows[g]
         ver = sorted(t["ver"])
-        out.append([f"`{g}`", t["n"], f"{t['success']} ({100.0 * t['success'] / t['n']:.1f} %)", t["refused"],
-                    t["miss"], t["replace"], t["unsafe"], _num(max(t["err"], default=None), ".2f"),
+        out.append([f"`{g}`", t["n"], f"{t['success']} ({100.0 * t['success'] / t['n']:.2f} %)", t["refused"],
+                    t["miss"], t["replace"], t["replaced"], t["unsafe"], _num(max(t["err"], default=None), ".2f"),
                     _num(ver[len(ver) // 2] if ver else None, ".1f")])
     return _table(["geometry", "plans", "within 3 mm / 1 deg", "refused", "missed the tolerance", "re-place",
-                   "unsafe", "worst end error [mm]", "verification [ms], median of cells"], out)
+                   "passed after re-placing for clearance", "unsafe", "worst end error [mm]",
+                   "verification [ms], median of cells"], out)
 
 
 TABLES: dict[str, Callable[[dict], str]] = {"planners": planners, "shift": shift, "evaluation": evaluation,

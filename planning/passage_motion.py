@@ -43,13 +43,18 @@ PLAN_TOL_M, PLAN_TOL_DEG = 0.0015, 0.5
 @dataclass(frozen=True)
 class PassageMotion:
     """The verified passage, the method that produced it, the policy's rollout, the time
-    spent planning [s] (every try, verification excluded) and each try's outcome."""
+    spent planning [s] (every try, verification excluded), each try's outcome (its
+    ``planning_s`` and, where a path was verified, ``verify_s``) and ``verify_s``: the time
+    [s] of the verification of the path returned (:func:`planning.trajectory.verify`, the
+    dense check at the checker's margin; for RRTConnect :func:`verify_plan`, the raw path's
+    too where the simplified one fails), not that of the tries rejected before it."""
 
     trajectory: VerifiedTrajectory
     method_used: str
     rollout: Rollout
     planning_s: float
     tries: tuple[dict, ...]
+    verify_s: float = 0.0
 
 
 def plan_passage_motion(planner: PolicyPlanner, checker: CollisionChecker, target_c: np.ndarray,
@@ -78,12 +83,14 @@ def plan_passage_motion(planner: PolicyPlanner, checker: CollisionChecker, targe
         path = path.copy()
         if q_start is not None:
             path[0] = q_start
+        t0 = time.perf_counter()
         try:
             traj = verify(path, checker, speed=speed)
         except VerificationError as e:
-            tries.append({"method": method, "ok": False, "reason": f"verification: {e}", "planning_s": spent_s})
+            tries.append({"method": method, "ok": False, "reason": f"verification: {e}", "planning_s": spent_s,
+                          "verify_s": time.perf_counter() - t0})
             return None
-        tries.append({"method": method, "ok": True, "planning_s": spent_s})
+        tries.append({"method": method, "ok": True, "planning_s": spent_s, "verify_s": time.perf_counter() - t0})
         return traj
 
     own = planner.policy_path(ro, accept_m, accept_deg)
@@ -93,7 +100,7 @@ def plan_passage_motion(planner: PolicyPlanner, checker: CollisionChecker, targe
                                           f"the target (it must within {accept_m * 1000:.1f} mm / {accept_deg:.1f} "
                                           "deg)"), ro.policy_s)
     if traj is not None:
-        return PassageMotion(traj, "policy", ro, planning_s, tuple(tries))
+        return PassageMotion(traj, "policy", ro, planning_s, tuple(tries), tries[-1]["verify_s"])
     t0 = time.perf_counter()
     try:
         fa = planner.approach_path(ro)
@@ -104,7 +111,7 @@ def plan_passage_motion(planner: PolicyPlanner, checker: CollisionChecker, targe
     planning_s += spent
     traj = attempt("final_approach", None if fa is None else fa[0], why, spent)
     if traj is not None:
-        return PassageMotion(traj, "final_approach", ro, planning_s, tuple(tries))
+        return PassageMotion(traj, "final_approach", ro, planning_s, tuple(tries), tries[-1]["verify_s"])
     t0 = time.perf_counter()
     saved = checker.margin_m
     checker.set_margin(PLAN_MARGIN_M)
@@ -118,14 +125,18 @@ def plan_passage_motion(planner: PolicyPlanner, checker: CollisionChecker, targe
         checker.set_margin(saved)
     spent = time.perf_counter() - t0
     planning_s += spent
+    verified_s = {}
     if res is not None and res.exact:
+        t0 = time.perf_counter()
         try:
             traj, _ = verify_plan(res, checker, speed=speed)
-            tries.append({"method": "rrtconnect", "ok": True, "planning_s": spent})
-            return PassageMotion(traj, "rrtconnect", ro, planning_s, tuple(tries))
+            v = time.perf_counter() - t0
+            tries.append({"method": "rrtconnect", "ok": True, "planning_s": spent, "verify_s": v})
+            return PassageMotion(traj, "rrtconnect", ro, planning_s, tuple(tries), v)
         except VerificationError as e:
             why = f"verification: {e}"
+            verified_s = {"verify_s": time.perf_counter() - t0}
     elif res is not None:
         why = f"no exact path in {fallback_budget_s:.0f} s ({res.status})"
-    tries.append({"method": "rrtconnect", "ok": False, "reason": why, "planning_s": spent})
+    tries.append({"method": "rrtconnect", "ok": False, "reason": why, "planning_s": spent, **verified_s})
     raise PlanningError("no verified passage: " + "; ".join(f"{t['method']}: {t['reason']}" for t in tries))

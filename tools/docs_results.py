@@ -162,7 +162,10 @@ def insert(d: dict) -> str:
     """``manway bench insert --json``: per as-built geometry, summed over its base offsets
     (those within 20 mm / 1.0 deg: every offset the bench tries); "passed after re-placing for
     clearance": the plans whose method is ``replaced+...`` (INSERT's re-placement to the
-    clearest base pose after a refusal inside the envelope)."""
+    clearest base pose after a refusal inside the envelope). The last column is the returned
+    path's verification alone (``PassageMotion.verify_s``); a file from before it was
+    recorded (no ``outside_planning_ms_median``) measured the plan's wall time less its
+    planning as ``verification_ms_median``, and its header says so."""
     rows, order = {}, []
     for r in d["rows"]:
         g = r["geometry"]
@@ -186,9 +189,11 @@ def insert(d: dict) -> str:
         out.append([f"`{g}`", t["n"], f"{t['success']} ({100.0 * t['success'] / t['n']:.2f} %)", t["refused"],
                     t["miss"], t["replace"], t["replaced"], t["unsafe"], _num(max(t["err"], default=None), ".2f"),
                     _num(ver[len(ver) // 2] if ver else None, ".1f")])
+    own = all("outside_planning_ms_median" in r for r in d["rows"])
     return _table(["geometry", "plans", "within 3 mm / 1 deg", "refused", "missed the tolerance", "re-place",
                    "passed after re-placing for clearance", "unsafe", "worst end error [mm]",
-                   "verification [ms], median of cells"], out)
+                   "verification [ms], median of cells" if own else
+                   "plan wall less planning [ms] (verification and more), median of cells"], out)
 
 
 TABLES: dict[str, Callable[[dict], str]] = {"planners": planners, "shift": shift, "evaluation": evaluation,

@@ -25,7 +25,14 @@ attach targets drawn with ``--seed``:
 
 ``success`` counts 4 among all targets; ``refused``: no verified path (nothing moves);
 ``unsafe``: a verified path that touches the truth (must be 0); ``miss``: a verified path
-whose dam ends outside the tolerance. Planning and verification times are medians [ms].
+whose dam ends outside the tolerance. Times are medians [ms] over a cell's plans:
+``planning_ms`` the plan's tries (:attr:`PassageMotion.planning_s`, verification excluded),
+``verification_ms`` the verification of the path returned alone (``PassageMotion.verify_s``:
+the dense check at the 10 mm margin), ``rejected_verification_ms`` that of the tries
+rejected before it (a policy path or final approach that failed verification; 0 where the
+first try passed), ``outside_planning_ms`` the plan's wall time less ``planning_s`` (every
+try's verification and the bookkeeping between them: the figure this bench reported as
+verification before).
 """
 
 from __future__ import annotations
@@ -165,7 +172,8 @@ def run_cell(planner, model_path, offset, targets, rng, envelope, plant=None, re
     truth = _checker(model_path, _world(true_c), 0.0)
     sigma = np.array([0.005, 0.005, np.radians(0.2)]) / np.sqrt(FIXES)
     out = {"success": 0, "refused": 0, "unsafe": 0, "miss": 0, "replace": 0, "methods": {}, "planning_ms": [],
-           "verification_ms": [], "dam_error_mm": [], "reasons": []}
+           "verification_ms": [], "rejected_verification_ms": [], "outside_planning_ms": [], "dam_error_mm": [],
+           "reasons": []}
 
     def checker_at(base_c):
         if plant is None:
@@ -217,7 +225,9 @@ def run_cell(planner, model_path, offset, targets, rng, envelope, plant=None, re
         else:
             true_c_t = true_c
         out["planning_ms"].append(mo.planning_s * 1000)
-        out["verification_ms"].append((wall - mo.planning_s) * 1000)
+        out["verification_ms"].append(mo.verify_s * 1000)
+        out["rejected_verification_ms"].append(sum(t.get("verify_s", 0.0) for t in mo.tries[:-1]) * 1000)
+        out["outside_planning_ms"].append((wall - mo.planning_s) * 1000)
         name = prefix + mo.method_used
         out["methods"][name] = out["methods"].get(name, 0) + 1
         qs = mo.trajectory.qs
@@ -238,6 +248,8 @@ def run_cell(planner, model_path, offset, targets, rng, envelope, plant=None, re
             "refused": out["refused"], "unsafe": out["unsafe"], "miss": out["miss"], "replace": out["replace"],
             "methods": out["methods"], "planning_ms_median": _median(out["planning_ms"]),
             "verification_ms_median": _median(out["verification_ms"]),
+            "rejected_verification_ms_median": _median(out["rejected_verification_ms"]),
+            "outside_planning_ms_median": _median(out["outside_planning_ms"]),
             "dam_error_mm_max": round(max(out["dam_error_mm"]), 2) if out["dam_error_mm"] else None,
             "refusal_reasons": out["reasons"]}
 
@@ -270,15 +282,22 @@ def bench_insert(args) -> dict:
             print(f"{name:12s} {o['along_m'] * 1000:+4.0f} mm {o['lateral_m'] * 1000:+4.0f} mm {o['yaw_deg']:+5.1f} deg"
                   f"  success {row['success']:3d}/{n}  refused {row['refused']}  unsafe {row['unsafe']}  miss "
                   f"{row['miss']}  replace {row['replace']}  {row['methods']}  plan {row['planning_ms_median']} ms"
-                  f"  verify {row['verification_ms_median']} ms  max {row['dam_error_mm_max']} mm",
+                  f"  verify {row['verification_ms_median']} ms"
+                  f" (outside planning {row['outside_planning_ms_median']} ms)"
+                  f"  max {row['dam_error_mm_max']} mm",
                   file=sys.stderr, flush=True)
     ver = [r["verification_ms_median"] for r in rows if r["verification_ms_median"] is not None]
+    outside = [r["outside_planning_ms_median"] for r in rows if r["outside_planning_ms_median"] is not None]
     result = {"bench": "insert", "seed": args.seed, "targets": n, "policy": policy.name,
-              "planned_on": "the plant model (as-built diameter measured, wall thickness the design's prior, "
-                            "2 sigma folded in); scored on the as-built compartment",
+              "planned_on": "the plant model (as-built diameter and centre height measured with their sigmas, "
+                            "wall thickness the design's prior, 2 sigma folded in), for the base where it was "
+                            "localised; a passage refused there is planned again after re-placing the base to the "
+                            "clearest pose within reach (replaced+<method>); scored on the as-built compartment "
+                            "from where the base truly stands",
               "seating_tolerance": {"m": c.ATTACH_TOL_M, "deg": c.ATTACH_TOL_DEG},
               "envelope": {"m": policy.ENVELOPE_M, "deg": policy.ENVELOPE_DEG}, "rows": rows,
               "verification_ms_median_of_cells": round(float(np.median(ver)), 1) if ver else None,
+              "outside_planning_ms_median_of_cells": round(float(np.median(outside)), 1) if outside else None,
               "wall_s": round(time.perf_counter() - t0, 1), "machine": "2-core shared CPU box",
               "load_1min": [round(load0, 2), round(os.getloadavg()[0], 2)]}
     if args.out:

@@ -475,6 +475,7 @@ class FallbackTry(Record):
     ok: bool
     reason: str = Field('', description='why it gave no verified path')
     planning_s: float = Field(description='wall time it took [s]')
+    verify_s: float | None = Field(None, description="wall time of its path's verification, which rejected it [s]; None where it gave no path to verify")
 
 
 class Figure(Record):

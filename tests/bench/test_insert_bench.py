@@ -63,6 +63,8 @@ def test_a_passage_refused_from_the_base_20_mm_aside_passes_after_the_re_placeme
     assert stay["refused"] == 1 and stay["success"] == 0
     moved = ib.run_cell(policy.planner, path, off, PASSES_REPLACED[None], np.random.default_rng(5), env, **kw)
     assert moved["unsafe"] == 0 and moved["miss"] == 0
+    # the verification of the path taken is part of what the plan spends outside its planning
+    assert 0.0 < moved["verification_ms_median"] <= moved["outside_planning_ms_median"]
     assert moved["success"] == 1 and set(moved["methods"]) <= {f"replaced+{m}" for m in
                                                               ("policy", "final_approach", "rrtconnect")}
     bound = ib.run_cell(policy.planner, path, (0.0, 0.0, 0.0), MARGIN_BOUND[None], np.random.default_rng(5), env,

@@ -54,6 +54,11 @@ def test_the_results_tables_carry_the_benches_numbers(site):
     passage = _text((site / "results" / "passage.html").read_text())
     for name, m in bench.items():  # each method's row, as the JSON has it
         assert f"{name} {m['targets']} {m['success_rate']:.2f}" in passage
+    # the insert bench's verification: the returned path's verify alone; an older file's figure named for what it is
+    ins = json.loads((DOCS / "insert_bench_seed74800.json").read_text())
+    assert f"median of cells {ins['verification_ms_median_of_cells']:.1f} ms" in passage
+    assert "verification [ms], median of cells" in passage
+    assert "plan wall less planning [ms] (verification and more), median of cells" in passage
     ev = json.loads((DOCS / "evaluation.json").read_text())
     evaluation = _text((site / "results" / "evaluation.html").read_text())
     assert f"this twin ({ev['trials']} trials)" in evaluation

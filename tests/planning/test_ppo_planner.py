@@ -1,5 +1,7 @@
 """The committed passage policy alone reaches fixed targets; its fallbacks are verified and named."""
 
+import time
+
 import numpy as np
 import pytest
 
@@ -64,7 +66,22 @@ def test_a_policy_that_collides_hands_over_to_a_verified_planner_and_says_so():
     assert [t["method"] for t in mo.tries] == ["policy", "final_approach", "rrtconnect"]
     assert [t["ok"] for t in mo.tries] == [False, False, True]
     assert "collided" in mo.tries[0]["reason"]
+    # no path to verify for the first two; the time verifying RRTConnect's is the motion's
+    assert "verify_s" not in mo.tries[0] and "verify_s" not in mo.tries[1]
+    assert mo.verify_s == mo.tries[2]["verify_s"] > 0.0
     assert np.linalg.norm(planner.scene.tcp_c(mo.trajectory.qs[-1])[0] - ps.TARGET_SITE_C) < 1e-6
+
+
+def test_the_motion_records_the_verification_of_the_path_it_returns_apart_from_planning(planner):
+    """``verify_s`` is the time of the returned path's own verification: a part of the plan's
+    wall time that ``planning_s`` leaves out, the same as its try's ``verify_s``."""
+    ck = planner.scene.checker(0.010)
+    t0 = time.perf_counter()
+    mo = plan_passage_motion(planner, ck, ps.TARGET_SITE_C)
+    wall = time.perf_counter() - t0
+    assert mo.method_used == "policy" and [t["method"] for t in mo.tries] == ["policy"]
+    assert mo.verify_s == mo.tries[-1]["verify_s"] > 0.0
+    assert mo.planning_s + mo.verify_s <= wall
 
 
 def test_a_policy_trained_against_the_old_collision_model_is_refused(tmp_path):

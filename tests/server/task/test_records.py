@@ -102,3 +102,13 @@ def test_derived_fields_are_recomputed_when_a_dump_is_read_back():
     assert d["translation_m"] == pytest.approx(0.005) and d["rotation_deg"] == 0.0
     back = CameraCheck.model_validate({**d, "translation_m": 99.0})  # a derived value is not read back
     assert back.translation_m == pytest.approx(0.005) and np.array_equal(back.matrix, delta)
+
+
+def test_a_try_rejected_at_verification_keeps_its_verification_time_in_the_record():
+    # as planning.passage_motion.plan_passage_motion writes a try whose path failed verification
+    t = {"method": "policy", "ok": False, "reason": "verification: within 10 mm", "planning_s": 0.02,
+         "verify_s": 0.015}
+    assert models.FallbackTry(**t).verify_s == 0.015
+    assert models.FallbackTry(method="final_approach", ok=False, planning_s=0.0).verify_s is None
+    with pytest.raises(ValidationError):
+        models.FallbackTry(**t, verify_ms=15.0)

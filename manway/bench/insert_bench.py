@@ -13,9 +13,9 @@ attach targets drawn with ``--seed``:
    (:meth:`planning.ppo_planner.PolicyPlanner.set_base`, then
    :func:`planning.passage_motion.plan_passage_motion`: the policy, its final approach,
    RRTConnect) on the *plant model* as PERCEIVE would leave it (:func:`plant_for`: the
-   as-built diameter measured with its sigma (one frame's from the 2 m axis view,
-   :func:`perception.wallfit.diameter_sigma_at`), the wall's thickness unmeasured, the design's
-   with its build tolerance; the uncertainty folded in), the policy's rollout
+   as-built diameter and centre height measured with their sigmas (one frame's from the 2 m
+   axis view, :func:`perception.wallfit.diameter_sigma_at` / ``centre_z_sigma_at``), the
+   wall's thickness unmeasured, the design's with its build tolerance; the uncertainty folded in), the policy's rollout
    (:meth:`~planning.ppo_planner.PolicyPlanner.set_plant`) and the verification at the
    console's 10 mm margin alike;
 4. scored against the truth: the path's end through the kinematics with the base where it
@@ -25,7 +25,14 @@ attach targets drawn with ``--seed``:
 
 ``success`` counts 4 among all targets; ``refused``: no verified path (nothing moves);
 ``unsafe``: a verified path that touches the truth (must be 0); ``miss``: a verified path
-whose dam ends outside the tolerance. Planning and verification times are medians [ms].
+whose dam ends outside the tolerance. Times are medians [ms] over a cell's plans:
+``planning_ms`` the plan's tries (:attr:`PassageMotion.planning_s`, verification excluded),
+``verification_ms`` the verification of the path returned alone (``PassageMotion.verify_s``:
+the dense check at the 10 mm margin), ``rejected_verification_ms`` that of the tries
+rejected before it (a policy path or final approach that failed verification; 0 where the
+first try passed), ``outside_planning_ms`` the plan's wall time less ``planning_s`` (every
+try's verification and the bookkeeping between them: the figure this bench reported as
+verification before).
 """
 
 from __future__ import annotations
@@ -42,6 +49,10 @@ import numpy as np
 OFFSETS = ((0.0, 0.0, 0.0), (0.01, 0.0, 0.0), (0.02, 0.0, 0.0), (0.0, 0.01, 0.0), (0.0, 0.02, 0.0),
            (0.0, 0.0, 0.3), (0.0, 0.0, 0.5), (0.0, 0.0, 1.0), (0.0, 0.0, -1.0), (0.0, 0.01, 0.5),
            (0.02, -0.02, 1.0), (-0.02, 0.02, -1.0))
+# a re-placement move's residual (1 sigma: along, lateral [m], heading [rad]) where the base
+# lands off where it was sent: a wheeled base's slip over a short turn and drive (an assumption:
+# the twin's slip model is not this bench's; INSERT re-localises after each move)
+REPLACE_RESIDUAL = np.array([0.002, 0.002, np.radians(0.15)])
 # name: (man-way diameter [m] or None, front wall thickness [m] or None)
 GEOMETRIES = {"design_0.45": (None, None), "manway_0.36": (0.36, None), "manway_0.38": (0.38, None),
               "manway_0.40": (0.40, None), "manway_0.50": (0.50, None), "wall_+20mm": (None, 0.12)}
@@ -67,9 +78,21 @@ def plant_for(diameter_m: float | None):
     """The plant model PERCEIVE leaves for a compartment built with a man-way ``diameter_m``
     across (None: the design's, only the pose measured): the diameter measured
     (:meth:`twin.plant_model.PlantModel.from_perception` of the wall fit's record), the
-    wall's thickness the design's prior (never measured)."""
+    wall's thickness the design's prior (never measured).
+
+    What PERCEIVE's session leaves: the confirmed pose's record pools the diameter and the
+    centre height over the agreeing frames (:func:`perception.active.pool_diameter`; its
+    pooled sigma never under ``sqrt(POOL_CORR)`` of the best frame's, and over it only where
+    the frames scatter more than their sigmas say), and a pooled diameter sigma over
+    :data:`perception.active.CLOSE_LOOK_SIGMA_M` (2 mm) sends the camera 1.5 m out for a
+    closer look. Its first views are from the axis at 2 m, whose one frame's diameter sigma
+    (1.7 mm for 0.40 m) is under that, so no closer look is taken; the model here takes one
+    such frame's sigmas (:func:`perception.wallfit.diameter_sigma_at`,
+    :func:`~perception.wallfit.centre_z_sigma_at`), not the pool's smaller one: what a
+    session that confirmed on two 2 m frames with no scatter is left with at worst
+    (the Birge ratio's growth aside)."""
     from manway.perception.active import VIEW_AXIS_M
-    from manway.perception.wallfit import diameter_sigma_at
+    from manway.perception.wallfit import centre_z_sigma_at, diameter_sigma_at
     from manway.twin import constants as c
     from manway.twin.camera import intrinsics, resolution
     from manway.twin.model import load_model
@@ -78,12 +101,13 @@ def plant_for(diameter_m: float | None):
     if diameter_m is None:
         return PlantModel.from_perception(c.COMPARTMENT_NOMINAL_W, None)
     # the wall fit's record as PERCEIVE's as-built fit gives it (its along-wall spread at its
-    # floor), its diameter's sigma one frame's from the axis view (perception.active.VIEW_AXIS_M,
-    # 2 m: a session's pool, or its closer look, pins it no worse)
+    # floor), its diameter's and centre height's sigmas one frame's from the axis view
+    # (perception.active.VIEW_AXIS_M, 2 m); see the docstring for what a session leaves
     model = load_model(c.SCENE_XML)
     fx = intrinsics(model, c.CAMERA_DEPTH, *resolution(model, c.CAMERA_DEPTH)).fx
     fit = {"model": "as_built", "manway_diameter_m": float(diameter_m),
            "manway_diameter_sigma_m": diameter_sigma_at(VIEW_AXIS_M, float(diameter_m), fx),
+           "manway_z_sigma_m": centre_z_sigma_at(VIEW_AXIS_M, float(diameter_m), fx),
            "manway_z_m": float(c.MANWAY_CENTER_C[2]), "y_spread_m": 0.001, "seen": {}}
     return PlantModel.from_perception(c.COMPARTMENT_NOMINAL_W, fit)
 
@@ -98,10 +122,44 @@ def _world(base_c):
     return ps.PassageScene.nominal(tuple(base_c)).base_pose_world()
 
 
-def run_cell(planner, model_path, offset, targets, rng, envelope, plant=None) -> dict:
+def _replace_for_clearance(ck, est_c, target, rng, sigma):
+    """INSERT's re-placement after a refusal inside the envelope, as the bench models it: the
+    clearest base pose within reach on the plant model (``ck``,
+    :func:`server.task.phases.insert.clearest_base_c`); a refusal in words (a str) where it
+    gives the attach pose less than the margin or the base stands there already; else the
+    closed-loop moves: each lands :data:`REPLACE_RESIDUAL` (1 sigma) off where it was sent,
+    re-localised (``sigma``, the mean of the localiser's fixes), again while the estimate is
+    beyond ``REPLACE_TOL`` of the pose (at most ``REPLACE_TRIES``). Returns ``(true base,
+    estimated base)`` in C, or the refusal."""
+    from manway.server.task.phases.insert import REPLACE_TOL_DEG, REPLACE_TOL_M, Policy, clearest_base_c
+    from manway.twin import constants as c
+    from manway.twin.transforms import planar_error
+
+    want, clear = clearest_base_c(ck, c.COMPARTMENT_NOMINAL_W, target)
+    if clear < ck.margin_m:
+        return (f"no base pose within reach gives the attach pose the {ck.margin_m * 1000:.0f} mm margin "
+                f"(best {clear * 1000:.1f} mm)")
+
+    def near(b):
+        d = planar_error(b, want)
+        return d.translation_m <= REPLACE_TOL_M and d.yaw_deg <= REPLACE_TOL_DEG
+
+    if near(est_c):
+        return f"the base stands at the clearest base pose already (attach pose clearance {clear * 1000:.1f} mm)"
+    for _ in range(Policy.REPLACE_TRIES):
+        true_c = want + rng.normal(0.0, 1.0, 3) * REPLACE_RESIDUAL
+        est_c = true_c + rng.normal(0.0, 1.0, 3) * sigma
+        if near(est_c):
+            return true_c, est_c
+    return f"the base re-placed {Policy.REPLACE_TRIES} times is still beyond the tolerance of the clearest pose"
+
+
+def run_cell(planner, model_path, offset, targets, rng, envelope, plant=None, replace: bool = True) -> dict:
     """One (geometry, offset) cell over ``targets`` (K, 3) [m] in C: planned and verified on
     ``plant`` (a PlantModel; None: on the as-built compartment itself), scored against the
-    compartment of ``model_path`` (the truth)."""
+    compartment of ``model_path`` (the truth). ``replace``: a refused passage is tried again
+    after INSERT's re-placement to the clearest base pose (:func:`_replace_for_clearance`;
+    counted as ``replaced+<method>``), scored with the base where it then truly stands."""
     from manway.planning import passage as ps
     from manway.planning.env import tool_angle_rad
     from manway.planning.passage_motion import PLAN_TOL_DEG, PLAN_TOL_M, plan_passage_motion
@@ -114,44 +172,71 @@ def run_cell(planner, model_path, offset, targets, rng, envelope, plant=None) ->
     truth = _checker(model_path, _world(true_c), 0.0)
     sigma = np.array([0.005, 0.005, np.radians(0.2)]) / np.sqrt(FIXES)
     out = {"success": 0, "refused": 0, "unsafe": 0, "miss": 0, "replace": 0, "methods": {}, "planning_ms": [],
-           "verification_ms": [], "dam_error_mm": [], "reasons": []}
+           "verification_ms": [], "rejected_verification_ms": [], "outside_planning_ms": [], "dam_error_mm": [],
+           "reasons": []}
+
+    def checker_at(base_c):
+        if plant is None:
+            return _checker(model_path, _world(base_c), 0.01)
+        ck = _checker(c.SCENE_XML, _world(base_c), 0.01)
+        ck.apply_plant(plant)
+        return ck
+
+    def plan(ck, base_c, target):
+        planner.set_base(base_c)
+        planner.set_plant(plant)
+        t0 = time.perf_counter()
+        try:
+            mo = plan_passage_motion(planner, ck, target, accept_m=PLAN_TOL_M, accept_deg=PLAN_TOL_DEG)
+        finally:
+            planner.set_base(ps.BASE_POSE_C)
+            planner.set_plant(None)
+        return mo, time.perf_counter() - t0
+
     for target in targets:
         est_c = true_c + rng.normal(0.0, 1.0, 3) * sigma
         d = np.hypot(*(est_c[:2] - np.array(ps.BASE_POSE_C[:2])))
         if d > envelope[0] or abs(np.degrees(est_c[2] - ps.BASE_POSE_C[2])) > envelope[1]:
             out["replace"] += 1
             continue
-        if plant is None:
-            ck = _checker(model_path, _world(est_c), 0.01)
-        else:
-            from manway.twin import constants as tc
-
-            ck = _checker(tc.SCENE_XML, _world(est_c), 0.01)
-            ck.apply_plant(plant)
-        planner.set_base(est_c)
-        planner.set_plant(plant)
-        t0 = time.perf_counter()
+        ck = checker_at(est_c)
+        cell_truth, prefix = truth, ""
         try:
-            mo = plan_passage_motion(planner, ck, target, accept_m=PLAN_TOL_M, accept_deg=PLAN_TOL_DEG)
+            mo, wall = plan(ck, est_c, target)
         except PlanningError as e:
-            out["refused"] += 1
-            if len(out["reasons"]) < 2:
-                out["reasons"].append(str(e)[:200])
-            continue
-        finally:
-            planner.set_base(ps.BASE_POSE_C)
-            planner.set_plant(None)
-        wall = time.perf_counter() - t0
+            # INSERT re-places the base once to the clearest base pose within reach and plans
+            # again (server.task.phases.insert.Policy._replace_for_clearance): modelled alike
+            mo = None
+            moved = _replace_for_clearance(ck, est_c, target, rng, sigma) if replace else "not re-placed"
+            if isinstance(moved, str):
+                why = f"{moved}; refused from where it stood: {e}"
+            else:
+                true_c_t, est2 = moved
+                try:
+                    mo, wall = plan(checker_at(est2), est2, target)
+                    cell_truth, prefix = _checker(model_path, _world(true_c_t), 0.0), "replaced+"
+                except PlanningError as e2:
+                    why = f"refused again after re-placement: {e2}; from where it stood: {e}"
+            if mo is None:
+                out["refused"] += 1
+                if len(out["reasons"]) < 2:
+                    out["reasons"].append(why[:400])
+                continue
+        else:
+            true_c_t = true_c
         out["planning_ms"].append(mo.planning_s * 1000)
-        out["verification_ms"].append((wall - mo.planning_s) * 1000)
-        out["methods"][mo.method_used] = out["methods"].get(mo.method_used, 0) + 1
+        out["verification_ms"].append(mo.verify_s * 1000)
+        out["rejected_verification_ms"].append(sum(t.get("verify_s", 0.0) for t in mo.tries[:-1]) * 1000)
+        out["outside_planning_ms"].append((wall - mo.planning_s) * 1000)
+        name = prefix + mo.method_used
+        out["methods"][name] = out["methods"].get(name, 0) + 1
         qs = mo.trajectory.qs
-        pts, rot = ps.PassageScene.nominal(tuple(true_c)).points_and_tool_c(qs[-1:])
+        pts, rot = ps.PassageScene.nominal(tuple(true_c_t)).points_and_tool_c(qs[-1:])
         # each target stands for an attach pose (the dam held nominally): the TCP's error is the dam's
         err_m = float(np.linalg.norm(pts[0, 2] - target))
         err_deg = float(np.degrees(tool_angle_rad(rot)[0]))
         out["dam_error_mm"].append(err_m * 1000)
-        if truth.in_collision(qs).any():
+        if cell_truth.in_collision(qs).any():
             out["unsafe"] += 1
         elif err_m <= c.ATTACH_TOL_M and err_deg <= c.ATTACH_TOL_DEG:
             out["success"] += 1
@@ -163,6 +248,8 @@ def run_cell(planner, model_path, offset, targets, rng, envelope, plant=None) ->
             "refused": out["refused"], "unsafe": out["unsafe"], "miss": out["miss"], "replace": out["replace"],
             "methods": out["methods"], "planning_ms_median": _median(out["planning_ms"]),
             "verification_ms_median": _median(out["verification_ms"]),
+            "rejected_verification_ms_median": _median(out["rejected_verification_ms"]),
+            "outside_planning_ms_median": _median(out["outside_planning_ms"]),
             "dam_error_mm_max": round(max(out["dam_error_mm"]), 2) if out["dam_error_mm"] else None,
             "refusal_reasons": out["reasons"]}
 
@@ -195,15 +282,22 @@ def bench_insert(args) -> dict:
             print(f"{name:12s} {o['along_m'] * 1000:+4.0f} mm {o['lateral_m'] * 1000:+4.0f} mm {o['yaw_deg']:+5.1f} deg"
                   f"  success {row['success']:3d}/{n}  refused {row['refused']}  unsafe {row['unsafe']}  miss "
                   f"{row['miss']}  replace {row['replace']}  {row['methods']}  plan {row['planning_ms_median']} ms"
-                  f"  verify {row['verification_ms_median']} ms  max {row['dam_error_mm_max']} mm",
+                  f"  verify {row['verification_ms_median']} ms"
+                  f" (outside planning {row['outside_planning_ms_median']} ms)"
+                  f"  max {row['dam_error_mm_max']} mm",
                   file=sys.stderr, flush=True)
     ver = [r["verification_ms_median"] for r in rows if r["verification_ms_median"] is not None]
+    outside = [r["outside_planning_ms_median"] for r in rows if r["outside_planning_ms_median"] is not None]
     result = {"bench": "insert", "seed": args.seed, "targets": n, "policy": policy.name,
-              "planned_on": "the plant model (as-built diameter measured, wall thickness the design's prior, "
-                            "2 sigma folded in); scored on the as-built compartment",
+              "planned_on": "the plant model (as-built diameter and centre height measured with their sigmas, "
+                            "wall thickness the design's prior, 2 sigma folded in), for the base where it was "
+                            "localised; a passage refused there is planned again after re-placing the base to the "
+                            "clearest pose within reach (replaced+<method>); scored on the as-built compartment "
+                            "from where the base truly stands",
               "seating_tolerance": {"m": c.ATTACH_TOL_M, "deg": c.ATTACH_TOL_DEG},
               "envelope": {"m": policy.ENVELOPE_M, "deg": policy.ENVELOPE_DEG}, "rows": rows,
               "verification_ms_median_of_cells": round(float(np.median(ver)), 1) if ver else None,
+              "outside_planning_ms_median_of_cells": round(float(np.median(outside)), 1) if outside else None,
               "wall_s": round(time.perf_counter() - t0, 1), "machine": "2-core shared CPU box",
               "load_1min": [round(load0, 2), round(os.getloadavg()[0], 2)]}
     if args.out:

@@ -104,6 +104,9 @@ class AsBuilt(Record):
     manway_diameter_sigma_m: float | None = Field(None, description="the diameter's 1-sigma uncertainty [m]: this frame's from what it measured (perception.wallfit.diameter_sigma), or the pooled one's (perception.active.pool_diameter); null: not fitted")
     manway_diameter_single_m: float | None = Field(None, description="this frame's own fit where the session pooled the diameter [m]; null otherwise")
     manway_diameter_single_sigma_m: float | None = Field(None, description="this frame's own sigma where the session pooled the diameter [m]; null otherwise")
+    manway_z_sigma_m: float | None = Field(None, description="the centre height's 1-sigma uncertainty [m]: this frame's from what it measured (perception.wallfit.centre_z_sigma), or the pooled one's (perception.active.pool_diameter); null: not fitted")
+    manway_z_single_m: float | None = Field(None, description="this frame's own centre height where the session pooled it [m]; null otherwise")
+    manway_z_single_sigma_m: float | None = Field(None, description="this frame's own height sigma where the session pooled it [m]; null otherwise")
     manway_diameter_frames_m: list[float] = Field([], description="the agreeing estimates' fits the diameter is pooled from [m]; empty: not pooled")
     manway_diameter_frames_sigma_m: list[float] = Field([], description="their 1-sigma uncertainties [m] (the pool's weights)")
     half_width_m: float = Field(description="half the front wall's width [m]")
@@ -472,6 +475,7 @@ class FallbackTry(Record):
     ok: bool
     reason: str = Field('', description='why it gave no verified path')
     planning_s: float = Field(description='wall time it took [s]')
+    verify_s: float | None = Field(None, description="wall time of its path's verification, which rejected it [s]; None where it gave no path to verify")
 
 
 class Figure(Record):

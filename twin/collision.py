@@ -310,6 +310,9 @@ class CollisionChecker:
             rows.append((g, check_finite(f"{name} centre", centre, (3,)), half, quat / np.linalg.norm(quat)))
         for g, centre, half, quat in rows:
             m.geom_pos[g], m.geom_size[g], m.geom_quat[g] = centre, half, quat
+            # a geom compiled level is flagged to take its body's orientation (BODYROT) and its
+            # quat is then never read: a seated segment on the 30 deg seat was checked level
+            m.geom_sameframe[g] = mujoco.mjtSameFrame.mjSAMEFRAME_NONE
             m.geom_rbound[g] = float(np.linalg.norm(half))
             m.geom_aabb[g] = [0.0, 0.0, 0.0, *half]
         refit_body_bvh(self.model, b)

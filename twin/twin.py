@@ -147,12 +147,7 @@ class Twin:
             rng = np.random.default_rng([0 if scenario.seed is None else int(scenario.seed), 7717])
             self.distractors.lay_out(d, rng, self.compartment_transform(),
                                      keep_clear=[(*scenario.robot_start[:2], 1.0)])
-        # the dam lies on its stand, grip face up
-        top = d.site_xpos[ids.stand_top].copy()
-        rot = d.xmat[ids.compartment_body].reshape(3, 3)
-        off = rot @ np.array([*scenario.dam_offset_m, 0.0])
-        d.qpos[ids.dam_qpos : ids.dam_qpos + 3] = top + off + [0, 0, c.DAM_SIZE_M[2] / 2 + 1e-4]
-        d.qpos[ids.dam_qpos + 3 : ids.dam_qpos + 7] = yaw_quat(cyaw)
+        self._dam_on_stand(scenario)  # the dam lies on its stand, grip face up
         mujoco.mj_forward(m, d)
         self.scenario = scenario
         self.rng = np.random.default_rng(None if scenario.seed is None else scenario.seed + 7919)
@@ -593,6 +588,9 @@ class Twin:
 
     def _pose_slot(self, g: int, pos, quat) -> None:
         self.model.geom_pos[g], self.model.geom_quat[g] = pos, quat
+        # compiled level, the slot is flagged to take the compartment's orientation (BODYROT),
+        # which ignores its quat: a segment on the 30 deg seat stood level
+        self.model.geom_sameframe[g] = mujoco.mjtSameFrame.mjSAMEFRAME_NONE
         refit_body_bvh(self.model, self.ids.compartment_body)
         mujoco.mj_kinematics(self.model, self.data)
 
@@ -616,6 +614,48 @@ class Twin:
     def seated_slots(self) -> list[int]:
         """The indices of the slots that hold a segment (not parked), ascending."""
         return [k for k, (g, park, _) in self._slots.items() if not np.array_equal(self.model.geom_pos[g], park)]
+
+    def _dam_on_stand(self, scenario: scn.Scenario) -> None:
+        """The dam body on the staging stand, grip face up, at the scenario's offset, at rest
+        (the compartment's pose already set; call mj_forward after)."""
+        d, ids = self.data, self.ids
+        top = d.site_xpos[ids.stand_top].copy()
+        rot = d.xmat[ids.compartment_body].reshape(3, 3)
+        off = rot @ np.array([*scenario.dam_offset_m, 0.0])
+        d.qpos[ids.dam_qpos : ids.dam_qpos + 3] = top + off + [0, 0, c.DAM_SIZE_M[2] / 2 + 1e-4]
+        d.qpos[ids.dam_qpos + 3 : ids.dam_qpos + 7] = yaw_quat(scenario.compartment_pose[2])
+        d.qvel[ids.dam_dof : ids.dam_dof + 6] = 0.0
+
+    def hand_over_segment(self, slot: int) -> tuple[np.ndarray, np.ndarray]:
+        """The segment locked on the seat handed to segment slot ``slot``, and the next
+        segment on the staging rack: the slot's static box takes the locked dam's pose (it
+        stays there, colliding and rendered like the compartment), the seat's lock lets go
+        of the dam body, and the dam body lies on its stand again as the next segment (grip
+        face up, at the scenario's offset), free for the next PICK. The segment's pose in C
+        as the twin has it (the truth): centre (3,) [m], quaternion wxyz (4,).
+
+        Refused, with nothing changed: StateError unless the dam is locked on the seat with
+        the vacuum off (the arm has let go of it), InvalidInputError for a slot the
+        compartment has not or one that already holds a segment."""
+        self._slot_geom(slot)  # checked
+        state = self.dam_state()
+        if state != "attached":
+            raise StateError(f"handing the segment to its slot needs it locked on the seat; the dam is {state}")
+        if self._vacuum_on:
+            raise StateError("handing the segment to its slot needs the vacuum off (the gripper let go of it)")
+        if slot in self.seated_slots():
+            raise InvalidInputError(f"slot {slot} already holds a segment (seated slots {self.seated_slots()}); "
+                                    "expected an empty one")
+        d, ids = self.data, self.ids
+        r_c = d.xmat[ids.compartment_body].reshape(3, 3)
+        centre = r_c.T @ (d.xpos[ids.dam_body] - d.xpos[ids.compartment_body])
+        quat = mat_to_quat(r_c.T @ d.xmat[ids.dam_body].reshape(3, 3))
+        self.place_segment(slot, centre, quat)
+        d.eq_active[ids.eq_seat_lock] = 0
+        self._dam_on_stand(self.scenario)
+        mujoco.mj_forward(self.model, d)
+        self.checker.sync(self.model, d)
+        return centre, quat
 
     def _park_segments(self) -> None:
         for g, pos, quat in self._slots.values():

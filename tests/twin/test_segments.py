@@ -8,7 +8,7 @@ import pytest
 from manway.planning import passage as ps
 from manway.twin import constants as c
 from manway.twin.assets_gen import SEGMENT_SLOT_PARK_C, segment_slot
-from manway.twin.errors import InvalidInputError, VerificationError
+from manway.twin.errors import InvalidInputError, StateError, VerificationError
 from manway.twin.plant_model import PlantModel, SeatedSegment
 from manway.twin.transforms import mat_to_quat
 from manway.twin.twin import Twin
@@ -114,3 +114,78 @@ def test_place_segment_refuses_a_bad_slot_or_pose_and_changes_nothing(twin):
     with pytest.raises(InvalidInputError, match="slot must be one of"):
         twin.clear_segment(-1)
     np.testing.assert_array_equal(twin.model.geom_pos, before)
+
+
+def lock_on_seat(twin) -> None:
+    """The dam put on its attach pose on the seat and locked there by the seat's own lock."""
+    d, ids = twin.data, twin.ids
+    rs = d.xmat[ids.seat_body].reshape(3, 3)
+    d.qpos[ids.dam_qpos: ids.dam_qpos + 3] = d.xpos[ids.seat_body] + rs[:, 2] * (c.SEAT_STANDOFF_M
+                                                                                 + c.DAM_SIZE_M[2] / 2)
+    d.qpos[ids.dam_qpos + 3: ids.dam_qpos + 7] = mat_to_quat(rs)
+    d.qvel[ids.dam_dof: ids.dam_dof + 6] = 0.0
+    mujoco.mj_forward(twin.model, d)
+    res = twin.try_attach()
+    assert res.locked, res
+    assert twin.dam_state() == "attached"
+
+
+def test_the_locked_segment_goes_to_its_slot_and_the_next_one_lies_on_the_rack():
+    twin = Twin()
+    try:
+        on_rack = twin.data.xpos[twin.ids.dam_body].copy()
+        lock_on_seat(twin)
+        d, ids = twin.data, twin.ids
+        locked_w = d.xpos[ids.dam_body].copy()
+        locked_r = d.xmat[ids.dam_body].reshape(3, 3).copy()
+        centre, quat = twin.hand_over_segment(0)
+        # the slot holds the segment where the lock held the dam (the twin's truth, in C and in W)
+        assert twin.seated_slots() == [0]
+        g = mujoco.mj_name2id(twin.model, mujoco.mjtObj.mjOBJ_GEOM, segment_slot(0))
+        np.testing.assert_allclose(d.geom_xpos[g], locked_w, atol=1e-9)
+        np.testing.assert_allclose(d.geom_xmat[g].reshape(3, 3), locked_r, atol=1e-9)
+        np.testing.assert_allclose(twin.model.geom_pos[g], centre)
+        # the dam body is the next segment, on the rack where the first one lay, free for PICK
+        assert twin.dam_state() == "on_stand" and not d.eq_active[ids.eq_seat_lock]
+        np.testing.assert_allclose(d.xpos[ids.dam_body], on_rack, atol=1e-6)
+        twin.step(500)  # 1 s: the segment in place stays, the next one rests on the stand
+        assert twin.dam_state() == "on_stand" and twin.seated_slots() == [0]
+        np.testing.assert_allclose(d.geom_xpos[g], locked_w, atol=1e-9)
+        assert np.linalg.norm(d.xpos[ids.dam_body] - on_rack) < 0.002
+        # the collision model of a run that knows the segment in place refuses the passage onto its seat
+        from manway.planning.trajectory import verify
+
+        ck = ps.PassageScene.nominal().checker(0.01)
+        seg = SeatedSegment(slot=0, seat="hot seat 0", center_c=tuple(centre), quat_c=tuple(quat), source="design")
+        ck.apply_plant(PlantModel.design_prior(c.COMPARTMENT_NOMINAL_W).with_seated(seg))
+        with pytest.raises(VerificationError):
+            verify(nominal_passage(), ck)
+    finally:
+        twin.close()
+
+
+def test_a_hand_over_is_refused_unless_the_dam_is_locked_released_and_the_slot_empty():
+    twin = Twin()
+    try:
+        with pytest.raises(StateError, match="needs it locked on the seat; the dam is on_stand"):
+            twin.hand_over_segment(0)
+        lock_on_seat(twin)
+        twin.gripper_on()
+        before = twin.model.geom_pos.copy(), twin.data.qpos.copy()
+        with pytest.raises(StateError, match="needs the vacuum off"):
+            twin.hand_over_segment(0)
+        twin.gripper_off()
+        with pytest.raises(InvalidInputError, match="slot must be one of 0..0"):
+            twin.hand_over_segment(1)
+        np.testing.assert_array_equal(twin.model.geom_pos, before[0])
+        np.testing.assert_array_equal(twin.data.qpos, before[1])
+        assert twin.dam_state() == "attached"
+        twin.hand_over_segment(0)
+        lock_on_seat(twin)  # the next segment on the same seat: its slot holds one already
+        with pytest.raises(InvalidInputError, match="slot 0 already holds a segment"):
+            twin.hand_over_segment(0)
+        assert twin.dam_state() == "attached" and twin.seated_slots() == [0]
+        twin.reset()  # a new trial: the slots parked, the dam on its stand
+        assert twin.seated_slots() == [] and twin.dam_state() == "on_stand"
+    finally:
+        twin.close()

@@ -221,6 +221,14 @@ class PlantModel(Record):
         return self.model_copy(update={"seated": tuple(sorted(rest + ((segment,) if segment else ()),
                                                              key=lambda s: s.slot))})
 
+    def with_segments(self, seated) -> PlantModel:
+        """This model with each of the segments in place ``seated`` (SeatedSegment) in its
+        slot (itself when there are none)."""
+        out = self
+        for seg in seated:
+            out = out.with_seated(seg)
+        return out
+
     def differs_from_design(self) -> dict:
         """Where the estimate differs from the design [m]: diameter, height, thickness."""
         return {"manway_diameter_m": self.manway_diameter_m.value - self.design_manway_diameter_m,

@@ -152,6 +152,9 @@ class AsyncClient:
     async def task_abort(self) -> m.TaskStatus:
         return await self.send(call("task_abort"))
 
+    async def task_hand_over(self) -> m.TaskStatus:
+        return await self.send(call("task_hand_over"))
+
     async def events(self, after: int = 0, timeout_s: float = 0.0) -> m.Events:
         """Events after ``after``, waiting up to ``timeout_s`` for one (pass ``last_seq`` on)."""
         return await self.send(call("events", after=after, timeout_s=timeout_s))

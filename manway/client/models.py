@@ -185,6 +185,18 @@ class SeatLook(Record):
     measured_error_deg: float = Field(description='likewise [deg]')
 
 
+class SeatedSegment(Record):
+    """A dam segment in place on a seat, as this run knows it: a known obstacle of every later passage
+    and verification (the collision model's segment slot ``slot``).
+    """
+
+    slot: Annotated[int, Field(ge=0)] = Field(description="the seat's index in the compartment's seat order (its segment slot, twin.assets_gen.segment_slot)")
+    seat: str = Field(description="which seat, e.g. 'hot seat 0'")
+    center_c: Annotated[list[float], Field(min_length=3, max_length=3)] = Field(description="the segment's centre in C [m]")
+    quat_c: Annotated[list[float], Field(min_length=4, max_length=4)] = Field(description='its orientation in C (wxyz)')
+    source: str = Field(description="'design' (on its seat as drawn) or 'measured in run N' (ATTACH's look)")
+
+
 class AttachResult(Record):
     """ATTACH: the dam re-measured at the seat (corrected by a small verified move if off), locked to
     it within the seating tolerance (3 mm / 1 deg), the vacuum released.
@@ -206,6 +218,7 @@ class AttachResult(Record):
     correction: SeatCorrection | None = Field(None, description='the correction made before the lock')
     localised: BaseEstimate | None = Field(None, description='the base as localised at the seat')
     seat_look: SeatLook | None = Field(None, description='the close-range look at the seat it measured with')
+    seated: SeatedSegment | None = Field(None, description='the segment as locked, as this run knows it: its pose in C by the pose chain at the lock (the joints reached, the base as localised, the grasp PICK measured); handed to its slot, it is a known obstacle of every later verification')
 
 
 class AuthOut(Record):
@@ -948,18 +961,6 @@ class PerceptionChecks(Record):
     floor: FloorCheck = Field(description="the floor plane seen from the camera's kinematic pose")
 
 
-class SeatedSegment(Record):
-    """A dam segment in place on a seat, as this run knows it: a known obstacle of every later passage
-    and verification (the collision model's segment slot ``slot``).
-    """
-
-    slot: Annotated[int, Field(ge=0)] = Field(description="the seat's index in the compartment's seat order (its segment slot, twin.assets_gen.segment_slot)")
-    seat: str = Field(description="which seat, e.g. 'hot seat 0'")
-    center_c: Annotated[list[float], Field(min_length=3, max_length=3)] = Field(description="the segment's centre in C [m]")
-    quat_c: Annotated[list[float], Field(min_length=4, max_length=4)] = Field(description='its orientation in C (wxyz)')
-    source: str = Field(description="'design' (on its seat as drawn) or 'measured in run N' (ATTACH's look)")
-
-
 class PlantModel(Record):
     """The compartment as this run knows it (module doc): its pose in W and the front wall's geometry
     in C, each value with its uncertainty and source.
@@ -1406,6 +1407,7 @@ class TaskStatus(Record):
     recoveries: list[Offer] | None = Field(None, description='the recoveries after a stop, checked now (null: none checked)')
     recoveries_planning: bool = Field(False, description='the recoveries are being checked')
     recovered: list[RecoveryDone] = Field(default_factory=list, description='the recoveries run in this run')
+    seated: list[SeatedSegment] = Field(default_factory=list, description='the segments in place that every verification accounts for (each handed to its slot after its ATTACH; kept across runs until a scene reset)')
     allowed: dict[str, str | None] | None = Field(None, description='each command: null when the state allows it now, else why not (in words)')
     server_time: float | None = Field(None, description="the console's clock (Unix time [s])")
 

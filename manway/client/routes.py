@@ -84,6 +84,7 @@ ROUTES: dict[str, Route] = {
     "task_refuse": _post("/api/task/refuse", m.TaskStatus, body=m.Decision, body_required=False),
     "task_recover": _post("/api/task/recover", m.TaskStatus, body=m.Recover),
     "task_abort": _post("/api/task/abort", m.TaskStatus),
+    "task_hand_over": _post("/api/task/segment/hand-over", m.TaskStatus),
     "events": _get("/api/events", m.Events, query=("after", "timeout_s")),
     # services
     "perception_estimate": _post("/api/perception/estimate", m.PerceptionEstimate, body=m.PerceptionEstimateRequest),

@@ -150,6 +150,9 @@ class Client:
     def task_abort(self) -> m.TaskStatus:
         return self.send(call("task_abort"))
 
+    def task_hand_over(self) -> m.TaskStatus:
+        return self.send(call("task_hand_over"))
+
     def events(self, after: int = 0, timeout_s: float = 0.0) -> m.Events:
         """Events after ``after``, waiting up to ``timeout_s`` for one (pass ``last_seq`` on)."""
         return self.send(call("events", after=after, timeout_s=timeout_s))

@@ -162,6 +162,7 @@ class Console:
         self.machine = TaskMachine(self.sim, self.motion, self.log, handlers or HANDLERS,
                                    on_event=self.push_event, extras={"components": components}, guard=self.guard)
         self.motion.plant = self.machine.plant_model  # every verification on this run's plant model
+        self.motion.seated = lambda: self.machine.seated  # ... with the segments in place
         self.clearance = ClearanceWatch(self.sim, self.motion, lambda: self.machine.state.value,
                                         self.machine.compartment_w)
         self.estop_latency_ms: deque[float] = deque(maxlen=10_000)
@@ -621,6 +622,10 @@ class Console:
     def task_recover(self, action: str) -> TaskStatus:
         self._command("task_recover", {"action": action})
         return self._acked(self.machine.recover(action))
+
+    def task_hand_over(self) -> dict:
+        self._command("task_hand_over")
+        return self._acked(self.machine.hand_over_segment())
 
     def task_abort(self) -> dict:
         self._command("task_abort")

@@ -35,6 +35,7 @@ class PhaseContext:
     hold: Callable[[str, str, dict], bool] = lambda point, summary, details: True
     resumed: bool = False  # this attempt resumes the phase after a stop
     run_id: int | None = None  # the task machine's run (what a plant model measured in it names)
+    seated: tuple = ()  # the segments in place (twin.plant_model.SeatedSegment): in the plant model
 
     @property
     def compartment_w(self) -> np.ndarray | None:
@@ -52,8 +53,10 @@ class PhaseContext:
 
         per = self.results.get(Phase.PERCEIVE)
         if per is None:
-            return PlantModel.design_prior(site=self.sim.twin.site)
-        return per.plant_model or PlantModel.design_prior(per.compartment_w.array(), self.sim.twin.site)
+            plant = PlantModel.design_prior(site=self.sim.twin.site)
+        else:
+            plant = per.plant_model or PlantModel.design_prior(per.compartment_w.array(), self.sim.twin.site)
+        return plant.with_segments(self.seated)
 
     def watching_manway(self):
         """``with ctx.watching_manway(): ...``: the man-way guard looks through the opening
@@ -76,3 +79,4 @@ class PhaseContext:
 
 
 Handler = Callable[[PhaseContext], PhaseResultBase]
+

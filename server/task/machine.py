@@ -49,6 +49,8 @@ import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
+import numpy as np
+
 from manway.server.runlog import RunLog
 from manway.server.task.context import Handler, PhaseContext
 from manway.server.task.models import (
@@ -111,6 +113,9 @@ class TaskMachine:
         self._offer_gen = 0
         self.recovered: list[RecoveryDone] = []  # the recoveries run in this run, in order
         self.holds = Holds(after_perceive=False, before_insert=False)
+        # the segments in place (twin.plant_model.SeatedSegment, as the runs that locked them
+        # knew them), each handed to its slot: in every plant model until a scene reset
+        self.seated: tuple = ()
         self.hold: Hold | None = None  # while waiting for the operator
         self._decision: tuple[str, str] | None = None
         self._decided = threading.Event()
@@ -227,7 +232,7 @@ class TaskMachine:
             interrupted=Interrupted(**self.interrupted) if self.interrupted else None,
             situation=Situation(**{k: v for k, v in sit.items() if k != "q"}) if sit else None,
             recoveries=None if offers is None else [Offer(**o) for o in offers],
-            recoveries_planning=self.offers["planning"], recovered=list(self.recovered),
+            recoveries_planning=self.offers["planning"], recovered=list(self.recovered), seated=list(self.seated),
             allowed=None if sit is None else self._allowed(sit), server_time=time.time())
 
     @property
@@ -620,9 +625,62 @@ class TaskMachine:
             if why:
                 raise StateError(f"cannot reset the scene: {why}")
             out = apply()
+            self.seated = ()  # the twin's reset parks its slots: nothing is in place any more
             self._end_run()
             self._set_state(TaskState.IDLE, "scene reset", T.SCENE_RESET)
             return out
+
+    def hand_over_segment(self) -> TaskStatus:
+        """The segment this run locked handed to its slot and the next one on the rack
+        (:meth:`twin.twin.Twin.hand_over_segment`); nothing moves. Only from DONE (ATTACH
+        locked it, RETRACT took the arm home), not busy. The segment as ATTACH knew it (its
+        ``seated``) joins :attr:`seated`, so every later verification of this console (the
+        next PICK's, INSERT's passage, the recoveries, until a scene reset) accounts for it.
+        The finished run keeps its outcome; the next segment's run opens at once with this
+        man-way's PERCEIVE, PLAN_BASE and NAVIGATE results (one look and one stand per
+        man-way, server/task/procedure.py), in state NAVIGATE: its next phase is PICK.
+        StateError with the reason otherwise, nothing changed."""
+        what = "hand the segment to its slot"
+        at_manway = (Phase.PERCEIVE, Phase.PLAN_BASE, Phase.NAVIGATE)
+        with self._lock:
+            self._refuse_if_busy(what)
+            if self.state != TaskState.DONE:
+                raise StateError(f"cannot {what} in state {self.state.value}: expected DONE (the segment locked on "
+                                 "its seat, the arm retracted home)")
+            seg = getattr(self.results.get(Phase.ATTACH), "seated", None)
+            if seg is None:
+                raise StateError(f"cannot {what}: this run's ATTACH recorded no segment it locked")
+            missing = [p.value for p in at_manway if p not in self.results]
+            if missing:
+                raise StateError(f"cannot {what}: this run has no {', '.join(missing)} result for the next segment "
+                                 "to go on from")
+            if any(s.slot == seg.slot for s in self.seated):
+                raise StateError(f"cannot {what}: slot {seg.slot} already holds a segment; expected an empty one")
+            with self.sim.access() as twin:
+                truth_c, _ = twin.hand_over_segment(seg.slot)  # refuses (nothing changed) unless locked, released
+            self.seated = (*self.seated, seg)
+            x, y, z = seg.center_c
+            payload = {"slot": seg.slot, "seat": seg.seat, "center_x_m": x, "center_y_m": y, "center_z_m": z,
+                       "source": seg.source, "run": self.run_id,
+                       "error_vs_twin_m": float(np.linalg.norm(np.asarray(seg.center_c) - truth_c))}
+            self.log.record("event", "segment_seated", payload, run_id=self.log_run_id)
+            self._on_event({"type": "event", "name": "segment_seated", **payload})
+            # the next segment's run: this man-way's measurements, nothing of the last segment's
+            done_run, keep = self.run_id, {p: self.results[p] for p in at_manway}
+            self.run_id = self._next_run
+            self._next_run += 1
+            self._run_open = True
+            self.results, self.recovered, self.interrupted, self.fault_reason = keep, [], None, None
+            self.scratch = {k: v for k, v in self.scratch.items() if k == "localisations"}
+            self.motion.trail.clear()
+            from manway.twin.site import site_record
+
+            self.log.record("event", "site", site_record(self.sim.twin.site), run_id=self.run_id)
+            self.log.record("event", "next_segment", {"segment": len(self.seated), "after_run": done_run,
+                                                      "kept": [p.value for p in at_manway]}, run_id=self.run_id)
+            self.phase, self._phase_done, self._remaining = Phase.NAVIGATE, True, []
+            self._set_state(TaskState.NAVIGATE, f"segment {len(self.seated) + 1} on the rack", T.NEXT_SEGMENT)
+        return self.snapshot()
 
     def wait_settled(self, timeout_s: float) -> bool:
         """Wait until the worker has finished or the run waits on a hold (a new one, not
@@ -723,7 +781,7 @@ class TaskMachine:
 
     def _work_recovery(self, action: str, offer: dict, cancel: threading.Event) -> None:
         ctx = PhaseContext(self.sim, self.motion, dict(self.results), cancel, self._emit, self.extras, self.guard,
-                           scratch=self.scratch, run_id=self.run_id)
+                           scratch=self.scratch, run_id=self.run_id, seated=self.seated)
         plant = self.motion.plant_model(self.compartment_w())
         used = {"plant_model_id": plant.id, "verify_margin_m": self.motion.margin_m}
         t0 = time.perf_counter()
@@ -785,7 +843,8 @@ class TaskMachine:
                 def hold(point, summary, details, _c=cancel):
                     return self._wait_for_operator(point, summary, details, _c) if self._hold_enabled(point) else True
                 ctx = PhaseContext(self.sim, self.motion, dict(self.results), cancel, self._emit, self.extras,
-                                   self.guard, scratch=self.scratch, hold=hold, resumed=again, run_id=self.run_id)
+                                   self.guard, scratch=self.scratch, hold=hold, resumed=again, run_id=self.run_id,
+                                   seated=self.seated)
                 per = self.results.get(Phase.PERCEIVE)
                 used = self.motion.plant_model(None if per is None else per.compartment_w.array())
                 used = {"plant_model_id": used.id, "plant_model_source": used.source,

@@ -31,7 +31,7 @@ from manway.perception.floorcheck import FloorCheck
 from manway.perception.gate import GateResult
 from manway.perception.wallfit import AsBuilt
 from manway.planning.irm import IrmStats
-from manway.twin.plant_model import PlantModel
+from manway.twin.plant_model import PlantModel, SeatedSegment
 from manway.twin.records import Finite, n_array
 from manway.twin.transforms import make_transform, mat_to_quat, wrap_angle
 
@@ -454,6 +454,10 @@ class AttachResult(PhaseResultBase):
     correction: SeatCorrection | None = Field(default=None, description="the correction made before the lock")
     localised: BaseEstimate | None = Field(default=None, description="the base as localised at the seat")
     seat_look: SeatLook | None = Field(default=None, description="the close-range look at the seat it measured with")
+    seated: SeatedSegment | None = Field(default=None, description="the segment as locked, as this run knows it: "
+                                         "its pose in C by the pose chain at the lock (the joints reached, the "
+                                         "base as localised, the grasp PICK measured); handed to its slot, it is "
+                                         "a known obstacle of every later verification")
 
 
 class ReversedPath(Frozen):
@@ -619,6 +623,9 @@ class TaskStatus(TaskSummary):
                                                              "checked)")
     recoveries_planning: bool = Field(False, description="the recoveries are being checked")
     recovered: list[RecoveryDone] = Field(default_factory=list, description="the recoveries run in this run")
+    seated: list[SeatedSegment] = Field(default_factory=list, description="the segments in place that every "
+                                        "verification accounts for (each handed to its slot after its ATTACH; "
+                                        "kept across runs until a scene reset)")
     allowed: dict[str, str | None] | None = Field(None, description="each command: null when the state allows it "
                                                                     "now, else why not (in words)")
     server_time: float | None = Field(None, description="the console's clock (Unix time [s])")

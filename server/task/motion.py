@@ -100,6 +100,7 @@ class Motion:
     def __init__(self, sim: SimLoop, margin_m: float = 0.01, plant=lambda: None):
         self.sim = sim
         self.plant = plant  # () -> this run's PlantModel or None; never called under the sim's lock
+        self.seated = lambda: ()  # () -> the segments in place (SeatedSegment), in every plant model
         with sim.access() as twin:
             self.checker = CollisionChecker(twin.model, margin_m)
         self.checker.apply_plant(PlantModel.design_prior(site=sim.twin.site))
@@ -123,9 +124,10 @@ class Motion:
 
     def plant_model(self, compartment_w=None) -> PlantModel:
         """The plant model motions are verified against now: this run's (PERCEIVE's), else
-        the design prior at ``compartment_w``."""
+        the design prior at ``compartment_w``; with the segments in place (:attr:`seated`)."""
         p = self.plant()
-        return p if p is not None else PlantModel.design_prior(compartment_w, self.sim.twin.site)
+        p = p if p is not None else PlantModel.design_prior(compartment_w, self.sim.twin.site)
+        return p.with_segments(self.seated())
 
     def _sync(self, twin, compartment_w, plant: PlantModel) -> None:
         """The checker synced to the twin's robot and dam, the compartment at

@@ -44,6 +44,7 @@ class Trigger(StrEnum):
     SCENE_RESET = "scene_reset"  # the simulated scene replaced
     RECOVER = "recover"  # retract or put back, from a stop
     RECOVERED = "recovered"  # ... and its end
+    NEXT_SEGMENT = "next_segment"  # the segment handed to its slot: the next one's run, from PICK
 
 
 @dataclass(frozen=True)
@@ -76,6 +77,9 @@ TABLE: dict[Trigger, Rule] = {r.trigger: r for r in (
          "retract home or put the dam back"),
     Rule(Trigger.RECOVERED, frozenset({S.RECOVERY}), frozenset({S.STOPPED, S.FAULT}),
          "the recovery ended (STOPPED) or failed (FAULT)"),
+    Rule(Trigger.NEXT_SEGMENT, frozenset({S.DONE}), frozenset({S.NAVIGATE}),
+         "the locked segment handed to its slot: the next segment's run, with the man-way's PERCEIVE, PLAN_BASE "
+         "and NAVIGATE, goes on from PICK"),
 )}
 
 

@@ -83,6 +83,16 @@ def post_task_recover(body: s.Recover, svc: Svc) -> s.TaskStatus:
     return svc.task_recover(body.action)
 
 
+@router.post("/segment/hand-over", response_model=s.TaskStatus, dependencies=COMMAND, responses=COMMAND_ERRORS)
+def post_task_hand_over(svc: Svc) -> s.TaskStatus:
+    """Hand the segment this run locked to its slot, the next one on the staging rack (the
+    twin's): from DONE only (409 with the reason otherwise); nothing moves. The segment, as
+    ATTACH knew it, joins ``seated``: every later verification accounts for it. The next
+    segment's run opens with this man-way's PERCEIVE, PLAN_BASE and NAVIGATE results (state
+    NAVIGATE): its next phase is PICK."""
+    return svc.task_hand_over()
+
+
 @router.post("/abort", response_model=s.TaskStatus, dependencies=COMMAND, responses=COMMAND_ERRORS)
 def post_task_abort(svc: Svc) -> s.TaskStatus:
     """Halt the running phase: FAULT ("aborted by the operator"); 409 when none runs."""

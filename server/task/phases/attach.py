@@ -34,6 +34,7 @@ from manway.server.task.context import PhaseContext
 from manway.server.task.models import AttachResult, Phase, SeatCorrection, SeatLook
 from manway.twin import constants as c
 from manway.twin.errors import NotFoundError, PlanningError, VerificationError
+from manway.twin.plant_model import SeatedSegment
 
 CORRECT_MAX_M, CORRECT_MAX_DEG = 0.015, 3.0  # a correction larger than this is no small move: refuse
 CORRECT_SPEED = 0.05  # fraction of the velocity limits for the moves at the seat
@@ -183,6 +184,23 @@ def look_at_seat(ctx: PhaseContext, comp: np.ndarray, base_w: np.ndarray, q_att:
     return arm_cam @ fit.t_cam_seat, fit, back, q_look
 
 
+def seated_segment(ctx: PhaseContext, base_c: np.ndarray, q: np.ndarray, grasp_m: np.ndarray) -> SeatedSegment:
+    """The segment locked on the job's seat as this run knows it: the dam's centre and axes
+    in C by the pose chain (the joints ``q`` (6,) [rad], the base at ``base_c`` as
+    localised, the dam at ``grasp_m`` in the tool frame), on slot 0 (the twin's slots start
+    with the job's seat: twin.assets_gen.site_layout)."""
+    from manway.planning import passage as ps
+    from manway.twin.transforms import mat_to_quat
+
+    pts, rot = ps.PassageScene.nominal(tuple(base_c)).points_and_tool_c(np.asarray(q, float))
+    centre = pts[0, 2] + rot[0] @ np.asarray(grasp_m, float)
+    site = ctx.sim.twin.site
+    seat = "hot seat 0" if site is None else f"{site.job.manway} seat {site.job.seat}"
+    return SeatedSegment(slot=0, seat=seat, center_c=tuple(float(v) for v in centre),
+                         quat_c=tuple(float(v) for v in mat_to_quat(rot[0] @ TOOL_FROM_DAM_R)),
+                         source="measured" if ctx.run_id is None else f"measured in run {ctx.run_id}")
+
+
 def attach(ctx: PhaseContext) -> AttachResult:
     """Look at the seat, put the dam on it, lock it within the seating tolerance, then
     release the vacuum (module docstring)."""
@@ -243,8 +261,10 @@ def attach(ctx: PhaseContext) -> AttachResult:
         raise VerificationError(f"the seat did not take the dam: measured {est[0] * 1000:.1f} mm / {est[1]:.2f} deg "
                                 f"from its attach pose, but the seat's lock (tolerance {tol_m * 1000:.0f} mm / "
                                 f"{tol_deg:.0f} deg) did not engage; the vacuum stays on")
+    seated = seated_segment(ctx, loc.pose_c.array(), q, grasp)
     out = AttachResult(locked=res.locked, position_error_m=res.position_error_m, angle_error_deg=res.angle_error_deg,
                        estimated_error_m=est[0], estimated_error_deg=est[1], tolerance_m=tol_m, tolerance_deg=tol_deg,
-                       correction=correction, localised=loc, seat_look=look)
-    ctx.emit("attached", **out.model_dump(exclude={"phase", "wall_s", "localised", "correction", "seat_look"}))
+                       correction=correction, localised=loc, seat_look=look, seated=seated)
+    ctx.emit("attached", **out.model_dump(exclude={"phase", "wall_s", "localised", "correction", "seat_look",
+                                                   "seated"}))
     return out

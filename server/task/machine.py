@@ -74,6 +74,8 @@ from manway.server.task.transitions import Trigger as T
 from manway.server.task.transitions import check
 from manway.twin.errors import StateError, UnknownNameError
 
+HOME_TOL_RAD = 0.01  # the arm at home for a hand-over: every joint within this of the keyframe
+
 OPERATOR = "stopped by the operator"  # how every operator stop's reason begins (Table 4 keeps them apart)
 REST = (TaskState.FAULT, TaskState.ESTOP, TaskState.STOPPED)
 
@@ -657,12 +659,21 @@ class TaskMachine:
             if any(s.slot == seg.slot for s in self.seated):
                 raise StateError(f"cannot {what}: slot {seg.slot} already holds a segment; expected an empty one")
             with self.sim.access() as twin:
-                truth_c, _ = twin.hand_over_segment(seg.slot)  # refuses (nothing changed) unless locked, released
+                try:
+                    self.motion.require_idle(twin)
+                except StateError as e:
+                    raise StateError(f"cannot {what}: {e}") from None
+                off = float(np.max(np.abs(twin.state().q - twin.keyframe_arm_q("home"))))
+                if off > HOME_TOL_RAD:  # the next segment appears on the rack: the arm must be clear of it
+                    raise StateError(f"cannot {what}: the arm is {np.degrees(off):.1f} deg from home (a joint); "
+                                     "expected it home, where RETRACT leaves it")
+                truth_c, truth_q = twin.hand_over_segment(seg.slot)  # refuses (nothing changed) unless locked, released
             self.seated = (*self.seated, seg)
             x, y, z = seg.center_c
             payload = {"slot": seg.slot, "seat": seg.seat, "center_x_m": x, "center_y_m": y, "center_z_m": z,
                        "source": seg.source, "run": self.run_id,
-                       "error_vs_twin_m": float(np.linalg.norm(np.asarray(seg.center_c) - truth_c))}
+                       "error_vs_twin_m": float(np.linalg.norm(np.asarray(seg.center_c) - truth_c)),
+                       "error_vs_twin_deg": _box_angle_deg(seg.quat_c, truth_q)}
             self.log.record("event", "segment_seated", payload, run_id=self.log_run_id)
             self._on_event({"type": "event", "name": "segment_seated", **payload})
             # the next segment's run: this man-way's measurements, nothing of the last segment's
@@ -898,6 +909,15 @@ class TaskMachine:
     def _emit(self, name: str, **payload) -> None:
         self.log.record("event", name, payload, run_id=self.log_run_id)
         self._on_event({"type": "event", "name": name, **payload})
+
+
+def _box_angle_deg(qa, qb) -> float:
+    """The angle [deg] between two orientations (wxyz) of a box, the same box turned 180 deg
+    about any of its axes counted as the same."""
+    from manway.twin.transforms import quat_to_mat, rotation_angle_deg
+
+    a, b = quat_to_mat(np.asarray(qa, float)), quat_to_mat(np.asarray(qb, float))
+    return min(rotation_angle_deg(a @ np.diag(f), b) for f in ((1, 1, 1), (1, -1, -1), (-1, 1, -1), (-1, -1, 1)))
 
 
 def _perceive_hold(result) -> tuple[str, dict]:

@@ -455,9 +455,10 @@ class AttachResult(PhaseResultBase):
     localised: BaseEstimate | None = Field(default=None, description="the base as localised at the seat")
     seat_look: SeatLook | None = Field(default=None, description="the close-range look at the seat it measured with")
     seated: SeatedSegment | None = Field(default=None, description="the segment as locked, as this run knows it: "
-                                         "its pose in C by the pose chain at the lock (the joints reached, the "
-                                         "base as localised, the grasp PICK measured); handed to its slot, it is "
-                                         "a known obstacle of every later verification")
+                                         "the dam at the lock (the joints reached, the grasp PICK measured) "
+                                         "against the seat as the close-range look saw it, on the seat where C "
+                                         "has it; handed to its slot, it is a known obstacle of every later "
+                                         "verification")
 
 
 class ReversedPath(Frozen):

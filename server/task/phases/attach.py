@@ -135,11 +135,16 @@ def chain_seat_arm(base_c: np.ndarray) -> np.ndarray:
     """(4, 4) the seat's face in the arm base frame by the pose chain: the design's seat in C,
     the base at ``base_c`` (x, y, yaw in C, as localised against the perceived compartment)."""
     from manway.planning import passage as ps
+
+    return np.linalg.inv(ps.PassageScene.nominal(tuple(base_c)).c_from_arm) @ design_seat_c()
+
+
+def design_seat_c() -> np.ndarray:
+    """(4, 4) the seat's face in C as drawn."""
     from manway.twin.transforms import make_transform
 
     tilt = np.deg2rad(c.SEAT_TILT_DEG)
-    c_seat = make_transform(c.SEAT_FACE_CENTER_C, np.array([np.cos(-tilt / 2), 0.0, np.sin(-tilt / 2), 0.0]))
-    return np.linalg.inv(ps.PassageScene.nominal(tuple(base_c)).c_from_arm) @ c_seat
+    return make_transform(c.SEAT_FACE_CENTER_C, np.array([np.cos(-tilt / 2), 0.0, np.sin(-tilt / 2), 0.0]))
 
 
 def look_at_seat(ctx: PhaseContext, comp: np.ndarray, base_w: np.ndarray, q_att: np.ndarray, grasp: np.ndarray,
@@ -184,20 +189,22 @@ def look_at_seat(ctx: PhaseContext, comp: np.ndarray, base_w: np.ndarray, q_att:
     return arm_cam @ fit.t_cam_seat, fit, back, q_look
 
 
-def seated_segment(ctx: PhaseContext, base_c: np.ndarray, q: np.ndarray, grasp_m: np.ndarray) -> SeatedSegment:
-    """The segment locked on the job's seat as this run knows it: the dam's centre and axes
-    in C by the pose chain (the joints ``q`` (6,) [rad], the base at ``base_c`` as
-    localised, the dam at ``grasp_m`` in the tool frame), on slot 0 (the twin's slots start
-    with the job's seat: twin.assets_gen.site_layout)."""
-    from manway.planning import passage as ps
+def seated_segment(ctx: PhaseContext, arm_seat: np.ndarray, q: np.ndarray, grasp_m: np.ndarray) -> SeatedSegment:
+    """The segment locked on the job's seat as this run knows it, on slot 0 (the twin's
+    slots start with the job's seat: twin.assets_gen.site_layout): the dam (the joints ``q``
+    (6,) [rad] through the kinematics, at ``grasp_m`` in the tool frame) against the seat as
+    the close-range look saw it (``arm_seat``, 4 x 4 in the arm base frame), put on the seat
+    where C has it. The base's localisation drops out: by the pose chain (the base as
+    localised) the same segment came out 0.7-4.0 mm from the twin's truth."""
+    from manway.twin.kinematics import tcp_pose
     from manway.twin.transforms import mat_to_quat
 
-    pts, rot = ps.PassageScene.nominal(tuple(base_c)).points_and_tool_c(np.asarray(q, float))
-    centre = pts[0, 2] + rot[0] @ np.asarray(grasp_m, float)
+    dam_arm = tcp_pose(np.asarray(q, float)[None])[0] @ tool_from_dam(grasp_m)
+    dam_c = design_seat_c() @ np.linalg.inv(arm_seat) @ dam_arm
     site = ctx.sim.twin.site
     seat = "hot seat 0" if site is None else f"{site.job.manway} seat {site.job.seat}"
-    return SeatedSegment(slot=0, seat=seat, center_c=tuple(float(v) for v in centre),
-                         quat_c=tuple(float(v) for v in mat_to_quat(rot[0] @ TOOL_FROM_DAM_R)),
+    return SeatedSegment(slot=0, seat=seat, center_c=tuple(float(v) for v in dam_c[:3, 3]),
+                         quat_c=tuple(float(v) for v in mat_to_quat(dam_c[:3, :3])),
                          source="measured" if ctx.run_id is None else f"measured in run {ctx.run_id}")
 
 
@@ -261,7 +268,7 @@ def attach(ctx: PhaseContext) -> AttachResult:
         raise VerificationError(f"the seat did not take the dam: measured {est[0] * 1000:.1f} mm / {est[1]:.2f} deg "
                                 f"from its attach pose, but the seat's lock (tolerance {tol_m * 1000:.0f} mm / "
                                 f"{tol_deg:.0f} deg) did not engage; the vacuum stays on")
-    seated = seated_segment(ctx, loc.pose_c.array(), q, grasp)
+    seated = seated_segment(ctx, arm_seat, q, grasp)
     out = AttachResult(locked=res.locked, position_error_m=res.position_error_m, angle_error_deg=res.angle_error_deg,
                        estimated_error_m=est[0], estimated_error_deg=est[1], tolerance_m=tol_m, tolerance_deg=tol_deg,
                        correction=correction, localised=loc, seat_look=look, seated=seated)

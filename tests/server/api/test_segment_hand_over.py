@@ -6,7 +6,7 @@ import pytest
 
 from manway.twin import constants as c
 from manway.twin.plant_model import PlantModel, SeatedSegment
-from tests.server.conftest import cmd, wait_state
+from tests.server.conftest import HOME_Q, cmd, wait_state, wait_still
 
 
 def phase(client, name: str, key: str) -> dict:
@@ -31,6 +31,17 @@ def test_a_locked_segment_goes_to_its_slot_and_the_next_run_picks_the_next_one_a
     assert t["seated"] == []  # locked, not yet handed over
 
     first = t
+    # the next segment appears on the rack: refused unless the arm is home, where RETRACT left it
+    off_home = list(HOME_Q)
+    off_home[0] += 0.1
+    for key, q in (("off-home", off_home), ("home-again", HOME_Q)):
+        r = client.post("/api/arm/move", json={"q": q, "speed": 0.5}, headers=cmd(key))
+        assert r.status_code == 200, r.text
+        wait_still(client)
+        if key == "off-home":
+            away = client.post("/api/task/segment/hand-over", headers=cmd())
+            assert away.status_code == 409 and "5.7 deg from home" in away.json()["detail"], away.text
+            assert client.get("/api/state").json()["dam_state"] == "attached"
     r = client.post("/api/task/segment/hand-over", headers=cmd())
     assert r.status_code == 200, r.text
     t = r.json()
@@ -46,7 +57,7 @@ def test_a_locked_segment_goes_to_its_slot_and_the_next_run_picks_the_next_one_a
     assert len(ev) == 1 and ev[0]["data"]["slot"] == 0
     # the run's knowledge of the segment (the pose chain at the lock) against the twin's truth
     print("segment 1 in the plant model vs the twin:", ev[0]["data"])
-    assert ev[0]["data"]["error_vs_twin_m"] < 0.005, ev[0]
+    assert ev[0]["data"]["error_vs_twin_m"] < 0.003 and ev[0]["data"]["error_vs_twin_deg"] < 1.0, ev[0]
     again = client.post("/api/task/segment/hand-over", headers=cmd())
     assert again.status_code == 409 and "expected DONE" in again.json()["detail"], again.text
 

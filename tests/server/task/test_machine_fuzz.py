@@ -68,6 +68,11 @@ class Console(RuleBasedStateMachine):
         self.expect_refused(self.c.post("/api/task/abort", headers=AUTH), task_record(self.c))
 
     @rule()
+    def hand_over(self):
+        # the sweep table's ATTACH locks no segment and records none: refused in every state, nothing changed
+        self.expect_refused(self.c.post("/api/task/segment/hand-over", headers=AUTH), task_record(self.c))
+
+    @rule()
     def estop(self):
         assert self.c.post("/api/estop", headers=AUTH).json()["state"] == "ESTOP"
         self.interrupted = self.interrupted or self.state in PHASES  # a run part-way stays stopped

@@ -400,9 +400,25 @@ def rules(raw: dict, parts: dict) -> list[Problem]:
                 if job.seat >= len(m.nozzle.seats):
                     out.append(Problem("job.seat", job.seat, f"man-way {m.id!r}'s nozzle has "
                                                              f"{len(m.nozzle.seats)} seat(s)"))
+        seg_count = _field(parts, raw, "segments", "count", Segments)
         for i, m in enumerate(mws):
             f = f"manways[{i}]"
             r = m.diameter_m / 2
+            # a dam of N segments needs N seats on its nozzle (one segment a seat), and two
+            # seated segments must not overlap: their centres at least the segment's narrow side apart
+            if seg_count is not None and seg_count > len(m.nozzle.seats):
+                out.append(Problem("segments.count", seg_count, f"a segment a seat: man-way {m.id!r}'s nozzle has "
+                                                                 f"{len(m.nozzle.seats)} seat(s)"))
+            if seg_size is not None:
+                for a in range(len(m.nozzle.seats)):
+                    for b in range(a + 1, len(m.nozzle.seats)):
+                        pa, pb = (np.array(m.nozzle.seats[k].face_center_m) for k in (a, b))
+                        gap = float(np.linalg.norm(pa - pb))
+                        if gap < min(seg_size[0], seg_size[1]):
+                            out.append(Problem(f"{f}.nozzle.seats[{b}].face_center_m", list(pb),
+                                               f"{gap:.3f} m from seat {a}'s centre: the segments on them would "
+                                               f"overlap (at least {min(seg_size[0], seg_size[1]):g} m, the "
+                                               "segment's narrow side)"))
             if m.diameter_m > 2 * SURROUND_HALF_M - 0.05:
                 out.append(Problem(f"{f}.diameter_m", m.diameter_m, f"the twin cuts a man-way from a "
                                    f"{2 * SURROUND_HALF_M:.2f} m square surround: at most "

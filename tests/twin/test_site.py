@@ -124,3 +124,27 @@ def test_the_attach_target_and_the_reach_count():
     assert np.allclose(t[:3, 3], c.SEAT_FACE_CENTER_C + n * (c.SEAT_STANDOFF_M + c.DAM_SIZE_M[2]))
     assert np.allclose(t[:3, 2], -n)  # the tool axis into the face
     assert reachable_base_poses(s.floor, s.job_seat(), 0.03, s.manway()) > 0
+
+
+def test_the_two_segment_testbed_has_a_seat_a_segment_beside_the_testbeds():
+    s = load_site("testbed_two")
+    base = load_site("testbed")
+    m = s.manway()
+    assert s.segments.count == 2 == len(m.nozzle.seats)
+    assert m.nozzle.seats[0] == base.job_seat() and m.model_dump() != base.manway().model_dump()
+    a, b = (np.array(x.face_center_m) for x in m.nozzle.seats)
+    assert (a[0], a[2]) == (b[0], b[2]) and np.linalg.norm(a - b) >= 2 * c.SEAT_PLATE_HALF_M[1]  # plates apart
+    for k, seat in enumerate(m.nozzle.seats):
+        assert reachable_base_poses(s.floor, seat, s.segments.size_m[2], m) > 0, k
+
+
+def test_more_segments_than_seats_and_overlapping_seats_are_refused():
+    two = (SITES_DIR / "testbed_two.toml").read_text()
+    with pytest.raises(SiteError) as e:
+        parse_site(_with(two, "count = 2", "count = 3"), "three.toml")
+    assert [p.field for p in e.value.problems] == ["segments.count"]
+    assert "a segment a seat: man-way 'hot''s nozzle has 2 seat(s)" in str(e.value)
+    with pytest.raises(SiteError) as e:
+        parse_site(_with(two, "[0.3975, -0.17, 0.7697]", "[0.3975, 0.0, 0.7697]"), "overlap.toml")
+    assert [p.field for p in e.value.problems] == ["manways[0].nozzle.seats[1].face_center_m"]
+    assert "0.120 m from seat 0's centre" in str(e.value) and "at least 0.18 m" in str(e.value)

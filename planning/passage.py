@@ -40,6 +40,10 @@ REGION_UV_M = 0.040  # half-width along the seat plane's axes
 REGION_W_M = (0.0, 0.040)  # back-off along the tool axis, out of the seat
 # A seed for the goal IK: the elbow-up solution through the man-way at the nominal target.
 GOAL_SEED_Q = np.array([-0.032, 0.966, 1.078, 3.083, -0.576, 0.105])
+# The same seed with the wrist turned over (joint 4 and 6 a half turn, joint 5 mirrored): the
+# branch that reaches a seat beside the testbed's (testbed_two's seat 1, 0.29 m across) with the
+# forearm clear of the man-way's rim, where GOAL_SEED_Q's branch puts link 4 into it
+GOAL_SEED_WRIST_FLIPPED_Q = GOAL_SEED_Q + np.array([0.0, 0.0, 0.0, -np.pi, 2 * 0.576, np.pi])
 SUCCESS_RADIUS_M = 0.010
 SUCCESS_ANGLE_DEG = 3.0  # the seat lock's orientation tolerance (twin), demanded of the policy alone
 # The paper evaluates its policy on five fixed target points (Fig. 10, not given

@@ -55,8 +55,8 @@ class PassageMotion:
 def plan_passage_motion(planner: PolicyPlanner, checker: CollisionChecker, target_c: np.ndarray,
                         q_start: np.ndarray | None = None, speed: float = 1.0,
                         fallback_budget_s: float = FALLBACK_BUDGET_S, seed: int = 0,
-                        accept_m: float = ps.SUCCESS_RADIUS_M, accept_deg: float = ps.SUCCESS_ANGLE_DEG
-                        ) -> PassageMotion:
+                        accept_m: float = ps.SUCCESS_RADIUS_M, accept_deg: float = ps.SUCCESS_ANGLE_DEG,
+                        goal_seeds: np.ndarray | None = None) -> PassageMotion:
     """See the module docstring. ``checker`` verifies (at its own margin) and, for the
     RRTConnect fallback, plans at :data:`PLAN_MARGIN_M`; ``q_start`` (6,) [rad] replaces
     the path's first point (the arm's pose, within the caller's tolerance of home);
@@ -64,7 +64,8 @@ def plan_passage_motion(planner: PolicyPlanner, checker: CollisionChecker, targe
     for its path to be taken as it is (default the task's 10 mm / 3 deg; INSERT asks for
     :data:`PLAN_TOL_M` / :data:`PLAN_TOL_DEG`, else the final approach ends on the target's
     IK). Where the base stands is the planner's (:meth:`PolicyPlanner.set_base`): the
-    fallbacks' goal IK is taken there too."""
+    fallbacks' goal IK is taken there too, from ``goal_seeds`` (K, 6) [rad] in turn (None:
+    :data:`planning.passage.GOAL_SEED_Q` alone)."""
     target = np.asarray(target_c, float)
     tries: list[dict] = []
     planning_s = 0.0
@@ -110,7 +111,7 @@ def plan_passage_motion(planner: PolicyPlanner, checker: CollisionChecker, targe
     checker.set_margin(PLAN_MARGIN_M)
     try:
         q0 = ps.HOME_Q if q_start is None else np.asarray(q_start, float)
-        goal = ps.goal_configuration(planner.scene, checker, target)
+        goal = ps.goal_configuration(planner.scene, checker, target, goal_seeds)
         res = ompl_plan("rrtconnect", checker, q0, goal, fallback_budget_s, seed=seed)
     except PlanningError as e:
         res, why = None, str(e)

@@ -300,6 +300,26 @@ def site_layout(site, manway_id: str | None = None) -> Layout:
         surround=0.30, waypoint=(job.wall_thickness_m / 2, 0.0, float(job.center_m[1])))
 
 
+def job_seats(site) -> list[tuple[int, np.ndarray]]:
+    """The seats of the job's nozzle in the order of their segment slots (the job's seat
+    first: :func:`site_layout`): ``(the seat's index on the nozzle, its face (4 x 4) in the
+    job's C)``; the testbed's one seat (twin.constants) where ``site`` is None."""
+    from manway.twin.site import Seat, seat_transform
+
+    if site is None:
+        return [(0, seat_transform(Seat(face_center_m=tuple(c.SEAT_FACE_CENTER_C), tilt_deg=c.SEAT_TILT_DEG)))]
+    m = site.manway()
+    k0 = site.job.seat
+    oy = float(m.center_m[0])
+    out = []
+    for k in [k0] + [k for k in range(len(m.nozzle.seats)) if k != k0]:
+        s = m.nozzle.seats[k]
+        cx, cy, cz = s.face_center_m
+        out.append((k, seat_transform(Seat(face_center_m=(cx, cy - oy, cz), tilt_deg=s.tilt_deg,
+                                           yaw_deg=s.yaw_deg))))
+    return out
+
+
 def compartment_xml(scale: float = 1.0, manway_diameter_m: float | None = None,
                     front_wall_thickness_m: float | None = None) -> str:
     """The compartment MJCF text (a ``<mujoco>`` fragment included by ``scene.xml``).

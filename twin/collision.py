@@ -116,7 +116,11 @@ class CollisionChecker:
         wrist = {m.body("link_4").id, m.body("link_5").id}
         self._held_pairs = [int(g) for g in ids.robot_geoms if m.geom_bodyid[g] in wrist]
         self._env_like = np.array([*ids.env_geoms, *self._dam_geoms, self._held])  # get the margin
-        self._seat_geoms = np.array([g for g in ids.env_geoms if m.geom_bodyid[g] == ids.seat_body], int)
+        # the seats' plates (every nozzle_seat* body: a segment goes on each) take the held dam
+        # at seat_margin_m, the margin of the attach pose; a seated segment's slot has the full margin
+        seats = {b for b in range(m.nbody) if b == ids.seat_body
+                 or (mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b) or "").startswith(c.BODY_SEAT + "_")}
+        self._seat_geoms = np.array([g for g in ids.env_geoms if m.geom_bodyid[g] in seats], int)
         adr = np.asarray(ids.arm_qpos)
         contiguous = np.array_equal(adr, np.arange(adr[0], adr[0] + len(adr)))
         self._arm = slice(int(adr[0]), int(adr[0]) + len(adr)) if contiguous else adr

@@ -113,6 +113,13 @@ class Twin:
         parked = {name: (pos, quat) for name, pos, _, quat, _ in self.checker.segment_slots()}
         self._slots = {k: (lookup(self.model, mujoco.mjtObj.mjOBJ_GEOM, segment_slot(k)), *parked[segment_slot(k)])
                        for k in range(len(parked))}
+        # the job's nozzle's seat bodies by slot (the compartment writes the job's seats first,
+        # in slot order: twin.assets_gen.site_layout); the seat lock engages at the first empty one
+        n_job = 1 if site is None else len(site.manway().nozzle.seats)
+        bodies = [b for b in range(self.model.nbody)
+                  if (mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_BODY, b) or "") == c.BODY_SEAT
+                  or (mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_BODY, b) or "").startswith(c.BODY_SEAT + "_")]
+        self._seat_bodies = bodies[:n_job] if len(bodies) >= n_job else [self.ids.seat_body]
         self.distractors = Distractors.of(self.model)  # None unless the distractor scene
         self.rng = np.random.default_rng(0)
         self.slip = 0.0  # fraction of commanded wheel motion lost (fault injection)
@@ -426,11 +433,19 @@ class Twin:
         d.eq_active[eq] = 1
 
     # --- attach ---------------------------------------------------------------------------
+    def current_seat(self) -> int:
+        """The slot (of the job's nozzle's seats, :func:`twin.assets_gen.job_seats`) the
+        segment now carried goes on: the first without a segment, else the job's seat (0)."""
+        seated = set(self.seated_slots())
+        return next((k for k in range(len(self._seat_bodies)) if k not in seated), 0)
+
     def attach_error(self) -> tuple[float, float]:
-        """Dam pose error to its attach pose on the seat: (position [m], angle [deg])."""
+        """Dam pose error to its attach pose on the current seat (:meth:`current_seat`):
+        (position [m], angle [deg])."""
         d, ids = self.data, self.ids
-        rs = d.xmat[ids.seat_body].reshape(3, 3)
-        want = d.xpos[ids.seat_body] + rs[:, 2] * (c.SEAT_STANDOFF_M + c.DAM_SIZE_M[2] / 2)
+        seat = self._seat_bodies[self.current_seat()]
+        rs = d.xmat[seat].reshape(3, 3)
+        want = d.xpos[seat] + rs[:, 2] * (c.SEAT_STANDOFF_M + c.DAM_SIZE_M[2] / 2)
         pos_err = float(np.linalg.norm(d.xpos[ids.dam_body] - want))
         ang = rotation_angle_deg(rs, d.xmat[ids.dam_body].reshape(3, 3))
         ang = min(ang, rotation_angle_deg(rs @ np.diag([-1, -1, 1]), d.xmat[ids.dam_body].reshape(3, 3)))
@@ -441,7 +456,9 @@ class Twin:
         pos_err, ang = self.attach_error()
         ok = pos_err <= c.ATTACH_TOL_M and ang <= c.ATTACH_TOL_DEG
         if ok:
-            self._weld(self.ids.eq_seat_lock, self.ids.seat_body)
+            seat = self._seat_bodies[self.current_seat()]
+            self.model.eq_obj1id[self.ids.eq_seat_lock] = seat  # the lock of that seat (all are fixed)
+            self._weld(self.ids.eq_seat_lock, seat)
         return AttachResult(ok, pos_err, ang)
 
     # --- observation ----------------------------------------------------------------------

@@ -189,3 +189,42 @@ def test_a_hand_over_is_refused_unless_the_dam_is_locked_released_and_the_slot_e
         assert twin.seated_slots() == [] and twin.dam_state() == "on_stand"
     finally:
         twin.close()
+
+
+def lock_on(twin, body: int):
+    """The dam put on its attach pose on the seat ``body`` and the twin's lock tried."""
+    d, ids = twin.data, twin.ids
+    rs = d.xmat[body].reshape(3, 3)
+    d.qpos[ids.dam_qpos: ids.dam_qpos + 3] = d.xpos[body] + rs[:, 2] * (c.SEAT_STANDOFF_M + c.DAM_SIZE_M[2] / 2)
+    d.qpos[ids.dam_qpos + 3: ids.dam_qpos + 7] = mat_to_quat(rs)
+    d.qvel[ids.dam_dof: ids.dam_dof + 6] = 0.0
+    mujoco.mj_forward(twin.model, d)
+    return twin.try_attach()
+
+
+def test_on_a_two_seat_nozzle_the_lock_engages_at_the_next_empty_seat(tmp_path):
+    from manway.twin.plant import site_scene_path
+    from manway.twin.site import load_site
+
+    site = load_site("testbed_two")
+    twin = Twin(site_scene_path(site), site=site)
+    try:
+        d, ids = twin.data, twin.ids
+        seat1 = mujoco.mj_name2id(twin.model, mujoco.mjtObj.mjOBJ_BODY, f"{c.BODY_SEAT}_hot_1")
+        assert twin.segment_slots() == [segment_slot(0), segment_slot(1)] and twin.current_seat() == 0
+        res = lock_on(twin, seat1)  # on seat 1 while seat 0 is the empty one: no lock
+        assert not res.locked and res.position_error_m > 0.28 and twin.dam_state() != "attached"
+        assert lock_on(twin, ids.seat_body).locked
+        twin.hand_over_segment(0)
+        assert twin.current_seat() == 1 and twin.dam_state() == "on_stand"
+        assert twin.attach_error()[0] > 0.2  # measured against seat 1 now, the dam on the rack
+        res = lock_on(twin, seat1)
+        assert res.locked and res.position_error_m < 1e-6 and res.angle_error_deg < 1e-3
+        assert twin.model.eq_obj1id[ids.eq_seat_lock] == seat1
+        held = d.xpos[ids.dam_body].copy()
+        twin.step(500)  # 1 s: held by seat 1's lock, segment 1 in its slot beside it
+        assert twin.dam_state() == "attached" and np.linalg.norm(d.xpos[ids.dam_body] - held) < 1e-3
+        twin.hand_over_segment(1)
+        assert twin.seated_slots() == [0, 1] and twin.current_seat() == 0  # the nozzle full: the job's seat
+    finally:
+        twin.close()

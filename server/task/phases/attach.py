@@ -32,6 +32,7 @@ import numpy as np
 
 from manway.server.task.context import PhaseContext
 from manway.server.task.models import AttachResult, Phase, SeatCorrection, SeatLook
+from manway.server.task.phases.common import run_seat
 from manway.twin import constants as c
 from manway.twin.errors import NotFoundError, PlanningError, VerificationError
 from manway.twin.plant_model import SeatedSegment
@@ -56,7 +57,8 @@ def grasp_of(ctx: PhaseContext) -> np.ndarray:
     return ps.NOMINAL_GRASP_M.copy() if pick is None else np.array(pick.grasp_offset_m, float)
 
 
-def measured_error(base_c: np.ndarray, q: np.ndarray, grasp_m: np.ndarray) -> tuple[float, float]:
+def measured_error(base_c: np.ndarray, q: np.ndarray, grasp_m: np.ndarray,
+                   shift_c: np.ndarray | None = None) -> tuple[float, float]:
     """The dam's error to its attach pose along the pose chain: position [m] of its centre
     and the tool's angle [deg] to the attach orientation, from the joints ``q`` (6,) [rad]
     through the kinematics with the base at ``base_c`` (x, y, yaw in C, as localised) and
@@ -65,7 +67,11 @@ def measured_error(base_c: np.ndarray, q: np.ndarray, grasp_m: np.ndarray) -> tu
     from manway.planning import passage as ps
 
     pts, rot = ps.PassageScene.nominal(tuple(base_c)).points_and_tool_c(np.asarray(q, float))
-    return ps.dam_error(pts[0, 2], rot[0], grasp_m)
+    tcp, r = pts[0, 2], rot[0]
+    if shift_c is not None:  # seat k: the tool carried back onto the job's seat, where dam_error measures
+        r_s, t_s = shift_c[:3, :3], shift_c[:3, 3]
+        tcp, r = r_s.T @ (tcp - t_s), r_s.T @ r
+    return ps.dam_error(tcp, r, grasp_m)
 
 
 def tool_from_dam(grasp_m: np.ndarray) -> np.ndarray:
@@ -131,12 +137,14 @@ def _move(ctx: PhaseContext, comp: np.ndarray, base_w: np.ndarray, q0: np.ndarra
     return traj
 
 
-def chain_seat_arm(base_c: np.ndarray) -> np.ndarray:
-    """(4, 4) the seat's face in the arm base frame by the pose chain: the design's seat in C,
-    the base at ``base_c`` (x, y, yaw in C, as localised against the perceived compartment)."""
+def chain_seat_arm(base_c: np.ndarray, shift_c: np.ndarray | None = None) -> np.ndarray:
+    """(4, 4) the seat's face in the arm base frame by the pose chain: the design's seat in C
+    (the job's, or carried by ``shift_c`` to the run's seat: phases.common.RunSeat), the base
+    at ``base_c`` (x, y, yaw in C, as localised against the perceived compartment)."""
     from manway.planning import passage as ps
 
-    return np.linalg.inv(ps.PassageScene.nominal(tuple(base_c)).c_from_arm) @ design_seat_c()
+    seat = design_seat_c() if shift_c is None else shift_c @ design_seat_c()
+    return np.linalg.inv(ps.PassageScene.nominal(tuple(base_c)).c_from_arm) @ seat
 
 
 def design_seat_c() -> np.ndarray:
@@ -189,9 +197,11 @@ def look_at_seat(ctx: PhaseContext, comp: np.ndarray, base_w: np.ndarray, q_att:
     return arm_cam @ fit.t_cam_seat, fit, back, q_look
 
 
-def seated_segment(ctx: PhaseContext, arm_seat: np.ndarray, q: np.ndarray, grasp_m: np.ndarray) -> SeatedSegment:
-    """The segment locked on the job's seat as this run knows it, on slot 0 (the twin's
-    slots start with the job's seat: twin.assets_gen.site_layout): the dam (the joints ``q``
+def seated_segment(ctx: PhaseContext, arm_seat: np.ndarray, q: np.ndarray, grasp_m: np.ndarray,
+                   seat=None) -> SeatedSegment:
+    """The segment locked on the run's seat (``seat``, phases.common.RunSeat; None: the
+    job's, slot 0) as this run knows it, on that seat's slot (the twin's slots start with the
+    job's seat: twin.assets_gen.site_layout): the dam (the joints ``q``
     (6,) [rad] through the kinematics, at ``grasp_m`` in the tool frame) against the seat as
     the close-range look saw it (``arm_seat``, 4 x 4 in the arm base frame), put on the seat
     where C has it. The base's localisation drops out: by the pose chain (the base as
@@ -200,10 +210,9 @@ def seated_segment(ctx: PhaseContext, arm_seat: np.ndarray, q: np.ndarray, grasp
     from manway.twin.transforms import mat_to_quat
 
     dam_arm = tcp_pose(np.asarray(q, float)[None])[0] @ tool_from_dam(grasp_m)
-    dam_c = design_seat_c() @ np.linalg.inv(arm_seat) @ dam_arm
-    site = ctx.sim.twin.site
-    seat = "hot seat 0" if site is None else f"{site.job.manway} seat {site.job.seat}"
-    return SeatedSegment(slot=0, seat=seat, center_c=tuple(float(v) for v in dam_c[:3, 3]),
+    seat = run_seat(ctx) if seat is None else seat
+    dam_c = seat.shift_c @ design_seat_c() @ np.linalg.inv(arm_seat) @ dam_arm
+    return SeatedSegment(slot=seat.slot, seat=seat.name, center_c=tuple(float(v) for v in dam_c[:3, 3]),
                          quat_c=tuple(float(v) for v in mat_to_quat(dam_c[:3, :3])),
                          source="measured" if ctx.run_id is None else f"measured in run {ctx.run_id}")
 
@@ -226,11 +235,16 @@ def attach(ctx: PhaseContext) -> AttachResult:
     if both is not None:  # the base stood where INSERT measured it: one estimate of both looks
         base_w, loc = both
     grasp = grasp_of(ctx)
+    seat = run_seat(ctx)  # the run's seat: its design pose is the look's prior, its lock the one tried
     with ctx.sim.access() as twin:
         q_att = twin.state().q.copy()
-    chain = measured_error(loc.pose_c.array(), q_att, grasp)
+        if twin.current_seat() != seat.slot:  # the twin's lock would engage elsewhere than the run looked
+            raise VerificationError(f"the run places its segment on {seat.name} (slot {seat.slot}), but the "
+                                    f"twin's next empty seat is slot {twin.current_seat()}; nothing released")
+    chain = measured_error(loc.pose_c.array(), q_att, grasp, seat.shift_c)
     try:
-        arm_seat, fit, back, q_look = look_at_seat(ctx, comp, base_w, q_att, grasp, chain_seat_arm(loc.pose_c.array()))
+        arm_seat, fit, back, q_look = look_at_seat(ctx, comp, base_w, q_att, grasp,
+                                                   chain_seat_arm(loc.pose_c.array(), seat.shift_c))
     except NotFoundError as e:
         raise VerificationError(f"{e}; nothing released") from e
     before = seat_error(arm_seat, q_att, grasp)
@@ -268,7 +282,7 @@ def attach(ctx: PhaseContext) -> AttachResult:
         raise VerificationError(f"the seat did not take the dam: measured {est[0] * 1000:.1f} mm / {est[1]:.2f} deg "
                                 f"from its attach pose, but the seat's lock (tolerance {tol_m * 1000:.0f} mm / "
                                 f"{tol_deg:.0f} deg) did not engage; the vacuum stays on")
-    seated = seated_segment(ctx, arm_seat, q, grasp)
+    seated = seated_segment(ctx, arm_seat, q, grasp, seat)
     out = AttachResult(locked=res.locked, position_error_m=res.position_error_m, angle_error_deg=res.angle_error_deg,
                        estimated_error_m=est[0], estimated_error_deg=est[1], tolerance_m=tol_m, tolerance_deg=tol_deg,
                        correction=correction, localised=loc, seat_look=look, seated=seated)

@@ -63,3 +63,37 @@ def at_home(ctx: PhaseContext, tol_rad: float = 0.01) -> bool:
         return bool(np.max(np.abs(twin.state().q - home)) <= tol_rad)
 
 
+
+
+def run_seat(ctx: PhaseContext):
+    """The seat this run's segment goes on (:class:`RunSeat`): the first of the job's
+    nozzle's seats (in slot order, :func:`twin.assets_gen.job_seats`) no segment handed
+    over in this scene holds (``ctx.seated``), else the job's seat (slot 0: a second segment
+    onto it is refused by the verification, the seated one in the collision model)."""
+    from manway.twin.assets_gen import job_seats
+
+    site = ctx.sim.twin.site
+    seats = job_seats(site)
+    taken = {s.slot for s in ctx.seated}
+    slot = next((k for k in range(len(seats)) if k not in taken), 0)
+    shift = seats[slot][1] @ np.linalg.inv(seats[0][1])  # seat k's face from the job's seat's, in C
+    manway = "hot" if site is None else site.job.manway
+    return RunSeat(slot=slot, index=seats[slot][0], name=f"{manway} seat {seats[slot][0]}",
+                   shift_c=np.eye(4) if slot == 0 else shift)
+
+
+class RunSeat:
+    """The seat a run places its segment on: its slot, its index on the nozzle, its name and
+    ``shift_c`` (4 x 4): its face's pose in C from the job's seat's (identity for the job's
+    seat), which carries the job seat's attach target, design pose and passage onto it."""
+
+    def __init__(self, slot: int, index: int, name: str, shift_c: np.ndarray):
+        self.slot, self.index, self.name, self.shift_c = slot, index, name, np.asarray(shift_c, float)
+
+    def turn_deg(self) -> float:
+        r = self.shift_c[:3, :3]
+        return float(np.degrees(np.arccos(np.clip((np.trace(r) - 1.0) / 2.0, -1.0, 1.0))))
+
+    def point(self, p_c) -> np.ndarray:
+        """(3,) a point [m] at the job's seat carried to this seat, in C."""
+        return self.shift_c[:3, :3] @ np.asarray(p_c, float) + self.shift_c[:3, 3]

@@ -240,7 +240,9 @@ class Policy:
                 self.planner.set_plant(checker.plant)  # the rollout on the model it is verified on
                 try:
                     mo = plan_passage_motion(self.planner, checker, target, q_start=q0, speed=speed,
-                                             accept_m=PLAN_TOL_M, accept_deg=PLAN_TOL_DEG)
+                                             accept_m=PLAN_TOL_M, accept_deg=PLAN_TOL_DEG,
+                                             goal_seeds=np.stack([self.passage.GOAL_SEED_Q,
+                                                                  self.passage.GOAL_SEED_WRIST_FLIPPED_Q]))
                     model = self.planner.scene
                 except PlanningError as e:  # say what it was verified on: the man-way as measured
                     if checker.plant is None:
@@ -291,8 +293,8 @@ class Policy:
                 if not self.within_envelope(before):
                     replaced, pose_w, est = self._replace_base(ctx, comp, est)
                 pick = ctx.results.get(Phase.PICK)  # the dam aimed as it is held, not the TCP
-                target = self.passage.grasp_target_c(self.passage.NOMINAL_GRASP_M if pick is None
-                                                     else np.array(pick.grasp_offset_m, float))
+                target = self.seat_target(ctx, self.passage.grasp_target_c(
+                    self.passage.NOMINAL_GRASP_M if pick is None else np.array(pick.grasp_offset_m, float)))
                 traj, passage = self.plan(ctx.motion, target, compartment_w=comp, base_w=pose_w)
                 ver = passage.verification
                 ctx.hold("before INSERT", f"verified path: minimum clearance {ver.min_clearance_m * 1000:.0f} mm "
@@ -310,6 +312,36 @@ class Policy:
         return InsertResult(**dict(passage), base_before_c=in_c(before), replaced_base=replaced, localised=est,
                             envelope_m=self.ENVELOPE_M, envelope_deg=self.ENVELOPE_DEG,
                             attach_error_m=err_m, attach_error_deg=err_deg, resumed=resumed)
+
+    def seat_target(self, ctx: PhaseContext, target_c: np.ndarray) -> np.ndarray:
+        """The attach target ``target_c`` (3,) [m] in C at the job's seat carried to the
+        run's seat (:func:`~server.task.phases.common.run_seat`: after a hand-over, the next
+        empty seat of the nozzle). The tool is held at the job seat's orientation
+        (``planning.passage.TARGET_QUAT_C``) by the policy and its fallbacks alike, so a seat
+        turned from it is refused in words; a target outside the policy's region (+-40 mm
+        in the seat plane, 0-40 mm backed off, about the job's seat) is the fallbacks' (the
+        final approach, RRTConnect onto its IK), said in the ``insert_target`` event."""
+        from manway.server.task.phases.common import run_seat
+        from manway.twin.errors import PlanningError
+
+        seat = run_seat(ctx)
+        if seat.slot == 0:
+            return target_c
+        if seat.turn_deg() > 0.1:
+            raise PlanningError(f"{seat.name} is turned {seat.turn_deg():.1f} deg from the job's seat; the passage "
+                                "policy and its fallbacks hold the tool at the job seat's orientation only; nothing "
+                                "moved")
+        ps = self.passage
+        out = seat.point(target_c)
+        u, v, w = ps.region_axes() @ (out - ps.TARGET_SITE_C)
+        inside = abs(u) <= ps.REGION_UV_M and abs(v) <= ps.REGION_UV_M and ps.REGION_W_M[0] <= w <= ps.REGION_W_M[1]
+        why = ("inside the policy's region" if inside else
+               f"outside the policy's region ({u * 1000:.0f} / {v * 1000:.0f} mm in the seat plane, {w * 1000:.0f} mm "
+               f"backed off from the job seat's target; the region is +-{ps.REGION_UV_M * 1000:.0f} mm, "
+               f"{ps.REGION_W_M[0] * 1000:.0f}-{ps.REGION_W_M[1] * 1000:.0f} mm): the fallback planner's")
+        ctx.emit("insert_target", seat=seat.name, slot=seat.slot, target_c=[float(x) for x in out],
+                 in_policy_region=bool(inside), reason=why)
+        return out
 
     def _resume(self, ctx: PhaseContext, traj, planned, before, est):
         """The rest of the interrupted passage from where the arm stands, verified again

@@ -119,7 +119,8 @@ class Twin:
         bodies = [b for b in range(self.model.nbody)
                   if (mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_BODY, b) or "") == c.BODY_SEAT
                   or (mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_BODY, b) or "").startswith(c.BODY_SEAT + "_")]
-        self._seat_bodies = bodies[:n_job] if len(bodies) >= n_job else [self.ids.seat_body]
+        ok = len(bodies) >= n_job and bodies[0] == self.ids.seat_body
+        self._seat_bodies = bodies[:n_job] if ok else [self.ids.seat_body]
         self.distractors = Distractors.of(self.model)  # None unless the distractor scene
         self.rng = np.random.default_rng(0)
         self.slip = 0.0  # fraction of commanded wheel motion lost (fault injection)

@@ -57,6 +57,7 @@ def test_two_segments_each_seated_on_its_own_seat(tmp_path):
         assert not ev[-1]["data"]["in_policy_region"] and ins["method_used"] != "policy"  # 0.29 m from seat 0
         per = PlantModel.model_validate(t["results"]["PERCEIVE"]["plant_model"])
         with_first = per.with_seated(SeatedSegment.model_validate(first))
+        assert [s.slot for s in with_first.seated] == [0]
         assert ins["verification"]["plant_model_id"] == with_first.id != per.id  # verified around segment 1
         att = t["results"]["ATTACH"]
         print("second ATTACH:", {k: att[k] for k in ("position_error_m", "angle_error_deg", "estimated_error_m")})

@@ -73,3 +73,28 @@ def test_two_segments_each_seated_on_its_own_seat(tmp_path):
         for e_m, e_deg in errs:
             assert e_m <= c.ATTACH_TOL_M and e_deg <= c.ATTACH_TOL_DEG, errs
         assert monitor.ticks == 0, monitor.first
+
+
+@pytest.mark.slow
+def test_a_second_seat_turned_from_the_first_is_refused_in_words_before_anything_moves_in(tmp_path):
+    from manway.twin.site import SITES_DIR
+
+    text = (SITES_DIR / "testbed_two.toml").read_text()
+    old = "face_center_m = [0.3975, -0.17, 0.7697]\ntilt_deg = 30.0\nyaw_deg = 0.0"
+    assert text.count(old) == 1
+    path = tmp_path / "turned.toml"
+    path.write_text(text.replace(old, old.replace("yaw_deg = 0.0", "yaw_deg = 10.0")).replace(
+        'name = "testbed_two"', 'name = "turned"'))
+    with client_for(create_app(settings(tmp_path, site=str(path)))) as client:
+        r = client.post("/api/task/run", params={"wait": True}, headers=cmd("first-segment"))
+        assert r.status_code == 200, r.text
+        t = wait_state(client, lambda t: not t["busy"], timeout_s=600)
+        assert t["state"] == "DONE", t["fault_reason"]
+        assert client.post("/api/task/segment/hand-over", headers=cmd()).status_code == 200
+        r = client.post("/api/task/run", params={"wait": True}, headers=cmd("second-segment"))
+        assert r.status_code == 200, r.text
+        t = wait_state(client, lambda t: not t["busy"], timeout_s=600)
+        assert t["state"] == "FAULT" and t["phase"] == "INSERT", (t["state"], t["fault_reason"])
+        assert "hot seat 1 is turned 10.0 deg from the job's seat" in t["fault_reason"], t["fault_reason"]
+        assert "nothing moved" in t["fault_reason"]
+        assert client.get("/api/state").json()["dam_state"] == "held"  # still held, outside the man-way

@@ -116,7 +116,11 @@ class CollisionChecker:
         wrist = {m.body("link_4").id, m.body("link_5").id}
         self._held_pairs = [int(g) for g in ids.robot_geoms if m.geom_bodyid[g] in wrist]
         self._env_like = np.array([*ids.env_geoms, *self._dam_geoms, self._held])  # get the margin
-        self._seat_geoms = np.array([g for g in ids.env_geoms if m.geom_bodyid[g] == ids.seat_body], int)
+        # the seats' plates (every nozzle_seat* body: a segment goes on each) take the held dam
+        # at seat_margin_m, the margin of the attach pose; a seated segment's slot has the full margin
+        seats = {b for b in range(m.nbody) if b == ids.seat_body
+                 or (mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b) or "").startswith(c.BODY_SEAT + "_")}
+        self._seat_geoms = np.array([g for g in ids.env_geoms if m.geom_bodyid[g] in seats], int)
         adr = np.asarray(ids.arm_qpos)
         contiguous = np.array_equal(adr, np.arange(adr[0], adr[0] + len(adr)))
         self._arm = slice(int(adr[0]), int(adr[0]) + len(adr)) if contiguous else adr
@@ -310,6 +314,9 @@ class CollisionChecker:
             rows.append((g, check_finite(f"{name} centre", centre, (3,)), half, quat / np.linalg.norm(quat)))
         for g, centre, half, quat in rows:
             m.geom_pos[g], m.geom_size[g], m.geom_quat[g] = centre, half, quat
+            # a geom compiled level is flagged to take its body's orientation (BODYROT) and its
+            # quat is then never read: a seated segment on the 30 deg seat was checked level
+            m.geom_sameframe[g] = mujoco.mjtSameFrame.mjSAMEFRAME_NONE
             m.geom_rbound[g] = float(np.linalg.norm(half))
             m.geom_aabb[g] = [0.0, 0.0, 0.0, *half]
         refit_body_bvh(self.model, b)

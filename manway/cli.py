@@ -57,7 +57,8 @@ def cmd_site_prepare(args: argparse.Namespace) -> int:
     from manway.site_prepare import prepare_site, print_table
 
     summary = prepare_site(args.file, out=args.out, resume=args.resume, rollouts=args.rollouts,
-                           campaign_trials=args.campaign_trials, workers=args.workers, seed=args.seed)
+                           campaign_trials=args.campaign_trials, workers=args.workers, seed=args.seed,
+                           train=not args.no_train, manways=args.manway)
     if args.json:
         sys.stdout.write(json.dumps(summary, default=str) + "\n")
     else:
@@ -97,6 +98,23 @@ def cmd_render(args: argparse.Namespace) -> int:
 def cmd_train_policy(args: argparse.Namespace) -> int:
     from manway.planning.train_policy import config_from_args, train, train_dagger_policy
 
+    if getattr(args, "site", None) or getattr(args, "manway", None):
+        from manway.planning.train_policy import SITE_MINUTES, train_site_policy
+        from manway.twin.errors import InvalidInputError
+
+        if not args.dagger or not args.site or not args.out_dir:
+            raise InvalidInputError("a site's policy is trained with --dagger --site FILE [--manway ID] --out-dir DIR "
+                                    "(a folder outside the source tree, e.g. the site's prepared directory)")
+        over = {} if args.rounds is None else {"rounds": int(args.rounds)}
+        if args.envs is not None:
+            over["envs"] = int(args.envs)
+        summary = train_site_policy(args.site, args.manway, Path(args.out_dir),
+                                    command="manway " + " ".join(sys.argv[1:]),
+                                    max_minutes=SITE_MINUTES if args.minutes is None else args.minutes,
+                                    dagger_overrides=over)
+        print(json.dumps({k: summary[k] for k in ("name", "trained_steps", "training_wall_s", "training_cpu_s")}),
+              file=sys.stderr)
+        return 0
     if args.dagger:
         from manway.planning.dagger import DaggerConfig
         from manway.planning.train_policy import POLICY_DIR
@@ -214,6 +232,10 @@ def build_parser() -> argparse.ArgumentParser:
                                                                    "man-way (0: none)")
     sp.add_argument("--workers", type=int, default=2, help="the campaign's workers")
     sp.add_argument("--seed", type=int, default=0, help="first seed of the rollouts and the campaign")
+    sp.add_argument("--manway", action="append", default=None,
+                    help="prepare this man-way only (repeatable; default: every man-way of the file)")
+    sp.add_argument("--no-train", action="store_true",
+                    help="do not train a policy for a man-way the committed one does not cover (it ends blocked)")
     sp.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     sp.set_defaults(func=cmd_site_prepare)
     r = sub.add_parser("render", help="render the scene's overview camera to a PNG")
@@ -246,6 +268,11 @@ def build_parser() -> argparse.ArgumentParser:
     tp.add_argument("--name", default=None, help="file stem under planning/policies/")
     tp.add_argument("--out-dir", default=None,
                     help="with --dagger: write the policy, record and log here (default planning/policies/)")
+    tp.add_argument("--site", default=None,
+                    help="with --dagger: train for this site file's man-way (warm-started from passage_dagger)")
+    tp.add_argument("--manway", default=None, help="with --site: the man-way id (default: the job's)")
+    tp.add_argument("--rounds", type=int, default=None, help="with --site: DAgger rounds (default 5)")
+    tp.add_argument("--envs", type=int, default=None, help="with --site: targets per round (default 512)")
     tp.add_argument("--resume", default=None, help="start from this saved policy (file stem)")
     tp.add_argument("--figure", default=None, help="draw every training log's reward curves into this PNG")
     tp.set_defaults(func=cmd_train_policy)

@@ -13,14 +13,19 @@ the hash of its inputs, so that ``--resume`` skips a step done with the same inp
 3. per man-way ``coverage.<id>``: whether the committed passage policy covers the man-way
    and its seat (:func:`planning.coverage.uncovered`);
 4. per man-way ``policy.<id>``: covered: the committed policy, training skipped and why;
-   not covered: a policy for that geometry is needed, and the training code trains on the
-   testbed's geometry only (:class:`planning.passage.PassageScene` is the testbed's), so the
-   step ends ``blocked`` with the gaps named (nothing is trained, the man-way is not ready);
-5. per covered man-way ``verify.<id>``: ``rollouts`` passages of the policy to targets of
-   its region, each path verified on the site's model (:func:`planning.trajectory.verify`
-   at the console's margin, the dam held, the base at the policy's pose in C);
+   not covered: a policy trained for that man-way and seat
+   (:func:`planning.train_policy.train_site_policy`: DAgger on its
+   :class:`planning.passage.PassageGeometry`, warm-started from the committed policy) into
+   ``policies/passage_dagger_<id>.*`` of the site directory (``--resume`` keeps one trained
+   there before for the same file and man-way); ``train=False`` (``--no-train``): ``blocked``
+   with the gaps named;
+5. per man-way with a policy ``verify.<id>``: ``rollouts`` passages of the policy to targets
+   of its region, each path verified on the site's model (:func:`planning.trajectory.verify`
+   at the console's margin, the dam held, the base at the policy's pose in C); a trained
+   policy runs to INSERT's stop (3 mm / 1 deg) and the passages ending within it are counted;
 6. per covered man-way ``campaign.<id>``: a short campaign (``campaign_trials`` trials on
-   ``workers`` workers, :func:`manway.campaign.evaluate.evaluate` with the site).
+   ``workers`` workers, :func:`manway.campaign.evaluate.evaluate` with the site); skipped for
+   a trained man-way (the task does not run a site's own policy yet).
 
 The directory defaults to ``$XDG_DATA_HOME/manway/sites/<name>-<sha8>/`` (``~/.local/share``
 without XDG_DATA_HOME); never the source tree. Units: seconds, metres.
@@ -220,28 +225,66 @@ def _irm_step(site_m, workdir: Path, cache_dir: Path) -> tuple[str, dict]:
     return STEP_DONE, {**out["design"], "perceived": out["perceived"]}
 
 
-def _verify_step(site_m, workdir: Path, rollouts: int, seed: int) -> tuple[str, dict]:
-    """``rollouts`` policy passages, each verified on the site's model (module docstring)."""
+def passage_geometry(site_m, workdir: Path, cache_dir: Path | None = None):
+    """The passage task's geometry for ``site_m``'s job man-way and seat
+    (:class:`planning.passage.PassageGeometry`), the base at the b_opt of PLAN_BASE's search
+    on the design prior (the console's margin, the committed policy's base pose preferred;
+    through the IRM cache ``cache_dir`` when given), so that a policy trained on it stands
+    where the task puts the base."""
+    from manway.planning import irm
+    from manway.planning import passage as ps
+    from manway.twin.collision import CollisionChecker
+
+    twin = _twin(site_m, workdir)
+    try:
+        target = irm.target_in_compartment(twin)
+        plant = _irm_plants(site_m)["design"]
+        checker = CollisionChecker(twin.model, MARGIN_M)
+        checker.sync(twin.model, twin.data, plant.compartment_w)
+        checker.apply_plant(plant)
+        res = irm.cached_search(checker, target, None, prefer_c=ps.BASE_POSE_C, disk_dir=cache_dir)
+    finally:
+        twin.close()
+    b = tuple(round(float(v), 6) for v in res.b_opt)
+    return ps.PassageGeometry.from_site(site_m, site_m.job.manway, b, workdir=workdir)
+
+
+# INSERT's stop for the goal-relative policy (server/task/phases/insert.py Policy.STOP_M/DEG):
+# a trained site policy is verified as INSERT would run it
+INSERT_STOP_M, INSERT_STOP_DEG = 0.003, 1.0
+
+
+def _verify_step(site_m, workdir: Path, rollouts: int, seed: int, policy_dir: Path | None = None
+                 ) -> tuple[str, dict]:
+    """``rollouts`` policy passages, each verified on the site's model (module docstring):
+    the committed policy, or (``policy_dir``) the one trained there for the man-way, run to
+    INSERT's stop (3 mm / 1 deg) on its own geometry, its end within 3 mm / 1 deg counted."""
     import numpy as np
 
     from manway.planning import passage as ps
     from manway.planning.ppo_planner import PolicyPlanner
-    from manway.planning.train_policy import load_policy
+    from manway.planning.train_policy import load_policy, load_site_policy, site_policy_name
     from manway.planning.trajectory import verify
     from manway.twin.errors import PlanningError, VerificationError
 
-    policy, cfg = load_policy("passage_dagger")
-    planner = PolicyPlanner(policy, cfg)
+    if policy_dir is None:
+        policy, cfg = load_policy("passage_dagger")
+        planner, geometry, name = PolicyPlanner(policy, cfg), None, "passage_dagger"
+    else:
+        policy, cfg, geometry = load_site_policy(site_m, site_m.job.manway, policy_dir)
+        planner = PolicyPlanner(policy, cfg, stop_radius_m=INSERT_STOP_M, stop_angle_deg=INSERT_STOP_DEG,
+                                geometry=geometry)
+        name = str(policy_dir / site_policy_name(site_m.job.manway))
     twin = _twin(site_m, workdir)
     try:
         checker = twin.checker
         checker.set_margin(MARGIN_M)
         t_wc = twin.compartment_transform()
-        scene = ps.PassageScene.at(t_wc)
+        scene = ps.PassageScene.at(t_wc, geometry=geometry)
         checker.set_base_pose(*scene.base_pose_world())
         checker.set_holding(True)
         rows = []
-        for p in ps.sample_targets(np.random.default_rng(seed), rollouts):
+        for p in scene.sample_targets(np.random.default_rng(seed), rollouts):
             ro = planner.rollout(p)
             path = planner.policy_path(ro)
             how = "policy"
@@ -254,16 +297,27 @@ def _verify_step(site_m, workdir: Path, rollouts: int, seed: int) -> tuple[str, 
             if path is None:
                 rows.append({"target_c": np.round(p, 4).tolist(), "ok": False, "reason": "no policy path"})
                 continue
+            j = len(path[0]) - 1 if how == "policy" else int(np.argmin(ro.dists))
+            end = {"end_mm": round(float(ro.dists[min(j, len(ro.dists) - 1)]) * 1000, 2),
+                   "end_deg": round(float(ro.angles[min(j, len(ro.angles) - 1)]), 3)}
+            if how == "final_approach":
+                end = {"end_mm": 0.0, "end_deg": 0.0, "policy_closest_mm": end["end_mm"]}
             try:
                 verify(path[0], checker)
-                rows.append({"target_c": np.round(p, 4).tolist(), "ok": True, "method": how})
+                rows.append({"target_c": np.round(p, 4).tolist(), "ok": True, "method": how, **end})
             except VerificationError as e:
-                rows.append({"target_c": np.round(p, 4).tolist(), "ok": False, "method": how, "reason": str(e)})
+                rows.append({"target_c": np.round(p, 4).tolist(), "ok": False, "method": how, "reason": str(e),
+                             **end})
     finally:
         twin.close()
     passed = sum(r["ok"] for r in rows)
+    alone = [r for r in rows if r["ok"] and r.get("method") == "policy"]
+    tight = sum(r["end_mm"] <= INSERT_STOP_M * 1000 and r["end_deg"] <= INSERT_STOP_DEG for r in alone)
     return (STEP_DONE if passed == len(rows) else STEP_BLOCKED), {
-        "rollouts": len(rows), "verified": passed, "margin_m": MARGIN_M, "policy": "passage_dagger",
+        "rollouts": len(rows), "verified": passed, "margin_m": MARGIN_M, "policy": name,
+        "policy_alone": len(alone), "within_3mm_1deg": tight,
+        "end_mm_max": max((r["end_mm"] for r in alone), default=None),
+        "end_deg_max": max((r["end_deg"] for r in alone), default=None),
         "failures": [r for r in rows if not r["ok"]][:5]}
 
 
@@ -294,7 +348,8 @@ def _campaign_step(site, manway_id: str, trials: int, workers: int, seed: int, d
 
 
 def prepare_site(name_or_path: str, out: str | Path | None = None, resume: bool = False, rollouts: int = 10,
-                 campaign_trials: int = 2, workers: int = 2, seed: int = 0, stream=None) -> dict:
+                 campaign_trials: int = 2, workers: int = 2, seed: int = 0, stream=None, train: bool = True,
+                 manways: list[str] | None = None) -> dict:
     """See the module docstring. Returns the summary (also written as ``prepare.json``);
     ``ready`` is False when a man-way is blocked (not covered and not trained, or a
     verification or campaign failed). Raises :class:`twin.site.SiteError` before anything is
@@ -308,6 +363,9 @@ def prepare_site(name_or_path: str, out: str | Path | None = None, resume: bool 
         if not isinstance(v, int) or v < lo:
             raise InvalidInputError(f"{name} must be an integer >= {lo}, got {v!r}")
     site = load_site(name_or_path)  # SiteError: every problem, nothing written
+    bad = [m for m in (manways or []) if m not in [w.id for w in site.manways]]
+    if bad:
+        raise InvalidInputError(f"site {site.name!r} has no man-way {bad}; it has {[w.id for w in site.manways]}")
     d = Path(out) if out is not None else default_dir(site)
     d = d.expanduser().resolve()
     if d == _source_root() or _source_root() in d.parents:
@@ -325,6 +383,8 @@ def prepare_site(name_or_path: str, out: str | Path | None = None, resume: bool 
     envelope = {"diameter_m": coverage.DIAMETER_M, "wall_m": coverage.WALL_THICKNESS_M,
                 "z_m": coverage.MANWAY_Z_M, "seat_tol_m": coverage.SEAT_POSITION_TOL_M}
     ids = [m.id for m in site.manways]
+    if manways:
+        ids = [m for m in ids if m in manways]
     n_steps = 1 + 4 * len(ids) + len(ids) * (campaign_trials > 0)
     progress = _Progress(n_steps, stream)
     base = {"sha256": site.sha256}
@@ -345,24 +405,55 @@ def prepare_site(name_or_path: str, out: str | Path | None = None, resume: bool 
             covered = recs["coverage"]["result"]["covered"]
             gaps = recs["coverage"]["result"]["gaps"]
 
-            def policy_step(covered=covered, gaps=gaps):
+            def policy_step(covered=covered, gaps=gaps, mid=mid):
                 if covered:
                     return STEP_SKIPPED, {"policy": "passage_dagger", "trained": False,
                                           "why": "the committed policy covers this man-way and seat (its envelope: "
                                                  "planning/coverage.py); training skipped"}
-                return STEP_BLOCKED, {"policy": None, "trained": False, "gaps": gaps,
-                                      "why": "not covered; the training code (planning/dagger.py on "
-                                             "planning.passage.PassageScene) trains on the testbed's geometry "
-                                             "only, so no policy for this geometry can be trained yet"}
+                if not train:
+                    return STEP_BLOCKED, {"policy": None, "trained": False, "gaps": gaps,
+                                          "why": "not covered, and --no-train was given"}
+                from manway.planning.train_policy import site_policy_name, train_site_policy
+
+                old = d / "policies" / f"{site_policy_name(mid)}.json"
+                rec = None
+                if resume and old.is_file():  # --resume: a policy trained here before for this file and man-way
+                    try:
+                        rec = json.loads(old.read_text())
+                    except ValueError:
+                        rec = None
+                    if rec is not None and (rec.get("site", {}).get("sha256") != site.sha256
+                                            or rec["site"].get("manway") != mid):
+                        rec = None
+                reused = rec is not None
+                if rec is None:
+                    rec = train_site_policy(site.path, mid, d / "policies",
+                                            command=f"manway site prepare {site.path} (policy.{mid})",
+                                            cache_dir=cache_dir)
+                dag = rec["dagger"]
+                last = dag["final_fit"] if dag["final_fit"] and dag["final_fit"]["kept"] else \
+                    dag["rounds"][dag["kept_round"]]
+                return STEP_DONE, {"policy": f"policies/{site_policy_name(mid)}", "trained": True, "gaps": gaps,
+                                   "why": "not covered by the committed policy: trained for this man-way and seat "
+                                          "(planning/dagger.py on its geometry), warm-started from passage_dagger",
+                                   "training_wall_s": rec["training_wall_s"], "training_cpu_s": rec["training_cpu_s"],
+                                   "rounds": len(dag["rounds"]), "kept_round": dag["kept_round"],
+                                   "validation": last["validation"], "passage_margin_m": dag["passage"]["margin_m"],
+                                   "load_1min_start_end": rec["load_1min_start_end"], "command": rec["command"],
+                                   "reused": reused}
 
             recs["policy"] = _run_step(steps_dir, f"policy.{mid}", {**base, "manway": mid, "policy": policy_hash,
-                                                                     "covered": covered}, policy_step, resume,
-                                       progress)
-            if covered:
+                                                                     "covered": covered, "train": train},
+                                       policy_step, resume, progress)
+            trained = recs["policy"]["status"] == STEP_DONE
+            if covered or trained:
+                pdir = None if covered else d / "policies"
                 recs["verify"] = _run_step(
                     steps_dir, f"verify.{mid}", {**base, "manway": mid, "policy": policy_hash, "rollouts": rollouts,
-                                                 "seed": seed},
-                    lambda site_m=site_m: _verify_step(site_m, workdir, rollouts, seed), resume, progress)
+                                                 "seed": seed, "trained": recs["policy"]["inputs_hash"]
+                                                 if trained else None},
+                    lambda site_m=site_m, pdir=pdir: _verify_step(site_m, workdir, rollouts, seed, pdir), resume,
+                    progress)
             else:
                 recs["verify"] = _run_step(steps_dir, f"verify.{mid}", {**base, "manway": mid, "covered": False},
                                            lambda: (STEP_SKIPPED, {"why": "no policy for this man-way"}), resume,
@@ -375,9 +466,12 @@ def prepare_site(name_or_path: str, out: str | Path | None = None, resume: bool 
                         lambda mid=mid: _campaign_step(site, mid, campaign_trials, workers, seed, d / "campaign.db"),
                         resume, progress)
                 else:
+                    why = ("the task (PLAN_BASE's target, INSERT) does not run a site's own policy yet"
+                           if trained else "no verified policy for this man-way")
                     recs["campaign"] = _run_step(
-                        steps_dir, f"campaign.{mid}", {**base, "manway": mid, "covered": covered},
-                        lambda: (STEP_SKIPPED, {"why": "no verified policy for this man-way"}), resume, progress)
+                        steps_dir, f"campaign.{mid}", {**base, "manway": mid, "covered": covered,
+                                                       "trained": trained},
+                        lambda why=why: (STEP_SKIPPED, {"why": why}), resume, progress)
             rows.append({"manway": mid, "job": mid == site.job.manway,
                          "wall_s": round(sum(r["seconds"] for r in recs.values() if not r["resumed"]), 2),
                          "ready": all(r["status"] != STEP_BLOCKED for r in recs.values()),
@@ -406,7 +500,9 @@ def print_table(summary: dict, stream=None) -> None:
         irm_s = (f"{irm['seconds']:.1f}+{per.get('seconds', 0):.1f} s"
                  + (" (cache)" if irm.get("from_cache") or st["irm"]["resumed"] else ""))
         pol = st["policy"]
-        pol_s = ("committed, training skipped" if pol["status"] == STEP_SKIPPED else "NOT COVERED, not trained")
+        pol_s = ("committed, training skipped" if pol["status"] == STEP_SKIPPED else
+                 f"trained {pol['result']['training_wall_s']:.0f} s" if pol["status"] == STEP_DONE else
+                 "NOT COVERED, not trained")
         ver = st["verify"]
         ver_s = (f"{ver['result']['verified']}/{ver['result']['rollouts']}" if "verified" in ver["result"]
                  else "skipped")

@@ -34,6 +34,7 @@ from manway.planning import passage as ps
 from manway.planning.env import EnvConfig, PassageCore
 from manway.planning.expert import PASSAGE_MARGIN_M, PathExpert, plan_passage, target_path
 from manway.planning.pretrain import fit_actor
+from manway.twin.errors import PlanningError
 
 
 @dataclass(frozen=True)
@@ -69,11 +70,12 @@ def make_policy(env_cfg: EnvConfig, hidden: tuple[int, ...], log_std: float = -3
                              net_arch=dict(pi=arch, vf=arch), activation_fn=torch.nn.ELU, log_std_init=log_std)
 
 
-def rollout_alone(actor, targets: np.ndarray, env_cfg: EnvConfig) -> dict:
+def rollout_alone(actor, targets: np.ndarray, env_cfg: EnvConfig, geometry: ps.PassageGeometry | None = None
+                  ) -> dict:
     """Deterministic rollouts of ``actor`` (obs -> actions) from home to ``targets`` (k, 3)
-    [m] on ``env_cfg``'s MDP: success, collision and waypoint-passed rates, and the closest
-    approach [m] (median, max)."""
-    core = PassageCore(len(targets), env_cfg)
+    [m] on ``env_cfg``'s MDP (on ``geometry``, the testbed's by default): success, collision
+    and waypoint-passed rates, and the closest approach [m] (median, max)."""
+    core = PassageCore(len(targets), env_cfg, geometry=geometry)
     core.reset_idx(np.arange(len(targets)), targets)
     n = len(targets)
     done, coll, succ = np.zeros(n, bool), np.zeros(n, bool), np.zeros(n, bool)
@@ -131,10 +133,12 @@ def _expert_paths(passage_vias, scene, checker0, targets, q_seed):
     return np.array(keep), paths
 
 
-def train_dagger(policy, cfg: DaggerConfig, env_cfg: EnvConfig, log=print, max_minutes: float | None = None) -> dict:
+def train_dagger(policy, cfg: DaggerConfig, env_cfg: EnvConfig, log=print, max_minutes: float | None = None,
+                 geometry: ps.PassageGeometry | None = None) -> dict:
     """Teach ``policy`` (SB3 ``ActorCriticPolicy`` for ``env_cfg``, goal-relative
-    observation) the passage; see the module docstring. Stops starting new rounds past
-    ``max_minutes``. Returns the record."""
+    observation) the passage to ``geometry``'s seat through its man-way (None: the
+    testbed's); see the module docstring. Stops starting new rounds past ``max_minutes``.
+    Returns the record."""
     import dataclasses
 
     import torch
@@ -142,14 +146,15 @@ def train_dagger(policy, cfg: DaggerConfig, env_cfg: EnvConfig, log=print, max_m
     from manway.planning.ppo_planner import NumpyActor
 
     t0 = time.time()
-    scene = ps.PassageScene.nominal()
+    scene = ps.PassageScene.nominal(geometry=geometry)
+    g = scene.geometry
     passage = plan_passage(scene, cfg.passage_margin_m, seeds=range(cfg.passage_seeds), log=log)
     checker0 = scene.checker(0.0)
-    q_seed = np.vstack([ps.goal_configuration(scene, checker0, ps.TARGET_SITE_C), ps.GOAL_SEED_Q])
+    q_seed = np.vstack([ps.goal_configuration(scene, checker0, g.target_site_c), ps.GOAL_SEED_Q])
     collect_cfg = dataclasses.replace(env_cfg, success_radius_m=cfg.collect_radius_m,
                                       success_angle_deg=cfg.collect_angle_deg)
     rng = np.random.default_rng(cfg.seed)
-    val = ps.sample_targets(np.random.default_rng(cfg.seed + 100_000), cfg.val_targets)
+    val = g.sample_targets(np.random.default_rng(cfg.seed + 100_000), cfg.val_targets)
     obs_all, act_all, rounds = [], [], []
     best = {"score": (-1.0, -1.0, -1.0), "state": None, "round": -1}
     core = None
@@ -157,9 +162,11 @@ def train_dagger(policy, cfg: DaggerConfig, env_cfg: EnvConfig, log=print, max_m
         if max_minutes is not None and r > 0 and (time.time() - t0) / 60 > max_minutes:
             log(f"time limit: stopping after {r} rounds")
             break
-        targets, paths = _expert_paths(passage.vias, scene, checker0, ps.sample_targets(rng, cfg.envs), q_seed)
+        targets, paths = _expert_paths(passage.vias, scene, checker0, g.sample_targets(rng, cfg.envs), q_seed)
+        if not len(targets):
+            raise PlanningError(f"round {r}: the expert found a path to none of {cfg.envs} targets")
         if core is None or core.n != len(targets):
-            core = PassageCore(len(targets), collect_cfg, seed=cfg.seed + r)
+            core = PassageCore(len(targets), collect_cfg, seed=cfg.seed + r, geometry=g)
         expert = PathExpert(paths, env_cfg.max_step_rad)
         learner = None if r == 0 else NumpyActor(policy)
         obs, act, stats = _collect(core, expert, targets, learner, cfg.beta_decay ** r, cfg.noise, rng)
@@ -167,7 +174,7 @@ def train_dagger(policy, cfg: DaggerConfig, env_cfg: EnvConfig, log=print, max_m
         act_all.append(act)
         loss = fit_actor(policy, np.concatenate(obs_all), np.concatenate(act_all), cfg.fit_steps,
                          cfg.learning_rate, rng, batch=cfg.batch)
-        ev = rollout_alone(NumpyActor(policy), val, env_cfg)
+        ev = rollout_alone(NumpyActor(policy), val, env_cfg, g)
         rec = {"round": r, "targets": len(targets), "refused_targets": cfg.envs - len(targets),
                "samples": int(sum(len(o) for o in obs_all)), "loss": loss, "collect": stats,
                "validation": ev, "wall_s": round(time.time() - t0, 1)}
@@ -183,7 +190,7 @@ def train_dagger(policy, cfg: DaggerConfig, env_cfg: EnvConfig, log=print, max_m
     if cfg.final_fit_steps > 0:
         loss = fit_actor(policy, np.concatenate(obs_all), np.concatenate(act_all), cfg.final_fit_steps,
                          cfg.learning_rate * 0.3, rng, batch=cfg.batch)
-        ev = rollout_alone(NumpyActor(policy), val, env_cfg)
+        ev = rollout_alone(NumpyActor(policy), val, env_cfg, g)
         final = {"loss": loss, "validation": ev, "wall_s": round(time.time() - t0, 1)}
         log(f"final fit: loss {loss:.5f}, validation {ev}")
         if (ev["success_rate"], -ev["collision_rate"], -ev["closest_m"]["median"]) < best["score"]:

@@ -69,9 +69,6 @@ import numpy as np
 
 from manway.planning import passage as ps
 from manway.planning.reward import (
-    OPENING_RADIUS_M,
-    PLANE_X_M,
-    WAYPOINT_C,
     RewardWeights,
     orientation_potential,
     passes_waypoint,
@@ -91,19 +88,21 @@ SEAT_AXES = ps.region_axes()  # rows: u, v (seat plane), w (out of the seat)
 NEAR_POS_M, NEAR_ROT = 0.05, 0.1
 
 
-def tool_angle_rad(rot_c: np.ndarray) -> np.ndarray:
+def tool_angle_rad(rot_c: np.ndarray, target_rot_c: np.ndarray = TARGET_ROT_C) -> np.ndarray:
     """``(N,)`` angle [rad] between tool rotations ``rot_c`` (N, 3, 3) in C and the attach
-    orientation :data:`planning.passage.TARGET_QUAT_C`."""
-    cos = (np.einsum("ij,nij->n", TARGET_ROT_C, rot_c) - 1.0) / 2.0
+    orientation ``target_rot_c`` (default :data:`planning.passage.TARGET_QUAT_C`'s)."""
+    cos = (np.einsum("ij,nij->n", target_rot_c, rot_c) - 1.0) / 2.0
     return np.arccos(np.clip(cos, -1.0, 1.0))
 
 
-def orientation_error(rot_c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def orientation_error(rot_c: np.ndarray, target_rot_c: np.ndarray = TARGET_ROT_C,
+                      seat_axes: np.ndarray = SEAT_AXES) -> tuple[np.ndarray, np.ndarray]:
     """``(N, 3)`` sin(angle) x axis of ``R_e = R_tool R_target^T`` along the seat axes, and
-    ``(N,)`` cos(angle), for tool rotations ``rot_c`` (N, 3, 3) in C."""
-    r = rot_c @ TARGET_ROT_C.T
+    ``(N,)`` cos(angle), for tool rotations ``rot_c`` (N, 3, 3) in C (the testbed's attach
+    orientation and seat axes by default)."""
+    r = rot_c @ target_rot_c.T
     s = 0.5 * np.stack([r[:, 2, 1] - r[:, 1, 2], r[:, 0, 2] - r[:, 2, 0], r[:, 1, 0] - r[:, 0, 1]], axis=1)
-    return s @ SEAT_AXES.T, (np.trace(r, axis1=1, axis2=2) - 1.0) / 2.0
+    return s @ seat_axes.T, (np.trace(r, axis1=1, axis2=2) - 1.0) / 2.0
 
 
 @dataclass(frozen=True)
@@ -139,18 +138,22 @@ class PassageCore:
     """``n`` copies of the MDP stepped together with numpy; no per-copy Python work except
     the collision query."""
 
-    def __init__(self, n: int, config: EnvConfig = EnvConfig(), seed: int | None = None):
+    def __init__(self, n: int, config: EnvConfig = EnvConfig(), seed: int | None = None,
+                 geometry: ps.PassageGeometry | None = None):
         if not (isinstance(n, (int, np.integer)) and n >= 1):
             raise InvalidInputError(f"n must be a positive integer, got {n!r}")
         self.n, self.cfg = int(n), config
-        self.scene = ps.PassageScene.nominal()
+        g = self.geometry = ps.PassageGeometry.testbed() if geometry is None else geometry
+        self.scene = ps.PassageScene.nominal(geometry=g)
+        self.target_rot_c = quat_to_mat(g.target_quat_c)
+        self.seat_axes = g.axes_c
         self.checker = self.scene.checker(config.margin_m, holding=config.holding)
         self.rng = np.random.default_rng(seed)
         self.lo, self.hi = c.JOINT_LIMITS_RAD[:, 0], c.JOINT_LIMITS_RAD[:, 1]
         self.t = np.zeros(n, int)
         self.q = np.tile(ps.HOME_Q, (n, 1))
         self.a = np.zeros((n, 6))
-        self.target = np.tile(ps.TARGET_SITE_C, (n, 1))
+        self.target = np.tile(g.target_site_c, (n, 1))
         self.passed = np.zeros(n, bool)
         self.pts, self.rot = self.scene.points_and_tool_c(self.q)
         self._pool: dict | None = None
@@ -178,8 +181,9 @@ class PassageCore:
         idx = np.asarray(idx, int)
         targets_given = targets is not None
         if targets is None:
-            targets = (ps.sample_targets(self.rng, len(idx)) if self.cfg.target_set == "region"
-                       else ps.fixed_targets()[self.rng.integers(0, len(ps.FIXED_TARGETS_UVW), len(idx))])
+            targets = (self.geometry.sample_targets(self.rng, len(idx)) if self.cfg.target_set == "region"
+                       else self.geometry.fixed_targets()[self.rng.integers(0, len(ps.FIXED_TARGETS_UVW),
+                                                                            len(idx))])
         self.t[idx] = 0
         self.q[idx] = ps.HOME_Q
         self.a[idx] = 0.0
@@ -204,10 +208,12 @@ class PassageCore:
         obs[:, 7:13] = self.a
         obs[:, 13:16] = pts[:, 2]
         obs[:, 16:19] = self.target
+        g = self.geometry
+        wp = g.waypoint_c
         obs[:, 19] = self.passed
-        obs[:, 20:26:2] = pts[:, :, 0] - PLANE_X_M
-        obs[:, 21:26:2] = np.hypot(pts[:, :, 1] - WAYPOINT_C[1], pts[:, :, 2] - WAYPOINT_C[2]) - OPENING_RADIUS_M
-        obs[:, 26:29] = WAYPOINT_C
+        obs[:, 20:26:2] = pts[:, :, 0] - wp[0]
+        obs[:, 21:26:2] = np.hypot(pts[:, :, 1] - wp[1], pts[:, :, 2] - wp[2]) - g.opening_radius_m
+        obs[:, 26:29] = wp
         return obs
 
     def _observe_goal(self) -> np.ndarray:
@@ -216,24 +222,26 @@ class PassageCore:
         obs[:, 0:6] = self.q
         obs[:, 6:12] = self.a
         obs[:, 12:15] = pts[:, 2]
-        obs[:, 15:18] = (self.target - ps.TARGET_SITE_C) @ SEAT_AXES.T * 10.0
-        e = (self.target - pts[:, 2]) @ SEAT_AXES.T
+        g = self.geometry
+        wp = g.waypoint_c
+        obs[:, 15:18] = (self.target - g.target_site_c) @ self.seat_axes.T * 10.0
+        e = (self.target - pts[:, 2]) @ self.seat_axes.T
         obs[:, 18:21] = e
         obs[:, 21:24] = np.clip(e / NEAR_POS_M, -1.0, 1.0)
-        s, cos = orientation_error(self.rot)
+        s, cos = orientation_error(self.rot, self.target_rot_c, self.seat_axes)
         obs[:, 24:27] = s
         obs[:, 27] = cos
         obs[:, 28:31] = np.clip(s / NEAR_ROT, -1.0, 1.0)
         obs[:, 31] = self.passed
-        obs[:, 32:37:2] = pts[:, :, 0] - PLANE_X_M
-        obs[:, 33:38:2] = np.hypot(pts[:, :, 1] - WAYPOINT_C[1], pts[:, :, 2] - WAYPOINT_C[2]) - OPENING_RADIUS_M
+        obs[:, 32:37:2] = pts[:, :, 0] - wp[0]
+        obs[:, 33:38:2] = np.hypot(pts[:, :, 1] - wp[1], pts[:, :, 2] - wp[2]) - g.opening_radius_m
         return obs
 
     def succeeded(self, dist: np.ndarray, rot: np.ndarray) -> np.ndarray:
         """``(n,)`` bool: within the success radius [m] (and angle, when set) of the target."""
         ok = dist < self.cfg.success_radius_m
         if self._cos_limit is not None:
-            ok &= (np.einsum("ij,nij->n", TARGET_ROT_C, rot) - 1.0) / 2.0 > self._cos_limit
+            ok &= (np.einsum("ij,nij->n", self.target_rot_c, rot) - 1.0) / 2.0 > self._cos_limit
         return ok
 
     def step(self, actions: np.ndarray, with_reward: bool = True
@@ -250,7 +258,8 @@ class PassageCore:
         ok = ~out
         collided[ok] = self.checker.in_collision(q_new[ok])
         pts_new, rot_new = self.scene.points_and_tool_c(q_new)
-        first = passes_waypoint(self.pts[:, 2], pts_new[:, 2]) & ~self.passed
+        first = (passes_waypoint(self.pts[:, 2], pts_new[:, 2], self.geometry.waypoint_c,
+                                 self.geometry.opening_radius_m) & ~self.passed)
         self.t = self.t + 1
         steps_left = self.cfg.max_steps - self.t
         dist = np.linalg.norm(self.target - pts_new[:, 2], axis=1)
@@ -259,8 +268,8 @@ class PassageCore:
         if with_reward and self.cfg.weights.orientation:
             _, rot_old = self.scene.points_and_tool_c(self.q)
             d_old = np.linalg.norm(self.target - self.pts[:, 2], axis=1)
-            shaping = (orientation_potential(tool_angle_rad(rot_new), dist)
-                       - orientation_potential(tool_angle_rad(rot_old), d_old))
+            shaping = (orientation_potential(tool_angle_rad(rot_new, self.target_rot_c), dist)
+                       - orientation_potential(tool_angle_rad(rot_old, self.target_rot_c), d_old))
         if with_reward:
             terms = reward(pts_new[:, 2], self.target, collided, first, steps_left, self.cfg.weights,
                            self.cfg.use_waypoint, success, shaping)

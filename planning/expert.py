@@ -67,7 +67,7 @@ def pre_seat_configuration(scene: ps.PassageScene, p_target_c: np.ndarray, q_goa
     when the solver does not converge."""
     from manway.planning.ik_numeric import solve_ik_numeric
 
-    p = check_finite("p_target_c", p_target_c, (3,)) + ps.SEAT_NORMAL_C * backoff_m
+    p = check_finite("p_target_c", p_target_c, (3,)) + scene.geometry.seat_normal_c * backoff_m
     return solve_ik_numeric(scene.target_pose_arm(p), np.asarray(q_goal, float))
 
 
@@ -80,8 +80,8 @@ def plan_passage(scene: ps.PassageScene, margin_m: float = PASSAGE_MARGIN_M, see
     t0 = time.time()
     # the passage keeps the margin from the seat plate too (the dam is placed on it only at the end)
     ck_plan, ck0 = scene.checker(margin_m, seat_margin_m=margin_m), scene.checker(0.0)
-    q_goal = ps.goal_configuration(scene, ck0, ps.TARGET_SITE_C)
-    q_pre = pre_seat_configuration(scene, ps.TARGET_SITE_C, q_goal)
+    q_goal = ps.goal_configuration(scene, ck0, scene.geometry.target_site_c)
+    q_pre = pre_seat_configuration(scene, scene.geometry.target_site_c, q_goal)
     if q_pre is None or ck_plan.in_collision(q_pre)[0]:
         raise PlanningError(f"the nominal pre-seat configuration is not clear by {margin_m} m")
     step = float(np.deg2rad(1.19))

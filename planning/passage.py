@@ -101,27 +101,113 @@ def fixed_targets() -> np.ndarray:
     return TARGET_SITE_C + FIXED_TARGETS_UVW @ region_axes()
 
 
+@dataclass(frozen=True, eq=False)
+class PassageGeometry:
+    """What the passage task knows of its man-way and seat, in C [m] (wxyz): the testbed's
+    (:meth:`testbed`, the module constants above, exactly) or a site's man-way
+    (:meth:`from_site`, issue #25). The environment, the expert, DAgger and the policy
+    planner read these, never the constants, so one code trains for either."""
+
+    target_site_c: np.ndarray  # (3,) the TCP at attach (the MJCF site ``target``)
+    target_quat_c: np.ndarray  # (4,) wxyz, the tool's attach orientation
+    axes_c: np.ndarray  # (3, 3) rows: the seat plane's two axes and its normal (out of the seat)
+    waypoint_c: np.ndarray  # (3,) the man-way's centre on the wall's mid plane
+    opening_radius_m: float
+    wall_thickness_m: float
+    base_pose_c: tuple[float, float, float] = BASE_POSE_C  # where the policy is trained to stand
+    model_path: str | None = None  # the scene MJCF (None: the committed testbed scene)
+    record: dict | None = None  # what the geometry came from (site name, sha256, man-way); None: testbed
+
+    @property
+    def seat_normal_c(self) -> np.ndarray:
+        return self.axes_c[2]
+
+    @property
+    def plane_x_m(self) -> float:
+        return float(self.waypoint_c[0])
+
+    @property
+    def is_testbed(self) -> bool:
+        return self.record is None
+
+    @classmethod
+    def testbed(cls) -> PassageGeometry:
+        return _TESTBED
+
+    @classmethod
+    def from_site(cls, site, manway_id: str | None = None, base_pose_c=BASE_POSE_C,
+                  workdir=None) -> PassageGeometry:
+        """The job at ``site``'s man-way ``manway_id`` (None: the job's; its seat the job's
+        there, else seat 0), the base at ``base_pose_c`` in C; the scene MJCF written into
+        ``workdir`` (:func:`twin.plant.site_scene_path`)."""
+        from manway.twin.plant import site_scene_path
+        from manway.twin.site import attach_target, seat_transform
+
+        m = site.manway(manway_id)
+        k = site.job.seat if m.id == site.job.manway else 0
+        seat = m.nozzle.seats[k]
+        shift = np.array([0.0, m.center_m[0], 0.0])
+        t_att = attach_target(seat, site.segments.size_m[2])
+        rot = seat_transform(seat)[:3, :3]
+        b = tuple(float(v) for v in check_finite("base_pose_c", base_pose_c, (3,)))
+        return cls(t_att[:3, 3] - shift, mat_to_quat(t_att[:3, :3]), rot.T.copy(),
+                   np.array([m.wall_thickness_m / 2, 0.0, m.center_m[1]]), m.diameter_m / 2, m.wall_thickness_m,
+                   b, str(site_scene_path(site, m.id, workdir=workdir)),
+                   {"site": site.name, "sha256": site.sha256, "manway": m.id, "seat": k})
+
+    def summary(self) -> dict:
+        """JSON-able: the numbers a policy record keeps (and :func:`check_geometry` compares)."""
+        return {"target_site_c": np.round(self.target_site_c, 6).tolist(),
+                "target_quat_c": np.round(self.target_quat_c, 6).tolist(),
+                "waypoint_c": np.round(self.waypoint_c, 6).tolist(), "opening_radius_m": self.opening_radius_m,
+                "wall_thickness_m": self.wall_thickness_m, "base_pose_c": list(self.base_pose_c),
+                "source": self.record or {"site": "testbed"}}
+
+    def sample_targets(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        """``(n, 3)`` target positions [m] in C, uniform in the region about this seat."""
+        uvw = np.column_stack([rng.uniform(-REGION_UV_M, REGION_UV_M, n),
+                               rng.uniform(-REGION_UV_M, REGION_UV_M, n),
+                               rng.uniform(*REGION_W_M, n)])
+        return self.target_site_c + uvw @ self.axes_c
+
+    def fixed_targets(self) -> np.ndarray:
+        return self.target_site_c + FIXED_TARGETS_UVW @ self.axes_c
+
+
+_TESTBED = PassageGeometry(TARGET_SITE_C, TARGET_QUAT_C, region_axes(), np.asarray(c.MANWAY_CENTER_C, float),
+                           c.MANWAY_DIAMETER_M / 2, c.WALL_THICKNESS_M)
+
+
 @dataclass(frozen=True)
 class PassageScene:
-    """Transforms of the task: compartment C in the world, arm base in C."""
+    """Transforms of the task: compartment C in the world, arm base in C, and the man-way
+    and seat it is about (:class:`PassageGeometry`, the testbed's by default)."""
 
     world_from_c: np.ndarray  # (4, 4)
     c_from_arm: np.ndarray  # (4, 4)
     base_pose_c: tuple[float, float, float] = BASE_POSE_C
+    geometry: PassageGeometry = _TESTBED
 
     @classmethod
-    def nominal(cls, base_pose_c=BASE_POSE_C) -> PassageScene:
-        """The compartment at its nominal world pose, the base at ``base_pose_c`` in C."""
-        return cls.at(planar(*c.COMPARTMENT_NOMINAL_W), base_pose_c)
+    def nominal(cls, base_pose_c=None, geometry: PassageGeometry | None = None) -> PassageScene:
+        """The compartment at its nominal world pose, the base at ``base_pose_c`` in C
+        (None: the geometry's, :data:`BASE_POSE_C` for the testbed)."""
+        return cls.at(planar(*c.COMPARTMENT_NOMINAL_W), base_pose_c, geometry)
 
     @classmethod
-    def at(cls, world_from_c: np.ndarray, base_pose_c=BASE_POSE_C) -> PassageScene:
+    def at(cls, world_from_c: np.ndarray, base_pose_c=None, geometry: PassageGeometry | None = None
+           ) -> PassageScene:
         """The compartment at ``world_from_c`` (4, 4), the base at ``base_pose_c`` in C.
         Everything the policy sees is in C, so it serves any compartment pose."""
+        g = _TESTBED if geometry is None else geometry
         w_c = check_finite("world_from_c", world_from_c, (4, 4))
-        b = tuple(float(v) for v in check_finite("base_pose_c", base_pose_c, (3,)))
+        bp = g.base_pose_c if base_pose_c is None else base_pose_c
+        b = tuple(float(v) for v in check_finite("base_pose_c", bp, (3,)))
         c_arm = planar(*b) @ make_transform(np.array(c.ARM_MOUNT_M), np.array([1.0, 0, 0, 0]))
-        return cls(w_c, c_arm, b)
+        return cls(w_c, c_arm, b, g)
+
+    def sample_targets(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        return self.geometry.sample_targets(rng, n)
 
     def base_pose_world(self) -> tuple[float, float, float]:
         """The AMR's planar pose in the world (x [m], y [m], yaw [rad])."""
@@ -131,7 +217,9 @@ class PassageScene:
     def checker(self, margin_m: float = 0.01, holding: bool = True, seat_margin_m: float = 0.0) -> CollisionChecker:
         """The twin's collision checker with the base at its pose and the dam held
         (``seat_margin_m``: the held dam's margin against the seat plate it is placed on)."""
-        ck = CollisionChecker(load_model(), margin_m, seat_margin_m)
+        g = self.geometry
+        ck = CollisionChecker(load_model() if g.model_path is None else load_model(g.model_path), margin_m,
+                              seat_margin_m)
         b = ck.ids.compartment_body
         ck.model.body_pos[b] = self.world_from_c[:3, 3]
         ck.model.body_quat[b] = mat_to_quat(self.world_from_c[:3, :3])
@@ -174,7 +262,7 @@ class PassageScene:
     def target_pose_arm(self, p_target_c: np.ndarray) -> np.ndarray:
         """4 x 4 TCP pose in the arm base frame for a target position [m] in C."""
         p = check_finite("p_target_c", p_target_c, (3,))
-        return np.linalg.inv(self.c_from_arm) @ make_transform(p, TARGET_QUAT_C)
+        return np.linalg.inv(self.c_from_arm) @ make_transform(p, self.geometry.target_quat_c)
 
 
 def goal_configuration(scene: PassageScene, checker: CollisionChecker, p_target_c: np.ndarray,

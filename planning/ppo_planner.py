@@ -29,14 +29,11 @@ from manway.planning.env import (
     GOAL_OBS_DIM,
     NEAR_POS_M,
     NEAR_ROT,
-    SEAT_AXES,
-    TARGET_ROT_C,
     EnvConfig,
     PassageCore,
     tool_angle_rad,
 )
 from manway.planning.ik_numeric import solve_ik_numeric
-from manway.planning.reward import OPENING_RADIUS_M, PLANE_X_M, WAYPOINT_C
 from manway.twin import constants as c
 from manway.twin.errors import InvalidInputError, PlanningError
 
@@ -154,7 +151,8 @@ class PolicyPlanner:
     """Runs a saved policy on single targets (see the module docstring)."""
 
     def __init__(self, policy, config: EnvConfig, final_approach: bool = True,
-                 stop_radius_m: float = ps.SUCCESS_RADIUS_M, stop_angle_deg: float = ps.SUCCESS_ANGLE_DEG):
+                 stop_radius_m: float = ps.SUCCESS_RADIUS_M, stop_angle_deg: float = ps.SUCCESS_ANGLE_DEG,
+                 geometry: ps.PassageGeometry | None = None):
         if not (0 < stop_radius_m <= ps.SUCCESS_RADIUS_M and 0 < stop_angle_deg <= ps.SUCCESS_ANGLE_DEG):
             raise InvalidInputError(f"the stop must be within the task's tolerance ({ps.SUCCESS_RADIUS_M} m, "
                                     f"{ps.SUCCESS_ANGLE_DEG} deg), got {stop_radius_m} m, {stop_angle_deg} deg")
@@ -162,7 +160,8 @@ class PolicyPlanner:
         self.actor = NumpyActor(policy)
         self.config = config
         self.core = PassageCore(1, dataclasses.replace(config, success_radius_m=stop_radius_m,
-                                                       success_angle_deg=stop_angle_deg))
+                                                       success_angle_deg=stop_angle_deg), geometry=geometry)
+        self.geometry = self.core.geometry
         self.scene = self.core.scene
         self._design_boxes: list | None = None  # the rollout's compartment boxes as drawn (set_plant)
 
@@ -180,7 +179,7 @@ class PolicyPlanner:
         one. (Planning in the training pose's frame instead puts the arm's idea of the seat
         off by the base's offset: 0.5 deg of yaw is ~12 mm at the seat.) Not re-entrant:
         the caller holds one planner per plan (INSERT's lock)."""
-        scene = ps.PassageScene.at(self.core.scene.world_from_c, base_pose_c)
+        scene = ps.PassageScene.at(self.core.scene.world_from_c, base_pose_c, self.geometry)
         self.core.scene = self.scene = scene
         self.core.checker.set_base_pose(*scene.base_pose_world())
 
@@ -242,7 +241,7 @@ class PolicyPlanner:
             if term[0] or trunc[0]:
                 break
         dists = np.linalg.norm(pts[:k] - p_target_c, axis=1)
-        angles = np.degrees(tool_angle_rad(rots[:k]))
+        angles = np.degrees(tool_angle_rad(rots[:k], core.target_rot_c))
         return Rollout(p_target_c, qs[:k], pts[:k], dists, angles, collided, bool(core.passed[0]),
                        time.perf_counter() - t0, time.process_time() - c0)
 
@@ -259,20 +258,23 @@ class PolicyPlanner:
         origin and the unit vectors."""
         c_w = np.linalg.inv(self.core.scene.world_from_c)
         rc, tc = c_w[:3, :3], c_w[:3, 3]
-        wy, wz = WAYPOINT_C[1], WAYPOINT_C[2]
-        offset = SEAT_AXES @ (target - ps.TARGET_SITE_C) * 10.0
+        g = self.geometry
+        seat_axes, target_rot = self.core.seat_axes, self.core.target_rot_c
+        wy, wz = g.waypoint_c[1], g.waypoint_c[2]
+        plane_x = g.plane_x_m
+        offset = seat_axes @ (target - g.target_site_c) * 10.0
 
         def f(s: np.ndarray) -> np.ndarray:
             one = s[31]
             p = s[:9].reshape(3, 3) @ rc.T + one * tc
             rot = rc @ s[9:18].reshape(3, 3)
             p[2] = p[2] + rot[:, 2] * c.TCP_OFFSET_M
-            e = SEAT_AXES @ (one * target - p[2])
-            r = rot @ TARGET_ROT_C.T
-            sv = SEAT_AXES @ (0.5 * np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]]))
+            e = seat_axes @ (one * target - p[2])
+            r = rot @ target_rot.T
+            sv = seat_axes @ (0.5 * np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]]))
             cos = (np.trace(r) - one) / 2.0
             buf = np.zeros(6)
-            buf[0::2], buf[1::2] = p[:, 0] - one * PLANE_X_M, 0.0  # radial entries: filled per frame
+            buf[0::2], buf[1::2] = p[:, 0] - one * plane_x, 0.0  # radial entries: filled per frame
             return np.concatenate([s[18:24], s[24:30], p[2], one * offset, e, e / NEAR_POS_M, sv, [cos],
                                    sv / NEAR_ROT, s[30:31], buf, p[:, 1] - one * wy, p[:, 2] - one * wz])
 
@@ -311,7 +313,8 @@ class PolicyPlanner:
         obs = np.empty(GOAL_OBS_DIM, np.float32)
         y_e, y_r, y_rad, y_ry, y_rz = y[21:24], y[28:31], y[33:38:2], y[38:41], y[41:44]
         y_stop, y_obs = y[18:28], y[:GOAL_OBS_DIM]
-        m1, p1, r_open = np.full(3, -1.0), np.full(3, 1.0), np.full(3, OPENING_RADIUS_M)
+        opening_r = self.geometry.opening_radius_m
+        m1, p1, r_open = np.full(3, -1.0), np.full(3, 1.0), np.full(3, opening_r)
         dot, mn, mx, hypot, sub = np.dot, np.minimum, np.maximum, np.hypot, np.subtract
         act = self.actor.single()
         collides = ck.collides
@@ -340,7 +343,7 @@ class PolicyPlanner:
                 prev = states[k - 1]
                 prev_yz = (lin[[40, 43]] @ prev)  # the TCP's y, z minus the waypoint's, before
                 hit = prev_yz + (-x0 / (x1 - x0)) * (y[[40, 43]] - prev_yz)
-                passed = bool(np.hypot(*hit) < OPENING_RADIUS_M)
+                passed = bool(np.hypot(*hit) < opening_r)
                 if passed:
                     s[30] = 1.0
                     observe()
@@ -354,7 +357,7 @@ class PolicyPlanner:
         tcp = states @ lin[12:15].T
         rots = np.einsum("ij,kjl->kil", c_w[:3, :3], states[:, 9:18].reshape(-1, 3, 3))
         dists = np.linalg.norm(tcp - target, axis=1)
-        angles = np.degrees(tool_angle_rad(rots))
+        angles = np.degrees(tool_angle_rad(rots, core.target_rot_c))
         return Rollout(target, qs, tcp, dists, angles, collided, passed, time.perf_counter() - t0,
                        time.process_time() - c0)
 

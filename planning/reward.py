@@ -49,15 +49,17 @@ class RewardWeights:
     orientation: float = 0.0
 
 
-def passes_waypoint(p_prev: np.ndarray, p_next: np.ndarray) -> np.ndarray:
+def passes_waypoint(p_prev: np.ndarray, p_next: np.ndarray, waypoint_c: np.ndarray = WAYPOINT_C,
+                    opening_radius_m: float = OPENING_RADIUS_M) -> np.ndarray:
     """``(N,)`` bool: the TCP segment ``p_prev`` -> ``p_next`` ((N, 3) [m] in C) crosses
-    the man-way plane inwards, inside the opening."""
-    x0, x1 = p_prev[:, 0] - PLANE_X_M, p_next[:, 0] - PLANE_X_M
+    the man-way plane (x of ``waypoint_c``, the testbed's by default) inwards, inside the
+    opening (``opening_radius_m`` of the man-way's axis)."""
+    x0, x1 = p_prev[:, 0] - waypoint_c[0], p_next[:, 0] - waypoint_c[0]
     crosses = (x0 < 0.0) & (x1 >= 0.0)
     s = np.where(crosses, -x0 / np.where(crosses, x1 - x0, 1.0), 0.0)
     hit = p_prev + s[:, None] * (p_next - p_prev)
-    radial = np.hypot(hit[:, 1] - WAYPOINT_C[1], hit[:, 2] - WAYPOINT_C[2])
-    return crosses & (radial < OPENING_RADIUS_M)
+    radial = np.hypot(hit[:, 1] - waypoint_c[1], hit[:, 2] - waypoint_c[2])
+    return crosses & (radial < opening_radius_m)
 
 
 def orientation_potential(theta: np.ndarray, dist: np.ndarray) -> np.ndarray:

@@ -260,21 +260,22 @@ def check_collision_model(name: str, meta: dict) -> None:
                          f"rim); retrain it against model {COLLISION_MODEL} (manway train policy)")
 
 
-def check_base_pose(name: str, meta: dict) -> None:
+def check_base_pose(name: str, meta: dict, base_pose_c=ps.BASE_POSE_C) -> None:
     """Raise StateError unless the policy record ``meta`` was trained with the base at
-    :data:`planning.passage.BASE_POSE_C` (within 1 mm and 0.01 deg): a policy only serves
-    the base pose it was trained at."""
+    ``base_pose_c`` (default :data:`planning.passage.BASE_POSE_C`; a site's policy: its
+    b_opt) within 1 mm and 0.01 deg: a policy only serves the base pose it was trained at."""
     from manway.twin.errors import StateError
 
     bp = meta.get("base_pose_c")
-    want = np.asarray(ps.BASE_POSE_C, float)
+    want = np.asarray(base_pose_c, float)
     if bp is None or len(bp) != 3 or np.any(np.abs(np.asarray(bp, float) - want) > [1e-3, 1e-3, np.deg2rad(0.01)]):
         raise StateError(f"the policy {name!r} was trained with the base at {bp} (C), not at "
                          f"BASE_POSE_C {np.round(want, 4).tolist()}; retrain it (manway train policy)")
 
 
-def load_policy(name: str, out_dir: Path = POLICY_DIR):
-    """The saved actor-critic (stable-baselines3 ``ActorCriticPolicy``) and its env config."""
+def load_policy(name: str, out_dir: Path = POLICY_DIR, base_pose_c=ps.BASE_POSE_C):
+    """The saved actor-critic (stable-baselines3 ``ActorCriticPolicy``) and its env config
+    (``base_pose_c``: the base pose it must have been trained at)."""
     import torch
     from stable_baselines3.common.policies import ActorCriticPolicy
 
@@ -288,7 +289,7 @@ def load_policy(name: str, out_dir: Path = POLICY_DIR):
     policy = ActorCriticPolicy.load(str(path), device="cpu")
     policy.set_training_mode(False)
     meta = load_settings(name, out_dir)
-    check_base_pose(name, meta)
+    check_base_pose(name, meta, base_pose_c)
     check_collision_model(name, meta)
     s = meta["train_config"]["env"]
     w = RewardWeights(**s.pop("weights"))
@@ -319,10 +320,14 @@ DAGGER_ENV = dict(max_steps=300, observation="goal", success_angle_deg=ps.SUCCES
 
 
 def train_dagger_policy(dcfg, name: str = "passage_dagger", out_dir: Path = POLICY_DIR, command: str = "",
-                        max_minutes: float | None = None) -> dict:
+                        max_minutes: float | None = None, geometry=None, warm_start: str | None = None,
+                        env_overrides: dict | None = None, extra: dict | None = None) -> dict:
     """The learned passage policy in one run (:mod:`planning.dagger`): saves ``<name>.pt``,
     ``<name>.json`` (settings, command, time, load, every round) and ``<name>_log.csv`` (one
-    row per round) under ``out_dir``; returns the summary."""
+    row per round) under ``out_dir``; returns the summary. ``geometry``: the man-way and seat
+    (:class:`planning.passage.PassageGeometry`; None: the testbed's); ``warm_start``: start
+    from this committed policy's weights (a file stem under planning/policies/) rather than
+    fresh ones; ``extra``: more entries for the record."""
     import os
 
     import torch
@@ -331,11 +336,14 @@ def train_dagger_policy(dcfg, name: str = "passage_dagger", out_dir: Path = POLI
 
     torch.set_num_threads(1)
     out_dir.mkdir(parents=True, exist_ok=True)
-    env_cfg = EnvConfig(**DAGGER_ENV)
+    env_cfg = EnvConfig(**{**DAGGER_ENV, **(env_overrides or {})})
     policy = make_policy(env_cfg, dcfg.hidden)
+    if warm_start is not None:
+        start, _ = load_policy(warm_start)
+        policy.load_state_dict(start.state_dict())
     t0, c0, load0 = time.time(), time.process_time(), os.getloadavg()
     rec = train_dagger(policy, dcfg, env_cfg, log=lambda m: print(m, file=sys.stderr, flush=True),
-                       max_minutes=max_minutes)
+                       max_minutes=max_minutes, geometry=geometry)
     wall = time.time() - t0
     policy.save(str(out_dir / f"{name}.pt"))
     rows = [{"round": r["round"], "wall_s": r["wall_s"], "samples": r["samples"], "loss": r["loss"],
@@ -353,9 +361,104 @@ def train_dagger_policy(dcfg, name: str = "passage_dagger", out_dir: Path = POLI
                "training_cpu_s": round(time.process_time() - c0, 1),
                "machine": "2-core shared CPU box, torch.set_num_threads(1)",
                "load_1min_start_end": [round(load0[0], 2), round(os.getloadavg()[0], 2)],
-               "base_pose_c": list(ps.BASE_POSE_C), "collision_model": COLLISION_MODEL, "dagger": rec}
+               "base_pose_c": list(ps.BASE_POSE_C if geometry is None else geometry.base_pose_c),
+               "collision_model": COLLISION_MODEL, "warm_start": warm_start, **(extra or {}), "dagger": rec}
+    if geometry is not None:
+        summary["geometry"] = geometry.summary()
     (out_dir / f"{name}.json").write_text(json.dumps(summary, indent=2) + "\n")
     return summary
+
+
+# A policy for a site's man-way (issue #25, ``manway train policy --dagger --site FILE``):
+# DAgger on that man-way's geometry, warm-started from the committed passage_dagger. Why the
+# settings differ from the testbed's run (40 min budget, 5 rounds of 1024 targets, 717 s):
+# - warm start: the committed policy already carries the held dam from home through a
+#   0.40-0.50 m opening to a seat below and behind it; the site's expert labels (round 0:
+#   the expert alone, as from scratch) correct where its geometry differs, so fewer and
+#   smaller rounds fit the <= 20 min per nozzle of the issue on the 2-core machine;
+# - 512 targets a round, 2000 fit steps (3000 final): half the testbed's, for the budget;
+# - 360 frames an episode: a site's passage may be longer than the testbed's ~240 (the
+#   goal-relative observation has no time entry, so the committed weights serve any length);
+# - the passage margin: 50 mm where the opening is the testbed's 0.45 m or more, else 40 mm
+#   (0.42 m: no seed of 2 found a 50 mm passage, 40 mm gave one of 254 frames), 10 mm less
+#   again when no seed finds one (never below 30 mm).
+SITE_DAGGER = dict(rounds=5, envs=512, fit_steps=2000, final_fit_steps=3000)
+SITE_ENV = dict(max_steps=360)
+SITE_MINUTES = 15.0  # stop starting rounds past this; the final fit and saving follow (~1-3 min)
+
+
+def site_passage_margin(diameter_m: float) -> float:
+    return 0.05 if diameter_m >= 0.45 - 1e-9 else 0.04
+
+
+def site_policy_name(manway_id: str) -> str:
+    return f"passage_dagger_{manway_id}"
+
+
+def train_site_policy(site_file: str, manway_id: str | None, out_dir: Path, command: str = "",
+                      max_minutes: float = SITE_MINUTES, dagger_overrides: dict | None = None,
+                      warm_start: str | None = "passage_dagger", cache_dir: Path | None = None) -> dict:
+    """Train the passage policy for ``site_file``'s man-way ``manway_id`` (None: the job's)
+    into ``out_dir`` (``passage_dagger_<id>.pt`` / ``.json`` / ``_log.csv``; the site's scene
+    under ``out_dir/scenes``); the record names the site's sha256, the man-way, the command,
+    the wall and CPU seconds and the geometry. Refuses a folder in the source tree."""
+    from manway.planning.dagger import DaggerConfig
+    from manway.site_prepare import _site_for, _source_root, passage_geometry
+    from manway.twin.errors import InvalidInputError, PlanningError
+    from manway.twin.site import load_site
+
+    out_dir = Path(out_dir).expanduser().resolve()
+    if out_dir == _source_root() or _source_root() in out_dir.parents:
+        raise InvalidInputError(f"--out-dir {out_dir} is inside the source tree {_source_root()}; a site's "
+                                "policy goes into its site directory (give a folder elsewhere)")
+    site = load_site(site_file)
+    mid = site.manway(manway_id).id
+    site_m = _site_for(site, mid)
+    geometry = passage_geometry(site_m, out_dir / "scenes", cache_dir)
+    margin = site_passage_margin(site.manway(mid).diameter_m)
+    kw = {**SITE_DAGGER, **(dagger_overrides or {})}
+    extra = {"site": {"name": site.name, "file": site.path, "sha256": site.sha256, "manway": mid,
+                      "seat": geometry.record["seat"]},
+             "warm_start_why": ("the committed policy already passes the held dam through 0.40-0.50 m openings to "
+                                "a seat behind the wall; DAgger on the site's expert labels adapts it within the "
+                                "issue's 20 min per nozzle (a fresh policy took 717 s for 5 rounds of 1024 on the "
+                                "testbed)") if warm_start else None}
+    while True:
+        dcfg = DaggerConfig(**{**kw, "passage_margin_m": margin})
+        try:
+            return train_dagger_policy(dcfg, site_policy_name(mid), out_dir, command, max_minutes, geometry,
+                                       warm_start, SITE_ENV, extra)
+        except PlanningError as e:
+            if "no passage" not in str(e) or margin <= 0.03 + 1e-9:
+                raise
+            print(f"{e}; the passage margin {margin * 1000:.0f} mm -> {margin * 1000 - 10:.0f} mm", file=sys.stderr)
+            margin = round(margin - 0.01, 3)
+
+
+def load_site_policy(site, manway_id: str | None, policy_dir: Path):
+    """The policy trained for ``site``'s man-way (:func:`train_site_policy`) in ``policy_dir``,
+    its env config and its :class:`planning.passage.PassageGeometry`; NotFoundError when there
+    is none, StateError when it was trained for another file (sha256) or man-way."""
+    from manway.planning import passage as ps
+    from manway.twin.errors import NotFoundError, StateError
+
+    mid = site.manway(manway_id).id
+    name = site_policy_name(mid)
+    policy_dir = Path(policy_dir)
+    if not (policy_dir / f"{name}.json").is_file():
+        raise NotFoundError(f"no policy {name!r} for man-way {mid!r} in {policy_dir}")
+    meta = load_settings(name, policy_dir)
+    rec = meta.get("site") or {}
+    if rec.get("sha256") != site.sha256 or rec.get("manway") != mid:
+        raise StateError(f"the policy {policy_dir / name} was trained for site {rec.get('name')!r} (sha256 "
+                         f"{str(rec.get('sha256'))[:12]}) man-way {rec.get('manway')!r}, not {site.name!r} "
+                         f"(sha256 {site.sha256[:12]}) man-way {mid!r}: prepare the site again")
+    from manway.site_prepare import _site_for
+
+    geometry = ps.PassageGeometry.from_site(_site_for(site, mid), mid, meta["base_pose_c"],
+                                            workdir=policy_dir / "scenes")
+    policy, cfg = load_policy(name, policy_dir, base_pose_c=geometry.base_pose_c)
+    return policy, cfg, geometry
 
 
 def config_from_args(args) -> TrainConfig:

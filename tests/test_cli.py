@@ -149,6 +149,21 @@ def test_site_prepare_refuses_a_bad_site_before_any_work(tmp_path, capsys):
     assert "inside the source tree" in capsys.readouterr().err and not (src / "prepared_here").exists()
 
 
+def test_a_site_policy_needs_dagger_a_site_and_an_out_dir(tmp_path, capsys):
+    from manway.cli import main
+
+    for argv in (["train", "policy", "--site", "two_42cm_thin", "--out-dir", str(tmp_path)],  # not --dagger
+                 ["train", "policy", "--dagger", "--site", "two_42cm_thin"],  # nowhere to write
+                 ["train", "policy", "--dagger", "--manway", "hot", "--out-dir", str(tmp_path)]):  # no site
+        assert main(argv) == 2
+        assert "--dagger --site FILE" in capsys.readouterr().err
+    assert main(["train", "policy", "--dagger", "--site", "two_42cm_thin", "--out-dir", "planning/policies"]) == 2
+    assert "inside the source tree" in capsys.readouterr().err
+    assert main(["site", "prepare", "two_42cm_thin", "--out", str(tmp_path / "d"), "--manway", "side"]) == 2
+    assert "no man-way ['side']; it has ['hot', 'cold']" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []  # nothing written
+
+
 def _source_status() -> str:
     root = __import__("manway.site_prepare", fromlist=["x"])._source_root()
     out = subprocess.run(["git", "status", "--porcelain", "--untracked-files=all", "--ignored", "--", ".",
@@ -160,8 +175,8 @@ def _source_status() -> str:
 @pytest.mark.slow  # one full IRM search and the twin's build (~10 s idle)
 def test_site_prepare_outside_the_envelope_blocks_training_and_resumes(tmp_path, capsys, monkeypatch):
     """A testbed with a 0.12 m wall (outside the committed policy's 0.100-0.105 m): prepare
-    builds it, searches its IRM into the site directory, says the policy does not cover it
-    and that nothing can be trained for it, writing nowhere but --out; a second run with
+    (``--no-train``) builds it, searches its IRM into the site directory, says the policy
+    does not cover it and ends blocked without training, writing nowhere but --out; a second run with
     --resume does no step again; the console's own IRM search (serve/evaluate --site) then
     reads the directory's cache instead of searching."""
     import numpy as np
@@ -187,7 +202,7 @@ def test_site_prepare_outside_the_envelope_blocks_training_and_resumes(tmp_path,
     monkeypatch.setenv("XDG_DATA_HOME", str(xdg))  # the default site directory: must stay unused
     monkeypatch.delenv(DISK_CACHE_ENV, raising=False)
     before = _source_status()
-    assert main(["site", "prepare", str(thick), "--out", str(out), "--json"]) == 1  # blocked: not ready
+    assert main(["site", "prepare", str(thick), "--out", str(out), "--json", "--no-train"]) == 1  # blocked
     captured = capsys.readouterr()
     first = json.loads(captured.out)
     assert "check" in captured.err and "irm.hot" in captured.err  # the progress on stderr
@@ -208,7 +223,7 @@ def test_site_prepare_outside_the_envelope_blocks_training_and_resumes(tmp_path,
     assert sorted(p.name for p in tmp_path.iterdir()) == ["prepared", "thick.toml"]
     assert _source_status() == before
     # a second run resumes: every step's inputs match, none is run again
-    assert main(["site", "prepare", str(thick), "--out", str(out), "--resume"]) == 1
+    assert main(["site", "prepare", str(thick), "--out", str(out), "--resume", "--no-train"]) == 1
     table = capsys.readouterr().out
     assert "NOT COVERED, not trained" in table and "wall 0.12 m is outside" in table and "NOT READY" in table
     again = json.loads((out / "prepare.json").read_text())

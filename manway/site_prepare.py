@@ -25,7 +25,7 @@ the hash of its inputs, so that ``--resume`` skips a step done with the same inp
    policy runs to INSERT's stop (3 mm / 1 deg) and the passages ending within it are counted;
 6. per covered man-way ``campaign.<id>``: a short campaign (``campaign_trials`` trials on
    ``workers`` workers, :func:`manway.campaign.evaluate.evaluate` with the site); skipped for
-   a trained man-way (the task does not run a site's own policy yet).
+   a trained man-way (``manway evaluate --site`` runs one on its policy; not measured yet).
 
 The directory defaults to ``$XDG_DATA_HOME/manway/sites/<name>-<sha8>/`` (``~/.local/share``
 without XDG_DATA_HOME); never the source tree. Units: seconds, metres.
@@ -47,6 +47,17 @@ from manway.twin.errors import InvalidInputError
 PREPARE_VERSION = 2  # bump when a step's meaning changes: every step is then redone
 MARGIN_M = 0.01  # the console's collision margin (server/settings.py collision_margin_m)
 STEP_DONE, STEP_SKIPPED, STEP_BLOCKED = "done", "skipped", "blocked"
+
+
+SITE_DIR_ENV = "MANWAY_SITE_DIR"  # the prepared directory this process (and its workers) uses (use_prepared)
+
+
+def site_policy_dir(site) -> Path | None:
+    """``policies/`` of the prepared directory this process uses (:data:`SITE_DIR_ENV`, set by
+    :func:`use_prepared`) when it is ``site``'s (its ``prepare.json`` names the file's sha256)."""
+    env = os.environ.get(SITE_DIR_ENV)
+    d = prepared_dir(site, env) if env else None
+    return None if d is None else d / "policies"
 
 
 def default_dir(site) -> Path:
@@ -78,6 +89,7 @@ def use_prepared(site, site_dir: str | Path | None = None) -> Path | None:
     d = prepared_dir(site, site_dir)
     if d is not None:
         os.environ[DISK_CACHE_ENV] = str(d / "irm")
+        os.environ[SITE_DIR_ENV] = str(d)
     elif site_dir is not None:
         raise InvalidInputError(f"{site_dir} is not a prepared directory of site {site.name!r} "
                                 f"(sha256 {site.sha256[:12]}): run manway site prepare first")
@@ -466,7 +478,7 @@ def prepare_site(name_or_path: str, out: str | Path | None = None, resume: bool 
                         lambda mid=mid: _campaign_step(site, mid, campaign_trials, workers, seed, d / "campaign.db"),
                         resume, progress)
                 else:
-                    why = ("the task (PLAN_BASE's target, INSERT) does not run a site's own policy yet"
+                    why = ("a campaign on a trained man-way is not measured yet (manway evaluate --site runs one)"
                            if trained else "no verified policy for this man-way")
                     recs["campaign"] = _run_step(
                         steps_dir, f"campaign.{mid}", {**base, "manway": mid, "covered": covered,

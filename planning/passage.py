@@ -56,14 +56,17 @@ NOMINAL_GRASP_M = np.array([0.0, 0.0, c.DAM_SIZE_M[2] / 2])  # the dam's centre 
 DAM_ATTACH_C = TARGET_SITE_C - SEAT_NORMAL_C * (c.DAM_SIZE_M[2] / 2)  # the dam's centre at its attach pose
 
 
-def grasp_target_c(grasp_m=NOMINAL_GRASP_M) -> np.ndarray:
+def grasp_target_c(grasp_m=NOMINAL_GRASP_M, geometry=None) -> np.ndarray:
     """(3,) the TCP target [m] in C that puts a dam held at ``grasp_m`` (its centre in the
-    tool frame [m], e.g. as PICK measured it) at its attach pose, the tool at
-    :data:`TARGET_QUAT_C`: :data:`TARGET_SITE_C` for the nominal grasp."""
+    tool frame [m], e.g. as PICK measured it) at its attach pose, the tool at the attach
+    orientation: the attach site for the nominal grasp (``geometry``: a
+    :class:`PassageGeometry`'s seat; None: the testbed's, :data:`TARGET_SITE_C`)."""
     from manway.twin.transforms import quat_to_mat
 
     g = check_finite("grasp_m", grasp_m, (3,))
-    return TARGET_SITE_C + quat_to_mat(TARGET_QUAT_C) @ (NOMINAL_GRASP_M - g)
+    site_c, quat = (TARGET_SITE_C, TARGET_QUAT_C) if geometry is None else (geometry.target_site_c,
+                                                                             geometry.target_quat_c)
+    return site_c + quat_to_mat(quat) @ (NOMINAL_GRASP_M - g)
 
 
 def dam_error(tcp_c: np.ndarray, tool_rot_c: np.ndarray, grasp_m=NOMINAL_GRASP_M) -> tuple[float, float]:

@@ -112,12 +112,16 @@ def test_site_check_lists_every_problem_of_a_bad_file(tmp_path, capsys):
     assert "segments.mass_kg = 0" in err and "Traceback" not in err
 
 
-def test_evaluate_refuses_a_site_the_committed_policy_does_not_cover(capsys):
+def test_evaluate_refuses_a_site_the_committed_policy_does_not_cover(capsys, tmp_path, monkeypatch):
     from manway.cli import main
+    from manway.site_prepare import SITE_DIR_ENV
 
+    monkeypatch.setenv("XDG_DATA_HOME", str(tmp_path))  # no prepared directory, so no policy of its own
+    monkeypatch.delenv(SITE_DIR_ENV, raising=False)
     assert main(["evaluate", "--site", "two_50cm_deep", "--trials", "1"]) == 2
     err = capsys.readouterr().err
     assert "not covered by the committed passage policy" in err and "nothing was run" in err
+    assert "no prepared directory is in use" in err
     assert "diameter 0.5 m" not in err  # 0.50 is inside the measured envelope
     assert "wall 0.15 m is outside 0.1-0.105 m" in err and "centre 1.2 m high" in err
 
@@ -201,6 +205,7 @@ def test_site_prepare_outside_the_envelope_blocks_training_and_resumes(tmp_path,
     xdg = tmp_path / "xdg"
     monkeypatch.setenv("XDG_DATA_HOME", str(xdg))  # the default site directory: must stay unused
     monkeypatch.delenv(DISK_CACHE_ENV, raising=False)
+    monkeypatch.delenv("MANWAY_SITE_DIR", raising=False)  # use_prepared sets it below
     before = _source_status()
     assert main(["site", "prepare", str(thick), "--out", str(out), "--json", "--no-train"]) == 1  # blocked
     captured = capsys.readouterr()

@@ -45,14 +45,24 @@ def evaluate(trials: int, seed: int = 0, workers: int | None = None, fault: str 
 
         s = load_site(site)
         gaps = uncovered(s, manway)
+        site_policy = None
         if gaps:
-            raise InvalidInputError(f"site {s.name!r} (man-way {s.manway(manway).id!r}) is not covered by the "
-                                    "committed passage policy: " + "; ".join(gaps) + ". A policy for it must be "
-                                    "trained first (manway site prepare, not built yet); nothing was run")
+            from manway.planning.train_policy import site_policy_name
+            from manway.site_prepare import site_policy_dir
+
+            pdir = site_policy_dir(s)
+            name = site_policy_name(s.manway(manway).id)
+            if pdir is None or not (pdir / f"{name}.json").is_file():
+                where = "no prepared directory is in use" if pdir is None else f"none in {pdir}"
+                raise InvalidInputError(
+                    f"site {s.name!r} (man-way {s.manway(manway).id!r}) is not covered by the committed passage "
+                    "policy: " + "; ".join(gaps) + ". A policy for it must be trained first (manway site prepare "
+                    f"trains one into the site's directory; {where}); nothing was run")
+            site_policy = str(pdir / name)
         if fault in FAULT_PLANT:
             raise InvalidInputError(f"fault {fault!r} builds the twin as-built; with a site file the file describes "
                                     "the plant")
-        site_rec = {**site_record(s), "manway": s.manway(manway).id}
+        site_rec = {**site_record(s), "manway": s.manway(manway).id, "policy": site_policy or "passage_dagger"}
     seeds = list(range(seed, seed + trials))
     records = _campaign(seeds, workers, ray_address, fault, "trials", site, manway)
     summary = summarise(records)

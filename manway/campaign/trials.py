@@ -84,7 +84,8 @@ class TrialRunner:
         self.settings = Settings(realtime_factor=0.0, lockstep=True, viewer=False, db_path=db,
                                  token="campaign-" + os.urandom(8).hex(), perception_method=perception_method,
                                  scene=scene, **(plant or {}))  # plant: the twin as-built (FAULT_PLANT)
-        self.console = Console(self.settings, load_components(perception_method))
+        self.console = Console(self.settings, load_components(perception_method, self.settings.site,
+                                                              self.settings.site_manway))
         self.console.start()
         self.monitor = ContactMonitor()
         self.console.sim.on_step.append(self.monitor)

@@ -39,7 +39,8 @@ def create_app(settings: Settings | None = None, handlers=None) -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(app: FastAPI):
-        console = Console(settings, load_components(settings.perception_method), handlers)
+        comps = load_components(settings.perception_method, settings.site, settings.site_manway)
+        console = Console(settings, comps, handlers)
         console.start()
         app.state.console = console
         line_port = settings.stop_line_port()

@@ -60,7 +60,11 @@ class Components:
 
 
 
-def load_components(perception_method: str = "hybrid") -> Components:
+def load_components(perception_method: str = "hybrid", site: str | None = None,
+                    site_manway: str | None = None) -> Components:
+    """The task's models; ``site`` (a site file or a shipped site's name) and ``site_manway``
+    (None: its job's): INSERT's policy is the one trained for that man-way in the prepared
+    directory this process uses (``manway site prepare``), where there is one."""
     comp = Components()
     try:
         from manway.perception.train import DEFAULT_CHECKPOINT
@@ -81,7 +85,12 @@ def load_components(perception_method: str = "hybrid") -> Components:
     except Exception as e:  # noqa: BLE001
         comp.missing["pick"] = f"pick planner not available: {e}"
     try:
-        comp.loaded["policy"] = Policy()
+        if site is not None:
+            from manway.twin.site import load_site
+
+            comp.loaded["policy"] = Policy(site=load_site(site), manway=site_manway)
+        else:
+            comp.loaded["policy"] = Policy()
         comp.notes["policy"] = f"policy {comp.loaded['policy'].name}"
     except Exception as e:  # noqa: BLE001
         comp.missing["policy"] = f"insertion policy not available: {e}"

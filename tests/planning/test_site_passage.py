@@ -78,6 +78,15 @@ def test_a_short_site_training_runs_on_the_sites_scene(tmp_path):
     assert cfg.max_steps == 360 and g.opening_radius_m == pytest.approx(0.21)
     with pytest.raises(NotFoundError, match="cold"):
         load_site_policy(site, "cold", out)
+    # INSERT's component takes that policy, its seat and its base pose, for that man-way only
+    from manway.server.task.phases.insert import Policy
+
+    ins = Policy(site=site, manway="hot", policy_dir=out)
+    assert ins.name == "two_42cm_thin/passage_dagger_hot" and ins.planner.geometry.record == g.record
+    assert np.allclose(ins.target_site_c, g.target_site_c) and np.allclose(ins.base_pose_c, g.base_pose_c)
+    assert np.allclose(ps.grasp_target_c(geometry=g), g.target_site_c)
+    assert Policy(site=site, manway="cold", policy_dir=out).name == "passage_dagger"  # none trained there
+    assert np.allclose(Policy().target_site_c, ps.TARGET_SITE_C)
     other = load_site("two_50cm_deep")  # another file: the hot man-way's policy there is not this one
     assert other.manway("hot")
     with pytest.raises(StateError, match="trained for site 'two_42cm_thin'"):

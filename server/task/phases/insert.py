@@ -76,20 +76,43 @@ class Policy:
     # takes its own frames where they end within PLAN_TOL (half the seating tolerance)
     STOP_M, STOP_DEG = 0.003, 1.0
 
-    def __init__(self, names=("passage_dagger", "ppo_waypoint", "ppo_waypoint_paper")):
+    def __init__(self, names=("passage_dagger", "ppo_waypoint", "ppo_waypoint_paper"), site=None,
+                 manway: str | None = None, policy_dir=None):
+        """The committed policy (the first of ``names`` there is); with ``site`` (a
+        :class:`twin.site.Site`) whose man-way ``manway`` (None: the file's job) has a policy
+        trained for it in ``policy_dir`` (None: the prepared directory this process uses,
+        :func:`manway.site_prepare.site_policy_dir`), that policy on its own geometry: its
+        seat is the target, its base pose the one it stands at."""
         from manway.planning import passage, trajectory
         from manway.planning.ppo_planner import PolicyPlanner
-        from manway.planning.train_policy import POLICY_DIR, load_policy
+        from manway.planning.train_policy import POLICY_DIR, load_policy, load_site_policy, site_policy_name
 
-        have = [n for n in names if (POLICY_DIR / f"{n}.pt").exists()]
-        if not have:
-            raise FileNotFoundError(f"none of {list(names)} in {POLICY_DIR.name}/ (manway train policy)")
-        self.name = have[0]
-        policy, cfg = load_policy(self.name)
+        self.geometry = None
+        if site is not None:
+            from manway.site_prepare import site_policy_dir
+
+            pdir = site_policy_dir(site) if policy_dir is None else policy_dir
+            mid = site.manway(manway).id
+            if pdir is not None and (pdir / f"{site_policy_name(mid)}.json").is_file():
+                policy, cfg, self.geometry = load_site_policy(site, mid, pdir)
+                self.name = f"{site.name}/{site_policy_name(mid)}"
+        if self.geometry is None:
+            have = [n for n in names if (POLICY_DIR / f"{n}.pt").exists()]
+            if not have:
+                raise FileNotFoundError(f"none of {list(names)} in {POLICY_DIR.name}/ (manway train policy)")
+            self.name = have[0]
+            policy, cfg = load_policy(self.name)
         stop = dict(stop_radius_m=self.STOP_M, stop_angle_deg=self.STOP_DEG) if cfg.observation == "goal" else {}
-        self.planner = PolicyPlanner(policy, cfg, **stop)
+        self.planner = PolicyPlanner(policy, cfg, geometry=self.geometry, **stop)
         self.passage, self.trajectory = passage, trajectory
-        self.base_pose_c = np.array(passage.BASE_POSE_C)  # where the policy was trained to stand, in C
+        # where the policy was trained to stand, in C
+        self.base_pose_c = np.array(passage.BASE_POSE_C if self.geometry is None else self.geometry.base_pose_c)
+
+    @property
+    def target_site_c(self) -> np.ndarray:
+        """The attach site the policy plans to (its geometry's seat), in C [m]."""
+        g = self.planner.geometry
+        return np.array(g.target_site_c)
         self._lock = threading.Lock()
         self._manual_scratch: dict = {}  # counts the manual commands' localisations
 
@@ -225,7 +248,7 @@ class Policy:
         from manway.server.task.localise import localise_now
         from manway.twin.errors import PlanningError
 
-        target = np.asarray(self.passage.TARGET_SITE_C if target_c is None else target_c, float)
+        target = np.asarray(self.target_site_c if target_c is None else target_c, float)
         with motion.exclusive(compartment_w) as checker:
             with motion.sim.access() as twin:
                 comp = planar_of(twin.compartment_transform()) if compartment_w is None else np.asarray(compartment_w)
@@ -264,7 +287,8 @@ class Policy:
                                              points=len(traj.qs), path_length_rad=traj.path_length_rad,
                                              **plant_ref),
             planned_tcp_error_m=float(np.linalg.norm(pts[0, 2] - target)),
-            planned_tcp_angle_deg=float(np.degrees(tool_angle_rad(rot)[0])), planned_base_c=in_c(base_c),
+            planned_tcp_angle_deg=float(np.degrees(tool_angle_rad(rot, self.planner.core.target_rot_c)[0])),
+            planned_base_c=in_c(base_c),
             trajectory_q=traj.qs[:: max(1, len(traj.qs) // 50)].tolist() + [traj.qs[-1].tolist()])
 
     def __call__(self, ctx: PhaseContext) -> InsertResult:
@@ -292,7 +316,7 @@ class Policy:
                     replaced, pose_w, est = self._replace_base(ctx, comp, est)
                 pick = ctx.results.get(Phase.PICK)  # the dam aimed as it is held, not the TCP
                 target = self.passage.grasp_target_c(self.passage.NOMINAL_GRASP_M if pick is None
-                                                     else np.array(pick.grasp_offset_m, float))
+                                                     else np.array(pick.grasp_offset_m, float), self.geometry)
                 traj, passage = self.plan(ctx.motion, target, compartment_w=comp, base_w=pose_w)
                 ver = passage.verification
                 ctx.hold("before INSERT", f"verified path: minimum clearance {ver.min_clearance_m * 1000:.0f} mm "

@@ -107,14 +107,13 @@ class Policy:
         self.passage, self.trajectory = passage, trajectory
         # where the policy was trained to stand, in C
         self.base_pose_c = np.array(passage.BASE_POSE_C if self.geometry is None else self.geometry.base_pose_c)
+        self._lock = threading.Lock()
+        self._manual_scratch: dict = {}  # counts the manual commands' localisations
 
     @property
     def target_site_c(self) -> np.ndarray:
         """The attach site the policy plans to (its geometry's seat), in C [m]."""
-        g = self.planner.geometry
-        return np.array(g.target_site_c)
-        self._lock = threading.Lock()
-        self._manual_scratch: dict = {}  # counts the manual commands' localisations
+        return np.array(self.planner.geometry.target_site_c)
 
     def base_in_c(self, twin, compartment_w=None) -> np.ndarray:
         """The base pose (x, y, yaw) in C by the twin's truth, by ``compartment_w``

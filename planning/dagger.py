@@ -134,10 +134,12 @@ def _expert_paths(passage_vias, scene, checker0, targets, q_seed):
 
 
 def train_dagger(policy, cfg: DaggerConfig, env_cfg: EnvConfig, log=print, max_minutes: float | None = None,
-                 geometry: ps.PassageGeometry | None = None) -> dict:
+                 geometry: ps.PassageGeometry | None = None, budget_minutes: float | None = None) -> dict:
     """Teach ``policy`` (SB3 ``ActorCriticPolicy`` for ``env_cfg``, goal-relative
     observation) the passage to ``geometry``'s seat through its man-way (None: the
-    testbed's); see the module docstring. Stops starting new rounds past ``max_minutes``.
+    testbed's); see the module docstring. Stops starting new rounds past ``max_minutes``,
+    and (``budget_minutes``, the whole run's) before a round that, as long as the longest so
+    far and followed by the final fit (its steps at the last fit's pace), would end past it.
     Returns the record."""
     import dataclasses
 
@@ -158,10 +160,18 @@ def train_dagger(policy, cfg: DaggerConfig, env_cfg: EnvConfig, log=print, max_m
     obs_all, act_all, rounds = [], [], []
     best = {"score": (-1.0, -1.0, -1.0), "state": None, "round": -1}
     core = None
+    longest_s = fit_s = 0.0
     for r in range(cfg.rounds):
         if max_minutes is not None and r > 0 and (time.time() - t0) / 60 > max_minutes:
             log(f"time limit: stopping after {r} rounds")
             break
+        if budget_minutes is not None and r > 0:
+            final_s = fit_s * cfg.final_fit_steps / max(cfg.fit_steps, 1)
+            if time.time() - t0 + longest_s + final_s > budget_minutes * 60:
+                log(f"budget: stopping after {r} rounds (another of {longest_s:.0f} s and the final fit "
+                    f"~{final_s:.0f} s would end past {budget_minutes:g} min)")
+                break
+        t_round = time.time()
         targets, paths = _expert_paths(passage.vias, scene, checker0, g.sample_targets(rng, cfg.envs), q_seed)
         if not len(targets):
             raise PlanningError(f"round {r}: the expert found a path to none of {cfg.envs} targets")
@@ -172,9 +182,12 @@ def train_dagger(policy, cfg: DaggerConfig, env_cfg: EnvConfig, log=print, max_m
         obs, act, stats = _collect(core, expert, targets, learner, cfg.beta_decay ** r, cfg.noise, rng)
         obs_all.append(obs)
         act_all.append(act)
+        t_fit = time.time()
         loss = fit_actor(policy, np.concatenate(obs_all), np.concatenate(act_all), cfg.fit_steps,
                          cfg.learning_rate, rng, batch=cfg.batch)
+        fit_s = time.time() - t_fit
         ev = rollout_alone(NumpyActor(policy), val, env_cfg, g)
+        longest_s = max(longest_s, time.time() - t_round)
         rec = {"round": r, "targets": len(targets), "refused_targets": cfg.envs - len(targets),
                "samples": int(sum(len(o) for o in obs_all)), "loss": loss, "collect": stats,
                "validation": ev, "wall_s": round(time.time() - t0, 1)}

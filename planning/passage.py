@@ -69,18 +69,25 @@ def grasp_target_c(grasp_m=NOMINAL_GRASP_M, geometry=None) -> np.ndarray:
     return site_c + quat_to_mat(quat) @ (NOMINAL_GRASP_M - g)
 
 
-def dam_error(tcp_c: np.ndarray, tool_rot_c: np.ndarray, grasp_m=NOMINAL_GRASP_M) -> tuple[float, float]:
+def dam_error(tcp_c: np.ndarray, tool_rot_c: np.ndarray, grasp_m=NOMINAL_GRASP_M, geometry=None
+              ) -> tuple[float, float]:
     """The held dam's error to its attach pose: position [m] of its centre (the TCP at
     ``tcp_c`` (3,) [m] in C, the tool's rotation ``tool_rot_c`` (3, 3), the dam at
-    ``grasp_m`` in the tool frame) and the tool's angle to the attach orientation [deg]."""
+    ``grasp_m`` in the tool frame) and the tool's angle to the attach orientation [deg]
+    (``geometry``: a :class:`PassageGeometry`'s seat; None: the testbed's)."""
     tcp = check_finite("tcp_c", tcp_c, (3,))
     rot = check_finite("tool_rot_c", tool_rot_c, (3, 3))
     g = check_finite("grasp_m", grasp_m, (3,))
     from manway.twin.transforms import quat_to_mat
 
-    r_t = quat_to_mat(TARGET_QUAT_C)
+    if geometry is None:
+        quat, attach = TARGET_QUAT_C, DAM_ATTACH_C
+    else:
+        quat = geometry.target_quat_c
+        attach = geometry.target_site_c - geometry.seat_normal_c * (c.DAM_SIZE_M[2] / 2)
+    r_t = quat_to_mat(quat)
     cos = (np.trace(r_t.T @ rot) - 1.0) / 2.0
-    return (float(np.linalg.norm(tcp + rot @ g - DAM_ATTACH_C)),
+    return (float(np.linalg.norm(tcp + rot @ g - attach)),
             float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))))
 
 
@@ -124,6 +131,14 @@ class PassageGeometry:
     @property
     def seat_normal_c(self) -> np.ndarray:
         return self.axes_c[2]
+
+    def seat_face_c(self) -> np.ndarray:
+        """(4, 4) the seat's face in C: its centre (the attach site backed along the normal
+        by the standoff and the dam's thickness), its axes the region's."""
+        t = np.eye(4)
+        t[:3, :3] = self.axes_c.T
+        t[:3, 3] = self.target_site_c - self.seat_normal_c * (c.SEAT_STANDOFF_M + c.DAM_SIZE_M[2])
+        return t
 
     @property
     def plane_x_m(self) -> float:

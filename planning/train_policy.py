@@ -321,7 +321,8 @@ DAGGER_ENV = dict(max_steps=300, observation="goal", success_angle_deg=ps.SUCCES
 
 def train_dagger_policy(dcfg, name: str = "passage_dagger", out_dir: Path = POLICY_DIR, command: str = "",
                         max_minutes: float | None = None, geometry=None, warm_start: str | None = None,
-                        env_overrides: dict | None = None, extra: dict | None = None) -> dict:
+                        env_overrides: dict | None = None, extra: dict | None = None,
+                        budget_minutes: float | None = None) -> dict:
     """The learned passage policy in one run (:mod:`planning.dagger`): saves ``<name>.pt``,
     ``<name>.json`` (settings, command, time, load, every round) and ``<name>_log.csv`` (one
     row per round) under ``out_dir``; returns the summary. ``geometry``: the man-way and seat
@@ -343,7 +344,7 @@ def train_dagger_policy(dcfg, name: str = "passage_dagger", out_dir: Path = POLI
         policy.load_state_dict(start.state_dict())
     t0, c0, load0 = time.time(), time.process_time(), os.getloadavg()
     rec = train_dagger(policy, dcfg, env_cfg, log=lambda m: print(m, file=sys.stderr, flush=True),
-                       max_minutes=max_minutes, geometry=geometry)
+                       max_minutes=max_minutes, geometry=geometry, budget_minutes=budget_minutes)
     wall = time.time() - t0
     policy.save(str(out_dir / f"{name}.pt"))
     rows = [{"round": r["round"], "wall_s": r["wall_s"], "samples": r["samples"], "loss": r["loss"],
@@ -385,6 +386,11 @@ def train_dagger_policy(dcfg, name: str = "passage_dagger", out_dir: Path = POLI
 SITE_DAGGER = dict(rounds=5, envs=512, fit_steps=2000, final_fit_steps=3000)
 SITE_ENV = dict(max_steps=360)
 SITE_MINUTES = 15.0  # stop starting rounds past this; the final fit and saving follow (~1-3 min)
+# the whole run's budget (the issue's 20 min per nozzle, less ~1 min for the IRM and the
+# verification): no round is started that, with the final fit, would end past it. Measured
+# without it: two_42cm_thin hot, 4 rounds, round 3 started at 675 s and ended at 1019 s (load
+# ~5 on the 2 cores), the final fit after it
+SITE_BUDGET_MINUTES = 18.0
 
 
 def site_passage_margin(diameter_m: float) -> float:
@@ -397,6 +403,7 @@ def site_policy_name(manway_id: str) -> str:
 
 def train_site_policy(site_file: str, manway_id: str | None, out_dir: Path, command: str = "",
                       max_minutes: float = SITE_MINUTES, dagger_overrides: dict | None = None,
+                      budget_minutes: float | None = SITE_BUDGET_MINUTES,
                       warm_start: str | None = "passage_dagger", cache_dir: Path | None = None) -> dict:
     """Train the passage policy for ``site_file``'s man-way ``manway_id`` (None: the job's)
     into ``out_dir`` (``passage_dagger_<id>.pt`` / ``.json`` / ``_log.csv``; the site's scene
@@ -427,7 +434,7 @@ def train_site_policy(site_file: str, manway_id: str | None, out_dir: Path, comm
         dcfg = DaggerConfig(**{**kw, "passage_margin_m": margin})
         try:
             return train_dagger_policy(dcfg, site_policy_name(mid), out_dir, command, max_minutes, geometry,
-                                       warm_start, SITE_ENV, extra)
+                                       warm_start, SITE_ENV, extra, budget_minutes)
         except PlanningError as e:
             if "no passage" not in str(e) or margin <= 0.03 + 1e-9:
                 raise

@@ -58,8 +58,8 @@ def test_a_site_geometry_is_its_own_opening_and_seat(tmp_path):
 def test_a_short_site_training_runs_on_the_sites_scene(tmp_path):
     """The expert's path for a target of the site's region goes in through the site's
     opening and ends at that target (the site's seat), collision-free in the site's model;
-    a one-round DAgger run on that geometry writes a record that names the site, and the
-    site's policy loads back only for that file and man-way."""
+    a DAgger run on that geometry (one round: its budget stops the next) writes a record
+    that names the site, and the site's policy loads back only for that file and man-way."""
     from manway.planning.expert import plan_passage, target_path
     from manway.planning.train_policy import load_site_policy, train_site_policy
     from manway.site_prepare import _source_root, passage_geometry
@@ -68,7 +68,8 @@ def test_a_short_site_training_runs_on_the_sites_scene(tmp_path):
     site = load_site("two_42cm_thin")
     out = tmp_path / "policies"
     rec = train_site_policy("two_42cm_thin", "hot", out, command="test", dagger_overrides=dict(
-        rounds=1, envs=6, fit_steps=20, final_fit_steps=0, val_targets=3, passage_seeds=2))
+        rounds=3, envs=6, fit_steps=20, final_fit_steps=0, val_targets=3, passage_seeds=2), budget_minutes=1e-3)
+    assert len(rec["dagger"]["rounds"]) == 1  # the budget: no second round that would end past it
     meta = json.loads((out / "passage_dagger_hot.json").read_text())
     assert meta["site"]["sha256"] == site.sha256 and meta["site"]["manway"] == "hot"
     assert meta["command"] == "test" and meta["training_wall_s"] > 0 and meta["training_cpu_s"] > 0
@@ -110,3 +111,26 @@ def test_a_short_site_training_runs_on_the_sites_scene(tmp_path):
         crossed = passes_waypoint(tcp[:-1], tcp[1:], g.waypoint_c, g.opening_radius_m)
         assert crossed.sum() == 1  # in through the site's opening, once
         assert not ck0.in_collision(q).any()  # in the site's own model
+
+
+def test_attach_judges_the_dam_against_the_policys_own_seat(tmp_path):
+    """ATTACH's pose-chain prior and error (server/task/phases/attach.py) on a site policy's
+    geometry are that site's seat; on none (the committed policy) the testbed's, as before."""
+    from manway.server.task.phases.attach import chain_seat_arm, measured_error
+    from manway.twin.site import seat_transform
+
+    site = load_site("two_42cm_thin")
+    g = ps.PassageGeometry.from_site(site, "cold", workdir=tmp_path)  # C at the cold man-way
+    base = ps.BASE_POSE_C
+    assert np.allclose(chain_seat_arm(base, ps.PassageGeometry.testbed()), chain_seat_arm(base), atol=1e-12)
+    seat_c = seat_transform(site.manway("cold").nozzle.seats[0])
+    seat_c[1, 3] -= site.manway("cold").center_m[0]
+    arm_from_c = np.linalg.inv(ps.PassageScene.nominal(base).c_from_arm)
+    assert np.allclose(chain_seat_arm(base, g), arm_from_c @ seat_c, atol=1e-9)
+    # the arm at the site's attach pose: no error against that seat, a large one against the testbed's
+    g = ps.PassageGeometry.from_site(site, "hot", workdir=tmp_path)
+    scene = ps.PassageScene.nominal(geometry=g)
+    q = ps.goal_configuration(scene, scene.checker(0.0), g.target_site_c)
+    err_m, err_deg = measured_error(base, q, ps.NOMINAL_GRASP_M, g)
+    assert err_m < 1e-5 and err_deg < 1e-3
+    assert measured_error(base, q, ps.NOMINAL_GRASP_M)[0] > 0.05

@@ -32,6 +32,7 @@ import numpy as np
 
 from manway.server.task.context import PhaseContext
 from manway.server.task.models import AttachResult, Phase, SeatCorrection, SeatLook
+from manway.server.task.phases.common import component
 from manway.twin import constants as c
 from manway.twin.errors import NotFoundError, PlanningError, VerificationError
 
@@ -55,7 +56,15 @@ def grasp_of(ctx: PhaseContext) -> np.ndarray:
     return ps.NOMINAL_GRASP_M.copy() if pick is None else np.array(pick.grasp_offset_m, float)
 
 
-def measured_error(base_c: np.ndarray, q: np.ndarray, grasp_m: np.ndarray) -> tuple[float, float]:
+def _geometry(ctx: PhaseContext):
+    """The passage policy's geometry (a site's own policy's seat), None: the testbed's."""
+    try:
+        return getattr(component(ctx, "policy"), "geometry", None)
+    except Exception:  # noqa: BLE001 - no components (a test's bare context): the testbed's
+        return None
+
+
+def measured_error(base_c: np.ndarray, q: np.ndarray, grasp_m: np.ndarray, geometry=None) -> tuple[float, float]:
     """The dam's error to its attach pose along the pose chain: position [m] of its centre
     and the tool's angle [deg] to the attach orientation, from the joints ``q`` (6,) [rad]
     through the kinematics with the base at ``base_c`` (x, y, yaw in C, as localised) and
@@ -64,7 +73,7 @@ def measured_error(base_c: np.ndarray, q: np.ndarray, grasp_m: np.ndarray) -> tu
     from manway.planning import passage as ps
 
     pts, rot = ps.PassageScene.nominal(tuple(base_c)).points_and_tool_c(np.asarray(q, float))
-    return ps.dam_error(pts[0, 2], rot[0], grasp_m)
+    return ps.dam_error(pts[0, 2], rot[0], grasp_m, geometry)
 
 
 def tool_from_dam(grasp_m: np.ndarray) -> np.ndarray:
@@ -130,12 +139,16 @@ def _move(ctx: PhaseContext, comp: np.ndarray, base_w: np.ndarray, q0: np.ndarra
     return traj
 
 
-def chain_seat_arm(base_c: np.ndarray) -> np.ndarray:
-    """(4, 4) the seat's face in the arm base frame by the pose chain: the design's seat in C,
-    the base at ``base_c`` (x, y, yaw in C, as localised against the perceived compartment)."""
+def chain_seat_arm(base_c: np.ndarray, geometry=None) -> np.ndarray:
+    """(4, 4) the seat's face in the arm base frame by the pose chain: the design's seat in C
+    (``geometry``: a site policy's :class:`planning.passage.PassageGeometry`; None: the
+    testbed's), the base at ``base_c`` (x, y, yaw in C, as localised against the perceived
+    compartment)."""
     from manway.planning import passage as ps
     from manway.twin.transforms import make_transform
 
+    if geometry is not None:
+        return np.linalg.inv(ps.PassageScene.nominal(tuple(base_c)).c_from_arm) @ geometry.seat_face_c()
     tilt = np.deg2rad(c.SEAT_TILT_DEG)
     c_seat = make_transform(c.SEAT_FACE_CENTER_C, np.array([np.cos(-tilt / 2), 0.0, np.sin(-tilt / 2), 0.0]))
     return np.linalg.inv(ps.PassageScene.nominal(tuple(base_c)).c_from_arm) @ c_seat
@@ -203,9 +216,11 @@ def attach(ctx: PhaseContext) -> AttachResult:
     grasp = grasp_of(ctx)
     with ctx.sim.access() as twin:
         q_att = twin.state().q.copy()
-    chain = measured_error(loc.pose_c.array(), q_att, grasp)
+    geometry = _geometry(ctx)
+    chain = measured_error(loc.pose_c.array(), q_att, grasp, geometry)
     try:
-        arm_seat, fit, back, q_look = look_at_seat(ctx, comp, base_w, q_att, grasp, chain_seat_arm(loc.pose_c.array()))
+        arm_seat, fit, back, q_look = look_at_seat(ctx, comp, base_w, q_att, grasp,
+                                                   chain_seat_arm(loc.pose_c.array(), geometry))
     except NotFoundError as e:
         raise VerificationError(f"{e}; nothing released") from e
     before = seat_error(arm_seat, q_att, grasp)

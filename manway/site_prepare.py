@@ -25,7 +25,8 @@ the hash of its inputs, so that ``--resume`` skips a step done with the same inp
    policy runs to INSERT's stop (3 mm / 1 deg) and the passages ending within it are counted;
 6. per covered man-way ``campaign.<id>``: a short campaign (``campaign_trials`` trials on
    ``workers`` workers, :func:`manway.campaign.evaluate.evaluate` with the site); skipped for
-   a trained man-way (``manway evaluate --site`` runs one on its policy; not measured yet).
+   a trained man-way (``manway evaluate --site FILE --site-dir DIR`` after prepare runs one
+   on its policy).
 
 The directory defaults to ``$XDG_DATA_HOME/manway/sites/<name>-<sha8>/`` (``~/.local/share``
 without XDG_DATA_HOME); never the source tree. Units: seconds, metres.
@@ -478,8 +479,9 @@ def prepare_site(name_or_path: str, out: str | Path | None = None, resume: bool 
                         lambda mid=mid: _campaign_step(site, mid, campaign_trials, workers, seed, d / "campaign.db"),
                         resume, progress)
                 else:
-                    why = ("a campaign on a trained man-way is not measured yet (manway evaluate --site runs one)"
-                           if trained else "no verified policy for this man-way")
+                    why = ("a trained man-way: the directory is a prepared one only when prepare ends; run manway "
+                           "evaluate --site FILE --site-dir DIR after it" if trained else
+                           "no verified policy for this man-way")
                     recs["campaign"] = _run_step(
                         steps_dir, f"campaign.{mid}", {**base, "manway": mid, "covered": covered,
                                                        "trained": trained},

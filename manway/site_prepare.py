@@ -440,9 +440,15 @@ def prepare_site(name_or_path: str, out: str | Path | None = None, resume: bool 
                         rec = None
                 reused = rec is not None
                 if rec is None:
-                    rec = train_site_policy(site.path, mid, d / "policies",
-                                            command=f"manway site prepare {site.path} (policy.{mid})",
-                                            cache_dir=cache_dir)
+                    from manway.twin.errors import PlanningError
+
+                    try:
+                        rec = train_site_policy(site.path, mid, d / "policies",
+                                                command=f"manway site prepare {site.path} (policy.{mid})",
+                                                cache_dir=cache_dir)
+                    except PlanningError as e:  # the expert has no way there: said, not trained
+                        return STEP_BLOCKED, {"policy": None, "trained": False, "gaps": gaps,
+                                              "why": f"not covered, and no policy could be trained: {e}"}
                 dag = rec["dagger"]
                 last = dag["final_fit"] if dag["final_fit"] and dag["final_fit"]["kept"] else \
                     dag["rounds"][dag["kept_round"]]

@@ -134,3 +134,15 @@ def test_attach_judges_the_dam_against_the_policys_own_seat(tmp_path):
     err_m, err_deg = measured_error(base, q, ps.NOMINAL_GRASP_M, g)
     assert err_m < 1e-5 and err_deg < 1e-3
     assert measured_error(base, q, ps.NOMINAL_GRASP_M)[0] > 0.05
+
+
+def test_a_seat_with_no_way_there_is_refused_in_words(tmp_path):
+    """two_42cm_thin's cold seat (turned 10 deg, 0.14 m off its axis) has no collision-free
+    IK from the base pose the training stands at: training refuses with the target named
+    (prepare then ends that man-way blocked with the reason), nothing is saved."""
+    from manway.planning.train_policy import train_site_policy
+    from manway.twin.errors import PlanningError
+
+    with pytest.raises(PlanningError, match=r"no collision-free IK solution for the target \[0.3254"):
+        train_site_policy("two_42cm_thin", "cold", tmp_path / "p", dagger_overrides=dict(rounds=1, envs=4))
+    assert not list((tmp_path / "p").glob("*.pt"))

@@ -429,7 +429,8 @@ def train_site_policy(site_file: str, manway_id: str | None, out_dir: Path, comm
              "warm_start_why": ("the committed policy already passes the held dam through 0.40-0.50 m openings to "
                                 "a seat behind the wall; DAgger on the site's expert labels adapts it within the "
                                 "issue's 20 min per nozzle (a fresh policy took 717 s for 5 rounds of 1024 on the "
-                                "testbed)") if warm_start else None}
+                                "testbed)") if warm_start else None,
+             "limits_min": {"no_round_after": max_minutes, "budget": budget_minutes}}
     while True:
         dcfg = DaggerConfig(**{**kw, "passage_margin_m": margin})
         try:

@@ -112,12 +112,16 @@ def test_site_check_lists_every_problem_of_a_bad_file(tmp_path, capsys):
     assert "segments.mass_kg = 0" in err and "Traceback" not in err
 
 
-def test_evaluate_refuses_a_site_the_committed_policy_does_not_cover(capsys):
+def test_evaluate_refuses_a_site_the_committed_policy_does_not_cover(capsys, tmp_path, monkeypatch):
     from manway.cli import main
+    from manway.site_prepare import SITE_DIR_ENV
 
+    monkeypatch.setenv("XDG_DATA_HOME", str(tmp_path))  # no prepared directory, so no policy of its own
+    monkeypatch.delenv(SITE_DIR_ENV, raising=False)
     assert main(["evaluate", "--site", "two_50cm_deep", "--trials", "1"]) == 2
     err = capsys.readouterr().err
     assert "not covered by the committed passage policy" in err and "nothing was run" in err
+    assert "no prepared directory is in use" in err
     assert "diameter 0.5 m" not in err  # 0.50 is inside the measured envelope
     assert "wall 0.15 m is outside 0.1-0.105 m" in err and "centre 1.2 m high" in err
 
@@ -149,6 +153,21 @@ def test_site_prepare_refuses_a_bad_site_before_any_work(tmp_path, capsys):
     assert "inside the source tree" in capsys.readouterr().err and not (src / "prepared_here").exists()
 
 
+def test_a_site_policy_needs_dagger_a_site_and_an_out_dir(tmp_path, capsys):
+    from manway.cli import main
+
+    for argv in (["train", "policy", "--site", "two_42cm_thin", "--out-dir", str(tmp_path)],  # not --dagger
+                 ["train", "policy", "--dagger", "--site", "two_42cm_thin"],  # nowhere to write
+                 ["train", "policy", "--dagger", "--manway", "hot", "--out-dir", str(tmp_path)]):  # no site
+        assert main(argv) == 2
+        assert "--dagger --site FILE" in capsys.readouterr().err
+    assert main(["train", "policy", "--dagger", "--site", "two_42cm_thin", "--out-dir", "planning/policies"]) == 2
+    assert "inside the source tree" in capsys.readouterr().err
+    assert main(["site", "prepare", "two_42cm_thin", "--out", str(tmp_path / "d"), "--manway", "side"]) == 2
+    assert "no man-way ['side']; it has ['hot', 'cold']" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []  # nothing written
+
+
 def _source_status() -> str:
     root = __import__("manway.site_prepare", fromlist=["x"])._source_root()
     out = subprocess.run(["git", "status", "--porcelain", "--untracked-files=all", "--ignored", "--", ".",
@@ -160,8 +179,8 @@ def _source_status() -> str:
 @pytest.mark.slow  # one full IRM search and the twin's build (~10 s idle)
 def test_site_prepare_outside_the_envelope_blocks_training_and_resumes(tmp_path, capsys, monkeypatch):
     """A testbed with a 0.12 m wall (outside the committed policy's 0.100-0.105 m): prepare
-    builds it, searches its IRM into the site directory, says the policy does not cover it
-    and that nothing can be trained for it, writing nowhere but --out; a second run with
+    (``--no-train``) builds it, searches its IRM into the site directory, says the policy
+    does not cover it and ends blocked without training, writing nowhere but --out; a second run with
     --resume does no step again; the console's own IRM search (serve/evaluate --site) then
     reads the directory's cache instead of searching."""
     import numpy as np
@@ -186,8 +205,9 @@ def test_site_prepare_outside_the_envelope_blocks_training_and_resumes(tmp_path,
     xdg = tmp_path / "xdg"
     monkeypatch.setenv("XDG_DATA_HOME", str(xdg))  # the default site directory: must stay unused
     monkeypatch.delenv(DISK_CACHE_ENV, raising=False)
+    monkeypatch.delenv("MANWAY_SITE_DIR", raising=False)  # use_prepared sets it below
     before = _source_status()
-    assert main(["site", "prepare", str(thick), "--out", str(out), "--json"]) == 1  # blocked: not ready
+    assert main(["site", "prepare", str(thick), "--out", str(out), "--json", "--no-train"]) == 1  # blocked
     captured = capsys.readouterr()
     first = json.loads(captured.out)
     assert "check" in captured.err and "irm.hot" in captured.err  # the progress on stderr
@@ -208,7 +228,7 @@ def test_site_prepare_outside_the_envelope_blocks_training_and_resumes(tmp_path,
     assert sorted(p.name for p in tmp_path.iterdir()) == ["prepared", "thick.toml"]
     assert _source_status() == before
     # a second run resumes: every step's inputs match, none is run again
-    assert main(["site", "prepare", str(thick), "--out", str(out), "--resume"]) == 1
+    assert main(["site", "prepare", str(thick), "--out", str(out), "--resume", "--no-train"]) == 1
     table = capsys.readouterr().out
     assert "NOT COVERED, not trained" in table and "wall 0.12 m is outside" in table and "NOT READY" in table
     again = json.loads((out / "prepare.json").read_text())

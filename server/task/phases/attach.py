@@ -32,7 +32,7 @@ import numpy as np
 
 from manway.server.task.context import PhaseContext
 from manway.server.task.models import AttachResult, Phase, SeatCorrection, SeatLook
-from manway.server.task.phases.common import run_seat
+from manway.server.task.phases.common import component, run_seat
 from manway.twin import constants as c
 from manway.twin.errors import NotFoundError, PlanningError, VerificationError
 from manway.twin.plant_model import SeatedSegment
@@ -57,8 +57,16 @@ def grasp_of(ctx: PhaseContext) -> np.ndarray:
     return ps.NOMINAL_GRASP_M.copy() if pick is None else np.array(pick.grasp_offset_m, float)
 
 
+def _geometry(ctx: PhaseContext):
+    """The passage policy's geometry (a site's own policy's seat), None: the testbed's."""
+    try:
+        return getattr(component(ctx, "policy"), "geometry", None)
+    except Exception:  # noqa: BLE001 - no components (a test's bare context): the testbed's
+        return None
+
+
 def measured_error(base_c: np.ndarray, q: np.ndarray, grasp_m: np.ndarray,
-                   shift_c: np.ndarray | None = None) -> tuple[float, float]:
+                   shift_c: np.ndarray | None = None, geometry=None) -> tuple[float, float]:
     """The dam's error to its attach pose along the pose chain: position [m] of its centre
     and the tool's angle [deg] to the attach orientation, from the joints ``q`` (6,) [rad]
     through the kinematics with the base at ``base_c`` (x, y, yaw in C, as localised) and
@@ -71,7 +79,7 @@ def measured_error(base_c: np.ndarray, q: np.ndarray, grasp_m: np.ndarray,
     if shift_c is not None:  # seat k: the tool carried back onto the job's seat, where dam_error measures
         r_s, t_s = shift_c[:3, :3], shift_c[:3, 3]
         tcp, r = r_s.T @ (tcp - t_s), r_s.T @ r
-    return ps.dam_error(tcp, r, grasp_m)
+    return ps.dam_error(tcp, r, grasp_m, geometry)
 
 
 def tool_from_dam(grasp_m: np.ndarray) -> np.ndarray:
@@ -137,20 +145,24 @@ def _move(ctx: PhaseContext, comp: np.ndarray, base_w: np.ndarray, q0: np.ndarra
     return traj
 
 
-def chain_seat_arm(base_c: np.ndarray, shift_c: np.ndarray | None = None) -> np.ndarray:
+def chain_seat_arm(base_c: np.ndarray, shift_c: np.ndarray | None = None, geometry=None) -> np.ndarray:
     """(4, 4) the seat's face in the arm base frame by the pose chain: the design's seat in C
-    (the job's, or carried by ``shift_c`` to the run's seat: phases.common.RunSeat), the base
+    (the job's: ``geometry``, a site policy's :class:`planning.passage.PassageGeometry`, None:
+    the testbed's; or carried by ``shift_c`` to the run's seat: phases.common.RunSeat), the base
     at ``base_c`` (x, y, yaw in C, as localised against the perceived compartment)."""
     from manway.planning import passage as ps
 
-    seat = design_seat_c() if shift_c is None else shift_c @ design_seat_c()
+    job = design_seat_c(geometry)
+    seat = job if shift_c is None else shift_c @ job
     return np.linalg.inv(ps.PassageScene.nominal(tuple(base_c)).c_from_arm) @ seat
 
 
-def design_seat_c() -> np.ndarray:
-    """(4, 4) the seat's face in C as drawn."""
+def design_seat_c(geometry=None) -> np.ndarray:
+    """(4, 4) the job seat's face in C as drawn (``geometry``: a site policy's; None: the testbed's)."""
     from manway.twin.transforms import make_transform
 
+    if geometry is not None:
+        return geometry.seat_face_c()
     tilt = np.deg2rad(c.SEAT_TILT_DEG)
     return make_transform(c.SEAT_FACE_CENTER_C, np.array([np.cos(-tilt / 2), 0.0, np.sin(-tilt / 2), 0.0]))
 
@@ -211,7 +223,7 @@ def seated_segment(ctx: PhaseContext, arm_seat: np.ndarray, q: np.ndarray, grasp
 
     dam_arm = tcp_pose(np.asarray(q, float)[None])[0] @ tool_from_dam(grasp_m)
     seat = run_seat(ctx) if seat is None else seat
-    dam_c = seat.shift_c @ design_seat_c() @ np.linalg.inv(arm_seat) @ dam_arm
+    dam_c = seat.shift_c @ design_seat_c(_geometry(ctx)) @ np.linalg.inv(arm_seat) @ dam_arm
     return SeatedSegment(slot=seat.slot, seat=seat.name, center_c=tuple(float(v) for v in dam_c[:3, 3]),
                          quat_c=tuple(float(v) for v in mat_to_quat(dam_c[:3, :3])),
                          source="measured" if ctx.run_id is None else f"measured in run {ctx.run_id}")
@@ -241,10 +253,11 @@ def attach(ctx: PhaseContext) -> AttachResult:
         if twin.current_seat() != seat.slot:  # the twin's lock would engage elsewhere than the run looked
             raise VerificationError(f"the run places its segment on {seat.name} (slot {seat.slot}), but the "
                                     f"twin's next empty seat is slot {twin.current_seat()}; nothing released")
-    chain = measured_error(loc.pose_c.array(), q_att, grasp, seat.shift_c)
+    geometry = _geometry(ctx)
+    chain = measured_error(loc.pose_c.array(), q_att, grasp, seat.shift_c, geometry)
     try:
         arm_seat, fit, back, q_look = look_at_seat(ctx, comp, base_w, q_att, grasp,
-                                                   chain_seat_arm(loc.pose_c.array(), seat.shift_c))
+                                                   chain_seat_arm(loc.pose_c.array(), seat.shift_c, geometry))
     except NotFoundError as e:
         raise VerificationError(f"{e}; nothing released") from e
     before = seat_error(arm_seat, q_att, grasp)

@@ -18,12 +18,14 @@ PAPER = ("PERCEIVE", "PLAN_BASE", "NAVIGATE", "PICK", "INSERT", "ATTACH", "RETRA
 
 
 def _three_segments(name: str = "two_16in_mirror") -> Site:
-    """A shipped two-man-way site with a three-segment dam: every nozzle given three seats."""
+    """A shipped two-man-way site with a three-segment dam: every nozzle given three seats,
+    0.2 m apart across the man-way's axis (the site refuses seats whose segments overlap)."""
     raw = load_site(name).model_dump(exclude={"sha256", "path"})
     raw["segments"]["count"] = 3
     for m in raw["manways"]:
         s0 = m["nozzle"]["seats"][0]
-        m["nozzle"]["seats"] = [dict(s0, yaw_deg=y) for y in (0.0, 20.0, -20.0)]
+        x, y, z = s0["face_center_m"]
+        m["nozzle"]["seats"] = [dict(s0, face_center_m=[x, y + dy, z]) for dy in (0.0, 0.2, -0.2)]
     return Site.model_validate(raw)
 
 
@@ -68,9 +70,9 @@ def test_a_bad_job_is_refused_naming_what_was_expected(kind, manways, error, wor
 def test_a_dam_with_more_segments_than_seats_is_refused_naming_the_field():
     raw = load_site("two_42cm_thin").model_dump(exclude={"sha256", "path"})
     raw["segments"]["count"] = 2
-    with pytest.raises(InvalidInputError) as e:
-        build_procedure(Site.model_validate(raw), "install", ["cold"])
-    assert "manways[1].nozzle.seats" in str(e.value) and "2 segments" in str(e.value)
+    with pytest.raises(ValueError) as e:  # the site file itself refuses it (twin/site.py), before any job
+        Site.model_validate(raw)
+    assert "segments.count = 2" in str(e.value) and "man-way 'cold''s nozzle has 1 seat(s)" in str(e.value)
 
 
 def test_progress_runs_steps_in_order_and_goes_on_from_a_stopped_step():

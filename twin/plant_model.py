@@ -62,6 +62,16 @@ SIGMA_THICKNESS_DESIGN_M = 0.010
 SIGMA_POSE_M, SIGMA_POSE_DEG = 0.004, 0.25  # half of PERCEIVE's agreement tolerance (8 mm / 0.5 deg)
 
 
+def _fit_sigma(fit: dict, key: str, prior: float, what: str) -> float:
+    """The as-built fit's 1-sigma ``fit[key]`` [m] (``prior`` where the record has none),
+    refused unless finite and in (0, 0.05] m."""
+    v = fit.get(key)
+    v = prior if v is None else float(v)
+    if not (np.isfinite(v) and 0.0 < v <= 0.05):
+        raise InvalidInputError(f"an as-built {what}'s sigma must be finite, in (0, 0.05] m, got {v}")
+    return v
+
+
 class Estimate(Record):
     """One value of the plant model: its best estimate, 1-sigma uncertainty and source."""
 
@@ -307,22 +317,13 @@ class PlantModel(Record):
                 if not (0.30 <= d <= 0.60 and 0.8 <= z <= 1.5):
                     raise InvalidInputError(f"an as-built man-way {d:.3f} m across, {z:.3f} m high is outside what a "
                                             "compartment may be (0.30-0.60 m, 0.8-1.5 m)")
+                # each the fit's own sigma (what its frames measured: perception.wallfit.diameter_sigma
+                # and centre_z_sigma, pooled by perception.active.pool_diameter); a record without
+                # one: the fixed prior
                 if seen.get("r", True):
-                    # the fit's own sigma (what its frames measured: perception.wallfit.diameter_sigma,
-                    # pooled by perception.active.pool_diameter); a record without one: the fixed prior
-                    sd = ab.get("manway_diameter_sigma_m")
-                    sd = SIGMA_DIAMETER_MEASURED_M if sd is None else float(sd)
-                    if not (np.isfinite(sd) and 0.0 < sd <= 0.05):
-                        raise InvalidInputError(f"an as-built diameter's sigma must be finite, in (0, 0.05] m, "
-                                                f"got {sd}")
+                    sd = _fit_sigma(ab, "manway_diameter_sigma_m", SIGMA_DIAMETER_MEASURED_M, "diameter")
                     upd["manway_diameter_m"] = Estimate(value=d, sigma=sd, source=src)
                 if seen.get("zc", True):
-                    # the fit's own (perception.wallfit.centre_z_sigma, pooled by
-                    # perception.active.pool_diameter); a record without one: the fixed prior
-                    sz = ab.get("manway_z_sigma_m")
-                    sz = SIGMA_Z_M if sz is None else float(sz)
-                    if not (np.isfinite(sz) and 0.0 < sz <= 0.05):
-                        raise InvalidInputError(f"an as-built centre height's sigma must be finite, in (0, 0.05] m, "
-                                                f"got {sz}")
+                    sz = _fit_sigma(ab, "manway_z_sigma_m", SIGMA_Z_M, "centre height")
                     upd["manway_z_m"] = Estimate(value=z, sigma=sz, source=src)
         return cls.model_validate({**prior.model_dump(), **upd})

@@ -93,6 +93,13 @@ def reset_console(c: TestClient) -> dict:
 LIVE = ("server_time", "situation", "recoveries", "recoveries_planning", "allowed")  # views of the moment
 
 
+def run_phase(c: TestClient, name: str, key: str) -> dict:
+    """One phase by REST, waited for (``POST /api/task/phases/{name}?wait=true``): its answer."""
+    r = c.post(f"/api/task/phases/{name}", params={"wait": True}, headers=cmd(key))
+    assert r.status_code == 200, r.text
+    return r.json()
+
+
 def task_record(c: TestClient) -> dict:
     """GET /api/task without its live readings: what a refused command must not change."""
     return {k: v for k, v in c.get("/api/task").json().items() if k not in LIVE}

@@ -7,12 +7,7 @@ import pytest
 from manway.twin import constants as c
 from manway.twin.plant_model import PlantModel, SeatedSegment
 from tests.server.conftest import HOME_Q, cmd, wait_state, wait_still
-
-
-def phase(client, name: str, key: str) -> dict:
-    r = client.post(f"/api/task/phases/{name}", params={"wait": True}, headers=cmd(key))
-    assert r.status_code == 200, r.text
-    return r.json()
+from tests.server.conftest import run_phase as phase
 
 
 @pytest.mark.slow

@@ -9,14 +9,9 @@ import pytest
 from manway.server.task.localise import FIXES
 from manway.twin import constants as c
 from tests.server.conftest import cmd, wait_still
+from tests.server.conftest import run_phase as phase
 
 SLIP_DEG = 0.45
-
-
-def phase(client, name: str, key: str) -> dict:
-    r = client.post(f"/api/task/phases/{name}", params={"wait": True}, headers=cmd(key))
-    assert r.status_code == 200, r.text
-    return r.json()
 
 
 @pytest.mark.slow

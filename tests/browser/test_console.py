@@ -259,7 +259,8 @@ def test_the_stop_key_from_the_3d_view_and_a_text_field_mid_insert_then_a_verifi
     task_is(service, lambda t: t["state"] == "IDLE" and t["run_id"] is None, "the new scene", 10)
     page.fill("#seed", str(2**31))  # refused by the server: the reason beside the action, in words
     page.click("#scene-reset")
-    wait_for("the refusal", lambda: page.inner_text("#why-scene"), 10, page)
+    # "sent: waiting for the console…" shows while the request is out; then the refusal in words
+    wait_for("the refusal", lambda: page.inner_text("#why-scene").startswith("Refused"), 10, page)
     assert page.inner_text("#why-scene") == "Refused: seed: Input should be less than or equal to 2147483647"
     page.fill("#seed", "7")
     page.click("#run-all")

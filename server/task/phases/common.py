@@ -63,8 +63,6 @@ def at_home(ctx: PhaseContext, tol_rad: float = 0.01) -> bool:
         return bool(np.max(np.abs(twin.state().q - home)) <= tol_rad)
 
 
-
-
 def run_seat(ctx: PhaseContext):
     """The seat this run's segment goes on (:class:`RunSeat`): the first of the job's
     nozzle's seats (in slot order, :func:`twin.assets_gen.job_seats`) no segment handed

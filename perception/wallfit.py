@@ -51,12 +51,12 @@ from dataclasses import dataclass
 from typing import Annotated, Literal
 
 import numpy as np
-from pydantic import Field, PlainSerializer, computed_field
+from pydantic import Field, computed_field
 
 from manway.twin import constants as c
 from manway.twin.camera import Intrinsics, stereo_sigma_m
 from manway.twin.errors import InvalidInputError, check_finite
-from manway.twin.records import Record, rounded
+from manway.twin.records import Record, rounded, rounded_or_none
 from manway.twin.transforms import planar
 
 TAU_MIN_M = 0.01  # depth agreement: 3 sigma of the measured noise, at least this
@@ -383,22 +383,21 @@ class AsBuilt(Record):
                                                                         "confirmed pose's record: the inverse-variance "
                                                                         "pool of the agreeing estimates' fits, "
                                                                         "perception.active.pool_diameter)")
-    manway_diameter_sigma_m: Annotated[float | None, PlainSerializer(lambda v: None if v is None else round(v, 5))] \
+    manway_diameter_sigma_m: Annotated[float | None, rounded_or_none(5)] \
         = Field(None, description="the diameter's 1-sigma uncertainty [m]: this frame's from what it measured "
                                   "(perception.wallfit.diameter_sigma), or the pooled one's "
                                   "(perception.active.pool_diameter); null: not fitted")
-    manway_diameter_single_m: Annotated[float | None, PlainSerializer(lambda v: None if v is None else round(v, 5))] \
+    manway_diameter_single_m: Annotated[float | None, rounded_or_none(5)] \
         = Field(None, description="this frame's own fit where the session pooled the diameter [m]; null otherwise")
-    manway_diameter_single_sigma_m: Annotated[float | None,
-                                              PlainSerializer(lambda v: None if v is None else round(v, 5))] \
+    manway_diameter_single_sigma_m: Annotated[float | None, rounded_or_none(5)] \
         = Field(None, description="this frame's own sigma where the session pooled the diameter [m]; null otherwise")
-    manway_z_sigma_m: Annotated[float | None, PlainSerializer(lambda v: None if v is None else round(v, 5))] \
+    manway_z_sigma_m: Annotated[float | None, rounded_or_none(5)] \
         = Field(None, description="the centre height's 1-sigma uncertainty [m]: this frame's from what it measured "
                                   "(perception.wallfit.centre_z_sigma), or the pooled one's "
                                   "(perception.active.pool_diameter); null: not fitted")
-    manway_z_single_m: Annotated[float | None, PlainSerializer(lambda v: None if v is None else round(v, 5))] \
+    manway_z_single_m: Annotated[float | None, rounded_or_none(5)] \
         = Field(None, description="this frame's own centre height where the session pooled it [m]; null otherwise")
-    manway_z_single_sigma_m: Annotated[float | None, PlainSerializer(lambda v: None if v is None else round(v, 5))] \
+    manway_z_single_sigma_m: Annotated[float | None, rounded_or_none(5)] \
         = Field(None, description="this frame's own height sigma where the session pooled it [m]; null otherwise")
     manway_diameter_frames_m: tuple[float, ...] = Field((), description="the agreeing estimates' fits the diameter "
                                                                         "is pooled from [m]; empty: not pooled")
@@ -412,7 +411,7 @@ class AsBuilt(Record):
     score: Score = Field(description="the fitted wall's points judged against the depth")
     rim_seen: Annotated[float, rounded(3)] = Field(0.0, description="share of the rim in view and not occluded "
                                                                     "[0, 1]")
-    occluded_y_m: Annotated[float | None, PlainSerializer(lambda v: None if v is None else round(v, 3))] = Field(
+    occluded_y_m: Annotated[float | None, rounded_or_none(3)] = Field(
         None, description="where along the wall the hidden model points lie (mean C y from the man-way's centre) "
                           "[m]; null when none are")
 

@@ -33,6 +33,11 @@ def rounded(digits: int) -> PlainSerializer:
     return PlainSerializer(lambda v: round(float(v), digits), return_type=float)
 
 
+def rounded_or_none(digits: int) -> PlainSerializer:
+    """:func:`rounded` for an optional float: None stays None."""
+    return PlainSerializer(lambda v: None if v is None else round(v, digits))
+
+
 def rounded_all(digits: int) -> PlainSerializer:
     """:func:`rounded` for each item of a tuple of floats."""
     return PlainSerializer(lambda v: tuple(round(float(x), digits) for x in v), return_type=tuple[float, ...])

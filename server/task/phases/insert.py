@@ -276,8 +276,6 @@ class Policy:
         closed-loop (:meth:`_replace_base`). Refused in words (PlanningError, nothing moved)
         where no candidate gives the attach pose the verification margin (no path ending
         there can verify) or the base already stands there."""
-        from manway.twin.errors import PlanningError
-
         with ctx.motion.exclusive(comp) as checker:
             want, clear = clearest_base_c(checker, comp, target, self.base_pose_c)
             margin = checker.margin_m
@@ -297,7 +295,6 @@ class Policy:
         the D435i's 0.3 m minimum depth before the passage: at home the opening is 0.3 m
         away, and the learned passage enters it within about 1 s."""
         from manway.planning.ik_numeric import solve_ik_numeric
-        from manway.twin.errors import PlanningError
         from manway.twin.kinematics import tcp_pose
 
         with ctx.sim.access() as twin:
@@ -327,7 +324,6 @@ class Policy:
         from manway.planning.irm import base_in_compartment
         from manway.planning.passage_motion import PLAN_TOL_DEG, PLAN_TOL_M, plan_passage_motion
         from manway.server.task.localise import localise_now
-        from manway.twin.errors import PlanningError
 
         target = np.asarray(self.target_site_c if target_c is None else target_c, float)
         with motion.exclusive(compartment_w) as checker:
@@ -442,7 +438,6 @@ class Policy:
         in the seat plane, 0-40 mm backed off, about the job's seat) is the fallbacks' (the
         final approach, RRTConnect onto its IK), said in the ``insert_target`` event."""
         from manway.server.task.phases.common import run_seat
-        from manway.twin.errors import PlanningError
 
         seat = run_seat(ctx)
         if seat.slot == 0:

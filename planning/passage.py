@@ -290,11 +290,19 @@ class PassageScene:
 def goal_configuration(scene: PassageScene, checker: CollisionChecker, p_target_c: np.ndarray,
                        seeds: np.ndarray | None = None) -> np.ndarray:
     """A collision-free joint configuration [rad] (6,) with the TCP at the target pose (IK
-    of the attach pose at ``p_target_c`` [m] in C); raises PlanningError if none is found."""
+    of the attach pose at ``p_target_c`` [m] in C); raises PlanningError if none is found.
+
+    ``seeds`` (K, 6): the numeric IK's starts, the first collision-free answer taken; default
+    :data:`GOAL_SEED_Q`, then :data:`GOAL_SEED_WRIST_FLIPPED_Q`. The testbed's seat is reached
+    from the first (its answer unchanged); a seat turned off the opening's axis may be reached
+    only with the wrist turned over (``two_42cm_thin``'s cold seat, 0.14 m off its man-way's
+    axis and turned 10 deg: from the committed base pose GOAL_SEED_Q's branch puts link 4 into
+    the rim and the wall's left part, the flipped branch is clear, as the IRM's search found it:
+    branches 0 and 3 free there)."""
     from manway.planning.ik_numeric import solve_ik_numeric
 
     target = scene.target_pose_arm(p_target_c)
-    seeds = np.atleast_2d(GOAL_SEED_Q if seeds is None else seeds)
+    seeds = np.atleast_2d(np.vstack([GOAL_SEED_Q, GOAL_SEED_WRIST_FLIPPED_Q]) if seeds is None else seeds)
     if seeds.shape[1] != 6:
         raise InvalidInputError(f"seeds must have shape (K, 6), got {seeds.shape}")
     for s in seeds:

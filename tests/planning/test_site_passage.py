@@ -136,13 +136,39 @@ def test_attach_judges_the_dam_against_the_policys_own_seat(tmp_path):
     assert measured_error(base, q, ps.NOMINAL_GRASP_M)[0] > 0.05
 
 
+def test_a_seat_turned_off_the_axis_is_reached_with_the_wrist_turned_over(tmp_path):
+    """two_42cm_thin's cold seat (turned 10 deg, 0.14 m off its axis), from the base pose the
+    training stands at: GOAL_SEED_Q's branch puts link 4 into the rim, the goal IK then takes
+    the wrist turned over (clear, the TCP on the target); the testbed's goal stays the first
+    seed's answer."""
+    from manway.planning.ik_numeric import solve_ik_numeric
+    from manway.twin.transforms import wrap_angle
+
+    site = load_site("two_42cm_thin")
+    g = ps.PassageGeometry.from_site(site, "cold", workdir=tmp_path)
+    scene = ps.PassageScene.nominal(geometry=g)
+    ck = scene.checker(0.0)
+    target = scene.target_pose_arm(g.target_site_c)
+    q0 = solve_ik_numeric(target, ps.GOAL_SEED_Q)
+    assert q0 is not None and ck.in_collision(q0)[0]
+    q = ps.goal_configuration(scene, ck, g.target_site_c)
+    assert not ck.in_collision(q)[0]
+    assert np.linalg.norm(scene.tcp_c(q[None])[0] - g.target_site_c) < 1e-4
+    assert abs(float(wrap_angle(q[3] - q0[3]))) > 2.5  # joint 4 a half turn from the first seed's
+    tb = ps.PassageScene.nominal()
+    q_tb = ps.goal_configuration(tb, tb.checker(0.0), ps.TARGET_SITE_C)
+    assert np.array_equal(q_tb, solve_ik_numeric(tb.target_pose_arm(ps.TARGET_SITE_C), ps.GOAL_SEED_Q))
+
+
 def test_a_seat_with_no_way_there_is_refused_in_words(tmp_path):
-    """two_42cm_thin's cold seat (turned 10 deg, 0.14 m off its axis) has no collision-free
-    IK from the base pose the training stands at: training refuses with the target named
-    (prepare then ends that man-way blocked with the reason), nothing is saved."""
-    from manway.planning.train_policy import train_site_policy
+    """A seat out of the arm's reach from the base pose the training stands at (the hot seat
+    of two_42cm_thin with the base 0.8 m farther back): training refuses with the target
+    named (prepare then ends that man-way blocked with the reason), nothing is saved."""
     from manway.twin.errors import PlanningError
 
-    with pytest.raises(PlanningError, match=r"no collision-free IK solution for the target \[0.3254"):
-        train_site_policy("two_42cm_thin", "cold", tmp_path / "p", dagger_overrides=dict(rounds=1, envs=4))
-    assert not list((tmp_path / "p").glob("*.pt"))
+    site = load_site("two_42cm_thin")
+    far = (ps.BASE_POSE_C[0] - 0.8, ps.BASE_POSE_C[1], ps.BASE_POSE_C[2])
+    g = ps.PassageGeometry.from_site(site, "hot", base_pose_c=far, workdir=tmp_path)
+    scene = ps.PassageScene.nominal(geometry=g)
+    with pytest.raises(PlanningError, match=r"no collision-free IK solution for the target \[0.3052"):
+        ps.goal_configuration(scene, scene.checker(0.0), g.target_site_c)

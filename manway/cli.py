@@ -327,7 +327,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="planners: attach targets (default 100); verify: policy passages (default 40); "
                         "insert: per cell (default 10)")
     b.add_argument("--repeats", type=int, default=None,
-                   help="verify: timed runs per passage (default 3); irm: timed searches (default 3, the median); "
+                   help="verify: timed runs per passage (default 3); irm: timed searches (default 5: median, p90); "
                         "console: fresh pages whose first render is timed (default 5)")
     b.add_argument("--threads", type=int, default=None,
                    help="irm: the search's collision-check threads (default: two, or one on one core)")

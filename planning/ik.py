@@ -138,7 +138,8 @@ def _r03(q1: np.ndarray, q2: np.ndarray, q3: np.ndarray) -> np.ndarray:
 
 def ik_branches(target_tcp, tool: np.ndarray = TOOL_FROM_FLANGE,
                 limits: np.ndarray = c.JOINT_LIMITS_RAD, tol_m: float = 1e-6,
-                tol_rad: float = 1e-6, verify: bool = True) -> tuple[np.ndarray, np.ndarray]:
+                tol_rad: float = 1e-6, verify: bool = True,
+                checked_input: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """The 8 geometric IK branches of each pose.
 
     ``target_tcp``: (N, 4, 4) (or (4, 4)) TCP poses in the arm base frame [m];
@@ -147,9 +148,12 @@ def ik_branches(target_tcp, tool: np.ndarray = TOOL_FROM_FLANGE,
     branch exists, lies within the limits and reproduces the pose by forward kinematics
     within ``tol_m`` / ``tol_rad`` (``verify=False`` skips that forward-kinematics check,
     for callers that verify what they keep themselves). Branch index bits: ``SHOULDER_BIT`` (back),
-    ``ELBOW_BIT`` (q3 < 0), ``WRIST_BIT`` (q5 < 0).
+    ``ELBOW_BIT`` (q3 < 0), ``WRIST_BIT`` (q5 < 0). ``checked_input=True``: ``target_tcp`` is
+    an (N, 4, 4) float array of finite poses with proper rotations the caller built (the
+    IRM's: a rotation about z times one checked target), so the per-pose rotation check (40 %
+    of the IK's time on the IRM's 40,000 poses) is skipped; the answers are the same.
     """
-    t = _as_poses(target_tcp)
+    t = np.asarray(target_tcp, dtype=float) if checked_input else _as_poses(target_tcp)
     lim = _check_limits(limits)
     tool = np.asarray(tool, dtype=float)
     if tool.shape != (4, 4):

@@ -59,8 +59,12 @@ def bench_irm(args) -> dict:
     target_c = target_in_compartment(twin)
     grid = BaseGrid()
     repeats = getattr(args, "repeats", None)
-    repeats = 3 if repeats is None else max(1, int(repeats))
-    runs, loads = [], []
+    repeats = 5 if repeats is None else max(1, int(repeats))
+    # each run of the search is followed by one of the path before the constant pairs were
+    # split out (split_fixed=False: every pair at every node), under the same load, so the
+    # ratio is the machine's whatever its load; both must give the same labels and b_opt
+    runs, loads, old_runs = [], [], []
+    same_as_old = True
     for r in range(repeats):
         print(f"bench irm: searching {grid.nx} x {grid.ny} cells x {grid.shape[2]} yaws ({r + 1}/{repeats})...",
               file=sys.stderr)
@@ -68,8 +72,15 @@ def bench_irm(args) -> dict:
         t0 = time.perf_counter()
         res = irm_search(twin.checker, target_c, grid, threads=threads)
         runs.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        old = irm_search(twin.checker, target_c, grid, threads=threads, split_fixed=False)
+        old_runs.append(time.perf_counter() - t0)
+        same_as_old &= bool(np.array_equal(old.free_mask, res.free_mask) and old.b_opt_index == res.b_opt_index)
     st = res.stats.model_dump()
-    print(f"bench irm: median {np.median(runs):.3f} s of {repeats}, {st['collision_checks']} collision checks",
+    p90 = float(np.percentile(runs, 90))
+    print(f"bench irm: median {np.median(runs):.3f} s, p90 {p90:.3f} s of {repeats} (every pair at every node: "
+          f"median {np.median(old_runs):.3f} s), {st['collision_checks']} collision checks, load (1 min) "
+          f"{min(loads):.2f}-{max(loads):.2f} on {os.cpu_count()} cores; same labels and b_opt: {same_as_old}",
           file=sys.stderr)
     # the prepared site's path: the same result read from a disk cache (cached_search, disk_dir)
     with tempfile.TemporaryDirectory() as tmp:
@@ -112,7 +123,11 @@ def bench_irm(args) -> dict:
         "seconds": st["seconds"],
         "repeats": repeats,
         "seconds_median": round(float(np.median(runs)), 3),
+        "seconds_p90": round(p90, 3),
         "seconds_runs": [round(v, 3) for v in runs],
+        "every_pair_seconds_median": round(float(np.median(old_runs)), 3),  # split_fixed=False, interleaved
+        "every_pair_seconds_runs": [round(v, 3) for v in old_runs],
+        "same_as_every_pair": same_as_old,
         "seconds_disk_cache_median": round(float(np.median(cached)), 3),  # a prepared site's search
         "disk_cache_equal": same,
         "threads": threads,

@@ -198,3 +198,45 @@ def test_the_disk_cache_gives_the_search_back_and_keys_the_geometry(twin, target
     finally:
         twin.checker.set_margin(margin)
         irm._CACHE.clear()
+
+
+@pytest.mark.parametrize("site", [None, "two_42cm_thin"], ids=["testbed", "two_42cm_thin-cold"])
+def test_the_full_search_gives_the_every_pair_paths_answer(twin, target_c, site, tmp_path):
+    """The default 50 x 50 x 361 grid, the pairs that are the same everywhere checked once
+    (split_fixed, the default) and every pair at every node (as before): the same labels,
+    the same b_opt and |b| (the testbed, and two_42cm_thin's cold seat turned 10 deg)."""
+    if site is None:
+        checker, target = twin.checker, target_c
+    else:
+        from manway.site_prepare import _site_for, _twin
+        from manway.twin.site import load_site
+
+        tw = _twin(_site_for(load_site(site), "cold"), tmp_path)
+        checker, target = tw.checker, target_in_compartment(tw)
+    new = irm_search(checker, target)
+    old = irm_search(checker, target, split_fixed=False)
+    assert new.stats.collision_checks == old.stats.collision_checks > 10_000
+    assert np.array_equal(new.free_mask, old.free_mask)
+    assert new.b_opt_index == old.b_opt_index and np.array_equal(new.b_opt, old.b_opt)
+    assert new.stats.best_count == old.stats.best_count and np.array_equal(new.robust, old.robust)
+    if site is not None:
+        tw.close()
+
+
+def test_a_pair_the_same_everywhere_still_blocks_every_pose(twin, target_c):
+    """An obstacle where the gripper stands at the attach pose (the intruder box moved
+    there): its pair with the tool is one of those checked once, and it makes every label
+    colliding as the every-pair path does."""
+    chk = twin.checker
+    mocap = int(chk.model.body_mocapid[chk.model.body("intruder").id])
+    saved = chk.data.mocap_pos[mocap].copy()
+    t_w = twin.compartment_transform() @ target_c
+    grid = BaseGrid(x_m=(-1.0, -0.9), y_m=(-0.04, 0.04), nx=4, ny=4, yaw_deg=(-10, 10), yaw_step_deg=5)
+    try:
+        assert irm_search(chk, target_c, grid).stats.feasible_poses > 0
+        chk.data.mocap_pos[mocap] = t_w[:3, 3] - 0.03 * t_w[:3, 2]  # about the cups, behind the TCP
+        for split in (True, False):
+            with pytest.raises(PlanningError, match="no base pose"):
+                irm_search(chk, target_c, grid, split_fixed=split)
+    finally:
+        chk.data.mocap_pos[mocap] = saved

@@ -24,12 +24,14 @@ def check_site(name_or_path: str, out: str | None = None, irm: bool = True, work
     Raises :class:`twin.site.SiteError` (every problem of the file) when it is not valid."""
     from manway.planning.coverage import uncovered
     from manway.planning.irm import irm_search, target_in_compartment
-    from manway.twin.errors import PlanningError
+    from manway.twin.errors import InvalidInputError, PlanningError
     from manway.twin.overview import render_twin_overview
     from manway.twin.plant import site_scene_path
     from manway.twin.site import load_site, reachable_base_poses
     from manway.twin.twin import Twin
 
+    if out is not None and Path(out).suffix.lower() != ".png":
+        raise InvalidInputError(f"--out is the overview image: a file name ending in .png, got {str(out)!r}")
     site = load_site(name_or_path)
     seg = site.segments
     diag = float(np.hypot(seg.size_m[0], seg.size_m[1]))

@@ -99,6 +99,15 @@ def test_site_check_without_the_irm_summarises_and_renders(tmp_path, capsys):
     assert "cold: Ø0.500 m" in out and "committed policy: does not cover it" in out and png.stat().st_size > 10_000
 
 
+def test_site_check_wants_a_png_for_the_overview(tmp_path, capsys):
+    from manway.cli import main
+
+    assert main(["site", "check", "two_50cm_deep", "--no-irm", "--out", str(tmp_path / "overview")]) == 2
+    err = capsys.readouterr().err
+    assert "--out is the overview image: a file name ending in .png" in err and "Traceback" not in err
+    assert not list(tmp_path.iterdir())
+
+
 def test_site_check_lists_every_problem_of_a_bad_file(tmp_path, capsys):
     from manway.cli import main
     from manway.twin.site import SITES_DIR

@@ -40,7 +40,7 @@ import mujoco
 import numpy as np
 
 from manway.twin import constants as c
-from manway.twin.assets_gen import SEGMENT_SLOT_PREFIX
+from manway.twin.assets_gen import SEGMENT_SLOT_PARK_C, SEGMENT_SLOT_PREFIX
 from manway.twin.errors import InvalidInputError, check_finite
 from manway.twin.model import Ids, lookup
 
@@ -135,7 +135,10 @@ class CollisionChecker:
         self.set_holding(False)
         self._qpos0 = self.data.qpos.copy()
         self.plant = None  # the plant model applied (apply_plant); None: the model's own geometry
-        self._slot_park = {m.geom(g).name: (m.geom_pos[g].copy(), m.geom_size[g].copy(), m.geom_quat[g].copy())
+        # where the MJCF parks each slot (its constant, not the model's pose now: a checker made
+        # from a twin whose slots hold segments would take them for parked, in every plant)
+        self._slot_park = {m.geom(g).name: (np.array(SEGMENT_SLOT_PARK_C, float), m.geom_size[g].copy(),
+                                            np.array([1.0, 0.0, 0.0, 0.0]))
                            for g in ids.env_geoms if m.geom(g).name.startswith(SEGMENT_SLOT_PREFIX)}
 
     # --- scene state ----------------------------------------------------------------

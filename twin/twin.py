@@ -629,6 +629,15 @@ class Twin:
         self._slot_geom(slot)  # checked
         self._pose_slot(*self._slots[slot])
 
+    def slot_pose(self, slot: int) -> tuple[np.ndarray, np.ndarray]:
+        """Where slot ``slot``'s segment stands (the truth): centre (3,) [m] and quaternion
+        wxyz (4,) in C, as :meth:`place_segment` takes them; InvalidInputError for a slot
+        the compartment has not or one that holds no segment."""
+        g = self._slot_geom(slot)
+        if slot not in self.seated_slots():
+            raise InvalidInputError(f"slot {slot} holds no segment (seated slots {self.seated_slots()})")
+        return self.model.geom_pos[g].copy(), self.model.geom_quat[g].copy()
+
     def seated_slots(self) -> list[int]:
         """The indices of the slots that hold a segment (not parked), ascending."""
         return [k for k, (g, park, _) in self._slots.items() if not np.array_equal(self.model.geom_pos[g], park)]

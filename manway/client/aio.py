@@ -211,6 +211,23 @@ class AsyncClient:
         """The steps a ``kind`` job (install, remove, full) on ``manways`` would run at the served site."""
         return await self.send(call("job_procedure", kind=kind, manway=manways))
 
+    async def job(self) -> m.JobStatus:
+        """The job's progress: each step's state, times and reason, where it stopped, how it resumes."""
+        return await self.send(call("job"))
+
+    async def job_start(self, kind: str = "install", manways: list[str] | None = None, *,
+                  idempotency_key: str | None = None) -> m.JobStatus:
+        """Start a ``kind`` job (install) on ``manways`` (None: the site's job man-way), from IDLE."""
+        return await self.send(call("job_start", m.JobStart(kind=kind, manways=manways), key=idempotency_key))
+
+    async def job_resume(self, *, idempotency_key: str | None = None) -> m.JobStatus:
+        """Go on from the step where the job stopped (the task's resume, or the segment again from IDLE)."""
+        return await self.send(call("job_resume", key=idempotency_key))
+
+    async def job_cancel(self) -> m.JobStatus:
+        """End the job where it stands (nothing moves)."""
+        return await self.send(call("job_cancel"))
+
     async def log_head(self) -> m.LogHeadOut:
         return await self.send(call("log_head"))
 

@@ -791,6 +791,96 @@ class JobKind(StrEnum):
     FULL = 'full'
 
 
+class Step(Record):
+    """One step of a job: what it does, at which man-way, with which segment."""
+
+    index: Annotated[int, Field(ge=0)] = Field(description="the step's place in the procedure (0-based)")
+    action: Action
+    manway: str = Field(description="the id of the man-way the step works at (the site's)")
+    segment: Annotated[int, Field(ge=0)] | None = Field(None, description='the segment (0-based; None for the steps at a man-way); it goes on seat `segment` of the nozzle and on rack slot `segment`')
+    removal: bool = Field(description='part of the removal (False: the installation)')
+    text: str = Field(description='the step as the operator reads it')
+
+
+class Procedure(Record):
+    """A job's steps, in order, built from a site (:func:`build_procedure`)."""
+
+    kind: JobKind
+    site: str = Field(description="the site's name")
+    site_sha256: str = Field(description="the site file's sha256 ('' for a site made in code)")
+    manways: list[str] = Field(description='the man-ways, in the order the installation visits them')
+    segments: Annotated[int, Field(ge=1)] = Field(description='segments per nozzle')
+    steps: list[Step]
+
+
+class StepState(StrEnum):
+    PENDING = 'pending'
+    RUNNING = 'running'
+    DONE = 'done'
+    STOPPED = 'stopped'
+    FAILED = 'failed'
+
+
+class StepRecord(Record):
+    state: StepState = Field('pending')
+    started_s: float | None = Field(None, description='when it last started (wall clock, epoch s)')
+    ended_s: float | None = Field(None, description='when it last ended (wall clock, epoch s)')
+    attempts: Annotated[int, Field(ge=0)] = Field(0, description='how many times it was started')
+    reason: str = Field('', description='why it stopped or failed')
+
+
+class JobProgress(Record):
+    """Where a job stands: one record per step of its procedure. Steps run in order; the step to run
+    next is the first one not done (:attr:`current`).
+    """
+
+    procedure: Procedure
+    steps: list[StepRecord]
+
+
+class JobStart(Body):
+    kind: Literal['install', 'remove', 'full'] = Field('install', description='install (remove and full are not run yet: 422)')
+    manways: Annotated[list[str], Field(max_length=4)] | None = Field(None, description="the man-ways, in the order the installation visits them; none: the site's job man-way (the only one the machine works at yet)")
+
+
+class JobState(StrEnum):
+    NONE = 'none'
+    RUNNING = 'running'
+    HOLDING = 'holding'
+    STOPPED = 'stopped'
+    INTERRUPTED = 'interrupted'
+    DONE = 'done'
+    CANCELLED = 'cancelled'
+
+
+class SegmentInPlace(Record):
+    """A segment the job has put in place and handed to its slot (the plant holds it)."""
+
+    manway: str
+    segment: Annotated[int, Field(ge=0)]
+    seated: SeatedSegment = Field(description='the segment as ATTACH knew it')
+    plant_center_c: Annotated[list[float], Field(min_length=3, max_length=3)] = Field(description='where the simulated plant (the twin) holds it, centre in C [m]: a restarted simulation has lost it, the real plant would not, so the resume puts it back there')
+    plant_quat_c: Annotated[list[float], Field(min_length=4, max_length=4)] = Field(description='... its orientation in C (wxyz)')
+
+
+class JobStatus(Record):
+    """Where the job stands: its progress (each step's state, times, attempts, reason) and what the
+    operator can do about it.
+    """
+
+    job_id: Annotated[int, Field(ge=0)] = Field(description='0: no job yet')
+    state: JobState
+    reason: str = Field('', description='why it stopped, was interrupted or cancelled')
+    current: int | None = Field(None, description='the step running or to run next; None when done')
+    stopped_at: int | None = Field(None, description='the step where the job stopped (stopped, interrupted)')
+    segments_in_place: list[SegmentInPlace] = Field(default_factory=list)
+    resume: Literal['recover', 'restart_segment'] | None = Field(None, description="how POST /api/job/resume goes on: 'recover' (the machine's resume recovery), 'restart_segment' (the step's segment again from the man-way's measurements); None: not now")
+    resume_why_not: str | None = Field(None, description='why the resume is not offered now')
+    progress: JobProgress | None = Field(None)
+    started_s: float | None = Field(None)
+    ended_s: float | None = Field(None)
+
+
 class JointMove(Body):
     q: Annotated[list[float], Field(min_length=6, max_length=6)] = Field(description='joint goal joint_1..joint_6 [rad]')
     speed: Annotated[float, Field(ge=0.01, le=1.0)] = Field(0.5, description='peak joint speed as a fraction of the velocity limits, 0.01 to 1; a move lasts at most 120 s (422)')
@@ -1126,28 +1216,6 @@ class PointCloud(Record):
 class PolicyExecute(Body):
     target_c: Annotated[list[float], Field(min_length=3, max_length=3)] | None = Field(None, description='TCP target x, y, z [m] in C; null: the attach target')
     speed: Annotated[float, Field(ge=0.01, le=1.0)] = Field(0.5, description='fraction of the velocity limits, 0.01 to 1')
-
-
-class Step(Record):
-    """One step of a job: what it does, at which man-way, with which segment."""
-
-    index: Annotated[int, Field(ge=0)] = Field(description="the step's place in the procedure (0-based)")
-    action: Action
-    manway: str = Field(description="the id of the man-way the step works at (the site's)")
-    segment: Annotated[int, Field(ge=0)] | None = Field(None, description='the segment (0-based; None for the steps at a man-way); it goes on seat `segment` of the nozzle and on rack slot `segment`')
-    removal: bool = Field(description='part of the removal (False: the installation)')
-    text: str = Field(description='the step as the operator reads it')
-
-
-class Procedure(Record):
-    """A job's steps, in order, built from a site (:func:`build_procedure`)."""
-
-    kind: JobKind
-    site: str = Field(description="the site's name")
-    site_sha256: str = Field(description="the site file's sha256 ('' for a site made in code)")
-    manways: list[str] = Field(description='the man-ways, in the order the installation visits them')
-    segments: Annotated[int, Field(ge=1)] = Field(description='segments per nozzle')
-    steps: list[Step]
 
 
 class Recover(Body):

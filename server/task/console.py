@@ -161,6 +161,10 @@ class Console:
         self.sim.on_step.append(self.guard)
         self.machine = TaskMachine(self.sim, self.motion, self.log, handlers or HANDLERS,
                                    on_event=self.push_event, extras={"components": components}, guard=self.guard)
+        from manway.server.task.job import JobRunner
+        from manway.twin.site import testbed
+
+        self.job = JobRunner(self.machine, self.log, lambda: self.sim.twin.site or testbed())  # after the machine
         self.motion.plant = self.machine.plant_model  # every verification on this run's plant model
         self.motion.seated = lambda: self.machine.seated  # ... with the segments in place
         self.clearance = ClearanceWatch(self.sim, self.motion, lambda: self.machine.state.value,
@@ -275,11 +279,28 @@ class Console:
 
         return build_procedure(self.sim.twin.site or testbed(), kind, manways)
 
+    def job_status(self):
+        """The job's progress (server/task/job.py)."""
+        return self.job.status()
+
+    def job_start(self, kind: str, manways: list[str] | None):
+        self._command("job_start", {"kind": kind, "manways": manways})
+        return self._acked(self.job.start(kind, manways))
+
+    def job_resume(self):
+        self._command("job_resume")
+        return self._acked(self.job.resume())
+
+    def job_cancel(self):
+        self._command("job_cancel")
+        return self._acked(self.job.cancel())
+
     def stop_line_status(self) -> dict | None:
         """The stop line's state (``StopLine.status``), or None when it is not served."""
         return None if self.stop_line is None else self.stop_line.status()
 
     def close(self) -> None:
+        self.job.close()
         self.alarms.stop()
         self.machine._cancel.set()
         with self.sim.access():

@@ -93,7 +93,8 @@ class TaskMachine:
         self.extras = extras or {}
         self.guard = guard  # the man-way guard, handed to the phases
         self.recovery = Recovery(sim, motion, self.extras)
-        self._on_event = on_event or (lambda e: None)
+        self._told = on_event or (lambda e: None)
+        self._listeners: list[Callable[[dict], None]] = []  # add_listener: told of every event after _told
         self._lock = threading.RLock()
         self._changed = threading.Condition(self._lock)  # notified on every change a wait looks for
         self._worker: threading.Thread | None = None
@@ -155,6 +156,18 @@ class TaskMachine:
                           f"restarted at {when}"}, run_id=run)
         log.record("state", "restart", {"from": prev, "to": "FAULT", "reason": self.fault_reason,
                                         "holds": self.holds.model_dump()})
+
+    def _on_event(self, event: dict) -> None:
+        self._told(event)
+        for listener in self._listeners:
+            listener(event)
+
+    def add_listener(self, listener: Callable[[dict], None]) -> None:
+        """``listener(event)`` is told of every event the machine announces (its state
+        changes with their trigger, the phases' results, holds and decisions), in order,
+        under the machine's lock: it must return at once and call none of the machine's
+        commands (the job runner, server/task/job.py, hands those to its own thread)."""
+        self._listeners.append(listener)
 
     # --- inspection ---------------------------------------------------------------------
     @property
@@ -300,7 +313,7 @@ class TaskMachine:
         if to in (TaskState.DONE, TaskState.FAULT, TaskState.ESTOP, TaskState.STOPPED):
             self._run_open = False  # the run's outcome is written: nothing later is the run's
         self._on_event({"type": "state", "from": frm.value, "to": to.value, "reason": reason,
-                        "phase": self.phase})
+                        "phase": self.phase, "trigger": trigger.value})
         with self._changed:
             self._changed.notify_all()
 
@@ -691,6 +704,39 @@ class TaskMachine:
                                                       "kept": [p.value for p in at_manway]}, run_id=self.run_id)
             self.phase, self._phase_done, self._remaining = Phase.NAVIGATE, True, []
             self._set_state(TaskState.NAVIGATE, f"segment {len(self.seated) + 1} on the rack", T.NEXT_SEGMENT)
+        return self.snapshot()
+
+    def restore_seated(self, segments: list[tuple[dict, tuple, tuple]]) -> TaskStatus:
+        """The segments a job had put in place, back after a restart of the service: each
+        ``(seated, center_c, quat_c)`` (the segment as ATTACH knew it, a
+        :class:`twin.plant_model.SeatedSegment`'s fields, and where the simulated plant held
+        it, in C) placed in its slot of the twin (a restarted simulation has lost it; the
+        real plant keeps it) and joins :attr:`seated`. Only from IDLE, not busy, each slot
+        empty; StateError or InvalidInputError with the reason, nothing changed."""
+        from manway.twin.plant_model import SeatedSegment
+
+        what = "put the job's segments back in place"
+        with self._lock:
+            self._refuse_if_busy(what)
+            if self.state != TaskState.IDLE:
+                raise StateError(f"cannot {what} in state {self.state.value}: expected IDLE")
+            segs = [(SeatedSegment.model_validate(s), c_, q_) for s, c_, q_ in segments]
+            slots = [s.slot for s, _, _ in segs]
+            taken = {s.slot for s in self.seated}
+            if taken & set(slots) or len(set(slots)) != len(slots):
+                raise StateError(f"cannot {what}: slot(s) {sorted(taken & set(slots)) or slots} already taken")
+            with self.sim.access() as twin:
+                held = [k for k in slots if k in twin.seated_slots()]
+                if held:
+                    raise StateError(f"cannot {what}: the twin's slot(s) {held} hold a segment already")
+                import mujoco
+
+                for seg, centre, quat in segs:
+                    twin.place_segment(seg.slot, centre, quat)
+                mujoco.mj_forward(twin.model, twin.data)
+                twin.checker.sync(twin.model, twin.data)
+            self.seated = (*self.seated, *(s for s, _, _ in segs))
+            self.log.record("event", "segments_restored", {"slots": slots}, run_id=self.log_run_id)
         return self.snapshot()
 
     def wait_settled(self, timeout_s: float) -> bool:

@@ -169,7 +169,7 @@ class StepState(StrEnum):
 
 # what a step may become from each state (a finished step stays finished)
 _NEXT = {
-    StepState.PENDING: {StepState.RUNNING},
+    StepState.PENDING: {StepState.RUNNING, StepState.STOPPED, StepState.FAILED},  # stopped before it began
     StepState.RUNNING: {StepState.DONE, StepState.STOPPED, StepState.FAILED},
     StepState.STOPPED: {StepState.RUNNING},
     StepState.FAILED: {StepState.RUNNING},
@@ -208,8 +208,9 @@ class JobProgress(Frozen):
     def mark(self, index: int, state: StepState | str, at_s: float, reason: str = "") -> JobProgress:
         """The progress with step ``index`` moved to ``state`` at ``at_s`` (epoch s). Only the
         current step moves, and only along pending -> running -> done | stopped | failed,
-        stopped | failed -> running; anything else raises :class:`StateError` and changes
-        nothing."""
+        pending -> stopped | failed (the job stopped before the step began: a refused hold
+        after PERCEIVE, an e-stop between two steps), stopped | failed -> running; anything
+        else raises :class:`StateError` and changes nothing."""
         state = StepState(state)
         cur = self.current
         if cur is None:

@@ -122,10 +122,18 @@ class BasePlacement:
         return buf.getvalue()
 
     def __call__(self, ctx: PhaseContext) -> PlanBaseResult:
-        comp = ctx.result(Phase.PERCEIVE).compartment_w.array()
+        from manway.twin.plant_model import PlantModel
+
+        per = ctx.result(Phase.PERCEIVE)
+        comp = per.compartment_w.array()
         ctx.check_cancel()
-        # in C: one search serves every run on the same geometry (the run's plant model)
-        res, cached = self.search(ctx.sim, ctx.motion.margin_m, plant=ctx.plant_model)
+        # in C: one search serves every run on the same geometry (the run's plant model). The
+        # man-way's stand, for the job's seat, on the nozzle without the segments in place:
+        # the stand the first segment's run planned (the next segments' runs keep it), so a
+        # run after a reset or a restart mid-job stands where the job stood; the segments in
+        # place are in every verification of the motions (INSERT's passage onto its seat)
+        plant = per.plant_model or PlantModel.design_prior(comp, ctx.sim.twin.site)
+        res, cached = self.search(ctx.sim, ctx.motion.margin_m, plant=plant)
         i = res.b_opt_index
         return PlanBaseResult(b_opt_c=in_c(res.b_opt), p_star_w=world(self.irm.world_base_pose(comp, res.b_opt)),
                               feasibility=float(res.feasibility[i]), robust_feasibility=float(res.robust[i]),

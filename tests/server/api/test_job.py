@@ -1,0 +1,161 @@
+"""Over REST, on a real console of the two-segment testbed (twin/sites/testbed_two.toml): an
+install job run by the machine (server/task/job.py). It holds before each INSERT; the service
+is restarted while segment 2 waits on its hold (the job comes back interrupted at its step,
+the resume offered once the restart is acknowledged); resumed, segment 1 is back in place
+and segment 2 is done again from the man-way's measurements, e-stopped deep in the man-way
+during its INSERT, reset, and the job resumed through the machine's resume: both segments
+within the seating tolerance of their seats on the twin's truth, every step done, no
+contact, every step change in the run log."""
+
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from manway.campaign.trials import ContactMonitor
+from manway.server.api.main import create_app
+from manway.twin import constants as c
+from manway.twin.transforms import planar, rotation_angle_deg
+from tests.server.api.test_two_segments import seat_error
+from tests.server.conftest import client_for, cmd, settings
+
+
+def job_when(client, pred, timeout_s: float, fail=("stopped", "cancelled")) -> dict:
+    """GET /api/job until ``pred`` holds; at once an AssertionError when it is in a ``fail`` state."""
+    t0 = time.time()
+    while time.time() - t0 < timeout_s:
+        j = client.get("/api/job").json()
+        if pred(j):
+            return j
+        if j["state"] in fail:
+            break
+        time.sleep(0.05)
+    raise AssertionError(f"the job never matched; last {j['state']} {j['reason']} at {j['current']}, task "
+                         f"{client.get('/api/task').json()['state']} {client.get('/api/task').json()['fault_reason']}")
+
+
+def dam_error(twin, slot: int) -> tuple[float, float]:
+    """The twin's truth: the dam body (the segment locked on the seat) against seat ``slot``'s
+    attach pose (m, deg)."""
+    d, b = twin.data, twin.ids.dam_body  # its origin the box's centre (twin.Twin.hand_over_segment)
+    seat = twin._seat_bodies[slot]
+    rs = d.xmat[seat].reshape(3, 3)
+    want = d.xpos[seat] + rs[:, 2] * (c.SEAT_STANDOFF_M + c.DAM_SIZE_M[2] / 2)
+    rg = d.xmat[b].reshape(3, 3)
+    ang = min(rotation_angle_deg(rs, rg), rotation_angle_deg(rs @ np.diag([-1, -1, 1]), rg))
+    return float(np.linalg.norm(d.xpos[b] - want)), ang
+
+
+def step_of(job, action: str, segment: int | None) -> int:
+    return next(s["index"] for s in job["progress"]["procedure"]["steps"]
+                if s["action"] == action and s["segment"] == segment)
+
+
+@pytest.mark.slow
+def test_an_install_job_holds_survives_a_restart_and_a_stop_in_segment_two_and_seats_both(tmp_path):
+    cfg = settings(tmp_path, site="testbed_two")
+    with client_for(create_app(cfg)) as client:
+        first_monitor = ContactMonitor()
+        client.app.state.console.sim.on_step.append(first_monitor)
+        assert client.get("/api/job").json()["state"] == "none"
+        bad = client.post("/api/job", json={"kind": "remove"}, headers=cmd())
+        assert bad.status_code == 422 and "only 'install'" in bad.json()["detail"], bad.text
+        bad = client.post("/api/job", json={"manways": ["cold"]}, headers=cmd())
+        assert bad.status_code == 404 and "no man-way ['cold']" in bad.json()["detail"], bad.text
+        assert client.post("/api/task/holds", json={"before_insert": True}, headers=cmd()).status_code == 200
+        r = client.post("/api/job", json={"kind": "install"}, headers=cmd("job"))
+        assert r.status_code == 200, r.text
+        j = r.json()
+        assert j["state"] == "running" and j["job_id"] == 1 and j["progress"]["steps"][0]["state"] == "running"
+        steps = j["progress"]["procedure"]["steps"]
+        assert [(s["action"], s["segment"], s["manway"]) for s in steps] == [
+            ("PERCEIVE", None, "hot"), ("PLAN_BASE", None, "hot"), ("NAVIGATE", None, "hot"),
+            *[(a, k, "hot") for k in (0, 1) for a in ("PICK", "INSERT", "ATTACH", "RETRACT")]]
+        again = client.post("/api/job", json={"kind": "install"}, headers=cmd("job-2"))
+        assert again.status_code == 409 and "job 1 is running" in again.json()["detail"], again.text
+
+        ins0, ins1 = step_of(j, "INSERT", 0), step_of(j, "INSERT", 1)
+        j = job_when(client, lambda j: j["state"] == "holding", 600)
+        assert j["current"] == ins0 and j["progress"]["steps"][ins0]["state"] == "running"
+        assert all(r["state"] == "done" for r in j["progress"]["steps"][:ins0])
+        assert client.post("/api/task/approve", json={"reason": "segment 1's path checked"},
+                           headers=cmd()).status_code == 200
+        # segment 1 seated, handed over; segment 2 waits on its hold: the service stops there
+        j = job_when(client, lambda j: j["state"] == "holding" and j["current"] == ins1, 600)
+        assert [s["segment"] for s in j["segments_in_place"]] == [0]
+        in_place = j["segments_in_place"][0]
+        with client.app.state.console.sim.access() as twin:
+            first_truth = seat_error(twin, 0)
+        assert first_truth[0] <= c.ATTACH_TOL_M and first_truth[1] <= c.ATTACH_TOL_DEG, first_truth
+        assert first_monitor.ticks == 0, first_monitor.first
+
+    with client_for(create_app(cfg)) as client:
+        con = client.app.state.console
+        j = client.get("/api/job").json()
+        assert j["state"] == "interrupted" and j["stopped_at"] == ins1, j
+        rec = j["progress"]["steps"][ins1]
+        assert rec["state"] == "stopped" and "interrupted: the service stopped" in rec["reason"]
+        assert j["resume"] is None and "acknowledge with a reset" in j["resume_why_not"]
+        assert j["segments_in_place"] == [in_place]
+        refused = client.post("/api/job/resume", headers=cmd())
+        assert refused.status_code == 409 and "acknowledge with a reset" in refused.json()["detail"]
+        assert client.post("/api/reset", headers=cmd()).status_code == 200
+        assert client.get("/api/job").json()["resume"] == "restart_segment"
+        monitor = ContactMonitor()
+        con.sim.on_step.append(monitor)
+        r = client.post("/api/job/resume", headers=cmd("resume-1"))
+        assert r.status_code == 200, r.text
+        assert [s["slot"] for s in client.get("/api/task").json()["seated"]] == [0]  # back in place
+        with con.sim.access() as twin:
+            assert twin.seated_slots() == [0]
+        j = job_when(client, lambda j: j["state"] == "holding", 600)  # the hold before segment 2's INSERT
+        assert j["current"] == ins1 and j["progress"]["steps"][ins1]["attempts"] == 2
+
+        # e-stop deep in the man-way during segment 2's INSERT
+        seen, sent = threading.Event(), threading.Event()
+
+        def depth_c(twin) -> float:
+            t_wc = planar(*con.machine.results["PERCEIVE"].compartment_w.array())
+            return float((twin.state().tcp_pos - t_wc[:3, 3]) @ t_wc[:3, 0])
+
+        def hook(twin):
+            if not seen.is_set() and con.machine.state.value == "INSERT" and twin.arm_moving and depth_c(twin) > 0.25:
+                seen.set()
+
+        def stopper():
+            seen.wait(600)
+            con.estop(time.perf_counter())
+            con.sim.on_step.remove(hook)
+            sent.set()
+
+        con.sim.on_step.append(hook)
+        threading.Thread(target=stopper, daemon=True).start()
+        assert client.post("/api/task/approve", headers=cmd()).status_code == 200
+        assert sent.wait(600)
+        j = job_when(client, lambda j: j["state"] == "stopped", 60)
+        assert j["stopped_at"] == ins1 and "e-stop during INSERT" in j["progress"]["steps"][ins1]["reason"]
+        assert j["resume"] is None and "release the stop" in j["resume_why_not"]
+        assert client.post("/api/reset", headers=cmd()).status_code == 200  # the latch: STOPPED, nothing moves
+        j = job_when(client, lambda j: j["resume"] is not None, 120, fail=())
+        assert j["resume"] == "recover", j["resume_why_not"]
+        r = client.post("/api/job/resume", headers=cmd("resume-2"))
+        assert r.status_code == 200, r.text
+        j = job_when(client, lambda j: j["state"] in ("done", "stopped"), 600)
+        assert j["state"] == "done", (j["reason"], client.get("/api/task").json()["fault_reason"])
+        recs = j["progress"]["steps"]
+        assert all(r["state"] == "done" and r["ended_s"] >= r["started_s"] for r in recs)
+        assert recs[ins1]["attempts"] == 3 and recs[ins0]["attempts"] == 1
+        t = client.get("/api/task").json()
+        assert t["state"] == "DONE" and t["results"]["ATTACH"]["seated"]["seat"] == "hot seat 1"
+        with con.sim.access() as twin:
+            errs = [seat_error(twin, 0), dam_error(twin, 1)]
+        print("both segments against their seats on the truth (m, deg):", errs)
+        assert errs[0] == pytest.approx(first_truth, abs=1e-9)  # the restart put segment 1 back where it was
+        for e_m, e_deg in errs:
+            assert e_m <= c.ATTACH_TOL_M and e_deg <= c.ATTACH_TOL_DEG, errs
+        assert monitor.ticks == 0, monitor.first
+        rows = con.log.rows(kind="event", name="job", limit=10_000)
+        states = [r.payload["state"] for r in rows]
+        assert states[0] == "running" and states[-1] == "done" and "interrupted" in states and "stopped" in states
+        assert len(rows) >= 2 * len(recs)  # every step change is recorded (each step ran and ended)

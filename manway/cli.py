@@ -352,6 +352,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="perception: the shift suite (occluders, textures, sensor faults, as-built, views)")
     b.add_argument("--conditions", default=None, help="perception --shift: comma-separated condition names; "
                                                       "insert: comma-separated geometries (default all)")
+    b.add_argument("--offsets", default=None,
+                   help="insert: base offsets along_m,lateral_m,yaw_deg separated by ';' (default the table's); "
+                        "one gives one cell per geometry, written to insert_bench_seedS_cells.json")
     b.add_argument("--records", action="store_true", help="perception --shift: every session's record in the JSON")
     b.set_defaults(func=cmd_bench)
     return p

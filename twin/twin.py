@@ -381,6 +381,34 @@ class Twin:
         self._vacuum_kpa = 0.0
         self.checker.set_holding(False)
 
+    def hold_dam_at(self, q, tool_from_dam: np.ndarray) -> None:
+        """Set-up (benches, tests): the arm at rest at ``q`` (6,) [rad] holding the dam sealed,
+        the dam's pose in the tool frame ``tool_from_dam`` (4 x 4; its centre and axes as
+        gripped), the vacuum on at full. What a passage that ended at ``q`` leaves, without
+        running PICK and the passage first; the physics goes on from there as after any move."""
+        q = self._check_q("q", q)
+        t = np.asarray(tool_from_dam, float)
+        if t.shape != (4, 4) or not np.all(np.isfinite(t)):
+            raise InvalidInputError(f"tool_from_dam must be a finite 4 x 4 transform, got shape {t.shape}")
+        m, d, ids = self.model, self.data, self.ids
+        if d.eq_active[ids.eq_seat_lock]:
+            raise StateError("the dam is locked on the seat; reset the twin before holding it elsewhere")
+        d.qpos[ids.arm_qpos] = q
+        d.qvel[ids.arm_dof] = 0.0
+        mujoco.mj_kinematics(m, d)
+        tool = np.eye(4)
+        tool[:3, :3], tool[:3, 3] = d.site_xmat[ids.tcp].reshape(3, 3), d.site_xpos[ids.tcp]
+        dam = tool @ t
+        d.qpos[ids.dam_qpos : ids.dam_qpos + 3] = dam[:3, 3]
+        d.qpos[ids.dam_qpos + 3 : ids.dam_qpos + 7] = mat_to_quat(dam[:3, :3])
+        d.qvel[ids.dam_dof : ids.dam_dof + 6] = 0.0
+        mujoco.mj_forward(m, d)
+        self._weld(ids.eq_suction, ids.gripper_body)
+        self._q_ref, self._qd_ref, self._profile, self._integral = q.copy(), np.zeros(6), None, np.zeros(6)
+        d.ctrl[ids.arm_ctrl] = q
+        self._vacuum_on, self._leaking, self._vacuum_kpa = True, False, c.VACUUM_MAX_KPA
+        self.checker.sync(m, d)  # the held dam where it is now
+
     def break_seal(self) -> None:
         """Fault injection: the seal is lost and stays lost (a torn cup: the vacuum stays
         on but cannot seal again until it is switched off), so the part drops."""

@@ -45,6 +45,8 @@ from pathlib import Path
 
 import numpy as np
 
+from manway.twin.errors import InvalidInputError
+
 # (along [m], lateral [m], yaw [deg]) from BASE_POSE_C in its own frame
 OFFSETS = ((0.0, 0.0, 0.0), (0.01, 0.0, 0.0), (0.02, 0.0, 0.0), (0.0, 0.01, 0.0), (0.0, 0.02, 0.0),
            (0.0, 0.0, 0.3), (0.0, 0.0, 0.5), (0.0, 0.0, 1.0), (0.0, 0.0, -1.0), (0.0, 0.01, 0.5),
@@ -112,6 +114,127 @@ def plant_for(diameter_m: float | None):
     return PlantModel.from_perception(c.COMPARTMENT_NOMINAL_W, fit)
 
 
+class _Job:
+    """The components as ATTACH reads them here: the passage policy's job geometry alone
+    (:func:`server.task.phases.attach._geometry`: the seat the look takes as its prior)."""
+
+    def __init__(self, geometry):
+        self.geometry = geometry
+
+    def get(self, name: str):
+        if name != "policy":
+            raise KeyError(f"the insert bench's ATTACH has only the policy's geometry, not {name!r}")
+        return self
+
+
+class Seater:
+    """ATTACH as the task runs it (:func:`server.task.phases.attach.attach`, the real code: the
+    base localised with the twin's fixes, the close-range look at the seat, the verified move
+    onto it, the seat's own lock) on a twin built as the compartment was (``model_path``), the
+    run's plant model ``plant`` the one its moves are verified on (at the console's 10 mm
+    margin). :meth:`seat` sets the arm where a passage ended, the dam held at the nominal
+    grasp, the base where it truly stands, and the twin's seat plate where the target puts
+    it (each target is the attach pose of a seat: the plate moved by the target's offset
+    from the design's attach site, as drawn; the job's geometry, which ATTACH's look takes
+    its prior from, moved alike); the twin's seat lock (the truth) decides seated."""
+
+    def __init__(self, model_path, plant):
+        from manway.server.task.motion import Motion
+        from manway.server.task.sim import SimLoop
+        from manway.twin.twin import Twin
+
+        self.plant = plant
+        # lockstep: simulated time passes only while ATTACH waits on it (as campaigns replay)
+        self.sim = SimLoop(Twin(model_path), 0.0, lockstep=True)
+        self._seat_pos = self.sim.twin.model.body_pos[self.sim.twin.ids.seat_body].copy()
+        self.sim.start()
+        self.motion = Motion(self.sim, 0.01, plant=lambda: plant)
+
+    def close(self) -> None:
+        self.sim.stop()
+        with self.sim.access() as twin:
+            twin.close()
+
+    def _perceived(self, twin):
+        from manway.server.task.models import ErrorRates, Frame, PerceiveResult, Pose, world
+        from manway.twin.transforms import planar_of
+
+        t = twin.compartment_transform()  # the compartment's pose as perceived: the truth's (as planned)
+        return PerceiveResult(method="icp", compartment_w=world(planar_of(t)), pose_w=Pose.of(Frame.WORLD, t),
+                              fitness=1.0, rmse_m=0.0, timing_ms={}, frames=1, fused_frames=0, rejected=[],
+                              error_vs_twin_m=0.0, yaw_error_vs_twin_deg=0.0,
+                              error_rate_pct=ErrorRates(translation_pct=0.0, orientation_pct=0.0),
+                              plant_model=self.plant)
+
+    def seat(self, q_end, true_base_c, target_c, seed: int) -> dict:
+        """ATTACH from the arm at ``q_end`` (6,) [rad] with the base truly at ``true_base_c``
+        (x, y, yaw in C), onto the seat whose attach pose (the TCP's) is ``target_c`` (3,) [m]
+        in C; ``seed``: the scene's (the localiser's and the camera's noise).
+        Returns ``seated`` (the seat locked the dam), the truth's error once seated [m, deg]
+        or ``refused`` (ATTACH's reason, nothing released), the error where INSERT ended
+        (the truth's) and ATTACH's arm legs (for the truth's collision check)."""
+        import threading
+        from dataclasses import replace
+
+        from manway.planning import passage as ps
+        from manway.server.task.context import PhaseContext
+        from manway.server.task.models import Phase
+        from manway.server.task.phases.attach import attach, tool_from_dam
+        from manway.twin import constants as c
+        from manway.twin.errors import PlanningError, VerificationError
+        from manway.twin.scenario import Scenario
+
+        shift = np.asarray(target_c, float) - ps.TARGET_SITE_C
+        geometry = replace(ps.PassageGeometry.testbed(), target_site_c=np.asarray(target_c, float))
+        with self.sim.access() as twin:
+            twin.model.body_pos[twin.ids.seat_body] = self._seat_pos + shift  # the seat body's pose is in C
+            twin.reset(scenario=Scenario(seed=int(seed), compartment_pose=c.COMPARTMENT_NOMINAL_W,
+                                         robot_start=tuple(float(v) for v in _world(true_base_c))))
+            twin.hold_dam_at(q_end, tool_from_dam(ps.NOMINAL_GRASP_M))
+            before = twin.attach_error()
+            per = self._perceived(twin)
+        self.motion.trail.clear()
+        ctx = PhaseContext(self.sim, self.motion, {Phase.PERCEIVE: per}, threading.Event(), lambda *a, **k: None,
+                           {"components": _Job(geometry)})
+        out = {"insert_end_m": before[0], "insert_end_deg": before[1], "seated": False, "refused": None,
+               "error_m": None, "error_deg": None}
+        try:
+            res = attach(ctx)
+            out.update(seated=bool(res.locked), error_m=res.position_error_m, error_deg=res.angle_error_deg)
+        except (VerificationError, PlanningError) as e:  # a refusal or a lock refused: nothing released
+            out["refused"] = str(e)
+            with self.sim.access() as twin:
+                out["error_m"], out["error_deg"] = twin.attach_error()
+        out["legs"] = [np.asarray(leg.qs) for leg in self.motion.trail]
+        return out
+
+
+def parse_offsets(text: str | None) -> list[tuple[float, float, float]]:
+    """``--offsets``: base offsets ``along_m,lateral_m,yaw_deg`` separated by ``;`` (None: the
+    table's :data:`OFFSETS`), e.g. ``0.02,0,0`` for one cell."""
+    if not text:
+        return list(OFFSETS)
+    out = []
+    for part in text.split(";"):
+        try:
+            v = tuple(float(x) for x in part.split(","))
+        except ValueError:
+            v = ()
+        if len(v) != 3 or not np.all(np.isfinite(v)):
+            raise InvalidInputError(f"an insert bench offset is along_m,lateral_m,yaw_deg (three numbers), got "
+                                    f"{part!r}")
+        out.append(v)
+    return out
+
+
+def cell_rng(seed: int, geometry: str, offset) -> np.random.Generator:
+    """The noise of one cell (localisation, re-placement, ATTACH's scene), from the seed, the
+    geometry and the offset alone: a cell run by itself (``--offsets``) draws what it drew in
+    the whole table."""
+    key = [round(1e4 * float(v)) for v in offset]
+    return np.random.default_rng([int(seed), list(GEOMETRIES).index(geometry), *[2 * abs(k) + (k < 0) for k in key]])
+
+
 def _median(v: list) -> float | None:
     return round(float(np.median(v)), 1) if v else None
 
@@ -154,12 +277,18 @@ def _replace_for_clearance(ck, est_c, target, rng, sigma):
     return f"the base re-placed {Policy.REPLACE_TRIES} times is still beyond the tolerance of the clearest pose"
 
 
-def run_cell(planner, model_path, offset, targets, rng, envelope, plant=None, replace: bool = True) -> dict:
+def run_cell(planner, model_path, offset, targets, rng, envelope, plant=None, replace: bool = True,
+             seater: Seater | None = None) -> dict:
     """One (geometry, offset) cell over ``targets`` (K, 3) [m] in C: planned and verified on
     ``plant`` (a PlantModel; None: on the as-built compartment itself), scored against the
     compartment of ``model_path`` (the truth). ``replace``: a refused passage is tried again
     after INSERT's re-placement to the clearest base pose (:func:`_replace_for_clearance`;
-    counted as ``replaced+<method>``), scored with the base where it then truly stands."""
+    counted as ``replaced+<method>``), scored with the base where it then truly stands.
+    ``seater`` (a :class:`Seater` on the same as-built twin): every verified path clear of the
+    truth goes on to ATTACH as the task runs it, and success is the seat's lock (the truth,
+    within the seating tolerance) after ATTACH's close-range look and correction; ATTACH's
+    refusals (nothing released) count as ``attach_refused``, its own legs checked on the truth
+    too. None: scored where INSERT ended (the path's end through the kinematics), as before."""
     from manway.planning import passage as ps
     from manway.planning.env import tool_angle_rad
     from manway.planning.passage_motion import PLAN_TOL_DEG, PLAN_TOL_M, plan_passage_motion
@@ -173,7 +302,7 @@ def run_cell(planner, model_path, offset, targets, rng, envelope, plant=None, re
     sigma = np.array([0.005, 0.005, np.radians(0.2)]) / np.sqrt(FIXES)
     out = {"success": 0, "refused": 0, "unsafe": 0, "miss": 0, "replace": 0, "methods": {}, "planning_ms": [],
            "verification_ms": [], "rejected_verification_ms": [], "outside_planning_ms": [], "dam_error_mm": [],
-           "reasons": []}
+           "reasons": [], "attach_refused": 0, "insert_end_mm": [], "seated_mm": [], "attach_reasons": []}
 
     def checker_at(base_c):
         if plant is None:
@@ -238,6 +367,18 @@ def run_cell(planner, model_path, offset, targets, rng, envelope, plant=None, re
         out["dam_error_mm"].append(err_m * 1000)
         if cell_truth.in_collision(qs).any():
             out["unsafe"] += 1
+        elif seater is not None:
+            r = seater.seat(qs[-1], true_c_t, target, int(rng.integers(2**31)))
+            out["insert_end_mm"].append(r["insert_end_m"] * 1000)
+            if any(cell_truth.in_collision(leg).any() for leg in r["legs"]):
+                out["unsafe"] += 1
+            elif r["seated"]:
+                out["success"] += 1
+                out["seated_mm"].append(r["error_m"] * 1000)
+            else:
+                out["attach_refused"] += 1
+                if len(out["attach_reasons"]) < 2:
+                    out["attach_reasons"].append(r["refused"][:400])
         elif err_m <= c.ATTACH_TOL_M and err_deg <= c.ATTACH_TOL_DEG:
             out["success"] += 1
         else:
@@ -251,7 +392,11 @@ def run_cell(planner, model_path, offset, targets, rng, envelope, plant=None, re
             "rejected_verification_ms_median": _median(out["rejected_verification_ms"]),
             "outside_planning_ms_median": _median(out["outside_planning_ms"]),
             "dam_error_mm_max": round(max(out["dam_error_mm"]), 2) if out["dam_error_mm"] else None,
-            "refusal_reasons": out["reasons"]}
+            "refusal_reasons": out["reasons"],
+            "scored": "seated after ATTACH" if seater is not None else "INSERT's end",
+            "attach_refused": out["attach_refused"], "attach_refusal_reasons": out["attach_reasons"],
+            "insert_end_true_mm_max": round(max(out["insert_end_mm"]), 2) if out["insert_end_mm"] else None,
+            "seated_mm_max": round(max(out["seated_mm"]), 2) if out["seated_mm"] else None}
 
 
 def bench_insert(args) -> dict:
@@ -263,29 +408,36 @@ def bench_insert(args) -> dict:
 
     n = args.targets or 10
     load0 = os.getloadavg()[0]
+    names = list(GEOMETRIES) if not getattr(args, "conditions", None) else args.conditions.split(",")
+    bad = [g for g in names if g not in GEOMETRIES]
+    if bad:
+        raise InvalidInputError(f"unknown insert bench geometries {bad}; expected some of {sorted(GEOMETRIES)}")
+    offsets = parse_offsets(getattr(args, "offsets", None))
     policy = Policy()
     planner = policy.planner
-    rng = np.random.default_rng(args.seed)
-    targets = ps.sample_targets(rng, n)
+    targets = ps.sample_targets(np.random.default_rng(args.seed), n)
     rows = []
     t0 = time.perf_counter()
-    names = list(GEOMETRIES) if not getattr(args, "conditions", None) else args.conditions.split(",")
     for name in names:
         diameter, wall = GEOMETRIES[name]
         path = scene_path(manway_diameter_m=diameter, front_wall_thickness_m=wall)
-        for off in OFFSETS:
-            row = {"geometry": name, **run_cell(planner, path, off, targets, rng, (policy.ENVELOPE_M,
-                                                                                  policy.ENVELOPE_DEG),
-                                                plant_for(diameter))}
-            rows.append(row)
-            o = row["offset"]
-            print(f"{name:12s} {o['along_m'] * 1000:+4.0f} mm {o['lateral_m'] * 1000:+4.0f} mm {o['yaw_deg']:+5.1f} deg"
-                  f"  success {row['success']:3d}/{n}  refused {row['refused']}  unsafe {row['unsafe']}  miss "
-                  f"{row['miss']}  replace {row['replace']}  {row['methods']}  plan {row['planning_ms_median']} ms"
-                  f"  verify {row['verification_ms_median']} ms"
-                  f" (outside planning {row['outside_planning_ms_median']} ms)"
-                  f"  max {row['dam_error_mm_max']} mm",
-                  file=sys.stderr, flush=True)
+        plant = plant_for(diameter)
+        seater = Seater(path, plant)
+        try:
+            for off in offsets:
+                row = {"geometry": name, **run_cell(planner, path, off, targets, cell_rng(args.seed, name, off),
+                                                    (policy.ENVELOPE_M, policy.ENVELOPE_DEG), plant, seater=seater)}
+                rows.append(row)
+                o = row["offset"]
+                print(f"{name:12s} {o['along_m'] * 1000:+4.0f} mm {o['lateral_m'] * 1000:+4.0f} mm "
+                      f"{o['yaw_deg']:+5.1f} deg  seated {row['success']:3d}/{n}  refused {row['refused']}  "
+                      f"attach refused {row['attach_refused']}  unsafe {row['unsafe']}  replace {row['replace']}  "
+                      f"{row['methods']}  plan {row['planning_ms_median']} ms  verify {row['verification_ms_median']}"
+                      f" ms (outside planning {row['outside_planning_ms_median']} ms)  INSERT's end max "
+                      f"{row['insert_end_true_mm_max']} mm  seated max {row['seated_mm_max']} mm",
+                      file=sys.stderr, flush=True)
+        finally:
+            seater.close()
     ver = [r["verification_ms_median"] for r in rows if r["verification_ms_median"] is not None]
     outside = [r["outside_planning_ms_median"] for r in rows if r["outside_planning_ms_median"] is not None]
     result = {"bench": "insert", "seed": args.seed, "targets": n, "policy": policy.name,
@@ -293,7 +445,9 @@ def bench_insert(args) -> dict:
                             "wall thickness the design's prior, 2 sigma folded in), for the base where it was "
                             "localised; a passage refused there is planned again after re-placing the base to the "
                             "clearest pose within reach (replaced+<method>); scored on the as-built compartment "
-                            "from where the base truly stands",
+                            "from where the base truly stands: each path clear of it goes on to ATTACH as the task "
+                            "runs it (server.task.phases.attach.attach on a twin built as-built, the seat plate at "
+                            "the target), success the seat's lock (the truth) within the seating tolerance",
               "seating_tolerance": {"m": c.ATTACH_TOL_M, "deg": c.ATTACH_TOL_DEG},
               "envelope": {"m": policy.ENVELOPE_M, "deg": policy.ENVELOPE_DEG}, "rows": rows,
               "verification_ms_median_of_cells": round(float(np.median(ver)), 1) if ver else None,
@@ -303,5 +457,6 @@ def bench_insert(args) -> dict:
     if args.out:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
-        (out / f"insert_bench_seed{args.seed}.json").write_text(json.dumps(result, indent=1))
+        part = "" if offsets == list(OFFSETS) else "_cells"  # a run of some cells never overwrites the table
+        (out / f"insert_bench_seed{args.seed}{part}.json").write_text(json.dumps(result, indent=1))
     return result

@@ -70,3 +70,43 @@ def test_a_passage_refused_from_the_base_20_mm_aside_passes_after_the_re_placeme
     bound = ib.run_cell(policy.planner, path, (0.0, 0.0, 0.0), MARGIN_BOUND[None], np.random.default_rng(5), env,
                         **kw)
     assert bound["refused"] == 1 and "margin" in bound["refusal_reasons"][0]
+
+
+def test_offsets_parse_and_a_cells_noise_is_its_own():
+    assert ib.parse_offsets(None) == list(ib.OFFSETS)
+    assert ib.parse_offsets("0.02,0,0;0,0.01,-0.5") == [(0.02, 0.0, 0.0), (0.0, 0.01, -0.5)]
+    with pytest.raises(ib.InvalidInputError, match="along_m,lateral_m,yaw_deg"):
+        ib.parse_offsets("0.02,0")
+    a = ib.cell_rng(7, "manway_0.40", (0.02, 0.0, 0.0)).normal(size=3)
+    assert np.array_equal(a, ib.cell_rng(7, "manway_0.40", (0.02, 0.0, 0.0)).normal(size=3))
+    for other in (ib.cell_rng(7, "manway_0.50", (0.02, 0.0, 0.0)), ib.cell_rng(7, "manway_0.40", (-0.02, 0.0, 0.0)),
+                  ib.cell_rng(8, "manway_0.40", (0.02, 0.0, 0.0))):
+        assert not np.array_equal(a, other.normal(size=3))
+
+
+@pytest.mark.slow
+def test_attach_as_the_task_runs_it_seats_a_passage_that_ended_beyond_the_tolerance():
+    """The bench's ATTACH is the task's: the arm left where a passage planned from a base
+    localised 1.1 mm / 0.1 deg off would end (INSERT's end over 3 mm from the attach pose on
+    the truth, as seed 74800's one Ø0.40 miss), the close-range look and the correction
+    seat the dam within the seating tolerance by the twin's own lock; a seat where the dam
+    cannot be put refuses in words with nothing released."""
+    from manway.planning.ik_numeric import solve_ik_numeric
+
+    target = PASSES_REPLACED
+    est = np.array(ps.BASE_POSE_C) + np.array([0.0011, 0.0008, np.radians(0.1)])
+    scene = ps.PassageScene.nominal(tuple(est))
+    q = solve_ik_numeric(scene.target_pose_arm(target), ps.GOAL_SEED_Q)
+    assert q is not None
+    plant = ib.plant_for(0.40)
+    seater = ib.Seater(scene_path(manway_diameter_m=0.40), plant)
+    try:
+        r = seater.seat(q, np.array(ps.BASE_POSE_C), target, 11)
+        assert r["insert_end_m"] > c.ATTACH_TOL_M  # INSERT's end alone would be a miss
+        assert r["seated"] and r["refused"] is None
+        assert r["error_m"] <= c.ATTACH_TOL_M and r["error_deg"] <= c.ATTACH_TOL_DEG
+        assert len(r["legs"]) == 2  # backed off to look, then onto the seat
+        far = seater.seat(q, np.array(ps.BASE_POSE_C), target - 0.03 * ps.SEAT_NORMAL_C, 12)  # 30 mm deeper
+        assert not far["seated"] and "nothing released" in far["refused"]
+    finally:
+        seater.close()

@@ -7,8 +7,9 @@ attach targets drawn with ``--seed``:
 
 1. the base is *localised* as INSERT does (``server.task.localise``): the true pose plus
    the mean noise of ``FIXES`` (40) localiser fixes (sigma 5 mm / 0.2 deg each);
-2. beyond the policy's envelope (``Policy.ENVELOPE_M`` / ``ENVELOPE_DEG``) INSERT would
-   re-place the base first: counted as ``replace``, not planned here;
+2. beyond the policy's envelope (``Policy.ENVELOPE_M`` / ``ENVELOPE_DEG``) INSERT re-places
+   the base first, closed-loop: modelled (:func:`_replace_into_envelope`), counted as
+   ``replace`` and planned from where the base then stands (``re-placed+<method>``);
 3. else the passage is planned for the base where it was localised
    (:meth:`planning.ppo_planner.PolicyPlanner.set_base`, then
    :func:`planning.passage_motion.plan_passage_motion`: the policy, its final approach,
@@ -18,14 +19,21 @@ attach targets drawn with ``--seed``:
    wall's thickness unmeasured, the design's with its build tolerance; the uncertainty folded in), the policy's rollout
    (:meth:`~planning.ppo_planner.PolicyPlanner.set_plant`) and the verification at the
    console's 10 mm margin alike;
-4. scored against the truth: the path's end through the kinematics with the base where it
-   really stands, the dam (nominal grasp) within the seating tolerance
-   (``twin.constants.ATTACH_TOL_M`` / ``_DEG``) of its attach pose, and no configuration of
-   the path touching the as-built compartment with the base there (zero margin).
+4. checked against the truth: no configuration of the path touching the as-built compartment
+   with the base where it really stands (zero margin);
+5. then seated as the task seats it: ATTACH itself (:class:`Seater`,
+   :func:`server.task.phases.attach.attach` on a twin built as-built, the arm at the path's
+   end with the dam held, the base at its true pose, the seat plate at the target: the
+   close-range look, the correction, the seat's lock), success the lock (the truth) within
+   the seating tolerance (``twin.constants.ATTACH_TOL_M`` / ``_DEG``). The path's end on
+   the truth before ATTACH is kept beside (``insert_end_true_mm_max``).
 
-``success`` counts 4 among all targets; ``refused``: no verified path (nothing moves);
-``unsafe``: a verified path that touches the truth (must be 0); ``miss``: a verified path
-whose dam ends outside the tolerance. Times are medians [ms] over a cell's plans:
+``success`` counts 5 among all targets; ``refused``: no verified path (nothing moves);
+``attach_refused``: ATTACH stopped in words, nothing released; ``unsafe``: a verified path
+or an ATTACH leg that touches the truth (must be 0); ``miss``: (scored at INSERT's end
+only, :func:`run_cell` without a seater) a verified path whose dam ends outside the
+tolerance. ``--offsets`` runs some cells alone (each cell's noise is its own,
+:func:`cell_rng`). Times are medians [ms] over a cell's plans:
 ``planning_ms`` the plan's tries (:attr:`PassageMotion.planning_s`, verification excluded),
 ``verification_ms`` the verification of the path returned alone (``PassageMotion.verify_s``:
 the dense check at the 10 mm margin), ``rejected_verification_ms`` that of the tries
@@ -277,8 +285,32 @@ def _replace_for_clearance(ck, est_c, target, rng, sigma):
     return f"the base re-placed {Policy.REPLACE_TRIES} times is still beyond the tolerance of the clearest pose"
 
 
+def _replace_into_envelope(policy, est_c, rng, sigma):
+    """INSERT's re-placement where the base is localised beyond the policy's envelope, as the
+    bench models it (:meth:`server.task.phases.insert.Policy._replace_base`): moves towards
+    ``BASE_POSE_C``, each landing :data:`REPLACE_RESIDUAL` (1 sigma) off where it was sent,
+    re-localised (``sigma``), again until the estimate is within the envelope and half its
+    distance (``policy.within_envelope`` / ``policy.offset``, the task's own rule; at most
+    ``REPLACE_TRIES`` moves). Returns ``(true base, estimated base)`` in C, or the refusal in
+    words where it is still beyond."""
+    from manway.planning import passage as ps
+
+    want = np.array(ps.BASE_POSE_C, float)
+    est = est_c
+    for _ in range(policy.REPLACE_TRIES):
+        true_c = want + rng.normal(0.0, 1.0, 3) * REPLACE_RESIDUAL
+        est = true_c + rng.normal(0.0, 1.0, 3) * sigma
+        if policy.within_envelope(est) and policy.offset(est)[0] <= policy.ENVELOPE_M / 2:
+            return true_c, est
+    if policy.within_envelope(est):
+        return true_c, est
+    d, dyaw = policy.offset(est)
+    return (f"the base re-placed {policy.REPLACE_TRIES} times is still {d * 1000:.1f} mm / {dyaw:.2f} deg from the "
+            f"policy's pose (its envelope {policy.ENVELOPE_M * 1000:.0f} mm / {policy.ENVELOPE_DEG:.1f} deg)")
+
+
 def run_cell(planner, model_path, offset, targets, rng, envelope, plant=None, replace: bool = True,
-             seater: Seater | None = None) -> dict:
+             seater: Seater | None = None, policy=None) -> dict:
     """One (geometry, offset) cell over ``targets`` (K, 3) [m] in C: planned and verified on
     ``plant`` (a PlantModel; None: on the as-built compartment itself), scored against the
     compartment of ``model_path`` (the truth). ``replace``: a refused passage is tried again
@@ -288,7 +320,11 @@ def run_cell(planner, model_path, offset, targets, rng, envelope, plant=None, re
     truth goes on to ATTACH as the task runs it, and success is the seat's lock (the truth,
     within the seating tolerance) after ATTACH's close-range look and correction; ATTACH's
     refusals (nothing released) count as ``attach_refused``, its own legs checked on the truth
-    too. None: scored where INSERT ended (the path's end through the kinematics), as before."""
+    too. None: scored where INSERT ended (the path's end through the kinematics), as before.
+    ``policy`` (INSERT's :class:`~server.task.phases.insert.Policy`): a base localised beyond
+    its envelope is re-placed first as INSERT does (:func:`_replace_into_envelope`; counted
+    in ``replace`` and as ``re-placed+<method>``) and planned from where it then stands;
+    None: such a target is counted in ``replace`` and not planned."""
     from manway.planning import passage as ps
     from manway.planning.env import tool_angle_rad
     from manway.planning.passage_motion import PLAN_TOL_DEG, PLAN_TOL_M, plan_passage_motion
@@ -325,11 +361,20 @@ def run_cell(planner, model_path, offset, targets, rng, envelope, plant=None, re
     for target in targets:
         est_c = true_c + rng.normal(0.0, 1.0, 3) * sigma
         d = np.hypot(*(est_c[:2] - np.array(ps.BASE_POSE_C[:2])))
+        base_c, cell_truth, prefix = true_c, truth, ""
         if d > envelope[0] or abs(np.degrees(est_c[2] - ps.BASE_POSE_C[2])) > envelope[1]:
             out["replace"] += 1
-            continue
+            moved = None if policy is None else _replace_into_envelope(policy, est_c, rng, sigma)
+            if moved is None:
+                continue
+            if isinstance(moved, str):
+                out["refused"] += 1
+                if len(out["reasons"]) < 2:
+                    out["reasons"].append(moved)
+                continue
+            base_c, est_c = moved
+            cell_truth, prefix = _checker(model_path, _world(base_c), 0.0), "re-placed+"
         ck = checker_at(est_c)
-        cell_truth, prefix = truth, ""
         try:
             mo, wall = plan(ck, est_c, target)
         except PlanningError as e:
@@ -343,7 +388,7 @@ def run_cell(planner, model_path, offset, targets, rng, envelope, plant=None, re
                 true_c_t, est2 = moved
                 try:
                     mo, wall = plan(checker_at(est2), est2, target)
-                    cell_truth, prefix = _checker(model_path, _world(true_c_t), 0.0), "replaced+"
+                    cell_truth, prefix = _checker(model_path, _world(true_c_t), 0.0), prefix + "replaced+"
                 except PlanningError as e2:
                     why = f"refused again after re-placement: {e2}; from where it stood: {e}"
             if mo is None:
@@ -352,7 +397,7 @@ def run_cell(planner, model_path, offset, targets, rng, envelope, plant=None, re
                     out["reasons"].append(why[:400])
                 continue
         else:
-            true_c_t = true_c
+            true_c_t = base_c
         out["planning_ms"].append(mo.planning_s * 1000)
         out["verification_ms"].append(mo.verify_s * 1000)
         out["rejected_verification_ms"].append(sum(t.get("verify_s", 0.0) for t in mo.tries[:-1]) * 1000)
@@ -426,7 +471,8 @@ def bench_insert(args) -> dict:
         try:
             for off in offsets:
                 row = {"geometry": name, **run_cell(planner, path, off, targets, cell_rng(args.seed, name, off),
-                                                    (policy.ENVELOPE_M, policy.ENVELOPE_DEG), plant, seater=seater)}
+                                                    (policy.ENVELOPE_M, policy.ENVELOPE_DEG), plant, seater=seater,
+                                                    policy=policy)}
                 rows.append(row)
                 o = row["offset"]
                 print(f"{name:12s} {o['along_m'] * 1000:+4.0f} mm {o['lateral_m'] * 1000:+4.0f} mm "

@@ -110,3 +110,26 @@ def test_attach_as_the_task_runs_it_seats_a_passage_that_ended_beyond_the_tolera
         assert not far["seated"] and "nothing released" in far["refused"]
     finally:
         seater.close()
+
+
+def test_beyond_the_envelope_the_base_is_re_placed_closed_loop_then_planned_as_insert_does(policy):
+    """A base localised 40 mm along its heading (beyond the policy's 30 mm envelope): the
+    bench re-places it as INSERT does (moves towards the policy's pose, re-localised, until
+    within the envelope and half its distance) and plans and scores from where it then
+    stands; a localisation too loose to ever come within the envelope refuses in words."""
+    sigma = np.array([0.0008, 0.0008, np.radians(0.032)])
+    true_c, est = ib._replace_into_envelope(policy, np.array(ps.BASE_POSE_C) + [0.04, 0.0, 0.0],
+                                            np.random.default_rng(3), sigma)
+    assert policy.within_envelope(est) and policy.offset(est)[0] <= policy.ENVELOPE_M / 2
+    assert policy.offset(true_c)[0] < 0.01
+    why = ib._replace_into_envelope(policy, np.array(ps.BASE_POSE_C) + [0.04, 0.0, 0.0], np.random.default_rng(3),
+                                    np.array([0.3, 0.3, 0.3]))
+    assert isinstance(why, str) and "still" in why and "envelope 30 mm" in why
+    env = (policy.ENVELOPE_M, policy.ENVELOPE_DEG)
+    cell = ib.run_cell(policy.planner, c.SCENE_XML, (0.04, 0.0, 0.0), PASSES_REPLACED[None], np.random.default_rng(5),
+                       env, ib.plant_for(None), policy=policy)
+    assert cell["replace"] == 1 and cell["success"] == 1 and cell["unsafe"] == 0
+    assert all(m.startswith("re-placed+") for m in cell["methods"])
+    before = ib.run_cell(policy.planner, c.SCENE_XML, (0.04, 0.0, 0.0), PASSES_REPLACED[None],
+                         np.random.default_rng(5), env, ib.plant_for(None))
+    assert before["replace"] == 1 and before["success"] == 0 and not before["methods"]  # not planned without it

@@ -122,6 +122,18 @@ def plant_for(diameter_m: float | None):
     return PlantModel.from_perception(c.COMPARTMENT_NOMINAL_W, fit)
 
 
+def _estimate_c(base_c):
+    """The localiser's standing estimate (:func:`server.task.localise.estimate`) of the base
+    localised at ``base_c`` (x, y, yaw in C, the mean of :data:`~server.task.localise.FIXES`
+    fixes of 5 mm / 0.2 deg each), the compartment at its nominal pose."""
+    from manway.server.task.localise import FIXES, estimate
+    from manway.twin import constants as c
+
+    w = np.array(_world(base_c))
+    return estimate(np.repeat(w[None], FIXES, axis=0), np.array([0.005, 0.005, np.radians(0.2)]),
+                    np.array(c.COMPARTMENT_NOMINAL_W, float), (FIXES - 1) / 10)[1]
+
+
 class _Job:
     """The components as ATTACH reads them here: the passage policy's job geometry alone
     (:func:`server.task.phases.attach._geometry`: the seat the look takes as its prior)."""
@@ -174,10 +186,12 @@ class Seater:
                               error_rate_pct=ErrorRates(translation_pct=0.0, orientation_pct=0.0),
                               plant_model=self.plant)
 
-    def seat(self, q_end, true_base_c, target_c, seed: int) -> dict:
+    def seat(self, q_end, true_base_c, target_c, seed: int, localised_c=None) -> dict:
         """ATTACH from the arm at ``q_end`` (6,) [rad] with the base truly at ``true_base_c``
         (x, y, yaw in C), onto the seat whose attach pose (the TCP's) is ``target_c`` (3,) [m]
-        in C; ``seed``: the scene's (the localiser's and the camera's noise).
+        in C; ``seed``: the scene's (the localiser's and the camera's noise); ``localised_c``
+        (x, y, yaw in C): where INSERT localised the base (its :data:`~server.task.localise.FIXES`
+        fixes), which ATTACH fuses with its own look as the task does (None: ATTACH's alone).
         Returns ``seated`` (the seat locked the dam), the truth's error once seated [m, deg]
         or ``refused`` (ATTACH's reason, nothing released), the error where INSERT ended
         (the truth's) and ATTACH's arm legs (for the truth's collision check)."""
@@ -186,7 +200,7 @@ class Seater:
 
         from manway.planning import passage as ps
         from manway.server.task.context import PhaseContext
-        from manway.server.task.models import Phase
+        from manway.server.task.models import InsertResult, Phase
         from manway.server.task.phases.attach import attach, tool_from_dam
         from manway.twin import constants as c
         from manway.twin.errors import PlanningError, VerificationError
@@ -202,7 +216,11 @@ class Seater:
             before = twin.attach_error()
             per = self._perceived(twin)
         self.motion.trail.clear()
-        ctx = PhaseContext(self.sim, self.motion, {Phase.PERCEIVE: per}, threading.Event(), lambda *a, **k: None,
+        results = {Phase.PERCEIVE: per}
+        if localised_c is not None:
+            # INSERT's record as ATTACH reads it (its base estimate alone: server.task.phases.attach.attach)
+            results[Phase.INSERT] = InsertResult.model_construct(localised=_estimate_c(localised_c))
+        ctx = PhaseContext(self.sim, self.motion, results, threading.Event(), lambda *a, **k: None,
                            {"components": _Job(geometry)})
         out = {"insert_end_m": before[0], "insert_end_deg": before[1], "seated": False, "refused": None,
                "error_m": None, "error_deg": None}
@@ -375,6 +393,7 @@ def run_cell(planner, model_path, offset, targets, rng, envelope, plant=None, re
             base_c, est_c = moved
             cell_truth, prefix = _checker(model_path, _world(base_c), 0.0), "re-placed+"
         ck = checker_at(est_c)
+        est_used = est_c
         try:
             mo, wall = plan(ck, est_c, target)
         except PlanningError as e:
@@ -389,6 +408,7 @@ def run_cell(planner, model_path, offset, targets, rng, envelope, plant=None, re
                 try:
                     mo, wall = plan(checker_at(est2), est2, target)
                     cell_truth, prefix = _checker(model_path, _world(true_c_t), 0.0), prefix + "replaced+"
+                    est_used = est2
                 except PlanningError as e2:
                     why = f"refused again after re-placement: {e2}; from where it stood: {e}"
             if mo is None:
@@ -413,7 +433,7 @@ def run_cell(planner, model_path, offset, targets, rng, envelope, plant=None, re
         if cell_truth.in_collision(qs).any():
             out["unsafe"] += 1
         elif seater is not None:
-            r = seater.seat(qs[-1], true_c_t, target, int(rng.integers(2**31)))
+            r = seater.seat(qs[-1], true_c_t, target, int(rng.integers(2**31)), localised_c=est_used)
             out["insert_end_mm"].append(r["insert_end_m"] * 1000)
             if any(cell_truth.in_collision(leg).any() for leg in r["legs"]):
                 out["unsafe"] += 1

@@ -101,7 +101,7 @@ def test_attach_as_the_task_runs_it_seats_a_passage_that_ended_beyond_the_tolera
     plant = ib.plant_for(0.40)
     seater = ib.Seater(scene_path(manway_diameter_m=0.40), plant)
     try:
-        r = seater.seat(q, np.array(ps.BASE_POSE_C), target, 11)
+        r = seater.seat(q, np.array(ps.BASE_POSE_C), target, 11, localised_c=est)  # fused with ATTACH's look
         assert r["insert_end_m"] > c.ATTACH_TOL_M  # INSERT's end alone would be a miss
         assert r["seated"] and r["refused"] is None
         assert r["error_m"] <= c.ATTACH_TOL_M and r["error_deg"] <= c.ATTACH_TOL_DEG

@@ -165,7 +165,11 @@ def insert(d: dict) -> str:
     clearest base pose after a refusal inside the envelope). The last column is the returned
     path's verification alone (``PassageMotion.verify_s``); a file from before it was
     recorded (no ``outside_planning_ms_median``) measured the plan's wall time less its
-    planning as ``verification_ms_median``, and its header says so."""
+    planning as ``verification_ms_median``, and its header says so. A file scored where the
+    task seats the dam (rows' ``scored``: "seated after ATTACH") counts success by the seat's
+    lock after ATTACH, with ATTACH's refusals and the worst INSERT end and seated error beside."""
+    if d["rows"] and all(r.get("scored") == "seated after ATTACH" for r in d["rows"]):
+        return _insert_seated(d)
     rows, order = {}, []
     for r in d["rows"]:
         g = r["geometry"]
@@ -194,6 +198,36 @@ def insert(d: dict) -> str:
                    "passed after re-placing for clearance", "unsafe", "worst end error [mm]",
                    "verification [ms], median of cells" if own else
                    "plan wall less planning [ms] (verification and more), median of cells"], out)
+
+
+def _insert_seated(d: dict) -> str:
+    rows, order = {}, []
+    for r in d["rows"]:
+        g = r["geometry"]
+        if g not in rows:
+            order.append(g)
+            rows[g] = {"n": 0, "success": 0, "refused": 0, "attach_refused": 0, "replace": 0, "unsafe": 0,
+                       "replaced": 0, "ver": [], "end": [], "seated": []}
+        t = rows[g]
+        for k in ("success", "refused", "attach_refused", "replace", "unsafe"):
+            t[k] += r[k]
+        t["replaced"] += sum(v for m, v in r["methods"].items() if "replaced+" in m)  # also after re-placed+
+        t["n"] += r["targets"]
+        for k, key in (("ver", "verification_ms_median"), ("end", "insert_end_true_mm_max"),
+                       ("seated", "seated_mm_max")):
+            if r[key] is not None:
+                t[k].append(r[key])
+    out = []
+    for g in order:
+        t = rows[g]
+        ver = sorted(t["ver"])
+        out.append([f"`{g}`", t["n"], f"{t['success']} ({100.0 * t['success'] / t['n']:.2f} %)", t["refused"],
+                    t["attach_refused"], t["replace"], t["replaced"], t["unsafe"],
+                    _num(max(t["end"], default=None), ".2f"), _num(max(t["seated"], default=None), ".2f"),
+                    _num(ver[len(ver) // 2] if ver else None, ".1f")])
+    return _table(["geometry", "plans", "seated within 3 mm / 1 deg (seat's lock, after ATTACH)", "refused in INSERT",
+                   "refused in ATTACH", "re-place", "passed after re-placing for clearance", "unsafe",
+                   "worst INSERT end [mm]", "worst seated [mm]", "verification [ms], median of cells"], out)
 
 
 TABLES: dict[str, Callable[[dict], str]] = {"planners": planners, "shift": shift, "evaluation": evaluation,

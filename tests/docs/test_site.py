@@ -59,6 +59,12 @@ def test_the_results_tables_carry_the_benches_numbers(site):
     assert f"median of cells {ins['verification_ms_median_of_cells']:.1f} ms" in passage
     assert "verification [ms], median of cells" in passage
     assert "plan wall less planning [ms] (verification and more), median of cells" in passage
+    # the insert bench scored where the task seats the dam: the seat's lock after ATTACH, its refusals beside
+    seated = json.loads((DOCS / "insert_bench_seed78300.json").read_text())["rows"]
+    n = sum(r["success"] for r in seated if r["geometry"] == "manway_0.40")
+    refused = sum(r["attach_refused"] for r in seated if r["geometry"] == "manway_0.40")
+    assert "seated within 3 mm / 1 deg (seat's lock, after ATTACH)" in passage
+    assert f"manway_0.40 96 {n} ({100.0 * n / 96:.2f} %) 0 {refused} " in passage
     ev = json.loads((DOCS / "evaluation.json").read_text())
     evaluation = _text((site / "results" / "evaluation.html").read_text())
     assert f"this twin ({ev['trials']} trials)" in evaluation

@@ -7,8 +7,9 @@ attach targets drawn with ``--seed``:
 
 1. the base is *localised* as INSERT does (``server.task.localise``): the true pose plus
    the mean noise of ``FIXES`` (40) localiser fixes (sigma 5 mm / 0.2 deg each);
-2. beyond the policy's envelope (``Policy.ENVELOPE_M`` / ``ENVELOPE_DEG``) INSERT would
-   re-place the base first: counted as ``replace``, not planned here;
+2. beyond the policy's envelope (``Policy.ENVELOPE_M`` / ``ENVELOPE_DEG``) INSERT re-places
+   the base first, closed-loop: modelled (:func:`_replace_into_envelope`), counted as
+   ``replace`` and planned from where the base then stands (``re-placed+<method>``);
 3. else the passage is planned for the base where it was localised
    (:meth:`planning.ppo_planner.PolicyPlanner.set_base`, then
    :func:`planning.passage_motion.plan_passage_motion`: the policy, its final approach,
@@ -18,14 +19,21 @@ attach targets drawn with ``--seed``:
    wall's thickness unmeasured, the design's with its build tolerance; the uncertainty folded in), the policy's rollout
    (:meth:`~planning.ppo_planner.PolicyPlanner.set_plant`) and the verification at the
    console's 10 mm margin alike;
-4. scored against the truth: the path's end through the kinematics with the base where it
-   really stands, the dam (nominal grasp) within the seating tolerance
-   (``twin.constants.ATTACH_TOL_M`` / ``_DEG``) of its attach pose, and no configuration of
-   the path touching the as-built compartment with the base there (zero margin).
+4. checked against the truth: no configuration of the path touching the as-built compartment
+   with the base where it really stands (zero margin);
+5. then seated as the task seats it: ATTACH itself (:class:`Seater`,
+   :func:`server.task.phases.attach.attach` on a twin built as-built, the arm at the path's
+   end with the dam held, the base at its true pose, the seat plate at the target: the
+   close-range look, the correction, the seat's lock), success the lock (the truth) within
+   the seating tolerance (``twin.constants.ATTACH_TOL_M`` / ``_DEG``). The path's end on
+   the truth before ATTACH is kept beside (``insert_end_true_mm_max``).
 
-``success`` counts 4 among all targets; ``refused``: no verified path (nothing moves);
-``unsafe``: a verified path that touches the truth (must be 0); ``miss``: a verified path
-whose dam ends outside the tolerance. Times are medians [ms] over a cell's plans:
+``success`` counts 5 among all targets; ``refused``: no verified path (nothing moves);
+``attach_refused``: ATTACH stopped in words, nothing released; ``unsafe``: a verified path
+or an ATTACH leg that touches the truth (must be 0); ``miss``: (scored at INSERT's end
+only, :func:`run_cell` without a seater) a verified path whose dam ends outside the
+tolerance. ``--offsets`` runs some cells alone (each cell's noise is its own,
+:func:`cell_rng`). Times are medians [ms] over a cell's plans:
 ``planning_ms`` the plan's tries (:attr:`PassageMotion.planning_s`, verification excluded),
 ``verification_ms`` the verification of the path returned alone (``PassageMotion.verify_s``:
 the dense check at the 10 mm margin), ``rejected_verification_ms`` that of the tries
@@ -44,6 +52,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+from manway.twin.errors import InvalidInputError
 
 # (along [m], lateral [m], yaw [deg]) from BASE_POSE_C in its own frame
 OFFSETS = ((0.0, 0.0, 0.0), (0.01, 0.0, 0.0), (0.02, 0.0, 0.0), (0.0, 0.01, 0.0), (0.0, 0.02, 0.0),
@@ -112,6 +122,145 @@ def plant_for(diameter_m: float | None):
     return PlantModel.from_perception(c.COMPARTMENT_NOMINAL_W, fit)
 
 
+def _estimate_c(base_c):
+    """The localiser's standing estimate (:func:`server.task.localise.estimate`) of the base
+    localised at ``base_c`` (x, y, yaw in C, the mean of :data:`~server.task.localise.FIXES`
+    fixes of 5 mm / 0.2 deg each), the compartment at its nominal pose."""
+    from manway.server.task.localise import FIXES, estimate
+    from manway.twin import constants as c
+
+    w = np.array(_world(base_c))
+    return estimate(np.repeat(w[None], FIXES, axis=0), np.array([0.005, 0.005, np.radians(0.2)]),
+                    np.array(c.COMPARTMENT_NOMINAL_W, float), (FIXES - 1) / 10)[1]
+
+
+class _Job:
+    """The components as ATTACH reads them here: the passage policy's job geometry alone
+    (:func:`server.task.phases.attach._geometry`: the seat the look takes as its prior)."""
+
+    def __init__(self, geometry):
+        self.geometry = geometry
+
+    def get(self, name: str):
+        if name != "policy":
+            raise KeyError(f"the insert bench's ATTACH has only the policy's geometry, not {name!r}")
+        return self
+
+
+class Seater:
+    """ATTACH as the task runs it (:func:`server.task.phases.attach.attach`, the real code: the
+    base localised with the twin's fixes, the close-range look at the seat, the verified move
+    onto it, the seat's own lock) on a twin built as the compartment was (``model_path``), the
+    run's plant model ``plant`` the one its moves are verified on (at the console's 10 mm
+    margin). :meth:`seat` sets the arm where a passage ended, the dam held at the nominal
+    grasp, the base where it truly stands, and the twin's seat plate where the target puts
+    it (each target is the attach pose of a seat: the plate moved by the target's offset
+    from the design's attach site, as drawn; the job's geometry, which ATTACH's look takes
+    its prior from, moved alike); the twin's seat lock (the truth) decides seated."""
+
+    def __init__(self, model_path, plant):
+        from manway.server.task.motion import Motion
+        from manway.server.task.sim import SimLoop
+        from manway.twin.twin import Twin
+
+        self.plant = plant
+        # lockstep: simulated time passes only while ATTACH waits on it (as campaigns replay)
+        self.sim = SimLoop(Twin(model_path), 0.0, lockstep=True)
+        self._seat_pos = self.sim.twin.model.body_pos[self.sim.twin.ids.seat_body].copy()
+        self.sim.start()
+        self.motion = Motion(self.sim, 0.01, plant=lambda: plant)
+
+    def close(self) -> None:
+        self.sim.stop()
+        with self.sim.access() as twin:
+            twin.close()
+
+    def _perceived(self, twin):
+        from manway.server.task.models import ErrorRates, Frame, PerceiveResult, Pose, world
+        from manway.twin.transforms import planar_of
+
+        t = twin.compartment_transform()  # the compartment's pose as perceived: the truth's (as planned)
+        return PerceiveResult(method="icp", compartment_w=world(planar_of(t)), pose_w=Pose.of(Frame.WORLD, t),
+                              fitness=1.0, rmse_m=0.0, timing_ms={}, frames=1, fused_frames=0, rejected=[],
+                              error_vs_twin_m=0.0, yaw_error_vs_twin_deg=0.0,
+                              error_rate_pct=ErrorRates(translation_pct=0.0, orientation_pct=0.0),
+                              plant_model=self.plant)
+
+    def seat(self, q_end, true_base_c, target_c, seed: int, localised_c=None) -> dict:
+        """ATTACH from the arm at ``q_end`` (6,) [rad] with the base truly at ``true_base_c``
+        (x, y, yaw in C), onto the seat whose attach pose (the TCP's) is ``target_c`` (3,) [m]
+        in C; ``seed``: the scene's (the localiser's and the camera's noise); ``localised_c``
+        (x, y, yaw in C): where INSERT localised the base (its :data:`~server.task.localise.FIXES`
+        fixes), which ATTACH fuses with its own look as the task does (None: ATTACH's alone).
+        Returns ``seated`` (the seat locked the dam), the truth's error once seated [m, deg]
+        or ``refused`` (ATTACH's reason, nothing released), the error where INSERT ended
+        (the truth's) and ATTACH's arm legs (for the truth's collision check)."""
+        import threading
+        from dataclasses import replace
+
+        from manway.planning import passage as ps
+        from manway.server.task.context import PhaseContext
+        from manway.server.task.models import InsertResult, Phase
+        from manway.server.task.phases.attach import attach, tool_from_dam
+        from manway.twin import constants as c
+        from manway.twin.errors import PlanningError, VerificationError
+        from manway.twin.scenario import Scenario
+
+        shift = np.asarray(target_c, float) - ps.TARGET_SITE_C
+        geometry = replace(ps.PassageGeometry.testbed(), target_site_c=np.asarray(target_c, float))
+        with self.sim.access() as twin:
+            twin.model.body_pos[twin.ids.seat_body] = self._seat_pos + shift  # the seat body's pose is in C
+            twin.reset(scenario=Scenario(seed=int(seed), compartment_pose=c.COMPARTMENT_NOMINAL_W,
+                                         robot_start=tuple(float(v) for v in _world(true_base_c))))
+            twin.hold_dam_at(q_end, tool_from_dam(ps.NOMINAL_GRASP_M))
+            before = twin.attach_error()
+            per = self._perceived(twin)
+        self.motion.trail.clear()
+        results = {Phase.PERCEIVE: per}
+        if localised_c is not None:
+            # INSERT's record as ATTACH reads it (its base estimate alone: server.task.phases.attach.attach)
+            results[Phase.INSERT] = InsertResult.model_construct(localised=_estimate_c(localised_c))
+        ctx = PhaseContext(self.sim, self.motion, results, threading.Event(), lambda *a, **k: None,
+                           {"components": _Job(geometry)})
+        out = {"insert_end_m": before[0], "insert_end_deg": before[1], "seated": False, "refused": None,
+               "error_m": None, "error_deg": None}
+        try:
+            res = attach(ctx)
+            out.update(seated=bool(res.locked), error_m=res.position_error_m, error_deg=res.angle_error_deg)
+        except (VerificationError, PlanningError) as e:  # a refusal or a lock refused: nothing released
+            out["refused"] = str(e)
+            with self.sim.access() as twin:
+                out["error_m"], out["error_deg"] = twin.attach_error()
+        out["legs"] = [np.asarray(leg.qs) for leg in self.motion.trail]
+        return out
+
+
+def parse_offsets(text: str | None) -> list[tuple[float, float, float]]:
+    """``--offsets``: base offsets ``along_m,lateral_m,yaw_deg`` separated by ``;`` (None: the
+    table's :data:`OFFSETS`), e.g. ``0.02,0,0`` for one cell."""
+    if not text:
+        return list(OFFSETS)
+    out = []
+    for part in text.split(";"):
+        try:
+            v = tuple(float(x) for x in part.split(","))
+        except ValueError:
+            v = ()
+        if len(v) != 3 or not np.all(np.isfinite(v)):
+            raise InvalidInputError(f"an insert bench offset is along_m,lateral_m,yaw_deg (three numbers), got "
+                                    f"{part!r}")
+        out.append(v)
+    return out
+
+
+def cell_rng(seed: int, geometry: str, offset) -> np.random.Generator:
+    """The noise of one cell (localisation, re-placement, ATTACH's scene), from the seed, the
+    geometry and the offset alone: a cell run by itself (``--offsets``) draws what it drew in
+    the whole table."""
+    key = [round(1e4 * float(v)) for v in offset]
+    return np.random.default_rng([int(seed), list(GEOMETRIES).index(geometry), *[2 * abs(k) + (k < 0) for k in key]])
+
+
 def _median(v: list) -> float | None:
     return round(float(np.median(v)), 1) if v else None
 
@@ -154,12 +303,46 @@ def _replace_for_clearance(ck, est_c, target, rng, sigma):
     return f"the base re-placed {Policy.REPLACE_TRIES} times is still beyond the tolerance of the clearest pose"
 
 
-def run_cell(planner, model_path, offset, targets, rng, envelope, plant=None, replace: bool = True) -> dict:
+def _replace_into_envelope(policy, est_c, rng, sigma):
+    """INSERT's re-placement where the base is localised beyond the policy's envelope, as the
+    bench models it (:meth:`server.task.phases.insert.Policy._replace_base`): moves towards
+    ``BASE_POSE_C``, each landing :data:`REPLACE_RESIDUAL` (1 sigma) off where it was sent,
+    re-localised (``sigma``), again until the estimate is within the envelope and half its
+    distance (``policy.within_envelope`` / ``policy.offset``, the task's own rule; at most
+    ``REPLACE_TRIES`` moves). Returns ``(true base, estimated base)`` in C, or the refusal in
+    words where it is still beyond."""
+    from manway.planning import passage as ps
+
+    want = np.array(ps.BASE_POSE_C, float)
+    est = est_c
+    for _ in range(policy.REPLACE_TRIES):
+        true_c = want + rng.normal(0.0, 1.0, 3) * REPLACE_RESIDUAL
+        est = true_c + rng.normal(0.0, 1.0, 3) * sigma
+        if policy.within_envelope(est) and policy.offset(est)[0] <= policy.ENVELOPE_M / 2:
+            return true_c, est
+    if policy.within_envelope(est):
+        return true_c, est
+    d, dyaw = policy.offset(est)
+    return (f"the base re-placed {policy.REPLACE_TRIES} times is still {d * 1000:.1f} mm / {dyaw:.2f} deg from the "
+            f"policy's pose (its envelope {policy.ENVELOPE_M * 1000:.0f} mm / {policy.ENVELOPE_DEG:.1f} deg)")
+
+
+def run_cell(planner, model_path, offset, targets, rng, envelope, plant=None, replace: bool = True,
+             seater: Seater | None = None, policy=None) -> dict:
     """One (geometry, offset) cell over ``targets`` (K, 3) [m] in C: planned and verified on
     ``plant`` (a PlantModel; None: on the as-built compartment itself), scored against the
     compartment of ``model_path`` (the truth). ``replace``: a refused passage is tried again
     after INSERT's re-placement to the clearest base pose (:func:`_replace_for_clearance`;
-    counted as ``replaced+<method>``), scored with the base where it then truly stands."""
+    counted as ``replaced+<method>``), scored with the base where it then truly stands.
+    ``seater`` (a :class:`Seater` on the same as-built twin): every verified path clear of the
+    truth goes on to ATTACH as the task runs it, and success is the seat's lock (the truth,
+    within the seating tolerance) after ATTACH's close-range look and correction; ATTACH's
+    refusals (nothing released) count as ``attach_refused``, its own legs checked on the truth
+    too. None: scored where INSERT ended (the path's end through the kinematics), as before.
+    ``policy`` (INSERT's :class:`~server.task.phases.insert.Policy`): a base localised beyond
+    its envelope is re-placed first as INSERT does (:func:`_replace_into_envelope`; counted
+    in ``replace`` and as ``re-placed+<method>``) and planned from where it then stands;
+    None: such a target is counted in ``replace`` and not planned."""
     from manway.planning import passage as ps
     from manway.planning.env import tool_angle_rad
     from manway.planning.passage_motion import PLAN_TOL_DEG, PLAN_TOL_M, plan_passage_motion
@@ -173,7 +356,7 @@ def run_cell(planner, model_path, offset, targets, rng, envelope, plant=None, re
     sigma = np.array([0.005, 0.005, np.radians(0.2)]) / np.sqrt(FIXES)
     out = {"success": 0, "refused": 0, "unsafe": 0, "miss": 0, "replace": 0, "methods": {}, "planning_ms": [],
            "verification_ms": [], "rejected_verification_ms": [], "outside_planning_ms": [], "dam_error_mm": [],
-           "reasons": []}
+           "reasons": [], "attach_refused": 0, "insert_end_mm": [], "seated_mm": [], "attach_reasons": []}
 
     def checker_at(base_c):
         if plant is None:
@@ -196,11 +379,21 @@ def run_cell(planner, model_path, offset, targets, rng, envelope, plant=None, re
     for target in targets:
         est_c = true_c + rng.normal(0.0, 1.0, 3) * sigma
         d = np.hypot(*(est_c[:2] - np.array(ps.BASE_POSE_C[:2])))
+        base_c, cell_truth, prefix = true_c, truth, ""
         if d > envelope[0] or abs(np.degrees(est_c[2] - ps.BASE_POSE_C[2])) > envelope[1]:
             out["replace"] += 1
-            continue
+            moved = None if policy is None else _replace_into_envelope(policy, est_c, rng, sigma)
+            if moved is None:
+                continue
+            if isinstance(moved, str):
+                out["refused"] += 1
+                if len(out["reasons"]) < 2:
+                    out["reasons"].append(moved)
+                continue
+            base_c, est_c = moved
+            cell_truth, prefix = _checker(model_path, _world(base_c), 0.0), "re-placed+"
         ck = checker_at(est_c)
-        cell_truth, prefix = truth, ""
+        est_used = est_c
         try:
             mo, wall = plan(ck, est_c, target)
         except PlanningError as e:
@@ -214,7 +407,8 @@ def run_cell(planner, model_path, offset, targets, rng, envelope, plant=None, re
                 true_c_t, est2 = moved
                 try:
                     mo, wall = plan(checker_at(est2), est2, target)
-                    cell_truth, prefix = _checker(model_path, _world(true_c_t), 0.0), "replaced+"
+                    cell_truth, prefix = _checker(model_path, _world(true_c_t), 0.0), prefix + "replaced+"
+                    est_used = est2
                 except PlanningError as e2:
                     why = f"refused again after re-placement: {e2}; from where it stood: {e}"
             if mo is None:
@@ -223,7 +417,7 @@ def run_cell(planner, model_path, offset, targets, rng, envelope, plant=None, re
                     out["reasons"].append(why[:400])
                 continue
         else:
-            true_c_t = true_c
+            true_c_t = base_c
         out["planning_ms"].append(mo.planning_s * 1000)
         out["verification_ms"].append(mo.verify_s * 1000)
         out["rejected_verification_ms"].append(sum(t.get("verify_s", 0.0) for t in mo.tries[:-1]) * 1000)
@@ -238,6 +432,18 @@ def run_cell(planner, model_path, offset, targets, rng, envelope, plant=None, re
         out["dam_error_mm"].append(err_m * 1000)
         if cell_truth.in_collision(qs).any():
             out["unsafe"] += 1
+        elif seater is not None:
+            r = seater.seat(qs[-1], true_c_t, target, int(rng.integers(2**31)), localised_c=est_used)
+            out["insert_end_mm"].append(r["insert_end_m"] * 1000)
+            if any(cell_truth.in_collision(leg).any() for leg in r["legs"]):
+                out["unsafe"] += 1
+            elif r["seated"]:
+                out["success"] += 1
+                out["seated_mm"].append(r["error_m"] * 1000)
+            else:
+                out["attach_refused"] += 1
+                if len(out["attach_reasons"]) < 2:
+                    out["attach_reasons"].append(r["refused"][:400])
         elif err_m <= c.ATTACH_TOL_M and err_deg <= c.ATTACH_TOL_DEG:
             out["success"] += 1
         else:
@@ -251,7 +457,11 @@ def run_cell(planner, model_path, offset, targets, rng, envelope, plant=None, re
             "rejected_verification_ms_median": _median(out["rejected_verification_ms"]),
             "outside_planning_ms_median": _median(out["outside_planning_ms"]),
             "dam_error_mm_max": round(max(out["dam_error_mm"]), 2) if out["dam_error_mm"] else None,
-            "refusal_reasons": out["reasons"]}
+            "refusal_reasons": out["reasons"],
+            "scored": "seated after ATTACH" if seater is not None else "INSERT's end",
+            "attach_refused": out["attach_refused"], "attach_refusal_reasons": out["attach_reasons"],
+            "insert_end_true_mm_max": round(max(out["insert_end_mm"]), 2) if out["insert_end_mm"] else None,
+            "seated_mm_max": round(max(out["seated_mm"]), 2) if out["seated_mm"] else None}
 
 
 def bench_insert(args) -> dict:
@@ -263,29 +473,37 @@ def bench_insert(args) -> dict:
 
     n = args.targets or 10
     load0 = os.getloadavg()[0]
+    names = list(GEOMETRIES) if not getattr(args, "conditions", None) else args.conditions.split(",")
+    bad = [g for g in names if g not in GEOMETRIES]
+    if bad:
+        raise InvalidInputError(f"unknown insert bench geometries {bad}; expected some of {sorted(GEOMETRIES)}")
+    offsets = parse_offsets(getattr(args, "offsets", None))
     policy = Policy()
     planner = policy.planner
-    rng = np.random.default_rng(args.seed)
-    targets = ps.sample_targets(rng, n)
+    targets = ps.sample_targets(np.random.default_rng(args.seed), n)
     rows = []
     t0 = time.perf_counter()
-    names = list(GEOMETRIES) if not getattr(args, "conditions", None) else args.conditions.split(",")
     for name in names:
         diameter, wall = GEOMETRIES[name]
         path = scene_path(manway_diameter_m=diameter, front_wall_thickness_m=wall)
-        for off in OFFSETS:
-            row = {"geometry": name, **run_cell(planner, path, off, targets, rng, (policy.ENVELOPE_M,
-                                                                                  policy.ENVELOPE_DEG),
-                                                plant_for(diameter))}
-            rows.append(row)
-            o = row["offset"]
-            print(f"{name:12s} {o['along_m'] * 1000:+4.0f} mm {o['lateral_m'] * 1000:+4.0f} mm {o['yaw_deg']:+5.1f} deg"
-                  f"  success {row['success']:3d}/{n}  refused {row['refused']}  unsafe {row['unsafe']}  miss "
-                  f"{row['miss']}  replace {row['replace']}  {row['methods']}  plan {row['planning_ms_median']} ms"
-                  f"  verify {row['verification_ms_median']} ms"
-                  f" (outside planning {row['outside_planning_ms_median']} ms)"
-                  f"  max {row['dam_error_mm_max']} mm",
-                  file=sys.stderr, flush=True)
+        plant = plant_for(diameter)
+        seater = Seater(path, plant)
+        try:
+            for off in offsets:
+                row = {"geometry": name, **run_cell(planner, path, off, targets, cell_rng(args.seed, name, off),
+                                                    (policy.ENVELOPE_M, policy.ENVELOPE_DEG), plant, seater=seater,
+                                                    policy=policy)}
+                rows.append(row)
+                o = row["offset"]
+                print(f"{name:12s} {o['along_m'] * 1000:+4.0f} mm {o['lateral_m'] * 1000:+4.0f} mm "
+                      f"{o['yaw_deg']:+5.1f} deg  seated {row['success']:3d}/{n}  refused {row['refused']}  "
+                      f"attach refused {row['attach_refused']}  unsafe {row['unsafe']}  replace {row['replace']}  "
+                      f"{row['methods']}  plan {row['planning_ms_median']} ms  verify {row['verification_ms_median']}"
+                      f" ms (outside planning {row['outside_planning_ms_median']} ms)  INSERT's end max "
+                      f"{row['insert_end_true_mm_max']} mm  seated max {row['seated_mm_max']} mm",
+                      file=sys.stderr, flush=True)
+        finally:
+            seater.close()
     ver = [r["verification_ms_median"] for r in rows if r["verification_ms_median"] is not None]
     outside = [r["outside_planning_ms_median"] for r in rows if r["outside_planning_ms_median"] is not None]
     result = {"bench": "insert", "seed": args.seed, "targets": n, "policy": policy.name,
@@ -293,7 +511,9 @@ def bench_insert(args) -> dict:
                             "wall thickness the design's prior, 2 sigma folded in), for the base where it was "
                             "localised; a passage refused there is planned again after re-placing the base to the "
                             "clearest pose within reach (replaced+<method>); scored on the as-built compartment "
-                            "from where the base truly stands",
+                            "from where the base truly stands: each path clear of it goes on to ATTACH as the task "
+                            "runs it (server.task.phases.attach.attach on a twin built as-built, the seat plate at "
+                            "the target), success the seat's lock (the truth) within the seating tolerance",
               "seating_tolerance": {"m": c.ATTACH_TOL_M, "deg": c.ATTACH_TOL_DEG},
               "envelope": {"m": policy.ENVELOPE_M, "deg": policy.ENVELOPE_DEG}, "rows": rows,
               "verification_ms_median_of_cells": round(float(np.median(ver)), 1) if ver else None,
@@ -303,5 +523,6 @@ def bench_insert(args) -> dict:
     if args.out:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
-        (out / f"insert_bench_seed{args.seed}.json").write_text(json.dumps(result, indent=1))
+        part = "" if offsets == list(OFFSETS) else "_cells"  # a run of some cells never overwrites the table
+        (out / f"insert_bench_seed{args.seed}{part}.json").write_text(json.dumps(result, indent=1))
     return result

@@ -24,7 +24,7 @@ from manway.twin.collision import CollisionChecker, refit_body_bvh
 from manway.twin.distractors import Distractors
 from manway.twin.errors import InvalidInputError, LimitError, StateError, check_finite
 from manway.twin.model import Ids, keyframe_arm_q, load_model, lookup
-from manway.twin.transforms import mat_to_quat, rotation_angle_deg, yaw_quat
+from manway.twin.transforms import mat_to_quat, quat_to_mat, rotation_angle_deg, yaw_quat
 
 DAM_STATES = ("on_stand", "held", "attached", "loose")
 BRAKE_GAIN_1_S = 50.0  # standing base: velocity command per metre (radian) of creep
@@ -410,7 +410,9 @@ class Twin:
     def _gripper_update(self) -> None:
         d, ids = self.data, self.ids
         sealed = bool(d.eq_active[ids.eq_suction])
-        if self._vacuum_on and not sealed and not self._leaking and not d.eq_active[ids.eq_seat_lock]:
+        # the cups seal on a locked dam too (its installed face: a removal grips it there
+        # before the seat lets go of it, unlock_seat)
+        if self._vacuum_on and not sealed and not self._leaking:
             ok, _, _ = self.seal_check()
             if ok:
                 self._weld(ids.eq_suction, ids.gripper_body)
@@ -461,6 +463,22 @@ class Twin:
             self.model.eq_obj1id[self.ids.eq_seat_lock] = seat  # the lock of that seat (all are fixed)
             self._weld(self.ids.eq_seat_lock, seat)
         return AttachResult(ok, pos_err, ang)
+
+    def unlock_seat(self) -> None:
+        """The seat's lock lets go of the dam, which the sealed cups hold (a removal's DETACH).
+        Refused, with nothing changed: StateError unless the dam is locked on a seat and the
+        cups are sealed on it (an unlocked dam with nothing holding it would fall)."""
+        d, ids = self.data, self.ids
+        if not d.eq_active[ids.eq_seat_lock]:
+            raise StateError(f"unlocking the seat needs the dam locked on it; the dam is {self.dam_state()}")
+        if not d.eq_active[ids.eq_suction]:
+            ok, gap, tilt = self.seal_check()
+            where = (f"worst cup gap {gap * 1000:.1f} mm, tilt {tilt:.1f} deg" if np.isfinite(gap)
+                     else "the cups are off its face")
+            raise StateError(f"unlocking the seat needs the cups sealed on the dam's face (vacuum "
+                             f"{'on' if self._vacuum_on else 'off'}; {where}); the lock stays on")
+        d.eq_active[ids.eq_seat_lock] = 0
+        self.checker.sync(self.model, d)
 
     # --- observation ----------------------------------------------------------------------
     def dam_state(self) -> str:
@@ -682,6 +700,39 @@ class Twin:
         self._dam_on_stand(self.scenario)
         mujoco.mj_forward(self.model, d)
         self.checker.sync(self.model, d)
+        return centre, quat
+
+    def take_back_segment(self, slot: int) -> tuple[np.ndarray, np.ndarray]:
+        """The reverse of :meth:`hand_over_segment`: the segment in slot ``slot`` becomes the
+        dam body again, locked on that slot's seat where the slot held it (the slot parked),
+        for a removal to grip and take out; the dam body must be free for it (on its stand,
+        the vacuum off: the segment taken out before it lies on the rack). Returns the
+        segment's pose in C (centre (3,) [m], quaternion wxyz (4,)).
+
+        Refused, with nothing changed: InvalidInputError for a slot the compartment has not
+        or one that holds no segment, StateError unless the dam lies on its stand with the
+        vacuum off."""
+        g = self._slot_geom(slot)  # checked
+        if slot not in self.seated_slots():
+            raise InvalidInputError(f"slot {slot} holds no segment (seated slots {self.seated_slots()}); "
+                                    "expected one that does")
+        state = self.dam_state()
+        if state != "on_stand" or self._vacuum_on:
+            raise StateError(f"taking segment {slot} back onto its seat needs the dam body free: on its stand with "
+                             f"the vacuum off; the dam is {state}, vacuum {'on' if self._vacuum_on else 'off'}")
+        d, m, ids = self.data, self.model, self.ids
+        centre, quat = m.geom_pos[g].copy(), m.geom_quat[g].copy()
+        r_c = d.xmat[ids.compartment_body].reshape(3, 3)
+        d.qpos[ids.dam_qpos: ids.dam_qpos + 3] = d.xpos[ids.compartment_body] + r_c @ centre
+        d.qpos[ids.dam_qpos + 3: ids.dam_qpos + 7] = mat_to_quat(r_c @ quat_to_mat(quat))
+        d.qvel[ids.dam_dof: ids.dam_dof + 6] = 0.0
+        self.clear_segment(slot)
+        mujoco.mj_forward(m, d)
+        seat = self._seat_bodies[slot] if slot < len(self._seat_bodies) else self._seat_bodies[0]
+        m.eq_obj1id[ids.eq_seat_lock] = seat
+        self._weld(ids.eq_seat_lock, seat)
+        mujoco.mj_forward(m, d)
+        self.checker.sync(m, d)
         return centre, quat
 
     def _park_segments(self) -> None:

@@ -228,3 +228,83 @@ def test_on_a_two_seat_nozzle_the_lock_engages_at_the_next_empty_seat(tmp_path):
         assert twin.seated_slots() == [0, 1] and twin.current_seat() == 0  # the nozzle full: the job's seat
     finally:
         twin.close()
+
+
+def dam_under_the_cups(twin) -> None:
+    """Test set-up: the free dam put where the gripper's cups sit on its grip face (its
+    centre half its thickness along the tool axis, its face's normal against it)."""
+    d, ids = twin.data, twin.ids
+    rg = d.xmat[ids.gripper_body].reshape(3, 3)
+    tcp = d.site_xpos[ids.tcp]
+    rot = rg @ np.diag([1.0, -1.0, -1.0])  # the face's normal (its +z) against the tool axis
+    d.qpos[ids.dam_qpos: ids.dam_qpos + 3] = tcp + rg[:, 2] * (c.DAM_SIZE_M[2] / 2)
+    d.qpos[ids.dam_qpos + 3: ids.dam_qpos + 7] = mat_to_quat(rot)
+    d.qvel[ids.dam_dof: ids.dam_dof + 6] = 0.0
+    mujoco.mj_forward(twin.model, d)
+
+
+def test_the_cups_seal_on_a_locked_dam_and_the_seat_unlocks_only_when_they_hold_it():
+    twin = Twin()
+    try:
+        d, ids = twin.data, twin.ids
+        dam_under_the_cups(twin)
+        assert twin.seal_check()[0], twin.seal_check()
+        # the dam locked where the cups reach its face (the seat's weld at this pose: set-up)
+        twin.model.eq_obj1id[ids.eq_seat_lock] = ids.seat_body
+        twin._weld(ids.eq_seat_lock, ids.seat_body)
+        assert twin.dam_state() == "attached" and not twin.state().sealed
+        with pytest.raises(StateError, match="needs the cups sealed on the dam's face \\(vacuum off"):
+            twin.unlock_seat()
+        assert twin.dam_state() == "attached"
+        twin.gripper_on()  # the cups seal on the locked dam's face
+        assert twin.state().sealed and twin.dam_state() == "attached"
+        twin.step(100)
+        assert twin.state().vacuum_kpa > 0.5 * c.VACUUM_MAX_KPA
+        held = d.xpos[ids.dam_body].copy()
+        twin.unlock_seat()
+        assert twin.dam_state() == "held" and not d.eq_active[ids.eq_seat_lock]
+        twin.step(500)  # 1 s: the cups carry it alone, where the lock held it
+        assert twin.dam_state() == "held" and np.linalg.norm(d.xpos[ids.dam_body] - held) < 2e-3
+        with pytest.raises(StateError, match="needs the dam locked on it; the dam is held"):
+            twin.unlock_seat()
+        twin.break_seal()  # a torn cup: no seal, so a lock engaged again stays on
+        twin._weld(ids.eq_seat_lock, ids.seat_body)
+        with pytest.raises(StateError, match="cups sealed.*vacuum on"):
+            twin.unlock_seat()
+        assert twin.dam_state() == "attached"
+    finally:
+        twin.close()
+
+
+def test_a_handed_over_segment_is_taken_back_onto_its_seat_locked_and_its_slot_empty():
+    twin = Twin()
+    try:
+        d, ids = twin.data, twin.ids
+        with pytest.raises(InvalidInputError, match="slot 0 holds no segment"):
+            twin.take_back_segment(0)
+        lock_on_seat(twin)
+        locked_w = d.xpos[ids.dam_body].copy()
+        locked_r = d.xmat[ids.dam_body].reshape(3, 3).copy()
+        centre, quat = twin.hand_over_segment(0)
+        twin.gripper_on()  # the vacuum on: the dam body is not free for it
+        before = twin.model.geom_pos.copy(), d.qpos.copy()
+        with pytest.raises(StateError, match="needs the dam body free.*vacuum on"):
+            twin.take_back_segment(0)
+        with pytest.raises(InvalidInputError, match="slot must be one of 0..0"):
+            twin.take_back_segment(1)
+        np.testing.assert_array_equal(twin.model.geom_pos, before[0])
+        np.testing.assert_array_equal(d.qpos, before[1])
+        twin.gripper_off()
+        got_c, got_q = twin.take_back_segment(0)
+        np.testing.assert_allclose(got_c, centre)
+        np.testing.assert_allclose(got_q, quat)
+        # the dam body where the slot held the segment, locked on the seat; the slot parked
+        assert twin.seated_slots() == [] and twin.dam_state() == "attached"
+        np.testing.assert_allclose(d.xpos[ids.dam_body], locked_w, atol=1e-9)
+        np.testing.assert_allclose(d.xmat[ids.dam_body].reshape(3, 3), locked_r, atol=1e-9)
+        assert twin.attach_error()[0] < 1e-6
+        twin.step(500)  # 1 s: the lock holds it there
+        assert twin.dam_state() == "attached" and np.linalg.norm(d.xpos[ids.dam_body] - locked_w) < 1e-3
+        assert not twin.robot_contacts()
+    finally:
+        twin.close()

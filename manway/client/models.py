@@ -349,6 +349,23 @@ class DecisionEvent(Record):
     reason: str = Field('', description="the operator's reason")
 
 
+class DetachResult(Record):
+    """DETACH: the vacuum on, the cups sealed on the installed face, the seat unlocked; the gripper
+    holds the segment.
+    """
+
+    wall_s: float = Field(0.0, description='wall time the phase took [s] (set by the task machine), its holds left out')
+    resumed: Resumed | None = Field(None, description='set when the phase was resumed after a stop')
+    plant_model_id: str = Field('', description="the plant model the phase's motions were planned and verified against (PlantModel.id; set by the task machine; '' before)")
+    plant_model_source: str = Field('', description="where that model's values came from")
+    verify_margin_m: float | None = Field(None, description='the safety margin every verification kept [m]')
+    phase: Literal['DETACH'] = Field('DETACH')
+    seal_gap_m: float = Field(description="the worst suction cup's gap to the face [m]")
+    seal_tilt_deg: float = Field(description='tilt of the gripper to the face [deg]')
+    vacuum_kpa: float = Field(description='the vacuum when the seat let go [kPa]')
+    dam_state: Literal['on_stand', 'held', 'loose', 'attached']
+
+
 class DriveResult(Record):
     """A verified drive of the base to a goal pose (planned path, tracked, aligned)."""
 
@@ -378,6 +395,10 @@ class TaskState(StrEnum):
     INSERT = 'INSERT'
     ATTACH = 'ATTACH'
     RETRACT = 'RETRACT'
+    REACH = 'REACH'
+    DETACH = 'DETACH'
+    EXTRACT = 'EXTRACT'
+    PLACE = 'PLACE'
     DONE = 'DONE'
     FAULT = 'FAULT'
     ESTOP = 'ESTOP'
@@ -446,7 +467,9 @@ class NamedEvent(Record):
 
 
 class Phase(StrEnum):
-    """The task's phases, in order (the paper's Fig. 7)."""
+    """The task's phases: the installation's, in order (the paper's Fig. 7), then the removal's (a
+    segment locked on its seat taken out to its stand).
+    """
 
     PERCEIVE = 'PERCEIVE'
     PLAN_BASE = 'PLAN_BASE'
@@ -455,6 +478,10 @@ class Phase(StrEnum):
     INSERT = 'INSERT'
     ATTACH = 'ATTACH'
     RETRACT = 'RETRACT'
+    REACH = 'REACH'
+    DETACH = 'DETACH'
+    EXTRACT = 'EXTRACT'
+    PLACE = 'PLACE'
 
 
 class ResultEvent(Record):
@@ -481,6 +508,30 @@ class Events(Record):
     events: list[Annotated[StateEvent | ResultEvent | HoldEvent | DecisionEvent | NamedEvent, Field(discriminator='type')]]
     last_seq: int = Field(description="the newest event's seq: pass it as ``after`` to wait for the next")
     oldest_seq: int | None = Field(description='the oldest event still kept; older ones are gone (a gap: missed)')
+
+
+class LegsRun(Record):
+    """Verified legs a phase ran (each verified again on the current plant model, the other seated
+    segments in it, before the first moved).
+    """
+
+    legs: int = Field(description='how many legs')
+    points: int = Field(description='their configurations')
+    duration_s: float = Field(description='their time [s]')
+    min_clearance_m: float | None = Field(description='smallest clearance of the legs checked with the margin [m]; null if none was')
+
+
+class ExtractResult(Record):
+    """EXTRACT: the held segment carried out along the run's INSERT path reversed."""
+
+    wall_s: float = Field(0.0, description='wall time the phase took [s] (set by the task machine), its holds left out')
+    resumed: Resumed | None = Field(None, description='set when the phase was resumed after a stop')
+    plant_model_id: str = Field('', description="the plant model the phase's motions were planned and verified against (PlantModel.id; set by the task machine; '' before)")
+    plant_model_source: str = Field('', description="where that model's values came from")
+    verify_margin_m: float | None = Field(None, description='the safety margin every verification kept [m]')
+    phase: Literal['EXTRACT'] = Field('EXTRACT')
+    way_out: LegsRun
+    dam_state: Literal['on_stand', 'held', 'loose', 'attached']
 
 
 class FallbackTry(Record):
@@ -839,7 +890,7 @@ class JobProgress(Record):
 
 
 class JobStart(Body):
-    kind: Literal['install', 'remove', 'full'] = Field('install', description='install (remove and full are not run yet: 422)')
+    kind: Literal['install', 'remove', 'full'] = Field('install', description='install (onto empty seats, from IDLE); remove (the segments an installation at the man-way put in place, last in first out, from where it left the machine: DONE); full (the installation, then the removal)')
     manways: Annotated[list[str], Field(max_length=4)] | None = Field(None, description="the man-ways, in the order the installation visits them; none: the site's job man-way (the only one the machine works at yet)")
 
 
@@ -1184,6 +1235,23 @@ class PickResult(Record):
     grasp_offset_m: Annotated[list[float], Field(min_length=3, max_length=3)] = Field([0.0, 0.0, 0.015], description="the held dam's centre in the tool frame, measured at the seal (the located grip face against the TCP) [m]; nominal (0, 0, half its thickness)")
 
 
+class PlaceResult(Record):
+    """PLACE: PICK's path reversed (carry, lift) onto the stand, the vacuum off, the dam checked on its
+    stand, then off its face (descent, approach reversed) and home.
+    """
+
+    wall_s: float = Field(0.0, description='wall time the phase took [s] (set by the task machine), its holds left out')
+    resumed: Resumed | None = Field(None, description='set when the phase was resumed after a stop')
+    plant_model_id: str = Field('', description="the plant model the phase's motions were planned and verified against (PlantModel.id; set by the task machine; '' before)")
+    plant_model_source: str = Field('', description="where that model's values came from")
+    verify_margin_m: float | None = Field(None, description='the safety margin every verification kept [m]')
+    phase: Literal['PLACE'] = Field('PLACE')
+    onto_stand: LegsRun
+    away: LegsRun
+    home: JointMoveResult
+    dam_state: Literal['on_stand', 'held', 'loose', 'attached']
+
+
 class PlanBaseResult(Record):
     """PLAN_BASE: the base pose b_opt from the inverse reachability map, placed by the perceived
     compartment pose (p* = T_WC b_opt, Eq. 11).
@@ -1216,6 +1284,23 @@ class PointCloud(Record):
 class PolicyExecute(Body):
     target_c: Annotated[list[float], Field(min_length=3, max_length=3)] | None = Field(None, description='TCP target x, y, z [m] in C; null: the attach target')
     speed: Annotated[float, Field(ge=0.01, le=1.0)] = Field(0.5, description='fraction of the velocity limits, 0.01 to 1')
+
+
+class ReachResult(Record):
+    """REACH: the empty arm in through the man-way to the segment locked on its seat: to the passage's
+    start, then the run's INSERT path forward, its last part (onto the face, the cups meet it)
+    checked without the segment and no margin; the arm where ATTACH left it.
+    """
+
+    wall_s: float = Field(0.0, description='wall time the phase took [s] (set by the task machine), its holds left out')
+    resumed: Resumed | None = Field(None, description='set when the phase was resumed after a stop')
+    plant_model_id: str = Field('', description="the plant model the phase's motions were planned and verified against (PlantModel.id; set by the task machine; '' before)")
+    plant_model_source: str = Field('', description="where that model's values came from")
+    verify_margin_m: float | None = Field(None, description='the safety margin every verification kept [m]')
+    phase: Literal['REACH'] = Field('REACH')
+    slot: Annotated[int, Field(ge=0)] = Field(description="the seat's slot whose segment is taken out")
+    to_start: JointMoveResult | None = Field(description="the verified joint move to the passage's start (null: resumed on the way in)")
+    way_in: LegsRun
 
 
 class Recover(Body):
@@ -1323,7 +1408,7 @@ class Transition(Record):
 
 class RunOut(Record):
     run_id: int
-    results: dict[Phase, Annotated[PerceiveResult | PlanBaseResult | NavigateResult | PickResult | InsertResult | AttachResult | RetractResult, Field(discriminator='phase')]] = Field(description='every phase that finished in the run')
+    results: dict[Phase, Annotated[PerceiveResult | PlanBaseResult | NavigateResult | PickResult | InsertResult | AttachResult | RetractResult | ReachResult | DetachResult | ExtractResult | PlaceResult, Field(discriminator='phase')]] = Field(description='every phase that finished in the run')
     failures: dict[Phase, PhaseFailure] = Field(description='the phase that failed, if one did')
     transitions: list[Transition]
     commands: list[CommandRow]
@@ -1471,7 +1556,7 @@ class TaskStatus(Record):
     run_id: int | None = Field(description='the run in progress or last run, until a reset')
     phase: Phase | None = Field(None, description='the phase running, or the last one started in this run')
     phase_started: float | None = Field(description='when the current phase started (Unix time [s])')
-    results: dict[Phase, Annotated[PerceiveResult | PlanBaseResult | NavigateResult | PickResult | InsertResult | AttachResult | RetractResult, Field(discriminator='phase')]] = Field(description="every finished phase's result in this run")
+    results: dict[Phase, Annotated[PerceiveResult | PlanBaseResult | NavigateResult | PickResult | InsertResult | AttachResult | RetractResult | ReachResult | DetachResult | ExtractResult | PlaceResult, Field(discriminator='phase')]] = Field(description="every finished phase's result in this run")
     hold: Hold | None = Field(description="where the run waits for the operator's approval, if it does")
     holds: Holds
     interrupted: Interrupted | None = Field(None, description='where a stopped run was')

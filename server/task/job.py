@@ -22,8 +22,18 @@ it announces (:meth:`TaskMachine.add_listener`):
   was running stopped "interrupted", and offers the resume once the operator has
   acknowledged the restart (``reset``).
 
-The job works at the site's job man-way (the machine's phases work there); the removal
-(REACH .. PLACE) is not run yet: both are refused in words.
+A removal (``remove``, or the second half of ``full``) takes the segments out last in,
+first out: each segment's REACH, DETACH, EXTRACT, PLACE is one run of the machine
+(:meth:`TaskMachine.remove`, from DONE: the segment locked on its seat, else the last one
+handed to its slot taken back onto its seat). The removal's PERCEIVE, PLAN_BASE and
+NAVIGATE at the man-way are the machine's measurements there, kept (the base has not
+moved since the installation: the step is marked done with that reason), as the next
+segments of an installation keep them. A ``remove`` job therefore starts where an
+installation at the man-way left the machine (DONE); from IDLE (a reset, a restart: the
+ways in are lost) it is refused in words, as is a resume of a removal's step from IDLE.
+
+The job works at the site's job man-way (the machine's phases work there); another
+man-way is refused in words.
 """
 
 from __future__ import annotations
@@ -35,8 +45,16 @@ from typing import Annotated, Literal
 
 from pydantic import Field
 
-from manway.server.task.models import PHASES, Frozen, Phase, TaskState
-from manway.server.task.procedure import AT_MANWAY, JobKind, JobProgress, Procedure, StepState, build_procedure
+from manway.server.task.models import ALL_PHASES, Frozen, Phase, TaskState
+from manway.server.task.procedure import (
+    AT_MANWAY,
+    REMOVE_SEGMENT,
+    JobKind,
+    JobProgress,
+    Procedure,
+    StepState,
+    build_procedure,
+)
 from manway.twin.errors import InvalidInputError, StateError
 from manway.twin.plant_model import SeatedSegment
 from manway.twin.records import n_array
@@ -169,6 +187,9 @@ class JobRunner:
         if st == TaskState.ESTOP:
             return None, "the console is e-stopped: release the stop first (POST /api/task/reset)"
         if st == TaskState.IDLE:
+            if self._current_is_removal():
+                return None, ("a removal's step goes on only within the machine's run (the segment's way in is "
+                              "lost with a reset or a restart); the segments stay where they are")
             return "restart_segment", None
         if st in (TaskState.STOPPED, TaskState.FAULT):
             offer = next((o for o in (m.offers.get("offers") or []) if o["action"] == "resume"), None)
@@ -182,17 +203,22 @@ class JobRunner:
             return "recover", None  # the segment's run finished while the job was stopped: go on
         return None, f"the machine is in {st.value}"
 
+    def _current_is_removal(self) -> bool:
+        p = self.progress
+        cur = None if p is None else p.current
+        return cur is not None and p.procedure.steps[cur].removal
+
     # --- commands -----------------------------------------------------------------------
     def start(self, kind: str, manways: list[str] | None) -> JobStatus:
         """Start a ``kind`` job on ``manways`` (None: the site's job man-way): the machine's
         first run at once. Refused (nothing moves) while a job has not ended (cancel it
-        first), unless the machine is IDLE, for a removal and for a man-way other than the
-        site's job man-way."""
+        first), for a man-way other than the site's job man-way, and unless the machine is
+        IDLE with no segment in place (``install``, ``full``) or DONE with the segments an
+        installation there put in place (``remove``: the last one locked on its seat)."""
         site = self._site()
         proc: Procedure = build_procedure(site, kind, manways)  # names what is wrong
-        if proc.kind != JobKind.INSTALL:
-            raise InvalidInputError(f"kind: only 'install' jobs run yet (the removal's REACH, DETACH, EXTRACT, "
-                                    f"PLACE are not implemented); got {proc.kind.value!r}")
+        if proc.kind == JobKind.REMOVE:
+            return self._start_removal(proc)
         if list(proc.manways) != [site.job.manway]:
             raise InvalidInputError(f"manways: the machine works at the site's job man-way only, expected "
                                     f"[{site.job.manway!r}], got {list(proc.manways)}")
@@ -218,6 +244,69 @@ class JobRunner:
                 self._record()
                 raise
         return self.status()
+
+    def _start_removal(self, proc: Procedure) -> JobStatus:
+        site = self._site()
+        if list(proc.manways) != [site.job.manway]:
+            raise InvalidInputError(f"manways: the machine works at the site's job man-way only, expected "
+                                    f"[{site.job.manway!r}], got {list(proc.manways)}")
+        with self._lock:
+            if self.state in (JobState.RUNNING, JobState.HOLDING, JobState.STOPPED, JobState.INTERRUPTED):
+                raise StateError(f"job {self.job_id} is {self.state.value}: resume or cancel it first")
+            m = self.machine
+            with m.sim.access() as twin:
+                locked = twin.dam_state() == "attached"
+            n_in = len(m.seated) + (1 if locked else 0)
+            if m.state != TaskState.DONE or m.busy or n_in != proc.segments:
+                raise StateError(f"a removal starts where an installation at this man-way left the machine: DONE "
+                                 f"with the dam's {proc.segments} segment(s) in place (the last locked on its "
+                                 f"seat); the task is {m.state.value} with {n_in} in place")
+            in_place = list(self.in_place) if self.state == JobState.DONE else []
+            self.job_id += 1
+            self.progress = JobProgress.start(proc)
+            self.state, self.reason, self.segment, self.in_place = JobState.RUNNING, "", None, in_place
+            self.started_s, self.ended_s = time.time(), None
+            self._record()
+            try:
+                self._next_removal()
+            except Exception as e:
+                self.state, self.reason = JobState.CANCELLED, f"the machine refused to start: {e}"
+                self.ended_s = time.time()
+                self._record()
+                raise
+        return self.status()
+
+    def _keep_manway_steps(self) -> None:
+        """The removal's PERCEIVE, PLAN_BASE, NAVIGATE at the man-way: the machine's
+        measurements there, kept (marked done with that reason)."""
+        p = self.progress
+        m = self.machine
+        while p.current is not None and p.procedure.steps[p.current].removal \
+                and p.procedure.steps[p.current].action in AT_MANWAY:
+            step = p.procedure.steps[p.current]
+            res = m.results.get(Phase(step.action.value))
+            if res is None:
+                raise StateError(f"step {step.index} ({step.text}): the machine has no {step.action.value} result "
+                                 "at this man-way to keep")
+            now = time.time()
+            p = p.mark(step.index, StepState.RUNNING, now)
+            p = p.mark(step.index, StepState.DONE, now, f"kept: the machine's {step.action.value} at man-way "
+                                                        f"{step.manway} (run {m.run_id}); the base has not moved")
+        self.progress = p
+        self._record()
+
+    def _next_removal(self) -> None:
+        """The removal's next segment (under the lock): its run on the machine (REACH ..
+        PLACE), the segment out of :attr:`in_place`."""
+        self._keep_manway_steps()
+        p = self.progress
+        nxt = p.procedure.steps[p.current]
+        if nxt.action != REMOVE_SEGMENT[0]:
+            raise StateError(f"step {nxt.index} ({nxt.text}) is not a removal's REACH")
+        self.segment = nxt.segment
+        self.in_place = [s for s in self.in_place if s.segment != nxt.segment]
+        self._record()
+        self.machine.remove()
 
     def resume(self) -> JobStatus:
         """Go on from the step where the job stopped (see :attr:`JobStatus.resume`)."""
@@ -277,9 +366,9 @@ class JobRunner:
             return None
         seg = None if action in AT_MANWAY else self.segment
         mid = p.procedure.manways[0]
-        return next((s.index for s in p.procedure.steps
-                     if s.action.value == action.value and s.manway == mid and s.segment == seg and not s.removal),
-                    None)
+        removal = action.value in REMOVE_SEGMENT
+        return next((s.index for s in p.procedure.steps if s.action.value == action.value and s.manway == mid
+                     and s.segment == seg and s.removal == removal), None)
 
     def _mark(self, idx: int | None, state: StepState, reason: str = "") -> None:
         p = self.progress
@@ -318,7 +407,7 @@ class JobRunner:
                 self._mark(self._index(e["phase"]), StepState.DONE)
             elif kind == "state":
                 to, trig = e.get("to"), e.get("trigger")
-                if to in PHASES and trig in ("start", "advance", "resume"):
+                if to in ALL_PHASES and trig in ("start", "advance", "resume"):
                     self._mark(self._index(to), StepState.RUNNING)
                     if self.state == JobState.HOLDING:
                         self.state = JobState.RUNNING
@@ -371,6 +460,9 @@ class JobRunner:
             self._record()
             return
         nxt = p.procedure.steps[p.current]
+        if nxt.removal:  # the installation's end (a full job), or a segment out: the next one out
+            self._next_removal()
+            return
         if nxt.segment is None or nxt.segment == self.segment:
             raise StateError(f"the machine's run is DONE but step {nxt.index} ({nxt.text}) is not")
         m = self.machine

@@ -55,6 +55,7 @@ from manway.server.runlog import RunLog
 from manway.server.task.context import Handler, PhaseContext
 from manway.server.task.models import (
     PHASES,
+    REMOVAL_PHASES,
     RESULT_TYPES,
     Hold,
     Holds,
@@ -66,6 +67,7 @@ from manway.server.task.models import (
     Situation,
     TaskState,
     TaskStatus,
+    phase_sequence,
 )
 from manway.server.task.motion import Motion
 from manway.server.task.recovery import Recovery, reset_refusal
@@ -119,6 +121,7 @@ class TaskMachine:
         # the segments in place (twin.plant_model.SeatedSegment, as the runs that locked them
         # knew them), each handed to its slot: in every plant model until a scene reset
         self.seated: tuple = ()
+        self._ways_in: dict[int, dict] = {}  # per slot handed over: the way its segment went in (remove)
         self.hold: Hold | None = None  # while waiting for the operator
         self._decision: tuple[str, str] | None = None
         self._decided = threading.Event()
@@ -203,12 +206,13 @@ class TaskMachine:
 
     def next_phase(self) -> str | None:
         with self._lock:
-            if self.busy or self.state not in (TaskState.IDLE, *(TaskState(p) for p in PHASES)):
+            if self.busy or self.state not in (TaskState.IDLE, *(TaskState(p) for p in PHASES + REMOVAL_PHASES)):
                 return None
             if self.state == TaskState.IDLE:
                 return PHASES[0]
-            i = PHASES.index(Phase(self.state.value))
-            return PHASES[i + 1] if i + 1 < len(PHASES) else None
+            seq = phase_sequence(self.state.value)
+            i = seq.index(Phase(self.state.value))
+            return seq[i + 1] if i + 1 < len(seq) else None
 
     def plant_model(self):
         """This run's plant model (PERCEIVE's :class:`twin.plant_model.PlantModel`, the
@@ -376,7 +380,8 @@ class TaskMachine:
         """Start every remaining phase, one after another, up to DONE."""
         with self._lock:
             nxt = self._allowed_next("run the task")
-            self._start(list(PHASES[PHASES.index(nxt):]), "run")
+            seq = phase_sequence(nxt)
+            self._start(list(seq[seq.index(nxt):]), "run")
         return self.snapshot()
 
     def set_holds(self, after_perceive: bool | None = None, before_insert: bool | None = None) -> TaskStatus:
@@ -494,8 +499,9 @@ class TaskMachine:
             if done and rest and rest[0] == self.phase:
                 rest = rest[1:]
         else:  # between steps: the next phase
-            i = PHASES.index(self.phase)
-            rest = [PHASES[i + 1]] if done and i + 1 < len(PHASES) else ([] if done else [self.phase])
+            seq = phase_sequence(self.phase)
+            i = seq.index(self.phase)
+            rest = [seq[i + 1]] if done and i + 1 < len(seq) else ([] if done else [self.phase])
         self.interrupted = {"phase": self.phase, "finished": bool(done), "cause": cause, "reason": reason,
                             "remaining": rest, "mode": self._mode, "at": time.time()}
 
@@ -641,6 +647,7 @@ class TaskMachine:
                 raise StateError(f"cannot reset the scene: {why}")
             out = apply()
             self.seated = ()  # the twin's reset parks its slots: nothing is in place any more
+            self._ways_in = {}
             self._end_run()
             self._set_state(TaskState.IDLE, "scene reset", T.SCENE_RESET)
             return out
@@ -682,6 +689,9 @@ class TaskMachine:
                                      "expected it home, where RETRACT leaves it")
                 truth_c, truth_q = twin.hand_over_segment(seg.slot)  # refuses (nothing changed) unless locked, released
             self.seated = (*self.seated, seg)
+            way = self._way_in_of_run()
+            if way is not None:
+                self._ways_in[seg.slot] = way
             x, y, z = seg.center_c
             payload = {"slot": seg.slot, "seat": seg.seat, "center_x_m": x, "center_y_m": y, "center_z_m": z,
                        "source": seg.source, "run": self.run_id,
@@ -704,6 +714,96 @@ class TaskMachine:
                                                       "kept": [p.value for p in at_manway]}, run_id=self.run_id)
             self.phase, self._phase_done, self._remaining = Phase.NAVIGATE, True, []
             self._set_state(TaskState.NAVIGATE, f"segment {len(self.seated) + 1} on the rack", T.NEXT_SEGMENT)
+        return self.snapshot()
+
+    def _way_in_of_run(self) -> dict | None:
+        """The way this run's segment went in (under the lock), for its removal: INSERT's
+        verified joint path, where ATTACH let go of it, PICK's plan (its legs), the seat's
+        slot; None without an INSERT path of this run."""
+        att = self.results.get(Phase.ATTACH)
+        seg = getattr(att, "seated", None)
+        plan = self.scratch.get("insert_plan")
+        ins = self.results.get(Phase.INSERT)
+        path = plan[0].qs if plan is not None else (None if ins is None else np.array(ins.trajectory_q))
+        if seg is None or path is None or len(path) < 2:
+            return None
+        pick = self.scratch.get("pick_plan")
+        legs = None if pick is None else {k: (np.asarray(getattr(pick, k).qs, float), float(getattr(pick, k).margin_m))
+                                          for k in ("approach", "descend", "lift", "carry")}
+        lock_q = self.scratch.get("attach_q")
+        margin = plan[0].margin_m if plan is not None else self.motion.margin_m
+        return {"slot": seg.slot, "insert_q": np.asarray(path, float), "insert_margin_m": float(margin),
+                "lock_q": np.asarray(path[-1] if lock_q is None else lock_q, float), "pick": legs,
+                "run": self.run_id}
+
+    def remove(self) -> TaskStatus:
+        """Start the removal of the last segment in (last in, first out): REACH, DETACH,
+        EXTRACT, PLACE, as a run of its own with this man-way's PERCEIVE, PLAN_BASE and
+        NAVIGATE results. Only from DONE, not busy, the arm home: the segment this run locked
+        (still on its seat), else the last one handed to its slot, taken back onto its seat
+        first (:meth:`twin.twin.Twin.take_back_segment`; the dam body must lie free on its
+        stand) and out of :attr:`seated`. Each needs the way it went in (its run's INSERT
+        path and PICK plan), which this console keeps until a scene reset or a restart.
+        StateError with the reason otherwise, nothing changed."""
+        what = "remove a segment"
+        at_manway = (Phase.PERCEIVE, Phase.PLAN_BASE, Phase.NAVIGATE)
+        missing_handlers = [p.value for p in REMOVAL_PHASES if p not in self.handlers]
+        with self._lock:
+            self._refuse_if_busy(what)
+            if missing_handlers:
+                raise StateError(f"cannot {what}: no handler for {', '.join(missing_handlers)}")
+            if self.state != TaskState.DONE:
+                raise StateError(f"cannot {what} in state {self.state.value}: expected DONE (a segment locked on "
+                                 "its seat, the arm home)")
+            if self.motion.occupied_by is not None:
+                raise StateError(f"cannot {what}: the robot is busy {self.motion.occupied_by}")
+            missing = [p.value for p in at_manway if p not in self.results]
+            if missing:
+                raise StateError(f"cannot {what}: this run has no {', '.join(missing)} result to go on from")
+            with self.sim.access() as twin:
+                dam = twin.dam_state()
+                off = float(np.max(np.abs(twin.state().q - twin.keyframe_arm_q("home"))))
+            if off > HOME_TOL_RAD:
+                raise StateError(f"cannot {what}: the arm is {np.degrees(off):.1f} deg from home (a joint); "
+                                 "expected it home")
+            took_back = None
+            if dam == "attached":
+                way = self._way_in_of_run()
+                if way is None:
+                    raise StateError(f"cannot {what}: this run locked no segment it knows the way in of (its INSERT "
+                                     "path and ATTACH)")
+            elif dam == "on_stand" and self.seated:
+                seg = self.seated[-1]
+                way = self._ways_in.get(seg.slot)
+                if way is None:
+                    raise StateError(f"cannot {what}: the way segment {seg.slot + 1} went in (slot {seg.slot}) is not "
+                                     "known to this console (lost in a restart); it cannot be taken out by its path")
+                with self.sim.access() as twin:
+                    try:
+                        twin.take_back_segment(seg.slot)
+                    except (StateError, ValueError) as e:
+                        raise StateError(f"cannot {what}: {e}") from None
+                took_back = seg
+                self.seated = self.seated[:-1]
+                self._ways_in.pop(seg.slot, None)
+            else:
+                raise StateError(f"cannot {what}: no segment is locked on a seat (the dam is {dam}; "
+                                 f"{len(self.seated)} handed to their slots)")
+            done_run, keep = self.run_id, {p: self.results[p] for p in at_manway}
+            self.run_id = self._next_run
+            self._next_run += 1
+            self._run_open = True
+            self.results, self.recovered, self.interrupted, self.fault_reason = keep, [], None, None
+            self.scratch = {**{k: v for k, v in self.scratch.items() if k == "localisations"}, "way_in": way}
+            self.motion.trail.clear()
+            from manway.twin.site import site_record
+
+            self.log.record("event", "site", site_record(self.sim.twin.site), run_id=self.run_id)
+            self.log.record("event", "removal", {"slot": way["slot"], "after_run": done_run,
+                                                 "installed_in_run": way["run"],
+                                                 "taken_back_from_slot": None if took_back is None else took_back.slot,
+                                                 "kept": [p.value for p in at_manway]}, run_id=self.run_id)
+            self._start(list(REMOVAL_PHASES), "run")
         return self.snapshot()
 
     def restore_seated(self, segments: list[tuple[dict, tuple, tuple]]) -> TaskStatus:
@@ -946,7 +1046,7 @@ class TaskMachine:
                 self.log.record("result", name, {"ok": True, **result.model_dump(mode="json")},
                                 run_id=self.log_run_id)
                 self._on_event({"type": "result", "phase": name, "ok": True, "wall_s": result.wall_s})
-                if name == PHASES[-1]:
+                if name in (PHASES[-1], REMOVAL_PHASES[-1]):
                     self._set_state(TaskState.DONE, None, T.DONE)
             if name == Phase.PERCEIVE and k + 1 < len(phases) and self.holds.after_perceive:
                 if not self._wait_for_operator("after PERCEIVE", *_perceive_hold(result), cancel):

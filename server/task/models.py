@@ -53,7 +53,8 @@ class Frame(StrEnum):
 
 
 class Phase(StrEnum):
-    """The task's phases, in order (the paper's Fig. 7)."""
+    """The task's phases: the installation's, in order (the paper's Fig. 7), then the
+    removal's (a segment locked on its seat taken out to its stand)."""
 
     PERCEIVE = "PERCEIVE"
     PLAN_BASE = "PLAN_BASE"
@@ -62,9 +63,23 @@ class Phase(StrEnum):
     INSERT = "INSERT"
     ATTACH = "ATTACH"
     RETRACT = "RETRACT"
+    REACH = "REACH"
+    DETACH = "DETACH"
+    EXTRACT = "EXTRACT"
+    PLACE = "PLACE"
 
 
-PHASES: tuple[Phase, ...] = tuple(Phase)
+# the installation's phases (a run from IDLE), and the removal's (a run from DONE, the
+# segment locked on its seat: TaskMachine.remove)
+PHASES: tuple[Phase, ...] = (Phase.PERCEIVE, Phase.PLAN_BASE, Phase.NAVIGATE, Phase.PICK, Phase.INSERT,
+                             Phase.ATTACH, Phase.RETRACT)
+REMOVAL_PHASES: tuple[Phase, ...] = (Phase.REACH, Phase.DETACH, Phase.EXTRACT, Phase.PLACE)
+ALL_PHASES: tuple[Phase, ...] = PHASES + REMOVAL_PHASES
+
+
+def phase_sequence(phase) -> tuple[Phase, ...]:
+    """The phases of the run ``phase`` belongs to (the installation's or the removal's)."""
+    return REMOVAL_PHASES if Phase(phase) in REMOVAL_PHASES else PHASES
 
 
 class TaskState(StrEnum):
@@ -81,6 +96,10 @@ class TaskState(StrEnum):
     INSERT = "INSERT"
     ATTACH = "ATTACH"
     RETRACT = "RETRACT"
+    REACH = "REACH"
+    DETACH = "DETACH"
+    EXTRACT = "EXTRACT"
+    PLACE = "PLACE"
     DONE = "DONE"
     FAULT = "FAULT"
     ESTOP = "ESTOP"
@@ -477,11 +496,66 @@ class RetractResult(PhaseResultBase):
     home: JointMoveResult
 
 
+class LegsRun(Frozen):
+    """Verified legs a phase ran (each verified again on the current plant model, the other
+    seated segments in it, before the first moved)."""
+
+    legs: int = Field(description="how many legs")
+    points: int = Field(description="their configurations")
+    duration_s: float = Field(description="their time [s]")
+    min_clearance_m: float | None = Field(description="smallest clearance of the legs checked with the margin "
+                                          "[m]; null if none was")
+
+
+class ReachResult(PhaseResultBase):
+    """REACH: the empty arm in through the man-way to the segment locked on its seat: to the
+    passage's start, then the run's INSERT path forward, its last part (onto the face, the
+    cups meet it) checked without the segment and no margin; the arm where ATTACH left it."""
+
+    phase: Literal[Phase.REACH] = Phase.REACH
+    slot: int = Field(ge=0, description="the seat's slot whose segment is taken out")
+    to_start: JointMoveResult | None = Field(description="the verified joint move to the passage's start (null: "
+                                             "resumed on the way in)")
+    way_in: LegsRun
+
+
+class DetachResult(PhaseResultBase):
+    """DETACH: the vacuum on, the cups sealed on the installed face, the seat unlocked; the
+    gripper holds the segment."""
+
+    phase: Literal[Phase.DETACH] = Phase.DETACH
+    seal_gap_m: float = Field(description="the worst suction cup's gap to the face [m]")
+    seal_tilt_deg: float = Field(description="tilt of the gripper to the face [deg]")
+    vacuum_kpa: float = Field(description="the vacuum when the seat let go [kPa]")
+    dam_state: DamState
+
+
+class ExtractResult(PhaseResultBase):
+    """EXTRACT: the held segment carried out along the run's INSERT path reversed."""
+
+    phase: Literal[Phase.EXTRACT] = Phase.EXTRACT
+    way_out: LegsRun
+    dam_state: DamState
+
+
+class PlaceResult(PhaseResultBase):
+    """PLACE: PICK's path reversed (carry, lift) onto the stand, the vacuum off, the dam
+    checked on its stand, then off its face (descent, approach reversed) and home."""
+
+    phase: Literal[Phase.PLACE] = Phase.PLACE
+    onto_stand: LegsRun
+    away: LegsRun
+    home: JointMoveResult
+    dam_state: DamState
+
+
 PhaseResult = Annotated[PerceiveResult | PlanBaseResult | NavigateResult | PickResult | InsertResult | AttachResult
-                        | RetractResult, Field(discriminator="phase")]
+                        | RetractResult | ReachResult | DetachResult | ExtractResult | PlaceResult,
+                        Field(discriminator="phase")]
 RESULT_TYPES: dict[Phase, type[PhaseResultBase]] = {
     Phase.PERCEIVE: PerceiveResult, Phase.PLAN_BASE: PlanBaseResult, Phase.NAVIGATE: NavigateResult,
     Phase.PICK: PickResult, Phase.INSERT: InsertResult, Phase.ATTACH: AttachResult, Phase.RETRACT: RetractResult,
+    Phase.REACH: ReachResult, Phase.DETACH: DetachResult, Phase.EXTRACT: ExtractResult, Phase.PLACE: PlaceResult,
 }
 
 

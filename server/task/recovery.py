@@ -29,6 +29,7 @@ from manway.server.task.sim import SimLoop
 from manway.twin.errors import ManwayError, StateError
 
 PHASES = ("PERCEIVE", "PLAN_BASE", "NAVIGATE", "PICK", "INSERT", "ATTACH", "RETRACT")
+REMOVAL = ("REACH", "DETACH", "EXTRACT", "PLACE")  # a removal's run (TaskMachine.remove)
 DAM_WORDS = {"held": "held by the gripper", "on_stand": "on its stand", "attached": "on the seat",
              "loose": "dropped"}
 HOME_TOL_RAD = 0.01
@@ -84,11 +85,13 @@ def resume_from(interrupted: dict, sit: dict, scratch: dict) -> tuple[list[str] 
     """The phases a resume runs: from the interrupted one (re-planned from here) to the last
     one its run would have run, or None and why not. A dam put back on its stand is taken
     again (from PICK); a dropped dam ends the task."""
-    rest = [p for p in (interrupted.get("remaining") or []) if p in PHASES]
+    rest = [p for p in (interrupted.get("remaining") or []) if p in PHASES + REMOVAL]
     if not rest:
         return None, "the run has no phase left to run"
     first, last = rest[0], rest[-1]
     dam = sit["dam"]
+    if first in REMOVAL:
+        return _resume_removal(first, last, dam, scratch)
     if dam == "loose" and first != "RETRACT":
         return None, "the dam was dropped: the task cannot go on (retract the arm, then start a new scene)"
     if first in ("INSERT", "ATTACH") and dam == "on_stand":
@@ -100,6 +103,23 @@ def resume_from(interrupted: dict, sit: dict, scratch: dict) -> tuple[list[str] 
     if first in ("INSERT", "ATTACH") and dam != "held":
         return None, f"{first} needs the dam held; it is {DAM_WORDS.get(dam, dam)}"
     return list(PHASES[PHASES.index(first): PHASES.index(last) + 1]), None
+
+
+def _resume_removal(first: str, last: str, dam: str, scratch: dict) -> tuple[list[str] | None, str | None]:
+    """A removal's resume: REACH and DETACH with the segment on its seat (DETACH again once
+    the cups hold it: it finds the seat let go), EXTRACT with it held, PLACE held or
+    released on its stand; never with it dropped."""
+    if "way_in" not in scratch:
+        return None, "the removal's way in is not known to this console (restarted); retract and start anew"
+    if dam == "loose":
+        return None, "the segment was dropped: the removal cannot go on (retract the arm)"
+    if first == "REACH" and dam == "held":
+        first = "DETACH"
+    need = {"REACH": ("attached",), "DETACH": ("attached", "held"), "EXTRACT": ("held",), "PLACE": ("held", "on_stand")}
+    if dam not in need[first]:
+        return None, f"{first} needs the segment {' or '.join(DAM_WORDS[d] for d in need[first])}; it is " \
+                     f"{DAM_WORDS.get(dam, dam)}"
+    return list(REMOVAL[REMOVAL.index(first): REMOVAL.index(last) + 1]), None
 
 
 class Recovery:
@@ -162,7 +182,8 @@ class Recovery:
         out.append(resume)
         retract = {"action": "retract", "label": "Retract home along the path", "available": False,
                    "why": None, "detail": None}
-        if sit["dam"] == "attached" or (phases and phases[0] == "RETRACT"):
+        reaching = (interrupted or {}).get("phase") == "REACH"  # the empty arm on its way in: back along it
+        if (sit["dam"] == "attached" and not reaching) or (phases and phases[0] == "RETRACT"):
             retract["why"] = "the dam is on the seat: the way back is the RETRACT phase (Resume)"
         elif sit["arm_home"]:
             retract["why"] = "the arm is at home"

@@ -4,8 +4,10 @@
 state and :func:`check` holds it to :data:`TABLE`; a change the table does not list is a
 defect of the machine, raised as :class:`IllegalTransition` (the fuzz tests drive random
 command sequences through it). The e-stop is listed from every state, so the table can
-never refuse it. Phases advance only in the order of :data:`PHASES`: a run starts at the
-first phase or the one after the last finished, and the worker moves to the next.
+never refuse it. Phases advance only in the order of their run's sequence: an installation
+(:data:`PHASES`) starts at its first phase from IDLE or at the one after the last finished,
+a removal (:data:`REMOVAL_PHASES`) at REACH from DONE (the machine checks that a segment is
+locked on its seat), and the worker moves to the next; DONE after RETRACT or PLACE.
 """
 
 from __future__ import annotations
@@ -13,11 +15,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 from enum import StrEnum
 
-from manway.server.task.models import PHASES, TaskState
+from manway.server.task.models import PHASES, REMOVAL_PHASES, TaskState
 from manway.twin.errors import ManwayError
 
 S = TaskState
-PHASE_STATES = frozenset(S(p) for p in PHASES)
+PHASE_STATES = frozenset(S(p) for p in PHASES + REMOVAL_PHASES)
 ANY = frozenset(S)
 AT_REST = frozenset({S.IDLE, S.DONE, S.FAULT, S.STOPPED, *PHASE_STATES})  # no worker: a phase shown is finished
 RUNNING = frozenset({S.HOLD, S.RECOVERY, *PHASE_STATES})  # where a worker may be running
@@ -58,15 +60,17 @@ class Rule:
 
 
 TABLE: dict[Trigger, Rule] = {r.trigger: r for r in (
-    Rule(Trigger.START, frozenset({S.IDLE, *PHASE_STATES}), PHASE_STATES,
-         "from IDLE to the first phase, or from a finished phase to the next one"),
+    Rule(Trigger.START, frozenset({S.IDLE, S.DONE, *PHASE_STATES}), PHASE_STATES,
+         "from IDLE to the first phase, from DONE (a segment locked on its seat) to REACH (a removal), or from "
+         "a finished phase to the next one"),
     Rule(Trigger.RESUME, frozenset({S.STOPPED, S.FAULT}), PHASE_STATES,
          "a stopped run goes on with the phase it was interrupted in (or the next)"),
     Rule(Trigger.ADVANCE, PHASE_STATES, PHASE_STATES, "a run's next phase"),
     Rule(Trigger.HOLD, PHASE_STATES, frozenset({S.HOLD}), "the run waits for the operator"),
     Rule(Trigger.APPROVE, frozenset({S.HOLD}), PHASE_STATES, "back to the phase that held"),
     Rule(Trigger.REFUSE, frozenset({S.HOLD}), frozenset({S.STOPPED}), "the operator refused: stopped"),
-    Rule(Trigger.DONE, frozenset({S(PHASES[-1])}), frozenset({S.DONE}), "the last phase finished"),
+    Rule(Trigger.DONE, frozenset({S(PHASES[-1]), S(REMOVAL_PHASES[-1])}), frozenset({S.DONE}),
+         "the last phase finished (RETRACT of an installation, PLACE of a removal)"),
     Rule(Trigger.FAULT, RUNNING, frozenset({S.FAULT}), "a running phase or recovery failed or lost its link"),
     Rule(Trigger.ABORT, RUNNING, frozenset({S.STOPPED}), "the operator aborted what ran"),
     Rule(Trigger.ESTOP, ANY, frozenset({S.ESTOP}), "the protective stop: from every state"),
@@ -84,8 +88,9 @@ TABLE: dict[Trigger, Rule] = {r.trigger: r for r in (
 
 
 def _next(state: TaskState) -> TaskState | None:
-    i = PHASES.index(state.value)
-    return S(PHASES[i + 1]) if i + 1 < len(PHASES) else None
+    seq = REMOVAL_PHASES if state.value in REMOVAL_PHASES else PHASES
+    i = seq.index(state.value)
+    return S(seq[i + 1]) if i + 1 < len(seq) else None
 
 
 def check(trigger: Trigger, frm: TaskState, to: TaskState, held_from: TaskState | None = None) -> None:
@@ -97,9 +102,11 @@ def check(trigger: Trigger, frm: TaskState, to: TaskState, held_from: TaskState 
         raise IllegalTransition(f"{trigger} cannot take the task from {frm} to {to}")
     order = None
     if trigger in (Trigger.START, Trigger.ADVANCE):
-        order = S(PHASES[0]) if frm == S.IDLE else _next(frm)
+        order = S(PHASES[0]) if frm == S.IDLE else S(REMOVAL_PHASES[0]) if frm == S.DONE else _next(frm)
     elif trigger == Trigger.APPROVE:
         order = held_from
+    if trigger in (Trigger.START, Trigger.ADVANCE) and order is None:
+        raise IllegalTransition(f"{trigger} cannot take the task from {frm} to {to}: {frm} is its run's last phase")
     if order is not None and to != order:
         raise IllegalTransition(f"{trigger} cannot take the task from {frm} to {to}: the next is {order}")
 

@@ -29,7 +29,9 @@ router = APIRouter(prefix="/api/job", tags=["job"])
 
 class JobStart(Strict):
     kind: Literal["install", "remove", "full"] = Field(
-        "install", description="install (remove and full are not run yet: 422)")
+        "install", description="install (onto empty seats, from IDLE); remove (the segments an installation at "
+                               "the man-way put in place, last in first out, from where it left the machine: "
+                               "DONE); full (the installation, then the removal)")
     manways: list[str] | None = Field(None, max_length=4, description=(
         "the man-ways, in the order the installation visits them; none: the site's job man-way (the only "
         "one the machine works at yet)"))
@@ -45,10 +47,13 @@ def get_job(svc: Svc) -> JobStatus:
 
 @router.post("", response_model=JobStatus, dependencies=COMMAND, responses={**COMMAND_ERRORS, **errors(404)})
 def post_job(body: JobStart, svc: Svc, idem: Idem, key: OptionalIdemKey = None) -> JobStatus:
-    """Start a job from IDLE: the machine runs its steps (the seven phases for the first
-    segment, then the hand-over and PICK .. RETRACT for each next one), with the operator
-    holds as set (``/api/task/holds``). 409 while a job has not ended or the task is not
-    IDLE; 422 for a removal or a man-way other than the site's job man-way; 404 for a
+    """Start a job: the machine runs its steps (the seven phases for the first segment, then
+    the hand-over and PICK .. RETRACT for each next one; a removal's REACH, DETACH, EXTRACT,
+    PLACE per segment, last in first out, each segment taken back from its slot onto its
+    seat first), with the operator holds as set (``/api/task/holds``). 409 while a job has
+    not ended, or an install or full job unless the task is IDLE with the seats empty, or a
+    remove job unless it is DONE with the dam's segments in place; 422 for a man-way other
+    than the site's job man-way; 404 for a
     man-way the site has not."""
     return idempotent(idem, key, "job", body.model_dump(mode="json"),
                       lambda: svc.job_start(body.kind, body.manways))

@@ -14,6 +14,7 @@ FAULT saying what is missing; nothing is ever filled in with a canned result.
 | INSERT | :mod:`.insert` | ``policy`` (:class:`.insert.Policy`) |
 | ATTACH | :mod:`.attach` | the twin's attach check |
 | RETRACT | :mod:`.retract` | verified reversed path, then home |
+| REACH, DETACH, EXTRACT, PLACE | :mod:`.removal` | the ways in reversed, verified again; the twin's seal and lock |
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ from manway.server.task.phases.navigate import navigate
 from manway.server.task.phases.perceive import perceive
 from manway.server.task.phases.pick import pick
 from manway.server.task.phases.plan_base import plan_base
+from manway.server.task.phases.removal import detach, extract, place, reach
 from manway.server.task.phases.retract import retract
 
 HANDLERS = {
@@ -34,4 +36,8 @@ HANDLERS = {
     "INSERT": insert,
     "ATTACH": attach,
     "RETRACT": retract,
+    "REACH": reach,
+    "DETACH": detach,
+    "EXTRACT": extract,
+    "PLACE": place,
 }

@@ -296,6 +296,7 @@ def attach(ctx: PhaseContext) -> AttachResult:
                                 f"from its attach pose, but the seat's lock (tolerance {tol_m * 1000:.0f} mm / "
                                 f"{tol_deg:.0f} deg) did not engage; the vacuum stays on")
     seated = seated_segment(ctx, arm_seat, q, grasp, seat)
+    ctx.scratch["attach_q"] = np.asarray(q, float).copy()  # where the cups let go: a removal's REACH ends there
     out = AttachResult(locked=res.locked, position_error_m=res.position_error_m, angle_error_deg=res.angle_error_deg,
                        estimated_error_m=est[0], estimated_error_deg=est[1], tolerance_m=tol_m, tolerance_deg=tol_deg,
                        correction=correction, localised=loc, seat_look=look, seated=seated)

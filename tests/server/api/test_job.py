@@ -60,7 +60,7 @@ def test_an_install_job_holds_survives_a_restart_and_a_stop_in_segment_two_and_s
         client.app.state.console.sim.on_step.append(first_monitor)
         assert client.get("/api/job").json()["state"] == "none"
         bad = client.post("/api/job", json={"kind": "remove"}, headers=cmd())
-        assert bad.status_code == 422 and "only 'install'" in bad.json()["detail"], bad.text
+        assert bad.status_code == 409 and "a removal starts where an installation" in bad.json()["detail"], bad.text
         bad = client.post("/api/job", json={"manways": ["cold"]}, headers=cmd())
         assert bad.status_code == 404 and "no man-way ['cold']" in bad.json()["detail"], bad.text
         assert client.post("/api/task/holds", json={"before_insert": True}, headers=cmd()).status_code == 200
@@ -159,3 +159,58 @@ def test_an_install_job_holds_survives_a_restart_and_a_stop_in_segment_two_and_s
         states = [r.payload["state"] for r in rows]
         assert states[0] == "running" and states[-1] == "done" and "interrupted" in states and "stopped" in states
         assert len(rows) >= 2 * len(recs)  # every step change is recorded (each step ran and ended)
+
+
+@pytest.mark.slow
+def test_an_install_then_a_remove_job_takes_the_segment_back_to_its_stand(tmp_path):
+    """The testbed's one segment installed, then removed by a ``remove`` job: REACH along the
+    INSERT path, DETACH (the cups seal on the installed face, the seat unlocked), EXTRACT
+    along it reversed, PLACE along PICK's path reversed: the dam back on its stand where it
+    was picked, the seat empty, no contact, every step done."""
+    with client_for(create_app(settings(tmp_path))) as client:
+        con = client.app.state.console
+        monitor = ContactMonitor()
+        con.sim.on_step.append(monitor)
+        with con.sim.access() as twin:
+            on_stand = twin.data.xpos[twin.ids.dam_body].copy()
+            stand_r = twin.data.xmat[twin.ids.dam_body].reshape(3, 3).copy()
+        assert client.post("/api/job", json={"kind": "install"}, headers=cmd("job")).status_code == 200
+        j = job_when(client, lambda j: j["state"] == "done", 900)
+        with con.sim.access() as twin:
+            assert twin.dam_state() == "attached"
+            seated = dam_error(twin, 0)
+        assert seated[0] <= c.ATTACH_TOL_M and seated[1] <= c.ATTACH_TOL_DEG, seated
+        r = client.post("/api/job", json={"kind": "remove"}, headers=cmd("job-remove"))
+        assert r.status_code == 200, r.text
+        j = r.json()
+        assert j["job_id"] == 2 and j["state"] == "running"
+        steps = j["progress"]["procedure"]["steps"]
+        assert [(s["action"], s["segment"], s["removal"]) for s in steps] == [
+            ("PERCEIVE", None, True), ("PLAN_BASE", None, True), ("NAVIGATE", None, True),
+            ("REACH", 0, True), ("DETACH", 0, True), ("EXTRACT", 0, True), ("PLACE", 0, True)]
+        assert all("kept" in rec["reason"] for rec in j["progress"]["steps"][:3])
+        again = client.post("/api/job", json={"kind": "remove"}, headers=cmd("job-remove-2"))
+        assert again.status_code == 409, again.text
+        j = job_when(client, lambda j: j["state"] == "done", 900)
+        recs = j["progress"]["steps"]
+        assert all(rec["state"] == "done" and rec["ended_s"] >= rec["started_s"] for rec in recs)
+        t = client.get("/api/task").json()
+        assert t["state"] == "DONE" and t["seated"] == []
+        res = t["results"]
+        assert res["DETACH"]["dam_state"] == "held" and res["DETACH"]["seal_gap_m"] <= c.SEAL_MAX_GAP_M
+        assert res["REACH"]["way_in"]["points"] > 10 and res["EXTRACT"]["way_out"]["points"] > 10
+        assert res["EXTRACT"]["way_out"]["min_clearance_m"] > 0
+        assert res["PLACE"]["dam_state"] == "on_stand"
+        with con.sim.access() as twin:
+            d = twin.data
+            off_m = float(np.linalg.norm(d.xpos[twin.ids.dam_body] - on_stand))
+            off_deg = rotation_angle_deg(stand_r, d.xmat[twin.ids.dam_body].reshape(3, 3))
+            assert twin.dam_state() == "on_stand" and twin.seated_slots() == []
+            assert not d.eq_active[twin.ids.eq_seat_lock] and not twin.vacuum_on
+            home = float(np.max(np.abs(twin.state().q - twin.keyframe_arm_q("home"))))
+        print(f"the dam back on its stand: {off_m * 1000:.2f} mm / {off_deg:.2f} deg from where it was picked")
+        assert off_m <= 0.005 and off_deg <= 1.0, (off_m, off_deg)
+        assert home <= 0.01
+        assert monitor.ticks == 0, monitor.first
+        names = [r.name for r in con.log.rows(kind="event", limit=10_000)]
+        assert "removal" in names and "detached" in names

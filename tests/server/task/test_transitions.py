@@ -2,7 +2,7 @@
 
 import pytest
 
-from manway.server.task.models import PHASES, TaskState
+from manway.server.task.models import PHASES, REMOVAL_PHASES, TaskState
 from manway.server.task.transitions import TABLE, IllegalTransition, Trigger, check, table_rows
 
 S = TaskState
@@ -24,6 +24,29 @@ def test_phases_start_and_advance_only_in_order():
         check(Trigger.START, S.IDLE, S(PHASES[1]))
     with pytest.raises(IllegalTransition):
         check(Trigger.START, S.DONE, S(PHASES[0]))  # a done run is reset first
+
+
+def test_a_removal_starts_at_reach_from_done_advances_in_order_and_ends_done_after_place():
+    check(Trigger.START, S.DONE, S.REACH)
+    for a, b in zip(REMOVAL_PHASES[:-1], REMOVAL_PHASES[1:], strict=True):
+        check(Trigger.START, S(a), S(b))
+        check(Trigger.ADVANCE, S(a), S(b))
+    check(Trigger.DONE, S.PLACE, S.DONE)
+    check(Trigger.RESUME, S.STOPPED, S.EXTRACT)
+    for st in REMOVAL_PHASES:
+        check(Trigger.HOLD, S(st), S.HOLD)
+        check(Trigger.FAULT, S(st), S.FAULT)
+        check(Trigger.ABORT, S(st), S.STOPPED)
+    with pytest.raises(IllegalTransition, match="the next is REACH"):
+        check(Trigger.START, S.DONE, S.DETACH)  # a removal begins at REACH
+    with pytest.raises(IllegalTransition):
+        check(Trigger.START, S.IDLE, S.REACH)  # only a done installation has a segment locked to take out
+    with pytest.raises(IllegalTransition, match="last phase"):
+        check(Trigger.ADVANCE, S.RETRACT, S.REACH)  # an installation's run ends at DONE
+    with pytest.raises(IllegalTransition, match="last phase"):
+        check(Trigger.START, S.PLACE, S.PERCEIVE)
+    with pytest.raises(IllegalTransition):
+        check(Trigger.DONE, S.EXTRACT, S.DONE)
 
 
 @pytest.mark.parametrize(("trigger", "frm", "to"), [

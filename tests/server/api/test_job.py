@@ -161,6 +161,7 @@ def test_an_install_job_holds_survives_a_restart_and_a_stop_in_segment_two_and_s
         assert len(rows) >= 2 * len(recs)  # every step change is recorded (each step ran and ended)
 
 
+
 @pytest.mark.slow
 def test_an_install_then_a_remove_job_takes_the_segment_back_to_its_stand(tmp_path):
     """The testbed's one segment installed, then removed by a ``remove`` job: REACH along the
@@ -214,3 +215,43 @@ def test_an_install_then_a_remove_job_takes_the_segment_back_to_its_stand(tmp_pa
         assert monitor.ticks == 0, monitor.first
         names = [r.name for r in con.log.rows(kind="event", limit=10_000)]
         assert "removal" in names and "detached" in names
+
+
+@pytest.mark.slow
+def test_a_full_two_segment_job_installs_both_then_takes_them_out_last_in_first_out(tmp_path):
+    """testbed_two's ``full`` job, one procedure: both segments installed (segment 1 handed to
+    its slot), then, from the installation's end, segment 2 out and segment 1 taken back from
+    its slot onto its seat and out: the dam on its stand, both seats empty, no contact, every
+    step done, each removal a run of its own; the seal on each installed face and the way
+    out measured."""
+    with client_for(create_app(settings(tmp_path, site="testbed_two"))) as client:
+        con = client.app.state.console
+        monitor = ContactMonitor()
+        con.sim.on_step.append(monitor)
+        with con.sim.access() as twin:
+            on_stand = twin.data.xpos[twin.ids.dam_body].copy()
+        r = client.post("/api/job", json={"kind": "full"}, headers=cmd("job-full"))
+        assert r.status_code == 200, r.text
+        steps = r.json()["progress"]["procedure"]["steps"]
+        assert len(steps) == 22 and [s["removal"] for s in steps] == [False] * 11 + [True] * 11
+        j = job_when(client, lambda j: j["state"] == "done", 1500)
+        assert all(rec["state"] == "done" for rec in j["progress"]["steps"]) and j["segments_in_place"] == []
+        removal = [r.payload for r in con.log.rows(kind="event", name="removal", limit=100)]
+        assert [(p["slot"], p["taken_back_from_slot"]) for p in removal] == [(1, None), (0, 0)]
+        assert len({p["after_run"] for p in removal}) == 2  # each removal a run of its own
+        detach = [r.payload for r in con.log.rows(kind="result", name="DETACH", limit=100)]
+        extract = [r.payload for r in con.log.rows(kind="result", name="EXTRACT", limit=100)]
+        assert [p["ok"] for p in detach + extract] == [True] * 4
+        assert all(d["dam_state"] == "held" and d["seal_gap_m"] <= c.SEAL_MAX_GAP_M for d in detach)
+        assert all(e["way_out"]["min_clearance_m"] > 0 for e in extract)
+        t = client.get("/api/task").json()
+        assert t["state"] == "DONE" and t["seated"] == [] and t["results"]["REACH"]["slot"] == 0
+        with con.sim.access() as twin:
+            off_m = float(np.linalg.norm(twin.data.xpos[twin.ids.dam_body] - on_stand))
+            assert twin.dam_state() == "on_stand" and twin.seated_slots() == []
+            assert not twin.data.eq_active[twin.ids.eq_seat_lock]
+        print("full job: seal gaps (mm)", [round(p["seal_gap_m"] * 1000, 2) for p in detach],
+              "way-out clearance (mm)", [round(p["way_out"]["min_clearance_m"] * 1000, 1) for p in extract],
+              f"the dam on its stand {off_m * 1000:.2f} mm from where it lay")
+        assert off_m <= 0.005, off_m
+        assert monitor.ticks == 0, monitor.first

@@ -490,10 +490,11 @@ def perceive(observer: Observer, estimate: Callable[..., PoseEstimate], model,
 
 
 def obstacle_points(frame: RGBDFrame, t_w_c: np.ndarray | None, stride: int = 8,
-                    z_range_m: tuple[float, float] = (0.05, 2.0)) -> np.ndarray:
+                    z_range_m: tuple[float, float] = (0.05, 2.0), stands=None) -> np.ndarray:
     """What stands on the floor in a frame (world points (N, 2) [m], x and y): depth points
     between ``z_range_m`` high, less those of the compartment at ``t_w_c`` and its dam stand
-    (its cuboid grown by 0.15 m, the stand's box likewise), which the collision checker
+    (its cuboid grown by 0.15 m, the stands' boxes likewise: ``stands``, ``((x, y) in C, size)``
+    each, :func:`twin.assets_gen.job_stands_c`; None: the testbed's), which the collision checker
     knows already."""
     from manway.twin import constants as c
 
@@ -503,10 +504,10 @@ def obstacle_points(frame: RGBDFrame, t_w_c: np.ndarray | None, stride: int = 8,
         loc = (p - t_w_c[:3, 3]) @ t_w_c[:3, :3]
         lo, hi = c.CUBOID_MIN_C - 0.15, c.CUBOID_MAX_C + 0.15
         comp = np.all((loc >= lo) & (loc <= hi), axis=1)
-        sx, sy = c.STAND_CENTER_C
-        hx, hy = np.array(c.STAND_SIZE_M[:2]) / 2 + 0.15
-        stand = (np.abs(loc[:, 0] - sx) < hx) & (np.abs(loc[:, 1] - sy) < hy)
-        p = p[~(comp | stand)]
+        for (sx, sy), size in ((c.STAND_CENTER_C, c.STAND_SIZE_M),) if stands is None else stands:
+            hx, hy = np.array(size[:2], float) / 2 + 0.15
+            comp |= (np.abs(loc[:, 0] - sx) < hx) & (np.abs(loc[:, 1] - sy) < hy)
+        p = p[~comp]
     return p[:, :2]
 
 

@@ -55,6 +55,20 @@ DAM_ZONE_MIN_C = np.array([_SX - c.STAND_SIZE_M[0] / 2 - 0.12, _SY - c.STAND_SIZ
 DAM_ZONE_MAX_C = np.array([_SX + c.STAND_SIZE_M[0] / 2 + 0.12, _SY + c.STAND_SIZE_M[1] / 2 + 0.12,
                            c.STAND_SIZE_M[2] + 0.25])
 MODEL_EXCLUDE_GEOMS: tuple[str, ...] = ()
+
+
+def dam_zone_c(model: mujoco.MjModel) -> tuple[np.ndarray, np.ndarray]:
+    """``(lo, hi)`` (3,) in C: :data:`DAM_ZONE_MIN_C` / :data:`DAM_ZONE_MAX_C` about the stand
+    the dam lies on in ``model`` (its ``dam_stand`` geom: a site's job's stand,
+    :func:`twin.assets_gen.job_stands_c`, is not always where the testbed has it); the
+    testbed's zone where the model has no such geom."""
+    gid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "dam_stand")
+    if gid < 0:
+        return DAM_ZONE_MIN_C, DAM_ZONE_MAX_C
+    (sx, sy, sz), (hx, hy, hz) = model.geom_pos[gid], model.geom_size[gid]
+    top = sz + hz
+    return (np.array([sx - hx - 0.12, sy - hy - 0.12, top - 0.03]),
+            np.array([sx + hx + 0.12, sy + hy + 0.12, top + 0.25]))
 # scene points below this height are the floor (the depth noise is ~2 cm at 2.5 m, so a
 # lower cut leaves a haze of floor points in front of the wall)
 FLOOR_CUT_M = 0.08
@@ -298,7 +312,7 @@ def register(points_w: np.ndarray, t_init_world_c: np.ndarray, model: mujoco.MjM
     clouds = model_levels(model, levels)
     t_w_c = t_init_world_c
     if crop:
-        points_w = points_w[~in_box(points_w, t_w_c, DAM_ZONE_MIN_C, DAM_ZONE_MAX_C)]
+        points_w = points_w[~in_box(points_w, t_w_c, *dam_zone_c(model))]
         # one loose crop first (the levels' crops below are inside it while the pose moves
         # less than a metre per level, see MAX_LEVEL_STEP_M), so they scan fewer points
         g = max(lv[1] for lv in levels) + 0.05 + MAX_LEVEL_STEP_M
@@ -362,7 +376,7 @@ def confidence(points_w: np.ndarray, t_w_c: np.ndarray, model: mujoco.MjModel, c
     cropped around it as :func:`register` does at its finest level (floor and the dam's
     place cut, ``voxel_m`` voxels), correspondences within ``max_dist_m`` [m] of the model's
     faces turned to the camera (``camera``: the depth camera's ``(Intrinsics, T_world_cam)``)."""
-    pts = points_w[~in_box(points_w, t_w_c, DAM_ZONE_MIN_C, DAM_ZONE_MAX_C)]
+    pts = points_w[~in_box(points_w, t_w_c, *dam_zone_c(model))]
     g = max_dist_m + 0.05
     pts = crop_scene(pts, t_w_c, FLOOR_CUT_M, CROP_MIN_C - g, CROP_MAX_C + g)
     if len(pts) < 50:

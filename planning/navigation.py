@@ -143,7 +143,12 @@ class FloorMap:
     obstacles: list[Rect] = field(default_factory=list)
 
     @classmethod
-    def from_compartment(cls, compartment_w) -> FloorMap:
+    def from_compartment(cls, compartment_w, stands=None) -> FloorMap:
+        """The compartment at ``compartment_w`` (x, y, yaw in W) and its stands (``stands``:
+        ``((x, y) in C [m], size [m])`` each, :func:`twin.assets_gen.job_stands_c`, the
+        job's first; None: the testbed's one) as obstacles."""
+        if stands is None:
+            stands = ((c.STAND_CENTER_C, c.STAND_SIZE_M),)
         cx, cy, cyaw = check_finite("compartment_w", compartment_w, (3,))
         t = np.array([[np.cos(cyaw), -np.sin(cyaw)], [np.sin(cyaw), np.cos(cyaw)]])
 
@@ -153,8 +158,10 @@ class FloorMap:
 
         lo, hi = c.CUBOID_MIN_C[:2], c.CUBOID_MAX_C[:2]
         comp = rect_c((lo + hi) / 2, (hi - lo) / 2, "compartment")
-        stand = rect_c(c.STAND_CENTER_C, np.array(c.STAND_SIZE_M[:2]) / 2, "dam stand")
-        return cls([comp, stand])
+        out = [comp]
+        for k, (centre, size) in enumerate(stands):
+            out.append(rect_c(centre, np.array(size[:2], float) / 2, "dam stand" if k == 0 else f"dam stand {k}"))
+        return cls(out)
 
     def clearance(self, p: np.ndarray) -> np.ndarray:
         """Distance [m] from points (..., 2) to the nearest obstacle."""
@@ -515,7 +522,9 @@ class Navigator:
         goal = check_finite("goal", goal, (3,))
         check_on_floor("goal", goal, compartment_w)
         q_arm = tw.state().q if q_arm is None else q_arm
-        floor = FloorMap.from_compartment(compartment_w)
+        from manway.twin.assets_gen import job_stands_c
+
+        floor = FloorMap.from_compartment(compartment_w, job_stands_c(tw.site))
         fp = Footprint.with_arm(tw.checker, q_arm)
         check_goal(goal, floor, fp, self.margin_m)  # refuse before anything moves
         t0 = tw.time

@@ -19,7 +19,7 @@ from manway.planning.ik import nearest_ik
 from manway.planning.trajectory import VerifiedTrajectory, verify
 from manway.twin import constants as c
 from manway.twin.collision import CollisionChecker
-from manway.twin.errors import PlanningError, VerificationError
+from manway.twin.errors import InvalidInputError, PlanningError, VerificationError
 
 PRE_GRASP_M = 0.12  # TCP above the grip face before and after the descent
 TOUCH_M = 0.001  # TCP above the expected face at the end of the planned descent
@@ -30,7 +30,8 @@ DESCENT_SPEED = 0.08
 
 CARRY_BACK_M = 0.30  # the held dam is drawn back from the front wall before the swing home
 LOOK_HEIGHT_M = 0.45  # TCP above the expected face when the camera locates the dam (>= 0.3 m range)
-# The grip face on the stand, in C: the stand's top centre plus the dam's thickness.
+# The grip face on the testbed's stand, in C: the stand's top centre plus the dam's thickness
+# (a site's job's stand: :func:`grip_face_c`).
 GRIP_FACE_C = np.array([*c.STAND_CENTER_C, c.STAND_SIZE_M[2] + c.DAM_SIZE_M[2]])
 MIN_FACE_POINTS = 300
 FACE_BAND_M = 0.004  # the grip face's points: within this of its height
@@ -53,12 +54,33 @@ class PickPlan:
                 "grip_tcp_w": self.grip_tcp_w[:3, 3].round(4).tolist()}
 
 
-def nominal_face_w(t_world_c: np.ndarray) -> np.ndarray:
+def _stand(stand) -> tuple[np.ndarray, float]:
+    """``stand`` (``((x, y) in C [m], (length, width, height) [m])``, the job's stand:
+    :func:`twin.assets_gen.job_stand_c`; None: the testbed's) as its centre (2,) and height."""
+    if stand is None:
+        return np.asarray(c.STAND_CENTER_C, float), float(c.STAND_SIZE_M[2])
+    centre, size = stand
+    centre = np.asarray(centre, float)
+    if centre.shape != (2,) or len(size) != 3 or not np.all(np.isfinite(centre)) or not 0.0 < float(size[2]) <= 2.0:
+        raise InvalidInputError(f"stand must be ((x, y) [m], (length, width, height) [m]) with a height in "
+                                f"(0, 2] m, got {stand!r}")
+    return centre, float(size[2])
+
+
+def grip_face_c(stand=None) -> np.ndarray:
+    """(3,) the dam's grip face centre in C [m] on ``stand`` (:func:`_stand`; None: the
+    testbed's, :data:`GRIP_FACE_C`): its top centre plus the dam's thickness."""
+    centre, h = _stand(stand)
+    return np.array([*centre, h + c.DAM_SIZE_M[2]])
+
+
+def nominal_face_w(t_world_c: np.ndarray, stand=None) -> np.ndarray:
     """Where the dam's grip face should be (4 x 4, world; z = face normal, x = long side)
-    for the compartment at ``t_world_c``: centred on the stand."""
+    for the compartment at ``t_world_c``: centred on the job's stand ``stand`` (``((x, y)
+    in C, size)``: :func:`twin.assets_gen.job_stand_c`; None: the testbed's)."""
     t = np.eye(4)
     t[:3, :3] = t_world_c[:3, :3]
-    t[:3, 3] = t_world_c[:3, :3] @ GRIP_FACE_C + t_world_c[:3, 3]
+    t[:3, 3] = t_world_c[:3, :3] @ grip_face_c(stand) + t_world_c[:3, 3]
     return t
 
 
@@ -207,14 +229,14 @@ class PlacePlan:
         return sum(t.duration_s for t in (self.carry, self.lower) if t is not None)
 
 
-def place_dam_pose_w(t_world_c: np.ndarray, flip: bool, gap_m: float = PLACE_GAP_M) -> np.ndarray:
-    """The dam's pose (4 x 4, world) centred on its stand of the compartment at
-    ``t_world_c``, ``gap_m`` [m] above the stand top, long side along C's x (``flip``:
-    turned 180 deg about the vertical, the same footprint)."""
+def place_dam_pose_w(t_world_c: np.ndarray, flip: bool, gap_m: float = PLACE_GAP_M, stand=None) -> np.ndarray:
+    """The dam's pose (4 x 4, world) centred on its stand (``stand``: :func:`nominal_face_w`)
+    of the compartment at ``t_world_c``, ``gap_m`` [m] above the stand top, long side along
+    C's x (``flip``: turned 180 deg about the vertical, the same footprint)."""
     t = np.eye(4)
     r = np.diag([-1.0, -1.0, 1.0]) if flip else np.eye(3)
     t[:3, :3] = t_world_c[:3, :3] @ r
-    centre_c = np.array([*c.STAND_CENTER_C, c.STAND_SIZE_M[2] + c.DAM_SIZE_M[2] / 2 + gap_m])
+    centre_c = grip_face_c(stand) + [0.0, 0.0, gap_m - c.DAM_SIZE_M[2] / 2]
     t[:3, 3] = t_world_c[:3, :3] @ centre_c + t_world_c[:3, 3]
     return t
 
@@ -227,10 +249,11 @@ def _lifted(t: np.ndarray, h: float) -> np.ndarray:
 
 def plan_place(checker: CollisionChecker, t_world_arm: np.ndarray, t_world_c: np.ndarray,
                t_tcp_dam: np.ndarray, q_start: np.ndarray, margin_m: float = 0.01,
-               flips: tuple[bool, ...] = (False, True)) -> PlacePlan:
+               flips: tuple[bool, ...] = (False, True), stand=None) -> PlacePlan:
     """Plan putting the held dam back on its stand from ``q_start`` (6,) [rad], the arm base
     at ``t_world_arm``, the compartment at ``t_world_c`` (both 4 x 4, world), the dam held at
-    ``t_tcp_dam`` (4 x 4, its pose in the TCP frame). The checker must hold the scene with
+    ``t_tcp_dam`` (4 x 4, its pose in the TCP frame), onto the job's stand ``stand``
+    (:func:`nominal_face_w`; None: the testbed's). The checker must hold the scene with
     the dam held (synced). The carry is verified with the margin, the lowering without it
     (the dam meets the stand), both with the held dam in the query; a dam already above its
     place (stopped in the pick's lift) is lowered straight down. Raises PlanningError when
@@ -241,7 +264,7 @@ def plan_place(checker: CollisionChecker, t_world_arm: np.ndarray, t_world_c: np
     tcp_now = t_world_arm @ tcp_pose(np.asarray(q_start, float)[None])[0]
     errors, tried = [], []
     for flip in flips:
-        tcp_w = place_dam_pose_w(t_world_c, flip) @ np.linalg.inv(t_tcp_dam)
+        tcp_w = place_dam_pose_w(t_world_c, flip, stand=stand) @ np.linalg.inv(t_tcp_dam)
         off = tcp_now[:3, 3] - tcp_w[:3, 3]
         turn = np.degrees(np.arccos(np.clip((np.trace(tcp_w[:3, :3].T @ tcp_now[:3, :3]) - 1) / 2, -1, 1)))
         above = np.hypot(*off[:2]) < 0.02 and -0.005 < off[2] < PRE_GRASP_M + 0.02 and turn < 5.0

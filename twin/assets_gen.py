@@ -296,8 +296,30 @@ def site_layout(site, manway_id: str | None = None) -> Layout:
         interior_x=(x0, x1), interior_y=(y0 - oy, y1 - oy), interior_h=h,
         divider=None if site.divider is None else (site.divider.y_m - oy, site.divider.thickness_m),
         seats=tuple(seats),
-        stands=tuple(((st.center_m[0], st.center_m[1] - oy), tuple(st.size_m)) for st in site.stands),
+        stands=job_stands_c(site, job.id),
         surround=0.30, waypoint=(job.wall_thickness_m / 2, 0.0, float(job.center_m[1])))
+
+
+def job_stands_c(site, manway_id: str | None = None) -> tuple:
+    """The stands of ``site`` as ``((x, y) of the centre in the C of the man-way
+    ``manway_id`` (None: the job's) [m], (length, width, height) [m])``, the job's stand
+    first (:meth:`twin.site.Site.job_stand`: the one nearest the man-way; the twin's
+    ``dam_stand`` with its ``stand_top``, where the scene puts the dam and PICK takes it
+    from), the others in the file's order (``dam_stand_1``, ...); the testbed's one stand
+    (twin.constants) where ``site`` is None."""
+    if site is None:
+        return ((tuple(float(v) for v in c.STAND_CENTER_C), tuple(c.STAND_SIZE_M)),)
+    oy = float(site.manway(manway_id).center_m[0])
+    k0 = site.job_stand(manway_id)
+    order = [k0] + [k for k in range(len(site.stands)) if k != k0]
+    return tuple(((float(site.stands[k].center_m[0]), float(site.stands[k].center_m[1]) - oy),
+                  tuple(float(v) for v in site.stands[k].size_m)) for k in order)
+
+
+def job_stand_c(site, manway_id: str | None = None) -> tuple[np.ndarray, tuple]:
+    """The job's stand (:func:`job_stands_c`'s first): its centre (2,) in C [m] and size [m]."""
+    centre, size = job_stands_c(site, manway_id)[0]
+    return np.array(centre), size
 
 
 def job_seats(site) -> list[tuple[int, np.ndarray]]:

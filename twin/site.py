@@ -249,6 +249,19 @@ class Site(_Part):
                 return m
         raise NotFoundError(f"site {self.name!r} has no man-way {mid!r}; it has {[m.id for m in self.manways]}")
 
+    def job_stand(self, manway_id: str | None = None) -> int:
+        """The index of the stand the job at the man-way ``manway_id`` (None: the job's) takes
+        its segments from: the one nearest that man-way (its centre on the floor, at the front
+        wall's outer face, to the stand's centre). A plant stages a nozzle's segments beside
+        the man-way they go through, a stand per man-way: the arm reaches a stand from the
+        job's base pose only within about a metre (the testbed's is 0.92 m from its man-way),
+        so a job never picks from the stand of another man-way, and a site with one stand
+        gives every man-way that stand (a job whose stand is out of reach then stops at
+        PICK, its reason given)."""
+        m = self.manway(manway_id)
+        d = [float(np.hypot(st.center_m[0], st.center_m[1] - m.center_m[0])) for st in self.stands]
+        return int(np.argmin(d))
+
     def chamber(self, chamber_id: str) -> Chamber:
         return next(ch for ch in self.chambers if ch.id == chamber_id)
 

@@ -140,7 +140,10 @@ class Recovery:
                 dam = np.eye(4)
                 dam[:3, :3] = twin.data.xmat[twin.ids.dam_body].reshape(3, 3)
                 dam[:3, 3] = twin.data.xpos[twin.ids.dam_body]
-            return pick.pick.plan_place(checker, t_world_arm, planar(*comp), np.linalg.inv(tcp) @ dam, q0, m.margin_m)
+            from manway.twin.assets_gen import job_stands_c
+
+            return pick.pick.plan_place(checker, t_world_arm, planar(*comp), np.linalg.inv(tcp) @ dam, q0, m.margin_m,
+                                        stand=job_stands_c(self.sim.twin.site)[0])
 
     # --- the offers ---------------------------------------------------------------------
     def offers(self, interrupted: dict | None, results: dict, scratch: dict, compartment_w=None) -> list[dict]:

@@ -193,7 +193,10 @@ class PhaseObserver:
         with ctx.motion.exclusive() as checker:
             fp = Footprint.with_arm(checker, q_now)
         rough = None if view.around_w is None else planar(*view.around_w)
-        pts = obstacle_points(self.last, rough) if self.last is not None else np.zeros((0, 2))
+        from manway.twin.assets_gen import job_stands_c
+
+        pts = obstacle_points(self.last, rough, stands=job_stands_c(ctx.sim.twin.site)) if self.last is not None \
+            else np.zeros((0, 2))
         d = goal[:2] - pose[:2]
         dist = float(np.linalg.norm(d))
         moves = []

@@ -28,6 +28,15 @@ from manway.twin.errors import StateError, VerificationError
 SETTLE_S = 0.3  # simulated time the released dam is given to settle on its stand
 
 
+def job_stand(ctx: PhaseContext) -> tuple:
+    """The stand this run's job picks from, ``((x, y) in C [m], size [m])``: its site's
+    stand nearest the job's man-way (:func:`twin.assets_gen.job_stand_c`; the testbed's
+    without a site), the one the scene puts the dam on."""
+    from manway.twin.assets_gen import job_stands_c
+
+    return job_stands_c(ctx.sim.twin.site)[0]
+
+
 def pick(ctx: PhaseContext) -> PickResult:
     """Take the dam off its stand with the suction gripper."""
     return component(ctx, "pick")(ctx)
@@ -68,7 +77,7 @@ class Pick:
         from manway.twin.transforms import planar
 
         comp = ctx.result(Phase.PERCEIVE).compartment_w.array()
-        expected = self.pick.nominal_face_w(planar(*comp))
+        expected = self.pick.nominal_face_w(planar(*comp), job_stand(ctx))
         m, p = ctx.motion, self.pick
         with ctx.sim.access() as twin:
             if twin.vacuum_on:  # left on by an interrupted descent that made no seal
@@ -151,7 +160,8 @@ class Pick:
                 dam = np.eye(4)
                 dam[:3, :3] = twin.data.xmat[twin.ids.dam_body].reshape(3, 3)
                 dam[:3, 3] = twin.data.xpos[twin.ids.dam_body]
-            plan = p.plan_place(checker, t_world_arm, planar(*comp), np.linalg.inv(tcp) @ dam, q0, m.margin_m)
+            plan = p.plan_place(checker, t_world_arm, planar(*comp), np.linalg.inv(tcp) @ dam, q0, m.margin_m,
+                                stand=job_stand(ctx))
         with ctx.sim.access() as twin:
             t0 = twin.time
         if plan.carry is not None:

@@ -70,7 +70,10 @@ def clearest_base_c(checker, compartment_w, target_c, base_pose_c=None, offsets=
             scene = ps.PassageScene.at(world_c, tuple(b_c))
             checker.set_base_pose(*planar_of(world_c @ planar(*b_c)))
             target = scene.target_pose_arm(np.asarray(target_c, float))
-            for seed in np.atleast_2d(ps.GOAL_SEED_Q):
+            # both goal seeds, as planning.passage.goal_configuration tries them: GOAL_SEED_Q's
+            # branch puts link 4 into the rim at a seat off its man-way's axis (two_42cm_thin's
+            # cold one), where the wrist-flipped branch is clear
+            for seed in np.vstack([ps.GOAL_SEED_Q, ps.GOAL_SEED_WRIST_FLIPPED_Q]):
                 q = solve_ik_numeric(target, seed)
                 if q is None:
                     continue

@@ -23,7 +23,7 @@ from manway.server.task.phases.common import (
     run_verified,
 )
 from manway.twin import constants as c
-from manway.twin.errors import StateError, VerificationError
+from manway.twin.errors import PlanningError, StateError, VerificationError
 
 SETTLE_S = 0.3  # simulated time the released dam is given to settle on its stand
 
@@ -84,8 +84,19 @@ class Pick:
                 twin.gripper_off()
             t_world_arm = twin.arm_base_transform()
             q_now = twin.state().q_ref
-        # look down at the stand from above, and locate the dam where it actually lies
-        move_and_wait(ctx, p.look_configuration(t_world_arm, expected, q_now, flip=True))
+        # look down at the stand from above, and locate the dam where it actually lies: the
+        # flipped branch first (the testbed's); where its joint move is refused (a stand on the
+        # other side of the man-way, two_42cm_thin's cold one: link 4 meets the camera's case
+        # on the way), the other branch, each move verified before anything moves
+        refused = []
+        for flip in (True, False):
+            try:
+                move_and_wait(ctx, p.look_configuration(t_world_arm, expected, q_now, flip=flip))
+                break
+            except (PlanningError, VerificationError) as e:
+                refused.append(f"{'flipped' if flip else 'straight'}: {e}")
+        else:
+            raise VerificationError(f"no verified move to look at the stand ({'; '.join(refused)})")
         frame = calibrated_frame(ctx)
         face = p.locate_dam(frame.point_cloud("world"), expected, frame.t_world_depth, frame.k_depth)
         offset = face[:3, 3] - expected[:3, 3]

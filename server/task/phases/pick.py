@@ -23,9 +23,18 @@ from manway.server.task.phases.common import (
     run_verified,
 )
 from manway.twin import constants as c
-from manway.twin.errors import StateError, VerificationError
+from manway.twin.errors import PlanningError, StateError, VerificationError
 
 SETTLE_S = 0.3  # simulated time the released dam is given to settle on its stand
+
+
+def job_stand(ctx: PhaseContext) -> tuple:
+    """The stand this run's job picks from, ``((x, y) in C [m], size [m])``: its site's
+    stand nearest the job's man-way (:func:`twin.assets_gen.job_stand_c`; the testbed's
+    without a site), the one the scene puts the dam on."""
+    from manway.twin.assets_gen import job_stands_c
+
+    return job_stands_c(ctx.sim.twin.site)[0]
 
 
 def pick(ctx: PhaseContext) -> PickResult:
@@ -68,15 +77,26 @@ class Pick:
         from manway.twin.transforms import planar
 
         comp = ctx.result(Phase.PERCEIVE).compartment_w.array()
-        expected = self.pick.nominal_face_w(planar(*comp))
+        expected = self.pick.nominal_face_w(planar(*comp), job_stand(ctx))
         m, p = ctx.motion, self.pick
         with ctx.sim.access() as twin:
             if twin.vacuum_on:  # left on by an interrupted descent that made no seal
                 twin.gripper_off()
             t_world_arm = twin.arm_base_transform()
             q_now = twin.state().q_ref
-        # look down at the stand from above, and locate the dam where it actually lies
-        move_and_wait(ctx, p.look_configuration(t_world_arm, expected, q_now, flip=True))
+        # look down at the stand from above, and locate the dam where it actually lies: the
+        # flipped branch first (the testbed's); where its joint move is refused (a stand on the
+        # other side of the man-way, two_42cm_thin's cold one: link 4 meets the camera's case
+        # on the way), the other branch, each move verified before anything moves
+        refused = []
+        for flip in (True, False):
+            try:
+                move_and_wait(ctx, p.look_configuration(t_world_arm, expected, q_now, flip=flip))
+                break
+            except (PlanningError, VerificationError) as e:
+                refused.append(f"{'flipped' if flip else 'straight'}: {e}")
+        else:
+            raise VerificationError(f"no verified move to look at the stand ({'; '.join(refused)})")
         frame = calibrated_frame(ctx)
         face = p.locate_dam(frame.point_cloud("world"), expected, frame.t_world_depth, frame.k_depth)
         offset = face[:3, 3] - expected[:3, 3]
@@ -151,7 +171,8 @@ class Pick:
                 dam = np.eye(4)
                 dam[:3, :3] = twin.data.xmat[twin.ids.dam_body].reshape(3, 3)
                 dam[:3, 3] = twin.data.xpos[twin.ids.dam_body]
-            plan = p.plan_place(checker, t_world_arm, planar(*comp), np.linalg.inv(tcp) @ dam, q0, m.margin_m)
+            plan = p.plan_place(checker, t_world_arm, planar(*comp), np.linalg.inv(tcp) @ dam, q0, m.margin_m,
+                                stand=job_stand(ctx))
         with ctx.sim.access() as twin:
             t0 = twin.time
         if plan.carry is not None:

@@ -25,6 +25,7 @@ def test_a_console_for_a_site_serves_its_twin_and_names_it(tmp_path):
         assert plant.site == "two_16in_mirror" and plant.manway_id == "cold" and plant.manway_diameter_m.value == 0.40
         con.machine.step()  # a run starts: its log says which site it ran on
         con.machine.abort()
+        assert con.log.flush(30)  # the log commits in groups, in its own thread: read it once committed
         rows = con.log.rows(kind="event", name="site")
         assert rows and rows[-1].payload["sha256"] == sha and rows[-1].run_id == con.machine.run_id
 

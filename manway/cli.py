@@ -193,7 +193,12 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         raise InvalidInputError("--site-dir needs --site")
     result = evaluate(trials=args.trials, seed=args.seed, workers=args.workers, fault=args.fault,
                       ray_address=args.ray_address, report=args.report, db_path=args.db,
-                      fault_trials=args.fault_trials, site=args.site, manway=args.manway)
+                      fault_trials=args.fault_trials, site=args.site, manway=args.manway, job=args.job)
+    if args.job is not None and not args.json:
+        from manway.campaign.jobs import table4_job
+
+        print(table4_job(result))
+        return 0
     _emit(result, args.json)
     return 0
 
@@ -313,6 +318,9 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--manway", default=None, help="with --site: the man-way the job is at (default: the file's job)")
     ev.add_argument("--site-dir", default=None, help="with --site: its prepared directory (default: manway site "
                                                      "prepare's, used when there)")
+    ev.add_argument("--job", default=None, choices=["install", "remove", "full"],
+                    help="each trial a whole job (every segment of the site's dam): Table 4 per job "
+                         "(install only yet)")
     ev.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     ev.set_defaults(func=cmd_evaluate)
     b = sub.add_parser("bench", help="measure and print; goals live here, not in tests")

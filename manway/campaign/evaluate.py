@@ -16,7 +16,8 @@ FAULT_SEED_STRIDE = 10_000  # fault k's trials use seeds seed + (k + 1) * stride
 
 def evaluate(trials: int, seed: int = 0, workers: int | None = None, fault: str = "none",
              ray_address: str | None = None, report: str | None = None, db_path: str | None = None,
-             fault_trials: int = 0, site: str | None = None, manway: str | None = None) -> dict:
+             fault_trials: int = 0, site: str | None = None, manway: str | None = None,
+             job: str | None = None) -> dict:
     """Run ``trials`` trials with seeds ``seed .. seed + trials - 1`` and summarise them.
     With ``fault_trials`` > 0, every fault of :data:`manway.campaign.faults.FAULTS` is then injected
     into that many further trials each (fault k on seeds ``seed + (k + 1) * 10000`` on), and
@@ -28,8 +29,23 @@ def evaluate(trials: int, seed: int = 0, workers: int | None = None, fault: str 
     outside and by how much, where the job's man-way or seat is outside what the committed
     passage policy covers (:func:`planning.coverage.uncovered`): such a site needs a policy
     of its own. The summary names the site and its file's sha256; the as-built faults do
-    not apply (the site file describes the plant) and are left out of ``fault_trials``."""
+    not apply (the site file describes the plant) and are left out of ``fault_trials``.
+
+    ``job`` (``install``): each trial a whole job, every segment of the site's dam
+    (:mod:`manway.campaign.jobs`); the summary is Table 4 per job (no fault, no report yet)."""
     from manway.twin.errors import InvalidInputError
+
+    if job is not None:
+        from manway.campaign.jobs import JOB_KINDS
+
+        if job not in JOB_KINDS:
+            raise InvalidInputError(f"job must be one of {list(JOB_KINDS)}, got {job!r}")
+        if job != "install":
+            raise InvalidInputError(f"job: only 'install' jobs run yet (the removal is not implemented); got {job!r}")
+        if fault != "none" or fault_trials:
+            raise InvalidInputError("a job campaign injects no fault yet: leave out --fault and --fault-trials")
+        if report:
+            raise InvalidInputError("a job campaign writes no report yet: leave out --report")
 
     if trials < 1:
         raise InvalidInputError(f"trials must be >= 1, got {trials}")
@@ -64,6 +80,16 @@ def evaluate(trials: int, seed: int = 0, workers: int | None = None, fault: str 
                                     "the plant")
         site_rec = {**site_record(s), "manway": s.manway(manway).id, "policy": site_policy or "passage_dagger"}
     seeds = list(range(seed, seed + trials))
+    if job is not None:
+        from manway.campaign.jobs import summarise_jobs
+
+        records = _campaign(seeds, workers, ray_address, fault, "jobs", site, manway, job)
+        summary = summarise_jobs(records)
+        summary.update(seeds=[seeds[0], seeds[-1]], versions=versions(), records=records)
+        if site_rec is not None:
+            summary["site"] = site_rec
+        _log(records, {k: v for k, v in summary.items() if k != "records"}, db_path)
+        return summary
     records = _campaign(seeds, workers, ray_address, fault, "trials", site, manway)
     summary = summarise(records)
     summary["fault"] = fault
@@ -91,18 +117,18 @@ def evaluate(trials: int, seed: int = 0, workers: int | None = None, fault: str 
 
 
 def _campaign(seeds: list[int], workers: int | None, ray_address: str | None, fault: str, label: str,
-              site: str | None = None, manway: str | None = None) -> list[dict]:
-    bar = tqdm(total=len(seeds), desc=label, file=sys.stderr, unit="trial")
+              site: str | None = None, manway: str | None = None, job: str | None = None) -> list[dict]:
+    bar = tqdm(total=len(seeds), desc=label, file=sys.stderr, unit="job" if job else "trial")
     ok = {"success": 0, "failure": 0}
 
     def progress(rec: dict) -> None:
-        ok["success" if rec.get("task_success") else "failure"] += 1
+        ok["success" if rec.get("job_success" if job else "task_success") else "failure"] += 1
         bar.set_postfix(ok)
         bar.update(1)
 
     try:
         return run_campaign(seeds, workers=workers, ray_address=ray_address, progress=progress, fault=fault,
-                            site=site, manway=manway)
+                            site=site, manway=manway, job=job)
     finally:
         bar.close()
 

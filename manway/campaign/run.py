@@ -25,7 +25,7 @@ _MAPPED = ("twin", "perception", "planning", "server", "static")
 
 
 def _init_worker(perception_method: str, fault: str = "none", site: str | None = None,
-                 manway: str | None = None) -> None:
+                 manway: str | None = None, job: str | None = None) -> None:
     """This process's trial runner; ``site`` (a site file's path or a shipped site's name,
     :mod:`twin.site`) and ``manway`` build its twin from a site."""
     global _RUNNER
@@ -41,11 +41,16 @@ def _init_worker(perception_method: str, fault: str = "none", site: str | None =
     _RUNNER = TrialRunner(perception_method=perception_method, scene=FAULT_SCENE.get(fault, "nominal"),
                           plant=plant)
     _RUNNER.fault = fault
+    _RUNNER.job = job  # each trial a whole job of this kind (manway.campaign.jobs)
 
 
 def _run_one(seed: int) -> dict:
     assert _RUNNER is not None
     try:
+        if getattr(_RUNNER, "job", None):
+            from manway.campaign.jobs import run_job
+
+            return run_job(_RUNNER, seed, _RUNNER.job)
         return _RUNNER.run(seed, getattr(_RUNNER, "fault", "none"))
     except Exception as e:  # a trial that breaks the harness is a failed trial, with its reason
         return {"seed": int(seed), "outcome": "ERROR", "reason": f"{type(e).__name__}: {e}", "failed_phase": None,
@@ -55,8 +60,9 @@ def _run_one(seed: int) -> dict:
 
 def run_campaign(seeds: list[int], workers: int | None = None, perception_method: str = "hybrid",
                  ray_address: str | None = None, progress=None, fault: str = "none", site: str | None = None,
-                 manway: str | None = None) -> list[dict]:
+                 manway: str | None = None, job: str | None = None) -> list[dict]:
     """Run the trials of ``seeds``; ``progress(record)`` is called as each one ends.
+    ``job``: each trial a whole job of that kind (:mod:`manway.campaign.jobs`; local workers only).
     ``workers``: parallel trials (default: the local cores, or the Ray cluster's CPUs; never
     more than the trials). ``site``, ``manway``: the twin built from a site file (local
     workers only)."""
@@ -65,12 +71,16 @@ def run_campaign(seeds: list[int], workers: int | None = None, perception_method
 
         raise InvalidInputError("a site campaign runs on the local cores only for now (the site file is not "
                                 "shipped to a Ray cluster's nodes); leave out ray_address")
+    if ray_address and job is not None:
+        from manway.twin.errors import InvalidInputError
+
+        raise InvalidInputError("a job campaign runs on the local cores only for now; leave out ray_address")
     if ray_address:
         return _run_ray(seeds, workers, perception_method, ray_address, progress, fault)
     workers = min(workers or os.cpu_count() or 1, len(seeds))
     records: list[dict] = []
     if workers <= 1:
-        _init_worker(perception_method, fault, site, manway)
+        _init_worker(perception_method, fault, site, manway, job)
         for s in seeds:
             records.append(_run_one(s))
             if progress:
@@ -79,7 +89,7 @@ def run_campaign(seeds: list[int], workers: int | None = None, perception_method
     import multiprocessing as mp
 
     ctx = mp.get_context("spawn")  # GL contexts and threads do not survive a fork
-    with ctx.Pool(workers, initializer=_init_worker, initargs=(perception_method, fault, site, manway)) as pool:
+    with ctx.Pool(workers, initializer=_init_worker, initargs=(perception_method, fault, site, manway, job)) as pool:
         for rec in pool.imap_unordered(_run_one, seeds):
             records.append(rec)
             if progress:

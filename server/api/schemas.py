@@ -188,6 +188,7 @@ class SiteInfo(BaseModel):
     manway: str = Field(description="the man-way the job is at")
     sha256: str = Field(description="the site file's sha256 (what each run's log records)")
     built_from: str = Field(description="'the site file' or 'the committed scene' (the testbed's)")
+    manways: list[str] = Field(description="the site's man-ways (ids), the job's one among them")
 
 
 class Health(BaseModel):
@@ -349,6 +350,7 @@ class Percentiles(BaseModel):
 class PhaseTime(BaseModel):
     n: int = Field(description="logged results with a wall time")
     mean: float = Field(description="mean wall time [s]")
+    median: float = Field(description="median wall time [s]")
 
 
 class Table4Out(BaseModel):

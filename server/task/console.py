@@ -73,12 +73,13 @@ EVENTS_KEPT = 1000  # for GET /api/events
 
 
 def _phase_times(results) -> dict:
-    """Mean wall time [s] per phase over the logged results that carry one."""
+    """Mean and median wall time [s] per phase over the logged results that carry one (the
+    console's job view sets each step's time against the median)."""
     out: dict[str, list[float]] = {}
     for r in results:
         if "wall_s" in r.payload:
             out.setdefault(r.name, []).append(r.payload["wall_s"])
-    return {k: {"n": len(v), "mean": statistics.fmean(v)} for k, v in out.items()}
+    return {k: {"n": len(v), "mean": statistics.fmean(v), "median": statistics.median(v)} for k, v in out.items()}
 
 
 def event_model(e: dict):
@@ -269,6 +270,9 @@ class Console:
 
             rec = site_record(self.sim.twin.site)
             self._site_info = {k: rec[k] for k in ("name", "manway", "sha256", "built_from")}
+            from manway.twin.site import testbed
+
+            self._site_info["manways"] = [m.id for m in (self.sim.twin.site or testbed()).manways]
         return self._site_info
 
     def procedure(self, kind: str, manways: list[str] | None):

@@ -35,7 +35,7 @@ def test_reads_answer_typed_records(api):
     assert api.health() == models.Health(status="ok", sim_running=True, task_state=models.TaskState.IDLE, alarms=[],
                                          stop_line=None,  # the test consoles serve no stop line
                                          site=models.SiteInfo(name="testbed", manway="hot", sha256=sha,
-                                                              built_from="the committed scene"))
+                                                              built_from="the committed scene", manways=["hot"]))
     assert api.auth().token_ok is True
     comps = api.components()
     assert set(comps) >= {"perception", "policy"} and all(isinstance(v, models.ComponentOut) for v in comps.values())

@@ -17,7 +17,8 @@ def test_a_console_for_a_site_serves_its_twin_and_names_it(tmp_path):
         con = app.state.console
         h = c.get("/api/health").json()
         sha = hashlib.sha256((SITES_DIR / "two_16in_mirror.toml").read_bytes()).hexdigest()
-        assert h["site"] == {"name": "two_16in_mirror", "manway": "cold", "sha256": sha, "built_from": "the site file"}
+        assert h["site"] == {"name": "two_16in_mirror", "manway": "cold", "sha256": sha, "built_from": "the site file",
+                             "manways": ["hot", "cold"]}  # the site's man-ways, for the job's start control
         twin = con.sim.twin
         assert twin.site.job.manway == "cold" and twin.model.geom("divider") is not None
         assert twin.model.geom("rim_hot_00") is not None  # C at the cold man-way: the hot one is the other

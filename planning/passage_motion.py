@@ -9,7 +9,10 @@ checker's margin, limits and velocities held), naming it in ``method_used``:
 2. ``"final_approach"``: the policy's path to 0.10 m of the target, then the IK line
    (:meth:`~planning.ppo_planner.PolicyPlanner.approach_path`);
 3. ``"rrtconnect"``: the fair windowed RRTConnect of :mod:`planning.ompl_planners` (15 mm
-   planning margin, ``fallback_budget_s``) from the start to the attach pose's IK.
+   planning margin) from the start to the attach pose's IK, its search bounded by
+   :data:`FALLBACK_MAX_CHECKS` validity queries and its path simplified to the end (a seed
+   gives the same path on a busy host as on an idle one), or by ``fallback_budget_s`` of
+   wall time where a caller asks for one.
 
 Nothing moves unless one of them verifies; when none does, PlanningError names why each
 failed.
@@ -31,7 +34,13 @@ from manway.twin.collision import CollisionChecker
 from manway.twin.errors import PlanningError, VerificationError
 
 METHODS = ("policy", "final_approach", "rrtconnect")
-FALLBACK_BUDGET_S = 5.0
+FALLBACK_BUDGET_S = 5.0  # a caller's wall-time budget for RRTConnect (the default bounds it by queries)
+# RRTConnect's search bounded by its validity queries, not by wall time: the passage to the
+# second seat of testbed_two (outside the policy's region) is RRTConnect's alone, and a 5 s
+# wall budget, in a console beside the sim loop on a loaded 2-core host, passed in 4.4-5.6 s
+# and sometimes ran out ('no exact path in 5 s', issue #26); a passing search made 28,324
+# queries (2.3 s of CPU). About four times that: a search that finds its path stops there.
+FALLBACK_MAX_CHECKS = 120_000
 PLAN_MARGIN_M = 0.015  # the planner's validity margin (the policy's training margin)
 # INSERT's planned end must sit within half the seating tolerance (twin.constants.ATTACH_TOL_M,
 # 3 mm / 1 deg): the other half is left to the base's localisation (~1 mm at the seat), the
@@ -59,7 +68,7 @@ class PassageMotion:
 
 def plan_passage_motion(planner: PolicyPlanner, checker: CollisionChecker, target_c: np.ndarray,
                         q_start: np.ndarray | None = None, speed: float = 1.0,
-                        fallback_budget_s: float = FALLBACK_BUDGET_S, seed: int = 0,
+                        fallback_budget_s: float | None = None, seed: int = 0,
                         accept_m: float = ps.SUCCESS_RADIUS_M, accept_deg: float = ps.SUCCESS_ANGLE_DEG,
                         goal_seeds: np.ndarray | None = None) -> PassageMotion:
     """See the module docstring. ``checker`` verifies (at its own margin) and, for the
@@ -70,7 +79,9 @@ def plan_passage_motion(planner: PolicyPlanner, checker: CollisionChecker, targe
     :data:`PLAN_TOL_M` / :data:`PLAN_TOL_DEG`, else the final approach ends on the target's
     IK). Where the base stands is the planner's (:meth:`PolicyPlanner.set_base`): the
     fallbacks' goal IK is taken there too, from ``goal_seeds`` (K, 6) [rad] in turn (None:
-    :data:`planning.passage.GOAL_SEED_Q` alone)."""
+    :data:`planning.passage.GOAL_SEED_Q` alone). ``fallback_budget_s`` None: RRTConnect's
+    search is bounded by :data:`FALLBACK_MAX_CHECKS` validity queries (the same on any host);
+    a number [s] bounds it by wall time instead."""
     target = np.asarray(target_c, float)
     tries: list[dict] = []
     planning_s = 0.0
@@ -119,7 +130,11 @@ def plan_passage_motion(planner: PolicyPlanner, checker: CollisionChecker, targe
     try:
         q0 = ps.HOME_Q if q_start is None else np.asarray(q_start, float)
         goal = ps.goal_configuration(planner.scene, checker, target, goal_seeds)
-        res = ompl_plan("rrtconnect", checker, q0, goal, fallback_budget_s, seed=seed)
+        if fallback_budget_s is None:
+            res = ompl_plan("rrtconnect", checker, q0, goal, None, seed=seed, max_checks=FALLBACK_MAX_CHECKS,
+                            simplify="max")
+        else:
+            res = ompl_plan("rrtconnect", checker, q0, goal, fallback_budget_s, seed=seed)
     except PlanningError as e:
         res, why = None, str(e)
     finally:
@@ -138,6 +153,8 @@ def plan_passage_motion(planner: PolicyPlanner, checker: CollisionChecker, targe
             why = f"verification: {e}"
             verified_s = {"verify_s": time.perf_counter() - t0}
     elif res is not None:
-        why = f"no exact path in {fallback_budget_s:.0f} s ({res.status})"
+        bound = (f"{FALLBACK_MAX_CHECKS} validity queries" if fallback_budget_s is None
+                 else f"{fallback_budget_s:.0f} s")
+        why = f"no exact path in {bound} ({res.status})"
     tries.append({"method": "rrtconnect", "ok": False, "reason": why, "planning_s": spent, **verified_s})
     raise PlanningError("no verified passage: " + "; ".join(f"{t['method']}: {t['reason']}" for t in tries))

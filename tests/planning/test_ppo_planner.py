@@ -180,3 +180,38 @@ def test_the_rollout_runs_on_the_plant_model_and_goes_back_to_the_design(close_p
     assert ck.plant is None and ck.margin_m == planner.core.cfg.margin_m
     again = planner.rollout(target)
     np.testing.assert_allclose(again.qs, design.qs)
+
+
+def test_the_rrtconnect_fallback_finds_the_same_path_however_busy_the_process_is():
+    """Issue #26's intermittent segment-2 INSERT: seat 1's target lies outside the policy's
+    region, so its passage is RRTConnect's alone, and a search bounded by wall time (5 s,
+    in the console beside the sim loop's thread on a loaded host: 5.6 s in a passing run)
+    sometimes ended without an exact path ('no exact path in 5 s (Approximate solution)').
+    Bounded by its validity queries and simplified to the end, a seed gives one path
+    whatever else the process does: here two threads busy on the interpreter (as the sim
+    loop and the web server are in a console) during the second plan. With the 5 s wall
+    budget the busy plan found no exact path (the CI's failure, reproduced)."""
+    import threading
+
+    policy, cfg = load_policy("ppo_no_waypoint")  # collides within a few frames: RRTConnect's passage
+    planner = PolicyPlanner(policy, cfg)
+    ck = planner.scene.checker(0.010)
+    quiet = plan_passage_motion(planner, ck, ps.TARGET_SITE_C, seed=3)
+    stop = threading.Event()
+
+    def busy():
+        x = 0
+        while not stop.is_set():
+            x += 1
+
+    hogs = [threading.Thread(target=busy, daemon=True) for _ in range(2)]
+    for h in hogs:
+        h.start()
+    try:
+        loaded = plan_passage_motion(planner, ck, ps.TARGET_SITE_C, seed=3)
+    finally:
+        stop.set()
+        for h in hogs:
+            h.join()
+    assert quiet.method_used == loaded.method_used == "rrtconnect"
+    np.testing.assert_array_equal(quiet.trajectory.qs, loaded.trajectory.qs)

@@ -186,12 +186,14 @@ class Seater:
                               error_rate_pct=ErrorRates(translation_pct=0.0, orientation_pct=0.0),
                               plant_model=self.plant)
 
-    def seat(self, q_end, true_base_c, target_c, seed: int, localised_c=None) -> dict:
+    def seat(self, q_end, true_base_c, target_c, seed: int, localised_c=None, path=None) -> dict:
         """ATTACH from the arm at ``q_end`` (6,) [rad] with the base truly at ``true_base_c``
         (x, y, yaw in C), onto the seat whose attach pose (the TCP's) is ``target_c`` (3,) [m]
         in C; ``seed``: the scene's (the localiser's and the camera's noise); ``localised_c``
         (x, y, yaw in C): where INSERT localised the base (its :data:`~server.task.localise.FIXES`
-        fixes), which ATTACH fuses with its own look as the task does (None: ATTACH's alone).
+        fixes), which ATTACH fuses with its own look as the task does (None: ATTACH's alone);
+        ``path`` (a :class:`~planning.trajectory.VerifiedTrajectory`): INSERT's verified path,
+        ending at ``q_end``, which ATTACH backs along to look as the task does (None: none known).
         Returns ``seated`` (the seat locked the dam), the truth's error once seated [m, deg]
         or ``refused`` (ATTACH's reason, nothing released), the error where INSERT ended
         (the truth's) and ATTACH's arm legs (for the truth's collision check)."""
@@ -220,8 +222,11 @@ class Seater:
         if localised_c is not None:
             # INSERT's record as ATTACH reads it (its base estimate alone: server.task.phases.attach.attach)
             results[Phase.INSERT] = InsertResult.model_construct(localised=_estimate_c(localised_c))
+        scratch = {}
+        if path is not None:  # INSERT's record of its verified path as ATTACH reads it (phases.retract.inserted_path)
+            scratch["insert_plan"] = (path, None, None, None)
         ctx = PhaseContext(self.sim, self.motion, results, threading.Event(), lambda *a, **k: None,
-                           {"components": _Job(geometry)})
+                           {"components": _Job(geometry)}, scratch=scratch)
         out = {"insert_end_m": before[0], "insert_end_deg": before[1], "seated": False, "refused": None,
                "error_m": None, "error_deg": None}
         try:
@@ -433,7 +438,8 @@ def run_cell(planner, model_path, offset, targets, rng, envelope, plant=None, re
         if cell_truth.in_collision(qs).any():
             out["unsafe"] += 1
         elif seater is not None:
-            r = seater.seat(qs[-1], true_c_t, target, int(rng.integers(2**31)), localised_c=est_used)
+            r = seater.seat(qs[-1], true_c_t, target, int(rng.integers(2**31)), localised_c=est_used,
+                            path=mo.trajectory)
             out["insert_end_mm"].append(r["insert_end_m"] * 1000)
             if any(cell_truth.in_collision(leg).any() for leg in r["legs"]):
                 out["unsafe"] += 1

@@ -9,15 +9,23 @@ and an estimate of the dam's error along the same chain cannot see that (campaig
 62x00: estimated 0.1-1.5 mm, true 3-6 mm). So before releasing, ATTACH measures the seat
 against the arm itself:
 
-1. it backs the dam off the seat along the tool axis (:data:`LOOK_POSES_M`, a verified
-   straight joint move) and takes one D435i frame in its close-range mode (depth from
-   0.12 m: :func:`twin.camera.close_range_camera`), corrected with the run's camera check;
+1. it backs the dam off the seat to a look pose (:data:`LOOK_POSES_M`) and takes one
+   D435i frame in its close-range mode (depth from 0.12 m:
+   :func:`twin.camera.close_range_camera`), corrected with the run's camera check. The way
+   out is INSERT's own verified path reversed (:func:`look_along_path`: to its point
+   :data:`LOOK_BACK_M` back along the tool axis; else :func:`out_along_path`: as far as the
+   look distance), then a short straight move onto the look pose (else the path's point
+   itself); only without such a way, today's straight joint move from the attach pose. A
+   straight back-off from the attach pose is checked at the margin past the rim again, and
+   on a narrowed opening link 5 came within it (Ø0.40, seed 81700: 11 of 12 cells 7/8);
+   every leg is verified at the motion's margin before any runs;
 2. :func:`perception.seatfit.fit_seat` fits the seat plate's face and two of its edges in
    the camera frame; the camera's pose on the tool and the arm's measured joints through
    the kinematics put the seat in the arm's base frame (the base and the compartment's pose
    drop out);
 3. the dam's attach pose follows from the seat and the grasp PICK measured; one verified
-   straight joint move from the look pose onto its IK (at most :data:`CORRECT_MAX_M` /
+   joint move from the look pose onto its IK (back in the way it went out, then straight
+   from where INSERT ended; at most :data:`CORRECT_MAX_M` /
    :data:`CORRECT_MAX_DEG` from where INSERT ended, else a FAULT that names the numbers);
 4. the dam's error is measured again from the joints reached against the seat as seen,
    and beyond the tolerance it is a FAULT with its numbers, nothing released.
@@ -43,6 +51,9 @@ CORRECT_SPEED = 0.05  # fraction of the velocity limits for the moves at the sea
 # verified): from 80-100 mm the camera sees the plate's long edge beside the dam and its short
 # end (measured: seatfit within 0.7 mm and 0.02 deg of the truth); from 65 mm the long edge only
 LOOK_POSES_M = ((0.08, 0.015), (0.08, 0.0), (0.065, 0.0))  # (back along the tool axis, across along its y)
+# the look from INSERT's own path (look_along_path): the point that far back along the tool axis,
+# else the nearest within the range the fit was measured over (65-100 mm, 15 mm across)
+LOOK_BACK_M, LOOK_ALONG_M, LOOK_ACROSS_MAX_M, LOOK_TILT_MAX_DEG = 0.08, (0.065, 0.10), 0.02, 2.0
 LOOK_FRAMES = 8  # still frames fused for the look (as PERCEIVE fuses 8 when single frames fail)
 TOOL_FROM_DAM_R = np.diag([1.0, -1.0, -1.0])  # the dam's axes in the tool frame as gripped (planning.pick)
 FLIP_Z = np.diag([-1.0, -1.0, 1.0])  # the dam's footprint is the same turned 180 deg about its normal
@@ -134,11 +145,17 @@ def _straight(q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
 def _move(ctx: PhaseContext, comp: np.ndarray, base_w: np.ndarray, q0: np.ndarray, q1: np.ndarray, label: str):
     """One straight joint move ``q0`` -> ``q1``, verified with the base as localised
     (``base_w``) against the perceived compartment (the run's plant model), then run."""
+    return _run_path(ctx, comp, base_w, _straight(q0, q1), label)
+
+
+def _run_path(ctx: PhaseContext, comp: np.ndarray, base_w: np.ndarray, path: np.ndarray, label: str):
+    """A joint path (K, 6) [rad], verified at the motion's margin with the base as localised
+    (``base_w``) against the perceived compartment (the run's plant model), then run."""
     from manway.planning.trajectory import verify
 
     with ctx.motion.exclusive(comp) as checker:
         checker.set_base_pose(*base_w)
-        traj = verify(_straight(q0, q1), checker, speed=CORRECT_SPEED)
+        traj = verify(np.asarray(path, float), checker, speed=CORRECT_SPEED)
     ctx.check_cancel()
     ctx.motion.execute(traj, speed=CORRECT_SPEED, label=label)
     ctx.motion.wait_idle(traj.duration_s + 5.0, ctx.cancel)
@@ -167,34 +184,122 @@ def design_seat_c(geometry=None) -> np.ndarray:
     return make_transform(c.SEAT_FACE_CENTER_C, np.array([np.cos(-tilt / 2), 0.0, np.sin(-tilt / 2), 0.0]))
 
 
+def look_along_path(path: np.ndarray | None, q_att: np.ndarray) -> tuple[np.ndarray, float] | None:
+    """The way back to a look pose along INSERT's verified path (``path`` (K, 6) [rad], as it
+    ran, ending where the arm stands at ``q_att``): the joint path (from ``q_att``) reversed to
+    the first point, from the end, that stands :data:`LOOK_BACK_M` back along the tool axis of
+    the attach pose (within :data:`LOOK_ALONG_M`, :data:`LOOK_ACROSS_MAX_M` off that axis and
+    :data:`LOOK_TILT_MAX_DEG` turned from it), else the nearest point farther back within
+    those bounds, and how far back it stands [m]; None without a path, with a path that does
+    not end at ``q_att`` or without such a point. Its move is that verified path reversed (and
+    verified again), not a new straight move past the rim."""
+    from manway.server.task.paths import REJOIN_TOL_RAD
+    from manway.twin.kinematics import tcp_pose
+
+    if path is None or len(path) < 2:
+        return None
+    rev = np.asarray(path, float)[::-1]
+    if np.max(np.abs(rev[0] - q_att)) > REJOIN_TOL_RAD:  # the arm is not where the path ended
+        return None
+    tcp_att = tcp_pose(np.asarray(q_att, float)[None])[0]
+    poses = tcp_pose(rev)
+    local = (poses[:, :3, 3] - tcp_att[:3, 3]) @ tcp_att[:3, :3]  # each point in the attach pose's tool frame
+    back, across = -local[:, 2], np.hypot(local[:, 0], local[:, 1])
+    tilt = np.array([_angle_deg(tcp_att[:3, :3], r) for r in poses[:, :3, :3]])
+    ok = (back >= LOOK_ALONG_M[0]) & (back <= LOOK_ALONG_M[1]) & (across <= LOOK_ACROSS_MAX_M) & \
+        (tilt <= LOOK_TILT_MAX_DEG)
+    far = np.nonzero(ok & (back >= LOOK_BACK_M))[0]
+    near = np.nonzero(ok)[0]
+    if len(far):
+        k = int(far[0])
+    elif len(near):
+        k = int(near[np.argmax(back[near])])
+    else:
+        return None
+    return np.vstack([q_att, rev[1:k + 1]]), float(back[k])
+
+
+def out_along_path(path: np.ndarray | None, q_att: np.ndarray, dist_m: float) -> tuple[np.ndarray, float] | None:
+    """INSERT's verified path (``path`` (K, 6) [rad], ending where the arm stands at
+    ``q_att``) reversed from ``q_att`` to its first point, from the end, whose TCP is
+    ``dist_m`` [m] from the attach pose's (whatever its turn), and how far back along the
+    attach pose's tool axis that point stands [m]; None without a path, with one that does
+    not end at ``q_att`` or that never gets that far."""
+    from manway.server.task.paths import REJOIN_TOL_RAD
+    from manway.twin.kinematics import tcp_pose
+
+    if path is None or len(path) < 2:
+        return None
+    rev = np.asarray(path, float)[::-1]
+    if np.max(np.abs(rev[0] - q_att)) > REJOIN_TOL_RAD:
+        return None
+    tcp_att = tcp_pose(np.asarray(q_att, float)[None])[0]
+    pts = tcp_pose(rev)[:, :3, 3]
+    far = np.nonzero(np.linalg.norm(pts - tcp_att[:3, 3], axis=1) >= dist_m)[0]
+    if not len(far):
+        return None
+    k = int(far[0])
+    return np.vstack([q_att, rev[1:k + 1]]), float(-((pts[k] - tcp_att[:3, 3]) @ tcp_att[:3, :3])[2])
+
+
 def look_at_seat(ctx: PhaseContext, comp: np.ndarray, base_w: np.ndarray, q_att: np.ndarray, grasp: np.ndarray,
                  prior_arm: np.ndarray):
     """Back off, look, fit: the seat's pose (4 x 4) in the arm base frame, the fit, the
-    back-off [m] and the joints looked from; ``prior_arm`` (4 x 4) where the seat should be
+    back-off [m], the joints looked from and the legs run to get there (joint paths, the
+    first from ``q_att``; module docstring, step 1); ``prior_arm`` (4 x 4) where the seat should be
     (:func:`chain_seat_arm`). Raises VerificationError (no verified way back) or
     NotFoundError (the seat not seen)."""
     from manway.perception.fusion import fuse_depth
     from manway.perception.seatfit import fit_seat
     from manway.planning.ik_numeric import solve_ik_numeric
+    from manway.planning.trajectory import verify
     from manway.server.task.phases.common import calibrated_frame
     from manway.twin.kinematics import tcp_pose
     from manway.twin.transforms import make_transform
 
     tcp_att = tcp_pose(q_att[None])[0]
     why = []
-    for back, across in LOOK_POSES_M:
-        pose = tcp_att.copy()
-        pose[:3, 3] += tcp_att[:3, :3] @ np.array([0.0, across, -back])
-        q_look = solve_ik_numeric(pose, q_att)
-        if q_look is None:
-            why.append(f"{back * 1000:.0f} mm: no IK")
-            continue
+    def straight_looks(q_from):  # the look poses off the attach pose, a straight move to each from q_from
+        for back_try, across in LOOK_POSES_M:
+            pose = tcp_att.copy()
+            pose[:3, 3] += tcp_att[:3, :3] @ np.array([0.0, across, -back_try])
+            q_look = solve_ik_numeric(pose, q_from)
+            if q_look is None:
+                why.append(f"{back_try * 1000:.0f} mm: no IK")
+                continue
+            yield f"{back_try * 1000:.0f} mm", _straight(q_from, q_look), back_try
+
+    def ways():  # (what, legs, back, along INSERT's path): every leg verified before any runs
+        plan = ctx.scratch.get("insert_plan")  # INSERT's full verified path in this run (phases.insert)
+        path = None if plan is None else plan[0].qs
+        # the path backed along to a look pose on it, else as far as the look distance (any turn)
+        for looks, way in ((True, look_along_path(path, q_att)), (False, out_along_path(path, q_att, LOOK_BACK_M))):
+            if way is None:
+                continue
+            rev, along = way
+            for what, leg, back_try in straight_looks(rev[-1]):  # a short move from INSERT's path, out of the opening
+                yield f"{along * 1000:.0f} mm back along INSERT's path, then {what}", (rev, leg), back_try, True
+            if looks:  # the point of the path itself
+                yield f"{along * 1000:.0f} mm back along INSERT's path", (rev,), along, True
+        for what, leg, back_try in straight_looks(q_att):  # today's straight back-off from the attach pose
+            yield what, (leg,), back_try, False
+
+    back, way = None, []
+    for what, legs, back_try, on_path in ways():
         try:
-            _move(ctx, comp, base_w, q_att, q_look, "back off to look at the seat")
-            break
+            with ctx.motion.exclusive(comp) as checker:
+                checker.set_base_pose(*base_w)
+                trajs = [verify(np.asarray(leg, float), checker, speed=CORRECT_SPEED) for leg in legs]
         except VerificationError as e:
-            why.append(f"{back * 1000:.0f} mm: {e}")
-    else:
+            why.append(f"{what}: {e}")
+            continue
+        for traj in trajs:
+            ctx.check_cancel()
+            ctx.motion.execute(traj, speed=CORRECT_SPEED, label="back off to look at the seat")
+            ctx.motion.wait_idle(traj.duration_s + 5.0, ctx.cancel)
+        back, way = back_try, [np.asarray(leg, float) for leg in legs] if on_path else []
+        break
+    if back is None:
         raise VerificationError("no verified way to back off and look at the seat (" + "; ".join(why) + "); nothing "
                                 "released")
     with ctx.sim.access() as twin:
@@ -206,7 +311,7 @@ def look_at_seat(ctx: PhaseContext, comp: np.ndarray, base_w: np.ndarray, q_att:
     frame = fuse_depth([calibrated_frame(ctx, close=True) for _ in range(LOOK_FRAMES)])
     arm_cam = tcp_pose(q_look[None])[0] @ np.linalg.inv(tcp_w) @ frame.t_world_depth
     fit = fit_seat(frame.point_cloud("camera"), frame.k_depth, np.linalg.inv(arm_cam) @ prior_arm)
-    return arm_cam @ fit.t_cam_seat, fit, back, q_look
+    return arm_cam @ fit.t_cam_seat, fit, back, q_look, way
 
 
 def seated_segment(ctx: PhaseContext, arm_seat: np.ndarray, q: np.ndarray, grasp_m: np.ndarray,
@@ -256,8 +361,8 @@ def attach(ctx: PhaseContext) -> AttachResult:
     geometry = _geometry(ctx)
     chain = measured_error(loc.pose_c.array(), q_att, grasp, seat.shift_c, geometry)
     try:
-        arm_seat, fit, back, q_look = look_at_seat(ctx, comp, base_w, q_att, grasp,
-                                                   chain_seat_arm(loc.pose_c.array(), seat.shift_c, geometry))
+        arm_seat, fit, back, q_look, way = look_at_seat(ctx, comp, base_w, q_att, grasp,
+                                                        chain_seat_arm(loc.pose_c.array(), seat.shift_c, geometry))
     except NotFoundError as e:
         raise VerificationError(f"{e}; nothing released") from e
     before = seat_error(arm_seat, q_att, grasp)
@@ -274,7 +379,20 @@ def attach(ctx: PhaseContext) -> AttachResult:
     if goal is None:
         raise PlanningError(f"the dam is {before[0] * 1000:.1f} mm / {before[1]:.2f} deg from its attach pose on the "
                             "seat as seen and no IK reaches that pose; nothing released")
-    traj = _move(ctx, comp, base_w, q_look, goal, "onto the seat")
+    if way:  # looked from INSERT's path: back in the way it went out, then the correction from where INSERT ended
+        back_in = [way[-1][::-1]] + [leg[::-1][1:] for leg in way[-2::-1]]
+        path = np.vstack([q_look[None], *back_in, _straight(q_att, goal)[1:]])
+        path = path[np.r_[True, np.any(np.abs(np.diff(path, axis=0)) > 1e-9, axis=1)]]
+        try:
+            traj = _run_path(ctx, comp, base_w, path, "back in and onto the seat")
+        except VerificationError as e:  # verified before it runs: nothing moved, the straight move as today
+            try:
+                traj = _move(ctx, comp, base_w, q_look, goal, "onto the seat")
+            except VerificationError as e2:
+                raise VerificationError(f"no verified way onto the seat (back in along INSERT's path: {e}; "
+                                        f"straight: {e2}); nothing released") from e2
+    else:
+        traj = _move(ctx, comp, base_w, q_look, goal, "onto the seat")
     correction = SeatCorrection(before_m=before[0], before_deg=before[1], duration_s=traj.duration_s,
                                 points=len(traj.qs), min_clearance_m=traj.min_clearance_m)
     with ctx.sim.access() as twin:

@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
 from enum import StrEnum
 from typing import Annotated, Literal
 
@@ -231,18 +232,7 @@ class JobRunner:
             if m.seated:
                 raise StateError(f"{len(m.seated)} segment(s) are in place already: a job installs onto empty "
                                  "seats (reset the scene first)")
-            self.job_id += 1
-            self.progress = JobProgress.start(proc)
-            self.state, self.reason, self.segment, self.in_place = JobState.RUNNING, "", 0, []
-            self.started_s, self.ended_s = time.time(), None
-            self._record()
-            try:
-                m.run()
-            except Exception as e:
-                self.state, self.reason = JobState.CANCELLED, f"the machine refused to start: {e}"
-                self.ended_s = time.time()
-                self._record()
-                raise
+            self._begin(proc, 0, [], m.run)
         return self.status()
 
     def _start_removal(self, proc: Procedure) -> JobStatus:
@@ -262,19 +252,24 @@ class JobRunner:
                                  f"with the dam's {proc.segments} segment(s) in place (the last locked on its "
                                  f"seat); the task is {m.state.value} with {n_in} in place")
             in_place = list(self.in_place) if self.state == JobState.DONE else []
-            self.job_id += 1
-            self.progress = JobProgress.start(proc)
-            self.state, self.reason, self.segment, self.in_place = JobState.RUNNING, "", None, in_place
-            self.started_s, self.ended_s = time.time(), None
-            self._record()
-            try:
-                self._next_removal()
-            except Exception as e:
-                self.state, self.reason = JobState.CANCELLED, f"the machine refused to start: {e}"
-                self.ended_s = time.time()
-                self._record()
-                raise
+            self._begin(proc, None, in_place, self._next_removal)
         return self.status()
+
+    def _begin(self, proc: Procedure, segment: int | None, in_place: list, first: Callable[[], object]) -> None:
+        """A new job on ``proc``, recorded, its first command given (``first``); a refusal of
+        that command cancels the job (recorded, with the reason) and is raised. Under the lock."""
+        self.job_id += 1
+        self.progress = JobProgress.start(proc)
+        self.state, self.reason, self.segment, self.in_place = JobState.RUNNING, "", segment, in_place
+        self.started_s, self.ended_s = time.time(), None
+        self._record()
+        try:
+            first()
+        except Exception as e:
+            self.state, self.reason = JobState.CANCELLED, f"the machine refused to start: {e}"
+            self.ended_s = time.time()
+            self._record()
+            raise
 
     def _keep_manway_steps(self) -> None:
         """The removal's PERCEIVE, PLAN_BASE, NAVIGATE at the man-way: the machine's

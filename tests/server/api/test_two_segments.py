@@ -5,28 +5,14 @@ outside the policy's region), looked at, locked on seat 1 and handed over: both 
 seating tolerance of their seats on the twin's truth, the second run's verifications around
 segment 1, no contact all along."""
 
-import mujoco
-import numpy as np
 import pytest
 
+from manway.campaign.jobs import segment_seat_error as seat_error  # the truth, as the job campaign scores it
 from manway.campaign.trials import ContactMonitor
 from manway.server.api.main import create_app
 from manway.twin import constants as c
 from manway.twin.plant_model import PlantModel, SeatedSegment
-from manway.twin.transforms import rotation_angle_deg
 from tests.server.conftest import client_for, cmd, settings, wait_state
-
-
-def seat_error(twin, slot: int) -> tuple[float, float]:
-    """The twin's truth: segment ``slot``'s box against its seat's attach pose (m, deg)."""
-    m, d = twin.model, twin.data
-    g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"segment_slot_{slot}")
-    seat = twin._seat_bodies[slot]
-    rs = d.xmat[seat].reshape(3, 3)
-    want = d.xpos[seat] + rs[:, 2] * (c.SEAT_STANDOFF_M + c.DAM_SIZE_M[2] / 2)
-    rg = d.geom_xmat[g].reshape(3, 3)
-    ang = min(rotation_angle_deg(rs, rg), rotation_angle_deg(rs @ np.diag([-1, -1, 1]), rg))
-    return float(np.linalg.norm(d.geom_xpos[g] - want)), ang
 
 
 @pytest.mark.slow

@@ -196,7 +196,7 @@ async function command(path, body, what) {
 function init() {
   $("job-kind").addEventListener("change", renderButtons);
   $("job-start").addEventListener("click", () =>
-    command("/api/job", { kind: $("job-kind").value, manways: chosen() }, `Starting the ${$("job-kind").value} job`));
+    command("/api/job/start", { kind: $("job-kind").value, manways: chosen() }, `Starting the ${$("job-kind").value} job`));
   $("job-resume").addEventListener("click", () => command("/api/job/resume", undefined, "Resuming the job"));
   $("job-cancel").addEventListener("click", () => command("/api/job/cancel", undefined, "Cancelling the job"));
   poll();

@@ -103,7 +103,7 @@ ROUTES: dict[str, Route] = {
     "log": _get("/api/log", list[m.LogRowOut], query=("after", "limit", "kind")),
     "job_procedure": _get("/api/job/procedure", m.Procedure, query=("kind", "manway")),
     "job": _get("/api/job", m.JobStatus),
-    "job_start": _post("/api/job", m.JobStatus, body=m.JobStart, key="optional"),
+    "job_start": _post("/api/job/start", m.JobStatus, body=m.JobStart, key="optional"),
     "job_resume": _post("/api/job/resume", m.JobStatus, key="optional"),
     "job_cancel": _post("/api/job/cancel", m.JobStatus),
     "log_head": _get("/api/log/head", m.LogHeadOut),

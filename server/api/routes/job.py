@@ -45,7 +45,7 @@ def get_job(svc: Svc) -> JobStatus:
     return svc.job_status()
 
 
-@router.post("", response_model=JobStatus, dependencies=COMMAND, responses={**COMMAND_ERRORS, **errors(404)})
+@router.post("/start", response_model=JobStatus, dependencies=COMMAND, responses={**COMMAND_ERRORS, **errors(404)})
 def post_job(body: JobStart, svc: Svc, idem: Idem, key: OptionalIdemKey = None) -> JobStatus:
     """Start a job: the machine runs its steps (the seven phases for the first segment, then
     the hand-over and PICK .. RETRACT for each next one; a removal's REACH, DETACH, EXTRACT,

@@ -56,12 +56,12 @@ def test_an_install_job_holds_and_survives_a_restart_in_segment_two(tmp_path):
         first_monitor = ContactMonitor()
         client.app.state.console.sim.on_step.append(first_monitor)
         assert client.get("/api/job").json()["state"] == "none"
-        bad = client.post("/api/job", json={"kind": "remove"}, headers=cmd())
+        bad = client.post("/api/job/start", json={"kind": "remove"}, headers=cmd())
         assert bad.status_code == 409 and "a removal starts where an installation" in bad.json()["detail"], bad.text
-        bad = client.post("/api/job", json={"manways": ["cold"]}, headers=cmd())
+        bad = client.post("/api/job/start", json={"manways": ["cold"]}, headers=cmd())
         assert bad.status_code == 404 and "no man-way ['cold']" in bad.json()["detail"], bad.text
         assert client.post("/api/task/holds", json={"before_insert": True}, headers=cmd()).status_code == 200
-        r = client.post("/api/job", json={"kind": "install"}, headers=cmd("job"))
+        r = client.post("/api/job/start", json={"kind": "install"}, headers=cmd("job"))
         assert r.status_code == 200, r.text
         j = r.json()
         assert j["state"] == "running" and j["job_id"] == 1 and j["progress"]["steps"][0]["state"] == "running"
@@ -69,7 +69,7 @@ def test_an_install_job_holds_and_survives_a_restart_in_segment_two(tmp_path):
         assert [(s["action"], s["segment"], s["manway"]) for s in steps] == [
             ("PERCEIVE", None, "hot"), ("PLAN_BASE", None, "hot"), ("NAVIGATE", None, "hot"),
             *[(a, k, "hot") for k in (0, 1) for a in ("PICK", "INSERT", "ATTACH", "RETRACT")]]
-        again = client.post("/api/job", json={"kind": "install"}, headers=cmd("job-2"))
+        again = client.post("/api/job/start", json={"kind": "install"}, headers=cmd("job-2"))
         assert again.status_code == 409 and "job 1 is running" in again.json()["detail"], again.text
 
         ins0, ins1 = step_of(j, "INSERT", 0), step_of(j, "INSERT", 1)
@@ -139,13 +139,13 @@ def test_an_install_then_a_remove_job_takes_the_segment_back_to_its_stand(tmp_pa
         with con.sim.access() as twin:
             on_stand = twin.data.xpos[twin.ids.dam_body].copy()
             stand_r = twin.data.xmat[twin.ids.dam_body].reshape(3, 3).copy()
-        assert client.post("/api/job", json={"kind": "install"}, headers=cmd("job")).status_code == 200
+        assert client.post("/api/job/start", json={"kind": "install"}, headers=cmd("job")).status_code == 200
         j = job_when(client, lambda j: j["state"] == "done", 900)
         with con.sim.access() as twin:
             assert twin.dam_state() == "attached"
             seated = dam_error(twin, 0)
         assert seated[0] <= c.ATTACH_TOL_M and seated[1] <= c.ATTACH_TOL_DEG, seated
-        r = client.post("/api/job", json={"kind": "remove"}, headers=cmd("job-remove"))
+        r = client.post("/api/job/start", json={"kind": "remove"}, headers=cmd("job-remove"))
         assert r.status_code == 200, r.text
         j = r.json()
         assert j["job_id"] == 2 and j["state"] == "running"
@@ -154,7 +154,7 @@ def test_an_install_then_a_remove_job_takes_the_segment_back_to_its_stand(tmp_pa
             ("PERCEIVE", None, True), ("PLAN_BASE", None, True), ("NAVIGATE", None, True),
             ("REACH", 0, True), ("DETACH", 0, True), ("EXTRACT", 0, True), ("PLACE", 0, True)]
         assert all("kept" in rec["reason"] for rec in j["progress"]["steps"][:3])
-        again = client.post("/api/job", json={"kind": "remove"}, headers=cmd("job-remove-2"))
+        again = client.post("/api/job/start", json={"kind": "remove"}, headers=cmd("job-remove-2"))
         assert again.status_code == 409, again.text
         j = job_when(client, lambda j: j["state"] == "done", 900)
         recs = j["progress"]["steps"]
@@ -196,7 +196,7 @@ def test_a_full_two_segment_job_installs_both_then_takes_them_out_last_in_first_
         con.sim.on_step.append(monitor)
         with con.sim.access() as twin:
             on_stand = twin.data.xpos[twin.ids.dam_body].copy()
-        r = client.post("/api/job", json={"kind": "full"}, headers=cmd("job-full"))
+        r = client.post("/api/job/start", json={"kind": "full"}, headers=cmd("job-full"))
         assert r.status_code == 200, r.text
         steps = r.json()["progress"]["procedure"]["steps"]
         assert len(steps) == 22 and [s["removal"] for s in steps] == [False] * 11 + [True] * 11

@@ -83,7 +83,8 @@ def test_phase_results_are_in_the_schema_with_units_and_frames(spec):
     results = schemas["TaskStatus"]["properties"]["results"]["additionalProperties"]
     assert results["discriminator"]["propertyName"] == "phase"
     assert set(results["discriminator"]["mapping"]) == {"PERCEIVE", "PLAN_BASE", "NAVIGATE", "PICK", "INSERT",
-                                                       "ATTACH", "RETRACT"}
+                                                       "ATTACH", "RETRACT",  # the installation
+                                                       "REACH", "DETACH", "EXTRACT", "PLACE"}  # the removal
     assert set(schemas["PlanarPose"]["required"]) == {"frame", "x_m", "y_m", "yaw_deg"}
     assert set(schemas["Pose"]["required"]) == {"frame", "position_m", "quat_wxyz"}
     assert schemas["Frame"]["enum"] == ["world", "compartment"]

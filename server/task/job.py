@@ -218,14 +218,13 @@ class JobRunner:
         installation there put in place (``remove``: the last one locked on its seat)."""
         site = self._site()
         proc: Procedure = build_procedure(site, kind, manways)  # names what is wrong
-        if proc.kind == JobKind.REMOVE:
-            return self._start_removal(proc)
         if list(proc.manways) != [site.job.manway]:
             raise InvalidInputError(f"manways: the machine works at the site's job man-way only, expected "
                                     f"[{site.job.manway!r}], got {list(proc.manways)}")
+        if proc.kind == JobKind.REMOVE:
+            return self._start_removal(proc)
         with self._lock:
-            if self.state in (JobState.RUNNING, JobState.HOLDING, JobState.STOPPED, JobState.INTERRUPTED):
-                raise StateError(f"job {self.job_id} is {self.state.value}: resume or cancel it first")
+            self._refuse_unended()
             m = self.machine
             if m.state != TaskState.IDLE or m.busy:
                 raise StateError(f"a job starts from IDLE; the task is {m.state.value} (reset first)")
@@ -236,13 +235,8 @@ class JobRunner:
         return self.status()
 
     def _start_removal(self, proc: Procedure) -> JobStatus:
-        site = self._site()
-        if list(proc.manways) != [site.job.manway]:
-            raise InvalidInputError(f"manways: the machine works at the site's job man-way only, expected "
-                                    f"[{site.job.manway!r}], got {list(proc.manways)}")
         with self._lock:
-            if self.state in (JobState.RUNNING, JobState.HOLDING, JobState.STOPPED, JobState.INTERRUPTED):
-                raise StateError(f"job {self.job_id} is {self.state.value}: resume or cancel it first")
+            self._refuse_unended()
             m = self.machine
             with m.sim.access() as twin:
                 locked = twin.dam_state() == "attached"
@@ -254,6 +248,11 @@ class JobRunner:
             in_place = list(self.in_place) if self.state == JobState.DONE else []
             self._begin(proc, None, in_place, self._next_removal)
         return self.status()
+
+    def _refuse_unended(self) -> None:
+        """StateError while a job has not ended (it must be resumed or cancelled first). Under the lock."""
+        if self.state in (JobState.RUNNING, JobState.HOLDING, JobState.STOPPED, JobState.INTERRUPTED):
+            raise StateError(f"job {self.job_id} is {self.state.value}: resume or cancel it first")
 
     def _begin(self, proc: Procedure, segment: int | None, in_place: list, first: Callable[[], object]) -> None:
         """A new job on ``proc``, recorded, its first command given (``first``); a refusal of
